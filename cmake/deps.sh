@@ -1,0 +1,135 @@
+#!/usr/bin/env bash
+# Installs everything gyrofuse needs on Debian 12, idempotently.
+#   1. Debian -dev packages via apt (skipped when all are present).
+#   2. A headless VTK 9.1 (OSMesa, no X) with its OSMesa GLEW, built from Debian's
+#      own source packages (apt-get source) into a versioned cache outside the checkout.
+# Environment:
+#   GYROFUSE_VTK_PREFIX  install prefix of the headless VTK
+#                        (default /var/cache/gyrofuse/vtk-9.1.0-osmesa-r1)
+#   GYROFUSE_JOBS        parallel build jobs (default: nproc)
+set -euo pipefail
+
+VTK_PREFIX="${GYROFUSE_VTK_PREFIX:-/var/cache/gyrofuse/vtk-9.1.0-osmesa-r1}"
+JOBS="${GYROFUSE_JOBS:-$(nproc)}"
+log() { printf '[deps] %s\n' "$*"; }
+
+APT_PACKAGES=(
+  build-essential cmake ninja-build pkg-config dpkg-dev git clang libclang-rt-14-dev
+  libeigen3-dev libusb-1.0-0-dev libosmesa6-dev
+  googletest libgtest-dev libgmock-dev libbenchmark-dev
+  libcli11-dev libfmt-dev nlohmann-json3-dev libtomlplusplus-dev libserialport-dev
+  libssl-dev libpng-dev
+  umockdev libumockdev-dev
+  chromium
+  # external libraries of the headless VTK build
+  libutfcpp-dev zlib1g-dev libfreetype-dev libjpeg-dev libtiff-dev libexpat1-dev
+  liblz4-dev liblzma-dev libdouble-conversion-dev
+)
+
+as_root() { if [ "$(id -u)" -eq 0 ]; then "$@"; else sudo "$@"; fi; }
+
+install_apt() {
+  local missing=()
+  for p in "${APT_PACKAGES[@]}"; do
+    dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q 'install ok installed' || missing+=("$p")
+  done
+  if [ ${#missing[@]} -eq 0 ]; then
+    log "apt packages: all ${#APT_PACKAGES[@]} present, skipping"
+    return
+  fi
+  log "apt packages: installing ${missing[*]}"
+  as_root apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive as_root apt-get install -y -qq --no-install-recommends "${missing[@]}"
+}
+
+# Adds a deb-src twin of every configured Debian archive, reusing its URIs and suites
+# so no host name is hard-coded here.
+enable_source_index() {
+  if apt-get indextargets 2>/dev/null | grep -q 'Created-By: Sources'; then
+    return
+  fi
+  local out=/etc/apt/sources.list.d/gyrofuse-deb-src.sources
+  log "enabling the Debian source index in $out"
+  if [ -f /etc/apt/sources.list.d/debian.sources ]; then
+    sed -e 's/^Types:.*/Types: deb-src/' /etc/apt/sources.list.d/debian.sources | as_root tee "$out" >/dev/null
+  elif [ -f /etc/apt/sources.list ]; then
+    grep -E '^deb ' /etc/apt/sources.list | sed 's/^deb /deb-src /' |
+      as_root tee /etc/apt/sources.list.d/gyrofuse-deb-src.list >/dev/null
+  else
+    log "no Debian archive configured in /etc/apt; cannot fetch source packages" >&2
+    exit 1
+  fi
+  as_root apt-get update -qq
+}
+
+build_vtk() {
+  if [ -f "$VTK_PREFIX/.gyrofuse-complete" ]; then
+    log "headless VTK: found in $VTK_PREFIX, skipping"
+    return
+  fi
+  enable_source_index
+  local work="${VTK_PREFIX}.build"
+  mkdir -p "$work"
+  cd "$work"
+
+  if [ ! -d glew-src ]; then
+    log "fetching Debian glew source"
+    rm -rf glew-fetch && mkdir glew-fetch
+    (cd glew-fetch && apt-get source -qq glew >/dev/null)
+    mv "$(find glew-fetch -maxdepth 1 -mindepth 1 -type d -name 'glew-*' | head -n1)" glew-src
+  fi
+  mkdir -p "$VTK_PREFIX/lib" "$VTK_PREFIX/include"
+  log "building OSMesa GLEW"
+  # -DGLEW_OSMESA makes glewInit query OSMesa instead of GLX; distinct soname so the
+  # system's GLX-only libGLEW can never be picked up in its place.
+  cc -O2 -fPIC -shared -DGLEW_OSMESA -DGLEW_NO_GLU -DGLEW_BUILD -Iglew-src/include \
+    glew-src/src/glew.c -o "$VTK_PREFIX/lib/libGLEW_osmesa.so" \
+    -Wl,-soname,libGLEW_osmesa.so -lOSMesa
+  cp -r glew-src/include/GL "$VTK_PREFIX/include/"
+
+  if [ ! -d vtk-src ]; then
+    log "fetching Debian vtk9 source (large)"
+    rm -rf vtk-fetch && mkdir vtk-fetch
+    (cd vtk-fetch && apt-get source -qq vtk9 >/dev/null)
+    mv "$(find vtk-fetch -maxdepth 1 -mindepth 1 -type d -name 'vtk9-*' | head -n1)" vtk-src
+  fi
+
+  local ext=()
+  for m in glew utf8 zlib png freetype jpeg tiff expat lz4 lzma doubleconversion eigen; do
+    ext+=("-DVTK_MODULE_USE_EXTERNAL_VTK_${m}=ON")
+  done
+  local groups=()
+  for g in Imaging MPI Qt Rendering StandAlone Views Web; do
+    groups+=("-DVTK_GROUP_ENABLE_${g}=DONT_WANT")
+  done
+  local mods=()
+  for m in ChartsCore RenderingContextOpenGL2 RenderingOpenGL2 IOImage RenderingFreeType; do
+    mods+=("-DVTK_MODULE_ENABLE_VTK_${m}=YES")
+  done
+  log "configuring VTK"
+  cmake -S vtk-src -B vtk-build -G Ninja \
+    -DCMAKE_BUILD_TYPE=Release \
+    -DCMAKE_INSTALL_PREFIX="$VTK_PREFIX" \
+    -DCMAKE_INSTALL_RPATH='$ORIGIN' \
+    -DBUILD_SHARED_LIBS=ON -DVTK_BUILD_TESTING=OFF -DVTK_BUILD_EXAMPLES=OFF \
+    -DVTK_ENABLE_WRAPPING=OFF \
+    -DVTK_OPENGL_HAS_OSMESA=ON -DVTK_USE_X=OFF -DVTK_DEFAULT_RENDER_WINDOW_OFFSCREEN=ON \
+    "${groups[@]}" "${mods[@]}" \
+    -DVTK_USE_EXTERNAL=OFF "${ext[@]}" \
+    -DGLEW_INCLUDE_DIR="$VTK_PREFIX/include" \
+    -DGLEW_LIBRARY="$VTK_PREFIX/lib/libGLEW_osmesa.so" \
+    -DOSMESA_INCLUDE_DIR=/usr/include -DOSMESA_LIBRARY=/usr/lib/x86_64-linux-gnu/libOSMesa.so \
+    >vtk-configure.log 2>&1 || { tail -n 60 vtk-configure.log >&2; exit 1; }
+  log "building VTK (about 30 min on 2 cores; ninja prints [step/total])"
+  local start=$SECONDS
+  cmake --build vtk-build -j "$JOBS"
+  cmake --install vtk-build >/dev/null
+  log "headless VTK built in $(( (SECONDS - start) / 60 )) min $(( (SECONDS - start) % 60 )) s"
+  date -u +%FT%TZ > "$VTK_PREFIX/.gyrofuse-complete"
+  cd /
+  rm -rf "$work"
+}
+
+install_apt
+build_vtk
+log "ready: VTK in $VTK_PREFIX"
