@@ -1,0 +1,36 @@
+#pragma once
+// Internal interfaces of the gyrofuse command line.
+#include <CLI/CLI.hpp>
+#include <filesystem>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "gyrofuse/serialio/csv.hpp"
+
+namespace gyrofuse::app {
+
+/// Documented exit codes (README, "Exit codes").
+enum ExitCode : int { kOk = 0, kVerdictFail = 1, kUsage = 2, kBadInput = 3, kLinkError = 4 };
+
+/// A subcommand's body; it returns the exit code. Errors are thrown and mapped in main().
+using Runner = std::function<int()>;
+
+void add_core_commands(CLI::App& app, Runner& run);
+void add_report_commands(CLI::App& app, Runner& run);
+
+/// Reads INPUT: a generic CSV (a capture directory once the link is available).
+[[nodiscard]] io::GyroTable load_input(const std::filesystem::path& input);
+
+/// "90", "90s", "15m", "2h" -> seconds; throws CLI::ValidationError naming the option.
+[[nodiscard]] double parse_duration_s(const std::string& text, const std::string& option);
+
+/// assets/ directory: $GYROFUSE_ASSETS, else the source tree's assets/.
+[[nodiscard]] std::filesystem::path assets_dir();
+
+/// Resolves a preset name (l3g4200d-array) or a path to a simulation spec.
+[[nodiscard]] std::filesystem::path resolve_preset(const std::string& name_or_path);
+
+inline constexpr const char* kVersion = GYROFUSE_VERSION;
+
+}  // namespace gyrofuse::app

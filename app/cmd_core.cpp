@@ -1,0 +1,338 @@
+// simulate, fuse, allan, identify: the core-engine subcommands.
+#include <fmt/format.h>
+
+#include <array>
+#include <cmath>
+#include <fstream>
+#include <nlohmann/json.hpp>
+
+#include "app.hpp"
+#include "gyrofuse/core/allan.hpp"
+#include "gyrofuse/core/fusion.hpp"
+#include "gyrofuse/core/identify.hpp"
+#include "gyrofuse/core/simulator.hpp"
+#include "gyrofuse/serialio/error.hpp"
+#include "gyrofuse/serialio/model_json.hpp"
+
+namespace gyrofuse::app {
+
+namespace {
+
+/// Places each row on the regular sample grid: slot[k] = round((t_k - t_0) / period). Slots with
+/// no row are telemetry gaps, which the fusion predicts through and the Allan deviation skips.
+std::vector<size_t> grid_slots(const io::GyroTable& t, double period_s) {
+  std::vector<size_t> slot(t.samples());
+  for (size_t k = 0; k < t.samples(); ++k)
+    slot[k] = static_cast<size_t>(std::llround((t.t_s[k] - t.t_s[0]) / period_s));
+  return slot;
+}
+
+/// One axis on the regular grid, sample-major [slot * N + i], NaN in the gaps.
+std::vector<double> gridded_axis(const io::GyroTable& t, int axis, const std::vector<size_t>& slot) {
+  const size_t n = static_cast<size_t>(t.gyros);
+  std::vector<double> out((slot.empty() ? 0 : slot.back() + 1) * n, std::numeric_limits<double>::quiet_NaN());
+  const std::vector<double> samples = t.axis_samples(axis);
+  for (size_t k = 0; k < slot.size(); ++k)
+    for (size_t i = 0; i < n; ++i) out[slot[k] * n + i] = samples[k * n + i];
+  return out;
+}
+
+void check_period(const io::GyroTable& t, double model_dt_s, const std::string& input) {
+  const double period = t.period_s();
+  if (period <= 0.0) io::throw_bad_input(fmt::format("{}: at least 2 samples are needed", input));
+  if (std::abs(period - model_dt_s) > 0.01 * model_dt_s)
+    io::throw_bad_input(fmt::format("{}: sample period {} s differs from the model's dt_s = {} s", input, period,
+                                    model_dt_s));
+}
+
+core::MotionKind motion_kind(const std::string& s) {
+  if (s == "static") return core::MotionKind::kStatic;
+  if (s == "steps") return core::MotionKind::kSteps;
+  if (s == "sine") return core::MotionKind::kSine;
+  if (s == "chirp") return core::MotionKind::kChirp;
+  return core::MotionKind::kTable;
+}
+
+nlohmann::json reading_json(const std::optional<core::SlopeReading>& r) {
+  if (!r) return nullptr;
+  return {{"value", r->value},
+          {"tau_lo_s", r->tau_lo_s},
+          {"tau_hi_s", r->tau_hi_s},
+          {"points", r->points},
+          {"rel_uncertainty_1sigma", r->rel_uncertainty}};
+}
+
+/// The factory validates the model against the options; its errors name the model file.
+std::unique_ptr<core::FuserFactory> make_factory(const core::ArrayModel& model, core::FuserOptions opts,
+                                                 const std::string& model_path) {
+  try {
+    return std::make_unique<core::FuserFactory>(model, opts);
+  } catch (const std::invalid_argument& e) {
+    throw io::Error(io::ErrorKind::kBadInput, fmt::format("{}: {}", model_path, e.what()));
+  }
+}
+
+}  // namespace
+
+void add_core_commands(CLI::App& app, Runner& run) {
+  // ------------------------------------------------------------------ simulate
+  {
+    struct Opts {
+      std::string preset = "l3g4200d-array", out, truth, model_out, duration, motion, turntable, axes = "x";
+      std::optional<std::uint64_t> seed;
+      std::optional<double> rate_hz, amplitude_dps, frequency_hz, end_frequency_hz, latitude_deg;
+    };
+    auto o = std::make_shared<Opts>();
+    CLI::App* c = app.add_subcommand("simulate", "Simulate an N-gyro, 3-axis array (docs/simulator.md)");
+    c->add_option("--preset", o->preset, "Preset name in assets/presets or a spec JSON file")->capture_default_str();
+    c->add_option("--out", o->out, "Generic CSV of the raw samples, dps")->required();
+    c->add_option("--truth", o->truth, "Truth CSV: t_s,rate_dps_x,rate_dps_y,rate_dps_z");
+    c->add_option("--model-out", o->model_out, "model.json of the true model");
+    c->add_option("--duration", o->duration, "Duration: seconds, or a number with s, m or h");
+    c->add_option("--seed", o->seed, "Random seed (reproducible on every platform)");
+    c->add_option("--rate-hz", o->rate_hz, "Sample rate in Hz")->check(CLI::PositiveNumber);
+    c->add_option("--motion", o->motion, "Replace the motion with one profile")
+        ->check(CLI::IsMember({"static", "steps", "sine", "chirp", "table"}));
+    c->add_option("--amplitude-dps", o->amplitude_dps, "Motion amplitude in deg/s");
+    c->add_option("--frequency-hz", o->frequency_hz, "Sine frequency, or chirp start frequency, in Hz");
+    c->add_option("--end-frequency-hz", o->end_frequency_hz, "Chirp end frequency in Hz");
+    c->add_option("--turntable", o->turntable, "Turntable profile CSV t_s,rate_dps (with --motion table)");
+    c->add_option("--axes", o->axes, "Axes the motion drives, letters of xyz")->capture_default_str();
+    c->add_option("--earth-latitude-deg", o->latitude_deg, "Add the Earth rate at this latitude (x north, z down)");
+    c->callback([o, &run] {
+      run = [o] {
+        core::SimulationSpec spec = io::read_simulation_spec(resolve_preset(o->preset));
+        if (!o->duration.empty()) spec.duration_s = parse_duration_s(o->duration, "--duration");
+        if (o->seed) spec.seed = *o->seed;
+        if (o->rate_hz) spec.rate_hz = *o->rate_hz;
+        if (o->latitude_deg) {
+          spec.earth_rate = true;
+          spec.latitude_deg = *o->latitude_deg;
+        }
+        if (!o->motion.empty()) {
+          core::MotionSegment seg;
+          seg.kind = motion_kind(o->motion);
+          seg.amplitude_dps = o->amplitude_dps.value_or(10.0);
+          seg.frequency_hz = o->frequency_hz.value_or(0.5);
+          seg.end_frequency_hz = o->end_frequency_hz.value_or(5.0);
+          seg.duration_s = seg.kind == core::MotionKind::kChirp ? spec.duration_s : 0.0;
+          seg.axes_mask = 0;
+          for (char a : o->axes) seg.axes_mask |= a == 'x' ? 1u : a == 'y' ? 2u : a == 'z' ? 4u : 8u;
+          if (seg.axes_mask == 0 || seg.axes_mask > 7)
+            throw CLI::ValidationError("--axes", "use the letters x, y, z");
+          if (seg.kind == core::MotionKind::kTable) {
+            if (o->turntable.empty()) throw CLI::ValidationError("--turntable", "--motion table needs --turntable");
+            io::read_turntable_csv(o->turntable, seg);
+          }
+          spec.motion = {seg};
+        }
+        core::ArraySimulator sim(spec);
+        const int n = sim.gyro_count();
+        std::vector<std::string> header = {"t_s"};
+        for (const auto& name : io::channel_names(n, 3)) header.push_back(name);
+        io::CsvWriter out(o->out, header);
+        std::unique_ptr<io::CsvWriter> truth;
+        if (!o->truth.empty())
+          truth = std::make_unique<io::CsvWriter>(o->truth, std::vector<std::string>{"t_s", "rate_dps_x", "rate_dps_y", "rate_dps_z"});
+        std::vector<double> measured(static_cast<size_t>(3 * n)), row(static_cast<size_t>(3 * n + 1));
+        std::array<double, 3> truth_dps{};
+        double t = 0.0;
+        while (sim.next(t, truth_dps, measured)) {
+          row[0] = t;
+          for (int i = 0; i < n; ++i)
+            for (int a = 0; a < 3; ++a)
+              row[static_cast<size_t>(1 + 3 * i + a)] = measured[static_cast<size_t>(a * n + i)];
+          out.row(row);
+          if (truth) {
+            const double tr[4] = {t, truth_dps[0], truth_dps[1], truth_dps[2]};
+            truth->row(tr);
+          }
+        }
+        out.close();
+        if (truth) truth->close();
+        if (!o->model_out.empty()) io::write_model(o->model_out, sim.true_model(), "simulate: true model of " + o->preset);
+        fmt::print("simulated {} samples of {} gyros x 3 axes at {} Hz -> {}\n", sim.sample_count(), n, spec.rate_hz,
+                   o->out);
+        return kOk;
+      };
+    });
+  }
+
+  // ------------------------------------------------------------------ fuse
+  {
+    struct Opts {
+      std::string input, method = "kf-sequential", model, out, arith = "double";
+      bool steady = false;
+    };
+    auto o = std::make_shared<Opts>();
+    CLI::App* c = app.add_subcommand("fuse", "Fuse the gyros of a CSV with one reference method (docs/fusion.md)");
+    c->add_option("INPUT", o->input, "Generic CSV")->required();
+    c->add_option("--method", o->method, "mean, blue, kf-sequential, kf-batch or kf-dynamic")
+        ->check(CLI::IsMember({"mean", "blue", "kf-sequential", "kf-batch", "kf-dynamic"}))
+        ->capture_default_str();
+    c->add_option("--model", o->model, "model.json (docs/model-json.md)")->required();
+    c->add_option("--out", o->out, "Output CSV t_s,rate_dps[_x|_y|_z],sigma_dps[...]")->required();
+    c->add_option("--arith", o->arith, "double (reference) or float32 (as the board)")
+        ->check(CLI::IsMember({"double", "float32"}))
+        ->capture_default_str();
+    c->add_flag("--steady-state", o->steady, "Constant gains (kf-sequential, kf-dynamic)");
+    c->callback([o, &run] {
+      run = [o] {
+        const core::ArrayModel model = io::read_model(o->model);
+        const io::GyroTable table = load_input(o->input);
+        if (table.gyros != model.gyro_count())
+          io::throw_bad_input(fmt::format("{}: {} gyros, but {} describes {}", o->input, table.gyros, o->model,
+                                          model.gyro_count()));
+        check_period(table, model.dt_s, o->input);
+        const auto factory = make_factory(model, {*core::parse_method(o->method), o->steady}, o->model);
+        const core::Arith arith = o->arith == "float32" ? core::Arith::kFloat32 : core::Arith::kDouble;
+        const std::vector<size_t> slot = grid_slots(table, model.dt_s);
+        std::vector<core::FusedSeries> fused;
+        for (int a = 0; a < table.axes; ++a) fused.push_back(core::fuse_axis(*factory, arith, gridded_axis(table, a, slot)));
+        std::vector<std::string> header = {"t_s"};
+        const char* suffix[3] = {"_x", "_y", "_z"};
+        for (const char* what : {"rate_dps", "sigma_dps"})
+          for (int a = 0; a < table.axes; ++a) header.push_back(std::string(what) + (table.axes == 3 ? suffix[a] : ""));
+        io::CsvWriter out(o->out, header);
+        std::vector<double> row(header.size());
+        for (size_t k = 0; k < table.samples(); ++k) {
+          row[0] = table.t_s[k];
+          for (int a = 0; a < table.axes; ++a) {
+            row[static_cast<size_t>(1 + a)] = fused[static_cast<size_t>(a)].rate_dps[slot[k]];
+            row[static_cast<size_t>(1 + table.axes + a)] = fused[static_cast<size_t>(a)].sigma_dps[slot[k]];
+          }
+          out.row(row);
+        }
+        out.close();
+        return kOk;
+      };
+    });
+  }
+
+  // ------------------------------------------------------------------ allan
+  {
+    struct Opts {
+      std::string input, taus = "octave", json, csv;
+    };
+    auto o = std::make_shared<Opts>();
+    CLI::App* c = app.add_subcommand("allan", "Overlapping Allan deviation and IEEE 952 noise terms (docs/allan.md)");
+    c->add_option("INPUT", o->input, "Generic CSV")->required();
+    c->add_option("--taus", o->taus, "tau grid: octave, dense (10 per decade) or all")
+        ->check(CLI::IsMember({"octave", "dense", "all"}))
+        ->capture_default_str();
+    c->add_option("--json", o->json, "Output JSON")->required();
+    c->add_option("--csv", o->csv, "Output CSV: channel,tau_s,adev_dps,ci_lo_dps,ci_hi_dps,n_windows,edf");
+    c->callback([o, &run] {
+      run = [o] {
+        const io::GyroTable table = load_input(o->input);
+        const double period = table.period_s();
+        if (period <= 0.0) io::throw_bad_input(fmt::format("{}: at least 2 samples are needed", o->input));
+        const core::TauGrid grid = o->taus == "all" ? core::TauGrid::kAll
+                                   : o->taus == "dense" ? core::TauGrid::kDense : core::TauGrid::kOctave;
+        const std::vector<size_t> slot = grid_slots(table, period);
+        const auto names = io::channel_names(table.gyros, table.axes);
+        nlohmann::json doc;
+        doc["input"] = o->input;
+        doc["tau0_s"] = period;
+        doc["ci_method"] = core::kAllanCiMethod;
+        doc["units"] = {{"adev", "deg/s"}, {"arw", "deg/sqrt(h)"}, {"arw_density", "deg/s/sqrt(Hz)"},
+                        {"bias_instability", "deg/h"}, {"rrw", "deg/h/sqrt(h)"}, {"quantization", "deg"}};
+        std::unique_ptr<io::CsvWriter> csv;
+        if (!o->csv.empty())
+          csv = std::make_unique<io::CsvWriter>(o->csv, std::vector<std::string>{"channel", "tau_s", "adev_dps", "ci_lo_dps",
+                                                                                  "ci_hi_dps", "n_windows", "edf"});
+        nlohmann::json channels = nlohmann::json::array();
+        const size_t n = static_cast<size_t>(table.gyros);
+        for (int a = 0; a < table.axes; ++a) {
+          const std::vector<double> axis = gridded_axis(table, a, slot);
+          for (size_t i = 0; i < n; ++i) {
+            std::vector<double> series(axis.size() / n);
+            for (size_t k = 0; k < series.size(); ++k) series[k] = axis[k * n + i];
+            const core::AllanCurve curve = core::overlapping_adev(series, period, grid);
+            const core::NoiseReadings r = core::read_noise_terms(curve);
+            nlohmann::json ch;
+            ch["name"] = names[table.axes == 3 ? i * 3 + static_cast<size_t>(a) : i];
+            for (const auto& p : curve.points) {
+              ch["taus_s"].push_back(p.tau_s);
+              ch["adev"].push_back(p.adev);
+              ch["ci_lo"].push_back(p.ci_lo);
+              ch["ci_hi"].push_back(p.ci_hi);
+              ch["n_windows"].push_back(p.n_windows);
+              ch["edf"].push_back(p.edf);
+              if (csv) {
+                const double row[] = {static_cast<double>(channels.size()), p.tau_s, p.adev, p.ci_lo, p.ci_hi,
+                                      static_cast<double>(p.n_windows), p.edf};
+                csv->row(row);
+              }
+            }
+            ch["confidence"] = curve.confidence;
+            auto value = [](const std::optional<core::SlopeReading>& s) -> nlohmann::json {
+              return s ? nlohmann::json(s->value) : nlohmann::json(nullptr);
+            };
+            ch["arw_deg_per_sqrt_h"] = value(r.arw_deg_per_sqrt_h);
+            ch["arw_dps_per_sqrt_hz"] = r.arw_deg_per_sqrt_h
+                                            ? nlohmann::json(core::arw_to_density_dps_per_sqrt_hz(r.arw_deg_per_sqrt_h->value))
+                                            : nlohmann::json(nullptr);
+            ch["bias_instability_deg_per_h"] = value(r.bias_instability_deg_per_h);
+            ch["bias_instability_tau_s"] = r.bias_instability_deg_per_h ? nlohmann::json(r.bias_instability_tau_s) : nlohmann::json(nullptr);
+            ch["rrw_deg_per_h_per_sqrt_h"] = value(r.rrw_deg_per_h_per_sqrt_h);
+            ch["quantization_deg"] = value(r.quantization_deg);
+            ch["fits"] = {{"arw", reading_json(r.arw_deg_per_sqrt_h)},
+                          {"bias_instability", reading_json(r.bias_instability_deg_per_h)},
+                          {"rrw", reading_json(r.rrw_deg_per_h_per_sqrt_h)},
+                          {"quantization", reading_json(r.quantization_deg)}};
+            if (!r.bias_instability_note.empty()) ch["bias_instability_note"] = r.bias_instability_note;
+            ch["combined_fit"] = {{"quantization_deg", r.combined.quantization_deg},
+                                  {"arw_deg_per_sqrt_h", r.combined.arw_deg_per_sqrt_h},
+                                  {"bias_instability_deg_per_h", r.combined.bias_instability_deg_per_h},
+                                  {"rrw_deg_per_h_per_sqrt_h", r.combined.rrw_deg_per_h_per_sqrt_h}};
+            channels.push_back(std::move(ch));
+          }
+        }
+        doc["channels"] = std::move(channels);
+        std::ofstream out(o->json);
+        out << doc.dump(2) << '\n';
+        if (!out) io::throw_bad_input(fmt::format("{}: write failed", o->json));
+        if (csv) csv->close();
+        return kOk;
+      };
+    });
+  }
+
+  // ------------------------------------------------------------------ identify
+  {
+    struct Opts {
+      std::string input, out;
+      double q_rate_dps2 = 1e-10;
+    };
+    auto o = std::make_shared<Opts>();
+    CLI::App* c = app.add_subcommand("identify", "Identify model.json from a static capture (docs/allan.md)");
+    c->add_option("INPUT", o->input, "Generic CSV of a static capture")->required();
+    c->add_option("--out", o->out, "model.json to write")->required();
+    c->add_option("--q-rate-dps2", o->q_rate_dps2,
+                  "Rate random-walk variance per step for the fusion; a static test cannot observe it")
+        ->check(CLI::NonNegativeNumber)
+        ->capture_default_str();
+    c->callback([o, &run] {
+      run = [o] {
+        const io::GyroTable table = load_input(o->input);
+        const double period = table.period_s();
+        if (period <= 0.0) io::throw_bad_input(fmt::format("{}: at least 2 samples are needed", o->input));
+        const std::vector<size_t> slot = grid_slots(table, period);
+        std::vector<std::vector<double>> axes;
+        for (int a = 0; a < table.axes; ++a) axes.push_back(gridded_axis(table, a, slot));
+        core::IdentifiedModel id;
+        try {
+          id = core::identify_model(axes, table.gyros, period, o->q_rate_dps2);
+        } catch (const std::invalid_argument& e) {
+          io::throw_bad_input(fmt::format("{}: {}", o->input, e.what()));
+        }
+        io::write_model(o->out, id.model, "identify " + o->input, id.uncertainty);
+        fmt::print("identified {} gyros from {} samples -> {}\n", table.gyros, table.samples(), o->out);
+        return kOk;
+      };
+    });
+  }
+}
+
+}  // namespace gyrofuse::app

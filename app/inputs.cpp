@@ -1,0 +1,60 @@
+#include <fmt/format.h>
+
+#include <cmath>
+#include <cstdlib>
+
+#include "app.hpp"
+#include "gyrofuse/serialio/error.hpp"
+
+namespace gyrofuse::app {
+
+io::GyroTable load_input(const std::filesystem::path& input) {
+  std::error_code ec;
+  if (!std::filesystem::exists(input, ec))
+    io::throw_bad_input(fmt::format("{}: no such file or capture directory", input.string()));
+  if (std::filesystem::is_directory(input, ec))
+    io::throw_bad_input(fmt::format("{}: capture directories are not readable by this build yet; pass a CSV",
+                                    input.string()));
+  return io::read_gyro_csv(input);
+}
+
+double parse_duration_s(const std::string& text, const std::string& option) {
+  double scale = 1.0;
+  std::string number = text;
+  if (!number.empty()) {
+    switch (number.back()) {
+      case 's': scale = 1.0; number.pop_back(); break;
+      case 'm': scale = 60.0; number.pop_back(); break;
+      case 'h': scale = 3600.0; number.pop_back(); break;
+      default: break;
+    }
+  }
+  size_t used = 0;
+  double value = 0.0;
+  try {
+    value = std::stod(number, &used);
+  } catch (const std::exception&) {
+    used = 0;
+  }
+  if (number.empty() || used != number.size() || !std::isfinite(value) || value <= 0.0 || value * scale > 1e8)
+    throw CLI::ValidationError(option, fmt::format("'{}' is not a duration: use seconds or a number with s, m or h "
+                                                   "(for example 90, 15m, 2h), at most 1e8 s",
+                                                   text));
+  return value * scale;
+}
+
+std::filesystem::path assets_dir() {
+  if (const char* env = std::getenv("GYROFUSE_ASSETS"); env && *env) return env;
+  return GYROFUSE_ASSETS_DIR;
+}
+
+std::filesystem::path resolve_preset(const std::string& name_or_path) {
+  const std::filesystem::path direct(name_or_path);
+  if (std::filesystem::is_regular_file(direct)) return direct;
+  const auto preset = assets_dir() / "presets" / (name_or_path + ".json");
+  if (std::filesystem::is_regular_file(preset)) return preset;
+  io::throw_bad_input(fmt::format("--preset {}: neither a file nor a preset in {}", name_or_path,
+                                  (assets_dir() / "presets").string()));
+}
+
+}  // namespace gyrofuse::app

@@ -1,0 +1,12 @@
+# core: the pure reference fusion engine and noise statistics. Links Eigen only:
+# no IO, VTK or libusb header may appear here.
+add_library(gyrofuse_core
+  src/model.cpp
+  src/fusion.cpp
+  src/simulator.cpp
+  src/allan.cpp
+  src/identify.cpp)
+add_library(gyrofuse::core ALIAS gyrofuse_core)
+target_include_directories(gyrofuse_core PUBLIC include)
+target_link_libraries(gyrofuse_core PUBLIC Eigen3::Eigen)
+gyrofuse_target_defaults(gyrofuse_core)

@@ -1,0 +1,99 @@
+#pragma once
+// Reference fusion of an N-gyro array, one axis at a time, push-based:
+// construct a fuser, then call step() once per array sample in time order.
+//
+// Exact semantics (docs/fusion.md): x0 = 0, P0 from the model; for every sample k,
+// predict (x = F x, P = F P F^T + Q) and then update with y(k). The output at k is
+// the rate after the update together with its 1-sigma.
+#include <Eigen/Core>
+#include <memory>
+#include <optional>
+#include <span>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "gyrofuse/core/model.hpp"
+
+namespace gyrofuse::core {
+
+enum class Method { kMean, kBlue, kKfSequential, kKfBatch, kKfDynamic };
+inline constexpr Method kAllMethods[] = {Method::kMean, Method::kBlue, Method::kKfSequential,
+                                         Method::kKfBatch, Method::kKfDynamic};
+
+[[nodiscard]] std::string_view method_name(Method method);
+[[nodiscard]] std::optional<Method> parse_method(std::string_view name);
+
+/// Arithmetic of the filter: the double reference, or float32 to mimic the board firmware.
+enum class Arith { kDouble, kFloat32 };
+
+template <typename S>
+struct RateEstimate {
+  S rate_dps;
+  S sigma_dps;  ///< 1-sigma of the rate error implied by the model
+};
+
+template <typename S>
+class AxisFuser {
+ public:
+  virtual ~AxisFuser() = default;
+  /// One array sample: N readings in dps taken at the same instant; all must be finite.
+  virtual RateEstimate<S> step(std::span<const S> y_dps) = 0;
+  /// A missing sample (telemetry gap): the filters predict through it; mean and BLUE give NaN.
+  virtual RateEstimate<S> skip() = 0;
+};
+
+struct FuserOptions {
+  Method method = Method::kKfSequential;
+  /// Constant gains from the converged covariance (kf-sequential and kf-dynamic only).
+  bool steady_state = false;
+};
+
+/// Constant-gain solution of the covariance recursion, computed in double.
+struct SteadyStateGain {
+  Eigen::MatrixXd gain;         ///< K, states x raw measurements (kf-dynamic: differences)
+  double sigma_dps = 0.0;       ///< 1-sigma of the output, constant
+  long iterations = 0;          ///< covariance steps until convergence
+};
+
+/// Validates the model and precomputes everything shared by the axes (weights, whitening,
+/// steady-state gains), so the three axes share one solution. Throws std::invalid_argument
+/// with a message naming the parameter when the model or the options are unusable.
+class FuserFactory {
+ public:
+  FuserFactory(ArrayModel model, FuserOptions options);
+  ~FuserFactory();
+  FuserFactory(const FuserFactory&) = delete;
+  FuserFactory& operator=(const FuserFactory&) = delete;
+
+  template <typename S>
+  [[nodiscard]] std::unique_ptr<AxisFuser<S>> make() const;
+
+  [[nodiscard]] const ArrayModel& model() const { return model_; }
+  [[nodiscard]] const FuserOptions& options() const { return options_; }
+  /// BLUE weights w = R^-1 1 / (1^T R^-1 1) (Vaccaro & Zaki), used by blue and kf-dynamic.
+  [[nodiscard]] const Eigen::VectorXd& blue_weights() const { return blue_weights_; }
+  /// Present only with steady_state.
+  [[nodiscard]] const SteadyStateGain* steady_state() const { return steady_.get(); }
+
+ private:
+  ArrayModel model_;
+  FuserOptions options_;
+  Eigen::VectorXd blue_weights_;
+  std::shared_ptr<const SteadyStateGain> steady_;
+};
+
+/// Theoretical variance of the mean and of the BLUE with equal sigma and rho:
+/// sigma^2 (1 + (N-1) rho) / N.
+[[nodiscard]] double equicorrelated_mean_variance(double sigma_dps, double rho, int n);
+
+/// Runs one axis through a fuser. samples_dps is sample-major: samples_dps[k*N + i].
+/// A NaN anywhere in sample k marks it missing (skip()).
+struct FusedSeries {
+  std::vector<double> rate_dps;
+  std::vector<double> sigma_dps;
+};
+[[nodiscard]] FusedSeries fuse_axis(const FuserFactory& factory, Arith arith,
+                                    std::span<const double> samples_dps);
+
+}  // namespace gyrofuse::core

@@ -1,0 +1,51 @@
+#pragma once
+// Cross-gyro noise statistics and identification of the array model from a static capture
+// (docs/allan.md, "identify").
+#include <Eigen/Core>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "gyrofuse/core/allan.hpp"
+#include "gyrofuse/core/model.hpp"
+
+namespace gyrofuse::core {
+
+/// White-noise covariance across gyros from first differences: for white noise
+/// cov(y(k+1) - y(k)) = 2 R, while a slowly moving bias or a constant rate cancels.
+/// samples_dps is sample-major (k*N + i); pairs touching a NaN are skipped.
+struct WhiteNoiseStats {
+  Eigen::MatrixXd covariance_dps2;
+  Eigen::MatrixXd correlation;
+  double rho_mean = 0.0;   ///< mean off-diagonal correlation
+  long long pairs = 0;     ///< difference pairs used
+};
+[[nodiscard]] WhiteNoiseStats white_noise_statistics(std::span<const double> samples_dps, int n);
+
+/// One channel (gyro and axis) of a static capture.
+struct ChannelNoise {
+  int gyro = 0;
+  int axis = 0;
+  AllanCurve curve;
+  NoiseReadings readings;
+};
+
+struct IdentifiedModel {
+  ArrayModel model;
+  /// 1-sigma uncertainties of the model parameters, same keys and units.
+  struct Uncertainty {
+    std::vector<double> sigma_dps;
+    std::vector<double> q_bias_dps2;
+    double rho_white = 0.0;
+    double rho_bias = 0.0;
+  } uncertainty;
+  std::vector<ChannelNoise> channels;
+};
+
+/// Identifies the model from a static capture: axes[a] is sample-major (k*N + i) for axis a.
+/// q_rate_dps2 is not observable from a static test and is taken from the caller.
+/// Throws std::invalid_argument naming what the data is too short for.
+[[nodiscard]] IdentifiedModel identify_model(const std::vector<std::vector<double>>& axes, int n, double dt_s,
+                                             double q_rate_dps2);
+
+}  // namespace gyrofuse::core

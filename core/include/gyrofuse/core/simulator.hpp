@@ -1,0 +1,122 @@
+#pragma once
+// Reproducible simulator of an N-gyro, 3-axis array (docs/simulator.md).
+// Noise terms follow IEEE Std 952-1997 Annex C: white rate noise from the ARW, bias
+// instability approximated by a sum of first-order Gauss-Markov processes, rate random walk,
+// a constant bias, a scale-factor error and quantisation to an LSB.
+#include <array>
+#include <cstdint>
+#include <random>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "gyrofuse/core/model.hpp"
+
+namespace gyrofuse::core {
+
+struct GyroNoiseSpec {
+  double arw_deg_per_sqrt_h = 0.0;
+  double bias_instability_deg_per_h = 0.0;
+  double rrw_deg_per_h_per_sqrt_h = 0.0;
+  std::array<double, 3> bias_dps{0.0, 0.0, 0.0};  ///< constant bias per axis x, y, z
+  double scale_factor_ppm = 0.0;
+};
+
+enum class MotionKind { kStatic, kSteps, kSine, kChirp, kTable };
+
+/// One segment of the motion profile, applied to the axes in axes_mask (bit 0 = x).
+struct MotionSegment {
+  MotionKind kind = MotionKind::kStatic;
+  double duration_s = 0.0;         ///< 0: lasts to the end of the run
+  double amplitude_dps = 0.0;
+  double frequency_hz = 0.0;       ///< sine; chirp start frequency
+  double end_frequency_hz = 0.0;   ///< chirp end frequency (linear sweep over the segment)
+  double step_period_s = 10.0;     ///< steps: the rate alternates 0, +A, 0, -A every period
+  std::vector<double> table_t_s;   ///< turntable profile, linearly interpolated, relative
+  std::vector<double> table_rate_dps;  ///< to the segment start; the last value is held
+  unsigned axes_mask = 1;
+};
+
+struct SimulationSpec {
+  double rate_hz = 100.0;
+  double duration_s = 60.0;
+  std::uint64_t seed = 1;
+  std::vector<GyroNoiseSpec> gyros;
+  double rho_white = 0.0;
+  double rho_bias = 0.0;
+  double lsb_dps = 0.0;                  ///< quantisation step; 0 disables it
+  double bias_corr_time_min_s = 30.0;    ///< Gauss-Markov time constants span [min, max]
+  double bias_corr_time_max_s = 3000.0;
+  bool earth_rate = false;
+  double latitude_deg = 0.0;             ///< board level, x north, y east, z down
+  std::vector<MotionSegment> motion;     ///< empty: static
+};
+
+/// Returns an empty string when usable, else a message naming the field.
+[[nodiscard]] std::string validate(const SimulationSpec& spec);
+
+/// Gauss-Markov components used to approximate a bias-instability floor.
+struct GaussMarkovBank {
+  std::vector<double> corr_time_s;
+  double sigma_per_unit_b = 0.0;  ///< sigma of each component per 1 dps of B
+};
+/// Time constants two per decade over [min, max]; equal variances scaled so that the
+/// maximum of their summed Allan deviation equals 0.664 B (IEEE 952 flicker floor).
+[[nodiscard]] GaussMarkovBank bias_instability_bank(double min_s, double max_s);
+
+/// Closed-form Allan variance of a first-order Gauss-Markov process of variance var and
+/// correlation time t_s, averaged over tau_s:
+///   (var T^2 / tau^2) (2 tau/T - 3 + 4 e^{-tau/T} - e^{-2 tau/T}).
+[[nodiscard]] double gauss_markov_avar(double var, double t_s, double tau_s);
+
+/// Deterministic standard normal draws (Marsaglia polar method on mt19937_64), identical on
+/// every platform for a given seed, unlike std::normal_distribution.
+class NormalSource {
+ public:
+  explicit NormalSource(std::uint64_t seed) : engine_(seed) {}
+  double next();
+
+ private:
+  std::mt19937_64 engine_;
+  double spare_ = 0.0;
+  bool has_spare_ = false;
+};
+
+class ArraySimulator {
+ public:
+  explicit ArraySimulator(SimulationSpec spec);  ///< throws std::invalid_argument
+
+  [[nodiscard]] int gyro_count() const { return n_; }
+  [[nodiscard]] long long sample_count() const { return total_; }
+  [[nodiscard]] double dt_s() const { return dt_s_; }
+  [[nodiscard]] const SimulationSpec& spec() const { return spec_; }
+
+  /// Produces the next sample: truth_dps[axis] and measured_dps[axis * N + gyro].
+  /// Returns false when the run is over.
+  bool next(double& t_s, std::array<double, 3>& truth_dps, std::span<double> measured_dps);
+
+  /// The fusion model that matches this spec (docs/simulator.md): the white noise and the
+  /// rate random walk exactly, the Gauss-Markov bias as the random walk with the same
+  /// per-step increment variance, and a rate model fitted to the motion.
+  [[nodiscard]] ArrayModel true_model() const;
+
+  /// Truth at time t_s for one axis: the motion profile plus the Earth rate.
+  [[nodiscard]] double truth_rate(double t_s, int axis) const;
+
+ private:
+  SimulationSpec spec_;
+  int n_ = 0;
+  double dt_s_ = 0.0;
+  long long total_ = 0;
+  long long k_ = 0;
+  GaussMarkovBank bank_;
+  std::vector<double> white_chol_;  ///< lower Cholesky factor of C(rho_white), N x N
+  std::vector<double> bias_chol_;   ///< lower Cholesky factor of C(rho_bias), N x N
+  std::vector<double> gm_state_;    ///< [axis][component][gyro]
+  std::vector<double> gm_phi_;
+  std::vector<double> gm_drive_;    ///< per component and gyro
+  std::vector<double> rw_state_;    ///< [axis][gyro]
+  NormalSource normal_;
+};
+
+}  // namespace gyrofuse::core

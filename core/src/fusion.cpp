@@ -1,0 +1,650 @@
+#include "gyrofuse/core/fusion.hpp"
+
+#include <Eigen/Cholesky>
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <limits>
+#include <stdexcept>
+
+namespace gyrofuse::core {
+
+namespace {
+
+constexpr int kMaxStates = kMaxGyros + 1;
+
+template <typename S>
+using StateVector = Eigen::Matrix<S, Eigen::Dynamic, 1, 0, kMaxStates, 1>;
+template <typename S>
+using StateMatrix = Eigen::Matrix<S, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxStates, kMaxStates>;
+
+// State layout of kf-sequential and kf-batch: x = [omega, b_1 .. b_N].
+constexpr int kRate = 0;
+constexpr int kBias0 = 1;
+
+/// System model with a diagonal transition: x(k+1) = F x(k) + w, cov(w) = Q (paper eq. 3-4).
+template <typename S>
+struct DiagonalSystem {
+  StateVector<S> f;  ///< diagonal of F
+  StateMatrix<S> q;
+
+  /// Paper eq. (18)-(19): x = F x; P = F P F^T + Q.
+  void predict(StateVector<S>& x, StateMatrix<S>& p) const {
+    const int n = static_cast<int>(f.size());
+    for (int r = 0; r < n; ++r) x[r] *= f[r];
+    for (int c = 0; c < n; ++c)
+      for (int r = 0; r < n; ++r) p(r, c) = f[r] * p(r, c) * f[c] + q(r, c);
+  }
+};
+
+/// One scalar measurement y_i = h x + v, var(v) = r, with h stored sparsely.
+template <typename S>
+struct ScalarRow {
+  std::array<int, kMaxStates> index{};
+  std::array<S, kMaxStates> value{};
+  int nonzeros = 0;
+  S r = S(1);
+};
+
+/// Measurement model of scalar rows after whitening: y' = W y with W R W^T = diag(r).
+/// With a diagonal R, W = I and the rows keep their own variances; otherwise
+/// R = L L^T (Cholesky) and W = L^-1 applied by forward substitution, so r_i = 1.
+template <typename S>
+struct WhitenedMeasurement {
+  std::vector<ScalarRow<S>> rows;
+  StateMatrix<S> lower;  ///< L of R = L L^T; empty when R is diagonal
+  bool whiten = false;
+
+  /// Forward substitution y'_i = (y_i - sum_{j<i} L_ij y'_j) / L_ii, in that order.
+  void transform(std::span<const S> y, std::array<S, kMaxGyros>& out) const {
+    const int m = static_cast<int>(rows.size());
+    for (int i = 0; i < m; ++i) {
+      S acc = y[static_cast<size_t>(i)];
+      if (whiten) {
+        for (int j = 0; j < i; ++j) acc -= lower(i, j) * out[static_cast<size_t>(j)];
+        acc /= lower(i, i);
+      }
+      out[static_cast<size_t>(i)] = acc;
+    }
+  }
+};
+
+/// Builds the whitened scalar rows of z = H x + v, cov(v) = R (H dense, double).
+template <typename S>
+WhitenedMeasurement<S> make_measurement(const Eigen::MatrixXd& h, const Eigen::MatrixXd& r) {
+  WhitenedMeasurement<S> meas;
+  const int m = static_cast<int>(h.rows());
+  const bool diagonal = r.isDiagonal(0.0);
+  Eigen::MatrixXd hw = h;
+  if (!diagonal) {
+    Eigen::LLT<Eigen::MatrixXd> llt(r);
+    if (llt.info() != Eigen::Success)
+      throw std::invalid_argument("measurement covariance R is not positive definite");
+    Eigen::MatrixXd l = llt.matrixL();
+    hw = l.triangularView<Eigen::Lower>().solve(h);
+    meas.lower = l.cast<S>();
+    meas.whiten = true;
+  }
+  for (int i = 0; i < m; ++i) {
+    ScalarRow<S> row;
+    for (int c = 0; c < hw.cols(); ++c) {
+      if (hw(i, c) != 0.0) {
+        row.index[static_cast<size_t>(row.nonzeros)] = c;
+        row.value[static_cast<size_t>(row.nonzeros)] = static_cast<S>(hw(i, c));
+        ++row.nonzeros;
+      }
+    }
+    row.r = diagonal ? static_cast<S>(r(i, i)) : S(1);
+    meas.rows.push_back(row);
+  }
+  return meas;
+}
+
+/// Paper eq. (22)-(25), one scalar measurement; the only inverse is the scalar lambda.
+///   L = P h^T, lambda = 1 / (h L + r), x += lambda L (y - h x), P -= lambda L L^T.
+/// Eq. (25) as printed, P -= lambda L lambda^T, is a typo: the rank-one downdate needs L L^T.
+/// P is updated on its lower triangle and mirrored, so it stays exactly symmetric.
+template <typename S>
+void scalar_update(const ScalarRow<S>& row, S y, StateVector<S>& x, StateMatrix<S>& p) {
+  const int n = static_cast<int>(x.size());
+  std::array<S, kMaxStates> l{};
+  for (int r = 0; r < n; ++r) {
+    S acc = S(0);
+    for (int t = 0; t < row.nonzeros; ++t)
+      acc += p(r, row.index[static_cast<size_t>(t)]) * row.value[static_cast<size_t>(t)];
+    l[static_cast<size_t>(r)] = acc;
+  }
+  S hl = S(0);
+  S hx = S(0);
+  for (int t = 0; t < row.nonzeros; ++t) {
+    const auto idx = static_cast<size_t>(row.index[static_cast<size_t>(t)]);
+    hl += row.value[static_cast<size_t>(t)] * l[idx];
+    hx += row.value[static_cast<size_t>(t)] * x[static_cast<Eigen::Index>(idx)];
+  }
+  const S lambda = S(1) / (hl + row.r);
+  const S gain_innov = lambda * (y - hx);
+  for (int r = 0; r < n; ++r) x[r] += l[static_cast<size_t>(r)] * gain_innov;
+  for (int c = 0; c < n; ++c) {
+    const S lc = lambda * l[static_cast<size_t>(c)];
+    for (int r = c; r < n; ++r) {
+      p(r, c) -= lc * l[static_cast<size_t>(r)];
+      p(c, r) = p(r, c);
+    }
+  }
+}
+
+/// Sequential Kalman filter over a diagonal system and whitened scalar rows.
+template <typename S>
+struct SequentialCore {
+  DiagonalSystem<S> system;
+  WhitenedMeasurement<S> measurement;
+  StateVector<S> x;
+  StateMatrix<S> p;
+
+  void step(std::span<const S> y) {
+    system.predict(x, p);
+    std::array<S, kMaxGyros> yw{};
+    measurement.transform(y, yw);
+    for (size_t i = 0; i < measurement.rows.size(); ++i)
+      scalar_update(measurement.rows[i], yw[i], x, p);
+  }
+  void skip() { system.predict(x, p); }
+};
+
+// ---------------------------------------------------------------- model matrices (double)
+
+Eigen::MatrixXd full_h(int n) {  // H = [1 | I_N]
+  Eigen::MatrixXd h = Eigen::MatrixXd::Zero(n, n + 1);
+  h.col(kRate).setOnes();
+  h.rightCols(n).setIdentity();
+  return h;
+}
+
+Eigen::MatrixXd full_q(const ArrayModel& m) {  // Q = blkdiag(q_rate, Q_b)
+  const int n = m.gyro_count();
+  Eigen::MatrixXd q = Eigen::MatrixXd::Zero(n + 1, n + 1);
+  q(kRate, kRate) = m.q_rate_dps2;
+  q.block(kBias0, kBias0, n, n) = bias_increment_covariance(m);
+  return q;
+}
+
+Eigen::MatrixXd full_p0(const ArrayModel& m) {
+  const int n = m.gyro_count();
+  Eigen::MatrixXd p = Eigen::MatrixXd::Zero(n + 1, n + 1);
+  p(kRate, kRate) = m.p0_rate_dps2;
+  for (int i = 0; i < n; ++i) p(kBias0 + i, kBias0 + i) = m.p0_bias_dps2[static_cast<size_t>(i)];
+  return p;
+}
+
+Eigen::VectorXd full_f(const ArrayModel& m) {
+  Eigen::VectorXd f = Eigen::VectorXd::Ones(m.gyro_count() + 1);
+  f[kRate] = m.rate_ar_coeff;
+  return f;
+}
+
+/// D: the N-1 independent adjacent differences z_j = y_j - y_{j+1}. The paper's cyclic
+/// D of eq. (30) adds the row y_N - y_1, which is minus the sum of the others (rank N-1).
+Eigen::MatrixXd difference_matrix(int n) {
+  Eigen::MatrixXd d = Eigen::MatrixXd::Zero(n - 1, n);
+  for (int j = 0; j + 1 < n; ++j) {
+    d(j, j) = 1.0;
+    d(j, j + 1) = -1.0;
+  }
+  return d;
+}
+
+/// Solves A X = B for symmetric positive-definite A with LDLT, checking the factorisation.
+Eigen::MatrixXd spd_solve(const Eigen::MatrixXd& a, const Eigen::MatrixXd& b, const char* what) {
+  Eigen::LDLT<Eigen::MatrixXd> ldlt(a);
+  if (ldlt.info() != Eigen::Success || !ldlt.isPositive())
+    throw std::invalid_argument(std::string(what) + " is not positive definite");
+  return ldlt.solve(b);
+}
+
+/// Weights u with u^T 1 = 1 that fix the unobservable common mode of the bias in
+/// kf-dynamic: the minimum-variance combination of the bias drift, Q_b^-1 1 / (1^T Q_b^-1 1);
+/// equal weights when the drift covariance is singular (for example q_bias = 0).
+Eigen::VectorXd common_mode_weights(const ArrayModel& m) {
+  const int n = m.gyro_count();
+  const Eigen::MatrixXd qb = bias_increment_covariance(m);
+  Eigen::LDLT<Eigen::MatrixXd> ldlt(qb);
+  const Eigen::VectorXd ones = Eigen::VectorXd::Ones(n);
+  if (ldlt.info() == Eigen::Success && ldlt.isPositive() && qb.diagonal().minCoeff() > 0.0 &&
+      ldlt.vectorD().minCoeff() > 1e-12 * ldlt.vectorD().maxCoeff()) {
+    Eigen::VectorXd u = ldlt.solve(ones);
+    return u / u.sum();
+  }
+  return ones / n;
+}
+
+/// Everything kf-dynamic needs, in double. State delta = D b (the bias differences).
+struct DynamicDesign {
+  Eigen::MatrixXd d;    ///< (N-1) x N differences
+  Eigen::MatrixXd q;    ///< D Q_b D^T
+  Eigen::MatrixXd p0;   ///< D P0_b D^T
+  Eigen::MatrixXd rz;   ///< D R D^T
+  Eigen::VectorXd g;    ///< b_hat = G delta_hat, output = w^T y - g^T delta_hat, g = G^T w
+  Eigen::VectorXd v;    ///< Rz^-1 D R w, for the output variance
+  double white_var = 0; ///< w^T R w
+};
+
+DynamicDesign dynamic_design(const ArrayModel& m, const Eigen::VectorXd& w) {
+  const int n = m.gyro_count();
+  DynamicDesign dd;
+  dd.d = difference_matrix(n);
+  const Eigen::MatrixXd r = white_noise_covariance(m);
+  dd.q = dd.d * bias_increment_covariance(m) * dd.d.transpose();
+  Eigen::MatrixXd p0b = Eigen::MatrixXd::Zero(n, n);
+  for (int i = 0; i < n; ++i) p0b(i, i) = m.p0_bias_dps2[static_cast<size_t>(i)];
+  dd.p0 = dd.d * p0b * dd.d.transpose();
+  dd.rz = dd.d * r * dd.d.transpose();
+  // G = (I - 1 u^T) D^+ is a right inverse of D (D G = I) with u^T G = 0, so the
+  // common mode u^T b_hat is pinned to zero: its prior mean, and unobservable.
+  const Eigen::VectorXd u = common_mode_weights(m);
+  const Eigen::MatrixXd dpinv =
+      dd.d.transpose() * spd_solve(dd.d * dd.d.transpose(), Eigen::MatrixXd::Identity(n - 1, n - 1),
+                                   "D D^T");
+  const Eigen::MatrixXd g =
+      (Eigen::MatrixXd::Identity(n, n) - Eigen::VectorXd::Ones(n) * u.transpose()) * dpinv;
+  dd.g = g.transpose() * w;
+  dd.v = spd_solve(dd.rz, dd.d * r * w, "D R D^T");
+  dd.white_var = w.dot(r * w);
+  return dd;
+}
+
+/// Output variance of kf-dynamic, excluding the unobservable common mode u^T b:
+/// e = g^T (delta - delta_hat) + w^T n with cov(delta - delta_hat, n) = -P+ Rz^-1 D R, so
+/// var(e) = g^T P+ (g - 2 v) + w^T R w.
+template <typename S, typename Vec, typename Mat>
+S dynamic_output_variance(const Vec& g, const Vec& g_minus_2v, S white_var, const Mat& p_post) {
+  S var = white_var;
+  for (Eigen::Index c = 0; c < p_post.cols(); ++c) {
+    S acc = S(0);
+    for (Eigen::Index r = 0; r < p_post.rows(); ++r) acc += g[r] * p_post(r, c);
+    var += acc * g_minus_2v[c];
+  }
+  return std::max(var, S(0));
+}
+
+template <typename S>
+StateMatrix<S> cast_matrix(const Eigen::MatrixXd& a) {
+  return a.cast<S>();
+}
+
+// ---------------------------------------------------------------- fusers
+
+template <typename S>
+class MeanFuser final : public AxisFuser<S> {
+ public:
+  MeanFuser(int n, double sigma) : n_(n), sigma_(static_cast<S>(sigma)) {}
+  RateEstimate<S> step(std::span<const S> y) override {
+    S sum = S(0);
+    for (int i = 0; i < n_; ++i) sum += y[static_cast<size_t>(i)];
+    return {sum / static_cast<S>(n_), sigma_};
+  }
+  RateEstimate<S> skip() override { return {std::numeric_limits<S>::quiet_NaN(), sigma_}; }
+
+ private:
+  int n_;
+  S sigma_;
+};
+
+template <typename S>
+class BlueFuser final : public AxisFuser<S> {
+ public:
+  BlueFuser(const Eigen::VectorXd& w, double sigma) : w_(w.cast<S>()), sigma_(static_cast<S>(sigma)) {}
+  RateEstimate<S> step(std::span<const S> y) override {
+    S sum = S(0);
+    for (Eigen::Index i = 0; i < w_.size(); ++i) sum += w_[i] * y[static_cast<size_t>(i)];
+    return {sum, sigma_};
+  }
+  RateEstimate<S> skip() override { return {std::numeric_limits<S>::quiet_NaN(), sigma_}; }
+
+ private:
+  Eigen::Matrix<S, Eigen::Dynamic, 1, 0, kMaxGyros, 1> w_;
+  S sigma_;
+};
+
+/// kf-sequential: paper section 2.1, eq. (18)-(25).
+template <typename S>
+class SequentialKfFuser final : public AxisFuser<S> {
+ public:
+  explicit SequentialKfFuser(const ArrayModel& m) {
+    const int n = m.gyro_count();
+    core_.system.f = full_f(m).cast<S>();
+    core_.system.q = cast_matrix<S>(full_q(m));
+    core_.measurement = make_measurement<S>(full_h(n), white_noise_covariance(m));
+    core_.x = StateVector<S>::Zero(n + 1);
+    core_.p = cast_matrix<S>(full_p0(m));
+  }
+  RateEstimate<S> step(std::span<const S> y) override {
+    core_.step(y);
+    return output();
+  }
+  RateEstimate<S> skip() override {
+    core_.skip();
+    return output();
+  }
+
+ private:
+  RateEstimate<S> output() const { return {core_.x[kRate], std::sqrt(core_.p(kRate, kRate))}; }
+  SequentialCore<S> core_;
+};
+
+/// kf-batch: the same model with the batch gain of paper eq. (11), solved with LDLT.
+template <typename S>
+class BatchKfFuser final : public AxisFuser<S> {
+  using MeasMatrix = Eigen::Matrix<S, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxGyros, kMaxStates>;
+  using InnovMatrix = Eigen::Matrix<S, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxGyros, kMaxGyros>;
+  using MeasVector = Eigen::Matrix<S, Eigen::Dynamic, 1, 0, kMaxGyros, 1>;
+
+ public:
+  explicit BatchKfFuser(const ArrayModel& m) {
+    const int n = m.gyro_count();
+    system_.f = full_f(m).cast<S>();
+    system_.q = cast_matrix<S>(full_q(m));
+    h_ = full_h(n).cast<S>();
+    r_ = white_noise_covariance(m).cast<S>();
+    x_ = StateVector<S>::Zero(n + 1);
+    p_ = cast_matrix<S>(full_p0(m));
+  }
+  RateEstimate<S> step(std::span<const S> y) override {
+    system_.predict(x_, p_);
+    const MeasMatrix hp = h_ * p_;
+    const InnovMatrix s = hp * h_.transpose() + r_;
+    const Eigen::LDLT<InnovMatrix> ldlt(s);
+    if (ldlt.info() != Eigen::Success || !ldlt.isPositive())
+      throw std::runtime_error("kf-batch: innovation covariance lost positive definiteness");
+    const MeasVector yv = Eigen::Map<const MeasVector>(y.data(), static_cast<Eigen::Index>(y.size()));
+    const MeasMatrix kt = ldlt.solve(hp);  // K^T = S^-1 H P
+    x_ += kt.transpose() * (yv - h_ * x_);
+    p_ -= hp.transpose() * kt;
+    p_ = (S(0.5) * (p_ + p_.transpose())).eval();
+    return output();
+  }
+  RateEstimate<S> skip() override {
+    system_.predict(x_, p_);
+    return output();
+  }
+
+ private:
+  RateEstimate<S> output() const { return {x_[kRate], std::sqrt(p_(kRate, kRate))}; }
+  DiagonalSystem<S> system_;
+  MeasMatrix h_;
+  InnovMatrix r_;
+  StateVector<S> x_;
+  StateMatrix<S> p_;
+};
+
+/// kf-dynamic: paper section 2.2, eq. (28)-(32). Differences z = D y cancel the rate, so the
+/// filter needs no motion model; it estimates the bias differences delta = D b and outputs
+/// w^T (y - b_hat) with b_hat = G delta_hat.
+template <typename S>
+class DynamicKfFuser final : public AxisFuser<S> {
+ public:
+  DynamicKfFuser(const ArrayModel& m, const Eigen::VectorXd& w, const DynamicDesign& dd)
+      : w_(w.cast<S>()), g_(dd.g.cast<S>()), g_minus_2v_((dd.g - 2.0 * dd.v).cast<S>()),
+        white_var_(static_cast<S>(dd.white_var)) {
+    const int n = m.gyro_count();
+    core_.system.f = StateVector<S>::Ones(n - 1);
+    core_.system.q = cast_matrix<S>(dd.q);
+    core_.measurement = make_measurement<S>(Eigen::MatrixXd::Identity(n - 1, n - 1), dd.rz);
+    core_.x = StateVector<S>::Zero(n - 1);
+    core_.p = cast_matrix<S>(dd.p0);
+  }
+  RateEstimate<S> step(std::span<const S> y) override {
+    std::array<S, kMaxGyros> z{};
+    const size_t n = static_cast<size_t>(w_.size());
+    for (size_t j = 0; j + 1 < n; ++j) z[j] = y[j] - y[j + 1];
+    core_.step(std::span<const S>(z.data(), n - 1));
+    S out = S(0);
+    for (size_t i = 0; i < n; ++i) out += w_[static_cast<Eigen::Index>(i)] * y[i];
+    for (size_t j = 0; j + 1 < n; ++j) out -= g_[static_cast<Eigen::Index>(j)] * core_.x[static_cast<Eigen::Index>(j)];
+    return {out, std::sqrt(dynamic_output_variance(g_, g_minus_2v_, white_var_, core_.p))};
+  }
+  RateEstimate<S> skip() override {
+    core_.skip();
+    return {std::numeric_limits<S>::quiet_NaN(), std::numeric_limits<S>::quiet_NaN()};
+  }
+
+ private:
+  using GyroVector = Eigen::Matrix<S, Eigen::Dynamic, 1, 0, kMaxGyros, 1>;
+  GyroVector w_;
+  GyroVector g_;
+  GyroVector g_minus_2v_;
+  S white_var_;
+  SequentialCore<S> core_;
+};
+
+/// Constant-gain filter: x = F x; x += K (y - H x). With K of size (N+1) x N this is
+/// (N+1) N multiply-adds per step and no covariance work.
+template <typename S>
+class SteadyStateKfFuser final : public AxisFuser<S> {
+ public:
+  SteadyStateKfFuser(const ArrayModel& m, const SteadyStateGain& ss)
+      : n_(m.gyro_count()), a_(static_cast<S>(m.rate_ar_coeff)), k_(ss.gain.cast<S>()),
+        sigma_(static_cast<S>(ss.sigma_dps)), x_(StateVector<S>::Zero(n_ + 1)) {}
+  RateEstimate<S> step(std::span<const S> y) override {
+    x_[kRate] *= a_;
+    std::array<S, kMaxGyros> innov{};
+    for (int i = 0; i < n_; ++i)
+      innov[static_cast<size_t>(i)] = y[static_cast<size_t>(i)] - x_[kRate] - x_[kBias0 + i];
+    for (int r = 0; r <= n_; ++r) {
+      S acc = S(0);
+      for (int i = 0; i < n_; ++i) acc += k_(r, i) * innov[static_cast<size_t>(i)];
+      x_[r] += acc;
+    }
+    return {x_[kRate], sigma_};
+  }
+  RateEstimate<S> skip() override {
+    x_[kRate] *= a_;
+    return {x_[kRate], std::numeric_limits<S>::quiet_NaN()};
+  }
+
+ private:
+  int n_;
+  S a_;
+  Eigen::Matrix<S, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxStates, kMaxGyros> k_;
+  S sigma_;
+  StateVector<S> x_;
+};
+
+template <typename S>
+class SteadyStateDynamicFuser final : public AxisFuser<S> {
+ public:
+  SteadyStateDynamicFuser(const Eigen::VectorXd& w, const DynamicDesign& dd, const SteadyStateGain& ss)
+      : n_(static_cast<int>(w.size())), w_(w.cast<S>()), g_(dd.g.cast<S>()), k_(ss.gain.cast<S>()),
+        sigma_(static_cast<S>(ss.sigma_dps)), x_(StateVector<S>::Zero(n_ - 1)) {}
+  RateEstimate<S> step(std::span<const S> y) override {
+    std::array<S, kMaxGyros> innov{};
+    for (int j = 0; j + 1 < n_; ++j)
+      innov[static_cast<size_t>(j)] = y[static_cast<size_t>(j)] - y[static_cast<size_t>(j) + 1] - x_[j];
+    for (int r = 0; r + 1 < n_; ++r) {
+      S acc = S(0);
+      for (int j = 0; j + 1 < n_; ++j) acc += k_(r, j) * innov[static_cast<size_t>(j)];
+      x_[r] += acc;
+    }
+    S out = S(0);
+    for (int i = 0; i < n_; ++i) out += w_[i] * y[static_cast<size_t>(i)];
+    for (int j = 0; j + 1 < n_; ++j) out -= g_[j] * x_[j];
+    return {out, sigma_};
+  }
+  RateEstimate<S> skip() override {
+    return {std::numeric_limits<S>::quiet_NaN(), std::numeric_limits<S>::quiet_NaN()};
+  }
+
+ private:
+  int n_;
+  Eigen::Matrix<S, Eigen::Dynamic, 1, 0, kMaxGyros, 1> w_;
+  Eigen::Matrix<S, Eigen::Dynamic, 1, 0, kMaxGyros, 1> g_;
+  Eigen::Matrix<S, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxGyros, kMaxGyros> k_;
+  S sigma_;
+  StateVector<S> x_;
+};
+
+/// Iterates the (data-independent) covariance recursion to its fixed point, then forms the
+/// constant gain K = P- H^T (H P- H^T + R)^-1 with LDLT. Returns the converged prior P-.
+Eigen::MatrixXd converge_covariance(const Eigen::VectorXd& f, const Eigen::MatrixXd& q,
+                                    const Eigen::MatrixXd& h, const Eigen::MatrixXd& r,
+                                    const Eigen::MatrixXd& p0, long& iterations) {
+  constexpr long kMaxIterations = 20'000'000;
+  SequentialCore<double> core;
+  core.system.f = f;
+  core.system.q = q;
+  core.measurement = make_measurement<double>(h, r);
+  core.p = p0;
+  core.x = StateVector<double>::Zero(f.size());
+  std::vector<double> zeros(static_cast<size_t>(h.rows()), 0.0);
+  StateMatrix<double> previous = core.p;
+  for (long it = 1; it <= kMaxIterations; ++it) {
+    core.step(zeros);
+    const double scale = core.p.cwiseAbs().maxCoeff();
+    if (it % 16 == 0) {
+      if ((core.p - previous).cwiseAbs().maxCoeff() <= 1e-13 * scale) {
+        iterations = it;
+        core.system.predict(core.x, core.p);
+        return core.p;
+      }
+      previous = core.p;
+    }
+  }
+  throw std::invalid_argument(
+      "--steady-state: the covariance did not converge in 2e7 steps; a steady state needs "
+      "q_bias_dps2 > 0 (and q_rate_dps2 > 0 or rate_ar_coeff < 1)");
+}
+
+}  // namespace
+
+std::string_view method_name(Method method) {
+  switch (method) {
+    case Method::kMean: return "mean";
+    case Method::kBlue: return "blue";
+    case Method::kKfSequential: return "kf-sequential";
+    case Method::kKfBatch: return "kf-batch";
+    case Method::kKfDynamic: return "kf-dynamic";
+  }
+  return "?";
+}
+
+std::optional<Method> parse_method(std::string_view name) {
+  for (Method m : kAllMethods)
+    if (method_name(m) == name) return m;
+  return std::nullopt;
+}
+
+double equicorrelated_mean_variance(double sigma_dps, double rho, int n) {
+  return sigma_dps * sigma_dps * (1.0 + (n - 1) * rho) / n;
+}
+
+FuserFactory::FuserFactory(ArrayModel model, FuserOptions options)
+    : model_(std::move(model)), options_(options) {
+  if (const std::string err = validate(model_); !err.empty())
+    throw std::invalid_argument("model: " + err);
+  const int n = model_.gyro_count();
+  const Eigen::MatrixXd r = white_noise_covariance(model_);
+  const Eigen::VectorXd r_inv_ones = spd_solve(r, Eigen::VectorXd::Ones(n), "R");
+  blue_weights_ = r_inv_ones / r_inv_ones.sum();
+  if (options_.method == Method::kKfDynamic && n < 2)
+    throw std::invalid_argument("--method kf-dynamic needs at least 2 gyros (differences)");
+  if (!options_.steady_state) return;
+
+  // Without process noise on every bias the covariance decays to zero as 1/k: no steady state.
+  const bool bias_noise = std::all_of(model_.q_bias_dps2.begin(), model_.q_bias_dps2.end(), [](double q) { return q > 0.0; });
+  const bool rate_noise = model_.q_rate_dps2 > 0.0 || std::abs(model_.rate_ar_coeff) < 1.0;
+  if ((options_.method == Method::kKfSequential || options_.method == Method::kKfDynamic) &&
+      (!bias_noise || (options_.method == Method::kKfSequential && !rate_noise)))
+    throw std::invalid_argument(
+        "--steady-state needs q_bias_dps2 > 0 for every gyro (and, for kf-sequential, q_rate_dps2 > 0 or "
+        "|rate_ar_coeff| < 1): without process noise the covariance decays to zero and never settles");
+  auto ss = std::make_shared<SteadyStateGain>();
+  if (options_.method == Method::kKfSequential) {
+    const Eigen::MatrixXd h = full_h(n);
+    const Eigen::MatrixXd prior =
+        converge_covariance(full_f(model_), full_q(model_), h, r, full_p0(model_), ss->iterations);
+    const Eigen::MatrixXd hp = h * prior;
+    const Eigen::MatrixXd kt = spd_solve(hp * h.transpose() + r, hp, "H P H^T + R");
+    ss->gain = kt.transpose();
+    const Eigen::MatrixXd post = prior - hp.transpose() * kt;
+    ss->sigma_dps = std::sqrt(post(kRate, kRate));
+  } else if (options_.method == Method::kKfDynamic) {
+    const DynamicDesign dd = dynamic_design(model_, blue_weights_);
+    const Eigen::MatrixXd eye = Eigen::MatrixXd::Identity(n - 1, n - 1);
+    const Eigen::MatrixXd prior = converge_covariance(Eigen::VectorXd::Ones(n - 1), dd.q, eye,
+                                                      dd.rz, dd.p0, ss->iterations);
+    const Eigen::MatrixXd kt = spd_solve(prior + dd.rz, prior, "P + D R D^T");
+    ss->gain = kt.transpose();
+    const Eigen::MatrixXd post = prior - prior * kt;
+    const Eigen::VectorXd gm2v = dd.g - 2.0 * dd.v;
+    ss->sigma_dps = std::sqrt(dynamic_output_variance(dd.g, gm2v, dd.white_var, post));
+  } else {
+    throw std::invalid_argument("--steady-state applies to kf-sequential and kf-dynamic only, not " +
+                                std::string(method_name(options_.method)));
+  }
+  steady_ = std::move(ss);
+}
+
+FuserFactory::~FuserFactory() = default;
+
+template <typename S>
+std::unique_ptr<AxisFuser<S>> FuserFactory::make() const {
+  const int n = model_.gyro_count();
+  const Eigen::MatrixXd r = white_noise_covariance(model_);
+  switch (options_.method) {
+    case Method::kMean:
+      return std::make_unique<MeanFuser<S>>(n, std::sqrt(r.sum()) / n);
+    case Method::kBlue:
+      return std::make_unique<BlueFuser<S>>(blue_weights_, std::sqrt(blue_weights_.dot(r * blue_weights_)));
+    case Method::kKfSequential:
+      if (steady_) return std::make_unique<SteadyStateKfFuser<S>>(model_, *steady_);
+      return std::make_unique<SequentialKfFuser<S>>(model_);
+    case Method::kKfBatch:
+      return std::make_unique<BatchKfFuser<S>>(model_);
+    case Method::kKfDynamic: {
+      const DynamicDesign dd = dynamic_design(model_, blue_weights_);
+      if (steady_) return std::make_unique<SteadyStateDynamicFuser<S>>(blue_weights_, dd, *steady_);
+      return std::make_unique<DynamicKfFuser<S>>(model_, blue_weights_, dd);
+    }
+  }
+  throw std::logic_error("unknown fusion method");
+}
+
+template std::unique_ptr<AxisFuser<double>> FuserFactory::make<double>() const;
+template std::unique_ptr<AxisFuser<float>> FuserFactory::make<float>() const;
+
+namespace {
+template <typename S>
+FusedSeries run_axis(AxisFuser<S>& fuser, int n, std::span<const double> samples) {
+  const size_t count = samples.size() / static_cast<size_t>(n);
+  FusedSeries out;
+  out.rate_dps.resize(count);
+  out.sigma_dps.resize(count);
+  std::array<S, kMaxGyros> y{};
+  for (size_t k = 0; k < count; ++k) {
+    bool missing = false;
+    for (int i = 0; i < n; ++i) {
+      const double v = samples[k * static_cast<size_t>(n) + static_cast<size_t>(i)];
+      missing = missing || std::isnan(v);
+      y[static_cast<size_t>(i)] = static_cast<S>(v);
+    }
+    const RateEstimate<S> e =
+        missing ? fuser.skip() : fuser.step(std::span<const S>(y.data(), static_cast<size_t>(n)));
+    out.rate_dps[k] = static_cast<double>(e.rate_dps);
+    out.sigma_dps[k] = static_cast<double>(e.sigma_dps);
+  }
+  return out;
+}
+}  // namespace
+
+FusedSeries fuse_axis(const FuserFactory& factory, Arith arith, std::span<const double> samples_dps) {
+  const int n = factory.model().gyro_count();
+  if (samples_dps.size() % static_cast<size_t>(n) != 0)
+    throw std::invalid_argument("fuse_axis: sample count is not a multiple of the gyro count");
+  if (arith == Arith::kFloat32) {
+    auto fuser = factory.make<float>();
+    return run_axis(*fuser, n, samples_dps);
+  }
+  auto fuser = factory.make<double>();
+  return run_axis(*fuser, n, samples_dps);
+}
+
+}  // namespace gyrofuse::core

@@ -1,0 +1,162 @@
+#include "gyrofuse/core/identify.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <sstream>
+#include <stdexcept>
+
+namespace gyrofuse::core {
+
+WhiteNoiseStats white_noise_statistics(std::span<const double> y, int n) {
+  const size_t nn = static_cast<size_t>(n);
+  const size_t count = y.size() / nn;
+  Eigen::VectorXd mean = Eigen::VectorXd::Zero(n);
+  Eigen::MatrixXd m2 = Eigen::MatrixXd::Zero(n, n);
+  Eigen::VectorXd d(n);
+  long long pairs = 0;
+  for (size_t k = 0; k + 1 < count; ++k) {
+    bool ok = true;
+    for (size_t i = 0; i < nn && ok; ++i) {
+      d[static_cast<Eigen::Index>(i)] = y[(k + 1) * nn + i] - y[k * nn + i];
+      ok = std::isfinite(d[static_cast<Eigen::Index>(i)]);
+    }
+    if (!ok) continue;
+    ++pairs;  // Welford update of mean and co-moment
+    const Eigen::VectorXd delta = d - mean;
+    mean += delta / static_cast<double>(pairs);
+    m2 += delta * (d - mean).transpose();
+  }
+  WhiteNoiseStats s;
+  s.pairs = pairs;
+  if (pairs < 2) throw std::invalid_argument("white-noise statistics need at least 3 consecutive samples");
+  s.covariance_dps2 = m2 / (2.0 * static_cast<double>(pairs - 1));
+  const Eigen::VectorXd sd = s.covariance_dps2.diagonal().cwiseSqrt();
+  s.correlation = s.covariance_dps2.array() / (sd * sd.transpose()).array();
+  double acc = 0.0;
+  for (int i = 0; i < n; ++i)
+    for (int j = 0; j < n; ++j)
+      if (i != j) acc += s.correlation(i, j);
+  s.rho_mean = n > 1 ? acc / (n * (n - 1)) : 0.0;
+  return s;
+}
+
+IdentifiedModel identify_model(const std::vector<std::vector<double>>& axes, int n, double dt_s, double q_rate_dps2) {
+  if (n < 1 || n > kMaxGyros) throw std::invalid_argument("identify: gyro count must be 1..16");
+  if (axes.empty()) throw std::invalid_argument("identify: no axes");
+  const size_t nn = static_cast<size_t>(n);
+  const size_t count = axes.front().size() / nn;
+  constexpr size_t kMinSamples = 1000;
+  if (count < kMinSamples) {
+    std::ostringstream e;
+    e << "identify: " << count << " samples (" << count * dt_s << " s) are too short; the white noise "
+      << "alone needs at least " << kMinSamples << " samples and the bias instability needs a capture long "
+      << "enough for the Allan deviation to pass its minimum (typically hours)";
+    throw std::invalid_argument(e.str());
+  }
+  IdentifiedModel out;
+  ArrayModel& m = out.model;
+  m.dt_s = dt_s;
+  m.rate_ar_coeff = 1.0;
+  m.q_rate_dps2 = q_rate_dps2;
+  const double nax = static_cast<double>(axes.size());
+
+  Eigen::MatrixXd r_sum = Eigen::MatrixXd::Zero(n, n);
+  double rho_sum = 0.0;
+  long long pairs = 0;
+  for (const auto& axis : axes) {
+    const WhiteNoiseStats ws = white_noise_statistics(axis, n);
+    r_sum += ws.covariance_dps2;
+    rho_sum += ws.rho_mean;
+    pairs += ws.pairs;
+  }
+  const Eigen::MatrixXd r = r_sum / nax;
+  m.rho_white = n > 1 ? rho_sum / nax : 0.0;
+
+  std::vector<double> q_sum(nn, 0.0), q_rel(nn, 0.0), p0(nn, 0.0), tau_b(nn, 0.0), means(nn * axes.size());
+  std::vector<double> channel(count);
+  for (size_t a = 0; a < axes.size(); ++a) {
+    for (size_t i = 0; i < nn; ++i) {
+      double sum = 0.0;
+      size_t finite = 0;
+      for (size_t k = 0; k < count; ++k) {
+        channel[k] = axes[a][k * nn + i];
+        if (std::isfinite(channel[k])) {
+          sum += channel[k];
+          ++finite;
+        }
+      }
+      means[a * nn + i] = finite ? sum / static_cast<double>(finite) : 0.0;
+      ChannelNoise ch;
+      ch.gyro = static_cast<int>(i);
+      ch.axis = static_cast<int>(a);
+      ch.curve = overlapping_adev(channel, dt_s, TauGrid::kOctave);
+      ch.readings = read_noise_terms(ch.curve);
+      if (!ch.readings.bias_instability_deg_per_h) {
+        std::ostringstream e;
+        e << "identify: gyro " << i + 1 << " axis " << "xyz"[a] << ": " << ch.readings.bias_instability_note
+          << "; record a longer static capture (" << count * dt_s << " s were given)";
+        throw std::invalid_argument(e.str());
+      }
+      // The bias drift as a random walk matched to the flicker floor at tau_B, plus the
+      // rate random walk: q = dt (3 (0.664 B)^2 / tau_B + K^2), B and K in dps units.
+      const double b_dps = ch.readings.bias_instability_deg_per_h->value / 3600.0;
+      const double tb = ch.readings.bias_instability_tau_s;
+      const double k_dps = ch.readings.rrw_deg_per_h_per_sqrt_h ? ch.readings.rrw_deg_per_h_per_sqrt_h->value / 216000.0 : 0.0;
+      const double floor = 0.664 * b_dps;
+      q_sum[i] += dt_s * (3.0 * floor * floor / tb + k_dps * k_dps);
+      q_rel[i] = std::max(q_rel[i], 2.0 * ch.readings.bias_instability_deg_per_h->rel_uncertainty);
+      p0[i] += floor * floor;
+      tau_b[i] += tb / nax;
+      out.channels.push_back(std::move(ch));
+    }
+  }
+  double grand = 0.0;
+  for (double v : means) grand += v / static_cast<double>(means.size());
+  for (size_t i = 0; i < nn; ++i) {
+    const double sigma = std::sqrt(r(static_cast<Eigen::Index>(i), static_cast<Eigen::Index>(i)));
+    m.sigma_dps.push_back(sigma);
+    m.q_bias_dps2.push_back(q_sum[i] / nax);
+    double spread = 0.0;
+    for (size_t a = 0; a < axes.size(); ++a) spread += std::pow(means[a * nn + i] - grand, 2) / nax;
+    m.p0_bias_dps2.push_back(std::max(spread + p0[i] / nax, 1e-8));
+    out.uncertainty.sigma_dps.push_back(sigma / std::sqrt(2.0 * static_cast<double>(pairs)));
+    out.uncertainty.q_bias_dps2.push_back(q_rel[i] * m.q_bias_dps2.back());
+  }
+  m.p0_rate_dps2 = 1.0 + grand * grand;
+
+  // rho_bias: Allan covariance at the bias-instability tau, minus the white part R_ij tau0/tau.
+  double rho_b = 0.0;
+  int rho_terms = 0;
+  double edf_b = 1.0;
+  if (n > 1) {
+    double tb = 0.0;
+    for (double t : tau_b) tb += t / static_cast<double>(nn);
+    const long long mb = std::max(1LL, std::llround(tb / dt_s));
+    std::vector<std::vector<double>> ch(nn, std::vector<double>(count));
+    for (const auto& axis : axes) {
+      for (size_t i = 0; i < nn; ++i)
+        for (size_t k = 0; k < count; ++k) ch[i][k] = axis[k * nn + i];
+      std::vector<double> drift(nn);
+      for (size_t i = 0; i < nn; ++i)
+        drift[i] = allan_covariance(ch[i], ch[i], mb) -
+                   r(static_cast<Eigen::Index>(i), static_cast<Eigen::Index>(i)) / static_cast<double>(mb);
+      for (size_t i = 0; i < nn; ++i)
+        for (size_t j = i + 1; j < nn; ++j) {
+          if (!(drift[i] > 0.0 && drift[j] > 0.0)) continue;
+          const double cij = allan_covariance(ch[i], ch[j], mb) -
+                             r(static_cast<Eigen::Index>(i), static_cast<Eigen::Index>(j)) / static_cast<double>(mb);
+          rho_b += cij / std::sqrt(drift[i] * drift[j]);
+          ++rho_terms;
+        }
+    }
+    edf_b = std::max(1.0, static_cast<double>(count) / static_cast<double>(mb));
+  }
+  const double lo = n > 1 ? -1.0 / (n - 1) + 1e-3 : -1.0;
+  m.rho_bias = rho_terms > 0 ? std::clamp(rho_b / rho_terms, lo, 0.999) : 0.0;
+  out.uncertainty.rho_white = (1.0 - m.rho_white * m.rho_white) / std::sqrt(static_cast<double>(pairs));
+  out.uncertainty.rho_bias = (1.0 - m.rho_bias * m.rho_bias) / std::sqrt(edf_b);
+  if (const std::string err = validate(m); !err.empty()) throw std::invalid_argument("identify: " + err);
+  return out;
+}
+
+}  // namespace gyrofuse::core

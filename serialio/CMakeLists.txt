@@ -1,0 +1,16 @@
+# serialio: everything that crosses the process boundary as bytes: the board link,
+# the raw archive and the file formats (generic CSV, model.json, simulation specs).
+find_package(nlohmann_json 3.10 REQUIRED)
+find_package(fmt REQUIRED)
+
+add_library(gyrofuse_serialio
+  src/error.cpp
+  src/csv.cpp
+  src/model_json.cpp
+  src/sim_spec_json.cpp)
+add_library(gyrofuse::serialio ALIAS gyrofuse_serialio)
+target_include_directories(gyrofuse_serialio PUBLIC include)
+target_link_libraries(gyrofuse_serialio
+  PUBLIC gyrofuse::core nlohmann_json::nlohmann_json
+  PRIVATE fmt::fmt)
+gyrofuse_target_defaults(gyrofuse_serialio)

@@ -1,0 +1,27 @@
+#pragma once
+// model.json, the array model (schema in docs/model-json.md).
+#include <filesystem>
+#include <optional>
+#include <string>
+
+#include "gyrofuse/core/identify.hpp"
+#include "gyrofuse/core/model.hpp"
+#include "gyrofuse/core/simulator.hpp"
+
+namespace gyrofuse::io {
+
+/// Reads and validates model.json. Unknown keys, wrong types, wrong list lengths and values
+/// out of range are Error(kBadInput) naming the file and the key.
+[[nodiscard]] core::ArrayModel read_model(const std::filesystem::path& path);
+
+/// Writes model.json; `source` says where the numbers come from ("simulate", "identify", ...).
+void write_model(const std::filesystem::path& path, const core::ArrayModel& model, const std::string& source,
+                 const std::optional<core::IdentifiedModel::Uncertainty>& uncertainty = std::nullopt);
+
+/// Reads a simulation spec (assets/presets/*.json, docs/simulator.md).
+[[nodiscard]] core::SimulationSpec read_simulation_spec(const std::filesystem::path& path);
+
+/// Reads a turntable profile CSV with the header t_s,rate_dps.
+void read_turntable_csv(const std::filesystem::path& path, core::MotionSegment& segment);
+
+}  // namespace gyrofuse::io

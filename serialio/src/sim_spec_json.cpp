@@ -1,0 +1,166 @@
+#include <fmt/format.h>
+
+#include <fstream>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <set>
+
+#include "gyrofuse/serialio/csv.hpp"
+#include "gyrofuse/serialio/error.hpp"
+#include "json_file.hpp"
+#include "gyrofuse/serialio/model_json.hpp"
+
+namespace gyrofuse::io {
+
+
+namespace {
+using nlohmann::json;
+
+void check_keys(const json& j, const std::set<std::string>& allowed, const std::string& where) {
+  if (!j.is_object()) throw_bad_input(fmt::format("{}: must be an object", where));
+  for (const auto& [key, value] : j.items())
+    if (!allowed.contains(key)) throw_bad_input(fmt::format("{}: unknown key '{}'", where, key));
+}
+
+template <typename T>
+void get(const json& j, const char* key, T& out, const std::string& where) {
+  if (!j.contains(key)) return;
+  try {
+    out = j.at(key).get<T>();
+  } catch (const json::exception&) {
+    throw_bad_input(fmt::format("{}: '{}' has the wrong type", where, key));
+  }
+}
+
+core::MotionKind parse_kind(const std::string& s, const std::string& where) {
+  static const std::map<std::string, core::MotionKind> kinds = {{"static", core::MotionKind::kStatic},
+                                                                {"steps", core::MotionKind::kSteps},
+                                                                {"sine", core::MotionKind::kSine},
+                                                                {"chirp", core::MotionKind::kChirp},
+                                                                {"table", core::MotionKind::kTable}};
+  const auto it = kinds.find(s);
+  if (it == kinds.end())
+    throw_bad_input(fmt::format("{}: kind '{}' is not one of static, steps, sine, chirp, table", where, s));
+  return it->second;
+}
+
+unsigned parse_axes(const std::string& s, const std::string& where) {
+  unsigned mask = 0;
+  for (char c : s) {
+    if (c == 'x') mask |= 1u;
+    else if (c == 'y') mask |= 2u;
+    else if (c == 'z') mask |= 4u;
+    else throw_bad_input(fmt::format("{}: axes '{}' must use the letters x, y, z", where, s));
+  }
+  return mask;
+}
+}  // namespace
+
+void read_turntable_csv(const std::filesystem::path& path, core::MotionSegment& segment) {
+  std::ifstream in(path);
+  if (!in) throw_bad_input(fmt::format("{}: cannot open for reading", path.string()));
+  std::string line;
+  long line_no = 0;
+  bool header = false;
+  while (std::getline(in, line)) {
+    ++line_no;
+    if (!line.empty() && line.back() == '\r') line.pop_back();
+    if (line.empty()) continue;
+    if (!header) {
+      if (line != "t_s,rate_dps")
+        throw_bad_input(fmt::format("{}:{}: the turntable header must be t_s,rate_dps", path.string(), line_no));
+      header = true;
+      continue;
+    }
+    const size_t comma = line.find(',');
+    size_t used_t = 0, used_r = 0;
+    double t = 0, r = 0;
+    try {
+      t = std::stod(line.substr(0, comma), &used_t);
+      r = std::stod(line.substr(comma + 1), &used_r);
+    } catch (const std::exception&) {
+      used_t = 0;
+    }
+    if (comma == std::string::npos || used_t != comma || used_r != line.size() - comma - 1 || !std::isfinite(t) ||
+        !std::isfinite(r))
+      throw_bad_input(fmt::format("{}:{}: expected two numbers t_s,rate_dps", path.string(), line_no));
+    if (!segment.table_t_s.empty() && !(t > segment.table_t_s.back()))
+      throw_bad_input(fmt::format("{}:{}: t_s must increase", path.string(), line_no));
+    segment.table_t_s.push_back(t);
+    segment.table_rate_dps.push_back(r);
+  }
+  if (segment.table_t_s.size() < 2)
+    throw_bad_input(fmt::format("{}: a turntable profile needs at least 2 rows", path.string()));
+}
+
+core::SimulationSpec read_simulation_spec(const std::filesystem::path& path) {
+  const std::string file = path.string();
+  const json j = parse_json_file(path);
+  check_keys(j, {"description", "sources", "rate_hz", "duration_s", "seed", "rho_white", "rho_bias", "lsb_dps",
+                 "bias_corr_time_min_s", "bias_corr_time_max_s", "earth_rate", "latitude_deg", "gyros", "motion"},
+             file);
+  core::SimulationSpec s;
+  get(j, "rate_hz", s.rate_hz, file);
+  get(j, "duration_s", s.duration_s, file);
+  get(j, "seed", s.seed, file);
+  get(j, "rho_white", s.rho_white, file);
+  get(j, "rho_bias", s.rho_bias, file);
+  get(j, "lsb_dps", s.lsb_dps, file);
+  get(j, "bias_corr_time_min_s", s.bias_corr_time_min_s, file);
+  get(j, "bias_corr_time_max_s", s.bias_corr_time_max_s, file);
+  get(j, "earth_rate", s.earth_rate, file);
+  get(j, "latitude_deg", s.latitude_deg, file);
+  if (!j.contains("gyros") || !j["gyros"].is_array()) throw_bad_input(fmt::format("{}: 'gyros' must be a list", file));
+  for (size_t i = 0; i < j["gyros"].size(); ++i) {
+    const json& g = j["gyros"][i];
+    const std::string where = fmt::format("{}: gyros[{}]", file, i);
+    check_keys(g, {"arw_deg_per_sqrt_h", "bias_instability_deg_per_h", "rrw_deg_per_h_per_sqrt_h", "bias_dps",
+                   "scale_factor_ppm"},
+               where);
+    core::GyroNoiseSpec spec;
+    get(g, "arw_deg_per_sqrt_h", spec.arw_deg_per_sqrt_h, where);
+    get(g, "bias_instability_deg_per_h", spec.bias_instability_deg_per_h, where);
+    get(g, "rrw_deg_per_h_per_sqrt_h", spec.rrw_deg_per_h_per_sqrt_h, where);
+    get(g, "scale_factor_ppm", spec.scale_factor_ppm, where);
+    if (g.contains("bias_dps")) {
+      std::vector<double> b;
+      get(g, "bias_dps", b, where);
+      if (b.size() != 3) throw_bad_input(fmt::format("{}: bias_dps must list x, y, z", where));
+      spec.bias_dps = {b[0], b[1], b[2]};
+    }
+    s.gyros.push_back(spec);
+  }
+  if (j.contains("motion")) {
+    if (!j["motion"].is_array()) throw_bad_input(fmt::format("{}: 'motion' must be a list", file));
+    for (size_t i = 0; i < j["motion"].size(); ++i) {
+      const json& m = j["motion"][i];
+      const std::string where = fmt::format("{}: motion[{}]", file, i);
+      check_keys(m, {"kind", "duration_s", "amplitude_dps", "frequency_hz", "end_frequency_hz", "step_period_s",
+                     "table_csv", "axes"},
+                 where);
+      core::MotionSegment seg;
+      std::string kind = "static", axes = "x", table;
+      get(m, "kind", kind, where);
+      seg.kind = parse_kind(kind, where);
+      get(m, "duration_s", seg.duration_s, where);
+      get(m, "amplitude_dps", seg.amplitude_dps, where);
+      get(m, "frequency_hz", seg.frequency_hz, where);
+      get(m, "end_frequency_hz", seg.end_frequency_hz, where);
+      get(m, "step_period_s", seg.step_period_s, where);
+      get(m, "axes", axes, where);
+      seg.axes_mask = parse_axes(axes, where);
+      get(m, "table_csv", table, where);
+      if (seg.kind == core::MotionKind::kTable) {
+        if (table.empty()) throw_bad_input(fmt::format("{}: kind table needs table_csv", where));
+        std::filesystem::path tp(table);
+        if (tp.is_relative()) tp = path.parent_path() / tp;
+        read_turntable_csv(tp, seg);
+      }
+      s.motion.push_back(seg);
+    }
+  }
+  if (const std::string err = core::validate(s); !err.empty()) throw_bad_input(fmt::format("{}: {}", file, err));
+  return s;
+}
+
+}  // namespace gyrofuse::io

@@ -1,0 +1,25 @@
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+# One test executable for the whole suite; ctest sees every TEST through gtest_discover_tests.
+add_executable(gyrofuse_tests
+  test_model.cpp
+  test_fusion.cpp
+  test_simulator.cpp
+  test_allan.cpp
+  test_identify.cpp
+  test_csv.cpp
+  test_cli.cpp
+  test_render.cpp)
+target_link_libraries(gyrofuse_tests PRIVATE gyrofuse::core gyrofuse::serialio gyrofuse::render GTest::gtest_main)
+target_compile_definitions(gyrofuse_tests PRIVATE
+  GYROFUSE_EXE="$<TARGET_FILE:gyrofuse>"
+  GYROFUSE_RENDER_LIB="$<TARGET_FILE:gyrofuse_render>"
+  GYROFUSE_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+add_dependencies(gyrofuse_tests gyrofuse)
+gyrofuse_target_defaults(gyrofuse_tests)
+gtest_discover_tests(gyrofuse_tests DISCOVERY_TIMEOUT 60 PROPERTIES ENVIRONMENT "DISPLAY=")
+
+if(GYROFUSE_BUILD_BENCHMARKS)
+  add_subdirectory(bench)
+endif()

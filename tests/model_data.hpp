@@ -1,0 +1,70 @@
+#pragma once
+// Test data drawn exactly from the array model of paper eq. (1)-(4), independent of the
+// simulator: x0 ~ N(0, P0); for each k, x = F x + w, y = H x + v.
+#include <Eigen/Cholesky>
+#include <vector>
+
+#include "gyrofuse/core/model.hpp"
+#include "gyrofuse/core/simulator.hpp"
+
+namespace gyrofuse::test {
+
+struct ModelData {
+  std::vector<double> rate_dps;     ///< truth omega(k)
+  std::vector<double> samples_dps;  ///< y(k), sample-major [k * N + i]
+};
+
+inline Eigen::MatrixXd chol(const Eigen::MatrixXd& a) {
+  if (a.isZero(0.0)) return Eigen::MatrixXd::Zero(a.rows(), a.cols());
+  Eigen::LLT<Eigen::MatrixXd> llt(a);
+  return llt.matrixL();
+}
+
+inline ModelData draw_from_model(const core::ArrayModel& m, long steps, std::uint64_t seed,
+                                 double rate_offset_dps = 0.0) {
+  const int n = m.gyro_count();
+  core::NormalSource normal(seed);
+  const Eigen::MatrixXd lr = chol(core::white_noise_covariance(m));
+  const Eigen::MatrixXd lq = chol(core::bias_increment_covariance(m));
+  auto draw = [&](const Eigen::MatrixXd& l) {
+    Eigen::VectorXd e(n);
+    for (int i = 0; i < n; ++i) e[i] = normal.next();
+    return Eigen::VectorXd(l * e);
+  };
+  double omega = std::sqrt(m.p0_rate_dps2) * normal.next() + rate_offset_dps;
+  Eigen::VectorXd b(n);
+  for (int i = 0; i < n; ++i) b[i] = std::sqrt(m.p0_bias_dps2[static_cast<size_t>(i)]) * normal.next();
+  ModelData d;
+  d.rate_dps.reserve(static_cast<size_t>(steps));
+  d.samples_dps.reserve(static_cast<size_t>(steps * n));
+  for (long k = 0; k < steps; ++k) {
+    omega = m.rate_ar_coeff * omega + std::sqrt(m.q_rate_dps2) * normal.next();
+    b += draw(lq);
+    const Eigen::VectorXd v = draw(lr);
+    d.rate_dps.push_back(omega);
+    for (int i = 0; i < n; ++i) d.samples_dps.push_back(omega + b[i] + v[i]);
+  }
+  return d;
+}
+
+inline core::ArrayModel six_gyro_model(double rho_white = 0.0) {
+  core::ArrayModel m;
+  m.dt_s = 0.01;
+  m.sigma_dps = {0.55, 0.6, 0.65, 0.58, 0.62, 0.6};
+  m.q_bias_dps2 = {1e-8, 2e-8, 1.5e-8, 1e-8, 3e-8, 2e-8};
+  m.p0_bias_dps2 = {0.01, 0.02, 0.01, 0.015, 0.01, 0.02};
+  m.rho_white = rho_white;
+  m.rho_bias = 0.3;
+  m.rate_ar_coeff = 0.999;
+  m.q_rate_dps2 = 1e-4;
+  m.p0_rate_dps2 = 1.0;
+  return m;
+}
+
+inline double rms(const std::vector<double>& a, const std::vector<double>& b, size_t from = 0) {
+  double s = 0.0;
+  for (size_t k = from; k < a.size(); ++k) s += (a[k] - b[k]) * (a[k] - b[k]);
+  return std::sqrt(s / static_cast<double>(a.size() - from));
+}
+
+}  // namespace gyrofuse::test

@@ -1,0 +1,165 @@
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+
+#include "gyrofuse/core/allan.hpp"
+#include "gyrofuse/core/simulator.hpp"
+
+using namespace gyrofuse::core;
+
+namespace {
+std::vector<double> white(size_t n, double sigma, std::uint64_t seed) {
+  NormalSource normal(seed);
+  std::vector<double> y(n);
+  for (double& v : y) v = sigma * normal.next();
+  return y;
+}
+const AllanPoint* at_m(const AllanCurve& c, double tau_s) {
+  for (const auto& p : c.points)
+    if (std::abs(p.tau_s - tau_s) < 1e-9 * tau_s) return &p;
+  return nullptr;
+}
+}  // namespace
+
+// NIST SP 1065 (Riley, Handbook of Frequency Stability Analysis), section 12.4: the 1000-point
+// frequency data set from the generator n(i+1) = 16807 n(i) mod 2147483647, n(1) = 1234567890,
+// divided by 2147483647, tau0 = 1 s. Published overlapping ADEV to 7 digits.
+TEST(Allan, MatchesTheNistSp1065TestSet) {
+  std::vector<double> y(1000);
+  long long n = 1234567890;
+  for (double& v : y) {
+    v = static_cast<double>(n) / 2147483647.0;
+    n = (16807LL * n) % 2147483647LL;
+  }
+  const AllanCurve c = overlapping_adev(y, 1.0, TauGrid::kAll);
+  const double expected[3][2] = {{1.0, 2.922319e-01}, {10.0, 9.159953e-02}, {100.0, 3.241343e-02}};
+  for (const auto& e : expected) {
+    const AllanPoint* p = at_m(c, e[0]);
+    ASSERT_NE(p, nullptr);
+    EXPECT_NEAR(p->adev / e[1], 1.0, 1e-6) << "tau " << e[0];
+  }
+}
+
+// White rate noise of sigma at f_s: ADEV(tau) = sigma / sqrt(f_s tau). The 68.3 % interval must
+// contain the truth in about 68.3 % of independent runs.
+TEST(Allan, WhiteNoiseIntervalsHaveTheirStatedCoverage) {
+  constexpr int kRuns = 300;
+  const double fs = 100.0, sigma = 0.5;
+  const double taus[] = {0.01, 0.16, 2.56};
+  int inside[3] = {0, 0, 0};
+  for (int r = 0; r < kRuns; ++r) {
+    const AllanCurve c = overlapping_adev(white(20000, sigma, 500 + static_cast<std::uint64_t>(r)), 1.0 / fs);
+    for (int t = 0; t < 3; ++t) {
+      const AllanPoint* p = at_m(c, taus[t]);
+      ASSERT_NE(p, nullptr);
+      const double truth = sigma / std::sqrt(fs * taus[t]);
+      inside[t] += (p->ci_lo <= truth && truth <= p->ci_hi) ? 1 : 0;
+    }
+  }
+  // Binomial sd of the coverage over 300 runs is 0.027; allow 4 sd.
+  for (int t = 0; t < 3; ++t) EXPECT_NEAR(inside[t] / double(kRuns), 0.683, 0.11) << "tau " << taus[t];
+}
+
+TEST(Allan, RandomWalkRecoversKAndItsSlope) {
+  const double fs = 10.0, k_dps_per_sqrt_s = 1e-3;
+  NormalSource normal(77);
+  std::vector<double> y(200000);
+  double w = 0.0;
+  for (double& v : y) {
+    w += k_dps_per_sqrt_s * std::sqrt(1.0 / fs) * normal.next();
+    v = w;
+  }
+  const NoiseReadings r = read_noise_terms(overlapping_adev(y, 1.0 / fs));
+  ASSERT_TRUE(r.rrw_deg_per_h_per_sqrt_h);
+  EXPECT_NEAR(r.rrw_deg_per_h_per_sqrt_h->value / (k_dps_per_sqrt_s * 216000.0), 1.0, 0.10);
+  EXPECT_GE(r.rrw_deg_per_h_per_sqrt_h->points, 3);
+}
+
+TEST(Allan, GaussMarkovBiasInstabilityIsRecovered) {
+  SimulationSpec spec;
+  spec.rate_hz = 10.0;
+  spec.duration_s = 6 * 3600.0;
+  spec.seed = 5;
+  spec.bias_corr_time_min_s = 1.0;
+  spec.bias_corr_time_max_s = 100.0;
+  GyroNoiseSpec g;
+  g.arw_deg_per_sqrt_h = 0.05;
+  g.bias_instability_deg_per_h = 10.0;
+  spec.gyros = {g};
+  ArraySimulator sim(spec);
+  std::vector<double> y;
+  std::array<double, 3> truth{};
+  std::vector<double> m(3);
+  double t = 0;
+  while (sim.next(t, truth, m)) y.push_back(m[0]);
+  const NoiseReadings r = read_noise_terms(overlapping_adev(y, 0.1));
+  ASSERT_TRUE(r.bias_instability_deg_per_h) << r.bias_instability_note;
+  EXPECT_NEAR(r.bias_instability_deg_per_h->value / 10.0, 1.0, 0.20);
+  EXPECT_NEAR(r.combined.bias_instability_deg_per_h / 10.0, 1.0, 0.35);
+  ASSERT_TRUE(r.arw_deg_per_sqrt_h);
+  EXPECT_NEAR(r.arw_deg_per_sqrt_h->value / 0.05, 1.0, 0.10);
+}
+
+// Angle quantisation of step q with subtractive dither: the rounding errors are then exactly
+// independent and uniform, the IEEE Std 952 model of quantisation noise: white angle noise of
+// variance q^2 / 12, ADEV = sqrt(3) Q / tau with Q = q / sqrt(12) (Annex C.1).
+TEST(Allan, QuantisedAngleShowsMinusOneSlope) {
+  const double q = 0.01, fs = 100.0, rate = 0.123456789;
+  std::mt19937_64 engine(17);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  std::vector<double> y(100000);
+  double prev = 0.0;
+  for (size_t k = 0; k < y.size(); ++k) {
+    const double dither = q * unit(engine);
+    const double angle = std::round((rate * static_cast<double>(k + 1) / fs + dither) / q) * q - dither;
+    y[k] = (angle - prev) * fs;
+    prev = angle;
+  }
+  const NoiseReadings r = read_noise_terms(overlapping_adev(y, 1.0 / fs));
+  ASSERT_TRUE(r.quantization_deg);
+  EXPECT_NEAR(r.quantization_deg->value / (q / std::sqrt(12.0)), 1.0, 0.05);
+  EXPECT_GE(r.quantization_deg->points, 3);
+  EXPECT_FALSE(r.arw_deg_per_sqrt_h);
+}
+
+TEST(Allan, GapsRemoveExactlyTheWindowsThatTouchThemAndDoNotBias) {
+  const size_t n = 50000, gap_at = 20000, gap = 700;
+  std::vector<double> y = white(n, 1.0, 9);
+  const AllanCurve full = overlapping_adev(y, 1.0);
+  for (size_t k = gap_at; k < gap_at + gap; ++k) y[k] = NAN;
+  const AllanCurve holed = overlapping_adev(y, 1.0);
+  ASSERT_GE(full.points.size(), holed.points.size());
+  for (size_t i = 0; i < holed.points.size(); ++i) {
+    const long long m = std::llround(holed.points[i].tau_s);
+    if (2 * m > static_cast<long long>(gap_at)) break;  // windows must fit beside the gap
+    // A window [k, k + 2m) touches [gap_at, gap_at + gap) for gap + 2m - 1 values of k.
+    EXPECT_EQ(holed.points[i].n_windows, full.points[i].n_windows - static_cast<long long>(gap) - 2 * m + 1);
+    const double truth = 1.0 / std::sqrt(static_cast<double>(m));
+    if (m <= 256) {
+      EXPECT_LT(holed.points[i].ci_lo, truth * 1.15) << m;
+      EXPECT_GT(holed.points[i].ci_hi, truth * 0.85) << m;
+    }
+  }
+}
+
+TEST(Allan, TauGrids) {
+  EXPECT_EQ(tau_factors(100, TauGrid::kOctave), (std::vector<long long>{1, 2, 4, 8, 16, 32}));
+  const auto dense = tau_factors(100000, TauGrid::kDense);
+  // about 10 per decade up to (N - 1) / 2
+  EXPECT_GE(dense.size(), 40u);
+  EXPECT_LE(dense.back(), 49999);
+  EXPECT_EQ(tau_factors(11, TauGrid::kAll).size(), 5u);
+}
+
+TEST(Allan, ChiSquaredQuantilesMatchTables) {
+  EXPECT_NEAR(chi2_quantile(0.975, 10), 20.483, 1e-3);
+  EXPECT_NEAR(chi2_quantile(0.025, 10), 3.247, 1e-3);
+  EXPECT_NEAR(chi2_quantile(0.5, 1), 0.4549, 1e-4);
+  EXPECT_NEAR(chi2_quantile(0.95, 2.5), 6.8, 0.5);  // between the dof 2 (5.991) and 3 (7.815) rows
+}
+
+TEST(Allan, RejectsTooShortSeries) {
+  const std::vector<double> y = {1.0, 2.0};
+  EXPECT_THROW((void)overlapping_adev(y, 1.0), std::invalid_argument);
+}

@@ -1,0 +1,234 @@
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "gyrofuse/core/fusion.hpp"
+#include "gyrofuse/core/simulator.hpp"
+#include "model_data.hpp"
+
+using namespace gyrofuse;
+using core::Arith;
+using core::FuserFactory;
+using core::Method;
+
+namespace {
+
+core::FusedSeries run(const core::ArrayModel& m, Method method, const std::vector<double>& y,
+                      Arith arith = Arith::kDouble, bool steady = false) {
+  const FuserFactory f(m, {method, steady});
+  return core::fuse_axis(f, arith, y);
+}
+
+double max_abs_diff(const std::vector<double>& a, const std::vector<double>& b) {
+  double d = 0.0;
+  for (size_t k = 0; k < a.size(); ++k) d = std::max(d, std::abs(a[k] - b[k]));
+  return d;
+}
+
+}  // namespace
+
+// GIVEN uncorrelated measurement noise WHEN each gyro is a scalar update (paper eq. 22-25)
+// THEN the result equals the batch gain of eq. (11) to rounding.
+TEST(Fusion, SequentialEqualsBatchWithDiagonalR) {
+  const core::ArrayModel m = test::six_gyro_model(0.0);
+  const auto data = test::draw_from_model(m, 3000, 11);
+  const auto seq = run(m, Method::kKfSequential, data.samples_dps);
+  const auto batch = run(m, Method::kKfBatch, data.samples_dps);
+  EXPECT_LT(max_abs_diff(seq.rate_dps, batch.rate_dps), 1e-12);
+  EXPECT_LT(max_abs_diff(seq.sigma_dps, batch.sigma_dps), 1e-12);
+}
+
+TEST(Fusion, SequentialEqualsBatchAfterWhiteningCorrelatedR) {
+  const core::ArrayModel m = test::six_gyro_model(0.4);
+  const auto data = test::draw_from_model(m, 3000, 12);
+  const auto seq = run(m, Method::kKfSequential, data.samples_dps);
+  const auto batch = run(m, Method::kKfBatch, data.samples_dps);
+  EXPECT_LT(max_abs_diff(seq.rate_dps, batch.rate_dps), 1e-12);
+  EXPECT_LT(max_abs_diff(seq.sigma_dps, batch.sigma_dps), 1e-12);
+}
+
+// GIVEN correlated noise WHEN the sequential updates ignore the correlation (no whitening)
+// THEN they no longer equal the batch update: the scalar form needs uncorrelated rows.
+TEST(Fusion, SequentialWithoutWhiteningDiffersFromBatchForCorrelatedR) {
+  const core::ArrayModel truth = test::six_gyro_model(0.4);
+  core::ArrayModel ignoring = truth;
+  ignoring.rho_white = 0.0;
+  const auto data = test::draw_from_model(truth, 3000, 13);
+  const auto naive = run(ignoring, Method::kKfSequential, data.samples_dps);
+  const auto batch = run(truth, Method::kKfBatch, data.samples_dps);
+  EXPECT_GT(max_abs_diff(naive.rate_dps, batch.rate_dps), 1e-3);
+  EXPECT_GT(max_abs_diff(naive.sigma_dps, batch.sigma_dps), 1e-3);
+}
+
+// BLUE and mean variance sigma^2 (1 + (N-1) rho) / N, within 3 % on 1e6 samples.
+class EquicorrelatedVariance : public ::testing::TestWithParam<double> {};
+
+TEST_P(EquicorrelatedVariance, MeanAndBlueMatchTheory) {
+  const double rho = GetParam();
+  core::ArrayModel m = test::six_gyro_model(rho);
+  m.sigma_dps.assign(6, 0.6);
+  const long steps = 1'000'000;
+  // White noise only: a constant zero rate and zero bias.
+  core::NormalSource normal(1234);
+  const Eigen::MatrixXd l = test::chol(core::white_noise_covariance(m));
+  std::vector<double> y(static_cast<size_t>(steps) * 6);
+  Eigen::VectorXd e(6);
+  for (long k = 0; k < steps; ++k) {
+    for (int i = 0; i < 6; ++i) e[i] = normal.next();
+    const Eigen::VectorXd v = l * e;
+    for (int i = 0; i < 6; ++i) y[static_cast<size_t>(k * 6 + i)] = v[i];
+  }
+  const double theory = core::equicorrelated_mean_variance(0.6, rho, 6);
+  for (Method method : {Method::kMean, Method::kBlue}) {
+    const auto out = run(m, method, y);
+    double s = 0.0;
+    for (double r : out.rate_dps) s += r * r;
+    const double var = s / static_cast<double>(steps);
+    EXPECT_NEAR(var / theory, 1.0, 0.03) << core::method_name(method) << " rho=" << rho;
+    EXPECT_NEAR(out.sigma_dps.front() * out.sigma_dps.front(), theory, 1e-12 * theory);
+  }
+}
+
+INSTANTIATE_TEST_SUITE_P(Rho, EquicorrelatedVariance, ::testing::Values(0.0, 0.3, -0.15));
+
+TEST(Fusion, BlueWeightsEqualTheMeanForEqualVarianceAndRho) {
+  core::ArrayModel m = test::six_gyro_model(0.3);
+  m.sigma_dps.assign(6, 0.6);
+  const FuserFactory f(m, {Method::kBlue, false});
+  for (int i = 0; i < 6; ++i) EXPECT_NEAR(f.blue_weights()[i], 1.0 / 6.0, 1e-14);
+}
+
+TEST(Fusion, BlueBeatsMeanWithUnequalSigmas) {
+  core::ArrayModel m = test::six_gyro_model(0.0);
+  m.sigma_dps = {0.2, 0.4, 0.6, 0.8, 1.0, 1.2};
+  const FuserFactory blue(m, {Method::kBlue, false});
+  const FuserFactory mean(m, {Method::kMean, false});
+  const double y[6] = {0, 0, 0, 0, 0, 0};
+  const double s_blue = blue.make<double>()->step(y).sigma_dps;
+  const double s_mean = mean.make<double>()->step(y).sigma_dps;
+  // 1 / sum(1/sigma_i^2) against sum(sigma_i^2) / N^2.
+  double inv = 0.0, sum = 0.0;
+  for (double s : m.sigma_dps) {
+    inv += 1.0 / (s * s);
+    sum += s * s;
+  }
+  EXPECT_NEAR(s_blue * s_blue, 1.0 / inv, 1e-12);
+  EXPECT_NEAR(s_mean * s_mean, sum / 36.0, 1e-12);
+  EXPECT_LT(s_blue, s_mean);
+}
+
+// NEES: over independent Monte-Carlo runs, sum (e / sigma)^2 at a fixed step is chi2(runs).
+TEST(Fusion, KalmanSigmaIsConsistentWithItsErrors) {
+  const core::ArrayModel m = test::six_gyro_model(0.2);
+  constexpr int kRuns = 200;
+  for (Method method : {Method::kKfSequential, Method::kKfBatch}) {
+    for (long step : {10L, 300L, 2000L}) {
+      double nees = 0.0;
+      for (int r = 0; r < kRuns; ++r) {
+        const auto data = test::draw_from_model(m, step, 1000 + static_cast<std::uint64_t>(r));
+        const auto out = run(m, method, data.samples_dps);
+        const double e = out.rate_dps.back() - data.rate_dps.back();
+        nees += e * e / (out.sigma_dps.back() * out.sigma_dps.back());
+      }
+      // chi2(200) two-sided 99.9 % bounds: 140.7 and 274.4.
+      EXPECT_GT(nees, 140.7) << core::method_name(method) << " step " << step;
+      EXPECT_LT(nees, 274.4) << core::method_name(method) << " step " << step;
+    }
+  }
+}
+
+TEST(Fusion, SteadyStateConvergesToTheTimeVaryingFilter) {
+  // Faster bias drift than the default, so the covariance converges within the run.
+  core::ArrayModel m = test::six_gyro_model(0.2);
+  for (double& q : m.q_bias_dps2) q *= 1000.0;
+  m.rate_ar_coeff = 0.99;
+  m.q_rate_dps2 = 1e-3;
+  const auto data = test::draw_from_model(m, 40000, 21);
+  for (Method method : {Method::kKfSequential, Method::kKfDynamic}) {
+    const auto full = run(m, method, data.samples_dps);
+    const auto steady = run(m, method, data.samples_dps, Arith::kDouble, true);
+    // After the transient the two filters agree; their sigmas agree from then on.
+    double late = 0.0;
+    for (size_t k = 30000; k < full.rate_dps.size(); ++k) late = std::max(late, std::abs(full.rate_dps[k] - steady.rate_dps[k]));
+    EXPECT_LT(late, 1e-6) << core::method_name(method);
+    EXPECT_NEAR(full.sigma_dps.back(), steady.sigma_dps.back(), 1e-9) << core::method_name(method);
+  }
+}
+
+TEST(Fusion, SteadyStateIsRefusedWithoutProcessNoise) {
+  core::ArrayModel m = test::six_gyro_model(0.0);
+  m.q_bias_dps2.assign(6, 0.0);
+  m.q_rate_dps2 = 0.0;
+  m.rate_ar_coeff = 1.0;
+  EXPECT_THROW(FuserFactory(m, {Method::kKfSequential, true}), std::invalid_argument);
+  EXPECT_THROW(FuserFactory(m, {Method::kKfBatch, true}), std::invalid_argument);
+}
+
+TEST(Fusion, CovarianceStaysPositiveDefiniteOverTenMillionSteps) {
+  // P is data-independent, so constant inputs exercise the same recursion; the reported sigma
+  // must stay finite, positive and at the converged value.
+  const core::ArrayModel m = test::six_gyro_model(0.3);
+  const FuserFactory f(m, {Method::kKfSequential, false});
+  const FuserFactory ss(m, {Method::kKfSequential, true});
+  auto fuser = f.make<double>();
+  const double y[6] = {0.1, 0.2, -0.1, 0.0, 0.05, 0.3};
+  double sigma = 0.0;
+  for (long k = 0; k < 10'000'000; ++k) {
+    sigma = fuser->step(y).sigma_dps;
+    if (!(sigma > 0.0) || !std::isfinite(sigma)) FAIL() << "sigma " << sigma << " at step " << k;
+  }
+  EXPECT_NEAR(sigma, ss.steady_state()->sigma_dps, 1e-9 * sigma);
+}
+
+// kf-dynamic differences cancel the rate: its error does not depend on the motion.
+TEST(Fusion, DynamicFilterErrorDoesNotGrowWithAmplitudeWhileSlowKfLags) {
+  core::ArrayModel m = test::six_gyro_model(0.0);
+  m.rate_ar_coeff = 1.0;
+  m.q_rate_dps2 = 1e-6;  // a slow rate model, tuned for static data
+  const long steps = 20000;
+  const auto noise = test::draw_from_model([&] {
+    core::ArrayModel z = m;
+    z.q_rate_dps2 = 0.0;
+    z.p0_rate_dps2 = 1e-30;
+    return z;
+  }(), steps, 31);
+  std::vector<double> dyn_err, seq_err;
+  for (double amplitude : {1.0, 10.0, 100.0}) {
+    std::vector<double> y = noise.samples_dps, truth(static_cast<size_t>(steps));
+    for (long k = 0; k < steps; ++k) {
+      truth[static_cast<size_t>(k)] = amplitude * std::sin(2.0 * M_PI * 0.5 * k * m.dt_s);
+      for (int i = 0; i < 6; ++i) y[static_cast<size_t>(k * 6 + i)] += truth[static_cast<size_t>(k)];
+    }
+    dyn_err.push_back(test::rms(run(m, Method::kKfDynamic, y).rate_dps, truth, 1000));
+    seq_err.push_back(test::rms(run(m, Method::kKfSequential, y).rate_dps, truth, 1000));
+  }
+  EXPECT_NEAR(dyn_err[2] / dyn_err[0], 1.0, 0.10);
+  EXPECT_NEAR(dyn_err[1] / dyn_err[0], 1.0, 0.10);
+  EXPECT_GT(seq_err[2], 10.0 * dyn_err[2]);
+  EXPECT_GT(seq_err[2], 5.0 * seq_err[0]);
+}
+
+TEST(Fusion, DynamicNeedsTwoGyros) {
+  core::ArrayModel m = test::six_gyro_model(0.0);
+  m.sigma_dps.resize(1);
+  m.q_bias_dps2.resize(1);
+  m.p0_bias_dps2.resize(1);
+  EXPECT_THROW(FuserFactory(m, {Method::kKfDynamic, false}), std::invalid_argument);
+}
+
+TEST(Fusion, MissingSamplesArePredictedThrough) {
+  const core::ArrayModel m = test::six_gyro_model(0.0);
+  auto data = test::draw_from_model(m, 500, 41);
+  for (int i = 0; i < 6; ++i) data.samples_dps[static_cast<size_t>(300 * 6 + i)] = NAN;
+  const auto out = run(m, Method::kKfSequential, data.samples_dps);
+  // Over a gap the uncertainty grows, and it shrinks again with the next sample.
+  EXPECT_GT(out.sigma_dps[300], out.sigma_dps[299]);
+  EXPECT_LT(out.sigma_dps[301], out.sigma_dps[300]);
+  EXPECT_TRUE(std::isfinite(out.rate_dps[300]));
+  EXPECT_TRUE(std::isnan(run(m, Method::kMean, data.samples_dps).rate_dps[300]));
+}
+
+TEST(Fusion, MethodNamesRoundTrip) {
+  for (Method m : core::kAllMethods) EXPECT_EQ(core::parse_method(core::method_name(m)), m);
+  EXPECT_FALSE(core::parse_method("kalman"));
+}

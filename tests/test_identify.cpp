@@ -1,0 +1,106 @@
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "gyrofuse/core/fusion.hpp"
+#include "gyrofuse/core/identify.hpp"
+#include "gyrofuse/core/simulator.hpp"
+#include "model_data.hpp"
+
+using namespace gyrofuse;
+
+namespace {
+core::SimulationSpec identifiable_spec() {
+  core::SimulationSpec s;
+  s.rate_hz = 10.0;
+  s.duration_s = 4 * 3600.0;
+  s.seed = 99;
+  s.rho_white = 0.2;
+  s.rho_bias = 0.3;
+  s.bias_corr_time_min_s = 1.0;
+  s.bias_corr_time_max_s = 100.0;
+  for (double arw : {0.3, 0.35, 0.4, 0.32}) {
+    core::GyroNoiseSpec g;
+    g.arw_deg_per_sqrt_h = arw;
+    g.bias_instability_deg_per_h = 20.0;
+    s.gyros.push_back(g);
+  }
+  return s;
+}
+
+struct Capture {
+  std::vector<std::vector<double>> axes;  // [axis][k * N + i]
+  std::vector<double> truth_x;
+};
+
+Capture simulate(const core::SimulationSpec& spec) {
+  core::ArraySimulator sim(spec);
+  const int n = sim.gyro_count();
+  Capture c;
+  c.axes.resize(3);
+  std::vector<double> m(static_cast<size_t>(3 * n));
+  std::array<double, 3> tr{};
+  double t = 0;
+  while (sim.next(t, tr, m)) {
+    for (int a = 0; a < 3; ++a)
+      for (int i = 0; i < n; ++i) c.axes[static_cast<size_t>(a)].push_back(m[static_cast<size_t>(a * n + i)]);
+    c.truth_x.push_back(tr[0]);
+  }
+  return c;
+}
+}  // namespace
+
+// GIVEN a simulated static capture of a known array WHEN its model is identified THEN fusing
+// with the identified model is within 5 % of fusing with the true model.
+TEST(Identify, RoundTripThroughFusion) {
+  const core::SimulationSpec spec = identifiable_spec();
+  const Capture cap = simulate(spec);
+  const core::IdentifiedModel id = core::identify_model(cap.axes, 4, 0.1, 1e-10);
+  const core::ArrayModel truth = core::ArraySimulator(spec).true_model();
+  for (size_t i = 0; i < 4; ++i) EXPECT_NEAR(id.model.sigma_dps[i] / truth.sigma_dps[i], 1.0, 0.02) << i;
+  EXPECT_NEAR(id.model.rho_white, 0.2, 0.02);
+  for (core::Method method : {core::Method::kBlue, core::Method::kKfSequential, core::Method::kKfDynamic}) {
+    const core::FuserFactory with_truth(truth, {method, false});
+    const core::FuserFactory with_id(id.model, {method, false});
+    const double e_truth = test::rms(core::fuse_axis(with_truth, core::Arith::kDouble, cap.axes[0]).rate_dps, cap.truth_x, 1000);
+    const double e_id = test::rms(core::fuse_axis(with_id, core::Arith::kDouble, cap.axes[0]).rate_dps, cap.truth_x, 1000);
+    EXPECT_LT(e_id, 1.05 * e_truth) << core::method_name(method);
+  }
+}
+
+TEST(Identify, RefusesACaptureTooShortForTheBiasInstability) {
+  core::SimulationSpec spec = identifiable_spec();
+  // White noise this strong meets the 20 deg/h floor near tau = 180 s: a 200 s capture shows
+  // the white noise but not the floor.
+  spec.duration_s = 200.0;
+  for (auto& g : spec.gyros) g.arw_deg_per_sqrt_h = 3.0;
+  const Capture cap = simulate(spec);
+  try {
+    (void)core::identify_model(cap.axes, 4, 0.1, 1e-10);
+    FAIL() << "expected a refusal";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("too short"), std::string::npos) << e.what();
+  }
+  spec.duration_s = 20.0;
+  EXPECT_THROW((void)core::identify_model(simulate(spec).axes, 4, 0.1, 1e-10), std::invalid_argument);
+}
+
+// A slowly moving bias must not inflate the white-noise covariance from first differences.
+TEST(Identify, FirstDifferencesIgnoreASlowBias) {
+  core::NormalSource normal(3);
+  const size_t n = 100000;
+  std::vector<double> y(2 * n), ramped;
+  for (size_t k = 0; k < n; ++k) {
+    const double common = normal.next();
+    y[2 * k] = 0.6 * (0.8 * common + 0.6 * normal.next());
+    y[2 * k + 1] = 0.5 * (0.8 * common + 0.6 * normal.next());
+  }
+  ramped = y;
+  for (size_t k = 0; k < n; ++k) ramped[2 * k] += 5.0 * std::sin(2e-4 * static_cast<double>(k));
+  const core::WhiteNoiseStats a = core::white_noise_statistics(y, 2);
+  const core::WhiteNoiseStats b = core::white_noise_statistics(ramped, 2);
+  EXPECT_NEAR(a.covariance_dps2(0, 0), 0.36, 0.36 * 0.02);
+  EXPECT_NEAR(a.correlation(0, 1), 0.64, 0.01);
+  EXPECT_NEAR(b.covariance_dps2(0, 0) / a.covariance_dps2(0, 0), 1.0, 1e-3);
+  EXPECT_NEAR(b.correlation(0, 1), a.correlation(0, 1), 1e-3);
+}
