@@ -18,25 +18,6 @@ namespace gyrofuse::app {
 
 namespace {
 
-/// Places each row on the regular sample grid: slot[k] = round((t_k - t_0) / period). Slots with
-/// no row are telemetry gaps, which the fusion predicts through and the Allan deviation skips.
-std::vector<size_t> grid_slots(const io::GyroTable& t, double period_s) {
-  std::vector<size_t> slot(t.samples());
-  for (size_t k = 0; k < t.samples(); ++k)
-    slot[k] = static_cast<size_t>(std::llround((t.t_s[k] - t.t_s[0]) / period_s));
-  return slot;
-}
-
-/// One axis on the regular grid, sample-major [slot * N + i], NaN in the gaps.
-std::vector<double> gridded_axis(const io::GyroTable& t, int axis, const std::vector<size_t>& slot) {
-  const size_t n = static_cast<size_t>(t.gyros);
-  std::vector<double> out((slot.empty() ? 0 : slot.back() + 1) * n, std::numeric_limits<double>::quiet_NaN());
-  const std::vector<double> samples = t.axis_samples(axis);
-  for (size_t k = 0; k < slot.size(); ++k)
-    for (size_t i = 0; i < n; ++i) out[slot[k] * n + i] = samples[k * n + i];
-  return out;
-}
-
 void check_period(const io::GyroTable& t, double model_dt_s, const std::string& input) {
   const double period = t.period_s();
   if (period <= 0.0) io::throw_bad_input(fmt::format("{}: at least 2 samples are needed", input));
@@ -186,9 +167,9 @@ void add_core_commands(CLI::App& app, Runner& run) {
         check_period(table, model.dt_s, o->input);
         const auto factory = make_factory(model, {*core::parse_method(o->method), o->steady}, o->model);
         const core::Arith arith = o->arith == "float32" ? core::Arith::kFloat32 : core::Arith::kDouble;
-        const std::vector<size_t> slot = grid_slots(table, model.dt_s);
+        const io::GyroTable::Grid grid = table.grid(model.dt_s);
         std::vector<core::FusedSeries> fused;
-        for (int a = 0; a < table.axes; ++a) fused.push_back(core::fuse_axis(*factory, arith, gridded_axis(table, a, slot)));
+        for (int a = 0; a < table.axes; ++a) fused.push_back(core::fuse_axis(*factory, arith, table.gridded_axis(a, grid)));
         std::vector<std::string> header = {"t_s"};
         const char* suffix[3] = {"_x", "_y", "_z"};
         for (const char* what : {"rate_dps", "sigma_dps"})
@@ -198,8 +179,8 @@ void add_core_commands(CLI::App& app, Runner& run) {
         for (size_t k = 0; k < table.samples(); ++k) {
           row[0] = table.t_s[k];
           for (int a = 0; a < table.axes; ++a) {
-            row[static_cast<size_t>(1 + a)] = fused[static_cast<size_t>(a)].rate_dps[slot[k]];
-            row[static_cast<size_t>(1 + table.axes + a)] = fused[static_cast<size_t>(a)].sigma_dps[slot[k]];
+            row[static_cast<size_t>(1 + a)] = fused[static_cast<size_t>(a)].rate_dps[grid.slot[k]];
+            row[static_cast<size_t>(1 + table.axes + a)] = fused[static_cast<size_t>(a)].sigma_dps[grid.slot[k]];
           }
           out.row(row);
         }
@@ -229,7 +210,7 @@ void add_core_commands(CLI::App& app, Runner& run) {
         if (period <= 0.0) io::throw_bad_input(fmt::format("{}: at least 2 samples are needed", o->input));
         const core::TauGrid grid = o->taus == "all" ? core::TauGrid::kAll
                                    : o->taus == "dense" ? core::TauGrid::kDense : core::TauGrid::kOctave;
-        const std::vector<size_t> slot = grid_slots(table, period);
+        const io::GyroTable::Grid grid = table.grid(period);
         const auto names = io::channel_names(table.gyros, table.axes);
         nlohmann::json doc;
         doc["input"] = o->input;
@@ -244,7 +225,7 @@ void add_core_commands(CLI::App& app, Runner& run) {
         nlohmann::json channels = nlohmann::json::array();
         const size_t n = static_cast<size_t>(table.gyros);
         for (int a = 0; a < table.axes; ++a) {
-          const std::vector<double> axis = gridded_axis(table, a, slot);
+          const std::vector<double> axis = table.gridded_axis(a, grid);
           for (size_t i = 0; i < n; ++i) {
             std::vector<double> series(axis.size() / n);
             for (size_t k = 0; k < series.size(); ++k) series[k] = axis[k * n + i];
@@ -318,9 +299,9 @@ void add_core_commands(CLI::App& app, Runner& run) {
         const io::GyroTable table = load_input(o->input);
         const double period = table.period_s();
         if (period <= 0.0) io::throw_bad_input(fmt::format("{}: at least 2 samples are needed", o->input));
-        const std::vector<size_t> slot = grid_slots(table, period);
+        const io::GyroTable::Grid grid = table.grid(period);
         std::vector<std::vector<double>> axes;
-        for (int a = 0; a < table.axes; ++a) axes.push_back(gridded_axis(table, a, slot));
+        for (int a = 0; a < table.axes; ++a) axes.push_back(table.gridded_axis(a, grid));
         core::IdentifiedModel id;
         try {
           id = core::identify_model(axes, table.gyros, period, o->q_rate_dps2);

@@ -11,7 +11,8 @@ add_executable(gyrofuse_tests
   test_csv.cpp
   test_cli.cpp
   test_render.cpp)
-target_link_libraries(gyrofuse_tests PRIVATE gyrofuse::core gyrofuse::serialio gyrofuse::render GTest::gtest_main)
+find_package(PNG REQUIRED)
+target_link_libraries(gyrofuse_tests PRIVATE gyrofuse::core gyrofuse::serialio gyrofuse::render PNG::PNG GTest::gtest_main)
 target_compile_definitions(gyrofuse_tests PRIVATE
   GYROFUSE_EXE="$<TARGET_FILE:gyrofuse>"
   GYROFUSE_RENDER_LIB="$<TARGET_FILE:gyrofuse_render>"

@@ -1,6 +1,8 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <Eigen/Eigenvalues>
+#include <map>
 
 #include "gyrofuse/core/fusion.hpp"
 #include "gyrofuse/core/simulator.hpp"
@@ -231,4 +233,96 @@ TEST(Fusion, MissingSamplesArePredictedThrough) {
 TEST(Fusion, MethodNamesRoundTrip) {
   for (Method m : core::kAllMethods) EXPECT_EQ(core::parse_method(core::method_name(m)), m);
   EXPECT_FALSE(core::parse_method("kalman"));
+}
+
+// float32 (the board) against double (the reference) over 24 h at 100 Hz. Each step rounds
+// O(3 N) float operations on quantities of size <= Y (the largest |y|), each off by at most
+// u Y with u = 2^-24. The closed loop (I - K H) F forgets a perturbation at 1 - rho per step,
+// rho its spectral radius (the slow rate / common-bias mode), so independent roundings
+// accumulate to about 3 N u Y / sqrt(2 (1 - rho)); the bound allows 4 times that
+// (docs/fusion.md).
+TEST(Fusion, Float32StaysWithinTheRoundingBoundOver24Hours) {
+  core::ArrayModel m = test::six_gyro_model(0.1);
+  const FuserFactory f(m, {Method::kKfSequential, false});
+  const FuserFactory ss(m, {Method::kKfSequential, true});
+  Eigen::MatrixXd h = Eigen::MatrixXd::Zero(6, 7);
+  h.col(0).setOnes();
+  h.rightCols(6).setIdentity();
+  Eigen::MatrixXd fmat = Eigen::MatrixXd::Identity(7, 7);
+  fmat(0, 0) = m.rate_ar_coeff;
+  const Eigen::MatrixXd closed = (Eigen::MatrixXd::Identity(7, 7) - ss.steady_state()->gain * h) * fmat;
+  const double rho = closed.eigenvalues().cwiseAbs().maxCoeff();
+  const double forget = 1.0 - rho;
+  auto fd = f.make<double>();
+  auto ff = f.make<float>();
+  core::NormalSource normal(8);
+  const long steps = 8'640'000;
+  double y_max = 0.0, worst = 0.0;
+  double yd[6];
+  float yf[6];
+  for (long k = 0; k < steps; ++k) {
+    const double omega = 20.0 * std::sin(2.0 * M_PI * 0.01 * k * m.dt_s);
+    for (int i = 0; i < 6; ++i) {
+      yd[i] = static_cast<double>(static_cast<float>(omega + 0.6 * normal.next()));  // the board's float samples
+      yf[i] = static_cast<float>(yd[i]);
+      y_max = std::max(y_max, std::abs(yd[i]));
+    }
+    const double d = fd->step(yd).rate_dps;
+    const double s = ff->step(yf).rate_dps;
+    worst = std::max(worst, std::abs(d - s));
+  }
+  const double u = std::ldexp(1.0, -24);
+  const double bound = 4.0 * 3.0 * 6.0 * u * y_max / std::sqrt(2.0 * forget);
+  RecordProperty("float32_max_abs_diff_dps", std::to_string(worst));
+  RecordProperty("float32_bound_dps", std::to_string(bound));
+  EXPECT_LT(worst, bound) << "1 - rho " << forget << " y_max " << y_max;
+  EXPECT_GT(worst, 0.0);  // float32 really ran in float
+}
+
+// The paper's static test (section 3.1) on the L3G4200D preset: error against the truth of
+// every method, as a fraction of the raw error. Theory: a static Kalman filter averages over
+// time and beats every instantaneous combination; kf-dynamic removes the differential bias
+// the BLUE keeps; BLUE <= mean; the mean beats one gyro by about sqrt(N / (1 + (N-1) rho)).
+TEST(Fusion, StaticPresetOrderingMatchesTheory) {
+  const auto spec = [] {
+    core::SimulationSpec s;
+    s.rate_hz = 100.0;
+    s.duration_s = 600.0;
+    s.seed = 2019;
+    s.rho_white = 0.1;
+    s.rho_bias = 0.3;
+    s.lsb_dps = 0.00875;
+    const double arw[6] = {3.3, 3.5, 3.6, 3.7, 3.8, 3.6};
+    for (double a : arw) {
+      core::GyroNoiseSpec g;
+      g.arw_deg_per_sqrt_h = a;
+      g.bias_instability_deg_per_h = 8.94;
+      g.bias_dps = {0.03, -0.02, 0.01};
+      s.gyros.push_back(g);
+    }
+    return s;
+  }();
+  core::ArraySimulator sim(spec);
+  const core::ArrayModel model = sim.true_model();
+  std::vector<double> x, truth, m(18);
+  std::array<double, 3> tr{};
+  double t;
+  while (sim.next(t, tr, m)) {
+    for (int i = 0; i < 6; ++i) x.push_back(m[static_cast<size_t>(i)]);
+    truth.push_back(tr[0]);
+  }
+  double raw = 0.0;
+  for (size_t k = 0; k < truth.size(); ++k)
+    for (int i = 0; i < 6; ++i) raw += std::pow(x[k * 6 + static_cast<size_t>(i)] - truth[k], 2);
+  raw = std::sqrt(raw / (6.0 * static_cast<double>(truth.size())));
+  std::map<std::string, double> rms;
+  for (Method method : core::kAllMethods)
+    rms[std::string(core::method_name(method))] = test::rms(run(model, method, x).rate_dps, truth, 1000) / raw;
+  for (const auto& [name, r] : rms) RecordProperty("static_fraction_of_raw_" + name, std::to_string(r));
+  EXPECT_NEAR(raw, 0.6, 0.05);
+  EXPECT_NEAR(rms["mean"], std::sqrt((1.0 + 5.0 * 0.1) / 6.0), 0.03);
+  EXPECT_LE(rms["blue"], rms["mean"] * 1.001);
+  EXPECT_LE(rms["kf-dynamic"], rms["blue"] * 1.01);
+  EXPECT_LT(rms["kf-sequential"], 0.5 * rms["kf-dynamic"]);
+  EXPECT_NEAR(rms["kf-batch"], rms["kf-sequential"], 1e-9);
 }

@@ -45,6 +45,23 @@ double GyroTable::period_s() const {
   return d[d.size() / 2];
 }
 
+GyroTable::Grid GyroTable::grid(double period_s) const {
+  Grid g;
+  g.slot.resize(samples());
+  for (size_t k = 0; k < samples(); ++k) g.slot[k] = static_cast<size_t>(std::llround((t_s[k] - t_s[0]) / period_s));
+  g.slots = g.slot.empty() ? 0 : g.slot.back() + 1;
+  return g;
+}
+
+std::vector<double> GyroTable::gridded_axis(int axis, const Grid& grid) const {
+  const size_t n = static_cast<size_t>(gyros);
+  std::vector<double> out(grid.slots * n, std::numeric_limits<double>::quiet_NaN());
+  const std::vector<double> samples_of_axis = axis_samples(axis);
+  for (size_t k = 0; k < grid.slot.size(); ++k)
+    for (size_t i = 0; i < n; ++i) out[grid.slot[k] * n + i] = samples_of_axis[k * n + i];
+  return out;
+}
+
 namespace {
 
 std::vector<std::string_view> split(std::string_view line) {
@@ -161,6 +178,37 @@ GyroTable read_gyro_csv(const std::filesystem::path& path) {
     table.rate_dps.swap(reordered);
   }
   return table;
+}
+
+TruthTable read_truth_csv(const std::filesystem::path& path) {
+  std::ifstream in(path);
+  if (!in) throw_bad_input(fmt::format("{}: cannot open for reading", path.string()));
+  TruthTable t;
+  std::string line;
+  long line_no = 0;
+  while (std::getline(in, line)) {
+    ++line_no;
+    const std::string_view l = trim(line);
+    if (l.empty()) continue;
+    if (line_no == 1) {
+      if (l != "t_s,rate_dps_x,rate_dps_y,rate_dps_z")
+        throw_bad_input(fmt::format("{}:1: the truth header must be t_s,rate_dps_x,rate_dps_y,rate_dps_z", path.string()));
+      continue;
+    }
+    const auto cells = split(l);
+    if (cells.size() != 4) throw_bad_input(fmt::format("{}:{}: ragged row: {} columns, expected 4", path.string(), line_no, cells.size()));
+    for (size_t c = 0; c < 4; ++c) {
+      const std::string_view cell = trim(cells[c]);
+      double v = 0.0;
+      const auto [ptr, ec] = std::from_chars(cell.data(), cell.data() + cell.size(), v);
+      if (ec != std::errc() || ptr != cell.data() + cell.size() || !std::isfinite(v))
+        throw_bad_input(fmt::format("{}:{}: column {}: '{}' is not a finite number", path.string(), line_no, c + 1, cell));
+      if (c == 0) t.t_s.push_back(v);
+      else t.rate_dps.push_back(v);
+    }
+  }
+  if (t.t_s.empty()) throw_bad_input(fmt::format("{}: no truth samples", path.string()));
+  return t;
 }
 
 }  // namespace gyrofuse::io

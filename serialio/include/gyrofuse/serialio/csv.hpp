@@ -24,7 +24,24 @@ struct GyroTable {
   [[nodiscard]] std::vector<double> axis_samples(int axis) const;
   /// Median sample period in s.
   [[nodiscard]] double period_s() const;
+
+  /// Places each row on the regular grid of the period: slot[k] = round((t_k - t_0) / period).
+  /// Slots without a row are telemetry gaps.
+  struct Grid {
+    std::vector<size_t> slot;
+    size_t slots = 0;
+  };
+  [[nodiscard]] Grid grid(double period_s) const;
+  /// One axis on the grid, sample-major [slot * gyros + i], NaN in the gaps.
+  [[nodiscard]] std::vector<double> gridded_axis(int axis, const Grid& grid) const;
 };
+
+/// A truth CSV t_s,rate_dps_x,rate_dps_y,rate_dps_z (as written by simulate --truth).
+struct TruthTable {
+  std::vector<double> t_s;
+  std::vector<double> rate_dps;  ///< [k * 3 + axis]
+};
+[[nodiscard]] TruthTable read_truth_csv(const std::filesystem::path& path);
 
 /// Reads the generic CSV. Throws Error(kBadInput) naming the file, line and column for a
 /// bad header, a ragged row, text in a number, NaN/Inf, or non-increasing time.

@@ -1,0 +1,52 @@
+#pragma once
+// The report's figures, built from plain arrays (docs/render.md).
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "gyrofuse/render/figure.hpp"
+
+namespace gyrofuse::render {
+
+struct TimeSeriesInput {
+  std::string axis_name;                   ///< "x", "y" or "z"
+  std::vector<double> t_s;                 ///< sample times; NaN rates mark gaps
+  std::vector<std::vector<double>> raw_dps;///< one series per gyro
+  std::vector<double> mean_dps;
+  std::vector<double> reference_dps;
+  std::string reference_label = "reference kf-sequential";
+  std::vector<double> onboard_t_s, onboard_dps;  ///< the board's 1 s fused output
+  std::vector<double> truth_dps;           ///< empty when unknown
+};
+[[nodiscard]] Figure time_series_figure(const TimeSeriesInput& in);
+
+/// On-board minus reference with the tolerance band; points outside it are marked.
+[[nodiscard]] Figure residual_figure(const std::vector<double>& t_s, const std::vector<double>& residual_dps,
+                                     double tolerance_dps, const std::string& axis_name);
+
+struct AllanSeries {
+  std::string label;
+  std::vector<double> tau_s, adev_dps, ci_lo_dps, ci_hi_dps;
+  Rgb color = palette::kBlack;
+  bool emphasise = false;  ///< fused outputs: thick with whiskers; single gyros thin
+};
+/// IEEE 952 lines of the emphasised series: N (deg/sqrt(h)), B (deg/h), K (deg/h/sqrt(h)).
+struct AllanFit {
+  std::optional<double> arw_deg_per_sqrt_h, bias_instability_deg_per_h, rrw_deg_per_h_per_sqrt_h;
+  std::optional<double> spec_arw_deg_per_sqrt_h, spec_bias_instability_deg_per_h;
+};
+[[nodiscard]] Figure allan_figure(const std::vector<AllanSeries>& series, const AllanFit& fit, const std::string& title);
+
+/// Histogram with the fitted normal density scaled to the counts.
+[[nodiscard]] Figure histogram_figure(const std::vector<double>& values, const std::string& what, const std::string& unit,
+                                      int bins = 60);
+
+/// RMS error per method as % of the raw gyro RMS, static and dynamic side by side (paper Table 1).
+struct MethodRms {
+  std::string method;
+  double static_pct_of_raw = 0.0;   ///< NaN when not measured
+  double dynamic_pct_of_raw = 0.0;
+};
+[[nodiscard]] Figure comparison_figure(const std::vector<MethodRms>& rows);
+
+}  // namespace gyrofuse::render

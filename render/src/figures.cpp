@@ -1,0 +1,151 @@
+#include "gyrofuse/render/figures.hpp"
+
+#include <fmt/format.h>
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <numbers>
+
+namespace gyrofuse::render {
+
+namespace {
+constexpr Rgb kRawShades[] = {{120, 120, 120}, {150, 150, 150}, {170, 170, 170}, {135, 135, 135}, {185, 185, 185}, {160, 160, 160}};
+}
+
+Figure time_series_figure(const TimeSeriesInput& in) {
+  Figure f;
+  f.title = fmt::format("Rate, axis {}: raw gyros, mean and fused outputs", in.axis_name);
+  f.x_label = "time";
+  f.y_label = fmt::format("rate {} (deg/s)", in.axis_name);
+  f.time_axis = true;
+  for (size_t i = 0; i < in.raw_dps.size(); ++i) {
+    Line l{i == 0 ? "raw gyros" : "", in.t_s, in.raw_dps[i], kRawShades[i % std::size(kRawShades)], 1.0f, 110};
+    f.lines.push_back(std::move(l));
+  }
+  if (!in.mean_dps.empty()) f.lines.push_back({"mean", in.t_s, in.mean_dps, palette::kOrange, 2.0f, 255});
+  if (!in.truth_dps.empty()) f.lines.push_back({"truth", in.t_s, in.truth_dps, palette::kBlack, 2.0f, 255});
+  if (!in.reference_dps.empty()) f.lines.push_back({in.reference_label, in.t_s, in.reference_dps, palette::kBlue, 2.5f, 255});
+  if (!in.onboard_dps.empty()) {
+    f.lines.push_back({"on-board fused (1 s)", in.onboard_t_s, in.onboard_dps, palette::kVermillion, 2.0f, 255});
+    f.markers.push_back({"", in.onboard_t_s, in.onboard_dps, palette::kVermillion, 6.0f});
+  }
+  return f;
+}
+
+Figure residual_figure(const std::vector<double>& t_s, const std::vector<double>& r, double tol,
+                       const std::string& axis_name) {
+  Figure f;
+  f.title = fmt::format("On-board minus reference fusion, axis {} (tolerance +-{:.3g} deg/s)", axis_name, tol);
+  f.x_label = "time";
+  f.y_label = "residual (deg/s)";
+  f.time_axis = true;
+  if (!t_s.empty()) f.bands.push_back({"tolerance", {t_s.front(), t_s.back()}, {-tol, -tol}, {tol, tol}, palette::kSkyBlue, 70});
+  f.lines.push_back({"residual", t_s, r, palette::kBlue, 1.5f, 255});
+  Markers out{"outside tolerance", {}, {}, palette::kVermillion, 8.0f};
+  double peak = tol;
+  for (size_t k = 0; k < r.size(); ++k) {
+    if (std::isfinite(r[k])) peak = std::max(peak, std::abs(r[k]));
+    if (std::abs(r[k]) > tol) {
+      out.x.push_back(t_s[k]);
+      out.y.push_back(r[k]);
+    }
+  }
+  if (!out.x.empty()) f.markers.push_back(std::move(out));
+  f.y_range = std::make_pair(-1.15 * peak, 1.15 * peak);
+  return f;
+}
+
+Figure allan_figure(const std::vector<AllanSeries>& series, const AllanFit& fit, const std::string& title) {
+  Figure f;
+  f.title = title;
+  f.x_label = "averaging time tau (s)";
+  f.y_label = "Allan deviation (deg/s)";
+  f.log_x = f.log_y = true;
+  double tau_lo = std::numeric_limits<double>::infinity(), tau_hi = 0.0;
+  for (const auto& s : series) {
+    f.lines.push_back({s.label, s.tau_s, s.adev_dps, s.color, s.emphasise ? 3.0f : 1.2f, static_cast<std::uint8_t>(s.emphasise ? 255 : 170)});
+    if (s.emphasise) f.whiskers.push_back({s.tau_s, s.ci_lo_dps, s.ci_hi_dps, s.color, 1.5f});
+    for (double t : s.tau_s) {
+      tau_lo = std::min(tau_lo, t);
+      tau_hi = std::max(tau_hi, t);
+    }
+  }
+  if (!(tau_hi > 0.0)) return f;
+  auto line = [&](const std::string& label, double coef, double slope, double tau_ref, Rgb c) {
+    // sigma(tau) = coef * (tau / tau_ref)^slope, drawn across the whole tau range.
+    std::vector<double> x, y;
+    for (double t = tau_lo; t <= tau_hi * 1.0001; t *= 1.25) {
+      x.push_back(t);
+      y.push_back(coef * std::pow(t / tau_ref, slope));
+    }
+    f.lines.push_back({label, x, y, c, 1.5f, 200});
+  };
+  if (fit.arw_deg_per_sqrt_h)
+    line(fmt::format("-1/2 fit: N = {:.3g} deg/sqrt(h)", *fit.arw_deg_per_sqrt_h), *fit.arw_deg_per_sqrt_h / 60.0, -0.5, 1.0, palette::kGreen);
+  if (fit.bias_instability_deg_per_h)
+    line(fmt::format("0 fit: B = {:.3g} deg/h", *fit.bias_instability_deg_per_h), 0.664 * *fit.bias_instability_deg_per_h / 3600.0, 0.0, 1.0, palette::kPurple);
+  if (fit.rrw_deg_per_h_per_sqrt_h)
+    line(fmt::format("+1/2 fit: K = {:.3g} deg/h/sqrt(h)", *fit.rrw_deg_per_h_per_sqrt_h), *fit.rrw_deg_per_h_per_sqrt_h / 216000.0, 0.5, 3.0, palette::kYellow);
+  if (fit.spec_arw_deg_per_sqrt_h)
+    line(fmt::format("spec ARW {:.3g} deg/sqrt(h)", *fit.spec_arw_deg_per_sqrt_h), *fit.spec_arw_deg_per_sqrt_h / 60.0, -0.5, 1.0, palette::kVermillion);
+  if (fit.spec_bias_instability_deg_per_h)
+    line(fmt::format("spec B {:.3g} deg/h", *fit.spec_bias_instability_deg_per_h), 0.664 * *fit.spec_bias_instability_deg_per_h / 3600.0, 0.0, 1.0, palette::kVermillion);
+  return f;
+}
+
+Figure histogram_figure(const std::vector<double>& values, const std::string& what, const std::string& unit, int bins) {
+  Figure f;
+  f.x_label = fmt::format("{} ({})", what, unit);
+  f.y_label = "count";
+  std::vector<double> v;
+  for (double x : values)
+    if (std::isfinite(x)) v.push_back(x);
+  f.title = fmt::format("Histogram of {} with the fitted normal", what);
+  if (v.size() < 2 || bins < 1) return f;
+  double mean = 0.0;
+  for (double x : v) mean += x;
+  mean /= static_cast<double>(v.size());
+  double var = 0.0;
+  for (double x : v) var += (x - mean) * (x - mean);
+  const double sd = std::sqrt(var / static_cast<double>(v.size() - 1));
+  const auto [mn, mx] = std::minmax_element(v.begin(), v.end());
+  const double lo = *mn, hi = *mx > *mn ? *mx : *mn + 1.0;
+  const double width = (hi - lo) / bins;
+  std::vector<double> counts(static_cast<size_t>(bins), 0.0);
+  for (double x : v) counts[static_cast<size_t>(std::min(bins - 1, static_cast<int>((x - lo) / width)))] += 1.0;
+  // Bars are drawn as filled steps (a band per bin) so their width is the bin width.
+  for (int i = 0; i < bins; ++i)
+    f.bands.push_back({i == 0 ? "counts" : "", {lo + i * width, lo + (i + 1) * width}, {0.0, 0.0},
+                       {counts[static_cast<size_t>(i)], counts[static_cast<size_t>(i)]}, palette::kSkyBlue, 160});
+  std::vector<double> x, y;
+  for (int i = 0; i <= 200; ++i) {
+    const double t = lo + (hi - lo) * i / 200.0;
+    x.push_back(t);
+    const double z = sd > 0 ? (t - mean) / sd : 0.0;
+    y.push_back(static_cast<double>(v.size()) * width * std::exp(-0.5 * z * z) / (sd * std::sqrt(2.0 * std::numbers::pi)));
+  }
+  f.lines.push_back({fmt::format("normal: mean {:.3g}, sd {:.3g} {}", mean, sd, unit), x, y, palette::kVermillion, 2.5f, 255});
+  return f;
+}
+
+Figure comparison_figure(const std::vector<MethodRms>& rows) {
+  Figure f;
+  f.title = "RMS error of each method, % of the raw gyro RMS (paper Table 1)";
+  f.x_label = "method";
+  f.y_label = "RMS error (% of raw)";
+  for (size_t i = 0; i < rows.size(); ++i) {
+    f.x_categories.push_back(rows[i].method);
+    const double base = static_cast<double>(i);
+    if (std::isfinite(rows[i].static_pct_of_raw))
+      f.bands.push_back({i == 0 ? "static" : "", {base - 0.38, base - 0.02}, {0.0, 0.0},
+                         {rows[i].static_pct_of_raw, rows[i].static_pct_of_raw}, palette::kBlue, 220});
+    if (std::isfinite(rows[i].dynamic_pct_of_raw))
+      f.bands.push_back({i == 0 ? "dynamic" : "", {base + 0.02, base + 0.38}, {0.0, 0.0},
+                         {rows[i].dynamic_pct_of_raw, rows[i].dynamic_pct_of_raw}, palette::kOrange, 220});
+  }
+  f.x_range = std::make_pair(-0.6, static_cast<double>(rows.size()) - 0.4);
+  return f;
+}
+
+}  // namespace gyrofuse::render

@@ -1,0 +1,473 @@
+#include "gyrofuse/reports/report.hpp"
+
+#include <fmt/format.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <fstream>
+#include <limits>
+
+#include "gyrofuse/core/allan.hpp"
+#include "gyrofuse/core/fusion.hpp"
+#include "gyrofuse/core/identify.hpp"
+#include "gyrofuse/render/figures.hpp"
+#include "gyrofuse/render/renderer.hpp"
+#include "gyrofuse/reports/html.hpp"
+#include "gyrofuse/serialio/error.hpp"
+
+namespace gyrofuse::reports {
+
+namespace {
+
+using nlohmann::json;
+constexpr double kNan = std::numeric_limits<double>::quiet_NaN();
+constexpr const char* kAxisNames[3] = {"x", "y", "z"};
+
+struct Variant {
+  core::Method method;
+  bool steady;
+  std::string name;
+  std::string complexity;  ///< multiply-adds per step for N gyros, n = N + 1 states
+};
+
+const Variant kVariants[] = {
+    {core::Method::kMean, false, "mean", "O(N)"},
+    {core::Method::kBlue, false, "blue", "O(N)"},
+    {core::Method::kKfSequential, false, "kf-sequential", "O(N n^2), scalar updates, no matrix inverse"},
+    {core::Method::kKfBatch, false, "kf-batch", "O(n^3), LDLT of the N x N innovation covariance"},
+    {core::Method::kKfDynamic, false, "kf-dynamic", "O(N^3), N-1 scalar difference updates"},
+    {core::Method::kKfSequential, true, "kf-sequential steady", "(N+1) N, constant gains"},
+    {core::Method::kKfDynamic, true, "kf-dynamic steady", "O(N^2), constant gains"},
+};
+
+struct Run {
+  const Variant* variant;
+  std::vector<std::vector<double>> rate;  ///< [axis][slot]
+  double ns_per_step = 0.0;
+};
+
+json metric(double value, const char* unit) {
+  return {{"value", std::isfinite(value) ? json(value) : json(nullptr)}, {"unit", unit}};
+}
+
+std::string num(double v, int digits = 4) {
+  if (!std::isfinite(v)) return "&ndash;";
+  return fmt::format("{:.{}g}", v, digits);
+}
+
+/// RMS of (series - ref) over the mask.
+double rms_over(const std::vector<double>& series, const std::vector<double>& ref, const std::vector<char>& mask) {
+  double s = 0.0;
+  long long n = 0;
+  for (size_t k = 0; k < series.size(); ++k)
+    if (mask[k] && std::isfinite(series[k]) && std::isfinite(ref[k])) {
+      s += (series[k] - ref[k]) * (series[k] - ref[k]);
+      ++n;
+    }
+  return n ? std::sqrt(s / static_cast<double>(n)) : kNan;
+}
+
+struct Stats {
+  double bias = kNan, sigma = kNan;
+  core::NoiseReadings noise;
+  core::AllanCurve curve;
+};
+
+Stats error_stats(const std::vector<double>& series, const std::vector<double>& ref, const std::vector<char>& mask,
+                  double dt) {
+  Stats st;
+  std::vector<double> err(series.size(), kNan);
+  double sum = 0.0;
+  long long n = 0;
+  for (size_t k = 0; k < series.size(); ++k)
+    if (mask[k] && std::isfinite(series[k]) && std::isfinite(ref[k])) {
+      err[k] = series[k] - ref[k];
+      sum += err[k];
+      ++n;
+    }
+  if (n < 3) return st;
+  st.bias = sum / static_cast<double>(n);
+  double var = 0.0;
+  for (double e : err)
+    if (std::isfinite(e)) var += (e - st.bias) * (e - st.bias);
+  st.sigma = std::sqrt(var / static_cast<double>(n - 1));
+  // Trim leading and trailing NaN so the Allan grid covers the measured span.
+  size_t first = 0, last = err.size();
+  while (first < last && std::isnan(err[first])) ++first;
+  while (last > first && std::isnan(err[last - 1])) --last;
+  st.curve = core::overlapping_adev(std::span<const double>(err).subspan(first, last - first), dt);
+  st.noise = core::read_noise_terms(st.curve);
+  return st;
+}
+
+double value_or_nan(const std::optional<core::SlopeReading>& r) { return r ? r->value : kNan; }
+
+void write_atomically(const std::filesystem::path& path, const std::string& text) {
+  const auto tmp = path.string() + ".partial";
+  {
+    std::ofstream out(tmp, std::ios::binary);
+    out << text;
+    if (!out) io::throw_bad_input(fmt::format("{}: write failed", tmp));
+  }
+  std::filesystem::rename(tmp, path);
+}
+
+double median(std::vector<double> v) {
+  v.erase(std::remove_if(v.begin(), v.end(), [](double x) { return !std::isfinite(x); }), v.end());
+  if (v.empty()) return kNan;
+  std::sort(v.begin(), v.end());
+  return v.size() % 2 ? v[v.size() / 2] : 0.5 * (v[v.size() / 2 - 1] + v[v.size() / 2]);
+}
+
+}  // namespace
+
+ReportResult write_report(const ReportRequest& rq) {
+  auto progress = [&](std::string_view stage, std::string_view note) {
+    if (rq.progress) rq.progress(stage, note);
+  };
+  const io::GyroTable& table = rq.table;
+  const int n = table.gyros;
+  const std::string input = rq.input.string();
+  if (table.samples() < 10) io::throw_bad_input(fmt::format("{}: {} samples are too few for a report", input, table.samples()));
+  if (rq.truth && rq.truth->t_s.size() != table.samples())
+    io::throw_bad_input(fmt::format("truth: {} rows, but {} has {} samples", rq.truth->t_s.size(), input, table.samples()));
+  if (rq.truth)
+    for (size_t k = 0; k < table.samples(); ++k)
+      if (std::abs(rq.truth->t_s[k] - table.t_s[k]) > 1e-6)
+        io::throw_bad_input(fmt::format("truth: row {} has t_s = {}, {} has {}", k + 2, rq.truth->t_s[k], input, table.t_s[k]));
+
+  // ------------------------------------------------------------------ model
+  core::ArrayModel model;
+  std::string model_source = rq.model_source;
+  const double period = table.period_s();
+  if (rq.model) {
+    model = *rq.model;
+  } else {
+    progress("identify", "no model given: identifying it from the data");
+    const io::GyroTable::Grid g = table.grid(period);
+    std::vector<std::vector<double>> axes;
+    for (int a = 0; a < table.axes; ++a) axes.push_back(table.gridded_axis(a, g));
+    try {
+      model = core::identify_model(axes, n, period, 1e-10).model;
+    } catch (const std::invalid_argument& e) {
+      io::throw_bad_input(fmt::format("{}: no model was given and identifying one failed: {} (pass --model)", input, e.what()));
+    }
+    model_source = "identified from this capture (gyrofuse identify)";
+  }
+  if (model.gyro_count() != n)
+    io::throw_bad_input(fmt::format("model ({}): {} gyros, the data has {}", model_source, model.gyro_count(), n));
+  if (std::abs(period - model.dt_s) > 0.01 * model.dt_s)
+    io::throw_bad_input(fmt::format("{}: sample period {} s differs from the model's dt_s = {} s", input, period, model.dt_s));
+  const io::GyroTable::Grid grid = table.grid(model.dt_s);
+  const size_t slots = grid.slots;
+  const int axes = table.axes;
+
+  std::vector<std::vector<double>> samples(static_cast<size_t>(axes));
+  for (int a = 0; a < axes; ++a) samples[static_cast<size_t>(a)] = table.gridded_axis(a, grid);
+
+  // ------------------------------------------------------------------ fuse
+  std::vector<Run> runs;
+  for (const Variant& v : kVariants) {
+    progress("fuse", v.name);
+    std::unique_ptr<core::FuserFactory> factory;
+    try {
+      factory = std::make_unique<core::FuserFactory>(model, core::FuserOptions{v.method, v.steady});
+    } catch (const std::invalid_argument& e) {
+      if (v.steady || v.method == core::Method::kKfDynamic) continue;  // optional variants
+      io::throw_bad_input(fmt::format("model ({}): {}", model_source, e.what()));
+    }
+    Run run{&v, {}, 0.0};
+    const auto start = std::chrono::steady_clock::now();
+    for (int a = 0; a < axes; ++a)
+      run.rate.push_back(core::fuse_axis(*factory, core::Arith::kDouble, samples[static_cast<size_t>(a)]).rate_dps);
+    const double ns = std::chrono::duration<double, std::nano>(std::chrono::steady_clock::now() - start).count();
+    run.ns_per_step = ns / static_cast<double>(slots * static_cast<size_t>(axes));
+    runs.push_back(std::move(run));
+  }
+  const Run& mean_run = runs[0];
+  const Run& reference = runs[2];  // kf-sequential, double: the reference fusion
+
+  // ------------------------------------------------------------------ error references
+  progress("statistics", "errors, Allan deviations, noise terms");
+  std::vector<std::vector<double>> ref(static_cast<size_t>(axes), std::vector<double>(slots, kNan));
+  std::vector<std::vector<char>> is_static(static_cast<size_t>(axes), std::vector<char>(slots, 0)),
+      is_dynamic = is_static;
+  const size_t warmup = static_cast<size_t>(std::ceil(10.0 / model.dt_s));  // filters settle
+  for (int a = 0; a < axes; ++a) {
+    auto& r = ref[static_cast<size_t>(a)];
+    if (rq.truth) {
+      for (size_t k = 0; k < table.samples(); ++k) r[grid.slot[k]] = rq.truth->rate_dps[k * 3 + static_cast<size_t>(a)];
+    } else {
+      double s = 0.0;
+      long long c = 0;
+      for (double v : mean_run.rate[static_cast<size_t>(a)])
+        if (std::isfinite(v)) {
+          s += v;
+          ++c;
+        }
+      std::fill(r.begin(), r.end(), c ? s / static_cast<double>(c) : 0.0);  // constant-rate assumption
+    }
+    for (size_t k = warmup; k < slots; ++k) {
+      if (!std::isfinite(r[k])) continue;
+      // Static: the truth does not change between samples (constant rate, Earth rate included).
+      const bool still = !rq.truth || (k > 0 && r[k] == r[k - 1]);
+      (still ? is_static : is_dynamic)[static_cast<size_t>(a)][k] = 1;
+    }
+  }
+  auto pooled_rms = [&](const std::function<const std::vector<double>&(int)>& series, bool dynamic) {
+    double s = 0.0;
+    int used = 0;
+    for (int a = 0; a < axes; ++a) {
+      const double r = rms_over(series(a), ref[static_cast<size_t>(a)], (dynamic ? is_dynamic : is_static)[static_cast<size_t>(a)]);
+      if (std::isfinite(r)) {
+        s += r * r;
+        ++used;
+      }
+    }
+    return used ? std::sqrt(s / used) : kNan;
+  };
+  // Raw: RMS over every gyro of every axis.
+  std::vector<std::vector<std::vector<double>>> gyro_series(static_cast<size_t>(axes));
+  for (int a = 0; a < axes; ++a) {
+    gyro_series[static_cast<size_t>(a)].assign(static_cast<size_t>(n), std::vector<double>(slots));
+    for (size_t k = 0; k < slots; ++k)
+      for (int i = 0; i < n; ++i)
+        gyro_series[static_cast<size_t>(a)][static_cast<size_t>(i)][k] = samples[static_cast<size_t>(a)][k * static_cast<size_t>(n) + static_cast<size_t>(i)];
+  }
+  auto raw_rms = [&](bool dynamic) {
+    double s = 0.0;
+    int used = 0;
+    for (int a = 0; a < axes; ++a)
+      for (int i = 0; i < n; ++i) {
+        const double r = rms_over(gyro_series[static_cast<size_t>(a)][static_cast<size_t>(i)], ref[static_cast<size_t>(a)],
+                                  (dynamic ? is_dynamic : is_static)[static_cast<size_t>(a)]);
+        if (std::isfinite(r)) {
+          s += r * r;
+          ++used;
+        }
+      }
+    return used ? std::sqrt(s / used) : kNan;
+  };
+  const double raw_static = raw_rms(false), raw_dynamic = raw_rms(true);
+  json methods = json::array();
+  std::vector<render::MethodRms> bars;
+  double mean_static = kNan, mean_dynamic = kNan;
+  for (const Run& run : runs) {
+    const double st = pooled_rms([&](int a) -> const std::vector<double>& { return run.rate[static_cast<size_t>(a)]; }, false);
+    const double dy = pooled_rms([&](int a) -> const std::vector<double>& { return run.rate[static_cast<size_t>(a)]; }, true);
+    if (run.variant->method == core::Method::kMean) {
+      mean_static = st;
+      mean_dynamic = dy;
+    }
+    methods.push_back({{"method", run.variant->name},
+                       {"complexity", run.variant->complexity},
+                       {"time_per_step_ns", metric(run.ns_per_step, "ns")},
+                       {"static_rms_error", metric(st, "deg/s")},
+                       {"dynamic_rms_error", metric(dy, "deg/s")},
+                       {"static_pct_of_raw", metric(100.0 * st / raw_static, "%")},
+                       {"dynamic_pct_of_raw", metric(100.0 * dy / raw_dynamic, "%")},
+                       {"static_pct_of_mean", metric(100.0 * st / mean_static, "%")},
+                       {"dynamic_pct_of_mean", metric(100.0 * dy / mean_dynamic, "%")}});
+    bars.push_back({run.variant->name, 100.0 * st / raw_static, 100.0 * dy / raw_dynamic});
+  }
+
+  // Table 2 of the paper, per axis: each gyro, the mean and the reference methods.
+  json table2 = json::array();
+  std::vector<std::vector<std::pair<std::string, Stats>>> t2(static_cast<size_t>(axes));
+  double rho_est = 0.0;
+  for (int a = 0; a < axes; ++a) {
+    auto& rows = t2[static_cast<size_t>(a)];
+    const auto& mask = is_static[static_cast<size_t>(a)];
+    for (int i = 0; i < n; ++i)
+      rows.emplace_back(fmt::format("gyro {}", i + 1),
+                        error_stats(gyro_series[static_cast<size_t>(a)][static_cast<size_t>(i)], ref[static_cast<size_t>(a)], mask, model.dt_s));
+    for (const Run& run : runs)
+      if (!run.variant->steady && run.variant->method != core::Method::kKfBatch)
+        rows.emplace_back(run.variant->name, error_stats(run.rate[static_cast<size_t>(a)], ref[static_cast<size_t>(a)], mask, model.dt_s));
+    std::vector<double> still(samples[static_cast<size_t>(a)].size(), kNan);
+    for (size_t k = 0; k < slots; ++k)
+      if (mask[k])
+        for (int i = 0; i < n; ++i)
+          still[k * static_cast<size_t>(n) + static_cast<size_t>(i)] = samples[static_cast<size_t>(a)][k * static_cast<size_t>(n) + static_cast<size_t>(i)];
+    try {
+      rho_est += core::white_noise_statistics(still, n).rho_mean / axes;
+    } catch (const std::invalid_argument&) {
+    }
+  }
+  std::vector<double> single_sigma;
+  for (int i = 0; i < n; ++i) single_sigma.push_back(t2[0][static_cast<size_t>(i)].second.sigma);
+  const double median_sigma = median(single_sigma);
+  const double blue_bound_ratio = std::sqrt(static_cast<double>(n) / (1.0 + (n - 1) * rho_est));
+  for (int a = 0; a < axes; ++a) {
+    std::vector<double> bi, arw, sig;
+    for (int i = 0; i < n; ++i) {
+      const Stats& s = t2[static_cast<size_t>(a)][static_cast<size_t>(i)].second;
+      bi.push_back(value_or_nan(s.noise.bias_instability_deg_per_h));
+      arw.push_back(value_or_nan(s.noise.arw_deg_per_sqrt_h));
+      sig.push_back(s.sigma);
+    }
+    const double m_bi = median(bi), m_arw = median(arw), m_sig = median(sig);
+    for (const auto& [name, s] : t2[static_cast<size_t>(a)]) {
+      const double b = value_or_nan(s.noise.bias_instability_deg_per_h), w = value_or_nan(s.noise.arw_deg_per_sqrt_h);
+      table2.push_back({{"axis", kAxisNames[a]},
+                        {"source", name},
+                        {"bias", metric(s.bias, "deg/s")},
+                        {"rate_precision_1sigma", metric(s.sigma, "deg/s")},
+                        {"bias_instability", metric(b, "deg/h")},
+                        {"arw", metric(w, "deg/sqrt(h)")},
+                        {"rrw", metric(value_or_nan(s.noise.rrw_deg_per_h_per_sqrt_h), "deg/h/sqrt(h)")},
+                        {"precision_improvement_vs_median_gyro", metric(m_sig / s.sigma, "x")},
+                        {"bias_instability_improvement_vs_median_gyro", metric(m_bi / b, "x")},
+                        {"arw_improvement_vs_median_gyro", metric(m_arw / w, "x")}});
+    }
+  }
+
+  // ------------------------------------------------------------------ render
+  std::filesystem::create_directories(rq.out_dir);
+  progress("render", "figures");
+  render::Renderer renderer;
+  struct FigureOut {
+    std::string file, caption;
+  };
+  std::vector<FigureOut> figures;
+  std::vector<double> t_grid(slots);
+  for (size_t k = 0; k < slots; ++k) t_grid[k] = table.t_s[0] + static_cast<double>(k) * model.dt_s;
+  {
+    render::TimeSeriesInput ts;
+    ts.axis_name = "x";
+    ts.t_s = t_grid;
+    ts.raw_dps = gyro_series[0];
+    ts.mean_dps = mean_run.rate[0];
+    ts.reference_dps = reference.rate[0];
+    if (rq.truth) ts.truth_dps = ref[0];
+    if (table.has_onboard)
+      for (size_t k = 0; k < table.samples(); ++k)
+        if (std::isfinite(table.onboard_dps[k * 3])) {
+          ts.onboard_t_s.push_back(table.t_s[k]);
+          ts.onboard_dps.push_back(table.onboard_dps[k * 3]);
+        }
+    renderer.render(render::time_series_figure(ts), rq.out_dir / "timeseries_x.png.partial");
+    figures.push_back({"timeseries_x.png", "Raw gyros (grey), their mean and the reference fusion on axis x: the fused trace should "
+                                           "follow the truth or the motion with far less scatter than any single gyro."});
+  }
+  {
+    std::vector<render::AllanSeries> series;
+    const auto& rows = t2[0];
+    const render::Rgb colors[] = {render::palette::kOrange, render::palette::kSkyBlue, render::palette::kBlue, render::palette::kGreen};
+    size_t color = 0;
+    for (size_t r = 0; r < rows.size(); ++r) {
+      render::AllanSeries s;
+      const bool gyro = r < static_cast<size_t>(n);
+      s.label = gyro ? (r == 0 ? "single gyros" : "") : rows[r].first;
+      s.color = gyro ? render::palette::kGrey : colors[color++ % 4];
+      s.emphasise = !gyro;
+      for (const auto& p : rows[r].second.curve.points) {
+        s.tau_s.push_back(p.tau_s);
+        s.adev_dps.push_back(p.adev);
+        s.ci_lo_dps.push_back(p.ci_lo);
+        s.ci_hi_dps.push_back(p.ci_hi);
+      }
+      series.push_back(std::move(s));
+    }
+    render::AllanFit fit;
+    const Stats& refstats = rows[static_cast<size_t>(n) + 2].second;  // kf-sequential
+    if (refstats.noise.arw_deg_per_sqrt_h) fit.arw_deg_per_sqrt_h = refstats.noise.arw_deg_per_sqrt_h->value;
+    if (refstats.noise.bias_instability_deg_per_h) fit.bias_instability_deg_per_h = refstats.noise.bias_instability_deg_per_h->value;
+    if (refstats.noise.rrw_deg_per_h_per_sqrt_h) fit.rrw_deg_per_h_per_sqrt_h = refstats.noise.rrw_deg_per_h_per_sqrt_h->value;
+    renderer.render(render::allan_figure(series, fit, "Allan deviation of the static error, axis x (68 % intervals on fused outputs)"),
+                    rq.out_dir / "allan_x.png.partial");
+    figures.push_back({"allan_x.png", "Allan deviation of each gyro and of the fused outputs: fused curves should sit well below the "
+                                      "grey single-gyro curves; the fitted lines give N, B and K of the reference fusion."});
+  }
+  renderer.render(render::comparison_figure(bars), rq.out_dir / "comparison.png.partial");
+  figures.push_back({"comparison.png", "RMS error of each method as % of the raw gyro RMS, static and dynamic side by side "
+                                       "(the paper's Table 1): lower is better; the Kalman filters lead in the static test."});
+  {
+    std::vector<double> err;
+    for (size_t k = 0; k < slots; ++k)
+      if (is_static[0][k]) err.push_back(reference.rate[0][k] - ref[0][k]);
+    renderer.render(render::histogram_figure(err, "reference fusion error, axis x", "deg/s"), rq.out_dir / "histogram_x.png.partial");
+    figures.push_back({"histogram_x.png", "Distribution of the reference fusion's static error on axis x: it should be centred on "
+                                          "zero and close to the fitted normal curve."});
+  }
+
+  // ------------------------------------------------------------------ write
+  progress("write", "index.html, summary.json");
+  json summary;
+  summary["tool"] = {{"name", "gyrofuse"}, {"version", rq.tool_version}};
+  summary["input"] = {{"path", input}, {"sha256", sha256_file(rq.input)}, {"samples", table.samples()},
+                      {"gyros", n}, {"axes", axes}, {"duration", metric(table.t_s.back() - table.t_s.front() + model.dt_s, "s")},
+                      {"gaps_samples", slots - table.samples()}};
+  summary["model"] = {{"source", model_source}, {"dt_s", model.dt_s}, {"sigma_dps", model.sigma_dps}, {"q_bias_dps2", model.q_bias_dps2},
+                      {"rho_white", model.rho_white}, {"rho_bias", model.rho_bias}, {"rate_ar_coeff", model.rate_ar_coeff},
+                      {"q_rate_dps2", model.q_rate_dps2}, {"p0_rate_dps2", model.p0_rate_dps2}, {"p0_bias_dps2", model.p0_bias_dps2}};
+  summary["error_reference"] = rq.truth ? "truth" : "constant-rate assumption of a static test";
+  summary["spec"] = nullptr;
+  summary["verdict"] = {{"result", "NO SPEC"}, {"reasons", json::array({"no spec was given, so no limits were checked"})}};
+  summary["raw_rms_error"] = {{"static", metric(raw_static, "deg/s")}, {"dynamic", metric(raw_dynamic, "deg/s")}};
+  summary["methods"] = methods;
+  summary["table2"] = table2;
+  summary["theory"] = {{"rho_white_estimated", rho_est},
+                       {"blue_bound_sigma_improvement", metric(blue_bound_ratio, "x")},
+                       {"median_gyro_sigma", metric(median_sigma, "deg/s")}};
+
+  std::string html;
+  html += "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>gyrofuse report: " + html_escape(input) +
+          "</title>\n<style>body{font-family:sans-serif;margin:2em;max-width:1700px;color:#222}table{border-collapse:collapse;"
+          "margin:1em 0}td,th{border:1px solid #bbb;padding:3px 8px;text-align:right}th{background:#eee}td:first-child,"
+          "th:first-child{text-align:left}.verdict{font-size:1.4em;font-weight:bold;padding:.4em;display:inline-block}"
+          ".NOSPEC{background:#eee}.PASS{background:#c8f0c8}.FAIL{background:#f6c6c6}figure{margin:1em 0}img{max-width:100%;"
+          "border:1px solid #ddd}figcaption{color:#444}</style></head><body>\n";
+  html += "<h1>gyrofuse report</h1>\n<p>Input <code>" + html_escape(input) + "</code>, SHA-256 <code>" +
+          html_escape(summary["input"]["sha256"].get<std::string>()) + "</code><br>" +
+          fmt::format("{} gyros &times; {} axes, {} samples at {} Hz, duration {:.1f} s, {} missing samples", n, axes,
+                      table.samples(), num(1.0 / model.dt_s), table.t_s.back() - table.t_s.front() + model.dt_s,
+                      slots - table.samples()) +
+          "<br>Model: " + html_escape(model_source) + "<br>Errors against: " +
+          html_escape(summary["error_reference"].get<std::string>()) + "<br>gyrofuse " + html_escape(rq.tool_version) + "</p>\n";
+  html += "<p class=\"verdict NOSPEC\">Verdict: NO SPEC</p><p>No spec was given, so no limits were checked.</p>\n";
+  html += "<h2>Methods (the paper's Table 1, for this data)</h2>\n<table><tr><th>method</th><th>complexity</th><th>time per step (ns)</th>"
+          "<th>static RMS error (deg/s)</th><th>dynamic RMS error (deg/s)</th><th>static % of raw</th><th>dynamic % of raw</th>"
+          "<th>static % of mean</th><th>dynamic % of mean</th></tr>\n";
+  html += fmt::format("<tr><td>raw gyros</td><td></td><td></td><td>{}</td><td>{}</td><td>100</td><td>100</td><td></td><td></td></tr>\n",
+                      num(raw_static), num(raw_dynamic));
+  for (const auto& m : methods) {
+    auto v = [&](const char* key) { return m[key]["value"].is_null() ? kNan : m[key]["value"].get<double>(); };
+    html += fmt::format("<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>\n",
+                        html_escape(m["method"].get<std::string>()), html_escape(m["complexity"].get<std::string>()),
+                        num(v("time_per_step_ns"), 3), num(v("static_rms_error")), num(v("dynamic_rms_error")),
+                        num(v("static_pct_of_raw"), 3), num(v("dynamic_pct_of_raw"), 3), num(v("static_pct_of_mean"), 3),
+                        num(v("dynamic_pct_of_mean"), 3));
+  }
+  html += "</table>\n";
+  html += fmt::format("<p>Estimated white-noise correlation &rho; = {:.3f}; the BLUE bound on the precision gain over one gyro is "
+                      "&radic;(N / (1 + (N&minus;1)&rho;)) = {:.2f}&times;.</p>\n",
+                      rho_est, blue_bound_ratio);
+  for (int a = 0; a < axes; ++a) {
+    html += fmt::format("<h2>Noise terms, axis {} (the paper's Table 2, for this board)</h2>\n", kAxisNames[a]);
+    html += "<table><tr><th>source</th><th>bias (deg/s)</th><th>rate precision 1&sigma; (deg/s)</th><th>bias instability (deg/h)</th>"
+            "<th>ARW (deg/&radic;h)</th><th>RRW (deg/h/&radic;h)</th><th>precision gain (&times;)</th><th>bias-instability gain (&times;)</th></tr>\n";
+    for (const auto& row : table2) {
+      if (row["axis"] != kAxisNames[a]) continue;
+      auto v = [&](const char* key) { return row[key]["value"].is_null() ? kNan : row[key]["value"].get<double>(); };
+      html += fmt::format("<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>\n",
+                          html_escape(row["source"].get<std::string>()), num(v("bias")), num(v("rate_precision_1sigma")),
+                          num(v("bias_instability")), num(v("arw")), num(v("rrw")),
+                          num(v("precision_improvement_vs_median_gyro"), 3), num(v("bias_instability_improvement_vs_median_gyro"), 3));
+    }
+    html += "</table>\n";
+  }
+  html += "<h2>Figures</h2>\n";
+  for (const auto& f : figures)
+    html += "<figure><img src=\"" + html_escape(f.file) + "\" alt=\"" + html_escape(f.file) + "\"><figcaption>" +
+            html_escape(f.caption) + "</figcaption></figure>\n";
+  html += "</body></html>\n";
+
+  for (const auto& f : figures) std::filesystem::rename(rq.out_dir / (f.file + ".partial"), rq.out_dir / f.file);
+  write_atomically(rq.out_dir / "index.html", html);
+  write_atomically(rq.out_dir / "summary.json", summary.dump(2) + "\n");
+  return {summary, rq.out_dir / "index.html"};
+}
+
+}  // namespace gyrofuse::reports

@@ -1,0 +1,99 @@
+// ns per array step for every method, as a ratio against kf-batch measured in the same run.
+#include <benchmark/benchmark.h>
+
+#include <chrono>
+#include <map>
+
+#include "gyrofuse/core/fusion.hpp"
+#include "gyrofuse/core/simulator.hpp"
+
+using namespace gyrofuse::core;
+
+namespace {
+
+ArrayModel model(int n) {
+  ArrayModel m;
+  for (int i = 0; i < n; ++i) {
+    m.sigma_dps.push_back(0.55 + 0.01 * i);
+    m.q_bias_dps2.push_back(1e-8 * (1 + i % 3));
+    m.p0_bias_dps2.push_back(0.01);
+  }
+  m.rho_white = 0.1;
+  m.rho_bias = 0.3;
+  m.rate_ar_coeff = 0.999;
+  m.q_rate_dps2 = 1e-4;
+  return m;
+}
+
+std::vector<double> samples(int n, int steps) {
+  NormalSource normal(5);
+  std::vector<double> y(static_cast<size_t>(n * steps));
+  for (double& v : y) v = 0.6 * normal.next();
+  return y;
+}
+
+double ns_per_step(AxisFuser<double>& f, const std::vector<double>& y, int n, int steps) {
+  const auto t0 = std::chrono::steady_clock::now();
+  double sink = 0.0;
+  for (int k = 0; k < steps; ++k) sink += f.step(std::span<const double>(&y[static_cast<size_t>(k * n)], static_cast<size_t>(n))).rate_dps;
+  benchmark::DoNotOptimize(sink);
+  return std::chrono::duration<double, std::nano>(std::chrono::steady_clock::now() - t0).count() / steps;
+}
+
+/// kf-batch baseline, measured once per N in this process.
+double batch_ns(int n) {
+  static std::map<int, double> cache;
+  if (!cache.contains(n)) {
+    const FuserFactory f(model(n), {Method::kKfBatch, false});
+    auto fuser = f.make<double>();
+    const auto y = samples(n, 20000);
+    ns_per_step(*fuser, y, n, 20000);  // warm-up
+    cache[n] = ns_per_step(*fuser, y, n, 20000);
+  }
+  return cache[n];
+}
+
+void BM_Step(benchmark::State& state, Method method, bool steady) {
+  const int n = static_cast<int>(state.range(0));
+  const FuserFactory f(model(n), {method, steady});
+  auto fuser = f.make<double>();
+  const int steps = 4096;
+  const auto y = samples(n, steps);
+  int k = 0;
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(fuser->step(std::span<const double>(&y[static_cast<size_t>(k * n)], static_cast<size_t>(n))));
+    k = (k + 1) % steps;
+  }
+  const double mine = ns_per_step(*fuser, y, n, steps);
+  state.counters["ns_per_step"] = mine;
+  state.counters["speedup_vs_kf_batch"] = batch_ns(n) / mine;
+}
+
+}  // namespace
+
+BENCHMARK_CAPTURE(BM_Step, mean, Method::kMean, false)->Arg(6)->Arg(16);
+BENCHMARK_CAPTURE(BM_Step, blue, Method::kBlue, false)->Arg(6)->Arg(16);
+BENCHMARK_CAPTURE(BM_Step, kf_batch, Method::kKfBatch, false)->Arg(6)->Arg(16);
+BENCHMARK_CAPTURE(BM_Step, kf_sequential, Method::kKfSequential, false)->Arg(6)->Arg(16);
+BENCHMARK_CAPTURE(BM_Step, kf_sequential_steady, Method::kKfSequential, true)->Arg(6)->Arg(16);
+BENCHMARK_CAPTURE(BM_Step, kf_dynamic, Method::kKfDynamic, false)->Arg(6)->Arg(16);
+BENCHMARK_CAPTURE(BM_Step, kf_dynamic_steady, Method::kKfDynamic, true)->Arg(6)->Arg(16);
+
+// 24 h at 100 Hz, 3 axes, N = 6, through all seven method variants, on one core.
+static void BM_AllMethods24h(benchmark::State& state) {
+  const int n = 6;
+  const long steps = 8'640'000;
+  std::vector<double> y(static_cast<size_t>(n) * steps);
+  NormalSource normal(9);
+  for (double& v : y) v = 0.6 * normal.next();
+  for (auto _ : state) {
+    for (Method m : kAllMethods)
+      for (bool steady : {false, true}) {
+        if (steady && m != Method::kKfSequential && m != Method::kKfDynamic) continue;
+        const FuserFactory f(model(n), {m, steady});
+        for (int axis = 0; axis < 3; ++axis) benchmark::DoNotOptimize(fuse_axis(f, Arith::kDouble, y));
+      }
+  }
+  state.counters["budget_s"] = 10.0;
+}
+BENCHMARK(BM_AllMethods24h)->Unit(benchmark::kSecond)->Iterations(1);

@@ -1,0 +1,152 @@
+// Rendering through the real VTK + OSMesa stack; every check decodes the PNG.
+#include <gtest/gtest.h>
+
+#include <array>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <memory>
+
+#include "gyrofuse/render/decimate.hpp"
+#include "gyrofuse/render/figures.hpp"
+#include "gyrofuse/render/renderer.hpp"
+#include "png_image.hpp"
+
+using namespace gyrofuse;
+using render::Figure;
+using render::Line;
+
+namespace {
+
+render::Renderer& renderer() {
+  // No display, ever: the OSMesa window must not look for one.
+  unsetenv("DISPLAY");
+  static render::Renderer r;
+  return r;
+}
+
+std::filesystem::path out(const std::string& name) { return std::filesystem::temp_directory_path() / ("gyrofuse_render_" + name); }
+
+constexpr int kDark = 250;  // sum of RGB below this is ink, not background or grid
+
+std::string run(const std::string& cmd) {
+  std::array<char, 4096> buf{};
+  std::string text;
+  std::unique_ptr<FILE, int (*)(FILE*)> pipe(popen(cmd.c_str(), "r"), pclose);
+  while (pipe && fgets(buf.data(), buf.size(), pipe.get())) text += buf.data();
+  return text;
+}
+
+}  // namespace
+
+TEST(Render, HeadlessLinePassesThroughExpectedPixels) {
+  Figure f;
+  f.title = "known line";
+  f.x_label = "x (s)";
+  f.y_label = "y (deg/s)";
+  f.x_range = std::make_pair(0.0, 10.0);
+  f.y_range = std::make_pair(0.0, 10.0);
+  f.lines.push_back({"y = x", {0.0, 10.0}, {0.0, 10.0}, render::palette::kBlack, 3.0f, 255});
+  const auto g = renderer().render(f, out("line.png"));
+  ASSERT_EQ(std::getenv("DISPLAY"), nullptr);
+  const auto img = test::read_png(out("line.png"));
+  ASSERT_EQ(img.width, 1600);
+  ASSERT_EQ(img.height, 900);
+  EXPECT_GT(g.right_px - g.left_px, 1000);
+  for (double x = 0.5; x < 10.0; x += 0.5) EXPECT_LT(img.darkest_near(g.column_of(x), g.row_of(x)), kDark) << "x = " << x;
+  // Off the line, inside the plot: background, not ink.
+  EXPECT_GT(img.darkest_near(g.column_of(2.5), g.row_of(7.5), 1), 600);
+  EXPECT_GT(img.darkest_near(g.column_of(7.5), g.row_of(2.5), 1), 600);
+  const auto* corner = img.at(3, 3);
+  EXPECT_EQ(corner[0] + corner[1] + corner[2], 3 * 255);
+}
+
+TEST(Render, WindowIsMesaAndTheLibraryLinksNoX) {
+  EXPECT_NE(renderer().gl_renderer().find("Mesa"), std::string::npos);
+  const std::string libs = run(std::string("ldd ") + GYROFUSE_RENDER_LIB);
+  EXPECT_NE(libs.find("libOSMesa"), std::string::npos) << libs;
+  EXPECT_EQ(libs.find("libX11"), std::string::npos) << libs;
+  EXPECT_EQ(libs.find("libGLX"), std::string::npos) << libs;
+  EXPECT_EQ(libs.find("libGLEW.so"), std::string::npos) << libs;  // only the OSMesa GLEW
+}
+
+TEST(Render, SingleSampleSpikeInTenMillionPointsIsVisible) {
+  const size_t n = 10'000'000, spike = 6'543'210;
+  Line l{"noise", std::vector<double>(n), std::vector<double>(n, 0.0), render::palette::kBlue, 1.0f, 255};
+  for (size_t k = 0; k < n; ++k) l.x[k] = static_cast<double>(k) * 1e-3;
+  l.y[spike] = 10.0;
+  Figure f;
+  f.x_label = "t (s)";
+  f.y_label = "rate (deg/s)";
+  f.x_range = std::make_pair(0.0, 1e4);
+  f.y_range = std::make_pair(-1.0, 11.0);
+  f.lines.push_back(std::move(l));
+  const auto g = renderer().render(f, out("spike.png"));
+  const auto img = test::read_png(out("spike.png"));
+  EXPECT_LT(img.darkest_near(g.column_of(spike * 1e-3), g.row_of(9.0)), kDark + 200);
+  EXPECT_GT(img.darkest_near(g.column_of(2000.0), g.row_of(9.0)), 600);
+}
+
+TEST(Render, DecadeTicksOfALogAxisFallOnTheirPixels) {
+  Figure f;
+  f.x_label = "tau (s)";
+  f.y_label = "ADEV (deg/s)";
+  f.log_x = f.log_y = true;
+  f.x_range = std::make_pair(0.01, 1000.0);
+  f.y_range = std::make_pair(1e-4, 1.0);
+  f.lines.push_back({"", {0.01, 1000.0}, {1e-4, 1e-4}, render::palette::kBlack, 1.0f, 0});
+  const auto g = renderer().render(f, out("log.png"));
+  const auto img = test::read_png(out("log.png"));
+  const double row = g.row_of(3e-2);  // a row with no data
+  for (double decade : {0.1, 1.0, 10.0, 100.0}) {
+    const double col = g.column_of(decade);
+    // The decade's grid line lies in its column; the middle of 1..2 of that decade is blank.
+    const auto* p = img.at(static_cast<int>(std::lround(col)), static_cast<int>(row));
+    EXPECT_LT(p[0] + p[1] + p[2], 3 * 245) << "decade " << decade;
+    const auto* q = img.at(static_cast<int>(std::lround(g.column_of(decade * 1.4))), static_cast<int>(row));
+    EXPECT_EQ(q[0] + q[1] + q[2], 3 * 255) << "between " << decade << " and " << 2 * decade;
+  }
+  // Decades are equally spaced.
+  EXPECT_NEAR(g.column_of(10.0) - g.column_of(1.0), g.column_of(1000.0) - g.column_of(100.0), 1e-9);
+}
+
+TEST(Render, NanGapLeavesEmptyColumns) {
+  Line l{"with gap", {}, {}, render::palette::kBlack, 2.0f, 255};
+  for (int k = 0; k <= 1000; ++k) {
+    const double x = k * 0.01;
+    l.x.push_back(x);
+    l.y.push_back(x > 4.0 && x < 6.0 ? NAN : 5.0);
+  }
+  Figure f;
+  f.x_label = "x (s)";
+  f.y_label = "y (deg/s)";
+  f.x_range = std::make_pair(0.0, 10.0);
+  f.y_range = std::make_pair(0.0, 10.0);
+  f.lines.push_back(l);
+  const auto g = renderer().render(f, out("gap.png"));
+  const auto img = test::read_png(out("gap.png"));
+  const double row = g.row_of(5.0);
+  for (double x = 4.2; x < 5.85; x += 0.1) EXPECT_GT(img.darkest_near(g.column_of(x), row, 1), 600) << "x = " << x;
+  for (double x : {1.0, 3.8, 6.2, 9.0}) EXPECT_LT(img.darkest_near(g.column_of(x), row), kDark) << "x = " << x;
+}
+
+TEST(Render, SameInputSamePixels) {
+  Figure f = render::histogram_figure({0.1, -0.2, 0.3, 0.05, -0.1, 0.0, 0.2}, "error", "deg/s", 5);
+  renderer().render(f, out("a.png"));
+  renderer().render(f, out("b.png"));
+  EXPECT_EQ(test::read_png(out("a.png")).rgb, test::read_png(out("b.png")).rgb);
+}
+
+TEST(Decimate, EnvelopeKeepsExtremesAndIsExactWhenSmall) {
+  std::vector<double> x(100000), y(100000, 0.0);
+  for (size_t k = 0; k < x.size(); ++k) x[k] = static_cast<double>(k);
+  y[777] = -3.0;
+  y[778] = 4.0;
+  const auto d = render::minmax_envelope(x, y, 0.0, 100000.0, 100);
+  EXPECT_LE(d.x.size(), 200u);
+  EXPECT_EQ(*std::min_element(d.y.begin(), d.y.end()), -3.0);
+  EXPECT_EQ(*std::max_element(d.y.begin(), d.y.end()), 4.0);
+  const std::vector<double> sx = {0, 1, 2}, sy = {5, 6, 7};
+  const auto e = render::minmax_envelope(sx, sy, 0.0, 2.0, 100);
+  EXPECT_EQ(e.y, sy);
+}
