@@ -208,7 +208,7 @@ void add_core_commands(CLI::App& app, Runner& run) {
         const io::GyroTable table = load_input(o->input);
         const double period = table.period_s();
         if (period <= 0.0) io::throw_bad_input(fmt::format("{}: at least 2 samples are needed", o->input));
-        const core::TauGrid grid = o->taus == "all" ? core::TauGrid::kAll
+        const core::TauGrid tau_grid = o->taus == "all" ? core::TauGrid::kAll
                                    : o->taus == "dense" ? core::TauGrid::kDense : core::TauGrid::kOctave;
         const io::GyroTable::Grid grid = table.grid(period);
         const auto names = io::channel_names(table.gyros, table.axes);
@@ -229,7 +229,7 @@ void add_core_commands(CLI::App& app, Runner& run) {
           for (size_t i = 0; i < n; ++i) {
             std::vector<double> series(axis.size() / n);
             for (size_t k = 0; k < series.size(); ++k) series[k] = axis[k * n + i];
-            const core::AllanCurve curve = core::overlapping_adev(series, period, grid);
+            const core::AllanCurve curve = core::overlapping_adev(series, period, tau_grid);
             const core::NoiseReadings r = core::read_noise_terms(curve);
             nlohmann::json ch;
             ch["name"] = names[table.axes == 3 ? i * 3 + static_cast<size_t>(a) : i];

@@ -12,7 +12,7 @@ find_package(VTK 9.1 REQUIRED
   PATHS "${GYROFUSE_VTK_PREFIX}" NO_DEFAULT_PATH)
 find_package(fmt REQUIRED)
 
-add_library(gyrofuse_render
+add_library(gyrofuse_render SHARED
   src/decimate.cpp
   src/renderer.cpp
   src/figures.cpp)

@@ -7,7 +7,8 @@ add_library(gyrofuse_serialio
   src/error.cpp
   src/csv.cpp
   src/model_json.cpp
-  src/sim_spec_json.cpp)
+  src/sim_spec_json.cpp
+  src/protocol.cpp)
 add_library(gyrofuse::serialio ALIAS gyrofuse_serialio)
 target_include_directories(gyrofuse_serialio PUBLIC include)
 target_link_libraries(gyrofuse_serialio

@@ -19,6 +19,8 @@ target_compile_definitions(gyrofuse_tests PRIVATE
   GYROFUSE_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_dependencies(gyrofuse_tests gyrofuse)
 gyrofuse_target_defaults(gyrofuse_tests)
+# GCC 12 reports a false -Wrestrict inside std::string at -O3 (GCC bug 105329).
+target_compile_options(gyrofuse_tests PRIVATE $<$<CXX_COMPILER_ID:GNU>:-Wno-restrict>)
 gtest_discover_tests(gyrofuse_tests DISCOVERY_TIMEOUT 60 PROPERTIES ENVIRONMENT "DISPLAY=")
 
 if(GYROFUSE_BUILD_BENCHMARKS)

@@ -84,7 +84,7 @@ TEST(Allan, GaussMarkovBiasInstabilityIsRecovered) {
   spec.bias_corr_time_min_s = 1.0;
   spec.bias_corr_time_max_s = 100.0;
   GyroNoiseSpec g;
-  g.arw_deg_per_sqrt_h = 0.05;
+  g.arw_deg_per_sqrt_h = 0.2;  // white noise meets the 10 deg/h floor near tau = 3 s
   g.bias_instability_deg_per_h = 10.0;
   spec.gyros = {g};
   ArraySimulator sim(spec);
@@ -98,7 +98,7 @@ TEST(Allan, GaussMarkovBiasInstabilityIsRecovered) {
   EXPECT_NEAR(r.bias_instability_deg_per_h->value / 10.0, 1.0, 0.20);
   EXPECT_NEAR(r.combined.bias_instability_deg_per_h / 10.0, 1.0, 0.35);
   ASSERT_TRUE(r.arw_deg_per_sqrt_h);
-  EXPECT_NEAR(r.arw_deg_per_sqrt_h->value / 0.05, 1.0, 0.10);
+  EXPECT_NEAR(r.arw_deg_per_sqrt_h->value / 0.2, 1.0, 0.10);
 }
 
 // Angle quantisation of step q with subtractive dither: the rounding errors are then exactly

@@ -16,7 +16,7 @@ struct Result {
   std::string output;
 };
 
-Result gyrofuse(const std::string& args) {
+Result run_gyrofuse(const std::string& args) {
   const std::string cmd = std::string(GYROFUSE_EXE) + " " + args + " 2>&1";
   Result r;
   FILE* pipe = popen(cmd.c_str(), "r");
@@ -32,31 +32,31 @@ std::string tmp(const std::string& name) { return (std::filesystem::temp_directo
 }  // namespace
 
 TEST(Cli, HelpListsEverySubcommand) {
-  const Result r = gyrofuse("--help");
+  const Result r = run_gyrofuse("--help");
   EXPECT_EQ(r.code, 0);
   for (const char* sub : {"simulate", "fuse", "allan", "identify", "emulate", "capture", "decode", "report", "checkout",
                           "nightly", "demo"})
     EXPECT_NE(r.output.find(sub), std::string::npos) << sub;
   EXPECT_NE(r.output.find("Exit codes"), std::string::npos);
-  EXPECT_EQ(gyrofuse("fuse --help").code, 0);
+  EXPECT_EQ(run_gyrofuse("fuse --help").code, 0);
 }
 
 TEST(Cli, VersionAndUsageErrors) {
-  const Result v = gyrofuse("--version");
+  const Result v = run_gyrofuse("--version");
   EXPECT_EQ(v.code, 0);
   EXPECT_NE(v.output.find("gyrofuse 0."), std::string::npos);
-  EXPECT_EQ(gyrofuse("").code, 2);
-  EXPECT_EQ(gyrofuse("frobnicate").code, 2);
-  const Result bad = gyrofuse("fuse x.csv --model m.json --out o.csv --method kalman");
+  EXPECT_EQ(run_gyrofuse("").code, 2);
+  EXPECT_EQ(run_gyrofuse("frobnicate").code, 2);
+  const Result bad = run_gyrofuse("fuse x.csv --model m.json --out o.csv --method kalman");
   EXPECT_EQ(bad.code, 2);
   EXPECT_NE(bad.output.find("--method"), std::string::npos);
-  const Result dur = gyrofuse("simulate --out " + tmp("d.csv") + " --duration 5 parsecs");
+  const Result dur = run_gyrofuse("simulate --out " + tmp("d.csv") + " --duration 5 parsecs");
   EXPECT_EQ(dur.code, 2);
 }
 
 TEST(Cli, SimulateFuseRoundTrip) {
   const std::string data = tmp("sim.csv"), truth = tmp("truth.csv"), model = tmp("model.json"), fused = tmp("fused.csv");
-  const Result s = gyrofuse("simulate --duration 20s --seed 3 --motion sine --amplitude-dps 5 --frequency-hz 0.2 --out " + data +
+  const Result s = run_gyrofuse("simulate --duration 20s --seed 3 --motion sine --amplitude-dps 5 --frequency-hz 0.2 --out " + data +
                             " --truth " + truth + " --model-out " + model);
   ASSERT_EQ(s.code, 0) << s.output;
   const auto table = gyrofuse::io::read_gyro_csv(data);
@@ -64,7 +64,7 @@ TEST(Cli, SimulateFuseRoundTrip) {
   EXPECT_EQ(table.axes, 3);
   EXPECT_EQ(table.samples(), 2000u);
   for (const char* arith : {"double", "float32"}) {
-    const Result f = gyrofuse("fuse " + data + " --method kf-dynamic --model " + model + " --arith " + arith + " --out " + fused);
+    const Result f = run_gyrofuse("fuse " + data + " --method kf-dynamic --model " + model + " --arith " + arith + " --out " + fused);
     ASSERT_EQ(f.code, 0) << f.output;
     std::ifstream in(fused);
     std::string header;
@@ -78,26 +78,26 @@ TEST(Cli, SimulateFuseRoundTrip) {
 
 TEST(Cli, BadInputIsExitThreeWithWhereAndWhat) {
   const std::string bad = tmp("bad.csv"), model = tmp("model2.json");
-  ASSERT_EQ(gyrofuse("simulate --duration 2 --out " + tmp("s2.csv") + " --model-out " + model).code, 0);
+  ASSERT_EQ(run_gyrofuse("simulate --duration 2 --out " + tmp("s2.csv") + " --model-out " + model).code, 0);
   std::ofstream(bad) << "t_s,g1_x,g1_y,g1_z\n0,1,2,3\n0.01,1,2\n";
-  const Result r = gyrofuse("fuse " + bad + " --model " + model + " --out " + tmp("o.csv"));
+  const Result r = run_gyrofuse("fuse " + bad + " --model " + model + " --out " + tmp("o.csv"));
   EXPECT_EQ(r.code, 3);
   EXPECT_NE(r.output.find(bad + ":3: ragged row"), std::string::npos) << r.output;
-  const Result m = gyrofuse("fuse " + tmp("s2.csv") + " --model " + bad + " --out " + tmp("o.csv"));
+  const Result m = run_gyrofuse("fuse " + tmp("s2.csv") + " --model " + bad + " --out " + tmp("o.csv"));
   EXPECT_EQ(m.code, 3);
   EXPECT_NE(m.output.find("invalid JSON"), std::string::npos) << m.output;
-  const Result id = gyrofuse("identify " + tmp("s2.csv") + " --out " + tmp("id.json"));
+  const Result id = run_gyrofuse("identify " + tmp("s2.csv") + " --out " + tmp("id.json"));
   EXPECT_EQ(id.code, 3);
   EXPECT_NE(id.output.find("too short"), std::string::npos) << id.output;
-  const Result missing = gyrofuse("allan /nonexistent.csv --json " + tmp("a.json"));
+  const Result missing = run_gyrofuse("allan /nonexistent.csv --json " + tmp("a.json"));
   EXPECT_EQ(missing.code, 3);
   EXPECT_NE(missing.output.find("/nonexistent.csv"), std::string::npos);
 }
 
 TEST(Cli, AllanWritesTheDocumentedJson) {
   const std::string data = tmp("allan.csv"), json = tmp("allan.json");
-  ASSERT_EQ(gyrofuse("simulate --duration 60 --out " + data).code, 0);
-  const Result r = gyrofuse("allan " + data + " --json " + json + " --taus dense");
+  ASSERT_EQ(run_gyrofuse("simulate --duration 60 --out " + data).code, 0);
+  const Result r = run_gyrofuse("allan " + data + " --json " + json + " --taus dense");
   ASSERT_EQ(r.code, 0) << r.output;
   std::ifstream in(json);
   const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());

@@ -18,12 +18,20 @@ using render::Line;
 
 namespace {
 
-render::Renderer& renderer() {
-  // No display, ever: the OSMesa window must not look for one.
-  unsetenv("DISPLAY");
-  static render::Renderer r;
-  return r;
-}
+/// One window for the suite, created and destroyed inside main(): Mesa must still be loaded
+/// when the window is released, which a function-local static does not guarantee.
+class Render : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    unsetenv("DISPLAY");  // no display, ever: the OSMesa window must not look for one
+    window_ = std::make_unique<render::Renderer>();
+  }
+  static void TearDownTestSuite() { window_.reset(); }
+  static render::Renderer& renderer() { return *window_; }
+
+ private:
+  static inline std::unique_ptr<render::Renderer> window_;
+};
 
 std::filesystem::path out(const std::string& name) { return std::filesystem::temp_directory_path() / ("gyrofuse_render_" + name); }
 
@@ -39,7 +47,7 @@ std::string run(const std::string& cmd) {
 
 }  // namespace
 
-TEST(Render, HeadlessLinePassesThroughExpectedPixels) {
+TEST_F(Render, HeadlessLinePassesThroughExpectedPixels) {
   Figure f;
   f.title = "known line";
   f.x_label = "x (s)";
@@ -61,7 +69,7 @@ TEST(Render, HeadlessLinePassesThroughExpectedPixels) {
   EXPECT_EQ(corner[0] + corner[1] + corner[2], 3 * 255);
 }
 
-TEST(Render, WindowIsMesaAndTheLibraryLinksNoX) {
+TEST_F(Render, WindowIsMesaAndTheLibraryLinksNoX) {
   EXPECT_NE(renderer().gl_renderer().find("Mesa"), std::string::npos);
   const std::string libs = run(std::string("ldd ") + GYROFUSE_RENDER_LIB);
   EXPECT_NE(libs.find("libOSMesa"), std::string::npos) << libs;
@@ -70,7 +78,7 @@ TEST(Render, WindowIsMesaAndTheLibraryLinksNoX) {
   EXPECT_EQ(libs.find("libGLEW.so"), std::string::npos) << libs;  // only the OSMesa GLEW
 }
 
-TEST(Render, SingleSampleSpikeInTenMillionPointsIsVisible) {
+TEST_F(Render, SingleSampleSpikeInTenMillionPointsIsVisible) {
   const size_t n = 10'000'000, spike = 6'543'210;
   Line l{"noise", std::vector<double>(n), std::vector<double>(n, 0.0), render::palette::kBlue, 1.0f, 255};
   for (size_t k = 0; k < n; ++k) l.x[k] = static_cast<double>(k) * 1e-3;
@@ -87,7 +95,7 @@ TEST(Render, SingleSampleSpikeInTenMillionPointsIsVisible) {
   EXPECT_GT(img.darkest_near(g.column_of(2000.0), g.row_of(9.0)), 600);
 }
 
-TEST(Render, DecadeTicksOfALogAxisFallOnTheirPixels) {
+TEST_F(Render, DecadeTicksOfALogAxisFallOnTheirPixels) {
   Figure f;
   f.x_label = "tau (s)";
   f.y_label = "ADEV (deg/s)";
@@ -97,12 +105,12 @@ TEST(Render, DecadeTicksOfALogAxisFallOnTheirPixels) {
   f.lines.push_back({"", {0.01, 1000.0}, {1e-4, 1e-4}, render::palette::kBlack, 1.0f, 0});
   const auto g = renderer().render(f, out("log.png"));
   const auto img = test::read_png(out("log.png"));
-  const double row = g.row_of(3e-2);  // a row with no data
+  const double row = g.row_of(1.4e-2);  // a row with no data and no grid line
   for (double decade : {0.1, 1.0, 10.0, 100.0}) {
     const double col = g.column_of(decade);
-    // The decade's grid line lies in its column; the middle of 1..2 of that decade is blank.
-    const auto* p = img.at(static_cast<int>(std::lround(col)), static_cast<int>(row));
-    EXPECT_LT(p[0] + p[1] + p[2], 3 * 245) << "decade " << decade;
+    // The decade's 1 px grid line lies within a pixel of its column (rasterisation of a
+    // fractional position); the middle of 1..2 of that decade is blank.
+    EXPECT_LT(img.darkest_near(col, row, 1), 3 * 245) << "decade " << decade;
     const auto* q = img.at(static_cast<int>(std::lround(g.column_of(decade * 1.4))), static_cast<int>(row));
     EXPECT_EQ(q[0] + q[1] + q[2], 3 * 255) << "between " << decade << " and " << 2 * decade;
   }
@@ -110,7 +118,7 @@ TEST(Render, DecadeTicksOfALogAxisFallOnTheirPixels) {
   EXPECT_NEAR(g.column_of(10.0) - g.column_of(1.0), g.column_of(1000.0) - g.column_of(100.0), 1e-9);
 }
 
-TEST(Render, NanGapLeavesEmptyColumns) {
+TEST_F(Render, NanGapLeavesEmptyColumns) {
   Line l{"with gap", {}, {}, render::palette::kBlack, 2.0f, 255};
   for (int k = 0; k <= 1000; ++k) {
     const double x = k * 0.01;
@@ -130,7 +138,7 @@ TEST(Render, NanGapLeavesEmptyColumns) {
   for (double x : {1.0, 3.8, 6.2, 9.0}) EXPECT_LT(img.darkest_near(g.column_of(x), row), kDark) << "x = " << x;
 }
 
-TEST(Render, SameInputSamePixels) {
+TEST_F(Render, SameInputSamePixels) {
   Figure f = render::histogram_figure({0.1, -0.2, 0.3, 0.05, -0.1, 0.0, 0.2}, "error", "deg/s", 5);
   renderer().render(f, out("a.png"));
   renderer().render(f, out("b.png"));

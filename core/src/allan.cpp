@@ -244,24 +244,28 @@ namespace {
 
 /// Fits log(adev) = log(c) + slope log(tau / tau_ref) over the longest run of points whose
 /// local slope lies within tol of the target; value = c (the line at tau_ref).
+/// Runs need at least two points; with `first`, the earliest such run wins over the longest.
 std::optional<SlopeReading> fit_slope(const AllanCurve& curve, const std::vector<double>& slope, double target,
-                                      double tau_ref, double tol) {
+                                      double tau_ref, double tol, double tau_min, double tau_max, bool first = false) {
   const auto& p = curve.points;
+  auto holds = [&](size_t i) {
+    return std::abs(slope[i] - target) <= tol && p[i].tau_s >= tau_min && p[i].tau_s <= tau_max;
+  };
   size_t best_start = 0, best_len = 0;
   for (size_t i = 0; i < p.size();) {
-    if (std::abs(slope[i] - target) > tol) {
+    if (!holds(i)) {
       ++i;
       continue;
     }
     size_t j = i;
-    while (j < p.size() && std::abs(slope[j] - target) <= tol) ++j;
-    if (j - i > best_len) {
+    while (j < p.size() && holds(j)) ++j;
+    if (j - i > best_len && !(first && best_len >= 2)) {
       best_len = j - i;
       best_start = i;
     }
     i = j;
   }
-  if (best_len == 0) return std::nullopt;
+  if (best_len < 2) return std::nullopt;  // one point shows no slope
   double wsum = 0.0, acc = 0.0, edf_max = 0.0;
   for (size_t i = best_start; i < best_start + best_len; ++i) {
     const double w = p[i].edf;
@@ -295,26 +299,38 @@ NoiseReadings read_noise_terms(const AllanCurve& curve) {
   }
   const std::vector<double> slope = local_slopes(p);
   constexpr double kTol = 0.12;
+  constexpr double kInf = std::numeric_limits<double>::infinity();
+  // On a gyro's curve the terms appear in tau order Q (-1), N (-1/2), B (0), K (+1/2); each
+  // later term is searched only beyond the earlier ones, so a filtered output's low-tau hump
+  // is never read as a bias-instability floor.
   // C.2: sigma = N / sqrt(tau); N in deg/sqrt(s) -> x60 for deg/sqrt(h).
-  if (auto r = fit_slope(curve, slope, -0.5, 1.0, kTol)) out.arw_deg_per_sqrt_h = scaled(*r, 60.0);
-  // C.4: sigma = K sqrt(tau / 3); K in deg/s/sqrt(s) -> x216000 for deg/h/sqrt(h).
-  if (auto r = fit_slope(curve, slope, 0.5, 3.0, kTol)) out.rrw_deg_per_h_per_sqrt_h = scaled(*r, 216000.0);
+  // The white-noise region is the first -1/2 run: a Gauss-Markov drift also falls as tau^-1/2
+  // beyond its correlation times.
+  if (auto r = fit_slope(curve, slope, -0.5, 1.0, kTol, 0.0, kInf, true)) out.arw_deg_per_sqrt_h = scaled(*r, 60.0);
+  const double after_arw = out.arw_deg_per_sqrt_h ? out.arw_deg_per_sqrt_h->tau_hi_s : 0.0;
   // C.1: sigma = sqrt(3) Q / tau, so Q is the line's value at tau = sqrt(3) s, in deg.
-  if (auto r = fit_slope(curve, slope, -1.0, std::sqrt(3.0), kTol)) out.quantization_deg = *r;
+  const double before_arw = out.arw_deg_per_sqrt_h ? out.arw_deg_per_sqrt_h->tau_lo_s : kInf;
+  if (auto r = fit_slope(curve, slope, -1.0, std::sqrt(3.0), kTol, 0.0, before_arw)) out.quantization_deg = *r;
   // C.3: B = (flat region's minimum) / 0.664. The flat region is the longest run of points
   // with |slope| <= 0.25 and enough degrees of freedom to trust; without one, an interior
   // minimum with the curve rising after it is accepted. A curve still falling at its longest
   // tau has not shown its floor.
   constexpr double kFlat = 0.25;
   constexpr double kMinEdf = 5.0;
+  // C.4: sigma = K sqrt(tau / 3); K in deg/s/sqrt(s) -> x216000 for deg/h/sqrt(h).
+  if (auto r = fit_slope(curve, slope, 0.5, 3.0, kTol, after_arw, kInf)) out.rrw_deg_per_h_per_sqrt_h = scaled(*r, 216000.0);
+  const double before_rrw = out.rrw_deg_per_h_per_sqrt_h ? out.rrw_deg_per_h_per_sqrt_h->tau_lo_s : kInf;
+  auto flat = [&](size_t i) {
+    return std::abs(slope[i]) <= kFlat && p[i].edf >= kMinEdf && p[i].tau_s >= after_arw && p[i].tau_s <= before_rrw;
+  };
   size_t best_lo = 0, best_len = 0;
   for (size_t i = 0; i < p.size();) {
-    if (std::abs(slope[i]) > kFlat || p[i].edf < kMinEdf) {
+    if (!flat(i)) {
       ++i;
       continue;
     }
     size_t j = i;
-    while (j < p.size() && std::abs(slope[j]) <= kFlat && p[j].edf >= kMinEdf) ++j;
+    while (j < p.size() && flat(j)) ++j;
     if (j - i > best_len) {
       best_lo = i;
       best_len = j - i;
@@ -326,7 +342,12 @@ NoiseReadings read_noise_terms(const AllanCurve& curve) {
     lo = best_lo;
     hi = best_lo + best_len - 1;
   } else {
-    const auto it = std::min_element(p.begin(), p.end(), [](const AllanPoint& a, const AllanPoint& b) { return a.adev < b.adev; });
+    size_t first = 0;
+    while (first + 1 < p.size() && p[first].tau_s < after_arw) ++first;
+    size_t last = p.size();
+    while (last > first + 1 && p[last - 1].tau_s > before_rrw) --last;
+    const auto it = std::min_element(p.begin() + static_cast<long>(first), p.begin() + static_cast<long>(last),
+                                     [](const AllanPoint& a, const AllanPoint& b) { return a.adev < b.adev; });
     lo = hi = static_cast<size_t>(it - p.begin());
   }
   size_t imin = lo;
@@ -336,7 +357,7 @@ NoiseReadings read_noise_terms(const AllanCurve& curve) {
     out.bias_instability_note = "the Allan deviation is still falling at the longest tau (" +
                                 std::to_string(p.back().tau_s) + " s): the capture is too short to show the "
                                 "bias-instability floor";
-  } else if (best_len < 2 && imin == 0) {
+  } else if (best_len < 2 && (imin == 0 || p[imin].tau_s < after_arw)) {
     out.bias_instability_note = "the Allan deviation rises from the shortest tau: no flat region";
   } else {
     SlopeReading r;

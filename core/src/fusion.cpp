@@ -1,6 +1,7 @@
 #include "gyrofuse/core/fusion.hpp"
 
 #include <Eigen/Cholesky>
+#include <Eigen/LU>
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -482,35 +483,38 @@ class SteadyStateDynamicFuser final : public AxisFuser<S> {
   StateVector<S> x_;
 };
 
-/// Iterates the (data-independent) covariance recursion to its fixed point, then forms the
-/// constant gain K = P- H^T (H P- H^T + R)^-1 with LDLT. Returns the converged prior P-.
-Eigen::MatrixXd converge_covariance(const Eigen::VectorXd& f, const Eigen::MatrixXd& q,
-                                    const Eigen::MatrixXd& h, const Eigen::MatrixXd& r,
-                                    const Eigen::MatrixXd& p0, long& iterations) {
-  constexpr long kMaxIterations = 20'000'000;
-  SequentialCore<double> core;
-  core.system.f = f;
-  core.system.q = q;
-  core.measurement = make_measurement<double>(h, r);
-  core.p = p0;
-  core.x = StateVector<double>::Zero(f.size());
-  std::vector<double> zeros(static_cast<size_t>(h.rows()), 0.0);
-  StateMatrix<double> previous = core.p;
-  for (long it = 1; it <= kMaxIterations; ++it) {
-    core.step(zeros);
-    const double scale = core.p.cwiseAbs().maxCoeff();
-    if (it % 16 == 0) {
-      if ((core.p - previous).cwiseAbs().maxCoeff() <= 1e-13 * scale) {
-        iterations = it;
-        core.system.predict(core.x, core.p);
-        return core.p;
-      }
-      previous = core.p;
+/// Solves the filter DARE P = F P F^T - F P H^T (H P H^T + R)^-1 H P F^T + Q for the prior
+/// covariance with the structure-preserving doubling algorithm (Chu, Fan & Lin 2005), which
+/// converges quadratically: with A = F^T, G = H^T R^-1 H and X_0 = Q,
+///   W = I + G_k X_k,  A_{k+1} = A_k W^-1 A_k,  G_{k+1} = G_k + A_k W^-1 G_k A_k^T,
+///   X_{k+1} = X_k + A_k^T X_k W^-1 A_k.
+/// Every inverse is a checked LU solve. Throws std::invalid_argument when it does not settle.
+Eigen::MatrixXd solve_dare(const Eigen::VectorXd& f, const Eigen::MatrixXd& q, const Eigen::MatrixXd& h,
+                           const Eigen::MatrixXd& r, long& iterations) {
+  const Eigen::Index n = f.size();
+  Eigen::MatrixXd a = f.asDiagonal();  // F is diagonal, so A = F^T = F
+  Eigen::MatrixXd g = h.transpose() * spd_solve(r, h, "R");
+  Eigen::MatrixXd x = q;
+  const Eigen::MatrixXd eye = Eigen::MatrixXd::Identity(n, n);
+  for (int k = 1; k <= 100; ++k) {
+    const Eigen::PartialPivLU<Eigen::MatrixXd> lu(eye + g * x);
+    if (!(std::abs(lu.determinant()) > 1e-300)) break;
+    const Eigen::MatrixXd w_a = lu.solve(a);
+    const Eigen::MatrixXd w_g = lu.solve(g);
+    const Eigen::MatrixXd x_next = x + a.transpose() * x * w_a;
+    g = g + a * w_g * a.transpose();
+    a = a * w_a;
+    const double change = (x_next - x).cwiseAbs().maxCoeff();
+    x = 0.5 * (x_next + x_next.transpose());
+    if (!x.allFinite()) break;
+    if (change <= 1e-14 * x.cwiseAbs().maxCoeff()) {
+      iterations = k;
+      return x;
     }
   }
   throw std::invalid_argument(
-      "--steady-state: the covariance did not converge in 2e7 steps; a steady state needs "
-      "q_bias_dps2 > 0 (and q_rate_dps2 > 0 or rate_ar_coeff < 1)");
+      "--steady-state: the Riccati equation has no stabilising solution for this model (a mode that the "
+      "measurements cannot see is driven by process noise)");
 }
 
 }  // namespace
@@ -550,17 +554,21 @@ FuserFactory::FuserFactory(ArrayModel model, FuserOptions options)
 
   // Without process noise on every bias the covariance decays to zero as 1/k: no steady state.
   const bool bias_noise = std::all_of(model_.q_bias_dps2.begin(), model_.q_bias_dps2.end(), [](double q) { return q > 0.0; });
-  const bool rate_noise = model_.q_rate_dps2 > 0.0 || std::abs(model_.rate_ar_coeff) < 1.0;
-  if ((options_.method == Method::kKfSequential || options_.method == Method::kKfDynamic) &&
-      (!bias_noise || (options_.method == Method::kKfSequential && !rate_noise)))
+  if ((options_.method == Method::kKfSequential || options_.method == Method::kKfDynamic) && !bias_noise)
     throw std::invalid_argument(
-        "--steady-state needs q_bias_dps2 > 0 for every gyro (and, for kf-sequential, q_rate_dps2 > 0 or "
-        "|rate_ar_coeff| < 1): without process noise the covariance decays to zero and never settles");
+        "--steady-state needs q_bias_dps2 > 0 for every gyro: without process noise the covariance decays to "
+        "zero and never settles");
+  // y_i = omega + b_i cannot tell the rate from a common bias shift [1, -1, ..., -1]. With
+  // a = 1 that mode does not decay and its variance grows without bound: no steady state.
+  if (options_.method == Method::kKfSequential && std::abs(model_.rate_ar_coeff) >= 1.0)
+    throw std::invalid_argument(
+        "--steady-state for kf-sequential needs |rate_ar_coeff| < 1: with a random-walk rate the common mode "
+        "of rate and bias is unobservable and its variance grows without bound");
   auto ss = std::make_shared<SteadyStateGain>();
   if (options_.method == Method::kKfSequential) {
     const Eigen::MatrixXd h = full_h(n);
     const Eigen::MatrixXd prior =
-        converge_covariance(full_f(model_), full_q(model_), h, r, full_p0(model_), ss->iterations);
+        solve_dare(full_f(model_), full_q(model_), h, r, ss->iterations);
     const Eigen::MatrixXd hp = h * prior;
     const Eigen::MatrixXd kt = spd_solve(hp * h.transpose() + r, hp, "H P H^T + R");
     ss->gain = kt.transpose();
@@ -569,8 +577,7 @@ FuserFactory::FuserFactory(ArrayModel model, FuserOptions options)
   } else if (options_.method == Method::kKfDynamic) {
     const DynamicDesign dd = dynamic_design(model_, blue_weights_);
     const Eigen::MatrixXd eye = Eigen::MatrixXd::Identity(n - 1, n - 1);
-    const Eigen::MatrixXd prior = converge_covariance(Eigen::VectorXd::Ones(n - 1), dd.q, eye,
-                                                      dd.rz, dd.p0, ss->iterations);
+    const Eigen::MatrixXd prior = solve_dare(Eigen::VectorXd::Ones(n - 1), dd.q, eye, dd.rz, ss->iterations);
     const Eigen::MatrixXd kt = spd_solve(prior + dd.rz, prior, "P + D R D^T");
     ss->gain = kt.transpose();
     const Eigen::MatrixXd post = prior - prior * kt;

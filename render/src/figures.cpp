@@ -109,15 +109,22 @@ Figure histogram_figure(const std::vector<double>& values, const std::string& wh
   double var = 0.0;
   for (double x : v) var += (x - mean) * (x - mean);
   const double sd = std::sqrt(var / static_cast<double>(v.size() - 1));
-  const auto [mn, mx] = std::minmax_element(v.begin(), v.end());
-  const double lo = *mn, hi = *mx > *mn ? *mx : *mn + 1.0;
+  // The bins span the 0.1 .. 99.9 percentiles, so a few outliers do not squash the shape;
+  // the legend says how many fell outside.
+  std::vector<double> sorted = v;
+  std::sort(sorted.begin(), sorted.end());
+  const double lo = sorted[sorted.size() / 1000];
+  double hi = sorted[sorted.size() - 1 - sorted.size() / 1000];
+  if (!(hi > lo)) hi = lo + 1.0;
+  const size_t outside = static_cast<size_t>(std::count_if(v.begin(), v.end(), [&](double x) { return x < lo || x > hi; }));
   const double width = (hi - lo) / bins;
   std::vector<double> counts(static_cast<size_t>(bins), 0.0);
-  for (double x : v) counts[static_cast<size_t>(std::min(bins - 1, static_cast<int>((x - lo) / width)))] += 1.0;
-  // Bars are drawn as filled steps (a band per bin) so their width is the bin width.
-  for (int i = 0; i < bins; ++i)
-    f.bands.push_back({i == 0 ? "counts" : "", {lo + i * width, lo + (i + 1) * width}, {0.0, 0.0},
-                       {counts[static_cast<size_t>(i)], counts[static_cast<size_t>(i)]}, palette::kSkyBlue, 160});
+  for (double x : v)
+    if (x >= lo && x <= hi) counts[static_cast<size_t>(std::min(bins - 1, static_cast<int>((x - lo) / width)))] += 1.0;
+  Bars b{fmt::format("counts ({} of {} outside the range shown)", outside, v.size()), {}, counts, palette::kSkyBlue};
+  for (int i = 0; i < bins; ++i) b.x.push_back(lo + (i + 0.5) * width);
+  f.bars.push_back(std::move(b));
+  f.bar_width_fraction = 0.95;
   std::vector<double> x, y;
   for (int i = 0; i <= 200; ++i) {
     const double t = lo + (hi - lo) * i / 200.0;
@@ -134,16 +141,17 @@ Figure comparison_figure(const std::vector<MethodRms>& rows) {
   f.title = "RMS error of each method, % of the raw gyro RMS (paper Table 1)";
   f.x_label = "method";
   f.y_label = "RMS error (% of raw)";
+  Bars st{"static", {}, {}, palette::kBlue}, dy{"dynamic", {}, {}, palette::kOrange};
   for (size_t i = 0; i < rows.size(); ++i) {
     f.x_categories.push_back(rows[i].method);
     const double base = static_cast<double>(i);
-    if (std::isfinite(rows[i].static_pct_of_raw))
-      f.bands.push_back({i == 0 ? "static" : "", {base - 0.38, base - 0.02}, {0.0, 0.0},
-                         {rows[i].static_pct_of_raw, rows[i].static_pct_of_raw}, palette::kBlue, 220});
-    if (std::isfinite(rows[i].dynamic_pct_of_raw))
-      f.bands.push_back({i == 0 ? "dynamic" : "", {base + 0.02, base + 0.38}, {0.0, 0.0},
-                         {rows[i].dynamic_pct_of_raw, rows[i].dynamic_pct_of_raw}, palette::kOrange, 220});
+    st.x.push_back(base);  // VTK sets the bar series of one x side by side
+    st.height.push_back(std::isfinite(rows[i].static_pct_of_raw) ? rows[i].static_pct_of_raw : 0.0);
+    dy.x.push_back(base);
+    dy.height.push_back(std::isfinite(rows[i].dynamic_pct_of_raw) ? rows[i].dynamic_pct_of_raw : 0.0);
   }
+  f.bars = {st, dy};
+  f.bar_width_fraction = 0.7;
   f.x_range = std::make_pair(-0.6, static_cast<double>(rows.size()) - 0.4);
   return f;
 }

@@ -6,7 +6,7 @@
 #include <vtkChartLegend.h>
 #include <vtkChartXY.h>
 #include <vtkContextScene.h>
-#include <vtkContextView.h>
+#include <vtkContextActor.h>
 #include <vtkDoubleArray.h>
 #include <vtkFloatArray.h>
 #include <vtkNew.h>
@@ -160,8 +160,13 @@ std::string time_unit(double span_s, double& scale) {
 
 }  // namespace
 
+/// What vtkContextView does, without the Views module: a context scene drawn by a 2D actor
+/// into an (OSMesa, off-screen) render window.
 struct Renderer::Impl {
-  vtkNew<vtkContextView> view;
+  vtkNew<vtkRenderWindow> window;
+  vtkNew<vtkRenderer> renderer;
+  vtkNew<vtkContextActor> actor;
+  vtkNew<vtkContextScene> scene;
   vtkNew<vtkWindowToImageFilter> grab;
   vtkNew<vtkPNGWriter> writer;
 };
@@ -171,11 +176,15 @@ Renderer::Renderer(RenderOptions options) : options_(options), impl_(std::make_u
       options_.scale < 1 || options_.scale > 4)
     throw std::invalid_argument(fmt::format("render: size {}x{} x{} is outside 100..8000 px, scale 1..4",
                                             options_.width_px, options_.height_px, options_.scale));
-  vtkRenderWindow* window = impl_->view->GetRenderWindow();
+  vtkRenderWindow* window = impl_->window;
+  window->AddRenderer(impl_->renderer);
+  impl_->actor->SetScene(impl_->scene);
+  impl_->renderer->AddActor(impl_->actor);
+  impl_->scene->SetRenderer(impl_->renderer);
   window->SetOffScreenRendering(1);
   window->SetMultiSamples(0);  // no MSAA: identical pixels on every run
   window->SetSize(options_.width_px * options_.scale, options_.height_px * options_.scale);
-  impl_->view->GetRenderer()->SetBackground(1.0, 1.0, 1.0);
+  impl_->renderer->SetBackground(1.0, 1.0, 1.0);
   impl_->grab->SetInput(window);
   impl_->grab->SetInputBufferTypeToRGB();
   impl_->grab->ReadFrontBufferOff();
@@ -185,7 +194,7 @@ Renderer::Renderer(RenderOptions options) : options_(options), impl_(std::make_u
 Renderer::~Renderer() = default;
 
 std::string Renderer::gl_renderer() const {
-  vtkRenderWindow* window = impl_->view->GetRenderWindow();
+  vtkRenderWindow* window = impl_->window;
   window->Render();
   auto* gl = vtkOpenGLRenderWindow::SafeDownCast(window);
   return gl ? gl->ReportCapabilities() : std::string("unknown");
@@ -193,7 +202,7 @@ std::string Renderer::gl_renderer() const {
 
 Geometry Renderer::render(const Figure& fig, const std::filesystem::path& png) {
   const int s = options_.scale;
-  vtkContextScene* scene = impl_->view->GetScene();
+  vtkContextScene* scene = impl_->scene;
   scene->ClearItems();
   vtkNew<vtkChartXY> chart;
   scene->AddItem(chart);
@@ -248,6 +257,7 @@ Geometry Renderer::render(const Figure& fig, const std::filesystem::path& png) {
   const auto [y0, y1] = axis_range(yr, fig.y_range, ymap);
 
   const int columns = options_.width_px * s;
+  std::vector<std::pair<double, double>> ink;  // plotted points, for the legend's placement
   for (const auto& b : fig.bands) {
     std::vector<double> bx, blo, bhi;
     for (size_t k = 0; k < b.x.size(); ++k) {
@@ -256,7 +266,10 @@ Geometry Renderer::render(const Figure& fig, const std::filesystem::path& png) {
       bhi.push_back(ymap(b.hi[k]));
     }
     auto* area = vtkPlotArea::SafeDownCast(chart->AddPlot(vtkChart::AREA));
-    area->SetInputData(make_table({bx, blo, bhi}), "c0", "c1", "c2");
+    area->SetInputData(make_table({bx, blo, bhi}));
+    area->SetInputArray(0, "c0");
+    area->SetInputArray(1, "c1");
+    area->SetInputArray(2, "c2");
     area->GetBrush()->SetColor(b.color.r, b.color.g, b.color.b, b.alpha);
     area->GetPen()->SetLineType(vtkPen::NO_PEN);
     area->SetLabel(b.label);
@@ -268,6 +281,8 @@ Geometry Renderer::render(const Figure& fig, const std::filesystem::path& png) {
       bx.push_back(xmap(b.x[k]));
       bh.push_back(ymap(b.height[k]));
     }
+    for (size_t k = 0; k < bx.size(); ++k)
+      for (double frac : {0.0, 0.5, 1.0}) ink.emplace_back(bx[k], bh[k] * frac);
     vtkPlot* bar = chart->AddPlot(vtkChart::BAR);
     bar->SetInputData(make_table({bx, bh}), 0, 1);
     bar->SetColor(b.color.r, b.color.g, b.color.b, 255);
@@ -294,6 +309,8 @@ Geometry Renderer::render(const Figure& fig, const std::filesystem::path& png) {
       py[k] = ymap(l.y[k]);
     }
     const Decimated d = minmax_envelope(px, py, x0, x1, options_.decimate ? columns : 0);
+    const size_t stride = std::max<size_t>(1, d.x.size() / 4000);
+    for (size_t k = 0; k < d.x.size(); k += stride) ink.emplace_back(d.x[k], d.y[k]);
     add_segments(d.x, d.y, l.color, l.alpha, l.width_px, l.label);
   }
   for (const auto& w : fig.whiskers) {
@@ -320,6 +337,7 @@ Geometry Renderer::render(const Figure& fig, const std::filesystem::path& png) {
     pts->SetLegendVisibility(!m.label.empty());
   }
 
+  chart->SetBarWidthFraction(static_cast<float>(fig.bar_width_fraction));
   chart->SetTitle(fig.title);
   chart->GetTitleProperties()->SetFontSize(22 * s);
   chart->GetTitleProperties()->SetBold(true);
@@ -362,12 +380,32 @@ Geometry Renderer::render(const Figure& fig, const std::filesystem::path& png) {
   if (any_label) {
     vtkChartLegend* legend = chart->GetLegend();
     legend->SetLabelSize(15 * s);
-    legend->SetHorizontalAlignment(vtkChartLegend::RIGHT);
-    legend->SetVerticalAlignment(vtkChartLegend::TOP);
+    // The corner of the plot with the least data under it, so the legend hides nothing.
+    struct Corner {
+      int h, v;
+      double x_lo, x_hi, y_lo, y_hi;
+    };
+    const double wx = 0.32 * (x1 - x0), wy = 0.30 * (y1 - y0);
+    const Corner corners[4] = {{vtkChartLegend::RIGHT, vtkChartLegend::TOP, x1 - wx, x1, y1 - wy, y1},
+                               {vtkChartLegend::LEFT, vtkChartLegend::TOP, x0, x0 + wx, y1 - wy, y1},
+                               {vtkChartLegend::RIGHT, vtkChartLegend::BOTTOM, x1 - wx, x1, y0, y0 + wy},
+                               {vtkChartLegend::LEFT, vtkChartLegend::BOTTOM, x0, x0 + wx, y0, y0 + wy}};
+    size_t best = 0, best_count = std::numeric_limits<size_t>::max();
+    for (size_t c = 0; c < 4; ++c) {
+      size_t count = 0;
+      for (const auto& [px, py] : ink)
+        if (px >= corners[c].x_lo && px <= corners[c].x_hi && py >= corners[c].y_lo && py <= corners[c].y_hi) ++count;
+      if (count < best_count) {
+        best = c;
+        best_count = count;
+      }
+    }
+    legend->SetHorizontalAlignment(corners[best].h);
+    legend->SetVerticalAlignment(corners[best].v);
     legend->GetBrush()->SetColor(255, 255, 255, 235);
   }
 
-  vtkRenderWindow* window = impl_->view->GetRenderWindow();
+  vtkRenderWindow* window = impl_->window;
   window->Render();
   impl_->grab->Modified();
   impl_->writer->SetFileName(png.c_str());

@@ -208,10 +208,13 @@ ReportResult write_report(const ReportRequest& rq) {
         }
       std::fill(r.begin(), r.end(), c ? s / static_cast<double>(c) : 0.0);  // constant-rate assumption
     }
-    for (size_t k = warmup; k < slots; ++k) {
-      if (!std::isfinite(r[k])) continue;
-      // Static: the truth does not change between samples (constant rate, Earth rate included).
-      const bool still = !rq.truth || (k > 0 && r[k] == r[k - 1]);
+    // Static: the truth has not changed for 10 s (constant rate, Earth rate included), so a
+    // filter's lag after a move counts as dynamic error, where it belongs.
+    size_t constant_since = 0;
+    for (size_t k = 0; k < slots; ++k) {
+      if (k > 0 && !(r[k] == r[k - 1])) constant_since = k;
+      if (k < warmup || !std::isfinite(r[k])) continue;
+      const bool still = !rq.truth || k - constant_since >= warmup;
       (still ? is_static : is_dynamic)[static_cast<size_t>(a)][k] = 1;
     }
   }

@@ -83,6 +83,8 @@ struct Figure {
   std::vector<Markers> markers;
   /// Category labels under bars at x = 0, 1, 2, ... (replaces numeric x ticks).
   std::vector<std::string> x_categories;
+  /// Bar width as a fraction of the spacing of a bar series' x values.
+  double bar_width_fraction = 0.8;
 };
 
 /// Where the data landed, in PNG pixel coordinates (row 0 at the top), and how to map data.

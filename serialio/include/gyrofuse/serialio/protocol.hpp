@@ -1,0 +1,75 @@
+#pragma once
+// Board protocol v1 (docs/protocol.md): attached sync marker 1A CF FC 1D, then a CCSDS Space
+// Packet (CCSDS 133.0-B-2) with a CUC time secondary header and a CRC-16/IBM-3740 packet error
+// control. All fields big-endian.
+#include <array>
+#include <cstdint>
+#include <optional>
+#include <span>
+#include <string>
+#include <vector>
+
+namespace gyrofuse::io {
+
+inline constexpr std::array<std::uint8_t, 4> kSyncMarker = {0x1A, 0xCF, 0xFC, 0x1D};
+inline constexpr std::uint16_t kApidScience = 0x100;
+inline constexpr std::uint16_t kApidHousekeeping = 0x101;
+inline constexpr size_t kPrimaryHeaderBytes = 6;
+inline constexpr size_t kSecondaryHeaderBytes = 6;  ///< CUC: 4 octets of s, 2 of 1/65536 s
+inline constexpr size_t kCrcBytes = 2;
+inline constexpr size_t kMaxPacketBytes = 65536;    ///< primary header + data field
+inline constexpr int kMaxSamplesPerFrame = 1000;
+
+/// CRC-16/IBM-3740 (CCITT-FALSE): poly 0x1021, init 0xFFFF, no reflection, xorout 0.
+/// Check value of "123456789" is 0x29B1.
+[[nodiscard]] std::uint16_t crc16_ibm3740(std::span<const std::uint8_t> bytes, std::uint16_t crc = 0xFFFF);
+
+/// APID 0x100, sent once a second.
+struct ScienceFrame {
+  std::uint16_t sequence = 0;        ///< 14-bit CCSDS sequence count
+  double board_time_s = 0.0;         ///< CUC time of the frame's last sample
+  std::uint8_t n_gyros = 0;
+  std::uint16_t m_samples = 0;
+  std::uint32_t period_us = 0;
+  float lsb_dps = 0.0f;              ///< deg/s per count
+  std::uint16_t status = 0;
+  std::vector<std::int16_t> temperature_centi_c;  ///< [N], 0.01 degC
+  std::array<float, 3> fused_dps{};               ///< the board's fused rate at the frame time
+  std::vector<std::int16_t> raw_counts;           ///< [M][N][3]
+
+  /// Sample j was taken at T - (M - 1 - j) * period.
+  [[nodiscard]] double sample_time_s(int j) const {
+    return board_time_s - static_cast<double>(m_samples - 1 - j) * period_us * 1e-6;
+  }
+  [[nodiscard]] double rate_dps(int j, int gyro, int axis) const {
+    return raw_counts[(static_cast<size_t>(j) * n_gyros + static_cast<size_t>(gyro)) * 3 + static_cast<size_t>(axis)] *
+           static_cast<double>(lsb_dps);
+  }
+};
+
+/// On-board fusion method codes carried by housekeeping.
+enum class BoardMethod : std::uint8_t { kMean = 0, kBlue = 1, kKfSequential = 2, kKfBatch = 3, kKfDynamic = 4 };
+
+/// APID 0x101, every 10 s and at start-up: identity and the on-board fusion's own model.
+struct Housekeeping {
+  std::uint16_t sequence = 0;
+  double board_time_s = 0.0;
+  std::string serial, firmware, gyro_part;  ///< at most 16 bytes each
+  std::uint8_t n_gyros = 0;
+  BoardMethod method = BoardMethod::kKfSequential;
+  bool steady_state = false;
+  bool float32 = true;
+  std::uint32_t uptime_s = 0;
+  float dt_s = 0.01f, rho_white = 0.0f, rho_bias = 0.0f, rate_ar_coeff = 1.0f, q_rate_dps2 = 0.0f, p0_rate_dps2 = 1.0f;
+  std::vector<float> sigma_dps, q_bias_dps2, p0_bias_dps2;  ///< [N]
+};
+
+/// User-data sizes implied by the counts.
+[[nodiscard]] constexpr size_t science_user_bytes(size_t n, size_t m) { return 26 + 2 * n + 6 * m * n; }
+[[nodiscard]] constexpr size_t housekeeping_user_bytes(size_t n) { return 81 + 12 * n; }
+
+/// Encodes a complete frame: marker, primary header, CUC time, user data and CRC.
+[[nodiscard]] std::vector<std::uint8_t> encode(const ScienceFrame& frame);
+[[nodiscard]] std::vector<std::uint8_t> encode(const Housekeeping& hk);
+
+}  // namespace gyrofuse::io
