@@ -136,9 +136,6 @@ void add_report_commands(CLI::App& app, Runner& run) {
       };
     });
   }
-  add_pending(app, "emulate", "Play simulated protocol-v1 frames to a serial port or a new pseudo-terminal");
-  add_pending(app, "capture", "Record a board over serial or USB into a crash-safe raw archive");
-  add_pending(app, "decode", "Decode a capture archive to the generic CSV and link statistics");
   add_pending(app, "checkout", "Capture a board, report it and give a PASS/FAIL verdict");
   add_pending(app, "nightly", "Report every new capture under a directory, with trends");
 }

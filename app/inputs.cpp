@@ -4,6 +4,7 @@
 #include <cstdlib>
 
 #include "app.hpp"
+#include "gyrofuse/serialio/capture.hpp"
 #include "gyrofuse/serialio/error.hpp"
 
 namespace gyrofuse::app {
@@ -12,9 +13,7 @@ io::GyroTable load_input(const std::filesystem::path& input) {
   std::error_code ec;
   if (!std::filesystem::exists(input, ec))
     io::throw_bad_input(fmt::format("{}: no such file or capture directory", input.string()));
-  if (std::filesystem::is_directory(input, ec))
-    io::throw_bad_input(fmt::format("{}: capture directories are not readable by this build yet; pass a CSV",
-                                    input.string()));
+  if (std::filesystem::is_directory(input, ec)) return io::decode_capture(input).table;
   return io::read_gyro_csv(input);
 }
 

@@ -15,6 +15,7 @@ int main(int argc, char** argv) {
       "Exit codes: 0 ok, 1 checkout verdict FAIL, 2 usage error, 3 bad input data or config, 4 link or device error.");
   Runner run;
   add_core_commands(app, run);
+  add_link_commands(app, run);
   add_report_commands(app, run);
   try {
     app.parse(argc, argv);

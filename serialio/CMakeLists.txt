@@ -2,16 +2,23 @@
 # the raw archive and the file formats (generic CSV, model.json, simulation specs).
 find_package(nlohmann_json 3.10 REQUIRED)
 find_package(fmt REQUIRED)
+find_package(ZLIB REQUIRED)
 
 add_library(gyrofuse_serialio
   src/error.cpp
   src/csv.cpp
   src/model_json.cpp
   src/sim_spec_json.cpp
-  src/protocol.cpp)
+  src/protocol.cpp
+  src/decoder.cpp
+  src/archive.cpp
+  src/serial.cpp
+  src/serial_baud.cpp
+  src/emulator.cpp
+  src/capture.cpp)
 add_library(gyrofuse::serialio ALIAS gyrofuse_serialio)
 target_include_directories(gyrofuse_serialio PUBLIC include)
 target_link_libraries(gyrofuse_serialio
   PUBLIC gyrofuse::core nlohmann_json::nlohmann_json
-  PRIVATE fmt::fmt)
+  PRIVATE fmt::fmt ZLIB::ZLIB)
 gyrofuse_target_defaults(gyrofuse_serialio)

@@ -10,7 +10,10 @@ add_executable(gyrofuse_tests
   test_identify.cpp
   test_csv.cpp
   test_cli.cpp
-  test_render.cpp)
+  test_render.cpp
+  test_protocol.cpp
+  test_archive.cpp
+  test_link.cpp)
 find_package(PNG REQUIRED)
 target_link_libraries(gyrofuse_tests PRIVATE gyrofuse::core gyrofuse::serialio gyrofuse::render PNG::PNG GTest::gtest_main)
 target_compile_definitions(gyrofuse_tests PRIVATE

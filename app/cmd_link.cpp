@@ -1,0 +1,304 @@
+// emulate, capture, decode: the board link.
+#include <fcntl.h>
+#include <fmt/format.h>
+#include <pty.h>
+#include <termios.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <chrono>
+#include <csignal>
+#include <cstdio>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <thread>
+
+#include "app.hpp"
+#include "gyrofuse/serialio/capture.hpp"
+#include "gyrofuse/serialio/emulator.hpp"
+#include "gyrofuse/serialio/error.hpp"
+#include "gyrofuse/serialio/model_json.hpp"
+
+namespace gyrofuse::app {
+
+namespace {
+
+std::atomic<bool> g_stop{false};
+extern "C" void on_signal(int) { g_stop.store(true); }
+
+/// "T:D" -> (T, D) in seconds, for --pause-at and --disconnect-at.
+std::pair<double, double> parse_at(const std::string& text, const std::string& option) {
+  const size_t colon = text.find(':');
+  if (colon == std::string::npos) throw CLI::ValidationError(option, fmt::format("'{}' must be T:D (seconds)", text));
+  return {parse_duration_s(text.substr(0, colon), option), parse_duration_s(text.substr(colon + 1), option)};
+}
+
+/// A pseudo-terminal whose slave is raw from the start, so no line discipline touches a byte.
+struct Pty {
+  int master = -1, slave = -1;
+  std::string path;
+  void open_new() {
+    termios tio{};
+    cfmakeraw(&tio);
+    char name[256] = {};
+    if (openpty(&master, &slave, name, &tio, nullptr) != 0)
+      throw io::Error(io::ErrorKind::kLink, fmt::format("openpty failed: {}", std::strerror(errno)));
+    path = name;
+  }
+  void close_all() {
+    if (master >= 0) ::close(master);
+    if (slave >= 0) ::close(slave);
+    master = slave = -1;
+  }
+};
+
+void relink(const std::string& link, const std::string& target) {
+  if (link.empty()) return;
+  const std::string tmp = link + ".new";
+  std::filesystem::remove(tmp);
+  std::filesystem::create_symlink(target, tmp);
+  std::filesystem::rename(tmp, link);  // atomic: a reader sees the old or the new pty
+}
+
+bool write_all(int fd, const std::vector<std::uint8_t>& bytes) {
+  size_t done = 0;
+  while (done < bytes.size()) {
+    const ssize_t n = ::write(fd, bytes.data() + done, bytes.size() - done);
+    if (n < 0 && errno == EINTR) continue;
+    if (n < 0) return false;
+    done += static_cast<size_t>(n);
+  }
+  return true;
+}
+
+}  // namespace
+
+struct EmulateSettings {
+  std::string preset = "l3g4200d-array", duration, port, link, record;
+  std::optional<std::uint64_t> seed;
+  double speed = 1.0;
+  int baud = 921600;
+  bool pty = false;
+  io::Faults faults;
+  std::vector<std::string> pauses, disconnects;
+};
+
+int run_emulator(const EmulateSettings& s, const std::function<void(const std::string&)>& on_path) {
+  io::EmulatorOptions eo;
+  eo.spec = io::read_simulation_spec(resolve_preset(s.preset));
+  if (!s.duration.empty()) eo.spec.duration_s = parse_duration_s(s.duration, "--duration");
+  if (s.seed) eo.spec.seed = *s.seed;
+  if (eo.spec.lsb_dps > 0.0) eo.lsb_dps = eo.spec.lsb_dps;
+  eo.faults = s.faults;
+  std::vector<std::pair<double, double>> pauses, disconnects;
+  for (const auto& p : s.pauses) pauses.push_back(parse_at(p, "--pause-at"));
+  for (const auto& d : s.disconnects) disconnects.push_back(parse_at(d, "--disconnect-at"));
+  io::BoardEmulator emu(eo);
+
+  Pty pty;
+  int fd = -1;
+  if (s.pty) {
+    pty.open_new();
+    fd = pty.master;
+    relink(s.link, pty.path);
+    on_path(pty.path);
+  } else {
+    std::string error;
+    auto port = io::SerialPort::open(s.port, {s.baud}, error);
+    if (!port) throw io::Error(io::ErrorKind::kLink, error);
+    fd = ::open(s.port.c_str(), O_RDWR | O_NOCTTY | O_CLOEXEC);
+    if (fd < 0) throw io::Error(io::ErrorKind::kLink, fmt::format("{}: cannot open: {}", s.port, std::strerror(errno)));
+  }
+  std::ofstream record;
+  if (!s.record.empty()) record.open(s.record, std::ios::binary);
+  const auto start = std::chrono::steady_clock::now();
+  double paused_s = 0.0;
+  std::vector<std::uint8_t> wire, clean;
+  for (int second = 0; !g_stop.load(); ++second) {
+    for (const auto& [at, len] : pauses)
+      if (second == static_cast<int>(at)) {
+        std::this_thread::sleep_for(std::chrono::duration<double>(len));
+        paused_s += len;
+      }
+    wire.clear();
+    clean.clear();
+    if (!emu.next_second(wire, &clean)) break;
+    if (s.speed > 0.0) {
+      const auto due = start + std::chrono::duration<double>(second / s.speed + paused_s);
+      std::this_thread::sleep_until(due);
+    }
+    for (const auto& [at, len] : disconnects)
+      if (s.pty && second == static_cast<int>(at)) {
+        pty.close_all();  // the cable is pulled: the reader sees a hang-up
+        std::this_thread::sleep_for(std::chrono::duration<double>(len));
+        paused_s += len;
+        pty.open_new();  // and plugged back in, as a new device
+        fd = pty.master;
+        relink(s.link, pty.path);
+        on_path(pty.path);
+      }
+    if (!write_all(fd, wire)) throw io::Error(io::ErrorKind::kLink, fmt::format("write to the port failed: {}", std::strerror(errno)));
+    if (record) record.write(reinterpret_cast<const char*>(clean.data()), static_cast<std::streamsize>(clean.size()));
+  }
+  if (s.pty) {
+    ::tcdrain(fd);
+    std::this_thread::sleep_for(std::chrono::milliseconds(300));  // let the reader drain the pty
+    pty.close_all();
+  } else {
+    ::close(fd);
+  }
+  return kOk;
+}
+
+int run_capture_cli(const io::CaptureOptions& base) {
+  io::CaptureOptions o = base;
+  o.stop = &g_stop;
+  const bool tty = ::isatty(STDERR_FILENO) == 1;
+  o.status = [tty](const io::CaptureStatus& s) {
+    const std::string line =
+        fmt::format("[capture] {:.0f} s | {} | frames {} | samples {} | CRC fail {} | gaps {} | unplugs {} | {:.0f} B/s{}",
+                    s.elapsed_s, s.state, s.stats.frames_good, s.samples, s.stats.frames_rejected_crc, s.stats.sequence_gaps,
+                    s.unplugs, s.bytes_per_s,
+                    s.counters ? fmt::format(" | overruns {}", s.counters->overrun + s.counters->buffer_overrun) : "");
+    if (tty) std::fprintf(stderr, "\r\033[K%s", line.c_str());
+    else std::fprintf(stderr, "%s\n", line.c_str());
+  };
+  std::signal(SIGINT, on_signal);
+  std::signal(SIGTERM, on_signal);
+  const io::CaptureResult r = io::run_capture(o);
+  if (tty) std::fprintf(stderr, "\n");
+  fmt::print("captured {} bytes, {} good frames, {} CRC failures, {} gaps, {} unplugs -> {}\n", r.stats.bytes_total,
+             r.stats.frames_good, r.stats.frames_rejected_crc, r.stats.sequence_gaps, r.unplugs, o.out_dir.string());
+  return kOk;
+}
+
+void add_link_commands(CLI::App& app, Runner& run) {
+  {
+    auto s = std::make_shared<EmulateSettings>();
+    CLI::App* c = app.add_subcommand("emulate", "Play simulated protocol-v1 frames to a serial port or a new pseudo-terminal");
+    c->add_option("--preset", s->preset, "Simulation preset or spec file")->capture_default_str();
+    c->add_option("--duration", s->duration, "Simulated duration: seconds, or a number with s, m or h");
+    c->add_option("--seed", s->seed, "Random seed");
+    c->add_option("--speed", s->speed, "Playback speed: 1 real time, 10 ten times faster, 0 as fast as possible")
+        ->check(CLI::Range(0.0, 1e6))
+        ->capture_default_str();
+    auto* port = c->add_option("--port", s->port, "Serial port to write to");
+    auto* pty = c->add_flag("--pty", s->pty, "Create a pseudo-terminal and print its path");
+    port->excludes(pty);
+    c->add_option("--baud", s->baud, "Baud rate for --port")->capture_default_str();
+    c->add_option("--link", s->link, "With --pty: keep this symlink pointing at the current pty (like /dev/serial/by-id)");
+    c->add_option("--record", s->record, "Also write the clean byte stream, before faults, to this file");
+    c->add_option("--bit-flip-rate", s->faults.bit_flip_rate, "Probability per byte of a flipped bit")->check(CLI::Range(0.0, 1.0));
+    c->add_option("--drop-rate", s->faults.drop_rate, "Probability per byte of dropping it")->check(CLI::Range(0.0, 1.0));
+    c->add_option("--insert-rate", s->faults.insert_rate, "Probability per byte of inserting a random byte")->check(CLI::Range(0.0, 1.0));
+    c->add_option("--fault-seed", s->faults.seed, "Seed of the fault injection");
+    c->add_option("--pause-at", s->pauses, "T:D: stop sending for D s after simulated second T");
+    c->add_option("--disconnect-at", s->disconnects, "T:D (with --pty): close the pty at second T, open a new one D s later");
+    c->callback([s, c, &run] {
+      if (!s->pty && s->port.empty()) throw CLI::RequiredError("--port or --pty");
+      run = [s] {
+        std::signal(SIGINT, on_signal);
+        std::signal(SIGTERM, on_signal);
+        return run_emulator(*s, [](const std::string& path) {
+          fmt::print("pty: {}\n", path);
+          std::fflush(stdout);
+        });
+      };
+      (void)c;
+    });
+  }
+  {
+    struct Opts {
+      std::string port, usb, out, duration;
+      int baud = 921600;
+    };
+    auto o = std::make_shared<Opts>();
+    CLI::App* c = app.add_subcommand("capture", "Record a board over serial into a crash-safe raw archive");
+    auto* port = c->add_option("--port", o->port, "Path, /dev/serial/by-id/..., or usb:VID:PID[:SERIAL] of a USB-serial adapter");
+    auto* usb = c->add_option("--usb", o->usb, "VID:PID[:SERIAL] of a vendor-class bulk device (libusb)");
+    port->excludes(usb);
+    c->add_option("--baud", o->baud, "Baud rate, up to 4000000")->check(CLI::Range(50, 4000000))->capture_default_str();
+    c->add_option("--out", o->out, "Capture directory")->required();
+    c->add_option("--duration", o->duration, "Stop after this long, waiting through unplugs: seconds, or with s, m or h");
+    c->callback([o, &run] {
+      if (o->port.empty() && o->usb.empty()) throw CLI::RequiredError("--port or --usb");
+      if (!o->usb.empty())
+        throw CLI::ValidationError("--usb", "libusb bulk capture is not in this build yet; a USB-serial adapter works with --port usb:VID:PID");
+      run = [o] {
+        io::CaptureOptions co;
+        co.port = io::PortSpec{o->port};
+        co.settings.baud = o->baud;
+        co.out_dir = o->out;
+        co.duration_s = o->duration.empty() ? 0.0 : parse_duration_s(o->duration, "--duration");
+        co.tool_version = kVersion;
+        return run_capture_cli(co);
+      };
+    });
+  }
+  {
+    struct Opts {
+      std::string capture, csv, json;
+    };
+    auto o = std::make_shared<Opts>();
+    CLI::App* c = app.add_subcommand("decode", "Decode a capture's raw archive to the generic CSV and link statistics");
+    c->add_option("CAPTURE", o->capture, "Capture directory")->required();
+    c->add_option("--csv", o->csv, "Samples in deg/s, board time, on-board fused columns");
+    c->add_option("--json", o->json, "Link statistics");
+    c->callback([o, &run] {
+      run = [o] {
+        const io::DecodedCapture d = io::decode_capture(o->capture);
+        if (!o->csv.empty()) {
+          std::vector<std::string> header = {"t_s"};
+          for (const auto& n : io::channel_names(d.table.gyros, 3)) header.push_back(n);
+          for (const char* n : {"onboard_x", "onboard_y", "onboard_z"}) header.push_back(n);
+          io::CsvWriter w(o->csv, header);
+          std::vector<double> row(header.size());
+          const size_t g = static_cast<size_t>(d.table.gyros);
+          for (size_t k = 0; k < d.table.samples(); ++k) {
+            row[0] = d.table.t_s[k];
+            for (size_t i = 0; i < g; ++i)
+              for (size_t a = 0; a < 3; ++a) row[1 + i * 3 + a] = d.table.rate_dps[(k * 3 + a) * g + i];
+            for (size_t a = 0; a < 3; ++a) row[1 + 3 * g + a] = d.table.onboard_dps[k * 3 + a];
+            w.row(row);
+          }
+          w.close();
+        }
+        const io::LinkStats& s = d.stats;
+        nlohmann::json j = {{"bytes_total", s.bytes_total},
+                            {"bytes_in_good_frames", s.bytes_in_good_frames},
+                            {"bytes_skipped", s.bytes_skipped},
+                            {"bytes_rejected", s.bytes_rejected},
+                            {"bytes_truncated", s.bytes_truncated},
+                            {"frames_good", s.frames_good},
+                            {"frames_science", s.frames_science},
+                            {"frames_housekeeping", s.frames_housekeeping},
+                            {"frames_rejected_crc", s.frames_rejected_crc},
+                            {"frames_rejected_header", s.frames_rejected_header},
+                            {"frames_rejected_length", s.frames_rejected_length},
+                            {"frames_unknown_apid", s.frames_unknown_apid},
+                            {"sequence_gaps", s.sequence_gaps},
+                            {"frames_missing", s.frames_missing},
+                            {"samples", d.table.samples()},
+                            {"samples_out_of_order", d.samples_out_of_order},
+                            {"archive_truncated", d.archive.truncated},
+                            {"archive_note", d.archive.note}};
+        nlohmann::json events = nlohmann::json::array();
+        for (const auto& e : d.events) events.push_back(nlohmann::json::parse(e, nullptr, false));
+        j["link_events"] = events;
+        if (d.housekeeping)
+          j["board"] = {{"serial", d.housekeeping->serial}, {"firmware", d.housekeeping->firmware}, {"gyro_part", d.housekeeping->gyro_part}};
+        if (!o->json.empty()) {
+          std::ofstream out(o->json);
+          out << j.dump(2) << '\n';
+          if (!out) io::throw_bad_input(fmt::format("{}: write failed", o->json));
+        }
+        if (d.archive.truncated) std::fprintf(stderr, "gyrofuse: note: %s\n", d.archive.note.c_str());
+        fmt::print("decoded {} samples from {} good frames ({} bytes; {} skipped, {} rejected, {} truncated)\n", d.table.samples(),
+                   s.frames_good, s.bytes_total, s.bytes_skipped, s.bytes_rejected, s.bytes_truncated);
+        return kOk;
+      };
+    });
+  }
+}
+
+}  // namespace gyrofuse::app

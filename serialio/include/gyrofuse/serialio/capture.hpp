@@ -1,0 +1,66 @@
+#pragma once
+// Capture a board into a capture directory (raw.gfa + meta.json), and decode one back.
+#include <atomic>
+#include <filesystem>
+#include <functional>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "gyrofuse/serialio/archive.hpp"
+#include "gyrofuse/serialio/csv.hpp"
+#include "gyrofuse/serialio/decoder.hpp"
+#include "gyrofuse/serialio/serial.hpp"
+
+namespace gyrofuse::io {
+
+inline constexpr const char* kArchiveName = "raw.gfa";
+inline constexpr const char* kMetaName = "meta.json";
+
+struct CaptureStatus {
+  std::string state;        ///< "connected PATH" or "waiting: REASON"
+  LinkStats stats;          ///< live decode of what arrived
+  std::uint64_t samples = 0;
+  double bytes_per_s = 0.0;
+  int unplugs = 0;
+  double elapsed_s = 0.0;
+  std::optional<SerialCounters> counters;
+};
+
+struct CaptureOptions {
+  PortSpec port;
+  SerialSettings settings;
+  std::filesystem::path out_dir;
+  double duration_s = 0.0;                 ///< 0: until *stop
+  const std::atomic<bool>* stop = nullptr;
+  std::function<void(const CaptureStatus&)> status;  ///< about twice a second
+  std::string tool_version;
+};
+
+struct CaptureResult {
+  LinkStats stats;
+  int unplugs = 0;
+  bool ever_connected = false;
+};
+
+/// Records until the duration has passed or *stop is set. Read errors and unplugs are logged in
+/// the archive and retried with bounded backoff (0.1 s doubling to 2 s); the port is looked up
+/// again on every attempt. Throws Error(kLink) only when the device never appeared at all.
+CaptureResult run_capture(const CaptureOptions& options);
+
+struct DecodedCapture {
+  GyroTable table;                       ///< 3 axes, on-board fused columns, t_s in board time
+  LinkStats stats;
+  std::optional<Housekeeping> housekeeping;  ///< the latest
+  std::vector<std::string> events;       ///< link events (JSON text) in order
+  ArchiveSummary archive;
+  std::uint64_t samples_out_of_order = 0;
+};
+
+/// A pure function of the archive: a replay is a re-decode. Throws Error(kBadInput) when the
+/// directory holds no archive or no science frame.
+[[nodiscard]] DecodedCapture decode_capture(const std::filesystem::path& dir);
+
+[[nodiscard]] bool is_capture_dir(const std::filesystem::path& path);
+
+}  // namespace gyrofuse::io

@@ -1,0 +1,193 @@
+#include "gyrofuse/serialio/capture.hpp"
+
+#include <fmt/format.h>
+
+#include <chrono>
+#include <cmath>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <thread>
+
+#include "gyrofuse/serialio/error.hpp"
+
+namespace gyrofuse::io {
+
+namespace {
+
+std::string utc_now() {
+  const auto now = std::chrono::system_clock::now();
+  const std::time_t t = std::chrono::system_clock::to_time_t(now);
+  std::tm tm{};
+  gmtime_r(&t, &tm);
+  char buf[32];
+  std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", &tm);
+  return buf;
+}
+
+std::string json_string(const std::string& s) { return nlohmann::json(s).dump(); }
+
+void write_meta(const std::filesystem::path& dir, const nlohmann::json& meta) {
+  const auto tmp = dir / (std::string(kMetaName) + ".partial");
+  {
+    std::ofstream out(tmp);
+    out << meta.dump(2) << '\n';
+  }
+  std::filesystem::rename(tmp, dir / kMetaName);
+}
+
+nlohmann::json stats_json(const LinkStats& s) {
+  return {{"bytes_total", s.bytes_total},
+          {"bytes_in_good_frames", s.bytes_in_good_frames},
+          {"bytes_skipped", s.bytes_skipped},
+          {"bytes_rejected", s.bytes_rejected},
+          {"bytes_truncated", s.bytes_truncated},
+          {"frames_good", s.frames_good},
+          {"frames_rejected_crc", s.frames_rejected_crc},
+          {"frames_rejected_header", s.frames_rejected_header},
+          {"frames_rejected_length", s.frames_rejected_length},
+          {"frames_unknown_apid", s.frames_unknown_apid},
+          {"sequence_gaps", s.sequence_gaps},
+          {"frames_missing", s.frames_missing}};
+}
+
+}  // namespace
+
+bool is_capture_dir(const std::filesystem::path& path) {
+  std::error_code ec;
+  return std::filesystem::is_directory(path, ec) && std::filesystem::exists(path / kArchiveName, ec);
+}
+
+CaptureResult run_capture(const CaptureOptions& o) {
+  using clock = std::chrono::steady_clock;
+  std::filesystem::create_directories(o.out_dir);
+  ArchiveWriter archive(o.out_dir / kArchiveName);
+  nlohmann::json meta = {{"tool", "gyrofuse"}, {"tool_version", o.tool_version}, {"port", o.port.text},
+                         {"baud", o.settings.baud}, {"format", "8N1 raw"}, {"start_utc", utc_now()}, {"board", nullptr}};
+  write_meta(o.out_dir, meta);
+
+  CaptureResult result;
+  std::optional<Housekeeping> board;
+  std::uint64_t samples = 0;
+  Decoder live({[&](const ScienceFrame& f, std::uint64_t) { samples += f.m_samples; },
+                [&](const Housekeeping& h, std::uint64_t) { board = h; }, {}});
+  const auto start = clock::now();
+  auto elapsed = [&] { return std::chrono::duration<double>(clock::now() - start).count(); };
+  auto done = [&] {
+    return (o.stop && o.stop->load()) || (o.duration_s > 0.0 && elapsed() >= o.duration_s);
+  };
+  std::vector<std::uint8_t> buf(1 << 16);
+  double backoff_s = 0.1;
+  auto last_status = clock::now();
+  std::uint64_t bytes_at_status = 0;
+  std::string state = "waiting";
+  std::optional<SerialCounters> counters;
+  auto report = [&](bool force) {
+    if (!o.status || (!force && clock::now() - last_status < std::chrono::milliseconds(500))) return;
+    const double dt = std::chrono::duration<double>(clock::now() - last_status).count();
+    CaptureStatus s{state, live.stats(), samples, dt > 0 ? (live.stats().bytes_total - bytes_at_status) / dt : 0.0,
+                    result.unplugs, elapsed(), counters};
+    o.status(s);
+    last_status = clock::now();
+    bytes_at_status = live.stats().bytes_total;
+  };
+
+  while (!done()) {
+    const std::string path = o.port.resolve();
+    std::string error = path.empty() ? fmt::format("{}: no such device", o.port.text) : "";
+    std::optional<SerialPort> port;
+    if (!path.empty()) port = SerialPort::open(path, o.settings, error);
+    if (!port) {
+      state = "waiting: " + error;
+      report(false);
+      const auto until = clock::now() + std::chrono::duration<double>(backoff_s);
+      while (!done() && clock::now() < until) std::this_thread::sleep_for(std::chrono::milliseconds(20));
+      backoff_s = std::min(2.0, backoff_s * 2.0);
+      continue;
+    }
+    backoff_s = 0.1;
+    archive.event(result.ever_connected ? "replug" : "open", fmt::format("\"port\":{},\"path\":{}", json_string(o.port.text), json_string(path)));
+    archive.event("settings", fmt::format("\"baud\":{},\"format\":\"8N1\"", o.settings.baud));
+    result.ever_connected = true;
+    state = "connected " + path;
+    const auto base = port->counters();
+    while (!done()) {
+      const ReadResult r = port->read(buf, 100);
+      if (r.status == ReadStatus::kData) {
+        const std::span<const std::uint8_t> chunk(buf.data(), r.bytes);
+        archive.data(chunk);
+        live.push(chunk);
+      } else if (r.status != ReadStatus::kTimeout) {
+        archive.event(r.status == ReadStatus::kHangup ? "unplug" : "error", fmt::format("\"path\":{},\"cause\":{}", json_string(path), json_string(r.message)));
+        ++result.unplugs;
+        state = "waiting: " + path + ": " + r.message;
+        break;
+      }
+      if (const auto c = port->counters(); c && base) {
+        counters = SerialCounters{c->overrun - base->overrun, c->buffer_overrun - base->buffer_overrun,
+                                  c->frame - base->frame, c->parity - base->parity};
+      }
+      archive.sync_if_due();
+      report(false);
+    }
+    if (counters && (counters->overrun || counters->buffer_overrun))
+      archive.event("overrun", fmt::format("\"overrun\":{},\"buffer_overrun\":{}", counters->overrun, counters->buffer_overrun));
+  }
+  archive.event("close", fmt::format("\"elapsed_s\":{:.3f}", elapsed()));
+  archive.sync();
+  live.finish();
+  result.stats = live.stats();
+  report(true);
+  meta["end_utc"] = utc_now();
+  if (board) meta["board"] = {{"serial", board->serial}, {"firmware", board->firmware}, {"gyro_part", board->gyro_part}};
+  meta["live_stats"] = stats_json(result.stats);
+  meta["unplugs"] = result.unplugs;
+  write_meta(o.out_dir, meta);
+  if (!result.ever_connected)
+    throw Error(ErrorKind::kLink, fmt::format("{}: the device never appeared ({}); the empty capture is in {}", o.port.text,
+                                              state, o.out_dir.string()));
+  return result;
+}
+
+DecodedCapture decode_capture(const std::filesystem::path& dir) {
+  const auto archive_path = dir / kArchiveName;
+  if (!std::filesystem::exists(archive_path))
+    throw Error(ErrorKind::kBadInput, fmt::format("{}: not a capture directory (no {})", dir.string(), kArchiveName));
+  DecodedCapture out;
+  GyroTable& t = out.table;
+  t.axes = 3;
+  t.has_onboard = true;
+  double last_t = -INFINITY;
+  Decoder decoder({[&](const ScienceFrame& f, std::uint64_t) {
+                     if (t.gyros == 0) t.gyros = f.n_gyros;
+                     if (f.n_gyros != t.gyros) return;  // a different board layout mid-capture
+                     for (int j = 0; j < f.m_samples; ++j) {
+                       const double ts = f.sample_time_s(j);
+                       if (!(ts > last_t + 1e-9)) {
+                         ++out.samples_out_of_order;
+                         continue;
+                       }
+                       last_t = ts;
+                       t.t_s.push_back(ts);
+                       for (int a = 0; a < 3; ++a)
+                         for (int i = 0; i < f.n_gyros; ++i) t.rate_dps.push_back(f.rate_dps(j, i, a));
+                       for (int a = 0; a < 3; ++a)
+                         t.onboard_dps.push_back(j == f.m_samples - 1 ? static_cast<double>(f.fused_dps[static_cast<size_t>(a)]) : NAN);
+                     }
+                   },
+                   [&](const Housekeeping& h, std::uint64_t) { out.housekeeping = h; }, {}});
+  out.archive = read_archive(archive_path, [&](const ArchiveRecord& r) {
+    if (r.type == RecordType::kData) {
+      decoder.push(r.payload);
+    } else {
+      out.events.emplace_back(reinterpret_cast<const char*>(r.payload.data()), r.payload.size());
+    }
+  });
+  decoder.finish();
+  out.stats = decoder.stats();
+  if (t.t_s.empty())
+    throw Error(ErrorKind::kBadInput, fmt::format("{}: no science frame decoded from {} bytes{}", dir.string(), out.stats.bytes_total,
+                                                  out.archive.truncated ? " (" + out.archive.note + ")" : ""));
+  return out;
+}
+
+}  // namespace gyrofuse::io

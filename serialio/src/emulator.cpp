@@ -1,0 +1,116 @@
+#include "gyrofuse/serialio/emulator.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <stdexcept>
+
+namespace gyrofuse::io {
+
+core::ArrayModel model_from_housekeeping(const Housekeeping& hk) {
+  core::ArrayModel m;
+  m.dt_s = hk.dt_s;
+  m.rho_white = hk.rho_white;
+  m.rho_bias = hk.rho_bias;
+  m.rate_ar_coeff = hk.rate_ar_coeff;
+  m.q_rate_dps2 = hk.q_rate_dps2;
+  m.p0_rate_dps2 = hk.p0_rate_dps2;
+  m.sigma_dps.assign(hk.sigma_dps.begin(), hk.sigma_dps.end());
+  m.q_bias_dps2.assign(hk.q_bias_dps2.begin(), hk.q_bias_dps2.end());
+  m.p0_bias_dps2.assign(hk.p0_bias_dps2.begin(), hk.p0_bias_dps2.end());
+  return m;
+}
+
+BoardEmulator::BoardEmulator(EmulatorOptions options)
+    : options_(std::move(options)), sim_(options_.spec), fault_rng_(options_.faults.seed) {
+  const double rate = options_.spec.rate_hz;
+  samples_per_frame_ = static_cast<int>(std::lround(rate));
+  if (std::abs(samples_per_frame_ - rate) > 1e-9 || samples_per_frame_ < 1 || samples_per_frame_ > kMaxSamplesPerFrame)
+    throw std::invalid_argument("emulator: rate_hz must be a whole number of samples per 1 s frame, 1..1000");
+  if (!(options_.lsb_dps > 0.0)) throw std::invalid_argument("emulator: lsb_dps must be > 0");
+  const core::ArrayModel truth = sim_.true_model();
+  hk_.serial = options_.serial.substr(0, 16);
+  hk_.firmware = options_.firmware.substr(0, 16);
+  hk_.gyro_part = options_.gyro_part.substr(0, 16);
+  hk_.n_gyros = static_cast<std::uint8_t>(sim_.gyro_count());
+  hk_.method = BoardMethod::kKfSequential;
+  hk_.float32 = true;
+  hk_.dt_s = static_cast<float>(truth.dt_s);
+  hk_.rho_white = static_cast<float>(truth.rho_white);
+  hk_.rho_bias = static_cast<float>(truth.rho_bias);
+  hk_.rate_ar_coeff = static_cast<float>(truth.rate_ar_coeff);
+  hk_.q_rate_dps2 = static_cast<float>(truth.q_rate_dps2);
+  hk_.p0_rate_dps2 = static_cast<float>(truth.p0_rate_dps2);
+  for (int i = 0; i < sim_.gyro_count(); ++i) {
+    hk_.sigma_dps.push_back(static_cast<float>(truth.sigma_dps[static_cast<size_t>(i)]));
+    hk_.q_bias_dps2.push_back(static_cast<float>(truth.q_bias_dps2[static_cast<size_t>(i)]));
+    hk_.p0_bias_dps2.push_back(static_cast<float>(truth.p0_bias_dps2[static_cast<size_t>(i)]));
+  }
+  // The board fuses exactly what it announces, in float32.
+  board_fusion_ = std::make_unique<core::FuserFactory>(model_from_housekeeping(hk_), core::FuserOptions{core::Method::kKfSequential, false});
+  for (int a = 0; a < 3; ++a) axis_fusers_.push_back(board_fusion_->make<float>());
+}
+
+void BoardEmulator::inject(const std::vector<std::uint8_t>& in, std::vector<std::uint8_t>& out) {
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  for (std::uint8_t b : in) {
+    if (u(fault_rng_) < options_.faults.drop_rate) continue;
+    if (u(fault_rng_) < options_.faults.bit_flip_rate) b ^= static_cast<std::uint8_t>(1u << (fault_rng_() % 8));
+    out.push_back(b);
+    if (u(fault_rng_) < options_.faults.insert_rate) out.push_back(static_cast<std::uint8_t>(fault_rng_()));
+  }
+}
+
+bool BoardEmulator::next_second(std::vector<std::uint8_t>& wire, std::vector<std::uint8_t>* clean) {
+  const int n = sim_.gyro_count();
+  const int m = samples_per_frame_;
+  ScienceFrame f;
+  f.n_gyros = static_cast<std::uint8_t>(n);
+  f.m_samples = static_cast<std::uint16_t>(m);
+  f.period_us = static_cast<std::uint32_t>(std::lround(1e6 / options_.spec.rate_hz));
+  f.lsb_dps = static_cast<float>(options_.lsb_dps);
+  f.temperature_centi_c.assign(static_cast<size_t>(n), 2500);
+  f.raw_counts.reserve(static_cast<size_t>(m * n * 3));
+  std::vector<double> measured(static_cast<size_t>(3 * n));
+  std::array<double, 3> truth{};
+  std::array<std::vector<float>, 3> seen;
+  double t = 0.0;
+  for (int j = 0; j < m; ++j) {
+    if (!sim_.next(t, truth, measured)) return false;  // only whole frames are sent
+    for (int i = 0; i < n; ++i)
+      for (int a = 0; a < 3; ++a) {
+        const double counts = std::round(measured[static_cast<size_t>(a * n + i)] / options_.lsb_dps);
+        f.raw_counts.push_back(static_cast<std::int16_t>(std::clamp(counts, -32768.0, 32767.0)));
+      }
+    for (int a = 0; a < 3; ++a) {
+      std::array<float, 16> y{};
+      for (int i = 0; i < n; ++i)
+        y[static_cast<size_t>(i)] =
+            static_cast<float>(f.raw_counts[(static_cast<size_t>(j) * n + static_cast<size_t>(i)) * 3 + static_cast<size_t>(a)] *
+                               static_cast<double>(f.lsb_dps));
+      f.fused_dps[static_cast<size_t>(a)] = axis_fusers_[static_cast<size_t>(a)]->step(std::span<const float>(y.data(), static_cast<size_t>(n))).rate_dps;
+    }
+  }
+  f.board_time_s = options_.start_time_s + t;
+  f.sequence = seq_science_;
+  seq_science_ = static_cast<std::uint16_t>((seq_science_ + 1) & 0x3FFF);
+  std::vector<std::uint8_t> bytes;
+  if (second_ % 10 == 0) {
+    hk_.sequence = seq_hk_;
+    hk_.board_time_s = f.board_time_s - (m - 1) / options_.spec.rate_hz;
+    hk_.uptime_s = static_cast<std::uint32_t>(second_);
+    seq_hk_ = static_cast<std::uint16_t>((seq_hk_ + 1) & 0x3FFF);
+    bytes = encode(hk_);
+  }
+  const auto science = encode(f);
+  bytes.insert(bytes.end(), science.begin(), science.end());
+  ++second_;
+  if (clean) clean->insert(clean->end(), bytes.begin(), bytes.end());
+  if (options_.faults.any()) {
+    inject(bytes, wire);
+  } else {
+    wire.insert(wire.end(), bytes.begin(), bytes.end());
+  }
+  return true;
+}
+
+}  // namespace gyrofuse::io

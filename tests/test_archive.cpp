@@ -1,0 +1,104 @@
+// The raw archive: what is written reads back exactly; a torn tail is tolerated and reported.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+
+#include "gyrofuse/serialio/archive.hpp"
+#include "gyrofuse/serialio/error.hpp"
+
+using namespace gyrofuse;
+
+namespace {
+std::filesystem::path fresh(const std::string& name) {
+  const auto p = std::filesystem::temp_directory_path() / ("gyrofuse_archive_" + name);
+  std::filesystem::remove(p);
+  return p;
+}
+std::vector<std::uint8_t> bytes_of(int k, size_t n) {
+  std::vector<std::uint8_t> v(n);
+  for (size_t i = 0; i < n; ++i) v[i] = static_cast<std::uint8_t>(i * 31 + static_cast<size_t>(k));
+  return v;
+}
+}  // namespace
+
+TEST(Archive, RecordsReadBackInOrderWithTimes) {
+  const auto p = fresh("rt.gfa");
+  {
+    io::ArchiveWriter w(p);
+    w.event("open", "\"port\":\"/dev/ttyUSB0\"");
+    for (int k = 0; k < 50; ++k) w.data(bytes_of(k, 100 + static_cast<size_t>(k)));
+    w.event("close");
+  }
+  std::vector<std::uint8_t> all, expected;
+  for (int k = 0; k < 50; ++k) {
+    const auto b = bytes_of(k, 100 + static_cast<size_t>(k));
+    expected.insert(expected.end(), b.begin(), b.end());
+  }
+  std::vector<std::string> events;
+  std::int64_t last_mono = 0;
+  const io::ArchiveSummary s = io::read_archive(p, [&](const io::ArchiveRecord& r) {
+    EXPECT_GE(r.mono_ns, last_mono);
+    last_mono = r.mono_ns;
+    EXPECT_GT(r.utc_ns, 1'600'000'000LL * 1'000'000'000LL);
+    if (r.type == io::RecordType::kData) all.insert(all.end(), r.payload.begin(), r.payload.end());
+    else events.emplace_back(r.payload.begin(), r.payload.end());
+  });
+  EXPECT_FALSE(s.truncated);
+  EXPECT_EQ(s.records, 52u);
+  EXPECT_EQ(all, expected);
+  ASSERT_EQ(events.size(), 2u);
+  EXPECT_EQ(events[0], "{\"event\":\"open\",\"port\":\"/dev/ttyUSB0\"}");
+}
+
+TEST(Archive, TornTailStopsAtTheLastCompleteRecord) {
+  const auto p = fresh("torn.gfa");
+  {
+    io::ArchiveWriter w(p);
+    for (int k = 0; k < 10; ++k) w.data(bytes_of(k, 1000));
+  }
+  const auto full = std::filesystem::file_size(p);
+  for (std::uintmax_t cut : {full - 1, full - 500, full - 1004 - 10}) {
+    std::filesystem::resize_file(p, cut);
+    std::uint64_t data = 0;
+    const io::ArchiveSummary s = io::read_archive(p, [&](const io::ArchiveRecord& r) { data += r.payload.size(); });
+    EXPECT_TRUE(s.truncated);
+    EXPECT_NE(s.note.find("offset"), std::string::npos);
+    EXPECT_EQ(data % 1000, 0u);
+    EXPECT_GE(data, 8000u);
+  }
+}
+
+TEST(Archive, CorruptRecordIsReportedWithItsOffset) {
+  const auto p = fresh("bad.gfa");
+  {
+    io::ArchiveWriter w(p);
+    for (int k = 0; k < 3; ++k) w.data(bytes_of(k, 64));
+  }
+  {
+    std::fstream f(p, std::ios::in | std::ios::out | std::ios::binary);
+    f.seekp(16 + (28 + 64 + 4) + 40);  // inside the second record's payload
+    f.put('\x5a');
+  }
+  int records = 0;
+  const io::ArchiveSummary s = io::read_archive(p, [&](const io::ArchiveRecord&) { ++records; });
+  EXPECT_EQ(records, 1);
+  EXPECT_TRUE(s.truncated);
+  EXPECT_NE(s.note.find("offset 112: record CRC mismatch"), std::string::npos) << s.note;
+}
+
+TEST(Archive, NotAnArchiveIsABadInputError) {
+  const auto p = fresh("not.gfa");
+  std::ofstream(p) << "hello";
+  EXPECT_THROW(io::read_archive(p, [](const io::ArchiveRecord&) {}), io::Error);
+  EXPECT_THROW(io::read_archive(fresh("missing.gfa"), [](const io::ArchiveRecord&) {}), io::Error);
+}
+
+TEST(Archive, AppendingContinuesAnExistingArchive) {
+  const auto p = fresh("append.gfa");
+  { io::ArchiveWriter(p).data(bytes_of(1, 10)); }
+  { io::ArchiveWriter(p).data(bytes_of(2, 10)); }
+  int records = 0;
+  (void)io::read_archive(p, [&](const io::ArchiveRecord&) { ++records; });
+  EXPECT_EQ(records, 2);
+}

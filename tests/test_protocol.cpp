@@ -1,0 +1,228 @@
+// Protocol v1 and the streaming decoder: exact byte accounting under every kind of fault.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <random>
+
+#include "gyrofuse/serialio/decoder.hpp"
+#include "gyrofuse/serialio/emulator.hpp"
+#include "gyrofuse/serialio/protocol.hpp"
+
+using namespace gyrofuse;
+using io::LinkStats;
+
+namespace {
+
+io::ScienceFrame frame(std::uint16_t seq, int n = 6, int m = 100) {
+  io::ScienceFrame f;
+  f.sequence = seq;
+  f.board_time_s = 1000.0 + seq;
+  f.n_gyros = static_cast<std::uint8_t>(n);
+  f.m_samples = static_cast<std::uint16_t>(m);
+  f.period_us = 10000;
+  f.lsb_dps = 0.00875f;
+  f.temperature_centi_c.assign(static_cast<size_t>(n), 2512);
+  f.fused_dps = {0.1f, -0.2f, 0.3f};
+  for (int k = 0; k < m * n * 3; ++k) f.raw_counts.push_back(static_cast<std::int16_t>((k * 37 + seq) % 2000 - 1000));
+  return f;
+}
+
+struct Stream {
+  std::vector<std::uint8_t> bytes;
+  std::vector<size_t> starts, sizes;  // of each frame
+  void add(const std::vector<std::uint8_t>& f) {
+    starts.push_back(bytes.size());
+    sizes.push_back(f.size());
+    bytes.insert(bytes.end(), f.begin(), f.end());
+  }
+};
+
+Stream clean_stream(int frames) {
+  Stream s;
+  for (int k = 0; k < frames; ++k) s.add(io::encode(frame(static_cast<std::uint16_t>(k))));
+  return s;
+}
+
+LinkStats decode(const std::vector<std::uint8_t>& bytes, size_t chunk = 0, std::vector<io::ScienceFrame>* out = nullptr) {
+  io::Decoder d({[&](const io::ScienceFrame& f, std::uint64_t) {
+                   if (out) out->push_back(f);
+                 },
+                 {}, {}});
+  std::mt19937 rng(5);
+  for (size_t pos = 0; pos < bytes.size();) {
+    const size_t n = chunk ? std::min(bytes.size() - pos, 1 + rng() % chunk) : bytes.size();
+    d.push(std::span<const std::uint8_t>(bytes.data() + pos, n));
+    pos += n;
+  }
+  d.finish();
+  const LinkStats s = d.stats();
+  EXPECT_EQ(s.bytes_total, s.bytes_in_good_frames + s.bytes_skipped + s.bytes_rejected + s.bytes_truncated);
+  return s;
+}
+
+}  // namespace
+
+TEST(Protocol, CrcCheckValue) {
+  const std::string check = "123456789";
+  EXPECT_EQ(io::crc16_ibm3740(std::span<const std::uint8_t>(reinterpret_cast<const std::uint8_t*>(check.data()), check.size())), 0x29B1);
+}
+
+TEST(Protocol, ScienceFrameLayoutAndRoundTrip) {
+  const auto f = frame(77, 6, 100);
+  const auto bytes = io::encode(f);
+  // marker 4 + primary 6 + CUC 6 + user 26 + 2N + 6MN + CRC 2
+  EXPECT_EQ(bytes.size(), 4u + 6 + 6 + io::science_user_bytes(6, 100) + 2);
+  EXPECT_EQ(bytes[4], 0x09);  // version 0, TM, secondary header, APID 0x100 high bits
+  EXPECT_EQ(bytes[5], 0x00);
+  EXPECT_EQ(bytes[6] >> 6, 3);  // unsegmented
+  std::vector<io::ScienceFrame> out;
+  const LinkStats s = decode(bytes, 0, &out);
+  ASSERT_EQ(out.size(), 1u);
+  EXPECT_EQ(out[0].sequence, 77);
+  EXPECT_EQ(out[0].raw_counts, f.raw_counts);
+  EXPECT_EQ(out[0].fused_dps, f.fused_dps);
+  EXPECT_NEAR(out[0].board_time_s, 1077.0, 1.0 / 65536);
+  EXPECT_NEAR(out[0].sample_time_s(0), 1077.0 - 0.99, 1e-4);  // T - (M - 1 - j) * period
+  EXPECT_EQ(s.bytes_in_good_frames, bytes.size());
+}
+
+TEST(Protocol, HousekeepingRoundTrip) {
+  io::Housekeeping h;
+  h.serial = "FM-042";
+  h.firmware = "fw 3.1.4";
+  h.gyro_part = "MPU-3300";
+  h.n_gyros = 2;
+  h.sigma_dps = {0.5f, 0.6f};
+  h.q_bias_dps2 = {1e-9f, 2e-9f};
+  h.p0_bias_dps2 = {0.01f, 0.02f};
+  h.rho_white = 0.1f;
+  const auto bytes = io::encode(h);
+  std::optional<io::Housekeeping> got;
+  io::Decoder d({{}, [&](const io::Housekeeping& x, std::uint64_t) { got = x; }, {}});
+  d.push(bytes);
+  d.finish();
+  ASSERT_TRUE(got);
+  EXPECT_EQ(got->serial, "FM-042");
+  EXPECT_EQ(got->gyro_part, "MPU-3300");
+  EXPECT_EQ(got->sigma_dps, h.sigma_dps);
+  EXPECT_EQ(io::model_from_housekeeping(*got).rho_white, static_cast<double>(0.1f));
+}
+
+TEST(Protocol, ChunkingDoesNotChangeTheResult) {
+  const Stream s = clean_stream(30);
+  const LinkStats whole = decode(s.bytes);
+  for (size_t chunk : {1u, 3u, 17u, 1000u}) {
+    const LinkStats split = decode(s.bytes, chunk);
+    EXPECT_EQ(split.frames_good, whole.frames_good);
+    EXPECT_EQ(split.bytes_in_good_frames, whole.bytes_in_good_frames);
+  }
+  EXPECT_EQ(whole.frames_good, 30u);
+}
+
+// GIVEN frame 3 with one flipped bit WHEN decoded THEN exactly that frame is rejected (CRC),
+// its bytes up to frame 4's marker are rejected, the neighbours are intact, and one gap of one
+// frame is counted.
+TEST(Protocol, BitFlipCostsOneFrame) {
+  Stream s = clean_stream(8);
+  s.bytes[s.starts[3] + 100] ^= 0x10;
+  const LinkStats r = decode(s.bytes, 7);
+  EXPECT_EQ(r.frames_good, 7u);
+  EXPECT_EQ(r.frames_rejected_crc, 1u);
+  EXPECT_EQ(r.bytes_rejected, s.sizes[3]);
+  EXPECT_EQ(r.bytes_skipped, 0u);
+  EXPECT_EQ(r.sequence_gaps, 1u);
+  EXPECT_EQ(r.frames_missing, 1u);
+}
+
+TEST(Protocol, DroppedByteCostsOneFrame) {
+  Stream s = clean_stream(8);
+  s.bytes.erase(s.bytes.begin() + static_cast<long>(s.starts[5] + 500));
+  const LinkStats r = decode(s.bytes, 11);
+  EXPECT_EQ(r.frames_good, 7u);
+  EXPECT_EQ(r.bytes_rejected, s.sizes[5] - 1);
+  EXPECT_EQ(r.frames_missing, 1u);
+}
+
+TEST(Protocol, InsertedBytesBetweenFramesAreSkipped) {
+  Stream s = clean_stream(6);
+  const std::vector<std::uint8_t> junk = {0x00, 0x1A, 0xCF, 0x55, 0xFF};
+  s.bytes.insert(s.bytes.begin() + static_cast<long>(s.starts[2]), junk.begin(), junk.end());
+  const LinkStats r = decode(s.bytes, 5);
+  EXPECT_EQ(r.frames_good, 6u);
+  EXPECT_EQ(r.bytes_skipped, junk.size());
+  EXPECT_EQ(r.bytes_rejected, 0u);
+  EXPECT_EQ(r.sequence_gaps, 0u);
+}
+
+TEST(Protocol, InsertedByteInsideAFrameCostsThatFrame) {
+  Stream s = clean_stream(6);
+  s.bytes.insert(s.bytes.begin() + static_cast<long>(s.starts[4] + 40), 0x42);
+  const LinkStats r = decode(s.bytes, 13);
+  EXPECT_EQ(r.frames_good, 5u);
+  EXPECT_EQ(r.bytes_rejected, s.sizes[4] + 1);
+}
+
+TEST(Protocol, CorruptHeaderAndInconsistentLengthAreRejectedByKind) {
+  Stream s = clean_stream(6);
+  s.bytes[s.starts[1] + 4] |= 0x20;  // version 1
+  s.bytes[s.starts[3] + 4 + 6 + 6 + 1] = 7;  // N = 7 does not match the length
+  const LinkStats r = decode(s.bytes);
+  EXPECT_EQ(r.frames_good, 4u);
+  EXPECT_EQ(r.frames_rejected_header, 1u);
+  EXPECT_EQ(r.frames_rejected_length, 1u);
+  EXPECT_EQ(r.bytes_rejected, s.sizes[1] + s.sizes[3]);
+}
+
+TEST(Protocol, TruncatedTailIsCountedAsTruncated) {
+  Stream s = clean_stream(4);
+  s.bytes.resize(s.starts[3] + 250);
+  const LinkStats r = decode(s.bytes, 9);
+  EXPECT_EQ(r.frames_good, 3u);
+  EXPECT_EQ(r.bytes_truncated, 250u);
+}
+
+TEST(Protocol, SequenceCountWrapsAt14Bits) {
+  std::vector<std::uint8_t> bytes;
+  for (std::uint16_t seq : {16381, 16382, 16383, 0, 1, 3}) {
+    const auto f = io::encode(frame(seq));
+    bytes.insert(bytes.end(), f.begin(), f.end());
+  }
+  const LinkStats r = decode(bytes);
+  EXPECT_EQ(r.frames_good, 6u);
+  EXPECT_EQ(r.sequence_gaps, 1u);  // only 1 -> 3
+  EXPECT_EQ(r.frames_missing, 1u);
+}
+
+// Random bit flips, drops and inserts (seeded) into frames other than the last: every touched
+// frame is lost and counted as missing, every untouched one decodes.
+TEST(Protocol, RandomFaultsKeepTheAccountingExact) {
+  for (std::uint64_t seed : {1u, 2u, 3u}) {
+    const Stream s = clean_stream(40);
+    std::mt19937_64 rng(seed);
+    std::vector<bool> touched(40, false);
+    std::vector<std::uint8_t> wire;
+    for (size_t f = 0; f < 40; ++f) {
+      std::vector<std::uint8_t> bytes(s.bytes.begin() + static_cast<long>(s.starts[f]),
+                                      s.bytes.begin() + static_cast<long>(s.starts[f] + s.sizes[f]));
+      if (f + 1 < 40 && rng() % 3 == 0) {
+        touched[f] = true;
+        const size_t at = rng() % bytes.size();
+        switch (rng() % 3) {
+          case 0: bytes[at] ^= static_cast<std::uint8_t>(1u << (rng() % 8)); break;
+          case 1: bytes.erase(bytes.begin() + static_cast<long>(at)); break;
+          default: bytes.insert(bytes.begin() + static_cast<long>(at), static_cast<std::uint8_t>(rng())); break;
+        }
+      }
+      wire.insert(wire.end(), bytes.begin(), bytes.end());
+    }
+    const auto lost = static_cast<std::uint64_t>(std::count(touched.begin(), touched.end(), true));
+    ASSERT_GT(lost, 3u);
+    // Frames lost before the first good one leave no sequence gap to see.
+    std::uint64_t leading = 0;
+    while (touched[leading]) ++leading;
+    const LinkStats r = decode(wire, 777);
+    EXPECT_EQ(r.frames_good, 40u - lost) << "seed " << seed;
+    EXPECT_EQ(r.frames_missing, lost - leading) << "seed " << seed;
+    EXPECT_EQ(r.bytes_truncated, 0u);
+  }
+}
