@@ -6,7 +6,11 @@
 #include <string>
 #include <vector>
 
+#include <atomic>
+#include <optional>
+
 #include "gyrofuse/serialio/csv.hpp"
+#include "gyrofuse/serialio/emulator.hpp"
 
 namespace gyrofuse::app {
 
@@ -33,5 +37,19 @@ void add_link_commands(CLI::App& app, Runner& run);
 [[nodiscard]] std::filesystem::path resolve_preset(const std::string& name_or_path);
 
 inline constexpr const char* kVersion = GYROFUSE_VERSION;
+
+/// Options of gyrofuse emulate that do not describe the simulation.
+struct EmulateSettings {
+  std::string preset = "l3g4200d-array", duration, port, link, record;
+  std::optional<std::uint64_t> seed;
+  double speed = 1.0;
+  int baud = 921600;
+  bool pty = false;
+  io::Faults faults;
+  std::vector<std::string> pauses, disconnects;
+};
+/// Plays the emulator until its simulation ends or stop is set; on_path gets each pty's path.
+int run_emulator(const EmulateSettings& s, const io::EmulatorOptions& eo,
+                 const std::function<void(const std::string&)>& on_path, const std::atomic<bool>& stop);
 
 }  // namespace gyrofuse::app

@@ -73,23 +73,19 @@ bool write_all(int fd, const std::vector<std::uint8_t>& bytes) {
 
 }  // namespace
 
-struct EmulateSettings {
-  std::string preset = "l3g4200d-array", duration, port, link, record;
-  std::optional<std::uint64_t> seed;
-  double speed = 1.0;
-  int baud = 921600;
-  bool pty = false;
-  io::Faults faults;
-  std::vector<std::string> pauses, disconnects;
-};
 
-int run_emulator(const EmulateSettings& s, const std::function<void(const std::string&)>& on_path) {
+io::EmulatorOptions emulator_options(const EmulateSettings& s) {
   io::EmulatorOptions eo;
   eo.spec = io::read_simulation_spec(resolve_preset(s.preset));
   if (!s.duration.empty()) eo.spec.duration_s = parse_duration_s(s.duration, "--duration");
   if (s.seed) eo.spec.seed = *s.seed;
   if (eo.spec.lsb_dps > 0.0) eo.lsb_dps = eo.spec.lsb_dps;
   eo.faults = s.faults;
+  return eo;
+}
+
+int run_emulator(const EmulateSettings& s, const io::EmulatorOptions& eo, const std::function<void(const std::string&)>& on_path,
+                 const std::atomic<bool>& stop) {
   std::vector<std::pair<double, double>> pauses, disconnects;
   for (const auto& p : s.pauses) pauses.push_back(parse_at(p, "--pause-at"));
   for (const auto& d : s.disconnects) disconnects.push_back(parse_at(d, "--disconnect-at"));
@@ -114,7 +110,7 @@ int run_emulator(const EmulateSettings& s, const std::function<void(const std::s
   const auto start = std::chrono::steady_clock::now();
   double paused_s = 0.0;
   std::vector<std::uint8_t> wire, clean;
-  for (int second = 0; !g_stop.load(); ++second) {
+  for (int second = 0; !stop.load(); ++second) {
     for (const auto& [at, len] : pauses)
       if (second == static_cast<int>(at)) {
         std::this_thread::sleep_for(std::chrono::duration<double>(len));
@@ -199,10 +195,10 @@ void add_link_commands(CLI::App& app, Runner& run) {
       run = [s] {
         std::signal(SIGINT, on_signal);
         std::signal(SIGTERM, on_signal);
-        return run_emulator(*s, [](const std::string& path) {
+        return run_emulator(*s, emulator_options(*s), [](const std::string& path) {
           fmt::print("pty: {}\n", path);
           std::fflush(stdout);
-        });
+        }, g_stop);
       };
       (void)c;
     });

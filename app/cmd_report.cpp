@@ -3,11 +3,16 @@
 #include <unistd.h>
 
 #include <array>
+#include <chrono>
 #include <cstdio>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <thread>
 
 #include "app.hpp"
 #include "gyrofuse/core/simulator.hpp"
 #include "gyrofuse/reports/report.hpp"
+#include "gyrofuse/serialio/capture.hpp"
 #include "gyrofuse/serialio/error.hpp"
 #include "gyrofuse/serialio/model_json.hpp"
 
@@ -33,11 +38,31 @@ reports::ReportResult run_report(const std::filesystem::path& input, const std::
                                  const std::string& truth, const std::string& model) {
   reports::ReportRequest rq;
   rq.input = input;
-  rq.table = load_input(input);
   if (!truth.empty()) rq.truth = io::read_truth_csv(truth);
   if (!model.empty()) {
     rq.model = io::read_model(model);
     rq.model_source = "--model " + model;
+  }
+  if (io::is_capture_dir(input)) {
+    io::DecodedCapture d = io::decode_capture(input);
+    rq.input = input / io::kArchiveName;
+    rq.table = std::move(d.table);
+    std::string start;
+    if (std::ifstream meta(input / io::kMetaName); meta) {
+      const auto j = nlohmann::json::parse(meta, nullptr, false);
+      if (j.is_object() && j.contains("start_utc") && j["start_utc"].is_string()) start = j["start_utc"].get<std::string>();
+    }
+    int unplugs = 0;
+    for (const auto& e : d.events) unplugs += e.find("\"event\":\"unplug\"") != std::string::npos ? 1 : 0;
+    rq.link = reports::LinkHealth{d.stats, unplugs, d.events.size(), start};
+    if (d.housekeeping) {
+      rq.board = reports::BoardInfo{d.housekeeping->serial, d.housekeeping->firmware, d.housekeeping->gyro_part, d.housekeeping->float32};
+      // The board's own model comes first: the reference reprocesses with what the board uses.
+      rq.model = io::model_from_housekeeping(*d.housekeeping);
+      rq.model_source = fmt::format("board housekeeping (serial {})", d.housekeeping->serial);
+    }
+  } else {
+    rq.table = load_input(input);
   }
   rq.out_dir = out;
   rq.tool_version = kVersion;
@@ -84,54 +109,87 @@ void add_report_commands(CLI::App& app, Runner& run) {
   }
   {
     auto out = std::make_shared<std::string>("demo-out");
-    CLI::App* c = app.add_subcommand("demo", "Simulate a six-gyro L3G4200D board (static, then a turntable) and report it");
+    CLI::App* c = app.add_subcommand("demo", "Emulate a six-gyro L3G4200D board over a pty, capture it and report it");
     c->add_option("--out", *out, "Output directory")->capture_default_str();
     c->callback([out, &run] {
       run = [out] {
         const std::filesystem::path dir(*out), capture = dir / "capture";
-        std::filesystem::create_directories(capture);
-        core::SimulationSpec spec = io::read_simulation_spec(resolve_preset("l3g4200d-array"));
+        std::filesystem::remove_all(capture);
+        // The board: 300 s static, then the turntable programme on x, played 40x accelerated.
+        EmulateSettings es;
+        es.pty = true;
+        es.speed = 40.0;
+        es.link = (dir / "board-tty").string();
+        io::EmulatorOptions eo;
+        eo.spec = io::read_simulation_spec(resolve_preset("l3g4200d-array"));
         core::MotionSegment rest, table;
         rest.kind = core::MotionKind::kStatic;
         rest.duration_s = 300.0;
         table.kind = core::MotionKind::kTable;
-        table.axes_mask = 1;
         io::read_turntable_csv(assets_dir() / "profiles" / "turntable-demo.csv", table);
-        spec.motion = {rest, table};
-        spec.duration_s = 400.0;
-        core::ArraySimulator sim(spec);
-        const int n = sim.gyro_count();
-        std::vector<std::string> header = {"t_s"};
-        for (const auto& name : io::channel_names(n, 3)) header.push_back(name);
-        io::CsvWriter data(capture / "data.csv", header);
-        io::CsvWriter truth(capture / "truth.csv", {"t_s", "rate_dps_x", "rate_dps_y", "rate_dps_z"});
-        std::vector<double> m(static_cast<size_t>(3 * n)), row(static_cast<size_t>(3 * n + 1));
-        std::array<double, 3> tr{};
-        double t = 0;
-        while (sim.next(t, tr, m)) {
-          row[0] = t;
-          for (int i = 0; i < n; ++i)
-            for (int a = 0; a < 3; ++a) row[static_cast<size_t>(1 + 3 * i + a)] = m[static_cast<size_t>(a * n + i)];
-          data.row(row);
-          const double tv[4] = {t, tr[0], tr[1], tr[2]};
-          truth.row(tv);
+        eo.spec.motion = {rest, table};
+        eo.spec.duration_s = 400.0;
+        eo.lsb_dps = eo.spec.lsb_dps;
+        std::filesystem::create_directories(dir);
+        std::filesystem::remove(es.link);
+        std::atomic<bool> stop_board{false}, stop_capture{false};
+        std::exception_ptr board_error;
+        std::thread board([&] {
+          try {
+            run_emulator(es, eo, [](const std::string& path) { std::fprintf(stderr, "[demo] board on %s\n", path.c_str()); }, stop_board);
+          } catch (...) {
+            board_error = std::current_exception();
+          }
+          std::this_thread::sleep_for(std::chrono::milliseconds(500));  // the capture drains the pty
+          stop_capture = true;
+        });
+        io::CaptureOptions co;
+        co.port = io::PortSpec{es.link};
+        co.out_dir = capture;
+        co.stop = &stop_capture;
+        co.tool_version = kVersion;
+        co.duration_s = 120.0;  // a bound in case the board never ends
+        co.status = [](const io::CaptureStatus& s) {
+          static int ticks = 0;
+          if (++ticks % 4 == 0)
+            std::fprintf(stderr, "[demo] capture %.0f s: %s, %llu frames, %llu samples\n", s.elapsed_s, s.state.c_str(),
+                         static_cast<unsigned long long>(s.stats.frames_good), static_cast<unsigned long long>(s.samples));
+        };
+        io::CaptureResult cap;
+        try {
+          cap = io::run_capture(co);
+        } catch (...) {
+          stop_board = true;
+          board.join();
+          throw;
         }
-        data.close();
-        truth.close();
-        io::write_model(capture / "model.json", sim.true_model(), "simulate: true model of l3g4200d-array (demo)");
-        const auto result = run_report(capture / "data.csv", dir / "report", (capture / "truth.csv").string(),
-                                       (capture / "model.json").string());
+        board.join();
+        if (board_error) std::rethrow_exception(board_error);
+        // The simulator's truth for the errors: the same seed replays it exactly.
+        core::ArraySimulator sim(eo.spec);
+        const io::DecodedCapture decoded = io::decode_capture(capture);
+        {
+          io::CsvWriter truth(capture / "truth.csv", {"t_s", "rate_dps_x", "rate_dps_y", "rate_dps_z"});
+          std::vector<double> m(static_cast<size_t>(3 * sim.gyro_count()));
+          std::array<double, 3> tr{};
+          double t = 0;
+          size_t k = 0;
+          while (sim.next(t, tr, m) && k < decoded.table.samples()) {
+            const double row[4] = {decoded.table.t_s[k++], tr[0], tr[1], tr[2]};
+            truth.row(row);
+          }
+          truth.close();
+        }
+        const auto result = run_report(capture, dir / "report", (capture / "truth.csv").string(), "");
         fmt::print("demo report: {}\n", std::filesystem::absolute(result.index_html).string());
-        fmt::print("  static RMS error (deg/s): raw {:.4f}, mean {:.4f}, kf-sequential {:.4f}, kf-dynamic {:.4f}\n",
-                   result.summary["raw_rms_error"]["static"]["value"].get<double>(),
-                   method_value(result.summary, "mean", "static_rms_error"),
-                   method_value(result.summary, "kf-sequential", "static_rms_error"),
-                   method_value(result.summary, "kf-dynamic", "static_rms_error"));
-        fmt::print("  turntable RMS error (deg/s): raw {:.4f}, mean {:.4f}, kf-sequential {:.4f}, kf-dynamic {:.4f}\n",
-                   result.summary["raw_rms_error"]["dynamic"]["value"].get<double>(),
-                   method_value(result.summary, "mean", "dynamic_rms_error"),
+        fmt::print("  link: {} frames over a pty, {} CRC failures; static RMS error (deg/s): raw {:.4f}, mean {:.4f}, kf-sequential {:.4f}\n",
+                   cap.stats.frames_good, cap.stats.frames_rejected_crc, result.summary["raw_rms_error"]["static"]["value"].get<double>(),
+                   method_value(result.summary, "mean", "static_rms_error"), method_value(result.summary, "kf-sequential", "static_rms_error"));
+        fmt::print("  turntable RMS error (deg/s): raw {:.4f}, mean {:.4f}, kf-sequential {:.4f}, kf-dynamic {:.4f}; on-board vs reference RMS {:.2g} deg/s\n",
+                   result.summary["raw_rms_error"]["dynamic"]["value"].get<double>(), method_value(result.summary, "mean", "dynamic_rms_error"),
                    method_value(result.summary, "kf-sequential", "dynamic_rms_error"),
-                   method_value(result.summary, "kf-dynamic", "dynamic_rms_error"));
+                   method_value(result.summary, "kf-dynamic", "dynamic_rms_error"),
+                   result.summary["onboard_vs_reference"].is_null() ? NAN : result.summary["onboard_vs_reference"]["rms"]["value"].get<double>());
         return kOk;
       };
     });

@@ -326,6 +326,40 @@ ReportResult write_report(const ReportRequest& rq) {
     }
   }
 
+  // On-board against reference: the reference kf-sequential in the board's arithmetic, at the
+  // instants the board reported its fused rate (each frame's last sample).
+  json onboard = nullptr;
+  std::vector<double> resid_t, resid_x;
+  if (table.has_onboard) {
+    const bool f32 = !rq.board || rq.board->float32;
+    const core::FuserFactory f(model, {core::Method::kKfSequential, false});
+    std::vector<double> residuals;
+    for (int a = 0; a < axes; ++a) {
+      const auto ref_board = core::fuse_axis(f, f32 ? core::Arith::kFloat32 : core::Arith::kDouble, samples[static_cast<size_t>(a)]).rate_dps;
+      for (size_t k = 0; k < table.samples(); ++k) {
+        const double ob = table.onboard_dps[k * 3 + static_cast<size_t>(a)];
+        if (!std::isfinite(ob)) continue;
+        const double r = ob - ref_board[grid.slot[k]];
+        residuals.push_back(std::abs(r));
+        if (a == 0) {
+          resid_t.push_back(table.t_s[k]);
+          resid_x.push_back(r);
+        }
+      }
+    }
+    if (!residuals.empty()) {
+      double ss = 0.0;
+      for (double r : residuals) ss += r * r;
+      std::vector<double> sorted = residuals;
+      std::sort(sorted.begin(), sorted.end());
+      onboard = {{"reference", fmt::format("kf-sequential, {}", f32 ? "float32 as the board" : "double")},
+                 {"samples", residuals.size()},
+                 {"rms", metric(std::sqrt(ss / static_cast<double>(residuals.size())), "deg/s")},
+                 {"max", metric(sorted.back(), "deg/s")},
+                 {"p99", metric(sorted[static_cast<size_t>(0.99 * static_cast<double>(sorted.size() - 1))], "deg/s")}};
+    }
+  }
+
   // ------------------------------------------------------------------ render
   std::filesystem::create_directories(rq.out_dir);
   progress("render", "figures");
@@ -383,6 +417,15 @@ ReportResult write_report(const ReportRequest& rq) {
     figures.push_back({"allan_x.png", "Allan deviation of each gyro and of the fused outputs: fused curves should sit well below the "
                                       "grey single-gyro curves; the fitted lines give N, B and K of the reference fusion."});
   }
+  if (!resid_t.empty()) {
+    double peak = 0.0;
+    for (double r : resid_x) peak = std::max(peak, std::abs(r));
+    constexpr double kBandDps = 1e-4;  // shown until a spec gives the limit; float32 rounding is far below
+    renderer.render(render::residual_figure(resid_t, resid_x, kBandDps, "x"), rq.out_dir / "residual_x.png.partial");
+    figures.push_back({"residual_x.png", fmt::format("On-board minus reference fusion on axis x at the board's 1 s outputs (largest "
+                                                     "{:.2g} deg/s): a correct firmware stays inside the band, near float rounding.",
+                                                     peak)});
+  }
   renderer.render(render::comparison_figure(bars), rq.out_dir / "comparison.png.partial");
   figures.push_back({"comparison.png", "RMS error of each method as % of the raw gyro RMS, static and dynamic side by side "
                                        "(the paper's Table 1): lower is better; the Kalman filters lead in the static test."});
@@ -406,6 +449,19 @@ ReportResult write_report(const ReportRequest& rq) {
                       {"rho_white", model.rho_white}, {"rho_bias", model.rho_bias}, {"rate_ar_coeff", model.rate_ar_coeff},
                       {"q_rate_dps2", model.q_rate_dps2}, {"p0_rate_dps2", model.p0_rate_dps2}, {"p0_bias_dps2", model.p0_bias_dps2}};
   summary["error_reference"] = rq.truth ? "truth" : "constant-rate assumption of a static test";
+  summary["onboard_vs_reference"] = onboard;
+  if (rq.board) summary["board"] = {{"serial", rq.board->serial}, {"firmware", rq.board->firmware}, {"gyro_part", rq.board->gyro_part},
+                                    {"onboard_arith", rq.board->float32 ? "float32" : "double"}};
+  if (rq.link) {
+    const auto& ls = rq.link->stats;
+    summary["link"] = {{"start_utc", rq.link->start_utc}, {"bytes_total", ls.bytes_total}, {"frames_good", ls.frames_good},
+                       {"frames_rejected_crc", ls.frames_rejected_crc}, {"frames_rejected_header", ls.frames_rejected_header},
+                       {"frames_rejected_length", ls.frames_rejected_length}, {"sequence_gaps", ls.sequence_gaps},
+                       {"frames_missing", ls.frames_missing}, {"unplugs", rq.link->unplugs},
+                       {"crc_failure_rate", metric(ls.frames_good + ls.frames_rejected_crc
+                                                       ? static_cast<double>(ls.frames_rejected_crc) / static_cast<double>(ls.frames_good + ls.frames_rejected_crc)
+                                                       : 0.0, "fraction")}};
+  }
   summary["spec"] = nullptr;
   summary["verdict"] = {{"result", "NO SPEC"}, {"reasons", json::array({"no spec was given, so no limits were checked"})}};
   summary["raw_rms_error"] = {{"static", metric(raw_static, "deg/s")}, {"dynamic", metric(raw_dynamic, "deg/s")}};
@@ -427,6 +483,13 @@ ReportResult write_report(const ReportRequest& rq) {
           fmt::format("{} gyros &times; {} axes, {} samples at {} Hz, duration {:.1f} s, {} missing samples", n, axes,
                       table.samples(), num(1.0 / model.dt_s), table.t_s.back() - table.t_s.front() + model.dt_s,
                       slots - table.samples()) +
+          (rq.board ? "<br>Board: serial <b>" + html_escape(rq.board->serial) + "</b>, firmware " + html_escape(rq.board->firmware) +
+                          ", gyros " + html_escape(rq.board->gyro_part) : std::string()) +
+          (rq.link ? fmt::format("<br>Capture started {} UTC. Link: {} good frames, {} CRC failures, {} sequence gaps ({} frames missing), "
+                                 "{} unplugs, {} bytes",
+                                 html_escape(rq.link->start_utc), rq.link->stats.frames_good, rq.link->stats.frames_rejected_crc,
+                                 rq.link->stats.sequence_gaps, rq.link->stats.frames_missing, rq.link->unplugs, rq.link->stats.bytes_total)
+                   : std::string()) +
           "<br>Model: " + html_escape(model_source) + "<br>Errors against: " +
           html_escape(summary["error_reference"].get<std::string>()) + "<br>gyrofuse " + html_escape(rq.tool_version) + "</p>\n";
   html += "<p class=\"verdict NOSPEC\">Verdict: NO SPEC</p><p>No spec was given, so no limits were checked.</p>\n";
@@ -461,6 +524,12 @@ ReportResult write_report(const ReportRequest& rq) {
     }
     html += "</table>\n";
   }
+  if (!onboard.is_null())
+    html += fmt::format("<h2>On-board against reference</h2>\n<p>Reference: {}. Over {} board outputs: residual RMS {} deg/s, "
+                        "99th percentile {} deg/s, maximum {} deg/s.</p>\n",
+                        html_escape(onboard["reference"].get<std::string>()), onboard["samples"].get<size_t>(),
+                        num(onboard["rms"]["value"].get<double>(), 3), num(onboard["p99"]["value"].get<double>(), 3),
+                        num(onboard["max"]["value"].get<double>(), 3));
   html += "<h2>Figures</h2>\n";
   for (const auto& f : figures)
     html += "<figure><img src=\"" + html_escape(f.file) + "\" alt=\"" + html_escape(f.file) + "\"><figcaption>" +

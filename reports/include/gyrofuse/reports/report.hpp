@@ -10,8 +10,23 @@
 
 #include "gyrofuse/core/model.hpp"
 #include "gyrofuse/serialio/csv.hpp"
+#include "gyrofuse/serialio/decoder.hpp"
 
 namespace gyrofuse::reports {
+
+/// What the link delivered, for the report's header (captures only).
+struct LinkHealth {
+  io::LinkStats stats;
+  int unplugs = 0;
+  std::uint64_t link_events = 0;
+  std::string start_utc;
+};
+
+/// The board's identity and on-board fusion, from its housekeeping.
+struct BoardInfo {
+  std::string serial, firmware, gyro_part;
+  bool float32 = true;  ///< the on-board filter runs in float32
+};
 
 struct ReportRequest {
   std::filesystem::path input;          ///< hashed into summary.json
@@ -19,6 +34,8 @@ struct ReportRequest {
   std::optional<io::TruthTable> truth;  ///< aligned row by row with the table
   std::optional<core::ArrayModel> model;
   std::string model_source;             ///< "housekeeping", "--model FILE" ...; identified when no model
+  std::optional<LinkHealth> link;
+  std::optional<BoardInfo> board;
   std::filesystem::path out_dir;
   std::string tool_version;
   /// Called at each stage ("fuse", "statistics", "render", "write") with a short note.
