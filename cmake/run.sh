@@ -33,8 +33,18 @@ case "$mode" in
     ;;
   test)
     cmake --build "$build" -j "$jobs"
+    # The libFuzzer target needs clang and sanitizers: a second, small build of core and serialio.
+    fuzz="$build/fuzz"
+    mkdir -p "$fuzz"
+    cmake -S "$root" -B "$fuzz" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_C_COMPILER=clang \
+      -DCMAKE_CXX_COMPILER=clang++ -DGYROFUSE_BUILD_FUZZ=ON -DGYROFUSE_FUZZ_SECONDS="${GYROFUSE_FUZZ_SECONDS:-60}" \
+      >"$fuzz/configure.log" 2>&1 || { cat "$fuzz/configure.log" >&2; exit 1; }
+    cmake --build "$fuzz" -j "$jobs"
     unset DISPLAY
-    cd "$build"
-    ctest --output-on-failure --timeout 1800 -j "$jobs"
+    status=0
+    (cd "$build" && ctest --output-on-failure --timeout 1800 -j "$jobs") || status=$?
+    log "fuzzing the decoder and the archive reader (ASan + UBSan) for ${GYROFUSE_FUZZ_SECONDS:-60} s"
+    (cd "$fuzz" && ctest --output-on-failure --timeout 600) || status=$?
+    exit "$status"
     ;;
 esac
