@@ -157,6 +157,9 @@ TEST(Allan, ChiSquaredQuantilesMatchTables) {
   EXPECT_NEAR(chi2_quantile(0.025, 10), 3.247, 1e-3);
   EXPECT_NEAR(chi2_quantile(0.5, 1), 0.4549, 1e-4);
   EXPECT_NEAR(chi2_quantile(0.95, 2.5), 6.8, 0.5);  // between the dof 2 (5.991) and 3 (7.815) rows
+  // Across the switch to Wilson-Hilferty at 1000 dof the quantile is continuous.
+  EXPECT_NEAR(chi2_quantile(0.8415, 1000.5) / chi2_quantile(0.8415, 999.5), 1.0, 2e-3);
+  EXPECT_NEAR(chi2_quantile(0.975, 2000.0), 2125.84, 0.05);
 }
 
 TEST(Allan, RejectsTooShortSeries) {

@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <memory>
 #include <numbers>
 #include <stdexcept>
 
@@ -12,47 +13,69 @@ namespace gyrofuse::core {
 
 namespace {
 
-/// Cumulative sum of the mean-removed series ("angle"), accumulated in long double so that
-/// 24 h at 1 kHz loses nothing; missing samples contribute 0 and are counted separately.
+/// Cumulative sum of the mean-removed series ("angle"); missing samples contribute 0 and are
+/// counted separately. Within blocks of 4096 samples the running sum is a plain double that
+/// starts at zero (so its rounding error stays tiny), and the block offsets are carried in long
+/// double: nothing is lost over 24 h at 1 kHz, at the speed of a double loop. The buffers are
+/// reused by the calling thread, since first-touching 70 MB per call costs more than the sums.
 struct Integrated {
-  std::vector<double> theta;          ///< theta[k] = sum_{j<k} (y_j - mean)
-  std::vector<long long> missing;     ///< missing[k] = number of NaN among y_0..y_{k-1}
+  const double* theta = nullptr;          ///< theta[k] = sum_{j<k} (y_j - mean), k = 0..n
+  const std::uint32_t* missing = nullptr; ///< NaN count among y_0..y_{k-1}; only with gaps
+  size_t size = 0;                        ///< n + 1
   bool has_missing = false;
 };
 
-Integrated integrate(std::span<const double> y) {
+Integrated integrate(std::span<const double> y, int slot = 0) {
+  thread_local std::vector<double> theta_buf[2];
+  thread_local std::vector<std::uint32_t> missing_buf[2];
   long double sum = 0.0L;
-  long long finite = 0;
+  size_t finite = 0;
   for (double v : y)
     if (!std::isnan(v)) {
       sum += v;
       ++finite;
     }
-  const long double mean = finite > 0 ? sum / finite : 0.0L;
+  const double mean = finite > 0 ? static_cast<double>(sum / static_cast<long double>(finite)) : 0.0;
   Integrated out;
-  out.theta.resize(y.size() + 1);
-  out.missing.resize(y.size() + 1);
-  long double acc = 0.0L;
-  long long miss = 0;
-  out.theta[0] = 0.0;
-  out.missing[0] = 0;
-  for (size_t k = 0; k < y.size(); ++k) {
-    if (std::isnan(y[k])) {
-      ++miss;
+  out.size = y.size() + 1;
+  out.has_missing = finite != y.size();
+  auto& theta = theta_buf[slot];
+  if (theta.size() < out.size) theta.resize(out.size);
+  auto& missing = missing_buf[slot];
+  if (out.has_missing && missing.size() < out.size) missing.resize(out.size);
+  constexpr size_t kBlock = 4096;
+  long double base = 0.0L;
+  std::uint32_t miss = 0;
+  theta[0] = 0.0;
+  if (out.has_missing) missing[0] = 0;
+  for (size_t start = 0; start < y.size(); start += kBlock) {
+    const size_t end = std::min(y.size(), start + kBlock);
+    const double offset = static_cast<double>(base);
+    double local = 0.0;
+    if (!out.has_missing) {
+      for (size_t k = start; k < end; ++k) {
+        local += y[k] - mean;
+        theta[k + 1] = offset + local;
+      }
     } else {
-      acc += static_cast<long double>(y[k]) - mean;
+      for (size_t k = start; k < end; ++k) {
+        if (std::isnan(y[k])) ++miss;
+        else local += y[k] - mean;
+        theta[k + 1] = offset + local;
+        missing[k + 1] = miss;
+      }
     }
-    out.theta[k + 1] = static_cast<double>(acc);
-    out.missing[k + 1] = miss;
+    base += local;
   }
-  out.has_missing = miss > 0;
+  out.theta = theta.data();
+  out.missing = out.has_missing ? missing.data() : nullptr;
   return out;
 }
 
 /// Sum of squared second differences of theta at lag m, and the windows used.
 std::pair<double, long long> second_difference_sum(const Integrated& in, long long m) {
-  const double* th = in.theta.data();
-  const long long windows = static_cast<long long>(in.theta.size()) - 2 * m;
+  const double* th = in.theta;
+  const long long windows = static_cast<long long>(in.size) - 2 * m;
   if (!in.has_missing) {
     // Four accumulators break the dependency chain without reassociating within one.
     double s0 = 0, s1 = 0, s2 = 0, s3 = 0;
@@ -73,7 +96,7 @@ std::pair<double, long long> second_difference_sum(const Integrated& in, long lo
     }
     return {(s0 + s1) + (s2 + s3), std::max(windows, 0LL)};
   }
-  const long long* miss = in.missing.data();
+  const std::uint32_t* miss = in.missing;
   double s = 0.0;
   long long used = 0;
   for (long long k = 0; k < windows; ++k) {
@@ -155,8 +178,38 @@ std::vector<double> local_slopes(const std::vector<AllanPoint>& p) {
 
 }  // namespace
 
+namespace {
+
+/// Standard normal quantile (Acklam's rational approximation, relative error < 1.2e-9).
+double normal_quantile(double p) {
+  static const double a[] = {-3.969683028665376e+01, 2.209460984245205e+02, -2.759285104469687e+02,
+                             1.383577518672690e+02,  -3.066479806614716e+01, 2.506628277459239e+00};
+  static const double b[] = {-5.447609879822406e+01, 1.615858368580409e+02, -1.556989798598866e+02,
+                             6.680131188771972e+01,  -1.328068155288572e+01};
+  static const double c[] = {-7.784894002430293e-03, -3.223964580411365e-01, -2.400758277161838e+00,
+                             -2.549732539343734e+00, 4.374664141464968e+00,  2.938163982698783e+00};
+  static const double d[] = {7.784695709041462e-03, 3.224671290700398e-01, 2.445134137142996e+00, 3.754408661907416e+00};
+  if (p < 0.02425) {
+    const double q = std::sqrt(-2.0 * std::log(p));
+    return (((((c[0] * q + c[1]) * q + c[2]) * q + c[3]) * q + c[4]) * q + c[5]) / ((((d[0] * q + d[1]) * q + d[2]) * q + d[3]) * q + 1.0);
+  }
+  if (p > 1.0 - 0.02425) return -normal_quantile(1.0 - p);
+  const double q = p - 0.5, r = q * q;
+  return (((((a[0] * r + a[1]) * r + a[2]) * r + a[3]) * r + a[4]) * r + a[5]) * q /
+         (((((b[0] * r + b[1]) * r + b[2]) * r + b[3]) * r + b[4]) * r + 1.0);
+}
+
+}  // namespace
+
 double chi2_quantile(double p, double dof) {
   if (!(p > 0.0 && p < 1.0) || !(dof > 0.0)) throw std::invalid_argument("chi2_quantile: p in (0,1), dof > 0");
+  if (dof > 1000.0) {
+    // Wilson-Hilferty: relative error below 1e-5 at this many degrees of freedom, and O(1)
+    // where the incomplete gamma series would need thousands of terms per evaluation.
+    const double h = 2.0 / (9.0 * dof);
+    const double t = 1.0 - h + normal_quantile(p) * std::sqrt(h);
+    return dof * t * t * t;
+  }
   double lo = 0.0, hi = std::max(1.0, dof);
   while (gamma_p(0.5 * dof, 0.5 * hi) < p) hi *= 2.0;
   for (int it = 0; it < 200 && hi - lo > 1e-12 * hi; ++it) {
@@ -223,12 +276,12 @@ double allan_covariance(std::span<const double> a, std::span<const double> b, lo
   std::vector<double> ma(a.begin(), a.end()), mb(b.begin(), b.end());
   for (size_t k = 0; k < a.size(); ++k)
     if (std::isnan(both[k])) ma[k] = mb[k] = NAN;
-  const Integrated ia = integrate(ma), ib = integrate(mb);
-  const long long windows = static_cast<long long>(ia.theta.size()) - 2 * m;
+  const Integrated ia = integrate(ma, 0), ib = integrate(mb, 1);
+  const long long windows = static_cast<long long>(ia.size) - 2 * m;
   double s = 0.0;
   long long used = 0;
   for (long long k = 0; k < windows; ++k) {
-    if (ia.missing[static_cast<size_t>(k + 2 * m)] != ia.missing[static_cast<size_t>(k)]) continue;
+    if (ia.has_missing && ia.missing[static_cast<size_t>(k + 2 * m)] != ia.missing[static_cast<size_t>(k)]) continue;
     const double da = ia.theta[static_cast<size_t>(k + 2 * m)] - 2.0 * ia.theta[static_cast<size_t>(k + m)] +
                       ia.theta[static_cast<size_t>(k)];
     const double db = ib.theta[static_cast<size_t>(k + 2 * m)] - 2.0 * ib.theta[static_cast<size_t>(k + m)] +

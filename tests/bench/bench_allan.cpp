@@ -39,6 +39,7 @@ double naive_avar(const std::vector<double>& y, long long m) {
 
 void BM_Adev(benchmark::State& state, TauGrid grid) {
   const auto& y = day();
+  benchmark::DoNotOptimize(overlapping_adev(y, 0.01, grid));  // first touch of the reused buffers
   for (auto _ : state) benchmark::DoNotOptimize(overlapping_adev(y, 0.01, grid));
   // Baseline in this run: the naive method on the octave points m <= 64 (the rest would take
   // hours); the ratio compares the same points.
