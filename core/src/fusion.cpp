@@ -19,6 +19,11 @@ using StateVector = Eigen::Matrix<S, Eigen::Dynamic, 1, 0, kMaxStates, 1>;
 template <typename S>
 using StateMatrix = Eigen::Matrix<S, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxStates, kMaxStates>;
 
+/// The sequential filters' covariance: fixed 17 x 17 storage with a compile-time column
+/// stride, of which the top-left n x n lower triangle is used.
+template <typename S>
+using Covariance = Eigen::Matrix<S, kMaxStates, kMaxStates>;
+
 // State layout of kf-sequential and kf-batch: x = [omega, b_1 .. b_N].
 constexpr int kRate = 0;
 constexpr int kBias0 = 1;
@@ -29,12 +34,13 @@ struct DiagonalSystem {
   StateVector<S> f;  ///< diagonal of F
   StateMatrix<S> q;
 
-  /// Paper eq. (18)-(19): x = F x; P = F P F^T + Q.
-  void predict(StateVector<S>& x, StateMatrix<S>& p) const {
+  /// Paper eq. (18)-(19): x = F x; P = F P F^T + Q, on the lower triangle of P.
+  template <typename Matrix>
+  void predict(StateVector<S>& x, Matrix& p) const {
     const int n = static_cast<int>(f.size());
     for (int r = 0; r < n; ++r) x[r] *= f[r];
     for (int c = 0; c < n; ++c)
-      for (int r = 0; r < n; ++r) p(r, c) = f[r] * p(r, c) * f[c] + q(r, c);
+      for (int r = c; r < n; ++r) p(r, c) = f[r] * p(r, c) * f[c] + q(r, c);
   }
 };
 
@@ -45,6 +51,7 @@ struct ScalarRow {
   std::array<S, kMaxStates> value{};
   int nonzeros = 0;
   S r = S(1);
+  bool unit_pair = false;  ///< h = e_0 + e_j with j > 0
 };
 
 /// Measurement model of scalar rows after whitening: y' = W y with W R W^T = diag(r).
@@ -96,24 +103,42 @@ WhitenedMeasurement<S> make_measurement(const Eigen::MatrixXd& h, const Eigen::M
       }
     }
     row.r = diagonal ? static_cast<S>(r(i, i)) : S(1);
+    row.unit_pair = row.nonzeros == 2 && row.index[0] == 0 && row.index[1] > 0 && row.value[0] == S(1) && row.value[1] == S(1);
     meas.rows.push_back(row);
   }
   return meas;
 }
 
+/// Element (r, c) of a symmetric matrix kept as its lower triangle.
+template <typename S>
+S lower(const Covariance<S>& p, int r, int c) {
+  return r >= c ? p(r, c) : p(c, r);
+}
+
 /// Paper eq. (22)-(25), one scalar measurement; the only inverse is the scalar lambda.
 ///   L = P h^T, lambda = 1 / (h L + r), x += lambda L (y - h x), P -= lambda L L^T.
 /// Eq. (25) as printed, P -= lambda L lambda^T, is a typo: the rank-one downdate needs L L^T.
-/// P is updated on its lower triangle and mirrored, so it stays exactly symmetric.
+/// P is kept as its lower triangle, so it stays exactly symmetric and the downdate runs down
+/// contiguous columns.
 template <typename S>
-void scalar_update(const ScalarRow<S>& row, S y, StateVector<S>& x, StateMatrix<S>& p) {
+void scalar_update(const ScalarRow<S>& row, S y, StateVector<S>& x, Covariance<S>& p) {
   const int n = static_cast<int>(x.size());
-  std::array<S, kMaxStates> l{};
-  for (int r = 0; r < n; ++r) {
-    S acc = S(0);
-    for (int t = 0; t < row.nonzeros; ++t)
-      acc += p(r, row.index[static_cast<size_t>(t)]) * row.value[static_cast<size_t>(t)];
-    l[static_cast<size_t>(r)] = acc;
+  std::array<S, kMaxStates> l;
+  if (row.unit_pair) {
+    // h = e_0 + e_j (a gyro reads rate + its bias): L = P[:, 0] + P[:, j]. Skipping the
+    // multiplications by 1 changes no bit.
+    const int j = row.index[1];
+    const S* col0 = p.data();
+    const S* colj = p.data() + static_cast<size_t>(j) * kMaxStates;
+    for (int r = 0; r < j; ++r) l[static_cast<size_t>(r)] = col0[r] + p(j, r);
+    for (int r = j; r < n; ++r) l[static_cast<size_t>(r)] = col0[r] + colj[r];
+  } else {
+    for (int r = 0; r < n; ++r) {
+      S acc = S(0);
+      for (int t = 0; t < row.nonzeros; ++t)
+        acc += lower(p, r, row.index[static_cast<size_t>(t)]) * row.value[static_cast<size_t>(t)];
+      l[static_cast<size_t>(r)] = acc;
+    }
   }
   S hl = S(0);
   S hx = S(0);
@@ -125,12 +150,10 @@ void scalar_update(const ScalarRow<S>& row, S y, StateVector<S>& x, StateMatrix<
   const S lambda = S(1) / (hl + row.r);
   const S gain_innov = lambda * (y - hx);
   for (int r = 0; r < n; ++r) x[r] += l[static_cast<size_t>(r)] * gain_innov;
-  for (int c = 0; c < n; ++c) {
+  S* column = p.data();
+  for (int c = 0; c < n; ++c, column += kMaxStates) {
     const S lc = lambda * l[static_cast<size_t>(c)];
-    for (int r = c; r < n; ++r) {
-      p(r, c) -= lc * l[static_cast<size_t>(r)];
-      p(c, r) = p(r, c);
-    }
+    for (int r = c; r < n; ++r) column[r] -= lc * l[static_cast<size_t>(r)];
   }
 }
 
@@ -140,7 +163,9 @@ struct SequentialCore {
   DiagonalSystem<S> system;
   WhitenedMeasurement<S> measurement;
   StateVector<S> x;
-  StateMatrix<S> p;
+  Covariance<S> p = Covariance<S>::Zero();
+
+  void set_covariance(const Eigen::MatrixXd& p0) { p.topLeftCorner(p0.rows(), p0.cols()) = p0.cast<S>(); }
 
   void step(std::span<const S> y) {
     system.predict(x, p);
@@ -257,11 +282,11 @@ DynamicDesign dynamic_design(const ArrayModel& m, const Eigen::VectorXd& w) {
 /// e = g^T (delta - delta_hat) + w^T n with cov(delta - delta_hat, n) = -P+ Rz^-1 D R, so
 /// var(e) = g^T P+ (g - 2 v) + w^T R w.
 template <typename S, typename Vec, typename Mat>
-S dynamic_output_variance(const Vec& g, const Vec& g_minus_2v, S white_var, const Mat& p_post) {
+S dynamic_output_variance(const Vec& g, const Vec& g_minus_2v, S white_var, const Mat& p_post, Eigen::Index n) {
   S var = white_var;
-  for (Eigen::Index c = 0; c < p_post.cols(); ++c) {
+  for (Eigen::Index c = 0; c < n; ++c) {
     S acc = S(0);
-    for (Eigen::Index r = 0; r < p_post.rows(); ++r) acc += g[r] * p_post(r, c);
+    for (Eigen::Index r = 0; r < n; ++r) acc += g[r] * (r >= c ? p_post(r, c) : p_post(c, r));
     var += acc * g_minus_2v[c];
   }
   return std::max(var, S(0));
@@ -316,7 +341,7 @@ class SequentialKfFuser final : public AxisFuser<S> {
     core_.system.q = cast_matrix<S>(full_q(m));
     core_.measurement = make_measurement<S>(full_h(n), white_noise_covariance(m));
     core_.x = StateVector<S>::Zero(n + 1);
-    core_.p = cast_matrix<S>(full_p0(m));
+    core_.set_covariance(full_p0(m));
   }
   RateEstimate<S> step(std::span<const S> y) override {
     core_.step(y);
@@ -350,7 +375,7 @@ class BatchKfFuser final : public AxisFuser<S> {
     p_ = cast_matrix<S>(full_p0(m));
   }
   RateEstimate<S> step(std::span<const S> y) override {
-    system_.predict(x_, p_);
+    predict();
     const MeasMatrix hp = h_ * p_;
     const InnovMatrix s = hp * h_.transpose() + r_;
     const Eigen::LDLT<InnovMatrix> ldlt(s);
@@ -364,11 +389,16 @@ class BatchKfFuser final : public AxisFuser<S> {
     return output();
   }
   RateEstimate<S> skip() override {
-    system_.predict(x_, p_);
+    predict();
     return output();
   }
 
  private:
+  /// The shared predict fills the lower triangle; the dense batch algebra needs all of P.
+  void predict() {
+    system_.predict(x_, p_);
+    p_.template triangularView<Eigen::StrictlyUpper>() = p_.transpose();
+  }
   RateEstimate<S> output() const { return {x_[kRate], std::sqrt(p_(kRate, kRate))}; }
   DiagonalSystem<S> system_;
   MeasMatrix h_;
@@ -391,7 +421,7 @@ class DynamicKfFuser final : public AxisFuser<S> {
     core_.system.q = cast_matrix<S>(dd.q);
     core_.measurement = make_measurement<S>(Eigen::MatrixXd::Identity(n - 1, n - 1), dd.rz);
     core_.x = StateVector<S>::Zero(n - 1);
-    core_.p = cast_matrix<S>(dd.p0);
+    core_.set_covariance(dd.p0);
   }
   RateEstimate<S> step(std::span<const S> y) override {
     std::array<S, kMaxGyros> z{};
@@ -401,7 +431,7 @@ class DynamicKfFuser final : public AxisFuser<S> {
     S out = S(0);
     for (size_t i = 0; i < n; ++i) out += w_[static_cast<Eigen::Index>(i)] * y[i];
     for (size_t j = 0; j + 1 < n; ++j) out -= g_[static_cast<Eigen::Index>(j)] * core_.x[static_cast<Eigen::Index>(j)];
-    return {out, std::sqrt(dynamic_output_variance(g_, g_minus_2v_, white_var_, core_.p))};
+    return {out, std::sqrt(dynamic_output_variance(g_, g_minus_2v_, white_var_, core_.p, static_cast<Eigen::Index>(n - 1)))};
   }
   RateEstimate<S> skip() override {
     core_.skip();
@@ -582,7 +612,7 @@ FuserFactory::FuserFactory(ArrayModel model, FuserOptions options)
     ss->gain = kt.transpose();
     const Eigen::MatrixXd post = prior - prior * kt;
     const Eigen::VectorXd gm2v = dd.g - 2.0 * dd.v;
-    ss->sigma_dps = std::sqrt(dynamic_output_variance(dd.g, gm2v, dd.white_var, post));
+    ss->sigma_dps = std::sqrt(dynamic_output_variance(dd.g, gm2v, dd.white_var, post, post.rows()));
   } else {
     throw std::invalid_argument("--steady-state applies to kf-sequential and kf-dynamic only, not " +
                                 std::string(method_name(options_.method)));

@@ -2,7 +2,7 @@
 #include <benchmark/benchmark.h>
 
 #include <chrono>
-#include <map>
+#include <algorithm>
 
 #include "gyrofuse/core/fusion.hpp"
 #include "gyrofuse/core/simulator.hpp"
@@ -40,17 +40,18 @@ double ns_per_step(AxisFuser<double>& f, const std::vector<double>& y, int n, in
   return std::chrono::duration<double, std::nano>(std::chrono::steady_clock::now() - t0).count() / steps;
 }
 
-/// kf-batch baseline, measured once per N in this process.
-double batch_ns(int n) {
-  static std::map<int, double> cache;
-  if (!cache.contains(n)) {
-    const FuserFactory f(model(n), {Method::kKfBatch, false});
-    auto fuser = f.make<double>();
-    const auto y = samples(n, 20000);
-    ns_per_step(*fuser, y, n, 20000);  // warm-up
-    cache[n] = ns_per_step(*fuser, y, n, 20000);
+/// kf-batch baseline for N, measured right beside each method (alternating, best of 5 for
+/// both), so load changes on a noisy machine hit both sides of the ratio alike.
+double batch_ns(int n, AxisFuser<double>& mine, const std::vector<double>& y, int steps, double& mine_ns) {
+  const FuserFactory f(model(n), {Method::kKfBatch, false});
+  auto batch = f.make<double>();
+  double best_batch = 1e300, best_mine = 1e300;
+  for (int round = 0; round < 5; ++round) {
+    best_batch = std::min(best_batch, ns_per_step(*batch, y, n, steps));
+    best_mine = std::min(best_mine, ns_per_step(mine, y, n, steps));
   }
-  return cache[n];
+  mine_ns = best_mine;
+  return best_batch;
 }
 
 void BM_Step(benchmark::State& state, Method method, bool steady) {
@@ -64,9 +65,10 @@ void BM_Step(benchmark::State& state, Method method, bool steady) {
     benchmark::DoNotOptimize(fuser->step(std::span<const double>(&y[static_cast<size_t>(k * n)], static_cast<size_t>(n))));
     k = (k + 1) % steps;
   }
-  const double mine = ns_per_step(*fuser, y, n, steps);
+  double mine = 0.0;
+  const double batch = batch_ns(n, *fuser, y, steps, mine);
   state.counters["ns_per_step"] = mine;
-  state.counters["speedup_vs_kf_batch"] = batch_ns(n) / mine;
+  state.counters["speedup_vs_kf_batch"] = batch / mine;
 }
 
 }  // namespace
