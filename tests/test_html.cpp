@@ -1,0 +1,197 @@
+// The report page in a real browser: Debian's chromium, headless, driven over the DevTools
+// protocol on a pipe (--remote-debugging-pipe: NUL-separated JSON on fds 3 and 4).
+#include <fcntl.h>
+#include <gtest/gtest.h>
+#include <poll.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <array>
+#include <cstring>
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+
+#include "png_image.hpp"
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+namespace {
+
+class Browser {
+ public:
+  explicit Browser(const fs::path& profile) {
+    int to_browser[2], from_browser[2];
+    if (::pipe(to_browser) != 0 || ::pipe(from_browser) != 0) throw std::runtime_error("pipe");
+    pid_ = ::fork();
+    if (pid_ == 0) {
+      ::dup2(to_browser[0], 3);
+      ::dup2(from_browser[1], 4);
+      const int null = ::open("/dev/null", O_WRONLY);
+      ::dup2(null, 1);
+      ::dup2(null, 2);
+      const std::string user_data = "--user-data-dir=" + profile.string();
+      ::execl("/usr/bin/chromium", "chromium", "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+              "--disable-background-networking", "--disable-component-update", "--disable-sync", "--remote-debugging-pipe",
+              "--window-size=1600,1200", user_data.c_str(), static_cast<char*>(nullptr));
+      ::_exit(127);
+    }
+    ::close(to_browser[0]);
+    ::close(from_browser[1]);
+    out_ = to_browser[1];
+    in_ = from_browser[0];
+  }
+  ~Browser() {
+    ::close(out_);
+    ::close(in_);
+    ::kill(pid_, SIGKILL);
+    ::waitpid(pid_, nullptr, 0);
+  }
+
+  json call(const std::string& method, json params = json::object(), const std::string& session = "") {
+    const int id = next_id_++;
+    json msg = {{"id", id}, {"method", method}, {"params", std::move(params)}};
+    if (!session.empty()) msg["sessionId"] = session;
+    const std::string text = msg.dump() + std::string(1, '\0');
+    if (::write(out_, text.data(), text.size()) != static_cast<ssize_t>(text.size())) throw std::runtime_error("write to chromium");
+    while (true) {
+      json m = next_message(20000);
+      if (m.contains("id") && m["id"] == id) {
+        if (m.contains("error")) throw std::runtime_error(method + ": " + m["error"].dump());
+        return m["result"];
+      }
+      events.push_back(std::move(m));
+    }
+  }
+
+  /// Waits for an event of this method (already received or coming).
+  json wait_event(const std::string& method, int timeout_ms) {
+    const auto until = std::chrono::steady_clock::now() + std::chrono::milliseconds(timeout_ms);
+    for (size_t seen = 0;;) {
+      for (; seen < events.size(); ++seen)
+        if (events[seen].value("method", "") == method) return events[seen];
+      const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(until - std::chrono::steady_clock::now()).count();
+      if (left <= 0) throw std::runtime_error("timeout waiting for " + method);
+      events.push_back(next_message(static_cast<int>(left)));
+    }
+  }
+
+  std::vector<json> events;
+
+ private:
+  json next_message(int timeout_ms) {
+    while (true) {
+      const size_t nul = buffer_.find('\0');
+      if (nul != std::string::npos) {
+        json m = json::parse(buffer_.substr(0, nul));
+        buffer_.erase(0, nul + 1);
+        return m;
+      }
+      pollfd p{in_, POLLIN, 0};
+      if (::poll(&p, 1, timeout_ms) <= 0) throw std::runtime_error("chromium did not answer");
+      std::array<char, 65536> chunk{};
+      const ssize_t n = ::read(in_, chunk.data(), chunk.size());
+      if (n <= 0) throw std::runtime_error("chromium closed the pipe");
+      buffer_.append(chunk.data(), static_cast<size_t>(n));
+    }
+  }
+  pid_t pid_ = -1;
+  int out_ = -1, in_ = -1, next_id_ = 1;
+  std::string buffer_;
+};
+
+int run(const std::string& cmd) { return std::system(cmd.c_str()); }
+
+std::string base64_decode(const std::string& in) {
+  std::string out;
+  int val = 0, bits = -8;
+  for (unsigned char c : in) {
+    const char* table = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+    const char* pos = std::strchr(table, c);
+    if (!pos || c == 0) continue;
+    val = (val << 6) + static_cast<int>(pos - table);
+    bits += 6;
+    if (bits >= 0) {
+      out.push_back(static_cast<char>((val >> bits) & 0xFF));
+      bits -= 8;
+    }
+  }
+  return out;
+}
+
+}  // namespace
+
+// GIVEN a report of a capture whose file name holds HTML metacharacters WHEN it is opened from
+// disk in headless Chromium THEN it loads with no console error, every image loads, nothing
+// outside the report directory is fetched, and the name is shown escaped.
+TEST(Html, ReportLoadsCleanlyInChromium) {
+  const fs::path dir = fs::temp_directory_path() / ("gyrofuse_html_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  const fs::path data = dir / "b<o>&\"ard.csv", truth = dir / "truth.csv", model = dir / "model.json", out = dir / "report";
+  const std::string exe = GYROFUSE_EXE;
+  ASSERT_EQ(run(exe + " simulate --duration 120 --motion sine --amplitude-dps 10 --frequency-hz 0.1 --out '" + data.string() +
+                "' --truth " + truth.string() + " --model-out " + model.string() + " > /dev/null"), 0);
+  ASSERT_EQ(run(exe + " report '" + data.string() + "' --truth " + truth.string() + " --model " + model.string() + " --out " +
+                out.string() + " > /dev/null 2>&1"), 0);
+  std::ifstream in(out / "index.html");
+  const std::string html((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  EXPECT_NE(html.find("b&lt;o&gt;&amp;&quot;ard.csv"), std::string::npos);
+  EXPECT_EQ(html.find("b<o>"), std::string::npos);
+  for (const char* external : {"http://", "https://", "<script", "<link"}) EXPECT_EQ(html.find(external), std::string::npos) << external;
+
+  Browser b(dir / "profile");
+  const std::string target = b.call("Target.createTarget", {{"url", "about:blank"}})["targetId"];
+  const std::string session = b.call("Target.attachToTarget", {{"targetId", target}, {"flatten", true}})["sessionId"];
+  b.call("Page.enable", {}, session);
+  b.call("Runtime.enable", {}, session);
+  b.call("Log.enable", {}, session);
+  b.call("Network.enable", {}, session);
+  b.call("Page.navigate", {{"url", "file://" + (out / "index.html").string()}}, session);
+  b.wait_event("Page.loadEventFired", 20000);
+  const json images = b.call("Runtime.evaluate",
+                             {{"expression", "JSON.stringify(Array.from(document.images).map(i => [i.getAttribute('src'), "
+                                             "i.complete, i.naturalWidth]))"},
+                              {"returnByValue", true}},
+                             session)["result"]["value"];
+  const json list = json::parse(images.get<std::string>());
+  EXPECT_GE(list.size(), 4u);
+  for (const auto& img : list) {
+    EXPECT_TRUE(img[1].get<bool>()) << img.dump();
+    EXPECT_GT(img[2].get<int>(), 1000) << img.dump();  // a decoded 1600 px figure, not a broken icon
+  }
+  for (const auto& e : b.events) {
+    const std::string m = e.value("method", "");
+    EXPECT_NE(m, "Runtime.exceptionThrown") << e.dump();
+    if (m == "Runtime.consoleAPICalled") {
+      EXPECT_NE(e["params"]["type"], "error") << e.dump();
+    }
+    if (m == "Log.entryAdded") {
+      EXPECT_NE(e["params"]["entry"]["level"], "error") << e.dump();
+    }
+    if (m == "Network.requestWillBeSent") {
+      const std::string url = e["params"]["request"]["url"];
+      EXPECT_EQ(url.rfind("file://" + out.string(), 0), 0u) << url;
+    }
+  }
+  const std::string shot = b.call("Page.captureScreenshot", {{"format", "png"}}, session)["data"];
+  const fs::path png = out / "screenshot.png";
+  std::ofstream(png, std::ios::binary) << base64_decode(shot);
+  const auto img = gyrofuse::test::read_png(png);
+  EXPECT_EQ(img.width, 1600);
+  // The top of the page is the white report with dark text: both must be present.
+  int dark = 0, white = 0;
+  for (int r = 0; r < 200; ++r)
+    for (int c = 0; c < 800; ++c) {
+      const auto* p = img.at(c, r);
+      const int sum = p[0] + p[1] + p[2];
+      dark += sum < 200;
+      white += sum > 750;
+    }
+  EXPECT_GT(dark, 500);
+  EXPECT_GT(white, 50000);
+}
