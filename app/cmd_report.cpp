@@ -54,7 +54,7 @@ reports::ReportResult run_report(const std::filesystem::path& input, const std::
     }
     int unplugs = 0;
     for (const auto& e : d.events) unplugs += e.find("\"event\":\"unplug\"") != std::string::npos ? 1 : 0;
-    rq.link = reports::LinkHealth{d.stats, unplugs, d.events.size(), start};
+    rq.link = reports::LinkHealth{d.stats, d.timeline, unplugs, d.events.size(), start};
     if (d.housekeeping) {
       rq.board = reports::BoardInfo{d.housekeeping->serial, d.housekeeping->firmware, d.housekeeping->gyro_part, d.housekeeping->float32};
       // The board's own model comes first: the reference reprocesses with what the board uses.

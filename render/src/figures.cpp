@@ -156,4 +156,58 @@ Figure comparison_figure(const std::vector<MethodRms>& rows) {
   return f;
 }
 
+Figure link_health_figure(const LinkHealthInput& in) {
+  Figure f;
+  f.title = "Link health: frames per second, rejected frames, gaps and link events";
+  f.x_label = "receive time";
+  f.y_label = "frames per second (1/s)";
+  f.time_axis = true;
+  if (in.t_s.empty()) return f;
+  const double t_end = in.t_s.back();
+  const size_t bins = static_cast<size_t>(std::ceil(std::max(t_end, 1.0)));
+  std::vector<double> t(bins), good(bins, 0.0), bad(bins, 0.0);
+  // Per-second rates from the cumulative counters.
+  size_t k = 0;
+  double prev_good = 0.0, prev_bad = 0.0;
+  for (size_t b = 0; b < bins; ++b) {
+    t[b] = static_cast<double>(b) + 0.5;
+    double g = prev_good, r = prev_bad;
+    while (k < in.t_s.size() && in.t_s[k] < static_cast<double>(b + 1)) {
+      g = in.frames_good[k];
+      r = in.frames_rejected[k];
+      ++k;
+    }
+    good[b] = g - prev_good;
+    bad[b] = r - prev_bad;
+    prev_good = g;
+    prev_bad = r;
+  }
+  f.lines.push_back({"good frames / s", t, good, palette::kBlue, 2.0f, 255});
+  f.lines.push_back({"rejected frames / s", t, bad, palette::kVermillion, 2.0f, 255});
+  Markers gaps{"sequence gap", {}, {}, palette::kOrange, 9.0f};
+  for (size_t i = 1; i < in.sequence_gaps.size(); ++i)
+    if (in.sequence_gaps[i] > in.sequence_gaps[i - 1]) {
+      gaps.x.push_back(in.t_s[i]);
+      gaps.y.push_back(0.0);
+    }
+  if (!gaps.x.empty()) f.markers.push_back(std::move(gaps));
+  const Rgb event_colors[] = {palette::kGreen, palette::kPurple, palette::kBlack, palette::kSkyBlue, palette::kYellow};
+  std::vector<std::string> kinds;
+  for (const auto& [when, name] : in.events)
+    if (std::find(kinds.begin(), kinds.end(), name) == kinds.end()) kinds.push_back(name);
+  double peak = 1.0;
+  for (double g : good) peak = std::max(peak, g);
+  for (size_t i = 0; i < kinds.size(); ++i) {
+    Markers m{"event: " + kinds[i], {}, {}, event_colors[i % std::size(event_colors)], 8.0f};
+    for (const auto& [when, name] : in.events)
+      if (name == kinds[i]) {
+        m.x.push_back(when);
+        m.y.push_back(peak * (1.1 + 0.05 * static_cast<double>(i)));
+      }
+    f.markers.push_back(std::move(m));
+  }
+  f.y_range = std::make_pair(-0.1 * peak, peak * (1.25 + 0.05 * static_cast<double>(kinds.size())));
+  return f;
+}
+
 }  // namespace gyrofuse::render

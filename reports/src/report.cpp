@@ -426,6 +426,20 @@ ReportResult write_report(const ReportRequest& rq) {
                                                      "{:.2g} deg/s): a correct firmware stays inside the band, near float rounding.",
                                                      peak)});
   }
+  if (rq.link && !rq.link->timeline.t_s.empty()) {
+    const io::LinkTimeline& tl = rq.link->timeline;
+    render::LinkHealthInput lh;
+    lh.t_s = tl.t_s;
+    for (size_t k = 0; k < tl.t_s.size(); ++k) {
+      lh.frames_good.push_back(static_cast<double>(tl.frames_good[k]));
+      lh.frames_rejected.push_back(static_cast<double>(tl.frames_rejected[k]));
+      lh.sequence_gaps.push_back(static_cast<double>(tl.sequence_gaps[k]));
+    }
+    lh.events = tl.events;
+    renderer.render(render::link_health_figure(lh), rq.out_dir / "link_health.png.partial");
+    figures.push_back({"link_health.png", "Frames per second along the capture, with rejected frames, sequence gaps and link events: "
+                                          "a healthy link is a flat line with no red, no gaps and a single open."});
+  }
   renderer.render(render::comparison_figure(bars), rq.out_dir / "comparison.png.partial");
   figures.push_back({"comparison.png", "RMS error of each method as % of the raw gyro RMS, static and dynamic side by side "
                                        "(the paper's Table 1): lower is better; the Kalman filters lead in the static test."});

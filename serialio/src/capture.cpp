@@ -175,11 +175,21 @@ DecodedCapture decode_capture(const std::filesystem::path& dir) {
                      }
                    },
                    [&](const Housekeeping& h, std::uint64_t) { out.housekeeping = h; }, {}});
+  std::optional<std::int64_t> t0;
   out.archive = read_archive(archive_path, [&](const ArchiveRecord& r) {
+    if (!t0) t0 = r.mono_ns;
+    const double t = static_cast<double>(r.mono_ns - *t0) * 1e-9;
     if (r.type == RecordType::kData) {
       decoder.push(r.payload);
+      const LinkStats& s = decoder.stats();
+      out.timeline.t_s.push_back(t);
+      out.timeline.frames_good.push_back(s.frames_good);
+      out.timeline.frames_rejected.push_back(s.frames_rejected_crc + s.frames_rejected_header + s.frames_rejected_length);
+      out.timeline.sequence_gaps.push_back(s.sequence_gaps);
     } else {
       out.events.emplace_back(reinterpret_cast<const char*>(r.payload.data()), r.payload.size());
+      const auto j = nlohmann::json::parse(out.events.back(), nullptr, false);
+      out.timeline.events.emplace_back(t, j.is_object() && j.contains("event") && j["event"].is_string() ? j["event"].get<std::string>() : "?");
     }
   });
   decoder.finish();

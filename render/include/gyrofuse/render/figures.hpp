@@ -49,4 +49,13 @@ struct MethodRms {
 };
 [[nodiscard]] Figure comparison_figure(const std::vector<MethodRms>& rows);
 
+/// Link health along the capture: good and rejected frames per second, sequence gaps and link
+/// events (open, unplug, replug, ...) at their receive times.
+struct LinkHealthInput {
+  std::vector<double> t_s;  ///< receive time of each sample of the cumulative counters
+  std::vector<double> frames_good, frames_rejected, sequence_gaps;  ///< cumulative
+  std::vector<std::pair<double, std::string>> events;
+};
+[[nodiscard]] Figure link_health_figure(const LinkHealthInput& in);
+
 }  // namespace gyrofuse::render

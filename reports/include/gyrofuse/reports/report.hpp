@@ -10,6 +10,7 @@
 
 #include "gyrofuse/core/model.hpp"
 #include "gyrofuse/serialio/csv.hpp"
+#include "gyrofuse/serialio/capture.hpp"
 #include "gyrofuse/serialio/decoder.hpp"
 
 namespace gyrofuse::reports {
@@ -17,6 +18,7 @@ namespace gyrofuse::reports {
 /// What the link delivered, for the report's header (captures only).
 struct LinkHealth {
   io::LinkStats stats;
+  io::LinkTimeline timeline;
   int unplugs = 0;
   std::uint64_t link_events = 0;
   std::string start_utc;

@@ -48,6 +48,13 @@ struct CaptureResult {
 /// again on every attempt. Throws Error(kLink) only when the device never appeared at all.
 CaptureResult run_capture(const CaptureOptions& options);
 
+/// The link along the capture, in receive time from the first record.
+struct LinkTimeline {
+  std::vector<double> t_s;                 ///< after each data record
+  std::vector<std::uint64_t> frames_good, frames_rejected, sequence_gaps;  ///< cumulative
+  std::vector<std::pair<double, std::string>> events;  ///< receive time, event name
+};
+
 struct DecodedCapture {
   GyroTable table;                       ///< 3 axes, on-board fused columns, t_s in board time
   LinkStats stats;
@@ -55,6 +62,7 @@ struct DecodedCapture {
   std::vector<std::string> events;       ///< link events (JSON text) in order
   ArchiveSummary archive;
   std::uint64_t samples_out_of_order = 0;
+  LinkTimeline timeline;
 };
 
 /// A pure function of the archive: a replay is a re-decode. Throws Error(kBadInput) when the
