@@ -10,6 +10,7 @@
 #include <optional>
 
 #include "gyrofuse/serialio/csv.hpp"
+#include "gyrofuse/serialio/capture.hpp"
 #include "gyrofuse/serialio/emulator.hpp"
 
 namespace gyrofuse::app {
@@ -48,6 +49,9 @@ struct EmulateSettings {
   io::Faults faults;
   std::vector<std::string> pauses, disconnects;
 };
+/// Captures with a live status line; stops on SIGINT/SIGTERM.
+int run_capture_cli(const io::CaptureOptions& options);
+
 /// Plays the emulator until its simulation ends or stop is set; on_path gets each pty's path.
 int run_emulator(const EmulateSettings& s, const io::EmulatorOptions& eo,
                  const std::function<void(const std::string&)>& on_path, const std::atomic<bool>& stop);

@@ -12,6 +12,7 @@
 #include "app.hpp"
 #include "gyrofuse/core/simulator.hpp"
 #include "gyrofuse/reports/report.hpp"
+#include "gyrofuse/reports/spec.hpp"
 #include "gyrofuse/serialio/capture.hpp"
 #include "gyrofuse/serialio/error.hpp"
 #include "gyrofuse/serialio/model_json.hpp"
@@ -35,9 +36,10 @@ std::function<void(std::string_view, std::string_view)> stage_printer() {
 }
 
 reports::ReportResult run_report(const std::filesystem::path& input, const std::filesystem::path& out,
-                                 const std::string& truth, const std::string& model) {
+                                 const std::string& truth, const std::string& model, const std::string& spec = "") {
   reports::ReportRequest rq;
   rq.input = input;
+  if (!spec.empty()) rq.spec = reports::read_spec(spec);
   if (!truth.empty()) rq.truth = io::read_truth_csv(truth);
   if (!model.empty()) {
     rq.model = io::read_model(model);
@@ -72,6 +74,11 @@ reports::ReportResult run_report(const std::filesystem::path& input, const std::
   return result;
 }
 
+void print_verdict(const reports::Verdict& v) {
+  fmt::print("verdict: {}\n", v.pass ? "PASS" : "FAIL");
+  for (const auto& c : v.checks) fmt::print("  {} {}\n", c.pass ? "pass" : "FAIL", c.text);
+}
+
 double method_value(const nlohmann::json& summary, const std::string& method, const char* key) {
   for (const auto& m : summary["methods"])
     if (m["method"] == method && !m[key]["value"].is_null()) return m[key]["value"].get<double>();
@@ -91,19 +98,59 @@ void add_pending(CLI::App& app, const char* name, const char* what) {
 void add_report_commands(CLI::App& app, Runner& run) {
   {
     struct Opts {
-      std::string input, out, truth, model;
+      std::string input, out, truth, model, spec;
     };
     auto o = std::make_shared<Opts>();
     CLI::App* c = app.add_subcommand("report", "Reprocess a capture with every method and write an HTML/PNG/JSON report");
-    c->add_option("INPUT", o->input, "Generic CSV")->required();
+    c->add_option("INPUT", o->input, "Capture directory or generic CSV")->required();
     c->add_option("--out", o->out, "Report directory")->required();
     c->add_option("--truth", o->truth, "Truth CSV t_s,rate_dps_x,rate_dps_y,rate_dps_z");
-    c->add_option("--model", o->model, "model.json; identified from the data when absent");
+    c->add_option("--model", o->model, "model.json; a capture's housekeeping model comes first; identified when neither");
+    c->add_option("--spec", o->spec, "spec.toml with the limits for a verdict (assets/specs/)");
     c->callback([o, &run] {
       run = [o] {
-        const auto result = run_report(o->input, o->out, o->truth, o->model);
+        const auto result = run_report(o->input, o->out, o->truth, o->model, o->spec);
         fmt::print("report: {}\n", result.index_html.string());
-        return kOk;
+        if (result.verdict) print_verdict(*result.verdict);
+        return result.verdict && !result.verdict->pass ? kVerdictFail : kOk;
+      };
+    });
+  }
+  {
+    struct Opts {
+      std::string port, usb, out, duration, spec;
+      int baud = 921600;
+    };
+    auto o = std::make_shared<Opts>();
+    CLI::App* c = app.add_subcommand("checkout", "Capture a board, report it and give a PASS/FAIL verdict (exit 0 PASS, 1 FAIL)");
+    auto* port = c->add_option("--port", o->port, "Path, /dev/serial/by-id/..., or usb:VID:PID[:SERIAL]");
+    auto* usb = c->add_option("--usb", o->usb, "VID:PID[:SERIAL] of a vendor-class bulk device (libusb)");
+    port->excludes(usb);
+    c->add_option("--baud", o->baud, "Baud rate")->check(CLI::Range(50, 4000000))->capture_default_str();
+    c->add_option("--duration", o->duration, "Capture length: seconds, or with s, m or h")->required();
+    c->add_option("--out", o->out, "Directory for capture/ and report/")->required();
+    c->add_option("--spec", o->spec, "spec.toml with the limits (assets/specs/)");
+    c->callback([o, &run] {
+      if (o->port.empty() && o->usb.empty()) throw CLI::RequiredError("--port or --usb");
+      if (!o->usb.empty()) throw CLI::ValidationError("--usb", "libusb bulk capture is not in this build yet");
+      run = [o] {
+        if (!o->spec.empty()) (void)reports::read_spec(o->spec);  // a bad spec fails before the capture
+        io::CaptureOptions co;
+        co.port = io::PortSpec{o->port};
+        co.settings.baud = o->baud;
+        co.out_dir = std::filesystem::path(o->out) / "capture";
+        co.duration_s = parse_duration_s(o->duration, "--duration");
+        co.tool_version = kVersion;
+        std::filesystem::remove_all(co.out_dir);
+        run_capture_cli(co);
+        const auto result = run_report(co.out_dir, std::filesystem::path(o->out) / "report", "", "", o->spec);
+        fmt::print("report: {}\n", result.index_html.string());
+        if (!result.verdict) {
+          fmt::print("verdict: NO SPEC (no limits checked)\n");
+          return kOk;
+        }
+        print_verdict(*result.verdict);
+        return result.verdict->pass ? kOk : kVerdictFail;
       };
     });
   }
@@ -194,7 +241,6 @@ void add_report_commands(CLI::App& app, Runner& run) {
       };
     });
   }
-  add_pending(app, "checkout", "Capture a board, report it and give a PASS/FAIL verdict");
   add_pending(app, "nightly", "Report every new capture under a directory, with trends");
 }
 

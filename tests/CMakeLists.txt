@@ -14,10 +14,11 @@ add_executable(gyrofuse_tests
   test_protocol.cpp
   test_archive.cpp
   test_link.cpp
-  test_html.cpp)
+  test_html.cpp
+  test_checkout.cpp)
 find_package(PNG REQUIRED)
 find_package(nlohmann_json 3.10 REQUIRED)
-target_link_libraries(gyrofuse_tests PRIVATE gyrofuse::core gyrofuse::serialio gyrofuse::render PNG::PNG nlohmann_json::nlohmann_json GTest::gtest_main)
+target_link_libraries(gyrofuse_tests PRIVATE gyrofuse::core gyrofuse::serialio gyrofuse::render gyrofuse::reports PNG::PNG nlohmann_json::nlohmann_json GTest::gtest_main)
 target_compile_definitions(gyrofuse_tests PRIVATE
   GYROFUSE_EXE="$<TARGET_FILE:gyrofuse>"
   GYROFUSE_RENDER_LIB="$<TARGET_FILE:gyrofuse_render>"

@@ -7,6 +7,7 @@
 #include <cmath>
 #include <fstream>
 #include <limits>
+#include <map>
 
 #include "gyrofuse/core/allan.hpp"
 #include "gyrofuse/core/fusion.hpp"
@@ -452,6 +453,54 @@ ReportResult write_report(const ReportRequest& rq) {
                                           "zero and close to the fitted normal curve."});
   }
 
+  // ------------------------------------------------------------------ verdict
+  // Metrics a spec can limit; "fused" is the reference kf-sequential, worst axis.
+  std::map<std::string, double> metrics;
+  auto worst = [&](const std::string& source, auto get) {
+    double w = -INFINITY;
+    for (int a = 0; a < axes; ++a)
+      for (const auto& [name, st] : t2[static_cast<size_t>(a)])
+        if (name == source) {
+          const double v = get(st);
+          if (!std::isfinite(v)) return kNan;
+          w = std::max(w, v);
+        }
+    return std::isfinite(w) ? w : kNan;
+  };
+  metrics["fused_arw_deg_per_sqrt_h"] = worst("kf-sequential", [](const Stats& st) { return value_or_nan(st.noise.arw_deg_per_sqrt_h); });
+  metrics["fused_bias_instability_deg_per_h"] =
+      worst("kf-sequential", [](const Stats& st) { return value_or_nan(st.noise.bias_instability_deg_per_h); });
+  metrics["fused_rrw_deg_per_h_per_sqrt_h"] =
+      worst("kf-sequential", [](const Stats& st) { return value_or_nan(st.noise.rrw_deg_per_h_per_sqrt_h); });
+  metrics["fused_rate_precision_dps"] = worst("kf-sequential", [](const Stats& st) { return st.sigma; });
+  {
+    double w = -INFINITY;
+    for (int a = 0; a < axes; ++a) {
+      std::vector<double> sig;
+      for (int i = 0; i < n; ++i) sig.push_back(t2[static_cast<size_t>(a)][static_cast<size_t>(i)].second.sigma);
+      w = std::max(w, median(sig));
+    }
+    metrics["raw_rate_precision_dps"] = std::isfinite(w) ? w : kNan;
+  }
+  if (!onboard.is_null()) {
+    metrics["residual_rms_dps"] = onboard["rms"]["value"].get<double>();
+    metrics["residual_max_dps"] = onboard["max"]["value"].get<double>();
+    metrics["residual_p99_dps"] = onboard["p99"]["value"].get<double>();
+  }
+  {
+    double gap = 0.0;
+    for (size_t k = 1; k < table.samples(); ++k) gap = std::max(gap, table.t_s[k] - table.t_s[k - 1] - model.dt_s);
+    metrics["max_gap_s"] = gap;
+  }
+  if (rq.link) {
+    const auto& ls = rq.link->stats;
+    const double tried = static_cast<double>(ls.frames_good + ls.frames_rejected_crc);
+    metrics["crc_failure_rate"] = tried > 0 ? static_cast<double>(ls.frames_rejected_crc) / tried : 0.0;
+    metrics["frames_missing"] = static_cast<double>(ls.frames_missing);
+  }
+  std::optional<Verdict> verdict;
+  if (rq.spec) verdict = evaluate(*rq.spec, metrics);
+
   // ------------------------------------------------------------------ write
   progress("write", "index.html, summary.json");
   json summary;
@@ -476,8 +525,27 @@ ReportResult write_report(const ReportRequest& rq) {
                                                        ? static_cast<double>(ls.frames_rejected_crc) / static_cast<double>(ls.frames_good + ls.frames_rejected_crc)
                                                        : 0.0, "fraction")}};
   }
-  summary["spec"] = nullptr;
-  summary["verdict"] = {{"result", "NO SPEC"}, {"reasons", json::array({"no spec was given, so no limits were checked"})}};
+  json metric_json = json::object();
+  for (const auto& [name, value] : metrics) metric_json[name] = metric(value, spec_metrics().at(name).c_str());
+  summary["metrics"] = metric_json;
+  if (rq.spec) {
+    json limits = json::array();
+    for (const Limit& l : rq.spec->limits)
+      limits.push_back({{"metric", l.metric}, {"min", l.min ? json(*l.min) : json(nullptr)}, {"max", l.max ? json(*l.max) : json(nullptr)},
+                        {"unit", spec_metrics().at(l.metric)}, {"line", l.line}});
+    summary["spec"] = {{"path", rq.spec->path.string()}, {"name", rq.spec->name}, {"limits", limits}};
+    json reasons = json::array(), checks = json::array();
+    for (const Check& c : verdict->checks) {
+      if (!c.pass) reasons.push_back(c.text);
+      checks.push_back({{"metric", c.limit.metric}, {"pass", c.pass}, {"value", metric(c.value, c.unit.c_str())},
+                        {"margin", std::isfinite(c.margin) ? json(c.margin) : json(nullptr)}, {"text", c.text}});
+    }
+    if (reasons.empty()) reasons.push_back("every limit holds");
+    summary["verdict"] = {{"result", verdict->pass ? "PASS" : "FAIL"}, {"reasons", reasons}, {"checks", checks}};
+  } else {
+    summary["spec"] = nullptr;
+    summary["verdict"] = {{"result", "NO SPEC"}, {"reasons", json::array({"no spec was given, so no limits were checked"})}};
+  }
   summary["raw_rms_error"] = {{"static", metric(raw_static, "deg/s")}, {"dynamic", metric(raw_dynamic, "deg/s")}};
   summary["methods"] = methods;
   summary["table2"] = table2;
@@ -506,7 +574,16 @@ ReportResult write_report(const ReportRequest& rq) {
                    : std::string()) +
           "<br>Model: " + html_escape(model_source) + "<br>Errors against: " +
           html_escape(summary["error_reference"].get<std::string>()) + "<br>gyrofuse " + html_escape(rq.tool_version) + "</p>\n";
-  html += "<p class=\"verdict NOSPEC\">Verdict: NO SPEC</p><p>No spec was given, so no limits were checked.</p>\n";
+  if (verdict) {
+    const char* result = verdict->pass ? "PASS" : "FAIL";
+    html += fmt::format("<p class=\"verdict {0}\">Verdict: {0}</p><p>Spec {1} ({2})</p>\n<table><tr><th>check</th><th>result</th></tr>\n",
+                        result, html_escape(rq.spec->name), html_escape(rq.spec->path.string()));
+    for (const Check& c : verdict->checks)
+      html += fmt::format("<tr><td>{}</td><td>{}</td></tr>\n", html_escape(c.text), c.pass ? "pass" : "<b>FAIL</b>");
+    html += "</table>\n";
+  } else {
+    html += "<p class=\"verdict NOSPEC\">Verdict: NO SPEC</p><p>No spec was given, so no limits were checked.</p>\n";
+  }
   html += "<h2>Methods (the paper's Table 1, for this data)</h2>\n<table><tr><th>method</th><th>complexity</th><th>time per step (ns)</th>"
           "<th>static RMS error (deg/s)</th><th>dynamic RMS error (deg/s)</th><th>static % of raw</th><th>dynamic % of raw</th>"
           "<th>static % of mean</th><th>dynamic % of mean</th></tr>\n";
@@ -553,7 +630,7 @@ ReportResult write_report(const ReportRequest& rq) {
   for (const auto& f : figures) std::filesystem::rename(rq.out_dir / (f.file + ".partial"), rq.out_dir / f.file);
   write_atomically(rq.out_dir / "index.html", html);
   write_atomically(rq.out_dir / "summary.json", summary.dump(2) + "\n");
-  return {summary, rq.out_dir / "index.html"};
+  return {summary, rq.out_dir / "index.html", verdict};
 }
 
 }  // namespace gyrofuse::reports

@@ -12,6 +12,7 @@
 #include "gyrofuse/serialio/csv.hpp"
 #include "gyrofuse/serialio/capture.hpp"
 #include "gyrofuse/serialio/decoder.hpp"
+#include "gyrofuse/reports/spec.hpp"
 
 namespace gyrofuse::reports {
 
@@ -38,6 +39,7 @@ struct ReportRequest {
   std::string model_source;             ///< "housekeeping", "--model FILE" ...; identified when no model
   std::optional<LinkHealth> link;
   std::optional<BoardInfo> board;
+  std::optional<Spec> spec;  ///< limits for the verdict
   std::filesystem::path out_dir;
   std::string tool_version;
   /// Called at each stage ("fuse", "statistics", "render", "write") with a short note.
@@ -47,6 +49,7 @@ struct ReportRequest {
 struct ReportResult {
   nlohmann::json summary;
   std::filesystem::path index_html;
+  std::optional<Verdict> verdict;  ///< with a spec
 };
 
 /// Writes DIR/index.html, DIR/*.png and DIR/summary.json. Files are written under temporary

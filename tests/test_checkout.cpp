@@ -1,0 +1,118 @@
+// spec.toml, the verdict, and gyrofuse checkout end to end over a pty.
+#include <fcntl.h>
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+
+#include "gyrofuse/reports/spec.hpp"
+#include "gyrofuse/serialio/error.hpp"
+
+namespace fs = std::filesystem;
+using namespace gyrofuse;
+
+namespace {
+fs::path write(const std::string& name, const std::string& text) {
+  const auto p = fs::temp_directory_path() / ("gyrofuse_spec_" + std::to_string(::getpid()) + "_" + name);
+  std::ofstream(p) << text;
+  return p;
+}
+std::string error_of(const fs::path& p) {
+  try {
+    (void)reports::read_spec(p);
+  } catch (const io::Error& e) {
+    return e.what();
+  }
+  return "";
+}
+pid_t spawn(std::vector<std::string> args) {
+  const pid_t pid = ::fork();
+  if (pid == 0) {
+    const int null = ::open("/dev/null", O_WRONLY);
+    ::dup2(null, 1);
+    ::dup2(null, 2);
+    std::vector<char*> argv;
+    std::string exe = GYROFUSE_EXE;
+    argv.push_back(exe.data());
+    for (auto& a : args) argv.push_back(a.data());
+    argv.push_back(nullptr);
+    ::execv(exe.c_str(), argv.data());
+    ::_exit(127);
+  }
+  return pid;
+}
+int wait_exit(pid_t pid) {
+  int status = 0;
+  ::waitpid(pid, &status, 0);
+  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+}
+}  // namespace
+
+TEST(Spec, ShippedSpecsParse) {
+  for (const char* name : {"l3g4200d-board.toml", "mpu3300-board.toml"}) {
+    const auto spec = reports::read_spec(fs::path(GYROFUSE_SOURCE_DIR) / "assets" / "specs" / name);
+    EXPECT_GE(spec.limits.size(), 5u) << name;
+  }
+}
+
+TEST(Spec, MalformedSpecsNameTheLine) {
+  EXPECT_NE(error_of(write("a.toml", "name = \"x\"\n[limits.fused_rate_precision_dps]\nmax = 0.1\n[limits.made_up]\nmax = 1\n"))
+                .find(":4: unknown metric 'made_up'"),
+            std::string::npos);
+  EXPECT_NE(error_of(write("b.toml", "name = \"x\"\n\n[limits\nmax = 1\n")).find(":3: invalid TOML"), std::string::npos);
+  EXPECT_NE(error_of(write("c.toml", "[limits.max_gap_s]\nmaximum = 2\n")).find(":2: 'maximum' in limits.max_gap_s"),
+            std::string::npos);
+  EXPECT_NE(error_of(write("d.toml", "colour = 1\n")).find(":1: unknown key 'colour'"), std::string::npos);
+  EXPECT_NE(error_of(write("e.toml", "[limits.max_gap_s]\nmax = \"two\"\n")).find(":2: limits.max_gap_s.max must be a finite number"),
+            std::string::npos);
+}
+
+TEST(Spec, VerdictListsFailuresFirstWithMargins) {
+  const auto spec = reports::read_spec(write("v.toml",
+                                             "[limits.max_gap_s]\nmax = 2\n[limits.fused_rate_precision_dps]\nmax = 0.1\n"
+                                             "[limits.fused_bias_instability_deg_per_h]\nmax = 3\n"));
+  const auto v = reports::evaluate(spec, {{"max_gap_s", 1.0}, {"fused_rate_precision_dps", 0.15}});
+  EXPECT_FALSE(v.pass);
+  ASSERT_EQ(v.checks.size(), 3u);
+  EXPECT_FALSE(v.checks[0].pass);
+  EXPECT_FALSE(v.checks[1].pass);
+  EXPECT_TRUE(v.checks[2].pass);
+  EXPECT_NEAR(v.checks[2].margin, 0.5, 1e-12);  // 1 s against a 2 s limit
+  bool missing_reported = false;
+  for (const auto& c : v.checks) missing_reported |= c.text.find("not measured") != std::string::npos;
+  EXPECT_TRUE(missing_reported);
+  EXPECT_TRUE(reports::evaluate(spec, {{"max_gap_s", 2.0}, {"fused_rate_precision_dps", 0.1}, {"fused_bias_instability_deg_per_h", 2.9}}).pass);
+}
+
+// A board over a pty: a spec it meets gives exit 0, a spec it cannot meet gives exit 1 with the
+// failed limit in summary.json.
+TEST(Checkout, PassAndFailOverAPty) {
+  const fs::path base = fs::temp_directory_path() / ("gyrofuse_checkout_" + std::to_string(::getpid()));
+  fs::remove_all(base);
+  fs::create_directories(base);
+  const auto lenient = write("pass.toml", "name = \"lenient\"\n[limits.fused_rate_precision_dps]\nmax = 0.5\n"
+                                         "[limits.residual_rms_dps]\nmax = 1e-4\n[limits.crc_failure_rate]\nmax = 0\n"
+                                         "[limits.frames_missing]\nmax = 0\n");
+  const auto strict = write("fail.toml", "name = \"strict\"\n[limits.fused_rate_precision_dps]\nmax = 1e-6\n");
+  int codes[2] = {-1, -1};
+  const fs::path specs[2] = {lenient, strict};
+  for (int i = 0; i < 2; ++i) {
+    const fs::path link = base / ("tty" + std::to_string(i)), out = base / ("run" + std::to_string(i));
+    const pid_t emu = spawn({"emulate", "--pty", "--link", link, "--duration", "25", "--speed", "25"});
+    const pid_t chk = spawn({"checkout", "--port", link, "--duration", "3", "--out", out, "--spec", specs[i]});
+    codes[i] = wait_exit(chk);
+    wait_exit(emu);
+    std::ifstream in(out / "report" / "summary.json");
+    const auto summary = nlohmann::json::parse(in);
+    EXPECT_EQ(summary["verdict"]["result"], i == 0 ? "PASS" : "FAIL");
+    if (i == 1) {
+      EXPECT_NE(summary["verdict"]["reasons"][0].get<std::string>().find("fused_rate_precision_dps"), std::string::npos);
+    }
+    EXPECT_EQ(summary["link"]["frames_good"].get<int>(), 28);  // 25 science + 3 housekeeping
+  }
+  EXPECT_EQ(codes[0], 0);
+  EXPECT_EQ(codes[1], 1);
+}
