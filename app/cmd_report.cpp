@@ -36,9 +36,11 @@ std::function<void(std::string_view, std::string_view)> stage_printer() {
 }
 
 reports::ReportResult run_report(const std::filesystem::path& input, const std::filesystem::path& out,
-                                 const std::string& truth, const std::string& model, const std::string& spec = "") {
+                                 const std::string& truth, const std::string& model, const std::string& spec = "",
+                                 int scale = 1) {
   reports::ReportRequest rq;
   rq.input = input;
+  rq.render_scale = scale;
   if (!spec.empty()) rq.spec = reports::read_spec(spec);
   if (!truth.empty()) rq.truth = io::read_truth_csv(truth);
   if (!model.empty()) {
@@ -99,6 +101,7 @@ void add_report_commands(CLI::App& app, Runner& run) {
   {
     struct Opts {
       std::string input, out, truth, model, spec;
+      int scale = 1;
     };
     auto o = std::make_shared<Opts>();
     CLI::App* c = app.add_subcommand("report", "Reprocess a capture with every method and write an HTML/PNG/JSON report");
@@ -107,9 +110,10 @@ void add_report_commands(CLI::App& app, Runner& run) {
     c->add_option("--truth", o->truth, "Truth CSV t_s,rate_dps_x,rate_dps_y,rate_dps_z");
     c->add_option("--model", o->model, "model.json; a capture's housekeeping model comes first; identified when neither");
     c->add_option("--spec", o->spec, "spec.toml with the limits for a verdict (assets/specs/)");
+    c->add_option("--scale", o->scale, "Figure scale: 1 for 1600x900, 2 for 3200x1800")->check(CLI::Range(1, 2))->capture_default_str();
     c->callback([o, &run] {
       run = [o] {
-        const auto result = run_report(o->input, o->out, o->truth, o->model, o->spec);
+        const auto result = run_report(o->input, o->out, o->truth, o->model, o->spec, o->scale);
         fmt::print("report: {}\n", result.index_html.string());
         if (result.verdict) print_verdict(*result.verdict);
         return result.verdict && !result.verdict->pass ? kVerdictFail : kOk;

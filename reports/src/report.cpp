@@ -364,7 +364,9 @@ ReportResult write_report(const ReportRequest& rq) {
   // ------------------------------------------------------------------ render
   std::filesystem::create_directories(rq.out_dir);
   progress("render", "figures");
-  render::Renderer renderer;
+  render::RenderOptions render_options;
+  render_options.scale = rq.render_scale;
+  render::Renderer renderer(render_options);
   struct FigureOut {
     std::string file, caption;
   };
@@ -409,14 +411,18 @@ ReportResult write_report(const ReportRequest& rq) {
       series.push_back(std::move(s));
     }
     render::AllanFit fit;
-    const Stats& refstats = rows[static_cast<size_t>(n) + 2].second;  // kf-sequential
+    // IEEE 952 lines of the BLUE output: an instantaneous combination keeps the meaning of a
+    // sensor's Allan curve, while a Kalman output is low-pass filtered and its curve below the
+    // filter's time constant is no noise term (it would read as a spurious rate random walk).
+    const Stats& refstats = rows[static_cast<size_t>(n) + 1].second;  // blue
     if (refstats.noise.arw_deg_per_sqrt_h) fit.arw_deg_per_sqrt_h = refstats.noise.arw_deg_per_sqrt_h->value;
     if (refstats.noise.bias_instability_deg_per_h) fit.bias_instability_deg_per_h = refstats.noise.bias_instability_deg_per_h->value;
     if (refstats.noise.rrw_deg_per_h_per_sqrt_h) fit.rrw_deg_per_h_per_sqrt_h = refstats.noise.rrw_deg_per_h_per_sqrt_h->value;
     renderer.render(render::allan_figure(series, fit, "Allan deviation of the static error, axis x (68 % intervals on fused outputs)"),
                     rq.out_dir / "allan_x.png.partial");
     figures.push_back({"allan_x.png", "Allan deviation of each gyro and of the fused outputs: fused curves should sit well below the "
-                                      "grey single-gyro curves; the fitted lines give N, B and K of the reference fusion."});
+                                      "grey single-gyro curves; the fitted lines give N, B and K of the BLUE output (a Kalman "
+                                      "output is low-pass filtered, so its short-tau curve is no noise term)."});
   }
   if (!resid_t.empty()) {
     double peak = 0.0;
@@ -467,11 +473,13 @@ ReportResult write_report(const ReportRequest& rq) {
         }
     return std::isfinite(w) ? w : kNan;
   };
-  metrics["fused_arw_deg_per_sqrt_h"] = worst("kf-sequential", [](const Stats& st) { return value_or_nan(st.noise.arw_deg_per_sqrt_h); });
+  // Noise terms of the fused array are read on the BLUE output (see the Allan figure); the
+  // precision is the reference kf-sequential's.
+  metrics["fused_arw_deg_per_sqrt_h"] = worst("blue", [](const Stats& st) { return value_or_nan(st.noise.arw_deg_per_sqrt_h); });
   metrics["fused_bias_instability_deg_per_h"] =
-      worst("kf-sequential", [](const Stats& st) { return value_or_nan(st.noise.bias_instability_deg_per_h); });
+      worst("blue", [](const Stats& st) { return value_or_nan(st.noise.bias_instability_deg_per_h); });
   metrics["fused_rrw_deg_per_h_per_sqrt_h"] =
-      worst("kf-sequential", [](const Stats& st) { return value_or_nan(st.noise.rrw_deg_per_h_per_sqrt_h); });
+      worst("blue", [](const Stats& st) { return value_or_nan(st.noise.rrw_deg_per_h_per_sqrt_h); });
   metrics["fused_rate_precision_dps"] = worst("kf-sequential", [](const Stats& st) { return st.sigma; });
   {
     double w = -INFINITY;

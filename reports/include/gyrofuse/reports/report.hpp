@@ -41,6 +41,7 @@ struct ReportRequest {
   std::optional<BoardInfo> board;
   std::optional<Spec> spec;  ///< limits for the verdict
   std::filesystem::path out_dir;
+  int render_scale = 1;  ///< 2: figures at 3200 x 1800 for high-density screens and print
   std::string tool_version;
   /// Called at each stage ("fuse", "statistics", "render", "write") with a short note.
   std::function<void(std::string_view stage, std::string_view note)> progress;
