@@ -7,7 +7,8 @@ add_executable(gyrofuse
   inputs.cpp
   cmd_core.cpp
   cmd_report.cpp
-  cmd_link.cpp)
+  cmd_link.cpp
+  cmd_nightly.cpp)
 target_link_libraries(gyrofuse PRIVATE gyrofuse::core gyrofuse::serialio gyrofuse::reports CLI11::CLI11 fmt::fmt nlohmann_json::nlohmann_json util)
 target_compile_definitions(gyrofuse PRIVATE
   GYROFUSE_VERSION="${PROJECT_VERSION}"

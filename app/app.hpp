@@ -24,6 +24,7 @@ using Runner = std::function<int()>;
 void add_core_commands(CLI::App& app, Runner& run);
 void add_report_commands(CLI::App& app, Runner& run);
 void add_link_commands(CLI::App& app, Runner& run);
+void add_nightly_command(CLI::App& app, Runner& run);
 
 /// Reads INPUT: a generic CSV (a capture directory once the link is available).
 [[nodiscard]] io::GyroTable load_input(const std::filesystem::path& input);

@@ -87,14 +87,6 @@ double method_value(const nlohmann::json& summary, const std::string& method, co
   return std::numeric_limits<double>::quiet_NaN();
 }
 
-void add_pending(CLI::App& app, const char* name, const char* what) {
-  CLI::App* c = app.add_subcommand(name, std::string(what) + " (not in this build yet: needs the board link, issue #5)");
-  c->allow_extras();
-  c->callback([name] {
-    throw CLI::ValidationError(name, "this subcommand is not available in this build yet (the board link, issue #5)");
-  });
-}
-
 }  // namespace
 
 void add_report_commands(CLI::App& app, Runner& run) {
@@ -245,7 +237,6 @@ void add_report_commands(CLI::App& app, Runner& run) {
       };
     });
   }
-  add_pending(app, "nightly", "Report every new capture under a directory, with trends");
 }
 
 }  // namespace gyrofuse::app

@@ -17,6 +17,7 @@ int main(int argc, char** argv) {
   add_core_commands(app, run);
   add_link_commands(app, run);
   add_report_commands(app, run);
+  add_nightly_command(app, run);
   try {
     app.parse(argc, argv);
     return run ? run() : kOk;

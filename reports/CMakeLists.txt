@@ -8,7 +8,8 @@ add_library(gyrofuse_reports
   src/html.cpp
   src/sha256.cpp
   src/report.cpp
-  src/spec.cpp)
+  src/spec.cpp
+  src/nightly.cpp)
 add_library(gyrofuse::reports ALIAS gyrofuse_reports)
 target_include_directories(gyrofuse_reports PUBLIC include)
 target_link_libraries(gyrofuse_reports

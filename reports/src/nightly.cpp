@@ -1,0 +1,206 @@
+#include "gyrofuse/reports/nightly.hpp"
+
+#include <fmt/format.h>
+
+#include <algorithm>
+#include <cmath>
+#include <fstream>
+
+#include "gyrofuse/render/figure.hpp"
+#include "gyrofuse/render/renderer.hpp"
+#include "gyrofuse/reports/html.hpp"
+#include "gyrofuse/serialio/error.hpp"
+
+namespace gyrofuse::reports {
+
+namespace {
+using nlohmann::json;
+
+std::string board_of(const json& s) {
+  if (s.contains("board") && s["board"].is_object() && s["board"]["serial"].is_string()) return s["board"]["serial"].get<std::string>();
+  return "unknown board";
+}
+std::string start_of(const json& s) {
+  if (s.contains("link") && s["link"].is_object() && s["link"]["start_utc"].is_string()) return s["link"]["start_utc"].get<std::string>();
+  return "";
+}
+double metric_of(const json& metrics, const std::string& key) {
+  if (!metrics.is_object() || !metrics.contains(key) || metrics[key]["value"].is_null()) return NAN;
+  return metrics[key]["value"].get<double>();
+}
+json read_json(const std::filesystem::path& p) {
+  std::ifstream in(p);
+  if (!in) return json();
+  return json::parse(in, nullptr, false);
+}
+void write_text(const std::filesystem::path& p, const std::string& text) {
+  const auto tmp = p.string() + ".partial";
+  std::ofstream(tmp) << text;
+  std::filesystem::rename(tmp, p);
+}
+}  // namespace
+
+const std::vector<TrendMetric>& trend_metrics() {
+  static const std::vector<TrendMetric> m = {{"fused_arw_deg_per_sqrt_h", "fused ARW (deg/sqrt(h))"},
+                                             {"fused_bias_instability_deg_per_h", "fused bias instability (deg/h)"},
+                                             {"residual_rms_dps", "on-board residual RMS (deg/s)"},
+                                             {"fused_rate_precision_dps", "fused rate precision 1 sigma (deg/s)"}};
+  return m;
+}
+
+std::string report_name(const std::string& capture_name) {
+  std::string out;
+  for (char c : capture_name) {
+    if (c == '/') out += "__";
+    else out += c;
+  }
+  return out.empty() ? "capture" : out;
+}
+
+std::vector<std::string> regressions(const json& summary, const json* previous, const json* baseline) {
+  std::vector<std::string> out;
+  const json& now = summary["metrics"];
+  for (const TrendMetric& m : trend_metrics()) {
+    const double v = metric_of(now, m.key);
+    if (!std::isfinite(v)) continue;
+    auto check = [&](const json& ref, const char* against) {
+      const double r = metric_of(ref, m.key);
+      // A floor keeps float-rounding residuals (1e-9 against 0) from flagging.
+      if (std::isfinite(r) && v > r * (1.0 + kRegressionFraction) && v - r > 1e-7)
+        out.push_back(fmt::format("{} worse than {}: {:.4g} against {:.4g} ({:+.0f} %)", m.label, against, v, r, 100.0 * (v / r - 1.0)));
+    };
+    if (previous) check((*previous)["metrics"], "the previous night");
+    if (baseline) check(*baseline, "the baseline");
+  }
+  return out;
+}
+
+void write_nightly_index(const std::filesystem::path& root, const std::vector<NightlyEntry>& entries, const std::string& version) {
+  const json baselines = read_json(root / "baselines.json");
+  // Per board, oldest first, for previous-night comparisons and trends.
+  std::map<std::string, std::vector<const NightlyEntry*>> by_board;
+  for (const auto& e : entries)
+    if (e.summary) by_board[board_of(*e.summary)].push_back(&e);
+  for (auto& [board, list] : by_board)
+    std::stable_sort(list.begin(), list.end(), [](const NightlyEntry* a, const NightlyEntry* b) {
+      return std::make_pair(start_of(*a->summary), a->name) < std::make_pair(start_of(*b->summary), b->name);
+    });
+  std::map<const NightlyEntry*, std::vector<std::string>> flags;
+  for (const auto& [board, list] : by_board) {
+    const json* base = baselines.is_object() && baselines.contains(board) ? &baselines[board]["metrics"] : nullptr;
+    for (size_t i = 0; i < list.size(); ++i)
+      flags[list[i]] = regressions(*list[i]->summary, i > 0 ? &*list[i - 1]->summary : nullptr, base);
+  }
+
+  // Trend figures: one per board and metric.
+  render::Renderer renderer;
+  std::vector<std::pair<std::string, std::string>> trend_files;  // board, file
+  int board_index = 0;
+  for (const auto& [board, list] : by_board) {
+    if (list.size() < 2) {
+      ++board_index;
+      continue;
+    }
+    for (size_t m = 0; m < trend_metrics().size(); ++m) {
+      const TrendMetric& tm = trend_metrics()[m];
+      render::Figure f;
+      f.title = fmt::format("{}: {} night by night", board, tm.label);
+      f.x_label = "capture (oldest to newest)";
+      f.y_label = tm.label;
+      render::Line line{tm.label, {}, {}, render::palette::kBlue, 2.5f, 255};
+      render::Markers points{"", {}, {}, render::palette::kBlue, 8.0f};
+      render::Markers bad{"regression", {}, {}, render::palette::kVermillion, 12.0f};
+      for (size_t i = 0; i < list.size(); ++i) {
+        const double v = metric_of((*list[i]->summary)["metrics"], tm.key);
+        line.x.push_back(static_cast<double>(i));
+        line.y.push_back(v);
+        if (std::isfinite(v)) {
+          points.x.push_back(static_cast<double>(i));
+          points.y.push_back(v);
+        }
+        for (const auto& fl : flags[list[i]])
+          if (fl.rfind(tm.label, 0) == 0 && std::isfinite(v)) {
+            bad.x.push_back(static_cast<double>(i));
+            bad.y.push_back(v);
+            break;
+          }
+      }
+      if (points.x.empty()) continue;
+      f.lines.push_back(std::move(line));
+      f.markers.push_back(std::move(points));
+      if (!bad.x.empty()) f.markers.push_back(std::move(bad));
+      const std::string file = fmt::format("trend_{}_{}.png", board_index, m);
+      renderer.render(f, root / (file + ".partial"));
+      std::filesystem::rename(root / (file + ".partial"), root / file);
+      trend_files.emplace_back(board, file);
+    }
+    ++board_index;
+  }
+
+  std::string html = "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>gyrofuse nightly</title><style>"
+                     "body{font-family:sans-serif;margin:2em;color:#222}table{border-collapse:collapse}td,th{border:1px solid #bbb;"
+                     "padding:3px 8px}th{background:#eee}.PASS{background:#c8f0c8}.FAIL,.ERROR{background:#f6c6c6}.flag{color:#b00}"
+                     "img{max-width:100%;border:1px solid #ddd}</style></head><body>\n<h1>gyrofuse nightly</h1>\n";
+  html += fmt::format("<p>{} captures, gyrofuse {}. Regressions: a metric more than {:.0f} % worse than the board's previous "
+                      "night or its promoted baseline.</p>\n",
+                      entries.size(), html_escape(version), 100.0 * kRegressionFraction);
+  html += "<table><tr><th>capture</th><th>board</th><th>start (UTC)</th><th>verdict</th>";
+  for (const auto& tm : trend_metrics()) html += "<th>" + html_escape(tm.label) + "</th>";
+  html += "<th>flags</th></tr>\n";
+  std::vector<const NightlyEntry*> rows;
+  for (const auto& e : entries) rows.push_back(&e);
+  std::stable_sort(rows.begin(), rows.end(), [](const NightlyEntry* a, const NightlyEntry* b) {
+    const std::string sa = a->summary ? start_of(*a->summary) : "", sb = b->summary ? start_of(*b->summary) : "";
+    return sa > sb;
+  });
+  json listing = json::array();
+  for (const NightlyEntry* e : rows) {
+    const std::string link = report_name(e->name) + "/index.html";
+    if (!e->summary) {
+      html += fmt::format("<tr><td>{}</td><td></td><td></td><td class=\"ERROR\">ERROR</td><td colspan=\"{}\">{}</td><td></td></tr>\n",
+                          html_escape(e->name), trend_metrics().size(), html_escape(e->error));
+      listing.push_back({{"capture", e->name}, {"result", "ERROR"}, {"error", e->error}});
+      continue;
+    }
+    const json& s = *e->summary;
+    const std::string verdict = s["verdict"]["result"].get<std::string>();
+    html += fmt::format("<tr><td><a href=\"{}\">{}</a></td><td>{}</td><td>{}</td><td class=\"{}\">{}</td>", html_escape(link),
+                        html_escape(e->name), html_escape(board_of(s)), html_escape(start_of(s)),
+                        verdict == "NO SPEC" ? "" : html_escape(verdict), html_escape(verdict));
+    for (const auto& tm : trend_metrics()) {
+      const double v = metric_of(s["metrics"], tm.key);
+      html += std::isfinite(v) ? fmt::format("<td>{:.4g}</td>", v) : "<td>&ndash;</td>";
+    }
+    std::string fl;
+    for (const auto& f : flags[e]) fl += html_escape(f) + "<br>";
+    html += "<td class=\"flag\">" + fl + "</td></tr>\n";
+    listing.push_back({{"capture", e->name}, {"board", board_of(s)}, {"start_utc", start_of(s)}, {"result", verdict},
+                       {"regressions", flags[e]}, {"report", link}});
+  }
+  html += "</table>\n";
+  std::string current;
+  for (const auto& [board, file] : trend_files) {
+    if (board != current) {
+      html += "<h2>Trends: " + html_escape(board) + "</h2>\n";
+      current = board;
+    }
+    html += "<p><img src=\"" + html_escape(file) + "\" alt=\"" + html_escape(file) + "\"></p>\n";
+  }
+  html += "</body></html>\n";
+  write_text(root / "index.html", html);
+  write_text(root / "nightly.json", json({{"tool_version", version}, {"captures", listing}}).dump(2) + "\n");
+}
+
+std::string promote_baseline(const std::filesystem::path& root, const std::string& capture_name) {
+  const auto summary_path = root / report_name(capture_name) / "summary.json";
+  const json s = read_json(summary_path);
+  if (!s.is_object()) io::throw_bad_input(fmt::format("{}: no report for capture '{}' (run nightly first)", summary_path.string(), capture_name));
+  json baselines = read_json(root / "baselines.json");
+  if (!baselines.is_object()) baselines = json::object();
+  const std::string board = board_of(s);
+  baselines[board] = {{"capture", capture_name}, {"metrics", s["metrics"]}};
+  write_text(root / "baselines.json", baselines.dump(2) + "\n");
+  return board;
+}
+
+}  // namespace gyrofuse::reports

@@ -1,0 +1,77 @@
+// gyrofuse nightly over a root of captures: a corrupt one is listed and the batch goes on, a
+// second run is idempotent, regressions against the previous night are flagged, baselines are
+// promoted explicitly.
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+namespace {
+int gyrofuse(const std::string& args) {
+  const int status = std::system((std::string(GYROFUSE_EXE) + " " + args + " > /dev/null 2>&1").c_str());
+  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+}
+void set_start(const fs::path& capture, const std::string& utc) {
+  std::ifstream in(capture / "meta.json");
+  json meta = json::parse(in);
+  meta["start_utc"] = utc;
+  std::ofstream(capture / "meta.json") << meta.dump(2);
+}
+json read(const fs::path& p) {
+  std::ifstream in(p);
+  return json::parse(in);
+}
+}  // namespace
+
+TEST(Nightly, BatchWithTrendsRegressionsAndACorruptCapture) {
+  const fs::path base = fs::temp_directory_path() / ("gyrofuse_nightly_" + std::to_string(::getpid()));
+  const fs::path root = base / "captures", out = base / "reports";
+  fs::remove_all(base);
+  fs::create_directories(root);
+  // Night 1: a quiet board (MPU-3300 figures); night 2: the same board, noisier (L3G4200D).
+  const fs::path golden = fs::path(GYROFUSE_SOURCE_DIR) / "tests" / "golden" / "capture";
+  {
+    const fs::path link = base / "tty";
+    const std::string emu = std::string(GYROFUSE_EXE) + " emulate --preset mpu3300-array --pty --link " + link.string() +
+                            " --duration 20 --speed 20 > /dev/null 2>&1 &";
+    ASSERT_EQ(std::system(emu.c_str()), 0);
+    ASSERT_EQ(gyrofuse("capture --port " + link.string() + " --out " + (root / "night1" / "board").string() + " --duration 3"), 0);
+  }
+  fs::create_directories(root / "night2");
+  fs::copy(golden, root / "night2" / "board");
+  set_start(root / "night1" / "board", "2026-12-12T22:00:00Z");
+  set_start(root / "night2" / "board", "2026-12-13T22:00:00Z");
+  fs::create_directories(root / "night2" / "broken");
+  std::ofstream(root / "night2" / "broken" / "raw.gfa") << "this is not an archive";
+  fs::create_directories(out / "night2__board.partial");  // what a killed run leaves behind
+
+  EXPECT_EQ(gyrofuse("nightly --captures " + root.string() + " --out " + out.string() + " --jobs 2"), 3);  // one error
+  const json listing = read(out / "nightly.json");
+  ASSERT_EQ(listing["captures"].size(), 3u);
+  std::map<std::string, json> by;
+  for (const auto& c : listing["captures"]) by[c["capture"].get<std::string>()] = c;
+  EXPECT_EQ(by["night2/broken"]["result"], "ERROR");
+  EXPECT_NE(by["night2/broken"]["error"].get<std::string>().find("not a gyrofuse raw archive"), std::string::npos);
+  EXPECT_EQ(by["night1/board"]["regressions"].size(), 0u);
+  ASSERT_GE(by["night2/board"]["regressions"].size(), 1u);
+  EXPECT_NE(by["night2/board"]["regressions"][0].get<std::string>().find("previous night"), std::string::npos);
+  EXPECT_TRUE(fs::exists(out / "night2__board" / "summary.json"));
+  EXPECT_FALSE(fs::exists(out / "night2__board.partial"));
+  EXPECT_TRUE(fs::exists(out / "trend_0_0.png"));
+
+  // Idempotent: nothing is reported again.
+  const auto stamp = fs::last_write_time(out / "night1__board" / "summary.json");
+  EXPECT_EQ(gyrofuse("nightly --captures " + root.string() + " --out " + out.string()), 3);
+  EXPECT_EQ(fs::last_write_time(out / "night1__board" / "summary.json"), stamp);
+
+  // Promote night 2 as the baseline: night 2 no longer regresses against it.
+  EXPECT_EQ(gyrofuse("nightly --out " + out.string() + " --promote-baseline night2/board"), 0);
+  EXPECT_EQ(read(out / "baselines.json")["GF-EMU-0001"]["capture"], "night2/board");
+  EXPECT_EQ(gyrofuse("nightly --out " + out.string() + " --promote-baseline no/such"), 3);
+}
