@@ -105,7 +105,12 @@ void write_nightly_index(const std::filesystem::path& root, const std::vector<Ni
       const TrendMetric& tm = trend_metrics()[m];
       render::Figure f;
       f.title = fmt::format("{}: {} night by night", board, tm.label);
-      f.x_label = "capture (oldest to newest)";
+      f.x_label = "capture start (UTC), oldest to newest";
+      for (const NightlyEntry* e : list) {
+        const std::string start = start_of(*e->summary);
+        f.x_categories.push_back(start.empty() ? e->name : start.substr(0, 16));
+      }
+      f.x_range = std::make_pair(-0.5, static_cast<double>(list.size()) - 0.5);
       f.y_label = tm.label;
       render::Line line{tm.label, {}, {}, render::palette::kBlue, 2.5f, 255};
       render::Markers points{"", {}, {}, render::palette::kBlue, 8.0f};
