@@ -131,6 +131,9 @@ void write_nightly_index(const std::filesystem::path& root, const std::vector<Ni
           }
       }
       if (points.x.empty()) continue;
+      // All trend metrics are non-negative: the axis starts at zero.
+      const double top = *std::max_element(points.y.begin(), points.y.end());
+      f.y_range = std::make_pair(0.0, top > 0.0 ? 1.15 * top : 1e-6);
       f.lines.push_back(std::move(line));
       f.markers.push_back(std::move(points));
       if (!bad.x.empty()) f.markers.push_back(std::move(bad));
