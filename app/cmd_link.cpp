@@ -60,6 +60,11 @@ void relink(const std::string& link, const std::string& target) {
   std::filesystem::rename(tmp, link);  // atomic: a reader sees the old or the new pty
 }
 
+void unlink_board(const std::string& link) {
+  std::error_code ec;
+  if (!link.empty()) std::filesystem::remove(link, ec);
+}
+
 bool write_all(int fd, const std::vector<std::uint8_t>& bytes) {
   size_t done = 0;
   while (done < bytes.size()) {
@@ -125,7 +130,10 @@ int run_emulator(const EmulateSettings& s, const io::EmulatorOptions& eo, const 
     }
     for (const auto& [at, len] : disconnects)
       if (s.pty && second == static_cast<int>(at)) {
-        pty.close_all();  // the cable is pulled: the reader sees a hang-up
+        // The cable is pulled: the reader sees a hang-up and, as udev removes a by-id link,
+        // the link goes too, so nobody follows it to a pty number the kernel hands out again.
+        unlink_board(s.link);
+        pty.close_all();
         std::this_thread::sleep_for(std::chrono::duration<double>(len));
         paused_s += len;
         pty.open_new();  // and plugged back in, as a new device
@@ -139,6 +147,7 @@ int run_emulator(const EmulateSettings& s, const io::EmulatorOptions& eo, const 
   if (s.pty) {
     ::tcdrain(fd);
     std::this_thread::sleep_for(std::chrono::milliseconds(300));  // let the reader drain the pty
+    unlink_board(s.link);
     pty.close_all();
   } else {
     ::close(fd);
