@@ -269,24 +269,11 @@ void add_link_commands(CLI::App& app, Runner& run) {
           w.close();
         }
         const io::LinkStats& s = d.stats;
-        nlohmann::json j = {{"bytes_total", s.bytes_total},
-                            {"bytes_in_good_frames", s.bytes_in_good_frames},
-                            {"bytes_skipped", s.bytes_skipped},
-                            {"bytes_rejected", s.bytes_rejected},
-                            {"bytes_truncated", s.bytes_truncated},
-                            {"frames_good", s.frames_good},
-                            {"frames_science", s.frames_science},
-                            {"frames_housekeeping", s.frames_housekeeping},
-                            {"frames_rejected_crc", s.frames_rejected_crc},
-                            {"frames_rejected_header", s.frames_rejected_header},
-                            {"frames_rejected_length", s.frames_rejected_length},
-                            {"frames_unknown_apid", s.frames_unknown_apid},
-                            {"sequence_gaps", s.sequence_gaps},
-                            {"frames_missing", s.frames_missing},
-                            {"samples", d.table.samples()},
-                            {"samples_out_of_order", d.samples_out_of_order},
-                            {"archive_truncated", d.archive.truncated},
-                            {"archive_note", d.archive.note}};
+        nlohmann::json j = io::to_json(s);
+        j.update({{"samples", d.table.samples()},
+                  {"samples_out_of_order", d.samples_out_of_order},
+                  {"archive_truncated", d.archive.truncated},
+                  {"archive_note", d.archive.note}});
         nlohmann::json events = nlohmann::json::array();
         for (const auto& e : d.events) events.push_back(nlohmann::json::parse(e, nullptr, false));
         j["link_events"] = events;

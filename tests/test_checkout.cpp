@@ -9,10 +9,13 @@
 #include <nlohmann/json.hpp>
 
 #include "gyrofuse/reports/spec.hpp"
+#include "process.hpp"
 #include "gyrofuse/serialio/error.hpp"
 
 namespace fs = std::filesystem;
 using namespace gyrofuse;
+using test::spawn;
+using test::wait_exit;
 
 namespace {
 fs::path write(const std::string& name, const std::string& text) {
@@ -27,27 +30,6 @@ std::string error_of(const fs::path& p) {
     return e.what();
   }
   return "";
-}
-pid_t spawn(std::vector<std::string> args) {
-  const pid_t pid = ::fork();
-  if (pid == 0) {
-    const int null = ::open("/dev/null", O_WRONLY);
-    ::dup2(null, 1);
-    ::dup2(null, 2);
-    std::vector<char*> argv;
-    std::string exe = GYROFUSE_EXE;
-    argv.push_back(exe.data());
-    for (auto& a : args) argv.push_back(a.data());
-    argv.push_back(nullptr);
-    ::execv(exe.c_str(), argv.data());
-    ::_exit(127);
-  }
-  return pid;
-}
-int wait_exit(pid_t pid) {
-  int status = 0;
-  ::waitpid(pid, &status, 0);
-  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
 }
 }  // namespace
 

@@ -12,9 +12,12 @@
 #include <thread>
 
 #include "gyrofuse/serialio/archive.hpp"
+#include "process.hpp"
 #include "gyrofuse/serialio/capture.hpp"
 
 using namespace gyrofuse;
+using test::spawn;
+using test::wait_exit;
 namespace fs = std::filesystem;
 
 namespace {
@@ -25,29 +28,6 @@ fs::path scratch(const std::string& name) {
   return p;
 }
 
-/// Starts gyrofuse with arguments; returns its pid.
-pid_t spawn(std::vector<std::string> args, const fs::path& log) {
-  const pid_t pid = ::fork();
-  if (pid == 0) {
-    const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-    ::dup2(fd, 1);
-    ::dup2(fd, 2);
-    std::vector<char*> argv;
-    std::string exe = GYROFUSE_EXE;
-    argv.push_back(exe.data());
-    for (auto& a : args) argv.push_back(a.data());
-    argv.push_back(nullptr);
-    ::execv(exe.c_str(), argv.data());
-    ::_exit(127);
-  }
-  return pid;
-}
-
-int wait_exit(pid_t pid) {
-  int status = 0;
-  ::waitpid(pid, &status, 0);
-  return WIFEXITED(status) ? WEXITSTATUS(status) : -WTERMSIG(status);
-}
 
 std::vector<std::uint8_t> archive_bytes(const fs::path& dir, std::vector<std::string>* events = nullptr) {
   std::vector<std::uint8_t> out;

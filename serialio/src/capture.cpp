@@ -35,13 +35,18 @@ void write_meta(const std::filesystem::path& dir, const nlohmann::json& meta) {
   std::filesystem::rename(tmp, dir / kMetaName);
 }
 
-nlohmann::json stats_json(const LinkStats& s) {
+
+}  // namespace
+
+nlohmann::json to_json(const LinkStats& s) {
   return {{"bytes_total", s.bytes_total},
           {"bytes_in_good_frames", s.bytes_in_good_frames},
           {"bytes_skipped", s.bytes_skipped},
           {"bytes_rejected", s.bytes_rejected},
           {"bytes_truncated", s.bytes_truncated},
           {"frames_good", s.frames_good},
+          {"frames_science", s.frames_science},
+          {"frames_housekeeping", s.frames_housekeeping},
           {"frames_rejected_crc", s.frames_rejected_crc},
           {"frames_rejected_header", s.frames_rejected_header},
           {"frames_rejected_length", s.frames_rejected_length},
@@ -49,8 +54,6 @@ nlohmann::json stats_json(const LinkStats& s) {
           {"sequence_gaps", s.sequence_gaps},
           {"frames_missing", s.frames_missing}};
 }
-
-}  // namespace
 
 bool is_capture_dir(const std::filesystem::path& path) {
   std::error_code ec;
@@ -139,7 +142,7 @@ CaptureResult run_capture(const CaptureOptions& o) {
   report(true);
   meta["end_utc"] = utc_now();
   if (board) meta["board"] = {{"serial", board->serial}, {"firmware", board->firmware}, {"gyro_part", board->gyro_part}};
-  meta["live_stats"] = stats_json(result.stats);
+  meta["live_stats"] = to_json(result.stats);
   meta["unplugs"] = result.unplugs;
   write_meta(o.out_dir, meta);
   if (!result.ever_connected)

@@ -3,6 +3,7 @@
 #include <atomic>
 #include <filesystem>
 #include <functional>
+#include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
 #include <vector>
@@ -70,5 +71,8 @@ struct DecodedCapture {
 [[nodiscard]] DecodedCapture decode_capture(const std::filesystem::path& dir);
 
 [[nodiscard]] bool is_capture_dir(const std::filesystem::path& path);
+
+/// The link statistics under the documented stats.json keys.
+[[nodiscard]] nlohmann::json to_json(const LinkStats& stats);
 
 }  // namespace gyrofuse::io
