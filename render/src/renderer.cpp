@@ -132,8 +132,9 @@ std::pair<double, double> axis_range(const Range& data, const std::optional<std:
   if (!data.valid()) return {0.0, 1.0};
   double lo = data.lo, hi = data.hi;
   if (map.log) {
-    lo = std::floor(lo + 1e-9);
-    hi = std::ceil(hi - 1e-9);
+    // Snap to whole decades, tolerating values a rounding away from one (a float32 dt of 0.01).
+    lo = std::floor(lo + 1e-6);
+    hi = std::ceil(hi - 1e-6);
     if (hi <= lo) hi = lo + 1.0;
     return {lo, hi};
   }
