@@ -168,8 +168,10 @@ void add_core_commands(CLI::App& app, Runner& run) {
         const auto factory = make_factory(model, {*core::parse_method(o->method), o->steady}, o->model);
         const core::Arith arith = o->arith == "float32" ? core::Arith::kFloat32 : core::Arith::kDouble;
         const io::GyroTable::Grid grid = table.grid(model.dt_s);
-        std::vector<core::FusedSeries> fused;
-        for (int a = 0; a < table.axes; ++a) fused.push_back(core::fuse_axis(*factory, arith, table.gridded_axis(a, grid)));
+        std::vector<std::vector<double>> axis_samples;
+        for (int a = 0; a < table.axes; ++a) axis_samples.push_back(table.gridded_axis(a, grid));
+        const std::vector<core::FusedSeries> fused =
+            core::fuse_axes(*factory, arith, std::vector<std::span<const double>>(axis_samples.begin(), axis_samples.end()));
         std::vector<std::string> header = {"t_s"};
         const char* suffix[3] = {"_x", "_y", "_z"};
         for (const char* what : {"rate_dps", "sigma_dps"})

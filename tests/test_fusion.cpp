@@ -326,3 +326,32 @@ TEST(Fusion, StaticPresetOrderingMatchesTheory) {
   EXPECT_LT(rms["kf-sequential"], 0.5 * rms["kf-dynamic"]);
   EXPECT_NEAR(rms["kf-batch"], rms["kf-sequential"], 1e-9);
 }
+
+// Three axes through one covariance recursion give exactly what three separate filters give.
+TEST(Fusion, SharedCovarianceAcrossAxesIsBitExact) {
+  const core::ArrayModel m = test::six_gyro_model(0.2);
+  std::vector<std::vector<double>> axes;
+  for (std::uint64_t seed : {51u, 52u, 53u}) {
+    auto d = test::draw_from_model(m, 3000, seed);
+    for (int i = 0; i < 6; ++i) d.samples_dps[static_cast<size_t>(1200 * 6 + i)] = NAN;  // a common gap
+    axes.push_back(d.samples_dps);
+  }
+  const std::vector<std::span<const double>> spans(axes.begin(), axes.end());
+  for (Method method : {Method::kKfSequential, Method::kKfBatch, Method::kKfDynamic, Method::kBlue})
+    for (Arith arith : {Arith::kDouble, Arith::kFloat32}) {
+      const FuserFactory f(m, {method, false});
+      const auto shared = core::fuse_axes(f, arith, spans);
+      ASSERT_EQ(shared.size(), 3u);
+      for (size_t a = 0; a < 3; ++a) {
+        const auto alone = core::fuse_axis(f, arith, axes[a]);
+        for (size_t k = 0; k < alone.rate_dps.size(); ++k) {
+          if (std::isnan(alone.rate_dps[k])) {
+            ASSERT_TRUE(std::isnan(shared[a].rate_dps[k]));
+            continue;
+          }
+          ASSERT_EQ(shared[a].rate_dps[k], alone.rate_dps[k]) << core::method_name(method) << " axis " << a << " k " << k;
+          ASSERT_EQ(shared[a].sigma_dps[k], alone.sigma_dps[k]);
+        }
+      }
+    }
+}

@@ -37,8 +37,15 @@ struct DiagonalSystem {
   /// Paper eq. (18)-(19): x = F x; P = F P F^T + Q, on the lower triangle of P.
   template <typename Matrix>
   void predict(StateVector<S>& x, Matrix& p) const {
+    predict_state(x);
+    predict_covariance(p);
+  }
+  void predict_state(StateVector<S>& x) const {
+    for (Eigen::Index r = 0; r < f.size(); ++r) x[r] *= f[r];
+  }
+  template <typename Matrix>
+  void predict_covariance(Matrix& p) const {
     const int n = static_cast<int>(f.size());
-    for (int r = 0; r < n; ++r) x[r] *= f[r];
     for (int c = 0; c < n; ++c)
       for (int r = c; r < n; ++r) p(r, c) = f[r] * p(r, c) * f[c] + q(r, c);
   }
@@ -120,9 +127,11 @@ S lower(const Covariance<S>& p, int r, int c) {
 /// Eq. (25) as printed, P -= lambda L lambda^T, is a typo: the rank-one downdate needs L L^T.
 /// P is kept as its lower triangle, so it stays exactly symmetric and the downdate runs down
 /// contiguous columns.
+/// The covariance terms depend on P alone, so several state vectors (the three axes of one
+/// board, same model, same gaps) share them: y[a] updates x[a] for a < states.
 template <typename S>
-void scalar_update(const ScalarRow<S>& row, S y, StateVector<S>& x, Covariance<S>& p) {
-  const int n = static_cast<int>(x.size());
+void scalar_update(const ScalarRow<S>& row, const S* y, StateVector<S>* x, int states, Covariance<S>& p) {
+  const int n = static_cast<int>(x[0].size());
   std::array<S, kMaxStates> l;
   if (row.unit_pair) {
     // h = e_0 + e_j (a gyro reads rate + its bias): L = P[:, 0] + P[:, j]. Skipping the
@@ -141,15 +150,15 @@ void scalar_update(const ScalarRow<S>& row, S y, StateVector<S>& x, Covariance<S
     }
   }
   S hl = S(0);
-  S hx = S(0);
-  for (int t = 0; t < row.nonzeros; ++t) {
-    const auto idx = static_cast<size_t>(row.index[static_cast<size_t>(t)]);
-    hl += row.value[static_cast<size_t>(t)] * l[idx];
-    hx += row.value[static_cast<size_t>(t)] * x[static_cast<Eigen::Index>(idx)];
-  }
+  for (int t = 0; t < row.nonzeros; ++t) hl += row.value[static_cast<size_t>(t)] * l[static_cast<size_t>(row.index[static_cast<size_t>(t)])];
   const S lambda = S(1) / (hl + row.r);
-  const S gain_innov = lambda * (y - hx);
-  for (int r = 0; r < n; ++r) x[r] += l[static_cast<size_t>(r)] * gain_innov;
+  for (int a = 0; a < states; ++a) {
+    S hx = S(0);
+    for (int t = 0; t < row.nonzeros; ++t)
+      hx += row.value[static_cast<size_t>(t)] * x[a][static_cast<Eigen::Index>(row.index[static_cast<size_t>(t)])];
+    const S gain_innov = lambda * (y[a] - hx);
+    for (int r = 0; r < n; ++r) x[a][r] += l[static_cast<size_t>(r)] * gain_innov;
+  }
   S* column = p.data();
   for (int c = 0; c < n; ++c, column += kMaxStates) {
     const S lc = lambda * l[static_cast<size_t>(c)];
@@ -160,21 +169,35 @@ void scalar_update(const ScalarRow<S>& row, S y, StateVector<S>& x, Covariance<S
 /// Sequential Kalman filter over a diagonal system and whitened scalar rows.
 template <typename S>
 struct SequentialCore {
+  static constexpr int kMaxAxes = 3;
   DiagonalSystem<S> system;
   WhitenedMeasurement<S> measurement;
-  StateVector<S> x;
+  std::array<StateVector<S>, kMaxAxes> x;  ///< one state per axis; only x[0] for one axis
+  int axes = 1;
   Covariance<S> p = Covariance<S>::Zero();
 
-  void set_covariance(const Eigen::MatrixXd& p0) { p.topLeftCorner(p0.rows(), p0.cols()) = p0.cast<S>(); }
-
-  void step(std::span<const S> y) {
-    system.predict(x, p);
-    std::array<S, kMaxGyros> yw{};
-    measurement.transform(y, yw);
-    for (size_t i = 0; i < measurement.rows.size(); ++i)
-      scalar_update(measurement.rows[i], yw[i], x, p);
+  void init(int states, int n_axes, const Eigen::MatrixXd& p0) {
+    axes = n_axes;
+    for (auto& v : x) v = StateVector<S>::Zero(states);
+    p.topLeftCorner(p0.rows(), p0.cols()) = p0.cast<S>();
   }
-  void skip() { system.predict(x, p); }
+
+  /// y[a] holds axis a's readings (the measurement's own count).
+  void step(const std::span<const S>* y) {
+    for (int a = 0; a < axes; ++a) system.predict_state(x[static_cast<size_t>(a)]);
+    system.predict_covariance(p);
+    std::array<std::array<S, kMaxGyros>, kMaxAxes> yw{};
+    for (int a = 0; a < axes; ++a) measurement.transform(y[a], yw[static_cast<size_t>(a)]);
+    std::array<S, kMaxAxes> yi{};
+    for (size_t i = 0; i < measurement.rows.size(); ++i) {
+      for (int a = 0; a < axes; ++a) yi[static_cast<size_t>(a)] = yw[static_cast<size_t>(a)][i];
+      scalar_update(measurement.rows[i], yi.data(), x.data(), axes, p);
+    }
+  }
+  void skip() {
+    for (int a = 0; a < axes; ++a) system.predict_state(x[static_cast<size_t>(a)]);
+    system.predict_covariance(p);
+  }
 };
 
 // ---------------------------------------------------------------- model matrices (double)
@@ -331,79 +354,108 @@ class BlueFuser final : public AxisFuser<S> {
   S sigma_;
 };
 
+/// Fusers whose covariance recursion serves several axes at once: the three axes of a board
+/// share the model and the gaps, so P, L and lambda are computed once per step.
+template <typename S>
+class MultiAxisFuser : public AxisFuser<S> {
+ public:
+  /// y[a] are axis a's N readings; out[a] receives its estimate.
+  virtual void step_axes(const std::span<const S>* y, RateEstimate<S>* out) = 0;
+  virtual void skip_axes(RateEstimate<S>* out) = 0;
+  RateEstimate<S> step(std::span<const S> y) final {
+    RateEstimate<S> out;
+    step_axes(&y, &out);
+    return out;
+  }
+  RateEstimate<S> skip() final {
+    RateEstimate<S> out;
+    skip_axes(&out);
+    return out;
+  }
+};
+
 /// kf-sequential: paper section 2.1, eq. (18)-(25).
 template <typename S>
-class SequentialKfFuser final : public AxisFuser<S> {
+class SequentialKfFuser final : public MultiAxisFuser<S> {
  public:
-  explicit SequentialKfFuser(const ArrayModel& m) {
+  SequentialKfFuser(const ArrayModel& m, int axes) {
     const int n = m.gyro_count();
     core_.system.f = full_f(m).cast<S>();
     core_.system.q = cast_matrix<S>(full_q(m));
     core_.measurement = make_measurement<S>(full_h(n), white_noise_covariance(m));
-    core_.x = StateVector<S>::Zero(n + 1);
-    core_.set_covariance(full_p0(m));
+    core_.init(n + 1, axes, full_p0(m));
   }
-  RateEstimate<S> step(std::span<const S> y) override {
+  void step_axes(const std::span<const S>* y, RateEstimate<S>* out) override {
     core_.step(y);
-    return output();
+    output(out);
   }
-  RateEstimate<S> skip() override {
+  void skip_axes(RateEstimate<S>* out) override {
     core_.skip();
-    return output();
+    output(out);
   }
 
  private:
-  RateEstimate<S> output() const { return {core_.x[kRate], std::sqrt(core_.p(kRate, kRate))}; }
+  void output(RateEstimate<S>* out) const {
+    const S sigma = std::sqrt(core_.p(kRate, kRate));
+    for (int a = 0; a < core_.axes; ++a) out[a] = {core_.x[static_cast<size_t>(a)][kRate], sigma};
+  }
   SequentialCore<S> core_;
 };
 
 /// kf-batch: the same model with the batch gain of paper eq. (11), solved with LDLT.
 template <typename S>
-class BatchKfFuser final : public AxisFuser<S> {
+class BatchKfFuser final : public MultiAxisFuser<S> {
   using MeasMatrix = Eigen::Matrix<S, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxGyros, kMaxStates>;
   using InnovMatrix = Eigen::Matrix<S, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxGyros, kMaxGyros>;
   using MeasVector = Eigen::Matrix<S, Eigen::Dynamic, 1, 0, kMaxGyros, 1>;
 
  public:
-  explicit BatchKfFuser(const ArrayModel& m) {
+  BatchKfFuser(const ArrayModel& m, int axes) : axes_(axes) {
     const int n = m.gyro_count();
     system_.f = full_f(m).cast<S>();
     system_.q = cast_matrix<S>(full_q(m));
     h_ = full_h(n).cast<S>();
     r_ = white_noise_covariance(m).cast<S>();
-    x_ = StateVector<S>::Zero(n + 1);
+    for (auto& x : x_) x = StateVector<S>::Zero(n + 1);
     p_ = cast_matrix<S>(full_p0(m));
   }
-  RateEstimate<S> step(std::span<const S> y) override {
+  void step_axes(const std::span<const S>* y, RateEstimate<S>* out) override {
     predict();
     const MeasMatrix hp = h_ * p_;
     const InnovMatrix s = hp * h_.transpose() + r_;
     const Eigen::LDLT<InnovMatrix> ldlt(s);
     if (ldlt.info() != Eigen::Success || !ldlt.isPositive())
       throw std::runtime_error("kf-batch: innovation covariance lost positive definiteness");
-    const MeasVector yv = Eigen::Map<const MeasVector>(y.data(), static_cast<Eigen::Index>(y.size()));
     const MeasMatrix kt = ldlt.solve(hp);  // K^T = S^-1 H P
-    x_ += kt.transpose() * (yv - h_ * x_);
+    for (int a = 0; a < axes_; ++a) {
+      const MeasVector yv = Eigen::Map<const MeasVector>(y[a].data(), static_cast<Eigen::Index>(y[a].size()));
+      x_[static_cast<size_t>(a)] += kt.transpose() * (yv - h_ * x_[static_cast<size_t>(a)]);
+    }
     p_ -= hp.transpose() * kt;
     p_ = (S(0.5) * (p_ + p_.transpose())).eval();
-    return output();
+    output(out);
   }
-  RateEstimate<S> skip() override {
+  void skip_axes(RateEstimate<S>* out) override {
     predict();
-    return output();
+    output(out);
   }
 
  private:
   /// The shared predict fills the lower triangle; the dense batch algebra needs all of P.
   void predict() {
-    system_.predict(x_, p_);
+    for (int a = 0; a < axes_; ++a) system_.predict_state(x_[static_cast<size_t>(a)]);
+    system_.predict_covariance(p_);
     p_.template triangularView<Eigen::StrictlyUpper>() = p_.transpose();
   }
-  RateEstimate<S> output() const { return {x_[kRate], std::sqrt(p_(kRate, kRate))}; }
+  void output(RateEstimate<S>* out) const {
+    const S sigma = std::sqrt(p_(kRate, kRate));
+    for (int a = 0; a < axes_; ++a) out[a] = {x_[static_cast<size_t>(a)][kRate], sigma};
+  }
+  int axes_;
   DiagonalSystem<S> system_;
   MeasMatrix h_;
   InnovMatrix r_;
-  StateVector<S> x_;
+  std::array<StateVector<S>, 3> x_;
   StateMatrix<S> p_;
 };
 
@@ -411,31 +463,38 @@ class BatchKfFuser final : public AxisFuser<S> {
 /// filter needs no motion model; it estimates the bias differences delta = D b and outputs
 /// w^T (y - b_hat) with b_hat = G delta_hat.
 template <typename S>
-class DynamicKfFuser final : public AxisFuser<S> {
+class DynamicKfFuser final : public MultiAxisFuser<S> {
  public:
-  DynamicKfFuser(const ArrayModel& m, const Eigen::VectorXd& w, const DynamicDesign& dd)
+  DynamicKfFuser(const ArrayModel& m, const Eigen::VectorXd& w, const DynamicDesign& dd, int axes)
       : w_(w.cast<S>()), g_(dd.g.cast<S>()), g_minus_2v_((dd.g - 2.0 * dd.v).cast<S>()),
         white_var_(static_cast<S>(dd.white_var)) {
     const int n = m.gyro_count();
     core_.system.f = StateVector<S>::Ones(n - 1);
     core_.system.q = cast_matrix<S>(dd.q);
     core_.measurement = make_measurement<S>(Eigen::MatrixXd::Identity(n - 1, n - 1), dd.rz);
-    core_.x = StateVector<S>::Zero(n - 1);
-    core_.set_covariance(dd.p0);
+    core_.init(n - 1, axes, dd.p0);
   }
-  RateEstimate<S> step(std::span<const S> y) override {
-    std::array<S, kMaxGyros> z{};
+  void step_axes(const std::span<const S>* y, RateEstimate<S>* out) override {
     const size_t n = static_cast<size_t>(w_.size());
-    for (size_t j = 0; j + 1 < n; ++j) z[j] = y[j] - y[j + 1];
-    core_.step(std::span<const S>(z.data(), n - 1));
-    S out = S(0);
-    for (size_t i = 0; i < n; ++i) out += w_[static_cast<Eigen::Index>(i)] * y[i];
-    for (size_t j = 0; j + 1 < n; ++j) out -= g_[static_cast<Eigen::Index>(j)] * core_.x[static_cast<Eigen::Index>(j)];
-    return {out, std::sqrt(dynamic_output_variance(g_, g_minus_2v_, white_var_, core_.p, static_cast<Eigen::Index>(n - 1)))};
+    std::array<std::array<S, kMaxGyros>, 3> z{};
+    std::array<std::span<const S>, 3> zs;
+    for (int a = 0; a < core_.axes; ++a) {
+      for (size_t j = 0; j + 1 < n; ++j) z[static_cast<size_t>(a)][j] = y[a][j] - y[a][j + 1];
+      zs[static_cast<size_t>(a)] = std::span<const S>(z[static_cast<size_t>(a)].data(), n - 1);
+    }
+    core_.step(zs.data());
+    const S sigma = std::sqrt(dynamic_output_variance(g_, g_minus_2v_, white_var_, core_.p, static_cast<Eigen::Index>(n - 1)));
+    for (int a = 0; a < core_.axes; ++a) {
+      const auto& x = core_.x[static_cast<size_t>(a)];
+      S rate = S(0);
+      for (size_t i = 0; i < n; ++i) rate += w_[static_cast<Eigen::Index>(i)] * y[a][i];
+      for (size_t j = 0; j + 1 < n; ++j) rate -= g_[static_cast<Eigen::Index>(j)] * x[static_cast<Eigen::Index>(j)];
+      out[a] = {rate, sigma};
+    }
   }
-  RateEstimate<S> skip() override {
+  void skip_axes(RateEstimate<S>* out) override {
     core_.skip();
-    return {std::numeric_limits<S>::quiet_NaN(), std::numeric_limits<S>::quiet_NaN()};
+    for (int a = 0; a < core_.axes; ++a) out[a] = {std::numeric_limits<S>::quiet_NaN(), std::numeric_limits<S>::quiet_NaN()};
   }
 
  private:
@@ -633,13 +692,13 @@ std::unique_ptr<AxisFuser<S>> FuserFactory::make() const {
       return std::make_unique<BlueFuser<S>>(blue_weights_, std::sqrt(blue_weights_.dot(r * blue_weights_)));
     case Method::kKfSequential:
       if (steady_) return std::make_unique<SteadyStateKfFuser<S>>(model_, *steady_);
-      return std::make_unique<SequentialKfFuser<S>>(model_);
+      return std::make_unique<SequentialKfFuser<S>>(model_, 1);
     case Method::kKfBatch:
-      return std::make_unique<BatchKfFuser<S>>(model_);
+      return std::make_unique<BatchKfFuser<S>>(model_, 1);
     case Method::kKfDynamic: {
       const DynamicDesign dd = dynamic_design(model_, blue_weights_);
       if (steady_) return std::make_unique<SteadyStateDynamicFuser<S>>(blue_weights_, dd, *steady_);
-      return std::make_unique<DynamicKfFuser<S>>(model_, blue_weights_, dd);
+      return std::make_unique<DynamicKfFuser<S>>(model_, blue_weights_, dd, 1);
     }
   }
   throw std::logic_error("unknown fusion method");
@@ -671,6 +730,83 @@ FusedSeries run_axis(AxisFuser<S>& fuser, int n, std::span<const double> samples
   return out;
 }
 }  // namespace
+
+namespace {
+template <typename S>
+std::unique_ptr<MultiAxisFuser<S>> make_multi(const FuserFactory& f, int axes) {
+  const ArrayModel& m = f.model();
+  switch (f.options().method) {
+    case Method::kKfSequential: return std::make_unique<SequentialKfFuser<S>>(m, axes);
+    case Method::kKfBatch: return std::make_unique<BatchKfFuser<S>>(m, axes);
+    case Method::kKfDynamic:
+      return std::make_unique<DynamicKfFuser<S>>(m, f.blue_weights(), dynamic_design(m, f.blue_weights()), axes);
+    default: return nullptr;
+  }
+}
+
+template <typename S>
+std::vector<FusedSeries> run_axes(MultiAxisFuser<S>& fuser, int n, const std::vector<std::span<const double>>& axes) {
+  const size_t count = axes[0].size() / static_cast<size_t>(n);
+  const size_t na = axes.size();
+  std::vector<FusedSeries> out(na);
+  for (auto& o : out) {
+    o.rate_dps.resize(count);
+    o.sigma_dps.resize(count);
+  }
+  std::array<std::array<S, kMaxGyros>, 3> y{};
+  std::array<std::span<const S>, 3> ys;
+  std::array<RateEstimate<S>, 3> est{};
+  for (size_t k = 0; k < count; ++k) {
+    bool missing = false;
+    for (size_t a = 0; a < na; ++a)
+      for (int i = 0; i < n; ++i) {
+        const double v = axes[a][k * static_cast<size_t>(n) + static_cast<size_t>(i)];
+        missing = missing || std::isnan(v);
+        y[a][static_cast<size_t>(i)] = static_cast<S>(v);
+      }
+    for (size_t a = 0; a < na; ++a) ys[a] = std::span<const S>(y[a].data(), static_cast<size_t>(n));
+    if (missing) fuser.skip_axes(est.data());
+    else fuser.step_axes(ys.data(), est.data());
+    for (size_t a = 0; a < na; ++a) {
+      out[a].rate_dps[k] = static_cast<double>(est[a].rate_dps);
+      out[a].sigma_dps[k] = static_cast<double>(est[a].sigma_dps);
+    }
+  }
+  return out;
+}
+
+/// The shared covariance needs every axis to miss the same samples.
+bool same_gaps(int n, const std::vector<std::span<const double>>& axes) {
+  for (size_t a = 1; a < axes.size(); ++a) {
+    if (axes[a].size() != axes[0].size()) return false;
+    for (size_t k = 0; k < axes[0].size(); k += static_cast<size_t>(n)) {
+      bool m0 = false, ma = false;
+      for (int i = 0; i < n; ++i) {
+        m0 = m0 || std::isnan(axes[0][k + static_cast<size_t>(i)]);
+        ma = ma || std::isnan(axes[a][k + static_cast<size_t>(i)]);
+      }
+      if (m0 != ma) return false;
+    }
+  }
+  return true;
+}
+}  // namespace
+
+std::vector<FusedSeries> fuse_axes(const FuserFactory& factory, Arith arith, const std::vector<std::span<const double>>& axes) {
+  const int n = factory.model().gyro_count();
+  const bool shared = !factory.options().steady_state && !axes.empty() && axes.size() <= 3 &&
+                      (factory.options().method == Method::kKfSequential || factory.options().method == Method::kKfBatch ||
+                       factory.options().method == Method::kKfDynamic) &&
+                      axes[0].size() % static_cast<size_t>(n) == 0 && same_gaps(n, axes);
+  if (!shared) {
+    std::vector<FusedSeries> out;
+    for (const auto& a : axes) out.push_back(fuse_axis(factory, arith, a));
+    return out;
+  }
+  const int count = static_cast<int>(axes.size());
+  if (arith == Arith::kFloat32) return run_axes(*make_multi<float>(factory, count), n, axes);
+  return run_axes(*make_multi<double>(factory, count), n, axes);
+}
 
 FusedSeries fuse_axis(const FuserFactory& factory, Arith arith, std::span<const double> samples_dps) {
   const int n = factory.model().gyro_count();

@@ -168,6 +168,7 @@ ReportResult write_report(const ReportRequest& rq) {
   for (int a = 0; a < axes; ++a) samples[static_cast<size_t>(a)] = table.gridded_axis(a, grid);
 
   // ------------------------------------------------------------------ fuse
+  const std::vector<std::span<const double>> axis_spans(samples.begin(), samples.end());
   std::vector<Run> runs;
   for (const Variant& v : kVariants) {
     progress("fuse", v.name);
@@ -180,8 +181,7 @@ ReportResult write_report(const ReportRequest& rq) {
     }
     Run run{&v, {}, 0.0};
     const auto start = std::chrono::steady_clock::now();
-    for (int a = 0; a < axes; ++a)
-      run.rate.push_back(core::fuse_axis(*factory, core::Arith::kDouble, samples[static_cast<size_t>(a)]).rate_dps);
+    for (auto& fused : core::fuse_axes(*factory, core::Arith::kDouble, axis_spans)) run.rate.push_back(std::move(fused.rate_dps));
     const double ns = std::chrono::duration<double, std::nano>(std::chrono::steady_clock::now() - start).count();
     run.ns_per_step = ns / static_cast<double>(slots * static_cast<size_t>(axes));
     runs.push_back(std::move(run));
@@ -335,8 +335,9 @@ ReportResult write_report(const ReportRequest& rq) {
     const bool f32 = !rq.board || rq.board->float32;
     const core::FuserFactory f(model, {core::Method::kKfSequential, false});
     std::vector<double> residuals;
+    const auto ref_axes = core::fuse_axes(f, f32 ? core::Arith::kFloat32 : core::Arith::kDouble, axis_spans);
     for (int a = 0; a < axes; ++a) {
-      const auto ref_board = core::fuse_axis(f, f32 ? core::Arith::kFloat32 : core::Arith::kDouble, samples[static_cast<size_t>(a)]).rate_dps;
+      const auto& ref_board = ref_axes[static_cast<size_t>(a)].rate_dps;
       for (size_t k = 0; k < table.samples(); ++k) {
         const double ob = table.onboard_dps[k * 3 + static_cast<size_t>(a)];
         if (!std::isfinite(ob)) continue;

@@ -93,7 +93,8 @@ static void BM_AllMethods24h(benchmark::State& state) {
       for (bool steady : {false, true}) {
         if (steady && m != Method::kKfSequential && m != Method::kKfDynamic) continue;
         const FuserFactory f(model(n), {m, steady});
-        for (int axis = 0; axis < 3; ++axis) benchmark::DoNotOptimize(fuse_axis(f, Arith::kDouble, y));
+        // The three axes together: the Kalman filters share one covariance recursion.
+        benchmark::DoNotOptimize(fuse_axes(f, Arith::kDouble, {y, y, y}));
       }
   }
   state.counters["budget_s"] = 10.0;

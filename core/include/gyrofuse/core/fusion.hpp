@@ -96,4 +96,10 @@ struct FusedSeries {
 [[nodiscard]] FusedSeries fuse_axis(const FuserFactory& factory, Arith arith,
                                     std::span<const double> samples_dps);
 
+/// The axes of one board (up to 3) fused together. The time-varying Kalman filters run their
+/// data-independent covariance recursion once per step for all axes (same model, same gaps);
+/// every result equals fuse_axis on that axis, bit for bit.
+[[nodiscard]] std::vector<FusedSeries> fuse_axes(const FuserFactory& factory, Arith arith,
+                                                 const std::vector<std::span<const double>>& axes);
+
 }  // namespace gyrofuse::core
