@@ -50,6 +50,15 @@ struct EmulateSettings {
   io::Faults faults;
   std::vector<std::string> pauses, disconnects;
 };
+/// --port, --usb and --baud, shared by capture and checkout.
+struct LinkOptions {
+  std::string port, usb;
+  int baud = 921600;
+};
+void add_link_options(CLI::App& command, LinkOptions& options);
+/// Exactly one of --port and --usb; --usb is not in this build yet.
+void check_link_options(const LinkOptions& options);
+
 /// Captures with a live status line; stops on SIGINT/SIGTERM.
 int run_capture_cli(const io::CaptureOptions& options);
 

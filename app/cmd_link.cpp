@@ -155,6 +155,19 @@ int run_emulator(const EmulateSettings& s, const io::EmulatorOptions& eo, const 
   return kOk;
 }
 
+void add_link_options(CLI::App& c, LinkOptions& o) {
+  auto* port = c.add_option("--port", o.port, "Path, /dev/serial/by-id/..., or usb:VID:PID[:SERIAL] of a USB-serial adapter");
+  auto* usb = c.add_option("--usb", o.usb, "VID:PID[:SERIAL] of a vendor-class bulk device (libusb)");
+  port->excludes(usb);
+  c.add_option("--baud", o.baud, "Baud rate, up to 4000000")->check(CLI::Range(50, 4000000))->capture_default_str();
+}
+
+void check_link_options(const LinkOptions& o) {
+  if (o.port.empty() && o.usb.empty()) throw CLI::RequiredError("--port or --usb");
+  if (!o.usb.empty())
+    throw CLI::ValidationError("--usb", "libusb bulk capture is not in this build yet; a USB-serial adapter works with --port usb:VID:PID");
+}
+
 int run_capture_cli(const io::CaptureOptions& base) {
   io::CaptureOptions o = base;
   o.stop = &g_stop;
@@ -199,7 +212,7 @@ void add_link_commands(CLI::App& app, Runner& run) {
     c->add_option("--fault-seed", s->faults.seed, "Seed of the fault injection");
     c->add_option("--pause-at", s->pauses, "T:D: stop sending for D s after simulated second T");
     c->add_option("--disconnect-at", s->disconnects, "T:D (with --pty): close the pty at second T, open a new one D s later");
-    c->callback([s, c, &run] {
+    c->callback([s, &run] {
       if (!s->pty && s->port.empty()) throw CLI::RequiredError("--port or --pty");
       run = [s] {
         std::signal(SIGINT, on_signal);
@@ -209,26 +222,19 @@ void add_link_commands(CLI::App& app, Runner& run) {
           std::fflush(stdout);
         }, g_stop);
       };
-      (void)c;
     });
   }
   {
-    struct Opts {
-      std::string port, usb, out, duration;
-      int baud = 921600;
+    struct Opts : LinkOptions {
+      std::string out, duration;
     };
     auto o = std::make_shared<Opts>();
     CLI::App* c = app.add_subcommand("capture", "Record a board over serial into a crash-safe raw archive");
-    auto* port = c->add_option("--port", o->port, "Path, /dev/serial/by-id/..., or usb:VID:PID[:SERIAL] of a USB-serial adapter");
-    auto* usb = c->add_option("--usb", o->usb, "VID:PID[:SERIAL] of a vendor-class bulk device (libusb)");
-    port->excludes(usb);
-    c->add_option("--baud", o->baud, "Baud rate, up to 4000000")->check(CLI::Range(50, 4000000))->capture_default_str();
+    add_link_options(*c, *o);
     c->add_option("--out", o->out, "Capture directory")->required();
     c->add_option("--duration", o->duration, "Stop after this long, waiting through unplugs: seconds, or with s, m or h");
     c->callback([o, &run] {
-      if (o->port.empty() && o->usb.empty()) throw CLI::RequiredError("--port or --usb");
-      if (!o->usb.empty())
-        throw CLI::ValidationError("--usb", "libusb bulk capture is not in this build yet; a USB-serial adapter works with --port usb:VID:PID");
+      check_link_options(*o);
       run = [o] {
         io::CaptureOptions co;
         co.port = io::PortSpec{o->port};

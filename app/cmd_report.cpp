@@ -113,22 +113,17 @@ void add_report_commands(CLI::App& app, Runner& run) {
     });
   }
   {
-    struct Opts {
-      std::string port, usb, out, duration, spec;
-      int baud = 921600;
+    struct Opts : LinkOptions {
+      std::string out, duration, spec;
     };
     auto o = std::make_shared<Opts>();
     CLI::App* c = app.add_subcommand("checkout", "Capture a board, report it and give a PASS/FAIL verdict (exit 0 PASS, 1 FAIL)");
-    auto* port = c->add_option("--port", o->port, "Path, /dev/serial/by-id/..., or usb:VID:PID[:SERIAL]");
-    auto* usb = c->add_option("--usb", o->usb, "VID:PID[:SERIAL] of a vendor-class bulk device (libusb)");
-    port->excludes(usb);
-    c->add_option("--baud", o->baud, "Baud rate")->check(CLI::Range(50, 4000000))->capture_default_str();
+    add_link_options(*c, *o);
     c->add_option("--duration", o->duration, "Capture length: seconds, or with s, m or h")->required();
     c->add_option("--out", o->out, "Directory for capture/ and report/")->required();
     c->add_option("--spec", o->spec, "spec.toml with the limits (assets/specs/)");
     c->callback([o, &run] {
-      if (o->port.empty() && o->usb.empty()) throw CLI::RequiredError("--port or --usb");
-      if (!o->usb.empty()) throw CLI::ValidationError("--usb", "libusb bulk capture is not in this build yet");
+      check_link_options(*o);
       run = [o] {
         if (!o->spec.empty()) (void)reports::read_spec(o->spec);  // a bad spec fails before the capture
         io::CaptureOptions co;
