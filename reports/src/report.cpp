@@ -612,6 +612,10 @@ ReportResult write_report(const ReportRequest& rq) {
                       rho_est, blue_bound_ratio);
   for (int a = 0; a < axes; ++a) {
     html += fmt::format("<h2>Noise terms, axis {} (the paper's Table 2, for this board)</h2>\n", kAxisNames[a]);
+    const auto& still = is_static[static_cast<size_t>(a)];
+    if (std::count(still.begin(), still.end(), 1) < 3)
+      html += "<p>No static segment on this axis (the truth never stays constant for 10 s), so the noise terms "
+              "cannot be read; see the methods table for the dynamic errors.</p>\n";
     html += "<table><tr><th>source</th><th>bias (deg/s)</th><th>rate precision 1&sigma; (deg/s)</th><th>bias instability (deg/h)</th>"
             "<th>ARW (deg/&radic;h)</th><th>RRW (deg/h/&radic;h)</th><th>precision gain (&times;)</th><th>bias-instability gain (&times;)</th></tr>\n";
     for (const auto& row : table2) {
