@@ -271,11 +271,10 @@ AllanCurve overlapping_adev(std::span<const double> rate, double tau0_s, TauGrid
 
 double allan_covariance(std::span<const double> a, std::span<const double> b, long long m) {
   if (a.size() != b.size()) throw std::invalid_argument("allan_covariance: series differ in length");
-  std::vector<double> both(a.size());
-  for (size_t k = 0; k < a.size(); ++k) both[k] = std::isnan(a[k]) || std::isnan(b[k]) ? NAN : 0.0;
+  // A sample missing in either series is missing in both.
   std::vector<double> ma(a.begin(), a.end()), mb(b.begin(), b.end());
   for (size_t k = 0; k < a.size(); ++k)
-    if (std::isnan(both[k])) ma[k] = mb[k] = NAN;
+    if (std::isnan(a[k]) || std::isnan(b[k])) ma[k] = mb[k] = std::numeric_limits<double>::quiet_NaN();
   const Integrated ia = integrate(ma, 0), ib = integrate(mb, 1);
   const long long windows = static_cast<long long>(ia.size) - 2 * m;
   double s = 0.0;

@@ -418,12 +418,12 @@ Geometry Renderer::render(const Figure& fig, const std::filesystem::path& png) {
   Geometry g;
   g.width_px = options_.width_px * s;
   g.height_px = options_.height_px * s;
-  const vtkAxis* bottom = chart->GetAxis(vtkAxis::BOTTOM);
-  const vtkAxis* left = chart->GetAxis(vtkAxis::LEFT);
-  const float* bp1 = const_cast<vtkAxis*>(bottom)->GetPoint1();
-  const float* bp2 = const_cast<vtkAxis*>(bottom)->GetPoint2();
-  const float* lp1 = const_cast<vtkAxis*>(left)->GetPoint1();
-  const float* lp2 = const_cast<vtkAxis*>(left)->GetPoint2();
+  vtkAxis* bottom = chart->GetAxis(vtkAxis::BOTTOM);
+  vtkAxis* left = chart->GetAxis(vtkAxis::LEFT);
+  const float* bp1 = bottom->GetPoint1();
+  const float* bp2 = bottom->GetPoint2();
+  const float* lp1 = left->GetPoint1();
+  const float* lp2 = left->GetPoint2();
   // Scene coordinates have y up from the bottom; PNG rows run down from the top.
   g.left_px = bp1[0];
   g.right_px = bp2[0];
