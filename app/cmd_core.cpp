@@ -249,6 +249,10 @@ void add_core_commands(CLI::App& app, Runner& run) {
               }
             }
             ch["confidence"] = curve.confidence;
+            const core::ModifiedCurve mod = core::modified_adev(series, period, tau_grid);
+            ch["mdev_taus_s"] = mod.tau_s;
+            ch["mdev"] = nlohmann::json::array();
+            for (double v : mod.mdev) ch["mdev"].push_back(std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr));
             auto value = [](const std::optional<core::SlopeReading>& s) -> nlohmann::json {
               return s ? nlohmann::json(s->value) : nlohmann::json(nullptr);
             };

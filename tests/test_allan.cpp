@@ -1,5 +1,6 @@
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <random>
 
@@ -38,6 +39,23 @@ TEST(Allan, MatchesTheNistSp1065TestSet) {
     const AllanPoint* p = at_m(c, e[0]);
     ASSERT_NE(p, nullptr);
     EXPECT_NEAR(p->adev / e[1], 1.0, 1e-6) << "tau " << e[0];
+  }
+}
+
+// The same NIST data set: published modified Allan deviation (NIST SP 1065, section 12.4).
+TEST(Allan, ModifiedDeviationMatchesTheNistSp1065TestSet) {
+  std::vector<double> y(1000);
+  long long n = 1234567890;
+  for (double& v : y) {
+    v = static_cast<double>(n) / 2147483647.0;
+    n = (16807LL * n) % 2147483647LL;
+  }
+  const ModifiedCurve c = modified_adev(y, 1.0, TauGrid::kAll);
+  const double expected[3][2] = {{1.0, 2.922319e-01}, {10.0, 6.172376e-02}, {100.0, 2.170921e-02}};
+  for (const auto& e : expected) {
+    const auto it = std::find(c.tau_s.begin(), c.tau_s.end(), e[0]);
+    ASSERT_NE(it, c.tau_s.end());
+    EXPECT_NEAR(c.mdev[static_cast<size_t>(it - c.tau_s.begin())] / e[1], 1.0, 1e-6) << "tau " << e[0];
   }
 }
 

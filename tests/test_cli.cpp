@@ -102,6 +102,6 @@ TEST(Cli, AllanWritesTheDocumentedJson) {
   std::ifstream in(json);
   const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
   for (const char* key : {"\"channels\"", "\"g1_x\"", "\"taus_s\"", "\"ci_lo\"", "\"n_windows\"", "\"arw_deg_per_sqrt_h\"",
-                          "\"ci_method\"", "\"rrw_deg_per_h_per_sqrt_h\""})
+                          "\"ci_method\"", "\"rrw_deg_per_h_per_sqrt_h\"", "\"mdev\""})
     EXPECT_NE(text.find(key), std::string::npos) << key;
 }

@@ -269,6 +269,43 @@ AllanCurve overlapping_adev(std::span<const double> rate, double tau0_s, TauGrid
   return curve;
 }
 
+ModifiedCurve modified_adev(std::span<const double> rate, double tau0_s, TauGrid grid) {
+  if (rate.size() < 4) throw std::invalid_argument("modified Allan deviation needs at least 4 samples");
+  if (!(tau0_s > 0.0 && std::isfinite(tau0_s))) throw std::invalid_argument("tau0_s must be > 0");
+  const Integrated in = integrate(rate);
+  const double* th = in.theta;
+  ModifiedCurve out;
+  for (long long m : tau_factors(static_cast<long long>(rate.size()), grid)) {
+    const long long d_count = static_cast<long long>(in.size) - 2 * m;  // d_0 .. d_{d_count-1}
+    const long long windows = d_count - m + 1;                          // sums of m consecutive d
+    if (windows < 1) break;
+    auto d = [&](long long i) { return th[i + 2 * m] - 2.0 * th[i + m] + th[i]; };
+    auto clean = [&](long long j) {  // samples j .. j + 3m - 1 all present
+      return !in.has_missing || in.missing[j + 3 * m] == in.missing[j];
+    };
+    // Running sum S_j = d_j + ... + d_{j+m-1}; recomputed every 4096 steps to bound rounding.
+    double sum = 0.0, acc = 0.0;
+    long long used = 0;
+    for (long long j = 0; j < windows; ++j) {
+      if (j % 4096 == 0) {
+        sum = 0.0;
+        for (long long i = j; i < j + m; ++i) sum += d(i);
+      } else {
+        sum += d(j + m - 1) - d(j - 1);
+      }
+      if (!clean(j)) continue;
+      acc += sum * sum;
+      ++used;
+    }
+    const double md = static_cast<double>(m);
+    out.tau_s.push_back(md * tau0_s);
+    out.n_windows.push_back(used);
+    out.mdev.push_back(used ? std::sqrt(acc / (2.0 * md * md * md * md * static_cast<double>(used)))
+                            : std::numeric_limits<double>::quiet_NaN());
+  }
+  return out;
+}
+
 double allan_covariance(std::span<const double> a, std::span<const double> b, long long m) {
   if (a.size() != b.size()) throw std::invalid_argument("allan_covariance: series differ in length");
   // A sample missing in either series is missing in both.

@@ -38,6 +38,17 @@ inline constexpr const char* kAllanCiMethod =
 [[nodiscard]] AllanCurve overlapping_adev(std::span<const double> rate, double tau0_s,
                                           TauGrid grid = TauGrid::kOctave, double confidence = 0.683);
 
+/// Modified Allan deviation (NIST SP 1065 eq. 15) on the same grid, from the same prefix sums:
+/// the second differences d_i = theta_{i+2m} - 2 theta_{i+m} + theta_i are summed over m
+/// consecutive windows before squaring, which separates white from flicker phase noise.
+/// Returns one value per tau (NaN where no window fits, m <= (n - 1) / 3); points with missing
+/// samples inside are skipped as in overlapping_adev.
+struct ModifiedCurve {
+  std::vector<double> tau_s, mdev;
+  std::vector<long long> n_windows;
+};
+[[nodiscard]] ModifiedCurve modified_adev(std::span<const double> rate, double tau0_s, TauGrid grid = TauGrid::kOctave);
+
 /// The averaging factors m of a grid for n samples (m <= (n - 1) / 2).
 [[nodiscard]] std::vector<long long> tau_factors(long long n, TauGrid grid);
 
