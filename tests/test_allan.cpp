@@ -16,6 +16,17 @@ std::vector<double> white(size_t n, double sigma, std::uint64_t seed) {
   for (double& v : y) v = sigma * normal.next();
   return y;
 }
+/// NIST SP 1065 section 12.4 test data: n(i+1) = 16807 n(i) mod 2147483647, n(1) = 1234567890,
+/// divided by 2147483647, 1000 frequency values at tau0 = 1 s.
+std::vector<double> nist_sp1065_data() {
+  std::vector<double> y(1000);
+  long long n = 1234567890;
+  for (double& v : y) {
+    v = static_cast<double>(n) / 2147483647.0;
+    n = (16807LL * n) % 2147483647LL;
+  }
+  return y;
+}
 const AllanPoint* at_m(const AllanCurve& c, double tau_s) {
   for (const auto& p : c.points)
     if (std::abs(p.tau_s - tau_s) < 1e-9 * tau_s) return &p;
@@ -27,12 +38,7 @@ const AllanPoint* at_m(const AllanCurve& c, double tau_s) {
 // frequency data set from the generator n(i+1) = 16807 n(i) mod 2147483647, n(1) = 1234567890,
 // divided by 2147483647, tau0 = 1 s. Published overlapping ADEV to 7 digits.
 TEST(Allan, MatchesTheNistSp1065TestSet) {
-  std::vector<double> y(1000);
-  long long n = 1234567890;
-  for (double& v : y) {
-    v = static_cast<double>(n) / 2147483647.0;
-    n = (16807LL * n) % 2147483647LL;
-  }
+  const std::vector<double> y = nist_sp1065_data();
   const AllanCurve c = overlapping_adev(y, 1.0, TauGrid::kAll);
   const double expected[3][2] = {{1.0, 2.922319e-01}, {10.0, 9.159953e-02}, {100.0, 3.241343e-02}};
   for (const auto& e : expected) {
@@ -44,12 +50,7 @@ TEST(Allan, MatchesTheNistSp1065TestSet) {
 
 // The same NIST data set: published modified Allan deviation (NIST SP 1065, section 12.4).
 TEST(Allan, ModifiedDeviationMatchesTheNistSp1065TestSet) {
-  std::vector<double> y(1000);
-  long long n = 1234567890;
-  for (double& v : y) {
-    v = static_cast<double>(n) / 2147483647.0;
-    n = (16807LL * n) % 2147483647LL;
-  }
+  const std::vector<double> y = nist_sp1065_data();
   const ModifiedCurve c = modified_adev(y, 1.0, TauGrid::kAll);
   const double expected[3][2] = {{1.0, 2.922319e-01}, {10.0, 6.172376e-02}, {100.0, 2.170921e-02}};
   for (const auto& e : expected) {
