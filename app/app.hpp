@@ -56,8 +56,10 @@ struct LinkOptions {
   int baud = 921600;
 };
 void add_link_options(CLI::App& command, LinkOptions& options);
-/// Exactly one of --port and --usb; --usb is not in this build yet.
+/// Exactly one of --port and --usb, and a well-formed VID:PID[:SERIAL].
 void check_link_options(const LinkOptions& options);
+/// The serial or libusb source the options name.
+[[nodiscard]] std::shared_ptr<io::LinkSource> link_source(const LinkOptions& options);
 
 /// Captures with a live status line; stops on SIGINT/SIGTERM.
 int run_capture_cli(const io::CaptureOptions& options);

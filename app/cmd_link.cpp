@@ -164,8 +164,14 @@ void add_link_options(CLI::App& c, LinkOptions& o) {
 
 void check_link_options(const LinkOptions& o) {
   if (o.port.empty() && o.usb.empty()) throw CLI::RequiredError("--port or --usb");
-  if (!o.usb.empty())
-    throw CLI::ValidationError("--usb", "libusb bulk capture is not in this build yet; a USB-serial adapter works with --port usb:VID:PID");
+  std::string error;
+  if (!o.usb.empty() && !io::parse_usb_id(o.usb, error)) throw CLI::ValidationError("--usb", error);
+}
+
+std::shared_ptr<io::LinkSource> link_source(const LinkOptions& o) {
+  if (o.usb.empty()) return io::serial_source(io::PortSpec{o.port}, {o.baud});
+  std::string error;
+  return io::usb_source(*io::parse_usb_id(o.usb, error));
 }
 
 int run_capture_cli(const io::CaptureOptions& base) {
@@ -237,8 +243,7 @@ void add_link_commands(CLI::App& app, Runner& run) {
       check_link_options(*o);
       run = [o] {
         io::CaptureOptions co;
-        co.port = io::PortSpec{o->port};
-        co.settings.baud = o->baud;
+        co.source = link_source(*o);
         co.out_dir = o->out;
         co.duration_s = o->duration.empty() ? 0.0 : parse_duration_s(o->duration, "--duration");
         co.tool_version = kVersion;

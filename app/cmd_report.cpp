@@ -127,8 +127,7 @@ void add_report_commands(CLI::App& app, Runner& run) {
       run = [o] {
         if (!o->spec.empty()) (void)reports::read_spec(o->spec);  // a bad spec fails before the capture
         io::CaptureOptions co;
-        co.port = io::PortSpec{o->port};
-        co.settings.baud = o->baud;
+        co.source = link_source(*o);
         co.out_dir = std::filesystem::path(o->out) / "capture";
         co.duration_s = parse_duration_s(o->duration, "--duration");
         co.tool_version = kVersion;
@@ -182,7 +181,7 @@ void add_report_commands(CLI::App& app, Runner& run) {
           stop_capture = true;
         });
         io::CaptureOptions co;
-        co.port = io::PortSpec{es.link};
+        co.source = io::serial_source(io::PortSpec{es.link}, {});
         co.out_dir = capture;
         co.stop = &stop_capture;
         co.tool_version = kVersion;

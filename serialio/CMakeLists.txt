@@ -3,6 +3,8 @@
 find_package(nlohmann_json 3.10 REQUIRED)
 find_package(fmt REQUIRED)
 find_package(ZLIB REQUIRED)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(LIBUSB REQUIRED IMPORTED_TARGET libusb-1.0)
 
 add_library(gyrofuse_serialio
   src/error.cpp
@@ -14,11 +16,13 @@ add_library(gyrofuse_serialio
   src/archive.cpp
   src/serial.cpp
   src/serial_baud.cpp
+  src/link.cpp
+  src/usb.cpp
   src/emulator.cpp
   src/capture.cpp)
 add_library(gyrofuse::serialio ALIAS gyrofuse_serialio)
 target_include_directories(gyrofuse_serialio PUBLIC include)
 target_link_libraries(gyrofuse_serialio
   PUBLIC gyrofuse::core nlohmann_json::nlohmann_json
-  PRIVATE fmt::fmt ZLIB::ZLIB)
+  PRIVATE fmt::fmt ZLIB::ZLIB PkgConfig::LIBUSB)
 gyrofuse_target_defaults(gyrofuse_serialio)

@@ -26,6 +26,12 @@ std::string utc_now() {
 
 std::string json_string(const std::string& s) { return nlohmann::json(s).dump(); }
 
+/// An object's members as the archive's event fields: its JSON without the braces.
+std::string json_fields(const nlohmann::json& object) {
+  const std::string text = object.dump();
+  return text.size() > 2 ? text.substr(1, text.size() - 2) : std::string();
+}
+
 void write_meta(const std::filesystem::path& dir, const nlohmann::json& meta) {
   const auto tmp = dir / (std::string(kMetaName) + ".partial");
   {
@@ -64,8 +70,10 @@ CaptureResult run_capture(const CaptureOptions& o) {
   using clock = std::chrono::steady_clock;
   std::filesystem::create_directories(o.out_dir);
   ArchiveWriter archive(o.out_dir / kArchiveName);
-  nlohmann::json meta = {{"tool", "gyrofuse"}, {"tool_version", o.tool_version}, {"port", o.port.text},
-                         {"baud", o.settings.baud}, {"format", "8N1 raw"}, {"start_utc", utc_now()}, {"board", nullptr}};
+  if (!o.source) throw Error(ErrorKind::kLink, "capture: no link source given");
+  LinkSource& source = *o.source;
+  nlohmann::json meta = {{"tool", "gyrofuse"}, {"tool_version", o.tool_version}, {"port", source.name()},
+                         {"link", source.settings()}, {"start_utc", utc_now()}, {"board", nullptr}};
   write_meta(o.out_dir, meta);
 
   CaptureResult result;
@@ -95,21 +103,19 @@ CaptureResult run_capture(const CaptureOptions& o) {
   };
 
   while (!done()) {
-    const std::string path = o.port.resolve();
-    std::string error = path.empty() ? fmt::format("{}: no such device", o.port.text) : "";
-    std::optional<SerialPort> port;
-    if (!path.empty()) port = SerialPort::open(path, o.settings, error);
+    std::string error;
+    std::unique_ptr<ByteLink> port = source.connect(error);
     if (!port) {
       state = "waiting: " + error;
       report(false);
-      const auto until = clock::now() + std::chrono::duration<double>(backoff_s);
-      while (!done() && clock::now() < until) std::this_thread::sleep_for(std::chrono::milliseconds(20));
+      source.wait_for_device(backoff_s, done);
       backoff_s = std::min(2.0, backoff_s * 2.0);
       continue;
     }
     backoff_s = 0.1;
-    archive.event(result.ever_connected ? "replug" : "open", fmt::format("\"port\":{},\"path\":{}", json_string(o.port.text), json_string(path)));
-    archive.event("settings", fmt::format("\"baud\":{},\"format\":\"8N1\"", o.settings.baud));
+    const std::string path = port->where();
+    archive.event(result.ever_connected ? "replug" : "open", fmt::format("\"port\":{},\"path\":{}", json_string(source.name()), json_string(path)));
+    archive.event("settings", json_fields(source.settings()));
     result.ever_connected = true;
     state = "connected " + path;
     const auto base = port->counters();
@@ -146,7 +152,7 @@ CaptureResult run_capture(const CaptureOptions& o) {
   meta["unplugs"] = result.unplugs;
   write_meta(o.out_dir, meta);
   if (!result.ever_connected)
-    throw Error(ErrorKind::kLink, fmt::format("{}: the device never appeared ({}); the empty capture is in {}", o.port.text,
+    throw Error(ErrorKind::kLink, fmt::format("{}: the device never appeared ({}); the empty capture is in {}", source.name(),
                                               state, o.out_dir.string()));
   return result;
 }

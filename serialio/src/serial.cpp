@@ -14,6 +14,8 @@
 #include <fstream>
 #include <map>
 
+#include "gyrofuse/serialio/usb.hpp"
+
 namespace gyrofuse::io {
 
 namespace {
@@ -42,16 +44,12 @@ std::string PortSpec::resolve() const {
     std::error_code ec;
     return std::filesystem::exists(text, ec) ? text : std::string();
   }
-  // usb:VID:PID[:SERIAL], hex, matched against the USB device above each tty in sysfs.
-  std::string vid, pid, serial;
-  {
-    const std::string rest = text.substr(4);
-    const size_t a = rest.find(':');
-    const size_t b = a == std::string::npos ? a : rest.find(':', a + 1);
-    vid = rest.substr(0, a);
-    pid = a == std::string::npos ? "" : rest.substr(a + 1, b == std::string::npos ? std::string::npos : b - a - 1);
-    serial = b == std::string::npos ? "" : rest.substr(b + 1);
-  }
+  // usb:VID:PID[:SERIAL], matched against the USB device above each tty in sysfs.
+  std::string error;
+  const auto id = parse_usb_id(std::string_view(text).substr(4), error);
+  if (!id) return {};
+  const std::string vid = fmt::format("{:04x}", id->vid), pid = fmt::format("{:04x}", id->pid);
+  const std::string& serial = id->serial;
   std::error_code ec;
   for (const auto& entry : std::filesystem::directory_iterator("/sys/class/tty", ec)) {
     std::filesystem::path dev = std::filesystem::canonical(entry.path() / "device", ec);
@@ -143,6 +141,34 @@ std::optional<SerialCounters> SerialPort::counters() const {
   if (::ioctl(fd_, TIOCGICOUNT, &ic) != 0) return std::nullopt;
   return SerialCounters{static_cast<std::uint64_t>(ic.overrun), static_cast<std::uint64_t>(ic.buf_overrun),
                         static_cast<std::uint64_t>(ic.frame), static_cast<std::uint64_t>(ic.parity)};
+}
+
+namespace {
+
+class SerialSource final : public LinkSource {
+ public:
+  SerialSource(PortSpec port, SerialSettings settings) : port_(std::move(port)), settings_(settings) {}
+  std::unique_ptr<ByteLink> connect(std::string& error) override {
+    const std::string path = port_.resolve();
+    if (path.empty()) {
+      error = fmt::format("{}: no such device", port_.text);
+      return nullptr;
+    }
+    auto port = SerialPort::open(path, settings_, error);
+    return port ? std::make_unique<SerialPort>(std::move(*port)) : nullptr;
+  }
+  [[nodiscard]] std::string name() const override { return port_.text; }
+  [[nodiscard]] nlohmann::json settings() const override { return {{"baud", settings_.baud}, {"format", "8N1"}}; }
+
+ private:
+  PortSpec port_;
+  SerialSettings settings_;
+};
+
+}  // namespace
+
+std::unique_ptr<LinkSource> serial_source(PortSpec port, SerialSettings settings) {
+  return std::make_unique<SerialSource>(std::move(port), settings);
 }
 
 }  // namespace gyrofuse::io

@@ -3,6 +3,7 @@
 #include <atomic>
 #include <filesystem>
 #include <functional>
+#include <memory>
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
@@ -11,7 +12,9 @@
 #include "gyrofuse/serialio/archive.hpp"
 #include "gyrofuse/serialio/csv.hpp"
 #include "gyrofuse/serialio/decoder.hpp"
+#include "gyrofuse/serialio/link.hpp"
 #include "gyrofuse/serialio/serial.hpp"
+#include "gyrofuse/serialio/usb.hpp"
 
 namespace gyrofuse::io {
 
@@ -19,7 +22,7 @@ inline constexpr const char* kArchiveName = "raw.gfa";
 inline constexpr const char* kMetaName = "meta.json";
 
 struct CaptureStatus {
-  std::string state;        ///< "connected PATH" or "waiting: REASON"
+  std::string state;        ///< "connected WHERE" or "waiting: REASON"
   LinkStats stats;          ///< live decode of what arrived
   std::uint64_t samples = 0;
   double bytes_per_s = 0.0;
@@ -29,8 +32,7 @@ struct CaptureStatus {
 };
 
 struct CaptureOptions {
-  PortSpec port;
-  SerialSettings settings;
+  std::shared_ptr<LinkSource> source;      ///< serial_source() or usb_source()
   std::filesystem::path out_dir;
   double duration_s = 0.0;                 ///< 0: until *stop
   const std::atomic<bool>* stop = nullptr;
@@ -45,8 +47,9 @@ struct CaptureResult {
 };
 
 /// Records until the duration has passed or *stop is set. Read errors and unplugs are logged in
-/// the archive and retried with bounded backoff (0.1 s doubling to 2 s); the port is looked up
-/// again on every attempt. Throws Error(kLink) only when the device never appeared at all.
+/// the archive and retried with bounded backoff (0.1 s doubling to 2 s, cut short by hotplug);
+/// the device is looked up again on every attempt. Throws Error(kLink) only when the device
+/// never appeared at all.
 CaptureResult run_capture(const CaptureOptions& options);
 
 /// The link along the capture, in receive time from the first record.

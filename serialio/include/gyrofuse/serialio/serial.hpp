@@ -5,9 +5,12 @@
 // which are a few lines of termios while libserialport hides the descriptor behind its own
 // enumeration.
 #include <cstdint>
+#include <memory>
 #include <optional>
 #include <span>
 #include <string>
+
+#include "gyrofuse/serialio/link.hpp"
 
 namespace gyrofuse::io {
 
@@ -24,39 +27,27 @@ struct PortSpec {
   [[nodiscard]] std::string resolve() const;
 };
 
-enum class ReadStatus { kData, kTimeout, kHangup, kError };
-struct ReadResult {
-  ReadStatus status = ReadStatus::kTimeout;
-  size_t bytes = 0;
-  std::string message;  ///< errno text for kHangup / kError
-};
-
-/// Kernel-side counters (TIOCGICOUNT), when the driver exposes them.
-struct SerialCounters {
-  std::uint64_t overrun = 0, buffer_overrun = 0, frame = 0, parity = 0;
-};
-
-class SerialPort {
+class SerialPort final : public ByteLink {
  public:
   SerialPort() = default;
-  ~SerialPort();
+  ~SerialPort() override;
   SerialPort(SerialPort&& other) noexcept;
   SerialPort& operator=(SerialPort&& other) noexcept;
-  SerialPort(const SerialPort&) = delete;
-  SerialPort& operator=(const SerialPort&) = delete;
 
   /// Opens raw 8N1 at the rate; an empty optional with `error` set names the path and cause.
   static std::optional<SerialPort> open(const std::string& path, const SerialSettings& settings, std::string& error);
-  /// Waits up to timeout_ms for bytes.
-  ReadResult read(std::span<std::uint8_t> buffer, int timeout_ms);
-  [[nodiscard]] std::optional<SerialCounters> counters() const;
-  [[nodiscard]] const std::string& path() const { return path_; }
+  ReadResult read(std::span<std::uint8_t> buffer, int timeout_ms) override;
+  [[nodiscard]] std::optional<SerialCounters> counters() const override;
+  [[nodiscard]] std::string where() const override { return path_; }
   void close();
 
  private:
   int fd_ = -1;
   std::string path_;
 };
+
+/// The board on a serial port, looked up again (PortSpec::resolve) on every reconnect.
+[[nodiscard]] std::unique_ptr<LinkSource> serial_source(PortSpec port, SerialSettings settings);
 
 /// Sets an arbitrary baud rate through termios2 (BOTHER). Returns false with errno set.
 bool set_custom_baud(int fd, int baud);
