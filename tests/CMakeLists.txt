@@ -31,6 +31,8 @@ gyrofuse_target_defaults(gyrofuse_tests)
 target_compile_options(gyrofuse_tests PRIVATE $<$<CXX_COMPILER_ID:GNU>:-Wno-restrict>)
 gtest_discover_tests(gyrofuse_tests DISCOVERY_TIMEOUT 60 PROPERTIES ENVIRONMENT "DISPLAY=")
 
+add_subdirectory(usb)
+
 if(GYROFUSE_BUILD_BENCHMARKS)
   add_subdirectory(bench)
 endif()

@@ -52,6 +52,11 @@ TEST(Cli, VersionAndUsageErrors) {
   EXPECT_NE(bad.output.find("--method"), std::string::npos);
   const Result dur = run_gyrofuse("simulate --out " + tmp("d.csv") + " --duration 5 parsecs");
   EXPECT_EQ(dur.code, 2);
+  const Result usb = run_gyrofuse("capture --usb 12G9:0001 --out " + tmp("usb"));
+  EXPECT_EQ(usb.code, 2);
+  EXPECT_NE(usb.output.find("--usb"), std::string::npos) << usb.output;
+  EXPECT_NE(usb.output.find("vendor ID '12G9'"), std::string::npos) << usb.output;
+  EXPECT_EQ(run_gyrofuse("capture --usb 1209:0001 --port /dev/null --out " + tmp("usb")).code, 2);  // one link only
 }
 
 TEST(Cli, SimulateFuseRoundTrip) {

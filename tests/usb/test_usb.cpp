@@ -1,0 +1,275 @@
+// The libusb capture path under umockdev: enumeration by VID:PID[:SERIAL], data over several
+// asynchronous bulk transfers into the raw archive, and an unplug mid-stream with a replug at a
+// new address. See virtual_usb_board.hpp for what is mocked (the kernel only).
+#include <gtest/gtest.h>
+#include <fcntl.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <thread>
+
+#include "gyrofuse/serialio/archive.hpp"
+#include "gyrofuse/serialio/capture.hpp"
+#include "gyrofuse/serialio/emulator.hpp"
+#include "gyrofuse/serialio/model_json.hpp"
+#include "gyrofuse/serialio/usb.hpp"
+#include "virtual_usb_board.hpp"
+
+using namespace gyrofuse;
+using test::UsbDescriptor;
+using test::VirtualUsbBoard;
+namespace fs = std::filesystem;
+using namespace std::chrono_literals;
+
+namespace {
+
+fs::path scratch(const std::string& name) {
+  const auto p = fs::temp_directory_path() / ("gyrofuse_usb_" + name + "_" + std::to_string(::getpid()));
+  fs::remove_all(p);
+  return p;
+}
+
+/// A test bed per test: umockdev sets $UMOCKDEV_DIR, so libusb contexts made afterwards see it.
+struct TestBed {
+  UMockdevTestbed* bed = umockdev_testbed_new();
+  ~TestBed() { g_object_unref(bed); }
+};
+
+/// `seconds` of the L3G4200D preset board as the emulator sends it (housekeeping + science).
+std::vector<std::uint8_t> board_bytes(int seconds) {
+  io::EmulatorOptions eo;
+  eo.spec = io::read_simulation_spec(fs::path(GYROFUSE_SOURCE_DIR) / "assets/presets/l3g4200d-array.json");
+  eo.spec.duration_s = seconds;
+  eo.lsb_dps = eo.spec.lsb_dps;
+  io::BoardEmulator emu(eo);
+  std::vector<std::uint8_t> all, second;
+  while (emu.next_second(second)) {
+    all.insert(all.end(), second.begin(), second.end());
+    second.clear();
+  }
+  return all;
+}
+
+std::vector<std::uint8_t> archive_bytes(const fs::path& dir, std::vector<std::string>& events) {
+  std::vector<std::uint8_t> out;
+  (void)io::read_archive(dir / io::kArchiveName, [&](const io::ArchiveRecord& r) {
+    if (r.type == io::RecordType::kData) out.insert(out.end(), r.payload.begin(), r.payload.end());
+    else events.emplace_back(r.payload.begin(), r.payload.end());
+  });
+  return out;
+}
+
+bool wait_until(const std::function<bool()>& condition, std::chrono::milliseconds limit = 10s) {
+  const auto until = std::chrono::steady_clock::now() + limit;
+  while (!condition()) {
+    if (std::chrono::steady_clock::now() > until) return false;
+    std::this_thread::sleep_for(10ms);
+  }
+  return true;
+}
+
+long index_of(const std::vector<std::string>& events, const std::string& name) {
+  for (size_t i = 0; i < events.size(); ++i)
+    if (events[i].find("\"event\":\"" + name + "\"") != std::string::npos) return static_cast<long>(i);
+  return -1;
+}
+
+/// A capture running in a thread, with the states it went through.
+class BackgroundCapture {
+ public:
+  BackgroundCapture(const std::string& usb, const fs::path& dir) {
+    std::string error;
+    io::CaptureOptions o;
+    o.source = io::usb_source(*io::parse_usb_id(usb, error));
+    o.out_dir = dir;
+    o.stop = &stop_;
+    o.tool_version = "test";
+    o.status = [this](const io::CaptureStatus& s) {
+      std::lock_guard lock(mutex_);
+      states_.push_back(s.state);
+    };
+    thread_ = std::thread([this, o] { result_ = io::run_capture(o); });
+  }
+  io::CaptureResult finish() {
+    stop_ = true;
+    thread_.join();
+    return result_;
+  }
+  [[nodiscard]] bool saw_state(const std::string& prefix) const {
+    std::lock_guard lock(mutex_);
+    return std::any_of(states_.begin(), states_.end(), [&](const std::string& s) { return s.rfind(prefix, 0) == 0; });
+  }
+
+ private:
+  std::atomic<bool> stop_{false};
+  mutable std::mutex mutex_;
+  std::vector<std::string> states_;
+  io::CaptureResult result_;
+  std::thread thread_;
+};
+
+}  // namespace
+
+TEST(UsbId, ParsesHexAndNamesTheBadPart) {
+  std::string error;
+  const auto id = io::parse_usb_id("1209:00A1:GF-0042", error);
+  ASSERT_TRUE(id);
+  EXPECT_EQ(id->vid, 0x1209);
+  EXPECT_EQ(id->pid, 0x00a1);
+  EXPECT_EQ(id->serial, "GF-0042");
+  EXPECT_EQ(id->text(), "1209:00a1:GF-0042");
+  EXPECT_FALSE(io::parse_usb_id("1209", error));
+  EXPECT_NE(error.find("VID:PID"), std::string::npos);
+  EXPECT_FALSE(io::parse_usb_id("12G9:0001", error));
+  EXPECT_NE(error.find("vendor ID '12G9'"), std::string::npos) << error;
+  EXPECT_FALSE(io::parse_usb_id("1209:10001", error));
+  EXPECT_NE(error.find("product ID '10001'"), std::string::npos) << error;
+  EXPECT_FALSE(io::parse_usb_id("1209:0001:", error));
+}
+
+// GIVEN three devices: our board, a second board with the same VID:PID whose interface is not
+// vendor-class, and an unrelated device WHEN they are listed THEN only the two with the VID:PID
+// appear, each with its serial number, and the unusable one says why.
+TEST(Usb, EnumeratesByVidPidAndSerial) {
+  TestBed tb;
+  VirtualUsbBoard board(tb.bed, "usb1", 1, UsbDescriptor{});
+  VirtualUsbBoard cdc(tb.bed, "usb2", 2, UsbDescriptor{0x1209, 0x0001, 0x02, "GF-0007"});
+  VirtualUsbBoard other(tb.bed, "usb3", 3, UsbDescriptor{0x0403, 0x6001, 0xff, "FT-1"});
+  board.plug(1);
+  cdc.plug(1);
+  other.plug(1);
+
+  auto boards = io::list_usb_boards({0x1209, 0x0001, ""});
+  ASSERT_EQ(boards.size(), 2u);
+  std::sort(boards.begin(), boards.end(), [](const auto& a, const auto& b) { return a.bus < b.bus; });
+  EXPECT_EQ(boards[0].bus, 1);
+  EXPECT_EQ(boards[0].serial, "GF-0042");
+  EXPECT_EQ(boards[0].problem, "");
+  EXPECT_EQ(boards[1].serial, "GF-0007");
+  EXPECT_NE(boards[1].problem.find("no vendor-class interface"), std::string::npos) << boards[1].problem;
+
+  const auto by_serial = io::list_usb_boards({0x1209, 0x0001, "GF-0007"});
+  ASSERT_EQ(by_serial.size(), 2u);
+  for (const auto& b : by_serial) EXPECT_EQ(b.problem.empty(), false) << b.serial;  // one is CDC, the other the wrong serial
+
+  // WHEN a source connects by serial THEN it gets our board's interface and claims it.
+  auto source = io::usb_source({0x1209, 0x0001, "GF-0042"});
+  std::string error;
+  auto link = source->connect(error);
+  ASSERT_TRUE(link) << error;
+  EXPECT_EQ(link->where(), "usb bus 001 address 001 interface 0 endpoint 0x81");
+  EXPECT_TRUE(board.claimed());
+  EXPECT_FALSE(cdc.claimed());
+  link.reset();
+  EXPECT_FALSE(board.claimed());  // released on close
+
+  // WHEN the wanted serial is absent THEN the error lists what was found instead.
+  auto absent = io::usb_source({0x1209, 0x0001, "GF-9999"});
+  EXPECT_FALSE(absent->connect(error));
+  EXPECT_NE(error.find("no such device"), std::string::npos) << error;
+  EXPECT_NE(error.find("serial number 'GF-0042', not 'GF-9999'"), std::string::npos) << error;
+}
+
+// GIVEN the board streaming 30 s of frames WHEN captured over libusb THEN the archive holds
+// exactly the bytes sent, in order, though they arrived in chunks of 1 B to 16 KiB over 8
+// transfers in flight; every frame decodes and there is no gap.
+TEST(Usb, BulkTransfersReachTheArchiveBitExact) {
+  TestBed tb;
+  VirtualUsbBoard board(tb.bed, "usb1", 1, UsbDescriptor{});
+  board.plug(4);
+  const auto sent = board_bytes(30);
+  const fs::path dir = scratch("bulk");
+  BackgroundCapture capture("1209:0001:GF-0042", dir);
+  ASSERT_TRUE(wait_until([&] { return board.max_bulk_in_flight() == 8; })) << board.max_bulk_in_flight();
+  board.send(sent);
+  ASSERT_TRUE(wait_until([&] { return board.bytes_waiting() == 0; }));
+  std::this_thread::sleep_for(300ms);
+  const io::CaptureResult r = capture.finish();
+
+  EXPECT_EQ(board.max_bulk_in_flight(), 8u);
+  EXPECT_EQ(board.bulk_urb_bytes(), 16384u);
+  EXPECT_EQ(r.unplugs, 0);
+  std::vector<std::string> events;
+  EXPECT_EQ(archive_bytes(dir, events), sent);
+  EXPECT_NE(events.at(0).find("\"path\":\"usb bus 001 address 004 interface 0 endpoint 0x81\""), std::string::npos) << events.at(0);
+  EXPECT_NE(events.at(1).find("\"transfers_in_flight\":8"), std::string::npos) << events.at(1);
+  const io::DecodedCapture d = io::decode_capture(dir);
+  EXPECT_EQ(d.stats.frames_science, 30u);
+  EXPECT_EQ(d.stats.frames_housekeeping, 3u);
+  EXPECT_EQ(d.stats.bytes_in_good_frames, sent.size());
+  EXPECT_EQ(d.stats.sequence_gaps, 0u);
+  EXPECT_EQ(d.table.samples(), 3000u);
+}
+
+// GIVEN a capture in progress WHEN the cable is pulled mid-stream, with transfers in flight, and
+// the board comes back at a new address THEN the capture logs unplug then replug, waits in
+// between without exiting, and resumes: every byte sent before and after is in the archive.
+TEST(Usb, UnplugMidStreamThenReplugAtANewAddress) {
+  TestBed tb;
+  VirtualUsbBoard board(tb.bed, "usb1", 1, UsbDescriptor{});
+  board.plug(4);
+  const auto sent = board_bytes(20);
+  const size_t half = sent.size() / 2 + 123;  // mid-frame
+  const fs::path dir = scratch("unplug");
+  BackgroundCapture capture("1209:0001", dir);
+  ASSERT_TRUE(wait_until([&] { return board.max_bulk_in_flight() == 8; }));
+  board.send(std::span(sent).first(half));
+  ASSERT_TRUE(wait_until([&] { return board.bytes_waiting() == 0; }));
+  std::this_thread::sleep_for(200ms);
+
+  board.unplug();
+  ASSERT_TRUE(wait_until([&] { return capture.saw_state("waiting: libusb 1209:0001: no such device"); }));
+  std::this_thread::sleep_for(300ms);
+  board.plug(5);
+  ASSERT_TRUE(wait_until([&] { return board.claimed(); }));
+  board.send(std::span(sent).subspan(half));
+  ASSERT_TRUE(wait_until([&] { return board.bytes_waiting() == 0; }));
+  std::this_thread::sleep_for(300ms);
+  const io::CaptureResult r = capture.finish();
+
+  EXPECT_EQ(r.unplugs, 1);
+  std::vector<std::string> events;
+  EXPECT_EQ(archive_bytes(dir, events), sent);
+  const long unplug = index_of(events, "unplug"), replug = index_of(events, "replug");
+  ASSERT_GE(unplug, 0);
+  ASSERT_GT(replug, unplug);
+  EXPECT_NE(events[static_cast<size_t>(unplug)].find("USB device disconnected"), std::string::npos) << events[static_cast<size_t>(unplug)];
+  EXPECT_NE(events[static_cast<size_t>(replug)].find("address 005"), std::string::npos) << events[static_cast<size_t>(replug)];
+  const io::DecodedCapture d = io::decode_capture(dir);
+  EXPECT_EQ(d.stats.frames_science, 20u);
+  EXPECT_EQ(d.stats.sequence_gaps, 0u);
+  EXPECT_EQ(d.stats.bytes_rejected + d.stats.bytes_skipped, 0u);
+}
+
+// The command line end to end: `gyrofuse capture --usb` in a child process, which inherits the
+// test bed ($UMOCKDEV_DIR and the preload) while this process plays the board.
+TEST(Usb, CaptureCommandRecordsTheBoard) {
+  TestBed tb;
+  VirtualUsbBoard board(tb.bed, "usb1", 1, UsbDescriptor{});
+  board.plug(7);
+  const auto sent = board_bytes(10);
+  board.send(sent);
+  const fs::path dir = scratch("cli"), log = scratch("cli.log");
+  const pid_t pid = ::fork();
+  if (pid == 0) {
+    const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    ::dup2(fd, 1);
+    ::dup2(fd, 2);
+    ::execl(GYROFUSE_EXE, GYROFUSE_EXE, "capture", "--usb", "1209:0001:GF-0042", "--out", dir.c_str(), "--duration", "3",
+            static_cast<char*>(nullptr));
+    ::_exit(127);
+  }
+  int status = 0;
+  ::waitpid(pid, &status, 0);
+  std::ifstream in(log);
+  const std::string output((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  ASSERT_TRUE(WIFEXITED(status)) << output;
+  EXPECT_EQ(WEXITSTATUS(status), 0) << output;
+  EXPECT_NE(output.find("connected usb bus 001 address 007"), std::string::npos) << output;
+  std::vector<std::string> events;
+  EXPECT_EQ(archive_bytes(dir, events), sent);
+}
