@@ -262,26 +262,32 @@ void add_link_commands(CLI::App& app, Runner& run) {
     c->add_option("--json", o->json, "Link statistics");
     c->callback([o, &run] {
       run = [o] {
-        const io::DecodedCapture d = io::decode_capture(o->capture);
-        if (!o->csv.empty()) {
-          std::vector<std::string> header = {"t_s"};
-          for (const auto& n : io::channel_names(d.table.gyros, 3)) header.push_back(n);
-          for (const char* n : {"onboard_x", "onboard_y", "onboard_z"}) header.push_back(n);
-          io::CsvWriter w(o->csv, header);
-          std::vector<double> row(header.size());
-          const size_t g = static_cast<size_t>(d.table.gyros);
-          for (size_t k = 0; k < d.table.samples(); ++k) {
-            row[0] = d.table.t_s[k];
-            for (size_t i = 0; i < g; ++i)
-              for (size_t a = 0; a < 3; ++a) row[1 + i * 3 + a] = d.table.rate_dps[(k * 3 + a) * g + i];
-            for (size_t a = 0; a < 3; ++a) row[1 + 3 * g + a] = d.table.onboard_dps[k * 3 + a];
-            w.row(row);
+        // Row by row straight from the archive: a day of data never sits in memory.
+        std::unique_ptr<io::CsvWriter> csv;
+        std::vector<double> row;
+        std::uint64_t samples = 0;
+        const io::DecodedCapture d = io::scan_samples(o->capture, [&](const io::ScienceFrame& f, int j, double t_s) {
+          ++samples;
+          if (o->csv.empty()) return;
+          const size_t g = f.n_gyros;
+          if (!csv) {
+            std::vector<std::string> header = {"t_s"};
+            for (const auto& n : io::channel_names(f.n_gyros, 3)) header.push_back(n);
+            for (const char* n : {"onboard_x", "onboard_y", "onboard_z"}) header.push_back(n);
+            csv = std::make_unique<io::CsvWriter>(o->csv, header);
+            row.resize(header.size());
           }
-          w.close();
-        }
+          row[0] = t_s;
+          for (size_t i = 0; i < g; ++i)
+            for (size_t a = 0; a < 3; ++a) row[1 + i * 3 + a] = f.rate_dps(j, static_cast<int>(i), static_cast<int>(a));
+          for (size_t a = 0; a < 3; ++a) row[1 + 3 * g + a] = j == f.m_samples - 1 ? static_cast<double>(f.fused_dps[a]) : NAN;
+          csv->row(row);
+        });
+        if (samples == 0) io::throw_no_frames(o->capture, d);
+        if (csv) csv->close();
         const io::LinkStats& s = d.stats;
         nlohmann::json j = io::to_json(s);
-        j.update({{"samples", d.table.samples()},
+        j.update({{"samples", samples},
                   {"samples_out_of_order", d.samples_out_of_order},
                   {"archive_truncated", d.archive.truncated},
                   {"archive_note", d.archive.note}});
@@ -296,7 +302,7 @@ void add_link_commands(CLI::App& app, Runner& run) {
           if (!out) io::throw_bad_input(fmt::format("{}: write failed", o->json));
         }
         if (d.archive.truncated) std::fprintf(stderr, "gyrofuse: note: %s\n", d.archive.note.c_str());
-        fmt::print("decoded {} samples from {} good frames ({} bytes; {} skipped, {} rejected, {} truncated)\n", d.table.samples(),
+        fmt::print("decoded {} samples from {} good frames ({} bytes; {} skipped, {} rejected, {} truncated)\n", samples,
                    s.frames_good, s.bytes_total, s.bytes_skipped, s.bytes_rejected, s.bytes_truncated);
         return kOk;
       };

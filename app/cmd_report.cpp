@@ -16,20 +16,24 @@
 #include "gyrofuse/serialio/capture.hpp"
 #include "gyrofuse/serialio/error.hpp"
 #include "gyrofuse/serialio/model_json.hpp"
+#include "gyrofuse/serialio/sample_grid.hpp"
 
 namespace gyrofuse::app {
 
 namespace {
 
-/// Stage progress: one rewritten line on a terminal, plain log lines otherwise.
+/// Stage progress with the time since the report began: one rewritten line on a terminal,
+/// plain log lines otherwise.
 std::function<void(std::string_view, std::string_view)> stage_printer() {
   const bool tty = ::isatty(STDERR_FILENO) == 1;
-  return [tty](std::string_view stage, std::string_view note) {
+  const auto start = std::chrono::steady_clock::now();
+  return [tty, start](std::string_view stage, std::string_view note) {
+    const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     if (tty)
-      std::fprintf(stderr, "\r\033[K[report] %-10.*s %.*s", static_cast<int>(stage.size()), stage.data(),
+      std::fprintf(stderr, "\r\033[K[report %5.1f s] %-10.*s %.*s", s, static_cast<int>(stage.size()), stage.data(),
                    static_cast<int>(note.size()), note.data());
     else
-      std::fprintf(stderr, "[report] %.*s: %.*s\n", static_cast<int>(stage.size()), stage.data(),
+      std::fprintf(stderr, "[report %.1f s] %.*s: %.*s\n", s, static_cast<int>(stage.size()), stage.data(),
                    static_cast<int>(note.size()), note.data());
     std::fflush(stderr);
   };
@@ -39,6 +43,8 @@ reports::ReportResult run_report(const std::filesystem::path& input, const std::
                                  const std::string& truth, const std::string& model, const std::string& spec = "",
                                  int scale = 1) {
   reports::ReportRequest rq;
+  rq.progress = stage_printer();
+  rq.progress("decode", input.string());
   rq.input = input;
   rq.render_scale = scale;
   if (!spec.empty()) rq.spec = reports::read_spec(spec);
@@ -48,9 +54,9 @@ reports::ReportResult run_report(const std::filesystem::path& input, const std::
     rq.model_source = "--model " + model;
   }
   if (io::is_capture_dir(input)) {
-    io::DecodedCapture d = io::decode_capture(input);
+    io::DecodedCapture d;
+    rq.samples = io::SampleGrid::from_capture(input, d);
     rq.input = input / io::kArchiveName;
-    rq.table = std::move(d.table);
     std::string start;
     if (std::ifstream meta(input / io::kMetaName); meta) {
       const auto j = nlohmann::json::parse(meta, nullptr, false);
@@ -66,11 +72,11 @@ reports::ReportResult run_report(const std::filesystem::path& input, const std::
       rq.model_source = fmt::format("board housekeeping (serial {})", d.housekeeping->serial);
     }
   } else {
-    rq.table = load_input(input);
+    const io::GyroTable table = load_input(input);
+    rq.samples = io::SampleGrid::from_table(table, table.period_s());
   }
   rq.out_dir = out;
   rq.tool_version = kVersion;
-  rq.progress = stage_printer();
   reports::ReportResult result = reports::write_report(rq);
   if (::isatty(STDERR_FILENO) == 1) std::fprintf(stderr, "\n");
   return result;

@@ -19,7 +19,8 @@ add_library(gyrofuse_serialio
   src/link.cpp
   src/usb.cpp
   src/emulator.cpp
-  src/capture.cpp)
+  src/capture.cpp
+  src/sample_grid.cpp)
 add_library(gyrofuse::serialio ALIAS gyrofuse_serialio)
 target_include_directories(gyrofuse_serialio PUBLIC include)
 target_link_libraries(gyrofuse_serialio

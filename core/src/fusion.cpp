@@ -7,6 +7,7 @@
 #include <cmath>
 #include <limits>
 #include <stdexcept>
+#include <string>
 
 namespace gyrofuse::core {
 
@@ -745,7 +746,7 @@ std::unique_ptr<MultiAxisFuser<S>> make_multi(const FuserFactory& f, int axes) {
 }
 
 template <typename S>
-std::vector<FusedSeries> run_axes(MultiAxisFuser<S>& fuser, int n, const std::vector<std::span<const double>>& axes) {
+std::vector<FusedSeries> run_axes(BoardFuser<S>& fuser, int n, const std::vector<std::span<const double>>& axes) {
   const size_t count = axes[0].size() / static_cast<size_t>(n);
   const size_t na = axes.size();
   std::vector<FusedSeries> out(na);
@@ -765,8 +766,8 @@ std::vector<FusedSeries> run_axes(MultiAxisFuser<S>& fuser, int n, const std::ve
         y[a][static_cast<size_t>(i)] = static_cast<S>(v);
       }
     for (size_t a = 0; a < na; ++a) ys[a] = std::span<const S>(y[a].data(), static_cast<size_t>(n));
-    if (missing) fuser.skip_axes(est.data());
-    else fuser.step_axes(ys.data(), est.data());
+    if (missing) fuser.skip(est.data());
+    else fuser.step(ys.data(), est.data());
     for (size_t a = 0; a < na; ++a) {
       out[a].rate_dps[k] = static_cast<double>(est[a].rate_dps);
       out[a].sigma_dps[k] = static_cast<double>(est[a].sigma_dps);
@@ -804,9 +805,45 @@ std::vector<FusedSeries> fuse_axes(const FuserFactory& factory, Arith arith, con
     return out;
   }
   const int count = static_cast<int>(axes.size());
-  if (arith == Arith::kFloat32) return run_axes(*make_multi<float>(factory, count), n, axes);
-  return run_axes(*make_multi<double>(factory, count), n, axes);
+  if (arith == Arith::kFloat32) {
+    BoardFuser<float> fuser(factory, count);
+    return run_axes(fuser, n, axes);
+  }
+  BoardFuser<double> fuser(factory, count);
+  return run_axes(fuser, n, axes);
 }
+
+template <typename S>
+BoardFuser<S>::BoardFuser(const FuserFactory& factory, int axes) {
+  if (axes < 1 || axes > 3) throw std::invalid_argument("BoardFuser: " + std::to_string(axes) + " axes; it takes 1 to 3");
+  if (!factory.options().steady_state) shared_ = make_multi<S>(factory, axes);
+  if (!shared_)
+    for (int a = 0; a < axes; ++a) per_axis_.push_back(factory.make<S>());
+}
+
+template <typename S>
+BoardFuser<S>::~BoardFuser() = default;
+
+template <typename S>
+void BoardFuser<S>::step(const std::span<const S>* y, RateEstimate<S>* out) {
+  if (shared_) {
+    static_cast<MultiAxisFuser<S>&>(*shared_).step_axes(y, out);
+    return;
+  }
+  for (size_t a = 0; a < per_axis_.size(); ++a) out[a] = per_axis_[a]->step(y[a]);
+}
+
+template <typename S>
+void BoardFuser<S>::skip(RateEstimate<S>* out) {
+  if (shared_) {
+    static_cast<MultiAxisFuser<S>&>(*shared_).skip_axes(out);
+    return;
+  }
+  for (size_t a = 0; a < per_axis_.size(); ++a) out[a] = per_axis_[a]->skip();
+}
+
+template class BoardFuser<float>;
+template class BoardFuser<double>;
 
 FusedSeries fuse_axis(const FuserFactory& factory, Arith arith, std::span<const double> samples_dps) {
   const int n = factory.model().gyro_count();

@@ -42,12 +42,6 @@ const Variant kVariants[] = {
     {core::Method::kKfDynamic, true, "kf-dynamic steady", "O(N^2), constant gains"},
 };
 
-struct Run {
-  const Variant* variant;
-  std::vector<std::vector<double>> rate;  ///< [axis][slot]
-  double ns_per_step = 0.0;
-};
-
 json metric(double value, const char* unit) {
   return {{"value", std::isfinite(value) ? json(value) : json(nullptr)}, {"unit", unit}};
 }
@@ -57,16 +51,42 @@ std::string num(double v, int digits = 4) {
   return fmt::format("{:.{}g}", v, digits);
 }
 
-/// RMS of (series - ref) over the mask.
-double rms_over(const std::vector<double>& series, const std::vector<double>& ref, const std::vector<char>& mask) {
+/// Class of a slot for the error statistics.
+enum SlotClass : std::uint8_t { kUnused = 0, kStatic = 1, kDynamic = 2 };
+
+/// What one axis's errors are measured against: the truth, or the constant rate of a static
+/// test; and which slots count as static or dynamic.
+struct ErrorReference {
+  std::vector<double> truth_dps;   ///< per slot, NaN where absent; empty: the constant
+  double constant_dps = 0.0;
+  std::vector<std::uint8_t> cls;   ///< SlotClass per slot
+  [[nodiscard]] double at(size_t k) const { return truth_dps.empty() ? constant_dps : truth_dps[k]; }
+};
+
+/// Sums of squared errors over the static and the dynamic slots of one series.
+struct RmsSums {
+  double ss[3] = {0.0, 0.0, 0.0};
+  long long count[3] = {0, 0, 0};
+  void add(double value, const ErrorReference& ref, size_t k) {
+    const std::uint8_t c = ref.cls[k];
+    const double r = ref.at(k);
+    if (c == kUnused || !std::isfinite(value) || !std::isfinite(r)) return;
+    ss[c] += (value - r) * (value - r);
+    ++count[c];
+  }
+  [[nodiscard]] double rms(SlotClass c) const { return count[c] ? std::sqrt(ss[c] / static_cast<double>(count[c])) : kNan; }
+};
+
+/// sqrt of the mean square of finite per-series RMS values (axes, or gyros and axes).
+double pooled(const std::vector<RmsSums>& sums, SlotClass c) {
   double s = 0.0;
-  long long n = 0;
-  for (size_t k = 0; k < series.size(); ++k)
-    if (mask[k] && std::isfinite(series[k]) && std::isfinite(ref[k])) {
-      s += (series[k] - ref[k]) * (series[k] - ref[k]);
-      ++n;
+  int used = 0;
+  for (const RmsSums& r : sums)
+    if (const double v = r.rms(c); std::isfinite(v)) {
+      s += v * v;
+      ++used;
     }
-  return n ? std::sqrt(s / static_cast<double>(n)) : kNan;
+  return used ? std::sqrt(s / used) : kNan;
 }
 
 struct Stats {
@@ -75,31 +95,121 @@ struct Stats {
   core::AllanCurve curve;
 };
 
-Stats error_stats(const std::vector<double>& series, const std::vector<double>& ref, const std::vector<char>& mask,
-                  double dt) {
+/// Bias, 1-sigma and the Allan deviation of a series' static error. Takes the series by value
+/// and turns it into the error in place: one series of memory, not two.
+Stats error_stats(std::vector<double> series, const ErrorReference& ref, double dt) {
   Stats st;
-  std::vector<double> err(series.size(), kNan);
   double sum = 0.0;
   long long n = 0;
-  for (size_t k = 0; k < series.size(); ++k)
-    if (mask[k] && std::isfinite(series[k]) && std::isfinite(ref[k])) {
-      err[k] = series[k] - ref[k];
-      sum += err[k];
+  for (size_t k = 0; k < series.size(); ++k) {
+    const double r = ref.at(k);
+    if (ref.cls[k] == kStatic && std::isfinite(series[k]) && std::isfinite(r)) {
+      series[k] -= r;
+      sum += series[k];
       ++n;
+    } else {
+      series[k] = kNan;
     }
+  }
   if (n < 3) return st;
   st.bias = sum / static_cast<double>(n);
   double var = 0.0;
-  for (double e : err)
+  for (double e : series)
     if (std::isfinite(e)) var += (e - st.bias) * (e - st.bias);
   st.sigma = std::sqrt(var / static_cast<double>(n - 1));
   // Trim leading and trailing NaN so the Allan grid covers the measured span.
-  size_t first = 0, last = err.size();
-  while (first < last && std::isnan(err[first])) ++first;
-  while (last > first && std::isnan(err[last - 1])) --last;
-  st.curve = core::overlapping_adev(std::span<const double>(err).subspan(first, last - first), dt);
+  size_t first = 0, last = series.size();
+  while (first < last && std::isnan(series[first])) ++first;
+  while (last > first && std::isnan(series[last - 1])) --last;
+  st.curve = core::overlapping_adev(std::span<const double>(series).subspan(first, last - first), dt);
   st.noise = core::read_noise_terms(st.curve);
   return st;
+}
+
+/// Traces for the time-series figure, reduced to the minimum and the maximum of each of at most
+/// kBuckets buckets (2 points each), so that a day of 100 Hz data costs kilobytes and the
+/// renderer's per-column min/max envelope is unchanged. Short series pass through as they are.
+class Envelope {
+ public:
+  static constexpr size_t kBuckets = 4096;
+  explicit Envelope(size_t slots) : bucket_(slots <= 2 * kBuckets ? 1 : (slots + kBuckets - 1) / kBuckets) {}
+  void add(double v) {
+    if (bucket_ == 1) {
+      out_.push_back(v);
+      return;
+    }
+    if (std::isfinite(v)) {
+      lo_ = std::min(lo_, v);
+      hi_ = std::max(hi_, v);
+    }
+    if (++filled_ == bucket_) flush();
+  }
+  std::vector<double> finish() {
+    if (filled_ > 0) flush();
+    return std::move(out_);
+  }
+  /// The times that go with finish(): each bucket's start and middle.
+  static std::vector<double> times(size_t slots, double t0_s, double dt_s) {
+    const Envelope e(slots);
+    std::vector<double> t;
+    for (size_t k = 0; k < slots; k += e.bucket_) {
+      t.push_back(t0_s + static_cast<double>(k) * dt_s);
+      if (e.bucket_ > 1) t.push_back(t0_s + (static_cast<double>(k) + 0.5 * static_cast<double>(std::min(e.bucket_, slots - k))) * dt_s);
+    }
+    return t;
+  }
+
+ private:
+  void flush() {
+    const bool any = lo_ <= hi_;
+    out_.push_back(any ? lo_ : kNan);
+    out_.push_back(any ? hi_ : kNan);
+    lo_ = INFINITY;
+    hi_ = -INFINITY;
+    filled_ = 0;
+  }
+  size_t bucket_;
+  size_t filled_ = 0;
+  double lo_ = INFINITY, hi_ = -INFINITY;
+  std::vector<double> out_;
+};
+
+/// Runs every slot of the grid through one method, a chunk at a time, and hands each chunk of
+/// outputs (rates[k * axes + a]) to `consume`. Bit-exact with core::fuse_axes on the gridded
+/// axes. Returns the time spent inside the fuser, in ns, so reading the grid and the statistics
+/// do not count as the method's cost.
+template <typename S>
+double fuse_grid(const core::FuserFactory& factory, const io::SampleGrid& g,
+                 const std::function<void(size_t first, size_t count, const double* rates)>& consume) {
+  constexpr size_t kChunk = 4096;
+  const size_t axes = static_cast<size_t>(g.axes()), n = static_cast<size_t>(g.gyros());
+  core::BoardFuser<S> fuser(factory, g.axes());
+  std::vector<S> y(kChunk * axes * n);
+  std::vector<double> readings(n), rates(kChunk * axes);
+  std::array<std::span<const S>, 3> ys;
+  std::array<core::RateEstimate<S>, 3> est{};
+  double ns = 0.0;
+  for (size_t first = 0; first < g.slots(); first += kChunk) {
+    const size_t count = std::min(kChunk, g.slots() - first);
+    for (size_t k = 0; k < count; ++k)
+      for (size_t a = 0; a < axes; ++a) {
+        g.read(first + k, static_cast<int>(a), readings.data());
+        for (size_t i = 0; i < n; ++i) y[(k * axes + a) * n + i] = static_cast<S>(readings[i]);
+      }
+    const auto start = std::chrono::steady_clock::now();
+    for (size_t k = 0; k < count; ++k) {
+      if (g.present(first + k)) {
+        for (size_t a = 0; a < axes; ++a) ys[a] = std::span<const S>(&y[(k * axes + a) * n], n);
+        fuser.step(ys.data(), est.data());
+      } else {
+        fuser.skip(est.data());
+      }
+      for (size_t a = 0; a < axes; ++a) rates[k * axes + a] = static_cast<double>(est[a].rate_dps);
+    }
+    ns += std::chrono::duration<double, std::nano>(std::chrono::steady_clock::now() - start).count();
+    consume(first, count, rates.data());
+  }
+  return ns;
 }
 
 double value_or_nan(const std::optional<core::SlopeReading>& r) { return r ? r->value : kNan; }
@@ -127,30 +237,24 @@ ReportResult write_report(const ReportRequest& rq) {
   auto progress = [&](std::string_view stage, std::string_view note) {
     if (rq.progress) rq.progress(stage, note);
   };
-  const io::GyroTable& table = rq.table;
-  const int n = table.gyros;
+  const io::SampleGrid& g = rq.samples;
+  const int n = g.gyros();
+  const int axes = g.axes();
+  const size_t slots = g.slots();
   const std::string input = rq.input.string();
-  if (table.samples() < 10) io::throw_bad_input(fmt::format("{}: {} samples are too few for a report", input, table.samples()));
-  if (rq.truth && rq.truth->t_s.size() != table.samples())
-    io::throw_bad_input(fmt::format("truth: {} rows, but {} has {} samples", rq.truth->t_s.size(), input, table.samples()));
-  if (rq.truth)
-    for (size_t k = 0; k < table.samples(); ++k)
-      if (std::abs(rq.truth->t_s[k] - table.t_s[k]) > 1e-6)
-        io::throw_bad_input(fmt::format("truth: row {} has t_s = {}, {} has {}", k + 2, rq.truth->t_s[k], input, table.t_s[k]));
+  if (g.samples() < 10) io::throw_bad_input(fmt::format("{}: {} samples are too few for a report", input, g.samples()));
 
   // ------------------------------------------------------------------ model
   core::ArrayModel model;
   std::string model_source = rq.model_source;
-  const double period = table.period_s();
   if (rq.model) {
     model = *rq.model;
   } else {
     progress("identify", "no model given: identifying it from the data");
-    const io::GyroTable::Grid g = table.grid(period);
-    std::vector<std::vector<double>> axes;
-    for (int a = 0; a < table.axes; ++a) axes.push_back(table.gridded_axis(a, g));
+    std::vector<std::vector<double>> samples;
+    for (int a = 0; a < axes; ++a) samples.push_back(g.axis_samples(a));
     try {
-      model = core::identify_model(axes, n, period, 1e-10).model;
+      model = core::identify_model(samples, n, g.dt_s(), 1e-10).model;
     } catch (const std::invalid_argument& e) {
       io::throw_bad_input(fmt::format("{}: no model was given and identifying one failed: {} (pass --model)", input, e.what()));
     }
@@ -158,18 +262,104 @@ ReportResult write_report(const ReportRequest& rq) {
   }
   if (model.gyro_count() != n)
     io::throw_bad_input(fmt::format("model ({}): {} gyros, the data has {}", model_source, model.gyro_count(), n));
-  if (std::abs(period - model.dt_s) > 0.01 * model.dt_s)
-    io::throw_bad_input(fmt::format("{}: sample period {} s differs from the model's dt_s = {} s", input, period, model.dt_s));
-  const io::GyroTable::Grid grid = table.grid(model.dt_s);
-  const size_t slots = grid.slots;
-  const int axes = table.axes;
+  if (std::abs(g.dt_s() - model.dt_s) > 0.01 * model.dt_s)
+    io::throw_bad_input(fmt::format("{}: sample period {} s differs from the model's dt_s = {} s", input, g.dt_s(), model.dt_s));
 
-  std::vector<std::vector<double>> samples(static_cast<size_t>(axes));
-  for (int a = 0; a < axes; ++a) samples[static_cast<size_t>(a)] = table.gridded_axis(a, grid);
+  // ------------------------------------------------------------------ error references
+  // Truth rows go, in order, with the samples that arrived; without a truth the reference is
+  // the constant rate of a static test, each axis's mean over every gyro and sample.
+  std::vector<ErrorReference> ref(static_cast<size_t>(axes));
+  if (rq.truth) {
+    if (rq.truth->t_s.size() != g.samples())
+      io::throw_bad_input(fmt::format("truth: {} rows, but {} has {} samples", rq.truth->t_s.size(), input, g.samples()));
+    for (auto& r : ref) r.truth_dps.assign(slots, kNan);
+    size_t row = 0;
+    for (size_t k = 0; k < slots; ++k) {
+      if (!g.present(k)) continue;
+      if (std::abs(rq.truth->t_s[row] - g.time_s(k)) > 0.25 * g.dt_s())
+        io::throw_bad_input(fmt::format("truth: row {} has t_s = {}, but sample {} of {} is at {}", row + 2, rq.truth->t_s[row], row + 1,
+                                        input, g.time_s(k)));
+      for (int a = 0; a < axes; ++a) ref[static_cast<size_t>(a)].truth_dps[k] = rq.truth->rate_dps[row * 3 + static_cast<size_t>(a)];
+      ++row;
+    }
+  } else {
+    std::vector<double> readings(static_cast<size_t>(n));
+    for (int a = 0; a < axes; ++a) {
+      long double sum = 0.0L;
+      for (size_t k = 0; k < slots; ++k)
+        if (g.present(k)) {
+          g.read(k, a, readings.data());
+          for (double v : readings) sum += v;
+        }
+      ref[static_cast<size_t>(a)].constant_dps = static_cast<double>(sum / static_cast<long double>(g.samples() * static_cast<size_t>(n)));
+    }
+  }
+  // Static: the truth has not changed for 10 s (constant rate, Earth rate included), so a
+  // filter's lag after a move counts as dynamic error, where it belongs.
+  const size_t warmup = static_cast<size_t>(std::ceil(10.0 / model.dt_s));  // filters settle
+  for (auto& r : ref) {
+    r.cls.assign(slots, kUnused);
+    size_t constant_since = 0;
+    for (size_t k = 0; k < slots; ++k) {
+      if (k > 0 && !(r.at(k) == r.at(k - 1))) constant_since = k;
+      if (k < warmup || !std::isfinite(r.at(k))) continue;
+      r.cls[k] = (r.truth_dps.empty() || k - constant_since >= warmup) ? kStatic : kDynamic;
+    }
+  }
+
+  // ------------------------------------------------------------------ single gyros
+  progress("statistics", "single gyros: errors, Allan deviations, noise terms");
+  std::vector<std::vector<std::pair<std::string, Stats>>> t2(static_cast<size_t>(axes));
+  std::vector<RmsSums> raw_sums;
+  render::TimeSeriesInput ts;
+  ts.axis_name = "x";
+  ts.t_s = Envelope::times(slots, g.t0_s(), g.dt_s());
+  for (int a = 0; a < axes; ++a)
+    for (int i = 0; i < n; ++i) {
+      const ErrorReference& r = ref[static_cast<size_t>(a)];
+      std::vector<double> series(slots);
+      RmsSums sums;
+      Envelope env(slots);
+      for (size_t k = 0; k < slots; ++k) {
+        series[k] = g.value_dps(k, a, i);
+        sums.add(series[k], r, k);
+        if (a == 0) env.add(series[k]);
+      }
+      raw_sums.push_back(sums);
+      if (a == 0) ts.raw_dps.push_back(env.finish());
+      t2[static_cast<size_t>(a)].emplace_back(fmt::format("gyro {}", i + 1), error_stats(std::move(series), r, model.dt_s));
+    }
+  const double raw_static = pooled(raw_sums, kStatic), raw_dynamic = pooled(raw_sums, kDynamic);
+
+  // White-noise correlation from first differences over static slots: at most 2^20 of them
+  // per axis, which fixes rho to about 0.001 and bounds the memory.
+  double rho_est = 0.0;
+  for (int a = 0; a < axes; ++a) {
+    constexpr size_t kRhoSlots = size_t{1} << 20;
+    std::vector<double> still;
+    std::vector<double> readings(static_cast<size_t>(n));
+    size_t used = 0, previous = 0;
+    for (size_t k = 0; k < slots && used < kRhoSlots; ++k) {
+      if (ref[static_cast<size_t>(a)].cls[k] != kStatic || !g.present(k)) continue;
+      if (used > 0 && k != previous + 1) still.insert(still.end(), static_cast<size_t>(n), kNan);  // no difference across a hole
+      g.read(k, a, readings.data());
+      still.insert(still.end(), readings.begin(), readings.end());
+      previous = k;
+      ++used;
+    }
+    try {
+      rho_est += core::white_noise_statistics(still, n).rho_mean / axes;
+    } catch (const std::invalid_argument&) {
+    }
+  }
 
   // ------------------------------------------------------------------ fuse
-  const std::vector<std::span<const double>> axis_spans(samples.begin(), samples.end());
-  std::vector<Run> runs;
+  // One method at a time over the grid; only the outputs Table 2 needs are kept, one method's
+  // worth, so memory stays at the grid plus three series.
+  json methods = json::array();
+  std::vector<render::MethodRms> bars;
+  double mean_static = kNan, mean_dynamic = kNan;
+  std::vector<double> histogram_err;
   for (const Variant& v : kVariants) {
     progress("fuse", v.name);
     std::unique_ptr<core::FuserFactory> factory;
@@ -179,126 +369,49 @@ ReportResult write_report(const ReportRequest& rq) {
       if (v.steady || v.method == core::Method::kKfDynamic) continue;  // optional variants
       io::throw_bad_input(fmt::format("model ({}): {}", model_source, e.what()));
     }
-    Run run{&v, {}, 0.0};
-    const auto start = std::chrono::steady_clock::now();
-    for (auto& fused : core::fuse_axes(*factory, core::Arith::kDouble, axis_spans)) run.rate.push_back(std::move(fused.rate_dps));
-    const double ns = std::chrono::duration<double, std::nano>(std::chrono::steady_clock::now() - start).count();
-    run.ns_per_step = ns / static_cast<double>(slots * static_cast<size_t>(axes));
-    runs.push_back(std::move(run));
-  }
-  const Run& mean_run = runs[0];
-  const Run& reference = runs[2];  // kf-sequential, double: the reference fusion
-
-  // ------------------------------------------------------------------ error references
-  progress("statistics", "errors, Allan deviations, noise terms");
-  std::vector<std::vector<double>> ref(static_cast<size_t>(axes), std::vector<double>(slots, kNan));
-  std::vector<std::vector<char>> is_static(static_cast<size_t>(axes), std::vector<char>(slots, 0)),
-      is_dynamic = is_static;
-  const size_t warmup = static_cast<size_t>(std::ceil(10.0 / model.dt_s));  // filters settle
-  for (int a = 0; a < axes; ++a) {
-    auto& r = ref[static_cast<size_t>(a)];
-    if (rq.truth) {
-      for (size_t k = 0; k < table.samples(); ++k) r[grid.slot[k]] = rq.truth->rate_dps[k * 3 + static_cast<size_t>(a)];
-    } else {
-      double s = 0.0;
-      long long c = 0;
-      for (double v : mean_run.rate[static_cast<size_t>(a)])
-        if (std::isfinite(v)) {
-          s += v;
-          ++c;
+    const bool in_table2 = !v.steady && v.method != core::Method::kKfBatch;
+    const bool is_mean = v.method == core::Method::kMean, is_reference = v.method == core::Method::kKfSequential && !v.steady;
+    std::vector<std::vector<double>> series(in_table2 ? static_cast<size_t>(axes) : 0, std::vector<double>(in_table2 ? slots : 0));
+    std::vector<RmsSums> sums(static_cast<size_t>(axes));
+    Envelope env(slots);
+    const double ns = fuse_grid<double>(*factory, g, [&](size_t first, size_t count, const double* rates) {
+      for (size_t j = 0; j < count; ++j) {
+        const size_t k = first + j;
+        for (size_t a = 0; a < static_cast<size_t>(axes); ++a) {
+          const double rate = rates[j * static_cast<size_t>(axes) + a];
+          sums[a].add(rate, ref[a], k);
+          if (in_table2) series[a][k] = rate;
         }
-      std::fill(r.begin(), r.end(), c ? s / static_cast<double>(c) : 0.0);  // constant-rate assumption
-    }
-    // Static: the truth has not changed for 10 s (constant rate, Earth rate included), so a
-    // filter's lag after a move counts as dynamic error, where it belongs.
-    size_t constant_since = 0;
-    for (size_t k = 0; k < slots; ++k) {
-      if (k > 0 && !(r[k] == r[k - 1])) constant_since = k;
-      if (k < warmup || !std::isfinite(r[k])) continue;
-      const bool still = !rq.truth || k - constant_since >= warmup;
-      (still ? is_static : is_dynamic)[static_cast<size_t>(a)][k] = 1;
-    }
-  }
-  auto pooled_rms = [&](const std::function<const std::vector<double>&(int)>& series, bool dynamic) {
-    double s = 0.0;
-    int used = 0;
-    for (int a = 0; a < axes; ++a) {
-      const double r = rms_over(series(a), ref[static_cast<size_t>(a)], (dynamic ? is_dynamic : is_static)[static_cast<size_t>(a)]);
-      if (std::isfinite(r)) {
-        s += r * r;
-        ++used;
+        if (is_mean || is_reference) env.add(rates[j * static_cast<size_t>(axes)]);
+        if (is_reference && ref[0].cls[k] == kStatic) histogram_err.push_back(rates[j * static_cast<size_t>(axes)] - ref[0].at(k));
       }
-    }
-    return used ? std::sqrt(s / used) : kNan;
-  };
-  // Raw: RMS over every gyro of every axis.
-  std::vector<std::vector<std::vector<double>>> gyro_series(static_cast<size_t>(axes));
-  for (int a = 0; a < axes; ++a) {
-    gyro_series[static_cast<size_t>(a)].assign(static_cast<size_t>(n), std::vector<double>(slots));
-    for (size_t k = 0; k < slots; ++k)
-      for (int i = 0; i < n; ++i)
-        gyro_series[static_cast<size_t>(a)][static_cast<size_t>(i)][k] = samples[static_cast<size_t>(a)][k * static_cast<size_t>(n) + static_cast<size_t>(i)];
-  }
-  auto raw_rms = [&](bool dynamic) {
-    double s = 0.0;
-    int used = 0;
-    for (int a = 0; a < axes; ++a)
-      for (int i = 0; i < n; ++i) {
-        const double r = rms_over(gyro_series[static_cast<size_t>(a)][static_cast<size_t>(i)], ref[static_cast<size_t>(a)],
-                                  (dynamic ? is_dynamic : is_static)[static_cast<size_t>(a)]);
-        if (std::isfinite(r)) {
-          s += r * r;
-          ++used;
-        }
-      }
-    return used ? std::sqrt(s / used) : kNan;
-  };
-  const double raw_static = raw_rms(false), raw_dynamic = raw_rms(true);
-  json methods = json::array();
-  std::vector<render::MethodRms> bars;
-  double mean_static = kNan, mean_dynamic = kNan;
-  for (const Run& run : runs) {
-    const double st = pooled_rms([&](int a) -> const std::vector<double>& { return run.rate[static_cast<size_t>(a)]; }, false);
-    const double dy = pooled_rms([&](int a) -> const std::vector<double>& { return run.rate[static_cast<size_t>(a)]; }, true);
-    if (run.variant->method == core::Method::kMean) {
+    });
+    if (is_mean) ts.mean_dps = env.finish();
+    if (is_reference) ts.reference_dps = env.finish();
+    const double st = pooled(sums, kStatic), dy = pooled(sums, kDynamic);
+    if (is_mean) {
       mean_static = st;
       mean_dynamic = dy;
     }
-    methods.push_back({{"method", run.variant->name},
-                       {"complexity", run.variant->complexity},
-                       {"time_per_step_ns", metric(run.ns_per_step, "ns")},
+    methods.push_back({{"method", v.name},
+                       {"complexity", v.complexity},
+                       {"time_per_step_ns", metric(ns / static_cast<double>(slots * static_cast<size_t>(axes)), "ns")},
                        {"static_rms_error", metric(st, "deg/s")},
                        {"dynamic_rms_error", metric(dy, "deg/s")},
                        {"static_pct_of_raw", metric(100.0 * st / raw_static, "%")},
                        {"dynamic_pct_of_raw", metric(100.0 * dy / raw_dynamic, "%")},
                        {"static_pct_of_mean", metric(100.0 * st / mean_static, "%")},
                        {"dynamic_pct_of_mean", metric(100.0 * dy / mean_dynamic, "%")}});
-    bars.push_back({run.variant->name, 100.0 * st / raw_static, 100.0 * dy / raw_dynamic});
+    bars.push_back({v.name, 100.0 * st / raw_static, 100.0 * dy / raw_dynamic});
+    if (in_table2) {
+      progress("statistics", v.name + ": errors, Allan deviations, noise terms");
+      for (int a = 0; a < axes; ++a)
+        t2[static_cast<size_t>(a)].emplace_back(v.name, error_stats(std::move(series[static_cast<size_t>(a)]), ref[static_cast<size_t>(a)], model.dt_s));
+    }
   }
 
   // Table 2 of the paper, per axis: each gyro, the mean and the reference methods.
   json table2 = json::array();
-  std::vector<std::vector<std::pair<std::string, Stats>>> t2(static_cast<size_t>(axes));
-  double rho_est = 0.0;
-  for (int a = 0; a < axes; ++a) {
-    auto& rows = t2[static_cast<size_t>(a)];
-    const auto& mask = is_static[static_cast<size_t>(a)];
-    for (int i = 0; i < n; ++i)
-      rows.emplace_back(fmt::format("gyro {}", i + 1),
-                        error_stats(gyro_series[static_cast<size_t>(a)][static_cast<size_t>(i)], ref[static_cast<size_t>(a)], mask, model.dt_s));
-    for (const Run& run : runs)
-      if (!run.variant->steady && run.variant->method != core::Method::kKfBatch)
-        rows.emplace_back(run.variant->name, error_stats(run.rate[static_cast<size_t>(a)], ref[static_cast<size_t>(a)], mask, model.dt_s));
-    std::vector<double> still(samples[static_cast<size_t>(a)].size(), kNan);
-    for (size_t k = 0; k < slots; ++k)
-      if (mask[k])
-        for (int i = 0; i < n; ++i)
-          still[k * static_cast<size_t>(n) + static_cast<size_t>(i)] = samples[static_cast<size_t>(a)][k * static_cast<size_t>(n) + static_cast<size_t>(i)];
-    try {
-      rho_est += core::white_noise_statistics(still, n).rho_mean / axes;
-    } catch (const std::invalid_argument&) {
-    }
-  }
   std::vector<double> single_sigma;
   for (int i = 0; i < n; ++i) single_sigma.push_back(t2[0][static_cast<size_t>(i)].second.sigma);
   const double median_sigma = median(single_sigma);
@@ -331,24 +444,30 @@ ReportResult write_report(const ReportRequest& rq) {
   // instants the board reported its fused rate (each frame's last sample).
   json onboard = nullptr;
   std::vector<double> resid_t, resid_x;
-  if (table.has_onboard) {
+  if (g.has_onboard() && !g.onboard().empty()) {
+    progress("fuse", "kf-sequential in the board's arithmetic, against the on-board output");
     const bool f32 = !rq.board || rq.board->float32;
     const core::FuserFactory f(model, {core::Method::kKfSequential, false});
     std::vector<double> residuals;
-    const auto ref_axes = core::fuse_axes(f, f32 ? core::Arith::kFloat32 : core::Arith::kDouble, axis_spans);
-    for (int a = 0; a < axes; ++a) {
-      const auto& ref_board = ref_axes[static_cast<size_t>(a)].rate_dps;
-      for (size_t k = 0; k < table.samples(); ++k) {
-        const double ob = table.onboard_dps[k * 3 + static_cast<size_t>(a)];
-        if (!std::isfinite(ob)) continue;
-        const double r = ob - ref_board[grid.slot[k]];
-        residuals.push_back(std::abs(r));
-        if (a == 0) {
-          resid_t.push_back(table.t_s[k]);
-          resid_x.push_back(r);
+    const std::vector<io::OnboardOutput>& board = g.onboard();
+    size_t next = 0;
+    auto compare = [&](size_t first, size_t count, const double* rates) {
+      for (; next < board.size() && board[next].slot < first + count; ++next) {
+        const io::OnboardOutput& o = board[next];
+        for (int a = 0; a < axes; ++a) {
+          const double ob = o.rate_dps[static_cast<size_t>(a)];
+          if (!std::isfinite(ob)) continue;
+          const double r = ob - rates[(o.slot - first) * static_cast<size_t>(axes) + static_cast<size_t>(a)];
+          residuals.push_back(std::abs(r));
+          if (a == 0) {
+            resid_t.push_back(g.time_s(o.slot));
+            resid_x.push_back(r);
+          }
         }
       }
-    }
+    };
+    if (f32) (void)fuse_grid<float>(f, g, compare);
+    else (void)fuse_grid<double>(f, g, compare);
     if (!residuals.empty()) {
       double ss = 0.0;
       for (double r : residuals) ss += r * r;
@@ -372,22 +491,17 @@ ReportResult write_report(const ReportRequest& rq) {
     std::string file, caption;
   };
   std::vector<FigureOut> figures;
-  std::vector<double> t_grid(slots);
-  for (size_t k = 0; k < slots; ++k) t_grid[k] = table.t_s[0] + static_cast<double>(k) * model.dt_s;
   {
-    render::TimeSeriesInput ts;
-    ts.axis_name = "x";
-    ts.t_s = t_grid;
-    ts.raw_dps = gyro_series[0];
-    ts.mean_dps = mean_run.rate[0];
-    ts.reference_dps = reference.rate[0];
-    if (rq.truth) ts.truth_dps = ref[0];
-    if (table.has_onboard)
-      for (size_t k = 0; k < table.samples(); ++k)
-        if (std::isfinite(table.onboard_dps[k * 3])) {
-          ts.onboard_t_s.push_back(table.t_s[k]);
-          ts.onboard_dps.push_back(table.onboard_dps[k * 3]);
-        }
+    if (rq.truth) {
+      Envelope env(slots);
+      for (size_t k = 0; k < slots; ++k) env.add(ref[0].at(k));
+      ts.truth_dps = env.finish();
+    }
+    for (const io::OnboardOutput& o : g.onboard())
+      if (std::isfinite(o.rate_dps[0])) {
+        ts.onboard_t_s.push_back(g.time_s(o.slot));
+        ts.onboard_dps.push_back(o.rate_dps[0]);
+      }
     renderer.render(render::time_series_figure(ts), rq.out_dir / "timeseries_x.png.partial");
     figures.push_back({"timeseries_x.png", "Raw gyros (grey), their mean and the reference fusion on axis x: the fused trace should "
                                            "follow the truth or the motion with far less scatter than any single gyro."});
@@ -452,10 +566,7 @@ ReportResult write_report(const ReportRequest& rq) {
   figures.push_back({"comparison.png", "RMS error of each method as % of the raw gyro RMS, static and dynamic side by side "
                                        "(the paper's Table 1): lower is better; the Kalman filters lead in the static test."});
   {
-    std::vector<double> err;
-    for (size_t k = 0; k < slots; ++k)
-      if (is_static[0][k]) err.push_back(reference.rate[0][k] - ref[0][k]);
-    renderer.render(render::histogram_figure(err, "reference fusion error, axis x", "deg/s"), rq.out_dir / "histogram_x.png.partial");
+    renderer.render(render::histogram_figure(histogram_err, "reference fusion error, axis x", "deg/s"), rq.out_dir / "histogram_x.png.partial");
     figures.push_back({"histogram_x.png", "Distribution of the reference fusion's static error on axis x: it should be centred on "
                                           "zero and close to the fitted normal curve."});
   }
@@ -496,11 +607,7 @@ ReportResult write_report(const ReportRequest& rq) {
     metrics["residual_max_dps"] = onboard["max"]["value"].get<double>();
     metrics["residual_p99_dps"] = onboard["p99"]["value"].get<double>();
   }
-  {
-    double gap = 0.0;
-    for (size_t k = 1; k < table.samples(); ++k) gap = std::max(gap, table.t_s[k] - table.t_s[k - 1] - model.dt_s);
-    metrics["max_gap_s"] = gap;
-  }
+  metrics["max_gap_s"] = g.max_gap_s();
   if (rq.link) {
     const auto& ls = rq.link->stats;
     const double tried = static_cast<double>(ls.frames_good + ls.frames_rejected_crc);
@@ -514,9 +621,9 @@ ReportResult write_report(const ReportRequest& rq) {
   progress("write", "index.html, summary.json");
   json summary;
   summary["tool"] = {{"name", "gyrofuse"}, {"version", rq.tool_version}};
-  summary["input"] = {{"path", input}, {"sha256", sha256_file(rq.input)}, {"samples", table.samples()},
-                      {"gyros", n}, {"axes", axes}, {"duration", metric(table.t_s.back() - table.t_s.front() + model.dt_s, "s")},
-                      {"gaps_samples", slots - table.samples()}};
+  summary["input"] = {{"path", input}, {"sha256", sha256_file(rq.input)}, {"samples", g.samples()},
+                      {"gyros", n}, {"axes", axes}, {"duration", metric(static_cast<double>(slots) * g.dt_s(), "s")},
+                      {"gaps_samples", slots - g.samples()}, {"samples_off_grid", g.samples_off_grid()}};
   summary["model"] = {{"source", model_source}, {"dt_s", model.dt_s}, {"sigma_dps", model.sigma_dps}, {"q_bias_dps2", model.q_bias_dps2},
                       {"rho_white", model.rho_white}, {"rho_bias", model.rho_bias}, {"rate_ar_coeff", model.rate_ar_coeff},
                       {"q_rate_dps2", model.q_rate_dps2}, {"p0_rate_dps2", model.p0_rate_dps2}, {"p0_bias_dps2", model.p0_bias_dps2}};
@@ -572,8 +679,8 @@ ReportResult write_report(const ReportRequest& rq) {
   html += "<h1>gyrofuse report</h1>\n<p>Input <code>" + html_escape(input) + "</code>, SHA-256 <code>" +
           html_escape(summary["input"]["sha256"].get<std::string>()) + "</code><br>" +
           fmt::format("{} gyros &times; {} axes, {} samples at {} Hz, duration {:.1f} s, {} missing samples", n, axes,
-                      table.samples(), num(1.0 / model.dt_s), table.t_s.back() - table.t_s.front() + model.dt_s,
-                      slots - table.samples()) +
+                      g.samples(), num(1.0 / model.dt_s), static_cast<double>(slots) * g.dt_s(),
+                      slots - g.samples()) +
           (rq.board ? "<br>Board: serial <b>" + html_escape(rq.board->serial) + "</b>, firmware " + html_escape(rq.board->firmware) +
                           ", gyros " + html_escape(rq.board->gyro_part) : std::string()) +
           (rq.link ? fmt::format("<br>Capture started {} UTC. Link: {} good frames, {} CRC failures, {} sequence gaps ({} frames missing), "
@@ -612,8 +719,8 @@ ReportResult write_report(const ReportRequest& rq) {
                       rho_est, blue_bound_ratio);
   for (int a = 0; a < axes; ++a) {
     html += fmt::format("<h2>Noise terms, axis {} (the paper's Table 2, for this board)</h2>\n", kAxisNames[a]);
-    const auto& still = is_static[static_cast<size_t>(a)];
-    if (std::count(still.begin(), still.end(), 1) < 3)
+    const auto& still = ref[static_cast<size_t>(a)].cls;
+    if (std::count(still.begin(), still.end(), kStatic) < 3)
       html += "<p>No static segment on this axis (the truth never stays constant for 10 s), so the noise terms "
               "cannot be read; see the methods table for the dynamic errors.</p>\n";
     html += "<table><tr><th>source</th><th>bias (deg/s)</th><th>rate precision 1&sigma; (deg/s)</th><th>bias instability (deg/h)</th>"

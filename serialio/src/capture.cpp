@@ -157,32 +157,12 @@ CaptureResult run_capture(const CaptureOptions& o) {
   return result;
 }
 
-DecodedCapture decode_capture(const std::filesystem::path& dir) {
+DecodedCapture scan_capture(const std::filesystem::path& dir, const std::function<void(const ScienceFrame&)>& on_frame) {
   const auto archive_path = dir / kArchiveName;
   if (!std::filesystem::exists(archive_path))
     throw Error(ErrorKind::kBadInput, fmt::format("{}: not a capture directory (no {})", dir.string(), kArchiveName));
   DecodedCapture out;
-  GyroTable& t = out.table;
-  t.axes = 3;
-  t.has_onboard = true;
-  double last_t = -INFINITY;
-  Decoder decoder({[&](const ScienceFrame& f, std::uint64_t) {
-                     if (t.gyros == 0) t.gyros = f.n_gyros;
-                     if (f.n_gyros != t.gyros) return;  // a different board layout mid-capture
-                     for (int j = 0; j < f.m_samples; ++j) {
-                       const double ts = f.sample_time_s(j);
-                       if (!(ts > last_t + 1e-9)) {
-                         ++out.samples_out_of_order;
-                         continue;
-                       }
-                       last_t = ts;
-                       t.t_s.push_back(ts);
-                       for (int a = 0; a < 3; ++a)
-                         for (int i = 0; i < f.n_gyros; ++i) t.rate_dps.push_back(f.rate_dps(j, i, a));
-                       for (int a = 0; a < 3; ++a)
-                         t.onboard_dps.push_back(j == f.m_samples - 1 ? static_cast<double>(f.fused_dps[static_cast<size_t>(a)]) : NAN);
-                     }
-                   },
+  Decoder decoder({[&](const ScienceFrame& f, std::uint64_t) { on_frame(f); },
                    [&](const Housekeeping& h, std::uint64_t) { out.housekeeping = h; }, {}});
   std::optional<std::int64_t> t0;
   out.archive = read_archive(archive_path, [&](const ArchiveRecord& r) {
@@ -203,10 +183,51 @@ DecodedCapture decode_capture(const std::filesystem::path& dir) {
   });
   decoder.finish();
   out.stats = decoder.stats();
-  if (t.t_s.empty())
-    throw Error(ErrorKind::kBadInput, fmt::format("{}: no science frame decoded from {} bytes{}", dir.string(), out.stats.bytes_total,
-                                                  out.archive.truncated ? " (" + out.archive.note + ")" : ""));
   return out;
+}
+
+DecodedCapture scan_samples(const std::filesystem::path& dir,
+                            const std::function<void(const ScienceFrame&, int j, double t_s)>& on_sample) {
+  int gyros = 0;
+  double last_t = -INFINITY;
+  std::uint64_t out_of_order = 0;
+  DecodedCapture out = scan_capture(dir, [&](const ScienceFrame& f) {
+    if (gyros == 0) gyros = f.n_gyros;
+    if (f.n_gyros != gyros) return;  // a different board layout mid-capture
+    for (int j = 0; j < f.m_samples; ++j) {
+      const double ts = f.sample_time_s(j);
+      if (!(ts > last_t + 1e-9)) {
+        ++out_of_order;
+        continue;
+      }
+      last_t = ts;
+      on_sample(f, j, ts);
+    }
+  });
+  out.samples_out_of_order = out_of_order;
+  return out;
+}
+
+DecodedCapture decode_capture(const std::filesystem::path& dir) {
+  GyroTable t;
+  t.axes = 3;
+  t.has_onboard = true;
+  DecodedCapture out = scan_samples(dir, [&](const ScienceFrame& f, int j, double ts) {
+    t.gyros = f.n_gyros;
+    t.t_s.push_back(ts);
+    for (int a = 0; a < 3; ++a)
+      for (int i = 0; i < f.n_gyros; ++i) t.rate_dps.push_back(f.rate_dps(j, i, a));
+    for (int a = 0; a < 3; ++a)
+      t.onboard_dps.push_back(j == f.m_samples - 1 ? static_cast<double>(f.fused_dps[static_cast<size_t>(a)]) : NAN);
+  });
+  out.table = std::move(t);
+  if (out.table.t_s.empty()) throw_no_frames(dir, out);
+  return out;
+}
+
+void throw_no_frames(const std::filesystem::path& dir, const DecodedCapture& d) {
+  throw Error(ErrorKind::kBadInput, fmt::format("{}: no science frame decoded from {} bytes{}", dir.string(), d.stats.bytes_total,
+                                                d.archive.truncated ? " (" + d.archive.note + ")" : ""));
 }
 
 }  // namespace gyrofuse::io

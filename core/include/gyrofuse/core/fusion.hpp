@@ -96,6 +96,27 @@ struct FusedSeries {
 [[nodiscard]] FusedSeries fuse_axis(const FuserFactory& factory, Arith arith,
                                     std::span<const double> samples_dps);
 
+/// fuse_axes, push-based: the axes (1 to 3) of one board stepped together, for callers that
+/// stream samples instead of holding whole series. The time-varying Kalman filters run one
+/// covariance recursion for all axes; the other methods run one fuser per axis. Every output
+/// equals fuse_axis on that axis, bit for bit.
+template <typename S>
+class BoardFuser {
+ public:
+  BoardFuser(const FuserFactory& factory, int axes);
+  ~BoardFuser();
+  BoardFuser(const BoardFuser&) = delete;
+  BoardFuser& operator=(const BoardFuser&) = delete;
+  /// y[a] are axis a's N readings, all finite; out[a] receives axis a's estimate.
+  void step(const std::span<const S>* y, RateEstimate<S>* out);
+  /// A sample missing on every axis: the filters predict through it.
+  void skip(RateEstimate<S>* out);
+
+ private:
+  std::unique_ptr<AxisFuser<S>> shared_;                 ///< the multi-axis Kalman filter, or null
+  std::vector<std::unique_ptr<AxisFuser<S>>> per_axis_;  ///< otherwise, one per axis
+};
+
 /// The axes of one board (up to 3) fused together. The time-varying Kalman filters run their
 /// data-independent covariance recursion once per step for all axes (same model, same gaps);
 /// every result equals fuse_axis on that axis, bit for bit.

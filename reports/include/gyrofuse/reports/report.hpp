@@ -12,6 +12,7 @@
 #include "gyrofuse/serialio/csv.hpp"
 #include "gyrofuse/serialio/capture.hpp"
 #include "gyrofuse/serialio/decoder.hpp"
+#include "gyrofuse/serialio/sample_grid.hpp"
 #include "gyrofuse/reports/spec.hpp"
 
 namespace gyrofuse::reports {
@@ -33,8 +34,8 @@ struct BoardInfo {
 
 struct ReportRequest {
   std::filesystem::path input;          ///< hashed into summary.json
-  io::GyroTable table;
-  std::optional<io::TruthTable> truth;  ///< aligned row by row with the table
+  io::SampleGrid samples;
+  std::optional<io::TruthTable> truth;  ///< one row per sample that arrived, in order
   std::optional<core::ArrayModel> model;
   std::string model_source;             ///< "housekeeping", "--model FILE" ...; identified when no model
   std::optional<LinkHealth> link;

@@ -73,6 +73,22 @@ struct DecodedCapture {
 /// directory holds no archive or no science frame.
 [[nodiscard]] DecodedCapture decode_capture(const std::filesystem::path& dir);
 
+/// decode_capture without the table: every good science frame goes to on_frame in archive
+/// order, for readers that keep the samples in their own form (SampleGrid). `table` stays
+/// empty; the rest is filled. Throws Error(kBadInput) when there is no archive.
+[[nodiscard]] DecodedCapture scan_capture(const std::filesystem::path& dir,
+                                          const std::function<void(const ScienceFrame&)>& on_frame);
+
+/// scan_capture sample by sample, as decode_capture keeps them: frames with another gyro count
+/// than the first are skipped, and a sample not later than the one before (a repeated or
+/// reordered frame) is dropped and counted in samples_out_of_order. on_sample gets the frame,
+/// the sample's index j in it and its board time.
+[[nodiscard]] DecodedCapture scan_samples(const std::filesystem::path& dir,
+                                          const std::function<void(const ScienceFrame&, int j, double t_s)>& on_sample);
+
+/// Error(kBadInput): the capture holds no science frame, with what the archive held instead.
+[[noreturn]] void throw_no_frames(const std::filesystem::path& dir, const DecodedCapture& decoded);
+
 [[nodiscard]] bool is_capture_dir(const std::filesystem::path& path);
 
 /// The link statistics under the documented stats.json keys.

@@ -1,0 +1,70 @@
+#pragma once
+// An array's samples on the regular grid of its sample period, in the smallest exact form: a
+// capture keeps the wire's int16 counts with the board's LSB, so 24 h of six 3-axis gyros at
+// 100 Hz take 311 MB instead of 1.2 GB of doubles; a CSV keeps doubles. Slots without a sample
+// are telemetry gaps. Values read back equal ScienceFrame::rate_dps bit for bit.
+#include <array>
+#include <cstdint>
+#include <filesystem>
+#include <vector>
+
+#include "gyrofuse/serialio/capture.hpp"
+#include "gyrofuse/serialio/csv.hpp"
+
+namespace gyrofuse::io {
+
+/// The board's own fused rate, sent with each frame's last sample.
+struct OnboardOutput {
+  size_t slot = 0;
+  std::array<double, 3> rate_dps{};
+};
+
+class SampleGrid {
+ public:
+  SampleGrid() = default;
+  /// The table's rows on the grid of dt_s: slot = round((t - t0) / dt). A row that lands on a
+  /// slot already taken is counted in samples_off_grid() and dropped.
+  static SampleGrid from_table(const GyroTable& table, double dt_s);
+  /// Two passes over the archive: the frames' layout, then the counts straight into the grid
+  /// at the frames' period. `info` receives everything but the table (link statistics,
+  /// housekeeping, events). Throws Error(kBadInput) when no science frame decodes or the board
+  /// time jumps so far that the grid would be mostly empty.
+  static SampleGrid from_capture(const std::filesystem::path& dir, DecodedCapture& info);
+
+  [[nodiscard]] int gyros() const { return gyros_; }
+  [[nodiscard]] int axes() const { return axes_; }
+  [[nodiscard]] size_t slots() const { return present_.size(); }
+  [[nodiscard]] size_t samples() const { return samples_; }  ///< slots that hold a sample
+  [[nodiscard]] double t0_s() const { return t0_s_; }
+  [[nodiscard]] double dt_s() const { return dt_s_; }
+  [[nodiscard]] double time_s(size_t slot) const { return t0_s_ + static_cast<double>(slot) * dt_s_; }
+  [[nodiscard]] bool present(size_t slot) const { return present_[slot] != 0; }
+  /// The N readings of one axis at a slot in deg/s, NaN in a gap.
+  void read(size_t slot, int axis, double* out_dps) const;
+  [[nodiscard]] double value_dps(size_t slot, int axis, int gyro) const;
+  /// One axis, sample-major [slot * N + i], as core's fusion and identification take it.
+  [[nodiscard]] std::vector<double> axis_samples(int axis) const;
+  [[nodiscard]] bool has_onboard() const { return has_onboard_; }
+  [[nodiscard]] const std::vector<OnboardOutput>& onboard() const { return onboard_; }
+  /// Rows dropped because they were out of order or fell on a slot already taken.
+  [[nodiscard]] std::uint64_t samples_off_grid() const { return off_grid_; }
+  /// The longest run of empty slots, in s.
+  [[nodiscard]] double max_gap_s() const;
+  [[nodiscard]] size_t memory_bytes() const;
+
+ private:
+  void allocate(size_t slots, bool counts);
+  int gyros_ = 0, axes_ = 0;
+  double t0_s_ = 0.0, dt_s_ = 0.0;
+  size_t samples_ = 0;
+  std::uint64_t off_grid_ = 0;
+  std::vector<std::uint8_t> present_;
+  // Exactly one of the two holds the samples, [(slot * axes + a) * N + i].
+  std::vector<std::int16_t> counts_;
+  double lsb_dps_ = 0.0;
+  std::vector<double> values_dps_;
+  bool has_onboard_ = false;
+  std::vector<OnboardOutput> onboard_;
+};
+
+}  // namespace gyrofuse::io

@@ -1,0 +1,174 @@
+#include "gyrofuse/serialio/sample_grid.hpp"
+
+#include <fmt/format.h>
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+#include "gyrofuse/serialio/error.hpp"
+
+namespace gyrofuse::io {
+
+namespace {
+
+constexpr double kNan = std::numeric_limits<double>::quiet_NaN();
+
+/// Slots for a span of t_first..t_last at dt; refuses a grid that would be mostly empty (a
+/// board clock that jumped, a mistyped time column), which would cost memory for nothing.
+size_t slot_count(double t_first, double t_last, double dt, size_t samples, const std::string& what) {
+  const double span = std::max(0.0, t_last - t_first);
+  const double slots = std::round(span / dt) + 1.0;
+  const double allowed = 4.0 * static_cast<double>(samples) + 600.0 / dt;  // 75 % gaps, or 10 min of them
+  if (!(slots <= allowed))
+    throw Error(ErrorKind::kBadInput, fmt::format("{}: the samples span {:.6g} s ({:.0f} slots of {} s) but only {} arrived: "
+                                                  "the time jumps (a board clock reset?)",
+                                                  what, span, slots, dt, samples));
+  return static_cast<size_t>(slots);
+}
+
+}  // namespace
+
+void SampleGrid::allocate(size_t slots, bool counts) {
+  present_.assign(slots, 0);
+  const size_t values = slots * static_cast<size_t>(axes_) * static_cast<size_t>(gyros_);
+  if (counts) counts_.assign(values, 0);
+  else values_dps_.assign(values, kNan);
+}
+
+SampleGrid SampleGrid::from_table(const GyroTable& table, double dt_s) {
+  if (table.samples() == 0) throw Error(ErrorKind::kBadInput, "no samples");
+  if (!(dt_s > 0.0)) throw Error(ErrorKind::kBadInput, fmt::format("sample period {} s: must be positive", dt_s));
+  SampleGrid g;
+  g.gyros_ = table.gyros;
+  g.axes_ = table.axes;
+  g.t0_s_ = table.t_s.front();
+  g.dt_s_ = dt_s;
+  g.allocate(slot_count(table.t_s.front(), table.t_s.back(), dt_s, table.samples(), "table"), false);
+  g.has_onboard_ = table.has_onboard;
+  const size_t per_slot = static_cast<size_t>(g.axes_) * static_cast<size_t>(g.gyros_);
+  long long last = -1;
+  for (size_t k = 0; k < table.samples(); ++k) {
+    const long long slot = std::llround((table.t_s[k] - g.t0_s_) / dt_s);
+    if (slot <= last || slot >= static_cast<long long>(g.slots())) {
+      ++g.off_grid_;
+      continue;
+    }
+    last = slot;
+    const size_t s = static_cast<size_t>(slot);
+    std::copy_n(table.rate_dps.begin() + static_cast<std::ptrdiff_t>(k * per_slot), per_slot,
+                g.values_dps_.begin() + static_cast<std::ptrdiff_t>(s * per_slot));
+    g.present_[s] = 1;
+    ++g.samples_;
+    if (table.has_onboard) {
+      OnboardOutput o{s, {table.onboard_dps[k * 3], table.onboard_dps[k * 3 + 1], table.onboard_dps[k * 3 + 2]}};
+      if (std::any_of(o.rate_dps.begin(), o.rate_dps.end(), [](double v) { return std::isfinite(v); })) g.onboard_.push_back(o);
+    }
+  }
+  return g;
+}
+
+SampleGrid SampleGrid::from_capture(const std::filesystem::path& dir, DecodedCapture& info) {
+  // Pass 1: the layout. The first science frame fixes N, the period and the grid origin.
+  int n = 0;
+  std::uint32_t period_us = 0;
+  float lsb = 0.0f;
+  bool one_lsb = true;
+  double t_first = 0.0, t_last = -INFINITY;
+  size_t arrived = 0;
+  (void)scan_capture(dir, [&](const ScienceFrame& f) {
+    if (n == 0) {
+      n = f.n_gyros;
+      period_us = f.period_us;
+      lsb = f.lsb_dps;
+      t_first = f.sample_time_s(0);
+    }
+    if (f.n_gyros != n) return;  // a different board layout mid-capture
+    one_lsb = one_lsb && f.lsb_dps == lsb;
+    t_last = std::max(t_last, f.board_time_s);
+    arrived += f.m_samples;
+  });
+  if (n == 0) throw_no_frames(dir, scan_capture(dir, [](const ScienceFrame&) {}));
+  if (period_us == 0) throw Error(ErrorKind::kBadInput, fmt::format("{}: the science frames give a sample period of 0 us", dir.string()));
+
+  SampleGrid g;
+  g.gyros_ = n;
+  g.axes_ = 3;
+  g.t0_s_ = t_first;
+  g.dt_s_ = period_us * 1e-6;
+  g.has_onboard_ = true;
+  g.lsb_dps_ = static_cast<double>(lsb);
+  g.allocate(slot_count(t_first, t_last, g.dt_s_, arrived, dir.string()), one_lsb);
+
+  // Pass 2: the samples, each into its slot; out-of-order and repeated ones are dropped.
+  const size_t nn = static_cast<size_t>(n);
+  long long last = -1;
+  info = scan_capture(dir, [&](const ScienceFrame& f) {
+    if (f.n_gyros != n) return;
+    for (int j = 0; j < f.m_samples; ++j) {
+      const long long slot = std::llround((f.sample_time_s(j) - g.t0_s_) / g.dt_s_);
+      if (slot <= last || slot >= static_cast<long long>(g.slots())) {
+        ++g.off_grid_;
+        continue;
+      }
+      last = slot;
+      const size_t s = static_cast<size_t>(slot);
+      for (size_t a = 0; a < 3; ++a)
+        for (size_t i = 0; i < nn; ++i) {
+          const size_t at = (s * 3 + a) * nn + i;
+          if (one_lsb) g.counts_[at] = f.raw_counts[(static_cast<size_t>(j) * nn + i) * 3 + a];
+          else g.values_dps_[at] = f.rate_dps(j, static_cast<int>(i), static_cast<int>(a));
+        }
+      g.present_[s] = 1;
+      ++g.samples_;
+      if (j == f.m_samples - 1)
+        g.onboard_.push_back({s, {static_cast<double>(f.fused_dps[0]), static_cast<double>(f.fused_dps[1]),
+                                  static_cast<double>(f.fused_dps[2])}});
+    }
+  });
+  info.samples_out_of_order = g.off_grid_;
+  return g;
+}
+
+void SampleGrid::read(size_t slot, int axis, double* out) const {
+  const size_t n = static_cast<size_t>(gyros_);
+  if (!present_[slot]) {
+    std::fill_n(out, n, kNan);
+    return;
+  }
+  const size_t at = (slot * static_cast<size_t>(axes_) + static_cast<size_t>(axis)) * n;
+  if (counts_.empty()) {
+    std::copy_n(values_dps_.begin() + static_cast<std::ptrdiff_t>(at), n, out);
+  } else {
+    for (size_t i = 0; i < n; ++i) out[i] = counts_[at + i] * lsb_dps_;  // as ScienceFrame::rate_dps
+  }
+}
+
+double SampleGrid::value_dps(size_t slot, int axis, int gyro) const {
+  if (!present_[slot]) return kNan;
+  const size_t at = (slot * static_cast<size_t>(axes_) + static_cast<size_t>(axis)) * static_cast<size_t>(gyros_) + static_cast<size_t>(gyro);
+  return counts_.empty() ? values_dps_[at] : counts_[at] * lsb_dps_;
+}
+
+std::vector<double> SampleGrid::axis_samples(int axis) const {
+  const size_t n = static_cast<size_t>(gyros_);
+  std::vector<double> out(slots() * n);
+  for (size_t s = 0; s < slots(); ++s) read(s, axis, out.data() + s * n);
+  return out;
+}
+
+double SampleGrid::max_gap_s() const {
+  size_t run = 0, longest = 0;
+  for (const auto p : present_) {
+    run = p ? 0 : run + 1;
+    longest = std::max(longest, run);
+  }
+  return static_cast<double>(longest) * dt_s_;
+}
+
+size_t SampleGrid::memory_bytes() const {
+  return present_.capacity() + counts_.capacity() * sizeof(std::int16_t) + values_dps_.capacity() * sizeof(double) +
+         onboard_.capacity() * sizeof(OnboardOutput);
+}
+
+}  // namespace gyrofuse::io
