@@ -3,6 +3,7 @@ find_package(nlohmann_json 3.10 REQUIRED)
 find_package(fmt REQUIRED)
 find_package(OpenSSL REQUIRED)
 find_package(tomlplusplus REQUIRED)
+find_package(Threads REQUIRED)
 
 add_library(gyrofuse_reports
   src/html.cpp
@@ -14,5 +15,5 @@ add_library(gyrofuse::reports ALIAS gyrofuse_reports)
 target_include_directories(gyrofuse_reports PUBLIC include)
 target_link_libraries(gyrofuse_reports
   PUBLIC gyrofuse::core gyrofuse::serialio
-  PRIVATE gyrofuse::render nlohmann_json::nlohmann_json fmt::fmt OpenSSL::Crypto tomlplusplus::tomlplusplus)
+  PRIVATE gyrofuse::render nlohmann_json::nlohmann_json fmt::fmt OpenSSL::Crypto tomlplusplus::tomlplusplus Threads::Threads)
 gyrofuse_target_defaults(gyrofuse_reports)

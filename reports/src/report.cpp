@@ -8,6 +8,8 @@
 #include <fstream>
 #include <limits>
 #include <map>
+#include <mutex>
+#include <thread>
 
 #include "gyrofuse/core/allan.hpp"
 #include "gyrofuse/core/fusion.hpp"
@@ -30,6 +32,8 @@ struct Variant {
   bool steady;
   std::string name;
   std::string complexity;  ///< multiply-adds per step for N gyros, n = N + 1 states
+  /// Its outputs go into Table 2, so the report keeps them for the Allan deviation.
+  [[nodiscard]] bool keeps_series() const { return !steady && method != core::Method::kKfBatch; }
 };
 
 const Variant kVariants[] = {
@@ -234,7 +238,9 @@ double median(std::vector<double> v) {
 }  // namespace
 
 ReportResult write_report(const ReportRequest& rq) {
+  std::mutex progress_mutex;  // two lanes report progress
   auto progress = [&](std::string_view stage, std::string_view note) {
+    const std::lock_guard lock(progress_mutex);
     if (rq.progress) rq.progress(stage, note);
   };
   const io::SampleGrid& g = rq.samples;
@@ -307,69 +313,32 @@ ReportResult write_report(const ReportRequest& rq) {
     }
   }
 
-  // ------------------------------------------------------------------ single gyros
-  progress("statistics", "single gyros: errors, Allan deviations, noise terms");
-  std::vector<std::vector<std::pair<std::string, Stats>>> t2(static_cast<size_t>(axes));
-  std::vector<RmsSums> raw_sums;
-  render::TimeSeriesInput ts;
+  // ------------------------------------------------------------------ fuse
+  // Every method over the grid, one at a time per lane; only the outputs Table 2 needs are
+  // kept, one method's worth, so memory stays at the grid plus three series. Two lanes use the
+  // two cores: lane B runs the methods that keep no series (kf-batch, the steady-state variants,
+  // the on-board comparison) while lane A does the single gyros and the Table 2 methods.
+  render::TimeSeriesInput ts;  // the x-axis traces, filled by lane A
   ts.axis_name = "x";
   ts.t_s = Envelope::times(slots, g.t0_s(), g.dt_s());
-  for (int a = 0; a < axes; ++a)
-    for (int i = 0; i < n; ++i) {
-      const ErrorReference& r = ref[static_cast<size_t>(a)];
-      std::vector<double> series(slots);
-      RmsSums sums;
-      Envelope env(slots);
-      for (size_t k = 0; k < slots; ++k) {
-        series[k] = g.value_dps(k, a, i);
-        sums.add(series[k], r, k);
-        if (a == 0) env.add(series[k]);
-      }
-      raw_sums.push_back(sums);
-      if (a == 0) ts.raw_dps.push_back(env.finish());
-      t2[static_cast<size_t>(a)].emplace_back(fmt::format("gyro {}", i + 1), error_stats(std::move(series), r, model.dt_s));
-    }
-  const double raw_static = pooled(raw_sums, kStatic), raw_dynamic = pooled(raw_sums, kDynamic);
-
-  // White-noise correlation from first differences over static slots: at most 2^20 of them
-  // per axis, which fixes rho to about 0.001 and bounds the memory.
-  double rho_est = 0.0;
-  for (int a = 0; a < axes; ++a) {
-    constexpr size_t kRhoSlots = size_t{1} << 20;
-    std::vector<double> still;
-    std::vector<double> readings(static_cast<size_t>(n));
-    size_t used = 0, previous = 0;
-    for (size_t k = 0; k < slots && used < kRhoSlots; ++k) {
-      if (ref[static_cast<size_t>(a)].cls[k] != kStatic || !g.present(k)) continue;
-      if (used > 0 && k != previous + 1) still.insert(still.end(), static_cast<size_t>(n), kNan);  // no difference across a hole
-      g.read(k, a, readings.data());
-      still.insert(still.end(), readings.begin(), readings.end());
-      previous = k;
-      ++used;
-    }
-    try {
-      rho_est += core::white_noise_statistics(still, n).rho_mean / axes;
-    } catch (const std::invalid_argument&) {
-    }
-  }
-
-  // ------------------------------------------------------------------ fuse
-  // One method at a time over the grid; only the outputs Table 2 needs are kept, one method's
-  // worth, so memory stays at the grid plus three series.
-  json methods = json::array();
-  std::vector<render::MethodRms> bars;
-  double mean_static = kNan, mean_dynamic = kNan;
+  struct Outcome {
+    bool ran = false;
+    double ns_per_step = kNan, static_rms = kNan, dynamic_rms = kNan;
+    std::vector<Stats> table2;  ///< per axis, for the Table 2 methods
+  };
+  std::vector<Outcome> outcomes(std::size(kVariants));
   std::vector<double> histogram_err;
-  for (const Variant& v : kVariants) {
+  auto run_variant = [&](size_t index) {
+    const Variant& v = kVariants[index];
     progress("fuse", v.name);
     std::unique_ptr<core::FuserFactory> factory;
     try {
       factory = std::make_unique<core::FuserFactory>(model, core::FuserOptions{v.method, v.steady});
     } catch (const std::invalid_argument& e) {
-      if (v.steady || v.method == core::Method::kKfDynamic) continue;  // optional variants
+      if (v.steady || v.method == core::Method::kKfDynamic) return;  // optional variants
       io::throw_bad_input(fmt::format("model ({}): {}", model_source, e.what()));
     }
-    const bool in_table2 = !v.steady && v.method != core::Method::kKfBatch;
+    const bool in_table2 = v.keeps_series();
     const bool is_mean = v.method == core::Method::kMean, is_reference = v.method == core::Method::kKfSequential && !v.steady;
     std::vector<std::vector<double>> series(in_table2 ? static_cast<size_t>(axes) : 0, std::vector<double>(in_table2 ? slots : 0));
     std::vector<RmsSums> sums(static_cast<size_t>(axes));
@@ -388,26 +357,140 @@ ReportResult write_report(const ReportRequest& rq) {
     });
     if (is_mean) ts.mean_dps = env.finish();
     if (is_reference) ts.reference_dps = env.finish();
-    const double st = pooled(sums, kStatic), dy = pooled(sums, kDynamic);
-    if (is_mean) {
-      mean_static = st;
-      mean_dynamic = dy;
-    }
-    methods.push_back({{"method", v.name},
-                       {"complexity", v.complexity},
-                       {"time_per_step_ns", metric(ns / static_cast<double>(slots * static_cast<size_t>(axes)), "ns")},
-                       {"static_rms_error", metric(st, "deg/s")},
-                       {"dynamic_rms_error", metric(dy, "deg/s")},
-                       {"static_pct_of_raw", metric(100.0 * st / raw_static, "%")},
-                       {"dynamic_pct_of_raw", metric(100.0 * dy / raw_dynamic, "%")},
-                       {"static_pct_of_mean", metric(100.0 * st / mean_static, "%")},
-                       {"dynamic_pct_of_mean", metric(100.0 * dy / mean_dynamic, "%")}});
-    bars.push_back({v.name, 100.0 * st / raw_static, 100.0 * dy / raw_dynamic});
+    Outcome& o = outcomes[index];
+    o.ran = true;
+    o.ns_per_step = ns / static_cast<double>(slots * static_cast<size_t>(axes));
+    o.static_rms = pooled(sums, kStatic);
+    o.dynamic_rms = pooled(sums, kDynamic);
     if (in_table2) {
       progress("statistics", v.name + ": errors, Allan deviations, noise terms");
       for (int a = 0; a < axes; ++a)
-        t2[static_cast<size_t>(a)].emplace_back(v.name, error_stats(std::move(series[static_cast<size_t>(a)]), ref[static_cast<size_t>(a)], model.dt_s));
+        o.table2.push_back(error_stats(std::move(series[static_cast<size_t>(a)]), ref[static_cast<size_t>(a)], model.dt_s));
     }
+  };
+  json onboard = nullptr;
+  std::vector<double> resid_t, resid_x;
+  auto compare_onboard = [&] {
+    // On-board against reference: the reference kf-sequential in the board's arithmetic, at the
+    // instants the board reported its fused rate (each frame's last sample).
+    if (g.has_onboard() && !g.onboard().empty()) {
+      progress("fuse", "kf-sequential in the board's arithmetic, against the on-board output");
+      const bool f32 = !rq.board || rq.board->float32;
+      const core::FuserFactory f(model, {core::Method::kKfSequential, false});
+      std::vector<double> residuals;
+      const std::vector<io::OnboardOutput>& board = g.onboard();
+      size_t next = 0;
+      auto compare = [&](size_t first, size_t count, const double* rates) {
+        for (; next < board.size() && board[next].slot < first + count; ++next) {
+          const io::OnboardOutput& o = board[next];
+          for (int a = 0; a < axes; ++a) {
+            const double ob = o.rate_dps[static_cast<size_t>(a)];
+            if (!std::isfinite(ob)) continue;
+            const double r = ob - rates[(o.slot - first) * static_cast<size_t>(axes) + static_cast<size_t>(a)];
+            residuals.push_back(std::abs(r));
+            if (a == 0) {
+              resid_t.push_back(g.time_s(o.slot));
+              resid_x.push_back(r);
+            }
+          }
+        }
+      };
+      if (f32) (void)fuse_grid<float>(f, g, compare);
+      else (void)fuse_grid<double>(f, g, compare);
+      if (!residuals.empty()) {
+        double ss = 0.0;
+        for (double r : residuals) ss += r * r;
+        std::vector<double> sorted = residuals;
+        std::sort(sorted.begin(), sorted.end());
+        onboard = {{"reference", fmt::format("kf-sequential, {}", f32 ? "float32 as the board" : "double")},
+                   {"samples", residuals.size()},
+                   {"rms", metric(std::sqrt(ss / static_cast<double>(residuals.size())), "deg/s")},
+                   {"max", metric(sorted.back(), "deg/s")},
+                   {"p99", metric(sorted[static_cast<size_t>(0.99 * static_cast<double>(sorted.size() - 1))], "deg/s")}};
+      }
+    }
+  };
+  std::exception_ptr lane_b_error;
+  std::thread lane_b([&] {
+    try {
+      for (size_t i = 0; i < std::size(kVariants); ++i)
+        if (!kVariants[i].keeps_series()) run_variant(i);
+      compare_onboard();
+    } catch (...) {
+      lane_b_error = std::current_exception();
+    }
+  });
+  std::exception_ptr lane_a_error;
+  std::vector<RmsSums> raw_sums;
+  double rho_est = 0.0;
+  std::vector<std::vector<std::pair<std::string, Stats>>> t2(static_cast<size_t>(axes));
+  try {
+    // ------------------------------------------------------------------ single gyros
+    progress("statistics", "single gyros: errors, Allan deviations, noise terms");
+    for (int a = 0; a < axes; ++a)
+      for (int i = 0; i < n; ++i) {
+        const ErrorReference& r = ref[static_cast<size_t>(a)];
+        std::vector<double> series(slots);
+        RmsSums sums;
+        Envelope env(slots);
+        for (size_t k = 0; k < slots; ++k) {
+          series[k] = g.value_dps(k, a, i);
+          sums.add(series[k], r, k);
+          if (a == 0) env.add(series[k]);
+        }
+        raw_sums.push_back(sums);
+        if (a == 0) ts.raw_dps.push_back(env.finish());
+        t2[static_cast<size_t>(a)].emplace_back(fmt::format("gyro {}", i + 1), error_stats(std::move(series), r, model.dt_s));
+      }
+
+    // White-noise correlation from first differences over static slots: at most 2^20 of them
+    // per axis, which fixes rho to about 0.001 and bounds the memory.
+    for (int a = 0; a < axes; ++a) {
+      constexpr size_t kRhoSlots = size_t{1} << 20;
+      std::vector<double> still;
+      std::vector<double> readings(static_cast<size_t>(n));
+      size_t used = 0, previous = 0;
+      for (size_t k = 0; k < slots && used < kRhoSlots; ++k) {
+        if (ref[static_cast<size_t>(a)].cls[k] != kStatic || !g.present(k)) continue;
+        if (used > 0 && k != previous + 1) still.insert(still.end(), static_cast<size_t>(n), kNan);  // no difference across a hole
+        g.read(k, a, readings.data());
+        still.insert(still.end(), readings.begin(), readings.end());
+        previous = k;
+        ++used;
+      }
+      try {
+        rho_est += core::white_noise_statistics(still, n).rho_mean / axes;
+      } catch (const std::invalid_argument&) {
+      }
+    }
+    for (size_t i = 0; i < std::size(kVariants); ++i)
+      if (kVariants[i].keeps_series()) run_variant(i);
+  } catch (...) {
+    lane_a_error = std::current_exception();
+  }
+  lane_b.join();
+  if (lane_a_error) std::rethrow_exception(lane_a_error);
+  if (lane_b_error) std::rethrow_exception(lane_b_error);
+
+  const double raw_static = pooled(raw_sums, kStatic), raw_dynamic = pooled(raw_sums, kDynamic);
+  json methods = json::array();
+  std::vector<render::MethodRms> bars;
+  const Outcome& mean_outcome = outcomes[0];
+  for (size_t i = 0; i < std::size(kVariants); ++i) {
+    const Variant& v = kVariants[i];
+    const Outcome& o = outcomes[i];
+    if (!o.ran) continue;
+    methods.push_back({{"method", v.name},
+                       {"complexity", v.complexity},
+                       {"time_per_step_ns", metric(o.ns_per_step, "ns")},
+                       {"static_rms_error", metric(o.static_rms, "deg/s")},
+                       {"dynamic_rms_error", metric(o.dynamic_rms, "deg/s")},
+                       {"static_pct_of_raw", metric(100.0 * o.static_rms / raw_static, "%")},
+                       {"dynamic_pct_of_raw", metric(100.0 * o.dynamic_rms / raw_dynamic, "%")},
+                       {"static_pct_of_mean", metric(100.0 * o.static_rms / mean_outcome.static_rms, "%")},
+                       {"dynamic_pct_of_mean", metric(100.0 * o.dynamic_rms / mean_outcome.dynamic_rms, "%")}});
+    bars.push_back({v.name, 100.0 * o.static_rms / raw_static, 100.0 * o.dynamic_rms / raw_dynamic});
+    for (size_t a = 0; a < o.table2.size(); ++a) t2[a].emplace_back(v.name, o.table2[a]);
   }
 
   // Table 2 of the paper, per axis: each gyro, the mean and the reference methods.
@@ -437,47 +520,6 @@ ReportResult write_report(const ReportRequest& rq) {
                         {"precision_improvement_vs_median_gyro", metric(m_sig / s.sigma, "x")},
                         {"bias_instability_improvement_vs_median_gyro", metric(m_bi / b, "x")},
                         {"arw_improvement_vs_median_gyro", metric(m_arw / w, "x")}});
-    }
-  }
-
-  // On-board against reference: the reference kf-sequential in the board's arithmetic, at the
-  // instants the board reported its fused rate (each frame's last sample).
-  json onboard = nullptr;
-  std::vector<double> resid_t, resid_x;
-  if (g.has_onboard() && !g.onboard().empty()) {
-    progress("fuse", "kf-sequential in the board's arithmetic, against the on-board output");
-    const bool f32 = !rq.board || rq.board->float32;
-    const core::FuserFactory f(model, {core::Method::kKfSequential, false});
-    std::vector<double> residuals;
-    const std::vector<io::OnboardOutput>& board = g.onboard();
-    size_t next = 0;
-    auto compare = [&](size_t first, size_t count, const double* rates) {
-      for (; next < board.size() && board[next].slot < first + count; ++next) {
-        const io::OnboardOutput& o = board[next];
-        for (int a = 0; a < axes; ++a) {
-          const double ob = o.rate_dps[static_cast<size_t>(a)];
-          if (!std::isfinite(ob)) continue;
-          const double r = ob - rates[(o.slot - first) * static_cast<size_t>(axes) + static_cast<size_t>(a)];
-          residuals.push_back(std::abs(r));
-          if (a == 0) {
-            resid_t.push_back(g.time_s(o.slot));
-            resid_x.push_back(r);
-          }
-        }
-      }
-    };
-    if (f32) (void)fuse_grid<float>(f, g, compare);
-    else (void)fuse_grid<double>(f, g, compare);
-    if (!residuals.empty()) {
-      double ss = 0.0;
-      for (double r : residuals) ss += r * r;
-      std::vector<double> sorted = residuals;
-      std::sort(sorted.begin(), sorted.end());
-      onboard = {{"reference", fmt::format("kf-sequential, {}", f32 ? "float32 as the board" : "double")},
-                 {"samples", residuals.size()},
-                 {"rms", metric(std::sqrt(ss / static_cast<double>(residuals.size())), "deg/s")},
-                 {"max", metric(sorted.back(), "deg/s")},
-                 {"p99", metric(sorted[static_cast<size_t>(0.99 * static_cast<double>(sorted.size() - 1))], "deg/s")}};
     }
   }
 
