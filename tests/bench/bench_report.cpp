@@ -6,7 +6,6 @@
 // The capture is made once per machine (the emulator straight into an archive, about a minute)
 // and kept in $TMPDIR/gyrofuse_bench_24h with a stamp naming its size.
 #include <benchmark/benchmark.h>
-#include <fcntl.h>
 #include <sys/resource.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -22,6 +21,7 @@
 #include "gyrofuse/serialio/capture.hpp"
 #include "gyrofuse/serialio/emulator.hpp"
 #include "gyrofuse/serialio/model_json.hpp"
+#include "../process.hpp"
 
 namespace fs = std::filesystem;
 using namespace gyrofuse;
@@ -64,19 +64,7 @@ struct ChildRun {
 /// gyrofuse with these arguments, output discarded; wall time and peak RSS of the child.
 ChildRun run_gyrofuse(std::vector<std::string> args) {
   const auto t0 = std::chrono::steady_clock::now();
-  const pid_t pid = ::fork();
-  if (pid == 0) {
-    const int null = ::open("/dev/null", O_WRONLY);
-    ::dup2(null, 1);
-    ::dup2(null, 2);
-    std::vector<char*> argv;
-    std::string exe = GYROFUSE_EXE;
-    argv.push_back(exe.data());
-    for (auto& a : args) argv.push_back(a.data());
-    argv.push_back(nullptr);
-    ::execv(exe.c_str(), argv.data());
-    ::_exit(127);
-  }
+  const pid_t pid = test::spawn(std::move(args));
   int status = 0;
   rusage usage{};
   ::wait4(pid, &status, 0, &usage);
