@@ -1,0 +1,75 @@
+// gyrofuse demo end to end: the emulated L3G4200D board over a real pty, the serial capture,
+// the report. What the README promises a newcomer, checked on what the demo writes.
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <regex>
+
+#include "png_image.hpp"
+#include "process.hpp"
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+namespace {
+
+double method_value(const json& summary, const std::string& method, const char* key) {
+  for (const auto& m : summary["methods"])
+    if (m["method"] == method) return m[key]["value"].get<double>();
+  ADD_FAILURE() << "no method " << method;
+  return NAN;
+}
+
+}  // namespace
+
+// GIVEN nothing but the built tool WHEN `gyrofuse demo --out DIR` runs THEN it exits 0, prints
+// where the report is and a two-line summary, and the report is whole: every frame of the
+// 400 s board arrived over the pty with no CRC failure or gap, the errors are against the
+// simulator's truth, the float32 firmware matches the float32 reference exactly, the methods
+// rank as the theory says in the static segment, and every figure the page shows is a PNG.
+TEST(Demo, EmulatesCapturesAndReportsTheBoard) {
+  const fs::path out = fs::temp_directory_path() / ("gyrofuse_demo_" + std::to_string(::getpid())), log = out.string() + ".log";
+  fs::remove_all(out);
+  const pid_t pid = gyrofuse::test::spawn({"demo", "--out", out.string()}, log);
+  ASSERT_EQ(gyrofuse::test::wait_exit(pid), 0);
+  std::ifstream in_log(log);
+  const std::string printed((std::istreambuf_iterator<char>(in_log)), std::istreambuf_iterator<char>());
+  std::smatch where;
+  ASSERT_TRUE(std::regex_search(printed, where, std::regex("demo report: (\\S+index\\.html)"))) << printed;
+  EXPECT_EQ(fs::path(where[1].str()), fs::absolute(out / "report" / "index.html"));
+  EXPECT_NE(printed.find("  link: 440 frames"), std::string::npos) << printed;  // 400 science + 40 housekeeping
+  EXPECT_NE(printed.find("  turntable RMS error (deg/s): raw"), std::string::npos) << printed;
+
+  std::ifstream in(out / "report" / "summary.json");
+  const json s = json::parse(in);
+  EXPECT_EQ(s["input"]["samples"].get<int>(), 40000);  // 400 s at 100 Hz
+  EXPECT_EQ(s["link"]["frames_rejected_crc"].get<int>(), 0);
+  EXPECT_EQ(s["link"]["sequence_gaps"].get<int>(), 0);
+  EXPECT_EQ(s["error_reference"], "truth");
+  EXPECT_EQ(s["onboard_vs_reference"]["rms"]["value"].get<double>(), 0.0);
+  EXPECT_EQ(s["onboard_vs_reference"]["max"]["value"].get<double>(), 0.0);
+  const double raw = s["raw_rms_error"]["static"]["value"].get<double>();
+  const double mean = method_value(s, "mean", "static_rms_error");
+  const double kf = method_value(s, "kf-sequential", "static_rms_error");
+  // The mean of six gyros with white-noise correlation rho: sigma^2 (1 + 5 rho) / 6. Within 5 %:
+  // about 1e5 static samples per gyro (3 axes) pin each RMS to 0.2 %, and the biases add a little.
+  const double rho = s["theory"]["rho_white_estimated"].get<double>();
+  EXPECT_NEAR(mean / raw, std::sqrt((1.0 + 5.0 * rho) / 6.0), 0.05 * std::sqrt((1.0 + 5.0 * rho) / 6.0));
+  EXPECT_LT(kf, mean);
+  EXPECT_LT(method_value(s, "kf-dynamic", "dynamic_rms_error"), s["raw_rms_error"]["dynamic"]["value"].get<double>());
+
+  std::ifstream in_html(out / "report" / "index.html");
+  const std::string html((std::istreambuf_iterator<char>(in_html)), std::istreambuf_iterator<char>());
+  const std::regex img("<img src=\"([^\"]+)\"");
+  int figures = 0;
+  for (auto it = std::sregex_iterator(html.begin(), html.end(), img); it != std::sregex_iterator(); ++it, ++figures) {
+    const auto png = gyrofuse::test::read_png(out / "report" / (*it)[1].str());
+    EXPECT_EQ(png.width, 1600) << (*it)[1].str();
+    EXPECT_EQ(png.height, 900) << (*it)[1].str();
+  }
+  EXPECT_EQ(figures, 6);  // time series, Allan, residual, link health, comparison, histogram
+}
