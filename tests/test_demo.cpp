@@ -62,6 +62,19 @@ TEST(Demo, EmulatesCapturesAndReportsTheBoard) {
   EXPECT_LT(kf, mean);
   EXPECT_LT(method_value(s, "kf-dynamic", "dynamic_rms_error"), s["raw_rms_error"]["dynamic"]["value"].get<double>());
 
+  // The board runs kf-sequential in float32: its 1 Hz outputs have the reference's error
+  // distribution, so the 1-sigma of the on-board row matches kf-sequential's. About 400
+  // samples, correlated over the filter's few-second time constant: 20 % is a wide bound.
+  for (const char* axis : {"x", "y", "z"}) {
+    double board = NAN, reference = NAN;
+    for (const auto& row : s["table2"]) {
+      if (row["axis"] != axis) continue;
+      if (row["source"] == "on-board (1 Hz)") board = row["rate_precision_1sigma"]["value"].get<double>();
+      if (row["source"] == "kf-sequential") reference = row["rate_precision_1sigma"]["value"].get<double>();
+    }
+    EXPECT_NEAR(board / reference, 1.0, 0.2) << axis;
+  }
+
   std::ifstream in_html(out / "report" / "index.html");
   const std::string html((std::istreambuf_iterator<char>(in_html)), std::istreambuf_iterator<char>());
   const std::regex img("<img src=\"([^\"]+)\"");

@@ -99,9 +99,9 @@ struct Stats {
   core::AllanCurve curve;
 };
 
-/// Bias, 1-sigma and the Allan deviation of a series' static error. Takes the series by value
-/// and turns it into the error in place: one series of memory, not two.
-Stats error_stats(std::vector<double> series, const ErrorReference& ref, double dt) {
+/// Bias, 1-sigma and (with `allan`) the Allan deviation of a series' static error. Takes the
+/// series by value and turns it into the error in place: one series of memory, not two.
+Stats error_stats(std::vector<double> series, const ErrorReference& ref, double dt, bool allan = true) {
   Stats st;
   double sum = 0.0;
   long long n = 0;
@@ -121,6 +121,7 @@ Stats error_stats(std::vector<double> series, const ErrorReference& ref, double 
   for (double e : series)
     if (std::isfinite(e)) var += (e - st.bias) * (e - st.bias);
   st.sigma = std::sqrt(var / static_cast<double>(n - 1));
+  if (!allan) return st;
   // Trim leading and trailing NaN so the Allan grid covers the measured span.
   size_t first = 0, last = series.size();
   while (first < last && std::isnan(series[first])) ++first;
@@ -493,7 +494,37 @@ ReportResult write_report(const ReportRequest& rq) {
     for (size_t a = 0; a < o.table2.size(); ++a) t2[a].emplace_back(v.name, o.table2[a]);
   }
 
-  // Table 2 of the paper, per axis: each gyro, the mean and the reference methods.
+  // The board's own fused output in Table 2: it comes once per frame (each frame's last sample),
+  // so its bias and 1-sigma are those of that 1 Hz series against the same reference. No Allan
+  // terms: 1 Hz samples of a filtered output alias its noise, and their curve would not compare
+  // with the full-rate curves of the other rows.
+  if (g.has_onboard() && g.onboard().size() >= 3) {
+    const std::vector<io::OnboardOutput>& board = g.onboard();
+    std::vector<size_t> steps;
+    for (size_t j = 1; j < board.size(); ++j) steps.push_back(board[j].slot - board[j - 1].slot);
+    std::nth_element(steps.begin(), steps.begin() + static_cast<std::ptrdiff_t>(steps.size() / 2), steps.end());
+    const size_t every = std::max<size_t>(1, steps[steps.size() / 2]);  // slots per frame
+    const size_t first = board.front().slot, count = (board.back().slot - first) / every + 1;
+    for (int a = 0; a < axes; ++a) {
+      const ErrorReference& r = ref[static_cast<size_t>(a)];
+      ErrorReference at_frames;
+      at_frames.constant_dps = r.constant_dps;
+      at_frames.cls.assign(count, kUnused);
+      if (!r.truth_dps.empty()) at_frames.truth_dps.assign(count, kNan);
+      std::vector<double> series(count, kNan);
+      for (const io::OnboardOutput& o : board) {
+        if ((o.slot - first) % every != 0) continue;  // off the frame rhythm (a shorter frame)
+        const size_t j = (o.slot - first) / every;
+        series[j] = o.rate_dps[static_cast<size_t>(a)];
+        at_frames.cls[j] = r.cls[o.slot];
+        if (!r.truth_dps.empty()) at_frames.truth_dps[j] = r.truth_dps[o.slot];
+      }
+      t2[static_cast<size_t>(a)].emplace_back(fmt::format("on-board ({:g} Hz)", 1.0 / (static_cast<double>(every) * g.dt_s())),
+                                              error_stats(std::move(series), at_frames, static_cast<double>(every) * g.dt_s(), false));
+    }
+  }
+
+  // Table 2 of the paper, per axis: each gyro, the mean, the reference methods and the board.
   json table2 = json::array();
   std::vector<double> single_sigma;
   for (int i = 0; i < n; ++i) single_sigma.push_back(t2[0][static_cast<size_t>(i)].second.sigma);
@@ -554,10 +585,11 @@ ReportResult write_report(const ReportRequest& rq) {
     const render::Rgb colors[] = {render::palette::kOrange, render::palette::kSkyBlue, render::palette::kBlue, render::palette::kGreen};
     size_t color = 0;
     for (size_t r = 0; r < rows.size(); ++r) {
+      if (rows[r].second.curve.points.empty()) continue;  // no curve (the board's 1 Hz output)
       render::AllanSeries s;
       const bool gyro = r < static_cast<size_t>(n);
       s.label = gyro ? (r == 0 ? "single gyros" : "") : rows[r].first;
-      s.color = gyro ? render::palette::kGrey : colors[color++ % 4];
+      s.color = gyro ? render::palette::kGrey : colors[color++ % std::size(colors)];
       s.emphasise = !gyro;
       for (const auto& p : rows[r].second.curve.points) {
         s.tau_s.push_back(p.tau_s);
@@ -777,6 +809,10 @@ ReportResult write_report(const ReportRequest& rq) {
     }
     html += "</table>\n";
   }
+  if (g.has_onboard())
+    html += "<p>The on-board row is the board's own fused output, sent once per frame: its bias and 1&sigma; are "
+            "comparable with the other rows; it has no Allan terms, since samples once per frame of a filtered output "
+            "alias its noise.</p>\n";
   if (!onboard.is_null())
     html += fmt::format("<h2>On-board against reference</h2>\n<p>Reference: {}. Over {} board outputs: residual RMS {} deg/s, "
                         "99th percentile {} deg/s, maximum {} deg/s.</p>\n",
