@@ -47,6 +47,8 @@ struct EmulateSettings {
   double speed = 1.0;
   int baud = 921600;
   bool pty = false;
+  std::string onboard_method = "kf-sequential";  ///< the firmware's fusion
+  bool onboard_steady = false;
   io::Faults faults;
   std::vector<std::string> pauses, disconnects;
 };

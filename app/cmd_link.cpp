@@ -85,6 +85,7 @@ io::EmulatorOptions emulator_options(const EmulateSettings& s) {
   if (!s.duration.empty()) eo.spec.duration_s = parse_duration_s(s.duration, "--duration");
   if (s.seed) eo.spec.seed = *s.seed;
   if (eo.spec.lsb_dps > 0.0) eo.lsb_dps = eo.spec.lsb_dps;
+  eo.onboard = {*core::parse_method(s.onboard_method), s.onboard_steady};
   eo.faults = s.faults;
   return eo;
 }
@@ -212,6 +213,10 @@ void add_link_commands(CLI::App& app, Runner& run) {
     c->add_option("--baud", s->baud, "Baud rate for --port")->capture_default_str();
     c->add_option("--link", s->link, "With --pty: keep this symlink pointing at the current pty (like /dev/serial/by-id)");
     c->add_option("--record", s->record, "Also write the clean byte stream, before faults, to this file");
+    c->add_option("--onboard-method", s->onboard_method, "The firmware's fusion, run in float32 and announced in housekeeping")
+        ->check(CLI::IsMember({"mean", "blue", "kf-sequential", "kf-batch", "kf-dynamic"}))
+        ->capture_default_str();
+    c->add_flag("--onboard-steady-state", s->onboard_steady, "The firmware runs constant gains (kf-sequential, kf-dynamic)");
     c->add_option("--bit-flip-rate", s->faults.bit_flip_rate, "Probability per byte of a flipped bit")->check(CLI::Range(0.0, 1.0));
     c->add_option("--drop-rate", s->faults.drop_rate, "Probability per byte of dropping it")->check(CLI::Range(0.0, 1.0));
     c->add_option("--insert-rate", s->faults.insert_rate, "Probability per byte of inserting a random byte")->check(CLI::Range(0.0, 1.0));

@@ -66,7 +66,8 @@ reports::ReportResult run_report(const std::filesystem::path& input, const std::
     for (const auto& e : d.events) unplugs += e.find("\"event\":\"unplug\"") != std::string::npos ? 1 : 0;
     rq.link = reports::LinkHealth{d.stats, d.timeline, unplugs, d.events.size(), start};
     if (d.housekeeping) {
-      rq.board = reports::BoardInfo{d.housekeeping->serial, d.housekeeping->firmware, d.housekeeping->gyro_part, d.housekeeping->float32};
+      rq.board = reports::BoardInfo{d.housekeeping->serial, d.housekeeping->firmware, d.housekeeping->gyro_part, d.housekeeping->float32,
+                                    io::fusion_from_housekeeping(*d.housekeeping)};
       // The board's own model comes first: the reference reprocesses with what the board uses.
       rq.model = io::model_from_housekeeping(*d.housekeeping);
       rq.model_source = fmt::format("board housekeeping (serial {})", d.housekeeping->serial);

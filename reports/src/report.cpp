@@ -372,12 +372,23 @@ ReportResult write_report(const ReportRequest& rq) {
   json onboard = nullptr;
   std::vector<double> resid_t, resid_x;
   auto compare_onboard = [&] {
-    // On-board against reference: the reference kf-sequential in the board's arithmetic, at the
-    // instants the board reported its fused rate (each frame's last sample).
+    // On-board against reference: the method the board announces (kf-sequential when it says
+    // nothing), rerun in the board's arithmetic, at the instants the board reported its fused
+    // rate (each frame's last sample).
     if (g.has_onboard() && !g.onboard().empty()) {
-      progress("fuse", "kf-sequential in the board's arithmetic, against the on-board output");
       const bool f32 = !rq.board || rq.board->float32;
-      const core::FuserFactory f(model, {core::Method::kKfSequential, false});
+      const core::FuserOptions board_fusion = rq.board ? rq.board->fusion : core::FuserOptions{};
+      const std::string label = fmt::format("{}{}, {}", core::method_name(board_fusion.method), board_fusion.steady_state ? " steady" : "",
+                                            f32 ? "float32 as the board" : "double");
+      progress("fuse", label + ": the board's fusion again, against its output");
+      std::unique_ptr<core::FuserFactory> factory;
+      try {
+        factory = std::make_unique<core::FuserFactory>(model, board_fusion);
+      } catch (const std::invalid_argument& e) {
+        onboard = {{"reference", label}, {"samples", 0}, {"note", fmt::format("cannot rerun the board's fusion: {}", e.what())}};
+        return;
+      }
+      const core::FuserFactory& f = *factory;
       std::vector<double> residuals;
       const std::vector<io::OnboardOutput>& board = g.onboard();
       size_t next = 0;
@@ -403,7 +414,7 @@ ReportResult write_report(const ReportRequest& rq) {
         for (double r : residuals) ss += r * r;
         std::vector<double> sorted = residuals;
         std::sort(sorted.begin(), sorted.end());
-        onboard = {{"reference", fmt::format("kf-sequential, {}", f32 ? "float32 as the board" : "double")},
+        onboard = {{"reference", label},
                    {"samples", residuals.size()},
                    {"rms", metric(std::sqrt(ss / static_cast<double>(residuals.size())), "deg/s")},
                    {"max", metric(sorted.back(), "deg/s")},
@@ -676,7 +687,7 @@ ReportResult write_report(const ReportRequest& rq) {
     }
     metrics["raw_rate_precision_dps"] = std::isfinite(w) ? w : kNan;
   }
-  if (!onboard.is_null()) {
+  if (!onboard.is_null() && onboard.contains("rms")) {
     metrics["residual_rms_dps"] = onboard["rms"]["value"].get<double>();
     metrics["residual_max_dps"] = onboard["max"]["value"].get<double>();
     metrics["residual_p99_dps"] = onboard["p99"]["value"].get<double>();
@@ -813,7 +824,10 @@ ReportResult write_report(const ReportRequest& rq) {
     html += "<p>The on-board row is the board's own fused output, sent once per frame: its bias and 1&sigma; are "
             "comparable with the other rows; it has no Allan terms, since samples once per frame of a filtered output "
             "alias its noise.</p>\n";
-  if (!onboard.is_null())
+  if (!onboard.is_null() && onboard.contains("note"))
+    html += fmt::format("<h2>On-board against reference</h2>\n<p>Reference: {}. {}.</p>\n", html_escape(onboard["reference"].get<std::string>()),
+                        html_escape(onboard["note"].get<std::string>()));
+  else if (!onboard.is_null())
     html += fmt::format("<h2>On-board against reference</h2>\n<p>Reference: {}. Over {} board outputs: residual RMS {} deg/s, "
                         "99th percentile {} deg/s, maximum {} deg/s.</p>\n",
                         html_escape(onboard["reference"].get<std::string>()), onboard["samples"].get<size_t>(),

@@ -20,6 +20,34 @@ core::ArrayModel model_from_housekeeping(const Housekeeping& hk) {
   return m;
 }
 
+namespace {
+
+core::Method to_core(BoardMethod m) {
+  switch (m) {
+    case BoardMethod::kMean: return core::Method::kMean;
+    case BoardMethod::kBlue: return core::Method::kBlue;
+    case BoardMethod::kKfSequential: return core::Method::kKfSequential;
+    case BoardMethod::kKfBatch: return core::Method::kKfBatch;
+    case BoardMethod::kKfDynamic: return core::Method::kKfDynamic;
+  }
+  throw std::invalid_argument("housekeeping: unknown fusion method code");
+}
+
+BoardMethod to_board(core::Method m) {
+  switch (m) {
+    case core::Method::kMean: return BoardMethod::kMean;
+    case core::Method::kBlue: return BoardMethod::kBlue;
+    case core::Method::kKfSequential: return BoardMethod::kKfSequential;
+    case core::Method::kKfBatch: return BoardMethod::kKfBatch;
+    case core::Method::kKfDynamic: return BoardMethod::kKfDynamic;
+  }
+  throw std::invalid_argument("emulator: unknown fusion method");
+}
+
+}  // namespace
+
+core::FuserOptions fusion_from_housekeeping(const Housekeeping& hk) { return {to_core(hk.method), hk.steady_state}; }
+
 BoardEmulator::BoardEmulator(EmulatorOptions options)
     : options_(std::move(options)), sim_(options_.spec), fault_rng_(options_.faults.seed) {
   const double rate = options_.spec.rate_hz;
@@ -32,7 +60,9 @@ BoardEmulator::BoardEmulator(EmulatorOptions options)
   hk_.firmware = options_.firmware.substr(0, 16);
   hk_.gyro_part = options_.gyro_part.substr(0, 16);
   hk_.n_gyros = static_cast<std::uint8_t>(sim_.gyro_count());
-  hk_.method = BoardMethod::kKfSequential;
+  const core::FuserOptions announced = options_.announced.value_or(options_.onboard);
+  hk_.method = to_board(announced.method);
+  hk_.steady_state = announced.steady_state;
   hk_.float32 = true;
   hk_.dt_s = static_cast<float>(truth.dt_s);
   hk_.rho_white = static_cast<float>(truth.rho_white);
@@ -46,7 +76,7 @@ BoardEmulator::BoardEmulator(EmulatorOptions options)
     hk_.p0_bias_dps2.push_back(static_cast<float>(truth.p0_bias_dps2[static_cast<size_t>(i)]));
   }
   // The board fuses exactly what it announces, in float32.
-  board_fusion_ = std::make_unique<core::FuserFactory>(model_from_housekeeping(hk_), core::FuserOptions{core::Method::kKfSequential, false});
+  board_fusion_ = std::make_unique<core::FuserFactory>(model_from_housekeeping(hk_), options_.onboard);
   for (int a = 0; a < 3; ++a) axis_fusers_.push_back(board_fusion_->make<float>());
 }
 

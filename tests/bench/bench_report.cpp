@@ -17,10 +17,7 @@
 #include <string>
 #include <vector>
 
-#include "gyrofuse/serialio/archive.hpp"
-#include "gyrofuse/serialio/capture.hpp"
-#include "gyrofuse/serialio/emulator.hpp"
-#include "gyrofuse/serialio/model_json.hpp"
+#include "../emulated_capture.hpp"
 #include "../process.hpp"
 
 namespace fs = std::filesystem;
@@ -35,23 +32,7 @@ fs::path capture_24h() {
   const fs::path stamp = dir / "complete";
   if (fs::exists(stamp)) return dir;
   fs::remove_all(dir);
-  fs::create_directories(dir);
-  io::EmulatorOptions eo;
-  eo.spec = io::read_simulation_spec(fs::path(GYROFUSE_SOURCE_DIR) / "assets/presets/l3g4200d-array.json");
-  eo.spec.duration_s = kSeconds;
-  eo.lsb_dps = eo.spec.lsb_dps;
-  io::BoardEmulator emu(eo);
-  {
-    io::ArchiveWriter archive(dir / io::kArchiveName);
-    archive.event("open", "\"port\":\"bench\"");
-    std::vector<std::uint8_t> second;
-    while (emu.next_second(second)) {
-      archive.data(second);
-      second.clear();
-    }
-    archive.event("close");
-    archive.sync();
-  }
+  test::write_emulated_capture(dir, test::preset_board("l3g4200d-array", kSeconds));
   std::ofstream(stamp) << kSeconds << " s\n";
   return dir;
 }

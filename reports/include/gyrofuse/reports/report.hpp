@@ -8,6 +8,7 @@
 #include <string>
 #include <string_view>
 
+#include "gyrofuse/core/fusion.hpp"
 #include "gyrofuse/core/model.hpp"
 #include "gyrofuse/serialio/csv.hpp"
 #include "gyrofuse/serialio/capture.hpp"
@@ -30,6 +31,7 @@ struct LinkHealth {
 struct BoardInfo {
   std::string serial, firmware, gyro_part;
   bool float32 = true;  ///< the on-board filter runs in float32
+  core::FuserOptions fusion;  ///< the method it announces; the on-board check reruns it
 };
 
 struct ReportRequest {

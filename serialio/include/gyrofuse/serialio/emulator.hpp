@@ -4,6 +4,7 @@
 // optional fault injection (docs/protocol.md, "Emulator").
 #include <cstdint>
 #include <memory>
+#include <optional>
 #include <random>
 #include <string>
 #include <vector>
@@ -29,6 +30,11 @@ struct EmulatorOptions {
   std::string gyro_part = "L3G4200D";
   double lsb_dps = 0.00875;     ///< counts = round(rate / lsb), saturated to int16
   double start_time_s = 1000.0; ///< board time of the first sample
+  /// The firmware's fusion, run in float32 with the model it announces.
+  core::FuserOptions onboard{core::Method::kKfSequential, false};
+  /// What housekeeping says the firmware runs; empty: the truth. A different method here is a
+  /// firmware that does not do what it claims, for testing the on-board check.
+  std::optional<core::FuserOptions> announced;
   Faults faults;
 };
 
@@ -57,5 +63,7 @@ class BoardEmulator {
 
 /// The model a board announces, as the reference uses it (float32 values widened to double).
 [[nodiscard]] core::ArrayModel model_from_housekeeping(const Housekeeping& hk);
+/// The fusion a board announces: its method code and steady-state flag.
+[[nodiscard]] core::FuserOptions fusion_from_housekeeping(const Housekeeping& hk);
 
 }  // namespace gyrofuse::io

@@ -1,0 +1,38 @@
+#pragma once
+// A capture directory written straight from the board emulator, without a link: what capture
+// would record from a perfect cable. For tests and benchmarks that need a capture of a given
+// board fast (a day of data takes about a minute instead of a day).
+#include <filesystem>
+#include <vector>
+
+#include "gyrofuse/serialio/archive.hpp"
+#include "gyrofuse/serialio/capture.hpp"
+#include "gyrofuse/serialio/emulator.hpp"
+#include "gyrofuse/serialio/model_json.hpp"
+
+namespace gyrofuse::test {
+
+/// The preset's board (spec from assets/presets) with the given options for the rest.
+inline io::EmulatorOptions preset_board(const char* preset, double duration_s) {
+  io::EmulatorOptions eo;
+  eo.spec = io::read_simulation_spec(std::filesystem::path(GYROFUSE_SOURCE_DIR) / "assets/presets" / (std::string(preset) + ".json"));
+  eo.spec.duration_s = duration_s;
+  eo.lsb_dps = eo.spec.lsb_dps;
+  return eo;
+}
+
+inline void write_emulated_capture(const std::filesystem::path& dir, const io::EmulatorOptions& options) {
+  std::filesystem::create_directories(dir);
+  io::BoardEmulator emu(options);
+  io::ArchiveWriter archive(dir / io::kArchiveName);
+  archive.event("open", "\"port\":\"emulator\"");
+  std::vector<std::uint8_t> second;
+  while (emu.next_second(second)) {
+    archive.data(second);
+    second.clear();
+  }
+  archive.event("close");
+  archive.sync();
+}
+
+}  // namespace gyrofuse::test

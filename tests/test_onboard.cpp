@@ -1,0 +1,74 @@
+// On-board against reference: the report reruns the fusion the board announces in its
+// housekeeping, in the board's arithmetic, and compares at the board's output instants. A
+// correct firmware matches to the bit whatever its method; one that does not do what it claims
+// is caught.
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+
+#include "emulated_capture.hpp"
+#include "process.hpp"
+
+namespace fs = std::filesystem;
+using namespace gyrofuse;
+using nlohmann::json;
+
+namespace {
+
+fs::path scratch(const std::string& name) {
+  const auto p = fs::temp_directory_path() / ("gyrofuse_onboard_" + std::to_string(::getpid()) + "_" + name);
+  fs::remove_all(p);
+  return p;
+}
+
+json report_of(const io::EmulatorOptions& board, const std::string& name, const std::string& spec = "") {
+  const fs::path capture = scratch(name), out = scratch(name + "_report");
+  test::write_emulated_capture(capture, board);
+  std::vector<std::string> args = {"report", capture.string(), "--out", out.string()};
+  if (!spec.empty()) args.insert(args.end(), {"--spec", spec});
+  const int code = test::wait_exit(test::spawn(args, scratch(name + ".log")));
+  EXPECT_EQ(code, spec.empty() ? 0 : 1) << name;
+  std::ifstream in(out / "summary.json");
+  return json::parse(in);
+}
+
+}  // namespace
+
+// GIVEN boards whose firmware runs blue, kf-dynamic or constant-gain kf-dynamic, and says so
+// WHEN reported THEN the reference reruns that method in float32 and matches every output
+// exactly.
+TEST(Onboard, EachAnnouncedMethodIsRerunAndMatchesToTheBit) {
+  const std::pair<core::FuserOptions, const char*> firmwares[] = {
+      {{core::Method::kBlue, false}, "blue, float32 as the board"},
+      {{core::Method::kKfDynamic, false}, "kf-dynamic, float32 as the board"},
+      {{core::Method::kKfDynamic, true}, "kf-dynamic steady, float32 as the board"}};
+  for (const auto& [fusion, label] : firmwares) {
+    io::EmulatorOptions board = test::preset_board("l3g4200d-array", 30);
+    board.onboard = fusion;
+    const json s = report_of(board, std::string(core::method_name(fusion.method)) + (fusion.steady_state ? "_steady" : ""));
+    EXPECT_EQ(s["onboard_vs_reference"]["reference"], label);
+    EXPECT_EQ(s["onboard_vs_reference"]["samples"].get<int>(), 90);  // 30 frames x 3 axes
+    EXPECT_EQ(s["onboard_vs_reference"]["max"]["value"].get<double>(), 0.0) << label;
+  }
+}
+
+// GIVEN a firmware that announces kf-sequential but runs blue (a wrong build, a mis-set flag)
+// WHEN checked out against a residual limit THEN the residual is of the size of the difference
+// between the two filters, far above float rounding, and the verdict fails on it.
+TEST(Onboard, AFirmwareThatDoesNotRunWhatItAnnouncesFails) {
+  io::EmulatorOptions board = test::preset_board("l3g4200d-array", 30);
+  board.onboard = {core::Method::kBlue, false};
+  board.announced = core::FuserOptions{core::Method::kKfSequential, false};
+  const fs::path spec = scratch("spec.toml");
+  std::ofstream(spec) << "name = \"firmware check\"\n[limits.residual_rms_dps]\nmax = 1e-4\n";
+  const json s = report_of(board, "lying", spec.string());
+  EXPECT_EQ(s["onboard_vs_reference"]["reference"], "kf-sequential, float32 as the board");
+  // blue carries the white noise of the array (0.3 deg/s for this preset), kf-sequential
+  // filters it: their difference is a large fraction of that.
+  EXPECT_GT(s["onboard_vs_reference"]["rms"]["value"].get<double>(), 0.05);
+  EXPECT_EQ(s["verdict"]["result"], "FAIL");
+  EXPECT_NE(s["verdict"]["reasons"][0].get<std::string>().find("residual_rms_dps"), std::string::npos);
+}
