@@ -212,7 +212,11 @@ class UsbBulkLink final : public ByteLink {
     UsbBulkLink& self = *slot.link;
     slot.in_flight = false;
     --self.in_flight_;
-    if (self.stopping_ || t->status == LIBUSB_TRANSFER_CANCELLED) return;
+    if (t->status == LIBUSB_TRANSFER_CANCELLED) {  // bytes that arrived before the cancel still count
+      self.queued_.insert(self.queued_.end(), slot.buffer.begin(), slot.buffer.begin() + t->actual_length);
+      return;
+    }
+    if (self.stopping_) return;
     switch (t->status) {
       case LIBUSB_TRANSFER_COMPLETED:
         self.queued_.insert(self.queued_.end(), slot.buffer.begin(), slot.buffer.begin() + t->actual_length);
@@ -222,7 +226,11 @@ class UsbBulkLink final : public ByteLink {
         if (!self.end_) self.end_ = ReadResult{ReadStatus::kHangup, 0, "USB device disconnected"};
         return;
       case LIBUSB_TRANSFER_STALL:
-        self.stalled_ = true;  // cleared in read(), once no transfer is in flight
+        // The endpoint is halted and the transfers queued behind this one would wait forever:
+        // take them back; read() clears the halt once all have returned, then resubmits.
+        self.stalled_ = true;
+        for (auto& other : self.slots_)
+          if (other->in_flight) libusb_cancel_transfer(other->transfer);
         return;
       default:  // ERROR, OVERFLOW, TIMED_OUT: bytes of this transfer are lost; retry a bounded number of times
         if (++self.consecutive_errors_ >= kMaxConsecutiveErrors && !self.end_)

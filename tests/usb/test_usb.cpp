@@ -245,6 +245,33 @@ TEST(Usb, UnplugMidStreamThenReplugAtANewAddress) {
   EXPECT_EQ(d.stats.bytes_rejected + d.stats.bytes_skipped, 0u);
 }
 
+// GIVEN a capture in progress WHEN the board stalls its bulk IN endpoint mid-stream THEN the
+// host takes its other transfers back, clears the halt once, resubmits, and the stream goes on
+// with nothing lost and no unplug logged.
+TEST(Usb, AStalledEndpointIsClearedAndTheStreamResumes) {
+  TestBed tb;
+  VirtualUsbBoard board(tb.bed, "usb1", 1, UsbDescriptor{});
+  board.plug(4);
+  const auto sent = board_bytes(20);
+  const size_t part = sent.size() / 3;
+  const fs::path dir = scratch("stall");
+  BackgroundCapture capture("1209:0001:GF-0042", dir);
+  ASSERT_TRUE(wait_until([&] { return board.max_bulk_in_flight() == 8; }));
+  board.send(std::span(sent).first(part));
+  ASSERT_TRUE(wait_until([&] { return board.bytes_waiting() == 0; }));
+  board.stall();
+  board.send(std::span(sent).subspan(part));
+  ASSERT_TRUE(wait_until([&] { return board.bytes_waiting() == 0; }));
+  std::this_thread::sleep_for(300ms);
+  const io::CaptureResult r = capture.finish();
+
+  EXPECT_EQ(board.halts_cleared(), 1);
+  EXPECT_EQ(r.unplugs, 0);
+  std::vector<std::string> events;
+  EXPECT_EQ(archive_bytes(dir, events), sent);
+  EXPECT_EQ(io::decode_capture(dir).stats.frames_science, 20u);
+}
+
 // The command line end to end: `gyrofuse capture --usb` in a child process, which inherits the
 // test bed ($UMOCKDEV_DIR and the preload) while this process plays the board.
 TEST(Usb, CaptureCommandRecordsTheBoard) {

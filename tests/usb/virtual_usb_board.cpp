@@ -130,6 +130,15 @@ bool VirtualUsbBoard::claimed() const {
   std::lock_guard lock(mutex_);
   return claimed_;
 }
+int VirtualUsbBoard::halts_cleared() const {
+  std::lock_guard lock(mutex_);
+  return halts_cleared_;
+}
+
+void VirtualUsbBoard::stall() {
+  std::lock_guard lock(mutex_);
+  stall_pending_ = true;
+}
 
 gboolean VirtualUsbBoard::on_ioctl(UMockdevIoctlBase*, UMockdevIoctlClient* client, gpointer self) {
   return static_cast<VirtualUsbBoard*>(self)->handle(client);
@@ -165,6 +174,10 @@ gboolean VirtualUsbBoard::handle(UMockdevIoctlClient* client) {
       umockdev_ioctl_client_complete(client, 0, 0);
       break;
     case USBDEVFS_CLEAR_HALT:
+      if (halted_) ++halts_cleared_;
+      halted_ = false;
+      umockdev_ioctl_client_complete(client, 0, 0);
+      break;
     case USBDEVFS_RESETEP:
     case USBDEVFS_RESET:
       umockdev_ioctl_client_complete(client, 0, 0);
@@ -236,7 +249,14 @@ void VirtualUsbBoard::reap(UMockdevIoctlClient* client) {
   if (!done_.empty()) {
     urb_data = done_.front();
     done_.pop_front();
-  } else if (present_ && !bulk_in_flight_.empty() && !waiting_.empty()) {
+  } else if (present_ && stall_pending_ && !bulk_in_flight_.empty()) {
+    urb_data = bulk_in_flight_.front();
+    bulk_in_flight_.pop_front();
+    urb_of(urb_data)->status = -EPIPE;
+    urb_of(urb_data)->actual_length = 0;
+    stall_pending_ = false;
+    halted_ = true;
+  } else if (present_ && !halted_ && !bulk_in_flight_.empty() && !waiting_.empty()) {
     urb_data = bulk_in_flight_.front();
     bulk_in_flight_.pop_front();
     usbdevfs_urb* urb = urb_of(urb_data);

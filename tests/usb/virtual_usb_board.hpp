@@ -41,11 +41,15 @@ class VirtualUsbBoard {
   void unplug();
   /// Bytes the board will put on its bulk IN endpoint, in chunks of varying size.
   void send(std::span<const std::uint8_t> bytes);
+  /// The endpoint halts: the next bulk URB ends with -EPIPE (a stall) and the endpoint stays
+  /// halted, delivering nothing, until the host clears it (CLEAR_HALT).
+  void stall();
 
   [[nodiscard]] size_t bytes_waiting() const;
   [[nodiscard]] size_t max_bulk_in_flight() const;
   [[nodiscard]] size_t bulk_urb_bytes() const;  ///< buffer length of the bulk URBs seen
   [[nodiscard]] bool claimed() const;
+  [[nodiscard]] int halts_cleared() const;
 
  private:
   static gboolean on_ioctl(UMockdevIoctlBase* handler, UMockdevIoctlClient* client, gpointer self);
@@ -63,6 +67,8 @@ class VirtualUsbBoard {
 
   mutable std::mutex mutex_;  // the handler runs in umockdev's worker thread
   bool present_ = false, claimed_ = false;
+  bool stall_pending_ = false, halted_ = false;
+  int halts_cleared_ = 0;
   std::deque<std::uint8_t> waiting_;
   std::deque<UMockdevIoctlData*> bulk_in_flight_;  // submitted, not yet reaped (we hold a ref)
   std::deque<UMockdevIoctlData*> done_;            // completed, to be reaped first
