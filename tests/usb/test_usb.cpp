@@ -12,10 +12,7 @@
 #include <fstream>
 #include <thread>
 
-#include "gyrofuse/serialio/archive.hpp"
-#include "gyrofuse/serialio/capture.hpp"
-#include "gyrofuse/serialio/emulator.hpp"
-#include "gyrofuse/serialio/model_json.hpp"
+#include "../emulated_capture.hpp"
 #include "gyrofuse/serialio/usb.hpp"
 #include "virtual_usb_board.hpp"
 
@@ -41,11 +38,7 @@ struct TestBed {
 
 /// `seconds` of the L3G4200D preset board as the emulator sends it (housekeeping + science).
 std::vector<std::uint8_t> board_bytes(int seconds) {
-  io::EmulatorOptions eo;
-  eo.spec = io::read_simulation_spec(fs::path(GYROFUSE_SOURCE_DIR) / "assets/presets/l3g4200d-array.json");
-  eo.spec.duration_s = seconds;
-  eo.lsb_dps = eo.spec.lsb_dps;
-  io::BoardEmulator emu(eo);
+  io::BoardEmulator emu(test::preset_board("l3g4200d-array", seconds));
   std::vector<std::uint8_t> all, second;
   while (emu.next_second(second)) {
     all.insert(all.end(), second.begin(), second.end());
