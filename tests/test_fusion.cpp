@@ -355,3 +355,36 @@ TEST(Fusion, SharedCovarianceAcrossAxesIsBitExact) {
       }
     }
 }
+
+// BoardFuser, the push-based form the report streams through: every method and variant, the
+// three axes stepped together with a common gap, equals fuse_axis on each axis bit for bit.
+TEST(Fusion, BoardFuserStreamsEveryMethodBitExact) {
+  const core::ArrayModel m = test::six_gyro_model(0.2);
+  std::vector<std::vector<double>> axes;
+  for (std::uint64_t seed : {61u, 62u, 63u}) axes.push_back(test::draw_from_model(m, 2000, seed).samples_dps);
+  const size_t gap = 700;  // sample 700 is missing on every axis
+  for (auto& a : axes)
+    for (int i = 0; i < 6; ++i) a[gap * 6 + static_cast<size_t>(i)] = NAN;
+  const std::pair<Method, bool> variants[] = {{Method::kMean, false},         {Method::kBlue, false},
+                                              {Method::kKfSequential, false}, {Method::kKfSequential, true},
+                                              {Method::kKfBatch, false},      {Method::kKfDynamic, false},
+                                              {Method::kKfDynamic, true}};
+  for (const auto& [method, steady] : variants) {
+    const FuserFactory f(m, {method, steady});
+    core::BoardFuser<double> board(f, 3);
+    std::vector<core::FusedSeries> alone;
+    for (const auto& a : axes) alone.push_back(core::fuse_axis(f, Arith::kDouble, a));
+    std::array<core::RateEstimate<double>, 3> est{};
+    for (size_t k = 0; k < 2000; ++k) {
+      std::array<std::span<const double>, 3> y;
+      for (size_t a = 0; a < 3; ++a) y[a] = std::span<const double>(&axes[a][k * 6], 6);
+      if (k == gap) board.skip(est.data());
+      else board.step(y.data(), est.data());
+      for (size_t a = 0; a < 3; ++a) {
+        const double expected = alone[a].rate_dps[k];
+        if (std::isnan(expected)) ASSERT_TRUE(std::isnan(est[a].rate_dps)) << core::method_name(method) << " k " << k;
+        else ASSERT_EQ(est[a].rate_dps, expected) << core::method_name(method) << (steady ? " steady" : "") << " axis " << a << " k " << k;
+      }
+    }
+  }
+}
