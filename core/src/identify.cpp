@@ -40,11 +40,12 @@ WhiteNoiseStats white_noise_statistics(std::span<const double> y, int n) {
   return s;
 }
 
-IdentifiedModel identify_model(const std::vector<std::vector<double>>& axes, int n, double dt_s, double q_rate_dps2) {
+IdentifiedModel identify_model(const StaticSamples& samples, double dt_s, double q_rate_dps2) {
+  const int n = samples.gyros;
   if (n < 1 || n > kMaxGyros) throw std::invalid_argument("identify: gyro count must be 1..16");
-  if (axes.empty()) throw std::invalid_argument("identify: no axes");
-  const size_t nn = static_cast<size_t>(n);
-  const size_t count = axes.front().size() / nn;
+  if (samples.axes < 1) throw std::invalid_argument("identify: no axes");
+  const size_t nn = static_cast<size_t>(n), n_axes = static_cast<size_t>(samples.axes);
+  const size_t count = samples.count;
   constexpr size_t kMinSamples = 1000;
   if (count < kMinSamples) {
     std::ostringstream e;
@@ -58,13 +59,13 @@ IdentifiedModel identify_model(const std::vector<std::vector<double>>& axes, int
   m.dt_s = dt_s;
   m.rate_ar_coeff = 1.0;
   m.q_rate_dps2 = q_rate_dps2;
-  const double nax = static_cast<double>(axes.size());
+  const double nax = static_cast<double>(n_axes);
 
   Eigen::MatrixXd r_sum = Eigen::MatrixXd::Zero(n, n);
   double rho_sum = 0.0;
   long long pairs = 0;
-  for (const auto& axis : axes) {
-    const WhiteNoiseStats ws = white_noise_statistics(axis, n);
+  for (int a = 0; a < samples.axes; ++a) {
+    const WhiteNoiseStats ws = white_noise_statistics(samples.axis(a), n);
     r_sum += ws.covariance_dps2;
     rho_sum += ws.rho_mean;
     pairs += ws.pairs;
@@ -72,14 +73,13 @@ IdentifiedModel identify_model(const std::vector<std::vector<double>>& axes, int
   const Eigen::MatrixXd r = r_sum / nax;
   m.rho_white = n > 1 ? rho_sum / nax : 0.0;
 
-  std::vector<double> q_sum(nn, 0.0), q_rel(nn, 0.0), p0(nn, 0.0), tau_b(nn, 0.0), means(nn * axes.size());
-  std::vector<double> channel(count);
-  for (size_t a = 0; a < axes.size(); ++a) {
+  std::vector<double> q_sum(nn, 0.0), q_rel(nn, 0.0), p0(nn, 0.0), tau_b(nn, 0.0), means(nn * n_axes);
+  for (size_t a = 0; a < n_axes; ++a) {
     for (size_t i = 0; i < nn; ++i) {
+      const std::vector<double> channel = samples.channel(static_cast<int>(a), static_cast<int>(i));
       double sum = 0.0;
       size_t finite = 0;
       for (size_t k = 0; k < count; ++k) {
-        channel[k] = axes[a][k * nn + i];
         if (std::isfinite(channel[k])) {
           sum += channel[k];
           ++finite;
@@ -117,7 +117,7 @@ IdentifiedModel identify_model(const std::vector<std::vector<double>>& axes, int
     m.sigma_dps.push_back(sigma);
     m.q_bias_dps2.push_back(q_sum[i] / nax);
     double spread = 0.0;
-    for (size_t a = 0; a < axes.size(); ++a) spread += std::pow(means[a * nn + i] - grand, 2) / nax;
+    for (size_t a = 0; a < n_axes; ++a) spread += std::pow(means[a * nn + i] - grand, 2) / nax;
     m.p0_bias_dps2.push_back(std::max(spread + p0[i] / nax, 1e-8));
     out.uncertainty.sigma_dps.push_back(sigma / std::sqrt(2.0 * static_cast<double>(pairs)));
     out.uncertainty.q_bias_dps2.push_back(q_rel[i] * m.q_bias_dps2.back());
@@ -132,22 +132,26 @@ IdentifiedModel identify_model(const std::vector<std::vector<double>>& axes, int
     double tb = 0.0;
     for (double t : tau_b) tb += t / static_cast<double>(nn);
     const long long mb = std::max(1LL, std::llround(tb / dt_s));
-    std::vector<std::vector<double>> ch(nn, std::vector<double>(count));
-    for (const auto& axis : axes) {
-      for (size_t i = 0; i < nn; ++i)
-        for (size_t k = 0; k < count; ++k) ch[i][k] = axis[k * nn + i];
+    // Two channels in memory at a time: each is read again for every pair it is in.
+    for (int a = 0; a < samples.axes; ++a) {
       std::vector<double> drift(nn);
-      for (size_t i = 0; i < nn; ++i)
-        drift[i] = allan_covariance(ch[i], ch[i], mb) -
+      for (size_t i = 0; i < nn; ++i) {
+        const std::vector<double> ci = samples.channel(a, static_cast<int>(i));
+        drift[i] = allan_covariance(ci, ci, mb) -
                    r(static_cast<Eigen::Index>(i), static_cast<Eigen::Index>(i)) / static_cast<double>(mb);
-      for (size_t i = 0; i < nn; ++i)
+      }
+      for (size_t i = 0; i < nn; ++i) {
+        if (!(drift[i] > 0.0)) continue;
+        const std::vector<double> ci = samples.channel(a, static_cast<int>(i));
         for (size_t j = i + 1; j < nn; ++j) {
-          if (!(drift[i] > 0.0 && drift[j] > 0.0)) continue;
-          const double cij = allan_covariance(ch[i], ch[j], mb) -
+          if (!(drift[j] > 0.0)) continue;
+          const std::vector<double> cj = samples.channel(a, static_cast<int>(j));
+          const double cij = allan_covariance(ci, cj, mb) -
                              r(static_cast<Eigen::Index>(i), static_cast<Eigen::Index>(j)) / static_cast<double>(mb);
           rho_b += cij / std::sqrt(drift[i] * drift[j]);
           ++rho_terms;
         }
+      }
     }
     edf_b = std::max(1.0, static_cast<double>(count) / static_cast<double>(mb));
   }
@@ -157,6 +161,22 @@ IdentifiedModel identify_model(const std::vector<std::vector<double>>& axes, int
   out.uncertainty.rho_bias = (1.0 - m.rho_bias * m.rho_bias) / std::sqrt(edf_b);
   if (const std::string err = validate(m); !err.empty()) throw std::invalid_argument("identify: " + err);
   return out;
+}
+
+IdentifiedModel identify_model(const std::vector<std::vector<double>>& axes, int n, double dt_s, double q_rate_dps2) {
+  if (n < 1 || n > kMaxGyros) throw std::invalid_argument("identify: gyro count must be 1..16");
+  const size_t nn = static_cast<size_t>(n);
+  StaticSamples samples;
+  samples.axes = static_cast<int>(axes.size());
+  samples.gyros = n;
+  samples.count = axes.empty() ? 0 : axes.front().size() / nn;
+  samples.axis = [&](int a) { return axes[static_cast<size_t>(a)]; };
+  samples.channel = [&](int a, int i) {
+    std::vector<double> c(samples.count);
+    for (size_t k = 0; k < samples.count; ++k) c[k] = axes[static_cast<size_t>(a)][k * nn + static_cast<size_t>(i)];
+    return c;
+  };
+  return identify_model(samples, dt_s, q_rate_dps2);
 }
 
 }  // namespace gyrofuse::core

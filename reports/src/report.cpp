@@ -258,10 +258,19 @@ ReportResult write_report(const ReportRequest& rq) {
     model = *rq.model;
   } else {
     progress("identify", "no model given: identifying it from the data");
-    std::vector<std::vector<double>> samples;
-    for (int a = 0; a < axes; ++a) samples.push_back(g.axis_samples(a));
+    // Straight from the grid, one axis or channel at a time (a day of one axis is 415 MB).
+    core::StaticSamples samples;
+    samples.axes = axes;
+    samples.gyros = n;
+    samples.count = slots;
+    samples.axis = [&](int a) { return g.axis_samples(a); };
+    samples.channel = [&](int a, int i) {
+      std::vector<double> c(slots);
+      for (size_t k = 0; k < slots; ++k) c[k] = g.value_dps(k, a, i);
+      return c;
+    };
     try {
-      model = core::identify_model(samples, n, g.dt_s(), 1e-10).model;
+      model = core::identify_model(samples, g.dt_s(), 1e-10).model;
     } catch (const std::invalid_argument& e) {
       io::throw_bad_input(fmt::format("{}: no model was given and identifying one failed: {} (pass --model)", input, e.what()));
     }

@@ -2,6 +2,7 @@
 // Cross-gyro noise statistics and identification of the array model from a static capture
 // (docs/allan.md, "identify").
 #include <Eigen/Core>
+#include <functional>
 #include <span>
 #include <string>
 #include <vector>
@@ -42,9 +43,22 @@ struct IdentifiedModel {
   std::vector<ChannelNoise> channels;
 };
 
-/// Identifies the model from a static capture: axes[a] is sample-major (k*N + i) for axis a.
-/// q_rate_dps2 is not observable from a static test and is taken from the caller.
-/// Throws std::invalid_argument naming what the data is too short for.
+/// A static capture as identify reads it, on demand, so that a caller holding the samples in a
+/// compact form never expands all of them at once: one axis (for the white-noise covariance)
+/// or one channel (for the Allan deviations) at a time, NaN in the gaps.
+struct StaticSamples {
+  int axes = 0, gyros = 0;
+  size_t count = 0;                                                  ///< samples per channel
+  std::function<std::vector<double>(int axis)> axis;                 ///< sample-major [k * N + i]
+  std::function<std::vector<double>(int axis, int gyro)> channel;    ///< [k]
+};
+
+/// Identifies the model from a static capture. q_rate_dps2 is not observable from a static
+/// test and is taken from the caller. Throws std::invalid_argument naming what the data is too
+/// short for.
+[[nodiscard]] IdentifiedModel identify_model(const StaticSamples& samples, double dt_s, double q_rate_dps2);
+
+/// The same from whole axes in memory: axes[a] is sample-major (k*N + i) for axis a.
 [[nodiscard]] IdentifiedModel identify_model(const std::vector<std::vector<double>>& axes, int n, double dt_s,
                                              double q_rate_dps2);
 
