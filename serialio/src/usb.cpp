@@ -77,7 +77,7 @@ bool find_bulk_in(libusb_device* dev, Probe& p) {
 }
 
 /// Opens every device with the identity's VID:PID in turn. `take` may keep the probe's handle
-/// (returns true, and the walk stops); otherwise the handle is closed.
+/// (returns true); otherwise the handle is closed.
 void probe_devices(libusb_context* ctx, const UsbId& id, const std::function<bool(Probe&)>& take) {
   libusb_device** list = nullptr;
   const ssize_t n = libusb_get_device_list(ctx, &list);
@@ -103,9 +103,7 @@ void probe_devices(libusb_context* ctx, const UsbId& id, const std::function<boo
       else
         find_bulk_in(dev, p);
     }
-    const bool kept = take(p);
-    if (!kept && p.handle) libusb_close(p.handle);
-    if (kept) break;
+    if (!take(p) && p.handle) libusb_close(p.handle);
   }
   libusb_free_device_list(list, 1);
 }
@@ -277,20 +275,31 @@ class UsbSource final : public LinkSource {
 
   std::unique_ptr<ByteLink> connect(std::string& error) override {
     arrived_ = false;
-    std::optional<Probe> chosen;
+    std::vector<Probe> usable;
     std::vector<std::string> seen;
     probe_devices(ctx_->get(), id_, [&](Probe& p) {
       if (!p.board.problem.empty()) {
         seen.push_back(fmt::format("bus {:03d} address {:03d}: {}", p.board.bus, p.board.address, p.board.problem));
         return false;
       }
-      chosen = p;
+      usable.push_back(p);
       return true;
     });
-    if (!chosen) {
+    if (usable.empty()) {
       error = fmt::format("{}: no such device{}", name(), seen.empty() ? "" : fmt::format(" ({})", fmt::join(seen, "; ")));
       return nullptr;
     }
+    if (usable.size() > 1) {
+      // Two boards answer: recording either could be the wrong one, so neither is.
+      std::vector<std::string> serials;
+      for (const Probe& p : usable) {
+        serials.push_back(fmt::format("'{}' on bus {:03d} address {:03d}", p.board.serial, p.board.bus, p.board.address));
+        libusb_close(p.handle);
+      }
+      error = fmt::format("{}: {} boards match ({}); name one with VID:PID:SERIAL", name(), usable.size(), fmt::join(serials, ", "));
+      return nullptr;
+    }
+    const Probe* chosen = &usable.front();
     libusb_set_auto_detach_kernel_driver(chosen->handle, 1);  // LIBUSB_ERROR_NOT_SUPPORTED off Linux: harmless
     if (const int r = libusb_claim_interface(chosen->handle, chosen->interface_number); r < 0) {
       error = fmt::format("{}: cannot claim interface {}: {}", name(), chosen->interface_number, usb_error(r));

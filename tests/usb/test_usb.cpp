@@ -167,6 +167,28 @@ TEST(Usb, EnumeratesByVidPidAndSerial) {
   EXPECT_NE(error.find("serial number 'GF-0042', not 'GF-9999'"), std::string::npos) << error;
 }
 
+// GIVEN two boards of the same VID:PID on the bench WHEN a capture names only the VID:PID THEN
+// it records neither (either could be the wrong one) and says which serials to choose from;
+// WHEN it names a serial THEN it gets that board.
+TEST(Usb, TwoBoardsOfOneVidPidNeedASerial) {
+  TestBed tb;
+  VirtualUsbBoard a(tb.bed, "usb1", 1, UsbDescriptor{});
+  VirtualUsbBoard b(tb.bed, "usb2", 2, UsbDescriptor{0x1209, 0x0001, 0xff, "GF-0043"});
+  a.plug(3);
+  b.plug(9);
+  std::string error;
+  EXPECT_FALSE(io::usb_source({0x1209, 0x0001, ""})->connect(error));
+  EXPECT_NE(error.find("2 boards match"), std::string::npos) << error;
+  EXPECT_NE(error.find("'GF-0042' on bus 001 address 003"), std::string::npos) << error;
+  EXPECT_NE(error.find("'GF-0043' on bus 002 address 009"), std::string::npos) << error;
+  EXPECT_FALSE(a.claimed());
+  EXPECT_FALSE(b.claimed());
+  auto link = io::usb_source({0x1209, 0x0001, "GF-0043"})->connect(error);
+  ASSERT_TRUE(link) << error;
+  EXPECT_TRUE(b.claimed());
+  EXPECT_FALSE(a.claimed());
+}
+
 // GIVEN the board streaming 30 s of frames WHEN captured over libusb THEN the archive holds
 // exactly the bytes sent, in order, though they arrived in chunks of 1 B to 16 KiB over 8
 // transfers in flight; every frame decodes and there is no gap.
