@@ -8,11 +8,13 @@
 #include <termios.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <vector>
 
 #include "gyrofuse/serialio/usb.hpp"
 
@@ -39,17 +41,18 @@ speed_t standard_speed(int baud) {
 
 }  // namespace
 
-std::string PortSpec::resolve() const {
+std::string PortSpec::resolve(std::string& error) const {
   if (text.rfind("usb:", 0) != 0) {
     std::error_code ec;
-    return std::filesystem::exists(text, ec) ? text : std::string();
+    if (std::filesystem::exists(text, ec)) return text;
+    error = fmt::format("{}: no such device", text);
+    return {};
   }
   // usb:VID:PID[:SERIAL], matched against the USB device above each tty in sysfs.
-  std::string error;
   const auto id = parse_usb_id(std::string_view(text).substr(4), error);
   if (!id) return {};
   const std::string vid = fmt::format("{:04x}", id->vid), pid = fmt::format("{:04x}", id->pid);
-  const std::string& serial = id->serial;
+  std::vector<std::string> matches, serials;
   std::error_code ec;
   for (const auto& entry : std::filesystem::directory_iterator("/sys/class/tty", ec)) {
     std::filesystem::path dev = std::filesystem::canonical(entry.path() / "device", ec);
@@ -59,12 +62,19 @@ std::string PortSpec::resolve() const {
     }
     for (int up = 0; up < 4 && !dev.empty(); ++up, dev = dev.parent_path()) {
       if (!std::filesystem::exists(dev / "idVendor", ec)) continue;
-      if (read_line(dev / "idVendor") == vid && read_line(dev / "idProduct") == pid &&
-          (serial.empty() || read_line(dev / "serial") == serial))
-        return "/dev/" + entry.path().filename().string();
+      const std::string serial = read_line(dev / "serial");
+      if (read_line(dev / "idVendor") == vid && read_line(dev / "idProduct") == pid && (id->serial.empty() || serial == id->serial)) {
+        matches.push_back("/dev/" + entry.path().filename().string());
+        serials.push_back(fmt::format("{} serial '{}'", matches.back(), serial));
+      }
       break;
     }
   }
+  std::sort(serials.begin(), serials.end());
+  if (matches.size() == 1) return matches.front();
+  error = matches.empty() ? fmt::format("{}: no such device", text)
+                          : fmt::format("{}: {} adapters match ({}); name one with usb:VID:PID:SERIAL", text, matches.size(),
+                                        fmt::join(serials, ", "));
   return {};
 }
 
@@ -149,11 +159,8 @@ class SerialSource final : public LinkSource {
  public:
   SerialSource(PortSpec port, SerialSettings settings) : port_(std::move(port)), settings_(settings) {}
   std::unique_ptr<ByteLink> connect(std::string& error) override {
-    const std::string path = port_.resolve();
-    if (path.empty()) {
-      error = fmt::format("{}: no such device", port_.text);
-      return nullptr;
-    }
+    const std::string path = port_.resolve(error);
+    if (path.empty()) return nullptr;
     auto port = SerialPort::open(path, settings_, error);
     return port ? std::make_unique<SerialPort>(std::move(*port)) : nullptr;
   }

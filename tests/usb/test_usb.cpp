@@ -13,6 +13,7 @@
 #include <thread>
 
 #include "../emulated_capture.hpp"
+#include "gyrofuse/serialio/serial.hpp"
 #include "gyrofuse/serialio/usb.hpp"
 #include "virtual_usb_board.hpp"
 
@@ -314,4 +315,43 @@ TEST(Usb, CaptureCommandRecordsTheBoard) {
   EXPECT_NE(output.find("connected usb bus 001 address 007"), std::string::npos) << output;
   std::vector<std::string> events;
   EXPECT_EQ(archive_bytes(dir, events), sent);
+}
+
+namespace {
+
+/// A USB-serial adapter in the test bed's sysfs, as the kernel lays it out: the USB device with
+/// idVendor, idProduct and serial, its interface, the tty below it, and /sys/class/tty/NAME.
+/// Written into the test bed's directory directly (not through the preload), so the layout is
+/// exactly the kernel's.
+void add_serial_adapter(UMockdevTestbed* bed, const std::string& usb_path, const std::string& tty, const std::string& serial) {
+  gchar* sys_dir = umockdev_testbed_get_sys_dir(bed);
+  const fs::path sys = sys_dir;
+  g_free(sys_dir);
+  const fs::path dev = sys / "devices" / usb_path, port = dev / (usb_path.substr(usb_path.rfind('/') + 1) + ":1.0") / tty;
+  fs::create_directories(port);
+  std::ofstream(dev / "idVendor") << "0403\n";
+  std::ofstream(dev / "idProduct") << "6001\n";
+  std::ofstream(dev / "serial") << serial << "\n";
+  fs::create_symlink("..", port / "device");
+  fs::create_directories(sys / "class" / "tty");
+  fs::create_symlink(fs::relative(port, sys / "class" / "tty"), sys / "class" / "tty" / tty);
+}
+
+}  // namespace
+
+// A USB-serial adapter named by USB identity (usb:VID:PID[:SERIAL]) is found through sysfs on
+// every attempt, under whatever ttyUSBn it has; two adapters of one VID:PID need the serial.
+TEST(UsbSerial, PortByUsbIdentityFollowsTheAdapterAndRefusesAmbiguity) {
+  TestBed tb;
+  add_serial_adapter(tb.bed, "pci0/usb1/1-1", "ttyUSB3", "FT-A");
+  std::string error;
+  EXPECT_EQ(io::PortSpec{"usb:0403:6001"}.resolve(error), "/dev/ttyUSB3") << error;
+  EXPECT_EQ(io::PortSpec{"usb:0403:6001:FT-A"}.resolve(error), "/dev/ttyUSB3") << error;
+  EXPECT_EQ(io::PortSpec{"usb:0403:6001:FT-B"}.resolve(error), "");
+  EXPECT_EQ(error, "usb:0403:6001:FT-B: no such device");
+
+  add_serial_adapter(tb.bed, "pci0/usb1/1-2", "ttyUSB0", "FT-B");
+  EXPECT_EQ(io::PortSpec{"usb:0403:6001:FT-B"}.resolve(error), "/dev/ttyUSB0") << error;
+  EXPECT_EQ(io::PortSpec{"usb:0403:6001"}.resolve(error), "");
+  EXPECT_NE(error.find("2 adapters match (/dev/ttyUSB0 serial 'FT-B', /dev/ttyUSB3 serial 'FT-A')"), std::string::npos) << error;
 }

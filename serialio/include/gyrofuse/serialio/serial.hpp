@@ -23,8 +23,9 @@ struct SerialSettings {
 /// board that comes back as ttyUSB3 instead of ttyUSB0 is found again.
 struct PortSpec {
   std::string text;
-  /// The device path now, or empty when absent.
-  [[nodiscard]] std::string resolve() const;
+  /// The device path now; empty, with `error` saying why, when it is absent or when a bare
+  /// usb:VID:PID matches several adapters (which one is the board cannot be told).
+  [[nodiscard]] std::string resolve(std::string& error) const;
 };
 
 class SerialPort final : public ByteLink {
