@@ -75,6 +75,13 @@ TEST(Demo, EmulatesCapturesAndReportsTheBoard) {
     EXPECT_NEAR(board / reference, 1.0, 0.2) << axis;
   }
 
+  // The preset's rate is a random walk, so kf-sequential has no steady state: the report says
+  // so instead of dropping the row in silence.
+  ASSERT_EQ(s["methods_not_run"].size(), 1u);
+  EXPECT_EQ(s["methods_not_run"][0]["method"], "kf-sequential steady");
+  EXPECT_NE(s["methods_not_run"][0]["reason"].get<std::string>().find("rate_ar_coeff"), std::string::npos);
+  EXPECT_EQ(s["methods"].size(), 6u);
+
   std::ifstream in_html(out / "report" / "index.html");
   const std::string html((std::istreambuf_iterator<char>(in_html)), std::istreambuf_iterator<char>());
   const std::regex img("<img src=\"([^\"]+)\"");

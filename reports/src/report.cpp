@@ -333,6 +333,7 @@ ReportResult write_report(const ReportRequest& rq) {
   ts.t_s = Envelope::times(slots, g.t0_s(), g.dt_s());
   struct Outcome {
     bool ran = false;
+    std::string not_run;  ///< why an optional variant did not run (no steady state, too few gyros)
     double ns_per_step = kNan, static_rms = kNan, dynamic_rms = kNan;
     std::vector<Stats> table2;  ///< per axis, for the Table 2 methods
   };
@@ -345,7 +346,10 @@ ReportResult write_report(const ReportRequest& rq) {
     try {
       factory = std::make_unique<core::FuserFactory>(model, core::FuserOptions{v.method, v.steady});
     } catch (const std::invalid_argument& e) {
-      if (v.steady || v.method == core::Method::kKfDynamic) return;  // optional variants
+      if (v.steady || v.method == core::Method::kKfDynamic) {  // optional variants: say why, go on
+        outcomes[index].not_run = e.what();
+        return;
+      }
       io::throw_bad_input(fmt::format("model ({}): {}", model_source, e.what()));
     }
     const bool in_table2 = v.keeps_series();
@@ -494,12 +498,13 @@ ReportResult write_report(const ReportRequest& rq) {
   if (lane_b_error) std::rethrow_exception(lane_b_error);
 
   const double raw_static = pooled(raw_sums, kStatic), raw_dynamic = pooled(raw_sums, kDynamic);
-  json methods = json::array();
+  json methods = json::array(), methods_not_run = json::array();
   std::vector<render::MethodRms> bars;
   const Outcome& mean_outcome = outcomes[0];
   for (size_t i = 0; i < std::size(kVariants); ++i) {
     const Variant& v = kVariants[i];
     const Outcome& o = outcomes[i];
+    if (!o.not_run.empty()) methods_not_run.push_back({{"method", v.name}, {"reason", o.not_run}});
     if (!o.ran) continue;
     methods.push_back({{"method", v.name},
                        {"complexity", v.complexity},
@@ -758,6 +763,7 @@ ReportResult write_report(const ReportRequest& rq) {
   }
   summary["raw_rms_error"] = {{"static", metric(raw_static, "deg/s")}, {"dynamic", metric(raw_dynamic, "deg/s")}};
   summary["methods"] = methods;
+  summary["methods_not_run"] = methods_not_run;
   summary["table2"] = table2;
   summary["theory"] = {{"rho_white_estimated", rho_est},
                        {"blue_bound_sigma_improvement", metric(blue_bound_ratio, "x")},
@@ -808,6 +814,8 @@ ReportResult write_report(const ReportRequest& rq) {
                         num(v("dynamic_pct_of_mean"), 3));
   }
   html += "</table>\n";
+  for (const auto& m : methods_not_run)
+    html += "<p>Not run: " + html_escape(m["method"].get<std::string>()) + ": " + html_escape(m["reason"].get<std::string>()) + "</p>\n";
   html += fmt::format("<p>Estimated white-noise correlation &rho; = {:.3f}; the BLUE bound on the precision gain over one gyro is "
                       "&radic;(N / (1 + (N&minus;1)&rho;)) = {:.2f}&times;.</p>\n",
                       rho_est, blue_bound_ratio);
