@@ -435,7 +435,12 @@ ReportResult write_report(const ReportRequest& rq) {
       }
     }
   };
-  std::exception_ptr lane_b_error;
+  // Lane A's results exist before lane B starts, so nothing between the start and the join can
+  // throw past a joinable thread.
+  std::exception_ptr lane_a_error, lane_b_error;
+  std::vector<RmsSums> raw_sums;
+  double rho_est = 0.0;
+  std::vector<std::vector<std::pair<std::string, Stats>>> t2(static_cast<size_t>(axes));
   std::thread lane_b([&] {
     try {
       for (size_t i = 0; i < std::size(kVariants); ++i)
@@ -445,10 +450,6 @@ ReportResult write_report(const ReportRequest& rq) {
       lane_b_error = std::current_exception();
     }
   });
-  std::exception_ptr lane_a_error;
-  std::vector<RmsSums> raw_sums;
-  double rho_est = 0.0;
-  std::vector<std::vector<std::pair<std::string, Stats>>> t2(static_cast<size_t>(axes));
   try {
     // ------------------------------------------------------------------ single gyros
     progress("statistics", "single gyros: errors, Allan deviations, noise terms");
