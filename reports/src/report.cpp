@@ -137,7 +137,7 @@ Stats error_stats(std::vector<double> series, const ErrorReference& ref, double 
 class Envelope {
  public:
   static constexpr size_t kBuckets = 4096;
-  explicit Envelope(size_t slots) : bucket_(slots <= 2 * kBuckets ? 1 : (slots + kBuckets - 1) / kBuckets) {}
+  explicit Envelope(size_t slots) : bucket_(bucket_size(slots)) {}
   void add(double v) {
     if (bucket_ == 1) {
       out_.push_back(v);
@@ -155,16 +155,17 @@ class Envelope {
   }
   /// The times that go with finish(): each bucket's start and middle.
   static std::vector<double> times(size_t slots, double t0_s, double dt_s) {
-    const Envelope e(slots);
+    const size_t bucket = bucket_size(slots);
     std::vector<double> t;
-    for (size_t k = 0; k < slots; k += e.bucket_) {
+    for (size_t k = 0; k < slots; k += bucket) {
       t.push_back(t0_s + static_cast<double>(k) * dt_s);
-      if (e.bucket_ > 1) t.push_back(t0_s + (static_cast<double>(k) + 0.5 * static_cast<double>(std::min(e.bucket_, slots - k))) * dt_s);
+      if (bucket > 1) t.push_back(t0_s + (static_cast<double>(k) + 0.5 * static_cast<double>(std::min(bucket, slots - k))) * dt_s);
     }
     return t;
   }
 
  private:
+  static size_t bucket_size(size_t slots) { return slots <= 2 * kBuckets ? 1 : (slots + kBuckets - 1) / kBuckets; }
   void flush() {
     const bool any = lo_ <= hi_;
     out_.push_back(any ? lo_ : kNan);

@@ -69,26 +69,25 @@ SampleGrid SampleGrid::from_table(const GyroTable& table, double dt_s) {
 }
 
 SampleGrid SampleGrid::from_capture(const std::filesystem::path& dir, DecodedCapture& info) {
-  // Pass 1: the layout. The first science frame fixes N, the period and the grid origin.
+  // Pass 1: the layout, over the samples decode keeps (scan_samples: one board layout, time
+  // order). The first sample fixes N, the period and the grid origin.
   int n = 0;
   std::uint32_t period_us = 0;
   float lsb = 0.0f;
   bool one_lsb = true;
-  double t_first = 0.0, t_last = -INFINITY;
-  size_t arrived = 0;
-  (void)scan_capture(dir, [&](const ScienceFrame& f) {
-    if (n == 0) {
+  double t_first = 0.0, t_last = 0.0;
+  size_t kept = 0;
+  const DecodedCapture layout = scan_samples(dir, [&](const ScienceFrame& f, int, double t_s) {
+    if (kept++ == 0) {
       n = f.n_gyros;
       period_us = f.period_us;
       lsb = f.lsb_dps;
-      t_first = f.sample_time_s(0);
+      t_first = t_s;
     }
-    if (f.n_gyros != n) return;  // a different board layout mid-capture
     one_lsb = one_lsb && f.lsb_dps == lsb;
-    t_last = std::max(t_last, f.board_time_s);
-    arrived += f.m_samples;
+    t_last = t_s;  // increasing
   });
-  if (n == 0) throw_no_frames(dir, scan_capture(dir, [](const ScienceFrame&) {}));
+  if (kept == 0) throw_no_frames(dir, layout);
   if (period_us == 0) throw Error(ErrorKind::kBadInput, fmt::format("{}: the science frames give a sample period of 0 us", dir.string()));
 
   SampleGrid g;
@@ -98,34 +97,33 @@ SampleGrid SampleGrid::from_capture(const std::filesystem::path& dir, DecodedCap
   g.dt_s_ = period_us * 1e-6;
   g.has_onboard_ = true;
   g.lsb_dps_ = static_cast<double>(lsb);
+  const size_t arrived = kept + layout.samples_out_of_order;
   g.allocate(slot_count(t_first, t_last, g.dt_s_, arrived, dir.string()), one_lsb);
 
-  // Pass 2: the samples, each into its slot; out-of-order and repeated ones are dropped.
+  // Pass 2: the samples, each into its slot; one that rounds onto a slot already taken is dropped.
   const size_t nn = static_cast<size_t>(n);
   long long last = -1;
-  info = scan_capture(dir, [&](const ScienceFrame& f) {
-    if (f.n_gyros != n) return;
-    for (int j = 0; j < f.m_samples; ++j) {
-      const long long slot = std::llround((f.sample_time_s(j) - g.t0_s_) / g.dt_s_);
-      if (slot <= last || slot >= static_cast<long long>(g.slots())) {
-        ++g.off_grid_;
-        continue;
-      }
-      last = slot;
-      const size_t s = static_cast<size_t>(slot);
-      for (size_t a = 0; a < 3; ++a)
-        for (size_t i = 0; i < nn; ++i) {
-          const size_t at = (s * 3 + a) * nn + i;
-          if (one_lsb) g.counts_[at] = f.raw_counts[(static_cast<size_t>(j) * nn + i) * 3 + a];
-          else g.values_dps_[at] = f.rate_dps(j, static_cast<int>(i), static_cast<int>(a));
-        }
-      g.present_[s] = 1;
-      ++g.samples_;
-      if (j == f.m_samples - 1)
-        g.onboard_.push_back({s, {static_cast<double>(f.fused_dps[0]), static_cast<double>(f.fused_dps[1]),
-                                  static_cast<double>(f.fused_dps[2])}});
+  info = scan_samples(dir, [&](const ScienceFrame& f, int j, double t_s) {
+    const long long slot = std::llround((t_s - g.t0_s_) / g.dt_s_);
+    if (slot <= last || slot >= static_cast<long long>(g.slots())) {
+      ++g.off_grid_;
+      return;
     }
+    last = slot;
+    const size_t s = static_cast<size_t>(slot);
+    for (size_t a = 0; a < 3; ++a)
+      for (size_t i = 0; i < nn; ++i) {
+        const size_t at = (s * 3 + a) * nn + i;
+        if (one_lsb) g.counts_[at] = f.raw_counts[(static_cast<size_t>(j) * nn + i) * 3 + a];
+        else g.values_dps_[at] = f.rate_dps(j, static_cast<int>(i), static_cast<int>(a));
+      }
+    g.present_[s] = 1;
+    ++g.samples_;
+    if (j == f.m_samples - 1)
+      g.onboard_.push_back({s, {static_cast<double>(f.fused_dps[0]), static_cast<double>(f.fused_dps[1]),
+                                static_cast<double>(f.fused_dps[2])}});
   });
+  g.off_grid_ += info.samples_out_of_order;
   info.samples_out_of_order = g.off_grid_;
   return g;
 }

@@ -7,7 +7,6 @@
 #include <charconv>
 #include <chrono>
 #include <functional>
-#include <thread>
 
 #include "gyrofuse/serialio/error.hpp"
 
@@ -310,11 +309,12 @@ class UsbSource final : public LinkSource {
   }
 
   void wait_for_device(double max_s, const std::function<bool()>& stop) override {
-    const auto until = Clock::now() + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(max_s));
-    while (Clock::now() < until && !stop() && !arrived_) {
-      if (hotplug_) ctx_->handle_events(std::chrono::milliseconds(20));
-      else std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    if (!hotplug_) {
+      LinkSource::wait_for_device(max_s, stop);
+      return;
     }
+    const auto until = Clock::now() + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(max_s));
+    while (Clock::now() < until && !stop() && !arrived_) ctx_->handle_events(std::chrono::milliseconds(20));
   }
 
   [[nodiscard]] std::string name() const override { return "libusb " + id_.text(); }
