@@ -8,6 +8,7 @@
 #include <limits>
 #include <stdexcept>
 #include <string>
+#include <utility>
 
 namespace gyrofuse::core {
 
@@ -15,189 +16,190 @@ namespace {
 
 constexpr int kMaxStates = kMaxGyros + 1;
 
-template <typename S>
-using StateVector = Eigen::Matrix<S, Eigen::Dynamic, 1, 0, kMaxStates, 1>;
-template <typename S>
-using StateMatrix = Eigen::Matrix<S, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxStates, kMaxStates>;
+/// The flight board's array size. Its filters are compiled with fixed sizes (loops of known
+/// length, fixed-size Eigen products, no blocked GEMM): the same operations in the same order as
+/// the Eigen::Dynamic instantiation that serves every other N, so the results are the same bits.
+constexpr int kBoardGyros = 6;
 
-/// The sequential filters' covariance: fixed 17 x 17 storage with a compile-time column
-/// stride, of which the top-left n x n lower triangle is used.
-template <typename S>
-using Covariance = Eigen::Matrix<S, kMaxStates, kMaxStates>;
+/// Storage bound of a compile-time size that may be Eigen::Dynamic.
+constexpr int bound(int dim, int cap) { return dim == Eigen::Dynamic ? cap : dim; }
+/// dim + delta for a compile-time size that may be Eigen::Dynamic.
+constexpr int offset(int dim, int delta) { return dim == Eigen::Dynamic ? Eigen::Dynamic : dim + delta; }
+
+template <typename S, int Dim = Eigen::Dynamic>
+using StateVector = Eigen::Matrix<S, Dim, 1, 0, bound(Dim, kMaxStates), 1>;
+template <typename S, int Dim = Eigen::Dynamic>
+using StateMatrix = Eigen::Matrix<S, Dim, Dim, 0, bound(Dim, kMaxStates), bound(Dim, kMaxStates)>;
+
+/// The sequential filters' covariance: storage with a compile-time column stride (17 for any
+/// N, Dim for a fixed size), of which the top-left n x n lower triangle is used.
+template <typename S, int Dim = Eigen::Dynamic>
+using Covariance = Eigen::Matrix<S, bound(Dim, kMaxStates), bound(Dim, kMaxStates)>;
 
 // State layout of kf-sequential and kf-batch: x = [omega, b_1 .. b_N].
 constexpr int kRate = 0;
 constexpr int kBias0 = 1;
 
 /// System model with a diagonal transition: x(k+1) = F x(k) + w, cov(w) = Q (paper eq. 3-4).
-template <typename S>
+template <typename S, int Dim = Eigen::Dynamic>
 struct DiagonalSystem {
-  StateVector<S> f;  ///< diagonal of F
-  StateMatrix<S> q;
+  StateVector<S, Dim> f;  ///< diagonal of F
+  StateMatrix<S, Dim> q;  ///< exactly symmetric: the upper triangle mirrors the lower
 
-  /// Paper eq. (18)-(19): x = F x; P = F P F^T + Q, on the lower triangle of P.
-  template <typename Matrix>
-  void predict(StateVector<S>& x, Matrix& p) const {
-    predict_state(x);
-    predict_covariance(p);
+  void set(const Eigen::VectorXd& f_in, const Eigen::MatrixXd& q_in) {
+    f = f_in.cast<S>();
+    q = q_in.cast<S>();
+    q.template triangularView<Eigen::StrictlyUpper>() = q.transpose();
   }
-  void predict_state(StateVector<S>& x) const {
+  /// Paper eq. (18)-(19): x = F x; P = F P F^T + Q.
+  void predict_state(StateVector<S, Dim>& x) const {
     for (Eigen::Index r = 0; r < f.size(); ++r) x[r] *= f[r];
   }
+  /// Element (r, c), r >= c, is (f_r P_rc) f_c + Q_rc; element (c, r) gets the same value, with
+  /// the same operations, so a symmetric P stays exactly symmetric and both triangles are
+  /// updated with contiguous column runs.
   template <typename Matrix>
   void predict_covariance(Matrix& p) const {
     const int n = static_cast<int>(f.size());
-    for (int c = 0; c < n; ++c)
+    for (int c = 0; c < n; ++c) {
+      for (int r = 0; r < c; ++r) p(r, c) = f[c] * p(r, c) * f[r] + q(r, c);
       for (int r = c; r < n; ++r) p(r, c) = f[r] * p(r, c) * f[c] + q(r, c);
-  }
-};
-
-/// One scalar measurement y_i = h x + v, var(v) = r, with h stored sparsely.
-template <typename S>
-struct ScalarRow {
-  std::array<int, kMaxStates> index{};
-  std::array<S, kMaxStates> value{};
-  int nonzeros = 0;
-  S r = S(1);
-  bool unit_pair = false;  ///< h = e_0 + e_j with j > 0
-};
-
-/// Measurement model of scalar rows after whitening: y' = W y with W R W^T = diag(r).
-/// With a diagonal R, W = I and the rows keep their own variances; otherwise
-/// R = L L^T (Cholesky) and W = L^-1 applied by forward substitution, so r_i = 1.
-template <typename S>
-struct WhitenedMeasurement {
-  std::vector<ScalarRow<S>> rows;
-  StateMatrix<S> lower;  ///< L of R = L L^T; empty when R is diagonal
-  bool whiten = false;
-
-  /// Forward substitution y'_i = (y_i - sum_{j<i} L_ij y'_j) / L_ii, in that order.
-  void transform(std::span<const S> y, std::array<S, kMaxGyros>& out) const {
-    const int m = static_cast<int>(rows.size());
-    for (int i = 0; i < m; ++i) {
-      S acc = y[static_cast<size_t>(i)];
-      if (whiten) {
-        for (int j = 0; j < i; ++j) acc -= lower(i, j) * out[static_cast<size_t>(j)];
-        acc /= lower(i, i);
-      }
-      out[static_cast<size_t>(i)] = acc;
     }
   }
 };
 
-/// Builds the whitened scalar rows of z = H x + v, cov(v) = R (H dense, double).
-template <typename S>
-WhitenedMeasurement<S> make_measurement(const Eigen::MatrixXd& h, const Eigen::MatrixXd& r) {
-  WhitenedMeasurement<S> meas;
-  const int m = static_cast<int>(h.rows());
-  const bool diagonal = r.isDiagonal(0.0);
-  Eigen::MatrixXd hw = h;
-  if (!diagonal) {
-    Eigen::LLT<Eigen::MatrixXd> llt(r);
-    if (llt.info() != Eigen::Success)
-      throw std::invalid_argument("measurement covariance R is not positive definite");
-    Eigen::MatrixXd l = llt.matrixL();
-    hw = l.triangularView<Eigen::Lower>().solve(h);
-    meas.lower = l.cast<S>();
-    meas.whiten = true;
-  }
-  for (int i = 0; i < m; ++i) {
-    ScalarRow<S> row;
-    for (int c = 0; c < hw.cols(); ++c) {
-      if (hw(i, c) != 0.0) {
-        row.index[static_cast<size_t>(row.nonzeros)] = c;
-        row.value[static_cast<size_t>(row.nonzeros)] = static_cast<S>(hw(i, c));
-        ++row.nonzeros;
-      }
-    }
-    row.r = diagonal ? static_cast<S>(r(i, i)) : S(1);
-    row.unit_pair = row.nonzeros == 2 && row.index[0] == 0 && row.index[1] > 0 && row.value[0] == S(1) && row.value[1] == S(1);
-    meas.rows.push_back(row);
-  }
-  return meas;
-}
+/// A sequential filter's model in whitened-measurement coordinates, in double (docs/fusion.md,
+/// "Whitened coordinates"). With R = L L^T (Cholesky) and the state x' = T x, every whitened
+/// reading y'_i = (L^-1 y)_i observes one state with unit noise: y'_i = x'_{First + i} + v_i.
+struct WhitenedDesign {
+  double c = 0.0;          ///< transition F' = T F T^-1 = I + c t e_0^T
+  Eigen::VectorXd t;       ///< T e_0
+  Eigen::MatrixXd q;       ///< T Q T^T
+  Eigen::MatrixXd p0;      ///< T P0 T^T
+  Eigen::MatrixXd l;       ///< L, lower triangular
+  Eigen::MatrixXd w;       ///< L^-1, lower triangular: y' = W y
+};
 
-/// Element (r, c) of a symmetric matrix kept as its lower triangle.
-template <typename S>
-S lower(const Covariance<S>& p, int r, int c) {
-  return r >= c ? p(r, c) : p(c, r);
-}
-
-/// Paper eq. (22)-(25), one scalar measurement; the only inverse is the scalar lambda.
-///   L = P h^T, lambda = 1 / (h L + r), x += lambda L (y - h x), P -= lambda L L^T.
-/// Eq. (25) as printed, P -= lambda L lambda^T, is a typo: the rank-one downdate needs L L^T.
-/// P is kept as its lower triangle, so it stays exactly symmetric and the downdate runs down
-/// contiguous columns.
-/// The covariance terms depend on P alone, so several state vectors (the three axes of one
-/// board, same model, same gaps) share them: y[a] updates x[a] for a < states.
-template <typename S>
-void scalar_update(const ScalarRow<S>& row, const S* y, StateVector<S>* x, int states, Covariance<S>& p) {
-  const int n = static_cast<int>(x[0].size());
-  std::array<S, kMaxStates> l;
-  if (row.unit_pair) {
-    // h = e_0 + e_j (a gyro reads rate + its bias): L = P[:, 0] + P[:, j]. Skipping the
-    // multiplications by 1 changes no bit.
-    const int j = row.index[1];
-    const S* col0 = p.data();
-    const S* colj = p.data() + static_cast<size_t>(j) * kMaxStates;
-    for (int r = 0; r < j; ++r) l[static_cast<size_t>(r)] = col0[r] + p(j, r);
-    for (int r = j; r < n; ++r) l[static_cast<size_t>(r)] = col0[r] + colj[r];
+/// Calls f(i) for i = 0 .. count-1. With a compile-time Count the indices are
+/// std::integral_constant, so the loops inside f get constant bounds and unroll; with
+/// Eigen::Dynamic it is a plain loop over count.
+template <int Count, typename F>
+void for_each_index(int count, F&& f) {
+  if constexpr (Count == Eigen::Dynamic) {
+    for (int i = 0; i < count; ++i) f(i);
   } else {
-    for (int r = 0; r < n; ++r) {
-      S acc = S(0);
-      for (int t = 0; t < row.nonzeros; ++t)
-        acc += lower(p, r, row.index[static_cast<size_t>(t)]) * row.value[static_cast<size_t>(t)];
-      l[static_cast<size_t>(r)] = acc;
-    }
-  }
-  S hl = S(0);
-  for (int t = 0; t < row.nonzeros; ++t) hl += row.value[static_cast<size_t>(t)] * l[static_cast<size_t>(row.index[static_cast<size_t>(t)])];
-  const S lambda = S(1) / (hl + row.r);
-  for (int a = 0; a < states; ++a) {
-    S hx = S(0);
-    for (int t = 0; t < row.nonzeros; ++t)
-      hx += row.value[static_cast<size_t>(t)] * x[a][static_cast<Eigen::Index>(row.index[static_cast<size_t>(t)])];
-    const S gain_innov = lambda * (y[a] - hx);
-    for (int r = 0; r < n; ++r) x[a][r] += l[static_cast<size_t>(r)] * gain_innov;
-  }
-  S* column = p.data();
-  for (int c = 0; c < n; ++c, column += kMaxStates) {
-    const S lc = lambda * l[static_cast<size_t>(c)];
-    for (int r = c; r < n; ++r) column[r] -= lc * l[static_cast<size_t>(r)];
+    [&]<int... I>(std::integer_sequence<int, I...>) { (f(std::integral_constant<int, I>{}), ...); }(
+        std::make_integer_sequence<int, Count>{});
   }
 }
 
-/// Sequential Kalman filter over a diagonal system and whitened scalar rows.
-template <typename S>
+/// Paper eq. (18)-(25) after whitening, where reading i observes state j = First + i with unit
+/// noise (h = e_j, r = 1): L = P e_j is column j of P, lambda = 1 / (P_jj + 1),
+/// x += lambda L (y'_i - x_j), P -= lambda L L^T. The only inverse is the scalar lambda. Eq. (25)
+/// as printed, P -= lambda L lambda^T, is a typo: the rank-one downdate needs L L^T.
+///
+/// P is kept as its lower triangle (the upper one is never read), and each element (r >= c) is
+/// downdated by (lambda L_c) L_r, which keeps P exactly symmetric. The N downdates of one step
+/// are applied together at its end: each element still receives them one by one in measurement
+/// order, and column j for update i is that of P after updates 0 .. i-1, formed from the same
+/// products in the same order. The results are therefore the bits of the update-by-update
+/// form, while P is read and written once per step instead of N times.
+///
+/// The covariance terms depend on P alone, so the three axes of one board (same model, same
+/// gaps) share them and update one state vector each. Dim is the state size when it is known at
+/// compile time; First is the state the first whitened reading observes.
+template <typename S, int Dim, int First>
 struct SequentialCore {
   static constexpr int kMaxAxes = 3;
-  DiagonalSystem<S> system;
-  WhitenedMeasurement<S> measurement;
-  std::array<StateVector<S>, kMaxAxes> x;  ///< one state per axis; only x[0] for one axis
+  static constexpr int kMeas = Dim == Eigen::Dynamic ? Eigen::Dynamic : Dim - First;
+  S c = S(0);
+  StateVector<S, Dim> t;
+  Covariance<S, Dim> q = Covariance<S, Dim>::Zero();
+  Eigen::Matrix<S, kMeas, kMeas, Eigen::RowMajor, bound(kMeas, kMaxGyros), bound(kMeas, kMaxGyros)> w;
+  std::array<StateVector<S, Dim>, kMaxAxes> x;  ///< one state per axis; only x[0] for one axis
   int axes = 1;
-  Covariance<S> p = Covariance<S>::Zero();
+  Covariance<S, Dim> p = Covariance<S, Dim>::Zero();
 
-  void init(int states, int n_axes, const Eigen::MatrixXd& p0) {
-    axes = n_axes;
-    for (auto& v : x) v = StateVector<S>::Zero(states);
-    p.topLeftCorner(p0.rows(), p0.cols()) = p0.cast<S>();
+  SequentialCore(const WhitenedDesign& d, int n_axes)
+      : c(static_cast<S>(d.c)), t(d.t.cast<S>()), w(d.w.cast<S>()), axes(n_axes) {
+    const Eigen::Index n = d.q.rows();
+    q.topLeftCorner(n, n) = d.q.cast<S>();
+    p.topLeftCorner(n, n) = d.p0.cast<S>();
+    for (auto& v : x) v = StateVector<S, Dim>::Zero(n);
   }
+  int states() const { return static_cast<int>(t.size()); }
+  int measurements() const { return static_cast<int>(w.rows()); }
 
   /// y[a] holds axis a's readings (the measurement's own count).
   void step(const std::span<const S>* y) {
-    for (int a = 0; a < axes; ++a) system.predict_state(x[static_cast<size_t>(a)]);
-    system.predict_covariance(p);
-    std::array<std::array<S, kMaxGyros>, kMaxAxes> yw{};
-    for (int a = 0; a < axes; ++a) measurement.transform(y[a], yw[static_cast<size_t>(a)]);
-    std::array<S, kMaxAxes> yi{};
-    for (size_t i = 0; i < measurement.rows.size(); ++i) {
-      for (int a = 0; a < axes; ++a) yi[static_cast<size_t>(a)] = yw[static_cast<size_t>(a)][i];
-      scalar_update(measurement.rows[i], yi.data(), x.data(), axes, p);
-    }
+    predict();
+    const int n = states();
+    std::array<std::array<S, kMaxGyros>, kMaxAxes> yw;
+    for (int a = 0; a < axes; ++a) whiten(y[a], yw[static_cast<size_t>(a)]);
+    // gain[i] = L of update i; scaled[i] = lambda_i L.
+    std::array<std::array<S, bound(Dim, kMaxStates)>, bound(kMeas, kMaxGyros)> gain, scaled;
+    for_each_index<kMeas>(measurements(), [&](auto i_index) {
+      const int i = static_cast<int>(i_index);
+      const int j = First + i;
+      auto& l = gain[static_cast<size_t>(i)];
+      for (int r = 0; r < j; ++r) l[static_cast<size_t>(r)] = p(j, r);
+      for (int r = j; r < n; ++r) l[static_cast<size_t>(r)] = p(r, j);
+      for (int k = 0; k < i; ++k) {  // the downdates of updates 0 .. i-1 on column j
+        const auto& lk = gain[static_cast<size_t>(k)];
+        const auto& sk = scaled[static_cast<size_t>(k)];
+        for (int r = 0; r < j; ++r) l[static_cast<size_t>(r)] -= sk[static_cast<size_t>(r)] * lk[static_cast<size_t>(j)];
+        for (int r = j; r < n; ++r) l[static_cast<size_t>(r)] -= sk[static_cast<size_t>(j)] * lk[static_cast<size_t>(r)];
+      }
+      const S lambda = S(1) / (l[static_cast<size_t>(j)] + S(1));
+      for (int a = 0; a < axes; ++a) {
+        auto& xa = x[static_cast<size_t>(a)];
+        const S gain_innov = lambda * (yw[static_cast<size_t>(a)][static_cast<size_t>(i)] - xa[j]);
+        for (int r = 0; r < n; ++r) xa[r] += l[static_cast<size_t>(r)] * gain_innov;
+      }
+      for (int r = 0; r < n; ++r) scaled[static_cast<size_t>(i)][static_cast<size_t>(r)] = lambda * l[static_cast<size_t>(r)];
+    });
+    const int m = measurements();
+    for_each_index<Dim>(n, [&](auto col_index) {
+      const int col = static_cast<int>(col_index);
+      for (int k = 0; k < m; ++k) {
+        const S sc = scaled[static_cast<size_t>(k)][static_cast<size_t>(col)];
+        const auto& lk = gain[static_cast<size_t>(k)];
+        for (int r = col; r < n; ++r) p(r, col) -= sc * lk[static_cast<size_t>(r)];
+      }
+    });
   }
-  void skip() {
-    for (int a = 0; a < axes; ++a) system.predict_state(x[static_cast<size_t>(a)]);
-    system.predict_covariance(p);
+  void skip() { predict(); }
+
+ private:
+  /// x = F' x; P = F' P F'^T + Q with F' = I + c t e_0^T: P + t u^T + u t^T, u = c P e_0 +
+  /// (c^2 P_00 / 2) t, on the lower triangle.
+  void predict() {
+    const int n = states();
+    if (c != S(0)) {
+      for (int a = 0; a < axes; ++a) {
+        const S shift = c * x[static_cast<size_t>(a)][0];
+        for (int r = 0; r < n; ++r) x[static_cast<size_t>(a)][r] += shift * t[r];
+      }
+      std::array<S, kMaxStates> u;
+      const S half = S(0.5) * c * c * p(0, 0);
+      for (int r = 0; r < n; ++r) u[static_cast<size_t>(r)] = c * p(r, 0) + half * t[r];
+      for_each_index<Dim>(n, [&](auto col_index) {
+        const int col = static_cast<int>(col_index);
+        for (int r = col; r < n; ++r) p(r, col) += t[r] * u[static_cast<size_t>(col)] + u[static_cast<size_t>(r)] * t[col];
+      });
+    }
+    for_each_index<Dim>(n, [&](auto col_index) {
+      const int col = static_cast<int>(col_index);
+      for (int r = col; r < n; ++r) p(r, col) += q(r, col);
+    });
+  }
+  /// y'_i = sum_{j <= i} W_ij y_j, j ascending: rows independent, no division.
+  void whiten(std::span<const S> y, std::array<S, kMaxGyros>& out) const {
+    for (int i = 0; i < measurements(); ++i) {
+      S acc = S(0);
+      for (int j = 0; j <= i; ++j) acc += w(i, j) * y[static_cast<size_t>(j)];
+      out[static_cast<size_t>(i)] = acc;
+    }
   }
 };
 
@@ -302,6 +304,48 @@ DynamicDesign dynamic_design(const ArrayModel& m, const Eigen::VectorXd& w) {
   return dd;
 }
 
+/// Cholesky factor L of a covariance, A = L L^T, checked.
+Eigen::MatrixXd cholesky_lower(const Eigen::MatrixXd& a, const char* what) {
+  const Eigen::LLT<Eigen::MatrixXd> llt(a);
+  if (llt.info() != Eigen::Success) throw std::invalid_argument(std::string(what) + " is not positive definite");
+  return llt.matrixL();
+}
+
+/// (A + A^T) / 2: exactly symmetric, so the filters' P starts symmetric bit for bit.
+Eigen::MatrixXd symmetric_part(const Eigen::MatrixXd& a) { return 0.5 * (a + a.transpose()); }
+
+/// kf-sequential in whitened coordinates. With R = L L^T, T = [[1, 0], [L^-1 1, L^-1]] maps
+/// x = [omega, b] to x' = [omega, L^-1 (omega 1 + b)], so L^-1 y = x'_{1..N} + unit white noise,
+/// and omega and P_00 are unchanged. F = I + (a - 1) e_0 e_0^T becomes T F T^-1 =
+/// I + (a - 1) t e_0^T with t = T e_0, because e_0^T T^-1 = e_0^T.
+WhitenedDesign sequential_design(const ArrayModel& m) {
+  const int n = m.gyro_count();
+  WhitenedDesign d;
+  d.c = m.rate_ar_coeff - 1.0;
+  d.l = cholesky_lower(white_noise_covariance(m), "measurement covariance R");
+  d.w = d.l.triangularView<Eigen::Lower>().solve(Eigen::MatrixXd::Identity(n, n));
+  Eigen::MatrixXd t = Eigen::MatrixXd::Zero(n + 1, n + 1);
+  t(kRate, kRate) = 1.0;
+  t.bottomRows(n) = d.w * full_h(n);
+  d.t = t.col(kRate);
+  d.q = symmetric_part(t * full_q(m) * t.transpose());
+  d.p0 = symmetric_part(t * full_p0(m) * t.transpose());
+  return d;
+}
+
+/// kf-dynamic in whitened coordinates: z = delta + D n, cov(D n) = R_z = L L^T, state
+/// delta' = L^-1 delta, F = I (c = 0, t = 0).
+WhitenedDesign dynamic_whitened_design(const DynamicDesign& dd) {
+  const Eigen::Index k = dd.rz.rows();
+  WhitenedDesign d;
+  d.l = cholesky_lower(dd.rz, "D R D^T");
+  d.w = d.l.triangularView<Eigen::Lower>().solve(Eigen::MatrixXd::Identity(k, k));
+  d.t = Eigen::VectorXd::Zero(k);
+  d.q = symmetric_part(d.w * dd.q * d.w.transpose());
+  d.p0 = symmetric_part(d.w * dd.p0 * d.w.transpose());
+  return d;
+}
+
 /// Output variance of kf-dynamic, excluding the unobservable common mode u^T b:
 /// e = g^T (delta - delta_hat) + w^T n with cov(delta - delta_hat, n) = -P+ Rz^-1 D R, so
 /// var(e) = g^T P+ (g - 2 v) + w^T R w.
@@ -314,11 +358,6 @@ S dynamic_output_variance(const Vec& g, const Vec& g_minus_2v, S white_var, cons
     var += acc * g_minus_2v[c];
   }
   return std::max(var, S(0));
-}
-
-template <typename S>
-StateMatrix<S> cast_matrix(const Eigen::MatrixXd& a) {
-  return a.cast<S>();
 }
 
 // ---------------------------------------------------------------- fusers
@@ -375,17 +414,13 @@ class MultiAxisFuser : public AxisFuser<S> {
   }
 };
 
-/// kf-sequential: paper section 2.1, eq. (18)-(25).
-template <typename S>
+/// kf-sequential: paper section 2.1, eq. (18)-(25), run in whitened coordinates
+/// (sequential_design); the rate state and its variance are those of x = [omega, b].
+/// Dim = N + 1 states, or Eigen::Dynamic.
+template <typename S, int Dim = Eigen::Dynamic>
 class SequentialKfFuser final : public MultiAxisFuser<S> {
  public:
-  SequentialKfFuser(const ArrayModel& m, int axes) {
-    const int n = m.gyro_count();
-    core_.system.f = full_f(m).cast<S>();
-    core_.system.q = cast_matrix<S>(full_q(m));
-    core_.measurement = make_measurement<S>(full_h(n), white_noise_covariance(m));
-    core_.init(n + 1, axes, full_p0(m));
-  }
+  SequentialKfFuser(const ArrayModel& m, int axes) : core_(sequential_design(m), axes) {}
   void step_axes(const std::span<const S>* y, RateEstimate<S>* out) override {
     core_.step(y);
     output(out);
@@ -400,39 +435,49 @@ class SequentialKfFuser final : public MultiAxisFuser<S> {
     const S sigma = std::sqrt(core_.p(kRate, kRate));
     for (int a = 0; a < core_.axes; ++a) out[a] = {core_.x[static_cast<size_t>(a)][kRate], sigma};
   }
-  SequentialCore<S> core_;
+  SequentialCore<S, Dim, kBias0> core_;
 };
 
-/// kf-batch: the same model with the batch gain of paper eq. (11), solved with LDLT.
-template <typename S>
+/// kf-batch: the same model with the batch gain of paper eq. (11), K = P H^T S^-1 with
+/// S = H P H^T + R factorised by Eigen's LDLT (checked: every pivot > 0) and generic dense
+/// products: it does not exploit H = [1 | I]. Meas = N and Dim = N + 1, or both Eigen::Dynamic.
+template <typename S, int Meas = Eigen::Dynamic, int Dim = Eigen::Dynamic>
 class BatchKfFuser final : public MultiAxisFuser<S> {
-  using MeasMatrix = Eigen::Matrix<S, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxGyros, kMaxStates>;
-  using InnovMatrix = Eigen::Matrix<S, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxGyros, kMaxGyros>;
-  using MeasVector = Eigen::Matrix<S, Eigen::Dynamic, 1, 0, kMaxGyros, 1>;
+  using MeasMatrix = Eigen::Matrix<S, Meas, Dim, 0, bound(Meas, kMaxGyros), bound(Dim, kMaxStates)>;
+  using InnovMatrix = Eigen::Matrix<S, Meas, Meas, 0, bound(Meas, kMaxGyros), bound(Meas, kMaxGyros)>;
+  using MeasVector = Eigen::Matrix<S, Meas, 1, 0, bound(Meas, kMaxGyros), 1>;
 
  public:
   BatchKfFuser(const ArrayModel& m, int axes) : axes_(axes) {
     const int n = m.gyro_count();
-    system_.f = full_f(m).cast<S>();
-    system_.q = cast_matrix<S>(full_q(m));
+    system_.set(full_f(m), full_q(m));
     h_ = full_h(n).cast<S>();
     r_ = white_noise_covariance(m).cast<S>();
-    for (auto& x : x_) x = StateVector<S>::Zero(n + 1);
-    p_ = cast_matrix<S>(full_p0(m));
+    for (auto& x : x_) x = StateVector<S, Dim>::Zero(n + 1);
+    p_ = full_p0(m).cast<S>();
   }
   void step_axes(const std::span<const S>* y, RateEstimate<S>* out) override {
     predict();
     const MeasMatrix hp = h_ * p_;
     const InnovMatrix s = hp * h_.transpose() + r_;
     const Eigen::LDLT<InnovMatrix> ldlt(s);
-    if (ldlt.info() != Eigen::Success || !ldlt.isPositive())
+    if (ldlt.info() != Eigen::Success || !(ldlt.vectorD().minCoeff() > S(0)))
       throw std::runtime_error("kf-batch: innovation covariance lost positive definiteness");
-    const MeasMatrix kt = ldlt.solve(hp);  // K^T = S^-1 H P
+    // S = Pi^T L D L^T Pi, so with U = L^-1 Pi H P: K nu = U^T D^-1 L^-1 Pi nu and
+    // K S K^T = U^T D^-1 U. One triangular solve (column by column) serves the gain and P.
+    MeasMatrix u = ldlt.transpositionsP() * hp;
+    for (Eigen::Index col = 0; col < u.cols(); ++col) {
+      auto column = u.col(col);
+      ldlt.matrixL().solveInPlace(column);
+    }
+    const MeasMatrix d_inv_u = ldlt.vectorD().cwiseInverse().asDiagonal() * u;
     for (int a = 0; a < axes_; ++a) {
       const MeasVector yv = Eigen::Map<const MeasVector>(y[a].data(), static_cast<Eigen::Index>(y[a].size()));
-      x_[static_cast<size_t>(a)] += kt.transpose() * (yv - h_ * x_[static_cast<size_t>(a)]);
+      MeasVector v = ldlt.transpositionsP() * (yv - h_ * x_[static_cast<size_t>(a)]);
+      ldlt.matrixL().solveInPlace(v);
+      x_[static_cast<size_t>(a)].noalias() += d_inv_u.transpose() * v;
     }
-    p_ -= hp.transpose() * kt;
+    p_.noalias() -= u.transpose().lazyProduct(d_inv_u);
     p_ = (S(0.5) * (p_ + p_.transpose())).eval();
     output(out);
   }
@@ -442,39 +487,31 @@ class BatchKfFuser final : public MultiAxisFuser<S> {
   }
 
  private:
-  /// The shared predict fills the lower triangle; the dense batch algebra needs all of P.
   void predict() {
     for (int a = 0; a < axes_; ++a) system_.predict_state(x_[static_cast<size_t>(a)]);
     system_.predict_covariance(p_);
-    p_.template triangularView<Eigen::StrictlyUpper>() = p_.transpose();
   }
   void output(RateEstimate<S>* out) const {
     const S sigma = std::sqrt(p_(kRate, kRate));
     for (int a = 0; a < axes_; ++a) out[a] = {x_[static_cast<size_t>(a)][kRate], sigma};
   }
   int axes_;
-  DiagonalSystem<S> system_;
+  DiagonalSystem<S, Dim> system_;
   MeasMatrix h_;
   InnovMatrix r_;
-  std::array<StateVector<S>, 3> x_;
-  StateMatrix<S> p_;
+  std::array<StateVector<S, Dim>, 3> x_;
+  StateMatrix<S, Dim> p_;
 };
 
 /// kf-dynamic: paper section 2.2, eq. (28)-(32). Differences z = D y cancel the rate, so the
 /// filter needs no motion model; it estimates the bias differences delta = D b and outputs
-/// w^T (y - b_hat) with b_hat = G delta_hat.
-template <typename S>
+/// w^T (y - b_hat) with b_hat = G delta_hat. It runs in whitened coordinates
+/// (dynamic_whitened_design). Dim = N - 1 states, or Eigen::Dynamic.
+template <typename S, int Dim = Eigen::Dynamic>
 class DynamicKfFuser final : public MultiAxisFuser<S> {
  public:
-  DynamicKfFuser(const ArrayModel& m, const Eigen::VectorXd& w, const DynamicDesign& dd, int axes)
-      : w_(w.cast<S>()), g_(dd.g.cast<S>()), g_minus_2v_((dd.g - 2.0 * dd.v).cast<S>()),
-        white_var_(static_cast<S>(dd.white_var)) {
-    const int n = m.gyro_count();
-    core_.system.f = StateVector<S>::Ones(n - 1);
-    core_.system.q = cast_matrix<S>(dd.q);
-    core_.measurement = make_measurement<S>(Eigen::MatrixXd::Identity(n - 1, n - 1), dd.rz);
-    core_.init(n - 1, axes, dd.p0);
-  }
+  DynamicKfFuser(const Eigen::VectorXd& w, const DynamicDesign& dd, int axes)
+      : DynamicKfFuser(w, dd, dynamic_whitened_design(dd), axes) {}
   void step_axes(const std::span<const S>* y, RateEstimate<S>* out) override {
     const size_t n = static_cast<size_t>(w_.size());
     std::array<std::array<S, kMaxGyros>, 3> z{};
@@ -499,30 +536,36 @@ class DynamicKfFuser final : public MultiAxisFuser<S> {
   }
 
  private:
+  /// With delta = L delta' the output weights become g' = L^T g, and v' = L^T v.
+  DynamicKfFuser(const Eigen::VectorXd& w, const DynamicDesign& dd, const WhitenedDesign& wd, int axes)
+      : w_(w.cast<S>()), g_((wd.l.transpose() * dd.g).cast<S>()),
+        g_minus_2v_((wd.l.transpose() * (dd.g - 2.0 * dd.v)).cast<S>()), white_var_(static_cast<S>(dd.white_var)),
+        core_(wd, axes) {}
   using GyroVector = Eigen::Matrix<S, Eigen::Dynamic, 1, 0, kMaxGyros, 1>;
   GyroVector w_;
   GyroVector g_;
   GyroVector g_minus_2v_;
   S white_var_;
-  SequentialCore<S> core_;
+  SequentialCore<S, Dim, 0> core_;
 };
 
 /// Constant-gain filter: x = F x; x += K (y - H x). With K of size (N+1) x N this is
-/// (N+1) N multiply-adds per step and no covariance work.
-template <typename S>
+/// (N+1) N multiply-adds per step and no covariance work. N gyros, or Eigen::Dynamic.
+template <typename S, int N = Eigen::Dynamic>
 class SteadyStateKfFuser final : public AxisFuser<S> {
  public:
   SteadyStateKfFuser(const ArrayModel& m, const SteadyStateGain& ss)
-      : n_(m.gyro_count()), a_(static_cast<S>(m.rate_ar_coeff)), k_(ss.gain.cast<S>()),
-        sigma_(static_cast<S>(ss.sigma_dps)), x_(StateVector<S>::Zero(n_ + 1)) {}
+      : a_(static_cast<S>(m.rate_ar_coeff)), k_(ss.gain.cast<S>()), sigma_(static_cast<S>(ss.sigma_dps)),
+        x_(StateVector<S, offset(N, 1)>::Zero(m.gyro_count() + 1)) {}
   RateEstimate<S> step(std::span<const S> y) override {
+    const int n = static_cast<int>(k_.cols());
     x_[kRate] *= a_;
-    std::array<S, kMaxGyros> innov{};
-    for (int i = 0; i < n_; ++i)
+    std::array<S, kMaxGyros> innov;
+    for (int i = 0; i < n; ++i)
       innov[static_cast<size_t>(i)] = y[static_cast<size_t>(i)] - x_[kRate] - x_[kBias0 + i];
-    for (int r = 0; r <= n_; ++r) {
+    for (int r = 0; r <= n; ++r) {
       S acc = S(0);
-      for (int i = 0; i < n_; ++i) acc += k_(r, i) * innov[static_cast<size_t>(i)];
+      for (int i = 0; i < n; ++i) acc += k_(r, i) * innov[static_cast<size_t>(i)];
       x_[r] += acc;
     }
     return {x_[kRate], sigma_};
@@ -533,31 +576,32 @@ class SteadyStateKfFuser final : public AxisFuser<S> {
   }
 
  private:
-  int n_;
   S a_;
-  Eigen::Matrix<S, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxStates, kMaxGyros> k_;
+  Eigen::Matrix<S, offset(N, 1), N, 0, bound(offset(N, 1), kMaxStates), bound(N, kMaxGyros)> k_;
   S sigma_;
-  StateVector<S> x_;
+  StateVector<S, offset(N, 1)> x_;
 };
 
-template <typename S>
+/// N gyros, or Eigen::Dynamic.
+template <typename S, int N = Eigen::Dynamic>
 class SteadyStateDynamicFuser final : public AxisFuser<S> {
  public:
   SteadyStateDynamicFuser(const Eigen::VectorXd& w, const DynamicDesign& dd, const SteadyStateGain& ss)
-      : n_(static_cast<int>(w.size())), w_(w.cast<S>()), g_(dd.g.cast<S>()), k_(ss.gain.cast<S>()),
-        sigma_(static_cast<S>(ss.sigma_dps)), x_(StateVector<S>::Zero(n_ - 1)) {}
+      : w_(w.cast<S>()), g_(dd.g.cast<S>()), k_(ss.gain.cast<S>()), sigma_(static_cast<S>(ss.sigma_dps)),
+        x_(StateVector<S, offset(N, -1)>::Zero(w.size() - 1)) {}
   RateEstimate<S> step(std::span<const S> y) override {
-    std::array<S, kMaxGyros> innov{};
-    for (int j = 0; j + 1 < n_; ++j)
+    const int n = static_cast<int>(w_.size());
+    std::array<S, kMaxGyros> innov;
+    for (int j = 0; j + 1 < n; ++j)
       innov[static_cast<size_t>(j)] = y[static_cast<size_t>(j)] - y[static_cast<size_t>(j) + 1] - x_[j];
-    for (int r = 0; r + 1 < n_; ++r) {
+    for (int r = 0; r + 1 < n; ++r) {
       S acc = S(0);
-      for (int j = 0; j + 1 < n_; ++j) acc += k_(r, j) * innov[static_cast<size_t>(j)];
+      for (int j = 0; j + 1 < n; ++j) acc += k_(r, j) * innov[static_cast<size_t>(j)];
       x_[r] += acc;
     }
     S out = S(0);
-    for (int i = 0; i < n_; ++i) out += w_[i] * y[static_cast<size_t>(i)];
-    for (int j = 0; j + 1 < n_; ++j) out -= g_[j] * x_[j];
+    for (int i = 0; i < n; ++i) out += w_[i] * y[static_cast<size_t>(i)];
+    for (int j = 0; j + 1 < n; ++j) out -= g_[j] * x_[j];
     return {out, sigma_};
   }
   RateEstimate<S> skip() override {
@@ -565,12 +609,12 @@ class SteadyStateDynamicFuser final : public AxisFuser<S> {
   }
 
  private:
-  int n_;
-  Eigen::Matrix<S, Eigen::Dynamic, 1, 0, kMaxGyros, 1> w_;
-  Eigen::Matrix<S, Eigen::Dynamic, 1, 0, kMaxGyros, 1> g_;
-  Eigen::Matrix<S, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxGyros, kMaxGyros> k_;
+  static constexpr int kDiffs = offset(N, -1);
+  Eigen::Matrix<S, N, 1, 0, bound(N, kMaxGyros), 1> w_;
+  Eigen::Matrix<S, kDiffs, 1, 0, bound(kDiffs, kMaxGyros), 1> g_;
+  Eigen::Matrix<S, kDiffs, kDiffs, 0, bound(kDiffs, kMaxGyros), bound(kDiffs, kMaxGyros)> k_;
   S sigma_;
-  StateVector<S> x_;
+  StateVector<S, kDiffs> x_;
 };
 
 /// Solves the filter DARE P = F P F^T - F P H^T (H P H^T + R)^-1 H P F^T + Q for the prior
@@ -605,6 +649,28 @@ Eigen::MatrixXd solve_dare(const Eigen::VectorXd& f, const Eigen::MatrixXd& q, c
   throw std::invalid_argument(
       "--steady-state: the Riccati equation has no stabilising solution for this model (a mode that the "
       "measurements cannot see is driven by process noise)");
+}
+
+/// The time-varying Kalman filters, for 1 to 3 axes sharing one covariance recursion; fixed
+/// sizes for the board's N. nullptr for the other methods.
+template <typename S>
+std::unique_ptr<MultiAxisFuser<S>> make_multi(const FuserFactory& f, int axes) {
+  const ArrayModel& m = f.model();
+  const bool board = m.gyro_count() == kBoardGyros;
+  switch (f.options().method) {
+    case Method::kKfSequential:
+      if (board) return std::make_unique<SequentialKfFuser<S, kBoardGyros + 1>>(m, axes);
+      return std::make_unique<SequentialKfFuser<S>>(m, axes);
+    case Method::kKfBatch:
+      if (board) return std::make_unique<BatchKfFuser<S, kBoardGyros, kBoardGyros + 1>>(m, axes);
+      return std::make_unique<BatchKfFuser<S>>(m, axes);
+    case Method::kKfDynamic: {
+      const DynamicDesign dd = dynamic_design(m, f.blue_weights());
+      if (board) return std::make_unique<DynamicKfFuser<S, kBoardGyros - 1>>(f.blue_weights(), dd, axes);
+      return std::make_unique<DynamicKfFuser<S>>(f.blue_weights(), dd, axes);
+    }
+    default: return nullptr;
+  }
 }
 
 }  // namespace
@@ -692,14 +758,16 @@ std::unique_ptr<AxisFuser<S>> FuserFactory::make() const {
     case Method::kBlue:
       return std::make_unique<BlueFuser<S>>(blue_weights_, std::sqrt(blue_weights_.dot(r * blue_weights_)));
     case Method::kKfSequential:
-      if (steady_) return std::make_unique<SteadyStateKfFuser<S>>(model_, *steady_);
-      return std::make_unique<SequentialKfFuser<S>>(model_, 1);
+      if (!steady_) return make_multi<S>(*this, 1);
+      if (n == kBoardGyros) return std::make_unique<SteadyStateKfFuser<S, kBoardGyros>>(model_, *steady_);
+      return std::make_unique<SteadyStateKfFuser<S>>(model_, *steady_);
     case Method::kKfBatch:
-      return std::make_unique<BatchKfFuser<S>>(model_, 1);
+      return make_multi<S>(*this, 1);
     case Method::kKfDynamic: {
+      if (!steady_) return make_multi<S>(*this, 1);
       const DynamicDesign dd = dynamic_design(model_, blue_weights_);
-      if (steady_) return std::make_unique<SteadyStateDynamicFuser<S>>(blue_weights_, dd, *steady_);
-      return std::make_unique<DynamicKfFuser<S>>(model_, blue_weights_, dd, 1);
+      if (n == kBoardGyros) return std::make_unique<SteadyStateDynamicFuser<S, kBoardGyros>>(blue_weights_, dd, *steady_);
+      return std::make_unique<SteadyStateDynamicFuser<S>>(blue_weights_, dd, *steady_);
     }
   }
   throw std::logic_error("unknown fusion method");
@@ -733,18 +801,6 @@ FusedSeries run_axis(AxisFuser<S>& fuser, int n, std::span<const double> samples
 }  // namespace
 
 namespace {
-template <typename S>
-std::unique_ptr<MultiAxisFuser<S>> make_multi(const FuserFactory& f, int axes) {
-  const ArrayModel& m = f.model();
-  switch (f.options().method) {
-    case Method::kKfSequential: return std::make_unique<SequentialKfFuser<S>>(m, axes);
-    case Method::kKfBatch: return std::make_unique<BatchKfFuser<S>>(m, axes);
-    case Method::kKfDynamic:
-      return std::make_unique<DynamicKfFuser<S>>(m, f.blue_weights(), dynamic_design(m, f.blue_weights()), axes);
-    default: return nullptr;
-  }
-}
-
 template <typename S>
 std::vector<FusedSeries> run_axes(BoardFuser<S>& fuser, int n, const std::vector<std::span<const double>>& axes) {
   const size_t count = axes[0].size() / static_cast<size_t>(n);

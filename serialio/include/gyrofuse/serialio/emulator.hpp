@@ -26,7 +26,8 @@ struct Faults {
 struct EmulatorOptions {
   core::SimulationSpec spec;
   std::string serial = "GF-EMU-0001";
-  std::string firmware = "gfemu 1.0";
+  /// 1.1: the float32 update order of docs/fusion.md in whitened coordinates (1.0 predates it).
+  std::string firmware = "gfemu 1.1";
   std::string gyro_part = "L3G4200D";
   double lsb_dps = 0.00875;     ///< counts = round(rate / lsb), saturated to int16
   double start_time_s = 1000.0; ///< board time of the first sample
