@@ -61,6 +61,20 @@ inline core::ArrayModel six_gyro_model(double rho_white = 0.0) {
   return m;
 }
 
+/// An array of n gyros in the style of six_gyro_model, for sizes other than the board's.
+inline core::ArrayModel gyro_model(int n, double rho_white = 0.0) {
+  core::ArrayModel m = six_gyro_model(rho_white);
+  m.sigma_dps.clear();
+  m.q_bias_dps2.clear();
+  m.p0_bias_dps2.clear();
+  for (int i = 0; i < n; ++i) {
+    m.sigma_dps.push_back(0.55 + 0.02 * i);
+    m.q_bias_dps2.push_back(1e-8 * (1 + i % 3));
+    m.p0_bias_dps2.push_back(0.01 * (1 + i % 2));
+  }
+  return m;
+}
+
 inline double rms(const std::vector<double>& a, const std::vector<double>& b, size_t from = 0) {
   double s = 0.0;
   for (size_t k = from; k < a.size(); ++k) s += (a[k] - b[k]) * (a[k] - b[k]);

@@ -49,6 +49,21 @@ TEST(Fusion, SequentialEqualsBatchAfterWhiteningCorrelatedR) {
   EXPECT_LT(max_abs_diff(seq.sigma_dps, batch.sigma_dps), 1e-12);
 }
 
+// GIVEN any array size, with and without correlated noise WHEN kf-sequential runs (fixed
+// sizes for the board's N = 6, Eigen::Dynamic otherwise, in whitened coordinates) THEN it equals
+// the batch update of eq. (11) in the original coordinates to rounding.
+TEST(Fusion, SequentialEqualsBatchForEveryArraySize) {
+  for (int n : {1, 2, 5, 6, 7, 16})
+    for (double rho : {0.0, 0.4}) {
+      const core::ArrayModel m = test::gyro_model(n, rho);
+      const auto data = test::draw_from_model(m, 2000, 100 + static_cast<std::uint64_t>(n));
+      const auto seq = run(m, Method::kKfSequential, data.samples_dps);
+      const auto batch = run(m, Method::kKfBatch, data.samples_dps);
+      EXPECT_LT(max_abs_diff(seq.rate_dps, batch.rate_dps), 1e-12) << "N " << n << " rho " << rho;
+      EXPECT_LT(max_abs_diff(seq.sigma_dps, batch.sigma_dps), 1e-12) << "N " << n << " rho " << rho;
+    }
+}
+
 // GIVEN correlated noise WHEN the sequential updates ignore the correlation (no whitening)
 // THEN they no longer equal the batch update: the scalar form needs uncorrelated rows.
 TEST(Fusion, SequentialWithoutWhiteningDiffersFromBatchForCorrelatedR) {
@@ -139,21 +154,26 @@ TEST(Fusion, KalmanSigmaIsConsistentWithItsErrors) {
   }
 }
 
+// GIVEN a model whose covariance converges within the run WHEN the time-varying filters (whitened
+// coordinates) and the constant-gain ones (DARE in the original coordinates, an independent
+// computation) fuse the same data THEN, after the transient, they agree, for the board's N and
+// for other N.
 TEST(Fusion, SteadyStateConvergesToTheTimeVaryingFilter) {
-  // Faster bias drift than the default, so the covariance converges within the run.
-  core::ArrayModel m = test::six_gyro_model(0.2);
-  for (double& q : m.q_bias_dps2) q *= 1000.0;
-  m.rate_ar_coeff = 0.99;
-  m.q_rate_dps2 = 1e-3;
-  const auto data = test::draw_from_model(m, 40000, 21);
-  for (Method method : {Method::kKfSequential, Method::kKfDynamic}) {
-    const auto full = run(m, method, data.samples_dps);
-    const auto steady = run(m, method, data.samples_dps, Arith::kDouble, true);
-    // After the transient the two filters agree; their sigmas agree from then on.
-    double late = 0.0;
-    for (size_t k = 30000; k < full.rate_dps.size(); ++k) late = std::max(late, std::abs(full.rate_dps[k] - steady.rate_dps[k]));
-    EXPECT_LT(late, 1e-6) << core::method_name(method);
-    EXPECT_NEAR(full.sigma_dps.back(), steady.sigma_dps.back(), 1e-9) << core::method_name(method);
+  for (int n : {3, 6, 9}) {
+    // Faster bias drift than the default, so the covariance converges within the run.
+    core::ArrayModel m = test::gyro_model(n, 0.2);
+    for (double& q : m.q_bias_dps2) q *= 1000.0;
+    m.rate_ar_coeff = 0.99;
+    m.q_rate_dps2 = 1e-3;
+    const auto data = test::draw_from_model(m, 40000, 21);
+    for (Method method : {Method::kKfSequential, Method::kKfDynamic}) {
+      const auto full = run(m, method, data.samples_dps);
+      const auto steady = run(m, method, data.samples_dps, Arith::kDouble, true);
+      double late = 0.0;
+      for (size_t k = 30000; k < full.rate_dps.size(); ++k) late = std::max(late, std::abs(full.rate_dps[k] - steady.rate_dps[k]));
+      EXPECT_LT(late, 1e-6) << core::method_name(method) << " N " << n;
+      EXPECT_NEAR(full.sigma_dps.back(), steady.sigma_dps.back(), 1e-9) << core::method_name(method) << " N " << n;
+    }
   }
 }
 

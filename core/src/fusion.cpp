@@ -17,8 +17,8 @@ namespace {
 constexpr int kMaxStates = kMaxGyros + 1;
 
 /// The flight board's array size. Its filters are compiled with fixed sizes (loops of known
-/// length, fixed-size Eigen products, no blocked GEMM): the same operations in the same order as
-/// the Eigen::Dynamic instantiation that serves every other N, so the results are the same bits.
+/// length, fixed-size Eigen products, no blocked GEMM) from the same source as the
+/// Eigen::Dynamic instantiation that serves every other N: the same operations in the same order.
 constexpr int kBoardGyros = 6;
 
 /// Storage bound of a compile-time size that may be Eigen::Dynamic.
@@ -40,7 +40,8 @@ using Covariance = Eigen::Matrix<S, bound(Dim, kMaxStates), bound(Dim, kMaxState
 constexpr int kRate = 0;
 constexpr int kBias0 = 1;
 
-/// System model with a diagonal transition: x(k+1) = F x(k) + w, cov(w) = Q (paper eq. 3-4).
+/// kf-batch's system model, a diagonal transition: x(k+1) = F x(k) + w, cov(w) = Q (paper
+/// eq. 3-4).
 template <typename S, int Dim = Eigen::Dynamic>
 struct DiagonalSystem {
   StateVector<S, Dim> f;  ///< diagonal of F

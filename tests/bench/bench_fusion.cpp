@@ -83,9 +83,11 @@ BENCHMARK_CAPTURE(BM_Step, kf_sequential_steady, Method::kKfSequential, true)->A
 BENCHMARK_CAPTURE(BM_Step, kf_dynamic, Method::kKfDynamic, false)->Arg(6)->Arg(16);
 BENCHMARK_CAPTURE(BM_Step, kf_dynamic_steady, Method::kKfDynamic, true)->Arg(6)->Arg(16);
 
-// 24 h at 100 Hz, 3 axes, N = 6, through all seven method variants, on one core, streamed
-// through core::BoardFuser as the report runs them (the three axes of a Kalman filter share one
-// covariance recursion; outputs are consumed, not stored). Per-variant seconds as counters.
+// 24 h at 100 Hz, 3 axes, N = 6, through the five methods and the two --steady-state variants,
+// on one core, streamed through core::BoardFuser as the report runs them (the three axes of a
+// Kalman filter share one covariance recursion; outputs are consumed, not stored). Per-variant
+// seconds as counters; methods_total_s is the five --method values, total_s adds the two
+// constant-gain variants.
 static void BM_AllMethods24h(benchmark::State& state) {
   const int n = 6;
   const long steps = 8'640'000;
@@ -93,9 +95,10 @@ static void BM_AllMethods24h(benchmark::State& state) {
   std::vector<double> y(static_cast<size_t>(n) * distinct);
   NormalSource normal(9);
   for (double& v : y) v = 0.6 * normal.next();
-  double total = 0.0;
+  double total = 0.0, methods_total = 0.0;
   for (auto _ : state) {
     total = 0.0;
+    methods_total = 0.0;
     for (Method m : kAllMethods)
       for (bool steady : {false, true}) {
         if (steady && m != Method::kKfSequential && m != Method::kKfDynamic) continue;
@@ -114,8 +117,10 @@ static void BM_AllMethods24h(benchmark::State& state) {
         const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
         state.counters[std::string(method_name(m)) + (steady ? "_steady_s" : "_s")] = s;
         total += s;
+        if (!steady) methods_total += s;
       }
   }
+  state.counters["methods_total_s"] = methods_total;
   state.counters["total_s"] = total;
   state.counters["budget_s"] = 10.0;
 }
