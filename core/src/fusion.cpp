@@ -108,10 +108,11 @@ void for_each_index(int count, F&& f) {
 ///
 /// The covariance terms depend on P alone, so the three axes of one board (same model, same
 /// gaps) share them and update one state vector each. Dim is the state size when it is known at
-/// compile time; First is the state the first whitened reading observes.
-template <typename S, int Dim, int First>
+/// compile time; First is the state the first whitened reading observes; MaxAxes (1 or 3)
+/// bounds the axes, so that the one-axis form has no axis loop.
+template <typename S, int Dim, int First, int MaxAxes>
 struct SequentialCore {
-  static constexpr int kMaxAxes = 3;
+  static constexpr int kMaxAxes = MaxAxes;
   static constexpr int kMeas = Dim == Eigen::Dynamic ? Eigen::Dynamic : Dim - First;
   S c = S(0);
   StateVector<S, Dim> t;
@@ -130,13 +131,14 @@ struct SequentialCore {
   }
   int states() const { return static_cast<int>(t.size()); }
   int measurements() const { return static_cast<int>(w.rows()); }
+  int axis_count() const { return MaxAxes == 1 ? 1 : axes; }
 
   /// y[a] holds axis a's readings (the measurement's own count).
   void step(const std::span<const S>* y) {
     predict();
     const int n = states();
     std::array<std::array<S, kMaxGyros>, kMaxAxes> yw;
-    for (int a = 0; a < axes; ++a) whiten(y[a], yw[static_cast<size_t>(a)]);
+    for (int a = 0; a < axis_count(); ++a) whiten(y[a], yw[static_cast<size_t>(a)]);
     // gain[i] = L of update i; scaled[i] = lambda_i L.
     std::array<std::array<S, bound(Dim, kMaxStates)>, bound(kMeas, kMaxGyros)> gain, scaled;
     for_each_index<kMeas>(measurements(), [&](auto i_index) {
@@ -152,7 +154,7 @@ struct SequentialCore {
         for (int r = j; r < n; ++r) l[static_cast<size_t>(r)] -= sk[static_cast<size_t>(j)] * lk[static_cast<size_t>(r)];
       }
       const S lambda = S(1) / (l[static_cast<size_t>(j)] + S(1));
-      for (int a = 0; a < axes; ++a) {
+      for (int a = 0; a < axis_count(); ++a) {
         auto& xa = x[static_cast<size_t>(a)];
         const S gain_innov = lambda * (yw[static_cast<size_t>(a)][static_cast<size_t>(i)] - xa[j]);
         for (int r = 0; r < n; ++r) xa[r] += l[static_cast<size_t>(r)] * gain_innov;
@@ -177,7 +179,7 @@ struct SequentialCore {
   void predict() {
     const int n = states();
     if (c != S(0)) {
-      for (int a = 0; a < axes; ++a) {
+      for (int a = 0; a < axis_count(); ++a) {
         const S shift = c * x[static_cast<size_t>(a)][0];
         for (int r = 0; r < n; ++r) x[static_cast<size_t>(a)][r] += shift * t[r];
       }
@@ -417,8 +419,8 @@ class MultiAxisFuser : public AxisFuser<S> {
 
 /// kf-sequential: paper section 2.1, eq. (18)-(25), run in whitened coordinates
 /// (sequential_design); the rate state and its variance are those of x = [omega, b].
-/// Dim = N + 1 states, or Eigen::Dynamic.
-template <typename S, int Dim = Eigen::Dynamic>
+/// Dim = N + 1 states, or Eigen::Dynamic; MaxAxes 1 or 3.
+template <typename S, int Dim = Eigen::Dynamic, int MaxAxes = 3>
 class SequentialKfFuser final : public MultiAxisFuser<S> {
  public:
   SequentialKfFuser(const ArrayModel& m, int axes) : core_(sequential_design(m), axes) {}
@@ -434,9 +436,9 @@ class SequentialKfFuser final : public MultiAxisFuser<S> {
  private:
   void output(RateEstimate<S>* out) const {
     const S sigma = std::sqrt(core_.p(kRate, kRate));
-    for (int a = 0; a < core_.axes; ++a) out[a] = {core_.x[static_cast<size_t>(a)][kRate], sigma};
+    for (int a = 0; a < core_.axis_count(); ++a) out[a] = {core_.x[static_cast<size_t>(a)][kRate], sigma};
   }
-  SequentialCore<S, Dim, kBias0> core_;
+  SequentialCore<S, Dim, kBias0, MaxAxes> core_;
 };
 
 /// kf-batch: the same model with the batch gain of paper eq. (11), K = P H^T S^-1 with
@@ -507,23 +509,23 @@ class BatchKfFuser final : public MultiAxisFuser<S> {
 /// kf-dynamic: paper section 2.2, eq. (28)-(32). Differences z = D y cancel the rate, so the
 /// filter needs no motion model; it estimates the bias differences delta = D b and outputs
 /// w^T (y - b_hat) with b_hat = G delta_hat. It runs in whitened coordinates
-/// (dynamic_whitened_design). Dim = N - 1 states, or Eigen::Dynamic.
-template <typename S, int Dim = Eigen::Dynamic>
+/// (dynamic_whitened_design). Dim = N - 1 states, or Eigen::Dynamic; MaxAxes 1 or 3.
+template <typename S, int Dim = Eigen::Dynamic, int MaxAxes = 3>
 class DynamicKfFuser final : public MultiAxisFuser<S> {
  public:
   DynamicKfFuser(const Eigen::VectorXd& w, const DynamicDesign& dd, int axes)
       : DynamicKfFuser(w, dd, dynamic_whitened_design(dd), axes) {}
   void step_axes(const std::span<const S>* y, RateEstimate<S>* out) override {
     const size_t n = static_cast<size_t>(w_.size());
-    std::array<std::array<S, kMaxGyros>, 3> z{};
-    std::array<std::span<const S>, 3> zs;
-    for (int a = 0; a < core_.axes; ++a) {
+    std::array<std::array<S, kMaxGyros>, MaxAxes> z;
+    std::array<std::span<const S>, MaxAxes> zs;
+    for (int a = 0; a < core_.axis_count(); ++a) {
       for (size_t j = 0; j + 1 < n; ++j) z[static_cast<size_t>(a)][j] = y[a][j] - y[a][j + 1];
       zs[static_cast<size_t>(a)] = std::span<const S>(z[static_cast<size_t>(a)].data(), n - 1);
     }
     core_.step(zs.data());
     const S sigma = std::sqrt(dynamic_output_variance(g_, g_minus_2v_, white_var_, core_.p, static_cast<Eigen::Index>(n - 1)));
-    for (int a = 0; a < core_.axes; ++a) {
+    for (int a = 0; a < core_.axis_count(); ++a) {
       const auto& x = core_.x[static_cast<size_t>(a)];
       S rate = S(0);
       for (size_t i = 0; i < n; ++i) rate += w_[static_cast<Eigen::Index>(i)] * y[a][i];
@@ -533,7 +535,7 @@ class DynamicKfFuser final : public MultiAxisFuser<S> {
   }
   void skip_axes(RateEstimate<S>* out) override {
     core_.skip();
-    for (int a = 0; a < core_.axes; ++a) out[a] = {std::numeric_limits<S>::quiet_NaN(), std::numeric_limits<S>::quiet_NaN()};
+    for (int a = 0; a < core_.axis_count(); ++a) out[a] = {std::numeric_limits<S>::quiet_NaN(), std::numeric_limits<S>::quiet_NaN()};
   }
 
  private:
@@ -547,7 +549,7 @@ class DynamicKfFuser final : public MultiAxisFuser<S> {
   GyroVector g_;
   GyroVector g_minus_2v_;
   S white_var_;
-  SequentialCore<S, Dim, 0> core_;
+  SequentialCore<S, Dim, 0, MaxAxes> core_;
 };
 
 /// Constant-gain filter: x = F x; x += K (y - H x). With K of size (N+1) x N this is
@@ -653,13 +655,14 @@ Eigen::MatrixXd solve_dare(const Eigen::VectorXd& f, const Eigen::MatrixXd& q, c
 }
 
 /// The time-varying Kalman filters, for 1 to 3 axes sharing one covariance recursion; fixed
-/// sizes for the board's N. nullptr for the other methods.
+/// sizes, and a one-axis form, for the board's N. nullptr for the other methods.
 template <typename S>
 std::unique_ptr<MultiAxisFuser<S>> make_multi(const FuserFactory& f, int axes) {
   const ArrayModel& m = f.model();
   const bool board = m.gyro_count() == kBoardGyros;
   switch (f.options().method) {
     case Method::kKfSequential:
+      if (board && axes == 1) return std::make_unique<SequentialKfFuser<S, kBoardGyros + 1, 1>>(m, axes);
       if (board) return std::make_unique<SequentialKfFuser<S, kBoardGyros + 1>>(m, axes);
       return std::make_unique<SequentialKfFuser<S>>(m, axes);
     case Method::kKfBatch:
@@ -667,6 +670,7 @@ std::unique_ptr<MultiAxisFuser<S>> make_multi(const FuserFactory& f, int axes) {
       return std::make_unique<BatchKfFuser<S>>(m, axes);
     case Method::kKfDynamic: {
       const DynamicDesign dd = dynamic_design(m, f.blue_weights());
+      if (board && axes == 1) return std::make_unique<DynamicKfFuser<S, kBoardGyros - 1, 1>>(f.blue_weights(), dd, axes);
       if (board) return std::make_unique<DynamicKfFuser<S, kBoardGyros - 1>>(f.blue_weights(), dd, axes);
       return std::make_unique<DynamicKfFuser<S>>(f.blue_weights(), dd, axes);
     }
