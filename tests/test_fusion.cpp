@@ -277,7 +277,7 @@ TEST(Fusion, Float32StaysWithinTheRoundingBoundOver24Hours) {
   auto ff = f.make<float>();
   core::NormalSource normal(8);
   const long steps = 8'640'000;
-  double y_max = 0.0, worst = 0.0;
+  double y_max = 0.0, worst = 0.0, sum_sq = 0.0;
   double yd[6];
   float yf[6];
   for (long k = 0; k < steps; ++k) {
@@ -290,12 +290,21 @@ TEST(Fusion, Float32StaysWithinTheRoundingBoundOver24Hours) {
     const double d = fd->step(yd).rate_dps;
     const double s = ff->step(yf).rate_dps;
     worst = std::max(worst, std::abs(d - s));
+    sum_sq += (d - s) * (d - s);
   }
   const double u = std::ldexp(1.0, -24);
   const double bound = 4.0 * 3.0 * 6.0 * u * y_max / std::sqrt(2.0 * forget);
+  // Roundings of independent sign add in quadrature: the RMS error is about sqrt(3 N) u Y over
+  // the same forgetting. A formulation that amplifies rounding (for example a state that carries
+  // the rate in every component) breaks this long before it reaches the worst-case bound.
+  const double rms = std::sqrt(sum_sq / static_cast<double>(steps));
+  const double rms_bound = std::sqrt(3.0 * 6.0) * u * y_max / std::sqrt(2.0 * forget);
   RecordProperty("float32_max_abs_diff_dps", std::to_string(worst));
   RecordProperty("float32_bound_dps", std::to_string(bound));
+  RecordProperty("float32_rms_diff_dps", std::to_string(rms));
+  RecordProperty("float32_rms_bound_dps", std::to_string(rms_bound));
   EXPECT_LT(worst, bound) << "1 - rho " << forget << " y_max " << y_max;
+  EXPECT_LT(rms, rms_bound) << "1 - rho " << forget << " y_max " << y_max;
   EXPECT_GT(worst, 0.0);  // float32 really ran in float
 }
 

@@ -69,16 +69,17 @@ struct DiagonalSystem {
   }
 };
 
-/// A sequential filter's model in whitened-measurement coordinates, in double (docs/fusion.md,
-/// "Whitened coordinates"). With R = L L^T (Cholesky) and the state x' = T x, every whitened
-/// reading y'_i = (L^-1 y)_i observes one state with unit noise: y'_i = x'_{First + i} + v_i.
+/// A sequential filter's model after whitening, in double (docs/fusion.md, "Whitened
+/// coordinates"). With R = L L^T (Cholesky), W = L^-1 and the state x' = T x, whitened reading
+/// i, y'_i = (W y)_i, observes y'_i = s_i x'_0 + x'_{First + i} + v_i with var(v_i) = 1: one
+/// state, plus the rate state scaled by s_i when the readings carry the rate (First > 0).
 struct WhitenedDesign {
-  double c = 0.0;          ///< transition F' = T F T^-1 = I + c t e_0^T
-  Eigen::VectorXd t;       ///< T e_0
-  Eigen::MatrixXd q;       ///< T Q T^T
-  Eigen::MatrixXd p0;      ///< T P0 T^T
-  Eigen::MatrixXd l;       ///< L, lower triangular
-  Eigen::MatrixXd w;       ///< L^-1, lower triangular: y' = W y
+  Eigen::VectorXd f;   ///< diagonal of F' = T F T^-1
+  Eigen::VectorXd s;   ///< s_i, the rate state's weight in reading i (kf-sequential: W 1)
+  Eigen::MatrixXd q;   ///< T Q T^T
+  Eigen::MatrixXd p0;  ///< T P0 T^T
+  Eigen::MatrixXd l;   ///< L, lower triangular
+  Eigen::MatrixXd w;   ///< W = L^-1, lower triangular: y' = W y
 };
 
 /// Calls f(i) for i = 0 .. count-1. With a compile-time Count the indices are
@@ -94,17 +95,13 @@ void for_each_index(int count, F&& f) {
   }
 }
 
-/// Paper eq. (18)-(25) after whitening, where reading i observes state j = First + i with unit
-/// noise (h = e_j, r = 1): L = P e_j is column j of P, lambda = 1 / (P_jj + 1),
-/// x += lambda L (y'_i - x_j), P -= lambda L L^T. The only inverse is the scalar lambda. Eq. (25)
-/// as printed, P -= lambda L lambda^T, is a typo: the rank-one downdate needs L L^T.
-///
-/// P is kept as its lower triangle (the upper one is never read), and each element (r >= c) is
-/// downdated by (lambda L_c) L_r, which keeps P exactly symmetric. The N downdates of one step
-/// are applied together at its end: each element still receives them one by one in measurement
-/// order, and column j for update i is that of P after updates 0 .. i-1, formed from the same
-/// products in the same order. The results are therefore the bits of the update-by-update
-/// form, while P is read and written once per step instead of N times.
+/// Paper eq. (18)-(25) after whitening: reading i is the scalar measurement
+/// h = s_i e_0 + e_j (j = First + i; h = e_j when First = 0) with r = 1, so
+/// L = P h^T = s_i P e_0 + P e_j, lambda = 1 / (h L + 1), x += lambda L (y'_i - h x),
+/// P -= lambda L L^T. The only inverse is the scalar lambda. Eq. (25) as printed,
+/// P -= lambda L lambda^T, is a typo: the rank-one downdate needs L L^T.
+/// P is kept as its lower triangle (the upper one is never read); element (r >= c) is
+/// downdated by (lambda L_c) L_r, so P stays exactly symmetric.
 ///
 /// The covariance terms depend on P alone, so the three axes of one board (same model, same
 /// gaps) share them and update one state vector each. Dim is the state size when it is known at
@@ -114,8 +111,9 @@ template <typename S, int Dim, int First, int MaxAxes>
 struct SequentialCore {
   static constexpr int kMaxAxes = MaxAxes;
   static constexpr int kMeas = Dim == Eigen::Dynamic ? Eigen::Dynamic : Dim - First;
-  S c = S(0);
-  StateVector<S, Dim> t;
+  static constexpr bool kReadsRate = First > 0;  ///< readings carry the rate state x'_0
+  StateVector<S, Dim> f;
+  Eigen::Matrix<S, kMeas, 1, 0, bound(kMeas, kMaxGyros), 1> s;
   Covariance<S, Dim> q = Covariance<S, Dim>::Zero();
   Eigen::Matrix<S, kMeas, kMeas, Eigen::RowMajor, bound(kMeas, kMaxGyros), bound(kMeas, kMaxGyros)> w;
   std::array<StateVector<S, Dim>, kMaxAxes> x;  ///< one state per axis; only x[0] for one axis
@@ -123,77 +121,34 @@ struct SequentialCore {
   Covariance<S, Dim> p = Covariance<S, Dim>::Zero();
 
   SequentialCore(const WhitenedDesign& d, int n_axes)
-      : c(static_cast<S>(d.c)), t(d.t.cast<S>()), w(d.w.cast<S>()), axes(n_axes) {
+      : f(d.f.cast<S>()), s(d.s.cast<S>()), w(d.w.cast<S>()), axes(n_axes) {
     const Eigen::Index n = d.q.rows();
     q.topLeftCorner(n, n) = d.q.cast<S>();
     p.topLeftCorner(n, n) = d.p0.cast<S>();
     for (auto& v : x) v = StateVector<S, Dim>::Zero(n);
   }
-  int states() const { return static_cast<int>(t.size()); }
+  int states() const { return static_cast<int>(f.size()); }
   int measurements() const { return static_cast<int>(w.rows()); }
   int axis_count() const { return MaxAxes == 1 ? 1 : axes; }
 
   /// y[a] holds axis a's readings (the measurement's own count).
   void step(const std::span<const S>* y) {
     predict();
-    const int n = states();
     std::array<std::array<S, kMaxGyros>, kMaxAxes> yw;
     for (int a = 0; a < axis_count(); ++a) whiten(y[a], yw[static_cast<size_t>(a)]);
-    // gain[i] = L of update i; scaled[i] = lambda_i L.
-    std::array<std::array<S, bound(Dim, kMaxStates)>, bound(kMeas, kMaxGyros)> gain, scaled;
-    for_each_index<kMeas>(measurements(), [&](auto i_index) {
-      const int i = static_cast<int>(i_index);
-      const int j = First + i;
-      auto& l = gain[static_cast<size_t>(i)];
-      for (int r = 0; r < j; ++r) l[static_cast<size_t>(r)] = p(j, r);
-      for (int r = j; r < n; ++r) l[static_cast<size_t>(r)] = p(r, j);
-      for (int k = 0; k < i; ++k) {  // the downdates of updates 0 .. i-1 on column j
-        const auto& lk = gain[static_cast<size_t>(k)];
-        const auto& sk = scaled[static_cast<size_t>(k)];
-        for (int r = 0; r < j; ++r) l[static_cast<size_t>(r)] -= sk[static_cast<size_t>(r)] * lk[static_cast<size_t>(j)];
-        for (int r = j; r < n; ++r) l[static_cast<size_t>(r)] -= sk[static_cast<size_t>(j)] * lk[static_cast<size_t>(r)];
-      }
-      const S lambda = S(1) / (l[static_cast<size_t>(j)] + S(1));
-      for (int a = 0; a < axis_count(); ++a) {
-        auto& xa = x[static_cast<size_t>(a)];
-        const S gain_innov = lambda * (yw[static_cast<size_t>(a)][static_cast<size_t>(i)] - xa[j]);
-        for (int r = 0; r < n; ++r) xa[r] += l[static_cast<size_t>(r)] * gain_innov;
-      }
-      for (int r = 0; r < n; ++r) scaled[static_cast<size_t>(i)][static_cast<size_t>(r)] = lambda * l[static_cast<size_t>(r)];
-    });
-    const int m = measurements();
-    for_each_index<Dim>(n, [&](auto col_index) {
-      const int col = static_cast<int>(col_index);
-      for (int k = 0; k < m; ++k) {
-        const S sc = scaled[static_cast<size_t>(k)][static_cast<size_t>(col)];
-        const auto& lk = gain[static_cast<size_t>(k)];
-        for (int r = col; r < n; ++r) p(r, col) -= sc * lk[static_cast<size_t>(r)];
-      }
-    });
+    for_each_index<kMeas>(measurements(), [&](auto i) { update(First + static_cast<int>(i), static_cast<int>(i), yw); });
   }
   void skip() { predict(); }
 
  private:
-  /// x = F' x; P = F' P F'^T + Q with F' = I + c t e_0^T: P + t u^T + u t^T, u = c P e_0 +
-  /// (c^2 P_00 / 2) t, on the lower triangle.
+  /// x = F' x; P_rc = (f_r P_rc) f_c + Q'_rc on the lower triangle.
   void predict() {
     const int n = states();
-    if (c != S(0)) {
-      for (int a = 0; a < axis_count(); ++a) {
-        const S shift = c * x[static_cast<size_t>(a)][0];
-        for (int r = 0; r < n; ++r) x[static_cast<size_t>(a)][r] += shift * t[r];
-      }
-      std::array<S, kMaxStates> u;
-      const S half = S(0.5) * c * c * p(0, 0);
-      for (int r = 0; r < n; ++r) u[static_cast<size_t>(r)] = c * p(r, 0) + half * t[r];
-      for_each_index<Dim>(n, [&](auto col_index) {
-        const int col = static_cast<int>(col_index);
-        for (int r = col; r < n; ++r) p(r, col) += t[r] * u[static_cast<size_t>(col)] + u[static_cast<size_t>(r)] * t[col];
-      });
-    }
+    for (int a = 0; a < axis_count(); ++a)
+      for (int r = 0; r < n; ++r) x[static_cast<size_t>(a)][r] *= f[r];
     for_each_index<Dim>(n, [&](auto col_index) {
       const int col = static_cast<int>(col_index);
-      for (int r = col; r < n; ++r) p(r, col) += q(r, col);
+      for (int r = col; r < n; ++r) p(r, col) = f[r] * p(r, col) * f[col] + q(r, col);
     });
   }
   /// y'_i = sum_{j <= i} W_ij y_j, j ascending: rows independent, no division.
@@ -203,6 +158,34 @@ struct SequentialCore {
       for (int j = 0; j <= i; ++j) acc += w(i, j) * y[static_cast<size_t>(j)];
       out[static_cast<size_t>(i)] = acc;
     }
+  }
+  void update(int j, int i, const std::array<std::array<S, kMaxGyros>, kMaxAxes>& yw) {
+    const int n = states();
+    std::array<S, kMaxStates> l;  // L = P h^T; P e_j read from the lower triangle
+    if constexpr (kReadsRate) {
+      const S si = s[i];
+      for (int r = 0; r < j; ++r) l[static_cast<size_t>(r)] = si * p(r, 0) + p(j, r);
+      for (int r = j; r < n; ++r) l[static_cast<size_t>(r)] = si * p(r, 0) + p(r, j);
+    } else {
+      for (int r = 0; r < j; ++r) l[static_cast<size_t>(r)] = p(j, r);
+      for (int r = j; r < n; ++r) l[static_cast<size_t>(r)] = p(r, j);
+    }
+    const auto h_dot = [&](const auto& v) {
+      if constexpr (kReadsRate) return s[i] * v[0] + v[j];
+      else return v[j];
+    };
+    const S lambda = S(1) / (h_dot(l) + S(1));
+    for (int a = 0; a < axis_count(); ++a) {
+      auto& xa = x[static_cast<size_t>(a)];
+      const S gain_innov = lambda * (yw[static_cast<size_t>(a)][static_cast<size_t>(i)] - h_dot(xa));
+      for (int r = 0; r < n; ++r) xa[r] += l[static_cast<size_t>(r)] * gain_innov;
+    }
+    std::array<S, kMaxStates> lambda_l;
+    for (int r = 0; r < n; ++r) lambda_l[static_cast<size_t>(r)] = lambda * l[static_cast<size_t>(r)];
+    for_each_index<Dim>(n, [&](auto col_index) {
+      const int col = static_cast<int>(col_index);
+      for (int r = col; r < n; ++r) p(r, col) -= lambda_l[static_cast<size_t>(col)] * l[static_cast<size_t>(r)];
+    });
   }
 };
 
@@ -317,33 +300,33 @@ Eigen::MatrixXd cholesky_lower(const Eigen::MatrixXd& a, const char* what) {
 /// (A + A^T) / 2: exactly symmetric, so the filters' P starts symmetric bit for bit.
 Eigen::MatrixXd symmetric_part(const Eigen::MatrixXd& a) { return 0.5 * (a + a.transpose()); }
 
-/// kf-sequential in whitened coordinates. With R = L L^T, T = [[1, 0], [L^-1 1, L^-1]] maps
-/// x = [omega, b] to x' = [omega, L^-1 (omega 1 + b)], so L^-1 y = x'_{1..N} + unit white noise,
-/// and omega and P_00 are unchanged. F = I + (a - 1) e_0 e_0^T becomes T F T^-1 =
-/// I + (a - 1) t e_0^T with t = T e_0, because e_0^T T^-1 = e_0^T.
+/// kf-sequential after whitening. With R = L L^T and W = L^-1, T = blkdiag(1, W) maps
+/// x = [omega, b] to x' = [omega, W b], so W y = (W 1) omega + x'_{1..N} + unit white noise.
+/// T is block diagonal, so F' = F stays diagonal, and omega and P_00 are unchanged.
 WhitenedDesign sequential_design(const ArrayModel& m) {
   const int n = m.gyro_count();
   WhitenedDesign d;
-  d.c = m.rate_ar_coeff - 1.0;
   d.l = cholesky_lower(white_noise_covariance(m), "measurement covariance R");
   d.w = d.l.triangularView<Eigen::Lower>().solve(Eigen::MatrixXd::Identity(n, n));
+  d.s = d.w * Eigen::VectorXd::Ones(n);
+  d.f = full_f(m);
   Eigen::MatrixXd t = Eigen::MatrixXd::Zero(n + 1, n + 1);
   t(kRate, kRate) = 1.0;
-  t.bottomRows(n) = d.w * full_h(n);
-  d.t = t.col(kRate);
+  t.bottomRightCorner(n, n) = d.w;
   d.q = symmetric_part(t * full_q(m) * t.transpose());
   d.p0 = symmetric_part(t * full_p0(m) * t.transpose());
   return d;
 }
 
-/// kf-dynamic in whitened coordinates: z = delta + D n, cov(D n) = R_z = L L^T, state
-/// delta' = L^-1 delta, F = I (c = 0, t = 0).
+/// kf-dynamic after whitening: z = delta + D n, cov(D n) = R_z = L L^T, state
+/// delta' = L^-1 delta observed directly (s = 0), F = I.
 WhitenedDesign dynamic_whitened_design(const DynamicDesign& dd) {
   const Eigen::Index k = dd.rz.rows();
   WhitenedDesign d;
   d.l = cholesky_lower(dd.rz, "D R D^T");
   d.w = d.l.triangularView<Eigen::Lower>().solve(Eigen::MatrixXd::Identity(k, k));
-  d.t = Eigen::VectorXd::Zero(k);
+  d.f = Eigen::VectorXd::Ones(k);
+  d.s = Eigen::VectorXd::Zero(k);
   d.q = symmetric_part(d.w * dd.q * d.w.transpose());
   d.p0 = symmetric_part(d.w * dd.p0 * d.w.transpose());
   return d;
