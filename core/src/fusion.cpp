@@ -136,7 +136,7 @@ struct SequentialCore {
     predict();
     std::array<std::array<S, kMaxGyros>, kMaxAxes> yw;
     for (int a = 0; a < axis_count(); ++a) whiten(y[a], yw[static_cast<size_t>(a)]);
-    for_each_index<kMeas>(measurements(), [&](auto i) { update(First + static_cast<int>(i), static_cast<int>(i), yw); });
+    for_each_index<kMeas>(measurements(), [&](auto i) { update(static_cast<int>(i), yw); });
   }
   void skip() { predict(); }
 
@@ -159,8 +159,10 @@ struct SequentialCore {
       out[static_cast<size_t>(i)] = acc;
     }
   }
-  void update(int j, int i, const std::array<std::array<S, kMaxGyros>, kMaxAxes>& yw) {
+  /// Whitened reading i, which observes state j = First + i.
+  void update(int i, const std::array<std::array<S, kMaxGyros>, kMaxAxes>& yw) {
     const int n = states();
+    const int j = First + i;
     std::array<S, kMaxStates> l;  // L = P h^T; P e_j read from the lower triangle
     if constexpr (kReadsRate) {
       const S si = s[i];
