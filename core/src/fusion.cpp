@@ -40,8 +40,20 @@ using Covariance = Eigen::Matrix<S, bound(Dim, kMaxStates), bound(Dim, kMaxState
 constexpr int kRate = 0;
 constexpr int kBias0 = 1;
 
-/// kf-batch's system model, a diagonal transition: x(k+1) = F x(k) + w, cov(w) = Q (paper
-/// eq. 3-4).
+/// Calls f(i) for i = 0 .. count-1. With a compile-time Count the indices are
+/// std::integral_constant, so the loops inside f get constant bounds and unroll; with
+/// Eigen::Dynamic it is a plain loop over count.
+template <int Count, typename F>
+void for_each_index(int count, F&& f) {
+  if constexpr (Count == Eigen::Dynamic) {
+    for (int i = 0; i < count; ++i) f(i);
+  } else {
+    [&]<int... I>(std::integer_sequence<int, I...>) { (f(std::integral_constant<int, I>{}), ...); }(
+        std::make_integer_sequence<int, Count>{});
+  }
+}
+
+/// System model with a diagonal transition: x(k+1) = F x(k) + w, cov(w) = Q (paper eq. 3-4).
 template <typename S, int Dim = Eigen::Dynamic>
 struct DiagonalSystem {
   StateVector<S, Dim> f;  ///< diagonal of F
@@ -56,16 +68,14 @@ struct DiagonalSystem {
   void predict_state(StateVector<S, Dim>& x) const {
     for (Eigen::Index r = 0; r < f.size(); ++r) x[r] *= f[r];
   }
-  /// Element (r, c), r >= c, is (f_r P_rc) f_c + Q_rc; element (c, r) gets the same value, with
-  /// the same operations, so a symmetric P stays exactly symmetric and both triangles are
-  /// updated with contiguous column runs.
+  /// P_rc = (f_r P_rc) f_c + Q_rc on the lower triangle (r >= c); the upper one is not touched.
   template <typename Matrix>
-  void predict_covariance(Matrix& p) const {
+  void predict_lower(Matrix& p) const {
     const int n = static_cast<int>(f.size());
-    for (int c = 0; c < n; ++c) {
-      for (int r = 0; r < c; ++r) p(r, c) = f[c] * p(r, c) * f[r] + q(r, c);
-      for (int r = c; r < n; ++r) p(r, c) = f[r] * p(r, c) * f[c] + q(r, c);
-    }
+    for_each_index<Dim>(n, [&](auto col_index) {
+      const int col = static_cast<int>(col_index);
+      for (int r = col; r < n; ++r) p(r, col) = f[r] * p(r, col) * f[col] + q(r, col);
+    });
   }
 };
 
@@ -81,19 +91,6 @@ struct WhitenedDesign {
   Eigen::MatrixXd l;   ///< L, lower triangular
   Eigen::MatrixXd w;   ///< W = L^-1, lower triangular: y' = W y
 };
-
-/// Calls f(i) for i = 0 .. count-1. With a compile-time Count the indices are
-/// std::integral_constant, so the loops inside f get constant bounds and unroll; with
-/// Eigen::Dynamic it is a plain loop over count.
-template <int Count, typename F>
-void for_each_index(int count, F&& f) {
-  if constexpr (Count == Eigen::Dynamic) {
-    for (int i = 0; i < count; ++i) f(i);
-  } else {
-    [&]<int... I>(std::integer_sequence<int, I...>) { (f(std::integral_constant<int, I>{}), ...); }(
-        std::make_integer_sequence<int, Count>{});
-  }
-}
 
 /// Paper eq. (18)-(25) after whitening: reading i is the scalar measurement
 /// h = s_i e_0 + e_j (j = First + i; h = e_j when First = 0) with r = 1, so
@@ -112,22 +109,21 @@ struct SequentialCore {
   static constexpr int kMaxAxes = MaxAxes;
   static constexpr int kMeas = Dim == Eigen::Dynamic ? Eigen::Dynamic : Dim - First;
   static constexpr bool kReadsRate = First > 0;  ///< readings carry the rate state x'_0
-  StateVector<S, Dim> f;
+  DiagonalSystem<S, Dim> system;  ///< F' and Q'
   Eigen::Matrix<S, kMeas, 1, 0, bound(kMeas, kMaxGyros), 1> s;
-  Covariance<S, Dim> q = Covariance<S, Dim>::Zero();
   Eigen::Matrix<S, kMeas, kMeas, Eigen::RowMajor, bound(kMeas, kMaxGyros), bound(kMeas, kMaxGyros)> w;
   std::array<StateVector<S, Dim>, kMaxAxes> x;  ///< one state per axis; only x[0] for one axis
   int axes = 1;
   Covariance<S, Dim> p = Covariance<S, Dim>::Zero();
 
   SequentialCore(const WhitenedDesign& d, int n_axes)
-      : f(d.f.cast<S>()), s(d.s.cast<S>()), w(d.w.cast<S>()), axes(n_axes) {
+      : s(d.s.cast<S>()), w(d.w.cast<S>()), axes(n_axes) {
+    system.set(d.f, d.q);
     const Eigen::Index n = d.q.rows();
-    q.topLeftCorner(n, n) = d.q.cast<S>();
     p.topLeftCorner(n, n) = d.p0.cast<S>();
     for (auto& v : x) v = StateVector<S, Dim>::Zero(n);
   }
-  int states() const { return static_cast<int>(f.size()); }
+  int states() const { return static_cast<int>(system.f.size()); }
   int measurements() const { return static_cast<int>(w.rows()); }
   int axis_count() const { return MaxAxes == 1 ? 1 : axes; }
 
@@ -141,15 +137,9 @@ struct SequentialCore {
   void skip() { predict(); }
 
  private:
-  /// x = F' x; P_rc = (f_r P_rc) f_c + Q'_rc on the lower triangle.
   void predict() {
-    const int n = states();
-    for (int a = 0; a < axis_count(); ++a)
-      for (int r = 0; r < n; ++r) x[static_cast<size_t>(a)][r] *= f[r];
-    for_each_index<Dim>(n, [&](auto col_index) {
-      const int col = static_cast<int>(col_index);
-      for (int r = col; r < n; ++r) p(r, col) = f[r] * p(r, col) * f[col] + q(r, col);
-    });
+    for (int a = 0; a < axis_count(); ++a) system.predict_state(x[static_cast<size_t>(a)]);
+    system.predict_lower(p);
   }
   /// y'_i = sum_{j <= i} W_ij y_j, j ascending: rows independent, no division.
   void whiten(std::span<const S> y, std::array<S, kMaxGyros>& out) const {
@@ -475,9 +465,11 @@ class BatchKfFuser final : public MultiAxisFuser<S> {
   }
 
  private:
+  /// The shared predict fills the lower triangle; the dense batch algebra needs all of P.
   void predict() {
     for (int a = 0; a < axes_; ++a) system_.predict_state(x_[static_cast<size_t>(a)]);
-    system_.predict_covariance(p_);
+    system_.predict_lower(p_);
+    p_.template triangularView<Eigen::StrictlyUpper>() = p_.transpose();
   }
   void output(RateEstimate<S>* out) const {
     const S sigma = std::sqrt(p_(kRate, kRate));
