@@ -26,8 +26,15 @@ void add_report_commands(CLI::App& app, Runner& run);
 void add_link_commands(CLI::App& app, Runner& run);
 void add_nightly_command(CLI::App& app, Runner& run);
 
-/// Reads INPUT: a generic CSV (a capture directory once the link is available).
-[[nodiscard]] io::GyroTable load_input(const std::filesystem::path& input);
+/// Reads INPUT: a capture directory or a generic CSV.
+[[nodiscard]] io::GyroTable load_input(const std::filesystem::path& input, const io::CsvReadOptions& csv = {});
+
+/// Whether INPUT is a directory (a capture) rather than a CSV; throws Error(kBadInput) when it
+/// does not exist.
+[[nodiscard]] bool input_is_directory(const std::filesystem::path& input);
+
+/// --delimiter for the commands that read a generic CSV.
+void add_csv_options(CLI::App& command, io::CsvReadOptions& options);
 
 /// "90", "90s", "15m", "2h" -> seconds; throws CLI::ValidationError naming the option.
 [[nodiscard]] double parse_duration_s(const std::string& text, const std::string& option);

@@ -12,19 +12,12 @@
 #include "gyrofuse/core/identify.hpp"
 #include "gyrofuse/core/simulator.hpp"
 #include "gyrofuse/serialio/error.hpp"
+#include "gyrofuse/serialio/fuse_file.hpp"
 #include "gyrofuse/serialio/model_json.hpp"
 
 namespace gyrofuse::app {
 
 namespace {
-
-void check_period(const io::GyroTable& t, double model_dt_s, const std::string& input) {
-  const double period = t.period_s();
-  if (period <= 0.0) io::throw_bad_input(fmt::format("{}: at least 2 samples are needed", input));
-  if (std::abs(period - model_dt_s) > 0.01 * model_dt_s)
-    io::throw_bad_input(fmt::format("{}: sample period {} s differs from the model's dt_s = {} s", input, period,
-                                    model_dt_s));
-}
 
 core::MotionKind motion_kind(const std::string& s) {
   if (s == "static") return core::MotionKind::kStatic;
@@ -51,6 +44,112 @@ std::unique_ptr<core::FuserFactory> make_factory(const core::ArrayModel& model, 
   } catch (const std::invalid_argument& e) {
     throw io::Error(io::ErrorKind::kBadInput, fmt::format("{}: {}", model_path, e.what()));
   }
+}
+
+struct AllanOptions {
+  std::string input, taus = "octave", json, csv;
+  bool mdev = false;
+  io::CsvReadOptions csv_options;
+};
+
+nlohmann::json value_or_null(const std::optional<core::SlopeReading>& s) {
+  return s ? nlohmann::json(s->value) : nlohmann::json(nullptr);
+}
+
+/// One channel of the allan JSON (docs/allan.md, "JSON of gyrofuse allan").
+nlohmann::json allan_channel_json(const std::string& name, const core::AllanCurve& curve) {
+  const core::NoiseReadings r = core::read_noise_terms(curve);
+  nlohmann::json ch;
+  ch["name"] = name;
+  for (const char* key : {"taus_s", "adev", "ci_lo", "ci_hi", "n_windows", "edf"}) ch[key] = nlohmann::json::array();
+  for (const auto& p : curve.points) {
+    ch["taus_s"].push_back(p.tau_s);
+    ch["adev"].push_back(p.adev);
+    ch["ci_lo"].push_back(p.ci_lo);
+    ch["ci_hi"].push_back(p.ci_hi);
+    ch["n_windows"].push_back(p.n_windows);
+    ch["edf"].push_back(p.edf);
+  }
+  ch["confidence"] = curve.confidence;
+  ch["arw_deg_per_sqrt_h"] = value_or_null(r.arw_deg_per_sqrt_h);
+  ch["arw_dps_per_sqrt_hz"] = r.arw_deg_per_sqrt_h
+                                  ? nlohmann::json(core::arw_to_density_dps_per_sqrt_hz(r.arw_deg_per_sqrt_h->value))
+                                  : nlohmann::json(nullptr);
+  ch["bias_instability_deg_per_h"] = value_or_null(r.bias_instability_deg_per_h);
+  ch["bias_instability_tau_s"] = r.bias_instability_deg_per_h ? nlohmann::json(r.bias_instability_tau_s) : nlohmann::json(nullptr);
+  ch["rrw_deg_per_h_per_sqrt_h"] = value_or_null(r.rrw_deg_per_h_per_sqrt_h);
+  ch["quantization_deg"] = value_or_null(r.quantization_deg);
+  ch["fits"] = {{"arw", reading_json(r.arw_deg_per_sqrt_h)},
+                {"bias_instability", reading_json(r.bias_instability_deg_per_h)},
+                {"rrw", reading_json(r.rrw_deg_per_h_per_sqrt_h)},
+                {"quantization", reading_json(r.quantization_deg)}};
+  if (!r.bias_instability_note.empty()) ch["bias_instability_note"] = r.bias_instability_note;
+  ch["combined_fit"] = {{"quantization_deg", r.combined.quantization_deg},
+                        {"arw_deg_per_sqrt_h", r.combined.arw_deg_per_sqrt_h},
+                        {"bias_instability_deg_per_h", r.combined.bias_instability_deg_per_h},
+                        {"rrw_deg_per_h_per_sqrt_h", r.combined.rrw_deg_per_h_per_sqrt_h}};
+  return ch;
+}
+
+void add_mdev_json(nlohmann::json& ch, std::span<const double> series, double period_s, core::TauGrid grid) {
+  const core::ModifiedCurve mod = core::modified_adev(series, period_s, grid);
+  ch["mdev_taus_s"] = mod.tau_s;
+  ch["mdev"] = nlohmann::json::array();
+  for (double v : mod.mdev) ch["mdev"].push_back(std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr));
+}
+
+/// A channel's samples on the grid, NaN in the gaps: the table itself when it holds one
+/// channel without gaps, else a copy into `buffer`.
+std::span<const double> channel_series(const io::GyroTable& table, const io::GyroTable::Grid& grid, int gyro, int axis,
+                                       std::vector<double>& buffer) {
+  if (table.row_width() == 1 && grid.slots == table.samples()) return table.rate_dps;
+  table.gridded_channel(gyro, axis, grid, buffer);
+  return buffer;
+}
+
+int run_allan(const AllanOptions& o) {
+  const io::GyroTable table = load_input(o.input, o.csv_options);
+  const double period = table.period_s();
+  if (period <= 0.0) io::throw_bad_input(fmt::format("{}: at least 2 samples are needed", o.input));
+  const core::TauGrid tau_grid = o.taus == "all"     ? core::TauGrid::kAll
+                                 : o.taus == "dense" ? core::TauGrid::kDense
+                                                     : core::TauGrid::kOctave;
+  const io::GyroTable::Grid grid = table.grid(period);
+  const auto names = io::channel_names(table.gyros, table.axes);
+  nlohmann::json doc;
+  doc["input"] = o.input;
+  doc["tau0_s"] = period;
+  doc["ci_method"] = core::kAllanCiMethod;
+  doc["mdev_computed"] = o.mdev;
+  doc["units"] = {{"adev", "deg/s"}, {"arw", "deg/sqrt(h)"}, {"arw_density", "deg/s/sqrt(Hz)"},
+                  {"bias_instability", "deg/h"}, {"rrw", "deg/h/sqrt(h)"}, {"quantization", "deg"}};
+  std::unique_ptr<io::CsvWriter> csv;
+  if (!o.csv.empty())
+    csv = std::make_unique<io::CsvWriter>(
+        o.csv, std::vector<std::string>{"channel", "tau_s", "adev_dps", "ci_lo_dps", "ci_hi_dps", "n_windows", "edf"});
+  nlohmann::json channels = nlohmann::json::array();
+  std::vector<double> buffer;
+  for (int a = 0; a < table.axes; ++a) {
+    for (int i = 0; i < table.gyros; ++i) {
+      const std::span<const double> series = channel_series(table, grid, i, a, buffer);
+      const core::AllanCurve curve = core::overlapping_adev(series, period, tau_grid);
+      if (csv)
+        for (const auto& p : curve.points) {
+          const double row[] = {static_cast<double>(channels.size()), p.tau_s, p.adev, p.ci_lo, p.ci_hi,
+                                static_cast<double>(p.n_windows), p.edf};
+          csv->row(row);
+        }
+      nlohmann::json ch = allan_channel_json(names[static_cast<size_t>(table.axes == 3 ? i * 3 + a : i)], curve);
+      if (o.mdev) add_mdev_json(ch, series, period, tau_grid);
+      channels.push_back(std::move(ch));
+    }
+  }
+  doc["channels"] = std::move(channels);
+  std::ofstream out(o.json);
+  out << doc.dump(2) << '\n';
+  if (!out) io::throw_bad_input(fmt::format("{}: write failed", o.json));
+  if (csv) csv->close();
+  return kOk;
 }
 
 }  // namespace
@@ -144,6 +243,7 @@ void add_core_commands(CLI::App& app, Runner& run) {
     struct Opts {
       std::string input, method = "kf-sequential", model, out, arith = "double";
       bool steady = false;
+      io::CsvReadOptions csv;
     };
     auto o = std::make_shared<Opts>();
     CLI::App* c = app.add_subcommand("fuse", "Fuse the gyros of a CSV with one reference method (docs/fusion.md)");
@@ -157,36 +257,26 @@ void add_core_commands(CLI::App& app, Runner& run) {
         ->check(CLI::IsMember({"double", "float32"}))
         ->capture_default_str();
     c->add_flag("--steady-state", o->steady, "Constant gains (kf-sequential, kf-dynamic)");
+    add_csv_options(*c, o->csv);
     c->callback([o, &run] {
       run = [o] {
         const core::ArrayModel model = io::read_model(o->model);
-        const io::GyroTable table = load_input(o->input);
-        if (table.gyros != model.gyro_count())
-          io::throw_bad_input(fmt::format("{}: {} gyros, but {} describes {}", o->input, table.gyros, o->model,
-                                          model.gyro_count()));
-        check_period(table, model.dt_s, o->input);
         const auto factory = make_factory(model, {*core::parse_method(o->method), o->steady}, o->model);
         const core::Arith arith = o->arith == "float32" ? core::Arith::kFloat32 : core::Arith::kDouble;
-        const io::GyroTable::Grid grid = table.grid(model.dt_s);
-        std::vector<std::vector<double>> axis_samples;
-        for (int a = 0; a < table.axes; ++a) axis_samples.push_back(table.gridded_axis(a, grid));
-        const std::vector<core::FusedSeries> fused =
-            core::fuse_axes(*factory, arith, std::vector<std::span<const double>>(axis_samples.begin(), axis_samples.end()));
-        std::vector<std::string> header = {"t_s"};
-        const char* suffix[3] = {"_x", "_y", "_z"};
-        for (const char* what : {"rate_dps", "sigma_dps"})
-          for (int a = 0; a < table.axes; ++a) header.push_back(std::string(what) + (table.axes == 3 ? suffix[a] : ""));
-        io::CsvWriter out(o->out, header);
-        std::vector<double> row(header.size());
-        for (size_t k = 0; k < table.samples(); ++k) {
-          row[0] = table.t_s[k];
-          for (int a = 0; a < table.axes; ++a) {
-            row[static_cast<size_t>(1 + a)] = fused[static_cast<size_t>(a)].rate_dps[grid.slot[k]];
-            row[static_cast<size_t>(1 + table.axes + a)] = fused[static_cast<size_t>(a)].sigma_dps[grid.slot[k]];
-          }
-          out.row(row);
+        auto check_gyros = [&](int gyros) {
+          if (gyros != model.gyro_count())
+            io::throw_bad_input(fmt::format("{}: {} gyros, but {} describes {}", o->input, gyros, o->model,
+                                            model.gyro_count()));
+        };
+        if (input_is_directory(o->input)) {
+          const io::GyroTable table = io::decode_capture(o->input).table;
+          check_gyros(table.gyros);
+          (void)io::fuse_table(table, *factory, arith, o->out, o->input);
+        } else {
+          io::GyroCsvReader reader(o->input, o->csv);
+          check_gyros(reader.layout().gyros);
+          (void)io::fuse_csv(reader, *factory, arith, o->out, o->input);
         }
-        out.close();
         return kOk;
       };
     });
@@ -194,96 +284,17 @@ void add_core_commands(CLI::App& app, Runner& run) {
 
   // ------------------------------------------------------------------ allan
   {
-    struct Opts {
-      std::string input, taus = "octave", json, csv;
-    };
-    auto o = std::make_shared<Opts>();
+    auto o = std::make_shared<AllanOptions>();
     CLI::App* c = app.add_subcommand("allan", "Overlapping Allan deviation and IEEE 952 noise terms (docs/allan.md)");
-    c->add_option("INPUT", o->input, "Generic CSV")->required();
+    c->add_option("INPUT", o->input, "Generic CSV or capture directory")->required();
     c->add_option("--taus", o->taus, "tau grid: octave, dense (10 per decade) or all")
         ->check(CLI::IsMember({"octave", "dense", "all"}))
         ->capture_default_str();
     c->add_option("--json", o->json, "Output JSON")->required();
     c->add_option("--csv", o->csv, "Output CSV: channel,tau_s,adev_dps,ci_lo_dps,ci_hi_dps,n_windows,edf");
-    c->callback([o, &run] {
-      run = [o] {
-        const io::GyroTable table = load_input(o->input);
-        const double period = table.period_s();
-        if (period <= 0.0) io::throw_bad_input(fmt::format("{}: at least 2 samples are needed", o->input));
-        const core::TauGrid tau_grid = o->taus == "all" ? core::TauGrid::kAll
-                                   : o->taus == "dense" ? core::TauGrid::kDense : core::TauGrid::kOctave;
-        const io::GyroTable::Grid grid = table.grid(period);
-        const auto names = io::channel_names(table.gyros, table.axes);
-        nlohmann::json doc;
-        doc["input"] = o->input;
-        doc["tau0_s"] = period;
-        doc["ci_method"] = core::kAllanCiMethod;
-        doc["units"] = {{"adev", "deg/s"}, {"arw", "deg/sqrt(h)"}, {"arw_density", "deg/s/sqrt(Hz)"},
-                        {"bias_instability", "deg/h"}, {"rrw", "deg/h/sqrt(h)"}, {"quantization", "deg"}};
-        std::unique_ptr<io::CsvWriter> csv;
-        if (!o->csv.empty())
-          csv = std::make_unique<io::CsvWriter>(o->csv, std::vector<std::string>{"channel", "tau_s", "adev_dps", "ci_lo_dps",
-                                                                                  "ci_hi_dps", "n_windows", "edf"});
-        nlohmann::json channels = nlohmann::json::array();
-        const size_t n = static_cast<size_t>(table.gyros);
-        for (int a = 0; a < table.axes; ++a) {
-          const std::vector<double> axis = table.gridded_axis(a, grid);
-          for (size_t i = 0; i < n; ++i) {
-            std::vector<double> series(axis.size() / n);
-            for (size_t k = 0; k < series.size(); ++k) series[k] = axis[k * n + i];
-            const core::AllanCurve curve = core::overlapping_adev(series, period, tau_grid);
-            const core::NoiseReadings r = core::read_noise_terms(curve);
-            nlohmann::json ch;
-            ch["name"] = names[table.axes == 3 ? i * 3 + static_cast<size_t>(a) : i];
-            for (const auto& p : curve.points) {
-              ch["taus_s"].push_back(p.tau_s);
-              ch["adev"].push_back(p.adev);
-              ch["ci_lo"].push_back(p.ci_lo);
-              ch["ci_hi"].push_back(p.ci_hi);
-              ch["n_windows"].push_back(p.n_windows);
-              ch["edf"].push_back(p.edf);
-              if (csv) {
-                const double row[] = {static_cast<double>(channels.size()), p.tau_s, p.adev, p.ci_lo, p.ci_hi,
-                                      static_cast<double>(p.n_windows), p.edf};
-                csv->row(row);
-              }
-            }
-            ch["confidence"] = curve.confidence;
-            const core::ModifiedCurve mod = core::modified_adev(series, period, tau_grid);
-            ch["mdev_taus_s"] = mod.tau_s;
-            ch["mdev"] = nlohmann::json::array();
-            for (double v : mod.mdev) ch["mdev"].push_back(std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr));
-            auto value = [](const std::optional<core::SlopeReading>& s) -> nlohmann::json {
-              return s ? nlohmann::json(s->value) : nlohmann::json(nullptr);
-            };
-            ch["arw_deg_per_sqrt_h"] = value(r.arw_deg_per_sqrt_h);
-            ch["arw_dps_per_sqrt_hz"] = r.arw_deg_per_sqrt_h
-                                            ? nlohmann::json(core::arw_to_density_dps_per_sqrt_hz(r.arw_deg_per_sqrt_h->value))
-                                            : nlohmann::json(nullptr);
-            ch["bias_instability_deg_per_h"] = value(r.bias_instability_deg_per_h);
-            ch["bias_instability_tau_s"] = r.bias_instability_deg_per_h ? nlohmann::json(r.bias_instability_tau_s) : nlohmann::json(nullptr);
-            ch["rrw_deg_per_h_per_sqrt_h"] = value(r.rrw_deg_per_h_per_sqrt_h);
-            ch["quantization_deg"] = value(r.quantization_deg);
-            ch["fits"] = {{"arw", reading_json(r.arw_deg_per_sqrt_h)},
-                          {"bias_instability", reading_json(r.bias_instability_deg_per_h)},
-                          {"rrw", reading_json(r.rrw_deg_per_h_per_sqrt_h)},
-                          {"quantization", reading_json(r.quantization_deg)}};
-            if (!r.bias_instability_note.empty()) ch["bias_instability_note"] = r.bias_instability_note;
-            ch["combined_fit"] = {{"quantization_deg", r.combined.quantization_deg},
-                                  {"arw_deg_per_sqrt_h", r.combined.arw_deg_per_sqrt_h},
-                                  {"bias_instability_deg_per_h", r.combined.bias_instability_deg_per_h},
-                                  {"rrw_deg_per_h_per_sqrt_h", r.combined.rrw_deg_per_h_per_sqrt_h}};
-            channels.push_back(std::move(ch));
-          }
-        }
-        doc["channels"] = std::move(channels);
-        std::ofstream out(o->json);
-        out << doc.dump(2) << '\n';
-        if (!out) io::throw_bad_input(fmt::format("{}: write failed", o->json));
-        if (csv) csv->close();
-        return kOk;
-      };
-    });
+    c->add_flag("--mdev", o->mdev, "Also the modified Allan deviation (NIST SP 1065 eq. 15)");
+    add_csv_options(*c, o->csv_options);
+    c->callback([o, &run] { run = [o] { return run_allan(*o); }; });
   }
 
   // ------------------------------------------------------------------ identify
@@ -291,6 +302,7 @@ void add_core_commands(CLI::App& app, Runner& run) {
     struct Opts {
       std::string input, out;
       double q_rate_dps2 = 1e-10;
+      io::CsvReadOptions csv;
     };
     auto o = std::make_shared<Opts>();
     CLI::App* c = app.add_subcommand("identify", "Identify model.json from a static capture (docs/allan.md)");
@@ -300,9 +312,10 @@ void add_core_commands(CLI::App& app, Runner& run) {
                   "Rate random-walk variance per step for the fusion; a static test cannot observe it")
         ->check(CLI::NonNegativeNumber)
         ->capture_default_str();
+    add_csv_options(*c, o->csv);
     c->callback([o, &run] {
       run = [o] {
-        const io::GyroTable table = load_input(o->input);
+        const io::GyroTable table = load_input(o->input, o->csv);
         const double period = table.period_s();
         if (period <= 0.0) io::throw_bad_input(fmt::format("{}: at least 2 samples are needed", o->input));
         const io::GyroTable::Grid grid = table.grid(period);

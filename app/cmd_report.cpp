@@ -41,7 +41,7 @@ std::function<void(std::string_view, std::string_view)> stage_printer() {
 
 reports::ReportResult run_report(const std::filesystem::path& input, const std::filesystem::path& out,
                                  const std::string& truth, const std::string& model, const std::string& spec = "",
-                                 int scale = 1) {
+                                 int scale = 1, const io::CsvReadOptions& csv = {}) {
   reports::ReportRequest rq;
   rq.progress = stage_printer();
   rq.progress("decode", input.string());
@@ -73,7 +73,7 @@ reports::ReportResult run_report(const std::filesystem::path& input, const std::
       rq.model_source = fmt::format("board housekeeping (serial {})", d.housekeeping->serial);
     }
   } else {
-    const io::GyroTable table = load_input(input);
+    const io::GyroTable table = load_input(input, csv);
     rq.samples = io::SampleGrid::from_table(table, table.period_s());
   }
   rq.out_dir = out;
@@ -101,6 +101,7 @@ void add_report_commands(CLI::App& app, Runner& run) {
     struct Opts {
       std::string input, out, truth, model, spec;
       int scale = 1;
+      io::CsvReadOptions csv;
     };
     auto o = std::make_shared<Opts>();
     CLI::App* c = app.add_subcommand("report", "Reprocess a capture with every method and write an HTML/PNG/JSON report");
@@ -110,9 +111,10 @@ void add_report_commands(CLI::App& app, Runner& run) {
     c->add_option("--model", o->model, "model.json; a capture's housekeeping model comes first; identified when neither");
     c->add_option("--spec", o->spec, "spec.toml with the limits for a verdict (assets/specs/)");
     c->add_option("--scale", o->scale, "Figure scale: 1 for 1600x900, 2 for 3200x1800")->check(CLI::Range(1, 2))->capture_default_str();
+    add_csv_options(*c, o->csv);
     c->callback([o, &run] {
       run = [o] {
-        const auto result = run_report(o->input, o->out, o->truth, o->model, o->spec, o->scale);
+        const auto result = run_report(o->input, o->out, o->truth, o->model, o->spec, o->scale, o->csv);
         fmt::print("report: {}\n", result.index_html.string());
         if (result.verdict) print_verdict(*result.verdict);
         return result.verdict && !result.verdict->pass ? kVerdictFail : kOk;

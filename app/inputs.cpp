@@ -9,12 +9,27 @@
 
 namespace gyrofuse::app {
 
-io::GyroTable load_input(const std::filesystem::path& input) {
+bool input_is_directory(const std::filesystem::path& input) {
   std::error_code ec;
   if (!std::filesystem::exists(input, ec))
     io::throw_bad_input(fmt::format("{}: no such file or capture directory", input.string()));
-  if (std::filesystem::is_directory(input, ec)) return io::decode_capture(input).table;
-  return io::read_gyro_csv(input);
+  return std::filesystem::is_directory(input, ec);
+}
+
+io::GyroTable load_input(const std::filesystem::path& input, const io::CsvReadOptions& csv) {
+  if (input_is_directory(input)) return io::decode_capture(input).table;
+  return io::read_gyro_csv(input, csv);
+}
+
+void add_csv_options(CLI::App& command, io::CsvReadOptions& options) {
+  command
+      .add_option_function<std::string>(
+          "--delimiter",
+          [&options](const std::string& name) {
+            options.delimiter = name == "tab" ? '\t' : name.front();
+          },
+          "Column separator of a CSV input: ',', ';' or tab (default: detected from the header)")
+      ->check(CLI::IsMember({",", ";", "tab"}));
 }
 
 double parse_duration_s(const std::string& text, const std::string& option) {

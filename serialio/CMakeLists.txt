@@ -3,6 +3,7 @@
 find_package(nlohmann_json 3.10 REQUIRED)
 find_package(fmt REQUIRED)
 find_package(ZLIB REQUIRED)
+find_package(Threads REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(LIBUSB REQUIRED IMPORTED_TARGET libusb-1.0)
 
@@ -20,10 +21,11 @@ add_library(gyrofuse_serialio
   src/usb.cpp
   src/emulator.cpp
   src/capture.cpp
-  src/sample_grid.cpp)
+  src/sample_grid.cpp
+  src/fuse_file.cpp)
 add_library(gyrofuse::serialio ALIAS gyrofuse_serialio)
 target_include_directories(gyrofuse_serialio PUBLIC include)
 target_link_libraries(gyrofuse_serialio
   PUBLIC gyrofuse::core nlohmann_json::nlohmann_json
-  PRIVATE fmt::fmt ZLIB::ZLIB PkgConfig::LIBUSB)
+  PRIVATE fmt::fmt ZLIB::ZLIB PkgConfig::LIBUSB Threads::Threads)
 gyrofuse_target_defaults(gyrofuse_serialio)

@@ -1,9 +1,12 @@
 #pragma once
 // Running gyrofuse as a child process in tests: argv without a shell, output to a log file.
 #include <fcntl.h>
+#include <sys/resource.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <chrono>
+#include <cmath>
 #include <filesystem>
 #include <string>
 #include <vector>
@@ -33,6 +36,27 @@ inline int wait_exit(pid_t pid) {
   int status = 0;
   ::waitpid(pid, &status, 0);
   return WIFEXITED(status) ? WEXITSTATUS(status) : -WTERMSIG(status);
+}
+
+/// Wall time and peak resident memory of a child that exited 0; NaN otherwise.
+struct ChildRun {
+  double wall_s = NAN;
+  double peak_mib = NAN;
+};
+
+/// gyrofuse with these arguments, output discarded, measured through wait4.
+inline ChildRun run_measured(std::vector<std::string> args) {
+  const auto t0 = std::chrono::steady_clock::now();
+  const pid_t pid = spawn(std::move(args));
+  int status = 0;
+  rusage usage{};
+  ::wait4(pid, &status, 0, &usage);
+  ChildRun r;
+  if (WIFEXITED(status) && WEXITSTATUS(status) == 0) {
+    r.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    r.peak_mib = static_cast<double>(usage.ru_maxrss) / 1024.0;  // ru_maxrss is in KiB
+  }
+  return r;
 }
 
 }  // namespace gyrofuse::test

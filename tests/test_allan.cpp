@@ -60,6 +60,29 @@ TEST(Allan, ModifiedDeviationMatchesTheNistSp1065TestSet) {
   }
 }
 
+// Beyond m = 4096 the running sum of second differences is refreshed every m windows (so each
+// tau stays O(N)); at m = 8192 it must still equal the definition summed directly, O(N m).
+TEST(Allan, ModifiedDeviationAtLongTauEqualsTheDirectSum) {
+  NormalSource normal(5);
+  std::vector<double> y(40000);
+  for (double& v : y) v = 0.3 * normal.next();
+  const ModifiedCurve c = modified_adev(y, 0.01, TauGrid::kOctave);
+  ASSERT_EQ(c.tau_s.back(), 81.92);
+  const long long m = 8192;
+  std::vector<long double> theta(y.size() + 1, 0.0L);
+  for (size_t k = 0; k < y.size(); ++k) theta[k + 1] = theta[k] + y[k];
+  const long long windows = static_cast<long long>(theta.size()) - 3 * m + 1;
+  long double acc = 0.0L;
+  for (long long j = 0; j < windows; ++j) {
+    long double s = 0.0L;
+    for (long long i = j; i < j + m; ++i) s += theta[static_cast<size_t>(i + 2 * m)] - 2 * theta[static_cast<size_t>(i + m)] + theta[static_cast<size_t>(i)];
+    acc += s * s;
+  }
+  const double direct = std::sqrt(static_cast<double>(acc / (2.0L * m * m * m * m * windows)));
+  EXPECT_EQ(c.n_windows.back(), windows);
+  EXPECT_NEAR(c.mdev.back() / direct, 1.0, 1e-9);
+}
+
 // White rate noise of sigma at f_s: ADEV(tau) = sigma / sqrt(f_s tau). The 68.3 % interval must
 // contain the truth in about 68.3 % of independent runs.
 TEST(Allan, WhiteNoiseIntervalsHaveTheirStatedCoverage) {

@@ -2,6 +2,7 @@
 #include <gtest/gtest.h>
 #include <sys/wait.h>
 
+#include <algorithm>
 #include <array>
 #include <cstdio>
 #include <fstream>
@@ -102,11 +103,55 @@ TEST(Cli, BadInputIsExitThreeWithWhereAndWhat) {
 TEST(Cli, AllanWritesTheDocumentedJson) {
   const std::string data = tmp("allan.csv"), json = tmp("allan.json");
   ASSERT_EQ(run_gyrofuse("simulate --duration 60 --out " + data).code, 0);
-  const Result r = run_gyrofuse("allan " + data + " --json " + json + " --taus dense");
+  auto text_of = [](const std::string& path) {
+    std::ifstream in(path);
+    return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  };
+  const Result r = run_gyrofuse("allan " + data + " --json " + json + " --taus dense --mdev");
   ASSERT_EQ(r.code, 0) << r.output;
-  std::ifstream in(json);
-  const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  const std::string text = text_of(json);
   for (const char* key : {"\"channels\"", "\"g1_x\"", "\"taus_s\"", "\"ci_lo\"", "\"n_windows\"", "\"arw_deg_per_sqrt_h\"",
-                          "\"ci_method\"", "\"rrw_deg_per_h_per_sqrt_h\"", "\"mdev\""})
+                          "\"ci_method\"", "\"rrw_deg_per_h_per_sqrt_h\"", "\"mdev\"", "\"mdev_computed\": true"})
     EXPECT_NE(text.find(key), std::string::npos) << key;
+  // The modified deviation costs as much as the ADEV itself: only on request.
+  ASSERT_EQ(run_gyrofuse("allan " + data + " --json " + json).code, 0);
+  const std::string plain = text_of(json);
+  EXPECT_EQ(plain.find("\"mdev\""), std::string::npos);
+  EXPECT_NE(plain.find("\"mdev_computed\": false"), std::string::npos);
+}
+
+// A spreadsheet export: byte-order mark, ';' separator, decimal comma. fuse and allan read it as
+// the same data written plainly, to the byte.
+TEST(Cli, SpreadsheetCsvGivesTheSameResultsAsThePlainCsv) {
+  const std::string plain = tmp("plain.csv"), model = tmp("plain_model.json");
+  ASSERT_EQ(run_gyrofuse("simulate --duration 20 --out " + plain + " --model-out " + model).code, 0);
+  std::ifstream in(plain);
+  std::string line, excel = "\xEF\xBB\xBF";
+  while (std::getline(in, line)) {
+    std::replace(line.begin(), line.end(), ',', ';');
+    std::replace(line.begin(), line.end(), '.', ',');
+    excel += line + "\r\n";
+  }
+  std::ofstream(tmp("excel.csv"), std::ios::binary) << excel;
+  auto bytes = [](const std::string& path) {
+    std::ifstream f(path, std::ios::binary);
+    return std::string((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+  };
+  for (const std::string& in_file : {plain, tmp("excel.csv")}) {
+    const std::string tag = in_file == plain ? "p" : "e";
+    const Result f = run_gyrofuse("fuse " + in_file + " --model " + model + " --out " + tmp("fused_" + tag + ".csv"));
+    ASSERT_EQ(f.code, 0) << f.output;
+    const Result a = run_gyrofuse("allan " + in_file + " --json " + tmp("allan_" + tag + ".json"));
+    ASSERT_EQ(a.code, 0) << a.output;
+  }
+  const std::string fused = bytes(tmp("fused_p.csv"));
+  ASSERT_GT(fused.size(), 1000u);
+  EXPECT_EQ(bytes(tmp("fused_e.csv")), fused);
+  std::string allan_e = bytes(tmp("allan_e.json"));
+  const std::string allan_p = bytes(tmp("allan_p.json"));
+  allan_e.replace(allan_e.find(tmp("excel.csv")), tmp("excel.csv").size(), plain);  // the "input" field
+  EXPECT_EQ(allan_e, allan_p);
+  const Result forced = run_gyrofuse("allan " + tmp("excel.csv") + " --delimiter , --json " + tmp("x.json"));
+  EXPECT_EQ(forced.code, 3);
+  EXPECT_NE(forced.output.find("(columns separated by ',')"), std::string::npos) << forced.output;
 }

@@ -1,6 +1,10 @@
 #include <gtest/gtest.h>
 
+#include <bit>
+#include <charconv>
 #include <fstream>
+#include <random>
+#include <sstream>
 
 #include "gyrofuse/serialio/csv.hpp"
 #include "gyrofuse/serialio/error.hpp"
@@ -14,16 +18,15 @@ std::filesystem::path write_temp(const std::string& name, const std::string& tex
   std::ofstream(p) << text;
   return p;
 }
-std::string error_of(const std::filesystem::path& p) {
+std::string error_of(const std::filesystem::path& p, io::CsvReadOptions options = {}) {
   try {
-    (void)io::read_gyro_csv(p);
+    (void)io::read_gyro_csv(p, options);
   } catch (const io::Error& e) {
     EXPECT_EQ(e.kind(), io::ErrorKind::kBadInput);
     return e.what();
   }
   return "";
 }
-}  // namespace
 
 TEST(Csv, ReadsThreeAxisTableInAxisGyroOrder) {
   const auto p = write_temp("ok.csv", "t_s,g1_x,g1_y,g1_z,g2_x,g2_y,g2_z\n0,1,2,3,4,5,6\n0.01,7,8,9,10,11,12\n");
@@ -68,6 +71,126 @@ TEST(Csv, WriterRoundTripsDoublesExactly) {
   const io::GyroTable t = io::read_gyro_csv(p);
   EXPECT_EQ(t.t_s[0], 0.1);
   EXPECT_EQ(t.rate_dps, (std::vector<double>{1.0 / 3.0, -2.718281828459045, 1e-300}));
+}
+
+std::string shortest(double v) {
+  char buf[32];
+  return std::string(buf, std::to_chars(buf, buf + sizeof buf, v).ptr);
+}
+
+std::string slurp(const std::filesystem::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
+}
+
+// Doubles chosen to stress the shortest round trip: subnormals, extremes, negative zero, values
+// whose shortest form switches between fixed and exponent notation, and random bit patterns.
+std::vector<double> awkward_doubles(size_t random_count) {
+  std::vector<double> v = {0.0, -0.0, 5e-324, -2.2250738585072014e-308, 1.7976931348623157e308, 1e-5, 1e16,
+                           123456789012345680.0, 0.1 + 0.2, -1.0 / 3.0, 0.000123, 1e21, 9007199254740993.0};
+  std::mt19937_64 bits(7);
+  while (v.size() < random_count) {
+    const double d = std::bit_cast<double>(bits());
+    if (std::isfinite(d)) v.push_back(d);
+  }
+  return v;
+}
+
+}  // namespace
+
+TEST(Csv, WriterAndReaderRoundTripEveryDoubleBitForBit) {
+  const std::vector<double> values = awkward_doubles(30000);
+  const auto p = std::filesystem::temp_directory_path() / "gyrofuse_test_rt_bits.csv";
+  {
+    io::CsvWriter w(p, {"t_s", "g1", "g2"});
+    for (size_t k = 0; k + 1 < values.size(); k += 2) {
+      const double row[] = {static_cast<double>(k), values[k], values[k + 1]};
+      w.row(row);
+    }
+    w.close();
+  }
+  const io::GyroTable t = io::read_gyro_csv(p);
+  ASSERT_EQ(t.samples(), values.size() / 2);
+  for (size_t k = 0; k < t.rate_dps.size(); ++k)
+    ASSERT_EQ(std::bit_cast<std::uint64_t>(t.rate_dps[k]), std::bit_cast<std::uint64_t>(values[k])) << k;
+}
+
+// GIVEN a column that repeats its value (a converged sigma) with changes and empty cells in
+// between, WHEN it is written, THEN every cell is the value of its own row.
+TEST(Csv, RepeatedValuesAreWrittenAsTheirOwnRow) {
+  const auto p = std::filesystem::temp_directory_path() / "gyrofuse_test_repeat.csv";
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  const double column[] = {0.25, 0.25, nan, 0.25, 0.5, 0.5, -0.0, 0.0, 0.25};
+  {
+    io::CsvWriter w(p, {"t_s", "g1", "onboard_x", "onboard_y", "onboard_z"});
+    for (size_t k = 0; k < std::size(column); ++k) {
+      const double row[] = {static_cast<double>(k), column[k], column[k], 1.0, column[k]};
+      w.row(row);
+    }
+    w.close();
+  }
+  EXPECT_EQ(slurp(p), "t_s,g1,onboard_x,onboard_y,onboard_z\n0,0.25,0.25,1,0.25\n1,0.25,0.25,1,0.25\n2,,,1,\n"
+                      "3,0.25,0.25,1,0.25\n4,0.5,0.5,1,0.5\n5,0.5,0.5,1,0.5\n6,-0,-0,1,-0\n7,0,0,1,0\n"
+                      "8,0.25,0.25,1,0.25\n");
+}
+
+// A file several times the reader's 1 MiB buffer, with rows of varying length and CRLF endings:
+// reading it in blocks of any size gives the rows of one whole read, and an error on its last
+// line names that line.
+TEST(Csv, StreamsFilesLargerThanTheBufferAndNamesTheLastLine) {
+  const auto p = std::filesystem::temp_directory_path() / "gyrofuse_test_large.csv";
+  const std::vector<double> values = awkward_doubles(3 * 120000);
+  std::ostringstream text;
+  text << "t_s,g1_x,g1_y,g1_z,onboard_x,onboard_y,onboard_z\r\n";
+  for (size_t k = 0; k < values.size() / 3; ++k) {
+    text << shortest(0.01 * static_cast<double>(k)) << ',' << shortest(values[3 * k]) << ',' << shortest(values[3 * k + 1])
+         << ',' << shortest(values[3 * k + 2]);
+    text << (k % 10 == 9 ? ",0.5,-0.5,1e-3\r\n" : ", , ,\r\n");
+  }
+  std::ofstream(p, std::ios::binary) << text.str();
+  ASSERT_GT(std::filesystem::file_size(p), 4u << 20);
+  const io::GyroTable whole = io::read_gyro_csv(p);
+  ASSERT_EQ(whole.samples(), values.size() / 3);
+  io::GyroCsvReader reader(p);
+  io::GyroTable blocks = reader.layout();
+  io::GyroTable block = reader.layout();
+  while (reader.read(block, 7919) > 0) {
+    blocks.t_s.insert(blocks.t_s.end(), block.t_s.begin(), block.t_s.end());
+    blocks.rate_dps.insert(blocks.rate_dps.end(), block.rate_dps.begin(), block.rate_dps.end());
+    blocks.onboard_dps.insert(blocks.onboard_dps.end(), block.onboard_dps.begin(), block.onboard_dps.end());
+    block.clear_rows();
+  }
+  EXPECT_EQ(blocks.t_s, whole.t_s);
+  EXPECT_EQ(blocks.rate_dps, whole.rate_dps);
+  ASSERT_EQ(blocks.onboard_dps.size(), whole.onboard_dps.size());
+  EXPECT_EQ(whole.onboard_dps[9 * 3 + 2], 1e-3);
+  EXPECT_TRUE(std::isnan(whole.onboard_dps[8 * 3]));
+  for (size_t k = 0; k < values.size(); ++k) ASSERT_EQ(whole.rate_dps[k], values[k]) << k;  // [k][axis][gyro], N = 1
+
+  const std::string bad = text.str() + "1e9,1,2,x3,,,\r\n";
+  std::ofstream(p, std::ios::binary) << bad;
+  const size_t last_line = values.size() / 3 + 2;
+  EXPECT_NE(error_of(p).find(":" + std::to_string(last_line) + ": column 4 (g1_z): 'x3' is not a number"), std::string::npos)
+      << error_of(p);
+}
+
+// Excel's "CSV UTF-8" starts with a byte-order mark; European spreadsheets separate with ';'
+// and write a decimal comma; other tools write tabs.
+TEST(Csv, ReadsSpreadsheetExports) {
+  const io::GyroTable bom = io::read_gyro_csv(write_temp("bom.csv", "\xEF\xBB\xBFt_s,g1,g2\n0,1.5,2\n0.01,3,4\n"));
+  EXPECT_EQ(bom.rate_dps, (std::vector<double>{1.5, 2, 3, 4}));
+  const io::GyroTable semi = io::read_gyro_csv(write_temp("semi.csv", "t_s;g1;g2\r\n0;1,5;-2,25\r\n0,01;3;4e-3\r\n"));
+  EXPECT_EQ(semi.rate_dps, (std::vector<double>{1.5, -2.25, 3, 4e-3}));
+  EXPECT_EQ(semi.t_s[1], 0.01);
+  const io::GyroTable tab = io::read_gyro_csv(write_temp("tab.csv", "t_s\tg1\tg2\n0\t 1.5\t2\n1\t3\t4\n"));
+  EXPECT_EQ(tab.rate_dps, (std::vector<double>{1.5, 2, 3, 4}));
+  // Forced separator: the header then does not parse, and the message says which was used.
+  const std::string forced = error_of(write_temp("forced.csv", "t_s;g1\n0;1\n"), {','});
+  EXPECT_NE(forced.find("column 1 must be t_s, found 't_s;g1' (columns separated by ',')"), std::string::npos) << forced;
+  EXPECT_NE(error_of(write_temp("semi_bad.csv", "t_s;g1;g2\n0;1,5;abc\n")).find(":2: column 3 (g2): 'abc' is not a number"),
+            std::string::npos);
+  EXPECT_NE(error_of(write_temp("comma_in_comma.csv", "t_s,g1\n0,1,5\n")).find(":2: ragged row: 3 columns"),
+            std::string::npos);
 }
 
 TEST(ModelJson, RoundTripAndStrictKeys) {

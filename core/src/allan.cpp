@@ -283,11 +283,13 @@ ModifiedCurve modified_adev(std::span<const double> rate, double tau0_s, TauGrid
     auto clean = [&](long long j) {  // samples j .. j + 3m - 1 all present
       return !in.has_missing || in.missing[j + 3 * m] == in.missing[j];
     };
-    // Running sum S_j = d_j + ... + d_{j+m-1}; recomputed every 4096 steps to bound rounding.
+    // Running sum S_j = d_j + ... + d_{j+m-1}, recomputed every max(4096, m) steps to bound
+    // rounding: each recomputation costs m, so a tau costs O(N) whatever m is.
+    const long long refresh = std::max(4096LL, m);
     double sum = 0.0, acc = 0.0;
     long long used = 0;
     for (long long j = 0; j < windows; ++j) {
-      if (j % 4096 == 0) {
+      if (j % refresh == 0) {
         sum = 0.0;
         for (long long i = j; i < j + m; ++i) sum += d(i);
       } else {

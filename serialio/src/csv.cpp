@@ -1,13 +1,19 @@
 #include "gyrofuse/serialio/csv.hpp"
 
+#include <fcntl.h>
+#include <fmt/compile.h>
 #include <fmt/format.h>
+#include <sys/stat.h>
+#include <unistd.h>
 
 #include <algorithm>
+#include <bit>
+#include <cerrno>
 #include <charconv>
 #include <cmath>
+#include <cstring>
 #include <fstream>
 #include <limits>
-#include <sstream>
 #include <string_view>
 
 #include "gyrofuse/core/model.hpp"
@@ -28,22 +34,23 @@ std::vector<std::string> channel_names(int gyros, int axes) {
 }
 
 std::vector<double> GyroTable::axis_samples(int axis) const {
-  std::vector<double> out(samples() * static_cast<size_t>(gyros));
+  const size_t n = static_cast<size_t>(gyros);
+  std::vector<double> out(samples() * n);
   for (size_t k = 0; k < samples(); ++k)
-    for (int i = 0; i < gyros; ++i)
-      out[k * static_cast<size_t>(gyros) + static_cast<size_t>(i)] =
-          rate_dps[(k * static_cast<size_t>(axes) + static_cast<size_t>(axis)) * static_cast<size_t>(gyros) +
-                   static_cast<size_t>(i)];
+    std::copy_n(rate_dps.begin() + static_cast<std::ptrdiff_t>(k * row_width() + static_cast<size_t>(axis) * n), n,
+                out.begin() + static_cast<std::ptrdiff_t>(k * n));
   return out;
 }
 
-double GyroTable::period_s() const {
+double median_period_s(std::span<const double> t_s) {
   if (t_s.size() < 2) return 0.0;
   std::vector<double> d(t_s.size() - 1);
   for (size_t k = 1; k < t_s.size(); ++k) d[k - 1] = t_s[k] - t_s[k - 1];
   std::nth_element(d.begin(), d.begin() + static_cast<long>(d.size() / 2), d.end());
   return d[d.size() / 2];
 }
+
+double GyroTable::period_s() const { return median_period_s(t_s); }
 
 GyroTable::Grid GyroTable::grid(double period_s) const {
   Grid g;
@@ -56,127 +63,262 @@ GyroTable::Grid GyroTable::grid(double period_s) const {
 std::vector<double> GyroTable::gridded_axis(int axis, const Grid& grid) const {
   const size_t n = static_cast<size_t>(gyros);
   std::vector<double> out(grid.slots * n, std::numeric_limits<double>::quiet_NaN());
-  const std::vector<double> samples_of_axis = axis_samples(axis);
   for (size_t k = 0; k < grid.slot.size(); ++k)
-    for (size_t i = 0; i < n; ++i) out[grid.slot[k] * n + i] = samples_of_axis[k * n + i];
+    std::copy_n(rate_dps.begin() + static_cast<std::ptrdiff_t>(k * row_width() + static_cast<size_t>(axis) * n), n,
+                out.begin() + static_cast<std::ptrdiff_t>(grid.slot[k] * n));
   return out;
 }
 
 namespace {
 
-std::vector<std::string_view> split(std::string_view line) {
+constexpr size_t kReadBlockBytes = size_t{1} << 20;
+
+bool is_blank(char c, char delimiter) { return c == ' ' || c == '\r' || (c == '\t' && delimiter != '\t'); }
+
+std::string_view trim(std::string_view s, char delimiter = ',') {
+  while (!s.empty() && is_blank(s.front(), delimiter)) s.remove_prefix(1);
+  while (!s.empty() && is_blank(s.back(), delimiter)) s.remove_suffix(1);
+  return s;
+}
+
+std::vector<std::string_view> split(std::string_view line, char delimiter = ',') {
   std::vector<std::string_view> cells;
   size_t start = 0;
   while (true) {
-    const size_t comma = line.find(',', start);
-    cells.push_back(line.substr(start, comma == std::string_view::npos ? std::string_view::npos : comma - start));
-    if (comma == std::string_view::npos) break;
-    start = comma + 1;
+    const size_t at = line.find(delimiter, start);
+    cells.push_back(line.substr(start, at == std::string_view::npos ? std::string_view::npos : at - start));
+    if (at == std::string_view::npos) break;
+    start = at + 1;
   }
   return cells;
 }
 
-std::string_view trim(std::string_view s) {
-  while (!s.empty() && (s.front() == ' ' || s.front() == '\t')) s.remove_prefix(1);
-  while (!s.empty() && (s.back() == ' ' || s.back() == '\t' || s.back() == '\r')) s.remove_suffix(1);
-  return s;
+std::string delimiter_name(char delimiter) {
+  return delimiter == '\t' ? "a tab" : fmt::format("'{}'", delimiter);
+}
+
+char detect_delimiter(std::string_view header) {
+  for (char c : {',', ';', '\t'})
+    if (header.find(c) != std::string_view::npos) return c;
+  return ',';
+}
+
+/// Parses a whole cell as a number; a decimal comma is accepted where ',' is not the separator.
+bool parse_number(std::string_view cell, char delimiter, double& value) {
+  const auto whole = std::from_chars(cell.data(), cell.data() + cell.size(), value);
+  if (whole.ec == std::errc() && whole.ptr == cell.data() + cell.size()) return true;
+  if (delimiter == ',' || cell.size() >= 64 || cell.find(',') == std::string_view::npos) return false;
+  char copy[64];
+  std::replace_copy(cell.begin(), cell.end(), copy, ',', '.');
+  const auto comma = std::from_chars(copy, copy + cell.size(), value);
+  return comma.ec == std::errc() && comma.ptr == copy + cell.size();
 }
 
 }  // namespace
 
-GyroTable read_gyro_csv(const std::filesystem::path& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw_bad_input(fmt::format("{}: cannot open for reading", path.string()));
-  std::stringstream buffer;
-  buffer << in.rdbuf();
-  const std::string text = buffer.str();
-  const std::string file = path.string();
+void GyroTable::clear_rows() {
+  t_s.clear();
+  rate_dps.clear();
+  onboard_dps.clear();
+}
 
-  GyroTable table;
-  size_t pos = 0;
-  long line_no = 0;
-  std::vector<std::string_view> header;
-  size_t columns = 0;
-  size_t rate_columns = 0;
-  while (pos < text.size()) {
-    size_t end = text.find('\n', pos);
-    if (end == std::string::npos) end = text.size();
-    std::string_view line(text.data() + pos, end - pos);
-    pos = end + 1;
-    ++line_no;
-    line = trim(line);
+void GyroTable::gridded_channel(int gyro, int axis, const Grid& grid, std::vector<double>& out) const {
+  out.assign(grid.slots, std::numeric_limits<double>::quiet_NaN());
+  const size_t width = row_width();
+  const size_t at = static_cast<size_t>(axis) * static_cast<size_t>(gyros) + static_cast<size_t>(gyro);
+  for (size_t k = 0; k < grid.slot.size(); ++k) out[grid.slot[k]] = rate_dps[k * width + at];
+}
+
+GyroCsvReader::GyroCsvReader(const std::filesystem::path& path, CsvReadOptions options)
+    : path_(path), file_(path.string()), delimiter_(options.delimiter) {
+  fd_ = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd_ < 0) throw_bad_input(fmt::format("{}: cannot open for reading", file_));
+  struct stat st {};
+  if (::fstat(fd_, &st) == 0 && S_ISREG(st.st_mode)) file_bytes_ = static_cast<size_t>(st.st_size);
+  ::posix_fadvise(fd_, 0, 0, POSIX_FADV_SEQUENTIAL);
+  buffer_.resize(2 * kReadBlockBytes);
+  parse_header();
+}
+
+GyroCsvReader::~GyroCsvReader() {
+  if (fd_ >= 0) ::close(fd_);
+}
+
+void GyroCsvReader::fill() {
+  if (begin_ > 0) {
+    std::memmove(buffer_.data(), buffer_.data() + begin_, end_ - begin_);
+    end_ -= begin_;
+    begin_ = 0;
+  }
+  if (buffer_.size() - end_ < kReadBlockBytes) buffer_.resize(end_ + kReadBlockBytes);  // a line longer than the buffer
+  const ssize_t got = ::read(fd_, buffer_.data() + end_, buffer_.size() - end_);
+  if (got < 0) {
+    if (errno == EINTR) return;
+    throw_bad_input(fmt::format("{}: read failed after line {}: {}", file_, line_no_, std::strerror(errno)));
+  }
+  if (got == 0) eof_ = true;
+  end_ += static_cast<size_t>(got);
+}
+
+bool GyroCsvReader::next_line(std::string_view& line) {
+  size_t searched = begin_;
+  while (true) {
+    const char* data = buffer_.data();
+    const void* newline = std::memchr(data + searched, '\n', end_ - searched);
+    if (newline) {
+      const size_t at = static_cast<size_t>(static_cast<const char*>(newline) - data);
+      line = std::string_view(data + begin_, at - begin_);
+      begin_ = at + 1;
+      ++line_no_;
+      return true;
+    }
+    if (eof_) {
+      if (begin_ == end_) return false;
+      line = std::string_view(data + begin_, end_ - begin_);
+      begin_ = end_;
+      ++line_no_;
+      return true;
+    }
+    searched = end_ - begin_;
+    fill();
+    searched += begin_;
+  }
+}
+
+void GyroCsvReader::parse_header() {
+  std::string_view line;
+  bool first = true;
+  while (true) {
+    if (!next_line(line)) throw_bad_input(fmt::format("{}: empty file, expected a t_s,... header", file_));
+    if (first && line.starts_with("\xEF\xBB\xBF")) line.remove_prefix(3);  // UTF-8 byte-order mark
+    first = false;
+    if (!trim(line, '\t').empty()) break;
+  }
+  if (delimiter_ == 0) delimiter_ = detect_delimiter(line);
+  const std::string separated = fmt::format(" (columns separated by {})", delimiter_name(delimiter_));
+  for (std::string_view h : split(trim(line, delimiter_), delimiter_)) header_.emplace_back(trim(h, delimiter_));
+  if (header_.front() != "t_s")
+    throw_bad_input(fmt::format("{}:{}: column 1 must be t_s, found '{}'{}", file_, line_no_, header_.front(), separated));
+  GyroTable& t = layout_;
+  size_t rates = header_.size() - 1;
+  if (rates >= 3 && header_[header_.size() - 3] == "onboard_x" && header_[header_.size() - 2] == "onboard_y" &&
+      header_.back() == "onboard_z") {
+    t.has_onboard = true;
+    rates -= 3;
+  }
+  t.axes = rates > 0 && header_[1].ends_with("_x") ? 3 : 1;
+  if (rates == 0 || rates % static_cast<size_t>(t.axes) != 0)
+    throw_bad_input(fmt::format("{}:{}: expected gyro columns g1,g2,... or g1_x,g1_y,g1_z,...{}", file_, line_no_, separated));
+  t.gyros = static_cast<int>(rates) / t.axes;
+  if (t.gyros > core::kMaxGyros)
+    throw_bad_input(fmt::format("{}:{}: {} gyros; at most {} are supported", file_, line_no_, t.gyros, core::kMaxGyros));
+  const auto expected = channel_names(t.gyros, t.axes);
+  for (size_t c = 0; c < expected.size(); ++c) {
+    if (header_[c + 1] != expected[c])
+      throw_bad_input(fmt::format("{}:{}: column {} is '{}', expected '{}'{}", file_, line_no_, c + 2, header_[c + 1],
+                                  expected[c], separated));
+    // header order g1_x,g1_y,g1_z,g2_x,...; a row of rate_dps is [axis][gyro]
+    destination_.push_back(t.axes == 1 ? c : (c % 3) * static_cast<size_t>(t.gyros) + c / 3);
+  }
+  const size_t header_end = begin_;
+  const void* newline = std::memchr(buffer_.data() + begin_, '\n', end_ - begin_);
+  first_row_bytes_ = newline ? static_cast<size_t>(static_cast<const char*>(newline) - buffer_.data()) + 1 - begin_ : 0;
+  header_bytes_ = header_end;
+}
+
+size_t GyroCsvReader::estimated_rows() const {
+  if (first_row_bytes_ == 0 || file_bytes_ <= header_bytes_) return 0;
+  // Rows differ in length by a few digits; 5 % extra spares most files a reallocation.
+  return (file_bytes_ - header_bytes_) / first_row_bytes_ * 21 / 20 + 16;
+}
+
+size_t GyroCsvReader::read(GyroTable& table, size_t max_rows) {
+  size_t rows = 0;
+  std::string_view line;
+  while (rows < max_rows && next_line(line)) {
+    line = trim(line, delimiter_);
     if (line.empty()) continue;
-    if (header.empty()) {
-      header = split(line);
-      for (auto& h : header) h = trim(h);
-      if (header.front() != "t_s")
-        throw_bad_input(fmt::format("{}:{}: column 1 must be t_s, found '{}'", file, line_no, header.front()));
-      size_t rates = header.size() - 1;
-      if (rates >= 3 && header[header.size() - 3] == "onboard_x" && header[header.size() - 2] == "onboard_y" &&
-          header.back() == "onboard_z") {
-        table.has_onboard = true;
-        rates -= 3;
-      }
-      const bool three = rates > 0 && header[1].size() > 2 && header[1].substr(header[1].size() - 2) == "_x";
-      table.axes = three ? 3 : 1;
-      if (rates == 0 || rates % static_cast<size_t>(table.axes) != 0)
-        throw_bad_input(fmt::format("{}:{}: expected gyro columns g1,g2,... or g1_x,g1_y,g1_z,...", file, line_no));
-      table.gyros = static_cast<int>(rates) / table.axes;
-      if (table.gyros > core::kMaxGyros)
-        throw_bad_input(fmt::format("{}:{}: {} gyros; at most {} are supported", file, line_no, table.gyros,
-                                    core::kMaxGyros));
-      const auto expected = channel_names(table.gyros, table.axes);
-      for (size_t c = 0; c < expected.size(); ++c)
-        if (header[c + 1] != expected[c])
-          throw_bad_input(fmt::format("{}:{}: column {} is '{}', expected '{}'", file, line_no, c + 2,
-                                      header[c + 1], expected[c]));
-      columns = header.size();
-      rate_columns = expected.size();
-      continue;
-    }
-    const auto cells = split(line);
-    if (cells.size() != columns)
-      throw_bad_input(fmt::format("{}:{}: ragged row: {} columns, the header has {}", file, line_no, cells.size(),
-                                  columns));
-    for (size_t c = 0; c < cells.size(); ++c) {
-      const std::string_view cell = trim(cells[c]);
-      const bool onboard = c > rate_columns;
-      double value = std::numeric_limits<double>::quiet_NaN();
-      if (cell.empty() && onboard) {
-        // the board's fused value is present on each frame's last sample only
-      } else {
-        const auto [ptr, ec] = std::from_chars(cell.data(), cell.data() + cell.size(), value);
-        if (ec != std::errc() || ptr != cell.data() + cell.size())
-          throw_bad_input(fmt::format("{}:{}: column {} ({}): '{}' is not a number", file, line_no, c + 1,
-                                      header[c], cell));
-        if (!std::isfinite(value))
-          throw_bad_input(fmt::format("{}:{}: column {} ({}): '{}' is not finite", file, line_no, c + 1,
-                                      header[c], cell));
-      }
-      if (c == 0) {
-        if (!table.t_s.empty() && !(value > table.t_s.back()))
-          throw_bad_input(fmt::format("{}:{}: column 1 (t_s): time {} does not increase (previous {})", file,
-                                      line_no, value, table.t_s.back()));
-        table.t_s.push_back(value);
-      } else if (!onboard) {
-        table.rate_dps.push_back(value);
-      } else {
-        table.onboard_dps.push_back(value);
-      }
-    }
+    parse_row(line, table);
+    ++rows;
   }
-  if (header.empty()) throw_bad_input(fmt::format("{}: empty file, expected a t_s,... header", file));
-  if (table.t_s.empty()) throw_bad_input(fmt::format("{}: header only, no samples", file));
-  // rate_dps was filled row by row in header order: g1_x,g1_y,g1_z,g2_x...; reorder to
-  // [k][axis][gyro].
-  if (table.axes == 3) {
-    std::vector<double> reordered(table.rate_dps.size());
-    const size_t g = static_cast<size_t>(table.gyros);
-    for (size_t k = 0; k < table.samples(); ++k)
-      for (size_t i = 0; i < g; ++i)
-        for (size_t a = 0; a < 3; ++a) reordered[(k * 3 + a) * g + i] = table.rate_dps[k * 3 * g + i * 3 + a];
-    table.rate_dps.swap(reordered);
+  return rows;
+}
+
+void GyroCsvReader::parse_row(std::string_view line, GyroTable& table) {
+  const size_t rate_columns = destination_.size();
+  const size_t columns = header_.size();
+  const size_t width = table.row_width();
+  const size_t rate_at = table.rate_dps.size();
+  table.rate_dps.resize(rate_at + width);
+  double* rates = table.rate_dps.data() + rate_at;
+  double onboard[3];
+  double t_s = 0.0;
+  const char* p = line.data();
+  const char* const end = p + line.size();
+  for (size_t c = 0; c < columns; ++c) {
+    while (p < end && is_blank(*p, delimiter_)) ++p;
+    double value = std::numeric_limits<double>::quiet_NaN();
+    if (!(c > rate_columns && (p == end || *p == delimiter_))) {  // an onboard cell may be empty
+      const auto [ptr, ec] = std::from_chars(p, end, value);
+      if (ec != std::errc() || !std::isfinite(value) || (ptr < end && *ptr != delimiter_ && !is_blank(*ptr, delimiter_)))
+        return parse_row_cell_by_cell(line, table, rates);
+      p = ptr;
+      while (p < end && is_blank(*p, delimiter_)) ++p;
+    }
+    const bool last = c + 1 == columns;
+    if (last ? p != end : p == end || *p != delimiter_) return parse_row_cell_by_cell(line, table, rates);
+    if (!last) ++p;
+    if (c == 0) t_s = value;
+    else if (c <= rate_columns) rates[destination_[c - 1]] = value;
+    else onboard[c - 1 - rate_columns] = value;
   }
+  accept_row(t_s, onboard, table);
+}
+
+void GyroCsvReader::accept_row(double t_s, const double* onboard, GyroTable& table) {
+  if (any_row_ && !(t_s > last_t_s_))
+    throw_bad_input(fmt::format("{}:{}: column 1 (t_s): time {} does not increase (previous {})", file_, line_no_, t_s,
+                                last_t_s_));
+  any_row_ = true;
+  last_t_s_ = t_s;
+  table.t_s.push_back(t_s);
+  if (table.has_onboard) table.onboard_dps.insert(table.onboard_dps.end(), onboard, onboard + 3);
+}
+
+void GyroCsvReader::parse_row_cell_by_cell(std::string_view line, GyroTable& table, double* rates) {
+  const auto cells = split(line, delimiter_);
+  if (cells.size() != header_.size())
+    throw_bad_input(fmt::format("{}:{}: ragged row: {} columns, the header has {}", file_, line_no_, cells.size(),
+                                header_.size()));
+  const size_t rate_columns = destination_.size();
+  double t_s = 0.0;
+  double onboard[3];
+  for (size_t c = 0; c < cells.size(); ++c) {
+    const std::string_view cell = trim(cells[c], delimiter_);
+    double value = std::numeric_limits<double>::quiet_NaN();
+    if (!(cell.empty() && c > rate_columns)) {
+      if (!parse_number(cell, delimiter_, value))
+        throw_bad_input(fmt::format("{}:{}: column {} ({}): '{}' is not a number", file_, line_no_, c + 1, header_[c], cell));
+      if (!std::isfinite(value))
+        throw_bad_input(fmt::format("{}:{}: column {} ({}): '{}' is not finite", file_, line_no_, c + 1, header_[c], cell));
+    }
+    if (c == 0) t_s = value;
+    else if (c <= rate_columns) rates[destination_[c - 1]] = value;
+    else onboard[c - 1 - rate_columns] = value;
+  }
+  accept_row(t_s, onboard, table);
+}
+
+GyroTable read_gyro_csv(const std::filesystem::path& path, CsvReadOptions options) {
+  GyroCsvReader reader(path, options);
+  GyroTable table = reader.layout();
+  const size_t rows = reader.estimated_rows();
+  table.t_s.reserve(rows);
+  table.rate_dps.reserve(rows * table.row_width());
+  if (table.has_onboard) table.onboard_dps.reserve(rows * 3);
+  while (reader.read(table, std::numeric_limits<size_t>::max()) > 0) {
+  }
+  if (table.t_s.empty()) throw_bad_input(fmt::format("{}: header only, no samples", path.string()));
   return table;
 }
 
@@ -215,37 +357,67 @@ TruthTable read_truth_csv(const std::filesystem::path& path) {
 
 namespace gyrofuse::io {
 
-CsvWriter::CsvWriter(const std::filesystem::path& path, const std::vector<std::string>& header) : path_(path) {
+namespace {
+constexpr size_t kWriteBlockBytes = size_t{1} << 20;
+}  // namespace
+
+CsvWriter::CsvWriter(const std::filesystem::path& path, const std::vector<std::string>& header)
+    : path_(path), buffer_(2 * kWriteBlockBytes), last_(header.size()) {
   file_ = std::fopen(path.c_str(), "wb");
   if (!file_) throw_bad_input(fmt::format("{}: cannot open for writing", path.string()));
-  for (size_t i = 0; i < header.size(); ++i) {
-    if (i) buffer_ += ',';
-    buffer_ += header[i];
-  }
-  buffer_ += '\n';
+  std::string line;
+  for (size_t i = 0; i < header.size(); ++i) line += (i ? "," : "") + header[i];
+  line += '\n';
+  if (std::fwrite(line.data(), 1, line.size(), file_) != line.size())
+    throw_bad_input(fmt::format("{}: write failed", path_.string()));
 }
 
 CsvWriter::~CsvWriter() {
   if (file_) std::fclose(file_);
 }
 
+void CsvWriter::flush() {
+  if (used_ > 0 && std::fwrite(buffer_.data(), 1, used_, file_) != used_)
+    throw_bad_input(fmt::format("{}: write failed", path_.string()));
+  used_ = 0;
+}
+
+void CsvWriter::cell(size_t column, double value) {
+  if (std::isnan(value)) return;
+  LastCell& last = last_[column];
+  const auto bits = std::bit_cast<std::uint64_t>(value);
+  if (!last.valid || last.bits != bits) {
+    last.length = static_cast<std::uint8_t>(fmt::format_to(last.text, FMT_COMPILE("{}"), value) - last.text);
+    last.bits = bits;
+    last.valid = true;
+  }
+  std::memcpy(buffer_.data() + used_, last.text, last.length);
+  used_ += last.length;
+}
+
 void CsvWriter::row(std::span<const double> values) {
+  const size_t worst = values.size() * (sizeof(LastCell::text) + 1) + 1;
+  if (used_ + worst > buffer_.size()) {
+    flush();
+    if (worst > buffer_.size()) buffer_.resize(worst);
+  }
+  if (values.size() > last_.size()) last_.resize(values.size());
   for (size_t i = 0; i < values.size(); ++i) {
-    if (i) buffer_ += ',';
-    if (!std::isnan(values[i])) fmt::format_to(std::back_inserter(buffer_), "{}", values[i]);
+    if (i) buffer_[used_++] = ',';
+    cell(i, values[i]);
   }
-  buffer_ += '\n';
-  if (buffer_.size() > (1u << 20)) {
-    if (std::fwrite(buffer_.data(), 1, buffer_.size(), file_) != buffer_.size())
-      throw_bad_input(fmt::format("{}: write failed", path_.string()));
-    buffer_.clear();
-  }
+  buffer_[used_++] = '\n';
+  if (used_ >= kWriteBlockBytes) flush();
 }
 
 void CsvWriter::close() {
   if (!file_) return;
-  const bool ok = std::fwrite(buffer_.data(), 1, buffer_.size(), file_) == buffer_.size();
-  buffer_.clear();
+  bool ok = true;
+  try {
+    flush();
+  } catch (const Error&) {
+    ok = false;
+  }
   const bool closed = std::fclose(file_) == 0;
   file_ = nullptr;
   if (!ok || !closed) throw_bad_input(fmt::format("{}: write failed", path_.string()));

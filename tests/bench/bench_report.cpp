@@ -6,12 +6,7 @@
 // The capture is made once per machine (the emulator straight into an archive, about a minute)
 // and kept in $TMPDIR/gyrofuse_bench_24h with a stamp naming its size.
 #include <benchmark/benchmark.h>
-#include <sys/resource.h>
-#include <sys/wait.h>
-#include <unistd.h>
 
-#include <chrono>
-#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <string>
@@ -37,36 +32,16 @@ fs::path capture_24h() {
   return dir;
 }
 
-struct ChildRun {
-  double wall_s = NAN;
-  double peak_mib = NAN;
-};
-
-/// gyrofuse with these arguments, output discarded; wall time and peak RSS of the child.
-ChildRun run_gyrofuse(std::vector<std::string> args) {
-  const auto t0 = std::chrono::steady_clock::now();
-  const pid_t pid = test::spawn(std::move(args));
-  int status = 0;
-  rusage usage{};
-  ::wait4(pid, &status, 0, &usage);
-  ChildRun r;
-  if (WIFEXITED(status) && WEXITSTATUS(status) == 0) {
-    r.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    r.peak_mib = static_cast<double>(usage.ru_maxrss) / 1024.0;  // ru_maxrss is in KiB
-  }
-  return r;
-}
-
 }  // namespace
 
 static void BM_Report24hCapture(benchmark::State& state) {
   const fs::path capture = capture_24h();
   const fs::path out = fs::temp_directory_path() / "gyrofuse_bench_24h_report";
-  ChildRun decode, report;
+  test::ChildRun decode, report;
   for (auto _ : state) {
-    decode = run_gyrofuse({"decode", capture.string(), "--json", (fs::temp_directory_path() / "gyrofuse_bench_24h_stats.json").string()});
+    decode = test::run_measured({"decode", capture.string(), "--json", (fs::temp_directory_path() / "gyrofuse_bench_24h_stats.json").string()});
     fs::remove_all(out);
-    report = run_gyrofuse({"report", capture.string(), "--out", out.string()});
+    report = test::run_measured({"report", capture.string(), "--out", out.string()});
   }
   state.counters["report_s"] = report.wall_s;
   state.counters["report_peak_MiB"] = report.peak_mib;

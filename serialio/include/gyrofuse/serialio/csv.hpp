@@ -5,7 +5,9 @@
 // optionally followed by onboard_x,onboard_y,onboard_z (the board's fused rate; may be empty).
 #include <cstddef>
 #include <filesystem>
+#include <span>
 #include <string>
+#include <string_view>
 #include <vector>
 
 namespace gyrofuse::io {
@@ -14,16 +16,21 @@ struct GyroTable {
   int gyros = 0;
   int axes = 1;                       ///< 1 or 3
   std::vector<double> t_s;
-  /// rate_dps[(k * axes + a) * gyros + i]: sample k, axis a, gyro i.
+  /// rate_dps[(k * axes + a) * gyros + i]: sample k, axis a, gyro i. Each axis of a row is
+  /// the N readings the fusion engine steps on, so a row needs no reordering to be fused.
   std::vector<double> rate_dps;
   bool has_onboard = false;
   std::vector<double> onboard_dps;    ///< [k * 3 + a]; NaN where empty
 
   [[nodiscard]] size_t samples() const { return t_s.size(); }
+  /// Readings per row: axes * gyros.
+  [[nodiscard]] size_t row_width() const { return static_cast<size_t>(axes) * static_cast<size_t>(gyros); }
   /// Sample-major samples of one axis, [k * gyros + i], as the fusion engine takes them.
   [[nodiscard]] std::vector<double> axis_samples(int axis) const;
   /// Median sample period in s.
   [[nodiscard]] double period_s() const;
+  /// Drops the rows and keeps the capacity (a streaming reader reuses one block).
+  void clear_rows();
 
   /// Places each row on the regular grid of the period: slot[k] = round((t_k - t_0) / period).
   /// Slots without a row are telemetry gaps.
@@ -34,7 +41,67 @@ struct GyroTable {
   [[nodiscard]] Grid grid(double period_s) const;
   /// One axis on the grid, sample-major [slot * gyros + i], NaN in the gaps.
   [[nodiscard]] std::vector<double> gridded_axis(int axis, const Grid& grid) const;
+  /// One channel (gyro, axis) on the grid, NaN in the gaps, written into `out` (resized).
+  void gridded_channel(int gyro, int axis, const Grid& grid, std::vector<double>& out) const;
 };
+
+/// How to read a generic CSV. The separator is detected from the header unless given:
+/// ',' when the header has one, else ';', else a tab. With ';' or a tab, a decimal comma
+/// (as spreadsheets in many locales write) is read as a decimal point.
+struct CsvReadOptions {
+  char delimiter = 0;  ///< 0: detect; otherwise ',', ';' or '\t'
+};
+
+/// Streams the rows of a generic CSV (docs/formats.md) through a fixed read buffer, so a file
+/// of any length is read in bounded memory; a UTF-8 byte-order mark is skipped. Throws
+/// Error(kBadInput) naming the file, line and column for a bad header, a ragged row, text in
+/// a number, NaN/Inf, or non-increasing time.
+class GyroCsvReader {
+ public:
+  explicit GyroCsvReader(const std::filesystem::path& path, CsvReadOptions options = {});
+  ~GyroCsvReader();
+  GyroCsvReader(const GyroCsvReader&) = delete;
+  GyroCsvReader& operator=(const GyroCsvReader&) = delete;
+
+  /// An empty table with the header's layout (gyros, axes, onboard columns).
+  [[nodiscard]] const GyroTable& layout() const { return layout_; }
+  [[nodiscard]] char delimiter() const { return delimiter_; }
+  /// Rows expected from the file's size and its first row, for reserving.
+  [[nodiscard]] size_t estimated_rows() const;
+  /// Appends up to max_rows rows to `table` (which must have this reader's layout); returns how
+  /// many were appended, 0 at the end of the file.
+  size_t read(GyroTable& table, size_t max_rows);
+
+ private:
+  void fill();
+  void parse_header();
+  bool next_line(std::string_view& line);
+  /// The fast path: numbers parsed in place; anything unusual goes cell by cell.
+  void parse_row(std::string_view line, GyroTable& table);
+  /// Reads a row that the fast path could not (a decimal comma), or names what is wrong.
+  void parse_row_cell_by_cell(std::string_view line, GyroTable& table, double* rates);
+  void accept_row(double t_s, const double* onboard, GyroTable& table);
+
+  std::filesystem::path path_;
+  std::string file_;
+  int fd_ = -1;
+  size_t file_bytes_ = 0;
+  std::vector<char> buffer_;
+  size_t begin_ = 0, end_ = 0;   ///< unparsed bytes in buffer_
+  bool eof_ = false;
+  long line_no_ = 0;
+  char delimiter_ = ',';
+  GyroTable layout_;
+  std::vector<std::string> header_;
+  std::vector<size_t> destination_;  ///< rate column c -> index within a row of rate_dps
+  size_t header_bytes_ = 0;     ///< through the header's newline
+  size_t first_row_bytes_ = 0;
+  double last_t_s_ = 0.0;
+  bool any_row_ = false;
+};
+
+/// Reads a whole generic CSV, capacity reserved from the file size.
+[[nodiscard]] GyroTable read_gyro_csv(const std::filesystem::path& path, CsvReadOptions options = {});
 
 /// A truth CSV t_s,rate_dps_x,rate_dps_y,rate_dps_z (as written by simulate --truth).
 struct TruthTable {
@@ -43,22 +110,24 @@ struct TruthTable {
 };
 [[nodiscard]] TruthTable read_truth_csv(const std::filesystem::path& path);
 
-/// Reads the generic CSV. Throws Error(kBadInput) naming the file, line and column for a
-/// bad header, a ragged row, text in a number, NaN/Inf, or non-increasing time.
-[[nodiscard]] GyroTable read_gyro_csv(const std::filesystem::path& path);
+/// Median of the intervals between successive times, in s; 0 with fewer than 2 times.
+[[nodiscard]] double median_period_s(std::span<const double> t_s);
 
 /// Channel names for a table: g1..gN or g1_x..gN_z.
 [[nodiscard]] std::vector<std::string> channel_names(int gyros, int axes);
 
 }  // namespace gyrofuse::io
 
+#include <cstdint>
 #include <cstdio>
 #include <span>
 
 namespace gyrofuse::io {
 
 /// Streaming CSV writer: numbers in the shortest form that round-trips a double
-/// (equivalent to %.17g); NaN is written as an empty cell.
+/// (equivalent to %.17g); NaN is written as an empty cell. Rows are formatted into a fixed
+/// buffer written out in 1 MiB blocks; a column that repeats its previous value (a converged
+/// sigma, say) copies that value's text instead of formatting it again.
 class CsvWriter {
  public:
   CsvWriter(const std::filesystem::path& path, const std::vector<std::string>& header);
@@ -70,9 +139,21 @@ class CsvWriter {
   void close();
 
  private:
+  /// The last value written in a column and its text.
+  struct LastCell {
+    std::uint64_t bits = 0;
+    std::uint8_t length = 0;
+    bool valid = false;
+    char text[32];
+  };
+  void flush();
+  void cell(size_t column, double value);
+
   std::filesystem::path path_;
   std::FILE* file_ = nullptr;
-  std::string buffer_;
+  std::vector<char> buffer_;
+  size_t used_ = 0;
+  std::vector<LastCell> last_;
 };
 
 }  // namespace gyrofuse::io

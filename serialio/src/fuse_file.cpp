@@ -1,0 +1,148 @@
+#include "gyrofuse/serialio/fuse_file.hpp"
+
+#include <fmt/format.h>
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <future>
+#include <memory>
+#include <variant>
+
+#include "gyrofuse/serialio/error.hpp"
+
+namespace gyrofuse::io {
+
+namespace {
+
+/// The fuser and the output of one fuse run, fed block by block.
+template <typename S>
+class RowFuser {
+ public:
+  RowFuser(const core::FuserFactory& factory, const GyroTable& layout, const std::filesystem::path& output)
+      : fuser_(factory, layout.axes),
+        out_(output, fused_header(layout.axes)),
+        dt_s_(factory.model().dt_s),
+        axes_(static_cast<size_t>(layout.axes)),
+        gyros_(static_cast<size_t>(layout.gyros)),
+        row_(1 + 2 * axes_) {}
+
+  void add(const GyroTable& block) {
+    for (size_t k = 0; k < block.samples(); ++k) {
+      advance_to(block.t_s[k]);
+      const double* y = block.rate_dps.data() + k * axes_ * gyros_;
+      std::array<std::span<const S>, 3> ys;
+      for (size_t a = 0; a < axes_; ++a) {
+        for (size_t i = 0; i < gyros_; ++i) y_[a][i] = static_cast<S>(y[a * gyros_ + i]);
+        ys[a] = std::span<const S>(y_[a].data(), gyros_);
+      }
+      fuser_.step(ys.data(), est_.data());
+      write(block.t_s[k]);
+    }
+    result_.rows += block.samples();
+  }
+
+  FuseFileResult finish() {
+    out_.close();
+    return result_;
+  }
+
+ private:
+  /// Predicts through the slots a time jump leaves empty; a row that does not reach the next
+  /// slot (a jittered clock) is taken as the next sample.
+  void advance_to(double t_s) {
+    if (!started_) {
+      started_ = true;
+      t0_s_ = t_s;
+      return;
+    }
+    const long long slot = std::llround((t_s - t0_s_) / dt_s_);
+    for (; slot_ + 1 < slot; ++slot_, ++result_.gap_slots) fuser_.skip(est_.data());
+    ++slot_;
+  }
+
+  void write(double t_s) {
+    row_[0] = t_s;
+    for (size_t a = 0; a < axes_; ++a) {
+      row_[1 + a] = static_cast<double>(est_[a].rate_dps);
+      row_[1 + axes_ + a] = static_cast<double>(est_[a].sigma_dps);
+    }
+    out_.row(row_);
+  }
+
+  core::BoardFuser<S> fuser_;
+  CsvWriter out_;
+  double dt_s_;
+  size_t axes_, gyros_;
+  std::vector<double> row_;
+  std::array<std::array<S, core::kMaxGyros>, 3> y_{};
+  std::array<core::RateEstimate<S>, 3> est_{};
+  bool started_ = false;
+  double t0_s_ = 0.0;
+  long long slot_ = 0;
+  FuseFileResult result_;
+};
+
+using AnyRowFuser = std::variant<std::unique_ptr<RowFuser<double>>, std::unique_ptr<RowFuser<float>>>;
+
+AnyRowFuser make_row_fuser(const core::FuserFactory& factory, core::Arith arith, const GyroTable& layout,
+                           const std::filesystem::path& output) {
+  if (arith == core::Arith::kFloat32) return std::make_unique<RowFuser<float>>(factory, layout, output);
+  return std::make_unique<RowFuser<double>>(factory, layout, output);
+}
+
+/// The period is checked on the first block, so a streamed and an in-memory run agree.
+void check_block(const GyroTable& block, const core::FuserFactory& factory, const std::string& input_name) {
+  if (block.samples() == 0) throw_bad_input(fmt::format("{}: header only, no samples", input_name));
+  const double period = median_period_s(std::span(block.t_s).first(std::min(block.samples(), kFuseBlockRows)));
+  const double dt = factory.model().dt_s;
+  if (period <= 0.0) throw_bad_input(fmt::format("{}: at least 2 samples are needed", input_name));
+  if (std::abs(period - dt) > 0.01 * dt)
+    throw_bad_input(fmt::format("{}: sample period {} s differs from the model's dt_s = {} s", input_name, period, dt));
+  if (block.gyros != factory.model().gyro_count())
+    throw_bad_input(fmt::format("{}: {} gyros, but the model describes {}", input_name, block.gyros,
+                                factory.model().gyro_count()));
+}
+
+}  // namespace
+
+std::vector<std::string> fused_header(int axes) {
+  std::vector<std::string> header = {"t_s"};
+  const char* suffix[3] = {"_x", "_y", "_z"};
+  for (const char* what : {"rate_dps", "sigma_dps"})
+    for (int a = 0; a < axes; ++a) header.push_back(std::string(what) + (axes == 3 ? suffix[a] : ""));
+  return header;
+}
+
+FuseFileResult fuse_csv(GyroCsvReader& reader, const core::FuserFactory& factory, core::Arith arith,
+                        const std::filesystem::path& output, const std::string& input_name, size_t block_rows) {
+  std::array<GyroTable, 2> blocks = {reader.layout(), reader.layout()};
+  auto load = [&reader, block_rows](GyroTable& block) {
+    block.clear_rows();
+    return reader.read(block, block_rows);
+  };
+  load(blocks[0]);
+  check_block(blocks[0], factory, input_name);
+  AnyRowFuser fuser = make_row_fuser(factory, arith, reader.layout(), output);
+  for (size_t current = 0; blocks[current].samples() > 0; current = 1 - current) {
+    // The next block is parsed while this one is fused and written.
+    auto next = std::async(std::launch::async, load, std::ref(blocks[1 - current]));
+    std::visit([&](auto& f) { f->add(blocks[current]); }, fuser);
+    next.get();
+  }
+  return std::visit([](auto& f) { return f->finish(); }, fuser);
+}
+
+FuseFileResult fuse_table(const GyroTable& table, const core::FuserFactory& factory, core::Arith arith,
+                          const std::filesystem::path& output, const std::string& input_name) {
+  check_block(table, factory, input_name);
+  AnyRowFuser fuser = make_row_fuser(factory, arith, table, output);
+  return std::visit(
+      [&](auto& f) {
+        f->add(table);
+        return f->finish();
+      },
+      fuser);
+}
+
+}  // namespace gyrofuse::io

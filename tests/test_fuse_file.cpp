@@ -1,0 +1,113 @@
+// `gyrofuse fuse` streamed block by block against the in-memory engine: the same bytes.
+#include <gtest/gtest.h>
+
+#include <fstream>
+
+#include "gyrofuse/core/fusion.hpp"
+#include "gyrofuse/serialio/csv.hpp"
+#include "gyrofuse/serialio/error.hpp"
+#include "gyrofuse/serialio/fuse_file.hpp"
+#include "model_data.hpp"
+
+using namespace gyrofuse;
+
+namespace {
+
+namespace fs = std::filesystem;
+
+fs::path temp(const std::string& name) { return fs::temp_directory_path() / ("gyrofuse_fusefile_" + name); }
+
+std::string slurp(const fs::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
+}
+
+/// Three axes of six gyros drawn from the model, with rows [gap_from, gap_to) left out.
+io::GyroTable three_axis_table(const core::ArrayModel& m, long steps, size_t gap_from, size_t gap_to) {
+  io::GyroTable t;
+  t.gyros = m.gyro_count();
+  t.axes = 3;
+  std::vector<test::ModelData> axes;
+  for (std::uint64_t a = 0; a < 3; ++a) axes.push_back(test::draw_from_model(m, steps, 11 + a, 5.0 * static_cast<double>(a)));
+  const size_t n = static_cast<size_t>(t.gyros);
+  for (size_t k = 0; k < static_cast<size_t>(steps); ++k) {
+    if (k >= gap_from && k < gap_to) continue;
+    t.t_s.push_back(m.dt_s * static_cast<double>(k));
+    for (const auto& d : axes) t.rate_dps.insert(t.rate_dps.end(), d.samples_dps.begin() + static_cast<long>(k * n),
+                                                 d.samples_dps.begin() + static_cast<long>((k + 1) * n));
+  }
+  return t;
+}
+
+void write_table(const io::GyroTable& t, const fs::path& p) {
+  std::vector<std::string> header = {"t_s"};
+  for (const auto& name : io::channel_names(t.gyros, t.axes)) header.push_back(name);
+  io::CsvWriter w(p, header);
+  std::vector<double> row(header.size());
+  const size_t n = static_cast<size_t>(t.gyros);
+  for (size_t k = 0; k < t.samples(); ++k) {
+    row[0] = t.t_s[k];
+    for (size_t i = 0; i < n; ++i)
+      for (size_t a = 0; a < 3; ++a) row[1 + 3 * i + a] = t.rate_dps[(k * 3 + a) * n + i];
+    w.row(row);
+  }
+  w.close();
+}
+
+/// The whole-series engine on the gridded axes (NaN in the gap), written row by row.
+void fuse_in_memory(const io::GyroTable& t, const core::FuserFactory& f, core::Arith arith, const fs::path& out) {
+  const io::GyroTable::Grid grid = t.grid(f.model().dt_s);
+  std::vector<std::vector<double>> axes;
+  for (int a = 0; a < 3; ++a) axes.push_back(t.gridded_axis(a, grid));
+  const auto fused = core::fuse_axes(f, arith, std::vector<std::span<const double>>(axes.begin(), axes.end()));
+  io::CsvWriter w(out, io::fused_header(3));
+  for (size_t k = 0; k < t.samples(); ++k) {
+    std::vector<double> row = {t.t_s[k]};
+    for (const auto& s : fused) row.push_back(s.rate_dps[grid.slot[k]]);
+    for (const auto& s : fused) row.push_back(s.sigma_dps[grid.slot[k]]);
+    w.row(row);
+  }
+  w.close();
+}
+
+}  // namespace
+
+// GIVEN a three-axis CSV with a telemetry gap, WHEN it is fused streamed in blocks of 97 rows
+// (so blocks, the gap and the parsing thread all interleave), THEN the output is byte for byte
+// what the whole-series engine gives, for every method, in double and in float32.
+TEST(FuseFile, StreamedEqualsTheInMemoryEngineByteForByte) {
+  const core::ArrayModel m = test::six_gyro_model(0.1);
+  const io::GyroTable table = three_axis_table(m, 3000, 1200, 1213);
+  const fs::path csv = temp("in.csv");
+  write_table(table, csv);
+  for (core::Method method : core::kAllMethods)
+    for (core::Arith arith : {core::Arith::kDouble, core::Arith::kFloat32}) {
+      const core::FuserFactory f(m, {method, false});
+      fuse_in_memory(table, f, arith, temp("memory.csv"));
+      io::GyroCsvReader reader(csv);
+      const io::FuseFileResult r = io::fuse_csv(reader, f, arith, temp("streamed.csv"), csv.string(), 97);
+      EXPECT_EQ(r.rows, table.samples());
+      EXPECT_EQ(r.gap_slots, 13u);
+      const std::string expected = slurp(temp("memory.csv"));
+      ASSERT_GT(expected.size(), 100000u);
+      EXPECT_EQ(slurp(temp("streamed.csv")), expected) << core::method_name(method);
+      (void)io::fuse_table(io::read_gyro_csv(csv), f, arith, temp("table.csv"), csv.string());
+      EXPECT_EQ(slurp(temp("table.csv")), expected) << core::method_name(method);
+    }
+}
+
+TEST(FuseFile, RefusesAPeriodThatIsNotTheModels) {
+  core::ArrayModel m = test::six_gyro_model();
+  const fs::path csv = temp("period.csv");
+  write_table(three_axis_table(m, 50, 0, 0), csv);
+  m.dt_s = 0.005;
+  const core::FuserFactory f(m, {core::Method::kBlue, false});
+  io::GyroCsvReader reader(csv);
+  try {
+    (void)io::fuse_csv(reader, f, core::Arith::kDouble, temp("o.csv"), csv.string());
+    FAIL() << "no error";
+  } catch (const io::Error& e) {
+    EXPECT_NE(std::string(e.what()).find("differs from the model's dt_s = 0.005 s"), std::string::npos)
+        << e.what();
+  }
+}
