@@ -33,8 +33,12 @@ nlohmann::json reading_json(const std::optional<core::SlopeReading>& r) {
           {"tau_lo_s", r->tau_lo_s},
           {"tau_hi_s", r->tau_hi_s},
           {"points", r->points},
-          {"rel_uncertainty_1sigma", r->rel_uncertainty}};
+          {"rel_uncertainty_1sigma", r->rel_uncertainty},
+          {"upper_bound", r->upper_bound},
+          {"from_total_deviation", r->from_total_deviation}};
 }
+
+nlohmann::json number_or_null(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); }
 
 /// The factory validates the model against the options; its errors name the model file.
 std::unique_ptr<core::FuserFactory> make_factory(const core::ArrayModel& model, core::FuserOptions opts,
@@ -48,7 +52,7 @@ std::unique_ptr<core::FuserFactory> make_factory(const core::ArrayModel& model, 
 
 struct AllanOptions {
   std::string input, taus = "octave", json, csv;
-  bool mdev = false;
+  bool mdev = false, hdev = false;
   io::CsvReadOptions csv_options;
 };
 
@@ -61,7 +65,9 @@ nlohmann::json allan_channel_json(const std::string& name, const core::AllanCurv
   const core::NoiseReadings r = core::read_noise_terms(curve);
   nlohmann::json ch;
   ch["name"] = name;
-  for (const char* key : {"taus_s", "adev", "ci_lo", "ci_hi", "n_windows", "edf"}) ch[key] = nlohmann::json::array();
+  for (const char* key : {"taus_s", "adev", "ci_lo", "ci_hi", "n_windows", "edf", "alpha", "totdev", "totdev_ci_lo",
+                          "totdev_ci_hi", "totdev_edf"})
+    ch[key] = nlohmann::json::array();
   for (const auto& p : curve.points) {
     ch["taus_s"].push_back(p.tau_s);
     ch["adev"].push_back(p.adev);
@@ -69,6 +75,11 @@ nlohmann::json allan_channel_json(const std::string& name, const core::AllanCurv
     ch["ci_hi"].push_back(p.ci_hi);
     ch["n_windows"].push_back(p.n_windows);
     ch["edf"].push_back(p.edf);
+    ch["alpha"].push_back(p.alpha);
+    ch["totdev"].push_back(number_or_null(p.totdev));
+    ch["totdev_ci_lo"].push_back(number_or_null(p.totdev_ci_lo));
+    ch["totdev_ci_hi"].push_back(number_or_null(p.totdev_ci_hi));
+    ch["totdev_edf"].push_back(number_or_null(p.totdev_edf));
   }
   ch["confidence"] = curve.confidence;
   ch["arw_deg_per_sqrt_h"] = value_or_null(r.arw_deg_per_sqrt_h);
@@ -91,11 +102,15 @@ nlohmann::json allan_channel_json(const std::string& name, const core::AllanCurv
   return ch;
 }
 
-void add_mdev_json(nlohmann::json& ch, std::span<const double> series, double period_s, core::TauGrid grid) {
-  const core::ModifiedCurve mod = core::modified_adev(series, period_s, grid);
-  ch["mdev_taus_s"] = mod.tau_s;
-  ch["mdev"] = nlohmann::json::array();
-  for (double v : mod.mdev) ch["mdev"].push_back(std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr));
+/// A deviation curve under its prefix: "mdev", "mdev_taus_s", "mdev_ci_lo", ...
+void add_deviation_json(nlohmann::json& ch, const std::string& prefix, const core::DeviationCurve& c) {
+  ch[prefix + "_taus_s"] = c.tau_s;
+  ch[prefix] = c.dev;
+  ch[prefix + "_ci_lo"] = c.ci_lo;
+  ch[prefix + "_ci_hi"] = c.ci_hi;
+  ch[prefix + "_edf"] = c.edf;
+  ch[prefix + "_alpha"] = c.alpha;
+  ch[prefix + "_n_windows"] = c.n_windows;
 }
 
 /// A channel's samples on the grid, NaN in the gaps: the table itself when it holds one
@@ -121,6 +136,7 @@ int run_allan(const AllanOptions& o) {
   doc["tau0_s"] = period;
   doc["ci_method"] = core::kAllanCiMethod;
   doc["mdev_computed"] = o.mdev;
+  doc["hdev_computed"] = o.hdev;
   doc["units"] = {{"adev", "deg/s"}, {"arw", "deg/sqrt(h)"}, {"arw_density", "deg/s/sqrt(Hz)"},
                   {"bias_instability", "deg/h"}, {"rrw", "deg/h/sqrt(h)"}, {"quantization", "deg"}};
   std::unique_ptr<io::CsvWriter> csv;
@@ -140,7 +156,8 @@ int run_allan(const AllanOptions& o) {
           csv->row(row);
         }
       nlohmann::json ch = allan_channel_json(names[static_cast<size_t>(table.axes == 3 ? i * 3 + a : i)], curve);
-      if (o.mdev) add_mdev_json(ch, series, period, tau_grid);
+      if (o.mdev) add_deviation_json(ch, "mdev", core::modified_adev(series, period, tau_grid));
+      if (o.hdev) add_deviation_json(ch, "hdev", core::overlapping_hdev(series, period, tau_grid));
       channels.push_back(std::move(ch));
     }
   }
@@ -293,6 +310,7 @@ void add_core_commands(CLI::App& app, Runner& run) {
     c->add_option("--json", o->json, "Output JSON")->required();
     c->add_option("--csv", o->csv, "Output CSV: channel,tau_s,adev_dps,ci_lo_dps,ci_hi_dps,n_windows,edf");
     c->add_flag("--mdev", o->mdev, "Also the modified Allan deviation (NIST SP 1065 eq. 15)");
+    c->add_flag("--hdev", o->hdev, "Also the overlapping Hadamard deviation (NIST SP 1065 eq. 18)");
     add_csv_options(*c, o->csv_options);
     c->callback([o, &run] { run = [o] { return run_allan(*o); }; });
   }

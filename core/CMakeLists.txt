@@ -5,6 +5,8 @@ add_library(gyrofuse_core
   src/fusion.cpp
   src/simulator.cpp
   src/allan.cpp
+  src/allan_edf.cpp
+  src/allan_readings.cpp
   src/identify.cpp)
 add_library(gyrofuse::core ALIAS gyrofuse_core)
 target_include_directories(gyrofuse_core PUBLIC include)

@@ -20,7 +20,8 @@ add_executable(gyrofuse_tests
   test_nightly.cpp
   test_demo.cpp
   test_onboard.cpp
-  test_fuse_file.cpp)
+  test_fuse_file.cpp
+  test_allan_ci.cpp)
 find_package(PNG REQUIRED)
 find_package(nlohmann_json 3.10 REQUIRED)
 target_link_libraries(gyrofuse_tests PRIVATE gyrofuse::core gyrofuse::serialio gyrofuse::render gyrofuse::reports PNG::PNG nlohmann_json::nlohmann_json GTest::gtest_main)

@@ -51,12 +51,12 @@ TEST(Allan, MatchesTheNistSp1065TestSet) {
 // The same NIST data set: published modified Allan deviation (NIST SP 1065, section 12.4).
 TEST(Allan, ModifiedDeviationMatchesTheNistSp1065TestSet) {
   const std::vector<double> y = nist_sp1065_data();
-  const ModifiedCurve c = modified_adev(y, 1.0, TauGrid::kAll);
+  const DeviationCurve c = modified_adev(y, 1.0, TauGrid::kAll);
   const double expected[3][2] = {{1.0, 2.922319e-01}, {10.0, 6.172376e-02}, {100.0, 2.170921e-02}};
   for (const auto& e : expected) {
     const auto it = std::find(c.tau_s.begin(), c.tau_s.end(), e[0]);
     ASSERT_NE(it, c.tau_s.end());
-    EXPECT_NEAR(c.mdev[static_cast<size_t>(it - c.tau_s.begin())] / e[1], 1.0, 1e-6) << "tau " << e[0];
+    EXPECT_NEAR(c.dev[static_cast<size_t>(it - c.tau_s.begin())] / e[1], 1.0, 1e-6) << "tau " << e[0];
   }
 }
 
@@ -66,7 +66,7 @@ TEST(Allan, ModifiedDeviationAtLongTauEqualsTheDirectSum) {
   NormalSource normal(5);
   std::vector<double> y(40000);
   for (double& v : y) v = 0.3 * normal.next();
-  const ModifiedCurve c = modified_adev(y, 0.01, TauGrid::kOctave);
+  const DeviationCurve c = modified_adev(y, 0.01, TauGrid::kOctave);
   ASSERT_EQ(c.tau_s.back(), 81.92);
   const long long m = 8192;
   std::vector<long double> theta(y.size() + 1, 0.0L);
@@ -80,27 +80,7 @@ TEST(Allan, ModifiedDeviationAtLongTauEqualsTheDirectSum) {
   }
   const double direct = std::sqrt(static_cast<double>(acc / (2.0L * m * m * m * m * windows)));
   EXPECT_EQ(c.n_windows.back(), windows);
-  EXPECT_NEAR(c.mdev.back() / direct, 1.0, 1e-9);
-}
-
-// White rate noise of sigma at f_s: ADEV(tau) = sigma / sqrt(f_s tau). The 68.3 % interval must
-// contain the truth in about 68.3 % of independent runs.
-TEST(Allan, WhiteNoiseIntervalsHaveTheirStatedCoverage) {
-  constexpr int kRuns = 300;
-  const double fs = 100.0, sigma = 0.5;
-  const double taus[] = {0.01, 0.16, 2.56};
-  int inside[3] = {0, 0, 0};
-  for (int r = 0; r < kRuns; ++r) {
-    const AllanCurve c = overlapping_adev(white(20000, sigma, 500 + static_cast<std::uint64_t>(r)), 1.0 / fs);
-    for (int t = 0; t < 3; ++t) {
-      const AllanPoint* p = at_m(c, taus[t]);
-      ASSERT_NE(p, nullptr);
-      const double truth = sigma / std::sqrt(fs * taus[t]);
-      inside[t] += (p->ci_lo <= truth && truth <= p->ci_hi) ? 1 : 0;
-    }
-  }
-  // Binomial sd of the coverage over 300 runs is 0.027; allow 4 sd.
-  for (int t = 0; t < 3; ++t) EXPECT_NEAR(inside[t] / double(kRuns), 0.683, 0.11) << "tau " << taus[t];
+  EXPECT_NEAR(c.dev.back() / direct, 1.0, 1e-9);
 }
 
 TEST(Allan, RandomWalkRecoversKAndItsSlope) {

@@ -108,115 +108,129 @@ std::pair<double, long long> second_difference_sum(const Integrated& in, long lo
   return {s, used};
 }
 
-/// NIST SP 1065 Table 5: simple EDF of the overlapping ADEV for n_phase phase points.
-double simple_edf(double n, double m, int alpha) {
-  double edf;
-  switch (alpha) {
-    case 2: edf = (n + 1.0) * (n - 2.0 * m) / (2.0 * (n - m)); break;
-    case 0: edf = (3.0 * (n - 1.0) / (2.0 * m) - 2.0 * (n - 2.0) / n) * (4.0 * m * m) / (4.0 * m * m + 5.0); break;
-    case -1:
-      edf = (m == 1.0) ? 2.0 * (n - 2.0) * (n - 2.0) / (2.3 * n - 4.9) : 5.0 * n * n / (4.0 * m * (n + 3.0 * m));
-      break;
-    default:  // -2, random-walk FM
-      edf = (n - 2.0) / (m * (n - 3.0) * (n - 3.0)) * ((n - 1.0) * (n - 1.0) - 3.0 * m * (n - 1.0) + 4.0 * m * m);
-      break;
+/// Sum of squared third differences of theta at lag m (the Hadamard variance), and the
+/// windows used.
+std::pair<double, long long> third_difference_sum(const Integrated& in, long long m) {
+  const double* th = in.theta;
+  const long long windows = static_cast<long long>(in.size) - 3 * m;
+  double s = 0.0;
+  long long used = 0;
+  for (long long k = 0; k < windows; ++k) {
+    if (in.has_missing && in.missing[k + 3 * m] != in.missing[k]) continue;
+    const double d = th[k + 3 * m] - 3.0 * th[k + 2 * m] + 3.0 * th[k + m] - th[k];
+    s += d * d;
+    ++used;
   }
-  return std::max(edf, 1.0);
+  return {s, std::max(used, 0LL)};
 }
 
-/// Regularised lower incomplete gamma P(a, x).
-double gamma_p(double a, double x) {
-  if (x <= 0.0) return 0.0;
-  const double log_prefix = -x + a * std::log(x) - std::lgamma(a);
-  if (x < a + 1.0) {
-    double term = 1.0 / a, sum = term;
-    for (int k = 1; k < 100000; ++k) {
-      term *= x / (a + k);
-      sum += term;
-      if (std::abs(term) < std::abs(sum) * 1e-16) break;
-    }
-    return std::min(1.0, sum * std::exp(log_prefix));
-  }
-  // Continued fraction for Q(a, x) (modified Lentz).
-  constexpr double kTiny = 1e-300;
-  double b = x + 1.0 - a, c = 1.0 / kTiny, d = 1.0 / b, h = d;
-  for (int i = 1; i < 100000; ++i) {
-    const double an = -i * (i - a);
-    b += 2.0;
-    d = an * d + b;
-    if (std::abs(d) < kTiny) d = kTiny;
-    c = b + an / c;
-    if (std::abs(c) < kTiny) c = kTiny;
-    d = 1.0 / d;
-    const double delta = d * c;
-    h *= delta;
-    if (std::abs(delta - 1.0) < 1e-16) break;
-  }
-  return std::max(0.0, 1.0 - std::exp(log_prefix) * h);
+/// The angle of the reflected series at any index in [-(n - 1), 2n - 1]: beyond either end the
+/// angle is mirrored through its end point (NIST SP 1065 §5.2.11).
+double reflected_theta(const Integrated& in, long long i) {
+  const long long last = static_cast<long long>(in.size) - 1;
+  if (i < 0) return 2.0 * in.theta[0] - in.theta[-i];
+  if (i > last) return 2.0 * in.theta[last] - in.theta[2 * last - i];
+  return in.theta[i];
 }
 
-int alpha_from_slope(double adev_slope) {
-  // ADEV slope s = -(alpha + 1) / 2 for -2 <= alpha <= 1; alpha = 2 also has s = -1.
-  const long a = std::lround(-2.0 * adev_slope - 1.0);
-  if (a >= 1) return 2;
-  return static_cast<int>(std::clamp(a, -2L, 0L));
+/// Bias of the total variance against the Allan variance, 1 - a tau / T (NIST SP 1065 §5.2.11).
+double total_variance_bias(int alpha, double tau_over_t) {
+  const double a = alpha == -1 ? 1.0 / (3.0 * std::numbers::ln2) : alpha <= -2 ? 0.75 : 0.0;
+  return 1.0 - a * tau_over_t;
 }
 
-std::vector<double> local_slopes(const std::vector<AllanPoint>& p) {
+/// NIST SP 1065 Table 7: EDF of the total variance, b T / tau - c; the ADEV's EDF for other types.
+double total_variance_edf(int alpha, double t_over_tau, double adev_edf) {
+  if (alpha > 0) return adev_edf;
+  static constexpr double kB[3] = {1.50, 1.17, 0.93}, kC[3] = {0.0, 0.22, 0.36};
+  const int row = std::min(-alpha, 2);
+  return std::max(1.0, kB[row] * t_over_tau - kC[row]);
+}
+
+struct Interval {
+  double lo, hi;
+};
+
+Interval chi2_interval(double dev, double edf, double confidence) {
+  const double p_lo = 0.5 * (1.0 - confidence), p_hi = 0.5 * (1.0 + confidence);
+  return {dev * std::sqrt(edf / chi2_quantile(p_hi, edf)), dev * std::sqrt(edf / chi2_quantile(p_lo, edf))};
+}
+
+/// Non-overlapping averages of the rate over m samples, from the angle; NaN where a block has
+/// a gap.
+std::vector<double> block_means(const Integrated& in, long long m) {
+  const size_t blocks = (in.size - 1) / static_cast<size_t>(m);
+  std::vector<double> z(blocks);
+  for (size_t j = 0; j < blocks; ++j) {
+    const size_t a = j * static_cast<size_t>(m), b = a + static_cast<size_t>(m);
+    z[j] = in.has_missing && in.missing[b] != in.missing[a] ? std::numeric_limits<double>::quiet_NaN()
+                                                             : (in.theta[b] - in.theta[a]) / static_cast<double>(m);
+  }
+  return z;
+}
+
+/// Noise types of a curve's points: lag-1 ACF where there are enough averages; beyond, the
+/// slope from the last point the ACF identified (over octaves, not the noisy local slope).
+/// The slope of any of these deviations is -(alpha + 1) / 2 for the types they separate.
+std::vector<int> noise_types(const Integrated& in, const std::vector<long long>& m, const std::vector<double>& tau_s,
+                             const std::vector<double>& dev, int max_differences, int alpha_min) {
+  std::vector<std::optional<double>> acf(m.size());
+  std::vector<double> weight(m.size(), 0.0), slope_alpha(m.size());
+  const std::vector<double> local = log_log_slopes(tau_s, dev);
+  std::optional<size_t> anchor;
+  for (size_t i = 0; i < m.size(); ++i) {
+    const std::vector<double> z = block_means(in, m[i]);
+    acf[i] = acf_noise_alpha(z, max_differences);
+    weight[i] = static_cast<double>(z.size());
+    if (acf[i]) anchor = i;
+    const double slope = anchor && *anchor < i ? std::log(dev[i] / dev[*anchor]) / std::log(tau_s[i] / tau_s[*anchor])
+                                               : local[i];
+    slope_alpha[i] = -2.0 * slope - 1.0;
+  }
+  return gyro_noise_types(acf, weight, slope_alpha, alpha_min);
+}
+
+/// EDF of a point: Greenhall's for its type, never above the number of squared differences
+/// summed. (Phase-noise types, whose EDF grows with the record rather than with tau, can only
+/// lead a curve: gyro_noise_types keeps them out of the long tau.)
+double point_edf(Estimator e, int alpha, long long m, long long windows) {
+  return std::min(greenhall_edf(e, alpha, m, windows), static_cast<double>(windows));
+}
+
+/// Intervals of a deviation curve whose tau_s, dev, n_windows are filled.
+void add_intervals(DeviationCurve& c, const Integrated& in, double tau0_s, Estimator e) {
+  std::vector<long long> m;
+  for (double t : c.tau_s) m.push_back(std::llround(t / tau0_s));
+  const int d = difference_order(e);
+  c.alpha = noise_types(in, m, c.tau_s, c.dev, d, 2 - 2 * d);
+  for (size_t i = 0; i < c.tau_s.size(); ++i) {
+    const double edf = point_edf(e, c.alpha[i], m[i], c.n_windows[i]);
+    const Interval ci = chi2_interval(c.dev[i], edf, c.confidence);
+    c.edf.push_back(edf);
+    c.ci_lo.push_back(ci.lo);
+    c.ci_hi.push_back(ci.hi);
+  }
+}
+
+void check_series(std::span<const double> rate, double tau0_s, double confidence, size_t min_samples) {
+  if (rate.size() < min_samples)
+    throw std::invalid_argument("the deviation needs at least " + std::to_string(min_samples) + " samples");
+  if (!(tau0_s > 0.0 && std::isfinite(tau0_s))) throw std::invalid_argument("tau0_s must be > 0");
+  if (!(confidence > 0.0 && confidence < 1.0)) throw std::invalid_argument("confidence must be in (0, 1)");
+}
+
+}  // namespace
+
+std::vector<double> log_log_slopes(const std::vector<double>& tau_s, const std::vector<double>& dev) {
   std::vector<double> seg;
-  for (size_t i = 1; i < p.size(); ++i)
-    seg.push_back(std::log(p[i].adev / p[i - 1].adev) / std::log(p[i].tau_s / p[i - 1].tau_s));
-  std::vector<double> slope(p.size(), -0.5);
-  for (size_t i = 0; i < p.size(); ++i) {
-    if (seg.empty()) break;
+  for (size_t i = 1; i < tau_s.size(); ++i) seg.push_back(std::log(dev[i] / dev[i - 1]) / std::log(tau_s[i] / tau_s[i - 1]));
+  std::vector<double> slope(tau_s.size(), -0.5);
+  for (size_t i = 0; i < tau_s.size() && !seg.empty(); ++i) {
     if (i == 0) slope[i] = seg.front();
-    else if (i == p.size() - 1) slope[i] = seg.back();
+    else if (i == tau_s.size() - 1) slope[i] = seg.back();
     else slope[i] = 0.5 * (seg[i - 1] + seg[i]);
   }
   return slope;
-}
-
-}  // namespace
-
-namespace {
-
-/// Standard normal quantile (Acklam's rational approximation, relative error < 1.2e-9).
-double normal_quantile(double p) {
-  static const double a[] = {-3.969683028665376e+01, 2.209460984245205e+02, -2.759285104469687e+02,
-                             1.383577518672690e+02,  -3.066479806614716e+01, 2.506628277459239e+00};
-  static const double b[] = {-5.447609879822406e+01, 1.615858368580409e+02, -1.556989798598866e+02,
-                             6.680131188771972e+01,  -1.328068155288572e+01};
-  static const double c[] = {-7.784894002430293e-03, -3.223964580411365e-01, -2.400758277161838e+00,
-                             -2.549732539343734e+00, 4.374664141464968e+00,  2.938163982698783e+00};
-  static const double d[] = {7.784695709041462e-03, 3.224671290700398e-01, 2.445134137142996e+00, 3.754408661907416e+00};
-  if (p < 0.02425) {
-    const double q = std::sqrt(-2.0 * std::log(p));
-    return (((((c[0] * q + c[1]) * q + c[2]) * q + c[3]) * q + c[4]) * q + c[5]) / ((((d[0] * q + d[1]) * q + d[2]) * q + d[3]) * q + 1.0);
-  }
-  if (p > 1.0 - 0.02425) return -normal_quantile(1.0 - p);
-  const double q = p - 0.5, r = q * q;
-  return (((((a[0] * r + a[1]) * r + a[2]) * r + a[3]) * r + a[4]) * r + a[5]) * q /
-         (((((b[0] * r + b[1]) * r + b[2]) * r + b[3]) * r + b[4]) * r + 1.0);
-}
-
-}  // namespace
-
-double chi2_quantile(double p, double dof) {
-  if (!(p > 0.0 && p < 1.0) || !(dof > 0.0)) throw std::invalid_argument("chi2_quantile: p in (0,1), dof > 0");
-  if (dof > 1000.0) {
-    // Wilson-Hilferty: relative error below 1e-5 at this many degrees of freedom, and O(1)
-    // where the incomplete gamma series would need thousands of terms per evaluation.
-    const double h = 2.0 / (9.0 * dof);
-    const double t = 1.0 - h + normal_quantile(p) * std::sqrt(h);
-    return dof * t * t * t;
-  }
-  double lo = 0.0, hi = std::max(1.0, dof);
-  while (gamma_p(0.5 * dof, 0.5 * hi) < p) hi *= 2.0;
-  for (int it = 0; it < 200 && hi - lo > 1e-12 * hi; ++it) {
-    const double mid = 0.5 * (lo + hi);
-    (gamma_p(0.5 * dof, 0.5 * mid) < p ? lo : hi) = mid;
-  }
-  return 0.5 * (lo + hi);
 }
 
 std::vector<long long> tau_factors(long long n, TauGrid grid) {
@@ -240,41 +254,72 @@ std::vector<long long> tau_factors(long long n, TauGrid grid) {
   return m;
 }
 
+namespace {
+
+/// The total deviation of the points where the ADEV has fewer than 8 independent windows.
+void add_total_deviation(AllanCurve& curve, const Integrated& in, double tau0_s) {
+  if (in.has_missing) return;
+  const long long n = static_cast<long long>(in.size) - 1;
+  for (AllanPoint& p : curve.points) {
+    const long long m = std::llround(p.tau_s / tau0_s);
+    if (16 * m <= n || m > n - 1) continue;
+    // NIST SP 1065 eq. (25): every centre i = 1..n-1 of the reflected angle.
+    double s = 0.0;
+    for (long long i = 1; i < n; ++i) {
+      const double d = reflected_theta(in, i - m) - 2.0 * in.theta[i] + reflected_theta(in, i + m);
+      s += d * d;
+    }
+    const double md = static_cast<double>(m), t_over_tau = static_cast<double>(n) / md;
+    const double totvar = s / (2.0 * md * md * static_cast<double>(n - 1)) / total_variance_bias(p.alpha, 1.0 / t_over_tau);
+    p.totdev = std::sqrt(totvar);
+    p.totdev_edf = total_variance_edf(p.alpha, t_over_tau, p.edf);
+    const Interval ci = chi2_interval(p.totdev, p.totdev_edf, curve.confidence);
+    p.totdev_ci_lo = ci.lo;
+    p.totdev_ci_hi = ci.hi;
+  }
+}
+
+}  // namespace
+
 AllanCurve overlapping_adev(std::span<const double> rate, double tau0_s, TauGrid grid, double confidence) {
-  if (rate.size() < 3) throw std::invalid_argument("Allan deviation needs at least 3 samples");
-  if (!(tau0_s > 0.0 && std::isfinite(tau0_s))) throw std::invalid_argument("tau0_s must be > 0");
-  if (!(confidence > 0.0 && confidence < 1.0)) throw std::invalid_argument("confidence must be in (0, 1)");
+  check_series(rate, tau0_s, confidence, 3);
   const Integrated in = integrate(rate);
-  AllanCurve curve;
-  curve.confidence = confidence;
+  DeviationCurve c;
+  c.confidence = confidence;
   for (long long m : tau_factors(static_cast<long long>(rate.size()), grid)) {
     const auto [sum, windows] = second_difference_sum(in, m);
     if (windows == 0) continue;
+    const double md = static_cast<double>(m);
+    const double adev = std::sqrt(sum / (2.0 * md * md * static_cast<double>(windows)));
+    if (!(adev > 0.0)) continue;
+    c.tau_s.push_back(md * tau0_s);
+    c.dev.push_back(adev);
+    c.n_windows.push_back(windows);
+  }
+  add_intervals(c, in, tau0_s, Estimator::kOverlappingAllan);
+  AllanCurve curve;
+  curve.confidence = confidence;
+  for (size_t i = 0; i < c.tau_s.size(); ++i) {
     AllanPoint p;
-    p.tau_s = static_cast<double>(m) * tau0_s;
-    p.adev = std::sqrt(sum / (2.0 * static_cast<double>(m) * static_cast<double>(m) * static_cast<double>(windows)));
-    p.n_windows = windows;
-    if (p.adev > 0.0) curve.points.push_back(p);
+    p.tau_s = c.tau_s[i];
+    p.adev = c.dev[i];
+    p.ci_lo = c.ci_lo[i];
+    p.ci_hi = c.ci_hi[i];
+    p.n_windows = c.n_windows[i];
+    p.edf = c.edf[i];
+    p.alpha = c.alpha[i];
+    curve.points.push_back(p);
   }
-  const std::vector<double> slope = local_slopes(curve.points);
-  const double p_lo = 0.5 * (1.0 - confidence), p_hi = 0.5 * (1.0 + confidence);
-  for (size_t i = 0; i < curve.points.size(); ++i) {
-    AllanPoint& p = curve.points[i];
-    const double m = std::round(p.tau_s / tau0_s);
-    p.alpha = alpha_from_slope(slope[i]);
-    p.edf = simple_edf(static_cast<double>(p.n_windows) + 2.0 * m, m, p.alpha);
-    p.ci_lo = p.adev * std::sqrt(p.edf / chi2_quantile(p_hi, p.edf));
-    p.ci_hi = p.adev * std::sqrt(p.edf / chi2_quantile(p_lo, p.edf));
-  }
+  add_total_deviation(curve, in, tau0_s);
   return curve;
 }
 
-ModifiedCurve modified_adev(std::span<const double> rate, double tau0_s, TauGrid grid) {
-  if (rate.size() < 4) throw std::invalid_argument("modified Allan deviation needs at least 4 samples");
-  if (!(tau0_s > 0.0 && std::isfinite(tau0_s))) throw std::invalid_argument("tau0_s must be > 0");
+DeviationCurve modified_adev(std::span<const double> rate, double tau0_s, TauGrid grid, double confidence) {
+  check_series(rate, tau0_s, confidence, 4);
   const Integrated in = integrate(rate);
   const double* th = in.theta;
-  ModifiedCurve out;
+  DeviationCurve out;
+  out.confidence = confidence;
   for (long long m : tau_factors(static_cast<long long>(rate.size()), grid)) {
     const long long d_count = static_cast<long long>(in.size) - 2 * m;  // d_0 .. d_{d_count-1}
     const long long windows = d_count - m + 1;                          // sums of m consecutive d
@@ -299,12 +344,36 @@ ModifiedCurve modified_adev(std::span<const double> rate, double tau0_s, TauGrid
       acc += sum * sum;
       ++used;
     }
+    if (used == 0) continue;
     const double md = static_cast<double>(m);
+    const double mdev = std::sqrt(acc / (2.0 * md * md * md * md * static_cast<double>(used)));
+    if (!(mdev > 0.0)) continue;
     out.tau_s.push_back(md * tau0_s);
     out.n_windows.push_back(used);
-    out.mdev.push_back(used ? std::sqrt(acc / (2.0 * md * md * md * md * static_cast<double>(used)))
-                            : std::numeric_limits<double>::quiet_NaN());
+    out.dev.push_back(mdev);
   }
+  add_intervals(out, in, tau0_s, Estimator::kModifiedAllan);
+  return out;
+}
+
+DeviationCurve overlapping_hdev(std::span<const double> rate, double tau0_s, TauGrid grid, double confidence) {
+  check_series(rate, tau0_s, confidence, 4);
+  const Integrated in = integrate(rate);
+  DeviationCurve out;
+  out.confidence = confidence;
+  for (long long m : tau_factors(static_cast<long long>(rate.size()), grid)) {
+    if (3 * m > static_cast<long long>(rate.size())) break;
+    const auto [sum, windows] = third_difference_sum(in, m);
+    if (windows == 0) continue;
+    const double md = static_cast<double>(m);
+    // NIST SP 1065 eq. (18): HVAR = <(third difference of the angle)^2> / (6 tau^2).
+    const double hdev = std::sqrt(sum / (6.0 * md * md * static_cast<double>(windows)));
+    if (!(hdev > 0.0)) continue;
+    out.tau_s.push_back(md * tau0_s);
+    out.n_windows.push_back(windows);
+    out.dev.push_back(hdev);
+  }
+  add_intervals(out, in, tau0_s, Estimator::kOverlappingHadamard);
   return out;
 }
 
@@ -329,179 +398,6 @@ double allan_covariance(std::span<const double> a, std::span<const double> b, lo
   }
   if (used == 0) return std::numeric_limits<double>::quiet_NaN();
   return s / (2.0 * static_cast<double>(m) * static_cast<double>(m) * static_cast<double>(used));
-}
-
-namespace {
-
-/// Fits log(adev) = log(c) + slope log(tau / tau_ref) over the longest run of points whose
-/// local slope lies within tol of the target; value = c (the line at tau_ref).
-/// Runs need at least two points; with `first`, the earliest such run wins over the longest.
-std::optional<SlopeReading> fit_slope(const AllanCurve& curve, const std::vector<double>& slope, double target,
-                                      double tau_ref, double tol, double tau_min, double tau_max, bool first = false) {
-  const auto& p = curve.points;
-  auto holds = [&](size_t i) {
-    return std::abs(slope[i] - target) <= tol && p[i].tau_s >= tau_min && p[i].tau_s <= tau_max;
-  };
-  size_t best_start = 0, best_len = 0;
-  for (size_t i = 0; i < p.size();) {
-    if (!holds(i)) {
-      ++i;
-      continue;
-    }
-    size_t j = i;
-    while (j < p.size() && holds(j)) ++j;
-    if (j - i > best_len && !(first && best_len >= 2)) {
-      best_len = j - i;
-      best_start = i;
-    }
-    i = j;
-  }
-  if (best_len < 2) return std::nullopt;  // one point shows no slope
-  double wsum = 0.0, acc = 0.0, edf_max = 0.0;
-  for (size_t i = best_start; i < best_start + best_len; ++i) {
-    const double w = p[i].edf;
-    acc += w * (std::log(p[i].adev) - target * std::log(p[i].tau_s / tau_ref));
-    wsum += w;
-    edf_max = std::max(edf_max, p[i].edf);
-  }
-  SlopeReading r;
-  r.value = std::exp(acc / wsum);
-  r.tau_lo_s = p[best_start].tau_s;
-  r.tau_hi_s = p[best_start + best_len - 1].tau_s;
-  r.points = static_cast<int>(best_len);
-  // ADEV points on one curve are strongly correlated, so the best single point bounds it.
-  r.rel_uncertainty = 1.0 / std::sqrt(2.0 * edf_max);
-  return r;
-}
-
-SlopeReading scaled(SlopeReading r, double factor) {
-  r.value *= factor;
-  return r;
-}
-
-}  // namespace
-
-NoiseReadings read_noise_terms(const AllanCurve& curve) {
-  NoiseReadings out;
-  const auto& p = curve.points;
-  if (p.size() < 2) {
-    out.bias_instability_note = "too few Allan points";
-    return out;
-  }
-  const std::vector<double> slope = local_slopes(p);
-  constexpr double kTol = 0.12;
-  constexpr double kInf = std::numeric_limits<double>::infinity();
-  // On a gyro's curve the terms appear in tau order Q (-1), N (-1/2), B (0), K (+1/2); each
-  // later term is searched only beyond the earlier ones, so a filtered output's low-tau hump
-  // is never read as a bias-instability floor.
-  // C.2: sigma = N / sqrt(tau); N in deg/sqrt(s) -> x60 for deg/sqrt(h).
-  // The white-noise region is the first -1/2 run: a Gauss-Markov drift also falls as tau^-1/2
-  // beyond its correlation times.
-  if (auto r = fit_slope(curve, slope, -0.5, 1.0, kTol, 0.0, kInf, true)) out.arw_deg_per_sqrt_h = scaled(*r, 60.0);
-  const double after_arw = out.arw_deg_per_sqrt_h ? out.arw_deg_per_sqrt_h->tau_hi_s : 0.0;
-  // C.1: sigma = sqrt(3) Q / tau, so Q is the line's value at tau = sqrt(3) s, in deg.
-  const double before_arw = out.arw_deg_per_sqrt_h ? out.arw_deg_per_sqrt_h->tau_lo_s : kInf;
-  if (auto r = fit_slope(curve, slope, -1.0, std::sqrt(3.0), kTol, 0.0, before_arw)) out.quantization_deg = *r;
-  // C.3: B = (flat region's minimum) / 0.664. The flat region is the longest run of points
-  // with |slope| <= 0.25 and enough degrees of freedom to trust; without one, an interior
-  // minimum with the curve rising after it is accepted. A curve still falling at its longest
-  // tau has not shown its floor.
-  constexpr double kFlat = 0.25;
-  constexpr double kMinEdf = 5.0;
-  // C.4: sigma = K sqrt(tau / 3); K in deg/s/sqrt(s) -> x216000 for deg/h/sqrt(h).
-  if (auto r = fit_slope(curve, slope, 0.5, 3.0, kTol, after_arw, kInf)) out.rrw_deg_per_h_per_sqrt_h = scaled(*r, 216000.0);
-  const double before_rrw = out.rrw_deg_per_h_per_sqrt_h ? out.rrw_deg_per_h_per_sqrt_h->tau_lo_s : kInf;
-  auto flat = [&](size_t i) {
-    return std::abs(slope[i]) <= kFlat && p[i].edf >= kMinEdf && p[i].tau_s >= after_arw && p[i].tau_s <= before_rrw;
-  };
-  size_t best_lo = 0, best_len = 0;
-  for (size_t i = 0; i < p.size();) {
-    if (!flat(i)) {
-      ++i;
-      continue;
-    }
-    size_t j = i;
-    while (j < p.size() && flat(j)) ++j;
-    if (j - i > best_len) {
-      best_lo = i;
-      best_len = j - i;
-    }
-    i = j;
-  }
-  size_t lo = 0, hi = 0;
-  if (best_len >= 2) {
-    lo = best_lo;
-    hi = best_lo + best_len - 1;
-  } else {
-    size_t first = 0;
-    while (first + 1 < p.size() && p[first].tau_s < after_arw) ++first;
-    size_t last = p.size();
-    while (last > first + 1 && p[last - 1].tau_s > before_rrw) --last;
-    const auto it = std::min_element(p.begin() + static_cast<long>(first), p.begin() + static_cast<long>(last),
-                                     [](const AllanPoint& a, const AllanPoint& b) { return a.adev < b.adev; });
-    lo = hi = static_cast<size_t>(it - p.begin());
-  }
-  size_t imin = lo;
-  for (size_t i = lo; i <= hi; ++i)
-    if (p[i].adev < p[imin].adev) imin = i;
-  if (best_len < 2 && imin + 1 >= p.size()) {
-    out.bias_instability_note = "the Allan deviation is still falling at the longest tau (" +
-                                std::to_string(p.back().tau_s) + " s): the capture is too short to show the "
-                                "bias-instability floor";
-  } else if (best_len < 2 && (imin == 0 || p[imin].tau_s < after_arw)) {
-    out.bias_instability_note = "the Allan deviation rises from the shortest tau: no flat region";
-  } else {
-    SlopeReading r;
-    r.value = p[imin].adev / 0.664 * 3600.0;
-    r.tau_lo_s = p[lo].tau_s;
-    r.tau_hi_s = p[hi].tau_s;
-    r.points = static_cast<int>(hi - lo + 1);
-    r.rel_uncertainty = 1.0 / std::sqrt(2.0 * p[imin].edf);
-    out.bias_instability_deg_per_h = r;
-    out.bias_instability_tau_s = p[imin].tau_s;
-  }
-
-  // Weighted NNLS of the combined model: every subset of active terms, best feasible fit.
-  const int kTerms = 4;
-  auto basis = [](double tau, int j) {
-    switch (j) {
-      case 0: return 3.0 / (tau * tau);
-      case 1: return 1.0 / tau;
-      case 2: return 2.0 * std::numbers::ln2 / std::numbers::pi;
-      default: return tau / 3.0;
-    }
-  };
-  double best_cost = std::numeric_limits<double>::infinity();
-  Eigen::Vector4d best = Eigen::Vector4d::Zero();
-  for (int mask = 1; mask < (1 << kTerms); ++mask) {
-    std::vector<int> active;
-    for (int j = 0; j < kTerms; ++j)
-      if (mask & (1 << j)) active.push_back(j);
-    const int k = static_cast<int>(active.size());
-    Eigen::MatrixXd a(static_cast<Eigen::Index>(p.size()), k);
-    Eigen::VectorXd b(static_cast<Eigen::Index>(p.size()));
-    for (size_t i = 0; i < p.size(); ++i) {
-      const double avar = p[i].adev * p[i].adev;
-      const double w = std::sqrt(p[i].edf / 2.0) / avar;  // 1 / sd(AVAR)
-      for (int c = 0; c < k; ++c) a(static_cast<Eigen::Index>(i), c) = w * basis(p[i].tau_s, active[static_cast<size_t>(c)]);
-      b[static_cast<Eigen::Index>(i)] = w * avar;
-    }
-    const Eigen::LDLT<Eigen::MatrixXd> ldlt(a.transpose() * a);
-    if (ldlt.info() != Eigen::Success || !ldlt.isPositive()) continue;
-    const Eigen::VectorXd coef = ldlt.solve(a.transpose() * b);
-    if (coef.minCoeff() < 0.0) continue;
-    const double cost = (a * coef - b).squaredNorm();
-    if (cost < best_cost) {
-      best_cost = cost;
-      best.setZero();
-      for (int c = 0; c < k; ++c) best[active[static_cast<size_t>(c)]] = coef[c];
-    }
-  }
-  out.combined.quantization_deg = std::sqrt(best[0]);
-  out.combined.arw_deg_per_sqrt_h = std::sqrt(best[1]) * 60.0;
-  out.combined.bias_instability_deg_per_h = std::sqrt(best[2]) * 3600.0;
-  out.combined.rrw_deg_per_h_per_sqrt_h = std::sqrt(best[3]) * 216000.0;
-  return out;
 }
 
 }  // namespace gyrofuse::core

@@ -1,6 +1,8 @@
 #pragma once
-// Overlapping Allan deviation with confidence intervals, and the IEEE Std 952-1997 Annex C
-// noise readings (docs/allan.md).
+// Overlapping Allan, modified Allan, overlapping Hadamard and total deviations with confidence
+// intervals from Greenhall's EDF, and the IEEE Std 952-1997 Annex C noise readings
+// (docs/allan.md).
+#include <limits>
 #include <optional>
 #include <span>
 #include <string>
@@ -17,7 +19,12 @@ struct AllanPoint {
   double ci_hi = 0.0;
   long long n_windows = 0; ///< overlapping windows of 2 tau free of missing samples
   double edf = 0.0;        ///< equivalent degrees of freedom used for the interval
-  int alpha = 0;           ///< power-law noise exponent assumed for the EDF
+  int alpha = 0;           ///< power-law noise exponent of the rate, S_y ~ f^alpha, for the EDF
+  /// Total deviation (NIST SP 1065 eq. 25, bias-corrected for alpha) and its interval, where
+  /// the ADEV has fewer than 8 independent windows (m > n / 16) and the series has no gaps;
+  /// NaN elsewhere.
+  double totdev = kNan, totdev_ci_lo = kNan, totdev_ci_hi = kNan, totdev_edf = kNan;
+  static constexpr double kNan = std::numeric_limits<double>::quiet_NaN();
 };
 
 struct AllanCurve {
@@ -27,8 +34,8 @@ struct AllanCurve {
 
 /// Name of the confidence-interval method written to the outputs.
 inline constexpr const char* kAllanCiMethod =
-    "chi-squared with the simple EDF estimators of NIST SP 1065 Table 5 (Howe, Allan & Barnes "
-    "1981); noise type from the local ADEV slope";
+    "chi-squared with the EDF of Greenhall & Riley (2003); noise type by the lag-1 autocorrelation "
+    "(Riley & Greenhall 2004), non-increasing in tau, by the local slope beyond 30 averages";
 
 /// Overlapping Allan deviation of a rate series sampled every tau0_s, computed from the
 /// long-double cumulative sum of the mean-removed series (O(N) per tau). NaN samples are
@@ -38,16 +45,25 @@ inline constexpr const char* kAllanCiMethod =
 [[nodiscard]] AllanCurve overlapping_adev(std::span<const double> rate, double tau0_s,
                                           TauGrid grid = TauGrid::kOctave, double confidence = 0.683);
 
+/// A deviation other than the ADEV on its own tau grid, with Greenhall intervals.
+struct DeviationCurve {
+  std::vector<double> tau_s, dev, ci_lo, ci_hi, edf;  ///< dev and bounds in the input's unit
+  std::vector<long long> n_windows;
+  std::vector<int> alpha;
+  double confidence = 0.683;
+};
+
 /// Modified Allan deviation (NIST SP 1065 eq. 15) on the same grid, from the same prefix sums:
 /// the second differences d_i = theta_{i+2m} - 2 theta_{i+m} + theta_i are summed over m
 /// consecutive windows before squaring, which separates white from flicker phase noise.
-/// Returns one value per tau (NaN where no window fits, m <= (n - 1) / 3); points with missing
-/// samples inside are skipped as in overlapping_adev.
-struct ModifiedCurve {
-  std::vector<double> tau_s, mdev;
-  std::vector<long long> n_windows;
-};
-[[nodiscard]] ModifiedCurve modified_adev(std::span<const double> rate, double tau0_s, TauGrid grid = TauGrid::kOctave);
+/// One value per tau with m <= (n - 1) / 3; a tau whose every window has a gap is left out.
+[[nodiscard]] DeviationCurve modified_adev(std::span<const double> rate, double tau0_s, TauGrid grid = TauGrid::kOctave,
+                                           double confidence = 0.683);
+
+/// Overlapping Hadamard deviation (NIST SP 1065 eq. 18): third differences of the angle, so a
+/// constant rate ramp (a thermal bias drift) cancels. m <= (n - 1) / 3.
+[[nodiscard]] DeviationCurve overlapping_hdev(std::span<const double> rate, double tau0_s, TauGrid grid = TauGrid::kOctave,
+                                              double confidence = 0.683);
 
 /// The averaging factors m of a grid for n samples (m <= (n - 1) / 2).
 [[nodiscard]] std::vector<long long> tau_factors(long long n, TauGrid grid);
@@ -59,6 +75,42 @@ struct ModifiedCurve {
 /// Quantile of the chi-squared distribution with (real) dof degrees of freedom.
 [[nodiscard]] double chi2_quantile(double p, double dof);
 
+/// The variance an EDF is for: difference order d = 2 (Allan) or 3 (Hadamard), filter F = m
+/// (plain) or 1 (modified), stride S = m (overlapping).
+enum class Estimator { kOverlappingAllan, kModifiedAllan, kOverlappingHadamard };
+[[nodiscard]] int difference_order(Estimator estimator);
+
+/// Equivalent degrees of freedom of an overlapping estimator at averaging factor m that sums
+/// `terms` squared differences, for rate noise S_y(f) ~ f^alpha (alpha + 2 d > 1, alpha <= 2).
+/// White phase noise (alpha = 2) of the unmodified variances is counted exactly; the rest is
+/// Greenhall's algorithm. Throws std::invalid_argument for an alpha outside its domain.
+/// @note C. A. Greenhall and W. J. Riley, "Uncertainty of stability variances based on finite
+/// differences", 35th PTTI, 2003, eq. (7)-(13) and Tables 1-3; NIST SP 1065 §5.3.
+[[nodiscard]] double greenhall_edf(Estimator estimator, int alpha, long long m, long long terms);
+
+/// Averages of the rate over tau needed for the ACF noise identification.
+inline constexpr size_t kMinAcfAverages = 30;
+
+/// Power-law exponent alpha of the rate from its non-overlapping averages over tau (NaN where a
+/// block has a gap): linear trend removed, then differenced until the lag-1 autocorrelation
+/// r1 gives rho = r1 / (1 + r1) < 0.25 or max_differences is reached; alpha = -2 (rho + d).
+/// nullopt with fewer than kMinAcfAverages averages.
+/// @note W. J. Riley and C. A. Greenhall, "Power law noise identification using the lag 1
+/// autocorrelation", 18th EFTF, 2004.
+[[nodiscard]] std::optional<double> acf_noise_alpha(std::span<const double> block_means, int max_differences);
+
+/// Integer noise types of one curve's points in tau order. A gyro's noise follows the order
+/// quantization (+2), angle random walk (0), bias instability (-1), rate random walk (-2), so
+/// the ACF estimates are fitted non-increasing in tau (weighted by their averages) and rounded;
+/// points without an ACF estimate take their slope estimate, held within one step below the
+/// previous point's type. Types lie in [alpha_min, 2].
+[[nodiscard]] std::vector<int> gyro_noise_types(const std::vector<std::optional<double>>& acf_alpha,
+                                                const std::vector<double>& weight,
+                                                const std::vector<double>& slope_alpha, int alpha_min);
+
+/// Local log-log slope of a curve at each point (central where it can be).
+[[nodiscard]] std::vector<double> log_log_slopes(const std::vector<double>& tau_s, const std::vector<double>& dev);
+
 /// A fitted straight line of fixed slope on the log-log plot, over the tau range it holds.
 struct SlopeReading {
   double value = 0.0;        ///< the coefficient, in the unit given by its name in NoiseReadings
@@ -66,16 +118,18 @@ struct SlopeReading {
   double tau_hi_s = 0.0;
   int points = 0;
   double rel_uncertainty = 0.0;  ///< 1-sigma relative uncertainty from the points' EDF
+  bool upper_bound = false;      ///< the value bounds the term from above; it was not seen
+  bool from_total_deviation = false;  ///< read on the total deviation at the longest tau
 };
 
 /// IEEE Std 952-1997 Annex C readings of a rate series in dps.
 struct NoiseReadings {
   std::optional<SlopeReading> arw_deg_per_sqrt_h;         ///< -1/2 line at tau = 1 s
-  std::optional<SlopeReading> bias_instability_deg_per_h; ///< flat minimum / 0.664
+  std::optional<SlopeReading> bias_instability_deg_per_h; ///< flat minimum / 0.664 (or its bound)
   double bias_instability_tau_s = 0.0;                     ///< tau of that minimum
   std::optional<SlopeReading> rrw_deg_per_h_per_sqrt_h;   ///< +1/2 line at tau = 3 s
   std::optional<SlopeReading> quantization_deg;           ///< -1 line at tau = sqrt(3) s
-  std::string bias_instability_note;                       ///< why B is absent, when it is
+  std::string bias_instability_note;                       ///< why B is absent or only bounded
   /// Second opinion: weighted non-negative least squares of
   /// AVAR = 3 Q^2 / tau^2 + N^2 / tau + (2 ln 2 / pi) B^2 + K^2 tau / 3.
   struct Combined {
