@@ -8,6 +8,8 @@
 #include <fstream>
 #include <memory>
 
+#include <nlohmann/json.hpp>
+
 #include "gyrofuse/serialio/csv.hpp"
 
 namespace {
@@ -85,10 +87,21 @@ TEST(Cli, SimulateFuseRoundTrip) {
 TEST(Cli, BadInputIsExitThreeWithWhereAndWhat) {
   const std::string bad = tmp("bad.csv"), model = tmp("model2.json");
   ASSERT_EQ(run_gyrofuse("simulate --duration 2 --out " + tmp("s2.csv") + " --model-out " + model).code, 0);
-  std::ofstream(bad) << "t_s,g1_x,g1_y,g1_z\n0,1,2,3\n0.01,1,2\n";
+  // Six 3-axis gyros as the model, then a row one cell short.
+  std::string header = "t_s", row = "0";
+  for (const auto& name : gyrofuse::io::channel_names(6, 3)) {
+    header += "," + name;
+    row += ",1";
+  }
+  std::ofstream(bad) << header << "\n" << row << "\n" << row.substr(0, row.size() - 2) << "\n";
   const Result r = run_gyrofuse("fuse " + bad + " --model " + model + " --out " + tmp("o.csv"));
   EXPECT_EQ(r.code, 3);
   EXPECT_NE(r.output.find(bad + ":3: ragged row"), std::string::npos) << r.output;
+  // A CSV of another array is refused at its header, before any row is read.
+  std::ofstream(tmp("one_gyro.csv")) << "t_s,g1_x,g1_y,g1_z\n0,1,2,3\n0.01,1,2\n";
+  const Result other = run_gyrofuse("fuse " + tmp("one_gyro.csv") + " --model " + model + " --out " + tmp("o.csv"));
+  EXPECT_EQ(other.code, 3);
+  EXPECT_NE(other.output.find("1 gyros, but " + model + " describes 6"), std::string::npos) << other.output;
   const Result m = run_gyrofuse("fuse " + tmp("s2.csv") + " --model " + bad + " --out " + tmp("o.csv"));
   EXPECT_EQ(m.code, 3);
   EXPECT_NE(m.output.find("invalid JSON"), std::string::npos) << m.output;
@@ -107,12 +120,20 @@ TEST(Cli, AllanWritesTheDocumentedJson) {
     std::ifstream in(path);
     return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
   };
-  const Result r = run_gyrofuse("allan " + data + " --json " + json + " --taus dense --mdev");
+  const Result r = run_gyrofuse("allan " + data + " --json " + json + " --taus dense --mdev --hdev");
   ASSERT_EQ(r.code, 0) << r.output;
   const std::string text = text_of(json);
   for (const char* key : {"\"channels\"", "\"g1_x\"", "\"taus_s\"", "\"ci_lo\"", "\"n_windows\"", "\"arw_deg_per_sqrt_h\"",
-                          "\"ci_method\"", "\"rrw_deg_per_h_per_sqrt_h\"", "\"mdev\"", "\"mdev_computed\": true"})
+                          "\"ci_method\"", "\"rrw_deg_per_h_per_sqrt_h\"", "\"mdev\"", "\"mdev_computed\": true",
+                          "\"mdev_ci_lo\"", "\"hdev\"", "\"hdev_edf\"", "\"hdev_computed\": true", "\"alpha\"", "\"totdev\"",
+                          "\"upper_bound\"", "Greenhall"})
     EXPECT_NE(text.find(key), std::string::npos) << key;
+  // The total deviation is computed where the ADEV has fewer than 8 independent windows only.
+  const auto doc = nlohmann::json::parse(text);
+  const auto& ch = doc["channels"][0];
+  ASSERT_EQ(ch["totdev"].size(), ch["taus_s"].size());
+  EXPECT_TRUE(ch["totdev"][0].is_null());
+  EXPECT_TRUE(ch["totdev"].back().is_number());
   // The modified deviation costs as much as the ADEV itself: only on request.
   ASSERT_EQ(run_gyrofuse("allan " + data + " --json " + json).code, 0);
   const std::string plain = text_of(json);

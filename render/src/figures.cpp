@@ -84,7 +84,8 @@ Figure allan_figure(const std::vector<AllanSeries>& series, const AllanFit& fit,
   if (fit.arw_deg_per_sqrt_h)
     line(fmt::format("-1/2 fit: N = {:.3g} deg/sqrt(h)", *fit.arw_deg_per_sqrt_h), *fit.arw_deg_per_sqrt_h / 60.0, -0.5, 1.0, palette::kBlack);
   if (fit.bias_instability_deg_per_h)
-    line(fmt::format("0 fit: B = {:.3g} deg/h", *fit.bias_instability_deg_per_h), 0.664 * *fit.bias_instability_deg_per_h / 3600.0, 0.0, 1.0, palette::kPurple);
+    line(fmt::format("0 fit: B {} {:.3g} deg/h", fit.bias_instability_is_bound ? "<=" : "=", *fit.bias_instability_deg_per_h),
+         0.664 * *fit.bias_instability_deg_per_h / 3600.0, 0.0, 1.0, palette::kPurple);
   if (fit.rrw_deg_per_h_per_sqrt_h)
     line(fmt::format("+1/2 fit: K = {:.3g} deg/h/sqrt(h)", *fit.rrw_deg_per_h_per_sqrt_h), *fit.rrw_deg_per_h_per_sqrt_h / 216000.0, 0.5, 3.0, palette::kYellow);
   if (fit.spec_arw_deg_per_sqrt_h)

@@ -97,11 +97,15 @@ struct Stats {
   double bias = kNan, sigma = kNan;
   core::NoiseReadings noise;
   core::AllanCurve curve;
+  core::DeviationCurve hadamard;  ///< with `hadamard` only
 };
 
-/// Bias, 1-sigma and (with `allan`) the Allan deviation of a series' static error. Takes the
-/// series by value and turns it into the error in place: one series of memory, not two.
-Stats error_stats(std::vector<double> series, const ErrorReference& ref, double dt, bool allan = true) {
+enum class Deviations { kNone, kAllan, kAllanAndHadamard };
+
+/// Bias, 1-sigma and the deviations asked for of a series' static error. Takes the series by
+/// value and turns it into the error in place: one series of memory, not two.
+Stats error_stats(std::vector<double> series, const ErrorReference& ref, double dt,
+                  Deviations deviations = Deviations::kAllan) {
   Stats st;
   double sum = 0.0;
   long long n = 0;
@@ -121,14 +125,27 @@ Stats error_stats(std::vector<double> series, const ErrorReference& ref, double 
   for (double e : series)
     if (std::isfinite(e)) var += (e - st.bias) * (e - st.bias);
   st.sigma = std::sqrt(var / static_cast<double>(n - 1));
-  if (!allan) return st;
+  if (deviations == Deviations::kNone) return st;
   // Trim leading and trailing NaN so the Allan grid covers the measured span.
   size_t first = 0, last = series.size();
   while (first < last && std::isnan(series[first])) ++first;
   while (last > first && std::isnan(series[last - 1])) --last;
-  st.curve = core::overlapping_adev(std::span<const double>(series).subspan(first, last - first), dt);
+  const auto measured = std::span<const double>(series).subspan(first, last - first);
+  st.curve = core::overlapping_adev(measured, dt);
   st.noise = core::read_noise_terms(st.curve);
+  if (deviations == Deviations::kAllanAndHadamard && measured.size() >= 4) st.hadamard = core::overlapping_hdev(measured, dt);
   return st;
+}
+
+/// Whether the Hadamard deviation leaves the ADEV's interval at some tau (a rate ramp, such as a
+/// thermal bias drift, lifts the ADEV but cancels in the HDEV).
+bool hadamard_differs(const Stats& st) {
+  const auto& h = st.hadamard;
+  for (size_t i = 0; i < h.tau_s.size() && i < st.curve.points.size(); ++i) {
+    const core::AllanPoint& p = st.curve.points[i];
+    if (p.tau_s == h.tau_s[i] && (h.dev[i] < p.ci_lo || h.dev[i] > p.ci_hi)) return true;
+  }
+  return false;
 }
 
 /// Traces for the time-series figure, reduced to the minimum and the maximum of each of at most
@@ -379,8 +396,11 @@ ReportResult write_report(const ReportRequest& rq) {
     o.dynamic_rms = pooled(sums, kDynamic);
     if (in_table2) {
       progress("statistics", v.name + ": errors, Allan deviations, noise terms");
+      // The Hadamard deviation of the BLUE's x axis joins the Allan figure where it differs.
       for (int a = 0; a < axes; ++a)
-        o.table2.push_back(error_stats(std::move(series[static_cast<size_t>(a)]), ref[static_cast<size_t>(a)], model.dt_s));
+        o.table2.push_back(error_stats(std::move(series[static_cast<size_t>(a)]), ref[static_cast<size_t>(a)], model.dt_s,
+                                       v.method == core::Method::kBlue && a == 0 ? Deviations::kAllanAndHadamard
+                                                                                  : Deviations::kAllan));
     }
   };
   json onboard = nullptr;
@@ -547,7 +567,7 @@ ReportResult write_report(const ReportRequest& rq) {
         if (!r.truth_dps.empty()) at_frames.truth_dps[j] = r.truth_dps[o.slot];
       }
       t2[static_cast<size_t>(a)].emplace_back(fmt::format("on-board ({:g} Hz)", 1.0 / (static_cast<double>(every) * g.dt_s())),
-                                              error_stats(std::move(series), at_frames, static_cast<double>(every) * g.dt_s(), false));
+                                              error_stats(std::move(series), at_frames, static_cast<double>(every) * g.dt_s(), Deviations::kNone));
     }
   }
 
@@ -573,6 +593,8 @@ ReportResult write_report(const ReportRequest& rq) {
                         {"bias", metric(s.bias, "deg/s")},
                         {"rate_precision_1sigma", metric(s.sigma, "deg/s")},
                         {"bias_instability", metric(b, "deg/h")},
+                        {"bias_instability_upper_bound",
+                         s.noise.bias_instability_deg_per_h && s.noise.bias_instability_deg_per_h->upper_bound},
                         {"arw", metric(w, "deg/sqrt(h)")},
                         {"rrw", metric(value_or_nan(s.noise.rrw_deg_per_h_per_sqrt_h), "deg/h/sqrt(h)")},
                         {"precision_improvement_vs_median_gyro", metric(m_sig / s.sigma, "x")},
@@ -632,7 +654,20 @@ ReportResult write_report(const ReportRequest& rq) {
     // filter's time constant is no noise term (it would read as a spurious rate random walk).
     const Stats& refstats = rows[static_cast<size_t>(n) + 1].second;  // blue
     if (refstats.noise.arw_deg_per_sqrt_h) fit.arw_deg_per_sqrt_h = refstats.noise.arw_deg_per_sqrt_h->value;
-    if (refstats.noise.bias_instability_deg_per_h) fit.bias_instability_deg_per_h = refstats.noise.bias_instability_deg_per_h->value;
+    if (refstats.noise.bias_instability_deg_per_h) {
+      fit.bias_instability_deg_per_h = refstats.noise.bias_instability_deg_per_h->value;
+      fit.bias_instability_is_bound = refstats.noise.bias_instability_deg_per_h->upper_bound;
+    }
+    if (hadamard_differs(refstats)) {
+      render::AllanSeries h;
+      h.label = "blue, Hadamard deviation";
+      h.color = render::palette::kVermillion;
+      h.tau_s = refstats.hadamard.tau_s;
+      h.adev_dps = refstats.hadamard.dev;
+      h.ci_lo_dps = refstats.hadamard.ci_lo;
+      h.ci_hi_dps = refstats.hadamard.ci_hi;
+      series.push_back(std::move(h));
+    }
     if (refstats.noise.rrw_deg_per_h_per_sqrt_h) fit.rrw_deg_per_h_per_sqrt_h = refstats.noise.rrw_deg_per_h_per_sqrt_h->value;
     renderer.render(render::allan_figure(series, fit, "Allan deviation of the static error, axis x (68 % intervals on fused outputs)"),
                     rq.out_dir / "allan_x.png.partial");
@@ -834,7 +869,8 @@ ReportResult write_report(const ReportRequest& rq) {
       auto v = [&](const char* key) { return row[key]["value"].is_null() ? kNan : row[key]["value"].get<double>(); };
       html += fmt::format("<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>\n",
                           html_escape(row["source"].get<std::string>()), num(v("bias")), num(v("rate_precision_1sigma")),
-                          num(v("bias_instability")), num(v("arw")), num(v("rrw")),
+                          (row["bias_instability_upper_bound"].get<bool>() ? "&le; " : "") + num(v("bias_instability")),
+                          num(v("arw")), num(v("rrw")),
                           num(v("precision_improvement_vs_median_gyro"), 3), num(v("bias_instability_improvement_vs_median_gyro"), 3));
     }
     html += "</table>\n";

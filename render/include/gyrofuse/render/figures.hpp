@@ -34,6 +34,7 @@ struct AllanSeries {
 struct AllanFit {
   std::optional<double> arw_deg_per_sqrt_h, bias_instability_deg_per_h, rrw_deg_per_h_per_sqrt_h;
   std::optional<double> spec_arw_deg_per_sqrt_h, spec_bias_instability_deg_per_h;
+  bool bias_instability_is_bound = false;  ///< B is only an upper bound (no flat region)
 };
 [[nodiscard]] Figure allan_figure(const std::vector<AllanSeries>& series, const AllanFit& fit, const std::string& title);
 
