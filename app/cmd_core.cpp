@@ -117,7 +117,7 @@ void add_deviation_json(nlohmann::json& ch, const std::string& prefix, const cor
 /// channel without gaps, else a copy into `buffer`.
 std::span<const double> channel_series(const io::GyroTable& table, const io::GyroTable::Grid& grid, int gyro, int axis,
                                        std::vector<double>& buffer) {
-  if (table.row_width() == 1 && grid.slots == table.samples()) return table.rate_dps;
+  if (table.row_width() == 1 && grid.contiguous()) return table.rate_dps;
   table.gridded_channel(gyro, axis, grid, buffer);
   return buffer;
 }

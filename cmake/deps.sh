@@ -15,7 +15,7 @@ log() { printf '[deps] %s\n' "$*"; }
 
 APT_PACKAGES=(
   build-essential cmake ninja-build pkg-config dpkg-dev git clang libclang-rt-14-dev
-  libeigen3-dev libusb-1.0-0-dev libosmesa6-dev
+  libeigen3-dev libusb-1.0-0-dev libosmesa6-dev libfast-float-dev
   googletest libgtest-dev libgmock-dev libbenchmark-dev
   libcli11-dev libfmt-dev nlohmann-json3-dev libtomlplusplus-dev libserialport-dev
   libssl-dev libpng-dev

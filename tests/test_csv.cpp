@@ -1,5 +1,6 @@
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <bit>
 #include <charconv>
 #include <fstream>
@@ -134,12 +135,13 @@ TEST(Csv, RepeatedValuesAreWrittenAsTheirOwnRow) {
                       "8,0.25,0.25,1,0.25\n");
 }
 
-// A file several times the reader's 1 MiB buffer, with rows of varying length and CRLF endings:
-// reading it in blocks of any size gives the rows of one whole read, and an error on its last
-// line names that line.
+// A file of 20 MB, many times the reader's 1 MiB buffer and large enough to be read as two
+// halves on two threads, with rows of varying length and CRLF endings: reading it in blocks of
+// any size gives the rows of one whole read, and an error on its last line (in the second half)
+// or a time that goes back across the halves names that line.
 TEST(Csv, StreamsFilesLargerThanTheBufferAndNamesTheLastLine) {
   const auto p = std::filesystem::temp_directory_path() / "gyrofuse_test_large.csv";
-  const std::vector<double> values = awkward_doubles(3 * 120000);
+  const std::vector<double> values = awkward_doubles(3 * 480000);
   std::ostringstream text;
   text << "t_s,g1_x,g1_y,g1_z,onboard_x,onboard_y,onboard_z\r\n";
   for (size_t k = 0; k < values.size() / 3; ++k) {
@@ -148,7 +150,7 @@ TEST(Csv, StreamsFilesLargerThanTheBufferAndNamesTheLastLine) {
     text << (k % 10 == 9 ? ",0.5,-0.5,1e-3\r\n" : ", , ,\r\n");
   }
   std::ofstream(p, std::ios::binary) << text.str();
-  ASSERT_GT(std::filesystem::file_size(p), 4u << 20);
+  ASSERT_GT(std::filesystem::file_size(p), 17u << 20);
   const io::GyroTable whole = io::read_gyro_csv(p);
   ASSERT_EQ(whole.samples(), values.size() / 3);
   io::GyroCsvReader reader(p);
@@ -171,6 +173,15 @@ TEST(Csv, StreamsFilesLargerThanTheBufferAndNamesTheLastLine) {
   std::ofstream(p, std::ios::binary) << bad;
   const size_t last_line = values.size() / 3 + 2;
   EXPECT_NE(error_of(p).find(":" + std::to_string(last_line) + ": column 4 (g1_z): 'x3' is not a number"), std::string::npos)
+      << error_of(p);
+  // A time that goes back where the second half starts: the row after the middle byte.
+  std::string back = text.str();
+  const size_t middle = back.find('\n', back.size() / 2) + 1;
+  back.replace(middle, back.find(',', middle) - middle, "0");
+  std::ofstream(p, std::ios::binary) << back;
+  const size_t middle_line = static_cast<size_t>(std::count(back.begin(), back.begin() + static_cast<long>(middle), '\n')) + 1;
+  EXPECT_NE(error_of(p).find(":" + std::to_string(middle_line) + ": column 1 (t_s): time 0 does not increase"),
+            std::string::npos)
       << error_of(p);
 }
 

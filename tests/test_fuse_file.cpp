@@ -63,8 +63,8 @@ void fuse_in_memory(const io::GyroTable& t, const core::FuserFactory& f, core::A
   io::CsvWriter w(out, io::fused_header(3));
   for (size_t k = 0; k < t.samples(); ++k) {
     std::vector<double> row = {t.t_s[k]};
-    for (const auto& s : fused) row.push_back(s.rate_dps[grid.slot[k]]);
-    for (const auto& s : fused) row.push_back(s.sigma_dps[grid.slot[k]]);
+    for (const auto& s : fused) row.push_back(s.rate_dps[grid.slot_of(k)]);
+    for (const auto& s : fused) row.push_back(s.sigma_dps[grid.slot_of(k)]);
     w.row(row);
   }
   w.close();

@@ -156,10 +156,14 @@ Interval chi2_interval(double dev, double edf, double confidence) {
   return {dev * std::sqrt(edf / chi2_quantile(p_hi, edf)), dev * std::sqrt(edf / chi2_quantile(p_lo, edf))};
 }
 
-/// Non-overlapping averages of the rate over m samples, from the angle; NaN where a block has
-/// a gap.
+/// Averages the ACF identification reads at most: its r1 is then known to +-0.004, while the
+/// short tau of a long capture would otherwise cost a pass over every sample each.
+constexpr size_t kMaxAcfAverages = 65536;
+
+/// The first (at most kMaxAcfAverages) non-overlapping averages of the rate over m samples,
+/// from the angle; NaN where a block has a gap.
 std::vector<double> block_means(const Integrated& in, long long m) {
-  const size_t blocks = (in.size - 1) / static_cast<size_t>(m);
+  const size_t blocks = std::min(kMaxAcfAverages, (in.size - 1) / static_cast<size_t>(m));
   std::vector<double> z(blocks);
   for (size_t j = 0; j < blocks; ++j) {
     const size_t a = j * static_cast<size_t>(m), b = a + static_cast<size_t>(m);
@@ -263,12 +267,18 @@ void add_total_deviation(AllanCurve& curve, const Integrated& in, double tau0_s)
   for (AllanPoint& p : curve.points) {
     const long long m = std::llround(p.tau_s / tau0_s);
     if (16 * m <= n || m > n - 1) continue;
-    // NIST SP 1065 eq. (25): every centre i = 1..n-1 of the reflected angle.
+    // NIST SP 1065 eq. (25): every centre i = 1..n-1 of the reflected angle; only the first and
+    // last m centres reach beyond the ends.
+    const double* th = in.theta;
+    auto term = [&](long long i, double before, double after) {
+      const double d = before - 2.0 * th[i] + after;
+      return d * d;
+    };
     double s = 0.0;
-    for (long long i = 1; i < n; ++i) {
-      const double d = reflected_theta(in, i - m) - 2.0 * in.theta[i] + reflected_theta(in, i + m);
-      s += d * d;
-    }
+    const long long inner_lo = std::min(m, n), inner_hi = std::max(inner_lo, n - m);
+    for (long long i = 1; i < inner_lo; ++i) s += term(i, reflected_theta(in, i - m), reflected_theta(in, i + m));
+    for (long long i = inner_lo; i < inner_hi; ++i) s += term(i, th[i - m], th[i + m]);
+    for (long long i = std::max(inner_hi, 1LL); i < n; ++i) s += term(i, reflected_theta(in, i - m), reflected_theta(in, i + m));
     const double md = static_cast<double>(m), t_over_tau = static_cast<double>(n) / md;
     const double totvar = s / (2.0 * md * md * static_cast<double>(n - 1)) / total_variance_bias(p.alpha, 1.0 / t_over_tau);
     p.totdev = std::sqrt(totvar);

@@ -1,6 +1,8 @@
 #include "gyrofuse/serialio/csv.hpp"
 
 #include <fcntl.h>
+#include <sched.h>
+#include <fast_float/fast_float.h>
 #include <fmt/compile.h>
 #include <fmt/format.h>
 #include <sys/stat.h>
@@ -13,7 +15,9 @@
 #include <cmath>
 #include <cstring>
 #include <fstream>
+#include <future>
 #include <limits>
+#include <numeric>
 #include <string_view>
 
 #include "gyrofuse/core/model.hpp"
@@ -44,8 +48,11 @@ std::vector<double> GyroTable::axis_samples(int axis) const {
 
 double median_period_s(std::span<const double> t_s) {
   if (t_s.size() < 2) return 0.0;
-  std::vector<double> d(t_s.size() - 1);
-  for (size_t k = 1; k < t_s.size(); ++k) d[k - 1] = t_s[k] - t_s[k - 1];
+  constexpr size_t kMaxIntervals = size_t{1} << 20;
+  const size_t intervals = t_s.size() - 1, stride = (intervals + kMaxIntervals - 1) / kMaxIntervals;
+  std::vector<double> d;
+  d.reserve(intervals / stride + 1);
+  for (size_t k = 1; k < t_s.size(); k += stride) d.push_back(t_s[k] - t_s[k - 1]);
   std::nth_element(d.begin(), d.begin() + static_cast<long>(d.size() / 2), d.end());
   return d[d.size() / 2];
 }
@@ -54,18 +61,26 @@ double GyroTable::period_s() const { return median_period_s(t_s); }
 
 GyroTable::Grid GyroTable::grid(double period_s) const {
   Grid g;
-  g.slot.resize(samples());
-  for (size_t k = 0; k < samples(); ++k) g.slot[k] = static_cast<size_t>(std::llround((t_s[k] - t_s[0]) / period_s));
-  g.slots = g.slot.empty() ? 0 : g.slot.back() + 1;
+  const double per_period = 1.0 / period_s;
+  for (size_t k = 0; k < samples(); ++k) {
+    const auto slot = static_cast<size_t>(std::llround((t_s[k] - t_s[0]) * per_period));
+    if (g.slot.empty() && slot == k) continue;
+    if (g.slot.empty()) {  // the first gap: from here on, every row's slot is kept
+      g.slot.resize(samples());
+      std::iota(g.slot.begin(), g.slot.begin() + static_cast<std::ptrdiff_t>(k), size_t{0});
+    }
+    g.slot[k] = slot;
+  }
+  g.slots = samples() == 0 ? 0 : g.slot_of(samples() - 1) + 1;
   return g;
 }
 
 std::vector<double> GyroTable::gridded_axis(int axis, const Grid& grid) const {
   const size_t n = static_cast<size_t>(gyros);
   std::vector<double> out(grid.slots * n, std::numeric_limits<double>::quiet_NaN());
-  for (size_t k = 0; k < grid.slot.size(); ++k)
+  for (size_t k = 0; k < samples(); ++k)
     std::copy_n(rate_dps.begin() + static_cast<std::ptrdiff_t>(k * row_width() + static_cast<size_t>(axis) * n), n,
-                out.begin() + static_cast<std::ptrdiff_t>(grid.slot[k] * n));
+                out.begin() + static_cast<std::ptrdiff_t>(grid.slot_of(k) * n));
   return out;
 }
 
@@ -103,14 +118,50 @@ char detect_delimiter(std::string_view header) {
   return ',';
 }
 
+/// Clinger's fast path for the plain decimals loggers write ([-]digits[.digits], at most 15
+/// significant digits): the digits form an integer m < 2^53 and the value is m / 10^f with
+/// 10^f exact (f <= 22), so one IEEE division gives the correctly rounded double, the same as
+/// any correct parser. kNotPlain leaves the number to fast_float (exponents, anything else);
+/// kTooLong says the column writes more digits than the fast path takes.
+enum class Plain { kRead, kNotPlain, kTooLong };
+
+Plain parse_plain_decimal(const char*& p, const char* end, double& value) {
+  static constexpr double kPow10[] = {1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15};
+  constexpr int kMaxDigits = 15;
+  const bool negative = p < end && *p == '-';
+  const char* q = p + (negative ? 1 : 0);
+  std::uint64_t m = 0;
+  int digits = 0, fraction = 0;
+  auto read_digits = [&] {
+    for (; q < end && *q >= '0' && *q <= '9'; ++q) {
+      if (++digits > kMaxDigits) return false;
+      m = m * 10 + static_cast<std::uint64_t>(*q - '0');
+    }
+    return true;
+  };
+  if (!read_digits()) return Plain::kTooLong;
+  if (digits == 0) return Plain::kNotPlain;
+  if (q < end && *q == '.') {
+    const char* frac = ++q;
+    if (!read_digits()) return Plain::kTooLong;
+    fraction = static_cast<int>(q - frac);
+    if (fraction == 0) return Plain::kNotPlain;
+  }
+  if (q < end && (*q == 'e' || *q == 'E')) return Plain::kNotPlain;
+  const double magnitude = static_cast<double>(m) / kPow10[fraction];
+  value = negative ? -magnitude : magnitude;
+  p = q;
+  return Plain::kRead;
+}
+
 /// Parses a whole cell as a number; a decimal comma is accepted where ',' is not the separator.
 bool parse_number(std::string_view cell, char delimiter, double& value) {
-  const auto whole = std::from_chars(cell.data(), cell.data() + cell.size(), value);
+  const auto whole = fast_float::from_chars(cell.data(), cell.data() + cell.size(), value);
   if (whole.ec == std::errc() && whole.ptr == cell.data() + cell.size()) return true;
   if (delimiter == ',' || cell.size() >= 64 || cell.find(',') == std::string_view::npos) return false;
   char copy[64];
   std::replace_copy(cell.begin(), cell.end(), copy, ',', '.');
-  const auto comma = std::from_chars(copy, copy + cell.size(), value);
+  const auto comma = fast_float::from_chars(copy, copy + cell.size(), value);
   return comma.ec == std::errc() && comma.ptr == copy + cell.size();
 }
 
@@ -126,7 +177,7 @@ void GyroTable::gridded_channel(int gyro, int axis, const Grid& grid, std::vecto
   out.assign(grid.slots, std::numeric_limits<double>::quiet_NaN());
   const size_t width = row_width();
   const size_t at = static_cast<size_t>(axis) * static_cast<size_t>(gyros) + static_cast<size_t>(gyro);
-  for (size_t k = 0; k < grid.slot.size(); ++k) out[grid.slot[k]] = rate_dps[k * width + at];
+  for (size_t k = 0; k < samples(); ++k) out[grid.slot_of(k)] = rate_dps[k * width + at];
 }
 
 GyroCsvReader::GyroCsvReader(const std::filesystem::path& path, CsvReadOptions options)
@@ -140,6 +191,42 @@ GyroCsvReader::GyroCsvReader(const std::filesystem::path& path, CsvReadOptions o
   parse_header();
 }
 
+GyroCsvReader::GyroCsvReader(const GyroCsvReader& header, size_t from)
+    : path_(header.path_),
+      file_(header.file_),
+      file_bytes_(header.file_bytes_),
+      file_offset_(from),
+      delimiter_(header.delimiter_),
+      layout_(header.layout_),
+      header_(header.header_),
+      destination_(header.destination_),
+      plain_columns_(header.plain_columns_),
+      header_bytes_(from),
+      first_row_bytes_(header.first_row_bytes_) {
+  fd_ = ::open(path_.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd_ < 0 || ::lseek(fd_, static_cast<off_t>(from), SEEK_SET) < 0)
+    throw_bad_input(fmt::format("{}: cannot open for reading", file_));
+  ::posix_fadvise(fd_, 0, 0, POSIX_FADV_SEQUENTIAL);
+  buffer_.resize(2 * kReadBlockBytes);
+}
+
+std::optional<std::unique_ptr<GyroCsvReader>> GyroCsvReader::split_at(size_t offset) {
+  if (offset < file_offset_ || offset >= file_bytes_) return std::nullopt;
+  // The first line start at or after offset.
+  char probe[4096];
+  for (size_t at = offset - 1;;) {
+    const ssize_t got = ::pread(fd_, probe, sizeof probe, static_cast<off_t>(at));
+    if (got <= 0) return std::nullopt;
+    if (const void* nl = std::memchr(probe, '\n', static_cast<size_t>(got))) {
+      const size_t start = at + static_cast<size_t>(static_cast<const char*>(nl) - probe) + 1;
+      if (start >= file_bytes_) return std::nullopt;
+      stop_offset_ = start;
+      return std::unique_ptr<GyroCsvReader>(new GyroCsvReader(*this, start));
+    }
+    at += static_cast<size_t>(got);
+  }
+}
+
 GyroCsvReader::~GyroCsvReader() {
   if (fd_ >= 0) ::close(fd_);
 }
@@ -151,13 +238,15 @@ void GyroCsvReader::fill() {
     begin_ = 0;
   }
   if (buffer_.size() - end_ < kReadBlockBytes) buffer_.resize(end_ + kReadBlockBytes);  // a line longer than the buffer
-  const ssize_t got = ::read(fd_, buffer_.data() + end_, buffer_.size() - end_);
+  const size_t room = std::min(buffer_.size() - end_, stop_offset_ - file_offset_);
+  const ssize_t got = room == 0 ? 0 : ::read(fd_, buffer_.data() + end_, room);
   if (got < 0) {
     if (errno == EINTR) return;
     throw_bad_input(fmt::format("{}: read failed after line {}: {}", file_, line_no_, std::strerror(errno)));
   }
   if (got == 0) eof_ = true;
   end_ += static_cast<size_t>(got);
+  file_offset_ += static_cast<size_t>(got);
 }
 
 bool GyroCsvReader::next_line(std::string_view& line) {
@@ -220,6 +309,7 @@ void GyroCsvReader::parse_header() {
     // header order g1_x,g1_y,g1_z,g2_x,...; a row of rate_dps is [axis][gyro]
     destination_.push_back(t.axes == 1 ? c : (c % 3) * static_cast<size_t>(t.gyros) + c / 3);
   }
+  plain_columns_.assign(header_.size(), 1);
   const size_t header_end = begin_;
   const void* newline = std::memchr(buffer_.data() + begin_, '\n', end_ - begin_);
   first_row_bytes_ = newline ? static_cast<size_t>(static_cast<const char*>(newline) - buffer_.data()) + 1 - begin_ : 0;
@@ -245,31 +335,40 @@ size_t GyroCsvReader::read(GyroTable& table, size_t max_rows) {
 }
 
 void GyroCsvReader::parse_row(std::string_view line, GyroTable& table) {
+  // Locals, not members: the byte flags written below may alias any member for the compiler.
+  const char delimiter = delimiter_;
   const size_t rate_columns = destination_.size();
+  const size_t* const destination = destination_.data();
+  std::uint8_t* const plain_columns = plain_columns_.data();
   const size_t columns = header_.size();
-  const size_t width = table.row_width();
   const size_t rate_at = table.rate_dps.size();
-  table.rate_dps.resize(rate_at + width);
-  double* rates = table.rate_dps.data() + rate_at;
+  table.rate_dps.resize(rate_at + table.row_width());
+  double* const rates = table.rate_dps.data() + rate_at;
   double onboard[3];
   double t_s = 0.0;
   const char* p = line.data();
   const char* const end = p + line.size();
   for (size_t c = 0; c < columns; ++c) {
-    while (p < end && is_blank(*p, delimiter_)) ++p;
+    while (p < end && is_blank(*p, delimiter)) ++p;
     double value = std::numeric_limits<double>::quiet_NaN();
-    if (!(c > rate_columns && (p == end || *p == delimiter_))) {  // an onboard cell may be empty
-      const auto [ptr, ec] = std::from_chars(p, end, value);
-      if (ec != std::errc() || !std::isfinite(value) || (ptr < end && *ptr != delimiter_ && !is_blank(*ptr, delimiter_)))
-        return parse_row_cell_by_cell(line, table, rates);
-      p = ptr;
-      while (p < end && is_blank(*p, delimiter_)) ++p;
+    if (!(c > rate_columns && (p == end || *p == delimiter))) {  // an onboard cell may be empty
+      // A column that once wrote more digits than the fast path takes goes straight to
+      // fast_float: trying it first would read those digits twice.
+      const Plain plain = plain_columns[c] ? parse_plain_decimal(p, end, value) : Plain::kTooLong;
+      if (plain == Plain::kTooLong) plain_columns[c] = 0;
+      if (plain != Plain::kRead) {
+        const auto parsed = fast_float::from_chars(p, end, value);
+        if (parsed.ec != std::errc() || !std::isfinite(value)) return parse_row_cell_by_cell(line, table, rates);
+        p = parsed.ptr;
+      }
+      if (p < end && *p != delimiter && !is_blank(*p, delimiter)) return parse_row_cell_by_cell(line, table, rates);
+      while (p < end && is_blank(*p, delimiter)) ++p;
     }
     const bool last = c + 1 == columns;
-    if (last ? p != end : p == end || *p != delimiter_) return parse_row_cell_by_cell(line, table, rates);
+    if (last ? p != end : p == end || *p != delimiter) return parse_row_cell_by_cell(line, table, rates);
     if (!last) ++p;
     if (c == 0) t_s = value;
-    else if (c <= rate_columns) rates[destination_[c - 1]] = value;
+    else if (c <= rate_columns) rates[destination[c - 1]] = value;
     else onboard[c - 1 - rate_columns] = value;
   }
   accept_row(t_s, onboard, table);
@@ -309,17 +408,65 @@ void GyroCsvReader::parse_row_cell_by_cell(std::string_view line, GyroTable& tab
   accept_row(t_s, onboard, table);
 }
 
-GyroTable read_gyro_csv(const std::filesystem::path& path, CsvReadOptions options) {
-  GyroCsvReader reader(path, options);
+namespace {
+
+/// Every row a reader yields, capacity reserved for `rows`.
+GyroTable read_all(GyroCsvReader& reader, size_t rows) {
   GyroTable table = reader.layout();
-  const size_t rows = reader.estimated_rows();
   table.t_s.reserve(rows);
   table.rate_dps.reserve(rows * table.row_width());
   if (table.has_onboard) table.onboard_dps.reserve(rows * 3);
   while (reader.read(table, std::numeric_limits<size_t>::max()) > 0) {
   }
-  if (table.t_s.empty()) throw_bad_input(fmt::format("{}: header only, no samples", path.string()));
   return table;
+}
+
+/// Processors this process may run on (a taskset or cgroup may allow fewer than the machine has).
+int usable_cpus() {
+  cpu_set_t set;
+  CPU_ZERO(&set);
+  return ::sched_getaffinity(0, sizeof set, &set) == 0 ? CPU_COUNT(&set) : 1;
+}
+
+/// Files above this size are parsed as two halves on two threads.
+constexpr size_t kSplitBytes = size_t{16} << 20;
+
+/// The two halves of a large file, parsed at once; nullopt when anything in them is wrong, so
+/// that a sequential read can name the line exactly.
+std::optional<GyroTable> read_halves(GyroCsvReader& first, size_t file_bytes) {
+  auto second = first.split_at(file_bytes / 2);
+  if (!second) return std::nullopt;
+  const size_t rows = first.estimated_rows();
+  try {
+    auto tail = std::async(std::launch::async, [&] { return read_all(**second, rows / 2 + 16); });
+    GyroTable table = read_all(first, rows);
+    GyroTable rest = tail.get();
+    if (!table.t_s.empty() && !rest.t_s.empty() && !(rest.t_s.front() > table.t_s.back())) return std::nullopt;
+    table.t_s.insert(table.t_s.end(), rest.t_s.begin(), rest.t_s.end());
+    table.rate_dps.insert(table.rate_dps.end(), rest.rate_dps.begin(), rest.rate_dps.end());
+    table.onboard_dps.insert(table.onboard_dps.end(), rest.onboard_dps.begin(), rest.onboard_dps.end());
+    return table;
+  } catch (const Error&) {
+    return std::nullopt;
+  }
+}
+
+}  // namespace
+
+GyroTable read_gyro_csv(const std::filesystem::path& path, CsvReadOptions options) {
+  std::optional<GyroTable> table;
+  std::error_code ec;
+  const auto bytes = std::filesystem::file_size(path, ec);
+  if (!ec && bytes >= kSplitBytes && usable_cpus() > 1) {
+    GyroCsvReader first(path, options);
+    table = read_halves(first, bytes);
+  }
+  if (!table) {
+    GyroCsvReader reader(path, options);
+    table = read_all(reader, reader.estimated_rows());
+  }
+  if (table->t_s.empty()) throw_bad_input(fmt::format("{}: header only, no samples", path.string()));
+  return std::move(*table);
 }
 
 TruthTable read_truth_csv(const std::filesystem::path& path) {

@@ -14,6 +14,8 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <cmath>
+#include <optional>
 #include <filesystem>
 #include <fstream>
 #include <vector>
@@ -38,8 +40,11 @@ double seconds_since(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 
-/// t_s,g1..gN of white noise around per-gyro offsets, made once and kept with a stamp.
-fs::path white_csv(const std::string& name, size_t rows, int gyros) {
+/// t_s,g1..gN of white noise around per-gyro offsets, made once and kept with a stamp. With
+/// `decimals` the values are rounded to that many decimals and the time written as k / 100, as a
+/// logger exports them (8.64 M rows then take 183 MB, the file of the issue); without, every
+/// digit of a double, as a user's script writes them.
+fs::path white_csv(const std::string& name, size_t rows, int gyros, std::optional<int> decimals = std::nullopt) {
   const fs::path path = fs::temp_directory_path() / ("gyrofuse_bench_" + name + ".csv");
   const fs::path stamp = fs::path(path.string() + ".complete");
   if (fs::exists(stamp)) return path;
@@ -47,10 +52,14 @@ fs::path white_csv(const std::string& name, size_t rows, int gyros) {
   for (const auto& c : io::channel_names(gyros, 1)) header.push_back(c);
   io::CsvWriter w(path, header);
   core::NormalSource normal(17);
+  const double scale = decimals ? std::pow(10.0, *decimals) : 1.0;
   std::vector<double> row(header.size());
   for (size_t k = 0; k < rows; ++k) {
-    row[0] = 0.01 * static_cast<double>(k);
-    for (int i = 0; i < gyros; ++i) row[static_cast<size_t>(1 + i)] = 0.05 * i + 0.3 * normal.next();
+    row[0] = decimals ? static_cast<double>(k) / 100.0 : 0.01 * static_cast<double>(k);
+    for (int i = 0; i < gyros; ++i) {
+      const double v = 0.05 * i + 0.3 * normal.next();
+      row[static_cast<size_t>(1 + i)] = decimals ? std::round(v * scale) / scale : v;
+    }
     w.row(row);
   }
   w.close();
@@ -139,7 +148,7 @@ static void BM_FuseProcess(benchmark::State& state) {
 BENCHMARK(BM_FuseProcess)->Unit(benchmark::kSecond)->Iterations(3);
 
 static void BM_AllanProcess(benchmark::State& state) {
-  const fs::path csv = white_csv("white", kAllanRows, 1);
+  const fs::path csv = white_csv("white8", kAllanRows, 1, 8);
   const fs::path json = fs::temp_directory_path() / "gyrofuse_bench_white_allan.json";
   test::ChildRun allan;
   for (auto _ : state) allan = test::run_measured({"allan", csv.string(), "--taus", "octave", "--json", json.string()});

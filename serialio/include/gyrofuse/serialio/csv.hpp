@@ -4,7 +4,10 @@
 //   t_s,g1_x,g1_y,g1_z,g2_x,...  three axes
 // optionally followed by onboard_x,onboard_y,onboard_z (the board's fused rate; may be empty).
 #include <cstddef>
+#include <cstdint>
 #include <filesystem>
+#include <memory>
+#include <optional>
 #include <span>
 #include <string>
 #include <string_view>
@@ -35,8 +38,10 @@ struct GyroTable {
   /// Places each row on the regular grid of the period: slot[k] = round((t_k - t_0) / period).
   /// Slots without a row are telemetry gaps.
   struct Grid {
-    std::vector<size_t> slot;
+    std::vector<size_t> slot;  ///< slot of each row; empty when every row k is slot k (no gap)
     size_t slots = 0;
+    [[nodiscard]] size_t slot_of(size_t row) const { return slot.empty() ? row : slot[row]; }
+    [[nodiscard]] bool contiguous() const { return slot.empty(); }
   };
   [[nodiscard]] Grid grid(double period_s) const;
   /// One axis on the grid, sample-major [slot * gyros + i], NaN in the gaps.
@@ -72,7 +77,14 @@ class GyroCsvReader {
   /// many were appended, 0 at the end of the file.
   size_t read(GyroTable& table, size_t max_rows);
 
+  /// Splits off the rest of the file from the first line start at or after byte `offset`: this
+  /// reader then stops there, and the returned one reads from there to the end, with this
+  /// header, counting its lines from 1 (its messages name lines relative to the split). nullopt
+  /// when the file is too short to split there.
+  [[nodiscard]] std::optional<std::unique_ptr<GyroCsvReader>> split_at(size_t offset);
+
  private:
+  GyroCsvReader(const GyroCsvReader& header, size_t from);
   void fill();
   void parse_header();
   bool next_line(std::string_view& line);
@@ -88,12 +100,15 @@ class GyroCsvReader {
   size_t file_bytes_ = 0;
   std::vector<char> buffer_;
   size_t begin_ = 0, end_ = 0;   ///< unparsed bytes in buffer_
+  size_t file_offset_ = 0;        ///< bytes read from the file so far (from the start)
+  size_t stop_offset_ = static_cast<size_t>(-1);  ///< reading ends here (a split)
   bool eof_ = false;
   long line_no_ = 0;
   char delimiter_ = ',';
   GyroTable layout_;
   std::vector<std::string> header_;
   std::vector<size_t> destination_;  ///< rate column c -> index within a row of rate_dps
+  std::vector<std::uint8_t> plain_columns_;  ///< columns still tried on the plain-decimal path
   size_t header_bytes_ = 0;     ///< through the header's newline
   size_t first_row_bytes_ = 0;
   double last_t_s_ = 0.0;
@@ -110,7 +125,8 @@ struct TruthTable {
 };
 [[nodiscard]] TruthTable read_truth_csv(const std::filesystem::path& path);
 
-/// Median of the intervals between successive times, in s; 0 with fewer than 2 times.
+/// Median of the intervals between successive times, in s; 0 with fewer than 2 times. Beyond
+/// 2^20 intervals, the median of every k-th interval (evenly spread over the record).
 [[nodiscard]] double median_period_s(std::span<const double> t_s);
 
 /// Channel names for a table: g1..gN or g1_x..gN_z.
