@@ -124,15 +124,6 @@ std::pair<double, long long> third_difference_sum(const Integrated& in, long lon
   return {s, std::max(used, 0LL)};
 }
 
-/// The angle of the reflected series at any index in [-(n - 1), 2n - 1]: beyond either end the
-/// angle is mirrored through its end point (NIST SP 1065 §5.2.11).
-double reflected_theta(const Integrated& in, long long i) {
-  const long long last = static_cast<long long>(in.size) - 1;
-  if (i < 0) return 2.0 * in.theta[0] - in.theta[-i];
-  if (i > last) return 2.0 * in.theta[last] - in.theta[2 * last - i];
-  return in.theta[i];
-}
-
 /// Bias of the total variance against the Allan variance, 1 - a tau / T (NIST SP 1065 §5.2.11).
 double total_variance_bias(int alpha, double tau_over_t) {
   const double a = alpha == -1 ? 1.0 / (3.0 * std::numbers::ln2) : alpha <= -2 ? 0.75 : 0.0;
@@ -261,24 +252,25 @@ std::vector<long long> tau_factors(long long n, TauGrid grid) {
 namespace {
 
 /// The total deviation of the points where the ADEV has fewer than 8 independent windows.
-void add_total_deviation(AllanCurve& curve, const Integrated& in, double tau0_s) {
+/// `adev_sums[i]` is the ADEV's sum of squared second differences at point i: the centres
+/// m..n-m of the total variance, so only the 2 (m - 1) centres that reach beyond the ends remain.
+void add_total_deviation(AllanCurve& curve, const Integrated& in, double tau0_s, const std::vector<double>& adev_sums) {
   if (in.has_missing) return;
   const long long n = static_cast<long long>(in.size) - 1;
-  for (AllanPoint& p : curve.points) {
+  const double* th = in.theta;
+  for (size_t k = 0; k < curve.points.size(); ++k) {
+    AllanPoint& p = curve.points[k];
     const long long m = std::llround(p.tau_s / tau0_s);
-    if (16 * m <= n || m > n - 1) continue;
-    // NIST SP 1065 eq. (25): every centre i = 1..n-1 of the reflected angle; only the first and
-    // last m centres reach beyond the ends.
-    const double* th = in.theta;
-    auto term = [&](long long i, double before, double after) {
-      const double d = before - 2.0 * th[i] + after;
-      return d * d;
-    };
-    double s = 0.0;
-    const long long inner_lo = std::min(m, n), inner_hi = std::max(inner_lo, n - m);
-    for (long long i = 1; i < inner_lo; ++i) s += term(i, reflected_theta(in, i - m), reflected_theta(in, i + m));
-    for (long long i = inner_lo; i < inner_hi; ++i) s += term(i, th[i - m], th[i + m]);
-    for (long long i = std::max(inner_hi, 1LL); i < n; ++i) s += term(i, reflected_theta(in, i - m), reflected_theta(in, i + m));
+    if (16 * m <= n || 2 * m > n) continue;
+    // NIST SP 1065 eq. (25): every centre i = 1..n-1 of the angle reflected at both ends.
+    double s = adev_sums[k];
+    // With 2m <= n, centre i < m reaches back past the start only, and its mirror n - i
+    // forward past the end only: theta*(-k) = 2 theta_0 - theta_k, theta*(n + k) = 2 theta_n - theta_(n-k).
+    for (long long i = 1; i < m; ++i) {
+      const double head = (2.0 * th[0] - th[m - i]) - 2.0 * th[i] + th[i + m];
+      const double tail = th[n - i - m] - 2.0 * th[n - i] + (2.0 * th[n] - th[n - m + i]);
+      s += head * head + tail * tail;
+    }
     const double md = static_cast<double>(m), t_over_tau = static_cast<double>(n) / md;
     const double totvar = s / (2.0 * md * md * static_cast<double>(n - 1)) / total_variance_bias(p.alpha, 1.0 / t_over_tau);
     p.totdev = std::sqrt(totvar);
@@ -296,12 +288,14 @@ AllanCurve overlapping_adev(std::span<const double> rate, double tau0_s, TauGrid
   const Integrated in = integrate(rate);
   DeviationCurve c;
   c.confidence = confidence;
+  std::vector<double> sums;
   for (long long m : tau_factors(static_cast<long long>(rate.size()), grid)) {
     const auto [sum, windows] = second_difference_sum(in, m);
     if (windows == 0) continue;
     const double md = static_cast<double>(m);
     const double adev = std::sqrt(sum / (2.0 * md * md * static_cast<double>(windows)));
     if (!(adev > 0.0)) continue;
+    sums.push_back(sum);
     c.tau_s.push_back(md * tau0_s);
     c.dev.push_back(adev);
     c.n_windows.push_back(windows);
@@ -320,7 +314,7 @@ AllanCurve overlapping_adev(std::span<const double> rate, double tau0_s, TauGrid
     p.alpha = c.alpha[i];
     curve.points.push_back(p);
   }
-  add_total_deviation(curve, in, tau0_s);
+  add_total_deviation(curve, in, tau0_s, sums);
   return curve;
 }
 
