@@ -7,6 +7,7 @@
 #include <cstdio>
 #include <fstream>
 #include <memory>
+#include <random>
 
 #include <nlohmann/json.hpp>
 
@@ -175,4 +176,37 @@ TEST(Cli, SpreadsheetCsvGivesTheSameResultsAsThePlainCsv) {
   const Result forced = run_gyrofuse("allan " + tmp("excel.csv") + " --delimiter , --json " + tmp("x.json"));
   EXPECT_EQ(forced.code, 3);
   EXPECT_NE(forced.output.find("(columns separated by ',')"), std::string::npos) << forced.output;
+}
+
+// GIVEN a static capture whose every gyro drifts by the same rate ramp (a thermal drift), WHEN it
+// is reported, THEN the Allan figure adds the BLUE's Hadamard deviation and says why; without
+// the ramp it does not.
+TEST(Cli, ReportShowsTheHadamardDeviationWhereARampLiftsTheAllanCurve) {
+  for (const double ramp_dps_per_s : {0.0, 2e-3}) {
+    const std::string data = tmp("ramp.csv"), out = tmp("ramp_report");
+    std::ofstream csv(data);
+    csv << "t_s";
+    for (const auto& name : gyrofuse::io::channel_names(6, 3)) csv << "," << name;
+    csv << "\n";
+    std::mt19937_64 engine(5);
+    std::normal_distribution<double> noise(0.0, 0.3);
+    for (int k = 0; k < 12000; ++k) {  // 20 min at 10 Hz
+      const double t = k / 10.0;
+      csv << t;
+      for (int c = 0; c < 18; ++c) csv << "," << noise(engine) + ramp_dps_per_s * t;
+      csv << "\n";
+    }
+    csv.close();
+    // A model, since white noise alone shows no bias-instability floor to identify one from.
+    const std::string model = tmp("ramp_model.json");
+    std::ofstream(model) << R"({"dt_s":0.1,"sigma_dps":[0.3,0.3,0.3,0.3,0.3,0.3],"q_bias_dps2":[1e-8,1e-8,1e-8,1e-8,1e-8,1e-8],)"
+                            R"("p0_bias_dps2":[0.01,0.01,0.01,0.01,0.01,0.01],"rho_white":0,"rho_bias":0,)"
+                            R"("rate_ar_coeff":1,"q_rate_dps2":1e-6,"p0_rate_dps2":1})";
+    std::filesystem::remove_all(out);
+    const Result r = run_gyrofuse("report " + data + " --model " + model + " --out " + out);
+    ASSERT_EQ(r.code, 0) << r.output;
+    std::ifstream page(out + "/index.html");
+    const std::string html((std::istreambuf_iterator<char>(page)), std::istreambuf_iterator<char>());
+    EXPECT_EQ(html.find("Hadamard deviation leaves") != std::string::npos, ramp_dps_per_s > 0.0) << ramp_dps_per_s;
+  }
 }

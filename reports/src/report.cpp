@@ -658,7 +658,8 @@ ReportResult write_report(const ReportRequest& rq) {
       fit.bias_instability_deg_per_h = refstats.noise.bias_instability_deg_per_h->value;
       fit.bias_instability_is_bound = refstats.noise.bias_instability_deg_per_h->upper_bound;
     }
-    if (hadamard_differs(refstats)) {
+    const bool with_hadamard = hadamard_differs(refstats);
+    if (with_hadamard) {
       render::AllanSeries h;
       h.label = "blue, Hadamard deviation";
       h.color = render::palette::kVermillion;
@@ -671,9 +672,14 @@ ReportResult write_report(const ReportRequest& rq) {
     if (refstats.noise.rrw_deg_per_h_per_sqrt_h) fit.rrw_deg_per_h_per_sqrt_h = refstats.noise.rrw_deg_per_h_per_sqrt_h->value;
     renderer.render(render::allan_figure(series, fit, "Allan deviation of the static error, axis x (68 % intervals on fused outputs)"),
                     rq.out_dir / "allan_x.png.partial");
-    figures.push_back({"allan_x.png", "Allan deviation of each gyro and of the fused outputs: fused curves should sit well below the "
-                                      "grey single-gyro curves; the fitted lines give N, B and K of the BLUE output (a Kalman "
-                                      "output is low-pass filtered, so its short-tau curve is no noise term)."});
+    figures.push_back({"allan_x.png", std::string("Allan deviation of each gyro and of the fused outputs: fused curves should sit "
+                                                  "well below the grey single-gyro curves; the fitted lines give N, B and K of the "
+                                                  "BLUE output (a Kalman output is low-pass filtered, so its short-tau curve is no "
+                                                  "noise term).") +
+                                      (with_hadamard ? " The BLUE's Hadamard deviation leaves its Allan deviation's interval: a "
+                                                       "rate ramp (a bias drifting with temperature, say) lifts the Allan curve, "
+                                                       "and the Hadamard curve, blind to it, shows the noise beneath."
+                                                     : "")});
   }
   if (!resid_t.empty()) {
     double peak = 0.0;

@@ -18,6 +18,7 @@
 #include <future>
 #include <limits>
 #include <numeric>
+#include <optional>
 #include <string_view>
 
 #include "gyrofuse/core/model.hpp"
@@ -210,16 +211,16 @@ GyroCsvReader::GyroCsvReader(const GyroCsvReader& header, size_t from)
   buffer_.resize(2 * kReadBlockBytes);
 }
 
-std::optional<std::unique_ptr<GyroCsvReader>> GyroCsvReader::split_at(size_t offset) {
-  if (offset < file_offset_ || offset >= file_bytes_) return std::nullopt;
+std::unique_ptr<GyroCsvReader> GyroCsvReader::split_at(size_t offset) {
+  if (offset < file_offset_ || offset >= file_bytes_) return nullptr;
   // The first line start at or after offset.
   char probe[4096];
   for (size_t at = offset - 1;;) {
     const ssize_t got = ::pread(fd_, probe, sizeof probe, static_cast<off_t>(at));
-    if (got <= 0) return std::nullopt;
+    if (got <= 0) return nullptr;
     if (const void* nl = std::memchr(probe, '\n', static_cast<size_t>(got))) {
       const size_t start = at + static_cast<size_t>(static_cast<const char*>(nl) - probe) + 1;
-      if (start >= file_bytes_) return std::nullopt;
+      if (start >= file_bytes_) return nullptr;
       stop_offset_ = start;
       return std::unique_ptr<GyroCsvReader>(new GyroCsvReader(*this, start));
     }
@@ -434,11 +435,11 @@ constexpr size_t kSplitBytes = size_t{16} << 20;
 /// The two halves of a large file, parsed at once; nullopt when anything in them is wrong, so
 /// that a sequential read can name the line exactly.
 std::optional<GyroTable> read_halves(GyroCsvReader& first, size_t file_bytes) {
-  auto second = first.split_at(file_bytes / 2);
+  const std::unique_ptr<GyroCsvReader> second = first.split_at(file_bytes / 2);
   if (!second) return std::nullopt;
   const size_t rows = first.estimated_rows();
   try {
-    auto tail = std::async(std::launch::async, [&] { return read_all(**second, rows / 2 + 16); });
+    auto tail = std::async(std::launch::async, [&] { return read_all(*second, rows / 2 + 16); });
     GyroTable table = read_all(first, rows);
     GyroTable rest = tail.get();
     if (!table.t_s.empty() && !rest.t_s.empty() && !(rest.t_s.front() > table.t_s.back())) return std::nullopt;

@@ -7,7 +7,6 @@
 #include <cstdint>
 #include <filesystem>
 #include <memory>
-#include <optional>
 #include <span>
 #include <string>
 #include <string_view>
@@ -79,9 +78,9 @@ class GyroCsvReader {
 
   /// Splits off the rest of the file from the first line start at or after byte `offset`: this
   /// reader then stops there, and the returned one reads from there to the end, with this
-  /// header, counting its lines from 1 (its messages name lines relative to the split). nullopt
+  /// header, counting its lines from 1 (its messages name lines relative to the split). Null
   /// when the file is too short to split there.
-  [[nodiscard]] std::optional<std::unique_ptr<GyroCsvReader>> split_at(size_t offset);
+  [[nodiscard]] std::unique_ptr<GyroCsvReader> split_at(size_t offset);
 
  private:
   GyroCsvReader(const GyroCsvReader& header, size_t from);
