@@ -1,6 +1,8 @@
 // Protocol v1 and the streaming decoder: exact byte accounting under every kind of fault.
 #include <gtest/gtest.h>
 
+#include <nlohmann/json.hpp>
+
 #include <algorithm>
 #include <random>
 
@@ -106,6 +108,31 @@ TEST(Protocol, HousekeepingRoundTrip) {
   EXPECT_EQ(got->gyro_part, "MPU-3300");
   EXPECT_EQ(got->sigma_dps, h.sigma_dps);
   EXPECT_EQ(io::model_from_housekeeping(*got).rho_white, static_cast<double>(0.1f));
+}
+
+// GIVEN a housekeeping packet with a valid CRC whose strings hold bytes that are not UTF-8
+// (an odd byte in a serial number, a control character, a truncated sequence), WHEN it is
+// decoded, THEN the strings show those bytes escaped, keep valid UTF-8 as it is, and serialise
+// to JSON, which rejects invalid UTF-8.
+TEST(Protocol, HousekeepingStringsThatAreNotUtf8AreShownEscaped) {
+  io::Housekeeping h;
+  h.serial = "FM\x94-1\\";
+  h.firmware = "fw \xC2\xB0 \x01\xE2\x82";  // a degree sign, a control byte, a cut 3-byte sequence
+  h.gyro_part = "MPU\xED\xA0\x80";        // an encoded surrogate is not UTF-8
+  h.n_gyros = 1;
+  h.sigma_dps = {0.5f};
+  h.q_bias_dps2 = {1e-9f};
+  h.p0_bias_dps2 = {0.01f};
+  std::optional<io::Housekeeping> got;
+  io::Decoder d({{}, [&](const io::Housekeeping& x, std::uint64_t) { got = x; }, {}});
+  d.push(io::encode(h));
+  d.finish();
+  ASSERT_TRUE(got);
+  EXPECT_EQ(got->serial, "FM\\x94-1\\\\");
+  EXPECT_EQ(got->firmware, "fw \xC2\xB0 \\x01\\xE2\\x82");
+  EXPECT_EQ(got->gyro_part, "MPU\\xED\\xA0\\x80");
+  const nlohmann::json j = {{"serial", got->serial}, {"firmware", got->firmware}, {"part", got->gyro_part}};
+  EXPECT_NO_THROW((void)j.dump());
 }
 
 TEST(Protocol, ChunkingDoesNotChangeTheResult) {

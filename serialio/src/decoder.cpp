@@ -1,5 +1,7 @@
 #include "gyrofuse/serialio/decoder.hpp"
 
+#include <fmt/format.h>
+
 #include <algorithm>
 #include <bit>
 #include <cstring>
@@ -15,10 +17,40 @@ std::uint32_t be32(const std::uint8_t* p) {
 }
 float bef32(const std::uint8_t* p) { return std::bit_cast<float>(be32(p)); }
 
+/// Length of the valid UTF-8 sequence (RFC 3629) at p, or 0.
+size_t utf8_sequence(const std::uint8_t* p, size_t left) {
+  const std::uint8_t b = p[0];
+  size_t len = 0;
+  std::uint8_t lo = 0x80, hi = 0xBF;  // bounds of the second byte
+  if (b >= 0xC2 && b <= 0xDF) len = 2;
+  else if (b >= 0xE0 && b <= 0xEF) len = 3, lo = b == 0xE0 ? 0xA0 : 0x80, hi = b == 0xED ? 0x9F : 0xBF;
+  else if (b >= 0xF0 && b <= 0xF4) len = 4, lo = b == 0xF0 ? 0x90 : 0x80, hi = b == 0xF4 ? 0x8F : 0xBF;
+  if (len == 0 || len > left || p[1] < lo || p[1] > hi) return 0;
+  for (size_t k = 2; k < len; ++k)
+    if (p[k] < 0x80 || p[k] > 0xBF) return 0;
+  return len;
+}
+
+/// A fixed-width text field of the board, up to its first NUL, as printable UTF-8: valid
+/// multi-byte characters and printable ASCII as they are, a backslash as "\\", every other
+/// byte as "\xNN". The raw bytes stay in the archive; every output can show this text.
 std::string text(const std::uint8_t* p, size_t width) {
   size_t n = 0;
   while (n < width && p[n] != 0) ++n;
-  return std::string(reinterpret_cast<const char*>(p), n);
+  std::string out;
+  for (size_t k = 0; k < n;) {
+    if (p[k] >= 0x20 && p[k] < 0x7F) {
+      out += p[k] == '\\' ? "\\\\" : std::string(1, static_cast<char>(p[k]));
+      ++k;
+    } else if (const size_t len = utf8_sequence(p + k, n - k)) {
+      out.append(reinterpret_cast<const char*>(p + k), len);
+      k += len;
+    } else {
+      out += fmt::format("\\x{:02X}", p[k]);
+      ++k;
+    }
+  }
+  return out;
 }
 
 constexpr size_t kHead = 4 + kPrimaryHeaderBytes;  // marker + primary header
