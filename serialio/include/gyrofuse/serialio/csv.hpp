@@ -69,7 +69,6 @@ class GyroCsvReader {
 
   /// An empty table with the header's layout (gyros, axes, onboard columns).
   [[nodiscard]] const GyroTable& layout() const { return layout_; }
-  [[nodiscard]] char delimiter() const { return delimiter_; }
   /// Rows expected from the file's size and its first row, for reserving.
   [[nodiscard]] size_t estimated_rows() const;
   /// Appends up to max_rows rows to `table` (which must have this reader's layout); returns how
@@ -114,7 +113,9 @@ class GyroCsvReader {
   bool any_row_ = false;
 };
 
-/// Reads a whole generic CSV, capacity reserved from the file size.
+/// Reads a whole generic CSV, capacity reserved from the file size; over 16 MiB, as two halves on
+/// two threads when two processors are usable (any error: read again in one pass, so that the
+/// message names the exact line).
 [[nodiscard]] GyroTable read_gyro_csv(const std::filesystem::path& path, CsvReadOptions options = {});
 
 /// A truth CSV t_s,rate_dps_x,rate_dps_y,rate_dps_z (as written by simulate --truth).
