@@ -24,7 +24,8 @@ add_executable(gyrofuse_tests
   test_allan_ci.cpp)
 find_package(PNG REQUIRED)
 find_package(nlohmann_json 3.10 REQUIRED)
-target_link_libraries(gyrofuse_tests PRIVATE gyrofuse::core gyrofuse::serialio gyrofuse::render gyrofuse::reports PNG::PNG nlohmann_json::nlohmann_json GTest::gtest_main)
+find_package(fmt REQUIRED)
+target_link_libraries(gyrofuse_tests PRIVATE gyrofuse::core gyrofuse::serialio gyrofuse::render gyrofuse::reports PNG::PNG nlohmann_json::nlohmann_json fmt::fmt GTest::gtest_main)
 target_compile_definitions(gyrofuse_tests PRIVATE
   GYROFUSE_EXE="$<TARGET_FILE:gyrofuse>"
   GYROFUSE_RENDER_LIB="$<TARGET_FILE:gyrofuse_render>"

@@ -4,12 +4,15 @@
 #include <bit>
 #include <charconv>
 #include <fstream>
+#include <cmath>
 #include <random>
 #include <sstream>
 
 #include "gyrofuse/serialio/csv.hpp"
 #include "gyrofuse/serialio/error.hpp"
 #include "gyrofuse/serialio/model_json.hpp"
+
+#include <fmt/format.h>
 
 using namespace gyrofuse;
 
@@ -114,6 +117,33 @@ TEST(Csv, WriterAndReaderRoundTripEveryDoubleBitForBit) {
   ASSERT_EQ(t.samples(), values.size() / 2);
   for (size_t k = 0; k < t.rate_dps.size(); ++k)
     ASSERT_EQ(std::bit_cast<std::uint64_t>(t.rate_dps[k]), std::bit_cast<std::uint64_t>(values[k])) << k;
+}
+
+// The writer lays out Dragonbox's digits itself; it must write exactly what fmt's "{}" writes
+// (the files of earlier versions, and every tool reading them, saw that), on the awkward values
+// and on a million random bit patterns, normal draws, rounded values and times.
+TEST(Csv, WriterFormatsAsFmt) {
+  std::vector<double> values = awkward_doubles(250000);
+  std::mt19937_64 engine(3);
+  std::normal_distribution<double> normal(0.0, 0.3);
+  for (int k = 0; k < 250000; ++k) {
+    values.push_back(normal(engine));
+    values.push_back(std::round(normal(engine) * 1e6) / 1e6);
+    values.push_back(0.01 * k);
+  }
+  for (double v : {1e16, 9.999999999999998e15, 1e-4, 9.99e-5, 1e100, -1e-100, 123456789012345678.0, 1.0 / 0.0, -1.0 / 0.0})
+    values.push_back(v);
+  const auto p = std::filesystem::temp_directory_path() / "gyrofuse_test_fmt.csv";
+  {
+    io::CsvWriter w(p, {"v"});
+    for (double v : values) w.row(std::span<const double>(&v, 1));
+    w.close();
+  }
+  std::string expected = "v\n";
+  for (double v : values) expected += fmt::format("{}\n", v);
+  const std::string written = slurp(p);
+  ASSERT_EQ(written.size(), expected.size());
+  EXPECT_TRUE(written == expected);
 }
 
 // GIVEN a column that repeats its value (a converged sigma) with changes and empty cells in

@@ -3,8 +3,8 @@
 #include <fcntl.h>
 #include <sched.h>
 #include <fast_float/fast_float.h>
-#include <fmt/compile.h>
 #include <fmt/format.h>
+#include <sys/mman.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -64,7 +64,7 @@ GyroTable::Grid GyroTable::grid(double period_s) const {
   Grid g;
   const double per_period = 1.0 / period_s;
   for (size_t k = 0; k < samples(); ++k) {
-    const auto slot = static_cast<size_t>(std::llround((t_s[k] - t_s[0]) * per_period));
+    const auto slot = static_cast<size_t>((t_s[k] - t_s[0]) * per_period + 0.5);  // times increase: >= 0
     if (g.slot.empty() && slot == k) continue;
     if (g.slot.empty()) {  // the first gap: from here on, every row's slot is kept
       g.slot.resize(samples());
@@ -131,23 +131,21 @@ Plain parse_plain_decimal(const char*& p, const char* end, double& value) {
   constexpr int kMaxDigits = 15;
   const bool negative = p < end && *p == '-';
   const char* q = p + (negative ? 1 : 0);
-  std::uint64_t m = 0;
-  int digits = 0, fraction = 0;
+  std::uint64_t m = 0;  // may wrap on a long number, which is then not used
   auto read_digits = [&] {
-    for (; q < end && *q >= '0' && *q <= '9'; ++q) {
-      if (++digits > kMaxDigits) return false;
-      m = m * 10 + static_cast<std::uint64_t>(*q - '0');
-    }
-    return true;
+    const char* start = q;
+    for (; q < end && static_cast<unsigned char>(*q - '0') <= 9; ++q) m = m * 10 + static_cast<std::uint64_t>(*q - '0');
+    return static_cast<int>(q - start);
   };
-  if (!read_digits()) return Plain::kTooLong;
-  if (digits == 0) return Plain::kNotPlain;
+  const int whole = read_digits();
+  if (whole == 0) return Plain::kNotPlain;
+  int fraction = 0;
   if (q < end && *q == '.') {
-    const char* frac = ++q;
-    if (!read_digits()) return Plain::kTooLong;
-    fraction = static_cast<int>(q - frac);
+    ++q;
+    fraction = read_digits();
     if (fraction == 0) return Plain::kNotPlain;
   }
+  if (whole + fraction > kMaxDigits) return Plain::kTooLong;
   if (q < end && (*q == 'e' || *q == 'E')) return Plain::kNotPlain;
   const double magnitude = static_cast<double>(m) / kPow10[fraction];
   value = negative ? -magnitude : magnitude;
@@ -233,6 +231,7 @@ GyroCsvReader::~GyroCsvReader() {
 }
 
 void GyroCsvReader::fill() {
+  complete_ = 0;  // called only when no complete line is left after begin_
   if (begin_ > 0) {
     std::memmove(buffer_.data(), buffer_.data() + begin_, end_ - begin_);
     end_ -= begin_;
@@ -323,16 +322,95 @@ size_t GyroCsvReader::estimated_rows() const {
   return (file_bytes_ - header_bytes_) / first_row_bytes_ * 21 / 20 + 16;
 }
 
+bool GyroCsvReader::refill_lines() {
+  while (true) {
+    const char* data = buffer_.data();
+    const void* last = ::memrchr(data + begin_, '\n', end_ - begin_);
+    if (last) {
+      complete_ = static_cast<size_t>(static_cast<const char*>(last) - data) + 1;
+      return true;
+    }
+    if (eof_) {
+      if (begin_ == end_) return false;
+      if (end_ == buffer_.size()) buffer_.push_back('\n');  // the last line lacks its newline
+      else buffer_[end_] = '\n';
+      complete_ = ++end_;
+      return true;
+    }
+    fill();
+  }
+}
+
 size_t GyroCsvReader::read(GyroTable& table, size_t max_rows) {
   size_t rows = 0;
-  std::string_view line;
-  while (rows < max_rows && next_line(line)) {
-    line = trim(line, delimiter_);
-    if (line.empty()) continue;
-    parse_row(line, table);
+  while (rows < max_rows && (begin_ < complete_ || refill_lines())) {
+    const char* data = buffer_.data();
+    const char* line = data + begin_;
+    ++line_no_;
+    // Lines that end inside the buffer are parsed where they lie, the parser finding their end;
+    // a line of any other shape (blank, a decimal comma, an error) is cut out and read as before.
+    if (const char* next = parse_row_in_place(line, table)) {
+      begin_ = static_cast<size_t>(next - data);
+      ++rows;
+      continue;
+    }
+    const char* newline = static_cast<const char*>(std::memchr(line, '\n', complete_ - begin_));
+    begin_ = static_cast<size_t>(newline - data) + 1;
+    const std::string_view text = trim(std::string_view(line, static_cast<size_t>(newline - line)), delimiter_);
+    if (text.empty()) continue;
+    parse_row(text, table);
     ++rows;
   }
   return rows;
+}
+
+const char* GyroCsvReader::parse_row_in_place(const char* p, GyroTable& table) {
+  // Locals, not members: the byte flags written below may alias any member for the compiler.
+  const char delimiter = delimiter_;
+  const size_t rate_columns = destination_.size();
+  const size_t* const destination = destination_.data();
+  std::uint8_t* const plain_columns = plain_columns_.data();
+  const size_t columns = header_.size();
+  const size_t rate_at = table.rate_dps.size();
+  table.rate_dps.resize(rate_at + table.row_width());
+  double* const rates = table.rate_dps.data() + rate_at;
+  const char* const limit = buffer_.data() + complete_;  // one past a newline: no cell runs over it
+  auto fail = [&] {
+    table.rate_dps.resize(rate_at);
+    return nullptr;
+  };
+  double onboard[3];
+  double t_s = 0.0;
+  for (size_t c = 0; c < columns; ++c) {
+    const bool last = c + 1 == columns;
+    while (*p == ' ' || (*p == '\t' && delimiter != '\t')) ++p;
+    double value = std::numeric_limits<double>::quiet_NaN();
+    const bool empty = *p == delimiter || *p == '\n' || *p == '\r';
+    if (empty && c <= rate_columns) return fail();
+    if (!empty) {
+      // A column that once wrote more digits than the fast path takes goes straight to
+      // fast_float: trying it first would read those digits twice.
+      const Plain plain = plain_columns[c] ? parse_plain_decimal(p, limit, value) : Plain::kTooLong;
+      if (plain == Plain::kTooLong) plain_columns[c] = 0;
+      if (plain != Plain::kRead) {
+        const auto parsed = fast_float::from_chars(p, limit, value);
+        if (parsed.ec != std::errc() || !std::isfinite(value)) return fail();
+        p = parsed.ptr;
+      }
+      while (*p == ' ' || (*p == '\t' && delimiter != '\t')) ++p;
+    }
+    if (!last) {
+      if (*p != delimiter) return fail();
+      ++p;
+    }
+    if (c == 0) t_s = value;
+    else if (c <= rate_columns) rates[destination[c - 1]] = value;
+    else onboard[c - 1 - rate_columns] = value;
+  }
+  if (*p == '\r') ++p;
+  if (*p != '\n') return fail();
+  accept_row(t_s, onboard, table);
+  return p + 1;
 }
 
 void GyroCsvReader::parse_row(std::string_view line, GyroTable& table) {
@@ -411,12 +489,25 @@ void GyroCsvReader::parse_row_cell_by_cell(std::string_view line, GyroTable& tab
 
 namespace {
 
+/// Asks for transparent huge pages over a large reserved vector: filling 100 MB then costs 50
+/// page faults instead of 25,000 (a hint; where the kernel declines, nothing changes).
+void prefer_huge_pages(std::vector<double>& v) {
+  constexpr size_t kHuge = size_t{2} << 20;
+  const size_t bytes = v.capacity() * sizeof(double);
+  if (bytes < 4 * kHuge) return;
+  const auto begin = reinterpret_cast<std::uintptr_t>(v.data());
+  const std::uintptr_t first = (begin + kHuge - 1) / kHuge * kHuge, last = (begin + bytes) / kHuge * kHuge;
+  if (last > first) ::madvise(reinterpret_cast<void*>(first), last - first, MADV_HUGEPAGE);
+}
+
 /// Every row a reader yields, capacity reserved for `rows`.
 GyroTable read_all(GyroCsvReader& reader, size_t rows) {
   GyroTable table = reader.layout();
   table.t_s.reserve(rows);
   table.rate_dps.reserve(rows * table.row_width());
   if (table.has_onboard) table.onboard_dps.reserve(rows * 3);
+  prefer_huge_pages(table.t_s);
+  prefer_huge_pages(table.rate_dps);
   while (reader.read(table, std::numeric_limits<size_t>::max()) > 0) {
   }
   return table;
@@ -506,7 +597,93 @@ TruthTable read_truth_csv(const std::filesystem::path& path) {
 namespace gyrofuse::io {
 
 namespace {
+
 constexpr size_t kWriteBlockBytes = size_t{1} << 20;
+
+// The shortest round-trip digits come from fmt's Dragonbox (Jeon 2020); the layout around them is
+// fmt's "{}" for a double, byte for byte (Csv.WriterFormatsAsFmt checks it on a million values),
+// without fmt's general formatting machinery, which cost as much again as the digits here.
+static_assert(FMT_VERSION >= 90000 && FMT_VERSION < 100000, "fmt::detail::dragonbox::to_decimal is fmt 9's");
+
+constexpr char kDigitPairs[] =
+    "0001020304050607080910111213141516171819202122232425262728293031323334353637383940414243444546474849"
+    "5051525354555657585960616263646566676869707172737475767778798081828384858687888990919293949596979899";
+
+/// Number of decimal digits of v >= 1.
+int digit_count(std::uint64_t v) {
+  int n = 1;
+  for (; v >= 100; v /= 100) n += 2;
+  return n + (v >= 10 ? 1 : 0);
+}
+
+/// Exactly `count` digits of v < 10^8 (zero-padded on the left) ending just before `end`, in
+/// 32-bit arithmetic.
+void write_small_digits_before(std::uint32_t v, char* end, int count) {
+  for (; count >= 2; count -= 2, v /= 100) {
+    end -= 2;
+    std::memcpy(end, kDigitPairs + 2 * (v % 100), 2);
+  }
+  if (count == 1) end[-1] = static_cast<char>('0' + v % 10);
+}
+
+/// Exactly `count` digits of v (zero-padded on the left) ending just before `end`: eight at a
+/// time split off in 64 bits, each eight in 32.
+void write_digits_before(std::uint64_t v, char* end, int count) {
+  for (; count > 8; count -= 8, end -= 8, v /= 100000000)
+    write_small_digits_before(static_cast<std::uint32_t>(v % 100000000), end, 8);
+  write_small_digits_before(static_cast<std::uint32_t>(v), end, count);
+}
+
+/// A non-NaN double as fmt's "{}" writes it: the shortest digits that read back to it, in fixed
+/// notation when the decimal exponent is in [-4, 16), else d[.ddd]e+XX. The digits are written in
+/// place, around the point, with no intermediate copy.
+char* write_shortest(double v, char* out) {
+  if (std::signbit(v)) *out++ = '-';
+  v = std::abs(v);
+  if (v == 0.0) {
+    *out++ = '0';
+    return out;
+  }
+  if (std::isinf(v)) return std::copy_n("inf", 3, out);
+  const auto decimal = fmt::detail::dragonbox::to_decimal(v);
+  const std::uint64_t digits = decimal.significand;
+  const int n = digit_count(digits);
+  const int exponent = decimal.exponent + n - 1;  // of the first digit
+  if (exponent < -4 || exponent >= 16) {
+    write_digits_before(digits, out + n + 1, n);  // digits at out+1 .. out+n
+    out[0] = out[1];
+    out[1] = '.';
+    out += n > 1 ? n + 1 : 1;
+    *out++ = 'e';
+    *out++ = exponent < 0 ? '-' : '+';
+    int e = std::abs(exponent);
+    if (e >= 100) {
+      *out++ = static_cast<char>('0' + e / 100);
+      e %= 100;
+    }
+    std::memcpy(out, kDigitPairs + 2 * e, 2);
+    return out + 2;
+  }
+  if (decimal.exponent >= 0) {  // an integer: digits, then zeros
+    write_digits_before(digits, out + n, n);
+    return std::fill_n(out + n, decimal.exponent, '0');
+  }
+  const int after_point = -decimal.exponent, before_point = n - after_point;
+  if (before_point > 0) {
+    std::uint64_t scale = 1;
+    for (int k = 0; k < after_point; ++k) scale *= 10;
+    write_digits_before(digits / scale, out + before_point, before_point);
+    out[before_point] = '.';
+    write_digits_before(digits % scale, out + n + 1, after_point);
+    return out + n + 1;
+  }
+  *out++ = '0';
+  *out++ = '.';
+  out = std::fill_n(out, -before_point, '0');
+  write_digits_before(digits, out + n, n);
+  return out + n;
+}
+
 }  // namespace
 
 CsvWriter::CsvWriter(const std::filesystem::path& path, const std::vector<std::string>& header)
@@ -534,12 +711,15 @@ void CsvWriter::cell(size_t column, double value) {
   if (std::isnan(value)) return;
   LastCell& last = last_[column];
   const auto bits = std::bit_cast<std::uint64_t>(value);
-  if (!last.valid || last.bits != bits) {
-    last.length = static_cast<std::uint8_t>(fmt::format_to(last.text, FMT_COMPILE("{}"), value) - last.text);
+  char* const at = buffer_.data() + used_;
+  if (last.valid && last.bits == bits) {
+    std::memcpy(at, last.text, last.length);
+  } else {
+    last.length = static_cast<std::uint8_t>(write_shortest(value, at) - at);
+    std::memcpy(last.text, at, sizeof last.text);  // row() leaves that much room
     last.bits = bits;
     last.valid = true;
   }
-  std::memcpy(buffer_.data() + used_, last.text, last.length);
   used_ += last.length;
 }
 

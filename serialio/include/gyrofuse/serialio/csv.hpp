@@ -84,8 +84,14 @@ class GyroCsvReader {
  private:
   GyroCsvReader(const GyroCsvReader& header, size_t from);
   void fill();
+  /// Makes complete_ one past the last newline in the buffer (reading more as needed, and ending
+  /// a last line that has none); false at the end of the file.
+  bool refill_lines();
   void parse_header();
   bool next_line(std::string_view& line);
+  /// A plain row at p, parsed where it lies (the buffer holds its newline): returns one past its
+  /// newline, or null, leaving the table as it was, when the row needs the careful path.
+  const char* parse_row_in_place(const char* p, GyroTable& table);
   /// The fast path: numbers parsed in place; anything unusual goes cell by cell.
   void parse_row(std::string_view line, GyroTable& table);
   /// Reads a row that the fast path could not (a decimal comma), or names what is wrong.
@@ -98,6 +104,7 @@ class GyroCsvReader {
   size_t file_bytes_ = 0;
   std::vector<char> buffer_;
   size_t begin_ = 0, end_ = 0;   ///< unparsed bytes in buffer_
+  size_t complete_ = 0;           ///< one past the last newline in buffer_ (lines to parse)
   size_t file_offset_ = 0;        ///< bytes read from the file so far (from the start)
   size_t stop_offset_ = static_cast<size_t>(-1);  ///< reading ends here (a split)
   bool eof_ = false;
