@@ -358,7 +358,7 @@ size_t GyroCsvReader::read(GyroTable& table, size_t max_rows) {
     begin_ = static_cast<size_t>(newline - data) + 1;
     const std::string_view text = trim(std::string_view(line, static_cast<size_t>(newline - line)), delimiter_);
     if (text.empty()) continue;
-    parse_row(text, table);
+    parse_row_cell_by_cell(text, table);
     ++rows;
   }
   return rows;
@@ -413,46 +413,6 @@ const char* GyroCsvReader::parse_row_in_place(const char* p, GyroTable& table) {
   return p + 1;
 }
 
-void GyroCsvReader::parse_row(std::string_view line, GyroTable& table) {
-  // Locals, not members: the byte flags written below may alias any member for the compiler.
-  const char delimiter = delimiter_;
-  const size_t rate_columns = destination_.size();
-  const size_t* const destination = destination_.data();
-  std::uint8_t* const plain_columns = plain_columns_.data();
-  const size_t columns = header_.size();
-  const size_t rate_at = table.rate_dps.size();
-  table.rate_dps.resize(rate_at + table.row_width());
-  double* const rates = table.rate_dps.data() + rate_at;
-  double onboard[3];
-  double t_s = 0.0;
-  const char* p = line.data();
-  const char* const end = p + line.size();
-  for (size_t c = 0; c < columns; ++c) {
-    while (p < end && is_blank(*p, delimiter)) ++p;
-    double value = std::numeric_limits<double>::quiet_NaN();
-    if (!(c > rate_columns && (p == end || *p == delimiter))) {  // an onboard cell may be empty
-      // A column that once wrote more digits than the fast path takes goes straight to
-      // fast_float: trying it first would read those digits twice.
-      const Plain plain = plain_columns[c] ? parse_plain_decimal(p, end, value) : Plain::kTooLong;
-      if (plain == Plain::kTooLong) plain_columns[c] = 0;
-      if (plain != Plain::kRead) {
-        const auto parsed = fast_float::from_chars(p, end, value);
-        if (parsed.ec != std::errc() || !std::isfinite(value)) return parse_row_cell_by_cell(line, table, rates);
-        p = parsed.ptr;
-      }
-      if (p < end && *p != delimiter && !is_blank(*p, delimiter)) return parse_row_cell_by_cell(line, table, rates);
-      while (p < end && is_blank(*p, delimiter)) ++p;
-    }
-    const bool last = c + 1 == columns;
-    if (last ? p != end : p == end || *p != delimiter) return parse_row_cell_by_cell(line, table, rates);
-    if (!last) ++p;
-    if (c == 0) t_s = value;
-    else if (c <= rate_columns) rates[destination[c - 1]] = value;
-    else onboard[c - 1 - rate_columns] = value;
-  }
-  accept_row(t_s, onboard, table);
-}
-
 void GyroCsvReader::accept_row(double t_s, const double* onboard, GyroTable& table) {
   if (any_row_ && !(t_s > last_t_s_))
     throw_bad_input(fmt::format("{}:{}: column 1 (t_s): time {} does not increase (previous {})", file_, line_no_, t_s,
@@ -463,11 +423,14 @@ void GyroCsvReader::accept_row(double t_s, const double* onboard, GyroTable& tab
   if (table.has_onboard) table.onboard_dps.insert(table.onboard_dps.end(), onboard, onboard + 3);
 }
 
-void GyroCsvReader::parse_row_cell_by_cell(std::string_view line, GyroTable& table, double* rates) {
+void GyroCsvReader::parse_row_cell_by_cell(std::string_view line, GyroTable& table) {
   const auto cells = split(line, delimiter_);
   if (cells.size() != header_.size())
     throw_bad_input(fmt::format("{}:{}: ragged row: {} columns, the header has {}", file_, line_no_, cells.size(),
                                 header_.size()));
+  const size_t rate_at = table.rate_dps.size();
+  table.rate_dps.resize(rate_at + table.row_width());
+  double* const rates = table.rate_dps.data() + rate_at;
   const size_t rate_columns = destination_.size();
   double t_s = 0.0;
   double onboard[3];

@@ -92,10 +92,8 @@ class GyroCsvReader {
   /// A plain row at p, parsed where it lies (the buffer holds its newline): returns one past its
   /// newline, or null, leaving the table as it was, when the row needs the careful path.
   const char* parse_row_in_place(const char* p, GyroTable& table);
-  /// The fast path: numbers parsed in place; anything unusual goes cell by cell.
-  void parse_row(std::string_view line, GyroTable& table);
-  /// Reads a row that the fast path could not (a decimal comma), or names what is wrong.
-  void parse_row_cell_by_cell(std::string_view line, GyroTable& table, double* rates);
+  /// Reads a row that the in-place path could not (a decimal comma), or names what is wrong.
+  void parse_row_cell_by_cell(std::string_view line, GyroTable& table);
   void accept_row(double t_s, const double* onboard, GyroTable& table);
 
   std::filesystem::path path_;
