@@ -650,7 +650,7 @@ char* write_shortest(double v, char* out) {
 }  // namespace
 
 CsvWriter::CsvWriter(const std::filesystem::path& path, const std::vector<std::string>& header)
-    : path_(path), buffer_(2 * kWriteBlockBytes), last_(header.size()) {
+    : path_(path), buffer_(2 * kWriteBlockBytes), cache_(kCacheSlots) {
   file_ = std::fopen(path.c_str(), "wb");
   if (!file_) throw_bad_input(fmt::format("{}: cannot open for writing", path.string()));
   std::string line;
@@ -670,32 +670,31 @@ void CsvWriter::flush() {
   used_ = 0;
 }
 
-void CsvWriter::cell(size_t column, double value) {
+void CsvWriter::cell(double value) {
   if (std::isnan(value)) return;
-  LastCell& last = last_[column];
   const auto bits = std::bit_cast<std::uint64_t>(value);
+  CachedCell& cached = cache_[(bits * 0x9E3779B97F4A7C15ULL) >> 52];  // Fibonacci hashing: 12 bits
   char* const at = buffer_.data() + used_;
-  if (last.valid && last.bits == bits) {
-    std::memcpy(at, last.text, last.length);
+  if (cached.valid && cached.bits == bits) {
+    std::memcpy(at, cached.text, cached.length);
   } else {
-    last.length = static_cast<std::uint8_t>(write_shortest(value, at) - at);
-    std::memcpy(last.text, at, sizeof last.text);  // row() leaves that much room
-    last.bits = bits;
-    last.valid = true;
+    cached.length = static_cast<std::uint8_t>(write_shortest(value, at) - at);
+    std::memcpy(cached.text, at, sizeof cached.text);  // row() leaves that much room
+    cached.bits = bits;
+    cached.valid = true;
   }
-  used_ += last.length;
+  used_ += cached.length;
 }
 
 void CsvWriter::row(std::span<const double> values) {
-  const size_t worst = values.size() * (sizeof(LastCell::text) + 1) + 1;
+  const size_t worst = values.size() * (sizeof(CachedCell::text) + 1) + 1;
   if (used_ + worst > buffer_.size()) {
     flush();
     if (worst > buffer_.size()) buffer_.resize(worst);
   }
-  if (values.size() > last_.size()) last_.resize(values.size());
   for (size_t i = 0; i < values.size(); ++i) {
     if (i) buffer_[used_++] = ',';
-    cell(i, values[i]);
+    cell(values[i]);
   }
   buffer_[used_++] = '\n';
   if (used_ >= kWriteBlockBytes) flush();

@@ -147,8 +147,9 @@ namespace gyrofuse::io {
 
 /// Streaming CSV writer: numbers in the shortest form that round-trips a double
 /// (equivalent to %.17g); NaN is written as an empty cell. Rows are formatted into a fixed
-/// buffer written out in 1 MiB blocks; a column that repeats its previous value (a converged
-/// sigma, say) copies that value's text instead of formatting it again.
+/// buffer written out in 1 MiB blocks. Values seen recently (a converged sigma; the few
+/// thousand distinct values of quantised samples, counts times the LSB) are kept with their
+/// text in a small direct-mapped cache and copied instead of formatted again.
 class CsvWriter {
  public:
   CsvWriter(const std::filesystem::path& path, const std::vector<std::string>& header);
@@ -160,21 +161,22 @@ class CsvWriter {
   void close();
 
  private:
-  /// The last value written in a column and its text.
-  struct LastCell {
+  /// A value written and its text.
+  struct CachedCell {
     std::uint64_t bits = 0;
     std::uint8_t length = 0;
     bool valid = false;
     char text[32];
   };
+  static constexpr size_t kCacheSlots = 4096;
   void flush();
-  void cell(size_t column, double value);
+  void cell(double value);
 
   std::filesystem::path path_;
   std::FILE* file_ = nullptr;
   std::vector<char> buffer_;
   size_t used_ = 0;
-  std::vector<LastCell> last_;
+  std::vector<CachedCell> cache_;  ///< kCacheSlots, indexed by a hash of the value's bits
 };
 
 }  // namespace gyrofuse::io
