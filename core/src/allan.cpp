@@ -121,7 +121,7 @@ std::pair<double, long long> third_difference_sum(const Integrated& in, long lon
     s += d * d;
     ++used;
   }
-  return {s, std::max(used, 0LL)};
+  return {s, used};
 }
 
 /// Bias of the total variance against the Allan variance, 1 - a tau / T (NIST SP 1065 §5.2.11).
