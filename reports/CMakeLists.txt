@@ -8,6 +8,14 @@ find_package(Threads REQUIRED)
 add_library(gyrofuse_reports
   src/html.cpp
   src/sha256.cpp
+  src/statistics.cpp
+  src/references.cpp
+  src/fusion_lanes.cpp
+  src/analyse.cpp
+  src/metrics.cpp
+  src/summary_json.cpp
+  src/figures.cpp
+  src/html_report.cpp
   src/report.cpp
   src/spec.cpp
   src/nightly.cpp)

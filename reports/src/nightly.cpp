@@ -9,6 +9,7 @@
 #include "gyrofuse/render/figure.hpp"
 #include "gyrofuse/render/renderer.hpp"
 #include "gyrofuse/reports/html.hpp"
+#include "gyrofuse/reports/metrics.hpp"
 #include "gyrofuse/serialio/error.hpp"
 
 namespace gyrofuse::reports {
@@ -41,10 +42,12 @@ void write_text(const std::filesystem::path& p, const std::string& text) {
 }  // namespace
 
 const std::vector<TrendMetric>& trend_metrics() {
-  static const std::vector<TrendMetric> m = {{"fused_arw_deg_per_sqrt_h", "fused ARW (deg/sqrt(h))"},
-                                             {"fused_bias_instability_deg_per_h", "fused bias instability (deg/h)"},
-                                             {"residual_rms_dps", "on-board residual RMS (deg/s)"},
-                                             {"fused_rate_precision_dps", "fused rate precision 1 sigma (deg/s)"}};
+  static const std::vector<TrendMetric> m = [] {
+    std::vector<TrendMetric> out;
+    for (const MetricDef& d : metric_registry())
+      if (!d.trend_label.empty()) out.push_back({std::string(d.id), std::string(d.trend_label)});
+    return out;
+  }();
   return m;
 }
 

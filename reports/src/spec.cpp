@@ -6,26 +6,10 @@
 #include <cmath>
 #include <toml++/toml.h>
 
+#include "gyrofuse/reports/metrics.hpp"
 #include "gyrofuse/serialio/error.hpp"
 
 namespace gyrofuse::reports {
-
-const std::map<std::string, std::string>& spec_metrics() {
-  static const std::map<std::string, std::string> m = {
-      {"fused_arw_deg_per_sqrt_h", "deg/sqrt(h)"},
-      {"fused_bias_instability_deg_per_h", "deg/h"},
-      {"fused_rrw_deg_per_h_per_sqrt_h", "deg/h/sqrt(h)"},
-      {"fused_rate_precision_dps", "deg/s"},
-      {"raw_rate_precision_dps", "deg/s"},
-      {"residual_rms_dps", "deg/s"},
-      {"residual_max_dps", "deg/s"},
-      {"residual_p99_dps", "deg/s"},
-      {"crc_failure_rate", "fraction"},
-      {"max_gap_s", "s"},
-      {"frames_missing", "frames"},
-  };
-  return m;
-}
 
 namespace {
 [[noreturn]] void fail(const std::filesystem::path& path, const toml::source_region& where, const std::string& what) {
@@ -51,8 +35,8 @@ Spec read_spec(const std::filesystem::path& path) {
       if (!node.is_table()) fail(path, node.source(), "'limits' must be a table");
       for (const auto& [metric, limit] : *node.as_table()) {
         const std::string name(metric.str());
-        if (!spec_metrics().contains(name))
-          fail(path, limit.source(), fmt::format("unknown metric '{}' (docs/reports.md lists them)", name));
+        if (!find_metric(name))
+          fail(path, limit.source(), fmt::format("unknown metric '{}'; the known metrics are {} (docs/reports.md)", name, metric_ids()));
         if (!limit.is_table()) fail(path, limit.source(), fmt::format("'limits.{}' must be a table with min and/or max", name));
         Limit l;
         l.metric = name;
@@ -81,7 +65,8 @@ Verdict evaluate(const Spec& spec, const std::map<std::string, double>& metrics)
   for (const Limit& l : spec.limits) {
     Check c;
     c.limit = l;
-    c.unit = spec_metrics().at(l.metric);
+    const MetricDef* def = find_metric(l.metric);
+    c.unit = def ? std::string(def->unit) : std::string();
     const auto it = metrics.find(l.metric);
     c.value = it == metrics.end() ? NAN : it->second;
     if (!std::isfinite(c.value)) {

@@ -18,8 +18,8 @@ struct NightlyEntry {
   std::string error;                ///< why it failed
 };
 
-/// Metrics compared across nights, all "lower is better", with the relative worsening that
-/// flags a regression.
+/// Metrics compared across nights: the registry's entries with a trend label, all "lower is
+/// better", with the relative worsening that flags a regression.
 struct TrendMetric {
   std::string key;    ///< key in summary.json "metrics"
   std::string label;  ///< with its unit

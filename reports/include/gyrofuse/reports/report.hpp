@@ -1,38 +1,27 @@
 #pragma once
 // The reference report of one capture: every method reprocessed, noise statistics, figures,
-// index.html and summary.json (docs/reports.md).
+// index.html and summary.json (docs/reports.md). analyse() computes a ReportData; figures,
+// summary.json and index.html are its three views; write_report() does all of it.
 #include <filesystem>
 #include <functional>
 #include <nlohmann/json.hpp>
 #include <optional>
+#include <span>
 #include <string>
 #include <string_view>
+#include <vector>
 
-#include "gyrofuse/core/fusion.hpp"
 #include "gyrofuse/core/model.hpp"
-#include "gyrofuse/serialio/csv.hpp"
-#include "gyrofuse/serialio/capture.hpp"
-#include "gyrofuse/serialio/decoder.hpp"
-#include "gyrofuse/serialio/sample_grid.hpp"
+#include "gyrofuse/reports/report_data.hpp"
 #include "gyrofuse/reports/spec.hpp"
+#include "gyrofuse/serialio/csv.hpp"
+#include "gyrofuse/serialio/sample_grid.hpp"
 
 namespace gyrofuse::reports {
 
-/// What the link delivered, for the report's header (captures only).
-struct LinkHealth {
-  io::LinkStats stats;
-  io::LinkTimeline timeline;
-  int unplugs = 0;
-  std::uint64_t link_events = 0;
-  std::string start_utc;
-};
-
-/// The board's identity and on-board fusion, from its housekeeping.
-struct BoardInfo {
-  std::string serial, firmware, gyro_part;
-  bool float32 = true;  ///< the on-board filter runs in float32
-  core::FuserOptions fusion;  ///< the method it announces; the on-board check reruns it
-};
+/// Called at each stage ("identify", "fuse", "statistics", "render", "write") with a short
+/// note; from one thread at a time.
+using ProgressFn = std::function<void(std::string_view stage, std::string_view note)>;
 
 struct ReportRequest {
   std::filesystem::path input;          ///< hashed into summary.json
@@ -46,9 +35,25 @@ struct ReportRequest {
   std::filesystem::path out_dir;
   int render_scale = 1;  ///< 2: figures at 3200 x 1800 for high-density screens and print
   std::string tool_version;
-  /// Called at each stage ("fuse", "statistics", "render", "write") with a short note.
-  std::function<void(std::string_view stage, std::string_view note)> progress;
+  ProgressFn progress;
 };
+
+/// Every number of the report. Throws io::Error(kBadInput) for inconsistent inputs (a model
+/// that does not fit the data, a truth of another length, too few samples).
+[[nodiscard]] ReportData analyse(const ReportRequest& request);
+
+/// summary.json (docs/reports.md, "summary.json").
+[[nodiscard]] nlohmann::json summary_json(const ReportData& data);
+
+struct Figure {
+  std::string file;  ///< name in the report directory
+  std::string caption;
+};
+/// Renders every figure the data supports to DIR/<file>.partial, in the order of the page.
+[[nodiscard]] std::vector<Figure> render_figures(const ReportData& data, const std::filesystem::path& dir, int scale);
+
+/// index.html, self-contained apart from the figures it names.
+[[nodiscard]] std::string report_html(const ReportData& data, std::span<const Figure> figures);
 
 struct ReportResult {
   nlohmann::json summary;

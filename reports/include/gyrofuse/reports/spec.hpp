@@ -1,5 +1,5 @@
 #pragma once
-// spec.toml: checkout limits per metric, each metric's unit in its name (docs/reports.md).
+// spec.toml: checkout limits on the metrics of the registry (metrics.hpp, docs/reports.md).
 #include <filesystem>
 #include <map>
 #include <optional>
@@ -19,9 +19,6 @@ struct Spec {
   std::string name;
   std::vector<Limit> limits;
 };
-
-/// The metrics a spec can limit, with their units.
-[[nodiscard]] const std::map<std::string, std::string>& spec_metrics();
 
 /// Parses spec.toml. A syntax error, an unknown key, a wrong type or an empty limit is
 /// io::Error(kBadInput) naming the file and the line.

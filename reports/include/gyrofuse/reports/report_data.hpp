@@ -1,0 +1,148 @@
+#pragma once
+// What the analysis of one capture found, before any of it is drawn or written: the model, the
+// error references, one outcome per fusion variant, the paper's Tables 1 and 2 for this data,
+// the on-board comparison, the link summary and the metrics. Figures, summary.json and
+// index.html are three views of one ReportData (docs/reports.md).
+#include <array>
+#include <cstdint>
+#include <map>
+#include <optional>
+#include <span>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "gyrofuse/core/fusion.hpp"
+#include "gyrofuse/core/model.hpp"
+#include "gyrofuse/reports/spec.hpp"
+#include "gyrofuse/reports/statistics.hpp"
+#include "gyrofuse/serialio/capture.hpp"
+#include "gyrofuse/serialio/decoder.hpp"
+
+namespace gyrofuse::reports {
+
+/// The fusion variants a report runs, in the order of Table 1.
+enum class VariantId : std::uint8_t {
+  kMean,
+  kBlue,
+  kKfSequential,  ///< the reference fusion
+  kKfBatch,
+  kKfDynamic,
+  kKfSequentialSteady,
+  kKfDynamicSteady,
+};
+
+struct Variant {
+  VariantId id;
+  core::Method method;
+  bool steady;
+  std::string_view name;        ///< in summary.json "methods" and Table 2 "source"
+  std::string_view complexity;  ///< multiply-adds per step for N gyros, n = N + 1 states
+  /// Table 2 (and so the Allan figure) needs its full-rate output series.
+  [[nodiscard]] bool in_table2() const { return !steady && method != core::Method::kKfBatch; }
+  /// A model may not support it (no steady state, too few gyros): the report says why and goes on.
+  [[nodiscard]] bool optional() const { return steady || method == core::Method::kKfDynamic; }
+};
+
+[[nodiscard]] std::span<const Variant> report_variants();
+[[nodiscard]] const Variant& variant(VariantId id);
+
+/// What the link delivered, for the report's header (captures only).
+struct LinkHealth {
+  io::LinkStats stats;
+  io::LinkTimeline timeline;
+  int unplugs = 0;
+  std::uint64_t link_events = 0;
+  std::string start_utc;
+  /// CRC failures per frame that reached the CRC check.
+  [[nodiscard]] double crc_failure_rate() const;
+};
+
+/// The board's identity and on-board fusion, from its housekeeping.
+struct BoardInfo {
+  std::string serial, firmware, gyro_part;
+  bool float32 = true;        ///< the on-board filter runs in float32
+  core::FuserOptions fusion;  ///< the method it announces; the on-board check reruns it
+};
+
+struct InputSummary {
+  std::string path, sha256;
+  std::size_t samples = 0, slots = 0, samples_off_grid = 0;
+  int gyros = 0, axes = 0;
+  double t0_s = 0.0, dt_s = 0.0, max_gap_s = 0.0;
+  [[nodiscard]] double duration_s() const { return static_cast<double>(slots) * dt_s; }
+};
+
+/// One row of Table 1: a variant over every slot of every axis.
+struct MethodOutcome {
+  VariantId id{};
+  bool ran = false;
+  std::string not_run;  ///< why an optional variant did not run
+  double ns_per_step = NAN;
+  double static_rms_dps = NAN, dynamic_rms_dps = NAN;
+};
+
+/// Where a Table 2 row comes from.
+enum class RowSource : std::uint8_t { kGyro, kVariant, kOnboard };
+
+/// One row of Table 2 (one axis): the static error of a gyro, a variant or the board's output.
+struct Table2Row {
+  RowSource kind = RowSource::kGyro;
+  int gyro = 0;       ///< kGyro: 0-based
+  VariantId variant{};  ///< kVariant
+  std::string source;   ///< "gyro 3", "blue", "on-board (1 Hz)"
+  ErrorStats stats;
+  /// Against the median single gyro of the axis, x (NaN where either side is missing).
+  double precision_gain = NAN, bias_instability_gain = NAN, arw_gain = NAN;
+};
+
+/// The board's fused output against the reference rerun of the method it announces.
+struct OnboardComparison {
+  std::string reference;  ///< "kf-sequential, float32 as the board"
+  std::string note;       ///< set when the rerun was impossible (then no residuals)
+  std::size_t samples = 0;
+  double rms_dps = NAN, max_dps = NAN, p99_dps = NAN;  ///< of |residual| over every axis
+  std::vector<double> residual_t_s, residual_x_dps;    ///< axis x, for the figure
+};
+
+/// Decimated traces of axis x for the time-series and histogram figures.
+struct Traces {
+  std::vector<double> t_s;
+  std::vector<std::vector<double>> raw_dps;  ///< per gyro
+  std::vector<double> mean_dps, reference_dps, truth_dps;
+  std::vector<double> onboard_t_s, onboard_dps;
+  std::vector<double> reference_static_error_dps;  ///< every static slot, for the histogram
+};
+
+struct Theory {
+  double rho_white_estimated = 0.0;
+  double blue_bound_ratio = NAN;       ///< sqrt(N / (1 + (N - 1) rho)), x
+  double median_gyro_sigma_dps = NAN;  ///< axis x
+};
+
+struct ReportData {
+  InputSummary input;
+  core::ArrayModel model;
+  std::string model_source;
+  bool has_truth = false;
+  bool has_onboard_stream = false;
+  std::vector<ErrorReference> references;  ///< per axis
+  double raw_static_rms_dps = NAN, raw_dynamic_rms_dps = NAN;
+  std::vector<MethodOutcome> methods;       ///< one per report_variants(), in order
+  std::vector<std::vector<Table2Row>> table2;  ///< per axis: gyros, Table 2 variants, on-board
+  Theory theory;
+  std::optional<OnboardComparison> onboard;
+  Traces traces;
+  std::optional<LinkHealth> link;
+  std::optional<BoardInfo> board;
+  std::map<std::string, double> metrics;  ///< by registry id; only the metrics that apply
+  std::optional<Spec> spec;
+  std::optional<Verdict> verdict;
+  std::string tool_version;
+
+  [[nodiscard]] const MethodOutcome& method(VariantId id) const;
+  /// The row of a variant on an axis; nullptr when it did not run.
+  [[nodiscard]] const Table2Row* row(int axis, VariantId id) const;
+};
+
+}  // namespace gyrofuse::reports

@@ -1,0 +1,99 @@
+#pragma once
+// Error statistics of the report: what each slot's error is measured against, RMS sums over the
+// static and dynamic slots, bias / 1-sigma / Allan terms of a static error, and the min/max
+// envelope that keeps a day of samples plottable (docs/reports.md, "How errors are measured").
+#include <cmath>
+#include <cstddef>
+#include <cstdint>
+#include <span>
+#include <vector>
+
+#include "gyrofuse/core/allan.hpp"
+
+namespace gyrofuse::reports {
+
+/// Class of a slot for the error statistics.
+enum SlotClass : std::uint8_t { kUnused = 0, kStatic = 1, kDynamic = 2 };
+
+/// What one axis's errors are measured against: the truth, or the constant rate of a static
+/// test; and which slots count as static or dynamic.
+struct ErrorReference {
+  std::vector<double> truth_dps;  ///< per slot, NaN where absent; empty: the constant
+  double constant_dps = 0.0;
+  std::vector<std::uint8_t> cls;  ///< SlotClass per slot
+  [[nodiscard]] double at(std::size_t k) const { return truth_dps.empty() ? constant_dps : truth_dps[k]; }
+  [[nodiscard]] std::size_t static_slots() const;
+};
+
+/// Classifies every slot of a reference: the first `settle_slots` are unused (the filters
+/// settle); after that a slot is static when the truth has not changed for `settle_slots`
+/// (a filter's lag after a move counts as dynamic error), and every slot of a constant
+/// reference is static. Slots whose reference is not finite are unused.
+void classify_slots(ErrorReference& ref, std::size_t slots, std::size_t settle_slots);
+
+/// Sums of squared errors over the static and the dynamic slots of one series.
+struct RmsSums {
+  double ss[3] = {0.0, 0.0, 0.0};
+  long long count[3] = {0, 0, 0};
+  void add(double value_dps, const ErrorReference& ref, std::size_t k) {
+    const std::uint8_t c = ref.cls[k];
+    const double r = ref.at(k);
+    if (c == kUnused || !std::isfinite(value_dps) || !std::isfinite(r)) return;
+    ss[c] += (value_dps - r) * (value_dps - r);
+    ++count[c];
+  }
+  /// RMS error in deg/s over the slots of class c; NaN when there were none.
+  [[nodiscard]] double rms(SlotClass c) const;
+};
+
+/// sqrt of the mean square of the finite per-series RMS values (axes, or gyros and axes); NaN
+/// when none is finite.
+[[nodiscard]] double pooled_rms(std::span<const RmsSums> sums, SlotClass c);
+
+/// Statistics of one series' static error.
+struct ErrorStats {
+  double bias_dps = NAN, sigma_dps = NAN;
+  core::NoiseReadings noise;
+  core::AllanCurve curve;
+  core::DeviationCurve hadamard;  ///< with Deviations::kAllanAndHadamard only
+};
+
+enum class Deviations { kNone, kAllan, kAllanAndHadamard };
+
+/// Bias, 1-sigma (n - 1 in the denominator) and the deviations asked for of a series' error
+/// over the static slots of `ref`, with tau0 = dt_s. Takes the series by value and turns it
+/// into the error in place: one series of memory, not two. Fewer than 3 static samples give
+/// NaN statistics and no curve.
+[[nodiscard]] ErrorStats error_stats(std::vector<double> series_dps, const ErrorReference& ref, double dt_s,
+                                     Deviations deviations = Deviations::kAllan);
+
+/// Whether the Hadamard deviation leaves the ADEV's interval at some tau (a rate ramp, such as a
+/// thermal bias drift, lifts the ADEV but cancels in the HDEV).
+[[nodiscard]] bool hadamard_differs(const ErrorStats& stats);
+
+/// Median of the finite values; NaN when there are none.
+[[nodiscard]] double median_finite(std::vector<double> values);
+
+/// Traces for the time-series figure, reduced to the minimum and the maximum of each of at most
+/// kBuckets buckets (2 points each), so that a day of 100 Hz data costs kilobytes and the
+/// renderer's per-column min/max envelope is unchanged. Series of at most 2 kBuckets samples
+/// pass through as they are. A bucket with no finite value gives NaN, NaN.
+class Envelope {
+ public:
+  static constexpr std::size_t kBuckets = 4096;
+  explicit Envelope(std::size_t slots) : bucket_(bucket_size(slots)) {}
+  void add(double v);
+  [[nodiscard]] std::vector<double> finish();
+  /// The times that go with finish(): each bucket's start and middle, in s.
+  [[nodiscard]] static std::vector<double> times(std::size_t slots, double t0_s, double dt_s);
+
+ private:
+  static std::size_t bucket_size(std::size_t slots) { return slots <= 2 * kBuckets ? 1 : (slots + kBuckets - 1) / kBuckets; }
+  void flush();
+  std::size_t bucket_;
+  std::size_t filled_ = 0;
+  double lo_ = INFINITY, hi_ = -INFINITY;
+  std::vector<double> out_;
+};
+
+}  // namespace gyrofuse::reports

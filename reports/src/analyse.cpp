@@ -1,0 +1,256 @@
+// analyse(): the model, the references, two lanes of fusion, Tables 1 and 2, the metrics and
+// the verdict, all into one ReportData.
+#include <fmt/format.h>
+
+#include <algorithm>
+#include <future>
+#include <limits>
+
+#include "analysis.hpp"
+#include "gyrofuse/reports/html.hpp"
+#include "gyrofuse/serialio/error.hpp"
+
+namespace gyrofuse::reports {
+
+namespace {
+
+constexpr double kNan = std::numeric_limits<double>::quiet_NaN();
+
+constexpr Variant kVariants[] = {
+    {VariantId::kMean, core::Method::kMean, false, "mean", "O(N)"},
+    {VariantId::kBlue, core::Method::kBlue, false, "blue", "O(N)"},
+    {VariantId::kKfSequential, core::Method::kKfSequential, false, "kf-sequential", "O(N n^2), scalar updates, no matrix inverse"},
+    {VariantId::kKfBatch, core::Method::kKfBatch, false, "kf-batch", "O(n^3), LDLT of the N x N innovation covariance"},
+    {VariantId::kKfDynamic, core::Method::kKfDynamic, false, "kf-dynamic", "O(N^3), N-1 scalar difference updates"},
+    {VariantId::kKfSequentialSteady, core::Method::kKfSequential, true, "kf-sequential steady", "(N+1) N, constant gains"},
+    {VariantId::kKfDynamicSteady, core::Method::kKfDynamic, true, "kf-dynamic steady", "O(N^2), constant gains"},
+};
+
+double value_or_nan(const std::optional<core::SlopeReading>& r) { return r ? r->value : kNan; }
+
+InputSummary input_summary(const ReportRequest& rq) {
+  const io::SampleGrid& g = rq.samples;
+  InputSummary in;
+  in.path = rq.input.string();
+  in.sha256 = sha256_file(rq.input);
+  in.samples = g.samples();
+  in.slots = g.slots();
+  in.samples_off_grid = g.samples_off_grid();
+  in.gyros = g.gyros();
+  in.axes = g.axes();
+  in.t0_s = g.t0_s();
+  in.dt_s = g.dt_s();
+  in.max_gap_s = g.max_gap_s();
+  return in;
+}
+
+/// Lane A: the single gyros, rho and the Table 2 variants, which keep full-rate series.
+struct LaneA {
+  detail::SingleGyros gyros;
+  double rho = 0.0;
+  std::vector<detail::VariantRun> runs;
+};
+LaneA run_lane_a(const detail::FusionContext& ctx) {
+  LaneA lane;
+  lane.gyros = detail::single_gyros(ctx);
+  lane.rho = detail::white_noise_rho(ctx);
+  for (const Variant& v : kVariants)
+    if (v.in_table2()) lane.runs.push_back(detail::run_variant(ctx, v));
+  return lane;
+}
+
+/// Lane B: the variants that keep no series, and the on-board comparison.
+struct LaneB {
+  std::vector<detail::VariantRun> runs;
+  std::optional<OnboardComparison> onboard;
+};
+LaneB run_lane_b(const detail::FusionContext& ctx, const std::optional<BoardInfo>& board) {
+  LaneB lane;
+  for (const Variant& v : kVariants)
+    if (!v.in_table2()) lane.runs.push_back(detail::run_variant(ctx, v));
+  lane.onboard = detail::compare_onboard(ctx, board);
+  return lane;
+}
+
+/// Table 1 in variant order, Table 2 rows of the variants after the gyros', and the traces.
+void collect_runs(ReportData& d, std::vector<detail::VariantRun> runs) {
+  std::sort(runs.begin(), runs.end(), [](const auto& a, const auto& b) { return a.outcome.id < b.outcome.id; });
+  for (detail::VariantRun& run : runs) {
+    const Variant& v = variant(run.outcome.id);
+    for (std::size_t a = 0; a < run.table2.size(); ++a) {
+      Table2Row row;
+      row.kind = RowSource::kVariant;
+      row.variant = v.id;
+      row.source = std::string(v.name);
+      row.stats = std::move(run.table2[a]);
+      d.table2[a].push_back(std::move(row));
+    }
+    if (v.id == VariantId::kMean) d.traces.mean_dps = std::move(run.trace_x_dps);
+    if (v.id == VariantId::kKfSequential) {
+      d.traces.reference_dps = std::move(run.trace_x_dps);
+      d.traces.reference_static_error_dps = std::move(run.static_error_x_dps);
+    }
+    d.methods.push_back(std::move(run.outcome));
+  }
+}
+
+void add_single_gyros(ReportData& d, detail::SingleGyros gyros) {
+  d.raw_static_rms_dps = pooled_rms(gyros.sums, kStatic);
+  d.raw_dynamic_rms_dps = pooled_rms(gyros.sums, kDynamic);
+  d.traces.raw_dps = std::move(gyros.traces_x_dps);
+  for (std::size_t a = 0; a < gyros.stats.size(); ++a)
+    for (std::size_t i = 0; i < gyros.stats[a].size(); ++i) {
+      Table2Row row;
+      row.gyro = static_cast<int>(i);
+      row.source = fmt::format("gyro {}", i + 1);
+      row.stats = std::move(gyros.stats[a][i]);
+      d.table2[a].push_back(std::move(row));
+    }
+}
+
+void add_traces(ReportData& d, const io::SampleGrid& g) {
+  d.traces.t_s = Envelope::times(g.slots(), g.t0_s(), g.dt_s());
+  if (d.has_truth) {
+    Envelope env(g.slots());
+    for (std::size_t k = 0; k < g.slots(); ++k) env.add(d.references[0].at(k));
+    d.traces.truth_dps = env.finish();
+  }
+  for (const io::OnboardOutput& o : g.onboard())
+    if (std::isfinite(o.rate_dps[0])) {
+      d.traces.onboard_t_s.push_back(g.time_s(o.slot));
+      d.traces.onboard_dps.push_back(o.rate_dps[0]);
+    }
+}
+
+Theory theory_of(const ReportData& d) {
+  Theory t;
+  t.rho_white_estimated = d.theory.rho_white_estimated;
+  const int n = d.input.gyros;
+  std::vector<double> sigma;
+  for (int i = 0; i < n; ++i) sigma.push_back(d.table2[0][static_cast<std::size_t>(i)].stats.sigma_dps);
+  t.median_gyro_sigma_dps = median_finite(sigma);
+  t.blue_bound_ratio = std::sqrt(static_cast<double>(n) / (1.0 + (n - 1) * t.rho_white_estimated));
+  return t;
+}
+
+}  // namespace
+
+std::span<const Variant> report_variants() { return kVariants; }
+
+const Variant& variant(VariantId id) { return kVariants[static_cast<std::size_t>(id)]; }
+
+double LinkHealth::crc_failure_rate() const {
+  const double tried = static_cast<double>(stats.frames_good + stats.frames_rejected_crc);
+  return tried > 0 ? static_cast<double>(stats.frames_rejected_crc) / tried : 0.0;
+}
+
+const MethodOutcome& ReportData::method(VariantId id) const {
+  for (const MethodOutcome& m : methods)
+    if (m.id == id) return m;
+  throw std::logic_error("ReportData: no outcome for a variant");
+}
+
+const Table2Row* ReportData::row(int axis, VariantId id) const {
+  for (const Table2Row& r : table2.at(static_cast<std::size_t>(axis)))
+    if (r.kind == RowSource::kVariant && r.variant == id) return &r;
+  return nullptr;
+}
+
+namespace detail {
+
+std::vector<Table2Row> onboard_rows(const io::SampleGrid& g, std::span<const ErrorReference> refs) {
+  // The board's fused output comes once per frame (each frame's last sample), so its bias and
+  // 1-sigma are those of that series against the same reference. No Allan terms: samples once
+  // per frame of a filtered output alias its noise, and their curve would not compare with the
+  // full-rate curves of the other rows.
+  const std::vector<io::OnboardOutput>& board = g.onboard();
+  if (!g.has_onboard() || board.size() < 3) return {};
+  std::vector<std::size_t> steps;
+  for (std::size_t j = 1; j < board.size(); ++j) steps.push_back(board[j].slot - board[j - 1].slot);
+  std::nth_element(steps.begin(), steps.begin() + static_cast<std::ptrdiff_t>(steps.size() / 2), steps.end());
+  const std::size_t every = std::max<std::size_t>(1, steps[steps.size() / 2]);  // slots per frame
+  const std::size_t first = board.front().slot, count = (board.back().slot - first) / every + 1;
+  const double frame_s = static_cast<double>(every) * g.dt_s();
+  std::vector<Table2Row> rows;
+  for (std::size_t a = 0; a < refs.size(); ++a) {
+    const ErrorReference& r = refs[a];
+    ErrorReference at_frames;
+    at_frames.constant_dps = r.constant_dps;
+    at_frames.cls.assign(count, kUnused);
+    if (!r.truth_dps.empty()) at_frames.truth_dps.assign(count, kNan);
+    std::vector<double> series(count, kNan);
+    for (const io::OnboardOutput& o : board) {
+      if ((o.slot - first) % every != 0) continue;  // off the frame rhythm (a shorter frame)
+      const std::size_t j = (o.slot - first) / every;
+      series[j] = o.rate_dps[a];
+      at_frames.cls[j] = r.cls[o.slot];
+      if (!r.truth_dps.empty()) at_frames.truth_dps[j] = r.truth_dps[o.slot];
+    }
+    Table2Row row;
+    row.kind = RowSource::kOnboard;
+    row.source = fmt::format("on-board ({:g} Hz)", 1.0 / frame_s);
+    row.stats = error_stats(std::move(series), at_frames, frame_s, Deviations::kNone);
+    rows.push_back(std::move(row));
+  }
+  return rows;
+}
+
+void add_gains(std::vector<Table2Row>& rows, int gyros) {
+  std::vector<double> bi, arw, sigma;
+  for (int i = 0; i < gyros; ++i) {
+    const ErrorStats& s = rows[static_cast<std::size_t>(i)].stats;
+    bi.push_back(value_or_nan(s.noise.bias_instability_deg_per_h));
+    arw.push_back(value_or_nan(s.noise.arw_deg_per_sqrt_h));
+    sigma.push_back(s.sigma_dps);
+  }
+  const double m_bi = median_finite(bi), m_arw = median_finite(arw), m_sigma = median_finite(sigma);
+  for (Table2Row& r : rows) {
+    r.precision_gain = m_sigma / r.stats.sigma_dps;
+    r.bias_instability_gain = m_bi / value_or_nan(r.stats.noise.bias_instability_deg_per_h);
+    r.arw_gain = m_arw / value_or_nan(r.stats.noise.arw_deg_per_sqrt_h);
+  }
+}
+
+}  // namespace detail
+
+ReportData analyse(const ReportRequest& rq) {
+  const detail::Progress progress(rq.progress);
+  const io::SampleGrid& g = rq.samples;
+  if (g.samples() < 10) io::throw_bad_input(fmt::format("{}: {} samples are too few for a report", rq.input.string(), g.samples()));
+  ReportData d;
+  d.model = detail::report_model(rq, progress, d.model_source);
+  d.references = detail::error_references(rq, d.model.dt_s);
+  d.input = input_summary(rq);
+  d.has_truth = rq.truth.has_value();
+  d.has_onboard_stream = g.has_onboard();
+  d.link = rq.link;
+  d.board = rq.board;
+  d.spec = rq.spec;
+  d.tool_version = rq.tool_version;
+
+  // Two lanes for the two cores; each returns its results, and only the outputs Table 2 needs
+  // are kept, one method's worth per lane, so memory stays at the grid plus a few series. The
+  // future's destructor joins lane B if lane A throws.
+  const detail::FusionContext ctx{g, d.model, d.model_source, d.references, progress};
+  auto lane_b = std::async(std::launch::async, [&ctx, &rq] { return run_lane_b(ctx, rq.board); });
+  LaneA a = run_lane_a(ctx);
+  LaneB b = lane_b.get();
+
+  d.table2.resize(static_cast<std::size_t>(g.axes()));
+  add_single_gyros(d, std::move(a.gyros));
+  d.theory.rho_white_estimated = a.rho;
+  std::vector<detail::VariantRun> runs = std::move(a.runs);
+  for (auto& r : b.runs) runs.push_back(std::move(r));
+  collect_runs(d, std::move(runs));
+  std::vector<Table2Row> board_rows = detail::onboard_rows(g, d.references);
+  for (std::size_t ax = 0; ax < board_rows.size(); ++ax) d.table2[ax].push_back(std::move(board_rows[ax]));
+  for (auto& rows : d.table2) detail::add_gains(rows, g.gyros());
+  d.onboard = std::move(b.onboard);
+  d.theory = theory_of(d);
+  add_traces(d, g);
+  d.metrics = detail::measure_metrics(d);
+  if (rq.spec) d.verdict = evaluate(*rq.spec, d.metrics);
+  return d;
+}
+
+}  // namespace gyrofuse::reports

@@ -1,0 +1,79 @@
+#pragma once
+// The steps of analyse(), one job per function (private to reports/).
+#include <mutex>
+#include <optional>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "gyrofuse/reports/report.hpp"
+
+namespace gyrofuse::reports::detail {
+
+/// Serialises the progress notes of the two analysis lanes.
+class Progress {
+ public:
+  explicit Progress(const ProgressFn& fn) : fn_(fn) {}
+  void operator()(std::string_view stage, std::string_view note) const {
+    const std::lock_guard lock(mutex_);
+    if (fn_) fn_(stage, note);
+  }
+
+ private:
+  mutable std::mutex mutex_;
+  const ProgressFn& fn_;
+};
+
+/// The request's model, or one identified from the data; checked against the data's gyro
+/// count and period. Sets `source` to where it came from.
+[[nodiscard]] core::ArrayModel report_model(const ReportRequest& rq, const Progress& progress, std::string& source);
+
+/// Per axis: the truth aligned with the grid's slots, or a static test's constant rate (each
+/// axis's mean over every gyro and sample), with the slots classified for a filter that
+/// settles in 10 s.
+[[nodiscard]] std::vector<ErrorReference> error_references(const ReportRequest& rq, double model_dt_s);
+
+/// What the fusion lanes share; every member outlives both lanes.
+struct FusionContext {
+  const io::SampleGrid& grid;
+  const core::ArrayModel& model;
+  const std::string& model_source;
+  std::span<const ErrorReference> refs;
+  const Progress& progress;
+};
+
+/// One variant over the grid.
+struct VariantRun {
+  MethodOutcome outcome;
+  std::vector<ErrorStats> table2;       ///< per axis, for Table 2 variants
+  std::vector<double> trace_x_dps;      ///< Envelope of axis x: mean and the reference only
+  std::vector<double> static_error_x_dps;  ///< the reference only: every static slot of axis x
+};
+[[nodiscard]] VariantRun run_variant(const FusionContext& ctx, const Variant& v);
+
+/// Each gyro on its own.
+struct SingleGyros {
+  std::vector<RmsSums> sums;                       ///< every gyro of every axis
+  std::vector<std::vector<ErrorStats>> stats;      ///< [axis][gyro]
+  std::vector<std::vector<double>> traces_x_dps;   ///< Envelope of axis x, per gyro
+};
+[[nodiscard]] SingleGyros single_gyros(const FusionContext& ctx);
+
+/// The white-noise correlation rho (paper eq. 26-27), mean over the axes, from first
+/// differences over the static slots.
+[[nodiscard]] double white_noise_rho(const FusionContext& ctx);
+
+/// The board's method rerun in its arithmetic, against its fused output; nullopt without an
+/// on-board stream or without any finite residual.
+[[nodiscard]] std::optional<OnboardComparison> compare_onboard(const FusionContext& ctx, const std::optional<BoardInfo>& board);
+
+/// The on-board rows of Table 2, one per axis; empty with fewer than 3 board outputs.
+[[nodiscard]] std::vector<Table2Row> onboard_rows(const io::SampleGrid& grid, std::span<const ErrorReference> refs);
+
+/// Fills every row's gains against the axis's median single gyro.
+void add_gains(std::vector<Table2Row>& axis_rows, int gyros);
+
+/// Every registry metric that applies to the data.
+[[nodiscard]] std::map<std::string, double> measure_metrics(const ReportData& data);
+
+}  // namespace gyrofuse::reports::detail

@@ -1,0 +1,152 @@
+// The report's figures: a view of ReportData drawn with render/ (VTK through OSMesa).
+#include <fmt/format.h>
+
+#include <algorithm>
+
+#include "gyrofuse/render/figures.hpp"
+#include "gyrofuse/render/renderer.hpp"
+#include "gyrofuse/reports/report.hpp"
+
+namespace gyrofuse::reports {
+
+namespace {
+
+namespace fs = std::filesystem;
+
+Figure time_series(const ReportData& d, render::Renderer& renderer, const fs::path& dir) {
+  render::TimeSeriesInput ts;
+  ts.axis_name.push_back('x');  // not = "x": GCC 12 warns a false -Wrestrict there (bug 105329)
+  ts.t_s = d.traces.t_s;
+  ts.raw_dps = d.traces.raw_dps;
+  ts.mean_dps = d.traces.mean_dps;
+  ts.reference_dps = d.traces.reference_dps;
+  ts.truth_dps = d.traces.truth_dps;
+  ts.onboard_t_s = d.traces.onboard_t_s;
+  ts.onboard_dps = d.traces.onboard_dps;
+  renderer.render(render::time_series_figure(ts), dir / "timeseries_x.png.partial");
+  return {"timeseries_x.png", "Raw gyros (grey), their mean and the reference fusion on axis x: the fused trace should "
+                              "follow the truth or the motion with far less scatter than any single gyro."};
+}
+
+render::AllanSeries allan_series(const ErrorStats& s) {
+  render::AllanSeries out;
+  for (const auto& p : s.curve.points) {
+    out.tau_s.push_back(p.tau_s);
+    out.adev_dps.push_back(p.adev);
+    out.ci_lo_dps.push_back(p.ci_lo);
+    out.ci_hi_dps.push_back(p.ci_hi);
+  }
+  return out;
+}
+
+/// IEEE 952 lines of the BLUE output: an instantaneous combination keeps the meaning of a
+/// sensor's Allan curve, while a Kalman output is low-pass filtered and its curve below the
+/// filter's time constant is no noise term (it would read as a spurious rate random walk).
+render::AllanFit blue_fit(const ErrorStats& blue) {
+  render::AllanFit fit;
+  const core::NoiseReadings& n = blue.noise;
+  if (n.arw_deg_per_sqrt_h) fit.arw_deg_per_sqrt_h = n.arw_deg_per_sqrt_h->value;
+  if (n.bias_instability_deg_per_h) {
+    fit.bias_instability_deg_per_h = n.bias_instability_deg_per_h->value;
+    fit.bias_instability_is_bound = n.bias_instability_deg_per_h->upper_bound;
+  }
+  if (n.rrw_deg_per_h_per_sqrt_h) fit.rrw_deg_per_h_per_sqrt_h = n.rrw_deg_per_h_per_sqrt_h->value;
+  return fit;
+}
+
+Figure allan(const ReportData& d, render::Renderer& renderer, const fs::path& dir) {
+  std::vector<render::AllanSeries> series;
+  const render::Rgb colors[] = {render::palette::kOrange, render::palette::kSkyBlue, render::palette::kBlue, render::palette::kGreen};
+  std::size_t color = 0;
+  for (const Table2Row& row : d.table2[0]) {
+    if (row.stats.curve.points.empty()) continue;  // no curve (the board's 1 Hz output)
+    render::AllanSeries s = allan_series(row.stats);
+    const bool gyro = row.kind == RowSource::kGyro;
+    s.label = gyro ? (row.gyro == 0 ? "single gyros" : "") : row.source;
+    s.color = gyro ? render::palette::kGrey : colors[color++ % std::size(colors)];
+    s.emphasise = !gyro;
+    series.push_back(std::move(s));
+  }
+  const ErrorStats& blue = d.row(0, VariantId::kBlue)->stats;
+  const bool with_hadamard = hadamard_differs(blue);
+  if (with_hadamard) {
+    render::AllanSeries h;
+    h.label = "blue, Hadamard deviation";
+    h.color = render::palette::kVermillion;
+    h.tau_s = blue.hadamard.tau_s;
+    h.adev_dps = blue.hadamard.dev;
+    h.ci_lo_dps = blue.hadamard.ci_lo;
+    h.ci_hi_dps = blue.hadamard.ci_hi;
+    series.push_back(std::move(h));
+  }
+  renderer.render(render::allan_figure(series, blue_fit(blue), "Allan deviation of the static error, axis x (68 % intervals on fused outputs)"),
+                  dir / "allan_x.png.partial");
+  std::string caption =
+      "Allan deviation of each gyro and of the fused outputs: fused curves should sit well below the grey single-gyro "
+      "curves; the fitted lines give N, B and K of the BLUE output (a Kalman output is low-pass filtered, so its short-tau "
+      "curve is no noise term).";
+  if (with_hadamard)
+    caption.append(" The BLUE's Hadamard deviation leaves its Allan deviation's interval: a rate ramp (a bias drifting with "
+                   "temperature, say) lifts the Allan curve, and the Hadamard curve, blind to it, shows the noise beneath.");
+  return {"allan_x.png", std::move(caption)};
+}
+
+Figure residual(const OnboardComparison& o, render::Renderer& renderer, const fs::path& dir) {
+  double peak = 0.0;
+  for (double r : o.residual_x_dps) peak = std::max(peak, std::abs(r));
+  constexpr double kBandDps = 1e-4;  // shown until a spec gives the limit; float32 rounding is far below
+  renderer.render(render::residual_figure(o.residual_t_s, o.residual_x_dps, kBandDps, "x"), dir / "residual_x.png.partial");
+  return {"residual_x.png", fmt::format("On-board minus reference fusion on axis x at the board's 1 s outputs (largest "
+                                        "{:.2g} deg/s): a correct firmware stays inside the band, near float rounding.",
+                                        peak)};
+}
+
+Figure link_health(const io::LinkTimeline& tl, render::Renderer& renderer, const fs::path& dir) {
+  render::LinkHealthInput lh;
+  lh.t_s = tl.t_s;
+  for (std::size_t k = 0; k < tl.t_s.size(); ++k) {
+    lh.frames_good.push_back(static_cast<double>(tl.frames_good[k]));
+    lh.frames_rejected.push_back(static_cast<double>(tl.frames_rejected[k]));
+    lh.sequence_gaps.push_back(static_cast<double>(tl.sequence_gaps[k]));
+  }
+  lh.events = tl.events;
+  renderer.render(render::link_health_figure(lh), dir / "link_health.png.partial");
+  return {"link_health.png", "Frames per second along the capture, with rejected frames, sequence gaps and link events: "
+                             "a healthy link is a flat line with no red, no gaps and a single open."};
+}
+
+Figure comparison(const ReportData& d, render::Renderer& renderer, const fs::path& dir) {
+  std::vector<render::MethodRms> bars;
+  for (const MethodOutcome& o : d.methods)
+    if (o.ran)
+      bars.push_back({std::string(variant(o.id).name), 100.0 * o.static_rms_dps / d.raw_static_rms_dps,
+                      100.0 * o.dynamic_rms_dps / d.raw_dynamic_rms_dps});
+  renderer.render(render::comparison_figure(bars), dir / "comparison.png.partial");
+  return {"comparison.png", "RMS error of each method as % of the raw gyro RMS, static and dynamic side by side "
+                            "(the paper's Table 1): lower is better; the Kalman filters lead in the static test."};
+}
+
+Figure histogram(const ReportData& d, render::Renderer& renderer, const fs::path& dir) {
+  renderer.render(render::histogram_figure(d.traces.reference_static_error_dps, "reference fusion error, axis x", "deg/s"),
+                  dir / "histogram_x.png.partial");
+  return {"histogram_x.png", "Distribution of the reference fusion's static error on axis x: it should be centred on "
+                             "zero and close to the fitted normal curve."};
+}
+
+}  // namespace
+
+std::vector<Figure> render_figures(const ReportData& d, const fs::path& dir, int scale) {
+  render::RenderOptions options;
+  options.scale = scale;
+  render::Renderer renderer(options);
+  std::vector<Figure> figures;
+  figures.push_back(time_series(d, renderer, dir));
+  figures.push_back(allan(d, renderer, dir));
+  if (d.onboard && !d.onboard->residual_t_s.empty()) figures.push_back(residual(*d.onboard, renderer, dir));
+  if (d.link && !d.link->timeline.t_s.empty()) figures.push_back(link_health(d.link->timeline, renderer, dir));
+  figures.push_back(comparison(d, renderer, dir));
+  figures.push_back(histogram(d, renderer, dir));
+  return figures;
+}
+
+}  // namespace gyrofuse::reports

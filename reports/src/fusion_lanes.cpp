@@ -1,0 +1,222 @@
+// The fusion work of a report: every variant over the grid, the single gyros, rho and the
+// on-board comparison. Each function returns its own result, so the lanes share no output.
+#include <fmt/format.h>
+
+#include <algorithm>
+#include <array>
+#include <chrono>
+#include <functional>
+#include <limits>
+
+#include "analysis.hpp"
+#include "gyrofuse/core/identify.hpp"
+#include "gyrofuse/serialio/error.hpp"
+
+namespace gyrofuse::reports::detail {
+
+namespace {
+
+constexpr double kNan = std::numeric_limits<double>::quiet_NaN();
+
+using ChunkConsumer = std::function<void(std::size_t first, std::size_t count, const double* rates)>;
+
+/// Runs every slot of the grid through one method, a chunk at a time, and hands each chunk of
+/// outputs (rates[k * axes + a]) to `consume`. Bit-exact with core::fuse_axes on the gridded
+/// axes. Returns the time spent inside the fuser, in ns, so reading the grid and the statistics
+/// do not count as the method's cost.
+template <typename S>
+double fuse_grid(const core::FuserFactory& factory, const io::SampleGrid& g, const ChunkConsumer& consume) {
+  constexpr std::size_t kChunk = 4096;
+  const std::size_t axes = static_cast<std::size_t>(g.axes()), n = static_cast<std::size_t>(g.gyros());
+  core::BoardFuser<S> fuser(factory, g.axes());
+  std::vector<S> y(kChunk * axes * n);
+  std::vector<double> readings(n), rates(kChunk * axes);
+  std::array<std::span<const S>, 3> ys;
+  std::array<core::RateEstimate<S>, 3> est{};
+  double ns = 0.0;
+  for (std::size_t first = 0; first < g.slots(); first += kChunk) {
+    const std::size_t count = std::min(kChunk, g.slots() - first);
+    for (std::size_t k = 0; k < count; ++k)
+      for (std::size_t a = 0; a < axes; ++a) {
+        g.read(first + k, static_cast<int>(a), readings.data());
+        for (std::size_t i = 0; i < n; ++i) y[(k * axes + a) * n + i] = static_cast<S>(readings[i]);
+      }
+    const auto start = std::chrono::steady_clock::now();
+    for (std::size_t k = 0; k < count; ++k) {
+      if (g.present(first + k)) {
+        for (std::size_t a = 0; a < axes; ++a) ys[a] = std::span<const S>(&y[(k * axes + a) * n], n);
+        fuser.step(ys.data(), est.data());
+      } else {
+        fuser.skip(est.data());
+      }
+      for (std::size_t a = 0; a < axes; ++a) rates[k * axes + a] = static_cast<double>(est[a].rate_dps);
+    }
+    ns += std::chrono::duration<double, std::nano>(std::chrono::steady_clock::now() - start).count();
+    consume(first, count, rates.data());
+  }
+  return ns;
+}
+
+/// The Hadamard deviation of the BLUE's x axis joins the Allan figure where it differs.
+Deviations deviations_for(const Variant& v, int axis) {
+  return v.id == VariantId::kBlue && axis == 0 ? Deviations::kAllanAndHadamard : Deviations::kAllan;
+}
+
+}  // namespace
+
+VariantRun run_variant(const FusionContext& ctx, const Variant& v) {
+  ctx.progress("fuse", v.name);
+  VariantRun run;
+  run.outcome.id = v.id;
+  std::unique_ptr<core::FuserFactory> factory;
+  try {
+    factory = std::make_unique<core::FuserFactory>(ctx.model, core::FuserOptions{v.method, v.steady});
+  } catch (const std::invalid_argument& e) {
+    if (!v.optional()) io::throw_bad_input(fmt::format("model ({}): {}", ctx.model_source, e.what()));
+    run.outcome.not_run = e.what();
+    return run;
+  }
+  const io::SampleGrid& g = ctx.grid;
+  const std::size_t slots = g.slots(), axes = static_cast<std::size_t>(g.axes());
+  const bool keep = v.in_table2(), traced = v.id == VariantId::kMean || v.id == VariantId::kKfSequential;
+  const bool reference = v.id == VariantId::kKfSequential;
+  std::vector<std::vector<double>> series(keep ? axes : 0, std::vector<double>(keep ? slots : 0));
+  std::vector<RmsSums> sums(axes);
+  Envelope env(slots);
+  const ErrorReference& x = ctx.refs[0];
+  const double ns = fuse_grid<double>(*factory, g, [&](std::size_t first, std::size_t count, const double* rates) {
+    for (std::size_t j = 0; j < count; ++j) {
+      const std::size_t k = first + j;
+      for (std::size_t a = 0; a < axes; ++a) {
+        const double rate = rates[j * axes + a];
+        sums[a].add(rate, ctx.refs[a], k);
+        if (keep) series[a][k] = rate;
+      }
+      if (traced) env.add(rates[j * axes]);
+      if (reference && x.cls[k] == kStatic) run.static_error_x_dps.push_back(rates[j * axes] - x.at(k));
+    }
+  });
+  if (traced) run.trace_x_dps = env.finish();
+  run.outcome.ran = true;
+  run.outcome.ns_per_step = ns / static_cast<double>(slots * axes);
+  run.outcome.static_rms_dps = pooled_rms(sums, kStatic);
+  run.outcome.dynamic_rms_dps = pooled_rms(sums, kDynamic);
+  if (keep) {
+    ctx.progress("statistics", std::string(v.name) + ": errors, Allan deviations, noise terms");
+    for (std::size_t a = 0; a < axes; ++a)
+      run.table2.push_back(error_stats(std::move(series[a]), ctx.refs[a], ctx.model.dt_s, deviations_for(v, static_cast<int>(a))));
+  }
+  return run;
+}
+
+SingleGyros single_gyros(const FusionContext& ctx) {
+  ctx.progress("statistics", "single gyros: errors, Allan deviations, noise terms");
+  const io::SampleGrid& g = ctx.grid;
+  const std::size_t slots = g.slots();
+  SingleGyros out;
+  out.stats.resize(static_cast<std::size_t>(g.axes()));
+  for (int a = 0; a < g.axes(); ++a)
+    for (int i = 0; i < g.gyros(); ++i) {
+      const ErrorReference& r = ctx.refs[static_cast<std::size_t>(a)];
+      std::vector<double> series(slots);
+      RmsSums sums;
+      Envelope env(slots);
+      for (std::size_t k = 0; k < slots; ++k) {
+        series[k] = g.value_dps(k, a, i);
+        sums.add(series[k], r, k);
+        if (a == 0) env.add(series[k]);
+      }
+      out.sums.push_back(sums);
+      if (a == 0) out.traces_x_dps.push_back(env.finish());
+      out.stats[static_cast<std::size_t>(a)].push_back(error_stats(std::move(series), r, ctx.model.dt_s));
+    }
+  return out;
+}
+
+double white_noise_rho(const FusionContext& ctx) {
+  // At most 2^20 static slots per axis, which fixes rho to about 0.001 and bounds the memory.
+  constexpr std::size_t kRhoSlots = std::size_t{1} << 20;
+  const io::SampleGrid& g = ctx.grid;
+  const std::size_t n = static_cast<std::size_t>(g.gyros());
+  double rho = 0.0;
+  for (int a = 0; a < g.axes(); ++a) {
+    std::vector<double> still, readings(n);
+    std::size_t used = 0, previous = 0;
+    for (std::size_t k = 0; k < g.slots() && used < kRhoSlots; ++k) {
+      if (ctx.refs[static_cast<std::size_t>(a)].cls[k] != kStatic || !g.present(k)) continue;
+      if (used > 0 && k != previous + 1) still.insert(still.end(), n, kNan);  // no difference across a hole
+      g.read(k, a, readings.data());
+      still.insert(still.end(), readings.begin(), readings.end());
+      previous = k;
+      ++used;
+    }
+    try {
+      rho += core::white_noise_statistics(still, g.gyros()).rho_mean / g.axes();
+    } catch (const std::invalid_argument&) {
+      // too few static differences on this axis: it adds nothing
+    }
+  }
+  return rho;
+}
+
+namespace {
+
+/// |on-board - reference| at the board's outputs, every axis; axis x also as a time series.
+ChunkConsumer residual_collector(const io::SampleGrid& g, std::vector<double>& abs_residuals, OnboardComparison& out,
+                                 std::size_t& next) {
+  return [&g, &abs_residuals, &out, &next](std::size_t first, std::size_t count, const double* rates) {
+    const std::vector<io::OnboardOutput>& board = g.onboard();
+    const auto axes = static_cast<std::size_t>(g.axes());
+    for (; next < board.size() && board[next].slot < first + count; ++next) {
+      const io::OnboardOutput& o = board[next];
+      for (std::size_t a = 0; a < axes; ++a) {
+        const double ob = o.rate_dps[a];
+        if (!std::isfinite(ob)) continue;
+        const double r = ob - rates[(o.slot - first) * axes + a];
+        abs_residuals.push_back(std::abs(r));
+        if (a == 0) {
+          out.residual_t_s.push_back(g.time_s(o.slot));
+          out.residual_x_dps.push_back(r);
+        }
+      }
+    }
+  };
+}
+
+}  // namespace
+
+std::optional<OnboardComparison> compare_onboard(const FusionContext& ctx, const std::optional<BoardInfo>& board) {
+  // The method the board announces (kf-sequential when it says nothing), rerun in the board's
+  // arithmetic, at the instants the board reported its fused rate (each frame's last sample).
+  const io::SampleGrid& g = ctx.grid;
+  if (!g.has_onboard() || g.onboard().empty()) return std::nullopt;
+  const bool f32 = !board || board->float32;
+  const core::FuserOptions fusion = board ? board->fusion : core::FuserOptions{};
+  OnboardComparison out;
+  out.reference = fmt::format("{}{}, {}", core::method_name(fusion.method), fusion.steady_state ? " steady" : "",
+                              f32 ? "float32 as the board" : "double");
+  ctx.progress("fuse", out.reference + ": the board's fusion again, against its output");
+  std::unique_ptr<core::FuserFactory> factory;
+  try {
+    factory = std::make_unique<core::FuserFactory>(ctx.model, fusion);
+  } catch (const std::invalid_argument& e) {
+    out.note = fmt::format("cannot rerun the board's fusion: {}", e.what());
+    return out;
+  }
+  std::vector<double> residuals;
+  std::size_t next = 0;
+  const ChunkConsumer collect = residual_collector(g, residuals, out, next);
+  if (f32) (void)fuse_grid<float>(*factory, g, collect);
+  else (void)fuse_grid<double>(*factory, g, collect);
+  if (residuals.empty()) return std::nullopt;
+  double ss = 0.0;
+  for (double r : residuals) ss += r * r;
+  std::sort(residuals.begin(), residuals.end());
+  out.samples = residuals.size();
+  out.rms_dps = std::sqrt(ss / static_cast<double>(residuals.size()));
+  out.max_dps = residuals.back();
+  out.p99_dps = residuals[static_cast<std::size_t>(0.99 * static_cast<double>(residuals.size() - 1))];
+  return out;
+}
+
+}  // namespace gyrofuse::reports::detail

@@ -1,0 +1,135 @@
+// index.html: the view of a ReportData for people (docs/reports.md, "index.html").
+#include <fmt/format.h>
+
+#include <cmath>
+
+#include "gyrofuse/reports/html.hpp"
+#include "gyrofuse/reports/report.hpp"
+
+namespace gyrofuse::reports {
+
+namespace {
+
+constexpr const char* kAxisNames[3] = {"x", "y", "z"};
+
+std::string num(double v, int digits = 4) {
+  if (!std::isfinite(v)) return "&ndash;";
+  return fmt::format("{:.{}g}", v, digits);
+}
+
+double value_or_nan(const std::optional<core::SlopeReading>& r) { return r ? r->value : NAN; }
+
+constexpr const char* kStyle =
+    "<style>body{font-family:sans-serif;margin:2em;max-width:1700px;color:#222}table{border-collapse:collapse;"
+    "margin:1em 0}td,th{border:1px solid #bbb;padding:3px 8px;text-align:right}th{background:#eee}td:first-child,"
+    "th:first-child{text-align:left}.verdict{font-size:1.4em;font-weight:bold;padding:.4em;display:inline-block}"
+    ".NOSPEC{background:#eee}.PASS{background:#c8f0c8}.FAIL{background:#f6c6c6}figure{margin:1em 0}img{max-width:100%;"
+    "border:1px solid #ddd}figcaption{color:#444}</style>";
+
+std::string header(const ReportData& d) {
+  const InputSummary& in = d.input;
+  std::string h = "<h1>gyrofuse report</h1>\n<p>Input <code>" + html_escape(in.path) + "</code>, SHA-256 <code>" +
+                  html_escape(in.sha256) + "</code><br>" +
+                  fmt::format("{} gyros &times; {} axes, {} samples at {} Hz, duration {:.1f} s, {} missing samples", in.gyros,
+                              in.axes, in.samples, num(1.0 / d.model.dt_s), in.duration_s(), in.slots - in.samples);
+  if (d.board)
+    h += "<br>Board: serial <b>" + html_escape(d.board->serial) + "</b>, firmware " + html_escape(d.board->firmware) + ", gyros " +
+         html_escape(d.board->gyro_part);
+  if (d.link) {
+    const io::LinkStats& s = d.link->stats;
+    h += fmt::format("<br>Capture started {} UTC. Link: {} good frames, {} CRC failures, {} sequence gaps ({} frames missing), "
+                     "{} unplugs, {} bytes",
+                     html_escape(d.link->start_utc), s.frames_good, s.frames_rejected_crc, s.sequence_gaps, s.frames_missing,
+                     d.link->unplugs, s.bytes_total);
+  }
+  h += "<br>Model: " + html_escape(d.model_source) + "<br>Errors against: " +
+       (d.has_truth ? "truth" : "constant-rate assumption of a static test") + "<br>gyrofuse " + html_escape(d.tool_version) + "</p>\n";
+  return h;
+}
+
+std::string verdict(const ReportData& d) {
+  if (!d.verdict) return "<p class=\"verdict NOSPEC\">Verdict: NO SPEC</p><p>No spec was given, so no limits were checked.</p>\n";
+  const char* result = d.verdict->pass ? "PASS" : "FAIL";
+  std::string h = fmt::format("<p class=\"verdict {0}\">Verdict: {0}</p><p>Spec {1} ({2})</p>\n<table><tr><th>check</th><th>result</th></tr>\n",
+                              result, html_escape(d.spec->name), html_escape(d.spec->path.string()));
+  for (const Check& c : d.verdict->checks)
+    h += fmt::format("<tr><td>{}</td><td>{}</td></tr>\n", html_escape(c.text), c.pass ? "pass" : "<b>FAIL</b>");
+  return h + "</table>\n";
+}
+
+std::string methods_table(const ReportData& d) {
+  std::string h =
+      "<h2>Methods (the paper's Table 1, for this data)</h2>\n<table><tr><th>method</th><th>complexity</th><th>time per step (ns)</th>"
+      "<th>static RMS error (deg/s)</th><th>dynamic RMS error (deg/s)</th><th>static % of raw</th><th>dynamic % of raw</th>"
+      "<th>static % of mean</th><th>dynamic % of mean</th></tr>\n";
+  h += fmt::format("<tr><td>raw gyros</td><td></td><td></td><td>{}</td><td>{}</td><td>100</td><td>100</td><td></td><td></td></tr>\n",
+                   num(d.raw_static_rms_dps), num(d.raw_dynamic_rms_dps));
+  const MethodOutcome& mean = d.method(VariantId::kMean);
+  for (const MethodOutcome& o : d.methods) {
+    if (!o.ran) continue;
+    const Variant& v = variant(o.id);
+    h += fmt::format("<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>\n",
+                     html_escape(std::string(v.name)), html_escape(std::string(v.complexity)), num(o.ns_per_step, 3),
+                     num(o.static_rms_dps), num(o.dynamic_rms_dps), num(100.0 * o.static_rms_dps / d.raw_static_rms_dps, 3),
+                     num(100.0 * o.dynamic_rms_dps / d.raw_dynamic_rms_dps, 3), num(100.0 * o.static_rms_dps / mean.static_rms_dps, 3),
+                     num(100.0 * o.dynamic_rms_dps / mean.dynamic_rms_dps, 3));
+  }
+  h += "</table>\n";
+  for (const MethodOutcome& o : d.methods)
+    if (!o.not_run.empty()) h += "<p>Not run: " + html_escape(std::string(variant(o.id).name)) + ": " + html_escape(o.not_run) + "</p>\n";
+  h += fmt::format("<p>Estimated white-noise correlation &rho; = {:.3f}; the BLUE bound on the precision gain over one gyro is "
+                   "&radic;(N / (1 + (N&minus;1)&rho;)) = {:.2f}&times;.</p>\n",
+                   d.theory.rho_white_estimated, d.theory.blue_bound_ratio);
+  return h;
+}
+
+std::string table2(const ReportData& d, std::size_t axis) {
+  std::string h = fmt::format("<h2>Noise terms, axis {} (the paper's Table 2, for this board)</h2>\n", kAxisNames[axis]);
+  if (d.references[axis].static_slots() < 3)
+    h += "<p>No static segment on this axis (the truth never stays constant for 10 s), so the noise terms "
+         "cannot be read; see the methods table for the dynamic errors.</p>\n";
+  h += "<table><tr><th>source</th><th>bias (deg/s)</th><th>rate precision 1&sigma; (deg/s)</th><th>bias instability (deg/h)</th>"
+       "<th>ARW (deg/&radic;h)</th><th>RRW (deg/h/&radic;h)</th><th>precision gain (&times;)</th><th>bias-instability gain (&times;)</th></tr>\n";
+  for (const Table2Row& r : d.table2[axis]) {
+    const core::NoiseReadings& n = r.stats.noise;
+    const bool bound = n.bias_instability_deg_per_h && n.bias_instability_deg_per_h->upper_bound;
+    h += fmt::format("<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>\n",
+                     html_escape(r.source), num(r.stats.bias_dps), num(r.stats.sigma_dps),
+                     (bound ? "&le; " : "") + num(value_or_nan(n.bias_instability_deg_per_h)), num(value_or_nan(n.arw_deg_per_sqrt_h)),
+                     num(value_or_nan(n.rrw_deg_per_h_per_sqrt_h)), num(r.precision_gain, 3), num(r.bias_instability_gain, 3));
+  }
+  return h + "</table>\n";
+}
+
+std::string onboard(const ReportData& d) {
+  std::string h;
+  if (d.has_onboard_stream)
+    h += "<p>The on-board row is the board's own fused output, sent once per frame: its bias and 1&sigma; are "
+         "comparable with the other rows; it has no Allan terms, since samples once per frame of a filtered output "
+         "alias its noise.</p>\n";
+  if (!d.onboard) return h;
+  if (!d.onboard->note.empty())
+    return h + fmt::format("<h2>On-board against reference</h2>\n<p>Reference: {}. {}.</p>\n", html_escape(d.onboard->reference),
+                           html_escape(d.onboard->note));
+  return h + fmt::format("<h2>On-board against reference</h2>\n<p>Reference: {}. Over {} board outputs: residual RMS {} deg/s, "
+                         "99th percentile {} deg/s, maximum {} deg/s.</p>\n",
+                         html_escape(d.onboard->reference), d.onboard->samples, num(d.onboard->rms_dps, 3), num(d.onboard->p99_dps, 3),
+                         num(d.onboard->max_dps, 3));
+}
+
+}  // namespace
+
+std::string report_html(const ReportData& d, std::span<const Figure> figures) {
+  std::string html = "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>gyrofuse report: " +
+                     html_escape(d.input.path) + "</title>\n" + kStyle + "</head><body>\n";
+  html += header(d) + verdict(d) + methods_table(d);
+  for (std::size_t a = 0; a < d.table2.size(); ++a) html += table2(d, a);
+  html += onboard(d);
+  html += "<h2>Figures</h2>\n";
+  for (const Figure& f : figures)
+    html += "<figure><img src=\"" + html_escape(f.file) + "\" alt=\"" + html_escape(f.file) + "\"><figcaption>" +
+            html_escape(f.caption) + "</figcaption></figure>\n";
+  return html + "</body></html>\n";
+}
+
+}  // namespace gyrofuse::reports

@@ -1,0 +1,103 @@
+// The model a report fuses with and the references its errors are measured against.
+#include <fmt/format.h>
+
+#include <cmath>
+#include <limits>
+
+#include "analysis.hpp"
+#include "gyrofuse/core/identify.hpp"
+#include "gyrofuse/serialio/error.hpp"
+
+namespace gyrofuse::reports::detail {
+
+namespace {
+
+constexpr double kNan = std::numeric_limits<double>::quiet_NaN();
+constexpr double kSettleS = 10.0;  ///< filters settle; the truth must hold this long to count as static
+
+core::ArrayModel identified_model(const ReportRequest& rq) {
+  // Straight from the grid, one axis or channel at a time (a day of one axis is 415 MB).
+  const io::SampleGrid& g = rq.samples;
+  core::StaticSamples samples;
+  samples.axes = g.axes();
+  samples.gyros = g.gyros();
+  samples.count = g.slots();
+  samples.axis = [&g](int a) { return g.axis_samples(a); };
+  samples.channel = [&g](int a, int i) {
+    std::vector<double> c(g.slots());
+    for (std::size_t k = 0; k < g.slots(); ++k) c[k] = g.value_dps(k, a, i);
+    return c;
+  };
+  try {
+    return core::identify_model(samples, g.dt_s(), 1e-10).model;
+  } catch (const std::invalid_argument& e) {
+    io::throw_bad_input(
+        fmt::format("{}: no model was given and identifying one failed: {} (pass --model)", rq.input.string(), e.what()));
+  }
+}
+
+std::vector<ErrorReference> truth_references(const ReportRequest& rq) {
+  const io::SampleGrid& g = rq.samples;
+  const io::TruthTable& truth = *rq.truth;
+  if (truth.t_s.size() != g.samples())
+    io::throw_bad_input(fmt::format("truth: {} rows, but {} has {} samples", truth.t_s.size(), rq.input.string(), g.samples()));
+  std::vector<ErrorReference> ref(static_cast<std::size_t>(g.axes()));
+  for (auto& r : ref) r.truth_dps.assign(g.slots(), kNan);
+  std::size_t row = 0;
+  for (std::size_t k = 0; k < g.slots(); ++k) {
+    if (!g.present(k)) continue;
+    if (std::abs(truth.t_s[row] - g.time_s(k)) > 0.25 * g.dt_s())
+      io::throw_bad_input(fmt::format("truth: row {} has t_s = {}, but sample {} of {} is at {}", row + 2, truth.t_s[row], row + 1,
+                                      rq.input.string(), g.time_s(k)));
+    for (std::size_t a = 0; a < ref.size(); ++a) ref[a].truth_dps[k] = truth.rate_dps[row * 3 + a];
+    ++row;
+  }
+  return ref;
+}
+
+/// A static test's constant rate: each axis's mean over every gyro and sample.
+std::vector<ErrorReference> constant_references(const io::SampleGrid& g) {
+  std::vector<ErrorReference> ref(static_cast<std::size_t>(g.axes()));
+  std::vector<double> readings(static_cast<std::size_t>(g.gyros()));
+  for (int a = 0; a < g.axes(); ++a) {
+    long double sum = 0.0L;
+    for (std::size_t k = 0; k < g.slots(); ++k)
+      if (g.present(k)) {
+        g.read(k, a, readings.data());
+        for (double v : readings) sum += v;
+      }
+    ref[static_cast<std::size_t>(a)].constant_dps =
+        static_cast<double>(sum / static_cast<long double>(g.samples() * static_cast<std::size_t>(g.gyros())));
+  }
+  return ref;
+}
+
+}  // namespace
+
+core::ArrayModel report_model(const ReportRequest& rq, const Progress& progress, std::string& source) {
+  const io::SampleGrid& g = rq.samples;
+  core::ArrayModel model;
+  source = rq.model_source;
+  if (rq.model) {
+    model = *rq.model;
+  } else {
+    progress("identify", "no model given: identifying it from the data");
+    model = identified_model(rq);
+    source = "identified from this capture (gyrofuse identify)";
+  }
+  if (model.gyro_count() != g.gyros())
+    io::throw_bad_input(fmt::format("model ({}): {} gyros, the data has {}", source, model.gyro_count(), g.gyros()));
+  if (std::abs(g.dt_s() - model.dt_s) > 0.01 * model.dt_s)
+    io::throw_bad_input(fmt::format("{}: sample period {} s differs from the model's dt_s = {} s", rq.input.string(), g.dt_s(),
+                                    model.dt_s));
+  return model;
+}
+
+std::vector<ErrorReference> error_references(const ReportRequest& rq, double model_dt_s) {
+  std::vector<ErrorReference> ref = rq.truth ? truth_references(rq) : constant_references(rq.samples);
+  const auto settle = static_cast<std::size_t>(std::ceil(kSettleS / model_dt_s));
+  for (auto& r : ref) classify_slots(r, rq.samples.slots(), settle);
+  return ref;
+}
+
+}  // namespace gyrofuse::reports::detail

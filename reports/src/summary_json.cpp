@@ -1,0 +1,161 @@
+// summary.json: the machine-readable view of a ReportData (docs/reports.md, "summary.json").
+#include <cmath>
+
+#include "gyrofuse/reports/metrics.hpp"
+#include "gyrofuse/reports/report.hpp"
+
+namespace gyrofuse::reports {
+
+namespace {
+
+using nlohmann::json;
+constexpr const char* kAxisNames[3] = {"x", "y", "z"};
+
+json metric(double value, std::string_view unit) {
+  return {{"value", std::isfinite(value) ? json(value) : json(nullptr)}, {"unit", unit}};
+}
+
+double value_or_nan(const std::optional<core::SlopeReading>& r) { return r ? r->value : NAN; }
+
+json input_json(const InputSummary& in) {
+  return {{"path", in.path},
+          {"sha256", in.sha256},
+          {"samples", in.samples},
+          {"gyros", in.gyros},
+          {"axes", in.axes},
+          {"duration", metric(in.duration_s(), "s")},
+          {"gaps_samples", in.slots - in.samples},
+          {"samples_off_grid", in.samples_off_grid}};
+}
+
+json model_json(const core::ArrayModel& m, const std::string& source) {
+  return {{"source", source},           {"dt_s", m.dt_s},
+          {"sigma_dps", m.sigma_dps},   {"q_bias_dps2", m.q_bias_dps2},
+          {"rho_white", m.rho_white},   {"rho_bias", m.rho_bias},
+          {"rate_ar_coeff", m.rate_ar_coeff}, {"q_rate_dps2", m.q_rate_dps2},
+          {"p0_rate_dps2", m.p0_rate_dps2},   {"p0_bias_dps2", m.p0_bias_dps2}};
+}
+
+json onboard_json(const std::optional<OnboardComparison>& o) {
+  if (!o) return nullptr;
+  if (!o->note.empty()) return {{"reference", o->reference}, {"samples", 0}, {"note", o->note}};
+  return {{"reference", o->reference},
+          {"samples", o->samples},
+          {"rms", metric(o->rms_dps, "deg/s")},
+          {"max", metric(o->max_dps, "deg/s")},
+          {"p99", metric(o->p99_dps, "deg/s")}};
+}
+
+json link_json(const LinkHealth& l) {
+  const io::LinkStats& s = l.stats;
+  return {{"start_utc", l.start_utc},
+          {"bytes_total", s.bytes_total},
+          {"frames_good", s.frames_good},
+          {"frames_rejected_crc", s.frames_rejected_crc},
+          {"frames_rejected_header", s.frames_rejected_header},
+          {"frames_rejected_length", s.frames_rejected_length},
+          {"sequence_gaps", s.sequence_gaps},
+          {"frames_missing", s.frames_missing},
+          {"unplugs", l.unplugs},
+          {"crc_failure_rate", metric(l.crc_failure_rate(), "fraction")}};
+}
+
+std::string_view unit_of(const std::string& id) {
+  const MetricDef* m = find_metric(id);
+  return m ? m->unit : std::string_view();
+}
+
+void add_spec_and_verdict(json& summary, const ReportData& d) {
+  if (!d.spec) {
+    summary["spec"] = nullptr;
+    summary["verdict"] = {{"result", "NO SPEC"}, {"reasons", json::array({"no spec was given, so no limits were checked"})}};
+    return;
+  }
+  json limits = json::array();
+  for (const Limit& l : d.spec->limits)
+    limits.push_back({{"metric", l.metric}, {"min", l.min ? json(*l.min) : json(nullptr)}, {"max", l.max ? json(*l.max) : json(nullptr)},
+                      {"unit", unit_of(l.metric)}, {"line", l.line}});
+  summary["spec"] = {{"path", d.spec->path.string()}, {"name", d.spec->name}, {"limits", limits}};
+  json reasons = json::array(), checks = json::array();
+  for (const Check& c : d.verdict->checks) {
+    if (!c.pass) reasons.push_back(c.text);
+    checks.push_back({{"metric", c.limit.metric}, {"pass", c.pass}, {"value", metric(c.value, c.unit)},
+                      {"margin", std::isfinite(c.margin) ? json(c.margin) : json(nullptr)}, {"text", c.text}});
+  }
+  if (reasons.empty()) reasons.push_back("every limit holds");
+  summary["verdict"] = {{"result", d.verdict->pass ? "PASS" : "FAIL"}, {"reasons", reasons}, {"checks", checks}};
+}
+
+json methods_json(const ReportData& d) {
+  json methods = json::array();
+  const MethodOutcome& mean = d.method(VariantId::kMean);
+  for (const MethodOutcome& o : d.methods) {
+    if (!o.ran) continue;
+    methods.push_back({{"method", variant(o.id).name},
+                       {"complexity", variant(o.id).complexity},
+                       {"time_per_step_ns", metric(o.ns_per_step, "ns")},
+                       {"static_rms_error", metric(o.static_rms_dps, "deg/s")},
+                       {"dynamic_rms_error", metric(o.dynamic_rms_dps, "deg/s")},
+                       {"static_pct_of_raw", metric(100.0 * o.static_rms_dps / d.raw_static_rms_dps, "%")},
+                       {"dynamic_pct_of_raw", metric(100.0 * o.dynamic_rms_dps / d.raw_dynamic_rms_dps, "%")},
+                       {"static_pct_of_mean", metric(100.0 * o.static_rms_dps / mean.static_rms_dps, "%")},
+                       {"dynamic_pct_of_mean", metric(100.0 * o.dynamic_rms_dps / mean.dynamic_rms_dps, "%")}});
+  }
+  return methods;
+}
+
+json methods_not_run_json(const ReportData& d) {
+  json out = json::array();
+  for (const MethodOutcome& o : d.methods)
+    if (!o.not_run.empty()) out.push_back({{"method", variant(o.id).name}, {"reason", o.not_run}});
+  return out;
+}
+
+json table2_json(const ReportData& d) {
+  json table2 = json::array();
+  for (std::size_t a = 0; a < d.table2.size(); ++a)
+    for (const Table2Row& r : d.table2[a]) {
+      const core::NoiseReadings& n = r.stats.noise;
+      table2.push_back({{"axis", kAxisNames[a]},
+                        {"source", r.source},
+                        {"bias", metric(r.stats.bias_dps, "deg/s")},
+                        {"rate_precision_1sigma", metric(r.stats.sigma_dps, "deg/s")},
+                        {"bias_instability", metric(value_or_nan(n.bias_instability_deg_per_h), "deg/h")},
+                        {"bias_instability_upper_bound", n.bias_instability_deg_per_h && n.bias_instability_deg_per_h->upper_bound},
+                        {"arw", metric(value_or_nan(n.arw_deg_per_sqrt_h), "deg/sqrt(h)")},
+                        {"rrw", metric(value_or_nan(n.rrw_deg_per_h_per_sqrt_h), "deg/h/sqrt(h)")},
+                        {"precision_improvement_vs_median_gyro", metric(r.precision_gain, "x")},
+                        {"bias_instability_improvement_vs_median_gyro", metric(r.bias_instability_gain, "x")},
+                        {"arw_improvement_vs_median_gyro", metric(r.arw_gain, "x")}});
+    }
+  return table2;
+}
+
+}  // namespace
+
+json summary_json(const ReportData& d) {
+  json summary;
+  summary["tool"] = {{"name", "gyrofuse"}, {"version", d.tool_version}};
+  summary["input"] = input_json(d.input);
+  summary["model"] = model_json(d.model, d.model_source);
+  summary["error_reference"] = d.has_truth ? "truth" : "constant-rate assumption of a static test";
+  summary["onboard_vs_reference"] = onboard_json(d.onboard);
+  if (d.board)
+    summary["board"] = {{"serial", d.board->serial}, {"firmware", d.board->firmware}, {"gyro_part", d.board->gyro_part},
+                        {"onboard_arith", d.board->float32 ? "float32" : "double"}};
+  if (d.link) summary["link"] = link_json(*d.link);
+  json metrics = json::object();
+  for (const auto& [id, value] : d.metrics) metrics[id] = metric(value, unit_of(id));
+  summary["metrics"] = metrics;
+  add_spec_and_verdict(summary, d);
+  summary["raw_rms_error"] = {{"static", metric(d.raw_static_rms_dps, "deg/s")}, {"dynamic", metric(d.raw_dynamic_rms_dps, "deg/s")}};
+  summary["methods"] = methods_json(d);
+  summary["methods_not_run"] = methods_not_run_json(d);
+  summary["table2"] = table2_json(d);
+  summary["theory"] = {{"rho_white_estimated", d.theory.rho_white_estimated},
+                       {"blue_bound_sigma_improvement", metric(d.theory.blue_bound_ratio, "x")},
+                       {"median_gyro_sigma", metric(d.theory.median_gyro_sigma_dps, "deg/s")}};
+  return summary;
+}
+
+}  // namespace gyrofuse::reports

@@ -1,0 +1,226 @@
+// The report's statistics (reports/statistics.hpp), its metric registry and analyse(), through
+// their public headers. Expected values are closed forms or sums computed here independently.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <set>
+
+#include "gyrofuse/core/simulator.hpp"
+#include "gyrofuse/reports/metrics.hpp"
+#include "gyrofuse/reports/nightly.hpp"
+#include "gyrofuse/reports/report.hpp"
+#include "gyrofuse/reports/statistics.hpp"
+#include "gyrofuse/serialio/error.hpp"
+#include "model_data.hpp"
+
+using namespace gyrofuse;
+using reports::ErrorReference;
+
+namespace {
+
+ErrorReference constant_reference(double rate_dps, size_t slots, size_t settle) {
+  ErrorReference r;
+  r.constant_dps = rate_dps;
+  reports::classify_slots(r, slots, settle);
+  return r;
+}
+
+}  // namespace
+
+TEST(ReportStats, ConstantReferenceIsStaticAfterTheFiltersSettle) {
+  const ErrorReference r = constant_reference(0.5, 20, 5);
+  for (size_t k = 0; k < 20; ++k) EXPECT_EQ(r.cls[k], k < 5 ? reports::kUnused : reports::kStatic) << k;
+  EXPECT_EQ(r.static_slots(), 15u);
+}
+
+TEST(ReportStats, TruthIsDynamicUntilItHasHeldForTheSettleTime) {
+  // GIVEN a truth that steps at slot 10 and has a hole at 15
+  ErrorReference r;
+  r.truth_dps.assign(30, 0.0);
+  for (size_t k = 10; k < 30; ++k) r.truth_dps[k] = 20.0;
+  r.truth_dps[15] = NAN;
+  // WHEN the slots are classified with a 4-slot settle time
+  reports::classify_slots(r, 30, 4);
+  // THEN slots 4-9 are static, 10-13 dynamic (the filters lag), the hole unused, and the truth
+  // must hold again for 4 slots after the hole (a NaN is a change)
+  for (size_t k = 0; k < 4; ++k) EXPECT_EQ(r.cls[k], reports::kUnused) << k;
+  for (size_t k = 4; k < 10; ++k) EXPECT_EQ(r.cls[k], reports::kStatic) << k;
+  for (size_t k = 10; k < 14; ++k) EXPECT_EQ(r.cls[k], reports::kDynamic) << k;
+  EXPECT_EQ(r.cls[14], reports::kStatic);
+  EXPECT_EQ(r.cls[15], reports::kUnused);
+  for (size_t k = 16; k < 20; ++k) EXPECT_EQ(r.cls[k], reports::kDynamic) << k;
+  for (size_t k = 20; k < 30; ++k) EXPECT_EQ(r.cls[k], reports::kStatic) << k;
+}
+
+TEST(ReportStats, RmsSumsSplitStaticFromDynamicAndPoolOverSeries) {
+  ErrorReference r;
+  r.truth_dps = {0.0, 0.0, 0.0, 10.0, 10.0, 10.0};
+  r.cls = {reports::kUnused, reports::kStatic, reports::kStatic, reports::kDynamic, reports::kDynamic, reports::kStatic};
+  const double values[] = {100.0, 3.0, -4.0, 11.0, 7.0, NAN};  // unused and NaN slots do not count
+  reports::RmsSums a;
+  for (size_t k = 0; k < 6; ++k) a.add(values[k], r, k);
+  EXPECT_DOUBLE_EQ(a.rms(reports::kStatic), std::sqrt((9.0 + 16.0) / 2.0));
+  EXPECT_DOUBLE_EQ(a.rms(reports::kDynamic), std::sqrt((1.0 + 9.0) / 2.0));
+  reports::RmsSums b;  // no dynamic slot: NaN, and pooling skips it
+  b.add(2.0, r, 1);
+  const std::vector<reports::RmsSums> both = {a, b};
+  EXPECT_DOUBLE_EQ(reports::pooled_rms(both, reports::kStatic), std::sqrt((12.5 + 4.0) / 2.0));
+  EXPECT_DOUBLE_EQ(reports::pooled_rms(both, reports::kDynamic), a.rms(reports::kDynamic));
+  EXPECT_TRUE(std::isnan(b.rms(reports::kDynamic)));
+}
+
+TEST(ReportStats, ErrorStatsAreTheSampleBiasAndSigmaOfTheStaticError) {
+  const size_t n = 4000;
+  const ErrorReference r = constant_reference(1.25, n, 100);
+  core::NormalSource normal(99);
+  std::vector<double> series(n);
+  for (double& v : series) v = 1.25 + 0.03 + 0.2 * normal.next();
+  double sum = 0.0, ss = 0.0;
+  for (size_t k = 100; k < n; ++k) sum += series[k] - 1.25;
+  const double mean = sum / static_cast<double>(n - 100);
+  for (size_t k = 100; k < n; ++k) ss += (series[k] - 1.25 - mean) * (series[k] - 1.25 - mean);
+  const reports::ErrorStats s = reports::error_stats(series, r, 0.01);
+  EXPECT_NEAR(s.bias_dps, mean, 1e-15);
+  EXPECT_NEAR(s.sigma_dps, std::sqrt(ss / static_cast<double>(n - 101)), 1e-15);
+  // The curve covers the static span only (the unused first 100 slots are trimmed).
+  ASSERT_FALSE(s.curve.points.empty());
+  EXPECT_DOUBLE_EQ(s.curve.points.front().tau_s, 0.01);
+  EXPECT_LE(s.curve.points.back().tau_s, 0.01 * static_cast<double>(n - 100) / 2.0);
+  // White noise of sigma 0.2 deg/s at 100 Hz: ARW = sigma sqrt(dt) 60 deg/sqrt(h), within 5 %.
+  ASSERT_TRUE(s.noise.arw_deg_per_sqrt_h);
+  EXPECT_NEAR(s.noise.arw_deg_per_sqrt_h->value, 0.2 * std::sqrt(0.01) * 60.0, 0.05 * 0.2 * std::sqrt(0.01) * 60.0);
+}
+
+TEST(ReportStats, TooFewStaticSamplesGiveNoStatistics) {
+  const ErrorReference r = constant_reference(0.0, 5, 3);
+  const reports::ErrorStats s = reports::error_stats({1.0, 2.0, 3.0, 4.0, 5.0}, r, 0.01);
+  EXPECT_TRUE(std::isnan(s.bias_dps));
+  EXPECT_TRUE(std::isnan(s.sigma_dps));
+  EXPECT_TRUE(s.curve.points.empty());
+}
+
+TEST(ReportStats, MedianIgnoresMissingValues) {
+  EXPECT_DOUBLE_EQ(reports::median_finite({3.0, NAN, 1.0, 2.0}), 2.0);
+  EXPECT_DOUBLE_EQ(reports::median_finite({4.0, 1.0, INFINITY, 2.0, 3.0}), 2.5);
+  EXPECT_TRUE(std::isnan(reports::median_finite({NAN})));
+}
+
+TEST(ReportStats, ShortSeriesPassThroughTheEnvelope) {
+  reports::Envelope env(5);
+  for (double v : {1.0, std::nan(""), 3.0, 4.0, 5.0}) env.add(v);
+  const std::vector<double> out = env.finish();
+  ASSERT_EQ(out.size(), 5u);
+  EXPECT_TRUE(std::isnan(out[1]));
+  EXPECT_EQ(out[4], 5.0);
+  const std::vector<double> t = reports::Envelope::times(5, 10.0, 0.5);
+  EXPECT_EQ(t, (std::vector<double>{10.0, 10.5, 11.0, 11.5, 12.0}));
+}
+
+TEST(ReportStats, LongSeriesKeepEachBucketsMinimumAndMaximum) {
+  // GIVEN a series 3 kBuckets long: buckets of 3 samples, with one bucket all NaN
+  const size_t slots = 3 * reports::Envelope::kBuckets;
+  reports::Envelope env(slots);
+  for (size_t k = 0; k < slots; ++k) env.add(k / 3 == 7 ? NAN : std::sin(static_cast<double>(k)));
+  const std::vector<double> out = env.finish();
+  const std::vector<double> t = reports::Envelope::times(slots, 0.0, 1.0);
+  // THEN two points per bucket, at its start and middle, holding its min and max
+  ASSERT_EQ(out.size(), 2 * reports::Envelope::kBuckets);
+  ASSERT_EQ(t.size(), out.size());
+  for (size_t b : {0ul, 100ul, reports::Envelope::kBuckets - 1}) {
+    const double s[] = {std::sin(3.0 * b), std::sin(3.0 * b + 1), std::sin(3.0 * b + 2)};
+    EXPECT_EQ(out[2 * b], *std::min_element(s, s + 3));
+    EXPECT_EQ(out[2 * b + 1], *std::max_element(s, s + 3));
+    EXPECT_EQ(t[2 * b], 3.0 * b);
+    EXPECT_EQ(t[2 * b + 1], 3.0 * b + 1.5);
+  }
+  EXPECT_TRUE(std::isnan(out[14]) && std::isnan(out[15]));
+}
+
+TEST(MetricRegistry, EveryMetricHasOneIdAUnitAndAMeaning) {
+  std::set<std::string_view> ids;
+  for (const reports::MetricDef& m : reports::metric_registry()) {
+    EXPECT_TRUE(ids.insert(m.id).second) << m.id;
+    EXPECT_FALSE(m.unit.empty()) << m.id;
+    EXPECT_FALSE(m.meaning.empty()) << m.id;
+    EXPECT_EQ(reports::find_metric(m.id), &m);
+  }
+  EXPECT_EQ(reports::find_metric("no_such_metric"), nullptr);
+  // Nightly trends exactly the registry's entries with a trend label.
+  size_t labelled = 0;
+  for (const auto& m : reports::metric_registry()) labelled += m.trend_label.empty() ? 0 : 1;
+  ASSERT_EQ(reports::trend_metrics().size(), labelled);
+  for (const auto& t : reports::trend_metrics()) EXPECT_EQ(reports::find_metric(t.key)->trend_label, t.label);
+}
+
+TEST(MetricRegistry, AnUnknownMetricInASpecNamesTheLineAndListsTheKnownOnes) {
+  const auto path = std::filesystem::temp_directory_path() / "gyrofuse_unknown_metric.toml";
+  std::ofstream(path) << "name = \"x\"\n[limits.fused_arw_deg_per_sqrt_h]\nmax = 1\n[limits.arw_typo]\nmax = 2\n";
+  try {
+    (void)reports::read_spec(path);
+    FAIL() << "accepted an unknown metric";
+  } catch (const io::Error& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find(path.string() + ":4"), std::string::npos) << what;
+    EXPECT_NE(what.find("arw_typo"), std::string::npos) << what;
+    EXPECT_NE(what.find(reports::metric_ids()), std::string::npos) << what;
+  }
+}
+
+namespace {
+
+/// A 3-axis table of N gyros drawn from the array model, axis a offset by a deg/s.
+io::GyroTable model_table(const core::ArrayModel& m, long steps) {
+  io::GyroTable t;
+  t.gyros = m.gyro_count();
+  t.axes = 3;
+  std::vector<test::ModelData> axes;
+  for (int a = 0; a < 3; ++a) axes.push_back(test::draw_from_model(m, steps, 500 + static_cast<std::uint64_t>(a), a));
+  for (long k = 0; k < steps; ++k) {
+    t.t_s.push_back(static_cast<double>(k) * m.dt_s);
+    for (int a = 0; a < 3; ++a)
+      for (int i = 0; i < t.gyros; ++i) t.rate_dps.push_back(axes[static_cast<size_t>(a)].samples_dps[static_cast<size_t>(k * t.gyros + i)]);
+  }
+  return t;
+}
+
+}  // namespace
+
+TEST(Analyse, OutcomesAreKeyedByVariantAndMetricsReadThem) {
+  core::ArrayModel m;
+  m.dt_s = 0.01;
+  m.sigma_dps = {0.2, 0.25, 0.3, 0.22};
+  m.q_bias_dps2 = {1e-10, 1e-10, 1e-10, 1e-10};
+  m.p0_bias_dps2 = {1e-8, 1e-8, 1e-8, 1e-8};
+  m.rho_white = 0.0;
+  m.q_rate_dps2 = 1e-10;
+  m.p0_rate_dps2 = 1e-6;
+  const io::GyroTable table = model_table(m, 6000);
+  const auto csv = std::filesystem::temp_directory_path() / "gyrofuse_analyse_input.csv";
+  std::ofstream(csv) << "hashed, not read\n";
+  reports::ReportRequest rq;
+  rq.input = csv;
+  rq.samples = io::SampleGrid::from_table(table, m.dt_s);
+  rq.model = m;
+  rq.model_source = "test";
+  const reports::ReportData d = reports::analyse(rq);
+  ASSERT_EQ(d.methods.size(), reports::report_variants().size());
+  for (size_t i = 0; i < d.methods.size(); ++i) EXPECT_EQ(d.methods[i].id, reports::report_variants()[i].id);
+  // The reference precision metric is the worst axis of the kf-sequential row of Table 2.
+  double worst = 0.0;
+  for (int a = 0; a < 3; ++a) worst = std::max(worst, d.row(a, reports::VariantId::kKfSequential)->stats.sigma_dps);
+  EXPECT_EQ(d.metrics.at("fused_rate_precision_dps"), worst);
+  // No link and no board output: those metrics do not apply, so they are absent.
+  EXPECT_FALSE(d.metrics.contains("crc_failure_rate"));
+  EXPECT_FALSE(d.metrics.contains("residual_rms_dps"));
+  // The BLUE's static error on a constant rate is the BLUE bound (1 / sum sigma^-2)^0.5, to the
+  // 5 % that 5000 samples allow (relative sigma error 1 / sqrt(2 * 5000) = 1 %, 5 sigma).
+  double info = 0.0;
+  for (double s : m.sigma_dps) info += 1.0 / (s * s);
+  EXPECT_NEAR(d.row(0, reports::VariantId::kBlue)->stats.sigma_dps, std::sqrt(1.0 / info), 0.05 * std::sqrt(1.0 / info));
+  // summary.json is a view of the same data.
+  const nlohmann::json s = reports::summary_json(d);
+  EXPECT_EQ(s["metrics"]["fused_rate_precision_dps"]["value"].get<double>(), worst);
+  EXPECT_EQ(s["methods"].size() + s["methods_not_run"].size(), d.methods.size());
+}
