@@ -18,7 +18,8 @@ add_library(gyrofuse_reports
   src/html_report.cpp
   src/report.cpp
   src/spec.cpp
-  src/nightly.cpp)
+  src/nightly.cpp
+  src/nightly_batch.cpp)
 add_library(gyrofuse::reports ALIAS gyrofuse_reports)
 target_include_directories(gyrofuse_reports PUBLIC include)
 target_link_libraries(gyrofuse_reports

@@ -7,13 +7,17 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <nlohmann/json.hpp>
+
+#include "gyrofuse/reports/html.hpp"
+#include "gyrofuse/reports/nightly.hpp"
 
 namespace fs = std::filesystem;
 using nlohmann::json;
 
 namespace {
-int gyrofuse(const std::string& args) {
+int run_gyrofuse(const std::string& args) {
   const int status = std::system((std::string(GYROFUSE_EXE) + " " + args + " > /dev/null 2>&1").c_str());
   return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
 }
@@ -41,7 +45,7 @@ TEST(Nightly, BatchWithTrendsRegressionsAndACorruptCapture) {
     const std::string emu = std::string(GYROFUSE_EXE) + " emulate --preset mpu3300-array --pty --link " + link.string() +
                             " --duration 20 --speed 20 > /dev/null 2>&1 &";
     ASSERT_EQ(std::system(emu.c_str()), 0);
-    ASSERT_EQ(gyrofuse("capture --port " + link.string() + " --out " + (root / "night1" / "board").string() + " --duration 3"), 0);
+    ASSERT_EQ(run_gyrofuse("capture --port " + link.string() + " --out " + (root / "night1" / "board").string() + " --duration 3"), 0);
   }
   fs::create_directories(root / "night2");
   fs::copy(golden, root / "night2" / "board");
@@ -51,7 +55,7 @@ TEST(Nightly, BatchWithTrendsRegressionsAndACorruptCapture) {
   std::ofstream(root / "night2" / "broken" / "raw.gfa") << "this is not an archive";
   fs::create_directories(out / "night2__board.partial");  // what a killed run leaves behind
 
-  EXPECT_EQ(gyrofuse("nightly --captures " + root.string() + " --out " + out.string() + " --jobs 2"), 3);  // one error
+  EXPECT_EQ(run_gyrofuse("nightly --captures " + root.string() + " --out " + out.string() + " --jobs 2"), 3);  // one error
   const json listing = read(out / "nightly.json");
   ASSERT_EQ(listing["captures"].size(), 3u);
   std::map<std::string, json> by;
@@ -67,11 +71,55 @@ TEST(Nightly, BatchWithTrendsRegressionsAndACorruptCapture) {
 
   // Idempotent: nothing is reported again.
   const auto stamp = fs::last_write_time(out / "night1__board" / "summary.json");
-  EXPECT_EQ(gyrofuse("nightly --captures " + root.string() + " --out " + out.string()), 3);
+  EXPECT_EQ(run_gyrofuse("nightly --captures " + root.string() + " --out " + out.string()), 3);
   EXPECT_EQ(fs::last_write_time(out / "night1__board" / "summary.json"), stamp);
 
   // Promote night 2 as the baseline: night 2 no longer regresses against it.
-  EXPECT_EQ(gyrofuse("nightly --out " + out.string() + " --promote-baseline night2/board"), 0);
+  EXPECT_EQ(run_gyrofuse("nightly --out " + out.string() + " --promote-baseline night2/board"), 0);
   EXPECT_EQ(read(out / "baselines.json")["GF-EMU-0001"]["capture"], "night2/board");
-  EXPECT_EQ(gyrofuse("nightly --out " + out.string() + " --promote-baseline no/such"), 3);
+  EXPECT_EQ(run_gyrofuse("nightly --out " + out.string() + " --promote-baseline no/such"), 3);
+}
+
+// ---------------------------------------------------------------- the batch's parts, as a library
+
+TEST(NightlyBatch, JobPoolReportsEveryExitCodeAndKeepsEachLog) {
+  const fs::path dir = fs::temp_directory_path() / ("gyrofuse_jobs_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  std::vector<gyrofuse::reports::Job> jobs;
+  for (int i = 0; i < 5; ++i)
+    jobs.push_back({{"/bin/sh", "-c", "echo job " + std::to_string(i) + "; exit " + std::to_string(i)}, dir / (std::to_string(i) + ".log")});
+  jobs.push_back({{"/bin/sh", "-c", "kill -9 $$"}, dir / "killed.log"});
+  jobs.push_back({{(dir / "no-such-program").string()}, dir / "missing.log"});
+  std::map<size_t, int> codes;
+  gyrofuse::reports::run_jobs(jobs, 2, [&](size_t index, int code) { EXPECT_TRUE(codes.emplace(index, code).second); });
+  ASSERT_EQ(codes.size(), jobs.size());
+  for (int i = 0; i < 5; ++i) {
+    EXPECT_EQ(codes[static_cast<size_t>(i)], i);
+    std::ifstream log(dir / (std::to_string(i) + ".log"));
+    std::string line;
+    std::getline(log, line);
+    EXPECT_EQ(line, "job " + std::to_string(i));
+  }
+  EXPECT_EQ(codes[5], gyrofuse::reports::kJobKilled);
+  EXPECT_EQ(codes[6], 127);
+}
+
+TEST(NightlyBatch, AReportIsUpToDateOnlyForTheSameArchiveBytesAndToolVersion) {
+  const fs::path dir = fs::temp_directory_path() / ("gyrofuse_fresh_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir / "report");
+  const fs::path archive = dir / "raw.gfa";
+  std::ofstream(archive) << "archive bytes";
+  namespace r = gyrofuse::reports;
+  EXPECT_FALSE(r::up_to_date_summary(dir / "report", archive, "1.0"));  // no summary.json: partial or missing
+  const json summary = {{"tool", {{"version", "1.0"}}}, {"input", {{"sha256", r::sha256_file(archive)}}}};
+  std::ofstream(dir / "report" / "summary.json") << summary.dump();
+  ASSERT_TRUE(r::up_to_date_summary(dir / "report", archive, "1.0"));
+  EXPECT_EQ(*r::up_to_date_summary(dir / "report", archive, "1.0"), summary);
+  EXPECT_FALSE(r::up_to_date_summary(dir / "report", archive, "1.1"));  // another tool version
+  std::ofstream(archive, std::ios::app) << "more";
+  EXPECT_FALSE(r::up_to_date_summary(dir / "report", archive, "1.0"));  // the archive grew
+  std::ofstream(dir / "report" / "summary.json") << "{ not json";
+  EXPECT_FALSE(r::up_to_date_summary(dir / "report", archive, "1.0"));
 }

@@ -2,9 +2,11 @@
 // Nightly batches: the index of many reports, trends per board and regression flags
 // (docs/reports.md, "Nightly").
 #include <filesystem>
+#include <functional>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <optional>
+#include <span>
 #include <string>
 #include <vector>
 
@@ -39,6 +41,46 @@ inline constexpr double kRegressionFraction = 0.20;
 /// flags), trend PNGs per board, and REPORTS/nightly.json. Baselines: REPORTS/baselines.json.
 void write_nightly_index(const std::filesystem::path& reports_root, const std::vector<NightlyEntry>& entries,
                          const std::string& tool_version);
+
+/// Every capture directory under `captures_root`, sorted by name, with its report directory
+/// under `reports_root`.
+[[nodiscard]] std::vector<NightlyEntry> find_captures(const std::filesystem::path& captures_root,
+                                                      const std::filesystem::path& reports_root);
+
+/// The summary of a complete report (summary.json is written last) of the same archive bytes
+/// by the same tool version; nullopt when the report is missing, partial, unreadable or stale.
+[[nodiscard]] std::optional<nlohmann::json> up_to_date_summary(const std::filesystem::path& report_dir,
+                                                               const std::filesystem::path& archive,
+                                                               const std::string& tool_version);
+
+/// One child process of the pool: argv[0] is the executable, stdout and stderr go to `log`.
+struct Job {
+  std::vector<std::string> argv;
+  std::filesystem::path log;
+};
+/// Exit code of a job that did not exit (a signal killed it); 127: it could not be executed.
+inline constexpr int kJobKilled = -1;
+/// Runs the jobs in child processes, at most `parallel` at a time, in order; `on_done(index,
+/// exit code)` is called in the caller's thread as each ends.
+void run_jobs(std::span<const Job> jobs, int parallel, const std::function<void(std::size_t index, int exit_code)>& on_done);
+
+struct NightlyRequest {
+  std::filesystem::path captures_root, reports_root;
+  std::filesystem::path spec;  ///< empty: no verdicts
+  int jobs = 1;
+  std::string tool_version;
+  std::filesystem::path gyrofuse_exe;  ///< runs `report` for each capture in a child process
+  /// Before the first report: captures found, and how many of them need a report.
+  std::function<void(std::size_t captures, std::size_t to_report)> on_plan;
+  /// After each report: captures done, to do, and the estimated seconds left.
+  std::function<void(std::size_t done, std::size_t todo, double eta_s)> progress;
+};
+struct NightlyOutcome {
+  std::size_t captures = 0, reported_now = 0, errors = 0;
+};
+/// Reports every capture without an up-to-date report (a report becomes visible only whole:
+/// the finished directory replaces the old one), then writes the batch index.
+NightlyOutcome run_nightly(const NightlyRequest& request);
 
 /// Stores the metrics of an existing report as its board's baseline; returns the board.
 std::string promote_baseline(const std::filesystem::path& reports_root, const std::string& capture_name);

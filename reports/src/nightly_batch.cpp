@@ -1,0 +1,154 @@
+// The nightly batch: which captures need a report, a pool of child processes that report them,
+// and the swap of each finished report into place.
+#include <fcntl.h>
+#include <fmt/format.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cstring>
+#include <fstream>
+
+#include "gyrofuse/reports/html.hpp"
+#include "gyrofuse/reports/nightly.hpp"
+#include "gyrofuse/serialio/capture.hpp"
+#include "gyrofuse/serialio/error.hpp"
+
+namespace gyrofuse::reports {
+
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+json read_summary(const fs::path& dir) {
+  std::ifstream in(dir / "summary.json");
+  if (!in) return json();
+  return json::parse(in, nullptr, false);
+}
+
+std::string last_error_line(const fs::path& log) {
+  std::ifstream in(log);
+  std::string line, last = "report failed";
+  while (std::getline(in, line))
+    if (line.find("error") != std::string::npos) last = line;
+  return last;
+}
+
+pid_t spawn(const Job& job) {
+  const pid_t pid = ::fork();
+  if (pid != 0) return pid;
+  const int fd = ::open(job.log.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  if (fd >= 0) {
+    ::dup2(fd, 1);
+    ::dup2(fd, 2);
+  }
+  std::vector<std::string> args = job.argv;
+  std::vector<char*> argv;
+  for (auto& a : args) argv.push_back(a.data());
+  argv.push_back(nullptr);
+  ::execv(argv[0], argv.data());
+  ::_exit(127);
+}
+
+int exit_code(int status) { return WIFEXITED(status) ? WEXITSTATUS(status) : kJobKilled; }
+
+fs::path partial_dir(const NightlyEntry& e) { return e.report_dir.string() + ".partial"; }
+
+/// Codes of `gyrofuse report` that leave a complete report: 0, and 1 (verdict FAIL).
+bool report_written(int code, const NightlyEntry& e) {
+  return (code == 0 || code == 1) && fs::exists(partial_dir(e) / "summary.json");
+}
+
+void publish(NightlyEntry& e, int code) {
+  if (report_written(code, e)) {
+    fs::remove_all(e.report_dir);
+    fs::rename(partial_dir(e), e.report_dir);
+    e.summary = read_summary(e.report_dir);
+  } else {
+    fs::remove_all(partial_dir(e));
+    e.error = last_error_line(e.report_dir.string() + ".log");
+  }
+}
+
+}  // namespace
+
+std::vector<NightlyEntry> find_captures(const fs::path& root, const fs::path& reports_root) {
+  if (!fs::is_directory(root)) io::throw_bad_input(fmt::format("--captures {}: not a directory", root.string()));
+  std::vector<NightlyEntry> entries;
+  for (const auto& e : fs::recursive_directory_iterator(root))
+    if (e.is_directory() && io::is_capture_dir(e.path())) {
+      NightlyEntry n;
+      n.name = fs::relative(e.path(), root).string();
+      n.report_dir = reports_root / report_name(n.name);
+      entries.push_back(n);
+    }
+  std::sort(entries.begin(), entries.end(), [](const auto& a, const auto& b) { return a.name < b.name; });
+  return entries;
+}
+
+std::optional<json> up_to_date_summary(const fs::path& report_dir, const fs::path& archive, const std::string& version) {
+  const json s = read_summary(report_dir);
+  if (!s.is_object()) return std::nullopt;
+  try {
+    if (s.at("tool").at("version") == version && s.at("input").at("sha256") == sha256_file(archive)) return s;
+  } catch (const std::exception&) {
+    // a summary without these fields, or an archive that cannot be read: report again
+  }
+  return std::nullopt;
+}
+
+void run_jobs(std::span<const Job> jobs, int parallel, const std::function<void(std::size_t, int)>& on_done) {
+  std::vector<std::pair<pid_t, std::size_t>> running;
+  std::size_t next = 0;
+  while (next < jobs.size() || !running.empty()) {
+    while (next < jobs.size() && running.size() < static_cast<std::size_t>(std::max(1, parallel))) {
+      const pid_t pid = spawn(jobs[next]);
+      if (pid < 0) throw io::Error(io::ErrorKind::kBadInput, fmt::format("fork failed: {}", std::strerror(errno)));
+      running.emplace_back(pid, next++);
+    }
+    int status = 0;
+    const pid_t pid = ::waitpid(-1, &status, 0);
+    const auto it = std::find_if(running.begin(), running.end(), [&](const auto& r) { return r.first == pid; });
+    if (it == running.end()) continue;  // not one of ours (or EINTR)
+    const std::size_t index = it->second;
+    running.erase(it);
+    on_done(index, exit_code(status));
+  }
+}
+
+NightlyOutcome run_nightly(const NightlyRequest& rq) {
+  std::vector<NightlyEntry> entries = find_captures(rq.captures_root, rq.reports_root);
+  fs::create_directories(rq.reports_root);
+  std::vector<std::size_t> todo;
+  for (std::size_t i = 0; i < entries.size(); ++i) {
+    entries[i].summary = up_to_date_summary(entries[i].report_dir, rq.captures_root / entries[i].name / io::kArchiveName,
+                                            rq.tool_version);
+    if (!entries[i].summary) todo.push_back(i);
+  }
+  std::vector<Job> jobs;
+  for (std::size_t i : todo) {
+    const NightlyEntry& e = entries[i];
+    fs::remove_all(partial_dir(e));
+    Job job{{rq.gyrofuse_exe.string(), "report", (rq.captures_root / e.name).string(), "--out", partial_dir(e).string()},
+            e.report_dir.string() + ".log"};
+    if (!rq.spec.empty()) job.argv.insert(job.argv.end(), {"--spec", rq.spec.string()});
+    jobs.push_back(std::move(job));
+  }
+  if (rq.on_plan) rq.on_plan(entries.size(), todo.size());
+  const auto start = std::chrono::steady_clock::now();
+  std::size_t done = 0;
+  run_jobs(jobs, rq.jobs, [&](std::size_t j, int code) {
+    publish(entries[todo[j]], code);
+    ++done;
+    const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    if (rq.progress) rq.progress(done, todo.size(), elapsed / static_cast<double>(done) * static_cast<double>(todo.size() - done));
+  });
+  write_nightly_index(rq.reports_root, entries, rq.tool_version);
+  NightlyOutcome out{entries.size(), todo.size(), 0};
+  for (const auto& e : entries) out.errors += e.summary ? 0 : 1;
+  return out;
+}
+
+}  // namespace gyrofuse::reports
