@@ -26,13 +26,6 @@ void add_report_commands(CLI::App& app, Runner& run);
 void add_link_commands(CLI::App& app, Runner& run);
 void add_nightly_command(CLI::App& app, Runner& run);
 
-/// Reads INPUT: a capture directory or a generic CSV.
-[[nodiscard]] io::GyroTable load_input(const std::filesystem::path& input, const io::CsvReadOptions& csv = {});
-
-/// Whether INPUT is a directory (a capture) rather than a CSV; throws Error(kBadInput) when it
-/// does not exist.
-[[nodiscard]] bool input_is_directory(const std::filesystem::path& input);
-
 /// --delimiter for the commands that read a generic CSV.
 void add_csv_options(CLI::App& command, io::CsvReadOptions& options);
 
@@ -70,11 +63,12 @@ void check_link_options(const LinkOptions& options);
 /// The serial or libusb source the options name.
 [[nodiscard]] std::shared_ptr<io::LinkSource> link_source(const LinkOptions& options);
 
-/// Captures with a live status line; stops on SIGINT/SIGTERM.
-int run_capture_cli(const io::CaptureOptions& options);
+/// Capture options with a live status line on stderr that stop on SIGINT/SIGTERM.
+[[nodiscard]] io::CaptureOptions capture_options_cli();
+/// "captured ... bytes, ... frames -> DIR" after a capture.
+void print_capture_summary(const io::CaptureResult& result, const std::filesystem::path& out_dir);
 
-/// Plays the emulator until its simulation ends or stop is set; on_path gets each pty's path.
-int run_emulator(const EmulateSettings& s, const io::EmulatorOptions& eo,
-                 const std::function<void(const std::string&)>& on_path, const std::atomic<bool>& stop);
+/// The --method choices: every core::Method by name.
+[[nodiscard]] std::vector<std::string> method_choices();
 
 }  // namespace gyrofuse::app

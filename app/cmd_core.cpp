@@ -7,12 +7,14 @@
 #include <nlohmann/json.hpp>
 
 #include "app.hpp"
+#include "gyrofuse/reports/allan_report.hpp"
 #include "gyrofuse/core/allan.hpp"
 #include "gyrofuse/core/fusion.hpp"
 #include "gyrofuse/core/identify.hpp"
 #include "gyrofuse/core/simulator.hpp"
 #include "gyrofuse/serialio/error.hpp"
 #include "gyrofuse/serialio/fuse_file.hpp"
+#include "gyrofuse/serialio/inputs.hpp"
 #include "gyrofuse/serialio/model_json.hpp"
 
 namespace gyrofuse::app {
@@ -26,19 +28,6 @@ core::MotionKind motion_kind(const std::string& s) {
   if (s == "chirp") return core::MotionKind::kChirp;
   return core::MotionKind::kTable;
 }
-
-nlohmann::json reading_json(const std::optional<core::SlopeReading>& r) {
-  if (!r) return nullptr;
-  return {{"value", r->value},
-          {"tau_lo_s", r->tau_lo_s},
-          {"tau_hi_s", r->tau_hi_s},
-          {"points", r->points},
-          {"rel_uncertainty_1sigma", r->rel_uncertainty},
-          {"upper_bound", r->upper_bound},
-          {"from_total_deviation", r->from_total_deviation}};
-}
-
-nlohmann::json number_or_null(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); }
 
 /// The factory validates the model against the options; its errors name the model file.
 std::unique_ptr<core::FuserFactory> make_factory(const core::ArrayModel& model, core::FuserOptions opts,
@@ -55,119 +44,6 @@ struct AllanOptions {
   bool mdev = false, hdev = false;
   io::CsvReadOptions csv_options;
 };
-
-nlohmann::json value_or_null(const std::optional<core::SlopeReading>& s) {
-  return s ? nlohmann::json(s->value) : nlohmann::json(nullptr);
-}
-
-/// One channel of the allan JSON (docs/allan.md, "JSON of gyrofuse allan").
-nlohmann::json allan_channel_json(const std::string& name, const core::AllanCurve& curve) {
-  const core::NoiseReadings r = core::read_noise_terms(curve);
-  nlohmann::json ch;
-  ch["name"] = name;
-  for (const char* key : {"taus_s", "adev", "ci_lo", "ci_hi", "n_windows", "edf", "alpha", "totdev", "totdev_ci_lo",
-                          "totdev_ci_hi", "totdev_edf"})
-    ch[key] = nlohmann::json::array();
-  for (const auto& p : curve.points) {
-    ch["taus_s"].push_back(p.tau_s);
-    ch["adev"].push_back(p.adev);
-    ch["ci_lo"].push_back(p.ci_lo);
-    ch["ci_hi"].push_back(p.ci_hi);
-    ch["n_windows"].push_back(p.n_windows);
-    ch["edf"].push_back(p.edf);
-    ch["alpha"].push_back(p.alpha);
-    ch["totdev"].push_back(number_or_null(p.totdev));
-    ch["totdev_ci_lo"].push_back(number_or_null(p.totdev_ci_lo));
-    ch["totdev_ci_hi"].push_back(number_or_null(p.totdev_ci_hi));
-    ch["totdev_edf"].push_back(number_or_null(p.totdev_edf));
-  }
-  ch["confidence"] = curve.confidence;
-  ch["arw_deg_per_sqrt_h"] = value_or_null(r.arw_deg_per_sqrt_h);
-  ch["arw_dps_per_sqrt_hz"] = r.arw_deg_per_sqrt_h
-                                  ? nlohmann::json(core::arw_to_density_dps_per_sqrt_hz(r.arw_deg_per_sqrt_h->value))
-                                  : nlohmann::json(nullptr);
-  ch["bias_instability_deg_per_h"] = value_or_null(r.bias_instability_deg_per_h);
-  ch["bias_instability_tau_s"] = r.bias_instability_deg_per_h ? nlohmann::json(r.bias_instability_tau_s) : nlohmann::json(nullptr);
-  ch["rrw_deg_per_h_per_sqrt_h"] = value_or_null(r.rrw_deg_per_h_per_sqrt_h);
-  ch["quantization_deg"] = value_or_null(r.quantization_deg);
-  ch["fits"] = {{"arw", reading_json(r.arw_deg_per_sqrt_h)},
-                {"bias_instability", reading_json(r.bias_instability_deg_per_h)},
-                {"rrw", reading_json(r.rrw_deg_per_h_per_sqrt_h)},
-                {"quantization", reading_json(r.quantization_deg)}};
-  if (!r.bias_instability_note.empty()) ch["bias_instability_note"] = r.bias_instability_note;
-  ch["combined_fit"] = {{"quantization_deg", r.combined.quantization_deg},
-                        {"arw_deg_per_sqrt_h", r.combined.arw_deg_per_sqrt_h},
-                        {"bias_instability_deg_per_h", r.combined.bias_instability_deg_per_h},
-                        {"rrw_deg_per_h_per_sqrt_h", r.combined.rrw_deg_per_h_per_sqrt_h}};
-  return ch;
-}
-
-/// A deviation curve under its prefix: "mdev", "mdev_taus_s", "mdev_ci_lo", ...
-void add_deviation_json(nlohmann::json& ch, const std::string& prefix, const core::DeviationCurve& c) {
-  ch[prefix + "_taus_s"] = c.tau_s;
-  ch[prefix] = c.dev;
-  ch[prefix + "_ci_lo"] = c.ci_lo;
-  ch[prefix + "_ci_hi"] = c.ci_hi;
-  ch[prefix + "_edf"] = c.edf;
-  ch[prefix + "_alpha"] = c.alpha;
-  ch[prefix + "_n_windows"] = c.n_windows;
-}
-
-/// A channel's samples on the grid, NaN in the gaps: the table itself when it holds one
-/// channel without gaps, else a copy into `buffer`.
-std::span<const double> channel_series(const io::GyroTable& table, const io::GyroTable::Grid& grid, int gyro, int axis,
-                                       std::vector<double>& buffer) {
-  if (table.row_width() == 1 && grid.contiguous()) return table.rate_dps;
-  table.gridded_channel(gyro, axis, grid, buffer);
-  return buffer;
-}
-
-int run_allan(const AllanOptions& o) {
-  const io::GyroTable table = load_input(o.input, o.csv_options);
-  const double period = table.period_s();
-  if (period <= 0.0) io::throw_bad_input(fmt::format("{}: at least 2 samples are needed", o.input));
-  const core::TauGrid tau_grid = o.taus == "all"     ? core::TauGrid::kAll
-                                 : o.taus == "dense" ? core::TauGrid::kDense
-                                                     : core::TauGrid::kOctave;
-  const io::GyroTable::Grid grid = table.grid(period);
-  const auto names = io::channel_names(table.gyros, table.axes);
-  nlohmann::json doc;
-  doc["input"] = o.input;
-  doc["tau0_s"] = period;
-  doc["ci_method"] = core::kAllanCiMethod;
-  doc["mdev_computed"] = o.mdev;
-  doc["hdev_computed"] = o.hdev;
-  doc["units"] = {{"adev", "deg/s"}, {"arw", "deg/sqrt(h)"}, {"arw_density", "deg/s/sqrt(Hz)"},
-                  {"bias_instability", "deg/h"}, {"rrw", "deg/h/sqrt(h)"}, {"quantization", "deg"}};
-  std::unique_ptr<io::CsvWriter> csv;
-  if (!o.csv.empty())
-    csv = std::make_unique<io::CsvWriter>(
-        o.csv, std::vector<std::string>{"channel", "tau_s", "adev_dps", "ci_lo_dps", "ci_hi_dps", "n_windows", "edf"});
-  nlohmann::json channels = nlohmann::json::array();
-  std::vector<double> buffer;
-  for (int a = 0; a < table.axes; ++a) {
-    for (int i = 0; i < table.gyros; ++i) {
-      const std::span<const double> series = channel_series(table, grid, i, a, buffer);
-      const core::AllanCurve curve = core::overlapping_adev(series, period, tau_grid);
-      if (csv)
-        for (const auto& p : curve.points) {
-          const double row[] = {static_cast<double>(channels.size()), p.tau_s, p.adev, p.ci_lo, p.ci_hi,
-                                static_cast<double>(p.n_windows), p.edf};
-          csv->row(row);
-        }
-      nlohmann::json ch = allan_channel_json(names[static_cast<size_t>(table.axes == 3 ? i * 3 + a : i)], curve);
-      if (o.mdev) add_deviation_json(ch, "mdev", core::modified_adev(series, period, tau_grid));
-      if (o.hdev) add_deviation_json(ch, "hdev", core::overlapping_hdev(series, period, tau_grid));
-      channels.push_back(std::move(ch));
-    }
-  }
-  doc["channels"] = std::move(channels);
-  std::ofstream out(o.json);
-  out << doc.dump(2) << '\n';
-  if (!out) io::throw_bad_input(fmt::format("{}: write failed", o.json));
-  if (csv) csv->close();
-  return kOk;
-}
 
 }  // namespace
 
@@ -223,33 +99,9 @@ void add_core_commands(CLI::App& app, Runner& run) {
           }
           spec.motion = {seg};
         }
-        core::ArraySimulator sim(spec);
-        const int n = sim.gyro_count();
-        std::vector<std::string> header = {"t_s"};
-        for (const auto& name : io::channel_names(n, 3)) header.push_back(name);
-        io::CsvWriter out(o->out, header);
-        std::unique_ptr<io::CsvWriter> truth;
-        if (!o->truth.empty())
-          truth = std::make_unique<io::CsvWriter>(o->truth, std::vector<std::string>{"t_s", "rate_dps_x", "rate_dps_y", "rate_dps_z"});
-        std::vector<double> measured(static_cast<size_t>(3 * n)), row(static_cast<size_t>(3 * n + 1));
-        std::array<double, 3> truth_dps{};
-        double t = 0.0;
-        while (sim.next(t, truth_dps, measured)) {
-          row[0] = t;
-          for (int i = 0; i < n; ++i)
-            for (int a = 0; a < 3; ++a)
-              row[static_cast<size_t>(1 + 3 * i + a)] = measured[static_cast<size_t>(a * n + i)];
-          out.row(row);
-          if (truth) {
-            const double tr[4] = {t, truth_dps[0], truth_dps[1], truth_dps[2]};
-            truth->row(tr);
-          }
-        }
-        out.close();
-        if (truth) truth->close();
-        if (!o->model_out.empty()) io::write_model(o->model_out, sim.true_model(), "simulate: true model of " + o->preset);
-        fmt::print("simulated {} samples of {} gyros x 3 axes at {} Hz -> {}\n", sim.sample_count(), n, spec.rate_hz,
-                   o->out);
+        io::SimulationFiles files{o->out, o->truth, o->model_out, "simulate: true model of " + o->preset};
+        const std::size_t samples = io::write_simulation(spec, files);
+        fmt::print("simulated {} samples of {} gyros x 3 axes at {} Hz -> {}\n", samples, spec.gyros.size(), spec.rate_hz, o->out);
         return kOk;
       };
     });
@@ -265,8 +117,8 @@ void add_core_commands(CLI::App& app, Runner& run) {
     auto o = std::make_shared<Opts>();
     CLI::App* c = app.add_subcommand("fuse", "Fuse the gyros of a CSV with one reference method (docs/fusion.md)");
     c->add_option("INPUT", o->input, "Generic CSV")->required();
-    c->add_option("--method", o->method, "mean, blue, kf-sequential, kf-batch or kf-dynamic")
-        ->check(CLI::IsMember({"mean", "blue", "kf-sequential", "kf-batch", "kf-dynamic"}))
+    c->add_option("--method", o->method, "Fusion method (docs/fusion.md)")
+        ->check(CLI::IsMember(method_choices()))
         ->capture_default_str();
     c->add_option("--model", o->model, "model.json (docs/model-json.md)")->required();
     c->add_option("--out", o->out, "Output CSV t_s,rate_dps[_x|_y|_z],sigma_dps[...]")->required();
@@ -285,7 +137,7 @@ void add_core_commands(CLI::App& app, Runner& run) {
             io::throw_bad_input(fmt::format("{}: {} gyros, but {} describes {}", o->input, gyros, o->model,
                                             model.gyro_count()));
         };
-        if (input_is_directory(o->input)) {
+        if (io::input_is_directory(o->input)) {
           const io::GyroTable table = io::decode_capture(o->input).table;
           check_gyros(table.gyros);
           (void)io::fuse_table(table, *factory, arith, o->out, o->input);
@@ -301,18 +153,28 @@ void add_core_commands(CLI::App& app, Runner& run) {
 
   // ------------------------------------------------------------------ allan
   {
-    auto o = std::make_shared<AllanOptions>();
+    struct Opts {
+      reports::AllanRequest rq;
+      std::string taus = "octave";
+    };
+    auto o = std::make_shared<Opts>();
     CLI::App* c = app.add_subcommand("allan", "Overlapping Allan deviation and IEEE 952 noise terms (docs/allan.md)");
-    c->add_option("INPUT", o->input, "Generic CSV or capture directory")->required();
+    c->add_option("INPUT", o->rq.input, "Generic CSV or capture directory")->required();
     c->add_option("--taus", o->taus, "tau grid: octave, dense (10 per decade) or all")
         ->check(CLI::IsMember({"octave", "dense", "all"}))
         ->capture_default_str();
-    c->add_option("--json", o->json, "Output JSON")->required();
-    c->add_option("--csv", o->csv, "Output CSV: channel,tau_s,adev_dps,ci_lo_dps,ci_hi_dps,n_windows,edf");
-    c->add_flag("--mdev", o->mdev, "Also the modified Allan deviation (NIST SP 1065 eq. 15)");
-    c->add_flag("--hdev", o->hdev, "Also the overlapping Hadamard deviation (NIST SP 1065 eq. 18)");
-    add_csv_options(*c, o->csv_options);
-    c->callback([o, &run] { run = [o] { return run_allan(*o); }; });
+    c->add_option("--json", o->rq.json_out, "Output JSON")->required();
+    c->add_option("--csv", o->rq.csv_out, "Output CSV: channel,tau_s,adev_dps,ci_lo_dps,ci_hi_dps,n_windows,edf");
+    c->add_flag("--mdev", o->rq.mdev, "Also the modified Allan deviation (NIST SP 1065 eq. 15)");
+    c->add_flag("--hdev", o->rq.hdev, "Also the overlapping Hadamard deviation (NIST SP 1065 eq. 18)");
+    add_csv_options(*c, o->rq.csv);
+    c->callback([o, &run] {
+      run = [o] {
+        o->rq.taus = o->taus == "all" ? core::TauGrid::kAll : o->taus == "dense" ? core::TauGrid::kDense : core::TauGrid::kOctave;
+        reports::write_allan(o->rq);
+        return kOk;
+      };
+    });
   }
 
   // ------------------------------------------------------------------ identify
@@ -333,20 +195,9 @@ void add_core_commands(CLI::App& app, Runner& run) {
     add_csv_options(*c, o->csv);
     c->callback([o, &run] {
       run = [o] {
-        const io::GyroTable table = load_input(o->input, o->csv);
-        const double period = table.period_s();
-        if (period <= 0.0) io::throw_bad_input(fmt::format("{}: at least 2 samples are needed", o->input));
-        const io::GyroTable::Grid grid = table.grid(period);
-        std::vector<std::vector<double>> axes;
-        for (int a = 0; a < table.axes; ++a) axes.push_back(table.gridded_axis(a, grid));
-        core::IdentifiedModel id;
-        try {
-          id = core::identify_model(axes, table.gyros, period, o->q_rate_dps2);
-        } catch (const std::invalid_argument& e) {
-          io::throw_bad_input(fmt::format("{}: {}", o->input, e.what()));
-        }
+        const core::IdentifiedModel id = io::identify_input(o->input, o->csv, o->q_rate_dps2);
         io::write_model(o->out, id.model, "identify " + o->input, id.uncertainty);
-        fmt::print("identified {} gyros from {} samples -> {}\n", table.gyros, table.samples(), o->out);
+        fmt::print("identified {} gyros -> {}\n", id.model.gyro_count(), o->out);
         return kOk;
       };
     });

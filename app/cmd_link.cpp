@@ -18,6 +18,7 @@
 #include "gyrofuse/serialio/emulator.hpp"
 #include "gyrofuse/serialio/error.hpp"
 #include "gyrofuse/serialio/model_json.hpp"
+#include "gyrofuse/serialio/playback.hpp"
 
 namespace gyrofuse::app {
 
@@ -31,49 +32,6 @@ std::pair<double, double> parse_at(const std::string& text, const std::string& o
   const size_t colon = text.find(':');
   if (colon == std::string::npos) throw CLI::ValidationError(option, fmt::format("'{}' must be T:D (seconds)", text));
   return {parse_duration_s(text.substr(0, colon), option), parse_duration_s(text.substr(colon + 1), option)};
-}
-
-/// A pseudo-terminal whose slave is raw from the start, so no line discipline touches a byte.
-struct Pty {
-  int master = -1, slave = -1;
-  std::string path;
-  void open_new() {
-    termios tio{};
-    cfmakeraw(&tio);
-    char name[256] = {};
-    if (openpty(&master, &slave, name, &tio, nullptr) != 0)
-      throw io::Error(io::ErrorKind::kLink, fmt::format("openpty failed: {}", std::strerror(errno)));
-    path = name;
-  }
-  void close_all() {
-    if (master >= 0) ::close(master);
-    if (slave >= 0) ::close(slave);
-    master = slave = -1;
-  }
-};
-
-void relink(const std::string& link, const std::string& target) {
-  if (link.empty()) return;
-  const std::string tmp = link + ".new";
-  std::filesystem::remove(tmp);
-  std::filesystem::create_symlink(target, tmp);
-  std::filesystem::rename(tmp, link);  // atomic: a reader sees the old or the new pty
-}
-
-void unlink_board(const std::string& link) {
-  std::error_code ec;
-  if (!link.empty()) std::filesystem::remove(link, ec);
-}
-
-bool write_all(int fd, const std::vector<std::uint8_t>& bytes) {
-  size_t done = 0;
-  while (done < bytes.size()) {
-    const ssize_t n = ::write(fd, bytes.data() + done, bytes.size() - done);
-    if (n < 0 && errno == EINTR) continue;
-    if (n < 0) return false;
-    done += static_cast<size_t>(n);
-  }
-  return true;
 }
 
 }  // namespace
@@ -90,70 +48,17 @@ io::EmulatorOptions emulator_options(const EmulateSettings& s) {
   return eo;
 }
 
-int run_emulator(const EmulateSettings& s, const io::EmulatorOptions& eo, const std::function<void(const std::string&)>& on_path,
-                 const std::atomic<bool>& stop) {
-  std::vector<std::pair<double, double>> pauses, disconnects;
-  for (const auto& p : s.pauses) pauses.push_back(parse_at(p, "--pause-at"));
-  for (const auto& d : s.disconnects) disconnects.push_back(parse_at(d, "--disconnect-at"));
-  io::BoardEmulator emu(eo);
-
-  Pty pty;
-  int fd = -1;
-  if (s.pty) {
-    pty.open_new();
-    fd = pty.master;
-    relink(s.link, pty.path);
-    on_path(pty.path);
-  } else {
-    std::string error;
-    auto port = io::SerialPort::open(s.port, {s.baud}, error);
-    if (!port) throw io::Error(io::ErrorKind::kLink, error);
-    fd = ::open(s.port.c_str(), O_RDWR | O_NOCTTY | O_CLOEXEC);
-    if (fd < 0) throw io::Error(io::ErrorKind::kLink, fmt::format("{}: cannot open: {}", s.port, std::strerror(errno)));
-  }
-  std::ofstream record;
-  if (!s.record.empty()) record.open(s.record, std::ios::binary);
-  const auto start = std::chrono::steady_clock::now();
-  double paused_s = 0.0;
-  std::vector<std::uint8_t> wire, clean;
-  for (int second = 0; !stop.load(); ++second) {
-    for (const auto& [at, len] : pauses)
-      if (second == static_cast<int>(at)) {
-        std::this_thread::sleep_for(std::chrono::duration<double>(len));
-        paused_s += len;
-      }
-    wire.clear();
-    clean.clear();
-    if (!emu.next_second(wire, &clean)) break;
-    if (s.speed > 0.0) {
-      const auto due = start + std::chrono::duration<double>(second / s.speed + paused_s);
-      std::this_thread::sleep_until(due);
-    }
-    for (const auto& [at, len] : disconnects)
-      if (s.pty && second == static_cast<int>(at)) {
-        // The cable is pulled: the reader sees a hang-up and, as udev removes a by-id link,
-        // the link goes too, so nobody follows it to a pty number the kernel hands out again.
-        unlink_board(s.link);
-        pty.close_all();
-        std::this_thread::sleep_for(std::chrono::duration<double>(len));
-        paused_s += len;
-        pty.open_new();  // and plugged back in, as a new device
-        fd = pty.master;
-        relink(s.link, pty.path);
-        on_path(pty.path);
-      }
-    if (!write_all(fd, wire)) throw io::Error(io::ErrorKind::kLink, fmt::format("write to the port failed: {}", std::strerror(errno)));
-    if (record) record.write(reinterpret_cast<const char*>(clean.data()), static_cast<std::streamsize>(clean.size()));
-  }
-  if (s.pty) {
-    ::tcdrain(fd);
-    std::this_thread::sleep_for(std::chrono::milliseconds(300));  // let the reader drain the pty
-    unlink_board(s.link);
-    pty.close_all();
-  } else {
-    ::close(fd);
-  }
-  return kOk;
+io::PlaybackOptions playback_options(const EmulateSettings& s) {
+  io::PlaybackOptions po;
+  po.pty = s.pty;
+  po.port = s.port;
+  po.baud = s.baud;
+  po.link = s.link;
+  po.record = s.record;
+  po.speed = s.speed;
+  for (const auto& p : s.pauses) po.pauses_s.push_back(parse_at(p, "--pause-at"));
+  for (const auto& d : s.disconnects) po.disconnects_s.push_back(parse_at(d, "--disconnect-at"));
+  return po;
 }
 
 void add_link_options(CLI::App& c, LinkOptions& o) {
@@ -175,8 +80,8 @@ std::shared_ptr<io::LinkSource> link_source(const LinkOptions& o) {
   return io::usb_source(*io::parse_usb_id(o.usb, error));
 }
 
-int run_capture_cli(const io::CaptureOptions& base) {
-  io::CaptureOptions o = base;
+io::CaptureOptions capture_options_cli() {
+  io::CaptureOptions o;
   o.stop = &g_stop;
   const bool tty = ::isatty(STDERR_FILENO) == 1;
   o.status = [tty](const io::CaptureStatus& s) {
@@ -190,11 +95,13 @@ int run_capture_cli(const io::CaptureOptions& base) {
   };
   std::signal(SIGINT, on_signal);
   std::signal(SIGTERM, on_signal);
-  const io::CaptureResult r = io::run_capture(o);
-  if (tty) std::fprintf(stderr, "\n");
+  return o;
+}
+
+void print_capture_summary(const io::CaptureResult& r, const std::filesystem::path& out_dir) {
+  if (::isatty(STDERR_FILENO) == 1) std::fprintf(stderr, "\n");
   fmt::print("captured {} bytes, {} good frames, {} CRC failures, {} gaps, {} unplugs -> {}\n", r.stats.bytes_total,
-             r.stats.frames_good, r.stats.frames_rejected_crc, r.stats.sequence_gaps, r.unplugs, o.out_dir.string());
-  return kOk;
+             r.stats.frames_good, r.stats.frames_rejected_crc, r.stats.sequence_gaps, r.unplugs, out_dir.string());
 }
 
 void add_link_commands(CLI::App& app, Runner& run) {
@@ -214,7 +121,7 @@ void add_link_commands(CLI::App& app, Runner& run) {
     c->add_option("--link", s->link, "With --pty: keep this symlink pointing at the current pty (like /dev/serial/by-id)");
     c->add_option("--record", s->record, "Also write the clean byte stream, before faults, to this file");
     c->add_option("--onboard-method", s->onboard_method, "The firmware's fusion, run in float32 and announced in housekeeping")
-        ->check(CLI::IsMember({"mean", "blue", "kf-sequential", "kf-batch", "kf-dynamic"}))
+        ->check(CLI::IsMember(method_choices()))
         ->capture_default_str();
     c->add_flag("--onboard-steady-state", s->onboard_steady, "The firmware runs constant gains (kf-sequential, kf-dynamic)");
     c->add_option("--bit-flip-rate", s->faults.bit_flip_rate, "Probability per byte of a flipped bit")->check(CLI::Range(0.0, 1.0));
@@ -228,10 +135,11 @@ void add_link_commands(CLI::App& app, Runner& run) {
       run = [s] {
         std::signal(SIGINT, on_signal);
         std::signal(SIGTERM, on_signal);
-        return run_emulator(*s, emulator_options(*s), [](const std::string& path) {
+        io::play_board(playback_options(*s), emulator_options(*s), [](const std::string& path) {
           fmt::print("pty: {}\n", path);
           std::fflush(stdout);
         }, g_stop);
+        return kOk;
       };
     });
   }
@@ -247,12 +155,13 @@ void add_link_commands(CLI::App& app, Runner& run) {
     c->callback([o, &run] {
       check_link_options(*o);
       run = [o] {
-        io::CaptureOptions co;
+        io::CaptureOptions co = capture_options_cli();
         co.source = link_source(*o);
         co.out_dir = o->out;
         co.duration_s = o->duration.empty() ? 0.0 : parse_duration_s(o->duration, "--duration");
         co.tool_version = kVersion;
-        return run_capture_cli(co);
+        print_capture_summary(io::run_capture(co), co.out_dir);
+        return kOk;
       };
     });
   }

@@ -4,21 +4,15 @@
 #include <cstdlib>
 
 #include "app.hpp"
-#include "gyrofuse/serialio/capture.hpp"
+#include "gyrofuse/core/fusion.hpp"
 #include "gyrofuse/serialio/error.hpp"
 
 namespace gyrofuse::app {
 
-bool input_is_directory(const std::filesystem::path& input) {
-  std::error_code ec;
-  if (!std::filesystem::exists(input, ec))
-    io::throw_bad_input(fmt::format("{}: no such file or capture directory", input.string()));
-  return std::filesystem::is_directory(input, ec);
-}
-
-io::GyroTable load_input(const std::filesystem::path& input, const io::CsvReadOptions& csv) {
-  if (input_is_directory(input)) return io::decode_capture(input).table;
-  return io::read_gyro_csv(input, csv);
+std::vector<std::string> method_choices() {
+  std::vector<std::string> names;
+  for (core::Method m : core::kAllMethods) names.emplace_back(core::method_name(m));
+  return names;
 }
 
 void add_csv_options(CLI::App& command, io::CsvReadOptions& options) {

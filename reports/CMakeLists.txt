@@ -19,7 +19,9 @@ add_library(gyrofuse_reports
   src/report.cpp
   src/spec.cpp
   src/nightly.cpp
-  src/nightly_batch.cpp)
+  src/nightly_batch.cpp
+  src/workflows.cpp
+  src/allan_report.cpp)
 add_library(gyrofuse::reports ALIAS gyrofuse_reports)
 target_include_directories(gyrofuse_reports PUBLIC include)
 target_link_libraries(gyrofuse_reports

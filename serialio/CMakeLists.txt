@@ -22,7 +22,10 @@ add_library(gyrofuse_serialio
   src/emulator.cpp
   src/capture.cpp
   src/sample_grid.cpp
-  src/fuse_file.cpp)
+  src/fuse_file.cpp
+  src/inputs.cpp
+  src/playback.cpp
+  src/atomic_file.cpp)
 add_library(gyrofuse::serialio ALIAS gyrofuse_serialio)
 target_include_directories(gyrofuse_serialio PUBLIC include)
 target_link_libraries(gyrofuse_serialio

@@ -6,6 +6,7 @@
 
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <nlohmann/json.hpp>
 
 #include "gyrofuse/reports/spec.hpp"
@@ -67,6 +68,32 @@ TEST(Spec, VerdictListsFailuresFirstWithMargins) {
   for (const auto& c : v.checks) missing_reported |= c.text.find("not measured") != std::string::npos;
   EXPECT_TRUE(missing_reported);
   EXPECT_TRUE(reports::evaluate(spec, {{"max_gap_s", 2.0}, {"fused_rate_precision_dps", 0.1}, {"fused_bias_instability_deg_per_h", 2.9}}).pass);
+}
+
+TEST(Spec, ALimitOutOfReachOfTheCaptureIsSkippedOnlyWhenAsked) {
+  // GIVEN a bias-instability limit that needs 2 h of static data and a 400 s capture
+  const auto spec = reports::read_spec(write("reach.toml",
+                                             "[limits.fused_bias_instability_deg_per_h]\nmax = 3\nmin_static_s = 7200\n"
+                                             "[limits.max_gap_s]\nmax = 2\n"));
+  ASSERT_EQ(spec.limits.size(), 2u);
+  const std::map<std::string, double> metrics = {{"max_gap_s", 0.5}};
+  // WHEN a checkout judges it THEN it fails, saying how much static data it needs
+  const auto strict = reports::evaluate(spec, metrics, {400.0, false});
+  EXPECT_FALSE(strict.pass);
+  EXPECT_EQ(strict.not_judged(), 0u);
+  EXPECT_NE(strict.checks[0].text.find("needs 7200 s of static data, this capture has 400 s"), std::string::npos)
+      << strict.checks[0].text;
+  // WHEN the demo judges it THEN it is listed last as not checked and the verdict rests on the rest
+  const auto lenient = reports::evaluate(spec, metrics, {400.0, true});
+  EXPECT_TRUE(lenient.pass);
+  EXPECT_EQ(lenient.not_judged(), 1u);
+  EXPECT_FALSE(lenient.checks.back().judged);
+  EXPECT_EQ(lenient.checks.back().limit.metric, "fused_bias_instability_deg_per_h");
+  // A capture with enough static data is judged even when lenient: a missing value then fails.
+  EXPECT_FALSE(reports::evaluate(spec, metrics, {7200.0, true}).pass);
+  EXPECT_TRUE(reports::evaluate(spec, {{"max_gap_s", 0.5}, {"fused_bias_instability_deg_per_h", 2.0}}, {7200.0, true}).pass);
+  EXPECT_NE(error_of(write("neg.toml", "[limits.max_gap_s]\nmax = 2\nmin_static_s = -1\n")).find(":3: limits.max_gap_s.min_static_s must be positive"),
+            std::string::npos);
 }
 
 // A board over a pty: a spec it meets gives exit 0, a spec it cannot meet gives exit 1 with the

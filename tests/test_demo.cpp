@@ -38,6 +38,12 @@ TEST(Demo, EmulatesCapturesAndReportsTheBoard) {
   ASSERT_EQ(gyrofuse::test::wait_exit(pid), 0);
   std::ifstream in_log(log);
   const std::string printed((std::istreambuf_iterator<char>(in_log)), std::istreambuf_iterator<char>());
+  // The product's answer comes first: the verdict against the preset's shipped spec, with the
+  // limit a 400 s capture cannot reach (bias instability needs hours) listed as not checked.
+  EXPECT_EQ(printed.find("demo verdict: PASS against \"L3G4200D six-gyro board\""), printed.find("demo verdict:")) << printed;
+  EXPECT_NE(printed.find("demo verdict: PASS"), std::string::npos) << printed;
+  EXPECT_NE(printed.find("  not checked fused_bias_instability_deg_per_h: needs 7200 s"), std::string::npos) << printed;
+  EXPECT_NE(printed.find("  pass fused_rate_precision_dps = "), std::string::npos) << printed;
   std::smatch where;
   ASSERT_TRUE(std::regex_search(printed, where, std::regex("demo report: (\\S+index\\.html)"))) << printed;
   EXPECT_EQ(fs::path(where[1].str()), fs::absolute(out / "report" / "index.html"));
@@ -46,6 +52,10 @@ TEST(Demo, EmulatesCapturesAndReportsTheBoard) {
 
   std::ifstream in(out / "report" / "summary.json");
   const json s = json::parse(in);
+  EXPECT_EQ(s["verdict"]["result"], "PASS");
+  // Static: the 300 s at rest and the programme's first 5 s at 0 deg/s, less 10 s of settling;
+  // none of the programme's later plateaus holds for more than 10 s.
+  EXPECT_NEAR(s["static_duration"]["value"].get<double>(), 295.0, 0.015);
   EXPECT_EQ(s["input"]["samples"].get<int>(), 40000);  // 400 s at 100 Hz
   EXPECT_EQ(s["link"]["frames_rejected_crc"].get<int>(), 0);
   EXPECT_EQ(s["link"]["sequence_gaps"].get<int>(), 0);

@@ -221,6 +221,8 @@ ReportData analyse(const ReportRequest& rq) {
   d.model = detail::report_model(rq, progress, d.model_source);
   d.references = detail::error_references(rq, d.model.dt_s);
   d.input = input_summary(rq);
+  d.static_s = INFINITY;
+  for (const ErrorReference& r : d.references) d.static_s = std::min(d.static_s, static_cast<double>(r.static_slots()) * g.dt_s());
   d.has_truth = rq.truth.has_value();
   d.has_onboard_stream = g.has_onboard();
   d.link = rq.link;
@@ -249,7 +251,7 @@ ReportData analyse(const ReportRequest& rq) {
   d.theory = theory_of(d);
   add_traces(d, g);
   d.metrics = detail::measure_metrics(d);
-  if (rq.spec) d.verdict = evaluate(*rq.spec, d.metrics);
+  if (rq.spec) d.verdict = evaluate(*rq.spec, d.metrics, {d.static_s, rq.skip_out_of_reach});
   return d;
 }
 

@@ -53,7 +53,7 @@ std::string verdict(const ReportData& d) {
   std::string h = fmt::format("<p class=\"verdict {0}\">Verdict: {0}</p><p>Spec {1} ({2})</p>\n<table><tr><th>check</th><th>result</th></tr>\n",
                               result, html_escape(d.spec->name), html_escape(d.spec->path.string()));
   for (const Check& c : d.verdict->checks)
-    h += fmt::format("<tr><td>{}</td><td>{}</td></tr>\n", html_escape(c.text), c.pass ? "pass" : "<b>FAIL</b>");
+    h += fmt::format("<tr><td>{}</td><td>{}</td></tr>\n", html_escape(c.text), !c.judged ? "not checked" : c.pass ? "pass" : "<b>FAIL</b>");
   return h + "</table>\n";
 }
 

@@ -10,6 +10,7 @@
 #include "gyrofuse/render/renderer.hpp"
 #include "gyrofuse/reports/html.hpp"
 #include "gyrofuse/reports/metrics.hpp"
+#include "gyrofuse/serialio/atomic_file.hpp"
 #include "gyrofuse/serialio/error.hpp"
 
 namespace gyrofuse::reports {
@@ -33,11 +34,6 @@ json read_json(const std::filesystem::path& p) {
   std::ifstream in(p);
   if (!in) return json();
   return json::parse(in, nullptr, false);
-}
-void write_text(const std::filesystem::path& p, const std::string& text) {
-  const auto tmp = p.string() + ".partial";
-  std::ofstream(tmp) << text;
-  std::filesystem::rename(tmp, p);
 }
 }  // namespace
 
@@ -198,8 +194,8 @@ void write_nightly_index(const std::filesystem::path& root, const std::vector<Ni
     html += "<p><img src=\"" + html_escape(file) + "\" alt=\"" + html_escape(file) + "\"></p>\n";
   }
   html += "</body></html>\n";
-  write_text(root / "index.html", html);
-  write_text(root / "nightly.json", json({{"tool_version", version}, {"captures", listing}}).dump(2) + "\n");
+  io::write_file_atomically(root / "index.html", html);
+  io::write_file_atomically(root / "nightly.json", json({{"tool_version", version}, {"captures", listing}}).dump(2) + "\n");
 }
 
 std::string promote_baseline(const std::filesystem::path& root, const std::string& capture_name) {
@@ -210,7 +206,7 @@ std::string promote_baseline(const std::filesystem::path& root, const std::strin
   if (!baselines.is_object()) baselines = json::object();
   const std::string board = board_of(s);
   baselines[board] = {{"capture", capture_name}, {"metrics", s["metrics"]}};
-  write_text(root / "baselines.json", baselines.dump(2) + "\n");
+  io::write_file_atomically(root / "baselines.json", baselines.dump(2) + "\n");
   return board;
 }
 

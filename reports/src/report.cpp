@@ -1,27 +1,9 @@
 // write_report(): analyse, then the three views, each file under a temporary name first.
 #include "gyrofuse/reports/report.hpp"
 
-#include <fmt/format.h>
-
-#include <fstream>
-
-#include "gyrofuse/serialio/error.hpp"
+#include "gyrofuse/serialio/atomic_file.hpp"
 
 namespace gyrofuse::reports {
-
-namespace {
-
-void write_atomically(const std::filesystem::path& path, const std::string& text) {
-  const auto tmp = path.string() + ".partial";
-  {
-    std::ofstream out(tmp, std::ios::binary);
-    out << text;
-    if (!out) io::throw_bad_input(fmt::format("{}: write failed", tmp));
-  }
-  std::filesystem::rename(tmp, path);
-}
-
-}  // namespace
 
 ReportResult write_report(const ReportRequest& rq) {
   const ReportData data = analyse(rq);
@@ -32,8 +14,8 @@ ReportResult write_report(const ReportRequest& rq) {
   nlohmann::json summary = summary_json(data);
   const std::string html = report_html(data, figures);
   for (const Figure& f : figures) std::filesystem::rename(rq.out_dir / (f.file + ".partial"), rq.out_dir / f.file);
-  write_atomically(rq.out_dir / "index.html", html);
-  write_atomically(rq.out_dir / "summary.json", summary.dump(2) + "\n");
+  io::write_file_atomically(rq.out_dir / "index.html", html);
+  io::write_file_atomically(rq.out_dir / "summary.json", summary.dump(2) + "\n");
   return {std::move(summary), rq.out_dir / "index.html", data.verdict};
 }
 

@@ -43,10 +43,12 @@ Spec read_spec(const std::filesystem::path& path) {
         l.line = static_cast<long>(limit.source().begin.line);
         for (const auto& [bound, value] : *limit.as_table()) {
           const std::string b(bound.str());
-          if (b != "min" && b != "max") fail(path, value.source(), fmt::format("'{}' in limits.{}: only min and max are allowed", b, name));
+          if (b != "min" && b != "max" && b != "min_static_s")
+            fail(path, value.source(), fmt::format("'{}' in limits.{}: only min, max and min_static_s are allowed", b, name));
           const auto v = value.value<double>();
           if (!v || !std::isfinite(*v)) fail(path, value.source(), fmt::format("limits.{}.{} must be a finite number", name, b));
-          (b == "min" ? l.min : l.max) = *v;
+          if (b == "min_static_s" && *v <= 0.0) fail(path, value.source(), fmt::format("limits.{}.min_static_s must be positive", name));
+          (b == "min" ? l.min : b == "max" ? l.max : l.min_static_s) = *v;
         }
         if (!l.min && !l.max) fail(path, limit.source(), fmt::format("limits.{} has neither min nor max", name));
         if (l.min && l.max && *l.min > *l.max) fail(path, limit.source(), fmt::format("limits.{}: min > max", name));
@@ -60,33 +62,63 @@ Spec read_spec(const std::filesystem::path& path) {
   return spec;
 }
 
-Verdict evaluate(const Spec& spec, const std::map<std::string, double>& metrics) {
+namespace {
+
+std::string bound_text(const Limit& l) {
+  if (l.min && l.max) return fmt::format("[{:.4g}, {:.4g}]", *l.min, *l.max);
+  return l.max ? fmt::format("<= {:.4g}", *l.max) : fmt::format(">= {:.4g}", *l.min);
+}
+
+/// Fraction of the limit left: the nearer bound's distance over its magnitude.
+double margin_of(const Limit& l, double value) {
+  double margin = INFINITY;
+  if (l.max) margin = std::min(margin, (*l.max - value) / std::max(std::abs(*l.max), 1e-300));
+  if (l.min) margin = std::min(margin, (value - *l.min) / std::max(std::abs(*l.min), 1e-300));
+  return margin;
+}
+
+Check check_limit(const Limit& l, double value, const EvaluationContext& ctx) {
+  Check c;
+  c.limit = l;
+  const MetricDef* def = find_metric(l.metric);
+  c.unit = def ? std::string(def->unit) : std::string();
+  c.value = value;
+  const bool out_of_reach = l.min_static_s && ctx.static_s < *l.min_static_s;
+  if (out_of_reach && ctx.skip_out_of_reach) {
+    c.judged = false;
+    c.margin = NAN;
+    c.text = fmt::format("{}: needs {:.0f} s of static data, this capture has {:.0f} s (limit on line {})", l.metric,
+                         *l.min_static_s, ctx.static_s, l.line);
+  } else if (!std::isfinite(value)) {
+    c.margin = -INFINITY;
+    c.text = out_of_reach ? fmt::format("{}: not measured: needs {:.0f} s of static data, this capture has {:.0f} s (limit on line {})",
+                                        l.metric, *l.min_static_s, ctx.static_s, l.line)
+                          : fmt::format("{}: not measured on this capture (limit on line {})", l.metric, l.line);
+  } else {
+    c.margin = margin_of(l, value);
+    c.pass = (!l.max || value <= *l.max) && (!l.min || value >= *l.min);
+    c.text = fmt::format("{} = {:.4g} {} (limit {} {}, margin {:+.1f} %)", l.metric, value, c.unit, bound_text(l), c.unit,
+                         100.0 * c.margin);
+  }
+  return c;
+}
+
+}  // namespace
+
+std::size_t Verdict::not_judged() const {
+  return static_cast<std::size_t>(std::count_if(checks.begin(), checks.end(), [](const Check& c) { return !c.judged; }));
+}
+
+Verdict evaluate(const Spec& spec, const std::map<std::string, double>& metrics, const EvaluationContext& ctx) {
   Verdict v;
   for (const Limit& l : spec.limits) {
-    Check c;
-    c.limit = l;
-    const MetricDef* def = find_metric(l.metric);
-    c.unit = def ? std::string(def->unit) : std::string();
     const auto it = metrics.find(l.metric);
-    c.value = it == metrics.end() ? NAN : it->second;
-    if (!std::isfinite(c.value)) {
-      c.pass = false;
-      c.margin = -INFINITY;
-      c.text = fmt::format("{}: not measured on this capture (limit on line {})", l.metric, l.line);
-    } else {
-      double margin = INFINITY;
-      if (l.max) margin = std::min(margin, (*l.max - c.value) / std::max(std::abs(*l.max), 1e-300));
-      if (l.min) margin = std::min(margin, (c.value - *l.min) / std::max(std::abs(*l.min), 1e-300));
-      c.margin = margin;
-      c.pass = (!l.max || c.value <= *l.max) && (!l.min || c.value >= *l.min);
-      const std::string bound = l.min && l.max ? fmt::format("[{:.4g}, {:.4g}]", *l.min, *l.max)
-                                : l.max ? fmt::format("<= {:.4g}", *l.max) : fmt::format(">= {:.4g}", *l.min);
-      c.text = fmt::format("{} = {:.4g} {} (limit {} {}, margin {:+.1f} %)", l.metric, c.value, c.unit, bound, c.unit, 100.0 * margin);
-    }
-    v.pass = v.pass && c.pass;
-    v.checks.push_back(c);
+    Check c = check_limit(l, it == metrics.end() ? NAN : it->second, ctx);
+    if (c.judged) v.pass = v.pass && c.pass;
+    v.checks.push_back(std::move(c));
   }
-  std::stable_sort(v.checks.begin(), v.checks.end(), [](const Check& a, const Check& b) { return !a.pass && b.pass; });
+  auto rank = [](const Check& c) { return !c.judged ? 2 : c.pass ? 1 : 0; };
+  std::stable_sort(v.checks.begin(), v.checks.end(), [&](const Check& a, const Check& b) { return rank(a) < rank(b); });
   return v;
 }
 

@@ -1,4 +1,6 @@
 // summary.json: the machine-readable view of a ReportData (docs/reports.md, "summary.json").
+#include <fmt/format.h>
+
 #include <cmath>
 
 #include "gyrofuse/reports/metrics.hpp"
@@ -79,10 +81,15 @@ void add_spec_and_verdict(json& summary, const ReportData& d) {
   json reasons = json::array(), checks = json::array();
   for (const Check& c : d.verdict->checks) {
     if (!c.pass) reasons.push_back(c.text);
-    checks.push_back({{"metric", c.limit.metric}, {"pass", c.pass}, {"value", metric(c.value, c.unit)},
-                      {"margin", std::isfinite(c.margin) ? json(c.margin) : json(nullptr)}, {"text", c.text}});
+    json check = {{"metric", c.limit.metric}, {"pass", c.pass}, {"value", metric(c.value, c.unit)},
+                  {"margin", std::isfinite(c.margin) ? json(c.margin) : json(nullptr)}, {"text", c.text}};
+    if (!c.judged) check["judged"] = false;
+    checks.push_back(std::move(check));
   }
-  if (reasons.empty()) reasons.push_back("every limit holds");
+  if (reasons.empty())
+    reasons.push_back(d.verdict->not_judged() == 0
+                          ? std::string("every limit holds")
+                          : fmt::format("every limit checked holds; {} out of reach of this capture not checked", d.verdict->not_judged()));
   summary["verdict"] = {{"result", d.verdict->pass ? "PASS" : "FAIL"}, {"reasons", reasons}, {"checks", checks}};
 }
 
@@ -149,6 +156,7 @@ json summary_json(const ReportData& d) {
   summary["metrics"] = metrics;
   add_spec_and_verdict(summary, d);
   summary["raw_rms_error"] = {{"static", metric(d.raw_static_rms_dps, "deg/s")}, {"dynamic", metric(d.raw_dynamic_rms_dps, "deg/s")}};
+  summary["static_duration"] = metric(d.static_s, "s");
   summary["methods"] = methods_json(d);
   summary["methods_not_run"] = methods_not_run_json(d);
   summary["table2"] = table2_json(d);

@@ -32,6 +32,9 @@ struct ReportRequest {
   std::optional<LinkHealth> link;
   std::optional<BoardInfo> board;
   std::optional<Spec> spec;  ///< limits for the verdict
+  /// Limits out of reach of this capture's static seconds are listed as not checked instead of
+  /// failing (the demo; EvaluationContext).
+  bool skip_out_of_reach = false;
   std::filesystem::path out_dir;
   int render_scale = 1;  ///< 2: figures at 3200 x 1800 for high-density screens and print
   std::string tool_version;

@@ -127,6 +127,7 @@ struct ReportData {
   bool has_truth = false;
   bool has_onboard_stream = false;
   std::vector<ErrorReference> references;  ///< per axis
+  double static_s = 0.0;  ///< static seconds the statistics use: the axis with the fewest
   double raw_static_rms_dps = NAN, raw_dynamic_rms_dps = NAN;
   std::vector<MethodOutcome> methods;       ///< one per report_variants(), in order
   std::vector<std::vector<Table2Row>> table2;  ///< per axis: gyros, Table 2 variants, on-board

@@ -1,0 +1,69 @@
+#pragma once
+// The jobs behind `report`, `checkout` and `demo`: each command parses its options and calls
+// one of these (docs/reports.md).
+#include <atomic>
+#include <filesystem>
+#include <functional>
+#include <string>
+
+#include "gyrofuse/reports/report.hpp"
+#include "gyrofuse/serialio/capture.hpp"
+#include "gyrofuse/serialio/csv.hpp"
+
+namespace gyrofuse::reports {
+
+/// What `gyrofuse report` is given.
+struct ReportInputs {
+  std::filesystem::path input;   ///< capture directory or generic CSV
+  std::filesystem::path out_dir;
+  std::filesystem::path truth, model, spec;  ///< empty: none
+  int render_scale = 1;
+  io::CsvReadOptions csv;
+  std::string tool_version;
+  bool skip_out_of_reach = false;
+  ProgressFn progress;
+};
+
+/// The request for an input: a capture's archive is decoded with its link health and board;
+/// its housekeeping model comes before --model (the reference reprocesses with what the board
+/// uses); a CSV is gridded on its median period.
+[[nodiscard]] ReportRequest report_request(const ReportInputs& inputs);
+
+/// report_request, then write_report.
+ReportResult report_input(const ReportInputs& inputs);
+
+struct CheckoutRequest {
+  io::CaptureOptions capture;    ///< out_dir is replaced by OUT/capture
+  std::filesystem::path out_dir; ///< OUT: capture/ and report/
+  std::filesystem::path spec;    ///< empty: no verdict
+  std::string tool_version;
+  ProgressFn progress;
+};
+struct CheckoutResult {
+  io::CaptureResult capture;
+  ReportResult report;
+};
+/// Captures into OUT/capture (a spec that does not parse fails first) and reports into
+/// OUT/report.
+CheckoutResult run_checkout(const CheckoutRequest& request);
+
+struct DemoRequest {
+  std::filesystem::path out_dir;   ///< OUT: capture/, report/ and the board's pty link
+  std::filesystem::path preset;    ///< the board's simulation spec
+  std::filesystem::path turntable; ///< turntable profile CSV, played after 300 s at rest
+  std::filesystem::path spec;      ///< the preset's shipped spec
+  double speed = 40.0;             ///< playback speed of the emulated board
+  std::string tool_version;
+  ProgressFn progress;
+  std::function<void(const std::string&)> log;  ///< "[demo] ..." lines
+};
+struct DemoResult {
+  io::CaptureResult capture;
+  ReportResult report;
+};
+/// An emulated board over a real pty: captured, its truth written beside the capture, and
+/// reported against the spec, with the limits a 400 s capture cannot reach listed as not
+/// checked (EvaluationContext::skip_out_of_reach).
+DemoResult run_demo(const DemoRequest& request);
+
+}  // namespace gyrofuse::reports

@@ -1,0 +1,171 @@
+#include "gyrofuse/reports/workflows.hpp"
+
+#include <fmt/format.h>
+
+#include <array>
+#include <thread>
+
+#include "gyrofuse/core/simulator.hpp"
+#include "gyrofuse/serialio/emulator.hpp"
+#include "gyrofuse/serialio/inputs.hpp"
+#include "gyrofuse/serialio/model_json.hpp"
+#include "gyrofuse/serialio/playback.hpp"
+
+namespace gyrofuse::reports {
+
+namespace {
+
+namespace fs = std::filesystem;
+
+void add_capture(ReportRequest& rq, const fs::path& dir) {
+  io::DecodedCapture d;
+  rq.samples = io::SampleGrid::from_capture(dir, d);
+  rq.input = dir / io::kArchiveName;
+  int unplugs = 0;
+  for (const auto& e : d.events) unplugs += e.find("\"event\":\"unplug\"") != std::string::npos ? 1 : 0;
+  rq.link = LinkHealth{d.stats, d.timeline, unplugs, d.events.size(), io::capture_start_utc(dir)};
+  if (!d.housekeeping) return;
+  const io::Housekeeping& hk = *d.housekeeping;
+  rq.board = BoardInfo{hk.serial, hk.firmware, hk.gyro_part, hk.float32, io::fusion_from_housekeeping(hk)};
+  rq.model = io::model_from_housekeeping(hk);
+  rq.model_source = fmt::format("board housekeeping (serial {})", hk.serial);
+}
+
+/// The simulator's truth for the capture's samples: the same seed replays it exactly.
+void write_truth(const core::SimulationSpec& spec, const io::DecodedCapture& decoded, const fs::path& path) {
+  core::ArraySimulator sim(spec);
+  io::CsvWriter truth(path, {"t_s", "rate_dps_x", "rate_dps_y", "rate_dps_z"});
+  std::vector<double> measured(static_cast<size_t>(3 * sim.gyro_count()));
+  std::array<double, 3> rate{};
+  double t = 0;
+  size_t k = 0;
+  while (sim.next(t, rate, measured) && k < decoded.table.samples()) {
+    const double row[4] = {decoded.table.t_s[k++], rate[0], rate[1], rate[2]};
+    truth.row(row);
+  }
+  truth.close();
+}
+
+/// The demo board: 300 s at rest, then the turntable programme on x.
+io::EmulatorOptions demo_board(const DemoRequest& rq) {
+  io::EmulatorOptions eo;
+  eo.spec = io::read_simulation_spec(rq.preset);
+  core::MotionSegment rest, table;
+  rest.kind = core::MotionKind::kStatic;
+  rest.duration_s = 300.0;
+  table.kind = core::MotionKind::kTable;
+  io::read_turntable_csv(rq.turntable, table);
+  eo.spec.motion = {rest, table};
+  eo.spec.duration_s = 400.0;
+  eo.lsb_dps = eo.spec.lsb_dps;
+  return eo;
+}
+
+/// Plays the board on a pty in a thread and captures it until the board ends.
+io::CaptureResult capture_demo_board(const DemoRequest& rq, const io::EmulatorOptions& eo, const fs::path& capture) {
+  io::PlaybackOptions po;
+  po.pty = true;
+  po.speed = rq.speed;
+  po.link = (rq.out_dir / "board-tty").string();
+  fs::remove(po.link);
+  std::atomic<bool> stop_board{false}, stop_capture{false};
+  std::exception_ptr board_error;
+  std::thread board([&] {
+    try {
+      io::play_board(po, eo, [&](const std::string& path) { if (rq.log) rq.log("board on " + path); }, stop_board);
+    } catch (...) {
+      board_error = std::current_exception();
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(500));  // the capture drains the pty
+    stop_capture = true;
+  });
+  io::CaptureOptions co;
+  co.source = io::serial_source(io::PortSpec{po.link}, {});
+  co.out_dir = capture;
+  co.stop = &stop_capture;
+  co.tool_version = rq.tool_version;
+  co.duration_s = 120.0;  // a bound in case the board never ends
+  co.status = [&rq, ticks = 0](const io::CaptureStatus& s) mutable {
+    if (++ticks % 4 == 0 && rq.log)
+      rq.log(fmt::format("capture {:.0f} s: {}, {} frames, {} samples", s.elapsed_s, s.state, s.stats.frames_good, s.samples));
+  };
+  io::CaptureResult result;
+  try {
+    result = io::run_capture(co);
+  } catch (...) {
+    stop_board = true;
+    board.join();
+    throw;
+  }
+  board.join();
+  if (board_error) std::rethrow_exception(board_error);
+  return result;
+}
+
+}  // namespace
+
+ReportRequest report_request(const ReportInputs& in) {
+  ReportRequest rq;
+  rq.progress = in.progress;
+  if (rq.progress) rq.progress("decode", in.input.string());
+  rq.input = in.input;
+  rq.render_scale = in.render_scale;
+  rq.skip_out_of_reach = in.skip_out_of_reach;
+  if (!in.spec.empty()) rq.spec = read_spec(in.spec);
+  if (!in.truth.empty()) rq.truth = io::read_truth_csv(in.truth);
+  if (!in.model.empty()) {
+    rq.model = io::read_model(in.model);
+    rq.model_source = "--model " + in.model.string();
+  }
+  if (io::input_is_directory(in.input)) {
+    add_capture(rq, in.input);
+  } else {
+    const io::GyroTable table = io::load_gyro_input(in.input, in.csv);
+    rq.samples = io::SampleGrid::from_table(table, table.period_s());
+  }
+  rq.out_dir = in.out_dir;
+  rq.tool_version = in.tool_version;
+  return rq;
+}
+
+ReportResult report_input(const ReportInputs& inputs) { return write_report(report_request(inputs)); }
+
+CheckoutResult run_checkout(const CheckoutRequest& rq) {
+  if (!rq.spec.empty()) (void)read_spec(rq.spec);  // a bad spec fails before the capture
+  io::CaptureOptions co = rq.capture;
+  co.out_dir = rq.out_dir / "capture";
+  co.tool_version = rq.tool_version;
+  fs::remove_all(co.out_dir);
+  CheckoutResult result;
+  result.capture = io::run_capture(co);
+  ReportInputs in;
+  in.input = co.out_dir;
+  in.out_dir = rq.out_dir / "report";
+  in.spec = rq.spec;
+  in.tool_version = rq.tool_version;
+  in.progress = rq.progress;
+  result.report = report_input(in);
+  return result;
+}
+
+DemoResult run_demo(const DemoRequest& rq) {
+  const fs::path capture = rq.out_dir / "capture";
+  fs::remove_all(capture);
+  fs::create_directories(rq.out_dir);
+  const io::EmulatorOptions eo = demo_board(rq);
+  DemoResult result;
+  result.capture = capture_demo_board(rq, eo, capture);
+  write_truth(eo.spec, io::decode_capture(capture), capture / "truth.csv");
+  ReportInputs in;
+  in.input = capture;
+  in.out_dir = rq.out_dir / "report";
+  in.truth = capture / "truth.csv";
+  in.spec = rq.spec;
+  in.tool_version = rq.tool_version;
+  in.skip_out_of_reach = true;
+  in.progress = rq.progress;
+  result.report = report_input(in);
+  return result;
+}
+
+}  // namespace gyrofuse::reports

@@ -1,0 +1,36 @@
+#pragma once
+// What the commands accept as INPUT: a capture directory or a generic CSV.
+#include <filesystem>
+#include <string>
+
+#include "gyrofuse/core/identify.hpp"
+#include "gyrofuse/core/simulator.hpp"
+#include "gyrofuse/serialio/csv.hpp"
+
+namespace gyrofuse::io {
+
+/// Whether INPUT is a directory (a capture) rather than a file; Error(kBadInput) when it does
+/// not exist.
+[[nodiscard]] bool input_is_directory(const std::filesystem::path& input);
+
+/// The samples of a capture directory (decoded from its archive) or of a generic CSV.
+[[nodiscard]] GyroTable load_gyro_input(const std::filesystem::path& input, const CsvReadOptions& csv = {});
+
+/// start_utc from a capture's meta.json; empty when the file or the field is missing.
+[[nodiscard]] std::string capture_start_utc(const std::filesystem::path& capture_dir);
+
+/// Identifies model.json from a static INPUT, on its median period; Error(kBadInput) naming
+/// the input when it has under 2 samples or the identification fails.
+[[nodiscard]] core::IdentifiedModel identify_input(const std::filesystem::path& input, const CsvReadOptions& csv,
+                                                   double q_rate_dps2);
+
+struct SimulationFiles {
+  std::filesystem::path samples_csv;  ///< generic CSV t_s,g1_x,...,gN_z in deg/s
+  std::filesystem::path truth_csv;    ///< empty: none; t_s,rate_dps_x,rate_dps_y,rate_dps_z
+  std::filesystem::path model_json;   ///< empty: none; the true model
+  std::string model_note;             ///< "source" written into model.json
+};
+/// Runs the simulator to its end into the files; returns the number of samples.
+std::size_t write_simulation(const core::SimulationSpec& spec, const SimulationFiles& files);
+
+}  // namespace gyrofuse::io
