@@ -1,6 +1,8 @@
 // Protocol v1 and the streaming decoder: exact byte accounting under every kind of fault.
 #include <gtest/gtest.h>
 
+#include <bit>
+
 #include <nlohmann/json.hpp>
 
 #include <algorithm>
@@ -108,6 +110,64 @@ TEST(Protocol, HousekeepingRoundTrip) {
   EXPECT_EQ(got->gyro_part, "MPU-3300");
   EXPECT_EQ(got->sigma_dps, h.sigma_dps);
   EXPECT_EQ(io::model_from_housekeeping(*got).rho_white, static_cast<double>(0.1f));
+}
+
+// The layout is written once and run both ways: every field a board sends comes back, at the
+// user-data offsets docs/protocol.md gives (N at 49, method 50, flags 51, uptime 53, dt 57).
+TEST(Protocol, EveryHousekeepingFieldRoundTripsAtItsDocumentedOffset) {
+  io::Housekeeping h;
+  h.serial = "SN\\7";
+  h.firmware = "fw";
+  h.gyro_part = "L3G4200D";
+  h.n_gyros = 3;
+  h.method = io::BoardMethod::kKfDynamic;
+  h.steady_state = true;
+  h.float32 = false;
+  h.uptime_s = 0x01020304;
+  h.dt_s = 0.0125f;
+  h.rho_white = 0.25f;
+  h.rho_bias = -0.125f;
+  h.rate_ar_coeff = 0.999f;
+  h.q_rate_dps2 = 3e-5f;
+  h.p0_rate_dps2 = 2.5f;
+  h.sigma_dps = {0.1f, 0.2f, 0.3f};
+  h.q_bias_dps2 = {1e-9f, 2e-9f, 3e-9f};
+  h.p0_bias_dps2 = {0.4f, 0.5f, 0.6f};
+  const auto bytes = io::encode(h);
+  const std::span<const std::uint8_t> user(bytes.data() + 16, io::housekeeping_user_bytes(3));
+  EXPECT_EQ(user[49], 3);
+  EXPECT_EQ(user[50], 4);
+  EXPECT_EQ(user[51], 1);  // steady state, not float32
+  EXPECT_EQ(user[53], 0x01);
+  EXPECT_EQ(user[56], 0x04);
+  std::uint32_t dt_bits = 0;
+  for (int k = 0; k < 4; ++k) dt_bits = (dt_bits << 8) | user[static_cast<size_t>(57 + k)];
+  EXPECT_EQ(std::bit_cast<float>(dt_bits), 0.0125f);
+  io::Housekeeping got;
+  ASSERT_TRUE(io::parse_housekeeping(user, got));
+  EXPECT_EQ(got.serial, "SN\\\\7");  // a backslash is shown doubled
+  EXPECT_EQ(got.gyro_part, h.gyro_part);
+  EXPECT_EQ(got.method, h.method);
+  EXPECT_EQ(got.steady_state, true);
+  EXPECT_EQ(got.float32, false);
+  EXPECT_EQ(got.uptime_s, h.uptime_s);
+  for (auto [a, b] : {std::pair{got.dt_s, h.dt_s}, {got.rho_white, h.rho_white}, {got.rho_bias, h.rho_bias},
+                      {got.rate_ar_coeff, h.rate_ar_coeff}, {got.q_rate_dps2, h.q_rate_dps2}, {got.p0_rate_dps2, h.p0_rate_dps2}})
+    EXPECT_EQ(a, b);
+  EXPECT_EQ(got.sigma_dps, h.sigma_dps);
+  EXPECT_EQ(got.q_bias_dps2, h.q_bias_dps2);
+  EXPECT_EQ(got.p0_bias_dps2, h.p0_bias_dps2);
+  // One byte short, one byte long, or an unknown method code: not a housekeeping packet.
+  EXPECT_FALSE(io::parse_housekeeping(user.first(user.size() - 1), got));
+  std::vector<std::uint8_t> longer(user.begin(), user.end());
+  longer.push_back(0);
+  EXPECT_FALSE(io::parse_housekeeping(longer, got));
+  std::vector<std::uint8_t> bad_method(user.begin(), user.end());
+  bad_method[50] = 5;
+  EXPECT_FALSE(io::parse_housekeeping(bad_method, got));
+  // The encoder runs the same checks: a model of the wrong size is refused.
+  h.sigma_dps.pop_back();
+  EXPECT_THROW((void)io::encode(h), std::invalid_argument);
 }
 
 // GIVEN a housekeeping packet with a valid CRC whose strings hold bytes that are not UTF-8

@@ -45,7 +45,23 @@ class Decoder {
   [[nodiscard]] const LinkStats& stats() const { return stats_; }
 
  private:
+  /// A packet whose header and CRC checked out, before its user data is parsed.
+  struct Packet {
+    std::uint16_t apid, sequence;
+    double time_s;       ///< CUC time
+    size_t total_bytes;  ///< marker to CRC
+    std::span<const std::uint8_t> user;
+  };
   void process(bool at_end);
+  /// Hunts for the next marker from pos_; false when there is none yet (the bytes before it
+  /// are accounted as a gap, up to 3 kept for a marker split across pushes).
+  bool find_marker(bool at_end);
+  /// At a marker: primary header, length, CRC, then dispatch. False when more bytes are needed.
+  bool decode_frame();
+  void dispatch(const Packet& packet);
+  template <typename Frame, typename Parse, typename Sink>
+  void deliver(const Packet& packet, Parse parse, std::uint64_t& count, const Sink& sink);
+  void consume(size_t bytes);
   void account_gap(size_t end);
   void reject(RejectReason reason);
   void check_sequence(std::uint16_t apid, std::uint16_t seq);
