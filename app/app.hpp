@@ -12,6 +12,7 @@
 #include "gyrofuse/serialio/csv.hpp"
 #include "gyrofuse/serialio/capture.hpp"
 #include "gyrofuse/serialio/emulator.hpp"
+#include "gyrofuse/reports/workflows.hpp"
 
 namespace gyrofuse::app {
 
@@ -67,6 +68,10 @@ void check_link_options(const LinkOptions& options);
 [[nodiscard]] io::CaptureOptions capture_options_cli();
 /// "captured ... bytes, ... frames -> DIR" after a capture.
 void print_capture_summary(const io::CaptureResult& result, const std::filesystem::path& out_dir);
+
+/// --live DIR and --live-interval S of capture and checkout; nullopt without a directory.
+[[nodiscard]] std::optional<reports::LiveOptions> live_options(const std::string& dir, double interval_s);
+void add_live_options(CLI::App& command, std::string& dir, double& interval_s, const std::string& dir_help);
 
 /// The --method choices: every core::Method by name.
 [[nodiscard]] std::vector<std::string> method_choices();

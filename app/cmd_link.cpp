@@ -145,13 +145,15 @@ void add_link_commands(CLI::App& app, Runner& run) {
   }
   {
     struct Opts : LinkOptions {
-      std::string out, duration;
+      std::string out, duration, live;
+      double live_interval_s = 10.0;
     };
     auto o = std::make_shared<Opts>();
     CLI::App* c = app.add_subcommand("capture", "Record a board over serial into a crash-safe raw archive");
     add_link_options(*c, *o);
     c->add_option("--out", o->out, "Capture directory")->required();
     c->add_option("--duration", o->duration, "Stop after this long, waiting through unplugs: seconds, or with s, m or h");
+    add_live_options(*c, o->live, o->live_interval_s, "Keep a live page of the capture in DIR/index.html");
     c->callback([o, &run] {
       check_link_options(*o);
       run = [o] {
@@ -160,7 +162,7 @@ void add_link_commands(CLI::App& app, Runner& run) {
         co.out_dir = o->out;
         co.duration_s = o->duration.empty() ? 0.0 : parse_duration_s(o->duration, "--duration");
         co.tool_version = kVersion;
-        print_capture_summary(io::run_capture(co), co.out_dir);
+        print_capture_summary(reports::capture_with_live(co, live_options(o->live, o->live_interval_s)), co.out_dir);
         return kOk;
       };
     });

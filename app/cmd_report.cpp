@@ -6,6 +6,7 @@
 #include <cstdio>
 
 #include "app.hpp"
+#include "gyrofuse/reports/live.hpp"
 #include "gyrofuse/reports/workflows.hpp"
 
 namespace gyrofuse::app {
@@ -96,6 +97,8 @@ void add_report_command(CLI::App& app, Runner& run) {
 void add_checkout_command(CLI::App& app, Runner& run) {
   struct Opts : LinkOptions {
     std::string out, duration, spec;
+    bool live = false;
+    double live_interval_s = 10.0;
   };
   auto o = std::make_shared<Opts>();
   CLI::App* c = app.add_subcommand("checkout", "Capture a board, report it and give a PASS/FAIL verdict (exit 0 PASS, 1 FAIL)");
@@ -103,6 +106,10 @@ void add_checkout_command(CLI::App& app, Runner& run) {
   c->add_option("--duration", o->duration, "Capture length: seconds, or with s, m or h")->required();
   c->add_option("--out", o->out, "Directory for capture/ and report/")->required();
   c->add_option("--spec", o->spec, "spec.toml with the limits (assets/specs/)");
+  c->add_flag("--live", o->live, "Keep a live page of the capture in OUT/live/index.html");
+  c->add_option("--live-interval", o->live_interval_s, "Seconds between refreshes of the live page")
+      ->check(CLI::Range(1.0, 3600.0))
+      ->capture_default_str();
   c->callback([o, &run] {
     check_link_options(*o);
     run = [o] {
@@ -114,6 +121,7 @@ void add_checkout_command(CLI::App& app, Runner& run) {
       rq.spec = o->spec;
       rq.tool_version = kVersion;
       rq.progress = stage_printer();
+      rq.live = live_options(o->live ? (std::filesystem::path(o->out) / "live").string() : "", o->live_interval_s);
       const reports::CheckoutResult r = reports::run_checkout(rq);
       end_progress_line();
       print_capture_summary(r.capture, rq.out_dir / "capture");
@@ -147,10 +155,26 @@ void add_demo_command(CLI::App& app, Runner& run) {
   });
 }
 
+void add_live_page_command(CLI::App& app, Runner& run) {
+  auto o = std::make_shared<reports::LivePageOptions>();
+  CLI::App* c = app.add_subcommand("live-page", "Write the live page of a capture once (capture --live runs it every interval)");
+  c->add_option("CAPTURE", o->capture_dir, "Capture directory, possibly still being written")->required();
+  c->add_option("--out", o->live_dir, "Directory of the page")->required();
+  c->add_option("--refresh", o->refresh_s, "Reload interval the page asks of the browser, s")->check(CLI::Range(1.0, 3600.0))->capture_default_str();
+  c->add_option("--window", o->window_s, "Span of the traces, s")->check(CLI::Range(1.0, 3600.0))->capture_default_str();
+  c->callback([o, &run] {
+    run = [o] {
+      reports::write_live_page(*o);
+      return kOk;
+    };
+  });
+}
+
 }  // namespace
 
 void add_report_commands(CLI::App& app, Runner& run) {
   add_report_command(app, run);
+  add_live_page_command(app, run);
   add_checkout_command(app, run);
   add_demo_command(app, run);
 }

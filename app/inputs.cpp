@@ -15,6 +15,18 @@ std::vector<std::string> method_choices() {
   return names;
 }
 
+std::optional<reports::LiveOptions> live_options(const std::string& dir, double interval_s) {
+  if (dir.empty()) return std::nullopt;
+  return reports::LiveOptions{dir, interval_s, std::filesystem::read_symlink("/proc/self/exe")};
+}
+
+void add_live_options(CLI::App& command, std::string& dir, double& interval_s, const std::string& dir_help) {
+  command.add_option("--live", dir, dir_help);
+  command.add_option("--live-interval", interval_s, "Seconds between refreshes of the live page")
+      ->check(CLI::Range(1.0, 3600.0))
+      ->capture_default_str();
+}
+
 void add_csv_options(CLI::App& command, io::CsvReadOptions& options) {
   command
       .add_option_function<std::string>(

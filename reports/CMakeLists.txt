@@ -21,7 +21,8 @@ add_library(gyrofuse_reports
   src/nightly.cpp
   src/nightly_batch.cpp
   src/workflows.cpp
-  src/allan_report.cpp)
+  src/allan_report.cpp
+  src/live.cpp)
 add_library(gyrofuse::reports ALIAS gyrofuse_reports)
 target_include_directories(gyrofuse_reports PUBLIC include)
 target_link_libraries(gyrofuse_reports

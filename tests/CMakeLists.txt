@@ -22,7 +22,8 @@ add_executable(gyrofuse_tests
   test_onboard.cpp
   test_fuse_file.cpp
   test_allan_ci.cpp
-  test_report_stats.cpp)
+  test_report_stats.cpp
+  test_live.cpp)
 find_package(PNG REQUIRED)
 find_package(nlohmann_json 3.10 REQUIRED)
 find_package(fmt REQUIRED)

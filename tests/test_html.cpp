@@ -7,6 +7,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <array>
 #include <cstring>
 #include <chrono>
@@ -194,4 +195,39 @@ TEST(Html, ReportLoadsCleanlyInChromium) {
     }
   EXPECT_GT(dark, 500);
   EXPECT_GT(white, 50000);
+}
+
+// GIVEN the live page of a capture WHEN Chromium opens it from disk THEN its figures load with
+// no console error, and it reloads by itself at the interval it was written with (no server).
+TEST(Html, LivePageLoadsAndReloadsItselfInChromium) {
+  const fs::path dir = fs::temp_directory_path() / ("gyrofuse_live_html_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  const fs::path live = dir / "live", capture = fs::path(GYROFUSE_SOURCE_DIR) / "tests" / "golden" / "capture";
+  ASSERT_EQ(run(std::string(GYROFUSE_EXE) + " live-page " + capture.string() + " --out " + live.string() + " --refresh 2 > /dev/null 2>&1"), 0);
+  Browser b(dir / "profile");
+  const std::string target = b.call("Target.createTarget", {{"url", "about:blank"}})["targetId"];
+  const std::string session = b.call("Target.attachToTarget", {{"targetId", target}, {"flatten", true}})["sessionId"];
+  b.call("Page.enable", {}, session);
+  b.call("Runtime.enable", {}, session);
+  b.call("Log.enable", {}, session);
+  b.call("Page.navigate", {{"url", "file://" + (live / "index.html").string()}}, session);
+  b.wait_event("Page.loadEventFired", 20000);
+  const json images = b.call("Runtime.evaluate",
+                             {{"expression", "JSON.stringify(Array.from(document.images).map(i => [i.complete, i.naturalWidth]))"},
+                              {"returnByValue", true}},
+                             session)["result"]["value"];
+  const json list = json::parse(images.get<std::string>());
+  EXPECT_EQ(list.size(), 4u);  // x, y, z traces and the running Allan deviation
+  for (const auto& img : list) EXPECT_GT(img[1].get<int>(), 1000) << img.dump();
+  const size_t loads_before = std::count_if(b.events.begin(), b.events.end(),
+                                            [](const json& e) { return e.value("method", "") == "Page.loadEventFired"; });
+  b.events.clear();
+  b.wait_event("Page.loadEventFired", 8000);  // the meta refresh, 2 s later
+  EXPECT_EQ(loads_before, 1u);
+  for (const auto& e : b.events) {
+    EXPECT_NE(e.value("method", ""), "Runtime.exceptionThrown") << e.dump();
+    if (e.value("method", "") == "Log.entryAdded") {
+      EXPECT_NE(e["params"]["entry"]["level"], "error") << e.dump();
+    }
+  }
 }

@@ -6,6 +6,7 @@
 #include <thread>
 
 #include "gyrofuse/core/simulator.hpp"
+#include "gyrofuse/reports/live.hpp"
 #include "gyrofuse/serialio/emulator.hpp"
 #include "gyrofuse/serialio/inputs.hpp"
 #include "gyrofuse/serialio/model_json.hpp"
@@ -130,6 +131,15 @@ ReportRequest report_request(const ReportInputs& in) {
 
 ReportResult report_input(const ReportInputs& inputs) { return write_report(report_request(inputs)); }
 
+io::CaptureResult capture_with_live(const io::CaptureOptions& capture, const std::optional<LiveOptions>& live) {
+  if (!live) return io::run_capture(capture);
+  fs::create_directories(live->live_dir);
+  const LiveRefresher refresher({live->gyrofuse_exe.string(), "live-page", capture.out_dir.string(), "--out", live->live_dir.string(),
+                                 "--refresh", fmt::format("{}", live->interval_s)},
+                                live->interval_s, live->live_dir / "live.log");
+  return io::run_capture(capture);
+}
+
 CheckoutResult run_checkout(const CheckoutRequest& rq) {
   if (!rq.spec.empty()) (void)read_spec(rq.spec);  // a bad spec fails before the capture
   io::CaptureOptions co = rq.capture;
@@ -137,7 +147,7 @@ CheckoutResult run_checkout(const CheckoutRequest& rq) {
   co.tool_version = rq.tool_version;
   fs::remove_all(co.out_dir);
   CheckoutResult result;
-  result.capture = io::run_capture(co);
+  result.capture = capture_with_live(co, rq.live);
   ReportInputs in;
   in.input = co.out_dir;
   in.out_dir = rq.out_dir / "report";

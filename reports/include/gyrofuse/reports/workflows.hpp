@@ -4,6 +4,7 @@
 #include <atomic>
 #include <filesystem>
 #include <functional>
+#include <optional>
 #include <string>
 
 #include "gyrofuse/reports/report.hpp"
@@ -32,12 +33,23 @@ struct ReportInputs {
 /// report_request, then write_report.
 ReportResult report_input(const ReportInputs& inputs);
 
+/// A live page beside a capture (live.hpp): `gyrofuse live-page` run every interval.
+struct LiveOptions {
+  std::filesystem::path live_dir;      ///< DIR/index.html
+  double interval_s = 10.0;
+  std::filesystem::path gyrofuse_exe;  ///< draws the page in a child process
+};
+
+/// io::run_capture with the live page refreshed while it runs (when `live` is given).
+io::CaptureResult capture_with_live(const io::CaptureOptions& capture, const std::optional<LiveOptions>& live);
+
 struct CheckoutRequest {
   io::CaptureOptions capture;    ///< out_dir is replaced by OUT/capture
   std::filesystem::path out_dir; ///< OUT: capture/ and report/
   std::filesystem::path spec;    ///< empty: no verdict
   std::string tool_version;
   ProgressFn progress;
+  std::optional<LiveOptions> live;
 };
 struct CheckoutResult {
   io::CaptureResult capture;
