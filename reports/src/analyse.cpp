@@ -225,10 +225,6 @@ ReportData analyse(const ReportRequest& rq) {
   for (const ErrorReference& r : d.references) d.static_s = std::min(d.static_s, static_cast<double>(r.static_slots()) * g.dt_s());
   d.has_truth = rq.truth.has_value();
   d.has_onboard_stream = g.has_onboard();
-  d.link = rq.link;
-  d.board = rq.board;
-  d.spec = rq.spec;
-  d.tool_version = rq.tool_version;
 
   // Two lanes for the two cores; each returns its results, and only the outputs Table 2 needs
   // are kept, one method's worth per lane, so memory stays at the grid plus a few series. The
@@ -250,6 +246,11 @@ ReportData analyse(const ReportRequest& rq) {
   d.onboard = std::move(b.onboard);
   d.theory = theory_of(d);
   add_traces(d, g);
+  // Copied after the fusion, when the grid's series are gone: a day's link timeline is MBs.
+  d.link = rq.link;
+  d.board = rq.board;
+  d.spec = rq.spec;
+  d.tool_version = rq.tool_version;
   d.metrics = detail::measure_metrics(d);
   if (rq.spec) d.verdict = evaluate(*rq.spec, d.metrics, {d.static_s, rq.skip_out_of_reach});
   return d;
