@@ -1,18 +1,11 @@
-// simulate, fuse, allan, identify: the core-engine subcommands.
+// simulate, fuse, allan, identify: options, then one call each into serialio/ or reports/.
 #include <fmt/format.h>
 
-#include <array>
-#include <cmath>
-#include <fstream>
-#include <nlohmann/json.hpp>
-
 #include "app.hpp"
-#include "gyrofuse/reports/allan_report.hpp"
 #include "gyrofuse/core/allan.hpp"
 #include "gyrofuse/core/fusion.hpp"
-#include "gyrofuse/core/identify.hpp"
 #include "gyrofuse/core/simulator.hpp"
-#include "gyrofuse/serialio/error.hpp"
+#include "gyrofuse/reports/allan_report.hpp"
 #include "gyrofuse/serialio/fuse_file.hpp"
 #include "gyrofuse/serialio/inputs.hpp"
 #include "gyrofuse/serialio/model_json.hpp"
@@ -20,6 +13,12 @@
 namespace gyrofuse::app {
 
 namespace {
+
+struct SimulateOptions {
+  std::string preset = "l3g4200d-array", out, truth, model_out, duration, motion, turntable, axes = "x";
+  std::optional<std::uint64_t> seed;
+  std::optional<double> rate_hz, amplitude_dps, frequency_hz, end_frequency_hz, latitude_deg;
+};
 
 core::MotionKind motion_kind(const std::string& s) {
   if (s == "static") return core::MotionKind::kStatic;
@@ -29,179 +28,147 @@ core::MotionKind motion_kind(const std::string& s) {
   return core::MotionKind::kTable;
 }
 
-/// The factory validates the model against the options; its errors name the model file.
-std::unique_ptr<core::FuserFactory> make_factory(const core::ArrayModel& model, core::FuserOptions opts,
-                                                 const std::string& model_path) {
-  try {
-    return std::make_unique<core::FuserFactory>(model, opts);
-  } catch (const std::invalid_argument& e) {
-    throw io::Error(io::ErrorKind::kBadInput, fmt::format("{}: {}", model_path, e.what()));
+/// --motion and its parameters as the one segment of the simulation.
+core::MotionSegment motion_segment(const SimulateOptions& o, double duration_s) {
+  core::MotionSegment seg;
+  seg.kind = motion_kind(o.motion);
+  seg.amplitude_dps = o.amplitude_dps.value_or(10.0);
+  seg.frequency_hz = o.frequency_hz.value_or(0.5);
+  seg.end_frequency_hz = o.end_frequency_hz.value_or(5.0);
+  seg.duration_s = seg.kind == core::MotionKind::kChirp ? duration_s : 0.0;
+  seg.axes_mask = 0;
+  for (char a : o.axes) seg.axes_mask |= a == 'x' ? 1u : a == 'y' ? 2u : a == 'z' ? 4u : 8u;
+  if (seg.axes_mask == 0 || seg.axes_mask > 7) throw CLI::ValidationError("--axes", "use the letters x, y, z");
+  if (seg.kind == core::MotionKind::kTable) {
+    if (o.turntable.empty()) throw CLI::ValidationError("--turntable", "--motion table needs --turntable");
+    io::read_turntable_csv(o.turntable, seg);
   }
+  return seg;
 }
 
-struct AllanOptions {
-  std::string input, taus = "octave", json, csv;
-  bool mdev = false, hdev = false;
-  io::CsvReadOptions csv_options;
-};
+core::SimulationSpec simulation_spec(const SimulateOptions& o) {
+  core::SimulationSpec spec = io::read_simulation_spec(resolve_preset(o.preset));
+  if (!o.duration.empty()) spec.duration_s = parse_duration_s(o.duration, "--duration");
+  if (o.seed) spec.seed = *o.seed;
+  if (o.rate_hz) spec.rate_hz = *o.rate_hz;
+  if (o.latitude_deg) {
+    spec.earth_rate = true;
+    spec.latitude_deg = *o.latitude_deg;
+  }
+  if (!o.motion.empty()) spec.motion = {motion_segment(o, spec.duration_s)};
+  return spec;
+}
+
+void add_simulate_command(CLI::App& app, Runner& run) {
+  auto o = std::make_shared<SimulateOptions>();
+  CLI::App* c = app.add_subcommand("simulate", "Simulate an N-gyro, 3-axis array (docs/simulator.md)");
+  c->add_option("--preset", o->preset, "Preset name in assets/presets or a spec JSON file")->capture_default_str();
+  c->add_option("--out", o->out, "Generic CSV of the raw samples, dps")->required();
+  c->add_option("--truth", o->truth, "Truth CSV: t_s,rate_dps_x,rate_dps_y,rate_dps_z");
+  c->add_option("--model-out", o->model_out, "model.json of the true model");
+  c->add_option("--duration", o->duration, "Duration: seconds, or a number with s, m or h");
+  c->add_option("--seed", o->seed, "Random seed (reproducible on every platform)");
+  c->add_option("--rate-hz", o->rate_hz, "Sample rate in Hz")->check(CLI::PositiveNumber);
+  c->add_option("--motion", o->motion, "Replace the motion with one profile")
+      ->check(CLI::IsMember({"static", "steps", "sine", "chirp", "table"}));
+  c->add_option("--amplitude-dps", o->amplitude_dps, "Motion amplitude in deg/s");
+  c->add_option("--frequency-hz", o->frequency_hz, "Sine frequency, or chirp start frequency, in Hz");
+  c->add_option("--end-frequency-hz", o->end_frequency_hz, "Chirp end frequency in Hz");
+  c->add_option("--turntable", o->turntable, "Turntable profile CSV t_s,rate_dps (with --motion table)");
+  c->add_option("--axes", o->axes, "Axes the motion drives, letters of xyz")->capture_default_str();
+  c->add_option("--earth-latitude-deg", o->latitude_deg, "Add the Earth rate at this latitude (x north, z down)");
+  c->callback([o, &run] {
+    run = [o] {
+      const core::SimulationSpec spec = simulation_spec(*o);
+      const std::size_t samples = io::write_simulation(spec, {o->out, o->truth, o->model_out, "simulate: true model of " + o->preset});
+      fmt::print("simulated {} samples of {} gyros x 3 axes at {} Hz -> {}\n", samples, spec.gyros.size(), spec.rate_hz, o->out);
+      return kOk;
+    };
+  });
+}
+
+void add_fuse_command(CLI::App& app, Runner& run) {
+  struct Opts {
+    std::string input, method = "kf-sequential", model, out, arith = "double";
+    bool steady = false;
+    io::CsvReadOptions csv;
+  };
+  auto o = std::make_shared<Opts>();
+  CLI::App* c = app.add_subcommand("fuse", "Fuse the gyros of a CSV with one reference method (docs/fusion.md)");
+  c->add_option("INPUT", o->input, "Generic CSV or capture directory")->required();
+  c->add_option("--method", o->method, "Fusion method (docs/fusion.md)")->check(CLI::IsMember(method_choices()))->capture_default_str();
+  c->add_option("--model", o->model, "model.json (docs/model-json.md)")->required();
+  c->add_option("--out", o->out, "Output CSV t_s,rate_dps[_x|_y|_z],sigma_dps[...]")->required();
+  c->add_option("--arith", o->arith, "double (reference) or float32 (as the board)")
+      ->check(CLI::IsMember({"double", "float32"}))
+      ->capture_default_str();
+  c->add_flag("--steady-state", o->steady, "Constant gains (kf-sequential, kf-dynamic)");
+  add_csv_options(*c, o->csv);
+  c->callback([o, &run] {
+    run = [o] {
+      const core::Arith arith = o->arith == "float32" ? core::Arith::kFloat32 : core::Arith::kDouble;
+      (void)io::fuse_input(o->input, o->model, {*core::parse_method(o->method), o->steady}, arith, o->out, o->csv);
+      return kOk;
+    };
+  });
+}
+
+void add_allan_command(CLI::App& app, Runner& run) {
+  struct Opts {
+    reports::AllanRequest rq;
+    std::string taus = "octave";
+  };
+  auto o = std::make_shared<Opts>();
+  CLI::App* c = app.add_subcommand("allan", "Overlapping Allan deviation and IEEE 952 noise terms (docs/allan.md)");
+  c->add_option("INPUT", o->rq.input, "Generic CSV or capture directory")->required();
+  c->add_option("--taus", o->taus, "tau grid: octave, dense (10 per decade) or all")
+      ->check(CLI::IsMember({"octave", "dense", "all"}))
+      ->capture_default_str();
+  c->add_option("--json", o->rq.json_out, "Output JSON")->required();
+  c->add_option("--csv", o->rq.csv_out, "Output CSV: channel,tau_s,adev_dps,ci_lo_dps,ci_hi_dps,n_windows,edf");
+  c->add_flag("--mdev", o->rq.mdev, "Also the modified Allan deviation (NIST SP 1065 eq. 15)");
+  c->add_flag("--hdev", o->rq.hdev, "Also the overlapping Hadamard deviation (NIST SP 1065 eq. 18)");
+  add_csv_options(*c, o->rq.csv);
+  c->callback([o, &run] {
+    run = [o] {
+      o->rq.taus = o->taus == "all" ? core::TauGrid::kAll : o->taus == "dense" ? core::TauGrid::kDense : core::TauGrid::kOctave;
+      reports::write_allan(o->rq);
+      return kOk;
+    };
+  });
+}
+
+void add_identify_command(CLI::App& app, Runner& run) {
+  struct Opts {
+    std::string input, out;
+    double q_rate_dps2 = 1e-10;
+    io::CsvReadOptions csv;
+  };
+  auto o = std::make_shared<Opts>();
+  CLI::App* c = app.add_subcommand("identify", "Identify model.json from a static capture (docs/allan.md)");
+  c->add_option("INPUT", o->input, "Generic CSV of a static capture")->required();
+  c->add_option("--out", o->out, "model.json to write")->required();
+  c->add_option("--q-rate-dps2", o->q_rate_dps2, "Rate random-walk variance per step for the fusion; a static test cannot observe it")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  add_csv_options(*c, o->csv);
+  c->callback([o, &run] {
+    run = [o] {
+      const core::IdentifiedModel id = io::identify_input(o->input, o->csv, o->q_rate_dps2);
+      io::write_model(o->out, id.model, "identify " + o->input, id.uncertainty);
+      fmt::print("identified {} gyros -> {}\n", id.model.gyro_count(), o->out);
+      return kOk;
+    };
+  });
+}
 
 }  // namespace
 
 void add_core_commands(CLI::App& app, Runner& run) {
-  // ------------------------------------------------------------------ simulate
-  {
-    struct Opts {
-      std::string preset = "l3g4200d-array", out, truth, model_out, duration, motion, turntable, axes = "x";
-      std::optional<std::uint64_t> seed;
-      std::optional<double> rate_hz, amplitude_dps, frequency_hz, end_frequency_hz, latitude_deg;
-    };
-    auto o = std::make_shared<Opts>();
-    CLI::App* c = app.add_subcommand("simulate", "Simulate an N-gyro, 3-axis array (docs/simulator.md)");
-    c->add_option("--preset", o->preset, "Preset name in assets/presets or a spec JSON file")->capture_default_str();
-    c->add_option("--out", o->out, "Generic CSV of the raw samples, dps")->required();
-    c->add_option("--truth", o->truth, "Truth CSV: t_s,rate_dps_x,rate_dps_y,rate_dps_z");
-    c->add_option("--model-out", o->model_out, "model.json of the true model");
-    c->add_option("--duration", o->duration, "Duration: seconds, or a number with s, m or h");
-    c->add_option("--seed", o->seed, "Random seed (reproducible on every platform)");
-    c->add_option("--rate-hz", o->rate_hz, "Sample rate in Hz")->check(CLI::PositiveNumber);
-    c->add_option("--motion", o->motion, "Replace the motion with one profile")
-        ->check(CLI::IsMember({"static", "steps", "sine", "chirp", "table"}));
-    c->add_option("--amplitude-dps", o->amplitude_dps, "Motion amplitude in deg/s");
-    c->add_option("--frequency-hz", o->frequency_hz, "Sine frequency, or chirp start frequency, in Hz");
-    c->add_option("--end-frequency-hz", o->end_frequency_hz, "Chirp end frequency in Hz");
-    c->add_option("--turntable", o->turntable, "Turntable profile CSV t_s,rate_dps (with --motion table)");
-    c->add_option("--axes", o->axes, "Axes the motion drives, letters of xyz")->capture_default_str();
-    c->add_option("--earth-latitude-deg", o->latitude_deg, "Add the Earth rate at this latitude (x north, z down)");
-    c->callback([o, &run] {
-      run = [o] {
-        core::SimulationSpec spec = io::read_simulation_spec(resolve_preset(o->preset));
-        if (!o->duration.empty()) spec.duration_s = parse_duration_s(o->duration, "--duration");
-        if (o->seed) spec.seed = *o->seed;
-        if (o->rate_hz) spec.rate_hz = *o->rate_hz;
-        if (o->latitude_deg) {
-          spec.earth_rate = true;
-          spec.latitude_deg = *o->latitude_deg;
-        }
-        if (!o->motion.empty()) {
-          core::MotionSegment seg;
-          seg.kind = motion_kind(o->motion);
-          seg.amplitude_dps = o->amplitude_dps.value_or(10.0);
-          seg.frequency_hz = o->frequency_hz.value_or(0.5);
-          seg.end_frequency_hz = o->end_frequency_hz.value_or(5.0);
-          seg.duration_s = seg.kind == core::MotionKind::kChirp ? spec.duration_s : 0.0;
-          seg.axes_mask = 0;
-          for (char a : o->axes) seg.axes_mask |= a == 'x' ? 1u : a == 'y' ? 2u : a == 'z' ? 4u : 8u;
-          if (seg.axes_mask == 0 || seg.axes_mask > 7)
-            throw CLI::ValidationError("--axes", "use the letters x, y, z");
-          if (seg.kind == core::MotionKind::kTable) {
-            if (o->turntable.empty()) throw CLI::ValidationError("--turntable", "--motion table needs --turntable");
-            io::read_turntable_csv(o->turntable, seg);
-          }
-          spec.motion = {seg};
-        }
-        io::SimulationFiles files{o->out, o->truth, o->model_out, "simulate: true model of " + o->preset};
-        const std::size_t samples = io::write_simulation(spec, files);
-        fmt::print("simulated {} samples of {} gyros x 3 axes at {} Hz -> {}\n", samples, spec.gyros.size(), spec.rate_hz, o->out);
-        return kOk;
-      };
-    });
-  }
-
-  // ------------------------------------------------------------------ fuse
-  {
-    struct Opts {
-      std::string input, method = "kf-sequential", model, out, arith = "double";
-      bool steady = false;
-      io::CsvReadOptions csv;
-    };
-    auto o = std::make_shared<Opts>();
-    CLI::App* c = app.add_subcommand("fuse", "Fuse the gyros of a CSV with one reference method (docs/fusion.md)");
-    c->add_option("INPUT", o->input, "Generic CSV")->required();
-    c->add_option("--method", o->method, "Fusion method (docs/fusion.md)")
-        ->check(CLI::IsMember(method_choices()))
-        ->capture_default_str();
-    c->add_option("--model", o->model, "model.json (docs/model-json.md)")->required();
-    c->add_option("--out", o->out, "Output CSV t_s,rate_dps[_x|_y|_z],sigma_dps[...]")->required();
-    c->add_option("--arith", o->arith, "double (reference) or float32 (as the board)")
-        ->check(CLI::IsMember({"double", "float32"}))
-        ->capture_default_str();
-    c->add_flag("--steady-state", o->steady, "Constant gains (kf-sequential, kf-dynamic)");
-    add_csv_options(*c, o->csv);
-    c->callback([o, &run] {
-      run = [o] {
-        const core::ArrayModel model = io::read_model(o->model);
-        const auto factory = make_factory(model, {*core::parse_method(o->method), o->steady}, o->model);
-        const core::Arith arith = o->arith == "float32" ? core::Arith::kFloat32 : core::Arith::kDouble;
-        auto check_gyros = [&](int gyros) {
-          if (gyros != model.gyro_count())
-            io::throw_bad_input(fmt::format("{}: {} gyros, but {} describes {}", o->input, gyros, o->model,
-                                            model.gyro_count()));
-        };
-        if (io::input_is_directory(o->input)) {
-          const io::GyroTable table = io::decode_capture(o->input).table;
-          check_gyros(table.gyros);
-          (void)io::fuse_table(table, *factory, arith, o->out, o->input);
-        } else {
-          io::GyroCsvReader reader(o->input, o->csv);
-          check_gyros(reader.layout().gyros);
-          (void)io::fuse_csv(reader, *factory, arith, o->out, o->input);
-        }
-        return kOk;
-      };
-    });
-  }
-
-  // ------------------------------------------------------------------ allan
-  {
-    struct Opts {
-      reports::AllanRequest rq;
-      std::string taus = "octave";
-    };
-    auto o = std::make_shared<Opts>();
-    CLI::App* c = app.add_subcommand("allan", "Overlapping Allan deviation and IEEE 952 noise terms (docs/allan.md)");
-    c->add_option("INPUT", o->rq.input, "Generic CSV or capture directory")->required();
-    c->add_option("--taus", o->taus, "tau grid: octave, dense (10 per decade) or all")
-        ->check(CLI::IsMember({"octave", "dense", "all"}))
-        ->capture_default_str();
-    c->add_option("--json", o->rq.json_out, "Output JSON")->required();
-    c->add_option("--csv", o->rq.csv_out, "Output CSV: channel,tau_s,adev_dps,ci_lo_dps,ci_hi_dps,n_windows,edf");
-    c->add_flag("--mdev", o->rq.mdev, "Also the modified Allan deviation (NIST SP 1065 eq. 15)");
-    c->add_flag("--hdev", o->rq.hdev, "Also the overlapping Hadamard deviation (NIST SP 1065 eq. 18)");
-    add_csv_options(*c, o->rq.csv);
-    c->callback([o, &run] {
-      run = [o] {
-        o->rq.taus = o->taus == "all" ? core::TauGrid::kAll : o->taus == "dense" ? core::TauGrid::kDense : core::TauGrid::kOctave;
-        reports::write_allan(o->rq);
-        return kOk;
-      };
-    });
-  }
-
-  // ------------------------------------------------------------------ identify
-  {
-    struct Opts {
-      std::string input, out;
-      double q_rate_dps2 = 1e-10;
-      io::CsvReadOptions csv;
-    };
-    auto o = std::make_shared<Opts>();
-    CLI::App* c = app.add_subcommand("identify", "Identify model.json from a static capture (docs/allan.md)");
-    c->add_option("INPUT", o->input, "Generic CSV of a static capture")->required();
-    c->add_option("--out", o->out, "model.json to write")->required();
-    c->add_option("--q-rate-dps2", o->q_rate_dps2,
-                  "Rate random-walk variance per step for the fusion; a static test cannot observe it")
-        ->check(CLI::NonNegativeNumber)
-        ->capture_default_str();
-    add_csv_options(*c, o->csv);
-    c->callback([o, &run] {
-      run = [o] {
-        const core::IdentifiedModel id = io::identify_input(o->input, o->csv, o->q_rate_dps2);
-        io::write_model(o->out, id.model, "identify " + o->input, id.uncertainty);
-        fmt::print("identified {} gyros -> {}\n", id.model.gyro_count(), o->out);
-        return kOk;
-      };
-    });
-  }
+  add_simulate_command(app, run);
+  add_fuse_command(app, run);
+  add_allan_command(app, run);
+  add_identify_command(app, run);
 }
 
 }  // namespace gyrofuse::app

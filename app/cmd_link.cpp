@@ -1,20 +1,14 @@
-// emulate, capture, decode: the board link.
-#include <fcntl.h>
+// emulate, capture, decode: options, then one call each into serialio/ (and reports/ for --live).
 #include <fmt/format.h>
-#include <pty.h>
-#include <termios.h>
 #include <unistd.h>
 
 #include <atomic>
-#include <chrono>
 #include <csignal>
 #include <cstdio>
-#include <fstream>
-#include <nlohmann/json.hpp>
-#include <thread>
 
 #include "app.hpp"
 #include "gyrofuse/serialio/capture.hpp"
+#include "gyrofuse/serialio/decode_export.hpp"
 #include "gyrofuse/serialio/emulator.hpp"
 #include "gyrofuse/serialio/error.hpp"
 #include "gyrofuse/serialio/model_json.hpp"
@@ -33,9 +27,6 @@ std::pair<double, double> parse_at(const std::string& text, const std::string& o
   if (colon == std::string::npos) throw CLI::ValidationError(option, fmt::format("'{}' must be T:D (seconds)", text));
   return {parse_duration_s(text.substr(0, colon), option), parse_duration_s(text.substr(colon + 1), option)};
 }
-
-}  // namespace
-
 
 io::EmulatorOptions emulator_options(const EmulateSettings& s) {
   io::EmulatorOptions eo;
@@ -60,6 +51,8 @@ io::PlaybackOptions playback_options(const EmulateSettings& s) {
   for (const auto& d : s.disconnects) po.disconnects_s.push_back(parse_at(d, "--disconnect-at"));
   return po;
 }
+
+}  // namespace
 
 void add_link_options(CLI::App& c, LinkOptions& o) {
   auto* port = c.add_option("--port", o.port, "Path, /dev/serial/by-id/..., or usb:VID:PID[:SERIAL] of a USB-serial adapter");
@@ -104,126 +97,99 @@ void print_capture_summary(const io::CaptureResult& r, const std::filesystem::pa
              r.stats.frames_good, r.stats.frames_rejected_crc, r.stats.sequence_gaps, r.unplugs, out_dir.string());
 }
 
+namespace {
+
+void add_emulate_command(CLI::App& app, Runner& run) {
+  auto s = std::make_shared<EmulateSettings>();
+  CLI::App* c = app.add_subcommand("emulate", "Play simulated protocol-v1 frames to a serial port or a new pseudo-terminal");
+  c->add_option("--preset", s->preset, "Simulation preset or spec file")->capture_default_str();
+  c->add_option("--duration", s->duration, "Simulated duration: seconds, or a number with s, m or h");
+  c->add_option("--seed", s->seed, "Random seed");
+  c->add_option("--speed", s->speed, "Playback speed: 1 real time, 10 ten times faster, 0 as fast as possible")
+      ->check(CLI::Range(0.0, 1e6))
+      ->capture_default_str();
+  auto* port = c->add_option("--port", s->port, "Serial port to write to");
+  auto* pty = c->add_flag("--pty", s->pty, "Create a pseudo-terminal and print its path");
+  port->excludes(pty);
+  c->add_option("--baud", s->baud, "Baud rate for --port")->capture_default_str();
+  c->add_option("--link", s->link, "With --pty: keep this symlink pointing at the current pty (like /dev/serial/by-id)");
+  c->add_option("--record", s->record, "Also write the clean byte stream, before faults, to this file");
+  c->add_option("--onboard-method", s->onboard_method, "The firmware's fusion, run in float32 and announced in housekeeping")
+      ->check(CLI::IsMember(method_choices()))
+      ->capture_default_str();
+  c->add_flag("--onboard-steady-state", s->onboard_steady, "The firmware runs constant gains (kf-sequential, kf-dynamic)");
+  c->add_option("--bit-flip-rate", s->faults.bit_flip_rate, "Probability per byte of a flipped bit")->check(CLI::Range(0.0, 1.0));
+  c->add_option("--drop-rate", s->faults.drop_rate, "Probability per byte of dropping it")->check(CLI::Range(0.0, 1.0));
+  c->add_option("--insert-rate", s->faults.insert_rate, "Probability per byte of inserting a random byte")->check(CLI::Range(0.0, 1.0));
+  c->add_option("--fault-seed", s->faults.seed, "Seed of the fault injection");
+  c->add_option("--pause-at", s->pauses, "T:D: stop sending for D s after simulated second T");
+  c->add_option("--disconnect-at", s->disconnects, "T:D (with --pty): close the pty at second T, open a new one D s later");
+  c->callback([s, &run] {
+    if (!s->pty && s->port.empty()) throw CLI::RequiredError("--port or --pty");
+    run = [s] {
+      std::signal(SIGINT, on_signal);
+      std::signal(SIGTERM, on_signal);
+      io::play_board(playback_options(*s), emulator_options(*s), [](const std::string& path) {
+        fmt::print("pty: {}\n", path);
+        std::fflush(stdout);
+      }, g_stop);
+      return kOk;
+    };
+  });
+}
+
+void add_capture_command(CLI::App& app, Runner& run) {
+  struct Opts : LinkOptions {
+    std::string out, duration, live;
+    double live_interval_s = 10.0;
+  };
+  auto o = std::make_shared<Opts>();
+  CLI::App* c = app.add_subcommand("capture", "Record a board over serial into a crash-safe raw archive");
+  add_link_options(*c, *o);
+  c->add_option("--out", o->out, "Capture directory")->required();
+  c->add_option("--duration", o->duration, "Stop after this long, waiting through unplugs: seconds, or with s, m or h");
+  add_live_options(*c, o->live, o->live_interval_s, "Keep a live page of the capture in DIR/index.html");
+  c->callback([o, &run] {
+    check_link_options(*o);
+    run = [o] {
+      io::CaptureOptions co = capture_options_cli();
+      co.source = link_source(*o);
+      co.out_dir = o->out;
+      co.duration_s = o->duration.empty() ? 0.0 : parse_duration_s(o->duration, "--duration");
+      co.tool_version = kVersion;
+      print_capture_summary(reports::capture_with_live(co, live_options(o->live, o->live_interval_s)), co.out_dir);
+      return kOk;
+    };
+  });
+}
+
+void add_decode_command(CLI::App& app, Runner& run) {
+  struct Opts {
+    std::string capture, csv, json;
+  };
+  auto o = std::make_shared<Opts>();
+  CLI::App* c = app.add_subcommand("decode", "Decode a capture's raw archive to the generic CSV and link statistics");
+  c->add_option("CAPTURE", o->capture, "Capture directory")->required();
+  c->add_option("--csv", o->csv, "Samples in deg/s, board time, on-board fused columns");
+  c->add_option("--json", o->json, "Link statistics");
+  c->callback([o, &run] {
+    run = [o] {
+      const io::DecodeExport e = io::export_capture(o->capture, o->csv, o->json);
+      const io::LinkStats& s = e.decoded.stats;
+      if (e.decoded.archive.truncated) std::fprintf(stderr, "gyrofuse: note: %s\n", e.decoded.archive.note.c_str());
+      fmt::print("decoded {} samples from {} good frames ({} bytes; {} skipped, {} rejected, {} truncated)\n", e.samples,
+                 s.frames_good, s.bytes_total, s.bytes_skipped, s.bytes_rejected, s.bytes_truncated);
+      return kOk;
+    };
+  });
+}
+
+}  // namespace
+
 void add_link_commands(CLI::App& app, Runner& run) {
-  {
-    auto s = std::make_shared<EmulateSettings>();
-    CLI::App* c = app.add_subcommand("emulate", "Play simulated protocol-v1 frames to a serial port or a new pseudo-terminal");
-    c->add_option("--preset", s->preset, "Simulation preset or spec file")->capture_default_str();
-    c->add_option("--duration", s->duration, "Simulated duration: seconds, or a number with s, m or h");
-    c->add_option("--seed", s->seed, "Random seed");
-    c->add_option("--speed", s->speed, "Playback speed: 1 real time, 10 ten times faster, 0 as fast as possible")
-        ->check(CLI::Range(0.0, 1e6))
-        ->capture_default_str();
-    auto* port = c->add_option("--port", s->port, "Serial port to write to");
-    auto* pty = c->add_flag("--pty", s->pty, "Create a pseudo-terminal and print its path");
-    port->excludes(pty);
-    c->add_option("--baud", s->baud, "Baud rate for --port")->capture_default_str();
-    c->add_option("--link", s->link, "With --pty: keep this symlink pointing at the current pty (like /dev/serial/by-id)");
-    c->add_option("--record", s->record, "Also write the clean byte stream, before faults, to this file");
-    c->add_option("--onboard-method", s->onboard_method, "The firmware's fusion, run in float32 and announced in housekeeping")
-        ->check(CLI::IsMember(method_choices()))
-        ->capture_default_str();
-    c->add_flag("--onboard-steady-state", s->onboard_steady, "The firmware runs constant gains (kf-sequential, kf-dynamic)");
-    c->add_option("--bit-flip-rate", s->faults.bit_flip_rate, "Probability per byte of a flipped bit")->check(CLI::Range(0.0, 1.0));
-    c->add_option("--drop-rate", s->faults.drop_rate, "Probability per byte of dropping it")->check(CLI::Range(0.0, 1.0));
-    c->add_option("--insert-rate", s->faults.insert_rate, "Probability per byte of inserting a random byte")->check(CLI::Range(0.0, 1.0));
-    c->add_option("--fault-seed", s->faults.seed, "Seed of the fault injection");
-    c->add_option("--pause-at", s->pauses, "T:D: stop sending for D s after simulated second T");
-    c->add_option("--disconnect-at", s->disconnects, "T:D (with --pty): close the pty at second T, open a new one D s later");
-    c->callback([s, &run] {
-      if (!s->pty && s->port.empty()) throw CLI::RequiredError("--port or --pty");
-      run = [s] {
-        std::signal(SIGINT, on_signal);
-        std::signal(SIGTERM, on_signal);
-        io::play_board(playback_options(*s), emulator_options(*s), [](const std::string& path) {
-          fmt::print("pty: {}\n", path);
-          std::fflush(stdout);
-        }, g_stop);
-        return kOk;
-      };
-    });
-  }
-  {
-    struct Opts : LinkOptions {
-      std::string out, duration, live;
-      double live_interval_s = 10.0;
-    };
-    auto o = std::make_shared<Opts>();
-    CLI::App* c = app.add_subcommand("capture", "Record a board over serial into a crash-safe raw archive");
-    add_link_options(*c, *o);
-    c->add_option("--out", o->out, "Capture directory")->required();
-    c->add_option("--duration", o->duration, "Stop after this long, waiting through unplugs: seconds, or with s, m or h");
-    add_live_options(*c, o->live, o->live_interval_s, "Keep a live page of the capture in DIR/index.html");
-    c->callback([o, &run] {
-      check_link_options(*o);
-      run = [o] {
-        io::CaptureOptions co = capture_options_cli();
-        co.source = link_source(*o);
-        co.out_dir = o->out;
-        co.duration_s = o->duration.empty() ? 0.0 : parse_duration_s(o->duration, "--duration");
-        co.tool_version = kVersion;
-        print_capture_summary(reports::capture_with_live(co, live_options(o->live, o->live_interval_s)), co.out_dir);
-        return kOk;
-      };
-    });
-  }
-  {
-    struct Opts {
-      std::string capture, csv, json;
-    };
-    auto o = std::make_shared<Opts>();
-    CLI::App* c = app.add_subcommand("decode", "Decode a capture's raw archive to the generic CSV and link statistics");
-    c->add_option("CAPTURE", o->capture, "Capture directory")->required();
-    c->add_option("--csv", o->csv, "Samples in deg/s, board time, on-board fused columns");
-    c->add_option("--json", o->json, "Link statistics");
-    c->callback([o, &run] {
-      run = [o] {
-        // Row by row straight from the archive: a day of data never sits in memory.
-        std::unique_ptr<io::CsvWriter> csv;
-        std::vector<double> row;
-        std::uint64_t samples = 0;
-        const io::DecodedCapture d = io::scan_samples(o->capture, [&](const io::ScienceFrame& f, int j, double t_s) {
-          ++samples;
-          if (o->csv.empty()) return;
-          const size_t g = f.n_gyros;
-          if (!csv) {
-            std::vector<std::string> header = {"t_s"};
-            for (const auto& n : io::channel_names(f.n_gyros, 3)) header.push_back(n);
-            for (const char* n : {"onboard_x", "onboard_y", "onboard_z"}) header.push_back(n);
-            csv = std::make_unique<io::CsvWriter>(o->csv, header);
-            row.resize(header.size());
-          }
-          row[0] = t_s;
-          for (size_t i = 0; i < g; ++i)
-            for (size_t a = 0; a < 3; ++a) row[1 + i * 3 + a] = f.rate_dps(j, static_cast<int>(i), static_cast<int>(a));
-          for (size_t a = 0; a < 3; ++a) row[1 + 3 * g + a] = j == f.m_samples - 1 ? static_cast<double>(f.fused_dps[a]) : NAN;
-          csv->row(row);
-        });
-        if (samples == 0) io::throw_no_frames(o->capture, d);
-        if (csv) csv->close();
-        const io::LinkStats& s = d.stats;
-        nlohmann::json j = io::to_json(s);
-        j.update({{"samples", samples},
-                  {"samples_out_of_order", d.samples_out_of_order},
-                  {"archive_truncated", d.archive.truncated},
-                  {"archive_note", d.archive.note}});
-        nlohmann::json events = nlohmann::json::array();
-        for (const auto& e : d.events) events.push_back(nlohmann::json::parse(e, nullptr, false));
-        j["link_events"] = events;
-        if (d.housekeeping)
-          j["board"] = {{"serial", d.housekeeping->serial}, {"firmware", d.housekeeping->firmware}, {"gyro_part", d.housekeeping->gyro_part}};
-        if (!o->json.empty()) {
-          std::ofstream out(o->json);
-          out << j.dump(2) << '\n';
-          if (!out) io::throw_bad_input(fmt::format("{}: write failed", o->json));
-        }
-        if (d.archive.truncated) std::fprintf(stderr, "gyrofuse: note: %s\n", d.archive.note.c_str());
-        fmt::print("decoded {} samples from {} good frames ({} bytes; {} skipped, {} rejected, {} truncated)\n", samples,
-                   s.frames_good, s.bytes_total, s.bytes_skipped, s.bytes_rejected, s.bytes_truncated);
-        return kOk;
-      };
-    });
-  }
+  add_emulate_command(app, run);
+  add_capture_command(app, run);
+  add_decode_command(app, run);
 }
 
 }  // namespace gyrofuse::app

@@ -25,7 +25,8 @@ add_library(gyrofuse_serialio
   src/fuse_file.cpp
   src/inputs.cpp
   src/playback.cpp
-  src/atomic_file.cpp)
+  src/atomic_file.cpp
+  src/decode_export.cpp)
 add_library(gyrofuse::serialio ALIAS gyrofuse_serialio)
 target_include_directories(gyrofuse_serialio PUBLIC include)
 target_link_libraries(gyrofuse_serialio

@@ -69,6 +69,17 @@ class Browser {
     }
   }
 
+  /// A new tab with the Page, Runtime, Log and Network domains on, at `url` once it has loaded;
+  /// returns its session.
+  std::string open(const std::string& url) {
+    const std::string target = call("Target.createTarget", {{"url", "about:blank"}})["targetId"];
+    const std::string session = call("Target.attachToTarget", {{"targetId", target}, {"flatten", true}})["sessionId"];
+    for (const char* domain : {"Page.enable", "Runtime.enable", "Log.enable", "Network.enable"}) call(domain, {}, session);
+    call("Page.navigate", {{"url", url}}, session);
+    wait_event("Page.loadEventFired", 20000);
+    return session;
+  }
+
   /// Waits for an event of this method (already received or coming).
   json wait_event(const std::string& method, int timeout_ms) {
     const auto until = std::chrono::steady_clock::now() + std::chrono::milliseconds(timeout_ms);
@@ -146,14 +157,7 @@ TEST(Html, ReportLoadsCleanlyInChromium) {
   for (const char* external : {"http://", "https://", "<script", "<link"}) EXPECT_EQ(html.find(external), std::string::npos) << external;
 
   Browser b(dir / "profile");
-  const std::string target = b.call("Target.createTarget", {{"url", "about:blank"}})["targetId"];
-  const std::string session = b.call("Target.attachToTarget", {{"targetId", target}, {"flatten", true}})["sessionId"];
-  b.call("Page.enable", {}, session);
-  b.call("Runtime.enable", {}, session);
-  b.call("Log.enable", {}, session);
-  b.call("Network.enable", {}, session);
-  b.call("Page.navigate", {{"url", "file://" + (out / "index.html").string()}}, session);
-  b.wait_event("Page.loadEventFired", 20000);
+  const std::string session = b.open("file://" + (out / "index.html").string());
   const json images = b.call("Runtime.evaluate",
                              {{"expression", "JSON.stringify(Array.from(document.images).map(i => [i.getAttribute('src'), "
                                              "i.complete, i.naturalWidth]))"},
@@ -205,13 +209,7 @@ TEST(Html, LivePageLoadsAndReloadsItselfInChromium) {
   const fs::path live = dir / "live", capture = fs::path(GYROFUSE_SOURCE_DIR) / "tests" / "golden" / "capture";
   ASSERT_EQ(run(std::string(GYROFUSE_EXE) + " live-page " + capture.string() + " --out " + live.string() + " --refresh 2 > /dev/null 2>&1"), 0);
   Browser b(dir / "profile");
-  const std::string target = b.call("Target.createTarget", {{"url", "about:blank"}})["targetId"];
-  const std::string session = b.call("Target.attachToTarget", {{"targetId", target}, {"flatten", true}})["sessionId"];
-  b.call("Page.enable", {}, session);
-  b.call("Runtime.enable", {}, session);
-  b.call("Log.enable", {}, session);
-  b.call("Page.navigate", {{"url", "file://" + (live / "index.html").string()}}, session);
-  b.wait_event("Page.loadEventFired", 20000);
+  const std::string session = b.open("file://" + (live / "index.html").string());
   const json images = b.call("Runtime.evaluate",
                              {{"expression", "JSON.stringify(Array.from(document.images).map(i => [i.complete, i.naturalWidth]))"},
                               {"returnByValue", true}},

@@ -9,7 +9,10 @@
 #include <memory>
 #include <variant>
 
+#include "gyrofuse/serialio/capture.hpp"
 #include "gyrofuse/serialio/error.hpp"
+#include "gyrofuse/serialio/inputs.hpp"
+#include "gyrofuse/serialio/model_json.hpp"
 
 namespace gyrofuse::io {
 
@@ -143,6 +146,40 @@ FuseFileResult fuse_table(const GyroTable& table, const core::FuserFactory& fact
         return f->finish();
       },
       fuser);
+}
+
+namespace {
+
+/// The factory validates the model against the options; its errors name the model file.
+std::unique_ptr<core::FuserFactory> make_factory(const core::ArrayModel& model, const core::FuserOptions& options,
+                                                 const std::filesystem::path& model_path) {
+  try {
+    return std::make_unique<core::FuserFactory>(model, options);
+  } catch (const std::invalid_argument& e) {
+    throw_bad_input(fmt::format("{}: {}", model_path.string(), e.what()));
+  }
+}
+
+void check_gyros(int gyros, const core::ArrayModel& model, const std::filesystem::path& input, const std::filesystem::path& model_path) {
+  if (gyros != model.gyro_count())
+    throw_bad_input(fmt::format("{}: {} gyros, but {} describes {}", input.string(), gyros, model_path.string(), model.gyro_count()));
+}
+
+}  // namespace
+
+FuseFileResult fuse_input(const std::filesystem::path& input, const std::filesystem::path& model_path,
+                          const core::FuserOptions& options, core::Arith arith, const std::filesystem::path& output,
+                          const CsvReadOptions& csv) {
+  const core::ArrayModel model = read_model(model_path);
+  const auto factory = make_factory(model, options, model_path);
+  if (input_is_directory(input)) {
+    const GyroTable table = decode_capture(input).table;
+    check_gyros(table.gyros, model, input, model_path);
+    return fuse_table(table, *factory, arith, output, input.string());
+  }
+  GyroCsvReader reader(input, csv);
+  check_gyros(reader.layout().gyros, model, input, model_path);
+  return fuse_csv(reader, *factory, arith, output, input.string());
 }
 
 }  // namespace gyrofuse::io

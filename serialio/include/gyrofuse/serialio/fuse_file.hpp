@@ -30,6 +30,13 @@ FuseFileResult fuse_csv(GyroCsvReader& reader, const core::FuserFactory& factory
 FuseFileResult fuse_table(const GyroTable& table, const core::FuserFactory& factory, core::Arith arith,
                           const std::filesystem::path& output, const std::string& input_name);
 
+/// `gyrofuse fuse`: a capture directory or a CSV through one method of the model in
+/// `model_path`. The model's errors and a gyro count that differs from the input's are
+/// Error(kBadInput) naming the file.
+FuseFileResult fuse_input(const std::filesystem::path& input, const std::filesystem::path& model_path,
+                          const core::FuserOptions& options, core::Arith arith, const std::filesystem::path& output,
+                          const CsvReadOptions& csv = {});
+
 /// Header of the fuse output for 1 or 3 axes.
 [[nodiscard]] std::vector<std::string> fused_header(int axes);
 

@@ -1,0 +1,63 @@
+#include "gyrofuse/serialio/decode_export.hpp"
+
+#include <cmath>
+#include <memory>
+#include <nlohmann/json.hpp>
+
+#include "gyrofuse/serialio/atomic_file.hpp"
+#include "gyrofuse/serialio/csv.hpp"
+
+namespace gyrofuse::io {
+
+namespace {
+
+std::vector<std::string> decode_header(int gyros) {
+  std::vector<std::string> header = {"t_s"};
+  for (const auto& n : channel_names(gyros, 3)) header.push_back(n);
+  for (const char* n : {"onboard_x", "onboard_y", "onboard_z"}) header.push_back(n);
+  return header;
+}
+
+nlohmann::json stats_json(const DecodeExport& e) {
+  const DecodedCapture& d = e.decoded;
+  nlohmann::json j = to_json(d.stats);
+  j.update({{"samples", e.samples},
+            {"samples_out_of_order", d.samples_out_of_order},
+            {"archive_truncated", d.archive.truncated},
+            {"archive_note", d.archive.note}});
+  nlohmann::json events = nlohmann::json::array();
+  for (const auto& ev : d.events) events.push_back(nlohmann::json::parse(ev, nullptr, false));
+  j["link_events"] = events;
+  if (d.housekeeping)
+    j["board"] = {{"serial", d.housekeeping->serial}, {"firmware", d.housekeeping->firmware}, {"gyro_part", d.housekeeping->gyro_part}};
+  return j;
+}
+
+}  // namespace
+
+DecodeExport export_capture(const std::filesystem::path& capture, const std::filesystem::path& csv_path,
+                            const std::filesystem::path& json_path) {
+  DecodeExport out;
+  std::unique_ptr<CsvWriter> csv;
+  std::vector<double> row;
+  out.decoded = scan_samples(capture, [&](const ScienceFrame& f, int j, double t_s) {
+    ++out.samples;
+    if (csv_path.empty()) return;
+    const size_t g = f.n_gyros;
+    if (!csv) {
+      csv = std::make_unique<CsvWriter>(csv_path, decode_header(f.n_gyros));
+      row.resize(1 + 3 * g + 3);
+    }
+    row[0] = t_s;
+    for (size_t i = 0; i < g; ++i)
+      for (size_t a = 0; a < 3; ++a) row[1 + i * 3 + a] = f.rate_dps(j, static_cast<int>(i), static_cast<int>(a));
+    for (size_t a = 0; a < 3; ++a) row[1 + 3 * g + a] = j == f.m_samples - 1 ? static_cast<double>(f.fused_dps[a]) : NAN;
+    csv->row(row);
+  });
+  if (out.samples == 0) throw_no_frames(capture, out.decoded);
+  if (csv) csv->close();
+  if (!json_path.empty()) write_file_atomically(json_path, stats_json(out).dump(2) + "\n");
+  return out;
+}
+
+}  // namespace gyrofuse::io
