@@ -66,8 +66,9 @@ void check_link_options(const LinkOptions& options);
 
 /// Capture options with a live status line on stderr that stop on SIGINT/SIGTERM.
 [[nodiscard]] io::CaptureOptions capture_options_cli();
-/// "captured ... bytes, ... frames -> DIR" after a capture.
-void print_capture_summary(const io::CaptureResult& result, const std::filesystem::path& out_dir);
+/// "captured ... bytes, ... frames -> DIR" after a capture; kLinkError, with the cause, when
+/// bytes were not stored (--keep-going through a full disk), else kOk.
+int print_capture_summary(const io::CaptureResult& result, const std::filesystem::path& out_dir);
 
 /// --live DIR and --live-interval S of capture and checkout; nullopt without a directory.
 [[nodiscard]] std::optional<reports::LiveOptions> live_options(const std::string& dir, double interval_s);

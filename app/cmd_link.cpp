@@ -88,13 +88,20 @@ io::CaptureOptions capture_options_cli() {
   };
   std::signal(SIGINT, on_signal);
   std::signal(SIGTERM, on_signal);
+  // A file-size limit (RLIMIT_FSIZE) then fails the write with EFBIG, which the capture
+  // handles, instead of killing the process.
+  std::signal(SIGXFSZ, SIG_IGN);
   return o;
 }
 
-void print_capture_summary(const io::CaptureResult& r, const std::filesystem::path& out_dir) {
+int print_capture_summary(const io::CaptureResult& r, const std::filesystem::path& out_dir) {
   if (::isatty(STDERR_FILENO) == 1) std::fprintf(stderr, "\n");
   fmt::print("captured {} bytes, {} good frames, {} CRC failures, {} gaps, {} unplugs -> {}\n", r.stats.bytes_total,
              r.stats.frames_good, r.stats.frames_rejected_crc, r.stats.sequence_gaps, r.unplugs, out_dir.string());
+  if (r.bytes_not_stored == 0) return kOk;
+  std::fprintf(stderr, "gyrofuse: error: %s; %llu bytes received were not stored (logged as gap events where writing resumed)\n",
+               r.write_error.c_str(), static_cast<unsigned long long>(r.bytes_not_stored));
+  return kLinkError;
 }
 
 namespace {
@@ -142,6 +149,7 @@ void add_capture_command(CLI::App& app, Runner& run) {
   struct Opts : LinkOptions {
     std::string out, duration, live;
     double live_interval_s = 10.0;
+    bool keep_going = false;
   };
   auto o = std::make_shared<Opts>();
   CLI::App* c = app.add_subcommand("capture", "Record a board over serial into a crash-safe raw archive");
@@ -149,6 +157,7 @@ void add_capture_command(CLI::App& app, Runner& run) {
   c->add_option("--out", o->out, "Capture directory")->required();
   c->add_option("--duration", o->duration, "Stop after this long, waiting through unplugs: seconds, or with s, m or h");
   add_live_options(*c, o->live, o->live_interval_s, "Keep a live page of the capture in DIR/index.html");
+  c->add_flag("--keep-going", o->keep_going, "When the disk refuses a write (full), keep reading and retry every second instead of stopping");
   c->callback([o, &run] {
     check_link_options(*o);
     run = [o] {
@@ -157,8 +166,8 @@ void add_capture_command(CLI::App& app, Runner& run) {
       co.out_dir = o->out;
       co.duration_s = o->duration.empty() ? 0.0 : parse_duration_s(o->duration, "--duration");
       co.tool_version = kVersion;
-      print_capture_summary(reports::capture_with_live(co, live_options(o->live, o->live_interval_s)), co.out_dir);
-      return kOk;
+      co.keep_going = o->keep_going;
+      return print_capture_summary(reports::capture_with_live(co, live_options(o->live, o->live_interval_s)), co.out_dir);
     };
   });
 }

@@ -97,7 +97,7 @@ void add_report_command(CLI::App& app, Runner& run) {
 void add_checkout_command(CLI::App& app, Runner& run) {
   struct Opts : LinkOptions {
     std::string out, duration, spec;
-    bool live = false;
+    bool live = false, keep_going = false;
     double live_interval_s = 10.0;
   };
   auto o = std::make_shared<Opts>();
@@ -107,6 +107,7 @@ void add_checkout_command(CLI::App& app, Runner& run) {
   c->add_option("--out", o->out, "Directory for capture/ and report/")->required();
   c->add_option("--spec", o->spec, "spec.toml with the limits (assets/specs/)");
   c->add_flag("--live", o->live, "Keep a live page of the capture in OUT/live/index.html");
+  c->add_flag("--keep-going", o->keep_going, "When the disk refuses a write (full), keep reading and retry instead of stopping");
   c->add_option("--live-interval", o->live_interval_s, "Seconds between refreshes of the live page")
       ->check(CLI::Range(1.0, 3600.0))
       ->capture_default_str();
@@ -117,6 +118,7 @@ void add_checkout_command(CLI::App& app, Runner& run) {
       rq.capture = capture_options_cli();
       rq.capture.source = link_source(*o);
       rq.capture.duration_s = parse_duration_s(o->duration, "--duration");
+      rq.capture.keep_going = o->keep_going;
       rq.out_dir = o->out;
       rq.spec = o->spec;
       rq.tool_version = kVersion;
@@ -124,11 +126,11 @@ void add_checkout_command(CLI::App& app, Runner& run) {
       rq.live = live_options(o->live ? (std::filesystem::path(o->out) / "live").string() : "", o->live_interval_s);
       const reports::CheckoutResult r = reports::run_checkout(rq);
       end_progress_line();
-      print_capture_summary(r.capture, rq.out_dir / "capture");
+      const int stored = print_capture_summary(r.capture, rq.out_dir / "capture");
       fmt::print("report: {}\n", r.report.index_html.string());
       if (!r.report.verdict) fmt::print("verdict: NO SPEC (no limits checked)\n");
       else print_verdict(*r.report.verdict);
-      return verdict_code(r.report);
+      return stored != kOk ? stored : verdict_code(r.report);
     };
   });
 }

@@ -5,7 +5,10 @@ function(gyrofuse_target_defaults target)
   set_target_properties(${target} PROPERTIES CXX_EXTENSIONS OFF)
   target_compile_options(${target} PRIVATE -Wall -Wextra -Wpedantic -Werror)
   if(GYROFUSE_BUILD_FUZZ)
-    target_compile_options(${target} PRIVATE -fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer -g)
+    # fuzzer-no-link: coverage feedback from the libraries too, not only from the fuzz target's
+    # own file, or libFuzzer cannot see the parsers it is steering.
+    target_compile_options(${target} PRIVATE -fsanitize=address,undefined,fuzzer-no-link -fno-sanitize-recover=undefined
+      -fno-omit-frame-pointer -g)
     target_link_options(${target} PUBLIC -fsanitize=address,undefined)
   endif()
 endfunction()

@@ -2,6 +2,9 @@
 # The README's two commands:
 #   cmake/run.sh demo   install what is missing, build, run the demo
 #   cmake/run.sh test   install what is missing, build, run the whole test suite
+# and the long fuzzing run:
+#   cmake/run.sh fuzz [SECONDS]   every libFuzzer target in turn, SECONDS each (default 600),
+#                                 then the new inputs that add coverage merged into tests/fuzz/corpus
 # Idempotent: finished steps are skipped and say so.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -11,9 +14,37 @@ log() { printf '[run] %s\n' "$*"; }
 
 mode="${1:-}"
 case "$mode" in
-  demo|test) ;;
-  *) echo "usage: $0 demo|test" >&2; exit 2 ;;
+  demo|test|fuzz) ;;
+  *) echo "usage: $0 demo|test|fuzz [SECONDS]" >&2; exit 2 ;;
 esac
+
+# The libFuzzer targets need clang and sanitizers: a second, small build of core and serialio.
+build_fuzz() {
+  fuzz="$build/fuzz"
+  mkdir -p "$fuzz"
+  cmake -S "$root" -B "$fuzz" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_C_COMPILER=clang \
+    -DCMAKE_CXX_COMPILER=clang++ -DGYROFUSE_BUILD_FUZZ=ON -DGYROFUSE_FUZZ_SECONDS="${GYROFUSE_FUZZ_SECONDS:-60}" \
+    >"$fuzz/configure.log" 2>&1 || { cat "$fuzz/configure.log" >&2; exit 1; }
+  cmake --build "$fuzz" -j "$jobs"
+}
+
+if [ "$mode" = fuzz ]; then
+  seconds="${2:-600}"
+  case "$seconds" in ''|*[!0-9]*) echo "usage: $0 fuzz [SECONDS]" >&2; exit 2 ;; esac
+  "$root/cmake/deps.sh"
+  build_fuzz
+  status=0
+  for target in decoder archive csv truth model simspec turntable spec; do
+    corpus="$fuzz/tests/fuzz/corpus/$target" seeds="$root/tests/fuzz/corpus/$target"
+    mkdir -p "$corpus"
+    log "fuzzing $target for $seconds s on $jobs processes (ASan + UBSan)"
+    (cd "$fuzz/tests/fuzz" && ./gyrofuse_fuzz_$target -fork="$jobs" -max_total_time="$seconds" -timeout=5 \
+      -rss_limit_mb=2048 "$corpus" "$seeds" 2>&1 | tee "$fuzz/fuzz_$target.log" | grep -E '^#|DONE|ERROR|SUMMARY' | tail -n 3) || status=1
+    "$fuzz/tests/fuzz/gyrofuse_fuzz_$target" -merge=1 "$seeds" "$corpus" >"$fuzz/merge_$target.log" 2>&1 || status=1
+  done
+  log "merged corpora: $(du -sh "$root/tests/fuzz/corpus" | cut -f1) in tests/fuzz/corpus (commit them if they grew)"
+  exit "$status"
+fi
 
 "$root/cmake/deps.sh"
 
@@ -33,17 +64,11 @@ case "$mode" in
     ;;
   test)
     cmake --build "$build" -j "$jobs"
-    # The libFuzzer target needs clang and sanitizers: a second, small build of core and serialio.
-    fuzz="$build/fuzz"
-    mkdir -p "$fuzz"
-    cmake -S "$root" -B "$fuzz" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_C_COMPILER=clang \
-      -DCMAKE_CXX_COMPILER=clang++ -DGYROFUSE_BUILD_FUZZ=ON -DGYROFUSE_FUZZ_SECONDS="${GYROFUSE_FUZZ_SECONDS:-60}" \
-      >"$fuzz/configure.log" 2>&1 || { cat "$fuzz/configure.log" >&2; exit 1; }
-    cmake --build "$fuzz" -j "$jobs"
+    build_fuzz
     unset DISPLAY
     status=0
     (cd "$build" && ctest --output-on-failure --timeout 1800 -j "$jobs") || status=$?
-    log "fuzzing the decoder and the archive reader (ASan + UBSan) for ${GYROFUSE_FUZZ_SECONDS:-60} s"
+    log "fuzzing every parser (ASan + UBSan), ${GYROFUSE_FUZZ_SECONDS:-60} s shared among the targets"
     (cd "$fuzz" && ctest --output-on-failure --timeout 600) || status=$?
     exit "$status"
     ;;

@@ -23,7 +23,8 @@ add_executable(gyrofuse_tests
   test_fuse_file.cpp
   test_allan_ci.cpp
   test_report_stats.cpp
-  test_live.cpp)
+  test_live.cpp
+  test_disk.cpp)
 find_package(PNG REQUIRED)
 find_package(nlohmann_json 3.10 REQUIRED)
 find_package(fmt REQUIRED)

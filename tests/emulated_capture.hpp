@@ -1,4 +1,5 @@
 #pragma once
+#include <stdexcept>
 // A capture directory written straight from the board emulator, without a link: what capture
 // would record from a perfect cable. For tests and benchmarks that need a capture of a given
 // board fast (a day of data takes about a minute instead of a day).
@@ -25,14 +26,14 @@ inline void write_emulated_capture(const std::filesystem::path& dir, const io::E
   std::filesystem::create_directories(dir);
   io::BoardEmulator emu(options);
   io::ArchiveWriter archive(dir / io::kArchiveName);
-  archive.event("open", "\"port\":\"emulator\"");
+  bool stored = archive.event("open", "\"port\":\"emulator\"");
   std::vector<std::uint8_t> second;
   while (emu.next_second(second)) {
-    archive.data(second);
+    stored = stored && archive.data(second);
     second.clear();
   }
-  archive.event("close");
-  archive.sync();
+  stored = stored && archive.event("close") && archive.sync();
+  if (!stored) throw std::runtime_error(archive.write_error());
 }
 
 }  // namespace gyrofuse::test

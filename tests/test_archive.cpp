@@ -26,9 +26,9 @@ TEST(Archive, RecordsReadBackInOrderWithTimes) {
   const auto p = fresh("rt.gfa");
   {
     io::ArchiveWriter w(p);
-    w.event("open", "\"port\":\"/dev/ttyUSB0\"");
-    for (int k = 0; k < 50; ++k) w.data(bytes_of(k, 100 + static_cast<size_t>(k)));
-    w.event("close");
+    ASSERT_TRUE(w.event("open", "\"port\":\"/dev/ttyUSB0\""));
+    for (int k = 0; k < 50; ++k) ASSERT_TRUE(w.data(bytes_of(k, 100 + static_cast<size_t>(k))));
+    ASSERT_TRUE(w.event("close"));
   }
   std::vector<std::uint8_t> all, expected;
   for (int k = 0; k < 50; ++k) {
@@ -55,7 +55,7 @@ TEST(Archive, TornTailStopsAtTheLastCompleteRecord) {
   const auto p = fresh("torn.gfa");
   {
     io::ArchiveWriter w(p);
-    for (int k = 0; k < 10; ++k) w.data(bytes_of(k, 1000));
+    for (int k = 0; k < 10; ++k) ASSERT_TRUE(w.data(bytes_of(k, 1000)));
   }
   const auto full = std::filesystem::file_size(p);
   for (std::uintmax_t cut : {full - 1, full - 500, full - 1004 - 10}) {
@@ -73,7 +73,7 @@ TEST(Archive, CorruptRecordIsReportedWithItsOffset) {
   const auto p = fresh("bad.gfa");
   {
     io::ArchiveWriter w(p);
-    for (int k = 0; k < 3; ++k) w.data(bytes_of(k, 64));
+    for (int k = 0; k < 3; ++k) ASSERT_TRUE(w.data(bytes_of(k, 64)));
   }
   {
     std::fstream f(p, std::ios::in | std::ios::out | std::ios::binary);
@@ -96,8 +96,8 @@ TEST(Archive, NotAnArchiveIsABadInputError) {
 
 TEST(Archive, AppendingContinuesAnExistingArchive) {
   const auto p = fresh("append.gfa");
-  { io::ArchiveWriter(p).data(bytes_of(1, 10)); }
-  { io::ArchiveWriter(p).data(bytes_of(2, 10)); }
+  ASSERT_TRUE(io::ArchiveWriter(p).data(bytes_of(1, 10)));
+  ASSERT_TRUE(io::ArchiveWriter(p).data(bytes_of(2, 10)));
   int records = 0;
   (void)io::read_archive(p, [&](const io::ArchiveRecord&) { ++records; });
   EXPECT_EQ(records, 2);

@@ -139,23 +139,6 @@ std::span<const Variant> report_variants() { return kVariants; }
 
 const Variant& variant(VariantId id) { return kVariants[static_cast<std::size_t>(id)]; }
 
-double LinkHealth::crc_failure_rate() const {
-  const double tried = static_cast<double>(stats.frames_good + stats.frames_rejected_crc);
-  return tried > 0 ? static_cast<double>(stats.frames_rejected_crc) / tried : 0.0;
-}
-
-const MethodOutcome& ReportData::method(VariantId id) const {
-  for (const MethodOutcome& m : methods)
-    if (m.id == id) return m;
-  throw std::logic_error("ReportData: no outcome for a variant");
-}
-
-const Table2Row* ReportData::row(int axis, VariantId id) const {
-  for (const Table2Row& r : table2.at(static_cast<std::size_t>(axis)))
-    if (r.kind == RowSource::kVariant && r.variant == id) return &r;
-  return nullptr;
-}
-
 namespace detail {
 
 std::vector<Table2Row> onboard_rows(const io::SampleGrid& g, std::span<const ErrorReference> refs) {

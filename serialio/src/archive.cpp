@@ -1,6 +1,7 @@
 #include "gyrofuse/serialio/archive.hpp"
 
 #include <fcntl.h>
+#include <sys/file.h>
 #include <fmt/format.h>
 #include <sys/stat.h>
 #include <unistd.h>
@@ -45,12 +46,26 @@ std::uint64_t get(const std::uint8_t* p, int bytes) {
 ArchiveWriter::ArchiveWriter(const std::filesystem::path& path) : path_(path), last_sync_(std::chrono::steady_clock::now()) {
   fd_ = ::open(path.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
   if (fd_ < 0) throw Error(ErrorKind::kBadInput, fmt::format("{}: cannot open archive: {}", path.string(), std::strerror(errno)));
+  if (::flock(fd_, LOCK_EX | LOCK_NB) != 0) {
+    const int err = errno;
+    ::close(fd_);
+    fd_ = -1;
+    throw Error(ErrorKind::kBadInput,
+                err == EWOULDBLOCK ? fmt::format("{}: another capture is writing this archive (it holds its lock); stop it, or "
+                                                 "capture into another directory",
+                                                 path.string())
+                                   : fmt::format("{}: cannot lock the archive: {}", path.string(), std::strerror(err)));
+  }
   struct stat st {};
   ::fstat(fd_, &st);
   offset_ = static_cast<std::uint64_t>(st.st_size);
   if (offset_ == 0) {
-    if (::write(fd_, kFileMagic, sizeof kFileMagic) != static_cast<ssize_t>(sizeof kFileMagic))
-      throw Error(ErrorKind::kBadInput, fmt::format("{}: cannot write archive header: {}", path.string(), std::strerror(errno)));
+    if (::write(fd_, kFileMagic, sizeof kFileMagic) != static_cast<ssize_t>(sizeof kFileMagic)) {
+      const int err = errno;
+      ::close(fd_);
+      fd_ = -1;
+      throw Error(ErrorKind::kBadInput, fmt::format("{}: cannot write archive header: {}", path.string(), std::strerror(err)));
+    }
     offset_ = sizeof kFileMagic;
     ::fdatasync(fd_);
   }
@@ -63,7 +78,12 @@ ArchiveWriter::~ArchiveWriter() {
   }
 }
 
-void ArchiveWriter::append(RecordType type, std::span<const std::uint8_t> payload) {
+bool ArchiveWriter::refuse(const char* what, std::uint64_t at, int err) {
+  error_ = fmt::format("{}: offset {}: {} failed: {}", path_.string(), at, what, std::strerror(err));
+  return false;
+}
+
+bool ArchiveWriter::append(RecordType type, std::span<const std::uint8_t> payload) {
   std::vector<std::uint8_t> rec;
   rec.reserve(kRecordHead + payload.size() + 4);
   put(rec, kRecordMagic, 4);
@@ -80,31 +100,32 @@ void ArchiveWriter::append(RecordType type, std::span<const std::uint8_t> payloa
   while (done < rec.size()) {
     const ssize_t n = ::write(fd_, rec.data() + done, rec.size() - done);
     if (n < 0 && errno == EINTR) continue;
-    if (n < 0)
-      throw Error(ErrorKind::kBadInput,
-                  fmt::format("{}: offset {}: write failed: {}", path_.string(), offset_ + done, std::strerror(errno)));
+    if (n < 0) {
+      const int err = errno;
+      // Cut a torn record off again, so that the archive ends with a whole record.
+      if (done > 0 && ::ftruncate(fd_, static_cast<off_t>(offset_)) != 0) return refuse("write (and cutting the torn record)", offset_ + done, err);
+      return refuse("write", offset_ + done, err);
+    }
     done += static_cast<size_t>(n);
   }
   offset_ += rec.size();
-  sync_if_due();
+  return sync_if_due();
 }
 
-void ArchiveWriter::data(std::span<const std::uint8_t> bytes) {
-  if (!bytes.empty()) append(RecordType::kData, bytes);
-}
+bool ArchiveWriter::data(std::span<const std::uint8_t> bytes) { return bytes.empty() || append(RecordType::kData, bytes); }
 
-void ArchiveWriter::event(const std::string& event, const std::string& fields) {
+bool ArchiveWriter::event(const std::string& event, const std::string& fields) {
   const std::string text = fmt::format("{{\"event\":\"{}\"{}{}}}", event, fields.empty() ? "" : ",", fields);
-  append(RecordType::kEvent, std::span<const std::uint8_t>(reinterpret_cast<const std::uint8_t*>(text.data()), text.size()));
+  return append(RecordType::kEvent, std::span<const std::uint8_t>(reinterpret_cast<const std::uint8_t*>(text.data()), text.size()));
 }
 
-void ArchiveWriter::sync_if_due() {
-  if (std::chrono::steady_clock::now() - last_sync_ >= std::chrono::milliseconds(900)) sync();
+bool ArchiveWriter::sync_if_due() {
+  return std::chrono::steady_clock::now() - last_sync_ < std::chrono::milliseconds(900) || sync();
 }
 
-void ArchiveWriter::sync() {
-  ::fdatasync(fd_);
+bool ArchiveWriter::sync() {
   last_sync_ = std::chrono::steady_clock::now();
+  return ::fdatasync(fd_) == 0 || refuse("fdatasync", offset_, errno);
 }
 
 ArchiveSummary read_archive(const std::filesystem::path& path, const std::function<void(const ArchiveRecord&)>& visit) {

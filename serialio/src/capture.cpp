@@ -66,94 +66,176 @@ bool is_capture_dir(const std::filesystem::path& path) {
   return std::filesystem::is_directory(path, ec) && std::filesystem::exists(path / kArchiveName, ec);
 }
 
-CaptureResult run_capture(const CaptureOptions& o) {
+namespace {
+
+/// One capture: the link read into the archive, with the live decode of what was stored.
+class Recorder {
+ public:
+  explicit Recorder(const CaptureOptions& o)
+      : o_(o),
+        archive_((std::filesystem::create_directories(o.out_dir), o.out_dir / kArchiveName)),
+        live_({[this](const ScienceFrame& f, std::uint64_t) { samples_ += f.m_samples; },
+               [this](const Housekeeping& h, std::uint64_t) { board_ = h; }, {}}) {}
+
+  CaptureResult run();
+  [[nodiscard]] const std::optional<Housekeeping>& board() const { return board_; }
+
+ private:
   using clock = std::chrono::steady_clock;
-  std::filesystem::create_directories(o.out_dir);
-  ArchiveWriter archive(o.out_dir / kArchiveName);
-  if (!o.source) throw Error(ErrorKind::kLink, "capture: no link source given");
-  LinkSource& source = *o.source;
-  nlohmann::json meta = {{"tool", "gyrofuse"}, {"tool_version", o.tool_version}, {"port", source.name()},
-                         {"link", source.settings()}, {"start_utc", utc_now()}, {"board", nullptr}};
-  write_meta(o.out_dir, meta);
+  double elapsed() const { return std::chrono::duration<double>(clock::now() - start_).count(); }
+  bool done() const {
+    return stopped_ || (o_.stop && o_.stop->load()) || (o_.duration_s > 0.0 && elapsed() >= o_.duration_s);
+  }
+  void read_until_unplugged(ByteLink& port);
+  void store(std::span<const std::uint8_t> chunk);
+  void store_event(const std::string& event, const std::string& fields);
+  void refused(std::uint64_t bytes);
+  void retry_storing();
+  void report(bool force);
+  void finish();
 
-  CaptureResult result;
-  std::optional<Housekeeping> board;
-  std::uint64_t samples = 0;
-  Decoder live({[&](const ScienceFrame& f, std::uint64_t) { samples += f.m_samples; },
-                [&](const Housekeeping& h, std::uint64_t) { board = h; }, {}});
-  const auto start = clock::now();
-  auto elapsed = [&] { return std::chrono::duration<double>(clock::now() - start).count(); };
-  auto done = [&] {
-    return (o.stop && o.stop->load()) || (o.duration_s > 0.0 && elapsed() >= o.duration_s);
-  };
+  const CaptureOptions& o_;
+  ArchiveWriter archive_;
+  Decoder live_;
+  CaptureResult result_;
+  std::optional<Housekeeping> board_;
+  std::uint64_t samples_ = 0;
+  clock::time_point start_ = clock::now(), last_status_ = clock::now(), last_retry_{};
+  std::uint64_t bytes_at_status_ = 0, not_stored_since_gap_ = 0;
+  bool storing_ = true, stopped_ = false;
+  std::string state_ = "waiting";
+  std::optional<SerialCounters> counters_;
+};
+
+void Recorder::report(bool force) {
+  if (!o_.status || (!force && clock::now() - last_status_ < std::chrono::milliseconds(500))) return;
+  const double dt = std::chrono::duration<double>(clock::now() - last_status_).count();
+  const std::string state = storing_ ? state_
+                                     : fmt::format("NOT STORING ({}): {} bytes lost so far; {}", archive_.write_error(),
+                                                   result_.bytes_not_stored, state_);
+  o_.status({state, live_.stats(), samples_, dt > 0 ? (live_.stats().bytes_total - bytes_at_status_) / dt : 0.0, result_.unplugs,
+             elapsed(), counters_});
+  last_status_ = clock::now();
+  bytes_at_status_ = live_.stats().bytes_total;
+}
+
+/// The disk refused a record: keep what is synced; stop, or go on without storing.
+void Recorder::refused(std::uint64_t bytes) {
+  if (result_.write_error.empty()) result_.write_error = archive_.write_error();
+  result_.bytes_not_stored += bytes;
+  not_stored_since_gap_ += bytes;
+  storing_ = false;
+  last_retry_ = clock::now();
+  if (!o_.keep_going) stopped_ = true;
+}
+
+/// With keep_going, every retry_interval_s: a "gap" event that says how much was lost; when the
+/// disk takes it, storing resumes.
+void Recorder::retry_storing() {
+  if (clock::now() - last_retry_ < std::chrono::duration<double>(o_.retry_interval_s)) return;
+  last_retry_ = clock::now();
+  if (!archive_.event("gap", fmt::format("\"bytes_not_stored\":{},\"cause\":{}", not_stored_since_gap_,
+                                        json_string(archive_.write_error()))))
+    return;
+  storing_ = true;
+  not_stored_since_gap_ = 0;
+}
+
+void Recorder::store(std::span<const std::uint8_t> chunk) {
+  if (!storing_) retry_storing();
+  if (!storing_ || !archive_.data(chunk)) return refused(chunk.size());
+  live_.push(chunk);  // the live statistics are those of the archive
+}
+
+void Recorder::store_event(const std::string& event, const std::string& fields) {
+  if (!storing_) retry_storing();
+  if (storing_ && !archive_.event(event, fields)) refused(0);
+}
+
+void Recorder::read_until_unplugged(ByteLink& port) {
   std::vector<std::uint8_t> buf(1 << 16);
-  double backoff_s = 0.1;
-  auto last_status = clock::now();
-  std::uint64_t bytes_at_status = 0;
-  std::string state = "waiting";
-  std::optional<SerialCounters> counters;
-  auto report = [&](bool force) {
-    if (!o.status || (!force && clock::now() - last_status < std::chrono::milliseconds(500))) return;
-    const double dt = std::chrono::duration<double>(clock::now() - last_status).count();
-    CaptureStatus s{state, live.stats(), samples, dt > 0 ? (live.stats().bytes_total - bytes_at_status) / dt : 0.0,
-                    result.unplugs, elapsed(), counters};
-    o.status(s);
-    last_status = clock::now();
-    bytes_at_status = live.stats().bytes_total;
-  };
+  const std::string path = port.where();
+  const auto base = port.counters();
+  while (!done()) {
+    const ReadResult r = port.read(buf, 100);
+    if (r.status == ReadStatus::kData) {
+      store({buf.data(), r.bytes});
+    } else if (r.status != ReadStatus::kTimeout) {
+      store_event(r.status == ReadStatus::kHangup ? "unplug" : "error",
+                  fmt::format("\"path\":{},\"cause\":{}", json_string(path), json_string(r.message)));
+      ++result_.unplugs;
+      state_ = "waiting: " + path + ": " + r.message;
+      break;
+    }
+    if (const auto c = port.counters(); c && base)
+      counters_ = SerialCounters{c->overrun - base->overrun, c->buffer_overrun - base->buffer_overrun, c->frame - base->frame,
+                                 c->parity - base->parity};
+    if (storing_ && !archive_.sync_if_due()) refused(0);
+    report(false);
+  }
+  if (counters_ && (counters_->overrun || counters_->buffer_overrun))
+    store_event("overrun", fmt::format("\"overrun\":{},\"buffer_overrun\":{}", counters_->overrun, counters_->buffer_overrun));
+}
 
+CaptureResult Recorder::run() {
+  if (!o_.source) throw Error(ErrorKind::kLink, "capture: no link source given");
+  LinkSource& source = *o_.source;
+  double backoff_s = 0.1;
   while (!done()) {
     std::string error;
     std::unique_ptr<ByteLink> port = source.connect(error);
     if (!port) {
-      state = "waiting: " + error;
+      state_ = "waiting: " + error;
       report(false);
-      source.wait_for_device(backoff_s, done);
+      source.wait_for_device(backoff_s, [this] { return done(); });
       backoff_s = std::min(2.0, backoff_s * 2.0);
       continue;
     }
     backoff_s = 0.1;
-    const std::string path = port->where();
-    archive.event(result.ever_connected ? "replug" : "open", fmt::format("\"port\":{},\"path\":{}", json_string(source.name()), json_string(path)));
-    archive.event("settings", json_fields(source.settings()));
-    result.ever_connected = true;
-    state = "connected " + path;
-    const auto base = port->counters();
-    while (!done()) {
-      const ReadResult r = port->read(buf, 100);
-      if (r.status == ReadStatus::kData) {
-        const std::span<const std::uint8_t> chunk(buf.data(), r.bytes);
-        archive.data(chunk);
-        live.push(chunk);
-      } else if (r.status != ReadStatus::kTimeout) {
-        archive.event(r.status == ReadStatus::kHangup ? "unplug" : "error", fmt::format("\"path\":{},\"cause\":{}", json_string(path), json_string(r.message)));
-        ++result.unplugs;
-        state = "waiting: " + path + ": " + r.message;
-        break;
-      }
-      if (const auto c = port->counters(); c && base) {
-        counters = SerialCounters{c->overrun - base->overrun, c->buffer_overrun - base->buffer_overrun,
-                                  c->frame - base->frame, c->parity - base->parity};
-      }
-      archive.sync_if_due();
-      report(false);
-    }
-    if (counters && (counters->overrun || counters->buffer_overrun))
-      archive.event("overrun", fmt::format("\"overrun\":{},\"buffer_overrun\":{}", counters->overrun, counters->buffer_overrun));
+    store_event(result_.ever_connected ? "replug" : "open",
+                fmt::format("\"port\":{},\"path\":{}", json_string(source.name()), json_string(port->where())));
+    store_event("settings", json_fields(source.settings()));
+    result_.ever_connected = true;
+    state_ = "connected " + port->where();
+    read_until_unplugged(*port);
   }
-  archive.event("close", fmt::format("\"elapsed_s\":{:.3f}", elapsed()));
-  archive.sync();
-  live.finish();
-  result.stats = live.stats();
+  finish();
+  return result_;
+}
+
+void Recorder::finish() {
+  store_event("close", fmt::format("\"elapsed_s\":{:.3f}", elapsed()));
+  if (storing_ && !archive_.sync()) refused(0);
+  live_.finish();
+  result_.stats = live_.stats();
   report(true);
+}
+
+nlohmann::json start_meta(const CaptureOptions& o) {
+  return {{"tool", "gyrofuse"}, {"tool_version", o.tool_version}, {"port", o.source ? o.source->name() : ""},
+          {"link", o.source ? o.source->settings() : nlohmann::json()}, {"start_utc", utc_now()}, {"board", nullptr}};
+}
+
+}  // namespace
+
+CaptureResult run_capture(const CaptureOptions& o) {
+  Recorder recorder(o);
+  nlohmann::json meta = start_meta(o);
+  write_meta(o.out_dir, meta);
+  const CaptureResult result = recorder.run();
   meta["end_utc"] = utc_now();
-  if (board) meta["board"] = {{"serial", board->serial}, {"firmware", board->firmware}, {"gyro_part", board->gyro_part}};
+  if (const auto& b = recorder.board()) meta["board"] = {{"serial", b->serial}, {"firmware", b->firmware}, {"gyro_part", b->gyro_part}};
   meta["live_stats"] = to_json(result.stats);
   meta["unplugs"] = result.unplugs;
+  if (result.bytes_not_stored > 0) meta["bytes_not_stored"] = result.bytes_not_stored;
   write_meta(o.out_dir, meta);
   if (!result.ever_connected)
-    throw Error(ErrorKind::kLink, fmt::format("{}: the device never appeared ({}); the empty capture is in {}", source.name(),
-                                              state, o.out_dir.string()));
+    throw Error(ErrorKind::kLink, fmt::format("{}: the device never appeared; the empty capture is in {}", o.source->name(),
+                                              o.out_dir.string()));
+  if (result.bytes_not_stored > 0 && !o.keep_going)
+    throw Error(ErrorKind::kLink, fmt::format("{}; the capture stopped: {} bytes received were not stored; the archive holds "
+                                              "and has synced every byte before that",
+                                              result.write_error, result.bytes_not_stored));
   return result;
 }
 

@@ -186,7 +186,7 @@ GyroCsvReader::GyroCsvReader(const std::filesystem::path& path, CsvReadOptions o
   struct stat st {};
   if (::fstat(fd_, &st) == 0 && S_ISREG(st.st_mode)) file_bytes_ = static_cast<size_t>(st.st_size);
   ::posix_fadvise(fd_, 0, 0, POSIX_FADV_SEQUENTIAL);
-  buffer_.resize(2 * kReadBlockBytes);
+  buffer_.resize(2 * read_block_bytes());
   parse_header();
 }
 
@@ -206,7 +206,7 @@ GyroCsvReader::GyroCsvReader(const GyroCsvReader& header, size_t from)
   if (fd_ < 0 || ::lseek(fd_, static_cast<off_t>(from), SEEK_SET) < 0)
     throw_bad_input(fmt::format("{}: cannot open for reading", file_));
   ::posix_fadvise(fd_, 0, 0, POSIX_FADV_SEQUENTIAL);
-  buffer_.resize(2 * kReadBlockBytes);
+  buffer_.resize(2 * read_block_bytes());
 }
 
 std::unique_ptr<GyroCsvReader> GyroCsvReader::split_at(size_t offset) {
@@ -230,6 +230,14 @@ GyroCsvReader::~GyroCsvReader() {
   if (fd_ >= 0) ::close(fd_);
 }
 
+size_t GyroCsvReader::read_block_bytes() const {
+  // A small file gets a small buffer: a 1 MiB block is zero-filled on allocation, which would
+  // cost a short CSV more than its parse.
+  constexpr size_t kMinBlockBytes = 4096;
+  const size_t left = file_offset_ < file_bytes_ ? file_bytes_ - file_offset_ : 0;
+  return file_bytes_ == 0 ? kReadBlockBytes : std::clamp(left + 1, kMinBlockBytes, kReadBlockBytes);
+}
+
 void GyroCsvReader::fill() {
   complete_ = 0;  // called only when no complete line is left after begin_
   if (begin_ > 0) {
@@ -237,7 +245,7 @@ void GyroCsvReader::fill() {
     end_ -= begin_;
     begin_ = 0;
   }
-  if (buffer_.size() - end_ < kReadBlockBytes) buffer_.resize(end_ + kReadBlockBytes);  // a line longer than the buffer
+  if (buffer_.size() - end_ < read_block_bytes()) buffer_.resize(end_ + read_block_bytes());  // a line longer than the buffer
   const size_t room = std::min(buffer_.size() - end_, stop_offset_ - file_offset_);
   const ssize_t got = room == 0 ? 0 : ::read(fd_, buffer_.data() + end_, room);
   if (got < 0) {
@@ -650,9 +658,9 @@ char* write_shortest(double v, char* out) {
 }  // namespace
 
 CsvWriter::CsvWriter(const std::filesystem::path& path, const std::vector<std::string>& header)
-    : path_(path), buffer_(2 * kWriteBlockBytes), cache_(kCacheSlots) {
-  file_ = std::fopen(path.c_str(), "wb");
-  if (!file_) throw_bad_input(fmt::format("{}: cannot open for writing", path.string()));
+    : path_(path), partial_(path.string() + ".partial"), buffer_(2 * kWriteBlockBytes), cache_(kCacheSlots) {
+  file_ = std::fopen(partial_.c_str(), "wb");
+  if (!file_) throw_bad_input(fmt::format("{}: cannot open for writing: {}", partial_.string(), std::strerror(errno)));
   std::string line;
   for (size_t i = 0; i < header.size(); ++i) line += (i ? "," : "") + header[i];
   line += '\n';
@@ -661,12 +669,14 @@ CsvWriter::CsvWriter(const std::filesystem::path& path, const std::vector<std::s
 }
 
 CsvWriter::~CsvWriter() {
-  if (file_) std::fclose(file_);
+  if (!file_) return;
+  std::fclose(file_);
+  std::remove(partial_.c_str());
 }
 
 void CsvWriter::flush() {
   if (used_ > 0 && std::fwrite(buffer_.data(), 1, used_, file_) != used_)
-    throw_bad_input(fmt::format("{}: write failed", path_.string()));
+    throw_bad_input(fmt::format("{}: write failed: {}", path_.string(), std::strerror(errno)));
   used_ = 0;
 }
 
@@ -708,9 +718,13 @@ void CsvWriter::close() {
   } catch (const Error&) {
     ok = false;
   }
-  const bool closed = std::fclose(file_) == 0;
+  ok = ok && std::fflush(file_) == 0 && ::fsync(::fileno(file_)) == 0;
+  const int err = errno;
+  ok = std::fclose(file_) == 0 && ok;
   file_ = nullptr;
-  if (!ok || !closed) throw_bad_input(fmt::format("{}: write failed", path_.string()));
+  if (ok && std::rename(partial_.c_str(), path_.c_str()) == 0) return;
+  std::remove(partial_.c_str());
+  throw_bad_input(fmt::format("{}: write failed: {}", path_.string(), std::strerror(err ? err : errno)));
 }
 
 }  // namespace gyrofuse::io

@@ -7,6 +7,7 @@
 #include <cstdint>
 #include <map>
 #include <optional>
+#include <stdexcept>
 #include <span>
 #include <string>
 #include <string_view>
@@ -55,7 +56,10 @@ struct LinkHealth {
   std::uint64_t link_events = 0;
   std::string start_utc;
   /// CRC failures per frame that reached the CRC check.
-  [[nodiscard]] double crc_failure_rate() const;
+  [[nodiscard]] double crc_failure_rate() const {
+    const double tried = static_cast<double>(stats.frames_good + stats.frames_rejected_crc);
+    return tried > 0 ? static_cast<double>(stats.frames_rejected_crc) / tried : 0.0;
+  }
 };
 
 /// The board's identity and on-board fusion, from its housekeeping.
@@ -141,9 +145,17 @@ struct ReportData {
   std::optional<Verdict> verdict;
   std::string tool_version;
 
-  [[nodiscard]] const MethodOutcome& method(VariantId id) const;
+  [[nodiscard]] const MethodOutcome& method(VariantId id) const {
+    for (const MethodOutcome& m : methods)
+      if (m.id == id) return m;
+    throw std::logic_error("ReportData: no outcome for a variant");
+  }
   /// The row of a variant on an axis; nullptr when it did not run.
-  [[nodiscard]] const Table2Row* row(int axis, VariantId id) const;
+  [[nodiscard]] const Table2Row* row(int axis, VariantId id) const {
+    for (const Table2Row& r : table2.at(static_cast<std::size_t>(axis)))
+      if (r.kind == RowSource::kVariant && r.variant == id) return &r;
+    return nullptr;
+  }
 };
 
 }  // namespace gyrofuse::reports

@@ -23,29 +23,40 @@ struct ArchiveRecord {
 };
 
 /// Appends records with write(2) as they come (nothing is held in user space) and calls
-/// fdatasync at least once a second.
+/// fdatasync at least once a second. Holds an advisory lock (flock) on the file while it lives,
+/// so a second writer is refused; the kernel drops the lock when a writer dies, so a killed
+/// capture leaves no stale lock.
+///
+/// A record the disk refuses (ENOSPC, EFBIG, EIO) is not stored: data() and event() return
+/// false, write_error() says why, and a record written in part is cut off again, so the
+/// archive stays readable to its last whole record and can be appended to later.
 class ArchiveWriter {
  public:
   /// Creates the file, or appends to an existing archive after checking its header.
+  /// Error(kBadInput) when the file cannot be opened or another writer holds it.
   explicit ArchiveWriter(const std::filesystem::path& path);
   ~ArchiveWriter();
   ArchiveWriter(const ArchiveWriter&) = delete;
   ArchiveWriter& operator=(const ArchiveWriter&) = delete;
 
-  void data(std::span<const std::uint8_t> bytes);
+  [[nodiscard]] bool data(std::span<const std::uint8_t> bytes);
   /// A link event: `event` is one of open, settings, error, unplug, replug, close, overrun,
-  /// note; `json_fields` is a JSON object body without braces (may be empty).
-  void event(const std::string& event, const std::string& json_fields = "");
-  /// fdatasync when the last one is 1 s old or more.
-  void sync_if_due();
-  void sync();
+  /// gap, note; `json_fields` is a JSON object body without braces (may be empty).
+  [[nodiscard]] bool event(const std::string& event, const std::string& json_fields = "");
+  /// fdatasync when the last one is 1 s old or more; false when it failed.
+  [[nodiscard]] bool sync_if_due();
+  [[nodiscard]] bool sync();
   [[nodiscard]] std::uint64_t bytes_written() const { return offset_; }
+  /// The cause of the last refused write or sync, with the file and the offset.
+  [[nodiscard]] const std::string& write_error() const { return error_; }
 
  private:
-  void append(RecordType type, std::span<const std::uint8_t> payload);
+  bool append(RecordType type, std::span<const std::uint8_t> payload);
+  bool refuse(const char* what, std::uint64_t at, int err);
   std::filesystem::path path_;
   int fd_ = -1;
   std::uint64_t offset_ = 0;
+  std::string error_;
   std::chrono::steady_clock::time_point last_sync_;
 };
 

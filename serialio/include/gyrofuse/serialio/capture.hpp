@@ -38,18 +38,28 @@ struct CaptureOptions {
   const std::atomic<bool>* stop = nullptr;
   std::function<void(const CaptureStatus&)> status;  ///< about twice a second
   std::string tool_version;
+  /// When the archive refuses a write (a full disk): false stops the capture at once; true
+  /// keeps reading the link and retries every retry_interval_s, logging the lost stretch as a
+  /// "gap" link event when writing works again.
+  bool keep_going = false;
+  double retry_interval_s = 1.0;
 };
 
 struct CaptureResult {
-  LinkStats stats;
+  LinkStats stats;                  ///< of the bytes stored in the archive
+  std::uint64_t bytes_not_stored = 0;  ///< received but refused by the disk
+  std::string write_error;          ///< the first refusal's cause, with the file and the offset
   int unplugs = 0;
   bool ever_connected = false;
 };
 
 /// Records until the duration has passed or *stop is set. Read errors and unplugs are logged in
 /// the archive and retried with bounded backoff (0.1 s doubling to 2 s, cut short by hotplug);
-/// the device is looked up again on every attempt. Throws Error(kLink) only when the device
-/// never appeared at all.
+/// the device is looked up again on every attempt. Throws Error(kLink) when the device never
+/// appeared at all, and, without keep_going, when the archive refused a write: the message says
+/// why and how many bytes were not stored; everything stored before is synced. With
+/// keep_going the result carries bytes_not_stored instead. Error(kBadInput) when another
+/// capture is writing the same archive.
 CaptureResult run_capture(const CaptureOptions& options);
 
 /// The link along the capture, in receive time from the first record.

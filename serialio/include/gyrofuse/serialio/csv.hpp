@@ -84,6 +84,8 @@ class GyroCsvReader {
  private:
   GyroCsvReader(const GyroCsvReader& header, size_t from);
   void fill();
+  /// Bytes to read at a time: 1 MiB, or what is left of a smaller file.
+  [[nodiscard]] size_t read_block_bytes() const;
   /// Makes complete_ one past the last newline in the buffer (reading more as needed, and ending
   /// a last line that has none); false at the end of the file.
   bool refill_lines();
@@ -150,6 +152,8 @@ namespace gyrofuse::io {
 /// buffer written out in 1 MiB blocks. Values seen recently (a converged sigma; the few
 /// thousand distinct values of quantised samples, counts times the LSB) are kept with their
 /// text in a small direct-mapped cache and copied instead of formatted again.
+/// Writes PATH.partial and renames it to PATH on close(), so a command that fails midway leaves
+/// no half-written CSV behind: a writer destroyed without close() removes its partial file.
 class CsvWriter {
  public:
   CsvWriter(const std::filesystem::path& path, const std::vector<std::string>& header);
@@ -157,7 +161,8 @@ class CsvWriter {
   CsvWriter(const CsvWriter&) = delete;
   CsvWriter& operator=(const CsvWriter&) = delete;
   void row(std::span<const double> values);
-  /// Flushes and reports a write error (disk full) as Error(kBadInput) naming the file.
+  /// Flushes, syncs and renames into place; a write error (a full disk) is Error(kBadInput)
+  /// naming the file, and leaves neither file.
   void close();
 
  private:
@@ -172,7 +177,7 @@ class CsvWriter {
   void flush();
   void cell(double value);
 
-  std::filesystem::path path_;
+  std::filesystem::path path_, partial_;
   std::FILE* file_ = nullptr;
   std::vector<char> buffer_;
   size_t used_ = 0;
