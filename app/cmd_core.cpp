@@ -1,6 +1,8 @@
 // simulate, fuse, allan, identify: options, then one call each into serialio/ or reports/.
 #include <fmt/format.h>
 
+#include <algorithm>
+
 #include "app.hpp"
 #include "gyrofuse/core/allan.hpp"
 #include "gyrofuse/core/fusion.hpp"
@@ -157,6 +159,10 @@ void add_identify_command(CLI::App& app, Runner& run) {
       const core::IdentifiedModel id = io::identify_input(o->input, o->csv, o->q_rate_dps2);
       io::write_model(o->out, id.model, "identify " + o->input, id.uncertainty);
       fmt::print("identified {} gyros -> {}\n", id.model.gyro_count(), o->out);
+      const auto& bound = id.uncertainty.q_bias_is_upper_bound;
+      if (const auto n = std::count(bound.begin(), bound.end(), true); n > 0)
+        fmt::print("note: the bias drift (q_bias_dps2) of {} gyro(s) is an upper bound, marked in uncertainty_1sigma: the Allan "
+                   "deviation has not flattened yet; a longer static capture would read it\n", n);
       return kOk;
     };
   });

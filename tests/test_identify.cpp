@@ -68,21 +68,38 @@ TEST(Identify, RoundTripThroughFusion) {
   }
 }
 
-TEST(Identify, RefusesACaptureTooShortForTheBiasInstability) {
+// GIVEN a static capture too short for the Allan floor (white noise this strong meets the
+// 20 deg/h floor near tau = 180 s, and the capture is 200 s) WHEN it is identified THEN the white
+// noise is read, within its stated uncertainty, and the bias drift is an upper bound that holds,
+// marked as a bound; only a capture too short for the white noise is refused, with what it needs.
+TEST(Identify, AShortCaptureGivesTheWhiteNoiseAndABoundOnTheBiasDrift) {
   core::SimulationSpec spec = identifiable_spec();
-  // White noise this strong meets the 20 deg/h floor near tau = 180 s: a 200 s capture shows
-  // the white noise but not the floor.
   spec.duration_s = 200.0;
+  spec.bias_corr_time_max_s = 3000.0;  // a floor from about 200 s to 3000 s
   for (auto& g : spec.gyros) g.arw_deg_per_sqrt_h = 3.0;
-  const Capture cap = simulate(spec);
+  const core::ArrayModel truth = core::ArraySimulator(spec).true_model();
+  const core::IdentifiedModel id = core::identify_model(simulate(spec).axes, 4, 0.1, 1e-10);
+  // The bound is on the random walk identify matches to the floor: what the same board's 12 h
+  // capture, which shows the floor, gives.
+  core::SimulationSpec long_spec = spec;
+  long_spec.duration_s = 12 * 3600.0;
+  const core::IdentifiedModel floor_read = core::identify_model(simulate(long_spec).axes, 4, 0.1, 1e-10);
+  for (size_t i = 0; i < 4; ++i) {
+    // 3 stated sigmas: four gyros, one fixed seed, no room for a 5 % outlier to flake.
+    EXPECT_NEAR(id.model.sigma_dps[i], truth.sigma_dps[i], 3.0 * id.uncertainty.sigma_dps[i]) << i;
+    EXPECT_TRUE(id.uncertainty.q_bias_is_upper_bound[i]) << i;
+    EXPECT_EQ(id.uncertainty.q_bias_dps2[i], 0.0) << i;
+    ASSERT_FALSE(floor_read.uncertainty.q_bias_is_upper_bound[i]) << i;
+    EXPECT_GE(id.model.q_bias_dps2[i], floor_read.model.q_bias_dps2[i]) << i;
+  }
+  EXPECT_NEAR(id.model.rho_white, 0.2, 0.1);
+  spec.duration_s = 20.0;  // 200 samples at 10 Hz
   try {
-    (void)core::identify_model(cap.axes, 4, 0.1, 1e-10);
+    (void)core::identify_model(simulate(spec).axes, 4, 0.1, 1e-10);
     FAIL() << "expected a refusal";
   } catch (const std::invalid_argument& e) {
-    EXPECT_NE(std::string(e.what()).find("too short"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("needs at least 1000 samples (100 s at this rate)"), std::string::npos) << e.what();
   }
-  spec.duration_s = 20.0;
-  EXPECT_THROW((void)core::identify_model(simulate(spec).axes, 4, 0.1, 1e-10), std::invalid_argument);
 }
 
 // A slowly moving bias must not inflate the white-noise covariance from first differences.

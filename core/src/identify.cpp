@@ -40,6 +40,44 @@ WhiteNoiseStats white_noise_statistics(std::span<const double> y, int n) {
   return s;
 }
 
+namespace {
+
+/// One channel's bias drift as a random walk, from its Allan readings.
+struct BiasDrift {
+  double q_dps2 = 0.0;   ///< increment variance per step
+  double rel_uncertainty = 0.0;
+  double floor_dps2 = 0.0;  ///< variance of the bias at the floor, for P0
+  double tau_b_s = 0.0;
+  bool upper_bound = false;
+};
+
+/// The random walk matched to the flicker floor at tau_B, plus the rate random walk:
+/// q = dt (3 (0.664 B)^2 / tau_B + K^2), B and K in dps units (IEEE Std 952 Annex C: the
+/// flicker floor is 0.664 B). With no floor read, the curve's upper 68 % bound at its longest
+/// tau bounds the floor from above (a floor would sit at or below the curve), so the same
+/// formula at that tau bounds q.
+BiasDrift bias_drift(const ChannelNoise& ch, double dt_s) {
+  BiasDrift d;
+  const double k_dps = ch.readings.rrw_deg_per_h_per_sqrt_h ? ch.readings.rrw_deg_per_h_per_sqrt_h->value / 216000.0 : 0.0;
+  double floor_dps = 0.0;
+  if (ch.readings.bias_instability_deg_per_h) {
+    floor_dps = 0.664 * ch.readings.bias_instability_deg_per_h->value / 3600.0;
+    d.tau_b_s = ch.readings.bias_instability_tau_s;
+    d.rel_uncertainty = 2.0 * ch.readings.bias_instability_deg_per_h->rel_uncertainty;
+    d.upper_bound = ch.readings.bias_instability_deg_per_h->upper_bound;
+  } else {
+    const AllanPoint& last = ch.curve.points.back();
+    floor_dps = last.ci_hi;
+    d.tau_b_s = last.tau_s;
+    d.upper_bound = true;
+  }
+  d.q_dps2 = dt_s * (3.0 * floor_dps * floor_dps / d.tau_b_s + k_dps * k_dps);
+  d.floor_dps2 = floor_dps * floor_dps;
+  return d;
+}
+
+}  // namespace
+
 IdentifiedModel identify_model(const StaticSamples& samples, double dt_s, double q_rate_dps2) {
   const int n = samples.gyros;
   if (n < 1 || n > kMaxGyros) throw std::invalid_argument("identify: gyro count must be 1..16");
@@ -49,9 +87,9 @@ IdentifiedModel identify_model(const StaticSamples& samples, double dt_s, double
   constexpr size_t kMinSamples = 1000;
   if (count < kMinSamples) {
     std::ostringstream e;
-    e << "identify: " << count << " samples (" << count * dt_s << " s) are too short; the white noise "
-      << "alone needs at least " << kMinSamples << " samples and the bias instability needs a capture long "
-      << "enough for the Allan deviation to pass its minimum (typically hours)";
+    e << "identify: " << count << " samples (" << count * dt_s << " s) are too short: the white noise "
+      << "needs at least " << kMinSamples << " samples (" << kMinSamples * dt_s << " s at this rate), and the "
+      << "bias instability a capture long enough for the Allan deviation to pass its minimum (typically hours)";
     throw std::invalid_argument(e.str());
   }
   IdentifiedModel out;
@@ -74,6 +112,7 @@ IdentifiedModel identify_model(const StaticSamples& samples, double dt_s, double
   m.rho_white = n > 1 ? rho_sum / nax : 0.0;
 
   std::vector<double> q_sum(nn, 0.0), q_rel(nn, 0.0), p0(nn, 0.0), tau_b(nn, 0.0), means(nn * n_axes);
+  std::vector<bool> bounded(nn, false);
   for (size_t a = 0; a < n_axes; ++a) {
     for (size_t i = 0; i < nn; ++i) {
       const std::vector<double> channel = samples.channel(static_cast<int>(a), static_cast<int>(i));
@@ -91,22 +130,12 @@ IdentifiedModel identify_model(const StaticSamples& samples, double dt_s, double
       ch.axis = static_cast<int>(a);
       ch.curve = overlapping_adev(channel, dt_s, TauGrid::kOctave);
       ch.readings = read_noise_terms(ch.curve);
-      if (!ch.readings.bias_instability_deg_per_h) {
-        std::ostringstream e;
-        e << "identify: gyro " << i + 1 << " axis " << "xyz"[a] << ": " << ch.readings.bias_instability_note
-          << "; record a longer static capture (" << count * dt_s << " s were given)";
-        throw std::invalid_argument(e.str());
-      }
-      // The bias drift as a random walk matched to the flicker floor at tau_B, plus the
-      // rate random walk: q = dt (3 (0.664 B)^2 / tau_B + K^2), B and K in dps units.
-      const double b_dps = ch.readings.bias_instability_deg_per_h->value / 3600.0;
-      const double tb = ch.readings.bias_instability_tau_s;
-      const double k_dps = ch.readings.rrw_deg_per_h_per_sqrt_h ? ch.readings.rrw_deg_per_h_per_sqrt_h->value / 216000.0 : 0.0;
-      const double floor = 0.664 * b_dps;
-      q_sum[i] += dt_s * (3.0 * floor * floor / tb + k_dps * k_dps);
-      q_rel[i] = std::max(q_rel[i], 2.0 * ch.readings.bias_instability_deg_per_h->rel_uncertainty);
-      p0[i] += floor * floor;
-      tau_b[i] += tb / nax;
+      const BiasDrift drift = bias_drift(ch, dt_s);
+      q_sum[i] += drift.q_dps2;
+      q_rel[i] = std::max(q_rel[i], drift.rel_uncertainty);
+      bounded[i] = bounded[i] || drift.upper_bound;
+      p0[i] += drift.floor_dps2;
+      tau_b[i] += drift.tau_b_s / nax;
       out.channels.push_back(std::move(ch));
     }
   }
@@ -120,7 +149,8 @@ IdentifiedModel identify_model(const StaticSamples& samples, double dt_s, double
     for (size_t a = 0; a < n_axes; ++a) spread += std::pow(means[a * nn + i] - grand, 2) / nax;
     m.p0_bias_dps2.push_back(std::max(spread + p0[i] / nax, 1e-8));
     out.uncertainty.sigma_dps.push_back(sigma / std::sqrt(2.0 * static_cast<double>(pairs)));
-    out.uncertainty.q_bias_dps2.push_back(q_rel[i] * m.q_bias_dps2.back());
+    out.uncertainty.q_bias_dps2.push_back(bounded[i] ? 0.0 : q_rel[i] * m.q_bias_dps2.back());
+    out.uncertainty.q_bias_is_upper_bound.push_back(bounded[i]);
   }
   m.p0_rate_dps2 = 1.0 + grand * grand;
 

@@ -15,7 +15,7 @@ namespace {
 constexpr double kNan = std::numeric_limits<double>::quiet_NaN();
 constexpr double kSettleS = 10.0;  ///< filters settle; the truth must hold this long to count as static
 
-core::ArrayModel identified_model(const ReportRequest& rq) {
+core::IdentifiedModel identified_model(const ReportRequest& rq) {
   // Straight from the grid, one axis or channel at a time (a day of one axis is 415 MB).
   const io::SampleGrid& g = rq.samples;
   core::StaticSamples samples;
@@ -29,11 +29,20 @@ core::ArrayModel identified_model(const ReportRequest& rq) {
     return c;
   };
   try {
-    return core::identify_model(samples, g.dt_s(), 1e-10).model;
+    return core::identify_model(samples, g.dt_s(), 1e-10);
   } catch (const std::invalid_argument& e) {
     io::throw_bad_input(
         fmt::format("{}: no model was given and identifying one failed: {} (pass --model)", rq.input.string(), e.what()));
   }
+}
+
+/// ", the bias drift of gyros 1, 3 an upper bound (...)" where identify could only bound it.
+std::string bounded_note(const core::IdentifiedModel::Uncertainty& u) {
+  std::string gyros;
+  for (size_t i = 0; i < u.q_bias_is_upper_bound.size(); ++i)
+    if (u.q_bias_is_upper_bound[i]) gyros += (gyros.empty() ? "" : ", ") + std::to_string(i + 1);
+  if (gyros.empty()) return "";
+  return "; the bias drift of gyro(s) " + gyros + " is an upper bound: the capture is too short for the Allan deviation to flatten";
 }
 
 std::vector<ErrorReference> truth_references(const ReportRequest& rq) {
@@ -82,8 +91,9 @@ core::ArrayModel report_model(const ReportRequest& rq, const Progress& progress,
     model = *rq.model;
   } else {
     progress("identify", "no model given: identifying it from the data");
-    model = identified_model(rq);
-    source = "identified from this capture (gyrofuse identify)";
+    const core::IdentifiedModel id = identified_model(rq);
+    model = id.model;
+    source = "identified from this capture (gyrofuse identify)" + bounded_note(id.uncertainty);
   }
   if (model.gyro_count() != g.gyros())
     io::throw_bad_input(fmt::format("model ({}): {} gyros, the data has {}", source, model.gyro_count(), g.gyros()));

@@ -86,7 +86,8 @@ void write_model(const std::filesystem::path& path, const core::ArrayModel& m, c
     j["uncertainty_1sigma"] = {{"sigma_dps", u->sigma_dps},
                                {"q_bias_dps2", u->q_bias_dps2},
                                {"rho_white", u->rho_white},
-                               {"rho_bias", u->rho_bias}};
+                               {"rho_bias", u->rho_bias},
+                               {"q_bias_dps2_is_upper_bound", u->q_bias_is_upper_bound}};
   }
   std::ofstream out(path);
   if (!out) throw_bad_input(fmt::format("{}: cannot open for writing", path.string()));

@@ -39,6 +39,9 @@ struct IdentifiedModel {
     std::vector<double> q_bias_dps2;
     double rho_white = 0.0;
     double rho_bias = 0.0;
+    /// Per gyro: q_bias_dps2 is only an upper bound, because the capture is too short for its
+    /// Allan deviation to flatten (no floor on some axis); its uncertainty is then 0.
+    std::vector<bool> q_bias_is_upper_bound;
   } uncertainty;
   std::vector<ChannelNoise> channels;
 };
@@ -54,8 +57,11 @@ struct StaticSamples {
 };
 
 /// Identifies the model from a static capture. q_rate_dps2 is not observable from a static
-/// test and is taken from the caller. Throws std::invalid_argument naming what the data is too
-/// short for.
+/// test and is taken from the caller. What the data supports is identified and what it does not
+/// is bounded: where a channel's Allan deviation is still falling at its longest tau, the bias
+/// drift gets the upper bound that curve allows (marked in the uncertainty). Throws
+/// std::invalid_argument only when even the white noise cannot be estimated, saying what
+/// capture would be needed.
 [[nodiscard]] IdentifiedModel identify_model(const StaticSamples& samples, double dt_s, double q_rate_dps2);
 
 /// The same from whole axes in memory: axes[a] is sample-major (k*N + i) for axis a.
