@@ -8,7 +8,8 @@ add_library(gyrofuse_core
   src/allan_edf.cpp
   src/allan_readings.cpp
   src/identify.cpp
-  src/running_allan.cpp)
+  src/running_allan.cpp
+  src/segments.cpp)
 add_library(gyrofuse::core ALIAS gyrofuse_core)
 target_include_directories(gyrofuse_core PUBLIC include)
 target_link_libraries(gyrofuse_core PUBLIC Eigen3::Eigen)

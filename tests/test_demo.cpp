@@ -60,6 +60,7 @@ TEST(Demo, EmulatesCapturesAndReportsTheBoard) {
   EXPECT_EQ(s["link"]["frames_rejected_crc"].get<int>(), 0);
   EXPECT_EQ(s["link"]["sequence_gaps"].get<int>(), 0);
   EXPECT_EQ(s["error_reference"], "truth");
+  EXPECT_NE(s["truth_source"].get<std::string>().find("truth.csv, the capture's own"), std::string::npos);  // found, not passed
   EXPECT_EQ(s["onboard_vs_reference"]["rms"]["value"].get<double>(), 0.0);
   EXPECT_EQ(s["onboard_vs_reference"]["max"]["value"].get<double>(), 0.0);
   const double raw = s["raw_rms_error"]["static"]["value"].get<double>();

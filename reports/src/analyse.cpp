@@ -207,6 +207,7 @@ ReportData analyse(const ReportRequest& rq) {
   d.static_s = INFINITY;
   for (const ErrorReference& r : d.references) d.static_s = std::min(d.static_s, static_cast<double>(r.static_slots()) * g.dt_s());
   d.has_truth = rq.truth.has_value();
+  d.truth_source = rq.truth_source;
   d.has_onboard_stream = g.has_onboard();
 
   // Two lanes for the two cores; each returns its results, and only the outputs Table 2 needs

@@ -43,7 +43,8 @@ std::string header(const ReportData& d) {
                      d.link->unplugs, s.bytes_total);
   }
   h += "<br>Model: " + html_escape(d.model_source) + "<br>Errors against: " +
-       (d.has_truth ? "truth" : "constant-rate assumption of a static test") + "<br>gyrofuse " + html_escape(d.tool_version) + "</p>\n";
+       html_escape(error_reference_text(d.references, d.has_truth, d.input.dt_s) + (d.truth_source.empty() ? "" : " (" + d.truth_source + ")")) +
+       "<br>gyrofuse " + html_escape(d.tool_version) + "</p>\n";
   return h;
 }
 
@@ -86,8 +87,10 @@ std::string methods_table(const ReportData& d) {
 std::string table2(const ReportData& d, std::size_t axis) {
   std::string h = fmt::format("<h2>Noise terms, axis {} (the paper's Table 2, for this board)</h2>\n", kAxisNames[axis]);
   if (d.references[axis].static_slots() < 3)
-    h += "<p>No static segment on this axis (the truth never stays constant for 10 s), so the noise terms "
-         "cannot be read; see the methods table for the dynamic errors.</p>\n";
+    h += d.has_truth ? "<p>No static segment on this axis (the truth never stays constant for 10 s), so the noise terms "
+                       "cannot be read; see the methods table for the dynamic errors.</p>\n"
+                     : "<p>No static segment on this axis (the board never rests for 10 s after settling), so the noise "
+                       "terms cannot be read; a truth file (--truth) would give the errors in motion.</p>\n";
   h += "<table><tr><th>source</th><th>bias (deg/s)</th><th>rate precision 1&sigma; (deg/s)</th><th>bias instability (deg/h)</th>"
        "<th>ARW (deg/&radic;h)</th><th>RRW (deg/h/&radic;h)</th><th>precision gain (&times;)</th><th>bias-instability gain (&times;)</th></tr>\n";
   for (const Table2Row& r : d.table2[axis]) {

@@ -1,11 +1,13 @@
 // The model a report fuses with and the references its errors are measured against.
 #include <fmt/format.h>
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 
 #include "analysis.hpp"
 #include "gyrofuse/core/identify.hpp"
+#include "gyrofuse/core/segments.hpp"
 #include "gyrofuse/serialio/error.hpp"
 
 namespace gyrofuse::reports::detail {
@@ -64,19 +66,34 @@ std::vector<ErrorReference> truth_references(const ReportRequest& rq) {
   return ref;
 }
 
-/// A static test's constant rate: each axis's mean over every gyro and sample.
-std::vector<ErrorReference> constant_references(const io::SampleGrid& g) {
-  std::vector<ErrorReference> ref(static_cast<std::size_t>(g.axes()));
-  std::vector<double> readings(static_cast<std::size_t>(g.gyros()));
-  for (int a = 0; a < g.axes(); ++a) {
+/// The array's mean rate of one axis per slot, NaN in the gaps.
+std::vector<double> array_mean(const io::SampleGrid& g, int axis) {
+  std::vector<double> mean(g.slots(), kNan), readings(static_cast<std::size_t>(g.gyros()));
+  for (std::size_t k = 0; k < g.slots(); ++k) {
+    if (!g.present(k)) continue;
+    g.read(k, axis, readings.data());
     long double sum = 0.0L;
-    for (std::size_t k = 0; k < g.slots(); ++k)
-      if (g.present(k)) {
-        g.read(k, a, readings.data());
-        for (double v : readings) sum += v;
-      }
-    ref[static_cast<std::size_t>(a)].constant_dps =
-        static_cast<double>(sum / static_cast<long double>(g.samples() * static_cast<std::size_t>(g.gyros())));
+    for (double v : readings) sum += v;
+    mean[k] = static_cast<double>(sum / static_cast<long double>(readings.size()));
+  }
+  return mean;
+}
+
+/// Without a truth: the static segments of each axis (core::find_static_segments on the array's
+/// mean rate), each with its own constant rate, so that a multi-position test or a capture
+/// with a turntable programme is measured where the board rests and not across its motion.
+std::vector<ErrorReference> segment_references(const io::SampleGrid& g) {
+  std::vector<ErrorReference> ref(static_cast<std::size_t>(g.axes()));
+  for (int a = 0; a < g.axes(); ++a) {
+    const std::vector<double> mean = array_mean(g, a);
+    ErrorReference& r = ref[static_cast<std::size_t>(a)];
+    r.from_segments = true;
+    r.truth_dps.assign(g.slots(), kNan);
+    const auto segments = core::find_static_segments(mean, g.dt_s());
+    for (const core::StaticSegment& s : segments)
+      std::fill(r.truth_dps.begin() + static_cast<std::ptrdiff_t>(s.first), r.truth_dps.begin() + static_cast<std::ptrdiff_t>(s.last),
+                s.rate_dps);
+    r.segments = segments.size();
   }
   return ref;
 }
@@ -104,7 +121,7 @@ core::ArrayModel report_model(const ReportRequest& rq, const Progress& progress,
 }
 
 std::vector<ErrorReference> error_references(const ReportRequest& rq, double model_dt_s) {
-  std::vector<ErrorReference> ref = rq.truth ? truth_references(rq) : constant_references(rq.samples);
+  std::vector<ErrorReference> ref = rq.truth ? truth_references(rq) : segment_references(rq.samples);
   const auto settle = static_cast<std::size_t>(std::ceil(kSettleS / model_dt_s));
   for (auto& r : ref) classify_slots(r, rq.samples.slots(), settle);
   return ref;

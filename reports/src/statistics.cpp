@@ -19,7 +19,8 @@ void classify_slots(ErrorReference& ref, std::size_t slots, std::size_t settle_s
   for (std::size_t k = 0; k < slots; ++k) {
     if (k > 0 && !(ref.at(k) == ref.at(k - 1))) constant_since = k;
     if (k < settle_slots || !std::isfinite(ref.at(k))) continue;
-    ref.cls[k] = (ref.truth_dps.empty() || k - constant_since >= settle_slots) ? kStatic : kDynamic;
+    const bool settled = ref.truth_dps.empty() || k - constant_since >= settle_slots;
+    ref.cls[k] = settled ? kStatic : ref.from_segments ? kUnused : kDynamic;
   }
 }
 

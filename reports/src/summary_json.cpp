@@ -93,6 +93,16 @@ void add_spec_and_verdict(json& summary, const ReportData& d) {
   summary["verdict"] = {{"result", d.verdict->pass ? "PASS" : "FAIL"}, {"reasons", reasons}, {"checks", checks}};
 }
 
+/// Without a truth: per axis, the static segments found and the seconds they give.
+json static_segments_json(const ReportData& d) {
+  if (d.has_truth) return nullptr;
+  json out = json::array();
+  for (std::size_t a = 0; a < d.references.size(); ++a)
+    out.push_back({{"axis", kAxisNames[a]}, {"segments", d.references[a].segments},
+                   {"static", metric(static_cast<double>(d.references[a].static_slots()) * d.input.dt_s, "s")}});
+  return out;
+}
+
 json methods_json(const ReportData& d) {
   json methods = json::array();
   const MethodOutcome& mean = d.method(VariantId::kMean);
@@ -145,7 +155,9 @@ json summary_json(const ReportData& d) {
   summary["tool"] = {{"name", "gyrofuse"}, {"version", d.tool_version}};
   summary["input"] = input_json(d.input);
   summary["model"] = model_json(d.model, d.model_source);
-  summary["error_reference"] = d.has_truth ? "truth" : "constant-rate assumption of a static test";
+  summary["error_reference"] = d.has_truth ? "truth" : "static segments";
+  summary["static_segments"] = static_segments_json(d);
+  if (d.has_truth) summary["truth_source"] = d.truth_source;
   summary["onboard_vs_reference"] = onboard_json(d.onboard);
   if (d.board)
     summary["board"] = {{"serial", d.board->serial}, {"firmware", d.board->firmware}, {"gyro_part", d.board->gyro_part},

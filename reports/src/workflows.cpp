@@ -18,6 +18,9 @@ namespace {
 
 namespace fs = std::filesystem;
 
+/// A truth beside a capture's archive (as the demo writes it) is used without being asked.
+constexpr const char* kCaptureTruthName = "truth.csv";
+
 void add_capture(ReportRequest& rq, const fs::path& dir) {
   io::DecodedCapture d;
   rq.samples = io::SampleGrid::from_capture(dir, d);
@@ -113,7 +116,13 @@ ReportRequest report_request(const ReportInputs& in) {
   rq.render_scale = in.render_scale;
   rq.skip_out_of_reach = in.skip_out_of_reach;
   if (!in.spec.empty()) rq.spec = read_spec(in.spec);
-  if (!in.truth.empty()) rq.truth = io::read_truth_csv(in.truth);
+  if (!in.truth.empty()) {
+    rq.truth = io::read_truth_csv(in.truth);
+    rq.truth_source = "--truth " + in.truth.string();
+  } else if (io::is_capture_dir(in.input) && fs::is_regular_file(in.input / kCaptureTruthName)) {
+    rq.truth = io::read_truth_csv(in.input / kCaptureTruthName);
+    rq.truth_source = (in.input / kCaptureTruthName).string() + ", the capture's own";
+  }
   if (!in.model.empty()) {
     rq.model = io::read_model(in.model);
     rq.model_source = "--model " + in.model.string();
@@ -165,11 +174,10 @@ DemoResult run_demo(const DemoRequest& rq) {
   const io::EmulatorOptions eo = demo_board(rq);
   DemoResult result;
   result.capture = capture_demo_board(rq, eo, capture);
-  write_truth(eo.spec, io::decode_capture(capture), capture / "truth.csv");
+  write_truth(eo.spec, io::decode_capture(capture), capture / kCaptureTruthName);
   ReportInputs in;
   in.input = capture;
   in.out_dir = rq.out_dir / "report";
-  in.truth = capture / "truth.csv";
   in.spec = rq.spec;
   in.tool_version = rq.tool_version;
   in.skip_out_of_reach = true;

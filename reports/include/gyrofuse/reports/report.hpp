@@ -27,6 +27,7 @@ struct ReportRequest {
   std::filesystem::path input;          ///< hashed into summary.json
   io::SampleGrid samples;
   std::optional<io::TruthTable> truth;  ///< one row per sample that arrived, in order
+  std::string truth_source;             ///< the truth's file, and how it was found
   std::optional<core::ArrayModel> model;
   std::string model_source;             ///< "housekeeping", "--model FILE" ...; identified when no model
   std::optional<LinkHealth> link;

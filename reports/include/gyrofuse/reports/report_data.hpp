@@ -4,6 +4,7 @@
 // the on-board comparison, the link summary and the metrics. Figures, summary.json and
 // index.html are three views of one ReportData (docs/reports.md).
 #include <array>
+#include <cmath>
 #include <cstdint>
 #include <map>
 #include <optional>
@@ -124,11 +125,23 @@ struct Theory {
   double median_gyro_sigma_dps = NAN;  ///< axis x
 };
 
+/// What the errors are measured against, for people.
+[[nodiscard]] inline std::string error_reference_text(const std::vector<ErrorReference>& refs, bool has_truth, double dt_s) {
+  if (has_truth) return "the truth";
+  std::string text = "the static segments of the capture, each at its own constant rate (";
+  const char* axes = "xyz";
+  for (std::size_t a = 0; a < refs.size(); ++a)
+    text += (a ? "; " : "") + std::string(1, axes[a]) + ": " + std::to_string(refs[a].segments) + " segment(s), " +
+            std::to_string(static_cast<long long>(std::llround(static_cast<double>(refs[a].static_slots()) * dt_s))) + " s used";
+  return text + ")";
+}
+
 struct ReportData {
   InputSummary input;
   core::ArrayModel model;
   std::string model_source;
   bool has_truth = false;
+  std::string truth_source;  ///< "--truth FILE", or the capture's own truth.csv
   bool has_onboard_stream = false;
   std::vector<ErrorReference> references;  ///< per axis
   double static_s = 0.0;  ///< static seconds the statistics use: the axis with the fewest

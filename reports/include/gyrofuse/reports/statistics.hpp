@@ -21,14 +21,19 @@ struct ErrorReference {
   std::vector<double> truth_dps;  ///< per slot, NaN where absent; empty: the constant
   double constant_dps = 0.0;
   std::vector<std::uint8_t> cls;  ///< SlotClass per slot
+  /// truth_dps holds each static segment's own rate and NaN between them (no truth in motion):
+  /// the slots between are unused, never dynamic.
+  bool from_segments = false;
+  std::size_t segments = 0;  ///< with from_segments
   [[nodiscard]] double at(std::size_t k) const { return truth_dps.empty() ? constant_dps : truth_dps[k]; }
   [[nodiscard]] std::size_t static_slots() const;
 };
 
 /// Classifies every slot of a reference: the first `settle_slots` are unused (the filters
 /// settle); after that a slot is static when the truth has not changed for `settle_slots`
-/// (a filter's lag after a move counts as dynamic error), and every slot of a constant
-/// reference is static. Slots whose reference is not finite are unused.
+/// (a filter's lag after a move counts as dynamic error, except between static segments,
+/// which are unused), and every slot of a constant reference is static. Slots whose
+/// reference is not finite are unused.
 void classify_slots(ErrorReference& ref, std::size_t slots, std::size_t settle_slots);
 
 /// Sums of squared errors over the static and the dynamic slots of one series.
