@@ -36,6 +36,16 @@ void add_csv_options(CLI::App& command, io::CsvReadOptions& options) {
           },
           "Column separator of a CSV input: ',', ';' or tab (default: detected from the header)")
       ->check(CLI::IsMember({",", ";", "tab"}));
+  command.add_option("--lsb-dps", options.lsb_dps, "Rates of a CSV input in counts: deg/s per count (the gyro's LSB)")
+      ->check(CLI::PositiveNumber);
+  command
+      .add_option_function<std::string>(
+          "--time-unit",
+          [&options](const std::string& unit) {
+            options.time_unit_s = unit == "ns" ? 1e-9 : unit == "us" ? 1e-6 : unit == "ms" ? 1e-3 : 1.0;
+          },
+          "Unit of a CSV input's time column: s (default), ms, us or ns")
+      ->check(CLI::IsMember({"s", "ms", "us", "ns"}));
 }
 
 double parse_duration_s(const std::string& text, const std::string& option) {

@@ -17,6 +17,12 @@
 using namespace gyrofuse;
 
 namespace {
+
+io::CsvReadOptions comma_separated() {
+  io::CsvReadOptions o;
+  o.delimiter = ',';
+  return o;
+}
 std::filesystem::path write_temp(const std::string& name, const std::string& text) {
   const auto p = std::filesystem::temp_directory_path() / ("gyrofuse_test_" + name);
   std::ofstream(p) << text;
@@ -226,8 +232,8 @@ TEST(Csv, ReadsSpreadsheetExports) {
   const io::GyroTable tab = io::read_gyro_csv(write_temp("tab.csv", "t_s\tg1\tg2\n0\t 1.5\t2\n1\t3\t4\n"));
   EXPECT_EQ(tab.rate_dps, (std::vector<double>{1.5, 2, 3, 4}));
   // Forced separator: the header then does not parse, and the message says which was used.
-  const std::string forced = error_of(write_temp("forced.csv", "t_s;g1\n0;1\n"), {','});
-  EXPECT_NE(forced.find("column 1 must be t_s, found 't_s;g1' (columns separated by ',')"), std::string::npos) << forced;
+  const std::string forced = error_of(write_temp("forced.csv", "t_s;g1\n0;1\n"), comma_separated());
+  EXPECT_NE(forced.find("column 1 must be t_s (or t_ms, t_us, t_ns), found 't_s;g1' (columns separated by ',')"), std::string::npos) << forced;
   EXPECT_NE(error_of(write_temp("semi_bad.csv", "t_s;g1;g2\n0;1,5;abc\n")).find(":2: column 3 (g2): 'abc' is not a number"),
             std::string::npos);
   EXPECT_NE(error_of(write_temp("comma_in_comma.csv", "t_s,g1\n0,1,5\n")).find(":2: ragged row: 3 columns"),
@@ -263,4 +269,37 @@ TEST(ModelJson, RoundTripAndStrictKeys) {
   std::string wrong = base;
   wrong.replace(wrong.find("[1e-8,1e-8]"), 11, "[1e-8]");
   EXPECT_NE(message("{" + wrong + "}").find("q_bias_dps2 has 1 entries"), std::string::npos);
+}
+
+// GIVEN a recording in counts with a jittered nanosecond clock (t_ns, int16 counts) WHEN it is
+// read with the gyro's LSB THEN the rates are counts x LSB and the times ns x 1e-9, exactly as
+// computed here; a column that names another unit than --time-unit says is refused.
+TEST(Csv, CountsAndNanosecondTimesAreScaledAsTheyAreRead) {
+  constexpr double kLsb = 0.00875;
+  std::mt19937_64 engine(9);
+  std::uniform_int_distribution<int> counts(-32768, 32767), jitter_ns(-200000, 200000);
+  std::string text = "t_ns,g1_x,g1_y,g1_z\n";
+  std::vector<long long> t_ns;
+  std::vector<int> raw;
+  for (int k = 0; k < 500; ++k) {
+    t_ns.push_back(1'700'000'000'000'000'000LL + 15'650'000LL * k + jitter_ns(engine));  // 15.65 ms nominal
+    text += std::to_string(t_ns.back());
+    for (int a = 0; a < 3; ++a) {
+      raw.push_back(counts(engine));
+      text += "," + std::to_string(raw.back());
+    }
+    text += "\n";
+  }
+  io::CsvReadOptions options;
+  options.lsb_dps = kLsb;
+  const io::GyroTable t = io::read_gyro_csv(write_temp("counts_ns.csv", text), options);
+  ASSERT_EQ(t.samples(), 500u);
+  for (size_t k = 0; k < t.samples(); ++k) EXPECT_EQ(t.t_s[k], static_cast<double>(t_ns[k]) * 1e-9) << k;
+  for (size_t c = 0; c < raw.size(); ++c) EXPECT_EQ(t.rate_dps[c], static_cast<double>(raw[c]) * kLsb) << c;
+  EXPECT_NEAR(t.period_s(), 0.01565, 0.0003);  // the median of jittered intervals
+  options.time_unit_s = 1e-3;
+  EXPECT_NE(error_of(write_temp("counts_ns.csv", text), options).find(":1: column 1 is t_ns, but --time-unit says 0.001 s"),
+            std::string::npos);
+  options.lsb_dps = -1.0;
+  EXPECT_NE(error_of(write_temp("counts_ns.csv", text), options).find("must be positive"), std::string::npos);
 }

@@ -180,7 +180,11 @@ void GyroTable::gridded_channel(int gyro, int axis, const Grid& grid, std::vecto
 }
 
 GyroCsvReader::GyroCsvReader(const std::filesystem::path& path, CsvReadOptions options)
-    : path_(path), file_(path.string()), delimiter_(options.delimiter) {
+    : path_(path), file_(path.string()), delimiter_(options.delimiter), lsb_dps_(options.lsb_dps),
+      asked_time_unit_s_(options.time_unit_s) {
+  if (!(std::isfinite(lsb_dps_) && lsb_dps_ > 0.0) || !(asked_time_unit_s_.value_or(1.0) > 0.0))
+    throw_bad_input(fmt::format("{}: the LSB ({} deg/s) and the time unit ({} s) must be positive", file_, lsb_dps_,
+                                asked_time_unit_s_.value_or(1.0)));
   fd_ = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
   if (fd_ < 0) throw_bad_input(fmt::format("{}: cannot open for reading", file_));
   struct stat st {};
@@ -196,6 +200,9 @@ GyroCsvReader::GyroCsvReader(const GyroCsvReader& header, size_t from)
       file_bytes_(header.file_bytes_),
       file_offset_(from),
       delimiter_(header.delimiter_),
+      lsb_dps_(header.lsb_dps_),
+      time_unit_s_(header.time_unit_s_),
+      asked_time_unit_s_(header.asked_time_unit_s_),
       layout_(header.layout_),
       header_(header.header_),
       destination_(header.destination_),
@@ -282,6 +289,19 @@ bool GyroCsvReader::next_line(std::string_view& line) {
   }
 }
 
+double GyroCsvReader::header_time_unit(const std::string& separated) const {
+  static constexpr std::pair<std::string_view, double> kUnits[] = {{"t_s", 1.0}, {"t_ms", 1e-3}, {"t_us", 1e-6}, {"t_ns", 1e-9}};
+  const auto it = std::find_if(std::begin(kUnits), std::end(kUnits), [&](const auto& u) { return u.first == header_.front(); });
+  if (it == std::end(kUnits))
+    throw_bad_input(fmt::format("{}:{}: column 1 must be t_s (or t_ms, t_us, t_ns), found '{}'{}", file_, line_no_, header_.front(),
+                                separated));
+  // A column named in seconds may hold another unit when the user says so; a column that names
+  // its unit must agree with what the user says.
+  if (asked_time_unit_s_ && it->second != 1.0 && *asked_time_unit_s_ != it->second)
+    throw_bad_input(fmt::format("{}:{}: column 1 is {}, but --time-unit says {} s", file_, line_no_, it->first, *asked_time_unit_s_));
+  return it->first == "t_s" ? asked_time_unit_s_.value_or(1.0) : it->second;
+}
+
 void GyroCsvReader::parse_header() {
   std::string_view line;
   bool first = true;
@@ -294,8 +314,7 @@ void GyroCsvReader::parse_header() {
   if (delimiter_ == 0) delimiter_ = detect_delimiter(line);
   const std::string separated = fmt::format(" (columns separated by {})", delimiter_name(delimiter_));
   for (std::string_view h : split(trim(line, delimiter_), delimiter_)) header_.emplace_back(trim(h, delimiter_));
-  if (header_.front() != "t_s")
-    throw_bad_input(fmt::format("{}:{}: column 1 must be t_s, found '{}'{}", file_, line_no_, header_.front(), separated));
+  time_unit_s_ = header_time_unit(separated);
   GyroTable& t = layout_;
   size_t rates = header_.size() - 1;
   if (rates >= 3 && header_[header_.size() - 3] == "onboard_x" && header_[header_.size() - 2] == "onboard_y" &&
@@ -350,6 +369,16 @@ bool GyroCsvReader::refill_lines() {
 }
 
 size_t GyroCsvReader::read(GyroTable& table, size_t max_rows) {
+  const size_t first_time = table.t_s.size(), first_rate = table.rate_dps.size();
+  const size_t rows = read_rows(table, max_rows);
+  if (time_unit_s_ != 1.0)
+    for (size_t k = first_time; k < table.t_s.size(); ++k) table.t_s[k] *= time_unit_s_;
+  if (lsb_dps_ != 1.0)
+    for (size_t k = first_rate; k < table.rate_dps.size(); ++k) table.rate_dps[k] *= lsb_dps_;
+  return rows;
+}
+
+size_t GyroCsvReader::read_rows(GyroTable& table, size_t max_rows) {
   size_t rows = 0;
   while (rows < max_rows && (begin_ < complete_ || refill_lines())) {
     const char* data = buffer_.data();

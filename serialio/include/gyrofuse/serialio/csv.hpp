@@ -8,6 +8,7 @@
 #include <filesystem>
 #include <memory>
 #include <span>
+#include <optional>
 #include <string>
 #include <string_view>
 #include <vector>
@@ -54,6 +55,12 @@ struct GyroTable {
 /// (as spreadsheets in many locales write) is read as a decimal point.
 struct CsvReadOptions {
   char delimiter = 0;  ///< 0: detect; otherwise ',', ';' or '\t'
+  /// Rates in counts: deg/s per count (the gyro's LSB); 1 for rates already in deg/s. The
+  /// on-board columns are not scaled.
+  double lsb_dps = 1.0;
+  /// Seconds per unit of the time column: 1e-9 for ns, 1e-6 for us, 1e-3 for ms. Unset: the
+  /// column's name says it (t_s, t_ms, t_us or t_ns); a name that says otherwise is an error.
+  std::optional<double> time_unit_s;
 };
 
 /// Streams the rows of a generic CSV (docs/formats.md) through a fixed read buffer, so a file
@@ -82,6 +89,8 @@ class GyroCsvReader {
   [[nodiscard]] std::unique_ptr<GyroCsvReader> split_at(size_t offset);
 
  private:
+  /// read() before the unit scaling.
+  size_t read_rows(GyroTable& table, size_t max_rows);
   GyroCsvReader(const GyroCsvReader& header, size_t from);
   void fill();
   /// Bytes to read at a time: 1 MiB, or what is left of a smaller file.
@@ -110,6 +119,9 @@ class GyroCsvReader {
   bool eof_ = false;
   long line_no_ = 0;
   char delimiter_ = ',';
+  double lsb_dps_ = 1.0, time_unit_s_ = 1.0;
+  std::optional<double> asked_time_unit_s_;
+  [[nodiscard]] double header_time_unit(const std::string& separated) const;
   GyroTable layout_;
   std::vector<std::string> header_;
   std::vector<size_t> destination_;  ///< rate column c -> index within a row of rate_dps
