@@ -269,6 +269,11 @@ TEST(ModelJson, RoundTripAndStrictKeys) {
   std::string wrong = base;
   wrong.replace(wrong.find("[1e-8,1e-8]"), 11, "[1e-8]");
   EXPECT_NE(message("{" + wrong + "}").find("q_bias_dps2 has 1 entries"), std::string::npos);
+  // A number beyond double's range is bad input naming the file, not another exception (a
+  // fuzzing find: the JSON library reports it as out_of_range, not as a parse error).
+  std::string huge = base;
+  huge.replace(huge.find("0.01,"), 4, "1.2e444");
+  EXPECT_NE(message("{" + huge + "}").find("m.json: invalid JSON"), std::string::npos) << message("{" + huge + "}");
 }
 
 // GIVEN a recording in counts with a jittered nanosecond clock (t_ns, int16 counts) WHEN it is

@@ -45,6 +45,9 @@ json parse_json_file(const std::filesystem::path& path) {
     return json::parse(in);
   } catch (const json::parse_error& e) {
     throw_bad_input(fmt::format("{}: byte {}: invalid JSON: {}", path.string(), e.byte, e.what()));
+  } catch (const json::exception& e) {
+    // A number beyond double's range (1e444) is out_of_range, not a parse_error (found by fuzzing).
+    throw_bad_input(fmt::format("{}: invalid JSON: {}", path.string(), e.what()));
   }
 }
 
