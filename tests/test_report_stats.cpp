@@ -224,3 +224,15 @@ TEST(Analyse, OutcomesAreKeyedByVariantAndMetricsReadThem) {
   EXPECT_EQ(s["metrics"]["fused_rate_precision_dps"]["value"].get<double>(), worst);
   EXPECT_EQ(s["methods"].size() + s["methods_not_run"].size(), d.methods.size());
 }
+
+TEST(ReportStats, ClockStatsDescribeTheIntervalsAsTheyArrived) {
+  const std::vector<double> t = {0.0, 0.010, 0.021, 0.030, 0.060};  // intervals 10, 11, 9, 30 ms
+  const reports::ClockStats c = reports::clock_stats(t);
+  EXPECT_EQ(c.intervals, 4u);
+  EXPECT_NEAR(c.mean_s, 0.015, 1e-15);
+  EXPECT_NEAR(c.max_s, 0.030, 1e-15);
+  const double var = (0.005 * 0.005 + 0.004 * 0.004 + 0.006 * 0.006 + 0.015 * 0.015) / 3.0;
+  EXPECT_NEAR(c.std_s, std::sqrt(var), 1e-15);
+  EXPECT_EQ(c.gaps, 1u);  // over 1.5 x the median period of 10.5 ms
+  EXPECT_TRUE(std::isnan(reports::clock_stats(std::vector<double>{1.0}).mean_s));
+}

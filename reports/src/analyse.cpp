@@ -41,6 +41,12 @@ InputSummary input_summary(const ReportRequest& rq) {
   in.t0_s = g.t0_s();
   in.dt_s = g.dt_s();
   in.max_gap_s = g.max_gap_s();
+  if (rq.clock) {
+    in.interval_mean_s = rq.clock->mean_s;
+    in.interval_std_s = rq.clock->std_s;
+    in.interval_max_s = rq.clock->max_s;
+    in.interval_gaps = rq.clock->gaps;
+  }
   return in;
 }
 
@@ -136,6 +142,25 @@ Theory theory_of(const ReportData& d) {
 }  // namespace
 
 std::span<const Variant> report_variants() { return kVariants; }
+
+ClockStats clock_stats(std::span<const double> t_s) {
+  ClockStats c;
+  if (t_s.size() < 2) return c;
+  c.intervals = t_s.size() - 1;
+  const double period = io::median_period_s(t_s);
+  double sum = 0.0, ss = 0.0, max = 0.0;
+  for (std::size_t k = 1; k < t_s.size(); ++k) {
+    const double d = t_s[k] - t_s[k - 1];
+    sum += d;
+    max = std::max(max, d);
+    c.gaps += d > 1.5 * period ? 1 : 0;
+  }
+  c.mean_s = sum / static_cast<double>(c.intervals);
+  for (std::size_t k = 1; k < t_s.size(); ++k) ss += (t_s[k] - t_s[k - 1] - c.mean_s) * (t_s[k] - t_s[k - 1] - c.mean_s);
+  c.std_s = c.intervals > 1 ? std::sqrt(ss / static_cast<double>(c.intervals - 1)) : 0.0;
+  c.max_s = max;
+  return c;
+}
 
 const Variant& variant(VariantId id) { return kVariants[static_cast<std::size_t>(id)]; }
 

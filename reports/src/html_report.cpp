@@ -32,6 +32,11 @@ std::string header(const ReportData& d) {
                   html_escape(in.sha256) + "</code><br>" +
                   fmt::format("{} gyros &times; {} axes, {} samples at {} Hz, duration {:.1f} s, {} missing samples", in.gyros,
                               in.axes, in.samples, num(1.0 / d.model.dt_s), in.duration_s(), in.slots - in.samples);
+  if (std::isfinite(in.interval_mean_s))
+    h += fmt::format("<br>Clock: fused on the median period {} ms; intervals as they arrived: mean {} ms, 1&sigma; {} ms, "
+                     "largest {} ms, {} gap(s) over 1.5 periods",
+                     num(1e3 * in.dt_s), num(1e3 * in.interval_mean_s), num(1e3 * in.interval_std_s), num(1e3 * in.interval_max_s),
+                     in.interval_gaps);
   if (d.board)
     h += "<br>Board: serial <b>" + html_escape(d.board->serial) + "</b>, firmware " + html_escape(d.board->firmware) + ", gyros " +
          html_escape(d.board->gyro_part);

@@ -27,7 +27,12 @@ json input_json(const InputSummary& in) {
           {"axes", in.axes},
           {"duration", metric(in.duration_s(), "s")},
           {"gaps_samples", in.slots - in.samples},
-          {"samples_off_grid", in.samples_off_grid}};
+          {"samples_off_grid", in.samples_off_grid},
+          {"period", metric(in.dt_s, "s")},
+          {"interval_mean", metric(in.interval_mean_s, "s")},
+          {"interval_std", metric(in.interval_std_s, "s")},
+          {"interval_max", metric(in.interval_max_s, "s")},
+          {"interval_gaps", in.interval_gaps}};
 }
 
 json model_json(const core::ArrayModel& m, const std::string& source) {

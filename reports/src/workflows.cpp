@@ -132,6 +132,7 @@ ReportRequest report_request(const ReportInputs& in) {
   } else {
     const io::GyroTable table = io::load_gyro_input(in.input, in.csv);
     rq.samples = io::SampleGrid::from_table(table, table.period_s());
+    rq.clock = clock_stats(table.t_s);
   }
   rq.out_dir = in.out_dir;
   rq.tool_version = in.tool_version;

@@ -23,11 +23,21 @@ namespace gyrofuse::reports {
 /// note; from one thread at a time.
 using ProgressFn = std::function<void(std::string_view stage, std::string_view note)>;
 
+/// The sample clock as it arrived: intervals between successive time stamps, in s. A jittered
+/// clock is fused on the median period; these say how far it strays.
+struct ClockStats {
+  double mean_s = NAN, std_s = NAN, max_s = NAN;
+  std::size_t intervals = 0;
+  std::size_t gaps = 0;  ///< intervals over 1.5 median periods
+};
+[[nodiscard]] ClockStats clock_stats(std::span<const double> t_s);
+
 struct ReportRequest {
   std::filesystem::path input;          ///< hashed into summary.json
   io::SampleGrid samples;
   std::optional<io::TruthTable> truth;  ///< one row per sample that arrived, in order
   std::string truth_source;             ///< the truth's file, and how it was found
+  std::optional<ClockStats> clock;      ///< for inputs whose time stamps are kept (CSV)
   std::optional<core::ArrayModel> model;
   std::string model_source;             ///< "housekeeping", "--model FILE" ...; identified when no model
   std::optional<LinkHealth> link;

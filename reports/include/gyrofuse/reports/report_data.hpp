@@ -75,6 +75,10 @@ struct InputSummary {
   std::size_t samples = 0, slots = 0, samples_off_grid = 0;
   int gyros = 0, axes = 0;
   double t0_s = 0.0, dt_s = 0.0, max_gap_s = 0.0;
+  /// Of the time stamps as they arrived, when the input kept them (a CSV): mean, 1-sigma and
+  /// largest interval in s, and intervals over 1.5 periods.
+  double interval_mean_s = NAN, interval_std_s = NAN, interval_max_s = NAN;
+  std::size_t interval_gaps = 0;
   [[nodiscard]] double duration_s() const { return static_cast<double>(slots) * dt_s; }
 };
 
