@@ -26,7 +26,8 @@ add_library(gyrofuse_serialio
   src/inputs.cpp
   src/playback.cpp
   src/atomic_file.cpp
-  src/decode_export.cpp)
+  src/decode_export.cpp
+  src/euroc.cpp)
 add_library(gyrofuse::serialio ALIAS gyrofuse_serialio)
 target_include_directories(gyrofuse_serialio PUBLIC include)
 target_link_libraries(gyrofuse_serialio

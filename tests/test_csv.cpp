@@ -9,6 +9,8 @@
 #include <sstream>
 
 #include "gyrofuse/serialio/csv.hpp"
+#include "gyrofuse/serialio/euroc.hpp"
+#include "gyrofuse/serialio/inputs.hpp"
 #include "gyrofuse/serialio/error.hpp"
 #include "gyrofuse/serialio/model_json.hpp"
 
@@ -307,4 +309,33 @@ TEST(Csv, CountsAndNanosecondTimesAreScaledAsTheyAreRead) {
             std::string::npos);
   options.lsb_dps = -1.0;
   EXPECT_NE(error_of(write_temp("counts_ns.csv", text), options).find("must be positive"), std::string::npos);
+}
+
+// GIVEN a EuRoC / Kalibr imu0.csv (ns time stamps, rad/s gyro, m/s^2 accelerometer) WHEN it is
+// loaded as an input THEN it is one 3-axis gyro in deg/s on seconds, the accelerometer dropped;
+// a ragged row names its line.
+TEST(Csv, EurocImuFilesAreOneThreeAxisGyro) {
+  const std::string header = "#timestamp [ns],w_RS_S_x [rad s^-1],w_RS_S_y [rad s^-1],w_RS_S_z [rad s^-1],"
+                             "a_RS_S_x [m s^-2],a_RS_S_y [m s^-2],a_RS_S_z [m s^-2]\n";
+  const auto p = write_temp("imu0.csv", header +
+                                            "1403636579758555392,-0.099134701513277898,0.14032447186034408,0.029321531433504733,"
+                                            "8.1476917083333333,-0.37592158333333331,-2.4026292499999999\n"
+                                            "1403636579763555584,-0.099134701513277898,0.13404128655304564,0.026527896039603346,"
+                                            "8.033280791666666,-0.40861041666666664,-2.4026292499999999\n");
+  ASSERT_TRUE(io::is_euroc_imu(p));
+  const io::GyroTable t = io::load_gyro_input(p);
+  EXPECT_EQ(t.gyros, 1);
+  EXPECT_EQ(t.axes, 3);
+  ASSERT_EQ(t.samples(), 2u);
+  EXPECT_EQ(t.t_s[0], 1403636579758555392.0 * 1e-9);
+  EXPECT_EQ(t.rate_dps[1], 0.14032447186034408 * (180.0 / M_PI));
+  EXPECT_NEAR(t.t_s[1] - t.t_s[0], 0.005, 1e-6);  // 200 Hz
+  const auto ragged = write_temp("imu0_bad.csv", header + "1403636579758555392,0.1,0.2,0.3,1,2\n");
+  try {
+    (void)io::load_gyro_input(ragged);
+    FAIL() << "accepted a ragged row";
+  } catch (const io::Error& e) {
+    EXPECT_NE(std::string(e.what()).find("imu0_bad.csv:2: ragged row: 6 columns, expected 7"), std::string::npos) << e.what();
+  }
+  EXPECT_FALSE(io::is_euroc_imu(write_temp("plain.csv", "t_s,g1\n0,1\n")));
 }

@@ -11,6 +11,7 @@
 
 #include "gyrofuse/serialio/capture.hpp"
 #include "gyrofuse/serialio/error.hpp"
+#include "gyrofuse/serialio/euroc.hpp"
 #include "gyrofuse/serialio/inputs.hpp"
 #include "gyrofuse/serialio/model_json.hpp"
 
@@ -172,8 +173,8 @@ FuseFileResult fuse_input(const std::filesystem::path& input, const std::filesys
                           const CsvReadOptions& csv) {
   const core::ArrayModel model = read_model(model_path);
   const auto factory = make_factory(model, options, model_path);
-  if (input_is_directory(input)) {
-    const GyroTable table = decode_capture(input).table;
+  if (input_is_directory(input) || is_euroc_imu(input)) {
+    const GyroTable table = load_gyro_input(input, csv);
     check_gyros(table.gyros, model, input, model_path);
     return fuse_table(table, *factory, arith, output, input.string());
   }

@@ -9,6 +9,7 @@
 
 #include "gyrofuse/serialio/capture.hpp"
 #include "gyrofuse/serialio/error.hpp"
+#include "gyrofuse/serialio/euroc.hpp"
 #include "gyrofuse/serialio/model_json.hpp"
 
 namespace gyrofuse::io {
@@ -21,6 +22,7 @@ bool input_is_directory(const std::filesystem::path& input) {
 
 GyroTable load_gyro_input(const std::filesystem::path& input, const CsvReadOptions& csv) {
   if (input_is_directory(input)) return decode_capture(input).table;
+  if (is_euroc_imu(input)) return read_euroc_imu(input);
   return read_gyro_csv(input, csv);
 }
 
