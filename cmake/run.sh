@@ -34,7 +34,7 @@ if [ "$mode" = fuzz ]; then
   "$root/cmake/deps.sh"
   build_fuzz
   status=0
-  for target in decoder archive csv truth model simspec turntable spec; do
+  for target in decoder archive csv euroc truth model simspec turntable spec; do
     corpus="$fuzz/tests/fuzz/corpus/$target" seeds="$root/tests/fuzz/corpus/$target"
     mkdir -p "$corpus"
     log "fuzzing $target for $seconds s on $jobs processes (ASan + UBSan)"

@@ -7,7 +7,7 @@ find_package(fmt REQUIRED)
 find_package(nlohmann_json 3.10 REQUIRED)
 find_package(tomlplusplus REQUIRED)
 
-set(GYROFUSE_FUZZ_TARGETS decoder archive csv truth model simspec turntable spec)
+set(GYROFUSE_FUZZ_TARGETS decoder archive csv euroc truth model simspec turntable spec)
 list(LENGTH GYROFUSE_FUZZ_TARGETS fuzz_target_count)
 math(EXPR fuzz_share "(${GYROFUSE_FUZZ_SECONDS} + ${fuzz_target_count} - 1) / ${fuzz_target_count}")
 
