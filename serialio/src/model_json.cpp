@@ -6,6 +6,7 @@
 #include <nlohmann/json.hpp>
 #include <set>
 
+#include "gyrofuse/serialio/atomic_file.hpp"
 #include "gyrofuse/serialio/error.hpp"
 #include "json_file.hpp"
 
@@ -92,10 +93,7 @@ void write_model(const std::filesystem::path& path, const core::ArrayModel& m, c
                                {"rho_bias", u->rho_bias},
                                {"q_bias_dps2_is_upper_bound", u->q_bias_is_upper_bound}};
   }
-  std::ofstream out(path);
-  if (!out) throw_bad_input(fmt::format("{}: cannot open for writing", path.string()));
-  out << j.dump(2) << '\n';
-  if (!out) throw_bad_input(fmt::format("{}: write failed", path.string()));
+  write_file_atomically(path, j.dump(2) + "\n");
 }
 
 }  // namespace gyrofuse::io
