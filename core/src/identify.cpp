@@ -76,6 +76,44 @@ BiasDrift bias_drift(const ChannelNoise& ch, double dt_s) {
   return d;
 }
 
+/// rho_bias's terms: the Allan covariance of each pair of gyros at the mean bias-instability
+/// tau, minus its white part R_ij tau0 / tau, over the pair's drift deviations (Vaccaro & Zaki
+/// 2017). Two channels in memory at a time: each is read again for every pair it is in.
+struct BiasCorrelation {
+  double sum = 0.0;  ///< of the pairs' correlations
+  int terms = 0;
+  double edf = 1.0;  ///< averages of that tau in the capture
+};
+
+BiasCorrelation bias_correlation(const StaticSamples& samples, const Eigen::MatrixXd& r, const std::vector<double>& tau_b,
+                                 double dt_s) {
+  const size_t nn = static_cast<size_t>(samples.gyros);
+  BiasCorrelation out;
+  double tb = 0.0;
+  for (double t : tau_b) tb += t / static_cast<double>(nn);
+  const long long mb = std::max(1LL, std::llround(tb / dt_s));
+  auto white = [&](size_t i, size_t j) { return r(static_cast<Eigen::Index>(i), static_cast<Eigen::Index>(j)) / static_cast<double>(mb); };
+  for (int a = 0; a < samples.axes; ++a) {
+    std::vector<double> drift(nn);
+    for (size_t i = 0; i < nn; ++i) {
+      const std::vector<double> ci = samples.channel(a, static_cast<int>(i));
+      drift[i] = allan_covariance(ci, ci, mb) - white(i, i);
+    }
+    for (size_t i = 0; i < nn; ++i) {
+      if (!(drift[i] > 0.0)) continue;
+      const std::vector<double> ci = samples.channel(a, static_cast<int>(i));
+      for (size_t j = i + 1; j < nn; ++j) {
+        if (!(drift[j] > 0.0)) continue;
+        const std::vector<double> cj = samples.channel(a, static_cast<int>(j));
+        out.sum += (allan_covariance(ci, cj, mb) - white(i, j)) / std::sqrt(drift[i] * drift[j]);
+        ++out.terms;
+      }
+    }
+  }
+  out.edf = std::max(1.0, static_cast<double>(samples.count) / static_cast<double>(mb));
+  return out;
+}
+
 }  // namespace
 
 IdentifiedModel identify_model(const StaticSamples& samples, double dt_s, double q_rate_dps2) {
@@ -154,37 +192,10 @@ IdentifiedModel identify_model(const StaticSamples& samples, double dt_s, double
   }
   m.p0_rate_dps2 = 1.0 + grand * grand;
 
-  // rho_bias: Allan covariance at the bias-instability tau, minus the white part R_ij tau0/tau.
-  double rho_b = 0.0;
-  int rho_terms = 0;
-  double edf_b = 1.0;
-  if (n > 1) {
-    double tb = 0.0;
-    for (double t : tau_b) tb += t / static_cast<double>(nn);
-    const long long mb = std::max(1LL, std::llround(tb / dt_s));
-    // Two channels in memory at a time: each is read again for every pair it is in.
-    for (int a = 0; a < samples.axes; ++a) {
-      std::vector<double> drift(nn);
-      for (size_t i = 0; i < nn; ++i) {
-        const std::vector<double> ci = samples.channel(a, static_cast<int>(i));
-        drift[i] = allan_covariance(ci, ci, mb) -
-                   r(static_cast<Eigen::Index>(i), static_cast<Eigen::Index>(i)) / static_cast<double>(mb);
-      }
-      for (size_t i = 0; i < nn; ++i) {
-        if (!(drift[i] > 0.0)) continue;
-        const std::vector<double> ci = samples.channel(a, static_cast<int>(i));
-        for (size_t j = i + 1; j < nn; ++j) {
-          if (!(drift[j] > 0.0)) continue;
-          const std::vector<double> cj = samples.channel(a, static_cast<int>(j));
-          const double cij = allan_covariance(ci, cj, mb) -
-                             r(static_cast<Eigen::Index>(i), static_cast<Eigen::Index>(j)) / static_cast<double>(mb);
-          rho_b += cij / std::sqrt(drift[i] * drift[j]);
-          ++rho_terms;
-        }
-      }
-    }
-    edf_b = std::max(1.0, static_cast<double>(count) / static_cast<double>(mb));
-  }
+  const BiasCorrelation bc = n > 1 ? bias_correlation(samples, r, tau_b, dt_s) : BiasCorrelation{};
+  const double rho_b = bc.sum;
+  const int rho_terms = bc.terms;
+  const double edf_b = bc.edf;
   const double lo = n > 1 ? -1.0 / (n - 1) + 1e-3 : -1.0;
   m.rho_bias = rho_terms > 0 ? std::clamp(rho_b / rho_terms, lo, 0.999) : 0.0;
   out.uncertainty.rho_white = (1.0 - m.rho_white * m.rho_white) / std::sqrt(static_cast<double>(pairs));
