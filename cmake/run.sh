@@ -4,7 +4,8 @@
 #   cmake/run.sh test   install what is missing, build, run the whole test suite
 # and the long fuzzing run:
 #   cmake/run.sh fuzz [SECONDS]   every libFuzzer target in turn, SECONDS each (default 600),
-#                                 then the new inputs that add coverage merged into tests/fuzz/corpus
+#                                 then tests/fuzz/corpus replaced by a minimal set with the same
+#                                 coverage (seeds named regression-* are always kept)
 # Idempotent: finished steps are skipped and say so.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -40,7 +41,14 @@ if [ "$mode" = fuzz ]; then
     log "fuzzing $target for $seconds s on $jobs processes (ASan + UBSan)"
     (cd "$fuzz/tests/fuzz" && ./gyrofuse_fuzz_$target -fork="$jobs" -max_total_time="$seconds" -timeout=5 \
       -rss_limit_mb=2048 "$corpus" "$seeds" 2>&1 | tee "$fuzz/fuzz_$target.log" | grep -E '^#|DONE|ERROR|SUMMARY' | tail -n 3) || status=1
-    "$fuzz/tests/fuzz/gyrofuse_fuzz_$target" -merge=1 "$seeds" "$corpus" >"$fuzz/merge_$target.log" 2>&1 || status=1
+    # The repository keeps a minimal set with the same coverage (greedy set cover).
+    minimal="$fuzz/minimal/$target"
+    rm -rf "$minimal" && mkdir -p "$minimal"
+    if "$fuzz/tests/fuzz/gyrofuse_fuzz_$target" -set_cover_merge=1 "$minimal" "$seeds" "$corpus" >"$fuzz/merge_$target.log" 2>&1; then
+      find "$seeds" -type f ! -name 'regression-*' -delete && cp "$minimal"/* "$seeds"/
+    else
+      status=1
+    fi
   done
   log "merged corpora: $(du -sh "$root/tests/fuzz/corpus" | cut -f1) in tests/fuzz/corpus (commit them if they grew)"
   exit "$status"
