@@ -8,15 +8,19 @@
 #include <chrono>
 #include <cmath>
 #include <filesystem>
+#include <functional>
 #include <string>
 #include <vector>
 
 namespace gyrofuse::test {
 
 /// Starts gyrofuse with these arguments, stdout and stderr to `log`; returns its pid.
-inline pid_t spawn(std::vector<std::string> args, const std::filesystem::path& log = "/dev/null") {
+/// `in_child` runs in the child before the exec (a resource limit, say).
+inline pid_t spawn(std::vector<std::string> args, const std::filesystem::path& log = "/dev/null",
+                   const std::function<void()>& in_child = {}) {
   const pid_t pid = ::fork();
   if (pid == 0) {
+    if (in_child) in_child();
     const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
     ::dup2(fd, 1);
     ::dup2(fd, 2);

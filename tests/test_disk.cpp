@@ -38,22 +38,10 @@ std::string read_text(const fs::path& p) {
 
 /// gyrofuse with RLIMIT_FSIZE set in the child before exec: no file it writes may pass `bytes`.
 pid_t spawn_with_file_limit(std::vector<std::string> args, rlim_t bytes, const fs::path& log) {
-  const pid_t pid = ::fork();
-  if (pid == 0) {
+  return test::spawn(std::move(args), log, [bytes] {
     const rlimit limit{bytes, bytes};
     ::setrlimit(RLIMIT_FSIZE, &limit);
-    const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-    ::dup2(fd, 1);
-    ::dup2(fd, 2);
-    std::vector<char*> argv;
-    std::string exe = GYROFUSE_EXE;
-    argv.push_back(exe.data());
-    for (auto& a : args) argv.push_back(a.data());
-    argv.push_back(nullptr);
-    ::execv(exe.c_str(), argv.data());
-    ::_exit(127);
-  }
-  return pid;
+  });
 }
 
 io::EmulatorOptions preset_board(double seconds) {
