@@ -339,3 +339,15 @@ TEST(Csv, EurocImuFilesAreOneThreeAxisGyro) {
   }
   EXPECT_FALSE(io::is_euroc_imu(write_temp("plain.csv", "t_s,g1\n0,1\n")));
 }
+
+// A file refused for its header leaves no descriptor open (a fuzzing find: 10 million bad files
+// exhausted the process's descriptors).
+TEST(Csv, ARefusedFileLeavesNoDescriptorOpen) {
+  auto open_descriptors = [] {
+    return std::distance(std::filesystem::directory_iterator("/proc/self/fd"), std::filesystem::directory_iterator{});
+  };
+  const auto bad = write_temp("bad_header.csv", "time,g1\n0,1\n");
+  const auto before = open_descriptors();
+  for (int k = 0; k < 200; ++k) EXPECT_FALSE(error_of(bad).empty());
+  EXPECT_EQ(open_descriptors(), before);
+}

@@ -190,8 +190,15 @@ GyroCsvReader::GyroCsvReader(const std::filesystem::path& path, CsvReadOptions o
   struct stat st {};
   if (::fstat(fd_, &st) == 0 && S_ISREG(st.st_mode)) file_bytes_ = static_cast<size_t>(st.st_size);
   ::posix_fadvise(fd_, 0, 0, POSIX_FADV_SEQUENTIAL);
-  buffer_.resize(2 * read_block_bytes());
-  parse_header();
+  try {
+    buffer_.resize(2 * read_block_bytes());
+    parse_header();
+  } catch (...) {
+    // A constructor that throws runs no destructor: without this every file with a bad header
+    // kept its descriptor open (found by fuzzing: the process ran out of descriptors).
+    ::close(fd_);
+    throw;
+  }
 }
 
 GyroCsvReader::GyroCsvReader(const GyroCsvReader& header, size_t from)
@@ -210,8 +217,11 @@ GyroCsvReader::GyroCsvReader(const GyroCsvReader& header, size_t from)
       header_bytes_(from),
       first_row_bytes_(header.first_row_bytes_) {
   fd_ = ::open(path_.c_str(), O_RDONLY | O_CLOEXEC);
-  if (fd_ < 0 || ::lseek(fd_, static_cast<off_t>(from), SEEK_SET) < 0)
-    throw_bad_input(fmt::format("{}: cannot open for reading", file_));
+  if (fd_ >= 0 && ::lseek(fd_, static_cast<off_t>(from), SEEK_SET) < 0) {
+    ::close(fd_);
+    fd_ = -1;
+  }
+  if (fd_ < 0) throw_bad_input(fmt::format("{}: cannot open for reading", file_));
   ::posix_fadvise(fd_, 0, 0, POSIX_FADV_SEQUENTIAL);
   buffer_.resize(2 * read_block_bytes());
 }
