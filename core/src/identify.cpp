@@ -114,22 +114,50 @@ BiasCorrelation bias_correlation(const StaticSamples& samples, const Eigen::Matr
   return out;
 }
 
+/// Refuses only what cannot give even the white noise, saying what capture would be needed.
+void check_identifiable(const StaticSamples& samples, double dt_s) {
+  if (samples.gyros < 1 || samples.gyros > kMaxGyros) throw std::invalid_argument("identify: gyro count must be 1..16");
+  if (samples.axes < 1) throw std::invalid_argument("identify: no axes");
+  constexpr size_t kMinSamples = 1000;
+  if (samples.count >= kMinSamples) return;
+  std::ostringstream e;
+  e << "identify: " << samples.count << " samples (" << samples.count * dt_s << " s) are too short: the white noise "
+    << "needs at least " << kMinSamples << " samples (" << kMinSamples * dt_s << " s at this rate), and the "
+    << "bias instability a capture long enough for the Allan deviation to pass its minimum (typically hours)";
+  throw std::invalid_argument(e.str());
+}
+
+/// The white-noise covariance and mean correlation, pooled over the axes (first differences).
+struct PooledWhiteNoise {
+  Eigen::MatrixXd covariance_dps2;
+  double rho_mean = 0.0;  ///< 0 for one gyro
+  long long pairs = 0;
+};
+
+PooledWhiteNoise pooled_white_noise(const StaticSamples& samples) {
+  const int n = samples.gyros;
+  const double nax = static_cast<double>(samples.axes);
+  Eigen::MatrixXd r_sum = Eigen::MatrixXd::Zero(n, n);
+  double rho_sum = 0.0;
+  PooledWhiteNoise out;
+  for (int a = 0; a < samples.axes; ++a) {
+    const WhiteNoiseStats ws = white_noise_statistics(samples.axis(a), n);
+    r_sum += ws.covariance_dps2;
+    rho_sum += ws.rho_mean;
+    out.pairs += ws.pairs;
+  }
+  out.covariance_dps2 = r_sum / nax;
+  out.rho_mean = n > 1 ? rho_sum / nax : 0.0;
+  return out;
+}
+
 }  // namespace
 
 IdentifiedModel identify_model(const StaticSamples& samples, double dt_s, double q_rate_dps2) {
+  check_identifiable(samples, dt_s);
   const int n = samples.gyros;
-  if (n < 1 || n > kMaxGyros) throw std::invalid_argument("identify: gyro count must be 1..16");
-  if (samples.axes < 1) throw std::invalid_argument("identify: no axes");
   const size_t nn = static_cast<size_t>(n), n_axes = static_cast<size_t>(samples.axes);
   const size_t count = samples.count;
-  constexpr size_t kMinSamples = 1000;
-  if (count < kMinSamples) {
-    std::ostringstream e;
-    e << "identify: " << count << " samples (" << count * dt_s << " s) are too short: the white noise "
-      << "needs at least " << kMinSamples << " samples (" << kMinSamples * dt_s << " s at this rate), and the "
-      << "bias instability a capture long enough for the Allan deviation to pass its minimum (typically hours)";
-    throw std::invalid_argument(e.str());
-  }
   IdentifiedModel out;
   ArrayModel& m = out.model;
   m.dt_s = dt_s;
@@ -137,17 +165,10 @@ IdentifiedModel identify_model(const StaticSamples& samples, double dt_s, double
   m.q_rate_dps2 = q_rate_dps2;
   const double nax = static_cast<double>(n_axes);
 
-  Eigen::MatrixXd r_sum = Eigen::MatrixXd::Zero(n, n);
-  double rho_sum = 0.0;
-  long long pairs = 0;
-  for (int a = 0; a < samples.axes; ++a) {
-    const WhiteNoiseStats ws = white_noise_statistics(samples.axis(a), n);
-    r_sum += ws.covariance_dps2;
-    rho_sum += ws.rho_mean;
-    pairs += ws.pairs;
-  }
-  const Eigen::MatrixXd r = r_sum / nax;
-  m.rho_white = n > 1 ? rho_sum / nax : 0.0;
+  const PooledWhiteNoise white = pooled_white_noise(samples);
+  const Eigen::MatrixXd& r = white.covariance_dps2;
+  const long long pairs = white.pairs;
+  m.rho_white = white.rho_mean;
 
   std::vector<double> q_sum(nn, 0.0), q_rel(nn, 0.0), p0(nn, 0.0), tau_b(nn, 0.0), means(nn * n_axes);
   std::vector<bool> bounded(nn, false);
