@@ -3,8 +3,10 @@
 #   cmake/run.sh demo   install what is missing, build, run the demo
 #   cmake/run.sh test   install what is missing, build, run the whole test suite
 # and the long fuzzing run:
-#   cmake/run.sh fuzz [SECONDS]   every libFuzzer target in turn, SECONDS each (default 600),
-#                                 then tests/fuzz/corpus replaced by a minimal set with the same
+#   cmake/run.sh fuzz [SECONDS | --runs N] [TARGET...]
+#                                 every libFuzzer target (or the ones named) in turn, for SECONDS
+#                                 each (default 600) or for N executions each, then
+#                                 tests/fuzz/corpus replaced by a minimal set with the same
 #                                 coverage (seeds named regression-* are always kept)
 # Idempotent: finished steps are skipped and say so.
 set -euo pipefail
@@ -16,7 +18,7 @@ log() { printf '[run] %s\n' "$*"; }
 mode="${1:-}"
 case "$mode" in
   demo|test|fuzz) ;;
-  *) echo "usage: $0 demo|test|fuzz [SECONDS]" >&2; exit 2 ;;
+  *) echo "usage: $0 demo|test|fuzz [SECONDS | --runs N] [TARGET...]" >&2; exit 2 ;;
 esac
 
 # The libFuzzer targets need clang and sanitizers: a second, small build of core and serialio.
@@ -29,18 +31,48 @@ build_fuzz() {
   cmake --build "$fuzz" -j "$jobs"
 }
 
+fuzz_usage() { echo "usage: $0 fuzz [SECONDS | --runs N] [TARGET...]" >&2; exit 2; }
+
+# One target for a time budget: libFuzzer's fork mode on every core.
+fuzz_for_seconds() {
+  log "fuzzing $target for $seconds s on $jobs processes (ASan + UBSan)"
+  (cd "$fuzz/tests/fuzz" && ./gyrofuse_fuzz_$target -fork="$jobs" -max_total_time="$seconds" -timeout=5 \
+    -rss_limit_mb=2048 "$corpus" "$seeds" 2>&1 | tee "$fuzz/fuzz_$target.log" | grep -E '^#|DONE|ERROR|SUMMARY' | tail -n 3)
+}
+
+# One target for a number of executions: one job per core, each its share, sharing the corpus.
+fuzz_for_runs() {
+  local logs="$fuzz/runs_$target" done_runs
+  rm -rf "$logs" && mkdir -p "$logs"
+  log "fuzzing $target for $runs executions on $jobs processes (ASan + UBSan)"
+  (cd "$logs" && "$fuzz/tests/fuzz/gyrofuse_fuzz_$target" -jobs="$jobs" -workers="$jobs" -runs=$(((runs + jobs - 1) / jobs)) \
+    -timeout=5 -rss_limit_mb=2048 "$corpus" "$seeds" >/dev/null 2>&1) || true
+  done_runs=$(grep -h '^Done [0-9]* runs' "$logs"/fuzz-*.log | awk '{s += $2} END {print s + 0}')
+  log "$target: $done_runs executions; $(grep -h '^#[0-9]' "$logs"/fuzz-*.log | tail -n 1 | grep -oE 'cov: [0-9]+ ft: [0-9]+')"
+  if grep -qE 'ERROR|SUMMARY|crash-' "$logs"/fuzz-*.log || [ "$done_runs" -lt "$runs" ]; then
+    grep -hE 'ERROR|SUMMARY|crash-' "$logs"/fuzz-*.log >&2 || true
+    return 1
+  fi
+}
+
 if [ "$mode" = fuzz ]; then
-  seconds="${2:-600}"
-  case "$seconds" in ''|*[!0-9]*) echo "usage: $0 fuzz [SECONDS]" >&2; exit 2 ;; esac
+  shift
+  seconds=600 runs=
+  case "${1:-}" in
+    --runs) runs="${2:-}"; shift 2 || fuzz_usage; case "$runs" in ''|*[!0-9]*) fuzz_usage ;; esac ;;
+    *[!0-9]*) ;;
+    ?*) seconds="$1"; shift ;;
+  esac
+  targets=("$@")
+  [ ${#targets[@]} -gt 0 ] || targets=(decoder archive csv euroc truth model simspec turntable spec)
   "$root/cmake/deps.sh"
   build_fuzz
   status=0
-  for target in decoder archive csv euroc truth model simspec turntable spec; do
+  for target in "${targets[@]}"; do
+    [ -x "$fuzz/tests/fuzz/gyrofuse_fuzz_$target" ] || { echo "no fuzz target '$target'" >&2; exit 2; }
     corpus="$fuzz/tests/fuzz/corpus/$target" seeds="$root/tests/fuzz/corpus/$target"
     mkdir -p "$corpus"
-    log "fuzzing $target for $seconds s on $jobs processes (ASan + UBSan)"
-    (cd "$fuzz/tests/fuzz" && ./gyrofuse_fuzz_$target -fork="$jobs" -max_total_time="$seconds" -timeout=5 \
-      -rss_limit_mb=2048 "$corpus" "$seeds" 2>&1 | tee "$fuzz/fuzz_$target.log" | grep -E '^#|DONE|ERROR|SUMMARY' | tail -n 3) || status=1
+    if [ -n "$runs" ]; then fuzz_for_runs || status=1; else fuzz_for_seconds || status=1; fi
     # The repository keeps a minimal set with the same coverage (greedy set cover).
     minimal="$fuzz/minimal/$target"
     rm -rf "$minimal" && mkdir -p "$minimal"
