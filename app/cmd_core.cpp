@@ -17,17 +17,42 @@ namespace gyrofuse::app {
 namespace {
 
 struct SimulateOptions {
-  std::string preset = "l3g4200d-array", out, truth, model_out, duration, motion, turntable, axes = "x";
+  std::string preset = "l3g4200d-array", out, truth, model_out, duration, motion, turntable, axes;
   std::optional<std::uint64_t> seed;
   std::optional<double> rate_hz, amplitude_dps, frequency_hz, end_frequency_hz, latitude_deg;
 };
 
 core::MotionKind motion_kind(const std::string& s) {
+  if (s.starts_with("positions")) return core::MotionKind::kPositions;
   if (s == "static") return core::MotionKind::kStatic;
   if (s == "steps") return core::MotionKind::kSteps;
   if (s == "sine") return core::MotionKind::kSine;
   if (s == "chirp") return core::MotionKind::kChirp;
   return core::MotionKind::kTable;
+}
+
+/// "positions:POSES:DWELL[:TURN]", durations as --duration takes them (turn 2 s by default).
+void parse_positions(const std::string& text, core::MotionSegment& seg) {
+  std::vector<std::string> part;
+  for (size_t at = 0; at <= text.size();) {
+    const size_t colon = std::min(text.find(':', at), text.size());
+    part.push_back(text.substr(at, colon - at));
+    at = colon + 1;
+  }
+  if (part.size() < 3 || part.size() > 4)
+    throw CLI::ValidationError("--motion", "positions takes positions:POSES:DWELL[:TURN], e.g. positions:20:23s");
+  std::size_t used = 0;
+  int poses = 0;
+  try {
+    poses = std::stoi(part[1], &used);
+  } catch (const std::exception&) {
+    used = 0;
+  }
+  if (used == 0 || used != part[1].size() || poses < 1 || poses > 100000)
+    throw CLI::ValidationError("--motion", "positions: POSES must be a whole number in 1..100000, got '" + part[1] + "'");
+  seg.poses = poses;
+  seg.dwell_s = parse_duration_s(part[2], "--motion positions DWELL");
+  if (part.size() == 4) seg.turn_s = parse_duration_s(part[3], "--motion positions TURN");
 }
 
 /// --motion and its parameters as the one segment of the simulation.
@@ -39,8 +64,10 @@ core::MotionSegment motion_segment(const SimulateOptions& o, double duration_s) 
   seg.end_frequency_hz = o.end_frequency_hz.value_or(5.0);
   seg.duration_s = seg.kind == core::MotionKind::kChirp ? duration_s : 0.0;
   seg.axes_mask = 0;
-  for (char a : o.axes) seg.axes_mask |= a == 'x' ? 1u : a == 'y' ? 2u : a == 'z' ? 4u : 8u;
+  const std::string axes = !o.axes.empty() ? o.axes : seg.kind == core::MotionKind::kPositions ? "xyz" : "x";
+  for (char a : axes) seg.axes_mask |= a == 'x' ? 1u : a == 'y' ? 2u : a == 'z' ? 4u : 8u;
   if (seg.axes_mask == 0 || seg.axes_mask > 7) throw CLI::ValidationError("--axes", "use the letters x, y, z");
+  if (seg.kind == core::MotionKind::kPositions) parse_positions(o.motion, seg);
   if (seg.kind == core::MotionKind::kTable) {
     if (o.turntable.empty()) throw CLI::ValidationError("--turntable", "--motion table needs --turntable");
     io::read_turntable_csv(o.turntable, seg);
@@ -58,6 +85,9 @@ core::SimulationSpec simulation_spec(const SimulateOptions& o) {
     spec.latitude_deg = *o.latitude_deg;
   }
   if (!o.motion.empty()) spec.motion = {motion_segment(o, spec.duration_s)};
+  // A positions programme lasts as long as its poses unless --duration says otherwise.
+  if (!o.motion.empty() && spec.motion.front().kind == core::MotionKind::kPositions && o.duration.empty())
+    spec.duration_s = core::segment_duration(spec.motion.front());
   return spec;
 }
 
@@ -71,13 +101,18 @@ void add_simulate_command(CLI::App& app, Runner& run) {
   c->add_option("--duration", o->duration, "Duration: seconds, or a number with s, m or h");
   c->add_option("--seed", o->seed, "Random seed (reproducible on every platform)");
   c->add_option("--rate-hz", o->rate_hz, "Sample rate in Hz")->check(CLI::PositiveNumber);
-  c->add_option("--motion", o->motion, "Replace the motion with one profile")
-      ->check(CLI::IsMember({"static", "steps", "sine", "chirp", "table"}));
+  c->add_option("--motion", o->motion,
+                "Replace the motion with one profile: static, steps, sine, chirp, table, or positions:POSES:DWELL[:TURN] "
+                "(rests of DWELL with 90 deg turns of TURN, default 2 s, between, about x, y, z in turn)")
+      ->check([](const std::string& v) {
+        const bool known = v == "static" || v == "steps" || v == "sine" || v == "chirp" || v == "table" || v.starts_with("positions:");
+        return known ? std::string() : "'" + v + "' is not one of static, steps, sine, chirp, table, positions:POSES:DWELL[:TURN]";
+      });
   c->add_option("--amplitude-dps", o->amplitude_dps, "Motion amplitude in deg/s");
   c->add_option("--frequency-hz", o->frequency_hz, "Sine frequency, or chirp start frequency, in Hz");
   c->add_option("--end-frequency-hz", o->end_frequency_hz, "Chirp end frequency in Hz");
   c->add_option("--turntable", o->turntable, "Turntable profile CSV t_s,rate_dps (with --motion table)");
-  c->add_option("--axes", o->axes, "Axes the motion drives, letters of xyz")->capture_default_str();
+  c->add_option("--axes", o->axes, "Axes the motion drives, letters of xyz: x by default; positions turns about each in turn, xyz by default");
   c->add_option("--earth-latitude-deg", o->latitude_deg, "Add the Earth rate at this latitude (x north, z down)");
   c->callback([o, &run] {
     run = [o] {
@@ -140,29 +175,60 @@ void add_allan_command(CLI::App& app, Runner& run) {
   });
 }
 
+/// What identify found, for the terminal: the segments it used, what is only bounded, the
+/// mounting checks and the N-cornered hat.
+void print_identification(const core::IdentifiedModel& id, bool detect_mounting) {
+  fmt::print("static segments: {} ({:.1f} s) used; windows never span a segment boundary\n", id.segments.size(), id.static_s);
+  for (int a = 0; a < core::kBoardAxes; ++a) {
+    const auto& bound = id.uncertainty[static_cast<size_t>(a)].q_bias_is_upper_bound;
+    if (const auto n = std::count(bound.begin(), bound.end(), true); n > 0)
+      fmt::print("note: axis {}: the bias drift (q_bias_dps2) of {} gyro(s) is an upper bound, marked in uncertainty_1sigma: the "
+                 "Allan deviation has not flattened within the static segments; longer rests would read it\n", "xyz"[a], n);
+  }
+  for (const core::MountingCheck& m : id.mounting_checks) {
+    if (m.detected == core::Mounting::Identity()) continue;
+    fmt::print("{}: gyro {} disagrees with gyro 1: its axes read as {} (correlation {:.2f}, {:.2f}, {:.2f}){}\n",
+               detect_mounting && m.determined ? "mounting" : "warning", m.gyro + 1, core::mounting_name(m.detected),
+               m.correlation[0], m.correlation[1], m.correlation[2],
+               !m.determined           ? "; the motion does not determine every axis, so it is left as it is"
+               : detect_mounting       ? "; written into the model's mounting"
+                                       : "; rerun with --detect-mounting to write it into the model");
+  }
+  if (id.hat[0].sigma_dps.empty()) return;
+  fmt::print("N-cornered hat (motion included; sees only what the gyros do not share, the common mode needs the static segments):\n");
+  for (int a = 0; a < core::kBoardAxes; ++a) {
+    const core::HatEstimate& h = id.hat[static_cast<size_t>(a)];
+    std::string line;
+    for (size_t i = 0; i < h.sigma_dps.size(); ++i)
+      line += fmt::format(" {:.4f}+-{:.4f}", h.sigma_dps[i], h.sigma_1sigma_dps[i]);
+    fmt::print("  axis {} sigma_dps:{}\n", "xyz"[a], line);
+  }
+}
+
 void add_identify_command(CLI::App& app, Runner& run) {
   struct Opts {
-    std::string input, out;
-    double q_rate_dps2 = 1e-10;
+    std::string input, out, mounting_model;
+    core::IdentifyOptions identify;
     io::CsvReadOptions csv;
   };
   auto o = std::make_shared<Opts>();
-  CLI::App* c = app.add_subcommand("identify", "Identify model.json from a static capture (docs/allan.md)");
-  c->add_option("INPUT", o->input, "Generic CSV of a static capture")->required();
+  CLI::App* c = app.add_subcommand("identify", "Identify model.json from the static segments of a capture (docs/allan.md)");
+  c->add_option("INPUT", o->input, "Generic CSV, EuRoC imu0.csv or capture directory")->required();
   c->add_option("--out", o->out, "model.json to write")->required();
-  c->add_option("--q-rate-dps2", o->q_rate_dps2, "Rate random-walk variance per step for the fusion; a static test cannot observe it")
+  c->add_option("--q-rate-dps2", o->identify.q_rate_dps2, "Rate random-walk variance per step for the fusion; a static test cannot observe it")
       ->check(CLI::NonNegativeNumber)
       ->capture_default_str();
+  c->add_option("--mounting-from", o->mounting_model, "model.json whose gyro mounting to apply to the readings first");
+  c->add_flag("--detect-mounting", o->identify.detect_mounting,
+              "Write the signed permutation of each gyro whose motion disagrees with gyro 1 into the model's mounting");
   add_csv_options(*c, o->csv);
   c->callback([o, &run] {
     run = [o] {
-      const core::IdentifiedModel id = io::identify_input(o->input, o->csv, o->q_rate_dps2);
+      if (!o->mounting_model.empty()) o->identify.mounting = io::read_model(o->mounting_model).mounting;
+      const core::IdentifiedModel id = io::identify_input(o->input, o->csv, o->identify);
       io::write_model(o->out, id.model, "identify " + o->input, id.uncertainty);
       fmt::print("identified {} gyros -> {}\n", id.model.gyro_count(), o->out);
-      const auto& bound = id.uncertainty.q_bias_is_upper_bound;
-      if (const auto n = std::count(bound.begin(), bound.end(), true); n > 0)
-        fmt::print("note: the bias drift (q_bias_dps2) of {} gyro(s) is an upper bound, marked in uncertainty_1sigma: the Allan "
-                   "deviation has not flattened yet; a longer static capture would read it\n", n);
+      print_identification(id, o->identify.detect_mounting);
       return kOk;
     };
   });

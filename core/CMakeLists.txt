@@ -2,12 +2,14 @@
 # no IO, VTK or libusb header may appear here.
 add_library(gyrofuse_core
   src/model.cpp
+  src/board.cpp
   src/fusion.cpp
   src/simulator.cpp
   src/allan.cpp
   src/allan_edf.cpp
   src/allan_readings.cpp
   src/identify.cpp
+  src/array_checks.cpp
   src/running_allan.cpp
   src/segments.cpp)
 add_library(gyrofuse::core ALIAS gyrofuse_core)

@@ -25,7 +25,8 @@ add_executable(gyrofuse_tests
   test_report_stats.cpp
   test_live.cpp
   test_disk.cpp
-  test_segments.cpp)
+  test_segments.cpp
+  test_board.cpp)
 find_package(PNG REQUIRED)
 find_package(nlohmann_json 3.10 REQUIRED)
 find_package(fmt REQUIRED)

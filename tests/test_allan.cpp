@@ -106,8 +106,8 @@ TEST(Allan, GaussMarkovBiasInstabilityIsRecovered) {
   spec.bias_corr_time_min_s = 1.0;
   spec.bias_corr_time_max_s = 100.0;
   GyroNoiseSpec g;
-  g.arw_deg_per_sqrt_h = 0.2;  // white noise meets the 10 deg/h floor near tau = 3 s
-  g.bias_instability_deg_per_h = 10.0;
+  g.arw_deg_per_sqrt_h.fill(0.2);  // white noise meets the 10 deg/h floor near tau = 3 s
+  g.bias_instability_deg_per_h.fill(10.0);
   spec.gyros = {g};
   ArraySimulator sim(spec);
   std::vector<double> y;

@@ -279,9 +279,9 @@ std::vector<double> simulate_gyro(const Terms& t, std::uint64_t seed) {
   spec.bias_corr_time_min_s = 1.0;
   spec.bias_corr_time_max_s = 100.0;
   GyroNoiseSpec g;
-  g.arw_deg_per_sqrt_h = t.n_deg_per_sqrt_h;
-  g.bias_instability_deg_per_h = t.b_deg_per_h;
-  g.rrw_deg_per_h_per_sqrt_h = t.k_deg_per_h_per_sqrt_h;
+  g.arw_deg_per_sqrt_h.fill(t.n_deg_per_sqrt_h);
+  g.bias_instability_deg_per_h.fill(t.b_deg_per_h);
+  g.rrw_deg_per_h_per_sqrt_h.fill(t.k_deg_per_h_per_sqrt_h);
   spec.gyros = {g};
   ArraySimulator sim(spec);
   std::vector<double> y, measured(3);

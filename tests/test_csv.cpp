@@ -249,8 +249,8 @@ TEST(ModelJson, RoundTripAndStrictKeys) {
   m.p0_bias_dps2 = {0.01, 0.02};
   m.rho_white = 0.1;
   const auto p = std::filesystem::temp_directory_path() / "gyrofuse_test_model.json";
-  io::write_model(p, m, "test");
-  const core::ArrayModel back = io::read_model(p);
+  io::write_model(p, core::BoardModel::uniform(m), "test");
+  const core::ArrayModel back = io::read_model(p).axis[core::kAxisZ];
   EXPECT_EQ(back.sigma_dps, m.sigma_dps);
   EXPECT_EQ(back.rho_white, 0.1);
 

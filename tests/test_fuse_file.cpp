@@ -83,15 +83,17 @@ TEST(FuseFile, StreamedEqualsTheInMemoryEngineByteForByte) {
   for (core::Method method : core::kAllMethods)
     for (core::Arith arith : {core::Arith::kDouble, core::Arith::kFloat32}) {
       const core::FuserFactory f(m, {method, false});
+      const core::BoardFactory board(core::BoardModel::uniform(m), {method, false});
+      const io::FuseSetup setup{board, {}};
       fuse_in_memory(table, f, arith, temp("memory.csv"));
       io::GyroCsvReader reader(csv);
-      const io::FuseFileResult r = io::fuse_csv(reader, f, arith, temp("streamed.csv"), csv.string(), 97);
+      const io::FuseFileResult r = io::fuse_csv(reader, setup, arith, temp("streamed.csv"), csv.string(), 97);
       EXPECT_EQ(r.rows, table.samples());
       EXPECT_EQ(r.gap_slots, 13u);
       const std::string expected = slurp(temp("memory.csv"));
       ASSERT_GT(expected.size(), 100000u);
       EXPECT_EQ(slurp(temp("streamed.csv")), expected) << core::method_name(method);
-      (void)io::fuse_table(io::read_gyro_csv(csv), f, arith, temp("table.csv"), csv.string());
+      (void)io::fuse_table(io::read_gyro_csv(csv), setup, arith, temp("table.csv"), csv.string());
       EXPECT_EQ(slurp(temp("table.csv")), expected) << core::method_name(method);
     }
 }
@@ -101,10 +103,10 @@ TEST(FuseFile, RefusesAPeriodThatIsNotTheModels) {
   const fs::path csv = temp("period.csv");
   write_table(three_axis_table(m, 50, 0, 0), csv);
   m.dt_s = 0.005;
-  const core::FuserFactory f(m, {core::Method::kBlue, false});
+  const core::BoardFactory f(core::BoardModel::uniform(m), {core::Method::kBlue, false});
   io::GyroCsvReader reader(csv);
   try {
-    (void)io::fuse_csv(reader, f, core::Arith::kDouble, temp("o.csv"), csv.string());
+    (void)io::fuse_csv(reader, {f, {}}, core::Arith::kDouble, temp("o.csv"), csv.string());
     FAIL() << "no error";
   } catch (const io::Error& e) {
     EXPECT_NE(std::string(e.what()).find("differs from the model's dt_s = 0.005 s"), std::string::npos)

@@ -324,15 +324,15 @@ TEST(Fusion, StaticPresetOrderingMatchesTheory) {
     const double arw[6] = {3.3, 3.5, 3.6, 3.7, 3.8, 3.6};
     for (double a : arw) {
       core::GyroNoiseSpec g;
-      g.arw_deg_per_sqrt_h = a;
-      g.bias_instability_deg_per_h = 8.94;
+      g.arw_deg_per_sqrt_h.fill(a);
+      g.bias_instability_deg_per_h.fill(8.94);
       g.bias_dps = {0.03, -0.02, 0.01};
       s.gyros.push_back(g);
     }
     return s;
   }();
   core::ArraySimulator sim(spec);
-  const core::ArrayModel model = sim.true_model();
+  const core::ArrayModel model = sim.true_model().axis[core::kAxisX];
   std::vector<double> x, truth, m(18);
   std::array<double, 3> tr{};
   double t;

@@ -21,8 +21,8 @@ core::SimulationSpec identifiable_spec() {
   s.bias_corr_time_max_s = 100.0;
   for (double arw : {0.3, 0.35, 0.4, 0.32}) {
     core::GyroNoiseSpec g;
-    g.arw_deg_per_sqrt_h = arw;
-    g.bias_instability_deg_per_h = 20.0;
+    g.arw_deg_per_sqrt_h.fill(arw);
+    g.bias_instability_deg_per_h.fill(20.0);
     s.gyros.push_back(g);
   }
   return s;
@@ -55,13 +55,13 @@ Capture simulate(const core::SimulationSpec& spec) {
 TEST(Identify, RoundTripThroughFusion) {
   const core::SimulationSpec spec = identifiable_spec();
   const Capture cap = simulate(spec);
-  const core::IdentifiedModel id = core::identify_model(cap.axes, 4, 0.1, 1e-10);
-  const core::ArrayModel truth = core::ArraySimulator(spec).true_model();
-  for (size_t i = 0; i < 4; ++i) EXPECT_NEAR(id.model.sigma_dps[i] / truth.sigma_dps[i], 1.0, 0.02) << i;
-  EXPECT_NEAR(id.model.rho_white, 0.2, 0.02);
+  const core::IdentifiedModel id = core::identify_model(cap.axes, 4, 0.1, {});
+  const core::ArrayModel truth = core::ArraySimulator(spec).true_model().axis[core::kAxisX];
+  for (size_t i = 0; i < 4; ++i) EXPECT_NEAR(id.model.axis[0].sigma_dps[i] / truth.sigma_dps[i], 1.0, 0.02) << i;
+  EXPECT_NEAR(id.model.axis[0].rho_white, 0.2, 0.02);
   for (core::Method method : {core::Method::kBlue, core::Method::kKfSequential, core::Method::kKfDynamic}) {
     const core::FuserFactory with_truth(truth, {method, false});
-    const core::FuserFactory with_id(id.model, {method, false});
+    const core::FuserFactory with_id(id.model.axis[core::kAxisX], {method, false});
     const double e_truth = test::rms(core::fuse_axis(with_truth, core::Arith::kDouble, cap.axes[0]).rate_dps, cap.truth_x, 1000);
     const double e_id = test::rms(core::fuse_axis(with_id, core::Arith::kDouble, cap.axes[0]).rate_dps, cap.truth_x, 1000);
     EXPECT_LT(e_id, 1.05 * e_truth) << core::method_name(method);
@@ -76,26 +76,26 @@ TEST(Identify, AShortCaptureGivesTheWhiteNoiseAndABoundOnTheBiasDrift) {
   core::SimulationSpec spec = identifiable_spec();
   spec.duration_s = 200.0;
   spec.bias_corr_time_max_s = 3000.0;  // a floor from about 200 s to 3000 s
-  for (auto& g : spec.gyros) g.arw_deg_per_sqrt_h = 3.0;
-  const core::ArrayModel truth = core::ArraySimulator(spec).true_model();
-  const core::IdentifiedModel id = core::identify_model(simulate(spec).axes, 4, 0.1, 1e-10);
+  for (auto& g : spec.gyros) g.arw_deg_per_sqrt_h.fill(3.0);
+  const core::ArrayModel truth = core::ArraySimulator(spec).true_model().axis[core::kAxisX];
+  const core::IdentifiedModel id = core::identify_model(simulate(spec).axes, 4, 0.1, {});
   // The bound is on the random walk identify matches to the floor: what the same board's 12 h
   // capture, which shows the floor, gives.
   core::SimulationSpec long_spec = spec;
   long_spec.duration_s = 12 * 3600.0;
-  const core::IdentifiedModel floor_read = core::identify_model(simulate(long_spec).axes, 4, 0.1, 1e-10);
+  const core::IdentifiedModel floor_read = core::identify_model(simulate(long_spec).axes, 4, 0.1, {});
   for (size_t i = 0; i < 4; ++i) {
     // 3 stated sigmas: four gyros, one fixed seed, no room for a 5 % outlier to flake.
-    EXPECT_NEAR(id.model.sigma_dps[i], truth.sigma_dps[i], 3.0 * id.uncertainty.sigma_dps[i]) << i;
-    EXPECT_TRUE(id.uncertainty.q_bias_is_upper_bound[i]) << i;
-    EXPECT_EQ(id.uncertainty.q_bias_dps2[i], 0.0) << i;
-    ASSERT_FALSE(floor_read.uncertainty.q_bias_is_upper_bound[i]) << i;
-    EXPECT_GE(id.model.q_bias_dps2[i], floor_read.model.q_bias_dps2[i]) << i;
+    EXPECT_NEAR(id.model.axis[0].sigma_dps[i], truth.sigma_dps[i], 3.0 * id.uncertainty[0].sigma_dps[i]) << i;
+    EXPECT_TRUE(id.uncertainty[0].q_bias_is_upper_bound[i]) << i;
+    EXPECT_EQ(id.uncertainty[0].q_bias_dps2[i], 0.0) << i;
+    ASSERT_FALSE(floor_read.uncertainty[0].q_bias_is_upper_bound[i]) << i;
+    EXPECT_GE(id.model.axis[0].q_bias_dps2[i], floor_read.model.axis[0].q_bias_dps2[i]) << i;
   }
-  EXPECT_NEAR(id.model.rho_white, 0.2, 0.1);
+  EXPECT_NEAR(id.model.axis[0].rho_white, 0.2, 0.1);
   spec.duration_s = 20.0;  // 200 samples at 10 Hz
   try {
-    (void)core::identify_model(simulate(spec).axes, 4, 0.1, 1e-10);
+    (void)core::identify_model(simulate(spec).axes, 4, 0.1, {});
     FAIL() << "expected a refusal";
   } catch (const std::invalid_argument& e) {
     EXPECT_NE(std::string(e.what()).find("needs at least 1000 samples (100 s at this rate)"), std::string::npos) << e.what();

@@ -202,7 +202,7 @@ TEST(Analyse, OutcomesAreKeyedByVariantAndMetricsReadThem) {
   reports::ReportRequest rq;
   rq.input = csv;
   rq.samples = io::SampleGrid::from_table(table, m.dt_s);
-  rq.model = m;
+  rq.model = core::BoardModel::uniform(m);
   rq.model_source = "test";
   const reports::ReportData d = reports::analyse(rq);
   ASSERT_EQ(d.methods.size(), reports::report_variants().size());

@@ -13,7 +13,7 @@ SimulationSpec basic(int n) {
   s.rate_hz = 100.0;
   s.duration_s = 200.0;
   GyroNoiseSpec g;
-  g.arw_deg_per_sqrt_h = 3.6;  // 0.6 dps at 100 Hz
+  g.arw_deg_per_sqrt_h.fill(3.6);  // 0.6 dps at 100 Hz
   s.gyros.assign(static_cast<size_t>(n), g);
   return s;
 }

@@ -860,6 +860,15 @@ BoardFuser<S>::BoardFuser(const FuserFactory& factory, int axes) {
 }
 
 template <typename S>
+BoardFuser<S>::BoardFuser(std::span<const FuserFactory* const> axes) {
+  if (axes.empty() || axes.size() > 3) throw std::invalid_argument("BoardFuser: " + std::to_string(axes.size()) + " axes; it takes 1 to 3");
+  const bool one_factory = std::all_of(axes.begin(), axes.end(), [&](const FuserFactory* f) { return f == axes.front(); });
+  if (one_factory && !axes.front()->options().steady_state) shared_ = make_multi<S>(*axes.front(), static_cast<int>(axes.size()));
+  if (!shared_)
+    for (const FuserFactory* f : axes) per_axis_.push_back(f->make<S>());
+}
+
+template <typename S>
 BoardFuser<S>::~BoardFuser() = default;
 
 template <typename S>
@@ -882,6 +891,24 @@ void BoardFuser<S>::skip(RateEstimate<S>* out) {
 
 template class BoardFuser<float>;
 template class BoardFuser<double>;
+
+BoardFactory::BoardFactory(const BoardModel& model, FuserOptions options, int axes) {
+  if (axes < 1 || axes > kBoardAxes) throw std::invalid_argument("BoardFactory: " + std::to_string(axes) + " axes; it takes 1 to 3");
+  for (int a = 0; a < axes; ++a) {
+    const ArrayModel& m = model.axis[static_cast<size_t>(a)];
+    const auto same = std::find_if(owned_.begin(), owned_.end(), [&](const auto& f) { return f->model() == m; });
+    if (same != owned_.end()) {
+      axes_.push_back(same->get());
+      continue;
+    }
+    try {
+      owned_.push_back(std::make_unique<FuserFactory>(m, options));
+    } catch (const std::invalid_argument& e) {
+      throw std::invalid_argument(std::string("axis ") + "xyz"[a] + ": " + e.what());
+    }
+    axes_.push_back(owned_.back().get());
+  }
+}
 
 FusedSeries fuse_axis(const FuserFactory& factory, Arith arith, std::span<const double> samples_dps) {
   const int n = factory.model().gyro_count();

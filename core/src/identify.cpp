@@ -2,6 +2,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
+#include <memory>
 #include <sstream>
 #include <stdexcept>
 
@@ -85,7 +87,7 @@ struct BiasCorrelation {
   double edf = 1.0;  ///< averages of that tau in the capture
 };
 
-BiasCorrelation bias_correlation(const StaticSamples& samples, const Eigen::MatrixXd& r, const std::vector<double>& tau_b,
+BiasCorrelation bias_correlation(const StaticSamples& samples, int a, const Eigen::MatrixXd& r, const std::vector<double>& tau_b,
                                  double dt_s) {
   const size_t nn = static_cast<size_t>(samples.gyros);
   BiasCorrelation out;
@@ -93,21 +95,19 @@ BiasCorrelation bias_correlation(const StaticSamples& samples, const Eigen::Matr
   for (double t : tau_b) tb += t / static_cast<double>(nn);
   const long long mb = std::max(1LL, std::llround(tb / dt_s));
   auto white = [&](size_t i, size_t j) { return r(static_cast<Eigen::Index>(i), static_cast<Eigen::Index>(j)) / static_cast<double>(mb); };
-  for (int a = 0; a < samples.axes; ++a) {
-    std::vector<double> drift(nn);
-    for (size_t i = 0; i < nn; ++i) {
-      const std::vector<double> ci = samples.channel(a, static_cast<int>(i));
-      drift[i] = allan_covariance(ci, ci, mb) - white(i, i);
-    }
-    for (size_t i = 0; i < nn; ++i) {
-      if (!(drift[i] > 0.0)) continue;
-      const std::vector<double> ci = samples.channel(a, static_cast<int>(i));
-      for (size_t j = i + 1; j < nn; ++j) {
-        if (!(drift[j] > 0.0)) continue;
-        const std::vector<double> cj = samples.channel(a, static_cast<int>(j));
-        out.sum += (allan_covariance(ci, cj, mb) - white(i, j)) / std::sqrt(drift[i] * drift[j]);
-        ++out.terms;
-      }
+  std::vector<double> drift(nn);
+  for (size_t i = 0; i < nn; ++i) {
+    const std::vector<double> ci = samples.channel(a, static_cast<int>(i));
+    drift[i] = allan_covariance(ci, ci, mb) - white(i, i);
+  }
+  for (size_t i = 0; i < nn; ++i) {
+    if (!(drift[i] > 0.0)) continue;
+    const std::vector<double> ci = samples.channel(a, static_cast<int>(i));
+    for (size_t j = i + 1; j < nn; ++j) {
+      if (!(drift[j] > 0.0)) continue;
+      const std::vector<double> cj = samples.channel(a, static_cast<int>(j));
+      out.sum += (allan_covariance(ci, cj, mb) - white(i, j)) / std::sqrt(drift[i] * drift[j]);
+      ++out.terms;
     }
   }
   out.edf = std::max(1.0, static_cast<double>(samples.count) / static_cast<double>(mb));
@@ -117,7 +117,7 @@ BiasCorrelation bias_correlation(const StaticSamples& samples, const Eigen::Matr
 /// Refuses only what cannot give even the white noise, saying what capture would be needed.
 void check_identifiable(const StaticSamples& samples, double dt_s) {
   if (samples.gyros < 1 || samples.gyros > kMaxGyros) throw std::invalid_argument("identify: gyro count must be 1..16");
-  if (samples.axes < 1) throw std::invalid_argument("identify: no axes");
+  if (samples.axes < 1 || samples.axes > kBoardAxes) throw std::invalid_argument("identify: 1 to 3 axes");
   constexpr size_t kMinSamples = 1000;
   if (samples.count >= kMinSamples) return;
   std::ostringstream e;
@@ -127,105 +127,207 @@ void check_identifiable(const StaticSamples& samples, double dt_s) {
   throw std::invalid_argument(e.str());
 }
 
-/// The white-noise covariance and mean correlation, pooled over the axes (first differences).
-struct PooledWhiteNoise {
-  Eigen::MatrixXd covariance_dps2;
-  double rho_mean = 0.0;  ///< 0 for one gyro
-  long long pairs = 0;
-};
+/// The readings in the board frame, computed from the chips' channels as they are read.
+StaticSamples in_board_frame(const StaticSamples& chip, const std::vector<Mounting>& mounting) {
+  if (mounting.empty()) return chip;
+  if (chip.axes != kBoardAxes) throw std::invalid_argument("identify: a mounting needs all three axes");
+  StaticSamples b = chip;
+  b.channel = [chip, mounting](int a, int i) {
+    std::vector<double> out(chip.count, 0.0);
+    for (int c = 0; c < kBoardAxes; ++c) {
+      const double m = mounting[static_cast<size_t>(i)](a, c);
+      if (m == 0.0) continue;
+      const std::vector<double> v = chip.channel(c, i);
+      for (size_t k = 0; k < out.size(); ++k) out[k] += m * v[k];
+    }
+    return out;
+  };
+  b.axis = [b](int a) {
+    const auto n = static_cast<size_t>(b.gyros);
+    std::vector<double> out(b.count * n);
+    for (size_t i = 0; i < n; ++i) {
+      const std::vector<double> c = b.channel(a, static_cast<int>(i));
+      for (size_t k = 0; k < b.count; ++k) out[k * n + i] = c[k];
+    }
+    return out;
+  };
+  return b;
+}
 
-PooledWhiteNoise pooled_white_noise(const StaticSamples& samples) {
-  const int n = samples.gyros;
-  const double nax = static_cast<double>(samples.axes);
-  Eigen::MatrixXd r_sum = Eigen::MatrixXd::Zero(n, n);
-  double rho_sum = 0.0;
-  PooledWhiteNoise out;
-  for (int a = 0; a < samples.axes; ++a) {
-    const WhiteNoiseStats ws = white_noise_statistics(samples.axis(a), n);
-    r_sum += ws.covariance_dps2;
-    rho_sum += ws.rho_mean;
-    out.pairs += ws.pairs;
+/// Where the board rests on every axis: the static segments of each axis's array mean,
+/// intersected, as runs of at least min_length_s. Intervals are [first, last).
+std::vector<StaticSegment> common_static_segments(const StaticSamples& board, double dt_s, const SegmentOptions& o) {
+  std::vector<std::uint8_t> still(board.count, 1);
+  const auto n = static_cast<size_t>(board.gyros);
+  for (int a = 0; a < board.axes; ++a) {
+    const std::vector<double> y = board.axis(a);
+    std::vector<double> mean(board.count);
+    for (size_t k = 0; k < board.count; ++k) {
+      double s = 0.0;
+      for (size_t i = 0; i < n; ++i) s += y[k * n + i];
+      mean[k] = s / static_cast<double>(n);
+    }
+    // Segments that touch are one rest: the mean steps that split them are the bias wandering
+    // (a pose cannot change without a turn, which fails the windows' sigma test).
+    std::vector<std::uint8_t> axis_still(board.count, 0);
+    for (const StaticSegment& seg : find_static_segments(mean, dt_s, o))
+      std::fill(axis_still.begin() + static_cast<std::ptrdiff_t>(seg.first), axis_still.begin() + static_cast<std::ptrdiff_t>(seg.last), 1);
+    for (size_t k = 0; k < board.count; ++k) still[k] &= axis_still[k];
   }
-  out.covariance_dps2 = r_sum / nax;
-  out.rho_mean = n > 1 ? rho_sum / nax : 0.0;
+  std::vector<StaticSegment> out;
+  const auto min_samples = static_cast<size_t>(std::ceil(o.min_length_s / dt_s));
+  for (size_t k = 0; k < board.count;) {
+    if (!still[k]) { ++k; continue; }
+    size_t end = k;
+    while (end < board.count && still[end]) ++end;
+    if (end - k >= min_samples) out.push_back({k, end, NAN});
+    k = end;
+  }
   return out;
 }
 
-}  // namespace
+/// The samples outside the segments read as gaps (NaN).
+StaticSamples within(const StaticSamples& board, const std::vector<StaticSegment>& segments) {
+  auto keep = std::make_shared<std::vector<std::uint8_t>>(board.count, 0);
+  for (const StaticSegment& s : segments) std::fill(keep->begin() + static_cast<std::ptrdiff_t>(s.first), keep->begin() + static_cast<std::ptrdiff_t>(s.last), 1);
+  StaticSamples m = board;
+  m.channel = [board, keep](int a, int i) {
+    std::vector<double> v = board.channel(a, i);
+    for (size_t k = 0; k < v.size(); ++k)
+      if (!(*keep)[k]) v[k] = NAN;
+    return v;
+  };
+  m.axis = [board, keep](int a) {
+    std::vector<double> v = board.axis(a);
+    const auto n = static_cast<size_t>(board.gyros);
+    for (size_t k = 0; k < board.count; ++k)
+      if (!(*keep)[k]) std::fill(v.begin() + static_cast<std::ptrdiff_t>(k * n), v.begin() + static_cast<std::ptrdiff_t>((k + 1) * n), NAN);
+    return v;
+  };
+  return m;
+}
 
-IdentifiedModel identify_model(const StaticSamples& samples, double dt_s, double q_rate_dps2) {
-  check_identifiable(samples, dt_s);
-  const int n = samples.gyros;
-  const size_t nn = static_cast<size_t>(n), n_axes = static_cast<size_t>(samples.axes);
-  const size_t count = samples.count;
-  IdentifiedModel out;
+/// One axis's model and uncertainty from its static samples.
+struct AxisIdentification {
+  ArrayModel model;
+  IdentifiedModel::Uncertainty uncertainty;
+  std::vector<ChannelNoise> channels;
+};
+
+/// Channel means, Allan readings and bias drift of one axis's gyros.
+struct AxisDrift {
+  std::vector<double> means, q, q_rel, floor_dps2, tau_b;
+  std::vector<bool> bounded;
+  std::vector<ChannelNoise> channels;
+};
+
+AxisDrift axis_drift(const StaticSamples& s, int a, double dt_s) {
+  AxisDrift d;
+  for (int i = 0; i < s.gyros; ++i) {
+    const std::vector<double> channel = s.channel(a, i);
+    double sum = 0.0;
+    size_t finite = 0;
+    for (double v : channel)
+      if (std::isfinite(v)) {
+        sum += v;
+        ++finite;
+      }
+    d.means.push_back(finite ? sum / static_cast<double>(finite) : 0.0);
+    ChannelNoise ch;
+    ch.gyro = i;
+    ch.axis = a;
+    ch.curve = overlapping_adev(channel, dt_s, TauGrid::kOctave);
+    ch.readings = read_noise_terms(ch.curve);
+    const BiasDrift drift = bias_drift(ch, dt_s);
+    d.q.push_back(drift.q_dps2);
+    d.q_rel.push_back(drift.rel_uncertainty);
+    d.bounded.push_back(drift.upper_bound);
+    d.floor_dps2.push_back(drift.floor_dps2);
+    d.tau_b.push_back(drift.tau_b_s);
+    d.channels.push_back(std::move(ch));
+  }
+  return d;
+}
+
+/// paper eq. (26)-(27) per axis: sigma and rho_white from first differences, the bias drift
+/// from each channel's Allan deviation, rho_bias from the Allan covariances.
+AxisIdentification identify_axis(const StaticSamples& s, int a, double dt_s, double q_rate_dps2) {
+  AxisIdentification out;
   ArrayModel& m = out.model;
   m.dt_s = dt_s;
   m.rate_ar_coeff = 1.0;
   m.q_rate_dps2 = q_rate_dps2;
-  const double nax = static_cast<double>(n_axes);
-
-  const PooledWhiteNoise white = pooled_white_noise(samples);
-  const Eigen::MatrixXd& r = white.covariance_dps2;
-  const long long pairs = white.pairs;
-  m.rho_white = white.rho_mean;
-
-  std::vector<double> q_sum(nn, 0.0), q_rel(nn, 0.0), p0(nn, 0.0), tau_b(nn, 0.0), means(nn * n_axes);
-  std::vector<bool> bounded(nn, false);
-  for (size_t a = 0; a < n_axes; ++a) {
-    for (size_t i = 0; i < nn; ++i) {
-      const std::vector<double> channel = samples.channel(static_cast<int>(a), static_cast<int>(i));
-      double sum = 0.0;
-      size_t finite = 0;
-      for (size_t k = 0; k < count; ++k) {
-        if (std::isfinite(channel[k])) {
-          sum += channel[k];
-          ++finite;
-        }
-      }
-      means[a * nn + i] = finite ? sum / static_cast<double>(finite) : 0.0;
-      ChannelNoise ch;
-      ch.gyro = static_cast<int>(i);
-      ch.axis = static_cast<int>(a);
-      ch.curve = overlapping_adev(channel, dt_s, TauGrid::kOctave);
-      ch.readings = read_noise_terms(ch.curve);
-      const BiasDrift drift = bias_drift(ch, dt_s);
-      q_sum[i] += drift.q_dps2;
-      q_rel[i] = std::max(q_rel[i], drift.rel_uncertainty);
-      bounded[i] = bounded[i] || drift.upper_bound;
-      p0[i] += drift.floor_dps2;
-      tau_b[i] += drift.tau_b_s / nax;
-      out.channels.push_back(std::move(ch));
-    }
-  }
+  const WhiteNoiseStats white = white_noise_statistics(s.axis(a), s.gyros);
+  m.rho_white = s.gyros > 1 ? white.rho_mean : 0.0;
+  AxisDrift d = axis_drift(s, a, dt_s);
   double grand = 0.0;
-  for (double v : means) grand += v / static_cast<double>(means.size());
-  for (size_t i = 0; i < nn; ++i) {
-    const double sigma = std::sqrt(r(static_cast<Eigen::Index>(i), static_cast<Eigen::Index>(i)));
+  for (double v : d.means) grand += v / static_cast<double>(s.gyros);
+  for (size_t i = 0; i < static_cast<size_t>(s.gyros); ++i) {
+    const double sigma = std::sqrt(white.covariance_dps2(static_cast<Eigen::Index>(i), static_cast<Eigen::Index>(i)));
     m.sigma_dps.push_back(sigma);
-    m.q_bias_dps2.push_back(q_sum[i] / nax);
-    double spread = 0.0;
-    for (size_t a = 0; a < n_axes; ++a) spread += std::pow(means[a * nn + i] - grand, 2) / nax;
-    m.p0_bias_dps2.push_back(std::max(spread + p0[i] / nax, 1e-8));
-    out.uncertainty.sigma_dps.push_back(sigma / std::sqrt(2.0 * static_cast<double>(pairs)));
-    out.uncertainty.q_bias_dps2.push_back(bounded[i] ? 0.0 : q_rel[i] * m.q_bias_dps2.back());
-    out.uncertainty.q_bias_is_upper_bound.push_back(bounded[i]);
+    m.q_bias_dps2.push_back(d.q[i]);
+    m.p0_bias_dps2.push_back(std::max(std::pow(d.means[i] - grand, 2) + d.floor_dps2[i], 1e-8));
+    out.uncertainty.sigma_dps.push_back(sigma / std::sqrt(2.0 * static_cast<double>(white.pairs)));
+    out.uncertainty.q_bias_dps2.push_back(d.bounded[i] ? 0.0 : d.q_rel[i] * d.q[i]);
+    out.uncertainty.q_bias_is_upper_bound.push_back(d.bounded[i]);
   }
   m.p0_rate_dps2 = 1.0 + grand * grand;
-
-  const BiasCorrelation bc = n > 1 ? bias_correlation(samples, r, tau_b, dt_s) : BiasCorrelation{};
-  const double rho_b = bc.sum;
-  const int rho_terms = bc.terms;
-  const double edf_b = bc.edf;
-  const double lo = n > 1 ? -1.0 / (n - 1) + 1e-3 : -1.0;
-  m.rho_bias = rho_terms > 0 ? std::clamp(rho_b / rho_terms, lo, 0.999) : 0.0;
-  out.uncertainty.rho_white = (1.0 - m.rho_white * m.rho_white) / std::sqrt(static_cast<double>(pairs));
-  out.uncertainty.rho_bias = (1.0 - m.rho_bias * m.rho_bias) / std::sqrt(edf_b);
-  if (const std::string err = validate(m); !err.empty()) throw std::invalid_argument("identify: " + err);
+  const BiasCorrelation bc = s.gyros > 1 ? bias_correlation(s, a, white.covariance_dps2, d.tau_b, dt_s) : BiasCorrelation{};
+  const double lo = s.gyros > 1 ? -1.0 / (s.gyros - 1) + 1e-3 : -1.0;
+  m.rho_bias = bc.terms > 0 ? std::clamp(bc.sum / bc.terms, lo, 0.999) : 0.0;
+  out.uncertainty.rho_white = (1.0 - m.rho_white * m.rho_white) / std::sqrt(static_cast<double>(white.pairs));
+  out.uncertainty.rho_bias = (1.0 - m.rho_bias * m.rho_bias) / std::sqrt(bc.edf);
+  out.channels = std::move(d.channels);
   return out;
 }
 
-IdentifiedModel identify_model(const std::vector<std::vector<double>>& axes, int n, double dt_s, double q_rate_dps2) {
+/// The detected permutations composed with the given mounting, for the gyros they determine.
+std::vector<Mounting> corrected_mounting(const std::vector<MountingCheck>& checks, std::vector<Mounting> mounting) {
+  if (checks.empty()) return mounting;
+  mounting.resize(checks.size(), Mounting::Identity());
+  for (const MountingCheck& c : checks)
+    if (c.determined) mounting[static_cast<size_t>(c.gyro)] = c.detected * mounting[static_cast<size_t>(c.gyro)];
+  return mounting;
+}
+
+}  // namespace
+
+IdentifiedModel identify_model(const StaticSamples& chip, double dt_s, const IdentifyOptions& o) {
+  check_identifiable(chip, dt_s);
+  if (!o.mounting.empty() && static_cast<int>(o.mounting.size()) != chip.gyros)
+    throw std::invalid_argument("identify: the mounting lists " + std::to_string(o.mounting.size()) + " gyros, the capture has " + std::to_string(chip.gyros));
+  IdentifiedModel out;
+  out.mounting_checks = check_mounting(in_board_frame(chip, o.mounting));
+  std::vector<Mounting> mounting = o.mounting;
+  if (o.detect_mounting && !out.mounting_checks.empty()) mounting = corrected_mounting(out.mounting_checks, mounting);
+  const StaticSamples board = in_board_frame(chip, mounting);
+  // The segments come from the corrected frame in any case: a flipped chip would hide the
+  // turns from its axis's array mean.
+  out.segments = common_static_segments(in_board_frame(chip, corrected_mounting(out.mounting_checks, o.mounting)), dt_s, o.segments);
+  for (const StaticSegment& s : out.segments) out.static_s += static_cast<double>(s.last - s.first) * dt_s;
+  if (out.segments.empty())
+    throw std::invalid_argument("identify: the board never rests for " + std::to_string(o.segments.min_length_s) +
+                                " s on end; the white noise needs static segments of at least that length, 1000 samples in all");
+  const StaticSamples still = within(board, out.segments);
+  for (int a = 0; a < kBoardAxes; ++a) {
+    const int source = std::min(a, chip.axes - 1);  // a one-axis input serves every axis
+    if (source == a) {
+      AxisIdentification id = identify_axis(still, a, dt_s, o.q_rate_dps2);
+      out.hat[static_cast<size_t>(a)] = n_cornered_hat(board.axis(a), chip.gyros);
+      for (auto& ch : id.channels) out.channels.push_back(std::move(ch));
+      out.model.axis[static_cast<size_t>(a)] = std::move(id.model);
+      out.uncertainty[static_cast<size_t>(a)] = std::move(id.uncertainty);
+    } else {
+      out.model.axis[static_cast<size_t>(a)] = out.model.axis[static_cast<size_t>(source)];
+      out.uncertainty[static_cast<size_t>(a)] = out.uncertainty[static_cast<size_t>(source)];
+    }
+  }
+  if (std::any_of(mounting.begin(), mounting.end(), [](const Mounting& m) { return m != Mounting::Identity(); })) out.model.mounting = mounting;
+  if (const std::string err = validate(out.model); !err.empty()) throw std::invalid_argument("identify: " + err);
+  return out;
+}
+
+IdentifiedModel identify_model(const std::vector<std::vector<double>>& axes, int n, double dt_s, const IdentifyOptions& o) {
   if (n < 1 || n > kMaxGyros) throw std::invalid_argument("identify: gyro count must be 1..16");
   const size_t nn = static_cast<size_t>(n);
   StaticSamples samples;
@@ -233,12 +335,12 @@ IdentifiedModel identify_model(const std::vector<std::vector<double>>& axes, int
   samples.gyros = n;
   samples.count = axes.empty() ? 0 : axes.front().size() / nn;
   samples.axis = [&](int a) { return axes[static_cast<size_t>(a)]; };
-  samples.channel = [&](int a, int i) {
-    std::vector<double> c(samples.count);
-    for (size_t k = 0; k < samples.count; ++k) c[k] = axes[static_cast<size_t>(a)][k * nn + static_cast<size_t>(i)];
+  samples.channel = [&axes, nn, count = samples.count](int a, int i) {
+    std::vector<double> c(count);
+    for (size_t k = 0; k < count; ++k) c[k] = axes[static_cast<size_t>(a)][k * nn + static_cast<size_t>(i)];
     return c;
   };
-  return identify_model(samples, dt_s, q_rate_dps2);
+  return identify_model(samples, dt_s, o);
 }
 
 }  // namespace gyrofuse::core

@@ -2,6 +2,8 @@
 
 #include <Eigen/Cholesky>
 #include <Eigen/Core>
+#include <Eigen/Geometry>
+#include <Eigen/LU>
 #include <algorithm>
 #include <cmath>
 #include <numbers>
@@ -55,6 +57,15 @@ double segment_rate(const MotionSegment& s, double t) {
       const double phase = s.frequency_hz * t + 0.5 * (s.end_frequency_hz - s.frequency_hz) * t * t / span;
       return s.amplitude_dps * std::sin(2.0 * std::numbers::pi * phase);
     }
+    case MotionKind::kPositions: {
+      // Pose j rests over [j (dwell + turn), j (dwell + turn) + dwell); then a half-sine turn
+      // whose integral is turn_deg: peak pi turn_deg / (2 turn_s).
+      const double cycle = s.dwell_s + s.turn_s;
+      const auto j = static_cast<long>(std::floor(t / cycle));
+      const double into_turn = t - static_cast<double>(j) * cycle - s.dwell_s;
+      if (j >= s.poses - 1 || into_turn < 0.0) return 0.0;
+      return s.turn_deg * std::numbers::pi / (2.0 * s.turn_s) * std::sin(std::numbers::pi * into_turn / s.turn_s);
+    }
     case MotionKind::kTable: {
       const auto& ts = s.table_t_s;
       if (t <= ts.front()) return s.table_rate_dps.front();
@@ -67,7 +78,47 @@ double segment_rate(const MotionSegment& s, double t) {
   }
   return 0.0;
 }
+
+/// The axis a positions turn j drives: the set bits of axes_mask in turn.
+int positions_axis(const MotionSegment& s, double t) {
+  int axes[3], count = 0;
+  for (int a = 0; a < 3; ++a)
+    if ((s.axes_mask >> a) & 1u) axes[count++] = a;
+  const auto j = static_cast<long>(std::floor(t / (s.dwell_s + s.turn_s)));
+  return axes[j % count];
+}
+
+/// A rotation by small angles (rad) about x, y, z, composed x then y then z.
+Eigen::Matrix3d small_rotation(const std::array<double, 3>& deg) {
+  const double k = std::numbers::pi / 180.0;
+  return (Eigen::AngleAxisd(deg[2] * k, Eigen::Vector3d::UnitZ()) * Eigen::AngleAxisd(deg[1] * k, Eigen::Vector3d::UnitY()) *
+          Eigen::AngleAxisd(deg[0] * k, Eigen::Vector3d::UnitX()))
+      .toRotationMatrix();
+}
+
+/// A chip's rate from the board's: diag(1 + s) (M R)^T, where the chip's axes sit at M R in the
+/// board frame. Exactly diag(1 + s) for an aligned chip without misalignment.
+Eigen::Matrix3d chip_from_board(const GyroNoiseSpec& g) {
+  Eigen::Matrix3d axes_in_board = g.mounting;
+  if (g.misalignment_deg != std::array<double, 3>{0.0, 0.0, 0.0}) axes_in_board = g.mounting * small_rotation(g.misalignment_deg);
+  Eigen::Matrix3d a = axes_in_board.transpose();
+  for (int c = 0; c < 3; ++c) a.row(c) *= 1.0 + g.scale_factor_ppm[static_cast<size_t>(c)] * 1e-6;
+  return a;
+}
+/// Row c of A times the board rate, skipping zeros so an aligned chip reads (1 + s) omega_c
+/// exactly.
+double chip_rate(const Eigen::Matrix3d& a, size_t c, const Eigen::Vector3d& board_dps) {
+  double y = 0.0;
+  for (int b = 0; b < 3; ++b)
+    if (const double m = a(static_cast<Eigen::Index>(c), b); m != 0.0) y += m * board_dps[b];
+  return y;
+}
 }  // namespace
+
+double segment_duration(const MotionSegment& s) {
+  if (s.kind == MotionKind::kPositions) return s.poses * s.dwell_s + (s.poses - 1) * s.turn_s;
+  return s.duration_s;
+}
 
 double NormalSource::next() {
   if (has_spare_) {
@@ -128,17 +179,30 @@ std::string validate(const SimulationSpec& s) {
     err << "bias_corr_time_min_s/max_s must satisfy 0 < min <= max";
   else if (!(std::isfinite(s.latitude_deg) && std::abs(s.latitude_deg) <= 90.0))
     err << "latitude_deg must be in [-90, 90], got " << s.latitude_deg;
+  else if (!(std::isfinite(s.clock_jitter_s) && s.clock_jitter_s >= 0.0 && s.clock_jitter_s <= 0.2 / s.rate_hz))
+    err << "clock_jitter_s must be in [0, 0.2 / rate_hz] (stamps stay in order), got " << s.clock_jitter_s;
   if (!err.str().empty()) return err.str();
   for (int i = 0; i < n; ++i) {
     const GyroNoiseSpec& g = s.gyros[static_cast<size_t>(i)];
-    const double vals[] = {g.arw_deg_per_sqrt_h, g.bias_instability_deg_per_h, g.rrw_deg_per_h_per_sqrt_h};
-    for (double v : vals)
-      if (!(std::isfinite(v) && v >= 0.0)) {
-        err << "gyros[" << i << "]: noise terms must be finite and >= 0";
+    for (size_t c = 0; c < 3; ++c) {
+      const double vals[] = {g.arw_deg_per_sqrt_h[c], g.bias_instability_deg_per_h[c], g.rrw_deg_per_h_per_sqrt_h[c]};
+      for (double v : vals)
+        if (!(std::isfinite(v) && v >= 0.0)) {
+          err << "gyros[" << i << "]: noise terms must be finite and >= 0";
+          return err.str();
+        }
+      if (!(g.arw_deg_per_sqrt_h[c] > 0.0)) {
+        err << "gyros[" << i << "].arw_deg_per_sqrt_h must be > 0 on every axis";
         return err.str();
       }
-    if (!(g.arw_deg_per_sqrt_h > 0.0)) {
-      err << "gyros[" << i << "].arw_deg_per_sqrt_h must be > 0";
+      if (!(std::isfinite(g.scale_factor_ppm[c]) && std::abs(g.scale_factor_ppm[c]) <= 1e5) ||
+          !(std::isfinite(g.misalignment_deg[c]) && std::abs(g.misalignment_deg[c]) <= 10.0)) {
+        err << "gyros[" << i << "]: scale_factor_ppm must be within +-1e5 and misalignment_deg within +-10";
+        return err.str();
+      }
+    }
+    if (!is_signed_permutation(g.mounting) && !(g.mounting.allFinite() && std::abs(g.mounting.determinant()) >= 0.5)) {
+      err << "gyros[" << i << "].mounting must be a signed permutation or a matrix with |det| >= 0.5";
       return err.str();
     }
   }
@@ -147,6 +211,12 @@ std::string validate(const SimulationSpec& s) {
     if (!(std::isfinite(m.duration_s) && m.duration_s >= 0.0) || !std::isfinite(m.amplitude_dps) ||
         !std::isfinite(m.frequency_hz) || m.frequency_hz < 0.0 || m.axes_mask == 0 || m.axes_mask > 7) {
       err << "motion[" << j << "]: duration, amplitude, frequency or axes out of range";
+      return err.str();
+    }
+    if (m.kind == MotionKind::kPositions &&
+        !(m.poses >= 1 && m.poses <= 100000 && m.dwell_s > 0.0 && m.turn_s > 0.0 && std::isfinite(m.dwell_s) &&
+          std::isfinite(m.turn_s) && std::isfinite(m.turn_deg) && std::abs(m.turn_deg) <= 360.0)) {
+      err << "motion[" << j << "]: positions needs 1..100000 poses, dwell_s > 0, turn_s > 0 and |turn_deg| <= 360";
       return err.str();
     }
     if (m.kind == MotionKind::kSteps && !(m.step_period_s > 0.0)) {
@@ -178,19 +248,21 @@ ArraySimulator::ArraySimulator(SimulationSpec spec) : spec_(std::move(spec)), no
   bias_chol_ = correlation_cholesky(spec_.rho_bias, n_);
   const size_t comps = bank_.corr_time_s.size();
   gm_phi_.resize(comps);
-  gm_drive_.resize(comps * static_cast<size_t>(n_));
+  gm_drive_.resize(3 * comps * static_cast<size_t>(n_));
+  for (const GyroNoiseSpec& g : spec_.gyros) chip_from_board_.push_back(chip_from_board(g));
   gm_state_.assign(3 * comps * static_cast<size_t>(n_), 0.0);
   rw_state_.assign(3 * static_cast<size_t>(n_), 0.0);
   for (size_t c = 0; c < comps; ++c) {
     gm_phi_[c] = std::exp(-dt_s_ / bank_.corr_time_s[c]);
     for (int i = 0; i < n_; ++i) {
-      const double sigma = bank_.sigma_per_unit_b * spec_.gyros[static_cast<size_t>(i)].bias_instability_deg_per_h *
-                           kDegPerHourToDps;
-      gm_drive_[c * static_cast<size_t>(n_) + static_cast<size_t>(i)] = sigma * std::sqrt(1.0 - gm_phi_[c] * gm_phi_[c]);
       // Start each process in its stationary distribution.
-      for (int a = 0; a < 3; ++a)
-        gm_state_[(static_cast<size_t>(a) * comps + c) * static_cast<size_t>(n_) + static_cast<size_t>(i)] =
-            sigma * normal_.next();
+      for (size_t a = 0; a < 3; ++a) {
+        const double sigma = bank_.sigma_per_unit_b * spec_.gyros[static_cast<size_t>(i)].bias_instability_deg_per_h[a] *
+                             kDegPerHourToDps;
+        const size_t at = (a * comps + c) * static_cast<size_t>(n_) + static_cast<size_t>(i);
+        gm_drive_[at] = sigma * std::sqrt(1.0 - gm_phi_[c] * gm_phi_[c]);
+        gm_state_[at] = sigma * normal_.next();
+      }
     }
   }
 }
@@ -200,11 +272,13 @@ double ArraySimulator::truth_rate(double t_s, int axis) const {
   double start = 0.0;
   for (const MotionSegment& seg : spec_.motion) {
     const bool last = &seg == &spec_.motion.back();
-    if (seg.duration_s == 0.0 || t_s < start + seg.duration_s || last) {
-      if ((seg.axes_mask >> axis) & 1u) rate = segment_rate(seg, t_s - start);
+    const double duration = segment_duration(seg);
+    if (duration == 0.0 || t_s < start + duration || last) {
+      const bool driven = seg.kind == MotionKind::kPositions ? positions_axis(seg, t_s - start) == axis : ((seg.axes_mask >> axis) & 1u) != 0;
+      if (driven) rate = segment_rate(seg, t_s - start);
       break;
     }
-    start += seg.duration_s;
+    start += duration;
   }
   if (spec_.earth_rate) {
     const double lat = spec_.latitude_deg * std::numbers::pi / 180.0;
@@ -219,19 +293,22 @@ bool ArraySimulator::next(double& t_s, std::array<double, 3>& truth_dps, std::sp
   if (measured_dps.size() < static_cast<size_t>(3 * n_))
     throw std::invalid_argument("measured_dps must hold 3 * N values");
   t_s = static_cast<double>(k_) * dt_s_;
+  if (spec_.clock_jitter_s > 0.0) t_s += std::clamp(spec_.clock_jitter_s * normal_.next(), -0.45 * dt_s_, 0.45 * dt_s_);
   const size_t comps = bank_.corr_time_s.size();
   const size_t n = static_cast<size_t>(n_);
   std::array<double, kMaxGyros> e{}, white{}, drive{};
+  for (int a = 0; a < 3; ++a) truth_dps[static_cast<size_t>(a)] = truth_rate(t_s, a);
+  const Eigen::Map<const Eigen::Vector3d> truth(truth_dps.data());
   for (int a = 0; a < 3; ++a) {
-    truth_dps[static_cast<size_t>(a)] = truth_rate(t_s, a);
     for (size_t i = 0; i < n; ++i) e[i] = normal_.next();
     correlate(white_chol_, n_, e.data(), white.data());
     double* gm = &gm_state_[static_cast<size_t>(a) * comps * n];
+    const double* gm_drive = &gm_drive_[static_cast<size_t>(a) * comps * n];
     for (size_t c = 0; c < comps; ++c) {
       for (size_t i = 0; i < n; ++i) e[i] = normal_.next();
       correlate(bias_chol_, n_, e.data(), drive.data());
       for (size_t i = 0; i < n; ++i)
-        gm[c * n + i] = gm_phi_[c] * gm[c * n + i] + gm_drive_[c * n + i] * drive[i];
+        gm[c * n + i] = gm_phi_[c] * gm[c * n + i] + gm_drive[c * n + i] * drive[i];
     }
     for (size_t i = 0; i < n; ++i) e[i] = normal_.next();
     correlate(bias_chol_, n_, e.data(), drive.data());
@@ -240,57 +317,92 @@ bool ArraySimulator::next(double& t_s, std::array<double, 3>& truth_dps, std::sp
       double& rw = rw_state_[static_cast<size_t>(a) * n + i];
       double bias = g.bias_dps[static_cast<size_t>(a)] + rw;
       for (size_t c = 0; c < comps; ++c) bias += gm[c * n + i];
-      double y = (1.0 + g.scale_factor_ppm * 1e-6) * truth_dps[static_cast<size_t>(a)] + bias +
-                 white_sigma_dps(g.arw_deg_per_sqrt_h, dt_s_) * white[i];
+      const size_t c = static_cast<size_t>(a);  // the chip's axis
+      double y = chip_rate(chip_from_board_[i], c, truth) + bias + white_sigma_dps(g.arw_deg_per_sqrt_h[c], dt_s_) * white[i];
       if (spec_.lsb_dps > 0.0) y = std::round(y / spec_.lsb_dps) * spec_.lsb_dps;
-      measured_dps[static_cast<size_t>(a) * n + i] = y;
-      rw += rrw_dps_per_sqrt_s(g.rrw_deg_per_h_per_sqrt_h) * std::sqrt(dt_s_) * drive[i];
+      measured_dps[c * n + i] = y;
+      rw += rrw_dps_per_sqrt_s(g.rrw_deg_per_h_per_sqrt_h[c]) * std::sqrt(dt_s_) * drive[i];
     }
   }
   ++k_;
   return true;
 }
 
-ArrayModel ArraySimulator::true_model() const {
-  ArrayModel m;
-  m.dt_s = dt_s_;
-  m.rho_white = spec_.rho_white;
-  m.rho_bias = spec_.rho_bias;
-  for (const GyroNoiseSpec& g : spec_.gyros) {
-    const double sw = white_sigma_dps(g.arw_deg_per_sqrt_h, dt_s_);
+namespace {
+/// A board axis's variance from its chip axes': sum_c M(a, c)^2 v_c; a signed permutation
+/// picks one chip axis exactly, a general matrix drops the cross-axis covariance.
+double board_variance(const Mounting& m, int a, const std::array<double, 3>& chip_var) {
+  double v = 0.0;
+  for (int c = 0; c < 3; ++c) v += m(a, c) * m(a, c) * chip_var[static_cast<size_t>(c)];
+  return v;
+}
+
+/// The chip-axis white variance, bias increment variance and initial bias variance of one gyro.
+struct ChipAxisModel {
+  std::array<double, 3> white_dps2{}, q_bias_dps2{}, p0_bias_dps2{};
+};
+
+ChipAxisModel chip_axis_model(const GyroNoiseSpec& g, const GaussMarkovBank& bank, double dt_s, double lsb_dps) {
+  ChipAxisModel out;
+  for (size_t c = 0; c < 3; ++c) {
+    const double sw = white_sigma_dps(g.arw_deg_per_sqrt_h[c], dt_s);
     // Quantisation adds uniform noise of variance lsb^2 / 12.
-    m.sigma_dps.push_back(std::sqrt(sw * sw + spec_.lsb_dps * spec_.lsb_dps / 12.0));
-    const double k = rrw_dps_per_sqrt_s(g.rrw_deg_per_h_per_sqrt_h);
-    double q = k * k * dt_s_;
+    out.white_dps2[c] = sw * sw + lsb_dps * lsb_dps / 12.0;
+    const double k = rrw_dps_per_sqrt_s(g.rrw_deg_per_h_per_sqrt_h[c]);
+    double q = k * k * dt_s;
     double gm_var = 0.0;
-    for (double t : bank_.corr_time_s) {
-      const double s = bank_.sigma_per_unit_b * g.bias_instability_deg_per_h * kDegPerHourToDps;
-      q += s * s * (1.0 - std::exp(-2.0 * dt_s_ / t));  // GM increment variance per step
+    for (double t : bank.corr_time_s) {
+      const double s = bank.sigma_per_unit_b * g.bias_instability_deg_per_h[c] * kDegPerHourToDps;
+      q += s * s * (1.0 - std::exp(-2.0 * dt_s / t));  // GM increment variance per step
       gm_var += s * s;
     }
-    m.q_bias_dps2.push_back(std::max(q, 1e-14));
-    double bias2 = 0.0;
-    for (double b : g.bias_dps) bias2 += b * b / 3.0;
-    m.p0_bias_dps2.push_back(std::max(bias2 + gm_var, 1e-8));
+    out.q_bias_dps2[c] = q;
+    out.p0_bias_dps2[c] = g.bias_dps[c] * g.bias_dps[c] + gm_var;
   }
-  // Rate model: a random walk whose increment variance matches the motion's.
+  return out;
+}
+
+/// The rate model: a random walk whose increment variance matches the motion's.
+void fit_rate_model(const ArraySimulator& sim, long long total, ArrayModel& m) {
   double sum_sq = 0.0;
   long long count = 0;
-  const long long stride = std::max(1LL, total_ / 200000);
-  for (long long k = 0; k + stride < total_; k += stride) {
-    const double t = static_cast<double>(k) * dt_s_;
+  const double dt = sim.dt_s();
+  const long long stride = std::max(1LL, total / 200000);
+  for (long long k = 0; k + stride < total; k += stride) {
+    const double t = static_cast<double>(k) * dt;
     for (int a = 0; a < 3; ++a) {
-      const double d = truth_rate(t + dt_s_, a) - truth_rate(t, a);
+      const double d = sim.truth_rate(t + dt, a) - sim.truth_rate(t, a);
       sum_sq += d * d;
       ++count;
     }
   }
   m.rate_ar_coeff = 1.0;
   m.q_rate_dps2 = std::max(count > 0 ? sum_sq / static_cast<double>(count) : 0.0, 1e-10);
-  const double w0 = std::max({std::abs(truth_rate(0.0, 0)), std::abs(truth_rate(0.0, 1)),
-                              std::abs(truth_rate(0.0, 2))});
+  const double w0 = std::max({std::abs(sim.truth_rate(0.0, 0)), std::abs(sim.truth_rate(0.0, 1)), std::abs(sim.truth_rate(0.0, 2))});
   m.p0_rate_dps2 = 1.0 + w0 * w0;
-  return m;
+}
+}  // namespace
+
+BoardModel ArraySimulator::true_model() const {
+  ArrayModel common;
+  common.dt_s = dt_s_;
+  common.rho_white = spec_.rho_white;
+  common.rho_bias = spec_.rho_bias;
+  fit_rate_model(*this, total_, common);
+  BoardModel b = BoardModel::uniform(common);
+  for (const GyroNoiseSpec& g : spec_.gyros) {
+    const ChipAxisModel chip = chip_axis_model(g, bank_, dt_s_, spec_.lsb_dps);
+    for (int a = 0; a < 3; ++a) {
+      ArrayModel& m = b.axis[static_cast<size_t>(a)];
+      m.sigma_dps.push_back(std::sqrt(board_variance(g.mounting, a, chip.white_dps2)));
+      m.q_bias_dps2.push_back(std::max(board_variance(g.mounting, a, chip.q_bias_dps2), 1e-14));
+      m.p0_bias_dps2.push_back(std::max(board_variance(g.mounting, a, chip.p0_bias_dps2), 1e-8));
+    }
+  }
+  const bool aligned = std::all_of(spec_.gyros.begin(), spec_.gyros.end(), [](const GyroNoiseSpec& g) { return g.mounting == Mounting::Identity(); });
+  if (!aligned)
+    for (const GyroNoiseSpec& g : spec_.gyros) b.mounting.push_back(g.mounting);
+  return b;
 }
 
 }  // namespace gyrofuse::core

@@ -26,7 +26,7 @@ class Progress {
 
 /// The request's model, or one identified from the data; checked against the data's gyro
 /// count and period. Sets `source` to where it came from.
-[[nodiscard]] core::ArrayModel report_model(const ReportRequest& rq, const Progress& progress, std::string& source);
+[[nodiscard]] core::BoardModel report_model(const ReportRequest& rq, const Progress& progress, std::string& source);
 
 /// Per axis: the truth aligned with the grid's slots, or a static test's constant rate (each
 /// axis's mean over every gyro and sample), with the slots classified for a filter that
@@ -36,7 +36,7 @@ class Progress {
 /// What the fusion lanes share; every member outlives both lanes.
 struct FusionContext {
   const io::SampleGrid& grid;
-  const core::ArrayModel& model;
+  const core::BoardModel& model;
   const std::string& model_source;
   std::span<const ErrorReference> refs;
   const Progress& progress;

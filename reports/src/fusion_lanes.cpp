@@ -25,10 +25,10 @@ using ChunkConsumer = std::function<void(std::size_t first, std::size_t count, c
 /// axes. Returns the time spent inside the fuser, in ns, so reading the grid and the statistics
 /// do not count as the method's cost.
 template <typename S>
-double fuse_grid(const core::FuserFactory& factory, const io::SampleGrid& g, const ChunkConsumer& consume) {
+double fuse_grid(const core::BoardFactory& factory, const io::SampleGrid& g, const ChunkConsumer& consume) {
   constexpr std::size_t kChunk = 4096;
   const std::size_t axes = static_cast<std::size_t>(g.axes()), n = static_cast<std::size_t>(g.gyros());
-  core::BoardFuser<S> fuser(factory, g.axes());
+  core::BoardFuser<S> fuser(factory.axes().first(axes));
   std::vector<S> y(kChunk * axes * n);
   std::vector<double> readings(n), rates(kChunk * axes);
   std::array<std::span<const S>, 3> ys;
@@ -68,9 +68,9 @@ VariantRun run_variant(const FusionContext& ctx, const Variant& v) {
   ctx.progress("fuse", v.name);
   VariantRun run;
   run.outcome.id = v.id;
-  std::unique_ptr<core::FuserFactory> factory;
+  std::unique_ptr<core::BoardFactory> factory;
   try {
-    factory = std::make_unique<core::FuserFactory>(ctx.model, core::FuserOptions{v.method, v.steady});
+    factory = std::make_unique<core::BoardFactory>(ctx.model, core::FuserOptions{v.method, v.steady}, ctx.grid.axes());
   } catch (const std::invalid_argument& e) {
     if (!v.optional()) io::throw_bad_input(fmt::format("model ({}): {}", ctx.model_source, e.what()));
     run.outcome.not_run = e.what();
@@ -104,7 +104,7 @@ VariantRun run_variant(const FusionContext& ctx, const Variant& v) {
   if (keep) {
     ctx.progress("statistics", std::string(v.name) + ": errors, Allan deviations, noise terms");
     for (std::size_t a = 0; a < axes; ++a)
-      run.table2.push_back(error_stats(std::move(series[a]), ctx.refs[a], ctx.model.dt_s, deviations_for(v, static_cast<int>(a))));
+      run.table2.push_back(error_stats(std::move(series[a]), ctx.refs[a], ctx.model.dt_s(), deviations_for(v, static_cast<int>(a))));
   }
   return run;
 }
@@ -128,7 +128,7 @@ SingleGyros single_gyros(const FusionContext& ctx) {
       }
       out.sums.push_back(sums);
       if (a == 0) out.traces_x_dps.push_back(env.finish());
-      out.stats[static_cast<std::size_t>(a)].push_back(error_stats(std::move(series), r, ctx.model.dt_s));
+      out.stats[static_cast<std::size_t>(a)].push_back(error_stats(std::move(series), r, ctx.model.dt_s()));
     }
   return out;
 }
@@ -196,9 +196,9 @@ std::optional<OnboardComparison> compare_onboard(const FusionContext& ctx, const
   out.reference = fmt::format("{}{}, {}", core::method_name(fusion.method), fusion.steady_state ? " steady" : "",
                               f32 ? "float32 as the board" : "double");
   ctx.progress("fuse", out.reference + ": the board's fusion again, against its output");
-  std::unique_ptr<core::FuserFactory> factory;
+  std::unique_ptr<core::BoardFactory> factory;
   try {
-    factory = std::make_unique<core::FuserFactory>(ctx.model, fusion);
+    factory = std::make_unique<core::BoardFactory>(ctx.model, fusion, g.axes());
   } catch (const std::invalid_argument& e) {
     out.note = fmt::format("cannot rerun the board's fusion: {}", e.what());
     return out;

@@ -31,7 +31,7 @@ std::string header(const ReportData& d) {
   std::string h = "<h1>gyrofuse report</h1>\n<p>Input <code>" + html_escape(in.path) + "</code>, SHA-256 <code>" +
                   html_escape(in.sha256) + "</code><br>" +
                   fmt::format("{} gyros &times; {} axes, {} samples at {} Hz, duration {:.1f} s, {} missing samples", in.gyros,
-                              in.axes, in.samples, num(1.0 / d.model.dt_s), in.duration_s(), in.slots - in.samples);
+                              in.axes, in.samples, num(1.0 / d.model.dt_s()), in.duration_s(), in.slots - in.samples);
   if (std::isfinite(in.interval_mean_s))
     h += fmt::format("<br>Clock: fused on the median period {} ms; intervals as they arrived: mean {} ms, 1&sigma; {} ms, "
                      "largest {} ms, {} gap(s) over 1.5 periods",

@@ -31,7 +31,7 @@ core::IdentifiedModel identified_model(const ReportRequest& rq) {
     return c;
   };
   try {
-    return core::identify_model(samples, g.dt_s(), 1e-10);
+    return core::identify_model(samples, g.dt_s(), core::IdentifyOptions{});
   } catch (const std::invalid_argument& e) {
     io::throw_bad_input(
         fmt::format("{}: no model was given and identifying one failed: {} (pass --model)", rq.input.string(), e.what()));
@@ -39,10 +39,11 @@ core::IdentifiedModel identified_model(const ReportRequest& rq) {
 }
 
 /// ", the bias drift of gyros 1, 3 an upper bound (...)" where identify could only bound it.
-std::string bounded_note(const core::IdentifiedModel::Uncertainty& u) {
+std::string bounded_note(const std::array<core::IdentifiedModel::Uncertainty, core::kBoardAxes>& axes) {
   std::string gyros;
-  for (size_t i = 0; i < u.q_bias_is_upper_bound.size(); ++i)
-    if (u.q_bias_is_upper_bound[i]) gyros += (gyros.empty() ? "" : ", ") + std::to_string(i + 1);
+  for (size_t i = 0; i < axes[0].q_bias_is_upper_bound.size(); ++i)
+    if (std::any_of(axes.begin(), axes.end(), [i](const auto& u) { return u.q_bias_is_upper_bound[i]; }))
+      gyros += (gyros.empty() ? "" : ", ") + std::to_string(i + 1);
   if (gyros.empty()) return "";
   return "; the bias drift of gyro(s) " + gyros + " is an upper bound: the capture is too short for the Allan deviation to flatten";
 }
@@ -100,9 +101,9 @@ std::vector<ErrorReference> segment_references(const io::SampleGrid& g) {
 
 }  // namespace
 
-core::ArrayModel report_model(const ReportRequest& rq, const Progress& progress, std::string& source) {
+core::BoardModel report_model(const ReportRequest& rq, const Progress& progress, std::string& source) {
   const io::SampleGrid& g = rq.samples;
-  core::ArrayModel model;
+  core::BoardModel model;
   source = rq.model_source;
   if (rq.model) {
     model = *rq.model;
@@ -110,13 +111,14 @@ core::ArrayModel report_model(const ReportRequest& rq, const Progress& progress,
     progress("identify", "no model given: identifying it from the data");
     const core::IdentifiedModel id = identified_model(rq);
     model = id.model;
-    source = "identified from this capture (gyrofuse identify)" + bounded_note(id.uncertainty);
+    source = fmt::format("identified from this capture's {} static segments, {:.0f} s (gyrofuse identify){}", id.segments.size(), id.static_s,
+                         bounded_note(id.uncertainty));
   }
   if (model.gyro_count() != g.gyros())
     io::throw_bad_input(fmt::format("model ({}): {} gyros, the data has {}", source, model.gyro_count(), g.gyros()));
-  if (std::abs(g.dt_s() - model.dt_s) > 0.01 * model.dt_s)
+  if (std::abs(g.dt_s() - model.dt_s()) > 0.01 * model.dt_s())
     io::throw_bad_input(fmt::format("{}: sample period {} s differs from the model's dt_s = {} s", rq.input.string(), g.dt_s(),
-                                    model.dt_s));
+                                    model.dt_s()));
   return model;
 }
 

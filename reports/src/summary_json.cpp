@@ -35,12 +35,22 @@ json input_json(const InputSummary& in) {
           {"interval_gaps", in.interval_gaps}};
 }
 
-json model_json(const core::ArrayModel& m, const std::string& source) {
-  return {{"source", source},           {"dt_s", m.dt_s},
-          {"sigma_dps", m.sigma_dps},   {"q_bias_dps2", m.q_bias_dps2},
+json axis_model_json(const core::ArrayModel& m) {
+  return {{"sigma_dps", m.sigma_dps},   {"q_bias_dps2", m.q_bias_dps2},
           {"rho_white", m.rho_white},   {"rho_bias", m.rho_bias},
           {"rate_ar_coeff", m.rate_ar_coeff}, {"q_rate_dps2", m.q_rate_dps2},
           {"p0_rate_dps2", m.p0_rate_dps2},   {"p0_bias_dps2", m.p0_bias_dps2}};
+}
+
+/// The model of each board axis, and each gyro's mounting by name ("+x+y+z", or "matrix").
+json model_json(const core::BoardModel& m, const std::string& source) {
+  json j = {{"source", source}, {"dt_s", m.dt_s()}};
+  constexpr const char* kAxes[] = {"x", "y", "z"};
+  for (int a = 0; a < core::kBoardAxes; ++a) j["axes"][kAxes[a]] = axis_model_json(m.axis[static_cast<size_t>(a)]);
+  j["mounting"] = json::array();
+  for (int i = 0; i < m.gyro_count(); ++i)
+    j["mounting"].push_back(m.mounting.empty() ? "+x+y+z" : core::mounting_name(m.mounting[static_cast<size_t>(i)]));
+  return j;
 }
 
 json onboard_json(const std::optional<OnboardComparison>& o) {

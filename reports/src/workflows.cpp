@@ -31,7 +31,8 @@ void add_capture(ReportRequest& rq, const fs::path& dir) {
   if (!d.housekeeping) return;
   const io::Housekeeping& hk = *d.housekeeping;
   rq.board = BoardInfo{hk.serial, hk.firmware, hk.gyro_part, hk.float32, io::fusion_from_housekeeping(hk)};
-  rq.model = io::model_from_housekeeping(hk);
+  if (rq.model) return;  // --model wins over what the board announces
+  rq.model = core::BoardModel::uniform(io::model_from_housekeeping(hk));
   rq.model_source = fmt::format("board housekeeping (serial {})", hk.serial);
 }
 
@@ -134,6 +135,7 @@ ReportRequest report_request(const ReportInputs& in) {
     rq.samples = io::SampleGrid::from_table(table, table.period_s());
     rq.clock = clock_stats(table.t_s);
   }
+  if (rq.model) rq.samples.set_mounting(rq.model->mounting);
   rq.out_dir = in.out_dir;
   rq.tool_version = in.tool_version;
   return rq;

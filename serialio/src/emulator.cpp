@@ -55,7 +55,10 @@ BoardEmulator::BoardEmulator(EmulatorOptions options)
   if (std::abs(samples_per_frame_ - rate) > 1e-9 || samples_per_frame_ < 1 || samples_per_frame_ > kMaxSamplesPerFrame)
     throw std::invalid_argument("emulator: rate_hz must be a whole number of samples per 1 s frame, 1..1000");
   if (!(options_.lsb_dps > 0.0)) throw std::invalid_argument("emulator: lsb_dps must be > 0");
-  const core::ArrayModel truth = sim_.true_model();
+  const core::BoardModel board = sim_.true_model();
+  // Housekeeping v1 announces one axis model and no mounting (docs/protocol.md).
+  if (!board.aligned()) throw std::invalid_argument("emulator: housekeeping v1 carries no mounting, so every chip must be aligned with the board");
+  const core::ArrayModel& truth = board.axis[core::kAxisX];
   hk_.serial = options_.serial.substr(0, 16);
   hk_.firmware = options_.firmware.substr(0, 16);
   hk_.gyro_part = options_.gyro_part.substr(0, 16);

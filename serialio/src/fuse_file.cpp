@@ -23,18 +23,25 @@ namespace {
 template <typename S>
 class RowFuser {
  public:
-  RowFuser(const core::FuserFactory& factory, const GyroTable& layout, const std::filesystem::path& output)
-      : fuser_(factory, layout.axes),
+  RowFuser(const FuseSetup& setup, const GyroTable& layout, const std::filesystem::path& output)
+      : fuser_(setup.factory.axes().first(static_cast<size_t>(layout.axes))),
+        mounting_(setup.mounting),
         out_(output, fused_header(layout.axes)),
-        dt_s_(factory.model().dt_s),
+        dt_s_(setup.factory.dt_s()),
         axes_(static_cast<size_t>(layout.axes)),
         gyros_(static_cast<size_t>(layout.gyros)),
-        row_(1 + 2 * axes_) {}
+        row_(1 + 2 * axes_),
+        board_(axes_ * gyros_) {}
 
   void add(const GyroTable& block) {
     for (size_t k = 0; k < block.samples(); ++k) {
       advance_to(block.t_s[k]);
       const double* y = block.rate_dps.data() + k * axes_ * gyros_;
+      if (!mounting_.empty()) {
+        std::copy(y, y + board_.size(), board_.begin());
+        core::to_board_frame(mounting_, static_cast<int>(gyros_), board_);
+        y = board_.data();
+      }
       std::array<std::span<const S>, 3> ys;
       for (size_t a = 0; a < axes_; ++a) {
         for (size_t i = 0; i < gyros_; ++i) y_[a][i] = static_cast<S>(y[a * gyros_ + i]);
@@ -75,10 +82,12 @@ class RowFuser {
   }
 
   core::BoardFuser<S> fuser_;
+  std::span<const core::Mounting> mounting_;
   CsvWriter out_;
   double dt_s_;
   size_t axes_, gyros_;
   std::vector<double> row_;
+  std::vector<double> board_;  ///< one row in the board frame
   std::array<std::array<S, core::kMaxGyros>, 3> y_{};
   std::array<core::RateEstimate<S>, 3> est_{};
   bool started_ = false;
@@ -89,23 +98,26 @@ class RowFuser {
 
 using AnyRowFuser = std::variant<std::unique_ptr<RowFuser<double>>, std::unique_ptr<RowFuser<float>>>;
 
-AnyRowFuser make_row_fuser(const core::FuserFactory& factory, core::Arith arith, const GyroTable& layout,
+AnyRowFuser make_row_fuser(const FuseSetup& setup, core::Arith arith, const GyroTable& layout,
                            const std::filesystem::path& output) {
-  if (arith == core::Arith::kFloat32) return std::make_unique<RowFuser<float>>(factory, layout, output);
-  return std::make_unique<RowFuser<double>>(factory, layout, output);
+  if (arith == core::Arith::kFloat32) return std::make_unique<RowFuser<float>>(setup, layout, output);
+  return std::make_unique<RowFuser<double>>(setup, layout, output);
 }
 
 /// The period is checked on the first block, so a streamed and an in-memory run agree.
-void check_block(const GyroTable& block, const core::FuserFactory& factory, const std::string& input_name) {
+void check_block(const GyroTable& block, const FuseSetup& setup, const std::string& input_name) {
   if (block.samples() == 0) throw_bad_input(fmt::format("{}: header only, no samples", input_name));
   const double period = median_period_s(std::span(block.t_s).first(std::min(block.samples(), kFuseBlockRows)));
-  const double dt = factory.model().dt_s;
+  const double dt = setup.factory.dt_s();
   if (period <= 0.0) throw_bad_input(fmt::format("{}: at least 2 samples are needed", input_name));
   if (std::abs(period - dt) > 0.01 * dt)
     throw_bad_input(fmt::format("{}: sample period {} s differs from the model's dt_s = {} s", input_name, period, dt));
-  if (block.gyros != factory.model().gyro_count())
+  if (block.gyros != setup.factory.gyro_count())
     throw_bad_input(fmt::format("{}: {} gyros, but the model describes {}", input_name, block.gyros,
-                                factory.model().gyro_count()));
+                                setup.factory.gyro_count()));
+  if (!setup.mounting.empty() && block.axes != core::kBoardAxes)
+    throw_bad_input(fmt::format("{}: the model gives the gyros' mounting, which needs all three axes; the input has {}",
+                                input_name, block.axes));
 }
 
 }  // namespace
@@ -118,7 +130,7 @@ std::vector<std::string> fused_header(int axes) {
   return header;
 }
 
-FuseFileResult fuse_csv(GyroCsvReader& reader, const core::FuserFactory& factory, core::Arith arith,
+FuseFileResult fuse_csv(GyroCsvReader& reader, const FuseSetup& setup, core::Arith arith,
                         const std::filesystem::path& output, const std::string& input_name, size_t block_rows) {
   std::array<GyroTable, 2> blocks = {reader.layout(), reader.layout()};
   auto load = [&reader, block_rows](GyroTable& block) {
@@ -126,8 +138,8 @@ FuseFileResult fuse_csv(GyroCsvReader& reader, const core::FuserFactory& factory
     return reader.read(block, block_rows);
   };
   load(blocks[0]);
-  check_block(blocks[0], factory, input_name);
-  AnyRowFuser fuser = make_row_fuser(factory, arith, reader.layout(), output);
+  check_block(blocks[0], setup, input_name);
+  AnyRowFuser fuser = make_row_fuser(setup, arith, reader.layout(), output);
   for (size_t current = 0; blocks[current].samples() > 0; current = 1 - current) {
     // The next block is parsed while this one is fused and written.
     auto next = std::async(std::launch::async, load, std::ref(blocks[1 - current]));
@@ -137,10 +149,10 @@ FuseFileResult fuse_csv(GyroCsvReader& reader, const core::FuserFactory& factory
   return std::visit([](auto& f) { return f->finish(); }, fuser);
 }
 
-FuseFileResult fuse_table(const GyroTable& table, const core::FuserFactory& factory, core::Arith arith,
+FuseFileResult fuse_table(const GyroTable& table, const FuseSetup& setup, core::Arith arith,
                           const std::filesystem::path& output, const std::string& input_name) {
-  check_block(table, factory, input_name);
-  AnyRowFuser fuser = make_row_fuser(factory, arith, table, output);
+  check_block(table, setup, input_name);
+  AnyRowFuser fuser = make_row_fuser(setup, arith, table, output);
   return std::visit(
       [&](auto& f) {
         f->add(table);
@@ -152,16 +164,16 @@ FuseFileResult fuse_table(const GyroTable& table, const core::FuserFactory& fact
 namespace {
 
 /// The factory validates the model against the options; its errors name the model file.
-std::unique_ptr<core::FuserFactory> make_factory(const core::ArrayModel& model, const core::FuserOptions& options,
+std::unique_ptr<core::BoardFactory> make_factory(const core::BoardModel& model, const core::FuserOptions& options,
                                                  const std::filesystem::path& model_path) {
   try {
-    return std::make_unique<core::FuserFactory>(model, options);
+    return std::make_unique<core::BoardFactory>(model, options);
   } catch (const std::invalid_argument& e) {
     throw_bad_input(fmt::format("{}: {}", model_path.string(), e.what()));
   }
 }
 
-void check_gyros(int gyros, const core::ArrayModel& model, const std::filesystem::path& input, const std::filesystem::path& model_path) {
+void check_gyros(int gyros, const core::BoardModel& model, const std::filesystem::path& input, const std::filesystem::path& model_path) {
   if (gyros != model.gyro_count())
     throw_bad_input(fmt::format("{}: {} gyros, but {} describes {}", input.string(), gyros, model_path.string(), model.gyro_count()));
 }
@@ -171,16 +183,17 @@ void check_gyros(int gyros, const core::ArrayModel& model, const std::filesystem
 FuseFileResult fuse_input(const std::filesystem::path& input, const std::filesystem::path& model_path,
                           const core::FuserOptions& options, core::Arith arith, const std::filesystem::path& output,
                           const CsvReadOptions& csv) {
-  const core::ArrayModel model = read_model(model_path);
+  const core::BoardModel model = read_model(model_path);
   const auto factory = make_factory(model, options, model_path);
+  const FuseSetup setup{*factory, model.mounting};
   if (input_is_directory(input) || is_euroc_imu(input)) {
     const GyroTable table = load_gyro_input(input, csv);
     check_gyros(table.gyros, model, input, model_path);
-    return fuse_table(table, *factory, arith, output, input.string());
+    return fuse_table(table, setup, arith, output, input.string());
   }
   GyroCsvReader reader(input, csv);
   check_gyros(reader.layout().gyros, model, input, model_path);
-  return fuse_csv(reader, *factory, arith, output, input.string());
+  return fuse_csv(reader, setup, arith, output, input.string());
 }
 
 }  // namespace gyrofuse::io

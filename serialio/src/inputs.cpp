@@ -34,7 +34,7 @@ std::string capture_start_utc(const std::filesystem::path& dir) {
   return "";
 }
 
-core::IdentifiedModel identify_input(const std::filesystem::path& input, const CsvReadOptions& csv, double q_rate_dps2) {
+core::IdentifiedModel identify_input(const std::filesystem::path& input, const CsvReadOptions& csv, const core::IdentifyOptions& options) {
   const GyroTable table = load_gyro_input(input, csv);
   const double period = table.period_s();
   if (period <= 0.0) throw_bad_input(fmt::format("{}: at least 2 samples are needed", input.string()));
@@ -42,7 +42,7 @@ core::IdentifiedModel identify_input(const std::filesystem::path& input, const C
   std::vector<std::vector<double>> axes;
   for (int a = 0; a < table.axes; ++a) axes.push_back(table.gridded_axis(a, grid));
   try {
-    return core::identify_model(axes, table.gyros, period, q_rate_dps2);
+    return core::identify_model(axes, table.gyros, period, options);
   } catch (const std::invalid_argument& e) {
     throw_bad_input(fmt::format("{}: {}", input.string(), e.what()));
   }

@@ -128,24 +128,45 @@ SampleGrid SampleGrid::from_capture(const std::filesystem::path& dir, DecodedCap
   return g;
 }
 
+double SampleGrid::raw_dps(size_t slot, int axis, int gyro) const {
+  const size_t at = (slot * static_cast<size_t>(axes_) + static_cast<size_t>(axis)) * static_cast<size_t>(gyros_) + static_cast<size_t>(gyro);
+  return counts_.empty() ? values_dps_[at] : counts_[at] * lsb_dps_;  // as ScienceFrame::rate_dps
+}
+
 void SampleGrid::read(size_t slot, int axis, double* out) const {
   const size_t n = static_cast<size_t>(gyros_);
   if (!present_[slot]) {
     std::fill_n(out, n, kNan);
     return;
   }
+  if (!mounting_.empty()) {
+    for (size_t i = 0; i < n; ++i) out[i] = value_dps(slot, axis, static_cast<int>(i));
+    return;
+  }
   const size_t at = (slot * static_cast<size_t>(axes_) + static_cast<size_t>(axis)) * n;
   if (counts_.empty()) {
     std::copy_n(values_dps_.begin() + static_cast<std::ptrdiff_t>(at), n, out);
   } else {
-    for (size_t i = 0; i < n; ++i) out[i] = counts_[at + i] * lsb_dps_;  // as ScienceFrame::rate_dps
+    for (size_t i = 0; i < n; ++i) out[i] = counts_[at + i] * lsb_dps_;
   }
 }
 
 double SampleGrid::value_dps(size_t slot, int axis, int gyro) const {
   if (!present_[slot]) return kNan;
-  const size_t at = (slot * static_cast<size_t>(axes_) + static_cast<size_t>(axis)) * static_cast<size_t>(gyros_) + static_cast<size_t>(gyro);
-  return counts_.empty() ? values_dps_[at] : counts_[at] * lsb_dps_;
+  if (mounting_.empty()) return raw_dps(slot, axis, gyro);
+  // Board axis `axis` from the chip's axes; zero entries skipped, so a permutation is exact.
+  const core::Mounting& m = mounting_[static_cast<size_t>(gyro)];
+  double v = 0.0;
+  for (int c = 0; c < 3; ++c)
+    if (m(axis, c) != 0.0) v += m(axis, c) * raw_dps(slot, c, gyro);
+  return v;
+}
+
+void SampleGrid::set_mounting(std::vector<core::Mounting> mounting) {
+  if (!mounting.empty() && (axes_ != 3 || static_cast<int>(mounting.size()) != gyros_))
+    throw_bad_input(fmt::format("a mounting for {} gyros needs 3 axes of {} gyros; the data has {} axes of {}", mounting.size(),
+                                mounting.size(), axes_, gyros_));
+  mounting_ = std::move(mounting);
 }
 
 std::vector<double> SampleGrid::axis_samples(int axis) const {

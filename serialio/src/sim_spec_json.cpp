@@ -1,5 +1,6 @@
 #include <fmt/format.h>
 
+#include <cmath>
 #include <fstream>
 #include <map>
 #include <nlohmann/json.hpp>
@@ -32,15 +33,29 @@ void get(const json& j, const char* key, T& out, const std::string& where) {
   }
 }
 
+/// A number for all three axes, or a list of x, y, z.
+void get_per_axis(const json& j, const char* key, std::array<double, 3>& out, const std::string& where) {
+  if (!j.contains(key)) return;
+  const json& v = j.at(key);
+  if (v.is_number()) {
+    out.fill(v.get<double>());
+    return;
+  }
+  if (!v.is_array() || v.size() != 3 || !v[0].is_number() || !v[1].is_number() || !v[2].is_number())
+    throw_bad_input(fmt::format("{}: '{}' must be a number or a list of 3 numbers (x, y, z)", where, key));
+  for (size_t a = 0; a < 3; ++a) out[a] = v[a].get<double>();
+}
+
 core::MotionKind parse_kind(const std::string& s, const std::string& where) {
   static const std::map<std::string, core::MotionKind> kinds = {{"static", core::MotionKind::kStatic},
                                                                 {"steps", core::MotionKind::kSteps},
                                                                 {"sine", core::MotionKind::kSine},
                                                                 {"chirp", core::MotionKind::kChirp},
-                                                                {"table", core::MotionKind::kTable}};
+                                                                {"table", core::MotionKind::kTable},
+                                                                {"positions", core::MotionKind::kPositions}};
   const auto it = kinds.find(s);
   if (it == kinds.end())
-    throw_bad_input(fmt::format("{}: kind '{}' is not one of static, steps, sine, chirp, table", where, s));
+    throw_bad_input(fmt::format("{}: kind '{}' is not one of static, steps, sine, chirp, table, positions", where, s));
   return it->second;
 }
 
@@ -97,7 +112,7 @@ core::SimulationSpec read_simulation_spec(const std::filesystem::path& path) {
   const std::string file = path.string();
   const json j = parse_json_file(path);
   check_keys(j, {"description", "sources", "rate_hz", "duration_s", "seed", "rho_white", "rho_bias", "lsb_dps",
-                 "bias_corr_time_min_s", "bias_corr_time_max_s", "earth_rate", "latitude_deg", "gyros", "motion"},
+                 "bias_corr_time_min_s", "bias_corr_time_max_s", "earth_rate", "latitude_deg", "clock_jitter_s", "gyros", "motion"},
              file);
   core::SimulationSpec s;
   get(j, "rate_hz", s.rate_hz, file);
@@ -110,23 +125,30 @@ core::SimulationSpec read_simulation_spec(const std::filesystem::path& path) {
   get(j, "bias_corr_time_max_s", s.bias_corr_time_max_s, file);
   get(j, "earth_rate", s.earth_rate, file);
   get(j, "latitude_deg", s.latitude_deg, file);
+  get(j, "clock_jitter_s", s.clock_jitter_s, file);
   if (!j.contains("gyros") || !j["gyros"].is_array()) throw_bad_input(fmt::format("{}: 'gyros' must be a list", file));
   for (size_t i = 0; i < j["gyros"].size(); ++i) {
     const json& g = j["gyros"][i];
     const std::string where = fmt::format("{}: gyros[{}]", file, i);
     check_keys(g, {"arw_deg_per_sqrt_h", "bias_instability_deg_per_h", "rrw_deg_per_h_per_sqrt_h", "bias_dps",
-                   "scale_factor_ppm"},
+                   "scale_factor_ppm", "misalignment_deg", "mounting"},
                where);
     core::GyroNoiseSpec spec;
-    get(g, "arw_deg_per_sqrt_h", spec.arw_deg_per_sqrt_h, where);
-    get(g, "bias_instability_deg_per_h", spec.bias_instability_deg_per_h, where);
-    get(g, "rrw_deg_per_h_per_sqrt_h", spec.rrw_deg_per_h_per_sqrt_h, where);
-    get(g, "scale_factor_ppm", spec.scale_factor_ppm, where);
+    get_per_axis(g, "arw_deg_per_sqrt_h", spec.arw_deg_per_sqrt_h, where);
+    get_per_axis(g, "bias_instability_deg_per_h", spec.bias_instability_deg_per_h, where);
+    get_per_axis(g, "rrw_deg_per_h_per_sqrt_h", spec.rrw_deg_per_h_per_sqrt_h, where);
+    get_per_axis(g, "scale_factor_ppm", spec.scale_factor_ppm, where);
+    get_per_axis(g, "misalignment_deg", spec.misalignment_deg, where);
     if (g.contains("bias_dps")) {
-      std::vector<double> b;
-      get(g, "bias_dps", b, where);
-      if (b.size() != 3) throw_bad_input(fmt::format("{}: bias_dps must list x, y, z", where));
-      spec.bias_dps = {b[0], b[1], b[2]};
+      if (!g["bias_dps"].is_array()) throw_bad_input(fmt::format("{}: bias_dps must list x, y, z", where));
+      get_per_axis(g, "bias_dps", spec.bias_dps, where);
+    }
+    if (g.contains("mounting")) {
+      std::string name;
+      get(g, "mounting", name, where);
+      const auto m = core::parse_mounting(name);
+      if (!m) throw_bad_input(fmt::format("{}: mounting '{}' is not a signed permutation such as \"+x+y+z\" or \"-y-x-z\"", where, name));
+      spec.mounting = *m;
     }
     s.gyros.push_back(spec);
   }
@@ -136,7 +158,7 @@ core::SimulationSpec read_simulation_spec(const std::filesystem::path& path) {
       const json& m = j["motion"][i];
       const std::string where = fmt::format("{}: motion[{}]", file, i);
       check_keys(m, {"kind", "duration_s", "amplitude_dps", "frequency_hz", "end_frequency_hz", "step_period_s",
-                     "table_csv", "axes"},
+                     "table_csv", "axes", "poses", "dwell_s", "turn_s", "turn_deg"},
                  where);
       core::MotionSegment seg;
       std::string kind = "static", axes = "x", table;
@@ -147,6 +169,15 @@ core::SimulationSpec read_simulation_spec(const std::filesystem::path& path) {
       get(m, "frequency_hz", seg.frequency_hz, where);
       get(m, "end_frequency_hz", seg.end_frequency_hz, where);
       get(m, "step_period_s", seg.step_period_s, where);
+      double poses = seg.poses;  // read as a number: a huge value must not overflow an int
+      get(m, "poses", poses, where);
+      if (!(poses >= 1.0 && poses <= 100000.0 && poses == std::floor(poses)))
+        throw_bad_input(fmt::format("{}: poses must be a whole number in 1..100000", where));
+      seg.poses = static_cast<int>(poses);
+      get(m, "dwell_s", seg.dwell_s, where);
+      get(m, "turn_s", seg.turn_s, where);
+      get(m, "turn_deg", seg.turn_deg, where);
+      if (seg.kind == core::MotionKind::kPositions) axes = "xyz";
       get(m, "axes", axes, where);
       seg.axes_mask = parse_axes(axes, where);
       get(m, "table_csv", table, where);

@@ -116,7 +116,7 @@ static void BM_FuseProcess(benchmark::State& state) {
   const fs::path csv = white_csv("fuse6", kFuseRows, kFuseGyros);
   const fs::path model = fs::temp_directory_path() / "gyrofuse_bench_fuse6_model.json";
   const fs::path out = fs::temp_directory_path() / "gyrofuse_bench_fuse6_out.csv";
-  io::write_model(model, fuse_model(), "bench");
+  io::write_model(model, core::BoardModel::uniform(fuse_model()), "bench");
   test::ChildRun fuse;
   for (auto _ : state) fuse = test::run_measured({"fuse", csv.string(), "--method", "kf-sequential", "--model",
                                                   model.string(), "--out", out.string()});

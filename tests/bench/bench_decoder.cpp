@@ -16,7 +16,7 @@ const std::vector<std::uint8_t>& stream() {
     o.spec.rate_hz = 100;
     o.spec.duration_s = 3600;  // one hour of board output, ~13 MB
     core::GyroNoiseSpec g;
-    g.arw_deg_per_sqrt_h = 3.6;
+    g.arw_deg_per_sqrt_h.fill(3.6);
     o.spec.gyros.assign(6, g);
     io::BoardEmulator emu(o);
     std::vector<std::uint8_t> wire;

@@ -13,6 +13,7 @@
 #include <string_view>
 #include <vector>
 
+#include "gyrofuse/core/board.hpp"
 #include "gyrofuse/core/model.hpp"
 
 namespace gyrofuse::core {
@@ -83,6 +84,22 @@ class FuserFactory {
   std::shared_ptr<const SteadyStateGain> steady_;
 };
 
+/// One FuserFactory per board axis, from each axis's model. Axes with equal models share one
+/// factory, so that their Kalman filters keep one covariance recursion (BoardFuser).
+class BoardFactory {
+ public:
+  /// The first `axes` (1 to 3) board axes; throws std::invalid_argument naming the axis.
+  BoardFactory(const BoardModel& model, FuserOptions options, int axes = kBoardAxes);
+  [[nodiscard]] const FuserFactory& axis(int a) const { return *axes_[static_cast<size_t>(a)]; }
+  [[nodiscard]] std::span<const FuserFactory* const> axes() const { return axes_; }
+  [[nodiscard]] double dt_s() const { return axes_.front()->model().dt_s; }
+  [[nodiscard]] int gyro_count() const { return axes_.front()->model().gyro_count(); }
+
+ private:
+  std::vector<std::unique_ptr<FuserFactory>> owned_;
+  std::vector<const FuserFactory*> axes_;
+};
+
 /// Theoretical variance of the mean and of the BLUE with equal sigma and rho:
 /// sigma^2 (1 + (N-1) rho) / N.
 [[nodiscard]] double equicorrelated_mean_variance(double sigma_dps, double rho, int n);
@@ -104,6 +121,9 @@ template <typename S>
 class BoardFuser {
  public:
   BoardFuser(const FuserFactory& factory, int axes);
+  /// One factory per axis (1 to 3); when all are one factory, the Kalman filters share the
+  /// covariance recursion, else each axis runs its own fuser with its own model.
+  explicit BoardFuser(std::span<const FuserFactory* const> axes);
   ~BoardFuser();
   BoardFuser(const BoardFuser&) = delete;
   BoardFuser& operator=(const BoardFuser&) = delete;

@@ -1,14 +1,17 @@
 #pragma once
-// Cross-gyro noise statistics and identification of the array model from a static capture
-// (docs/allan.md, "identify").
+// Cross-gyro noise statistics, mounting checks and identification of the array model from the
+// static segments of a capture (docs/allan.md, "identify").
 #include <Eigen/Core>
+#include <array>
 #include <functional>
 #include <span>
 #include <string>
 #include <vector>
 
 #include "gyrofuse/core/allan.hpp"
+#include "gyrofuse/core/board.hpp"
 #include "gyrofuse/core/model.hpp"
+#include "gyrofuse/core/segments.hpp"
 
 namespace gyrofuse::core {
 
@@ -31,24 +34,63 @@ struct ChannelNoise {
   NoiseReadings readings;
 };
 
+/// The N-cornered hat on one axis: each gyro's white noise from the variances of the pairwise
+/// differences y_i - y_j, in which the true rate cancels, so the board may move. The
+/// differences see only what the gyros do not share: with a white-noise correlation rho the
+/// estimate is of sigma_i^2 - rho sigma_i sigma_j terms, and the common-mode part needs a
+/// static segment (docs/allan.md, "N-cornered hat").
+struct HatEstimate {
+  std::vector<double> sigma_dps;          ///< per gyro; empty for fewer than 3 gyros
+  std::vector<double> sigma_1sigma_dps;   ///< 1-sigma of each estimate
+  long long pairs = 0;                    ///< first differences per gyro pair
+};
+/// samples_dps is sample-major (k*N + i), board frame, NaN in gaps. Each pair's variance is
+/// robust (1.4826 MAD of the first differences of y_i - y_j), so the short stretches where
+/// scale-factor errors keep the rate from cancelling do not count; the N(N-1)/2 variances
+/// S_ij = s_i^2 + s_j^2 are solved for s_i^2 by least squares.
+[[nodiscard]] HatEstimate n_cornered_hat(std::span<const double> samples_dps, int n);
+
+/// How a gyro's axes map onto the reference gyro's (gyro 0), from the correlation of their
+/// motion: the signed permutation P with P y_i closest to y_0 (docs/fusion.md, "Mounting").
+struct MountingCheck {
+  int gyro = 0;
+  Mounting detected = Mounting::Identity();  ///< board-frame reading y_i needs P y_i
+  std::array<double, kBoardAxes> correlation{};  ///< of each axis of P y_i with y_0's
+  bool determined = false;  ///< every axis moved enough to tell (correlation >= 0.5)
+};
+
 struct IdentifiedModel {
-  ArrayModel model;
-  /// 1-sigma uncertainties of the model parameters, same keys and units.
+  BoardModel model;  ///< per board axis
+  /// 1-sigma uncertainties of one axis's model parameters, same keys and units.
   struct Uncertainty {
     std::vector<double> sigma_dps;
     std::vector<double> q_bias_dps2;
     double rho_white = 0.0;
     double rho_bias = 0.0;
     /// Per gyro: q_bias_dps2 is only an upper bound, because the capture is too short for its
-    /// Allan deviation to flatten (no floor on some axis); its uncertainty is then 0.
+    /// Allan deviation to flatten (no floor); its uncertainty is then 0.
     std::vector<bool> q_bias_is_upper_bound;
-  } uncertainty;
-  std::vector<ChannelNoise> channels;
+  };
+  std::array<Uncertainty, kBoardAxes> uncertainty;
+  std::vector<ChannelNoise> channels;      ///< board frame
+  std::vector<StaticSegment> segments;     ///< where the board rested (identified from these)
+  double static_s = 0.0;                   ///< their total length
+  std::array<HatEstimate, kBoardAxes> hat;  ///< from the whole capture, motion included
+  std::vector<MountingCheck> mounting_checks;  ///< per gyro, of the board-frame readings
 };
 
-/// A static capture as identify reads it, on demand, so that a caller holding the samples in a
+struct IdentifyOptions {
+  double q_rate_dps2 = 1e-10;     ///< not observable from a static test: the caller's
+  std::vector<Mounting> mounting;  ///< applied to the readings first; empty: chips aligned
+  /// Writes the detected signed permutation of each gyro whose motion determines it into the
+  /// model's mounting (composed with `mounting`); otherwise they are only reported.
+  bool detect_mounting = false;
+  SegmentOptions segments;
+};
+
+/// A capture as identify reads it, on demand, so that a caller holding the samples in a
 /// compact form never expands all of them at once: one axis (for the white-noise covariance)
-/// or one channel (for the Allan deviations) at a time, NaN in the gaps.
+/// or one channel (for the Allan deviations) at a time, NaN in the gaps. Axes are the chips'.
 struct StaticSamples {
   int axes = 0, gyros = 0;
   size_t count = 0;                                                  ///< samples per channel
@@ -56,16 +98,20 @@ struct StaticSamples {
   std::function<std::vector<double>(int axis, int gyro)> channel;    ///< [k]
 };
 
-/// Identifies the model from a static capture. q_rate_dps2 is not observable from a static
-/// test and is taken from the caller. What the data supports is identified and what it does not
-/// is bounded: where a channel's Allan deviation is still falling at its longest tau, the bias
-/// drift gets the upper bound that curve allows (marked in the uncertainty). Throws
-/// std::invalid_argument only when even the white noise cannot be estimated, saying what
-/// capture would be needed.
-[[nodiscard]] IdentifiedModel identify_model(const StaticSamples& samples, double dt_s, double q_rate_dps2);
+/// The mounting check of every gyro against gyro 0, from board-frame samples (3 axes); empty
+/// for one gyro or fewer than 3 axes.
+[[nodiscard]] std::vector<MountingCheck> check_mounting(const StaticSamples& board_frame);
 
-/// The same from whole axes in memory: axes[a] is sample-major (k*N + i) for axis a.
+/// Identifies the model of every board axis from the static segments of a capture (found in
+/// the data; windows never span a segment boundary). What the data supports is identified and
+/// what it does not is bounded: where a channel's Allan deviation is still falling at its
+/// longest tau, the bias drift gets the upper bound that curve allows (marked in the
+/// uncertainty). Throws std::invalid_argument only when even the white noise cannot be
+/// estimated, saying what capture would be needed.
+[[nodiscard]] IdentifiedModel identify_model(const StaticSamples& samples, double dt_s, const IdentifyOptions& options);
+
+/// The same from whole axes in memory: axes[a] is sample-major (k*N + i) for chip axis a.
 [[nodiscard]] IdentifiedModel identify_model(const std::vector<std::vector<double>>& axes, int n, double dt_s,
-                                             double q_rate_dps2);
+                                             const IdentifyOptions& options);
 
 }  // namespace gyrofuse::core

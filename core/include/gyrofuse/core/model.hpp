@@ -25,6 +25,7 @@ struct ArrayModel {
   std::vector<double> p0_bias_dps2;  ///< initial variance of each bias (P0 is diagonal)
 
   [[nodiscard]] int gyro_count() const { return static_cast<int>(sigma_dps.size()); }
+  bool operator==(const ArrayModel&) const = default;
 };
 
 /// Returns an empty string when the model is usable, else a message naming the key.

@@ -10,19 +10,27 @@
 #include <string>
 #include <vector>
 
+#include "gyrofuse/core/board.hpp"
 #include "gyrofuse/core/model.hpp"
 
 namespace gyrofuse::core {
 
+/// One chip: its noise per chip axis x, y, z, and how it sits on the board.
 struct GyroNoiseSpec {
-  double arw_deg_per_sqrt_h = 0.0;
-  double bias_instability_deg_per_h = 0.0;
-  double rrw_deg_per_h_per_sqrt_h = 0.0;
-  std::array<double, 3> bias_dps{0.0, 0.0, 0.0};  ///< constant bias per axis x, y, z
-  double scale_factor_ppm = 0.0;
+  using PerAxis = std::array<double, 3>;
+  PerAxis arw_deg_per_sqrt_h{0.0, 0.0, 0.0};
+  PerAxis bias_instability_deg_per_h{0.0, 0.0, 0.0};
+  PerAxis rrw_deg_per_h_per_sqrt_h{0.0, 0.0, 0.0};
+  PerAxis bias_dps{0.0, 0.0, 0.0};          ///< constant bias
+  PerAxis scale_factor_ppm{0.0, 0.0, 0.0};
+  /// Small rotation of the chip away from its nominal mounting, about board x, y, z.
+  PerAxis misalignment_deg{0.0, 0.0, 0.0};
+  /// Nominal mounting, rate_board = M rate_chip (a signed permutation for a chip turned or on
+  /// the underside); the model the simulator writes carries it.
+  Mounting mounting = Mounting::Identity();
 };
 
-enum class MotionKind { kStatic, kSteps, kSine, kChirp, kTable };
+enum class MotionKind { kStatic, kSteps, kSine, kChirp, kTable, kPositions };
 
 /// One segment of the motion profile, applied to the axes in axes_mask (bit 0 = x).
 struct MotionSegment {
@@ -34,8 +42,17 @@ struct MotionSegment {
   double step_period_s = 10.0;     ///< steps: the rate alternates 0, +A, 0, -A every period
   std::vector<double> table_t_s;   ///< turntable profile, linearly interpolated, relative
   std::vector<double> table_rate_dps;  ///< to the segment start; the last value is held
+  /// positions: `poses` rests of dwell_s, with a turn of turn_deg in turn_s between each two
+  /// (a half-sine rate), about the axes of axes_mask in turn.
+  int poses = 20;
+  double dwell_s = 23.0;
+  double turn_s = 2.0;
+  double turn_deg = 90.0;
   unsigned axes_mask = 1;
 };
+
+/// The segment's length in s: positions computes it from its poses; 0 lasts to the end.
+[[nodiscard]] double segment_duration(const MotionSegment& segment);
 
 struct SimulationSpec {
   double rate_hz = 100.0;
@@ -45,6 +62,7 @@ struct SimulationSpec {
   double rho_white = 0.0;
   double rho_bias = 0.0;
   double lsb_dps = 0.0;                  ///< quantisation step; 0 disables it
+  double clock_jitter_s = 0.0;           ///< 1-sigma of each sample instant about its nominal time
   double bias_corr_time_min_s = 30.0;    ///< Gauss-Markov time constants span [min, max]
   double bias_corr_time_max_s = 3000.0;
   bool earth_rate = false;
@@ -91,14 +109,16 @@ class ArraySimulator {
   [[nodiscard]] double dt_s() const { return dt_s_; }
   [[nodiscard]] const SimulationSpec& spec() const { return spec_; }
 
-  /// Produces the next sample: truth_dps[axis] and measured_dps[axis * N + gyro].
+  /// Produces the next sample: truth_dps[axis] in the board frame and measured_dps[axis * N +
+  /// gyro] on each chip's own axes, at t_s (jittered when clock_jitter_s > 0).
   /// Returns false when the run is over.
   bool next(double& t_s, std::array<double, 3>& truth_dps, std::span<double> measured_dps);
 
-  /// The fusion model that matches this spec (docs/simulator.md): the white noise and the
-  /// rate random walk exactly, the Gauss-Markov bias as the random walk with the same
-  /// per-step increment variance, and a rate model fitted to the motion.
-  [[nodiscard]] ArrayModel true_model() const;
+  /// The fusion model that matches this spec (docs/simulator.md), per board axis, with the
+  /// chips' nominal mounting: the white noise and the rate random walk exactly, the
+  /// Gauss-Markov bias as the random walk with the same per-step increment variance, and a
+  /// rate model fitted to the motion.
+  [[nodiscard]] BoardModel true_model() const;
 
   /// Truth at time t_s for one axis: the motion profile plus the Earth rate.
   [[nodiscard]] double truth_rate(double t_s, int axis) const;
@@ -114,7 +134,8 @@ class ArraySimulator {
   std::vector<double> bias_chol_;   ///< lower Cholesky factor of C(rho_bias), N x N
   std::vector<double> gm_state_;    ///< [axis][component][gyro]
   std::vector<double> gm_phi_;
-  std::vector<double> gm_drive_;    ///< per component and gyro
+  std::vector<double> gm_drive_;    ///< [axis][component][gyro]
+  std::vector<Eigen::Matrix3d> chip_from_board_;  ///< per gyro: scale x misalignment x nominal mounting
   std::vector<double> rw_state_;    ///< [axis][gyro]
   NormalSource normal_;
 };

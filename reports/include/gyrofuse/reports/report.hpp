@@ -11,6 +11,7 @@
 #include <string_view>
 #include <vector>
 
+#include "gyrofuse/core/board.hpp"
 #include "gyrofuse/core/model.hpp"
 #include "gyrofuse/reports/report_data.hpp"
 #include "gyrofuse/reports/spec.hpp"
@@ -38,7 +39,7 @@ struct ReportRequest {
   std::optional<io::TruthTable> truth;  ///< one row per sample that arrived, in order
   std::string truth_source;             ///< the truth's file, and how it was found
   std::optional<ClockStats> clock;      ///< for inputs whose time stamps are kept (CSV)
-  std::optional<core::ArrayModel> model;
+  std::optional<core::BoardModel> model;
   std::string model_source;             ///< "housekeeping", "--model FILE" ...; identified when no model
   std::optional<LinkHealth> link;
   std::optional<BoardInfo> board;

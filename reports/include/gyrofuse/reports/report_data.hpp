@@ -15,6 +15,8 @@
 #include <vector>
 
 #include "gyrofuse/core/fusion.hpp"
+#include "gyrofuse/core/board.hpp"
+#include "gyrofuse/core/identify.hpp"
 #include "gyrofuse/core/model.hpp"
 #include "gyrofuse/reports/spec.hpp"
 #include "gyrofuse/reports/statistics.hpp"
@@ -142,7 +144,7 @@ struct Theory {
 
 struct ReportData {
   InputSummary input;
-  core::ArrayModel model;
+  core::BoardModel model;
   std::string model_source;
   bool has_truth = false;
   std::string truth_source;  ///< "--truth FILE", or the capture's own truth.csv

@@ -4,6 +4,7 @@
 // fused in bounded memory (docs/formats.md, "fuse output").
 #include <cstddef>
 #include <filesystem>
+#include <span>
 
 #include "gyrofuse/core/fusion.hpp"
 #include "gyrofuse/serialio/csv.hpp"
@@ -15,6 +16,13 @@ struct FuseFileResult {
   size_t gap_slots = 0;  ///< missing samples the filters predicted through
 };
 
+/// What a fuse run applies: a factory per board axis, and the gyros' mounting (empty: every
+/// chip aligned with the board), which turns each row into the board frame before it is fused.
+struct FuseSetup {
+  const core::BoardFactory& factory;
+  std::span<const core::Mounting> mounting;
+};
+
 /// Rows per block: the reader parses the next block on a second thread while this one is fused.
 inline constexpr size_t kFuseBlockRows = 65536;
 
@@ -22,12 +30,12 @@ inline constexpr size_t kFuseBlockRows = 65536;
 /// Each row is one filter step on the model's period; a time jump of k periods adds k - 1
 /// predicted steps (a telemetry gap) without output rows. The period of the first block is
 /// checked against the model's dt_s. Throws Error(kBadInput) naming `input_name`.
-FuseFileResult fuse_csv(GyroCsvReader& reader, const core::FuserFactory& factory, core::Arith arith,
+FuseFileResult fuse_csv(GyroCsvReader& reader, const FuseSetup& setup, core::Arith arith,
                         const std::filesystem::path& output, const std::string& input_name,
                         size_t block_rows = kFuseBlockRows);
 
 /// The same for rows already in memory (a decoded capture): same steps, same bytes.
-FuseFileResult fuse_table(const GyroTable& table, const core::FuserFactory& factory, core::Arith arith,
+FuseFileResult fuse_table(const GyroTable& table, const FuseSetup& setup, core::Arith arith,
                           const std::filesystem::path& output, const std::string& input_name);
 
 /// `gyrofuse fuse`: a capture directory or a CSV through one method of the model in

@@ -19,10 +19,10 @@ namespace gyrofuse::io {
 /// start_utc from a capture's meta.json; empty when the file or the field is missing.
 [[nodiscard]] std::string capture_start_utc(const std::filesystem::path& capture_dir);
 
-/// Identifies model.json from a static INPUT, on its median period; Error(kBadInput) naming
-/// the input when it has under 2 samples or the identification fails.
+/// Identifies model.json from the static segments of INPUT, on its median period;
+/// Error(kBadInput) naming the input when it has under 2 samples or the identification fails.
 [[nodiscard]] core::IdentifiedModel identify_input(const std::filesystem::path& input, const CsvReadOptions& csv,
-                                                   double q_rate_dps2);
+                                                   const core::IdentifyOptions& options);
 
 struct SimulationFiles {
   std::filesystem::path samples_csv;  ///< generic CSV t_s,g1_x,...,gN_z in deg/s

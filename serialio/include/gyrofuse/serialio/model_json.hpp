@@ -1,5 +1,6 @@
 #pragma once
 // model.json, the array model (schema in docs/model-json.md).
+#include <array>
 #include <filesystem>
 #include <optional>
 #include <string>
@@ -10,13 +11,15 @@
 
 namespace gyrofuse::io {
 
-/// Reads and validates model.json. Unknown keys, wrong types, wrong list lengths and values
-/// out of range are Error(kBadInput) naming the file and the key.
-[[nodiscard]] core::ArrayModel read_model(const std::filesystem::path& path);
+/// Reads and validates model.json: each axis's model (a key in `axes.x|y|z` overrides the top
+/// level's) and the gyros' mounting. Unknown keys, wrong types, wrong list lengths and values
+/// out of range are Error(kBadInput) naming the file, the axis and the key.
+[[nodiscard]] core::BoardModel read_model(const std::filesystem::path& path);
 
 /// Writes model.json; `source` says where the numbers come from ("simulate", "identify", ...).
-void write_model(const std::filesystem::path& path, const core::ArrayModel& model, const std::string& source,
-                 const std::optional<core::IdentifiedModel::Uncertainty>& uncertainty = std::nullopt);
+/// A key the three axes share is written once at the top level.
+void write_model(const std::filesystem::path& path, const core::BoardModel& model, const std::string& source,
+                 const std::optional<std::array<core::IdentifiedModel::Uncertainty, 3>>& uncertainty = std::nullopt);
 
 /// Reads a simulation spec (assets/presets/*.json, docs/simulator.md).
 [[nodiscard]] core::SimulationSpec read_simulation_spec(const std::filesystem::path& path);

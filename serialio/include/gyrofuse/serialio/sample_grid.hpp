@@ -8,6 +8,7 @@
 #include <filesystem>
 #include <vector>
 
+#include "gyrofuse/core/board.hpp"
 #include "gyrofuse/serialio/capture.hpp"
 #include "gyrofuse/serialio/csv.hpp"
 
@@ -39,6 +40,11 @@ class SampleGrid {
   [[nodiscard]] double dt_s() const { return dt_s_; }
   [[nodiscard]] double time_s(size_t slot) const { return t0_s_ + static_cast<double>(slot) * dt_s_; }
   [[nodiscard]] bool present(size_t slot) const { return present_[slot] != 0; }
+  /// From now on every reading is in the board frame: board axis a of gyro i is row a of its
+  /// mounting times the chip's three axes (core::BoardModel::mounting). Empty: as recorded.
+  /// Error(kBadInput) when the data does not have 3 axes of that many gyros.
+  void set_mounting(std::vector<core::Mounting> mounting);
+  [[nodiscard]] const std::vector<core::Mounting>& mounting() const { return mounting_; }
   /// The N readings of one axis at a slot in deg/s, NaN in a gap.
   void read(size_t slot, int axis, double* out_dps) const;
   [[nodiscard]] double value_dps(size_t slot, int axis, int gyro) const;
@@ -54,6 +60,7 @@ class SampleGrid {
 
  private:
   void allocate(size_t slots, bool counts);
+  [[nodiscard]] double raw_dps(size_t slot, int axis, int gyro) const;
   int gyros_ = 0, axes_ = 0;
   double t0_s_ = 0.0, dt_s_ = 0.0;
   size_t samples_ = 0;
@@ -65,6 +72,7 @@ class SampleGrid {
   std::vector<double> values_dps_;
   bool has_onboard_ = false;
   std::vector<OnboardOutput> onboard_;
+  std::vector<core::Mounting> mounting_;
 };
 
 }  // namespace gyrofuse::io

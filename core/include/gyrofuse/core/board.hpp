@@ -1,0 +1,52 @@
+#pragma once
+// A board's gyro array: the array model of each board axis, and how each chip is mounted
+// (docs/fusion.md, "Mounting"; docs/model-json.md). Every method fuses in the board frame.
+#include <Eigen/Core>
+#include <array>
+#include <optional>
+#include <span>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "gyrofuse/core/model.hpp"
+
+namespace gyrofuse::core {
+
+inline constexpr int kBoardAxes = 3;
+inline constexpr int kAxisX = 0;
+inline constexpr int kAxisY = 1;
+inline constexpr int kAxisZ = 2;
+
+/// Maps a chip's axes into the board frame: rate_board_dps = M rate_chip_dps.
+using Mounting = Eigen::Matrix3d;
+
+struct BoardModel {
+  std::array<ArrayModel, kBoardAxes> axis;  ///< the array model of board axis x, y, z
+  std::vector<Mounting> mounting;           ///< one per gyro; empty: every chip aligned with the board
+
+  /// The same array model on every axis, chips aligned.
+  [[nodiscard]] static BoardModel uniform(const ArrayModel& model);
+  [[nodiscard]] int gyro_count() const { return axis[kAxisX].gyro_count(); }
+  [[nodiscard]] double dt_s() const { return axis[kAxisX].dt_s; }
+  [[nodiscard]] bool axes_share_model() const;
+  /// No mounting, or every gyro's is the identity.
+  [[nodiscard]] bool aligned() const;
+};
+
+/// Empty when usable, else a message naming the axis and the key.
+[[nodiscard]] std::string validate(const BoardModel& model);
+
+/// True when every row and column holds one entry of +-1 and zeros elsewhere.
+[[nodiscard]] bool is_signed_permutation(const Mounting& m);
+/// "+x+y+z" style: for board x, y, z in turn, the signed chip axis it reads. A mounting that is
+/// not a signed permutation is named "matrix".
+[[nodiscard]] std::string mounting_name(const Mounting& m);
+/// The inverse of mounting_name for signed permutations ("-y-x-z"); nullopt when malformed.
+[[nodiscard]] std::optional<Mounting> parse_mounting(std::string_view name);
+
+/// Rotates one row of readings, laid out [a * gyros + i] for the chip axes a = x, y, z, into
+/// the board frame in place. A signed permutation only moves and negates values (exact).
+void to_board_frame(std::span<const Mounting> mounting, int gyros, std::span<double> row);
+
+}  // namespace gyrofuse::core

@@ -1,0 +1,131 @@
+// What the array tells about itself while it moves: the N-cornered hat and the mounting check.
+#include <Eigen/Cholesky>
+#include <algorithm>
+#include <cmath>
+
+#include "gyrofuse/core/identify.hpp"
+
+namespace gyrofuse::core {
+
+namespace {
+
+/// Robust variance of a series of first differences: (1.4826 MAD)^2.
+double robust_variance(std::vector<double>& d) {
+  const auto mid = d.begin() + static_cast<std::ptrdiff_t>(d.size() / 2);
+  std::nth_element(d.begin(), mid, d.end());
+  const double median = *mid;
+  for (double& v : d) v = std::abs(v - median);
+  std::nth_element(d.begin(), mid, d.end());
+  return std::pow(1.4826 * *mid, 2);
+}
+
+/// Half the robust variance of the first differences of y_i - y_j: s_i^2 + s_j^2 for white noise.
+double pair_variance(std::span<const double> y, size_t n, size_t i, size_t j, long long& pairs) {
+  std::vector<double> d;
+  d.reserve(y.size() / n);
+  for (size_t k = 0; k + 1 < y.size() / n; ++k) {
+    const double v = (y[(k + 1) * n + i] - y[(k + 1) * n + j]) - (y[k * n + i] - y[k * n + j]);
+    if (std::isfinite(v)) d.push_back(v);
+  }
+  pairs = static_cast<long long>(d.size());
+  return d.size() < 2 ? NAN : robust_variance(d) / 2.0;
+}
+
+/// Sample statistics of the three axes of two gyros over the samples where all six are finite.
+Eigen::Matrix3d axis_correlation(const std::array<std::vector<double>, 3>& ref, const std::array<std::vector<double>, 3>& g) {
+  Eigen::Matrix<double, 6, 1> sum = Eigen::Matrix<double, 6, 1>::Zero();
+  Eigen::Matrix<double, 6, 6> sq = Eigen::Matrix<double, 6, 6>::Zero();
+  double count = 0.0;
+  Eigen::Matrix<double, 6, 1> v;
+  for (size_t k = 0; k < ref[0].size(); ++k) {
+    for (int a = 0; a < 3; ++a) {
+      v[a] = ref[static_cast<size_t>(a)][k];
+      v[3 + a] = g[static_cast<size_t>(a)][k];
+    }
+    if (!v.allFinite()) continue;
+    sum += v;
+    sq += v * v.transpose();
+    count += 1.0;
+  }
+  Eigen::Matrix3d c = Eigen::Matrix3d::Zero();
+  if (count < 3.0) return c;
+  const Eigen::Matrix<double, 6, 6> cov = (sq - sum * sum.transpose() / count) / (count - 1.0);
+  for (int r = 0; r < 3; ++r)
+    for (int q = 0; q < 3; ++q) {
+      const double denom = std::sqrt(cov(r, r) * cov(3 + q, 3 + q));
+      c(r, q) = denom > 0.0 ? cov(r, 3 + q) / denom : 0.0;
+    }
+  return c;
+}
+
+/// The signed permutation P maximising sum_r P(r, q) C(r, q): 6 permutations, the sign of each
+/// entry then follows from C.
+MountingCheck best_signed_permutation(const Eigen::Matrix3d& c) {
+  static constexpr int kPermutations[6][3] = {{0, 1, 2}, {0, 2, 1}, {1, 0, 2}, {1, 2, 0}, {2, 0, 1}, {2, 1, 0}};
+  MountingCheck best;
+  double best_score = -1.0;
+  for (const auto& p : kPermutations) {
+    double score = 0.0;
+    for (int r = 0; r < 3; ++r) score += std::abs(c(r, p[r]));
+    if (score <= best_score) continue;
+    best_score = score;
+    best.detected.setZero();
+    for (int r = 0; r < 3; ++r) {
+      best.detected(r, p[r]) = c(r, p[r]) < 0.0 ? -1.0 : 1.0;
+      best.correlation[static_cast<size_t>(r)] = std::abs(c(r, p[r]));
+    }
+  }
+  best.determined = *std::min_element(best.correlation.begin(), best.correlation.end()) >= 0.5;
+  return best;
+}
+
+}  // namespace
+
+HatEstimate n_cornered_hat(std::span<const double> y, int n) {
+  HatEstimate out;
+  if (n < 3) return out;
+  const auto nn = static_cast<size_t>(n);
+  const size_t rows = nn * (nn - 1) / 2;
+  Eigen::MatrixXd a = Eigen::MatrixXd::Zero(static_cast<Eigen::Index>(rows), n);
+  Eigen::VectorXd s(static_cast<Eigen::Index>(rows));
+  Eigen::Index row = 0;
+  for (size_t i = 0; i < nn; ++i)
+    for (size_t j = i + 1; j < nn; ++j, ++row) {
+      s[row] = pair_variance(y, nn, i, j, out.pairs);
+      a(row, static_cast<Eigen::Index>(i)) = a(row, static_cast<Eigen::Index>(j)) = 1.0;
+    }
+  if (!s.allFinite() || out.pairs < 2) return out;
+  // Least squares: A^T A = (N - 2) I + 1 1^T is positive definite for N >= 3.
+  const Eigen::LDLT<Eigen::MatrixXd> normal(a.transpose() * a);
+  if (normal.info() != Eigen::Success || !normal.isPositive()) return out;
+  const Eigen::MatrixXd g = normal.solve(a.transpose());  // var_i = sum_row g(i, row) S_row
+  const Eigen::VectorXd var = g * s;
+  // var(S) of a MAD-based variance of m Gaussian values: 2 S^2 / (0.37 m) (MAD efficiency 37 %).
+  const Eigen::VectorXd var_s = s.array().square() * (2.0 / (0.3675 * static_cast<double>(out.pairs)));
+  for (int i = 0; i < n; ++i) {
+    const double v = std::max(var[i], 0.0);
+    const double sd_var = std::sqrt((g.row(i).array().square() * var_s.transpose().array()).sum());
+    out.sigma_dps.push_back(std::sqrt(v));
+    out.sigma_1sigma_dps.push_back(v > 0.0 ? sd_var / (2.0 * std::sqrt(v)) : std::sqrt(sd_var));
+  }
+  return out;
+}
+
+std::vector<MountingCheck> check_mounting(const StaticSamples& board) {
+  std::vector<MountingCheck> out;
+  if (board.axes != kBoardAxes || board.gyros < 2) return out;
+  auto axes_of = [&](int gyro) {
+    std::array<std::vector<double>, 3> v;
+    for (int a = 0; a < 3; ++a) v[static_cast<size_t>(a)] = board.channel(a, gyro);
+    return v;
+  };
+  const auto ref = axes_of(0);
+  for (int i = 0; i < board.gyros; ++i) {
+    MountingCheck check = i == 0 ? best_signed_permutation(Eigen::Matrix3d::Identity()) : best_signed_permutation(axis_correlation(ref, axes_of(i)));
+    check.gyro = i;
+    out.push_back(check);
+  }
+  return out;
+}
+
+}  // namespace gyrofuse::core
