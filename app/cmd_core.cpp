@@ -179,6 +179,8 @@ void add_allan_command(CLI::App& app, Runner& run) {
 /// mounting checks and the N-cornered hat.
 void print_identification(const core::IdentifiedModel& id, bool detect_mounting) {
   fmt::print("static segments: {} ({:.1f} s) used; windows never span a segment boundary\n", id.segments.size(), id.static_s);
+  fmt::print("BLUE bound, 1 sigma at the sample rate: x {:.4g}, y {:.4g}, z {:.4g} deg/s\n", core::blue_sigma_dps(id.model.axis[0]),
+             core::blue_sigma_dps(id.model.axis[1]), core::blue_sigma_dps(id.model.axis[2]));
   for (int a = 0; a < core::kBoardAxes; ++a) {
     const auto& bound = id.uncertainty[static_cast<size_t>(a)].q_bias_is_upper_bound;
     if (const auto n = std::count(bound.begin(), bound.end(), true); n > 0)

@@ -2,8 +2,10 @@
 #include <gtest/gtest.h>
 #include <sys/wait.h>
 
+#include <Eigen/Cholesky>
 #include <algorithm>
 #include <array>
+#include <cmath>
 #include <cstdio>
 #include <fstream>
 #include <memory>
@@ -209,4 +211,58 @@ TEST(Cli, ReportShowsTheHadamardDeviationWhereARampLiftsTheAllanCurve) {
     const std::string html((std::istreambuf_iterator<char>(page)), std::istreambuf_iterator<char>());
     EXPECT_EQ(html.find("Hadamard deviation leaves") != std::string::npos, ramp_dps_per_s > 0.0) << ramp_dps_per_s;
   }
+}
+
+namespace {
+nlohmann::json read_json(const std::string& path) {
+  std::ifstream in(path);
+  return nlohmann::json::parse(in);
+}
+
+/// 1 / sqrt(1^T R^-1 1) for R = D C(rho) D, by an LDLT of R: an independent BLUE bound.
+double blue_bound(const std::vector<double>& sigma_dps, double rho) {
+  const auto n = static_cast<Eigen::Index>(sigma_dps.size());
+  Eigen::MatrixXd r(n, n);
+  for (Eigen::Index i = 0; i < n; ++i)
+    for (Eigen::Index j = 0; j < n; ++j) r(i, j) = (i == j ? 1.0 : rho) * sigma_dps[static_cast<size_t>(i)] * sigma_dps[static_cast<size_t>(j)];
+  const Eigen::VectorXd ones = Eigen::VectorXd::Ones(n);
+  return 1.0 / std::sqrt(ones.dot(r.ldlt().solve(ones)));
+}
+}  // namespace
+
+// GIVEN a multi-position recording of a two-sided board in counts (the two-sided-array preset:
+// eight chips, four on the underside, per-axis noise, scale and alignment errors, a jittered
+// clock) WHEN a newcomer runs identify --detect-mounting and then report with that model THEN
+// the underside chips are named and mounted, and the report gives each axis's BLUE bound, which
+// its BLUE reaches; without the model the report warns and names the four chips.
+TEST(Cli, TwoSidedBoardIdentifyThenReportGivesTheBlueBoundOnEveryAxis) {
+  const std::string csv = tmp("two_sided.csv"), truth_model = tmp("two_sided_true.json"), model = tmp("two_sided_model.json");
+  ASSERT_EQ(run_gyrofuse("simulate --preset two-sided-array --out " + csv + " --model-out " + truth_model).code, 0);
+  const Result id = run_gyrofuse("identify " + csv + " --out " + model + " --detect-mounting");
+  ASSERT_EQ(id.code, 0) << id.output;
+  EXPECT_NE(id.output.find("static segments: 20 "), std::string::npos) << id.output;
+  for (int g = 5; g <= 8; ++g)
+    EXPECT_NE(id.output.find("gyro " + std::to_string(g) + " disagrees with gyro 1: its axes read as -y-x-z"), std::string::npos) << id.output;
+  const nlohmann::json m = read_json(model), t = read_json(truth_model);
+  EXPECT_EQ(m["mounting"], t["mounting"]);
+
+  const Result rep = run_gyrofuse("report " + csv + " --model " + model + " --out " + tmp("two_sided_report"));
+  ASSERT_EQ(rep.code, 0) << rep.output;
+  const nlohmann::json s = read_json(tmp("two_sided_report") + "/summary.json");
+  for (const char* axis : {"x", "y", "z"}) {
+    const double bound = s["theory"]["blue_bound_per_axis"][axis]["value"].get<double>();
+    const double truth_bound = blue_bound(t["axes"][axis]["sigma_dps"].get<std::vector<double>>(), t["rho_white"].get<double>());
+    EXPECT_NEAR(bound / truth_bound, 1.0, 0.03) << axis;  // identified sigmas are within about 1 %
+    for (const auto& row : s["table2"]) {
+      if (row["axis"] != axis || row["source"] != "blue") continue;
+      // Measured over 440 s: its own 1-sigma is about 1 %.
+      EXPECT_NEAR(row["rate_precision_1sigma"]["value"].get<double>() / bound, 1.0, 0.06) << axis;
+    }
+  }
+  for (const auto& c : s["mounting_checks"]) EXPECT_FALSE(c["disagrees"].get<bool>()) << c.dump();
+
+  ASSERT_EQ(run_gyrofuse("report " + csv + " --out " + tmp("two_sided_unmounted")).code, 0);
+  std::ifstream html(tmp("two_sided_unmounted") + "/index.html");
+  const std::string page{std::istreambuf_iterator<char>(html), {}};
+  EXPECT_NE(page.find("<b>Warning:</b> gyro(s) 5, 6, 7, 8 move otherwise than gyro 1"), std::string::npos);
 }

@@ -125,3 +125,64 @@ TEST(Simulator, InvalidSpecsAreNamed) {
   EXPECT_NE(validate(s).find("rate_hz"), std::string::npos);
   EXPECT_THROW(ArraySimulator{s}, std::invalid_argument);
 }
+
+// GIVEN a positions programme WHEN it plays THEN the board rests for dwell_s at each pose, and
+// each turn, about x, y, z in turn, integrates to turn_deg (a half-sine, trapezoid sum).
+TEST(Simulator, PositionsTurnNinetyDegreesBetweenRests) {
+  SimulationSpec s = basic(1);
+  MotionSegment p;
+  p.kind = MotionKind::kPositions;
+  p.poses = 4;
+  p.dwell_s = 5.0;
+  p.turn_s = 2.0;
+  p.axes_mask = 7;
+  s.motion = {p};
+  s.duration_s = segment_duration(p);
+  EXPECT_DOUBLE_EQ(s.duration_s, 4 * 5.0 + 3 * 2.0);
+  const ArraySimulator sim(s);
+  for (int turn = 0; turn < 3; ++turn) {
+    const double start = turn * 7.0 + 5.0;
+    for (int axis = 0; axis < 3; ++axis) {
+      double angle = 0.0;
+      for (double t = start; t < start + 2.0; t += 1e-4) angle += 1e-4 * sim.truth_rate(t, axis);
+      EXPECT_NEAR(angle, axis == turn ? 90.0 : 0.0, 1e-3) << "turn " << turn << " axis " << axis;
+    }
+    EXPECT_EQ(sim.truth_rate(start - 2.5, turn), 0.0);  // mid-rest
+  }
+  EXPECT_EQ(sim.truth_rate(25.5, 0), 0.0);  // the last pose has no turn after it
+}
+
+// GIVEN a chip on the underside with 1 % scale errors and almost no noise WHEN the board turns
+// THEN it reads diag(1 + s) M^T omega: (-1.01 omega_y, -0.99 omega_x, -1.02 omega_z); and a
+// jittered clock scatters the stamps by clock_jitter_s, in order, within 0.45 periods.
+TEST(Simulator, UndersideChipReadsTheTurnedRateAndTheClockJitters) {
+  SimulationSpec s = basic(1);
+  s.gyros[0].arw_deg_per_sqrt_h.fill(1e-9);
+  s.gyros[0].mounting = *parse_mounting("-y-x-z");
+  s.gyros[0].scale_factor_ppm = {10000.0, -10000.0, 20000.0};
+  s.clock_jitter_s = 0.001;
+  MotionSegment sine;
+  sine.kind = MotionKind::kSine;
+  sine.amplitude_dps = 30.0;
+  sine.frequency_hz = 0.3;
+  sine.axes_mask = 7;
+  s.motion = {sine};
+  s.duration_s = 20.0;
+  ArraySimulator sim(s);
+  std::vector<double> m(3);
+  std::array<double, 3> w{};
+  double t = 0.0, previous = -1.0, ss = 0.0;
+  long k = 0;
+  while (sim.next(t, w, m)) {
+    EXPECT_NEAR(m[0], -1.01 * w[1], 1e-6);
+    EXPECT_NEAR(m[1], -0.99 * w[0], 1e-6);
+    EXPECT_NEAR(m[2], -1.02 * w[2], 1e-6);
+    EXPECT_NEAR(w[0], sim.truth_rate(t, 0), 1e-12);  // the truth is taken at the jittered instant
+    const double jitter = t - static_cast<double>(k++) * 0.01;
+    EXPECT_LE(std::abs(jitter), 0.45 * 0.01);
+    EXPECT_GT(t, previous);
+    previous = t;
+    ss += jitter * jitter;
+  }
+  EXPECT_NEAR(std::sqrt(ss / static_cast<double>(k)), 0.001, 0.0001);  // 2000 draws: 1.6 % 1-sigma
+}

@@ -9,14 +9,28 @@ namespace gyrofuse::core {
 
 namespace {
 
-/// Robust variance of a series of first differences: (1.4826 MAD)^2.
+/// Variance of a series of first differences, robust to the few where the rate did not cancel
+/// (turns seen through unequal scale factors): the values within 5 sigma of the median, sigma
+/// from the MAD. The clipped variance, not the MAD itself, is the estimate: a MAD of values
+/// quantised to an LSB comparable to the noise is biased by the LSB, the variance is not.
+/// Clipping at 3.5 to 6.5 true sigmas (a MAD off by 30 %) biases it by under 1 %.
 double robust_variance(std::vector<double>& d) {
+  std::vector<double> dev(d.size());
   const auto mid = d.begin() + static_cast<std::ptrdiff_t>(d.size() / 2);
   std::nth_element(d.begin(), mid, d.end());
   const double median = *mid;
-  for (double& v : d) v = std::abs(v - median);
-  std::nth_element(d.begin(), mid, d.end());
-  return std::pow(1.4826 * *mid, 2);
+  for (size_t k = 0; k < d.size(); ++k) dev[k] = std::abs(d[k] - median);
+  std::nth_element(dev.begin(), dev.begin() + static_cast<std::ptrdiff_t>(dev.size() / 2), dev.end());
+  const double mad = dev[dev.size() / 2];
+  const double limit = mad > 0.0 ? 5.0 * 1.4826 * mad : INFINITY;
+  double sum = 0.0, sq = 0.0, kept = 0.0;
+  for (double v : d)
+    if (std::abs(v - median) <= limit) {
+      sum += v;
+      sq += v * v;
+      kept += 1.0;
+    }
+  return kept > 1.0 ? (sq - sum * sum / kept) / (kept - 1.0) : NAN;
 }
 
 /// Half the robust variance of the first differences of y_i - y_j: s_i^2 + s_j^2 for white noise.
@@ -100,8 +114,8 @@ HatEstimate n_cornered_hat(std::span<const double> y, int n) {
   if (normal.info() != Eigen::Success || !normal.isPositive()) return out;
   const Eigen::MatrixXd g = normal.solve(a.transpose());  // var_i = sum_row g(i, row) S_row
   const Eigen::VectorXd var = g * s;
-  // var(S) of a MAD-based variance of m Gaussian values: 2 S^2 / (0.37 m) (MAD efficiency 37 %).
-  const Eigen::VectorXd var_s = s.array().square() * (2.0 / (0.3675 * static_cast<double>(out.pairs)));
+  // var(S) of a sample variance of m Gaussian values: 2 S^2 / m.
+  const Eigen::VectorXd var_s = s.array().square() * (2.0 / static_cast<double>(out.pairs));
   for (int i = 0; i < n; ++i) {
     const double v = std::max(var[i], 0.0);
     const double sd_var = std::sqrt((g.row(i).array().square() * var_s.transpose().array()).sum());

@@ -892,6 +892,11 @@ void BoardFuser<S>::skip(RateEstimate<S>* out) {
 template class BoardFuser<float>;
 template class BoardFuser<double>;
 
+double blue_sigma_dps(const ArrayModel& model) {
+  const Eigen::VectorXd w = FuserFactory(model, {Method::kBlue, false}).blue_weights();
+  return std::sqrt(w.dot(white_noise_covariance(model) * w));
+}
+
 BoardFactory::BoardFactory(const BoardModel& model, FuserOptions options, int axes) {
   if (axes < 1 || axes > kBoardAxes) throw std::invalid_argument("BoardFactory: " + std::to_string(axes) + " axes; it takes 1 to 3");
   for (int a = 0; a < axes; ++a) {

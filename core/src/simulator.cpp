@@ -201,8 +201,8 @@ std::string validate(const SimulationSpec& s) {
         return err.str();
       }
     }
-    if (!is_signed_permutation(g.mounting) && !(g.mounting.allFinite() && std::abs(g.mounting.determinant()) >= 0.5)) {
-      err << "gyros[" << i << "].mounting must be a signed permutation or a matrix with |det| >= 0.5";
+    if (!is_signed_permutation(g.mounting)) {
+      err << "gyros[" << i << "].mounting must be a signed permutation (misalignment_deg gives small rotations)";
       return err.str();
     }
   }
@@ -249,7 +249,14 @@ ArraySimulator::ArraySimulator(SimulationSpec spec) : spec_(std::move(spec)), no
   const size_t comps = bank_.corr_time_s.size();
   gm_phi_.resize(comps);
   gm_drive_.resize(3 * comps * static_cast<size_t>(n_));
-  for (const GyroNoiseSpec& g : spec_.gyros) chip_from_board_.push_back(chip_from_board(g));
+  for (const GyroNoiseSpec& g : spec_.gyros) {
+    chip_from_board_.push_back(chip_from_board(g));
+    std::array<std::pair<size_t, double>, 3> reads{};
+    for (int a = 0; a < 3; ++a)
+      for (int c = 0; c < 3; ++c)
+        if (g.mounting(a, c) != 0.0) reads[static_cast<size_t>(a)] = {static_cast<size_t>(c), g.mounting(a, c)};
+    chip_axis_.push_back(reads);
+  }
   gm_state_.assign(3 * comps * static_cast<size_t>(n_), 0.0);
   rw_state_.assign(3 * static_cast<size_t>(n_), 0.0);
   for (size_t c = 0; c < comps; ++c) {
@@ -257,7 +264,8 @@ ArraySimulator::ArraySimulator(SimulationSpec spec) : spec_(std::move(spec)), no
     for (int i = 0; i < n_; ++i) {
       // Start each process in its stationary distribution.
       for (size_t a = 0; a < 3; ++a) {
-        const double sigma = bank_.sigma_per_unit_b * spec_.gyros[static_cast<size_t>(i)].bias_instability_deg_per_h[a] *
+        const size_t chip = chip_axis_[static_cast<size_t>(i)][a].first;
+        const double sigma = bank_.sigma_per_unit_b * spec_.gyros[static_cast<size_t>(i)].bias_instability_deg_per_h[chip] *
                              kDegPerHourToDps;
         const size_t at = (a * comps + c) * static_cast<size_t>(n_) + static_cast<size_t>(i);
         gm_drive_[at] = sigma * std::sqrt(1.0 - gm_phi_[c] * gm_phi_[c]);
@@ -313,12 +321,14 @@ bool ArraySimulator::next(double& t_s, std::array<double, 3>& truth_dps, std::sp
     for (size_t i = 0; i < n; ++i) e[i] = normal_.next();
     correlate(bias_chol_, n_, e.data(), drive.data());
     for (size_t i = 0; i < n; ++i) {
+      // The noise states are the board axis's; chip axis c reads board axis a with sign s, so
+      // the correlations across gyros hold in the board frame, as the fusion models them.
       const GyroNoiseSpec& g = spec_.gyros[i];
+      const auto [c, s] = chip_axis_[i][static_cast<size_t>(a)];
       double& rw = rw_state_[static_cast<size_t>(a) * n + i];
-      double bias = g.bias_dps[static_cast<size_t>(a)] + rw;
-      for (size_t c = 0; c < comps; ++c) bias += gm[c * n + i];
-      const size_t c = static_cast<size_t>(a);  // the chip's axis
-      double y = chip_rate(chip_from_board_[i], c, truth) + bias + white_sigma_dps(g.arw_deg_per_sqrt_h[c], dt_s_) * white[i];
+      double bias = g.bias_dps[c] + s * rw;
+      for (size_t j = 0; j < comps; ++j) bias += s * gm[j * n + i];
+      double y = chip_rate(chip_from_board_[i], c, truth) + bias + s * white_sigma_dps(g.arw_deg_per_sqrt_h[c], dt_s_) * white[i];
       if (spec_.lsb_dps > 0.0) y = std::round(y / spec_.lsb_dps) * spec_.lsb_dps;
       measured_dps[c * n + i] = y;
       rw += rrw_dps_per_sqrt_s(g.rrw_deg_per_h_per_sqrt_h[c]) * std::sqrt(dt_s_) * drive[i];

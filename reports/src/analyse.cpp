@@ -136,6 +136,7 @@ Theory theory_of(const ReportData& d) {
   for (int i = 0; i < n; ++i) sigma.push_back(d.table2[0][static_cast<std::size_t>(i)].stats.sigma_dps);
   t.median_gyro_sigma_dps = median_finite(sigma);
   t.blue_bound_ratio = std::sqrt(static_cast<double>(n) / (1.0 + (n - 1) * t.rho_white_estimated));
+  for (int a = 0; a < d.input.axes; ++a) t.blue_bound_dps.push_back(core::blue_sigma_dps(d.model.axis[static_cast<std::size_t>(a)]));
   return t;
 }
 
@@ -228,6 +229,7 @@ ReportData analyse(const ReportRequest& rq) {
   ReportData d;
   d.model = detail::report_model(rq, progress, d.model_source);
   d.references = detail::error_references(rq, d.model.dt_s());
+  d.mounting_checks = core::check_mounting(detail::grid_samples(g));
   d.input = input_summary(rq);
   d.static_s = INFINITY;
   for (const ErrorReference& r : d.references) d.static_s = std::min(d.static_s, static_cast<double>(r.static_slots()) * g.dt_s());

@@ -86,6 +86,12 @@ std::string methods_table(const ReportData& d) {
   h += fmt::format("<p>Estimated white-noise correlation &rho; = {:.3f}; the BLUE bound on the precision gain over one gyro is "
                    "&radic;(N / (1 + (N&minus;1)&rho;)) = {:.2f}&times;.</p>\n",
                    d.theory.rho_white_estimated, d.theory.blue_bound_ratio);
+  if (!d.theory.blue_bound_dps.empty()) {
+    h += "<p>The model's BLUE bound, 1&sigma; at the sample rate (deg/s):";
+    for (std::size_t a = 0; a < d.theory.blue_bound_dps.size(); ++a)
+      h += fmt::format(" {} {}{}", kAxisNames[a], num(d.theory.blue_bound_dps[a]), a + 1 < d.theory.blue_bound_dps.size() ? "," : ".");
+    h += "</p>\n";
+  }
   return h;
 }
 
@@ -125,12 +131,38 @@ std::string onboard(const ReportData& d) {
                          num(d.onboard->max_dps, 3));
 }
 
+/// Each gyro's mounting as the model gives it and as its motion reads against gyro 1's, with a
+/// warning naming the gyros that disagree.
+std::string mounting(const ReportData& d) {
+  if (d.mounting_checks.empty()) return "";
+  std::string h = "<h2>Mounting</h2>\n<table><tr><th>gyro</th><th>model mounting</th><th>axes against gyro 1</th>"
+                  "<th>correlation x</th><th>correlation y</th><th>correlation z</th></tr>\n";
+  std::string disagree;
+  for (const core::MountingCheck& m : d.mounting_checks) {
+    const auto i = static_cast<std::size_t>(m.gyro);
+    const std::string given = d.model.mounting.empty() ? "+x+y+z" : core::mounting_name(d.model.mounting[i]);
+    const bool odd = m.determined && m.detected != core::Mounting::Identity();
+    if (odd) disagree += (disagree.empty() ? "" : ", ") + std::to_string(m.gyro + 1);
+    h += fmt::format("<tr><td>{}</td><td>{}</td><td>{}{}</td><td>{}</td><td>{}</td><td>{}</td></tr>\n", m.gyro + 1, given,
+                     odd ? "<b>" + core::mounting_name(m.detected) + "</b>" : core::mounting_name(m.detected),
+                     m.determined ? "" : " (not determined: too little motion)", num(m.correlation[0], 3), num(m.correlation[1], 3),
+                     num(m.correlation[2], 3));
+  }
+  h += "</table>\n";
+  if (!disagree.empty())
+    h += "<p class=\"warning\"><b>Warning:</b> gyro(s) " + disagree +
+         " move otherwise than gyro 1 in the model's board frame (the bold permutation maps their axes onto gyro 1's, "
+         "correlations in the table); the fusion averages them as if aligned. Give their mounting in model.json, or run "
+         "<code>gyrofuse identify --detect-mounting</code>.</p>\n";
+  return h;
+}
+
 }  // namespace
 
 std::string report_html(const ReportData& d, std::span<const Figure> figures) {
   std::string html = "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>gyrofuse report: " +
                      html_escape(d.input.path) + "</title>\n" + kStyle + "</head><body>\n";
-  html += header(d) + verdict(d) + methods_table(d);
+  html += header(d) + verdict(d) + mounting(d) + methods_table(d);
   for (std::size_t a = 0; a < d.table2.size(); ++a) html += table2(d, a);
   html += onboard(d);
   html += "<h2>Figures</h2>\n";

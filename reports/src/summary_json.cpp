@@ -53,6 +53,26 @@ json model_json(const core::BoardModel& m, const std::string& source) {
   return j;
 }
 
+/// Per gyro: the signed permutation that maps its board-frame axes onto gyro 1's, with the
+/// correlations that show it; `disagrees` when the motion determines one other than +x+y+z.
+json mounting_checks_json(const std::vector<core::MountingCheck>& checks) {
+  json out = json::array();
+  for (const core::MountingCheck& m : checks)
+    out.push_back({{"gyro", m.gyro + 1},
+                   {"axes_against_gyro_1", core::mounting_name(m.detected)},
+                   {"correlation", m.correlation},
+                   {"determined", m.determined},
+                   {"disagrees", m.determined && m.detected != core::Mounting::Identity()}});
+  return out;
+}
+
+json blue_bounds_json(const std::vector<double>& bound_dps) {
+  json out = json::object();
+  constexpr const char* kAxes[] = {"x", "y", "z"};
+  for (std::size_t a = 0; a < bound_dps.size(); ++a) out[kAxes[a]] = metric(bound_dps[a], "deg/s");
+  return out;
+}
+
 json onboard_json(const std::optional<OnboardComparison>& o) {
   if (!o) return nullptr;
   if (!o->note.empty()) return {{"reference", o->reference}, {"samples", 0}, {"note", o->note}};
@@ -170,6 +190,7 @@ json summary_json(const ReportData& d) {
   summary["tool"] = {{"name", "gyrofuse"}, {"version", d.tool_version}};
   summary["input"] = input_json(d.input);
   summary["model"] = model_json(d.model, d.model_source);
+  summary["mounting_checks"] = mounting_checks_json(d.mounting_checks);
   summary["error_reference"] = d.has_truth ? "truth" : "static segments";
   summary["static_segments"] = static_segments_json(d);
   if (d.has_truth) summary["truth_source"] = d.truth_source;
@@ -189,7 +210,8 @@ json summary_json(const ReportData& d) {
   summary["table2"] = table2_json(d);
   summary["theory"] = {{"rho_white_estimated", d.theory.rho_white_estimated},
                        {"blue_bound_sigma_improvement", metric(d.theory.blue_bound_ratio, "x")},
-                       {"median_gyro_sigma", metric(d.theory.median_gyro_sigma_dps, "deg/s")}};
+                       {"median_gyro_sigma", metric(d.theory.median_gyro_sigma_dps, "deg/s")},
+                       {"blue_bound_per_axis", blue_bounds_json(d.theory.blue_bound_dps)}};
   return summary;
 }
 

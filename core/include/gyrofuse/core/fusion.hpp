@@ -100,6 +100,10 @@ class BoardFactory {
   std::vector<const FuserFactory*> axes_;
 };
 
+/// The BLUE's 1-sigma for a model, sqrt(w^T R w) = 1 / sqrt(1^T R^-1 1), in dps: the best any
+/// static combination of the gyros reaches at the sample rate (Vaccaro & Zaki).
+[[nodiscard]] double blue_sigma_dps(const ArrayModel& model);
+
 /// Theoretical variance of the mean and of the BLUE with equal sigma and rho:
 /// sigma^2 (1 + (N-1) rho) / N.
 [[nodiscard]] double equicorrelated_mean_variance(double sigma_dps, double rho, int n);

@@ -45,9 +45,9 @@ struct HatEstimate {
   long long pairs = 0;                    ///< first differences per gyro pair
 };
 /// samples_dps is sample-major (k*N + i), board frame, NaN in gaps. Each pair's variance is
-/// robust (1.4826 MAD of the first differences of y_i - y_j), so the short stretches where
-/// scale-factor errors keep the rate from cancelling do not count; the N(N-1)/2 variances
-/// S_ij = s_i^2 + s_j^2 are solved for s_i^2 by least squares.
+/// that of the first differences of y_i - y_j within 5 sigma (MAD) of their median, so the
+/// short stretches where scale-factor errors keep the rate from cancelling do not count; the
+/// N(N-1)/2 variances S_ij = s_i^2 + s_j^2 are solved for s_i^2 by least squares.
 [[nodiscard]] HatEstimate n_cornered_hat(std::span<const double> samples_dps, int n);
 
 /// How a gyro's axes map onto the reference gyro's (gyro 0), from the correlation of their

@@ -8,6 +8,7 @@
 #include <random>
 #include <span>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "gyrofuse/core/board.hpp"
@@ -25,8 +26,9 @@ struct GyroNoiseSpec {
   PerAxis scale_factor_ppm{0.0, 0.0, 0.0};
   /// Small rotation of the chip away from its nominal mounting, about board x, y, z.
   PerAxis misalignment_deg{0.0, 0.0, 0.0};
-  /// Nominal mounting, rate_board = M rate_chip (a signed permutation for a chip turned or on
-  /// the underside); the model the simulator writes carries it.
+  /// Nominal mounting, rate_board = M rate_chip: a signed permutation (a chip turned or on the
+  /// underside); the model the simulator writes carries it. The noise correlations across
+  /// gyros hold in the board frame, so that the per-axis model describes them exactly.
   Mounting mounting = Mounting::Identity();
 };
 
@@ -136,6 +138,8 @@ class ArraySimulator {
   std::vector<double> gm_phi_;
   std::vector<double> gm_drive_;    ///< [axis][component][gyro]
   std::vector<Eigen::Matrix3d> chip_from_board_;  ///< per gyro: scale x misalignment x nominal mounting
+  /// Per gyro and board axis a: the chip axis that reads it, and the sign it reads it with.
+  std::vector<std::array<std::pair<size_t, double>, 3>> chip_axis_;
   std::vector<double> rw_state_;    ///< [axis][gyro]
   NormalSource normal_;
 };

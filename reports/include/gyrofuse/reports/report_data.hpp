@@ -129,6 +129,9 @@ struct Theory {
   double rho_white_estimated = 0.0;
   double blue_bound_ratio = NAN;       ///< sqrt(N / (1 + (N - 1) rho)), x
   double median_gyro_sigma_dps = NAN;  ///< axis x
+  /// Per axis, the model's BLUE 1-sigma, sqrt(w^T R w) = 1 / sqrt(1^T R^-1 1): the best any
+  /// static combination of the gyros reaches at the sample rate.
+  std::vector<double> blue_bound_dps;
 };
 
 /// What the errors are measured against, for people.
@@ -150,6 +153,10 @@ struct ReportData {
   std::string truth_source;  ///< "--truth FILE", or the capture's own truth.csv
   bool has_onboard_stream = false;
   std::vector<ErrorReference> references;  ///< per axis
+  /// Each gyro's axes against gyro 1's, in the board frame of the model's mounting (empty for
+  /// one gyro or one axis): a check other than +x+y+z is a chip mounted otherwise than the
+  /// model says.
+  std::vector<core::MountingCheck> mounting_checks;
   double static_s = 0.0;  ///< static seconds the statistics use: the axis with the fewest
   double raw_static_rms_dps = NAN, raw_dynamic_rms_dps = NAN;
   std::vector<MethodOutcome> methods;       ///< one per report_variants(), in order
