@@ -77,7 +77,7 @@ void add_report_command(CLI::App& app, Runner& run) {
   c->add_option("INPUT", in->input, "Capture directory or generic CSV")->required();
   c->add_option("--out", in->out_dir, "Report directory")->required();
   c->add_option("--truth", in->truth, "Truth CSV t_s,rate_dps_x,rate_dps_y,rate_dps_z");
-  c->add_option("--model", in->model, "model.json; a capture's housekeeping model comes first; identified when neither");
+  c->add_option("--model", in->model, "model.json; wins over a capture's housekeeping model; identified when neither");
   c->add_option("--spec", in->spec, "spec.toml with the limits for a verdict (assets/specs/)");
   c->add_option("--scale", in->render_scale, "Figure scale: 1 for 1600x900, 2 for 3200x1800")->check(CLI::Range(1, 2))->capture_default_str();
   add_csv_options(*c, in->csv);

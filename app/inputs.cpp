@@ -46,6 +46,9 @@ void add_csv_options(CLI::App& command, io::CsvReadOptions& options) {
           },
           "Unit of a CSV input's time column: s (default), ms, us or ns")
       ->check(CLI::IsMember({"s", "ms", "us", "ns"}));
+  command.add_option("--input", options.joined_inputs,
+                     "Another file (several EuRoC imu0.csv of one rig) whose gyros join INPUT's as one array, rows aligned by "
+                     "time; repeat for more");
 }
 
 double parse_duration_s(const std::string& text, const std::string& option) {

@@ -340,6 +340,43 @@ TEST(Csv, EurocImuFilesAreOneThreeAxisGyro) {
   EXPECT_FALSE(io::is_euroc_imu(write_temp("plain.csv", "t_s,g1\n0,1\n")));
 }
 
+// GIVEN two EuRoC files of one rig (200 Hz, the second's stamps 1 ms late and one of its rows
+// missing) WHEN the second joins the first THEN they are one 2-gyro array on the rows both have,
+// each value from its own file; files that share no clock are refused, naming both.
+TEST(Csv, SeveralEurocFilesJoinAsOneArrayAlignedByTime) {
+  const std::string header = "#timestamp [ns],w_RS_S_x [rad s^-1],w_RS_S_y [rad s^-1],w_RS_S_z [rad s^-1],"
+                             "a_RS_S_x [m s^-2],a_RS_S_y [m s^-2],a_RS_S_z [m s^-2]\n";
+  std::string a = header, b = header, far = header;
+  for (long k = 0; k < 10; ++k) {
+    const long t_ns = 1000000000L + k * 5000000L;
+    a += fmt::format("{},{},{},{},0,0,9.81\n", t_ns, 0.01 * k, 0.02 * k, 0.03 * k);
+    if (k != 4) b += fmt::format("{},{},{},{},0,0,9.81\n", t_ns + 1000000L, -0.01 * k, -0.02 * k, -0.03 * k);
+    far += fmt::format("{},0,0,0,0,0,9.81\n", t_ns + 2500000000L);
+  }
+  const auto pa = write_temp("imu0_a.csv", a), pb = write_temp("imu1_b.csv", b), pfar = write_temp("imu2_far.csv", far);
+  io::CsvReadOptions options;
+  options.joined_inputs = {pb};
+  const io::GyroTable t = io::load_gyro_input(pa, options);
+  EXPECT_EQ(t.gyros, 2);
+  ASSERT_EQ(t.samples(), 9u);  // row 4 has no partner
+  EXPECT_EQ(t.t_s[4], (1000000000.0 + 5 * 5000000.0) * 1e-9);  // the first file's stamps
+  const double deg = 180.0 / M_PI;
+  for (size_t row = 0; row < 9; ++row) {
+    const double k = static_cast<double>(row < 4 ? row : row + 1);
+    for (size_t axis = 0; axis < 3; ++axis) {
+      EXPECT_DOUBLE_EQ(t.rate_dps[(row * 3 + axis) * 2 + 0], 0.01 * static_cast<double>(axis + 1) * k * deg);
+      EXPECT_DOUBLE_EQ(t.rate_dps[(row * 3 + axis) * 2 + 1], -0.01 * static_cast<double>(axis + 1) * k * deg);
+    }
+  }
+  options.joined_inputs = {pfar};
+  try {
+    (void)io::load_gyro_input(pa, options);
+    FAIL() << "joined files 2.5 s apart";
+  } catch (const io::Error& e) {
+    EXPECT_NE(std::string(e.what()).find("imu2_far.csv: only 0 of the 10 rows of " + pa.string()), std::string::npos) << e.what();
+  }
+}
+
 // A file refused for its header leaves no descriptor open (a fuzzing find: 10 million bad files
 // exhausted the process's descriptors).
 TEST(Csv, ARefusedFileLeavesNoDescriptorOpen) {

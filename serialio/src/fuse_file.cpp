@@ -186,7 +186,7 @@ FuseFileResult fuse_input(const std::filesystem::path& input, const std::filesys
   const core::BoardModel model = read_model(model_path);
   const auto factory = make_factory(model, options, model_path);
   const FuseSetup setup{*factory, model.mounting};
-  if (input_is_directory(input) || is_euroc_imu(input)) {
+  if (input_is_directory(input) || is_euroc_imu(input) || !csv.joined_inputs.empty()) {
     const GyroTable table = load_gyro_input(input, csv);
     check_gyros(table.gyros, model, input, model_path);
     return fuse_table(table, setup, arith, output, input.string());

@@ -20,10 +20,62 @@ bool input_is_directory(const std::filesystem::path& input) {
   return std::filesystem::is_directory(input, ec);
 }
 
-GyroTable load_gyro_input(const std::filesystem::path& input, const CsvReadOptions& csv) {
+namespace {
+
+GyroTable load_one(const std::filesystem::path& input, const CsvReadOptions& csv) {
   if (input_is_directory(input)) return decode_capture(input).table;
   if (is_euroc_imu(input)) return read_euroc_imu(input);
   return read_gyro_csv(input, csv);
+}
+
+/// The row of b nearest t within half a period, from `from` on (b's times increase).
+std::optional<size_t> partner(const GyroTable& b, double t, double half_s, size_t& from) {
+  while (from < b.samples() && b.t_s[from] < t - half_s) ++from;
+  std::optional<size_t> best;
+  for (size_t j = from; j < b.samples() && b.t_s[j] <= t + half_s; ++j)
+    if (!best || std::abs(b.t_s[j] - t) < std::abs(b.t_s[*best] - t)) best = j;
+  return best;
+}
+
+/// a's gyros, then b's, on the rows of a that have a row of b within half of a's period.
+GyroTable joined_by_time(const GyroTable& a, const GyroTable& b, const std::string& a_name, const std::string& b_name) {
+  if (a.axes != b.axes) throw_bad_input(fmt::format("{}: {} axes, but {} has {}", b_name, b.axes, a_name, a.axes));
+  if (a.gyros + b.gyros > core::kMaxGyros)
+    throw_bad_input(fmt::format("{}: joining it makes {} gyros, more than {}", b_name, a.gyros + b.gyros, core::kMaxGyros));
+  GyroTable out;
+  out.gyros = a.gyros + b.gyros;
+  out.axes = a.axes;
+  out.has_onboard = a.has_onboard;
+  const double half_s = 0.5 * a.period_s();
+  const auto na = static_cast<size_t>(a.gyros), nb = static_cast<size_t>(b.gyros), axes = static_cast<size_t>(a.axes);
+  size_t from = 0;
+  for (size_t k = 0; k < a.samples(); ++k) {
+    const std::optional<size_t> j = partner(b, a.t_s[k], half_s, from);
+    if (!j) continue;
+    out.t_s.push_back(a.t_s[k]);
+    for (size_t ax = 0; ax < axes; ++ax) {
+      const auto ra = a.rate_dps.begin() + static_cast<std::ptrdiff_t>((k * axes + ax) * na);
+      const auto rb = b.rate_dps.begin() + static_cast<std::ptrdiff_t>((*j * axes + ax) * nb);
+      out.rate_dps.insert(out.rate_dps.end(), ra, ra + static_cast<std::ptrdiff_t>(na));
+      out.rate_dps.insert(out.rate_dps.end(), rb, rb + static_cast<std::ptrdiff_t>(nb));
+    }
+    if (a.has_onboard)
+      out.onboard_dps.insert(out.onboard_dps.end(), a.onboard_dps.begin() + static_cast<std::ptrdiff_t>(3 * k),
+                             a.onboard_dps.begin() + static_cast<std::ptrdiff_t>(3 * k + 3));
+  }
+  if (2 * out.samples() < a.samples())
+    throw_bad_input(fmt::format("{}: only {} of the {} rows of {} have a row within half a period ({} s); do the files share a clock?",
+                                b_name, out.samples(), a.samples(), a_name, half_s));
+  return out;
+}
+
+}  // namespace
+
+GyroTable load_gyro_input(const std::filesystem::path& input, const CsvReadOptions& csv) {
+  GyroTable table = load_one(input, csv);
+  for (const std::filesystem::path& more : csv.joined_inputs)
+    table = joined_by_time(table, load_one(more, csv), input.string(), more.string());
+  return table;
 }
 
 std::string capture_start_utc(const std::filesystem::path& dir) {

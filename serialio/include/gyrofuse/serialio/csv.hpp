@@ -61,6 +61,9 @@ struct CsvReadOptions {
   /// Seconds per unit of the time column: 1e-9 for ns, 1e-6 for us, 1e-3 for ms. Unset: the
   /// column's name says it (t_s, t_ms, t_us or t_ns); a name that says otherwise is an error.
   std::optional<double> time_unit_s;
+  /// Further files (several EuRoC imu0.csv of one rig, or generic CSVs) whose gyros join the
+  /// input's as one array, rows aligned by time (inputs.hpp, load_gyro_input).
+  std::vector<std::filesystem::path> joined_inputs;
 };
 
 /// Streams the rows of a generic CSV (docs/formats.md) through a fixed read buffer, so a file

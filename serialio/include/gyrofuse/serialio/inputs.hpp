@@ -13,7 +13,10 @@ namespace gyrofuse::io {
 /// not exist.
 [[nodiscard]] bool input_is_directory(const std::filesystem::path& input);
 
-/// The samples of a capture directory (decoded from its archive) or of a generic CSV.
+/// The samples of a capture directory (decoded from its archive), a EuRoC imu0.csv or a generic
+/// CSV; the files of csv.joined_inputs join it as more gyros, on the rows of INPUT that have a
+/// row of each within half of INPUT's period (the others are dropped). Error(kBadInput) when
+/// the axes differ, the array would exceed 16 gyros, or under half the rows find a partner.
 [[nodiscard]] GyroTable load_gyro_input(const std::filesystem::path& input, const CsvReadOptions& csv = {});
 
 /// start_utc from a capture's meta.json; empty when the file or the field is missing.
