@@ -72,3 +72,19 @@ TEST(Onboard, AFirmwareThatDoesNotRunWhatItAnnouncesFails) {
   EXPECT_EQ(s["verdict"]["result"], "FAIL");
   EXPECT_NE(s["verdict"]["reasons"][0].get<std::string>().find("residual_rms_dps"), std::string::npos);
 }
+
+// GIVEN a two-sided board (four chips on the underside, per-axis noise) whose firmware fuses in
+// its board frame and announces its per-axis model and mounting in housekeeping version 2 WHEN
+// reported THEN the reference turns the chips as announced, reruns the board's kf-sequential to
+// the bit, and finds no chip that moves otherwise than the model says.
+TEST(Onboard, ATwoSidedBoardAnnouncesItsMountingAndIsRerunToTheBit) {
+  io::EmulatorOptions board = test::preset_board("two-sided-array", 60);
+  board.spec.rate_hz = 50.0;  // whole samples per 1 s frame
+  board.lsb_dps = 0.061;
+  const json s = report_of(board, "two_sided");
+  EXPECT_EQ(s["onboard_vs_reference"]["samples"].get<int>(), 180);  // 60 frames x 3 axes
+  EXPECT_EQ(s["onboard_vs_reference"]["max"]["value"].get<double>(), 0.0);
+  EXPECT_EQ(s["model"]["mounting"], json({"+x+y+z", "+x+y+z", "+x+y+z", "+x+y+z", "-y-x-z", "-y-x-z", "-y-x-z", "-y-x-z"}));
+  EXPECT_NE(s["model"]["axes"]["x"]["sigma_dps"], s["model"]["axes"]["y"]["sigma_dps"]);
+  for (const auto& c : s["mounting_checks"]) EXPECT_FALSE(c["disagrees"].get<bool>()) << c.dump();
+}

@@ -109,13 +109,14 @@ TEST(Protocol, HousekeepingRoundTrip) {
   EXPECT_EQ(got->serial, "FM-042");
   EXPECT_EQ(got->gyro_part, "MPU-3300");
   EXPECT_EQ(got->sigma_dps, h.sigma_dps);
-  EXPECT_EQ(io::model_from_housekeeping(*got).rho_white, static_cast<double>(0.1f));
+  EXPECT_EQ(io::model_from_housekeeping(*got).axis[core::kAxisZ].rho_white, static_cast<double>(0.1f));
 }
 
 // The layout is written once and run both ways: every field a board sends comes back, at the
 // user-data offsets docs/protocol.md gives (N at 49, method 50, flags 51, uptime 53, dt 57).
 TEST(Protocol, EveryHousekeepingFieldRoundTripsAtItsDocumentedOffset) {
   io::Housekeeping h;
+  h.version = 1;  // the first 81 + 12 N octets of version 2 are the same
   h.serial = "SN\\7";
   h.firmware = "fw";
   h.gyro_part = "L3G4200D";
@@ -168,6 +169,55 @@ TEST(Protocol, EveryHousekeepingFieldRoundTripsAtItsDocumentedOffset) {
   // The encoder runs the same checks: a model of the wrong size is refused.
   h.sigma_dps.pop_back();
   EXPECT_THROW((void)io::encode(h), std::invalid_argument);
+}
+
+// GIVEN a board with per-axis noise and two chips on the underside WHEN it announces its model
+// in housekeeping version 2 THEN every axis's model and every mounting come back, at the
+// documented offsets after version 1's fields; version 1 packets still decode, as one model for
+// every axis and aligned chips; a mounting code that is not one (p > 5) is refused.
+TEST(Protocol, HousekeepingVersionTwoCarriesPerAxisModelsAndMounting) {
+  io::Housekeeping h;
+  h.n_gyros = 3;
+  h.sigma_dps = {0.1f, 0.2f, 0.3f};
+  h.q_bias_dps2 = {1e-9f, 2e-9f, 3e-9f};
+  h.p0_bias_dps2 = {0.4f, 0.5f, 0.6f};
+  h.axes_yz = std::array<io::Housekeeping::AxisModel, 2>{
+      io::Housekeeping::AxisModel{0.04f, 0.1f, {0.12f, 0.53f, 0.3f}, {1e-9f, 1e-9f, 1e-9f}, {0.1f, 0.1f, 0.1f}},
+      io::Housekeeping::AxisModel{0.0f, 0.2f, {0.4f, 0.41f, 0.42f}, {2e-9f, 2e-9f, 2e-9f}, {0.2f, 0.2f, 0.2f}}};
+  const core::Mounting underside = *core::parse_mounting("-y-x-z");
+  h.mounting = {*core::mounting_code(core::Mounting::Identity()), *core::mounting_code(underside), *core::mounting_code(underside)};
+  EXPECT_EQ(h.mounting[1], (2 << 3) | 7);  // yxz, all three negated
+  const auto bytes = io::encode(h);
+  const std::span<const std::uint8_t> user(bytes.data() + 16, io::housekeeping_v2_user_bytes(3, true, true));
+  EXPECT_EQ(user[0], 2);
+  const size_t v1 = io::housekeeping_user_bytes(3);
+  EXPECT_EQ(user[v1], 3);                    // the model gives 3 axes
+  EXPECT_EQ(user[v1 + 1 + 2 * (8 + 36)], 1);  // the mounting follows
+  EXPECT_EQ(user[v1 + 1 + 2 * (8 + 36) + 2], (2 << 3) | 7);
+  io::Housekeeping got;
+  ASSERT_TRUE(io::parse_housekeeping(user, got));
+  const core::BoardModel m = io::model_from_housekeeping(got);
+  EXPECT_EQ(m.axis[core::kAxisX].sigma_dps, (std::vector<double>{0.1f, 0.2f, 0.3f}));
+  EXPECT_EQ(m.axis[core::kAxisY].sigma_dps, (std::vector<double>{0.12f, 0.53f, 0.3f}));
+  EXPECT_EQ(m.axis[core::kAxisY].rho_white, static_cast<double>(0.04f));
+  EXPECT_EQ(m.axis[core::kAxisZ].q_bias_dps2, (std::vector<double>{2e-9f, 2e-9f, 2e-9f}));
+  ASSERT_EQ(m.mounting.size(), 3u);
+  EXPECT_EQ(m.mounting[0], core::Mounting::Identity());
+  EXPECT_EQ(m.mounting[2], underside);
+  for (std::uint8_t code = 0; code < 48; ++code) EXPECT_EQ(core::mounting_code(*core::mounting_from_code(code)), code);
+  EXPECT_FALSE(core::mounting_from_code(48));
+
+  std::vector<std::uint8_t> bad_code(user.begin(), user.end());
+  bad_code.back() = 6 << 3;
+  EXPECT_FALSE(io::parse_housekeeping(bad_code, got));
+  EXPECT_FALSE(io::parse_housekeeping(user.first(user.size() - 1), got));
+
+  h.version = 1;
+  const auto old = io::encode(h);
+  ASSERT_TRUE(io::parse_housekeeping(std::span(old).subspan(16, io::housekeeping_user_bytes(3)), got));
+  const core::BoardModel from_v1 = io::model_from_housekeeping(got);
+  EXPECT_TRUE(from_v1.axes_share_model());
+  EXPECT_TRUE(from_v1.mounting.empty());
 }
 
 // GIVEN a housekeeping packet with a valid CRC whose strings hold bytes that are not UTF-8

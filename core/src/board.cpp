@@ -7,6 +7,30 @@ namespace gyrofuse::core {
 
 namespace {
 constexpr char kAxisNames[] = "xyz";
+constexpr int kPermutations[6][3] = {{0, 1, 2}, {0, 2, 1}, {1, 0, 2}, {1, 2, 0}, {2, 0, 1}, {2, 1, 0}};
+}  // namespace
+
+std::optional<std::uint8_t> mounting_code(const Mounting& m) {
+  if (!is_signed_permutation(m)) return std::nullopt;
+  for (std::uint8_t p = 0; p < 6; ++p) {
+    unsigned signs = 0;
+    bool match = true;
+    for (int r = 0; r < 3 && match; ++r) {
+      const double v = m(r, kPermutations[p][r]);
+      match = v != 0.0;
+      signs |= v < 0.0 ? 1u << r : 0u;
+    }
+    if (match) return static_cast<std::uint8_t>((p << 3) | signs);
+  }
+  return std::nullopt;
+}
+
+std::optional<Mounting> mounting_from_code(std::uint8_t code) {
+  const int p = code >> 3;
+  if (p > 5) return std::nullopt;
+  Mounting m = Mounting::Zero();
+  for (int r = 0; r < 3; ++r) m(r, kPermutations[p][r]) = (code >> r) & 1u ? -1.0 : 1.0;
+  return m;
 }
 
 BoardModel BoardModel::uniform(const ArrayModel& model) {

@@ -32,7 +32,7 @@ void add_capture(ReportRequest& rq, const fs::path& dir) {
   const io::Housekeeping& hk = *d.housekeeping;
   rq.board = BoardInfo{hk.serial, hk.firmware, hk.gyro_part, hk.float32, io::fusion_from_housekeeping(hk)};
   if (rq.model) return;  // --model wins over what the board announces
-  rq.model = core::BoardModel::uniform(io::model_from_housekeeping(hk));
+  rq.model = io::model_from_housekeeping(hk);
   rq.model_source = fmt::format("board housekeeping (serial {})", hk.serial);
 }
 

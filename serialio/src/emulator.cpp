@@ -6,18 +6,30 @@
 
 namespace gyrofuse::io {
 
-core::ArrayModel model_from_housekeeping(const Housekeeping& hk) {
-  core::ArrayModel m;
-  m.dt_s = hk.dt_s;
-  m.rho_white = hk.rho_white;
-  m.rho_bias = hk.rho_bias;
-  m.rate_ar_coeff = hk.rate_ar_coeff;
-  m.q_rate_dps2 = hk.q_rate_dps2;
-  m.p0_rate_dps2 = hk.p0_rate_dps2;
-  m.sigma_dps.assign(hk.sigma_dps.begin(), hk.sigma_dps.end());
-  m.q_bias_dps2.assign(hk.q_bias_dps2.begin(), hk.q_bias_dps2.end());
-  m.p0_bias_dps2.assign(hk.p0_bias_dps2.begin(), hk.p0_bias_dps2.end());
-  return m;
+core::BoardModel model_from_housekeeping(const Housekeeping& hk) {
+  core::ArrayModel x;
+  x.dt_s = hk.dt_s;
+  x.rho_white = hk.rho_white;
+  x.rho_bias = hk.rho_bias;
+  x.rate_ar_coeff = hk.rate_ar_coeff;
+  x.q_rate_dps2 = hk.q_rate_dps2;
+  x.p0_rate_dps2 = hk.p0_rate_dps2;
+  x.sigma_dps.assign(hk.sigma_dps.begin(), hk.sigma_dps.end());
+  x.q_bias_dps2.assign(hk.q_bias_dps2.begin(), hk.q_bias_dps2.end());
+  x.p0_bias_dps2.assign(hk.p0_bias_dps2.begin(), hk.p0_bias_dps2.end());
+  core::BoardModel b = core::BoardModel::uniform(x);
+  if (hk.axes_yz)
+    for (size_t a = 0; a < 2; ++a) {
+      const Housekeeping::AxisModel& h = (*hk.axes_yz)[a];
+      core::ArrayModel& m = b.axis[a + 1];
+      m.rho_white = h.rho_white;
+      m.rho_bias = h.rho_bias;
+      m.sigma_dps.assign(h.sigma_dps.begin(), h.sigma_dps.end());
+      m.q_bias_dps2.assign(h.q_bias_dps2.begin(), h.q_bias_dps2.end());
+      m.p0_bias_dps2.assign(h.p0_bias_dps2.begin(), h.p0_bias_dps2.end());
+    }
+  for (std::uint8_t code : hk.mounting) b.mounting.push_back(core::mounting_from_code(code).value_or(core::Mounting::Identity()));
+  return b;
 }
 
 namespace {
@@ -56,8 +68,6 @@ BoardEmulator::BoardEmulator(EmulatorOptions options)
     throw std::invalid_argument("emulator: rate_hz must be a whole number of samples per 1 s frame, 1..1000");
   if (!(options_.lsb_dps > 0.0)) throw std::invalid_argument("emulator: lsb_dps must be > 0");
   const core::BoardModel board = sim_.true_model();
-  // Housekeeping v1 announces one axis model and no mounting (docs/protocol.md).
-  if (!board.aligned()) throw std::invalid_argument("emulator: housekeeping v1 carries no mounting, so every chip must be aligned with the board");
   const core::ArrayModel& truth = board.axis[core::kAxisX];
   hk_.serial = options_.serial.substr(0, 16);
   hk_.firmware = options_.firmware.substr(0, 16);
@@ -73,14 +83,24 @@ BoardEmulator::BoardEmulator(EmulatorOptions options)
   hk_.rate_ar_coeff = static_cast<float>(truth.rate_ar_coeff);
   hk_.q_rate_dps2 = static_cast<float>(truth.q_rate_dps2);
   hk_.p0_rate_dps2 = static_cast<float>(truth.p0_rate_dps2);
-  for (int i = 0; i < sim_.gyro_count(); ++i) {
-    hk_.sigma_dps.push_back(static_cast<float>(truth.sigma_dps[static_cast<size_t>(i)]));
-    hk_.q_bias_dps2.push_back(static_cast<float>(truth.q_bias_dps2[static_cast<size_t>(i)]));
-    hk_.p0_bias_dps2.push_back(static_cast<float>(truth.p0_bias_dps2[static_cast<size_t>(i)]));
+  auto floats = [](const std::vector<double>& v) { return std::vector<float>(v.begin(), v.end()); };
+  hk_.sigma_dps = floats(truth.sigma_dps);
+  hk_.q_bias_dps2 = floats(truth.q_bias_dps2);
+  hk_.p0_bias_dps2 = floats(truth.p0_bias_dps2);
+  if (!board.axes_share_model()) {
+    hk_.axes_yz.emplace();
+    for (size_t a = 0; a < 2; ++a) {
+      const core::ArrayModel& m = board.axis[a + 1];
+      (*hk_.axes_yz)[a] = {static_cast<float>(m.rho_white), static_cast<float>(m.rho_bias), floats(m.sigma_dps),
+                           floats(m.q_bias_dps2), floats(m.p0_bias_dps2)};
+    }
   }
+  for (const core::Mounting& mount : board.mounting) hk_.mounting.push_back(*core::mounting_code(mount));
   // The board fuses exactly what it announces, in float32.
-  board_fusion_ = std::make_unique<core::FuserFactory>(model_from_housekeeping(hk_), options_.onboard);
-  for (int a = 0; a < 3; ++a) axis_fusers_.push_back(board_fusion_->make<float>());
+  const core::BoardModel announced_model = model_from_housekeeping(hk_);
+  mounting_ = announced_model.mounting;
+  board_fusion_ = std::make_unique<core::BoardFactory>(announced_model, options_.onboard);
+  for (int a = 0; a < 3; ++a) axis_fusers_.push_back(board_fusion_->axis(a).make<float>());
 }
 
 void BoardEmulator::inject(const std::vector<std::uint8_t>& in, std::vector<std::uint8_t>& out) {
@@ -114,13 +134,17 @@ bool BoardEmulator::next_second(std::vector<std::uint8_t>& wire, std::vector<std
         const double counts = std::round(measured[static_cast<size_t>(a * n + i)] / options_.lsb_dps);
         f.raw_counts.push_back(static_cast<std::int16_t>(std::clamp(counts, -32768.0, 32767.0)));
       }
-    for (int a = 0; a < 3; ++a) {
+    // The board fuses in its own frame: each chip's readings turned by its mounting first.
+    std::vector<double> row(static_cast<size_t>(3 * n));
+    for (size_t i = 0; i < static_cast<size_t>(n); ++i)
+      for (size_t a = 0; a < 3; ++a)
+        row[a * static_cast<size_t>(n) + i] =
+            f.raw_counts[(static_cast<size_t>(j) * static_cast<size_t>(n) + i) * 3 + a] * static_cast<double>(f.lsb_dps);
+    if (!mounting_.empty()) core::to_board_frame(mounting_, n, row);
+    for (size_t a = 0; a < 3; ++a) {
       std::array<float, 16> y{};
-      for (int i = 0; i < n; ++i)
-        y[static_cast<size_t>(i)] =
-            static_cast<float>(f.raw_counts[(static_cast<size_t>(j) * n + static_cast<size_t>(i)) * 3 + static_cast<size_t>(a)] *
-                               static_cast<double>(f.lsb_dps));
-      f.fused_dps[static_cast<size_t>(a)] = axis_fusers_[static_cast<size_t>(a)]->step(std::span<const float>(y.data(), static_cast<size_t>(n))).rate_dps;
+      for (size_t i = 0; i < static_cast<size_t>(n); ++i) y[i] = static_cast<float>(row[a * static_cast<size_t>(n) + i]);
+      f.fused_dps[a] = axis_fusers_[a]->step(std::span<const float>(y.data(), static_cast<size_t>(n))).rate_dps;
     }
   }
   f.board_time_s = options_.start_time_s + t;

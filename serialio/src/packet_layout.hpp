@@ -135,11 +135,41 @@ void science_layout(Io& io, Frame& f) {
 }
 
 /// Housekeeping user data (APID 0x101): version, identity, the on-board fusion and its model.
+/// v2's extension: y and z axis models when they differ from x's, and the gyros' mounting.
+template <typename Io, typename Packet>
+void housekeeping_v2_layout(Io& io, Packet& h, std::size_t n) {
+  std::uint8_t model_axes = h.axes_yz ? 3 : 1;
+  io.u8(model_axes);
+  io.require(model_axes == 1 || model_axes == 3);
+  if constexpr (Io::kReads) {
+    if (model_axes == 3) h.axes_yz.emplace();
+    else h.axes_yz.reset();
+  }
+  if (model_axes == 3 && h.axes_yz)
+    for (auto& axis : *h.axes_yz) {
+      io.f32(axis.rho_white);
+      io.f32(axis.rho_bias);
+      io.f32s(axis.sigma_dps, n);
+      io.f32s(axis.q_bias_dps2, n);
+      io.f32s(axis.p0_bias_dps2, n);
+    }
+  std::uint8_t mounted = h.mounting.empty() ? 0 : 1;
+  io.u8(mounted);
+  io.require(mounted <= 1);
+  if constexpr (Io::kReads) h.mounting.resize(mounted && io.ok() ? n : 0);
+  io.require(h.mounting.size() == (mounted ? n : 0));
+  for (auto& code : h.mounting) {
+    io.u8(code);
+    io.require((code >> 3) <= 5);  // core::mounting_code
+  }
+}
+
 template <typename Io, typename Packet>
 void housekeeping_layout(Io& io, Packet& h) {
-  std::uint8_t version = kUserVersion;
+  std::uint8_t version = h.version;
   io.u8(version);
-  io.require(version == kUserVersion);
+  io.require(version == 1 || version == 2);
+  if constexpr (Io::kReads) h.version = version;
   io.text(h.serial, 16);
   io.text(h.firmware, 16);
   io.text(h.gyro_part, 16);
@@ -168,6 +198,12 @@ void housekeeping_layout(Io& io, Packet& h) {
   io.f32s(h.sigma_dps, n);
   io.f32s(h.q_bias_dps2, n);
   io.f32s(h.p0_bias_dps2, n);
+  if (version >= 2) {
+    housekeeping_v2_layout(io, h, n);
+  } else if constexpr (Io::kReads) {
+    h.axes_yz.reset();
+    h.mounting.clear();
+  }
 }
 
 /// The CCSDS primary header (CCSDS 133.0-B-2 sec. 4.1.3).

@@ -3,6 +3,7 @@
 // (docs/fusion.md, "Mounting"; docs/model-json.md). Every method fuses in the board frame.
 #include <Eigen/Core>
 #include <array>
+#include <cstdint>
 #include <optional>
 #include <span>
 #include <string>
@@ -44,6 +45,14 @@ struct BoardModel {
 [[nodiscard]] std::string mounting_name(const Mounting& m);
 /// The inverse of mounting_name for signed permutations ("-y-x-z"); nullopt when malformed.
 [[nodiscard]] std::optional<Mounting> parse_mounting(std::string_view name);
+
+/// A signed permutation as one byte, as housekeeping v2 carries it (docs/protocol.md):
+/// (p << 3) | signs, where p indexes the permutations xyz, xzy, yxz, yzx, zxy, zyx (board axis r
+/// reads chip axis p[r]) and bit r of signs is set when board axis r reads it negated.
+/// nullopt for a mounting that is not a signed permutation.
+[[nodiscard]] std::optional<std::uint8_t> mounting_code(const Mounting& m);
+/// The inverse; nullopt for a byte that is not a code (p > 5).
+[[nodiscard]] std::optional<Mounting> mounting_from_code(std::uint8_t code);
 
 /// Rotates one row of readings, laid out [a * gyros + i] for the chip axes a = x, y, z, into
 /// the board frame in place. A signed permutation only moves and negates values (exact).

@@ -54,7 +54,8 @@ class BoardEmulator {
   EmulatorOptions options_;
   core::ArraySimulator sim_;
   Housekeeping hk_;
-  std::unique_ptr<core::FuserFactory> board_fusion_;
+  std::unique_ptr<core::BoardFactory> board_fusion_;
+  std::vector<core::Mounting> mounting_;  ///< as announced; empty: aligned
   std::vector<std::unique_ptr<core::AxisFuser<float>>> axis_fusers_;
   int second_ = 0;
   std::uint16_t seq_science_ = 0, seq_hk_ = 0;
@@ -63,7 +64,7 @@ class BoardEmulator {
 };
 
 /// The model a board announces, as the reference uses it (float32 values widened to double).
-[[nodiscard]] core::ArrayModel model_from_housekeeping(const Housekeeping& hk);
+[[nodiscard]] core::BoardModel model_from_housekeeping(const Housekeeping& hk);
 /// The fusion a board announces: its method code and steady-state flag.
 [[nodiscard]] core::FuserOptions fusion_from_housekeeping(const Housekeeping& hk);
 

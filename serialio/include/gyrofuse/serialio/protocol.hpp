@@ -61,12 +61,26 @@ struct Housekeeping {
   bool float32 = true;
   std::uint32_t uptime_s = 0;
   float dt_s = 0.01f, rho_white = 0.0f, rho_bias = 0.0f, rate_ar_coeff = 1.0f, q_rate_dps2 = 0.0f, p0_rate_dps2 = 1.0f;
-  std::vector<float> sigma_dps, q_bias_dps2, p0_bias_dps2;  ///< [N]
+  std::vector<float> sigma_dps, q_bias_dps2, p0_bias_dps2;  ///< [N]; board axis x's in v2
+  /// Format version: 2 adds the fields below; 1 is still decoded (and written when asked).
+  std::uint8_t version = 2;
+  /// v2: the model of board axes y and z, where it differs from x's.
+  struct AxisModel {
+    float rho_white = 0.0f, rho_bias = 0.0f;
+    std::vector<float> sigma_dps, q_bias_dps2, p0_bias_dps2;  ///< [N]
+  };
+  std::optional<std::array<AxisModel, 2>> axes_yz;
+  /// v2: each gyro's mounting as a core::mounting_code; empty: every chip aligned.
+  std::vector<std::uint8_t> mounting;
 };
 
 /// User-data sizes implied by the counts.
 [[nodiscard]] constexpr size_t science_user_bytes(size_t n, size_t m) { return 26 + 2 * n + 6 * m * n; }
-[[nodiscard]] constexpr size_t housekeeping_user_bytes(size_t n) { return 81 + 12 * n; }
+[[nodiscard]] constexpr size_t housekeeping_user_bytes(size_t n) { return 81 + 12 * n; }  ///< version 1
+/// Version 2: version 1's fields, then the y and z models (if given) and the mounting (if given).
+[[nodiscard]] constexpr size_t housekeeping_v2_user_bytes(size_t n, bool axes_yz, bool mounted) {
+  return housekeeping_user_bytes(n) + 1 + (axes_yz ? 2 * (8 + 12 * n) : 0) + 1 + (mounted ? n : 0);
+}
 
 /// Encodes a complete frame: marker, primary header, CUC time, user data and CRC.
 [[nodiscard]] std::vector<std::uint8_t> encode(const ScienceFrame& frame);
