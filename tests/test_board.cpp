@@ -7,6 +7,8 @@
 #include <filesystem>
 #include <fstream>
 
+#include <nlohmann/json.hpp>
+
 #include "gyrofuse/core/board.hpp"
 #include "gyrofuse/core/fusion.hpp"
 #include "gyrofuse/core/identify.hpp"
@@ -161,7 +163,10 @@ TEST(ModelJson, PerAxisKeysAndMountingRoundTrip) {
   io::write_model(p, b, "test");
   const std::string text = slurp(p);
   EXPECT_NE(text.find("\"-y-x-z\""), std::string::npos);
-  EXPECT_NE(text.find("\"axes\""), std::string::npos);
+  const nlohmann::json written = nlohmann::json::parse(text);
+  EXPECT_TRUE(written["sigma_dps"].is_object());    // differs on z: {"x": [...], "y": [...], "z": [...]}
+  EXPECT_TRUE(written["rho_white"].is_object());    // differs on y
+  EXPECT_TRUE(written["q_bias_dps2"].is_array());   // shared: one list, as before
   const core::BoardModel back = io::read_model(p);
   for (int a = 0; a < 3; ++a) EXPECT_EQ(back.axis[static_cast<size_t>(a)], b.axis[static_cast<size_t>(a)]) << a;
   ASSERT_EQ(back.mounting.size(), 6u);
@@ -177,14 +182,20 @@ TEST(ModelJson, PerAxisKeysAndMountingRoundTrip) {
     return std::string("no error");
   };
   const std::string base =
-      R"("dt_s":0.01,"sigma_dps":[0.5,0.6],"q_bias_dps2":[1e-8,1e-8],"rho_white":0,"rho_bias":0,"rate_ar_coeff":1,)"
+      R"("dt_s":0.01,"q_bias_dps2":[1e-8,1e-8],"rho_bias":0,"rate_ar_coeff":1,)"
       R"("q_rate_dps2":1e-6,"p0_rate_dps2":1,"p0_bias_dps2":[0.01,0.01])";
-  EXPECT_NE(message("{" + base + R"(,"mounting":["+x+y+z","+x+x+z"]})").find("mounting[1]: '+x+x+z' is not a signed permutation"), std::string::npos);
-  EXPECT_NE(message("{" + base + R"(,"mounting":["+x+y+z"]})").find("mounting has 1 entries, the model has 2 gyros"), std::string::npos);
-  EXPECT_NE(message("{" + base + R"(,"axes":{"y":{"sigma_dps":[0.5]}}})").find("axis y: q_bias_dps2 has 2 entries, sigma_dps has 1"), std::string::npos);
-  EXPECT_NE(message("{" + base + R"(,"axes":{"w":{}}})").find("unknown key 'w'"), std::string::npos);
-  EXPECT_NE(message("{" + base + R"(,"axes":{"z":{"dt_s":1}}})").find("axes.z: unknown key 'dt_s'"), std::string::npos);
-  EXPECT_NE(message("{" + base + R"(,"mounting":[[[1,0,0],[0,1,0],[0,0,0]],"+x+y+z"]})").find("mounting[0] is singular"), std::string::npos);
+  const std::string shared = base + R"(,"sigma_dps":[0.5,0.6],"rho_white":0)";
+  EXPECT_NE(message("{" + shared + R"(,"mounting":["+x+y+z","+x+x+z"]})").find("mounting[1]: '+x+x+z' is not a signed permutation"), std::string::npos);
+  EXPECT_NE(message("{" + shared + R"(,"mounting":["+x+y+z"]})").find("mounting has 1 entries, the model has 2 gyros"), std::string::npos);
+  EXPECT_NE(message("{" + shared + R"(,"mounting":[[[1,0,0],[0,1,0],[0,0,0]],"+x+y+z"]})").find("mounting[0] is singular"), std::string::npos);
+  EXPECT_NE(message("{" + base + R"(,"rho_white":0,"sigma_dps":{"x":[0.5,0.6],"y":[0.5],"z":[0.5,0.6]}})").find("axis y: q_bias_dps2 has 2 entries, sigma_dps has 1"),
+            std::string::npos);
+  EXPECT_NE(message("{" + base + R"(,"sigma_dps":[0.5,0.6],"rho_white":{"x":0,"y":0,"z":0,"w":0}})").find("'rho_white': per-axis keys are x, y and z, not 'w'"),
+            std::string::npos);
+  EXPECT_NE(message("{" + base + R"(,"sigma_dps":[0.5,0.6],"rho_white":{"x":0,"y":0}})").find("the per-axis form needs x, y and z; z is missing"),
+            std::string::npos);
+  EXPECT_NE(message("{" + base + R"(,"sigma_dps":[0.5,0.6],"rho_white":{"x":0,"y":"a","z":0}})").find("'rho_white'.y must be a number"), std::string::npos);
+  EXPECT_EQ(message("{" + shared + "}"), "no error");  // an old file stays valid
 }
 
 // GIVEN an aligned array's samples and the same samples as four underside chips read them

@@ -251,7 +251,7 @@ TEST(Cli, TwoSidedBoardIdentifyThenReportGivesTheBlueBoundOnEveryAxis) {
   const nlohmann::json s = read_json(tmp("two_sided_report") + "/summary.json");
   for (const char* axis : {"x", "y", "z"}) {
     const double bound = s["theory"]["blue_bound_per_axis"][axis]["value"].get<double>();
-    const double truth_bound = blue_bound(t["axes"][axis]["sigma_dps"].get<std::vector<double>>(), t["rho_white"].get<double>());
+    const double truth_bound = blue_bound(t["sigma_dps"][axis].get<std::vector<double>>(), t["rho_white"].get<double>());
     EXPECT_NEAR(bound / truth_bound, 1.0, 0.03) << axis;  // identified sigmas are within about 1 %
     for (const auto& row : s["table2"]) {
       if (row["axis"] != axis || row["source"] != "blue") continue;

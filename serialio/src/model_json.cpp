@@ -17,34 +17,31 @@ using nlohmann::json;
 
 const std::set<std::string> kAxisKeys = {"sigma_dps", "q_bias_dps2",  "rho_white",    "rho_bias",
                                          "rate_ar_coeff", "q_rate_dps2", "p0_rate_dps2", "p0_bias_dps2"};
-const std::set<std::string> kBoardKeys = {"dt_s", "axes", "mounting"};
+const std::set<std::string> kBoardKeys = {"dt_s", "mounting"};
 const std::set<std::string> kDocumentedExtras = {"source", "uncertainty_1sigma", "comment"};
 constexpr const char* kAxisNames[] = {"x", "y", "z"};
 
-/// The object that holds `key` for one axis: the axis's own entry, else the top level.
-const json& holder(const json& top, const json* axis, const std::string& key) {
-  return axis && axis->contains(key) ? *axis : top;
+/// A key's value for axis a: the value itself, or its entry a of {"x": ..., "y": ..., "z": ...}.
+/// `place` receives where it was read, "file: 'key'" or "file: 'key'.y".
+const json& axis_value(const json& top, const std::string& key, int a, const std::string& file, std::string& place) {
+  place = fmt::format("{}: '{}'", file, key);
+  if (!top.contains(key)) throw_bad_input(fmt::format("{}: missing key '{}'", file, key));
+  const json& v = top.at(key);
+  if (!v.is_object()) return v;
+  for (const auto& [name, entry] : v.items())
+    if (name != "x" && name != "y" && name != "z")
+      throw_bad_input(fmt::format("{}: per-axis keys are x, y and z, not '{}'", place, name));
+  if (!v.contains(kAxisNames[a])) throw_bad_input(fmt::format("{}: the per-axis form needs x, y and z; {} is missing", place, kAxisNames[a]));
+  place += std::string(".") + kAxisNames[a];
+  return v.at(kAxisNames[a]);
 }
 
-/// Where a key was read: "file: 'key'" or "file: axes.y.key".
-std::string where(const std::string& file, const json* axis, int a, const std::string& key) {
-  return axis && axis->contains(key) ? fmt::format("{}: axes.{}.{}", file, kAxisNames[a], key) : fmt::format("{}: '{}'", file, key);
+double number(const json& v, const std::string& place) {
+  if (!v.is_number()) throw_bad_input(fmt::format("{} must be a number", place));
+  return v.get<double>();
 }
 
-[[noreturn]] void missing(const std::string& place) {
-  const auto colon = place.rfind(": ");
-  throw_bad_input(fmt::format("{}: missing key {}", place.substr(0, colon), place.substr(colon + 2)));
-}
-
-double number(const json& j, const std::string& key, const std::string& place) {
-  if (!j.contains(key)) missing(place);
-  if (!j.at(key).is_number()) throw_bad_input(fmt::format("{} must be a number", place));
-  return j.at(key).get<double>();
-}
-
-std::vector<double> number_list(const json& j, const std::string& key, const std::string& place) {
-  if (!j.contains(key)) missing(place);
-  const json& v = j.at(key);
+std::vector<double> number_list(const json& v, const std::string& place) {
   if (!v.is_array()) throw_bad_input(fmt::format("{} must be a list of numbers", place));
   std::vector<double> out;
   for (size_t i = 0; i < v.size(); ++i) {
@@ -54,28 +51,14 @@ std::vector<double> number_list(const json& j, const std::string& key, const std
   return out;
 }
 
-void check_keys(const json& j, const std::set<std::string>& allowed, const std::string& place) {
-  for (const auto& [key, value] : j.items())
-    if (!allowed.contains(key)) throw_bad_input(fmt::format("{}: unknown key '{}' (docs/model-json.md lists the keys)", place, key));
-}
-
-/// Axis a's model: each key from the axis's entry in `axes`, else from the top level.
+/// Axis a's model: each key as the file gives it for every axis, or its per-axis entry.
 core::ArrayModel read_axis(const json& top, int a, const std::string& file) {
-  const json* axis = nullptr;
-  if (top.contains("axes")) {
-    const json& axes = top.at("axes");
-    if (!axes.is_object()) throw_bad_input(fmt::format("{}: 'axes' must be an object with keys x, y, z", file));
-    check_keys(axes, {"x", "y", "z"}, file + ": axes");
-    if (axes.contains(kAxisNames[a])) {
-      axis = &axes.at(kAxisNames[a]);
-      if (!axis->is_object()) throw_bad_input(fmt::format("{}: axes.{} must be an object", file, kAxisNames[a]));
-      check_keys(*axis, kAxisKeys, fmt::format("{}: axes.{}", file, kAxisNames[a]));
-    }
-  }
-  auto num = [&](const std::string& key) { return number(holder(top, axis, key), key, where(file, axis, a, key)); };
-  auto list = [&](const std::string& key) { return number_list(holder(top, axis, key), key, where(file, axis, a, key)); };
+  std::string place;
+  auto num = [&](const std::string& key) { return number(axis_value(top, key, a, file, place), place); };
+  auto list = [&](const std::string& key) { return number_list(axis_value(top, key, a, file, place), place); };
   core::ArrayModel m;
-  m.dt_s = number(top, "dt_s", file + ": 'dt_s'");
+  if (!top.contains("dt_s")) throw_bad_input(fmt::format("{}: missing key 'dt_s'", file));
+  m.dt_s = number(top.at("dt_s"), file + ": 'dt_s'");
   m.sigma_dps = list("sigma_dps");
   m.q_bias_dps2 = list("q_bias_dps2");
   m.rho_white = num("rho_white");
@@ -121,7 +104,7 @@ json mounting_json(const core::Mounting& m) {
   return rows;
 }
 
-/// Each key of the axis models: at the top level when the three axes agree, else per axis.
+/// Each key of the axis models: one value when the three axes agree, else {"x", "y", "z"}.
 void put_axes(json& j, const core::BoardModel& b) {
   const auto put = [&](const std::string& key, auto get) {
     const auto x = get(b.axis[0]);
@@ -129,7 +112,7 @@ void put_axes(json& j, const core::BoardModel& b) {
       j[key] = x;
       return;
     }
-    for (int a = 0; a < 3; ++a) j["axes"][kAxisNames[a]][key] = get(b.axis[static_cast<size_t>(a)]);
+    for (int a = 0; a < 3; ++a) j[key][kAxisNames[a]] = get(b.axis[static_cast<size_t>(a)]);
   };
   put("sigma_dps", [](const core::ArrayModel& m) { return m.sigma_dps; });
   put("q_bias_dps2", [](const core::ArrayModel& m) { return m.q_bias_dps2; });

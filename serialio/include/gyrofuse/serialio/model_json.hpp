@@ -11,8 +11,8 @@
 
 namespace gyrofuse::io {
 
-/// Reads and validates model.json: each axis's model (a key in `axes.x|y|z` overrides the top
-/// level's) and the gyros' mounting. Unknown keys, wrong types, wrong list lengths and values
+/// Reads and validates model.json: each axis's model (a key is one value for every axis or
+/// {"x", "y", "z"}) and the gyros' mounting. Unknown keys, wrong types, wrong list lengths and values
 /// out of range are Error(kBadInput) naming the file, the axis and the key.
 [[nodiscard]] core::BoardModel read_model(const std::filesystem::path& path);
 
