@@ -196,6 +196,14 @@ void print_identification(const core::IdentifiedModel& id, bool detect_mounting)
                : detect_mounting       ? "; written into the model's mounting"
                                        : "; rerun with --detect-mounting to write it into the model");
   }
+  for (int a = 0; a < core::kBoardAxes; ++a) {
+    const core::SampleNoise& s = id.sample_noise[static_cast<size_t>(a)];
+    for (size_t i = 0; i < s.lag1_correlation.size(); ++i)
+      if (std::abs(s.lag1_correlation[i]) > 0.05)  // 8 sigma for the 27,500 samples of a 440 s test at 62.5 Hz
+        fmt::print("note: axis {} gyro {}: its samples are correlated (lag-1 r = {:.3f}); sigma_dps holds the first-difference "
+                   "level {:.4g} deg/s, the per-sample scatter is {:.4g} deg/s (docs/allan.md, \"Correlated samples\")\n",
+                   "xyz"[a], i + 1, s.lag1_correlation[i], id.model.axis[static_cast<size_t>(a)].sigma_dps[i], s.sigma_sample_dps[i]);
+  }
   if (id.hat[0].sigma_dps.empty()) return;
   fmt::print("N-cornered hat (motion included; sees only what the gyros do not share, the common mode needs the static segments):\n");
   for (int a = 0; a < core::kBoardAxes; ++a) {
@@ -228,7 +236,7 @@ void add_identify_command(CLI::App& app, Runner& run) {
     run = [o] {
       if (!o->mounting_model.empty()) o->identify.mounting = io::read_model(o->mounting_model).mounting;
       const core::IdentifiedModel id = io::identify_input(o->input, o->csv, o->identify);
-      io::write_model(o->out, id.model, "identify " + o->input, id.uncertainty);
+      io::write_identified_model(o->out, id, "identify " + o->input);
       fmt::print("identified {} gyros -> {}\n", id.model.gyro_count(), o->out);
       print_identification(id, o->identify.detect_mounting);
       return kOk;

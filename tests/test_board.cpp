@@ -306,3 +306,32 @@ TEST(NCorneredHat, RecoversEachGyroWhileTheRateMoves) {
   }
   EXPECT_TRUE(core::n_cornered_hat(std::span(d.samples_dps).first(2 * 1000), 2).sigma_dps.empty());
 }
+
+// GIVEN static samples that are not white (y_k = e_k + theta e_{k-1}, theta = -0.3, as a real
+// IMU's negative lag-1 correlation) WHEN identified THEN the lag-1 correlation reads
+// theta / (1 + theta^2) = -0.275, the per-sample scatter sqrt(1 + theta^2) sigma_e, and sigma_dps
+// the first-difference level sigma_sample sqrt(1 - r1), as docs/allan.md says it holds.
+TEST(IdentifyCorrelatedSamples, ReportsTheLagOneCorrelationAndWhichSigmaTheModelHolds) {
+  const double theta = -0.3, sigma_e = 0.05;
+  const size_t n = 3, count = 60000;
+  core::NormalSource normal(5);
+  std::vector<std::vector<double>> axes(3, std::vector<double>(count * n));
+  for (auto& axis : axes) {
+    std::vector<double> previous(n, 0.0);
+    for (size_t k = 0; k < count; ++k)
+      for (size_t i = 0; i < n; ++i) {
+        const double e = sigma_e * normal.next();
+        axis[k * n + i] = e + theta * previous[i];
+        previous[i] = e;
+      }
+  }
+  const core::IdentifiedModel id = core::identify_model(axes, 3, 0.01, {});
+  ASSERT_EQ(id.segments.size(), 1u);
+  for (size_t a = 0; a < 3; ++a)
+    for (size_t i = 0; i < n; ++i) {
+      const double r1 = id.sample_noise[a].lag1_correlation[i], s = id.sample_noise[a].sigma_sample_dps[i];
+      EXPECT_NEAR(r1, theta / (1 + theta * theta), 0.02) << a << i;  // 1-sigma about 0.005 for 60,000 samples
+      EXPECT_NEAR(s / (sigma_e * std::sqrt(1 + theta * theta)), 1.0, 0.02) << a << i;
+      EXPECT_NEAR(id.model.axis[a].sigma_dps[i] / (s * std::sqrt(1 - r1)), 1.0, 0.01) << a << i;
+    }
+}

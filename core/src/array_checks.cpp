@@ -125,6 +125,33 @@ HatEstimate n_cornered_hat(std::span<const double> y, int n) {
   return out;
 }
 
+SampleNoise sample_noise(const StaticSamples& board, const std::vector<StaticSegment>& rests, int axis) {
+  SampleNoise out;
+  for (int i = 0; i < board.gyros; ++i) {
+    const std::vector<double> y = board.channel(axis, i);
+    double ss = 0.0, lag = 0.0, dof = 0.0;
+    for (const StaticSegment& r : rests) {
+      double sum = 0.0, n = 0.0;
+      for (size_t k = r.first; k < r.last; ++k)
+        if (std::isfinite(y[k])) {
+          sum += y[k];
+          n += 1.0;
+        }
+      if (n < 2.0) continue;
+      const double mean = sum / n;
+      for (size_t k = r.first; k < r.last; ++k) {
+        if (!std::isfinite(y[k])) continue;
+        ss += (y[k] - mean) * (y[k] - mean);
+        if (k + 1 < r.last && std::isfinite(y[k + 1])) lag += (y[k] - mean) * (y[k + 1] - mean);
+      }
+      dof += n - 1.0;
+    }
+    out.sigma_sample_dps.push_back(dof > 0.0 ? std::sqrt(ss / dof) : NAN);
+    out.lag1_correlation.push_back(ss > 0.0 ? lag / ss : NAN);
+  }
+  return out;
+}
+
 std::vector<MountingCheck> check_mounting(const StaticSamples& board) {
   std::vector<MountingCheck> out;
   if (board.axes != kBoardAxes || board.gyros < 2) return out;

@@ -314,12 +314,14 @@ IdentifiedModel identify_model(const StaticSamples& chip, double dt_s, const Ide
     if (source == a) {
       AxisIdentification id = identify_axis(still, a, dt_s, o.q_rate_dps2);
       out.hat[static_cast<size_t>(a)] = n_cornered_hat(board.axis(a), chip.gyros);
+      out.sample_noise[static_cast<size_t>(a)] = sample_noise(board, out.segments, a);
       for (auto& ch : id.channels) out.channels.push_back(std::move(ch));
       out.model.axis[static_cast<size_t>(a)] = std::move(id.model);
       out.uncertainty[static_cast<size_t>(a)] = std::move(id.uncertainty);
     } else {
       out.model.axis[static_cast<size_t>(a)] = out.model.axis[static_cast<size_t>(source)];
       out.uncertainty[static_cast<size_t>(a)] = out.uncertainty[static_cast<size_t>(source)];
+      out.sample_noise[static_cast<size_t>(a)] = out.sample_noise[static_cast<size_t>(source)];
     }
   }
   if (std::any_of(mounting.begin(), mounting.end(), [](const Mounting& m) { return m != Mounting::Identity(); })) out.model.mounting = mounting;

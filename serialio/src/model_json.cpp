@@ -18,7 +18,7 @@ using nlohmann::json;
 const std::set<std::string> kAxisKeys = {"sigma_dps", "q_bias_dps2",  "rho_white",    "rho_bias",
                                          "rate_ar_coeff", "q_rate_dps2", "p0_rate_dps2", "p0_bias_dps2"};
 const std::set<std::string> kBoardKeys = {"dt_s", "mounting"};
-const std::set<std::string> kDocumentedExtras = {"source", "uncertainty_1sigma", "comment"};
+const std::set<std::string> kDocumentedExtras = {"source", "uncertainty_1sigma", "noise_at_sample_rate", "comment"};
 constexpr const char* kAxisNames[] = {"x", "y", "z"};
 
 /// A key's value for axis a: the value itself, or its entry a of {"x": ..., "y": ..., "z": ...}.
@@ -160,8 +160,8 @@ core::BoardModel read_model(const std::filesystem::path& path) {
   return b;
 }
 
-void write_model(const std::filesystem::path& path, const core::BoardModel& b, const std::string& source,
-                 const std::optional<std::array<core::IdentifiedModel::Uncertainty, 3>>& u) {
+namespace {
+json model_document(const core::BoardModel& b, const std::string& source) {
   json j;
   j["source"] = source;
   j["dt_s"] = b.dt_s();
@@ -170,8 +170,22 @@ void write_model(const std::filesystem::path& path, const core::BoardModel& b, c
     j["mounting"] = json::array();
     for (const core::Mounting& m : b.mounting) j["mounting"].push_back(mounting_json(m));
   }
-  if (u)
-    for (int a = 0; a < 3; ++a) j["uncertainty_1sigma"][kAxisNames[a]] = uncertainty_json((*u)[static_cast<size_t>(a)]);
+  return j;
+}
+}  // namespace
+
+void write_model(const std::filesystem::path& path, const core::BoardModel& b, const std::string& source) {
+  write_file_atomically(path, model_document(b, source).dump(2) + "\n");
+}
+
+void write_identified_model(const std::filesystem::path& path, const core::IdentifiedModel& id, const std::string& source) {
+  json j = model_document(id.model, source);
+  for (int a = 0; a < 3; ++a) {
+    const auto ax = static_cast<size_t>(a);
+    j["uncertainty_1sigma"][kAxisNames[a]] = uncertainty_json(id.uncertainty[ax]);
+    j["noise_at_sample_rate"][kAxisNames[a]] = {{"sigma_sample_dps", id.sample_noise[ax].sigma_sample_dps},
+                                                {"lag1_correlation", id.sample_noise[ax].lag1_correlation}};
+  }
   write_file_atomically(path, j.dump(2) + "\n");
 }
 

@@ -59,6 +59,15 @@ struct MountingCheck {
   bool determined = false;  ///< every axis moved enough to tell (correlation >= 0.5)
 };
 
+/// Each gyro's samples as they scatter within the rests of one axis: the per-sample 1-sigma
+/// about each rest's mean and the lag-1 autocorrelation r1. sigma_dps of the model is the
+/// first-difference level, sqrt(var(y(k+1) - y(k)) / 2) = sigma_sample sqrt(1 - r1): the
+/// per-sample sigma only for white samples (docs/allan.md, "Correlated samples").
+struct SampleNoise {
+  std::vector<double> sigma_sample_dps;
+  std::vector<double> lag1_correlation;
+};
+
 struct IdentifiedModel {
   BoardModel model;  ///< per board axis
   /// 1-sigma uncertainties of one axis's model parameters, same keys and units.
@@ -76,6 +85,7 @@ struct IdentifiedModel {
   std::vector<StaticSegment> segments;     ///< where the board rested (identified from these)
   double static_s = 0.0;                   ///< their total length
   std::array<HatEstimate, kBoardAxes> hat;  ///< from the whole capture, motion included
+  std::array<SampleNoise, kBoardAxes> sample_noise;  ///< within the rests
   std::vector<MountingCheck> mounting_checks;  ///< per gyro, of the board-frame readings
 };
 
@@ -97,6 +107,10 @@ struct StaticSamples {
   std::function<std::vector<double>(int axis)> axis;                 ///< sample-major [k * N + i]
   std::function<std::vector<double>(int axis, int gyro)> channel;    ///< [k]
 };
+
+/// Per gyro of one axis, from board-frame samples and the rests: the scatter about each rest's
+/// mean (n - rests degrees of freedom) and the lag-1 autocorrelation within rests.
+[[nodiscard]] SampleNoise sample_noise(const StaticSamples& board, const std::vector<StaticSegment>& rests, int axis);
 
 /// The mounting check of every gyro against gyro 0, from board-frame samples (3 axes); empty
 /// for one gyro or fewer than 3 axes.

@@ -18,8 +18,11 @@ namespace gyrofuse::io {
 
 /// Writes model.json; `source` says where the numbers come from ("simulate", "identify", ...).
 /// A key the three axes share is written once at the top level.
-void write_model(const std::filesystem::path& path, const core::BoardModel& model, const std::string& source,
-                 const std::optional<std::array<core::IdentifiedModel::Uncertainty, 3>>& uncertainty = std::nullopt);
+void write_model(const std::filesystem::path& path, const core::BoardModel& model, const std::string& source);
+
+/// The same for an identified model, with its per-axis `uncertainty_1sigma` and
+/// `noise_at_sample_rate` (the samples' scatter and lag-1 correlation within the rests).
+void write_identified_model(const std::filesystem::path& path, const core::IdentifiedModel& id, const std::string& source);
 
 /// Reads a simulation spec (assets/presets/*.json, docs/simulator.md).
 [[nodiscard]] core::SimulationSpec read_simulation_spec(const std::filesystem::path& path);
