@@ -159,7 +159,10 @@ GaussMarkovBank bias_instability_bank(double min_s, double max_s) {
   return bank;
 }
 
-std::string validate(const SimulationSpec& s) {
+namespace {
+
+/// The array-wide keys; empty when usable.
+std::string validate_array(const SimulationSpec& s) {
   std::ostringstream err;
   const int n = static_cast<int>(s.gyros.size());
   if (!(std::isfinite(s.rate_hz) && s.rate_hz > 0.0 && s.rate_hz <= 100000.0))
@@ -181,60 +184,51 @@ std::string validate(const SimulationSpec& s) {
     err << "latitude_deg must be in [-90, 90], got " << s.latitude_deg;
   else if (!(std::isfinite(s.clock_jitter_s) && s.clock_jitter_s >= 0.0 && s.clock_jitter_s <= 0.2 / s.rate_hz))
     err << "clock_jitter_s must be in [0, 0.2 / rate_hz] (stamps stay in order), got " << s.clock_jitter_s;
-  if (!err.str().empty()) return err.str();
-  for (int i = 0; i < n; ++i) {
-    const GyroNoiseSpec& g = s.gyros[static_cast<size_t>(i)];
-    for (size_t c = 0; c < 3; ++c) {
-      const double vals[] = {g.arw_deg_per_sqrt_h[c], g.bias_instability_deg_per_h[c], g.rrw_deg_per_h_per_sqrt_h[c]};
-      for (double v : vals)
-        if (!(std::isfinite(v) && v >= 0.0)) {
-          err << "gyros[" << i << "]: noise terms must be finite and >= 0";
-          return err.str();
-        }
-      if (!(g.arw_deg_per_sqrt_h[c] > 0.0)) {
-        err << "gyros[" << i << "].arw_deg_per_sqrt_h must be > 0 on every axis";
-        return err.str();
-      }
-      if (!(std::isfinite(g.scale_factor_ppm[c]) && std::abs(g.scale_factor_ppm[c]) <= 1e5) ||
-          !(std::isfinite(g.misalignment_deg[c]) && std::abs(g.misalignment_deg[c]) <= 10.0)) {
-        err << "gyros[" << i << "]: scale_factor_ppm must be within +-1e5 and misalignment_deg within +-10";
-        return err.str();
-      }
-    }
-    if (!is_signed_permutation(g.mounting)) {
-      err << "gyros[" << i << "].mounting must be a signed permutation (misalignment_deg gives small rotations)";
-      return err.str();
-    }
+  return err.str();
+}
+
+/// One chip's noise, errors and mounting; the message names gyros[i].
+std::string validate_gyro(const GyroNoiseSpec& g, std::size_t i) {
+  const std::string at = "gyros[" + std::to_string(i) + "]";
+  for (size_t c = 0; c < 3; ++c) {
+    for (double v : {g.arw_deg_per_sqrt_h[c], g.bias_instability_deg_per_h[c], g.rrw_deg_per_h_per_sqrt_h[c]})
+      if (!(std::isfinite(v) && v >= 0.0)) return at + ": noise terms must be finite and >= 0";
+    if (!(g.arw_deg_per_sqrt_h[c] > 0.0)) return at + ".arw_deg_per_sqrt_h must be > 0 on every axis";
+    if (!(std::isfinite(g.scale_factor_ppm[c]) && std::abs(g.scale_factor_ppm[c]) <= 1e5) ||
+        !(std::isfinite(g.misalignment_deg[c]) && std::abs(g.misalignment_deg[c]) <= 10.0))
+      return at + ": scale_factor_ppm must be within +-1e5 and misalignment_deg within +-10";
   }
-  for (size_t j = 0; j < s.motion.size(); ++j) {
-    const MotionSegment& m = s.motion[j];
-    if (!(std::isfinite(m.duration_s) && m.duration_s >= 0.0) || !std::isfinite(m.amplitude_dps) ||
-        !std::isfinite(m.frequency_hz) || m.frequency_hz < 0.0 || m.axes_mask == 0 || m.axes_mask > 7) {
-      err << "motion[" << j << "]: duration, amplitude, frequency or axes out of range";
-      return err.str();
-    }
-    if (m.kind == MotionKind::kPositions &&
-        !(m.poses >= 1 && m.poses <= 100000 && m.dwell_s > 0.0 && m.turn_s > 0.0 && std::isfinite(m.dwell_s) &&
-          std::isfinite(m.turn_s) && std::isfinite(m.turn_deg) && std::abs(m.turn_deg) <= 360.0)) {
-      err << "motion[" << j << "]: positions needs 1..100000 poses, dwell_s > 0, turn_s > 0 and |turn_deg| <= 360";
-      return err.str();
-    }
-    if (m.kind == MotionKind::kSteps && !(m.step_period_s > 0.0)) {
-      err << "motion[" << j << "].step_period_s must be > 0";
-      return err.str();
-    }
-    if (m.kind == MotionKind::kTable) {
-      if (m.table_t_s.size() < 2 || m.table_t_s.size() != m.table_rate_dps.size()) {
-        err << "motion[" << j << "]: the turntable table needs >= 2 rows of t_s, rate_dps";
-        return err.str();
-      }
-      for (size_t r = 1; r < m.table_t_s.size(); ++r)
-        if (!(m.table_t_s[r] > m.table_t_s[r - 1])) {
-          err << "motion[" << j << "]: turntable t_s must increase (row " << r + 1 << ")";
-          return err.str();
-        }
-    }
-  }
+  if (!is_signed_permutation(g.mounting)) return at + ".mounting must be a signed permutation (misalignment_deg gives small rotations)";
+  return {};
+}
+
+/// One motion segment; the message names motion[j].
+std::string validate_motion(const MotionSegment& m, std::size_t j) {
+  const std::string at = "motion[" + std::to_string(j) + "]";
+  if (!(std::isfinite(m.duration_s) && m.duration_s >= 0.0) || !std::isfinite(m.amplitude_dps) ||
+      !std::isfinite(m.frequency_hz) || m.frequency_hz < 0.0 || m.axes_mask == 0 || m.axes_mask > 7)
+    return at + ": duration, amplitude, frequency or axes out of range";
+  if (m.kind == MotionKind::kPositions &&
+      !(m.poses >= 1 && m.poses <= 100000 && m.dwell_s > 0.0 && m.turn_s > 0.0 && std::isfinite(m.dwell_s) &&
+        std::isfinite(m.turn_s) && std::isfinite(m.turn_deg) && std::abs(m.turn_deg) <= 360.0))
+    return at + ": positions needs 1..100000 poses, dwell_s > 0, turn_s > 0 and |turn_deg| <= 360";
+  if (m.kind == MotionKind::kSteps && !(m.step_period_s > 0.0)) return at + ".step_period_s must be > 0";
+  if (m.kind != MotionKind::kTable) return {};
+  if (m.table_t_s.size() < 2 || m.table_t_s.size() != m.table_rate_dps.size())
+    return at + ": the turntable table needs >= 2 rows of t_s, rate_dps";
+  for (size_t r = 1; r < m.table_t_s.size(); ++r)
+    if (!(m.table_t_s[r] > m.table_t_s[r - 1])) return at + ": turntable t_s must increase (row " + std::to_string(r + 1) + ")";
+  return {};
+}
+
+}  // namespace
+
+std::string validate(const SimulationSpec& s) {
+  if (std::string err = validate_array(s); !err.empty()) return err;
+  for (size_t i = 0; i < s.gyros.size(); ++i)
+    if (std::string err = validate_gyro(s.gyros[i], i); !err.empty()) return err;
+  for (size_t j = 0; j < s.motion.size(); ++j)
+    if (std::string err = validate_motion(s.motion[j], j); !err.empty()) return err;
   return {};
 }
 

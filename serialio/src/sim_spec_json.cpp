@@ -108,6 +108,75 @@ void read_turntable_csv(const std::filesystem::path& path, core::MotionSegment& 
     throw_bad_input(fmt::format("{}: a turntable profile needs at least 2 rows", path.string()));
 }
 
+namespace {
+
+/// One chip of the spec's `gyros` list; `where` names it in errors.
+core::GyroNoiseSpec read_gyro(const json& g, const std::string& where) {
+  check_keys(g, {"arw_deg_per_sqrt_h", "bias_instability_deg_per_h", "rrw_deg_per_h_per_sqrt_h", "bias_dps", "scale_factor_ppm",
+                 "misalignment_deg", "mounting"},
+             where);
+  core::GyroNoiseSpec spec;
+  get_per_axis(g, "arw_deg_per_sqrt_h", spec.arw_deg_per_sqrt_h, where);
+  get_per_axis(g, "bias_instability_deg_per_h", spec.bias_instability_deg_per_h, where);
+  get_per_axis(g, "rrw_deg_per_h_per_sqrt_h", spec.rrw_deg_per_h_per_sqrt_h, where);
+  get_per_axis(g, "scale_factor_ppm", spec.scale_factor_ppm, where);
+  get_per_axis(g, "misalignment_deg", spec.misalignment_deg, where);
+  if (g.contains("bias_dps")) {
+    if (!g["bias_dps"].is_array()) throw_bad_input(fmt::format("{}: bias_dps must list x, y, z", where));
+    get_per_axis(g, "bias_dps", spec.bias_dps, where);
+  }
+  if (g.contains("mounting")) {
+    std::string name;
+    get(g, "mounting", name, where);
+    const auto m = core::parse_mounting(name);
+    if (!m) throw_bad_input(fmt::format("{}: mounting '{}' is not a signed permutation such as \"+x+y+z\" or \"-y-x-z\"", where, name));
+    spec.mounting = *m;
+  }
+  return spec;
+}
+
+/// The positions keys; poses is read as a number first, so a huge value cannot overflow an int.
+void read_positions(const json& m, const std::string& where, core::MotionSegment& seg) {
+  double poses = seg.poses;
+  get(m, "poses", poses, where);
+  if (!(poses >= 1.0 && poses <= 100000.0 && poses == std::floor(poses)))
+    throw_bad_input(fmt::format("{}: poses must be a whole number in 1..100000", where));
+  seg.poses = static_cast<int>(poses);
+  get(m, "dwell_s", seg.dwell_s, where);
+  get(m, "turn_s", seg.turn_s, where);
+  get(m, "turn_deg", seg.turn_deg, where);
+}
+
+/// One segment of the spec's `motion` list; a table's CSV is relative to the spec file.
+core::MotionSegment read_motion(const json& m, const std::string& where, const std::filesystem::path& spec_path) {
+  check_keys(m, {"kind", "duration_s", "amplitude_dps", "frequency_hz", "end_frequency_hz", "step_period_s", "table_csv", "axes",
+                 "poses", "dwell_s", "turn_s", "turn_deg"},
+             where);
+  core::MotionSegment seg;
+  std::string kind = "static", table;
+  get(m, "kind", kind, where);
+  seg.kind = parse_kind(kind, where);
+  get(m, "duration_s", seg.duration_s, where);
+  get(m, "amplitude_dps", seg.amplitude_dps, where);
+  get(m, "frequency_hz", seg.frequency_hz, where);
+  get(m, "end_frequency_hz", seg.end_frequency_hz, where);
+  get(m, "step_period_s", seg.step_period_s, where);
+  read_positions(m, where, seg);
+  std::string axes = seg.kind == core::MotionKind::kPositions ? "xyz" : "x";
+  get(m, "axes", axes, where);
+  seg.axes_mask = parse_axes(axes, where);
+  get(m, "table_csv", table, where);
+  if (seg.kind == core::MotionKind::kTable) {
+    if (table.empty()) throw_bad_input(fmt::format("{}: kind table needs table_csv", where));
+    std::filesystem::path tp(table);
+    if (tp.is_relative()) tp = spec_path.parent_path() / tp;
+    read_turntable_csv(tp, seg);
+  }
+  return seg;
+}
+
+}  // namespace
+
 core::SimulationSpec read_simulation_spec(const std::filesystem::path& path) {
   const std::string file = path.string();
   const json j = parse_json_file(path);
@@ -127,68 +196,11 @@ core::SimulationSpec read_simulation_spec(const std::filesystem::path& path) {
   get(j, "latitude_deg", s.latitude_deg, file);
   get(j, "clock_jitter_s", s.clock_jitter_s, file);
   if (!j.contains("gyros") || !j["gyros"].is_array()) throw_bad_input(fmt::format("{}: 'gyros' must be a list", file));
-  for (size_t i = 0; i < j["gyros"].size(); ++i) {
-    const json& g = j["gyros"][i];
-    const std::string where = fmt::format("{}: gyros[{}]", file, i);
-    check_keys(g, {"arw_deg_per_sqrt_h", "bias_instability_deg_per_h", "rrw_deg_per_h_per_sqrt_h", "bias_dps",
-                   "scale_factor_ppm", "misalignment_deg", "mounting"},
-               where);
-    core::GyroNoiseSpec spec;
-    get_per_axis(g, "arw_deg_per_sqrt_h", spec.arw_deg_per_sqrt_h, where);
-    get_per_axis(g, "bias_instability_deg_per_h", spec.bias_instability_deg_per_h, where);
-    get_per_axis(g, "rrw_deg_per_h_per_sqrt_h", spec.rrw_deg_per_h_per_sqrt_h, where);
-    get_per_axis(g, "scale_factor_ppm", spec.scale_factor_ppm, where);
-    get_per_axis(g, "misalignment_deg", spec.misalignment_deg, where);
-    if (g.contains("bias_dps")) {
-      if (!g["bias_dps"].is_array()) throw_bad_input(fmt::format("{}: bias_dps must list x, y, z", where));
-      get_per_axis(g, "bias_dps", spec.bias_dps, where);
-    }
-    if (g.contains("mounting")) {
-      std::string name;
-      get(g, "mounting", name, where);
-      const auto m = core::parse_mounting(name);
-      if (!m) throw_bad_input(fmt::format("{}: mounting '{}' is not a signed permutation such as \"+x+y+z\" or \"-y-x-z\"", where, name));
-      spec.mounting = *m;
-    }
-    s.gyros.push_back(spec);
-  }
+  for (size_t i = 0; i < j["gyros"].size(); ++i) s.gyros.push_back(read_gyro(j["gyros"][i], fmt::format("{}: gyros[{}]", file, i)));
   if (j.contains("motion")) {
     if (!j["motion"].is_array()) throw_bad_input(fmt::format("{}: 'motion' must be a list", file));
-    for (size_t i = 0; i < j["motion"].size(); ++i) {
-      const json& m = j["motion"][i];
-      const std::string where = fmt::format("{}: motion[{}]", file, i);
-      check_keys(m, {"kind", "duration_s", "amplitude_dps", "frequency_hz", "end_frequency_hz", "step_period_s",
-                     "table_csv", "axes", "poses", "dwell_s", "turn_s", "turn_deg"},
-                 where);
-      core::MotionSegment seg;
-      std::string kind = "static", axes = "x", table;
-      get(m, "kind", kind, where);
-      seg.kind = parse_kind(kind, where);
-      get(m, "duration_s", seg.duration_s, where);
-      get(m, "amplitude_dps", seg.amplitude_dps, where);
-      get(m, "frequency_hz", seg.frequency_hz, where);
-      get(m, "end_frequency_hz", seg.end_frequency_hz, where);
-      get(m, "step_period_s", seg.step_period_s, where);
-      double poses = seg.poses;  // read as a number: a huge value must not overflow an int
-      get(m, "poses", poses, where);
-      if (!(poses >= 1.0 && poses <= 100000.0 && poses == std::floor(poses)))
-        throw_bad_input(fmt::format("{}: poses must be a whole number in 1..100000", where));
-      seg.poses = static_cast<int>(poses);
-      get(m, "dwell_s", seg.dwell_s, where);
-      get(m, "turn_s", seg.turn_s, where);
-      get(m, "turn_deg", seg.turn_deg, where);
-      if (seg.kind == core::MotionKind::kPositions) axes = "xyz";
-      get(m, "axes", axes, where);
-      seg.axes_mask = parse_axes(axes, where);
-      get(m, "table_csv", table, where);
-      if (seg.kind == core::MotionKind::kTable) {
-        if (table.empty()) throw_bad_input(fmt::format("{}: kind table needs table_csv", where));
-        std::filesystem::path tp(table);
-        if (tp.is_relative()) tp = path.parent_path() / tp;
-        read_turntable_csv(tp, seg);
-      }
-      s.motion.push_back(seg);
-    }
+    for (size_t i = 0; i < j["motion"].size(); ++i)
+      s.motion.push_back(read_motion(j["motion"][i], fmt::format("{}: motion[{}]", file, i), path));
   }
   if (const std::string err = core::validate(s); !err.empty()) throw_bad_input(fmt::format("{}: {}", file, err));
   return s;
