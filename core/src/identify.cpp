@@ -305,9 +305,12 @@ IdentifiedModel identify_model(const StaticSamples& chip, double dt_s, const Ide
   // turns from its axis's array mean.
   out.segments = common_static_segments(in_board_frame(chip, corrected_mounting(out.mounting_checks, o.mounting)), dt_s, o.segments);
   for (const StaticSegment& s : out.segments) out.static_s += static_cast<double>(s.last - s.first) * dt_s;
-  if (out.segments.empty())
-    throw std::invalid_argument("identify: the board never rests for " + std::to_string(o.segments.min_length_s) +
-                                " s on end; the white noise needs static segments of at least that length, 1000 samples in all");
+  if (out.segments.empty()) {
+    std::ostringstream e;
+    e << "identify: the board never rests for " << o.segments.min_length_s
+      << " s on end; the white noise needs static segments of at least that length, 1000 samples in all";
+    throw std::invalid_argument(e.str());
+  }
   const StaticSamples still = within(board, out.segments);
   for (int a = 0; a < kBoardAxes; ++a) {
     const int source = std::min(a, chip.axes - 1);  // a one-axis input serves every axis
