@@ -335,3 +335,21 @@ TEST(IdentifyCorrelatedSamples, ReportsTheLagOneCorrelationAndWhichSigmaTheModel
       EXPECT_NEAR(id.model.axis[a].sigma_dps[i] / (s * std::sqrt(1 - r1)), 1.0, 0.01) << a << i;
     }
 }
+
+// A board that never rests 10 s is refused, saying what capture identify needs.
+TEST(IdentifyMultiPosition, ABoardThatNeverRestsIsRefusedWithWhatItNeeds) {
+  core::SimulationSpec spec = eight_chip_board(false);
+  core::MotionSegment sine;
+  sine.kind = core::MotionKind::kSine;
+  sine.amplitude_dps = 20.0;
+  sine.frequency_hz = 0.2;
+  sine.axes_mask = 7;
+  spec.motion = {sine};
+  spec.duration_s = 120.0;
+  try {
+    (void)core::identify_model(simulate(spec).axes, 8, 1.0 / 62.5, {});
+    FAIL() << "identified a board that never rests";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("the board never rests for 10 s on end"), std::string::npos) << e.what();
+  }
+}
