@@ -51,6 +51,14 @@ struct ScienceFrame {
 enum class BoardMethod : std::uint8_t { kMean = 0, kBlue = 1, kKfSequential = 2, kKfBatch = 3, kKfDynamic = 4 };
 
 /// APID 0x101, every 10 s and at start-up: identity and the on-board fusion's own model.
+/// One board axis's part of the model in housekeeping version 2. At namespace scope: inside
+/// Housekeeping, std::optional would test it for default construction before its default
+/// member initializers are complete (clang refuses the emplace).
+struct HousekeepingAxisModel {
+  float rho_white = 0.0f, rho_bias = 0.0f;
+  std::vector<float> sigma_dps, q_bias_dps2, p0_bias_dps2;  ///< [N]
+};
+
 struct Housekeeping {
   std::uint16_t sequence = 0;
   double board_time_s = 0.0;
@@ -65,10 +73,7 @@ struct Housekeeping {
   /// Format version: 2 adds the fields below; 1 is still decoded (and written when asked).
   std::uint8_t version = 2;
   /// v2: the model of board axes y and z, where it differs from x's.
-  struct AxisModel {
-    float rho_white = 0.0f, rho_bias = 0.0f;
-    std::vector<float> sigma_dps, q_bias_dps2, p0_bias_dps2;  ///< [N]
-  };
+  using AxisModel = HousekeepingAxisModel;
   std::optional<std::array<AxisModel, 2>> axes_yz;
   /// v2: each gyro's mounting as a core::mounting_code; empty: every chip aligned.
   std::vector<std::uint8_t> mounting;
