@@ -109,15 +109,8 @@ void to_board_frame(std::span<const Mounting> mounting, int gyros, std::span<dou
   const auto n = static_cast<size_t>(gyros);
   for (size_t i = 0; i < mounting.size(); ++i) {
     const double chip[3] = {row[i], row[n + i], row[2 * n + i]};
-    for (size_t a = 0; a < 3; ++a) {
-      // Zero entries are skipped, so a permutation moves values exactly and a gap on one
-      // chip axis stays on the board axis that reads it.
-      double board = 0.0;
-      for (size_t c = 0; c < 3; ++c)
-        if (const double m = mounting[i](static_cast<Eigen::Index>(a), static_cast<Eigen::Index>(c)); m != 0.0)
-          board += m * chip[c];
-      row[a * n + i] = board;
-    }
+    for (size_t a = 0; a < 3; ++a)
+      row[a * n + i] = board_axis(mounting[i], static_cast<int>(a), [&chip](int c) { return chip[c]; });
   }
 }
 

@@ -105,13 +105,10 @@ Eigen::Matrix3d chip_from_board(const GyroNoiseSpec& g) {
   for (int c = 0; c < 3; ++c) a.row(c) *= 1.0 + g.scale_factor_ppm[static_cast<size_t>(c)] * 1e-6;
   return a;
 }
-/// Row c of A times the board rate, skipping zeros so an aligned chip reads (1 + s) omega_c
-/// exactly.
+/// Row c of A times the board rate (core::board_axis: zeros skipped, so an aligned chip reads
+/// (1 + s) omega_c exactly).
 double chip_rate(const Eigen::Matrix3d& a, size_t c, const Eigen::Vector3d& board_dps) {
-  double y = 0.0;
-  for (int b = 0; b < 3; ++b)
-    if (const double m = a(static_cast<Eigen::Index>(c), b); m != 0.0) y += m * board_dps[b];
-  return y;
+  return board_axis(a, static_cast<int>(c), [&board_dps](int b) { return board_dps[b]; });
 }
 }  // namespace
 

@@ -154,12 +154,7 @@ void SampleGrid::read(size_t slot, int axis, double* out) const {
 double SampleGrid::value_dps(size_t slot, int axis, int gyro) const {
   if (!present_[slot]) return kNan;
   if (mounting_.empty()) return raw_dps(slot, axis, gyro);
-  // Board axis `axis` from the chip's axes; zero entries skipped, so a permutation is exact.
-  const core::Mounting& m = mounting_[static_cast<size_t>(gyro)];
-  double v = 0.0;
-  for (int c = 0; c < 3; ++c)
-    if (m(axis, c) != 0.0) v += m(axis, c) * raw_dps(slot, c, gyro);
-  return v;
+  return core::board_axis(mounting_[static_cast<size_t>(gyro)], axis, [&](int c) { return raw_dps(slot, c, gyro); });
 }
 
 void SampleGrid::set_mounting(std::vector<core::Mounting> mounting) {

@@ -54,6 +54,17 @@ struct BoardModel {
 /// The inverse; nullopt for a byte that is not a code (p > 5).
 [[nodiscard]] std::optional<Mounting> mounting_from_code(std::uint8_t code);
 
+/// Board axis `axis` of one chip, row `axis` of m times the chip's three readings. Zero entries
+/// are skipped, so a signed permutation moves one value exactly and a gap on one chip axis stays
+/// on the board axis that reads it.
+template <typename ChipReading>
+[[nodiscard]] double board_axis(const Mounting& m, int axis, ChipReading chip_axis) {
+  double v = 0.0;
+  for (int c = 0; c < 3; ++c)
+    if (const double k = m(axis, c); k != 0.0) v += k * chip_axis(c);
+  return v;
+}
+
 /// Rotates one row of readings, laid out [a * gyros + i] for the chip axes a = x, y, z, into
 /// the board frame in place. A signed permutation only moves and negates values (exact).
 void to_board_frame(std::span<const Mounting> mounting, int gyros, std::span<double> row);
