@@ -11,7 +11,9 @@ add_library(gyrofuse_core
   src/identify.cpp
   src/array_checks.cpp
   src/running_allan.cpp
-  src/segments.cpp)
+  src/segments.cpp
+  src/smoother.cpp
+  src/ground_fusion.cpp)
 add_library(gyrofuse::core ALIAS gyrofuse_core)
 target_include_directories(gyrofuse_core PUBLIC include)
 target_link_libraries(gyrofuse_core PUBLIC Eigen3::Eigen)

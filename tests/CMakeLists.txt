@@ -26,7 +26,8 @@ add_executable(gyrofuse_tests
   test_live.cpp
   test_disk.cpp
   test_segments.cpp
-  test_board.cpp)
+  test_board.cpp
+  test_smoother.cpp)
 find_package(PNG REQUIRED)
 find_package(nlohmann_json 3.10 REQUIRED)
 find_package(fmt REQUIRED)

@@ -1,0 +1,154 @@
+#pragma once
+// Ground-only fusion (docs/fusion.md, "The ground reference"): rate models fitted to the whole
+// capture by maximum likelihood, and a fixed-interval Rauch-Tung-Striebel smoother of the rate
+// that uses both sides of every sample, in bounded memory.
+//
+// The array enters through its BLUE z = w^T y (w = R^-1 1 / 1^T R^-1 1). With D any (N-1) x N
+// difference matrix (D 1 = 0), y -> (z, D y) is invertible and cov(w^T n, D n) = w^T R D^T = 0,
+// so the likelihood factors into p(z | rate + w^T b) p(D y | D b): the differences carry no
+// rate. The smoother of z is therefore the exact posterior of the rate whenever the common bias
+// w^T b is a priori independent of the differential biases (equal drifts and priors, or
+// Q_b w and P_0 w proportional to 1), and drops only that prior link otherwise.
+#include <Eigen/Core>
+#include <cstddef>
+#include <functional>
+#include <span>
+#include <vector>
+
+#include "gyrofuse/core/model.hpp"
+
+namespace gyrofuse::core {
+
+/// Continuous white-noise jerk (the "Wiener process acceleration" model, Bar-Shalom, Li &
+/// Kirubarajan 2001, sec. 6.2.3): state [rate_dps, accel_dps_per_s],
+///   F = [1 dt; 0 1],  Q = q [dt^3/3 dt^2/2; dt^2/2 dt],  q = jerk PSD in deg^2/s^5.
+struct JerkRateSystem {
+  static constexpr int kStates = 2;
+  static constexpr int kRate = 0;
+  static constexpr int kAccel = 1;
+  using State = Eigen::Matrix<double, kStates, 1>;
+  using Cov = Eigen::Matrix<double, kStates, kStates>;
+
+  double dt_s = 0.01;
+  double p0_rate_dps2 = 1.0;
+  double p0_accel_dps2_per_s2 = 1.0e4;  ///< diffuse: (100 deg/s^2)^2
+
+  [[nodiscard]] Cov transition() const;
+  [[nodiscard]] Cov noise(double jerk_psd_deg2_per_s5) const;
+  [[nodiscard]] Cov prior() const;
+};
+
+/// The board's own rate model (paper eq. 1-4): omega(k+1) = a omega(k) + w, var(w) = q_rate.
+struct ArRateSystem {
+  static constexpr int kStates = 1;
+  static constexpr int kRate = 0;
+  using State = Eigen::Matrix<double, 1, 1>;
+  using Cov = Eigen::Matrix<double, 1, 1>;
+
+  double dt_s = 0.01;
+  double ar_coeff = 1.0;
+  double p0_rate_dps2 = 1.0;
+
+  [[nodiscard]] Cov transition() const { return Cov::Constant(ar_coeff); }
+  [[nodiscard]] Cov noise(double q_rate_dps2) const { return Cov::Constant(q_rate_dps2); }
+  [[nodiscard]] Cov prior() const { return Cov::Constant(p0_rate_dps2); }
+};
+
+/// The measurement model: z = rate + v, var(v) = var_dps2 (the BLUE's variance 1 / 1^T R^-1 1).
+struct RateMeasurement {
+  double var_dps2 = 0.0;
+};
+
+/// The process noise of each step: `constant`, or per_step[k] for the transition into step k.
+struct ProcessNoise {
+  double constant = 0.0;
+  std::span<const float> per_step;
+  [[nodiscard]] double at(std::size_t k) const { return per_step.empty() ? constant : per_step[k]; }
+};
+
+/// One smoothed step.
+struct SmoothedRate {
+  double rate_dps = 0.0;
+  double var_dps2 = 0.0;          ///< the smoothed variance of the rate, P_{k|n}[rate][rate]
+  double accel_dps_per_s = 0.0;   ///< the smoothed acceleration (0 for the AR rate model)
+};
+
+/// Receives the smoothed steps first .. first + block.size() - 1, in time order within a
+/// block and the blocks from the end of the capture to its start.
+using SmoothedBlockFn = std::function<void(std::size_t first, std::span<const SmoothedRate> block)>;
+
+/// Steps per checkpoint of the smoother: memory O(n / block + block).
+inline constexpr std::size_t kSmootherBlock = 4096;
+
+/// Fixed-interval RTS smoother (Rauch, Tung & Striebel 1965) of z_dps (NaN: no measurement at
+/// that step; the smoother still estimates it), x_0 ~ N(0, prior()). A forward Kalman filter
+/// keeps one checkpoint per `block` steps; the backward pass reruns each block from its
+/// checkpoint and smooths it, so no covariance history of the whole capture is held.
+/// Throws std::invalid_argument when a predicted covariance is not positive definite.
+template <typename System>
+void smooth_rate(const System& system, RateMeasurement measurement, ProcessNoise noise, std::span<const double> z_dps,
+                 const SmoothedBlockFn& visit, std::size_t block = kSmootherBlock);
+
+/// Log-likelihood of z under the forward filter, from its innovations:
+/// -1/2 sum (ln 2 pi S_k + nu_k^2 / S_k) (Schweppe 1965).
+template <typename System>
+[[nodiscard]] double innovation_log_likelihood(const System& system, RateMeasurement measurement, double process_noise,
+                                               std::span<const double> z_dps);
+
+/// A process noise fitted by maximum likelihood, with its 1-sigma from the observed information.
+struct ProcessNoiseFit {
+  double value = 0.0;              ///< jerk PSD (deg^2/s^5) or q_rate (deg^2/s^2 per step)
+  double ln_sigma = 0.0;           ///< 1-sigma of ln(value), 1 / sqrt(-d^2 l / d(ln q)^2)
+  double log_likelihood = 0.0;
+  bool at_bound = false;           ///< the maximum lies on the search range's edge
+};
+
+/// Maximises innovation_log_likelihood over ln q in [ln lo, ln hi]: a grid of one point per
+/// decade, then golden-section search in the best bracket to 1e-3 in ln q.
+template <typename System>
+[[nodiscard]] ProcessNoiseFit fit_process_noise(const System& system, RateMeasurement measurement,
+                                                std::span<const double> z_dps, double lo, double hi);
+
+/// The BLUE of one axis per step, z = w^T y, NaN where any reading is missing;
+/// samples_dps[k * N + i].
+[[nodiscard]] std::vector<double> blue_series(const ArrayModel& model, std::span<const double> samples_dps);
+
+/// The ground reference, `--method smoother`: the jerk model with a process noise fitted to
+/// every step of the capture (docs/fusion.md). Starting from the ML fit of one jerk PSD, each
+/// iteration smooths and sets q_k = max(da_k^2, mean of da^2 over +-window, floor) / dt, da_k
+/// the smoothed change of acceleration into step k: iteratively reweighted least squares for a
+/// scale-mixture (sparse) jerk prior, which lets the rate turn a corner within a step while it
+/// averages over tens of seconds where the board holds still.
+struct AdaptiveOptions {
+  int iterations = 6;                ///< smoothing passes before the final one
+  double window_s = 0.1;             ///< the local mean of da^2 that keeps smooth motion smooth
+  double longest_smoothing_s = 60.0; ///< floor: q_min = r dt (2 pi / longest)^4
+};
+
+/// What a ground smoother fitted, for the report.
+struct GroundFit {
+  ProcessNoiseFit single;            ///< the one jerk PSD of the capture (smoother-fixed)
+  double floor_deg2_per_s5 = 0.0;    ///< the adaptive smoother's q_min
+  double manoeuvre_fraction = 0.0;   ///< steps whose fitted q exceeds 100 x q_min
+};
+
+/// One axis through a ground smoother. rate/sigma per step; sigma^2 adds the common bias's
+/// prior variance w^T P_0 w + k w^T Q_b w, which no data can reduce.
+struct GroundSeries {
+  std::vector<double> rate_dps;
+  std::vector<double> sigma_dps;
+  GroundFit fit;
+};
+enum class GroundMethod { kSmoother, kSmootherFixed };
+[[nodiscard]] GroundSeries smooth_axis(const ArrayModel& model, GroundMethod method, std::span<const double> z_dps,
+                                       const AdaptiveOptions& options = {});
+
+/// The same, block by block in reverse (SmoothedBlockFn), for callers that only accumulate.
+GroundFit smooth_axis_blocks(const ArrayModel& model, GroundMethod method, std::span<const double> z_dps,
+                             const SmoothedBlockFn& visit, const AdaptiveOptions& options = {});
+
+/// The model's AR rate with q_rate fitted by ML on the BLUE series (`--fit-rate-model`), the
+/// best causal rate model of the board's form.
+[[nodiscard]] ProcessNoiseFit fit_rate_walk(const ArrayModel& model, std::span<const double> z_dps);
+
+}  // namespace gyrofuse::core

@@ -1,0 +1,138 @@
+// The ground reference over one axis of an array: the BLUE series, the fitted jerk model and
+// the adaptive process noise (docs/fusion.md, "The ground reference").
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <numbers>
+
+#include "gyrofuse/core/fusion.hpp"
+#include "gyrofuse/core/smoother.hpp"
+
+namespace gyrofuse::core {
+
+namespace {
+
+constexpr double kNan = std::numeric_limits<double>::quiet_NaN();
+// Search ranges of the ML fits, wide enough for any gyro of this class: a jerk PSD from a board
+// at rest to a shaker (deg^2/s^5), and a rate random walk per step (deg^2/s^2).
+constexpr double kJerkPsdLo = 1e-10, kJerkPsdHi = 1e10;
+constexpr double kRateWalkLo = 1e-16, kRateWalkHi = 1e4;
+
+double blue_var_dps2(const ArrayModel& model) {
+  const double s = blue_sigma_dps(model);
+  return s * s;
+}
+
+/// The common bias w^T b that no data can see: its prior variance at step k,
+/// w^T P_0 w + k w^T Q_b w.
+struct CommonBias {
+  double p0_dps2 = 0.0, q_dps2 = 0.0;
+  explicit CommonBias(const ArrayModel& m) {
+    const Eigen::VectorXd w = FuserFactory(m, {Method::kBlue, false}).blue_weights();
+    const Eigen::VectorXd p0 = Eigen::Map<const Eigen::VectorXd>(m.p0_bias_dps2.data(), m.gyro_count());
+    p0_dps2 = w.dot(p0.cwiseProduct(w));
+    q_dps2 = w.dot(bias_increment_covariance(m) * w);
+  }
+  [[nodiscard]] double var_dps2(std::size_t k) const { return p0_dps2 + static_cast<double>(k) * q_dps2; }
+};
+
+/// q_k = max(d2_k, mean of d2 over k +- half, floor), d2_k = da_k^2 / dt: the reweighting step
+/// of the adaptive smoother, with a running window sum.
+void reweight(std::span<const float> d2, std::size_t half, double floor, std::span<float> q) {
+  const std::size_t n = d2.size();
+  double sum = 0.0;
+  for (std::size_t j = 0; j < std::min(n, half); ++j) sum += d2[j];
+  for (std::size_t k = 0; k < n; ++k) {
+    if (k + half < n) sum += d2[k + half];
+    if (k > half) sum -= d2[k - half - 1];
+    const std::size_t lo = k > half ? k - half : 0, hi = std::min(n, k + half + 1);
+    const double mean = std::max(0.0, sum) / static_cast<double>(hi - lo);
+    q[k] = static_cast<float>(std::max({static_cast<double>(d2[k]), mean, floor}));
+  }
+}
+
+/// One smoothing pass that keeps only d2_k = (a_k - a_{k-1})^2 / dt.
+void acceleration_changes(const JerkRateSystem& system, RateMeasurement m, std::span<const float> q, std::span<const double> z,
+                          std::span<float> d2) {
+  double after = kNan;  // the smoothed acceleration at the step after the block
+  smooth_rate(system, m, ProcessNoise{0.0, q}, z, [&](std::size_t first, std::span<const SmoothedRate> block) {
+    const std::size_t last = first + block.size() - 1;
+    if (last + 1 < z.size()) {
+      const double da = after - block.back().accel_dps_per_s;
+      d2[last + 1] = static_cast<float>(da * da / system.dt_s);
+    }
+    for (std::size_t j = 1; j < block.size(); ++j) {
+      const double da = block[j].accel_dps_per_s - block[j - 1].accel_dps_per_s;
+      d2[first + j] = static_cast<float>(da * da / system.dt_s);
+    }
+    after = block.front().accel_dps_per_s;
+  });
+  if (!d2.empty()) d2[0] = 0.0f;
+}
+
+}  // namespace
+
+std::vector<double> blue_series(const ArrayModel& model, std::span<const double> samples_dps) {
+  const Eigen::VectorXd w = FuserFactory(model, {Method::kBlue, false}).blue_weights();
+  const std::size_t n = static_cast<std::size_t>(model.gyro_count());
+  std::vector<double> z(samples_dps.size() / n);
+  for (std::size_t k = 0; k < z.size(); ++k) {
+    double v = 0.0;
+    for (std::size_t i = 0; i < n; ++i) v += w[static_cast<Eigen::Index>(i)] * samples_dps[k * n + i];
+    z[k] = std::isfinite(v) ? v : kNan;
+  }
+  return z;
+}
+
+GroundFit smooth_axis_blocks(const ArrayModel& model, GroundMethod method, std::span<const double> z_dps, const SmoothedBlockFn& visit,
+                             const AdaptiveOptions& options) {
+  const JerkRateSystem system{model.dt_s, model.p0_rate_dps2};
+  const RateMeasurement measurement{blue_var_dps2(model)};
+  const CommonBias bias(model);
+  GroundFit fit;
+  fit.single = fit_process_noise(system, measurement, z_dps, kJerkPsdLo, kJerkPsdHi);
+  fit.floor_deg2_per_s5 = measurement.var_dps2 * model.dt_s * std::pow(2.0 * std::numbers::pi / options.longest_smoothing_s, 4);
+  std::vector<float> q;
+  if (method == GroundMethod::kSmoother) {
+    q.assign(z_dps.size(), static_cast<float>(std::max(fit.single.value, fit.floor_deg2_per_s5)));
+    std::vector<float> d2(z_dps.size());
+    const auto half = static_cast<std::size_t>(std::lround(options.window_s / model.dt_s));
+    for (int it = 0; it < options.iterations; ++it) {
+      acceleration_changes(system, measurement, q, z_dps, d2);
+      reweight(d2, half, fit.floor_deg2_per_s5, q);
+    }
+    const auto busy = std::count_if(q.begin(), q.end(), [&](float v) { return v > 100.0 * fit.floor_deg2_per_s5; });
+    fit.manoeuvre_fraction = q.empty() ? 0.0 : static_cast<double>(busy) / static_cast<double>(q.size());
+  }
+  const ProcessNoise noise{fit.single.value, q};
+  std::vector<SmoothedRate> with_bias;
+  smooth_rate(system, measurement, noise, z_dps, [&](std::size_t first, std::span<const SmoothedRate> block) {
+    with_bias.assign(block.begin(), block.end());
+    for (std::size_t j = 0; j < block.size(); ++j) with_bias[j].var_dps2 += bias.var_dps2(first + j);
+    visit(first, with_bias);
+  });
+  return fit;
+}
+
+GroundSeries smooth_axis(const ArrayModel& model, GroundMethod method, std::span<const double> z_dps, const AdaptiveOptions& options) {
+  GroundSeries out;
+  out.rate_dps.resize(z_dps.size());
+  out.sigma_dps.resize(z_dps.size());
+  out.fit = smooth_axis_blocks(
+      model, method, z_dps,
+      [&](std::size_t first, std::span<const SmoothedRate> block) {
+        for (std::size_t j = 0; j < block.size(); ++j) {
+          out.rate_dps[first + j] = block[j].rate_dps;
+          out.sigma_dps[first + j] = std::sqrt(block[j].var_dps2);
+        }
+      },
+      options);
+  return out;
+}
+
+ProcessNoiseFit fit_rate_walk(const ArrayModel& model, std::span<const double> z_dps) {
+  const ArRateSystem system{model.dt_s, model.rate_ar_coeff, model.p0_rate_dps2};
+  return fit_process_noise(system, RateMeasurement{blue_var_dps2(model)}, z_dps, kRateWalkLo, kRateWalkHi);
+}
+
+}  // namespace gyrofuse::core

@@ -1,0 +1,201 @@
+// The fixed-interval RTS smoother over checkpointed blocks, and the ML fit of a process noise
+// (docs/fusion.md, "The ground reference").
+#include "gyrofuse/core/smoother.hpp"
+
+#include <Eigen/Cholesky>
+#include <algorithm>
+#include <cmath>
+#include <numbers>
+#include <stdexcept>
+#include <string>
+
+namespace gyrofuse::core {
+
+JerkRateSystem::Cov JerkRateSystem::transition() const {
+  Cov f;
+  f << 1.0, dt_s, 0.0, 1.0;
+  return f;
+}
+
+JerkRateSystem::Cov JerkRateSystem::noise(double jerk_psd_deg2_per_s5) const {
+  Cov q;
+  q << dt_s * dt_s * dt_s / 3.0, dt_s * dt_s / 2.0, dt_s * dt_s / 2.0, dt_s;
+  return jerk_psd_deg2_per_s5 * q;
+}
+
+JerkRateSystem::Cov JerkRateSystem::prior() const {
+  Cov p = Cov::Zero();
+  p(kRate, kRate) = p0_rate_dps2;
+  p(kAccel, kAccel) = p0_accel_dps2_per_s2;
+  return p;
+}
+
+namespace {
+
+/// The forward Kalman filter of one system, one step at a time.
+template <typename System>
+class ForwardFilter {
+ public:
+  using State = typename System::State;
+  using Cov = typename System::Cov;
+
+  ForwardFilter(const System& system, RateMeasurement measurement, ProcessNoise noise)
+      : f_(system.transition()), unit_q_(system.noise(1.0)), r_(measurement.var_dps2), noise_(noise) {}
+
+  /// Predicts into step k (k > 0) with q_k.
+  void predict(std::size_t k, State& x, Cov& p) const {
+    x = f_ * x;
+    p = f_ * p * f_.transpose() + noise_.at(k) * unit_q_;
+  }
+  /// Updates with z (skipped when z is NaN); returns the innovation's log-likelihood term.
+  double update(double z, State& x, Cov& p) const {
+    if (!std::isfinite(z)) return 0.0;
+    const double s = p(System::kRate, System::kRate) + r_;
+    const double nu = z - x[System::kRate];
+    const State gain = p.col(System::kRate) / s;
+    x += gain * nu;
+    p -= gain * p.row(System::kRate);
+    p = 0.5 * (p + p.transpose()).eval();
+    return -0.5 * (std::log(2.0 * std::numbers::pi * s) + nu * nu / s);
+  }
+  [[nodiscard]] const Cov& transition() const { return f_; }
+  [[nodiscard]] Cov noise(std::size_t k) const { return noise_.at(k) * unit_q_; }
+
+ private:
+  Cov f_, unit_q_;
+  double r_;
+  ProcessNoise noise_;
+};
+
+/// The filtered estimate after one step.
+template <typename System>
+struct Filtered {
+  typename System::State x;
+  typename System::Cov p;
+};
+
+/// One RTS step (Rauch, Tung & Striebel 1965): smoothed k from filtered k and smoothed k + 1,
+///   M = F P F^T + Q,  G = P F^T M^-1,  x_s = x + G (x_s' - F x),  P_s = P + G (P_s' - M) G^T.
+template <typename System>
+Filtered<System> rts_step(const ForwardFilter<System>& filter, std::size_t k, const Filtered<System>& filtered,
+                          const Filtered<System>& next_smoothed) {
+  using Cov = typename System::Cov;
+  const Cov& f = filter.transition();
+  const Cov m = f * filtered.p * f.transpose() + filter.noise(k + 1);
+  const Eigen::LLT<Cov> llt(m);
+  if (llt.info() != Eigen::Success)
+    throw std::invalid_argument("smoother: the predicted covariance at step " + std::to_string(k + 1) + " is not positive definite");
+  const Cov gain = llt.solve(f * filtered.p).transpose();
+  Filtered<System> s;
+  s.x = filtered.x + gain * (next_smoothed.x - f * filtered.x);
+  s.p = filtered.p + gain * (next_smoothed.p - m) * gain.transpose();
+  s.p = 0.5 * (s.p + s.p.transpose()).eval();
+  return s;
+}
+
+template <typename System>
+SmoothedRate smoothed_rate(const Filtered<System>& s) {
+  SmoothedRate out;
+  out.rate_dps = s.x[System::kRate];
+  out.var_dps2 = s.p(System::kRate, System::kRate);
+  if constexpr (System::kStates > 1) out.accel_dps_per_s = s.x[JerkRateSystem::kAccel];
+  return out;
+}
+
+/// Forward pass: the filtered estimate before every block's first step (after the step before).
+template <typename System>
+std::vector<Filtered<System>> checkpoints(const System& system, const ForwardFilter<System>& filter, std::span<const double> z,
+                                          std::size_t block) {
+  std::vector<Filtered<System>> out;
+  Filtered<System> e{System::State::Zero(), system.prior()};
+  for (std::size_t k = 0; k < z.size(); ++k) {
+    if (k % block == 0) out.push_back(e);
+    if (k > 0) filter.predict(k, e.x, e.p);
+    (void)filter.update(z[k], e.x, e.p);
+  }
+  return out;
+}
+
+}  // namespace
+
+template <typename System>
+void smooth_rate(const System& system, RateMeasurement measurement, ProcessNoise noise, std::span<const double> z_dps,
+                 const SmoothedBlockFn& visit, std::size_t block_steps) {
+  if (block_steps == 0) throw std::invalid_argument("smoother: a block of 0 steps");
+  const ForwardFilter<System> filter(system, measurement, noise);
+  const std::vector<Filtered<System>> starts = checkpoints(system, filter, z_dps, block_steps);
+  std::vector<Filtered<System>> block(block_steps);
+  std::vector<SmoothedRate> out(block_steps);
+  Filtered<System> next{System::State::Zero(), System::Cov::Zero()};  // the smoothed step after the block
+  for (std::size_t b = starts.size(); b-- > 0;) {
+    const std::size_t first = b * block_steps, count = std::min(block_steps, z_dps.size() - first);
+    Filtered<System> e = starts[b];
+    for (std::size_t j = 0; j < count; ++j) {
+      if (first + j > 0) filter.predict(first + j, e.x, e.p);
+      (void)filter.update(z_dps[first + j], e.x, e.p);
+      block[j] = e;
+    }
+    for (std::size_t j = count; j-- > 0;) {
+      const bool last = first + j + 1 == z_dps.size();
+      next = last ? block[j] : rts_step(filter, first + j, block[j], next);
+      out[j] = smoothed_rate(next);
+    }
+    visit(first, std::span<const SmoothedRate>(out.data(), count));
+  }
+}
+
+template <typename System>
+double innovation_log_likelihood(const System& system, RateMeasurement measurement, double process_noise,
+                                 std::span<const double> z_dps) {
+  const ForwardFilter<System> filter(system, measurement, ProcessNoise{process_noise, {}});
+  typename System::State x = System::State::Zero();
+  typename System::Cov p = system.prior();
+  double ll = 0.0;
+  for (std::size_t k = 0; k < z_dps.size(); ++k) {
+    if (k > 0) filter.predict(k, x, p);
+    ll += filter.update(z_dps[k], x, p);
+  }
+  return ll;
+}
+
+template <typename System>
+ProcessNoiseFit fit_process_noise(const System& system, RateMeasurement measurement, std::span<const double> z_dps,
+                                  double lo, double hi) {
+  if (!(lo > 0.0 && hi > lo)) throw std::invalid_argument("fit_process_noise: needs 0 < lo < hi");
+  const auto ll = [&](double ln_q) { return innovation_log_likelihood(system, measurement, std::exp(ln_q), z_dps); };
+  const double a = std::log(lo), b = std::log(hi), decade = std::log(10.0);
+  const int points = static_cast<int>(std::ceil((b - a) / decade)) + 1;
+  int best = 0;
+  double best_ll = -INFINITY;
+  for (int i = 0; i < points; ++i)
+    if (const double v = ll(std::min(b, a + i * decade)); v > best_ll) best_ll = v, best = i;
+  // Golden-section search in the bracket around the best grid point.
+  const double phi = (std::sqrt(5.0) - 1.0) / 2.0;
+  double left = std::max(a, a + (best - 1) * decade), right = std::min(b, a + (best + 1) * decade);
+  double x1 = right - phi * (right - left), x2 = left + phi * (right - left), f1 = ll(x1), f2 = ll(x2);
+  while (right - left > 1e-3) {
+    if (f1 < f2) left = x1, x1 = x2, f1 = f2, x2 = left + phi * (right - left), f2 = ll(x2);
+    else right = x2, x2 = x1, f2 = f1, x1 = right - phi * (right - left), f1 = ll(x1);
+  }
+  ProcessNoiseFit fit;
+  const double ln_q = 0.5 * (left + right), h = 0.1;
+  fit.value = std::exp(ln_q);
+  fit.log_likelihood = ll(ln_q);
+  const double curvature = (ll(ln_q + h) - 2.0 * fit.log_likelihood + ll(ln_q - h)) / (h * h);
+  fit.ln_sigma = curvature < 0.0 ? 1.0 / std::sqrt(-curvature) : INFINITY;
+  fit.at_bound = ln_q - a < 0.05 || b - ln_q < 0.05;
+  return fit;
+}
+
+template void smooth_rate<JerkRateSystem>(const JerkRateSystem&, RateMeasurement, ProcessNoise, std::span<const double>,
+                                          const SmoothedBlockFn&, std::size_t);
+template void smooth_rate<ArRateSystem>(const ArRateSystem&, RateMeasurement, ProcessNoise, std::span<const double>,
+                                        const SmoothedBlockFn&, std::size_t);
+template double innovation_log_likelihood<JerkRateSystem>(const JerkRateSystem&, RateMeasurement, double, std::span<const double>);
+template double innovation_log_likelihood<ArRateSystem>(const ArRateSystem&, RateMeasurement, double, std::span<const double>);
+template ProcessNoiseFit fit_process_noise<JerkRateSystem>(const JerkRateSystem&, RateMeasurement, std::span<const double>, double,
+                                                           double);
+template ProcessNoiseFit fit_process_noise<ArRateSystem>(const ArRateSystem&, RateMeasurement, std::span<const double>, double,
+                                                         double);
+
+}  // namespace gyrofuse::core
