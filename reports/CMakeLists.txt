@@ -11,6 +11,7 @@ add_library(gyrofuse_reports
   src/statistics.cpp
   src/references.cpp
   src/fusion_lanes.cpp
+  src/ground_lanes.cpp
   src/analyse.cpp
   src/metrics.cpp
   src/summary_json.cpp

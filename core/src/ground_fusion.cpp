@@ -85,12 +85,16 @@ std::vector<double> blue_series(const ArrayModel& model, std::span<const double>
 }
 
 GroundFit smooth_axis_blocks(const ArrayModel& model, GroundMethod method, std::span<const double> z_dps, const SmoothedBlockFn& visit,
-                             const AdaptiveOptions& options) {
+                             const GroundOptions& options) {
+  if (options.iterations < 0 || !(options.window_s >= 0.0) || !(options.longest_smoothing_s > 0.0) ||
+      (options.jerk_psd_deg2_per_s5 && !(*options.jerk_psd_deg2_per_s5 > 0.0 && std::isfinite(*options.jerk_psd_deg2_per_s5))))
+    throw std::invalid_argument("smoother: iterations >= 0, window_s >= 0, longest_smoothing_s > 0 and a finite jerk PSD > 0 are needed");
   const JerkRateSystem system{model.dt_s, model.p0_rate_dps2};
   const RateMeasurement measurement{blue_var_dps2(model)};
   const CommonBias bias(model);
   GroundFit fit;
-  fit.single = fit_process_noise(system, measurement, z_dps, kJerkPsdLo, kJerkPsdHi);
+  if (options.jerk_psd_deg2_per_s5) fit.single.value = *options.jerk_psd_deg2_per_s5;
+  else fit.single = fit_process_noise(system, measurement, z_dps, kJerkPsdLo, kJerkPsdHi);
   fit.floor_deg2_per_s5 = measurement.var_dps2 * model.dt_s * std::pow(2.0 * std::numbers::pi / options.longest_smoothing_s, 4);
   std::vector<float> q;
   if (method == GroundMethod::kSmoother) {
@@ -114,7 +118,7 @@ GroundFit smooth_axis_blocks(const ArrayModel& model, GroundMethod method, std::
   return fit;
 }
 
-GroundSeries smooth_axis(const ArrayModel& model, GroundMethod method, std::span<const double> z_dps, const AdaptiveOptions& options) {
+GroundSeries smooth_axis(const ArrayModel& model, GroundMethod method, std::span<const double> z_dps, const GroundOptions& options) {
   GroundSeries out;
   out.rate_dps.resize(z_dps.size());
   out.sigma_dps.resize(z_dps.size());

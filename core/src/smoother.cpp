@@ -2,7 +2,7 @@
 // (docs/fusion.md, "The ground reference").
 #include "gyrofuse/core/smoother.hpp"
 
-#include <Eigen/Cholesky>
+#include <Eigen/LU>
 #include <algorithm>
 #include <cmath>
 #include <numbers>
@@ -40,29 +40,33 @@ class ForwardFilter {
   using Cov = typename System::Cov;
 
   ForwardFilter(const System& system, RateMeasurement measurement, ProcessNoise noise)
-      : f_(system.transition()), unit_q_(system.noise(1.0)), r_(measurement.var_dps2), noise_(noise) {}
+      : system_(system), r_(measurement.var_dps2), noise_(noise) {}
 
   /// Predicts into step k (k > 0) with q_k.
-  void predict(std::size_t k, State& x, Cov& p) const {
-    x = f_ * x;
-    p = f_ * p * f_.transpose() + noise_.at(k) * unit_q_;
-  }
-  /// Updates with z (skipped when z is NaN); returns the innovation's log-likelihood term.
-  double update(double z, State& x, Cov& p) const {
+  void predict(std::size_t k, State& x, Cov& p) const { system_.predict(x, p, noise_.at(k)); }
+  /// Updates with z (skipped when z is NaN): K = P h / S, h = e_rate, S = h^T P h + r; P is
+  /// downdated on its lower triangle and mirrored, so it stays exactly symmetric. Returns S
+  /// (0 when skipped) and sets nu, for the likelihood.
+  double update(double z, State& x, Cov& p, double& nu) const {
     if (!std::isfinite(z)) return 0.0;
     const double s = p(System::kRate, System::kRate) + r_;
-    const double nu = z - x[System::kRate];
+    nu = z - x[System::kRate];
     const State gain = p.col(System::kRate) / s;
+    const State ph = p.col(System::kRate);
     x += gain * nu;
-    p -= gain * p.row(System::kRate);
-    p = 0.5 * (p + p.transpose()).eval();
-    return -0.5 * (std::log(2.0 * std::numbers::pi * s) + nu * nu / s);
+    for (int c = 0; c < System::kStates; ++c)
+      for (int r = c; r < System::kStates; ++r) p(c, r) = p(r, c) = p(r, c) - gain[r] * ph[c];
+    return s;
   }
-  [[nodiscard]] const Cov& transition() const { return f_; }
-  [[nodiscard]] Cov noise(std::size_t k) const { return noise_.at(k) * unit_q_; }
+  double update(double z, State& x, Cov& p) const {
+    double nu = 0.0;
+    return update(z, x, p, nu);
+  }
+  [[nodiscard]] const System& system() const { return system_; }
+  [[nodiscard]] double noise_at(std::size_t k) const { return noise_.at(k); }
 
  private:
-  Cov f_, unit_q_;
+  System system_;
   double r_;
   ProcessNoise noise_;
 };
@@ -74,22 +78,36 @@ struct Filtered {
   typename System::Cov p;
 };
 
+/// M^-1 B for a symmetric 1 x 1 or 2 x 2 M, checked positive definite (Sylvester's criterion):
+/// the closed form of the Cholesky solve for these sizes.
+template <typename Cov>
+Cov spd_solve(const Cov& m, const Cov& b, std::size_t step) {
+  const double det = m.determinant();
+  if (!(m(0, 0) > 0.0 && det > 0.0))
+    throw std::invalid_argument("smoother: the predicted covariance at step " + std::to_string(step) + " is not positive definite");
+  if constexpr (Cov::RowsAtCompileTime == 1) {
+    return b / m(0, 0);
+  } else {
+    Cov adj;
+    adj << m(1, 1), -m(0, 1), -m(1, 0), m(0, 0);
+    return (adj * b) / det;
+  }
+}
+
 /// One RTS step (Rauch, Tung & Striebel 1965): smoothed k from filtered k and smoothed k + 1,
 ///   M = F P F^T + Q,  G = P F^T M^-1,  x_s = x + G (x_s' - F x),  P_s = P + G (P_s' - M) G^T.
 template <typename System>
 Filtered<System> rts_step(const ForwardFilter<System>& filter, std::size_t k, const Filtered<System>& filtered,
                           const Filtered<System>& next_smoothed) {
   using Cov = typename System::Cov;
-  const Cov& f = filter.transition();
-  const Cov m = f * filtered.p * f.transpose() + filter.noise(k + 1);
-  const Eigen::LLT<Cov> llt(m);
-  if (llt.info() != Eigen::Success)
-    throw std::invalid_argument("smoother: the predicted covariance at step " + std::to_string(k + 1) + " is not positive definite");
-  const Cov gain = llt.solve(f * filtered.p).transpose();
+  Filtered<System> predicted = filtered;
+  filter.system().predict(predicted.x, predicted.p, filter.noise_at(k + 1));
+  const Cov f = filter.system().transition();
+  const Cov gain = spd_solve<Cov>(predicted.p, f * filtered.p, k + 1).transpose();
   Filtered<System> s;
-  s.x = filtered.x + gain * (next_smoothed.x - f * filtered.x);
-  s.p = filtered.p + gain * (next_smoothed.p - m) * gain.transpose();
-  s.p = 0.5 * (s.p + s.p.transpose()).eval();
+  s.x = filtered.x + gain * (next_smoothed.x - predicted.x);
+  const Cov correction = gain * (next_smoothed.p - predicted.p) * gain.transpose();
+  s.p = filtered.p + 0.5 * (correction + correction.transpose());
   return s;
 }
 
@@ -147,22 +165,61 @@ void smooth_rate(const System& system, RateMeasurement measurement, ProcessNoise
 template <typename System>
 double innovation_log_likelihood(const System& system, RateMeasurement measurement, double process_noise,
                                  std::span<const double> z_dps) {
+  // With a constant q the covariance converges; once a step leaves P unchanged to 1e-13 the gain
+  // and S are constant until the next gap, and only the state recursion runs.
   const ForwardFilter<System> filter(system, measurement, ProcessNoise{process_noise, {}});
-  typename System::State x = System::State::Zero();
+  const typename System::Cov f = system.transition();
+  typename System::State x = System::State::Zero(), gain = System::State::Zero();
   typename System::Cov p = system.prior();
-  double ll = 0.0;
+  double ll = 0.0, s = 0.0, ln_2pi_s = 0.0, nu = 0.0;
+  bool steady = false;
   for (std::size_t k = 0; k < z_dps.size(); ++k) {
+    if (steady && std::isfinite(z_dps[k])) {
+      x = f * x;
+      nu = z_dps[k] - x[System::kRate];
+      x += gain * nu;
+      ll -= 0.5 * (ln_2pi_s + nu * nu / s);
+      continue;
+    }
+    const typename System::Cov before = p;
     if (k > 0) filter.predict(k, x, p);
-    ll += filter.update(z_dps[k], x, p);
+    gain = p.col(System::kRate) / (p(System::kRate, System::kRate) + measurement.var_dps2);
+    if (const double sk = filter.update(z_dps[k], x, p, nu); sk > 0.0) {
+      steady = k > 0 && std::abs(sk - s) <= 1e-13 * sk && (p - before).cwiseAbs().maxCoeff() <= 1e-13 * p.cwiseAbs().maxCoeff();
+      if (sk != s) ln_2pi_s = std::log(2.0 * std::numbers::pi * sk);
+      s = sk;
+      ll -= 0.5 * (ln_2pi_s + nu * nu / s);
+    } else {
+      steady = false;
+    }
   }
   return ll;
 }
+
+namespace {
+
+/// The whole series, or kFitBlocks evenly spread blocks of kFitSteps / kFitBlocks steps.
+std::vector<std::span<const double>> fit_blocks(std::span<const double> z) {
+  if (z.size() <= kFitSteps) return {z};
+  constexpr std::size_t kLength = kFitSteps / kFitBlocks;
+  std::vector<std::span<const double>> parts;
+  const double stride = static_cast<double>(z.size() - kLength) / static_cast<double>(kFitBlocks - 1);
+  for (std::size_t b = 0; b < kFitBlocks; ++b) parts.push_back(z.subspan(static_cast<std::size_t>(stride * static_cast<double>(b)), kLength));
+  return parts;
+}
+
+}  // namespace
 
 template <typename System>
 ProcessNoiseFit fit_process_noise(const System& system, RateMeasurement measurement, std::span<const double> z_dps,
                                   double lo, double hi) {
   if (!(lo > 0.0 && hi > lo)) throw std::invalid_argument("fit_process_noise: needs 0 < lo < hi");
-  const auto ll = [&](double ln_q) { return innovation_log_likelihood(system, measurement, std::exp(ln_q), z_dps); };
+  const std::vector<std::span<const double>> parts = fit_blocks(z_dps);
+  const auto ll = [&](double ln_q) {
+    double sum = 0.0;
+    for (std::span<const double> part : parts) sum += innovation_log_likelihood(system, measurement, std::exp(ln_q), part);
+    return sum;
+  };
   const double a = std::log(lo), b = std::log(hi), decade = std::log(10.0);
   const int points = static_cast<int>(std::ceil((b - a) / decade)) + 1;
   int best = 0;

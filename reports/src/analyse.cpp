@@ -24,6 +24,13 @@ constexpr Variant kVariants[] = {
     {VariantId::kKfDynamic, core::Method::kKfDynamic, false, "kf-dynamic", "O(N^3), N-1 scalar difference updates"},
     {VariantId::kKfSequentialSteady, core::Method::kKfSequential, true, "kf-sequential steady", "(N+1) N, constant gains"},
     {VariantId::kKfDynamicSteady, core::Method::kKfDynamic, true, "kf-dynamic steady", "O(N^2), constant gains"},
+    {VariantId::kKfSequentialFitted, core::Method::kKfSequential, false, "kf-sequential fitted",
+     "as kf-sequential, q_rate fitted by ML to this capture", VariantKind::kCausalFitted},
+    {VariantId::kSmootherFixed, core::Method::kBlue, false, "smoother-fixed",
+     "O(N) BLUE + 2-state RTS, one jerk PSD fitted by ML (ground only)", VariantKind::kGround, core::GroundMethod::kSmootherFixed},
+    {VariantId::kSmoother, core::Method::kBlue, false, "smoother",
+     "O(N) BLUE + 5 passes of a 2-state RTS, jerk noise refitted per step (ground only)", VariantKind::kGround,
+     core::GroundMethod::kSmoother},
 };
 
 double value_or_nan(const std::optional<core::SlopeReading>& r) { return r ? r->value : kNan; }
@@ -96,6 +103,8 @@ void collect_runs(ReportData& d, std::vector<detail::VariantRun> runs) {
       d.traces.reference_dps = std::move(run.trace_x_dps);
       d.traces.reference_static_error_dps = std::move(run.static_error_x_dps);
     }
+    if (v.id == VariantId::kSmoother) d.rate_fits.jerk = std::move(run.ground_fits);
+    if (v.id == VariantId::kKfSequentialFitted) d.rate_fits.rate_walk = std::move(run.rate_walk_fits);
     d.methods.push_back(std::move(run.outcome));
   }
 }
@@ -251,6 +260,7 @@ ReportData analyse(const ReportRequest& rq) {
   std::vector<detail::VariantRun> runs = std::move(a.runs);
   for (auto& r : b.runs) runs.push_back(std::move(r));
   collect_runs(d, std::move(runs));
+  d.frontier = detail::sweep_frontier(ctx, d.rate_fits, d.raw_static_rms_dps, d.raw_dynamic_rms_dps);
   std::vector<Table2Row> board_rows = detail::onboard_rows(g, d.references);
   for (std::size_t ax = 0; ax < board_rows.size(); ++ax) d.table2[ax].push_back(std::move(board_rows[ax]));
   for (auto& rows : d.table2) detail::add_gains(rows, g.gyros());

@@ -51,8 +51,25 @@ struct VariantRun {
   std::vector<ErrorStats> table2;       ///< per axis, for Table 2 variants
   std::vector<double> trace_x_dps;      ///< Envelope of axis x: mean and the reference only
   std::vector<double> static_error_x_dps;  ///< the reference only: every static slot of axis x
+  std::vector<core::GroundFit> ground_fits;            ///< ground variants, per axis
+  std::vector<core::ProcessNoiseFit> rate_walk_fits;   ///< kf-sequential fitted, per axis
 };
 [[nodiscard]] VariantRun run_variant(const FusionContext& ctx, const Variant& v);
+/// What a causal run keeps beyond its RMS errors: everything its variant shows, or nothing
+/// (the frontier's sweep).
+enum class CausalOutputs { kAll, kRmsOnly };
+/// A causal variant with the given model (the context's, or one with fitted rate models).
+[[nodiscard]] VariantRun run_causal(const FusionContext& ctx, const Variant& v, const core::BoardModel& model,
+                                    CausalOutputs outputs = CausalOutputs::kAll);
+/// smoother or smoother-fixed over every axis of the grid (ground_lanes.cpp).
+[[nodiscard]] VariantRun run_ground(const FusionContext& ctx, const Variant& v, const core::GroundOptions& options = {});
+/// kf-sequential with each axis's q_rate fitted by ML to the grid's BLUE.
+[[nodiscard]] VariantRun run_fitted(const FusionContext& ctx, const Variant& v);
+/// Static and dynamic RMS of kf-sequential and smoother-fixed over a sweep of their process
+/// noise around the fitted values; a note instead when the capture has no dynamic slots or is
+/// too long for the sweep.
+[[nodiscard]] Frontier sweep_frontier(const FusionContext& ctx, const RateModelFits& fits, double raw_static_rms_dps,
+                                      double raw_dynamic_rms_dps);
 
 /// Each gyro on its own.
 struct SingleGyros {

@@ -66,11 +66,20 @@ Deviations deviations_for(const Variant& v, int axis) {
 
 VariantRun run_variant(const FusionContext& ctx, const Variant& v) {
   ctx.progress("fuse", v.name);
+  switch (v.kind) {
+    case VariantKind::kGround: return run_ground(ctx, v);
+    case VariantKind::kCausalFitted: return run_fitted(ctx, v);
+    case VariantKind::kCausal: break;
+  }
+  return run_causal(ctx, v, ctx.model);
+}
+
+VariantRun run_causal(const FusionContext& ctx, const Variant& v, const core::BoardModel& model, CausalOutputs outputs) {
   VariantRun run;
   run.outcome.id = v.id;
   std::unique_ptr<core::BoardFactory> factory;
   try {
-    factory = std::make_unique<core::BoardFactory>(ctx.model, core::FuserOptions{v.method, v.steady}, ctx.grid.axes());
+    factory = std::make_unique<core::BoardFactory>(model, core::FuserOptions{v.method, v.steady}, ctx.grid.axes());
   } catch (const std::invalid_argument& e) {
     if (!v.optional()) io::throw_bad_input(fmt::format("model ({}): {}", ctx.model_source, e.what()));
     run.outcome.not_run = e.what();
@@ -78,8 +87,9 @@ VariantRun run_variant(const FusionContext& ctx, const Variant& v) {
   }
   const io::SampleGrid& g = ctx.grid;
   const std::size_t slots = g.slots(), axes = static_cast<std::size_t>(g.axes());
-  const bool keep = v.in_table2(), traced = v.id == VariantId::kMean || v.id == VariantId::kKfSequential;
-  const bool reference = v.id == VariantId::kKfSequential;
+  const bool all = outputs == CausalOutputs::kAll;
+  const bool keep = all && v.in_table2(), traced = all && (v.id == VariantId::kMean || v.id == VariantId::kKfSequential);
+  const bool reference = all && v.id == VariantId::kKfSequential;
   std::vector<std::vector<double>> series(keep ? axes : 0, std::vector<double>(keep ? slots : 0));
   std::vector<RmsSums> sums(axes);
   Envelope env(slots);

@@ -12,6 +12,7 @@
 #include <Eigen/Core>
 #include <cstddef>
 #include <functional>
+#include <optional>
 #include <span>
 #include <vector>
 
@@ -36,6 +37,14 @@ struct JerkRateSystem {
   [[nodiscard]] Cov transition() const;
   [[nodiscard]] Cov noise(double jerk_psd_deg2_per_s5) const;
   [[nodiscard]] Cov prior() const;
+  /// x = F x, P = F P F^T + Q(q), written out for this F (the smoother's inner loop).
+  void predict(State& x, Cov& p, double jerk_psd_deg2_per_s5) const {
+    const double dt2 = dt_s * dt_s, p01 = p(kRate, kAccel) + dt_s * p(kAccel, kAccel);
+    x[kRate] += dt_s * x[kAccel];
+    p(kRate, kRate) += dt_s * (p(kRate, kAccel) + p01) + jerk_psd_deg2_per_s5 * dt2 * dt_s / 3.0;
+    p(kRate, kAccel) = p(kAccel, kRate) = p01 + jerk_psd_deg2_per_s5 * dt2 / 2.0;
+    p(kAccel, kAccel) += jerk_psd_deg2_per_s5 * dt_s;
+  }
 };
 
 /// The board's own rate model (paper eq. 1-4): omega(k+1) = a omega(k) + w, var(w) = q_rate.
@@ -52,6 +61,10 @@ struct ArRateSystem {
   [[nodiscard]] Cov transition() const { return Cov::Constant(ar_coeff); }
   [[nodiscard]] Cov noise(double q_rate_dps2) const { return Cov::Constant(q_rate_dps2); }
   [[nodiscard]] Cov prior() const { return Cov::Constant(p0_rate_dps2); }
+  void predict(State& x, Cov& p, double q_rate_dps2) const {
+    x[kRate] *= ar_coeff;
+    p(kRate, kRate) = ar_coeff * ar_coeff * p(kRate, kRate) + q_rate_dps2;
+  }
 };
 
 /// The measurement model: z = rate + v, var(v) = var_dps2 (the BLUE's variance 1 / 1^T R^-1 1).
@@ -103,8 +116,13 @@ struct ProcessNoiseFit {
   bool at_bound = false;           ///< the maximum lies on the search range's edge
 };
 
-/// Maximises innovation_log_likelihood over ln q in [ln lo, ln hi]: a grid of one point per
-/// decade, then golden-section search in the best bracket to 1e-3 in ln q.
+/// The fit reads at most this many steps: a longer capture contributes kFitBlocks blocks spread
+/// evenly over it, each filtered from the prior, and the log-likelihood is their sum.
+inline constexpr std::size_t kFitBlocks = 16;
+inline constexpr std::size_t kFitSteps = std::size_t{1} << 20;
+
+/// Maximises the innovation log-likelihood over ln q in [ln lo, ln hi]: a grid of one point
+/// per decade, then golden-section search in the best bracket to 1e-3 in ln q.
 template <typename System>
 [[nodiscard]] ProcessNoiseFit fit_process_noise(const System& system, RateMeasurement measurement,
                                                 std::span<const double> z_dps, double lo, double hi);
@@ -119,15 +137,18 @@ template <typename System>
 /// the smoothed change of acceleration into step k: iteratively reweighted least squares for a
 /// scale-mixture (sparse) jerk prior, which lets the rate turn a corner within a step while it
 /// averages over tens of seconds where the board holds still.
-struct AdaptiveOptions {
-  int iterations = 6;                ///< smoothing passes before the final one
+struct GroundOptions {
+  int iterations = 4;                ///< reweighting passes before the final one
   double window_s = 0.1;             ///< the local mean of da^2 that keeps smooth motion smooth
   double longest_smoothing_s = 60.0; ///< floor: q_min = r dt (2 pi / longest)^4
+  /// smoother-fixed with this jerk PSD instead of the ML fit (the report's frontier sweep).
+  std::optional<double> jerk_psd_deg2_per_s5;
 };
 
 /// What a ground smoother fitted, for the report.
 struct GroundFit {
-  ProcessNoiseFit single;            ///< the one jerk PSD of the capture (smoother-fixed)
+  ProcessNoiseFit single;            ///< the one jerk PSD of the capture (smoother-fixed); not
+                                     ///< fitted (value only) when GroundOptions gives it
   double floor_deg2_per_s5 = 0.0;    ///< the adaptive smoother's q_min
   double manoeuvre_fraction = 0.0;   ///< steps whose fitted q exceeds 100 x q_min
 };
@@ -141,11 +162,11 @@ struct GroundSeries {
 };
 enum class GroundMethod { kSmoother, kSmootherFixed };
 [[nodiscard]] GroundSeries smooth_axis(const ArrayModel& model, GroundMethod method, std::span<const double> z_dps,
-                                       const AdaptiveOptions& options = {});
+                                       const GroundOptions& options = {});
 
 /// The same, block by block in reverse (SmoothedBlockFn), for callers that only accumulate.
 GroundFit smooth_axis_blocks(const ArrayModel& model, GroundMethod method, std::span<const double> z_dps,
-                             const SmoothedBlockFn& visit, const AdaptiveOptions& options = {});
+                             const SmoothedBlockFn& visit, const GroundOptions& options = {});
 
 /// The model's AR rate with q_rate fitted by ML on the BLUE series (`--fit-rate-model`), the
 /// best causal rate model of the board's form.

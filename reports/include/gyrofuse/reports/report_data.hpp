@@ -18,6 +18,7 @@
 #include "gyrofuse/core/board.hpp"
 #include "gyrofuse/core/identify.hpp"
 #include "gyrofuse/core/model.hpp"
+#include "gyrofuse/core/smoother.hpp"
 #include "gyrofuse/reports/spec.hpp"
 #include "gyrofuse/reports/statistics.hpp"
 #include "gyrofuse/serialio/capture.hpp"
@@ -34,7 +35,13 @@ enum class VariantId : std::uint8_t {
   kKfDynamic,
   kKfSequentialSteady,
   kKfDynamicSteady,
+  kKfSequentialFitted,  ///< kf-sequential with q_rate fitted to the capture (--fit-rate-model)
+  kSmootherFixed,       ///< the ground smoother with one fitted jerk PSD
+  kSmoother,            ///< the ground reference: the adaptive smoother
 };
+
+/// How a variant fuses: causally, as a board could, or on the ground with the whole capture.
+enum class VariantKind : std::uint8_t { kCausal, kCausalFitted, kGround };
 
 struct Variant {
   VariantId id;
@@ -42,8 +49,10 @@ struct Variant {
   bool steady;
   std::string_view name;        ///< in summary.json "methods" and Table 2 "source"
   std::string_view complexity;  ///< multiply-adds per step for N gyros, n = N + 1 states
+  VariantKind kind = VariantKind::kCausal;
+  core::GroundMethod ground = core::GroundMethod::kSmoother;  ///< kGround only
   /// Table 2 (and so the Allan figure) needs its full-rate output series.
-  [[nodiscard]] bool in_table2() const { return !steady && method != core::Method::kKfBatch; }
+  [[nodiscard]] bool in_table2() const { return kind == VariantKind::kCausal && !steady && method != core::Method::kKfBatch; }
   /// A model may not support it (no steady state, too few gyros): the report says why and goes on.
   [[nodiscard]] bool optional() const { return steady || method == core::Method::kKfDynamic; }
 };
@@ -134,6 +143,23 @@ struct Theory {
   std::vector<double> blue_bound_dps;
 };
 
+/// The rate models fitted to this capture, per axis (docs/fusion.md, "The ground reference").
+struct RateModelFits {
+  std::vector<core::GroundFit> jerk;             ///< smoother and smoother-fixed
+  std::vector<core::ProcessNoiseFit> rate_walk;  ///< kf-sequential fitted: q_rate per step
+};
+
+/// The noise-lag frontier: static against dynamic error (% of raw) for the causal filter and
+/// the single-model smoother swept over their process noise (x the fitted value).
+struct Frontier {
+  struct Point {
+    double factor = 1.0;  ///< process noise over the fitted value
+    double static_pct = NAN, dynamic_pct = NAN;
+  };
+  std::vector<Point> kf_sequential, smoother_fixed;
+  std::string note;  ///< set when the sweep was not run, and why
+};
+
 /// What the errors are measured against, for people.
 [[nodiscard]] inline std::string error_reference_text(const std::vector<ErrorReference>& refs, bool has_truth, double dt_s) {
   if (has_truth) return "the truth";
@@ -160,6 +186,8 @@ struct ReportData {
   double static_s = 0.0;  ///< static seconds the statistics use: the axis with the fewest
   double raw_static_rms_dps = NAN, raw_dynamic_rms_dps = NAN;
   std::vector<MethodOutcome> methods;       ///< one per report_variants(), in order
+  RateModelFits rate_fits;
+  Frontier frontier;
   std::vector<std::vector<Table2Row>> table2;  ///< per axis: gyros, Table 2 variants, on-board
   Theory theory;
   std::optional<OnboardComparison> onboard;

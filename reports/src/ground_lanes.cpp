@@ -1,0 +1,140 @@
+// The ground-only variants of a report: the smoothers, kf-sequential with a fitted rate model,
+// and the noise-lag frontier (docs/fusion.md, "The ground reference").
+#include <fmt/format.h>
+
+#include <algorithm>
+#include <chrono>
+#include <limits>
+
+#include "analysis.hpp"
+#include "gyrofuse/core/smoother.hpp"
+#include "gyrofuse/serialio/error.hpp"
+
+namespace gyrofuse::reports::detail {
+
+namespace {
+
+constexpr double kNan = std::numeric_limits<double>::quiet_NaN();
+/// The sweep reruns two methods seven times: captures up to this many axis-samples (46 min
+/// of three axes at 100 Hz) get it.
+constexpr std::size_t kFrontierMaxAxisSamples = std::size_t{1} << 24;
+constexpr double kSweepFactors[] = {1e-3, 1e-2, 1e-1, 1.0, 1e1, 1e2, 1e3};
+
+/// The BLUE of one axis per slot of the grid, NaN where the slot is missing.
+std::vector<double> grid_blue(const io::SampleGrid& g, const core::ArrayModel& m, int axis) {
+  const Eigen::VectorXd w = core::FuserFactory(m, {core::Method::kBlue, false}).blue_weights();
+  std::vector<double> z(g.slots(), kNan), readings(static_cast<std::size_t>(g.gyros()));
+  for (std::size_t k = 0; k < g.slots(); ++k) {
+    if (!g.present(k)) continue;
+    g.read(k, axis, readings.data());
+    double v = 0.0;
+    for (std::size_t i = 0; i < readings.size(); ++i) v += w[static_cast<Eigen::Index>(i)] * readings[i];
+    if (std::isfinite(v)) z[k] = v;
+  }
+  return z;
+}
+
+core::ArrayModel axis_model(const FusionContext& ctx, int axis) {
+  return ctx.model.axis[static_cast<std::size_t>(axis)];
+}
+
+/// Static and dynamic RMS of one ground run, in deg/s, pooled over the axes.
+struct GroundRms {
+  double static_dps = kNan, dynamic_dps = kNan, ns = 0.0;
+  std::vector<core::GroundFit> fits;
+};
+GroundRms ground_rms(const FusionContext& ctx, core::GroundMethod method, const std::vector<std::vector<double>>& blue,
+                     const std::vector<double>& jerk_psd) {
+  GroundRms out;
+  std::vector<RmsSums> sums(blue.size());
+  for (std::size_t a = 0; a < blue.size(); ++a) {
+    core::GroundOptions options;
+    if (!jerk_psd.empty()) options.jerk_psd_deg2_per_s5 = jerk_psd[a];
+    const auto start = std::chrono::steady_clock::now();
+    out.fits.push_back(core::smooth_axis_blocks(
+        axis_model(ctx, static_cast<int>(a)), method, blue[a],
+        [&](std::size_t first, std::span<const core::SmoothedRate> block) {
+          for (std::size_t j = 0; j < block.size(); ++j) sums[a].add(block[j].rate_dps, ctx.refs[a], first + j);
+        },
+        options));
+    out.ns += std::chrono::duration<double, std::nano>(std::chrono::steady_clock::now() - start).count();
+  }
+  out.static_dps = pooled_rms(sums, kStatic);
+  out.dynamic_dps = pooled_rms(sums, kDynamic);
+  return out;
+}
+
+std::vector<std::vector<double>> grid_blues(const FusionContext& ctx) {
+  std::vector<std::vector<double>> blue;
+  for (int a = 0; a < ctx.grid.axes(); ++a) blue.push_back(grid_blue(ctx.grid, axis_model(ctx, a), a));
+  return blue;
+}
+
+/// The context's model with each axis's q_rate replaced.
+core::BoardModel with_rate_walk(const core::BoardModel& model, const std::vector<double>& q_rate_dps2) {
+  core::BoardModel m = model;
+  for (std::size_t a = 0; a < q_rate_dps2.size(); ++a) m.axis[a].q_rate_dps2 = q_rate_dps2[a];
+  return m;
+}
+
+}  // namespace
+
+VariantRun run_ground(const FusionContext& ctx, const Variant& v, const core::GroundOptions& options) {
+  VariantRun run;
+  run.outcome.id = v.id;
+  std::vector<double> fixed;
+  if (options.jerk_psd_deg2_per_s5) fixed.assign(static_cast<std::size_t>(ctx.grid.axes()), *options.jerk_psd_deg2_per_s5);
+  try {
+    const GroundRms r = ground_rms(ctx, v.ground, grid_blues(ctx), fixed);
+    run.outcome.ran = true;
+    run.outcome.ns_per_step = r.ns / static_cast<double>(ctx.grid.slots() * static_cast<std::size_t>(ctx.grid.axes()));
+    run.outcome.static_rms_dps = r.static_dps;
+    run.outcome.dynamic_rms_dps = r.dynamic_dps;
+    run.ground_fits = r.fits;
+  } catch (const std::invalid_argument& e) {
+    io::throw_bad_input(fmt::format("model ({}): {}: {}", ctx.model_source, v.name, e.what()));
+  }
+  return run;
+}
+
+VariantRun run_fitted(const FusionContext& ctx, const Variant& v) {
+  std::vector<core::ProcessNoiseFit> fits;
+  std::vector<double> q;
+  const std::vector<std::vector<double>> blue = grid_blues(ctx);
+  for (std::size_t a = 0; a < blue.size(); ++a) {
+    fits.push_back(core::fit_rate_walk(axis_model(ctx, static_cast<int>(a)), blue[a]));
+    q.push_back(fits.back().value);
+  }
+  VariantRun run = run_causal(ctx, v, with_rate_walk(ctx.model, q));
+  run.rate_walk_fits = std::move(fits);
+  return run;
+}
+
+Frontier sweep_frontier(const FusionContext& ctx, const RateModelFits& fits, double raw_static_rms_dps, double raw_dynamic_rms_dps) {
+  Frontier f;
+  const std::size_t axis_samples = ctx.grid.slots() * static_cast<std::size_t>(ctx.grid.axes());
+  const bool dynamic = std::any_of(ctx.refs.begin(), ctx.refs.end(), [](const ErrorReference& r) {
+    return std::find(r.cls.begin(), r.cls.end(), kDynamic) != r.cls.end();
+  });
+  if (!dynamic) f.note = "no dynamic slots: the frontier needs a truth with motion";
+  else if (axis_samples > kFrontierMaxAxisSamples) f.note = fmt::format("{} axis-samples: the sweep runs on captures up to {}", axis_samples, kFrontierMaxAxisSamples);
+  else if (fits.jerk.empty() || fits.rate_walk.empty()) f.note = "the rate models could not be fitted";
+  if (!f.note.empty()) return f;
+  ctx.progress("fuse", "noise-lag frontier: kf-sequential and smoother-fixed over their process noise");
+  const std::vector<std::vector<double>> blue = grid_blues(ctx);
+  const Variant& kf = variant(VariantId::kKfSequential);
+  for (double factor : kSweepFactors) {
+    std::vector<double> q, jerk;
+    for (std::size_t a = 0; a < blue.size(); ++a) {
+      q.push_back(factor * fits.rate_walk[a].value);
+      jerk.push_back(factor * fits.jerk[a].single.value);
+    }
+    const VariantRun k = run_causal(ctx, kf, with_rate_walk(ctx.model, q), CausalOutputs::kRmsOnly);
+    f.kf_sequential.push_back({factor, 100.0 * k.outcome.static_rms_dps / raw_static_rms_dps, 100.0 * k.outcome.dynamic_rms_dps / raw_dynamic_rms_dps});
+    const GroundRms s = ground_rms(ctx, core::GroundMethod::kSmootherFixed, blue, jerk);
+    f.smoother_fixed.push_back({factor, 100.0 * s.static_dps / raw_static_rms_dps, 100.0 * s.dynamic_dps / raw_dynamic_rms_dps});
+  }
+  return f;
+}
+
+}  // namespace gyrofuse::reports::detail
