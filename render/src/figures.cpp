@@ -157,6 +157,20 @@ Figure comparison_figure(const std::vector<MethodRms>& rows) {
   return f;
 }
 
+Figure frontier_figure(const std::vector<FrontierCurve>& curves, const std::vector<FrontierPoint>& points) {
+  Figure f;
+  f.title = "Noise against lag: static and dynamic error of each method (% of raw)";
+  f.x_label = "static RMS error (% of raw)";
+  f.y_label = "dynamic RMS error (% of raw)";
+  f.log_x = f.log_y = true;
+  for (const FrontierCurve& c : curves) {
+    f.lines.push_back({c.label, c.static_pct, c.dynamic_pct, c.color, 2.0f, 220});
+    f.markers.push_back({"", c.static_pct, c.dynamic_pct, c.color, 5.0f});
+  }
+  for (const FrontierPoint& p : points) f.markers.push_back({p.label, {p.static_pct}, {p.dynamic_pct}, p.color, 11.0f});
+  return f;
+}
+
 Figure link_health_figure(const LinkHealthInput& in) {
   Figure f;
   f.title = "Link health: frames per second, rejected frames, gaps and link events";

@@ -153,6 +153,17 @@ Theory theory_of(const ReportData& d) {
 
 std::span<const Variant> report_variants() { return kVariants; }
 
+std::optional<BestReference> best_ground_reference(const ReportData& d) {
+  std::optional<BestReference> best;
+  for (const MethodOutcome& o : d.methods) {
+    if (!o.ran) continue;
+    const double st = 100.0 * o.static_rms_dps / d.raw_static_rms_dps, dy = 100.0 * o.dynamic_rms_dps / d.raw_dynamic_rms_dps;
+    const double worst = std::isfinite(dy) ? std::max(st, dy) : st;
+    if (std::isfinite(worst) && (!best || worst < best->worst_pct_of_raw)) best = BestReference{o.id, worst};
+  }
+  return best;
+}
+
 ClockStats clock_stats(std::span<const double> t_s) {
   ClockStats c;
   if (t_s.size() < 2) return c;

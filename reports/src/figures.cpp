@@ -126,6 +126,37 @@ Figure comparison(const ReportData& d, render::Renderer& renderer, const fs::pat
                             "(the paper's Table 1): lower is better; the Kalman filters lead in the static test."};
 }
 
+/// Static against dynamic error of every method, with kf-sequential and smoother-fixed swept
+/// over their process noise; the BLUE, the best instantaneous combination, is the reference.
+Figure frontier(const ReportData& d, render::Renderer& renderer, const fs::path& dir) {
+  auto curve = [&](const std::vector<Frontier::Point>& sweep, const char* label, render::Rgb color) {
+    render::FrontierCurve c{label, {}, {}, color};
+    for (const Frontier::Point& p : sweep) {
+      c.static_pct.push_back(p.static_pct);
+      c.dynamic_pct.push_back(p.dynamic_pct);
+    }
+    return c;
+  };
+  const std::vector<render::FrontierCurve> curves = {
+      curve(d.frontier.kf_sequential, "kf-sequential, q_rate x 1e-3 .. 1e3 of the fit", render::palette::kOrange),
+      curve(d.frontier.smoother_fixed, "smoother-fixed, jerk PSD x 1e-3 .. 1e3 of the fit", render::palette::kSkyBlue)};
+  const std::pair<VariantId, render::Rgb> shown[] = {{VariantId::kBlue, render::palette::kBlack},
+                                                     {VariantId::kKfSequential, render::palette::kVermillion},
+                                                     {VariantId::kKfSequentialFitted, render::palette::kPurple},
+                                                     {VariantId::kSmootherFixed, render::palette::kBlue},
+                                                     {VariantId::kSmoother, render::palette::kGreen}};
+  std::vector<render::FrontierPoint> points;
+  for (const auto& [id, color] : shown)
+    if (const MethodOutcome& o = d.method(id); o.ran)
+      points.push_back({std::string(variant(id).name), 100.0 * o.static_rms_dps / d.raw_static_rms_dps,
+                        100.0 * o.dynamic_rms_dps / d.raw_dynamic_rms_dps, color});
+  renderer.render(render::frontier_figure(curves, points), dir / "frontier.png.partial");
+  return {"frontier.png", "Noise against lag: each method's static error (x) against its dynamic error (y), % of the raw gyro. "
+                          "A causal filter trades one for the other along its curve as its process noise changes; the BLUE, "
+                          "the best instantaneous combination, sits at the top right; a smoother that uses both sides of "
+                          "every sample reaches below the causal curve, and the adaptive one below the fixed one."};
+}
+
 Figure histogram(const ReportData& d, render::Renderer& renderer, const fs::path& dir) {
   renderer.render(render::histogram_figure(d.traces.reference_static_error_dps, "reference fusion error, axis x", "deg/s"),
                   dir / "histogram_x.png.partial");
@@ -145,6 +176,7 @@ std::vector<Figure> render_figures(const ReportData& d, const fs::path& dir, int
   if (d.onboard && !d.onboard->residual_t_s.empty()) figures.push_back(residual(*d.onboard, renderer, dir));
   if (d.link && !d.link->timeline.t_s.empty()) figures.push_back(link_health(d.link->timeline, renderer, dir));
   figures.push_back(comparison(d, renderer, dir));
+  if (!d.frontier.kf_sequential.empty()) figures.push_back(frontier(d, renderer, dir));
   figures.push_back(histogram(d, renderer, dir));
   return figures;
 }

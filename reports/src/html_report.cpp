@@ -81,6 +81,10 @@ std::string methods_table(const ReportData& d) {
                      num(100.0 * o.dynamic_rms_dps / mean.dynamic_rms_dps, 3));
   }
   h += "</table>\n";
+  if (const auto best = best_ground_reference(d))
+    h += fmt::format("<p class=\"best\">Best ground reference for this capture: <b>{}</b> (its worse class, static or "
+                     "dynamic, is {} % of raw).</p>\n",
+                     html_escape(std::string(variant(best->id).name)), num(best->worst_pct_of_raw, 3));
   for (const MethodOutcome& o : d.methods)
     if (!o.not_run.empty()) h += "<p>Not run: " + html_escape(std::string(variant(o.id).name)) + ": " + html_escape(o.not_run) + "</p>\n";
   h += fmt::format("<p>Estimated white-noise correlation &rho; = {:.3f}; the BLUE bound on the precision gain over one gyro is "
@@ -92,6 +96,29 @@ std::string methods_table(const ReportData& d) {
       h += fmt::format(" {} {}{}", kAxisNames[a], num(d.theory.blue_bound_dps[a]), a + 1 < d.theory.blue_bound_dps.size() ? "," : ".");
     h += "</p>\n";
   }
+  return h;
+}
+
+/// The rate models fitted to this capture, per axis, with their 1-sigma (docs/fusion.md).
+std::string rate_fits(const ReportData& d) {
+  const RateModelFits& f = d.rate_fits;
+  if (f.jerk.empty() && f.rate_walk.empty()) return "";
+  std::string h = "<h2>Rate models fitted to this capture</h2>\n<table><tr><th>axis</th><th>jerk PSD (deg&sup2;/s&#8309;)</th>"
+                  "<th>1&sigma; (&times;/&divide;)</th><th>adaptive floor (deg&sup2;/s&#8309;)</th><th>steps in manoeuvre (%)</th>"
+                  "<th>q_rate fitted (deg&sup2;/s&sup2; per step)</th><th>1&sigma; (&times;/&divide;)</th><th>q_rate of the model (deg&sup2;/s&sup2; per step)</th></tr>\n";
+  for (std::size_t a = 0; a < std::max(f.jerk.size(), f.rate_walk.size()); ++a) {
+    const bool j = a < f.jerk.size(), r = a < f.rate_walk.size();
+    h += fmt::format("<tr><td>{}</td><td>{}{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}{}</td><td>{}</td><td>{}</td></tr>\n", kAxisNames[a],
+                     j ? num(f.jerk[a].single.value) : "", j && f.jerk[a].single.at_bound ? " (at the search bound)" : "",
+                     j ? num(std::exp(f.jerk[a].single.ln_sigma), 3) : "", j ? num(f.jerk[a].floor_deg2_per_s5) : "",
+                     j ? num(100.0 * f.jerk[a].manoeuvre_fraction, 3) : "", r ? num(f.rate_walk[a].value) : "",
+                     r && f.rate_walk[a].at_bound ? " (at the search bound)" : "", r ? num(std::exp(f.rate_walk[a].ln_sigma), 3) : "",
+                     num(d.model.axis[a].q_rate_dps2));
+  }
+  h += "</table>\n<p>Maximum likelihood of the innovations of the BLUE series. The smoother starts from the fitted jerk PSD "
+       "and refits it at every step; kf-sequential fitted runs the board's filter with the fitted q_rate, which is what "
+       "the best causal filter of the board's form would do on this capture.</p>\n";
+  if (!d.frontier.note.empty()) h += "<p>No noise-lag frontier: " + html_escape(d.frontier.note) + ".</p>\n";
   return h;
 }
 
@@ -162,7 +189,7 @@ std::string mounting(const ReportData& d) {
 std::string report_html(const ReportData& d, std::span<const Figure> figures) {
   std::string html = "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>gyrofuse report: " +
                      html_escape(d.input.path) + "</title>\n" + kStyle + "</head><body>\n";
-  html += header(d) + verdict(d) + mounting(d) + methods_table(d);
+  html += header(d) + verdict(d) + mounting(d) + methods_table(d) + rate_fits(d);
   for (std::size_t a = 0; a < d.table2.size(); ++a) html += table2(d, a);
   html += onboard(d);
   html += "<h2>Figures</h2>\n";

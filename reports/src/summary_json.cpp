@@ -156,6 +156,38 @@ json methods_json(const ReportData& d) {
   return methods;
 }
 
+json fit_json(const core::ProcessNoiseFit& f, const char* unit) {
+  return {{"value", metric(f.value, unit)}, {"ln_sigma", f.ln_sigma}, {"log_likelihood", f.log_likelihood}, {"at_bound", f.at_bound}};
+}
+
+json rate_fits_json(const ReportData& d) {
+  json out = json::array();
+  const RateModelFits& f = d.rate_fits;
+  for (std::size_t a = 0; a < std::max(f.jerk.size(), f.rate_walk.size()); ++a) {
+    json axis = {{"axis", kAxisNames[a]}};
+    if (a < f.jerk.size()) {
+      axis["jerk_psd"] = fit_json(f.jerk[a].single, "deg^2/s^5");
+      axis["adaptive_floor"] = metric(f.jerk[a].floor_deg2_per_s5, "deg^2/s^5");
+      axis["manoeuvre_fraction"] = metric(f.jerk[a].manoeuvre_fraction, "fraction");
+    }
+    if (a < f.rate_walk.size()) axis["q_rate"] = fit_json(f.rate_walk[a], "deg^2/s^2 per step");
+    out.push_back(axis);
+  }
+  return out;
+}
+
+json frontier_json(const Frontier& f) {
+  auto sweep = [](const std::vector<Frontier::Point>& points) {
+    json out = json::array();
+    for (const Frontier::Point& p : points)
+      out.push_back({{"factor", p.factor}, {"static_pct_of_raw", metric(p.static_pct, "%")}, {"dynamic_pct_of_raw", metric(p.dynamic_pct, "%")}});
+    return out;
+  };
+  json out = {{"kf_sequential", sweep(f.kf_sequential)}, {"smoother_fixed", sweep(f.smoother_fixed)}};
+  if (!f.note.empty()) out["note"] = f.note;
+  return out;
+}
+
 json methods_not_run_json(const ReportData& d) {
   json out = json::array();
   for (const MethodOutcome& o : d.methods)
@@ -207,6 +239,10 @@ json summary_json(const ReportData& d) {
   summary["static_duration"] = metric(d.static_s, "s");
   summary["methods"] = methods_json(d);
   summary["methods_not_run"] = methods_not_run_json(d);
+  if (const auto best = best_ground_reference(d))
+    summary["best_ground_reference"] = {{"method", variant(best->id).name}, {"worst_pct_of_raw", metric(best->worst_pct_of_raw, "%")}};
+  summary["rate_model_fits"] = rate_fits_json(d);
+  summary["frontier"] = frontier_json(d.frontier);
   summary["table2"] = table2_json(d);
   summary["theory"] = {{"rho_white_estimated", d.theory.rho_white_estimated},
                        {"blue_bound_sigma_improvement", metric(d.theory.blue_bound_ratio, "x")},

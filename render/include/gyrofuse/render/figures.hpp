@@ -50,6 +50,21 @@ struct MethodRms {
 };
 [[nodiscard]] Figure comparison_figure(const std::vector<MethodRms>& rows);
 
+/// The noise-lag frontier: static (x) against dynamic (y) error, both % of the raw gyro RMS,
+/// log-log. One marker per method, a curve per swept method (its process noise over the
+/// fitted value, one point per factor), and the BLUE as the reference point.
+struct FrontierCurve {
+  std::string label;
+  std::vector<double> static_pct, dynamic_pct;
+  Rgb color = palette::kBlue;
+};
+struct FrontierPoint {
+  std::string label;
+  double static_pct = 0.0, dynamic_pct = 0.0;
+  Rgb color = palette::kBlack;
+};
+[[nodiscard]] Figure frontier_figure(const std::vector<FrontierCurve>& curves, const std::vector<FrontierPoint>& points);
+
 /// Link health along the capture: good and rejected frames per second, sequence gaps and link
 /// events (open, unplug, replug, ...) at their receive times.
 struct LinkHealthInput {

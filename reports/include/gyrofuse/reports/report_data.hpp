@@ -212,4 +212,12 @@ struct ReportData {
   }
 };
 
+/// The method with the lowest worst-class error, max(static, dynamic) as % of raw (static alone
+/// when the capture has no dynamic slots): the best ground reference for this capture.
+struct BestReference {
+  VariantId id{};
+  double worst_pct_of_raw = NAN;
+};
+[[nodiscard]] std::optional<BestReference> best_ground_reference(const ReportData& d);
+
 }  // namespace gyrofuse::reports
