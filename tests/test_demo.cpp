@@ -91,7 +91,22 @@ TEST(Demo, EmulatesCapturesAndReportsTheBoard) {
   ASSERT_EQ(s["methods_not_run"].size(), 1u);
   EXPECT_EQ(s["methods_not_run"][0]["method"], "kf-sequential steady");
   EXPECT_NE(s["methods_not_run"][0]["reason"].get<std::string>().find("rate_ar_coeff"), std::string::npos);
-  EXPECT_EQ(s["methods"].size(), 6u);
+  EXPECT_EQ(s["methods"].size(), 9u);
+
+  // The ground reference on the demo programme (issue 13's targets): static at most 5 % and
+  // dynamic at most 12 % of raw, against 50 % for the BLUE. This seed measures 1.6 % and 3.7 %;
+  // the bounds are the targets, not the measurement, so a change that loses the adaptive
+  // noise (smoother-fixed measures 5.7 % and 14.3 %) fails here.
+  EXPECT_LT(method_value(s, "smoother", "static_pct_of_raw"), 5.0);
+  EXPECT_LT(method_value(s, "smoother", "dynamic_pct_of_raw"), 12.0);
+  EXPECT_LT(method_value(s, "smoother-fixed", "dynamic_pct_of_raw"), method_value(s, "kf-sequential fitted", "dynamic_pct_of_raw"));
+  EXPECT_EQ(s["best_ground_reference"]["method"], "smoother");
+  // The sweep brackets the fit: the curve of each swept method passes through its fitted row.
+  ASSERT_EQ(s["frontier"]["smoother_fixed"].size(), 7u);
+  EXPECT_DOUBLE_EQ(s["frontier"]["smoother_fixed"][3]["dynamic_pct_of_raw"]["value"].get<double>(),
+                   method_value(s, "smoother-fixed", "dynamic_pct_of_raw"));
+  EXPECT_DOUBLE_EQ(s["frontier"]["kf_sequential"][3]["static_pct_of_raw"]["value"].get<double>(),
+                   method_value(s, "kf-sequential fitted", "static_pct_of_raw"));
 
   std::ifstream in_html(out / "report" / "index.html");
   const std::string html((std::istreambuf_iterator<char>(in_html)), std::istreambuf_iterator<char>());
@@ -102,5 +117,5 @@ TEST(Demo, EmulatesCapturesAndReportsTheBoard) {
     EXPECT_EQ(png.width, 1600) << (*it)[1].str();
     EXPECT_EQ(png.height, 900) << (*it)[1].str();
   }
-  EXPECT_EQ(figures, 6);  // time series, Allan, residual, link health, comparison, histogram
+  EXPECT_EQ(figures, 7);  // time series, Allan, residual, link health, comparison, frontier, histogram
 }

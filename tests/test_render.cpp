@@ -158,3 +158,25 @@ TEST(Decimate, EnvelopeKeepsExtremesAndIsExactWhenSmall) {
   const auto e = render::minmax_envelope(sx, sy, 0.0, 2.0, 100);
   EXPECT_EQ(e.y, sy);
 }
+
+// GIVEN a swept curve and two methods WHEN the frontier figure is drawn THEN the methods'
+// markers sit at their (static, dynamic) pixels in their colours on log axes, and the curve's
+// ink runs through its own points and nowhere near the empty corner.
+TEST_F(Render, FrontierPlacesEachMethodAtItsErrors) {
+  const render::FrontierCurve curve{"kf sweep", {3.0, 10.0, 30.0}, {300.0, 40.0, 50.0}, render::palette::kOrange};
+  const std::vector<render::FrontierPoint> points = {{"blue", 50.0, 50.0, render::palette::kBlack},
+                                                     {"smoother", 1.6, 3.7, render::palette::kGreen}};
+  Figure f = render::frontier_figure({curve}, points);
+  f.x_range = std::make_pair(1.0, 100.0);
+  f.y_range = std::make_pair(1.0, 1000.0);
+  const auto g = renderer().render(f, out("frontier.png"));
+  const auto img = test::read_png(out("frontier.png"));
+  EXPECT_TRUE(f.log_x && f.log_y);
+  const auto* green = img.at(static_cast<int>(std::lround(g.column_of(1.6))), static_cast<int>(std::lround(g.row_of(3.7))));
+  EXPECT_EQ(green[0], render::palette::kGreen.r);
+  EXPECT_EQ(green[1], render::palette::kGreen.g);
+  EXPECT_EQ(green[2], render::palette::kGreen.b);
+  EXPECT_LT(img.darkest_near(g.column_of(50.0), g.row_of(50.0)), kDark);  // the BLUE, black
+  EXPECT_LT(img.darkest_near(g.column_of(10.0), g.row_of(40.0)), 3 * 200);  // on the curve
+  EXPECT_GT(img.darkest_near(g.column_of(2.0), g.row_of(500.0), 2), 600);  // top-left: empty
+}
