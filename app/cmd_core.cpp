@@ -8,6 +8,7 @@
 #include "gyrofuse/core/fusion.hpp"
 #include "gyrofuse/core/simulator.hpp"
 #include "gyrofuse/reports/allan_report.hpp"
+#include "gyrofuse/serialio/error.hpp"
 #include "gyrofuse/serialio/fuse_file.hpp"
 #include "gyrofuse/serialio/inputs.hpp"
 #include "gyrofuse/serialio/model_json.hpp"
@@ -124,10 +125,30 @@ void add_simulate_command(CLI::App& app, Runner& run) {
   });
 }
 
+/// The ground smoothers (whole input, both sides of every sample) or one causal method.
+template <typename Opts>
+int run_fuse(const Opts& o) {
+  const bool ground = o.method == "smoother" || o.method == "smoother-fixed";
+  if (ground && (o.steady || o.fit_rate_model || o.arith != "double"))
+    io::throw_bad_input("--method " + o.method + " fits its own rate model in double; "
+                        "--steady-state, --fit-rate-model and --arith float32 do not apply");
+  if (ground) {
+    const auto method = o.method == "smoother" ? core::GroundMethod::kSmoother : core::GroundMethod::kSmootherFixed;
+    (void)io::smooth_input(o.input, o.model, method, o.out, o.csv);
+    return kOk;
+  }
+  const core::Arith arith = o.arith == "float32" ? core::Arith::kFloat32 : core::Arith::kDouble;
+  const io::FuseFileResult r = io::fuse_input(o.input, o.model, {*core::parse_method(o.method), o.steady}, arith, o.out, o.csv, o.fit_rate_model);
+  for (std::size_t a = 0; a < r.rate_fits.size(); ++a)
+    fmt::print("axis {}: q_rate fitted = {:.4g} deg^2/s^2 per step (1 sigma x/÷ {:.3f}){}\n", "xyz"[a], r.rate_fits[a].value,
+               std::exp(r.rate_fits[a].ln_sigma), r.rate_fits[a].at_bound ? ", at the search bound" : "");
+  return kOk;
+}
+
 void add_fuse_command(CLI::App& app, Runner& run) {
   struct Opts {
     std::string input, method = "kf-sequential", model, out, arith = "double";
-    bool steady = false;
+    bool steady = false, fit_rate_model = false;
     io::CsvReadOptions csv;
   };
   auto o = std::make_shared<Opts>();
@@ -140,13 +161,11 @@ void add_fuse_command(CLI::App& app, Runner& run) {
       ->check(CLI::IsMember({"double", "float32"}))
       ->capture_default_str();
   c->add_flag("--steady-state", o->steady, "Constant gains (kf-sequential, kf-dynamic)");
+  c->add_flag("--fit-rate-model", o->fit_rate_model,
+              "kf-sequential, kf-batch: fit each axis's q_rate to the input by maximum likelihood first");
   add_csv_options(*c, o->csv);
   c->callback([o, &run] {
-    run = [o] {
-      const core::Arith arith = o->arith == "float32" ? core::Arith::kFloat32 : core::Arith::kDouble;
-      (void)io::fuse_input(o->input, o->model, {*core::parse_method(o->method), o->steady}, arith, o->out, o->csv);
-      return kOk;
-    };
+    run = [o] { return run_fuse(*o); };
   });
 }
 

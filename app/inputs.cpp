@@ -12,6 +12,8 @@ namespace gyrofuse::app {
 std::vector<std::string> method_choices() {
   std::vector<std::string> names;
   for (core::Method m : core::kAllMethods) names.emplace_back(core::method_name(m));
+  names.emplace_back("smoother");
+  names.emplace_back("smoother-fixed");
   return names;
 }
 

@@ -23,6 +23,7 @@ add_library(gyrofuse_serialio
   src/capture.cpp
   src/sample_grid.cpp
   src/fuse_file.cpp
+  src/smooth_file.cpp
   src/inputs.cpp
   src/playback.cpp
   src/atomic_file.cpp

@@ -2,11 +2,14 @@
 #include <gtest/gtest.h>
 
 #include <fstream>
+#include <sstream>
 
 #include "gyrofuse/core/fusion.hpp"
+#include "gyrofuse/core/smoother.hpp"
 #include "gyrofuse/serialio/csv.hpp"
 #include "gyrofuse/serialio/error.hpp"
 #include "gyrofuse/serialio/fuse_file.hpp"
+#include "gyrofuse/serialio/model_json.hpp"
 #include "model_data.hpp"
 
 using namespace gyrofuse;
@@ -112,4 +115,54 @@ TEST(FuseFile, RefusesAPeriodThatIsNotTheModels) {
     EXPECT_NE(std::string(e.what()).find("differs from the model's dt_s = 0.005 s"), std::string::npos)
         << e.what();
   }
+}
+
+// GIVEN a CSV with a telemetry gap WHEN `fuse --method smoother` runs THEN it writes one row per
+// input row, and each equals the core smoother of that axis's BLUE on the model's grid (NaN in
+// the gap) to rounding (the BLUE is summed in another order).
+TEST(FuseFile, SmootherOfACsvEqualsTheCoreSmootherOnTheGrid) {
+  const core::ArrayModel m = test::six_gyro_model(0.1);
+  const io::GyroTable t = three_axis_table(m, 3000, 1200, 1250);
+  write_table(t, temp("smooth_in.csv"));
+  io::write_model(temp("smooth_model.json"), core::BoardModel::uniform(m), "test");
+  const io::FuseFileResult r = io::smooth_input(temp("smooth_in.csv"), temp("smooth_model.json"), core::GroundMethod::kSmoother,
+                                                temp("smooth_out.csv"));
+  EXPECT_EQ(r.rows, t.samples());
+  EXPECT_EQ(r.gap_slots, 50u);
+  const io::GyroTable::Grid grid = t.grid(m.dt_s);
+  std::vector<std::vector<double>> out;
+  std::istringstream text(slurp(temp("smooth_out.csv")));
+  std::string line;
+  std::getline(text, line);
+  EXPECT_EQ(line, "t_s,rate_dps_x,rate_dps_y,rate_dps_z,sigma_dps_x,sigma_dps_y,sigma_dps_z");
+  while (std::getline(text, line)) {
+    std::vector<double> row;
+    std::istringstream cells(line);
+    for (std::string cell; std::getline(cells, cell, ',');) row.push_back(std::stod(cell));
+    out.push_back(row);
+  }
+  ASSERT_EQ(out.size(), t.samples());
+  for (int a = 0; a < 3; ++a) {
+    const core::GroundSeries s = core::smooth_axis(m, core::GroundMethod::kSmoother, core::blue_series(m, t.gridded_axis(a, grid)));
+    double worst = 0.0;
+    for (size_t row = 0; row < out.size(); ++row) {
+      worst = std::max(worst, std::abs(out[row][1 + static_cast<size_t>(a)] - s.rate_dps[grid.slot_of(row)]));
+      worst = std::max(worst, std::abs(out[row][4 + static_cast<size_t>(a)] - s.sigma_dps[grid.slot_of(row)]));
+    }
+    EXPECT_LT(worst, 1e-9) << "axis " << a;
+  }
+}
+
+// --fit-rate-model changes the model only where there is a rate model to fit.
+TEST(FuseFile, FitRateModelRefusesAMethodWithoutARateModel) {
+  const core::ArrayModel m = test::six_gyro_model(0.0);
+  write_table(three_axis_table(m, 500, 0, 0), temp("fit_in.csv"));
+  io::write_model(temp("fit_model.json"), core::BoardModel::uniform(m), "test");
+  EXPECT_THROW((void)io::fuse_input(temp("fit_in.csv"), temp("fit_model.json"), {core::Method::kBlue, false}, core::Arith::kDouble,
+                                    temp("fit_out.csv"), {}, true),
+               io::Error);
+  const io::FuseFileResult r = io::fuse_input(temp("fit_in.csv"), temp("fit_model.json"), {core::Method::kKfSequential, false},
+                                              core::Arith::kDouble, temp("fit_out.csv"), {}, true);
+  ASSERT_EQ(r.rate_fits.size(), 3u);
+  for (const auto& f : r.rate_fits) EXPECT_GT(f.value, 0.0);
 }

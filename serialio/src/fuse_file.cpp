@@ -104,8 +104,9 @@ AnyRowFuser make_row_fuser(const FuseSetup& setup, core::Arith arith, const Gyro
   return std::make_unique<RowFuser<double>>(setup, layout, output);
 }
 
-/// The period is checked on the first block, so a streamed and an in-memory run agree.
-void check_block(const GyroTable& block, const FuseSetup& setup, const std::string& input_name) {
+}  // namespace
+
+void check_fuse_block(const GyroTable& block, const FuseSetup& setup, const std::string& input_name) {
   if (block.samples() == 0) throw_bad_input(fmt::format("{}: header only, no samples", input_name));
   const double period = median_period_s(std::span(block.t_s).first(std::min(block.samples(), kFuseBlockRows)));
   const double dt = setup.factory.dt_s();
@@ -119,8 +120,6 @@ void check_block(const GyroTable& block, const FuseSetup& setup, const std::stri
     throw_bad_input(fmt::format("{}: the model gives the gyros' mounting, which needs all three axes; the input has {}",
                                 input_name, block.axes));
 }
-
-}  // namespace
 
 std::vector<std::string> fused_header(int axes) {
   std::vector<std::string> header = {"t_s"};
@@ -138,7 +137,7 @@ FuseFileResult fuse_csv(GyroCsvReader& reader, const FuseSetup& setup, core::Ari
     return reader.read(block, block_rows);
   };
   load(blocks[0]);
-  check_block(blocks[0], setup, input_name);
+  check_fuse_block(blocks[0], setup, input_name);
   AnyRowFuser fuser = make_row_fuser(setup, arith, reader.layout(), output);
   for (size_t current = 0; blocks[current].samples() > 0; current = 1 - current) {
     // The next block is parsed while this one is fused and written.
@@ -151,7 +150,7 @@ FuseFileResult fuse_csv(GyroCsvReader& reader, const FuseSetup& setup, core::Ari
 
 FuseFileResult fuse_table(const GyroTable& table, const FuseSetup& setup, core::Arith arith,
                           const std::filesystem::path& output, const std::string& input_name) {
-  check_block(table, setup, input_name);
+  check_fuse_block(table, setup, input_name);
   AnyRowFuser fuser = make_row_fuser(setup, arith, table, output);
   return std::visit(
       [&](auto& f) {
@@ -182,18 +181,30 @@ void check_gyros(int gyros, const core::BoardModel& model, const std::filesystem
 
 FuseFileResult fuse_input(const std::filesystem::path& input, const std::filesystem::path& model_path,
                           const core::FuserOptions& options, core::Arith arith, const std::filesystem::path& output,
-                          const CsvReadOptions& csv) {
-  const core::BoardModel model = read_model(model_path);
+                          const CsvReadOptions& csv, bool fit_rate_model) {
+  core::BoardModel model = read_model(model_path);
+  std::vector<core::ProcessNoiseFit> fits;
+  if (fit_rate_model) {
+    if (options.method != core::Method::kKfSequential && options.method != core::Method::kKfBatch)
+      throw_bad_input(fmt::format("--fit-rate-model: {} has no rate model; it applies to kf-sequential and kf-batch",
+                                  core::method_name(options.method)));
+    fits = fit_rate_walks(input, model, model_path, csv);
+    for (std::size_t a = 0; a < fits.size(); ++a) model.axis[a].q_rate_dps2 = fits[a].value;
+  }
   const auto factory = make_factory(model, options, model_path);
   const FuseSetup setup{*factory, model.mounting};
   if (input_is_directory(input) || is_euroc_imu(input) || !csv.joined_inputs.empty()) {
     const GyroTable table = load_gyro_input(input, csv);
     check_gyros(table.gyros, model, input, model_path);
-    return fuse_table(table, setup, arith, output, input.string());
+    FuseFileResult r = fuse_table(table, setup, arith, output, input.string());
+    r.rate_fits = std::move(fits);
+    return r;
   }
   GyroCsvReader reader(input, csv);
   check_gyros(reader.layout().gyros, model, input, model_path);
-  return fuse_csv(reader, setup, arith, output, input.string());
+  FuseFileResult r = fuse_csv(reader, setup, arith, output, input.string());
+  r.rate_fits = std::move(fits);
+  return r;
 }
 
 }  // namespace gyrofuse::io
