@@ -72,10 +72,12 @@ Smoothed dense_batch(const System& system, double r, const std::vector<float>& q
     a.block(0, s * (k - 1), s, s) = -f;
     info += a.transpose() * qi * a;
   }
+  Eigen::VectorXd h(s);
+  for (int i = 0; i < s; ++i) h[i] = System::observation()[i];
   for (Eigen::Index k = 0; k < n; ++k)
     if (std::isfinite(z[static_cast<std::size_t>(k)])) {
-      info(s * k, s * k) += 1.0 / r;
-      rhs[s * k] += z[static_cast<std::size_t>(k)] / r;
+      info.block(s * k, s * k, s, s) += h * h.transpose() / r;
+      rhs.segment(s * k, s) += h * z[static_cast<std::size_t>(k)] / r;
     }
   const Eigen::LDLT<Eigen::MatrixXd> ldlt(info);
   EXPECT_EQ(ldlt.info(), Eigen::Success);
@@ -89,18 +91,19 @@ Smoothed dense_batch(const System& system, double r, const std::vector<float>& q
   return out;
 }
 
-/// z = rate + v with the rate a jerk process of PSD q (the model the smoother assumes).
+/// z = rate + common bias + v, drawn from the model the smoother assumes (jerk PSD q).
 std::vector<double> jerk_data(const JerkRateSystem& system, double q, double r, std::size_t n, std::uint64_t seed,
                               std::vector<double>* truth = nullptr) {
   core::NormalSource normal(seed);
-  const Eigen::Matrix2d lq = system.noise(q).llt().matrixL();
-  const Eigen::Matrix2d l0 = system.prior().llt().matrixL();
-  Eigen::Vector2d x = l0 * Eigen::Vector2d(normal.next(), normal.next());
+  const JerkRateSystem::Cov lq = system.noise(q).llt().matrixL();
+  const JerkRateSystem::Cov l0 = system.prior().llt().matrixL();
+  auto draw = [&normal] { return JerkRateSystem::State(normal.next(), normal.next(), normal.next()); };
+  JerkRateSystem::State x = l0 * draw();
   std::vector<double> z;
   for (std::size_t k = 0; k < n; ++k) {
-    if (k > 0) x = system.transition() * x + lq * Eigen::Vector2d(normal.next(), normal.next());
-    if (truth) truth->push_back(x[0]);
-    z.push_back(x[0] + std::sqrt(r) * normal.next());
+    if (k > 0) x = system.transition() * x + lq * draw();
+    if (truth) truth->push_back(x[JerkRateSystem::kRate]);
+    z.push_back(JerkRateSystem::observation().dot(x) + std::sqrt(r) * normal.next());
   }
   return z;
 }
@@ -118,7 +121,7 @@ double max_abs_diff(const std::vector<double>& a, const std::vector<double>& b) 
 // solution's estimate and covariance diagonal to 1e-9 (well-conditioned: the information
 // matrix of 300 states is solved to about 1e-12).
 TEST(Smoother, RtsEqualsTheDenseBatchSolution) {
-  const JerkRateSystem system{0.01, 1.0, 100.0};
+  const JerkRateSystem system{0.01, 1.0, 100.0, 0.01, 1e-6};
   const double r = 0.09;
   std::vector<double> z = jerk_data(system, 200.0, r, 150, 5);
   for (std::size_t k = 60; k < 70; ++k) z[k] = kNan;
@@ -153,7 +156,7 @@ TEST(Smoother, RtsOfTheArRateEqualsTheDenseBatchAcrossBlocks) {
 // fewer happens with probability 0.08 % if the 1-sigma is right), and the 1-sigma is not
 // inflated: the normalised errors' RMS is within [0.5, 1.6].
 TEST(Smoother, MaximumLikelihoodRecoversTheJerkPsdWithinItsTwoSigma) {
-  const JerkRateSystem system{0.01, 1.0, 100.0};
+  const JerkRateSystem system{0.01, 1.0, 100.0, 1e-4, 1e-9};
   const double q = 300.0, r = 0.09;
   int inside = 0;
   double ss = 0.0;
@@ -179,7 +182,7 @@ TEST(Smoother, SmoothedSigmaIsConsistentWithItsErrors) {
   m.sigma_dps.assign(6, 0.6);
   m.q_bias_dps2.assign(6, 1e-8);
   m.p0_bias_dps2.assign(6, 0.01);
-  const JerkRateSystem system{m.dt_s, m.p0_rate_dps2};
+  const JerkRateSystem system{m.dt_s, m.p0_rate_dps2, 1.0e4, 1e-6, 1e-12};  // for the rate alone
   constexpr int kRuns = 200;
   constexpr std::size_t kSteps = 3000;
   for (std::size_t step : {std::size_t{0}, std::size_t{1500}, kSteps - 1}) {

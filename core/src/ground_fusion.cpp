@@ -1,5 +1,6 @@
 // The ground reference over one axis of an array: the BLUE series, the fitted jerk model and
 // the adaptive process noise (docs/fusion.md, "The ground reference").
+#include <Eigen/Cholesky>
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -15,7 +16,7 @@ namespace {
 constexpr double kNan = std::numeric_limits<double>::quiet_NaN();
 // Search ranges of the ML fits, wide enough for any gyro of this class: a jerk PSD from a board
 // at rest to a shaker (deg^2/s^5), and a rate random walk per step (deg^2/s^2).
-constexpr double kJerkPsdLo = 1e-10, kJerkPsdHi = 1e10;
+constexpr double kJerkPsdLo = 1e-16, kJerkPsdHi = 1e10;
 constexpr double kRateWalkLo = 1e-16, kRateWalkHi = 1e4;
 
 double blue_var_dps2(const ArrayModel& model) {
@@ -23,17 +24,13 @@ double blue_var_dps2(const ArrayModel& model) {
   return s * s;
 }
 
-/// The common bias w^T b that no data can see: its prior variance at step k,
-/// w^T P_0 w + k w^T Q_b w.
+/// The random walk of the BLUE's common bias w^T b per step, w^T Q_b w.
 struct CommonBias {
-  double p0_dps2 = 0.0, q_dps2 = 0.0;
+  double q_dps2 = 0.0;
   explicit CommonBias(const ArrayModel& m) {
     const Eigen::VectorXd w = FuserFactory(m, {Method::kBlue, false}).blue_weights();
-    const Eigen::VectorXd p0 = Eigen::Map<const Eigen::VectorXd>(m.p0_bias_dps2.data(), m.gyro_count());
-    p0_dps2 = w.dot(p0.cwiseProduct(w));
     q_dps2 = w.dot(bias_increment_covariance(m) * w);
   }
-  [[nodiscard]] double var_dps2(std::size_t k) const { return p0_dps2 + static_cast<double>(k) * q_dps2; }
 };
 
 /// q_k = max(d2_k, mean of d2 over k +- half, floor), d2_k = da_k^2 / dt: the reweighting step
@@ -72,26 +69,55 @@ void acceleration_changes(const JerkRateSystem& system, RateMeasurement m, std::
 
 }  // namespace
 
-std::vector<double> blue_series(const ArrayModel& model, std::span<const double> samples_dps) {
+BlueSeries blue_series(const ArrayModel& model, std::span<const double> samples_dps) {
   const Eigen::VectorXd w = FuserFactory(model, {Method::kBlue, false}).blue_weights();
   const std::size_t n = static_cast<std::size_t>(model.gyro_count());
-  std::vector<double> z(samples_dps.size() / n);
-  for (std::size_t k = 0; k < z.size(); ++k) {
+  BlueSeries out{std::vector<double>(samples_dps.size() / n), std::vector<double>(n, 0.0)};
+  std::size_t used = 0;
+  for (std::size_t k = 0; k < out.z_dps.size(); ++k) {
     double v = 0.0;
     for (std::size_t i = 0; i < n; ++i) v += w[static_cast<Eigen::Index>(i)] * samples_dps[k * n + i];
-    z[k] = std::isfinite(v) ? v : kNan;
+    out.z_dps[k] = std::isfinite(v) ? v : kNan;
+    if (!std::isfinite(v)) continue;
+    for (std::size_t i = 0; i < n; ++i) out.gyro_mean_dps[i] += samples_dps[k * n + i];
+    ++used;
   }
-  return z;
+  for (double& m : out.gyro_mean_dps) m = used ? m / static_cast<double>(used) : 0.0;
+  return out;
 }
 
-GroundFit smooth_axis_blocks(const ArrayModel& model, GroundMethod method, std::span<const double> z_dps, const SmoothedBlockFn& visit,
+CommonBiasPrior common_bias_prior(const ArrayModel& model, std::span<const double> gyro_mean_dps) {
+  const Eigen::Index n = model.gyro_count();
+  const Eigen::VectorXd w = FuserFactory(model, {Method::kBlue, false}).blue_weights();
+  const Eigen::MatrixXd p0 = Eigen::Map<const Eigen::VectorXd>(model.p0_bias_dps2.data(), n).asDiagonal();
+  CommonBiasPrior prior{0.0, w.dot(p0 * w)};
+  if (n < 2 || static_cast<Eigen::Index>(gyro_mean_dps.size()) != n) return prior;
+  Eigen::MatrixXd d = Eigen::MatrixXd::Zero(n - 1, n);
+  for (Eigen::Index i = 0; i + 1 < n; ++i) d(i, i) = 1.0, d(i, i + 1) = -1.0;
+  const Eigen::LDLT<Eigen::MatrixXd> ldlt(d * p0 * d.transpose());
+  if (ldlt.info() != Eigen::Success || !(ldlt.vectorD().minCoeff() > 0.0)) return prior;
+  const Eigen::VectorXd gain = ldlt.solve(d * p0 * w);  // (D P0 D^T)^-1 D P0 w
+  prior.mean_dps = gain.dot(d * Eigen::Map<const Eigen::VectorXd>(gyro_mean_dps.data(), n));
+  prior.var_dps2 = std::max(0.0, prior.var_dps2 - gain.dot(d * p0 * w));
+  return prior;
+}
+
+GroundFit smooth_axis_blocks(const ArrayModel& model, GroundMethod method, const BlueSeries& blue, const SmoothedBlockFn& visit,
                              const GroundOptions& options) {
   if (options.iterations < 0 || !(options.window_s >= 0.0) || !(options.longest_smoothing_s > 0.0) ||
       (options.jerk_psd_deg2_per_s5 && !(*options.jerk_psd_deg2_per_s5 > 0.0 && std::isfinite(*options.jerk_psd_deg2_per_s5))))
     throw std::invalid_argument("smoother: iterations >= 0, window_s >= 0, longest_smoothing_s > 0 and a finite jerk PSD > 0 are needed");
-  const JerkRateSystem system{model.dt_s, model.p0_rate_dps2};
-  const RateMeasurement measurement{blue_var_dps2(model)};
   const CommonBias bias(model);
+  const CommonBiasPrior prior = common_bias_prior(model, blue.gyro_mean_dps);
+  // The common bias's prior mean is taken out of z, so the state starts at 0. Known to 1e-6 deg/s
+  // at least: that keeps the predicted covariance positive definite when the model gives the
+  // biases neither a prior nor a drift.
+  std::vector<double> z(blue.z_dps);
+  for (double& v : z) v -= prior.mean_dps;
+  const std::span<const double> z_dps = z;
+  const JerkRateSystem system{model.dt_s, model.p0_rate_dps2, JerkRateSystem{}.p0_accel_dps2_per_s2,
+                              std::max(prior.var_dps2, 1e-12), bias.q_dps2};
+  const RateMeasurement measurement{blue_var_dps2(model)};
   GroundFit fit;
   if (options.jerk_psd_deg2_per_s5) fit.single.value = *options.jerk_psd_deg2_per_s5;
   else fit.single = fit_process_noise(system, measurement, z_dps, kJerkPsdLo, kJerkPsdHi);
@@ -108,22 +134,16 @@ GroundFit smooth_axis_blocks(const ArrayModel& model, GroundMethod method, std::
     const auto busy = std::count_if(q.begin(), q.end(), [&](float v) { return v > 100.0 * fit.floor_deg2_per_s5; });
     fit.manoeuvre_fraction = q.empty() ? 0.0 : static_cast<double>(busy) / static_cast<double>(q.size());
   }
-  const ProcessNoise noise{fit.single.value, q};
-  std::vector<SmoothedRate> with_bias;
-  smooth_rate(system, measurement, noise, z_dps, [&](std::size_t first, std::span<const SmoothedRate> block) {
-    with_bias.assign(block.begin(), block.end());
-    for (std::size_t j = 0; j < block.size(); ++j) with_bias[j].var_dps2 += bias.var_dps2(first + j);
-    visit(first, with_bias);
-  });
+  smooth_rate(system, measurement, ProcessNoise{fit.single.value, q}, z_dps, visit);
   return fit;
 }
 
-GroundSeries smooth_axis(const ArrayModel& model, GroundMethod method, std::span<const double> z_dps, const GroundOptions& options) {
+GroundSeries smooth_axis(const ArrayModel& model, GroundMethod method, const BlueSeries& blue, const GroundOptions& options) {
   GroundSeries out;
-  out.rate_dps.resize(z_dps.size());
-  out.sigma_dps.resize(z_dps.size());
+  out.rate_dps.resize(blue.z_dps.size());
+  out.sigma_dps.resize(blue.z_dps.size());
   out.fit = smooth_axis_blocks(
-      model, method, z_dps,
+      model, method, blue,
       [&](std::size_t first, std::span<const SmoothedRate> block) {
         for (std::size_t j = 0; j < block.size(); ++j) {
           out.rate_dps[first + j] = block[j].rate_dps;

@@ -2,7 +2,7 @@
 // (docs/fusion.md, "The ground reference").
 #include "gyrofuse/core/smoother.hpp"
 
-#include <Eigen/LU>
+#include <Eigen/Cholesky>
 #include <algorithm>
 #include <cmath>
 #include <numbers>
@@ -12,21 +12,25 @@
 namespace gyrofuse::core {
 
 JerkRateSystem::Cov JerkRateSystem::transition() const {
-  Cov f;
-  f << 1.0, dt_s, 0.0, 1.0;
+  Cov f = Cov::Identity();
+  f(kRate, kAccel) = dt_s;
   return f;
 }
 
 JerkRateSystem::Cov JerkRateSystem::noise(double jerk_psd_deg2_per_s5) const {
-  Cov q;
-  q << dt_s * dt_s * dt_s / 3.0, dt_s * dt_s / 2.0, dt_s * dt_s / 2.0, dt_s;
-  return jerk_psd_deg2_per_s5 * q;
+  Cov q = Cov::Zero();
+  q(kRate, kRate) = jerk_psd_deg2_per_s5 * dt_s * dt_s * dt_s / 3.0;
+  q(kRate, kAccel) = q(kAccel, kRate) = jerk_psd_deg2_per_s5 * dt_s * dt_s / 2.0;
+  q(kAccel, kAccel) = jerk_psd_deg2_per_s5 * dt_s;
+  q(kBias, kBias) = q_bias_dps2;
+  return q;
 }
 
 JerkRateSystem::Cov JerkRateSystem::prior() const {
   Cov p = Cov::Zero();
   p(kRate, kRate) = p0_rate_dps2;
   p(kAccel, kAccel) = p0_accel_dps2_per_s2;
+  p(kBias, kBias) = p0_bias_dps2;
   return p;
 }
 
@@ -44,15 +48,16 @@ class ForwardFilter {
 
   /// Predicts into step k (k > 0) with q_k.
   void predict(std::size_t k, State& x, Cov& p) const { system_.predict(x, p, noise_.at(k)); }
-  /// Updates with z (skipped when z is NaN): K = P h / S, h = e_rate, S = h^T P h + r; P is
-  /// downdated on its lower triangle and mirrored, so it stays exactly symmetric. Returns S
-  /// (0 when skipped) and sets nu, for the likelihood.
+  /// Updates with z (skipped when z is NaN): K = P h / S, S = h^T P h + r; P is downdated on
+  /// its lower triangle and mirrored, so it stays exactly symmetric. Returns S (0 when skipped)
+  /// and sets nu, for the likelihood.
   double update(double z, State& x, Cov& p, double& nu) const {
     if (!std::isfinite(z)) return 0.0;
-    const double s = p(System::kRate, System::kRate) + r_;
-    nu = z - x[System::kRate];
-    const State gain = p.col(System::kRate) / s;
-    const State ph = p.col(System::kRate);
+    const State h = System::observation();
+    const State ph = p * h;
+    const double s = h.dot(ph) + r_;
+    nu = z - h.dot(x);
+    const State gain = ph / s;
     x += gain * nu;
     for (int c = 0; c < System::kStates; ++c)
       for (int r = c; r < System::kStates; ++r) p(c, r) = p(r, c) = p(r, c) - gain[r] * ph[c];
@@ -78,19 +83,19 @@ struct Filtered {
   typename System::Cov p;
 };
 
-/// M^-1 B for a symmetric 1 x 1 or 2 x 2 M, checked positive definite (Sylvester's criterion):
-/// the closed form of the Cholesky solve for these sizes.
+/// M^-1 B for a symmetric M, checked positive definite: a division for 1 x 1, else a checked
+/// Cholesky solve.
 template <typename Cov>
 Cov spd_solve(const Cov& m, const Cov& b, std::size_t step) {
-  const double det = m.determinant();
-  if (!(m(0, 0) > 0.0 && det > 0.0))
+  if (!(m(0, 0) > 0.0))
     throw std::invalid_argument("smoother: the predicted covariance at step " + std::to_string(step) + " is not positive definite");
   if constexpr (Cov::RowsAtCompileTime == 1) {
     return b / m(0, 0);
   } else {
-    Cov adj;
-    adj << m(1, 1), -m(0, 1), -m(1, 0), m(0, 0);
-    return (adj * b) / det;
+    const Eigen::LLT<Cov> llt(m);
+    if (llt.info() != Eigen::Success)
+      throw std::invalid_argument("smoother: the predicted covariance at step " + std::to_string(step) + " is not positive definite");
+    return llt.solve(b);
   }
 }
 
@@ -176,14 +181,14 @@ double innovation_log_likelihood(const System& system, RateMeasurement measureme
   for (std::size_t k = 0; k < z_dps.size(); ++k) {
     if (steady && std::isfinite(z_dps[k])) {
       x = f * x;
-      nu = z_dps[k] - x[System::kRate];
+      nu = z_dps[k] - System::observation().dot(x);
       x += gain * nu;
       ll -= 0.5 * (ln_2pi_s + nu * nu / s);
       continue;
     }
     const typename System::Cov before = p;
     if (k > 0) filter.predict(k, x, p);
-    gain = p.col(System::kRate) / (p(System::kRate, System::kRate) + measurement.var_dps2);
+    gain = p * System::observation() / (System::observation().dot(p * System::observation()) + measurement.var_dps2);
     if (const double sk = filter.update(z_dps[k], x, p, nu); sk > 0.0) {
       steady = k > 0 && std::abs(sk - s) <= 1e-13 * sk && (p - before).cwiseAbs().maxCoeff() <= 1e-13 * p.cwiseAbs().maxCoeff();
       if (sk != s) ln_2pi_s = std::log(2.0 * std::numbers::pi * sk);

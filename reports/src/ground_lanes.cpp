@@ -20,18 +20,25 @@ constexpr double kNan = std::numeric_limits<double>::quiet_NaN();
 constexpr std::size_t kFrontierMaxAxisSamples = std::size_t{1} << 24;
 constexpr double kSweepFactors[] = {1e-3, 1e-2, 1e-1, 1.0, 1e1, 1e2, 1e3};
 
-/// The BLUE of one axis per slot of the grid, NaN where the slot is missing.
-std::vector<double> grid_blue(const io::SampleGrid& g, const core::ArrayModel& m, int axis) {
+/// The BLUE of one axis per slot of the grid, NaN where the slot is missing, and the gyros' means.
+core::BlueSeries grid_blue(const io::SampleGrid& g, const core::ArrayModel& m, int axis) {
   const Eigen::VectorXd w = core::FuserFactory(m, {core::Method::kBlue, false}).blue_weights();
-  std::vector<double> z(g.slots(), kNan), readings(static_cast<std::size_t>(g.gyros()));
+  const std::size_t n = static_cast<std::size_t>(g.gyros());
+  core::BlueSeries out{std::vector<double>(g.slots(), kNan), std::vector<double>(n, 0.0)};
+  std::vector<double> readings(n);
+  std::size_t used = 0;
   for (std::size_t k = 0; k < g.slots(); ++k) {
     if (!g.present(k)) continue;
     g.read(k, axis, readings.data());
     double v = 0.0;
-    for (std::size_t i = 0; i < readings.size(); ++i) v += w[static_cast<Eigen::Index>(i)] * readings[i];
-    if (std::isfinite(v)) z[k] = v;
+    for (std::size_t i = 0; i < n; ++i) v += w[static_cast<Eigen::Index>(i)] * readings[i];
+    if (!std::isfinite(v)) continue;
+    out.z_dps[k] = v;
+    for (std::size_t i = 0; i < n; ++i) out.gyro_mean_dps[i] += readings[i];
+    ++used;
   }
-  return z;
+  for (double& mean : out.gyro_mean_dps) mean = used ? mean / static_cast<double>(used) : 0.0;
+  return out;
 }
 
 core::ArrayModel axis_model(const FusionContext& ctx, int axis) {
@@ -43,7 +50,7 @@ struct GroundRms {
   double static_dps = kNan, dynamic_dps = kNan, ns = 0.0;
   std::vector<core::GroundFit> fits;
 };
-GroundRms ground_rms(const FusionContext& ctx, core::GroundMethod method, const std::vector<std::vector<double>>& blue,
+GroundRms ground_rms(const FusionContext& ctx, core::GroundMethod method, const std::vector<core::BlueSeries>& blue,
                      const std::vector<double>& jerk_psd) {
   GroundRms out;
   std::vector<RmsSums> sums(blue.size());
@@ -64,8 +71,8 @@ GroundRms ground_rms(const FusionContext& ctx, core::GroundMethod method, const 
   return out;
 }
 
-std::vector<std::vector<double>> grid_blues(const FusionContext& ctx) {
-  std::vector<std::vector<double>> blue;
+std::vector<core::BlueSeries> grid_blues(const FusionContext& ctx) {
+  std::vector<core::BlueSeries> blue;
   for (int a = 0; a < ctx.grid.axes(); ++a) blue.push_back(grid_blue(ctx.grid, axis_model(ctx, a), a));
   return blue;
 }
@@ -100,9 +107,9 @@ VariantRun run_ground(const FusionContext& ctx, const Variant& v, const core::Gr
 VariantRun run_fitted(const FusionContext& ctx, const Variant& v) {
   std::vector<core::ProcessNoiseFit> fits;
   std::vector<double> q;
-  const std::vector<std::vector<double>> blue = grid_blues(ctx);
+  const std::vector<core::BlueSeries> blue = grid_blues(ctx);
   for (std::size_t a = 0; a < blue.size(); ++a) {
-    fits.push_back(core::fit_rate_walk(axis_model(ctx, static_cast<int>(a)), blue[a]));
+    fits.push_back(core::fit_rate_walk(axis_model(ctx, static_cast<int>(a)), blue[a].z_dps));
     q.push_back(fits.back().value);
   }
   VariantRun run = run_causal(ctx, v, with_rate_walk(ctx.model, q));
@@ -121,7 +128,7 @@ Frontier sweep_frontier(const FusionContext& ctx, const RateModelFits& fits, dou
   else if (fits.jerk.empty() || fits.rate_walk.empty()) f.note = "the rate models could not be fitted";
   if (!f.note.empty()) return f;
   ctx.progress("fuse", "noise-lag frontier: kf-sequential and smoother-fixed over their process noise");
-  const std::vector<std::vector<double>> blue = grid_blues(ctx);
+  const std::vector<core::BlueSeries> blue = grid_blues(ctx);
   const Variant& kf = variant(VariantId::kKfSequential);
   for (double factor : kSweepFactors) {
     std::vector<double> q, jerk;

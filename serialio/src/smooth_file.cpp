@@ -23,7 +23,8 @@ constexpr double kNan = std::numeric_limits<double>::quiet_NaN();
 /// axis plus 12 per row, so a day at 100 Hz is about 0.3 GB.
 class BlueGrid {
  public:
-  BlueGrid(const core::BoardModel& model, int axes) : model_(model), dt_s_(model.dt_s()), z_(static_cast<std::size_t>(axes)) {
+  BlueGrid(const core::BoardModel& model, int axes)
+      : model_(model), dt_s_(model.dt_s()), z_(static_cast<std::size_t>(axes)), sums_(z_.size()), used_(z_.size(), 0) {
     for (int a = 0; a < axes; ++a)
       weights_.push_back(core::FuserFactory(model.axis[static_cast<std::size_t>(a)], {core::Method::kBlue, false}).blue_weights());
   }
@@ -36,17 +37,28 @@ class BlueGrid {
       std::copy_n(block.rate_dps.data() + k * axes * n, row.size(), row.begin());
       if (!model_.mounting.empty()) core::to_board_frame(model_.mounting, block.gyros, row);
       for (std::size_t a = 0; a < axes; ++a) {
-        z_[a].resize(slot, kNan);
-        z_[a].push_back(weights_[a].dot(Eigen::Map<const Eigen::VectorXd>(&row[a * n], static_cast<Eigen::Index>(n))));
+        const Eigen::Map<const Eigen::VectorXd> y(&row[a * n], static_cast<Eigen::Index>(n));
+        z_[a].z_dps.resize(slot, kNan);
+        z_[a].z_dps.push_back(weights_[a].dot(y));
+        if (!std::isfinite(z_[a].z_dps.back())) continue;
+        sums_[a].resize(n, 0.0);
+        for (std::size_t i = 0; i < n; ++i) sums_[a][i] += y[static_cast<Eigen::Index>(i)];
+        ++used_[a];
       }
       t_s_.push_back(block.t_s[k]);
       slots_.push_back(static_cast<std::uint32_t>(slot));
     }
   }
-  [[nodiscard]] std::span<const double> axis(std::size_t a) const { return z_[a]; }
+  /// Axis a's BLUE series with its gyros' means.
+  [[nodiscard]] core::BlueSeries axis(std::size_t a) const {
+    core::BlueSeries s = z_[a];
+    s.gyro_mean_dps = sums_[a];
+    for (double& m : s.gyro_mean_dps) m /= static_cast<double>(std::max<std::size_t>(1, used_[a]));
+    return s;
+  }
   [[nodiscard]] std::size_t axes() const { return z_.size(); }
   [[nodiscard]] std::size_t rows() const { return t_s_.size(); }
-  [[nodiscard]] std::size_t gap_slots() const { return z_.empty() ? 0 : z_[0].size() - rows(); }
+  [[nodiscard]] std::size_t gap_slots() const { return z_.empty() ? 0 : z_[0].z_dps.size() - rows(); }
   [[nodiscard]] double t_s(std::size_t row) const { return t_s_[row]; }
   [[nodiscard]] std::size_t slot(std::size_t row) const { return slots_[row]; }
 
@@ -68,7 +80,9 @@ class BlueGrid {
   const core::BoardModel& model_;
   double dt_s_, t0_s_ = 0.0;
   std::vector<Eigen::VectorXd> weights_;
-  std::vector<std::vector<double>> z_;
+  std::vector<core::BlueSeries> z_;  ///< gyro_mean_dps unused: the sums are kept apart
+  std::vector<std::vector<double>> sums_;
+  std::vector<std::size_t> used_;
   std::vector<double> t_s_;
   std::vector<std::uint32_t> slots_;
 };
@@ -136,7 +150,7 @@ std::vector<core::ProcessNoiseFit> fit_rate_walks(const std::filesystem::path& i
                                                   const std::filesystem::path& model_path, const CsvReadOptions& csv) {
   const BlueGrid grid = read_blue(input, model, model_path, csv);
   std::vector<core::ProcessNoiseFit> fits;
-  for (std::size_t a = 0; a < grid.axes(); ++a) fits.push_back(core::fit_rate_walk(model.axis[a], grid.axis(a)));
+  for (std::size_t a = 0; a < grid.axes(); ++a) fits.push_back(core::fit_rate_walk(model.axis[a], grid.axis(a).z_dps));
   return fits;
 }
 

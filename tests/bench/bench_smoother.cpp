@@ -56,7 +56,7 @@ void smooth_day(benchmark::State& state, core::GroundMethod method) {
     blue_s = smooth_s = 0.0;
     for (int axis = 0; axis < 3; ++axis) {
       auto t0 = std::chrono::steady_clock::now();
-      const std::vector<double> z = core::blue_series(m, y);
+      const core::BlueSeries z = core::blue_series(m, y);
       blue_s += seconds_since(t0);
       t0 = std::chrono::steady_clock::now();
       (void)core::smooth_axis_blocks(m, method, z, [&](std::size_t, std::span<const core::SmoothedRate> b) { sum += b.front().rate_dps; });

@@ -20,23 +20,29 @@
 
 namespace gyrofuse::core {
 
-/// Continuous white-noise jerk (the "Wiener process acceleration" model, Bar-Shalom, Li &
-/// Kirubarajan 2001, sec. 6.2.3): state [rate_dps, accel_dps_per_s],
-///   F = [1 dt; 0 1],  Q = q [dt^3/3 dt^2/2; dt^2/2 dt],  q = jerk PSD in deg^2/s^5.
+/// The rate of the BLUE z = rate + c + v, c = w^T b the common bias. The rate follows continuous
+/// white-noise jerk (the "Wiener process acceleration" model, Bar-Shalom, Li & Kirubarajan 2001,
+/// sec. 6.2.3) and c a random walk: state [rate_dps, accel_dps_per_s, common_bias_dps],
+///   F = [1 dt 0; 0 1 0; 0 0 1],  Q = q [dt^3/3 dt^2/2 0; dt^2/2 dt 0; 0 0 0] + diag(0, 0, q_c),
+///   h = [1 0 1],  q = jerk PSD in deg^2/s^5,  q_c = w^T Q_b w,  P_0 = diag(p0_rate, p0_accel, w^T P_0b w).
 struct JerkRateSystem {
-  static constexpr int kStates = 2;
+  static constexpr int kStates = 3;
   static constexpr int kRate = 0;
   static constexpr int kAccel = 1;
+  static constexpr int kBias = 2;
   using State = Eigen::Matrix<double, kStates, 1>;
   using Cov = Eigen::Matrix<double, kStates, kStates>;
 
   double dt_s = 0.01;
   double p0_rate_dps2 = 1.0;
   double p0_accel_dps2_per_s2 = 1.0e4;  ///< diffuse: (100 deg/s^2)^2
+  double p0_bias_dps2 = 0.0;            ///< of the common bias
+  double q_bias_dps2 = 0.0;             ///< the common bias's random walk per step
 
   [[nodiscard]] Cov transition() const;
   [[nodiscard]] Cov noise(double jerk_psd_deg2_per_s5) const;
   [[nodiscard]] Cov prior() const;
+  [[nodiscard]] static State observation() { return State(1.0, 0.0, 1.0); }
   /// x = F x, P = F P F^T + Q(q), written out for this F (the smoother's inner loop).
   void predict(State& x, Cov& p, double jerk_psd_deg2_per_s5) const {
     const double dt2 = dt_s * dt_s, p01 = p(kRate, kAccel) + dt_s * p(kAccel, kAccel);
@@ -44,6 +50,8 @@ struct JerkRateSystem {
     p(kRate, kRate) += dt_s * (p(kRate, kAccel) + p01) + jerk_psd_deg2_per_s5 * dt2 * dt_s / 3.0;
     p(kRate, kAccel) = p(kAccel, kRate) = p01 + jerk_psd_deg2_per_s5 * dt2 / 2.0;
     p(kAccel, kAccel) += jerk_psd_deg2_per_s5 * dt_s;
+    p(kRate, kBias) = p(kBias, kRate) = p(kRate, kBias) + dt_s * p(kAccel, kBias);
+    p(kBias, kBias) += q_bias_dps2;
   }
 };
 
@@ -61,13 +69,15 @@ struct ArRateSystem {
   [[nodiscard]] Cov transition() const { return Cov::Constant(ar_coeff); }
   [[nodiscard]] Cov noise(double q_rate_dps2) const { return Cov::Constant(q_rate_dps2); }
   [[nodiscard]] Cov prior() const { return Cov::Constant(p0_rate_dps2); }
+  [[nodiscard]] static State observation() { return State::Ones(); }
   void predict(State& x, Cov& p, double q_rate_dps2) const {
     x[kRate] *= ar_coeff;
     p(kRate, kRate) = ar_coeff * ar_coeff * p(kRate, kRate) + q_rate_dps2;
   }
 };
 
-/// The measurement model: z = rate + v, var(v) = var_dps2 (the BLUE's variance 1 / 1^T R^-1 1).
+/// The measurement model: z = h^T x + v (System::observation()), var(v) = var_dps2 (the BLUE's
+/// variance 1 / 1^T R^-1 1).
 struct RateMeasurement {
   double var_dps2 = 0.0;
 };
@@ -127,9 +137,26 @@ template <typename System>
 [[nodiscard]] ProcessNoiseFit fit_process_noise(const System& system, RateMeasurement measurement,
                                                 std::span<const double> z_dps, double lo, double hi);
 
-/// The BLUE of one axis per step, z = w^T y, NaN where any reading is missing;
+/// One axis as the ground smoother reads it: the BLUE per step, z = w^T y (NaN where any reading
+/// is missing), and each gyro's mean over the steps where z is finite. The means carry the
+/// differential biases D b, which tell the common bias w^T b apart when the biases' priors
+/// differ (P_0 w not proportional to 1): the prior link the reduced model would otherwise drop.
+struct BlueSeries {
+  std::vector<double> z_dps;
+  std::vector<double> gyro_mean_dps;
+};
 /// samples_dps[k * N + i].
-[[nodiscard]] std::vector<double> blue_series(const ArrayModel& model, std::span<const double> samples_dps);
+[[nodiscard]] BlueSeries blue_series(const ArrayModel& model, std::span<const double> samples_dps);
+
+/// The common bias given the differential biases read from the gyros' means (constant biases,
+/// exact as the capture grows): c_hat = w^T P_0 D^T (D P_0 D^T)^-1 D y_mean, and its variance
+/// w^T P_0 w - w^T P_0 D^T (D P_0 D^T)^-1 D P_0 w, D the adjacent differences. Without a usable
+/// P_0 (singular D P_0 D^T), c_hat = 0 and the prior variance w^T P_0 w.
+struct CommonBiasPrior {
+  double mean_dps = 0.0;
+  double var_dps2 = 0.0;
+};
+[[nodiscard]] CommonBiasPrior common_bias_prior(const ArrayModel& model, std::span<const double> gyro_mean_dps);
 
 /// The ground reference, `--method smoother`: the jerk model with a process noise fitted to
 /// every step of the capture (docs/fusion.md). Starting from the ML fit of one jerk PSD, each
@@ -140,7 +167,7 @@ template <typename System>
 struct GroundOptions {
   int iterations = 4;                ///< reweighting passes before the final one
   double window_s = 0.1;             ///< the local mean of da^2 that keeps smooth motion smooth
-  double longest_smoothing_s = 60.0; ///< floor: q_min = r dt (2 pi / longest)^4
+  double longest_smoothing_s = 3600.0; ///< floor: q_min = r dt (2 pi / longest)^4
   /// smoother-fixed with this jerk PSD instead of the ML fit (the report's frontier sweep).
   std::optional<double> jerk_psd_deg2_per_s5;
 };
@@ -153,19 +180,18 @@ struct GroundFit {
   double manoeuvre_fraction = 0.0;   ///< steps whose fitted q exceeds 100 x q_min
 };
 
-/// One axis through a ground smoother. rate/sigma per step; sigma^2 adds the common bias's
-/// prior variance w^T P_0 w + k w^T Q_b w, which no data can reduce.
+/// One axis through a ground smoother: rate and its smoothed 1-sigma per step.
 struct GroundSeries {
   std::vector<double> rate_dps;
   std::vector<double> sigma_dps;
   GroundFit fit;
 };
 enum class GroundMethod { kSmoother, kSmootherFixed };
-[[nodiscard]] GroundSeries smooth_axis(const ArrayModel& model, GroundMethod method, std::span<const double> z_dps,
+[[nodiscard]] GroundSeries smooth_axis(const ArrayModel& model, GroundMethod method, const BlueSeries& blue,
                                        const GroundOptions& options = {});
 
 /// The same, block by block in reverse (SmoothedBlockFn), for callers that only accumulate.
-GroundFit smooth_axis_blocks(const ArrayModel& model, GroundMethod method, std::span<const double> z_dps,
+GroundFit smooth_axis_blocks(const ArrayModel& model, GroundMethod method, const BlueSeries& blue,
                              const SmoothedBlockFn& visit, const GroundOptions& options = {});
 
 /// The model's AR rate with q_rate fitted by ML on the BLUE series (`--fit-rate-model`), the
