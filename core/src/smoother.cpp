@@ -2,7 +2,6 @@
 // (docs/fusion.md, "The ground reference").
 #include "gyrofuse/core/smoother.hpp"
 
-#include <Eigen/Cholesky>
 #include <algorithm>
 #include <cmath>
 #include <numbers>
@@ -44,7 +43,7 @@ class ForwardFilter {
   using Cov = typename System::Cov;
 
   ForwardFilter(const System& system, RateMeasurement measurement, ProcessNoise noise)
-      : system_(system), r_(measurement.var_dps2), noise_(noise) {}
+      : system_(system), f_(system.transition()), r_(measurement.var_dps2), noise_(noise) {}
 
   /// Predicts into step k (k > 0) with q_k.
   void predict(std::size_t k, State& x, Cov& p) const { system_.predict(x, p, noise_.at(k)); }
@@ -68,10 +67,12 @@ class ForwardFilter {
     return update(z, x, p, nu);
   }
   [[nodiscard]] const System& system() const { return system_; }
+  [[nodiscard]] const Cov& transition() const { return f_; }
   [[nodiscard]] double noise_at(std::size_t k) const { return noise_.at(k); }
 
  private:
   System system_;
+  Cov f_;
   double r_;
   ProcessNoise noise_;
 };
@@ -83,20 +84,33 @@ struct Filtered {
   typename System::Cov p;
 };
 
-/// M^-1 B for a symmetric M, checked positive definite: a division for 1 x 1, else a checked
-/// Cholesky solve.
+/// M^-1 for a small symmetric M through its LDL^T factorisation, every pivot checked > 0, written
+/// out for fixed sizes (Eigen's LLT::solve takes the blocked triangular path even for 3 x 3).
 template <typename Cov>
-Cov spd_solve(const Cov& m, const Cov& b, std::size_t step) {
-  if (!(m(0, 0) > 0.0))
-    throw std::invalid_argument("smoother: the predicted covariance at step " + std::to_string(step) + " is not positive definite");
-  if constexpr (Cov::RowsAtCompileTime == 1) {
-    return b / m(0, 0);
-  } else {
-    const Eigen::LLT<Cov> llt(m);
-    if (llt.info() != Eigen::Success)
+Cov spd_inverse(const Cov& m, std::size_t step) {
+  constexpr int n = Cov::RowsAtCompileTime;
+  Cov l = Cov::Identity();
+  Eigen::Matrix<double, n, 1> d;
+  for (int j = 0; j < n; ++j) {
+    double pivot = m(j, j);
+    for (int k = 0; k < j; ++k) pivot -= l(j, k) * l(j, k) * d[k];
+    if (!(pivot > 0.0))
       throw std::invalid_argument("smoother: the predicted covariance at step " + std::to_string(step) + " is not positive definite");
-    return llt.solve(b);
+    d[j] = pivot;
+    for (int i = j + 1; i < n; ++i) {
+      double v = m(i, j);
+      for (int k = 0; k < j; ++k) v -= l(i, k) * l(j, k) * d[k];
+      l(i, j) = v / pivot;
+    }
   }
+  Cov l_inv = Cov::Identity();  // unit lower triangular
+  for (int i = 1; i < n; ++i)
+    for (int j = 0; j < i; ++j) {
+      double v = 0.0;
+      for (int k = j; k < i; ++k) v -= l(i, k) * l_inv(k, j);
+      l_inv(i, j) = v;
+    }
+  return l_inv.transpose() * d.cwiseInverse().asDiagonal() * l_inv;
 }
 
 /// One RTS step (Rauch, Tung & Striebel 1965): smoothed k from filtered k and smoothed k + 1,
@@ -107,8 +121,7 @@ Filtered<System> rts_step(const ForwardFilter<System>& filter, std::size_t k, co
   using Cov = typename System::Cov;
   Filtered<System> predicted = filtered;
   filter.system().predict(predicted.x, predicted.p, filter.noise_at(k + 1));
-  const Cov f = filter.system().transition();
-  const Cov gain = spd_solve<Cov>(predicted.p, f * filtered.p, k + 1).transpose();
+  const Cov gain = (filtered.p * filter.transition().transpose()) * spd_inverse(predicted.p, k + 1);
   Filtered<System> s;
   s.x = filtered.x + gain * (next_smoothed.x - predicted.x);
   const Cov correction = gain * (next_smoothed.p - predicted.p) * gain.transpose();
