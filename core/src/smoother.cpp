@@ -238,15 +238,15 @@ ProcessNoiseFit fit_process_noise(const System& system, RateMeasurement measurem
     for (std::span<const double> part : parts) sum += innovation_log_likelihood(system, measurement, std::exp(ln_q), part);
     return sum;
   };
-  const double a = std::log(lo), b = std::log(hi), decade = std::log(10.0);
-  const int points = static_cast<int>(std::ceil((b - a) / decade)) + 1;
+  const double a = std::log(lo), b = std::log(hi), grid_step = 2.0 * std::log(10.0);  // two decades
+  const int points = static_cast<int>(std::ceil((b - a) / grid_step)) + 1;
   int best = 0;
   double best_ll = -INFINITY;
   for (int i = 0; i < points; ++i)
-    if (const double v = ll(std::min(b, a + i * decade)); v > best_ll) best_ll = v, best = i;
+    if (const double v = ll(std::min(b, a + i * grid_step)); v > best_ll) best_ll = v, best = i;
   // Golden-section search in the bracket around the best grid point.
   const double phi = (std::sqrt(5.0) - 1.0) / 2.0;
-  double left = std::max(a, a + (best - 1) * decade), right = std::min(b, a + (best + 1) * decade);
+  double left = std::max(a, a + (best - 1) * grid_step), right = std::min(b, a + (best + 1) * grid_step);
   double x1 = right - phi * (right - left), x2 = left + phi * (right - left), f1 = ll(x1), f2 = ll(x2);
   while (right - left > 1e-3) {
     if (f1 < f2) left = x1, x1 = x2, f1 = f2, x2 = left + phi * (right - left), f2 = ll(x2);

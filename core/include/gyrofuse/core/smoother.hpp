@@ -129,10 +129,10 @@ struct ProcessNoiseFit {
 /// The fit reads at most this many steps: a longer capture contributes kFitBlocks blocks spread
 /// evenly over it, each filtered from the prior, and the log-likelihood is their sum.
 inline constexpr std::size_t kFitBlocks = 16;
-inline constexpr std::size_t kFitSteps = std::size_t{1} << 20;
+inline constexpr std::size_t kFitSteps = std::size_t{1} << 18;
 
 /// Maximises the innovation log-likelihood over ln q in [ln lo, ln hi]: a grid of one point
-/// per decade, then golden-section search in the best bracket to 1e-3 in ln q.
+/// per two decades, then golden-section search in the best bracket to 1e-3 in ln q.
 template <typename System>
 [[nodiscard]] ProcessNoiseFit fit_process_noise(const System& system, RateMeasurement measurement,
                                                 std::span<const double> z_dps, double lo, double hi);
