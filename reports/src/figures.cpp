@@ -153,8 +153,8 @@ Figure frontier(const ReportData& d, render::Renderer& renderer, const fs::path&
   renderer.render(render::frontier_figure(curves, points), dir / "frontier.png.partial");
   return {"frontier.png", "Noise against lag: each method's static error (x) against its dynamic error (y), % of the raw gyro. "
                           "A causal filter trades one for the other along its curve as its process noise changes; the BLUE, "
-                          "the best instantaneous combination, sits at the top right; a smoother that uses both sides of "
-                          "every sample reaches below the causal curve, and the adaptive one below the fixed one."};
+                          "the best instantaneous combination, is the reference point; a smoother that uses both sides of "
+                          "every sample can reach below the causal curve. Lower and further left is better."};
 }
 
 Figure histogram(const ReportData& d, render::Renderer& renderer, const fs::path& dir) {
