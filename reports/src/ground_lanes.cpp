@@ -19,6 +19,9 @@ constexpr double kNan = std::numeric_limits<double>::quiet_NaN();
 /// of three axes at 100 Hz) get it.
 constexpr std::size_t kFrontierMaxAxisSamples = std::size_t{1} << 24;
 constexpr double kSweepFactors[] = {1e-3, 1e-2, 1e-1, 1.0, 1e1, 1e2, 1e3};
+/// A nightly report of a long capture at rest gains little from the ground rows and would pay
+/// for them (a day of three axes: about 40 s): without a truth they run up to this size too.
+constexpr std::size_t kGroundMaxAxisSamplesWithoutTruth = std::size_t{1} << 24;
 
 /// The BLUE of one axis per slot of the grid, NaN where the slot is missing, and the gyros' means.
 core::BlueSeries grid_blue(const io::SampleGrid& g, const core::ArrayModel& m, int axis) {
@@ -50,16 +53,20 @@ struct GroundRms {
   double static_dps = kNan, dynamic_dps = kNan, ns = 0.0;
   std::vector<core::GroundFit> fits;
 };
-GroundRms ground_rms(const FusionContext& ctx, core::GroundMethod method, const std::vector<core::BlueSeries>& blue,
+/// `cached`: the axes' BLUE series when a sweep reuses them, else each axis is read in turn, so
+/// that one axis's series is in memory at a time.
+GroundRms ground_rms(const FusionContext& ctx, core::GroundMethod method, const std::vector<core::BlueSeries>* cached,
                      const std::vector<double>& jerk_psd) {
   GroundRms out;
-  std::vector<RmsSums> sums(blue.size());
-  for (std::size_t a = 0; a < blue.size(); ++a) {
+  const auto axes = static_cast<std::size_t>(ctx.grid.axes());
+  std::vector<RmsSums> sums(axes);
+  for (std::size_t a = 0; a < axes; ++a) {
     core::GroundOptions options;
     if (!jerk_psd.empty()) options.jerk_psd_deg2_per_s5 = jerk_psd[a];
+    const core::BlueSeries read = cached ? core::BlueSeries{} : grid_blue(ctx.grid, axis_model(ctx, static_cast<int>(a)), static_cast<int>(a));
     const auto start = std::chrono::steady_clock::now();
     out.fits.push_back(core::smooth_axis_blocks(
-        axis_model(ctx, static_cast<int>(a)), method, blue[a],
+        axis_model(ctx, static_cast<int>(a)), method, cached ? (*cached)[a] : read,
         [&](std::size_t first, std::span<const core::SmoothedRate> block) {
           for (std::size_t j = 0; j < block.size(); ++j) sums[a].add(block[j].rate_dps, ctx.refs[a], first + j);
         },
@@ -86,13 +93,29 @@ core::BoardModel with_rate_walk(const core::BoardModel& model, const std::vector
 
 }  // namespace
 
+namespace {
+
+/// Whether the ground rows run on this capture; else the outcome says why.
+bool ground_rows_run(const FusionContext& ctx, VariantRun& run) {
+  const bool truth = !ctx.refs.empty() && !ctx.refs[0].from_segments && !ctx.refs[0].truth_dps.empty();
+  const std::size_t axis_samples = ctx.grid.slots() * static_cast<std::size_t>(ctx.grid.axes());
+  if (truth || axis_samples <= kGroundMaxAxisSamplesWithoutTruth) return true;
+  run.outcome.not_run = fmt::format("{} axis-samples without a truth: the ground rows run on captures up to {} or with a truth "
+                                    "(gyrofuse fuse --method smoother smooths any capture)",
+                                    axis_samples, kGroundMaxAxisSamplesWithoutTruth);
+  return false;
+}
+
+}  // namespace
+
 VariantRun run_ground(const FusionContext& ctx, const Variant& v, const core::GroundOptions& options) {
   VariantRun run;
   run.outcome.id = v.id;
+  if (!ground_rows_run(ctx, run)) return run;
   std::vector<double> fixed;
   if (options.jerk_psd_deg2_per_s5) fixed.assign(static_cast<std::size_t>(ctx.grid.axes()), *options.jerk_psd_deg2_per_s5);
   try {
-    const GroundRms r = ground_rms(ctx, v.ground, grid_blues(ctx), fixed);
+    const GroundRms r = ground_rms(ctx, v.ground, nullptr, fixed);
     run.outcome.ran = true;
     run.outcome.ns_per_step = r.ns / static_cast<double>(ctx.grid.slots() * static_cast<std::size_t>(ctx.grid.axes()));
     run.outcome.static_rms_dps = r.static_dps;
@@ -105,11 +128,14 @@ VariantRun run_ground(const FusionContext& ctx, const Variant& v, const core::Gr
 }
 
 VariantRun run_fitted(const FusionContext& ctx, const Variant& v) {
+  if (VariantRun skipped{}; !ground_rows_run(ctx, skipped)) {
+    skipped.outcome.id = v.id;
+    return skipped;
+  }
   std::vector<core::ProcessNoiseFit> fits;
   std::vector<double> q;
-  const std::vector<core::BlueSeries> blue = grid_blues(ctx);
-  for (std::size_t a = 0; a < blue.size(); ++a) {
-    fits.push_back(core::fit_rate_walk(axis_model(ctx, static_cast<int>(a)), blue[a].z_dps));
+  for (int a = 0; a < ctx.grid.axes(); ++a) {
+    fits.push_back(core::fit_rate_walk(axis_model(ctx, a), grid_blue(ctx.grid, axis_model(ctx, a), a).z_dps));
     q.push_back(fits.back().value);
   }
   VariantRun run = run_causal(ctx, v, with_rate_walk(ctx.model, q));
@@ -138,7 +164,7 @@ Frontier sweep_frontier(const FusionContext& ctx, const RateModelFits& fits, dou
     }
     const VariantRun k = run_causal(ctx, kf, with_rate_walk(ctx.model, q), CausalOutputs::kRmsOnly);
     f.kf_sequential.push_back({factor, 100.0 * k.outcome.static_rms_dps / raw_static_rms_dps, 100.0 * k.outcome.dynamic_rms_dps / raw_dynamic_rms_dps});
-    const GroundRms s = ground_rms(ctx, core::GroundMethod::kSmootherFixed, blue, jerk);
+    const GroundRms s = ground_rms(ctx, core::GroundMethod::kSmootherFixed, &blue, jerk);
     f.smoother_fixed.push_back({factor, 100.0 * s.static_dps / raw_static_rms_dps, 100.0 * s.dynamic_dps / raw_dynamic_rms_dps});
   }
   return f;
