@@ -15,13 +15,13 @@ namespace gyrofuse::reports::detail {
 namespace {
 
 constexpr double kNan = std::numeric_limits<double>::quiet_NaN();
-/// The sweep reruns two methods seven times: captures up to this many axis-samples (46 min
-/// of three axes at 100 Hz) get it.
-constexpr std::size_t kFrontierMaxAxisSamples = std::size_t{1} << 24;
+/// The sweep reruns two methods seven times: captures up to this many axis-samples (3.9 h of
+/// three axes at 100 Hz) get it.
+constexpr std::size_t kFrontierMaxAxisSamples = std::size_t{1} << 22;
 constexpr double kSweepFactors[] = {1e-3, 1e-2, 1e-1, 1.0, 1e1, 1e2, 1e3};
 /// A nightly report of a long capture at rest gains little from the ground rows and would pay
 /// for them (a day of three axes: about 40 s): without a truth they run up to this size too.
-constexpr std::size_t kGroundMaxAxisSamplesWithoutTruth = std::size_t{1} << 24;
+constexpr std::size_t kGroundMaxAxisSamplesWithoutTruth = std::size_t{1} << 22;
 
 /// The BLUE of one axis per slot of the grid, NaN where the slot is missing, and the gyros' means.
 core::BlueSeries grid_blue(const io::SampleGrid& g, const core::ArrayModel& m, int axis) {
