@@ -24,6 +24,23 @@ double method_value(const json& summary, const std::string& method, const char* 
   return NAN;
 }
 
+/// The ground reference on the demo programme (issue 13's targets): static at most 5 % and
+/// dynamic at most 12 % of raw, against 50 % for the BLUE. This seed measures 0.84 % and 3.6 %;
+/// the bounds are the targets, not the measurement, so a change that loses the adaptive noise
+/// (smoother-fixed measures 5.5 % and 14.3 %) fails here.
+void expect_ground_reference_targets(const json& s) {
+  EXPECT_LT(method_value(s, "smoother", "static_pct_of_raw"), 5.0);
+  EXPECT_LT(method_value(s, "smoother", "dynamic_pct_of_raw"), 12.0);
+  EXPECT_LT(method_value(s, "smoother-fixed", "dynamic_pct_of_raw"), method_value(s, "kf-sequential fitted", "dynamic_pct_of_raw"));
+  EXPECT_EQ(s["best_ground_reference"]["method"], "smoother");
+  // The sweep brackets the fit: the curve of each swept method passes through its fitted row.
+  ASSERT_EQ(s["frontier"]["smoother_fixed"].size(), 7u);
+  EXPECT_DOUBLE_EQ(s["frontier"]["smoother_fixed"][3]["dynamic_pct_of_raw"]["value"].get<double>(),
+                   method_value(s, "smoother-fixed", "dynamic_pct_of_raw"));
+  EXPECT_DOUBLE_EQ(s["frontier"]["kf_sequential"][3]["static_pct_of_raw"]["value"].get<double>(),
+                   method_value(s, "kf-sequential fitted", "static_pct_of_raw"));
+}
+
 }  // namespace
 
 // GIVEN nothing but the built tool WHEN `gyrofuse demo --out DIR` runs THEN it exits 0, prints
@@ -93,20 +110,7 @@ TEST(Demo, EmulatesCapturesAndReportsTheBoard) {
   EXPECT_NE(s["methods_not_run"][0]["reason"].get<std::string>().find("rate_ar_coeff"), std::string::npos);
   EXPECT_EQ(s["methods"].size(), 9u);
 
-  // The ground reference on the demo programme (issue 13's targets): static at most 5 % and
-  // dynamic at most 12 % of raw, against 50 % for the BLUE. This seed measures 1.6 % and 3.7 %;
-  // the bounds are the targets, not the measurement, so a change that loses the adaptive
-  // noise (smoother-fixed measures 5.7 % and 14.3 %) fails here.
-  EXPECT_LT(method_value(s, "smoother", "static_pct_of_raw"), 5.0);
-  EXPECT_LT(method_value(s, "smoother", "dynamic_pct_of_raw"), 12.0);
-  EXPECT_LT(method_value(s, "smoother-fixed", "dynamic_pct_of_raw"), method_value(s, "kf-sequential fitted", "dynamic_pct_of_raw"));
-  EXPECT_EQ(s["best_ground_reference"]["method"], "smoother");
-  // The sweep brackets the fit: the curve of each swept method passes through its fitted row.
-  ASSERT_EQ(s["frontier"]["smoother_fixed"].size(), 7u);
-  EXPECT_DOUBLE_EQ(s["frontier"]["smoother_fixed"][3]["dynamic_pct_of_raw"]["value"].get<double>(),
-                   method_value(s, "smoother-fixed", "dynamic_pct_of_raw"));
-  EXPECT_DOUBLE_EQ(s["frontier"]["kf_sequential"][3]["static_pct_of_raw"]["value"].get<double>(),
-                   method_value(s, "kf-sequential fitted", "static_pct_of_raw"));
+  expect_ground_reference_targets(s);
 
   std::ifstream in_html(out / "report" / "index.html");
   const std::string html((std::istreambuf_iterator<char>(in_html)), std::istreambuf_iterator<char>());

@@ -69,21 +69,29 @@ void acceleration_changes(const JerkRateSystem& system, RateMeasurement m, std::
 
 }  // namespace
 
+BlueBuilder::BlueBuilder(const ArrayModel& model)
+    : w_(FuserFactory(model, {Method::kBlue, false}).blue_weights()),
+      out_{{}, std::vector<double>(static_cast<std::size_t>(model.gyro_count()), 0.0)} {}
+
+void BlueBuilder::add(std::span<const double> y_dps) {
+  const Eigen::Map<const Eigen::VectorXd> y(y_dps.data(), w_.size());
+  const double z = w_.dot(y);
+  if (!std::isfinite(z)) return gap();
+  out_.z_dps.push_back(z);
+  for (Eigen::Index i = 0; i < y.size(); ++i) out_.gyro_mean_dps[static_cast<std::size_t>(i)] += y[i];
+  ++used_;
+}
+
+BlueSeries BlueBuilder::finish() && {
+  for (double& m : out_.gyro_mean_dps) m = used_ ? m / static_cast<double>(used_) : 0.0;
+  return std::move(out_);
+}
+
 BlueSeries blue_series(const ArrayModel& model, std::span<const double> samples_dps) {
-  const Eigen::VectorXd w = FuserFactory(model, {Method::kBlue, false}).blue_weights();
   const std::size_t n = static_cast<std::size_t>(model.gyro_count());
-  BlueSeries out{std::vector<double>(samples_dps.size() / n), std::vector<double>(n, 0.0)};
-  std::size_t used = 0;
-  for (std::size_t k = 0; k < out.z_dps.size(); ++k) {
-    double v = 0.0;
-    for (std::size_t i = 0; i < n; ++i) v += w[static_cast<Eigen::Index>(i)] * samples_dps[k * n + i];
-    out.z_dps[k] = std::isfinite(v) ? v : kNan;
-    if (!std::isfinite(v)) continue;
-    for (std::size_t i = 0; i < n; ++i) out.gyro_mean_dps[i] += samples_dps[k * n + i];
-    ++used;
-  }
-  for (double& m : out.gyro_mean_dps) m = used ? m / static_cast<double>(used) : 0.0;
-  return out;
+  BlueBuilder blue(model);
+  for (std::size_t k = 0; k < samples_dps.size() / n; ++k) blue.add(samples_dps.subspan(k * n, n));
+  return std::move(blue).finish();
 }
 
 CommonBiasPrior common_bias_prior(const ArrayModel& model, std::span<const double> gyro_mean_dps) {

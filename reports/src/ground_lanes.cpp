@@ -14,7 +14,6 @@ namespace gyrofuse::reports::detail {
 
 namespace {
 
-constexpr double kNan = std::numeric_limits<double>::quiet_NaN();
 /// The sweep reruns two methods seven times: captures up to this many axis-samples (3.9 h of
 /// three axes at 100 Hz) get it.
 constexpr std::size_t kFrontierMaxAxisSamples = std::size_t{1} << 22;
@@ -25,23 +24,17 @@ constexpr std::size_t kGroundMaxAxisSamplesWithoutTruth = std::size_t{1} << 22;
 
 /// The BLUE of one axis per slot of the grid, NaN where the slot is missing, and the gyros' means.
 core::BlueSeries grid_blue(const io::SampleGrid& g, const core::ArrayModel& m, int axis) {
-  const Eigen::VectorXd w = core::FuserFactory(m, {core::Method::kBlue, false}).blue_weights();
-  const std::size_t n = static_cast<std::size_t>(g.gyros());
-  core::BlueSeries out{std::vector<double>(g.slots(), kNan), std::vector<double>(n, 0.0)};
-  std::vector<double> readings(n);
-  std::size_t used = 0;
+  core::BlueBuilder blue(m);
+  std::vector<double> readings(static_cast<std::size_t>(g.gyros()));
   for (std::size_t k = 0; k < g.slots(); ++k) {
-    if (!g.present(k)) continue;
+    if (!g.present(k)) {
+      blue.gap();
+      continue;
+    }
     g.read(k, axis, readings.data());
-    double v = 0.0;
-    for (std::size_t i = 0; i < n; ++i) v += w[static_cast<Eigen::Index>(i)] * readings[i];
-    if (!std::isfinite(v)) continue;
-    out.z_dps[k] = v;
-    for (std::size_t i = 0; i < n; ++i) out.gyro_mean_dps[i] += readings[i];
-    ++used;
+    blue.add(readings);
   }
-  for (double& mean : out.gyro_mean_dps) mean = used ? mean / static_cast<double>(used) : 0.0;
-  return out;
+  return std::move(blue).finish();
 }
 
 core::ArrayModel axis_model(const FusionContext& ctx, int axis) {
@@ -50,7 +43,7 @@ core::ArrayModel axis_model(const FusionContext& ctx, int axis) {
 
 /// Static and dynamic RMS of one ground run, in deg/s, pooled over the axes.
 struct GroundRms {
-  double static_dps = kNan, dynamic_dps = kNan, ns = 0.0;
+  double static_dps = std::numeric_limits<double>::quiet_NaN(), dynamic_dps = std::numeric_limits<double>::quiet_NaN(), ns = 0.0;
   std::vector<core::GroundFit> fits;
 };
 /// `cached`: the axes' BLUE series when a sweep reuses them, else each axis is read in turn, so

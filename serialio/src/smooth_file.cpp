@@ -17,48 +17,37 @@ namespace gyrofuse::io {
 
 namespace {
 
-constexpr double kNan = std::numeric_limits<double>::quiet_NaN();
 
-/// Each row's time and slot, and each axis's BLUE per slot (NaN in a gap): 8 bytes per slot and
-/// axis plus 12 per row, so a day at 100 Hz is about 0.3 GB.
+/// Each row's time and slot, and each axis's BLUE per slot (NaN in a gap) with the gyros' means:
+/// 8 bytes per slot and axis plus 12 per row, so a day at 100 Hz is about 0.3 GB.
 class BlueGrid {
  public:
-  BlueGrid(const core::BoardModel& model, int axes)
-      : model_(model), dt_s_(model.dt_s()), z_(static_cast<std::size_t>(axes)), sums_(z_.size()), used_(z_.size(), 0) {
-    for (int a = 0; a < axes; ++a)
-      weights_.push_back(core::FuserFactory(model.axis[static_cast<std::size_t>(a)], {core::Method::kBlue, false}).blue_weights());
+  BlueGrid(const core::BoardModel& model, int axes) : model_(model), dt_s_(model.dt_s()) {
+    for (int a = 0; a < axes; ++a) axes_.emplace_back(model.axis[static_cast<std::size_t>(a)]);
   }
 
   void add(const GyroTable& block) {
-    const std::size_t axes = z_.size(), n = static_cast<std::size_t>(block.gyros);
-    std::vector<double> row(axes * n);
+    const std::size_t n = static_cast<std::size_t>(block.gyros);
+    std::vector<double> row(axes_.size() * n);
     for (std::size_t k = 0; k < block.samples(); ++k) {
       const std::size_t slot = slot_of(block.t_s[k]);
-      std::copy_n(block.rate_dps.data() + k * axes * n, row.size(), row.begin());
+      std::copy_n(block.rate_dps.data() + k * row.size(), row.size(), row.begin());
       if (!model_.mounting.empty()) core::to_board_frame(model_.mounting, block.gyros, row);
-      for (std::size_t a = 0; a < axes; ++a) {
-        const Eigen::Map<const Eigen::VectorXd> y(&row[a * n], static_cast<Eigen::Index>(n));
-        z_[a].z_dps.resize(slot, kNan);
-        z_[a].z_dps.push_back(weights_[a].dot(y));
-        if (!std::isfinite(z_[a].z_dps.back())) continue;
-        sums_[a].resize(n, 0.0);
-        for (std::size_t i = 0; i < n; ++i) sums_[a][i] += y[static_cast<Eigen::Index>(i)];
-        ++used_[a];
+      for (std::size_t a = 0; a < axes_.size(); ++a) {
+        while (axes_[a].steps() < slot) axes_[a].gap();
+        axes_[a].add(std::span<const double>(row).subspan(a * n, n));
       }
       t_s_.push_back(block.t_s[k]);
       slots_.push_back(static_cast<std::uint32_t>(slot));
     }
   }
-  /// Axis a's BLUE series with its gyros' means.
-  [[nodiscard]] core::BlueSeries axis(std::size_t a) const {
-    core::BlueSeries s = z_[a];
-    s.gyro_mean_dps = sums_[a];
-    for (double& m : s.gyro_mean_dps) m /= static_cast<double>(std::max<std::size_t>(1, used_[a]));
-    return s;
+  /// The axes' BLUE series; the grid is spent.
+  [[nodiscard]] std::vector<core::BlueSeries> take_axes() {
+    std::vector<core::BlueSeries> out;
+    for (core::BlueBuilder& b : axes_) out.push_back(std::move(b).finish());
+    return out;
   }
-  [[nodiscard]] std::size_t axes() const { return z_.size(); }
   [[nodiscard]] std::size_t rows() const { return t_s_.size(); }
-  [[nodiscard]] std::size_t gap_slots() const { return z_.empty() ? 0 : z_[0].z_dps.size() - rows(); }
   [[nodiscard]] double t_s(std::size_t row) const { return t_s_[row]; }
   [[nodiscard]] std::size_t slot(std::size_t row) const { return slots_[row]; }
 
@@ -79,10 +68,7 @@ class BlueGrid {
 
   const core::BoardModel& model_;
   double dt_s_, t0_s_ = 0.0;
-  std::vector<Eigen::VectorXd> weights_;
-  std::vector<core::BlueSeries> z_;  ///< gyro_mean_dps unused: the sums are kept apart
-  std::vector<std::vector<double>> sums_;
-  std::vector<std::size_t> used_;
+  std::vector<core::BlueBuilder> axes_;
   std::vector<double> t_s_;
   std::vector<std::uint32_t> slots_;
 };
@@ -123,34 +109,38 @@ BlueGrid read_blue(const std::filesystem::path& input, const core::BoardModel& m
 FuseFileResult smooth_input(const std::filesystem::path& input, const std::filesystem::path& model_path, core::GroundMethod method,
                             const std::filesystem::path& output, const CsvReadOptions& csv) {
   const core::BoardModel model = read_model(model_path);
-  const BlueGrid grid = read_blue(input, model, model_path, csv);
+  BlueGrid grid = read_blue(input, model, model_path, csv);
+  std::vector<core::BlueSeries> blue = grid.take_axes();
   std::vector<core::GroundSeries> axes;
-  for (std::size_t a = 0; a < grid.axes(); ++a) {
+  for (std::size_t a = 0; a < blue.size(); ++a) {
     try {
-      axes.push_back(core::smooth_axis(model.axis[a], method, grid.axis(a)));
+      axes.push_back(core::smooth_axis(model.axis[a], method, blue[a]));
     } catch (const std::invalid_argument& e) {
       throw_bad_input(fmt::format("{}: {}", model_path.string(), e.what()));
     }
+    blue[a] = {};
   }
-  CsvWriter out(output, fused_header(static_cast<int>(grid.axes())));
-  std::vector<double> row(1 + 2 * grid.axes());
+  const std::size_t slots = axes.empty() ? 0 : axes[0].rate_dps.size();
+  CsvWriter out(output, fused_header(static_cast<int>(axes.size())));
+  std::vector<double> row(1 + 2 * axes.size());
   for (std::size_t r = 0; r < grid.rows(); ++r) {
     row[0] = grid.t_s(r);
-    for (std::size_t a = 0; a < grid.axes(); ++a) {
+    for (std::size_t a = 0; a < axes.size(); ++a) {
       row[1 + a] = axes[a].rate_dps[grid.slot(r)];
-      row[1 + grid.axes() + a] = axes[a].sigma_dps[grid.slot(r)];
+      row[1 + axes.size() + a] = axes[a].sigma_dps[grid.slot(r)];
     }
     out.row(row);
   }
   out.close();
-  return {grid.rows(), grid.gap_slots(), {}};
+  return {grid.rows(), slots - grid.rows(), {}};
 }
 
 std::vector<core::ProcessNoiseFit> fit_rate_walks(const std::filesystem::path& input, const core::BoardModel& model,
                                                   const std::filesystem::path& model_path, const CsvReadOptions& csv) {
-  const BlueGrid grid = read_blue(input, model, model_path, csv);
+  BlueGrid grid = read_blue(input, model, model_path, csv);
+  const std::vector<core::BlueSeries> blue = grid.take_axes();
   std::vector<core::ProcessNoiseFit> fits;
-  for (std::size_t a = 0; a < grid.axes(); ++a) fits.push_back(core::fit_rate_walk(model.axis[a], grid.axis(a).z_dps));
+  for (std::size_t a = 0; a < blue.size(); ++a) fits.push_back(core::fit_rate_walk(model.axis[a], blue[a].z_dps));
   return fits;
 }
 

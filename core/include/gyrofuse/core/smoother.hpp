@@ -12,6 +12,7 @@
 #include <Eigen/Core>
 #include <cstddef>
 #include <functional>
+#include <limits>
 #include <optional>
 #include <span>
 #include <vector>
@@ -145,6 +146,23 @@ struct BlueSeries {
   std::vector<double> z_dps;
   std::vector<double> gyro_mean_dps;
 };
+/// Builds one axis's BlueSeries a step at a time (blue_series, the report's grid and `fuse`).
+class BlueBuilder {
+ public:
+  explicit BlueBuilder(const ArrayModel& model);
+  /// One step's N readings in dps; a non-finite BLUE is a gap and counts in no mean.
+  void add(std::span<const double> y_dps);
+  /// A step without readings.
+  void gap() { out_.z_dps.push_back(std::numeric_limits<double>::quiet_NaN()); }
+  [[nodiscard]] std::size_t steps() const { return out_.z_dps.size(); }
+  [[nodiscard]] BlueSeries finish() &&;
+
+ private:
+  Eigen::VectorXd w_;
+  BlueSeries out_;
+  std::size_t used_ = 0;
+};
+
 /// samples_dps[k * N + i].
 [[nodiscard]] BlueSeries blue_series(const ArrayModel& model, std::span<const double> samples_dps);
 
