@@ -21,6 +21,8 @@ APT_PACKAGES=(
   libssl-dev libpng-dev
   umockdev libumockdev-dev
   chromium
+  # a single-node Slurm for the nightly --scheduler slurm tests (tests/slurm_cluster.hpp)
+  slurmctld slurmd slurm-client munge
   # external libraries of the headless VTK build
   libutfcpp-dev zlib1g-dev libfreetype-dev libjpeg-dev libtiff-dev libexpat1-dev
   liblz4-dev liblzma-dev libdouble-conversion-dev

@@ -21,6 +21,7 @@ add_library(gyrofuse_reports
   src/spec.cpp
   src/nightly.cpp
   src/nightly_batch.cpp
+  src/nightly_slurm.cpp
   src/workflows.cpp
   src/allan_report.cpp
   src/live.cpp)

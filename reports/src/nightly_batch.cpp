@@ -12,6 +12,7 @@
 
 #include "gyrofuse/reports/html.hpp"
 #include "gyrofuse/reports/nightly.hpp"
+#include "nightly_jobs.hpp"
 #include "gyrofuse/serialio/capture.hpp"
 #include "gyrofuse/serialio/error.hpp"
 
@@ -26,14 +27,6 @@ json read_summary(const fs::path& dir) {
   std::ifstream in(dir / "summary.json");
   if (!in) return json();
   return json::parse(in, nullptr, false);
-}
-
-std::string last_error_line(const fs::path& log) {
-  std::ifstream in(log);
-  std::string line, last = "report failed";
-  while (std::getline(in, line))
-    if (line.find("error") != std::string::npos) last = line;
-  return last;
 }
 
 pid_t spawn(const Job& job) {
@@ -54,11 +47,21 @@ pid_t spawn(const Job& job) {
 
 int exit_code(int status) { return WIFEXITED(status) ? WEXITSTATUS(status) : kJobKilled; }
 
-fs::path partial_dir(const NightlyEntry& e) { return e.report_dir.string() + ".partial"; }
-
 /// Codes of `gyrofuse report` that leave a complete report: 0, and 1 (verdict FAIL).
 bool report_written(int code, const NightlyEntry& e) {
   return (code == 0 || code == 1) && fs::exists(partial_dir(e) / "summary.json");
+}
+
+}  // namespace
+
+fs::path partial_dir(const NightlyEntry& e) { return e.report_dir.string() + ".partial"; }
+
+std::string last_error_line(const fs::path& log) {
+  std::ifstream in(log);
+  std::string line, last = "report failed";
+  while (std::getline(in, line))
+    if (line.find("error") != std::string::npos) last = line;
+  return last;
 }
 
 void publish(NightlyEntry& e, int code) {
@@ -71,8 +74,6 @@ void publish(NightlyEntry& e, int code) {
     e.error = last_error_line(e.report_dir.string() + ".log");
   }
 }
-
-}  // namespace
 
 std::vector<NightlyEntry> find_captures(const fs::path& root, const fs::path& reports_root) {
   if (!fs::is_directory(root)) io::throw_bad_input(fmt::format("--captures {}: not a directory", root.string()));
@@ -118,23 +119,37 @@ void run_jobs(std::span<const Job> jobs, int parallel, const std::function<void(
   }
 }
 
-NightlyOutcome run_nightly(const NightlyRequest& rq) {
-  std::vector<NightlyEntry> entries = find_captures(rq.captures_root, rq.reports_root);
-  fs::create_directories(rq.reports_root);
+std::vector<std::size_t> entries_to_report(std::vector<NightlyEntry>& entries, const NightlyRequest& rq) {
   std::vector<std::size_t> todo;
   for (std::size_t i = 0; i < entries.size(); ++i) {
     entries[i].summary = up_to_date_summary(entries[i].report_dir, rq.captures_root / entries[i].name / io::kArchiveName,
                                             rq.tool_version);
     if (!entries[i].summary) todo.push_back(i);
   }
+  return todo;
+}
+
+Job report_job(const NightlyRequest& rq, const NightlyEntry& e) {
+  Job job{{rq.gyrofuse_exe.string(), "report", (rq.captures_root / e.name).string(), "--out", partial_dir(e).string()},
+          e.report_dir.string() + ".log"};
+  if (!rq.spec.empty()) job.argv.insert(job.argv.end(), {"--spec", rq.spec.string()});
+  return job;
+}
+
+NightlyOutcome count_outcome(const std::vector<NightlyEntry>& entries, std::size_t reported_now) {
+  NightlyOutcome out{entries.size(), reported_now, 0};
+  for (const auto& e : entries) out.errors += e.summary ? 0 : 1;
+  return out;
+}
+
+NightlyOutcome run_nightly(const NightlyRequest& rq) {
+  std::vector<NightlyEntry> entries = find_captures(rq.captures_root, rq.reports_root);
+  fs::create_directories(rq.reports_root);
+  const std::vector<std::size_t> todo = entries_to_report(entries, rq);
   std::vector<Job> jobs;
   for (std::size_t i : todo) {
-    const NightlyEntry& e = entries[i];
-    fs::remove_all(partial_dir(e));
-    Job job{{rq.gyrofuse_exe.string(), "report", (rq.captures_root / e.name).string(), "--out", partial_dir(e).string()},
-            e.report_dir.string() + ".log"};
-    if (!rq.spec.empty()) job.argv.insert(job.argv.end(), {"--spec", rq.spec.string()});
-    jobs.push_back(std::move(job));
+    fs::remove_all(partial_dir(entries[i]));
+    jobs.push_back(report_job(rq, entries[i]));
   }
   if (rq.on_plan) rq.on_plan(entries.size(), todo.size());
   const auto start = std::chrono::steady_clock::now();
@@ -146,9 +161,7 @@ NightlyOutcome run_nightly(const NightlyRequest& rq) {
     if (rq.progress) rq.progress(done, todo.size(), elapsed / static_cast<double>(done) * static_cast<double>(todo.size() - done));
   });
   write_nightly_index(rq.reports_root, entries, rq.tool_version);
-  NightlyOutcome out{entries.size(), todo.size(), 0};
-  for (const auto& e : entries) out.errors += e.summary ? 0 : 1;
-  return out;
+  return count_outcome(entries, todo.size());
 }
 
 }  // namespace gyrofuse::reports

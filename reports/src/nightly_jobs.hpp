@@ -1,0 +1,29 @@
+#pragma once
+// The steps of a nightly batch that the local pool and the Slurm tasks share.
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include "gyrofuse/reports/nightly.hpp"
+
+namespace gyrofuse::reports {
+
+/// REPORTS/<name>.partial: where a report is written before it replaces REPORTS/<name>.
+[[nodiscard]] std::filesystem::path partial_dir(const NightlyEntry& entry);
+
+/// The last line of a report's log that names an error; "report failed" when none does.
+[[nodiscard]] std::string last_error_line(const std::filesystem::path& log);
+
+/// Reads the up-to-date summaries into `entries`; the indices of those that need a report.
+[[nodiscard]] std::vector<std::size_t> entries_to_report(std::vector<NightlyEntry>& entries, const NightlyRequest& request);
+
+/// `gyrofuse report CAPTURE --out REPORTS/<name>.partial [--spec S]`, logged to REPORTS/<name>.log.
+[[nodiscard]] Job report_job(const NightlyRequest& request, const NightlyEntry& entry);
+
+/// After a report job: a complete report replaces the old one (summary read back), anything
+/// else is removed and the log's last error line becomes the entry's error.
+void publish(NightlyEntry& entry, int exit_code);
+
+[[nodiscard]] NightlyOutcome count_outcome(const std::vector<NightlyEntry>& entries, std::size_t reported_now);
+
+}  // namespace gyrofuse::reports
