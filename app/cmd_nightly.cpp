@@ -23,7 +23,7 @@ void print_progress(std::size_t done, std::size_t todo, double eta_s) {
 }
 
 struct NightlyOpts {
-  std::string captures, out, spec, promote, scheduler = "local";
+  std::string captures, out, spec, junit, promote, scheduler = "local";
   int jobs = 1;
   reports::SlurmOptions slurm;
   bool wait = false;
@@ -36,6 +36,7 @@ reports::NightlyRequest nightly_request(const NightlyOpts& o) {
   rq.captures_root = o.captures;
   rq.reports_root = o.out;
   rq.spec = o.spec;
+  rq.junit = o.junit;
   rq.jobs = o.jobs;
   rq.tool_version = kVersion;
   rq.gyrofuse_exe = std::filesystem::read_symlink("/proc/self/exe");
@@ -103,6 +104,7 @@ void add_nightly_command(CLI::App& app, Runner& run) {
   c->add_option("--out", o->out, "Reports directory");
   c->add_option("--jobs", o->jobs, "Captures reported in parallel (local scheduler)")->check(CLI::Range(1, 64))->capture_default_str();
   c->add_option("--spec", o->spec, "spec.toml for every capture's verdict");
+  c->add_option("--junit", o->junit, "Also write the batch as JUnit XML (one suite per capture) to this file");
   c->add_option("--promote-baseline", o->promote, "Make this capture (its name in the index) its board's baseline, then stop");
   add_slurm_options(*c, *o);
   c->callback([o, &run] {

@@ -6,6 +6,7 @@
 #include <cstdio>
 
 #include "app.hpp"
+#include "gyrofuse/reports/junit.hpp"
 #include "gyrofuse/reports/live.hpp"
 #include "gyrofuse/reports/workflows.hpp"
 
@@ -71,8 +72,20 @@ void print_demo(const reports::DemoResult& r) {
              s["onboard_vs_reference"].is_null() ? NAN : value_of(s["onboard_vs_reference"]["rms"]));
 }
 
+/// --junit FILE: the report's cases as one suite.
+void write_junit_if_asked(const std::string& path, const reports::ReportResult& r, const std::string& suite) {
+  if (path.empty()) return;
+  reports::write_junit(path, {reports::junit_suite(r.summary, suite)});
+  fmt::print("junit: {}\n", path);
+}
+
+void add_junit_option(CLI::App& c, std::string& path) {
+  c.add_option("--junit", path, "Also write JUnit XML for CI servers: a test case per spec limit, the link and the on-board check");
+}
+
 void add_report_command(CLI::App& app, Runner& run) {
   auto in = std::make_shared<reports::ReportInputs>();
+  auto junit = std::make_shared<std::string>();
   CLI::App* c = app.add_subcommand("report", "Reprocess a capture with every method and write an HTML/PNG/JSON report");
   c->add_option("INPUT", in->input, "Capture directory or generic CSV")->required();
   c->add_option("--out", in->out_dir, "Report directory")->required();
@@ -81,13 +94,15 @@ void add_report_command(CLI::App& app, Runner& run) {
   c->add_option("--spec", in->spec, "spec.toml with the limits for a verdict (assets/specs/)");
   c->add_option("--scale", in->render_scale, "Figure scale: 1 for 1600x900, 2 for 3200x1800")->check(CLI::Range(1, 2))->capture_default_str();
   add_csv_options(*c, in->csv);
-  c->callback([in, &run] {
-    run = [in] {
+  add_junit_option(*c, *junit);
+  c->callback([in, junit, &run] {
+    run = [in, junit] {
       in->tool_version = kVersion;
       in->progress = stage_printer();
       const reports::ReportResult result = reports::report_input(*in);
       end_progress_line();
       fmt::print("report: {}\n", result.index_html.string());
+      write_junit_if_asked(*junit, result, in->input.lexically_normal().string());
       if (result.verdict) print_verdict(*result.verdict);
       return verdict_code(result);
     };
@@ -96,7 +111,7 @@ void add_report_command(CLI::App& app, Runner& run) {
 
 void add_checkout_command(CLI::App& app, Runner& run) {
   struct Opts : LinkOptions {
-    std::string out, duration, spec;
+    std::string out, duration, spec, junit;
     bool live = false, keep_going = false;
     double live_interval_s = 10.0;
   };
@@ -107,6 +122,7 @@ void add_checkout_command(CLI::App& app, Runner& run) {
   c->add_option("--out", o->out, "Directory for capture/ and report/")->required();
   c->add_option("--spec", o->spec, "spec.toml with the limits (assets/specs/)");
   c->add_flag("--live", o->live, "Keep a live page of the capture in OUT/live/index.html");
+  add_junit_option(*c, o->junit);
   c->add_flag("--keep-going", o->keep_going, "When the disk refuses a write (full), keep reading and retry instead of stopping");
   c->add_option("--live-interval", o->live_interval_s, "Seconds between refreshes of the live page")
       ->check(CLI::Range(1.0, 3600.0))
@@ -130,6 +146,9 @@ void add_checkout_command(CLI::App& app, Runner& run) {
       fmt::print("report: {}\n", r.report.index_html.string());
       if (!r.report.verdict) fmt::print("verdict: NO SPEC (no limits checked)\n");
       else print_verdict(*r.report.verdict);
+      const nlohmann::json& board = r.report.summary["board"];
+      write_junit_if_asked(o->junit, r.report,
+                           "checkout of " + (board.is_object() && board["serial"].is_string() ? board["serial"].get<std::string>() : o->out));
       return stored != kOk ? stored : verdict_code(r.report);
     };
   });

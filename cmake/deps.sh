@@ -23,6 +23,8 @@ APT_PACKAGES=(
   chromium
   # a single-node Slurm for the nightly --scheduler slurm tests (tests/slurm_cluster.hpp)
   slurmctld slurmd slurm-client munge
+  # xmllint: the JUnit XML tests validate against the Jenkins schema
+  libxml2-utils
   # external libraries of the headless VTK build
   libutfcpp-dev zlib1g-dev libfreetype-dev libjpeg-dev libtiff-dev libexpat1-dev
   liblz4-dev liblzma-dev libdouble-conversion-dev

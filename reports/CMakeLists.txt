@@ -22,6 +22,7 @@ add_library(gyrofuse_reports
   src/nightly.cpp
   src/nightly_batch.cpp
   src/nightly_slurm.cpp
+  src/junit.cpp
   src/workflows.cpp
   src/allan_report.cpp
   src/live.cpp)

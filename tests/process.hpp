@@ -6,6 +6,7 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <cstdio>
 #include <cmath>
 #include <filesystem>
 #include <functional>
@@ -13,6 +14,22 @@
 #include <vector>
 
 namespace gyrofuse::test {
+
+/// Output of a shell command (stderr folded in) and its exit code.
+struct ShellResult {
+  int code = -1;
+  std::string out;
+};
+inline ShellResult shell(const std::string& command) {
+  ShellResult r;
+  FILE* p = ::popen((command + " 2>&1").c_str(), "r");
+  if (!p) return r;
+  char buf[4096];
+  while (const size_t n = std::fread(buf, 1, sizeof buf, p)) r.out.append(buf, n);
+  const int status = ::pclose(p);
+  r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  return r;
+}
 
 /// Starts gyrofuse with these arguments, stdout and stderr to `log`; returns its pid.
 /// `in_child` runs in the child before the exec (a resource limit, say).

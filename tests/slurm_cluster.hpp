@@ -24,23 +24,9 @@
 #include <thread>
 #include <vector>
 
-namespace gyrofuse::test {
+#include "process.hpp"
 
-/// Output of a shell command (stderr folded in) and its exit code.
-struct ShellResult {
-  int code = -1;
-  std::string out;
-};
-inline ShellResult shell(const std::string& command) {
-  ShellResult r;
-  FILE* p = ::popen((command + " 2>&1").c_str(), "r");
-  if (!p) return r;
-  char buf[4096];
-  while (const size_t n = std::fread(buf, 1, sizeof buf, p)) r.out.append(buf, n);
-  const int status = ::pclose(p);
-  r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  return r;
-}
+namespace gyrofuse::test {
 
 class SlurmCluster {
  public:

@@ -7,6 +7,7 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <fmt/format.h>
 #include <nlohmann/json.hpp>
 
 #include "gyrofuse/reports/spec.hpp"
@@ -23,6 +24,19 @@ fs::path write(const std::string& name, const std::string& text) {
   const auto p = fs::temp_directory_path() / ("gyrofuse_spec_" + std::to_string(::getpid()) + "_" + name);
   std::ofstream(p) << text;
   return p;
+}
+/// One XPath 1.0 string from an XML file, read by libxml2 (xmllint), not by gyrofuse.
+std::string xpath(const fs::path& xml, const std::string& expr) {
+  std::string out = test::shell("xmllint --xpath '" + expr + "' " + xml.string()).out;
+  while (!out.empty() && out.back() == '\n') out.pop_back();
+  return out;
+}
+std::string junit_case(const std::string& classname, const std::string& name, const std::string& rest) {
+  return "//testcase[@classname=\"" + classname + "\" and @name=\"" + name + "\"]" + rest;
+}
+bool valid_junit(const fs::path& xml) {
+  const fs::path xsd = fs::path(GYROFUSE_SOURCE_DIR) / "tests" / "junit" / "jenkins-junit.xsd";
+  return test::shell("xmllint --noout --schema " + xsd.string() + " " + xml.string()).code == 0;
 }
 std::string error_of(const fs::path& p) {
   try {
@@ -98,6 +112,31 @@ TEST(Spec, ALimitOutOfReachOfTheCaptureIsSkippedOnlyWhenAsked) {
 
 // A board over a pty: a spec it meets gives exit 0, a spec it cannot meet gives exit 1 with the
 // failed limit in summary.json.
+namespace {
+/// The JUnit file of a checkout, read back by libxml2: valid against the Jenkins schema, one
+/// gyrofuse.spec case per check with a failure exactly where the verdict failed (its value in
+/// the message), and the link and on-board cases passing on a clean emulated link.
+void expect_junit_matches(const fs::path& xml, const nlohmann::json& summary) {
+  ASSERT_TRUE(valid_junit(xml)) << test::shell("xmllint --noout --schema " GYROFUSE_SOURCE_DIR "/tests/junit/jenkins-junit.xsd " + xml.string()).out;
+  const auto& checks = summary["verdict"]["checks"];
+  EXPECT_EQ(xpath(xml, "count(//testcase[@classname=\"gyrofuse.spec\"])"), std::to_string(checks.size()));
+  for (const auto& c : checks) {
+    const std::string metric = c["metric"].get<std::string>();
+    SCOPED_TRACE(metric);
+    const std::string failures = xpath(xml, "count(" + junit_case("gyrofuse.spec", metric, "/failure") + ")");
+    EXPECT_EQ(failures, c["pass"].get<bool>() ? "0" : "1");
+    if (c["pass"].get<bool>()) continue;
+    const std::string message = xpath(xml, "string(" + junit_case("gyrofuse.spec", metric, "/failure/@message") + ")");
+    EXPECT_NE(message.find(fmt::format("{} = {:.6g} {}", metric, c["value"]["value"].get<double>(), c["value"]["unit"].get<std::string>())),
+              std::string::npos) << message;
+  }
+  for (const char* name : {"frames_rejected", "frames_missing"})
+    EXPECT_EQ(xpath(xml, "count(" + junit_case("gyrofuse.link", name, "/*[self::failure or self::skipped]") + ")"), "0") << name;
+  EXPECT_EQ(xpath(xml, "count(" + junit_case("gyrofuse.onboard", "residual_rms_dps", "/failure") + ")"), "0");
+  EXPECT_EQ(xpath(xml, "string(/testsuites/@failures)"), summary["verdict"]["result"] == "PASS" ? "0" : "1");
+}
+}  // namespace
+
 TEST(Checkout, PassAndFailOverAPty) {
   const fs::path base = fs::temp_directory_path() / ("gyrofuse_checkout_" + std::to_string(::getpid()));
   fs::remove_all(base);
@@ -111,7 +150,7 @@ TEST(Checkout, PassAndFailOverAPty) {
   for (int i = 0; i < 2; ++i) {
     const fs::path link = base / ("tty" + std::to_string(i)), out = base / ("run" + std::to_string(i));
     const pid_t emu = spawn({"emulate", "--pty", "--link", link, "--duration", "25", "--speed", "25"});
-    const pid_t chk = spawn({"checkout", "--port", link, "--duration", "3", "--out", out, "--spec", specs[i]});
+    const pid_t chk = spawn({"checkout", "--port", link, "--duration", "3", "--out", out, "--spec", specs[i], "--junit", out / "junit.xml"});
     codes[i] = wait_exit(chk);
     wait_exit(emu);
     std::ifstream in(out / "report" / "summary.json");
@@ -121,7 +160,12 @@ TEST(Checkout, PassAndFailOverAPty) {
       EXPECT_NE(summary["verdict"]["reasons"][0].get<std::string>().find("fused_rate_precision_dps"), std::string::npos);
     }
     EXPECT_EQ(summary["link"]["frames_good"].get<int>(), 28);  // 25 science + 3 housekeeping
+    expect_junit_matches(out / "junit.xml", summary);
   }
   EXPECT_EQ(codes[0], 0);
   EXPECT_EQ(codes[1], 1);
+  // The strict limit's failure names the value, the limit, the margin and the unit.
+  const std::string message = xpath(base / "run1" / "junit.xml", "string(" + junit_case("gyrofuse.spec", "fused_rate_precision_dps", "/failure/@message") + ")");
+  EXPECT_NE(message.find("limit <= 1e-06 deg/s, margin -"), std::string::npos) << message;
+  EXPECT_EQ(xpath(base / "run0" / "junit.xml", "string(/testsuites/@failures)"), "0");
 }

@@ -12,6 +12,7 @@
 
 #include "gyrofuse/reports/html.hpp"
 #include "gyrofuse/reports/nightly.hpp"
+#include "process.hpp"
 
 namespace fs = std::filesystem;
 using nlohmann::json;
@@ -55,7 +56,9 @@ TEST(Nightly, BatchWithTrendsRegressionsAndACorruptCapture) {
   std::ofstream(root / "night2" / "broken" / "raw.gfa") << "this is not an archive";
   fs::create_directories(out / "night2__board.partial");  // what a killed run leaves behind
 
-  EXPECT_EQ(run_gyrofuse("nightly --captures " + root.string() + " --out " + out.string() + " --jobs 2"), 3);  // one error
+  EXPECT_EQ(run_gyrofuse("nightly --captures " + root.string() + " --out " + out.string() + " --jobs 2 --junit " +
+                         (base / "junit.xml").string()),
+            3);  // one error
   const json listing = read(out / "nightly.json");
   ASSERT_EQ(listing["captures"].size(), 3u);
   std::map<std::string, json> by;
@@ -68,6 +71,15 @@ TEST(Nightly, BatchWithTrendsRegressionsAndACorruptCapture) {
   EXPECT_TRUE(fs::exists(out / "night2__board" / "summary.json"));
   EXPECT_FALSE(fs::exists(out / "night2__board.partial"));
   EXPECT_TRUE(fs::exists(out / "trend_0_0.png"));
+  // JUnit: a suite per capture, valid against the Jenkins schema; the broken capture an <error>.
+  const std::string xsd = std::string(GYROFUSE_SOURCE_DIR) + "/tests/junit/jenkins-junit.xsd";
+  EXPECT_EQ(gyrofuse::test::shell("xmllint --noout --schema " + xsd + " " + (base / "junit.xml").string()).code, 0);
+  const auto xpath = [&](const std::string& e) { return gyrofuse::test::shell("xmllint --xpath '" + e + "' " + (base / "junit.xml").string()).out; };
+  EXPECT_EQ(xpath("count(//testsuite)"), "3\n");
+  EXPECT_NE(xpath("string(//testsuite[@name=\"night2/broken\"]/testcase/error/@message)").find("not a gyrofuse raw archive"), std::string::npos);
+  // The schema can fail: a test case without its name is refused.
+  std::ofstream(base / "bad.xml") << "<testsuites><testsuite name=\"x\" tests=\"1\" failures=\"0\" errors=\"0\"><testcase/></testsuite></testsuites>";
+  EXPECT_NE(gyrofuse::test::shell("xmllint --noout --schema " + xsd + " " + (base / "bad.xml").string()).code, 0);
 
   // Idempotent: nothing is reported again.
   const auto stamp = fs::last_write_time(out / "night1__board" / "summary.json");

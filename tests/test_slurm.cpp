@@ -91,9 +91,9 @@ TEST_F(NightlySlurm, GivesTheLocalRunsIndexAndSlurmsReasonForAFailedTask) {
   // GIVEN the same captures reported locally and through a Slurm job array
   const std::string spec = std::string(GYROFUSE_SOURCE_DIR) + "/assets/specs/l3g4200d-board.toml";
   const auto local = shell(std::string(GYROFUSE_EXE) + " nightly --captures " + captures_.string() + " --out " +
-                           (base_ / "local").string() + " --spec " + spec + " --jobs 2");
+                           (base_ / "local").string() + " --spec " + spec + " --jobs 2 --junit " + (base_ / "local.xml").string());
   ASSERT_EQ(local.code, 3) << local.out;  // the broken capture
-  const Submitted s = nightly_slurm(captures_, base_ / "slurm", "--wait");
+  const Submitted s = nightly_slurm(captures_, base_ / "slurm", "--wait --junit " + (base_ / "slurm.xml").string());
   // THEN --wait exits with the batch's status, after both jobs, and the indexes agree
   ASSERT_EQ(s.code, 3) << s.out;
   ASSERT_FALSE(s.array_job.empty()) << s.out;
@@ -109,6 +109,11 @@ TEST_F(NightlySlurm, GivesTheLocalRunsIndexAndSlurmsReasonForAFailedTask) {
     EXPECT_EQ(read(base_ / "slurm" / name / "summary.json")["metrics"], read(base_ / "local" / name / "summary.json")["metrics"]);
     EXPECT_EQ(read(base_ / "slurm" / name / "summary.json")["verdict"], read(base_ / "local" / name / "summary.json")["verdict"]);
   }
+  // AND the JUnit files agree but for the failed task's message (sorted by name: the first suite)
+  const auto junit_local = shell("xmllint --xpath '/testsuites/testsuite[position()>1]' " + (base_ / "local.xml").string());
+  const auto junit_slurm = shell("xmllint --xpath '/testsuites/testsuite[position()>1]' " + (base_ / "slurm.xml").string());
+  EXPECT_EQ(junit_local.code, 0);
+  EXPECT_EQ(junit_slurm.out, junit_local.out);
   // AND the failed task is listed with Slurm's state and reason and the report's own error
   const std::string error = got.at("broken")["error"].get<std::string>();
   EXPECT_NE(error.find("Slurm task " + s.array_job + "_0 FAILED (NonZeroExitCode)"), std::string::npos) << error;

@@ -9,6 +9,7 @@
 #include "gyrofuse/render/figure.hpp"
 #include "gyrofuse/render/renderer.hpp"
 #include "gyrofuse/reports/html.hpp"
+#include "gyrofuse/reports/junit.hpp"
 #include "gyrofuse/reports/metrics.hpp"
 #include "gyrofuse/serialio/atomic_file.hpp"
 #include "gyrofuse/serialio/error.hpp"
@@ -224,6 +225,12 @@ void write_nightly_index(const std::filesystem::path& root, const std::vector<Ni
   html += "</body></html>\n";
   io::write_file_atomically(root / "index.html", html);
   io::write_file_atomically(root / "nightly.json", json({{"tool_version", version}, {"captures", listing}}).dump(2) + "\n");
+}
+
+void write_nightly_junit(const std::filesystem::path& path, const std::vector<NightlyEntry>& entries) {
+  std::vector<JunitSuite> suites;
+  for (const auto& e : entries) suites.push_back(e.summary ? junit_suite(*e.summary, e.name) : junit_error_suite(e.name, e.error));
+  write_junit(path, suites);
 }
 
 std::string promote_baseline(const std::filesystem::path& root, const std::string& capture_name) {

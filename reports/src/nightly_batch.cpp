@@ -161,6 +161,7 @@ NightlyOutcome run_nightly(const NightlyRequest& rq) {
     if (rq.progress) rq.progress(done, todo.size(), elapsed / static_cast<double>(done) * static_cast<double>(todo.size() - done));
   });
   write_nightly_index(rq.reports_root, entries, rq.tool_version);
+  if (!rq.junit.empty()) write_nightly_junit(rq.junit, entries);
   return count_outcome(entries, todo.size());
 }
 

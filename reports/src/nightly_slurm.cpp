@@ -96,6 +96,7 @@ json plan_json(const NightlyRequest& rq, const std::vector<NightlyEntry>& entrie
   return {{"captures_root", fs::absolute(rq.captures_root).string()},
           {"reports_root", fs::absolute(rq.reports_root).string()},
           {"spec", rq.spec.empty() ? "" : fs::absolute(rq.spec).string()},
+          {"junit", rq.junit.empty() ? "" : fs::absolute(rq.junit).string()},
           {"tool_version", rq.tool_version},
           {"gyrofuse_exe", fs::absolute(rq.gyrofuse_exe).string()},
           {"tasks", tasks}};
@@ -106,6 +107,7 @@ NightlyRequest request_of(const json& plan) {
   rq.captures_root = plan.at("captures_root").get<std::string>();
   rq.reports_root = plan.at("reports_root").get<std::string>();
   rq.spec = plan.at("spec").get<std::string>();
+  rq.junit = plan.at("junit").get<std::string>();
   rq.tool_version = plan.at("tool_version").get<std::string>();
   rq.gyrofuse_exe = plan.at("gyrofuse_exe").get<std::string>();
   return rq;
@@ -240,6 +242,7 @@ SlurmBatch submit_nightly_slurm(const NightlyRequest& rq, const SlurmOptions& o)
   if (rq.on_plan) rq.on_plan(entries.size(), todo.size());
   if (todo.empty()) {
     write_nightly_index(rq.reports_root, entries, rq.tool_version);
+    if (!rq.junit.empty()) write_nightly_junit(rq.junit, entries);
     return batch;
   }
   batch.plan_dir = new_plan_dir(rq.reports_root);
@@ -290,6 +293,7 @@ NightlyOutcome finish_slurm_batch(const fs::path& plan_dir, const std::string& a
     ++failed_tasks;
   }
   write_nightly_index(rq.reports_root, entries, rq.tool_version);
+  if (!rq.junit.empty()) write_nightly_junit(rq.junit, entries);
   const NightlyOutcome out = count_outcome(entries, tasks.size() - failed_tasks);
   io::write_file_atomically(plan_dir / "outcome.json",
                             json({{"captures", out.captures}, {"reported_now", out.reported_now}, {"errors", out.errors}}).dump(2) + "\n");

@@ -117,6 +117,8 @@ void add_spec_and_verdict(json& summary, const ReportData& d) {
   for (const Check& c : d.verdict->checks) {
     if (!c.pass) reasons.push_back(c.text);
     json check = {{"metric", c.limit.metric}, {"pass", c.pass}, {"value", metric(c.value, c.unit)},
+                  {"limit", {{"min", c.limit.min ? json(*c.limit.min) : json(nullptr)},
+                             {"max", c.limit.max ? json(*c.limit.max) : json(nullptr)}, {"line", c.limit.line}}},
                   {"margin", std::isfinite(c.margin) ? json(c.margin) : json(nullptr)}, {"text", c.text}};
     if (!c.judged) check["judged"] = false;
     checks.push_back(std::move(check));

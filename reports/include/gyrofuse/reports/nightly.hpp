@@ -67,6 +67,7 @@ void run_jobs(std::span<const Job> jobs, int parallel, const std::function<void(
 struct NightlyRequest {
   std::filesystem::path captures_root, reports_root;
   std::filesystem::path spec;  ///< empty: no verdicts
+  std::filesystem::path junit; ///< JUnit XML of the batch, one suite per capture; empty: none
   int jobs = 1;
   std::string tool_version;
   std::filesystem::path gyrofuse_exe;  ///< runs `report` for each capture in a child process
@@ -81,6 +82,10 @@ struct NightlyOutcome {
 /// Reports every capture without an up-to-date report (a report becomes visible only whole:
 /// the finished directory replaces the old one), then writes the batch index.
 NightlyOutcome run_nightly(const NightlyRequest& request);
+
+/// The batch as JUnit suites: each report's cases (junit.hpp), an error case for a capture
+/// that has none; written to `path` atomically.
+void write_nightly_junit(const std::filesystem::path& path, const std::vector<NightlyEntry>& entries);
 
 /// Stores the metrics of an existing report as its board's baseline; returns the board.
 std::string promote_baseline(const std::filesystem::path& reports_root, const std::string& capture_name);
