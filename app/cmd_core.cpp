@@ -11,6 +11,7 @@
 #include "gyrofuse/serialio/error.hpp"
 #include "gyrofuse/serialio/fuse_file.hpp"
 #include "gyrofuse/serialio/inputs.hpp"
+#include "gyrofuse/serialio/kalibr.hpp"
 #include "gyrofuse/serialio/model_json.hpp"
 
 namespace gyrofuse::app {
@@ -236,7 +237,7 @@ void print_identification(const core::IdentifiedModel& id, bool detect_mounting)
 
 void add_identify_command(CLI::App& app, Runner& run) {
   struct Opts {
-    std::string input, out, mounting_model;
+    std::string input, out, mounting_model, kalibr;
     core::IdentifyOptions identify;
     io::CsvReadOptions csv;
   };
@@ -250,6 +251,8 @@ void add_identify_command(CLI::App& app, Runner& run) {
   c->add_option("--mounting-from", o->mounting_model, "model.json whose gyro mounting to apply to the readings first");
   c->add_flag("--detect-mounting", o->identify.detect_mounting,
               "Write the signed permutation of each gyro whose motion disagrees with gyro 1 into the model's mounting");
+  c->add_option("--kalibr", o->kalibr,
+                 "Also write Kalibr's imu.yaml of the fused output to this file, and <stem>_gyro<i>.yaml of each gyro beside it");
   add_csv_options(*c, o->csv);
   c->callback([o, &run] {
     run = [o] {
@@ -257,6 +260,11 @@ void add_identify_command(CLI::App& app, Runner& run) {
       const core::IdentifiedModel id = io::identify_input(o->input, o->csv, o->identify);
       io::write_identified_model(o->out, id, "identify " + o->input);
       fmt::print("identified {} gyros -> {}\n", id.model.gyro_count(), o->out);
+      if (!o->kalibr.empty()) {
+        const io::KalibrSet k = io::kalibr_set(id);
+        const auto files = io::write_kalibr_imus(o->kalibr, k.fused, k.gyros, 1.0 / id.model.dt_s(), "identify " + o->input);
+        fmt::print("Kalibr imu.yaml: {} (fused output) and {} per gyro\n", files.front().string(), files.size() - 1);
+      }
       print_identification(id, o->identify.detect_mounting);
       return kOk;
     };

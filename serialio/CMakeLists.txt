@@ -28,7 +28,8 @@ add_library(gyrofuse_serialio
   src/playback.cpp
   src/atomic_file.cpp
   src/decode_export.cpp
-  src/euroc.cpp)
+  src/euroc.cpp
+  src/kalibr.cpp)
 add_library(gyrofuse::serialio ALIAS gyrofuse_serialio)
 target_include_directories(gyrofuse_serialio PUBLIC include)
 target_link_libraries(gyrofuse_serialio

@@ -28,7 +28,8 @@ add_executable(gyrofuse_tests
   test_segments.cpp
   test_board.cpp
   test_smoother.cpp
-  test_slurm.cpp)
+  test_slurm.cpp
+  test_kalibr.cpp)
 find_package(PNG REQUIRED)
 find_package(nlohmann_json 3.10 REQUIRED)
 find_package(fmt REQUIRED)

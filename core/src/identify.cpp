@@ -5,7 +5,10 @@
 #include <cstdint>
 #include <memory>
 #include <sstream>
+#include <span>
 #include <stdexcept>
+
+#include "gyrofuse/core/smoother.hpp"
 
 namespace gyrofuse::core {
 
@@ -281,6 +284,20 @@ AxisIdentification identify_axis(const StaticSamples& s, int a, double dt_s, dou
   return out;
 }
 
+/// The BLUE of one axis over the rests with the axis's identified weights, read as one channel.
+ChannelNoise fused_channel(const StaticSamples& still, int a, const ArrayModel& m, double dt_s) {
+  BlueBuilder blue(m);
+  const std::vector<double> y = still.axis(a);
+  const std::size_t n = static_cast<std::size_t>(still.gyros);
+  for (std::size_t k = 0; k < still.count; ++k) blue.add(std::span<const double>(y).subspan(k * n, n));
+  ChannelNoise ch;
+  ch.gyro = -1;
+  ch.axis = a;
+  ch.curve = overlapping_adev(std::move(blue).finish().z_dps, dt_s, TauGrid::kOctave);
+  ch.readings = read_noise_terms(ch.curve);
+  return ch;
+}
+
 /// The detected permutations composed with the given mounting, for the gyros they determine.
 std::vector<Mounting> corrected_mounting(const std::vector<MountingCheck>& checks, std::vector<Mounting> mounting) {
   if (checks.empty()) return mounting;
@@ -319,12 +336,14 @@ IdentifiedModel identify_model(const StaticSamples& chip, double dt_s, const Ide
       out.hat[static_cast<size_t>(a)] = n_cornered_hat(board.axis(a), chip.gyros);
       out.sample_noise[static_cast<size_t>(a)] = sample_noise(board, out.segments, a);
       for (auto& ch : id.channels) out.channels.push_back(std::move(ch));
+      out.fused[static_cast<size_t>(a)] = fused_channel(still, a, id.model, dt_s);
       out.model.axis[static_cast<size_t>(a)] = std::move(id.model);
       out.uncertainty[static_cast<size_t>(a)] = std::move(id.uncertainty);
     } else {
       out.model.axis[static_cast<size_t>(a)] = out.model.axis[static_cast<size_t>(source)];
       out.uncertainty[static_cast<size_t>(a)] = out.uncertainty[static_cast<size_t>(source)];
       out.sample_noise[static_cast<size_t>(a)] = out.sample_noise[static_cast<size_t>(source)];
+      out.fused[static_cast<size_t>(a)] = out.fused[static_cast<size_t>(source)];
     }
   }
   if (std::any_of(mounting.begin(), mounting.end(), [](const Mounting& m) { return m != Mounting::Identity(); })) out.model.mounting = mounting;

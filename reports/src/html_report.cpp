@@ -192,6 +192,11 @@ std::string report_html(const ReportData& d, std::span<const Figure> figures) {
   html += header(d) + verdict(d) + mounting(d) + methods_table(d) + rate_fits(d);
   for (std::size_t a = 0; a < d.table2.size(); ++a) html += table2(d, a);
   html += onboard(d);
+  if (kalibr_set(d))
+    html += fmt::format("<p>Noise models for Kalibr (continuous-time densities in SI units, conversions in each file): "
+                        "<a href=\"imu.yaml\">imu.yaml</a> for the BLUE as one virtual IMU, imu_gyro1.yaml to imu_gyro{}.yaml "
+                        "for each gyro.</p>\n",
+                        d.model.gyro_count());
   html += "<h2>Figures</h2>\n";
   for (const Figure& f : figures)
     html += "<figure><img src=\"" + html_escape(f.file) + "\" alt=\"" + html_escape(f.file) + "\"><figcaption>" +

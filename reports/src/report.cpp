@@ -1,9 +1,29 @@
 // write_report(): analyse, then the three views, each file under a temporary name first.
 #include "gyrofuse/reports/report.hpp"
 
+#include <algorithm>
+
 #include "gyrofuse/serialio/atomic_file.hpp"
 
 namespace gyrofuse::reports {
+
+std::optional<io::KalibrSet> kalibr_set(const ReportData& d) {
+  std::array<core::NoiseReadings, 3> fused;
+  std::vector<std::array<core::NoiseReadings, 3>> gyros(static_cast<std::size_t>(d.model.gyro_count()));
+  bool have_blue = d.table2.size() == 3;
+  for (std::size_t a = 0; a < d.table2.size(); ++a) {
+    const Table2Row* blue = d.row(static_cast<int>(a), VariantId::kBlue);
+    have_blue = have_blue && blue;
+    if (blue) fused[a] = blue->stats.noise;
+    for (const Table2Row& r : d.table2[a])
+      if (r.kind == RowSource::kGyro && static_cast<std::size_t>(r.gyro) < gyros.size()) gyros[static_cast<std::size_t>(r.gyro)][a] = r.stats.noise;
+  }
+  const auto has_arw = [](const std::array<core::NoiseReadings, 3>& g) {
+    return std::any_of(g.begin(), g.end(), [](const core::NoiseReadings& r) { return r.arw_deg_per_sqrt_h.has_value(); });
+  };
+  if (!have_blue || !has_arw(fused) || !std::all_of(gyros.begin(), gyros.end(), has_arw)) return std::nullopt;
+  return io::kalibr_set(d.model, fused, gyros);
+}
 
 ReportResult write_report(const ReportRequest& rq) {
   const ReportData data = analyse(rq);
@@ -14,6 +34,8 @@ ReportResult write_report(const ReportRequest& rq) {
   nlohmann::json summary = summary_json(data);
   const std::string html = report_html(data, figures);
   for (const Figure& f : figures) std::filesystem::rename(rq.out_dir / (f.file + ".partial"), rq.out_dir / f.file);
+  if (const auto k = kalibr_set(data))
+    (void)io::write_kalibr_imus(rq.out_dir / "imu.yaml", k->fused, k->gyros, 1.0 / data.model.dt_s(), "the report of " + data.input.path);
   io::write_file_atomically(rq.out_dir / "index.html", html);
   io::write_file_atomically(rq.out_dir / "summary.json", summary.dump(2) + "\n");
   return {std::move(summary), rq.out_dir / "index.html", data.verdict};

@@ -140,6 +140,17 @@ struct NoiseReadings {
   } combined;
 };
 
+/// N as a continuous-time white-rate density (Kalibr's gyroscope_noise_density):
+/// 1 deg/sqrt(h) = (pi/180) rad / (60 sqrt(s)) = (pi/180) / 60 rad/s/sqrt(Hz).
+[[nodiscard]] constexpr double arw_rad_per_s_per_sqrt_hz(double arw_deg_per_sqrt_h) {
+  return arw_deg_per_sqrt_h * (3.14159265358979323846 / 180.0) / 60.0;
+}
+/// K as a continuous-time rate-random-walk density (Kalibr's gyroscope_random_walk):
+/// 1 deg/h/sqrt(h) = (pi/180) rad / (3600 s)^(3/2) = (pi/180) / 216000 rad/s^2/sqrt(Hz).
+[[nodiscard]] constexpr double rrw_rad_per_s2_per_sqrt_hz(double rrw_deg_per_h_per_sqrt_h) {
+  return rrw_deg_per_h_per_sqrt_h * (3.14159265358979323846 / 180.0) / 216000.0;
+}
+
 /// @note IEEE Std 952-1997 Annex C, C.1 (Q), C.2 (N), C.3 (B), C.4 (K).
 [[nodiscard]] NoiseReadings read_noise_terms(const AllanCurve& curve);
 

@@ -82,6 +82,9 @@ struct IdentifiedModel {
   };
   std::array<Uncertainty, kBoardAxes> uncertainty;
   std::vector<ChannelNoise> channels;      ///< board frame
+  /// Per board axis, the BLUE w^T y of the identified model over the rests (gyro = -1): the
+  /// fused output as one virtual gyro, white in its noise as no filter's output is.
+  std::array<ChannelNoise, kBoardAxes> fused;
   std::vector<StaticSegment> segments;     ///< where the board rested (identified from these)
   double static_s = 0.0;                   ///< their total length
   std::array<HatEstimate, kBoardAxes> hat;  ///< from the whole capture, motion included

@@ -16,6 +16,7 @@
 #include "gyrofuse/reports/report_data.hpp"
 #include "gyrofuse/reports/spec.hpp"
 #include "gyrofuse/serialio/csv.hpp"
+#include "gyrofuse/serialio/kalibr.hpp"
 #include "gyrofuse/serialio/sample_grid.hpp"
 
 namespace gyrofuse::reports {
@@ -66,6 +67,11 @@ struct Figure {
 };
 /// Renders every figure the data supports to DIR/<file>.partial, in the order of the page.
 [[nodiscard]] std::vector<Figure> render_figures(const ReportData& data, const std::filesystem::path& dir, int scale);
+
+/// The noise models the report writes for Kalibr: the BLUE as a virtual IMU (imu.yaml) and each
+/// gyro (imu_gyro<i>.yaml), from Table 2's Allan readings of the static slots; nullopt when the
+/// capture gives no angle random walk reading (too little static data) or has no BLUE row.
+[[nodiscard]] std::optional<io::KalibrSet> kalibr_set(const ReportData& data);
 
 /// index.html, self-contained apart from the figures it names.
 [[nodiscard]] std::string report_html(const ReportData& data, std::span<const Figure> figures);
