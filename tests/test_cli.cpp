@@ -8,6 +8,8 @@
 #include <cmath>
 #include <cstdio>
 #include <fstream>
+#include <map>
+#include <sstream>
 #include <memory>
 #include <random>
 
@@ -137,6 +139,30 @@ TEST(Cli, AllanWritesTheDocumentedJson) {
   ASSERT_EQ(ch["totdev"].size(), ch["taus_s"].size());
   EXPECT_TRUE(ch["totdev"][0].is_null());
   EXPECT_TRUE(ch["totdev"].back().is_number());
+  // The CSV holds the same curves, one row per channel and tau, channel the index into
+  // "channels", in full precision.
+  ASSERT_EQ(run_gyrofuse("allan " + data + " --json " + json + " --csv " + tmp("allan_curves.csv")).code, 0);
+  const auto octave = nlohmann::json::parse(text_of(json));
+  std::ifstream curves(tmp("allan_curves.csv"));
+  std::string line;
+  std::getline(curves, line);
+  EXPECT_EQ(line, "channel,tau_s,adev_dps,ci_lo_dps,ci_hi_dps,n_windows,edf");
+  std::map<int, std::size_t> rows;
+  while (std::getline(curves, line)) {
+    std::vector<double> v;
+    std::stringstream cells(line);
+    for (std::string cell; std::getline(cells, cell, ',');) v.push_back(std::stod(cell));
+    ASSERT_EQ(v.size(), 7u) << line;
+    const auto& c = octave["channels"][static_cast<std::size_t>(v[0])];
+    const std::size_t k = rows[static_cast<int>(v[0])]++;
+    EXPECT_EQ(v[1], c["taus_s"][k].get<double>());
+    EXPECT_EQ(v[2], c["adev"][k].get<double>());
+    EXPECT_EQ(v[3], c["ci_lo"][k].get<double>());
+    EXPECT_EQ(v[4], c["ci_hi"][k].get<double>());
+    EXPECT_EQ(v[5], c["n_windows"][k].get<double>());
+  }
+  ASSERT_EQ(rows.size(), octave["channels"].size());
+  for (const auto& [channel, n] : rows) EXPECT_EQ(n, octave["channels"][static_cast<std::size_t>(channel)]["taus_s"].size());
   // The modified deviation costs as much as the ADEV itself: only on request.
   ASSERT_EQ(run_gyrofuse("allan " + data + " --json " + json).code, 0);
   const std::string plain = text_of(json);
