@@ -43,7 +43,16 @@ install_apt() {
   fi
   log "apt packages: installing ${missing[*]}"
   as_root apt-get update -qq
-  DEBIAN_FRONTEND=noninteractive as_root apt-get install -y -qq --no-install-recommends "${missing[@]}"
+  # The tests start munged and Slurm themselves: the packages' own services must not start (nor
+  # fail the install without a slurm.conf), so a policy-rc.d refuses them while apt runs.
+  local policy=/usr/sbin/policy-rc.d ours=0
+  if [ ! -e "$policy" ]; then
+    printf '#!/bin/sh\nexit 101\n' | as_root tee "$policy" >/dev/null && as_root chmod 0755 "$policy" && ours=1
+  fi
+  local status=0
+  DEBIAN_FRONTEND=noninteractive as_root apt-get install -y -qq --no-install-recommends "${missing[@]}" || status=$?
+  if [ "$ours" -eq 1 ]; then as_root rm -f "$policy"; fi
+  return "$status"
 }
 
 # Adds a deb-src twin of every configured Debian archive, reusing its URIs and suites
