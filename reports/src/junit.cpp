@@ -4,6 +4,7 @@
 
 #include <cmath>
 
+#include "gyrofuse/reports/html.hpp"
 #include "gyrofuse/serialio/atomic_file.hpp"
 
 namespace gyrofuse::reports {
@@ -77,21 +78,12 @@ JunitCase onboard_case(const json& summary) {
   return c;
 }
 
-/// XML 1.0 text: markup escaped, control characters it cannot hold replaced by '?'.
+/// XML 1.0 text: markup escaped as for HTML, control characters XML cannot hold replaced by '?'.
 std::string xml_escape(std::string_view s) {
-  std::string out;
-  for (const char ch : s) {
-    const auto u = static_cast<unsigned char>(ch);
-    switch (ch) {
-      case '&': out += "&amp;"; break;
-      case '<': out += "&lt;"; break;
-      case '>': out += "&gt;"; break;
-      case '"': out += "&quot;"; break;
-      case '\'': out += "&apos;"; break;
-      default: out += (u < 0x20 && ch != '\t' && ch != '\n' && ch != '\r') ? '?' : ch;
-    }
-  }
-  return out;
+  std::string clean(s);
+  for (char& ch : clean)
+    if (static_cast<unsigned char>(ch) < 0x20 && ch != '\t' && ch != '\n' && ch != '\r') ch = '?';
+  return html_escape(clean);
 }
 
 std::string case_xml(const JunitCase& c) {
