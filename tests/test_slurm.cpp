@@ -1,6 +1,6 @@
 // gyrofuse nightly --scheduler slurm on a real single-node Slurm (tests/slurm_cluster.hpp):
-// the same index as the local run, Slurm's reason for a task that failed or was cancelled, and a
-// resumed batch that submits only what is missing.
+// the same index as the local run, Slurm's reason for a task that failed, was cancelled or ran
+// out of time, and a resumed batch that submits only what is missing.
 #include <gtest/gtest.h>
 #include <sys/stat.h>
 #include <unistd.h>
@@ -159,6 +159,22 @@ TEST_F(NightlySlurm, AResumedBatchSubmitsOnlyWhatIsMissingAndCancelledTasksAreLi
   EXPECT_NE(got.at("broken")["error"].get<std::string>().find("FAILED (NonZeroExitCode)"), std::string::npos);
   EXPECT_EQ(fs::last_write_time(base_ / "slurm" / "night1" / "summary.json"), kept);  // not reported again
   EXPECT_EQ(read(resumed.plan / "outcome.json")["errors"], 3);
+}
+
+// Slurm's shortest time limit is one minute, and it checks limits every 30 s or so: this test
+// waits about 90 s, mostly asleep.
+TEST_F(NightlySlurm, ATaskOverItsTimeLimitIsListedWithSlurmsReason) {
+  // GIVEN a capture whose report never ends (its archive is a FIFO nobody writes)
+  const fs::path root = base_ / "slow";
+  fs::create_directories(root / "stuck");
+  ASSERT_EQ(::mkfifo((root / "stuck" / "raw.gfa").c_str(), 0644), 0);
+  // WHEN it is reported through Slurm with a one-minute limit
+  const Submitted s = nightly_slurm(root, base_ / "slow_reports", "--time-limit 1 --wait");
+  // THEN the batch ends with the task listed as timed out, in Slurm's words
+  ASSERT_EQ(s.code, 3) << s.out;
+  const std::string error = by_capture(base_ / "slow_reports").at("stuck")["error"].get<std::string>();
+  EXPECT_NE(error.find("Slurm task " + s.array_job + "_0 TIMEOUT (TimeLimit)"), std::string::npos) << error;
+  EXPECT_NE(error.find("DUE TO TIME LIMIT"), std::string::npos) << error;
 }
 
 TEST(NightlySlurmOptions, AnAbsurdTimeLimitOrMemoryIsRefusedBeforeAnythingIsSubmitted) {
