@@ -63,6 +63,8 @@ int run_local(const NightlyOpts& o) {
 
 int run_slurm(const NightlyOpts& o) {
   const reports::SlurmBatch b = reports::submit_nightly_slurm(nightly_request(o), o.slurm);
+  if (b.in_flight > 0) fmt::print("slurm: {} captures left to an earlier batch still in flight\n", b.in_flight);
+  if (b.array_job.empty() && b.in_flight > 0) return kOk;
   if (b.array_job.empty()) return print_outcome({b.captures, 0, 0}, o.out);
   fmt::print("slurm: array job {} ({} tasks), index job {} (afterany:{}); plan {}\n", b.array_job, b.tasks, b.index_job,
              b.array_job, b.plan_dir.string());

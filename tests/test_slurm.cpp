@@ -139,6 +139,11 @@ TEST_F(NightlySlurm, AResumedBatchSubmitsOnlyWhatIsMissingAndCancelledTasksAreLi
   ASSERT_FALSE(resumed.index_job.empty()) << resumed.out;
   // THEN only what is missing is submitted, sorted by name
   ASSERT_EQ(plan_tasks(resumed), (std::vector<std::string>{"broken", "night2", "night3", "stuck"}));
+  // AND a submission that overlaps it leaves them to it
+  const Submitted overlapping = nightly_slurm(captures_, base_ / "slurm", "");
+  EXPECT_EQ(overlapping.code, 0) << overlapping.out;
+  EXPECT_TRUE(overlapping.array_job.empty()) << overlapping.out;
+  EXPECT_NE(overlapping.out.find("4 captures left to an earlier batch still in flight"), std::string::npos) << overlapping.out;
   ASSERT_EQ(shell("scancel " + resumed.array_job + "_1").code, 0);
   ASSERT_EQ(shell("scontrol release " + resumed.array_job + " " + resumed.index_job).code, 0);
   const std::string stuck_task = resumed.array_job + "_3";

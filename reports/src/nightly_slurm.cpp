@@ -221,6 +221,39 @@ SlurmState job_state(const std::string& job) {
   return {};
 }
 
+/// The array, then the index job that depends on it; their ids go into the plan (jobs.json) so
+/// that a later submission can tell the batch is still in flight.
+void submit_jobs(const NightlyRequest& rq, const SlurmOptions& o, std::size_t tasks, SlurmBatch& batch) {
+  const std::string exe = shell_quoted(fs::absolute(rq.gyrofuse_exe).string()), plan = shell_quoted(batch.plan_dir.string());
+  write_script(batch.plan_dir / "task.sh", exe + " nightly --slurm-task " + plan + " --task-index \"$SLURM_ARRAY_TASK_ID\"");
+  auto array = sbatch_command(o, "gyrofuse-nightly", batch.plan_dir);
+  array.insert(array.end(), {fmt::format("--array=0-{}", tasks - 1), "--output=task_%a.out", "task.sh"});
+  batch.array_job = submit(array, "job array");
+  write_script(batch.plan_dir / "index.sh", exe + " nightly --slurm-index " + plan + " --array-job " + batch.array_job);
+  auto index = sbatch_command(o, "gyrofuse-nightly-index", batch.plan_dir);
+  index.insert(index.end(), {"--dependency=afterany:" + batch.array_job, "--output=index.out", "index.sh"});
+  batch.index_job = submit(index, "index job");
+  io::write_file_atomically(batch.plan_dir / "jobs.json",
+                            json({{"array_job", batch.array_job}, {"index_job", batch.index_job}}).dump(2) + "\n");
+}
+
+/// Removes from `todo` the captures of earlier batches whose index job Slurm still runs or
+/// queues, so that an overlapping submission (tonight's cron while last night's batch runs)
+/// does not report them twice into the same .partial directories.
+void drop_in_flight(const fs::path& reports_root, const std::vector<NightlyEntry>& entries, std::vector<std::size_t>& todo) {
+  std::error_code ec;
+  for (const auto& d : fs::directory_iterator(reports_root / ".slurm", ec)) {
+    if (fs::exists(d.path() / "outcome.json") || !fs::exists(d.path() / "jobs.json")) continue;
+    const json jobs = json::parse(std::ifstream(d.path() / "jobs.json"), nullptr, false);
+    const json plan = json::parse(std::ifstream(d.path() / "plan.json"), nullptr, false);
+    if (!jobs.is_object() || !plan.is_object() || !jobs["index_job"].is_string() || !plan["tasks"].is_array()) continue;
+    const SlurmState s = job_state(jobs["index_job"].get<std::string>());
+    if (s.state.empty() || is_terminal(s.state)) continue;
+    const auto tasks = plan["tasks"].get<std::vector<std::string>>();
+    std::erase_if(todo, [&](std::size_t i) { return std::find(tasks.begin(), tasks.end(), entries[i].name) != tasks.end(); });
+  }
+}
+
 }  // namespace
 
 void check_slurm_options(const SlurmOptions& o) {
@@ -237,26 +270,20 @@ SlurmBatch submit_nightly_slurm(const NightlyRequest& rq, const SlurmOptions& o)
   check_slurm_options(o);
   std::vector<NightlyEntry> entries = find_captures(rq.captures_root, rq.reports_root);
   fs::create_directories(rq.reports_root);
-  const std::vector<std::size_t> todo = entries_to_report(entries, rq);
-  SlurmBatch batch{entries.size(), todo.size(), "", "", ""};
+  std::vector<std::size_t> todo = entries_to_report(entries, rq);
+  const std::size_t before = todo.size();
+  drop_in_flight(rq.reports_root, entries, todo);
+  SlurmBatch batch{entries.size(), todo.size(), before - todo.size(), "", "", ""};
   if (rq.on_plan) rq.on_plan(entries.size(), todo.size());
   if (todo.empty()) {
-    write_nightly_index(rq.reports_root, entries, rq.tool_version);
-    if (!rq.junit.empty()) write_nightly_junit(rq.junit, entries);
+    if (batch.in_flight == 0) write_nightly_index(rq.reports_root, entries, rq.tool_version);
+    if (batch.in_flight == 0 && !rq.junit.empty()) write_nightly_junit(rq.junit, entries);
     return batch;
   }
   batch.plan_dir = new_plan_dir(rq.reports_root);
   for (std::size_t i : todo) fs::remove(entries[i].report_dir.string() + ".log");  // a task that never runs leaves none
   io::write_file_atomically(batch.plan_dir / "plan.json", plan_json(rq, entries, todo).dump(2) + "\n");
-  const std::string exe = shell_quoted(fs::absolute(rq.gyrofuse_exe).string()), plan = shell_quoted(batch.plan_dir.string());
-  write_script(batch.plan_dir / "task.sh", exe + " nightly --slurm-task " + plan + " --task-index \"$SLURM_ARRAY_TASK_ID\"");
-  auto array = sbatch_command(o, "gyrofuse-nightly", batch.plan_dir);
-  array.insert(array.end(), {fmt::format("--array=0-{}", todo.size() - 1), "--output=task_%a.out", "task.sh"});
-  batch.array_job = submit(array, "job array");
-  write_script(batch.plan_dir / "index.sh", exe + " nightly --slurm-index " + plan + " --array-job " + batch.array_job);
-  auto index = sbatch_command(o, "gyrofuse-nightly-index", batch.plan_dir);
-  index.insert(index.end(), {"--dependency=afterany:" + batch.array_job, "--output=index.out", "index.sh"});
-  batch.index_job = submit(index, "index job");
+  submit_jobs(rq, o, todo.size(), batch);
   return batch;
 }
 

@@ -27,13 +27,15 @@ void check_slurm_options(const SlurmOptions& options);
 /// names, the task scripts and Slurm's output files.
 struct SlurmBatch {
   std::size_t captures = 0, tasks = 0;
+  std::size_t in_flight = 0;         ///< left to earlier batches that Slurm still runs or queues
   std::string array_job, index_job;  ///< Slurm job ids; empty when every report was up to date
   std::filesystem::path plan_dir;
 };
 
-/// Finds the captures that need a report (as run_nightly does), writes the plan and submits the
-/// array and the index job; returns without waiting. With nothing to report, writes the index
-/// here and submits nothing.
+/// Finds the captures that need a report (as run_nightly does), leaves out those of an earlier
+/// batch still in flight, writes the plan and submits the array and the index job; returns
+/// without waiting. With nothing to report, writes the index here (unless a batch is in flight:
+/// its index job will) and submits nothing.
 [[nodiscard]] SlurmBatch submit_nightly_slurm(const NightlyRequest& request, const SlurmOptions& options);
 
 /// One array task: reports the plan's capture `task` into its .partial directory and publishes
