@@ -329,17 +329,22 @@ NightlyOutcome finish_slurm_batch(const fs::path& plan_dir, const std::string& a
 
 NightlyOutcome wait_for_slurm_batch(const SlurmBatch& batch) {
   if (batch.index_job.empty()) return {batch.captures, 0, 0};
+  const fs::path outcome = batch.plan_dir / "outcome.json";  // the index job's last write
+  constexpr double kTickS = 0.25;
   SlurmState s;
-  for (double pause_s = 0.25, unknown_s = 0.0; !is_terminal(s.state); pause_s = std::min(5.0, pause_s * 1.5)) {
-    std::this_thread::sleep_for(std::chrono::duration<double>(pause_s));
+  for (double waited_s = 0.0, next_poll_s = kTickS, interval_s = kTickS, unknown_s = 0.0; !fs::exists(outcome); waited_s += kTickS) {
+    std::this_thread::sleep_for(std::chrono::duration<double>(kTickS));
+    if (waited_s < next_poll_s) continue;
     s = job_state(batch.index_job);
-    if (s.state.empty() && fs::exists(batch.plan_dir / "outcome.json")) break;  // ended and already forgotten
-    unknown_s = s.state.empty() ? unknown_s + pause_s : 0.0;
+    if (is_terminal(s.state)) break;
+    unknown_s = s.state.empty() ? unknown_s + interval_s : 0.0;
     if (unknown_s > kForgottenJobS)
       io::throw_bad_input(fmt::format("Slurm has not known index job {} for {:.0f} s (squeue and sacct)", batch.index_job, unknown_s));
+    interval_s = std::min(5.0, interval_s * 1.5);
+    next_poll_s = waited_s + interval_s;
   }
-  if (fs::exists(batch.plan_dir / "outcome.json") && (s.state.empty() || s.state == "COMPLETED")) {
-    const json o = read_json_file(batch.plan_dir / "outcome.json");
+  if (fs::exists(outcome)) {
+    const json o = read_json_file(outcome);
     return {o.at("captures").get<std::size_t>(), o.at("reported_now").get<std::size_t>(), o.at("errors").get<std::size_t>()};
   }
   io::throw_bad_input(fmt::format("Slurm index job {} ended {} ({}) without writing the index; its output: {}", batch.index_job,

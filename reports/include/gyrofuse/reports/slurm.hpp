@@ -47,8 +47,9 @@ bool run_slurm_task(const std::filesystem::path& plan_dir, std::size_t task);
 /// The outcome is also stored in the plan for wait_for_slurm_batch.
 NightlyOutcome finish_slurm_batch(const std::filesystem::path& plan_dir, const std::string& array_job);
 
-/// Polls Slurm until the index job has ended (0.25 s, growing to 5 s between polls) and returns
-/// the outcome it stored; throws io::Error naming the job's state when it ended without one.
+/// Waits for the outcome the index job stores last (looked for every 0.25 s) and returns it;
+/// polls Slurm meanwhile (0.25 s, growing to 5 s between polls) and throws io::Error naming the
+/// job's state when it ended without one.
 [[nodiscard]] NightlyOutcome wait_for_slurm_batch(const SlurmBatch& batch);
 
 }  // namespace gyrofuse::reports
