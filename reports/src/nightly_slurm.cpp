@@ -60,8 +60,13 @@ CommandResult run_command(const std::vector<std::string>& args) {
       if (fds[i].fd < 0 || fds[i].revents == 0) continue;
       char buf[4096];
       const ssize_t n = ::read(fds[i].fd, buf, sizeof buf);
-      if (n > 0) sinks[i]->append(buf, static_cast<size_t>(n));
-      else if (n == 0 || errno != EINTR) { ::close(fds[i].fd); fds[i].fd = -1; --open_fds; }
+      if (n > 0) {
+        sinks[i]->append(buf, static_cast<size_t>(n));
+      } else if (n == 0 || errno != EINTR) {  // end of output, or a read error: stop reading it
+        ::close(fds[i].fd);
+        fds[i].fd = -1;
+        --open_fds;
+      }
     }
   }
   int status = 0;
