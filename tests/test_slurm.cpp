@@ -11,6 +11,8 @@
 #include <nlohmann/json.hpp>
 #include <regex>
 
+#include "gyrofuse/reports/slurm.hpp"
+#include "gyrofuse/serialio/error.hpp"
 #include "slurm_cluster.hpp"
 
 namespace fs = std::filesystem;
@@ -190,4 +192,22 @@ TEST(NightlySlurmOptions, AnAbsurdTimeLimitOrMemoryIsRefusedBeforeAnythingIsSubm
   const auto m = shell(base + "--mem lots");
   EXPECT_EQ(m.code, 2) << m.out;
   EXPECT_NE(m.out.find("--mem 'lots'"), std::string::npos) << m.out;
+}
+
+TEST(NightlySlurmOptions, SlurmsTimeAndMemoryFormsAreAcceptedAndOthersNamed) {
+  using gyrofuse::reports::check_slurm_options;
+  using gyrofuse::reports::SlurmOptions;
+  for (const char* t : {"30", "30:00", "1:00:00", "2-12", "2-12:30", "2-12:30:00", "UNLIMITED"})
+    EXPECT_NO_THROW(check_slurm_options(SlurmOptions{"", t, "", {}})) << t;
+  for (const char* m : {"4096", "512M", "4G", "1T"}) EXPECT_NO_THROW(check_slurm_options(SlurmOptions{"", "", m, {}})) << m;
+  for (const char* t : {"0", "00:00", "0-0", "1h", "-5", "1:2:3:4", "12-"}) {
+    try {
+      check_slurm_options(SlurmOptions{"", t, "", {}});
+      ADD_FAILURE() << t << " accepted";
+    } catch (const gyrofuse::io::Error& e) {
+      EXPECT_NE(std::string(e.what()).find(std::string("--time-limit '") + t + "'"), std::string::npos) << e.what();
+    }
+  }
+  for (const char* m : {"0", "4 G", "4GB", "-1G", "G"})
+    EXPECT_THROW(check_slurm_options(SlurmOptions{"", "", m, {}}), gyrofuse::io::Error) << m;
 }
