@@ -31,12 +31,16 @@ build_fuzz() {
   cmake --build "$fuzz" -j "$jobs"
 }
 
+# The parser targets hand each input to its parser as a file (tests/fuzz/fuzz_file.hpp): on tmpfs
+# that runs about 3 times as many executions per second as on a disk-backed /tmp.
+fuzz_tmpdir() { if [ -d /dev/shm ] && [ -w /dev/shm ]; then echo /dev/shm; else echo "${TMPDIR:-/tmp}"; fi; }
+
 fuzz_usage() { echo "usage: $0 fuzz [SECONDS | --runs N] [TARGET...]" >&2; exit 2; }
 
 # One target for a time budget: libFuzzer's fork mode on every core.
 fuzz_for_seconds() {
   log "fuzzing $target for $seconds s on $jobs processes (ASan + UBSan)"
-  (cd "$fuzz/tests/fuzz" && ./gyrofuse_fuzz_$target -fork="$jobs" -max_total_time="$seconds" -timeout=5 \
+  (cd "$fuzz/tests/fuzz" && TMPDIR="$(fuzz_tmpdir)" ./gyrofuse_fuzz_$target -fork="$jobs" -max_total_time="$seconds" -timeout=5 \
     -rss_limit_mb=2048 "$corpus" "$seeds" 2>&1 | tee "$fuzz/fuzz_$target.log" | grep -E '^#|DONE|ERROR|SUMMARY' | tail -n 3)
 }
 
@@ -45,7 +49,7 @@ fuzz_for_runs() {
   local logs="$fuzz/runs_$target" done_runs
   rm -rf "$logs" && mkdir -p "$logs"
   log "fuzzing $target for $runs executions on $jobs processes (ASan + UBSan)"
-  (cd "$logs" && "$fuzz/tests/fuzz/gyrofuse_fuzz_$target" -jobs="$jobs" -workers="$jobs" -runs=$(((runs + jobs - 1) / jobs)) \
+  (cd "$logs" && TMPDIR="$(fuzz_tmpdir)" "$fuzz/tests/fuzz/gyrofuse_fuzz_$target" -jobs="$jobs" -workers="$jobs" -runs=$(((runs + jobs - 1) / jobs)) \
     -timeout=5 -rss_limit_mb=2048 "$corpus" "$seeds" >/dev/null 2>&1) || true
   done_runs=$(grep -h '^Done [0-9]* runs' "$logs"/fuzz-*.log | awk '{s += $2} END {print s + 0}')
   log "$target: $done_runs executions; $(grep -h '^#[0-9]' "$logs"/fuzz-*.log | tail -n 1 | grep -oE 'cov: [0-9]+ ft: [0-9]+')"
@@ -109,7 +113,7 @@ case "$mode" in
     status=0
     (cd "$build" && ctest --output-on-failure --timeout 1800 -j "$jobs") || status=$?
     log "fuzzing every parser (ASan + UBSan), ${GYROFUSE_FUZZ_SECONDS:-60} s shared among the targets"
-    (cd "$fuzz" && ctest --output-on-failure --timeout 600) || status=$?
+    (cd "$fuzz" && TMPDIR="$(fuzz_tmpdir)" ctest --output-on-failure --timeout 600) || status=$?
     exit "$status"
     ;;
 esac
