@@ -1,11 +1,14 @@
 // Kalibr's imu.yaml: the unit conversions in closed form, a simulated gyro of known N and K read
 // back in SI units within the identification's stated uncertainty, and the files identify writes.
+#include <fmt/format.h>
 #include <gtest/gtest.h>
 #include <unistd.h>
 
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <map>
+#include <nlohmann/json.hpp>
 #include <numbers>
 #include <sstream>
 
@@ -119,4 +122,28 @@ TEST(Kalibr, IdentifyWritesTheFusedOutputAndEveryGyro) {
   EXPECT_NE(text.str().find("fusion model's bias random walk"), std::string::npos);
   EXPECT_TRUE(std::isnan(yaml_number(dir / "imu.yaml", "accelerometer_noise_density")));
   fs::remove_all(dir);
+}
+
+// GIVEN the golden capture WHEN it is reported THEN imu.yaml holds the BLUE row's largest ARW of
+// summary.json's Table 2 in rad/s/sqrt(Hz), and each imu_gyro<i>.yaml gyro i's.
+TEST(Kalibr, EveryReportWritesTheNoiseModelsOfItsTable2) {
+  const fs::path out = fs::temp_directory_path() / ("gyrofuse_kalibr_report_" + std::to_string(::getpid()));
+  fs::remove_all(out);
+  const auto r = test::shell(std::string(GYROFUSE_EXE) + " report " GYROFUSE_SOURCE_DIR "/tests/golden/capture --out " + out.string());
+  ASSERT_EQ(r.code, 0) << r.out;
+  std::ifstream in(out / "summary.json");
+  const auto summary = nlohmann::json::parse(in);
+  std::map<std::string, double> largest_arw;
+  for (const auto& row : summary["table2"])
+    if (row["arw"]["value"].is_number())
+      largest_arw[row["source"].get<std::string>()] =
+          std::max(largest_arw[row["source"].get<std::string>()], row["arw"]["value"].get<double>());
+  ASSERT_TRUE(largest_arw.count("blue"));
+  const auto density = [](double arw) { return std::stod(fmt::format("{:.6e}", core::arw_rad_per_s_per_sqrt_hz(arw))); };
+  EXPECT_EQ(yaml_number(out / "imu.yaml", "gyroscope_noise_density"), density(largest_arw["blue"]));
+  for (int i = 1; i <= 6; ++i)
+    EXPECT_EQ(yaml_number(out / ("imu_gyro" + std::to_string(i) + ".yaml"), "gyroscope_noise_density"),
+              density(largest_arw["gyro " + std::to_string(i)]))
+        << i;
+  fs::remove_all(out);
 }

@@ -8,20 +8,21 @@
 namespace gyrofuse::reports {
 
 std::optional<io::KalibrSet> kalibr_set(const ReportData& d) {
+  if (d.table2.empty()) return std::nullopt;
   std::array<core::NoiseReadings, 3> fused;
   std::vector<std::array<core::NoiseReadings, 3>> gyros(static_cast<std::size_t>(d.model.gyro_count()));
-  bool have_blue = d.table2.size() == 3;
-  for (std::size_t a = 0; a < d.table2.size(); ++a) {
-    const Table2Row* blue = d.row(static_cast<int>(a), VariantId::kBlue);
-    have_blue = have_blue && blue;
-    if (blue) fused[a] = blue->stats.noise;
-    for (const Table2Row& r : d.table2[a])
+  for (std::size_t a = 0; a < 3; ++a) {
+    const std::size_t source = std::min(a, d.table2.size() - 1);  // a one-axis input serves every axis
+    const Table2Row* blue = d.row(static_cast<int>(source), VariantId::kBlue);
+    if (!blue) return std::nullopt;
+    fused[a] = blue->stats.noise;
+    for (const Table2Row& r : d.table2[source])
       if (r.kind == RowSource::kGyro && static_cast<std::size_t>(r.gyro) < gyros.size()) gyros[static_cast<std::size_t>(r.gyro)][a] = r.stats.noise;
   }
   const auto has_arw = [](const std::array<core::NoiseReadings, 3>& g) {
     return std::any_of(g.begin(), g.end(), [](const core::NoiseReadings& r) { return r.arw_deg_per_sqrt_h.has_value(); });
   };
-  if (!have_blue || !has_arw(fused) || !std::all_of(gyros.begin(), gyros.end(), has_arw)) return std::nullopt;
+  if (!has_arw(fused) || !std::all_of(gyros.begin(), gyros.end(), has_arw)) return std::nullopt;
   return io::kalibr_set(d.model, fused, gyros);
 }
 
