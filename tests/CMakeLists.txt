@@ -2,7 +2,10 @@ find_package(GTest REQUIRED)
 include(GoogleTest)
 
 # One test executable for the whole suite; ctest sees every TEST through gtest_discover_tests.
+# test_slurm.cpp first: ctest starts tests in discovery order on a clean build, and its timeout
+# test sleeps about 90 s, which then overlaps the rest instead of ending the run.
 add_executable(gyrofuse_tests
+  test_slurm.cpp
   test_model.cpp
   test_fusion.cpp
   test_simulator.cpp
@@ -28,7 +31,6 @@ add_executable(gyrofuse_tests
   test_segments.cpp
   test_board.cpp
   test_smoother.cpp
-  test_slurm.cpp
   test_kalibr.cpp)
 find_package(PNG REQUIRED)
 find_package(nlohmann_json 3.10 REQUIRED)
