@@ -136,6 +136,11 @@ Job report_job(const NightlyRequest& rq, const NightlyEntry& e) {
   return job;
 }
 
+void write_batch_index(const NightlyRequest& rq, const std::vector<NightlyEntry>& entries) {
+  write_nightly_index(rq.reports_root, entries, rq.tool_version);
+  if (!rq.junit.empty()) write_nightly_junit(rq.junit, entries);
+}
+
 NightlyOutcome count_outcome(const std::vector<NightlyEntry>& entries, std::size_t reported_now) {
   NightlyOutcome out{entries.size(), reported_now, 0};
   for (const auto& e : entries) out.errors += e.summary ? 0 : 1;
@@ -160,8 +165,7 @@ NightlyOutcome run_nightly(const NightlyRequest& rq) {
     const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     if (rq.progress) rq.progress(done, todo.size(), elapsed / static_cast<double>(done) * static_cast<double>(todo.size() - done));
   });
-  write_nightly_index(rq.reports_root, entries, rq.tool_version);
-  if (!rq.junit.empty()) write_nightly_junit(rq.junit, entries);
+  write_batch_index(rq, entries);
   return count_outcome(entries, todo.size());
 }
 

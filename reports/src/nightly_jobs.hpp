@@ -24,6 +24,9 @@ namespace gyrofuse::reports {
 /// else is removed and the log's last error line becomes the entry's error.
 void publish(NightlyEntry& entry, int exit_code);
 
+/// The batch's index (write_nightly_index) and, when asked, its JUnit file.
+void write_batch_index(const NightlyRequest& request, const std::vector<NightlyEntry>& entries);
+
 [[nodiscard]] NightlyOutcome count_outcome(const std::vector<NightlyEntry>& entries, std::size_t reported_now);
 
 }  // namespace gyrofuse::reports

@@ -281,8 +281,7 @@ SlurmBatch submit_nightly_slurm(const NightlyRequest& rq, const SlurmOptions& o)
   SlurmBatch batch{entries.size(), todo.size(), before - todo.size(), "", "", ""};
   if (rq.on_plan) rq.on_plan(entries.size(), todo.size());
   if (todo.empty()) {
-    if (batch.in_flight == 0) write_nightly_index(rq.reports_root, entries, rq.tool_version);
-    if (batch.in_flight == 0 && !rq.junit.empty()) write_nightly_junit(rq.junit, entries);
+    if (batch.in_flight == 0) write_batch_index(rq, entries);  // else the batch in flight writes it
     return batch;
   }
   batch.plan_dir = new_plan_dir(rq.reports_root);
@@ -318,14 +317,13 @@ NightlyOutcome finish_slurm_batch(const fs::path& plan_dir, const std::string& a
   for (std::size_t i : missing) {
     const auto t = std::find(tasks.begin(), tasks.end(), entries[i].name);
     if (t == tasks.end()) {
-      entries[i].error = "not in this Slurm batch (it appeared after the submission): run nightly again";
+      entries[i].error = "not in this Slurm batch (new since its submission, or left to an earlier batch in flight): run nightly again";
       continue;
     }
     entries[i].error = task_error(array_job, static_cast<std::size_t>(t - tasks.begin()), states, plan_dir, entries[i]);
     ++failed_tasks;
   }
-  write_nightly_index(rq.reports_root, entries, rq.tool_version);
-  if (!rq.junit.empty()) write_nightly_junit(rq.junit, entries);
+  write_batch_index(rq, entries);
   const NightlyOutcome out = count_outcome(entries, tasks.size() - failed_tasks);
   io::write_file_atomically(plan_dir / "outcome.json",
                             json({{"captures", out.captures}, {"reported_now", out.reported_now}, {"errors", out.errors}}).dump(2) + "\n");
