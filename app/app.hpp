@@ -50,6 +50,8 @@ struct EmulateSettings {
   bool pty = false;
   std::string onboard_method = "kf-sequential";  ///< the firmware's fusion
   bool onboard_steady = false;
+  std::string thermal;           ///< thermal profile (docs/thermal.md); empty: the preset's
+  bool onboard_thermal = false;  ///< the firmware compensates temperature
   io::Faults faults;
   std::vector<std::string> pauses, disconnects;
 };

@@ -19,7 +19,7 @@ namespace gyrofuse::app {
 namespace {
 
 struct SimulateOptions {
-  std::string preset = "l3g4200d-array", out, truth, model_out, duration, motion, turntable, axes;
+  std::string preset = "l3g4200d-array", out, truth, model_out, duration, motion, turntable, axes, thermal;
   std::optional<std::uint64_t> seed;
   std::optional<double> rate_hz, amplitude_dps, frequency_hz, end_frequency_hz, latitude_deg;
 };
@@ -87,6 +87,7 @@ core::SimulationSpec simulation_spec(const SimulateOptions& o) {
     spec.latitude_deg = *o.latitude_deg;
   }
   if (!o.motion.empty()) spec.motion = {motion_segment(o, spec.duration_s)};
+  if (!o.thermal.empty()) spec.thermal = io::parse_thermal_profile(o.thermal);
   // A positions programme lasts as long as its poses unless --duration says otherwise.
   if (!o.motion.empty() && spec.motion.front().kind == core::MotionKind::kPositions && o.duration.empty())
     spec.duration_s = core::segment_duration(spec.motion.front());
@@ -116,6 +117,9 @@ void add_simulate_command(CLI::App& app, Runner& run) {
   c->add_option("--turntable", o->turntable, "Turntable profile CSV t_s,rate_dps (with --motion table)");
   c->add_option("--axes", o->axes, "Axes the motion drives, letters of xyz: x by default; positions turns about each in turn, xyz by default");
   c->add_option("--earth-latitude-deg", o->latitude_deg, "Add the Earth rate at this latitude (x north, z down)");
+  c->add_option("--thermal", o->thermal,
+                "Board temperature: soak:T, ramp:FROM:TO:RATE (degC, degC/min), cycle:LO:HI:RATE:N or a t_s,temp_c CSV; the CSV gains "
+                "temp_c_1..N (docs/thermal.md)");
   c->callback([o, &run] {
     run = [o] {
       const core::SimulationSpec spec = simulation_spec(*o);
@@ -235,11 +239,31 @@ void print_identification(const core::IdentifiedModel& id, bool detect_mounting)
   }
 }
 
+/// The thermal fit per gyro and axis, and its warnings.
+void print_thermal_fit(const core::ThermalFit& fit) {
+  fmt::print("thermal fit on {:.0f} s window averages of the rests (b(T) = c0 + c1 x + c2 x^2 + c3 x^3, x = T - {} degC):\n",
+             fit.window_s, fit.model.reference_c);
+  for (size_t i = 0; i < fit.gyro.size(); ++i) {
+    const core::ThermalGyroFit& g = fit.gyro[i];
+    if (!g.fitted) continue;
+    for (size_t a = 0; a < 3; ++a) {
+      const core::ThermalChannelFit& c = g.axis[a];
+      fmt::print("  gyro {} {}: degree {}, c1 {:.4g}+-{:.2g} dps/degC, sensitivity {:.4g} dps/degC over {:.1f}..{:.1f} degC, "
+                 "hysteresis {:.3g}+-{:.2g} dps, residual {:.3g} dps (from {:.3g}), lag {:.0f} s\n",
+                 i + 1, "xyz"[a], c.degree, c.coeff[1], c.coeff_1sigma(1), c.sensitivity_dps_per_c, g.min_c, g.max_c, c.hysteresis_dps,
+                 c.hysteresis_1sigma_dps, c.residual_rms_dps, c.raw_rms_dps, g.lag_s);
+    }
+  }
+  for (const std::string& w : fit.warnings) fmt::print("warning: {}\n", w);
+}
+
 void add_identify_command(CLI::App& app, Runner& run) {
   struct Opts {
-    std::string input, out, mounting_model, kalibr;
+    std::string input, out, mounting_model, kalibr, thermal_lag = "auto";
     core::IdentifyOptions identify;
     io::CsvReadOptions csv;
+    bool thermal = false;
+    core::ThermalFitOptions thermal_fit;
   };
   auto o = std::make_shared<Opts>();
   CLI::App* c = app.add_subcommand("identify", "Identify model.json from the static segments of a capture (docs/allan.md)");
@@ -253,11 +277,20 @@ void add_identify_command(CLI::App& app, Runner& run) {
               "Write the signed permutation of each gyro whose motion disagrees with gyro 1 into the model's mounting");
   c->add_option("--kalibr", o->kalibr,
                  "Also write Kalibr's imu.yaml of the fused output to this file, and <stem>_gyro<i>.yaml of each gyro beside it");
+  c->add_flag("--thermal", o->thermal,
+              "Fit each gyro axis's bias against its chip's temperature on the rests first (INPUT needs temp_c_1..N; docs/thermal.md)");
+  c->add_option("--thermal-window", o->thermal_fit.window_s, "With --thermal: seconds per window average")
+      ->check(CLI::Range(0.01, 86400.0))
+      ->capture_default_str();
+  c->add_option("--thermal-lag", o->thermal_lag,
+                "With --thermal: the sense element's lag behind the reading, in s, or auto (estimated per gyro)")
+      ->capture_default_str();
   add_csv_options(*c, o->csv);
   c->callback([o, &run] {
+    o->thermal_fit.lag_s = o->thermal_lag == "auto" ? -1.0 : parse_duration_s(o->thermal_lag, "--thermal-lag");
     run = [o] {
       if (!o->mounting_model.empty()) o->identify.mounting = io::read_model(o->mounting_model).mounting;
-      const core::IdentifiedModel id = io::identify_input(o->input, o->csv, o->identify);
+      const core::IdentifiedModel id = io::identify_input(o->input, o->csv, o->identify, o->thermal ? &o->thermal_fit : nullptr);
       io::write_identified_model(o->out, id, "identify " + o->input);
       fmt::print("identified {} gyros -> {}\n", id.model.gyro_count(), o->out);
       if (!o->kalibr.empty()) {
@@ -266,6 +299,7 @@ void add_identify_command(CLI::App& app, Runner& run) {
         fmt::print("Kalibr imu.yaml: {} (fused output) and {} per gyro\n", files.front().string(), files.size() - 1);
       }
       print_identification(id, o->identify.detect_mounting);
+      if (id.thermal_fit) print_thermal_fit(*id.thermal_fit);
       return kOk;
     };
   });

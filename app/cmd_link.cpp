@@ -33,6 +33,10 @@ io::EmulatorOptions emulator_options(const EmulateSettings& s) {
   eo.spec = io::read_simulation_spec(resolve_preset(s.preset));
   if (!s.duration.empty()) eo.spec.duration_s = parse_duration_s(s.duration, "--duration");
   if (s.seed) eo.spec.seed = *s.seed;
+  if (!s.thermal.empty()) eo.spec.thermal = io::parse_thermal_profile(s.thermal);
+  if (s.onboard_thermal && !eo.spec.thermal.enabled())
+    throw CLI::ValidationError("--onboard-thermal", "needs a thermal profile (--thermal, or the preset's)");
+  eo.onboard_thermal = s.onboard_thermal;
   if (eo.spec.lsb_dps > 0.0) eo.lsb_dps = eo.spec.lsb_dps;
   eo.onboard = {*core::parse_method(s.onboard_method), s.onboard_steady};
   eo.faults = s.faults;
@@ -125,6 +129,10 @@ void add_emulate_command(CLI::App& app, Runner& run) {
       ->check(CLI::IsMember(method_choices()))
       ->capture_default_str();
   c->add_flag("--onboard-steady-state", s->onboard_steady, "The firmware runs constant gains (kf-sequential, kf-dynamic)");
+  c->add_option("--thermal", s->thermal,
+                "Board temperature: soak:T, ramp:FROM:TO:RATE (degC, degC/min), cycle:LO:HI:RATE:N or a t_s,temp_c CSV (docs/thermal.md)");
+  c->add_flag("--onboard-thermal", s->onboard_thermal,
+              "The firmware subtracts the chips' thermal model before fusing and announces it (housekeeping v3)");
   c->add_option("--bit-flip-rate", s->faults.bit_flip_rate, "Probability per byte of a flipped bit")->check(CLI::Range(0.0, 1.0));
   c->add_option("--drop-rate", s->faults.drop_rate, "Probability per byte of dropping it")->check(CLI::Range(0.0, 1.0));
   c->add_option("--insert-rate", s->faults.insert_rate, "Probability per byte of inserting a random byte")->check(CLI::Range(0.0, 1.0));

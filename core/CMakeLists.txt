@@ -13,7 +13,8 @@ add_library(gyrofuse_core
   src/running_allan.cpp
   src/segments.cpp
   src/smoother.cpp
-  src/ground_fusion.cpp)
+  src/ground_fusion.cpp
+  src/thermal.cpp)
 add_library(gyrofuse::core ALIAS gyrofuse_core)
 target_include_directories(gyrofuse_core PUBLIC include)
 target_link_libraries(gyrofuse_core PUBLIC Eigen3::Eigen)

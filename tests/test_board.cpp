@@ -229,12 +229,12 @@ TEST(Mounting, UndersideChipsWithTheirMountingFuseAsTheAlignedArray) {
   for (size_t i = 4; i < n; ++i) mounting[i] = kUnderside;
   for (core::Method method : core::kAllMethods) {
     const core::BoardFactory factory(model, {method, false});
-    (void)io::fuse_table(board, {factory, {}}, core::Arith::kDouble, temp("aligned.csv"), "aligned");
-    (void)io::fuse_table(chips, {factory, mounting}, core::Arith::kDouble, temp("underside.csv"), "underside");
+    (void)io::fuse_table(board, {factory, {}, core::ThermalModel{}}, core::Arith::kDouble, temp("aligned.csv"), "aligned");
+    (void)io::fuse_table(chips, {factory, mounting, core::ThermalModel{}}, core::Arith::kDouble, temp("underside.csv"), "underside");
     const std::string expected = slurp(temp("aligned.csv"));
     ASSERT_GT(expected.size(), 10000u);
     EXPECT_EQ(slurp(temp("underside.csv")), expected) << core::method_name(method);
-    (void)io::fuse_table(chips, {factory, {}}, core::Arith::kDouble, temp("unmounted.csv"), "unmounted");
+    (void)io::fuse_table(chips, {factory, {}, core::ThermalModel{}}, core::Arith::kDouble, temp("unmounted.csv"), "unmounted");
     EXPECT_NE(slurp(temp("unmounted.csv")), expected) << core::method_name(method);
   }
 }

@@ -87,7 +87,8 @@ TEST(FuseFile, StreamedEqualsTheInMemoryEngineByteForByte) {
     for (core::Arith arith : {core::Arith::kDouble, core::Arith::kFloat32}) {
       const core::FuserFactory f(m, {method, false});
       const core::BoardFactory board(core::BoardModel::uniform(m), {method, false});
-      const io::FuseSetup setup{board, {}};
+      const core::ThermalModel no_thermal;
+      const io::FuseSetup setup{board, {}, no_thermal};
       fuse_in_memory(table, f, arith, temp("memory.csv"));
       io::GyroCsvReader reader(csv);
       const io::FuseFileResult r = io::fuse_csv(reader, setup, arith, temp("streamed.csv"), csv.string(), 97);
@@ -109,7 +110,7 @@ TEST(FuseFile, RefusesAPeriodThatIsNotTheModels) {
   const core::BoardFactory f(core::BoardModel::uniform(m), {core::Method::kBlue, false});
   io::GyroCsvReader reader(csv);
   try {
-    (void)io::fuse_csv(reader, {f, {}}, core::Arith::kDouble, temp("o.csv"), csv.string());
+    (void)io::fuse_csv(reader, {f, {}, core::ThermalModel{}}, core::Arith::kDouble, temp("o.csv"), csv.string());
     FAIL() << "no error";
   } catch (const io::Error& e) {
     EXPECT_NE(std::string(e.what()).find("differs from the model's dt_s = 0.005 s"), std::string::npos)

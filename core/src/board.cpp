@@ -65,6 +65,7 @@ std::string validate(const BoardModel& b) {
     // A singular or near-singular map would turn one chip's noise into an unbounded board error.
     if (std::abs(m.determinant()) < 0.5) return "mounting[" + std::to_string(i) + "] is singular or nearly so (|det| < 0.5)";
   }
+  if (!b.thermal.empty()) return validate(b.thermal, b.gyro_count());
   return {};
 }
 

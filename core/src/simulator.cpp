@@ -199,6 +199,37 @@ std::string validate_gyro(const GyroNoiseSpec& g, std::size_t i) {
   return {};
 }
 
+/// The thermal profile and each chip's thermal terms; the message names the key.
+std::string validate_thermal(const SimulationSpec& s) {
+  const ThermalProfile& p = s.thermal;
+  auto temperature_ok = [](double c) { return std::isfinite(c) && c >= -150.0 && c <= 200.0; };
+  if (!temperature_ok(s.thermal_reference_c)) return "thermal_reference_c must be in [-150, 200] degC";
+  if (!(std::isfinite(s.temperature_noise_c) && s.temperature_noise_c >= 0.0 && s.temperature_noise_c <= 10.0))
+    return "temperature_noise_c must be in [0, 10] degC";
+  if (!temperature_ok(p.from_c) || !temperature_ok(p.to_c)) return "thermal: temperatures must be in [-150, 200] degC";
+  if ((p.kind == ThermalProfile::Kind::kRamp || p.kind == ThermalProfile::Kind::kCycle) &&
+      !(std::isfinite(p.rate_c_per_min) && p.rate_c_per_min > 0.0 && p.rate_c_per_min <= 1000.0))
+    return "thermal: the rate must be in (0, 1000] degC/min";
+  if (p.kind == ThermalProfile::Kind::kCycle && !(p.cycles >= 1 && p.cycles <= 10000)) return "thermal: cycles must be 1..10000";
+  if (p.kind == ThermalProfile::Kind::kTable) {
+    if (p.table_t_s.size() < 2 || p.table_t_s.size() != p.table_temp_c.size()) return "thermal: the table needs >= 2 rows of t_s, temp_c";
+    for (size_t r = 0; r < p.table_t_s.size(); ++r)
+      if (!temperature_ok(p.table_temp_c[r]) || !std::isfinite(p.table_t_s[r]) || (r > 0 && !(p.table_t_s[r] > p.table_t_s[r - 1])))
+        return "thermal: table row " + std::to_string(r + 1) + " needs an increasing t_s and a temperature in [-150, 200] degC";
+  }
+  for (size_t i = 0; i < s.gyros.size(); ++i) {
+    const GyroThermalSpec& g = s.gyros[i].thermal;
+    for (size_t c = 0; c < 3; ++c)
+      if (!(std::abs(g.bias_dps_per_c[c]) <= 10.0 && std::abs(g.bias_dps_per_c2[c]) <= 1.0 && std::abs(g.scale_ppm_per_c[c]) <= 1e4 &&
+            g.hysteresis_dps[c] >= 0.0 && g.hysteresis_dps[c] <= 100.0))
+        return "gyros[" + std::to_string(i) + "].thermal: |bias_dps_per_c| <= 10, |bias_dps_per_c2| <= 1, |scale_ppm_per_c| <= 1e4 "
+               "and hysteresis_dps in [0, 100]";
+    if (!(g.lag_s >= 0.0 && g.lag_s <= 1e5 && g.element_lag_s >= 0.0 && g.element_lag_s <= 1e5 && std::abs(g.self_heating_c) <= 50.0))
+      return "gyros[" + std::to_string(i) + "].thermal: lag_s and element_lag_s must be in [0, 1e5] s, |self_heating_c| <= 50 degC";
+  }
+  return {};
+}
+
 /// One motion segment; the message names motion[j].
 std::string validate_motion(const MotionSegment& m, std::size_t j) {
   const std::string at = "motion[" + std::to_string(j) + "]";
@@ -226,7 +257,7 @@ std::string validate(const SimulationSpec& s) {
     if (std::string err = validate_gyro(s.gyros[i], i); !err.empty()) return err;
   for (size_t j = 0; j < s.motion.size(); ++j)
     if (std::string err = validate_motion(s.motion[j], j); !err.empty()) return err;
-  return {};
+  return validate_thermal(s);
 }
 
 ArraySimulator::ArraySimulator(SimulationSpec spec) : spec_(std::move(spec)), normal_(spec_.seed) {
@@ -248,6 +279,13 @@ ArraySimulator::ArraySimulator(SimulationSpec spec) : spec_(std::move(spec)), no
         if (g.mounting(a, c) != 0.0) reads[static_cast<size_t>(a)] = {static_cast<size_t>(c), g.mounting(a, c)};
     chip_axis_.push_back(reads);
   }
+  if (spec_.thermal.enabled()) {
+    // A cold start: every chip at the board's temperature, warming by its self-heating.
+    chip_c_.assign(static_cast<size_t>(n_), spec_.thermal.temperature_c(0.0));
+    element_c_ = chip_c_;
+    reading_c_ = chip_c_;
+    rising_.assign(static_cast<size_t>(n_), 0);
+  }
   gm_state_.assign(3 * comps * static_cast<size_t>(n_), 0.0);
   rw_state_.assign(3 * static_cast<size_t>(n_), 0.0);
   for (size_t c = 0; c < comps; ++c) {
@@ -263,6 +301,44 @@ ArraySimulator::ArraySimulator(SimulationSpec spec) : spec_(std::move(spec)), no
         gm_state_[at] = sigma * normal_.next();
       }
     }
+  }
+}
+
+double ThermalProfile::temperature_c(double t_s) const {
+  const double leg_s = std::abs(to_c - from_c) / rate_c_per_min * 60.0;
+  switch (kind) {
+    case Kind::kNone:
+    case Kind::kSoak:
+      return from_c;
+    case Kind::kRamp:
+      return leg_s == 0.0 || t_s >= leg_s ? to_c : from_c + (to_c - from_c) * std::max(0.0, t_s) / leg_s;
+    case Kind::kCycle: {
+      if (leg_s == 0.0 || t_s >= 2.0 * leg_s * cycles || t_s <= 0.0) return from_c;
+      const double phase = std::fmod(t_s, 2.0 * leg_s);
+      return phase < leg_s ? from_c + (to_c - from_c) * phase / leg_s : to_c - (to_c - from_c) * (phase - leg_s) / leg_s;
+    }
+    case Kind::kTable: {
+      if (t_s <= table_t_s.front()) return table_temp_c.front();
+      if (t_s >= table_t_s.back()) return table_temp_c.back();
+      const size_t r = static_cast<size_t>(std::upper_bound(table_t_s.begin(), table_t_s.end(), t_s) - table_t_s.begin());
+      const double f = (t_s - table_t_s[r - 1]) / (table_t_s[r] - table_t_s[r - 1]);
+      return table_temp_c[r - 1] + f * (table_temp_c[r] - table_temp_c[r - 1]);
+    }
+  }
+  return from_c;
+}
+
+void ArraySimulator::step_temperatures(double t_s) {
+  const double board_c = spec_.thermal.temperature_c(t_s);
+  auto alpha = [&](double lag_s) { return lag_s > 0.0 ? -std::expm1(-dt_s_ / lag_s) : 1.0; };
+  for (size_t i = 0; i < static_cast<size_t>(n_); ++i) {
+    const GyroThermalSpec& g = spec_.gyros[i].thermal;
+    chip_c_[i] += alpha(g.lag_s) * (board_c + g.self_heating_c - chip_c_[i]);
+    const double before = element_c_[i];
+    element_c_[i] += alpha(g.element_lag_s) * (chip_c_[i] - element_c_[i]);
+    if (element_c_[i] > before) rising_[i] = 1;
+    else if (element_c_[i] < before) rising_[i] = -1;
+    reading_c_[i] = std::round((chip_c_[i] + spec_.temperature_noise_c * normal_.next()) * 100.0) / 100.0;
   }
 }
 
@@ -298,6 +374,8 @@ bool ArraySimulator::next(double& t_s, std::array<double, 3>& truth_dps, std::sp
   std::array<double, kMaxGyros> e{}, white{}, drive{};
   for (int a = 0; a < 3; ++a) truth_dps[static_cast<size_t>(a)] = truth_rate(t_s, a);
   const Eigen::Map<const Eigen::Vector3d> truth(truth_dps.data());
+  const bool thermal = spec_.thermal.enabled();
+  if (thermal) step_temperatures(t_s);
   for (int a = 0; a < 3; ++a) {
     for (size_t i = 0; i < n; ++i) e[i] = normal_.next();
     correlate(white_chol_, n_, e.data(), white.data());
@@ -319,7 +397,14 @@ bool ArraySimulator::next(double& t_s, std::array<double, 3>& truth_dps, std::sp
       double& rw = rw_state_[static_cast<size_t>(a) * n + i];
       double bias = g.bias_dps[c] + s * rw;
       for (size_t j = 0; j < comps; ++j) bias += s * gm[j * n + i];
-      double y = chip_rate(chip_from_board_[i], c, truth) + bias + s * white_sigma_dps(g.arw_deg_per_sqrt_h[c], dt_s_) * white[i];
+      double rate = chip_rate(chip_from_board_[i], c, truth);
+      if (thermal) {
+        const GyroThermalSpec& th = g.thermal;
+        const double x = element_c_[i] - spec_.thermal_reference_c;
+        bias += x * (th.bias_dps_per_c[c] + x * th.bias_dps_per_c2[c]) + 0.5 * th.hysteresis_dps[c] * rising_[i];
+        rate *= 1.0 + th.scale_ppm_per_c[c] * 1e-6 * x;
+      }
+      double y = rate + bias + s * white_sigma_dps(g.arw_deg_per_sqrt_h[c], dt_s_) * white[i];
       if (spec_.lsb_dps > 0.0) y = std::round(y / spec_.lsb_dps) * spec_.lsb_dps;
       measured_dps[c * n + i] = y;
       rw += rrw_dps_per_sqrt_s(g.rrw_deg_per_h_per_sqrt_h[c]) * std::sqrt(dt_s_) * drive[i];
@@ -363,6 +448,23 @@ ChipAxisModel chip_axis_model(const GyroNoiseSpec& g, const GaussMarkovBank& ban
   return out;
 }
 
+/// The polynomial part of the chips' thermal terms in the board frame: board axis a reads chip
+/// axis c with sign s, so its coefficients are s times chip axis c's. The hysteresis and the
+/// scale-factor change have no place in the model.
+ThermalModel true_thermal_model(const SimulationSpec& spec) {
+  ThermalModel t;
+  t.reference_c = spec.thermal_reference_c;
+  for (const GyroNoiseSpec& g : spec.gyros) {
+    t.lag_s.push_back(g.thermal.element_lag_s);
+    for (int a = 0; a < 3; ++a)
+      for (int c = 0; c < 3; ++c)
+        if (const double sign = g.mounting(a, c); sign != 0.0)
+          t.coeff[static_cast<size_t>(a)].push_back(
+              {sign * g.thermal.bias_dps_per_c[static_cast<size_t>(c)], sign * g.thermal.bias_dps_per_c2[static_cast<size_t>(c)], 0.0});
+  }
+  return t;
+}
+
 /// The rate model: a random walk whose increment variance matches the motion's.
 void fit_rate_model(const ArraySimulator& sim, long long total, ArrayModel& m) {
   double sum_sq = 0.0;
@@ -400,6 +502,7 @@ BoardModel ArraySimulator::true_model() const {
       m.p0_bias_dps2.push_back(std::max(board_variance(g.mounting, a, chip.p0_bias_dps2), 1e-8));
     }
   }
+  if (spec_.thermal.enabled()) b.thermal = true_thermal_model(spec_);
   const bool aligned = std::all_of(spec_.gyros.begin(), spec_.gyros.end(), [](const GyroNoiseSpec& g) { return g.mounting == Mounting::Identity(); });
   if (!aligned)
     for (const GyroNoiseSpec& g : spec_.gyros) b.mounting.push_back(g.mounting);

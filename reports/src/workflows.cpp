@@ -135,7 +135,10 @@ ReportRequest report_request(const ReportInputs& in) {
     rq.samples = io::SampleGrid::from_table(table, table.period_s());
     rq.clock = clock_stats(table.t_s);
   }
-  if (rq.model) rq.samples.set_mounting(rq.model->mounting);
+  if (rq.model) {
+    rq.samples.set_mounting(rq.model->mounting);
+    rq.samples.set_thermal(rq.model->thermal);
+  }
   rq.out_dir = in.out_dir;
   rq.tool_version = in.tool_version;
   return rq;

@@ -294,6 +294,7 @@ DecodedCapture decode_capture(const std::filesystem::path& dir) {
   GyroTable t;
   t.axes = 3;
   t.has_onboard = true;
+  t.has_temperature = true;
   DecodedCapture out = scan_samples(dir, [&](const ScienceFrame& f, int j, double ts) {
     t.gyros = f.n_gyros;
     t.t_s.push_back(ts);
@@ -301,6 +302,7 @@ DecodedCapture decode_capture(const std::filesystem::path& dir) {
       for (int i = 0; i < f.n_gyros; ++i) t.rate_dps.push_back(f.rate_dps(j, i, a));
     for (int a = 0; a < 3; ++a)
       t.onboard_dps.push_back(j == f.m_samples - 1 ? static_cast<double>(f.fused_dps[static_cast<size_t>(a)]) : NAN);
+    for (int i = 0; i < f.n_gyros; ++i) t.temperature_c.push_back(f.temperature_c(i));
   });
   out.table = std::move(t);
   if (out.table.t_s.empty()) throw_no_frames(dir, out);

@@ -170,6 +170,15 @@ void GyroTable::clear_rows() {
   t_s.clear();
   rate_dps.clear();
   onboard_dps.clear();
+  temperature_c.clear();
+}
+
+std::vector<double> GyroTable::gridded_temperatures(const Grid& grid) const {
+  if (!has_temperature) return {};
+  const size_t n = static_cast<size_t>(gyros);
+  std::vector<double> out(grid.slots * n, std::numeric_limits<double>::quiet_NaN());
+  for (size_t k = 0; k < samples(); ++k) std::copy_n(temperature_c.begin() + static_cast<std::ptrdiff_t>(k * n), n, out.begin() + static_cast<std::ptrdiff_t>(grid.slot_of(k) * n));
+  return out;
 }
 
 void GyroTable::gridded_channel(int gyro, int axis, const Grid& grid, std::vector<double>& out) const {
@@ -213,6 +222,7 @@ GyroCsvReader::GyroCsvReader(const GyroCsvReader& header, size_t from)
       layout_(header.layout_),
       header_(header.header_),
       destination_(header.destination_),
+      extra_slot_(header.extra_slot_),
       plain_columns_(header.plain_columns_),
       header_bytes_(from),
       first_row_bytes_(header.first_row_bytes_) {
@@ -326,12 +336,8 @@ void GyroCsvReader::parse_header() {
   for (std::string_view h : split(trim(line, delimiter_), delimiter_)) header_.emplace_back(trim(h, delimiter_));
   time_unit_s_ = header_time_unit(separated);
   GyroTable& t = layout_;
-  size_t rates = header_.size() - 1;
-  if (rates >= 3 && header_[header_.size() - 3] == "onboard_x" && header_[header_.size() - 2] == "onboard_y" &&
-      header_.back() == "onboard_z") {
-    t.has_onboard = true;
-    rates -= 3;
-  }
+  size_t rates = 0;
+  while (1 + rates < header_.size() && header_[1 + rates] != "onboard_x" && !header_[1 + rates].starts_with("temp_c_")) ++rates;
   t.axes = rates > 0 && header_[1].ends_with("_x") ? 3 : 1;
   if (rates == 0 || rates % static_cast<size_t>(t.axes) != 0)
     throw_bad_input(fmt::format("{}:{}: expected gyro columns g1,g2,... or g1_x,g1_y,g1_z,...{}", file_, line_no_, separated));
@@ -346,11 +352,38 @@ void GyroCsvReader::parse_header() {
     // header order g1_x,g1_y,g1_z,g2_x,...; a row of rate_dps is [axis][gyro]
     destination_.push_back(t.axes == 1 ? c : (c % 3) * static_cast<size_t>(t.gyros) + c / 3);
   }
+  parse_extra_columns(1 + rates, separated);
   plain_columns_.assign(header_.size(), 1);
   const size_t header_end = begin_;
   const void* newline = std::memchr(buffer_.data() + begin_, '\n', end_ - begin_);
   first_row_bytes_ = newline ? static_cast<size_t>(static_cast<const char*>(newline) - buffer_.data()) + 1 - begin_ : 0;
   header_bytes_ = header_end;
+}
+
+void GyroCsvReader::parse_extra_columns(size_t first, const std::string& separated) {
+  GyroTable& t = layout_;
+  for (size_t c = first; c < header_.size();) {
+    const std::string_view name = header_[c];
+    if (name == "onboard_x" && !t.has_onboard && c + 2 < header_.size() && header_[c + 1] == "onboard_y" && header_[c + 2] == "onboard_z") {
+      t.has_onboard = true;
+      for (size_t a = 0; a < 3; ++a) extra_slot_.push_back(a);
+      c += 3;
+      continue;
+    }
+    if (name == "temp_c_1" && !t.has_temperature) {
+      for (int i = 0; i < t.gyros; ++i, ++c) {
+        if (c >= header_.size() || header_[c] != fmt::format("temp_c_{}", i + 1))
+          throw_bad_input(fmt::format("{}:{}: column {} must be temp_c_{}: a temperature column per gyro, temp_c_1..temp_c_{}{}", file_,
+                                      line_no_, c + 1, i + 1, t.gyros, separated));
+        extra_slot_.push_back(3 + static_cast<size_t>(i));
+      }
+      t.has_temperature = true;
+      continue;
+    }
+    throw_bad_input(fmt::format("{}:{}: column {} is '{}'; after the gyros come only onboard_x,onboard_y,onboard_z and "
+                                "temp_c_1..temp_c_{}{}",
+                                file_, line_no_, c + 1, name, t.gyros, separated));
+  }
 }
 
 size_t GyroCsvReader::estimated_rows() const {
@@ -426,7 +459,8 @@ const char* GyroCsvReader::parse_row_in_place(const char* p, GyroTable& table) {
     table.rate_dps.resize(rate_at);
     return nullptr;
   };
-  double onboard[3];
+  double extras[kMaxExtras];
+  const size_t* const extra_slot = extra_slot_.data();
   double t_s = 0.0;
   for (size_t c = 0; c < columns; ++c) {
     const bool last = c + 1 == columns;
@@ -452,22 +486,23 @@ const char* GyroCsvReader::parse_row_in_place(const char* p, GyroTable& table) {
     }
     if (c == 0) t_s = value;
     else if (c <= rate_columns) rates[destination[c - 1]] = value;
-    else onboard[c - 1 - rate_columns] = value;
+    else extras[extra_slot[c - 1 - rate_columns]] = value;
   }
   if (*p == '\r') ++p;
   if (*p != '\n') return fail();
-  accept_row(t_s, onboard, table);
+  accept_row(t_s, extras, table);
   return p + 1;
 }
 
-void GyroCsvReader::accept_row(double t_s, const double* onboard, GyroTable& table) {
+void GyroCsvReader::accept_row(double t_s, const double* extras, GyroTable& table) {
   if (any_row_ && !(t_s > last_t_s_))
     throw_bad_input(fmt::format("{}:{}: column 1 (t_s): time {} does not increase (previous {})", file_, line_no_, t_s,
                                 last_t_s_));
   any_row_ = true;
   last_t_s_ = t_s;
   table.t_s.push_back(t_s);
-  if (table.has_onboard) table.onboard_dps.insert(table.onboard_dps.end(), onboard, onboard + 3);
+  if (table.has_onboard) table.onboard_dps.insert(table.onboard_dps.end(), extras, extras + 3);
+  if (table.has_temperature) table.temperature_c.insert(table.temperature_c.end(), extras + 3, extras + 3 + table.gyros);
 }
 
 void GyroCsvReader::parse_row_cell_by_cell(std::string_view line, GyroTable& table) {
@@ -480,7 +515,7 @@ void GyroCsvReader::parse_row_cell_by_cell(std::string_view line, GyroTable& tab
   double* const rates = table.rate_dps.data() + rate_at;
   const size_t rate_columns = destination_.size();
   double t_s = 0.0;
-  double onboard[3];
+  double extras[kMaxExtras];
   for (size_t c = 0; c < cells.size(); ++c) {
     const std::string_view cell = trim(cells[c], delimiter_);
     double value = std::numeric_limits<double>::quiet_NaN();
@@ -492,9 +527,9 @@ void GyroCsvReader::parse_row_cell_by_cell(std::string_view line, GyroTable& tab
     }
     if (c == 0) t_s = value;
     else if (c <= rate_columns) rates[destination_[c - 1]] = value;
-    else onboard[c - 1 - rate_columns] = value;
+    else extras[extra_slot_[c - 1 - rate_columns]] = value;
   }
-  accept_row(t_s, onboard, table);
+  accept_row(t_s, extras, table);
 }
 
 namespace {
@@ -516,6 +551,7 @@ GyroTable read_all(GyroCsvReader& reader, size_t rows) {
   table.t_s.reserve(rows);
   table.rate_dps.reserve(rows * table.row_width());
   if (table.has_onboard) table.onboard_dps.reserve(rows * 3);
+  if (table.has_temperature) table.temperature_c.reserve(rows * static_cast<size_t>(table.gyros));
   prefer_huge_pages(table.t_s);
   prefer_huge_pages(table.rate_dps);
   while (reader.read(table, std::numeric_limits<size_t>::max()) > 0) {
@@ -547,6 +583,7 @@ std::optional<GyroTable> read_halves(GyroCsvReader& first, size_t file_bytes) {
     table.t_s.insert(table.t_s.end(), rest.t_s.begin(), rest.t_s.end());
     table.rate_dps.insert(table.rate_dps.end(), rest.rate_dps.begin(), rest.rate_dps.end());
     table.onboard_dps.insert(table.onboard_dps.end(), rest.onboard_dps.begin(), rest.onboard_dps.end());
+    table.temperature_c.insert(table.temperature_c.end(), rest.temperature_c.begin(), rest.temperature_c.end());
     return table;
   } catch (const Error&) {
     return std::nullopt;

@@ -1,5 +1,7 @@
 #include "gyrofuse/serialio/decode_export.hpp"
 
+#include <fmt/format.h>
+
 #include <cmath>
 #include <memory>
 #include <nlohmann/json.hpp>
@@ -15,6 +17,7 @@ std::vector<std::string> decode_header(int gyros) {
   std::vector<std::string> header = {"t_s"};
   for (const auto& n : channel_names(gyros, 3)) header.push_back(n);
   for (const char* n : {"onboard_x", "onboard_y", "onboard_z"}) header.push_back(n);
+  for (int i = 0; i < gyros; ++i) header.push_back(fmt::format("temp_c_{}", i + 1));
   return header;
 }
 
@@ -46,12 +49,13 @@ DecodeExport export_capture(const std::filesystem::path& capture, const std::fil
     const size_t g = f.n_gyros;
     if (!csv) {
       csv = std::make_unique<CsvWriter>(csv_path, decode_header(f.n_gyros));
-      row.resize(1 + 3 * g + 3);
+      row.resize(1 + 3 * g + 3 + g);
     }
     row[0] = t_s;
     for (size_t i = 0; i < g; ++i)
       for (size_t a = 0; a < 3; ++a) row[1 + i * 3 + a] = f.rate_dps(j, static_cast<int>(i), static_cast<int>(a));
     for (size_t a = 0; a < 3; ++a) row[1 + 3 * g + a] = j == f.m_samples - 1 ? static_cast<double>(f.fused_dps[a]) : NAN;
+    for (size_t i = 0; i < g; ++i) row[4 + 3 * g + i] = f.temperature_c(static_cast<int>(i));
     csv->row(row);
   });
   if (out.samples == 0) throw_no_frames(capture, out.decoded);

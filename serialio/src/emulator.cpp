@@ -18,6 +18,16 @@ core::BoardModel model_from_housekeeping(const Housekeeping& hk) {
   x.q_bias_dps2.assign(hk.q_bias_dps2.begin(), hk.q_bias_dps2.end());
   x.p0_bias_dps2.assign(hk.p0_bias_dps2.begin(), hk.p0_bias_dps2.end());
   core::BoardModel b = core::BoardModel::uniform(x);
+  if (hk.thermal && hk.thermal->lag_s.size() == hk.sigma_dps.size() && hk.thermal->coeff.size() == 9 * hk.sigma_dps.size()) {
+    const size_t n = hk.sigma_dps.size();
+    b.thermal.reference_c = hk.thermal->reference_c;
+    b.thermal.lag_s.assign(hk.thermal->lag_s.begin(), hk.thermal->lag_s.end());
+    for (size_t a = 0; a < 3; ++a)
+      for (size_t i = 0; i < n; ++i) {
+        const float* c = &hk.thermal->coeff[(a * n + i) * 3];
+        b.thermal.coeff[a].push_back({c[0], c[1], c[2]});
+      }
+  }
   if (hk.axes_yz)
     for (size_t a = 0; a < 2; ++a) {
       const Housekeeping::AxisModel& h = (*hk.axes_yz)[a];
@@ -96,11 +106,39 @@ BoardEmulator::BoardEmulator(EmulatorOptions options)
     }
   }
   for (const core::Mounting& mount : board.mounting) hk_.mounting.push_back(*core::mounting_code(mount));
+  if (options_.onboard_thermal) announce_thermal(board.thermal);
   // The board fuses exactly what it announces, in float32.
   const core::BoardModel announced_model = model_from_housekeeping(hk_);
+  if (!announced_model.thermal.empty()) {
+    thermal_ = announced_model.thermal;
+    // The period as the frames carry it, so that the reference's lag steps alike.
+    thermal_lag_ = std::make_unique<core::ThermalLag>(thermal_.lag_s, static_cast<std::uint32_t>(std::lround(1e6 / rate)) * 1e-6);
+  }
   mounting_ = announced_model.mounting;
   board_fusion_ = std::make_unique<core::BoardFactory>(announced_model, options_.onboard);
   for (int a = 0; a < 3; ++a) axis_fusers_.push_back(board_fusion_->axis(a).make<float>());
+}
+
+void BoardEmulator::announce_thermal(const core::ThermalModel& truth) {
+  if (truth.empty()) throw std::invalid_argument("emulator: a thermally compensating firmware needs a thermal profile to simulate");
+  HousekeepingThermal t;
+  t.reference_c = static_cast<float>(truth.reference_c);
+  t.lag_s.assign(truth.lag_s.begin(), truth.lag_s.end());
+  for (const auto& axis : truth.coeff)
+    for (const auto& c : axis) t.coeff.insert(t.coeff.end(), c.begin(), c.end());
+  hk_.thermal = std::move(t);
+  hk_.version = 3;
+}
+
+void BoardEmulator::compensate(const ScienceFrame& f, std::vector<double>& row) {
+  const size_t n = f.n_gyros;
+  std::array<double, 16> reading{};
+  for (size_t i = 0; i < n; ++i) reading[i] = f.temperature_c(static_cast<int>(i));
+  const std::span<const double> element = thermal_lag_->step(std::span<const double>(reading.data(), n));
+  for (size_t i = 0; i < n; ++i) {
+    const double t = static_cast<float>(element[i]);  // as SampleGrid keeps it
+    for (size_t a = 0; a < 3; ++a) row[a * n + i] -= core::thermal_bias_dps(thermal_, static_cast<int>(a), static_cast<int>(i), t);
+  }
 }
 
 void BoardEmulator::inject(const std::vector<std::uint8_t>& in, std::vector<std::uint8_t>& out) {
@@ -121,7 +159,7 @@ bool BoardEmulator::next_second(std::vector<std::uint8_t>& wire, std::vector<std
   f.m_samples = static_cast<std::uint16_t>(m);
   f.period_us = static_cast<std::uint32_t>(std::lround(1e6 / options_.spec.rate_hz));
   f.lsb_dps = static_cast<float>(options_.lsb_dps);
-  f.temperature_centi_c.assign(static_cast<size_t>(n), 2500);
+  f.temperature_centi_c.assign(static_cast<size_t>(n), 2500);  // no thermal profile: a constant 25 degC
   f.raw_counts.reserve(static_cast<size_t>(m * n * 3));
   std::vector<double> measured(static_cast<size_t>(3 * n));
   std::array<double, 3> truth{};
@@ -129,6 +167,11 @@ bool BoardEmulator::next_second(std::vector<std::uint8_t>& wire, std::vector<std
   double t = 0.0;
   for (int j = 0; j < m; ++j) {
     if (!sim_.next(t, truth, measured)) return false;  // only whole frames are sent
+    // The firmware reads each chip's temperature once a frame, at its first sample (the
+    // L3G4200D updates it at 1 Hz), and uses that reading for the whole frame.
+    if (j == 0 && !sim_.temperatures_c().empty())
+      for (size_t i = 0; i < static_cast<size_t>(n); ++i)
+        f.temperature_centi_c[i] = static_cast<std::int16_t>(std::clamp(std::round(sim_.temperatures_c()[i] * 100.0), -32767.0, 32767.0));
     for (int i = 0; i < n; ++i)
       for (int a = 0; a < 3; ++a) {
         const double counts = std::round(measured[static_cast<size_t>(a * n + i)] / options_.lsb_dps);
@@ -141,6 +184,7 @@ bool BoardEmulator::next_second(std::vector<std::uint8_t>& wire, std::vector<std
         row[a * static_cast<size_t>(n) + i] =
             f.raw_counts[(static_cast<size_t>(j) * static_cast<size_t>(n) + i) * 3 + a] * static_cast<double>(f.lsb_dps);
     if (!mounting_.empty()) core::to_board_frame(mounting_, n, row);
+    if (thermal_lag_) compensate(f, row);
     for (size_t a = 0; a < 3; ++a) {
       std::array<float, 16> y{};
       for (size_t i = 0; i < static_cast<size_t>(n); ++i) y[i] = static_cast<float>(row[a * static_cast<size_t>(n) + i]);

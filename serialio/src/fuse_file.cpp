@@ -26,6 +26,7 @@ class RowFuser {
   RowFuser(const FuseSetup& setup, const GyroTable& layout, const std::filesystem::path& output)
       : fuser_(setup.factory.axes().first(static_cast<size_t>(layout.axes))),
         mounting_(setup.mounting),
+        thermal_(setup.thermal.empty() ? nullptr : std::make_unique<core::ThermalCompensator>(setup.thermal, setup.factory.dt_s())),
         out_(output, fused_header(layout.axes)),
         dt_s_(setup.factory.dt_s()),
         axes_(static_cast<size_t>(layout.axes)),
@@ -37,9 +38,11 @@ class RowFuser {
     for (size_t k = 0; k < block.samples(); ++k) {
       advance_to(block.t_s[k]);
       const double* y = block.rate_dps.data() + k * axes_ * gyros_;
-      if (!mounting_.empty()) {
+      if (!mounting_.empty() || thermal_) {
         std::copy(y, y + board_.size(), board_.begin());
-        core::to_board_frame(mounting_, static_cast<int>(gyros_), board_);
+        if (!mounting_.empty()) core::to_board_frame(mounting_, static_cast<int>(gyros_), board_);
+        if (thermal_)
+          thermal_->apply(board_, std::span<const double>(block.temperature_c).subspan(k * gyros_, gyros_), static_cast<int>(axes_));
         y = board_.data();
       }
       std::array<std::span<const S>, 3> ys;
@@ -68,7 +71,10 @@ class RowFuser {
       return;
     }
     const long long slot = std::llround((t_s - t0_s_) / dt_s_);
-    for (; slot_ + 1 < slot; ++slot_, ++result_.gap_slots) fuser_.skip(est_.data());
+    for (; slot_ + 1 < slot; ++slot_, ++result_.gap_slots) {
+      fuser_.skip(est_.data());
+      if (thermal_) thermal_->skip();
+    }
     ++slot_;
   }
 
@@ -83,6 +89,7 @@ class RowFuser {
 
   core::BoardFuser<S> fuser_;
   std::span<const core::Mounting> mounting_;
+  std::unique_ptr<core::ThermalCompensator> thermal_;
   CsvWriter out_;
   double dt_s_;
   size_t axes_, gyros_;
@@ -119,6 +126,10 @@ void check_fuse_block(const GyroTable& block, const FuseSetup& setup, const std:
   if (!setup.mounting.empty() && block.axes != core::kBoardAxes)
     throw_bad_input(fmt::format("{}: the model gives the gyros' mounting, which needs all three axes; the input has {}",
                                 input_name, block.axes));
+  if (!setup.thermal.empty() && (block.axes != core::kBoardAxes || !block.has_temperature))
+    throw_bad_input(fmt::format("{}: the model has thermal coefficients, which need all three axes and each chip's temperature "
+                                "(temp_c_1..temp_c_{}); the input has {} axes{}",
+                                input_name, block.gyros, block.axes, block.has_temperature ? "" : " and no temperatures"));
 }
 
 std::vector<std::string> fused_header(int axes) {
@@ -192,7 +203,7 @@ FuseFileResult fuse_input(const std::filesystem::path& input, const std::filesys
     for (std::size_t a = 0; a < fits.size(); ++a) model.axis[a].q_rate_dps2 = fits[a].value;
   }
   const auto factory = make_factory(model, options, model_path);
-  const FuseSetup setup{*factory, model.mounting};
+  const FuseSetup setup{*factory, model.mounting, model.thermal};
   if (input_is_directory(input) || is_euroc_imu(input) || !csv.joined_inputs.empty()) {
     const GyroTable table = load_gyro_input(input, csv);
     check_gyros(table.gyros, model, input, model_path);

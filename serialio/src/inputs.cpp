@@ -5,8 +5,10 @@
 #include <array>
 #include <fstream>
 #include <memory>
+#include <optional>
 #include <nlohmann/json.hpp>
 
+#include "gyrofuse/core/segments.hpp"
 #include "gyrofuse/serialio/capture.hpp"
 #include "gyrofuse/serialio/error.hpp"
 #include "gyrofuse/serialio/euroc.hpp"
@@ -46,6 +48,7 @@ GyroTable joined_by_time(const GyroTable& a, const GyroTable& b, const std::stri
   out.gyros = a.gyros + b.gyros;
   out.axes = a.axes;
   out.has_onboard = a.has_onboard;
+  out.has_temperature = a.has_temperature && b.has_temperature;
   const double half_s = 0.5 * a.period_s();
   const auto na = static_cast<size_t>(a.gyros), nb = static_cast<size_t>(b.gyros), axes = static_cast<size_t>(a.axes);
   size_t from = 0;
@@ -62,6 +65,12 @@ GyroTable joined_by_time(const GyroTable& a, const GyroTable& b, const std::stri
     if (a.has_onboard)
       out.onboard_dps.insert(out.onboard_dps.end(), a.onboard_dps.begin() + static_cast<std::ptrdiff_t>(3 * k),
                              a.onboard_dps.begin() + static_cast<std::ptrdiff_t>(3 * k + 3));
+    if (out.has_temperature) {
+      const auto ta = a.temperature_c.begin() + static_cast<std::ptrdiff_t>(k * na);
+      const auto tb = b.temperature_c.begin() + static_cast<std::ptrdiff_t>(*j * nb);
+      out.temperature_c.insert(out.temperature_c.end(), ta, ta + static_cast<std::ptrdiff_t>(na));
+      out.temperature_c.insert(out.temperature_c.end(), tb, tb + static_cast<std::ptrdiff_t>(nb));
+    }
   }
   if (2 * out.samples() < a.samples())
     throw_bad_input(fmt::format("{}: only {} of the {} rows of {} have a row within half a period ({} s); do the files share a clock?",
@@ -86,7 +95,26 @@ std::string capture_start_utc(const std::filesystem::path& dir) {
   return "";
 }
 
-core::IdentifiedModel identify_input(const std::filesystem::path& input, const CsvReadOptions& csv, const core::IdentifyOptions& options) {
+namespace {
+
+/// Fits the thermal model on the rests and subtracts it from `axes`.
+core::ThermalFit fit_and_compensate(const GyroTable& table, const GyroTable::Grid& grid, double period_s,
+                                    std::vector<std::vector<double>>& axes, const core::ThermalFitOptions& options,
+                                    const std::string& input) {
+  if (!table.has_temperature)
+    throw_bad_input(fmt::format("{}: no temperature columns (temp_c_1..temp_c_{}) to fit a thermal model to", input, table.gyros));
+  if (table.axes != 3) throw_bad_input(fmt::format("{}: a thermal fit needs 3 axes per gyro", input));
+  const std::vector<double> temps = table.gridded_temperatures(grid);
+  const std::array<std::span<const double>, 3> rates = {axes[0], axes[1], axes[2]};
+  core::ThermalFit fit = core::fit_thermal(temps, rates, core::rests_of_all_axes(axes, table.gyros, period_s), period_s, table.gyros, options);
+  core::compensate_thermal(fit.model, temps, {axes[0], axes[1], axes[2]}, period_s, table.gyros);
+  return fit;
+}
+
+}  // namespace
+
+core::IdentifiedModel identify_input(const std::filesystem::path& input, const CsvReadOptions& csv, const core::IdentifyOptions& options,
+                                     const core::ThermalFitOptions* thermal) {
   const GyroTable table = load_gyro_input(input, csv);
   const double period = table.period_s();
   if (period <= 0.0) throw_bad_input(fmt::format("{}: at least 2 samples are needed", input.string()));
@@ -94,7 +122,14 @@ core::IdentifiedModel identify_input(const std::filesystem::path& input, const C
   std::vector<std::vector<double>> axes;
   for (int a = 0; a < table.axes; ++a) axes.push_back(table.gridded_axis(a, grid));
   try {
-    return core::identify_model(axes, table.gyros, period, options);
+    std::optional<core::ThermalFit> fit;
+    if (thermal) fit = fit_and_compensate(table, grid, period, axes, *thermal, input.string());
+    core::IdentifiedModel id = core::identify_model(axes, table.gyros, period, options);
+    if (fit) {
+      id.model.thermal = fit->model;
+      id.thermal_fit = std::move(fit);
+    }
+    return id;
   } catch (const std::invalid_argument& e) {
     throw_bad_input(fmt::format("{}: {}", input.string(), e.what()));
   }
@@ -103,19 +138,23 @@ core::IdentifiedModel identify_input(const std::filesystem::path& input, const C
 std::size_t write_simulation(const core::SimulationSpec& spec, const SimulationFiles& files) {
   core::ArraySimulator sim(spec);
   const int n = sim.gyro_count();
+  const bool thermal = spec.thermal.enabled();
   std::vector<std::string> header = {"t_s"};
   for (const auto& name : channel_names(n, 3)) header.push_back(name);
+  if (thermal)
+    for (int i = 0; i < n; ++i) header.push_back(fmt::format("temp_c_{}", i + 1));
   CsvWriter out(files.samples_csv, header);
   std::unique_ptr<CsvWriter> truth;
   if (!files.truth_csv.empty())
     truth = std::make_unique<CsvWriter>(files.truth_csv, std::vector<std::string>{"t_s", "rate_dps_x", "rate_dps_y", "rate_dps_z"});
-  std::vector<double> measured(static_cast<size_t>(3 * n)), row(static_cast<size_t>(3 * n + 1));
+  std::vector<double> measured(static_cast<size_t>(3 * n)), row(static_cast<size_t>(3 * n + 1 + (thermal ? n : 0)));
   std::array<double, 3> truth_dps{};
   double t = 0.0;
   while (sim.next(t, truth_dps, measured)) {
     row[0] = t;
     for (int i = 0; i < n; ++i)
       for (int a = 0; a < 3; ++a) row[static_cast<size_t>(1 + 3 * i + a)] = measured[static_cast<size_t>(a * n + i)];
+    if (thermal) std::copy(sim.temperatures_c().begin(), sim.temperatures_c().end(), row.begin() + 1 + 3 * n);
     out.row(row);
     if (truth) {
       const double tr[4] = {t, truth_dps[0], truth_dps[1], truth_dps[2]};

@@ -2,6 +2,7 @@
 
 #include <fmt/format.h>
 
+#include <algorithm>
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <set>
@@ -17,8 +18,9 @@ using nlohmann::json;
 
 const std::set<std::string> kAxisKeys = {"sigma_dps", "q_bias_dps2",  "rho_white",    "rho_bias",
                                          "rate_ar_coeff", "q_rate_dps2", "p0_rate_dps2", "p0_bias_dps2"};
-const std::set<std::string> kBoardKeys = {"dt_s", "mounting"};
-const std::set<std::string> kDocumentedExtras = {"source", "uncertainty_1sigma", "noise_at_sample_rate", "comment"};
+const std::set<std::string> kBoardKeys = {"dt_s", "mounting", "thermal"};
+const std::set<std::string> kDocumentedExtras = {"source", "uncertainty_1sigma", "noise_at_sample_rate", "comment", "thermal_fit"};
+const char* const kThermalCoeffKeys[] = {"bias_dps_per_c", "bias_dps_per_c2", "bias_dps_per_c3"};
 constexpr const char* kAxisNames[] = {"x", "y", "z"};
 
 /// A key's value for axis a: the value itself, or its entry a of {"x": ..., "y": ..., "z": ...}.
@@ -97,6 +99,57 @@ std::vector<core::Mounting> read_mounting(const json& top, const std::string& fi
   return out;
 }
 
+/// A list of exactly `gyros` numbers; the message names the place.
+std::vector<double> gyro_list(const json& v, const std::string& place, int gyros) {
+  std::vector<double> out = number_list(v, place);
+  if (static_cast<int>(out.size()) != gyros)
+    throw_bad_input(fmt::format("{} must list {} gyros (one per gyro), got {}", place, gyros, out.size()));
+  return out;
+}
+
+/// The `thermal` key: the polynomial of each gyro axis against its element temperature.
+core::ThermalModel read_thermal(const json& top, const std::string& file, int gyros) {
+  core::ThermalModel t;
+  if (!top.contains("thermal")) return t;
+  const json& th = top.at("thermal");
+  const std::string where = file + ": 'thermal'";
+  if (!th.is_object()) throw_bad_input(where + " must be an object");
+  for (const auto& [key, value] : th.items())
+    if (key != "reference_c" && key != "lag_s" && std::find(std::begin(kThermalCoeffKeys), std::end(kThermalCoeffKeys), key) == std::end(kThermalCoeffKeys))
+      throw_bad_input(fmt::format("{}: unknown key '{}'", where, key));
+  if (!th.contains("bias_dps_per_c")) throw_bad_input(where + ": missing key 'bias_dps_per_c'");
+  if (th.contains("reference_c")) t.reference_c = number(th.at("reference_c"), where + ".'reference_c'");
+  t.lag_s = th.contains("lag_s") ? gyro_list(th.at("lag_s"), where + ".'lag_s'", gyros) : std::vector<double>(static_cast<size_t>(gyros), 0.0);
+  for (int a = 0; a < 3; ++a) t.coeff[static_cast<size_t>(a)].assign(static_cast<size_t>(gyros), {});
+  for (size_t k = 0; k < std::size(kThermalCoeffKeys); ++k) {
+    if (!th.contains(kThermalCoeffKeys[k])) continue;
+    for (int a = 0; a < 3; ++a) {
+      std::string place;
+      const json& v = axis_value(th, kThermalCoeffKeys[k], a, where, place);
+      const std::vector<double> c = gyro_list(v, place, gyros);
+      for (size_t i = 0; i < c.size(); ++i) t.coeff[static_cast<size_t>(a)][i][k] = c[i];
+    }
+  }
+  return t;
+}
+
+json thermal_json(const core::ThermalModel& t) {
+  json j = {{"reference_c", t.reference_c}, {"lag_s", t.lag_s}};
+  for (size_t k = 0; k < std::size(kThermalCoeffKeys); ++k) {
+    std::array<std::vector<double>, 3> per_axis;
+    for (size_t a = 0; a < 3; ++a)
+      for (const auto& c : t.coeff[a]) per_axis[a].push_back(c[k]);
+    if (k > 0 && std::all_of(per_axis.begin(), per_axis.end(), [](const auto& v) {
+          return std::all_of(v.begin(), v.end(), [](double c) { return c == 0.0; });
+        }))
+      continue;
+    if (per_axis[0] == per_axis[1] && per_axis[0] == per_axis[2]) j[kThermalCoeffKeys[k]] = per_axis[0];
+    else
+      for (size_t a = 0; a < 3; ++a) j[kThermalCoeffKeys[k]][kAxisNames[a]] = per_axis[a];
+  }
+  return j;
+}
+
 json mounting_json(const core::Mounting& m) {
   if (core::is_signed_permutation(m)) return core::mounting_name(m);
   json rows = json::array();
@@ -156,6 +209,7 @@ core::BoardModel read_model(const std::filesystem::path& path) {
   core::BoardModel b;
   for (int a = 0; a < 3; ++a) b.axis[static_cast<size_t>(a)] = read_axis(j, a, file);
   b.mounting = read_mounting(j, file);
+  b.thermal = read_thermal(j, file, b.gyro_count());
   if (const std::string err = core::validate(b); !err.empty()) throw_bad_input(fmt::format("{}: {}", file, err));
   return b;
 }
@@ -170,6 +224,7 @@ json model_document(const core::BoardModel& b, const std::string& source) {
     j["mounting"] = json::array();
     for (const core::Mounting& m : b.mounting) j["mounting"].push_back(mounting_json(m));
   }
+  if (!b.thermal.empty()) j["thermal"] = thermal_json(b.thermal);
   return j;
 }
 }  // namespace

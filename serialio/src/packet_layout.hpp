@@ -164,11 +164,27 @@ void housekeeping_v2_layout(Io& io, Packet& h, std::size_t n) {
   }
 }
 
+/// v3's extension: whether the firmware compensates temperature, and its model.
+template <typename Io, typename Packet>
+void housekeeping_v3_layout(Io& io, Packet& h, std::size_t n) {
+  std::uint8_t thermal = h.thermal ? 1 : 0;
+  io.u8(thermal);
+  io.require(thermal <= 1);
+  if constexpr (Io::kReads) {
+    if (thermal == 1) h.thermal.emplace();
+    else h.thermal.reset();
+  }
+  if (!h.thermal) return;
+  io.f32(h.thermal->reference_c);
+  io.f32s(h.thermal->lag_s, n);
+  io.f32s(h.thermal->coeff, 9 * n);
+}
+
 template <typename Io, typename Packet>
 void housekeeping_layout(Io& io, Packet& h) {
   std::uint8_t version = h.version;
   io.u8(version);
-  io.require(version == 1 || version == 2);
+  io.require(version >= 1 && version <= 3);
   if constexpr (Io::kReads) h.version = version;
   io.text(h.serial, 16);
   io.text(h.firmware, 16);
@@ -204,6 +220,8 @@ void housekeeping_layout(Io& io, Packet& h) {
     h.axes_yz.reset();
     h.mounting.clear();
   }
+  if (version >= 3) housekeeping_v3_layout(io, h, n);
+  else if constexpr (Io::kReads) h.thermal.reset();
 }
 
 /// The CCSDS primary header (CCSDS 133.0-B-2 sec. 4.1.3).

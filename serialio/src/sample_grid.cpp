@@ -60,6 +60,13 @@ SampleGrid SampleGrid::from_table(const GyroTable& table, double dt_s) {
                 g.values_dps_.begin() + static_cast<std::ptrdiff_t>(s * per_slot));
     g.present_[s] = 1;
     ++g.samples_;
+    if (table.has_temperature) {
+      if (g.temp_centi_c_.empty()) g.temp_centi_c_.assign(g.slots() * static_cast<size_t>(g.gyros_), kNoTemperature);
+      for (size_t i = 0; i < static_cast<size_t>(g.gyros_); ++i) {
+        const double c = std::round(table.temperature_c[k * static_cast<size_t>(g.gyros_) + i] * 100.0);
+        if (std::abs(c) < 32768.0) g.temp_centi_c_[s * static_cast<size_t>(g.gyros_) + i] = static_cast<std::int16_t>(c);
+      }
+    }
     if (table.has_onboard) {
       OnboardOutput o{s, {table.onboard_dps[k * 3], table.onboard_dps[k * 3 + 1], table.onboard_dps[k * 3 + 2]}};
       if (std::any_of(o.rate_dps.begin(), o.rate_dps.end(), [](double v) { return std::isfinite(v); })) g.onboard_.push_back(o);
@@ -102,6 +109,7 @@ SampleGrid SampleGrid::from_capture(const std::filesystem::path& dir, DecodedCap
 
   // Pass 2: the samples, each into its slot; one that rounds onto a slot already taken is dropped.
   const size_t nn = static_cast<size_t>(n);
+  g.temp_centi_c_.assign(g.slots() * nn, kNoTemperature);
   long long last = -1;
   info = scan_samples(dir, [&](const ScienceFrame& f, int j, double t_s) {
     const long long slot = std::llround((t_s - g.t0_s_) / g.dt_s_);
@@ -119,6 +127,7 @@ SampleGrid SampleGrid::from_capture(const std::filesystem::path& dir, DecodedCap
       }
     g.present_[s] = 1;
     ++g.samples_;
+    std::copy_n(f.temperature_centi_c.begin(), nn, g.temp_centi_c_.begin() + static_cast<std::ptrdiff_t>(s * nn));
     if (j == f.m_samples - 1)
       g.onboard_.push_back({s, {static_cast<double>(f.fused_dps[0]), static_cast<double>(f.fused_dps[1]),
                                 static_cast<double>(f.fused_dps[2])}});
@@ -139,7 +148,7 @@ void SampleGrid::read(size_t slot, int axis, double* out) const {
     std::fill_n(out, n, kNan);
     return;
   }
-  if (!mounting_.empty()) {
+  if (!mounting_.empty() || !element_c_.empty()) {
     for (size_t i = 0; i < n; ++i) out[i] = value_dps(slot, axis, static_cast<int>(i));
     return;
   }
@@ -153,8 +162,42 @@ void SampleGrid::read(size_t slot, int axis, double* out) const {
 
 double SampleGrid::value_dps(size_t slot, int axis, int gyro) const {
   if (!present_[slot]) return kNan;
-  if (mounting_.empty()) return raw_dps(slot, axis, gyro);
-  return core::board_axis(mounting_[static_cast<size_t>(gyro)], axis, [&](int c) { return raw_dps(slot, c, gyro); });
+  const double board = mounting_.empty() ? raw_dps(slot, axis, gyro)
+                                         : core::board_axis(mounting_[static_cast<size_t>(gyro)], axis, [&](int c) { return raw_dps(slot, c, gyro); });
+  if (element_c_.empty()) return board;
+  const double element = element_c_[slot * static_cast<size_t>(gyros_) + static_cast<size_t>(gyro)];
+  return std::isfinite(element) ? board - core::thermal_bias_dps(thermal_, axis, gyro, element) : board;
+}
+
+double SampleGrid::temperature_c(size_t slot, int gyro) const {
+  if (temp_centi_c_.empty()) return kNan;
+  const std::int16_t c = temp_centi_c_[slot * static_cast<size_t>(gyros_) + static_cast<size_t>(gyro)];
+  return c == kNoTemperature ? kNan : c / 100.0;  // as ScienceFrame::temperature_c
+}
+
+std::vector<double> SampleGrid::temperatures_c() const {
+  std::vector<double> out(slots() * static_cast<size_t>(gyros_), kNan);
+  for (size_t s = 0; s < slots(); ++s)
+    for (int i = 0; i < gyros_; ++i) out[s * static_cast<size_t>(gyros_) + static_cast<size_t>(i)] = temperature_c(s, i);
+  return out;
+}
+
+void SampleGrid::set_thermal(const core::ThermalModel& model) {
+  thermal_ = model;
+  element_c_.clear();
+  if (model.empty()) return;
+  if (!has_temperature()) throw_bad_input("the model has thermal coefficients, but the data carries no temperatures (temp_c_1..temp_c_N)");
+  if (model.gyro_count() != gyros_ || axes_ != 3)
+    throw_bad_input(fmt::format("the thermal model has {} gyros; the data has {} axes of {}", model.gyro_count(), axes_, gyros_));
+  const size_t n = static_cast<size_t>(gyros_);
+  element_c_.resize(slots() * n);
+  core::ThermalLag lag(model.lag_s, dt_s_);
+  std::vector<double> reading(n);
+  for (size_t s = 0; s < slots(); ++s) {
+    for (size_t i = 0; i < n; ++i) reading[i] = temperature_c(s, static_cast<int>(i));
+    const std::span<const double> e = lag.step(reading);
+    std::copy(e.begin(), e.end(), element_c_.begin() + static_cast<std::ptrdiff_t>(s * n));
+  }
 }
 
 void SampleGrid::set_mounting(std::vector<core::Mounting> mounting) {
@@ -182,7 +225,8 @@ double SampleGrid::max_gap_s() const {
 
 size_t SampleGrid::memory_bytes() const {
   return present_.capacity() + counts_.capacity() * sizeof(std::int16_t) + values_dps_.capacity() * sizeof(double) +
-         onboard_.capacity() * sizeof(OnboardOutput);
+         onboard_.capacity() * sizeof(OnboardOutput) + temp_centi_c_.capacity() * sizeof(std::int16_t) +
+         element_c_.capacity() * sizeof(float);
 }
 
 }  // namespace gyrofuse::io

@@ -1,5 +1,6 @@
 #include <fmt/format.h>
 
+#include <charconv>
 #include <cmath>
 #include <fstream>
 #include <map>
@@ -110,12 +111,59 @@ void read_turntable_csv(const std::filesystem::path& path, core::MotionSegment& 
 
 namespace {
 
+/// A number of a thermal programme: the whole field must be one finite number.
+double programme_number(std::string_view field, std::string_view text) {
+  double v = 0.0;
+  const auto [end, ec] = std::from_chars(field.data(), field.data() + field.size(), v);
+  if (ec != std::errc() || end != field.data() + field.size() || !std::isfinite(v))
+    throw_bad_input(fmt::format("thermal profile '{}': '{}' is not a number", text, field));
+  return v;
+}
+
+std::vector<std::string_view> split_fields(std::string_view text) {
+  std::vector<std::string_view> out;
+  for (size_t start = 0;;) {
+    const size_t colon = text.find(':', start);
+    out.push_back(text.substr(start, colon == std::string_view::npos ? std::string_view::npos : colon - start));
+    if (colon == std::string_view::npos) return out;
+    start = colon + 1;
+  }
+}
+
+/// One chip's thermal terms; `where` names it in errors.
+void read_gyro_thermal(const json& t, const std::string& where, core::GyroThermalSpec& out) {
+  check_keys(t, {"bias_dps_per_c", "bias_dps_per_c2", "scale_ppm_per_c", "hysteresis_dps", "lag_s", "self_heating_c", "element_lag_s"},
+             where);
+  get_per_axis(t, "bias_dps_per_c", out.bias_dps_per_c, where);
+  get_per_axis(t, "bias_dps_per_c2", out.bias_dps_per_c2, where);
+  get_per_axis(t, "scale_ppm_per_c", out.scale_ppm_per_c, where);
+  get_per_axis(t, "hysteresis_dps", out.hysteresis_dps, where);
+  get(t, "lag_s", out.lag_s, where);
+  get(t, "self_heating_c", out.self_heating_c, where);
+  get(t, "element_lag_s", out.element_lag_s, where);
+}
+
+/// The spec's top-level `thermal`: the profile and the reading's reference and noise.
+void read_spec_thermal(const json& t, const std::string& where, const std::filesystem::path& spec_path, core::SimulationSpec& s) {
+  check_keys(t, {"profile", "reference_c", "temperature_noise_c"}, where);
+  std::string profile;
+  get(t, "profile", profile, where);
+  if (!profile.empty()) {
+    std::filesystem::path csv(profile);
+    if (profile.find(':') == std::string::npos && csv.is_relative()) profile = (spec_path.parent_path() / csv).string();
+    s.thermal = parse_thermal_profile(profile);
+  }
+  get(t, "reference_c", s.thermal_reference_c, where);
+  get(t, "temperature_noise_c", s.temperature_noise_c, where);
+}
+
 /// One chip of the spec's `gyros` list; `where` names it in errors.
 core::GyroNoiseSpec read_gyro(const json& g, const std::string& where) {
   check_keys(g, {"arw_deg_per_sqrt_h", "bias_instability_deg_per_h", "rrw_deg_per_h_per_sqrt_h", "bias_dps", "scale_factor_ppm",
-                 "misalignment_deg", "mounting"},
+                 "misalignment_deg", "mounting", "thermal"},
              where);
   core::GyroNoiseSpec spec;
+  if (g.contains("thermal")) read_gyro_thermal(g["thermal"], where + ".thermal", spec.thermal);
   get_per_axis(g, "arw_deg_per_sqrt_h", spec.arw_deg_per_sqrt_h, where);
   get_per_axis(g, "bias_instability_deg_per_h", spec.bias_instability_deg_per_h, where);
   get_per_axis(g, "rrw_deg_per_h_per_sqrt_h", spec.rrw_deg_per_h_per_sqrt_h, where);
@@ -181,7 +229,7 @@ core::SimulationSpec read_simulation_spec(const std::filesystem::path& path) {
   const std::string file = path.string();
   const json j = parse_json_file(path);
   check_keys(j, {"description", "sources", "rate_hz", "duration_s", "seed", "rho_white", "rho_bias", "lsb_dps",
-                 "bias_corr_time_min_s", "bias_corr_time_max_s", "earth_rate", "latitude_deg", "clock_jitter_s", "gyros", "motion"},
+                 "bias_corr_time_min_s", "bias_corr_time_max_s", "earth_rate", "latitude_deg", "clock_jitter_s", "gyros", "motion", "thermal"},
              file);
   core::SimulationSpec s;
   get(j, "rate_hz", s.rate_hz, file);
@@ -202,8 +250,71 @@ core::SimulationSpec read_simulation_spec(const std::filesystem::path& path) {
     for (size_t i = 0; i < j["motion"].size(); ++i)
       s.motion.push_back(read_motion(j["motion"][i], fmt::format("{}: motion[{}]", file, i), path));
   }
+  if (j.contains("thermal")) read_spec_thermal(j["thermal"], file + ": thermal", path, s);
   if (const std::string err = core::validate(s); !err.empty()) throw_bad_input(fmt::format("{}: {}", file, err));
   return s;
+}
+
+core::ThermalProfile read_thermal_profile_csv(const std::filesystem::path& path) {
+  std::ifstream in(path);
+  if (!in) throw_bad_input(fmt::format("{}: cannot open the thermal profile for reading", path.string()));
+  core::ThermalProfile p;
+  p.kind = core::ThermalProfile::Kind::kTable;
+  std::string line;
+  long line_no = 0;
+  bool header = false;
+  while (std::getline(in, line)) {
+    ++line_no;
+    if (!line.empty() && line.back() == '\r') line.pop_back();
+    if (line.empty()) continue;
+    if (!header) {
+      if (line != "t_s,temp_c") throw_bad_input(fmt::format("{}:{}: the thermal profile header must be t_s,temp_c", path.string(), line_no));
+      header = true;
+      continue;
+    }
+    const size_t comma = line.find(',');
+    const std::string place = fmt::format("{}:{}", path.string(), line_no);
+    if (comma == std::string::npos) throw_bad_input(fmt::format("{}: expected two numbers t_s,temp_c", place));
+    const double t = programme_number(std::string_view(line).substr(0, comma), place);
+    const double c = programme_number(std::string_view(line).substr(comma + 1), place);
+    if (!p.table_t_s.empty() && !(t > p.table_t_s.back())) throw_bad_input(fmt::format("{}: t_s must increase", place));
+    p.table_t_s.push_back(t);
+    p.table_temp_c.push_back(c);
+  }
+  if (p.table_t_s.size() < 2) throw_bad_input(fmt::format("{}: a thermal profile needs at least 2 rows", path.string()));
+  return p;
+}
+
+core::ThermalProfile parse_thermal_profile(const std::string& text) {
+  const auto fields = split_fields(text);
+  using Kind = core::ThermalProfile::Kind;
+  static const std::map<std::string_view, std::pair<Kind, size_t>> kProgrammes = {
+      {"soak", {Kind::kSoak, 2}}, {"ramp", {Kind::kRamp, 4}}, {"cycle", {Kind::kCycle, 5}}};
+  const auto it = kProgrammes.find(fields.front());
+  if (it == kProgrammes.end()) {
+    if (fields.size() == 1) return read_thermal_profile_csv(text);
+    throw_bad_input(fmt::format("thermal profile '{}': expected soak:T, ramp:FROM:TO:RATE, cycle:LO:HI:RATE:N or a t_s,temp_c CSV", text));
+  }
+  if (fields.size() != it->second.second)
+    throw_bad_input(fmt::format("thermal profile '{}': {} takes {} numbers", text, fields.front(), it->second.second - 1));
+  core::ThermalProfile p;
+  p.kind = it->second.first;
+  p.from_c = p.to_c = programme_number(fields[1], text);
+  if (fields.size() >= 4) {
+    p.to_c = programme_number(fields[2], text);
+    p.rate_c_per_min = programme_number(fields[3], text);
+  }
+  if (fields.size() == 5) {
+    const double n = programme_number(fields[4], text);
+    if (!(n >= 1.0 && n <= 10000.0 && n == std::floor(n))) throw_bad_input(fmt::format("thermal profile '{}': N must be a whole number in 1..10000", text));
+    p.cycles = static_cast<int>(n);
+  }
+  core::SimulationSpec check;
+  check.gyros.resize(1);
+  check.gyros[0].arw_deg_per_sqrt_h.fill(1.0);
+  check.thermal = p;
+  if (const std::string err = core::validate(check); !err.empty()) throw_bad_input(fmt::format("thermal profile '{}': {}", text, err));
+  return p;
 }
 
 }  // namespace gyrofuse::io

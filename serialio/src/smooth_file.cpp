@@ -24,6 +24,7 @@ class BlueGrid {
  public:
   BlueGrid(const core::BoardModel& model, int axes) : model_(model), dt_s_(model.dt_s()) {
     for (int a = 0; a < axes; ++a) axes_.emplace_back(model.axis[static_cast<std::size_t>(a)]);
+    if (!model.thermal.empty()) thermal_ = std::make_unique<core::ThermalCompensator>(model.thermal, dt_s_);
   }
 
   void add(const GyroTable& block) {
@@ -33,6 +34,10 @@ class BlueGrid {
       const std::size_t slot = slot_of(block.t_s[k]);
       std::copy_n(block.rate_dps.data() + k * row.size(), row.size(), row.begin());
       if (!model_.mounting.empty()) core::to_board_frame(model_.mounting, block.gyros, row);
+      if (thermal_) {
+        for (std::size_t s = axes_.front().steps(); s < slot; ++s) thermal_->skip();
+        thermal_->apply(row, std::span<const double>(block.temperature_c).subspan(k * n, n), block.axes);
+      }
       for (std::size_t a = 0; a < axes_.size(); ++a) {
         while (axes_[a].steps() < slot) axes_[a].gap();
         axes_[a].add(std::span<const double>(row).subspan(a * n, n));
@@ -69,6 +74,7 @@ class BlueGrid {
   const core::BoardModel& model_;
   double dt_s_, t0_s_ = 0.0;
   std::vector<core::BlueBuilder> axes_;
+  std::unique_ptr<core::ThermalCompensator> thermal_;
   std::vector<double> t_s_;
   std::vector<std::uint32_t> slots_;
 };
@@ -83,7 +89,7 @@ BlueGrid read_blue(const std::filesystem::path& input, const core::BoardModel& m
       throw_bad_input(fmt::format("{}: {}", model_path.string(), e.what()));
     }
   }();
-  const FuseSetup setup{factory, model.mounting};
+  const FuseSetup setup{factory, model.mounting, model.thermal};
   if (input_is_directory(input) || is_euroc_imu(input) || !csv.joined_inputs.empty()) {
     const GyroTable table = load_gyro_input(input, csv);
     check_fuse_block(table, setup, input.string());

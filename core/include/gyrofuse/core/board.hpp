@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "gyrofuse/core/model.hpp"
+#include "gyrofuse/core/thermal.hpp"
 
 namespace gyrofuse::core {
 
@@ -25,6 +26,7 @@ using Mounting = Eigen::Matrix3d;
 struct BoardModel {
   std::array<ArrayModel, kBoardAxes> axis;  ///< the array model of board axis x, y, z
   std::vector<Mounting> mounting;           ///< one per gyro; empty: every chip aligned with the board
+  ThermalModel thermal;                     ///< empty: no temperature compensation
 
   /// The same array model on every axis, chips aligned.
   [[nodiscard]] static BoardModel uniform(const ArrayModel& model);

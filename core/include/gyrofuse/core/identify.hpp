@@ -4,6 +4,7 @@
 #include <Eigen/Core>
 #include <array>
 #include <functional>
+#include <optional>
 #include <span>
 #include <string>
 #include <vector>
@@ -70,6 +71,8 @@ struct SampleNoise {
 
 struct IdentifiedModel {
   BoardModel model;  ///< per board axis
+  /// The thermal fit the noise was identified after, when asked for (model.thermal is its model).
+  std::optional<ThermalFit> thermal_fit;
   /// 1-sigma uncertainties of one axis's model parameters, same keys and units.
   struct Uncertainty {
     std::vector<double> sigma_dps;

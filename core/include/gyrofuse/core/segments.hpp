@@ -3,6 +3,7 @@
 // statistics (precision, ARW, bias instability) are read there and not across the turns
 // between poses (docs/reports.md, "Static segments").
 #include <cstddef>
+#include <cstdint>
 #include <span>
 #include <vector>
 
@@ -29,5 +30,9 @@ struct SegmentOptions {
 /// starts a new segment even without a turn between.
 [[nodiscard]] std::vector<StaticSegment> find_static_segments(std::span<const double> rate_dps, double dt_s,
                                                               const SegmentOptions& options = {});
+
+/// Per sample, whether the board rests on every axis: each axis's array mean (axes[a] is
+/// sample-major [k * gyros + i], NaN in gaps) is inside one of its find_static_segments.
+[[nodiscard]] std::vector<std::uint8_t> rests_of_all_axes(const std::vector<std::vector<double>>& axes, int gyros, double dt_s);
 
 }  // namespace gyrofuse::core

@@ -16,6 +16,34 @@
 
 namespace gyrofuse::core {
 
+/// How one chip's bias and scale factor follow temperature (docs/thermal.md), per chip axis.
+/// With x = T_e - T0 for the sense element's temperature T_e:
+///   bias += c1 x + c2 x^2 + h d / 2,   scale factor *= 1 + s x 1e-6,
+/// where d is +1 while T_e rises and -1 while it falls (a play hysteresis of width h).
+struct GyroThermalSpec {
+  using PerAxis = std::array<double, 3>;
+  PerAxis bias_dps_per_c{0.0, 0.0, 0.0};
+  PerAxis bias_dps_per_c2{0.0, 0.0, 0.0};
+  PerAxis scale_ppm_per_c{0.0, 0.0, 0.0};
+  PerAxis hysteresis_dps{0.0, 0.0, 0.0};
+  double lag_s = 0.0;           ///< first-order lag of the chip behind the board
+  double self_heating_c = 0.0;  ///< the chip's rise above the board once warm
+  double element_lag_s = 0.0;   ///< first-order lag of the sense element behind the chip's sensor
+};
+
+/// The board's temperature against time: soak:T, ramp:FROM:TO:RATE (degC, degC/min, then held),
+/// cycle:LO:HI:RATE:N (N round trips LO -> HI -> LO, then held) or a table t_s,temp_c.
+struct ThermalProfile {
+  enum class Kind { kNone, kSoak, kRamp, kCycle, kTable };
+  Kind kind = Kind::kNone;      ///< kNone: no temperature is simulated (a constant 25 degC is sent)
+  double from_c = 25.0, to_c = 25.0;
+  double rate_c_per_min = 1.0;
+  int cycles = 1;
+  std::vector<double> table_t_s, table_temp_c;  ///< linearly interpolated, ends held
+  [[nodiscard]] bool enabled() const { return kind != Kind::kNone; }
+  [[nodiscard]] double temperature_c(double t_s) const;
+};
+
 /// One chip: its noise per chip axis x, y, z, and how it sits on the board.
 struct GyroNoiseSpec {
   using PerAxis = std::array<double, 3>;
@@ -30,6 +58,7 @@ struct GyroNoiseSpec {
   /// underside); the model the simulator writes carries it. The noise correlations across
   /// gyros hold in the board frame, so that the per-axis model describes them exactly.
   Mounting mounting = Mounting::Identity();
+  GyroThermalSpec thermal;  ///< applies when the spec has a thermal profile
 };
 
 enum class MotionKind { kStatic, kSteps, kSine, kChirp, kTable, kPositions };
@@ -70,6 +99,9 @@ struct SimulationSpec {
   bool earth_rate = false;
   double latitude_deg = 0.0;             ///< board level, x north, y east, z down
   std::vector<MotionSegment> motion;     ///< empty: static
+  ThermalProfile thermal;
+  double thermal_reference_c = 25.0;     ///< T0 of the thermal coefficients
+  double temperature_noise_c = 0.02;     ///< 1-sigma of each temperature reading, before its 0.01 degC step
 };
 
 /// Returns an empty string when usable, else a message naming the field.
@@ -122,6 +154,10 @@ class ArraySimulator {
   /// rate model fitted to the motion.
   [[nodiscard]] BoardModel true_model() const;
 
+  /// Each chip's temperature reading at the last sample, in 0.01 degC steps; empty without a
+  /// thermal profile.
+  [[nodiscard]] std::span<const double> temperatures_c() const { return reading_c_; }
+
   /// Truth at time t_s for one axis: the motion profile plus the Earth rate.
   [[nodiscard]] double truth_rate(double t_s, int axis) const;
 
@@ -141,6 +177,10 @@ class ArraySimulator {
   /// Per gyro and board axis a: the chip axis that reads it, and the sign it reads it with.
   std::vector<std::array<std::pair<size_t, double>, 3>> chip_axis_;
   std::vector<double> rw_state_;    ///< [axis][gyro]
+  /// Per gyro: the chip's and the sense element's temperatures, the reading, the hysteresis side.
+  std::vector<double> chip_c_, element_c_, reading_c_;
+  std::vector<int> rising_;
+  void step_temperatures(double t_s);
   NormalSource normal_;
 };
 

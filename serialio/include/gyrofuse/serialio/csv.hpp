@@ -2,7 +2,8 @@
 // The generic CSV of gyro samples (docs/formats.md):
 //   t_s,g1,g2,...              one axis, rates in dps
 //   t_s,g1_x,g1_y,g1_z,g2_x,...  three axes
-// optionally followed by onboard_x,onboard_y,onboard_z (the board's fused rate; may be empty).
+// optionally followed by onboard_x,onboard_y,onboard_z (the board's fused rate) and
+// temp_c_1..temp_c_N (each chip's temperature in degC), in either order; their cells may be empty.
 #include <cstddef>
 #include <cstdint>
 #include <filesystem>
@@ -24,6 +25,8 @@ struct GyroTable {
   std::vector<double> rate_dps;
   bool has_onboard = false;
   std::vector<double> onboard_dps;    ///< [k * 3 + a]; NaN where empty
+  bool has_temperature = false;
+  std::vector<double> temperature_c;  ///< [k * gyros + i], degC; NaN where empty
 
   [[nodiscard]] size_t samples() const { return t_s.size(); }
   /// Readings per row: axes * gyros.
@@ -46,6 +49,8 @@ struct GyroTable {
   [[nodiscard]] Grid grid(double period_s) const;
   /// One axis on the grid, sample-major [slot * gyros + i], NaN in the gaps.
   [[nodiscard]] std::vector<double> gridded_axis(int axis, const Grid& grid) const;
+  /// The temperatures on the grid, [slot * gyros + i], NaN in the gaps; empty without them.
+  [[nodiscard]] std::vector<double> gridded_temperatures(const Grid& grid) const;
   /// One channel (gyro, axis) on the grid, NaN in the gaps, written into `out` (resized).
   void gridded_channel(int gyro, int axis, const Grid& grid, std::vector<double>& out) const;
 };
@@ -108,7 +113,10 @@ class GyroCsvReader {
   const char* parse_row_in_place(const char* p, GyroTable& table);
   /// Reads a row that the in-place path could not (a decimal comma), or names what is wrong.
   void parse_row_cell_by_cell(std::string_view line, GyroTable& table);
-  void accept_row(double t_s, const double* onboard, GyroTable& table);
+  /// Columns after the rates: onboard_x..z are extras 0..2, temp_c_i is extra 2 + i.
+  static constexpr size_t kMaxExtras = 3 + 16;
+  void accept_row(double t_s, const double* extras, GyroTable& table);
+  void parse_extra_columns(size_t first, const std::string& separated);
 
   std::filesystem::path path_;
   std::string file_;
@@ -128,6 +136,7 @@ class GyroCsvReader {
   GyroTable layout_;
   std::vector<std::string> header_;
   std::vector<size_t> destination_;  ///< rate column c -> index within a row of rate_dps
+  std::vector<size_t> extra_slot_;   ///< extra column e -> its extra (see kMaxExtras)
   std::vector<std::uint8_t> plain_columns_;  ///< columns still tried on the plain-decimal path
   size_t header_bytes_ = 0;     ///< through the header's newline
   size_t first_row_bytes_ = 0;

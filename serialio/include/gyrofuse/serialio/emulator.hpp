@@ -36,6 +36,9 @@ struct EmulatorOptions {
   /// What housekeeping says the firmware runs; empty: the truth. A different method here is a
   /// firmware that does not do what it claims, for testing the on-board check.
   std::optional<core::FuserOptions> announced;
+  /// The firmware subtracts the chips' thermal model (the simulator's own, as a factory thermal
+  /// calibration would give it) before fusing, and announces it in housekeeping version 3.
+  bool onboard_thermal = false;
   Faults faults;
 };
 
@@ -51,6 +54,11 @@ class BoardEmulator {
 
  private:
   void inject(const std::vector<std::uint8_t>& in, std::vector<std::uint8_t>& out);
+  void announce_thermal(const core::ThermalModel& truth);
+  /// Subtracts the announced b(T_e) from one board-frame row [a * N + i], the frame's readings in.
+  void compensate(const ScienceFrame& f, std::vector<double>& row);
+  core::ThermalModel thermal_;
+  std::unique_ptr<core::ThermalLag> thermal_lag_;
   EmulatorOptions options_;
   core::ArraySimulator sim_;
   Housekeeping hk_;

@@ -23,6 +23,7 @@ struct FuseFileResult {
 struct FuseSetup {
   const core::BoardFactory& factory;
   std::span<const core::Mounting> mounting;
+  const core::ThermalModel& thermal;  ///< empty: no temperature compensation
 };
 
 /// Rows per block: the reader parses the next block on a second thread while this one is fused.

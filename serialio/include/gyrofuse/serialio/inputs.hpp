@@ -24,8 +24,12 @@ namespace gyrofuse::io {
 
 /// Identifies model.json from the static segments of INPUT, on its median period;
 /// Error(kBadInput) naming the input when it has under 2 samples or the identification fails.
+/// With `thermal`, the bias against each chip's temperature is fitted first on the rests of all
+/// three axes (core::fit_thermal) and subtracted before the noise is identified; INPUT must then
+/// carry temp_c_1..temp_c_N.
 [[nodiscard]] core::IdentifiedModel identify_input(const std::filesystem::path& input, const CsvReadOptions& csv,
-                                                   const core::IdentifyOptions& options);
+                                                   const core::IdentifyOptions& options,
+                                                   const core::ThermalFitOptions* thermal = nullptr);
 
 struct SimulationFiles {
   std::filesystem::path samples_csv;  ///< generic CSV t_s,g1_x,...,gN_z in deg/s

@@ -27,6 +27,10 @@ void write_identified_model(const std::filesystem::path& path, const core::Ident
 /// Reads a simulation spec (assets/presets/*.json, docs/simulator.md).
 [[nodiscard]] core::SimulationSpec read_simulation_spec(const std::filesystem::path& path);
 
+/// A thermal profile: soak:T, ramp:FROM:TO:RATE (degC/min), cycle:LO:HI:RATE:N, or the path of a
+/// CSV t_s,temp_c (docs/thermal.md); Error(kBadInput) naming the text or the file and line.
+[[nodiscard]] core::ThermalProfile parse_thermal_profile(const std::string& text);
+[[nodiscard]] core::ThermalProfile read_thermal_profile_csv(const std::filesystem::path& path);
 /// Reads a turntable profile CSV with the header t_s,rate_dps.
 void read_turntable_csv(const std::filesystem::path& path, core::MotionSegment& segment);
 

@@ -41,6 +41,8 @@ struct ScienceFrame {
   [[nodiscard]] double sample_time_s(int j) const {
     return board_time_s - static_cast<double>(m_samples - 1 - j) * period_us * 1e-6;
   }
+  /// Gyro i's temperature in degC; the frame's one reading applies to all of its samples.
+  [[nodiscard]] double temperature_c(int gyro) const { return temperature_centi_c[static_cast<size_t>(gyro)] / 100.0; }
   [[nodiscard]] double rate_dps(int j, int gyro, int axis) const {
     return raw_counts[(static_cast<size_t>(j) * n_gyros + static_cast<size_t>(gyro)) * 3 + static_cast<size_t>(axis)] *
            static_cast<double>(lsb_dps);
@@ -59,6 +61,13 @@ struct HousekeepingAxisModel {
   std::vector<float> sigma_dps, q_bias_dps2, p0_bias_dps2;  ///< [N]
 };
 
+/// Housekeeping version 3: the thermal compensation the firmware applies (core::ThermalModel).
+struct HousekeepingThermal {
+  float reference_c = 25.0f;
+  std::vector<float> lag_s;   ///< [N]
+  std::vector<float> coeff;   ///< [(axis * N + gyro) * 3 + k], c1..c3 in dps/degC^k
+};
+
 struct Housekeeping {
   std::uint16_t sequence = 0;
   double board_time_s = 0.0;
@@ -70,13 +79,15 @@ struct Housekeeping {
   std::uint32_t uptime_s = 0;
   float dt_s = 0.01f, rho_white = 0.0f, rho_bias = 0.0f, rate_ar_coeff = 1.0f, q_rate_dps2 = 0.0f, p0_rate_dps2 = 1.0f;
   std::vector<float> sigma_dps, q_bias_dps2, p0_bias_dps2;  ///< [N]; board axis x's in v2
-  /// Format version: 2 adds the fields below; 1 is still decoded (and written when asked).
+  /// Format version: 2 adds the fields below, 3 the thermal block; 1 and 2 are still decoded.
   std::uint8_t version = 2;
   /// v2: the model of board axes y and z, where it differs from x's.
   using AxisModel = HousekeepingAxisModel;
   std::optional<std::array<AxisModel, 2>> axes_yz;
   /// v2: each gyro's mounting as a core::mounting_code; empty: every chip aligned.
   std::vector<std::uint8_t> mounting;
+  /// v3: the firmware subtracts this thermal model before fusing; empty: it does not.
+  std::optional<HousekeepingThermal> thermal;
 };
 
 /// User-data sizes implied by the counts.
@@ -85,6 +96,11 @@ struct Housekeeping {
 /// Version 2: version 1's fields, then the y and z models (if given) and the mounting (if given).
 [[nodiscard]] constexpr size_t housekeeping_v2_user_bytes(size_t n, bool axes_yz, bool mounted) {
   return housekeeping_user_bytes(n) + 1 + (axes_yz ? 2 * (8 + 12 * n) : 0) + 1 + (mounted ? n : 0);
+}
+
+/// Version 3: version 2's fields, a flag, then the thermal block when present.
+[[nodiscard]] constexpr size_t housekeeping_v3_user_bytes(size_t n, bool axes_yz, bool mounted, bool thermal) {
+  return housekeeping_v2_user_bytes(n, axes_yz, mounted) + 1 + (thermal ? 4 + 4 * n + 36 * n : 0);
 }
 
 /// Encodes a complete frame: marker, primary header, CUC time, user data and CRC.

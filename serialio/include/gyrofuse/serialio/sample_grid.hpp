@@ -45,6 +45,17 @@ class SampleGrid {
   /// Error(kBadInput) when the data does not have 3 axes of that many gyros.
   void set_mounting(std::vector<core::Mounting> mounting);
   [[nodiscard]] const std::vector<core::Mounting>& mounting() const { return mounting_; }
+  /// Each chip's temperature reading, kept to the protocol's 0.01 degC (a capture: its frame's
+  /// reading on each of the frame's samples). NaN in a gap or without temperatures.
+  [[nodiscard]] bool has_temperature() const { return !temp_centi_c_.empty(); }
+  [[nodiscard]] double temperature_c(size_t slot, int gyro) const;
+  /// Every slot's readings, [slot * N + i], as core::fit_thermal takes them.
+  [[nodiscard]] std::vector<double> temperatures_c() const;
+  /// From now on every reading has b(T_e) subtracted (core::compensate_thermal, the same
+  /// arithmetic), after the mounting; an empty model stops compensating. Error(kBadInput) when
+  /// the data carries no temperatures or the model's gyros differ.
+  void set_thermal(const core::ThermalModel& model);
+  [[nodiscard]] const core::ThermalModel& thermal() const { return thermal_; }
   /// The N readings of one axis at a slot in deg/s, NaN in a gap.
   void read(size_t slot, int axis, double* out_dps) const;
   [[nodiscard]] double value_dps(size_t slot, int axis, int gyro) const;
@@ -73,6 +84,10 @@ class SampleGrid {
   bool has_onboard_ = false;
   std::vector<OnboardOutput> onboard_;
   std::vector<core::Mounting> mounting_;
+  static constexpr std::int16_t kNoTemperature = -32768;
+  std::vector<std::int16_t> temp_centi_c_;  ///< [slot * N + i]
+  core::ThermalModel thermal_;
+  std::vector<float> element_c_;            ///< [slot * N + i] while compensating
 };
 
 }  // namespace gyrofuse::io

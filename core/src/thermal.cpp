@@ -1,0 +1,396 @@
+#include "gyrofuse/core/thermal.hpp"
+
+#include <Eigen/Dense>
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <sstream>
+#include <stdexcept>
+#include <utility>
+
+namespace gyrofuse::core {
+
+namespace {
+constexpr double kNan = std::numeric_limits<double>::quiet_NaN();
+constexpr int kParams = kMaxThermalDegree + 2;  ///< c0..c3 and h
+constexpr int kHysteresis = kMaxThermalDegree + 1;
+using ParamMatrix = Eigen::Matrix<double, kParams, kParams>;
+using ParamVector = Eigen::Matrix<double, kParams, 1>;
+}  // namespace
+
+std::string validate(const ThermalModel& m, int gyros) {
+  std::ostringstream err;
+  if (!(std::isfinite(m.reference_c) && std::abs(m.reference_c) <= 200.0))
+    err << "thermal.reference_c must be in [-200, 200] degC, got " << m.reference_c;
+  else if (m.gyro_count() != gyros)
+    err << "thermal.lag_s must list " << gyros << " gyros, got " << m.gyro_count();
+  else if (std::any_of(m.lag_s.begin(), m.lag_s.end(), [](double v) { return !(std::isfinite(v) && v >= 0.0 && v <= 1e6); }))
+    err << "thermal.lag_s must be in [0, 1e6] s";
+  for (size_t a = 0; a < 3 && err.tellp() == 0; ++a) {
+    if (static_cast<int>(m.coeff[a].size()) != gyros) {
+      err << "thermal coefficients of axis " << "xyz"[a] << " must list " << gyros << " gyros, got " << m.coeff[a].size();
+      break;
+    }
+    for (const auto& c : m.coeff[a])
+      if (std::any_of(c.begin(), c.end(), [](double v) { return !(std::isfinite(v) && std::abs(v) <= 1e3); })) {
+        err << "thermal coefficients of axis " << "xyz"[a] << " must be finite and within +-1e3";
+        break;
+      }
+  }
+  return err.str();
+}
+
+double thermal_bias_dps(const ThermalModel& m, int axis, int gyro, double element_temp_c) {
+  const auto& c = m.coeff[static_cast<size_t>(axis)][static_cast<size_t>(gyro)];
+  const double x = element_temp_c - m.reference_c;
+  return x * (c[0] + x * (c[1] + x * c[2]));  // Horner
+}
+
+ThermalLag::ThermalLag(std::span<const double> lag_s, double dt_s)
+    : element_c_(lag_s.size(), kNan), last_c_(lag_s.size(), kNan) {
+  for (double lag : lag_s) alpha_.push_back(lag > 0.0 ? -std::expm1(-dt_s / lag) : 1.0);
+}
+
+std::span<const double> ThermalLag::step(std::span<const double> reading_c) {
+  for (size_t i = 0; i < alpha_.size(); ++i) {
+    const double r = reading_c[i];
+    if (std::isfinite(r)) last_c_[i] = r;
+    if (!std::isfinite(element_c_[i])) element_c_[i] = last_c_[i];
+    else if (std::isfinite(last_c_[i])) element_c_[i] += alpha_[i] * (last_c_[i] - element_c_[i]);
+  }
+  return element_c_;
+}
+
+std::span<const double> ThermalLag::hold() { return step(std::span<const double>(last_c_)); }
+
+void ThermalCompensator::apply(std::span<double> row, std::span<const double> temps_c, int axes) {
+  const std::span<const double> element = lag_.step(temps_c);
+  const size_t n = element.size();
+  for (size_t i = 0; i < n; ++i) {
+    if (!std::isfinite(element[i])) continue;
+    const double t = static_cast<float>(element[i]);
+    for (size_t a = 0; a < static_cast<size_t>(axes); ++a)
+      row[a * n + i] -= thermal_bias_dps(model_, static_cast<int>(a), static_cast<int>(i), t);
+  }
+}
+
+void compensate_thermal(const ThermalModel& model, std::span<const double> temps_c, const std::array<std::span<double>, 3>& rates_dps,
+                        double dt_s, int gyros) {
+  const size_t n = static_cast<size_t>(gyros), samples = temps_c.size() / std::max<size_t>(n, 1);
+  if (model.gyro_count() != gyros || temps_c.size() != samples * n ||
+      std::any_of(rates_dps.begin(), rates_dps.end(), [&](std::span<double> r) { return r.size() != samples * n; }))
+    throw std::invalid_argument("compensate_thermal: the model, temperatures and rates must have the same gyros and samples");
+  ThermalCompensator compensator(model, dt_s);
+  std::vector<double> row(3 * n);
+  for (size_t k = 0; k < samples; ++k) {
+    for (size_t a = 0; a < 3; ++a) std::copy_n(rates_dps[a].begin() + static_cast<std::ptrdiff_t>(k * n), n, row.begin() + static_cast<std::ptrdiff_t>(a * n));
+    compensator.apply(row, temps_c.subspan(k * n, n), 3);
+    for (size_t a = 0; a < 3; ++a) std::copy_n(row.begin() + static_cast<std::ptrdiff_t>(a * n), n, rates_dps[a].begin() + static_cast<std::ptrdiff_t>(k * n));
+  }
+}
+
+double ThermalChannelFit::coeff_1sigma(int k) const { return std::sqrt(std::max(0.0, cov(k, k))); }
+
+std::pair<double, double> ThermalChannelFit::predict(double temp_c, double reference_c) const {
+  const double x = temp_c - reference_c;
+  ParamVector g = ParamVector::Zero();
+  double p = 1.0, mean = 0.0;
+  for (int k = 0; k <= degree; ++k, p *= x) {
+    g(k) = p;
+    mean += coeff[static_cast<size_t>(k)] * p;
+  }
+  return {mean, std::sqrt(std::max(0.0, (g.transpose() * cov * g)(0, 0)))};
+}
+
+double ThermalFit::max_sensitivity_dps_per_c() const {
+  double v = 0.0;
+  for (const auto& g : gyro)
+    if (g.fitted)
+      for (const auto& a : g.axis) v = std::max(v, a.sensitivity_dps_per_c);
+  return v;
+}
+double ThermalFit::max_hysteresis_dps() const {
+  double v = 0.0;
+  for (const auto& g : gyro)
+    if (g.fitted)
+      for (const auto& a : g.axis) v = std::max(v, std::abs(a.hysteresis_dps));
+  return v;
+}
+double ThermalFit::max_residual_dps() const {
+  double v = 0.0;
+  for (const auto& g : gyro)
+    if (g.fitted)
+      for (const auto& a : g.axis) v = std::max(v, a.residual_rms_dps);
+  return v;
+}
+
+namespace {
+
+/// Samples [first, last) of one window, and its mean rates per axis and gyro.
+struct WindowSpan {
+  size_t first = 0, last = 0;
+  std::vector<double> rate_dps;  ///< [a * N + i]
+};
+
+/// The windows: each run of rest cut into whole windows from its start.
+std::vector<WindowSpan> rest_windows(const std::array<std::span<const double>, 3>& rates, std::span<const std::uint8_t> is_static,
+                                     size_t width, int gyros) {
+  const size_t n = static_cast<size_t>(gyros), samples = is_static.size();
+  std::vector<WindowSpan> out;
+  for (size_t k = 0; k < samples;) {
+    if (!is_static[k]) {
+      ++k;
+      continue;
+    }
+    size_t end = k;
+    while (end < samples && is_static[end]) ++end;
+    for (size_t w = k; w + width <= end; w += width) {
+      WindowSpan s{w, w + width, std::vector<double>(3 * n, kNan)};
+      for (size_t a = 0; a < 3; ++a)
+        for (size_t i = 0; i < n; ++i) {
+          double sum = 0.0;
+          size_t count = 0;
+          for (size_t j = w; j < w + width; ++j)
+            if (const double v = rates[a][j * n + i]; std::isfinite(v)) sum += v, ++count;
+          if (2 * count >= width) s.rate_dps[a * n + i] = sum / static_cast<double>(count);
+        }
+      out.push_back(std::move(s));
+    }
+    k = end;
+  }
+  return out;
+}
+
+/// Gyro i's windows with the element temperature for a lag; windows without a reading or a rate
+/// are left out.
+std::vector<ThermalWindow> gyro_windows(std::span<const double> temps_c, const std::vector<WindowSpan>& spans, int gyros, int i,
+                                        double lag_s, double dt_s) {
+  const size_t n = static_cast<size_t>(gyros), gi = static_cast<size_t>(i);
+  const double lag[1] = {lag_s};
+  ThermalLag filter(lag, dt_s);
+  std::vector<ThermalWindow> out;
+  size_t k = 0;
+  for (const WindowSpan& s : spans) {
+    for (; k < s.first; ++k) (void)filter.step(temps_c.subspan(k * n + gi, 1));
+    double sum = 0.0, first_half = 0.0, second_half = 0.0;
+    const size_t half = (s.last - s.first) / 2;
+    for (; k < s.last; ++k) {
+      const double e = filter.step(temps_c.subspan(k * n + gi, 1))[0];
+      sum += e;
+      (k < s.first + half ? first_half : second_half) += e;
+    }
+    ThermalWindow w;
+    w.t_s = (static_cast<double>(s.first + s.last) / 2.0) * dt_s;
+    w.element_c = sum / static_cast<double>(s.last - s.first);
+    for (size_t a = 0; a < 3; ++a) w.rate_dps[a] = s.rate_dps[a * n + gi];
+    if (!std::isfinite(w.element_c) || !std::isfinite(w.rate_dps[0] + w.rate_dps[1] + w.rate_dps[2])) continue;
+    // A window counts as rising or falling when its halves differ by 0.05 degC per minute.
+    const double change = (second_half - first_half) / static_cast<double>(half);
+    const double dead_band = 0.05 * (static_cast<double>(s.last - s.first) * dt_s / 60.0) / 2.0;
+    w.direction = change > dead_band ? 1 : change < -dead_band ? -1 : 0;
+    out.push_back(w);
+  }
+  return out;
+}
+
+/// Least squares of one degree (and the hysteresis column when `with_h`) in the scaled variable
+/// u = x / scale; false when the normal matrix is singular or too few windows.
+struct DegreeFit {
+  ParamVector beta = ParamVector::Zero();
+  ParamMatrix cov = ParamMatrix::Zero();
+  double rss = 0.0;
+  int params = 0;
+};
+bool fit_degree(const std::vector<ThermalWindow>& w, int axis, int degree, bool with_h, double reference_c, double scale,
+                DegreeFit& out) {
+  const int p = degree + 1 + (with_h ? 1 : 0);
+  const int rows = static_cast<int>(w.size());
+  if (rows < p + 2) return false;
+  Eigen::MatrixXd x(rows, p);
+  Eigen::VectorXd y(rows);
+  for (int r = 0; r < rows; ++r) {
+    const double u = (w[static_cast<size_t>(r)].element_c - reference_c) / scale;
+    double power = 1.0;
+    for (int k = 0; k <= degree; ++k, power *= u) x(r, k) = power;
+    if (with_h) x(r, p - 1) = 0.5 * w[static_cast<size_t>(r)].direction;
+    y(r) = w[static_cast<size_t>(r)].rate_dps[static_cast<size_t>(axis)];
+  }
+  const Eigen::MatrixXd normal = x.transpose() * x;
+  const Eigen::LDLT<Eigen::MatrixXd> ldlt(normal);
+  if (ldlt.info() != Eigen::Success || !ldlt.isPositive() || ldlt.rcond() < 1e-12) return false;
+  const Eigen::VectorXd beta = ldlt.solve(x.transpose() * y);
+  const Eigen::VectorXd e = y - x * beta;
+  out.rss = e.squaredNorm();
+  out.params = p;
+  const Eigen::MatrixXd inv = ldlt.solve(Eigen::MatrixXd::Identity(p, p));
+  const double s2 = out.rss / (rows - p);
+  double lag1 = 0.0;
+  if (out.rss > 0.0) {
+    for (int r = 0; r + 1 < rows; ++r) lag1 += e(r) * e(r + 1);
+    lag1 = std::clamp(lag1 / out.rss, 0.0, 0.95);
+  }
+  const double widen = (1.0 + lag1) / (1.0 - lag1);
+  // Map into the fixed layout c0..c3, h.
+  std::array<int, kParams> slot{};
+  for (int k = 0; k <= degree; ++k) slot[static_cast<size_t>(k)] = k;
+  if (with_h) slot[static_cast<size_t>(p - 1)] = kHysteresis;
+  out.beta.setZero();
+  out.cov.setZero();
+  for (int r = 0; r < p; ++r) {
+    out.beta(slot[static_cast<size_t>(r)]) = beta(r);
+    for (int c = 0; c < p; ++c) out.cov(slot[static_cast<size_t>(r)], slot[static_cast<size_t>(c)]) = s2 * widen * inv(r, c);
+  }
+  return true;
+}
+
+/// Back from u = x / scale to x: c_k = beta_k / scale^k.
+void unscale(ThermalChannelFit& f, const DegreeFit& d, double scale) {
+  ParamVector factor = ParamVector::Ones();
+  for (int k = 1; k <= kMaxThermalDegree; ++k) factor(k) = factor(k - 1) / scale;
+  for (int k = 0; k <= kMaxThermalDegree; ++k) f.coeff[static_cast<size_t>(k)] = d.beta(k) * factor(k);
+  f.cov = factor.asDiagonal() * d.cov * factor.asDiagonal();
+  f.hysteresis_dps = d.beta(kHysteresis);
+  f.hysteresis_1sigma_dps = std::sqrt(std::max(0.0, d.cov(kHysteresis, kHysteresis)));
+}
+
+/// One channel: the degree with the least BIC, then its statistics over the range.
+ThermalChannelFit fit_channel(const std::vector<ThermalWindow>& w, int axis, const ThermalFitOptions& o, bool with_h, double lo,
+                              double hi) {
+  const double scale = std::max({std::abs(lo - o.reference_c), std::abs(hi - o.reference_c), 1.0});
+  const double n = static_cast<double>(w.size());
+  ThermalChannelFit best;
+  best.bic.fill(std::numeric_limits<double>::infinity());
+  DegreeFit chosen;
+  bool any = false;
+  for (int d = 0; d <= o.max_degree; ++d) {
+    DegreeFit f;
+    if (!fit_degree(w, axis, d, with_h, o.reference_c, scale, f)) continue;
+    best.bic[static_cast<size_t>(d)] = n * std::log(std::max(f.rss, 1e-300) / n) + f.params * std::log(n);
+    if (!any || best.bic[static_cast<size_t>(d)] < best.bic[static_cast<size_t>(best.degree)]) {
+      best.degree = d;
+      chosen = f;
+      any = true;
+    }
+  }
+  unscale(best, chosen, scale);
+  double mean = 0.0;
+  for (const auto& x : w) mean += x.rate_dps[static_cast<size_t>(axis)] / n;
+  double raw = 0.0;
+  for (const auto& x : w) raw += std::pow(x.rate_dps[static_cast<size_t>(axis)] - mean, 2);
+  best.raw_rms_dps = std::sqrt(raw / n);
+  best.residual_rms_dps = std::sqrt(chosen.rss / n);
+  double bmin = std::numeric_limits<double>::infinity(), bmax = -bmin;
+  for (int s = 0; s <= 200; ++s) {
+    const double b = best.predict(lo + (hi - lo) * s / 200.0, o.reference_c).first;
+    bmin = std::min(bmin, b);
+    bmax = std::max(bmax, b);
+  }
+  best.sensitivity_dps_per_c = (bmax - bmin) / (hi - lo);
+  return best;
+}
+
+/// Both directions seen in at least two windows each, so that the hysteresis is estimable.
+bool both_directions(const std::vector<ThermalWindow>& w) {
+  int up = 0, down = 0;
+  for (const auto& x : w) up += x.direction > 0, down += x.direction < 0;
+  return up >= 2 && down >= 2;
+}
+
+/// The three axes' fits of one gyro for one lag; the summed RSS at the highest degree ranks lags.
+ThermalGyroFit fit_gyro_at_lag(std::vector<ThermalWindow> windows, double lag_s, const ThermalFitOptions& o) {
+  ThermalGyroFit g;
+  g.lag_s = lag_s;
+  g.windows = std::move(windows);
+  if (g.windows.empty()) return g;
+  const auto [lo, hi] = std::minmax_element(g.windows.begin(), g.windows.end(),
+                                            [](const ThermalWindow& a, const ThermalWindow& b) { return a.element_c < b.element_c; });
+  g.min_c = lo->element_c;
+  g.max_c = hi->element_c;
+  if (g.max_c - g.min_c < o.min_range_c || static_cast<int>(g.windows.size()) < o.max_degree + 4) return g;
+  const bool with_h = both_directions(g.windows);
+  for (int a = 0; a < 3; ++a) g.axis[static_cast<size_t>(a)] = fit_channel(g.windows, a, o, with_h, g.min_c, g.max_c);
+  g.fitted = true;
+  return g;
+}
+
+double lag_score(const ThermalGyroFit& g) {
+  if (!g.fitted) return std::numeric_limits<double>::infinity();
+  double rss = 0.0;
+  for (const auto& a : g.axis) rss += a.residual_rms_dps * a.residual_rms_dps;
+  return rss;
+}
+
+/// Gyro i's fit: the given lag, or the best of a grid refined by halving around the best point.
+ThermalGyroFit fit_gyro(std::span<const double> temps_c, const std::vector<WindowSpan>& spans, int gyros, int i, double dt_s,
+                        const ThermalFitOptions& o) {
+  auto at = [&](double lag) { return fit_gyro_at_lag(gyro_windows(temps_c, spans, gyros, i, lag, dt_s), lag, o); };
+  if (o.lag_s >= 0.0) return at(o.lag_s);
+  static constexpr double kGrid[] = {0, 5, 10, 20, 30, 45, 60, 90, 120, 180, 240, 300, 450, 600, 900, 1200, 1800};
+  ThermalGyroFit best = at(0.0);
+  size_t best_index = 0;
+  for (size_t j = 1; j < std::size(kGrid); ++j)
+    if (ThermalGyroFit g = at(kGrid[j]); lag_score(g) < lag_score(best)) best = std::move(g), best_index = j;
+  double lo = kGrid[best_index == 0 ? 0 : best_index - 1];
+  double hi = kGrid[std::min(best_index + 1, std::size(kGrid) - 1)];
+  for (int step = 0; step < 5; ++step) {
+    for (double lag : {(lo + best.lag_s) / 2.0, (best.lag_s + hi) / 2.0})
+      if (ThermalGyroFit g = at(lag); lag_score(g) < lag_score(best)) best = std::move(g);
+    const double width = (hi - lo) / 4.0;
+    lo = std::max(0.0, best.lag_s - width);
+    hi = best.lag_s + width;
+  }
+  return best;
+}
+
+void add_warnings(const ThermalFit& fit, const ThermalFitOptions& o, std::vector<std::string>& out) {
+  for (size_t i = 0; i < fit.gyro.size(); ++i) {
+    const ThermalGyroFit& g = fit.gyro[i];
+    std::ostringstream w;
+    if (!g.fitted) {
+      w << "gyro " << i + 1 << ": its temperature spans " << g.max_c - g.min_c << " degC over " << g.windows.size()
+        << " rest windows; a thermal fit needs " << o.min_range_c << " degC and " << o.max_degree + 4 << " windows";
+      out.push_back(w.str());
+      continue;
+    }
+    for (size_t a = 0; a < 3; ++a) {
+      const ThermalChannelFit& c = g.axis[a];
+      if (!(c.hysteresis_1sigma_dps > 0.0 && std::abs(c.hysteresis_dps) > 3.0 * c.hysteresis_1sigma_dps)) continue;
+      std::ostringstream h;
+      h << "gyro " << i + 1 << " axis " << "xyz"[a] << ": rising and falling temperatures differ by " << c.hysteresis_dps
+        << " dps (1-sigma " << c.hysteresis_1sigma_dps << " dps) with the lag at " << g.lag_s << " s";
+      out.push_back(h.str());
+    }
+  }
+}
+
+}  // namespace
+
+ThermalFit fit_thermal(std::span<const double> temps_c, const std::array<std::span<const double>, 3>& rates_dps,
+                       std::span<const std::uint8_t> is_static, double dt_s, int gyros, const ThermalFitOptions& o) {
+  const size_t samples = is_static.size(), n = static_cast<size_t>(gyros);
+  if (gyros < 1 || temps_c.size() != samples * n ||
+      std::any_of(rates_dps.begin(), rates_dps.end(), [&](std::span<const double> r) { return r.size() != samples * n; }))
+    throw std::invalid_argument("fit_thermal: the temperatures, rates and rest flags must cover the same samples of N gyros");
+  if (!(dt_s > 0.0 && o.window_s >= dt_s && std::isfinite(o.window_s) && o.min_range_c > 0.0 && o.max_degree >= 0 &&
+        o.max_degree <= kMaxThermalDegree && std::isfinite(o.lag_s) && std::isfinite(o.reference_c)))
+    throw std::invalid_argument("fit_thermal: the window must be at least one sample, the range > 0 and the degree 0..3");
+  const size_t width = static_cast<size_t>(std::llround(o.window_s / dt_s));
+  const std::vector<WindowSpan> spans = rest_windows(rates_dps, is_static, width, gyros);
+  ThermalFit fit;
+  fit.window_s = static_cast<double>(width) * dt_s;
+  fit.model.reference_c = o.reference_c;
+  for (int i = 0; i < gyros; ++i) {
+    fit.gyro.push_back(fit_gyro(temps_c, spans, gyros, i, dt_s, o));
+    const ThermalGyroFit& g = fit.gyro.back();
+    fit.model.lag_s.push_back(g.fitted ? g.lag_s : 0.0);
+    for (size_t a = 0; a < 3; ++a) {
+      const auto& c = g.axis[a].coeff;
+      fit.model.coeff[a].push_back(g.fitted ? std::array<double, kMaxThermalDegree>{c[1], c[2], c[3]}
+                                            : std::array<double, kMaxThermalDegree>{});
+    }
+  }
+  add_warnings(fit, o, fit.warnings);
+  return fit;
+}
+
+}  // namespace gyrofuse::core
