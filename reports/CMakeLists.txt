@@ -25,7 +25,8 @@ add_library(gyrofuse_reports
   src/junit.cpp
   src/workflows.cpp
   src/allan_report.cpp
-  src/live.cpp)
+  src/live.cpp
+  src/thermal_report.cpp)
 add_library(gyrofuse::reports ALIAS gyrofuse_reports)
 target_include_directories(gyrofuse_reports PUBLIC include)
 target_link_libraries(gyrofuse_reports

@@ -225,4 +225,47 @@ Figure link_health_figure(const LinkHealthInput& in) {
   return f;
 }
 
+namespace {
+constexpr Rgb kGyroColours[] = {palette::kBlue, palette::kOrange, palette::kGreen, palette::kVermillion, palette::kPurple,
+                                palette::kSkyBlue, palette::kBlack, palette::kYellow};
+}
+
+Figure temperature_figure(const std::vector<double>& t_s, const std::vector<std::vector<double>>& temp_c) {
+  Figure f;
+  f.title = "Chip temperatures";
+  f.x_label = "time";
+  f.y_label = "temperature (degC)";
+  f.time_axis = true;
+  for (size_t i = 0; i < temp_c.size(); ++i)
+    f.lines.push_back({fmt::format("gyro {}", i + 1), t_s, temp_c[i], kGyroColours[i % std::size(kGyroColours)], 2.0f, 255});
+  return f;
+}
+
+Figure thermal_bias_figure(const std::vector<ThermalBiasGyro>& gyros, const std::string& axis_name) {
+  Figure f;
+  f.title = fmt::format("Bias against temperature, axis {}: rest averages and the fit with its 2-sigma band", axis_name);
+  f.x_label = "element temperature (degC)";
+  f.y_label = fmt::format("bias {} (deg/s)", axis_name);
+  for (size_t i = 0; i < gyros.size(); ++i) {
+    const Rgb c = kGyroColours[i % std::size(kGyroColours)];
+    const ThermalBiasGyro& g = gyros[i];
+    f.bands.push_back({"", g.fit_temp_c, g.fit_lo_dps, g.fit_hi_dps, c, 60});
+    f.lines.push_back({fmt::format("gyro {}", i + 1), g.fit_temp_c, g.fit_dps, c, 2.0f, 255});
+    f.markers.push_back({"", g.temp_c, g.bias_dps, c, 6.0f});
+  }
+  return f;
+}
+
+Figure compensation_figure(const std::vector<double>& t_s, const std::vector<double>& before_dps, const std::vector<double>& after_dps,
+                           const std::string& axis_name) {
+  Figure f;
+  f.title = fmt::format("Fused rate (BLUE), axis {}, before and after the thermal compensation", axis_name);
+  f.x_label = "time";
+  f.y_label = fmt::format("rate {} (deg/s)", axis_name);
+  f.time_axis = true;
+  f.lines.push_back({"before", t_s, before_dps, palette::kVermillion, 2.0f, 255});
+  f.lines.push_back({"after", t_s, after_dps, palette::kBlue, 2.0f, 255});
+  return f;
+}
+
 }  // namespace gyrofuse::render

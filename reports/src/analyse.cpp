@@ -278,6 +278,7 @@ ReportData analyse(const ReportRequest& rq) {
   d.onboard = std::move(b.onboard);
   d.theory = theory_of(d);
   add_traces(d, g);
+  d.thermal = detail::thermal_section(rq, d.model);
   // Copied after the fusion, when the grid's series are gone: a day's link timeline is MBs.
   d.link = rq.link;
   d.board = rq.board;

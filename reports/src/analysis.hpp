@@ -93,6 +93,13 @@ struct SingleGyros {
 /// Fills every row's gains against the axis's median single gyro.
 void add_gains(std::vector<Table2Row>& axis_rows, int gyros);
 
+/// Fits the thermal model to the rests of the uncompensated readings when some gyro's
+/// temperature spans core::ThermalFitOptions::min_range_c, and makes the grid compensate with
+/// the model's thermal coefficients if it has them, else with the fit (thermal_report.cpp).
+void prepare_thermal(ReportRequest& rq);
+/// The thermal section of a request that prepare_thermal fitted; nullopt otherwise.
+[[nodiscard]] std::optional<ThermalSection> thermal_section(const ReportRequest& rq, const core::BoardModel& model);
+
 /// Every registry metric that applies to the data.
 [[nodiscard]] std::map<std::string, double> measure_metrics(const ReportData& data);
 

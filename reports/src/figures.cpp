@@ -2,6 +2,8 @@
 #include <fmt/format.h>
 
 #include <algorithm>
+#include <cmath>
+#include <map>
 
 #include "gyrofuse/render/figures.hpp"
 #include "gyrofuse/render/renderer.hpp"
@@ -164,6 +166,69 @@ Figure histogram(const ReportData& d, render::Renderer& renderer, const fs::path
                              "zero and close to the fitted normal curve."};
 }
 
+/// One gyro axis's rest averages in 1 degC bins, and its fit with a 2-sigma band.
+render::ThermalBiasGyro thermal_bias_points(const core::ThermalGyroFit& g, std::size_t axis, double reference_c) {
+  render::ThermalBiasGyro out;
+  std::map<long long, std::pair<double, double>> bins;  // bin -> (sum of T, sum of bias); count in a second map
+  std::map<long long, int> counts;
+  for (const core::ThermalWindow& w : g.windows) {
+    const long long bin = std::llround(std::floor(w.element_c));
+    bins[bin].first += w.element_c;
+    bins[bin].second += w.rate_dps[axis];
+    ++counts[bin];
+  }
+  for (const auto& [bin, sums] : bins) {
+    out.temp_c.push_back(sums.first / counts[bin]);
+    out.bias_dps.push_back(sums.second / counts[bin]);
+  }
+  for (int k = 0; k <= 60; ++k) {
+    const double t = g.min_c + (g.max_c - g.min_c) * k / 60.0;
+    const auto [mean, sigma] = g.axis[axis].predict(t, reference_c);
+    out.fit_temp_c.push_back(t);
+    out.fit_dps.push_back(mean);
+    out.fit_lo_dps.push_back(mean - 2.0 * sigma);
+    out.fit_hi_dps.push_back(mean + 2.0 * sigma);
+  }
+  return out;
+}
+
+/// Temperatures, the bias against temperature per axis, and the fused rate and its Allan
+/// deviation before and after the compensation.
+void thermal_figures(const ThermalSection& t, render::Renderer& renderer, const fs::path& dir, std::vector<Figure>& out) {
+  renderer.render(render::temperature_figure(t.t_s, t.temp_c), dir / "thermal_temperature.png.partial");
+  out.push_back({"thermal_temperature.png", "Each chip's temperature reading over the capture."});
+  for (std::size_t a = 0; a < 3; ++a) {
+    std::vector<render::ThermalBiasGyro> gyros;
+    for (const core::ThermalGyroFit& g : t.fit.gyro)
+      if (g.fitted) gyros.push_back(thermal_bias_points(g, a, t.fit.model.reference_c));
+    const std::string axis(1, "xyz"[a]);
+    const std::string file = "thermal_bias_" + axis + ".png";
+    renderer.render(render::thermal_bias_figure(gyros, axis), dir / (file + ".partial"));
+    out.push_back({file, fmt::format("Bias of each gyro on axis {} against its sense element's temperature: rest averages of {:.0f} s "
+                                     "in 1 degC bins (points) and the fitted polynomial with its 2-sigma band.",
+                                     axis, t.fit.window_s)});
+  }
+  renderer.render(render::compensation_figure(t.t_s, t.fused_before_dps, t.fused_after_dps, "x"), dir / "thermal_fused_x.png.partial");
+  out.push_back({"thermal_fused_x.png", "The BLUE of axis x before and after subtracting " + t.compensation_source +
+                                            ": the thermal drift should be gone, leaving the noise."});
+  auto series = [](const core::AllanCurve& c, const char* label, render::Rgb color) {
+    render::AllanSeries s{label, {}, {}, {}, {}, color, true};
+    for (const auto& p : c.points) {
+      s.tau_s.push_back(p.tau_s);
+      s.adev_dps.push_back(p.adev);
+      s.ci_lo_dps.push_back(p.ci_lo);
+      s.ci_hi_dps.push_back(p.ci_hi);
+    }
+    return s;
+  };
+  renderer.render(render::allan_figure({series(t.adev_before, "BLUE before", render::palette::kVermillion),
+                                        series(t.adev_after, "BLUE after", render::palette::kBlue)},
+                                       {}, "Allan deviation of the BLUE, axis x, before and after the thermal compensation"),
+                  dir / "thermal_allan_x.png.partial");
+  out.push_back({"thermal_allan_x.png", "Allan deviation of the BLUE of axis x before and after the compensation: the temperature "
+                                        "lifts the long-tau end; after, it should fall to the noise of a constant-temperature array."});
+}
+
 }  // namespace
 
 std::vector<Figure> render_figures(const ReportData& d, const fs::path& dir, int scale) {
@@ -178,6 +243,7 @@ std::vector<Figure> render_figures(const ReportData& d, const fs::path& dir, int
   figures.push_back(comparison(d, renderer, dir));
   if (!d.frontier.kf_sequential.empty()) figures.push_back(frontier(d, renderer, dir));
   figures.push_back(histogram(d, renderer, dir));
+  if (d.thermal) thermal_figures(*d.thermal, renderer, dir, figures);
   return figures;
 }
 

@@ -186,12 +186,44 @@ std::string mounting(const ReportData& d) {
 
 }  // namespace
 
+/// The thermal fit per gyro: sensitivity, hysteresis and residual of its worst axis, and warnings.
+std::string thermal(const ReportData& d) {
+  if (!d.thermal) return "";
+  const ThermalSection& t = *d.thermal;
+  std::string html = fmt::format("<h2>Temperature</h2>\n<p>Bias against each chip's temperature, fitted on {:.0f} s averages of "
+                                 "the rests (docs/thermal.md); every method fused the readings with {} subtracted.</p>\n"
+                                 "<table><tr><th>gyro</th><th>range (degC)</th><th>lag (s)</th><th>degree x/y/z</th>"
+                                 "<th>sensitivity, worst axis (deg/s/degC)</th><th>hysteresis, worst axis (deg/s)</th>"
+                                 "<th>residual, worst axis (deg/s)</th></tr>\n",
+                                 t.fit.window_s, html_escape(t.compensation_source));
+  for (std::size_t i = 0; i < t.fit.gyro.size(); ++i) {
+    const core::ThermalGyroFit& g = t.fit.gyro[i];
+    if (!g.fitted) {
+      html += fmt::format("<tr><td>{}</td><td>{:.1f} .. {:.1f}</td><td colspan=\"5\">not fitted</td></tr>\n", i + 1, g.min_c, g.max_c);
+      continue;
+    }
+    double sens = 0.0, hyst = 0.0, resid = 0.0;
+    for (const auto& c : g.axis) {
+      sens = std::max(sens, c.sensitivity_dps_per_c);
+      hyst = std::max(hyst, std::abs(c.hysteresis_dps));
+      resid = std::max(resid, c.residual_rms_dps);
+    }
+    html += fmt::format("<tr><td>{}</td><td>{:.1f} .. {:.1f}</td><td>{:.0f}</td><td>{}/{}/{}</td><td>{:.4g}</td><td>{:.3g}</td>"
+                        "<td>{:.3g}</td></tr>\n",
+                        i + 1, g.min_c, g.max_c, g.lag_s, g.axis[0].degree, g.axis[1].degree, g.axis[2].degree, sens, hyst, resid);
+  }
+  html += "</table>\n";
+  for (const std::string& w : t.fit.warnings) html += "<p class=\"warning\"><b>Warning:</b> " + html_escape(w) + "</p>\n";
+  return html;
+}
+
 std::string report_html(const ReportData& d, std::span<const Figure> figures) {
   std::string html = "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>gyrofuse report: " +
                      html_escape(d.input.path) + "</title>\n" + kStyle + "</head><body>\n";
   html += header(d) + verdict(d) + mounting(d) + methods_table(d) + rate_fits(d);
   for (std::size_t a = 0; a < d.table2.size(); ++a) html += table2(d, a);
   html += onboard(d);
+  html += thermal(d);
   if (kalibr_set(d))
     html += fmt::format("<p>Noise models for Kalibr (continuous-time densities in SI units, conversions in each file): "
                         "<a href=\"imu.yaml\">imu.yaml</a> for the BLUE as one virtual IMU, imu_gyro1.yaml to imu_gyro{}.yaml "

@@ -72,6 +72,20 @@ std::optional<double> frames_missing(const ReportData& d) {
   return d.link ? std::optional(static_cast<double>(d.link->stats.frames_missing)) : std::nullopt;
 }
 std::optional<double> max_gap(const ReportData& d) { return d.input.max_gap_s; }
+/// The thermal metrics need a fitted gyro (a capture whose temperatures span enough).
+bool thermal_fitted(const ReportData& d) {
+  return d.thermal && std::any_of(d.thermal->fit.gyro.begin(), d.thermal->fit.gyro.end(), [](const auto& g) { return g.fitted; });
+}
+std::optional<double> thermal_sensitivity(const ReportData& d) {
+  return thermal_fitted(d) ? std::optional(d.thermal->fit.max_sensitivity_dps_per_c()) : std::nullopt;
+}
+std::optional<double> thermal_hysteresis(const ReportData& d) {
+  return thermal_fitted(d) ? std::optional(d.thermal->fit.max_hysteresis_dps()) : std::nullopt;
+}
+std::optional<double> compensated_residual(const ReportData& d) {
+  return thermal_fitted(d) && std::isfinite(d.thermal->compensated_residual_dps) ? std::optional(d.thermal->compensated_residual_dps)
+                                                                                  : std::nullopt;
+}
 
 constexpr MetricDef kMetrics[] = {
     {"fused_arw_deg_per_sqrt_h", "deg/sqrt(h)", "fused ARW (deg/sqrt(h))", "angle random walk of the BLUE output, worst axis",
@@ -89,6 +103,12 @@ constexpr MetricDef kMetrics[] = {
     {"crc_failure_rate", "fraction", "", "CRC failures per frame that reached the check", crc_failure_rate},
     {"max_gap_s", "s", "", "longest stretch without samples", max_gap},
     {"frames_missing", "frames", "", "frames lost in sequence gaps", frames_missing},
+    {"thermal_sensitivity_dps_per_c", "deg/s/degC", "thermal sensitivity (deg/s/degC)",
+     "largest (max b - min b) / (T_max - T_min) of the fitted bias over a gyro axis's range", thermal_sensitivity},
+    {"thermal_hysteresis_dps", "deg/s", "thermal hysteresis (deg/s)",
+     "largest |rising minus falling| bias of the thermal fit, after its lag", thermal_hysteresis},
+    {"compensated_residual_dps", "deg/s", "compensated thermal residual (deg/s)",
+     "largest RMS over gyro axes of the compensated rest-window averages about their mean", compensated_residual},
 };
 
 }  // namespace

@@ -219,6 +219,32 @@ json table2_json(const ReportData& d) {
 
 }  // namespace
 
+/// The thermal section: the fit per gyro and axis and where the compensation came from.
+json thermal_json(const ThermalSection& t) {
+  json gyros = json::array();
+  for (const core::ThermalGyroFit& g : t.fit.gyro) {
+    json e = {{"fitted", g.fitted}, {"lag_s", g.lag_s}, {"range_c", {g.min_c, g.max_c}}, {"windows", g.windows.size()}};
+    for (std::size_t a = 0; a < 3 && g.fitted; ++a) {
+      const core::ThermalChannelFit& c = g.axis[a];
+      e[std::string(1, "xyz"[a])] = {{"degree", c.degree},
+                                     {"coeff_dps_per_c_k", c.coeff},
+                                     {"c1_1sigma_dps_per_c", c.coeff_1sigma(1)},
+                                     {"sensitivity", metric(c.sensitivity_dps_per_c, "deg/s/degC")},
+                                     {"hysteresis", metric(c.hysteresis_dps, "deg/s")},
+                                     {"hysteresis_1sigma", metric(c.hysteresis_1sigma_dps, "deg/s")},
+                                     {"raw_rms", metric(c.raw_rms_dps, "deg/s")},
+                                     {"residual_rms", metric(c.residual_rms_dps, "deg/s")}};
+    }
+    gyros.push_back(std::move(e));
+  }
+  return {{"compensation", t.compensation_source},
+          {"reference_c", t.fit.model.reference_c},
+          {"window", metric(t.fit.window_s, "s")},
+          {"compensated_residual", metric(t.compensated_residual_dps, "deg/s")},
+          {"gyros", gyros},
+          {"warnings", t.fit.warnings}};
+}
+
 json summary_json(const ReportData& d) {
   json summary;
   summary["tool"] = {{"name", "gyrofuse"}, {"version", d.tool_version}};
@@ -233,6 +259,7 @@ json summary_json(const ReportData& d) {
     summary["board"] = {{"serial", d.board->serial}, {"firmware", d.board->firmware}, {"gyro_part", d.board->gyro_part},
                         {"onboard_arith", d.board->float32 ? "float32" : "double"}};
   if (d.link) summary["link"] = link_json(*d.link);
+  if (d.thermal) summary["thermal"] = thermal_json(*d.thermal);
   json metrics = json::object();
   for (const auto& [id, value] : d.metrics) metrics[id] = metric(value, unit_of(id));
   summary["metrics"] = metrics;

@@ -1,5 +1,7 @@
 #include "gyrofuse/reports/workflows.hpp"
 
+#include "analysis.hpp"
+
 #include <fmt/format.h>
 
 #include <array>
@@ -139,6 +141,7 @@ ReportRequest report_request(const ReportInputs& in) {
     rq.samples.set_mounting(rq.model->mounting);
     rq.samples.set_thermal(rq.model->thermal);
   }
+  detail::prepare_thermal(rq);
   rq.out_dir = in.out_dir;
   rq.tool_version = in.tool_version;
   return rq;

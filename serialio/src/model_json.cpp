@@ -177,6 +177,31 @@ void put_axes(json& j, const core::BoardModel& b) {
   put("p0_bias_dps2", [](const core::ArrayModel& m) { return m.p0_bias_dps2; });
 }
 
+/// What identify --thermal found per gyro and axis; informational (docs/model-json.md).
+json thermal_fit_json(const core::ThermalFit& fit) {
+  json gyros = json::array();
+  for (const core::ThermalGyroFit& g : fit.gyro) {
+    json e = {{"fitted", g.fitted}, {"lag_s", g.lag_s}, {"min_c", g.min_c}, {"max_c", g.max_c}, {"windows", g.windows.size()}};
+    for (size_t a = 0; a < 3 && g.fitted; ++a) {
+      const core::ThermalChannelFit& c = g.axis[a];
+      std::vector<double> sigma;
+      for (int k = 0; k <= core::kMaxThermalDegree; ++k) sigma.push_back(c.coeff_1sigma(k));
+      e[kAxisNames[a]] = {{"degree", c.degree},
+                          {"coeff", c.coeff},
+                          {"coeff_1sigma", sigma},
+                          {"bic", c.bic},
+                          {"sensitivity_dps_per_c", c.sensitivity_dps_per_c},
+                          {"hysteresis_dps", c.hysteresis_dps},
+                          {"hysteresis_1sigma_dps", c.hysteresis_1sigma_dps},
+                          {"raw_rms_dps", c.raw_rms_dps},
+                          {"residual_rms_dps", c.residual_rms_dps}};
+    }
+    gyros.push_back(std::move(e));
+  }
+  // An infinite BIC (a degree the windows cannot support) is written as null.
+  return {{"window_s", fit.window_s}, {"reference_c", fit.model.reference_c}, {"gyros", gyros}, {"warnings", fit.warnings}};
+}
+
 json uncertainty_json(const core::IdentifiedModel::Uncertainty& u) {
   return {{"sigma_dps", u.sigma_dps},
           {"q_bias_dps2", u.q_bias_dps2},
@@ -241,6 +266,7 @@ void write_identified_model(const std::filesystem::path& path, const core::Ident
     j["noise_at_sample_rate"][kAxisNames[a]] = {{"sigma_sample_dps", id.sample_noise[ax].sigma_sample_dps},
                                                 {"lag1_correlation", id.sample_noise[ax].lag1_correlation}};
   }
+  if (id.thermal_fit) j["thermal_fit"] = thermal_fit_json(*id.thermal_fit);
   write_file_atomically(path, j.dump(2) + "\n");
 }
 

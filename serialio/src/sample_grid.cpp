@@ -164,9 +164,13 @@ double SampleGrid::value_dps(size_t slot, int axis, int gyro) const {
   if (!present_[slot]) return kNan;
   const double board = mounting_.empty() ? raw_dps(slot, axis, gyro)
                                          : core::board_axis(mounting_[static_cast<size_t>(gyro)], axis, [&](int c) { return raw_dps(slot, c, gyro); });
-  if (element_c_.empty()) return board;
+  return board - thermal_bias_dps(slot, axis, gyro);
+}
+
+double SampleGrid::thermal_bias_dps(size_t slot, int axis, int gyro) const {
+  if (element_c_.empty()) return 0.0;
   const double element = element_c_[slot * static_cast<size_t>(gyros_) + static_cast<size_t>(gyro)];
-  return std::isfinite(element) ? board - core::thermal_bias_dps(thermal_, axis, gyro, element) : board;
+  return std::isfinite(element) ? core::thermal_bias_dps(thermal_, axis, gyro, element) : 0.0;
 }
 
 double SampleGrid::temperature_c(size_t slot, int gyro) const {

@@ -74,4 +74,19 @@ struct LinkHealthInput {
 };
 [[nodiscard]] Figure link_health_figure(const LinkHealthInput& in);
 
+/// Each chip's temperature reading against time.
+[[nodiscard]] Figure temperature_figure(const std::vector<double>& t_s, const std::vector<std::vector<double>>& temp_c);
+
+/// One board axis's bias against temperature: per gyro its binned rest averages as markers and
+/// the fitted polynomial with its 2-sigma band.
+struct ThermalBiasGyro {
+  std::vector<double> temp_c, bias_dps;                       ///< binned points
+  std::vector<double> fit_temp_c, fit_dps, fit_lo_dps, fit_hi_dps;
+};
+[[nodiscard]] Figure thermal_bias_figure(const std::vector<ThermalBiasGyro>& gyros, const std::string& axis_name);
+
+/// The fused rate before and after the thermal compensation, against time.
+[[nodiscard]] Figure compensation_figure(const std::vector<double>& t_s, const std::vector<double>& before_dps,
+                                         const std::vector<double>& after_dps, const std::string& axis_name);
+
 }  // namespace gyrofuse::render

@@ -44,6 +44,10 @@ struct ReportRequest {
   std::string model_source;             ///< "housekeeping", "--model FILE" ...; identified when no model
   std::optional<LinkHealth> link;
   std::optional<BoardInfo> board;
+  /// The thermal fit to the rests of the uncompensated readings, when the temperatures span
+  /// enough to fit (docs/thermal.md); the grid then compensates with `thermal_source`'s model.
+  std::optional<core::ThermalFit> thermal_fit;
+  std::string thermal_source;
   std::optional<Spec> spec;  ///< limits for the verdict
   /// Limits out of reach of this capture's static seconds are listed as not checked instead of
   /// failing (the demo; EvaluationContext).

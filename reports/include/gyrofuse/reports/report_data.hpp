@@ -160,6 +160,19 @@ struct Frontier {
   std::string note;  ///< set when the sweep was not run, and why
 };
 
+/// The capture's temperatures and what compensating them did (docs/thermal.md).
+struct ThermalSection {
+  core::ThermalFit fit;             ///< on the rests of the uncompensated readings
+  std::string compensation_source;  ///< whose model the grid subtracts
+  std::vector<double> t_s;          ///< decimated times of the traces below
+  std::vector<std::vector<double>> temp_c;  ///< per gyro, the readings at t_s
+  /// Axis x, the BLUE of the array before and after compensation, as window means at t_s.
+  std::vector<double> fused_before_dps, fused_after_dps;
+  core::AllanCurve adev_before, adev_after;  ///< of the full-rate BLUE of axis x
+  /// The largest RMS, over gyro axes, of the compensated rest-window averages about their mean.
+  double compensated_residual_dps = NAN;
+};
+
 /// What the errors are measured against, for people.
 [[nodiscard]] inline std::string error_reference_text(const std::vector<ErrorReference>& refs, bool has_truth, double dt_s) {
   if (has_truth) return "the truth";
@@ -194,6 +207,7 @@ struct ReportData {
   Traces traces;
   std::optional<LinkHealth> link;
   std::optional<BoardInfo> board;
+  std::optional<ThermalSection> thermal;
   std::map<std::string, double> metrics;  ///< by registry id; only the metrics that apply
   std::optional<Spec> spec;
   std::optional<Verdict> verdict;

@@ -56,6 +56,9 @@ class SampleGrid {
   /// the data carries no temperatures or the model's gyros differ.
   void set_thermal(const core::ThermalModel& model);
   [[nodiscard]] const core::ThermalModel& thermal() const { return thermal_; }
+  /// What the compensation subtracts from board axis `axis` of gyro `gyro` at a slot, in dps;
+  /// 0 when not compensating or without a reading.
+  [[nodiscard]] double thermal_bias_dps(size_t slot, int axis, int gyro) const;
   /// The N readings of one axis at a slot in deg/s, NaN in a gap.
   void read(size_t slot, int axis, double* out_dps) const;
   [[nodiscard]] double value_dps(size_t slot, int axis, int gyro) const;
