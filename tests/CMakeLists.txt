@@ -31,7 +31,8 @@ add_executable(gyrofuse_tests
   test_segments.cpp
   test_board.cpp
   test_smoother.cpp
-  test_kalibr.cpp)
+  test_kalibr.cpp
+  test_thermal.cpp)
 find_package(PNG REQUIRED)
 find_package(nlohmann_json 3.10 REQUIRED)
 find_package(fmt REQUIRED)

@@ -1,5 +1,7 @@
 #include "gyrofuse/core/thermal.hpp"
 
+#include "gyrofuse/core/simulator.hpp"
+
 #include <Eigen/Dense>
 #include <algorithm>
 #include <cmath>
@@ -193,11 +195,61 @@ std::vector<ThermalWindow> gyro_windows(std::span<const double> temps_c, const s
   return out;
 }
 
+/// Allan variance of a series of window means (the residuals) over m consecutive windows.
+double window_avar(const Eigen::VectorXd& e, Eigen::Index m) {
+  double sum = 0.0;
+  Eigen::Index count = 0;
+  for (Eigen::Index k = 0; k + 2 * m <= e.size(); ++k, ++count) sum += std::pow(e.segment(k + m, m).mean() - e.segment(k, m).mean(), 2);
+  return count > 0 ? 0.5 * sum / static_cast<double>(count) : kNan;
+}
+
+/// Covariance of two window means (length W, starts D >= W apart, or D = 0 for the variance)
+/// of a first-order Gauss-Markov process of variance var and time constant T.
+double gauss_markov_window_cov(double var, double t, double w, double d) {
+  const double r = w / t;
+  if (d == 0.0) return var * 2.0 * (r - 1.0 + std::exp(-r)) / (r * r);
+  return var * std::exp(-(d - w) / t) * std::pow(-std::expm1(-r), 2) / (r * r);
+}
+
+/// The covariance of the windows' errors from the residuals' noise: white noise plus a bias
+/// instability (IEEE Std 952 flicker floor, as the sum of Gauss-Markov processes of
+/// bias_instability_bank over [W, the test's span], where a wander moves the fitted slope most)
+/// whose levels fit the residuals' Allan variance over 1, 2, 4 and 8 windows,
+/// AVAR(tau) = a / tau + (0.664 B)^2. Those short taus are where the polynomial absorbs little
+/// of the wander; the long taus, which it absorbs, the model supplies.
+Eigen::MatrixXd window_noise_covariance(const Eigen::VectorXd& e, const std::vector<ThermalWindow>& w, double window_s) {
+  Eigen::Matrix<double, 4, 2> design;
+  Eigen::Vector4d avar;
+  for (int j = 0; j < 4; ++j) {
+    const Eigen::Index m = Eigen::Index{1} << j;
+    design(j, 0) = 1.0 / (static_cast<double>(m) * window_s);
+    design(j, 1) = 1.0;
+    avar(j) = window_avar(e, m);
+  }
+  Eigen::Vector2d level = Eigen::Vector2d::Zero();
+  if (avar.allFinite()) level = (design.transpose() * design).ldlt().solve(design.transpose() * avar).cwiseMax(0.0);
+  const Eigen::Index n = e.size();
+  Eigen::MatrixXd sigma = Eigen::MatrixXd::Identity(n, n) * (level(0) / window_s);
+  const double b = std::sqrt(level(1)) / 0.664;
+  if (b > 0.0) {
+    const double span = std::max(w.back().t_s - w.front().t_s, window_s);
+    const GaussMarkovBank bank = bias_instability_bank(window_s, span);
+    const double var = std::pow(bank.sigma_per_unit_b * b, 2);
+    for (Eigen::Index j = 0; j < n; ++j)
+      for (Eigen::Index k = 0; k < n; ++k) {
+        const double d = std::abs(w[static_cast<size_t>(j)].t_s - w[static_cast<size_t>(k)].t_s);
+        for (double t : bank.corr_time_s) sigma(j, k) += gauss_markov_window_cov(var, t, window_s, d < 0.5 * window_s ? 0.0 : d);
+      }
+  }
+  return sigma;
+}
+
 /// Least squares of one degree (and the hysteresis column when `with_h`) in the scaled variable
 /// u = x / scale; false when the normal matrix is singular or too few windows.
 struct DegreeFit {
-  ParamVector beta = ParamVector::Zero();
-  ParamMatrix cov = ParamMatrix::Zero();
+  Eigen::MatrixXd x, inv;  ///< the design and (X^T X)^-1
+  Eigen::VectorXd beta, e;
+  std::array<int, kParams> slot{};  ///< column -> c0..c3, h
   double rss = 0.0;
   int params = 0;
 };
@@ -206,56 +258,54 @@ bool fit_degree(const std::vector<ThermalWindow>& w, int axis, int degree, bool 
   const int p = degree + 1 + (with_h ? 1 : 0);
   const int rows = static_cast<int>(w.size());
   if (rows < p + 2) return false;
-  Eigen::MatrixXd x(rows, p);
+  out.x.resize(rows, p);
   Eigen::VectorXd y(rows);
   for (int r = 0; r < rows; ++r) {
     const double u = (w[static_cast<size_t>(r)].element_c - reference_c) / scale;
     double power = 1.0;
-    for (int k = 0; k <= degree; ++k, power *= u) x(r, k) = power;
-    if (with_h) x(r, p - 1) = 0.5 * w[static_cast<size_t>(r)].direction;
+    for (int k = 0; k <= degree; ++k, power *= u) out.x(r, k) = power;
+    if (with_h) out.x(r, p - 1) = 0.5 * w[static_cast<size_t>(r)].direction;
     y(r) = w[static_cast<size_t>(r)].rate_dps[static_cast<size_t>(axis)];
   }
-  const Eigen::MatrixXd normal = x.transpose() * x;
-  const Eigen::LDLT<Eigen::MatrixXd> ldlt(normal);
+  const Eigen::LDLT<Eigen::MatrixXd> ldlt(out.x.transpose() * out.x);
   if (ldlt.info() != Eigen::Success || !ldlt.isPositive() || ldlt.rcond() < 1e-12) return false;
-  const Eigen::VectorXd beta = ldlt.solve(x.transpose() * y);
-  const Eigen::VectorXd e = y - x * beta;
-  out.rss = e.squaredNorm();
+  out.beta = ldlt.solve(out.x.transpose() * y);
+  out.e = y - out.x * out.beta;
+  out.inv = ldlt.solve(Eigen::MatrixXd::Identity(p, p));
+  out.rss = out.e.squaredNorm();
   out.params = p;
-  const Eigen::MatrixXd inv = ldlt.solve(Eigen::MatrixXd::Identity(p, p));
-  const double s2 = out.rss / (rows - p);
-  double lag1 = 0.0;
-  if (out.rss > 0.0) {
-    for (int r = 0; r + 1 < rows; ++r) lag1 += e(r) * e(r + 1);
-    lag1 = std::clamp(lag1 / out.rss, 0.0, 0.95);
-  }
-  const double widen = (1.0 + lag1) / (1.0 - lag1);
-  // Map into the fixed layout c0..c3, h.
-  std::array<int, kParams> slot{};
-  for (int k = 0; k <= degree; ++k) slot[static_cast<size_t>(k)] = k;
-  if (with_h) slot[static_cast<size_t>(p - 1)] = kHysteresis;
-  out.beta.setZero();
-  out.cov.setZero();
-  for (int r = 0; r < p; ++r) {
-    out.beta(slot[static_cast<size_t>(r)]) = beta(r);
-    for (int c = 0; c < p; ++c) out.cov(slot[static_cast<size_t>(r)], slot[static_cast<size_t>(c)]) = s2 * widen * inv(r, c);
-  }
+  for (int k = 0; k <= degree; ++k) out.slot[static_cast<size_t>(k)] = k;
+  if (with_h) out.slot[static_cast<size_t>(p - 1)] = kHysteresis;
   return true;
 }
 
+/// The coefficients' covariance in the fixed layout c0..c3, h: the sandwich
+/// (X^T X)^-1 X^T S X (X^T X)^-1 with the windows' noise covariance S, never below the
+/// least-squares s^2 (X^T X)^-1.
+ParamMatrix coefficient_covariance(const DegreeFit& f, const std::vector<ThermalWindow>& w, double window_s) {
+  const Eigen::MatrixXd sandwich = f.inv * f.x.transpose() * window_noise_covariance(f.e, w, window_s) * f.x * f.inv;
+  const Eigen::VectorXd ols = f.inv.diagonal() * (f.rss / static_cast<double>(f.x.rows() - f.params));
+  const double widen = std::max(1.0, (ols.array() / sandwich.diagonal().array().max(1e-300)).maxCoeff());
+  ParamMatrix cov = ParamMatrix::Zero();
+  for (int r = 0; r < f.params; ++r)
+    for (int c = 0; c < f.params; ++c) cov(f.slot[static_cast<size_t>(r)], f.slot[static_cast<size_t>(c)]) = widen * sandwich(r, c);
+  return cov;
+}
+
 /// Back from u = x / scale to x: c_k = beta_k / scale^k.
-void unscale(ThermalChannelFit& f, const DegreeFit& d, double scale) {
-  ParamVector factor = ParamVector::Ones();
+void unscale(ThermalChannelFit& f, const DegreeFit& d, const ParamMatrix& cov, double scale) {
+  ParamVector beta = ParamVector::Zero(), factor = ParamVector::Ones();
+  for (int r = 0; r < d.params; ++r) beta(d.slot[static_cast<size_t>(r)]) = d.beta(r);
   for (int k = 1; k <= kMaxThermalDegree; ++k) factor(k) = factor(k - 1) / scale;
-  for (int k = 0; k <= kMaxThermalDegree; ++k) f.coeff[static_cast<size_t>(k)] = d.beta(k) * factor(k);
-  f.cov = factor.asDiagonal() * d.cov * factor.asDiagonal();
-  f.hysteresis_dps = d.beta(kHysteresis);
-  f.hysteresis_1sigma_dps = std::sqrt(std::max(0.0, d.cov(kHysteresis, kHysteresis)));
+  for (int k = 0; k <= kMaxThermalDegree; ++k) f.coeff[static_cast<size_t>(k)] = beta(k) * factor(k);
+  f.cov = factor.asDiagonal() * cov * factor.asDiagonal();
+  f.hysteresis_dps = beta(kHysteresis);
+  f.hysteresis_1sigma_dps = std::sqrt(std::max(0.0, cov(kHysteresis, kHysteresis)));
 }
 
 /// One channel: the degree with the least BIC, then its statistics over the range.
 ThermalChannelFit fit_channel(const std::vector<ThermalWindow>& w, int axis, const ThermalFitOptions& o, bool with_h, double lo,
-                              double hi) {
+                              double hi, bool with_covariance) {
   const double scale = std::max({std::abs(lo - o.reference_c), std::abs(hi - o.reference_c), 1.0});
   const double n = static_cast<double>(w.size());
   ThermalChannelFit best;
@@ -272,7 +322,8 @@ ThermalChannelFit fit_channel(const std::vector<ThermalWindow>& w, int axis, con
       any = true;
     }
   }
-  unscale(best, chosen, scale);
+  if (!any) return best;
+  unscale(best, chosen, with_covariance ? coefficient_covariance(chosen, w, o.window_s) : ParamMatrix::Zero(), scale);
   double mean = 0.0;
   for (const auto& x : w) mean += x.rate_dps[static_cast<size_t>(axis)] / n;
   double raw = 0.0;
@@ -297,7 +348,7 @@ bool both_directions(const std::vector<ThermalWindow>& w) {
 }
 
 /// The three axes' fits of one gyro for one lag; the summed RSS at the highest degree ranks lags.
-ThermalGyroFit fit_gyro_at_lag(std::vector<ThermalWindow> windows, double lag_s, const ThermalFitOptions& o) {
+ThermalGyroFit fit_gyro_at_lag(std::vector<ThermalWindow> windows, double lag_s, const ThermalFitOptions& o, bool with_covariance) {
   ThermalGyroFit g;
   g.lag_s = lag_s;
   g.windows = std::move(windows);
@@ -308,7 +359,7 @@ ThermalGyroFit fit_gyro_at_lag(std::vector<ThermalWindow> windows, double lag_s,
   g.max_c = hi->element_c;
   if (g.max_c - g.min_c < o.min_range_c || static_cast<int>(g.windows.size()) < o.max_degree + 4) return g;
   const bool with_h = both_directions(g.windows);
-  for (int a = 0; a < 3; ++a) g.axis[static_cast<size_t>(a)] = fit_channel(g.windows, a, o, with_h, g.min_c, g.max_c);
+  for (int a = 0; a < 3; ++a) g.axis[static_cast<size_t>(a)] = fit_channel(g.windows, a, o, with_h, g.min_c, g.max_c, with_covariance);
   g.fitted = true;
   return g;
 }
@@ -320,25 +371,62 @@ double lag_score(const ThermalGyroFit& g) {
   return rss;
 }
 
+/// -2 ln L of the three axes' residuals, each Gaussian with its own level: sum_a n ln(RSS_a / n).
+double profile_deviance(const ThermalGyroFit& g) {
+  const double n = static_cast<double>(g.windows.size());
+  double d = 0.0;
+  for (const auto& a : g.axis) d += n * std::log(std::max(a.residual_rms_dps * a.residual_rms_dps, 1e-300));
+  return d;
+}
+
+/// Adds the estimated lag's uncertainty to the coefficients' (the delta method): the lag's
+/// 1-sigma from the curvature of the profile deviance, where a change of 1 is one sigma, and
+/// each coefficient's derivative by the lag from fits either side. A lag and a hysteresis both
+/// part rising from falling temperatures, so the hysteresis's 1-sigma grows the most.
+template <typename FitAt>
+void add_lag_uncertainty(ThermalGyroFit& g, FitAt at) {
+  const double step = 1.0 + 0.05 * g.lag_s;
+  const double centre = std::max(g.lag_s, step);  // one-sided at a lag near 0
+  const ThermalGyroFit lo = at(centre - step), mid = centre == g.lag_s ? g : at(centre), hi = at(centre + step);
+  if (!lo.fitted || !mid.fitted || !hi.fitted) return;
+  const double curvature = (profile_deviance(hi) - 2.0 * profile_deviance(mid) + profile_deviance(lo)) / (step * step);
+  if (!(curvature > 0.0)) return;
+  g.lag_1sigma_s = std::sqrt(2.0 / curvature);
+  for (size_t a = 0; a < 3; ++a) {
+    ParamVector grad;
+    for (int k = 0; k <= kMaxThermalDegree; ++k)
+      grad(k) = (hi.axis[a].coeff[static_cast<size_t>(k)] - lo.axis[a].coeff[static_cast<size_t>(k)]) / (2.0 * step);
+    grad(kHysteresis) = (hi.axis[a].hysteresis_dps - lo.axis[a].hysteresis_dps) / (2.0 * step);
+    ThermalChannelFit& c = g.axis[a];
+    c.cov += g.lag_1sigma_s * g.lag_1sigma_s * grad * grad.transpose();
+    c.hysteresis_1sigma_dps = std::sqrt(std::max(0.0, c.cov(kHysteresis, kHysteresis)));
+  }
+}
+
 /// Gyro i's fit: the given lag, or the best of a grid refined by halving around the best point.
 ThermalGyroFit fit_gyro(std::span<const double> temps_c, const std::vector<WindowSpan>& spans, int gyros, int i, double dt_s,
                         const ThermalFitOptions& o) {
-  auto at = [&](double lag) { return fit_gyro_at_lag(gyro_windows(temps_c, spans, gyros, i, lag, dt_s), lag, o); };
-  if (o.lag_s >= 0.0) return at(o.lag_s);
+  // The lag search ranks by the residuals alone; only the lag chosen gets its covariance.
+  auto at = [&](double lag, bool covariance = false) {
+    return fit_gyro_at_lag(gyro_windows(temps_c, spans, gyros, i, lag, dt_s), lag, o, covariance);
+  };
+  if (o.lag_s >= 0.0) return at(o.lag_s, true);
   static constexpr double kGrid[] = {0, 5, 10, 20, 30, 45, 60, 90, 120, 180, 240, 300, 450, 600, 900, 1200, 1800};
-  ThermalGyroFit best = at(0.0);
+  double best_lag = 0.0, best_score = lag_score(at(0.0));
   size_t best_index = 0;
   for (size_t j = 1; j < std::size(kGrid); ++j)
-    if (ThermalGyroFit g = at(kGrid[j]); lag_score(g) < lag_score(best)) best = std::move(g), best_index = j;
+    if (const double score = lag_score(at(kGrid[j])); score < best_score) best_lag = kGrid[j], best_score = score, best_index = j;
   double lo = kGrid[best_index == 0 ? 0 : best_index - 1];
   double hi = kGrid[std::min(best_index + 1, std::size(kGrid) - 1)];
   for (int step = 0; step < 5; ++step) {
-    for (double lag : {(lo + best.lag_s) / 2.0, (best.lag_s + hi) / 2.0})
-      if (ThermalGyroFit g = at(lag); lag_score(g) < lag_score(best)) best = std::move(g);
+    for (double lag : {(lo + best_lag) / 2.0, (best_lag + hi) / 2.0})
+      if (const double score = lag_score(at(lag)); score < best_score) best_lag = lag, best_score = score;
     const double width = (hi - lo) / 4.0;
-    lo = std::max(0.0, best.lag_s - width);
-    hi = best.lag_s + width;
+    lo = std::max(0.0, best_lag - width);
+    hi = best_lag + width;
   }
+  ThermalGyroFit best = at(best_lag, true);
+  add_lag_uncertainty(best, [&](double lag) { return at(lag); });
   return best;
 }
 
@@ -351,6 +439,11 @@ void add_warnings(const ThermalFit& fit, const ThermalFitOptions& o, std::vector
         << " rest windows; a thermal fit needs " << o.min_range_c << " degC and " << o.max_degree + 4 << " windows";
       out.push_back(w.str());
       continue;
+    }
+    if (!both_directions(g.windows)) {
+      w << "gyro " << i + 1 << ": its temperature moves one way only; a bias drift over time cannot be told from the thermal "
+        << "slope, so the fit's 1-sigma understates its error; cycle the temperature (docs/thermal.md)";
+      out.push_back(w.str());
     }
     for (size_t a = 0; a < 3; ++a) {
       const ThermalChannelFit& c = g.axis[a];

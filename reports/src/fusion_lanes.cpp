@@ -25,7 +25,7 @@ using ChunkConsumer = std::function<void(std::size_t first, std::size_t count, c
 /// axes. Returns the time spent inside the fuser, in ns, so reading the grid and the statistics
 /// do not count as the method's cost.
 template <typename S>
-double fuse_grid(const core::BoardFactory& factory, const io::SampleGrid& g, const ChunkConsumer& consume) {
+double fuse_grid(const core::BoardFactory& factory, const io::SampleGrid& g, const ChunkConsumer& consume, bool compensated = true) {
   constexpr std::size_t kChunk = 4096;
   const std::size_t axes = static_cast<std::size_t>(g.axes()), n = static_cast<std::size_t>(g.gyros());
   core::BoardFuser<S> fuser(factory.axes().first(axes));
@@ -38,7 +38,7 @@ double fuse_grid(const core::BoardFactory& factory, const io::SampleGrid& g, con
     const std::size_t count = std::min(kChunk, g.slots() - first);
     for (std::size_t k = 0; k < count; ++k)
       for (std::size_t a = 0; a < axes; ++a) {
-        g.read(first + k, static_cast<int>(a), readings.data());
+        g.read(first + k, static_cast<int>(a), readings.data(), compensated);
         for (std::size_t i = 0; i < n; ++i) y[(k * axes + a) * n + i] = static_cast<S>(readings[i]);
       }
     const auto start = std::chrono::steady_clock::now();
@@ -213,11 +213,18 @@ std::optional<OnboardComparison> compare_onboard(const FusionContext& ctx, const
     out.note = fmt::format("cannot rerun the board's fusion: {}", e.what());
     return out;
   }
+  // The board's own compensation, or none: the report's fit is not what the firmware ran.
+  const core::ThermalModel board_thermal = board ? board->thermal : core::ThermalModel{};
+  if (!board_thermal.empty() && !(board_thermal == g.thermal())) {
+    out.note = "the board compensates temperature with other coefficients than the report's model; not rerun";
+    return out;
+  }
+  const bool compensated = !board_thermal.empty();
   std::vector<double> residuals;
   std::size_t next = 0;
   const ChunkConsumer collect = residual_collector(g, residuals, out, next);
-  if (f32) (void)fuse_grid<float>(*factory, g, collect);
-  else (void)fuse_grid<double>(*factory, g, collect);
+  if (f32) (void)fuse_grid<float>(*factory, g, collect, compensated);
+  else (void)fuse_grid<double>(*factory, g, collect, compensated);
   if (residuals.empty()) return std::nullopt;
   double ss = 0.0;
   for (double r : residuals) ss += r * r;

@@ -32,7 +32,8 @@ void add_capture(ReportRequest& rq, const fs::path& dir) {
   rq.link = LinkHealth{d.stats, d.timeline, unplugs, d.events.size(), io::capture_start_utc(dir)};
   if (!d.housekeeping) return;
   const io::Housekeeping& hk = *d.housekeeping;
-  rq.board = BoardInfo{hk.serial, hk.firmware, hk.gyro_part, hk.float32, io::fusion_from_housekeeping(hk)};
+  rq.board = BoardInfo{hk.serial, hk.firmware, hk.gyro_part, hk.float32, io::fusion_from_housekeeping(hk),
+                       io::model_from_housekeeping(hk).thermal};
   if (rq.model) return;  // --model wins over what the board announces
   rq.model = io::model_from_housekeeping(hk);
   rq.model_source = fmt::format("board housekeeping (serial {})", hk.serial);

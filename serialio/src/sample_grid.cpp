@@ -142,14 +142,14 @@ double SampleGrid::raw_dps(size_t slot, int axis, int gyro) const {
   return counts_.empty() ? values_dps_[at] : counts_[at] * lsb_dps_;  // as ScienceFrame::rate_dps
 }
 
-void SampleGrid::read(size_t slot, int axis, double* out) const {
+void SampleGrid::read(size_t slot, int axis, double* out, bool compensated) const {
   const size_t n = static_cast<size_t>(gyros_);
   if (!present_[slot]) {
     std::fill_n(out, n, kNan);
     return;
   }
-  if (!mounting_.empty() || !element_c_.empty()) {
-    for (size_t i = 0; i < n; ++i) out[i] = value_dps(slot, axis, static_cast<int>(i));
+  if (!mounting_.empty() || (compensated && !element_c_.empty())) {
+    for (size_t i = 0; i < n; ++i) out[i] = value_dps(slot, axis, static_cast<int>(i), compensated);
     return;
   }
   const size_t at = (slot * static_cast<size_t>(axes_) + static_cast<size_t>(axis)) * n;
@@ -160,11 +160,11 @@ void SampleGrid::read(size_t slot, int axis, double* out) const {
   }
 }
 
-double SampleGrid::value_dps(size_t slot, int axis, int gyro) const {
+double SampleGrid::value_dps(size_t slot, int axis, int gyro, bool compensated) const {
   if (!present_[slot]) return kNan;
   const double board = mounting_.empty() ? raw_dps(slot, axis, gyro)
                                          : core::board_axis(mounting_[static_cast<size_t>(gyro)], axis, [&](int c) { return raw_dps(slot, c, gyro); });
-  return board - thermal_bias_dps(slot, axis, gyro);
+  return compensated && !element_c_.empty() ? board - thermal_bias_dps(slot, axis, gyro) : board;
 }
 
 double SampleGrid::thermal_bias_dps(size_t slot, int axis, int gyro) const {

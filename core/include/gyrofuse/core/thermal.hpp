@@ -110,6 +110,7 @@ struct ThermalChannelFit {
 struct ThermalGyroFit {
   bool fitted = false;       ///< false: too small a range, or too few windows
   double lag_s = 0.0;
+  double lag_1sigma_s = 0.0;        ///< when estimated; its share is in every coefficient's covariance
   double min_c = 0.0, max_c = 0.0;  ///< range of the window temperatures
   std::vector<ThermalWindow> windows;
   std::array<ThermalChannelFit, 3> axis{};
@@ -128,9 +129,11 @@ struct ThermalFit {
 /// Fits each gyro axis's bias against its chip's temperature. temps_c is sample-major
 /// [k * N + i] (NaN without a reading), rates_dps[a] the board axis a [k * N + i] (NaN in
 /// gaps), is_static[k] marks the rests; only windows entirely at rest count. The degree is the
-/// one with the least BIC = n ln(RSS / n) + p ln n (Schwarz 1978); the covariance is
-/// s^2 (X^T X)^-1 widened by (1 + r1) / (1 - r1) for the lag-1 correlation r1 of the residuals,
-/// since neighbouring windows share the slow bias wander. Throws std::invalid_argument on
+/// one with the least BIC = n ln(RSS / n) + p ln n (Schwarz 1978). The covariance is the
+/// sandwich (X^T X)^-1 X^T S X (X^T X)^-1 with S the windows' noise covariance, white noise plus
+/// a bias instability whose levels come from the residuals' Allan variance over 1-4 windows:
+/// windows minutes apart share the chip's slow bias wander, which the residuals alone
+/// understate because the polynomial absorbs its slowest part. Throws std::invalid_argument on
 /// inconsistent sizes or options.
 [[nodiscard]] ThermalFit fit_thermal(std::span<const double> temps_c, const std::array<std::span<const double>, 3>& rates_dps,
                                      std::span<const std::uint8_t> is_static, double dt_s, int gyros,

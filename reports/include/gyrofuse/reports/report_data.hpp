@@ -79,6 +79,7 @@ struct BoardInfo {
   std::string serial, firmware, gyro_part;
   bool float32 = true;        ///< the on-board filter runs in float32
   core::FuserOptions fusion;  ///< the method it announces; the on-board check reruns it
+  core::ThermalModel thermal; ///< the compensation it announces (housekeeping v3); empty: none
 };
 
 struct InputSummary {

@@ -59,9 +59,10 @@ class SampleGrid {
   /// What the compensation subtracts from board axis `axis` of gyro `gyro` at a slot, in dps;
   /// 0 when not compensating or without a reading.
   [[nodiscard]] double thermal_bias_dps(size_t slot, int axis, int gyro) const;
-  /// The N readings of one axis at a slot in deg/s, NaN in a gap.
-  void read(size_t slot, int axis, double* out_dps) const;
-  [[nodiscard]] double value_dps(size_t slot, int axis, int gyro) const;
+  /// The N readings of one axis at a slot in deg/s, NaN in a gap; `compensated` false leaves
+  /// the thermal compensation out (what a firmware that does not compensate fuses).
+  void read(size_t slot, int axis, double* out_dps, bool compensated = true) const;
+  [[nodiscard]] double value_dps(size_t slot, int axis, int gyro, bool compensated = true) const;
   /// One axis, sample-major [slot * N + i], as core's fusion and identification take it.
   [[nodiscard]] std::vector<double> axis_samples(int axis) const;
   [[nodiscard]] bool has_onboard() const { return has_onboard_; }
