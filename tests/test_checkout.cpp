@@ -169,3 +169,28 @@ TEST(Checkout, PassAndFailOverAPty) {
   EXPECT_NE(message.find("limit <= 1e-06 deg/s, margin -"), std::string::npos) << message;
   EXPECT_EQ(xpath(base / "run0" / "junit.xml", "string(/testsuites/@failures)"), "0");
 }
+
+// GIVEN a board whose chips drift up to 0.03 deg/s/degC (the L3G4200D preset) through a
+// temperature ramp, and a spec allowing 0.005 deg/s/degC WHEN checked out over a pty THEN the
+// report fits the drift and the verdict fails on thermal_sensitivity_dps_per_c.
+TEST(Checkout, AThermalCheckoutFailsOnTheThermalSensitivity) {
+  const fs::path base = fs::temp_directory_path() / ("gyrofuse_thermal_checkout_" + std::to_string(::getpid()));
+  fs::remove_all(base);
+  fs::create_directories(base);
+  const auto spec = write("thermal.toml", "name = \"thermal\"\n[limits.thermal_sensitivity_dps_per_c]\nmax = 0.005\n"
+                                          "[limits.thermal_hysteresis_dps]\nmax = 1\n[limits.compensated_residual_dps]\nmax = 1\n");
+  const fs::path link = base / "tty", out = base / "run";
+  const pid_t emu = spawn({"emulate", "--pty", "--link", link, "--duration", "600", "--speed", "100", "--thermal", "ramp:15:45:4"});
+  const int code = wait_exit(spawn({"checkout", "--port", link, "--duration", "9", "--out", out, "--spec", spec}));
+  wait_exit(emu);
+  EXPECT_EQ(code, 1);
+  std::ifstream in(out / "report" / "summary.json");
+  const auto summary = nlohmann::json::parse(in);
+  ASSERT_EQ(summary["verdict"]["result"], "FAIL");
+  ASSERT_EQ(summary["verdict"]["reasons"].size(), 1u) << summary["verdict"].dump();
+  EXPECT_NE(summary["verdict"]["reasons"][0].get<std::string>().find("thermal_sensitivity_dps_per_c"), std::string::npos);
+  const double sensitivity = summary["metrics"]["thermal_sensitivity_dps_per_c"]["value"].get<double>();
+  EXPECT_GT(sensitivity, 0.005);
+  EXPECT_LT(sensitivity, 0.06);  // twice the datasheet's bound
+  EXPECT_TRUE(fs::exists(out / "report" / "thermal_bias_x.png"));
+}

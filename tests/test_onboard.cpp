@@ -88,3 +88,21 @@ TEST(Onboard, ATwoSidedBoardAnnouncesItsMountingAndIsRerunToTheBit) {
   EXPECT_NE(s["model"]["axes"]["x"]["sigma_dps"], s["model"]["axes"]["y"]["sigma_dps"]);
   for (const auto& c : s["mounting_checks"]) EXPECT_FALSE(c["disagrees"].get<bool>()) << c.dump();
 }
+
+// GIVEN a board through a temperature ramp whose firmware subtracts the chips' thermal model
+// before its float32 kf-sequential and announces it (housekeeping v3) WHEN reported THEN every
+// method fuses the compensated readings, and the on-board rerun, compensated the same way,
+// matches to the bit. A firmware that does not compensate is rerun without it, and matches too:
+// the report's own thermal fit never enters the on-board check.
+TEST(Onboard, AThermallyCompensatingFirmwareIsRerunToTheBit) {
+  for (const bool compensating : {true, false}) {
+    io::EmulatorOptions board = test::preset_board("l3g4200d-array", 120);
+    board.spec.thermal = io::parse_thermal_profile("ramp:10:40:15");
+    board.onboard_thermal = compensating;
+    const json s = report_of(board, compensating ? "thermal_firmware" : "plain_firmware");
+    EXPECT_EQ(s["onboard_vs_reference"]["samples"].get<int>(), 360);  // 120 frames x 3 axes
+    EXPECT_EQ(s["onboard_vs_reference"]["max"]["value"].get<double>(), 0.0) << compensating;
+    const std::string source = s["thermal"]["compensation"].get<std::string>();
+    EXPECT_NE(source.find(compensating ? "board housekeeping" : "the thermal fit to this capture"), std::string::npos) << source;
+  }
+}

@@ -100,8 +100,8 @@ std::vector<double> array_mean_x(const SimRun& r) {
 
 // GIVEN two thermal cycles from -20 to 60 degC at 4 degC/min (ramps up and down) of an array
 // with known c1 and c2 (and c3 = 0) WHEN fitted THEN c1 and c2 fall within the fit's stated
-// 2 sigma on at least 90 % of the channels (95 % expected; 104 and 103 of 108 measured), and
-// the BIC picks the true degree 2 on most of them (96 of 108 measured).
+// 2 sigma on at least 90 % of the channels (95 % expected; 101 and 100 of 108 measured), and
+// the BIC picks the true degree 2 on most of them (103 of 108 measured).
 TEST(Thermal, RampsUpAndDownRecoverTheCoefficientsWithinTheirStatedUncertainty) {
   int channels = 0, c1_within = 0, c2_within = 0, degree_two = 0;
   for (std::uint64_t seed = 1; seed <= 12; ++seed) {
@@ -127,8 +127,7 @@ TEST(Thermal, RampsUpAndDownRecoverTheCoefficientsWithinTheirStatedUncertainty) 
 }
 
 // GIVEN a single ramp WHEN fitted THEN the coefficients are close, but the fit warns that a
-// drift over time cannot be told from the slope (its 1-sigma is then optimistic: 87 of 108
-// c1 within 2 sigma measured, against 104 for the cycles above).
+// drift over time cannot be told from the slope, so that its 1-sigma is optimistic.
 TEST(Thermal, ASingleRampIsFittedWithAWarning) {
   const core::SimulationSpec spec = thermal_array("ramp:-20:60:2", 2700.0, 1);
   const core::ThermalFit f = fit(simulate(spec));
