@@ -72,51 +72,56 @@ unsigned parse_axes(const std::string& s, const std::string& where) {
 }
 }  // namespace
 
-void read_turntable_csv(const std::filesystem::path& path, core::MotionSegment& segment) {
+namespace {
+
+/// A whole field as one finite number.
+bool strict_number(std::string_view field, double& v) {
+  const auto [end, ec] = std::from_chars(field.data(), field.data() + field.size(), v);
+  return ec == std::errc() && end == field.data() + field.size() && std::isfinite(v);
+}
+
+/// A CSV of two columns under `header`, time increasing (the turntable and thermal profiles);
+/// errors name the file and the line, and `what` the profile.
+void read_time_table(const std::filesystem::path& path, const std::string& header, const char* what, std::vector<double>& t_s,
+                     std::vector<double>& values) {
   std::ifstream in(path);
   if (!in) throw_bad_input(fmt::format("{}: cannot open for reading", path.string()));
   std::string line;
   long line_no = 0;
-  bool header = false;
+  bool seen_header = false;
   while (std::getline(in, line)) {
     ++line_no;
     if (!line.empty() && line.back() == '\r') line.pop_back();
     if (line.empty()) continue;
-    if (!header) {
-      if (line != "t_s,rate_dps")
-        throw_bad_input(fmt::format("{}:{}: the turntable header must be t_s,rate_dps", path.string(), line_no));
-      header = true;
+    if (!seen_header) {
+      if (line != header) throw_bad_input(fmt::format("{}:{}: the {} header must be {}", path.string(), line_no, what, header));
+      seen_header = true;
       continue;
     }
     const size_t comma = line.find(',');
-    size_t used_t = 0, used_r = 0;
-    double t = 0, r = 0;
-    try {
-      t = std::stod(line.substr(0, comma), &used_t);
-      r = std::stod(line.substr(comma + 1), &used_r);
-    } catch (const std::exception&) {
-      used_t = 0;
-    }
-    if (comma == std::string::npos || used_t != comma || used_r != line.size() - comma - 1 || !std::isfinite(t) ||
-        !std::isfinite(r))
-      throw_bad_input(fmt::format("{}:{}: expected two numbers t_s,rate_dps", path.string(), line_no));
-    if (!segment.table_t_s.empty() && !(t > segment.table_t_s.back()))
-      throw_bad_input(fmt::format("{}:{}: t_s must increase", path.string(), line_no));
-    segment.table_t_s.push_back(t);
-    segment.table_rate_dps.push_back(r);
+    double t = 0.0, v = 0.0;
+    if (comma == std::string::npos || !strict_number(std::string_view(line).substr(0, comma), t) ||
+        !strict_number(std::string_view(line).substr(comma + 1), v))
+      throw_bad_input(fmt::format("{}:{}: expected two numbers {}", path.string(), line_no, header));
+    if (!t_s.empty() && !(t > t_s.back())) throw_bad_input(fmt::format("{}:{}: t_s must increase", path.string(), line_no));
+    t_s.push_back(t);
+    values.push_back(v);
   }
-  if (segment.table_t_s.size() < 2)
-    throw_bad_input(fmt::format("{}: a turntable profile needs at least 2 rows", path.string()));
+  if (t_s.size() < 2) throw_bad_input(fmt::format("{}: a {} needs at least 2 rows", path.string(), what));
+}
+
+}  // namespace
+
+void read_turntable_csv(const std::filesystem::path& path, core::MotionSegment& segment) {
+  read_time_table(path, "t_s,rate_dps", "turntable profile", segment.table_t_s, segment.table_rate_dps);
 }
 
 namespace {
 
-/// A number of a thermal programme: the whole field must be one finite number.
+/// A number of a thermal programme.
 double programme_number(std::string_view field, std::string_view text) {
   double v = 0.0;
-  const auto [end, ec] = std::from_chars(field.data(), field.data() + field.size(), v);
-  if (ec != std::errc() || end != field.data() + field.size() || !std::isfinite(v))
-    throw_bad_input(fmt::format("thermal profile '{}': '{}' is not a number", text, field));
+  if (!strict_number(field, v)) throw_bad_input(fmt::format("thermal profile '{}': '{}' is not a number", text, field));
   return v;
 }
 
@@ -256,32 +261,9 @@ core::SimulationSpec read_simulation_spec(const std::filesystem::path& path) {
 }
 
 core::ThermalProfile read_thermal_profile_csv(const std::filesystem::path& path) {
-  std::ifstream in(path);
-  if (!in) throw_bad_input(fmt::format("{}: cannot open the thermal profile for reading", path.string()));
   core::ThermalProfile p;
   p.kind = core::ThermalProfile::Kind::kTable;
-  std::string line;
-  long line_no = 0;
-  bool header = false;
-  while (std::getline(in, line)) {
-    ++line_no;
-    if (!line.empty() && line.back() == '\r') line.pop_back();
-    if (line.empty()) continue;
-    if (!header) {
-      if (line != "t_s,temp_c") throw_bad_input(fmt::format("{}:{}: the thermal profile header must be t_s,temp_c", path.string(), line_no));
-      header = true;
-      continue;
-    }
-    const size_t comma = line.find(',');
-    const std::string place = fmt::format("{}:{}", path.string(), line_no);
-    if (comma == std::string::npos) throw_bad_input(fmt::format("{}: expected two numbers t_s,temp_c", place));
-    const double t = programme_number(std::string_view(line).substr(0, comma), place);
-    const double c = programme_number(std::string_view(line).substr(comma + 1), place);
-    if (!p.table_t_s.empty() && !(t > p.table_t_s.back())) throw_bad_input(fmt::format("{}: t_s must increase", place));
-    p.table_t_s.push_back(t);
-    p.table_temp_c.push_back(c);
-  }
-  if (p.table_t_s.size() < 2) throw_bad_input(fmt::format("{}: a thermal profile needs at least 2 rows", path.string()));
+  read_time_table(path, "t_s,temp_c", "thermal profile", p.table_t_s, p.table_temp_c);
   return p;
 }
 

@@ -1,5 +1,5 @@
 // libFuzzer target: the simulation spec (assets/presets/*.json). A spec that reads has a
-// finite, positive rate and duration and finite motion.
+// finite, positive rate and duration, finite motion and finite thermal terms.
 #include "fuzz_file.hpp"
 #include "gyrofuse/serialio/model_json.hpp"
 
@@ -15,6 +15,10 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
       fuzz::require_finite(m.amplitude_dps);
       for (double v : m.table_rate_dps) fuzz::require_finite(v);
     }
+    fuzz::require_finite(s.thermal.temperature_c(0.0));
+    fuzz::require_finite(s.thermal.temperature_c(0.5 * s.duration_s));
+    for (const auto& g : s.gyros)
+      for (std::size_t c = 0; c < 3; ++c) fuzz::require_finite(g.thermal.bias_dps_per_c[c] + g.thermal.bias_dps_per_c2[c] + g.thermal.scale_ppm_per_c[c]);
   });
   return 0;
 }
