@@ -180,3 +180,35 @@ TEST_F(Render, FrontierPlacesEachMethodAtItsErrors) {
   EXPECT_LT(img.darkest_near(g.column_of(10.0), g.row_of(40.0)), 3 * 200);  // on the curve
   EXPECT_GT(img.darkest_near(g.column_of(2.0), g.row_of(500.0), 2), 600);  // top-left: empty
 }
+
+// GIVEN one gyro's binned rest averages and its fit with a 2-sigma band WHEN drawn THEN the
+// points sit at their temperature and bias in the gyro's colour, the fit passes through its
+// pixels, the band shades around it, and outside the band the plot is empty.
+TEST_F(Render, ThermalBiasPlacesThePointsTheFitAndItsBand) {
+  render::ThermalBiasGyro g;
+  g.temp_c = {10.0, 30.0};
+  g.bias_dps = {0.5, 0.2};
+  for (double t = 0.0; t <= 40.0; t += 1.0) {
+    g.fit_temp_c.push_back(t);
+    g.fit_dps.push_back(0.1 + 0.02 * t);
+    g.fit_lo_dps.push_back(0.05 + 0.02 * t);
+    g.fit_hi_dps.push_back(0.15 + 0.02 * t);
+  }
+  Figure f = render::thermal_bias_figure({g}, "x");
+  f.x_range = std::make_pair(0.0, 40.0);
+  f.y_range = std::make_pair(0.0, 1.0);
+  const auto geometry = renderer().render(f, out("thermal_bias.png"));
+  const auto img = test::read_png(out("thermal_bias.png"));
+  for (std::size_t k = 0; k < g.temp_c.size(); ++k) {
+    const auto* p = img.at(static_cast<int>(std::lround(geometry.column_of(g.temp_c[k]))),
+                           static_cast<int>(std::lround(geometry.row_of(g.bias_dps[k]))));
+    EXPECT_EQ(p[0], render::palette::kBlue.r) << k;
+    EXPECT_EQ(p[1], render::palette::kBlue.g) << k;
+    EXPECT_EQ(p[2], render::palette::kBlue.b) << k;
+  }
+  EXPECT_LT(img.darkest_near(geometry.column_of(25.0), geometry.row_of(0.6)), 3 * 200);  // on the fit
+  const auto* band = img.at(static_cast<int>(std::lround(geometry.column_of(35.0))), static_cast<int>(std::lround(geometry.row_of(0.84))));
+  EXPECT_LT(band[0], 250);  // shaded towards the gyro's blue, between the fit and the band's edge
+  EXPECT_GT(band[2], band[0]);
+  EXPECT_GT(img.darkest_near(geometry.column_of(5.0), geometry.row_of(0.9), 1), 600);  // far above: empty
+}

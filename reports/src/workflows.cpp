@@ -10,6 +10,7 @@
 #include "gyrofuse/core/simulator.hpp"
 #include "gyrofuse/reports/live.hpp"
 #include "gyrofuse/serialio/emulator.hpp"
+#include "gyrofuse/serialio/error.hpp"
 #include "gyrofuse/serialio/inputs.hpp"
 #include "gyrofuse/serialio/model_json.hpp"
 #include "gyrofuse/serialio/playback.hpp"
@@ -140,7 +141,11 @@ ReportRequest report_request(const ReportInputs& in) {
   }
   if (rq.model) {
     rq.samples.set_mounting(rq.model->mounting);
-    rq.samples.set_thermal(rq.model->thermal);
+    try {
+      rq.samples.set_thermal(rq.model->thermal);
+    } catch (const io::Error& e) {
+      io::throw_bad_input(fmt::format("{} with the model of {}: {}", in.input.string(), rq.model_source, e.what()));
+    }
   }
   detail::prepare_thermal(rq);
   rq.out_dir = in.out_dir;
