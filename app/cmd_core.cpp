@@ -287,7 +287,10 @@ void add_identify_command(CLI::App& app, Runner& run) {
       ->capture_default_str();
   add_csv_options(*c, o->csv);
   c->callback([o, &run] {
-    o->thermal_fit.lag_s = o->thermal_lag == "auto" ? -1.0 : parse_duration_s(o->thermal_lag, "--thermal-lag");
+    // 0 ignores the lag, which a duration may not be.
+    o->thermal_fit.lag_s = o->thermal_lag == "auto"                         ? -1.0
+                           : o->thermal_lag == "0" || o->thermal_lag == "0s" ? 0.0
+                                                                            : parse_duration_s(o->thermal_lag, "--thermal-lag");
     run = [o] {
       if (!o->mounting_model.empty()) o->identify.mounting = io::read_model(o->mounting_model).mounting;
       const core::IdentifiedModel id = io::identify_input(o->input, o->csv, o->identify, o->thermal ? &o->thermal_fit : nullptr);

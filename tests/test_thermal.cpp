@@ -16,6 +16,7 @@
 #include "gyrofuse/serialio/csv.hpp"
 #include "gyrofuse/serialio/decode_export.hpp"
 #include "gyrofuse/serialio/error.hpp"
+#include "gyrofuse/serialio/inputs.hpp"
 #include "gyrofuse/serialio/model_json.hpp"
 
 namespace fs = std::filesystem;
@@ -294,4 +295,26 @@ TEST(Thermal, ModelJsonRoundTripsTheThermalKeysAndNamesAWrongLength) {
   } catch (const io::Error& e) {
     EXPECT_NE(std::string(e.what()).find("'thermal': 'bias_dps_per_c'.y must list 3 gyros"), std::string::npos) << e.what();
   }
+}
+
+// GIVEN an array with a chip on the underside (mounting -y-x-z) through two cycles WHEN
+// identified with its mounting and --thermal THEN model.json's thermal coefficients are in the
+// board frame: the underside chip's board x is its -y, as the true model says.
+TEST(Thermal, IdentifyWritesBoardFrameCoefficientsForAnUndersideChip) {
+  core::SimulationSpec spec = thermal_array("cycle:-20:60:4:2", 4800.0, 2);
+  spec.gyros[2].mounting = *core::parse_mounting("-y-x-z");
+  const fs::path csv = scratch("underside.csv");
+  (void)io::write_simulation(spec, {csv, {}, {}, "test"});
+  const core::BoardModel truth = core::ArraySimulator(spec).true_model();
+  core::IdentifyOptions options;
+  options.mounting = truth.mounting;
+  const core::ThermalFitOptions thermal;
+  const core::IdentifiedModel id = io::identify_input(csv, {}, options, &thermal);
+  ASSERT_TRUE(id.thermal_fit);
+  for (size_t a = 0; a < 3; ++a)
+    for (size_t i = 0; i < 3; ++i) {
+      const double c1 = truth.thermal.coeff[a][i][0];
+      EXPECT_NEAR(id.model.thermal.coeff[a][i][0], c1, 0.05 * std::abs(c1) + 3e-4) << "axis " << a << " gyro " << i + 1;
+    }
+  EXPECT_EQ(truth.thermal.coeff[0][2][0], -spec.gyros[2].thermal.bias_dps_per_c[1]);  // board x reads chip -y
 }

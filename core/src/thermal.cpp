@@ -42,6 +42,19 @@ std::string validate(const ThermalModel& m, int gyros) {
   return err.str();
 }
 
+ThermalModel transformed(const ThermalModel& model, std::span<const Eigen::Matrix3d> frame) {
+  if (static_cast<int>(frame.size()) != model.gyro_count()) throw std::invalid_argument("thermal: one frame matrix per gyro is needed");
+  ThermalModel out = model;
+  for (size_t i = 0; i < frame.size(); ++i)
+    for (size_t a = 0; a < 3; ++a)
+      for (size_t k = 0; k < kMaxThermalDegree; ++k) {
+        double c = 0.0;
+        for (size_t b = 0; b < 3; ++b) c += frame[i](static_cast<Eigen::Index>(a), static_cast<Eigen::Index>(b)) * model.coeff[b][i][k];
+        out.coeff[a][i][k] = c;
+      }
+  return out;
+}
+
 double thermal_bias_dps(const ThermalModel& m, int axis, int gyro, double element_temp_c) {
   const auto& c = m.coeff[static_cast<size_t>(axis)][static_cast<size_t>(gyro)];
   const double x = element_temp_c - m.reference_c;

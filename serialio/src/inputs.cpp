@@ -2,6 +2,7 @@
 
 #include <fmt/format.h>
 
+#include <Eigen/LU>
 #include <array>
 #include <fstream>
 #include <memory>
@@ -97,17 +98,44 @@ std::string capture_start_utc(const std::filesystem::path& dir) {
 
 namespace {
 
-/// Fits the thermal model on the rests and subtracts it from `axes`.
+/// Each gyro's mounting, the identity for an aligned array.
+std::vector<Eigen::Matrix3d> mounting_or_identity(const std::vector<core::Mounting>& mounting, int gyros) {
+  return mounting.empty() ? std::vector<Eigen::Matrix3d>(static_cast<size_t>(gyros), Eigen::Matrix3d::Identity()) : mounting;
+}
+
+/// The chip-frame axes turned into the board frame of `mounting`, sample-major per axis.
+std::vector<std::vector<double>> board_axes(const std::vector<std::vector<double>>& chip, const std::vector<Eigen::Matrix3d>& mounting) {
+  const size_t n = mounting.size(), samples = chip.front().size() / n;
+  std::vector<std::vector<double>> board(3, std::vector<double>(samples * n));
+  for (size_t k = 0; k < samples; ++k)
+    for (size_t i = 0; i < n; ++i)
+      for (int a = 0; a < 3; ++a)
+        board[static_cast<size_t>(a)][k * n + i] = core::board_axis(mounting[i], a, [&](int c) { return chip[static_cast<size_t>(c)][k * n + i]; });
+  return board;
+}
+
+/// Fits the thermal model on the rests in the board frame of the given mounting, and subtracts
+/// it from the chip-frame `axes` (identify_model turns them itself). Returns the fit and, in
+/// `chip_model`, the model in chip axes.
 core::ThermalFit fit_and_compensate(const GyroTable& table, const GyroTable::Grid& grid, double period_s,
                                     std::vector<std::vector<double>>& axes, const core::ThermalFitOptions& options,
-                                    const std::string& input) {
+                                    const std::vector<core::Mounting>& given, const std::string& input, core::ThermalModel& chip_model) {
   if (!table.has_temperature)
     throw_bad_input(fmt::format("{}: no temperature columns (temp_c_1..temp_c_{}) to fit a thermal model to", input, table.gyros));
   if (table.axes != 3) throw_bad_input(fmt::format("{}: a thermal fit needs 3 axes per gyro", input));
   const std::vector<double> temps = table.gridded_temperatures(grid);
-  const std::array<std::span<const double>, 3> rates = {axes[0], axes[1], axes[2]};
-  core::ThermalFit fit = core::fit_thermal(temps, rates, core::rests_of_all_axes(axes, table.gyros, period_s), period_s, table.gyros, options);
-  core::compensate_thermal(fit.model, temps, {axes[0], axes[1], axes[2]}, period_s, table.gyros);
+  const std::vector<Eigen::Matrix3d> mounting = mounting_or_identity(given, table.gyros);
+  const std::vector<std::vector<double>> board = board_axes(axes, mounting);
+  const std::array<std::span<const double>, 3> rates = {board[0], board[1], board[2]};
+  core::ThermalFit fit = core::fit_thermal(temps, rates, core::rests_of_all_axes(board, table.gyros, period_s), period_s, table.gyros, options);
+  std::vector<Eigen::Matrix3d> to_chip;
+  for (const Eigen::Matrix3d& m : mounting) {
+    const Eigen::FullPivLU<Eigen::Matrix3d> lu(m);
+    if (!lu.isInvertible()) throw_bad_input(fmt::format("{}: a gyro's mounting is singular", input));
+    to_chip.push_back(lu.inverse());
+  }
+  chip_model = core::transformed(fit.model, to_chip);
+  core::compensate_thermal(chip_model, temps, {axes[0], axes[1], axes[2]}, period_s, table.gyros);
   return fit;
 }
 
@@ -123,9 +151,12 @@ core::IdentifiedModel identify_input(const std::filesystem::path& input, const C
   for (int a = 0; a < table.axes; ++a) axes.push_back(table.gridded_axis(a, grid));
   try {
     std::optional<core::ThermalFit> fit;
-    if (thermal) fit = fit_and_compensate(table, grid, period, axes, *thermal, input.string());
+    core::ThermalModel chip_model;
+    if (thermal) fit = fit_and_compensate(table, grid, period, axes, *thermal, options.mounting, input.string(), chip_model);
     core::IdentifiedModel id = core::identify_model(axes, table.gyros, period, options);
     if (fit) {
+      // Into the board frame of the mounting identify settled on (--detect-mounting may change it).
+      fit->model = core::transformed(chip_model, mounting_or_identity(id.model.mounting, table.gyros));
       id.model.thermal = fit->model;
       id.thermal_fit = std::move(fit);
     }

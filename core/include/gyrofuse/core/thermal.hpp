@@ -32,6 +32,11 @@ struct ThermalModel {
 /// Empty when usable for `gyros` gyros, else a message naming the key.
 [[nodiscard]] std::string validate(const ThermalModel& model, int gyros);
 
+/// The same model in another frame: gyro i's coefficients of axis a become
+/// sum_b frame[i](a, b) c_b, for each power; the lags stay. With a mounting M this is chip to
+/// board frame, and with its inverse board to chip.
+[[nodiscard]] ThermalModel transformed(const ThermalModel& model, std::span<const Eigen::Matrix3d> frame);
+
 /// b(T_e) - b(T0) of board axis `axis` of gyro `gyro`, in dps.
 [[nodiscard]] double thermal_bias_dps(const ThermalModel& model, int axis, int gyro, double element_temp_c);
 
