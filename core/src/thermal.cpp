@@ -117,26 +117,26 @@ std::pair<double, double> ThermalChannelFit::predict(double temp_c, double refer
   return {mean, std::sqrt(std::max(0.0, (g.transpose() * cov * g)(0, 0)))};
 }
 
-double ThermalFit::max_sensitivity_dps_per_c() const {
+namespace {
+/// The largest of a value over the fitted gyros' axes; 0 when none was fitted.
+template <typename Get>
+double largest_over_fitted(const std::vector<ThermalGyroFit>& gyros, Get get) {
   double v = 0.0;
-  for (const auto& g : gyro)
+  for (const auto& g : gyros)
     if (g.fitted)
-      for (const auto& a : g.axis) v = std::max(v, a.sensitivity_dps_per_c);
+      for (const auto& a : g.axis) v = std::max(v, get(a));
   return v;
+}
+}  // namespace
+
+double ThermalFit::max_sensitivity_dps_per_c() const {
+  return largest_over_fitted(gyro, [](const ThermalChannelFit& a) { return a.sensitivity_dps_per_c; });
 }
 double ThermalFit::max_hysteresis_dps() const {
-  double v = 0.0;
-  for (const auto& g : gyro)
-    if (g.fitted)
-      for (const auto& a : g.axis) v = std::max(v, std::abs(a.hysteresis_dps));
-  return v;
+  return largest_over_fitted(gyro, [](const ThermalChannelFit& a) { return std::abs(a.hysteresis_dps); });
 }
 double ThermalFit::max_residual_dps() const {
-  double v = 0.0;
-  for (const auto& g : gyro)
-    if (g.fitted)
-      for (const auto& a : g.axis) v = std::max(v, a.residual_rms_dps);
-  return v;
+  return largest_over_fitted(gyro, [](const ThermalChannelFit& a) { return a.residual_rms_dps; });
 }
 
 namespace {
