@@ -13,6 +13,7 @@
 #include "gyrofuse/reports/report.hpp"
 #include "gyrofuse/reports/statistics.hpp"
 #include "gyrofuse/serialio/error.hpp"
+#include "gyrofuse/serialio/sample_grid.hpp"
 #include "model_data.hpp"
 
 using namespace gyrofuse;
@@ -235,4 +236,36 @@ TEST(ReportStats, ClockStatsDescribeTheIntervalsAsTheyArrived) {
   EXPECT_NEAR(c.std_s, std::sqrt(var), 1e-15);
   EXPECT_EQ(c.gaps, 1u);  // over 1.5 x the median period of 10.5 ms
   EXPECT_TRUE(std::isnan(reports::clock_stats(std::vector<double>{1.0}).mean_s));
+}
+
+namespace {
+
+/// Two samples of `gyros` three-axis gyros, `span_s` apart.
+io::GyroTable two_samples(int gyros, double span_s) {
+  io::GyroTable t;
+  t.gyros = gyros;
+  t.axes = 3;
+  t.t_s = {0.0, span_s};
+  t.rate_dps.assign(2 * t.row_width(), 0.5);
+  return t;
+}
+
+}  // namespace
+
+// GIVEN two samples 590 s apart WHEN gridded at 100 Hz THEN the 10 min gap allowance takes them
+// (59,001 slots); GIVEN two samples 89 s apart with a period of 1 us (found by fuzzing a
+// capture: 8.9e7 slots, 4.3 GB of doubles for 2 gyros) THEN the grid is refused before it is
+// allocated, with a message naming the span and the period.
+TEST(SampleGrid, AGapIsAllowedWithinAValueBudgetAndAnAbsurdPeriodIsRefused) {
+  const io::SampleGrid ok = io::SampleGrid::from_table(two_samples(6, 590.0), 0.01);
+  EXPECT_EQ(ok.slots(), 59001u);
+  EXPECT_EQ(ok.samples(), 2u);
+  try {
+    (void)io::SampleGrid::from_table(two_samples(2, 89.0), 1e-6);
+    ADD_FAILURE() << "a grid of 8.9e7 slots was allocated for 2 samples";
+  } catch (const io::Error& e) {
+    EXPECT_EQ(e.kind(), io::ErrorKind::kBadInput);
+    EXPECT_NE(std::string(e.what()).find("the samples span 89 s (89000001 slots of 1e-06 s) but only 2 arrived"), std::string::npos)
+        << e.what();
+  }
 }

@@ -14,15 +14,20 @@ namespace {
 
 constexpr double kNan = std::numeric_limits<double>::quiet_NaN();
 
+/// Gaps in a grid beyond its 75 % share cost at most this many values (256 MiB as doubles).
+constexpr double kGapValueBudget = 33554432.0;
+
 /// Slots for a span of t_first..t_last at dt; refuses a grid that would be mostly empty (a
-/// board clock that jumped, a mistyped time column), which would cost memory for nothing.
-size_t slot_count(double t_first, double t_last, double dt, size_t samples, const std::string& what) {
+/// board clock that jumped, a mistyped time column, an absurd period), which would cost memory
+/// for nothing: 75 % gaps are allowed, or 10 min of them within kGapValueBudget.
+size_t slot_count(double t_first, double t_last, double dt, size_t samples, size_t values_per_slot, const std::string& what) {
   const double span = std::max(0.0, t_last - t_first);
   const double slots = std::round(span / dt) + 1.0;
-  const double allowed = 4.0 * static_cast<double>(samples) + 600.0 / dt;  // 75 % gaps, or 10 min of them
+  const double gap_slots = std::min(600.0 / dt, kGapValueBudget / static_cast<double>(values_per_slot));
+  const double allowed = 4.0 * static_cast<double>(samples) + gap_slots;
   if (!(slots <= allowed))
     throw Error(ErrorKind::kBadInput, fmt::format("{}: the samples span {:.6g} s ({:.0f} slots of {} s) but only {} arrived: "
-                                                  "the time jumps (a board clock reset?)",
+                                                  "the time jumps (a board clock reset?) or the period is wrong",
                                                   what, span, slots, dt, samples));
   return static_cast<size_t>(slots);
 }
@@ -44,7 +49,7 @@ SampleGrid SampleGrid::from_table(const GyroTable& table, double dt_s) {
   g.axes_ = table.axes;
   g.t0_s_ = table.t_s.front();
   g.dt_s_ = dt_s;
-  g.allocate(slot_count(table.t_s.front(), table.t_s.back(), dt_s, table.samples(), "table"), false);
+  g.allocate(slot_count(table.t_s.front(), table.t_s.back(), dt_s, table.samples(), table.row_width(), "table"), false);
   g.has_onboard_ = table.has_onboard;
   const size_t per_slot = static_cast<size_t>(g.axes_) * static_cast<size_t>(g.gyros_);
   long long last = -1;
@@ -105,7 +110,7 @@ SampleGrid SampleGrid::from_capture(const std::filesystem::path& dir, DecodedCap
   g.has_onboard_ = true;
   g.lsb_dps_ = static_cast<double>(lsb);
   const size_t arrived = kept + layout.samples_out_of_order;
-  g.allocate(slot_count(t_first, t_last, g.dt_s_, arrived, dir.string()), one_lsb);
+  g.allocate(slot_count(t_first, t_last, g.dt_s_, arrived, static_cast<size_t>(3 * n), dir.string()), one_lsb);
 
   // Pass 2: the samples, each into its slot; one that rounds onto a slot already taken is dropped.
   const size_t nn = static_cast<size_t>(n);

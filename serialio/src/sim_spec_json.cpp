@@ -118,6 +118,17 @@ void read_turntable_csv(const std::filesystem::path& path, core::MotionSegment& 
 
 namespace {
 
+/// Runs `read` on something the spec names (a profile, a CSV beside it); an error in it is
+/// put after `where`, the spec file and key, so that the message names both.
+template <typename Read>
+void named_by_spec(const std::string& where, Read read) {
+  try {
+    read();
+  } catch (const Error& e) {
+    throw Error(e.kind(), fmt::format("{}: {}", where, e.what()));
+  }
+}
+
 /// A number of a thermal programme.
 double programme_number(std::string_view field, std::string_view text) {
   double v = 0.0;
@@ -156,7 +167,7 @@ void read_spec_thermal(const json& t, const std::string& where, const std::files
   if (!profile.empty()) {
     std::filesystem::path csv(profile);
     if (profile.find(':') == std::string::npos && csv.is_relative()) profile = (spec_path.parent_path() / csv).string();
-    s.thermal = parse_thermal_profile(profile);
+    named_by_spec(where + ".profile", [&] { s.thermal = parse_thermal_profile(profile); });
   }
   get(t, "reference_c", s.thermal_reference_c, where);
   get(t, "temperature_noise_c", s.temperature_noise_c, where);
@@ -223,7 +234,7 @@ core::MotionSegment read_motion(const json& m, const std::string& where, const s
     if (table.empty()) throw_bad_input(fmt::format("{}: kind table needs table_csv", where));
     std::filesystem::path tp(table);
     if (tp.is_relative()) tp = spec_path.parent_path() / tp;
-    read_turntable_csv(tp, seg);
+    named_by_spec(where + ".table_csv", [&] { read_turntable_csv(tp, seg); });
   }
   return seg;
 }
