@@ -32,7 +32,8 @@ add_executable(gyrofuse_tests
   test_board.cpp
   test_smoother.cpp
   test_kalibr.cpp
-  test_thermal.cpp)
+  test_thermal.cpp
+  test_sim_spec.cpp)
 find_package(PNG REQUIRED)
 find_package(nlohmann_json 3.10 REQUIRED)
 find_package(fmt REQUIRED)

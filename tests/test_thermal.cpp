@@ -297,28 +297,6 @@ TEST(Thermal, ModelJsonRoundTripsTheThermalKeysAndNamesAWrongLength) {
   }
 }
 
-// GIVEN a simulation spec whose thermal profile is malformed, or whose turntable CSV is missing,
-// WHEN read THEN the error names the spec file and the key as well as the profile or the CSV
-// (found by fuzzing: the profile's error named only its text).
-TEST(Thermal, ASpecNamesItselfAndTheKeyWhenAProfileOrFileItNamesIsBad) {
-  const fs::path spec = scratch("spec.json");
-  const std::string gyro = R"("gyros": [{"arw_deg_per_sqrt_h": 3.3}])";
-  const std::vector<std::pair<std::string, std::string>> cases = {
-      {R"("thermal": {"profile": "cy&le:-10:50:60:2"})", ": thermal.profile: thermal profile 'cy&le:-10:50:60:2': expected soak:T"},
-      {R"("motion": [{"kind": "table", "table_csv": "no_such_table.csv"}])", ": motion[0].table_csv: "},
-      {R"("thermal": {"profile": "no_such_profile.csv"})", ": thermal.profile: "}};
-  for (const auto& [key, expected] : cases) {
-    std::ofstream(spec) << "{\"rate_hz\": 10, \"duration_s\": 30, " << key << ", " << gyro << "}";
-    try {
-      (void)io::read_simulation_spec(spec);
-      ADD_FAILURE() << key << " was accepted";
-    } catch (const io::Error& e) {
-      EXPECT_EQ(e.kind(), io::ErrorKind::kBadInput);
-      EXPECT_EQ(std::string(e.what()).rfind(spec.string() + expected, 0), 0u) << e.what();
-    }
-  }
-}
-
 // GIVEN an array with a chip on the underside (mounting -y-x-z) through two cycles WHEN
 // identified with its mounting and --thermal THEN model.json's thermal coefficients are in the
 // board frame: the underside chip's board x is its -y, as the true model says.

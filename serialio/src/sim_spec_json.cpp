@@ -2,10 +2,13 @@
 
 #include <charconv>
 #include <cmath>
+#include <cstdint>
 #include <fstream>
+#include <limits>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <set>
+#include <type_traits>
 
 #include "gyrofuse/serialio/csv.hpp"
 #include "gyrofuse/serialio/error.hpp"
@@ -24,9 +27,23 @@ void check_keys(const json& j, const std::set<std::string>& allowed, const std::
     if (!allowed.contains(key)) throw_bad_input(fmt::format("{}: unknown key '{}'", where, key));
 }
 
+/// Whether `v` is a JSON integer within T's range (a float such as 3e122 would convert with
+/// undefined behaviour).
+template <typename T>
+bool integer_fits(const json& v) {
+  if (v.is_number_unsigned()) return v.get<std::uint64_t>() <= static_cast<std::uint64_t>(std::numeric_limits<T>::max());
+  if (v.is_number_integer()) return std::is_signed_v<T> && v.get<std::int64_t>() >= static_cast<std::int64_t>(std::numeric_limits<T>::min());
+  return false;
+}
+
 template <typename T>
 void get(const json& j, const char* key, T& out, const std::string& where) {
   if (!j.contains(key)) return;
+  if constexpr (std::is_integral_v<T> && !std::is_same_v<T, bool>) {
+    if (!integer_fits<T>(j.at(key)))
+      throw_bad_input(fmt::format("{}: '{}' must be a whole number in {}..{}", where, key, std::numeric_limits<T>::min(),
+                                  std::numeric_limits<T>::max()));
+  }
   try {
     out = j.at(key).get<T>();
   } catch (const json::exception&) {
