@@ -3,8 +3,10 @@
 
 #include <filesystem>
 #include <fstream>
+#include <limits>
 
 #include "gyrofuse/serialio/archive.hpp"
+#include "gyrofuse/serialio/capture.hpp"
 #include "gyrofuse/serialio/error.hpp"
 
 using namespace gyrofuse;
@@ -19,6 +21,29 @@ std::vector<std::uint8_t> bytes_of(int k, size_t n) {
   std::vector<std::uint8_t> v(n);
   for (size_t i = 0; i < n; ++i) v[i] = static_cast<std::uint8_t>(i * 31 + static_cast<size_t>(k));
   return v;
+}
+
+/// CRC-32 (ISO-HDLC, reflected 0xEDB88320) bit by bit: independent of the writer's zlib.
+std::uint32_t crc32_bitwise(const std::vector<std::uint8_t>& bytes) {
+  std::uint32_t c = 0xFFFFFFFFu;
+  for (std::uint8_t b : bytes) {
+    c ^= b;
+    for (int k = 0; k < 8; ++k) c = (c >> 1) ^ (0xEDB88320u & (0u - (c & 1u)));
+  }
+  return ~c;
+}
+
+/// Rewrites the mono_ns of the record at `offset` (payload of `len` bytes) and its CRC.
+void set_mono_ns(const std::filesystem::path& p, std::streamoff offset, size_t len, std::int64_t mono_ns) {
+  std::fstream f(p, std::ios::in | std::ios::out | std::ios::binary);
+  std::vector<std::uint8_t> rec(28 + len);
+  f.seekg(offset);
+  f.read(reinterpret_cast<char*>(rec.data()), static_cast<std::streamsize>(rec.size()));
+  for (int i = 0; i < 8; ++i) rec[12 + static_cast<size_t>(i)] = static_cast<std::uint8_t>(static_cast<std::uint64_t>(mono_ns) >> (8 * i));
+  const std::uint32_t crc = crc32_bitwise(rec);
+  for (int i = 0; i < 4; ++i) rec.push_back(static_cast<std::uint8_t>(crc >> (8 * i)));
+  f.seekp(offset);
+  f.write(reinterpret_cast<const char*>(rec.data()), static_cast<std::streamsize>(rec.size()));
 }
 }  // namespace
 
@@ -101,4 +126,24 @@ TEST(Archive, AppendingContinuesAnExistingArchive) {
   int records = 0;
   (void)io::read_archive(p, [&](const io::ArchiveRecord&) { ++records; });
   EXPECT_EQ(records, 2);
+}
+
+// GIVEN a damaged archive whose two records carry receive times at the ends of the int64 range
+// (found by fuzzing: their difference overflowed) WHEN its capture is scanned THEN the timeline
+// gives the second record 2^64 - 6 ns after the first, with no overflow.
+TEST(Archive, ReceiveTimesAtTheEndsOfTheirRangeGiveAFiniteTimeline) {
+  const auto dir = std::filesystem::temp_directory_path() / "gyrofuse_archive_extreme_times";
+  std::filesystem::remove_all(dir);
+  std::filesystem::create_directories(dir);
+  const auto p = dir / io::kArchiveName;
+  {
+    io::ArchiveWriter w(p);
+    for (int k = 0; k < 2; ++k) ASSERT_TRUE(w.data(bytes_of(k, 16)));
+  }
+  set_mono_ns(p, 16, 16, std::numeric_limits<std::int64_t>::min() + 5);
+  set_mono_ns(p, 16 + 28 + 16 + 4, 16, std::numeric_limits<std::int64_t>::max());
+  const io::DecodedCapture d = io::scan_capture(dir, [](const io::ScienceFrame&) {});
+  ASSERT_EQ(d.timeline.t_s.size(), 2u);
+  EXPECT_EQ(d.timeline.t_s[0], 0.0);
+  EXPECT_DOUBLE_EQ(d.timeline.t_s[1], 18446744073.709551610);
 }

@@ -5,6 +5,7 @@
 #include <chrono>
 #include <cmath>
 #include <fstream>
+#include <limits>
 #include <nlohmann/json.hpp>
 #include <thread>
 
@@ -211,6 +212,14 @@ void Recorder::finish() {
   report(true);
 }
 
+/// t_ns - t0_ns in s: exact for every archive a writer made; a damaged archive may hold any
+/// int64, whose difference would overflow, so those are subtracted as doubles.
+double elapsed_s(std::int64_t t_ns, std::int64_t t0_ns) {
+  constexpr std::int64_t kMin = std::numeric_limits<std::int64_t>::min(), kMax = std::numeric_limits<std::int64_t>::max();
+  const bool fits = t0_ns >= 0 ? t_ns >= kMin + t0_ns : t_ns <= kMax + t0_ns;
+  return fits ? static_cast<double>(t_ns - t0_ns) * 1e-9 : (static_cast<double>(t_ns) - static_cast<double>(t0_ns)) * 1e-9;
+}
+
 nlohmann::json start_meta(const CaptureOptions& o) {
   return {{"tool", "gyrofuse"}, {"tool_version", o.tool_version}, {"port", o.source ? o.source->name() : ""},
           {"link", o.source ? o.source->settings() : nlohmann::json()}, {"start_utc", utc_now()}, {"board", nullptr}};
@@ -249,7 +258,7 @@ DecodedCapture scan_capture(const std::filesystem::path& dir, const std::functio
   std::optional<std::int64_t> t0;
   out.archive = read_archive(archive_path, [&](const ArchiveRecord& r) {
     if (!t0) t0 = r.mono_ns;
-    const double t = static_cast<double>(r.mono_ns - *t0) * 1e-9;
+    const double t = elapsed_s(r.mono_ns, *t0);
     if (r.type == RecordType::kData) {
       decoder.push(r.payload);
       const LinkStats& s = decoder.stats();
