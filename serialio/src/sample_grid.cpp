@@ -15,7 +15,7 @@ namespace {
 constexpr double kNan = std::numeric_limits<double>::quiet_NaN();
 
 /// Gaps in a grid beyond its 75 % share cost at most this many values (256 MiB as doubles).
-constexpr double kGapValueBudget = 33554432.0;
+constexpr double kGapValueBudget = 1 << 25;
 
 /// Slots for a span of t_first..t_last at dt; refuses a grid that would be mostly empty (a
 /// board clock that jumped, a mistyped time column, an absurd period), which would cost memory
