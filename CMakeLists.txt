@@ -4,7 +4,7 @@ project(gyrofuse VERSION 0.1.0 DESCRIPTION "Ground-support tool for MEMS gyrosco
 
 option(GYROFUSE_BUILD_TESTS "Build the GoogleTest suite" OFF)
 option(GYROFUSE_BUILD_BENCHMARKS "Build the Google Benchmark programs in tests/bench" OFF)
-option(GYROFUSE_BUILD_FUZZ "Build only core, serialio and the libFuzzer target, with ASan and UBSan (clang)" OFF)
+option(GYROFUSE_BUILD_FUZZ "Build only core, serialio, the verdict library and the libFuzzer targets, with ASan and UBSan (clang)" OFF)
 set(GYROFUSE_FUZZ_SECONDS 60 CACHE STRING "Time the fuzz test runs, in seconds")
 
 list(APPEND CMAKE_MODULE_PATH "${CMAKE_CURRENT_SOURCE_DIR}/cmake")
@@ -19,6 +19,7 @@ find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 add_subdirectory(core)
 add_subdirectory(serialio)
 if(GYROFUSE_BUILD_FUZZ)
+  add_subdirectory(reports/verdict)
   enable_testing()
   add_subdirectory(tests/fuzz)
   return()

@@ -6,10 +6,11 @@ add_executable(gyrofuse
   main.cpp
   inputs.cpp
   cmd_core.cpp
+  cmd_calibrate.cpp
   cmd_report.cpp
   cmd_link.cpp
   cmd_nightly.cpp)
-target_link_libraries(gyrofuse PRIVATE gyrofuse::core gyrofuse::serialio gyrofuse::reports CLI11::CLI11 fmt::fmt nlohmann_json::nlohmann_json util)
+target_link_libraries(gyrofuse PRIVATE gyrofuse::core gyrofuse::link gyrofuse::formats gyrofuse::emulator gyrofuse::pipeline gyrofuse::reports CLI11::CLI11 fmt::fmt nlohmann_json::nlohmann_json util)
 target_compile_definitions(gyrofuse PRIVATE
   GYROFUSE_VERSION="${PROJECT_VERSION}"
   GYROFUSE_ASSETS_DIR="${PROJECT_SOURCE_DIR}/assets")

@@ -9,26 +9,46 @@
 #include <atomic>
 #include <optional>
 
-#include "gyrofuse/serialio/csv.hpp"
-#include "gyrofuse/serialio/capture.hpp"
-#include "gyrofuse/serialio/emulator.hpp"
+#include "gyrofuse/base/error.hpp"
+#include "gyrofuse/emulator/emulator.hpp"
+#include "gyrofuse/formats/csv.hpp"
+#include "gyrofuse/link/capture.hpp"
 #include "gyrofuse/reports/workflows.hpp"
 
 namespace gyrofuse::app {
 
 /// Documented exit codes (README, "Exit codes").
-enum ExitCode : int { kOk = 0, kVerdictFail = 1, kUsage = 2, kBadInput = 3, kLinkError = 4 };
+enum ExitCode : int {
+  kOk = 0,
+  kVerdictFail = 1,
+  kUsage = 2,
+  kBadInput = 3,
+  kLinkError = 4,
+  kEnvironment = 5,
+  kInternal = 70,  ///< EX_SOFTWARE of sysexits.h
+};
+
+/// The exit code of an error of this kind (README.md, "Exit codes").
+[[nodiscard]] constexpr int exit_code(ErrorKind kind) {
+  switch (kind) {
+    case ErrorKind::kBadInput: return kBadInput;
+    case ErrorKind::kLink: return kLinkError;
+    case ErrorKind::kEnvironment: return kEnvironment;
+  }
+  return kInternal;
+}
 
 /// A subcommand's body; it returns the exit code. Errors are thrown and mapped in main().
 using Runner = std::function<int()>;
 
 void add_core_commands(CLI::App& app, Runner& run);
+void add_calibrate_command(CLI::App& app, Runner& run);
 void add_report_commands(CLI::App& app, Runner& run);
 void add_link_commands(CLI::App& app, Runner& run);
 void add_nightly_command(CLI::App& app, Runner& run);
 
 /// --delimiter for the commands that read a generic CSV.
-void add_csv_options(CLI::App& command, io::CsvReadOptions& options);
+void add_csv_options(CLI::App& command, formats::CsvReadOptions& options);
 
 /// "90", "90s", "15m", "2h" -> seconds; throws CLI::ValidationError naming the option.
 [[nodiscard]] double parse_duration_s(const std::string& text, const std::string& option);
@@ -52,7 +72,7 @@ struct EmulateSettings {
   bool onboard_steady = false;
   std::string thermal;           ///< thermal profile (docs/thermal.md); empty: the preset's
   bool onboard_thermal = false;  ///< the firmware compensates temperature
-  io::Faults faults;
+  emulator::Faults faults;
   std::vector<std::string> pauses, disconnects;
 };
 /// --port, --usb and --baud, shared by capture and checkout.
@@ -64,13 +84,13 @@ void add_link_options(CLI::App& command, LinkOptions& options);
 /// Exactly one of --port and --usb, and a well-formed VID:PID[:SERIAL].
 void check_link_options(const LinkOptions& options);
 /// The serial or libusb source the options name.
-[[nodiscard]] std::shared_ptr<io::LinkSource> link_source(const LinkOptions& options);
+[[nodiscard]] std::shared_ptr<link::LinkSource> link_source(const LinkOptions& options);
 
 /// Capture options with a live status line on stderr that stop on SIGINT/SIGTERM.
-[[nodiscard]] io::CaptureOptions capture_options_cli();
+[[nodiscard]] link::CaptureOptions capture_options_cli();
 /// "captured ... bytes, ... frames -> DIR" after a capture; kLinkError, with the cause, when
 /// bytes were not stored (--keep-going through a full disk), else kOk.
-int print_capture_summary(const io::CaptureResult& result, const std::filesystem::path& out_dir);
+int print_capture_summary(const link::CaptureResult& result, const std::filesystem::path& out_dir);
 
 /// --live DIR and --live-interval S of capture and checkout; nullopt without a directory.
 [[nodiscard]] std::optional<reports::LiveOptions> live_options(const std::string& dir, double interval_s);

@@ -8,24 +8,25 @@
 #include "gyrofuse/core/fusion.hpp"
 #include "gyrofuse/core/simulator.hpp"
 #include "gyrofuse/reports/allan_report.hpp"
-#include "gyrofuse/serialio/error.hpp"
-#include "gyrofuse/serialio/fuse_file.hpp"
-#include "gyrofuse/serialio/inputs.hpp"
-#include "gyrofuse/serialio/kalibr.hpp"
-#include "gyrofuse/serialio/model_json.hpp"
+#include "gyrofuse/base/error.hpp"
+#include "gyrofuse/pipeline/fuse_file.hpp"
+#include "gyrofuse/pipeline/inputs.hpp"
+#include "gyrofuse/formats/kalibr.hpp"
+#include "gyrofuse/formats/model_json.hpp"
 
 namespace gyrofuse::app {
 
 namespace {
 
 struct SimulateOptions {
-  std::string preset = "l3g4200d-array", out, truth, model_out, duration, motion, turntable, axes, thermal;
+  std::string preset = "l3g4200d-array", out, truth, model_out, calibration_out, duration, motion, turntable, axes, thermal;
   std::optional<std::uint64_t> seed;
   std::optional<double> rate_hz, amplitude_dps, frequency_hz, end_frequency_hz, latitude_deg;
 };
 
 core::MotionKind motion_kind(const std::string& s) {
   if (s.starts_with("positions")) return core::MotionKind::kPositions;
+  if (s.starts_with("turns")) return core::MotionKind::kTurns;
   if (s == "static") return core::MotionKind::kStatic;
   if (s == "steps") return core::MotionKind::kSteps;
   if (s == "sine") return core::MotionKind::kSine;
@@ -57,6 +58,31 @@ void parse_positions(const std::string& text, core::MotionSegment& seg) {
   if (part.size() == 4) seg.turn_s = parse_duration_s(part[3], "--motion positions TURN");
 }
 
+/// "turns:ANGLE[:COUNT]": COUNT hand turns (24 by default) of exactly ANGLE degrees between rests
+/// of 15 s (long enough for identify's 10 s rests), 2 s each, about the axes in turn, each one way
+/// and then back.
+void parse_turns(const std::string& text, core::MotionSegment& seg) {
+  const std::size_t colon = text.find(':', 6);
+  const std::string angle = text.size() > 6 ? text.substr(6, colon == std::string::npos ? std::string::npos : colon - 6) : "";
+  const std::string count = colon == std::string::npos ? "24" : text.substr(colon + 1);
+  std::size_t used_angle = 0, used_count = 0;
+  double deg = 0.0;
+  int turns = 0;
+  try {
+    deg = std::stod(angle, &used_angle);
+    turns = std::stoi(count, &used_count);
+  } catch (const std::exception&) {
+    used_angle = 0;
+  }
+  if (text.size() < 7 || text[5] != ':' || used_angle != angle.size() || used_count != count.size() || !(std::abs(deg) > 0.0 && std::abs(deg) <= 360.0) ||
+      turns < 1 || turns > 10000)
+    throw CLI::ValidationError("--motion", "turns takes turns:ANGLE[:COUNT], ANGLE in (0, 360] deg and COUNT 1..10000, e.g. turns:90:24");
+  seg.turn_deg = deg;
+  seg.poses = turns + 1;
+  seg.dwell_s = 15.0;
+  seg.turn_s = 2.0;
+}
+
 /// --motion and its parameters as the one segment of the simulation.
 core::MotionSegment motion_segment(const SimulateOptions& o, double duration_s) {
   core::MotionSegment seg;
@@ -66,19 +92,30 @@ core::MotionSegment motion_segment(const SimulateOptions& o, double duration_s) 
   seg.end_frequency_hz = o.end_frequency_hz.value_or(5.0);
   seg.duration_s = seg.kind == core::MotionKind::kChirp ? duration_s : 0.0;
   seg.axes_mask = 0;
-  const std::string axes = !o.axes.empty() ? o.axes : seg.kind == core::MotionKind::kPositions ? "xyz" : "x";
+  const std::string axes = !o.axes.empty() ? o.axes : core::is_posed(seg.kind) ? "xyz" : "x";
   for (char a : axes) seg.axes_mask |= a == 'x' ? 1u : a == 'y' ? 2u : a == 'z' ? 4u : 8u;
   if (seg.axes_mask == 0 || seg.axes_mask > 7) throw CLI::ValidationError("--axes", "use the letters x, y, z");
   if (seg.kind == core::MotionKind::kPositions) parse_positions(o.motion, seg);
+  if (seg.kind == core::MotionKind::kTurns) parse_turns(o.motion, seg);
   if (seg.kind == core::MotionKind::kTable) {
     if (o.turntable.empty()) throw CLI::ValidationError("--turntable", "--motion table needs --turntable");
-    io::read_turntable_csv(o.turntable, seg);
+    formats::read_turntable_csv(o.turntable, seg);
   }
   return seg;
 }
 
+/// "rate-steps[:AXES]": the rate-table programme about each axis in turn (all three by default).
+std::vector<core::MotionSegment> rate_steps(const std::string& motion) {
+  const std::string axes = motion.size() > 11 ? motion.substr(11) : "xyz";
+  unsigned mask = 0;
+  for (char a : axes) mask |= a == 'x' ? 1u : a == 'y' ? 2u : a == 'z' ? 4u : 8u;
+  if (mask == 0 || mask > 7 || (motion.size() > 10 && motion[10] != ':'))
+    throw CLI::ValidationError("--motion", "rate-steps takes rate-steps[:AXES], AXES letters of xyz, e.g. rate-steps:xy");
+  return core::rate_step_programme(mask);
+}
+
 core::SimulationSpec simulation_spec(const SimulateOptions& o) {
-  core::SimulationSpec spec = io::read_simulation_spec(resolve_preset(o.preset));
+  core::SimulationSpec spec = formats::read_simulation_spec(resolve_preset(o.preset));
   if (!o.duration.empty()) spec.duration_s = parse_duration_s(o.duration, "--duration");
   if (o.seed) spec.seed = *o.seed;
   if (o.rate_hz) spec.rate_hz = *o.rate_hz;
@@ -86,10 +123,15 @@ core::SimulationSpec simulation_spec(const SimulateOptions& o) {
     spec.earth_rate = true;
     spec.latitude_deg = *o.latitude_deg;
   }
-  if (!o.motion.empty()) spec.motion = {motion_segment(o, spec.duration_s)};
-  if (!o.thermal.empty()) spec.thermal = io::parse_thermal_profile(o.thermal);
+  if (o.motion.starts_with("rate-steps")) {
+    spec.motion = rate_steps(o.motion);
+    if (o.duration.empty()) spec.duration_s = core::programme_duration(spec.motion);
+  } else if (!o.motion.empty()) {
+    spec.motion = {motion_segment(o, spec.duration_s)};
+  }
+  if (!o.thermal.empty()) spec.thermal = formats::parse_thermal_profile(o.thermal);
   // A positions programme lasts as long as its poses unless --duration says otherwise.
-  if (!o.motion.empty() && spec.motion.front().kind == core::MotionKind::kPositions && o.duration.empty())
+  if (!o.motion.empty() && core::is_posed(spec.motion.front().kind) && o.duration.empty())
     spec.duration_s = core::segment_duration(spec.motion.front());
   return spec;
 }
@@ -101,15 +143,22 @@ void add_simulate_command(CLI::App& app, Runner& run) {
   c->add_option("--out", o->out, "Generic CSV of the raw samples, dps")->required();
   c->add_option("--truth", o->truth, "Truth CSV: t_s,rate_dps_x,rate_dps_y,rate_dps_z");
   c->add_option("--model-out", o->model_out, "model.json of the true model");
+  c->add_option("--calibration-out", o->calibration_out,
+                "JSON of each gyro's true transfer matrix (chip output per board rate), what calibrate estimates");
   c->add_option("--duration", o->duration, "Duration: seconds, or a number with s, m or h");
   c->add_option("--seed", o->seed, "Random seed (reproducible on every platform)");
   c->add_option("--rate-hz", o->rate_hz, "Sample rate in Hz")->check(CLI::PositiveNumber);
   c->add_option("--motion", o->motion,
-                "Replace the motion with one profile: static, steps, sine, chirp, table, or positions:POSES:DWELL[:TURN] "
-                "(rests of DWELL with 90 deg turns of TURN, default 2 s, between, about x, y, z in turn)")
+                "Replace the motion with one profile: static, steps, sine, chirp, table, positions:POSES:DWELL[:TURN] "
+                "(rests of DWELL with 90 deg turns of TURN, default 2 s, between, about x, y, z in turn), or rate-steps[:AXES] "
+                "(a rate table: plateaus of +-5..300 deg/s with rests, about each axis in turn), or turns:ANGLE[:COUNT] (hand turns "
+                "of exactly ANGLE deg, 24 by default, between 15 s rests, about x, y, z in turn, one way and back; docs/calibration.md)")
       ->check([](const std::string& v) {
-        const bool known = v == "static" || v == "steps" || v == "sine" || v == "chirp" || v == "table" || v.starts_with("positions:");
-        return known ? std::string() : "'" + v + "' is not one of static, steps, sine, chirp, table, positions:POSES:DWELL[:TURN]";
+        const bool known = v == "static" || v == "steps" || v == "sine" || v == "chirp" || v == "table" || v.starts_with("positions:") ||
+                           v.starts_with("rate-steps") || v.starts_with("turns:");
+        return known ? std::string()
+                     : "'" + v + "' is not one of static, steps, sine, chirp, table, positions:POSES:DWELL[:TURN], rate-steps[:AXES], "
+                       "turns:ANGLE[:COUNT]";
       });
   c->add_option("--amplitude-dps", o->amplitude_dps, "Motion amplitude in deg/s");
   c->add_option("--frequency-hz", o->frequency_hz, "Sine frequency, or chirp start frequency, in Hz");
@@ -123,7 +172,8 @@ void add_simulate_command(CLI::App& app, Runner& run) {
   c->callback([o, &run] {
     run = [o] {
       const core::SimulationSpec spec = simulation_spec(*o);
-      const std::size_t samples = io::write_simulation(spec, {o->out, o->truth, o->model_out, "simulate: true model of " + o->preset});
+      const std::size_t samples = pipeline::write_simulation(
+          spec, {o->out, o->truth, o->model_out, "simulate: true model of " + o->preset, o->calibration_out});
       fmt::print("simulated {} samples of {} gyros x 3 axes at {} Hz -> {}\n", samples, spec.gyros.size(), spec.rate_hz, o->out);
       return kOk;
     };
@@ -135,15 +185,15 @@ template <typename Opts>
 int run_fuse(const Opts& o) {
   const bool ground = o.method == "smoother" || o.method == "smoother-fixed";
   if (ground && (o.steady || o.fit_rate_model || o.arith != "double"))
-    io::throw_bad_input("--method " + o.method + " fits its own rate model in double; "
+    throw_bad_input("--method " + o.method + " fits its own rate model in double; "
                         "--steady-state, --fit-rate-model and --arith float32 do not apply");
   if (ground) {
     const auto method = o.method == "smoother" ? core::GroundMethod::kSmoother : core::GroundMethod::kSmootherFixed;
-    (void)io::smooth_input(o.input, o.model, method, o.out, o.csv);
+    (void)pipeline::smooth_input(o.input, o.model, method, o.out, o.csv);
     return kOk;
   }
   const core::Arith arith = o.arith == "float32" ? core::Arith::kFloat32 : core::Arith::kDouble;
-  const io::FuseFileResult r = io::fuse_input(o.input, o.model, {*core::parse_method(o.method), o.steady}, arith, o.out, o.csv, o.fit_rate_model);
+  const pipeline::FuseFileResult r = pipeline::fuse_input(o.input, o.model, {*core::parse_method(o.method), o.steady}, arith, o.out, o.csv, o.fit_rate_model);
   for (std::size_t a = 0; a < r.rate_fits.size(); ++a)
     fmt::print("axis {}: q_rate fitted = {:.4g} deg^2/s^2 per step (1 sigma x/÷ {:.3f}){}\n", "xyz"[a], r.rate_fits[a].value,
                std::exp(r.rate_fits[a].ln_sigma), r.rate_fits[a].at_bound ? ", at the search bound" : "");
@@ -154,7 +204,7 @@ void add_fuse_command(CLI::App& app, Runner& run) {
   struct Opts {
     std::string input, method = "kf-sequential", model, out, arith = "double";
     bool steady = false, fit_rate_model = false;
-    io::CsvReadOptions csv;
+    formats::CsvReadOptions csv;
   };
   auto o = std::make_shared<Opts>();
   CLI::App* c = app.add_subcommand("fuse", "Fuse the gyros of a CSV with one reference method (docs/fusion.md)");
@@ -261,7 +311,7 @@ void add_identify_command(CLI::App& app, Runner& run) {
   struct Opts {
     std::string input, out, mounting_model, kalibr, thermal_lag = "auto";
     core::IdentifyOptions identify;
-    io::CsvReadOptions csv;
+    formats::CsvReadOptions csv;
     bool thermal = false;
     core::ThermalFitOptions thermal_fit;
   };
@@ -292,13 +342,13 @@ void add_identify_command(CLI::App& app, Runner& run) {
                            : o->thermal_lag == "0" || o->thermal_lag == "0s" ? 0.0
                                                                             : parse_duration_s(o->thermal_lag, "--thermal-lag");
     run = [o] {
-      if (!o->mounting_model.empty()) o->identify.mounting = io::read_model(o->mounting_model).mounting;
-      const core::IdentifiedModel id = io::identify_input(o->input, o->csv, o->identify, o->thermal ? &o->thermal_fit : nullptr);
-      io::write_identified_model(o->out, id, "identify " + o->input);
+      if (!o->mounting_model.empty()) o->identify.mounting = formats::read_model(o->mounting_model).mounting;
+      const core::IdentifiedModel id = pipeline::identify_input(o->input, o->csv, o->identify, o->thermal ? &o->thermal_fit : nullptr);
+      formats::write_identified_model(o->out, id, "identify " + o->input);
       fmt::print("identified {} gyros -> {}\n", id.model.gyro_count(), o->out);
       if (!o->kalibr.empty()) {
-        const io::KalibrSet k = io::kalibr_set(id);
-        const auto files = io::write_kalibr_imus(o->kalibr, k.fused, k.gyros, 1.0 / id.model.dt_s(), "identify " + o->input);
+        const formats::KalibrSet k = formats::kalibr_set(id);
+        const auto files = formats::write_kalibr_imus(o->kalibr, k.fused, k.gyros, 1.0 / id.model.dt_s(), "identify " + o->input);
         fmt::print("Kalibr imu.yaml: {} (fused output) and {} per gyro\n", files.front().string(), files.size() - 1);
       }
       print_identification(id, o->identify.detect_mounting);
@@ -315,6 +365,7 @@ void add_core_commands(CLI::App& app, Runner& run) {
   add_fuse_command(app, run);
   add_allan_command(app, run);
   add_identify_command(app, run);
+  add_calibrate_command(app, run);
 }
 
 }  // namespace gyrofuse::app

@@ -7,12 +7,12 @@
 #include <cstdio>
 
 #include "app.hpp"
-#include "gyrofuse/serialio/capture.hpp"
-#include "gyrofuse/serialio/decode_export.hpp"
-#include "gyrofuse/serialio/emulator.hpp"
-#include "gyrofuse/serialio/error.hpp"
-#include "gyrofuse/serialio/model_json.hpp"
-#include "gyrofuse/serialio/playback.hpp"
+#include "gyrofuse/link/capture.hpp"
+#include "gyrofuse/pipeline/decode_export.hpp"
+#include "gyrofuse/emulator/emulator.hpp"
+#include "gyrofuse/base/error.hpp"
+#include "gyrofuse/formats/model_json.hpp"
+#include "gyrofuse/emulator/playback.hpp"
 
 namespace gyrofuse::app {
 
@@ -28,12 +28,12 @@ std::pair<double, double> parse_at(const std::string& text, const std::string& o
   return {parse_duration_s(text.substr(0, colon), option), parse_duration_s(text.substr(colon + 1), option)};
 }
 
-io::EmulatorOptions emulator_options(const EmulateSettings& s) {
-  io::EmulatorOptions eo;
-  eo.spec = io::read_simulation_spec(resolve_preset(s.preset));
+emulator::EmulatorOptions emulator_options(const EmulateSettings& s) {
+  emulator::EmulatorOptions eo;
+  eo.spec = formats::read_simulation_spec(resolve_preset(s.preset));
   if (!s.duration.empty()) eo.spec.duration_s = parse_duration_s(s.duration, "--duration");
   if (s.seed) eo.spec.seed = *s.seed;
-  if (!s.thermal.empty()) eo.spec.thermal = io::parse_thermal_profile(s.thermal);
+  if (!s.thermal.empty()) eo.spec.thermal = formats::parse_thermal_profile(s.thermal);
   if (s.onboard_thermal && !eo.spec.thermal.enabled())
     throw CLI::ValidationError("--onboard-thermal", "needs a thermal profile (--thermal, or the preset's)");
   eo.onboard_thermal = s.onboard_thermal;
@@ -43,8 +43,8 @@ io::EmulatorOptions emulator_options(const EmulateSettings& s) {
   return eo;
 }
 
-io::PlaybackOptions playback_options(const EmulateSettings& s) {
-  io::PlaybackOptions po;
+emulator::PlaybackOptions playback_options(const EmulateSettings& s) {
+  emulator::PlaybackOptions po;
   po.pty = s.pty;
   po.port = s.port;
   po.baud = s.baud;
@@ -68,20 +68,20 @@ void add_link_options(CLI::App& c, LinkOptions& o) {
 void check_link_options(const LinkOptions& o) {
   if (o.port.empty() && o.usb.empty()) throw CLI::RequiredError("--port or --usb");
   std::string error;
-  if (!o.usb.empty() && !io::parse_usb_id(o.usb, error)) throw CLI::ValidationError("--usb", error);
+  if (!o.usb.empty() && !link::parse_usb_id(o.usb, error)) throw CLI::ValidationError("--usb", error);
 }
 
-std::shared_ptr<io::LinkSource> link_source(const LinkOptions& o) {
-  if (o.usb.empty()) return io::serial_source(io::PortSpec{o.port}, {o.baud});
+std::shared_ptr<link::LinkSource> link_source(const LinkOptions& o) {
+  if (o.usb.empty()) return link::serial_source(link::PortSpec{o.port}, {o.baud});
   std::string error;
-  return io::usb_source(*io::parse_usb_id(o.usb, error));
+  return link::usb_source(*link::parse_usb_id(o.usb, error));
 }
 
-io::CaptureOptions capture_options_cli() {
-  io::CaptureOptions o;
+link::CaptureOptions capture_options_cli() {
+  link::CaptureOptions o;
   o.stop = &g_stop;
   const bool tty = ::isatty(STDERR_FILENO) == 1;
-  o.status = [tty](const io::CaptureStatus& s) {
+  o.status = [tty](const link::CaptureStatus& s) {
     const std::string line =
         fmt::format("[capture] {:.0f} s | {} | frames {} | samples {} | CRC fail {} | gaps {} | unplugs {} | {:.0f} B/s{}",
                     s.elapsed_s, s.state, s.stats.frames_good, s.samples, s.stats.frames_rejected_crc, s.stats.sequence_gaps,
@@ -98,7 +98,7 @@ io::CaptureOptions capture_options_cli() {
   return o;
 }
 
-int print_capture_summary(const io::CaptureResult& r, const std::filesystem::path& out_dir) {
+int print_capture_summary(const link::CaptureResult& r, const std::filesystem::path& out_dir) {
   if (::isatty(STDERR_FILENO) == 1) std::fprintf(stderr, "\n");
   fmt::print("captured {} bytes, {} good frames, {} CRC failures, {} gaps, {} unplugs -> {}\n", r.stats.bytes_total,
              r.stats.frames_good, r.stats.frames_rejected_crc, r.stats.sequence_gaps, r.unplugs, out_dir.string());
@@ -144,7 +144,7 @@ void add_emulate_command(CLI::App& app, Runner& run) {
     run = [s] {
       std::signal(SIGINT, on_signal);
       std::signal(SIGTERM, on_signal);
-      io::play_board(playback_options(*s), emulator_options(*s), [](const std::string& path) {
+      emulator::play_board(playback_options(*s), emulator_options(*s), [](const std::string& path) {
         fmt::print("pty: {}\n", path);
         std::fflush(stdout);
       }, g_stop);
@@ -169,7 +169,7 @@ void add_capture_command(CLI::App& app, Runner& run) {
   c->callback([o, &run] {
     check_link_options(*o);
     run = [o] {
-      io::CaptureOptions co = capture_options_cli();
+      link::CaptureOptions co = capture_options_cli();
       co.source = link_source(*o);
       co.out_dir = o->out;
       co.duration_s = o->duration.empty() ? 0.0 : parse_duration_s(o->duration, "--duration");
@@ -191,8 +191,8 @@ void add_decode_command(CLI::App& app, Runner& run) {
   c->add_option("--json", o->json, "Link statistics");
   c->callback([o, &run] {
     run = [o] {
-      const io::DecodeExport e = io::export_capture(o->capture, o->csv, o->json);
-      const io::LinkStats& s = e.decoded.stats;
+      const pipeline::DecodeExport e = pipeline::export_capture(o->capture, o->csv, o->json);
+      const link::LinkStats& s = e.decoded.stats;
       if (e.decoded.archive.truncated) std::fprintf(stderr, "gyrofuse: note: %s\n", e.decoded.archive.note.c_str());
       fmt::print("decoded {} samples from {} good frames ({} bytes; {} skipped, {} rejected, {} truncated)\n", e.samples,
                  s.frames_good, s.bytes_total, s.bytes_skipped, s.bytes_rejected, s.bytes_truncated);

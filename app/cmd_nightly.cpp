@@ -7,7 +7,7 @@
 #include "app.hpp"
 #include "gyrofuse/reports/nightly.hpp"
 #include "gyrofuse/reports/slurm.hpp"
-#include "gyrofuse/serialio/error.hpp"
+#include "gyrofuse/base/error.hpp"
 
 namespace gyrofuse::app {
 
@@ -119,7 +119,7 @@ void add_nightly_command(CLI::App& app, Runner& run) {
     if (o->scheduler == "slurm") {
       try {
         reports::check_slurm_options(o->slurm);
-      } catch (const io::Error& e) {
+      } catch (const Error& e) {
         throw CLI::ValidationError(e.what());
       }
     }

@@ -5,7 +5,7 @@
 
 #include "app.hpp"
 #include "gyrofuse/core/fusion.hpp"
-#include "gyrofuse/serialio/error.hpp"
+#include "gyrofuse/base/error.hpp"
 
 namespace gyrofuse::app {
 
@@ -29,7 +29,7 @@ void add_live_options(CLI::App& command, std::string& dir, double& interval_s, c
       ->capture_default_str();
 }
 
-void add_csv_options(CLI::App& command, io::CsvReadOptions& options) {
+void add_csv_options(CLI::App& command, formats::CsvReadOptions& options) {
   command
       .add_option_function<std::string>(
           "--delimiter",
@@ -88,7 +88,7 @@ std::filesystem::path resolve_preset(const std::string& name_or_path) {
   if (std::filesystem::is_regular_file(direct)) return direct;
   const auto preset = assets_dir() / "presets" / (name_or_path + ".json");
   if (std::filesystem::is_regular_file(preset)) return preset;
-  io::throw_bad_input(fmt::format("--preset {}: neither a file nor a preset in {}", name_or_path,
+  throw_bad_input(fmt::format("--preset {}: neither a file nor a preset in {}", name_or_path,
                                   (assets_dir() / "presets").string()));
 }
 

@@ -2,9 +2,11 @@
 #include <fmt/format.h>
 
 #include <cstdio>
+#include <new>
+#include <system_error>
 
 #include "app.hpp"
-#include "gyrofuse/serialio/error.hpp"
+#include "gyrofuse/base/error.hpp"
 
 int main(int argc, char** argv) {
   using namespace gyrofuse::app;
@@ -12,7 +14,9 @@ int main(int argc, char** argv) {
   app.set_version_flag("--version", std::string("gyrofuse ") + kVersion);
   app.require_subcommand(1);
   app.footer(
-      "Exit codes: 0 ok, 1 checkout verdict FAIL, 2 usage error, 3 bad input data or config, 4 link or device error.");
+      "Exit codes: 0 ok, 1 checkout verdict FAIL, 2 usage error, 3 bad input data or configuration, 4 link or "
+      "device error, 5 environment (an output that cannot be written, a missing tool, a process that cannot start, "
+      "memory exhausted), 70 internal error (a bug: please report it).");
   Runner run;
   add_core_commands(app, run);
   add_link_commands(app, run);
@@ -24,14 +28,20 @@ int main(int argc, char** argv) {
   } catch (const CLI::ParseError& e) {
     const int code = app.exit(e);
     return code == 0 ? kOk : kUsage;
-  } catch (const gyrofuse::io::Error& e) {
+  } catch (const gyrofuse::Error& e) {
     std::fprintf(stderr, "gyrofuse: error: %s\n", e.what());
-    return e.kind() == gyrofuse::io::ErrorKind::kLink ? kLinkError : kBadInput;
-  } catch (const std::invalid_argument& e) {
+    return exit_code(e.kind());
+  } catch (const std::bad_alloc&) {
+    std::fprintf(stderr, "gyrofuse: error: out of memory\n");
+    return kEnvironment;
+  } catch (const std::system_error& e) {  // the operating system refused (filesystem, threads)
     std::fprintf(stderr, "gyrofuse: error: %s\n", e.what());
-    return kBadInput;
+    return kEnvironment;
   } catch (const std::exception& e) {
-    std::fprintf(stderr, "gyrofuse: error: %s\n", e.what());
-    return kBadInput;
+    std::fprintf(stderr,
+                 "gyrofuse: internal error: %s\nThis is a bug in gyrofuse: please report it with the command line and "
+                 "its input.\n",
+                 e.what());
+    return kInternal;
   }
 }

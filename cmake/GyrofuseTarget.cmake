@@ -12,3 +12,15 @@ function(gyrofuse_target_defaults target)
     target_link_options(${target} PUBLIC -fsanitize=address,undefined)
   endif()
 endfunction()
+
+# A project library: gyrofuse_<name> with the alias gyrofuse::<name>, its public headers in
+# include/, the project defaults, and its dependencies:
+#   gyrofuse_library(<name> SOURCES src/a.cpp ... [PUBLIC deps...] [PRIVATE deps...])
+function(gyrofuse_library name)
+  cmake_parse_arguments(PARSE_ARGV 1 arg "" "" "SOURCES;PUBLIC;PRIVATE")
+  add_library(gyrofuse_${name} ${arg_SOURCES})
+  add_library(gyrofuse::${name} ALIAS gyrofuse_${name})
+  target_include_directories(gyrofuse_${name} PUBLIC include)
+  target_link_libraries(gyrofuse_${name} PUBLIC ${arg_PUBLIC} PRIVATE ${arg_PRIVATE})
+  gyrofuse_target_defaults(gyrofuse_${name})
+endfunction()

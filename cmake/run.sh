@@ -3,11 +3,13 @@
 #   cmake/run.sh demo   install what is missing, build, run the demo
 #   cmake/run.sh test   install what is missing, build, run the whole test suite
 # and the long fuzzing run:
-#   cmake/run.sh fuzz [SECONDS | --runs N] [TARGET...]
+#   cmake/run.sh fuzz [SECONDS | --runs N] [--export-seeds] [TARGET...]
 #                                 every libFuzzer target (or the ones named) in turn, for SECONDS
-#                                 each (default 600) or for N executions each, then
-#                                 tests/fuzz/corpus replaced by a minimal set with the same
-#                                 coverage (seeds named regression-* are always kept)
+#                                 each (default 600) or for N executions each, growing a working
+#                                 corpus outside the checkout (GYROFUSE_FUZZ_CORPUS, default
+#                                 /var/cache/gyrofuse/fuzz-corpus), which is then minimised;
+#                                 --export-seeds also writes it, minimised with the seeds, as
+#                                 tests/fuzz/seeds/TARGET_seed_corpus.zip
 # Idempotent: finished steps are skipped and say so.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -35,13 +37,13 @@ build_fuzz() {
 # that runs about 3 times as many executions per second as on a disk-backed /tmp.
 fuzz_tmpdir() { if [ -d /dev/shm ] && [ -w /dev/shm ]; then echo /dev/shm; else echo "${TMPDIR:-/tmp}"; fi; }
 
-fuzz_usage() { echo "usage: $0 fuzz [SECONDS | --runs N] [TARGET...]" >&2; exit 2; }
+fuzz_usage() { echo "usage: $0 fuzz [SECONDS | --runs N] [--export-seeds] [TARGET...]" >&2; exit 2; }
 
 # One target for a time budget: libFuzzer's fork mode on every core.
 fuzz_for_seconds() {
   log "fuzzing $target for $seconds s on $jobs processes (ASan + UBSan)"
   (cd "$fuzz/tests/fuzz" && TMPDIR="$(fuzz_tmpdir)" ./gyrofuse_fuzz_$target -fork="$jobs" -max_total_time="$seconds" -timeout=5 \
-    -rss_limit_mb=2048 "$corpus" "$seeds" 2>&1 | tee "$fuzz/fuzz_$target.log" | grep -E '^#|DONE|ERROR|SUMMARY' | tail -n 3)
+    -rss_limit_mb=2048 "$corpus" "${inputs[@]}" 2>&1 | tee "$fuzz/fuzz_$target.log" | grep -E '^#|DONE|ERROR|SUMMARY' | tail -n 3)
 }
 
 # One target for a number of executions: one job per core, each its share, sharing the corpus.
@@ -50,7 +52,7 @@ fuzz_for_runs() {
   rm -rf "$logs" && mkdir -p "$logs"
   log "fuzzing $target for $runs executions on $jobs processes (ASan + UBSan)"
   (cd "$logs" && TMPDIR="$(fuzz_tmpdir)" "$fuzz/tests/fuzz/gyrofuse_fuzz_$target" -jobs="$jobs" -workers="$jobs" -runs=$(((runs + jobs - 1) / jobs)) \
-    -timeout=5 -rss_limit_mb=2048 "$corpus" "$seeds" >/dev/null 2>&1) || true
+    -timeout=5 -rss_limit_mb=2048 "$corpus" "${inputs[@]}" >/dev/null 2>&1) || true
   done_runs=$(grep -h '^Done [0-9]* runs' "$logs"/fuzz-*.log | awk '{s += $2} END {print s + 0}')
   log "$target: $done_runs executions; $(grep -h '^#[0-9]' "$logs"/fuzz-*.log | tail -n 1 | grep -oE 'cov: [0-9]+ ft: [0-9]+')"
   if grep -qE 'ERROR|SUMMARY|crash-' "$logs"/fuzz-*.log || [ "$done_runs" -lt "$runs" ]; then
@@ -59,34 +61,46 @@ fuzz_for_runs() {
   fi
 }
 
+# The working corpus replaced by a minimal set with the same coverage over it and the seeds
+# (greedy set cover); with --export-seeds, that set without the regressions becomes the seed archive.
+fuzz_minimise() {
+  local minimal="$fuzz/minimal/$target"
+  rm -rf "$minimal" && mkdir -p "$minimal"
+  "$fuzz/tests/fuzz/gyrofuse_fuzz_$target" -set_cover_merge=1 "$minimal" "${inputs[@]}" "$corpus" >"$fuzz/merge_$target.log" 2>&1 || return 1
+  find "$corpus" -type f -delete && cp "$minimal"/* "$corpus"/
+  [ "$export_seeds" = 1 ] || return 0
+  local zip="$root/tests/fuzz/seeds/${target}_seed_corpus.zip"
+  find "$minimal" -type f -name 'regression-*' -delete
+  rm -f "$zip" && (cd "$minimal" && cmake -E tar cf "$zip" --format=zip -- *)
+  log "$target: $(ls "$minimal" | wc -l) seeds in ${zip#"$root"/} (commit it)"
+}
+
 if [ "$mode" = fuzz ]; then
   shift
-  seconds=600 runs=
+  seconds=600 runs= export_seeds=0
   case "${1:-}" in
     --runs) runs="${2:-}"; shift 2 || fuzz_usage; case "$runs" in ''|*[!0-9]*) fuzz_usage ;; esac ;;
+    --export-seeds) ;;
     *[!0-9]*) ;;
     ?*) seconds="$1"; shift ;;
   esac
+  if [ "${1:-}" = --export-seeds ]; then export_seeds=1; shift; fi
   targets=("$@")
   [ ${#targets[@]} -gt 0 ] || targets=(decoder archive csv euroc truth model simspec turntable spec)
+  corpus_root="${GYROFUSE_FUZZ_CORPUS:-/var/cache/gyrofuse/fuzz-corpus}"
   "$root/cmake/deps.sh"
   build_fuzz
   status=0
   for target in "${targets[@]}"; do
     [ -x "$fuzz/tests/fuzz/gyrofuse_fuzz_$target" ] || { echo "no fuzz target '$target'" >&2; exit 2; }
-    corpus="$fuzz/tests/fuzz/corpus/$target" seeds="$root/tests/fuzz/corpus/$target"
+    corpus="$corpus_root/$target"
+    inputs=("$fuzz/tests/fuzz/seeds/$target")
+    [ -d "$root/tests/fuzz/regressions/$target" ] && inputs+=("$root/tests/fuzz/regressions/$target")
     mkdir -p "$corpus"
     if [ -n "$runs" ]; then fuzz_for_runs || status=1; else fuzz_for_seconds || status=1; fi
-    # The repository keeps a minimal set with the same coverage (greedy set cover).
-    minimal="$fuzz/minimal/$target"
-    rm -rf "$minimal" && mkdir -p "$minimal"
-    if "$fuzz/tests/fuzz/gyrofuse_fuzz_$target" -set_cover_merge=1 "$minimal" "$seeds" "$corpus" >"$fuzz/merge_$target.log" 2>&1; then
-      find "$seeds" -type f ! -name 'regression-*' -delete && cp "$minimal"/* "$seeds"/
-    else
-      status=1
-    fi
+    fuzz_minimise || status=1
   done
-  log "merged corpora: $(du -sh "$root/tests/fuzz/corpus" | cut -f1) in tests/fuzz/corpus (commit them if they grew)"
+  log "working corpora: $(du -sh "$corpus_root" | cut -f1) in $corpus_root"
   exit "$status"
 fi
 

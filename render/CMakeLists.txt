@@ -18,7 +18,7 @@ add_library(gyrofuse_render SHARED
   src/figures.cpp)
 add_library(gyrofuse::render ALIAS gyrofuse_render)
 target_include_directories(gyrofuse_render PUBLIC include)
-target_link_libraries(gyrofuse_render PRIVATE ${VTK_LIBRARIES} fmt::fmt)
+target_link_libraries(gyrofuse_render PRIVATE gyrofuse::base ${VTK_LIBRARIES} fmt::fmt)
 vtk_module_autoinit(TARGETS gyrofuse_render MODULES ${VTK_LIBRARIES})
 # The binaries find the cached VTK without LD_LIBRARY_PATH.
 set_target_properties(gyrofuse_render PROPERTIES INSTALL_RPATH "${GYROFUSE_VTK_PREFIX}/lib" BUILD_RPATH "${GYROFUSE_VTK_PREFIX}/lib")

@@ -1,38 +1,12 @@
-# serialio: everything that crosses the process boundary as bytes: the board link,
-# the raw archive and the file formats (generic CSV, model.json, simulation specs).
-find_package(nlohmann_json 3.10 REQUIRED)
-find_package(fmt REQUIRED)
-find_package(ZLIB REQUIRED)
-find_package(Threads REQUIRED)
-find_package(PkgConfig REQUIRED)
-pkg_check_modules(LIBUSB REQUIRED IMPORTED_TARGET libusb-1.0)
-
-add_library(gyrofuse_serialio
-  src/error.cpp
-  src/csv.cpp
-  src/model_json.cpp
-  src/sim_spec_json.cpp
-  src/protocol.cpp
-  src/decoder.cpp
-  src/archive.cpp
-  src/serial.cpp
-  src/serial_baud.cpp
-  src/link.cpp
-  src/usb.cpp
-  src/emulator.cpp
-  src/capture.cpp
-  src/sample_grid.cpp
-  src/fuse_file.cpp
-  src/smooth_file.cpp
-  src/inputs.cpp
-  src/playback.cpp
-  src/atomic_file.cpp
-  src/decode_export.cpp
-  src/euroc.cpp
-  src/kalibr.cpp)
-add_library(gyrofuse::serialio ALIAS gyrofuse_serialio)
-target_include_directories(gyrofuse_serialio PUBLIC include)
-target_link_libraries(gyrofuse_serialio
-  PUBLIC gyrofuse::core nlohmann_json::nlohmann_json
-  PRIVATE fmt::fmt ZLIB::ZLIB PkgConfig::LIBUSB Threads::Threads)
-gyrofuse_target_defaults(gyrofuse_serialio)
+# serialio: everything that crosses the process boundary as bytes, one library per job
+# (docs/architecture.md has the layering map):
+#   base      the project's error type, atomic output files and the neutral sample tables
+#   link      the board link: protocol, decoder, raw archive, serial, USB, capture (no core)
+#   formats   file formats: generic CSV, EuRoC, Kalibr, model.json, simulation specs, housekeeping
+#   emulator  the simulated board and the archive playback
+#   pipeline  the command pipelines that join them: inputs, sample grid, fuse, smooth, decode export
+add_subdirectory(base)
+add_subdirectory(link)
+add_subdirectory(formats)
+add_subdirectory(emulator)
+add_subdirectory(pipeline)

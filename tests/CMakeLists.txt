@@ -33,11 +33,12 @@ add_executable(gyrofuse_tests
   test_smoother.cpp
   test_kalibr.cpp
   test_thermal.cpp
-  test_sim_spec.cpp)
+  test_sim_spec.cpp
+  test_calibration.cpp)
 find_package(PNG REQUIRED)
 find_package(nlohmann_json 3.10 REQUIRED)
 find_package(fmt REQUIRED)
-target_link_libraries(gyrofuse_tests PRIVATE gyrofuse::core gyrofuse::serialio gyrofuse::render gyrofuse::reports PNG::PNG nlohmann_json::nlohmann_json fmt::fmt GTest::gtest_main)
+target_link_libraries(gyrofuse_tests PRIVATE gyrofuse::core gyrofuse::link gyrofuse::formats gyrofuse::emulator gyrofuse::pipeline gyrofuse::render gyrofuse::reports PNG::PNG nlohmann_json::nlohmann_json fmt::fmt GTest::gtest_main)
 target_compile_definitions(gyrofuse_tests PRIVATE
   GYROFUSE_EXE="$<TARGET_FILE:gyrofuse>"
   GYROFUSE_RENDER_LIB="$<TARGET_FILE:gyrofuse_render>"

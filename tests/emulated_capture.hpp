@@ -6,26 +6,26 @@
 #include <filesystem>
 #include <vector>
 
-#include "gyrofuse/serialio/archive.hpp"
-#include "gyrofuse/serialio/capture.hpp"
-#include "gyrofuse/serialio/emulator.hpp"
-#include "gyrofuse/serialio/model_json.hpp"
+#include "gyrofuse/link/archive.hpp"
+#include "gyrofuse/link/capture.hpp"
+#include "gyrofuse/emulator/emulator.hpp"
+#include "gyrofuse/formats/model_json.hpp"
 
 namespace gyrofuse::test {
 
 /// The preset's board (spec from assets/presets) with the given options for the rest.
-inline io::EmulatorOptions preset_board(const char* preset, double duration_s) {
-  io::EmulatorOptions eo;
-  eo.spec = io::read_simulation_spec(std::filesystem::path(GYROFUSE_SOURCE_DIR) / "assets/presets" / (std::string(preset) + ".json"));
+inline emulator::EmulatorOptions preset_board(const char* preset, double duration_s) {
+  emulator::EmulatorOptions eo;
+  eo.spec = formats::read_simulation_spec(std::filesystem::path(GYROFUSE_SOURCE_DIR) / "assets/presets" / (std::string(preset) + ".json"));
   eo.spec.duration_s = duration_s;
   eo.lsb_dps = eo.spec.lsb_dps;
   return eo;
 }
 
-inline void write_emulated_capture(const std::filesystem::path& dir, const io::EmulatorOptions& options) {
+inline void write_emulated_capture(const std::filesystem::path& dir, const emulator::EmulatorOptions& options) {
   std::filesystem::create_directories(dir);
-  io::BoardEmulator emu(options);
-  io::ArchiveWriter archive(dir / io::kArchiveName);
+  emulator::BoardEmulator emu(options);
+  link::ArchiveWriter archive(dir / link::kArchiveName);
   bool stored = archive.event("open", "\"port\":\"emulator\"");
   std::vector<std::uint8_t> second;
   while (emu.next_second(second)) {

@@ -4,6 +4,7 @@
 #include <cmath>
 #include <random>
 
+#include "gyrofuse/base/error.hpp"
 #include "gyrofuse/core/allan.hpp"
 #include "gyrofuse/core/simulator.hpp"
 
@@ -186,5 +187,5 @@ TEST(Allan, ChiSquaredQuantilesMatchTables) {
 
 TEST(Allan, RejectsTooShortSeries) {
   const std::vector<double> y = {1.0, 2.0};
-  EXPECT_THROW((void)overlapping_adev(y, 1.0), std::invalid_argument);
+  EXPECT_THROW((void)overlapping_adev(y, 1.0), gyrofuse::Error);
 }

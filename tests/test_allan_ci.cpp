@@ -7,6 +7,7 @@
 #include <cmath>
 #include <functional>
 
+#include "gyrofuse/base/error.hpp"
 #include "gyrofuse/core/allan.hpp"
 #include "gyrofuse/core/simulator.hpp"
 
@@ -119,7 +120,7 @@ TEST(AllanCi, GreenhallEdfAgreesWithNistTable5) {
   EXPECT_NEAR(greenhall_edf(Estimator::kOverlappingAllan, 0, 1, 9999), 9999.0 / (1.5 - 0.5 / 9999.0), 1e-6);
   // The modified variance at m = 1 is the Allan variance.
   EXPECT_EQ(greenhall_edf(Estimator::kModifiedAllan, -1, 1, 9999), greenhall_edf(Estimator::kOverlappingAllan, -1, 1, 9999));
-  EXPECT_THROW((void)greenhall_edf(Estimator::kOverlappingAllan, -3, 4, 100), std::invalid_argument);
+  EXPECT_THROW((void)greenhall_edf(Estimator::kOverlappingAllan, -3, 4, 100), gyrofuse::Error);
 }
 
 // GIVEN 300 seeds each of white, flicker and random-walk rate noise (8192 samples, octave grid

@@ -5,9 +5,9 @@
 #include <fstream>
 #include <limits>
 
-#include "gyrofuse/serialio/archive.hpp"
-#include "gyrofuse/serialio/capture.hpp"
-#include "gyrofuse/serialio/error.hpp"
+#include "gyrofuse/link/archive.hpp"
+#include "gyrofuse/link/capture.hpp"
+#include "gyrofuse/base/error.hpp"
 
 using namespace gyrofuse;
 
@@ -50,7 +50,7 @@ void set_mono_ns(const std::filesystem::path& p, std::streamoff offset, size_t l
 TEST(Archive, RecordsReadBackInOrderWithTimes) {
   const auto p = fresh("rt.gfa");
   {
-    io::ArchiveWriter w(p);
+    link::ArchiveWriter w(p);
     ASSERT_TRUE(w.event("open", "\"port\":\"/dev/ttyUSB0\""));
     for (int k = 0; k < 50; ++k) ASSERT_TRUE(w.data(bytes_of(k, 100 + static_cast<size_t>(k))));
     ASSERT_TRUE(w.event("close"));
@@ -62,11 +62,11 @@ TEST(Archive, RecordsReadBackInOrderWithTimes) {
   }
   std::vector<std::string> events;
   std::int64_t last_mono = 0;
-  const io::ArchiveSummary s = io::read_archive(p, [&](const io::ArchiveRecord& r) {
+  const link::ArchiveSummary s = link::read_archive(p, [&](const link::ArchiveRecord& r) {
     EXPECT_GE(r.mono_ns, last_mono);
     last_mono = r.mono_ns;
     EXPECT_GT(r.utc_ns, 1'600'000'000LL * 1'000'000'000LL);
-    if (r.type == io::RecordType::kData) all.insert(all.end(), r.payload.begin(), r.payload.end());
+    if (r.type == link::RecordType::kData) all.insert(all.end(), r.payload.begin(), r.payload.end());
     else events.emplace_back(r.payload.begin(), r.payload.end());
   });
   EXPECT_FALSE(s.truncated);
@@ -79,14 +79,14 @@ TEST(Archive, RecordsReadBackInOrderWithTimes) {
 TEST(Archive, TornTailStopsAtTheLastCompleteRecord) {
   const auto p = fresh("torn.gfa");
   {
-    io::ArchiveWriter w(p);
+    link::ArchiveWriter w(p);
     for (int k = 0; k < 10; ++k) ASSERT_TRUE(w.data(bytes_of(k, 1000)));
   }
   const auto full = std::filesystem::file_size(p);
   for (std::uintmax_t cut : {full - 1, full - 500, full - 1004 - 10}) {
     std::filesystem::resize_file(p, cut);
     std::uint64_t data = 0;
-    const io::ArchiveSummary s = io::read_archive(p, [&](const io::ArchiveRecord& r) { data += r.payload.size(); });
+    const link::ArchiveSummary s = link::read_archive(p, [&](const link::ArchiveRecord& r) { data += r.payload.size(); });
     EXPECT_TRUE(s.truncated);
     EXPECT_NE(s.note.find("offset"), std::string::npos);
     EXPECT_EQ(data % 1000, 0u);
@@ -97,7 +97,7 @@ TEST(Archive, TornTailStopsAtTheLastCompleteRecord) {
 TEST(Archive, CorruptRecordIsReportedWithItsOffset) {
   const auto p = fresh("bad.gfa");
   {
-    io::ArchiveWriter w(p);
+    link::ArchiveWriter w(p);
     for (int k = 0; k < 3; ++k) ASSERT_TRUE(w.data(bytes_of(k, 64)));
   }
   {
@@ -106,7 +106,7 @@ TEST(Archive, CorruptRecordIsReportedWithItsOffset) {
     f.put('\x5a');
   }
   int records = 0;
-  const io::ArchiveSummary s = io::read_archive(p, [&](const io::ArchiveRecord&) { ++records; });
+  const link::ArchiveSummary s = link::read_archive(p, [&](const link::ArchiveRecord&) { ++records; });
   EXPECT_EQ(records, 1);
   EXPECT_TRUE(s.truncated);
   EXPECT_NE(s.note.find("offset 112: record CRC mismatch"), std::string::npos) << s.note;
@@ -115,16 +115,16 @@ TEST(Archive, CorruptRecordIsReportedWithItsOffset) {
 TEST(Archive, NotAnArchiveIsABadInputError) {
   const auto p = fresh("not.gfa");
   std::ofstream(p) << "hello";
-  EXPECT_THROW(io::read_archive(p, [](const io::ArchiveRecord&) {}), io::Error);
-  EXPECT_THROW(io::read_archive(fresh("missing.gfa"), [](const io::ArchiveRecord&) {}), io::Error);
+  EXPECT_THROW(link::read_archive(p, [](const link::ArchiveRecord&) {}), Error);
+  EXPECT_THROW(link::read_archive(fresh("missing.gfa"), [](const link::ArchiveRecord&) {}), Error);
 }
 
 TEST(Archive, AppendingContinuesAnExistingArchive) {
   const auto p = fresh("append.gfa");
-  ASSERT_TRUE(io::ArchiveWriter(p).data(bytes_of(1, 10)));
-  ASSERT_TRUE(io::ArchiveWriter(p).data(bytes_of(2, 10)));
+  ASSERT_TRUE(link::ArchiveWriter(p).data(bytes_of(1, 10)));
+  ASSERT_TRUE(link::ArchiveWriter(p).data(bytes_of(2, 10)));
   int records = 0;
-  (void)io::read_archive(p, [&](const io::ArchiveRecord&) { ++records; });
+  (void)link::read_archive(p, [&](const link::ArchiveRecord&) { ++records; });
   EXPECT_EQ(records, 2);
 }
 
@@ -135,14 +135,14 @@ TEST(Archive, ReceiveTimesAtTheEndsOfTheirRangeGiveAFiniteTimeline) {
   const auto dir = std::filesystem::temp_directory_path() / "gyrofuse_archive_extreme_times";
   std::filesystem::remove_all(dir);
   std::filesystem::create_directories(dir);
-  const auto p = dir / io::kArchiveName;
+  const auto p = dir / link::kArchiveName;
   {
-    io::ArchiveWriter w(p);
+    link::ArchiveWriter w(p);
     for (int k = 0; k < 2; ++k) ASSERT_TRUE(w.data(bytes_of(k, 16)));
   }
   set_mono_ns(p, 16, 16, std::numeric_limits<std::int64_t>::min() + 5);
   set_mono_ns(p, 16 + 28 + 16 + 4, 16, std::numeric_limits<std::int64_t>::max());
-  const io::DecodedCapture d = io::scan_capture(dir, [](const io::ScienceFrame&) {});
+  const link::DecodedCapture d = link::scan_capture(dir, [](const link::ScienceFrame&) {});
   ASSERT_EQ(d.timeline.t_s.size(), 2u);
   EXPECT_EQ(d.timeline.t_s[0], 0.0);
   EXPECT_DOUBLE_EQ(d.timeline.t_s[1], 18446744073.709551610);

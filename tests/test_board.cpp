@@ -13,9 +13,9 @@
 #include "gyrofuse/core/fusion.hpp"
 #include "gyrofuse/core/identify.hpp"
 #include "gyrofuse/core/simulator.hpp"
-#include "gyrofuse/serialio/error.hpp"
-#include "gyrofuse/serialio/fuse_file.hpp"
-#include "gyrofuse/serialio/model_json.hpp"
+#include "gyrofuse/base/error.hpp"
+#include "gyrofuse/pipeline/fuse_file.hpp"
+#include "gyrofuse/formats/model_json.hpp"
 #include "model_data.hpp"
 
 using namespace gyrofuse;
@@ -160,14 +160,14 @@ TEST(ModelJson, PerAxisKeysAndMountingRoundTrip) {
   b.mounting[4] = kUnderside;
   b.mounting[5](0, 1) = 0.01;  // a general matrix, written as rows
   const fs::path p = temp("model.json");
-  io::write_model(p, b, "test");
+  formats::write_model(p, b, "test");
   const std::string text = slurp(p);
   EXPECT_NE(text.find("\"-y-x-z\""), std::string::npos);
   const nlohmann::json written = nlohmann::json::parse(text);
   EXPECT_TRUE(written["sigma_dps"].is_object());    // differs on z: {"x": [...], "y": [...], "z": [...]}
   EXPECT_TRUE(written["rho_white"].is_object());    // differs on y
   EXPECT_TRUE(written["q_bias_dps2"].is_array());   // shared: one list, as before
-  const core::BoardModel back = io::read_model(p);
+  const core::BoardModel back = formats::read_model(p);
   for (int a = 0; a < 3; ++a) EXPECT_EQ(back.axis[static_cast<size_t>(a)], b.axis[static_cast<size_t>(a)]) << a;
   ASSERT_EQ(back.mounting.size(), 6u);
   for (size_t i = 0; i < 6; ++i) EXPECT_EQ(back.mounting[i], b.mounting[i]) << i;
@@ -175,8 +175,8 @@ TEST(ModelJson, PerAxisKeysAndMountingRoundTrip) {
   auto message = [&](const std::string& json) {
     std::ofstream(p) << json;
     try {
-      (void)io::read_model(p);
-    } catch (const io::Error& e) {
+      (void)formats::read_model(p);
+    } catch (const Error& e) {
       return std::string(e.what());
     }
     return std::string("no error");
@@ -207,7 +207,7 @@ TEST(Mounting, UndersideChipsWithTheirMountingFuseAsTheAlignedArray) {
   spec.duration_s = 60.0;
   const Capture aligned = simulate(spec);
   const size_t n = 8, count = aligned.t_s.size();
-  io::GyroTable board, chips;
+  GyroTable board, chips;
   board.gyros = chips.gyros = 8;
   board.axes = chips.axes = 3;
   board.t_s = chips.t_s = aligned.t_s;
@@ -229,12 +229,12 @@ TEST(Mounting, UndersideChipsWithTheirMountingFuseAsTheAlignedArray) {
   for (size_t i = 4; i < n; ++i) mounting[i] = kUnderside;
   for (core::Method method : core::kAllMethods) {
     const core::BoardFactory factory(model, {method, false});
-    (void)io::fuse_table(board, {factory, {}, core::ThermalModel{}}, core::Arith::kDouble, temp("aligned.csv"), "aligned");
-    (void)io::fuse_table(chips, {factory, mounting, core::ThermalModel{}}, core::Arith::kDouble, temp("underside.csv"), "underside");
+    (void)pipeline::fuse_table(board, {factory, {}, core::ThermalModel{}}, core::Arith::kDouble, temp("aligned.csv"), "aligned");
+    (void)pipeline::fuse_table(chips, {factory, mounting, core::ThermalModel{}}, core::Arith::kDouble, temp("underside.csv"), "underside");
     const std::string expected = slurp(temp("aligned.csv"));
     ASSERT_GT(expected.size(), 10000u);
     EXPECT_EQ(slurp(temp("underside.csv")), expected) << core::method_name(method);
-    (void)io::fuse_table(chips, {factory, {}, core::ThermalModel{}}, core::Arith::kDouble, temp("unmounted.csv"), "unmounted");
+    (void)pipeline::fuse_table(chips, {factory, {}, core::ThermalModel{}}, core::Arith::kDouble, temp("unmounted.csv"), "unmounted");
     EXPECT_NE(slurp(temp("unmounted.csv")), expected) << core::method_name(method);
   }
 }
@@ -349,7 +349,7 @@ TEST(IdentifyMultiPosition, ABoardThatNeverRestsIsRefusedWithWhatItNeeds) {
   try {
     (void)core::identify_model(simulate(spec).axes, 8, 1.0 / 62.5, {});
     FAIL() << "identified a board that never rests";
-  } catch (const std::invalid_argument& e) {
+  } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find("the board never rests for 10 s on end"), std::string::npos) << e.what();
   }
 }

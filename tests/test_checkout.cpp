@@ -12,7 +12,7 @@
 
 #include "gyrofuse/reports/spec.hpp"
 #include "process.hpp"
-#include "gyrofuse/serialio/error.hpp"
+#include "gyrofuse/base/error.hpp"
 
 namespace fs = std::filesystem;
 using namespace gyrofuse;
@@ -41,7 +41,7 @@ bool valid_junit(const fs::path& xml) {
 std::string error_of(const fs::path& p) {
   try {
     (void)reports::read_spec(p);
-  } catch (const io::Error& e) {
+  } catch (const Error& e) {
     return e.what();
   }
   return "";

@@ -15,7 +15,7 @@
 
 #include <nlohmann/json.hpp>
 
-#include "gyrofuse/serialio/csv.hpp"
+#include "gyrofuse/formats/csv.hpp"
 
 namespace {
 
@@ -72,7 +72,7 @@ TEST(Cli, SimulateFuseRoundTrip) {
   const Result s = run_gyrofuse("simulate --duration 20s --seed 3 --motion sine --amplitude-dps 5 --frequency-hz 0.2 --out " + data +
                             " --truth " + truth + " --model-out " + model);
   ASSERT_EQ(s.code, 0) << s.output;
-  const auto table = gyrofuse::io::read_gyro_csv(data);
+  const auto table = gyrofuse::formats::read_gyro_csv(data);
   EXPECT_EQ(table.gyros, 6);
   EXPECT_EQ(table.axes, 3);
   EXPECT_EQ(table.samples(), 2000u);
@@ -94,7 +94,7 @@ TEST(Cli, BadInputIsExitThreeWithWhereAndWhat) {
   ASSERT_EQ(run_gyrofuse("simulate --duration 2 --out " + tmp("s2.csv") + " --model-out " + model).code, 0);
   // Six 3-axis gyros as the model, then a row one cell short.
   std::string header = "t_s", row = "0";
-  for (const auto& name : gyrofuse::io::channel_names(6, 3)) {
+  for (const auto& name : gyrofuse::channel_names(6, 3)) {
     header += "," + name;
     row += ",1";
   }
@@ -116,6 +116,26 @@ TEST(Cli, BadInputIsExitThreeWithWhereAndWhat) {
   const Result missing = run_gyrofuse("allan /nonexistent.csv --json " + tmp("a.json"));
   EXPECT_EQ(missing.code, 3);
   EXPECT_NE(missing.output.find("/nonexistent.csv"), std::string::npos);
+}
+
+// GIVEN good input WHEN the output cannot be written (a directory under /proc, which no one can
+// create, not even root) THEN exit 5, the environment, naming the path; not 3, which would
+// blame the input.
+TEST(Cli, AnOutputThatCannotBeWrittenIsExitFiveNamingThePath) {
+  const std::string data = tmp("env.csv"), model = tmp("env_model.json");
+  ASSERT_EQ(run_gyrofuse("simulate --duration 120 --seed 5 --out " + data + " --model-out " + model).code, 0);
+  const Result report = run_gyrofuse("report " + data + " --model " + model + " --out /proc/x");
+  EXPECT_EQ(report.code, 5) << report.output;
+  EXPECT_NE(report.output.find("/proc/x: cannot create the output directory"), std::string::npos) << report.output;
+  const Result fuse = run_gyrofuse("fuse " + data + " --model " + model + " --method blue --out /proc/x/fused.csv");
+  EXPECT_EQ(fuse.code, 5) << fuse.output;
+  EXPECT_NE(fuse.output.find("/proc/x/fused.csv"), std::string::npos) << fuse.output;
+  const Result allan = run_gyrofuse("allan " + data + " --json /proc/x/allan.json");
+  EXPECT_EQ(allan.code, 5) << allan.output;
+  EXPECT_NE(allan.output.find("/proc/x/allan.json"), std::string::npos) << allan.output;
+  // The same commands on input that is wrong still blame the input.
+  const Result bad_model = run_gyrofuse("report " + data + " --model " + data + " --out " + tmp("env_report"));
+  EXPECT_EQ(bad_model.code, 3) << bad_model.output;
 }
 
 TEST(Cli, AllanWritesTheDocumentedJson) {
@@ -214,7 +234,7 @@ TEST(Cli, ReportShowsTheHadamardDeviationWhereARampLiftsTheAllanCurve) {
     const std::string data = tmp("ramp.csv"), out = tmp("ramp_report");
     std::ofstream csv(data);
     csv << "t_s";
-    for (const auto& name : gyrofuse::io::channel_names(6, 3)) csv << "," << name;
+    for (const auto& name : gyrofuse::channel_names(6, 3)) csv << "," << name;
     csv << "\n";
     std::mt19937_64 engine(5);
     std::normal_distribution<double> noise(0.0, 0.3);

@@ -8,11 +8,11 @@
 #include <random>
 #include <sstream>
 
-#include "gyrofuse/serialio/csv.hpp"
-#include "gyrofuse/serialio/euroc.hpp"
-#include "gyrofuse/serialio/inputs.hpp"
-#include "gyrofuse/serialio/error.hpp"
-#include "gyrofuse/serialio/model_json.hpp"
+#include "gyrofuse/formats/csv.hpp"
+#include "gyrofuse/formats/euroc.hpp"
+#include "gyrofuse/pipeline/inputs.hpp"
+#include "gyrofuse/base/error.hpp"
+#include "gyrofuse/formats/model_json.hpp"
 
 #include <fmt/format.h>
 
@@ -20,8 +20,8 @@ using namespace gyrofuse;
 
 namespace {
 
-io::CsvReadOptions comma_separated() {
-  io::CsvReadOptions o;
+formats::CsvReadOptions comma_separated() {
+  formats::CsvReadOptions o;
   o.delimiter = ',';
   return o;
 }
@@ -30,11 +30,11 @@ std::filesystem::path write_temp(const std::string& name, const std::string& tex
   std::ofstream(p) << text;
   return p;
 }
-std::string error_of(const std::filesystem::path& p, io::CsvReadOptions options = {}) {
+std::string error_of(const std::filesystem::path& p, formats::CsvReadOptions options = {}) {
   try {
-    (void)io::read_gyro_csv(p, options);
-  } catch (const io::Error& e) {
-    EXPECT_EQ(e.kind(), io::ErrorKind::kBadInput);
+    (void)formats::read_gyro_csv(p, options);
+  } catch (const Error& e) {
+    EXPECT_EQ(e.kind(), ErrorKind::kBadInput);
     return e.what();
   }
   return "";
@@ -42,7 +42,7 @@ std::string error_of(const std::filesystem::path& p, io::CsvReadOptions options 
 
 TEST(Csv, ReadsThreeAxisTableInAxisGyroOrder) {
   const auto p = write_temp("ok.csv", "t_s,g1_x,g1_y,g1_z,g2_x,g2_y,g2_z\n0,1,2,3,4,5,6\n0.01,7,8,9,10,11,12\n");
-  const io::GyroTable t = io::read_gyro_csv(p);
+  const GyroTable t = formats::read_gyro_csv(p);
   EXPECT_EQ(t.gyros, 2);
   EXPECT_EQ(t.axes, 3);
   ASSERT_EQ(t.samples(), 2u);
@@ -52,7 +52,7 @@ TEST(Csv, ReadsThreeAxisTableInAxisGyroOrder) {
 
 TEST(Csv, OnboardColumnsMayBeEmpty) {
   const auto p = write_temp("onboard.csv", "t_s,g1,g2,onboard_x,onboard_y,onboard_z\n0,1,2,,,\n1,3,4,0.5,0.6,0.7\n");
-  const io::GyroTable t = io::read_gyro_csv(p);
+  const GyroTable t = formats::read_gyro_csv(p);
   EXPECT_TRUE(t.has_onboard);
   EXPECT_TRUE(std::isnan(t.onboard_dps[0]));
   EXPECT_EQ(t.onboard_dps[4], 0.6);
@@ -76,11 +76,11 @@ TEST(Csv, WriterRoundTripsDoublesExactly) {
   const auto p = std::filesystem::temp_directory_path() / "gyrofuse_test_rt.csv";
   const double values[] = {0.1, 1.0 / 3.0, -2.718281828459045, 1e-300};
   {
-    io::CsvWriter w(p, {"t_s", "g1", "g2", "g3"});
+    formats::CsvWriter w(p, {"t_s", "g1", "g2", "g3"});
     w.row(values);
     w.close();
   }
-  const io::GyroTable t = io::read_gyro_csv(p);
+  const GyroTable t = formats::read_gyro_csv(p);
   EXPECT_EQ(t.t_s[0], 0.1);
   EXPECT_EQ(t.rate_dps, (std::vector<double>{1.0 / 3.0, -2.718281828459045, 1e-300}));
 }
@@ -114,14 +114,14 @@ TEST(Csv, WriterAndReaderRoundTripEveryDoubleBitForBit) {
   const std::vector<double> values = awkward_doubles(30000);
   const auto p = std::filesystem::temp_directory_path() / "gyrofuse_test_rt_bits.csv";
   {
-    io::CsvWriter w(p, {"t_s", "g1", "g2"});
+    formats::CsvWriter w(p, {"t_s", "g1", "g2"});
     for (size_t k = 0; k + 1 < values.size(); k += 2) {
       const double row[] = {static_cast<double>(k), values[k], values[k + 1]};
       w.row(row);
     }
     w.close();
   }
-  const io::GyroTable t = io::read_gyro_csv(p);
+  const GyroTable t = formats::read_gyro_csv(p);
   ASSERT_EQ(t.samples(), values.size() / 2);
   for (size_t k = 0; k < t.rate_dps.size(); ++k)
     ASSERT_EQ(std::bit_cast<std::uint64_t>(t.rate_dps[k]), std::bit_cast<std::uint64_t>(values[k])) << k;
@@ -143,7 +143,7 @@ TEST(Csv, WriterFormatsAsFmt) {
     values.push_back(v);
   const auto p = std::filesystem::temp_directory_path() / "gyrofuse_test_fmt.csv";
   {
-    io::CsvWriter w(p, {"v"});
+    formats::CsvWriter w(p, {"v"});
     for (double v : values) w.row(std::span<const double>(&v, 1));
     w.close();
   }
@@ -161,7 +161,7 @@ TEST(Csv, RepeatedValuesAreWrittenAsTheirOwnRow) {
   const double nan = std::numeric_limits<double>::quiet_NaN();
   const double column[] = {0.25, 0.25, nan, 0.25, 0.5, 0.5, -0.0, 0.0, 0.25};
   {
-    io::CsvWriter w(p, {"t_s", "g1", "onboard_x", "onboard_y", "onboard_z"});
+    formats::CsvWriter w(p, {"t_s", "g1", "onboard_x", "onboard_y", "onboard_z"});
     for (size_t k = 0; k < std::size(column); ++k) {
       const double row[] = {static_cast<double>(k), column[k], column[k], 1.0, column[k]};
       w.row(row);
@@ -189,11 +189,11 @@ TEST(Csv, StreamsFilesLargerThanTheBufferAndNamesTheLastLine) {
   }
   std::ofstream(p, std::ios::binary) << text.str();
   ASSERT_GT(std::filesystem::file_size(p), 17u << 20);
-  const io::GyroTable whole = io::read_gyro_csv(p);
+  const GyroTable whole = formats::read_gyro_csv(p);
   ASSERT_EQ(whole.samples(), values.size() / 3);
-  io::GyroCsvReader reader(p);
-  io::GyroTable blocks = reader.layout();
-  io::GyroTable block = reader.layout();
+  formats::GyroCsvReader reader(p);
+  GyroTable blocks = reader.layout();
+  GyroTable block = reader.layout();
   while (reader.read(block, 7919) > 0) {
     blocks.t_s.insert(blocks.t_s.end(), block.t_s.begin(), block.t_s.end());
     blocks.rate_dps.insert(blocks.rate_dps.end(), block.rate_dps.begin(), block.rate_dps.end());
@@ -226,12 +226,12 @@ TEST(Csv, StreamsFilesLargerThanTheBufferAndNamesTheLastLine) {
 // Excel's "CSV UTF-8" starts with a byte-order mark; European spreadsheets separate with ';'
 // and write a decimal comma; other tools write tabs.
 TEST(Csv, ReadsSpreadsheetExports) {
-  const io::GyroTable bom = io::read_gyro_csv(write_temp("bom.csv", "\xEF\xBB\xBFt_s,g1,g2\n0,1.5,2\n0.01,3,4\n"));
+  const GyroTable bom = formats::read_gyro_csv(write_temp("bom.csv", "\xEF\xBB\xBFt_s,g1,g2\n0,1.5,2\n0.01,3,4\n"));
   EXPECT_EQ(bom.rate_dps, (std::vector<double>{1.5, 2, 3, 4}));
-  const io::GyroTable semi = io::read_gyro_csv(write_temp("semi.csv", "t_s;g1;g2\r\n0;1,5;-2,25\r\n0,01;3;4e-3\r\n"));
+  const GyroTable semi = formats::read_gyro_csv(write_temp("semi.csv", "t_s;g1;g2\r\n0;1,5;-2,25\r\n0,01;3;4e-3\r\n"));
   EXPECT_EQ(semi.rate_dps, (std::vector<double>{1.5, -2.25, 3, 4e-3}));
   EXPECT_EQ(semi.t_s[1], 0.01);
-  const io::GyroTable tab = io::read_gyro_csv(write_temp("tab.csv", "t_s\tg1\tg2\n0\t 1.5\t2\n1\t3\t4\n"));
+  const GyroTable tab = formats::read_gyro_csv(write_temp("tab.csv", "t_s\tg1\tg2\n0\t 1.5\t2\n1\t3\t4\n"));
   EXPECT_EQ(tab.rate_dps, (std::vector<double>{1.5, 2, 3, 4}));
   // Forced separator: the header then does not parse, and the message says which was used.
   const std::string forced = error_of(write_temp("forced.csv", "t_s;g1\n0;1\n"), comma_separated());
@@ -249,15 +249,15 @@ TEST(ModelJson, RoundTripAndStrictKeys) {
   m.p0_bias_dps2 = {0.01, 0.02};
   m.rho_white = 0.1;
   const auto p = std::filesystem::temp_directory_path() / "gyrofuse_test_model.json";
-  io::write_model(p, core::BoardModel::uniform(m), "test");
-  const core::ArrayModel back = io::read_model(p).axis[core::kAxisZ];
+  formats::write_model(p, core::BoardModel::uniform(m), "test");
+  const core::ArrayModel back = formats::read_model(p).axis[core::kAxisZ];
   EXPECT_EQ(back.sigma_dps, m.sigma_dps);
   EXPECT_EQ(back.rho_white, 0.1);
 
   auto message = [](const std::string& text) {
     try {
-      (void)io::read_model(write_temp("m.json", text));
-    } catch (const io::Error& e) {
+      (void)formats::read_model(write_temp("m.json", text));
+    } catch (const Error& e) {
       return std::string(e.what());
     }
     return std::string();
@@ -297,9 +297,9 @@ TEST(Csv, CountsAndNanosecondTimesAreScaledAsTheyAreRead) {
     }
     text += "\n";
   }
-  io::CsvReadOptions options;
+  formats::CsvReadOptions options;
   options.lsb_dps = kLsb;
-  const io::GyroTable t = io::read_gyro_csv(write_temp("counts_ns.csv", text), options);
+  const GyroTable t = formats::read_gyro_csv(write_temp("counts_ns.csv", text), options);
   ASSERT_EQ(t.samples(), 500u);
   for (size_t k = 0; k < t.samples(); ++k) EXPECT_EQ(t.t_s[k], static_cast<double>(t_ns[k]) * 1e-9) << k;
   for (size_t c = 0; c < raw.size(); ++c) EXPECT_EQ(t.rate_dps[c], static_cast<double>(raw[c]) * kLsb) << c;
@@ -322,8 +322,8 @@ TEST(Csv, EurocImuFilesAreOneThreeAxisGyro) {
                                             "8.1476917083333333,-0.37592158333333331,-2.4026292499999999\n"
                                             "1403636579763555584,-0.099134701513277898,0.13404128655304564,0.026527896039603346,"
                                             "8.033280791666666,-0.40861041666666664,-2.4026292499999999\n");
-  ASSERT_TRUE(io::is_euroc_imu(p));
-  const io::GyroTable t = io::load_gyro_input(p);
+  ASSERT_TRUE(formats::is_euroc_imu(p));
+  const GyroTable t = pipeline::load_gyro_input(p);
   EXPECT_EQ(t.gyros, 1);
   EXPECT_EQ(t.axes, 3);
   ASSERT_EQ(t.samples(), 2u);
@@ -332,12 +332,12 @@ TEST(Csv, EurocImuFilesAreOneThreeAxisGyro) {
   EXPECT_NEAR(t.t_s[1] - t.t_s[0], 0.005, 1e-6);  // 200 Hz
   const auto ragged = write_temp("imu0_bad.csv", header + "1403636579758555392,0.1,0.2,0.3,1,2\n");
   try {
-    (void)io::load_gyro_input(ragged);
+    (void)pipeline::load_gyro_input(ragged);
     FAIL() << "accepted a ragged row";
-  } catch (const io::Error& e) {
+  } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find("imu0_bad.csv:2: ragged row: 6 columns, expected 7"), std::string::npos) << e.what();
   }
-  EXPECT_FALSE(io::is_euroc_imu(write_temp("plain.csv", "t_s,g1\n0,1\n")));
+  EXPECT_FALSE(formats::is_euroc_imu(write_temp("plain.csv", "t_s,g1\n0,1\n")));
 }
 
 // GIVEN two EuRoC files of one rig (200 Hz, the second's stamps 1 ms late and one of its rows
@@ -354,9 +354,9 @@ TEST(Csv, SeveralEurocFilesJoinAsOneArrayAlignedByTime) {
     far += fmt::format("{},0,0,0,0,0,9.81\n", t_ns + 2500000000L);
   }
   const auto pa = write_temp("imu0_a.csv", a), pb = write_temp("imu1_b.csv", b), pfar = write_temp("imu2_far.csv", far);
-  io::CsvReadOptions options;
+  formats::CsvReadOptions options;
   options.joined_inputs = {pb};
-  const io::GyroTable t = io::load_gyro_input(pa, options);
+  const GyroTable t = pipeline::load_gyro_input(pa, options);
   EXPECT_EQ(t.gyros, 2);
   ASSERT_EQ(t.samples(), 9u);  // row 4 has no partner
   EXPECT_EQ(t.t_s[4], (1000000000.0 + 5 * 5000000.0) * 1e-9);  // the first file's stamps
@@ -370,9 +370,9 @@ TEST(Csv, SeveralEurocFilesJoinAsOneArrayAlignedByTime) {
   }
   options.joined_inputs = {pfar};
   try {
-    (void)io::load_gyro_input(pa, options);
+    (void)pipeline::load_gyro_input(pa, options);
     FAIL() << "joined files 2.5 s apart";
-  } catch (const io::Error& e) {
+  } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find("imu2_far.csv: only 0 of the 10 rows of " + pa.string()), std::string::npos) << e.what();
   }
 }

@@ -13,9 +13,9 @@
 #include <nlohmann/json.hpp>
 #include <thread>
 
-#include "gyrofuse/serialio/capture.hpp"
-#include "gyrofuse/serialio/model_json.hpp"
-#include "gyrofuse/serialio/playback.hpp"
+#include "gyrofuse/link/capture.hpp"
+#include "gyrofuse/formats/model_json.hpp"
+#include "gyrofuse/emulator/playback.hpp"
 #include "process.hpp"
 
 namespace fs = std::filesystem;
@@ -44,9 +44,9 @@ pid_t spawn_with_file_limit(std::vector<std::string> args, rlim_t bytes, const f
   });
 }
 
-io::EmulatorOptions preset_board(double seconds) {
-  io::EmulatorOptions eo;
-  eo.spec = io::read_simulation_spec(fs::path(GYROFUSE_SOURCE_DIR) / "assets" / "presets" / "l3g4200d-array.json");
+emulator::EmulatorOptions preset_board(double seconds) {
+  emulator::EmulatorOptions eo;
+  eo.spec = formats::read_simulation_spec(fs::path(GYROFUSE_SOURCE_DIR) / "assets" / "presets" / "l3g4200d-array.json");
   eo.spec.duration_s = seconds;
   eo.lsb_dps = eo.spec.lsb_dps;
   return eo;
@@ -70,13 +70,13 @@ TEST(FullDisk, TheCaptureStopsAndKeepsEverythingWrittenBefore) {
   EXPECT_NE(log.find("raw.gfa: offset "), std::string::npos) << log;
   EXPECT_NE(log.find("File too large"), std::string::npos) << log;
   EXPECT_NE(log.find("bytes received were not stored"), std::string::npos) << log;
-  EXPECT_LE(fs::file_size(dir / io::kArchiveName), kLimit);
-  const io::DecodedCapture d = io::decode_capture(dir);
+  EXPECT_LE(fs::file_size(dir / link::kArchiveName), kLimit);
+  const link::DecodedCapture d = link::decode_capture(dir);
   EXPECT_FALSE(d.archive.truncated) << d.archive.note;
-  EXPECT_EQ(d.archive.valid_bytes, fs::file_size(dir / io::kArchiveName));
+  EXPECT_EQ(d.archive.valid_bytes, fs::file_size(dir / link::kArchiveName));
   EXPECT_GE(d.stats.frames_science, 3u);  // a science frame is 3.7 kB: the first seconds fit
   nlohmann::json meta;
-  std::ifstream(dir / io::kMetaName) >> meta;
+  std::ifstream(dir / link::kMetaName) >> meta;
   EXPECT_GT(meta["bytes_not_stored"].get<std::uint64_t>(), 0u);
 }
 
@@ -89,12 +89,12 @@ TEST(FullDisk, KeepGoingResumesAndLogsTheGap) {
   rlimit saved{};
   ::getrlimit(RLIMIT_FSIZE, &saved);
   std::atomic<bool> stop_board{false}, stop_capture{false};
-  io::PlaybackOptions po;
+  emulator::PlaybackOptions po;
   po.pty = true;
   po.speed = 5.0;
   po.link = tty.string();
   std::thread player([&] {
-    io::play_board(po, preset_board(40.0), [](const std::string&) {}, stop_board);
+    emulator::play_board(po, preset_board(40.0), [](const std::string&) {}, stop_board);
     std::this_thread::sleep_for(std::chrono::milliseconds(500));
     stop_capture = true;
   });
@@ -105,20 +105,20 @@ TEST(FullDisk, KeepGoingResumesAndLogsTheGap) {
     std::this_thread::sleep_for(std::chrono::milliseconds(1500));
     ::setrlimit(RLIMIT_FSIZE, &saved);
   });
-  io::CaptureOptions co;
-  co.source = io::serial_source(io::PortSpec{po.link}, {});
+  link::CaptureOptions co;
+  co.source = link::serial_source(link::PortSpec{po.link}, {});
   co.out_dir = dir;
   co.stop = &stop_capture;
   co.duration_s = 60.0;
   co.keep_going = true;
   co.retry_interval_s = 0.2;
-  const io::CaptureResult r = io::run_capture(co);
+  const link::CaptureResult r = link::run_capture(co);
   disk.join();
   player.join();
   std::signal(SIGXFSZ, old_handler);
   EXPECT_GT(r.bytes_not_stored, 3000u);  // about a second of frames at 5x speed, or more
   EXPECT_NE(r.write_error.find("File too large"), std::string::npos) << r.write_error;
-  const io::DecodedCapture d = io::decode_capture(dir);
+  const link::DecodedCapture d = link::decode_capture(dir);
   EXPECT_FALSE(d.archive.truncated) << d.archive.note;
   std::uint64_t gap_bytes = 0;
   int gaps = 0;
@@ -143,12 +143,12 @@ TEST(ArchiveLock, ASecondCaptureIntoTheSameArchiveIsRefused) {
   const fs::path dir = scratch("lock"), tty = scratch("lock_tty"), second_log = scratch("second.log");
   const pid_t board = test::spawn({"emulate", "--pty", "--link", tty.string(), "--duration", "40", "--speed", "4"});
   const pid_t first = test::spawn({"capture", "--port", tty.string(), "--out", dir.string(), "--duration", "4"});
-  for (int i = 0; i < 100 && !fs::exists(dir / io::kArchiveName); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  for (int i = 0; i < 100 && !fs::exists(dir / link::kArchiveName); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(20));
   const pid_t second = test::spawn({"capture", "--port", tty.string(), "--out", dir.string(), "--duration", "1"}, second_log);
   EXPECT_EQ(test::wait_exit(second), 3);
   EXPECT_NE(read_text(second_log).find("another capture is writing this archive"), std::string::npos) << read_text(second_log);
   EXPECT_EQ(test::wait_exit(first), 0);
-  const auto frames_first = io::decode_capture(dir).stats.frames_science;
+  const auto frames_first = link::decode_capture(dir).stats.frames_science;
   EXPECT_GE(frames_first, 10u);
   // A capture killed with its lock held: the kernel drops the lock, the next capture appends.
   const pid_t killed = test::spawn({"capture", "--port", tty.string(), "--out", dir.string(), "--duration", "30"});
@@ -156,7 +156,7 @@ TEST(ArchiveLock, ASecondCaptureIntoTheSameArchiveIsRefused) {
   ::kill(killed, SIGKILL);
   EXPECT_EQ(test::wait_exit(killed), -SIGKILL);
   EXPECT_EQ(test::wait_exit(test::spawn({"capture", "--port", tty.string(), "--out", dir.string(), "--duration", "2"})), 0);
-  EXPECT_GT(io::decode_capture(dir).stats.frames_science, frames_first);
+  EXPECT_GT(link::decode_capture(dir).stats.frames_science, frames_first);
   ::kill(board, SIGTERM);
   test::wait_exit(board);
 }

@@ -6,10 +6,10 @@
 
 #include "gyrofuse/core/fusion.hpp"
 #include "gyrofuse/core/smoother.hpp"
-#include "gyrofuse/serialio/csv.hpp"
-#include "gyrofuse/serialio/error.hpp"
-#include "gyrofuse/serialio/fuse_file.hpp"
-#include "gyrofuse/serialio/model_json.hpp"
+#include "gyrofuse/formats/csv.hpp"
+#include "gyrofuse/base/error.hpp"
+#include "gyrofuse/pipeline/fuse_file.hpp"
+#include "gyrofuse/formats/model_json.hpp"
 #include "model_data.hpp"
 
 using namespace gyrofuse;
@@ -26,8 +26,8 @@ std::string slurp(const fs::path& p) {
 }
 
 /// Three axes of six gyros drawn from the model, with rows [gap_from, gap_to) left out.
-io::GyroTable three_axis_table(const core::ArrayModel& m, long steps, size_t gap_from, size_t gap_to) {
-  io::GyroTable t;
+GyroTable three_axis_table(const core::ArrayModel& m, long steps, size_t gap_from, size_t gap_to) {
+  GyroTable t;
   t.gyros = m.gyro_count();
   t.axes = 3;
   std::vector<test::ModelData> axes;
@@ -42,10 +42,10 @@ io::GyroTable three_axis_table(const core::ArrayModel& m, long steps, size_t gap
   return t;
 }
 
-void write_table(const io::GyroTable& t, const fs::path& p) {
+void write_table(const GyroTable& t, const fs::path& p) {
   std::vector<std::string> header = {"t_s"};
-  for (const auto& name : io::channel_names(t.gyros, t.axes)) header.push_back(name);
-  io::CsvWriter w(p, header);
+  for (const auto& name : channel_names(t.gyros, t.axes)) header.push_back(name);
+  formats::CsvWriter w(p, header);
   std::vector<double> row(header.size());
   const size_t n = static_cast<size_t>(t.gyros);
   for (size_t k = 0; k < t.samples(); ++k) {
@@ -58,12 +58,11 @@ void write_table(const io::GyroTable& t, const fs::path& p) {
 }
 
 /// The whole-series engine on the gridded axes (NaN in the gap), written row by row.
-void fuse_in_memory(const io::GyroTable& t, const core::FuserFactory& f, core::Arith arith, const fs::path& out) {
-  const io::GyroTable::Grid grid = t.grid(f.model().dt_s);
-  std::vector<std::vector<double>> axes;
-  for (int a = 0; a < 3; ++a) axes.push_back(t.gridded_axis(a, grid));
+void fuse_in_memory(const GyroTable& t, const core::FuserFactory& f, core::Arith arith, const fs::path& out) {
+  const GyroTable::Grid grid = t.grid(f.model().dt_s);
+  const std::vector<std::vector<double>> axes = t.gridded_axes(grid);
   const auto fused = core::fuse_axes(f, arith, std::vector<std::span<const double>>(axes.begin(), axes.end()));
-  io::CsvWriter w(out, io::fused_header(3));
+  formats::CsvWriter w(out, pipeline::fused_header(3));
   for (size_t k = 0; k < t.samples(); ++k) {
     std::vector<double> row = {t.t_s[k]};
     for (const auto& s : fused) row.push_back(s.rate_dps[grid.slot_of(k)]);
@@ -80,7 +79,7 @@ void fuse_in_memory(const io::GyroTable& t, const core::FuserFactory& f, core::A
 // what the whole-series engine gives, for every method, in double and in float32.
 TEST(FuseFile, StreamedEqualsTheInMemoryEngineByteForByte) {
   const core::ArrayModel m = test::six_gyro_model(0.1);
-  const io::GyroTable table = three_axis_table(m, 3000, 1200, 1213);
+  const GyroTable table = three_axis_table(m, 3000, 1200, 1213);
   const fs::path csv = temp("in.csv");
   write_table(table, csv);
   for (core::Method method : core::kAllMethods)
@@ -88,16 +87,16 @@ TEST(FuseFile, StreamedEqualsTheInMemoryEngineByteForByte) {
       const core::FuserFactory f(m, {method, false});
       const core::BoardFactory board(core::BoardModel::uniform(m), {method, false});
       const core::ThermalModel no_thermal;
-      const io::FuseSetup setup{board, {}, no_thermal};
+      const pipeline::FuseSetup setup{board, {}, no_thermal};
       fuse_in_memory(table, f, arith, temp("memory.csv"));
-      io::GyroCsvReader reader(csv);
-      const io::FuseFileResult r = io::fuse_csv(reader, setup, arith, temp("streamed.csv"), csv.string(), 97);
+      formats::GyroCsvReader reader(csv);
+      const pipeline::FuseFileResult r = pipeline::fuse_csv(reader, setup, arith, temp("streamed.csv"), csv.string(), 97);
       EXPECT_EQ(r.rows, table.samples());
       EXPECT_EQ(r.gap_slots, 13u);
       const std::string expected = slurp(temp("memory.csv"));
       ASSERT_GT(expected.size(), 100000u);
       EXPECT_EQ(slurp(temp("streamed.csv")), expected) << core::method_name(method);
-      (void)io::fuse_table(io::read_gyro_csv(csv), setup, arith, temp("table.csv"), csv.string());
+      (void)pipeline::fuse_table(formats::read_gyro_csv(csv), setup, arith, temp("table.csv"), csv.string());
       EXPECT_EQ(slurp(temp("table.csv")), expected) << core::method_name(method);
     }
 }
@@ -108,11 +107,11 @@ TEST(FuseFile, RefusesAPeriodThatIsNotTheModels) {
   write_table(three_axis_table(m, 50, 0, 0), csv);
   m.dt_s = 0.005;
   const core::BoardFactory f(core::BoardModel::uniform(m), {core::Method::kBlue, false});
-  io::GyroCsvReader reader(csv);
+  formats::GyroCsvReader reader(csv);
   try {
-    (void)io::fuse_csv(reader, {f, {}, core::ThermalModel{}}, core::Arith::kDouble, temp("o.csv"), csv.string());
+    (void)pipeline::fuse_csv(reader, {f, {}, core::ThermalModel{}}, core::Arith::kDouble, temp("o.csv"), csv.string());
     FAIL() << "no error";
-  } catch (const io::Error& e) {
+  } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find("differs from the model's dt_s = 0.005 s"), std::string::npos)
         << e.what();
   }
@@ -123,14 +122,14 @@ TEST(FuseFile, RefusesAPeriodThatIsNotTheModels) {
 // the gap) to rounding (the BLUE is summed in another order).
 TEST(FuseFile, SmootherOfACsvEqualsTheCoreSmootherOnTheGrid) {
   const core::ArrayModel m = test::six_gyro_model(0.1);
-  const io::GyroTable t = three_axis_table(m, 3000, 1200, 1250);
+  const GyroTable t = three_axis_table(m, 3000, 1200, 1250);
   write_table(t, temp("smooth_in.csv"));
-  io::write_model(temp("smooth_model.json"), core::BoardModel::uniform(m), "test");
-  const io::FuseFileResult r = io::smooth_input(temp("smooth_in.csv"), temp("smooth_model.json"), core::GroundMethod::kSmoother,
+  formats::write_model(temp("smooth_model.json"), core::BoardModel::uniform(m), "test");
+  const pipeline::FuseFileResult r = pipeline::smooth_input(temp("smooth_in.csv"), temp("smooth_model.json"), core::GroundMethod::kSmoother,
                                                 temp("smooth_out.csv"));
   EXPECT_EQ(r.rows, t.samples());
   EXPECT_EQ(r.gap_slots, 50u);
-  const io::GyroTable::Grid grid = t.grid(m.dt_s);
+  const GyroTable::Grid grid = t.grid(m.dt_s);
   std::vector<std::vector<double>> out;
   std::istringstream text(slurp(temp("smooth_out.csv")));
   std::string line;
@@ -158,11 +157,11 @@ TEST(FuseFile, SmootherOfACsvEqualsTheCoreSmootherOnTheGrid) {
 TEST(FuseFile, FitRateModelRefusesAMethodWithoutARateModel) {
   const core::ArrayModel m = test::six_gyro_model(0.0);
   write_table(three_axis_table(m, 500, 0, 0), temp("fit_in.csv"));
-  io::write_model(temp("fit_model.json"), core::BoardModel::uniform(m), "test");
-  EXPECT_THROW((void)io::fuse_input(temp("fit_in.csv"), temp("fit_model.json"), {core::Method::kBlue, false}, core::Arith::kDouble,
+  formats::write_model(temp("fit_model.json"), core::BoardModel::uniform(m), "test");
+  EXPECT_THROW((void)pipeline::fuse_input(temp("fit_in.csv"), temp("fit_model.json"), {core::Method::kBlue, false}, core::Arith::kDouble,
                                     temp("fit_out.csv"), {}, true),
-               io::Error);
-  const io::FuseFileResult r = io::fuse_input(temp("fit_in.csv"), temp("fit_model.json"), {core::Method::kKfSequential, false},
+               Error);
+  const pipeline::FuseFileResult r = pipeline::fuse_input(temp("fit_in.csv"), temp("fit_model.json"), {core::Method::kKfSequential, false},
                                               core::Arith::kDouble, temp("fit_out.csv"), {}, true);
   ASSERT_EQ(r.rate_fits.size(), 3u);
   for (const auto& f : r.rate_fits) EXPECT_GT(f.value, 0.0);

@@ -4,6 +4,7 @@
 #include <Eigen/Eigenvalues>
 #include <map>
 
+#include "gyrofuse/base/error.hpp"
 #include "gyrofuse/core/fusion.hpp"
 #include "gyrofuse/core/simulator.hpp"
 #include "model_data.hpp"
@@ -182,8 +183,8 @@ TEST(Fusion, SteadyStateIsRefusedWithoutProcessNoise) {
   m.q_bias_dps2.assign(6, 0.0);
   m.q_rate_dps2 = 0.0;
   m.rate_ar_coeff = 1.0;
-  EXPECT_THROW(FuserFactory(m, {Method::kKfSequential, true}), std::invalid_argument);
-  EXPECT_THROW(FuserFactory(m, {Method::kKfBatch, true}), std::invalid_argument);
+  EXPECT_THROW(FuserFactory(m, {Method::kKfSequential, true}), gyrofuse::Error);
+  EXPECT_THROW(FuserFactory(m, {Method::kKfBatch, true}), gyrofuse::Error);
 }
 
 TEST(Fusion, CovarianceStaysPositiveDefiniteOverTenMillionSteps) {
@@ -235,7 +236,7 @@ TEST(Fusion, DynamicNeedsTwoGyros) {
   m.sigma_dps.resize(1);
   m.q_bias_dps2.resize(1);
   m.p0_bias_dps2.resize(1);
-  EXPECT_THROW(FuserFactory(m, {Method::kKfDynamic, false}), std::invalid_argument);
+  EXPECT_THROW(FuserFactory(m, {Method::kKfDynamic, false}), gyrofuse::Error);
 }
 
 TEST(Fusion, MissingSamplesArePredictedThrough) {

@@ -2,6 +2,7 @@
 
 #include <cmath>
 
+#include "gyrofuse/base/error.hpp"
 #include "gyrofuse/core/fusion.hpp"
 #include "gyrofuse/core/identify.hpp"
 #include "gyrofuse/core/simulator.hpp"
@@ -97,7 +98,7 @@ TEST(Identify, AShortCaptureGivesTheWhiteNoiseAndABoundOnTheBiasDrift) {
   try {
     (void)core::identify_model(simulate(spec).axes, 4, 0.1, {});
     FAIL() << "expected a refusal";
-  } catch (const std::invalid_argument& e) {
+  } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find("needs at least 1000 samples (100 s at this rate)"), std::string::npos) << e.what();
   }
 }

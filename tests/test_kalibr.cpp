@@ -14,7 +14,7 @@
 
 #include "gyrofuse/core/identify.hpp"
 #include "gyrofuse/core/simulator.hpp"
-#include "gyrofuse/serialio/kalibr.hpp"
+#include "gyrofuse/formats/kalibr.hpp"
 #include "process.hpp"
 
 namespace fs = std::filesystem;
@@ -72,7 +72,7 @@ TEST(Kalibr, AKnownGyroGivesItsDensitiesWithinTheStatedUncertainty) {
   for (std::uint64_t seed : {11u, 12u, 13u}) {
     SCOPED_TRACE(seed);
     const core::IdentifiedModel id = core::identify_model(one_gyro(seed), 1, 0.01, {});
-    const io::KalibrSet set = io::kalibr_set(id);
+    const formats::KalibrSet set = formats::kalibr_set(id);
     ASSERT_EQ(set.gyros.size(), 1u);
     int k_seen = 0;
     for (const auto& r : set.gyros[0].axes) {
@@ -85,12 +85,12 @@ TEST(Kalibr, AKnownGyroGivesItsDensitiesWithinTheStatedUncertainty) {
       EXPECT_NEAR(k, k_true, 2.0 * r.rrw_deg_per_h_per_sqrt_h->rel_uncertainty * k_true);
     }
     EXPECT_GE(k_seen, 2);
-    const io::KalibrDensities d = io::kalibr_densities(set.gyros[0]);
+    const formats::KalibrDensities d = formats::kalibr_densities(set.gyros[0]);
     EXPECT_FALSE(d.random_walk_from_model);
     EXPECT_NEAR(d.noise_density_rad_s_sqrt_hz, n_true, 2.0 * d.noise_density_rel_1sigma * n_true);
     EXPECT_NEAR(d.random_walk_rad_s2_sqrt_hz, k_true, 2.0 * d.random_walk_rel_1sigma * k_true);
     // One gyro: the BLUE is the gyro itself.
-    EXPECT_DOUBLE_EQ(io::kalibr_densities(set.fused).noise_density_rad_s_sqrt_hz, d.noise_density_rad_s_sqrt_hz);
+    EXPECT_DOUBLE_EQ(formats::kalibr_densities(set.fused).noise_density_rad_s_sqrt_hz, d.noise_density_rad_s_sqrt_hz);
   }
 }
 

@@ -11,9 +11,9 @@
 #include <fstream>
 #include <thread>
 
-#include "gyrofuse/serialio/archive.hpp"
+#include "gyrofuse/link/archive.hpp"
 #include "process.hpp"
-#include "gyrofuse/serialio/capture.hpp"
+#include "gyrofuse/link/capture.hpp"
 
 using namespace gyrofuse;
 using test::spawn;
@@ -31,8 +31,8 @@ fs::path scratch(const std::string& name) {
 
 std::vector<std::uint8_t> archive_bytes(const fs::path& dir, std::vector<std::string>* events = nullptr) {
   std::vector<std::uint8_t> out;
-  (void)io::read_archive(dir / io::kArchiveName, [&](const io::ArchiveRecord& r) {
-    if (r.type == io::RecordType::kData) out.insert(out.end(), r.payload.begin(), r.payload.end());
+  (void)link::read_archive(dir / link::kArchiveName, [&](const link::ArchiveRecord& r) {
+    if (r.type == link::RecordType::kData) out.insert(out.end(), r.payload.begin(), r.payload.end());
     else if (events) events->emplace_back(r.payload.begin(), r.payload.end());
   });
   return out;
@@ -57,7 +57,7 @@ TEST(Link, EmulatePtyCaptureDecodeIsBitExact) {
   const auto sent = file_bytes(clean);
   ASSERT_GT(sent.size(), 20u * 3000u);
   EXPECT_EQ(archive_bytes(dir), sent);
-  const io::DecodedCapture d = io::decode_capture(dir);
+  const link::DecodedCapture d = link::decode_capture(dir);
   EXPECT_EQ(d.stats.frames_science, 20u);
   EXPECT_EQ(d.stats.frames_housekeeping, 2u);
   EXPECT_EQ(d.stats.bytes_in_good_frames, sent.size());
@@ -88,7 +88,7 @@ TEST(Link, UnplugAndReplugAreLoggedAndNothingIsLost) {
   EXPECT_GE(index_of("open"), 0);
   EXPECT_GT(index_of("unplug"), index_of("open"));
   EXPECT_GT(index_of("replug"), index_of("unplug"));
-  const io::DecodedCapture d = io::decode_capture(dir);
+  const link::DecodedCapture d = link::decode_capture(dir);
   EXPECT_EQ(d.stats.frames_science + d.stats.frames_missing, 12u);  // every frame accounted for
   EXPECT_LE(d.stats.frames_missing, 1u);
   EXPECT_EQ(d.stats.frames_rejected_crc, 0u);
@@ -110,9 +110,9 @@ TEST(Link, SigkillLosesAtMostTheLastSecond) {
   const auto got = archive_bytes(dir);
   ASSERT_LE(got.size(), file_bytes(clean).size());
   EXPECT_TRUE(std::equal(got.begin(), got.end(), file_bytes(clean).begin()));
-  const io::DecodedCapture d = io::decode_capture(dir);
+  const link::DecodedCapture d = link::decode_capture(dir);
   // The emulator had sent its frames up to the kill; one second's frame at most may be missing.
-  const auto frames_sent = io::decode_capture(dir).stats.frames_science;  // what arrived
+  const auto frames_sent = link::decode_capture(dir).stats.frames_science;  // what arrived
   EXPECT_GE(frames_sent + 1, static_cast<std::uint64_t>(sent_at_kill.size() / 3700));
   EXPECT_GE(d.stats.frames_science, 3u);
 }

@@ -15,9 +15,9 @@
 #include "gyrofuse/core/running_allan.hpp"
 #include "gyrofuse/core/simulator.hpp"
 #include "gyrofuse/reports/workflows.hpp"
-#include "gyrofuse/serialio/capture.hpp"
-#include "gyrofuse/serialio/model_json.hpp"
-#include "gyrofuse/serialio/playback.hpp"
+#include "gyrofuse/link/capture.hpp"
+#include "gyrofuse/formats/model_json.hpp"
+#include "gyrofuse/emulator/playback.hpp"
 #include "png_image.hpp"
 #include "process.hpp"
 
@@ -140,30 +140,30 @@ TEST(Live, ACrashingPageRendererNeverStopsTheCapture) {
   const fs::path crasher = dir / "crash.sh";
   std::ofstream(crasher) << "#!/bin/sh\nkill -SEGV $$\n";
   fs::permissions(crasher, fs::perms::owner_all);
-  io::EmulatorOptions eo;
-  eo.spec = io::read_simulation_spec(fs::path(GYROFUSE_SOURCE_DIR) / "assets" / "presets" / "l3g4200d-array.json");
+  emulator::EmulatorOptions eo;
+  eo.spec = formats::read_simulation_spec(fs::path(GYROFUSE_SOURCE_DIR) / "assets" / "presets" / "l3g4200d-array.json");
   eo.spec.duration_s = 20.0;
   eo.lsb_dps = eo.spec.lsb_dps;
-  io::PlaybackOptions po;
+  emulator::PlaybackOptions po;
   po.pty = true;
   po.speed = 5.0;
   po.link = (dir / "tty").string();
   std::atomic<bool> stop_board{false}, stop_capture{false};
   std::thread player([&] {
-    io::play_board(po, eo, [](const std::string&) {}, stop_board);
+    emulator::play_board(po, eo, [](const std::string&) {}, stop_board);
     std::this_thread::sleep_for(std::chrono::milliseconds(500));
     stop_capture = true;
   });
-  io::CaptureOptions co;
-  co.source = io::serial_source(io::PortSpec{po.link}, {});
+  link::CaptureOptions co;
+  co.source = link::serial_source(link::PortSpec{po.link}, {});
   co.out_dir = dir / "capture";
   co.stop = &stop_capture;
   co.duration_s = 60.0;
-  const io::CaptureResult r = reports::capture_with_live(co, reports::LiveOptions{dir / "live", 1.0, crasher});
+  const link::CaptureResult r = reports::capture_with_live(co, reports::LiveOptions{dir / "live", 1.0, crasher});
   player.join();
   EXPECT_EQ(r.stats.frames_science, 20u);
   EXPECT_EQ(r.stats.frames_rejected_crc, 0u);
-  const io::DecodedCapture d = io::decode_capture(co.out_dir);
+  const link::DecodedCapture d = link::decode_capture(co.out_dir);
   EXPECT_EQ(d.table.samples(), 2000u);
   EXPECT_FALSE(d.archive.truncated);
   const std::string log = read_text(dir / "live" / "live.log");

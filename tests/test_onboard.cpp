@@ -24,7 +24,7 @@ fs::path scratch(const std::string& name) {
   return p;
 }
 
-json report_of(const io::EmulatorOptions& board, const std::string& name, const std::string& spec = "") {
+json report_of(const emulator::EmulatorOptions& board, const std::string& name, const std::string& spec = "") {
   const fs::path capture = scratch(name), out = scratch(name + "_report");
   test::write_emulated_capture(capture, board);
   std::vector<std::string> args = {"report", capture.string(), "--out", out.string()};
@@ -46,7 +46,7 @@ TEST(Onboard, EachAnnouncedMethodIsRerunAndMatchesToTheBit) {
       {{core::Method::kKfDynamic, false}, "kf-dynamic, float32 as the board"},
       {{core::Method::kKfDynamic, true}, "kf-dynamic steady, float32 as the board"}};
   for (const auto& [fusion, label] : firmwares) {
-    io::EmulatorOptions board = test::preset_board("l3g4200d-array", 30);
+    emulator::EmulatorOptions board = test::preset_board("l3g4200d-array", 30);
     board.onboard = fusion;
     const json s = report_of(board, std::string(core::method_name(fusion.method)) + (fusion.steady_state ? "_steady" : ""));
     EXPECT_EQ(s["onboard_vs_reference"]["reference"], label);
@@ -59,7 +59,7 @@ TEST(Onboard, EachAnnouncedMethodIsRerunAndMatchesToTheBit) {
 // WHEN checked out against a residual limit THEN the residual is of the size of the difference
 // between the two filters, far above float rounding, and the verdict fails on it.
 TEST(Onboard, AFirmwareThatDoesNotRunWhatItAnnouncesFails) {
-  io::EmulatorOptions board = test::preset_board("l3g4200d-array", 30);
+  emulator::EmulatorOptions board = test::preset_board("l3g4200d-array", 30);
   board.onboard = {core::Method::kBlue, false};
   board.announced = core::FuserOptions{core::Method::kKfSequential, false};
   const fs::path spec = scratch("spec.toml");
@@ -78,7 +78,7 @@ TEST(Onboard, AFirmwareThatDoesNotRunWhatItAnnouncesFails) {
 // reported THEN the reference turns the chips as announced, reruns the board's kf-sequential to
 // the bit, and finds no chip that moves otherwise than the model says.
 TEST(Onboard, ATwoSidedBoardAnnouncesItsMountingAndIsRerunToTheBit) {
-  io::EmulatorOptions board = test::preset_board("two-sided-array", 60);
+  emulator::EmulatorOptions board = test::preset_board("two-sided-array", 60);
   board.spec.rate_hz = 50.0;  // whole samples per 1 s frame
   board.lsb_dps = 0.061;
   const json s = report_of(board, "two_sided");
@@ -96,8 +96,8 @@ TEST(Onboard, ATwoSidedBoardAnnouncesItsMountingAndIsRerunToTheBit) {
 // the report's own thermal fit never enters the on-board check.
 TEST(Onboard, AThermallyCompensatingFirmwareIsRerunToTheBit) {
   for (const bool compensating : {true, false}) {
-    io::EmulatorOptions board = test::preset_board("l3g4200d-array", 120);
-    board.spec.thermal = io::parse_thermal_profile("ramp:10:40:15");
+    emulator::EmulatorOptions board = test::preset_board("l3g4200d-array", 120);
+    board.spec.thermal = formats::parse_thermal_profile("ramp:10:40:15");
     board.onboard_thermal = compensating;
     const json s = report_of(board, compensating ? "thermal_firmware" : "plain_firmware");
     EXPECT_EQ(s["onboard_vs_reference"]["samples"].get<int>(), 360);  // 120 frames x 3 axes

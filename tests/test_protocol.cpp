@@ -8,17 +8,19 @@
 #include <algorithm>
 #include <random>
 
-#include "gyrofuse/serialio/decoder.hpp"
-#include "gyrofuse/serialio/emulator.hpp"
-#include "gyrofuse/serialio/protocol.hpp"
+#include "gyrofuse/base/error.hpp"
+#include "gyrofuse/link/decoder.hpp"
+#include "gyrofuse/emulator/emulator.hpp"
+#include "gyrofuse/formats/housekeeping_model.hpp"
+#include "gyrofuse/link/protocol.hpp"
 
 using namespace gyrofuse;
-using io::LinkStats;
+using link::LinkStats;
 
 namespace {
 
-io::ScienceFrame frame(std::uint16_t seq, int n = 6, int m = 100) {
-  io::ScienceFrame f;
+link::ScienceFrame frame(std::uint16_t seq, int n = 6, int m = 100) {
+  link::ScienceFrame f;
   f.sequence = seq;
   f.board_time_s = 1000.0 + seq;
   f.n_gyros = static_cast<std::uint8_t>(n);
@@ -43,12 +45,12 @@ struct Stream {
 
 Stream clean_stream(int frames) {
   Stream s;
-  for (int k = 0; k < frames; ++k) s.add(io::encode(frame(static_cast<std::uint16_t>(k))));
+  for (int k = 0; k < frames; ++k) s.add(link::encode(frame(static_cast<std::uint16_t>(k))));
   return s;
 }
 
-LinkStats decode(const std::vector<std::uint8_t>& bytes, size_t chunk = 0, std::vector<io::ScienceFrame>* out = nullptr) {
-  io::Decoder d({[&](const io::ScienceFrame& f, std::uint64_t) {
+LinkStats decode(const std::vector<std::uint8_t>& bytes, size_t chunk = 0, std::vector<link::ScienceFrame>* out = nullptr) {
+  link::Decoder d({[&](const link::ScienceFrame& f, std::uint64_t) {
                    if (out) out->push_back(f);
                  },
                  {}, {}});
@@ -68,18 +70,18 @@ LinkStats decode(const std::vector<std::uint8_t>& bytes, size_t chunk = 0, std::
 
 TEST(Protocol, CrcCheckValue) {
   const std::string check = "123456789";
-  EXPECT_EQ(io::crc16_ibm3740(std::span<const std::uint8_t>(reinterpret_cast<const std::uint8_t*>(check.data()), check.size())), 0x29B1);
+  EXPECT_EQ(link::crc16_ibm3740(std::span<const std::uint8_t>(reinterpret_cast<const std::uint8_t*>(check.data()), check.size())), 0x29B1);
 }
 
 TEST(Protocol, ScienceFrameLayoutAndRoundTrip) {
   const auto f = frame(77, 6, 100);
-  const auto bytes = io::encode(f);
+  const auto bytes = link::encode(f);
   // marker 4 + primary 6 + CUC 6 + user 26 + 2N + 6MN + CRC 2
-  EXPECT_EQ(bytes.size(), 4u + 6 + 6 + io::science_user_bytes(6, 100) + 2);
+  EXPECT_EQ(bytes.size(), 4u + 6 + 6 + link::science_user_bytes(6, 100) + 2);
   EXPECT_EQ(bytes[4], 0x09);  // version 0, TM, secondary header, APID 0x100 high bits
   EXPECT_EQ(bytes[5], 0x00);
   EXPECT_EQ(bytes[6] >> 6, 3);  // unsegmented
-  std::vector<io::ScienceFrame> out;
+  std::vector<link::ScienceFrame> out;
   const LinkStats s = decode(bytes, 0, &out);
   ASSERT_EQ(out.size(), 1u);
   EXPECT_EQ(out[0].sequence, 77);
@@ -91,7 +93,7 @@ TEST(Protocol, ScienceFrameLayoutAndRoundTrip) {
 }
 
 TEST(Protocol, HousekeepingRoundTrip) {
-  io::Housekeeping h;
+  link::Housekeeping h;
   h.serial = "FM-042";
   h.firmware = "fw 3.1.4";
   h.gyro_part = "MPU-3300";
@@ -100,28 +102,28 @@ TEST(Protocol, HousekeepingRoundTrip) {
   h.q_bias_dps2 = {1e-9f, 2e-9f};
   h.p0_bias_dps2 = {0.01f, 0.02f};
   h.rho_white = 0.1f;
-  const auto bytes = io::encode(h);
-  std::optional<io::Housekeeping> got;
-  io::Decoder d({{}, [&](const io::Housekeeping& x, std::uint64_t) { got = x; }, {}});
+  const auto bytes = link::encode(h);
+  std::optional<link::Housekeeping> got;
+  link::Decoder d({{}, [&](const link::Housekeeping& x, std::uint64_t) { got = x; }, {}});
   d.push(bytes);
   d.finish();
   ASSERT_TRUE(got);
   EXPECT_EQ(got->serial, "FM-042");
   EXPECT_EQ(got->gyro_part, "MPU-3300");
   EXPECT_EQ(got->sigma_dps, h.sigma_dps);
-  EXPECT_EQ(io::model_from_housekeeping(*got).axis[core::kAxisZ].rho_white, static_cast<double>(0.1f));
+  EXPECT_EQ(formats::model_from_housekeeping(*got).axis[core::kAxisZ].rho_white, static_cast<double>(0.1f));
 }
 
 // The layout is written once and run both ways: every field a board sends comes back, at the
 // user-data offsets docs/protocol.md gives (N at 49, method 50, flags 51, uptime 53, dt 57).
 TEST(Protocol, EveryHousekeepingFieldRoundTripsAtItsDocumentedOffset) {
-  io::Housekeeping h;
+  link::Housekeeping h;
   h.version = 1;  // the first 81 + 12 N octets of version 2 are the same
   h.serial = "SN\\7";
   h.firmware = "fw";
   h.gyro_part = "L3G4200D";
   h.n_gyros = 3;
-  h.method = io::BoardMethod::kKfDynamic;
+  h.method = link::BoardMethod::kKfDynamic;
   h.steady_state = true;
   h.float32 = false;
   h.uptime_s = 0x01020304;
@@ -134,8 +136,8 @@ TEST(Protocol, EveryHousekeepingFieldRoundTripsAtItsDocumentedOffset) {
   h.sigma_dps = {0.1f, 0.2f, 0.3f};
   h.q_bias_dps2 = {1e-9f, 2e-9f, 3e-9f};
   h.p0_bias_dps2 = {0.4f, 0.5f, 0.6f};
-  const auto bytes = io::encode(h);
-  const std::span<const std::uint8_t> user(bytes.data() + 16, io::housekeeping_user_bytes(3));
+  const auto bytes = link::encode(h);
+  const std::span<const std::uint8_t> user(bytes.data() + 16, link::housekeeping_user_bytes(3));
   EXPECT_EQ(user[49], 3);
   EXPECT_EQ(user[50], 4);
   EXPECT_EQ(user[51], 1);  // steady state, not float32
@@ -144,8 +146,8 @@ TEST(Protocol, EveryHousekeepingFieldRoundTripsAtItsDocumentedOffset) {
   std::uint32_t dt_bits = 0;
   for (int k = 0; k < 4; ++k) dt_bits = (dt_bits << 8) | user[static_cast<size_t>(57 + k)];
   EXPECT_EQ(std::bit_cast<float>(dt_bits), 0.0125f);
-  io::Housekeeping got;
-  ASSERT_TRUE(io::parse_housekeeping(user, got));
+  link::Housekeeping got;
+  ASSERT_TRUE(link::parse_housekeeping(user, got));
   EXPECT_EQ(got.serial, "SN\\\\7");  // a backslash is shown doubled
   EXPECT_EQ(got.gyro_part, h.gyro_part);
   EXPECT_EQ(got.method, h.method);
@@ -159,16 +161,16 @@ TEST(Protocol, EveryHousekeepingFieldRoundTripsAtItsDocumentedOffset) {
   EXPECT_EQ(got.q_bias_dps2, h.q_bias_dps2);
   EXPECT_EQ(got.p0_bias_dps2, h.p0_bias_dps2);
   // One byte short, one byte long, or an unknown method code: not a housekeeping packet.
-  EXPECT_FALSE(io::parse_housekeeping(user.first(user.size() - 1), got));
+  EXPECT_FALSE(link::parse_housekeeping(user.first(user.size() - 1), got));
   std::vector<std::uint8_t> longer(user.begin(), user.end());
   longer.push_back(0);
-  EXPECT_FALSE(io::parse_housekeeping(longer, got));
+  EXPECT_FALSE(link::parse_housekeeping(longer, got));
   std::vector<std::uint8_t> bad_method(user.begin(), user.end());
   bad_method[50] = 5;
-  EXPECT_FALSE(io::parse_housekeeping(bad_method, got));
+  EXPECT_FALSE(link::parse_housekeeping(bad_method, got));
   // The encoder runs the same checks: a model of the wrong size is refused.
   h.sigma_dps.pop_back();
-  EXPECT_THROW((void)io::encode(h), std::invalid_argument);
+  EXPECT_THROW((void)link::encode(h), gyrofuse::Error);
 }
 
 // GIVEN a board with per-axis noise and two chips on the underside WHEN it announces its model
@@ -176,27 +178,27 @@ TEST(Protocol, EveryHousekeepingFieldRoundTripsAtItsDocumentedOffset) {
 // documented offsets after version 1's fields; version 1 packets still decode, as one model for
 // every axis and aligned chips; a mounting code that is not one (p > 5) is refused.
 TEST(Protocol, HousekeepingVersionTwoCarriesPerAxisModelsAndMounting) {
-  io::Housekeeping h;
+  link::Housekeeping h;
   h.n_gyros = 3;
   h.sigma_dps = {0.1f, 0.2f, 0.3f};
   h.q_bias_dps2 = {1e-9f, 2e-9f, 3e-9f};
   h.p0_bias_dps2 = {0.4f, 0.5f, 0.6f};
-  h.axes_yz = std::array<io::Housekeeping::AxisModel, 2>{
-      io::Housekeeping::AxisModel{0.04f, 0.1f, {0.12f, 0.53f, 0.3f}, {1e-9f, 1e-9f, 1e-9f}, {0.1f, 0.1f, 0.1f}},
-      io::Housekeeping::AxisModel{0.0f, 0.2f, {0.4f, 0.41f, 0.42f}, {2e-9f, 2e-9f, 2e-9f}, {0.2f, 0.2f, 0.2f}}};
+  h.axes_yz = std::array<link::Housekeeping::AxisModel, 2>{
+      link::Housekeeping::AxisModel{0.04f, 0.1f, {0.12f, 0.53f, 0.3f}, {1e-9f, 1e-9f, 1e-9f}, {0.1f, 0.1f, 0.1f}},
+      link::Housekeeping::AxisModel{0.0f, 0.2f, {0.4f, 0.41f, 0.42f}, {2e-9f, 2e-9f, 2e-9f}, {0.2f, 0.2f, 0.2f}}};
   const core::Mounting underside = *core::parse_mounting("-y-x-z");
   h.mounting = {*core::mounting_code(core::Mounting::Identity()), *core::mounting_code(underside), *core::mounting_code(underside)};
   EXPECT_EQ(h.mounting[1], (2 << 3) | 7);  // yxz, all three negated
-  const auto bytes = io::encode(h);
-  const std::span<const std::uint8_t> user(bytes.data() + 16, io::housekeeping_v2_user_bytes(3, true, true));
+  const auto bytes = link::encode(h);
+  const std::span<const std::uint8_t> user(bytes.data() + 16, link::housekeeping_v2_user_bytes(3, true, true));
   EXPECT_EQ(user[0], 2);
-  const size_t v1 = io::housekeeping_user_bytes(3);
+  const size_t v1 = link::housekeeping_user_bytes(3);
   EXPECT_EQ(user[v1], 3);                    // the model gives 3 axes
   EXPECT_EQ(user[v1 + 1 + 2 * (8 + 36)], 1);  // the mounting follows
   EXPECT_EQ(user[v1 + 1 + 2 * (8 + 36) + 2], (2 << 3) | 7);
-  io::Housekeeping got;
-  ASSERT_TRUE(io::parse_housekeeping(user, got));
-  const core::BoardModel m = io::model_from_housekeeping(got);
+  link::Housekeeping got;
+  ASSERT_TRUE(link::parse_housekeeping(user, got));
+  const core::BoardModel m = formats::model_from_housekeeping(got);
   EXPECT_EQ(m.axis[core::kAxisX].sigma_dps, (std::vector<double>{0.1f, 0.2f, 0.3f}));
   EXPECT_EQ(m.axis[core::kAxisY].sigma_dps, (std::vector<double>{0.12f, 0.53f, 0.3f}));
   EXPECT_EQ(m.axis[core::kAxisY].rho_white, static_cast<double>(0.04f));
@@ -209,13 +211,13 @@ TEST(Protocol, HousekeepingVersionTwoCarriesPerAxisModelsAndMounting) {
 
   std::vector<std::uint8_t> bad_code(user.begin(), user.end());
   bad_code.back() = 6 << 3;
-  EXPECT_FALSE(io::parse_housekeeping(bad_code, got));
-  EXPECT_FALSE(io::parse_housekeeping(user.first(user.size() - 1), got));
+  EXPECT_FALSE(link::parse_housekeeping(bad_code, got));
+  EXPECT_FALSE(link::parse_housekeeping(user.first(user.size() - 1), got));
 
   h.version = 1;
-  const auto old = io::encode(h);
-  ASSERT_TRUE(io::parse_housekeeping(std::span(old).subspan(16, io::housekeeping_user_bytes(3)), got));
-  const core::BoardModel from_v1 = io::model_from_housekeeping(got);
+  const auto old = link::encode(h);
+  ASSERT_TRUE(link::parse_housekeeping(std::span(old).subspan(16, link::housekeeping_user_bytes(3)), got));
+  const core::BoardModel from_v1 = formats::model_from_housekeeping(got);
   EXPECT_TRUE(from_v1.axes_share_model());
   EXPECT_TRUE(from_v1.mounting.empty());
 }
@@ -225,7 +227,7 @@ TEST(Protocol, HousekeepingVersionTwoCarriesPerAxisModelsAndMounting) {
 // decoded, THEN the strings show those bytes escaped, keep valid UTF-8 as it is, and serialise
 // to JSON, which rejects invalid UTF-8.
 TEST(Protocol, HousekeepingStringsThatAreNotUtf8AreShownEscaped) {
-  io::Housekeeping h;
+  link::Housekeeping h;
   h.serial = "FM\x94-1\\";
   h.firmware = "fw \xC2\xB0 \x01\xE2\x82";  // a degree sign, a control byte, a cut 3-byte sequence
   h.gyro_part = "MPU\xED\xA0\x80";        // an encoded surrogate is not UTF-8
@@ -233,9 +235,9 @@ TEST(Protocol, HousekeepingStringsThatAreNotUtf8AreShownEscaped) {
   h.sigma_dps = {0.5f};
   h.q_bias_dps2 = {1e-9f};
   h.p0_bias_dps2 = {0.01f};
-  std::optional<io::Housekeeping> got;
-  io::Decoder d({{}, [&](const io::Housekeeping& x, std::uint64_t) { got = x; }, {}});
-  d.push(io::encode(h));
+  std::optional<link::Housekeeping> got;
+  link::Decoder d({{}, [&](const link::Housekeeping& x, std::uint64_t) { got = x; }, {}});
+  d.push(link::encode(h));
   d.finish();
   ASSERT_TRUE(got);
   EXPECT_EQ(got->serial, "FM\\x94-1\\\\");
@@ -321,7 +323,7 @@ TEST(Protocol, TruncatedTailIsCountedAsTruncated) {
 TEST(Protocol, SequenceCountWrapsAt14Bits) {
   std::vector<std::uint8_t> bytes;
   for (std::uint16_t seq : {16381, 16382, 16383, 0, 1, 3}) {
-    const auto f = io::encode(frame(seq));
+    const auto f = link::encode(frame(seq));
     bytes.insert(bytes.end(), f.begin(), f.end());
   }
   const LinkStats r = decode(bytes);

@@ -12,8 +12,8 @@
 #include "gyrofuse/reports/nightly.hpp"
 #include "gyrofuse/reports/report.hpp"
 #include "gyrofuse/reports/statistics.hpp"
-#include "gyrofuse/serialio/error.hpp"
-#include "gyrofuse/serialio/sample_grid.hpp"
+#include "gyrofuse/base/error.hpp"
+#include "gyrofuse/pipeline/sample_grid.hpp"
 #include "model_data.hpp"
 
 using namespace gyrofuse;
@@ -161,7 +161,7 @@ TEST(MetricRegistry, AnUnknownMetricInASpecNamesTheLineAndListsTheKnownOnes) {
   try {
     (void)reports::read_spec(path);
     FAIL() << "accepted an unknown metric";
-  } catch (const io::Error& e) {
+  } catch (const Error& e) {
     const std::string what = e.what();
     EXPECT_NE(what.find(path.string() + ":4"), std::string::npos) << what;
     EXPECT_NE(what.find("arw_typo"), std::string::npos) << what;
@@ -172,8 +172,8 @@ TEST(MetricRegistry, AnUnknownMetricInASpecNamesTheLineAndListsTheKnownOnes) {
 namespace {
 
 /// A 3-axis table of N gyros drawn from the array model, axis a offset by a deg/s.
-io::GyroTable model_table(const core::ArrayModel& m, long steps) {
-  io::GyroTable t;
+GyroTable model_table(const core::ArrayModel& m, long steps) {
+  GyroTable t;
   t.gyros = m.gyro_count();
   t.axes = 3;
   std::vector<test::ModelData> axes;
@@ -197,12 +197,12 @@ TEST(Analyse, OutcomesAreKeyedByVariantAndMetricsReadThem) {
   m.rho_white = 0.0;
   m.q_rate_dps2 = 1e-10;
   m.p0_rate_dps2 = 1e-6;
-  const io::GyroTable table = model_table(m, 6000);
+  const GyroTable table = model_table(m, 6000);
   const auto csv = std::filesystem::temp_directory_path() / "gyrofuse_analyse_input.csv";
   std::ofstream(csv) << "hashed, not read\n";
   reports::ReportRequest rq;
   rq.input = csv;
-  rq.samples = io::SampleGrid::from_table(table, m.dt_s);
+  rq.samples = pipeline::SampleGrid::from_table(table, m.dt_s);
   rq.model = core::BoardModel::uniform(m);
   rq.model_source = "test";
   const reports::ReportData d = reports::analyse(rq);
@@ -241,8 +241,8 @@ TEST(ReportStats, ClockStatsDescribeTheIntervalsAsTheyArrived) {
 namespace {
 
 /// Two samples of `gyros` three-axis gyros, `span_s` apart.
-io::GyroTable two_samples(int gyros, double span_s) {
-  io::GyroTable t;
+GyroTable two_samples(int gyros, double span_s) {
+  GyroTable t;
   t.gyros = gyros;
   t.axes = 3;
   t.t_s = {0.0, span_s};
@@ -257,14 +257,14 @@ io::GyroTable two_samples(int gyros, double span_s) {
 // capture: 8.9e7 slots, 4.3 GB of doubles for 2 gyros) THEN the grid is refused before it is
 // allocated, with a message naming the span and the period.
 TEST(SampleGrid, AGapIsAllowedWithinAValueBudgetAndAnAbsurdPeriodIsRefused) {
-  const io::SampleGrid ok = io::SampleGrid::from_table(two_samples(6, 590.0), 0.01);
+  const pipeline::SampleGrid ok = pipeline::SampleGrid::from_table(two_samples(6, 590.0), 0.01);
   EXPECT_EQ(ok.slots(), 59001u);
   EXPECT_EQ(ok.samples(), 2u);
   try {
-    (void)io::SampleGrid::from_table(two_samples(2, 89.0), 1e-6);
+    (void)pipeline::SampleGrid::from_table(two_samples(2, 89.0), 1e-6);
     ADD_FAILURE() << "a grid of 8.9e7 slots was allocated for 2 samples";
-  } catch (const io::Error& e) {
-    EXPECT_EQ(e.kind(), io::ErrorKind::kBadInput);
+  } catch (const Error& e) {
+    EXPECT_EQ(e.kind(), ErrorKind::kBadInput);
     EXPECT_NE(std::string(e.what()).find("the samples span 89 s (89000001 slots of 1e-06 s) but only 2 arrived"), std::string::npos)
         << e.what();
   }

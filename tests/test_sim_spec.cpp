@@ -8,8 +8,8 @@
 #include <utility>
 #include <vector>
 
-#include "gyrofuse/serialio/error.hpp"
-#include "gyrofuse/serialio/model_json.hpp"
+#include "gyrofuse/base/error.hpp"
+#include "gyrofuse/formats/model_json.hpp"
 
 namespace fs = std::filesystem;
 using namespace gyrofuse;
@@ -24,9 +24,9 @@ fs::path scratch(const std::string& name) {
 std::string spec_error(const fs::path& spec, const std::string& text) {
   std::ofstream(spec) << text;
   try {
-    (void)io::read_simulation_spec(spec);
-  } catch (const io::Error& e) {
-    EXPECT_EQ(e.kind(), io::ErrorKind::kBadInput);
+    (void)formats::read_simulation_spec(spec);
+  } catch (const Error& e) {
+    EXPECT_EQ(e.kind(), ErrorKind::kBadInput);
     return e.what();
   }
   return "";
@@ -61,5 +61,5 @@ TEST(SimulationSpec, ASeedMustBeAWholeNumberItsTypeHolds) {
   for (const std::string seed : {"3.3e122", "-1", "2.5", "18446744073709551616"})
     EXPECT_EQ(spec_error(spec, with_seed(seed)), spec.string() + ": 'seed' must be a whole number in 0..18446744073709551615") << seed;
   EXPECT_EQ(spec_error(spec, with_seed("18446744073709551615")), "");
-  EXPECT_EQ(io::read_simulation_spec(spec).seed, 18446744073709551615ull);
+  EXPECT_EQ(formats::read_simulation_spec(spec).seed, 18446744073709551615ull);
 }

@@ -2,6 +2,7 @@
 
 #include <cmath>
 
+#include "gyrofuse/base/error.hpp"
 #include "gyrofuse/core/simulator.hpp"
 #include "gyrofuse/core/identify.hpp"
 
@@ -123,7 +124,7 @@ TEST(Simulator, InvalidSpecsAreNamed) {
   s = basic(2);
   s.rate_hz = 0;
   EXPECT_NE(validate(s).find("rate_hz"), std::string::npos);
-  EXPECT_THROW(ArraySimulator{s}, std::invalid_argument);
+  EXPECT_THROW(ArraySimulator{s}, gyrofuse::Error);
 }
 
 // GIVEN a positions programme WHEN it plays THEN the board rests for dwell_s at each pose, and

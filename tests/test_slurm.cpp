@@ -12,7 +12,7 @@
 #include <regex>
 
 #include "gyrofuse/reports/slurm.hpp"
-#include "gyrofuse/serialio/error.hpp"
+#include "gyrofuse/base/error.hpp"
 #include "slurm_cluster.hpp"
 
 namespace fs = std::filesystem;
@@ -204,10 +204,10 @@ TEST(NightlySlurmOptions, SlurmsTimeAndMemoryFormsAreAcceptedAndOthersNamed) {
     try {
       check_slurm_options(SlurmOptions{"", t, "", {}});
       ADD_FAILURE() << t << " accepted";
-    } catch (const gyrofuse::io::Error& e) {
+    } catch (const gyrofuse::Error& e) {
       EXPECT_NE(std::string(e.what()).find(std::string("--time-limit '") + t + "'"), std::string::npos) << e.what();
     }
   }
   for (const char* m : {"0", "4 G", "4GB", "-1G", "G"})
-    EXPECT_THROW(check_slurm_options(SlurmOptions{"", "", m, {}}), gyrofuse::io::Error) << m;
+    EXPECT_THROW(check_slurm_options(SlurmOptions{"", "", m, {}}), gyrofuse::Error) << m;
 }

@@ -13,11 +13,11 @@
 #include "gyrofuse/core/allan.hpp"
 #include "gyrofuse/core/simulator.hpp"
 #include "gyrofuse/core/thermal.hpp"
-#include "gyrofuse/serialio/csv.hpp"
-#include "gyrofuse/serialio/decode_export.hpp"
-#include "gyrofuse/serialio/error.hpp"
-#include "gyrofuse/serialio/inputs.hpp"
-#include "gyrofuse/serialio/model_json.hpp"
+#include "gyrofuse/formats/csv.hpp"
+#include "gyrofuse/pipeline/decode_export.hpp"
+#include "gyrofuse/base/error.hpp"
+#include "gyrofuse/pipeline/inputs.hpp"
+#include "gyrofuse/formats/model_json.hpp"
 
 namespace fs = std::filesystem;
 using namespace gyrofuse;
@@ -37,7 +37,7 @@ core::SimulationSpec thermal_array(const std::string& profile, double duration_s
   s.rate_hz = 20.0;
   s.duration_s = duration_s;
   s.seed = seed;
-  s.thermal = io::parse_thermal_profile(profile);
+  s.thermal = formats::parse_thermal_profile(profile);
   const double c1[3][3] = {{0.02, -0.015, 0.01}, {0.025, 0.005, 0.018}, {0.012, 0.022, -0.008}};
   const double c2[3][3] = {{1e-4, -5e-5, 2e-4}, {-1.5e-4, 0.0, 8e-5}, {5e-5, 1.2e-4, -1e-4}};
   for (int i = 0; i < 3; ++i) {
@@ -209,22 +209,22 @@ TEST(Thermal, ARangeTooSmallToFitIsAWarningNotAFit) {
 }
 
 TEST(Thermal, ProfilesFollowTheirProgrammes) {
-  const core::ThermalProfile ramp = io::parse_thermal_profile("ramp:-20:60:1");
+  const core::ThermalProfile ramp = formats::parse_thermal_profile("ramp:-20:60:1");
   EXPECT_DOUBLE_EQ(ramp.temperature_c(0.0), -20.0);
   EXPECT_DOUBLE_EQ(ramp.temperature_c(600.0), -10.0);   // 10 min at 1 degC/min
   EXPECT_DOUBLE_EQ(ramp.temperature_c(99999.0), 60.0);  // then held
-  const core::ThermalProfile cycle = io::parse_thermal_profile("cycle:-20:60:1:3");
+  const core::ThermalProfile cycle = formats::parse_thermal_profile("cycle:-20:60:1:3");
   EXPECT_DOUBLE_EQ(cycle.temperature_c(4800.0), 60.0);  // the top after one 80 min leg
   EXPECT_DOUBLE_EQ(cycle.temperature_c(9600.0 + 2400.0), 20.0);
   EXPECT_DOUBLE_EQ(cycle.temperature_c(3 * 9600.0 + 10.0), -20.0);  // held after 3 round trips
   const fs::path csv = scratch("profile.csv");
   std::ofstream(csv) << "t_s,temp_c\n0,10\n100,30\n";
-  EXPECT_DOUBLE_EQ(io::parse_thermal_profile(csv.string()).temperature_c(25.0), 15.0);
+  EXPECT_DOUBLE_EQ(formats::parse_thermal_profile(csv.string()).temperature_c(25.0), 15.0);
   for (const char* bad : {"ramp:1:2", "cycle:0:10:1:0", "soak:abc", "ramp:0:10:-1", "cycle:0:10:1:2.5", "soak:500"}) {
     try {
-      (void)io::parse_thermal_profile(bad);
+      (void)formats::parse_thermal_profile(bad);
       ADD_FAILURE() << bad << " was accepted";
-    } catch (const io::Error& e) {
+    } catch (const Error& e) {
       EXPECT_NE(std::string(e.what()).find(bad), std::string::npos) << e.what();
     }
   }
@@ -233,15 +233,15 @@ TEST(Thermal, ProfilesFollowTheirProgrammes) {
 // GIVEN a board through a ramp WHEN its capture is decoded THEN every row carries its frame's
 // temperatures, in 0.01 degC steps, rising with the ramp; the generic CSV reads them back.
 TEST(Thermal, DecodeAndTheCsvCarryTheTemperatures) {
-  io::EmulatorOptions board = test::preset_board("l3g4200d-array", 60);
-  board.spec.thermal = io::parse_thermal_profile("ramp:10:30:10");
+  emulator::EmulatorOptions board = test::preset_board("l3g4200d-array", 60);
+  board.spec.thermal = formats::parse_thermal_profile("ramp:10:30:10");
   const fs::path capture = scratch("capture"), csv = capture / "decoded.csv";
   test::write_emulated_capture(capture, board);
-  (void)io::export_capture(capture, csv, {});
-  const io::GyroTable table = io::read_gyro_csv(csv);
+  (void)pipeline::export_capture(capture, csv, {});
+  const GyroTable table = formats::read_gyro_csv(csv);
   ASSERT_TRUE(table.has_temperature);
   ASSERT_EQ(table.temperature_c.size(), table.samples() * 6);
-  const io::DecodedCapture decoded = io::decode_capture(capture);
+  const link::DecodedCapture decoded = link::decode_capture(capture);
   EXPECT_EQ(table.temperature_c, decoded.table.temperature_c);
   for (size_t k = 0; k < table.samples(); ++k)
     for (size_t i = 0; i < 6; ++i) {
@@ -261,7 +261,7 @@ TEST(Thermal, TheCsvTakesTemperaturesBeforeOrAfterTheOnboardColumns) {
   std::ofstream(a) << "t_s,g1,g2,temp_c_1,temp_c_2,onboard_x,onboard_y,onboard_z\n0,1,2,20.5,21,,,\n0.01,1,2,20.5,,0.1,0.2,0.3\n";
   std::ofstream(b) << "t_s,g1,g2,onboard_x,onboard_y,onboard_z,temp_c_1,temp_c_2\n0,1,2,,,,20.5,21\n0.01,1,2,0.1,0.2,0.3,20.5,\n";
   for (const fs::path& p : {a, b}) {
-    const io::GyroTable t = io::read_gyro_csv(p);
+    const GyroTable t = formats::read_gyro_csv(p);
     ASSERT_TRUE(t.has_temperature && t.has_onboard) << p;
     EXPECT_EQ(t.temperature_c[0], 20.5);
     EXPECT_EQ(t.temperature_c[1], 21.0);
@@ -270,9 +270,9 @@ TEST(Thermal, TheCsvTakesTemperaturesBeforeOrAfterTheOnboardColumns) {
   }
   std::ofstream(bad) << "t_s,g1,g2,temp_c_1,temp_c_3\n0,1,2,3,4\n";
   try {
-    (void)io::read_gyro_csv(bad);
+    (void)formats::read_gyro_csv(bad);
     ADD_FAILURE() << "temp_c_3 for gyro 2 was accepted";
-  } catch (const io::Error& e) {
+  } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find(":1: column 5 must be temp_c_2"), std::string::npos) << e.what();
   }
 }
@@ -284,15 +284,15 @@ TEST(Thermal, ModelJsonRoundTripsTheThermalKeysAndNamesAWrongLength) {
   m.thermal.lag_s = {0.0, 30.0, 45.5};
   m.thermal.coeff[2][1][2] = 1e-6;  // a cubic term on one axis
   const fs::path p = scratch("model.json");
-  io::write_model(p, m, "test");
-  EXPECT_EQ(io::read_model(p).thermal, m.thermal);
+  formats::write_model(p, m, "test");
+  EXPECT_EQ(formats::read_model(p).thermal, m.thermal);
   nlohmann::json j = nlohmann::json::parse(std::ifstream(p));
   j["thermal"]["bias_dps_per_c"] = {{"x", {0.01, 0.02, 0.03}}, {"y", {0.01, 0.02}}, {"z", {0.01, 0.02, 0.03}}};
   std::ofstream(p) << j.dump();
   try {
-    (void)io::read_model(p);
+    (void)formats::read_model(p);
     ADD_FAILURE() << "a thermal key of 2 gyros for 3 was accepted";
-  } catch (const io::Error& e) {
+  } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find("'thermal': 'bias_dps_per_c'.y must list 3 gyros"), std::string::npos) << e.what();
   }
 }
@@ -304,12 +304,12 @@ TEST(Thermal, IdentifyWritesBoardFrameCoefficientsForAnUndersideChip) {
   core::SimulationSpec spec = thermal_array("cycle:-20:60:4:2", 4800.0, 2);
   spec.gyros[2].mounting = *core::parse_mounting("-y-x-z");
   const fs::path csv = scratch("underside.csv");
-  (void)io::write_simulation(spec, {csv, {}, {}, "test"});
+  (void)pipeline::write_simulation(spec, {csv, {}, {}, "test", {}});
   const core::BoardModel truth = core::ArraySimulator(spec).true_model();
   core::IdentifyOptions options;
   options.mounting = truth.mounting;
   const core::ThermalFitOptions thermal;
-  const core::IdentifiedModel id = io::identify_input(csv, {}, options, &thermal);
+  const core::IdentifiedModel id = pipeline::identify_input(csv, {}, options, &thermal);
   ASSERT_TRUE(id.thermal_fit);
   for (size_t a = 0; a < 3; ++a)
     for (size_t i = 0; i < 3; ++i) {

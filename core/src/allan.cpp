@@ -7,7 +7,8 @@
 #include <limits>
 #include <memory>
 #include <numbers>
-#include <stdexcept>
+
+#include "gyrofuse/base/error.hpp"
 
 namespace gyrofuse::core {
 
@@ -209,9 +210,9 @@ void add_intervals(DeviationCurve& c, const Integrated& in, double tau0_s, Estim
 
 void check_series(std::span<const double> rate, double tau0_s, double confidence, size_t min_samples) {
   if (rate.size() < min_samples)
-    throw std::invalid_argument("the deviation needs at least " + std::to_string(min_samples) + " samples");
-  if (!(tau0_s > 0.0 && std::isfinite(tau0_s))) throw std::invalid_argument("tau0_s must be > 0");
-  if (!(confidence > 0.0 && confidence < 1.0)) throw std::invalid_argument("confidence must be in (0, 1)");
+    throw_bad_input("the deviation needs at least " + std::to_string(min_samples) + " samples");
+  if (!(tau0_s > 0.0 && std::isfinite(tau0_s))) throw_bad_input("tau0_s must be > 0");
+  if (!(confidence > 0.0 && confidence < 1.0)) throw_bad_input("confidence must be in (0, 1)");
 }
 
 }  // namespace
@@ -382,7 +383,7 @@ DeviationCurve overlapping_hdev(std::span<const double> rate, double tau0_s, Tau
 }
 
 double allan_covariance(std::span<const double> a, std::span<const double> b, long long m) {
-  if (a.size() != b.size()) throw std::invalid_argument("allan_covariance: series differ in length");
+  if (a.size() != b.size()) throw_bad_input("allan_covariance: series differ in length");
   // A sample missing in either series is missing in both.
   std::vector<double> ma(a.begin(), a.end()), mb(b.begin(), b.end());
   for (size_t k = 0; k < a.size(); ++k)

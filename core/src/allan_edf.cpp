@@ -5,10 +5,10 @@
 #include <cmath>
 #include <limits>
 #include <optional>
-#include <stdexcept>
 #include <vector>
 
 #include "gyrofuse/core/allan.hpp"
+#include "gyrofuse/base/error.hpp"
 
 namespace gyrofuse::core {
 
@@ -29,7 +29,7 @@ double sw(double t, int alpha) {
     case -2: return std::pow(a, 5);
     case -3: return std::pow(t, 6) * log_term;
     case -4: return std::pow(a, 7);
-    default: throw std::invalid_argument("Greenhall EDF: alpha must be in [-4, 2]");
+    default: throw_bad_input("Greenhall EDF: alpha must be in [-4, 2]");
   }
 }
 
@@ -164,9 +164,9 @@ int difference_order(Estimator e) { return e == Estimator::kOverlappingHadamard 
 
 double greenhall_edf(Estimator estimator, int alpha, long long m, long long terms) {
   const int d = difference_order(estimator);
-  if (m < 1 || terms < 1) throw std::invalid_argument("Greenhall EDF: m and the number of terms must be >= 1");
+  if (m < 1 || terms < 1) throw_bad_input("Greenhall EDF: m and the number of terms must be >= 1");
   if (alpha > 2 || alpha + 2 * d <= 1)
-    throw std::invalid_argument("Greenhall EDF: alpha + 2 d must exceed 1 and alpha must be at most 2");
+    throw_bad_input("Greenhall EDF: alpha + 2 d must exceed 1 and alpha must be at most 2");
   const double md = static_cast<double>(m), terms_d = static_cast<double>(terms);
   double inverse;
   // At m = 1 the modified variance is the Allan variance (one sample averaged): the same EDF.
@@ -343,7 +343,7 @@ double normal_quantile(double p) {
 }  // namespace
 
 double chi2_quantile(double p, double dof) {
-  if (!(p > 0.0 && p < 1.0) || !(dof > 0.0)) throw std::invalid_argument("chi2_quantile: p in (0,1), dof > 0");
+  if (!(p > 0.0 && p < 1.0) || !(dof > 0.0)) throw_bad_input("chi2_quantile: p in (0,1), dof > 0");
   if (dof > 1000.0) {
     // Wilson-Hilferty: relative error below 1e-5 at this many degrees of freedom, and O(1)
     // where the incomplete gamma series would need thousands of terms per evaluation.

@@ -10,6 +10,8 @@
 #include <string>
 #include <utility>
 
+#include "gyrofuse/base/error.hpp"
+
 namespace gyrofuse::core {
 
 namespace {
@@ -227,7 +229,7 @@ Eigen::MatrixXd difference_matrix(int n) {
 Eigen::MatrixXd spd_solve(const Eigen::MatrixXd& a, const Eigen::MatrixXd& b, const char* what) {
   Eigen::LDLT<Eigen::MatrixXd> ldlt(a);
   if (ldlt.info() != Eigen::Success || !ldlt.isPositive())
-    throw std::invalid_argument(std::string(what) + " is not positive definite");
+    throw_bad_input(std::string(what) + " is not positive definite");
   return ldlt.solve(b);
 }
 
@@ -285,7 +287,7 @@ DynamicDesign dynamic_design(const ArrayModel& m, const Eigen::VectorXd& w) {
 /// Cholesky factor L of a covariance, A = L L^T, checked.
 Eigen::MatrixXd cholesky_lower(const Eigen::MatrixXd& a, const char* what) {
   const Eigen::LLT<Eigen::MatrixXd> llt(a);
-  if (llt.info() != Eigen::Success) throw std::invalid_argument(std::string(what) + " is not positive definite");
+  if (llt.info() != Eigen::Success) throw_bad_input(std::string(what) + " is not positive definite");
   return llt.matrixL();
 }
 
@@ -602,7 +604,7 @@ class SteadyStateDynamicFuser final : public AxisFuser<S> {
 /// converges quadratically: with A = F^T, G = H^T R^-1 H and X_0 = Q,
 ///   W = I + G_k X_k,  A_{k+1} = A_k W^-1 A_k,  G_{k+1} = G_k + A_k W^-1 G_k A_k^T,
 ///   X_{k+1} = X_k + A_k^T X_k W^-1 A_k.
-/// Every inverse is a checked LU solve. Throws std::invalid_argument when it does not settle.
+/// Every inverse is a checked LU solve. Throws Error(kBadInput) when it does not settle.
 Eigen::MatrixXd solve_dare(const Eigen::VectorXd& f, const Eigen::MatrixXd& q, const Eigen::MatrixXd& h,
                            const Eigen::MatrixXd& r, long& iterations) {
   const Eigen::Index n = f.size();
@@ -626,7 +628,7 @@ Eigen::MatrixXd solve_dare(const Eigen::VectorXd& f, const Eigen::MatrixXd& q, c
       return x;
     }
   }
-  throw std::invalid_argument(
+  throw_bad_input(
       "--steady-state: the Riccati equation has no stabilising solution for this model (a mode that the "
       "measurements cannot see is driven by process noise)");
 }
@@ -681,25 +683,25 @@ double equicorrelated_mean_variance(double sigma_dps, double rho, int n) {
 FuserFactory::FuserFactory(ArrayModel model, FuserOptions options)
     : model_(std::move(model)), options_(options) {
   if (const std::string err = validate(model_); !err.empty())
-    throw std::invalid_argument("model: " + err);
+    throw_bad_input("model: " + err);
   const int n = model_.gyro_count();
   const Eigen::MatrixXd r = white_noise_covariance(model_);
   const Eigen::VectorXd r_inv_ones = spd_solve(r, Eigen::VectorXd::Ones(n), "R");
   blue_weights_ = r_inv_ones / r_inv_ones.sum();
   if (options_.method == Method::kKfDynamic && n < 2)
-    throw std::invalid_argument("--method kf-dynamic needs at least 2 gyros (differences)");
+    throw_bad_input("--method kf-dynamic needs at least 2 gyros (differences)");
   if (!options_.steady_state) return;
 
   // Without process noise on every bias the covariance decays to zero as 1/k: no steady state.
   const bool bias_noise = std::all_of(model_.q_bias_dps2.begin(), model_.q_bias_dps2.end(), [](double q) { return q > 0.0; });
   if ((options_.method == Method::kKfSequential || options_.method == Method::kKfDynamic) && !bias_noise)
-    throw std::invalid_argument(
+    throw_bad_input(
         "--steady-state needs q_bias_dps2 > 0 for every gyro: without process noise the covariance decays to "
         "zero and never settles");
   // y_i = omega + b_i cannot tell the rate from a common bias shift [1, -1, ..., -1]. With
   // a = 1 that mode does not decay and its variance grows without bound: no steady state.
   if (options_.method == Method::kKfSequential && std::abs(model_.rate_ar_coeff) >= 1.0)
-    throw std::invalid_argument(
+    throw_bad_input(
         "--steady-state for kf-sequential needs |rate_ar_coeff| < 1: with a random-walk rate the common mode "
         "of rate and bias is unobservable and its variance grows without bound");
   auto ss = std::make_shared<SteadyStateGain>();
@@ -722,7 +724,7 @@ FuserFactory::FuserFactory(ArrayModel model, FuserOptions options)
     const Eigen::VectorXd gm2v = dd.g - 2.0 * dd.v;
     ss->sigma_dps = std::sqrt(dynamic_output_variance(dd.g, gm2v, dd.white_var, post, post.rows()));
   } else {
-    throw std::invalid_argument("--steady-state applies to kf-sequential and kf-dynamic only, not " +
+    throw_bad_input("--steady-state applies to kf-sequential and kf-dynamic only, not " +
                                 std::string(method_name(options_.method)));
   }
   steady_ = std::move(ss);
@@ -853,7 +855,7 @@ std::vector<FusedSeries> fuse_axes(const FuserFactory& factory, Arith arith, con
 
 template <typename S>
 BoardFuser<S>::BoardFuser(const FuserFactory& factory, int axes) {
-  if (axes < 1 || axes > 3) throw std::invalid_argument("BoardFuser: " + std::to_string(axes) + " axes; it takes 1 to 3");
+  if (axes < 1 || axes > 3) throw_bad_input("BoardFuser: " + std::to_string(axes) + " axes; it takes 1 to 3");
   if (!factory.options().steady_state) shared_ = make_multi<S>(factory, axes);
   if (!shared_)
     for (int a = 0; a < axes; ++a) per_axis_.push_back(factory.make<S>());
@@ -861,7 +863,7 @@ BoardFuser<S>::BoardFuser(const FuserFactory& factory, int axes) {
 
 template <typename S>
 BoardFuser<S>::BoardFuser(std::span<const FuserFactory* const> axes) {
-  if (axes.empty() || axes.size() > 3) throw std::invalid_argument("BoardFuser: " + std::to_string(axes.size()) + " axes; it takes 1 to 3");
+  if (axes.empty() || axes.size() > 3) throw_bad_input("BoardFuser: " + std::to_string(axes.size()) + " axes; it takes 1 to 3");
   const bool one_factory = std::all_of(axes.begin(), axes.end(), [&](const FuserFactory* f) { return f == axes.front(); });
   if (one_factory && !axes.front()->options().steady_state) shared_ = make_multi<S>(*axes.front(), static_cast<int>(axes.size()));
   if (!shared_)
@@ -898,7 +900,7 @@ double blue_sigma_dps(const ArrayModel& model) {
 }
 
 BoardFactory::BoardFactory(const BoardModel& model, FuserOptions options, int axes) {
-  if (axes < 1 || axes > kBoardAxes) throw std::invalid_argument("BoardFactory: " + std::to_string(axes) + " axes; it takes 1 to 3");
+  if (axes < 1 || axes > kBoardAxes) throw_bad_input("BoardFactory: " + std::to_string(axes) + " axes; it takes 1 to 3");
   for (int a = 0; a < axes; ++a) {
     const ArrayModel& m = model.axis[static_cast<size_t>(a)];
     const auto same = std::find_if(owned_.begin(), owned_.end(), [&](const auto& f) { return f->model() == m; });
@@ -908,8 +910,8 @@ BoardFactory::BoardFactory(const BoardModel& model, FuserOptions options, int ax
     }
     try {
       owned_.push_back(std::make_unique<FuserFactory>(m, options));
-    } catch (const std::invalid_argument& e) {
-      throw std::invalid_argument(std::string("axis ") + "xyz"[a] + ": " + e.what());
+    } catch (const Error& e) {
+      rethrow_with_context(e, std::string("axis ") + "xyz"[a]);
     }
     axes_.push_back(owned_.back().get());
   }
@@ -918,7 +920,7 @@ BoardFactory::BoardFactory(const BoardModel& model, FuserOptions options, int ax
 FusedSeries fuse_axis(const FuserFactory& factory, Arith arith, std::span<const double> samples_dps) {
   const int n = factory.model().gyro_count();
   if (samples_dps.size() % static_cast<size_t>(n) != 0)
-    throw std::invalid_argument("fuse_axis: sample count is not a multiple of the gyro count");
+    throw_bad_input("fuse_axis: sample count is not a multiple of the gyro count");
   if (arith == Arith::kFloat32) {
     auto fuser = factory.make<float>();
     return run_axis(*fuser, n, samples_dps);

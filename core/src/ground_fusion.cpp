@@ -8,6 +8,7 @@
 
 #include "gyrofuse/core/fusion.hpp"
 #include "gyrofuse/core/smoother.hpp"
+#include "gyrofuse/base/error.hpp"
 
 namespace gyrofuse::core {
 
@@ -114,7 +115,7 @@ GroundFit smooth_axis_blocks(const ArrayModel& model, GroundMethod method, const
                              const GroundOptions& options) {
   if (options.iterations < 0 || !(options.window_s >= 0.0) || !(options.longest_smoothing_s > 0.0) ||
       (options.jerk_psd_deg2_per_s5 && !(*options.jerk_psd_deg2_per_s5 > 0.0 && std::isfinite(*options.jerk_psd_deg2_per_s5))))
-    throw std::invalid_argument("smoother: iterations >= 0, window_s >= 0, longest_smoothing_s > 0 and a finite jerk PSD > 0 are needed");
+    throw_bad_input("smoother: iterations >= 0, window_s >= 0, longest_smoothing_s > 0 and a finite jerk PSD > 0 are needed");
   const CommonBias bias(model);
   const CommonBiasPrior prior = common_bias_prior(model, blue.gyro_mean_dps);
   // The common bias's prior mean is taken out of z, so the state starts at 0. Known to 1e-6 deg/s

@@ -6,9 +6,9 @@
 #include <memory>
 #include <sstream>
 #include <span>
-#include <stdexcept>
 
 #include "gyrofuse/core/smoother.hpp"
+#include "gyrofuse/base/error.hpp"
 
 namespace gyrofuse::core {
 
@@ -33,7 +33,7 @@ WhiteNoiseStats white_noise_statistics(std::span<const double> y, int n) {
   }
   WhiteNoiseStats s;
   s.pairs = pairs;
-  if (pairs < 2) throw std::invalid_argument("white-noise statistics need at least 3 consecutive samples");
+  if (pairs < 2) throw_bad_input("white-noise statistics need at least 3 consecutive samples");
   s.covariance_dps2 = m2 / (2.0 * static_cast<double>(pairs - 1));
   const Eigen::VectorXd sd = s.covariance_dps2.diagonal().cwiseSqrt();
   s.correlation = s.covariance_dps2.array() / (sd * sd.transpose()).array();
@@ -119,21 +119,21 @@ BiasCorrelation bias_correlation(const StaticSamples& samples, int a, const Eige
 
 /// Refuses only what cannot give even the white noise, saying what capture would be needed.
 void check_identifiable(const StaticSamples& samples, double dt_s) {
-  if (samples.gyros < 1 || samples.gyros > kMaxGyros) throw std::invalid_argument("identify: gyro count must be 1..16");
-  if (samples.axes < 1 || samples.axes > kBoardAxes) throw std::invalid_argument("identify: 1 to 3 axes");
+  if (samples.gyros < 1 || samples.gyros > kMaxGyros) throw_bad_input("identify: gyro count must be 1..16");
+  if (samples.axes < 1 || samples.axes > kBoardAxes) throw_bad_input("identify: 1 to 3 axes");
   constexpr size_t kMinSamples = 1000;
   if (samples.count >= kMinSamples) return;
   std::ostringstream e;
   e << "identify: " << samples.count << " samples (" << samples.count * dt_s << " s) are too short: the white noise "
     << "needs at least " << kMinSamples << " samples (" << kMinSamples * dt_s << " s at this rate), and the "
     << "bias instability a capture long enough for the Allan deviation to pass its minimum (typically hours)";
-  throw std::invalid_argument(e.str());
+  throw_bad_input(e.str());
 }
 
 /// The readings in the board frame, computed from the chips' channels as they are read.
 StaticSamples in_board_frame(const StaticSamples& chip, const std::vector<Mounting>& mounting) {
   if (mounting.empty()) return chip;
-  if (chip.axes != kBoardAxes) throw std::invalid_argument("identify: a mounting needs all three axes");
+  if (chip.axes != kBoardAxes) throw_bad_input("identify: a mounting needs all three axes");
   StaticSamples b = chip;
   b.channel = [chip, mounting](int a, int i) {
     std::vector<double> out(chip.count, 0.0);
@@ -312,7 +312,7 @@ std::vector<Mounting> corrected_mounting(const std::vector<MountingCheck>& check
 IdentifiedModel identify_model(const StaticSamples& chip, double dt_s, const IdentifyOptions& o) {
   check_identifiable(chip, dt_s);
   if (!o.mounting.empty() && static_cast<int>(o.mounting.size()) != chip.gyros)
-    throw std::invalid_argument("identify: the mounting lists " + std::to_string(o.mounting.size()) + " gyros, the capture has " + std::to_string(chip.gyros));
+    throw_bad_input("identify: the mounting lists " + std::to_string(o.mounting.size()) + " gyros, the capture has " + std::to_string(chip.gyros));
   IdentifiedModel out;
   out.mounting_checks = check_mounting(in_board_frame(chip, o.mounting));
   std::vector<Mounting> mounting = o.mounting;
@@ -326,7 +326,7 @@ IdentifiedModel identify_model(const StaticSamples& chip, double dt_s, const Ide
     std::ostringstream e;
     e << "identify: the board never rests for " << o.segments.min_length_s
       << " s on end; the white noise needs static segments of at least that length, 1000 samples in all";
-    throw std::invalid_argument(e.str());
+    throw_bad_input(e.str());
   }
   const StaticSamples still = within(board, out.segments);
   for (int a = 0; a < kBoardAxes; ++a) {
@@ -347,12 +347,12 @@ IdentifiedModel identify_model(const StaticSamples& chip, double dt_s, const Ide
     }
   }
   if (std::any_of(mounting.begin(), mounting.end(), [](const Mounting& m) { return m != Mounting::Identity(); })) out.model.mounting = mounting;
-  if (const std::string err = validate(out.model); !err.empty()) throw std::invalid_argument("identify: " + err);
+  if (const std::string err = validate(out.model); !err.empty()) throw_bad_input("identify: " + err);
   return out;
 }
 
 IdentifiedModel identify_model(const std::vector<std::vector<double>>& axes, int n, double dt_s, const IdentifyOptions& o) {
-  if (n < 1 || n > kMaxGyros) throw std::invalid_argument("identify: gyro count must be 1..16");
+  if (n < 1 || n > kMaxGyros) throw_bad_input("identify: gyro count must be 1..16");
   const size_t nn = static_cast<size_t>(n);
   StaticSamples samples;
   samples.axes = static_cast<int>(axes.size());

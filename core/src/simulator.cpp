@@ -5,10 +5,13 @@
 #include <Eigen/Geometry>
 #include <Eigen/LU>
 #include <algorithm>
+#include <bit>
 #include <cmath>
 #include <numbers>
+#include <utility>
 #include <sstream>
-#include <stdexcept>
+
+#include "gyrofuse/base/error.hpp"
 
 namespace gyrofuse::core {
 
@@ -27,7 +30,7 @@ std::vector<double> correlation_cholesky(double rho, int n) {
   Eigen::MatrixXd c = Eigen::MatrixXd::Constant(n, n, rho);
   c.diagonal().setOnes();
   Eigen::LLT<Eigen::MatrixXd> llt(c);
-  if (llt.info() != Eigen::Success) throw std::invalid_argument("correlation is not positive definite");
+  if (llt.info() != Eigen::Success) throw_bad_input("correlation is not positive definite");
   Eigen::MatrixXd l = llt.matrixL();
   std::vector<double> out(static_cast<size_t>(n * n));
   for (int i = 0; i < n; ++i)
@@ -65,6 +68,15 @@ double segment_rate(const MotionSegment& s, double t) {
       const double into_turn = t - static_cast<double>(j) * cycle - s.dwell_s;
       if (j >= s.poses - 1 || into_turn < 0.0) return 0.0;
       return s.turn_deg * std::numbers::pi / (2.0 * s.turn_s) * std::sin(std::numbers::pi * into_turn / s.turn_s);
+    }
+    case MotionKind::kTurns: {
+      const double cycle = s.dwell_s + s.turn_s;
+      const auto j = static_cast<long>(std::floor(t / cycle));
+      const double into_turn = t - static_cast<double>(j) * cycle - s.dwell_s;
+      if (j >= s.poses - 1 || into_turn < 0.0) return 0.0;
+      const long axes = std::popcount(s.axes_mask);
+      const double sign = (j / axes) % 2 == 0 ? 1.0 : -1.0;  // x+ y+ z+, then x- y- z-
+      return sign * s.turn_deg / s.turn_s * (1.0 - std::cos(2.0 * std::numbers::pi * into_turn / s.turn_s));
     }
     case MotionKind::kTable: {
       const auto& ts = s.table_t_s;
@@ -113,8 +125,41 @@ double chip_rate(const Eigen::Matrix3d& a, size_t c, const Eigen::Vector3d& boar
 }  // namespace
 
 double segment_duration(const MotionSegment& s) {
-  if (s.kind == MotionKind::kPositions) return s.poses * s.dwell_s + (s.poses - 1) * s.turn_s;
+  if (is_posed(s.kind)) return s.poses * s.dwell_s + (s.poses - 1) * s.turn_s;
   return s.duration_s;
+}
+
+double programme_duration(std::span<const MotionSegment> programme) {
+  double total = 0.0;
+  for (const MotionSegment& s : programme) total += segment_duration(s);
+  return total;
+}
+
+std::vector<MotionSegment> rate_step_programme(unsigned axes_mask, double plateau_s, double rest_s) {
+  constexpr double kRamp_s = 0.5;
+  MotionSegment table;
+  table.kind = MotionKind::kTable;
+  double t = rest_s;
+  table.table_t_s = {0.0, t};
+  table.table_rate_dps = {0.0, 0.0};
+  for (double rate : {5.0, 10.0, 20.0, 50.0, 100.0, 200.0, 300.0})
+    for (double sign : {1.0, -1.0}) {
+      // The ends of the ramp up, the plateau, the ramp down and the rest.
+      const std::pair<double, double> points[] = {{kRamp_s, sign * rate}, {plateau_s, sign * rate}, {kRamp_s, 0.0}, {rest_s, 0.0}};
+      for (const auto& [dt, point_rate] : points) {
+        t += dt;
+        table.table_t_s.push_back(t);
+        table.table_rate_dps.push_back(point_rate);
+      }
+    }
+  table.duration_s = t;
+  std::vector<MotionSegment> programme;
+  for (unsigned axis = 0; axis < 3; ++axis)
+    if ((axes_mask >> axis) & 1u) {
+      table.axes_mask = 1u << axis;
+      programme.push_back(table);
+    }
+  return programme;
 }
 
 double NormalSource::next() {
@@ -236,7 +281,7 @@ std::string validate_motion(const MotionSegment& m, std::size_t j) {
   if (!(std::isfinite(m.duration_s) && m.duration_s >= 0.0) || !std::isfinite(m.amplitude_dps) ||
       !std::isfinite(m.frequency_hz) || m.frequency_hz < 0.0 || m.axes_mask == 0 || m.axes_mask > 7)
     return at + ": duration, amplitude, frequency or axes out of range";
-  if (m.kind == MotionKind::kPositions &&
+  if (is_posed(m.kind) &&
       !(m.poses >= 1 && m.poses <= 100000 && m.dwell_s > 0.0 && m.turn_s > 0.0 && std::isfinite(m.dwell_s) &&
         std::isfinite(m.turn_s) && std::isfinite(m.turn_deg) && std::abs(m.turn_deg) <= 360.0))
     return at + ": positions needs 1..100000 poses, dwell_s > 0, turn_s > 0 and |turn_deg| <= 360";
@@ -261,7 +306,7 @@ std::string validate(const SimulationSpec& s) {
 }
 
 ArraySimulator::ArraySimulator(SimulationSpec spec) : spec_(std::move(spec)), normal_(spec_.seed) {
-  if (const std::string err = validate(spec_); !err.empty()) throw std::invalid_argument(err);
+  if (const std::string err = validate(spec_); !err.empty()) throw_bad_input(err);
   n_ = static_cast<int>(spec_.gyros.size());
   dt_s_ = 1.0 / spec_.rate_hz;
   total_ = static_cast<long long>(std::llround(spec_.duration_s * spec_.rate_hz));
@@ -349,7 +394,7 @@ double ArraySimulator::truth_rate(double t_s, int axis) const {
     const bool last = &seg == &spec_.motion.back();
     const double duration = segment_duration(seg);
     if (duration == 0.0 || t_s < start + duration || last) {
-      const bool driven = seg.kind == MotionKind::kPositions ? positions_axis(seg, t_s - start) == axis : ((seg.axes_mask >> axis) & 1u) != 0;
+      const bool driven = is_posed(seg.kind) ? positions_axis(seg, t_s - start) == axis : ((seg.axes_mask >> axis) & 1u) != 0;
       if (driven) rate = segment_rate(seg, t_s - start);
       break;
     }
@@ -366,7 +411,7 @@ double ArraySimulator::truth_rate(double t_s, int axis) const {
 bool ArraySimulator::next(double& t_s, std::array<double, 3>& truth_dps, std::span<double> measured_dps) {
   if (k_ >= total_) return false;
   if (measured_dps.size() < static_cast<size_t>(3 * n_))
-    throw std::invalid_argument("measured_dps must hold 3 * N values");
+    throw_bad_input("measured_dps must hold 3 * N values");
   t_s = static_cast<double>(k_) * dt_s_;
   if (spec_.clock_jitter_s > 0.0) t_s += std::clamp(spec_.clock_jitter_s * normal_.next(), -0.45 * dt_s_, 0.45 * dt_s_);
   const size_t comps = bank_.corr_time_s.size();

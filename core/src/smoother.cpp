@@ -5,8 +5,9 @@
 #include <algorithm>
 #include <cmath>
 #include <numbers>
-#include <stdexcept>
 #include <string>
+
+#include "gyrofuse/base/error.hpp"
 
 namespace gyrofuse::core {
 
@@ -95,7 +96,7 @@ Cov spd_inverse(const Cov& m, std::size_t step) {
     double pivot = m(j, j);
     for (int k = 0; k < j; ++k) pivot -= l(j, k) * l(j, k) * d[k];
     if (!(pivot > 0.0))
-      throw std::invalid_argument("smoother: the predicted covariance at step " + std::to_string(step) + " is not positive definite");
+      throw_bad_input("smoother: the predicted covariance at step " + std::to_string(step) + " is not positive definite");
     d[j] = pivot;
     for (int i = j + 1; i < n; ++i) {
       double v = m(i, j);
@@ -157,7 +158,7 @@ std::vector<Filtered<System>> checkpoints(const System& system, const ForwardFil
 template <typename System>
 void smooth_rate(const System& system, RateMeasurement measurement, ProcessNoise noise, std::span<const double> z_dps,
                  const SmoothedBlockFn& visit, std::size_t block_steps) {
-  if (block_steps == 0) throw std::invalid_argument("smoother: a block of 0 steps");
+  if (block_steps == 0) throw_bad_input("smoother: a block of 0 steps");
   const ForwardFilter<System> filter(system, measurement, noise);
   const std::vector<Filtered<System>> starts = checkpoints(system, filter, z_dps, block_steps);
   std::vector<Filtered<System>> block(block_steps);
@@ -231,7 +232,7 @@ std::vector<std::span<const double>> fit_blocks(std::span<const double> z) {
 template <typename System>
 ProcessNoiseFit fit_process_noise(const System& system, RateMeasurement measurement, std::span<const double> z_dps,
                                   double lo, double hi) {
-  if (!(lo > 0.0 && hi > lo)) throw std::invalid_argument("fit_process_noise: needs 0 < lo < hi");
+  if (!(lo > 0.0 && hi > lo)) throw_bad_input("fit_process_noise: needs 0 < lo < hi");
   const std::vector<std::span<const double>> parts = fit_blocks(z_dps);
   const auto ll = [&](double ln_q) {
     double sum = 0.0;

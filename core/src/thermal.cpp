@@ -7,8 +7,9 @@
 #include <cmath>
 #include <limits>
 #include <sstream>
-#include <stdexcept>
 #include <utility>
+
+#include "gyrofuse/base/error.hpp"
 
 namespace gyrofuse::core {
 
@@ -43,7 +44,7 @@ std::string validate(const ThermalModel& m, int gyros) {
 }
 
 ThermalModel transformed(const ThermalModel& model, std::span<const Eigen::Matrix3d> frame) {
-  if (static_cast<int>(frame.size()) != model.gyro_count()) throw std::invalid_argument("thermal: one frame matrix per gyro is needed");
+  if (static_cast<int>(frame.size()) != model.gyro_count()) throw_bad_input("thermal: one frame matrix per gyro is needed");
   ThermalModel out = model;
   for (size_t i = 0; i < frame.size(); ++i)
     for (size_t a = 0; a < 3; ++a)
@@ -94,7 +95,7 @@ void compensate_thermal(const ThermalModel& model, std::span<const double> temps
   const size_t n = static_cast<size_t>(gyros), samples = temps_c.size() / std::max<size_t>(n, 1);
   if (model.gyro_count() != gyros || temps_c.size() != samples * n ||
       std::any_of(rates_dps.begin(), rates_dps.end(), [&](std::span<double> r) { return r.size() != samples * n; }))
-    throw std::invalid_argument("compensate_thermal: the model, temperatures and rates must have the same gyros and samples");
+    throw_bad_input("compensate_thermal: the model, temperatures and rates must have the same gyros and samples");
   ThermalCompensator compensator(model, dt_s);
   std::vector<double> row(3 * n);
   for (size_t k = 0; k < samples; ++k) {
@@ -476,10 +477,10 @@ ThermalFit fit_thermal(std::span<const double> temps_c, const std::array<std::sp
   const size_t samples = is_static.size(), n = static_cast<size_t>(gyros);
   if (gyros < 1 || temps_c.size() != samples * n ||
       std::any_of(rates_dps.begin(), rates_dps.end(), [&](std::span<const double> r) { return r.size() != samples * n; }))
-    throw std::invalid_argument("fit_thermal: the temperatures, rates and rest flags must cover the same samples of N gyros");
+    throw_bad_input("fit_thermal: the temperatures, rates and rest flags must cover the same samples of N gyros");
   if (!(dt_s > 0.0 && o.window_s >= dt_s && std::isfinite(o.window_s) && o.min_range_c > 0.0 && o.max_degree >= 0 &&
         o.max_degree <= kMaxThermalDegree && std::isfinite(o.lag_s) && std::isfinite(o.reference_c)))
-    throw std::invalid_argument("fit_thermal: the window must be at least one sample, the range > 0 and the degree 0..3");
+    throw_bad_input("fit_thermal: the window must be at least one sample, the range > 0 and the degree 0..3");
   const size_t width = static_cast<size_t>(std::llround(o.window_s / dt_s));
   const std::vector<WindowSpan> spans = rest_windows(rates_dps, is_static, width, gyros);
   ThermalFit fit;

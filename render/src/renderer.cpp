@@ -29,10 +29,12 @@
 
 #include <algorithm>
 #include <cmath>
+#include <initializer_list>
 #include <limits>
-#include <stdexcept>
+#include <tuple>
 
 #include "gyrofuse/render/decimate.hpp"
+#include "gyrofuse/base/error.hpp"
 
 namespace gyrofuse::render {
 
@@ -159,6 +161,257 @@ std::string time_unit(double span_s, double& scale) {
   return "s";
 }
 
+/// The plotted extent of a figure's items, in plotted units.
+struct Extent {
+  Range x, y;
+  /// Each point's mapped x and ys, every value counted where it is finite; `jointly`: only the
+  /// points whose x and ys are all finite (a line, which NaN breaks).
+  void add(const AxisMap& xmap, const AxisMap& ymap, const std::vector<double>& x,
+           std::initializer_list<const std::vector<double>*> ys, bool jointly = false) {
+    for (size_t k = 0; k < x.size(); ++k) {
+      const double px = xmap(x[k]);
+      const bool all_finite =
+          std::isfinite(px) && std::all_of(ys.begin(), ys.end(), [&](const auto* y) { return std::isfinite(ymap((*y)[k])); });
+      if (jointly && !all_finite) continue;
+      this->x.add(px);
+      for (const auto* y : ys) this->y.add(ymap((*y)[k]));
+    }
+  }
+};
+
+/// The figure's axes as plotted: maps, labels and ranges.
+struct PlotAxes {
+  AxisMap xmap, ymap;
+  std::string x_label;
+  double x0 = 0, x1 = 1, y0 = 0, y1 = 1;
+};
+
+/// A time axis starts at the first time and reads in s, min or h by the span.
+void set_time_axis(const Figure& fig, PlotAxes& axes) {
+  Range t;
+  for (const auto& l : fig.lines) std::for_each(l.x.begin(), l.x.end(), [&](double v) { t.add(v); });
+  for (const auto& m : fig.markers) std::for_each(m.x.begin(), m.x.end(), [&](double v) { t.add(v); });
+  for (const auto& b : fig.bands) std::for_each(b.x.begin(), b.x.end(), [&](double v) { t.add(v); });
+  axes.xmap.offset = t.valid() ? t.lo : 0.0;
+  axes.x_label += " (" + time_unit(t.valid() ? t.hi - t.lo : 0.0, axes.xmap.scale) + ")";
+}
+
+PlotAxes plot_axes(const Figure& fig) {
+  PlotAxes axes{{fig.log_x}, {fig.log_y}, fig.x_label};
+  if (fig.time_axis) set_time_axis(fig, axes);
+  const AxisMap &xm = axes.xmap, &ym = axes.ymap;
+  Extent e;
+  for (const auto& l : fig.lines) e.add(xm, ym, l.x, {&l.y}, true);
+  for (const auto& b : fig.bands) e.add(xm, ym, b.x, {&b.lo, &b.hi});
+  for (const auto& w : fig.whiskers) e.add(xm, ym, w.x, {&w.lo, &w.hi});
+  for (const auto& m : fig.markers) e.add(xm, ym, m.x, {&m.y});
+  for (const auto& b : fig.bars)
+    for (size_t k = 0; k < b.x.size(); ++k) {  // a bar spans its category and rises from 0
+      e.x.add(xm(b.x[k]) - 0.5);
+      e.x.add(xm(b.x[k]) + 0.5);
+      e.y.add(0.0);
+      e.y.add(ym(b.height[k]));
+    }
+  std::tie(axes.x0, axes.x1) = axis_range(e.x, fig.x_range, xm);
+  std::tie(axes.y0, axes.y1) = axis_range(e.y, fig.y_range, ym);
+  return axes;
+}
+
+std::vector<double> mapped(const AxisMap& map, const std::vector<double>& v) {
+  std::vector<double> out(v.size());
+  std::transform(v.begin(), v.end(), out.begin(), map);
+  return out;
+}
+
+void set_legend_entry(vtkPlot* plot, const std::string& label) {
+  plot->SetLabel(label);
+  plot->SetLegendVisibility(!label.empty());
+}
+
+/// The plotted points, for the legend's placement.
+using Ink = std::vector<std::pair<double, double>>;
+
+/// The series of a figure added to one chart, in drawing order: bands, bars, lines, whiskers,
+/// markers.
+class SeriesPlotter {
+ public:
+  SeriesPlotter(vtkChartXY* chart, const PlotAxes& axes, const RenderOptions& options)
+      : chart_(chart), axes_(axes), options_(options), scale_(static_cast<float>(options.scale)) {}
+
+  void band(const Band& b) {
+    auto* area = vtkPlotArea::SafeDownCast(chart_->AddPlot(vtkChart::AREA));
+    area->SetInputData(make_table({mapped(axes_.xmap, b.x), mapped(axes_.ymap, b.lo), mapped(axes_.ymap, b.hi)}));
+    area->SetInputArray(0, "c0");
+    area->SetInputArray(1, "c1");
+    area->SetInputArray(2, "c2");
+    area->GetBrush()->SetColor(b.color.r, b.color.g, b.color.b, b.alpha);
+    area->GetPen()->SetLineType(vtkPen::NO_PEN);
+    set_legend_entry(area, b.label);
+  }
+
+  void bars(const Bars& b) {
+    const std::vector<double> bx = mapped(axes_.xmap, b.x), bh = mapped(axes_.ymap, b.height);
+    for (size_t k = 0; k < bx.size(); ++k)
+      for (double frac : {0.0, 0.5, 1.0}) ink_.emplace_back(bx[k], bh[k] * frac);
+    vtkPlot* bar = chart_->AddPlot(vtkChart::BAR);
+    bar->SetInputData(make_table({bx, bh}), 0, 1);
+    bar->SetColor(b.color.r, b.color.g, b.color.b, 255);
+    set_legend_entry(bar, b.label);
+  }
+
+  void line(const Line& l) {
+    const int columns = options_.width_px * options_.scale;
+    const Decimated d = minmax_envelope(mapped(axes_.xmap, l.x), mapped(axes_.ymap, l.y), axes_.x0, axes_.x1,
+                                        options_.decimate ? columns : 0);
+    const size_t stride = std::max<size_t>(1, d.x.size() / 4000);
+    for (size_t k = 0; k < d.x.size(); k += stride) ink_.emplace_back(d.x[k], d.y[k]);
+    add_segments(d.x, d.y, l.color, l.alpha, l.width_px, l.label);
+  }
+
+  void whiskers(const Whiskers& w) {
+    std::vector<double> wx, wy;
+    for (size_t k = 0; k < w.x.size(); ++k) {
+      wx.insert(wx.end(), {axes_.xmap(w.x[k]), axes_.xmap(w.x[k]), kNan});
+      wy.insert(wy.end(), {axes_.ymap(w.lo[k]), axes_.ymap(w.hi[k]), kNan});
+    }
+    add_segments(wx, wy, w.color, 255, w.width_px, "");
+  }
+
+  void markers(const Markers& m) {
+    if (m.x.empty()) return;
+    auto* pts = vtkPlotPoints::SafeDownCast(chart_->AddPlot(vtkChart::POINTS));
+    pts->SetInputData(make_table({mapped(axes_.xmap, m.x), mapped(axes_.ymap, m.y)}), 0, 1);
+    pts->SetColor(m.color.r, m.color.g, m.color.b, 255);
+    pts->SetMarkerStyle(vtkPlotPoints::CIRCLE);
+    pts->SetMarkerSize(m.size_px * scale_);
+    set_legend_entry(pts, m.label);
+  }
+
+  [[nodiscard]] const Ink& ink() const { return ink_; }
+
+ private:
+  /// Line segments of a NaN-broken polyline.
+  void add_segments(const std::vector<double>& x, const std::vector<double>& y, Rgb c, std::uint8_t alpha, float width,
+                    const std::string& label) {
+    const auto xy = segments(x, y);
+    if (xy[0].empty()) return;
+    auto* line = vtkPlotLine::SafeDownCast(chart_->AddPlot(vtkChart::LINE));
+    line->SetPolyLine(false);
+    line->SetInputData(make_table(xy), 0, 1);
+    line->SetColor(c.r, c.g, c.b, alpha);
+    line->SetWidth(width * scale_);
+    line->SetMarkerStyle(vtkPlotPoints::NONE);
+    set_legend_entry(line, label);
+  }
+
+  vtkChartXY* chart_;
+  const PlotAxes& axes_;
+  const RenderOptions& options_;
+  float scale_;
+  Ink ink_;
+};
+
+Ink plot_series(vtkChartXY* chart, const Figure& fig, const PlotAxes& axes, const RenderOptions& options) {
+  SeriesPlotter plot(chart, axes, options);
+  for (const auto& b : fig.bands) plot.band(b);
+  for (const auto& b : fig.bars) plot.bars(b);
+  for (const auto& l : fig.lines) plot.line(l);
+  for (const auto& w : fig.whiskers) plot.whiskers(w);
+  for (const auto& m : fig.markers) plot.markers(m);
+  return plot.ink();
+}
+
+void style_axis(vtkAxis* axis, const std::string& label, double lo, double hi, bool log, int s) {
+  axis->SetTitle(label);
+  axis->SetBehavior(vtkAxis::FIXED);
+  axis->SetRange(lo, hi);
+  axis->GetTitleProperties()->SetFontSize(18 * s);
+  axis->GetTitleProperties()->SetColor(0.1, 0.1, 0.1);
+  axis->GetLabelProperties()->SetFontSize(15 * s);
+  axis->GetLabelProperties()->SetColor(0.15, 0.15, 0.15);
+  axis->GetGridPen()->SetColor(220, 220, 220, 255);
+  axis->GetPen()->SetColor(60, 60, 60, 255);
+  axis->SetMinimum(lo);
+  axis->SetMaximum(hi);
+  if (log) set_decade_ticks(axis, lo, hi);
+}
+
+/// Title, axes and the category ticks of a bar chart.
+void style_chart(vtkChartXY* chart, const Figure& fig, const PlotAxes& axes, int s) {
+  chart->SetBarWidthFraction(static_cast<float>(fig.bar_width_fraction));
+  chart->SetTitle(fig.title);
+  chart->GetTitleProperties()->SetFontSize(22 * s);
+  chart->GetTitleProperties()->SetBold(true);
+  chart->GetTitleProperties()->SetColor(0.1, 0.1, 0.1);
+  style_axis(chart->GetAxis(vtkAxis::BOTTOM), axes.x_label, axes.x0, axes.x1, fig.log_x, s);
+  style_axis(chart->GetAxis(vtkAxis::LEFT), fig.y_label, axes.y0, axes.y1, fig.log_y, s);
+  if (fig.x_categories.empty()) return;
+  vtkNew<vtkDoubleArray> pos;
+  vtkNew<vtkStringArray> labels;
+  for (size_t i = 0; i < fig.x_categories.size(); ++i) {
+    pos->InsertNextValue(static_cast<double>(i));
+    labels->InsertNextValue(fig.x_categories[i]);
+  }
+  chart->GetAxis(vtkAxis::BOTTOM)->SetCustomTickPositions(pos, labels);
+  chart->GetAxis(vtkAxis::BOTTOM)->SetGridVisible(false);
+}
+
+/// The legend, when any series has a label, in the corner of the plot with the least ink under
+/// it, so that it hides nothing.
+void place_legend(vtkChartXY* chart, const PlotAxes& axes, const Ink& ink, int s) {
+  bool any_label = false;
+  for (vtkIdType i = 0; i < chart->GetNumberOfPlots(); ++i) any_label = any_label || chart->GetPlot(i)->GetLegendVisibility();
+  chart->SetShowLegend(any_label);
+  if (!any_label) return;
+  struct Corner {
+    int h, v;
+    double x_lo, x_hi, y_lo, y_hi;
+  };
+  const double x0 = axes.x0, x1 = axes.x1, y0 = axes.y0, y1 = axes.y1;
+  const double wx = 0.32 * (x1 - x0), wy = 0.30 * (y1 - y0);
+  const Corner corners[4] = {{vtkChartLegend::RIGHT, vtkChartLegend::TOP, x1 - wx, x1, y1 - wy, y1},
+                             {vtkChartLegend::LEFT, vtkChartLegend::TOP, x0, x0 + wx, y1 - wy, y1},
+                             {vtkChartLegend::RIGHT, vtkChartLegend::BOTTOM, x1 - wx, x1, y0, y0 + wy},
+                             {vtkChartLegend::LEFT, vtkChartLegend::BOTTOM, x0, x0 + wx, y0, y0 + wy}};
+  auto under = [&](const Corner& c) {
+    return std::count_if(ink.begin(), ink.end(),
+                         [&](const auto& p) { return p.first >= c.x_lo && p.first <= c.x_hi && p.second >= c.y_lo && p.second <= c.y_hi; });
+  };
+  size_t best = 0;
+  for (size_t c = 1; c < 4; ++c)
+    if (under(corners[c]) < under(corners[best])) best = c;
+  vtkChartLegend* legend = chart->GetLegend();
+  legend->SetLabelSize(15 * s);
+  legend->SetHorizontalAlignment(corners[best].h);
+  legend->SetVerticalAlignment(corners[best].v);
+  legend->GetBrush()->SetColor(255, 255, 255, 235);
+}
+
+/// Where the plot area and its ranges landed in the PNG.
+Geometry geometry_of(vtkChartXY* chart, const Figure& fig, const PlotAxes& axes, int width_px, int height_px) {
+  Geometry g;
+  g.width_px = width_px;
+  g.height_px = height_px;
+  const float* bp1 = chart->GetAxis(vtkAxis::BOTTOM)->GetPoint1();
+  const float* bp2 = chart->GetAxis(vtkAxis::BOTTOM)->GetPoint2();
+  const float* lp1 = chart->GetAxis(vtkAxis::LEFT)->GetPoint1();
+  const float* lp2 = chart->GetAxis(vtkAxis::LEFT)->GetPoint2();
+  // Scene coordinates have y up from the bottom; PNG rows run down from the top.
+  g.left_px = bp1[0];
+  g.right_px = bp2[0];
+  g.bottom_px = g.height_px - lp1[1];
+  g.top_px = g.height_px - lp2[1];
+  g.x_min = axes.x0;
+  g.x_max = axes.x1;
+  g.y_min = axes.y0;
+  g.y_max = axes.y1;
+  g.log_x = fig.log_x;
+  g.log_y = fig.log_y;
+  g.x_offset = axes.xmap.offset;
+  g.x_scale = axes.xmap.scale;
+  return g;
+}
+
 }  // namespace
 
 /// What vtkContextView does, without the Views module: a context scene drawn by a 2D actor
@@ -175,7 +428,7 @@ struct Renderer::Impl {
 Renderer::Renderer(RenderOptions options) : options_(options), impl_(std::make_unique<Impl>()) {
   if (options_.width_px < 100 || options_.height_px < 100 || options_.width_px > 8000 || options_.height_px > 8000 ||
       options_.scale < 1 || options_.scale > 4)
-    throw std::invalid_argument(fmt::format("render: size {}x{} x{} is outside 100..8000 px, scale 1..4",
+    throw_bad_input(fmt::format("render: size {}x{} x{} is outside 100..8000 px, scale 1..4",
                                             options_.width_px, options_.height_px, options_.scale));
   vtkRenderWindow* window = impl_->window;
   window->AddRenderer(impl_->renderer);
@@ -207,237 +460,22 @@ Geometry Renderer::render(const Figure& fig, const std::filesystem::path& png) {
   scene->ClearItems();
   vtkNew<vtkChartXY> chart;
   scene->AddItem(chart);
+  const PlotAxes axes = plot_axes(fig);
+  const Ink ink = plot_series(chart, fig, axes, options_);
+  style_chart(chart, fig, axes, s);
+  place_legend(chart, axes, ink, s);
+  write_png(png);
+  return geometry_of(chart, fig, axes, options_.width_px * s, options_.height_px * s);
+}
 
-  AxisMap xmap{fig.log_x}, ymap{fig.log_y};
-  std::string x_label = fig.x_label;
-  if (fig.time_axis) {
-    Range t;
-    for (const auto& l : fig.lines)
-      for (double v : l.x) t.add(v);
-    for (const auto& m : fig.markers)
-      for (double v : m.x) t.add(v);
-    for (const auto& b : fig.bands)
-      for (double v : b.x) t.add(v);
-    xmap.offset = t.valid() ? t.lo : 0.0;
-    const std::string unit = time_unit(t.valid() ? t.hi - t.lo : 0.0, xmap.scale);
-    x_label += " (" + unit + ")";
-  }
-
-  Range xr, yr;
-  for (const auto& l : fig.lines)
-    for (size_t k = 0; k < l.x.size(); ++k)
-      if (std::isfinite(xmap(l.x[k])) && std::isfinite(ymap(l.y[k]))) {
-        xr.add(xmap(l.x[k]));
-        yr.add(ymap(l.y[k]));
-      }
-  for (const auto& b : fig.bands)
-    for (size_t k = 0; k < b.x.size(); ++k) {
-      xr.add(xmap(b.x[k]));
-      yr.add(ymap(b.lo[k]));
-      yr.add(ymap(b.hi[k]));
-    }
-  for (const auto& w : fig.whiskers)
-    for (size_t k = 0; k < w.x.size(); ++k) {
-      xr.add(xmap(w.x[k]));
-      yr.add(ymap(w.lo[k]));
-      yr.add(ymap(w.hi[k]));
-    }
-  for (const auto& m : fig.markers)
-    for (size_t k = 0; k < m.x.size(); ++k) {
-      xr.add(xmap(m.x[k]));
-      yr.add(ymap(m.y[k]));
-    }
-  for (const auto& b : fig.bars)
-    for (size_t k = 0; k < b.x.size(); ++k) {
-      xr.add(xmap(b.x[k]) - 0.5);
-      xr.add(xmap(b.x[k]) + 0.5);
-      yr.add(0.0);
-      yr.add(ymap(b.height[k]));
-    }
-  const auto [x0, x1] = axis_range(xr, fig.x_range, xmap);
-  const auto [y0, y1] = axis_range(yr, fig.y_range, ymap);
-
-  const int columns = options_.width_px * s;
-  std::vector<std::pair<double, double>> ink;  // plotted points, for the legend's placement
-  for (const auto& b : fig.bands) {
-    std::vector<double> bx, blo, bhi;
-    for (size_t k = 0; k < b.x.size(); ++k) {
-      bx.push_back(xmap(b.x[k]));
-      blo.push_back(ymap(b.lo[k]));
-      bhi.push_back(ymap(b.hi[k]));
-    }
-    auto* area = vtkPlotArea::SafeDownCast(chart->AddPlot(vtkChart::AREA));
-    area->SetInputData(make_table({bx, blo, bhi}));
-    area->SetInputArray(0, "c0");
-    area->SetInputArray(1, "c1");
-    area->SetInputArray(2, "c2");
-    area->GetBrush()->SetColor(b.color.r, b.color.g, b.color.b, b.alpha);
-    area->GetPen()->SetLineType(vtkPen::NO_PEN);
-    area->SetLabel(b.label);
-    area->SetLegendVisibility(!b.label.empty());
-  }
-  for (const auto& b : fig.bars) {
-    std::vector<double> bx, bh;
-    for (size_t k = 0; k < b.x.size(); ++k) {
-      bx.push_back(xmap(b.x[k]));
-      bh.push_back(ymap(b.height[k]));
-    }
-    for (size_t k = 0; k < bx.size(); ++k)
-      for (double frac : {0.0, 0.5, 1.0}) ink.emplace_back(bx[k], bh[k] * frac);
-    vtkPlot* bar = chart->AddPlot(vtkChart::BAR);
-    bar->SetInputData(make_table({bx, bh}), 0, 1);
-    bar->SetColor(b.color.r, b.color.g, b.color.b, 255);
-    bar->SetLabel(b.label);
-    bar->SetLegendVisibility(!b.label.empty());
-  }
-  auto add_segments = [&](const std::vector<double>& x, const std::vector<double>& y, Rgb c, std::uint8_t alpha,
-                          float width, const std::string& label) {
-    const auto xy = segments(x, y);
-    if (xy[0].empty()) return;
-    auto* line = vtkPlotLine::SafeDownCast(chart->AddPlot(vtkChart::LINE));
-    line->SetPolyLine(false);
-    line->SetInputData(make_table(xy), 0, 1);
-    line->SetColor(c.r, c.g, c.b, alpha);
-    line->SetWidth(width * static_cast<float>(s));
-    line->SetMarkerStyle(vtkPlotPoints::NONE);
-    line->SetLabel(label);
-    line->SetLegendVisibility(!label.empty());
-  };
-  for (const auto& l : fig.lines) {
-    std::vector<double> px(l.x.size()), py(l.y.size());
-    for (size_t k = 0; k < l.x.size(); ++k) {
-      px[k] = xmap(l.x[k]);
-      py[k] = ymap(l.y[k]);
-    }
-    const Decimated d = minmax_envelope(px, py, x0, x1, options_.decimate ? columns : 0);
-    const size_t stride = std::max<size_t>(1, d.x.size() / 4000);
-    for (size_t k = 0; k < d.x.size(); k += stride) ink.emplace_back(d.x[k], d.y[k]);
-    add_segments(d.x, d.y, l.color, l.alpha, l.width_px, l.label);
-  }
-  for (const auto& w : fig.whiskers) {
-    std::vector<double> wx, wy;
-    for (size_t k = 0; k < w.x.size(); ++k) {
-      wx.insert(wx.end(), {xmap(w.x[k]), xmap(w.x[k]), kNan});
-      wy.insert(wy.end(), {ymap(w.lo[k]), ymap(w.hi[k]), kNan});
-    }
-    add_segments(wx, wy, w.color, 255, w.width_px, "");
-  }
-  for (const auto& m : fig.markers) {
-    std::vector<double> mx, my;
-    for (size_t k = 0; k < m.x.size(); ++k) {
-      mx.push_back(xmap(m.x[k]));
-      my.push_back(ymap(m.y[k]));
-    }
-    if (mx.empty()) continue;
-    auto* pts = vtkPlotPoints::SafeDownCast(chart->AddPlot(vtkChart::POINTS));
-    pts->SetInputData(make_table({mx, my}), 0, 1);
-    pts->SetColor(m.color.r, m.color.g, m.color.b, 255);
-    pts->SetMarkerStyle(vtkPlotPoints::CIRCLE);
-    pts->SetMarkerSize(m.size_px * static_cast<float>(s));
-    pts->SetLabel(m.label);
-    pts->SetLegendVisibility(!m.label.empty());
-  }
-
-  chart->SetBarWidthFraction(static_cast<float>(fig.bar_width_fraction));
-  chart->SetTitle(fig.title);
-  chart->GetTitleProperties()->SetFontSize(22 * s);
-  chart->GetTitleProperties()->SetBold(true);
-  chart->GetTitleProperties()->SetColor(0.1, 0.1, 0.1);
-  struct AxisSpec {
-    int id;
-    const std::string& label;
-    double lo, hi;
-    bool log;
-  };
-  const AxisSpec specs[2] = {{vtkAxis::BOTTOM, x_label, x0, x1, fig.log_x}, {vtkAxis::LEFT, fig.y_label, y0, y1, fig.log_y}};
-  for (const AxisSpec& a : specs) {
-    vtkAxis* axis = chart->GetAxis(a.id);
-    axis->SetTitle(a.label);
-    axis->SetBehavior(vtkAxis::FIXED);
-    axis->SetRange(a.lo, a.hi);
-    axis->GetTitleProperties()->SetFontSize(18 * s);
-    axis->GetTitleProperties()->SetColor(0.1, 0.1, 0.1);
-    axis->GetLabelProperties()->SetFontSize(15 * s);
-    axis->GetLabelProperties()->SetColor(0.15, 0.15, 0.15);
-    axis->GetGridPen()->SetColor(220, 220, 220, 255);
-    axis->GetPen()->SetColor(60, 60, 60, 255);
-    axis->SetMinimum(a.lo);
-    axis->SetMaximum(a.hi);
-    if (a.log) set_decade_ticks(axis, a.lo, a.hi);
-  }
-  if (!fig.x_categories.empty()) {
-    vtkNew<vtkDoubleArray> pos;
-    vtkNew<vtkStringArray> labels;
-    for (size_t i = 0; i < fig.x_categories.size(); ++i) {
-      pos->InsertNextValue(static_cast<double>(i));
-      labels->InsertNextValue(fig.x_categories[i]);
-    }
-    chart->GetAxis(vtkAxis::BOTTOM)->SetCustomTickPositions(pos, labels);
-    chart->GetAxis(vtkAxis::BOTTOM)->SetGridVisible(false);
-  }
-  bool any_label = false;
-  for (vtkIdType i = 0; i < chart->GetNumberOfPlots(); ++i) any_label = any_label || chart->GetPlot(i)->GetLegendVisibility();
-  chart->SetShowLegend(any_label);
-  if (any_label) {
-    vtkChartLegend* legend = chart->GetLegend();
-    legend->SetLabelSize(15 * s);
-    // The corner of the plot with the least data under it, so the legend hides nothing.
-    struct Corner {
-      int h, v;
-      double x_lo, x_hi, y_lo, y_hi;
-    };
-    const double wx = 0.32 * (x1 - x0), wy = 0.30 * (y1 - y0);
-    const Corner corners[4] = {{vtkChartLegend::RIGHT, vtkChartLegend::TOP, x1 - wx, x1, y1 - wy, y1},
-                               {vtkChartLegend::LEFT, vtkChartLegend::TOP, x0, x0 + wx, y1 - wy, y1},
-                               {vtkChartLegend::RIGHT, vtkChartLegend::BOTTOM, x1 - wx, x1, y0, y0 + wy},
-                               {vtkChartLegend::LEFT, vtkChartLegend::BOTTOM, x0, x0 + wx, y0, y0 + wy}};
-    size_t best = 0, best_count = std::numeric_limits<size_t>::max();
-    for (size_t c = 0; c < 4; ++c) {
-      size_t count = 0;
-      for (const auto& [px, py] : ink)
-        if (px >= corners[c].x_lo && px <= corners[c].x_hi && py >= corners[c].y_lo && py <= corners[c].y_hi) ++count;
-      if (count < best_count) {
-        best = c;
-        best_count = count;
-      }
-    }
-    legend->SetHorizontalAlignment(corners[best].h);
-    legend->SetVerticalAlignment(corners[best].v);
-    legend->GetBrush()->SetColor(255, 255, 255, 235);
-  }
-
+void Renderer::write_png(const std::filesystem::path& png) {
   vtkRenderWindow* window = impl_->window;
   window->Render();
   impl_->grab->Modified();
   impl_->writer->SetFileName(png.c_str());
   impl_->writer->Write();
   if (impl_->writer->GetErrorCode() != 0)
-    throw std::runtime_error(fmt::format("{}: cannot write PNG (VTK error code {})", png.string(),
-                                         impl_->writer->GetErrorCode()));
-
-  Geometry g;
-  g.width_px = options_.width_px * s;
-  g.height_px = options_.height_px * s;
-  vtkAxis* bottom = chart->GetAxis(vtkAxis::BOTTOM);
-  vtkAxis* left = chart->GetAxis(vtkAxis::LEFT);
-  const float* bp1 = bottom->GetPoint1();
-  const float* bp2 = bottom->GetPoint2();
-  const float* lp1 = left->GetPoint1();
-  const float* lp2 = left->GetPoint2();
-  // Scene coordinates have y up from the bottom; PNG rows run down from the top.
-  g.left_px = bp1[0];
-  g.right_px = bp2[0];
-  g.bottom_px = g.height_px - lp1[1];
-  g.top_px = g.height_px - lp2[1];
-  g.x_min = x0;
-  g.x_max = x1;
-  g.y_min = y0;
-  g.y_max = y1;
-  g.log_x = fig.log_x;
-  g.log_y = fig.log_y;
-  g.x_offset = xmap.offset;
-  g.x_scale = xmap.scale;
-  return g;
+    throw_environment(fmt::format("{}: cannot write PNG (VTK error code {})", png.string(), impl_->writer->GetErrorCode()));
 }
 
 }  // namespace gyrofuse::render

@@ -7,9 +7,9 @@
 #include <memory>
 #include <nlohmann/json.hpp>
 
-#include "gyrofuse/serialio/error.hpp"
-#include "gyrofuse/serialio/inputs.hpp"
-#include "gyrofuse/serialio/atomic_file.hpp"
+#include "gyrofuse/base/error.hpp"
+#include "gyrofuse/pipeline/inputs.hpp"
+#include "gyrofuse/base/atomic_file.hpp"
 
 namespace gyrofuse::reports {
 
@@ -87,7 +87,7 @@ void add_deviation_json(nlohmann::json& ch, const std::string& prefix, const cor
 
 /// A channel's samples on the grid, NaN in the gaps: the table itself when it holds one
 /// channel without gaps, else a copy into `buffer`.
-std::span<const double> channel_series(const io::GyroTable& table, const io::GyroTable::Grid& grid, int gyro, int axis,
+std::span<const double> channel_series(const GyroTable& table, const GyroTable::Grid& grid, int gyro, int axis,
                                        std::vector<double>& buffer) {
   if (table.row_width() == 1 && grid.contiguous()) return table.rate_dps;
   table.gridded_channel(gyro, axis, grid, buffer);
@@ -106,7 +106,7 @@ nlohmann::json allan_header(const AllanRequest& rq, double period_s) {
   return doc;
 }
 
-void add_curve_rows(io::CsvWriter& csv, std::size_t channel, const core::AllanCurve& curve) {
+void add_curve_rows(formats::CsvWriter& csv, std::size_t channel, const core::AllanCurve& curve) {
   for (const auto& p : curve.points) {
     const double row[] = {static_cast<double>(channel), p.tau_s, p.adev, p.ci_lo, p.ci_hi, static_cast<double>(p.n_windows), p.edf};
     csv.row(row);
@@ -116,15 +116,15 @@ void add_curve_rows(io::CsvWriter& csv, std::size_t channel, const core::AllanCu
 }  // namespace
 
 void write_allan(const AllanRequest& rq) {
-  const io::GyroTable table = io::load_gyro_input(rq.input, rq.csv);
+  const GyroTable table = pipeline::load_gyro_input(rq.input, rq.csv);
   const double period = table.period_s();
-  if (period <= 0.0) io::throw_bad_input(fmt::format("{}: at least 2 samples are needed", rq.input.string()));
-  const io::GyroTable::Grid grid = table.grid(period);
-  const auto names = io::channel_names(table.gyros, table.axes);
+  if (period <= 0.0) throw_bad_input(fmt::format("{}: at least 2 samples are needed", rq.input.string()));
+  const GyroTable::Grid grid = table.grid(period);
+  const auto names = channel_names(table.gyros, table.axes);
   nlohmann::json doc = allan_header(rq, period);
-  std::unique_ptr<io::CsvWriter> csv;
+  std::unique_ptr<formats::CsvWriter> csv;
   if (!rq.csv_out.empty())
-    csv = std::make_unique<io::CsvWriter>(
+    csv = std::make_unique<formats::CsvWriter>(
         rq.csv_out, std::vector<std::string>{"channel", "tau_s", "adev_dps", "ci_lo_dps", "ci_hi_dps", "n_windows", "edf"});
   nlohmann::json channels = nlohmann::json::array();
   std::vector<double> buffer;
@@ -139,7 +139,7 @@ void write_allan(const AllanRequest& rq) {
       channels.push_back(std::move(ch));
     }
   doc["channels"] = std::move(channels);
-  io::write_file_atomically(rq.json_out, doc.dump(2) + "\n");
+  write_file_atomically(rq.json_out, doc.dump(2) + "\n");
   if (csv) csv->close();
 }
 

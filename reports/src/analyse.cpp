@@ -7,8 +7,9 @@
 #include <limits>
 
 #include "analysis.hpp"
+#include "gyrofuse/reports/metrics.hpp"
 #include "gyrofuse/reports/html.hpp"
-#include "gyrofuse/serialio/error.hpp"
+#include "gyrofuse/base/error.hpp"
 
 namespace gyrofuse::reports {
 
@@ -36,7 +37,7 @@ constexpr Variant kVariants[] = {
 double value_or_nan(const std::optional<core::SlopeReading>& r) { return r ? r->value : kNan; }
 
 InputSummary input_summary(const ReportRequest& rq) {
-  const io::SampleGrid& g = rq.samples;
+  const pipeline::SampleGrid& g = rq.samples;
   InputSummary in;
   in.path = rq.input.string();
   in.sha256 = sha256_file(rq.input);
@@ -123,14 +124,14 @@ void add_single_gyros(ReportData& d, detail::SingleGyros gyros) {
     }
 }
 
-void add_traces(ReportData& d, const io::SampleGrid& g) {
+void add_traces(ReportData& d, const pipeline::SampleGrid& g) {
   d.traces.t_s = Envelope::times(g.slots(), g.t0_s(), g.dt_s());
   if (d.has_truth) {
     Envelope env(g.slots());
     for (std::size_t k = 0; k < g.slots(); ++k) env.add(d.references[0].at(k));
     d.traces.truth_dps = env.finish();
   }
-  for (const io::OnboardOutput& o : g.onboard())
+  for (const pipeline::OnboardOutput& o : g.onboard())
     if (std::isfinite(o.rate_dps[0])) {
       d.traces.onboard_t_s.push_back(g.time_s(o.slot));
       d.traces.onboard_dps.push_back(o.rate_dps[0]);
@@ -168,7 +169,7 @@ ClockStats clock_stats(std::span<const double> t_s) {
   ClockStats c;
   if (t_s.size() < 2) return c;
   c.intervals = t_s.size() - 1;
-  const double period = io::median_period_s(t_s);
+  const double period = median_period_s(t_s);
   double sum = 0.0, ss = 0.0, max = 0.0;
   for (std::size_t k = 1; k < t_s.size(); ++k) {
     const double d = t_s[k] - t_s[k - 1];
@@ -187,12 +188,12 @@ const Variant& variant(VariantId id) { return kVariants[static_cast<std::size_t>
 
 namespace detail {
 
-std::vector<Table2Row> onboard_rows(const io::SampleGrid& g, std::span<const ErrorReference> refs) {
+std::vector<Table2Row> onboard_rows(const pipeline::SampleGrid& g, std::span<const ErrorReference> refs) {
   // The board's fused output comes once per frame (each frame's last sample), so its bias and
   // 1-sigma are those of that series against the same reference. No Allan terms: samples once
   // per frame of a filtered output alias its noise, and their curve would not compare with the
   // full-rate curves of the other rows.
-  const std::vector<io::OnboardOutput>& board = g.onboard();
+  const std::vector<pipeline::OnboardOutput>& board = g.onboard();
   if (!g.has_onboard() || board.size() < 3) return {};
   std::vector<std::size_t> steps;
   for (std::size_t j = 1; j < board.size(); ++j) steps.push_back(board[j].slot - board[j - 1].slot);
@@ -208,7 +209,7 @@ std::vector<Table2Row> onboard_rows(const io::SampleGrid& g, std::span<const Err
     at_frames.cls.assign(count, kUnused);
     if (!r.truth_dps.empty()) at_frames.truth_dps.assign(count, kNan);
     std::vector<double> series(count, kNan);
-    for (const io::OnboardOutput& o : board) {
+    for (const pipeline::OnboardOutput& o : board) {
       if ((o.slot - first) % every != 0) continue;  // off the frame rhythm (a shorter frame)
       const std::size_t j = (o.slot - first) / every;
       series[j] = o.rate_dps[a];
@@ -244,8 +245,8 @@ void add_gains(std::vector<Table2Row>& rows, int gyros) {
 
 ReportData analyse(const ReportRequest& rq) {
   const detail::Progress progress(rq.progress);
-  const io::SampleGrid& g = rq.samples;
-  if (g.samples() < 10) io::throw_bad_input(fmt::format("{}: {} samples are too few for a report", rq.input.string(), g.samples()));
+  const pipeline::SampleGrid& g = rq.samples;
+  if (g.samples() < 10) throw_bad_input(fmt::format("{}: {} samples are too few for a report", rq.input.string(), g.samples()));
   ReportData d;
   d.model = detail::report_model(rq, progress, d.model_source);
   d.references = detail::error_references(rq, d.model.dt_s());
@@ -284,7 +285,7 @@ ReportData analyse(const ReportRequest& rq) {
   d.board = rq.board;
   d.spec = rq.spec;
   d.tool_version = rq.tool_version;
-  d.metrics = detail::measure_metrics(d);
+  d.metrics = measure_metrics(d);
   if (rq.spec) d.verdict = evaluate(*rq.spec, d.metrics, {d.static_s, rq.skip_out_of_reach});
   return d;
 }

@@ -25,7 +25,7 @@ class Progress {
 };
 
 /// The grid as identify and the mounting check read it, one axis or channel at a time.
-[[nodiscard]] core::StaticSamples grid_samples(const io::SampleGrid& g);
+[[nodiscard]] core::StaticSamples grid_samples(const pipeline::SampleGrid& g);
 
 /// The request's model, or one identified from the data; checked against the data's gyro
 /// count and period. Sets `source` to where it came from.
@@ -38,7 +38,7 @@ class Progress {
 
 /// What the fusion lanes share; every member outlives both lanes.
 struct FusionContext {
-  const io::SampleGrid& grid;
+  const pipeline::SampleGrid& grid;
   const core::BoardModel& model;
   const std::string& model_source;
   std::span<const ErrorReference> refs;
@@ -88,7 +88,7 @@ struct SingleGyros {
 [[nodiscard]] std::optional<OnboardComparison> compare_onboard(const FusionContext& ctx, const std::optional<BoardInfo>& board);
 
 /// The on-board rows of Table 2, one per axis; empty with fewer than 3 board outputs.
-[[nodiscard]] std::vector<Table2Row> onboard_rows(const io::SampleGrid& grid, std::span<const ErrorReference> refs);
+[[nodiscard]] std::vector<Table2Row> onboard_rows(const pipeline::SampleGrid& grid, std::span<const ErrorReference> refs);
 
 /// Fills every row's gains against the axis's median single gyro.
 void add_gains(std::vector<Table2Row>& axis_rows, int gyros);
@@ -100,7 +100,6 @@ void prepare_thermal(ReportRequest& rq);
 /// The thermal section of a request that prepare_thermal fitted; nullopt otherwise.
 [[nodiscard]] std::optional<ThermalSection> thermal_section(const ReportRequest& rq, const core::BoardModel& model);
 
-/// Every registry metric that applies to the data.
-[[nodiscard]] std::map<std::string, double> measure_metrics(const ReportData& data);
+
 
 }  // namespace gyrofuse::reports::detail

@@ -103,7 +103,7 @@ Figure residual(const OnboardComparison& o, render::Renderer& renderer, const fs
                                         peak)};
 }
 
-Figure link_health(const io::LinkTimeline& tl, render::Renderer& renderer, const fs::path& dir) {
+Figure link_health(const link::LinkTimeline& tl, render::Renderer& renderer, const fs::path& dir) {
   render::LinkHealthInput lh;
   lh.t_s = tl.t_s;
   for (std::size_t k = 0; k < tl.t_s.size(); ++k) {

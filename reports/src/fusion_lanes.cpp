@@ -10,7 +10,7 @@
 
 #include "analysis.hpp"
 #include "gyrofuse/core/identify.hpp"
-#include "gyrofuse/serialio/error.hpp"
+#include "gyrofuse/base/error.hpp"
 
 namespace gyrofuse::reports::detail {
 
@@ -25,7 +25,7 @@ using ChunkConsumer = std::function<void(std::size_t first, std::size_t count, c
 /// axes. Returns the time spent inside the fuser, in ns, so reading the grid and the statistics
 /// do not count as the method's cost.
 template <typename S>
-double fuse_grid(const core::BoardFactory& factory, const io::SampleGrid& g, const ChunkConsumer& consume, bool compensated = true) {
+double fuse_grid(const core::BoardFactory& factory, const pipeline::SampleGrid& g, const ChunkConsumer& consume, bool compensated = true) {
   constexpr std::size_t kChunk = 4096;
   const std::size_t axes = static_cast<std::size_t>(g.axes()), n = static_cast<std::size_t>(g.gyros());
   core::BoardFuser<S> fuser(factory.axes().first(axes));
@@ -80,12 +80,12 @@ VariantRun run_causal(const FusionContext& ctx, const Variant& v, const core::Bo
   std::unique_ptr<core::BoardFactory> factory;
   try {
     factory = std::make_unique<core::BoardFactory>(model, core::FuserOptions{v.method, v.steady}, ctx.grid.axes());
-  } catch (const std::invalid_argument& e) {
-    if (!v.optional()) io::throw_bad_input(fmt::format("model ({}): {}", ctx.model_source, e.what()));
+  } catch (const Error& e) {
+    if (!v.optional()) throw_bad_input(fmt::format("model ({}): {}", ctx.model_source, e.what()));
     run.outcome.not_run = e.what();
     return run;
   }
-  const io::SampleGrid& g = ctx.grid;
+  const pipeline::SampleGrid& g = ctx.grid;
   const std::size_t slots = g.slots(), axes = static_cast<std::size_t>(g.axes());
   const bool all = outputs == CausalOutputs::kAll;
   const bool keep = all && v.in_table2(), traced = all && (v.id == VariantId::kMean || v.id == VariantId::kKfSequential);
@@ -121,7 +121,7 @@ VariantRun run_causal(const FusionContext& ctx, const Variant& v, const core::Bo
 
 SingleGyros single_gyros(const FusionContext& ctx) {
   ctx.progress("statistics", "single gyros: errors, Allan deviations, noise terms");
-  const io::SampleGrid& g = ctx.grid;
+  const pipeline::SampleGrid& g = ctx.grid;
   const std::size_t slots = g.slots();
   SingleGyros out;
   out.stats.resize(static_cast<std::size_t>(g.axes()));
@@ -146,7 +146,7 @@ SingleGyros single_gyros(const FusionContext& ctx) {
 double white_noise_rho(const FusionContext& ctx) {
   // At most 2^20 static slots per axis, which fixes rho to about 0.001 and bounds the memory.
   constexpr std::size_t kRhoSlots = std::size_t{1} << 20;
-  const io::SampleGrid& g = ctx.grid;
+  const pipeline::SampleGrid& g = ctx.grid;
   const std::size_t n = static_cast<std::size_t>(g.gyros());
   double rho = 0.0;
   for (int a = 0; a < g.axes(); ++a) {
@@ -162,7 +162,7 @@ double white_noise_rho(const FusionContext& ctx) {
     }
     try {
       rho += core::white_noise_statistics(still, g.gyros()).rho_mean / g.axes();
-    } catch (const std::invalid_argument&) {
+    } catch (const Error&) {
       // too few static differences on this axis: it adds nothing
     }
   }
@@ -172,13 +172,13 @@ double white_noise_rho(const FusionContext& ctx) {
 namespace {
 
 /// |on-board - reference| at the board's outputs, every axis; axis x also as a time series.
-ChunkConsumer residual_collector(const io::SampleGrid& g, std::vector<double>& abs_residuals, OnboardComparison& out,
+ChunkConsumer residual_collector(const pipeline::SampleGrid& g, std::vector<double>& abs_residuals, OnboardComparison& out,
                                  std::size_t& next) {
   return [&g, &abs_residuals, &out, &next](std::size_t first, std::size_t count, const double* rates) {
-    const std::vector<io::OnboardOutput>& board = g.onboard();
+    const std::vector<pipeline::OnboardOutput>& board = g.onboard();
     const auto axes = static_cast<std::size_t>(g.axes());
     for (; next < board.size() && board[next].slot < first + count; ++next) {
-      const io::OnboardOutput& o = board[next];
+      const pipeline::OnboardOutput& o = board[next];
       for (std::size_t a = 0; a < axes; ++a) {
         const double ob = o.rate_dps[a];
         if (!std::isfinite(ob)) continue;
@@ -198,7 +198,7 @@ ChunkConsumer residual_collector(const io::SampleGrid& g, std::vector<double>& a
 std::optional<OnboardComparison> compare_onboard(const FusionContext& ctx, const std::optional<BoardInfo>& board) {
   // The method the board announces (kf-sequential when it says nothing), rerun in the board's
   // arithmetic, at the instants the board reported its fused rate (each frame's last sample).
-  const io::SampleGrid& g = ctx.grid;
+  const pipeline::SampleGrid& g = ctx.grid;
   if (!g.has_onboard() || g.onboard().empty()) return std::nullopt;
   const bool f32 = !board || board->float32;
   const core::FuserOptions fusion = board ? board->fusion : core::FuserOptions{};
@@ -209,7 +209,7 @@ std::optional<OnboardComparison> compare_onboard(const FusionContext& ctx, const
   std::unique_ptr<core::BoardFactory> factory;
   try {
     factory = std::make_unique<core::BoardFactory>(ctx.model, fusion, g.axes());
-  } catch (const std::invalid_argument& e) {
+  } catch (const Error& e) {
     out.note = fmt::format("cannot rerun the board's fusion: {}", e.what());
     return out;
   }

@@ -8,7 +8,7 @@
 
 #include "analysis.hpp"
 #include "gyrofuse/core/smoother.hpp"
-#include "gyrofuse/serialio/error.hpp"
+#include "gyrofuse/base/error.hpp"
 
 namespace gyrofuse::reports::detail {
 
@@ -23,7 +23,7 @@ constexpr double kSweepFactors[] = {1e-3, 1e-2, 1e-1, 1.0, 1e1, 1e2, 1e3};
 constexpr std::size_t kGroundMaxAxisSamplesWithoutTruth = std::size_t{1} << 22;
 
 /// The BLUE of one axis per slot of the grid, NaN where the slot is missing, and the gyros' means.
-core::BlueSeries grid_blue(const io::SampleGrid& g, const core::ArrayModel& m, int axis) {
+core::BlueSeries grid_blue(const pipeline::SampleGrid& g, const core::ArrayModel& m, int axis) {
   core::BlueBuilder blue(m);
   std::vector<double> readings(static_cast<std::size_t>(g.gyros()));
   for (std::size_t k = 0; k < g.slots(); ++k) {
@@ -114,8 +114,8 @@ VariantRun run_ground(const FusionContext& ctx, const Variant& v, const core::Gr
     run.outcome.static_rms_dps = r.static_dps;
     run.outcome.dynamic_rms_dps = r.dynamic_dps;
     run.ground_fits = r.fits;
-  } catch (const std::invalid_argument& e) {
-    io::throw_bad_input(fmt::format("model ({}): {}: {}", ctx.model_source, v.name, e.what()));
+  } catch (const Error& e) {
+    throw_bad_input(fmt::format("model ({}): {}: {}", ctx.model_source, v.name, e.what()));
   }
   return run;
 }

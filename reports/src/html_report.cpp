@@ -41,7 +41,7 @@ std::string header(const ReportData& d) {
     h += "<br>Board: serial <b>" + html_escape(d.board->serial) + "</b>, firmware " + html_escape(d.board->firmware) + ", gyros " +
          html_escape(d.board->gyro_part);
   if (d.link) {
-    const io::LinkStats& s = d.link->stats;
+    const link::LinkStats& s = d.link->stats;
     h += fmt::format("<br>Capture started {} UTC. Link: {} good frames, {} CRC failures, {} sequence gaps ({} frames missing), "
                      "{} unplugs, {} bytes",
                      html_escape(d.link->start_utc), s.frames_good, s.frames_rejected_crc, s.sequence_gaps, s.frames_missing,

@@ -5,7 +5,7 @@
 #include <cmath>
 
 #include "gyrofuse/reports/html.hpp"
-#include "gyrofuse/serialio/atomic_file.hpp"
+#include "gyrofuse/base/atomic_file.hpp"
 
 namespace gyrofuse::reports {
 
@@ -140,7 +140,7 @@ std::string junit_xml(const std::vector<JunitSuite>& suites) {
 }
 
 void write_junit(const std::filesystem::path& path, const std::vector<JunitSuite>& suites) {
-  io::write_file_atomically(path, junit_xml(suites));
+  write_file_atomically(path, junit_xml(suites));
 }
 
 }  // namespace gyrofuse::reports

@@ -18,8 +18,8 @@
 #include "gyrofuse/render/renderer.hpp"
 #include "gyrofuse/reports/html.hpp"
 #include "gyrofuse/reports/statistics.hpp"
-#include "gyrofuse/serialio/atomic_file.hpp"
-#include "gyrofuse/serialio/capture.hpp"
+#include "gyrofuse/base/atomic_file.hpp"
+#include "gyrofuse/link/capture.hpp"
 
 extern char** environ;
 
@@ -39,10 +39,10 @@ struct LiveData {
   std::deque<std::vector<double>> rates_dps; ///< [a * gyros + i] per sample
   std::deque<std::pair<double, std::array<double, 3>>> onboard;
   std::vector<core::RunningAllan> allan;     ///< [a * gyros + i]
-  io::DecodedCapture decoded;
+  link::DecodedCapture decoded;
 };
 
-void add_sample(LiveData& d, const io::ScienceFrame& f, int j, double t_s, double window_s) {
+void add_sample(LiveData& d, const link::ScienceFrame& f, int j, double t_s, double window_s) {
   if (d.gyros == 0) {
     d.gyros = f.n_gyros;
     d.period_s = f.period_us * 1e-6;
@@ -73,7 +73,7 @@ void add_sample(LiveData& d, const io::ScienceFrame& f, int j, double t_s, doubl
 
 LiveData read_capture(const LivePageOptions& o) {
   LiveData d;
-  d.decoded = io::scan_samples(o.capture_dir, [&](const io::ScienceFrame& f, int j, double t_s) { add_sample(d, f, j, t_s, o.window_s); });
+  d.decoded = link::scan_samples(o.capture_dir, [&](const link::ScienceFrame& f, int j, double t_s) { add_sample(d, f, j, t_s, o.window_s); });
   return d;
 }
 
@@ -172,7 +172,7 @@ std::string sanity_table(const LiveData& d) {
 }
 
 std::string link_table(const LiveData& d) {
-  const io::LinkStats& s = d.decoded.stats;
+  const link::LinkStats& s = d.decoded.stats;
   int unplugs = 0;
   for (const auto& [t, name] : d.decoded.timeline.events) unplugs += name == "unplug" ? 1 : 0;
   const std::string last_event = d.decoded.timeline.events.empty() ? "none" : d.decoded.timeline.events.back().second;
@@ -206,7 +206,7 @@ std::string page(const LivePageOptions& o, const LiveData& d, const std::vector<
 
 void write_live_page(const LivePageOptions& o) {
   const LiveData d = read_capture(o);
-  fs::create_directories(o.live_dir);
+  create_output_directory(o.live_dir);
   std::vector<std::string> figures;
   if (d.samples > 0) {
     render::Renderer renderer;
@@ -218,7 +218,7 @@ void write_live_page(const LivePageOptions& o) {
     renderer.render(allan_live_figure(d), o.live_dir / (figures.back() + ".partial"));
     for (const std::string& f : figures) fs::rename(o.live_dir / (f + ".partial"), o.live_dir / f);
   }
-  io::write_file_atomically(o.live_dir / "index.html", page(o, d, figures));
+  write_file_atomically(o.live_dir / "index.html", page(o, d, figures));
 }
 
 LiveRefresher::LiveRefresher(std::vector<std::string> argv, double interval_s, fs::path log)

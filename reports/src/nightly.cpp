@@ -11,8 +11,8 @@
 #include "gyrofuse/reports/html.hpp"
 #include "gyrofuse/reports/junit.hpp"
 #include "gyrofuse/reports/metrics.hpp"
-#include "gyrofuse/serialio/atomic_file.hpp"
-#include "gyrofuse/serialio/error.hpp"
+#include "gyrofuse/base/atomic_file.hpp"
+#include "gyrofuse/base/error.hpp"
 
 namespace gyrofuse::reports {
 
@@ -223,8 +223,8 @@ void write_nightly_index(const std::filesystem::path& root, const std::vector<Ni
     html += "<p><img src=\"" + html_escape(file) + "\" alt=\"" + html_escape(file) + "\"></p>\n";
   }
   html += "</body></html>\n";
-  io::write_file_atomically(root / "index.html", html);
-  io::write_file_atomically(root / "nightly.json", json({{"tool_version", version}, {"captures", listing}}).dump(2) + "\n");
+  write_file_atomically(root / "index.html", html);
+  write_file_atomically(root / "nightly.json", json({{"tool_version", version}, {"captures", listing}}).dump(2) + "\n");
 }
 
 void write_nightly_junit(const std::filesystem::path& path, const std::vector<NightlyEntry>& entries) {
@@ -236,12 +236,12 @@ void write_nightly_junit(const std::filesystem::path& path, const std::vector<Ni
 std::string promote_baseline(const std::filesystem::path& root, const std::string& capture_name) {
   const auto summary_path = root / report_name(capture_name) / "summary.json";
   const json s = read_json(summary_path);
-  if (!s.is_object()) io::throw_bad_input(fmt::format("{}: no report for capture '{}' (run nightly first)", summary_path.string(), capture_name));
+  if (!s.is_object()) throw_bad_input(fmt::format("{}: no report for capture '{}' (run nightly first)", summary_path.string(), capture_name));
   json baselines = read_json(root / "baselines.json");
   if (!baselines.is_object()) baselines = json::object();
   const std::string board = board_of(s);
   baselines[board] = {{"capture", capture_name}, {"metrics", s["metrics"]}};
-  io::write_file_atomically(root / "baselines.json", baselines.dump(2) + "\n");
+  write_file_atomically(root / "baselines.json", baselines.dump(2) + "\n");
   return board;
 }
 

@@ -13,8 +13,9 @@
 #include "gyrofuse/reports/html.hpp"
 #include "gyrofuse/reports/nightly.hpp"
 #include "nightly_jobs.hpp"
-#include "gyrofuse/serialio/capture.hpp"
-#include "gyrofuse/serialio/error.hpp"
+#include "gyrofuse/link/capture.hpp"
+#include "gyrofuse/base/atomic_file.hpp"
+#include "gyrofuse/base/error.hpp"
 
 namespace gyrofuse::reports {
 
@@ -31,6 +32,7 @@ json read_summary(const fs::path& dir) {
 
 pid_t spawn(const Job& job) {
   const pid_t pid = ::fork();
+  if (pid < 0) throw_environment(fmt::format("{}: cannot start a report process: {}", job.argv.front(), std::strerror(errno)));
   if (pid != 0) return pid;
   const int fd = ::open(job.log.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
   if (fd >= 0) {
@@ -76,10 +78,10 @@ void publish(NightlyEntry& e, int code) {
 }
 
 std::vector<NightlyEntry> find_captures(const fs::path& root, const fs::path& reports_root) {
-  if (!fs::is_directory(root)) io::throw_bad_input(fmt::format("--captures {}: not a directory", root.string()));
+  if (!fs::is_directory(root)) throw_bad_input(fmt::format("--captures {}: not a directory", root.string()));
   std::vector<NightlyEntry> entries;
   for (const auto& e : fs::recursive_directory_iterator(root))
-    if (e.is_directory() && io::is_capture_dir(e.path())) {
+    if (e.is_directory() && link::is_capture_dir(e.path())) {
       NightlyEntry n;
       n.name = fs::relative(e.path(), root).string();
       n.report_dir = reports_root / report_name(n.name);
@@ -106,7 +108,7 @@ void run_jobs(std::span<const Job> jobs, int parallel, const std::function<void(
   while (next < jobs.size() || !running.empty()) {
     while (next < jobs.size() && running.size() < static_cast<std::size_t>(std::max(1, parallel))) {
       const pid_t pid = spawn(jobs[next]);
-      if (pid < 0) throw io::Error(io::ErrorKind::kBadInput, fmt::format("fork failed: {}", std::strerror(errno)));
+      if (pid < 0) throw Error(ErrorKind::kBadInput, fmt::format("fork failed: {}", std::strerror(errno)));
       running.emplace_back(pid, next++);
     }
     int status = 0;
@@ -122,7 +124,7 @@ void run_jobs(std::span<const Job> jobs, int parallel, const std::function<void(
 std::vector<std::size_t> entries_to_report(std::vector<NightlyEntry>& entries, const NightlyRequest& rq) {
   std::vector<std::size_t> todo;
   for (std::size_t i = 0; i < entries.size(); ++i) {
-    entries[i].summary = up_to_date_summary(entries[i].report_dir, rq.captures_root / entries[i].name / io::kArchiveName,
+    entries[i].summary = up_to_date_summary(entries[i].report_dir, rq.captures_root / entries[i].name / link::kArchiveName,
                                             rq.tool_version);
     if (!entries[i].summary) todo.push_back(i);
   }
@@ -149,7 +151,7 @@ NightlyOutcome count_outcome(const std::vector<NightlyEntry>& entries, std::size
 
 NightlyOutcome run_nightly(const NightlyRequest& rq) {
   std::vector<NightlyEntry> entries = find_captures(rq.captures_root, rq.reports_root);
-  fs::create_directories(rq.reports_root);
+  create_output_directory(rq.reports_root);
   const std::vector<std::size_t> todo = entries_to_report(entries, rq);
   std::vector<Job> jobs;
   for (std::size_t i : todo) {

@@ -16,8 +16,8 @@
 #include <thread>
 
 #include "gyrofuse/reports/slurm.hpp"
-#include "gyrofuse/serialio/atomic_file.hpp"
-#include "gyrofuse/serialio/error.hpp"
+#include "gyrofuse/base/atomic_file.hpp"
+#include "gyrofuse/base/error.hpp"
 #include "nightly_jobs.hpp"
 
 namespace gyrofuse::reports {
@@ -36,8 +36,9 @@ struct CommandResult {
 CommandResult run_command(const std::vector<std::string>& args) {
   int out_pipe[2], err_pipe[2];
   if (::pipe2(out_pipe, O_CLOEXEC) != 0 || ::pipe2(err_pipe, O_CLOEXEC) != 0)
-    io::throw_bad_input(fmt::format("{}: cannot make a pipe: {}", args[0], std::strerror(errno)));
+    throw_environment(fmt::format("{}: cannot make a pipe: {}", args[0], std::strerror(errno)));
   const pid_t pid = ::fork();
+  if (pid < 0) throw_environment(fmt::format("{}: cannot start a process: {}", args[0], std::strerror(errno)));
   if (pid == 0) {
     ::dup2(out_pipe[1], 1);
     ::dup2(err_pipe[1], 2);
@@ -89,9 +90,9 @@ std::string shell_quoted(const std::string& s) {
 
 json read_json_file(const fs::path& p) {
   std::ifstream in(p);
-  if (!in) io::throw_bad_input(fmt::format("{}: cannot read the Slurm batch's plan", p.string()));
+  if (!in) throw_bad_input(fmt::format("{}: cannot read the Slurm batch's plan", p.string()));
   json j = json::parse(in, nullptr, false);
-  if (j.is_discarded() || !j.is_object()) io::throw_bad_input(fmt::format("{}: not a JSON object", p.string()));
+  if (j.is_discarded() || !j.is_object()) throw_bad_input(fmt::format("{}: not a JSON object", p.string()));
   return j;
 }
 
@@ -124,12 +125,12 @@ fs::path new_plan_dir(const fs::path& reports_root) {
   char stamp[32];
   std::strftime(stamp, sizeof stamp, "%Y%m%dT%H%M%SZ", std::gmtime(&now));
   const fs::path dir = fs::absolute(reports_root) / ".slurm" / fmt::format("{}-{}", stamp, ::getpid());
-  fs::create_directories(dir);
+  create_output_directory(dir);
   return dir;
 }
 
 void write_script(const fs::path& path, const std::string& command) {
-  io::write_file_atomically(path, "#!/bin/sh\n# written by gyrofuse nightly --scheduler slurm\nexec " + command + "\n");
+  write_file_atomically(path, "#!/bin/sh\n# written by gyrofuse nightly --scheduler slurm\nexec " + command + "\n");
   fs::permissions(path, fs::perms::owner_exec | fs::perms::group_exec | fs::perms::others_exec, fs::perm_options::add);
 }
 
@@ -145,9 +146,10 @@ std::vector<std::string> sbatch_command(const SlurmOptions& o, const std::string
 /// The job id sbatch --parsable prints ("id" or "id;cluster").
 std::string submit(std::vector<std::string> args, const std::string& what) {
   const CommandResult r = run_command(args);
+  if (r.exit_code == 127) throw_environment(fmt::format("the {}: {}", what, trimmed(r.err)));
   const std::string id = trimmed(r.out.substr(0, r.out.find(';')));
   if (r.exit_code != 0 || id.empty() || id.find_first_not_of("0123456789") != std::string::npos)
-    io::throw_bad_input(fmt::format("sbatch refused the {} (exit {}): {}", what, r.exit_code, trimmed(r.err + r.out)));
+    throw_bad_input(fmt::format("sbatch refused the {} (exit {}): {}", what, r.exit_code, trimmed(r.err + r.out)));
   return id;
 }
 
@@ -238,7 +240,7 @@ void submit_jobs(const NightlyRequest& rq, const SlurmOptions& o, std::size_t ta
   auto index = sbatch_command(o, "gyrofuse-nightly-index", batch.plan_dir);
   index.insert(index.end(), {"--dependency=afterany:" + batch.array_job, "--output=index.out", "index.sh"});
   batch.index_job = submit(index, "index job");
-  io::write_file_atomically(batch.plan_dir / "jobs.json",
+  write_file_atomically(batch.plan_dir / "jobs.json",
                             json({{"array_job", batch.array_job}, {"index_job", batch.index_job}}).dump(2) + "\n");
 }
 
@@ -265,16 +267,16 @@ void check_slurm_options(const SlurmOptions& o) {
   static const std::regex time_form(R"(^(UNLIMITED|INFINITE|\d+(:\d{1,2}){0,2}|\d+-\d{1,2}(:\d{1,2}){0,2})$)");
   static const std::regex mem_form(R"(^[1-9]\d*[KMGT]?$)");
   if (!o.time_limit.empty() && (!std::regex_match(o.time_limit, time_form) || o.time_limit.find_first_not_of("0:-") == std::string::npos))
-    io::throw_bad_input(fmt::format("--time-limit '{}': not a Slurm time limit above zero (MM, MM:SS, HH:MM:SS, D-HH[:MM[:SS]])",
+    throw_bad_input(fmt::format("--time-limit '{}': not a Slurm time limit above zero (MM, MM:SS, HH:MM:SS, D-HH[:MM[:SS]])",
                                     o.time_limit));
   if (!o.mem.empty() && !std::regex_match(o.mem, mem_form))
-    io::throw_bad_input(fmt::format("--mem '{}': not a Slurm memory size (a positive number with K, M, G or T)", o.mem));
+    throw_bad_input(fmt::format("--mem '{}': not a Slurm memory size (a positive number with K, M, G or T)", o.mem));
 }
 
 SlurmBatch submit_nightly_slurm(const NightlyRequest& rq, const SlurmOptions& o) {
   check_slurm_options(o);
   std::vector<NightlyEntry> entries = find_captures(rq.captures_root, rq.reports_root);
-  fs::create_directories(rq.reports_root);
+  create_output_directory(rq.reports_root);
   std::vector<std::size_t> todo = entries_to_report(entries, rq);
   const std::size_t before = todo.size();
   drop_in_flight(rq.reports_root, entries, todo);
@@ -286,7 +288,7 @@ SlurmBatch submit_nightly_slurm(const NightlyRequest& rq, const SlurmOptions& o)
   }
   batch.plan_dir = new_plan_dir(rq.reports_root);
   for (std::size_t i : todo) fs::remove(entries[i].report_dir.string() + ".log");  // a task that never runs leaves none
-  io::write_file_atomically(batch.plan_dir / "plan.json", plan_json(rq, entries, todo).dump(2) + "\n");
+  write_file_atomically(batch.plan_dir / "plan.json", plan_json(rq, entries, todo).dump(2) + "\n");
   submit_jobs(rq, o, todo.size(), batch);
   return batch;
 }
@@ -295,7 +297,7 @@ bool run_slurm_task(const fs::path& plan_dir, std::size_t task) {
   const json plan = read_json_file(plan_dir / "plan.json");
   const json& tasks = plan.at("tasks");
   if (task >= tasks.size())
-    io::throw_bad_input(fmt::format("{}: task {} of a plan with {} tasks", (plan_dir / "plan.json").string(), task, tasks.size()));
+    throw_bad_input(fmt::format("{}: task {} of a plan with {} tasks", (plan_dir / "plan.json").string(), task, tasks.size()));
   const NightlyRequest rq = request_of(plan);
   NightlyEntry e;
   e.name = tasks[task].get<std::string>();
@@ -325,7 +327,7 @@ NightlyOutcome finish_slurm_batch(const fs::path& plan_dir, const std::string& a
   }
   write_batch_index(rq, entries);
   const NightlyOutcome out = count_outcome(entries, tasks.size() - failed_tasks);
-  io::write_file_atomically(plan_dir / "outcome.json",
+  write_file_atomically(plan_dir / "outcome.json",
                             json({{"captures", out.captures}, {"reported_now", out.reported_now}, {"errors", out.errors}}).dump(2) + "\n");
   return out;
 }
@@ -342,7 +344,7 @@ NightlyOutcome wait_for_slurm_batch(const SlurmBatch& batch) {
     if (is_terminal(s.state)) break;
     unknown_s = s.state.empty() ? unknown_s + interval_s : 0.0;
     if (unknown_s > kForgottenJobS)
-      io::throw_bad_input(fmt::format("Slurm has not known index job {} for {:.0f} s (squeue and sacct)", batch.index_job, unknown_s));
+      throw_bad_input(fmt::format("Slurm has not known index job {} for {:.0f} s (squeue and sacct)", batch.index_job, unknown_s));
     interval_s = std::min(5.0, interval_s * 1.5);
     next_poll_s = waited_s + interval_s;
   }
@@ -350,7 +352,7 @@ NightlyOutcome wait_for_slurm_batch(const SlurmBatch& batch) {
     const json o = read_json_file(outcome);
     return {o.at("captures").get<std::size_t>(), o.at("reported_now").get<std::size_t>(), o.at("errors").get<std::size_t>()};
   }
-  io::throw_bad_input(fmt::format("Slurm index job {} ended {} ({}) without writing the index; its output: {}", batch.index_job,
+  throw_bad_input(fmt::format("Slurm index job {} ended {} ({}) without writing the index; its output: {}", batch.index_job,
                                   s.state, s.reason, (batch.plan_dir / "index.out").string()));
 }
 

@@ -8,7 +8,7 @@
 #include "analysis.hpp"
 #include "gyrofuse/core/identify.hpp"
 #include "gyrofuse/core/segments.hpp"
-#include "gyrofuse/serialio/error.hpp"
+#include "gyrofuse/base/error.hpp"
 
 namespace gyrofuse::reports::detail {
 
@@ -20,8 +20,8 @@ constexpr double kSettleS = 10.0;  ///< filters settle; the truth must hold this
 core::IdentifiedModel identified_model(const ReportRequest& rq) {
   try {
     return core::identify_model(grid_samples(rq.samples), rq.samples.dt_s(), core::IdentifyOptions{});
-  } catch (const std::invalid_argument& e) {
-    io::throw_bad_input(
+  } catch (const Error& e) {
+    throw_bad_input(
         fmt::format("{}: no model was given and identifying one failed: {} (pass --model)", rq.input.string(), e.what()));
   }
 }
@@ -37,17 +37,17 @@ std::string bounded_note(const std::array<core::IdentifiedModel::Uncertainty, co
 }
 
 std::vector<ErrorReference> truth_references(const ReportRequest& rq) {
-  const io::SampleGrid& g = rq.samples;
-  const io::TruthTable& truth = *rq.truth;
+  const pipeline::SampleGrid& g = rq.samples;
+  const TruthTable& truth = *rq.truth;
   if (truth.t_s.size() != g.samples())
-    io::throw_bad_input(fmt::format("truth: {} rows, but {} has {} samples", truth.t_s.size(), rq.input.string(), g.samples()));
+    throw_bad_input(fmt::format("truth: {} rows, but {} has {} samples", truth.t_s.size(), rq.input.string(), g.samples()));
   std::vector<ErrorReference> ref(static_cast<std::size_t>(g.axes()));
   for (auto& r : ref) r.truth_dps.assign(g.slots(), kNan);
   std::size_t row = 0;
   for (std::size_t k = 0; k < g.slots(); ++k) {
     if (!g.present(k)) continue;
     if (std::abs(truth.t_s[row] - g.time_s(k)) > 0.25 * g.dt_s())
-      io::throw_bad_input(fmt::format("truth: row {} has t_s = {}, but sample {} of {} is at {}", row + 2, truth.t_s[row], row + 1,
+      throw_bad_input(fmt::format("truth: row {} has t_s = {}, but sample {} of {} is at {}", row + 2, truth.t_s[row], row + 1,
                                       rq.input.string(), g.time_s(k)));
     for (std::size_t a = 0; a < ref.size(); ++a) ref[a].truth_dps[k] = truth.rate_dps[row * 3 + a];
     ++row;
@@ -56,7 +56,7 @@ std::vector<ErrorReference> truth_references(const ReportRequest& rq) {
 }
 
 /// The array's mean rate of one axis per slot, NaN in the gaps.
-std::vector<double> array_mean(const io::SampleGrid& g, int axis) {
+std::vector<double> array_mean(const pipeline::SampleGrid& g, int axis) {
   std::vector<double> mean(g.slots(), kNan), readings(static_cast<std::size_t>(g.gyros()));
   for (std::size_t k = 0; k < g.slots(); ++k) {
     if (!g.present(k)) continue;
@@ -71,7 +71,7 @@ std::vector<double> array_mean(const io::SampleGrid& g, int axis) {
 /// Without a truth: the static segments of each axis (core::find_static_segments on the array's
 /// mean rate), each with its own constant rate, so that a multi-position test or a capture
 /// with a turntable programme is measured where the board rests and not across its motion.
-std::vector<ErrorReference> segment_references(const io::SampleGrid& g) {
+std::vector<ErrorReference> segment_references(const pipeline::SampleGrid& g) {
   std::vector<ErrorReference> ref(static_cast<std::size_t>(g.axes()));
   for (int a = 0; a < g.axes(); ++a) {
     const std::vector<double> mean = array_mean(g, a);
@@ -89,7 +89,7 @@ std::vector<ErrorReference> segment_references(const io::SampleGrid& g) {
 
 }  // namespace
 
-core::StaticSamples grid_samples(const io::SampleGrid& g) {
+core::StaticSamples grid_samples(const pipeline::SampleGrid& g) {
   // Straight from the grid, one axis or channel at a time (a day of one axis is 415 MB).
   core::StaticSamples samples;
   samples.axes = g.axes();
@@ -105,7 +105,7 @@ core::StaticSamples grid_samples(const io::SampleGrid& g) {
 }
 
 core::BoardModel report_model(const ReportRequest& rq, const Progress& progress, std::string& source) {
-  const io::SampleGrid& g = rq.samples;
+  const pipeline::SampleGrid& g = rq.samples;
   core::BoardModel model;
   source = rq.model_source;
   if (rq.model) {
@@ -118,9 +118,9 @@ core::BoardModel report_model(const ReportRequest& rq, const Progress& progress,
                          bounded_note(id.uncertainty));
   }
   if (model.gyro_count() != g.gyros())
-    io::throw_bad_input(fmt::format("model ({}): {} gyros, the data has {}", source, model.gyro_count(), g.gyros()));
+    throw_bad_input(fmt::format("model ({}): {} gyros, the data has {}", source, model.gyro_count(), g.gyros()));
   if (std::abs(g.dt_s() - model.dt_s()) > 0.01 * model.dt_s())
-    io::throw_bad_input(fmt::format("{}: sample period {} s differs from the model's dt_s = {} s", rq.input.string(), g.dt_s(),
+    throw_bad_input(fmt::format("{}: sample period {} s differs from the model's dt_s = {} s", rq.input.string(), g.dt_s(),
                                     model.dt_s()));
   return model;
 }

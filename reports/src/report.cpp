@@ -3,11 +3,11 @@
 
 #include <algorithm>
 
-#include "gyrofuse/serialio/atomic_file.hpp"
+#include "gyrofuse/base/atomic_file.hpp"
 
 namespace gyrofuse::reports {
 
-std::optional<io::KalibrSet> kalibr_set(const ReportData& d) {
+std::optional<formats::KalibrSet> kalibr_set(const ReportData& d) {
   if (d.table2.empty()) return std::nullopt;
   std::array<core::NoiseReadings, 3> fused;
   std::vector<std::array<core::NoiseReadings, 3>> gyros(static_cast<std::size_t>(d.model.gyro_count()));
@@ -23,12 +23,12 @@ std::optional<io::KalibrSet> kalibr_set(const ReportData& d) {
     return std::any_of(g.begin(), g.end(), [](const core::NoiseReadings& r) { return r.arw_deg_per_sqrt_h.has_value(); });
   };
   if (!has_arw(fused) || !std::all_of(gyros.begin(), gyros.end(), has_arw)) return std::nullopt;
-  return io::kalibr_set(d.model, fused, gyros);
+  return formats::kalibr_set(d.model, fused, gyros);
 }
 
 ReportResult write_report(const ReportRequest& rq) {
   const ReportData data = analyse(rq);
-  std::filesystem::create_directories(rq.out_dir);
+  create_output_directory(rq.out_dir);
   if (rq.progress) rq.progress("render", "figures");
   const std::vector<Figure> figures = render_figures(data, rq.out_dir, rq.render_scale);
   if (rq.progress) rq.progress("write", "index.html, summary.json");
@@ -36,9 +36,9 @@ ReportResult write_report(const ReportRequest& rq) {
   const std::string html = report_html(data, figures);
   for (const Figure& f : figures) std::filesystem::rename(rq.out_dir / (f.file + ".partial"), rq.out_dir / f.file);
   if (const auto k = kalibr_set(data))
-    (void)io::write_kalibr_imus(rq.out_dir / "imu.yaml", k->fused, k->gyros, 1.0 / data.model.dt_s(), "the report of " + data.input.path);
-  io::write_file_atomically(rq.out_dir / "index.html", html);
-  io::write_file_atomically(rq.out_dir / "summary.json", summary.dump(2) + "\n");
+    (void)formats::write_kalibr_imus(rq.out_dir / "imu.yaml", k->fused, k->gyros, 1.0 / data.model.dt_s(), "the report of " + data.input.path);
+  write_file_atomically(rq.out_dir / "index.html", html);
+  write_file_atomically(rq.out_dir / "summary.json", summary.dump(2) + "\n");
   return {std::move(summary), rq.out_dir / "index.html", data.verdict};
 }
 

@@ -6,13 +6,13 @@
 #include <vector>
 
 #include "gyrofuse/reports/html.hpp"
-#include "gyrofuse/serialio/error.hpp"
+#include "gyrofuse/base/error.hpp"
 
 namespace gyrofuse::reports {
 
 std::string sha256_file(const std::filesystem::path& path) {
   std::ifstream in(path, std::ios::binary);
-  if (!in) io::throw_bad_input(fmt::format("{}: cannot open for hashing", path.string()));
+  if (!in) throw_bad_input(fmt::format("{}: cannot open for hashing", path.string()));
   std::unique_ptr<EVP_MD_CTX, decltype(&EVP_MD_CTX_free)> ctx(EVP_MD_CTX_new(), &EVP_MD_CTX_free);
   if (!ctx || EVP_DigestInit_ex(ctx.get(), EVP_sha256(), nullptr) != 1)
     throw std::runtime_error("SHA-256 is not available from OpenSSL");

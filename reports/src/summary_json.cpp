@@ -84,7 +84,7 @@ json onboard_json(const std::optional<OnboardComparison>& o) {
 }
 
 json link_json(const LinkHealth& l) {
-  const io::LinkStats& s = l.stats;
+  const link::LinkStats& s = l.stats;
   return {{"start_utc", l.start_utc},
           {"bytes_total", s.bytes_total},
           {"frames_good", s.frames_good},

@@ -18,7 +18,7 @@ constexpr double kNan = std::numeric_limits<double>::quiet_NaN();
 constexpr std::size_t kTracePoints = 600;  ///< decimated points of the thermal traces
 
 /// The widest range of any gyro's readings, in degC.
-double widest_range_c(const io::SampleGrid& g) {
+double widest_range_c(const pipeline::SampleGrid& g) {
   double widest = 0.0;
   for (int i = 0; i < g.gyros(); ++i) {
     double lo = INFINITY, hi = -INFINITY;
@@ -37,7 +37,7 @@ Eigen::VectorXd blue_weights_x(const core::BoardModel& model) {
 }  // namespace
 
 void prepare_thermal(ReportRequest& rq) {
-  io::SampleGrid& g = rq.samples;
+  pipeline::SampleGrid& g = rq.samples;
   const core::ThermalFitOptions options;
   if (!g.has_temperature() || g.axes() != 3 || widest_range_c(g) < options.min_range_c) return;
   const core::ThermalModel given = g.thermal();
@@ -60,7 +60,7 @@ namespace {
 
 /// Decimated temperatures and the BLUE of axis x before and after compensation; the full-rate
 /// BLUE series land in `before` and `after` for the Allan deviations.
-void thermal_traces(const io::SampleGrid& g, const Eigen::VectorXd& w, ThermalSection& t, std::vector<double>& before,
+void thermal_traces(const pipeline::SampleGrid& g, const Eigen::VectorXd& w, ThermalSection& t, std::vector<double>& before,
                     std::vector<double>& after) {
   const std::size_t n = static_cast<std::size_t>(g.gyros()), stride = std::max<std::size_t>(1, g.slots() / kTracePoints);
   before.assign(g.slots(), kNan);
@@ -90,7 +90,7 @@ void thermal_traces(const io::SampleGrid& g, const Eigen::VectorXd& w, ThermalSe
 }
 
 /// The largest RMS over gyro axes of the compensated window averages of the rests about their mean.
-double compensated_residual(const io::SampleGrid& g, const core::ThermalFit& fit) {
+double compensated_residual(const pipeline::SampleGrid& g, const core::ThermalFit& fit) {
   double worst = kNan;
   const std::size_t width = static_cast<std::size_t>(std::llround(fit.window_s / g.dt_s()));
   for (std::size_t i = 0; i < fit.gyro.size(); ++i) {
@@ -120,7 +120,7 @@ double compensated_residual(const io::SampleGrid& g, const core::ThermalFit& fit
 
 std::optional<ThermalSection> thermal_section(const ReportRequest& rq, const core::BoardModel& model) {
   if (!rq.thermal_fit) return std::nullopt;
-  const io::SampleGrid& g = rq.samples;
+  const pipeline::SampleGrid& g = rq.samples;
   ThermalSection t;
   t.fit = *rq.thermal_fit;
   t.compensation_source = rq.thermal_source;

@@ -9,11 +9,13 @@
 
 #include "gyrofuse/core/simulator.hpp"
 #include "gyrofuse/reports/live.hpp"
-#include "gyrofuse/serialio/emulator.hpp"
-#include "gyrofuse/serialio/error.hpp"
-#include "gyrofuse/serialio/inputs.hpp"
-#include "gyrofuse/serialio/model_json.hpp"
-#include "gyrofuse/serialio/playback.hpp"
+#include "gyrofuse/emulator/emulator.hpp"
+#include "gyrofuse/formats/housekeeping_model.hpp"
+#include "gyrofuse/base/atomic_file.hpp"
+#include "gyrofuse/base/error.hpp"
+#include "gyrofuse/pipeline/inputs.hpp"
+#include "gyrofuse/formats/model_json.hpp"
+#include "gyrofuse/emulator/playback.hpp"
 
 namespace gyrofuse::reports {
 
@@ -25,25 +27,25 @@ namespace fs = std::filesystem;
 constexpr const char* kCaptureTruthName = "truth.csv";
 
 void add_capture(ReportRequest& rq, const fs::path& dir) {
-  io::DecodedCapture d;
-  rq.samples = io::SampleGrid::from_capture(dir, d);
-  rq.input = dir / io::kArchiveName;
+  link::DecodedCapture d;
+  rq.samples = pipeline::SampleGrid::from_capture(dir, d);
+  rq.input = dir / link::kArchiveName;
   int unplugs = 0;
   for (const auto& e : d.events) unplugs += e.find("\"event\":\"unplug\"") != std::string::npos ? 1 : 0;
-  rq.link = LinkHealth{d.stats, d.timeline, unplugs, d.events.size(), io::capture_start_utc(dir)};
+  rq.link = LinkHealth{d.stats, d.timeline, unplugs, d.events.size(), pipeline::capture_start_utc(dir)};
   if (!d.housekeeping) return;
-  const io::Housekeeping& hk = *d.housekeeping;
-  rq.board = BoardInfo{hk.serial, hk.firmware, hk.gyro_part, hk.float32, io::fusion_from_housekeeping(hk),
-                       io::model_from_housekeeping(hk).thermal};
+  const link::Housekeeping& hk = *d.housekeeping;
+  rq.board = BoardInfo{hk.serial, hk.firmware, hk.gyro_part, hk.float32, formats::fusion_from_housekeeping(hk),
+                       formats::model_from_housekeeping(hk).thermal};
   if (rq.model) return;  // --model wins over what the board announces
-  rq.model = io::model_from_housekeeping(hk);
+  rq.model = formats::model_from_housekeeping(hk);
   rq.model_source = fmt::format("board housekeeping (serial {})", hk.serial);
 }
 
 /// The simulator's truth for the capture's samples: the same seed replays it exactly.
-void write_truth(const core::SimulationSpec& spec, const io::DecodedCapture& decoded, const fs::path& path) {
+void write_truth(const core::SimulationSpec& spec, const link::DecodedCapture& decoded, const fs::path& path) {
   core::ArraySimulator sim(spec);
-  io::CsvWriter truth(path, {"t_s", "rate_dps_x", "rate_dps_y", "rate_dps_z"});
+  formats::CsvWriter truth(path, {"t_s", "rate_dps_x", "rate_dps_y", "rate_dps_z"});
   std::vector<double> measured(static_cast<size_t>(3 * sim.gyro_count()));
   std::array<double, 3> rate{};
   double t = 0;
@@ -56,14 +58,14 @@ void write_truth(const core::SimulationSpec& spec, const io::DecodedCapture& dec
 }
 
 /// The demo board: 300 s at rest, then the turntable programme on x.
-io::EmulatorOptions demo_board(const DemoRequest& rq) {
-  io::EmulatorOptions eo;
-  eo.spec = io::read_simulation_spec(rq.preset);
+emulator::EmulatorOptions demo_board(const DemoRequest& rq) {
+  emulator::EmulatorOptions eo;
+  eo.spec = formats::read_simulation_spec(rq.preset);
   core::MotionSegment rest, table;
   rest.kind = core::MotionKind::kStatic;
   rest.duration_s = 300.0;
   table.kind = core::MotionKind::kTable;
-  io::read_turntable_csv(rq.turntable, table);
+  formats::read_turntable_csv(rq.turntable, table);
   eo.spec.motion = {rest, table};
   eo.spec.duration_s = 400.0;
   eo.lsb_dps = eo.spec.lsb_dps;
@@ -71,8 +73,8 @@ io::EmulatorOptions demo_board(const DemoRequest& rq) {
 }
 
 /// Plays the board on a pty in a thread and captures it until the board ends.
-io::CaptureResult capture_demo_board(const DemoRequest& rq, const io::EmulatorOptions& eo, const fs::path& capture) {
-  io::PlaybackOptions po;
+link::CaptureResult capture_demo_board(const DemoRequest& rq, const emulator::EmulatorOptions& eo, const fs::path& capture) {
+  emulator::PlaybackOptions po;
   po.pty = true;
   po.speed = rq.speed;
   po.link = (rq.out_dir / "board-tty").string();
@@ -81,26 +83,26 @@ io::CaptureResult capture_demo_board(const DemoRequest& rq, const io::EmulatorOp
   std::exception_ptr board_error;
   std::thread board([&] {
     try {
-      io::play_board(po, eo, [&](const std::string& path) { if (rq.log) rq.log("board on " + path); }, stop_board);
+      emulator::play_board(po, eo, [&](const std::string& path) { if (rq.log) rq.log("board on " + path); }, stop_board);
     } catch (...) {
       board_error = std::current_exception();
     }
     std::this_thread::sleep_for(std::chrono::milliseconds(500));  // the capture drains the pty
     stop_capture = true;
   });
-  io::CaptureOptions co;
-  co.source = io::serial_source(io::PortSpec{po.link}, {});
+  link::CaptureOptions co;
+  co.source = link::serial_source(link::PortSpec{po.link}, {});
   co.out_dir = capture;
   co.stop = &stop_capture;
   co.tool_version = rq.tool_version;
   co.duration_s = 120.0;  // a bound in case the board never ends
-  co.status = [&rq, ticks = 0](const io::CaptureStatus& s) mutable {
+  co.status = [&rq, ticks = 0](const link::CaptureStatus& s) mutable {
     if (++ticks % 4 == 0 && rq.log)
       rq.log(fmt::format("capture {:.0f} s: {}, {} frames, {} samples", s.elapsed_s, s.state, s.stats.frames_good, s.samples));
   };
-  io::CaptureResult result;
+  link::CaptureResult result;
   try {
-    result = io::run_capture(co);
+    result = link::run_capture(co);
   } catch (...) {
     stop_board = true;
     board.join();
@@ -122,29 +124,29 @@ ReportRequest report_request(const ReportInputs& in) {
   rq.skip_out_of_reach = in.skip_out_of_reach;
   if (!in.spec.empty()) rq.spec = read_spec(in.spec);
   if (!in.truth.empty()) {
-    rq.truth = io::read_truth_csv(in.truth);
+    rq.truth = formats::read_truth_csv(in.truth);
     rq.truth_source = "--truth " + in.truth.string();
-  } else if (io::is_capture_dir(in.input) && fs::is_regular_file(in.input / kCaptureTruthName)) {
-    rq.truth = io::read_truth_csv(in.input / kCaptureTruthName);
+  } else if (link::is_capture_dir(in.input) && fs::is_regular_file(in.input / kCaptureTruthName)) {
+    rq.truth = formats::read_truth_csv(in.input / kCaptureTruthName);
     rq.truth_source = (in.input / kCaptureTruthName).string() + ", the capture's own";
   }
   if (!in.model.empty()) {
-    rq.model = io::read_model(in.model);
+    rq.model = formats::read_model(in.model);
     rq.model_source = "--model " + in.model.string();
   }
-  if (io::input_is_directory(in.input)) {
+  if (pipeline::input_is_directory(in.input)) {
     add_capture(rq, in.input);
   } else {
-    const io::GyroTable table = io::load_gyro_input(in.input, in.csv);
-    rq.samples = io::SampleGrid::from_table(table, table.period_s());
+    const GyroTable table = pipeline::load_gyro_input(in.input, in.csv);
+    rq.samples = pipeline::SampleGrid::from_table(table, table.period_s());
     rq.clock = clock_stats(table.t_s);
   }
   if (rq.model) {
     rq.samples.set_mounting(rq.model->mounting);
     try {
       rq.samples.set_thermal(rq.model->thermal);
-    } catch (const io::Error& e) {
-      io::throw_bad_input(fmt::format("{} with the model of {}: {}", in.input.string(), rq.model_source, e.what()));
+    } catch (const Error& e) {
+      throw_bad_input(fmt::format("{} with the model of {}: {}", in.input.string(), rq.model_source, e.what()));
     }
   }
   detail::prepare_thermal(rq);
@@ -155,18 +157,18 @@ ReportRequest report_request(const ReportInputs& in) {
 
 ReportResult report_input(const ReportInputs& inputs) { return write_report(report_request(inputs)); }
 
-io::CaptureResult capture_with_live(const io::CaptureOptions& capture, const std::optional<LiveOptions>& live) {
-  if (!live) return io::run_capture(capture);
-  fs::create_directories(live->live_dir);
+link::CaptureResult capture_with_live(const link::CaptureOptions& capture, const std::optional<LiveOptions>& live) {
+  if (!live) return link::run_capture(capture);
+  create_output_directory(live->live_dir);
   const LiveRefresher refresher({live->gyrofuse_exe.string(), "live-page", capture.out_dir.string(), "--out", live->live_dir.string(),
                                  "--refresh", fmt::format("{}", live->interval_s)},
                                 live->interval_s, live->live_dir / "live.log");
-  return io::run_capture(capture);
+  return link::run_capture(capture);
 }
 
 CheckoutResult run_checkout(const CheckoutRequest& rq) {
   if (!rq.spec.empty()) (void)read_spec(rq.spec);  // a bad spec fails before the capture
-  io::CaptureOptions co = rq.capture;
+  link::CaptureOptions co = rq.capture;
   co.out_dir = rq.out_dir / "capture";
   co.tool_version = rq.tool_version;
   fs::remove_all(co.out_dir);
@@ -185,11 +187,11 @@ CheckoutResult run_checkout(const CheckoutRequest& rq) {
 DemoResult run_demo(const DemoRequest& rq) {
   const fs::path capture = rq.out_dir / "capture";
   fs::remove_all(capture);
-  fs::create_directories(rq.out_dir);
-  const io::EmulatorOptions eo = demo_board(rq);
+  create_output_directory(rq.out_dir);
+  const emulator::EmulatorOptions eo = demo_board(rq);
   DemoResult result;
   result.capture = capture_demo_board(rq, eo, capture);
-  write_truth(eo.spec, io::decode_capture(capture), capture / kCaptureTruthName);
+  write_truth(eo.spec, link::decode_capture(capture), capture / kCaptureTruthName);
   ReportInputs in;
   in.input = capture;
   in.out_dir = rq.out_dir / "report";

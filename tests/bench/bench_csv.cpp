@@ -24,8 +24,8 @@
 #include "gyrofuse/core/allan.hpp"
 #include "gyrofuse/core/fusion.hpp"
 #include "gyrofuse/core/simulator.hpp"
-#include "gyrofuse/serialio/csv.hpp"
-#include "gyrofuse/serialio/model_json.hpp"
+#include "gyrofuse/formats/csv.hpp"
+#include "gyrofuse/formats/model_json.hpp"
 
 namespace fs = std::filesystem;
 using namespace gyrofuse;
@@ -49,8 +49,8 @@ fs::path white_csv(const std::string& name, size_t rows, int gyros, std::optiona
   const fs::path stamp = fs::path(path.string() + ".complete");
   if (fs::exists(stamp)) return path;
   std::vector<std::string> header = {"t_s"};
-  for (const auto& c : io::channel_names(gyros, 1)) header.push_back(c);
-  io::CsvWriter w(path, header);
+  for (const auto& c : channel_names(gyros, 1)) header.push_back(c);
+  formats::CsvWriter w(path, header);
   core::NormalSource normal(17);
   const double scale = decimals ? std::pow(10.0, *decimals) : 1.0;
   std::vector<double> row(header.size());
@@ -100,7 +100,7 @@ static void BM_CsvRead(benchmark::State& state) {
   double read_s = 0.0;
   for (auto _ : state) {
     const auto t0 = std::chrono::steady_clock::now();
-    benchmark::DoNotOptimize(io::read_gyro_csv(path));
+    benchmark::DoNotOptimize(formats::read_gyro_csv(path));
     read_s = seconds_since(t0);
   }
   std::vector<char> bytes;
@@ -116,13 +116,13 @@ static void BM_FuseProcess(benchmark::State& state) {
   const fs::path csv = white_csv("fuse6", kFuseRows, kFuseGyros);
   const fs::path model = fs::temp_directory_path() / "gyrofuse_bench_fuse6_model.json";
   const fs::path out = fs::temp_directory_path() / "gyrofuse_bench_fuse6_out.csv";
-  io::write_model(model, core::BoardModel::uniform(fuse_model()), "bench");
+  formats::write_model(model, core::BoardModel::uniform(fuse_model()), "bench");
   test::ChildRun fuse;
   for (auto _ : state) fuse = test::run_measured({"fuse", csv.string(), "--method", "kf-sequential", "--model",
                                                   model.string(), "--out", out.string()});
   // Baselines in this run: the read, the engine on the table in memory, and the write.
   auto t0 = std::chrono::steady_clock::now();
-  const io::GyroTable table = io::read_gyro_csv(csv);
+  const GyroTable table = formats::read_gyro_csv(csv);
   const double read_s = seconds_since(t0);
   const core::FuserFactory factory(fuse_model(), {core::Method::kKfSequential, false});
   t0 = std::chrono::steady_clock::now();
@@ -130,7 +130,7 @@ static void BM_FuseProcess(benchmark::State& state) {
   const double engine_s = seconds_since(t0);
   t0 = std::chrono::steady_clock::now();
   {
-    io::CsvWriter w(out, {"t_s", "rate_dps", "sigma_dps"});
+    formats::CsvWriter w(out, {"t_s", "rate_dps", "sigma_dps"});
     for (size_t k = 0; k < table.samples(); ++k) {
       const double row[] = {table.t_s[k], fused.rate_dps[k], fused.sigma_dps[k]};
       w.row(row);
@@ -153,7 +153,7 @@ static void BM_AllanProcess(benchmark::State& state) {
   test::ChildRun allan;
   for (auto _ : state) allan = test::run_measured({"allan", csv.string(), "--taus", "octave", "--json", json.string()});
   auto t0 = std::chrono::steady_clock::now();
-  const io::GyroTable table = io::read_gyro_csv(csv);
+  const GyroTable table = formats::read_gyro_csv(csv);
   const double read_s = seconds_since(t0);
   t0 = std::chrono::steady_clock::now();
   benchmark::DoNotOptimize(core::overlapping_adev(table.rate_dps, 0.01, core::TauGrid::kOctave));

@@ -3,8 +3,8 @@
 #include <benchmark/benchmark.h>
 
 
-#include "gyrofuse/serialio/decoder.hpp"
-#include "gyrofuse/serialio/emulator.hpp"
+#include "gyrofuse/link/decoder.hpp"
+#include "gyrofuse/emulator/emulator.hpp"
 
 using namespace gyrofuse;
 
@@ -12,13 +12,13 @@ namespace {
 
 const std::vector<std::uint8_t>& stream() {
   static const std::vector<std::uint8_t> bytes = [] {
-    io::EmulatorOptions o;
+    emulator::EmulatorOptions o;
     o.spec.rate_hz = 100;
     o.spec.duration_s = 3600;  // one hour of board output, ~13 MB
     core::GyroNoiseSpec g;
     g.arw_deg_per_sqrt_h.fill(3.6);
     o.spec.gyros.assign(6, g);
-    io::BoardEmulator emu(o);
+    emulator::BoardEmulator emu(o);
     std::vector<std::uint8_t> wire;
     while (emu.next_second(wire)) {
     }
@@ -44,7 +44,7 @@ static void BM_Decode(benchmark::State& state) {
   const auto& s = stream();
   std::uint64_t frames = 0;
   for (auto _ : state) {
-    io::Decoder d({[&](const io::ScienceFrame& f, std::uint64_t) { frames += f.m_samples > 0; }, {}, {}});
+    link::Decoder d({[&](const link::ScienceFrame& f, std::uint64_t) { frames += f.m_samples > 0; }, {}, {}});
     for (size_t pos = 0; pos < s.size(); pos += 65536)
       d.push(std::span<const std::uint8_t>(s.data() + pos, std::min<size_t>(65536, s.size() - pos)));
     d.finish();

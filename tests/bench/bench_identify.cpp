@@ -8,9 +8,9 @@
 
 #include "../process.hpp"
 #include "gyrofuse/core/identify.hpp"
-#include "gyrofuse/serialio/csv.hpp"
-#include "gyrofuse/serialio/inputs.hpp"
-#include "gyrofuse/serialio/model_json.hpp"
+#include "gyrofuse/formats/csv.hpp"
+#include "gyrofuse/pipeline/inputs.hpp"
+#include "gyrofuse/formats/model_json.hpp"
 
 namespace fs = std::filesystem;
 using namespace gyrofuse;
@@ -24,10 +24,10 @@ double seconds_since(std::chrono::steady_clock::time_point t0) {
 /// The preset's board for 10 min: 24 rests of 23 s with 2 s turns (598 s).
 fs::path ten_minute_capture() {
   const fs::path csv = fs::temp_directory_path() / "gyrofuse_bench_two_sided_10min.csv";
-  core::SimulationSpec spec = io::read_simulation_spec(fs::path(GYROFUSE_SOURCE_DIR) / "assets/presets/two-sided-array.json");
+  core::SimulationSpec spec = formats::read_simulation_spec(fs::path(GYROFUSE_SOURCE_DIR) / "assets/presets/two-sided-array.json");
   spec.motion.front().poses = 24;
   spec.duration_s = core::segment_duration(spec.motion.front());
-  (void)io::write_simulation(spec, {csv, {}, {}, ""});
+  (void)pipeline::write_simulation(spec, {csv, {}, {}, "", {}});
   return csv;
 }
 
@@ -40,7 +40,7 @@ static void BM_IdentifyProcess(benchmark::State& state) {
   for (auto _ : state) identify = test::run_measured({"identify", csv.string(), "--out", model.string(), "--detect-mounting"});
   // Baselines in this run: the read alone, and identification of the table in memory.
   auto t0 = std::chrono::steady_clock::now();
-  const io::GyroTable table = io::read_gyro_csv(csv);
+  const GyroTable table = formats::read_gyro_csv(csv);
   const double read_s = seconds_since(t0);
   std::vector<std::vector<double>> axes;
   for (int a = 0; a < 3; ++a) axes.push_back(table.axis_samples(a));

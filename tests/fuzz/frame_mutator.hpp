@@ -12,7 +12,7 @@
 #include <random>
 #include <vector>
 
-#include "gyrofuse/serialio/protocol.hpp"
+#include "gyrofuse/link/protocol.hpp"
 
 extern "C" size_t LLVMFuzzerMutate(std::uint8_t* data, size_t size, size_t max_size);
 
@@ -41,7 +41,7 @@ class FrameMutator {
   static std::vector<size_t> frame_starts(const std::vector<std::uint8_t>& b) {
     std::vector<size_t> out;
     for (size_t k = 0; k + 4 <= b.size(); ++k)
-      if (std::equal(io::kSyncMarker.begin(), io::kSyncMarker.end(), b.begin() + static_cast<std::ptrdiff_t>(k))) out.push_back(k);
+      if (std::equal(link::kSyncMarker.begin(), link::kSyncMarker.end(), b.begin() + static_cast<std::ptrdiff_t>(k))) out.push_back(k);
     return out;
   }
 
@@ -92,7 +92,7 @@ class FrameMutator {
   }
 
   std::vector<std::uint8_t> science_frame() {
-    io::ScienceFrame f;
+    link::ScienceFrame f;
     f.sequence = static_cast<std::uint16_t>(rng_() & 0x3FFF);
     f.board_time_s = static_cast<double>(rng_() % 100000) + 0.5;
     f.n_gyros = static_cast<std::uint8_t>(1 + below(below(8) ? 8 : 16));
@@ -106,18 +106,18 @@ class FrameMutator {
     for (auto& v : f.fused_dps) v = below(2) ? 0.1f : any_float();
     f.raw_counts.resize(static_cast<size_t>(f.m_samples) * f.n_gyros * 3);
     for (auto& c : f.raw_counts) c = static_cast<std::int16_t>(rng_());
-    return io::encode(f);
+    return link::encode(f);
   }
 
   std::vector<std::uint8_t> housekeeping_frame() {
-    io::Housekeeping h;
+    link::Housekeeping h;
     h.sequence = static_cast<std::uint16_t>(rng_() & 0x3FFF);
     h.n_gyros = static_cast<std::uint8_t>(1 + below(16));
     for (std::string* s : {&h.serial, &h.firmware, &h.gyro_part}) {
       s->resize(below(17));
       for (char& c : *s) c = static_cast<char>(rng_());  // any byte, UTF-8 or not
     }
-    h.method = static_cast<io::BoardMethod>(below(5));
+    h.method = static_cast<link::BoardMethod>(below(5));
     h.steady_state = below(2) != 0;
     h.float32 = below(2) != 0;
     for (float* v : {&h.dt_s, &h.rho_white, &h.rho_bias, &h.rate_ar_coeff, &h.q_rate_dps2, &h.p0_rate_dps2})
@@ -127,16 +127,16 @@ class FrameMutator {
       for (float& x : *v)
         if (below(3) == 0) x = any_float();
     }
-    return io::encode(h);
+    return link::encode(h);
   }
 
   /// The frame's CRC over its declared length, where that length fits the buffer.
   static void fix_crc(std::vector<std::uint8_t>& b, size_t start) {
-    if (start + 4 + io::kPrimaryHeaderBytes > b.size()) return;
+    if (start + 4 + link::kPrimaryHeaderBytes > b.size()) return;
     const size_t field = static_cast<size_t>((b[start + 8] << 8) | b[start + 9]) + 1;
-    const size_t end = start + 4 + io::kPrimaryHeaderBytes + field;
-    if (field < io::kCrcBytes || end > b.size()) return;
-    const std::uint16_t crc = io::crc16_ibm3740({b.data() + start + 4, io::kPrimaryHeaderBytes + field - io::kCrcBytes});
+    const size_t end = start + 4 + link::kPrimaryHeaderBytes + field;
+    if (field < link::kCrcBytes || end > b.size()) return;
+    const std::uint16_t crc = link::crc16_ibm3740({b.data() + start + 4, link::kPrimaryHeaderBytes + field - link::kCrcBytes});
     b[end - 2] = static_cast<std::uint8_t>(crc >> 8);
     b[end - 1] = static_cast<std::uint8_t>(crc);
   }

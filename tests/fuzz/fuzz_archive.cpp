@@ -1,7 +1,7 @@
 // libFuzzer target: a capture directory as `report` and `decode` read it: the raw archive
 // (records with their own CRC-32) and the frames inside its data records, through
 // decode_capture and SampleGrid::from_capture. Invariants: no crash, hang or sanitizer report;
-// only io::Error(kBadInput) may be thrown; every table row has its width. The custom mutator
+// only Error(kBadInput) may be thrown; every table row has its width. The custom mutator
 // mutates the frames inside the records and recomputes both CRCs most of the time.
 #include <unistd.h>
 #include <zlib.h>
@@ -11,9 +11,9 @@
 #include <fstream>
 
 #include "frame_mutator.hpp"
-#include "gyrofuse/serialio/capture.hpp"
-#include "gyrofuse/serialio/error.hpp"
-#include "gyrofuse/serialio/sample_grid.hpp"
+#include "gyrofuse/link/capture.hpp"
+#include "gyrofuse/base/error.hpp"
+#include "gyrofuse/pipeline/sample_grid.hpp"
 
 namespace {
 
@@ -35,18 +35,18 @@ const fs::path& capture_dir() {
 /// The input is the archive's records (after the file header).
 void check_capture(const std::uint8_t* data, size_t size) {
   {
-    std::ofstream out(capture_dir() / io::kArchiveName, std::ios::binary | std::ios::trunc);
+    std::ofstream out(capture_dir() / link::kArchiveName, std::ios::binary | std::ios::trunc);
     out.write(kFileMagic, 16);
     out.write(reinterpret_cast<const char*>(data), static_cast<std::streamsize>(size));
   }
   try {
-    const io::DecodedCapture d = io::decode_capture(capture_dir());
+    const link::DecodedCapture d = link::decode_capture(capture_dir());
     if (d.table.rate_dps.size() != d.table.samples() * d.table.row_width()) std::abort();
-    io::DecodedCapture info;
-    const io::SampleGrid g = io::SampleGrid::from_capture(capture_dir(), info);
+    link::DecodedCapture info;
+    const pipeline::SampleGrid g = pipeline::SampleGrid::from_capture(capture_dir(), info);
     if (g.samples() > g.slots()) std::abort();
-  } catch (const io::Error& e) {
-    if (e.kind() != io::ErrorKind::kBadInput) std::abort();
+  } catch (const Error& e) {
+    if (e.kind() != ErrorKind::kBadInput) std::abort();
   }
 }
 

@@ -8,31 +8,31 @@
 
 #include "frame_mutator.hpp"
 #include "gyrofuse/core/model.hpp"
-#include "gyrofuse/serialio/decoder.hpp"
-#include "gyrofuse/serialio/emulator.hpp"
+#include "gyrofuse/link/decoder.hpp"
+#include "gyrofuse/formats/housekeeping_model.hpp"
 
 namespace {
 
 using namespace gyrofuse;
 
-void check_science(const io::ScienceFrame& f) {
+void check_science(const link::ScienceFrame& f) {
   if (f.raw_counts.size() != static_cast<size_t>(f.m_samples) * f.n_gyros * 3 || f.temperature_centi_c.size() != f.n_gyros) std::abort();
   volatile double sink = 0.0;
   for (int j = 0; j < f.m_samples; ++j) sink = sink + f.sample_time_s(j) + f.rate_dps(j, f.n_gyros - 1, 2);
 }
 
-void check_housekeeping(const io::Housekeeping& h) {
+void check_housekeeping(const link::Housekeeping& h) {
   (void)nlohmann::json({{"serial", h.serial}, {"firmware", h.firmware}, {"part", h.gyro_part}}).dump();
   if (h.sigma_dps.size() != h.n_gyros) std::abort();
-  (void)core::validate(io::model_from_housekeeping(h));
-  (void)io::fusion_from_housekeeping(h);
+  (void)core::validate(formats::model_from_housekeeping(h));
+  (void)formats::fusion_from_housekeeping(h);
 }
 
 }  // namespace
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, size_t size) {
-  io::Decoder d({[](const io::ScienceFrame& f, std::uint64_t) { check_science(f); },
-                 [](const io::Housekeeping& h, std::uint64_t) { check_housekeeping(h); }, {}});
+  link::Decoder d({[](const link::ScienceFrame& f, std::uint64_t) { check_science(f); },
+                 [](const link::Housekeeping& h, std::uint64_t) { check_housekeeping(h); }, {}});
   const size_t cut = size ? data[0] % (size + 1) : 0;
   d.push({data, cut});
   d.push({data + cut, size - cut});

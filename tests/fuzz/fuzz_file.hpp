@@ -1,6 +1,6 @@
 #pragma once
 // What every parser target shares: the input as a file (the parsers read files users write by
-// hand), and the contract each checks: a parse succeeds, or it raises io::Error(kBadInput)
+// hand), and the contract each checks: a parse succeeds, or it raises Error(kBadInput)
 // whose message names the file. Any other exception escapes to libFuzzer and counts as a crash.
 #include <unistd.h>
 
@@ -11,7 +11,7 @@
 #include <fstream>
 #include <string>
 
-#include "gyrofuse/serialio/error.hpp"
+#include "gyrofuse/base/error.hpp"
 
 namespace gyrofuse::fuzz {
 
@@ -29,8 +29,8 @@ template <typename Parse>
 void expect_parse_or_named_error(const std::filesystem::path& path, Parse parse) {
   try {
     parse();
-  } catch (const io::Error& e) {
-    if (e.kind() != io::ErrorKind::kBadInput || std::string(e.what()).find(path.string()) == std::string::npos) std::abort();
+  } catch (const Error& e) {
+    if (e.kind() != ErrorKind::kBadInput || std::string(e.what()).find(path.string()) == std::string::npos) std::abort();
   }
 }
 

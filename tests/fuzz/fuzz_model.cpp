@@ -1,13 +1,13 @@
 // libFuzzer target: model.json. A model that reads passes the fusion's own validation.
 #include "fuzz_file.hpp"
 #include "gyrofuse/core/board.hpp"
-#include "gyrofuse/serialio/model_json.hpp"
+#include "gyrofuse/formats/model_json.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   using namespace gyrofuse;
   const auto& path = fuzz::as_file(data, size, "_model.json");
   fuzz::expect_parse_or_named_error(path, [&] {
-    const core::BoardModel m = io::read_model(path);
+    const core::BoardModel m = formats::read_model(path);
     if (!core::validate(m).empty()) std::abort();
     for (const core::Mounting& mount : m.mounting)
       if (!mount.allFinite()) std::abort();

@@ -1,13 +1,13 @@
 // libFuzzer target: the simulation spec (assets/presets/*.json). A spec that reads has a
 // finite, positive rate and duration, finite motion and finite thermal terms.
 #include "fuzz_file.hpp"
-#include "gyrofuse/serialio/model_json.hpp"
+#include "gyrofuse/formats/model_json.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   using namespace gyrofuse;
   const auto& path = fuzz::as_file(data, size, "_spec.json");
   fuzz::expect_parse_or_named_error(path, [&] {
-    const core::SimulationSpec s = io::read_simulation_spec(path);
+    const core::SimulationSpec s = formats::read_simulation_spec(path);
     if (!(s.rate_hz > 0.0) || !(s.duration_s > 0.0)) std::abort();
     fuzz::require_finite(s.rate_hz);
     fuzz::require_finite(s.duration_s);

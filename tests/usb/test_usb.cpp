@@ -13,8 +13,8 @@
 #include <thread>
 
 #include "../emulated_capture.hpp"
-#include "gyrofuse/serialio/serial.hpp"
-#include "gyrofuse/serialio/usb.hpp"
+#include "gyrofuse/link/serial.hpp"
+#include "gyrofuse/link/usb.hpp"
 #include "virtual_usb_board.hpp"
 
 using namespace gyrofuse;
@@ -39,7 +39,7 @@ struct TestBed {
 
 /// `seconds` of the L3G4200D preset board as the emulator sends it (housekeeping + science).
 std::vector<std::uint8_t> board_bytes(int seconds) {
-  io::BoardEmulator emu(test::preset_board("l3g4200d-array", seconds));
+  emulator::BoardEmulator emu(test::preset_board("l3g4200d-array", seconds));
   std::vector<std::uint8_t> all, second;
   while (emu.next_second(second)) {
     all.insert(all.end(), second.begin(), second.end());
@@ -50,8 +50,8 @@ std::vector<std::uint8_t> board_bytes(int seconds) {
 
 std::vector<std::uint8_t> archive_bytes(const fs::path& dir, std::vector<std::string>& events) {
   std::vector<std::uint8_t> out;
-  (void)io::read_archive(dir / io::kArchiveName, [&](const io::ArchiveRecord& r) {
-    if (r.type == io::RecordType::kData) out.insert(out.end(), r.payload.begin(), r.payload.end());
+  (void)link::read_archive(dir / link::kArchiveName, [&](const link::ArchiveRecord& r) {
+    if (r.type == link::RecordType::kData) out.insert(out.end(), r.payload.begin(), r.payload.end());
     else events.emplace_back(r.payload.begin(), r.payload.end());
   });
   return out;
@@ -77,18 +77,18 @@ class BackgroundCapture {
  public:
   BackgroundCapture(const std::string& usb, const fs::path& dir) {
     std::string error;
-    io::CaptureOptions o;
-    o.source = io::usb_source(*io::parse_usb_id(usb, error));
+    link::CaptureOptions o;
+    o.source = link::usb_source(*link::parse_usb_id(usb, error));
     o.out_dir = dir;
     o.stop = &stop_;
     o.tool_version = "test";
-    o.status = [this](const io::CaptureStatus& s) {
+    o.status = [this](const link::CaptureStatus& s) {
       std::lock_guard lock(mutex_);
       states_.push_back(s.state);
     };
-    thread_ = std::thread([this, o] { result_ = io::run_capture(o); });
+    thread_ = std::thread([this, o] { result_ = link::run_capture(o); });
   }
-  io::CaptureResult finish() {
+  link::CaptureResult finish() {
     stop_ = true;
     thread_.join();
     return result_;
@@ -102,7 +102,7 @@ class BackgroundCapture {
   std::atomic<bool> stop_{false};
   mutable std::mutex mutex_;
   std::vector<std::string> states_;
-  io::CaptureResult result_;
+  link::CaptureResult result_;
   std::thread thread_;
 };
 
@@ -110,19 +110,19 @@ class BackgroundCapture {
 
 TEST(UsbId, ParsesHexAndNamesTheBadPart) {
   std::string error;
-  const auto id = io::parse_usb_id("1209:00A1:GF-0042", error);
+  const auto id = link::parse_usb_id("1209:00A1:GF-0042", error);
   ASSERT_TRUE(id);
   EXPECT_EQ(id->vid, 0x1209);
   EXPECT_EQ(id->pid, 0x00a1);
   EXPECT_EQ(id->serial, "GF-0042");
   EXPECT_EQ(id->text(), "1209:00a1:GF-0042");
-  EXPECT_FALSE(io::parse_usb_id("1209", error));
+  EXPECT_FALSE(link::parse_usb_id("1209", error));
   EXPECT_NE(error.find("VID:PID"), std::string::npos);
-  EXPECT_FALSE(io::parse_usb_id("12G9:0001", error));
+  EXPECT_FALSE(link::parse_usb_id("12G9:0001", error));
   EXPECT_NE(error.find("vendor ID '12G9'"), std::string::npos) << error;
-  EXPECT_FALSE(io::parse_usb_id("1209:10001", error));
+  EXPECT_FALSE(link::parse_usb_id("1209:10001", error));
   EXPECT_NE(error.find("product ID '10001'"), std::string::npos) << error;
-  EXPECT_FALSE(io::parse_usb_id("1209:0001:", error));
+  EXPECT_FALSE(link::parse_usb_id("1209:0001:", error));
 }
 
 // GIVEN three devices: our board, a second board with the same VID:PID whose interface is not
@@ -137,7 +137,7 @@ TEST(Usb, EnumeratesByVidPidAndSerial) {
   cdc.plug(1);
   other.plug(1);
 
-  auto boards = io::list_usb_boards({0x1209, 0x0001, ""});
+  auto boards = link::list_usb_boards({0x1209, 0x0001, ""});
   ASSERT_EQ(boards.size(), 2u);
   std::sort(boards.begin(), boards.end(), [](const auto& a, const auto& b) { return a.bus < b.bus; });
   EXPECT_EQ(boards[0].bus, 1);
@@ -146,12 +146,12 @@ TEST(Usb, EnumeratesByVidPidAndSerial) {
   EXPECT_EQ(boards[1].serial, "GF-0007");
   EXPECT_NE(boards[1].problem.find("no vendor-class interface"), std::string::npos) << boards[1].problem;
 
-  const auto by_serial = io::list_usb_boards({0x1209, 0x0001, "GF-0007"});
+  const auto by_serial = link::list_usb_boards({0x1209, 0x0001, "GF-0007"});
   ASSERT_EQ(by_serial.size(), 2u);
   for (const auto& b : by_serial) EXPECT_EQ(b.problem.empty(), false) << b.serial;  // one is CDC, the other the wrong serial
 
   // WHEN a source connects by serial THEN it gets our board's interface and claims it.
-  auto source = io::usb_source({0x1209, 0x0001, "GF-0042"});
+  auto source = link::usb_source({0x1209, 0x0001, "GF-0042"});
   std::string error;
   auto link = source->connect(error);
   ASSERT_TRUE(link) << error;
@@ -162,7 +162,7 @@ TEST(Usb, EnumeratesByVidPidAndSerial) {
   EXPECT_FALSE(board.claimed());  // released on close
 
   // WHEN the wanted serial is absent THEN the error lists what was found instead.
-  auto absent = io::usb_source({0x1209, 0x0001, "GF-9999"});
+  auto absent = link::usb_source({0x1209, 0x0001, "GF-9999"});
   EXPECT_FALSE(absent->connect(error));
   EXPECT_NE(error.find("no such device"), std::string::npos) << error;
   EXPECT_NE(error.find("serial number 'GF-0042', not 'GF-9999'"), std::string::npos) << error;
@@ -178,13 +178,13 @@ TEST(Usb, TwoBoardsOfOneVidPidNeedASerial) {
   a.plug(3);
   b.plug(9);
   std::string error;
-  EXPECT_FALSE(io::usb_source({0x1209, 0x0001, ""})->connect(error));
+  EXPECT_FALSE(link::usb_source({0x1209, 0x0001, ""})->connect(error));
   EXPECT_NE(error.find("2 boards match"), std::string::npos) << error;
   EXPECT_NE(error.find("'GF-0042' on bus 001 address 003"), std::string::npos) << error;
   EXPECT_NE(error.find("'GF-0043' on bus 002 address 009"), std::string::npos) << error;
   EXPECT_FALSE(a.claimed());
   EXPECT_FALSE(b.claimed());
-  auto link = io::usb_source({0x1209, 0x0001, "GF-0043"})->connect(error);
+  auto link = link::usb_source({0x1209, 0x0001, "GF-0043"})->connect(error);
   ASSERT_TRUE(link) << error;
   EXPECT_TRUE(b.claimed());
   EXPECT_FALSE(a.claimed());
@@ -204,7 +204,7 @@ TEST(Usb, BulkTransfersReachTheArchiveBitExact) {
   board.send(sent);
   ASSERT_TRUE(wait_until([&] { return board.bytes_waiting() == 0; }));
   std::this_thread::sleep_for(300ms);
-  const io::CaptureResult r = capture.finish();
+  const link::CaptureResult r = capture.finish();
 
   EXPECT_EQ(board.max_bulk_in_flight(), 8u);
   EXPECT_EQ(board.bulk_urb_bytes(), 16384u);
@@ -213,7 +213,7 @@ TEST(Usb, BulkTransfersReachTheArchiveBitExact) {
   EXPECT_EQ(archive_bytes(dir, events), sent);
   EXPECT_NE(events.at(0).find("\"path\":\"usb bus 001 address 004 interface 0 endpoint 0x81\""), std::string::npos) << events.at(0);
   EXPECT_NE(events.at(1).find("\"transfers_in_flight\":8"), std::string::npos) << events.at(1);
-  const io::DecodedCapture d = io::decode_capture(dir);
+  const link::DecodedCapture d = link::decode_capture(dir);
   EXPECT_EQ(d.stats.frames_science, 30u);
   EXPECT_EQ(d.stats.frames_housekeeping, 3u);
   EXPECT_EQ(d.stats.bytes_in_good_frames, sent.size());
@@ -245,7 +245,7 @@ TEST(Usb, UnplugMidStreamThenReplugAtANewAddress) {
   board.send(std::span(sent).subspan(half));
   ASSERT_TRUE(wait_until([&] { return board.bytes_waiting() == 0; }));
   std::this_thread::sleep_for(300ms);
-  const io::CaptureResult r = capture.finish();
+  const link::CaptureResult r = capture.finish();
 
   EXPECT_EQ(r.unplugs, 1);
   std::vector<std::string> events;
@@ -255,7 +255,7 @@ TEST(Usb, UnplugMidStreamThenReplugAtANewAddress) {
   ASSERT_GT(replug, unplug);
   EXPECT_NE(events[static_cast<size_t>(unplug)].find("USB device disconnected"), std::string::npos) << events[static_cast<size_t>(unplug)];
   EXPECT_NE(events[static_cast<size_t>(replug)].find("address 005"), std::string::npos) << events[static_cast<size_t>(replug)];
-  const io::DecodedCapture d = io::decode_capture(dir);
+  const link::DecodedCapture d = link::decode_capture(dir);
   EXPECT_EQ(d.stats.frames_science, 20u);
   EXPECT_EQ(d.stats.sequence_gaps, 0u);
   EXPECT_EQ(d.stats.bytes_rejected + d.stats.bytes_skipped, 0u);
@@ -279,13 +279,13 @@ TEST(Usb, AStalledEndpointIsClearedAndTheStreamResumes) {
   board.send(std::span(sent).subspan(part));
   ASSERT_TRUE(wait_until([&] { return board.bytes_waiting() == 0; }));
   std::this_thread::sleep_for(300ms);
-  const io::CaptureResult r = capture.finish();
+  const link::CaptureResult r = capture.finish();
 
   EXPECT_EQ(board.halts_cleared(), 1);
   EXPECT_EQ(r.unplugs, 0);
   std::vector<std::string> events;
   EXPECT_EQ(archive_bytes(dir, events), sent);
-  EXPECT_EQ(io::decode_capture(dir).stats.frames_science, 20u);
+  EXPECT_EQ(link::decode_capture(dir).stats.frames_science, 20u);
 }
 
 // The command line end to end: `gyrofuse capture --usb` in a child process, which inherits the
@@ -345,13 +345,13 @@ TEST(UsbSerial, PortByUsbIdentityFollowsTheAdapterAndRefusesAmbiguity) {
   TestBed tb;
   add_serial_adapter(tb.bed, "pci0/usb1/1-1", "ttyUSB3", "FT-A");
   std::string error;
-  EXPECT_EQ(io::PortSpec{"usb:0403:6001"}.resolve(error), "/dev/ttyUSB3") << error;
-  EXPECT_EQ(io::PortSpec{"usb:0403:6001:FT-A"}.resolve(error), "/dev/ttyUSB3") << error;
-  EXPECT_EQ(io::PortSpec{"usb:0403:6001:FT-B"}.resolve(error), "");
+  EXPECT_EQ(link::PortSpec{"usb:0403:6001"}.resolve(error), "/dev/ttyUSB3") << error;
+  EXPECT_EQ(link::PortSpec{"usb:0403:6001:FT-A"}.resolve(error), "/dev/ttyUSB3") << error;
+  EXPECT_EQ(link::PortSpec{"usb:0403:6001:FT-B"}.resolve(error), "");
   EXPECT_EQ(error, "usb:0403:6001:FT-B: no such device");
 
   add_serial_adapter(tb.bed, "pci0/usb1/1-2", "ttyUSB0", "FT-B");
-  EXPECT_EQ(io::PortSpec{"usb:0403:6001:FT-B"}.resolve(error), "/dev/ttyUSB0") << error;
-  EXPECT_EQ(io::PortSpec{"usb:0403:6001"}.resolve(error), "");
+  EXPECT_EQ(link::PortSpec{"usb:0403:6001:FT-B"}.resolve(error), "/dev/ttyUSB0") << error;
+  EXPECT_EQ(link::PortSpec{"usb:0403:6001"}.resolve(error), "");
   EXPECT_NE(error.find("2 adapters match (/dev/ttyUSB0 serial 'FT-B', /dev/ttyUSB3 serial 'FT-A')"), std::string::npos) << error;
 }

@@ -39,7 +39,7 @@ inline constexpr const char* kAllanCiMethod =
 
 /// Overlapping Allan deviation of a rate series sampled every tau0_s, computed from the
 /// long-double cumulative sum of the mean-removed series (O(N) per tau). NaN samples are
-/// missing: no window that contains one is used. Throws std::invalid_argument when fewer than
+/// missing: no window that contains one is used. Throws Error(kBadInput) when fewer than
 /// 3 samples or tau0_s <= 0.
 /// @note NIST SP 1065 eq. (14); IEEE Std 952-1997 Annex C eq. (C.1).
 [[nodiscard]] AllanCurve overlapping_adev(std::span<const double> rate, double tau0_s,
@@ -83,7 +83,7 @@ enum class Estimator { kOverlappingAllan, kModifiedAllan, kOverlappingHadamard }
 /// Equivalent degrees of freedom of an overlapping estimator at averaging factor m that sums
 /// `terms` squared differences, for rate noise S_y(f) ~ f^alpha (alpha + 2 d > 1, alpha <= 2).
 /// White phase noise (alpha = 2) of the unmodified variances is counted exactly; the rest is
-/// Greenhall's algorithm. Throws std::invalid_argument for an alpha outside its domain.
+/// Greenhall's algorithm. Throws Error(kBadInput) for an alpha outside its domain.
 /// @note C. A. Greenhall and W. J. Riley, "Uncertainty of stability variances based on finite
 /// differences", 35th PTTI, 2003, eq. (7)-(13) and Tables 1-3; NIST SP 1065 §5.3.
 [[nodiscard]] double greenhall_edf(Estimator estimator, int alpha, long long m, long long terms);

@@ -58,7 +58,7 @@ struct SteadyStateGain {
 };
 
 /// Validates the model and precomputes everything shared by the axes (weights, whitening,
-/// steady-state gains), so the three axes share one solution. Throws std::invalid_argument
+/// steady-state gains), so the three axes share one solution. Throws Error(kBadInput)
 /// with a message naming the parameter when the model or the options are unusable.
 class FuserFactory {
  public:
@@ -88,7 +88,7 @@ class FuserFactory {
 /// factory, so that their Kalman filters keep one covariance recursion (BoardFuser).
 class BoardFactory {
  public:
-  /// The first `axes` (1 to 3) board axes; throws std::invalid_argument naming the axis.
+  /// The first `axes` (1 to 3) board axes; throws Error(kBadInput) naming the axis.
   BoardFactory(const BoardModel& model, FuserOptions options, int axes = kBoardAxes);
   [[nodiscard]] const FuserFactory& axis(int a) const { return *axes_[static_cast<size_t>(a)]; }
   [[nodiscard]] std::span<const FuserFactory* const> axes() const { return axes_; }

@@ -126,7 +126,7 @@ struct StaticSamples {
 /// the data; windows never span a segment boundary). What the data supports is identified and
 /// what it does not is bounded: where a channel's Allan deviation is still falling at its
 /// longest tau, the bias drift gets the upper bound that curve allows (marked in the
-/// uncertainty). Throws std::invalid_argument only when even the white noise cannot be
+/// uncertainty). Throws Error(kBadInput) only when even the white noise cannot be
 /// estimated, saying what capture would be needed.
 [[nodiscard]] IdentifiedModel identify_model(const StaticSamples& samples, double dt_s, const IdentifyOptions& options);
 

@@ -61,7 +61,7 @@ struct GyroNoiseSpec {
   GyroThermalSpec thermal;  ///< applies when the spec has a thermal profile
 };
 
-enum class MotionKind { kStatic, kSteps, kSine, kChirp, kTable, kPositions };
+enum class MotionKind { kStatic, kSteps, kSine, kChirp, kTable, kPositions, kTurns };
 
 /// One segment of the motion profile, applied to the axes in axes_mask (bit 0 = x).
 struct MotionSegment {
@@ -74,7 +74,10 @@ struct MotionSegment {
   std::vector<double> table_t_s;   ///< turntable profile, linearly interpolated, relative
   std::vector<double> table_rate_dps;  ///< to the segment start; the last value is held
   /// positions: `poses` rests of dwell_s, with a turn of turn_deg in turn_s between each two
-  /// (a half-sine rate), about the axes of axes_mask in turn.
+  /// (a half-sine rate), about the axes of axes_mask in turn. turns: the same rests, with hand
+  /// turns of exactly turn_deg between them, about the axes of axes_mask in turn, each axis
+  /// turned one way and then back (a raised-cosine rate, smooth at both ends, so that the
+  /// samples' sum is the turn's angle to well below 1 ppm).
   int poses = 20;
   double dwell_s = 23.0;
   double turn_s = 2.0;
@@ -82,8 +85,18 @@ struct MotionSegment {
   unsigned axes_mask = 1;
 };
 
-/// The segment's length in s: positions computes it from its poses; 0 lasts to the end.
+/// Positions and turns: rests with turns between them, about the axes of the mask in turn.
+[[nodiscard]] constexpr bool is_posed(MotionKind kind) { return kind == MotionKind::kPositions || kind == MotionKind::kTurns; }
+
+/// The segment's length in s: positions and turns compute it from their poses; 0 lasts to the end.
 [[nodiscard]] double segment_duration(const MotionSegment& segment);
+/// A programme's length in s: its segments' lengths summed.
+[[nodiscard]] double programme_duration(std::span<const MotionSegment> programme);
+
+/// A rate-table programme (IEEE Std 952 rate transfer test): about each axis of axes_mask in
+/// turn, plateaus of +-5, 10, 20, 50, 100, 200 and 300 deg/s of plateau_s each, reached by 0.5 s
+/// ramps, with a rest of rest_s before each and after the last; one table segment per axis.
+[[nodiscard]] std::vector<MotionSegment> rate_step_programme(unsigned axes_mask, double plateau_s = 10.0, double rest_s = 15.0);
 
 struct SimulationSpec {
   double rate_hz = 100.0;
@@ -136,7 +149,7 @@ class NormalSource {
 
 class ArraySimulator {
  public:
-  explicit ArraySimulator(SimulationSpec spec);  ///< throws std::invalid_argument
+  explicit ArraySimulator(SimulationSpec spec);  ///< throws Error(kBadInput)
 
   [[nodiscard]] int gyro_count() const { return n_; }
   [[nodiscard]] long long sample_count() const { return total_; }
@@ -160,6 +173,10 @@ class ArraySimulator {
 
   /// Truth at time t_s for one axis: the motion profile plus the Earth rate.
   [[nodiscard]] double truth_rate(double t_s, int axis) const;
+
+  /// Gyro i's true transfer matrix, chip output per board rate (scale factor x misalignment x
+  /// nominal mounting), what a rate-table calibration estimates.
+  [[nodiscard]] const Eigen::Matrix3d& transfer_matrix(int gyro) const { return chip_from_board_[static_cast<std::size_t>(gyro)]; }
 
  private:
   SimulationSpec spec_;

@@ -108,7 +108,7 @@ inline constexpr std::size_t kSmootherBlock = 4096;
 /// that step; the smoother still estimates it), x_0 ~ N(0, prior()). A forward Kalman filter
 /// keeps one checkpoint per `block` steps; the backward pass reruns each block from its
 /// checkpoint and smooths it, so no covariance history of the whole capture is held.
-/// Throws std::invalid_argument when a predicted covariance is not positive definite.
+/// Throws Error(kBadInput) when a predicted covariance is not positive definite.
 template <typename System>
 void smooth_rate(const System& system, RateMeasurement measurement, ProcessNoise noise, std::span<const double> z_dps,
                  const SmoothedBlockFn& visit, std::size_t block = kSmootherBlock);

@@ -138,7 +138,7 @@ struct ThermalFit {
 /// sandwich (X^T X)^-1 X^T S X (X^T X)^-1 with S the windows' noise covariance, white noise plus
 /// a bias instability whose levels come from the residuals' Allan variance over 1-4 windows:
 /// windows minutes apart share the chip's slow bias wander, which the residuals alone
-/// understate because the polynomial absorbs its slowest part. Throws std::invalid_argument on
+/// understate because the polynomial absorbs its slowest part. Throws Error(kBadInput) on
 /// inconsistent sizes or options.
 [[nodiscard]] ThermalFit fit_thermal(std::span<const double> temps_c, const std::array<std::span<const double>, 3>& rates_dps,
                                      std::span<const std::uint8_t> is_static, double dt_s, int gyros,

@@ -16,7 +16,7 @@ struct RenderOptions {
 };
 
 /// Renders figures to PNG through one reused off-screen OSMesa render window. Needs no
-/// DISPLAY. Not thread-safe: use one Renderer per thread. Throws std::runtime_error naming the
+/// DISPLAY. Not thread-safe: use one Renderer per thread. Throws Error(kEnvironment) naming the
 /// file when a PNG cannot be written.
 class Renderer {
  public:
@@ -31,6 +31,8 @@ class Renderer {
   [[nodiscard]] const RenderOptions& options() const { return options_; }
 
  private:
+  /// Draws the scene and writes it to `png`.
+  void write_png(const std::filesystem::path& png);
   struct Impl;
   RenderOptions options_;
   std::unique_ptr<Impl> impl_;

@@ -4,7 +4,7 @@
 #include <filesystem>
 
 #include "gyrofuse/core/allan.hpp"
-#include "gyrofuse/serialio/csv.hpp"
+#include "gyrofuse/formats/csv.hpp"
 
 namespace gyrofuse::reports {
 
@@ -14,10 +14,10 @@ struct AllanRequest {
   std::filesystem::path csv_out;   ///< empty: none; channel,tau_s,adev_dps,ci_lo_dps,ci_hi_dps,n_windows,edf
   core::TauGrid taus = core::TauGrid::kOctave;
   bool mdev = false, hdev = false;  ///< also the modified Allan and the overlapping Hadamard deviation
-  io::CsvReadOptions csv;
+  formats::CsvReadOptions csv;
 };
 
-/// Throws io::Error(kBadInput) for an input with under 2 samples or an output that cannot be
+/// Throws Error(kBadInput) for an input with under 2 samples or an output that cannot be
 /// written.
 void write_allan(const AllanRequest& request);
 

@@ -44,7 +44,7 @@ inline constexpr double kOnboardResidualLimitDps = 1e-4;
 /// (tests/junit/jenkins-junit.xsd).
 [[nodiscard]] std::string junit_xml(const std::vector<JunitSuite>& suites);
 
-/// junit_xml written atomically; throws io::Error naming the file.
+/// junit_xml written atomically; throws Error naming the file.
 void write_junit(const std::filesystem::path& path, const std::vector<JunitSuite>& suites);
 
 }  // namespace gyrofuse::reports

@@ -22,7 +22,7 @@ struct LivePageOptions {
 
 /// One refresh: decodes the archive so far and writes live_dir/index.html and its figures,
 /// each under a temporary name first. A capture with no science frame yet gives a page that
-/// says so. Throws io::Error(kBadInput) when the directory holds no archive.
+/// says so. Throws Error(kBadInput) when the directory holds no archive.
 void write_live_page(const LivePageOptions& options);
 
 /// Runs `argv` in a child process every `interval_s` while it lives (a child still running

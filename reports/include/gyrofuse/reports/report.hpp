@@ -15,9 +15,9 @@
 #include "gyrofuse/core/model.hpp"
 #include "gyrofuse/reports/report_data.hpp"
 #include "gyrofuse/reports/spec.hpp"
-#include "gyrofuse/serialio/csv.hpp"
-#include "gyrofuse/serialio/kalibr.hpp"
-#include "gyrofuse/serialio/sample_grid.hpp"
+#include "gyrofuse/formats/csv.hpp"
+#include "gyrofuse/formats/kalibr.hpp"
+#include "gyrofuse/pipeline/sample_grid.hpp"
 
 namespace gyrofuse::reports {
 
@@ -36,8 +36,8 @@ struct ClockStats {
 
 struct ReportRequest {
   std::filesystem::path input;          ///< hashed into summary.json
-  io::SampleGrid samples;
-  std::optional<io::TruthTable> truth;  ///< one row per sample that arrived, in order
+  pipeline::SampleGrid samples;
+  std::optional<TruthTable> truth;  ///< one row per sample that arrived, in order
   std::string truth_source;             ///< the truth's file, and how it was found
   std::optional<ClockStats> clock;      ///< for inputs whose time stamps are kept (CSV)
   std::optional<core::BoardModel> model;
@@ -58,7 +58,7 @@ struct ReportRequest {
   ProgressFn progress;
 };
 
-/// Every number of the report. Throws io::Error(kBadInput) for inconsistent inputs (a model
+/// Every number of the report. Throws Error(kBadInput) for inconsistent inputs (a model
 /// that does not fit the data, a truth of another length, too few samples).
 [[nodiscard]] ReportData analyse(const ReportRequest& request);
 
@@ -75,7 +75,7 @@ struct Figure {
 /// The noise models the report writes for Kalibr: the BLUE as a virtual IMU (imu.yaml) and each
 /// gyro (imu_gyro<i>.yaml), from Table 2's Allan readings of the static slots; nullopt when the
 /// capture gives no angle random walk reading (too little static data) or has no BLUE row.
-[[nodiscard]] std::optional<io::KalibrSet> kalibr_set(const ReportData& data);
+[[nodiscard]] std::optional<formats::KalibrSet> kalibr_set(const ReportData& data);
 
 /// index.html, self-contained apart from the figures it names.
 [[nodiscard]] std::string report_html(const ReportData& data, std::span<const Figure> figures);
@@ -88,7 +88,7 @@ struct ReportResult {
 
 /// Writes DIR/index.html, DIR/*.png and DIR/summary.json. Files are written under temporary
 /// names and renamed, summary.json last, so a killed run never leaves a report that looks
-/// complete. Throws io::Error(kBadInput) for inconsistent inputs.
+/// complete. Throws Error(kBadInput) for inconsistent inputs.
 ReportResult write_report(const ReportRequest& request);
 
 }  // namespace gyrofuse::reports

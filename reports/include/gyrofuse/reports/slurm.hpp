@@ -19,7 +19,7 @@ struct SlurmOptions {
   std::vector<std::string> sbatch_args;  ///< extra sbatch arguments, as given
 };
 
-/// Throws io::Error (bad input) naming the option when a time limit or memory size is not one
+/// Throws Error (bad input) naming the option when a time limit or memory size is not one
 /// of the forms sbatch accepts.
 void check_slurm_options(const SlurmOptions& options);
 
@@ -48,7 +48,7 @@ bool run_slurm_task(const std::filesystem::path& plan_dir, std::size_t task);
 NightlyOutcome finish_slurm_batch(const std::filesystem::path& plan_dir, const std::string& array_job);
 
 /// Waits for the outcome the index job stores last (looked for every 0.25 s) and returns it;
-/// polls Slurm meanwhile (0.25 s, growing to 5 s between polls) and throws io::Error naming the
+/// polls Slurm meanwhile (0.25 s, growing to 5 s between polls) and throws Error naming the
 /// job's state when it ended without one.
 [[nodiscard]] NightlyOutcome wait_for_slurm_batch(const SlurmBatch& batch);
 

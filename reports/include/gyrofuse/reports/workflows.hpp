@@ -8,8 +8,8 @@
 #include <string>
 
 #include "gyrofuse/reports/report.hpp"
-#include "gyrofuse/serialio/capture.hpp"
-#include "gyrofuse/serialio/csv.hpp"
+#include "gyrofuse/link/capture.hpp"
+#include "gyrofuse/formats/csv.hpp"
 
 namespace gyrofuse::reports {
 
@@ -19,7 +19,7 @@ struct ReportInputs {
   std::filesystem::path out_dir;
   std::filesystem::path truth, model, spec;  ///< empty: none
   int render_scale = 1;
-  io::CsvReadOptions csv;
+  formats::CsvReadOptions csv;
   std::string tool_version;
   bool skip_out_of_reach = false;
   ProgressFn progress;
@@ -40,11 +40,11 @@ struct LiveOptions {
   std::filesystem::path gyrofuse_exe;  ///< draws the page in a child process
 };
 
-/// io::run_capture with the live page refreshed while it runs (when `live` is given).
-io::CaptureResult capture_with_live(const io::CaptureOptions& capture, const std::optional<LiveOptions>& live);
+/// link::run_capture with the live page refreshed while it runs (when `live` is given).
+link::CaptureResult capture_with_live(const link::CaptureOptions& capture, const std::optional<LiveOptions>& live);
 
 struct CheckoutRequest {
-  io::CaptureOptions capture;    ///< out_dir is replaced by OUT/capture
+  link::CaptureOptions capture;    ///< out_dir is replaced by OUT/capture
   std::filesystem::path out_dir; ///< OUT: capture/ and report/
   std::filesystem::path spec;    ///< empty: no verdict
   std::string tool_version;
@@ -52,7 +52,7 @@ struct CheckoutRequest {
   std::optional<LiveOptions> live;
 };
 struct CheckoutResult {
-  io::CaptureResult capture;
+  link::CaptureResult capture;
   ReportResult report;
 };
 /// Captures into OUT/capture (a spec that does not parse fails first) and reports into
@@ -70,7 +70,7 @@ struct DemoRequest {
   std::function<void(const std::string&)> log;  ///< "[demo] ..." lines
 };
 struct DemoResult {
-  io::CaptureResult capture;
+  link::CaptureResult capture;
   ReportResult report;
 };
 /// An emulated board over a real pty: captured, its truth written beside the capture, and

@@ -1,0 +1,160 @@
+#include "gyrofuse/emulator/playback.hpp"
+
+#include <fcntl.h>
+#include <fmt/format.h>
+#include <pty.h>
+#include <termios.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <chrono>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <thread>
+
+#include "gyrofuse/base/error.hpp"
+#include "gyrofuse/link/serial.hpp"
+
+namespace gyrofuse::emulator {
+
+namespace {
+
+/// A pseudo-terminal whose slave is raw from the start, so no line discipline touches a byte.
+struct Pty {
+  int master = -1, slave = -1;
+  std::string path;
+  void open_new() {
+    termios tio{};
+    cfmakeraw(&tio);
+    char name[256] = {};
+    if (openpty(&master, &slave, name, &tio, nullptr) != 0)
+      throw Error(ErrorKind::kLink, fmt::format("openpty failed: {}", std::strerror(errno)));
+    path = name;
+  }
+  void close_all() {
+    if (master >= 0) ::close(master);
+    if (slave >= 0) ::close(slave);
+    master = slave = -1;
+  }
+};
+
+void relink(const std::string& link, const std::string& target) {
+  if (link.empty()) return;
+  const std::string tmp = link + ".new";
+  std::filesystem::remove(tmp);
+  std::filesystem::create_symlink(target, tmp);
+  std::filesystem::rename(tmp, link);  // atomic: a reader sees the old or the new pty
+}
+
+void unlink_board(const std::string& link) {
+  std::error_code ec;
+  if (!link.empty()) std::filesystem::remove(link, ec);
+}
+
+bool write_all(int fd, const std::vector<std::uint8_t>& bytes) {
+  size_t done = 0;
+  while (done < bytes.size()) {
+    const ssize_t n = ::write(fd, bytes.data() + done, bytes.size() - done);
+    if (n < 0 && errno == EINTR) continue;
+    if (n < 0) return false;
+    done += static_cast<size_t>(n);
+  }
+  return true;
+}
+
+int open_port(const PlaybackOptions& o) {
+  std::string error;
+  auto port = link::SerialPort::open(o.port, {o.baud}, error);  // sets the line up
+  if (!port) throw Error(ErrorKind::kLink, error);
+  const int fd = ::open(o.port.c_str(), O_RDWR | O_NOCTTY | O_CLOEXEC);
+  if (fd < 0) throw Error(ErrorKind::kLink, fmt::format("{}: cannot open: {}", o.port, std::strerror(errno)));
+  return fd;
+}
+
+/// The board's end of the wire: a pty that can be pulled and plugged back, or a port.
+class Wire {
+ public:
+  Wire(const PlaybackOptions& o, const std::function<void(const std::string&)>& on_path) : o_(o), on_path_(on_path) {
+    if (o.pty) plug();
+    else fd_ = open_port(o);
+  }
+  ~Wire() {
+    if (!o_.pty) {
+      ::close(fd_);
+      return;
+    }
+    ::tcdrain(fd_);
+    std::this_thread::sleep_for(std::chrono::milliseconds(300));  // let the reader drain the pty
+    unlink_board(o_.link);
+    pty_.close_all();
+  }
+  Wire(const Wire&) = delete;
+  Wire& operator=(const Wire&) = delete;
+
+  /// The cable is pulled: the reader sees a hang-up and, as udev removes a by-id link, the
+  /// link goes too, so nobody follows it to a pty number the kernel hands out again. Then it
+  /// is plugged back in, as a new device.
+  void pull_for(double seconds) {
+    unlink_board(o_.link);
+    pty_.close_all();
+    std::this_thread::sleep_for(std::chrono::duration<double>(seconds));
+    plug();
+  }
+  void send(const std::vector<std::uint8_t>& bytes) {
+    if (!write_all(fd_, bytes)) throw Error(ErrorKind::kLink, fmt::format("write to the port failed: {}", std::strerror(errno)));
+  }
+
+ private:
+  void plug() {
+    pty_.open_new();
+    fd_ = pty_.master;
+    relink(o_.link, pty_.path);
+    on_path_(pty_.path);
+  }
+  const PlaybackOptions& o_;
+  const std::function<void(const std::string&)>& on_path_;
+  Pty pty_;
+  int fd_ = -1;
+};
+
+/// Seconds spent in the events (pauses or pulls) that start at simulated second `second`.
+double event_seconds(const std::vector<std::pair<double, double>>& events, int second) {
+  double s = 0.0;
+  for (const auto& [at, len] : events)
+    if (second == static_cast<int>(at)) s += len;
+  return s;
+}
+
+}  // namespace
+
+void play_board(const PlaybackOptions& o, const EmulatorOptions& eo, const std::function<void(const std::string&)>& on_path,
+                const std::atomic<bool>& stop) {
+  BoardEmulator emu(eo);
+  Wire wire(o, on_path);
+  std::ofstream record;
+  if (!o.record.empty()) record.open(o.record, std::ios::binary);
+  const auto start = std::chrono::steady_clock::now();
+  double paused_s = 0.0;
+  std::vector<std::uint8_t> bytes, clean;
+  for (int second = 0; !stop.load(); ++second) {
+    if (const double pause = event_seconds(o.pauses_s, second); pause > 0.0) {
+      std::this_thread::sleep_for(std::chrono::duration<double>(pause));
+      paused_s += pause;
+    }
+    bytes.clear();
+    clean.clear();
+    if (!emu.next_second(bytes, &clean)) break;
+    if (o.speed > 0.0) std::this_thread::sleep_until(start + std::chrono::duration<double>(second / o.speed + paused_s));
+    if (o.pty)
+      for (const auto& [at, len] : o.disconnects_s)
+        if (second == static_cast<int>(at)) {
+          wire.pull_for(len);
+          paused_s += len;
+        }
+    wire.send(bytes);
+    if (record) record.write(reinterpret_cast<const char*>(clean.data()), static_cast<std::streamsize>(clean.size()));
+  }
+}
+
+}  // namespace gyrofuse::emulator

@@ -1,0 +1,20 @@
+# link: the board link, reusable on its own. Depends on base only, never on core or the formats.
+find_package(nlohmann_json 3.10 REQUIRED)
+find_package(fmt REQUIRED)
+find_package(ZLIB REQUIRED)
+find_package(Threads REQUIRED)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(LIBUSB REQUIRED IMPORTED_TARGET libusb-1.0)
+
+gyrofuse_library(link
+  SOURCES
+    src/protocol.cpp
+    src/decoder.cpp
+    src/archive.cpp
+    src/serial.cpp
+    src/serial_baud.cpp
+    src/link.cpp
+    src/usb.cpp
+    src/capture.cpp
+  PUBLIC gyrofuse::base nlohmann_json::nlohmann_json
+  PRIVATE fmt::fmt ZLIB::ZLIB PkgConfig::LIBUSB Threads::Threads)

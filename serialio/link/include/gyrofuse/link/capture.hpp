@@ -1,0 +1,107 @@
+#pragma once
+// Capture a board into a capture directory (raw.gfa + meta.json), and decode one back.
+#include <atomic>
+#include <filesystem>
+#include <functional>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "gyrofuse/link/archive.hpp"
+#include "gyrofuse/base/tables.hpp"
+#include "gyrofuse/link/decoder.hpp"
+#include "gyrofuse/link/link.hpp"
+#include "gyrofuse/link/serial.hpp"
+#include "gyrofuse/link/usb.hpp"
+
+namespace gyrofuse::link {
+
+inline constexpr const char* kArchiveName = "raw.gfa";
+inline constexpr const char* kMetaName = "meta.json";
+
+struct CaptureStatus {
+  std::string state;        ///< "connected WHERE" or "waiting: REASON"
+  LinkStats stats;          ///< live decode of what arrived
+  std::uint64_t samples = 0;
+  double bytes_per_s = 0.0;
+  int unplugs = 0;
+  double elapsed_s = 0.0;
+  std::optional<SerialCounters> counters;
+};
+
+struct CaptureOptions {
+  std::shared_ptr<LinkSource> source;      ///< serial_source() or usb_source()
+  std::filesystem::path out_dir;
+  double duration_s = 0.0;                 ///< 0: until *stop
+  const std::atomic<bool>* stop = nullptr;
+  std::function<void(const CaptureStatus&)> status;  ///< about twice a second
+  std::string tool_version;
+  /// When the archive refuses a write (a full disk): false stops the capture at once; true
+  /// keeps reading the link and retries every retry_interval_s, logging the lost stretch as a
+  /// "gap" link event when writing works again.
+  bool keep_going = false;
+  double retry_interval_s = 1.0;
+};
+
+struct CaptureResult {
+  LinkStats stats;                  ///< of the bytes stored in the archive
+  std::uint64_t bytes_not_stored = 0;  ///< received but refused by the disk
+  std::string write_error;          ///< the first refusal's cause, with the file and the offset
+  int unplugs = 0;
+  bool ever_connected = false;
+};
+
+/// Records until the duration has passed or *stop is set. Read errors and unplugs are logged in
+/// the archive and retried with bounded backoff (0.1 s doubling to 2 s, cut short by hotplug);
+/// the device is looked up again on every attempt. Throws Error(kLink) when the device never
+/// appeared at all, and, without keep_going, when the archive refused a write: the message says
+/// why and how many bytes were not stored; everything stored before is synced. With
+/// keep_going the result carries bytes_not_stored instead. Error(kBadInput) when another
+/// capture is writing the same archive.
+CaptureResult run_capture(const CaptureOptions& options);
+
+/// The link along the capture, in receive time from the first record.
+struct LinkTimeline {
+  std::vector<double> t_s;                 ///< after each data record
+  std::vector<std::uint64_t> frames_good, frames_rejected, sequence_gaps;  ///< cumulative
+  std::vector<std::pair<double, std::string>> events;  ///< receive time, event name
+};
+
+struct DecodedCapture {
+  GyroTable table;                       ///< 3 axes, on-board fused columns, t_s in board time
+  LinkStats stats;
+  std::optional<Housekeeping> housekeeping;  ///< the latest
+  std::vector<std::string> events;       ///< link events (JSON text) in order
+  ArchiveSummary archive;
+  std::uint64_t samples_out_of_order = 0;
+  LinkTimeline timeline;
+};
+
+/// A pure function of the archive: a replay is a re-decode. Throws Error(kBadInput) when the
+/// directory holds no archive or no science frame.
+[[nodiscard]] DecodedCapture decode_capture(const std::filesystem::path& dir);
+
+/// decode_capture without the table: every good science frame goes to on_frame in archive
+/// order, for readers that keep the samples in their own form (SampleGrid). `table` stays
+/// empty; the rest is filled. Throws Error(kBadInput) when there is no archive.
+[[nodiscard]] DecodedCapture scan_capture(const std::filesystem::path& dir,
+                                          const std::function<void(const ScienceFrame&)>& on_frame);
+
+/// scan_capture sample by sample, as decode_capture keeps them: frames with another gyro count
+/// than the first are skipped, and a sample not later than the one before (a repeated or
+/// reordered frame) is dropped and counted in samples_out_of_order. on_sample gets the frame,
+/// the sample's index j in it and its board time.
+[[nodiscard]] DecodedCapture scan_samples(const std::filesystem::path& dir,
+                                          const std::function<void(const ScienceFrame&, int j, double t_s)>& on_sample);
+
+/// Error(kBadInput): the capture holds no science frame, with what the archive held instead.
+[[noreturn]] void throw_no_frames(const std::filesystem::path& dir, const DecodedCapture& decoded);
+
+[[nodiscard]] bool is_capture_dir(const std::filesystem::path& path);
+
+/// The link statistics under the documented stats.json keys.
+[[nodiscard]] nlohmann::json to_json(const LinkStats& stats);
+
+}  // namespace gyrofuse::link

@@ -1,0 +1,97 @@
+#pragma once
+// An array's samples on the regular grid of its sample period, in the smallest exact form: a
+// capture keeps the wire's int16 counts with the board's LSB, so 24 h of six 3-axis gyros at
+// 100 Hz take 311 MB instead of 1.2 GB of doubles; a CSV keeps doubles. Slots without a sample
+// are telemetry gaps. Values read back equal ScienceFrame::rate_dps bit for bit.
+#include <array>
+#include <cstdint>
+#include <filesystem>
+#include <vector>
+
+#include "gyrofuse/core/board.hpp"
+#include "gyrofuse/link/capture.hpp"
+#include "gyrofuse/formats/csv.hpp"
+
+namespace gyrofuse::pipeline {
+
+/// The board's own fused rate, sent with each frame's last sample.
+struct OnboardOutput {
+  size_t slot = 0;
+  std::array<double, 3> rate_dps{};
+};
+
+class SampleGrid {
+ public:
+  SampleGrid() = default;
+  /// The table's rows on the grid of dt_s: slot = round((t - t0) / dt). A row that lands on a
+  /// slot already taken is counted in samples_off_grid() and dropped.
+  static SampleGrid from_table(const GyroTable& table, double dt_s);
+  /// Two passes over the archive: the frames' layout, then the counts straight into the grid
+  /// at the frames' period. `info` receives everything but the table (link statistics,
+  /// housekeeping, events). Throws Error(kBadInput) when no science frame decodes or the board
+  /// time jumps so far that the grid would be mostly empty.
+  static SampleGrid from_capture(const std::filesystem::path& dir, link::DecodedCapture& info);
+
+  [[nodiscard]] int gyros() const { return gyros_; }
+  [[nodiscard]] int axes() const { return axes_; }
+  [[nodiscard]] size_t slots() const { return present_.size(); }
+  [[nodiscard]] size_t samples() const { return samples_; }  ///< slots that hold a sample
+  [[nodiscard]] double t0_s() const { return t0_s_; }
+  [[nodiscard]] double dt_s() const { return dt_s_; }
+  [[nodiscard]] double time_s(size_t slot) const { return t0_s_ + static_cast<double>(slot) * dt_s_; }
+  [[nodiscard]] bool present(size_t slot) const { return present_[slot] != 0; }
+  /// From now on every reading is in the board frame: board axis a of gyro i is row a of its
+  /// mounting times the chip's three axes (core::BoardModel::mounting). Empty: as recorded.
+  /// Error(kBadInput) when the data does not have 3 axes of that many gyros.
+  void set_mounting(std::vector<core::Mounting> mounting);
+  [[nodiscard]] const std::vector<core::Mounting>& mounting() const { return mounting_; }
+  /// Each chip's temperature reading, kept to the protocol's 0.01 degC (a capture: its frame's
+  /// reading on each of the frame's samples). NaN in a gap or without temperatures.
+  [[nodiscard]] bool has_temperature() const { return !temp_centi_c_.empty(); }
+  [[nodiscard]] double temperature_c(size_t slot, int gyro) const;
+  /// Every slot's readings, [slot * N + i], as core::fit_thermal takes them.
+  [[nodiscard]] std::vector<double> temperatures_c() const;
+  /// From now on every reading has b(T_e) subtracted (core::compensate_thermal, the same
+  /// arithmetic), after the mounting; an empty model stops compensating. Error(kBadInput) when
+  /// the data carries no temperatures or the model's gyros differ.
+  void set_thermal(const core::ThermalModel& model);
+  [[nodiscard]] const core::ThermalModel& thermal() const { return thermal_; }
+  /// What the compensation subtracts from board axis `axis` of gyro `gyro` at a slot, in dps;
+  /// 0 when not compensating or without a reading.
+  [[nodiscard]] double thermal_bias_dps(size_t slot, int axis, int gyro) const;
+  /// The N readings of one axis at a slot in deg/s, NaN in a gap; `compensated` false leaves
+  /// the thermal compensation out (what a firmware that does not compensate fuses).
+  void read(size_t slot, int axis, double* out_dps, bool compensated = true) const;
+  [[nodiscard]] double value_dps(size_t slot, int axis, int gyro, bool compensated = true) const;
+  /// One axis, sample-major [slot * N + i], as core's fusion and identification take it.
+  [[nodiscard]] std::vector<double> axis_samples(int axis) const;
+  [[nodiscard]] bool has_onboard() const { return has_onboard_; }
+  [[nodiscard]] const std::vector<OnboardOutput>& onboard() const { return onboard_; }
+  /// Rows dropped because they were out of order or fell on a slot already taken.
+  [[nodiscard]] std::uint64_t samples_off_grid() const { return off_grid_; }
+  /// The longest run of empty slots, in s.
+  [[nodiscard]] double max_gap_s() const;
+  [[nodiscard]] size_t memory_bytes() const;
+
+ private:
+  void allocate(size_t slots, bool counts);
+  [[nodiscard]] double raw_dps(size_t slot, int axis, int gyro) const;
+  int gyros_ = 0, axes_ = 0;
+  double t0_s_ = 0.0, dt_s_ = 0.0;
+  size_t samples_ = 0;
+  std::uint64_t off_grid_ = 0;
+  std::vector<std::uint8_t> present_;
+  // Exactly one of the two holds the samples, [(slot * axes + a) * N + i].
+  std::vector<std::int16_t> counts_;
+  double lsb_dps_ = 0.0;
+  std::vector<double> values_dps_;
+  bool has_onboard_ = false;
+  std::vector<OnboardOutput> onboard_;
+  std::vector<core::Mounting> mounting_;
+  static constexpr std::int16_t kNoTemperature = -32768;
+  std::vector<std::int16_t> temp_centi_c_;  ///< [slot * N + i]
+  core::ThermalModel thermal_;
+  std::vector<float> element_c_;            ///< [slot * N + i] while compensating
+};
+
+}  // namespace gyrofuse::pipeline

@@ -1,0 +1,206 @@
+#include "gyrofuse/pipeline/inputs.hpp"
+
+#include <fmt/format.h>
+
+#include <Eigen/LU>
+#include <array>
+#include <fstream>
+#include <memory>
+#include <optional>
+#include <nlohmann/json.hpp>
+
+#include "gyrofuse/core/segments.hpp"
+#include "gyrofuse/link/capture.hpp"
+#include "gyrofuse/base/error.hpp"
+#include "gyrofuse/formats/euroc.hpp"
+#include "gyrofuse/formats/calibration_json.hpp"
+#include "gyrofuse/formats/model_json.hpp"
+
+namespace gyrofuse::pipeline {
+
+bool input_is_directory(const std::filesystem::path& input) {
+  std::error_code ec;
+  if (!std::filesystem::exists(input, ec)) throw_bad_input(fmt::format("{}: no such file or capture directory", input.string()));
+  return std::filesystem::is_directory(input, ec);
+}
+
+namespace {
+
+GyroTable load_one(const std::filesystem::path& input, const formats::CsvReadOptions& csv) {
+  if (input_is_directory(input)) return link::decode_capture(input).table;
+  if (formats::is_euroc_imu(input)) return formats::read_euroc_imu(input);
+  return formats::read_gyro_csv(input, csv);
+}
+
+/// The row of b nearest t within half a period, from `from` on (b's times increase).
+std::optional<size_t> partner(const GyroTable& b, double t, double half_s, size_t& from) {
+  while (from < b.samples() && b.t_s[from] < t - half_s) ++from;
+  std::optional<size_t> best;
+  for (size_t j = from; j < b.samples() && b.t_s[j] <= t + half_s; ++j)
+    if (!best || std::abs(b.t_s[j] - t) < std::abs(b.t_s[*best] - t)) best = j;
+  return best;
+}
+
+/// a's gyros, then b's, on the rows of a that have a row of b within half of a's period.
+GyroTable joined_by_time(const GyroTable& a, const GyroTable& b, const std::string& a_name, const std::string& b_name) {
+  if (a.axes != b.axes) throw_bad_input(fmt::format("{}: {} axes, but {} has {}", b_name, b.axes, a_name, a.axes));
+  if (a.gyros + b.gyros > core::kMaxGyros)
+    throw_bad_input(fmt::format("{}: joining it makes {} gyros, more than {}", b_name, a.gyros + b.gyros, core::kMaxGyros));
+  GyroTable out;
+  out.gyros = a.gyros + b.gyros;
+  out.axes = a.axes;
+  out.has_onboard = a.has_onboard;
+  out.has_temperature = a.has_temperature && b.has_temperature;
+  const double half_s = 0.5 * a.period_s();
+  const auto na = static_cast<size_t>(a.gyros), nb = static_cast<size_t>(b.gyros), axes = static_cast<size_t>(a.axes);
+  size_t from = 0;
+  for (size_t k = 0; k < a.samples(); ++k) {
+    const std::optional<size_t> j = partner(b, a.t_s[k], half_s, from);
+    if (!j) continue;
+    out.t_s.push_back(a.t_s[k]);
+    for (size_t ax = 0; ax < axes; ++ax) {
+      const auto ra = a.rate_dps.begin() + static_cast<std::ptrdiff_t>((k * axes + ax) * na);
+      const auto rb = b.rate_dps.begin() + static_cast<std::ptrdiff_t>((*j * axes + ax) * nb);
+      out.rate_dps.insert(out.rate_dps.end(), ra, ra + static_cast<std::ptrdiff_t>(na));
+      out.rate_dps.insert(out.rate_dps.end(), rb, rb + static_cast<std::ptrdiff_t>(nb));
+    }
+    if (a.has_onboard)
+      out.onboard_dps.insert(out.onboard_dps.end(), a.onboard_dps.begin() + static_cast<std::ptrdiff_t>(3 * k),
+                             a.onboard_dps.begin() + static_cast<std::ptrdiff_t>(3 * k + 3));
+    if (out.has_temperature) {
+      const auto ta = a.temperature_c.begin() + static_cast<std::ptrdiff_t>(k * na);
+      const auto tb = b.temperature_c.begin() + static_cast<std::ptrdiff_t>(*j * nb);
+      out.temperature_c.insert(out.temperature_c.end(), ta, ta + static_cast<std::ptrdiff_t>(na));
+      out.temperature_c.insert(out.temperature_c.end(), tb, tb + static_cast<std::ptrdiff_t>(nb));
+    }
+  }
+  if (2 * out.samples() < a.samples())
+    throw_bad_input(fmt::format("{}: only {} of the {} rows of {} have a row within half a period ({} s); do the files share a clock?",
+                                b_name, out.samples(), a.samples(), a_name, half_s));
+  return out;
+}
+
+}  // namespace
+
+GyroTable load_gyro_input(const std::filesystem::path& input, const formats::CsvReadOptions& csv) {
+  GyroTable table = load_one(input, csv);
+  for (const std::filesystem::path& more : csv.joined_inputs)
+    table = joined_by_time(table, load_one(more, csv), input.string(), more.string());
+  return table;
+}
+
+std::string capture_start_utc(const std::filesystem::path& dir) {
+  std::ifstream meta(dir / link::kMetaName);
+  if (!meta) return "";
+  const auto j = nlohmann::json::parse(meta, nullptr, false);
+  if (j.is_object() && j.contains("start_utc") && j["start_utc"].is_string()) return j["start_utc"].get<std::string>();
+  return "";
+}
+
+namespace {
+
+/// Each gyro's mounting, the identity for an aligned array.
+std::vector<Eigen::Matrix3d> mounting_or_identity(const std::vector<core::Mounting>& mounting, int gyros) {
+  return mounting.empty() ? std::vector<Eigen::Matrix3d>(static_cast<size_t>(gyros), Eigen::Matrix3d::Identity()) : mounting;
+}
+
+/// The chip-frame axes turned into the board frame of `mounting`, sample-major per axis.
+std::vector<std::vector<double>> board_axes(const std::vector<std::vector<double>>& chip, const std::vector<Eigen::Matrix3d>& mounting) {
+  const size_t n = mounting.size(), samples = chip.front().size() / n;
+  std::vector<std::vector<double>> board(3, std::vector<double>(samples * n));
+  for (size_t k = 0; k < samples; ++k)
+    for (size_t i = 0; i < n; ++i)
+      for (int a = 0; a < 3; ++a)
+        board[static_cast<size_t>(a)][k * n + i] = core::board_axis(mounting[i], a, [&](int c) { return chip[static_cast<size_t>(c)][k * n + i]; });
+  return board;
+}
+
+/// Fits the thermal model on the rests in the board frame of the given mounting, and subtracts
+/// it from the chip-frame `axes` (identify_model turns them itself). Returns the fit and, in
+/// `chip_model`, the model in chip axes.
+core::ThermalFit fit_and_compensate(const GyroTable& table, const GyroTable::Grid& grid, double period_s,
+                                    std::vector<std::vector<double>>& axes, const core::ThermalFitOptions& options,
+                                    const std::vector<core::Mounting>& given, core::ThermalModel& chip_model) {
+  if (!table.has_temperature)
+    throw_bad_input(fmt::format("no temperature columns (temp_c_1..temp_c_{}) to fit a thermal model to", table.gyros));
+  if (table.axes != 3) throw_bad_input("a thermal fit needs 3 axes per gyro");
+  const std::vector<double> temps = table.gridded_temperatures(grid);
+  const std::vector<Eigen::Matrix3d> mounting = mounting_or_identity(given, table.gyros);
+  const std::vector<std::vector<double>> board = board_axes(axes, mounting);
+  const std::array<std::span<const double>, 3> rates = {board[0], board[1], board[2]};
+  core::ThermalFit fit = core::fit_thermal(temps, rates, core::rests_of_all_axes(board, table.gyros, period_s), period_s, table.gyros, options);
+  std::vector<Eigen::Matrix3d> to_chip;
+  for (const Eigen::Matrix3d& m : mounting) {
+    const Eigen::FullPivLU<Eigen::Matrix3d> lu(m);
+    if (!lu.isInvertible()) throw_bad_input("a gyro's mounting is singular");
+    to_chip.push_back(lu.inverse());
+  }
+  chip_model = core::transformed(fit.model, to_chip);
+  core::compensate_thermal(chip_model, temps, {axes[0], axes[1], axes[2]}, period_s, table.gyros);
+  return fit;
+}
+
+}  // namespace
+
+core::IdentifiedModel identify_input(const std::filesystem::path& input, const formats::CsvReadOptions& csv, const core::IdentifyOptions& options,
+                                     const core::ThermalFitOptions* thermal) {
+  const GyroTable table = load_gyro_input(input, csv);
+  const double period = table.period_s();
+  if (period <= 0.0) throw_bad_input(fmt::format("{}: at least 2 samples are needed", input.string()));
+  const GyroTable::Grid grid = table.grid(period);
+  std::vector<std::vector<double>> axes = table.gridded_axes(grid);
+  try {
+    std::optional<core::ThermalFit> fit;
+    core::ThermalModel chip_model;
+    if (thermal) fit = fit_and_compensate(table, grid, period, axes, *thermal, options.mounting, chip_model);
+    core::IdentifiedModel id = core::identify_model(axes, table.gyros, period, options);
+    if (fit) {
+      // Into the board frame of the mounting identify settled on (--detect-mounting may change it).
+      fit->model = core::transformed(chip_model, mounting_or_identity(id.model.mounting, table.gyros));
+      id.model.thermal = fit->model;
+      id.thermal_fit = std::move(fit);
+    }
+    return id;
+  } catch (const Error& e) {
+    rethrow_with_context(e, input.string());
+  }
+}
+
+std::size_t write_simulation(const core::SimulationSpec& spec, const SimulationFiles& files) {
+  core::ArraySimulator sim(spec);
+  const int n = sim.gyro_count();
+  const bool thermal = spec.thermal.enabled();
+  std::vector<std::string> header = {"t_s"};
+  for (const auto& name : channel_names(n, 3)) header.push_back(name);
+  if (thermal)
+    for (int i = 0; i < n; ++i) header.push_back(fmt::format("temp_c_{}", i + 1));
+  formats::CsvWriter out(files.samples_csv, header);
+  std::unique_ptr<formats::CsvWriter> truth;
+  if (!files.truth_csv.empty())
+    truth = std::make_unique<formats::CsvWriter>(files.truth_csv, std::vector<std::string>{"t_s", "rate_dps_x", "rate_dps_y", "rate_dps_z"});
+  std::vector<double> measured(static_cast<size_t>(3 * n)), row(static_cast<size_t>(3 * n + 1 + (thermal ? n : 0)));
+  std::array<double, 3> truth_dps{};
+  double t = 0.0;
+  while (sim.next(t, truth_dps, measured)) {
+    row[0] = t;
+    for (int i = 0; i < n; ++i)
+      for (int a = 0; a < 3; ++a) row[static_cast<size_t>(1 + 3 * i + a)] = measured[static_cast<size_t>(a * n + i)];
+    if (thermal) std::copy(sim.temperatures_c().begin(), sim.temperatures_c().end(), row.begin() + 1 + 3 * n);
+    out.row(row);
+    if (truth) {
+      const double tr[4] = {t, truth_dps[0], truth_dps[1], truth_dps[2]};
+      truth->row(tr);
+    }
+  }
+  out.close();
+  if (truth) truth->close();
+  if (!files.model_json.empty()) formats::write_model(files.model_json, sim.true_model(), files.model_note);
+  if (!files.calibration_json.empty()) {
+    std::vector<Eigen::Matrix3d> transfer;
+    for (int i = 0; i < n; ++i) transfer.push_back(sim.transfer_matrix(i));
+    formats::write_transfer_truth(files.calibration_json, transfer);
+  }
+  return sim.sample_count();
+}
+
+}  // namespace gyrofuse::pipeline

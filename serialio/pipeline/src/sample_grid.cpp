@@ -1,0 +1,241 @@
+#include "gyrofuse/pipeline/sample_grid.hpp"
+
+#include <fmt/format.h>
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+#include "gyrofuse/base/error.hpp"
+
+namespace gyrofuse::pipeline {
+
+namespace {
+
+constexpr double kNan = std::numeric_limits<double>::quiet_NaN();
+
+/// Gaps in a grid beyond its 75 % share cost at most this many values (256 MiB as doubles).
+constexpr double kGapValueBudget = 1 << 25;
+
+/// Slots for a span of t_first..t_last at dt; refuses a grid that would be mostly empty (a
+/// board clock that jumped, a mistyped time column, an absurd period), which would cost memory
+/// for nothing: 75 % gaps are allowed, or 10 min of them within kGapValueBudget.
+size_t slot_count(double t_first, double t_last, double dt, size_t samples, size_t values_per_slot, const std::string& what) {
+  const double span = std::max(0.0, t_last - t_first);
+  const double slots = std::round(span / dt) + 1.0;
+  const double gap_slots = std::min(600.0 / dt, kGapValueBudget / static_cast<double>(values_per_slot));
+  const double allowed = 4.0 * static_cast<double>(samples) + gap_slots;
+  if (!(slots <= allowed))
+    throw Error(ErrorKind::kBadInput, fmt::format("{}: the samples span {:.6g} s ({:.0f} slots of {} s) but only {} arrived: "
+                                                  "the time jumps (a board clock reset?) or the period is wrong",
+                                                  what, span, slots, dt, samples));
+  return static_cast<size_t>(slots);
+}
+
+}  // namespace
+
+void SampleGrid::allocate(size_t slots, bool counts) {
+  present_.assign(slots, 0);
+  const size_t values = slots * static_cast<size_t>(axes_) * static_cast<size_t>(gyros_);
+  if (counts) counts_.assign(values, 0);
+  else values_dps_.assign(values, kNan);
+}
+
+SampleGrid SampleGrid::from_table(const GyroTable& table, double dt_s) {
+  if (table.samples() == 0) throw Error(ErrorKind::kBadInput, "no samples");
+  if (!(dt_s > 0.0)) throw Error(ErrorKind::kBadInput, fmt::format("sample period {} s: must be positive", dt_s));
+  SampleGrid g;
+  g.gyros_ = table.gyros;
+  g.axes_ = table.axes;
+  g.t0_s_ = table.t_s.front();
+  g.dt_s_ = dt_s;
+  g.allocate(slot_count(table.t_s.front(), table.t_s.back(), dt_s, table.samples(), table.row_width(), "table"), false);
+  g.has_onboard_ = table.has_onboard;
+  const size_t per_slot = static_cast<size_t>(g.axes_) * static_cast<size_t>(g.gyros_);
+  long long last = -1;
+  for (size_t k = 0; k < table.samples(); ++k) {
+    const long long slot = std::llround((table.t_s[k] - g.t0_s_) / dt_s);
+    if (slot <= last || slot >= static_cast<long long>(g.slots())) {
+      ++g.off_grid_;
+      continue;
+    }
+    last = slot;
+    const size_t s = static_cast<size_t>(slot);
+    std::copy_n(table.rate_dps.begin() + static_cast<std::ptrdiff_t>(k * per_slot), per_slot,
+                g.values_dps_.begin() + static_cast<std::ptrdiff_t>(s * per_slot));
+    g.present_[s] = 1;
+    ++g.samples_;
+    if (table.has_temperature) {
+      if (g.temp_centi_c_.empty()) g.temp_centi_c_.assign(g.slots() * static_cast<size_t>(g.gyros_), kNoTemperature);
+      for (size_t i = 0; i < static_cast<size_t>(g.gyros_); ++i) {
+        const double c = std::round(table.temperature_c[k * static_cast<size_t>(g.gyros_) + i] * 100.0);
+        if (std::abs(c) < 32768.0) g.temp_centi_c_[s * static_cast<size_t>(g.gyros_) + i] = static_cast<std::int16_t>(c);
+      }
+    }
+    if (table.has_onboard) {
+      OnboardOutput o{s, {table.onboard_dps[k * 3], table.onboard_dps[k * 3 + 1], table.onboard_dps[k * 3 + 2]}};
+      if (std::any_of(o.rate_dps.begin(), o.rate_dps.end(), [](double v) { return std::isfinite(v); })) g.onboard_.push_back(o);
+    }
+  }
+  return g;
+}
+
+SampleGrid SampleGrid::from_capture(const std::filesystem::path& dir, link::DecodedCapture& info) {
+  // Pass 1: the layout, over the samples decode keeps (scan_samples: one board layout, time
+  // order). The first sample fixes N, the period and the grid origin.
+  int n = 0;
+  std::uint32_t period_us = 0;
+  float lsb = 0.0f;
+  bool one_lsb = true;
+  double t_first = 0.0, t_last = 0.0;
+  size_t kept = 0;
+  const link::DecodedCapture layout = link::scan_samples(dir, [&](const link::ScienceFrame& f, int, double t_s) {
+    if (kept++ == 0) {
+      n = f.n_gyros;
+      period_us = f.period_us;
+      lsb = f.lsb_dps;
+      t_first = t_s;
+    }
+    one_lsb = one_lsb && f.lsb_dps == lsb;
+    t_last = t_s;  // increasing
+  });
+  if (kept == 0) link::throw_no_frames(dir, layout);
+  if (period_us == 0) throw Error(ErrorKind::kBadInput, fmt::format("{}: the science frames give a sample period of 0 us", dir.string()));
+
+  SampleGrid g;
+  g.gyros_ = n;
+  g.axes_ = 3;
+  g.t0_s_ = t_first;
+  g.dt_s_ = period_us * 1e-6;
+  g.has_onboard_ = true;
+  g.lsb_dps_ = static_cast<double>(lsb);
+  const size_t arrived = kept + layout.samples_out_of_order;
+  g.allocate(slot_count(t_first, t_last, g.dt_s_, arrived, static_cast<size_t>(3 * n), dir.string()), one_lsb);
+
+  // Pass 2: the samples, each into its slot; one that rounds onto a slot already taken is dropped.
+  const size_t nn = static_cast<size_t>(n);
+  g.temp_centi_c_.assign(g.slots() * nn, kNoTemperature);
+  long long last = -1;
+  info = link::scan_samples(dir, [&](const link::ScienceFrame& f, int j, double t_s) {
+    const long long slot = std::llround((t_s - g.t0_s_) / g.dt_s_);
+    if (slot <= last || slot >= static_cast<long long>(g.slots())) {
+      ++g.off_grid_;
+      return;
+    }
+    last = slot;
+    const size_t s = static_cast<size_t>(slot);
+    for (size_t a = 0; a < 3; ++a)
+      for (size_t i = 0; i < nn; ++i) {
+        const size_t at = (s * 3 + a) * nn + i;
+        if (one_lsb) g.counts_[at] = f.raw_counts[(static_cast<size_t>(j) * nn + i) * 3 + a];
+        else g.values_dps_[at] = f.rate_dps(j, static_cast<int>(i), static_cast<int>(a));
+      }
+    g.present_[s] = 1;
+    ++g.samples_;
+    std::copy_n(f.temperature_centi_c.begin(), nn, g.temp_centi_c_.begin() + static_cast<std::ptrdiff_t>(s * nn));
+    if (j == f.m_samples - 1)
+      g.onboard_.push_back({s, {static_cast<double>(f.fused_dps[0]), static_cast<double>(f.fused_dps[1]),
+                                static_cast<double>(f.fused_dps[2])}});
+  });
+  g.off_grid_ += info.samples_out_of_order;
+  info.samples_out_of_order = g.off_grid_;
+  return g;
+}
+
+double SampleGrid::raw_dps(size_t slot, int axis, int gyro) const {
+  const size_t at = (slot * static_cast<size_t>(axes_) + static_cast<size_t>(axis)) * static_cast<size_t>(gyros_) + static_cast<size_t>(gyro);
+  return counts_.empty() ? values_dps_[at] : counts_[at] * lsb_dps_;  // as ScienceFrame::rate_dps
+}
+
+void SampleGrid::read(size_t slot, int axis, double* out, bool compensated) const {
+  const size_t n = static_cast<size_t>(gyros_);
+  if (!present_[slot]) {
+    std::fill_n(out, n, kNan);
+    return;
+  }
+  if (!mounting_.empty() || (compensated && !element_c_.empty())) {
+    for (size_t i = 0; i < n; ++i) out[i] = value_dps(slot, axis, static_cast<int>(i), compensated);
+    return;
+  }
+  const size_t at = (slot * static_cast<size_t>(axes_) + static_cast<size_t>(axis)) * n;
+  if (counts_.empty()) {
+    std::copy_n(values_dps_.begin() + static_cast<std::ptrdiff_t>(at), n, out);
+  } else {
+    for (size_t i = 0; i < n; ++i) out[i] = counts_[at + i] * lsb_dps_;
+  }
+}
+
+double SampleGrid::value_dps(size_t slot, int axis, int gyro, bool compensated) const {
+  if (!present_[slot]) return kNan;
+  const double board = mounting_.empty() ? raw_dps(slot, axis, gyro)
+                                         : core::board_axis(mounting_[static_cast<size_t>(gyro)], axis, [&](int c) { return raw_dps(slot, c, gyro); });
+  return compensated && !element_c_.empty() ? board - thermal_bias_dps(slot, axis, gyro) : board;
+}
+
+double SampleGrid::thermal_bias_dps(size_t slot, int axis, int gyro) const {
+  if (element_c_.empty()) return 0.0;
+  const double element = element_c_[slot * static_cast<size_t>(gyros_) + static_cast<size_t>(gyro)];
+  return std::isfinite(element) ? core::thermal_bias_dps(thermal_, axis, gyro, element) : 0.0;
+}
+
+double SampleGrid::temperature_c(size_t slot, int gyro) const {
+  if (temp_centi_c_.empty()) return kNan;
+  const std::int16_t c = temp_centi_c_[slot * static_cast<size_t>(gyros_) + static_cast<size_t>(gyro)];
+  return c == kNoTemperature ? kNan : c / 100.0;  // as ScienceFrame::temperature_c
+}
+
+std::vector<double> SampleGrid::temperatures_c() const {
+  std::vector<double> out(slots() * static_cast<size_t>(gyros_), kNan);
+  for (size_t s = 0; s < slots(); ++s)
+    for (int i = 0; i < gyros_; ++i) out[s * static_cast<size_t>(gyros_) + static_cast<size_t>(i)] = temperature_c(s, i);
+  return out;
+}
+
+void SampleGrid::set_thermal(const core::ThermalModel& model) {
+  thermal_ = model;
+  element_c_.clear();
+  if (model.empty()) return;
+  if (!has_temperature()) throw_bad_input("the model has thermal coefficients, but the data carries no temperatures (temp_c_1..temp_c_N)");
+  if (model.gyro_count() != gyros_ || axes_ != 3)
+    throw_bad_input(fmt::format("the thermal model has {} gyros; the data has {} axes of {}", model.gyro_count(), axes_, gyros_));
+  const size_t n = static_cast<size_t>(gyros_);
+  element_c_.resize(slots() * n);
+  core::ThermalLag lag(model.lag_s, dt_s_);
+  std::vector<double> reading(n);
+  for (size_t s = 0; s < slots(); ++s) {
+    for (size_t i = 0; i < n; ++i) reading[i] = temperature_c(s, static_cast<int>(i));
+    const std::span<const double> e = lag.step(reading);
+    std::copy(e.begin(), e.end(), element_c_.begin() + static_cast<std::ptrdiff_t>(s * n));
+  }
+}
+
+void SampleGrid::set_mounting(std::vector<core::Mounting> mounting) {
+  if (!mounting.empty() && (axes_ != 3 || static_cast<int>(mounting.size()) != gyros_))
+    throw_bad_input(fmt::format("a mounting for {} gyros needs 3 axes of {} gyros; the data has {} axes of {}", mounting.size(),
+                                mounting.size(), axes_, gyros_));
+  mounting_ = std::move(mounting);
+}
+
+std::vector<double> SampleGrid::axis_samples(int axis) const {
+  const size_t n = static_cast<size_t>(gyros_);
+  std::vector<double> out(slots() * n);
+  for (size_t s = 0; s < slots(); ++s) read(s, axis, out.data() + s * n);
+  return out;
+}
+
+double SampleGrid::max_gap_s() const {
+  size_t run = 0, longest = 0;
+  for (const auto p : present_) {
+    run = p ? 0 : run + 1;
+    longest = std::max(longest, run);
+  }
+  return static_cast<double>(longest) * dt_s_;
+}
+
+size_t SampleGrid::memory_bytes() const {
+  return present_.capacity() + counts_.capacity() * sizeof(std::int16_t) + values_dps_.capacity() * sizeof(double) +
+         onboard_.capacity() * sizeof(OnboardOutput) + temp_centi_c_.capacity() * sizeof(std::int16_t) +
+         element_c_.capacity() * sizeof(float);
+}
+
+}  // namespace gyrofuse::pipeline
