@@ -17,6 +17,17 @@ std::string with_sigma(double value, double sigma, const char* format) {
   return fmt::format(fmt::runtime(format), value, sigma);
 }
 
+/// The scale factors' temperature coefficients, one line per gyro.
+void print_scale_thermal(const core::ArrayCalibration& cal) {
+  fmt::print("scale factor against temperature (ppm/degC, 1s), T0 = {:g} degC:\n", cal.reference_c);
+  for (std::size_t i = 0; i < cal.gyro.size(); ++i) {
+    std::string line = fmt::format("{:>4}", i + 1);
+    for (const core::ChipAxisCalibration& c : cal.gyro[i].axis)
+      line += fmt::format(" {:>24}", with_sigma(c.scale_ppm_per_c, c.scale_ppm_per_c_1sigma, "{:+.2f} ({:.2f})"));
+    fmt::print("{}\n", line);
+  }
+}
+
 /// One line per gyro and chip axis: scale-factor error, misalignment, nonlinearity, asymmetry.
 void print_calibration(const core::ArrayCalibration& cal) {
   constexpr const char* kAxis[] = {"x", "y", "z"};
@@ -24,8 +35,8 @@ void print_calibration(const core::ArrayCalibration& cal) {
   if (cal.plateaus > 0) fmt::print("; full scale {:g} deg/s", cal.full_scale_dps);
   fmt::print("\n");
   const auto or_na = [](double v) { return std::isfinite(v) ? fmt::format("{:.1f}", v) : std::string("n/a"); };
-  fmt::print("{:>4} {:>5} {:>6} {:>24} {:>22} {:>22} {:>12} {:>12}\n", "gyro", "chip", "board", "scale error (ppm, 1s)",
-             "tilt A (mrad, 1s)", "tilt B (mrad, 1s)", "nonlin (ppm FS)", "asym (ppm)");
+  fmt::print("{:>4} {:>5} {:>6} {:>24} {:>22} {:>22} {:>15} {:>14} {:>24}\n", "gyro", "chip", "board", "scale error (ppm, 1s)",
+             "tilt A (mrad, 1s)", "tilt B (mrad, 1s)", "nonlin (ppm FS)", "asym (ppm, 1s)", "quadratic (ppm/(deg/s))");
   for (std::size_t i = 0; i < cal.gyro.size(); ++i)
     for (std::size_t a = 0; a < 3; ++a) {
       const core::ChipAxisCalibration& c = cal.gyro[i].axis[a];
@@ -33,11 +44,16 @@ void print_calibration(const core::ArrayCalibration& cal) {
       for (std::size_t s = 0; s < 2; ++s)
         tilt[s] = std::string("to ") + kAxis[c.misalignment_towards[s]] + " " +
                   with_sigma(c.misalignment_mrad[s], c.misalignment_1sigma_mrad[s], "{:+.3f} ({:.3f})");
-      fmt::print("{:>4} {:>5} {:>6} {:>24} {:>22} {:>22} {:>12} {:>12}\n", i + 1, kAxis[a],
+      fmt::print("{:>4} {:>5} {:>6} {:>24} {:>22} {:>22} {:>15} {:>14} {:>24}\n", i + 1, kAxis[a],
                  std::string(c.sign < 0 ? "-" : "+") + kAxis[c.board_axis],
                  with_sigma(c.scale_factor_error_ppm, c.scale_factor_error_1sigma_ppm, "{:+.1f} ({:.1f})"), tilt[0], tilt[1],
-                 or_na(c.nonlinearity_ppm_fs), or_na(c.asymmetry_ppm));
+                 or_na(c.nonlinearity_ppm_fs),
+                 std::isfinite(c.asymmetry_ppm) ? with_sigma(c.asymmetry_ppm, c.asymmetry_1sigma_ppm, "{:+.0f} ({:.0f})") : std::string("n/a"),
+                 std::isfinite(c.scale_quadratic_ppm_per_dps)
+                     ? with_sigma(c.scale_quadratic_ppm_per_dps, c.scale_quadratic_1sigma_ppm_per_dps, "{:+.3f} ({:.3f})")
+                     : std::string("n/a"));
     }
+  if (cal.scale_thermal_fitted) print_scale_thermal(cal);
   for (const std::string& w : cal.warnings) fmt::print("warning: {}\n", w);
 }
 
@@ -64,6 +80,10 @@ void add_calibrate_command(CLI::App& app, Runner& run) {
   c->add_option("--axis", o->axis, "With --table: the board axis the table turns about, x, y or z")
       ->check(CLI::IsMember({"x", "y", "z"}))
       ->capture_default_str();
+  CLI::Option* relative = c->add_flag("--relative", o->request.relative,
+                                      "No reference at all: fit each gyro against the others over INPUT's motion (about every axis); "
+                                      "the array's common-mode scale is not observable and stays the nominal mounting's");
+  relative->excludes(truth)->excludes(turns)->excludes(table);
   truth->excludes(turns);
   table->excludes(truth)->excludes(turns);
   c->add_option("--out", o->out, "model.json to write")->required();
@@ -73,15 +93,16 @@ void add_calibrate_command(CLI::App& app, Runner& run) {
   c->add_option("--full-scale-dps", o->request.options.full_scale_dps, "Full scale for the nonlinearity, deg/s (default: the largest table rate)")
       ->check(CLI::PositiveNumber);
   add_csv_options(*c, o->request.csv);
-  c->callback([o, &run, truth, turns, table] {
-    if (truth->count() + turns->count() + table->count() != 1)
+  c->callback([o, &run, truth, turns, table, relative] {
+    if (truth->count() + turns->count() + table->count() + relative->count() != 1)
       throw CLI::ValidationError("--truth",
-                                 "give --truth (a rate-table run and its reference), --table with --axis (a one-axis table profile) or "
-                                 "--turn-angle-deg (hand turns)");
+                                 "give --truth (a rate-table run and its reference), --table with --axis (a one-axis table profile), "
+                                 "--turn-angle-deg (hand turns) or --relative (motion, no reference)");
     o->request.table_axis = o->axis == "x" ? 0 : o->axis == "y" ? 1 : 2;
     run = [o] {
       const pipeline::CalibrateResult r = pipeline::calibrate_input(o->request);
-      const std::string against = o->request.turn_angle_deg         ? fmt::format("turns of {:g} deg", *o->request.turn_angle_deg)
+      const std::string against = o->request.relative                ? std::string("the rest of the array")
+                                  : o->request.turn_angle_deg         ? fmt::format("turns of {:g} deg", *o->request.turn_angle_deg)
                                   : !o->request.table_profile.empty() ? o->request.table_profile.string() + " about " + o->axis
                                                                       : o->request.truth.string();
       formats::write_calibrated_model(o->out, r.model, r.calibration,

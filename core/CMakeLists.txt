@@ -17,4 +17,6 @@ gyrofuse_library(core
     src/ground_fusion.cpp
     src/thermal.cpp
     src/calibration.cpp
+    src/calibration_turns.cpp
+    src/calibration_relative.cpp
   PUBLIC gyrofuse::base Eigen3::Eigen)

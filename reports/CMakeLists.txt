@@ -28,6 +28,7 @@ gyrofuse_library(reports
     src/allan_report.cpp
     src/live.cpp
     src/thermal_report.cpp
+    src/calibration_report.cpp
   PUBLIC gyrofuse::core gyrofuse::verdict gyrofuse::link gyrofuse::formats gyrofuse::pipeline
   PRIVATE gyrofuse::emulator gyrofuse::render nlohmann_json::nlohmann_json fmt::fmt OpenSSL::Crypto tomlplusplus::tomlplusplus
           Threads::Threads)

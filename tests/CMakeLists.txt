@@ -34,7 +34,9 @@ add_executable(gyrofuse_tests
   test_kalibr.cpp
   test_thermal.cpp
   test_sim_spec.cpp
-  test_calibration.cpp)
+  test_calibration.cpp
+  test_calibration_terms.cpp
+  test_calibration_report.cpp)
 find_package(PNG REQUIRED)
 find_package(nlohmann_json 3.10 REQUIRED)
 find_package(fmt REQUIRED)

@@ -18,55 +18,16 @@
 #include "gyrofuse/core/simulator.hpp"
 #include "gyrofuse/formats/csv.hpp"
 #include "gyrofuse/formats/model_json.hpp"
+#include "calibration_runs.hpp"
 #include "process.hpp"
 
 using namespace gyrofuse;
+using test::TableRun;
+using test::simulate_table;
+using test::calibrate;
+using test::true_scale_error_ppm;
+using test::true_misalignment_mrad;
 
-namespace {
-
-struct TableRun {
-  core::SimulationSpec spec;
-  std::vector<double> samples, reference;
-  std::vector<Eigen::Matrix3d> truth;
-  std::vector<core::Mounting> nominal;
-};
-
-TableRun simulate_table(std::uint64_t seed, unsigned axes_mask = 7) {
-  TableRun run;
-  run.spec = formats::read_simulation_spec(std::string(GYROFUSE_SOURCE_DIR) + "/assets/presets/two-sided-array.json");
-  run.spec.seed = seed;
-  run.spec.motion = core::rate_step_programme(axes_mask);
-  run.spec.duration_s = core::programme_duration(run.spec.motion);
-  core::ArraySimulator sim(run.spec);
-  const int n = sim.gyro_count();
-  std::vector<double> row(static_cast<std::size_t>(3 * n));
-  double t = 0.0;
-  std::array<double, 3> truth{};
-  while (sim.next(t, truth, row)) {
-    run.samples.insert(run.samples.end(), row.begin(), row.end());
-    run.reference.insert(run.reference.end(), truth.begin(), truth.end());
-  }
-  for (int i = 0; i < n; ++i) {
-    run.truth.push_back(sim.transfer_matrix(i));
-    run.nominal.push_back(run.spec.gyros[static_cast<std::size_t>(i)].mounting);
-  }
-  return run;
-}
-
-core::ArrayCalibration calibrate(const TableRun& run) {
-  return core::calibrate_rate_table(run.samples, static_cast<int>(run.truth.size()), 1.0 / run.spec.rate_hz, run.reference,
-                                    run.nominal);
-}
-
-/// The true figures of chip axis a of gyro i, as calibrate defines them.
-double true_scale_error_ppm(const TableRun& run, std::size_t i, const core::ChipAxisCalibration& c, int a) {
-  return (c.sign * run.truth[i](a, c.board_axis) - 1.0) * 1e6;
-}
-double true_misalignment_mrad(const TableRun& run, std::size_t i, const core::ChipAxisCalibration& c, int a, std::size_t s) {
-  return run.truth[i](a, c.misalignment_towards[s]) / run.truth[i](a, c.board_axis) * 1e3;
-}
-
-}  // namespace
 
 // GIVEN a two-sided board on a rate table about all three axes
 // WHEN each gyro's transfer matrix is fitted against the table's rate

@@ -388,3 +388,28 @@ TEST(Csv, ARefusedFileLeavesNoDescriptorOpen) {
   for (int k = 0; k < 200; ++k) EXPECT_FALSE(error_of(bad).empty());
   EXPECT_EQ(open_descriptors(), before);
 }
+
+// GIVEN a day's worth of 100 Hz stamps with 0.4 ms of jitter (as a host-stamped USB stream has)
+// and a gap WHEN the sample period is taken THEN it is the true period to 1e-8, where the median
+// interval is off by about sigma / sqrt(n), and the grid places every row on its own slot; stamps
+// without jitter keep their median exactly.
+TEST(SamplePeriod, JitteredStampsGiveTheTruePeriodAndAGridWithoutCollisions) {
+  std::mt19937_64 rng(5);
+  std::normal_distribution<double> jitter(0.0, 4e-4);
+  GyroTable t;
+  t.gyros = 1;
+  for (std::size_t k = 0; k < 2'000'000; ++k) {
+    if (k == 1000) k += 500;  // a 5 s gap
+    t.t_s.push_back(static_cast<double>(k) * 0.01 + jitter(rng));
+    t.rate_dps.push_back(0.0);
+  }
+  const double median = median_period_s(t.t_s), period = t.period_s();
+  EXPECT_GT(std::abs(median - 0.01), 1e-8);  // the median alone misses by more
+  EXPECT_NEAR(period, 0.01, 1e-10);
+  const GyroTable::Grid grid = t.grid(period);
+  for (std::size_t r = 1; r < t.samples(); ++r) ASSERT_LT(grid.slot_of(r - 1), grid.slot_of(r)) << r;
+  EXPECT_EQ(grid.slots, 2'000'000u);  // the last stamp's slot + 1, the gap's 500 slots empty
+  std::vector<double> exact;
+  for (std::size_t k = 0; k < 1000; ++k) exact.push_back(static_cast<double>(k) * 0.016);
+  EXPECT_EQ(sample_period_s(exact), median_period_s(exact));
+}

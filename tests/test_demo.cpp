@@ -121,5 +121,10 @@ TEST(Demo, EmulatesCapturesAndReportsTheBoard) {
     EXPECT_EQ(png.width, 1600) << (*it)[1].str();
     EXPECT_EQ(png.height, 900) << (*it)[1].str();
   }
-  EXPECT_EQ(figures, 7);  // time series, Allan, residual, link health, comparison, frontier, histogram
+  // time series, Allan, residual, link health, comparison, frontier, histogram, and the rate transfer
+  // about x: the demo's truth rests and turns the table about x, so the report calibrates x.
+  EXPECT_EQ(figures, 8);
+  EXPECT_TRUE(s["calibration"]["fitted"].get<bool>()) << s["calibration"].dump();
+  EXPECT_EQ(s["calibration"]["board_axes_turned"], (json{{"x", true}, {"y", false}, {"z", false}}));
+  EXPECT_NE(html.find("src=\"calibration_residual_x.png\""), std::string::npos);
 }

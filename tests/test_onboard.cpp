@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 #include <unistd.h>
 
+#include <Eigen/LU>
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
@@ -87,6 +88,29 @@ TEST(Onboard, ATwoSidedBoardAnnouncesItsMountingAndIsRerunToTheBit) {
   EXPECT_EQ(s["model"]["mounting"], json({"+x+y+z", "+x+y+z", "+x+y+z", "+x+y+z", "-y-x-z", "-y-x-z", "-y-x-z", "-y-x-z"}));
   EXPECT_NE(s["model"]["axes"]["x"]["sigma_dps"], s["model"]["axes"]["y"]["sigma_dps"]);
   for (const auto& c : s["mounting_checks"]) EXPECT_FALSE(c["disagrees"].get<bool>()) << c.dump();
+}
+
+// GIVEN the two-sided board and a calibrated model of it (each mounting a general matrix, the
+// inverse of the chip's true transfer matrix, as calibrate writes it) WHEN its capture is
+// reported with that model THEN every method fuses in the calibrated frame, while the on-board
+// rerun keeps the frame and model the board announces and still matches to the bit.
+TEST(Onboard, ACalibratedModelDoesNotBreakTheToTheBitRerun) {
+  emulator::EmulatorOptions board = test::preset_board("two-sided-array", 60);
+  board.spec.rate_hz = 50.0;
+  board.lsb_dps = 0.061;
+  const fs::path capture = scratch("calibrated"), out = scratch("calibrated_report"), model = scratch("calibrated_model.json");
+  test::write_emulated_capture(capture, board);
+  core::ArraySimulator sim(board.spec);
+  core::BoardModel calibrated = sim.true_model();
+  calibrated.mounting.clear();
+  for (int i = 0; i < sim.gyro_count(); ++i) calibrated.mounting.push_back(sim.transfer_matrix(i).partialPivLu().solve(Eigen::Matrix3d::Identity()));
+  formats::write_model(model, calibrated, "calibrated");
+  const int code = test::wait_exit(test::spawn({"report", capture.string(), "--model", model.string(), "--out", out.string()}, scratch("calibrated.log")));
+  ASSERT_EQ(code, 0);
+  const json s = json::parse(std::ifstream(out / "summary.json"));
+  EXPECT_EQ(s["model"]["mounting"][0], "matrix");
+  EXPECT_EQ(s["onboard_vs_reference"]["samples"].get<int>(), 180);
+  EXPECT_EQ(s["onboard_vs_reference"]["max"]["value"].get<double>(), 0.0);
 }
 
 // GIVEN a board through a temperature ramp whose firmware subtracts the chips' thermal model

@@ -212,3 +212,30 @@ TEST_F(Render, ThermalBiasPlacesThePointsTheFitAndItsBand) {
   EXPECT_GT(band[2], band[0]);
   EXPECT_GT(img.darkest_near(geometry.column_of(5.0), geometry.row_of(0.9), 1), 600);  // far above: empty
 }
+
+// GIVEN two gyros' plateau residuals against input rate WHEN drawn THEN each point sits at its
+// rate and residual in its gyro's colour, and far from both curves the plot is empty.
+TEST_F(Render, CalibrationResidualsPlaceEachGyrosPlateaus) {
+  render::CalibrationResidualGyro a, b;
+  a.rate_dps = {-300.0, -100.0, 100.0, 300.0};
+  a.residual_dps = {0.02, 0.0, 0.0, 0.02};
+  b.rate_dps = a.rate_dps;
+  b.residual_dps = {-0.03, -0.01, 0.01, 0.03};
+  Figure f = render::calibration_residual_figure({a, b}, "x");
+  f.x_range = std::make_pair(-320.0, 320.0);
+  f.y_range = std::make_pair(-0.05, 0.05);
+  const auto geometry = renderer().render(f, out("calibration_residual.png"));
+  const auto img = test::read_png(out("calibration_residual.png"));
+  const render::Rgb colours[] = {render::palette::kBlue, render::palette::kOrange};
+  const render::CalibrationResidualGyro* gyros[] = {&a, &b};
+  for (std::size_t g = 0; g < 2; ++g)
+    for (std::size_t k = 0; k < a.rate_dps.size(); ++k) {
+      const auto* p = img.at(static_cast<int>(std::lround(geometry.column_of(gyros[g]->rate_dps[k]))),
+                             static_cast<int>(std::lround(geometry.row_of(gyros[g]->residual_dps[k]))));
+      EXPECT_EQ(p[0], colours[g].r) << g << " " << k;
+      EXPECT_EQ(p[1], colours[g].g) << g << " " << k;
+      EXPECT_EQ(p[2], colours[g].b) << g << " " << k;
+    }
+  EXPECT_GT(img.darkest_near(geometry.column_of(0.0), geometry.row_of(0.045), 1), 600);  // top middle: empty
+  EXPECT_EQ(f.x_label, "input rate x (deg/s)");
+}

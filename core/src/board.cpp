@@ -69,6 +69,17 @@ std::string validate(const BoardModel& b) {
   return {};
 }
 
+std::optional<Mounting> nearest_signed_permutation(const Eigen::Matrix3d& transfer) {
+  Mounting m = Mounting::Zero();
+  for (int r = 0; r < 3; ++r) {
+    Eigen::Index c = 0;
+    transfer.row(r).cwiseAbs().maxCoeff(&c);
+    m(c, r) = transfer(r, c) < 0.0 ? -1.0 : 1.0;
+  }
+  if (!is_signed_permutation(m)) return std::nullopt;
+  return m;
+}
+
 bool is_signed_permutation(const Mounting& m) {
   for (int r = 0; r < 3; ++r) {
     int nonzero_row = 0, nonzero_col = 0;

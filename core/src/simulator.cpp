@@ -122,6 +122,12 @@ Eigen::Matrix3d chip_from_board(const GyroNoiseSpec& g) {
 double chip_rate(const Eigen::Matrix3d& a, size_t c, const Eigen::Vector3d& board_dps) {
   return board_axis(a, static_cast<int>(c), [&board_dps](int b) { return board_dps[b]; });
 }
+/// The chip axis's nonlinearity and asymmetry on its linear rate r (GyroNoiseSpec).
+double nonlinear_rate(const GyroNoiseSpec& g, size_t c, double r) {
+  const double q = g.scale_quadratic_ppm_per_dps[c], a = g.scale_asymmetry_ppm[c];
+  if (q == 0.0 && a == 0.0) return r;
+  return r * (1.0 + 1e-6 * (q * r + (r > 0.0 ? 0.5 : r < 0.0 ? -0.5 : 0.0) * a));
+}
 }  // namespace
 
 double segment_duration(const MotionSegment& s) {
@@ -239,6 +245,9 @@ std::string validate_gyro(const GyroNoiseSpec& g, std::size_t i) {
     if (!(std::isfinite(g.scale_factor_ppm[c]) && std::abs(g.scale_factor_ppm[c]) <= 1e5) ||
         !(std::isfinite(g.misalignment_deg[c]) && std::abs(g.misalignment_deg[c]) <= 10.0))
       return at + ": scale_factor_ppm must be within +-1e5 and misalignment_deg within +-10";
+    if (!(std::isfinite(g.scale_quadratic_ppm_per_dps[c]) && std::abs(g.scale_quadratic_ppm_per_dps[c]) <= 100.0) ||
+        !(std::isfinite(g.scale_asymmetry_ppm[c]) && std::abs(g.scale_asymmetry_ppm[c]) <= 1e5))
+      return at + ": scale_quadratic_ppm_per_dps must be within +-100 and scale_asymmetry_ppm within +-1e5";
   }
   if (!is_signed_permutation(g.mounting)) return at + ".mounting must be a signed permutation (misalignment_deg gives small rotations)";
   return {};
@@ -442,7 +451,7 @@ bool ArraySimulator::next(double& t_s, std::array<double, 3>& truth_dps, std::sp
       double& rw = rw_state_[static_cast<size_t>(a) * n + i];
       double bias = g.bias_dps[c] + s * rw;
       for (size_t j = 0; j < comps; ++j) bias += s * gm[j * n + i];
-      double rate = chip_rate(chip_from_board_[i], c, truth);
+      double rate = nonlinear_rate(g, c, chip_rate(chip_from_board_[i], c, truth));
       if (thermal) {
         const GyroThermalSpec& th = g.thermal;
         const double x = element_c_[i] - spec_.thermal_reference_c;

@@ -29,6 +29,11 @@ std::string validate(const ThermalModel& m, int gyros) {
     err << "thermal.lag_s must list " << gyros << " gyros, got " << m.gyro_count();
   else if (std::any_of(m.lag_s.begin(), m.lag_s.end(), [](double v) { return !(std::isfinite(v) && v >= 0.0 && v <= 1e6); }))
     err << "thermal.lag_s must be in [0, 1e6] s";
+  for (size_t a = 0; a < 3 && err.tellp() == 0 && m.has_scale(); ++a)
+    if (static_cast<int>(m.scale_ppm_per_c[a].size()) != gyros)
+      err << "thermal scale_ppm_per_c of axis " << "xyz"[a] << " must list " << gyros << " gyros, got " << m.scale_ppm_per_c[a].size();
+    else if (std::any_of(m.scale_ppm_per_c[a].begin(), m.scale_ppm_per_c[a].end(), [](double v) { return !(std::isfinite(v) && std::abs(v) <= 1e4); }))
+      err << "thermal scale_ppm_per_c of axis " << "xyz"[a] << " must be finite and within +-1e4";
   for (size_t a = 0; a < 3 && err.tellp() == 0; ++a) {
     if (static_cast<int>(m.coeff[a].size()) != gyros) {
       err << "thermal coefficients of axis " << "xyz"[a] << " must list " << gyros << " gyros, got " << m.coeff[a].size();
@@ -53,6 +58,13 @@ ThermalModel transformed(const ThermalModel& model, std::span<const Eigen::Matri
         for (size_t b = 0; b < 3; ++b) c += frame[i](static_cast<Eigen::Index>(a), static_cast<Eigen::Index>(b)) * model.coeff[b][i][k];
         out.coeff[a][i][k] = c;
       }
+  if (model.has_scale())
+    for (size_t i = 0; i < frame.size(); ++i)
+      for (size_t a = 0; a < 3; ++a) {
+        Eigen::Index nominal = 0;
+        frame[i].row(static_cast<Eigen::Index>(a)).cwiseAbs().maxCoeff(&nominal);
+        out.scale_ppm_per_c[a][i] = model.scale_ppm_per_c[static_cast<size_t>(nominal)][i];
+      }
   return out;
 }
 
@@ -60,6 +72,13 @@ double thermal_bias_dps(const ThermalModel& m, int axis, int gyro, double elemen
   const auto& c = m.coeff[static_cast<size_t>(axis)][static_cast<size_t>(gyro)];
   const double x = element_temp_c - m.reference_c;
   return x * (c[0] + x * (c[1] + x * c[2]));  // Horner
+}
+
+double compensated_dps(const ThermalModel& m, int axis, int gyro, double element_temp_c, double reading_dps) {
+  const double bias_free = reading_dps - thermal_bias_dps(m, axis, gyro, element_temp_c);
+  if (!m.has_scale()) return bias_free;
+  const double s = m.scale_ppm_per_c[static_cast<size_t>(axis)][static_cast<size_t>(gyro)];
+  return bias_free / (1.0 + s * 1e-6 * (element_temp_c - m.reference_c));
 }
 
 ThermalLag::ThermalLag(std::span<const double> lag_s, double dt_s)
@@ -86,7 +105,7 @@ void ThermalCompensator::apply(std::span<double> row, std::span<const double> te
     if (!std::isfinite(element[i])) continue;
     const double t = static_cast<float>(element[i]);
     for (size_t a = 0; a < static_cast<size_t>(axes); ++a)
-      row[a * n + i] -= thermal_bias_dps(model_, static_cast<int>(a), static_cast<int>(i), t);
+      row[a * n + i] = compensated_dps(model_, static_cast<int>(a), static_cast<int>(i), t, row[a * n + i]);
   }
 }
 

@@ -268,4 +268,17 @@ Figure compensation_figure(const std::vector<double>& t_s, const std::vector<dou
   return f;
 }
 
+Figure calibration_residual_figure(const std::vector<CalibrationResidualGyro>& gyros, const std::string& axis_name) {
+  Figure f;
+  f.title = fmt::format("Rate transfer, board axis {}: each gyro's plateau mean less its fitted line", axis_name);
+  f.x_label = fmt::format("input rate {} (deg/s)", axis_name);
+  f.y_label = "plateau residual (deg/s)";
+  for (size_t i = 0; i < gyros.size(); ++i) {
+    const Rgb c = kGyroColours[i % std::size(kGyroColours)];
+    f.lines.push_back({fmt::format("gyro {}", i + 1), gyros[i].rate_dps, gyros[i].residual_dps, c, 2.0f, 255});
+    f.markers.push_back({"", gyros[i].rate_dps, gyros[i].residual_dps, c, 6.0f});
+  }
+  return f;
+}
+
 }  // namespace gyrofuse::render

@@ -280,6 +280,7 @@ ReportData analyse(const ReportRequest& rq) {
   d.theory = theory_of(d);
   add_traces(d, g);
   d.thermal = detail::thermal_section(rq, d.model);
+  d.calibration = detail::calibration_section(rq, d.model, d.references);
   // Copied after the fusion, when the grid's series are gone: a day's link timeline is MBs.
   d.link = rq.link;
   d.board = rq.board;

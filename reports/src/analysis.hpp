@@ -100,6 +100,12 @@ void prepare_thermal(ReportRequest& rq);
 /// The thermal section of a request that prepare_thermal fitted; nullopt otherwise.
 [[nodiscard]] std::optional<ThermalSection> thermal_section(const ReportRequest& rq, const core::BoardModel& model);
 
+/// The rate-transfer fit to the truth when it rests and moves (the gyros' chip outputs, read back
+/// through the model's mounting), else the model's own calibration; nullopt with neither
+/// (calibration_report.cpp).
+[[nodiscard]] std::optional<CalibrationSection> calibration_section(const ReportRequest& rq, const core::BoardModel& model,
+                                                                    std::span<const ErrorReference> refs);
+
 
 
 }  // namespace gyrofuse::reports::detail

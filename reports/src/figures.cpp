@@ -229,6 +229,33 @@ void thermal_figures(const ThermalSection& t, render::Renderer& renderer, const 
                                         "lifts the long-tau end; after, it should fall to the noise of a constant-temperature array."});
 }
 
+/// Per board axis, each gyro's plateau residuals on the chip axis that nominally reads it.
+void calibration_figures(const core::ArrayCalibration& fit, render::Renderer& renderer, const fs::path& dir, std::vector<Figure>& out) {
+  for (int b = 0; b < 3; ++b) {
+    std::vector<render::CalibrationResidualGyro> gyros(fit.gyro.size());
+    bool any = false;
+    for (std::size_t i = 0; i < fit.gyro.size(); ++i)
+      for (const core::ChipAxisCalibration& c : fit.gyro[i].axis) {
+        if (c.board_axis != b) continue;
+        std::vector<core::PlateauResidual> points = c.plateau_residuals;
+        std::sort(points.begin(), points.end(), [](const auto& p, const auto& q) { return p.rate_dps < q.rate_dps; });
+        for (const core::PlateauResidual& p : points) {
+          gyros[i].rate_dps.push_back(p.rate_dps);
+          gyros[i].residual_dps.push_back(p.residual_dps);
+        }
+        any = any || !points.empty();
+      }
+    if (!any) continue;
+    const std::string axis(1, "xyz"[b]);
+    const std::string file = "calibration_residual_" + axis + ".png";
+    renderer.render(render::calibration_residual_figure(gyros, axis), dir / (file + ".partial"));
+    out.push_back({file, fmt::format("Rate transfer about board axis {}: each gyro's plateau mean output, bias removed, less its fitted "
+                                     "line, against the plateau's rate. A curve is the scale-factor nonlinearity, a V the asymmetry; "
+                                     "the scatter of a flat line is the plateau means' noise.",
+                                     axis)});
+  }
+}
+
 }  // namespace
 
 std::vector<Figure> render_figures(const ReportData& d, const fs::path& dir, int scale) {
@@ -244,6 +271,7 @@ std::vector<Figure> render_figures(const ReportData& d, const fs::path& dir, int
   if (!d.frontier.kf_sequential.empty()) figures.push_back(frontier(d, renderer, dir));
   figures.push_back(histogram(d, renderer, dir));
   if (d.thermal) thermal_figures(*d.thermal, renderer, dir, figures);
+  if (d.calibration && d.calibration->has_fit()) calibration_figures(d.calibration->fit, renderer, dir, figures);
   return figures;
 }
 

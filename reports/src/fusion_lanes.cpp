@@ -25,7 +25,8 @@ using ChunkConsumer = std::function<void(std::size_t first, std::size_t count, c
 /// axes. Returns the time spent inside the fuser, in ns, so reading the grid and the statistics
 /// do not count as the method's cost.
 template <typename S>
-double fuse_grid(const core::BoardFactory& factory, const pipeline::SampleGrid& g, const ChunkConsumer& consume, bool compensated = true) {
+double fuse_grid(const core::BoardFactory& factory, const pipeline::SampleGrid& g, const ChunkConsumer& consume,
+                 const pipeline::SampleGrid::Reading* how = nullptr) {
   constexpr std::size_t kChunk = 4096;
   const std::size_t axes = static_cast<std::size_t>(g.axes()), n = static_cast<std::size_t>(g.gyros());
   core::BoardFuser<S> fuser(factory.axes().first(axes));
@@ -38,7 +39,8 @@ double fuse_grid(const core::BoardFactory& factory, const pipeline::SampleGrid& 
     const std::size_t count = std::min(kChunk, g.slots() - first);
     for (std::size_t k = 0; k < count; ++k)
       for (std::size_t a = 0; a < axes; ++a) {
-        g.read(first + k, static_cast<int>(a), readings.data(), compensated);
+        if (how) g.read_in(*how, first + k, static_cast<int>(a), readings.data());
+        else g.read(first + k, static_cast<int>(a), readings.data());
         for (std::size_t i = 0; i < n; ++i) y[(k * axes + a) * n + i] = static_cast<S>(readings[i]);
       }
     const auto start = std::chrono::steady_clock::now();
@@ -196,35 +198,38 @@ ChunkConsumer residual_collector(const pipeline::SampleGrid& g, std::vector<doub
 }  // namespace
 
 std::optional<OnboardComparison> compare_onboard(const FusionContext& ctx, const std::optional<BoardInfo>& board) {
-  // The method the board announces (kf-sequential when it says nothing), rerun in the board's
-  // arithmetic, at the instants the board reported its fused rate (each frame's last sample).
+  // The method and model the board announces (kf-sequential with the report's model when it
+  // says nothing), rerun in the board's arithmetic and in the frame it fuses in, whatever
+  // mounting the report's model gives (a calibrated one, say), at the instants the board
+  // reported its fused rate (each frame's last sample).
   const pipeline::SampleGrid& g = ctx.grid;
   if (!g.has_onboard() || g.onboard().empty()) return std::nullopt;
   const bool f32 = !board || board->float32;
   const core::FuserOptions fusion = board ? board->fusion : core::FuserOptions{};
+  const core::BoardModel& model = board ? board->model : ctx.model;
   OnboardComparison out;
   out.reference = fmt::format("{}{}, {}", core::method_name(fusion.method), fusion.steady_state ? " steady" : "",
                               f32 ? "float32 as the board" : "double");
   ctx.progress("fuse", out.reference + ": the board's fusion again, against its output");
   std::unique_ptr<core::BoardFactory> factory;
   try {
-    factory = std::make_unique<core::BoardFactory>(ctx.model, fusion, g.axes());
+    factory = std::make_unique<core::BoardFactory>(model, fusion, g.axes());
   } catch (const Error& e) {
     out.note = fmt::format("cannot rerun the board's fusion: {}", e.what());
     return out;
   }
-  // The board's own compensation, or none: the report's fit is not what the firmware ran.
-  const core::ThermalModel board_thermal = board ? board->thermal : core::ThermalModel{};
-  if (!board_thermal.empty() && !(board_thermal == g.thermal())) {
-    out.note = "the board compensates temperature with other coefficients than the report's model; not rerun";
+  // The board's own compensation, or none: the report's fit is not what the firmware ran. Its
+  // element temperatures are the grid's, so its lags must be the report model's.
+  if (!model.thermal.empty() && !(g.thermal().lag_s == model.thermal.lag_s && g.has_temperature())) {
+    out.note = "the board compensates temperature with other lags than the report's model, or the report does not compensate; not rerun";
     return out;
   }
-  const bool compensated = !board_thermal.empty();
+  const pipeline::SampleGrid::Reading as_board{model.mounting, model.thermal.empty() ? nullptr : &model.thermal};
   std::vector<double> residuals;
   std::size_t next = 0;
   const ChunkConsumer collect = residual_collector(g, residuals, out, next);
-  if (f32) (void)fuse_grid<float>(*factory, g, collect, compensated);
-  else (void)fuse_grid<double>(*factory, g, collect, compensated);
+  if (f32) (void)fuse_grid<float>(*factory, g, collect, &as_board);
+  else (void)fuse_grid<double>(*factory, g, collect, &as_board);
   if (residuals.empty()) return std::nullopt;
   double ss = 0.0;
   for (double r : residuals) ss += r * r;

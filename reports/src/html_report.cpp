@@ -217,6 +217,59 @@ std::string thermal(const ReportData& d) {
   return html;
 }
 
+namespace {
+
+/// A figure with its 1 sigma, or "not determined".
+std::string with_sigma(double value, double sigma, int digits) {
+  if (!std::isfinite(value)) return "not determined";
+  return fmt::format("{:.{}f} &plusmn; {:.{}f}", value, digits, sigma, digits);
+}
+
+std::string calibration_row(std::size_t gyro, std::size_t chip_axis, const core::ChipAxisCalibration& c) {
+  constexpr const char* kAxis[] = {"x", "y", "z"};
+  std::string tilt;
+  for (std::size_t s = 0; s < 2; ++s)
+    tilt += fmt::format("<td>{}: {}</td>", kAxis[c.misalignment_towards[s]],
+                        with_sigma(c.misalignment_mrad[s], c.misalignment_1sigma_mrad[s], 3));
+  if (!c.determined) tilt = "<td colspan=\"2\">not determined</td>";
+  const auto or_dash = [](double v) { return std::isfinite(v) ? fmt::format("{:.0f}", v) : std::string("&ndash;"); };
+  return fmt::format("<tr><td>{}</td><td>{}</td><td>{}{}</td><td>{}</td>{}<td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>\n",
+                     gyro + 1, kAxis[chip_axis], c.sign < 0 ? "-" : "+", kAxis[c.board_axis],
+                     c.determined ? with_sigma(c.scale_factor_error_ppm, c.scale_factor_error_1sigma_ppm, 0) : "not determined", tilt,
+                     or_dash(c.nonlinearity_ppm_fs),
+                     std::isfinite(c.asymmetry_ppm) ? with_sigma(c.asymmetry_ppm, c.asymmetry_1sigma_ppm, 0) : "&ndash;",
+                     std::isfinite(c.scale_ppm_per_c) ? with_sigma(c.scale_ppm_per_c, c.scale_ppm_per_c_1sigma, 1) : "&ndash;",
+                     with_sigma(c.bias_dps, c.bias_1sigma_dps, 4));
+}
+
+/// Each chip axis's rate transfer: scale-factor error, misalignment, nonlinearity, asymmetry and
+/// bias with their 1 sigma (docs/calibration.md).
+std::string calibration(const ReportData& d) {
+  if (!d.calibration) return "";
+  const CalibrationSection& c = *d.calibration;
+  std::string html = "<h2>Calibration</h2>\n";
+  if (!c.note.empty()) html += "<p>" + html_escape(c.note) + ".</p>\n";
+  if (!c.has_fit()) return html;
+  html += fmt::format("<p>The gyros' rate transfer from {} (docs/calibration.md): {} rests, {} moving segments, {} plateaus; "
+                      "full scale {:g} deg/s.</p>\n<table><tr><th>gyro</th><th>chip axis</th><th>board axis</th>"
+                      "<th>scale-factor error (ppm)</th><th colspan=\"2\">misalignment towards (mrad)</th>"
+                      "<th>nonlinearity (ppm FS)</th><th>asymmetry (ppm)</th><th>scale against temperature (ppm/degC)</th>"
+                      "<th>bias (deg/s)</th></tr>\n",
+                      html_escape(c.source), c.fit.rests, c.fit.moving_segments, c.fit.plateaus, c.fit.full_scale_dps);
+  for (std::size_t i = 0; i < c.fit.gyro.size(); ++i)
+    for (std::size_t a = 0; a < 3; ++a) html += calibration_row(i, a, c.fit.gyro[i].axis[a]);
+  html += "</table>\n";
+  if (std::isfinite(c.disagreement_nominal_dps))
+    html += fmt::format("<p>The gyros' disagreement in motion (each gyro less the mean of the others, RMS over the board axes): "
+                        "{} deg/s through the nominal mounting, {} deg/s through the model's; at rest, where only their noise "
+                        "disagrees, {} deg/s.</p>\n",
+                        num(c.disagreement_nominal_dps, 3), num(c.disagreement_calibrated_dps, 3), num(c.disagreement_at_rest_dps, 3));
+  for (const std::string& w : c.fit.warnings) html += "<p class=\"warning\"><b>Warning:</b> " + html_escape(w) + "</p>\n";
+  return html;
+}
+
+}  // namespace
+
 std::string report_html(const ReportData& d, std::span<const Figure> figures) {
   std::string html = "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>gyrofuse report: " +
                      html_escape(d.input.path) + "</title>\n" + kStyle + "</head><body>\n";
@@ -224,6 +277,7 @@ std::string report_html(const ReportData& d, std::span<const Figure> figures) {
   for (std::size_t a = 0; a < d.table2.size(); ++a) html += table2(d, a);
   html += onboard(d);
   html += thermal(d);
+  html += calibration(d);
   if (kalibr_set(d))
     html += fmt::format("<p>Noise models for Kalibr (continuous-time densities in SI units, conversions in each file): "
                         "<a href=\"imu.yaml\">imu.yaml</a> for the BLUE as one virtual IMU, imu_gyro1.yaml to imu_gyro{}.yaml "

@@ -3,6 +3,7 @@
 
 #include <cmath>
 
+#include "gyrofuse/formats/calibration_json.hpp"
 #include "gyrofuse/reports/metrics.hpp"
 #include "gyrofuse/reports/report.hpp"
 
@@ -245,6 +246,19 @@ json thermal_json(const ThermalSection& t) {
           {"warnings", t.fit.warnings}};
 }
 
+/// The calibration section: calibrate's own `calibration` key (docs/model-json.md), with where it
+/// came from and why the capture's truth was not fitted.
+json calibration_summary_json(const CalibrationSection& c) {
+  json out = c.has_fit() ? formats::calibration_json(c.fit) : json::object();
+  out["fitted"] = c.has_fit();
+  out["disagreement_in_motion"] = {{"nominal_mounting", metric(c.disagreement_nominal_dps, "deg/s")},
+                                   {"model_mounting", metric(c.disagreement_calibrated_dps, "deg/s")},
+                                   {"at_rest", metric(c.disagreement_at_rest_dps, "deg/s")}};
+  if (!c.source.empty()) out["source"] = c.source;
+  if (!c.note.empty()) out["note"] = c.note;
+  return out;
+}
+
 json summary_json(const ReportData& d) {
   json summary;
   summary["tool"] = {{"name", "gyrofuse"}, {"version", d.tool_version}};
@@ -260,6 +274,7 @@ json summary_json(const ReportData& d) {
                         {"onboard_arith", d.board->float32 ? "float32" : "double"}};
   if (d.link) summary["link"] = link_json(*d.link);
   if (d.thermal) summary["thermal"] = thermal_json(*d.thermal);
+  if (d.calibration) summary["calibration"] = calibration_summary_json(*d.calibration);
   json metrics = json::object();
   for (const auto& [id, value] : d.metrics) metrics[id] = metric(value, unit_of(id));
   summary["metrics"] = metrics;

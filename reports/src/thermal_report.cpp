@@ -69,9 +69,8 @@ void thermal_traces(const pipeline::SampleGrid& g, const Eigen::VectorXd& w, The
     if (!g.present(s)) continue;
     double b = 0.0, a = 0.0;
     for (std::size_t i = 0; i < n; ++i) {
-      const double v = g.value_dps(s, 0, static_cast<int>(i));
-      a += w(static_cast<Eigen::Index>(i)) * v;
-      b += w(static_cast<Eigen::Index>(i)) * (v + g.thermal_bias_dps(s, 0, static_cast<int>(i)));
+      a += w(static_cast<Eigen::Index>(i)) * g.value_dps(s, 0, static_cast<int>(i));
+      b += w(static_cast<Eigen::Index>(i)) * g.value_dps(s, 0, static_cast<int>(i), false);
     }
     before[s] = b;
     after[s] = a;

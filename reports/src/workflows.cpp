@@ -14,6 +14,7 @@
 #include "gyrofuse/base/atomic_file.hpp"
 #include "gyrofuse/base/error.hpp"
 #include "gyrofuse/pipeline/inputs.hpp"
+#include "gyrofuse/formats/calibration_json.hpp"
 #include "gyrofuse/formats/model_json.hpp"
 #include "gyrofuse/emulator/playback.hpp"
 
@@ -35,10 +36,10 @@ void add_capture(ReportRequest& rq, const fs::path& dir) {
   rq.link = LinkHealth{d.stats, d.timeline, unplugs, d.events.size(), pipeline::capture_start_utc(dir)};
   if (!d.housekeeping) return;
   const link::Housekeeping& hk = *d.housekeeping;
-  rq.board = BoardInfo{hk.serial, hk.firmware, hk.gyro_part, hk.float32, formats::fusion_from_housekeeping(hk),
-                       formats::model_from_housekeeping(hk).thermal};
+  core::BoardModel announced = formats::model_from_housekeeping(hk);
+  rq.board = BoardInfo{hk.serial, hk.firmware, hk.gyro_part, hk.float32, formats::fusion_from_housekeeping(hk), announced};
   if (rq.model) return;  // --model wins over what the board announces
-  rq.model = formats::model_from_housekeeping(hk);
+  rq.model = std::move(announced);
   rq.model_source = fmt::format("board housekeeping (serial {})", hk.serial);
 }
 
@@ -132,6 +133,7 @@ ReportRequest report_request(const ReportInputs& in) {
   }
   if (!in.model.empty()) {
     rq.model = formats::read_model(in.model);
+    rq.model_calibration = formats::read_model_calibration(in.model);
     rq.model_source = "--model " + in.model.string();
   }
   if (pipeline::input_is_directory(in.input)) {

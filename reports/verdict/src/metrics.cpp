@@ -2,6 +2,7 @@
 #include "gyrofuse/reports/metrics.hpp"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <limits>
 
@@ -86,6 +87,29 @@ std::optional<double> compensated_residual(const ReportData& d) {
                                                                                   : std::nullopt;
 }
 
+/// The largest |figure| over the determined chip axes of the calibration section; nullopt
+/// without a fit or where no axis gives the figure.
+template <typename Get>
+std::optional<double> worst_chip_axis(const ReportData& d, Get get) {
+  if (!d.calibration || !d.calibration->has_fit()) return std::nullopt;
+  double worst = -1.0;
+  for (const core::GyroCalibration& g : d.calibration->fit.gyro)
+    for (const core::ChipAxisCalibration& c : g.axis)
+      if (c.determined)
+        for (double v : get(c))
+          if (std::isfinite(v)) worst = std::max(worst, std::abs(v));
+  return worst >= 0.0 ? std::optional(worst) : std::nullopt;
+}
+std::optional<double> scale_factor_error(const ReportData& d) {
+  return worst_chip_axis(d, [](const core::ChipAxisCalibration& c) { return std::array{c.scale_factor_error_ppm}; });
+}
+std::optional<double> scale_factor_nonlinearity(const ReportData& d) {
+  return worst_chip_axis(d, [](const core::ChipAxisCalibration& c) { return std::array{c.nonlinearity_ppm_fs}; });
+}
+std::optional<double> misalignment(const ReportData& d) {
+  return worst_chip_axis(d, [](const core::ChipAxisCalibration& c) { return c.misalignment_mrad; });
+}
+
 constexpr MetricDef kMetrics[] = {
     {"fused_arw_deg_per_sqrt_h", "deg/sqrt(h)", "fused ARW (deg/sqrt(h))", "angle random walk of the BLUE output, worst axis",
      fused_arw},
@@ -108,6 +132,13 @@ constexpr MetricDef kMetrics[] = {
      "largest |rising minus falling| bias of the thermal fit, after its lag", thermal_hysteresis},
     {"compensated_residual_dps", "deg/s", "compensated thermal residual (deg/s)",
      "largest RMS over gyro axes of the compensated rest-window averages about their mean", compensated_residual},
+    {"scale_factor_error_ppm", "ppm", "",
+     "largest |scale-factor error| of a chip axis against its nominal board axis (rate transfer fit or the model's calibration)",
+     scale_factor_error},
+    {"scale_factor_nonlinearity_ppm", "ppm of full scale", "",
+     "largest plateau deviation from a chip axis's fitted line, ppm of full-scale output (IEEE Std 1431)", scale_factor_nonlinearity},
+    {"misalignment_mrad", "mrad", "", "largest tilt of a chip input axis towards another board axis",
+     misalignment},
 };
 
 }  // namespace

@@ -42,7 +42,44 @@ double median_period_s(std::span<const double> t_s) {
   return d[d.size() / 2];
 }
 
-double GyroTable::period_s() const { return median_period_s(t_s); }
+namespace {
+
+/// The intervals' interquartile range over their median (of at most 2^20, evenly spread).
+double relative_spread(std::span<const double> t_s, double median) {
+  constexpr size_t kMaxIntervals = size_t{1} << 20;
+  const size_t intervals = t_s.size() - 1, stride = (intervals + kMaxIntervals - 1) / kMaxIntervals;
+  std::vector<double> d;
+  for (size_t k = 1; k < t_s.size(); k += stride) d.push_back(t_s[k] - t_s[k - 1]);
+  std::nth_element(d.begin(), d.begin() + static_cast<long>(d.size() / 4), d.end());
+  const double q1 = d[d.size() / 4];
+  std::nth_element(d.begin(), d.begin() + static_cast<long>(3 * d.size() / 4), d.end());
+  return (d[3 * d.size() / 4] - q1) / median;
+}
+
+/// The least-squares slope of t_k against round((t_k - t_0) / period) over the first m times.
+double slope_on_grid(std::span<const double> t_s, size_t m, double period) {
+  double sn = 0.0, st = 0.0, snn = 0.0, snt = 0.0;
+  for (size_t k = 0; k < m; ++k) {
+    const double n = std::round((t_s[k] - t_s[0]) / period), t = t_s[k] - t_s[0];
+    sn += n, st += t, snn += n * n, snt += n * t;
+  }
+  const double count = static_cast<double>(m), den = snn - sn * sn / count;
+  return den > 0.0 ? (snt - sn * st / count) / den : period;
+}
+
+}  // namespace
+
+double sample_period_s(std::span<const double> t_s) {
+  const double median = median_period_s(t_s);
+  if (t_s.size() < 16 || !(median > 0.0) || relative_spread(t_s, median) < 1e-7) return median;
+  double period = median;
+  for (size_t m = std::min<size_t>(1000, t_s.size());; m = std::min(10 * m, t_s.size())) {
+    period = slope_on_grid(t_s, m, period);
+    if (m == t_s.size()) return period;
+  }
+}
+
+double GyroTable::period_s() const { return sample_period_s(t_s); }
 
 GyroTable::Grid GyroTable::grid(double period_s) const {
   Grid g;

@@ -91,7 +91,7 @@ void BoardEmulator::compensate(const link::ScienceFrame& f, std::vector<double>&
   const std::span<const double> element = thermal_lag_->step(std::span<const double>(reading.data(), n));
   for (size_t i = 0; i < n; ++i) {
     const double t = static_cast<float>(element[i]);  // as SampleGrid keeps it
-    for (size_t a = 0; a < 3; ++a) row[a * n + i] -= core::thermal_bias_dps(thermal_, static_cast<int>(a), static_cast<int>(i), t);
+    for (size_t a = 0; a < 3; ++a) row[a * n + i] = core::compensated_dps(thermal_, static_cast<int>(a), static_cast<int>(i), t, row[a * n + i]);
   }
 }
 

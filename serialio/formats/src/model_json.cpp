@@ -116,7 +116,7 @@ core::ThermalModel read_thermal(const json& top, const std::string& file, int gy
   const std::string where = file + ": 'thermal'";
   if (!th.is_object()) throw_bad_input(where + " must be an object");
   for (const auto& [key, value] : th.items())
-    if (key != "reference_c" && key != "lag_s" && std::find(std::begin(kThermalCoeffKeys), std::end(kThermalCoeffKeys), key) == std::end(kThermalCoeffKeys))
+    if (key != "reference_c" && key != "lag_s" && key != "scale_ppm_per_c" && std::find(std::begin(kThermalCoeffKeys), std::end(kThermalCoeffKeys), key) == std::end(kThermalCoeffKeys))
       throw_bad_input(fmt::format("{}: unknown key '{}'", where, key));
   if (!th.contains("bias_dps_per_c")) throw_bad_input(where + ": missing key 'bias_dps_per_c'");
   if (th.contains("reference_c")) t.reference_c = number(th.at("reference_c"), where + ".'reference_c'");
@@ -131,6 +131,11 @@ core::ThermalModel read_thermal(const json& top, const std::string& file, int gy
       for (size_t i = 0; i < c.size(); ++i) t.coeff[static_cast<size_t>(a)][i][k] = c[i];
     }
   }
+  if (th.contains("scale_ppm_per_c"))
+    for (int a = 0; a < 3; ++a) {
+      std::string place;
+      t.scale_ppm_per_c[static_cast<size_t>(a)] = gyro_list(axis_value(th, "scale_ppm_per_c", a, where, place), place, gyros);
+    }
   return t;
 }
 
@@ -147,6 +152,12 @@ json thermal_json(const core::ThermalModel& t) {
     if (per_axis[0] == per_axis[1] && per_axis[0] == per_axis[2]) j[kThermalCoeffKeys[k]] = per_axis[0];
     else
       for (size_t a = 0; a < 3; ++a) j[kThermalCoeffKeys[k]][kAxisNames[a]] = per_axis[a];
+  }
+  if (t.has_scale()) {
+    const auto& s = t.scale_ppm_per_c;
+    if (s[0] == s[1] && s[0] == s[2]) j["scale_ppm_per_c"] = s[0];
+    else
+      for (size_t a = 0; a < 3; ++a) j["scale_ppm_per_c"][kAxisNames[a]] = s[a];
   }
   return j;
 }

@@ -194,7 +194,7 @@ void read_spec_thermal(const json& t, const std::string& where, const std::files
 /// One chip of the spec's `gyros` list; `where` names it in errors.
 core::GyroNoiseSpec read_gyro(const json& g, const std::string& where) {
   check_keys(g, {"arw_deg_per_sqrt_h", "bias_instability_deg_per_h", "rrw_deg_per_h_per_sqrt_h", "bias_dps", "scale_factor_ppm",
-                 "misalignment_deg", "mounting", "thermal"},
+                 "scale_quadratic_ppm_per_dps", "scale_asymmetry_ppm", "misalignment_deg", "mounting", "thermal"},
              where);
   core::GyroNoiseSpec spec;
   if (g.contains("thermal")) read_gyro_thermal(g["thermal"], where + ".thermal", spec.thermal);
@@ -202,6 +202,8 @@ core::GyroNoiseSpec read_gyro(const json& g, const std::string& where) {
   get_per_axis(g, "bias_instability_deg_per_h", spec.bias_instability_deg_per_h, where);
   get_per_axis(g, "rrw_deg_per_h_per_sqrt_h", spec.rrw_deg_per_h_per_sqrt_h, where);
   get_per_axis(g, "scale_factor_ppm", spec.scale_factor_ppm, where);
+  get_per_axis(g, "scale_quadratic_ppm_per_dps", spec.scale_quadratic_ppm_per_dps, where);
+  get_per_axis(g, "scale_asymmetry_ppm", spec.scale_asymmetry_ppm, where);
   get_per_axis(g, "misalignment_deg", spec.misalignment_deg, where);
   if (g.contains("bias_dps")) {
     if (!g["bias_dps"].is_array()) throw_bad_input(fmt::format("{}: bias_dps must list x, y, z", where));

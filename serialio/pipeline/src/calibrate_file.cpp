@@ -3,11 +3,13 @@
 #include <fmt/format.h>
 
 #include <algorithm>
+#include <cmath>
 #include <vector>
 
 #include "gyrofuse/base/error.hpp"
 #include "gyrofuse/core/identify.hpp"
 #include "gyrofuse/core/simulator.hpp"
+#include "gyrofuse/core/thermal.hpp"
 #include "gyrofuse/formats/model_json.hpp"
 #include "gyrofuse/pipeline/inputs.hpp"
 
@@ -72,12 +74,46 @@ core::BoardModel identified_model(const GyroTable& table, double period_s, const
   }
 }
 
+/// The sense elements' temperatures over the aligned rows, [k * gyros + i]: the readings through
+/// the base model's thermal lags (none: the readings); empty when INPUT has none.
+std::vector<double> element_temperatures(const GyroTable& table, const Aligned& aligned, const std::optional<core::BoardModel>& base) {
+  if (!table.has_temperature) return {};
+  const std::size_t n = static_cast<std::size_t>(table.gyros);
+  const std::vector<double> no_lag(n, 0.0);
+  core::ThermalLag lag(base && !base->thermal.empty() ? std::span<const double>(base->thermal.lag_s) : std::span<const double>(no_lag),
+                       table.period_s());
+  std::vector<double> out;
+  out.reserve(aligned.rows * n);
+  for (std::size_t k = aligned.first; k < aligned.first + aligned.rows; ++k) {
+    const std::span<const double> e = lag.step(std::span<const double>(table.temperature_c).subspan(k * n, n));
+    out.insert(out.end(), e.begin(), e.end());
+  }
+  return out;
+}
+
+/// The fitted scale coefficients written into the model's thermal key, in the board frame of
+/// the calibrated mounting (the chip axis's nominal board axis), beside any bias terms it has.
+void add_scale_coefficients(const core::ArrayCalibration& cal, core::BoardModel& model) {
+  if (!cal.scale_thermal_fitted) return;
+  const std::size_t n = cal.gyro.size();
+  core::ThermalModel& t = model.thermal;
+  if (t.empty()) {
+    t.reference_c = cal.reference_c;
+    t.lag_s.assign(n, 0.0);
+    for (auto& c : t.coeff) c.assign(n, {0.0, 0.0, 0.0});
+  }
+  for (auto& s : t.scale_ppm_per_c) s.assign(n, 0.0);
+  for (std::size_t i = 0; i < n; ++i)
+    for (const core::ChipAxisCalibration& c : cal.gyro[i].axis)
+      if (std::isfinite(c.scale_ppm_per_c)) t.scale_ppm_per_c[static_cast<std::size_t>(c.board_axis)][i] = c.scale_ppm_per_c;
+}
+
 }  // namespace
 
 CalibrateResult calibrate_input(const CalibrateRequest& rq) {
   const GyroTable table = load_gyro_input(rq.input, rq.csv);
   if (table.axes != 3) throw_bad_input(fmt::format("{}: calibrate needs 3 axes per gyro (g1_x,g1_y,g1_z,...)", rq.input.string()));
-  const Aligned aligned = rq.turn_angle_deg            ? Aligned{0, table.samples(), {}}
+  const Aligned aligned = rq.turn_angle_deg || rq.relative ? Aligned{0, table.samples(), {}}
                           : !rq.table_profile.empty() ? align_truth(table, truth_from_profile(table, rq), rq)
                                                       : align_truth(table, formats::read_truth_csv(rq.truth), rq);
   std::optional<core::BoardModel> base;
@@ -92,12 +128,17 @@ CalibrateResult calibrate_input(const CalibrateRequest& rq) {
   CalibrateResult out;
   try {
     const std::vector<core::Mounting> base_mounting = base ? base->mounting : std::vector<core::Mounting>{};
-    if (rq.turn_angle_deg) {
+    if (rq.relative) {
+      out.calibration = core::calibrate_relative(samples, table.gyros, period, base_mounting, rq.relative_options);
+    } else if (rq.turn_angle_deg) {
       core::TurnOptions turns = rq.turns;
       turns.turn_angle_deg = *rq.turn_angle_deg;
       out.calibration = core::calibrate_turns(samples, table.gyros, period, base_mounting, turns);
     } else {
-      out.calibration = core::calibrate_rate_table(samples, table.gyros, period, aligned.reference_dps, base_mounting, rq.options);
+      core::RateTableOptions options = rq.options;
+      if (base && !base->thermal.empty()) options.reference_c = base->thermal.reference_c;
+      out.calibration = core::calibrate_rate_table(samples, table.gyros, period, aligned.reference_dps, base_mounting, options,
+                                                   element_temperatures(table, aligned, base));
     }
   } catch (const Error& e) {
     rethrow_with_context(e, rq.input.string());
@@ -106,6 +147,7 @@ CalibrateResult calibrate_input(const CalibrateRequest& rq) {
   for (const core::GyroCalibration& g : out.calibration.gyro) mounting.push_back(g.mounting);
   out.model = base ? *base : identified_model(table, period, mounting, rq);
   out.model.mounting = mounting;
+  add_scale_coefficients(out.calibration, out.model);
   out.noise_source = base ? rq.base_model.string() : "identified from the rests of " + rq.input.string();
   out.reference_overlap_s = table.t_s[aligned.first + aligned.rows - 1] - table.t_s[aligned.first];
   return out;

@@ -198,7 +198,7 @@ std::size_t write_simulation(const core::SimulationSpec& spec, const SimulationF
   if (!files.calibration_json.empty()) {
     std::vector<Eigen::Matrix3d> transfer;
     for (int i = 0; i < n; ++i) transfer.push_back(sim.transfer_matrix(i));
-    formats::write_transfer_truth(files.calibration_json, transfer);
+    formats::write_transfer_truth(files.calibration_json, transfer, spec.gyros);
   }
   return sim.sample_count();
 }

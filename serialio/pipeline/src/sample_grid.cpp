@@ -166,16 +166,24 @@ void SampleGrid::read(size_t slot, int axis, double* out, bool compensated) cons
 }
 
 double SampleGrid::value_dps(size_t slot, int axis, int gyro, bool compensated) const {
-  if (!present_[slot]) return kNan;
-  const double board = mounting_.empty() ? raw_dps(slot, axis, gyro)
-                                         : core::board_axis(mounting_[static_cast<size_t>(gyro)], axis, [&](int c) { return raw_dps(slot, c, gyro); });
-  return compensated && !element_c_.empty() ? board - thermal_bias_dps(slot, axis, gyro) : board;
+  return value_in({mounting_, compensated ? &thermal_ : nullptr}, slot, axis, gyro);
 }
 
-double SampleGrid::thermal_bias_dps(size_t slot, int axis, int gyro) const {
-  if (element_c_.empty()) return 0.0;
+double SampleGrid::value_in(const Reading& how, size_t slot, int axis, int gyro) const {
+  if (!present_[slot]) return kNan;
+  const double board = how.mounting.empty()
+                           ? raw_dps(slot, axis, gyro)
+                           : core::board_axis(how.mounting[static_cast<size_t>(gyro)], axis, [&](int c) { return raw_dps(slot, c, gyro); });
+  if (!how.thermal || element_c_.empty()) return board;
   const double element = element_c_[slot * static_cast<size_t>(gyros_) + static_cast<size_t>(gyro)];
-  return std::isfinite(element) ? core::thermal_bias_dps(thermal_, axis, gyro, element) : 0.0;
+  return std::isfinite(element) ? core::compensated_dps(*how.thermal, axis, gyro, element, board) : board;
+}
+
+void SampleGrid::read_in(const Reading& how, size_t slot, int axis, double* out) const {
+  if (!how.mounting.empty() && (axes_ != 3 || static_cast<int>(how.mounting.size()) != gyros_))
+    throw_bad_input(fmt::format("a mounting for {} gyros needs 3 axes of {} gyros; the data has {} axes of {}", how.mounting.size(),
+                                how.mounting.size(), axes_, gyros_));
+  for (size_t i = 0; i < static_cast<size_t>(gyros_); ++i) out[i] = value_in(how, slot, axis, static_cast<int>(i));
 }
 
 double SampleGrid::temperature_c(size_t slot, int gyro) const {

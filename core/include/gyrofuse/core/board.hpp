@@ -42,6 +42,11 @@ struct BoardModel {
 
 /// True when every row and column holds one entry of +-1 and zeros elsewhere.
 [[nodiscard]] bool is_signed_permutation(const Mounting& m);
+/// The signed permutation nearest a transfer matrix K (chip output per board rate): each chip axis
+/// reads the board axis of its row's largest entry, with that entry's sign; returned as the
+/// mounting (rate_board = M rate_chip). nullopt when two chip axes claim one board axis. For a
+/// mounting M near a rotation, pass M^T.
+[[nodiscard]] std::optional<Mounting> nearest_signed_permutation(const Eigen::Matrix3d& transfer);
 /// "+x+y+z" style: for board x, y, z in turn, the signed chip axis it reads. A mounting that is
 /// not a signed permutation is named "matrix".
 [[nodiscard]] std::string mounting_name(const Mounting& m);

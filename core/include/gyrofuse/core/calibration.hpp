@@ -5,6 +5,7 @@
 // test; IEEE Std 1431-2004 §3 for the definitions). docs/calibration.md.
 #include <Eigen/Core>
 #include <array>
+#include <cstdint>
 #include <span>
 #include <string>
 #include <vector>
@@ -13,6 +14,14 @@
 #include "gyrofuse/core/segments.hpp"
 
 namespace gyrofuse::core {
+
+/// A plateau of the reference on a chip axis's nominal board axis: the plateau's mean output,
+/// bias removed, less the fitted line (what the nonlinearity and asymmetry are read from).
+struct PlateauResidual {
+  double rate_dps = 0.0;      ///< the reference rate of the plateau
+  double residual_dps = 0.0;  ///< mean output - K row . rate
+  double samples = 0.0;       ///< its length in samples, the weight of its mean
+};
 
 /// One chip axis (a row of K): its figures against its nominal board axis.
 struct ChipAxisCalibration {
@@ -27,9 +36,19 @@ struct ChipAxisCalibration {
   /// Largest plateau-mean deviation from the fitted line, ppm of full scale (IEEE 1431); NaN
   /// without plateaus on its axis.
   double nonlinearity_ppm_fs = 0.0;
-  /// (k+ - k-) / k for the scale fitted to positive and negative plateaus apart, ppm; NaN
-  /// without both.
-  double asymmetry_ppm = 0.0;
+  /// (k+ - k-) / k for the scales of positive and of negative input on the chip axis, ppm: on a
+  /// rate table fitted with the quadratic term to the plateau deviations, from turns the scales
+  /// of the two directions apart; NaN without both.
+  double asymmetry_ppm = 0.0, asymmetry_1sigma_ppm = 0.0;
+  /// The quadratic term q of the deviations, d = q k^2 r^2 1e-6 + a |k r| / 2 1e-6 (the
+  /// simulator's scale_quadratic_ppm_per_dps: q F ppm of full scale F on plateaus up to F), ppm
+  /// per deg/s; NaN with fewer than 3 plateaus on its axis or none on one side.
+  double scale_quadratic_ppm_per_dps = 0.0, scale_quadratic_1sigma_ppm_per_dps = 0.0;
+  /// The scale factor's temperature coefficient, ppm/degC, fitted with K when the run carries
+  /// the chips' temperatures over at least RateTableOptions::min_temperature_range_c; NaN
+  /// otherwise.
+  double scale_ppm_per_c = 0.0, scale_ppm_per_c_1sigma = 0.0;
+  std::vector<PlateauResidual> plateau_residuals;  ///< in the order of the run; empty for turns
   double bias_dps = 0.0, bias_1sigma_dps = 0.0;  ///< from the rests
   double residual_rms_dps = 0.0;                 ///< of the fit over the moving samples
 };
@@ -55,11 +74,23 @@ struct RateTableOptions {
   double min_excitation_dps = 1.0;
   /// Samples left out at both ends of each rest (the table settles), s.
   double settle_s = 0.5;
+  /// T0 of the scale factor's temperature coefficient, degC (the model's thermal reference).
+  double reference_c = 25.0;
+  /// A gyro whose temperature spans less than this over the moving samples gets no
+  /// temperature coefficient, degC.
+  double min_temperature_range_c = 5.0;
 };
 
+/// How a calibration was made: against a rate table's reference, from known turns, or relative to
+/// the array in motion.
+enum class CalibrationMethod : std::uint8_t { kRateTable, kTurns, kRelative };
+
 struct ArrayCalibration {
+  CalibrationMethod method = CalibrationMethod::kRateTable;
   std::vector<GyroCalibration> gyro;
   std::array<bool, 3> board_axis_turned{false, false, false};
+  bool scale_thermal_fitted = false;  ///< some gyro's scale got a temperature coefficient
+  double reference_c = 25.0;          ///< its T0
   double full_scale_dps = 0.0;
   int rests = 0, moving_segments = 0, plateaus = 0;
   /// Samples used: at rest (for the bias) and moving (for K).
@@ -79,11 +110,16 @@ struct ArrayCalibration {
 /// it from the rests), and e correlated within a moving segment and independent across
 /// segments; K's covariance is therefore the cluster-robust sandwich over the moving segments in
 /// its jackknife form (CR3, with (J - 1) / J for J segments), or the white one with J <= p + 1 for
-/// p turned axes. One rest gives a constant bias, with a warning. Throws Error(kBadInput) when
-/// the reference never rests or never moves, or the design is singular.
+/// p turned axes. One rest gives a constant bias, with a warning. `element_temp_c` [k * gyros + i]
+/// (empty: none; NaN where absent) adds, per chip axis, the scale's temperature term
+/// K(r, n) s x omega_n (x = T - T0, n its nominal board axis) to the same least squares, solved
+/// exactly by partialling it out of the shared design (Frisch-Waugh-Lovell), with a
+/// cluster-robust 1 sigma over the moving segments. Throws Error(kBadInput) when the reference
+/// never rests or never moves, or the design is singular.
 [[nodiscard]] ArrayCalibration calibrate_rate_table(std::span<const double> samples, int gyros, double dt_s,
                                                     std::span<const double> reference_dps,
-                                                    const std::vector<Mounting>& base, const RateTableOptions& options = {});
+                                                    const std::vector<Mounting>& base, const RateTableOptions& options = {},
+                                                    std::span<const double> element_temp_c = {});
 
 struct TurnOptions {
   double turn_angle_deg = 90.0;  ///< every turn's angle, as a cube turned against a stop gives it
@@ -107,5 +143,25 @@ struct TurnOptions {
 /// turn_angle_deg about one axis.
 [[nodiscard]] ArrayCalibration calibrate_turns(std::span<const double> samples, int gyros, double dt_s,
                                                const std::vector<Mounting>& base, const TurnOptions& options = {});
+
+struct RelativeOptions {
+  /// A board axis counts as moved when the array mean's RMS about its mean exceeds this, deg/s.
+  double min_excitation_dps = 1.0;
+  /// Blocks of this length are the clusters of the 1 sigma (the residuals correlate within one
+  /// through the chips' filtering and the slow bias), s.
+  double block_s = 10.0;
+};
+
+/// Fits each gyro's transfer matrix relative to the array, with no reference at all: every gyro
+/// sees the same rotation, so gyro i's chip output is regressed, with a constant bias, on the
+/// mean of the other gyros' nominally mounted readings, omega_-i = mean_{j != i} M_j y_j (leave one
+/// out, so that its own noise is not in its regressor). The array's common-mode transfer is not
+/// observable: the gauge is the array mean of the nominal mountings, so a scale error that every
+/// gyro shares reads as 0. The bias is relative too and is not given (NaN). 1 sigma: the
+/// cluster-robust sandwich over blocks of block_s (CR1, J / (J - 1)). Board axes the array did not
+/// move are not determined. Without `base`, each chip's nominal mounting is the signed permutation
+/// nearest its fit against gyro 1. Error(kBadInput) for fewer than 2 gyros or no motion.
+[[nodiscard]] ArrayCalibration calibrate_relative(std::span<const double> samples, int gyros, double dt_s,
+                                                  const std::vector<Mounting>& base, const RelativeOptions& options = {});
 
 }  // namespace gyrofuse::core

@@ -52,6 +52,11 @@ struct GyroNoiseSpec {
   PerAxis rrw_deg_per_h_per_sqrt_h{0.0, 0.0, 0.0};
   PerAxis bias_dps{0.0, 0.0, 0.0};          ///< constant bias
   PerAxis scale_factor_ppm{0.0, 0.0, 0.0};
+  /// Scale-factor nonlinearity and asymmetry of each chip axis, on its rate r (deg/s) after K:
+  /// r (1 + q r 1e-6 + sgn(r) a / 2 1e-6), q in ppm per deg/s (a quadratic term: q F ppm of
+  /// full scale F on symmetric plateaus up to F) and a the asymmetry (k+ - k-) / k in ppm.
+  PerAxis scale_quadratic_ppm_per_dps{0.0, 0.0, 0.0};
+  PerAxis scale_asymmetry_ppm{0.0, 0.0, 0.0};
   /// Small rotation of the chip away from its nominal mounting, about board x, y, z.
   PerAxis misalignment_deg{0.0, 0.0, 0.0};
   /// Nominal mounting, rate_board = M rate_chip: a signed permutation (a chip turned or on the

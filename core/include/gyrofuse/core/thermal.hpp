@@ -23,8 +23,13 @@ struct ThermalModel {
   std::vector<double> lag_s;  ///< per gyro, >= 0
   /// [axis][gyro]: c1 in dps/degC, c2 in dps/degC^2, c3 in dps/degC^3.
   std::array<std::vector<std::array<double, kMaxThermalDegree>>, 3> coeff{};
+  /// [axis][gyro]: the scale factor's temperature coefficient s in ppm/degC, the reading being
+  /// (1 + s (T_e - T0) 1e-6) times the rate at T0 (calibrate on a rate table at several
+  /// temperatures, docs/calibration.md); empty: none.
+  std::array<std::vector<double>, 3> scale_ppm_per_c{};
 
   [[nodiscard]] bool empty() const { return lag_s.empty(); }
+  [[nodiscard]] bool has_scale() const { return !scale_ppm_per_c[0].empty(); }
   [[nodiscard]] int gyro_count() const { return static_cast<int>(lag_s.size()); }
   bool operator==(const ThermalModel&) const = default;
 };
@@ -34,11 +39,15 @@ struct ThermalModel {
 
 /// The same model in another frame: gyro i's coefficients of axis a become
 /// sum_b frame[i](a, b) c_b, for each power; the lags stay. With a mounting M this is chip to
-/// board frame, and with its inverse board to chip.
+/// board frame, and with its inverse board to chip. A scale coefficient is a property of the
+/// axis that reads the rate, so axis a takes that of its nominal axis, the largest |frame(a, b)|.
 [[nodiscard]] ThermalModel transformed(const ThermalModel& model, std::span<const Eigen::Matrix3d> frame);
 
 /// b(T_e) - b(T0) of board axis `axis` of gyro `gyro`, in dps.
 [[nodiscard]] double thermal_bias_dps(const ThermalModel& model, int axis, int gyro, double element_temp_c);
+/// A board-axis reading with its temperature removed: (reading - (b(T_e) - b(T0))) / (1 + s x
+/// 1e-6), x = T_e - T0, s the scale coefficient (1 without one); dps.
+[[nodiscard]] double compensated_dps(const ThermalModel& model, int axis, int gyro, double element_temp_c, double reading_dps);
 
 /// The first-order lag of each gyro's sense element behind its temperature reading, stepped once
 /// per sample: T_e += (1 - exp(-dt / lag)) (T - T_e), started at the first reading. A NaN
@@ -56,7 +65,8 @@ class ThermalLag {
   bool started_ = false;
 };
 
-/// Subtracts b(T_e) from rows of board-frame readings as they stream, one lag step per sample.
+/// Compensates rows of board-frame readings as they stream (compensated_dps), one lag step per
+/// sample.
 class ThermalCompensator {
  public:
   ThermalCompensator(const ThermalModel& model, double dt_s) : model_(model), lag_(model.lag_s, dt_s) {}
@@ -71,7 +81,7 @@ class ThermalCompensator {
   ThermalLag lag_;
 };
 
-/// Subtracts b(T_e) from every reading: temps_c is sample-major [k * N + i] (NaN without a
+/// Compensates every reading (compensated_dps): temps_c is sample-major [k * N + i] (NaN without a
 /// reading), rates_dps[a] board axis a [k * N + i] on a grid of dt_s. T_e is rounded to float
 /// before the polynomial, as SampleGrid stores it, so that every path subtracts the same value.
 void compensate_thermal(const ThermalModel& model, std::span<const double> temps_c,

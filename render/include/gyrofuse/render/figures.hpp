@@ -89,4 +89,13 @@ struct ThermalBiasGyro {
 [[nodiscard]] Figure compensation_figure(const std::vector<double>& t_s, const std::vector<double>& before_dps,
                                          const std::vector<double>& after_dps, const std::string& axis_name);
 
+/// One gyro's plateau residuals on one board axis (the chip axis that nominally reads it): the
+/// plateau's mean output less the fitted line, against the plateau's rate.
+struct CalibrationResidualGyro {
+  std::vector<double> rate_dps, residual_dps;  ///< in increasing rate
+};
+/// Each gyro's plateau residuals against input rate, one board axis: the nonlinearity and the
+/// asymmetry as calibrate reads them (a straight line would be a scale-factor error).
+[[nodiscard]] Figure calibration_residual_figure(const std::vector<CalibrationResidualGyro>& gyros, const std::string& axis_name);
+
 }  // namespace gyrofuse::render

@@ -42,6 +42,8 @@ struct ReportRequest {
   std::optional<ClockStats> clock;      ///< for inputs whose time stamps are kept (CSV)
   std::optional<core::BoardModel> model;
   std::string model_source;             ///< "housekeeping", "--model FILE" ...; identified when no model
+  /// The `calibration` key of the model file, when it has one (docs/calibration.md).
+  std::optional<core::ArrayCalibration> model_calibration;
   std::optional<LinkHealth> link;
   std::optional<BoardInfo> board;
   /// The thermal fit to the rests of the uncompensated readings, when the temperatures span

@@ -14,6 +14,7 @@
 #include <string_view>
 #include <vector>
 
+#include "gyrofuse/core/calibration.hpp"
 #include "gyrofuse/core/fusion.hpp"
 #include "gyrofuse/core/board.hpp"
 #include "gyrofuse/core/identify.hpp"
@@ -79,7 +80,9 @@ struct BoardInfo {
   std::string serial, firmware, gyro_part;
   bool float32 = true;        ///< the on-board filter runs in float32
   core::FuserOptions fusion;  ///< the method it announces; the on-board check reruns it
-  core::ThermalModel thermal; ///< the compensation it announces (housekeeping v3); empty: none
+  /// The model it announces and fuses with: its noise terms, the mounting of the frame it fuses
+  /// in, and its thermal compensation (housekeeping v3; empty: none).
+  core::BoardModel model;
 };
 
 struct InputSummary {
@@ -174,6 +177,21 @@ struct ThermalSection {
   double compensated_residual_dps = NAN;
 };
 
+/// The gyros' rate transfer (docs/calibration.md): the rate-table fit to this capture's truth,
+/// or the calibration the model carries.
+struct CalibrationSection {
+  core::ArrayCalibration fit;  ///< no gyros when neither was there (then `note` says why)
+  std::string source;          ///< where `fit` comes from
+  std::string note;            ///< why the capture's truth was not fitted, if it was tried
+  /// The gyros' disagreement in motion (docs/calibration.md): the RMS, over the slots where the
+  /// array turns faster than 1 deg/s and the board axes, of each gyro's reading less the mean of
+  /// the others (their constant offset removed), read through the nominal mounting (the signed
+  /// permutation nearest each of the model's) and through the model's own; NaN without motion.
+  /// The same at rest is the noise floor: the gyros' white noise against each other.
+  double disagreement_nominal_dps = NAN, disagreement_calibrated_dps = NAN, disagreement_at_rest_dps = NAN;
+  [[nodiscard]] bool has_fit() const { return !fit.gyro.empty(); }
+};
+
 /// What the errors are measured against, for people.
 [[nodiscard]] inline std::string error_reference_text(const std::vector<ErrorReference>& refs, bool has_truth, double dt_s) {
   if (has_truth) return "the truth";
@@ -209,6 +227,7 @@ struct ReportData {
   std::optional<LinkHealth> link;
   std::optional<BoardInfo> board;
   std::optional<ThermalSection> thermal;
+  std::optional<CalibrationSection> calibration;
   std::map<std::string, double> metrics;  ///< by registry id; only the metrics that apply
   std::optional<Spec> spec;
   std::optional<Verdict> verdict;

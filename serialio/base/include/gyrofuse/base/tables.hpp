@@ -58,6 +58,12 @@ struct TruthTable {
 /// Median of the intervals between successive times, in s; 0 with fewer than 2 times. Beyond
 /// 2^20 intervals, the median of every k-th interval (evenly spread over the record).
 [[nodiscard]] double median_period_s(std::span<const double> t_s);
+/// The sample period of a record, in s: the median interval, refined when the stamps jitter by
+/// the least-squares slope of the times against their slots on the median's grid, over windows
+/// ten times longer each. A jittered median is off by about sigma / sqrt(n), which over a day
+/// moves the grid by whole slots and drops samples as collisions; jitter-free stamps (an
+/// interquartile range of the intervals under 1e-7 of the median) keep the median exactly.
+[[nodiscard]] double sample_period_s(std::span<const double> t_s);
 
 /// Channel names for a table: g1..gN or g1_x..gN_z.
 [[nodiscard]] std::vector<std::string> channel_names(int gyros, int axes);

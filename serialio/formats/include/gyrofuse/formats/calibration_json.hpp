@@ -3,6 +3,7 @@
 // mounting carries the correction) and the true transfer matrices `simulate --calibration-out`
 // writes (docs/calibration.md, docs/model-json.md).
 #include <filesystem>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -10,6 +11,7 @@
 
 #include "gyrofuse/core/board.hpp"
 #include "gyrofuse/core/calibration.hpp"
+#include "gyrofuse/core/simulator.hpp"
 
 namespace gyrofuse::formats {
 
@@ -20,8 +22,14 @@ namespace gyrofuse::formats {
 void write_calibrated_model(const std::filesystem::path& path, const core::BoardModel& model,
                             const core::ArrayCalibration& calibration, const std::string& source);
 
-/// Writes each gyro's true transfer matrix (chip output per board rate) as
-/// {"gyros": [{"transfer": [[...], [...], [...]]}, ...]}.
-void write_transfer_truth(const std::filesystem::path& path, const std::vector<Eigen::Matrix3d>& transfer);
+/// The `calibration` key of a model.json, read back as calibrate wrote it (NaN for null);
+/// nullopt when the model has none. Error(kBadInput) naming the file and the key.
+[[nodiscard]] std::optional<core::ArrayCalibration> read_model_calibration(const std::filesystem::path& path);
+
+/// Writes each gyro's true transfer matrix (chip output per board rate) and its chip axes'
+/// nonlinearity terms as {"gyros": [{"transfer": [[...], [...], [...]],
+/// "scale_quadratic_ppm_per_dps": [x, y, z], "scale_asymmetry_ppm": [x, y, z]}, ...]}.
+void write_transfer_truth(const std::filesystem::path& path, const std::vector<Eigen::Matrix3d>& transfer,
+                          const std::vector<core::GyroNoiseSpec>& gyros);
 
 }  // namespace gyrofuse::formats

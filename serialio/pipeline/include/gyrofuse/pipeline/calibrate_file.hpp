@@ -19,10 +19,12 @@ struct CalibrateRequest {
   std::filesystem::path table_profile;
   int table_axis = 0;
   std::optional<double> turn_angle_deg;  ///< hand turns of this angle between rests, no reference
+  bool relative = false;  ///< no reference: each gyro against the others in motion
   std::filesystem::path base_model;  ///< empty: the noise terms are identified from the rests of INPUT
   formats::CsvReadOptions csv;
   core::RateTableOptions options;
   core::TurnOptions turns;
+  core::RelativeOptions relative_options;
 };
 
 struct CalibrateResult {
@@ -33,7 +35,8 @@ struct CalibrateResult {
 };
 
 /// Reads INPUT and the truth, interpolates the truth linearly at each sample time over their
-/// overlap, and fits; or, with turn_angle_deg, fits the turns between the rests of INPUT.
+/// overlap, and fits; or, with turn_angle_deg, fits the turns between the rests of INPUT; or,
+/// relative, fits each gyro against the others over the whole of INPUT.
 /// Error(kBadInput) naming the file: a truth that does not overlap the input, an input without 3
 /// axes per gyro, a base model of another array, a fit that fails (with the time of the turn).
 [[nodiscard]] CalibrateResult calibrate_input(const CalibrateRequest& request);

@@ -56,12 +56,19 @@ class SampleGrid {
   /// the data carries no temperatures or the model's gyros differ.
   void set_thermal(const core::ThermalModel& model);
   [[nodiscard]] const core::ThermalModel& thermal() const { return thermal_; }
-  /// What the compensation subtracts from board axis `axis` of gyro `gyro` at a slot, in dps;
-  /// 0 when not compensating or without a reading.
-  [[nodiscard]] double thermal_bias_dps(size_t slot, int axis, int gyro) const;
   /// The N readings of one axis at a slot in deg/s, NaN in a gap; `compensated` false leaves
   /// the thermal compensation out (what a firmware that does not compensate fuses).
   void read(size_t slot, int axis, double* out_dps, bool compensated = true) const;
+  /// A reading other than the grid's own: in the board frame of `mounting` (empty: the chips'
+  /// own axes, as recorded) and compensated with `thermal` (nullptr: not compensated), whose lags
+  /// must be the grid's, for the element temperatures are the grid's. The on-board rerun reads as
+  /// the board announces, the rate transfer fit the chips' outputs.
+  struct Reading {
+    const std::vector<core::Mounting>& mounting;
+    const core::ThermalModel* thermal = nullptr;
+  };
+  /// As read(), the Reading's way. Error(kBadInput) for a mounting of another array.
+  void read_in(const Reading& how, size_t slot, int axis, double* out_dps) const;
   [[nodiscard]] double value_dps(size_t slot, int axis, int gyro, bool compensated = true) const;
   /// One axis, sample-major [slot * N + i], as core's fusion and identification take it.
   [[nodiscard]] std::vector<double> axis_samples(int axis) const;
@@ -76,6 +83,7 @@ class SampleGrid {
  private:
   void allocate(size_t slots, bool counts);
   [[nodiscard]] double raw_dps(size_t slot, int axis, int gyro) const;
+  [[nodiscard]] double value_in(const Reading& how, size_t slot, int axis, int gyro) const;
   int gyros_ = 0, axes_ = 0;
   double t0_s_ = 0.0, dt_s_ = 0.0;
   size_t samples_ = 0;
