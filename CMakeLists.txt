@@ -4,6 +4,7 @@ project(gyrofuse VERSION 0.1.0 DESCRIPTION "Ground-support tool for MEMS gyrosco
 
 option(GYROFUSE_BUILD_TESTS "Build the GoogleTest suite" OFF)
 option(GYROFUSE_BUILD_BENCHMARKS "Build the Google Benchmark programs in tests/bench" OFF)
+option(GYROFUSE_BUILD_PYTHON "Build the Python module app/python for /usr/bin/python3 (pybind11, numpy)" OFF)
 option(GYROFUSE_BUILD_FUZZ "Build only core, serialio, the verdict library and the libFuzzer targets, with ASan and UBSan (clang)" OFF)
 set(GYROFUSE_FUZZ_SECONDS 60 CACHE STRING "Time the fuzz test runs, in seconds")
 
@@ -27,6 +28,9 @@ endif()
 add_subdirectory(render)
 add_subdirectory(reports)
 add_subdirectory(app)
+if(GYROFUSE_BUILD_PYTHON)
+  add_subdirectory(app/python)
+endif()
 
 if(GYROFUSE_BUILD_TESTS OR GYROFUSE_BUILD_BENCHMARKS)
   enable_testing()

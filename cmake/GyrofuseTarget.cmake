@@ -23,4 +23,8 @@ function(gyrofuse_library name)
   target_include_directories(gyrofuse_${name} PUBLIC include)
   target_link_libraries(gyrofuse_${name} PUBLIC ${arg_PUBLIC} PRIVATE ${arg_PRIVATE})
   gyrofuse_target_defaults(gyrofuse_${name})
+  # The Python module is a shared object that links the static libraries in.
+  if(GYROFUSE_BUILD_PYTHON)
+    set_target_properties(gyrofuse_${name} PROPERTIES POSITION_INDEPENDENT_CODE ON)
+  endif()
 endfunction()

@@ -244,3 +244,59 @@ TEST(CalibrationReport, TheScalesTemperatureCoefficientsAreWrittenAndFuseCompens
   }
   EXPECT_LT(err[1], 0.9 * err[0]) << "with " << err[1] << " without " << err[0];
 }
+
+// GIVEN a calibrated model (general matrices as mountings) WHEN a manoeuvre with its truth is fused
+// by `fuse --method blue` and reported THEN the report's BLUE dynamic RMS is the RMS of fuse's
+// output against the truth over the same slots (after the filters' 10 s), to rounding: both
+// apply the mounting the same way.
+TEST(CalibrationReport, FuseAndReportApplyACalibratedMountingAlike) {
+  const TableFiles& f = table_files();
+  const fs::path model = scratch("alike.json"), man = scratch("alike_man.csv"), man_truth = scratch("alike_truth.csv");
+  ASSERT_EQ(gyrofuse_cli("calibrate " + f.csv.string() + " --truth " + f.truth.string() + " --model " + f.model.string() + " --out " +
+                         model.string())
+                .code,
+            0);
+  ASSERT_EQ(gyrofuse_cli("simulate --preset two-sided-array --motion sine --amplitude-dps 100 --frequency-hz 0.2 --axes xyz "
+                         "--duration 60 --seed 23 --out " + man.string() + " --truth " + man_truth.string())
+                .code,
+            0);
+  const fs::path fused = scratch("alike_blue.csv"), out = scratch("alike_report");
+  ASSERT_EQ(gyrofuse_cli("fuse " + man.string() + " --method blue --model " + model.string() + " --out " + fused.string()).code, 0);
+  ASSERT_EQ(gyrofuse_cli("report " + man.string() + " --truth " + man_truth.string() + " --model " + model.string() + " --out " + out.string()).code, 0);
+  const TruthTable t = formats::read_truth_csv(man_truth);
+  std::ifstream in(fused);
+  std::string line;
+  std::getline(in, line);
+  double ss = 0.0;
+  std::size_t n = 0;
+  const auto settle = static_cast<std::size_t>(std::ceil(10.0 * 62.5));
+  for (std::size_t k = 0; k < t.t_s.size() && std::getline(in, line); ++k) {
+    std::istringstream row(line);
+    std::string cell;
+    std::getline(row, cell, ',');
+    for (std::size_t a = 0; a < 3 && std::getline(row, cell, ','); ++a)
+      if (k >= settle) ss += std::pow(std::stod(cell) - t.rate_dps[k * 3 + a], 2), ++n;
+  }
+  double reported = NAN;
+  const json summary = read_json(out / "summary.json");
+  for (const json& m : summary["methods"])
+    if (m["method"] == "blue") reported = m["dynamic_rms_error"]["value"].get<double>();
+  EXPECT_NEAR(reported, std::sqrt(ss / static_cast<double>(n)), 1e-9 * reported);
+}
+
+// GIVEN hand turns cut in the middle of the second turn WHEN calibrated from the turns THEN exit 3 naming
+// the file and the time of the turn that never came to rest.
+TEST(CalibrationReport, TurnsThatDoNotComeToRestAreExitThreeNamingTheFileAndTheTime) {
+  const fs::path turns = scratch("turns.csv"), cut = scratch("turns_cut.csv");
+  ASSERT_EQ(gyrofuse_cli("simulate --preset two-sided-array --motion turns:90:6 --seed 2 --out " + turns.string()).code, 0);
+  {
+    std::ifstream in(turns);
+    std::ofstream out(cut);
+    std::string line;
+    for (std::size_t k = 0; std::getline(in, line) && k <= static_cast<std::size_t>((15.0 + 2.0 + 15.0 + 1.0) * 62.5); ++k) out << line << "\n";
+  }
+  const test::ShellResult r = gyrofuse_cli("calibrate " + cut.string() + " --turn-angle-deg 90 --out " + scratch("cut.json").string());
+  EXPECT_EQ(r.code, 3) << r.out;
+  EXPECT_NE(r.out.find(cut.string()), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("does not come to rest before the end"), std::string::npos) << r.out;
+}

@@ -73,7 +73,7 @@ double sample_period_s(std::span<const double> t_s) {
   const double median = median_period_s(t_s);
   if (t_s.size() < 16 || !(median > 0.0) || relative_spread(t_s, median) < 1e-7) return median;
   double period = median;
-  for (size_t m = std::min<size_t>(1000, t_s.size());; m = std::min(10 * m, t_s.size())) {
+  for (size_t m = 16;; m = std::min(4 * m, t_s.size())) {
     period = slope_on_grid(t_s, m, period);
     if (m == t_s.size()) return period;
   }

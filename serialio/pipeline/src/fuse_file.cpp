@@ -23,11 +23,11 @@ namespace {
 template <typename S>
 class RowFuser {
  public:
-  RowFuser(const FuseSetup& setup, const GyroTable& layout, const std::filesystem::path& output)
+  RowFuser(const FuseSetup& setup, const GyroTable& layout, FusedRows& output)
       : fuser_(setup.factory.axes().first(static_cast<size_t>(layout.axes))),
         mounting_(setup.mounting),
         thermal_(setup.thermal.empty() ? nullptr : std::make_unique<core::ThermalCompensator>(setup.thermal, setup.factory.dt_s())),
-        out_(output, fused_header(layout.axes)),
+        out_(output),
         dt_s_(setup.factory.dt_s()),
         axes_(static_cast<size_t>(layout.axes)),
         gyros_(static_cast<size_t>(layout.gyros)),
@@ -56,10 +56,7 @@ class RowFuser {
     result_.rows += block.samples();
   }
 
-  FuseFileResult finish() {
-    out_.close();
-    return result_;
-  }
+  [[nodiscard]] const FuseFileResult& result() const { return result_; }
 
  private:
   /// Predicts through the slots a time jump leaves empty; a row that does not reach the next
@@ -90,7 +87,7 @@ class RowFuser {
   core::BoardFuser<S> fuser_;
   std::span<const core::Mounting> mounting_;
   std::unique_ptr<core::ThermalCompensator> thermal_;
-  formats::CsvWriter out_;
+  FusedRows& out_;
   double dt_s_;
   size_t axes_, gyros_;
   std::vector<double> row_;
@@ -105,8 +102,7 @@ class RowFuser {
 
 using AnyRowFuser = std::variant<std::unique_ptr<RowFuser<double>>, std::unique_ptr<RowFuser<float>>>;
 
-AnyRowFuser make_row_fuser(const FuseSetup& setup, core::Arith arith, const GyroTable& layout,
-                           const std::filesystem::path& output) {
+AnyRowFuser make_row_fuser(const FuseSetup& setup, core::Arith arith, const GyroTable& layout, FusedRows& output) {
   if (arith == core::Arith::kFloat32) return std::make_unique<RowFuser<float>>(setup, layout, output);
   return std::make_unique<RowFuser<double>>(setup, layout, output);
 }
@@ -132,6 +128,8 @@ void check_fuse_block(const GyroTable& block, const FuseSetup& setup, const std:
                                 input_name, block.gyros, block.axes, block.has_temperature ? "" : " and no temperatures"));
 }
 
+FusedCsv::FusedCsv(const std::filesystem::path& path, int axes) : out_(path, fused_header(axes)) {}
+
 std::vector<std::string> fused_header(int axes) {
   std::vector<std::string> header = {"t_s"};
   const char* suffix[3] = {"_x", "_y", "_z"};
@@ -149,26 +147,37 @@ FuseFileResult fuse_csv(formats::GyroCsvReader& reader, const FuseSetup& setup, 
   };
   load(blocks[0]);
   check_fuse_block(blocks[0], setup, input_name);
-  AnyRowFuser fuser = make_row_fuser(setup, arith, reader.layout(), output);
+  FusedCsv out(output, reader.layout().axes);
+  AnyRowFuser fuser = make_row_fuser(setup, arith, reader.layout(), out);
   for (size_t current = 0; blocks[current].samples() > 0; current = 1 - current) {
     // The next block is parsed while this one is fused and written.
     auto next = std::async(std::launch::async, load, std::ref(blocks[1 - current]));
     std::visit([&](auto& f) { f->add(blocks[current]); }, fuser);
     next.get();
   }
-  return std::visit([](auto& f) { return f->finish(); }, fuser);
+  out.close();
+  return std::visit([](auto& f) { return f->result(); }, fuser);
+}
+
+FuseFileResult fuse_table(const GyroTable& table, const FuseSetup& setup, core::Arith arith, FusedRows& out,
+                          const std::string& input_name) {
+  check_fuse_block(table, setup, input_name);
+  AnyRowFuser fuser = make_row_fuser(setup, arith, table, out);
+  return std::visit(
+      [&](auto& f) {
+        f->add(table);
+        return f->result();
+      },
+      fuser);
 }
 
 FuseFileResult fuse_table(const GyroTable& table, const FuseSetup& setup, core::Arith arith,
                           const std::filesystem::path& output, const std::string& input_name) {
   check_fuse_block(table, setup, input_name);
-  AnyRowFuser fuser = make_row_fuser(setup, arith, table, output);
-  return std::visit(
-      [&](auto& f) {
-        f->add(table);
-        return f->finish();
-      },
-      fuser);
+  FusedCsv out(output, table.axes);
+  FuseFileResult r = fuse_table(table, setup, arith, out, input_name);
+  out.close();
+  return r;
 }
 
 namespace {

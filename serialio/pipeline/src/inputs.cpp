@@ -144,9 +144,13 @@ core::ThermalFit fit_and_compensate(const GyroTable& table, const GyroTable::Gri
 
 core::IdentifiedModel identify_input(const std::filesystem::path& input, const formats::CsvReadOptions& csv, const core::IdentifyOptions& options,
                                      const core::ThermalFitOptions* thermal) {
-  const GyroTable table = load_gyro_input(input, csv);
+  return identify_table(load_gyro_input(input, csv), input.string(), options, thermal);
+}
+
+core::IdentifiedModel identify_table(const GyroTable& table, const std::string& input_name, const core::IdentifyOptions& options,
+                                     const core::ThermalFitOptions* thermal) {
   const double period = table.period_s();
-  if (period <= 0.0) throw_bad_input(fmt::format("{}: at least 2 samples are needed", input.string()));
+  if (period <= 0.0) throw_bad_input(fmt::format("{}: at least 2 samples are needed", input_name));
   const GyroTable::Grid grid = table.grid(period);
   std::vector<std::vector<double>> axes = table.gridded_axes(grid);
   try {
@@ -162,7 +166,7 @@ core::IdentifiedModel identify_input(const std::filesystem::path& input, const f
     }
     return id;
   } catch (const Error& e) {
-    rethrow_with_context(e, input.string());
+    rethrow_with_context(e, input_name);
   }
 }
 

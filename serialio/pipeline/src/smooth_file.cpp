@@ -53,6 +53,7 @@ class BlueGrid {
     return out;
   }
   [[nodiscard]] std::size_t rows() const { return t_s_.size(); }
+  [[nodiscard]] std::size_t axes() const { return axes_.size(); }
   [[nodiscard]] double t_s(std::size_t row) const { return t_s_[row]; }
   [[nodiscard]] std::size_t slot(std::size_t row) const { return slots_[row]; }
 
@@ -79,16 +80,19 @@ class BlueGrid {
   std::vector<std::uint32_t> slots_;
 };
 
+/// The blue factory of `model`, its errors named by `model_name`.
+core::BoardFactory blue_factory(const core::BoardModel& model, const std::string& model_name) {
+  try {
+    return core::BoardFactory(model, {core::Method::kBlue, false});
+  } catch (const Error& e) {
+    rethrow_with_context(e, model_name);
+  }
+}
+
 /// Reads the whole input into a BlueGrid, checking it as the causal fuse does.
 BlueGrid read_blue(const std::filesystem::path& input, const core::BoardModel& model, const std::filesystem::path& model_path,
                    const formats::CsvReadOptions& csv) {
-  const core::BoardFactory factory = [&] {
-    try {
-      return core::BoardFactory(model, {core::Method::kBlue, false});
-    } catch (const Error& e) {
-      rethrow_with_context(e, model_path.string());
-    }
-  }();
+  const core::BoardFactory factory = blue_factory(model, model_path.string());
   const FuseSetup setup{factory, model.mounting, model.thermal};
   if (input_is_directory(input) || formats::is_euroc_imu(input) || !csv.joined_inputs.empty()) {
     const GyroTable table = load_gyro_input(input, csv);
@@ -112,22 +116,22 @@ BlueGrid read_blue(const std::filesystem::path& input, const core::BoardModel& m
 
 }  // namespace
 
-FuseFileResult smooth_input(const std::filesystem::path& input, const std::filesystem::path& model_path, core::GroundMethod method,
-                            const std::filesystem::path& output, const formats::CsvReadOptions& csv) {
-  const core::BoardModel model = formats::read_model(model_path);
-  BlueGrid grid = read_blue(input, model, model_path, csv);
+namespace {
+
+/// Each axis of the grid smoothed, one output row per input row.
+FuseFileResult smooth_grid(BlueGrid& grid, const core::BoardModel& model, core::GroundMethod method, FusedRows& out,
+                           const std::string& model_name) {
   std::vector<core::BlueSeries> blue = grid.take_axes();
   std::vector<core::GroundSeries> axes;
   for (std::size_t a = 0; a < blue.size(); ++a) {
     try {
       axes.push_back(core::smooth_axis(model.axis[a], method, blue[a]));
     } catch (const Error& e) {
-      rethrow_with_context(e, model_path.string());
+      rethrow_with_context(e, model_name);
     }
     blue[a] = {};
   }
   const std::size_t slots = axes.empty() ? 0 : axes[0].rate_dps.size();
-  formats::CsvWriter out(output, fused_header(static_cast<int>(axes.size())));
   std::vector<double> row(1 + 2 * axes.size());
   for (std::size_t r = 0; r < grid.rows(); ++r) {
     row[0] = grid.t_s(r);
@@ -137,8 +141,28 @@ FuseFileResult smooth_input(const std::filesystem::path& input, const std::files
     }
     out.row(row);
   }
-  out.close();
   return {grid.rows(), slots - grid.rows(), {}};
+}
+
+}  // namespace
+
+FuseFileResult smooth_input(const std::filesystem::path& input, const std::filesystem::path& model_path, core::GroundMethod method,
+                            const std::filesystem::path& output, const formats::CsvReadOptions& csv) {
+  const core::BoardModel model = formats::read_model(model_path);
+  BlueGrid grid = read_blue(input, model, model_path, csv);
+  FusedCsv out(output, static_cast<int>(grid.axes()));
+  FuseFileResult r = smooth_grid(grid, model, method, out, model_path.string());
+  out.close();
+  return r;
+}
+
+FuseFileResult smooth_table(const GyroTable& table, const core::BoardModel& model, core::GroundMethod method, FusedRows& out,
+                            const std::string& input_name, const std::string& model_name) {
+  const core::BoardFactory factory = blue_factory(model, model_name);
+  check_fuse_block(table, {factory, model.mounting, model.thermal}, input_name);
+  BlueGrid grid(model, table.axes);
+  grid.add(table);
+  return smooth_grid(grid, model, method, out, model_name);
 }
 
 std::vector<core::ProcessNoiseFit> fit_rate_walks(const std::filesystem::path& input, const core::BoardModel& model,

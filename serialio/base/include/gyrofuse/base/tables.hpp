@@ -60,7 +60,8 @@ struct TruthTable {
 [[nodiscard]] double median_period_s(std::span<const double> t_s);
 /// The sample period of a record, in s: the median interval, refined when the stamps jitter by
 /// the least-squares slope of the times against their slots on the median's grid, over windows
-/// ten times longer each. A jittered median is off by about sigma / sqrt(n), which over a day
+/// four times longer each from 16 stamps (each window's slope keeps the next one's drift under a
+/// quarter slot for a jitter of up to 3 % of the period). A jittered median is off by about sigma / sqrt(n), which over a day
 /// moves the grid by whole slots and drops samples as collisions; jitter-free stamps (an
 /// interquartile range of the intervals under 1e-7 of the median) keep the median exactly.
 [[nodiscard]] double sample_period_s(std::span<const double> t_s);

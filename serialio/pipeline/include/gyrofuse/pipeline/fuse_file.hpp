@@ -26,6 +26,25 @@ struct FuseSetup {
   const core::ThermalModel& thermal;  ///< empty: no temperature compensation
 };
 
+/// Where fused rows go, one per input row: t_s, then rate_dps per axis, then sigma_dps per axis
+/// (fused_header). The command writes them to a CSV; the Python module keeps them in arrays.
+class FusedRows {
+ public:
+  virtual ~FusedRows() = default;
+  virtual void row(std::span<const double> values) = 0;
+};
+
+/// Fused rows into a CSV with the fused header, renamed into place by close().
+class FusedCsv final : public FusedRows {
+ public:
+  FusedCsv(const std::filesystem::path& path, int axes);
+  void row(std::span<const double> values) override { out_.row(values); }
+  void close() { out_.close(); }
+
+ private:
+  formats::CsvWriter out_;
+};
+
 /// Rows per block: the reader parses the next block on a second thread while this one is fused.
 inline constexpr size_t kFuseBlockRows = 65536;
 
@@ -40,6 +59,13 @@ FuseFileResult fuse_csv(formats::GyroCsvReader& reader, const FuseSetup& setup, 
 /// The same for rows already in memory (a decoded capture): same steps, same bytes.
 FuseFileResult fuse_table(const GyroTable& table, const FuseSetup& setup, core::Arith arith,
                           const std::filesystem::path& output, const std::string& input_name);
+/// The same rows into `out` instead of a file: the values the CSV holds, to the bit.
+FuseFileResult fuse_table(const GyroTable& table, const FuseSetup& setup, core::Arith arith, FusedRows& out,
+                          const std::string& input_name);
+/// The ground smoother (smooth_input) of rows in memory into `out`. Error(kBadInput) naming
+/// `input_name`, or `model_name` for the model's own errors.
+FuseFileResult smooth_table(const GyroTable& table, const core::BoardModel& model, core::GroundMethod method, FusedRows& out,
+                            const std::string& input_name, const std::string& model_name);
 
 /// `gyrofuse fuse`: a capture directory or a CSV through one method of the model in
 /// `model_path`; with fit_rate_model, each axis's q_rate is first fitted to the input (which is

@@ -30,6 +30,10 @@ namespace gyrofuse::pipeline {
 [[nodiscard]] core::IdentifiedModel identify_input(const std::filesystem::path& input, const formats::CsvReadOptions& csv,
                                                    const core::IdentifyOptions& options,
                                                    const core::ThermalFitOptions* thermal = nullptr);
+/// The same for a table in memory; `input_name` names it in errors.
+[[nodiscard]] core::IdentifiedModel identify_table(const GyroTable& table, const std::string& input_name,
+                                                   const core::IdentifyOptions& options,
+                                                   const core::ThermalFitOptions* thermal = nullptr);
 
 struct SimulationFiles {
   std::filesystem::path samples_csv;  ///< generic CSV t_s,g1_x,...,gN_z in deg/s
