@@ -25,6 +25,8 @@ APT_PACKAGES=(
   slurmctld slurmd slurm-client munge
   # xmllint: the JUnit XML tests validate against the Jenkins schema
   libxml2-utils
+  # the Python module (app/python) for Debian's /usr/bin/python3, and its pytest suite
+  pybind11-dev python3-dev python3-numpy python3-pytest
   # external libraries of the headless VTK build
   libutfcpp-dev zlib1g-dev libfreetype-dev libjpeg-dev libtiff-dev libexpat1-dev
   liblz4-dev liblzma-dev libdouble-conversion-dev

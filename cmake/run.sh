@@ -111,7 +111,7 @@ if [ -f "$build/CMakeCache.txt" ]; then
 fi
 mkdir -p "$build"
 cmake -S "$root" -B "$build" -G Ninja -DCMAKE_BUILD_TYPE=Release \
-  -DGYROFUSE_BUILD_TESTS=ON -DGYROFUSE_BUILD_BENCHMARKS=ON >"$build/configure.log" 2>&1 ||
+  -DGYROFUSE_BUILD_TESTS=ON -DGYROFUSE_BUILD_BENCHMARKS=ON -DGYROFUSE_BUILD_PYTHON=ON >"$build/configure.log" 2>&1 ||
   { cat "$build/configure.log" >&2; exit 1; }
 
 case "$mode" in

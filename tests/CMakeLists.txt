@@ -53,6 +53,13 @@ gtest_discover_tests(gyrofuse_tests DISCOVERY_TIMEOUT 60 PROPERTIES ENVIRONMENT 
 
 add_subdirectory(usb)
 
+# The Python module's tests (tests/python, pytest) against the command line of this build.
+if(GYROFUSE_BUILD_PYTHON)
+  add_test(NAME python.gyrofuse COMMAND /usr/bin/python3 -m pytest -q -p no:cacheprovider ${CMAKE_CURRENT_SOURCE_DIR}/python)
+  set_tests_properties(python.gyrofuse PROPERTIES ENVIRONMENT
+    "PYTHONPATH=$<TARGET_FILE_DIR:gyrofuse_python>;GYROFUSE_EXE=$<TARGET_FILE:gyrofuse>;GYROFUSE_SOURCE_DIR=${PROJECT_SOURCE_DIR}")
+endif()
+
 if(GYROFUSE_BUILD_BENCHMARKS)
   add_subdirectory(bench)
 endif()

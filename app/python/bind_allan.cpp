@@ -145,11 +145,21 @@ Curves compute(const DoubleArray& x, double tau0_s, core::TauGrid grid, bool mde
   return out;
 }
 
-AllanResult allan(const DoubleArray& x, double rate_hz, const std::string& taus, bool mdev, bool hdev) {
+/// The sample period: 1 / rate_hz, or tau0_s itself (as `gyrofuse allan` writes it in its JSON).
+double sample_period(std::optional<double> rate_hz, std::optional<double> tau0_s) {
+  if (rate_hz.has_value() == tau0_s.has_value()) throw py::value_error("give rate_hz or tau0_s, one of the two");
+  const double tau0 = tau0_s ? *tau0_s : 1.0 / *rate_hz;
+  if (!(tau0 > 0.0 && std::isfinite(tau0))) throw py::value_error(fmt::format("the sample period must be finite and > 0, got {} s", tau0));
+  return tau0;
+}
+
+AllanResult allan(const DoubleArray& x, std::optional<double> rate_hz, const std::string& taus, bool mdev, bool hdev,
+                  std::optional<double> tau0_s) {
   if (x.ndim() != 1 && x.ndim() != 2) throw py::value_error(fmt::format("x must be 1-D, or 2-D with one channel per column; got {} dimensions", x.ndim()));
-  if (!(rate_hz > 0.0 && std::isfinite(rate_hz))) throw py::value_error(fmt::format("rate_hz must be finite and > 0, got {}", rate_hz));
+  const double tau0 = sample_period(rate_hz, tau0_s);
   const std::size_t channels = x.ndim() == 2 ? static_cast<std::size_t>(x.shape(1)) : 1;
-  const Curves curves = compute(x, 1.0 / rate_hz, tau_grid(taus), mdev, hdev);
+  if (channels == 0) throw py::value_error("x has no channel");
+  const Curves curves = compute(x, tau0, tau_grid(taus), mdev, hdev);
   TauTable t(channels), tm(channels), th(channels);
   py::list readings;
   for (std::size_t c = 0; c < channels; ++c) {
@@ -159,7 +169,7 @@ AllanResult allan(const DoubleArray& x, double rate_hz, const std::string& taus,
     if (hdev) add_deviation(th, c, curves.hdev[c]);
   }
   AllanResult r;
-  r.tau0_s = 1.0 / rate_hz;
+  r.tau0_s = tau0;
   r.confidence = curves.adev.front().confidence;
   r.taus_s = t.taus();
   r.adev = t.column("adev"), r.ci_lo = t.column("ci_lo"), r.ci_hi = t.column("ci_hi"), r.edf = t.column("edf");
@@ -214,8 +224,10 @@ void register_allan(py::module_& m) {
       .def_readonly("readings", &AllanResult::readings, "Readings, or a list of them for several channels")
       .def_readonly("mdev", &AllanResult::mdev)
       .def_readonly("hdev", &AllanResult::hdev);
-  m.def("allan", &allan, py::arg("x"), py::arg("rate_hz"), py::arg("taus") = "octave", py::arg("mdev") = false, py::arg("hdev") = false,
-        "Overlapping Allan deviation of a rate series in deg/s sampled at rate_hz, 1-D or one channel per column of a 2-D array "
+  m.def("allan", &allan, py::arg("x"), py::arg("rate_hz") = py::none(), py::arg("taus") = "octave", py::arg("mdev") = false,
+        py::arg("hdev") = false, py::kw_only(), py::arg("tau0_s") = py::none(),
+        "Overlapping Allan deviation of a rate series in deg/s sampled at rate_hz (or every tau0_s), 1-D or one channel per "
+        "column of a 2-D array "
         "(NaN: a missing sample), on 'octave', 'dense' or 'all' taus, with the modified Allan (mdev) and Hadamard (hdev) "
         "deviations when asked; as `gyrofuse allan` computes them (NIST SP 1065, IEEE Std 952-1997 Annex C).");
 }

@@ -3,6 +3,7 @@
 #include <Eigen/Cholesky>
 #include <Eigen/Core>
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <limits>
 #include <memory>
@@ -107,6 +108,51 @@ std::pair<double, long long> second_difference_sum(const Integrated& in, long lo
     ++used;
   }
   return {s, used};
+}
+
+/// second_difference_sum of every factor of `ms` without gaps, the same sums to the bit: the
+/// factors whose three streams fit in cache together (m <= kBlock) are summed in one pass over
+/// theta, block by block, each with its four accumulators fed in the same order as there; the
+/// others one pass each. A day of 100 Hz samples has 16 octave factors up to kBlock, so the
+/// passes over its 69 MB fall from 22 to 7.
+std::vector<std::pair<double, long long>> second_difference_sums(const Integrated& in, std::span<const long long> ms) {
+  constexpr long long kBlock = 32768;  ///< doubles: the streams of one block span at most 3 x 256 KB
+  std::vector<std::pair<double, long long>> out(ms.size());
+  if (in.has_missing) {
+    for (std::size_t j = 0; j < ms.size(); ++j) out[j] = second_difference_sum(in, ms[j]);
+    return out;
+  }
+  const double* th = in.theta;
+  const auto size = static_cast<long long>(in.size);
+  std::vector<std::array<double, 4>> acc(ms.size(), {0.0, 0.0, 0.0, 0.0});
+  for (long long start = 0; start < size; start += kBlock)
+    for (std::size_t j = 0; j < ms.size(); ++j) {
+      const long long m = ms[j], windows = size - 2 * m, quads = windows - windows % 4;
+      if (m > kBlock) continue;
+      const long long end = std::min(start + kBlock, windows);
+      auto& [s0, s1, s2, s3] = acc[j];
+      long long k = start;  // a multiple of 4, as kBlock is
+      for (; k + 3 < std::min(end, quads + 3); k += 4) {
+        const double d0 = th[k + 2 * m] - 2.0 * th[k + m] + th[k];
+        const double d1 = th[k + 1 + 2 * m] - 2.0 * th[k + 1 + m] + th[k + 1];
+        const double d2 = th[k + 2 + 2 * m] - 2.0 * th[k + 2 + m] + th[k + 2];
+        const double d3 = th[k + 3 + 2 * m] - 2.0 * th[k + 3 + m] + th[k + 3];
+        s0 += d0 * d0;
+        s1 += d1 * d1;
+        s2 += d2 * d2;
+        s3 += d3 * d3;
+      }
+      for (; k < end; ++k) {  // the last windows % 4, into the first accumulator
+        const double d = th[k + 2 * m] - 2.0 * th[k + m] + th[k];
+        s0 += d * d;
+      }
+    }
+  for (std::size_t j = 0; j < ms.size(); ++j) {
+    const long long windows = size - 2 * ms[j];
+    out[j] = ms[j] > kBlock ? second_difference_sum(in, ms[j])
+                            : std::pair{(acc[j][0] + acc[j][1]) + (acc[j][2] + acc[j][3]), std::max(windows, 0LL)};
+  }
+  return out;
 }
 
 /// Sum of squared third differences of theta at lag m (the Hadamard variance), and the
@@ -290,8 +336,11 @@ AllanCurve overlapping_adev(std::span<const double> rate, double tau0_s, TauGrid
   DeviationCurve c;
   c.confidence = confidence;
   std::vector<double> sums;
-  for (long long m : tau_factors(static_cast<long long>(rate.size()), grid)) {
-    const auto [sum, windows] = second_difference_sum(in, m);
+  const std::vector<long long> factors = tau_factors(static_cast<long long>(rate.size()), grid);
+  const std::vector<std::pair<double, long long>> squares = second_difference_sums(in, factors);
+  for (std::size_t j = 0; j < factors.size(); ++j) {
+    const long long m = factors[j];
+    const auto [sum, windows] = squares[j];
     if (windows == 0) continue;
     const double md = static_cast<double>(m);
     const double adev = std::sqrt(sum / (2.0 * md * md * static_cast<double>(windows)));
