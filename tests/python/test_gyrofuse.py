@@ -158,3 +158,13 @@ def test_simulate_gives_samples_truth_and_model():
     s = gyrofuse.simulate("two-sided-array", duration_s=10, seed=2)
     assert s.samples_dps.shape == (625, 8, 3) and s.truth_dps.shape == (625, 3)
     assert s.model.mounting_names[4] == "-y-x-z"
+
+
+def test_simulate_equals_the_command_to_the_bit(tmp_path):
+    csv, truth = tmp_path / "sim.csv", tmp_path / "truth.csv"
+    code, msg = cli("simulate", "--preset", "mpu3300-array", "--duration", "20", "--seed", "11", "--out", csv, "--truth", truth)
+    assert code == 0, msg
+    t_s, samples = load_csv(csv)
+    s = gyrofuse.simulate("mpu3300-array", duration_s=20, seed=11)
+    assert np.array_equal(s.t_s, t_s) and np.array_equal(s.samples_dps, samples)
+    assert np.array_equal(s.truth_dps, np.loadtxt(truth, delimiter=",", skiprows=1)[:, 1:])
