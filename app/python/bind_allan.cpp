@@ -113,11 +113,35 @@ struct AllanResult {
   py::object readings, mdev, hdev;  ///< Readings (a list of them for several channels); Deviation or None
 };
 
-core::TauGrid tau_grid(const std::string& name) {
-  if (name == "octave") return core::TauGrid::kOctave;
-  if (name == "dense") return core::TauGrid::kDense;
-  if (name == "all") return core::TauGrid::kAll;
-  throw py::value_error(fmt::format("taus must be 'octave', 'dense' or 'all', got '{}'", name));
+/// The averaging factors: a grid by name, or taus in s, each a whole multiple of tau0_s.
+struct TauChoice {
+  std::optional<core::TauGrid> grid;
+  std::vector<long long> factors;
+};
+
+TauChoice tau_choice(const py::object& taus, double tau0_s) {
+  if (py::isinstance<py::str>(taus)) {
+    const std::string name = taus.cast<std::string>();
+    if (name == "octave") return {core::TauGrid::kOctave, {}};
+    if (name == "dense") return {core::TauGrid::kDense, {}};
+    if (name == "all") return {core::TauGrid::kAll, {}};
+    throw py::value_error(fmt::format("taus must be 'octave', 'dense', 'all' or an array of taus in s, got '{}'", name));
+  }
+  const auto given = taus.cast<DoubleArray>();
+  TauChoice c;
+  for (py::ssize_t j = 0; j < given.size(); ++j) {
+    const double tau = given.data()[j];
+    const long long m = std::llround(tau / tau0_s);
+    if (!(std::abs(static_cast<double>(m) * tau0_s - tau) <= 1e-9 * std::abs(tau)) || m < 1)
+      throw py::value_error(fmt::format("tau {} s is not a whole multiple (>= 1) of the sample period {} s", tau, tau0_s));
+    c.factors.push_back(m);
+  }
+  return c;
+}
+
+template <typename Curve, typename Grid, typename Factors>
+Curve curve_of(const TauChoice& taus, Grid by_grid, Factors by_factors) {
+  return taus.grid ? by_grid(*taus.grid) : by_factors(std::span<const long long>(taus.factors));
 }
 
 struct Curves {
@@ -126,7 +150,7 @@ struct Curves {
 };
 
 /// Every channel's curves, with the GIL released.
-Curves compute(const DoubleArray& x, double tau0_s, core::TauGrid grid, bool mdev, bool hdev) {
+Curves compute(const DoubleArray& x, double tau0_s, const TauChoice& taus, bool mdev, bool hdev) {
   const std::size_t n = static_cast<std::size_t>(x.shape(0)), channels = x.ndim() == 2 ? static_cast<std::size_t>(x.shape(1)) : 1;
   const double* data = x.data();
   Curves out;
@@ -138,9 +162,14 @@ Curves compute(const DoubleArray& x, double tau0_s, core::TauGrid grid, bool mde
       for (std::size_t k = 0; k < n; ++k) column[k] = data[k * channels + c];
       series = column;
     }
-    out.adev.push_back(core::overlapping_adev(series, tau0_s, grid));
-    if (mdev) out.mdev.push_back(core::modified_adev(series, tau0_s, grid));
-    if (hdev) out.hdev.push_back(core::overlapping_hdev(series, tau0_s, grid));
+    out.adev.push_back(curve_of<core::AllanCurve>(taus, [&](core::TauGrid g) { return core::overlapping_adev(series, tau0_s, g); },
+                                                  [&](std::span<const long long> f) { return core::overlapping_adev(series, tau0_s, f); }));
+    if (mdev)
+      out.mdev.push_back(curve_of<core::DeviationCurve>(taus, [&](core::TauGrid g) { return core::modified_adev(series, tau0_s, g); },
+                                                        [&](std::span<const long long> f) { return core::modified_adev(series, tau0_s, f); }));
+    if (hdev)
+      out.hdev.push_back(curve_of<core::DeviationCurve>(taus, [&](core::TauGrid g) { return core::overlapping_hdev(series, tau0_s, g); },
+                                                        [&](std::span<const long long> f) { return core::overlapping_hdev(series, tau0_s, f); }));
   }
   return out;
 }
@@ -153,13 +182,13 @@ double sample_period(std::optional<double> rate_hz, std::optional<double> tau0_s
   return tau0;
 }
 
-AllanResult allan(const DoubleArray& x, std::optional<double> rate_hz, const std::string& taus, bool mdev, bool hdev,
+AllanResult allan(const DoubleArray& x, std::optional<double> rate_hz, const py::object& taus, bool mdev, bool hdev,
                   std::optional<double> tau0_s) {
   if (x.ndim() != 1 && x.ndim() != 2) throw py::value_error(fmt::format("x must be 1-D, or 2-D with one channel per column; got {} dimensions", x.ndim()));
   const double tau0 = sample_period(rate_hz, tau0_s);
   const std::size_t channels = x.ndim() == 2 ? static_cast<std::size_t>(x.shape(1)) : 1;
   if (channels == 0) throw py::value_error("x has no channel");
-  const Curves curves = compute(x, tau0, tau_grid(taus), mdev, hdev);
+  const Curves curves = compute(x, tau0, tau_choice(taus, tau0), mdev, hdev);
   TauTable t(channels), tm(channels), th(channels);
   py::list readings;
   for (std::size_t c = 0; c < channels; ++c) {
@@ -224,12 +253,11 @@ void register_allan(py::module_& m) {
       .def_readonly("readings", &AllanResult::readings, "Readings, or a list of them for several channels")
       .def_readonly("mdev", &AllanResult::mdev)
       .def_readonly("hdev", &AllanResult::hdev);
-  m.def("allan", &allan, py::arg("x"), py::arg("rate_hz") = py::none(), py::arg("taus") = "octave", py::arg("mdev") = false,
+  m.def("allan", &allan, py::arg("x"), py::arg("rate_hz") = py::none(), py::arg("taus") = py::str("octave"), py::arg("mdev") = false,
         py::arg("hdev") = false, py::kw_only(), py::arg("tau0_s") = py::none(),
         "Overlapping Allan deviation of a rate series in deg/s sampled at rate_hz (or every tau0_s), 1-D or one channel per "
-        "column of a 2-D array "
-        "(NaN: a missing sample), on 'octave', 'dense' or 'all' taus, with the modified Allan (mdev) and Hadamard (hdev) "
-        "deviations when asked; as `gyrofuse allan` computes them (NIST SP 1065, IEEE Std 952-1997 Annex C).");
+        "column of a 2-D array (NaN: a missing sample), on 'octave', 'dense' or 'all' taus or given ones (s, whole multiples "
+        "of the period), with the modified Allan (mdev) and Hadamard (hdev) deviations when asked; as `gyrofuse allan` computes them (NIST SP 1065, IEEE Std 952-1997 Annex C).");
 }
 
 }  // namespace gyrofuse::python

@@ -53,7 +53,7 @@ class AllanResult:
     mdev: Optional[Deviation]
     hdev: Optional[Deviation]
 
-def allan(x: ArrayLike, rate_hz: Optional[float] = None, taus: str = "octave", mdev: bool = False, hdev: bool = False, *,
+def allan(x: ArrayLike, rate_hz: Optional[float] = None, taus: Union[str, ArrayLike] = "octave", mdev: bool = False, hdev: bool = False, *,
           tau0_s: Optional[float] = None) -> AllanResult:
     """Overlapping Allan deviation of a rate series (deg/s) at rate_hz (or every tau0_s s); 1-D or one channel per column."""
 

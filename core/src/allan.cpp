@@ -275,6 +275,19 @@ std::vector<double> log_log_slopes(const std::vector<double>& tau_s, const std::
   return slope;
 }
 
+namespace {
+/// The given factors up to `largest`, checked: each >= 1 and increasing.
+std::vector<long long> reachable(std::span<const long long> factors, long long largest) {
+  std::vector<long long> out;
+  for (std::size_t j = 0; j < factors.size(); ++j) {
+    if (factors[j] < 1 || (j > 0 && factors[j] <= factors[j - 1]))
+      throw_bad_input("the averaging factors must be whole numbers >= 1, increasing");
+    if (factors[j] <= largest) out.push_back(factors[j]);
+  }
+  return out;
+}
+}  // namespace
+
 std::vector<long long> tau_factors(long long n, TauGrid grid) {
   std::vector<long long> m;
   const long long max_m = (n - 1) / 2;
@@ -332,11 +345,16 @@ void add_total_deviation(AllanCurve& curve, const Integrated& in, double tau0_s,
 
 AllanCurve overlapping_adev(std::span<const double> rate, double tau0_s, TauGrid grid, double confidence) {
   check_series(rate, tau0_s, confidence, 3);
+  return overlapping_adev(rate, tau0_s, tau_factors(static_cast<long long>(rate.size()), grid), confidence);
+}
+
+AllanCurve overlapping_adev(std::span<const double> rate, double tau0_s, std::span<const long long> given, double confidence) {
+  check_series(rate, tau0_s, confidence, 3);
+  const std::vector<long long> factors = reachable(given, (static_cast<long long>(rate.size()) - 1) / 2);
   const Integrated in = integrate(rate);
   DeviationCurve c;
   c.confidence = confidence;
   std::vector<double> sums;
-  const std::vector<long long> factors = tau_factors(static_cast<long long>(rate.size()), grid);
   const std::vector<std::pair<double, long long>> squares = second_difference_sums(in, factors);
   for (std::size_t j = 0; j < factors.size(); ++j) {
     const long long m = factors[j];
@@ -370,11 +388,17 @@ AllanCurve overlapping_adev(std::span<const double> rate, double tau0_s, TauGrid
 
 DeviationCurve modified_adev(std::span<const double> rate, double tau0_s, TauGrid grid, double confidence) {
   check_series(rate, tau0_s, confidence, 4);
+  return modified_adev(rate, tau0_s, tau_factors(static_cast<long long>(rate.size()), grid), confidence);
+}
+
+DeviationCurve modified_adev(std::span<const double> rate, double tau0_s, std::span<const long long> given, double confidence) {
+  check_series(rate, tau0_s, confidence, 4);
+  const std::vector<long long> factors = reachable(given, (static_cast<long long>(rate.size()) - 1) / 2);
   const Integrated in = integrate(rate);
   const double* th = in.theta;
   DeviationCurve out;
   out.confidence = confidence;
-  for (long long m : tau_factors(static_cast<long long>(rate.size()), grid)) {
+  for (long long m : factors) {
     const long long d_count = static_cast<long long>(in.size) - 2 * m;  // d_0 .. d_{d_count-1}
     const long long windows = d_count - m + 1;                          // sums of m consecutive d
     if (windows < 1) break;
@@ -412,10 +436,16 @@ DeviationCurve modified_adev(std::span<const double> rate, double tau0_s, TauGri
 
 DeviationCurve overlapping_hdev(std::span<const double> rate, double tau0_s, TauGrid grid, double confidence) {
   check_series(rate, tau0_s, confidence, 4);
+  return overlapping_hdev(rate, tau0_s, tau_factors(static_cast<long long>(rate.size()), grid), confidence);
+}
+
+DeviationCurve overlapping_hdev(std::span<const double> rate, double tau0_s, std::span<const long long> given, double confidence) {
+  check_series(rate, tau0_s, confidence, 4);
+  const std::vector<long long> factors = reachable(given, (static_cast<long long>(rate.size()) - 1) / 2);
   const Integrated in = integrate(rate);
   DeviationCurve out;
   out.confidence = confidence;
-  for (long long m : tau_factors(static_cast<long long>(rate.size()), grid)) {
+  for (long long m : factors) {
     if (3 * m > static_cast<long long>(rate.size())) break;
     const auto [sum, windows] = third_difference_sum(in, m);
     if (windows == 0) continue;

@@ -168,3 +168,14 @@ def test_simulate_equals_the_command_to_the_bit(tmp_path):
     s = gyrofuse.simulate("mpu3300-array", duration_s=20, seed=11)
     assert np.array_equal(s.t_s, t_s) and np.array_equal(s.samples_dps, samples)
     assert np.array_equal(s.truth_dps, np.loadtxt(truth, delimiter=",", skiprows=1)[:, 1:])
+
+
+def test_allan_at_given_taus_equals_the_grid_at_the_same_taus():
+    y = np.random.default_rng(8).normal(size=100_000)
+    grid = gyrofuse.allan(y, 100.0, hdev=True)
+    given = gyrofuse.allan(y, 100.0, taus=grid.taus_s[[1, 3, 5]], hdev=True)
+    assert np.array_equal(given.taus_s, grid.taus_s[[1, 3, 5]])
+    assert np.array_equal(given.adev, grid.adev[[1, 3, 5]])
+    assert np.array_equal(given.hdev.dev, grid.hdev.dev[[1, 3, 5]])
+    with pytest.raises(ValueError, match="whole multiple"):
+        gyrofuse.allan(y, 100.0, taus=[0.015])

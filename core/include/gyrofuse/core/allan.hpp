@@ -68,6 +68,16 @@ struct DeviationCurve {
 /// The averaging factors m of a grid for n samples (m <= (n - 1) / 2).
 [[nodiscard]] std::vector<long long> tau_factors(long long n, TauGrid grid);
 
+/// The three deviations at given averaging factors instead of a grid's: each m >= 1 and
+/// increasing (tau = m tau0_s); factors the deviation cannot reach for n samples are left out.
+/// Error(kBadInput) for factors out of order or below 1.
+[[nodiscard]] AllanCurve overlapping_adev(std::span<const double> rate, double tau0_s, std::span<const long long> factors,
+                                          double confidence = 0.683);
+[[nodiscard]] DeviationCurve modified_adev(std::span<const double> rate, double tau0_s, std::span<const long long> factors,
+                                           double confidence = 0.683);
+[[nodiscard]] DeviationCurve overlapping_hdev(std::span<const double> rate, double tau0_s, std::span<const long long> factors,
+                                              double confidence = 0.683);
+
 /// Overlapping Allan covariance of two equally sampled series at averaging factor m
 /// (Vaccaro & Zaki 2017), in unit^2. NaN in either series marks the sample missing.
 [[nodiscard]] double allan_covariance(std::span<const double> a, std::span<const double> b, long long m);
