@@ -32,6 +32,8 @@ if(GYROFUSE_BUILD_PYTHON)
   add_subdirectory(app/python)
 endif()
 
+include(GyrofusePackage)
+
 if(GYROFUSE_BUILD_TESTS OR GYROFUSE_BUILD_BENCHMARKS)
   enable_testing()
   add_subdirectory(tests)

@@ -46,6 +46,8 @@ void add_calibrate_command(CLI::App& app, Runner& run);
 void add_report_commands(CLI::App& app, Runner& run);
 void add_link_commands(CLI::App& app, Runner& run);
 void add_nightly_command(CLI::App& app, Runner& run);
+/// Hidden: man-page and bash-completion, generated from the definitions of the others; added last.
+void add_docs_commands(CLI::App& app, Runner& run);
 
 /// --delimiter for the commands that read a generic CSV.
 void add_csv_options(CLI::App& command, formats::CsvReadOptions& options);
@@ -53,7 +55,8 @@ void add_csv_options(CLI::App& command, formats::CsvReadOptions& options);
 /// "90", "90s", "15m", "2h" -> seconds; throws CLI::ValidationError naming the option.
 [[nodiscard]] double parse_duration_s(const std::string& text, const std::string& option);
 
-/// assets/ directory: $GYROFUSE_ASSETS, else the source tree's assets/.
+/// assets/ directory: $GYROFUSE_ASSETS, else share/gyrofuse beside an installed executable
+/// (bin/../share/gyrofuse), else the source tree's assets/.
 [[nodiscard]] std::filesystem::path assets_dir();
 
 /// Resolves a preset name (l3g4200d-array) or a path to a simulation spec.

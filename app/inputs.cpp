@@ -80,6 +80,13 @@ double parse_duration_s(const std::string& text, const std::string& option) {
 
 std::filesystem::path assets_dir() {
   if (const char* env = std::getenv("GYROFUSE_ASSETS"); env && *env) return env;
+  // An installed gyrofuse finds its assets beside itself, whatever the prefix it was unpacked to.
+  std::error_code ec;
+  const std::filesystem::path exe = std::filesystem::read_symlink("/proc/self/exe", ec);
+  if (!ec) {
+    const std::filesystem::path installed = exe.parent_path().parent_path() / "share" / "gyrofuse";
+    if (std::filesystem::is_directory(installed / "presets", ec)) return installed;
+  }
   return GYROFUSE_ASSETS_DIR;
 }
 

@@ -22,6 +22,7 @@ int main(int argc, char** argv) {
   add_link_commands(app, run);
   add_report_commands(app, run);
   add_nightly_command(app, run);
+  add_docs_commands(app, run);
   try {
     app.parse(argc, argv);
     return run ? run() : kOk;

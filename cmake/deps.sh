@@ -11,7 +11,10 @@ set -euo pipefail
 
 VTK_PREFIX="${GYROFUSE_VTK_PREFIX:-/var/cache/gyrofuse/vtk-9.1.0-osmesa-r1}"
 JOBS="${GYROFUSE_JOBS:-$(nproc)}"
+LOGS="$(dirname "$VTK_PREFIX")/logs"  # apt's and the VTK build's output, not the terminal's
 log() { printf '[deps] %s\n' "$*"; }
+# shellcheck source=cmake/progress.sh
+. "$(dirname "$0")/progress.sh"
 
 APT_PACKAGES=(
   build-essential cmake ninja-build pkg-config dpkg-dev git clang libclang-rt-14-dev
@@ -43,8 +46,8 @@ install_apt() {
     log "apt packages: all ${#APT_PACKAGES[@]} present, skipping"
     return
   fi
-  log "apt packages: installing ${missing[*]}"
-  as_root apt-get update -qq
+  log "apt packages: installing ${#missing[@]} (log: $LOGS/apt.log)"
+  as_root apt-get update -qq >"$LOGS/apt-update.log" 2>&1 || { tail -n 20 "$LOGS/apt-update.log" >&2; return 1; }
   # The tests start munged and Slurm themselves: the packages' own services must not start (nor
   # fail the install without a slurm.conf), so a policy-rc.d refuses them while apt runs.
   local policy=/usr/sbin/policy-rc.d ours=0
@@ -52,7 +55,7 @@ install_apt() {
     printf '#!/bin/sh\nexit 101\n' | as_root tee "$policy" >/dev/null && as_root chmod 0755 "$policy" && ours=1
   fi
   local status=0
-  DEBIAN_FRONTEND=noninteractive as_root apt-get install -y -qq --no-install-recommends "${missing[@]}" || status=$?
+  run_logged "$LOGS/apt.log" "apt-get install" as_root env DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends "${missing[@]}" || status=$?
   if [ "$ours" -eq 1 ]; then as_root rm -f "$policy"; fi
   return "$status"
 }
@@ -74,7 +77,7 @@ enable_source_index() {
     log "no Debian archive configured in /etc/apt; cannot fetch source packages" >&2
     exit 1
   fi
-  as_root apt-get update -qq
+  as_root apt-get update -qq >"$LOGS/apt-update.log" 2>&1
 }
 
 build_vtk() {
@@ -134,17 +137,16 @@ build_vtk() {
     -DGLEW_INCLUDE_DIR="$VTK_PREFIX/include" \
     -DGLEW_LIBRARY="$VTK_PREFIX/lib/libGLEW_osmesa.so" \
     -DOSMESA_INCLUDE_DIR=/usr/include -DOSMESA_LIBRARY=/usr/lib/x86_64-linux-gnu/libOSMesa.so \
-    >vtk-configure.log 2>&1 || { tail -n 60 vtk-configure.log >&2; exit 1; }
-  log "building VTK (about 30 min on 2 cores; ninja prints [step/total])"
-  local start=$SECONDS
-  cmake --build vtk-build -j "$JOBS"
-  cmake --install vtk-build >/dev/null
-  log "headless VTK built in $(( (SECONDS - start) / 60 )) min $(( (SECONDS - start) % 60 )) s"
+    >"$LOGS/vtk-configure.log" 2>&1 || { tail -n 60 "$LOGS/vtk-configure.log" >&2; exit 1; }
+  log "building the headless VTK, about 20 min on 2 cores, once: it is cached in $VTK_PREFIX"
+  run_logged "$LOGS/vtk-build.log" "VTK build" cmake --build vtk-build -j "$JOBS" || exit 1
+  cmake --install vtk-build >"$LOGS/vtk-install.log" 2>&1 || { tail -n 20 "$LOGS/vtk-install.log" >&2; exit 1; }
   date -u +%FT%TZ > "$VTK_PREFIX/.gyrofuse-complete"
   cd /
   rm -rf "$work"
 }
 
+as_root mkdir -p "$LOGS"
 install_apt
 build_vtk
 log "ready: VTK in $VTK_PREFIX"

@@ -2,6 +2,8 @@
 # The README's two commands:
 #   cmake/run.sh demo   install what is missing, build, run the demo
 #   cmake/run.sh test   install what is missing, build, run the whole test suite
+# the Debian package for bench PCs:
+#   cmake/run.sh package   build/gyrofuse_<version>_amd64.deb (docs/install.md)
 # and the long fuzzing run:
 #   cmake/run.sh fuzz [SECONDS | --runs N] [--export-seeds] [TARGET...]
 #                                 every libFuzzer target (or the ones named) in turn, for SECONDS
@@ -16,11 +18,13 @@ root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 build="${GYROFUSE_BUILD_DIR:-$root/build}"
 jobs="${GYROFUSE_JOBS:-$(nproc)}"
 log() { printf '[run] %s\n' "$*"; }
+# shellcheck source=cmake/progress.sh
+. "$root/cmake/progress.sh"
 
 mode="${1:-}"
 case "$mode" in
-  demo|test|fuzz) ;;
-  *) echo "usage: $0 demo|test|fuzz [SECONDS | --runs N] [TARGET...]" >&2; exit 2 ;;
+  demo|test|package|fuzz) ;;
+  *) echo "usage: $0 demo|test|package|fuzz [SECONDS | --runs N] [TARGET...]" >&2; exit 2 ;;
 esac
 
 # The libFuzzer targets need clang and sanitizers: a second, small build of core and serialio.
@@ -30,7 +34,7 @@ build_fuzz() {
   cmake -S "$root" -B "$fuzz" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_C_COMPILER=clang \
     -DCMAKE_CXX_COMPILER=clang++ -DGYROFUSE_BUILD_FUZZ=ON -DGYROFUSE_FUZZ_SECONDS="${GYROFUSE_FUZZ_SECONDS:-60}" \
     >"$fuzz/configure.log" 2>&1 || { cat "$fuzz/configure.log" >&2; exit 1; }
-  cmake --build "$fuzz" -j "$jobs"
+  run_logged "$fuzz/build.log" "fuzz build" cmake --build "$fuzz" -j "$jobs"
 }
 
 # The parser targets hand each input to its parser as a file (tests/fuzz/fuzz_file.hpp): on tmpfs
@@ -110,18 +114,25 @@ if [ -f "$build/CMakeCache.txt" ]; then
   log "build directory $build already configured; re-checking"
 fi
 mkdir -p "$build"
-cmake -S "$root" -B "$build" -G Ninja -DCMAKE_BUILD_TYPE=Release \
+# The package installs under /usr (the Python module into Debian's lib/python3/dist-packages).
+cmake -S "$root" -B "$build" -G Ninja -DCMAKE_BUILD_TYPE=Release -DCMAKE_INSTALL_PREFIX=/usr \
   -DGYROFUSE_BUILD_TESTS=ON -DGYROFUSE_BUILD_BENCHMARKS=ON -DGYROFUSE_BUILD_PYTHON=ON >"$build/configure.log" 2>&1 ||
   { cat "$build/configure.log" >&2; exit 1; }
 
 case "$mode" in
+  package)
+    run_logged "$build/build.log" "build" cmake --build "$build" --target gyrofuse gyrofuse_docs gyrofuse_python -j "$jobs"
+    rm -f "$build"/gyrofuse_*_amd64.deb
+    run_logged "$build/cpack.log" "cpack" cpack --config "$build/CPackConfig.cmake" -B "$build"
+    ls "$build"/gyrofuse_*_amd64.deb
+    ;;
   demo)
-    cmake --build "$build" --target gyrofuse -j "$jobs"
+    run_logged "$build/build.log" "build" cmake --build "$build" --target gyrofuse -j "$jobs"
     unset DISPLAY
     "$build/app/gyrofuse" demo --out "$root/demo-out"
     ;;
   test)
-    cmake --build "$build" -j "$jobs"
+    run_logged "$build/build.log" "build" cmake --build "$build" -j "$jobs"
     build_fuzz
     unset DISPLAY
     status=0

@@ -20,6 +20,8 @@ add_library(gyrofuse::render ALIAS gyrofuse_render)
 target_include_directories(gyrofuse_render PUBLIC include)
 target_link_libraries(gyrofuse_render PRIVATE gyrofuse::base ${VTK_LIBRARIES} fmt::fmt)
 vtk_module_autoinit(TARGETS gyrofuse_render MODULES ${VTK_LIBRARIES})
-# The binaries find the cached VTK without LD_LIBRARY_PATH.
-set_target_properties(gyrofuse_render PROPERTIES INSTALL_RPATH "${GYROFUSE_VTK_PREFIX}/lib" BUILD_RPATH "${GYROFUSE_VTK_PREFIX}/lib")
+# In the build tree the binaries find the cached VTK without LD_LIBRARY_PATH; installed, the
+# library sits in lib/gyrofuse beside the private copy of the VTK it needs (app/CMakeLists.txt).
+set_target_properties(gyrofuse_render PROPERTIES INSTALL_RPATH "$ORIGIN" BUILD_RPATH "${GYROFUSE_VTK_PREFIX}/lib")
 gyrofuse_target_defaults(gyrofuse_render)
+install(TARGETS gyrofuse_render RUNTIME_DEPENDENCY_SET gyrofuse_private_libs LIBRARY DESTINATION lib/gyrofuse)

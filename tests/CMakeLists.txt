@@ -36,7 +36,8 @@ add_executable(gyrofuse_tests
   test_sim_spec.cpp
   test_calibration.cpp
   test_calibration_terms.cpp
-  test_calibration_report.cpp)
+  test_calibration_report.cpp
+  test_install.cpp)
 find_package(PNG REQUIRED)
 find_package(nlohmann_json 3.10 REQUIRED)
 find_package(fmt REQUIRED)
@@ -44,8 +45,9 @@ target_link_libraries(gyrofuse_tests PRIVATE gyrofuse::core gyrofuse::link gyrof
 target_compile_definitions(gyrofuse_tests PRIVATE
   GYROFUSE_EXE="$<TARGET_FILE:gyrofuse>"
   GYROFUSE_RENDER_LIB="$<TARGET_FILE:gyrofuse_render>"
-  GYROFUSE_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-add_dependencies(gyrofuse_tests gyrofuse)
+  GYROFUSE_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+  GYROFUSE_BUILD_DIR="${PROJECT_BINARY_DIR}")
+add_dependencies(gyrofuse_tests gyrofuse gyrofuse_docs)
 gyrofuse_target_defaults(gyrofuse_tests)
 # GCC 12 reports a false -Wrestrict inside std::string at -O3 (GCC bug 105329).
 target_compile_options(gyrofuse_tests PRIVATE $<$<CXX_COMPILER_ID:GNU>:-Wno-restrict>)

@@ -3,6 +3,7 @@
 
 #include <fmt/format.h>
 
+#include <cstdlib>
 #include <filesystem>
 
 #include "bindings.hpp"
@@ -75,10 +76,21 @@ struct Simulation {
   core::BoardModel model;
 };
 
+/// The assets: $GYROFUSE_ASSETS, else share/gyrofuse of the prefix the module is installed in
+/// (PREFIX/lib/python3*/dist-packages/gyrofuse.so), else the source tree's.
+fs::path assets_dir() {
+  if (const char* env = std::getenv("GYROFUSE_ASSETS"); env && *env) return env;
+  const fs::path module(py::module_::import("gyrofuse").attr("__file__").cast<std::string>());
+  const fs::path installed = module.parent_path().parent_path().parent_path().parent_path() / "share" / "gyrofuse";
+  std::error_code ec;
+  if (fs::is_directory(installed / "presets", ec)) return installed;
+  return GYROFUSE_ASSETS_DIR;
+}
+
 Simulation simulate(const std::string& preset, std::optional<double> duration_s, std::optional<std::uint64_t> seed) {
   const fs::path file = preset.find('/') != std::string::npos || preset.ends_with(".json")
                             ? fs::path(preset)
-                            : fs::path(GYROFUSE_ASSETS_DIR) / "presets" / (preset + ".json");
+                            : assets_dir() / "presets" / (preset + ".json");
   core::SimulationSpec spec = formats::read_simulation_spec(file);
   if (duration_s) spec.duration_s = *duration_s;
   if (seed) spec.seed = *seed;
