@@ -3,6 +3,8 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <memory>
+#include <set>
 #include <cstdio>
 
 #include "app.hpp"
@@ -14,17 +16,18 @@ namespace gyrofuse::app {
 
 namespace {
 
-/// Stage progress with the time since the report began: one rewritten line on a terminal,
-/// plain log lines otherwise.
+/// Stage progress with the time since the report began: one rewritten line on a terminal; in a
+/// pipe (a log, CI) one line as each stage first starts, so that a report stays a few lines.
 reports::ProgressFn stage_printer() {
   const bool tty = ::isatty(STDERR_FILENO) == 1;
   const auto start = std::chrono::steady_clock::now();
-  return [tty, start](std::string_view stage, std::string_view note) {
+  auto seen = std::make_shared<std::set<std::string>>();
+  return [tty, start, seen](std::string_view stage, std::string_view note) {
     const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     if (tty)
       std::fprintf(stderr, "\r\033[K[report %5.1f s] %-10.*s %.*s", s, static_cast<int>(stage.size()), stage.data(),
                    static_cast<int>(note.size()), note.data());
-    else
+    else if (seen->insert(std::string(stage)).second)
       std::fprintf(stderr, "[report %.1f s] %.*s: %.*s\n", s, static_cast<int>(stage.size()), stage.data(),
                    static_cast<int>(note.size()), note.data());
     std::fflush(stderr);

@@ -67,7 +67,6 @@ enable_source_index() {
     return
   fi
   local out=/etc/apt/sources.list.d/gyrofuse-deb-src.sources
-  log "enabling the Debian source index in $out"
   if [ -f /etc/apt/sources.list.d/debian.sources ]; then
     sed -e 's/^Types:.*/Types: deb-src/' /etc/apt/sources.list.d/debian.sources | as_root tee "$out" >/dev/null
   elif [ -f /etc/apt/sources.list ]; then
@@ -86,29 +85,27 @@ build_vtk() {
     return
   fi
   enable_source_index
+  log "fetching Debian's glew and vtk9 sources, building the OSMesa GLEW, configuring VTK"
   local work="${VTK_PREFIX}.build"
   mkdir -p "$work"
   cd "$work"
 
   if [ ! -d glew-src ]; then
-    log "fetching Debian glew source"
     rm -rf glew-fetch && mkdir glew-fetch
-    (cd glew-fetch && apt-get source -qq glew >/dev/null)
+    (cd glew-fetch && apt-get source -qq glew >>"$LOGS/sources.log" 2>&1) || { tail -n 20 "$LOGS/sources.log" >&2; exit 1; }
     mv "$(find glew-fetch -maxdepth 1 -mindepth 1 -type d -name 'glew-*' | head -n1)" glew-src
   fi
   mkdir -p "$VTK_PREFIX/lib" "$VTK_PREFIX/include"
-  log "building OSMesa GLEW"
   # -DGLEW_OSMESA makes glewInit query OSMesa instead of GLX; distinct soname so the
   # system's GLX-only libGLEW can never be picked up in its place.
   cc -O2 -fPIC -shared -DGLEW_OSMESA -DGLEW_NO_GLU -DGLEW_BUILD -Iglew-src/include \
     glew-src/src/glew.c -o "$VTK_PREFIX/lib/libGLEW_osmesa.so" \
-    -Wl,-soname,libGLEW_osmesa.so -lOSMesa
+    -Wl,-soname,libGLEW_osmesa.so -lOSMesa >"$LOGS/glew-build.log" 2>&1 || { tail -n 20 "$LOGS/glew-build.log" >&2; exit 1; }
   cp -r glew-src/include/GL "$VTK_PREFIX/include/"
 
   if [ ! -d vtk-src ]; then
-    log "fetching Debian vtk9 source (large)"
     rm -rf vtk-fetch && mkdir vtk-fetch
-    (cd vtk-fetch && apt-get source -qq vtk9 >/dev/null)
+    (cd vtk-fetch && apt-get source -qq vtk9 >>"$LOGS/sources.log" 2>&1) || { tail -n 20 "$LOGS/sources.log" >&2; exit 1; }
     mv "$(find vtk-fetch -maxdepth 1 -mindepth 1 -type d -name 'vtk9-*' | head -n1)" vtk-src
   fi
 
@@ -124,7 +121,6 @@ build_vtk() {
   for m in ChartsCore RenderingContextOpenGL2 RenderingOpenGL2 IOImage RenderingFreeType; do
     mods+=("-DVTK_MODULE_ENABLE_VTK_${m}=YES")
   done
-  log "configuring VTK"
   cmake -S vtk-src -B vtk-build -G Ninja \
     -DCMAKE_BUILD_TYPE=Release \
     -DCMAKE_INSTALL_PREFIX="$VTK_PREFIX" \

@@ -12,7 +12,7 @@ run_logged() {
   while kill -0 "$pid" 2>/dev/null; do
     sleep 2
     local elapsed=$((SECONDS - start)) step
-    step=$(tail -n 5 "$logfile" 2>/dev/null | grep -o '^\[[0-9]*/[0-9]*\]' | tail -n 1)
+    step=$(tail -n 5 "$logfile" 2>/dev/null | grep -o '^\[[0-9]*/[0-9]*\]' | tail -n 1 || true)
     if [ -t 1 ]; then
       printf '\r[gyrofuse] %s %s %d min %02d s ' "$what" "$step" $((elapsed / 60)) $((elapsed % 60))
     elif [ $((elapsed - last)) -ge 60 ]; then
@@ -22,7 +22,7 @@ run_logged() {
   done
   local status=0
   wait "$pid" || status=$?
-  [ -t 1 ] && printf '\n'
+  if [ -t 1 ]; then printf '\n'; fi
   if [ "$status" -ne 0 ]; then
     printf '[gyrofuse] %s failed (exit %d); the last lines of %s:\n' "$what" "$status" "$logfile" >&2
     tail -n 40 "$logfile" >&2

@@ -98,7 +98,7 @@ link::CaptureResult capture_demo_board(const DemoRequest& rq, const emulator::Em
   co.tool_version = rq.tool_version;
   co.duration_s = 120.0;  // a bound in case the board never ends
   co.status = [&rq, ticks = 0](const link::CaptureStatus& s) mutable {
-    if (++ticks % 4 == 0 && rq.log)
+    if (++ticks % 10 == 0 && rq.log)  // every 5 s of the status's 0.5 s ticks
       rq.log(fmt::format("capture {:.0f} s: {}, {} frames, {} samples", s.elapsed_s, s.state, s.stats.frames_good, s.samples));
   };
   link::CaptureResult result;
