@@ -87,13 +87,16 @@ fs::path assets_dir() {
   return GYROFUSE_ASSETS_DIR;
 }
 
-Simulation simulate(const std::string& preset, std::optional<double> duration_s, std::optional<std::uint64_t> seed) {
+Simulation simulate(const std::string& preset, std::optional<double> duration_s, std::optional<std::uint64_t> seed,
+                    std::optional<double> rate_hz, const std::optional<std::string>& thermal) {
   const fs::path file = preset.find('/') != std::string::npos || preset.ends_with(".json")
                             ? fs::path(preset)
                             : assets_dir() / "presets" / (preset + ".json");
   core::SimulationSpec spec = formats::read_simulation_spec(file);
   if (duration_s) spec.duration_s = *duration_s;
   if (seed) spec.seed = *seed;
+  if (rate_hz) spec.rate_hz = *rate_hz;
+  if (thermal) spec.thermal = formats::parse_thermal_profile(*thermal);
   if (const std::string err = core::validate(spec); !err.empty()) throw py::value_error(fmt::format("{}: {}", file.string(), err));
   std::vector<double> t_s, samples, truth, temps;
   core::BoardModel model;
@@ -140,8 +143,10 @@ void register_io(py::module_& m) {
       .def_readonly("temp_c", &Simulation::temp_c, "(n, N) with a thermal profile, else None")
       .def_readonly("model", &Simulation::model);
   m.def("simulate", &simulate, py::arg("preset") = "l3g4200d-array", py::arg("duration_s") = py::none(), py::arg("seed") = py::none(),
+        py::arg("rate_hz") = py::none(), py::arg("thermal") = py::none(),
         "Runs the simulator of a preset (assets/presets: l3g4200d-array, mpu3300-array, two-sided-array) or a spec file "
-        "(docs/simulator.md), as `gyrofuse simulate --preset` does.");
+        "(docs/simulator.md: every noise term, mounting and motion segment), as `gyrofuse simulate --preset` does; "
+        "thermal is a profile as --thermal takes it (soak:T, ramp:FROM:TO:RATE, cycle:LO:HI:RATE:N, or a CSV).");
 }
 
 }  // namespace gyrofuse::python

@@ -128,4 +128,6 @@ class Simulation:
     temp_c: Optional[np.ndarray]
     model: Model
 
-def simulate(preset: str = "l3g4200d-array", duration_s: Optional[float] = None, seed: Optional[int] = None) -> Simulation: ...
+def simulate(preset: str = "l3g4200d-array", duration_s: Optional[float] = None, seed: Optional[int] = None,
+             rate_hz: Optional[float] = None, thermal: Optional[str] = None) -> Simulation:
+    """The simulator of a preset or a spec file (docs/simulator.md); thermal as --thermal takes it."""

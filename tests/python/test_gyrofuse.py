@@ -179,3 +179,11 @@ def test_allan_at_given_taus_equals_the_grid_at_the_same_taus():
     assert np.array_equal(given.hdev.dev, grid.hdev.dev[[1, 3, 5]])
     with pytest.raises(ValueError, match="whole multiple"):
         gyrofuse.allan(y, 100.0, taus=[0.015])
+
+
+def test_simulate_with_a_thermal_profile_gives_temperatures():
+    s = gyrofuse.simulate("l3g4200d-array", duration_s=5, seed=3, thermal="ramp:10:40:60")
+    assert s.temp_c.shape == (500, 6)
+    assert s.temp_c[-1].mean() > s.temp_c[0].mean()
+    with pytest.raises(ValueError, match="thermal profile"):
+        gyrofuse.simulate("l3g4200d-array", duration_s=5, thermal="boil:100")
