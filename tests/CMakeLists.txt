@@ -37,7 +37,8 @@ add_executable(gyrofuse_tests
   test_calibration.cpp
   test_calibration_terms.cpp
   test_calibration_report.cpp
-  test_install.cpp)
+  test_install.cpp
+  test_refusals.cpp)
 find_package(PNG REQUIRED)
 find_package(nlohmann_json 3.10 REQUIRED)
 find_package(fmt REQUIRED)

@@ -283,6 +283,7 @@ DecodedCapture scan_capture(const std::filesystem::path& dir, const std::functio
   });
   decoder.finish();
   out.stats = decoder.stats();
+  out.first_refusal = decoder.first_refusal();
   return out;
 }
 
@@ -328,7 +329,19 @@ DecodedCapture decode_capture(const std::filesystem::path& dir) {
 }
 
 void throw_no_frames(const std::filesystem::path& dir, const DecodedCapture& d) {
-  throw Error(ErrorKind::kBadInput, fmt::format("{}: no science frame decoded from {} bytes{}", dir.string(), d.stats.bytes_total,
+  const LinkStats& s = d.stats;
+  std::string causes;
+  for (const auto& [count, what] : {std::pair{s.frames_rejected_header, "at the header"}, {s.frames_rejected_length, "at the length check"},
+                                    {s.frames_rejected_crc, "at the CRC"}, {s.frames_unknown_apid, "for an unknown APID"}})
+    if (count > 0) causes += fmt::format("{}{} refused {}", causes.empty() ? "" : ", ", count, what);
+  std::string why;
+  if (d.first_refusal)
+    why = fmt::format(": {}; the first, at byte {}, needs {}", causes, d.first_refusal->offset, d.first_refusal->why);
+  else if (s.frames_housekeeping > 0)
+    why = fmt::format(": only {} housekeeping frame(s)", s.frames_housekeeping);
+  else
+    why = ": no sync marker 1A CF FC 1D with a valid frame";
+  throw Error(ErrorKind::kBadInput, fmt::format("{}: no science frame decoded from {} bytes{}{}", dir.string(), s.bytes_total, why,
                                                 d.archive.truncated ? " (" + d.archive.note + ")" : ""));
 }
 

@@ -1,11 +1,12 @@
 #include "gyrofuse/link/decoder.hpp"
 
-#include "packet_layout.hpp"
-
 #include <fmt/format.h>
 
 #include <algorithm>
 #include <cstring>
+#include <type_traits>
+
+#include "packet_layout.hpp"
 
 namespace gyrofuse::link {
 
@@ -100,13 +101,24 @@ void Decoder::account_gap(size_t end) {
   pos_ = end;
 }
 
-void Decoder::reject(RejectReason reason) {
+const char* reject_reason_name(RejectReason reason) {
+  switch (reason) {
+    case RejectReason::kHeader: return "header";
+    case RejectReason::kLength: return "length";
+    case RejectReason::kCrc: return "crc";
+    case RejectReason::kUnknownApid: return "unknown_apid";
+  }
+  return "unknown";
+}
+
+void Decoder::reject(RejectReason reason, const std::function<std::string()>& why) {
   switch (reason) {
     case RejectReason::kHeader: ++stats_.frames_rejected_header; break;
     case RejectReason::kLength: ++stats_.frames_rejected_length; break;
     case RejectReason::kCrc: ++stats_.frames_rejected_crc; break;
     case RejectReason::kUnknownApid: ++stats_.frames_unknown_apid; break;
   }
+  if (!first_refusal_) first_refusal_ = FirstRefusal{base_offset_ + pos_, reason, why()};
   if (cb_.rejected) cb_.rejected(reason, base_offset_ + pos_);
   // Resync from the byte after the rejected marker; what lies before the next marker belongs
   // to this rejected frame.
@@ -172,6 +184,34 @@ bool science_length_plausible(std::span<const std::uint8_t> user_prefix, size_t 
   return user_len == science_user_bytes(shape.n_gyros, shape.m_samples);
 }
 
+/// Why a primary header is out of bounds, with what it says.
+std::string header_refusal(const detail::PrimaryHeader& h) {
+  return fmt::format("a primary header of version 0, telemetry, a secondary header and unsegmented, with a data field of {}..{} "
+                     "bytes; it says version {}, type {}, secondary flag {}, sequence flags {}, {} bytes",
+                     kSecondaryHeaderBytes + kCrcBytes, kMaxPacketBytes - kPrimaryHeaderBytes, h.version, h.type, h.secondary,
+                     h.sequence_flags, h.data_field_bytes());
+}
+
+/// Why a science frame's shape does not fit its length.
+std::string science_shape_refusal(std::span<const std::uint8_t> user_prefix, size_t user_len) {
+  ScienceFrame shape;
+  detail::FieldReader r(user_prefix);
+  detail::science_layout(r, shape);
+  const std::string rule = r.ok() || r.ran_out() ? fmt::format("a length of {} user bytes for its shape", science_user_bytes(shape.n_gyros, shape.m_samples))
+                                                 : r.why();
+  return fmt::format("{}; it announces {} gyros and {} samples in {} user bytes", rule, shape.n_gyros, shape.m_samples, user_len);
+}
+
+/// Why a frame's user data did not parse, from the layout's first failed rule.
+template <typename Frame>
+std::string user_data_refusal(std::span<const std::uint8_t> user) {
+  Frame f;
+  detail::FieldReader r(user);
+  if constexpr (std::is_same_v<Frame, ScienceFrame>) detail::science_layout(r, f);
+  else detail::housekeeping_layout(r, f);
+  return fmt::format("{} {}", std::is_same_v<Frame, ScienceFrame> ? "science:" : "housekeeping:", r.why());
+}
+
 }  // namespace
 
 bool Decoder::decode_frame() {
@@ -182,7 +222,7 @@ bool Decoder::decode_frame() {
   detail::FieldReader header_reader(std::span<const std::uint8_t>(h, kPrimaryHeaderBytes));
   detail::primary_header_layout(header_reader, header);
   if (!header_in_bounds(header)) {
-    reject(RejectReason::kHeader);
+    reject(RejectReason::kHeader, [&] { return header_refusal(header); });
     return true;
   }
   const size_t field = header.data_field_bytes(), user_len = field - kSecondaryHeaderBytes - kCrcBytes;
@@ -190,12 +230,14 @@ bool Decoder::decode_frame() {
   constexpr size_t kShapeBytes = 4;  // version, N, M
   if (header.apid == kApidScience && left >= kHead + kSecondaryHeaderBytes + kShapeBytes &&
       !science_length_plausible({user, kShapeBytes}, user_len)) {
-    reject(RejectReason::kLength);
+    reject(RejectReason::kLength, [&] { return science_shape_refusal({user, kShapeBytes}, user_len); });
     return true;
   }
   if (left < kHead + field) return false;
-  if (crc16_ibm3740({h, kPrimaryHeaderBytes + field - kCrcBytes}) != be16(h + kPrimaryHeaderBytes + field - kCrcBytes)) {
-    reject(RejectReason::kCrc);
+  const std::uint16_t crc = crc16_ibm3740({h, kPrimaryHeaderBytes + field - kCrcBytes});
+  const std::uint16_t sent = be16(h + kPrimaryHeaderBytes + field - kCrcBytes);
+  if (crc != sent) {
+    reject(RejectReason::kCrc, [&] { return fmt::format("CRC-16 0x{:04X} in the frame, 0x{:04X} computed over its bytes", sent, crc); });
     return true;
   }
   detail::TimeCode time;
@@ -213,6 +255,9 @@ void Decoder::dispatch(const Packet& p) {
   } else {
     // A well-formed frame of an APID we do not know: counted, its bytes rejected whole.
     ++stats_.frames_unknown_apid;
+    if (!first_refusal_)
+      first_refusal_ = FirstRefusal{base_offset_ + pos_, RejectReason::kUnknownApid,
+                                    fmt::format("APID 0x{:03X}; known: 0x100 science, 0x101 housekeeping", p.apid)};
     if (cb_.rejected) cb_.rejected(RejectReason::kUnknownApid, base_offset_ + pos_);
     stats_.bytes_rejected += p.total_bytes;
     consume(p.total_bytes);
@@ -223,7 +268,7 @@ template <typename Frame, typename Parse, typename Sink>
 void Decoder::deliver(const Packet& p, Parse parse, std::uint64_t& count, const Sink& sink) {
   Frame frame;
   if (!parse(p.user, frame)) {
-    reject(RejectReason::kLength);
+    reject(RejectReason::kLength, [&] { return user_data_refusal<Frame>(p.user); });
     return;
   }
   frame.sequence = p.sequence;

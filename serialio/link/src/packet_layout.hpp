@@ -33,14 +33,15 @@ class FieldWriter {
     for (std::size_t i = 0; i < width; ++i) out_.push_back(i < s.size() ? static_cast<std::uint8_t>(s[i]) : 0);
   }
   void i16s(const std::vector<std::int16_t>& v, std::size_t count) {
-    require(v.size() == count);
+    require(v.size() == count, "an array of its announced length");
     for (std::int16_t x : v) i16(x);
   }
   void f32s(const std::vector<float>& v, std::size_t count) {
-    require(v.size() == count);
+    require(v.size() == count, "an array of its announced length");
     for (float x : v) f32(x);
   }
-  void require(bool condition) { ok_ = ok_ && condition; }
+  /// `rule` says what a valid frame has, for the decoder's explanation; the writer only records.
+  void require(bool condition, const char* /*rule*/) { ok_ = ok_ && condition; }
   [[nodiscard]] bool ok() const { return ok_; }
 
  private:
@@ -85,8 +86,19 @@ class FieldReader {
     v.resize(ok_ ? count : 0);
     for (auto& x : v) f32(x);
   }
-  void require(bool condition) { ok_ = ok_ && condition; }
+  /// A failed requirement stops the reading; the first one's rule is kept (failed_rule).
+  void require(bool condition, const char* rule) {
+    if (!condition && ok_) failed_rule_ = rule;
+    ok_ = ok_ && condition;
+  }
   [[nodiscard]] bool ok() const { return ok_; }
+  /// What the bytes broke: the first failed requirement's rule, "the user data ends early", or
+  /// "bytes after the last field".
+  [[nodiscard]] std::string why() const {
+    if (failed_rule_) return failed_rule_;
+    if (ran_out_) return "the user data ends before its last field";
+    return ok_ && pos_ != in_.size() ? "bytes after its last field" : "";
+  }
   /// Whole: every byte read and every requirement met.
   [[nodiscard]] bool ok_and_at_end() const { return ok_ && pos_ == in_.size(); }
   /// The reading stopped at the end of the bytes, not at a failed requirement (a prefix).
@@ -106,6 +118,7 @@ class FieldReader {
   std::span<const std::uint8_t> in_;
   std::size_t pos_ = 0;
   bool ok_ = true, ran_out_ = false;
+  const char* failed_rule_ = nullptr;
 };
 
 /// A fixed-width text field of the board, up to its first NUL, as printable UTF-8: valid
@@ -114,6 +127,7 @@ class FieldReader {
 [[nodiscard]] std::string escape_board_text(std::span<const std::uint8_t> field);
 
 inline constexpr std::uint8_t kUserVersion = 1;
+static_assert(kMaxSamplesPerFrame == 1000, "science_layout's rule names the limit");
 
 /// Science user data (APID 0x100): version, N, M, period, LSB, status, N temperatures, the
 /// fused rate, then M x N x 3 counts.
@@ -121,11 +135,11 @@ template <typename Io, typename Frame>
 void science_layout(Io& io, Frame& f) {
   std::uint8_t version = kUserVersion;
   io.u8(version);
-  io.require(version == kUserVersion);
+  io.require(version == kUserVersion, "science user data of version 1");
   io.u8(f.n_gyros);
   io.u16(f.m_samples);
   const std::size_t n = f.n_gyros, m = f.m_samples;
-  io.require(n >= 1 && n <= 16 && m >= 1 && m <= static_cast<std::size_t>(kMaxSamplesPerFrame));
+  io.require(n >= 1 && n <= 16 && m >= 1 && m <= static_cast<std::size_t>(kMaxSamplesPerFrame), "1..16 gyros and 1..1000 samples per frame");
   io.u32(f.period_us);
   io.f32(f.lsb_dps);
   io.u16(f.status);
@@ -140,7 +154,7 @@ template <typename Io, typename Packet>
 void housekeeping_v2_layout(Io& io, Packet& h, std::size_t n) {
   std::uint8_t model_axes = h.axes_yz ? 3 : 1;
   io.u8(model_axes);
-  io.require(model_axes == 1 || model_axes == 3);
+  io.require(model_axes == 1 || model_axes == 3, "a model of 1 or 3 axes");
   if constexpr (Io::kReads) {
     if (model_axes == 3) h.axes_yz.emplace();
     else h.axes_yz.reset();
@@ -155,12 +169,12 @@ void housekeeping_v2_layout(Io& io, Packet& h, std::size_t n) {
     }
   std::uint8_t mounted = h.mounting.empty() ? 0 : 1;
   io.u8(mounted);
-  io.require(mounted <= 1);
+  io.require(mounted <= 1, "a mounting flag of 0 or 1");
   if constexpr (Io::kReads) h.mounting.resize(mounted && io.ok() ? n : 0);
-  io.require(h.mounting.size() == (mounted ? n : 0));
+  io.require(h.mounting.size() == (mounted ? n : 0), "one mounting code per gyro");
   for (auto& code : h.mounting) {
     io.u8(code);
-    io.require((code >> 3) <= 5);  // core::mounting_code
+    io.require((code >> 3) <= 5, "mounting codes of the 6 axis permutations");  // core::mounting_code
   }
 }
 
@@ -169,7 +183,7 @@ template <typename Io, typename Packet>
 void housekeeping_v3_layout(Io& io, Packet& h, std::size_t n) {
   std::uint8_t thermal = h.thermal ? 1 : 0;
   io.u8(thermal);
-  io.require(thermal <= 1);
+  io.require(thermal <= 1, "a thermal flag of 0 or 1");
   if constexpr (Io::kReads) {
     if (thermal == 1) h.thermal.emplace();
     else h.thermal.reset();
@@ -184,19 +198,19 @@ template <typename Io, typename Packet>
 void housekeeping_layout(Io& io, Packet& h) {
   std::uint8_t version = h.version;
   io.u8(version);
-  io.require(version >= 1 && version <= 3);
+  io.require(version >= 1 && version <= 3, "housekeeping of version 1..3");
   if constexpr (Io::kReads) h.version = version;
   io.text(h.serial, 16);
   io.text(h.firmware, 16);
   io.text(h.gyro_part, 16);
   io.u8(h.n_gyros);
   const std::size_t n = h.n_gyros;
-  io.require(n >= 1 && n <= 16);
+  io.require(n >= 1 && n <= 16, "1..16 gyros");
   std::uint8_t method = static_cast<std::uint8_t>(h.method);
   std::uint8_t flags = static_cast<std::uint8_t>((h.steady_state ? 1 : 0) | (h.float32 ? 2 : 0));
   std::uint8_t reserved = 0;
   io.u8(method);
-  io.require(method <= static_cast<std::uint8_t>(BoardMethod::kKfDynamic));
+  io.require(method <= static_cast<std::uint8_t>(BoardMethod::kKfDynamic), "a fusion method code of 0..4");
   io.u8(flags);
   io.u8(reserved);
   if constexpr (Io::kReads) {

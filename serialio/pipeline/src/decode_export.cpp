@@ -33,6 +33,9 @@ nlohmann::json stats_json(const DecodeExport& e) {
   j["link_events"] = events;
   if (d.housekeeping)
     j["board"] = {{"serial", d.housekeeping->serial}, {"firmware", d.housekeeping->firmware}, {"gyro_part", d.housekeeping->gyro_part}};
+  if (d.first_refusal)
+    j["first_refused"] = {{"offset", d.first_refusal->offset}, {"check", link::reject_reason_name(d.first_refusal->reason)},
+                          {"why", d.first_refusal->why}};
   return j;
 }
 
@@ -58,9 +61,10 @@ DecodeExport export_capture(const std::filesystem::path& capture, const std::fil
     for (size_t i = 0; i < g; ++i) row[4 + 3 * g + i] = f.temperature_c(static_cast<int>(i));
     csv->row(row);
   });
+  // The statistics first, so that a capture without a science frame still says what it held.
+  if (!json_path.empty()) write_file_atomically(json_path, stats_json(out).dump(2) + "\n");
   if (out.samples == 0) link::throw_no_frames(capture, out.decoded);
   if (csv) csv->close();
-  if (!json_path.empty()) write_file_atomically(json_path, stats_json(out).dump(2) + "\n");
   return out;
 }
 

@@ -77,6 +77,7 @@ struct DecodedCapture {
   ArchiveSummary archive;
   std::uint64_t samples_out_of_order = 0;
   LinkTimeline timeline;
+  std::optional<FirstRefusal> first_refusal;  ///< the first frame the decoder refused, and why
 };
 
 /// A pure function of the archive: a replay is a re-decode. Throws Error(kBadInput) when the

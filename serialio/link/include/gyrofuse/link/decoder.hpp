@@ -4,6 +4,8 @@
 //   bytes_total = bytes_in_good_frames + bytes_skipped + bytes_rejected + bytes_truncated.
 #include <cstdint>
 #include <functional>
+#include <string>
+#include <optional>
 #include <map>
 #include <span>
 #include <vector>
@@ -31,6 +33,17 @@ struct LinkStats {
 
 enum class RejectReason { kHeader, kLength, kCrc, kUnknownApid };
 
+/// The check a refused frame failed, as statistics and messages name it.
+[[nodiscard]] const char* reject_reason_name(RejectReason reason);
+
+/// The first frame the decoder refused: where its marker is, which check it failed, and why,
+/// for a user to see what the board sends.
+struct FirstRefusal {
+  std::uint64_t offset = 0;  ///< byte of its sync marker in the stream
+  RejectReason reason = RejectReason::kHeader;
+  std::string why;           ///< "1..16 gyros and 1..1000 samples per frame; it announces 17 gyros and 10 samples"
+};
+
 class Decoder {
  public:
   struct Callbacks {
@@ -43,6 +56,7 @@ class Decoder {
   /// End of stream: a frame still incomplete is truncated.
   void finish();
   [[nodiscard]] const LinkStats& stats() const { return stats_; }
+  [[nodiscard]] const std::optional<FirstRefusal>& first_refusal() const { return first_refusal_; }
 
  private:
   /// A packet whose header and CRC checked out, before its user data is parsed.
@@ -63,7 +77,8 @@ class Decoder {
   void deliver(const Packet& packet, Parse parse, std::uint64_t& count, const Sink& sink);
   void consume(size_t bytes);
   void account_gap(size_t end);
-  void reject(RejectReason reason);
+  /// Counts the refusal; `why` is asked only for the first.
+  void reject(RejectReason reason, const std::function<std::string()>& why);
   void check_sequence(std::uint16_t apid, std::uint16_t seq);
 
   Callbacks cb_;
@@ -74,6 +89,7 @@ class Decoder {
   bool at_marker_ = false;       ///< buf_[pos_] starts a sync marker
   bool after_reject_ = false;    ///< bytes until the next marker belong to a rejected frame
   std::map<std::uint16_t, std::uint16_t> last_seq_;
+  std::optional<FirstRefusal> first_refusal_;
 };
 
 /// Parses user data (no marker, header or CRC). Returns false when inconsistent.
