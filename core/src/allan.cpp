@@ -74,29 +74,37 @@ Integrated integrate(std::span<const double> y, int slot = 0) {
   return out;
 }
 
+/// Adds the squared second differences of theta at lag m for k in [begin, end), begin a multiple
+/// of 4, to four accumulators: lane k % 4 for the windows in whole fours (k < quads), the first
+/// lane beyond. Four accumulators break the dependency chain without reassociating within one,
+/// and a sum taken in pieces is the same to the bit as in one go.
+void add_squares(const double* th, long long m, long long begin, long long end, long long quads, std::array<double, 4>& acc) {
+  auto& [s0, s1, s2, s3] = acc;
+  long long k = begin;
+  for (; k < std::min(end, quads); k += 4) {
+    const double d0 = th[k + 2 * m] - 2.0 * th[k + m] + th[k];
+    const double d1 = th[k + 1 + 2 * m] - 2.0 * th[k + 1 + m] + th[k + 1];
+    const double d2 = th[k + 2 + 2 * m] - 2.0 * th[k + 2 + m] + th[k + 2];
+    const double d3 = th[k + 3 + 2 * m] - 2.0 * th[k + 3 + m] + th[k + 3];
+    s0 += d0 * d0;
+    s1 += d1 * d1;
+    s2 += d2 * d2;
+    s3 += d3 * d3;
+  }
+  for (; k < end; ++k) {
+    const double d = th[k + 2 * m] - 2.0 * th[k + m] + th[k];
+    s0 += d * d;
+  }
+}
+
 /// Sum of squared second differences of theta at lag m, and the windows used.
 std::pair<double, long long> second_difference_sum(const Integrated& in, long long m) {
   const double* th = in.theta;
   const long long windows = static_cast<long long>(in.size) - 2 * m;
   if (!in.has_missing) {
-    // Four accumulators break the dependency chain without reassociating within one.
-    double s0 = 0, s1 = 0, s2 = 0, s3 = 0;
-    long long k = 0;
-    for (; k + 3 < windows; k += 4) {
-      const double d0 = th[k + 2 * m] - 2.0 * th[k + m] + th[k];
-      const double d1 = th[k + 1 + 2 * m] - 2.0 * th[k + 1 + m] + th[k + 1];
-      const double d2 = th[k + 2 + 2 * m] - 2.0 * th[k + 2 + m] + th[k + 2];
-      const double d3 = th[k + 3 + 2 * m] - 2.0 * th[k + 3 + m] + th[k + 3];
-      s0 += d0 * d0;
-      s1 += d1 * d1;
-      s2 += d2 * d2;
-      s3 += d3 * d3;
-    }
-    for (; k < windows; ++k) {
-      const double d = th[k + 2 * m] - 2.0 * th[k + m] + th[k];
-      s0 += d * d;
-    }
-    return {(s0 + s1) + (s2 + s3), std::max(windows, 0LL)};
+    std::array<double, 4> acc{0.0, 0.0, 0.0, 0.0};
+    add_squares(th, m, 0, windows, windows - windows % 4, acc);
+    return {(acc[0] + acc[1]) + (acc[2] + acc[3]), std::max(windows, 0LL)};
   }
   const std::uint32_t* miss = in.missing;
   double s = 0.0;
@@ -129,23 +137,7 @@ std::vector<std::pair<double, long long>> second_difference_sums(const Integrate
     for (std::size_t j = 0; j < ms.size(); ++j) {
       const long long m = ms[j], windows = size - 2 * m, quads = windows - windows % 4;
       if (m > kBlock) continue;
-      const long long end = std::min(start + kBlock, windows);
-      auto& [s0, s1, s2, s3] = acc[j];
-      long long k = start;  // a multiple of 4, as kBlock is
-      for (; k + 3 < std::min(end, quads + 3); k += 4) {
-        const double d0 = th[k + 2 * m] - 2.0 * th[k + m] + th[k];
-        const double d1 = th[k + 1 + 2 * m] - 2.0 * th[k + 1 + m] + th[k + 1];
-        const double d2 = th[k + 2 + 2 * m] - 2.0 * th[k + 2 + m] + th[k + 2];
-        const double d3 = th[k + 3 + 2 * m] - 2.0 * th[k + 3 + m] + th[k + 3];
-        s0 += d0 * d0;
-        s1 += d1 * d1;
-        s2 += d2 * d2;
-        s3 += d3 * d3;
-      }
-      for (; k < end; ++k) {  // the last windows % 4, into the first accumulator
-        const double d = th[k + 2 * m] - 2.0 * th[k + m] + th[k];
-        s0 += d * d;
-      }
+      add_squares(th, m, start, std::min(start + kBlock, windows), quads, acc[j]);
     }
   for (std::size_t j = 0; j < ms.size(); ++j) {
     const long long windows = size - 2 * ms[j];
