@@ -296,7 +296,7 @@ void print_thermal_fit(const core::ThermalFit& fit) {
   for (size_t i = 0; i < fit.gyro.size(); ++i) {
     const core::ThermalGyroFit& g = fit.gyro[i];
     if (!g.fitted) continue;
-    for (size_t a = 0; a < 3; ++a) {
+    for (size_t a = 0; a < static_cast<size_t>(fit.axes); ++a) {
       const core::ThermalChannelFit& c = g.axis[a];
       fmt::print("  gyro {} {}: degree {}, c1 {:.4g}+-{:.2g} dps/degC, sensitivity {:.4g} dps/degC over {:.1f}..{:.1f} degC, "
                  "hysteresis {:.3g}+-{:.2g} dps, residual {:.3g} dps (from {:.3g}), lag {:.0f} s\n",
@@ -352,6 +352,9 @@ void add_identify_command(CLI::App& app, Runner& run) {
         fmt::print("Kalibr imu.yaml: {} (fused output) and {} per gyro\n", files.front().string(), files.size() - 1);
       }
       print_identification(id, o->identify.detect_mounting);
+      if (o->identify.detect_mounting && id.mounting_checks.empty())
+        fmt::print("note: --detect-mounting compares each gyro's three axes with gyro 1's; this input has one axis per gyro "
+                   "(or one gyro), so there is no mounting to detect\n");
       if (id.thermal_fit) print_thermal_fit(*id.thermal_fit);
       return kOk;
     };

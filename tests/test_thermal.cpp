@@ -15,6 +15,7 @@
 #include "gyrofuse/core/thermal.hpp"
 #include "gyrofuse/formats/csv.hpp"
 #include "gyrofuse/pipeline/decode_export.hpp"
+#include "gyrofuse/pipeline/fuse_file.hpp"
 #include "gyrofuse/base/error.hpp"
 #include "gyrofuse/pipeline/inputs.hpp"
 #include "gyrofuse/formats/model_json.hpp"
@@ -317,4 +318,46 @@ TEST(Thermal, IdentifyWritesBoardFrameCoefficientsForAnUndersideChip) {
       EXPECT_NEAR(id.model.thermal.coeff[a][i][0], c1, 0.05 * std::abs(c1) + 3e-4) << "axis " << a << " gyro " << i + 1;
     }
   EXPECT_EQ(truth.thermal.coeff[0][2][0], -spec.gyros[2].thermal.bias_dps_per_c[1]);  // board x reads chip -y
+}
+
+// GIVEN the same thermal cycle as three-axis and as single-axis gyros (the x columns alone, a
+// shape the CSV format documents) WHEN identified with --thermal THEN the single-axis fit lands
+// on axis x with the three-axis fit's coefficients, its compensated residual within 2x of the
+// three-axis one, and fuse compensates the single-axis input with it.
+TEST(Thermal, SingleAxisGyrosAreFittedAndCompensatedLikeThreeAxisOnes) {
+  const core::SimulationSpec spec = thermal_array("cycle:-20:60:4:2", 4800.0, 3);
+  const fs::path csv3 = scratch("three_axis.csv"), csv1 = scratch("single_axis.csv");
+  (void)pipeline::write_simulation(spec, {csv3, {}, {}, "test", {}});
+  const GyroTable t = formats::read_gyro_csv(csv3);
+  {
+    std::vector<std::string> header = {"t_s"};
+    for (int i = 0; i < t.gyros; ++i) header.push_back("g" + std::to_string(i + 1));
+    for (int i = 0; i < t.gyros; ++i) header.push_back("temp_c_" + std::to_string(i + 1));
+    formats::CsvWriter out(csv1, header);
+    std::vector<double> row(1 + 2 * static_cast<std::size_t>(t.gyros));
+    for (std::size_t k = 0; k < t.samples(); ++k) {
+      row[0] = t.t_s[k];
+      for (std::size_t i = 0; i < static_cast<std::size_t>(t.gyros); ++i) {
+        row[1 + i] = t.rate_dps[k * 3 * static_cast<std::size_t>(t.gyros) + i];  // axis x of gyro i
+        row[1 + static_cast<std::size_t>(t.gyros) + i] = t.temperature_c[k * static_cast<std::size_t>(t.gyros) + i];
+      }
+      out.row(row);
+    }
+    out.close();
+  }
+  const core::ThermalFitOptions thermal;
+  const core::IdentifiedModel three = pipeline::identify_input(csv3, {}, {}, &thermal);
+  const core::IdentifiedModel one = pipeline::identify_input(csv1, {}, {}, &thermal);
+  ASSERT_TRUE(one.thermal_fit && three.thermal_fit);
+  EXPECT_EQ(one.thermal_fit->axes, 1);
+  for (std::size_t i = 0; i < 3; ++i) {
+    const core::ThermalChannelFit &x1 = one.thermal_fit->gyro[i].axis[0], &x3 = three.thermal_fit->gyro[i].axis[0];
+    ASSERT_TRUE(one.thermal_fit->gyro[i].fitted) << i;
+    EXPECT_NEAR(x1.coeff[1], x3.coeff[1], 3.0 * x3.coeff_1sigma(1) + 1e-4) << "gyro " << i + 1;
+    EXPECT_LT(x1.residual_rms_dps, 2.0 * x3.residual_rms_dps) << "gyro " << i + 1;
+  }
+  const fs::path model = scratch("single_axis_model.json"), fused = scratch("single_axis_fused.csv");
+  formats::write_model(model, one.model, "test");
+  const pipeline::FuseFileResult r = pipeline::fuse_input(csv1, model, {core::Method::kBlue, false}, core::Arith::kDouble, fused);
+  EXPECT_EQ(r.rows, t.samples());
 }

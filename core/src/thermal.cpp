@@ -112,15 +112,16 @@ void ThermalCompensator::apply(std::span<double> row, std::span<const double> te
 void compensate_thermal(const ThermalModel& model, std::span<const double> temps_c, const std::array<std::span<double>, 3>& rates_dps,
                         double dt_s, int gyros) {
   const size_t n = static_cast<size_t>(gyros), samples = temps_c.size() / std::max<size_t>(n, 1);
+  const size_t axes = rates_dps[1].empty() && rates_dps[2].empty() ? 1 : 3;
   if (model.gyro_count() != gyros || temps_c.size() != samples * n ||
-      std::any_of(rates_dps.begin(), rates_dps.end(), [&](std::span<double> r) { return r.size() != samples * n; }))
+      std::any_of(rates_dps.begin(), rates_dps.begin() + static_cast<std::ptrdiff_t>(axes), [&](std::span<double> r) { return r.size() != samples * n; }))
     throw_bad_input("compensate_thermal: the model, temperatures and rates must have the same gyros and samples");
   ThermalCompensator compensator(model, dt_s);
-  std::vector<double> row(3 * n);
+  std::vector<double> row(axes * n);
   for (size_t k = 0; k < samples; ++k) {
-    for (size_t a = 0; a < 3; ++a) std::copy_n(rates_dps[a].begin() + static_cast<std::ptrdiff_t>(k * n), n, row.begin() + static_cast<std::ptrdiff_t>(a * n));
-    compensator.apply(row, temps_c.subspan(k * n, n), 3);
-    for (size_t a = 0; a < 3; ++a) std::copy_n(row.begin() + static_cast<std::ptrdiff_t>(a * n), n, rates_dps[a].begin() + static_cast<std::ptrdiff_t>(k * n));
+    for (size_t a = 0; a < axes; ++a) std::copy_n(rates_dps[a].begin() + static_cast<std::ptrdiff_t>(k * n), n, row.begin() + static_cast<std::ptrdiff_t>(a * n));
+    compensator.apply(row, temps_c.subspan(k * n, n), static_cast<int>(axes));
+    for (size_t a = 0; a < axes; ++a) std::copy_n(row.begin() + static_cast<std::ptrdiff_t>(a * n), n, rates_dps[a].begin() + static_cast<std::ptrdiff_t>(k * n));
   }
 }
 
@@ -180,14 +181,14 @@ std::vector<WindowSpan> rest_windows(const std::array<std::span<const double>, 3
     size_t end = k;
     while (end < samples && is_static[end]) ++end;
     for (size_t w = k; w + width <= end; w += width) {
-      WindowSpan s{w, w + width, std::vector<double>(3 * n, kNan)};
+      WindowSpan s{w, w + width, std::vector<double>(3 * n, 0.0)};  // an axis not given stays 0
       for (size_t a = 0; a < 3; ++a)
-        for (size_t i = 0; i < n; ++i) {
+        for (size_t i = 0; i < n && !rates[a].empty(); ++i) {
           double sum = 0.0;
           size_t count = 0;
           for (size_t j = w; j < w + width; ++j)
             if (const double v = rates[a][j * n + i]; std::isfinite(v)) sum += v, ++count;
-          if (2 * count >= width) s.rate_dps[a * n + i] = sum / static_cast<double>(count);
+          s.rate_dps[a * n + i] = 2 * count >= width ? sum / static_cast<double>(count) : kNan;
         }
       out.push_back(std::move(s));
     }
@@ -380,8 +381,10 @@ bool both_directions(const std::vector<ThermalWindow>& w) {
   return up >= 2 && down >= 2;
 }
 
-/// The three axes' fits of one gyro for one lag; the summed RSS at the highest degree ranks lags.
-ThermalGyroFit fit_gyro_at_lag(std::vector<ThermalWindow> windows, double lag_s, const ThermalFitOptions& o, bool with_covariance) {
+/// The axes' fits of one gyro for one lag (the first `axes`: 1 for single-axis gyros, else 3;
+/// the others keep a zero fit); the summed RSS at the highest degree ranks lags.
+ThermalGyroFit fit_gyro_at_lag(std::vector<ThermalWindow> windows, double lag_s, const ThermalFitOptions& o, bool with_covariance,
+                               int axes) {
   ThermalGyroFit g;
   g.lag_s = lag_s;
   g.windows = std::move(windows);
@@ -392,7 +395,7 @@ ThermalGyroFit fit_gyro_at_lag(std::vector<ThermalWindow> windows, double lag_s,
   g.max_c = hi->element_c;
   if (g.max_c - g.min_c < o.min_range_c || static_cast<int>(g.windows.size()) < o.max_degree + 4) return g;
   const bool with_h = both_directions(g.windows);
-  for (int a = 0; a < 3; ++a) g.axis[static_cast<size_t>(a)] = fit_channel(g.windows, a, o, with_h, g.min_c, g.max_c, with_covariance);
+  for (int a = 0; a < axes; ++a) g.axis[static_cast<size_t>(a)] = fit_channel(g.windows, a, o, with_h, g.min_c, g.max_c, with_covariance);
   g.fitted = true;
   return g;
 }
@@ -438,10 +441,10 @@ void add_lag_uncertainty(ThermalGyroFit& g, FitAt at) {
 
 /// Gyro i's fit: the given lag, or the best of a grid refined by halving around the best point.
 ThermalGyroFit fit_gyro(std::span<const double> temps_c, const std::vector<WindowSpan>& spans, int gyros, int i, double dt_s,
-                        const ThermalFitOptions& o) {
+                        const ThermalFitOptions& o, int axes) {
   // The lag search ranks by the residuals alone; only the lag chosen gets its covariance.
   auto at = [&](double lag, bool covariance = false) {
-    return fit_gyro_at_lag(gyro_windows(temps_c, spans, gyros, i, lag, dt_s), lag, o, covariance);
+    return fit_gyro_at_lag(gyro_windows(temps_c, spans, gyros, i, lag, dt_s), lag, o, covariance, axes);
   };
   if (o.lag_s >= 0.0) return at(o.lag_s, true);
   static constexpr double kGrid[] = {0, 5, 10, 20, 30, 45, 60, 90, 120, 180, 240, 300, 450, 600, 900, 1200, 1800};
@@ -494,19 +497,21 @@ void add_warnings(const ThermalFit& fit, const ThermalFitOptions& o, std::vector
 ThermalFit fit_thermal(std::span<const double> temps_c, const std::array<std::span<const double>, 3>& rates_dps,
                        std::span<const std::uint8_t> is_static, double dt_s, int gyros, const ThermalFitOptions& o) {
   const size_t samples = is_static.size(), n = static_cast<size_t>(gyros);
+  const int axes = rates_dps[1].empty() && rates_dps[2].empty() ? 1 : 3;
   if (gyros < 1 || temps_c.size() != samples * n ||
-      std::any_of(rates_dps.begin(), rates_dps.end(), [&](std::span<const double> r) { return r.size() != samples * n; }))
-    throw_bad_input("fit_thermal: the temperatures, rates and rest flags must cover the same samples of N gyros");
+      std::any_of(rates_dps.begin(), rates_dps.begin() + axes, [&](std::span<const double> r) { return r.size() != samples * n; }))
+    throw_bad_input("fit_thermal: the temperatures, rates (x, or x, y and z) and rest flags must cover the same samples of N gyros");
   if (!(dt_s > 0.0 && o.window_s >= dt_s && std::isfinite(o.window_s) && o.min_range_c > 0.0 && o.max_degree >= 0 &&
         o.max_degree <= kMaxThermalDegree && std::isfinite(o.lag_s) && std::isfinite(o.reference_c)))
     throw_bad_input("fit_thermal: the window must be at least one sample, the range > 0 and the degree 0..3");
   const size_t width = static_cast<size_t>(std::llround(o.window_s / dt_s));
   const std::vector<WindowSpan> spans = rest_windows(rates_dps, is_static, width, gyros);
   ThermalFit fit;
+  fit.axes = axes;
   fit.window_s = static_cast<double>(width) * dt_s;
   fit.model.reference_c = o.reference_c;
   for (int i = 0; i < gyros; ++i) {
-    fit.gyro.push_back(fit_gyro(temps_c, spans, gyros, i, dt_s, o));
+    fit.gyro.push_back(fit_gyro(temps_c, spans, gyros, i, dt_s, o, axes));
     const ThermalGyroFit& g = fit.gyro.back();
     fit.model.lag_s.push_back(g.fitted ? g.lag_s : 0.0);
     for (size_t a = 0; a < 3; ++a) {

@@ -194,7 +194,7 @@ json thermal_fit_json(const core::ThermalFit& fit) {
   json gyros = json::array();
   for (const core::ThermalGyroFit& g : fit.gyro) {
     json e = {{"fitted", g.fitted}, {"lag_s", g.lag_s}, {"min_c", g.min_c}, {"max_c", g.max_c}, {"windows", g.windows.size()}};
-    for (size_t a = 0; a < 3 && g.fitted; ++a) {
+    for (size_t a = 0; a < static_cast<size_t>(fit.axes) && g.fitted; ++a) {
       const core::ThermalChannelFit& c = g.axis[a];
       std::vector<double> sigma;
       for (int k = 0; k <= core::kMaxThermalDegree; ++k) sigma.push_back(c.coeff_1sigma(k));

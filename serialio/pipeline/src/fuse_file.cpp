@@ -122,10 +122,10 @@ void check_fuse_block(const GyroTable& block, const FuseSetup& setup, const std:
   if (!setup.mounting.empty() && block.axes != core::kBoardAxes)
     throw_bad_input(fmt::format("{}: the model gives the gyros' mounting, which needs all three axes; the input has {}",
                                 input_name, block.axes));
-  if (!setup.thermal.empty() && (block.axes != core::kBoardAxes || !block.has_temperature))
-    throw_bad_input(fmt::format("{}: the model has thermal coefficients, which need all three axes and each chip's temperature "
-                                "(temp_c_1..temp_c_{}); the input has {} axes{}",
-                                input_name, block.gyros, block.axes, block.has_temperature ? "" : " and no temperatures"));
+  if (!setup.thermal.empty() && !block.has_temperature)
+    throw_bad_input(fmt::format("{}: the model has thermal coefficients, which need each chip's temperature (temp_c_1..temp_c_{}); "
+                                "the input has none",
+                                input_name, block.gyros));
 }
 
 FusedCsv::FusedCsv(const std::filesystem::path& path, int axes) : out_(path, fused_header(axes)) {}

@@ -123,8 +123,15 @@ core::ThermalFit fit_and_compensate(const GyroTable& table, const GyroTable::Gri
                                     const std::vector<core::Mounting>& given, core::ThermalModel& chip_model) {
   if (!table.has_temperature)
     throw_bad_input(fmt::format("no temperature columns (temp_c_1..temp_c_{}) to fit a thermal model to", table.gyros));
-  if (table.axes != 3) throw_bad_input("a thermal fit needs 3 axes per gyro");
   const std::vector<double> temps = table.gridded_temperatures(grid);
+  if (table.axes == 1) {  // single-axis gyros: no mounting, the fit on axis x
+    if (!given.empty()) throw_bad_input("a mounting needs 3 axes per gyro; single-axis gyros have none");
+    core::ThermalFit fit = core::fit_thermal(temps, {axes[0], {}, {}}, core::rests_of_all_axes(axes, table.gyros, period_s), period_s,
+                                             table.gyros, options);
+    chip_model = fit.model;
+    core::compensate_thermal(chip_model, temps, {axes[0], {}, {}}, period_s, table.gyros);
+    return fit;
+  }
   const std::vector<Eigen::Matrix3d> mounting = mounting_or_identity(given, table.gyros);
   const std::vector<std::vector<double>> board = board_axes(axes, mounting);
   const std::array<std::span<const double>, 3> rates = {board[0], board[1], board[2]};

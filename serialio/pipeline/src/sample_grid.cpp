@@ -204,7 +204,7 @@ void SampleGrid::set_thermal(const core::ThermalModel& model) {
   element_c_.clear();
   if (model.empty()) return;
   if (!has_temperature()) throw_bad_input("the model has thermal coefficients, but the data carries no temperatures (temp_c_1..temp_c_N)");
-  if (model.gyro_count() != gyros_ || axes_ != 3)
+  if (model.gyro_count() != gyros_)  // single-axis gyros compensate with the model's axis x
     throw_bad_input(fmt::format("the thermal model has {} gyros; the data has {} axes of {}", model.gyro_count(), axes_, gyros_));
   const size_t n = static_cast<size_t>(gyros_);
   element_c_.resize(slots() * n);

@@ -81,7 +81,8 @@ class ThermalCompensator {
   ThermalLag lag_;
 };
 
-/// Compensates every reading (compensated_dps): temps_c is sample-major [k * N + i] (NaN without a
+/// Compensates every reading (compensated_dps); single-axis gyros give x alone (y and z empty).
+/// temps_c is sample-major [k * N + i] (NaN without a
 /// reading), rates_dps[a] board axis a [k * N + i] on a grid of dt_s. T_e is rounded to float
 /// before the polynomial, as SampleGrid stores it, so that every path subtracts the same value.
 void compensate_thermal(const ThermalModel& model, std::span<const double> temps_c,
@@ -133,6 +134,7 @@ struct ThermalGyroFit {
 
 struct ThermalFit {
   ThermalModel model;            ///< what compensation subtracts (zeros where not fitted)
+  int axes = 3;                  ///< 1 for single-axis gyros: only axis x is fitted
   std::vector<ThermalGyroFit> gyro;
   double window_s = 0.0;
   std::vector<std::string> warnings;
@@ -141,7 +143,8 @@ struct ThermalFit {
   [[nodiscard]] double max_residual_dps() const;
 };
 
-/// Fits each gyro axis's bias against its chip's temperature. temps_c is sample-major
+/// Fits each gyro axis's bias against its chip's temperature; single-axis gyros give x alone (y
+/// and z empty), and their fit lands on axis x. temps_c is sample-major
 /// [k * N + i] (NaN without a reading), rates_dps[a] the board axis a [k * N + i] (NaN in
 /// gaps), is_static[k] marks the rests; only windows entirely at rest count. The degree is the
 /// one with the least BIC = n ln(RSS / n) + p ln n (Schwarz 1978). The covariance is the
