@@ -2,13 +2,21 @@
 // Simulated calibration runs of the two-sided board (assets/presets/two-sided-array.json, chips
 // on the underside, 0.5-2 % scale errors, up to 0.5 deg misalignment) and the true figures
 // calibrate is compared with.
+#include <gtest/gtest.h>
+
+#include <array>
+#include <cmath>
 #include <cstdint>
+#include <filesystem>
+#include <fstream>
 #include <functional>
+#include <sstream>
 #include <string>
 #include <vector>
 
 #include "gyrofuse/core/calibration.hpp"
 #include "gyrofuse/core/simulator.hpp"
+#include "gyrofuse/formats/csv.hpp"
 #include "gyrofuse/formats/model_json.hpp"
 
 namespace gyrofuse::test {
@@ -83,6 +91,28 @@ inline void three_soaks(core::SimulationSpec& spec) {
     if (soak < 2) spec.motion.push_back(rest), t += change;
   }
   spec.duration_s = t;
+}
+
+/// RMS of each axis of a fused CSV (t_s,rate_dps_x,rate_dps_y,rate_dps_z,sigma...) against the
+/// truth CSV, row by row from row `first` (the rows before it left out: filters settling).
+inline std::array<double, 3> rms_error(const std::filesystem::path& fused, const std::filesystem::path& truth, std::size_t first = 0) {
+  const TruthTable t = formats::read_truth_csv(truth);
+  std::ifstream in(fused);
+  std::string line;
+  std::getline(in, line);
+  std::array<double, 3> ss{0.0, 0.0, 0.0};
+  std::size_t rows = 0;
+  for (std::size_t k = 0; k < t.t_s.size() && std::getline(in, line); ++k) {
+    std::istringstream row(line);
+    std::string cell;
+    std::getline(row, cell, ',');
+    EXPECT_DOUBLE_EQ(std::stod(cell), t.t_s[k]);
+    if (k < first) continue;
+    ++rows;
+    for (std::size_t a = 0; a < 3 && std::getline(row, cell, ','); ++a) ss[a] += std::pow(std::stod(cell) - t.rate_dps[k * 3 + a], 2);
+  }
+  for (double& v : ss) v = std::sqrt(v / static_cast<double>(rows));
+  return ss;
 }
 
 }  // namespace gyrofuse::test

@@ -27,6 +27,7 @@ using test::simulate_table;
 using test::calibrate;
 using test::true_scale_error_ppm;
 using test::true_misalignment_mrad;
+using test::rms_error;
 
 
 // GIVEN a two-sided board on a rate table about all three axes
@@ -152,25 +153,6 @@ fs::path scratch(const std::string& name) {
 }
 
 test::ShellResult gyrofuse_cli(const std::string& args) { return test::shell(std::string(GYROFUSE_EXE) + " " + args); }
-
-/// RMS of each axis of a fused CSV (t_s,rate_dps_x,rate_dps_y,rate_dps_z,sigma...) against the
-/// truth CSV, row by row.
-std::array<double, 3> rms_error(const fs::path& fused, const fs::path& truth) {
-  const TruthTable t = formats::read_truth_csv(truth);
-  std::ifstream in(fused);
-  std::string line;
-  std::getline(in, line);
-  std::array<double, 3> ss{0.0, 0.0, 0.0};
-  for (std::size_t k = 0; k < t.t_s.size() && std::getline(in, line); ++k) {
-    std::istringstream row(line);
-    std::string cell;
-    std::getline(row, cell, ',');
-    EXPECT_DOUBLE_EQ(std::stod(cell), t.t_s[k]);
-    for (std::size_t a = 0; a < 3 && std::getline(row, cell, ','); ++a) ss[a] += std::pow(std::stod(cell) - t.rate_dps[k * 3 + a], 2);
-  }
-  for (double& v : ss) v = std::sqrt(v / static_cast<double>(t.t_s.size()));
-  return ss;
-}
 
 /// The model with each gyro's mounting the inverse of its true transfer matrix (`simulate
 /// --calibration-out`): what the gyros reach with a perfect calibration.

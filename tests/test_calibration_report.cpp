@@ -188,27 +188,6 @@ TEST(CalibrationReport, ARelativeCalibrationMakesTheGyrosAgreeInMotion) {
   EXPECT_NE(bad.out.find("nearly proportional"), std::string::npos) << bad.out;
 }
 
-namespace {
-
-/// RMS of axis x of a fused CSV against the truth CSV.
-double rms_x(const fs::path& fused, const fs::path& truth) {
-  const TruthTable t = formats::read_truth_csv(truth);
-  std::ifstream in(fused);
-  std::string line;
-  std::getline(in, line);
-  double ss = 0.0;
-  std::size_t k = 0;
-  for (; k < t.t_s.size() && std::getline(in, line); ++k) {
-    std::istringstream row(line);
-    std::string cell;
-    std::getline(row, cell, ',');
-    std::getline(row, cell, ',');
-    ss += std::pow(std::stod(cell) - t.rate_dps[k * 3], 2);
-  }
-  return std::sqrt(ss / static_cast<double>(k));
-}
-
-}  // namespace
 
 // GIVEN a rate-table run at three soak temperatures (5, 25, 45 degC) WHEN calibrated THEN
 // model.json carries each gyro axis's scale coefficient in ppm/degC; and a manoeuvre at 85 degC,
@@ -240,7 +219,7 @@ TEST(CalibrationReport, TheScalesTemperatureCoefficientsAreWrittenAndFuseCompens
     const test::ShellResult f =
         gyrofuse_cli("fuse " + man.string() + " --method smoother --model " + (with ? cal : without).string() + " --out " + fused.string());
     ASSERT_EQ(f.code, 0) << f.out;
-    err[with] = rms_x(fused, man_truth);
+    err[with] = test::rms_error(fused, man_truth)[0];
   }
   EXPECT_LT(err[1], 0.9 * err[0]) << "with " << err[1] << " without " << err[0];
 }
@@ -263,25 +242,13 @@ TEST(CalibrationReport, FuseAndReportApplyACalibratedMountingAlike) {
   const fs::path fused = scratch("alike_blue.csv"), out = scratch("alike_report");
   ASSERT_EQ(gyrofuse_cli("fuse " + man.string() + " --method blue --model " + model.string() + " --out " + fused.string()).code, 0);
   ASSERT_EQ(gyrofuse_cli("report " + man.string() + " --truth " + man_truth.string() + " --model " + model.string() + " --out " + out.string()).code, 0);
-  const TruthTable t = formats::read_truth_csv(man_truth);
-  std::ifstream in(fused);
-  std::string line;
-  std::getline(in, line);
-  double ss = 0.0;
-  std::size_t n = 0;
-  const auto settle = static_cast<std::size_t>(std::ceil(10.0 * 62.5));
-  for (std::size_t k = 0; k < t.t_s.size() && std::getline(in, line); ++k) {
-    std::istringstream row(line);
-    std::string cell;
-    std::getline(row, cell, ',');
-    for (std::size_t a = 0; a < 3 && std::getline(row, cell, ','); ++a)
-      if (k >= settle) ss += std::pow(std::stod(cell) - t.rate_dps[k * 3 + a], 2), ++n;
-  }
+  const std::array<double, 3> rms = test::rms_error(fused, man_truth, static_cast<std::size_t>(std::ceil(10.0 * 62.5)));
+  const double pooled = std::sqrt((rms[0] * rms[0] + rms[1] * rms[1] + rms[2] * rms[2]) / 3.0);  // the same rows on each axis
   double reported = NAN;
   const json summary = read_json(out / "summary.json");
   for (const json& m : summary["methods"])
     if (m["method"] == "blue") reported = m["dynamic_rms_error"]["value"].get<double>();
-  EXPECT_NEAR(reported, std::sqrt(ss / static_cast<double>(n)), 1e-9 * reported);
+  EXPECT_NEAR(reported, pooled, 1e-9 * reported);
 }
 
 // GIVEN hand turns cut in the middle of the second turn WHEN calibrated from the turns THEN exit 3 naming

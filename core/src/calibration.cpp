@@ -49,9 +49,11 @@ class ThermalScaleTerm {
     active_.assign(gyros_, false);
     for (std::size_t i = 0; i < gyros_ && !temp_.empty(); ++i) {
       double lo = INFINITY, hi = -INFINITY;
-      for (const Run& r : runs)
-        for (std::size_t k = r.begin; k < r.end && !r.rest; ++k)
+      for (const Run& r : runs) {
+        if (r.rest) continue;
+        for (std::size_t k = r.begin; k < r.end; ++k)
           if (const double t = temp_[k * gyros_ + i]; std::isfinite(t)) lo = std::min(lo, t), hi = std::max(hi, t);
+      }
       active_[i] = hi - lo >= min_range_c;
     }
     cross_.assign(width, Eigen::VectorXd::Zero(static_cast<Eigen::Index>(p)));
