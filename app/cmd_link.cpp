@@ -7,7 +7,9 @@
 #include <cstdio>
 
 #include "app.hpp"
+#include "gyrofuse/base/atomic_file.hpp"
 #include "gyrofuse/link/capture.hpp"
+#include "gyrofuse/link/xtce.hpp"
 #include "gyrofuse/pipeline/decode_export.hpp"
 #include "gyrofuse/emulator/emulator.hpp"
 #include "gyrofuse/base/error.hpp"
@@ -201,12 +203,26 @@ void add_decode_command(CLI::App& app, Runner& run) {
   });
 }
 
+void add_xtce_command(CLI::App& app, Runner& run) {
+  auto out = std::make_shared<std::string>();
+  CLI::App* c = app.add_subcommand("xtce", "Write the board protocol's packets as XTCE (CCSDS 660.0-B-2) for Yamcs");
+  c->add_option("--out", *out, "XTCE document to write, e.g. gyrofuse.xtce.xml")->required();
+  c->callback([out, &run] {
+    run = [out] {
+      write_file_atomically(*out, link::xtce_document(kVersion));
+      fmt::print("wrote {}: the science (APID 0x100) and housekeeping (APID 0x101) packets\n", *out);
+      return kOk;
+    };
+  });
+}
+
 }  // namespace
 
 void add_link_commands(CLI::App& app, Runner& run) {
   add_emulate_command(app, run);
   add_capture_command(app, run);
   add_decode_command(app, run);
+  add_xtce_command(app, run);
 }
 
 }  // namespace gyrofuse::app

@@ -63,6 +63,10 @@ if(GYROFUSE_BUILD_PYTHON)
     "PYTHONPATH=$<TARGET_FILE_DIR:gyrofuse_python>;GYROFUSE_EXE=$<TARGET_FILE:gyrofuse>;GYROFUSE_SOURCE_DIR=${PROJECT_SOURCE_DIR}")
 endif()
 
+# The XTCE export read by an independent XTCE interpreter (tests/xtce, pytest, standard library only).
+add_test(NAME xtce.reader COMMAND /usr/bin/python3 -m pytest -q -p no:cacheprovider ${CMAKE_CURRENT_SOURCE_DIR}/xtce)
+set_tests_properties(xtce.reader PROPERTIES ENVIRONMENT "GYROFUSE_EXE=$<TARGET_FILE:gyrofuse>;GYROFUSE_SOURCE_DIR=${PROJECT_SOURCE_DIR}")
+
 if(GYROFUSE_BUILD_BENCHMARKS)
   add_subdirectory(bench)
 endif()

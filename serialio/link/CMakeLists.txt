@@ -16,5 +16,6 @@ gyrofuse_library(link
     src/link.cpp
     src/usb.cpp
     src/capture.cpp
+    src/xtce.cpp
   PUBLIC gyrofuse::base nlohmann_json::nlohmann_json
   PRIVATE fmt::fmt ZLIB::ZLIB PkgConfig::LIBUSB Threads::Threads)

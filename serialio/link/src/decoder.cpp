@@ -66,7 +66,7 @@ std::string escape_board_text(std::span<const std::uint8_t> field) {
   return out;
 }
 
-void FieldReader::text(std::string& s, std::size_t width) {
+void FieldReader::text(Field, std::string& s, std::size_t width) {
   s = take(width) ? escape_board_text(in_.subspan(pos_ - width, width)) : std::string();
 }
 

@@ -39,7 +39,7 @@ std::vector<std::uint8_t> packet(std::uint16_t apid, std::uint16_t sequence, dou
                               static_cast<std::uint16_t>(std::lround((time_s - whole) * 65536.0) & 0xFFFF)};
   detail::time_code_layout(w, time);
   out.insert(out.end(), user.begin(), user.end());
-  w.u16(crc16_ibm3740(std::span<const std::uint8_t>(out).subspan(4)));
+  w.u16({"packet_error_control"}, crc16_ibm3740(std::span<const std::uint8_t>(out).subspan(4)));
   return out;
 }
 

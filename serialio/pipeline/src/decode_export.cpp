@@ -21,6 +21,25 @@ std::vector<std::string> decode_header(int gyros) {
   return header;
 }
 
+/// The last housekeeping packet, every field as the board sent it (docs/protocol.md).
+nlohmann::json housekeeping_json(const link::Housekeeping& h) {
+  nlohmann::json j = {{"version", h.version}, {"serial", h.serial}, {"firmware", h.firmware}, {"gyro_part", h.gyro_part},
+                      {"n_gyros", h.n_gyros}, {"method", static_cast<int>(h.method)}, {"steady_state", h.steady_state},
+                      {"float32", h.float32}, {"uptime_s", h.uptime_s}, {"dt_s", h.dt_s}, {"rho_white", h.rho_white},
+                      {"rho_bias", h.rho_bias}, {"rate_ar_coeff", h.rate_ar_coeff}, {"q_rate_dps2", h.q_rate_dps2},
+                      {"p0_rate_dps2", h.p0_rate_dps2}, {"sigma_dps", h.sigma_dps}, {"q_bias_dps2", h.q_bias_dps2},
+                      {"p0_bias_dps2", h.p0_bias_dps2}};
+  if (h.axes_yz)
+    for (size_t k = 0; k < 2; ++k) {
+      const link::HousekeepingAxisModel& a = (*h.axes_yz)[k];
+      j[k == 0 ? "axis_y" : "axis_z"] = {{"rho_white", a.rho_white}, {"rho_bias", a.rho_bias}, {"sigma_dps", a.sigma_dps},
+                                         {"q_bias_dps2", a.q_bias_dps2}, {"p0_bias_dps2", a.p0_bias_dps2}};
+    }
+  if (!h.mounting.empty()) j["mounting"] = h.mounting;
+  if (h.thermal) j["thermal"] = {{"reference_c", h.thermal->reference_c}, {"lag_s", h.thermal->lag_s}, {"coeff", h.thermal->coeff}};
+  return j;
+}
+
 nlohmann::json stats_json(const DecodeExport& e) {
   const link::DecodedCapture& d = e.decoded;
   nlohmann::json j = link::to_json(d.stats);
@@ -31,8 +50,10 @@ nlohmann::json stats_json(const DecodeExport& e) {
   nlohmann::json events = nlohmann::json::array();
   for (const auto& ev : d.events) events.push_back(nlohmann::json::parse(ev, nullptr, false));
   j["link_events"] = events;
-  if (d.housekeeping)
+  if (d.housekeeping) {
     j["board"] = {{"serial", d.housekeeping->serial}, {"firmware", d.housekeeping->firmware}, {"gyro_part", d.housekeeping->gyro_part}};
+    j["housekeeping"] = housekeeping_json(*d.housekeeping);
+  }
   if (d.first_refusal)
     j["first_refused"] = {{"offset", d.first_refusal->offset}, {"check", link::reject_reason_name(d.first_refusal->reason)},
                           {"why", d.first_refusal->why}};
