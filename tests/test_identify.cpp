@@ -1,11 +1,16 @@
 #include <gtest/gtest.h>
+#include <unistd.h>
 
 #include <cmath>
+#include <filesystem>
+#include <string>
 
 #include "gyrofuse/base/error.hpp"
 #include "gyrofuse/core/fusion.hpp"
 #include "gyrofuse/core/identify.hpp"
 #include "gyrofuse/core/simulator.hpp"
+#include "gyrofuse/pipeline/decode_export.hpp"
+#include "gyrofuse/pipeline/inputs.hpp"
 #include "model_data.hpp"
 
 using namespace gyrofuse;
@@ -121,4 +126,30 @@ TEST(Identify, FirstDifferencesIgnoreASlowBias) {
   EXPECT_NEAR(a.correlation(0, 1), 0.64, 0.01);
   EXPECT_NEAR(b.covariance_dps2(0, 0) / a.covariance_dps2(0, 0), 1.0, 1e-3);
   EXPECT_NEAR(b.correlation(0, 1), a.correlation(0, 1), 1e-3);
+}
+
+// GIVEN the golden capture WHEN identify reads it as a capture (int16 counts on the frames'
+// grid, one axis or channel at a time) and as the CSV `decode` writes of it (a table of doubles)
+// THEN both give the same model: the values are the same doubles, so only the period (the
+// frames' exact 10 ms against the median of the CSV's stamps, 1e-12 apart) and the last digits
+// of sums taken over it may differ.
+TEST(Identify, ACaptureAndItsDecodedCsvGiveTheSameModel) {
+  const std::filesystem::path capture = std::filesystem::path(GYROFUSE_SOURCE_DIR) / "tests/golden/capture";
+  const std::filesystem::path csv = std::filesystem::temp_directory_path() / ("gyrofuse_identify_golden_" + std::to_string(::getpid()) + ".csv");
+  (void)pipeline::export_capture(capture, csv, {});
+  const core::BoardModel from_capture = pipeline::identify_input(capture, {}, {}).model;
+  const core::BoardModel from_csv = pipeline::identify_input(csv, {}, {}).model;
+  std::filesystem::remove(csv);
+  EXPECT_EQ(from_capture.dt_s(), 0.01);
+  EXPECT_NEAR(from_csv.dt_s(), 0.01, 1e-12);
+  for (int a = 0; a < 3; ++a) {
+    const core::ArrayModel &m = from_capture.axis[static_cast<size_t>(a)], &c = from_csv.axis[static_cast<size_t>(a)];
+    EXPECT_NEAR(m.rho_white, c.rho_white, 1e-12);
+    EXPECT_NEAR(m.rho_bias, c.rho_bias, 1e-9);
+    for (size_t i = 0; i < m.sigma_dps.size(); ++i) {
+      EXPECT_NEAR(m.sigma_dps[i], c.sigma_dps[i], 1e-12 * c.sigma_dps[i]);
+      EXPECT_NEAR(m.q_bias_dps2[i], c.q_bias_dps2[i], 1e-9 * c.q_bias_dps2[i]);
+      EXPECT_NEAR(m.p0_bias_dps2[i], c.p0_bias_dps2[i], 1e-9 * c.p0_bias_dps2[i]);
+    }
+  }
 }

@@ -455,11 +455,18 @@ DeviationCurve overlapping_hdev(std::span<const double> rate, double tau0_s, std
 
 double allan_covariance(std::span<const double> a, std::span<const double> b, long long m) {
   if (a.size() != b.size()) throw_bad_input("allan_covariance: series differ in length");
-  // A sample missing in either series is missing in both.
-  std::vector<double> ma(a.begin(), a.end()), mb(b.begin(), b.end());
-  for (size_t k = 0; k < a.size(); ++k)
-    if (std::isnan(a[k]) || std::isnan(b[k])) ma[k] = mb[k] = std::numeric_limits<double>::quiet_NaN();
-  const Integrated ia = integrate(ma, 0), ib = integrate(mb, 1);
+  // A sample missing in either series is missing in both; the series are copied only when
+  // their gaps differ (the channels of one array share theirs).
+  const bool same_gaps = std::equal(a.begin(), a.end(), b.begin(), [](double x, double y) { return std::isnan(x) == std::isnan(y); });
+  thread_local std::vector<double> ma, mb;
+  if (!same_gaps) {
+    ma.assign(a.begin(), a.end());
+    mb.assign(b.begin(), b.end());
+    for (size_t k = 0; k < a.size(); ++k)
+      if (std::isnan(a[k]) || std::isnan(b[k])) ma[k] = mb[k] = std::numeric_limits<double>::quiet_NaN();
+  }
+  const Integrated ia = integrate(same_gaps ? a : std::span<const double>(ma), 0);
+  const Integrated ib = integrate(same_gaps ? b : std::span<const double>(mb), 1);
   const long long windows = static_cast<long long>(ia.size) - 2 * m;
   double s = 0.0;
   long long used = 0;

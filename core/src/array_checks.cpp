@@ -2,6 +2,8 @@
 #include <Eigen/Cholesky>
 #include <algorithm>
 #include <cmath>
+#include <span>
+#include <utility>
 
 #include "gyrofuse/core/identify.hpp"
 
@@ -9,19 +11,31 @@ namespace gyrofuse::core {
 
 namespace {
 
+/// The median and the MAD of d, from at most 2^20 of its values spread evenly over it: they
+/// only place robust_variance's clip, and 2^20 Gaussian values place it to 0.1 % of sigma
+/// (1.25 / sqrt(n) for the median, about 1.1 / sqrt(n) for the MAD), which moves the clipped
+/// variance by under 1e-6 of itself (the density at 5 sigma is 1.5e-6) while a day of one pair
+/// needs no sort of 8.6 million values. `sample`: scratch.
+std::pair<double, double> median_and_mad(std::span<const double> d, std::vector<double>& sample) {
+  constexpr std::size_t kMaxValues = std::size_t{1} << 20;
+  const std::size_t stride = (d.size() + kMaxValues - 1) / kMaxValues;
+  sample.clear();
+  for (std::size_t k = 0; k < d.size(); k += stride) sample.push_back(d[k]);
+  const auto mid = sample.begin() + static_cast<std::ptrdiff_t>(sample.size() / 2);
+  std::nth_element(sample.begin(), mid, sample.end());
+  const double median = *mid;
+  for (double& v : sample) v = std::abs(v - median);
+  std::nth_element(sample.begin(), mid, sample.end());
+  return {median, *mid};
+}
+
 /// Variance of a series of first differences, robust to the few where the rate did not cancel
 /// (turns seen through unequal scale factors): the values within 5 sigma of the median, sigma
 /// from the MAD. The clipped variance, not the MAD itself, is the estimate: a MAD of values
 /// quantised to an LSB comparable to the noise is biased by the LSB, the variance is not.
 /// Clipping at 3.5 to 6.5 true sigmas (a MAD off by 30 %) biases it by under 1 %.
-double robust_variance(std::vector<double>& d) {
-  std::vector<double> dev(d.size());
-  const auto mid = d.begin() + static_cast<std::ptrdiff_t>(d.size() / 2);
-  std::nth_element(d.begin(), mid, d.end());
-  const double median = *mid;
-  for (size_t k = 0; k < d.size(); ++k) dev[k] = std::abs(d[k] - median);
-  std::nth_element(dev.begin(), dev.begin() + static_cast<std::ptrdiff_t>(dev.size() / 2), dev.end());
-  const double mad = dev[dev.size() / 2];
+double robust_variance(std::span<const double> d, std::vector<double>& scratch) {
+  const auto [median, mad] = median_and_mad(d, scratch);
   const double limit = mad > 0.0 ? 5.0 * 1.4826 * mad : INFINITY;
   double sum = 0.0, sq = 0.0, kept = 0.0;
   for (double v : d)
@@ -33,16 +47,17 @@ double robust_variance(std::vector<double>& d) {
   return kept > 1.0 ? (sq - sum * sum / kept) / (kept - 1.0) : NAN;
 }
 
-/// Half the robust variance of the first differences of y_i - y_j: s_i^2 + s_j^2 for white noise.
-double pair_variance(std::span<const double> y, size_t n, size_t i, size_t j, long long& pairs) {
-  std::vector<double> d;
-  d.reserve(y.size() / n);
+/// Half the robust variance of the first differences of y_i - y_j: s_i^2 + s_j^2 for white
+/// noise. d and scratch: reused across pairs.
+double pair_variance(std::span<const double> y, size_t n, size_t i, size_t j, long long& pairs, std::vector<double>& d,
+                     std::vector<double>& scratch) {
+  d.clear();
   for (size_t k = 0; k + 1 < y.size() / n; ++k) {
     const double v = (y[(k + 1) * n + i] - y[(k + 1) * n + j]) - (y[k * n + i] - y[k * n + j]);
     if (std::isfinite(v)) d.push_back(v);
   }
   pairs = static_cast<long long>(d.size());
-  return d.size() < 2 ? NAN : robust_variance(d) / 2.0;
+  return d.size() < 2 ? NAN : robust_variance(d, scratch) / 2.0;
 }
 
 /// Sample statistics of the three axes of two gyros over the samples where all six are finite.
@@ -103,9 +118,11 @@ HatEstimate n_cornered_hat(std::span<const double> y, int n) {
   Eigen::MatrixXd a = Eigen::MatrixXd::Zero(static_cast<Eigen::Index>(rows), n);
   Eigen::VectorXd s(static_cast<Eigen::Index>(rows));
   Eigen::Index row = 0;
+  std::vector<double> d, scratch;
+  d.reserve(y.size() / nn);
   for (size_t i = 0; i < nn; ++i)
     for (size_t j = i + 1; j < nn; ++j, ++row) {
-      s[row] = pair_variance(y, nn, i, j, out.pairs);
+      s[row] = pair_variance(y, nn, i, j, out.pairs, d, scratch);
       a(row, static_cast<Eigen::Index>(i)) = a(row, static_cast<Eigen::Index>(j)) = 1.0;
     }
   if (!s.allFinite() || out.pairs < 2) return out;
@@ -127,8 +144,9 @@ HatEstimate n_cornered_hat(std::span<const double> y, int n) {
 
 SampleNoise sample_noise(const StaticSamples& board, const std::vector<StaticSegment>& rests, int axis) {
   SampleNoise out;
+  std::vector<double> y;
   for (int i = 0; i < board.gyros; ++i) {
-    const std::vector<double> y = board.channel(axis, i);
+    board.channel(axis, i, y);
     double ss = 0.0, lag = 0.0, dof = 0.0;
     for (const StaticSegment& r : rests) {
       double sum = 0.0, n = 0.0;
@@ -155,14 +173,14 @@ SampleNoise sample_noise(const StaticSamples& board, const std::vector<StaticSeg
 std::vector<MountingCheck> check_mounting(const StaticSamples& board) {
   std::vector<MountingCheck> out;
   if (board.axes != kBoardAxes || board.gyros < 2) return out;
-  auto axes_of = [&](int gyro) {
-    std::array<std::vector<double>, 3> v;
-    for (int a = 0; a < 3; ++a) v[static_cast<size_t>(a)] = board.channel(a, gyro);
-    return v;
+  auto read_axes = [&](int gyro, std::array<std::vector<double>, 3>& v) {
+    for (int a = 0; a < 3; ++a) board.channel(a, gyro, v[static_cast<size_t>(a)]);
   };
-  const auto ref = axes_of(0);
+  std::array<std::vector<double>, 3> ref, g;
+  read_axes(0, ref);
   for (int i = 0; i < board.gyros; ++i) {
-    MountingCheck check = i == 0 ? best_signed_permutation(Eigen::Matrix3d::Identity()) : best_signed_permutation(axis_correlation(ref, axes_of(i)));
+    if (i > 0) read_axes(i, g);
+    MountingCheck check = i == 0 ? best_signed_permutation(Eigen::Matrix3d::Identity()) : best_signed_permutation(axis_correlation(ref, g));
     check.gyro = i;
     out.push_back(check);
   }

@@ -15,9 +15,11 @@ namespace gyrofuse::core {
 WhiteNoiseStats white_noise_statistics(std::span<const double> y, int n) {
   const size_t nn = static_cast<size_t>(n);
   const size_t count = y.size() / nn;
-  Eigen::VectorXd mean = Eigen::VectorXd::Zero(n);
-  Eigen::MatrixXd m2 = Eigen::MatrixXd::Zero(n, n);
-  Eigen::VectorXd d(n);
+  // At most kMaxGyros on the stack: the loop runs once per sample.
+  using Vector = Eigen::Matrix<double, Eigen::Dynamic, 1, 0, kMaxGyros, 1>;
+  using Matrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxGyros, kMaxGyros>;
+  Vector mean = Vector::Zero(n), d(n), delta(n);
+  Matrix m2 = Matrix::Zero(n, n);
   long long pairs = 0;
   for (size_t k = 0; k + 1 < count; ++k) {
     bool ok = true;
@@ -27,14 +29,14 @@ WhiteNoiseStats white_noise_statistics(std::span<const double> y, int n) {
     }
     if (!ok) continue;
     ++pairs;  // Welford update of mean and co-moment
-    const Eigen::VectorXd delta = d - mean;
+    delta = d - mean;
     mean += delta / static_cast<double>(pairs);
-    m2 += delta * (d - mean).transpose();
+    m2.noalias() += delta * (d - mean).transpose();
   }
   WhiteNoiseStats s;
   s.pairs = pairs;
   if (pairs < 2) throw_bad_input("white-noise statistics need at least 3 consecutive samples");
-  s.covariance_dps2 = m2 / (2.0 * static_cast<double>(pairs - 1));
+  s.covariance_dps2 = Eigen::MatrixXd(m2) / (2.0 * static_cast<double>(pairs - 1));
   const Eigen::VectorXd sd = s.covariance_dps2.diagonal().cwiseSqrt();
   s.correlation = s.covariance_dps2.array() / (sd * sd.transpose()).array();
   double acc = 0.0;
@@ -90,30 +92,35 @@ struct BiasCorrelation {
   double edf = 1.0;  ///< averages of that tau in the capture
 };
 
-BiasCorrelation bias_correlation(const StaticSamples& samples, int a, const Eigen::MatrixXd& r, const std::vector<double>& tau_b,
+/// Gyro i's channel of a sample-major axis [k * n + i], into `out` (resized).
+void gather_channel(std::span<const double> axis, size_t n, size_t i, std::vector<double>& out) {
+  out.resize(axis.size() / n);
+  for (size_t k = 0; k < out.size(); ++k) out[k] = axis[k * n + i];
+}
+
+BiasCorrelation bias_correlation(std::span<const double> still_axis, size_t nn, const Eigen::MatrixXd& r, const std::vector<double>& tau_b,
                                  double dt_s) {
-  const size_t nn = static_cast<size_t>(samples.gyros);
   BiasCorrelation out;
   double tb = 0.0;
   for (double t : tau_b) tb += t / static_cast<double>(nn);
   const long long mb = std::max(1LL, std::llround(tb / dt_s));
   auto white = [&](size_t i, size_t j) { return r(static_cast<Eigen::Index>(i), static_cast<Eigen::Index>(j)) / static_cast<double>(mb); };
-  std::vector<double> drift(nn);
+  std::vector<double> drift(nn), ci, cj;
   for (size_t i = 0; i < nn; ++i) {
-    const std::vector<double> ci = samples.channel(a, static_cast<int>(i));
+    gather_channel(still_axis, nn, i, ci);
     drift[i] = allan_covariance(ci, ci, mb) - white(i, i);
   }
   for (size_t i = 0; i < nn; ++i) {
     if (!(drift[i] > 0.0)) continue;
-    const std::vector<double> ci = samples.channel(a, static_cast<int>(i));
+    gather_channel(still_axis, nn, i, ci);
     for (size_t j = i + 1; j < nn; ++j) {
       if (!(drift[j] > 0.0)) continue;
-      const std::vector<double> cj = samples.channel(a, static_cast<int>(j));
+      gather_channel(still_axis, nn, j, cj);
       out.sum += (allan_covariance(ci, cj, mb) - white(i, j)) / std::sqrt(drift[i] * drift[j]);
       ++out.terms;
     }
   }
-  out.edf = std::max(1.0, static_cast<double>(samples.count) / static_cast<double>(mb));
+  out.edf = std::max(1.0, static_cast<double>(still_axis.size() / nn) / static_cast<double>(mb));
   return out;
 }
 
@@ -130,29 +137,47 @@ void check_identifiable(const StaticSamples& samples, double dt_s) {
   throw_bad_input(e.str());
 }
 
+/// The chip axis that board axis a of a mounting reads alone (a signed permutation's row),
+/// or -1 when the row mixes axes.
+int only_chip_axis(const Mounting& m, int a) {
+  int only = -1;
+  for (int c = 0; c < kBoardAxes; ++c)
+    if (m(a, c) != 0.0) {
+      if (only >= 0) return -1;
+      only = c;
+    }
+  return only;
+}
+
 /// The readings in the board frame, computed from the chips' channels as they are read.
 StaticSamples in_board_frame(const StaticSamples& chip, const std::vector<Mounting>& mounting) {
-  if (mounting.empty()) return chip;
+  if (std::all_of(mounting.begin(), mounting.end(), [](const Mounting& m) { return m == Mounting::Identity(); })) return chip;
   if (chip.axes != kBoardAxes) throw_bad_input("identify: a mounting needs all three axes");
   StaticSamples b = chip;
-  b.channel = [chip, mounting](int a, int i) {
-    std::vector<double> out(chip.count, 0.0);
+  auto chip_axis = std::make_shared<std::vector<double>>();  // one chip channel at a time
+  b.channel = [chip, mounting, chip_axis](int a, int i, std::vector<double>& out) {
+    const Mounting& m = mounting[static_cast<size_t>(i)];
+    if (const int c = only_chip_axis(m, a); c >= 0) {
+      chip.channel(c, i, out);
+      if (m(a, c) != 1.0)
+        for (double& v : out) v *= m(a, c);
+      return;
+    }
+    out.assign(chip.count, 0.0);
     for (int c = 0; c < kBoardAxes; ++c) {
-      const double m = mounting[static_cast<size_t>(i)](a, c);
-      if (m == 0.0) continue;
-      const std::vector<double> v = chip.channel(c, i);
-      for (size_t k = 0; k < out.size(); ++k) out[k] += m * v[k];
+      if (m(a, c) == 0.0) continue;
+      chip.channel(c, i, *chip_axis);
+      for (size_t k = 0; k < out.size(); ++k) out[k] += m(a, c) * (*chip_axis)[k];
     }
-    return out;
   };
-  b.axis = [b](int a) {
+  auto board_channel = std::make_shared<std::vector<double>>();
+  b.axis = [b, board_channel](int a, std::vector<double>& out) {
     const auto n = static_cast<size_t>(b.gyros);
-    std::vector<double> out(b.count * n);
+    out.resize(b.count * n);
     for (size_t i = 0; i < n; ++i) {
-      const std::vector<double> c = b.channel(a, static_cast<int>(i));
-      for (size_t k = 0; k < b.count; ++k) out[k * n + i] = c[k];
+      b.channel(a, static_cast<int>(i), *board_channel);
+      for (size_t k = 0; k < b.count; ++k) out[k * n + i] = (*board_channel)[k];
     }
-    return out;
   };
   return b;
 }
@@ -162,9 +187,9 @@ StaticSamples in_board_frame(const StaticSamples& chip, const std::vector<Mounti
 std::vector<StaticSegment> common_static_segments(const StaticSamples& board, double dt_s, const SegmentOptions& o) {
   std::vector<std::uint8_t> still(board.count, 1);
   const auto n = static_cast<size_t>(board.gyros);
+  std::vector<double> y, mean(board.count);
   for (int a = 0; a < board.axes; ++a) {
-    const std::vector<double> y = board.axis(a);
-    std::vector<double> mean(board.count);
+    board.axis(a, y);
     for (size_t k = 0; k < board.count; ++k) {
       double s = 0.0;
       for (size_t i = 0; i < n; ++i) s += y[k * n + i];
@@ -194,18 +219,16 @@ StaticSamples within(const StaticSamples& board, const std::vector<StaticSegment
   auto keep = std::make_shared<std::vector<std::uint8_t>>(board.count, 0);
   for (const StaticSegment& s : segments) std::fill(keep->begin() + static_cast<std::ptrdiff_t>(s.first), keep->begin() + static_cast<std::ptrdiff_t>(s.last), 1);
   StaticSamples m = board;
-  m.channel = [board, keep](int a, int i) {
-    std::vector<double> v = board.channel(a, i);
+  m.channel = [board, keep](int a, int i, std::vector<double>& v) {
+    board.channel(a, i, v);
     for (size_t k = 0; k < v.size(); ++k)
       if (!(*keep)[k]) v[k] = NAN;
-    return v;
   };
-  m.axis = [board, keep](int a) {
-    std::vector<double> v = board.axis(a);
+  m.axis = [board, keep](int a, std::vector<double>& v) {
+    board.axis(a, v);
     const auto n = static_cast<size_t>(board.gyros);
     for (size_t k = 0; k < board.count; ++k)
       if (!(*keep)[k]) std::fill(v.begin() + static_cast<std::ptrdiff_t>(k * n), v.begin() + static_cast<std::ptrdiff_t>((k + 1) * n), NAN);
-    return v;
   };
   return m;
 }
@@ -224,10 +247,11 @@ struct AxisDrift {
   std::vector<ChannelNoise> channels;
 };
 
-AxisDrift axis_drift(const StaticSamples& s, int a, double dt_s) {
+AxisDrift axis_drift(std::span<const double> still_axis, int gyros, int a, double dt_s) {
   AxisDrift d;
-  for (int i = 0; i < s.gyros; ++i) {
-    const std::vector<double> channel = s.channel(a, i);
+  std::vector<double> channel;
+  for (int i = 0; i < gyros; ++i) {
+    gather_channel(still_axis, static_cast<size_t>(gyros), static_cast<size_t>(i), channel);
     double sum = 0.0;
     size_t finite = 0;
     for (double v : channel)
@@ -253,19 +277,20 @@ AxisDrift axis_drift(const StaticSamples& s, int a, double dt_s) {
 }
 
 /// paper eq. (26)-(27) per axis: sigma and rho_white from first differences, the bias drift
-/// from each channel's Allan deviation, rho_bias from the Allan covariances.
-AxisIdentification identify_axis(const StaticSamples& s, int a, double dt_s, double q_rate_dps2) {
+/// from each channel's Allan deviation, rho_bias from the Allan covariances. still_axis: axis
+/// a of the rests, sample-major, NaN outside them.
+AxisIdentification identify_axis(std::span<const double> still_axis, int gyros, int a, double dt_s, double q_rate_dps2) {
   AxisIdentification out;
   ArrayModel& m = out.model;
   m.dt_s = dt_s;
   m.rate_ar_coeff = 1.0;
   m.q_rate_dps2 = q_rate_dps2;
-  const WhiteNoiseStats white = white_noise_statistics(s.axis(a), s.gyros);
-  m.rho_white = s.gyros > 1 ? white.rho_mean : 0.0;
-  AxisDrift d = axis_drift(s, a, dt_s);
+  const WhiteNoiseStats white = white_noise_statistics(still_axis, gyros);
+  m.rho_white = gyros > 1 ? white.rho_mean : 0.0;
+  AxisDrift d = axis_drift(still_axis, gyros, a, dt_s);
   double grand = 0.0;
-  for (double v : d.means) grand += v / static_cast<double>(s.gyros);
-  for (size_t i = 0; i < static_cast<size_t>(s.gyros); ++i) {
+  for (double v : d.means) grand += v / static_cast<double>(gyros);
+  for (size_t i = 0; i < static_cast<size_t>(gyros); ++i) {
     const double sigma = std::sqrt(white.covariance_dps2(static_cast<Eigen::Index>(i), static_cast<Eigen::Index>(i)));
     m.sigma_dps.push_back(sigma);
     m.q_bias_dps2.push_back(d.q[i]);
@@ -275,8 +300,8 @@ AxisIdentification identify_axis(const StaticSamples& s, int a, double dt_s, dou
     out.uncertainty.q_bias_is_upper_bound.push_back(d.bounded[i]);
   }
   m.p0_rate_dps2 = 1.0 + grand * grand;
-  const BiasCorrelation bc = s.gyros > 1 ? bias_correlation(s, a, white.covariance_dps2, d.tau_b, dt_s) : BiasCorrelation{};
-  const double lo = s.gyros > 1 ? -1.0 / (s.gyros - 1) + 1e-3 : -1.0;
+  const BiasCorrelation bc = gyros > 1 ? bias_correlation(still_axis, static_cast<size_t>(gyros), white.covariance_dps2, d.tau_b, dt_s) : BiasCorrelation{};
+  const double lo = gyros > 1 ? -1.0 / (gyros - 1) + 1e-3 : -1.0;
   m.rho_bias = bc.terms > 0 ? std::clamp(bc.sum / bc.terms, lo, 0.999) : 0.0;
   out.uncertainty.rho_white = (1.0 - m.rho_white * m.rho_white) / std::sqrt(static_cast<double>(white.pairs));
   out.uncertainty.rho_bias = (1.0 - m.rho_bias * m.rho_bias) / std::sqrt(bc.edf);
@@ -285,11 +310,10 @@ AxisIdentification identify_axis(const StaticSamples& s, int a, double dt_s, dou
 }
 
 /// The BLUE of one axis over the rests with the axis's identified weights, read as one channel.
-ChannelNoise fused_channel(const StaticSamples& still, int a, const ArrayModel& m, double dt_s) {
+ChannelNoise fused_channel(std::span<const double> still_axis, int a, const ArrayModel& m, double dt_s) {
   BlueBuilder blue(m);
-  const std::vector<double> y = still.axis(a);
-  const std::size_t n = static_cast<std::size_t>(still.gyros);
-  for (std::size_t k = 0; k < still.count; ++k) blue.add(std::span<const double>(y).subspan(k * n, n));
+  const std::size_t n = m.sigma_dps.size();
+  for (std::size_t k = 0; k < still_axis.size() / n; ++k) blue.add(still_axis.subspan(k * n, n));
   ChannelNoise ch;
   ch.gyro = -1;
   ch.axis = a;
@@ -329,14 +353,17 @@ IdentifiedModel identify_model(const StaticSamples& chip, double dt_s, const Ide
     throw_bad_input(e.str());
   }
   const StaticSamples still = within(board, out.segments);
+  std::vector<double> y;  // one axis at a time, sample-major
   for (int a = 0; a < kBoardAxes; ++a) {
     const int source = std::min(a, chip.axes - 1);  // a one-axis input serves every axis
     if (source == a) {
-      AxisIdentification id = identify_axis(still, a, dt_s, o.q_rate_dps2);
-      out.hat[static_cast<size_t>(a)] = n_cornered_hat(board.axis(a), chip.gyros);
+      board.axis(a, y);
+      out.hat[static_cast<size_t>(a)] = n_cornered_hat(y, chip.gyros);
       out.sample_noise[static_cast<size_t>(a)] = sample_noise(board, out.segments, a);
+      still.axis(a, y);
+      AxisIdentification id = identify_axis(y, chip.gyros, a, dt_s, o.q_rate_dps2);
       for (auto& ch : id.channels) out.channels.push_back(std::move(ch));
-      out.fused[static_cast<size_t>(a)] = fused_channel(still, a, id.model, dt_s);
+      out.fused[static_cast<size_t>(a)] = fused_channel(y, a, id.model, dt_s);
       out.model.axis[static_cast<size_t>(a)] = std::move(id.model);
       out.uncertainty[static_cast<size_t>(a)] = std::move(id.uncertainty);
     } else {
@@ -358,11 +385,10 @@ IdentifiedModel identify_model(const std::vector<std::vector<double>>& axes, int
   samples.axes = static_cast<int>(axes.size());
   samples.gyros = n;
   samples.count = axes.empty() ? 0 : axes.front().size() / nn;
-  samples.axis = [&](int a) { return axes[static_cast<size_t>(a)]; };
-  samples.channel = [&axes, nn, count = samples.count](int a, int i) {
-    std::vector<double> c(count);
+  samples.axis = [&](int a, std::vector<double>& out) { out = axes[static_cast<size_t>(a)]; };
+  samples.channel = [&axes, nn, count = samples.count](int a, int i, std::vector<double>& c) {
+    c.resize(count);
     for (size_t k = 0; k < count; ++k) c[k] = axes[static_cast<size_t>(a)][k * nn + static_cast<size_t>(i)];
-    return c;
   };
   return identify_model(samples, dt_s, o);
 }

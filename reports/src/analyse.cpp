@@ -250,7 +250,7 @@ ReportData analyse(const ReportRequest& rq) {
   ReportData d;
   d.model = detail::report_model(rq, progress, d.model_source);
   d.references = detail::error_references(rq, d.model.dt_s());
-  d.mounting_checks = core::check_mounting(detail::grid_samples(g));
+  d.mounting_checks = core::check_mounting(g.static_samples());
   d.input = input_summary(rq);
   d.static_s = INFINITY;
   for (const ErrorReference& r : d.references) d.static_s = std::min(d.static_s, static_cast<double>(r.static_slots()) * g.dt_s());

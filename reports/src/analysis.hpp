@@ -24,9 +24,6 @@ class Progress {
   const ProgressFn& fn_;
 };
 
-/// The grid as identify and the mounting check read it, one axis or channel at a time.
-[[nodiscard]] core::StaticSamples grid_samples(const pipeline::SampleGrid& g);
-
 /// The request's model, or one identified from the data; checked against the data's gyro
 /// count and period. Sets `source` to where it came from.
 [[nodiscard]] core::BoardModel report_model(const ReportRequest& rq, const Progress& progress, std::string& source);

@@ -19,7 +19,7 @@ constexpr double kSettleS = 10.0;  ///< filters settle; the truth must hold this
 
 core::IdentifiedModel identified_model(const ReportRequest& rq) {
   try {
-    return core::identify_model(grid_samples(rq.samples), rq.samples.dt_s(), core::IdentifyOptions{});
+    return core::identify_model(rq.samples.static_samples(), rq.samples.dt_s(), core::IdentifyOptions{});
   } catch (const Error& e) {
     throw_bad_input(
         fmt::format("{}: no model was given and identifying one failed: {} (pass --model)", rq.input.string(), e.what()));
@@ -88,21 +88,6 @@ std::vector<ErrorReference> segment_references(const pipeline::SampleGrid& g) {
 }
 
 }  // namespace
-
-core::StaticSamples grid_samples(const pipeline::SampleGrid& g) {
-  // Straight from the grid, one axis or channel at a time (a day of one axis is 415 MB).
-  core::StaticSamples samples;
-  samples.axes = g.axes();
-  samples.gyros = g.gyros();
-  samples.count = g.slots();
-  samples.axis = [&g](int a) { return g.axis_samples(a); };
-  samples.channel = [&g](int a, int i) {
-    std::vector<double> c(g.slots());
-    for (std::size_t k = 0; k < g.slots(); ++k) c[k] = g.value_dps(k, a, i);
-    return c;
-  };
-  return samples;
-}
 
 core::BoardModel report_model(const ReportRequest& rq, const Progress& progress, std::string& source) {
   const pipeline::SampleGrid& g = rq.samples;

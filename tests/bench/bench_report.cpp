@@ -51,3 +51,19 @@ static void BM_Report24hCapture(benchmark::State& state) {
   state.counters["within_60s_1GiB"] = report.wall_s < 60.0 && report.peak_mib < 1024.0 ? 1.0 : 0.0;
 }
 BENCHMARK(BM_Report24hCapture)->Unit(benchmark::kSecond)->Iterations(1);
+
+// `gyrofuse identify` of the same capture (issue 29: at most 10 s), against decode in the same run.
+static void BM_Identify24hCapture(benchmark::State& state) {
+  const fs::path capture = capture_24h();
+  const fs::path model = fs::temp_directory_path() / "gyrofuse_bench_24h_model.json";
+  test::ChildRun decode, identify;
+  for (auto _ : state) {
+    decode = test::run_measured({"decode", capture.string(), "--json", (fs::temp_directory_path() / "gyrofuse_bench_24h_stats.json").string()});
+    identify = test::run_measured({"identify", capture.string(), "--out", model.string()});
+  }
+  state.counters["identify_s"] = identify.wall_s;
+  state.counters["identify_peak_MiB"] = identify.peak_mib;
+  state.counters["decode_s"] = decode.wall_s;
+  state.counters["identify_over_decode"] = identify.wall_s / decode.wall_s;
+}
+BENCHMARK(BM_Identify24hCapture)->Unit(benchmark::kSecond)->Iterations(1);

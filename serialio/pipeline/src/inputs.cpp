@@ -11,6 +11,7 @@
 
 #include "gyrofuse/core/segments.hpp"
 #include "gyrofuse/link/capture.hpp"
+#include "gyrofuse/pipeline/sample_grid.hpp"
 #include "gyrofuse/base/error.hpp"
 #include "gyrofuse/formats/euroc.hpp"
 #include "gyrofuse/formats/calibration_json.hpp"
@@ -147,10 +148,35 @@ core::ThermalFit fit_and_compensate(const GyroTable& table, const GyroTable::Gri
   return fit;
 }
 
+
+/// The table on its grid as identify reads it, one axis or channel at a time, NaN in the gaps:
+/// no gridded copy of the whole table.
+core::StaticSamples gridded_samples(const GyroTable& table, const GyroTable::Grid& grid) {
+  core::StaticSamples s;
+  s.axes = table.axes;
+  s.gyros = table.gyros;
+  s.count = grid.slots;
+  s.axis = [&table, &grid](int a, std::vector<double>& out) { table.gridded_axis(a, grid, out); };
+  s.channel = [&table, &grid](int a, int i, std::vector<double>& out) { table.gridded_channel(i, a, grid, out); };
+  return s;
+}
+
+/// A capture's counts on the frames' grid (int16, a quarter of the doubles a table holds).
+core::IdentifiedModel identify_capture(const std::filesystem::path& dir, const core::IdentifyOptions& options) {
+  link::DecodedCapture info;
+  const SampleGrid grid = SampleGrid::from_capture(dir, info);
+  try {
+    return core::identify_model(grid.static_samples(), grid.dt_s(), options);
+  } catch (const Error& e) {
+    rethrow_with_context(e, dir.string());
+  }
+}
+
 }  // namespace
 
 core::IdentifiedModel identify_input(const std::filesystem::path& input, const formats::CsvReadOptions& csv, const core::IdentifyOptions& options,
                                      const core::ThermalFitOptions* thermal) {
+  if (!thermal && csv.joined_inputs.empty() && input_is_directory(input)) return identify_capture(input, options);
   return identify_table(load_gyro_input(input, csv), input.string(), options, thermal);
 }
 
@@ -159,18 +185,16 @@ core::IdentifiedModel identify_table(const GyroTable& table, const std::string& 
   const double period = table.period_s();
   if (period <= 0.0) throw_bad_input(fmt::format("{}: at least 2 samples are needed", input_name));
   const GyroTable::Grid grid = table.grid(period);
-  std::vector<std::vector<double>> axes = table.gridded_axes(grid);
   try {
-    std::optional<core::ThermalFit> fit;
+    if (!thermal) return core::identify_model(gridded_samples(table, grid), period, options);
+    std::vector<std::vector<double>> axes = table.gridded_axes(grid);
     core::ThermalModel chip_model;
-    if (thermal) fit = fit_and_compensate(table, grid, period, axes, *thermal, options.mounting, chip_model);
+    std::optional<core::ThermalFit> fit = fit_and_compensate(table, grid, period, axes, *thermal, options.mounting, chip_model);
     core::IdentifiedModel id = core::identify_model(axes, table.gyros, period, options);
-    if (fit) {
-      // Into the board frame of the mounting identify settled on (--detect-mounting may change it).
-      fit->model = core::transformed(chip_model, mounting_or_identity(id.model.mounting, table.gyros));
-      id.model.thermal = fit->model;
-      id.thermal_fit = std::move(fit);
-    }
+    // Into the board frame of the mounting identify settled on (--detect-mounting may change it).
+    fit->model = core::transformed(chip_model, mounting_or_identity(id.model.mounting, table.gyros));
+    id.model.thermal = fit->model;
+    id.thermal_fit = std::move(fit);
     return id;
   } catch (const Error& e) {
     rethrow_with_context(e, input_name);

@@ -225,10 +225,37 @@ void SampleGrid::set_mounting(std::vector<core::Mounting> mounting) {
 }
 
 std::vector<double> SampleGrid::axis_samples(int axis) const {
-  const size_t n = static_cast<size_t>(gyros_);
-  std::vector<double> out(slots() * n);
-  for (size_t s = 0; s < slots(); ++s) read(s, axis, out.data() + s * n);
+  std::vector<double> out;
+  axis_samples(axis, out);
   return out;
+}
+
+core::StaticSamples SampleGrid::static_samples() const {
+  core::StaticSamples samples;
+  samples.axes = axes();
+  samples.gyros = gyros();
+  samples.count = slots();
+  samples.axis = [this](int a, std::vector<double>& out) { axis_samples(a, out); };
+  samples.channel = [this](int a, int i, std::vector<double>& c) { channel_samples(a, i, c); };
+  return samples;
+}
+
+void SampleGrid::channel_samples(int axis, int gyro, std::vector<double>& out) const {
+  out.resize(slots());
+  if (!mounting_.empty() || !element_c_.empty()) {
+    for (size_t s = 0; s < slots(); ++s) out[s] = value_dps(s, axis, gyro);
+    return;
+  }
+  const size_t stride = static_cast<size_t>(axes_) * static_cast<size_t>(gyros_);
+  const size_t first = static_cast<size_t>(axis) * static_cast<size_t>(gyros_) + static_cast<size_t>(gyro);
+  for (size_t s = 0; s < slots(); ++s)
+    out[s] = !present_[s] ? kNan : counts_.empty() ? values_dps_[s * stride + first] : counts_[s * stride + first] * lsb_dps_;
+}
+
+void SampleGrid::axis_samples(int axis, std::vector<double>& out) const {
+  const size_t n = static_cast<size_t>(gyros_);
+  out.resize(slots() * n);
+  for (size_t s = 0; s < slots(); ++s) read(s, axis, out.data() + s * n);
 }
 
 double SampleGrid::max_gap_s() const {

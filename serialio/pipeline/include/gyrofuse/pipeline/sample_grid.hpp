@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "gyrofuse/core/board.hpp"
+#include "gyrofuse/core/identify.hpp"
 #include "gyrofuse/link/capture.hpp"
 #include "gyrofuse/formats/csv.hpp"
 
@@ -72,6 +73,13 @@ class SampleGrid {
   [[nodiscard]] double value_dps(size_t slot, int axis, int gyro, bool compensated = true) const;
   /// One axis, sample-major [slot * N + i], as core's fusion and identification take it.
   [[nodiscard]] std::vector<double> axis_samples(int axis) const;
+  /// The same into `out` (resized), whose pages a caller reusing it pays once.
+  void axis_samples(int axis, std::vector<double>& out) const;
+  /// One channel, [slot], NaN in the gaps, into `out` (resized): value_dps of every slot.
+  void channel_samples(int axis, int gyro, std::vector<double>& out) const;
+  /// The grid as identify reads it, one axis or channel at a time, in the grid's current
+  /// frame and compensation; valid while the grid lives.
+  [[nodiscard]] core::StaticSamples static_samples() const;
   [[nodiscard]] bool has_onboard() const { return has_onboard_; }
   [[nodiscard]] const std::vector<OnboardOutput>& onboard() const { return onboard_; }
   /// Rows dropped because they were out of order or fell on a slot already taken.
