@@ -16,6 +16,7 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 
+#include "gyrofuse/reports/nightly.hpp"
 #include "png_image.hpp"
 
 namespace fs = std::filesystem;
@@ -228,4 +229,36 @@ TEST(Html, LivePageLoadsAndReloadsItselfInChromium) {
       EXPECT_NE(e["params"]["entry"]["level"], "error") << e.dump();
     }
   }
+}
+
+// GIVEN a nightly index whose rows carry long regression flags and a FAIL's failed limits WHEN
+// it is shown 1280 px wide in headless Chromium THEN nothing runs off the page: the table wraps.
+TEST(Html, NightlyIndexFitsA1280PxPage) {
+  const fs::path dir = fs::temp_directory_path() / ("gyrofuse_nightly_html_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir / "reports");
+  std::vector<gyrofuse::reports::NightlyEntry> entries;
+  for (int night = 0; night < 4; ++night) {
+    json s = {{"board", {{"serial", "GF-EMU-0001"}}},
+              {"link", {{"start_utc", "2026-12-1" + std::to_string(night) + "T22:00:00Z"}}},
+              {"verdict", {{"result", night == 3 ? "FAIL" : "PASS"},
+                           {"reasons", {"fused_bias_instability_deg_per_h = 12.5 deg/h (limit <= 5 deg/h, margin -150.0 %)",
+                                        "onboard_residual_rms_dps = 0.0031 deg/s (limit <= 0.0001 deg/s, margin -3000.0 %)"}}}},
+              {"metrics", json::object()}};
+    for (const auto& m : gyrofuse::reports::trend_metrics()) s["metrics"][m.key] = {{"value", night == 0 ? 0.0 : 0.01 * night * night}};
+    gyrofuse::reports::NightlyEntry e;
+    e.name = "thermal-vacuum/week-51/board-GF-EMU-0001/night-" + std::to_string(night);
+    e.summary = s;
+    entries.push_back(std::move(e));
+  }
+  gyrofuse::reports::write_nightly_index(dir / "reports", entries, "test");
+  Browser b(dir / "profile");
+  const std::string session = b.open("file://" + (dir / "reports" / "index.html").string());
+  b.call("Emulation.setDeviceMetricsOverride", {{"width", 1280}, {"height", 900}, {"deviceScaleFactor", 1}, {"mobile", false}}, session);
+  const json width = b.call("Runtime.evaluate", {{"expression", "[document.documentElement.scrollWidth, document.documentElement.clientWidth]"},
+                                                 {"returnByValue", true}},
+                            session)["result"]["value"];
+  EXPECT_GE(width[1].get<int>(), 1260) << width.dump();  // 1280 less a vertical scroll bar
+  EXPECT_LE(width[0].get<int>(), width[1].get<int>()) << width.dump();
+  fs::remove_all(dir);
 }

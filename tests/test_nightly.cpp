@@ -7,7 +7,10 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 #include <map>
+#include <string>
+#include <vector>
 #include <nlohmann/json.hpp>
 
 #include "gyrofuse/reports/html.hpp"
@@ -90,6 +93,57 @@ TEST(Nightly, BatchWithTrendsRegressionsAndACorruptCapture) {
   EXPECT_EQ(run_gyrofuse("nightly --out " + out.string() + " --promote-baseline night2/board"), 0);
   EXPECT_EQ(read(out / "baselines.json")["GF-EMU-0001"]["capture"], "night2/board");
   EXPECT_EQ(run_gyrofuse("nightly --out " + out.string() + " --promote-baseline no/such"), 3);
+}
+
+namespace {
+/// A report's summary.json as the index reads it: board, start, verdict and the trend metrics.
+json night_summary(const std::string& start, double value, const std::string& verdict, const std::vector<std::string>& reasons) {
+  json s = {{"board", {{"serial", "GF-TEST-7"}}}, {"link", {{"start_utc", start}}},
+            {"verdict", {{"result", verdict}, {"reasons", reasons}}}, {"metrics", json::object()}};
+  for (const auto& m : gyrofuse::reports::trend_metrics()) s["metrics"][m.key] = {{"value", value}, {"unit", "x"}};
+  return s;
+}
+}  // namespace
+
+// GIVEN a metric that was 0 the night before WHEN it is worse tonight THEN the flag says "new",
+// not an infinite percentage.
+TEST(Nightly, ARegressionFromZeroIsNew) {
+  const json previous = night_summary("2026-12-12T22:00:00Z", 0.0, "PASS", {});
+  const json now = night_summary("2026-12-13T22:00:00Z", 0.002, "PASS", {});
+  const auto flags = gyrofuse::reports::regressions(now, &previous, nullptr);
+  ASSERT_EQ(flags.size(), gyrofuse::reports::trend_metrics().size());
+  for (const auto& f : flags) {
+    EXPECT_NE(f.find("0.002 against 0 (new)"), std::string::npos) << f;
+    EXPECT_EQ(f.find("inf"), std::string::npos) << f;
+  }
+  const json doubled = night_summary("2026-12-14T22:00:00Z", 0.004, "PASS", {});
+  EXPECT_NE(gyrofuse::reports::regressions(doubled, &now, nullptr)[0].find("(+100 %)"), std::string::npos);
+}
+
+// GIVEN a night that FAILs two limits WHEN the index is written THEN its row and nightly.json
+// name each failed limit with its value and limit, and a PASS names none.
+TEST(Nightly, TheIndexNamesTheLimitsAFailBroke) {
+  const fs::path root = fs::temp_directory_path() / ("gyrofuse_nightly_fail_" + std::to_string(::getpid()));
+  fs::remove_all(root);
+  fs::create_directories(root);
+  const std::vector<std::string> broken = {"fused_arw_deg_per_sqrt_h = 0.31 deg/sqrt(h) (limit <= 0.2 deg/sqrt(h), margin -55.0 %)",
+                                           "max_gap_s = 4 s (limit <= 2 s, margin -100.0 %)"};
+  std::vector<gyrofuse::reports::NightlyEntry> entries(2);
+  entries[0].name = "night1/board";
+  entries[0].summary = night_summary("2026-12-12T22:00:00Z", 0.1, "PASS", {"every limit holds"});
+  entries[1].name = "night2/board";
+  entries[1].summary = night_summary("2026-12-13T22:00:00Z", 0.1, "FAIL", broken);
+  gyrofuse::reports::write_nightly_index(root, entries, "test");
+  std::ifstream in(root / "index.html");
+  const std::string html((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  for (const auto& b : broken) EXPECT_NE(html.find(gyrofuse::reports::html_escape(b)), std::string::npos) << b;
+  EXPECT_EQ(html.find("every limit holds"), std::string::npos);
+  const json listing = read(root / "nightly.json");
+  std::map<std::string, json> by;
+  for (const auto& c : listing["captures"]) by[c["capture"].get<std::string>()] = c;
+  EXPECT_EQ(by["night2/board"]["failed_limits"], json(broken));
+  EXPECT_TRUE(by["night1/board"]["failed_limits"].empty());
+  fs::remove_all(root);
 }
 
 // ---------------------------------------------------------------- the batch's parts, as a library

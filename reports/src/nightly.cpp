@@ -66,8 +66,10 @@ std::vector<std::string> regressions(const json& summary, const json* previous, 
     auto check = [&](const json& ref, const char* against) {
       const double r = metric_of(ref, m.key);
       // A floor keeps float-rounding residuals (1e-9 against 0) from flagging.
-      if (std::isfinite(r) && v > r * (1.0 + kRegressionFraction) && v - r > 1e-7)
-        out.push_back(fmt::format("{} worse than {}: {:.4g} against {:.4g} ({:+.0f} %)", m.label, against, v, r, 100.0 * (v / r - 1.0)));
+      if (!(std::isfinite(r) && v > r * (1.0 + kRegressionFraction) && v - r > 1e-7)) return;
+      // From 0 the relative change is infinite: say that the metric is new instead.
+      const std::string change = r > 0.0 ? fmt::format("{:+.0f} %", 100.0 * (v / r - 1.0)) : "new";
+      out.push_back(fmt::format("{} worse than {}: {:.4g} against {:.4g} ({})", m.label, against, v, r, change));
     };
     if (previous) check((*previous)["metrics"], "the previous night");
     if (baseline) check(*baseline, "the baseline");
@@ -159,15 +161,26 @@ std::vector<std::pair<std::string, std::string>> render_trends(const std::filesy
   return files;
 }
 
+/// A FAIL's failed limits, each with its value and limit (summary.json verdict.reasons).
+std::vector<std::string> failed_limits(const json& summary) {
+  std::vector<std::string> out;
+  if (summary["verdict"]["result"] != "FAIL" || !summary["verdict"]["reasons"].is_array()) return out;
+  for (const auto& r : summary["verdict"]["reasons"])
+    if (r.is_string()) out.push_back(r.get<std::string>());
+  return out;
+}
+
 std::string index_row(const NightlyEntry& e, const std::vector<std::string>& flags) {
   if (!e.summary)
     return fmt::format("<tr><td>{}</td><td></td><td></td><td class=\"ERROR\">ERROR</td><td colspan=\"{}\">{}</td><td></td></tr>\n",
                        html_escape(e.name), trend_metrics().size(), html_escape(e.error));
   const json& s = *e.summary;
   const std::string verdict = s["verdict"]["result"].get<std::string>();
-  std::string row = fmt::format("<tr><td><a href=\"{}\">{}</a></td><td>{}</td><td>{}</td><td class=\"{}\">{}</td>",
+  std::string why;
+  for (const auto& f : failed_limits(s)) why += "<br><span class=\"why\">" + html_escape(f) + "</span>";
+  std::string row = fmt::format("<tr><td><a href=\"{}\">{}</a></td><td>{}</td><td>{}</td><td class=\"{}\">{}{}</td>",
                                 html_escape(report_name(e.name) + "/index.html"), html_escape(e.name), html_escape(board_of(s)),
-                                html_escape(start_of(s)), verdict == "NO SPEC" ? "" : html_escape(verdict), html_escape(verdict));
+                                html_escape(start_of(s)), verdict == "NO SPEC" ? "" : html_escape(verdict), html_escape(verdict), why);
   for (const auto& tm : trend_metrics()) {
     const double v = metric_of(s["metrics"], tm.key);
     row += std::isfinite(v) ? fmt::format("<td>{:.4g}</td>", v) : "<td>&ndash;</td>";
@@ -181,13 +194,14 @@ json listing_entry(const NightlyEntry& e, const std::vector<std::string>& flags)
   if (!e.summary) return {{"capture", e.name}, {"result", "ERROR"}, {"error", e.error}};
   const json& s = *e.summary;
   return {{"capture", e.name}, {"board", board_of(s)}, {"start_utc", start_of(s)}, {"result", s["verdict"]["result"]},
-          {"regressions", flags}, {"report", report_name(e.name) + "/index.html"}};
+          {"failed_limits", failed_limits(s)}, {"regressions", flags}, {"report", report_name(e.name) + "/index.html"}};
 }
 
 std::string index_head(size_t captures, const std::string& version) {
   std::string html = "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>gyrofuse nightly</title><style>"
-                     "body{font-family:sans-serif;margin:2em;color:#222}table{border-collapse:collapse}td,th{border:1px solid #bbb;"
-                     "padding:3px 8px}th{background:#eee}.PASS{background:#c8f0c8}.FAIL,.ERROR{background:#f6c6c6}.flag{color:#b00}"
+                     "body{font-family:sans-serif;margin:2em;color:#222}table{border-collapse:collapse;width:100%}td,th{border:1px solid #bbb;"
+                     "padding:3px 8px;overflow-wrap:anywhere}th{background:#eee}.PASS{background:#c8f0c8}.FAIL,.ERROR{background:#f6c6c6}"
+                     ".why{font-size:85%}.flag{color:#b00;font-size:85%;min-width:14em}"
                      "img{max-width:100%;border:1px solid #ddd}</style></head><body>\n<h1>gyrofuse nightly</h1>\n";
   html += fmt::format("<p>{} captures, gyrofuse {}. Regressions: a metric more than {:.0f} % worse than the board's previous "
                       "night or its promoted baseline.</p>\n",
