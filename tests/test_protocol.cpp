@@ -6,7 +6,9 @@
 #include <nlohmann/json.hpp>
 
 #include <algorithm>
+#include <cstdint>
 #include <random>
+#include <vector>
 
 #include "gyrofuse/base/error.hpp"
 #include "gyrofuse/link/decoder.hpp"
@@ -71,6 +73,26 @@ LinkStats decode(const std::vector<std::uint8_t>& bytes, size_t chunk = 0, std::
 TEST(Protocol, CrcCheckValue) {
   const std::string check = "123456789";
   EXPECT_EQ(link::crc16_ibm3740(std::span<const std::uint8_t>(reinterpret_cast<const std::uint8_t*>(check.data()), check.size())), 0x29B1);
+}
+
+// The sliced CRC against the definition, one bit at a time (poly 0x1021, MSB first, init
+// 0xFFFF), on every length from 0 to 40 bytes and at every offset within 8: each tail and
+// alignment path of the 8-byte loop.
+TEST(Protocol, CrcEqualsTheBitwiseDefinitionAtEveryLengthAndOffset) {
+  auto bitwise = [](const std::uint8_t* p, std::size_t n) {
+    std::uint16_t crc = 0xFFFF;
+    for (std::size_t k = 0; k < n; ++k) {
+      crc ^= static_cast<std::uint16_t>(p[k] << 8);
+      for (int b = 0; b < 8; ++b) crc = static_cast<std::uint16_t>((crc & 0x8000) ? (crc << 1) ^ 0x1021 : (crc << 1));
+    }
+    return crc;
+  };
+  std::vector<std::uint8_t> bytes(48);
+  std::uint32_t state = 12345;
+  for (auto& b : bytes) b = static_cast<std::uint8_t>((state = state * 1664525u + 1013904223u) >> 24);
+  for (std::size_t offset = 0; offset < 8; ++offset)
+    for (std::size_t n = 0; n + offset <= 40; ++n)
+      EXPECT_EQ(link::crc16_ibm3740(std::span<const std::uint8_t>(bytes.data() + offset, n)), bitwise(bytes.data() + offset, n)) << offset << " " << n;
 }
 
 TEST(Protocol, ScienceFrameLayoutAndRoundTrip) {

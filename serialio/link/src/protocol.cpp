@@ -10,16 +10,26 @@ namespace gyrofuse::link {
 
 namespace {
 
-constexpr std::array<std::uint16_t, 256> make_crc_table() {
-  std::array<std::uint16_t, 256> t{};
+/// Slicing-by-8 tables of CRC-16/IBM-3740 (poly 0x1021, MSB first): t[0][i] is the CRC
+/// register after byte i, t[k][i] after byte i and k zero bytes, so that 8 bytes cost 8
+/// independent lookups instead of a chain of 8 dependent ones (a day's archive is read twice
+/// by a report).
+using CrcTables = std::array<std::array<std::uint16_t, 256>, 8>;
+constexpr CrcTables make_crc_tables() {
+  CrcTables t{};
   for (int i = 0; i < 256; ++i) {
     std::uint16_t c = static_cast<std::uint16_t>(i << 8);
     for (int b = 0; b < 8; ++b) c = static_cast<std::uint16_t>((c & 0x8000) ? (c << 1) ^ 0x1021 : (c << 1));
-    t[static_cast<size_t>(i)] = c;
+    t[0][static_cast<size_t>(i)] = c;
   }
+  for (size_t k = 1; k < 8; ++k)
+    for (size_t i = 0; i < 256; ++i) {
+      const std::uint16_t prev = t[k - 1][i];
+      t[k][i] = static_cast<std::uint16_t>((prev << 8) ^ t[0][prev >> 8]);
+    }
   return t;
 }
-constexpr auto kCrcTable = make_crc_table();
+constexpr CrcTables kCrc = make_crc_tables();
 
 /// Wraps user data into marker + primary header + CUC + data + CRC.
 std::vector<std::uint8_t> packet(std::uint16_t apid, std::uint16_t sequence, double time_s,
@@ -46,7 +56,14 @@ std::vector<std::uint8_t> packet(std::uint16_t apid, std::uint16_t sequence, dou
 }  // namespace
 
 std::uint16_t crc16_ibm3740(std::span<const std::uint8_t> bytes, std::uint16_t crc) {
-  for (std::uint8_t b : bytes) crc = static_cast<std::uint16_t>((crc << 8) ^ kCrcTable[((crc >> 8) ^ b) & 0xFF]);
+  const std::uint8_t* p = bytes.data();
+  std::size_t left = bytes.size();
+  for (; left >= 8; left -= 8, p += 8) {
+    const unsigned x = crc ^ ((static_cast<unsigned>(p[0]) << 8) | p[1]);  // the register meets the first two bytes
+    crc = static_cast<std::uint16_t>(kCrc[7][x >> 8] ^ kCrc[6][x & 0xFF] ^ kCrc[5][p[2]] ^ kCrc[4][p[3]] ^ kCrc[3][p[4]] ^
+                                     kCrc[2][p[5]] ^ kCrc[1][p[6]] ^ kCrc[0][p[7]]);
+  }
+  for (; left > 0; --left, ++p) crc = static_cast<std::uint16_t>((crc << 8) ^ kCrc[0][((crc >> 8) ^ *p) & 0xFF]);
   return crc;
 }
 
