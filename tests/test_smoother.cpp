@@ -25,14 +25,14 @@ struct Smoothed {
 
 template <typename System>
 Smoothed run_rts(const System& system, double r, core::ProcessNoise q, const std::vector<double>& z,
-                 std::size_t block = core::kSmootherBlock) {
+                 std::size_t block = core::kSmootherBlock, core::SmoothedOutputs outputs = core::SmoothedOutputs::kMeanAndVariance) {
   Smoothed s{std::vector<double>(z.size()), std::vector<double>(z.size())};
   core::smooth_rate(system, {r}, q, z, [&](std::size_t first, std::span<const core::SmoothedRate> block) {
     for (std::size_t j = 0; j < block.size(); ++j) {
       s.rate_dps[first + j] = block[j].rate_dps;
       s.var_dps2[first + j] = block[j].var_dps2;
     }
-  }, block);
+  }, block, outputs);
   return s;
 }
 
@@ -205,4 +205,21 @@ TEST(Smoother, SmoothedSigmaIsConsistentWithItsErrors) {
     EXPECT_GT(nees, 140.7) << "step " << step;
     EXPECT_LT(nees, 274.4) << "step " << step;
   }
+}
+
+// GIVEN a series with gaps WHEN smoothed for means only THEN the means equal the full pass's bit
+// for bit (the mean recursion never reads P_s) and the variance says it was not computed.
+TEST(Smoother, AMeanOnlyPassGivesTheSameMeansAndNoVariance) {
+  JerkRateSystem system;
+  system.dt_s = 0.01;
+  system.p0_bias_dps2 = 1e-4;  // a common bias that is uncertain and drifts: every P stays positive definite
+  system.q_bias_dps2 = 1e-10;
+  std::vector<double> z(10000);
+  for (std::size_t k = 0; k < z.size(); ++k) z[k] = k % 997 < 20 ? kNan : std::sin(0.003 * static_cast<double>(k)) + 0.01 * std::cos(7.1 * k);
+  const core::ProcessNoise q{5.0, {}};
+  const Smoothed full = run_rts(system, 1e-4, q, z, 1024);
+  const Smoothed means = run_rts(system, 1e-4, q, z, 1024, core::SmoothedOutputs::kMeanOnly);
+  EXPECT_EQ(means.rate_dps, full.rate_dps);
+  for (std::size_t k = 0; k + 1 < z.size(); ++k) ASSERT_TRUE(std::isnan(means.var_dps2[k])) << k;
+  EXPECT_GT(full.var_dps2[5000], 0.0);
 }

@@ -53,7 +53,7 @@ void reweight(std::span<const float> d2, std::size_t half, double floor, std::sp
 void acceleration_changes(const JerkRateSystem& system, RateMeasurement m, std::span<const float> q, std::span<const double> z,
                           std::span<float> d2) {
   double after = kNan;  // the smoothed acceleration at the step after the block
-  smooth_rate(system, m, ProcessNoise{0.0, q}, z, [&](std::size_t first, std::span<const SmoothedRate> block) {
+  const SmoothedBlockFn keep_changes = [&](std::size_t first, std::span<const SmoothedRate> block) {
     const std::size_t last = first + block.size() - 1;
     if (last + 1 < z.size()) {
       const double da = after - block.back().accel_dps_per_s;
@@ -64,7 +64,8 @@ void acceleration_changes(const JerkRateSystem& system, RateMeasurement m, std::
       d2[first + j] = static_cast<float>(da * da / system.dt_s);
     }
     after = block.front().accel_dps_per_s;
-  });
+  };
+  smooth_rate(system, m, ProcessNoise{0.0, q}, z, keep_changes, kSmootherBlock, SmoothedOutputs::kMeanOnly);
   if (!d2.empty()) d2[0] = 0.0f;
 }
 

@@ -115,16 +115,21 @@ Cov spd_inverse(const Cov& m, std::size_t step) {
 }
 
 /// One RTS step (Rauch, Tung & Striebel 1965): smoothed k from filtered k and smoothed k + 1,
-///   M = F P F^T + Q,  G = P F^T M^-1,  x_s = x + G (x_s' - F x),  P_s = P + G (P_s' - M) G^T.
+///   M = F P F^T + Q,  G = P F^T M^-1,  x_s = x + G (x_s' - F x),  P_s = P + G (P_s' - M) G^T;
+/// P_s is NaN for kMeanOnly (x_s does not need it).
 template <typename System>
 Filtered<System> rts_step(const ForwardFilter<System>& filter, std::size_t k, const Filtered<System>& filtered,
-                          const Filtered<System>& next_smoothed) {
+                          const Filtered<System>& next_smoothed, SmoothedOutputs outputs) {
   using Cov = typename System::Cov;
   Filtered<System> predicted = filtered;
   filter.system().predict(predicted.x, predicted.p, filter.noise_at(k + 1));
   const Cov gain = (filtered.p * filter.transition().transpose()) * spd_inverse(predicted.p, k + 1);
   Filtered<System> s;
   s.x = filtered.x + gain * (next_smoothed.x - predicted.x);
+  if (outputs == SmoothedOutputs::kMeanOnly) {
+    s.p.setConstant(std::numeric_limits<double>::quiet_NaN());
+    return s;
+  }
   const Cov correction = gain * (next_smoothed.p - predicted.p) * gain.transpose();
   s.p = filtered.p + 0.5 * (correction + correction.transpose());
   return s;
@@ -157,7 +162,7 @@ std::vector<Filtered<System>> checkpoints(const System& system, const ForwardFil
 
 template <typename System>
 void smooth_rate(const System& system, RateMeasurement measurement, ProcessNoise noise, std::span<const double> z_dps,
-                 const SmoothedBlockFn& visit, std::size_t block_steps) {
+                 const SmoothedBlockFn& visit, std::size_t block_steps, SmoothedOutputs outputs) {
   if (block_steps == 0) throw_bad_input("smoother: a block of 0 steps");
   const ForwardFilter<System> filter(system, measurement, noise);
   const std::vector<Filtered<System>> starts = checkpoints(system, filter, z_dps, block_steps);
@@ -174,7 +179,7 @@ void smooth_rate(const System& system, RateMeasurement measurement, ProcessNoise
     }
     for (std::size_t j = count; j-- > 0;) {
       const bool last = first + j + 1 == z_dps.size();
-      next = last ? block[j] : rts_step(filter, first + j, block[j], next);
+      next = last ? block[j] : rts_step(filter, first + j, block[j], next, outputs);
       out[j] = smoothed_rate(next);
     }
     visit(first, std::span<const SmoothedRate>(out.data(), count));
@@ -264,9 +269,9 @@ ProcessNoiseFit fit_process_noise(const System& system, RateMeasurement measurem
 }
 
 template void smooth_rate<JerkRateSystem>(const JerkRateSystem&, RateMeasurement, ProcessNoise, std::span<const double>,
-                                          const SmoothedBlockFn&, std::size_t);
+                                          const SmoothedBlockFn&, std::size_t, SmoothedOutputs);
 template void smooth_rate<ArRateSystem>(const ArRateSystem&, RateMeasurement, ProcessNoise, std::span<const double>,
-                                        const SmoothedBlockFn&, std::size_t);
+                                        const SmoothedBlockFn&, std::size_t, SmoothedOutputs);
 template double innovation_log_likelihood<JerkRateSystem>(const JerkRateSystem&, RateMeasurement, double, std::span<const double>);
 template double innovation_log_likelihood<ArRateSystem>(const ArRateSystem&, RateMeasurement, double, std::span<const double>);
 template ProcessNoiseFit fit_process_noise<JerkRateSystem>(const JerkRateSystem&, RateMeasurement, std::span<const double>, double,

@@ -104,6 +104,11 @@ using SmoothedBlockFn = std::function<void(std::size_t first, std::span<const Sm
 /// Steps per checkpoint of the smoother: memory O(n / block + block).
 inline constexpr std::size_t kSmootherBlock = 4096;
 
+/// What the backward pass computes. The smoothed mean needs only the filtered and predicted
+/// covariances; the smoothed covariance P_{k|n} has a recursion of its own that costs as much
+/// again, which a pass that reads only means (the reweighting passes) skips: its var_dps2 is NaN.
+enum class SmoothedOutputs { kMeanAndVariance, kMeanOnly };
+
 /// Fixed-interval RTS smoother (Rauch, Tung & Striebel 1965) of z_dps (NaN: no measurement at
 /// that step; the smoother still estimates it), x_0 ~ N(0, prior()). A forward Kalman filter
 /// keeps one checkpoint per `block` steps; the backward pass reruns each block from its
@@ -111,7 +116,8 @@ inline constexpr std::size_t kSmootherBlock = 4096;
 /// Throws Error(kBadInput) when a predicted covariance is not positive definite.
 template <typename System>
 void smooth_rate(const System& system, RateMeasurement measurement, ProcessNoise noise, std::span<const double> z_dps,
-                 const SmoothedBlockFn& visit, std::size_t block = kSmootherBlock);
+                 const SmoothedBlockFn& visit, std::size_t block = kSmootherBlock,
+                 SmoothedOutputs outputs = SmoothedOutputs::kMeanAndVariance);
 
 /// Log-likelihood of z under the forward filter, from its innovations:
 /// -1/2 sum (ln 2 pi S_k + nu_k^2 / S_k) (Schweppe 1965).
