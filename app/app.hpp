@@ -77,6 +77,8 @@ struct EmulateSettings {
   bool onboard_thermal = false;  ///< the firmware compensates temperature
   emulator::Faults faults;
   std::vector<std::string> pauses, disconnects;
+  std::string board_serial, firmware, gyro_part;  ///< empty: the emulator's, and the preset's part
+  int housekeeping_delay_s = 0;
 };
 /// --port, --usb and --baud, shared by capture and checkout.
 struct LinkOptions {

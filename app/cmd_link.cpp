@@ -42,6 +42,11 @@ emulator::EmulatorOptions emulator_options(const EmulateSettings& s) {
   if (eo.spec.lsb_dps > 0.0) eo.lsb_dps = eo.spec.lsb_dps;
   eo.onboard = {*core::parse_method(s.onboard_method), s.onboard_steady};
   eo.faults = s.faults;
+  if (!s.board_serial.empty()) eo.serial = s.board_serial;
+  if (!s.firmware.empty()) eo.firmware = s.firmware;
+  if (!s.gyro_part.empty()) eo.gyro_part = s.gyro_part;
+  else if (!eo.spec.gyro_part.empty()) eo.gyro_part = eo.spec.gyro_part;
+  eo.housekeeping_delay_s = s.housekeeping_delay_s;
   return eo;
 }
 
@@ -141,6 +146,13 @@ void add_emulate_command(CLI::App& app, Runner& run) {
   c->add_option("--fault-seed", s->faults.seed, "Seed of the fault injection");
   c->add_option("--pause-at", s->pauses, "T:D: stop sending for D s after simulated second T");
   c->add_option("--disconnect-at", s->disconnects, "T:D (with --pty): close the pty at second T, open a new one D s later");
+  const CLI::Validator text16([](std::string& v) { return v.size() > 16 ? std::string("at most 16 bytes (housekeeping's field)") : std::string(); },
+                              "TEXT<=16");
+  c->add_option("--board-serial", s->board_serial, "Serial number the board announces in housekeeping (default GF-EMU-0001)")->check(text16);
+  c->add_option("--firmware", s->firmware, "Firmware version the board announces")->check(text16);
+  c->add_option("--gyro-part", s->gyro_part, "Gyro part the board announces (default: the preset's gyro_part)")->check(text16);
+  c->add_option("--housekeeping-delay", s->housekeeping_delay_s, "Whole seconds before the first housekeeping packet (a board that announces itself late)")
+      ->check(CLI::Range(0, 86400));
   c->callback([s, &run] {
     if (!s->pty && s->port.empty()) throw CLI::RequiredError("--port or --pty");
     run = [s] {

@@ -84,6 +84,23 @@ TEST(Spec, VerdictListsFailuresFirstWithMargins) {
   EXPECT_TRUE(reports::evaluate(spec, {{"max_gap_s", 2.0}, {"fused_rate_precision_dps", 0.1}, {"fused_bias_instability_deg_per_h", 2.9}}).pass);
 }
 
+// GIVEN limits of max = 0 and min = 0, which have no magnitude for a percentage WHEN a value
+// exceeds, meets or keeps within one THEN the text says by how much in the metric's unit
+// (not -3e302 %), and the margin is NaN, which summary.json writes as null.
+TEST(Spec, AZeroLimitSaysByHowMuchItIsExceeded) {
+  const auto spec = reports::read_spec(write("zero.toml", "[limits.frames_missing]\nmax = 0\n[limits.max_gap_s]\nmin = 0\nmax = 2\n"));
+  const auto failed = reports::evaluate(spec, {{"frames_missing", 3.0}, {"max_gap_s", 0.5}});
+  ASSERT_FALSE(failed.pass);
+  EXPECT_NE(failed.checks[0].text.find("frames_missing = 3 frames (limit <= 0 frames, exceeded by 3 frames)"), std::string::npos)
+      << failed.checks[0].text;
+  EXPECT_TRUE(std::isnan(failed.checks[0].margin));
+  EXPECT_NE(failed.checks[1].text.find("within it by 0.5 s"), std::string::npos) << failed.checks[1].text;
+  const auto met = reports::evaluate(spec, {{"frames_missing", 0.0}, {"max_gap_s", 0.0}});
+  EXPECT_TRUE(met.pass);
+  for (const auto& c : met.checks) EXPECT_NE(c.text.find("at the limit"), std::string::npos) << c.text;
+  EXPECT_EQ(reports::margin_phrase(std::nullopt, 0.1, 0.075, "deg/s"), "margin +25.0 %");
+}
+
 TEST(Spec, ALimitOutOfReachOfTheCaptureIsSkippedOnlyWhenAsked) {
   // GIVEN a bias-instability limit that needs 2 h of static data and a 400 s capture
   const auto spec = reports::read_spec(write("reach.toml",

@@ -11,6 +11,8 @@
 #include <nlohmann/json.hpp>
 
 #include "emulated_capture.hpp"
+#include "gyrofuse/base/error.hpp"
+#include "gyrofuse/link/decoder.hpp"
 #include "process.hpp"
 
 namespace fs = std::filesystem;
@@ -129,4 +131,40 @@ TEST(Onboard, AThermallyCompensatingFirmwareIsRerunToTheBit) {
     const std::string source = s["thermal"]["compensation"].get<std::string>();
     EXPECT_NE(source.find(compensating ? "board housekeeping" : "the thermal fit to this capture"), std::string::npos) << source;
   }
+}
+
+// GIVEN an emulated board told its serial and firmware, whose part comes from its preset, and
+// that announces itself 3 s late WHEN its bytes are decoded THEN housekeeping carries that
+// identity, its first packet comes before the fourth science frame (uptime 3 s) and the next
+// ones every 10 s after; a text longer than housekeeping's 16-byte field is refused.
+TEST(Emulator, AnnouncesTheIdentityItIsGivenAndCanAnnounceItselfLate) {
+  emulator::EmulatorOptions board = test::preset_board("mpu3300-array", 25);
+  ASSERT_EQ(board.spec.gyro_part, "MPU-3300");
+  board.serial = "GF-BENCH-0002";
+  board.firmware = "fw 2.4.1";
+  board.gyro_part = board.spec.gyro_part;
+  board.housekeeping_delay_s = 3;
+  std::vector<std::uint32_t> uptimes;
+  std::vector<std::size_t> science_before;  // science frames decoded before each housekeeping packet
+  std::size_t science = 0;
+  link::Decoder decoder({[&](const link::ScienceFrame&, std::uint64_t) { ++science; },
+                         [&](const link::Housekeeping& h, std::uint64_t) {
+                           EXPECT_EQ(h.serial, "GF-BENCH-0002");
+                           EXPECT_EQ(h.firmware, "fw 2.4.1");
+                           EXPECT_EQ(h.gyro_part, "MPU-3300");
+                           uptimes.push_back(h.uptime_s);
+                           science_before.push_back(science);
+                         },
+                         {}});
+  emulator::BoardEmulator emu(board);
+  std::vector<std::uint8_t> second;
+  while (emu.next_second(second)) {
+    decoder.push(second);
+    second.clear();
+  }
+  decoder.finish();
+  EXPECT_EQ(uptimes, (std::vector<std::uint32_t>{3, 13, 23}));
+  EXPECT_EQ(science_before, (std::vector<std::size_t>{3, 13, 23}));
+  board.serial = "GF-BENCH-0002-EXTRA";
+  EXPECT_THROW(emulator::BoardEmulator{board}, Error);
 }

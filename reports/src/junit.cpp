@@ -3,8 +3,10 @@
 #include <fmt/format.h>
 
 #include <cmath>
+#include <optional>
 
 #include "gyrofuse/reports/html.hpp"
+#include "gyrofuse/reports/spec.hpp"
 #include "gyrofuse/base/atomic_file.hpp"
 
 namespace gyrofuse::reports {
@@ -33,9 +35,10 @@ JunitCase spec_case(const json& check) {
   }
   if (check["pass"].get<bool>()) return c;
   c.outcome = Outcome::kFailure;
-  const double value = number_or_nan(check["value"]["value"]), margin = number_or_nan(check["margin"]);
+  const double value = number_or_nan(check["value"]["value"]);
   const std::string limit = limit_text(check["limit"], unit);
-  c.message = std::isfinite(value) ? fmt::format("{} = {:.6g} {}, {}, margin {:+.1f} %", metric, value, unit, limit, 100.0 * margin)
+  auto bound = [&](const char* key) { return check["limit"][key].is_number() ? std::optional<double>(check["limit"][key].get<double>()) : std::nullopt; };
+  c.message = std::isfinite(value) ? fmt::format("{} = {:.6g} {}, {}, {}", metric, value, unit, limit, margin_phrase(bound("min"), bound("max"), value, unit))
                                    : fmt::format("{} not measured, {}: {}", metric, limit, c.detail);
   return c;
 }

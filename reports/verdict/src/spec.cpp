@@ -69,11 +69,21 @@ std::string bound_text(const Limit& l) {
   return l.max ? fmt::format("<= {:.4g}", *l.max) : fmt::format(">= {:.4g}", *l.min);
 }
 
-/// Fraction of the limit left: the nearer bound's distance over its magnitude.
-double margin_of(const Limit& l, double value) {
+/// The value's distance inside the limit (negative: outside), in the metric's unit.
+double distance_inside(std::optional<double> min, std::optional<double> max, double value) {
+  double d = INFINITY;
+  if (max) d = std::min(d, *max - value);
+  if (min) d = std::min(d, value - *min);
+  return d;
+}
+
+/// Fraction of the limit left: the nearer bound's distance over its magnitude; NaN when a
+/// bound is 0 (margin_phrase gives the distance instead).
+double margin_of(std::optional<double> min, std::optional<double> max, double value) {
+  if ((max && *max == 0.0) || (min && *min == 0.0)) return NAN;
   double margin = INFINITY;
-  if (l.max) margin = std::min(margin, (*l.max - value) / std::max(std::abs(*l.max), 1e-300));
-  if (l.min) margin = std::min(margin, (value - *l.min) / std::max(std::abs(*l.min), 1e-300));
+  if (max) margin = std::min(margin, (*max - value) / std::abs(*max));
+  if (min) margin = std::min(margin, (value - *min) / std::abs(*min));
   return margin;
 }
 
@@ -95,15 +105,23 @@ Check check_limit(const Limit& l, double value, const EvaluationContext& ctx) {
                                         l.metric, *l.min_static_s, ctx.static_s, l.line)
                           : fmt::format("{}: not measured on this capture (limit on line {})", l.metric, l.line);
   } else {
-    c.margin = margin_of(l, value);
+    c.margin = margin_of(l.min, l.max, value);
     c.pass = (!l.max || value <= *l.max) && (!l.min || value >= *l.min);
-    c.text = fmt::format("{} = {:.4g} {} (limit {} {}, margin {:+.1f} %)", l.metric, value, c.unit, bound_text(l), c.unit,
-                         100.0 * c.margin);
+    c.text = fmt::format("{} = {:.4g} {} (limit {} {}, {})", l.metric, value, c.unit, bound_text(l), c.unit,
+                         margin_phrase(l.min, l.max, value, c.unit));
   }
   return c;
 }
 
 }  // namespace
+
+std::string margin_phrase(std::optional<double> min, std::optional<double> max, double value, std::string_view unit) {
+  const double margin = margin_of(min, max, value);
+  if (std::isfinite(margin)) return fmt::format("margin {:+.1f} %", 100.0 * margin);
+  const double d = distance_inside(min, max, value);
+  if (d < 0.0) return fmt::format("exceeded by {:.4g} {}", -d, unit);
+  return d == 0.0 ? std::string("at the limit") : fmt::format("within it by {:.4g} {}", d, unit);
+}
 
 std::size_t Verdict::not_judged() const {
   return static_cast<std::size_t>(std::count_if(checks.begin(), checks.end(), [](const Check& c) { return !c.judged; }));

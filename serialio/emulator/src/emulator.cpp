@@ -31,6 +31,9 @@ BoardEmulator::BoardEmulator(EmulatorOptions options)
   if (std::abs(samples_per_frame_ - rate) > 1e-9 || samples_per_frame_ < 1 || samples_per_frame_ > link::kMaxSamplesPerFrame)
     throw_bad_input("emulator: rate_hz must be a whole number of samples per 1 s frame, 1..1000");
   if (!(options_.lsb_dps > 0.0)) throw_bad_input("emulator: lsb_dps must be > 0");
+  for (const std::string* text : {&options_.serial, &options_.firmware, &options_.gyro_part})
+    if (text->size() > 16) throw_bad_input("emulator: '" + *text + "' is longer than housekeeping's 16-byte field");
+  if (options_.housekeeping_delay_s < 0) throw_bad_input("emulator: a negative housekeeping delay");
   const core::BoardModel board = sim_.true_model();
   const core::ArrayModel& truth = board.axis[core::kAxisX];
   hk_.serial = options_.serial.substr(0, 16);
@@ -149,7 +152,7 @@ bool BoardEmulator::next_second(std::vector<std::uint8_t>& wire, std::vector<std
   f.sequence = seq_science_;
   seq_science_ = static_cast<std::uint16_t>((seq_science_ + 1) & 0x3FFF);
   std::vector<std::uint8_t> bytes;
-  if (second_ % 10 == 0) {
+  if (second_ >= options_.housekeeping_delay_s && (second_ - options_.housekeeping_delay_s) % 10 == 0) {
     hk_.sequence = seq_hk_;
     hk_.board_time_s = f.board_time_s - (m - 1) / options_.spec.rate_hz;
     hk_.uptime_s = static_cast<std::uint32_t>(second_);

@@ -264,7 +264,7 @@ core::MotionSegment read_motion(const json& m, const std::string& where, const s
 core::SimulationSpec read_simulation_spec(const std::filesystem::path& path) {
   const std::string file = path.string();
   const json j = parse_json_file(path);
-  check_keys(j, {"description", "sources", "rate_hz", "duration_s", "seed", "rho_white", "rho_bias", "lsb_dps",
+  check_keys(j, {"description", "sources", "gyro_part", "rate_hz", "duration_s", "seed", "rho_white", "rho_bias", "lsb_dps",
                  "bias_corr_time_min_s", "bias_corr_time_max_s", "earth_rate", "latitude_deg", "clock_jitter_s", "gyros", "motion", "thermal"},
              file);
   core::SimulationSpec s;
@@ -274,6 +274,8 @@ core::SimulationSpec read_simulation_spec(const std::filesystem::path& path) {
   get(j, "rho_white", s.rho_white, file);
   get(j, "rho_bias", s.rho_bias, file);
   get(j, "lsb_dps", s.lsb_dps, file);
+  get(j, "gyro_part", s.gyro_part, file);
+  if (s.gyro_part.size() > 16) throw_bad_input(fmt::format("{}: 'gyro_part' must be at most 16 bytes (housekeeping's field)", file));
   get(j, "bias_corr_time_min_s", s.bias_corr_time_min_s, file);
   get(j, "bias_corr_time_max_s", s.bias_corr_time_max_s, file);
   get(j, "earth_rate", s.earth_rate, file);

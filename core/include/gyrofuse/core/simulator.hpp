@@ -111,6 +111,7 @@ struct SimulationSpec {
   double rho_white = 0.0;
   double rho_bias = 0.0;
   double lsb_dps = 0.0;                  ///< quantisation step; 0 disables it
+  std::string gyro_part;                 ///< the part a board of this spec announces (<= 16 bytes); empty: unnamed
   double clock_jitter_s = 0.0;           ///< 1-sigma of each sample instant about its nominal time
   double bias_corr_time_min_s = 30.0;    ///< Gauss-Markov time constants span [min, max]
   double bias_corr_time_max_s = 3000.0;

@@ -5,6 +5,7 @@
 #include <map>
 #include <optional>
 #include <string>
+#include <string_view>
 #include <vector>
 
 namespace gyrofuse::reports {
@@ -24,6 +25,11 @@ struct Spec {
   std::vector<Limit> limits;
 };
 
+/// How far a value is inside (+) or outside (-) its limit, for people: "margin +25.3 %" of the
+/// nearer bound's magnitude; against a bound of 0, which has no magnitude to take a fraction of,
+/// the distance itself: "exceeded by 3 frames", "at the limit" or "within it by 0.2 s".
+[[nodiscard]] std::string margin_phrase(std::optional<double> min, std::optional<double> max, double value, std::string_view unit);
+
 /// Parses spec.toml. A syntax error, an unknown key, a wrong type or an empty limit is
 /// Error(kBadInput) naming the file and the line.
 [[nodiscard]] Spec read_spec(const std::filesystem::path& path);
@@ -34,7 +40,7 @@ struct Check {
   double value = 0.0;   ///< NaN: the metric could not be measured on this capture
   bool pass = false;
   bool judged = true;   ///< false: out of reach and left out of the verdict (EvaluationContext)
-  double margin = 0.0;  ///< fraction of the limit left (negative: outside)
+  double margin = 0.0;  ///< fraction of the limit left (negative: outside); NaN against a bound of 0
   std::string text;     ///< one line for people
 };
 

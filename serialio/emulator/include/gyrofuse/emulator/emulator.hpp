@@ -29,6 +29,9 @@ struct EmulatorOptions {
   /// 1.1: the float32 update order of docs/fusion.md in whitened coordinates (1.0 predates it).
   std::string firmware = "gfemu 1.1";
   std::string gyro_part = "L3G4200D";
+  /// Seconds before the first housekeeping packet (then one every 10 s): a board that
+  /// announces itself late. 0: at start-up.
+  int housekeeping_delay_s = 0;
   double lsb_dps = 0.00875;     ///< counts = round(rate / lsb), saturated to int16
   double start_time_s = 1000.0; ///< board time of the first sample
   /// The firmware's fusion, run in float32 with the model it announces.
