@@ -9,6 +9,7 @@
 #include "app.hpp"
 #include "gyrofuse/base/atomic_file.hpp"
 #include "gyrofuse/link/capture.hpp"
+#include "gyrofuse/link/protocol.hpp"
 #include "gyrofuse/link/xtce.hpp"
 #include "gyrofuse/pipeline/decode_export.hpp"
 #include "gyrofuse/emulator/emulator.hpp"
@@ -146,8 +147,11 @@ void add_emulate_command(CLI::App& app, Runner& run) {
   c->add_option("--fault-seed", s->faults.seed, "Seed of the fault injection");
   c->add_option("--pause-at", s->pauses, "T:D: stop sending for D s after simulated second T");
   c->add_option("--disconnect-at", s->disconnects, "T:D (with --pty): close the pty at second T, open a new one D s later");
-  const CLI::Validator text16([](std::string& v) { return v.size() > 16 ? std::string("at most 16 bytes (housekeeping's field)") : std::string(); },
-                              "TEXT<=16");
+  const CLI::Validator text16(
+      [](std::string& v) {
+        return v.size() > link::kHousekeepingTextBytes ? fmt::format("at most {} bytes (housekeeping's field)", link::kHousekeepingTextBytes) : std::string();
+      },
+      "TEXT<=16");
   c->add_option("--board-serial", s->board_serial, "Serial number the board announces in housekeeping (default GF-EMU-0001)")->check(text16);
   c->add_option("--firmware", s->firmware, "Firmware version the board announces")->check(text16);
   c->add_option("--gyro-part", s->gyro_part, "Gyro part the board announces (default: the preset's gyro_part)")->check(text16);

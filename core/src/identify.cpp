@@ -386,10 +386,7 @@ IdentifiedModel identify_model(const std::vector<std::vector<double>>& axes, int
   samples.gyros = n;
   samples.count = axes.empty() ? 0 : axes.front().size() / nn;
   samples.axis = [&](int a, std::vector<double>& out) { out = axes[static_cast<size_t>(a)]; };
-  samples.channel = [&axes, nn, count = samples.count](int a, int i, std::vector<double>& c) {
-    c.resize(count);
-    for (size_t k = 0; k < count; ++k) c[k] = axes[static_cast<size_t>(a)][k * nn + static_cast<size_t>(i)];
-  };
+  samples.channel = [&axes, nn](int a, int i, std::vector<double>& c) { gather_channel(axes[static_cast<size_t>(a)], nn, static_cast<size_t>(i), c); };
   return identify_model(samples, dt_s, o);
 }
 

@@ -2,6 +2,8 @@
 
 #include "gyrofuse/formats/housekeeping_model.hpp"
 
+#include <fmt/format.h>
+
 #include <algorithm>
 #include <cmath>
 
@@ -32,13 +34,14 @@ BoardEmulator::BoardEmulator(EmulatorOptions options)
     throw_bad_input("emulator: rate_hz must be a whole number of samples per 1 s frame, 1..1000");
   if (!(options_.lsb_dps > 0.0)) throw_bad_input("emulator: lsb_dps must be > 0");
   for (const std::string* text : {&options_.serial, &options_.firmware, &options_.gyro_part})
-    if (text->size() > 16) throw_bad_input("emulator: '" + *text + "' is longer than housekeeping's 16-byte field");
+    if (text->size() > link::kHousekeepingTextBytes)
+      throw_bad_input(fmt::format("emulator: '{}' is longer than housekeeping's {}-byte field", *text, link::kHousekeepingTextBytes));
   if (options_.housekeeping_delay_s < 0) throw_bad_input("emulator: a negative housekeeping delay");
   const core::BoardModel board = sim_.true_model();
   const core::ArrayModel& truth = board.axis[core::kAxisX];
-  hk_.serial = options_.serial.substr(0, 16);
-  hk_.firmware = options_.firmware.substr(0, 16);
-  hk_.gyro_part = options_.gyro_part.substr(0, 16);
+  hk_.serial = options_.serial;
+  hk_.firmware = options_.firmware;
+  hk_.gyro_part = options_.gyro_part;
   hk_.n_gyros = static_cast<std::uint8_t>(sim_.gyro_count());
   const core::FuserOptions announced = options_.announced.value_or(options_.onboard);
   hk_.method = to_board(announced.method);

@@ -14,6 +14,7 @@
 #include "gyrofuse/base/error.hpp"
 #include "json_file.hpp"
 #include "gyrofuse/formats/model_json.hpp"
+#include "gyrofuse/link/protocol.hpp"
 
 namespace gyrofuse::formats {
 
@@ -275,7 +276,8 @@ core::SimulationSpec read_simulation_spec(const std::filesystem::path& path) {
   get(j, "rho_bias", s.rho_bias, file);
   get(j, "lsb_dps", s.lsb_dps, file);
   get(j, "gyro_part", s.gyro_part, file);
-  if (s.gyro_part.size() > 16) throw_bad_input(fmt::format("{}: 'gyro_part' must be at most 16 bytes (housekeeping's field)", file));
+  if (s.gyro_part.size() > link::kHousekeepingTextBytes)
+    throw_bad_input(fmt::format("{}: 'gyro_part' must be at most {} bytes (housekeeping's field)", file, link::kHousekeepingTextBytes));
   get(j, "bias_corr_time_min_s", s.bias_corr_time_min_s, file);
   get(j, "bias_corr_time_max_s", s.bias_corr_time_max_s, file);
   get(j, "earth_rate", s.earth_rate, file);

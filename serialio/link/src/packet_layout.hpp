@@ -338,9 +338,9 @@ void housekeeping_layout(Io& io, Packet& h) {
   io.u8({"version", "", "housekeeping format version (1..3)"}, version);
   io.require(version >= 1 && version <= 3, "housekeeping of version 1..3");
   if constexpr (Io::kReads) h.version = version;
-  io.text({"serial", "", "board serial number, NUL-padded"}, h.serial, 16);
-  io.text({"firmware", "", "firmware version, NUL-padded"}, h.firmware, 16);
-  io.text({"gyro_part", "", "gyro part name, NUL-padded"}, h.gyro_part, 16);
+  io.text({"serial", "", "board serial number, NUL-padded"}, h.serial, kHousekeepingTextBytes);
+  io.text({"firmware", "", "firmware version, NUL-padded"}, h.firmware, kHousekeepingTextBytes);
+  io.text({"gyro_part", "", "gyro part name, NUL-padded"}, h.gyro_part, kHousekeepingTextBytes);
   io.u8({"n_gyros", "", "gyros N (1..16)"}, h.n_gyros);
   const std::size_t n = h.n_gyros;
   io.require(n >= 1 && n <= 16, "1..16 gyros");

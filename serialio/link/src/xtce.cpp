@@ -6,6 +6,7 @@
 #include <set>
 #include <stdexcept>
 
+#include "gyrofuse/base/markup.hpp"
 #include "packet_layout.hpp"
 
 namespace gyrofuse::link {
@@ -70,20 +71,6 @@ Packet user_packet(const char* name, Layout layout) {
   return p;
 }
 
-std::string escaped(std::string_view s) {
-  std::string out;
-  for (char c : s) {
-    switch (c) {
-      case '&': out += "&amp;"; break;
-      case '<': out += "&lt;"; break;
-      case '>': out += "&gt;"; break;
-      case '"': out += "&quot;"; break;
-      default: out += c;
-    }
-  }
-  return out;
-}
-
 std::string parameter_name(const Packet& p, std::string_view field) { return fmt::format("{}_{}", p.name, field); }
 
 /// Every array length and condition names an earlier scalar field of its packet, and no name
@@ -136,7 +123,7 @@ std::string scalar_type(const std::string& name, const Entry& e) {
   else if (e.encoding == Encoding::kFloat) element = "FloatParameterType", attributes = " sizeInBits=\"32\"";
   else if (e.field.scale != 0.0) element = "FloatParameterType", attributes = " sizeInBits=\"64\"";
   else element = "IntegerParameterType", attributes = fmt::format(" signed=\"{}\" sizeInBits=\"{}\"", e.encoding == Encoding::kSigned, e.bits);
-  const std::string units = *e.field.unit ? fmt::format("        <xtce:UnitSet><xtce:Unit>{}</xtce:Unit></xtce:UnitSet>\n", escaped(e.field.unit)) : "";
+  const std::string units = *e.field.unit ? fmt::format("        <xtce:UnitSet><xtce:Unit>{}</xtce:Unit></xtce:UnitSet>\n", markup_escape(e.field.unit)) : "";
   return fmt::format("      <xtce:{0} name=\"{1}\"{2}>\n{3}        {4}\n      </xtce:{0}>\n", element, name, attributes, units, encoding(e));
 }
 
@@ -217,7 +204,7 @@ std::string xtce_document(std::string_view tool_version) {
       fmt::format_to(std::back_inserter(parameters),
                      "      <xtce:Parameter name=\"{0}\" parameterTypeRef=\"{0}_type\">\n        <xtce:LongDescription>{1}</xtce:LongDescription>\n"
                      "      </xtce:Parameter>\n",
-                     name, escaped(e.field.description));
+                     name, markup_escape(e.field.description));
     }
   }
   return fmt::format(
@@ -227,7 +214,7 @@ std::string xtce_document(std::string_view tool_version) {
       "  <xtce:Header validationStatus=\"Released\" version=\"{}\"/>\n  <xtce:TelemetryMetaData>\n"
       "    <xtce:ParameterTypeSet>\n{}    </xtce:ParameterTypeSet>\n    <xtce:ParameterSet>\n{}    </xtce:ParameterSet>\n"
       "    <xtce:ContainerSet>\n{}{}{}    </xtce:ContainerSet>\n  </xtce:TelemetryMetaData>\n</xtce:SpaceSystem>\n",
-      escaped(kDescription), escaped(tool_version), types, parameters, container(header, nullptr, 0),
+      markup_escape(kDescription), markup_escape(tool_version), types, parameters, container(header, nullptr, 0),
       container(science, &header, kApidScience), container(housekeeping, &header, kApidHousekeeping));
 }
 

@@ -148,7 +148,6 @@ core::ThermalFit fit_and_compensate(const GyroTable& table, const GyroTable::Gri
   return fit;
 }
 
-
 /// The table on its grid as identify reads it, one axis or channel at a time, NaN in the gaps:
 /// no gridded copy of the whole table.
 core::StaticSamples gridded_samples(const GyroTable& table, const GyroTable::Grid& grid) {
@@ -189,11 +188,11 @@ core::IdentifiedModel identify_table(const GyroTable& table, const std::string& 
     if (!thermal) return core::identify_model(gridded_samples(table, grid), period, options);
     std::vector<std::vector<double>> axes = table.gridded_axes(grid);
     core::ThermalModel chip_model;
-    std::optional<core::ThermalFit> fit = fit_and_compensate(table, grid, period, axes, *thermal, options.mounting, chip_model);
+    core::ThermalFit fit = fit_and_compensate(table, grid, period, axes, *thermal, options.mounting, chip_model);
     core::IdentifiedModel id = core::identify_model(axes, table.gyros, period, options);
     // Into the board frame of the mounting identify settled on (--detect-mounting may change it).
-    fit->model = core::transformed(chip_model, mounting_or_identity(id.model.mounting, table.gyros));
-    id.model.thermal = fit->model;
+    fit.model = core::transformed(chip_model, mounting_or_identity(id.model.mounting, table.gyros));
+    id.model.thermal = fit.model;
     id.thermal_fit = std::move(fit);
     return id;
   } catch (const Error& e) {

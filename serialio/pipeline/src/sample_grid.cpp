@@ -246,10 +246,7 @@ void SampleGrid::channel_samples(int axis, int gyro, std::vector<double>& out) c
     for (size_t s = 0; s < slots(); ++s) out[s] = value_dps(s, axis, gyro);
     return;
   }
-  const size_t stride = static_cast<size_t>(axes_) * static_cast<size_t>(gyros_);
-  const size_t first = static_cast<size_t>(axis) * static_cast<size_t>(gyros_) + static_cast<size_t>(gyro);
-  for (size_t s = 0; s < slots(); ++s)
-    out[s] = !present_[s] ? kNan : counts_.empty() ? values_dps_[s * stride + first] : counts_[s * stride + first] * lsb_dps_;
+  for (size_t s = 0; s < slots(); ++s) out[s] = present_[s] ? raw_dps(s, axis, gyro) : kNan;
 }
 
 void SampleGrid::axis_samples(int axis, std::vector<double>& out) const {

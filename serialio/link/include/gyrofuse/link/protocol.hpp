@@ -19,6 +19,7 @@ inline constexpr size_t kSecondaryHeaderBytes = 6;  ///< CUC: 4 octets of s, 2 o
 inline constexpr size_t kCrcBytes = 2;
 inline constexpr size_t kMaxPacketBytes = 65536;    ///< primary header + data field
 inline constexpr int kMaxSamplesPerFrame = 1000;
+inline constexpr size_t kHousekeepingTextBytes = 16;  ///< serial, firmware and gyro part, NUL-padded
 
 /// CRC-16/IBM-3740 (CCITT-FALSE): poly 0x1021, init 0xFFFF, no reflection, xorout 0.
 /// Check value of "123456789" is 0x29B1.
