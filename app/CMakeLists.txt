@@ -8,6 +8,7 @@ add_executable(gyrofuse
   cmd_core.cpp
   cmd_calibrate.cpp
   cmd_report.cpp
+  cmd_checkout.cpp
   cmd_link.cpp
   cmd_nightly.cpp
   cmd_docs.cpp)

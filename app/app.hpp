@@ -44,6 +44,7 @@ using Runner = std::function<int()>;
 void add_core_commands(CLI::App& app, Runner& run);
 void add_calibrate_command(CLI::App& app, Runner& run);
 void add_report_commands(CLI::App& app, Runner& run);
+void add_checkout_command(CLI::App& app, Runner& run);
 void add_link_commands(CLI::App& app, Runner& run);
 void add_nightly_command(CLI::App& app, Runner& run);
 /// Hidden: man-page and bash-completion, generated from the definitions of the others; added last.
@@ -100,6 +101,18 @@ int print_capture_summary(const link::CaptureResult& result, const std::filesyst
 /// --live DIR and --live-interval S of capture and checkout; nullopt without a directory.
 [[nodiscard]] std::optional<reports::LiveOptions> live_options(const std::string& dir, double interval_s);
 void add_live_options(CLI::App& command, std::string& dir, double& interval_s, const std::string& dir_help);
+
+/// Stage progress with the time since the report began: one rewritten line on a terminal; in a
+/// pipe (a log, CI) one line as each stage first starts, so that a report stays a few lines.
+[[nodiscard]] reports::ProgressFn stage_printer();
+void end_progress_line();
+/// "verdict: PASS|FAIL" and every check, on stdout.
+void print_verdict(const reports::Verdict& verdict);
+/// Exit code of a report with or without a verdict.
+[[nodiscard]] int verdict_code(const reports::ReportResult& result);
+/// --junit FILE: the report's cases as one suite.
+void write_junit_if_asked(const std::string& path, const reports::ReportResult& result, const std::string& suite);
+void add_junit_option(CLI::App& command, std::string& path);
 
 /// The --method choices: every core::Method by name.
 [[nodiscard]] std::vector<std::string> method_choices();

@@ -162,10 +162,13 @@ void add_emulate_command(CLI::App& app, Runner& run) {
     run = [s] {
       std::signal(SIGINT, on_signal);
       std::signal(SIGTERM, on_signal);
-      emulator::play_board(playback_options(*s), emulator_options(*s), [](const std::string& path) {
+      const emulator::PlaybackResult r = emulator::play_board(playback_options(*s), emulator_options(*s), [](const std::string& path) {
         fmt::print("pty: {}\n", path);
         std::fflush(stdout);
       }, g_stop);
+      if (r.bytes_dropped > 0)
+        std::fprintf(stderr, "gyrofuse: emulate: %llu of %llu bytes dropped: nobody read the pty in time\n",
+                     static_cast<unsigned long long>(r.bytes_dropped), static_cast<unsigned long long>(r.bytes_sent + r.bytes_dropped));
       return kOk;
     };
   });

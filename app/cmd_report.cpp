@@ -14,10 +14,6 @@
 
 namespace gyrofuse::app {
 
-namespace {
-
-/// Stage progress with the time since the report began: one rewritten line on a terminal; in a
-/// pipe (a log, CI) one line as each stage first starts, so that a report stays a few lines.
 reports::ProgressFn stage_printer() {
   const bool tty = ::isatty(STDERR_FILENO) == 1;
   const auto start = std::chrono::steady_clock::now();
@@ -38,15 +34,18 @@ void end_progress_line() {
   if (::isatty(STDERR_FILENO) == 1) std::fprintf(stderr, "\n");
 }
 
+namespace {
 const char* check_word(const reports::Check& c) { return !c.judged ? "not checked" : c.pass ? "pass" : "FAIL"; }
+}  // namespace
 
 void print_verdict(const reports::Verdict& v) {
   fmt::print("verdict: {}\n", v.pass ? "PASS" : "FAIL");
   for (const auto& c : v.checks) fmt::print("  {} {}\n", check_word(c), c.text);
 }
 
-/// Exit code of a report with or without a verdict.
 int verdict_code(const reports::ReportResult& r) { return r.verdict && !r.verdict->pass ? kVerdictFail : kOk; }
+
+namespace {
 
 double method_value(const nlohmann::json& summary, const std::string& method, const char* key) {
   for (const auto& m : summary["methods"])
@@ -75,7 +74,8 @@ void print_demo(const reports::DemoResult& r) {
              s["onboard_vs_reference"].is_null() ? NAN : value_of(s["onboard_vs_reference"]["rms"]));
 }
 
-/// --junit FILE: the report's cases as one suite.
+}  // namespace
+
 void write_junit_if_asked(const std::string& path, const reports::ReportResult& r, const std::string& suite) {
   if (path.empty()) return;
   reports::write_junit(path, {reports::junit_suite(r.summary, suite)});
@@ -85,6 +85,8 @@ void write_junit_if_asked(const std::string& path, const reports::ReportResult& 
 void add_junit_option(CLI::App& c, std::string& path) {
   c.add_option("--junit", path, "Also write JUnit XML for CI servers: a test case per spec limit, the link and the on-board check");
 }
+
+namespace {
 
 void add_report_command(CLI::App& app, Runner& run) {
   auto in = std::make_shared<reports::ReportInputs>();
@@ -108,51 +110,6 @@ void add_report_command(CLI::App& app, Runner& run) {
       write_junit_if_asked(*junit, result, in->input.lexically_normal().string());
       if (result.verdict) print_verdict(*result.verdict);
       return verdict_code(result);
-    };
-  });
-}
-
-void add_checkout_command(CLI::App& app, Runner& run) {
-  struct Opts : LinkOptions {
-    std::string out, duration, spec, junit;
-    bool live = false, keep_going = false;
-    double live_interval_s = 10.0;
-  };
-  auto o = std::make_shared<Opts>();
-  CLI::App* c = app.add_subcommand("checkout", "Capture a board, report it and give a PASS/FAIL verdict (exit 0 PASS, 1 FAIL)");
-  add_link_options(*c, *o);
-  c->add_option("--duration", o->duration, "Capture length: seconds, or with s, m or h")->required();
-  c->add_option("--out", o->out, "Directory for capture/ and report/")->required();
-  c->add_option("--spec", o->spec, "spec.toml with the limits (assets/specs/)");
-  c->add_flag("--live", o->live, "Keep a live page of the capture in OUT/live/index.html");
-  add_junit_option(*c, o->junit);
-  c->add_flag("--keep-going", o->keep_going, "When the disk refuses a write (full), keep reading and retry instead of stopping");
-  c->add_option("--live-interval", o->live_interval_s, "Seconds between refreshes of the live page")
-      ->check(CLI::Range(1.0, 3600.0))
-      ->capture_default_str();
-  c->callback([o, &run] {
-    check_link_options(*o);
-    run = [o] {
-      reports::CheckoutRequest rq;
-      rq.capture = capture_options_cli();
-      rq.capture.source = link_source(*o);
-      rq.capture.duration_s = parse_duration_s(o->duration, "--duration");
-      rq.capture.keep_going = o->keep_going;
-      rq.out_dir = o->out;
-      rq.spec = o->spec;
-      rq.tool_version = kVersion;
-      rq.progress = stage_printer();
-      rq.live = live_options(o->live ? (std::filesystem::path(o->out) / "live").string() : "", o->live_interval_s);
-      const reports::CheckoutResult r = reports::run_checkout(rq);
-      end_progress_line();
-      const int stored = print_capture_summary(r.capture, rq.out_dir / "capture");
-      fmt::print("report: {}\n", r.report.index_html.string());
-      if (!r.report.verdict) fmt::print("verdict: NO SPEC (no limits checked)\n");
-      else print_verdict(*r.report.verdict);
-      const nlohmann::json& board = r.report.summary["board"];
-      write_junit_if_asked(o->junit, r.report,
-                           "checkout of " + (board.is_object() && board["serial"].is_string() ? board["serial"].get<std::string>() : o->out));
-      return stored != kOk ? stored : verdict_code(r.report);
     };
   });
 }

@@ -25,6 +25,8 @@ gyrofuse_library(reports
     src/nightly_slurm.cpp
     src/junit.cpp
     src/workflows.cpp
+    src/bench.cpp
+    src/bench_page.cpp
     src/allan_report.cpp
     src/live.cpp
     src/thermal_report.cpp

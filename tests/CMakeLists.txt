@@ -19,6 +19,7 @@ add_executable(gyrofuse_tests
   test_link.cpp
   test_html.cpp
   test_checkout.cpp
+  test_bench.cpp
   test_golden.cpp
   test_nightly.cpp
   test_demo.cpp

@@ -1,9 +1,10 @@
 #pragma once
-#include <stdexcept>
 // A capture directory written straight from the board emulator, without a link: what capture
 // would record from a perfect cable. For tests and benchmarks that need a capture of a given
 // board fast (a day of data takes about a minute instead of a day).
 #include <filesystem>
+#include <set>
+#include <stdexcept>
 #include <vector>
 
 #include "gyrofuse/link/archive.hpp"
@@ -22,14 +23,17 @@ inline emulator::EmulatorOptions preset_board(const char* preset, double duratio
   return eo;
 }
 
-inline void write_emulated_capture(const std::filesystem::path& dir, const emulator::EmulatorOptions& options) {
+/// `lost_seconds`: the seconds (0-based) whose bytes the link loses, as a cable that drops
+/// whole frames.
+inline void write_emulated_capture(const std::filesystem::path& dir, const emulator::EmulatorOptions& options,
+                                   const std::set<int>& lost_seconds = {}) {
   std::filesystem::create_directories(dir);
   emulator::BoardEmulator emu(options);
   link::ArchiveWriter archive(dir / link::kArchiveName);
   bool stored = archive.event("open", "\"port\":\"emulator\"");
   std::vector<std::uint8_t> second;
-  while (emu.next_second(second)) {
-    stored = stored && archive.data(second);
+  for (int k = 0; emu.next_second(second); ++k) {
+    if (!lost_seconds.count(k)) stored = stored && archive.data(second);
     second.clear();
   }
   stored = stored && archive.event("close") && archive.sync();

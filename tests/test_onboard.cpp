@@ -7,7 +7,9 @@
 
 #include <Eigen/LU>
 #include <filesystem>
+#include <cmath>
 #include <fstream>
+#include <set>
 #include <nlohmann/json.hpp>
 
 #include "emulated_capture.hpp"
@@ -27,9 +29,10 @@ fs::path scratch(const std::string& name) {
   return p;
 }
 
-json report_of(const emulator::EmulatorOptions& board, const std::string& name, const std::string& spec = "") {
+json report_of(const emulator::EmulatorOptions& board, const std::string& name, const std::string& spec = "",
+               const std::set<int>& lost_seconds = {}) {
   const fs::path capture = scratch(name), out = scratch(name + "_report");
-  test::write_emulated_capture(capture, board);
+  test::write_emulated_capture(capture, board, lost_seconds);
   std::vector<std::string> args = {"report", capture.string(), "--out", out.string()};
   if (!spec.empty()) args.insert(args.end(), {"--spec", spec});
   const int code = test::wait_exit(test::spawn(args, scratch(name + ".log")));
@@ -74,6 +77,39 @@ TEST(Onboard, AFirmwareThatDoesNotRunWhatItAnnouncesFails) {
   EXPECT_GT(s["onboard_vs_reference"]["rms"]["value"].get<double>(), 0.05);
   EXPECT_EQ(s["verdict"]["result"], "FAIL");
   EXPECT_NE(s["verdict"]["reasons"][0].get<std::string>().find("residual_rms_dps"), std::string::npos);
+}
+
+// GIVEN a correct firmware behind a link that loses whole frames (seconds 20-21, 50 and 80)
+// WHEN reported THEN the outputs after each loss are left out until the reference, which never
+// saw the lost samples, agrees with the board again (for this kf-sequential, whose memory spans
+// minutes, not within the capture); what is compared matches to float rounding, the time left
+// out is stated, and the firmware check passes. A firmware that runs another method behind the
+// same link still fails it.
+TEST(Onboard, ALossyLinkIsToldApartFromAFirmwareThatComputesOtherwise) {
+  const std::set<int> lost = {20, 21, 50, 80};
+  const fs::path spec = scratch("lossy_spec.toml");
+  std::ofstream(spec) << "name = \"firmware check\"\n[limits.residual_rms_dps]\nmax = 1e-4\n";
+  emulator::EmulatorOptions board = test::preset_board("l3g4200d-array", 120);
+  const fs::path capture = scratch("lossy"), out = scratch("lossy_report");
+  test::write_emulated_capture(capture, board, lost);
+  EXPECT_EQ(test::wait_exit(test::spawn({"report", capture.string(), "--out", out.string(), "--spec", spec.string()})), 0);
+  std::ifstream in(out / "summary.json");
+  const json s = json::parse(in);
+  const json& o = s["onboard_vs_reference"];
+  EXPECT_EQ(o["link_losses"].get<int>(), 3);
+  const double left_out_s = o["time_left_out"]["value"].get<double>();
+  EXPECT_GE(left_out_s, 5.0);    // at least the first loss's frames and the output after them
+  EXPECT_LE(left_out_s, 100.0);  // from the first loss to the end
+  const int outputs = 120 - static_cast<int>(lost.size());
+  EXPECT_EQ(o["samples"].get<int>(), 3 * (outputs - static_cast<int>(std::lround(left_out_s - static_cast<double>(lost.size())))));
+  EXPECT_LT(o["max"]["value"].get<double>(), 1e-5);
+  EXPECT_EQ(s["verdict"]["result"], "PASS");
+
+  board.onboard = {core::Method::kBlue, false};
+  board.announced = core::FuserOptions{core::Method::kKfSequential, false};
+  const json lying = report_of(board, "lossy_lying", spec.string(), lost);
+  EXPECT_GT(lying["onboard_vs_reference"]["rms"]["value"].get<double>(), 0.05);
+  EXPECT_EQ(lying["verdict"]["result"], "FAIL");
 }
 
 // GIVEN a two-sided board (four chips on the underside, per-axis noise) whose firmware fuses in

@@ -173,27 +173,67 @@ double white_noise_rho(const FusionContext& ctx) {
 
 namespace {
 
+/// Residual under which the board's filter and the reference agree again after a loss: float32
+/// rounding of the rate (8 ulp) above a floor of 1e-6 deg/s.
+double agreement_dps(double rate_dps) { return 1e-6 + 8.0 * std::numeric_limits<float>::epsilon() * std::abs(rate_dps); }
+
 /// |on-board - reference| at the board's outputs, every axis; axis x also as a time series.
-ChunkConsumer residual_collector(const pipeline::SampleGrid& g, std::vector<double>& abs_residuals, OnboardComparison& out,
-                                 std::size_t& next) {
-  return [&g, &abs_residuals, &out, &next](std::size_t first, std::size_t count, const double* rates) {
-    const std::vector<pipeline::OnboardOutput>& board = g.onboard();
-    const auto axes = static_cast<std::size_t>(g.axes());
-    for (; next < board.size() && board[next].slot < first + count; ++next) {
-      const pipeline::OnboardOutput& o = board[next];
-      for (std::size_t a = 0; a < axes; ++a) {
-        const double ob = o.rate_dps[a];
-        if (!std::isfinite(ob)) continue;
-        const double r = ob - rates[(o.slot - first) * axes + a];
-        abs_residuals.push_back(std::abs(r));
-        if (a == 0) {
-          out.residual_t_s.push_back(g.time_s(o.slot));
-          out.residual_x_dps.push_back(r);
-        }
+/// After a loss (a slot without a sample since the board's previous output: the firmware
+/// filtered samples the reference never received) the two filters hold different states, so
+/// the outputs are left out, and their time counted, until every axis agrees again: what is
+/// compared is the firmware alone, never the link.
+class OnboardResiduals {
+ public:
+  OnboardResiduals(const pipeline::SampleGrid& g, OnboardComparison& out) : g_(g), out_(out) {}
+  void operator()(std::size_t first, std::size_t count, const double* rates) {
+    const std::vector<pipeline::OnboardOutput>& board = g_.onboard();
+    const auto axes = static_cast<std::size_t>(g_.axes());
+    for (; next_ < board.size() && board[next_].slot < first + count; ++next_) take(board[next_], rates + (board[next_].slot - first) * axes);
+  }
+  std::vector<double> abs_residuals;
+
+ private:
+  void take(const pipeline::OnboardOutput& o, const double* reference) {
+    const auto axes = static_cast<std::size_t>(g_.axes());
+    std::array<double, 3> r{NAN, NAN, NAN};
+    bool agree = true;
+    for (std::size_t a = 0; a < axes; ++a)
+      if (std::isfinite(o.rate_dps[a])) {
+        r[a] = o.rate_dps[a] - reference[a];
+        agree = agree && std::abs(r[a]) <= agreement_dps(o.rate_dps[a]);
+      }
+    const double span_s = g_.time_s(o.slot) - g_.time_s(previous_);
+    if (lost_since(o.slot)) {
+      ++out_.losses;
+      resyncing_ = true;
+    }
+    previous_ = o.slot;
+    if (resyncing_ && !agree) {
+      out_.time_left_out_s += span_s;
+      return;
+    }
+    resyncing_ = false;
+    for (std::size_t a = 0; a < axes; ++a) {
+      if (!std::isfinite(r[a])) continue;
+      abs_residuals.push_back(std::abs(r[a]));
+      if (a == 0) {
+        out_.residual_t_s.push_back(g_.time_s(o.slot));
+        out_.residual_x_dps.push_back(r[a]);
       }
     }
-  };
-}
+  }
+  /// Whether a slot after the previous output, up to `slot`, holds no sample.
+  bool lost_since(std::size_t slot) {
+    bool lost = false;
+    for (std::size_t k = checked_ + 1; k <= slot; ++k) lost = lost || !g_.present(k);
+    checked_ = std::max(checked_, slot);
+    return lost;
+  }
+  const pipeline::SampleGrid& g_;
+  OnboardComparison& out_;
+  std::size_t next_ = 0, previous_ = 0, checked_ = 0;
+  bool resyncing_ = false;
+};
 
 }  // namespace
 
@@ -225,12 +265,12 @@ std::optional<OnboardComparison> compare_onboard(const FusionContext& ctx, const
     return out;
   }
   const pipeline::SampleGrid::Reading as_board{model.mounting, model.thermal.empty() ? nullptr : &model.thermal};
-  std::vector<double> residuals;
-  std::size_t next = 0;
-  const ChunkConsumer collect = residual_collector(g, residuals, out, next);
+  OnboardResiduals collector(g, out);
+  const ChunkConsumer collect = [&collector](std::size_t first, std::size_t count, const double* rates) { collector(first, count, rates); };
   if (f32) (void)fuse_grid<float>(*factory, g, collect, &as_board);
   else (void)fuse_grid<double>(*factory, g, collect, &as_board);
-  if (residuals.empty()) return std::nullopt;
+  std::vector<double>& residuals = collector.abs_residuals;
+  if (residuals.empty()) return out.losses > 0 ? std::optional(out) : std::nullopt;
   double ss = 0.0;
   for (double r : residuals) ss += r * r;
   std::sort(residuals.begin(), residuals.end());

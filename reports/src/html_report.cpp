@@ -152,10 +152,15 @@ std::string onboard(const ReportData& d) {
   if (!d.onboard->note.empty())
     return h + fmt::format("<h2>On-board against reference</h2>\n<p>Reference: {}. {}.</p>\n", html_escape(d.onboard->reference),
                            html_escape(d.onboard->note));
+  const OnboardComparison& o = *d.onboard;
+  const std::string losses =
+      o.losses == 0 ? std::string()
+                    : fmt::format(" The link lost frames {} times: the firmware filtered samples the reference never received, so "
+                                  "after each loss the outputs are left out until the two filters agree again ({:.1f} s in all).",
+                                  o.losses, o.time_left_out_s);
   return h + fmt::format("<h2>On-board against reference</h2>\n<p>Reference: {}. Over {} board outputs: residual RMS {} deg/s, "
-                         "99th percentile {} deg/s, maximum {} deg/s.</p>\n",
-                         html_escape(d.onboard->reference), d.onboard->samples, num(d.onboard->rms_dps, 3), num(d.onboard->p99_dps, 3),
-                         num(d.onboard->max_dps, 3));
+                         "99th percentile {} deg/s, maximum {} deg/s.{}</p>\n",
+                         html_escape(o.reference), o.samples, num(o.rms_dps, 3), num(o.p99_dps, 3), num(o.max_dps, 3), losses);
 }
 
 /// Each gyro's mounting as the model gives it and as its motion reads against gyro 1's, with a

@@ -81,7 +81,9 @@ json onboard_json(const std::optional<OnboardComparison>& o) {
           {"samples", o->samples},
           {"rms", metric(o->rms_dps, "deg/s")},
           {"max", metric(o->max_dps, "deg/s")},
-          {"p99", metric(o->p99_dps, "deg/s")}};
+          {"p99", metric(o->p99_dps, "deg/s")},
+          {"link_losses", o->losses},
+          {"time_left_out", metric(o->time_left_out_s, "s")}};
 }
 
 json link_json(const LinkHealth& l) {

@@ -169,17 +169,18 @@ link::CaptureResult capture_with_live(const link::CaptureOptions& capture, const
 }
 
 CheckoutResult run_checkout(const CheckoutRequest& rq) {
-  if (!rq.spec.empty()) (void)read_spec(rq.spec);  // a bad spec fails before the capture
+  if (!rq.spec.spec.empty()) (void)read_spec(rq.spec.spec);  // a bad spec fails before the capture
   link::CaptureOptions co = rq.capture;
   co.out_dir = rq.out_dir / "capture";
   co.tool_version = rq.tool_version;
   fs::remove_all(co.out_dir);
   CheckoutResult result;
   result.capture = capture_with_live(co, rq.live);
+  result.spec = choose_spec(rq.spec, {}, result.capture.board);
   ReportInputs in;
   in.input = co.out_dir;
   in.out_dir = rq.out_dir / "report";
-  in.spec = rq.spec;
+  in.spec = result.spec.path;
   in.tool_version = rq.tool_version;
   in.progress = rq.progress;
   result.report = report_input(in);

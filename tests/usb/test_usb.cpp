@@ -10,11 +10,14 @@
 #include <chrono>
 #include <filesystem>
 #include <fstream>
+#include <nlohmann/json.hpp>
+#include <nlohmann/json.hpp>
 #include <thread>
 
 #include "../emulated_capture.hpp"
 #include "gyrofuse/link/serial.hpp"
 #include "gyrofuse/link/usb.hpp"
+#include "gyrofuse/reports/bench.hpp"
 #include "virtual_usb_board.hpp"
 
 using namespace gyrofuse;
@@ -38,8 +41,10 @@ struct TestBed {
 };
 
 /// `seconds` of the L3G4200D preset board as the emulator sends it (housekeeping + science).
-std::vector<std::uint8_t> board_bytes(int seconds) {
-  emulator::BoardEmulator emu(test::preset_board("l3g4200d-array", seconds));
+std::vector<std::uint8_t> board_bytes(int seconds, const std::string& serial = "GF-EMU-0001") {
+  emulator::EmulatorOptions options = test::preset_board("l3g4200d-array", seconds);
+  options.serial = serial;
+  emulator::BoardEmulator emu(options);
   std::vector<std::uint8_t> all, second;
   while (emu.next_second(second)) {
     all.insert(all.end(), second.begin(), second.end());
@@ -315,6 +320,54 @@ TEST(Usb, CaptureCommandRecordsTheBoard) {
   EXPECT_NE(output.find("connected usb bus 001 address 007"), std::string::npos) << output;
   std::vector<std::string> events;
   EXPECT_EQ(archive_bytes(dir, events), sent);
+}
+
+// GIVEN two boards on adapters of one VID:PID, told apart by their USB serials, the second
+// unplugged for good after it delivered 5 s WHEN checked out as one bench over libusb THEN each
+// board is captured from its own adapter, named by the serial it announces, and the second is
+// reported with what it delivered and said to be lost, without stopping the first. The bench
+// runs in this process: umockdev's preload ends a child process whose device is unplugged.
+TEST(Usb, ABenchTellsAdaptersOfOneVidPidApartAndSurvivesAnUnplug) {
+  TestBed tb;
+  VirtualUsbBoard a(tb.bed, "usb1", 1, UsbDescriptor{});
+  VirtualUsbBoard b(tb.bed, "usb2", 2, UsbDescriptor{0x1209, 0x0001, 0xff, "GF-0043"});
+  a.plug(3);
+  b.plug(9);
+  a.send(board_bytes(20, "BOARD-A"));
+  b.send(board_bytes(5, "BOARD-B"));
+  reports::BenchRequest rq;
+  rq.links = {{"", "", "1209:0001:GF-0042", 921600, {}}, {"", "", "1209:0001:GF-0043", 921600, {}}};
+  reports::name_links(rq.links);
+  std::string error;
+  for (const auto& l : rq.links) rq.sources.push_back(link::usb_source(*link::parse_usb_id(l.usb, error)));
+  rq.capture.duration_s = 3.0;
+  rq.out_dir = scratch("bench");
+  rq.spec.none = true;
+  rq.tool_version = "test";
+  rq.gyrofuse_exe = GYROFUSE_EXE;
+  reports::BenchResult result;
+  std::thread bench([&] { result = reports::run_bench(rq); });
+  ASSERT_TRUE(wait_until([&] { return b.claimed() && b.bytes_waiting() == 0; }));
+  std::this_thread::sleep_for(200ms);
+  b.unplug();
+  bench.join();
+  ASSERT_EQ(result.boards.size(), 2u);
+  const reports::BenchBoard& first = result.boards[0];
+  const reports::BenchBoard& second = result.boards[1];
+  EXPECT_EQ(first.serial, "BOARD-A");
+  EXPECT_EQ(first.capture.stats.frames_good, 22u);  // 20 science + 2 housekeeping
+  EXPECT_TRUE(first.capture.connected_at_end);
+  EXPECT_EQ(second.serial, "BOARD-B");
+  EXPECT_EQ(second.capture.stats.frames_good, 6u);  // 5 science + 1 housekeeping
+  EXPECT_FALSE(second.capture.connected_at_end);
+  EXPECT_EQ(second.capture.unplugs, 1);
+  EXPECT_EQ(second.result(), "NO SPEC");
+  EXPECT_EQ(second.dir, rq.out_dir / "BOARD-B");
+  EXPECT_EQ(link::decode_capture(second.dir / "capture").stats.frames_science, 5u);
+  std::ifstream bench_file(rq.out_dir / "bench.json");
+  const auto listing = nlohmann::json::parse(bench_file);
+  EXPECT_EQ(listing["boards"][0]["link"], "usb:1209:0001:GF-0042");
+  EXPECT_NE(listing["boards"][1]["link_state"].get<std::string>().find("lost at"), std::string::npos) << listing.dump(2);
 }
 
 namespace {

@@ -55,8 +55,8 @@ VirtualUsbBoard::~VirtualUsbBoard() {
   if (present_) unplug();
   {
     std::lock_guard lock(mutex_);
-    for (auto* d : bulk_in_flight_) g_object_unref(d);
-    for (auto* d : done_) g_object_unref(d);
+    for (auto& [c, d] : bulk_in_flight_) g_object_unref(d);
+    for (auto& [c, d] : done_) g_object_unref(d);
     bulk_in_flight_.clear();
     done_.clear();
   }
@@ -94,10 +94,10 @@ void VirtualUsbBoard::unplug() {
     present_ = false;
     claimed_ = false;
     // The host controller gives back every URB of a vanished device with -ESHUTDOWN.
-    for (auto* d : bulk_in_flight_) {
-      urb_of(d)->status = -ESHUTDOWN;
-      urb_of(d)->actual_length = 0;
-      done_.push_back(d);
+    for (auto& urb : bulk_in_flight_) {
+      urb_of(urb.second)->status = -ESHUTDOWN;
+      urb_of(urb.second)->actual_length = 0;
+      done_.push_back(urb);
     }
     bulk_in_flight_.clear();
   }
@@ -191,13 +191,14 @@ gboolean VirtualUsbBoard::handle(UMockdevIoctlClient* client) {
       break;
     case USBDEVFS_DISCARDURB: {
       const auto addr = reinterpret_cast<gulong>(*reinterpret_cast<void**>(arg->data));
-      const auto it = std::find_if(bulk_in_flight_.begin(), bulk_in_flight_.end(), [&](auto* d) { return d->client_addr == addr; });
+      const auto it = std::find_if(bulk_in_flight_.begin(), bulk_in_flight_.end(),
+                                   [&](const Urb& u) { return u.first == client && u.second->client_addr == addr; });
       if (it == bulk_in_flight_.end()) {
         umockdev_ioctl_client_complete(client, -1, EINVAL);
         break;
       }
-      urb_of(*it)->status = -ENOENT;
-      urb_of(*it)->actual_length = 0;
+      urb_of(it->second)->status = -ENOENT;
+      urb_of(it->second)->actual_length = 0;
       done_.push_back(*it);
       bulk_in_flight_.erase(it);
       umockdev_ioctl_client_complete(client, 0, 0);
@@ -231,9 +232,9 @@ void VirtualUsbBoard::submit(UMockdevIoctlClient* client) {
       urb->actual_length = static_cast<int>(n);
       urb->status = 0;
     }
-    done_.push_back(data);
+    done_.emplace_back(client, data);
   } else if (urb->type == USBDEVFS_URB_TYPE_BULK && (urb->endpoint & 0x80) != 0) {
-    bulk_in_flight_.push_back(data);
+    bulk_in_flight_.emplace_back(client, data);
     max_in_flight_ = std::max(max_in_flight_, bulk_in_flight_.size());
     urb_bytes_ = static_cast<size_t>(urb->buffer_length);
   } else {
@@ -246,19 +247,21 @@ void VirtualUsbBoard::submit(UMockdevIoctlClient* client) {
 
 void VirtualUsbBoard::reap(UMockdevIoctlClient* client) {
   UMockdevIoctlData* urb_data = nullptr;
-  if (!done_.empty()) {
-    urb_data = done_.front();
-    done_.pop_front();
-  } else if (present_ && stall_pending_ && !bulk_in_flight_.empty()) {
-    urb_data = bulk_in_flight_.front();
-    bulk_in_flight_.pop_front();
+  const auto mine = [client](const Urb& u) { return u.first == client; };
+  const auto in_flight = std::find_if(bulk_in_flight_.begin(), bulk_in_flight_.end(), mine);
+  if (const auto done = std::find_if(done_.begin(), done_.end(), mine); done != done_.end()) {
+    urb_data = done->second;
+    done_.erase(done);
+  } else if (present_ && stall_pending_ && in_flight != bulk_in_flight_.end()) {
+    urb_data = in_flight->second;
+    bulk_in_flight_.erase(in_flight);
     urb_of(urb_data)->status = -EPIPE;
     urb_of(urb_data)->actual_length = 0;
     stall_pending_ = false;
     halted_ = true;
-  } else if (present_ && !halted_ && !bulk_in_flight_.empty() && !waiting_.empty()) {
-    urb_data = bulk_in_flight_.front();
-    bulk_in_flight_.pop_front();
+  } else if (present_ && !halted_ && in_flight != bulk_in_flight_.end() && !waiting_.empty()) {
+    urb_data = in_flight->second;
+    bulk_in_flight_.erase(in_flight);
     usbdevfs_urb* urb = urb_of(urb_data);
     const size_t n = std::min({waiting_.size(), static_cast<size_t>(urb->buffer_length), kChunks[chunk_++ % kChunks.size()]});
     std::copy_n(waiting_.begin(), n, static_cast<std::uint8_t*>(urb->buffer));

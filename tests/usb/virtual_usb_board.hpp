@@ -17,6 +17,7 @@
 #include <mutex>
 #include <span>
 #include <string>
+#include <utility>
 #include <vector>
 
 namespace gyrofuse::test {
@@ -70,8 +71,11 @@ class VirtualUsbBoard {
   bool stall_pending_ = false, halted_ = false;
   int halts_cleared_ = 0;
   std::deque<std::uint8_t> waiting_;
-  std::deque<UMockdevIoctlData*> bulk_in_flight_;  // submitted, not yet reaped (we hold a ref)
-  std::deque<UMockdevIoctlData*> done_;            // completed, to be reaped first
+  // URBs by the open file they came through (the kernel keeps them per file: two threads that
+  // open the device at once, to read its serial, reap only their own).
+  using Urb = std::pair<UMockdevIoctlClient*, UMockdevIoctlData*>;
+  std::deque<Urb> bulk_in_flight_;  // submitted, not yet reaped (we hold a ref)
+  std::deque<Urb> done_;            // completed, to be reaped first
   size_t max_in_flight_ = 0, urb_bytes_ = 0, chunk_ = 0;
 };
 

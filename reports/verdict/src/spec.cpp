@@ -3,6 +3,7 @@
 #include <fmt/format.h>
 
 #include <algorithm>
+#include <cctype>
 #include <cmath>
 #include <toml++/toml.h>
 
@@ -28,9 +29,9 @@ Spec read_spec(const std::filesystem::path& path) {
   spec.path = path;
   for (const auto& [key, node] : root) {
     const std::string k(key.str());
-    if (k == "name") {
-      if (!node.is_string()) fail(path, node.source(), "'name' must be a string");
-      spec.name = node.as_string()->get();
+    if (k == "name" || k == "part") {
+      if (!node.is_string()) fail(path, node.source(), fmt::format("'{}' must be a string", k));
+      (k == "name" ? spec.name : spec.part) = node.as_string()->get();
     } else if (k == "limits") {
       if (!node.is_table()) fail(path, node.source(), "'limits' must be a table");
       for (const auto& [metric, limit] : *node.as_table()) {
@@ -55,11 +56,34 @@ Spec read_spec(const std::filesystem::path& path) {
         spec.limits.push_back(l);
       }
     } else {
-      fail(path, node.source(), fmt::format("unknown key '{}' (expected name and [limits])", k));
+      fail(path, node.source(), fmt::format("unknown key '{}' (expected name, part and [limits])", k));
     }
   }
   if (spec.limits.empty()) throw_bad_input(fmt::format("{}: no [limits] given", path.string()));
   return spec;
+}
+
+namespace {
+std::string part_key(std::string_view part) {
+  std::string key;
+  for (const char c : part)
+    if (std::isalnum(static_cast<unsigned char>(c))) key += static_cast<char>(std::toupper(static_cast<unsigned char>(c)));
+  return key;
+}
+}  // namespace
+
+bool same_part(std::string_view a, std::string_view b) { return part_key(a) == part_key(b); }
+
+std::optional<std::filesystem::path> spec_for_part(const std::filesystem::path& dir, std::string_view part) {
+  if (part_key(part).empty()) return std::nullopt;
+  std::vector<std::filesystem::path> files;
+  std::error_code ec;
+  for (const auto& entry : std::filesystem::directory_iterator(dir, ec))
+    if (entry.path().extension() == ".toml") files.push_back(entry.path());
+  std::sort(files.begin(), files.end());
+  for (const auto& f : files)
+    if (const Spec spec = read_spec(f); !spec.part.empty() && same_part(spec.part, part)) return f;
+  return std::nullopt;
 }
 
 namespace {

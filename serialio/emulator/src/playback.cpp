@@ -2,7 +2,9 @@
 
 #include <fcntl.h>
 #include <fmt/format.h>
+#include <poll.h>
 #include <pty.h>
+#include <sys/ioctl.h>
 #include <termios.h>
 #include <unistd.h>
 
@@ -63,6 +65,34 @@ bool write_all(int fd, const std::vector<std::uint8_t>& bytes) {
   return true;
 }
 
+/// Writes what the pty takes within `patience_s` (a non-blocking master); returns the bytes
+/// written. A board's UART does not wait for a listener: what nobody reads is dropped.
+size_t write_within(int fd, const std::vector<std::uint8_t>& bytes, double patience_s, const std::atomic<bool>& stop) {
+  size_t done = 0;
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(patience_s);
+  while (done < bytes.size() && !stop.load()) {
+    const ssize_t n = ::write(fd, bytes.data() + done, bytes.size() - done);
+    if (n > 0) {
+      done += static_cast<size_t>(n);
+      continue;
+    }
+    if (n < 0 && errno != EINTR && errno != EAGAIN) break;  // the pty was closed under us
+    const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now()).count();
+    if (left <= 0) break;
+    pollfd p{fd, POLLOUT, 0};
+    ::poll(&p, 1, static_cast<int>(std::min<long long>(left, 100)));
+  }
+  return done;
+}
+
+/// Waits until the reader has taken what the slave holds, at most `limit_s`.
+void wait_until_read(int slave, double limit_s) {
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(limit_s);
+  int queued = 0;
+  while (std::chrono::steady_clock::now() < deadline && ::ioctl(slave, FIONREAD, &queued) == 0 && queued > 0)
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+}
+
 int open_port(const PlaybackOptions& o) {
   std::string error;
   auto port = link::SerialPort::open(o.port, {o.baud}, error);  // sets the line up
@@ -84,7 +114,7 @@ class Wire {
       ::close(fd_);
       return;
     }
-    ::tcdrain(fd_);
+    wait_until_read(pty_.slave, 2.0);
     std::this_thread::sleep_for(std::chrono::milliseconds(300));  // let the reader drain the pty
     unlink_board(o_.link);
     pty_.close_all();
@@ -101,14 +131,18 @@ class Wire {
     std::this_thread::sleep_for(std::chrono::duration<double>(seconds));
     plug();
   }
-  void send(const std::vector<std::uint8_t>& bytes) {
+  /// Returns the bytes dropped: on a pty, those nobody read within `patience_s`.
+  size_t send(const std::vector<std::uint8_t>& bytes, double patience_s, const std::atomic<bool>& stop) {
+    if (o_.pty) return bytes.size() - write_within(fd_, bytes, patience_s, stop);
     if (!write_all(fd_, bytes)) throw Error(ErrorKind::kLink, fmt::format("write to the port failed: {}", std::strerror(errno)));
+    return 0;
   }
 
  private:
   void plug() {
     pty_.open_new();
     fd_ = pty_.master;
+    ::fcntl(fd_, F_SETFL, ::fcntl(fd_, F_GETFL) | O_NONBLOCK);
     relink(o_.link, pty_.path);
     on_path_(pty_.path);
   }
@@ -128,8 +162,9 @@ double event_seconds(const std::vector<std::pair<double, double>>& events, int s
 
 }  // namespace
 
-void play_board(const PlaybackOptions& o, const EmulatorOptions& eo, const std::function<void(const std::string&)>& on_path,
-                const std::atomic<bool>& stop) {
+PlaybackResult play_board(const PlaybackOptions& o, const EmulatorOptions& eo, const std::function<void(const std::string&)>& on_path,
+                          const std::atomic<bool>& stop) {
+  PlaybackResult result;
   BoardEmulator emu(eo);
   Wire wire(o, on_path);
   std::ofstream record;
@@ -152,9 +187,15 @@ void play_board(const PlaybackOptions& o, const EmulatorOptions& eo, const std::
           wire.pull_for(len);
           paused_s += len;
         }
-    wire.send(bytes);
+    // Paced: a second's bytes may wait for the reader until the next second is due; as fast
+    // as possible: a reader that takes nothing for 1 s is not coming back soon.
+    const double patience_s = o.speed > 0.0 ? 1.0 / o.speed : 1.0;
+    const size_t dropped = wire.send(bytes, patience_s, stop);
+    result.bytes_sent += bytes.size() - dropped;
+    result.bytes_dropped += dropped;
     if (record) record.write(reinterpret_cast<const char*>(clean.data()), static_cast<std::streamsize>(clean.size()));
   }
+  return result;
 }
 
 }  // namespace gyrofuse::emulator

@@ -124,7 +124,7 @@ void Recorder::report(bool force) {
                                      : fmt::format("NOT STORING ({}): {} bytes lost so far; {}", archive_.write_error(),
                                                    result_.bytes_not_stored, state_);
   o_.status({state, live_.stats(), samples_, dt > 0 ? (live_.stats().bytes_total - bytes_at_status_) / dt : 0.0, result_.unplugs,
-             elapsed(), counters_});
+             elapsed(), counters_, board_ ? board_->serial : std::string()});
   last_status_ = clock::now();
   bytes_at_status_ = live_.stats().bytes_total;
 }
@@ -170,10 +170,12 @@ void Recorder::read_until_unplugged(ByteLink& port) {
     const ReadResult r = port.read(buf, 100);
     if (r.status == ReadStatus::kData) {
       store({buf.data(), r.bytes});
+      result_.last_data_s = elapsed();
     } else if (r.status != ReadStatus::kTimeout) {
       store_event(r.status == ReadStatus::kHangup ? "unplug" : "error",
                   fmt::format("\"path\":{},\"cause\":{}", json_string(path), json_string(r.message)));
       ++result_.unplugs;
+      result_.connected_at_end = false;
       state_ = "waiting: " + path + ": " + r.message;
       break;
     }
@@ -207,6 +209,7 @@ CaptureResult Recorder::run() {
     store_event("settings", json_fields(source.settings()));
     result_.ever_connected = true;
     state_ = "connected " + port->where();
+    result_.connected_at_end = true;
     read_until_unplugged(*port);
   }
   finish();
@@ -218,6 +221,7 @@ void Recorder::finish() {
   if (storing_ && !archive_.sync()) refused(0);
   live_.finish();
   result_.stats = live_.stats();
+  result_.board = board_;
   report(true);
 }
 

@@ -7,6 +7,7 @@
 #include <optional>
 #include <string>
 
+#include "gyrofuse/reports/bench.hpp"
 #include "gyrofuse/reports/report.hpp"
 #include "gyrofuse/link/capture.hpp"
 #include "gyrofuse/formats/csv.hpp"
@@ -46,17 +47,18 @@ link::CaptureResult capture_with_live(const link::CaptureOptions& capture, const
 struct CheckoutRequest {
   link::CaptureOptions capture;    ///< out_dir is replaced by OUT/capture
   std::filesystem::path out_dir; ///< OUT: capture/ and report/
-  std::filesystem::path spec;    ///< empty: no verdict
+  SpecRule spec;
   std::string tool_version;
   ProgressFn progress;
   std::optional<LiveOptions> live;
 };
 struct CheckoutResult {
   link::CaptureResult capture;
+  SpecChoice spec;
   ReportResult report;
 };
 /// Captures into OUT/capture (a spec that does not parse fails first) and reports into
-/// OUT/report.
+/// OUT/report, against the spec the rule gives for the board's announced part.
 CheckoutResult run_checkout(const CheckoutRequest& request);
 
 struct DemoRequest {

@@ -126,6 +126,10 @@ struct OnboardComparison {
   std::string note;       ///< set when the rerun was impossible (then no residuals)
   std::size_t samples = 0;
   double rms_dps = NAN, max_dps = NAN, p99_dps = NAN;  ///< of |residual| over every axis
+  /// Link losses, after each of which the outputs are left out until the filters agree again:
+  /// the firmware filtered samples the reference never received.
+  std::size_t losses = 0;
+  double time_left_out_s = 0.0;
   std::vector<double> residual_t_s, residual_x_dps;    ///< axis x, for the figure
 };
 

@@ -22,6 +22,7 @@ struct Limit {
 struct Spec {
   std::filesystem::path path;
   std::string name;
+  std::string part;  ///< the announced gyro part the spec is for (`part`); empty: any
   std::vector<Limit> limits;
 };
 
@@ -33,6 +34,14 @@ struct Spec {
 /// Parses spec.toml. A syntax error, an unknown key, a wrong type or an empty limit is
 /// Error(kBadInput) naming the file and the line.
 [[nodiscard]] Spec read_spec(const std::filesystem::path& path);
+
+/// Whether two gyro part names are the same part: letters and digits compared without case,
+/// so "MPU-3300", "mpu3300" and "MPU 3300" match.
+[[nodiscard]] bool same_part(std::string_view a, std::string_view b);
+
+/// The spec in `dir` (*.toml, by name) whose `part` is `part`; nullopt when none is, or when
+/// `part` is empty. A spec there that does not parse is Error(kBadInput), as read_spec.
+[[nodiscard]] std::optional<std::filesystem::path> spec_for_part(const std::filesystem::path& dir, std::string_view part);
 
 struct Check {
   Limit limit;

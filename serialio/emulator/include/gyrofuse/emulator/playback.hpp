@@ -2,6 +2,7 @@
 // Plays a BoardEmulator's bytes in real time (or faster) to a serial port or to a new
 // pseudo-terminal, with pauses and cable pulls (docs/protocol.md, "Emulator").
 #include <atomic>
+#include <cstdint>
 #include <functional>
 #include <string>
 #include <utility>
@@ -24,9 +25,18 @@ struct PlaybackOptions {
   std::vector<std::pair<double, double>> disconnects_s;
 };
 
+struct PlaybackResult {
+  std::uint64_t bytes_sent = 0;
+  /// On a pty, bytes nobody read in time: a board's UART does not wait for a listener.
+  std::uint64_t bytes_dropped = 0;
+};
+
 /// Plays until the simulation ends or `stop` is set; `on_path` gets each pty's path as it
-/// opens. Throws Error(kLink) when the port cannot be opened or written.
-void play_board(const PlaybackOptions& options, const EmulatorOptions& emulator,
+/// opens. On a pty a second's bytes wait for the reader at most until the next second is due
+/// (1 s as fast as possible), then the rest is dropped and counted, so the board ends at its
+/// duration whether or not anyone reads. Throws Error(kLink) when the port cannot be opened or
+/// written.
+PlaybackResult play_board(const PlaybackOptions& options, const EmulatorOptions& emulator,
                 const std::function<void(const std::string&)>& on_path, const std::atomic<bool>& stop);
 
 }  // namespace gyrofuse::emulator

@@ -29,6 +29,7 @@ struct CaptureStatus {
   int unplugs = 0;
   double elapsed_s = 0.0;
   std::optional<SerialCounters> counters;
+  std::string board_serial;  ///< from the latest housekeeping; empty until one arrives
 };
 
 struct CaptureOptions {
@@ -51,6 +52,9 @@ struct CaptureResult {
   std::string write_error;          ///< the first refusal's cause, with the file and the offset
   int unplugs = 0;
   bool ever_connected = false;
+  bool connected_at_end = false;     ///< false: the link was lost and never came back
+  double last_data_s = 0.0;          ///< capture time of the last bytes received, s
+  std::optional<Housekeeping> board; ///< the latest housekeeping of the live decode
 };
 
 /// Records until the duration has passed or *stop is set. Read errors and unplugs are logged in
