@@ -11,6 +11,7 @@
 #include <cerrno>
 #include <chrono>
 #include <cstring>
+#include <deque>
 #include <filesystem>
 #include <fstream>
 #include <thread>
@@ -65,25 +66,59 @@ bool write_all(int fd, const std::vector<std::uint8_t>& bytes) {
   return true;
 }
 
-/// Writes what the pty takes within `patience_s` (a non-blocking master); returns the bytes
-/// written. A board's UART does not wait for a listener: what nobody reads is dropped.
-size_t write_within(int fd, const std::vector<std::uint8_t>& bytes, double patience_s, const std::atomic<bool>& stop) {
-  size_t done = 0;
-  const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(patience_s);
-  while (done < bytes.size() && !stop.load()) {
-    const ssize_t n = ::write(fd, bytes.data() + done, bytes.size() - done);
-    if (n > 0) {
-      done += static_cast<size_t>(n);
-      continue;
+/// The board's transmit side on a pty: seconds of bytes queued in order and written as the pty
+/// takes them, never blocking. A board's UART does not wait for a listener: when more than
+/// kBacklogSeconds are queued (the pty's own buffer is full too), the oldest whole seconds
+/// are dropped and counted, so a reader that comes back sees whole frames.
+class Transmitter {
+ public:
+  static constexpr std::size_t kBacklogSeconds = 8;
+  void queue(std::vector<std::uint8_t> bytes) { backlog_.push_back(std::move(bytes)); }
+  /// Writes what the pty takes now; false when the pty was closed under us.
+  bool flush(int fd) {
+    while (!backlog_.empty()) {
+      const std::vector<std::uint8_t>& front = backlog_.front();
+      const ssize_t n = ::write(fd, front.data() + written_, front.size() - written_);
+      if (n < 0) return errno == EAGAIN || errno == EINTR;
+      written_ += static_cast<std::size_t>(n);
+      if (written_ < front.size()) return true;
+      sent_ += front.size();
+      backlog_.pop_front();
+      written_ = 0;
     }
-    if (n < 0 && errno != EINTR && errno != EAGAIN) break;  // the pty was closed under us
-    const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now()).count();
-    if (left <= 0) break;
-    pollfd p{fd, POLLOUT, 0};
-    ::poll(&p, 1, static_cast<int>(std::min<long long>(left, 100)));
+    return true;
   }
-  return done;
-}
+  /// Waits up to `patience_s` for the reader while the backlog is over its bound, then drops
+  /// the oldest whole seconds (not one being written).
+  void bound(int fd, double patience_s, const std::atomic<bool>& stop) {
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(patience_s);
+    while (backlog_.size() > kBacklogSeconds && !stop.load() && std::chrono::steady_clock::now() < deadline) {
+      pollfd p{fd, POLLOUT, 0};
+      ::poll(&p, 1, 20);
+      if (!flush(fd)) break;
+    }
+    while (backlog_.size() > kBacklogSeconds) {
+      auto victim = backlog_.begin() + (written_ > 0 ? 1 : 0);
+      dropped_ += victim->size();
+      backlog_.erase(victim);
+    }
+  }
+  /// Whatever is queued when the pty goes away is lost.
+  void lose_backlog() {
+    for (const auto& b : backlog_) dropped_ += b.size() - (&b == &backlog_.front() ? written_ : 0);
+    sent_ += backlog_.empty() ? 0 : written_;
+    backlog_.clear();
+    written_ = 0;
+  }
+  [[nodiscard]] bool empty() const { return backlog_.empty(); }
+  [[nodiscard]] std::uint64_t sent() const { return sent_; }
+  [[nodiscard]] std::uint64_t dropped() const { return dropped_; }
+
+ private:
+  std::deque<std::vector<std::uint8_t>> backlog_;
+  std::size_t written_ = 0;  ///< bytes of the front already written
+  std::uint64_t sent_ = 0, dropped_ = 0;
+};
 
 /// Waits until the reader has taken what the slave holds, at most `limit_s`.
 void wait_until_read(int slave, double limit_s) {
@@ -126,16 +161,32 @@ class Wire {
   /// link goes too, so nobody follows it to a pty number the kernel hands out again. Then it
   /// is plugged back in, as a new device.
   void pull_for(double seconds) {
+    tx_.lose_backlog();
     unlink_board(o_.link);
     pty_.close_all();
     std::this_thread::sleep_for(std::chrono::duration<double>(seconds));
     plug();
   }
-  /// Returns the bytes dropped: on a pty, those nobody read within `patience_s`.
-  size_t send(const std::vector<std::uint8_t>& bytes, double patience_s, const std::atomic<bool>& stop) {
-    if (o_.pty) return bytes.size() - write_within(fd_, bytes, patience_s, stop);
-    if (!write_all(fd_, bytes)) throw Error(ErrorKind::kLink, fmt::format("write to the port failed: {}", std::strerror(errno)));
-    return 0;
+  /// On a pty, queued and written as the reader takes it, waiting for it at most `patience_s`.
+  void send(const std::vector<std::uint8_t>& bytes, double patience_s, const std::atomic<bool>& stop) {
+    if (!o_.pty) {
+      if (!write_all(fd_, bytes)) throw Error(ErrorKind::kLink, fmt::format("write to the port failed: {}", std::strerror(errno)));
+      sent_ += bytes.size();
+      return;
+    }
+    tx_.queue(bytes);
+    if (!tx_.flush(fd_)) tx_.lose_backlog();
+    tx_.bound(fd_, patience_s, stop);
+  }
+  /// The end of the run: what is queued goes out if the reader takes it within 2 s.
+  PlaybackResult finish(const std::atomic<bool>& stop) {
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(2);
+    while (o_.pty && !tx_.empty() && !stop.load() && std::chrono::steady_clock::now() < deadline && tx_.flush(fd_)) {
+      pollfd p{fd_, POLLOUT, 0};
+      ::poll(&p, 1, 20);
+    }
+    tx_.lose_backlog();
+    return {sent_ + tx_.sent(), tx_.dropped()};
   }
 
  private:
@@ -150,6 +201,8 @@ class Wire {
   const std::function<void(const std::string&)>& on_path_;
   Pty pty_;
   int fd_ = -1;
+  Transmitter tx_;
+  std::uint64_t sent_ = 0;  ///< to a serial port
 };
 
 /// Seconds spent in the events (pauses or pulls) that start at simulated second `second`.
@@ -164,7 +217,6 @@ double event_seconds(const std::vector<std::pair<double, double>>& events, int s
 
 PlaybackResult play_board(const PlaybackOptions& o, const EmulatorOptions& eo, const std::function<void(const std::string&)>& on_path,
                           const std::atomic<bool>& stop) {
-  PlaybackResult result;
   BoardEmulator emu(eo);
   Wire wire(o, on_path);
   std::ofstream record;
@@ -187,15 +239,12 @@ PlaybackResult play_board(const PlaybackOptions& o, const EmulatorOptions& eo, c
           wire.pull_for(len);
           paused_s += len;
         }
-    // Paced: a second's bytes may wait for the reader until the next second is due; as fast
-    // as possible: a reader that takes nothing for 1 s is not coming back soon.
-    const double patience_s = o.speed > 0.0 ? 1.0 / o.speed : 1.0;
-    const size_t dropped = wire.send(bytes, patience_s, stop);
-    result.bytes_sent += bytes.size() - dropped;
-    result.bytes_dropped += dropped;
+    // Paced: a full backlog may wait for the reader until the next second is due; as fast as
+    // possible: a reader that takes nothing for 1 s is not coming back soon.
+    wire.send(bytes, o.speed > 0.0 ? 1.0 / o.speed : 1.0, stop);
     if (record) record.write(reinterpret_cast<const char*>(clean.data()), static_cast<std::streamsize>(clean.size()));
   }
-  return result;
+  return wire.finish(stop);
 }
 
 }  // namespace gyrofuse::emulator

@@ -32,9 +32,10 @@ struct PlaybackResult {
 };
 
 /// Plays until the simulation ends or `stop` is set; `on_path` gets each pty's path as it
-/// opens. On a pty a second's bytes wait for the reader at most until the next second is due
-/// (1 s as fast as possible), then the rest is dropped and counted, so the board ends at its
-/// duration whether or not anyone reads. Throws Error(kLink) when the port cannot be opened or
+/// opens. On a pty the bytes are queued and written as the reader takes them, never blocking:
+/// beyond 8 s of queued frames (and the pty's own buffer) the oldest whole seconds are dropped
+/// and counted, so the board ends at its duration whether or not anyone reads, and a reader
+/// that comes back sees whole frames. Throws Error(kLink) when the port cannot be opened or
 /// written.
 PlaybackResult play_board(const PlaybackOptions& options, const EmulatorOptions& emulator,
                 const std::function<void(const std::string&)>& on_path, const std::atomic<bool>& stop);
