@@ -3,6 +3,7 @@
 #include <fmt/chrono.h>
 #include <fmt/format.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 
@@ -112,9 +113,12 @@ std::string bench_html(const BenchResult& r, const fs::path& out, const std::str
   return h + "</table>\n</body></html>\n";
 }
 
+/// FAIL, NO FRAMES, PASS when every board passed, else NO SPEC (some board had no verdict).
 std::string overall_result(const BenchResult& r) {
   if (r.any_failed()) return "FAIL";
-  return r.any_without_frames() ? "NO FRAMES" : "PASS";
+  if (r.any_without_frames()) return "NO FRAMES";
+  const bool all_pass = std::all_of(r.boards.begin(), r.boards.end(), [](const BenchBoard& b) { return b.result() == "PASS"; });
+  return all_pass ? "PASS" : "NO SPEC";
 }
 
 }  // namespace

@@ -1,5 +1,5 @@
 find_package(benchmark REQUIRED)
-add_executable(gyrofuse_bench bench_fusion.cpp bench_allan.cpp bench_csv.cpp bench_render.cpp bench_decoder.cpp bench_nightly.cpp bench_report.cpp bench_identify.cpp bench_calibrate.cpp bench_smoother.cpp)
+add_executable(gyrofuse_bench bench_fusion.cpp bench_allan.cpp bench_csv.cpp bench_render.cpp bench_decoder.cpp bench_nightly.cpp bench_report.cpp bench_identify.cpp bench_calibrate.cpp bench_smoother.cpp bench_bench.cpp)
 target_link_libraries(gyrofuse_bench PRIVATE gyrofuse::core gyrofuse::link gyrofuse::formats gyrofuse::emulator gyrofuse::pipeline gyrofuse::render benchmark::benchmark_main)
 target_compile_definitions(gyrofuse_bench PRIVATE GYROFUSE_EXE="$<TARGET_FILE:gyrofuse>" GYROFUSE_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_dependencies(gyrofuse_bench gyrofuse)
