@@ -16,6 +16,7 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 
+#include "gyrofuse/reports/bench.hpp"
 #include "gyrofuse/reports/nightly.hpp"
 #include "png_image.hpp"
 
@@ -260,5 +261,58 @@ TEST(Html, NightlyIndexFitsA1280PxPage) {
                             session)["result"]["value"];
   EXPECT_GE(width[1].get<int>(), 1260) << width.dump();  // 1280 less a vertical scroll bar
   EXPECT_LE(width[0].get<int>(), width[1].get<int>()) << width.dump();
+  fs::remove_all(dir);
+}
+
+// GIVEN a bench of three boards, one failing two link limits and one that never delivered a
+// frame WHEN its page is opened in headless Chromium at 1280 px THEN it fits the width, shows
+// one row per board with every limit's value and margin, and its report links resolve.
+TEST(Html, BenchPageShowsTheBoardsSideBySideWithinA1280PxPage) {
+  const fs::path dir = fs::temp_directory_path() / ("gyrofuse_bench_html_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  gyrofuse::reports::BenchResult bench;
+  const char* metrics[] = {"fused_rate_precision_dps", "fused_arw_deg_per_sqrt_h", "fused_bias_instability_deg_per_h", "residual_rms_dps",
+                           "crc_failure_rate", "frames_missing", "max_gap_s"};
+  for (int i = 0; i < 3; ++i) {
+    gyrofuse::reports::BenchBoard b;
+    b.link.name = "ttyUSB" + std::to_string(i);
+    b.link.port = "/dev/serial/by-id/usb-FTDI_FT232R_USB_UART_A9X1000" + std::to_string(i) + "-if00-port0";
+    b.dir = dir / (i == 2 ? b.link.name : "GF-BENCH-000" + std::to_string(i));
+    b.spec.note = "the shipped spec for the board's gyro part L3G4200D: /usr/share/gyrofuse/specs/l3g4200d-board.toml";
+    if (i == 2) {
+      b.capture_error = "/dev/ttyUSB2: the device never appeared; the empty capture is in " + b.dir.string();
+    } else {
+      b.serial = "GF-BENCH-000" + std::to_string(i);
+      b.capture.connected_at_end = true;
+      b.capture.stats.frames_good = 28;
+      json checks = json::array();
+      for (const char* m : metrics) {
+        const bool link_limit = std::string(m) == "crc_failure_rate" || std::string(m) == "frames_missing";
+        const bool pass = i == 0 || !link_limit;
+        checks.push_back({{"metric", m}, {"pass", pass}, {"value", {{"value", pass ? 0.0 : 3.0}, {"unit", link_limit ? "frames" : "deg/s"}}},
+                          {"limit", {{"min", nullptr}, {"max", link_limit ? 0.0 : 0.5}, {"line", 3}}}, {"margin", nullptr}, {"text", m}});
+      }
+      b.summary = json{{"verdict", {{"result", i == 0 ? "PASS" : "FAIL"}, {"reasons", {"crc_failure_rate = 3 frames", "frames_missing = 3 frames"}}, {"checks", checks}}}};
+      fs::create_directories(b.dir / "report");
+      std::ofstream(b.dir / "report" / "index.html") << "<!DOCTYPE html><title>report</title>";
+    }
+    bench.boards.push_back(std::move(b));
+  }
+  gyrofuse::reports::write_bench_page(bench, dir, "test");
+  Browser browser(dir / "profile");
+  const std::string session = browser.open("file://" + (dir / "index.html").string());
+  browser.call("Emulation.setDeviceMetricsOverride", {{"width", 1280}, {"height", 900}, {"deviceScaleFactor", 1}, {"mobile", false}}, session);
+  const auto eval = [&](const std::string& expression) {
+    return browser.call("Runtime.evaluate", {{"expression", expression}, {"returnByValue", true}}, session)["result"]["value"];
+  };
+  const json width = eval("[document.documentElement.scrollWidth, document.documentElement.clientWidth]");
+  EXPECT_LE(width[0].get<int>(), width[1].get<int>()) << width.dump();
+  EXPECT_EQ(eval("document.querySelectorAll('tr').length").get<int>(), 4);             // header and three boards
+  EXPECT_EQ(eval("document.querySelectorAll('tr:nth-child(3) td.FAIL').length").get<int>(), 3);  // verdict and two limits
+  EXPECT_NE(eval("document.querySelector('tr:nth-child(3)').innerText").get<std::string>().find("exceeded by 3 frames"), std::string::npos);
+  EXPECT_NE(eval("document.querySelector('tr:nth-child(4)').innerText").get<std::string>().find("NO FRAMES"), std::string::npos);
+  const json links = eval("Array.from(document.querySelectorAll('a')).map(a => a.href)");
+  ASSERT_EQ(links.size(), 2u) << links.dump();
+  for (const auto& href : links) EXPECT_TRUE(fs::exists(href.get<std::string>().substr(std::string("file://").size()))) << href;
   fs::remove_all(dir);
 }
