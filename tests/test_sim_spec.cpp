@@ -2,6 +2,8 @@
 #include <gtest/gtest.h>
 #include <unistd.h>
 
+#include <array>
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <string>
@@ -9,6 +11,7 @@
 #include <vector>
 
 #include "gyrofuse/base/error.hpp"
+#include "gyrofuse/core/simulator.hpp"
 #include "gyrofuse/formats/model_json.hpp"
 
 namespace fs = std::filesystem;
@@ -62,4 +65,32 @@ TEST(SimulationSpec, ASeedMustBeAWholeNumberItsTypeHolds) {
     EXPECT_EQ(spec_error(spec, with_seed(seed)), spec.string() + ": 'seed' must be a whole number in 0..18446744073709551615") << seed;
   EXPECT_EQ(spec_error(spec, with_seed("18446744073709551615")), "");
   EXPECT_EQ(formats::read_simulation_spec(spec).seed, 18446744073709551615ull);
+}
+
+// GIVEN the filtered presets and specs with a malformed lowpass WHEN read THEN the presets give
+// their filters (and the ADIS16405 its 0.05 deg/s output steps), and each error names the key.
+TEST(SimulationSpec, TheLowPassKeyAndTheFilteredPresets) {
+  const fs::path presets = fs::path(GYROFUSE_SOURCE_DIR) / "assets" / "presets";
+  const core::SimulationSpec dlpf = formats::read_simulation_spec(presets / "mpu3300-dlpf20.json");
+  EXPECT_EQ(dlpf.lowpass.kind, core::LowPassSpec::Kind::kFirstOrder);
+  EXPECT_EQ(dlpf.lowpass.cutoff_hz, 20.0);
+  EXPECT_EQ(dlpf.gyros.size(), 6u);
+  core::SimulationSpec adis = formats::read_simulation_spec(presets / "adis16405-imu.json");
+  EXPECT_EQ(adis.gyros.size(), 1u);
+  EXPECT_EQ(adis.gyro_part, "ADIS16405");
+  adis.duration_s = 10.0;
+  core::ArraySimulator sim(adis);
+  std::vector<double> m(3);
+  std::array<double, 3> truth{};
+  double t = 0.0;
+  while (sim.next(t, truth, m))
+    for (double v : m) EXPECT_NEAR(v / 0.05, std::round(v / 0.05), 1e-9);
+  const fs::path spec = scratch("lowpass.json");
+  const std::string head = R"({"gyros": [{"arw_deg_per_sqrt_h": 1}], "lowpass": )";
+  EXPECT_NE(spec_error(spec, head + R"({"kind": "butterworth"}})").find("lowpass: 'kind' must be \"first-order\" or \"bartlett\""),
+            std::string::npos);
+  EXPECT_NE(spec_error(spec, head + R"({"kind": "first-order"}})").find("lowpass: a first-order filter needs 'cutoff_hz'"), std::string::npos);
+  EXPECT_NE(spec_error(spec, head + R"({"kind": "bartlett", "taps": 0}})").find("lowpass.taps must be in [1, 1024]"), std::string::npos);
+  EXPECT_NE(spec_error(spec, head + R"({"kind": "bartlett", "taps": 2, "order": 3}})").find("lowpass: unknown key 'order'"), std::string::npos);
+  EXPECT_EQ(spec_error(spec, head + R"({"kind": "bartlett", "taps": 2}})"), "");
 }

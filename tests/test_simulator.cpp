@@ -1,6 +1,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <numbers>
 
 #include "gyrofuse/base/error.hpp"
 #include "gyrofuse/core/simulator.hpp"
@@ -186,4 +187,70 @@ TEST(Simulator, UndersideChipReadsTheTurnedRateAndTheClockJitters) {
     ss += jitter * jitter;
   }
   EXPECT_NEAR(std::sqrt(ss / static_cast<double>(k)), 0.001, 0.0001);  // 2000 draws: 1.6 % 1-sigma
+}
+
+namespace {
+/// Lag-1 autocorrelation, variance, and variance of means over `block` samples, about the mean.
+struct SampleShape {
+  double lag1 = 0.0, variance = 0.0, block_mean_variance = 0.0;
+};
+SampleShape shape_of(const std::vector<double>& y, size_t block) {
+  double mean = 0.0;
+  for (double v : y) mean += v;
+  mean /= static_cast<double>(y.size());
+  SampleShape s;
+  double lag = 0.0, blocks = 0.0;
+  for (size_t k = 0; k < y.size(); ++k) {
+    s.variance += (y[k] - mean) * (y[k] - mean);
+    if (k + 1 < y.size()) lag += (y[k] - mean) * (y[k + 1] - mean);
+  }
+  for (size_t b = 0; b + block <= y.size(); b += block, blocks += 1.0) {
+    double m = 0.0;
+    for (size_t k = b; k < b + block; ++k) m += y[k];
+    m = m / static_cast<double>(block) - mean;
+    s.block_mean_variance += m * m;
+  }
+  s.lag1 = lag / s.variance;
+  s.variance /= static_cast<double>(y.size());
+  s.block_mean_variance /= blocks;
+  return s;
+}
+}  // namespace
+
+// GIVEN white noise of 0.6 deg/s through each chip's digital low-pass filter (a 20 Hz first
+// order, as a DLPF setting; a Bartlett window of 2 x 4 taps, as the ADIS1640x average) WHEN
+// simulated for 3 h THEN the samples are the filter's closed form: first order, an AR(1) of
+// lag-1 correlation a = exp(-2 pi 20 Hz dt) with (1 - a) / (1 + a) of the variance; Bartlett,
+// lag-1 correlation 1 - 1.5 / (T^2 + 0.5) with (2 T^2 + 1) / (3 T^3) of it; and both leave the
+// variance of 1 s means, the ARW, as it was. Tolerances: 4 standard errors of each estimate
+// over 1.08 M samples (lag-1 0.004, variance 1 %, 10,800 block means 5.5 %).
+TEST(Simulator, ChipLowPassFiltersShapeTheNoiseAsTheirClosedForm) {
+  SimulationSpec white = basic(1);
+  white.duration_s = 3 * 3600.0;
+  ArraySimulator plain_sim(white);
+  const SampleShape plain = shape_of(run_axis(plain_sim, 0), 100);
+  const double a = std::exp(-2.0 * std::numbers::pi * 20.0 * 0.01);
+  struct Case {
+    LowPassSpec filter;
+    double lag1, variance_ratio;
+  };
+  const Case cases[] = {{{LowPassSpec::Kind::kFirstOrder, 20.0, 0}, a, (1.0 - a) / (1.0 + a)},
+                        {{LowPassSpec::Kind::kBartlett, 0.0, 4}, 1.0 - 1.5 / 16.5, 33.0 / 192.0}};
+  for (const Case& c : cases) {
+    SimulationSpec s = white;
+    s.lowpass = c.filter;
+    ArraySimulator sim(s);
+    const SampleShape shaped = shape_of(run_axis(sim, 0), 100);
+    EXPECT_NEAR(shaped.lag1, c.lag1, 0.004) << static_cast<int>(c.filter.kind);
+    EXPECT_NEAR(shaped.variance / plain.variance, c.variance_ratio, 0.01 * c.variance_ratio);
+    EXPECT_NEAR(shaped.block_mean_variance / plain.block_mean_variance, 1.0, 0.055);
+    double sum = 0.0;
+    for (double h : c.filter.impulse_response(0.01)) sum += h;
+    EXPECT_NEAR(sum, 1.0, 1e-9);  // DC gain 1
+  }
+  SimulationSpec bad = white;
+  bad.lowpass = {LowPassSpec::Kind::kFirstOrder, 0.0, 0};
+  EXPECT_NE(validate(bad).find("lowpass.cutoff_hz"), std::string::npos);
+  bad.lowpass = {LowPassSpec::Kind::kBartlett, 0.0, 0};
+  EXPECT_NE(validate(bad).find("lowpass.taps"), std::string::npos);
 }

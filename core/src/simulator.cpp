@@ -225,6 +225,10 @@ std::string validate_array(const SimulationSpec& s) {
     err << "rho_bias = " << s.rho_bias << " is not a valid correlation for " << n << " gyros";
   else if (!(s.lsb_dps >= 0.0 && std::isfinite(s.lsb_dps)))
     err << "lsb_dps must be >= 0, got " << s.lsb_dps;
+  else if (s.lowpass.kind == LowPassSpec::Kind::kFirstOrder && !(s.lowpass.cutoff_hz > 0.0 && s.lowpass.cutoff_hz <= 10.0 * s.rate_hz))
+    err << "lowpass.cutoff_hz must be in (0, 10 * rate_hz], got " << s.lowpass.cutoff_hz;
+  else if (s.lowpass.kind == LowPassSpec::Kind::kBartlett && !(s.lowpass.taps >= 1 && s.lowpass.taps <= 1024))
+    err << "lowpass.taps must be in [1, 1024], got " << s.lowpass.taps;
   else if (!(s.bias_corr_time_min_s > 0.0 && s.bias_corr_time_max_s >= s.bias_corr_time_min_s &&
              std::isfinite(s.bias_corr_time_max_s)))
     err << "bias_corr_time_min_s/max_s must satisfy 0 < min <= max";
@@ -314,6 +318,40 @@ std::string validate(const SimulationSpec& s) {
   return validate_thermal(s);
 }
 
+std::vector<double> LowPassSpec::impulse_response(double dt_s) const {
+  if (kind == Kind::kBartlett) {
+    // A moving average of `taps` convolved with itself: weights 1, 2, ..., taps, ..., 2, 1.
+    std::vector<double> h(static_cast<size_t>(2 * taps - 1));
+    for (int j = 0; j < 2 * taps - 1; ++j) h[static_cast<size_t>(j)] = static_cast<double>(std::min(j + 1, 2 * taps - 1 - j)) / (static_cast<double>(taps) * taps);
+    return h;
+  }
+  if (kind == Kind::kNone) return {1.0};
+  const double a = std::exp(-2.0 * std::numbers::pi * cutoff_hz * dt_s);
+  std::vector<double> h;
+  for (double w = 1.0 - a; w > 1e-12 * (1.0 - a) && h.size() < 1000000; w *= a) h.push_back(w);
+  return h;
+}
+
+LowPassFilter::LowPassFilter(const LowPassSpec& spec, double dt_s) {
+  if (spec.kind == LowPassSpec::Kind::kFirstOrder) a_ = std::exp(-2.0 * std::numbers::pi * spec.cutoff_hz * dt_s);
+  else h_ = spec.impulse_response(dt_s);
+  history_.assign(h_.size(), 0.0);
+}
+
+double LowPassFilter::step(double x) {
+  if (!started_) {
+    std::fill(history_.begin(), history_.end(), x);
+    y_ = x;
+    started_ = true;
+  }
+  if (h_.empty()) return y_ = a_ * y_ + (1.0 - a_) * x;
+  std::rotate(history_.rbegin(), history_.rbegin() + 1, history_.rend());
+  history_.front() = x;
+  double y = 0.0;
+  for (size_t j = 0; j < h_.size(); ++j) y += h_[j] * history_[j];
+  return y;
+}
+
 ArraySimulator::ArraySimulator(SimulationSpec spec) : spec_(std::move(spec)), normal_(spec_.seed) {
   if (const std::string err = validate(spec_); !err.empty()) throw_bad_input(err);
   n_ = static_cast<int>(spec_.gyros.size());
@@ -340,6 +378,7 @@ ArraySimulator::ArraySimulator(SimulationSpec spec) : spec_(std::move(spec)), no
     reading_c_ = chip_c_;
     rising_.assign(static_cast<size_t>(n_), 0);
   }
+  if (spec_.lowpass.enabled()) lowpass_.assign(3 * static_cast<size_t>(n_), LowPassFilter(spec_.lowpass, dt_s_));
   gm_state_.assign(3 * comps * static_cast<size_t>(n_), 0.0);
   rw_state_.assign(3 * static_cast<size_t>(n_), 0.0);
   for (size_t c = 0; c < comps; ++c) {
@@ -459,6 +498,7 @@ bool ArraySimulator::next(double& t_s, std::array<double, 3>& truth_dps, std::sp
         rate *= 1.0 + th.scale_ppm_per_c[c] * 1e-6 * x;
       }
       double y = rate + bias + s * white_sigma_dps(g.arw_deg_per_sqrt_h[c], dt_s_) * white[i];
+      if (!lowpass_.empty()) y = lowpass_[c * n + i].step(y);
       if (spec_.lsb_dps > 0.0) y = std::round(y / spec_.lsb_dps) * spec_.lsb_dps;
       measured_dps[c * n + i] = y;
       rw += rrw_dps_per_sqrt_s(g.rrw_deg_per_h_per_sqrt_h[c]) * std::sqrt(dt_s_) * drive[i];

@@ -179,6 +179,26 @@ void read_gyro_thermal(const json& t, const std::string& where, core::GyroTherma
 }
 
 /// The spec's top-level `thermal`: the profile and the reading's reference and noise.
+/// "lowpass": {"kind": "first-order", "cutoff_hz": F} or {"kind": "bartlett", "taps": N}.
+core::LowPassSpec read_lowpass(const json& j, const std::string& where) {
+  check_keys(j, {"kind", "cutoff_hz", "taps"}, where);
+  core::LowPassSpec l;
+  std::string kind;
+  get(j, "kind", kind, where);
+  if (kind == "first-order") {
+    l.kind = core::LowPassSpec::Kind::kFirstOrder;
+    if (!j.contains("cutoff_hz")) throw_bad_input(fmt::format("{}: a first-order filter needs 'cutoff_hz'", where));
+    get(j, "cutoff_hz", l.cutoff_hz, where);
+  } else if (kind == "bartlett") {
+    l.kind = core::LowPassSpec::Kind::kBartlett;
+    if (!j.contains("taps")) throw_bad_input(fmt::format("{}: a Bartlett filter needs 'taps'", where));
+    get(j, "taps", l.taps, where);
+  } else {
+    throw_bad_input(fmt::format("{}: 'kind' must be \"first-order\" or \"bartlett\", got '{}'", where, kind));
+  }
+  return l;
+}
+
 void read_spec_thermal(const json& t, const std::string& where, const std::filesystem::path& spec_path, core::SimulationSpec& s) {
   check_keys(t, {"profile", "reference_c", "temperature_noise_c"}, where);
   std::string profile;
@@ -266,7 +286,7 @@ core::SimulationSpec read_simulation_spec(const std::filesystem::path& path) {
   const std::string file = path.string();
   const json j = parse_json_file(path);
   check_keys(j, {"description", "sources", "gyro_part", "rate_hz", "duration_s", "seed", "rho_white", "rho_bias", "lsb_dps",
-                 "bias_corr_time_min_s", "bias_corr_time_max_s", "earth_rate", "latitude_deg", "clock_jitter_s", "gyros", "motion", "thermal"},
+                 "bias_corr_time_min_s", "bias_corr_time_max_s", "earth_rate", "latitude_deg", "clock_jitter_s", "gyros", "motion", "thermal", "lowpass"},
              file);
   core::SimulationSpec s;
   get(j, "rate_hz", s.rate_hz, file);
@@ -291,6 +311,7 @@ core::SimulationSpec read_simulation_spec(const std::filesystem::path& path) {
       s.motion.push_back(read_motion(j["motion"][i], fmt::format("{}: motion[{}]", file, i), path));
   }
   if (j.contains("thermal")) read_spec_thermal(j["thermal"], file + ": thermal", path, s);
+  if (j.contains("lowpass")) s.lowpass = read_lowpass(j["lowpass"], file + ": lowpass");
   if (const std::string err = core::validate(s); !err.empty()) throw_bad_input(fmt::format("{}: {}", file, err));
   return s;
 }

@@ -103,6 +103,35 @@ struct MotionSegment {
 /// ramps, with a rest of rest_s before each and after the last; one table segment per axis.
 [[nodiscard]] std::vector<MotionSegment> rate_step_programme(unsigned axes_mask, double plateau_s = 10.0, double rest_s = 15.0);
 
+/// The digital low-pass filter a chip runs on its samples before it outputs them (datasheets
+/// give it as a bandwidth or a window length), at the output rate. Each chip axis has its own.
+struct LowPassSpec {
+  enum class Kind { kNone, kFirstOrder, kBartlett };
+  Kind kind = Kind::kNone;
+  /// kFirstOrder: y_k = a y_(k-1) + (1 - a) x_k, a = exp(-2 pi cutoff_hz dt); on white noise
+  /// an AR(1) of lag-1 correlation a and variance (1 - a) / (1 + a) of the input's.
+  double cutoff_hz = 0.0;
+  /// kBartlett: two moving averages of `taps` samples in cascade, a triangular window of
+  /// 2 taps - 1 samples (the ADIS1640x's averaging filter); lag-1 correlation 1 - 1.5 / (taps^2 + 0.5).
+  int taps = 0;
+  [[nodiscard]] bool enabled() const { return kind != Kind::kNone; }
+  /// The filter's impulse response at the sample rate (first order: truncated at 1e-12).
+  [[nodiscard]] std::vector<double> impulse_response(double dt_s) const;
+};
+
+/// A chip axis's filter state.
+class LowPassFilter {
+ public:
+  LowPassFilter(const LowPassSpec& spec, double dt_s);
+  /// The filtered value after input x; the first input fills the history (no start transient).
+  double step(double x);
+
+ private:
+  std::vector<double> h_, history_;  ///< FIR taps (Bartlett), newest input first
+  double a_ = 0.0, y_ = 0.0;
+  bool started_ = false;
+};
+
 struct SimulationSpec {
   double rate_hz = 100.0;
   double duration_s = 60.0;
@@ -111,6 +140,7 @@ struct SimulationSpec {
   double rho_white = 0.0;
   double rho_bias = 0.0;
   double lsb_dps = 0.0;                  ///< quantisation step; 0 disables it
+  LowPassSpec lowpass;                   ///< every chip's filter, before the quantisation
   std::string gyro_part;                 ///< the part a board of this spec announces (<= 16 bytes); empty: unnamed
   double clock_jitter_s = 0.0;           ///< 1-sigma of each sample instant about its nominal time
   double bias_corr_time_min_s = 30.0;    ///< Gauss-Markov time constants span [min, max]
@@ -203,6 +233,7 @@ class ArraySimulator {
   /// Per gyro: the chip's and the sense element's temperatures, the reading, the hysteresis side.
   std::vector<double> chip_c_, element_c_, reading_c_;
   std::vector<int> rising_;
+  std::vector<LowPassFilter> lowpass_;  ///< [chip axis][gyro]; empty without one
   void step_temperatures(double t_s);
   NormalSource normal_;
 };
