@@ -2,6 +2,8 @@
 #include <fmt/format.h>
 
 #include <algorithm>
+#include <cmath>
+#include <tuple>
 
 #include "app.hpp"
 #include "gyrofuse/core/allan.hpp"
@@ -249,6 +251,29 @@ void add_allan_command(CLI::App& app, Runner& run) {
   });
 }
 
+/// The samples' output step: one line when every channel has the same, else one per channel.
+void print_output_steps(const core::IdentifiedModel& id) {
+  std::vector<std::tuple<int, std::size_t, double>> steps;  // axis, gyro, step
+  for (int a = 0; a < core::kBoardAxes; ++a) {
+    const auto& s = id.sample_noise[static_cast<size_t>(a)].output_step_dps;
+    for (std::size_t i = 0; i < s.size(); ++i)
+      if (s[i] > 0.0) steps.emplace_back(a, i, s[i]);
+  }
+  if (steps.empty()) return;
+  const double first = std::get<2>(steps.front());
+  const std::size_t channels = static_cast<std::size_t>(core::kBoardAxes) * id.model.axis[0].sigma_dps.size();
+  const bool shared = steps.size() == channels &&
+                      std::all_of(steps.begin(), steps.end(), [first](const auto& t) { return std::abs(std::get<2>(t) - first) <= 1e-9 * first; });
+  if (shared) {
+    fmt::print("output step: {:.6g} deg/s on every channel; its share of sigma_dps is step/sqrt(12) = {:.4g} deg/s "
+               "(model.json noise_at_sample_rate)\n", first, first / std::sqrt(12.0));
+    return;
+  }
+  for (const auto& [a, i, step] : steps)
+    fmt::print("output step: axis {} gyro {}: {:.6g} deg/s, its share of sigma_dps step/sqrt(12) = {:.4g} deg/s\n", "xyz"[a], i + 1,
+               step, step / std::sqrt(12.0));
+}
+
 /// What identify found, for the terminal: the segments it used, what is only bounded, the
 /// mounting checks and the N-cornered hat.
 void print_identification(const core::IdentifiedModel& id, bool detect_mounting) {
@@ -272,12 +297,16 @@ void print_identification(const core::IdentifiedModel& id, bool detect_mounting)
   }
   for (int a = 0; a < core::kBoardAxes; ++a) {
     const core::SampleNoise& s = id.sample_noise[static_cast<size_t>(a)];
-    for (size_t i = 0; i < s.lag1_correlation.size(); ++i)
+    const std::vector<double>& sigma = id.model.axis[static_cast<size_t>(a)].sigma_dps;
+    for (size_t i = 0; i < s.lag1_correlation.size(); ++i) {
       if (std::abs(s.lag1_correlation[i]) > 0.05)  // 8 sigma for the 27,500 samples of a 440 s test at 62.5 Hz
         fmt::print("note: axis {} gyro {}: its samples are correlated (lag-1 r = {:.3f}); sigma_dps holds the first-difference "
-                   "level {:.4g} deg/s, the per-sample scatter is {:.4g} deg/s (docs/allan.md, \"Correlated samples\")\n",
-                   "xyz"[a], i + 1, s.lag1_correlation[i], id.model.axis[static_cast<size_t>(a)].sigma_dps[i], s.sigma_sample_dps[i]);
+                   "level {:.4g} deg/s, the per-sample scatter is {:.4g} deg/s and 1 s means scatter by {:.4g} deg/s "
+                   "(docs/allan.md, \"Correlated samples\")\n",
+                   "xyz"[a], i + 1, s.lag1_correlation[i], sigma[i], s.sigma_sample_dps[i], s.sigma_1s_mean_dps[i]);
+    }
   }
+  print_output_steps(id);
   if (id.hat[0].sigma_dps.empty()) return;
   fmt::print("N-cornered hat (motion included; sees only what the gyros do not share, the common mode needs the static segments):\n");
   for (int a = 0; a < core::kBoardAxes; ++a) {

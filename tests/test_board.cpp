@@ -333,7 +333,32 @@ TEST(IdentifyCorrelatedSamples, ReportsTheLagOneCorrelationAndWhichSigmaTheModel
       EXPECT_NEAR(r1, theta / (1 + theta * theta), 0.02) << a << i;  // 1-sigma about 0.005 for 60,000 samples
       EXPECT_NEAR(s / (sigma_e * std::sqrt(1 + theta * theta)), 1.0, 0.02) << a << i;
       EXPECT_NEAR(id.model.axis[a].sigma_dps[i] / (s * std::sqrt(1 - r1)), 1.0, 0.01) << a << i;
+      // The mean of 100 samples: variance sigma_e^2 ((1 + theta)^2 100 - 2 theta) / 100^2;
+      // 600 seconds give its sigma to 3 % (1-sigma).
+      const double one_second = sigma_e * std::sqrt((1 + theta) * (1 + theta) * 100 - 2 * theta) / 100;
+      EXPECT_NEAR(id.sample_noise[a].sigma_1s_mean_dps[i] / one_second, 1.0, 0.12) << a << i;
+      EXPECT_EQ(id.sample_noise[a].output_step_dps[i], 0.0);  // not quantised
     }
+}
+
+// GIVEN samples in output steps of 0.05 deg/s (an ADIS16405's), at any offset, with noise
+// larger or smaller than the step and a few glitches off the grid WHEN their step is sought THEN
+// it is 0.05 deg/s; samples on no grid give 0.
+TEST(IdentifyOutputStep, FindsTheGridTheSamplesLieOn) {
+  core::NormalSource normal(11);
+  const double step = 0.05;
+  for (const double sigma : {0.3, 0.03}) {
+    std::vector<double> y(100000), raw(y.size());
+    for (size_t k = 0; k < y.size(); ++k) {
+      raw[k] = 0.013 + sigma * normal.next();
+      y[k] = 0.0071 + std::round(raw[k] / step) * step;
+    }
+    EXPECT_NEAR(core::output_step_dps(y), step, 1e-12) << sigma;
+    for (size_t k = 0; k < y.size(); k += 2500) y[k] += 0.0123 * normal.next();  // 0.04 % glitches
+    EXPECT_NEAR(core::output_step_dps(y), step, 1e-12) << sigma;
+    EXPECT_EQ(core::output_step_dps(raw), 0.0) << sigma;
+  }
+  EXPECT_EQ(core::output_step_dps(std::vector<double>(1000, 0.25)), 0.0);  // constant: no step shows
 }
 
 // A board that never rests 10 s is refused, saying what capture identify needs.

@@ -142,30 +142,86 @@ HatEstimate n_cornered_hat(std::span<const double> y, int n) {
   return out;
 }
 
-SampleNoise sample_noise(const StaticSamples& board, const std::vector<StaticSegment>& rests, int axis) {
+double output_step_dps(std::span<const double> y) {
+  constexpr std::size_t kMaxDifferences = 1'000'000;
+  std::vector<double> d;
+  for (std::size_t k = 1; k < y.size() && d.size() < kMaxDifferences; ++k) {
+    const double step = std::abs(y[k] - y[k - 1]);
+    if (std::isfinite(step) && step > 0.0) d.push_back(step);
+  }
+  if (d.size() < 100) return 0.0;
+  // The step is the smallest difference that recurs (a glitch's differences do not): at least
+  // 0.1 % of them within 1e-6 of it.
+  std::sort(d.begin(), d.end());
+  const std::size_t recurs = std::max<std::size_t>(10, d.size() / 1000);
+  double step = 0.0;
+  for (std::size_t k = 0; k < d.size() && step == 0.0;) {
+    std::size_t end = k;
+    while (end < d.size() && d[end] <= d[k] * (1.0 + 1e-6)) ++end;
+    if (end - k >= recurs) step = d[k];
+    k = end;
+  }
+  if (step == 0.0) return 0.0;
+  const auto on_grid = std::count_if(d.begin(), d.end(), [step](double v) {
+    const double units = v / step;
+    return std::abs(units - std::round(units)) <= 1e-6 * std::max(1.0, units);
+  });
+  return static_cast<double>(on_grid) >= 0.99 * static_cast<double>(d.size()) ? step : 0.0;
+}
+
+namespace {
+
+/// Within each rest, about its mean: the per-sample scatter, the lag-1 correlation and the
+/// scatter of whole `block`-sample means (each rest loses one degree of freedom to its mean).
+struct RestScatter {
+  double ss = 0.0, lag = 0.0, dof = 0.0, block_ss = 0.0, block_dof = 0.0;
+  void add(const std::vector<double>& y, const StaticSegment& r, std::size_t block) {
+    double sum = 0.0, n = 0.0;
+    for (std::size_t k = r.first; k < r.last; ++k)
+      if (std::isfinite(y[k])) {
+        sum += y[k];
+        n += 1.0;
+      }
+    if (n < 2.0) return;
+    const double mean = sum / n;
+    for (std::size_t k = r.first; k < r.last; ++k) {
+      if (!std::isfinite(y[k])) continue;
+      ss += (y[k] - mean) * (y[k] - mean);
+      if (k + 1 < r.last && std::isfinite(y[k + 1])) lag += (y[k] - mean) * (y[k + 1] - mean);
+    }
+    dof += n - 1.0;
+    add_blocks(y, r, block);
+  }
+  /// The rest's whole `block`-sample means (a second with a gap is skipped) about their mean.
+  void add_blocks(const std::vector<double>& y, const StaticSegment& r, std::size_t block) {
+    std::vector<double> means;
+    for (std::size_t b = r.first; b + block <= r.last; b += block) {
+      double m = 0.0;
+      for (std::size_t k = b; k < b + block; ++k) m += y[k];
+      if (std::isfinite(m)) means.push_back(m / static_cast<double>(block));
+    }
+    if (means.size() < 2) return;
+    double mean = 0.0;
+    for (double m : means) mean += m / static_cast<double>(means.size());
+    for (double m : means) block_ss += (m - mean) * (m - mean);
+    block_dof += static_cast<double>(means.size() - 1);
+  }
+};
+
+}  // namespace
+
+SampleNoise sample_noise(const StaticSamples& board, const std::vector<StaticSegment>& rests, int axis, double dt_s) {
   SampleNoise out;
+  const auto block = static_cast<std::size_t>(std::max(1.0, std::round(1.0 / dt_s)));
   std::vector<double> y;
   for (int i = 0; i < board.gyros; ++i) {
     board.channel(axis, i, y);
-    double ss = 0.0, lag = 0.0, dof = 0.0;
-    for (const StaticSegment& r : rests) {
-      double sum = 0.0, n = 0.0;
-      for (size_t k = r.first; k < r.last; ++k)
-        if (std::isfinite(y[k])) {
-          sum += y[k];
-          n += 1.0;
-        }
-      if (n < 2.0) continue;
-      const double mean = sum / n;
-      for (size_t k = r.first; k < r.last; ++k) {
-        if (!std::isfinite(y[k])) continue;
-        ss += (y[k] - mean) * (y[k] - mean);
-        if (k + 1 < r.last && std::isfinite(y[k + 1])) lag += (y[k] - mean) * (y[k + 1] - mean);
-      }
-      dof += n - 1.0;
-    }
-    out.sigma_sample_dps.push_back(dof > 0.0 ? std::sqrt(ss / dof) : NAN);
-    out.lag1_correlation.push_back(ss > 0.0 ? lag / ss : NAN);
+    RestScatter s;
+    for (const StaticSegment& r : rests) s.add(y, r, block);
+    out.sigma_sample_dps.push_back(s.dof > 0.0 ? std::sqrt(s.ss / s.dof) : NAN);
+    out.lag1_correlation.push_back(s.ss > 0.0 ? s.lag / s.ss : NAN);
+    out.sigma_1s_mean_dps.push_back(s.block_dof > 0.0 ? std::sqrt(s.block_ss / s.block_dof) : NAN);
+    out.output_step_dps.push_back(output_step_dps(y));
   }
   return out;
 }

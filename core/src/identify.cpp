@@ -359,7 +359,7 @@ IdentifiedModel identify_model(const StaticSamples& chip, double dt_s, const Ide
     if (source == a) {
       board.axis(a, y);
       out.hat[static_cast<size_t>(a)] = n_cornered_hat(y, chip.gyros);
-      out.sample_noise[static_cast<size_t>(a)] = sample_noise(board, out.segments, a);
+      out.sample_noise[static_cast<size_t>(a)] = sample_noise(board, out.segments, a, dt_s);
       still.axis(a, y);
       AxisIdentification id = identify_axis(y, chip.gyros, a, dt_s, o.q_rate_dps2);
       for (auto& ch : id.channels) out.channels.push_back(std::move(ch));

@@ -3,6 +3,7 @@
 #include <fmt/format.h>
 
 #include <algorithm>
+#include <cmath>
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <set>
@@ -268,13 +269,33 @@ void write_model(const std::filesystem::path& path, const core::BoardModel& b, c
   write_file_atomically(path, model_document(b, source).dump(2) + "\n");
 }
 
+namespace {
+/// One axis's noise_at_sample_rate (docs/model-json.md): the samples' shape and output step,
+/// and sigma_dps split into the step's share (step / sqrt(12)) and the rest.
+json noise_at_sample_rate_json(const core::SampleNoise& s, const std::vector<double>& sigma_dps) {
+  std::vector<double> quantisation, white;
+  for (std::size_t i = 0; i < s.output_step_dps.size(); ++i) {
+    const double q = s.output_step_dps[i] / std::sqrt(12.0);
+    quantisation.push_back(q);
+    white.push_back(std::sqrt(std::max(0.0, sigma_dps[i] * sigma_dps[i] - q * q)));
+  }
+  const auto finite_or_null = [](const std::vector<double>& v) {
+    json out = json::array();
+    for (double x : v) out.push_back(std::isfinite(x) ? json(x) : json(nullptr));
+    return out;
+  };
+  return {{"sigma_sample_dps", s.sigma_sample_dps}, {"lag1_correlation", s.lag1_correlation},
+          {"sigma_1s_mean_dps", finite_or_null(s.sigma_1s_mean_dps)}, {"output_step_dps", s.output_step_dps},
+          {"quantisation_sigma_dps", quantisation}, {"white_sigma_dps", white}};
+}
+}  // namespace
+
 void write_identified_model(const std::filesystem::path& path, const core::IdentifiedModel& id, const std::string& source) {
   json j = model_document(id.model, source);
   for (int a = 0; a < 3; ++a) {
     const auto ax = static_cast<size_t>(a);
     j["uncertainty_1sigma"][kAxisNames[a]] = uncertainty_json(id.uncertainty[ax]);
-    j["noise_at_sample_rate"][kAxisNames[a]] = {{"sigma_sample_dps", id.sample_noise[ax].sigma_sample_dps},
-                                                {"lag1_correlation", id.sample_noise[ax].lag1_correlation}};
+    j["noise_at_sample_rate"][kAxisNames[a]] = noise_at_sample_rate_json(id.sample_noise[ax], id.model.axis[ax].sigma_dps);
   }
   if (id.thermal_fit) j["thermal_fit"] = thermal_fit_json(*id.thermal_fit);
   write_file_atomically(path, j.dump(2) + "\n");

@@ -64,10 +64,22 @@ struct MountingCheck {
 /// about each rest's mean and the lag-1 autocorrelation r1. sigma_dps of the model is the
 /// first-difference level, sqrt(var(y(k+1) - y(k)) / 2) = sigma_sample sqrt(1 - r1): the
 /// per-sample sigma only for white samples (docs/allan.md, "Correlated samples").
+/// The 1-sigma of 1 s means is what averages scatter by, the level the ARW describes; for
+/// correlated samples it is not sigma_sample / sqrt(samples per second). The output step is
+/// the samples' grid (counts times an LSB), 0 when they lie on none; its share of the white
+/// variance is step^2 / 12 (IEEE Std 952 Annex C, quantisation noise).
 struct SampleNoise {
   std::vector<double> sigma_sample_dps;
   std::vector<double> lag1_correlation;
+  std::vector<double> sigma_1s_mean_dps;  ///< NaN when the rests hold fewer than two whole seconds
+  std::vector<double> output_step_dps;
 };
+
+/// The grid a channel's samples lie on: the smallest nonzero difference between neighbours
+/// that recurs (0.1 % of them), when at least 99 % of the nonzero differences are whole
+/// multiples of it (to 1e-6 relative); 0 otherwise (the samples are not quantised, or were
+/// turned or compensated). Reads the first million differences.
+[[nodiscard]] double output_step_dps(std::span<const double> samples_dps);
 
 struct IdentifiedModel {
   BoardModel model;  ///< per board axis
@@ -117,8 +129,9 @@ struct StaticSamples {
 };
 
 /// Per gyro of one axis, from board-frame samples and the rests: the scatter about each rest's
-/// mean (n - rests degrees of freedom) and the lag-1 autocorrelation within rests.
-[[nodiscard]] SampleNoise sample_noise(const StaticSamples& board, const std::vector<StaticSegment>& rests, int axis);
+/// mean (n - rests degrees of freedom), the lag-1 autocorrelation within rests, the scatter of
+/// the rests' whole 1 s means about their rest's mean, and the output step.
+[[nodiscard]] SampleNoise sample_noise(const StaticSamples& board, const std::vector<StaticSegment>& rests, int axis, double dt_s);
 
 /// The mounting check of every gyro against gyro 0, from board-frame samples (3 axes); empty
 /// for one gyro or fewer than 3 axes.
