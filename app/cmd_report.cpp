@@ -97,6 +97,8 @@ void add_report_command(CLI::App& app, Runner& run) {
   c->add_option("--truth", in->truth, "Truth CSV t_s,rate_dps_x,rate_dps_y,rate_dps_z");
   c->add_option("--model", in->model, "model.json; wins over a capture's housekeeping model; identified when neither");
   c->add_option("--spec", in->spec, "spec.toml with the limits for a verdict (assets/specs/)");
+  c->add_option("--from", in->from, "Report from this time: ISO-8601 UTC with a Z (a capture), or seconds from the start");
+  c->add_option("--to", in->to, "Report up to (not including) this time, same forms; beyond what is written: up to now");
   c->add_option("--scale", in->render_scale, "Figure scale: 1 for 1600x900, 2 for 3200x1800")->check(CLI::Range(1, 2))->capture_default_str();
   add_csv_options(*c, in->csv);
   add_junit_option(*c, *junit);

@@ -4,6 +4,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <ctime>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -210,4 +211,55 @@ TEST(Checkout, AThermalCheckoutFailsOnTheThermalSensitivity) {
   EXPECT_GT(sensitivity, 0.005);
   EXPECT_LT(sensitivity, 0.06);  // twice the datasheet's bound
   EXPECT_TRUE(fs::exists(out / "report" / "thermal_bias_x.png"));
+}
+
+// GIVEN a capture still being written by a running emulation (10x real time) WHEN a window of
+// it is reported, by seconds from the start and by UTC THEN the report holds only the window's
+// samples and frames, with no frame refused at its edges, while the capture goes on; a window
+// of one second of receive time holds one second of frames (10 at 10x, 100 samples each).
+TEST(ReportWindow, AWindowOfACaptureThatIsStillBeingWritten) {
+  const fs::path base = fs::temp_directory_path() / ("gyrofuse_window_" + std::to_string(::getpid()));
+  fs::remove_all(base);
+  fs::create_directories(base);
+  const fs::path link = base / "tty", capture = base / "capture";
+  const pid_t emu = spawn({"emulate", "--pty", "--link", link, "--duration", "600", "--speed", "10"});
+  for (int i = 0; i < 100 && !fs::exists(link); ++i) ::usleep(50000);
+  const pid_t cap = spawn({"capture", "--port", link, "--out", capture, "--duration", "8"});
+  ::usleep(4000000);
+  const int running = wait_exit(spawn({"report", capture, "--out", base / "running", "--from", "1", "--to", "1e6"}, base / "running.log"));
+  int status = 0;
+  EXPECT_EQ(::waitpid(cap, &status, WNOHANG), 0);  // the capture is still writing
+  EXPECT_EQ(running, 0) << test::shell("cat " + (base / "running.log").string()).out;
+  EXPECT_EQ(wait_exit(cap), 0);
+  ::kill(emu, SIGTERM);
+  wait_exit(emu);
+  const auto summary = [&](const std::string& name) {
+    std::ifstream in(base / name / "summary.json");
+    return nlohmann::json::parse(in);
+  };
+  const nlohmann::json partial = summary("running");
+  EXPECT_EQ(partial["input"]["window"]["from_s"], 1.0);
+  EXPECT_EQ(partial["link"]["frames_rejected_crc"], 0);
+  EXPECT_EQ(partial["link"]["sequence_gaps"], 0);
+  EXPECT_GE(partial["link"]["frames_good"].get<int>(), 20);  // about 3 s at 10 frames a second
+
+  std::ifstream meta_in(capture / "meta.json");
+  const std::string start = nlohmann::json::parse(meta_in)["start_utc"];
+  std::tm tm{};
+  ASSERT_NE(::strptime(start.c_str(), "%Y-%m-%dT%H:%M:%SZ", &tm), nullptr) << start;
+  const std::time_t two_later = ::timegm(&tm) + 2;
+  char utc[32];
+  std::strftime(utc, sizeof utc, "%Y-%m-%dT%H:%M:%SZ", std::gmtime(&two_later));
+  ASSERT_EQ(wait_exit(spawn({"report", capture, "--out", base / "second", "--from", "2", "--to", "3"})), 0);
+  ASSERT_EQ(wait_exit(spawn({"report", capture, "--out", base / "utc", "--from", utc, "--to", "3"})), 0);
+  const nlohmann::json second = summary("second");
+  const int samples = second["input"]["samples"].get<int>();
+  EXPECT_GE(samples, 800);
+  EXPECT_LE(samples, 1200);
+  EXPECT_EQ(second["link"]["frames_rejected_crc"], 0);
+  EXPECT_EQ(summary("utc")["input"]["samples"], samples);  // 2 s after start_utc is --from 2
+  const int all = wait_exit(spawn({"report", capture, "--out", base / "late", "--from", "100"}, base / "late.log"));
+  EXPECT_EQ(all, 3);
+  EXPECT_NE(test::shell("cat " + (base / "late.log").string()).out.find("no science frame was received in the window [100, inf) s"),
+            std::string::npos);
 }

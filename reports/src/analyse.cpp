@@ -49,6 +49,10 @@ InputSummary input_summary(const ReportRequest& rq) {
   in.t0_s = g.t0_s();
   in.dt_s = g.dt_s();
   in.max_gap_s = g.max_gap_s();
+  if (rq.window) {
+    in.window_from_s = rq.window->from_s;
+    in.window_to_s = rq.window->to_s;
+  }
   if (rq.clock) {
     in.interval_mean_s = rq.clock->mean_s;
     in.interval_std_s = rq.clock->std_s;

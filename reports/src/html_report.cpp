@@ -32,6 +32,9 @@ std::string header(const ReportData& d) {
                   html_escape(in.sha256) + "</code><br>" +
                   fmt::format("{} gyros &times; {} axes, {} samples at {} Hz, duration {:.1f} s, {} missing samples", in.gyros,
                               in.axes, in.samples, num(1.0 / d.model.dt_s()), in.duration_s(), in.slots - in.samples);
+  if (std::isfinite(in.window_from_s))
+    h += fmt::format("<br>Window: from {} s to {} after the input's start (--from/--to); the link health is the window's",
+                     num(in.window_from_s), std::isfinite(in.window_to_s) ? num(in.window_to_s) + " s" : std::string("what had been written"));
   if (std::isfinite(in.interval_mean_s))
     h += fmt::format("<br>Clock: fused on the median period {} ms; intervals as they arrived: mean {} ms, 1&sigma; {} ms, "
                      "largest {} ms, {} gap(s) over 1.5 periods",

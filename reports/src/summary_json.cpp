@@ -21,7 +21,11 @@ json metric(double value, std::string_view unit) {
 double value_or_nan(const std::optional<core::SlopeReading>& r) { return r ? r->value : NAN; }
 
 json input_json(const InputSummary& in) {
+  json window = nullptr;
+  if (std::isfinite(in.window_from_s))
+    window = {{"from_s", in.window_from_s}, {"to_s", std::isfinite(in.window_to_s) ? json(in.window_to_s) : json(nullptr)}};
   return {{"path", in.path},
+          {"window", window},
           {"sha256", in.sha256},
           {"samples", in.samples},
           {"gyros", in.gyros},

@@ -5,6 +5,10 @@
 #include <fmt/format.h>
 
 #include <array>
+#include <ctime>
+#include <cstdlib>
+#include <cstdio>
+#include <cmath>
 #include <thread>
 
 #include "gyrofuse/core/simulator.hpp"
@@ -27,9 +31,9 @@ namespace fs = std::filesystem;
 /// A truth beside a capture's archive (as the demo writes it) is used without being asked.
 constexpr const char* kCaptureTruthName = "truth.csv";
 
-void add_capture(ReportRequest& rq, const fs::path& dir) {
+void add_capture(ReportRequest& rq, const fs::path& dir, const link::CaptureWindow& window) {
   link::DecodedCapture d;
-  rq.samples = pipeline::SampleGrid::from_capture(dir, d);
+  rq.samples = pipeline::SampleGrid::from_capture(dir, d, window);
   rq.input = dir / link::kArchiveName;
   int unplugs = 0;
   for (const auto& e : d.events) unplugs += e.find("\"event\":\"unplug\"") != std::string::npos ? 1 : 0;
@@ -41,6 +45,62 @@ void add_capture(ReportRequest& rq, const fs::path& dir) {
   if (rq.model) return;  // --model wins over what the board announces
   rq.model = std::move(announced);
   rq.model_source = fmt::format("board housekeeping (serial {})", hk.serial);
+}
+
+/// "2026-12-23T17:05:00Z" (fractional seconds allowed) as s since the epoch; NaN when it is not
+/// that form.
+double utc_seconds(const std::string& text) {
+  std::tm tm{};
+  int used = 0;
+  double second = 0.0;
+  if (std::sscanf(text.c_str(), "%4d-%2d-%2dT%2d:%2d:%lf%n", &tm.tm_year, &tm.tm_mon, &tm.tm_mday, &tm.tm_hour, &tm.tm_min, &second,
+                  &used) != 6 ||
+      text.substr(static_cast<std::size_t>(used)) != "Z" || !(second >= 0.0 && second < 61.0))
+    return NAN;
+  tm.tm_year -= 1900;
+  tm.tm_mon -= 1;
+  const double whole = std::floor(second);
+  tm.tm_sec = static_cast<int>(whole);
+  return static_cast<double>(::timegm(&tm)) + (second - whole);
+}
+
+/// One bound: seconds from the start, or a UTC time against the start.
+double window_bound(const std::string& text, const char* option, double start_utc_s, bool is_capture) {
+  char* end = nullptr;
+  const double seconds = std::strtod(text.c_str(), &end);
+  if (end != text.c_str() && *end == '\0') {
+    if (!(std::isfinite(seconds) && seconds >= 0.0)) throw_bad_input(fmt::format("{} {}: seconds from the start must be >= 0", option, text));
+    return seconds;
+  }
+  const double utc = utc_seconds(text);
+  if (!std::isfinite(utc))
+    throw_bad_input(fmt::format("{} {}: not seconds nor an ISO-8601 UTC time such as 2026-12-23T06:00:00Z", option, text));
+  if (!is_capture) throw_bad_input(fmt::format("{} {}: a CSV has no UTC clock; give seconds from its first row", option, text));
+  if (!std::isfinite(start_utc_s)) throw_bad_input(fmt::format("{} {}: the capture has no start_utc in its meta.json; give seconds", option, text));
+  if (utc < start_utc_s) throw_bad_input(fmt::format("{} {}: before the capture's start", option, text));
+  return utc - start_utc_s;
+}
+
+/// The rows of a table whose time from its first row lies in the window.
+GyroTable table_window(const GyroTable& t, const link::CaptureWindow& w) {
+  GyroTable out = t;
+  out.t_s.clear();
+  out.rate_dps.clear();
+  out.onboard_dps.clear();
+  out.temperature_c.clear();
+  const std::size_t width = t.row_width(), n = static_cast<std::size_t>(t.gyros);
+  for (std::size_t k = 0; k < t.samples(); ++k) {
+    if (!w.holds(t.t_s[k] - t.t_s.front())) continue;
+    out.t_s.push_back(t.t_s[k]);
+    out.rate_dps.insert(out.rate_dps.end(), t.rate_dps.begin() + static_cast<std::ptrdiff_t>(k * width),
+                        t.rate_dps.begin() + static_cast<std::ptrdiff_t>((k + 1) * width));
+    if (t.has_onboard) out.onboard_dps.insert(out.onboard_dps.end(), t.onboard_dps.begin() + static_cast<std::ptrdiff_t>(k * 3),
+                                              t.onboard_dps.begin() + static_cast<std::ptrdiff_t>(k * 3 + 3));
+    if (t.has_temperature) out.temperature_c.insert(out.temperature_c.end(), t.temperature_c.begin() + static_cast<std::ptrdiff_t>(k * n),
+                                                    t.temperature_c.begin() + static_cast<std::ptrdiff_t>((k + 1) * n));
+  }
+  if (out.t_s.size() < 2) throw_bad_input(fmt::format("the window [{}, {}) s holds {} rows of the input", w.from_s, w.to_s, out.t_s.size()));
+  return out;
 }
 
 /// The simulator's truth for the capture's samples: the same seed replays it exactly.
@@ -116,6 +176,15 @@ link::CaptureResult capture_demo_board(const DemoRequest& rq, const emulator::Em
 
 }  // namespace
 
+link::CaptureWindow report_window(const std::string& from, const std::string& to, const std::string& start_utc, bool is_capture) {
+  const double start = start_utc.empty() ? NAN : utc_seconds(start_utc);
+  link::CaptureWindow w;
+  if (!from.empty()) w.from_s = window_bound(from, "--from", start, is_capture);
+  if (!to.empty()) w.to_s = window_bound(to, "--to", start, is_capture);
+  if (!(w.from_s < w.to_s)) throw_bad_input(fmt::format("--from {} is not before --to {}", from, to));
+  return w;
+}
+
 ReportRequest report_request(const ReportInputs& in) {
   ReportRequest rq;
   rq.progress = in.progress;
@@ -136,13 +205,17 @@ ReportRequest report_request(const ReportInputs& in) {
     rq.model_calibration = formats::read_model_calibration(in.model);
     rq.model_source = "--model " + in.model.string();
   }
-  if (pipeline::input_is_directory(in.input)) {
-    add_capture(rq, in.input);
+  const bool is_capture = pipeline::input_is_directory(in.input);
+  const link::CaptureWindow window = report_window(in.from, in.to, is_capture ? pipeline::capture_start_utc(in.input) : "", is_capture);
+  if (is_capture) {
+    add_capture(rq, in.input, window);
   } else {
-    const GyroTable table = pipeline::load_gyro_input(in.input, in.csv);
+    GyroTable table = pipeline::load_gyro_input(in.input, in.csv);
+    if (!window.whole()) table = table_window(table, window);
     rq.samples = pipeline::SampleGrid::from_table(table, table.period_s());
     rq.clock = clock_stats(table.t_s);
   }
+  if (!window.whole()) rq.window = window;
   if (rq.model) {
     rq.samples.set_mounting(rq.model->mounting);
     try {

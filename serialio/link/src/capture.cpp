@@ -261,7 +261,8 @@ CaptureResult run_capture(const CaptureOptions& o) {
   return result;
 }
 
-DecodedCapture scan_capture(const std::filesystem::path& dir, const std::function<void(const ScienceFrame&)>& on_frame) {
+DecodedCapture scan_capture(const std::filesystem::path& dir, const std::function<void(const ScienceFrame&)>& on_frame,
+                            const CaptureWindow& window) {
   const auto archive_path = dir / kArchiveName;
   if (!std::filesystem::exists(archive_path))
     throw Error(ErrorKind::kBadInput, fmt::format("{}: not a capture directory (no {})", dir.string(), kArchiveName));
@@ -269,9 +270,12 @@ DecodedCapture scan_capture(const std::filesystem::path& dir, const std::functio
   Decoder decoder({[&](const ScienceFrame& f, std::uint64_t) { on_frame(f); },
                    [&](const Housekeeping& h, std::uint64_t) { out.housekeeping = h; }, {}});
   std::optional<std::int64_t> t0;
+  std::uint64_t seen = 0;
   out.archive = read_archive(archive_path, [&](const ArchiveRecord& r) {
+    if (++seen > window.max_records) return;
     if (!t0) t0 = r.mono_ns;
     const double t = elapsed_s(r.mono_ns, *t0);
+    if (!window.whole() && !window.holds(t)) return;  // a damaged archive may step back in time
     if (r.type == RecordType::kData) {
       decoder.push(r.payload);
       const LinkStats& s = decoder.stats();
@@ -292,7 +296,7 @@ DecodedCapture scan_capture(const std::filesystem::path& dir, const std::functio
 }
 
 DecodedCapture scan_samples(const std::filesystem::path& dir,
-                            const std::function<void(const ScienceFrame&, int j, double t_s)>& on_sample) {
+                            const std::function<void(const ScienceFrame&, int j, double t_s)>& on_sample, const CaptureWindow& window) {
   int gyros = 0;
   double last_t = -INFINITY;
   std::uint64_t out_of_order = 0;
@@ -308,7 +312,7 @@ DecodedCapture scan_samples(const std::filesystem::path& dir,
       last_t = ts;
       on_sample(f, j, ts);
     }
-  });
+  }, window);
   out.samples_out_of_order = out_of_order;
   return out;
 }

@@ -80,7 +80,7 @@ SampleGrid SampleGrid::from_table(const GyroTable& table, double dt_s) {
   return g;
 }
 
-SampleGrid SampleGrid::from_capture(const std::filesystem::path& dir, link::DecodedCapture& info) {
+SampleGrid SampleGrid::from_capture(const std::filesystem::path& dir, link::DecodedCapture& info, const link::CaptureWindow& window) {
   // Pass 1: the layout, over the samples decode keeps (scan_samples: one board layout, time
   // order). The first sample fixes N, the period and the grid origin.
   int n = 0;
@@ -98,7 +98,10 @@ SampleGrid SampleGrid::from_capture(const std::filesystem::path& dir, link::Deco
     }
     one_lsb = one_lsb && f.lsb_dps == lsb;
     t_last = t_s;  // increasing
-  });
+  }, window);
+  if (kept == 0 && !window.whole())
+    throw Error(ErrorKind::kBadInput, fmt::format("{}: no science frame was received in the window [{}, {}) s from the capture's start",
+                                                  dir.string(), window.from_s, window.to_s));
   if (kept == 0) link::throw_no_frames(dir, layout);
   if (period_us == 0) throw Error(ErrorKind::kBadInput, fmt::format("{}: the science frames give a sample period of 0 us", dir.string()));
 
@@ -113,6 +116,9 @@ SampleGrid SampleGrid::from_capture(const std::filesystem::path& dir, link::Deco
   g.allocate(slot_count(t_first, t_last, g.dt_s_, arrived, static_cast<size_t>(3 * n), dir.string()), one_lsb);
 
   // Pass 2: the samples, each into its slot; one that rounds onto a slot already taken is dropped.
+  // It reads the records pass 1 read and no later one: a capture still being written grows.
+  link::CaptureWindow as_read = window;
+  as_read.max_records = layout.archive.records;
   const size_t nn = static_cast<size_t>(n);
   g.temp_centi_c_.assign(g.slots() * nn, kNoTemperature);
   long long last = -1;
@@ -136,7 +142,7 @@ SampleGrid SampleGrid::from_capture(const std::filesystem::path& dir, link::Deco
     if (j == f.m_samples - 1)
       g.onboard_.push_back({s, {static_cast<double>(f.fused_dps[0]), static_cast<double>(f.fused_dps[1]),
                                 static_cast<double>(f.fused_dps[2])}});
-  });
+  }, as_read);
   g.off_grid_ += info.samples_out_of_order;
   info.samples_out_of_order = g.off_grid_;
   return g;

@@ -36,6 +36,7 @@ struct ClockStats {
 
 struct ReportRequest {
   std::filesystem::path input;          ///< hashed into summary.json
+  std::optional<link::CaptureWindow> window;  ///< --from/--to: the stretch reported
   pipeline::SampleGrid samples;
   std::optional<TruthTable> truth;  ///< one row per sample that arrived, in order
   std::string truth_source;             ///< the truth's file, and how it was found

@@ -23,8 +23,17 @@ struct ReportInputs {
   formats::CsvReadOptions csv;
   std::string tool_version;
   bool skip_out_of_reach = false;
+  /// --from / --to: ISO-8601 UTC with a Z (a capture: against its start_utc) or seconds from
+  /// the start (a capture: its first record; a CSV: its first row); empty: the whole input.
+  std::string from, to;
   ProgressFn progress;
 };
+
+/// The window --from/--to name, [from, to) in s from the input's start. Error(kBadInput) for a
+/// time that does not parse, a UTC time for a CSV or for a capture without start_utc, a time
+/// before the start, or from >= to.
+[[nodiscard]] link::CaptureWindow report_window(const std::string& from, const std::string& to, const std::string& start_utc,
+                                                bool is_capture);
 
 /// The request for an input: a capture's archive is decoded with its link health and board;
 /// its housekeeping model comes before --model (the reference reprocesses with what the board

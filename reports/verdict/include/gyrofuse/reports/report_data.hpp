@@ -94,6 +94,9 @@ struct InputSummary {
   /// largest interval in s, and intervals over 1.5 periods.
   double interval_mean_s = NAN, interval_std_s = NAN, interval_max_s = NAN;
   std::size_t interval_gaps = 0;
+  /// --from/--to: the window reported, s from the input's start; to is infinite for "up to
+  /// now"; NaN: the whole input.
+  double window_from_s = NAN, window_to_s = NAN;
   [[nodiscard]] double duration_s() const { return static_cast<double>(slots) * dt_s; }
 };
 

@@ -1,6 +1,9 @@
 #pragma once
 // Capture a board into a capture directory (raw.gfa + meta.json), and decode one back.
 #include <atomic>
+#include <cmath>
+#include <cstdint>
+#include <limits>
 #include <filesystem>
 #include <functional>
 #include <memory>
@@ -84,6 +87,19 @@ struct DecodedCapture {
   std::optional<FirstRefusal> first_refusal;  ///< the first frame the decoder refused, and why
 };
 
+/// A stretch of a capture by receive time, in s from its first record (the capture's start,
+/// meta.json `start_utc`): [from_s, to_s). Records outside it are not decoded at all, so every
+/// statistic of a scan is the window's; a frame that straddles an edge counts as skipped or
+/// truncated bytes there.
+struct CaptureWindow {
+  double from_s = 0.0, to_s = INFINITY;
+  /// Records read at most: a second pass over a capture still being written reads what the
+  /// first pass read, not what came since.
+  std::uint64_t max_records = std::numeric_limits<std::uint64_t>::max();
+  [[nodiscard]] bool holds(double t_s) const { return t_s >= from_s && t_s < to_s; }
+  [[nodiscard]] bool whole() const { return from_s <= 0.0 && to_s == INFINITY; }
+};
+
 /// A pure function of the archive: a replay is a re-decode. Throws Error(kBadInput) when the
 /// directory holds no archive or no science frame.
 [[nodiscard]] DecodedCapture decode_capture(const std::filesystem::path& dir);
@@ -92,14 +108,15 @@ struct DecodedCapture {
 /// order, for readers that keep the samples in their own form (SampleGrid). `table` stays
 /// empty; the rest is filled. Throws Error(kBadInput) when there is no archive.
 [[nodiscard]] DecodedCapture scan_capture(const std::filesystem::path& dir,
-                                          const std::function<void(const ScienceFrame&)>& on_frame);
+                                          const std::function<void(const ScienceFrame&)>& on_frame, const CaptureWindow& window = {});
 
 /// scan_capture sample by sample, as decode_capture keeps them: frames with another gyro count
 /// than the first are skipped, and a sample not later than the one before (a repeated or
 /// reordered frame) is dropped and counted in samples_out_of_order. on_sample gets the frame,
 /// the sample's index j in it and its board time.
 [[nodiscard]] DecodedCapture scan_samples(const std::filesystem::path& dir,
-                                          const std::function<void(const ScienceFrame&, int j, double t_s)>& on_sample);
+                                          const std::function<void(const ScienceFrame&, int j, double t_s)>& on_sample,
+                                          const CaptureWindow& window = {});
 
 /// Error(kBadInput): the capture holds no science frame, with what the archive held instead.
 [[noreturn]] void throw_no_frames(const std::filesystem::path& dir, const DecodedCapture& decoded);

@@ -30,8 +30,9 @@ class SampleGrid {
   /// Two passes over the archive: the frames' layout, then the counts straight into the grid
   /// at the frames' period. `info` receives everything but the table (link statistics,
   /// housekeeping, events). Throws Error(kBadInput) when no science frame decodes or the board
-  /// time jumps so far that the grid would be mostly empty.
-  static SampleGrid from_capture(const std::filesystem::path& dir, link::DecodedCapture& info);
+  /// time jumps so far that the grid would be mostly empty. `window`: only the records it
+  /// holds (link::CaptureWindow).
+  static SampleGrid from_capture(const std::filesystem::path& dir, link::DecodedCapture& info, const link::CaptureWindow& window = {});
 
   [[nodiscard]] int gyros() const { return gyros_; }
   [[nodiscard]] int axes() const { return axes_; }
