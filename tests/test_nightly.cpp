@@ -5,6 +5,7 @@
 #include <unistd.h>
 
 #include <cstdlib>
+#include <ctime>
 #include <filesystem>
 #include <fstream>
 #include <iterator>
@@ -13,6 +14,7 @@
 #include <vector>
 #include <nlohmann/json.hpp>
 
+#include "emulated_capture.hpp"
 #include "gyrofuse/reports/html.hpp"
 #include "gyrofuse/reports/nightly.hpp"
 #include "process.hpp"
@@ -188,4 +190,74 @@ TEST(NightlyBatch, AReportIsUpToDateOnlyForTheSameArchiveBytesAndToolVersion) {
   EXPECT_FALSE(r::up_to_date_summary(dir / "report", archive, "1.0"));  // the archive grew
   std::ofstream(dir / "report" / "summary.json") << "{ not json";
   EXPECT_FALSE(r::up_to_date_summary(dir / "report", archive, "1.0"));
+}
+
+// GIVEN a soak capture whose receive times span three and a half UTC days (one second of frames
+// stamped every hour, from 06:00 three days ago to 05:00 today) WHEN nightly runs THEN each UTC
+// day is its own entry (capture@YYYY-MM-DD) reporting only that day's frames, trended across
+// the days; while a capture still holds the archive's lock, today is not reported; a second run
+// finds every day up to date.
+TEST(Nightly, ASoakIsReportedOneUtcDayAtATime) {
+  namespace r = gyrofuse::reports;
+  const fs::path root = fs::temp_directory_path() / ("gyrofuse_soak_" + std::to_string(::getpid()));
+  fs::remove_all(root);
+  const fs::path capture = root / "captures" / "soak";
+  fs::create_directories(capture);
+  const std::int64_t today = static_cast<std::int64_t>(std::time(nullptr)) / 86400 * 86400;
+  const std::int64_t start = today - 3 * 86400 + 6 * 3600;
+  std::int64_t hour = 0;
+  {
+    gyrofuse::link::ArchiveWriter archive(capture / gyrofuse::link::kArchiveName, [&] {
+      const std::int64_t at_s = start + 3600 * hour;
+      return gyrofuse::link::ArchiveWriter::Stamp{at_s * 1'000'000'000, at_s * 1'000'000'000};
+    });
+    ASSERT_TRUE(archive.event("open", "\"port\":\"emulator\""));
+    gyrofuse::emulator::BoardEmulator emu(gyrofuse::test::preset_board("l3g4200d-array", 72));
+    std::vector<std::uint8_t> second;
+    for (; emu.next_second(second); ++hour) {
+      ASSERT_TRUE(archive.data(second));
+      second.clear();
+    }
+  }
+  char utc[32];
+  const std::time_t start_t = static_cast<std::time_t>(start);
+  std::strftime(utc, sizeof utc, "%Y-%m-%dT%H:%M:%SZ", std::gmtime(&start_t));
+  std::ofstream(capture / "meta.json") << json({{"start_utc", utc}}).dump();
+  const auto day_of = [](std::int64_t epoch_s) {
+    char text[16];
+    const std::time_t t = static_cast<std::time_t>(epoch_s);
+    std::strftime(text, sizeof text, "%Y-%m-%d", std::gmtime(&t));
+    return std::string(text);
+  };
+  {
+    const gyrofuse::link::ArchiveWriter holder(capture / gyrofuse::link::kArchiveName);  // a capture still writing it
+    const auto entries = r::find_captures(root / "captures", root / "reports");
+    ASSERT_EQ(entries.size(), 3u);
+    EXPECT_EQ(entries.back().name, "soak@" + day_of(today - 86400));
+  }
+  const auto entries = r::find_captures(root / "captures", root / "reports");
+  ASSERT_EQ(entries.size(), 4u);
+  ASSERT_EQ(run_gyrofuse("nightly --captures " + (root / "captures").string() + " --out " + (root / "reports").string()), 0);
+  const int frames[] = {18, 24, 24, 6};  // 06:00-24:00, two whole days, 00:00-05:00
+  for (int d = 0; d < 4; ++d) {
+    const std::string name = "soak@" + day_of(today - (3 - d) * 86400);
+    SCOPED_TRACE(name);
+    const json s = read(root / "reports" / r::report_name(name) / "summary.json");
+    EXPECT_EQ(s["input"]["samples"].get<int>(), 100 * frames[d]);
+    // A later day starts after the firmware's filter ran: a loss of its own, so the firmware
+    // is compared only where the reference agrees with it again, never on a cold start.
+    const json& o = s["onboard_vs_reference"];
+    EXPECT_EQ(o["link_losses"].get<int>() >= 1, d > 0);
+    EXPECT_TRUE(o["samples"] == 0 || o["max"]["value"].get<double>() < 1e-5) << o.dump();
+  }
+  const json listing = read(root / "reports" / "nightly.json");
+  ASSERT_EQ(listing["captures"].size(), 4u);
+  EXPECT_EQ(listing["captures"][0]["capture"], "soak@" + day_of(today));  // newest first, by the day's start
+  EXPECT_EQ(listing["captures"][3]["capture"], "soak@" + day_of(today - 3 * 86400));
+  const std::string log = (root / "second.log").string();
+  ASSERT_EQ(std::system((std::string(GYROFUSE_EXE) + " nightly --captures " + (root / "captures").string() + " --out " +
+                         (root / "reports").string() + " > " + log + " 2>&1").c_str()), 0);
+  std::ifstream in(log);
+  const std::string second_run((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  EXPECT_NE(second_run.find("0 to report"), std::string::npos) << second_run;
 }

@@ -40,6 +40,9 @@ struct FusionContext {
   const std::string& model_source;
   std::span<const ErrorReference> refs;
   const Progress& progress;
+  /// The input is a window that starts after the capture's start (--from): the firmware's
+  /// filter ran on samples before it, which the reference never sees.
+  bool starts_mid_stream = false;
 };
 
 /// One variant over the grid.

@@ -184,7 +184,10 @@ double agreement_dps(double rate_dps) { return 1e-6 + 8.0 * std::numeric_limits<
 /// compared is the firmware alone, never the link.
 class OnboardResiduals {
  public:
-  OnboardResiduals(const pipeline::SampleGrid& g, OnboardComparison& out) : g_(g), out_(out) {}
+  /// `mid_stream`: the input starts after the firmware's filter had run, a loss of its own.
+  OnboardResiduals(const pipeline::SampleGrid& g, OnboardComparison& out, bool mid_stream) : g_(g), out_(out), resyncing_(mid_stream) {
+    out_.losses = mid_stream ? 1 : 0;
+  }
   void operator()(std::size_t first, std::size_t count, const double* rates) {
     const std::vector<pipeline::OnboardOutput>& board = g_.onboard();
     const auto axes = static_cast<std::size_t>(g_.axes());
@@ -265,7 +268,7 @@ std::optional<OnboardComparison> compare_onboard(const FusionContext& ctx, const
     return out;
   }
   const pipeline::SampleGrid::Reading as_board{model.mounting, model.thermal.empty() ? nullptr : &model.thermal};
-  OnboardResiduals collector(g, out);
+  OnboardResiduals collector(g, out, ctx.starts_mid_stream);
   const ChunkConsumer collect = [&collector](std::size_t first, std::size_t count, const double* rates) { collector(first, count, rates); };
   if (f32) (void)fuse_grid<float>(*factory, g, collect, &as_board);
   else (void)fuse_grid<double>(*factory, g, collect, &as_board);

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <ctime>
 #include <fstream>
 
 #include "gyrofuse/render/figure.hpp"
@@ -23,9 +24,19 @@ std::string board_of(const json& s) {
   if (s.contains("board") && s["board"].is_object() && s["board"]["serial"].is_string()) return s["board"]["serial"].get<std::string>();
   return "unknown board";
 }
+/// When the report's data begins, UTC: the capture's start, or for a day of a capture (a
+/// window), the start plus the window's beginning.
 std::string start_of(const json& s) {
-  if (s.contains("link") && s["link"].is_object() && s["link"]["start_utc"].is_string()) return s["link"]["start_utc"].get<std::string>();
-  return "";
+  if (!s.contains("link") || !s["link"].is_object() || !s["link"]["start_utc"].is_string()) return "";
+  const std::string start = s["link"]["start_utc"].get<std::string>();
+  const json* window = s.contains("input") && s["input"].contains("window") ? &s["input"]["window"] : nullptr;
+  std::tm tm{};
+  if (!window || !window->is_object() || !(*window)["from_s"].is_number() || !::strptime(start.c_str(), "%Y-%m-%dT%H:%M:%SZ", &tm))
+    return start;
+  const std::time_t from = ::timegm(&tm) + static_cast<std::time_t>((*window)["from_s"].get<double>());
+  char text[32];
+  std::strftime(text, sizeof text, "%Y-%m-%dT%H:%M:%SZ", ::gmtime_r(&from, &tm));
+  return text;
 }
 double metric_of(const json& metrics, const std::string& key) {
   if (!metrics.is_object() || !metrics.contains(key) || metrics[key]["value"].is_null()) return NAN;

@@ -3,17 +3,21 @@
 #include <fcntl.h>
 #include <fmt/format.h>
 #include <sys/wait.h>
+#include <sys/stat.h>
+#include <sys/file.h>
 #include <unistd.h>
 
 #include <algorithm>
 #include <chrono>
 #include <cstring>
+#include <ctime>
 #include <fstream>
 
 #include "gyrofuse/reports/html.hpp"
 #include "gyrofuse/reports/nightly.hpp"
 #include "nightly_jobs.hpp"
 #include "gyrofuse/link/capture.hpp"
+#include "gyrofuse/link/archive.hpp"
 #include "gyrofuse/base/atomic_file.hpp"
 #include "gyrofuse/base/error.hpp"
 
@@ -77,16 +81,84 @@ void publish(NightlyEntry& e, int code) {
   }
 }
 
+namespace {
+
+constexpr std::int64_t kDay_s = 86400;
+
+/// The receive times of an archive's first and last records, s since the epoch (UTC).
+std::optional<std::pair<std::int64_t, std::int64_t>> utc_span_s(const fs::path& archive) {
+  std::optional<std::int64_t> first;
+  std::int64_t last = 0;
+  try {
+    (void)link::read_archive(archive, [&](const link::ArchiveRecord& r) {
+      if (!first) first = r.utc_ns / 1'000'000'000;
+      last = r.utc_ns / 1'000'000'000;
+    });
+  } catch (const Error&) {
+    return std::nullopt;  // unreadable: reported whole, where its report says why
+  }
+  if (!first) return std::nullopt;
+  return std::pair{*first, last};
+}
+
+std::string utc_date(std::int64_t epoch_s) {
+  const std::time_t t = static_cast<std::time_t>(epoch_s);
+  std::tm tm{};
+  ::gmtime_r(&t, &tm);
+  char text[16];
+  std::strftime(text, sizeof text, "%Y-%m-%d", &tm);
+  return text;
+}
+
+/// Whether a capture is writing the archive: it holds the archive's lock.
+bool being_written(const fs::path& archive) {
+  const int fd = ::open(archive.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) return false;
+  const bool locked = ::flock(fd, LOCK_SH | LOCK_NB) != 0 && errno == EWOULDBLOCK;
+  ::close(fd);
+  return locked;
+}
+
+/// The entries of one capture: its complete UTC days when it spans more than a day, or is
+/// still being written (then the days before today), else the whole capture. The days come
+/// from the archive's own receive times, so a copied capture keeps them.
+void add_entries(const fs::path& root, const fs::path& reports_root, const fs::path& dir, std::vector<NightlyEntry>& entries) {
+  NightlyEntry whole;
+  whole.capture = whole.name = fs::relative(dir, root).string();
+  whole.report_dir = reports_root / report_name(whole.name);
+  const fs::path archive = dir / link::kArchiveName;
+  std::error_code ec;
+  if (!fs::is_regular_file(archive, ec)) return entries.push_back(whole);  // a FIFO or worse: its report says why
+  const bool writing = being_written(archive);
+  const auto span = utc_span_s(archive);
+  if (!span || (!writing && span->second - span->first <= kDay_s)) return entries.push_back(whole);
+  const auto [start, end] = *span;
+  const std::int64_t last = writing ? static_cast<std::int64_t>(std::time(nullptr)) : end + 1;
+  for (std::int64_t day = start - start % kDay_s; day < last; day += kDay_s) {
+    if (writing && day + kDay_s > last) break;  // today is not complete
+    NightlyEntry e = whole;
+    e.day = utc_date(day);
+    e.name = whole.capture + "@" + e.day;
+    e.from_s = static_cast<double>(std::max<std::int64_t>(0, day - start));
+    e.to_s = static_cast<double>(day + kDay_s - start);
+    e.report_dir = reports_root / report_name(e.name);
+    entries.push_back(e);
+  }
+}
+
+}  // namespace
+
+std::vector<NightlyEntry> capture_entries(const fs::path& root, const fs::path& reports_root, const fs::path& dir) {
+  std::vector<NightlyEntry> entries;
+  add_entries(root, reports_root, dir, entries);
+  return entries;
+}
+
 std::vector<NightlyEntry> find_captures(const fs::path& root, const fs::path& reports_root) {
   if (!fs::is_directory(root)) throw_bad_input(fmt::format("--captures {}: not a directory", root.string()));
   std::vector<NightlyEntry> entries;
   for (const auto& e : fs::recursive_directory_iterator(root))
-    if (e.is_directory() && link::is_capture_dir(e.path())) {
-      NightlyEntry n;
-      n.name = fs::relative(e.path(), root).string();
-      n.report_dir = reports_root / report_name(n.name);
-      entries.push_back(n);
-    }
+    if (e.is_directory() && link::is_capture_dir(e.path())) add_entries(root, reports_root, e.path(), entries);
   std::sort(entries.begin(), entries.end(), [](const auto& a, const auto& b) { return a.name < b.name; });
   return entries;
 }
@@ -121,19 +193,35 @@ void run_jobs(std::span<const Job> jobs, int parallel, const std::function<void(
   }
 }
 
+std::optional<json> up_to_date_day_summary(const NightlyEntry& e, const std::string& version) {
+  // A complete day's records never change (the archive only grows), so its report stays
+  // good while the tool and the window are the same.
+  const json s = read_summary(e.report_dir);
+  if (!s.is_object()) return std::nullopt;
+  try {
+    const json& w = s.at("input").at("window");
+    if (s.at("tool").at("version") == version && w.at("from_s") == e.from_s && w.at("to_s") == e.to_s) return s;
+  } catch (const std::exception&) {
+    // a summary without these fields: report again
+  }
+  return std::nullopt;
+}
+
 std::vector<std::size_t> entries_to_report(std::vector<NightlyEntry>& entries, const NightlyRequest& rq) {
   std::vector<std::size_t> todo;
   for (std::size_t i = 0; i < entries.size(); ++i) {
-    entries[i].summary = up_to_date_summary(entries[i].report_dir, rq.captures_root / entries[i].name / link::kArchiveName,
-                                            rq.tool_version);
+    entries[i].summary = entries[i].day.empty()
+                             ? up_to_date_summary(entries[i].report_dir, rq.captures_root / entries[i].capture / link::kArchiveName, rq.tool_version)
+                             : up_to_date_day_summary(entries[i], rq.tool_version);
     if (!entries[i].summary) todo.push_back(i);
   }
   return todo;
 }
 
 Job report_job(const NightlyRequest& rq, const NightlyEntry& e) {
-  Job job{{rq.gyrofuse_exe.string(), "report", (rq.captures_root / e.name).string(), "--out", partial_dir(e).string()},
+  Job job{{rq.gyrofuse_exe.string(), "report", (rq.captures_root / e.capture).string(), "--out", partial_dir(e).string()},
           e.report_dir.string() + ".log"};
+  if (!e.day.empty()) job.argv.insert(job.argv.end(), {"--from", fmt::format("{}", e.from_s), "--to", fmt::format("{}", e.to_s)});
   if (!rq.spec.empty()) job.argv.insert(job.argv.end(), {"--spec", rq.spec.string()});
   return job;
 }

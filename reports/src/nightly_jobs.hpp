@@ -14,6 +14,14 @@ namespace gyrofuse::reports {
 /// The last line of a report's log that names an error; "report failed" when none does.
 [[nodiscard]] std::string last_error_line(const std::filesystem::path& log);
 
+/// The entries of one capture directory under `root`, as find_captures makes them.
+[[nodiscard]] std::vector<NightlyEntry> capture_entries(const std::filesystem::path& root, const std::filesystem::path& reports_root,
+                                                        const std::filesystem::path& dir);
+
+/// The summary of a day's report made by this tool version for the same window; nullopt when
+/// it is missing, partial, unreadable or of another window.
+[[nodiscard]] std::optional<nlohmann::json> up_to_date_day_summary(const NightlyEntry& entry, const std::string& tool_version);
+
 /// Reads the up-to-date summaries into `entries`; the indices of those that need a report.
 [[nodiscard]] std::vector<std::size_t> entries_to_report(std::vector<NightlyEntry>& entries, const NightlyRequest& request);
 

@@ -299,9 +299,14 @@ bool run_slurm_task(const fs::path& plan_dir, std::size_t task) {
   if (task >= tasks.size())
     throw_bad_input(fmt::format("{}: task {} of a plan with {} tasks", (plan_dir / "plan.json").string(), task, tasks.size()));
   const NightlyRequest rq = request_of(plan);
-  NightlyEntry e;
-  e.name = tasks[task].get<std::string>();
-  e.report_dir = rq.reports_root / report_name(e.name);
+  // The task's entry as find_captures makes it (a day of a capture has its window).
+  const std::string name = tasks[task].get<std::string>();
+  const std::size_t at = name.rfind('@');
+  const bool day = at != std::string::npos && std::regex_match(name.substr(at + 1), std::regex(R"(\d{4}-\d{2}-\d{2})"));
+  const std::vector<NightlyEntry> entries = capture_entries(rq.captures_root, rq.reports_root, rq.captures_root / name.substr(0, day ? at : name.size()));
+  const auto found = std::find_if(entries.begin(), entries.end(), [&](const NightlyEntry& x) { return x.name == name; });
+  if (found == entries.end()) throw_bad_input(fmt::format("{}: task {} names '{}', which is no capture under {}", (plan_dir / "plan.json").string(), task, name, rq.captures_root.string()));
+  NightlyEntry e = *found;
   fs::remove_all(partial_dir(e));
   const Job job = report_job(rq, e);
   run_jobs(std::span<const Job>(&job, 1), 1, [&](std::size_t, int code) { publish(e, code); });

@@ -10,6 +10,7 @@
 #include <cerrno>
 #include <cstring>
 #include <fstream>
+#include <utility>
 #include <vector>
 
 #include "gyrofuse/base/error.hpp"
@@ -43,7 +44,8 @@ std::uint64_t get(const std::uint8_t* p, int bytes) {
 
 }  // namespace
 
-ArchiveWriter::ArchiveWriter(const std::filesystem::path& path) : path_(path), last_sync_(std::chrono::steady_clock::now()) {
+ArchiveWriter::ArchiveWriter(const std::filesystem::path& path, std::function<Stamp()> clock)
+    : path_(path), last_sync_(std::chrono::steady_clock::now()), clock_(std::move(clock)) {
   fd_ = ::open(path.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
   if (fd_ < 0) throw Error(ErrorKind::kLink, fmt::format("{}: cannot open archive: {}", path.string(), std::strerror(errno)));
   if (::flock(fd_, LOCK_EX | LOCK_NB) != 0) {
@@ -90,8 +92,9 @@ bool ArchiveWriter::append(RecordType type, std::span<const std::uint8_t> payloa
   put(rec, static_cast<std::uint8_t>(type), 1);
   put(rec, 0, 3);
   put(rec, payload.size(), 4);
-  put(rec, static_cast<std::uint64_t>(now_ns(CLOCK_MONOTONIC)), 8);
-  put(rec, static_cast<std::uint64_t>(now_ns(CLOCK_REALTIME)), 8);
+  const Stamp at = clock_ ? clock_() : Stamp{now_ns(CLOCK_MONOTONIC), now_ns(CLOCK_REALTIME)};
+  put(rec, static_cast<std::uint64_t>(at.mono_ns), 8);
+  put(rec, static_cast<std::uint64_t>(at.utc_ns), 8);
   rec.insert(rec.end(), payload.begin(), payload.end());
   put(rec, crc32(0L, rec.data(), static_cast<uInt>(rec.size())), 4);
   // One write(2) per record: after a SIGKILL the kernel still holds every byte written, so at

@@ -14,7 +14,12 @@ namespace gyrofuse::reports {
 
 /// One capture of the batch and what became of it.
 struct NightlyEntry {
-  std::string name;                 ///< capture path relative to the captures root
+  std::string name;                 ///< capture path relative to the captures root, with @DATE for a day
+  std::string capture;              ///< capture path relative to the captures root
+  /// A capture over several UTC days is reported a day at a time: the day's window, s from the
+  /// capture's start, and its date (YYYY-MM-DD); a whole capture has no day.
+  std::string day;
+  double from_s = 0.0, to_s = 0.0;
   std::filesystem::path report_dir; ///< REPORTS/<name with / as __>
   std::optional<nlohmann::json> summary;  ///< absent when the report failed
   std::string error;                ///< why it failed
@@ -43,7 +48,9 @@ void write_nightly_index(const std::filesystem::path& reports_root, const std::v
                          const std::string& tool_version);
 
 /// Every capture directory under `captures_root`, sorted by name, with its report directory
-/// under `reports_root`.
+/// under `reports_root`. A capture whose receive times span several UTC days gives one entry
+/// per complete day (every day of one no capture writes any more; the days before today of one
+/// still being written, which holds its archive's lock); one within a UTC day, one entry.
 [[nodiscard]] std::vector<NightlyEntry> find_captures(const std::filesystem::path& captures_root,
                                                       const std::filesystem::path& reports_root);
 

@@ -32,9 +32,14 @@ struct ArchiveRecord {
 /// archive stays readable to its last whole record and can be appended to later.
 class ArchiveWriter {
  public:
+  /// A record's receive times, CLOCK_MONOTONIC and CLOCK_REALTIME in ns.
+  struct Stamp {
+    std::int64_t mono_ns = 0, utc_ns = 0;
+  };
   /// Creates the file, or appends to an existing archive after checking its header.
-  /// Error(kBadInput) when the file cannot be opened or another writer holds it.
-  explicit ArchiveWriter(const std::filesystem::path& path);
+  /// Error(kBadInput) when the file cannot be opened or another writer holds it. `clock`
+  /// stamps each record (a replay of a recording with its own times); empty: the system's.
+  explicit ArchiveWriter(const std::filesystem::path& path, std::function<Stamp()> clock = {});
   ~ArchiveWriter();
   ArchiveWriter(const ArchiveWriter&) = delete;
   ArchiveWriter& operator=(const ArchiveWriter&) = delete;
@@ -58,6 +63,7 @@ class ArchiveWriter {
   std::uint64_t offset_ = 0;
   std::string error_;
   std::chrono::steady_clock::time_point last_sync_;
+  std::function<Stamp()> clock_;
 };
 
 struct ArchiveSummary {
