@@ -123,7 +123,7 @@ SpecChoice choose_spec(const SpecRule& rule, const fs::path& own, const std::opt
 }
 
 std::string BenchBoard::result() const {
-  if (summary && (*summary)["verdict"]["result"].is_string()) return (*summary)["verdict"]["result"].get<std::string>();
+  if (summary) return summary->at("verdict").at("result").get<std::string>();
   const bool no_frames = !capture_error.empty() || report_error.find("no science frame") != std::string::npos;
   return no_frames ? "NO FRAMES" : "ERROR";
 }
@@ -261,7 +261,10 @@ void report_all(const BenchRequest& rq, std::vector<BenchBoard>& boards) {
     BenchBoard& b = boards[index[j]];
     std::ifstream in(b.dir / "report" / "summary.json");
     const json summary = in ? json::parse(in, nullptr, false) : json();
-    if ((code == 0 || code == 1) && summary.is_object()) b.summary = summary;
+    // Everything after reads the verdict without looking again: a summary without one is no report.
+    const bool has_verdict = summary.is_object() && summary.contains("verdict") && summary["verdict"].is_object() &&
+                             summary["verdict"].contains("result") && summary["verdict"]["result"].is_string();
+    if ((code == 0 || code == 1) && has_verdict) b.summary = summary;
     else b.report_error = last_error_line(b.dir / "report.log");
     if (rq.log) rq.log(fmt::format("{}: report {}", b.serial.empty() ? b.link.name : b.serial, b.result()));
   });

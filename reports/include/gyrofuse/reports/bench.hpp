@@ -70,7 +70,7 @@ struct BenchBoard {
   link::CaptureResult capture;
   std::string capture_error;       ///< the link never delivered, or the disk refused
   SpecChoice spec;
-  std::optional<nlohmann::json> summary;  ///< the report's; absent when it could not be made
+  std::optional<nlohmann::json> summary;  ///< the report's, with a verdict; absent when it could not be made
   std::string report_error;
   /// PASS, FAIL or NO SPEC as the report says; NO FRAMES when it has no science frame.
   [[nodiscard]] std::string result() const;
