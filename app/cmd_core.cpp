@@ -274,6 +274,23 @@ void print_output_steps(const core::IdentifiedModel& id) {
                step, step / std::sqrt(12.0));
 }
 
+/// Each gyro whose samples are correlated: the white and AR(1) parts the model now carries, and
+/// the per-sample and 1 s-mean levels they state against what the rests show.
+void print_coloured_noise(const core::IdentifiedModel& id) {
+  for (int a = 0; a < core::kBoardAxes; ++a) {
+    const core::SampleNoise& s = id.sample_noise[static_cast<size_t>(a)];
+    for (size_t i = 0; i < s.coloured.size(); ++i) {
+      const core::ColouredNoise& c = s.coloured[i];
+      if (!c.coloured) continue;
+      fmt::print("coloured noise: axis {} gyro {}: lag-1 r = {:.3f}; white {:.4g} deg/s + AR(1) {:.4g} deg/s, phi {:.3f} +- {:.3f}{}; "
+                 "states 1 sigma {:.4g} deg/s per sample (scatter {:.4g}) and {:.4g} +- {:.2g} deg/s of 1 s means (scatter {:.4g})\n",
+                 "xyz"[a], i + 1, s.lag1_correlation[i], c.white_sigma_dps, c.ar_sigma_dps, c.ar_coeff, c.ar_coeff_1sigma,
+                 c.at_floor ? " (shorter memory than an AR(1): white part at its floor)" : "", c.sample_sigma_dps,
+                 s.sigma_sample_dps[i], c.mean_1s_sigma_dps, c.mean_1s_sigma_1sigma_dps, s.sigma_1s_mean_dps[i]);
+    }
+  }
+}
+
 /// What identify found, for the terminal: the segments it used, what is only bounded, the
 /// mounting checks and the N-cornered hat.
 void print_identification(const core::IdentifiedModel& id, bool detect_mounting) {
@@ -295,17 +312,7 @@ void print_identification(const core::IdentifiedModel& id, bool detect_mounting)
                : detect_mounting       ? "; written into the model's mounting"
                                        : "; rerun with --detect-mounting to write it into the model");
   }
-  for (int a = 0; a < core::kBoardAxes; ++a) {
-    const core::SampleNoise& s = id.sample_noise[static_cast<size_t>(a)];
-    const std::vector<double>& sigma = id.model.axis[static_cast<size_t>(a)].sigma_dps;
-    for (size_t i = 0; i < s.lag1_correlation.size(); ++i) {
-      if (std::abs(s.lag1_correlation[i]) > 0.05)  // 8 sigma for the 27,500 samples of a 440 s test at 62.5 Hz
-        fmt::print("note: axis {} gyro {}: its samples are correlated (lag-1 r = {:.3f}); sigma_dps holds the first-difference "
-                   "level {:.4g} deg/s, the per-sample scatter is {:.4g} deg/s and 1 s means scatter by {:.4g} deg/s "
-                   "(docs/allan.md, \"Correlated samples\")\n",
-                   "xyz"[a], i + 1, s.lag1_correlation[i], sigma[i], s.sigma_sample_dps[i], s.sigma_1s_mean_dps[i]);
-    }
-  }
+  print_coloured_noise(id);
   print_output_steps(id);
   if (id.hat[0].sigma_dps.empty()) return;
   fmt::print("N-cornered hat (motion included; sees only what the gyros do not share, the common mode needs the static segments):\n");

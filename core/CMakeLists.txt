@@ -5,11 +5,13 @@ gyrofuse_library(core
     src/model.cpp
     src/board.cpp
     src/fusion.cpp
+    src/coloured_fusion.cpp
     src/simulator.cpp
     src/allan.cpp
     src/allan_edf.cpp
     src/allan_readings.cpp
     src/identify.cpp
+    src/coloured_noise.cpp
     src/array_checks.cpp
     src/running_allan.cpp
     src/segments.cpp

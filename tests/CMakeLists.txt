@@ -8,6 +8,7 @@ add_executable(gyrofuse_tests
   test_slurm.cpp
   test_model.cpp
   test_fusion.cpp
+  test_coloured.cpp
   test_simulator.cpp
   test_allan.cpp
   test_identify.cpp

@@ -12,6 +12,7 @@ namespace gyrofuse::test {
 struct ModelData {
   std::vector<double> rate_dps;     ///< truth omega(k)
   std::vector<double> samples_dps;  ///< y(k), sample-major [k * N + i]
+  std::vector<double> bias_dps;     ///< b(k), sample-major; drawn for coloured models only
 };
 
 inline Eigen::MatrixXd chol(const Eigen::MatrixXd& a) {
@@ -34,6 +35,10 @@ inline ModelData draw_from_model(const core::ArrayModel& m, long steps, std::uin
   double omega = std::sqrt(m.p0_rate_dps2) * normal.next() + rate_offset_dps;
   Eigen::VectorXd b(n);
   for (int i = 0; i < n; ++i) b[i] = std::sqrt(m.p0_bias_dps2[static_cast<size_t>(i)]) * normal.next();
+  // The coloured part c(k+1) = phi c(k) + u, started stationary; a white model draws nothing more.
+  const Eigen::MatrixXd lu = chol(core::coloured_drive_covariance(m));
+  Eigen::VectorXd c = Eigen::VectorXd::Zero(n);
+  if (m.coloured()) c = draw(chol(core::coloured_noise_covariance(m)));
   ModelData d;
   d.rate_dps.reserve(static_cast<size_t>(steps));
   d.samples_dps.reserve(static_cast<size_t>(steps * n));
@@ -41,8 +46,12 @@ inline ModelData draw_from_model(const core::ArrayModel& m, long steps, std::uin
     omega = m.rate_ar_coeff * omega + std::sqrt(m.q_rate_dps2) * normal.next();
     b += draw(lq);
     const Eigen::VectorXd v = draw(lr);
+    if (m.coloured()) {
+      if (k > 0) c = c.cwiseProduct(Eigen::Map<const Eigen::VectorXd>(m.ar_coeff.data(), n)) + draw(lu);
+      for (int i = 0; i < n; ++i) d.bias_dps.push_back(b[i]);
+    }
     d.rate_dps.push_back(omega);
-    for (int i = 0; i < n; ++i) d.samples_dps.push_back(omega + b[i] + v[i]);
+    for (int i = 0; i < n; ++i) d.samples_dps.push_back(omega + b[i] + v[i] + c[i]);
   }
   return d;
 }

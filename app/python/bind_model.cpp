@@ -63,7 +63,7 @@ void register_axis_model(py::module_& m) {
   py::class_<core::ArrayModel>(m, "AxisModel", "One board axis's array model (model.json's per-axis keys)")
       .def(py::init<>())
       .def_readwrite("dt_s", &core::ArrayModel::dt_s, "sample period, s")
-      .def_readwrite("sigma_dps", &core::ArrayModel::sigma_dps, "white-noise 1 sigma per gyro at the sample rate, deg/s")
+      .def_readwrite("sigma_dps", &core::ArrayModel::sigma_dps, "white part of the noise, 1 sigma per gyro at the sample rate, deg/s")
       .def_readwrite("q_bias_dps2", &core::ArrayModel::q_bias_dps2, "bias random-walk increment variance per step per gyro, (deg/s)^2")
       .def_readwrite("rho_white", &core::ArrayModel::rho_white, "white-noise correlation across gyros")
       .def_readwrite("rho_bias", &core::ArrayModel::rho_bias, "bias-increment correlation across gyros")
@@ -71,6 +71,9 @@ void register_axis_model(py::module_& m) {
       .def_readwrite("q_rate_dps2", &core::ArrayModel::q_rate_dps2, "var(w) per step, (deg/s)^2")
       .def_readwrite("p0_rate_dps2", &core::ArrayModel::p0_rate_dps2, "initial variance of the rate, (deg/s)^2")
       .def_readwrite("p0_bias_dps2", &core::ArrayModel::p0_bias_dps2, "initial variance of each bias, (deg/s)^2")
+      .def_readwrite("ar_sigma_dps", &core::ArrayModel::ar_sigma_dps,
+                     "stationary 1 sigma of each gyro's coloured (AR(1)) noise, deg/s; empty: white noise")
+      .def_readwrite("ar_coeff", &core::ArrayModel::ar_coeff, "AR(1) coefficient of each gyro's coloured noise")
       .def_property_readonly("gyro_count", &core::ArrayModel::gyro_count);
 }
 

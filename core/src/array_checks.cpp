@@ -222,6 +222,7 @@ SampleNoise sample_noise(const StaticSamples& board, const std::vector<StaticSeg
     out.lag1_correlation.push_back(s.ss > 0.0 ? s.lag / s.ss : NAN);
     out.sigma_1s_mean_dps.push_back(s.block_dof > 0.0 ? std::sqrt(s.block_ss / s.block_dof) : NAN);
     out.output_step_dps.push_back(output_step_dps(y));
+    out.coloured.push_back(fit_coloured_noise(y, rests, dt_s));
   }
   return out;
 }

@@ -10,6 +10,7 @@
 #include <string>
 #include <utility>
 
+#include "coloured_fusion.hpp"
 #include "gyrofuse/base/error.hpp"
 
 namespace gyrofuse::core {
@@ -374,25 +375,7 @@ class BlueFuser final : public AxisFuser<S> {
   S sigma_;
 };
 
-/// Fusers whose covariance recursion serves several axes at once: the three axes of a board
-/// share the model and the gaps, so P, L and lambda are computed once per step.
-template <typename S>
-class MultiAxisFuser : public AxisFuser<S> {
- public:
-  /// y[a] are axis a's N readings; out[a] receives its estimate.
-  virtual void step_axes(const std::span<const S>* y, RateEstimate<S>* out) = 0;
-  virtual void skip_axes(RateEstimate<S>* out) = 0;
-  RateEstimate<S> step(std::span<const S> y) final {
-    RateEstimate<S> out;
-    step_axes(&y, &out);
-    return out;
-  }
-  RateEstimate<S> skip() final {
-    RateEstimate<S> out;
-    skip_axes(&out);
-    return out;
-  }
-};
+using detail::MultiAxisFuser;
 
 /// kf-sequential: paper section 2.1, eq. (18)-(25), run in whitened coordinates
 /// (sequential_design); the rate state and its variance are those of x = [omega, b].
@@ -635,11 +618,27 @@ Eigen::MatrixXd solve_dare(const Eigen::VectorXd& f, const Eigen::MatrixXd& q, c
 
 /// The time-varying Kalman filters, for 1 to 3 axes sharing one covariance recursion; fixed
 /// sizes, and a one-axis form, for the board's N. nullptr for the other methods.
+/// The filters with a shaping state per gyro, for a model with coloured noise; kf-batch runs the
+/// sequential form, which gives the same estimate.
+template <typename S>
+std::unique_ptr<MultiAxisFuser<S>> make_coloured(const FuserFactory& f, int axes, bool steady_state) {
+  const ArrayModel& m = f.model();
+  if (f.options().method == Method::kKfDynamic) {
+    const DynamicDesign dd = dynamic_design(m, f.blue_weights());
+    return std::make_unique<detail::ColouredKfFuser<S>>(detail::coloured_dynamic_design(m, f.blue_weights(), dd.g), axes,
+                                                        steady_state);
+  }
+  return std::make_unique<detail::ColouredKfFuser<S>>(detail::coloured_sequential_design(m), axes, steady_state);
+}
+
 template <typename S>
 std::unique_ptr<MultiAxisFuser<S>> make_multi(const FuserFactory& f, int axes) {
   const ArrayModel& m = f.model();
   const bool board = m.gyro_count() == kBoardGyros;
-  switch (f.options().method) {
+  const Method method = f.options().method;
+  if (m.coloured() && (method == Method::kKfSequential || method == Method::kKfBatch || method == Method::kKfDynamic))
+    return make_coloured<S>(f, axes, false);
+  switch (method) {
     case Method::kKfSequential:
       if (board && axes == 1) return std::make_unique<SequentialKfFuser<S, kBoardGyros + 1, 1>>(m, axes);
       if (board) return std::make_unique<SequentialKfFuser<S, kBoardGyros + 1>>(m, axes);
@@ -686,7 +685,7 @@ FuserFactory::FuserFactory(ArrayModel model, FuserOptions options)
     throw_bad_input("model: " + err);
   const int n = model_.gyro_count();
   const Eigen::MatrixXd r = white_noise_covariance(model_);
-  const Eigen::VectorXd r_inv_ones = spd_solve(r, Eigen::VectorXd::Ones(n), "R");
+  const Eigen::VectorXd r_inv_ones = spd_solve(sample_noise_covariance(model_), Eigen::VectorXd::Ones(n), "R");
   blue_weights_ = r_inv_ones / r_inv_ones.sum();
   if (options_.method == Method::kKfDynamic && n < 2)
     throw_bad_input("--method kf-dynamic needs at least 2 gyros (differences)");
@@ -704,6 +703,8 @@ FuserFactory::FuserFactory(ArrayModel model, FuserOptions options)
     throw_bad_input(
         "--steady-state for kf-sequential needs |rate_ar_coeff| < 1: with a random-walk rate the common mode "
         "of rate and bias is unobservable and its variance grows without bound");
+  if (model_.coloured() && (options_.method == Method::kKfSequential || options_.method == Method::kKfDynamic))
+    return;  // the shaped filter settles its own covariance (ColouredKfFuser)
   auto ss = std::make_shared<SteadyStateGain>();
   if (options_.method == Method::kKfSequential) {
     const Eigen::MatrixXd h = full_h(n);
@@ -735,19 +736,22 @@ FuserFactory::~FuserFactory() = default;
 template <typename S>
 std::unique_ptr<AxisFuser<S>> FuserFactory::make() const {
   const int n = model_.gyro_count();
-  const Eigen::MatrixXd r = white_noise_covariance(model_);
+  const Eigen::MatrixXd r = sample_noise_covariance(model_);
+  const bool coloured_steady = options_.steady_state && model_.coloured();
   switch (options_.method) {
     case Method::kMean:
       return std::make_unique<MeanFuser<S>>(n, std::sqrt(r.sum()) / n);
     case Method::kBlue:
       return std::make_unique<BlueFuser<S>>(blue_weights_, std::sqrt(blue_weights_.dot(r * blue_weights_)));
     case Method::kKfSequential:
+      if (coloured_steady) return make_coloured<S>(*this, 1, true);
       if (!steady_) return make_multi<S>(*this, 1);
       if (n == kBoardGyros) return std::make_unique<SteadyStateKfFuser<S, kBoardGyros>>(model_, *steady_);
       return std::make_unique<SteadyStateKfFuser<S>>(model_, *steady_);
     case Method::kKfBatch:
       return make_multi<S>(*this, 1);
     case Method::kKfDynamic: {
+      if (coloured_steady) return make_coloured<S>(*this, 1, true);
       if (!steady_) return make_multi<S>(*this, 1);
       const DynamicDesign dd = dynamic_design(model_, blue_weights_);
       if (n == kBoardGyros) return std::make_unique<SteadyStateDynamicFuser<S, kBoardGyros>>(blue_weights_, dd, *steady_);
@@ -896,7 +900,7 @@ template class BoardFuser<double>;
 
 double blue_sigma_dps(const ArrayModel& model) {
   const Eigen::VectorXd w = FuserFactory(model, {Method::kBlue, false}).blue_weights();
-  return std::sqrt(w.dot(white_noise_covariance(model) * w));
+  return std::sqrt(w.dot(sample_noise_covariance(model) * w));
 }
 
 BoardFactory::BoardFactory(const BoardModel& model, FuserOptions options, int axes) {
@@ -915,6 +919,62 @@ BoardFactory::BoardFactory(const BoardModel& model, FuserOptions options, int ax
     }
     axes_.push_back(owned_.back().get());
   }
+}
+
+namespace {
+/// Any Kalman method in the general form, white or coloured.
+std::unique_ptr<detail::ColouredKfFuser<double>> general_filter(const FuserFactory& f) {
+  const ArrayModel& m = f.model();
+  const bool steady = f.options().steady_state;
+  if (f.options().method == Method::kKfDynamic)
+    return std::make_unique<detail::ColouredKfFuser<double>>(
+        detail::coloured_dynamic_design(m, f.blue_weights(), dynamic_design(m, f.blue_weights()).g), 1, steady);
+  return std::make_unique<detail::ColouredKfFuser<double>>(detail::coloured_sequential_design(m), 1, steady);
+}
+
+/// Mean and blue: a static combination w, stationary.
+WindowedFusion static_windows(const FuserFactory& factory, std::span<const double> samples_dps, long window_steps) {
+  const int n = factory.model().gyro_count();
+  const Eigen::VectorXd w = factory.options().method == Method::kMean ? Eigen::VectorXd::Constant(n, 1.0 / n)
+                                                                        : factory.blue_weights();
+  const double sigma = std::sqrt(window_mean_variance(factory.model(), w, window_steps));
+  WindowedFusion out{fuse_axis(factory, Arith::kDouble, samples_dps), {}};
+  const size_t steps = static_cast<size_t>(window_steps);
+  for (size_t first = 0; first + steps <= out.fused.rate_dps.size(); first += steps) {
+    const auto begin = out.fused.rate_dps.begin() + static_cast<std::ptrdiff_t>(first);
+    const bool gap = std::any_of(begin, begin + window_steps, [](double v) { return std::isnan(v); });
+    out.window_sigma_dps.push_back(gap ? std::numeric_limits<double>::quiet_NaN() : sigma);
+  }
+  return out;
+}
+}  // namespace
+
+WindowedFusion fuse_axis_windows(const FuserFactory& factory, std::span<const double> samples_dps, long window_steps) {
+  const int n = factory.model().gyro_count();
+  if (window_steps < 1) throw_bad_input("fuse_axis_windows: a window needs at least one step");
+  if (samples_dps.size() % static_cast<size_t>(n) != 0)
+    throw_bad_input("fuse_axis_windows: sample count is not a multiple of the gyro count");
+  const Method method = factory.options().method;
+  if (method == Method::kMean || method == Method::kBlue) return static_windows(factory, samples_dps, window_steps);
+  const auto filter = general_filter(factory);
+  const size_t count = samples_dps.size() / static_cast<size_t>(n), steps = static_cast<size_t>(window_steps);
+  WindowedFusion out;
+  out.fused.rate_dps.resize(count);
+  out.fused.sigma_dps.resize(count);
+  for (size_t k = 0; k < count; ++k) {
+    if (k % steps == 0) filter->start_window();
+    const std::span<const double> y = samples_dps.subspan(k * static_cast<size_t>(n), static_cast<size_t>(n));
+    RateEstimate<double> e;
+    if (std::any_of(y.begin(), y.end(), [](double v) { return std::isnan(v); })) filter->skip_axes(&e);
+    else filter->step_axes(&y, &e);
+    out.fused.rate_dps[k] = e.rate_dps;
+    out.fused.sigma_dps[k] = e.sigma_dps;
+    if (k % steps == steps - 1) {
+      const detail::WindowVariance v = filter->window(window_steps);
+      out.window_sigma_dps.push_back(v.valid ? std::sqrt(v.var_dps2) : std::numeric_limits<double>::quiet_NaN());
+    }
+  }
+  return out;
 }
 
 FusedSeries fuse_axis(const FuserFactory& factory, Arith arith, std::span<const double> samples_dps) {

@@ -25,6 +25,33 @@ double blue_var_dps2(const ArrayModel& model) {
   return s * s;
 }
 
+/// The BLUE's noise w^T v + w^T c as the smoother models it: the white part as the measurement
+/// noise and w^T c as one AR(1) state. With unequal phi_i the sum of AR(1)s is not one; phi is
+/// chosen so that the state's long-run variance, s^2 (1 + phi) / (1 - phi), equals the sum's,
+/// sum_ij w_i w_j C_ij (1 - phi_i phi_j) / ((1 - phi_i)(1 - phi_j)): the level averages see.
+struct BlueNoise {
+  double white_var_dps2 = 0.0;
+  double ar_var_dps2 = 0.0;
+  double ar_coeff = 0.0;
+  double long_run_var_dps2 = 0.0;  ///< per step, of the whole noise
+  explicit BlueNoise(const ArrayModel& m) {
+    const Eigen::VectorXd w = FuserFactory(m, {Method::kBlue, false}).blue_weights();
+    white_var_dps2 = w.dot(white_noise_covariance(m) * w);
+    long_run_var_dps2 = white_var_dps2;
+    if (!m.coloured()) return;
+    const Eigen::MatrixXd c = coloured_noise_covariance(m);
+    ar_var_dps2 = w.dot(c * w);
+    double long_run = 0.0;
+    for (Eigen::Index i = 0; i < w.size(); ++i)
+      for (Eigen::Index j = 0; j < w.size(); ++j) {
+        const double pi = m.ar_coeff[static_cast<std::size_t>(i)], pj = m.ar_coeff[static_cast<std::size_t>(j)];
+        long_run += w[i] * w[j] * c(i, j) * (1.0 - pi * pj) / ((1.0 - pi) * (1.0 - pj));
+      }
+    ar_coeff = ar_var_dps2 > 0.0 ? std::clamp((long_run - ar_var_dps2) / (long_run + ar_var_dps2), -0.999999, 0.999999) : 0.0;
+    long_run_var_dps2 += long_run;
+  }
+};
+
 /// The random walk of the BLUE's common bias w^T b per step, w^T Q_b w.
 struct CommonBias {
   double q_dps2 = 0.0;
@@ -50,7 +77,8 @@ void reweight(std::span<const float> d2, std::size_t half, double floor, std::sp
 }
 
 /// One smoothing pass that keeps only d2_k = (a_k - a_{k-1})^2 / dt.
-void acceleration_changes(const JerkRateSystem& system, RateMeasurement m, std::span<const float> q, std::span<const double> z,
+template <typename System>
+void acceleration_changes(const System& system, RateMeasurement m, std::span<const float> q, std::span<const double> z,
                           std::span<float> d2) {
   double after = kNan;  // the smoothed acceleration at the step after the block
   const SmoothedBlockFn keep_changes = [&](std::size_t first, std::span<const SmoothedRate> block) {
@@ -112,6 +140,34 @@ CommonBiasPrior common_bias_prior(const ArrayModel& model, std::span<const doubl
   return prior;
 }
 
+namespace {
+
+/// The fit, the reweighting passes and the final smoothing pass of smooth_axis_blocks.
+template <typename System>
+GroundFit smooth_ground(const System& system, RateMeasurement measurement, double long_run_var_dps2, GroundMethod method,
+                        std::span<const double> z_dps, const SmoothedBlockFn& visit, const GroundOptions& options) {
+  GroundFit fit;
+  if (options.jerk_psd_deg2_per_s5) fit.single.value = *options.jerk_psd_deg2_per_s5;
+  else fit.single = fit_process_noise(system, measurement, z_dps, kJerkPsdLo, kJerkPsdHi);
+  fit.floor_deg2_per_s5 = long_run_var_dps2 * system.dt_s * std::pow(2.0 * std::numbers::pi / options.longest_smoothing_s, 4);
+  std::vector<float> q;
+  if (method == GroundMethod::kSmoother) {
+    q.assign(z_dps.size(), static_cast<float>(std::max(fit.single.value, fit.floor_deg2_per_s5)));
+    std::vector<float> d2(z_dps.size());
+    const auto half = static_cast<std::size_t>(std::lround(options.window_s / system.dt_s));
+    for (int it = 0; it < options.iterations; ++it) {
+      acceleration_changes(system, measurement, q, z_dps, d2);
+      reweight(d2, half, fit.floor_deg2_per_s5, q);
+    }
+    const auto busy = std::count_if(q.begin(), q.end(), [&](float v) { return v > 100.0 * fit.floor_deg2_per_s5; });
+    fit.manoeuvre_fraction = q.empty() ? 0.0 : static_cast<double>(busy) / static_cast<double>(q.size());
+  }
+  smooth_rate(system, measurement, ProcessNoise{fit.single.value, q}, z_dps, visit);
+  return fit;
+}
+
+}  // namespace
+
 GroundFit smooth_axis_blocks(const ArrayModel& model, GroundMethod method, const BlueSeries& blue, const SmoothedBlockFn& visit,
                              const GroundOptions& options) {
   if (options.iterations < 0 || !(options.window_s >= 0.0) || !(options.longest_smoothing_s > 0.0) ||
@@ -124,28 +180,16 @@ GroundFit smooth_axis_blocks(const ArrayModel& model, GroundMethod method, const
   // biases neither a prior nor a drift.
   std::vector<double> z(blue.z_dps);
   for (double& v : z) v -= prior.mean_dps;
-  const std::span<const double> z_dps = z;
-  const JerkRateSystem system{model.dt_s, model.p0_rate_dps2, JerkRateSystem{}.p0_accel_dps2_per_s2,
-                              std::max(prior.var_dps2, 1e-12), bias.q_dps2};
-  const RateMeasurement measurement{blue_var_dps2(model)};
-  GroundFit fit;
-  if (options.jerk_psd_deg2_per_s5) fit.single.value = *options.jerk_psd_deg2_per_s5;
-  else fit.single = fit_process_noise(system, measurement, z_dps, kJerkPsdLo, kJerkPsdHi);
-  fit.floor_deg2_per_s5 = measurement.var_dps2 * model.dt_s * std::pow(2.0 * std::numbers::pi / options.longest_smoothing_s, 4);
-  std::vector<float> q;
-  if (method == GroundMethod::kSmoother) {
-    q.assign(z_dps.size(), static_cast<float>(std::max(fit.single.value, fit.floor_deg2_per_s5)));
-    std::vector<float> d2(z_dps.size());
-    const auto half = static_cast<std::size_t>(std::lround(options.window_s / model.dt_s));
-    for (int it = 0; it < options.iterations; ++it) {
-      acceleration_changes(system, measurement, q, z_dps, d2);
-      reweight(d2, half, fit.floor_deg2_per_s5, q);
-    }
-    const auto busy = std::count_if(q.begin(), q.end(), [&](float v) { return v > 100.0 * fit.floor_deg2_per_s5; });
-    fit.manoeuvre_fraction = q.empty() ? 0.0 : static_cast<double>(busy) / static_cast<double>(q.size());
+  const double p0_bias = std::max(prior.var_dps2, 1e-12), p0_accel = JerkRateSystem{}.p0_accel_dps2_per_s2;
+  if (!model.coloured()) {
+    const JerkRateSystem system{model.dt_s, model.p0_rate_dps2, p0_accel, p0_bias, bias.q_dps2};
+    const double var = blue_var_dps2(model);
+    return smooth_ground(system, RateMeasurement{var}, var, method, z, visit, options);
   }
-  smooth_rate(system, measurement, ProcessNoise{fit.single.value, q}, z_dps, visit);
-  return fit;
+  const BlueNoise noise(model);
+  const ColouredJerkRateSystem system{model.dt_s, model.p0_rate_dps2, p0_accel, p0_bias, bias.q_dps2, noise.ar_coeff,
+                                      noise.ar_var_dps2};
+  return smooth_ground(system, RateMeasurement{noise.white_var_dps2}, noise.long_run_var_dps2, method, z, visit, options);
 }
 
 GroundSeries smooth_axis(const ArrayModel& model, GroundMethod method, const BlueSeries& blue, const GroundOptions& options) {

@@ -279,6 +279,23 @@ AxisDrift axis_drift(std::span<const double> still_axis, int gyros, int a, doubl
 /// paper eq. (26)-(27) per axis: sigma and rho_white from first differences, the bias drift
 /// from each channel's Allan deviation, rho_bias from the Allan covariances. still_axis: axis
 /// a of the rests, sample-major, NaN outside them.
+/// The coloured part from each gyro's fit, when any gyro of the axis has one: sigma_dps becomes
+/// the white part, and a white gyro among coloured ones gets ar_sigma 0 (docs/allan.md,
+/// "Coloured noise").
+void add_coloured(const SampleNoise& noise, ArrayModel& m, IdentifiedModel::Uncertainty& u) {
+  if (std::none_of(noise.coloured.begin(), noise.coloured.end(), [](const ColouredNoise& c) { return c.coloured; })) return;
+  for (std::size_t i = 0; i < noise.coloured.size(); ++i) {
+    const ColouredNoise& c = noise.coloured[i];
+    m.ar_sigma_dps.push_back(c.coloured ? c.ar_sigma_dps : 0.0);
+    m.ar_coeff.push_back(c.coloured ? c.ar_coeff : 0.0);
+    u.ar_sigma_dps.push_back(c.coloured ? c.ar_sigma_1sigma_dps : 0.0);
+    u.ar_coeff.push_back(c.coloured ? c.ar_coeff_1sigma : 0.0);
+    if (!c.coloured) continue;
+    m.sigma_dps[i] = c.white_sigma_dps;
+    u.sigma_dps[i] = c.white_sigma_1sigma_dps;
+  }
+}
+
 AxisIdentification identify_axis(std::span<const double> still_axis, int gyros, int a, double dt_s, double q_rate_dps2) {
   AxisIdentification out;
   ArrayModel& m = out.model;
@@ -362,6 +379,7 @@ IdentifiedModel identify_model(const StaticSamples& chip, double dt_s, const Ide
       out.sample_noise[static_cast<size_t>(a)] = sample_noise(board, out.segments, a, dt_s);
       still.axis(a, y);
       AxisIdentification id = identify_axis(y, chip.gyros, a, dt_s, o.q_rate_dps2);
+      add_coloured(out.sample_noise[static_cast<size_t>(a)], id.model, id.uncertainty);
       for (auto& ch : id.channels) out.channels.push_back(std::move(ch));
       out.fused[static_cast<size_t>(a)] = fused_channel(y, a, id.model, dt_s);
       out.model.axis[static_cast<size_t>(a)] = std::move(id.model);

@@ -12,6 +12,27 @@ bool correlation_is_valid(double rho, int n) {
   return rho < 1.0 && 1.0 + (n - 1) * rho > 0.0;
 }
 
+namespace {
+void validate_coloured(const ArrayModel& m, std::ostringstream& err) {
+  const size_t n = m.sigma_dps.size();
+  if (m.ar_sigma_dps.size() != n || m.ar_coeff.size() != n) {
+    err << "ar_sigma_dps and ar_coeff must both list " << n << " gyros (one per gyro), got " << m.ar_sigma_dps.size()
+        << " and " << m.ar_coeff.size();
+    return;
+  }
+  for (size_t i = 0; i < n; ++i) {
+    if (!std::isfinite(m.ar_sigma_dps[i]) || m.ar_sigma_dps[i] < 0.0) {
+      err << "ar_sigma_dps[" << i << "] must be >= 0, got " << m.ar_sigma_dps[i];
+      return;
+    }
+    if (!std::isfinite(m.ar_coeff[i]) || std::abs(m.ar_coeff[i]) >= 1.0) {
+      err << "ar_coeff[" << i << "] must be in (-1, 1) (a stationary AR(1)), got " << m.ar_coeff[i];
+      return;
+    }
+  }
+}
+}  // namespace
+
 std::string validate(const ArrayModel& m) {
   std::ostringstream err;
   const int n = m.gyro_count();
@@ -53,6 +74,7 @@ std::string validate(const ArrayModel& m) {
       }
     }
   }
+  if (err.tellp() == 0 && (!m.ar_sigma_dps.empty() || !m.ar_coeff.empty())) validate_coloured(m, err);
   return err.str();
 }
 
@@ -75,6 +97,54 @@ Eigen::MatrixXd white_noise_covariance(const ArrayModel& m) {
 
 Eigen::MatrixXd bias_increment_covariance(const ArrayModel& m) {
   return correlated(m.q_bias_dps2, m.rho_bias);
+}
+
+Eigen::MatrixXd coloured_drive_covariance(const ArrayModel& m) {
+  const size_t n = m.sigma_dps.size();
+  if (!m.coloured()) return Eigen::MatrixXd::Zero(static_cast<Eigen::Index>(n), static_cast<Eigen::Index>(n));
+  std::vector<double> q(n);
+  for (size_t i = 0; i < n; ++i) q[i] = m.ar_sigma_dps[i] * m.ar_sigma_dps[i] * (1.0 - m.ar_coeff[i] * m.ar_coeff[i]);
+  return correlated(q, m.rho_white);
+}
+
+Eigen::MatrixXd coloured_noise_covariance(const ArrayModel& m) {
+  Eigen::MatrixXd c = coloured_drive_covariance(m);
+  if (!m.coloured()) return c;
+  for (Eigen::Index i = 0; i < c.rows(); ++i)
+    for (Eigen::Index j = 0; j < c.cols(); ++j)
+      c(i, j) = i == j ? m.ar_sigma_dps[static_cast<size_t>(i)] * m.ar_sigma_dps[static_cast<size_t>(i)]
+                       : c(i, j) / (1.0 - m.ar_coeff[static_cast<size_t>(i)] * m.ar_coeff[static_cast<size_t>(j)]);
+  return c;
+}
+
+Eigen::MatrixXd sample_noise_covariance(const ArrayModel& m) {
+  Eigen::MatrixXd r = white_noise_covariance(m);
+  if (m.coloured()) r += coloured_noise_covariance(m);
+  return r;
+}
+
+namespace {
+/// sum_{L=1}^{n-1} (n - L) phi^L = phi (n (1 - phi) - (1 - phi^n)) / (1 - phi)^2.
+double weighted_lag_sum(double phi, long n) {
+  if (phi == 0.0 || n < 2) return 0.0;
+  const double dn = static_cast<double>(n);
+  return phi * (dn * (1.0 - phi) - (1.0 - std::pow(phi, dn))) / ((1.0 - phi) * (1.0 - phi));
+}
+}  // namespace
+
+double window_mean_variance(const ArrayModel& m, const Eigen::VectorXd& w, long steps) {
+  const double n = static_cast<double>(steps);
+  double var = w.dot(white_noise_covariance(m) * w) / n;
+  if (!m.coloured()) return var;
+  const Eigen::MatrixXd c = coloured_noise_covariance(m);
+  for (Eigen::Index i = 0; i < w.size(); ++i)
+    for (Eigen::Index j = 0; j < w.size(); ++j) {
+      // sum over k, l of phi_j^(l-k) for l >= k and phi_i^(k-l) for k > l
+      const double pairs = n + weighted_lag_sum(m.ar_coeff[static_cast<size_t>(i)], steps) +
+                           weighted_lag_sum(m.ar_coeff[static_cast<size_t>(j)], steps);
+      var += w[i] * w[j] * c(i, j) * pairs / (n * n);
+    }
+  return var;
 }
 
 }  // namespace gyrofuse::core

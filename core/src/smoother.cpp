@@ -11,28 +11,37 @@
 
 namespace gyrofuse::core {
 
-JerkRateSystem::Cov JerkRateSystem::transition() const {
+template <bool Coloured>
+typename BasicJerkRateSystem<Coloured>::Cov BasicJerkRateSystem<Coloured>::transition() const {
   Cov f = Cov::Identity();
   f(kRate, kAccel) = dt_s;
+  if constexpr (Coloured) f(kColoured, kColoured) = ar_coeff;
   return f;
 }
 
-JerkRateSystem::Cov JerkRateSystem::noise(double jerk_psd_deg2_per_s5) const {
+template <bool Coloured>
+typename BasicJerkRateSystem<Coloured>::Cov BasicJerkRateSystem<Coloured>::noise(double jerk_psd_deg2_per_s5) const {
   Cov q = Cov::Zero();
   q(kRate, kRate) = jerk_psd_deg2_per_s5 * dt_s * dt_s * dt_s / 3.0;
   q(kRate, kAccel) = q(kAccel, kRate) = jerk_psd_deg2_per_s5 * dt_s * dt_s / 2.0;
   q(kAccel, kAccel) = jerk_psd_deg2_per_s5 * dt_s;
   q(kBias, kBias) = q_bias_dps2;
+  if constexpr (Coloured) q(kColoured, kColoured) = (1.0 - ar_coeff * ar_coeff) * ar_var_dps2;
   return q;
 }
 
-JerkRateSystem::Cov JerkRateSystem::prior() const {
+template <bool Coloured>
+typename BasicJerkRateSystem<Coloured>::Cov BasicJerkRateSystem<Coloured>::prior() const {
   Cov p = Cov::Zero();
   p(kRate, kRate) = p0_rate_dps2;
   p(kAccel, kAccel) = p0_accel_dps2_per_s2;
   p(kBias, kBias) = p0_bias_dps2;
+  if constexpr (Coloured) p(kColoured, kColoured) = ar_var_dps2;
   return p;
 }
+
+template struct BasicJerkRateSystem<false>;
+template struct BasicJerkRateSystem<true>;
 
 namespace {
 
@@ -270,12 +279,18 @@ ProcessNoiseFit fit_process_noise(const System& system, RateMeasurement measurem
 
 template void smooth_rate<JerkRateSystem>(const JerkRateSystem&, RateMeasurement, ProcessNoise, std::span<const double>,
                                           const SmoothedBlockFn&, std::size_t, SmoothedOutputs);
+template void smooth_rate<ColouredJerkRateSystem>(const ColouredJerkRateSystem&, RateMeasurement, ProcessNoise,
+                                                  std::span<const double>, const SmoothedBlockFn&, std::size_t, SmoothedOutputs);
 template void smooth_rate<ArRateSystem>(const ArRateSystem&, RateMeasurement, ProcessNoise, std::span<const double>,
                                         const SmoothedBlockFn&, std::size_t, SmoothedOutputs);
 template double innovation_log_likelihood<JerkRateSystem>(const JerkRateSystem&, RateMeasurement, double, std::span<const double>);
+template double innovation_log_likelihood<ColouredJerkRateSystem>(const ColouredJerkRateSystem&, RateMeasurement, double,
+                                                                   std::span<const double>);
 template double innovation_log_likelihood<ArRateSystem>(const ArRateSystem&, RateMeasurement, double, std::span<const double>);
 template ProcessNoiseFit fit_process_noise<JerkRateSystem>(const JerkRateSystem&, RateMeasurement, std::span<const double>, double,
                                                            double);
+template ProcessNoiseFit fit_process_noise<ColouredJerkRateSystem>(const ColouredJerkRateSystem&, RateMeasurement,
+                                                                   std::span<const double>, double, double);
 template ProcessNoiseFit fit_process_noise<ArRateSystem>(const ArRateSystem&, RateMeasurement, std::span<const double>, double,
                                                          double);
 

@@ -7,6 +7,7 @@
 #include <limits>
 
 #include "analysis.hpp"
+#include "gyrofuse/core/fusion.hpp"
 #include "gyrofuse/reports/metrics.hpp"
 #include "gyrofuse/reports/html.hpp"
 #include "gyrofuse/base/error.hpp"
@@ -150,7 +151,13 @@ Theory theory_of(const ReportData& d) {
   for (int i = 0; i < n; ++i) sigma.push_back(d.table2[0][static_cast<std::size_t>(i)].stats.sigma_dps);
   t.median_gyro_sigma_dps = median_finite(sigma);
   t.blue_bound_ratio = std::sqrt(static_cast<double>(n) / (1.0 + (n - 1) * t.rho_white_estimated));
-  for (int a = 0; a < d.input.axes; ++a) t.blue_bound_dps.push_back(core::blue_sigma_dps(d.model.axis[static_cast<std::size_t>(a)]));
+  for (int a = 0; a < d.input.axes; ++a) {
+    const core::ArrayModel& m = d.model.axis[static_cast<std::size_t>(a)];
+    t.blue_bound_dps.push_back(core::blue_sigma_dps(m));
+    const long per_second = std::max(1L, std::lround(1.0 / m.dt_s));
+    const Eigen::VectorXd w = core::FuserFactory(m, {core::Method::kBlue, false}).blue_weights();
+    t.blue_bound_1s_mean_dps.push_back(std::sqrt(core::window_mean_variance(m, w, per_second)));
+  }
   return t;
 }
 

@@ -96,7 +96,11 @@ std::string methods_table(const ReportData& d) {
   if (!d.theory.blue_bound_dps.empty()) {
     h += "<p>The model's BLUE bound, 1&sigma; at the sample rate (deg/s):";
     for (std::size_t a = 0; a < d.theory.blue_bound_dps.size(); ++a)
-      h += fmt::format(" {} {}{}", kAxisNames[a], num(d.theory.blue_bound_dps[a]), a + 1 < d.theory.blue_bound_dps.size() ? "," : ".");
+      h += fmt::format(" {} {}{}", kAxisNames[a], num(d.theory.blue_bound_dps[a]), a + 1 < d.theory.blue_bound_dps.size() ? "," : ";");
+    h += " 1&sigma; of its 1 s means (deg/s):";
+    for (std::size_t a = 0; a < d.theory.blue_bound_1s_mean_dps.size(); ++a)
+      h += fmt::format(" {} {}{}", kAxisNames[a], num(d.theory.blue_bound_1s_mean_dps[a]),
+                       a + 1 < d.theory.blue_bound_1s_mean_dps.size() ? "," : ".");
     h += "</p>\n";
   }
   return h;

@@ -41,10 +41,15 @@ json input_json(const InputSummary& in) {
 }
 
 json axis_model_json(const core::ArrayModel& m) {
-  return {{"sigma_dps", m.sigma_dps},   {"q_bias_dps2", m.q_bias_dps2},
-          {"rho_white", m.rho_white},   {"rho_bias", m.rho_bias},
-          {"rate_ar_coeff", m.rate_ar_coeff}, {"q_rate_dps2", m.q_rate_dps2},
-          {"p0_rate_dps2", m.p0_rate_dps2},   {"p0_bias_dps2", m.p0_bias_dps2}};
+  json j = {{"sigma_dps", m.sigma_dps},   {"q_bias_dps2", m.q_bias_dps2},
+            {"rho_white", m.rho_white},   {"rho_bias", m.rho_bias},
+            {"rate_ar_coeff", m.rate_ar_coeff}, {"q_rate_dps2", m.q_rate_dps2},
+            {"p0_rate_dps2", m.p0_rate_dps2},   {"p0_bias_dps2", m.p0_bias_dps2}};
+  if (m.coloured()) {
+    j["ar_sigma_dps"] = m.ar_sigma_dps;
+    j["ar_coeff"] = m.ar_coeff;
+  }
+  return j;
 }
 
 /// The model of each board axis, and each gyro's mounting by name ("+x+y+z", or "matrix").
@@ -297,7 +302,8 @@ json summary_json(const ReportData& d) {
   summary["theory"] = {{"rho_white_estimated", d.theory.rho_white_estimated},
                        {"blue_bound_sigma_improvement", metric(d.theory.blue_bound_ratio, "x")},
                        {"median_gyro_sigma", metric(d.theory.median_gyro_sigma_dps, "deg/s")},
-                       {"blue_bound_per_axis", blue_bounds_json(d.theory.blue_bound_dps)}};
+                       {"blue_bound_per_axis", blue_bounds_json(d.theory.blue_bound_dps)},
+                       {"blue_bound_1s_mean_per_axis", blue_bounds_json(d.theory.blue_bound_1s_mean_dps)}};
   return summary;
 }
 

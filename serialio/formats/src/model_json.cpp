@@ -19,7 +19,8 @@ namespace {
 using nlohmann::json;
 
 const std::set<std::string> kAxisKeys = {"sigma_dps", "q_bias_dps2",  "rho_white",    "rho_bias",
-                                         "rate_ar_coeff", "q_rate_dps2", "p0_rate_dps2", "p0_bias_dps2"};
+                                         "rate_ar_coeff", "q_rate_dps2", "p0_rate_dps2", "p0_bias_dps2",
+                                         "ar_sigma_dps",  "ar_coeff"};
 const std::set<std::string> kBoardKeys = {"dt_s", "mounting", "thermal"};
 const std::set<std::string> kDocumentedExtras = {"source", "uncertainty_1sigma", "noise_at_sample_rate", "comment", "thermal_fit", "calibration"};
 const char* const kThermalCoeffKeys[] = {"bias_dps_per_c", "bias_dps_per_c2", "bias_dps_per_c3"};
@@ -71,6 +72,16 @@ core::ArrayModel read_axis(const json& top, int a, const std::string& file) {
   m.q_rate_dps2 = num("q_rate_dps2");
   m.p0_rate_dps2 = num("p0_rate_dps2");
   m.p0_bias_dps2 = list("p0_bias_dps2");
+  // The coloured part is optional: older files and white models have neither key.
+  if (top.contains("ar_sigma_dps") || top.contains("ar_coeff")) {
+    m.ar_sigma_dps = list("ar_sigma_dps");
+    m.ar_coeff = list("ar_coeff");
+    if (std::all_of(m.ar_sigma_dps.begin(), m.ar_sigma_dps.end(), [](double v) { return v == 0.0; }) &&
+        m.ar_sigma_dps.size() == m.ar_coeff.size()) {
+      m.ar_sigma_dps.clear();
+      m.ar_coeff.clear();
+    }
+  }
   return m;
 }
 
@@ -188,6 +199,13 @@ void put_axes(json& j, const core::BoardModel& b) {
   put("q_rate_dps2", [](const core::ArrayModel& m) { return m.q_rate_dps2; });
   put("p0_rate_dps2", [](const core::ArrayModel& m) { return m.p0_rate_dps2; });
   put("p0_bias_dps2", [](const core::ArrayModel& m) { return m.p0_bias_dps2; });
+  if (std::none_of(b.axis.begin(), b.axis.end(), [](const core::ArrayModel& m) { return m.coloured(); })) return;
+  // An axis with white noise among coloured ones writes zeros: ar_sigma_dps 0 is white noise.
+  const auto coloured = [](const core::ArrayModel& m, const std::vector<double>& v) {
+    return m.coloured() ? v : std::vector<double>(m.sigma_dps.size(), 0.0);
+  };
+  put("ar_sigma_dps", [&](const core::ArrayModel& m) { return coloured(m, m.ar_sigma_dps); });
+  put("ar_coeff", [&](const core::ArrayModel& m) { return coloured(m, m.ar_coeff); });
 }
 
 /// What identify --thermal found per gyro and axis; informational (docs/model-json.md).
@@ -216,11 +234,16 @@ json thermal_fit_json(const core::ThermalFit& fit) {
 }
 
 json uncertainty_json(const core::IdentifiedModel::Uncertainty& u) {
-  return {{"sigma_dps", u.sigma_dps},
+  json j = {{"sigma_dps", u.sigma_dps},
           {"q_bias_dps2", u.q_bias_dps2},
           {"rho_white", u.rho_white},
           {"rho_bias", u.rho_bias},
           {"q_bias_dps2_is_upper_bound", u.q_bias_is_upper_bound}};
+  if (!u.ar_sigma_dps.empty()) {
+    j["ar_sigma_dps"] = u.ar_sigma_dps;
+    j["ar_coeff"] = u.ar_coeff;
+  }
+  return j;
 }
 }  // namespace
 
@@ -284,9 +307,21 @@ json noise_at_sample_rate_json(const core::SampleNoise& s, const std::vector<dou
     for (double x : v) out.push_back(std::isfinite(x) ? json(x) : json(nullptr));
     return out;
   };
-  return {{"sigma_sample_dps", s.sigma_sample_dps}, {"lag1_correlation", s.lag1_correlation},
-          {"sigma_1s_mean_dps", finite_or_null(s.sigma_1s_mean_dps)}, {"output_step_dps", s.output_step_dps},
-          {"quantisation_sigma_dps", quantisation}, {"white_sigma_dps", white}};
+  json j = {{"sigma_sample_dps", s.sigma_sample_dps}, {"lag1_correlation", s.lag1_correlation},
+            {"sigma_1s_mean_dps", finite_or_null(s.sigma_1s_mean_dps)}, {"output_step_dps", s.output_step_dps},
+            {"quantisation_sigma_dps", quantisation}, {"white_sigma_dps", white}};
+  // What the coloured-noise fit states, with the jackknife's 1-sigma (docs/allan.md).
+  std::vector<double> sample, sample_1sigma, mean, mean_1sigma;
+  std::vector<bool> at_floor;
+  for (const core::ColouredNoise& c : s.coloured) {
+    sample.push_back(c.sample_sigma_dps), sample_1sigma.push_back(c.sample_sigma_1sigma_dps);
+    mean.push_back(c.mean_1s_sigma_dps), mean_1sigma.push_back(c.mean_1s_sigma_1sigma_dps);
+    at_floor.push_back(c.at_floor);
+  }
+  if (std::any_of(s.coloured.begin(), s.coloured.end(), [](const core::ColouredNoise& c) { return c.coloured; }))
+    j["coloured_fit"] = {{"sigma_sample_dps", sample}, {"sigma_sample_1sigma_dps", sample_1sigma},
+                         {"sigma_1s_mean_dps", mean}, {"sigma_1s_mean_1sigma_dps", mean_1sigma}, {"white_at_floor", at_floor}};
+  return j;
 }
 }  // namespace
 

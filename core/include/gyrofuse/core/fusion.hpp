@@ -74,7 +74,7 @@ class FuserFactory {
   [[nodiscard]] const FuserOptions& options() const { return options_; }
   /// BLUE weights w = R^-1 1 / (1^T R^-1 1) (Vaccaro & Zaki), used by blue and kf-dynamic.
   [[nodiscard]] const Eigen::VectorXd& blue_weights() const { return blue_weights_; }
-  /// Present only with steady_state.
+  /// Present only with steady_state and a white model (a coloured one settles in its fuser).
   [[nodiscard]] const SteadyStateGain* steady_state() const { return steady_.get(); }
 
  private:
@@ -116,6 +116,20 @@ struct FusedSeries {
 };
 [[nodiscard]] FusedSeries fuse_axis(const FuserFactory& factory, Arith arith,
                                     std::span<const double> samples_dps);
+
+/// The fused output of one axis with the stated 1-sigma of its mean over each window of
+/// `window_steps` samples (docs/fusion.md, "Means of outputs"): for mean and blue from the
+/// model's lag covariances (window_mean_variance of their weights); for the Kalman filters from
+/// the covariance of their output errors across the window, step by step as the filter runs,
+/// so a transient is stated as it is. The filters run in their general form (ColouredKfFuser),
+/// which equals the fast ones to rounding. NaN for a window with a gap; a partial last window
+/// is not stated.
+struct WindowedFusion {
+  FusedSeries fused;
+  std::vector<double> window_sigma_dps;  ///< window j covers samples [j * window_steps, (j + 1) * window_steps)
+};
+[[nodiscard]] WindowedFusion fuse_axis_windows(const FuserFactory& factory, std::span<const double> samples_dps,
+                                               long window_steps);
 
 /// fuse_axes, push-based: the axes (1 to 3) of one board stepped together, for callers that
 /// stream samples instead of holding whole series. The time-varying Kalman filters run one

@@ -68,11 +68,36 @@ struct MountingCheck {
 /// correlated samples it is not sigma_sample / sqrt(samples per second). The output step is
 /// the samples' grid (counts times an LSB), 0 when they lie on none; its share of the white
 /// variance is step^2 / 12 (IEEE Std 952 Annex C, quantisation noise).
+/// One channel's noise within the rests as white plus an AR(1) part, n = v + c, the model's
+/// coloured noise (docs/allan.md, "Coloured noise"). Fitted to three moments: about each rest's
+/// mean the per-sample variance g0 = s_v^2 + s_c^2 and the lag-1 covariance g1 = s_c^2 phi, and
+/// half the variance of differences of consecutive 1 s means, which a slow bias drift does not
+/// reach. Whether there is an AR part at all is read from differences, which a drift does not
+/// reach either: A1 = var(y(k+1) - y(k)) / 2 and A2 = var(y(k+2) - y(k)) / 2 differ by
+/// s_c^2 phi (1 - phi). 1-sigmas by the delete-one jackknife over 20 stretches of the rests.
+struct ColouredNoise {
+  /// The AR part is significant: (A2 - A1) / A1 above 0.02 and 8 / sqrt(samples). White samples,
+  /// and negatively correlated ones (A2 < A1), are not coloured.
+  bool coloured = false;
+  /// The samples' correlation is shorter than an AR(1) that carries all of the noise: the fit
+  /// keeps the per-sample and the 1 s levels and leaves the white part at its floor (1 % of sigma).
+  bool at_floor = false;
+  double white_sigma_dps = 0.0, white_sigma_1sigma_dps = 0.0;
+  double ar_sigma_dps = 0.0, ar_sigma_1sigma_dps = 0.0;
+  double ar_coeff = 0.0, ar_coeff_1sigma = 0.0;
+  double sample_sigma_dps = 0.0, sample_sigma_1sigma_dps = 0.0;    ///< sqrt(g0), stated by the fit
+  double mean_1s_sigma_dps = 0.0, mean_1s_sigma_1sigma_dps = 0.0;  ///< of 1 s means, stated by the fit
+};
+
+/// The fit of one channel (samples in time order, NaN in gaps) within the rests, dt_s apart.
+[[nodiscard]] ColouredNoise fit_coloured_noise(std::span<const double> y, const std::vector<StaticSegment>& rests, double dt_s);
+
 struct SampleNoise {
   std::vector<double> sigma_sample_dps;
   std::vector<double> lag1_correlation;
   std::vector<double> sigma_1s_mean_dps;  ///< NaN when the rests hold fewer than two whole seconds
   std::vector<double> output_step_dps;
+  std::vector<ColouredNoise> coloured;
 };
 
 /// The grid a channel's samples lie on: the smallest nonzero difference between neighbours
@@ -94,6 +119,8 @@ struct IdentifiedModel {
     /// Per gyro: q_bias_dps2 is only an upper bound, because the capture is too short for its
     /// Allan deviation to flatten (no floor); its uncertainty is then 0.
     std::vector<bool> q_bias_is_upper_bound;
+    std::vector<double> ar_sigma_dps;  ///< per gyro, for a coloured model only
+    std::vector<double> ar_coeff;
   };
   std::array<Uncertainty, kBoardAxes> uncertainty;
   std::vector<ChannelNoise> channels;      ///< board frame

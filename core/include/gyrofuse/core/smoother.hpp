@@ -26,11 +26,16 @@ namespace gyrofuse::core {
 /// sec. 6.2.3) and c a random walk: state [rate_dps, accel_dps_per_s, common_bias_dps],
 ///   F = [1 dt 0; 0 1 0; 0 0 1],  Q = q [dt^3/3 dt^2/2 0; dt^2/2 dt 0; 0 0 0] + diag(0, 0, q_c),
 ///   h = [1 0 1],  q = jerk PSD in deg^2/s^5,  q_c = w^T Q_b w,  P_0 = diag(p0_rate, p0_accel, w^T P_0b w).
-struct JerkRateSystem {
-  static constexpr int kStates = 3;
+/// Coloured: a fourth state s, the coloured part of the BLUE's noise, s(k+1) = phi s(k) + u with
+/// stationary variance ar_var (docs/fusion.md, "Coloured noise"); h = [1 0 1 1], and v is the
+/// white part only.
+template <bool Coloured>
+struct BasicJerkRateSystem {
+  static constexpr int kStates = Coloured ? 4 : 3;
   static constexpr int kRate = 0;
   static constexpr int kAccel = 1;
   static constexpr int kBias = 2;
+  static constexpr int kColoured = 3;  ///< only when Coloured
   using State = Eigen::Matrix<double, kStates, 1>;
   using Cov = Eigen::Matrix<double, kStates, kStates>;
 
@@ -39,14 +44,28 @@ struct JerkRateSystem {
   double p0_accel_dps2_per_s2 = 1.0e4;  ///< diffuse: (100 deg/s^2)^2
   double p0_bias_dps2 = 0.0;            ///< of the common bias
   double q_bias_dps2 = 0.0;             ///< the common bias's random walk per step
+  double ar_coeff = 0.0;                ///< phi of the coloured state (Coloured only)
+  double ar_var_dps2 = 0.0;             ///< its stationary variance (Coloured only)
 
   [[nodiscard]] Cov transition() const;
   [[nodiscard]] Cov noise(double jerk_psd_deg2_per_s5) const;
   [[nodiscard]] Cov prior() const;
-  [[nodiscard]] static State observation() { return State(1.0, 0.0, 1.0); }
+  [[nodiscard]] static State observation() {
+    State h = State::Ones();
+    h[kAccel] = 0.0;
+    return h;
+  }
   /// x = F x, P = F P F^T + Q(q), written out for this F (the smoother's inner loop).
   void predict(State& x, Cov& p, double jerk_psd_deg2_per_s5) const {
     const double dt2 = dt_s * dt_s, p01 = p(kRate, kAccel) + dt_s * p(kAccel, kAccel);
+    if constexpr (Coloured) {
+      const double rate_s = ar_coeff * (p(kRate, kColoured) + dt_s * p(kAccel, kColoured));
+      p(kColoured, kColoured) = ar_coeff * ar_coeff * p(kColoured, kColoured) + (1.0 - ar_coeff * ar_coeff) * ar_var_dps2;
+      p(kAccel, kColoured) = p(kColoured, kAccel) = ar_coeff * p(kAccel, kColoured);
+      p(kBias, kColoured) = p(kColoured, kBias) = ar_coeff * p(kBias, kColoured);
+      p(kRate, kColoured) = p(kColoured, kRate) = rate_s;
+      x[kColoured] *= ar_coeff;
+    }
     x[kRate] += dt_s * x[kAccel];
     p(kRate, kRate) += dt_s * (p(kRate, kAccel) + p01) + jerk_psd_deg2_per_s5 * dt2 * dt_s / 3.0;
     p(kRate, kAccel) = p(kAccel, kRate) = p01 + jerk_psd_deg2_per_s5 * dt2 / 2.0;
@@ -55,6 +74,8 @@ struct JerkRateSystem {
     p(kBias, kBias) += q_bias_dps2;
   }
 };
+using JerkRateSystem = BasicJerkRateSystem<false>;
+using ColouredJerkRateSystem = BasicJerkRateSystem<true>;
 
 /// The board's own rate model (paper eq. 1-4): omega(k+1) = a omega(k) + w, var(w) = q_rate.
 struct ArRateSystem {

@@ -152,6 +152,9 @@ struct Theory {
   /// Per axis, the model's BLUE 1-sigma, sqrt(w^T R w) = 1 / sqrt(1^T R^-1 1): the best any
   /// static combination of the gyros reaches at the sample rate.
   std::vector<double> blue_bound_dps;
+  /// The 1-sigma of the BLUE's 1 s means per axis, from the model's lag covariances: the ARW's
+  /// level, which for coloured noise is not blue_bound_dps / sqrt(samples per second).
+  std::vector<double> blue_bound_1s_mean_dps;
 };
 
 /// The rate models fitted to this capture, per axis (docs/fusion.md, "The ground reference").
