@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 #include <unistd.h>
 
+#include <cmath>
 #include <cstdlib>
 #include <ctime>
 #include <filesystem>
@@ -15,6 +16,7 @@
 #include <nlohmann/json.hpp>
 
 #include "emulated_capture.hpp"
+#include "gyrofuse/base/utc.hpp"
 #include "gyrofuse/reports/html.hpp"
 #include "gyrofuse/reports/nightly.hpp"
 #include "process.hpp"
@@ -38,6 +40,20 @@ json read(const fs::path& p) {
   return json::parse(in);
 }
 }  // namespace
+
+// GIVEN ISO-8601 UTC times as meta.json, the reports and --from/--to write them WHEN parsed and
+// formatted THEN they round-trip (fractional seconds kept in the parse, whole seconds written),
+// against epoch seconds worked out by hand, and anything else is NaN.
+TEST(Utc, ParsesAndFormatsTheOneFormEveryLayerWrites) {
+  EXPECT_EQ(gyrofuse::parse_utc_s("1970-01-01T00:00:00Z"), 0.0);
+  EXPECT_EQ(gyrofuse::parse_utc_s("2026-12-23T17:05:00Z"), 1798045500.0);  // 20810 days + 17:05
+  EXPECT_DOUBLE_EQ(gyrofuse::parse_utc_s("2026-12-23T17:05:00.25Z"), 1798045500.25);
+  EXPECT_EQ(gyrofuse::format_utc(1798045500.75), "2026-12-23T17:05:00Z");
+  EXPECT_EQ(gyrofuse::format_utc_date(1798045500.0), "2026-12-23");
+  EXPECT_EQ(gyrofuse::format_utc(gyrofuse::parse_utc_s("2024-02-29T23:59:59Z")), "2024-02-29T23:59:59Z");
+  for (const char* bad : {"2026-12-23T17:05:00", "2026-12-23 17:05:00Z", "yesterday", "2026-12-23T17:05:61Z", ""})
+    EXPECT_TRUE(std::isnan(gyrofuse::parse_utc_s(bad))) << bad;
+}
 
 TEST(Nightly, BatchWithTrendsRegressionsAndACorruptCapture) {
   const fs::path base = fs::temp_directory_path() / ("gyrofuse_nightly_" + std::to_string(::getpid()));

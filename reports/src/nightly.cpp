@@ -14,6 +14,7 @@
 #include "gyrofuse/reports/metrics.hpp"
 #include "gyrofuse/base/atomic_file.hpp"
 #include "gyrofuse/base/error.hpp"
+#include "gyrofuse/base/utc.hpp"
 
 namespace gyrofuse::reports {
 
@@ -30,13 +31,9 @@ std::string start_of(const json& s) {
   if (!s.contains("link") || !s["link"].is_object() || !s["link"]["start_utc"].is_string()) return "";
   const std::string start = s["link"]["start_utc"].get<std::string>();
   const json* window = s.contains("input") && s["input"].contains("window") ? &s["input"]["window"] : nullptr;
-  std::tm tm{};
-  if (!window || !window->is_object() || !(*window)["from_s"].is_number() || !::strptime(start.c_str(), "%Y-%m-%dT%H:%M:%SZ", &tm))
-    return start;
-  const std::time_t from = ::timegm(&tm) + static_cast<std::time_t>((*window)["from_s"].get<double>());
-  char text[32];
-  std::strftime(text, sizeof text, "%Y-%m-%dT%H:%M:%SZ", ::gmtime_r(&from, &tm));
-  return text;
+  const double start_s = parse_utc_s(start);
+  if (!window || !window->is_object() || !(*window)["from_s"].is_number() || !std::isfinite(start_s)) return start;
+  return format_utc(start_s + (*window)["from_s"].get<double>());
 }
 double metric_of(const json& metrics, const std::string& key) {
   if (!metrics.is_object() || !metrics.contains(key) || metrics[key]["value"].is_null()) return NAN;

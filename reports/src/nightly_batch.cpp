@@ -20,6 +20,7 @@
 #include "gyrofuse/link/archive.hpp"
 #include "gyrofuse/base/atomic_file.hpp"
 #include "gyrofuse/base/error.hpp"
+#include "gyrofuse/base/utc.hpp"
 
 namespace gyrofuse::reports {
 
@@ -59,6 +60,17 @@ bool report_written(int code, const NightlyEntry& e) {
 }
 
 }  // namespace
+
+std::string day_entry_name(const std::string& capture, const std::string& date) { return capture + "@" + date; }
+
+std::string capture_of_entry(const std::string& name) {
+  const std::size_t at = name.rfind('@');
+  if (at == std::string::npos) return name;
+  const std::string date = name.substr(at + 1);
+  const bool is_date = date.size() == 10 && date[4] == '-' && date[7] == '-' &&
+                       std::all_of(date.begin(), date.end(), [](char c) { return c == '-' || (c >= '0' && c <= '9'); });
+  return is_date ? name.substr(0, at) : name;
+}
 
 fs::path partial_dir(const NightlyEntry& e) { return e.report_dir.string() + ".partial"; }
 
@@ -101,15 +113,6 @@ std::optional<std::pair<std::int64_t, std::int64_t>> utc_span_s(const fs::path& 
   return std::pair{*first, last};
 }
 
-std::string utc_date(std::int64_t epoch_s) {
-  const std::time_t t = static_cast<std::time_t>(epoch_s);
-  std::tm tm{};
-  ::gmtime_r(&t, &tm);
-  char text[16];
-  std::strftime(text, sizeof text, "%Y-%m-%d", &tm);
-  return text;
-}
-
 /// Whether a capture is writing the archive: it holds the archive's lock.
 bool being_written(const fs::path& archive) {
   const int fd = ::open(archive.c_str(), O_RDONLY | O_CLOEXEC);
@@ -137,8 +140,8 @@ void add_entries(const fs::path& root, const fs::path& reports_root, const fs::p
   for (std::int64_t day = start - start % kDay_s; day < last; day += kDay_s) {
     if (writing && day + kDay_s > last) break;  // today is not complete
     NightlyEntry e = whole;
-    e.day = utc_date(day);
-    e.name = whole.capture + "@" + e.day;
+    e.day = format_utc_date(static_cast<double>(day));
+    e.name = day_entry_name(whole.capture, e.day);
     e.from_s = static_cast<double>(std::max<std::int64_t>(0, day - start));
     e.to_s = static_cast<double>(day + kDay_s - start);
     e.report_dir = reports_root / report_name(e.name);

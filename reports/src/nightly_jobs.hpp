@@ -8,6 +8,11 @@
 
 namespace gyrofuse::reports {
 
+/// "CAPTURE@YYYY-MM-DD": the entry of one UTC day of a capture.
+[[nodiscard]] std::string day_entry_name(const std::string& capture, const std::string& date);
+/// The capture an entry name reports: CAPTURE of a day's entry, else the name itself.
+[[nodiscard]] std::string capture_of_entry(const std::string& name);
+
 /// REPORTS/<name>.partial: where a report is written before it replaces REPORTS/<name>.
 [[nodiscard]] std::filesystem::path partial_dir(const NightlyEntry& entry);
 

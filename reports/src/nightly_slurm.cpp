@@ -301,9 +301,7 @@ bool run_slurm_task(const fs::path& plan_dir, std::size_t task) {
   const NightlyRequest rq = request_of(plan);
   // The task's entry as find_captures makes it (a day of a capture has its window).
   const std::string name = tasks[task].get<std::string>();
-  const std::size_t at = name.rfind('@');
-  const bool day = at != std::string::npos && std::regex_match(name.substr(at + 1), std::regex(R"(\d{4}-\d{2}-\d{2})"));
-  const std::vector<NightlyEntry> entries = capture_entries(rq.captures_root, rq.reports_root, rq.captures_root / name.substr(0, day ? at : name.size()));
+  const std::vector<NightlyEntry> entries = capture_entries(rq.captures_root, rq.reports_root, rq.captures_root / capture_of_entry(name));
   const auto found = std::find_if(entries.begin(), entries.end(), [&](const NightlyEntry& x) { return x.name == name; });
   if (found == entries.end()) throw_bad_input(fmt::format("{}: task {} names '{}', which is no capture under {}", (plan_dir / "plan.json").string(), task, name, rq.captures_root.string()));
   NightlyEntry e = *found;

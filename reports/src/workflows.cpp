@@ -17,6 +17,7 @@
 #include "gyrofuse/formats/housekeeping_model.hpp"
 #include "gyrofuse/base/atomic_file.hpp"
 #include "gyrofuse/base/error.hpp"
+#include "gyrofuse/base/utc.hpp"
 #include "gyrofuse/pipeline/inputs.hpp"
 #include "gyrofuse/formats/calibration_json.hpp"
 #include "gyrofuse/formats/model_json.hpp"
@@ -47,23 +48,6 @@ void add_capture(ReportRequest& rq, const fs::path& dir, const link::CaptureWind
   rq.model_source = fmt::format("board housekeeping (serial {})", hk.serial);
 }
 
-/// "2026-12-23T17:05:00Z" (fractional seconds allowed) as s since the epoch; NaN when it is not
-/// that form.
-double utc_seconds(const std::string& text) {
-  std::tm tm{};
-  int used = 0;
-  double second = 0.0;
-  if (std::sscanf(text.c_str(), "%4d-%2d-%2dT%2d:%2d:%lf%n", &tm.tm_year, &tm.tm_mon, &tm.tm_mday, &tm.tm_hour, &tm.tm_min, &second,
-                  &used) != 6 ||
-      text.substr(static_cast<std::size_t>(used)) != "Z" || !(second >= 0.0 && second < 61.0))
-    return NAN;
-  tm.tm_year -= 1900;
-  tm.tm_mon -= 1;
-  const double whole = std::floor(second);
-  tm.tm_sec = static_cast<int>(whole);
-  return static_cast<double>(::timegm(&tm)) + (second - whole);
-}
-
 /// One bound: seconds from the start, or a UTC time against the start.
 double window_bound(const std::string& text, const char* option, double start_utc_s, bool is_capture) {
   char* end = nullptr;
@@ -72,7 +56,7 @@ double window_bound(const std::string& text, const char* option, double start_ut
     if (!(std::isfinite(seconds) && seconds >= 0.0)) throw_bad_input(fmt::format("{} {}: seconds from the start must be >= 0", option, text));
     return seconds;
   }
-  const double utc = utc_seconds(text);
+  const double utc = parse_utc_s(text);
   if (!std::isfinite(utc))
     throw_bad_input(fmt::format("{} {}: not seconds nor an ISO-8601 UTC time such as 2026-12-23T06:00:00Z", option, text));
   if (!is_capture) throw_bad_input(fmt::format("{} {}: a CSV has no UTC clock; give seconds from its first row", option, text));
@@ -177,7 +161,7 @@ link::CaptureResult capture_demo_board(const DemoRequest& rq, const emulator::Em
 }  // namespace
 
 link::CaptureWindow report_window(const std::string& from, const std::string& to, const std::string& start_utc, bool is_capture) {
-  const double start = start_utc.empty() ? NAN : utc_seconds(start_utc);
+  const double start = start_utc.empty() ? NAN : parse_utc_s(start_utc);
   link::CaptureWindow w;
   if (!from.empty()) w.from_s = window_bound(from, "--from", start, is_capture);
   if (!to.empty()) w.to_s = window_bound(to, "--to", start, is_capture);

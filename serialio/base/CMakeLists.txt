@@ -7,6 +7,7 @@ gyrofuse_library(base
     src/atomic_file.cpp
     src/tables.cpp
     src/markup.cpp
+    src/utc.cpp
   PRIVATE fmt::fmt)
 # Linked into the shared render library too.
 set_target_properties(gyrofuse_base PROPERTIES POSITION_INDEPENDENT_CODE ON)

@@ -73,7 +73,48 @@ void BM_Step(benchmark::State& state, Method method, bool steady) {
   state.counters["speedup_vs_kf_batch"] = batch / mine;
 }
 
+/// The same gyros with coloured noise (docs/fusion.md, "Coloured noise"): 90 % of each variance
+/// in an AR(1) part with phi 0.55.
+ArrayModel coloured(int n) {
+  ArrayModel m = model(n);
+  for (double& s : m.sigma_dps) {
+    m.ar_sigma_dps.push_back(s * 0.9487);
+    m.ar_coeff.push_back(0.55);
+    s *= 0.3162;
+  }
+  return m;
+}
+
+/// A method with the shaping states against the same method on the white model, alternating,
+/// best of 5 for both.
+void BM_StepColoured(benchmark::State& state, Method method, bool steady) {
+  const int n = static_cast<int>(state.range(0));
+  const FuserFactory f(coloured(n), {method, steady}), white(model(n), {method, steady});
+  auto fuser = f.make<double>();
+  auto white_fuser = white.make<double>();
+  const int steps = 4096;
+  const auto y = samples(n, steps);
+  int k = 0;
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(fuser->step(std::span<const double>(&y[static_cast<size_t>(k * n)], static_cast<size_t>(n))));
+    k = (k + 1) % steps;
+  }
+  double best = 1e300, best_white = 1e300;
+  for (int round = 0; round < 5; ++round) {
+    best = std::min(best, ns_per_step(*fuser, y, n, steps));
+    best_white = std::min(best_white, ns_per_step(*white_fuser, y, n, steps));
+  }
+  state.counters["ns_per_step"] = best;
+  state.counters["white_ns_per_step"] = best_white;
+  state.counters["cost_vs_white"] = best / best_white;
+}
+
 }  // namespace
+
+BENCHMARK_CAPTURE(BM_StepColoured, kf_sequential, Method::kKfSequential, false)->Arg(6);
+BENCHMARK_CAPTURE(BM_StepColoured, kf_sequential_steady, Method::kKfSequential, true)->Arg(6);
+BENCHMARK_CAPTURE(BM_StepColoured, kf_dynamic, Method::kKfDynamic, false)->Arg(6);
+BENCHMARK_CAPTURE(BM_StepColoured, kf_dynamic_steady, Method::kKfDynamic, true)->Arg(6);
 
 BENCHMARK_CAPTURE(BM_Step, mean, Method::kMean, false)->Arg(6)->Arg(16);
 BENCHMARK_CAPTURE(BM_Step, blue, Method::kBlue, false)->Arg(6)->Arg(16);
