@@ -139,6 +139,22 @@ def test_a_model_round_trips(simulated, tmp_path):
     assert back.dt_s == model.dt_s and back.mounting_names == ["+x+y+z"] * model.gyro_count
 
 
+def test_a_coloured_model_round_trips_and_states_the_per_sample_level(simulated, tmp_path):
+    model = gyrofuse.read_model(str(simulated["model"]))
+    white_sigma = gyrofuse.fuse(np.zeros((50, model.gyro_count, 3)), model, "blue").sigma_dps[0, 0]
+    for axis in ("x", "y", "z"):
+        a = getattr(model, axis)
+        a.ar_sigma_dps = [2.0 * s for s in a.sigma_dps]
+        a.ar_coeff = [0.5] * model.gyro_count
+        setattr(model, axis, a)
+    gyrofuse.write_model(model, str(tmp_path / "m.json"))
+    back = gyrofuse.read_model(str(tmp_path / "m.json"))
+    assert back.x.ar_sigma_dps == model.x.ar_sigma_dps and back.z.ar_coeff == [0.5] * model.gyro_count
+    # Per sample, white plus coloured: sqrt(1 + 2^2) times the white BLUE's 1 sigma (equal shares).
+    sigma = gyrofuse.fuse(np.zeros((50, model.gyro_count, 3)), back, "blue").sigma_dps[0, 0]
+    assert sigma == pytest.approx(white_sigma * np.sqrt(5.0), rel=1e-9)
+
+
 def test_a_capture_reads_with_the_sample_count_decode_gives(tmp_path):
     capture = SOURCE / "tests" / "golden" / "capture"
     out = tmp_path / "decoded.csv"
