@@ -12,6 +12,7 @@
 #include "gyrofuse/base/error.hpp"
 #include "gyrofuse/emulator/emulator.hpp"
 #include "gyrofuse/formats/csv.hpp"
+#include "gyrofuse/link/archive.hpp"
 #include "gyrofuse/link/capture.hpp"
 #include "gyrofuse/reports/workflows.hpp"
 
@@ -55,6 +56,9 @@ void add_csv_options(CLI::App& command, formats::CsvReadOptions& options);
 
 /// "90", "90s", "15m", "2h" -> seconds; throws CLI::ValidationError naming the option.
 [[nodiscard]] double parse_duration_s(const std::string& text, const std::string& option);
+
+/// --volume: "1h" or "30m" (receive time), "512MiB", "2GiB" or "64KiB" (bytes), or "none".
+[[nodiscard]] link::VolumeLimit parse_volume_limit(const std::string& text);
 
 /// assets/ directory: $GYROFUSE_ASSETS, else share/gyrofuse beside an installed executable
 /// (bin/../share/gyrofuse), else the source tree's assets/.

@@ -274,6 +274,13 @@ void print_output_steps(const core::IdentifiedModel& id) {
                step, step / std::sqrt(12.0));
 }
 
+/// The 1-sigma of the BLUE's 1 s means from the model's lag covariances (docs/fusion.md,
+/// "Means of outputs").
+double blue_1s_mean_sigma_dps(const core::ArrayModel& m) {
+  const Eigen::VectorXd w = core::FuserFactory(m, {core::Method::kBlue, false}).blue_weights();
+  return std::sqrt(core::window_mean_variance(m, w, std::max(1L, std::lround(1.0 / m.dt_s))));
+}
+
 /// Each gyro whose samples are correlated: the white and AR(1) parts the model now carries, and
 /// the per-sample and 1 s-mean levels they state against what the rests show.
 void print_coloured_noise(const core::IdentifiedModel& id) {
@@ -295,8 +302,11 @@ void print_coloured_noise(const core::IdentifiedModel& id) {
 /// mounting checks and the N-cornered hat.
 void print_identification(const core::IdentifiedModel& id, bool detect_mounting) {
   fmt::print("static segments: {} ({:.1f} s) used; windows never span a segment boundary\n", id.segments.size(), id.static_s);
-  fmt::print("BLUE bound, 1 sigma at the sample rate: x {:.4g}, y {:.4g}, z {:.4g} deg/s\n", core::blue_sigma_dps(id.model.axis[0]),
-             core::blue_sigma_dps(id.model.axis[1]), core::blue_sigma_dps(id.model.axis[2]));
+  fmt::print("BLUE bound, 1 sigma at the sample rate: x {:.4g}, y {:.4g}, z {:.4g} deg/s; of its 1 s means: x {:.4g}, y {:.4g}, "
+             "z {:.4g} deg/s\n",
+             core::blue_sigma_dps(id.model.axis[0]), core::blue_sigma_dps(id.model.axis[1]), core::blue_sigma_dps(id.model.axis[2]),
+             blue_1s_mean_sigma_dps(id.model.axis[0]), blue_1s_mean_sigma_dps(id.model.axis[1]),
+             blue_1s_mean_sigma_dps(id.model.axis[2]));
   for (int a = 0; a < core::kBoardAxes; ++a) {
     const auto& bound = id.uncertainty[static_cast<size_t>(a)].q_bias_is_upper_bound;
     if (const auto n = std::count(bound.begin(), bound.end(), true); n > 0)

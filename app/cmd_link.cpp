@@ -176,7 +176,7 @@ void add_emulate_command(CLI::App& app, Runner& run) {
 
 void add_capture_command(CLI::App& app, Runner& run) {
   struct Opts : LinkOptions {
-    std::string out, duration, live;
+    std::string out, duration, live, volume = "1h";
     double live_interval_s = 10.0;
     bool keep_going = false;
   };
@@ -184,6 +184,10 @@ void add_capture_command(CLI::App& app, Runner& run) {
   CLI::App* c = app.add_subcommand("capture", "Record a board over serial into a crash-safe raw archive");
   add_link_options(*c, *o);
   c->add_option("--out", o->out, "Capture directory")->required();
+  c->add_option("--volume", o->volume,
+                "Start the archive's next volume (raw.0001.gfa, ...) after this much receive time (1h, 30m) or size (512MiB), "
+                "or 'none'")
+      ->capture_default_str();
   c->add_option("--duration", o->duration, "Stop after this long, waiting through unplugs: seconds, or with s, m or h");
   add_live_options(*c, o->live, o->live_interval_s, "Keep a live page of the capture in DIR/index.html");
   c->add_flag("--keep-going", o->keep_going, "When the disk refuses a write (full), keep reading and retry every second instead of stopping");
@@ -196,6 +200,7 @@ void add_capture_command(CLI::App& app, Runner& run) {
       co.duration_s = o->duration.empty() ? 0.0 : parse_duration_s(o->duration, "--duration");
       co.tool_version = kVersion;
       co.keep_going = o->keep_going;
+      co.volume = parse_volume_limit(o->volume);
       return print_capture_summary(reports::capture_with_live(co, live_options(o->live, o->live_interval_s)), co.out_dir);
     };
   });

@@ -78,6 +78,29 @@ double parse_duration_s(const std::string& text, const std::string& option) {
   return value * scale;
 }
 
+link::VolumeLimit parse_volume_limit(const std::string& text) {
+  if (text == "none") return {};
+  constexpr std::pair<const char*, double> kUnits[] = {{"KiB", 1024.0}, {"MiB", 1048576.0}, {"GiB", 1073741824.0}};
+  for (const auto& [unit, scale] : kUnits) {
+    const std::string suffix = unit;
+    if (text.size() <= suffix.size() || text.compare(text.size() - suffix.size(), suffix.size(), suffix) != 0) continue;
+    std::size_t used = 0;
+    double value = 0.0;
+    try {
+      value = std::stod(text.substr(0, text.size() - suffix.size()), &used);
+    } catch (const std::exception&) {
+      used = 0;
+    }
+    const double bytes = value * scale;
+    if (used != text.size() - suffix.size() || !(bytes >= 65536.0 && bytes <= 1099511627776.0))
+      throw CLI::ValidationError("--volume", fmt::format("'{}': a volume size must be 64KiB to 1024GiB", text));
+    return {0.0, static_cast<std::uint64_t>(bytes)};
+  }
+  const double seconds = parse_duration_s(text, "--volume");
+  if (seconds < 60.0) throw CLI::ValidationError("--volume", fmt::format("'{}': a volume must hold at least 60 s", text));
+  return {seconds, 0};
+}
+
 std::filesystem::path assets_dir() {
   if (const char* env = std::getenv("GYROFUSE_ASSETS"); env && *env) return env;
   // An installed gyrofuse finds its assets beside itself, whatever the prefix it was unpacked to.

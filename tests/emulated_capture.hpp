@@ -24,12 +24,12 @@ inline emulator::EmulatorOptions preset_board(const char* preset, double duratio
 }
 
 /// `lost_seconds`: the seconds (0-based) whose bytes the link loses, as a cable that drops
-/// whole frames.
+/// whole frames. `volume`: when the archive goes on in its next volume.
 inline void write_emulated_capture(const std::filesystem::path& dir, const emulator::EmulatorOptions& options,
-                                   const std::set<int>& lost_seconds = {}) {
+                                   const std::set<int>& lost_seconds = {}, link::VolumeLimit volume = {}) {
   std::filesystem::create_directories(dir);
   emulator::BoardEmulator emu(options);
-  link::ArchiveWriter archive(dir / link::kArchiveName);
+  link::ArchiveWriter archive(dir / link::kArchiveName, {}, volume);
   bool stored = archive.event("open", "\"port\":\"emulator\"");
   std::vector<std::uint8_t> second;
   for (int k = 0; emu.next_second(second); ++k) {

@@ -2,12 +2,16 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <functional>
 #include <fstream>
 #include <limits>
+#include <vector>
 
 #include "gyrofuse/link/archive.hpp"
 #include "gyrofuse/link/capture.hpp"
 #include "gyrofuse/base/error.hpp"
+#include "gyrofuse/reports/html.hpp"
+#include "emulated_capture.hpp"
 
 using namespace gyrofuse;
 
@@ -44,6 +48,30 @@ void set_mono_ns(const std::filesystem::path& p, std::streamoff offset, size_t l
   for (int i = 0; i < 4; ++i) rec.push_back(static_cast<std::uint8_t>(crc >> (8 * i)));
   f.seekp(offset);
   f.write(reinterpret_cast<const char*>(rec.data()), static_cast<std::streamsize>(rec.size()));
+}
+/// An empty directory for an archive of several volumes; its raw.gfa.
+std::filesystem::path fresh_dir(const std::string& name) {
+  const auto d = std::filesystem::temp_directory_path() / ("gyrofuse_volumes_" + name);
+  std::filesystem::remove_all(d);
+  std::filesystem::create_directories(d);
+  return d / link::kArchiveName;
+}
+
+/// Records 0..count-1 of `size` bytes each, through a writer with `limit`.
+void write_records(const std::filesystem::path& first, int count, size_t size, link::VolumeLimit limit,
+                   std::function<link::ArchiveWriter::Stamp()> clock = {}) {
+  link::ArchiveWriter w(first, std::move(clock), limit);
+  for (int k = 0; k < count; ++k) ASSERT_TRUE(w.data(bytes_of(k, size))) << w.write_error();
+}
+
+/// Which record (by its first byte's k) each volume holds, from read_archive_volumes.
+std::vector<std::vector<int>> records_by_volume(const std::filesystem::path& first, link::ArchiveSummary& summary) {
+  std::vector<std::vector<int>> out;
+  summary = link::read_archive_volumes(first, [&](const link::ArchiveRecord& r) {
+    if (out.size() <= r.volume) out.resize(r.volume + 1);
+    out[r.volume].push_back(r.payload[0]);
+  });
+  return out;
 }
 }  // namespace
 
@@ -146,4 +174,128 @@ TEST(Archive, ReceiveTimesAtTheEndsOfTheirRangeGiveAFiniteTimeline) {
   ASSERT_EQ(d.timeline.t_s.size(), 2u);
   EXPECT_EQ(d.timeline.t_s[0], 0.0);
   EXPECT_DOUBLE_EQ(d.timeline.t_s[1], 18446744073.709551610);
+}
+
+// GIVEN a writer with a 4 KiB volume limit WHEN 100 records of 100 bytes are written THEN the
+// archive is four volumes of at most 4 KiB, each a whole archive, and reading the folder gives
+// every record once, in order, with bytes_written the files' total.
+TEST(ArchiveVolumes, ASizeLimitSplitsTheArchiveAndTheFolderReadsAsOne) {
+  const auto first = fresh_dir("size");
+  std::uint64_t written = 0;
+  {
+    link::ArchiveWriter w(first, {}, {0.0, 4096});
+    for (int k = 0; k < 100; ++k) ASSERT_TRUE(w.data(bytes_of(k, 100)));
+    written = w.bytes_written();
+  }
+  const auto volumes = link::archive_volumes(first);
+  ASSERT_EQ(volumes.size(), 4u);  // 30 records of 132 bytes after a 16-byte header: 3,976; a 31st would make 4,108
+  EXPECT_EQ(volumes[1].filename(), "raw.0001.gfa");
+  std::uint64_t total = 0;
+  for (const auto& v : volumes) {
+    EXPECT_LE(std::filesystem::file_size(v), 4096u) << v;
+    total += std::filesystem::file_size(v);
+    EXPECT_FALSE(link::read_archive(v, [](const link::ArchiveRecord&) {}).truncated) << v;
+  }
+  EXPECT_EQ(written, total);
+  link::ArchiveSummary s;
+  const auto by_volume = records_by_volume(first, s);
+  std::vector<int> all;
+  for (const auto& v : by_volume) all.insert(all.end(), v.begin(), v.end());
+  std::vector<int> expected(100);
+  for (int k = 0; k < 100; ++k) expected[static_cast<size_t>(k)] = bytes_of(k, 1)[0];
+  EXPECT_EQ(all, expected);
+  EXPECT_EQ(s.records, 100u);
+  EXPECT_EQ(s.volumes, 4u);
+  EXPECT_FALSE(s.truncated);
+}
+
+// GIVEN records stamped 10 s apart and a 60 s limit WHEN written THEN each volume spans 60 s of
+// receive time: six records.
+TEST(ArchiveVolumes, ATimeLimitStartsTheNextVolumeByReceiveTime) {
+  const auto first = fresh_dir("time");
+  std::int64_t t = 0;
+  write_records(first, 20, 50, {60.0, 0}, [&] { return link::ArchiveWriter::Stamp{(t += 10) * 1'000'000'000, 0}; });
+  link::ArchiveSummary s;
+  const auto by_volume = records_by_volume(first, s);
+  ASSERT_EQ(by_volume.size(), 4u);
+  EXPECT_EQ(by_volume[0].size(), 6u);
+  EXPECT_EQ(by_volume[1].size(), 6u);
+  EXPECT_EQ(by_volume[3].size(), 2u);
+}
+
+// GIVEN three volumes WHEN the middle one has a corrupt record and the last a bad file header in
+// turn THEN the others read whole, the damaged one up to the damage, and the note names the
+// volume and the offset.
+TEST(ArchiveVolumes, ADamagedVolumeCostsOnlyItsOwnRecords) {
+  const auto first = fresh_dir("damaged");
+  write_records(first, 90, 100, {0.0, 4096});
+  const auto volumes = link::archive_volumes(first);
+  ASSERT_EQ(volumes.size(), 3u);
+  {
+    std::fstream f(volumes[1], std::ios::in | std::ios::out | std::ios::binary);
+    f.seekp(16 + 132 * 5 + 60);  // inside the sixth record's payload
+    f.put('\x5a');
+  }
+  link::ArchiveSummary s;
+  auto by_volume = records_by_volume(first, s);
+  ASSERT_EQ(by_volume.size(), 3u);
+  EXPECT_EQ(by_volume[0].size(), 30u);
+  EXPECT_EQ(by_volume[1].size(), 5u);
+  EXPECT_EQ(by_volume[2].size(), 30u);
+  EXPECT_TRUE(s.truncated);
+  EXPECT_NE(s.note.find("raw.0001.gfa: offset 676: record CRC mismatch"), std::string::npos) << s.note;
+  {
+    std::fstream f(volumes[2], std::ios::in | std::ios::out | std::ios::binary);
+    f.put('X');
+  }
+  by_volume = records_by_volume(first, s);
+  EXPECT_EQ(by_volume[0].size(), 30u);
+  EXPECT_EQ(by_volume.size(), 2u);
+  EXPECT_NE(s.note.find("raw.0002.gfa: offset 0: not a gyrofuse raw archive"), std::string::npos) << s.note;
+}
+
+// GIVEN an archive of three volumes WHEN a capture goes on in it THEN it appends to the last
+// volume; while it writes, a second writer is refused, whichever volume the first one is on.
+TEST(ArchiveVolumes, AppendingGoesOnInTheLastVolumeAndTheLockHoldsAcrossVolumes) {
+  const auto first = fresh_dir("append");
+  write_records(first, 70, 100, {0.0, 4096});
+  ASSERT_EQ(link::archive_volumes(first).size(), 3u);
+  const auto before = std::filesystem::file_size(link::volume_path(first, 2));
+  {
+    link::ArchiveWriter w(first, {}, {0.0, 4096});
+    EXPECT_EQ(w.volume(), 2u);
+    ASSERT_TRUE(w.data(bytes_of(70, 100)));
+    EXPECT_EQ(std::filesystem::file_size(link::volume_path(first, 2)), before + 132);
+    EXPECT_THROW(link::ArchiveWriter second(first), Error);
+  }
+  link::ArchiveSummary s;
+  (void)records_by_volume(first, s);
+  EXPECT_EQ(s.records, 71u);
+}
+
+// GIVEN a capture of one volume and the same board captured in 16 KiB volumes WHEN both are
+// scanned THEN they decode the same frames, and the report's input identity (SHA-256) is the
+// file's own for one volume and covers every volume for several: changing the last one changes it.
+TEST(ArchiveVolumes, ACaptureInVolumesDecodesAsOneAndIsIdentifiedByAllOfThem) {
+  const auto dir = std::filesystem::temp_directory_path() / "gyrofuse_volumes_capture";
+  std::filesystem::remove_all(dir);
+  const emulator::EmulatorOptions board = test::preset_board("l3g4200d-array", 60.0);
+  test::write_emulated_capture(dir / "one", board);
+  test::write_emulated_capture(dir / "split", board, {}, {0.0, 16384});
+  const auto volumes = link::archive_volumes(dir / "split" / link::kArchiveName);
+  ASSERT_GE(volumes.size(), 5u);
+  std::size_t frames_one = 0, frames_split = 0;
+  const link::DecodedCapture one = link::scan_capture(dir / "one", [&](const link::ScienceFrame&) { ++frames_one; });
+  const link::DecodedCapture split = link::scan_capture(dir / "split", [&](const link::ScienceFrame&) { ++frames_split; });
+  EXPECT_EQ(frames_split, frames_one);
+  EXPECT_EQ(split.stats.frames_good, one.stats.frames_good);
+  EXPECT_EQ(split.stats.frames_rejected_crc + split.stats.frames_rejected_header, 0u);
+  EXPECT_EQ(split.archive.volumes, volumes.size());
+  const auto one_raw = dir / "one" / link::kArchiveName, split_raw = dir / "split" / link::kArchiveName;
+  EXPECT_EQ(reports::input_sha256(one_raw), reports::sha256_file(one_raw));
+  const std::string identity = reports::input_sha256(split_raw);
+  EXPECT_EQ(identity, reports::sha256_files(volumes));
+  EXPECT_NE(identity, reports::sha256_file(split_raw));
+  std::ofstream(volumes.back(), std::ios::app) << 'x';
+  EXPECT_NE(reports::input_sha256(split_raw), identity);
 }

@@ -31,7 +31,7 @@ fs::path scratch(const std::string& name) {
 
 std::vector<std::uint8_t> archive_bytes(const fs::path& dir, std::vector<std::string>* events = nullptr) {
   std::vector<std::uint8_t> out;
-  (void)link::read_archive(dir / link::kArchiveName, [&](const link::ArchiveRecord& r) {
+  (void)link::read_archive_volumes(dir / link::kArchiveName, [&](const link::ArchiveRecord& r) {
     if (r.type == link::RecordType::kData) out.insert(out.end(), r.payload.begin(), r.payload.end());
     else if (events) events->emplace_back(r.payload.begin(), r.payload.end());
   });
@@ -64,6 +64,27 @@ TEST(Link, EmulatePtyCaptureDecodeIsBitExact) {
   EXPECT_EQ(d.table.samples(), 2000u);
   ASSERT_TRUE(d.housekeeping);
   EXPECT_EQ(d.housekeeping->serial, "GF-EMU-0001");
+}
+
+// GIVEN capture --volume 64KiB WHEN it records the emulator through a pty THEN the archive is
+// several volumes whose records, read as one, hold exactly the bytes sent; a bad --volume is a
+// usage error naming the option.
+TEST(Link, ACaptureInVolumesHoldsEveryByteSent) {
+  const fs::path dir = scratch("volumes"), link = scratch("volumes_tty"), clean = scratch("volumes.bin");
+  const pid_t emu = spawn({"emulate", "--pty", "--link", link, "--duration", "120", "--speed", "60", "--record", clean},
+                          scratch("volumes_emu.log"));
+  const pid_t cap = spawn({"capture", "--port", link, "--out", dir, "--duration", "4", "--volume", "64KiB"}, scratch("volumes_cap.log"));
+  EXPECT_EQ(wait_exit(emu), 0);
+  EXPECT_EQ(wait_exit(cap), 0);
+  const auto sent = file_bytes(clean);
+  ASSERT_GT(sent.size(), 3u * 65536u);
+  EXPECT_GE(link::archive_volumes(dir / link::kArchiveName).size(), 3u);
+  EXPECT_EQ(archive_bytes(dir), sent);
+  EXPECT_EQ(link::decode_capture(dir).stats.frames_rejected_crc, 0u);
+  const fs::path log = scratch("volumes_bad.log");
+  EXPECT_EQ(wait_exit(spawn({"capture", "--port", link, "--out", dir, "--volume", "10s"}, log)), 2);
+  const auto message = file_bytes(log);
+  EXPECT_NE(std::string(message.begin(), message.end()).find("--volume"), std::string::npos);
 }
 
 // Unplug and replug: the emulator closes its pty and opens a new one (a new /dev/pts/N) behind

@@ -41,7 +41,7 @@ InputSummary input_summary(const ReportRequest& rq) {
   const pipeline::SampleGrid& g = rq.samples;
   InputSummary in;
   in.path = rq.input.string();
-  in.sha256 = sha256_file(rq.input);
+  in.sha256 = input_sha256(rq.input);
   in.samples = g.samples();
   in.slots = g.slots();
   in.samples_off_grid = g.samples_off_grid();

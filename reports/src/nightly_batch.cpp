@@ -102,7 +102,7 @@ std::optional<std::pair<std::int64_t, std::int64_t>> utc_span_s(const fs::path& 
   std::optional<std::int64_t> first;
   std::int64_t last = 0;
   try {
-    (void)link::read_archive(archive, [&](const link::ArchiveRecord& r) {
+    (void)link::read_archive_volumes(archive, [&](const link::ArchiveRecord& r) {
       if (!first) first = r.utc_ns / 1'000'000'000;
       last = r.utc_ns / 1'000'000'000;
     });
@@ -170,7 +170,7 @@ std::optional<json> up_to_date_summary(const fs::path& report_dir, const fs::pat
   const json s = read_summary(report_dir);
   if (!s.is_object()) return std::nullopt;
   try {
-    if (s.at("tool").at("version") == version && s.at("input").at("sha256") == sha256_file(archive)) return s;
+    if (s.at("tool").at("version") == version && s.at("input").at("sha256") == input_sha256(archive)) return s;
   } catch (const std::exception&) {
     // a summary without these fields, or an archive that cannot be read: report again
   }

@@ -56,17 +56,22 @@ double batch_ns(int n, AxisFuser<double>& mine, const std::vector<double>& y, in
   return best_batch;
 }
 
+/// The timed loop: one array step per iteration, cycling over the samples.
+void step_through(benchmark::State& state, AxisFuser<double>& fuser, const std::vector<double>& y, int n, int steps) {
+  int k = 0;
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(fuser.step(std::span<const double>(&y[static_cast<size_t>(k * n)], static_cast<size_t>(n))));
+    k = (k + 1) % steps;
+  }
+}
+
 void BM_Step(benchmark::State& state, Method method, bool steady) {
   const int n = static_cast<int>(state.range(0));
   const FuserFactory f(model(n), {method, steady});
   auto fuser = f.make<double>();
   const int steps = 4096;
   const auto y = samples(n, steps);
-  int k = 0;
-  for (auto _ : state) {
-    benchmark::DoNotOptimize(fuser->step(std::span<const double>(&y[static_cast<size_t>(k * n)], static_cast<size_t>(n))));
-    k = (k + 1) % steps;
-  }
+  step_through(state, *fuser, y, n, steps);
   double mine = 0.0;
   const double batch = batch_ns(n, *fuser, y, steps, mine);
   state.counters["ns_per_step"] = mine;
@@ -94,11 +99,7 @@ void BM_StepColoured(benchmark::State& state, Method method, bool steady) {
   auto white_fuser = white.make<double>();
   const int steps = 4096;
   const auto y = samples(n, steps);
-  int k = 0;
-  for (auto _ : state) {
-    benchmark::DoNotOptimize(fuser->step(std::span<const double>(&y[static_cast<size_t>(k * n)], static_cast<size_t>(n))));
-    k = (k + 1) % steps;
-  }
+  step_through(state, *fuser, y, n, steps);
   double best = 1e300, best_white = 1e300;
   for (int round = 0; round < 5; ++round) {
     best = std::min(best, ns_per_step(*fuser, y, n, steps));

@@ -7,9 +7,11 @@
 #include <unistd.h>
 #include <zlib.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <cstring>
 #include <fstream>
+#include <optional>
 #include <utility>
 #include <vector>
 
@@ -42,16 +44,41 @@ std::uint64_t get(const std::uint8_t* p, int bytes) {
   return v;
 }
 
-}  // namespace
 
-ArchiveWriter::ArchiveWriter(const std::filesystem::path& path, std::function<Stamp()> clock)
-    : path_(path), last_sync_(std::chrono::steady_clock::now()), clock_(std::move(clock)) {
-  fd_ = ::open(path.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
-  if (fd_ < 0) throw Error(ErrorKind::kLink, fmt::format("{}: cannot open archive: {}", path.string(), std::strerror(errno)));
-  if (::flock(fd_, LOCK_EX | LOCK_NB) != 0) {
+/// Volume k's number from its file name beside `first`: raw.gfa is 0, raw.0007.gfa is 7; nullopt
+/// for any other name.
+std::optional<std::uint32_t> volume_number(const std::filesystem::path& first, const std::filesystem::path& file) {
+  if (file.filename() == first.filename()) return 0u;
+  const std::string name = file.filename().string(), stem = first.stem().string() + ".", ext = first.extension().string();
+  if (name.size() <= stem.size() + ext.size() || name.compare(0, stem.size(), stem) != 0 ||
+      name.compare(name.size() - ext.size(), ext.size(), ext) != 0)
+    return std::nullopt;
+  const std::string digits = name.substr(stem.size(), name.size() - stem.size() - ext.size());
+  if (digits.size() < 4 || digits.size() > 9 || !std::all_of(digits.begin(), digits.end(), [](char c) { return c >= '0' && c <= '9'; }))
+    return std::nullopt;
+  const auto k = static_cast<std::uint32_t>(std::stoul(digits));
+  return k > 0 ? std::optional(k) : std::nullopt;
+}
+
+/// The volumes of an archive with their numbers, in order.
+std::vector<std::pair<std::uint32_t, std::filesystem::path>> numbered_volumes(const std::filesystem::path& first) {
+  std::vector<std::pair<std::uint32_t, std::filesystem::path>> out;
+  std::error_code ec;
+  if (!std::filesystem::exists(first, ec)) return out;
+  for (const auto& entry : std::filesystem::directory_iterator(first.parent_path().empty() ? "." : first.parent_path(), ec))
+    if (const auto k = volume_number(first, entry.path())) out.emplace_back(*k, first.parent_path() / entry.path().filename());
+  std::sort(out.begin(), out.end());
+  return out;
+}
+
+/// Opens an archive file for appending and locks it; writes the file header when it is new.
+/// Returns the descriptor and sets `size` to the file's length.
+int open_locked(const std::filesystem::path& path, std::uint64_t& size) {
+  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
+  if (fd < 0) throw Error(ErrorKind::kLink, fmt::format("{}: cannot open archive: {}", path.string(), std::strerror(errno)));
+  if (::flock(fd, LOCK_EX | LOCK_NB) != 0) {
     const int err = errno;
-    ::close(fd_);
-    fd_ = -1;
+    ::close(fd);
     throw Error(ErrorKind::kBadInput,
                 err == EWOULDBLOCK ? fmt::format("{}: another capture is writing this archive (it holds its lock); stop it, or "
                                                  "capture into another directory",
@@ -59,18 +86,74 @@ ArchiveWriter::ArchiveWriter(const std::filesystem::path& path, std::function<St
                                    : fmt::format("{}: cannot lock the archive: {}", path.string(), std::strerror(err)));
   }
   struct stat st {};
-  ::fstat(fd_, &st);
-  offset_ = static_cast<std::uint64_t>(st.st_size);
-  if (offset_ == 0) {
-    if (::write(fd_, kFileMagic, sizeof kFileMagic) != static_cast<ssize_t>(sizeof kFileMagic)) {
+  ::fstat(fd, &st);
+  size = static_cast<std::uint64_t>(st.st_size);
+  if (size == 0) {
+    if (::write(fd, kFileMagic, sizeof kFileMagic) != static_cast<ssize_t>(sizeof kFileMagic)) {
       const int err = errno;
-      ::close(fd_);
-      fd_ = -1;
+      ::close(fd);
       throw Error(ErrorKind::kBadInput, fmt::format("{}: cannot write archive header: {}", path.string(), std::strerror(err)));
     }
-    offset_ = sizeof kFileMagic;
-    ::fdatasync(fd_);
+    size = sizeof kFileMagic;
+    ::fdatasync(fd);
   }
+  return fd;
+}
+
+}  // namespace
+
+std::filesystem::path volume_path(const std::filesystem::path& first, std::uint32_t k) {
+  if (k == 0) return first;
+  return first.parent_path() / fmt::format("{}.{:04d}{}", first.stem().string(), k, first.extension().string());
+}
+
+std::vector<std::filesystem::path> archive_volumes(const std::filesystem::path& first) {
+  std::vector<std::filesystem::path> out;
+  for (auto& [k, path] : numbered_volumes(first)) out.push_back(std::move(path));
+  return out;
+}
+
+ArchiveWriter::ArchiveWriter(const std::filesystem::path& path, std::function<Stamp()> clock, VolumeLimit limit)
+    : first_(path), path_(path), limit_(limit), last_sync_(std::chrono::steady_clock::now()), clock_(std::move(clock)) {
+  lock_fd_ = fd_ = open_locked(path, offset_);
+  const auto volumes = numbered_volumes(path);
+  if (volumes.size() < 2) return;
+  try {
+    for (std::size_t i = 0; i + 1 < volumes.size(); ++i) closed_bytes_ += std::filesystem::file_size(volumes[i].second);
+    open_volume(volumes.back().first);  // a capture that goes on appends to its last volume
+  } catch (...) {
+    ::close(lock_fd_);
+    throw;
+  }
+}
+
+void ArchiveWriter::open_volume(std::uint32_t k) {
+  path_ = volume_path(first_, k);
+  fd_ = open_locked(path_, offset_);
+  volume_ = k;
+  volume_start_ns_ = -1;
+}
+
+bool ArchiveWriter::rotate_if_full(std::size_t bytes, std::int64_t mono_ns) {
+  if (offset_ <= sizeof kFileMagic) return true;  // a volume holds at least one record
+  const bool by_bytes = limit_.max_bytes > 0 && offset_ + bytes > limit_.max_bytes;
+  const bool by_time = limit_.max_s > 0.0 && volume_start_ns_ >= 0 &&
+                       static_cast<double>(mono_ns - volume_start_ns_) >= limit_.max_s * 1e9;
+  if (!by_bytes && !by_time) return true;
+  if (::fdatasync(fd_) != 0) return refuse("fdatasync before the next volume", offset_, errno);
+  const int full = fd_;
+  const std::uint64_t full_bytes = offset_;
+  try {
+    open_volume(volume_ + 1);
+  } catch (const Error& e) {
+    fd_ = full;
+    path_ = volume_path(first_, volume_);
+    error_ = e.what();
+    return false;
+  }
+  if (full != lock_fd_) ::close(full);
+  closed_bytes_ += full_bytes;
+  return true;
 }
 
 ArchiveWriter::~ArchiveWriter() {
@@ -78,6 +161,7 @@ ArchiveWriter::~ArchiveWriter() {
     ::fdatasync(fd_);
     ::close(fd_);
   }
+  if (lock_fd_ >= 0 && lock_fd_ != fd_) ::close(lock_fd_);
 }
 
 bool ArchiveWriter::refuse(const char* what, std::uint64_t at, int err) {
@@ -86,13 +170,14 @@ bool ArchiveWriter::refuse(const char* what, std::uint64_t at, int err) {
 }
 
 bool ArchiveWriter::append(RecordType type, std::span<const std::uint8_t> payload) {
+  const Stamp at = clock_ ? clock_() : Stamp{now_ns(CLOCK_MONOTONIC), now_ns(CLOCK_REALTIME)};
+  if (!rotate_if_full(kRecordHead + payload.size() + 4, at.mono_ns)) return false;
   std::vector<std::uint8_t> rec;
   rec.reserve(kRecordHead + payload.size() + 4);
   put(rec, kRecordMagic, 4);
   put(rec, static_cast<std::uint8_t>(type), 1);
   put(rec, 0, 3);
   put(rec, payload.size(), 4);
-  const Stamp at = clock_ ? clock_() : Stamp{now_ns(CLOCK_MONOTONIC), now_ns(CLOCK_REALTIME)};
   put(rec, static_cast<std::uint64_t>(at.mono_ns), 8);
   put(rec, static_cast<std::uint64_t>(at.utc_ns), 8);
   rec.insert(rec.end(), payload.begin(), payload.end());
@@ -112,6 +197,7 @@ bool ArchiveWriter::append(RecordType type, std::span<const std::uint8_t> payloa
     done += static_cast<size_t>(n);
   }
   offset_ += rec.size();
+  if (volume_start_ns_ < 0) volume_start_ns_ = at.mono_ns;
   return sync_if_due();
 }
 
@@ -131,13 +217,23 @@ bool ArchiveWriter::sync() {
   return ::fdatasync(fd_) == 0 || refuse("fdatasync", offset_, errno);
 }
 
-ArchiveSummary read_archive(const std::filesystem::path& path, const std::function<void(const ArchiveRecord&)>& visit) {
+namespace {
+
+/// One volume's records. A file that cannot be opened or has no archive header throws
+/// Error(kBadInput); with `header_error`, that is written there instead and no record is read.
+ArchiveSummary read_volume(const std::filesystem::path& path, std::uint32_t volume, const std::function<void(const ArchiveRecord&)>& visit,
+                           std::string* header_error) {
   std::ifstream in(path, std::ios::binary);
-  if (!in) throw Error(ErrorKind::kBadInput, fmt::format("{}: cannot open archive", path.string()));
   char magic[16];
-  in.read(magic, sizeof magic);
-  if (in.gcount() != sizeof magic || std::memcmp(magic, kFileMagic, sizeof magic) != 0)
-    throw Error(ErrorKind::kBadInput, fmt::format("{}: offset 0: not a gyrofuse raw archive (bad file header)", path.string()));
+  if (in) in.read(magic, sizeof magic);
+  const bool opened = static_cast<bool>(in) || in.gcount() > 0;
+  if (!opened || in.gcount() != sizeof magic || std::memcmp(magic, kFileMagic, sizeof magic) != 0) {
+    const std::string why = !opened ? fmt::format("{}: cannot open archive", path.string())
+                                    : fmt::format("{}: offset 0: not a gyrofuse raw archive (bad file header)", path.string());
+    if (!header_error) throw Error(ErrorKind::kBadInput, why);
+    *header_error = why;
+    return {};
+  }
   ArchiveSummary s;
   std::uint64_t offset = sizeof magic;
   std::vector<std::uint8_t> buf;
@@ -177,6 +273,7 @@ ArchiveSummary read_archive(const std::filesystem::path& path, const std::functi
     r.utc_ns = static_cast<std::int64_t>(get(&buf[20], 8));
     r.payload = std::span<const std::uint8_t>(buf.data() + kRecordHead, len);
     r.offset = offset;
+    r.volume = volume;
     visit(r);
     ++s.records;
     if (r.type == RecordType::kData) s.data_bytes += len;
@@ -185,6 +282,32 @@ ArchiveSummary read_archive(const std::filesystem::path& path, const std::functi
   }
   if (s.valid_bytes == 0) s.valid_bytes = sizeof magic;
   return s;
+}
+
+}  // namespace
+
+ArchiveSummary read_archive(const std::filesystem::path& path, const std::function<void(const ArchiveRecord&)>& visit) {
+  return read_volume(path, 0, visit, nullptr);
+}
+
+ArchiveSummary read_archive_volumes(const std::filesystem::path& first, const std::function<void(const ArchiveRecord&)>& visit) {
+  const auto volumes = numbered_volumes(first);
+  if (volumes.size() < 2) return read_archive(first, visit);
+  ArchiveSummary total;
+  total.volumes = static_cast<std::uint32_t>(volumes.size());
+  total.valid_bytes = 0;
+  for (const auto& [k, path] : volumes) {
+    std::string header_error;
+    const ArchiveSummary s = read_volume(path, k, visit, k == 0 ? nullptr : &header_error);
+    total.records += s.records;
+    total.data_bytes += s.data_bytes;
+    total.valid_bytes += s.valid_bytes;
+    const std::string note = header_error.empty() ? s.note : header_error;
+    if (note.empty()) continue;
+    total.truncated = true;
+    total.note += (total.note.empty() ? "" : "; ") + note;
+  }
+  return total;
 }
 
 }  // namespace gyrofuse::link

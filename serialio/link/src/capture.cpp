@@ -83,7 +83,7 @@ class Recorder {
  public:
   explicit Recorder(const CaptureOptions& o)
       : o_(o),
-        archive_(archive_in(o.out_dir)),
+        archive_(archive_in(o.out_dir), {}, o.volume),
         live_({[this](const ScienceFrame& f, std::uint64_t) { samples_ += f.m_samples; },
                [this](const Housekeeping& h, std::uint64_t) { board_ = h; }, {}}) {}
 
@@ -271,7 +271,7 @@ DecodedCapture scan_capture(const std::filesystem::path& dir, const std::functio
                    [&](const Housekeeping& h, std::uint64_t) { out.housekeeping = h; }, {}});
   std::optional<std::int64_t> t0;
   std::uint64_t seen = 0;
-  out.archive = read_archive(archive_path, [&](const ArchiveRecord& r) {
+  out.archive = read_archive_volumes(archive_path, [&](const ArchiveRecord& r) {
     if (++seen > window.max_records) return;
     if (!t0) t0 = r.mono_ns;
     const double t = elapsed_s(r.mono_ns, *t0);

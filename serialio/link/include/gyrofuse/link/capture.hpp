@@ -47,6 +47,8 @@ struct CaptureOptions {
   /// "gap" link event when writing works again.
   bool keep_going = false;
   double retry_interval_s = 1.0;
+  /// When the archive goes on in its next volume (raw.0001.gfa, ...): by default every hour.
+  VolumeLimit volume{3600.0, 0};
 };
 
 struct CaptureResult {
