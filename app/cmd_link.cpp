@@ -178,7 +178,7 @@ void add_capture_command(CLI::App& app, Runner& run) {
   struct Opts : LinkOptions {
     std::string out, duration, live, volume = "1h";
     double live_interval_s = 10.0;
-    bool keep_going = false;
+    bool keep_going = false, compress = false;
   };
   auto o = std::make_shared<Opts>();
   CLI::App* c = app.add_subcommand("capture", "Record a board over serial into a crash-safe raw archive");
@@ -188,6 +188,7 @@ void add_capture_command(CLI::App& app, Runner& run) {
                 "Start the archive's next volume (raw.0001.gfa, ...) after this much receive time (1h, 30m) or size (512MiB), "
                 "or 'none'")
       ->capture_default_str();
+  c->add_flag("--compress", o->compress, "Compress each closed volume after raw.gfa with zstd (raw.0001.gfa.zst); readers take it as it is");
   c->add_option("--duration", o->duration, "Stop after this long, waiting through unplugs: seconds, or with s, m or h");
   add_live_options(*c, o->live, o->live_interval_s, "Keep a live page of the capture in DIR/index.html");
   c->add_flag("--keep-going", o->keep_going, "When the disk refuses a write (full), keep reading and retry every second instead of stopping");
@@ -201,6 +202,7 @@ void add_capture_command(CLI::App& app, Runner& run) {
       co.tool_version = kVersion;
       co.keep_going = o->keep_going;
       co.volume = parse_volume_limit(o->volume);
+      co.volume.compress = o->compress;
       return print_capture_summary(reports::capture_with_live(co, live_options(o->live, o->live_interval_s)), co.out_dir);
     };
   });
@@ -227,6 +229,23 @@ void add_decode_command(CLI::App& app, Runner& run) {
   });
 }
 
+void add_compress_command(CLI::App& app, Runner& run) {
+  auto dir = std::make_shared<std::string>();
+  CLI::App* c = app.add_subcommand("compress", "Compress a capture's closed archive volumes with zstd, also while the capture runs");
+  c->add_option("CAPTURE", *dir, "Capture directory")->required();
+  c->callback([dir, &run] {
+    run = [dir] {
+      if (!link::is_capture_dir(*dir)) throw Error(ErrorKind::kBadInput, fmt::format("{}: not a capture directory (no {})", *dir, link::kArchiveName));
+      const auto first = std::filesystem::path(*dir) / link::kArchiveName;
+      const auto done = link::compress_closed_volumes(first);
+      for (const auto& v : done) fmt::print("compressed {}\n", v.string());
+      fmt::print("{} volume(s) compressed; raw.gfa{} stays as it is\n", done.size(),
+                 link::archive_is_being_written(first) ? " and the volume being written" : "");
+      return kOk;
+    };
+  });
+}
+
 void add_xtce_command(CLI::App& app, Runner& run) {
   auto out = std::make_shared<std::string>();
   CLI::App* c = app.add_subcommand("xtce", "Write the board protocol's packets as XTCE (CCSDS 660.0-B-2) for Yamcs");
@@ -246,6 +265,7 @@ void add_link_commands(CLI::App& app, Runner& run) {
   add_emulate_command(app, run);
   add_capture_command(app, run);
   add_decode_command(app, run);
+  add_compress_command(app, run);
   add_xtce_command(app, run);
 }
 

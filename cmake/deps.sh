@@ -21,7 +21,7 @@ APT_PACKAGES=(
   libeigen3-dev libusb-1.0-0-dev libosmesa6-dev libfast-float-dev
   googletest libgtest-dev libgmock-dev libbenchmark-dev
   libcli11-dev libfmt-dev nlohmann-json3-dev libtomlplusplus-dev libserialport-dev
-  libssl-dev libpng-dev
+  libssl-dev libpng-dev libzstd-dev
   umockdev libumockdev-dev
   chromium
   # a single-node Slurm for the nightly --scheduler slurm tests (tests/slurm_cluster.hpp)

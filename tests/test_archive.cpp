@@ -299,3 +299,55 @@ TEST(ArchiveVolumes, ACaptureInVolumesDecodesAsOneAndIsIdentifiedByAllOfThem) {
   std::ofstream(volumes.back(), std::ios::app) << 'x';
   EXPECT_NE(reports::input_sha256(split_raw), identity);
 }
+
+// GIVEN an archive of four volumes WHEN its closed volumes are compressed THEN raw.gfa stays,
+// the others become raw.<k>.gfa.zst, the folder reads the same records and the input identity
+// is unchanged; while a writer holds the archive, its volume is left alone.
+TEST(ArchiveVolumes, CompressedVolumesReadAsTheyAreAndKeepTheIdentity) {
+  const auto first = fresh_dir("zstd");
+  write_records(first, 100, 100, {0.0, 4096});
+  link::ArchiveSummary plain;
+  const auto before = records_by_volume(first, plain);
+  const std::string identity = reports::input_sha256(first);
+  {
+    link::ArchiveWriter writing(first, {}, {0.0, 4096});  // a capture that goes on: volume 3 is open
+    const auto done = link::compress_closed_volumes(first);
+    ASSERT_EQ(done.size(), 2u);
+    EXPECT_EQ(done[0].filename(), "raw.0001.gfa.zst");
+    EXPECT_TRUE(std::filesystem::exists(link::volume_path(first, 3)));
+  }
+  ASSERT_EQ(link::compress_closed_volumes(first).size(), 1u);
+  const auto volumes = link::archive_volumes(first);
+  ASSERT_EQ(volumes.size(), 4u);
+  EXPECT_EQ(volumes[0], first);
+  for (std::size_t k = 1; k < volumes.size(); ++k) EXPECT_EQ(volumes[k].extension(), ".zst") << volumes[k];
+  EXPECT_LT(std::filesystem::file_size(volumes[1]), 4096u / 2);  // the records' bytes repeat with period 256
+  link::ArchiveSummary packed;
+  EXPECT_EQ(records_by_volume(first, packed), before);
+  EXPECT_EQ(packed.records, plain.records);
+  EXPECT_FALSE(packed.truncated);
+  EXPECT_EQ(reports::input_sha256(first), identity);
+}
+
+// GIVEN a compressed volume that is damaged (its last 100 bytes cut off) WHEN read THEN the other
+// volumes read whole, and the note names the volume and zstd's reason; a compression that
+// stopped before removing the original leaves both, and the original is read.
+TEST(ArchiveVolumes, ADamagedCompressedVolumeCostsOnlyItsOwnRecords) {
+  const auto first = fresh_dir("zstd_damaged");
+  write_records(first, 90, 100, {0.0, 4096});
+  const std::filesystem::path copy = link::volume_path(first, 2).string() + ".keep";
+  std::filesystem::copy_file(link::volume_path(first, 2), copy);
+  ASSERT_EQ(link::compress_closed_volumes(first).size(), 2u);
+  const std::filesystem::path packed = link::volume_path(first, 1).string() + ".zst";
+  std::filesystem::resize_file(packed, std::filesystem::file_size(packed) - 100);
+  link::ArchiveSummary s;
+  const auto by_volume = records_by_volume(first, s);
+  ASSERT_EQ(by_volume.size(), 3u);
+  EXPECT_EQ(by_volume[0].size(), 30u);
+  EXPECT_LT(by_volume[1].size(), 30u);
+  EXPECT_EQ(by_volume[2].size(), 30u);
+  EXPECT_TRUE(s.truncated);
+  EXPECT_NE(s.note.find("raw.0001.gfa.zst"), std::string::npos) << s.note;
+  std::filesystem::rename(copy, link::volume_path(first, 2));  // as if the removal had not happened
+  EXPECT_EQ(link::archive_volumes(first)[2], link::volume_path(first, 2));
+}

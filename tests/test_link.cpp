@@ -66,21 +66,29 @@ TEST(Link, EmulatePtyCaptureDecodeIsBitExact) {
   EXPECT_EQ(d.housekeeping->serial, "GF-EMU-0001");
 }
 
-// GIVEN capture --volume 64KiB WHEN it records the emulator through a pty THEN the archive is
-// several volumes whose records, read as one, hold exactly the bytes sent; a bad --volume is a
-// usage error naming the option.
+// GIVEN capture --volume 64KiB --compress WHEN it records the emulator through a pty THEN the
+// archive is several volumes, every closed one after raw.gfa compressed, whose records, read as
+// one, hold exactly the bytes sent; a bad --volume is a usage error naming the option.
 TEST(Link, ACaptureInVolumesHoldsEveryByteSent) {
   const fs::path dir = scratch("volumes"), link = scratch("volumes_tty"), clean = scratch("volumes.bin");
   const pid_t emu = spawn({"emulate", "--pty", "--link", link, "--duration", "120", "--speed", "60", "--record", clean},
                           scratch("volumes_emu.log"));
-  const pid_t cap = spawn({"capture", "--port", link, "--out", dir, "--duration", "4", "--volume", "64KiB"}, scratch("volumes_cap.log"));
+  const pid_t cap = spawn({"capture", "--port", link, "--out", dir, "--duration", "4", "--volume", "64KiB", "--compress"},
+                          scratch("volumes_cap.log"));
   EXPECT_EQ(wait_exit(emu), 0);
   EXPECT_EQ(wait_exit(cap), 0);
   const auto sent = file_bytes(clean);
   ASSERT_GT(sent.size(), 3u * 65536u);
-  EXPECT_GE(link::archive_volumes(dir / link::kArchiveName).size(), 3u);
+  const auto volumes = link::archive_volumes(dir / link::kArchiveName);
+  ASSERT_GE(volumes.size(), 4u);
+  EXPECT_EQ(volumes.front().extension(), ".gfa");
+  EXPECT_EQ(volumes.back().extension(), ".gfa");  // open when the capture ended
+  for (std::size_t k = 1; k + 1 < volumes.size(); ++k) EXPECT_EQ(volumes[k].extension(), ".zst") << volumes[k];
   EXPECT_EQ(archive_bytes(dir), sent);
   EXPECT_EQ(link::decode_capture(dir).stats.frames_rejected_crc, 0u);
+  EXPECT_EQ(wait_exit(spawn({"compress", dir}, scratch("volumes_compress.log"))), 0);  // the capture has ended: its last volume too
+  EXPECT_EQ(link::archive_volumes(dir / link::kArchiveName).back().extension(), ".zst");
+  EXPECT_EQ(archive_bytes(dir), sent);
   const fs::path log = scratch("volumes_bad.log");
   EXPECT_EQ(wait_exit(spawn({"capture", "--port", link, "--out", dir, "--volume", "10s"}, log)), 2);
   const auto message = file_bytes(log);

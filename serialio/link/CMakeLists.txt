@@ -5,12 +5,14 @@ find_package(ZLIB REQUIRED)
 find_package(Threads REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(LIBUSB REQUIRED IMPORTED_TARGET libusb-1.0)
+pkg_check_modules(ZSTD REQUIRED IMPORTED_TARGET libzstd)
 
 gyrofuse_library(link
   SOURCES
     src/protocol.cpp
     src/decoder.cpp
     src/archive.cpp
+    src/volume_zstd.cpp
     src/serial.cpp
     src/serial_baud.cpp
     src/link.cpp
@@ -18,4 +20,4 @@ gyrofuse_library(link
     src/capture.cpp
     src/xtce.cpp
   PUBLIC gyrofuse::base nlohmann_json::nlohmann_json
-  PRIVATE fmt::fmt ZLIB::ZLIB PkgConfig::LIBUSB Threads::Threads)
+  PRIVATE fmt::fmt ZLIB::ZLIB PkgConfig::LIBUSB PkgConfig::ZSTD Threads::Threads)

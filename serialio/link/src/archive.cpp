@@ -11,11 +11,13 @@
 #include <cerrno>
 #include <cstring>
 #include <fstream>
+#include <memory>
 #include <optional>
 #include <utility>
 #include <vector>
 
 #include "gyrofuse/base/error.hpp"
+#include "volume_zstd.hpp"
 
 namespace gyrofuse::link {
 
@@ -47,9 +49,13 @@ std::uint64_t get(const std::uint8_t* p, int bytes) {
 
 /// Volume k's number from its file name beside `first`: raw.gfa is 0, raw.0007.gfa is 7; nullopt
 /// for any other name.
+bool is_compressed(const std::filesystem::path& path) { return path.extension() == detail::kZstdExtension; }
+
 std::optional<std::uint32_t> volume_number(const std::filesystem::path& first, const std::filesystem::path& file) {
   if (file.filename() == first.filename()) return 0u;
-  const std::string name = file.filename().string(), stem = first.stem().string() + ".", ext = first.extension().string();
+  std::string name = file.filename().string();
+  if (is_compressed(file)) name.resize(name.size() - std::string(detail::kZstdExtension).size());
+  const std::string stem = first.stem().string() + ".", ext = first.extension().string();
   if (name.size() <= stem.size() + ext.size() || name.compare(0, stem.size(), stem) != 0 ||
       name.compare(name.size() - ext.size(), ext.size(), ext) != 0)
     return std::nullopt;
@@ -67,7 +73,10 @@ std::vector<std::pair<std::uint32_t, std::filesystem::path>> numbered_volumes(co
   if (!std::filesystem::exists(first, ec)) return out;
   for (const auto& entry : std::filesystem::directory_iterator(first.parent_path().empty() ? "." : first.parent_path(), ec))
     if (const auto k = volume_number(first, entry.path())) out.emplace_back(*k, first.parent_path() / entry.path().filename());
+  // raw.<k>.gfa sorts before raw.<k>.gfa.zst: when a compression stopped between its rename and
+  // the removal of the original, the original is read and the copy ignored.
   std::sort(out.begin(), out.end());
+  out.erase(std::unique(out.begin(), out.end(), [](const auto& a, const auto& b) { return a.first == b.first; }), out.end());
   return out;
 }
 
@@ -153,10 +162,22 @@ bool ArchiveWriter::rotate_if_full(std::size_t bytes, std::int64_t mono_ns) {
   }
   if (full != lock_fd_) ::close(full);
   closed_bytes_ += full_bytes;
+  if (limit_.compress && volume_ > 1) compress_in_background(volume_path(first_, volume_ - 1));
   return true;
 }
 
+void ArchiveWriter::compress_in_background(const std::filesystem::path& volume) {
+  compressing_.emplace_back([volume] {
+    try {
+      (void)compress_volume(volume);
+    } catch (const std::exception&) {
+      // the volume stays as it was written: nothing is lost, it is only not compressed
+    }
+  });
+}
+
 ArchiveWriter::~ArchiveWriter() {
+  for (std::thread& t : compressing_) t.join();
   if (fd_ >= 0) {
     ::fdatasync(fd_);
     ::close(fd_);
@@ -223,10 +244,19 @@ namespace {
 /// Error(kBadInput); with `header_error`, that is written there instead and no record is read.
 ArchiveSummary read_volume(const std::filesystem::path& path, std::uint32_t volume, const std::function<void(const ArchiveRecord&)>& visit,
                            std::string* header_error) {
-  std::ifstream in(path, std::ios::binary);
+  std::ifstream plain;
+  std::unique_ptr<detail::ZstdReadBuf> unzstd;
+  std::istream in(nullptr);
+  if (is_compressed(path)) {
+    unzstd = std::make_unique<detail::ZstdReadBuf>(path);
+    if (unzstd->is_open()) in.rdbuf(unzstd.get());
+  } else {
+    plain.open(path, std::ios::binary);
+    if (plain.is_open()) in.rdbuf(plain.rdbuf());
+  }
+  const bool opened = in.rdbuf() != nullptr;
   char magic[16];
-  if (in) in.read(magic, sizeof magic);
-  const bool opened = static_cast<bool>(in) || in.gcount() > 0;
+  if (opened) in.read(magic, sizeof magic);
   if (!opened || in.gcount() != sizeof magic || std::memcmp(magic, kFileMagic, sizeof magic) != 0) {
     const std::string why = !opened ? fmt::format("{}: cannot open archive", path.string())
                                     : fmt::format("{}: offset 0: not a gyrofuse raw archive (bad file header)", path.string());
@@ -281,6 +311,10 @@ ArchiveSummary read_volume(const std::filesystem::path& path, std::uint32_t volu
     s.valid_bytes = offset;
   }
   if (s.valid_bytes == 0) s.valid_bytes = sizeof magic;
+  if (unzstd && !unzstd->error().empty()) {
+    s.truncated = true;
+    s.note = fmt::format("{}: offset {} of its uncompressed bytes: {}", path.string(), offset, unzstd->error());
+  }
   return s;
 }
 
@@ -308,6 +342,52 @@ ArchiveSummary read_archive_volumes(const std::filesystem::path& first, const st
     total.note += (total.note.empty() ? "" : "; ") + note;
   }
   return total;
+}
+
+void read_volume_bytes(const std::filesystem::path& volume, const std::function<void(std::span<const char>)>& chunk) {
+  std::ifstream plain;
+  std::unique_ptr<detail::ZstdReadBuf> unzstd;
+  std::istream in(nullptr);
+  if (is_compressed(volume)) {
+    unzstd = std::make_unique<detail::ZstdReadBuf>(volume);
+    if (unzstd->is_open()) in.rdbuf(unzstd.get());
+  } else {
+    plain.open(volume, std::ios::binary);
+    if (plain.is_open()) in.rdbuf(plain.rdbuf());
+  }
+  if (!in.rdbuf()) throw Error(ErrorKind::kBadInput, fmt::format("{}: cannot open archive volume", volume.string()));
+  std::vector<char> buf(1 << 16);
+  while (in) {
+    in.read(buf.data(), static_cast<std::streamsize>(buf.size()));
+    if (in.gcount() > 0) chunk(std::span<const char>(buf.data(), static_cast<std::size_t>(in.gcount())));
+  }
+  if (unzstd && !unzstd->error().empty()) throw Error(ErrorKind::kBadInput, fmt::format("{}: {}", volume.string(), unzstd->error()));
+}
+
+std::filesystem::path compress_volume(const std::filesystem::path& volume) {
+  const std::filesystem::path target = volume.string() + detail::kZstdExtension;
+  const std::filesystem::path partial = target.string() + ".partial";
+  detail::compress_file(volume, partial);
+  std::filesystem::rename(partial, target);
+  std::filesystem::remove(volume);
+  return target;
+}
+
+bool archive_is_being_written(const std::filesystem::path& first) {
+  const int fd = ::open(first.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) return false;
+  const bool locked = ::flock(fd, LOCK_SH | LOCK_NB) != 0 && errno == EWOULDBLOCK;
+  ::close(fd);
+  return locked;
+}
+
+std::vector<std::filesystem::path> compress_closed_volumes(const std::filesystem::path& first) {
+  auto volumes = numbered_volumes(first);
+  if (!volumes.empty() && archive_is_being_written(first)) volumes.pop_back();  // the writer's volume stays open
+  std::vector<std::filesystem::path> done;
+  for (const auto& [k, path] : volumes)
+    if (k > 0 && !is_compressed(path)) done.push_back(compress_volume(path));
+  return done;
 }
 
 }  // namespace gyrofuse::link

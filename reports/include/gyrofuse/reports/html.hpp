@@ -13,8 +13,9 @@ namespace gyrofuse::reports {
 [[nodiscard]] std::string sha256_file(const std::filesystem::path& path);
 /// SHA-256 of the files' bytes one after the other, hex.
 [[nodiscard]] std::string sha256_files(const std::vector<std::filesystem::path>& paths);
-/// A report input's identity: a capture's raw.gfa hashed with all its volumes in order (the
-/// same digest as the file alone for a capture of one volume), any other file alone.
+/// A report input's identity: a capture's raw.gfa hashed with all its volumes in order, each as
+/// written (a compressed one decompressed), so compressing a volume keeps the identity and a
+/// capture of one volume has the file's own digest; any other file alone.
 [[nodiscard]] std::string input_sha256(const std::filesystem::path& input);
 
 }  // namespace gyrofuse::reports

@@ -10,6 +10,7 @@
 #include <functional>
 #include <span>
 #include <string>
+#include <thread>
 #include <vector>
 
 namespace gyrofuse::link {
@@ -30,6 +31,8 @@ struct ArchiveRecord {
 struct VolumeLimit {
   double max_s = 0.0;
   std::uint64_t max_bytes = 0;
+  /// Compress each closed volume but raw.gfa with zstd (compress_volume), in the background.
+  bool compress = false;
 };
 
 /// Volume k of the archive whose first volume is `first` (dir/raw.gfa): `first` for 0,
@@ -79,6 +82,7 @@ class ArchiveWriter {
  private:
   bool append(RecordType type, std::span<const std::uint8_t> payload);
   bool refuse(const char* what, std::uint64_t at, int err);
+  void compress_in_background(const std::filesystem::path& volume);
   /// Opens (and locks) volume k for appending, writing its header when it is new.
   void open_volume(std::uint32_t k);
   /// The next volume when the current one is full for a record of `bytes`; false on a refusal.
@@ -95,6 +99,7 @@ class ArchiveWriter {
   std::string error_;
   std::chrono::steady_clock::time_point last_sync_;
   std::function<Stamp()> clock_;
+  std::vector<std::thread> compressing_;  ///< joined before the writer closes
 };
 
 struct ArchiveSummary {
@@ -116,5 +121,22 @@ ArchiveSummary read_archive(const std::filesystem::path& path, const std::functi
 /// next volume, and the note names each damaged volume with its offset. A missing first volume
 /// throws Error(kBadInput), as read_archive does.
 ArchiveSummary read_archive_volumes(const std::filesystem::path& first, const std::function<void(const ArchiveRecord&)>& visit);
+
+/// A volume's bytes as written, a compressed one decompressed: what identifies a capture. A
+/// damaged compressed volume throws Error(kBadInput) naming it.
+void read_volume_bytes(const std::filesystem::path& volume, const std::function<void(std::span<const char>)>& chunk);
+
+/// Compresses a closed volume (raw.<k>.gfa) to raw.<k>.gfa.zst: written to a .partial file and
+/// synced, renamed into place, and only then the original removed, so a crash at any point
+/// leaves one whole copy that the readers take (the original while both exist). Returns the
+/// new path; Error(kBadInput) naming the file when it fails, the original then untouched.
+std::filesystem::path compress_volume(const std::filesystem::path& volume);
+
+/// True while a writer holds the archive's lock on its first volume.
+[[nodiscard]] bool archive_is_being_written(const std::filesystem::path& first);
+
+/// Compresses every volume after raw.gfa that is closed (all but the last while a capture still
+/// writes the archive) and not compressed yet; the volumes it compressed.
+std::vector<std::filesystem::path> compress_closed_volumes(const std::filesystem::path& first);
 
 }  // namespace gyrofuse::link
