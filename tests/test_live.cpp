@@ -1,5 +1,6 @@
 // The live page of a capture in progress: the running Allan deviation against independent
 // computations, and `capture --live` over a real pty, including a page renderer that crashes.
+#include <fmt/format.h>
 #include <gtest/gtest.h>
 #include <sys/stat.h>
 #include <unistd.h>
@@ -18,6 +19,8 @@
 #include "gyrofuse/link/capture.hpp"
 #include "gyrofuse/formats/model_json.hpp"
 #include "gyrofuse/emulator/playback.hpp"
+#include "emulated_capture.hpp"
+#include "gyrofuse/link/decoder.hpp"
 #include "png_image.hpp"
 #include "process.hpp"
 
@@ -169,4 +172,26 @@ TEST(Live, ACrashingPageRendererNeverStopsTheCapture) {
   const std::string log = read_text(dir / "live" / "live.log");
   EXPECT_NE(log.find("page refresh killed by signal 11; the capture goes on"), std::string::npos) << log;
   EXPECT_FALSE(fs::exists(dir / "live" / "index.html"));
+}
+
+// GIVEN a capture of many volumes WHEN its live page is written THEN it reads only the last two
+// volumes, says so, and counts exactly the samples those volumes hold (decoded here straight
+// from their files): a refresh of a week-long capture reads two hours, not the week.
+TEST(Live, APageOfALongCaptureReadsItsLastTwoVolumes) {
+  const fs::path dir = temp_dir("volumes");
+  test::write_emulated_capture(dir / "capture", test::preset_board("l3g4200d-array", 120.0), {}, {0.0, 65536});
+  const auto volumes = link::archive_volumes(dir / "capture" / link::kArchiveName);
+  ASSERT_GE(volumes.size(), 5u);
+  std::size_t samples = 0;
+  link::Decoder decoder({[&](const link::ScienceFrame& f, std::uint64_t) { samples += static_cast<std::size_t>(f.m_samples); }, {}, {}});
+  for (std::size_t k = volumes.size() - 2; k < volumes.size(); ++k)
+    (void)link::read_archive(volumes[k], [&](const link::ArchiveRecord& r) {
+      if (r.type == link::RecordType::kData) decoder.push(r.payload);
+    });
+  decoder.finish();
+  ASSERT_GT(samples, 0u);
+  ASSERT_EQ(test::wait_exit(test::spawn({"live-page", (dir / "capture").string(), "--out", (dir / "live").string()})), 0);
+  const std::string html = read_text(dir / "live" / "index.html");
+  EXPECT_NE(html.find(fmt::format("Of the archive's last 2 volumes (of {})", volumes.size())), std::string::npos) << html;
+  EXPECT_NE(html.find(fmt::format("6 gyros, {} samples", samples)), std::string::npos) << html;
 }

@@ -40,6 +40,7 @@ struct LiveData {
   std::deque<std::pair<double, std::array<double, 3>>> onboard;
   std::vector<core::RunningAllan> allan;     ///< [a * gyros + i]
   link::DecodedCapture decoded;
+  std::size_t volumes = 1, volumes_read = 1;  ///< the archive's, and the last ones read
 };
 
 void add_sample(LiveData& d, const link::ScienceFrame& f, int j, double t_s, double window_s) {
@@ -71,9 +72,17 @@ void add_sample(LiveData& d, const link::ScienceFrame& f, int j, double t_s, dou
   ++d.samples;
 }
 
+/// The last two volumes of the archive (all of one that has no volumes), so that a refresh costs
+/// the same on the seventh day of a capture as in its second hour: volumes are numbered without
+/// gaps, so the position is the number.
 LiveData read_capture(const LivePageOptions& o) {
   LiveData d;
-  d.decoded = link::scan_samples(o.capture_dir, [&](const link::ScienceFrame& f, int j, double t_s) { add_sample(d, f, j, t_s, o.window_s); });
+  d.volumes = std::max<std::size_t>(1, link::archive_volumes(o.capture_dir / link::kArchiveName).size());
+  link::CaptureWindow window;
+  window.from_volume = static_cast<std::uint32_t>(d.volumes > 2 ? d.volumes - 2 : 0);
+  d.volumes_read = d.volumes - window.from_volume;
+  d.decoded = link::scan_samples(
+      o.capture_dir, [&](const link::ScienceFrame& f, int j, double t_s) { add_sample(d, f, j, t_s, o.window_s); }, window);
   return d;
 }
 
@@ -176,10 +185,15 @@ std::string link_table(const LiveData& d) {
   int unplugs = 0;
   for (const auto& [t, name] : d.decoded.timeline.events) unplugs += name == "unplug" ? 1 : 0;
   const std::string last_event = d.decoded.timeline.events.empty() ? "none" : d.decoded.timeline.events.back().second;
-  return fmt::format("<h2>Link</h2>\n<table><tr><th>good frames</th><th>CRC failures</th><th>rejected (header, length)</th>"
+  const std::string scope =
+      d.volumes_read == d.volumes ? ""
+                                  : fmt::format("<p>Of the archive's last {} volumes (of {}): the link counts and the Allan deviation "
+                                                "cover them, so that each refresh reads a bounded part of a long capture.</p>\n",
+                                                d.volumes_read, d.volumes);
+  return fmt::format("<h2>Link</h2>\n{}<table><tr><th>good frames</th><th>CRC failures</th><th>rejected (header, length)</th>"
                      "<th>sequence gaps</th><th>frames missing</th><th>unplugs</th><th>last link event</th><th>bytes</th></tr>\n"
                      "<tr><td>{}</td><td>{}</td><td>{}, {}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr></table>\n",
-                     s.frames_good, s.frames_rejected_crc, s.frames_rejected_header, s.frames_rejected_length, s.sequence_gaps,
+                     scope, s.frames_good, s.frames_rejected_crc, s.frames_rejected_header, s.frames_rejected_length, s.sequence_gaps,
                      s.frames_missing, unplugs, html_escape(last_event), s.bytes_total);
 }
 

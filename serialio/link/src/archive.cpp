@@ -324,9 +324,14 @@ ArchiveSummary read_archive(const std::filesystem::path& path, const std::functi
   return read_volume(path, 0, visit, nullptr);
 }
 
-ArchiveSummary read_archive_volumes(const std::filesystem::path& first, const std::function<void(const ArchiveRecord&)>& visit) {
-  const auto volumes = numbered_volumes(first);
+ArchiveSummary read_archive_volumes(const std::filesystem::path& first, const std::function<void(const ArchiveRecord&)>& visit,
+                                    std::uint32_t from_volume) {
+  auto volumes = numbered_volumes(first);
   if (volumes.size() < 2) return read_archive(first, visit);
+  if (from_volume > 0) {
+    std::erase_if(volumes, [&](const auto& v) { return v.first < from_volume; });
+    if (volumes.empty()) return {};
+  }
   ArchiveSummary total;
   total.volumes = static_cast<std::uint32_t>(volumes.size());
   total.valid_bytes = 0;

@@ -288,7 +288,7 @@ DecodedCapture scan_capture(const std::filesystem::path& dir, const std::functio
       const auto j = nlohmann::json::parse(out.events.back(), nullptr, false);
       out.timeline.events.emplace_back(t, j.is_object() && j.contains("event") && j["event"].is_string() ? j["event"].get<std::string>() : "?");
     }
-  });
+  }, window.from_volume);
   decoder.finish();
   out.stats = decoder.stats();
   out.first_refusal = decoder.first_refusal();

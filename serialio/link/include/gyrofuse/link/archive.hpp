@@ -119,8 +119,10 @@ ArchiveSummary read_archive(const std::filesystem::path& path, const std::functi
 /// Every volume of the archive whose first volume is `first`, in order, as one archive. A
 /// damaged volume costs only its own records from the damage on: the reading goes on with the
 /// next volume, and the note names each damaged volume with its offset. A missing first volume
-/// throws Error(kBadInput), as read_archive does.
-ArchiveSummary read_archive_volumes(const std::filesystem::path& first, const std::function<void(const ArchiveRecord&)>& visit);
+/// throws Error(kBadInput), as read_archive does. `from_volume`: the volumes numbered below it
+/// are not read.
+ArchiveSummary read_archive_volumes(const std::filesystem::path& first, const std::function<void(const ArchiveRecord&)>& visit,
+                                    std::uint32_t from_volume = 0);
 
 /// A volume's bytes as written, a compressed one decompressed: what identifies a capture. A
 /// damaged compressed volume throws Error(kBadInput) naming it.

@@ -98,6 +98,8 @@ struct CaptureWindow {
   /// Records read at most: a second pass over a capture still being written reads what the
   /// first pass read, not what came since.
   std::uint64_t max_records = std::numeric_limits<std::uint64_t>::max();
+  /// The archive volumes numbered below it are not read (the live page reads the last ones).
+  std::uint32_t from_volume = 0;
   [[nodiscard]] bool holds(double t_s) const { return t_s >= from_s && t_s < to_s; }
   [[nodiscard]] bool whole() const { return from_s <= 0.0 && to_s == INFINITY; }
 };
