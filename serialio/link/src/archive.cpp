@@ -240,21 +240,32 @@ bool ArchiveWriter::sync() {
 
 namespace {
 
+/// A volume's bytes as written: the file itself, or a compressed one through zstd.
+struct VolumeStream {
+  std::ifstream plain;
+  std::unique_ptr<detail::ZstdReadBuf> unzstd;
+  std::istream in{nullptr};
+  explicit VolumeStream(const std::filesystem::path& path) {
+    if (is_compressed(path)) {
+      unzstd = std::make_unique<detail::ZstdReadBuf>(path);
+      if (unzstd->is_open()) in.rdbuf(unzstd.get());
+    } else {
+      plain.open(path, std::ios::binary);
+      if (plain.is_open()) in.rdbuf(plain.rdbuf());
+    }
+  }
+  [[nodiscard]] bool opened() const { return in.rdbuf() != nullptr; }
+  /// zstd's reason a compressed volume ended early; empty otherwise.
+  [[nodiscard]] std::string error() const { return unzstd ? unzstd->error() : std::string(); }
+};
+
 /// One volume's records. A file that cannot be opened or has no archive header throws
 /// Error(kBadInput); with `header_error`, that is written there instead and no record is read.
 ArchiveSummary read_volume(const std::filesystem::path& path, std::uint32_t volume, const std::function<void(const ArchiveRecord&)>& visit,
                            std::string* header_error) {
-  std::ifstream plain;
-  std::unique_ptr<detail::ZstdReadBuf> unzstd;
-  std::istream in(nullptr);
-  if (is_compressed(path)) {
-    unzstd = std::make_unique<detail::ZstdReadBuf>(path);
-    if (unzstd->is_open()) in.rdbuf(unzstd.get());
-  } else {
-    plain.open(path, std::ios::binary);
-    if (plain.is_open()) in.rdbuf(plain.rdbuf());
-  }
-  const bool opened = in.rdbuf() != nullptr;
+  VolumeStream stream(path);
+  std::istream& in = stream.in;
+  const bool opened = stream.opened();
   char magic[16];
   if (opened) in.read(magic, sizeof magic);
   if (!opened || in.gcount() != sizeof magic || std::memcmp(magic, kFileMagic, sizeof magic) != 0) {
@@ -311,9 +322,9 @@ ArchiveSummary read_volume(const std::filesystem::path& path, std::uint32_t volu
     s.valid_bytes = offset;
   }
   if (s.valid_bytes == 0) s.valid_bytes = sizeof magic;
-  if (unzstd && !unzstd->error().empty()) {
+  if (!stream.error().empty()) {
     s.truncated = true;
-    s.note = fmt::format("{}: offset {} of its uncompressed bytes: {}", path.string(), offset, unzstd->error());
+    s.note = fmt::format("{}: offset {} of its uncompressed bytes: {}", path.string(), offset, stream.error());
   }
   return s;
 }
@@ -350,23 +361,15 @@ ArchiveSummary read_archive_volumes(const std::filesystem::path& first, const st
 }
 
 void read_volume_bytes(const std::filesystem::path& volume, const std::function<void(std::span<const char>)>& chunk) {
-  std::ifstream plain;
-  std::unique_ptr<detail::ZstdReadBuf> unzstd;
-  std::istream in(nullptr);
-  if (is_compressed(volume)) {
-    unzstd = std::make_unique<detail::ZstdReadBuf>(volume);
-    if (unzstd->is_open()) in.rdbuf(unzstd.get());
-  } else {
-    plain.open(volume, std::ios::binary);
-    if (plain.is_open()) in.rdbuf(plain.rdbuf());
-  }
-  if (!in.rdbuf()) throw Error(ErrorKind::kBadInput, fmt::format("{}: cannot open archive volume", volume.string()));
+  VolumeStream stream(volume);
+  std::istream& in = stream.in;
+  if (!stream.opened()) throw Error(ErrorKind::kBadInput, fmt::format("{}: cannot open archive volume", volume.string()));
   std::vector<char> buf(1 << 16);
   while (in) {
     in.read(buf.data(), static_cast<std::streamsize>(buf.size()));
     if (in.gcount() > 0) chunk(std::span<const char>(buf.data(), static_cast<std::size_t>(in.gcount())));
   }
-  if (unzstd && !unzstd->error().empty()) throw Error(ErrorKind::kBadInput, fmt::format("{}: {}", volume.string(), unzstd->error()));
+  if (!stream.error().empty()) throw Error(ErrorKind::kBadInput, fmt::format("{}: {}", volume.string(), stream.error()));
 }
 
 std::filesystem::path compress_volume(const std::filesystem::path& volume) {
