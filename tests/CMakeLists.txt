@@ -33,6 +33,7 @@ add_executable(gyrofuse_tests
   test_segments.cpp
   test_board.cpp
   test_smoother.cpp
+  test_smoother_lanes.cpp
   test_kalibr.cpp
   test_thermal.cpp
   test_sim_spec.cpp

@@ -167,8 +167,11 @@ TEST(Checkout, PassAndFailOverAPty) {
   const fs::path specs[2] = {lenient, strict};
   for (int i = 0; i < 2; ++i) {
     const fs::path link = base / ("tty" + std::to_string(i)), out = base / ("run" + std::to_string(i));
-    const pid_t emu = spawn({"emulate", "--pty", "--link", link, "--duration", "25", "--speed", "25"});
-    const pid_t chk = spawn({"checkout", "--port", link, "--duration", "3", "--out", out, "--spec", specs[i], "--junit", out / "junit.xml"});
+    // A board does not wait for a listener: the emulator keeps 8 board-seconds for a reader that
+    // is late, 1.6 s at 5x, which a checkout starting on a loaded machine needs (at 25x, 0.3 s
+    // was too little beside the parallel suite).
+    const pid_t emu = spawn({"emulate", "--pty", "--link", link, "--duration", "25", "--speed", "5"});
+    const pid_t chk = spawn({"checkout", "--port", link, "--duration", "7", "--out", out, "--spec", specs[i], "--junit", out / "junit.xml"});
     codes[i] = wait_exit(chk);
     wait_exit(emu);
     std::ifstream in(out / "report" / "summary.json");

@@ -61,40 +61,83 @@ struct CommonBias {
   }
 };
 
+/// Reads a tape forward, a block at a time.
+class ForwardCursor {
+ public:
+  explicit ForwardCursor(const StepReader<float>& tape) : tape_(tape), buffer_(kSmootherBlock) {}
+  float at(std::size_t k) {
+    if (k < first_ || k >= first_ + count_) {
+      first_ = k;
+      count_ = std::min(buffer_.size(), tape_.size() - k);
+      tape_.read(k, std::span<float>(buffer_.data(), count_));
+    }
+    return buffer_[k - first_];
+  }
+
+ private:
+  const StepReader<float>& tape_;
+  std::vector<float> buffer_;
+  std::size_t first_ = 0, count_ = 0;
+};
+
 /// q_k = max(d2_k, mean of d2 over k +- half, floor), d2_k = da_k^2 / dt: the reweighting step
-/// of the adaptive smoother, with a running window sum.
-void reweight(std::span<const float> d2, std::size_t half, double floor, std::span<float> q) {
+/// of the adaptive smoother, with a running window sum. Returns the steps whose q exceeds
+/// busy_above.
+std::size_t reweight(const StepReader<float>& d2, std::size_t half, double floor, StepTape<float>& q, double busy_above) {
   const std::size_t n = d2.size();
+  ForwardCursor ahead(d2), here(d2), behind(d2);
+  std::vector<float> out(kSmootherBlock);
+  std::size_t busy = 0;
   double sum = 0.0;
-  for (std::size_t j = 0; j < std::min(n, half); ++j) sum += d2[j];
+  for (std::size_t j = 0; j < std::min(n, half); ++j) sum += ahead.at(j);
   for (std::size_t k = 0; k < n; ++k) {
-    if (k + half < n) sum += d2[k + half];
-    if (k > half) sum -= d2[k - half - 1];
+    if (k + half < n) sum += ahead.at(k + half);
+    if (k > half) sum -= behind.at(k - half - 1);
     const std::size_t lo = k > half ? k - half : 0, hi = std::min(n, k + half + 1);
     const double mean = std::max(0.0, sum) / static_cast<double>(hi - lo);
-    q[k] = static_cast<float>(std::max({static_cast<double>(d2[k]), mean, floor}));
+    const float v = static_cast<float>(std::max({static_cast<double>(here.at(k)), mean, floor}));
+    busy += v > busy_above ? 1 : 0;
+    out[k % out.size()] = v;
+    if ((k + 1) % out.size() == 0 || k + 1 == n) q.write(k - k % out.size(), std::span<const float>(out.data(), k % out.size() + 1));
   }
+  return busy;
 }
 
-/// One smoothing pass that keeps only d2_k = (a_k - a_{k-1})^2 / dt.
-template <typename System>
-void acceleration_changes(const System& system, RateMeasurement m, std::span<const float> q, std::span<const double> z,
-                          std::span<float> d2) {
-  double after = kNan;  // the smoothed acceleration at the step after the block
-  const SmoothedBlockFn keep_changes = [&](std::size_t first, std::span<const SmoothedRate> block) {
+template <std::size_t L>
+using Tapes = std::array<std::unique_ptr<StepTape<float>>, L>;
+
+/// One smoothing pass of every lane that keeps only d2_k = (a_k - a_{k-1})^2 / dt.
+template <typename System, std::size_t L>
+void acceleration_changes(const std::array<SmootherLane<System>, L>& lanes, Tapes<L>& d2) {
+  const std::size_t n = lanes[0].z_dps->size();
+  std::array<double, L> after;  // each lane's smoothed acceleration at the step after the block
+  after.fill(kNan);
+  std::vector<float> changes(kSmootherBlock);
+  const LaneBlockFn keep_changes = [&](std::size_t l, std::size_t first, std::span<const SmoothedRate> block) {
+    const double dt = lanes[l].system.dt_s;
     const std::size_t last = first + block.size() - 1;
-    if (last + 1 < z.size()) {
-      const double da = after - block.back().accel_dps_per_s;
-      d2[last + 1] = static_cast<float>(da * da / system.dt_s);
+    if (last + 1 < n) {
+      const double da = after[l] - block.back().accel_dps_per_s;
+      const float change = static_cast<float>(da * da / dt);
+      d2[l]->write(last + 1, std::span<const float>(&change, 1));
     }
     for (std::size_t j = 1; j < block.size(); ++j) {
       const double da = block[j].accel_dps_per_s - block[j - 1].accel_dps_per_s;
-      d2[first + j] = static_cast<float>(da * da / system.dt_s);
+      changes[j - 1] = static_cast<float>(da * da / dt);
     }
-    after = block.front().accel_dps_per_s;
+    d2[l]->write(first + 1, std::span<const float>(changes.data(), block.size() - 1));
+    after[l] = block.front().accel_dps_per_s;
   };
-  smooth_rate(system, m, ProcessNoise{0.0, q}, z, keep_changes, kSmootherBlock, SmoothedOutputs::kMeanOnly);
-  if (!d2.empty()) d2[0] = 0.0f;
+  smooth_lanes(lanes, keep_changes, kSmootherBlock, SmoothedOutputs::kMeanOnly);
+  constexpr float kNone = 0.0f;
+  if (n > 0)
+    for (auto& tape : d2) tape->write(0, std::span<const float>(&kNone, 1));
+}
+
+void fill(StepTape<float>& tape, float value) {
+  const std::vector<float> block(kSmootherBlock, value);
+  for (std::size_t first = 0; first < tape.size(); first += block.size())
+    tape.write(first, std::span<const float>(block.data(), std::min(block.size(), tape.size() - first)));
 }
 
 }  // namespace
@@ -110,6 +153,13 @@ void BlueBuilder::add(std::span<const double> y_dps) {
   out_.z_dps.push_back(z);
   for (Eigen::Index i = 0; i < y.size(); ++i) out_.gyro_mean_dps[static_cast<std::size_t>(i)] += y[i];
   ++used_;
+}
+
+std::vector<double> BlueBuilder::take_steps() {
+  std::vector<double> steps;
+  steps.swap(out_.z_dps);
+  taken_ += steps.size();
+  return steps;
 }
 
 BlueSeries BlueBuilder::finish() && {
@@ -142,54 +192,132 @@ CommonBiasPrior common_bias_prior(const ArrayModel& model, std::span<const doubl
 
 namespace {
 
-/// The fit, the reweighting passes and the final smoothing pass of smooth_axis_blocks.
+/// One axis ready for a lane: its system and measurement, the noise level the floor scales
+/// with, and its BLUE with the common bias's prior mean to take out.
 template <typename System>
-GroundFit smooth_ground(const System& system, RateMeasurement measurement, double long_run_var_dps2, GroundMethod method,
-                        std::span<const double> z_dps, const SmoothedBlockFn& visit, const GroundOptions& options) {
+struct GroundAxis {
+  std::size_t axis = 0;
+  System system;
+  RateMeasurement measurement;
+  double long_run_var_dps2 = 0.0;
+  const StepReader<double>* z_dps = nullptr;
+  double z_offset_dps = 0.0;
+  GroundOptions options;
+};
+
+/// The ML fit of one lane's jerk PSD (or the given one) and the adaptive smoother's floor.
+template <typename System>
+GroundFit fixed_fit(const GroundAxis<System>& a) {
   GroundFit fit;
-  if (options.jerk_psd_deg2_per_s5) fit.single.value = *options.jerk_psd_deg2_per_s5;
-  else fit.single = fit_process_noise(system, measurement, z_dps, kJerkPsdLo, kJerkPsdHi);
-  fit.floor_deg2_per_s5 = long_run_var_dps2 * system.dt_s * std::pow(2.0 * std::numbers::pi / options.longest_smoothing_s, 4);
-  std::vector<float> q;
-  if (method == GroundMethod::kSmoother) {
-    q.assign(z_dps.size(), static_cast<float>(std::max(fit.single.value, fit.floor_deg2_per_s5)));
-    std::vector<float> d2(z_dps.size());
-    const auto half = static_cast<std::size_t>(std::lround(options.window_s / system.dt_s));
-    for (int it = 0; it < options.iterations; ++it) {
-      acceleration_changes(system, measurement, q, z_dps, d2);
-      reweight(d2, half, fit.floor_deg2_per_s5, q);
-    }
-    const auto busy = std::count_if(q.begin(), q.end(), [&](float v) { return v > 100.0 * fit.floor_deg2_per_s5; });
-    fit.manoeuvre_fraction = q.empty() ? 0.0 : static_cast<double>(busy) / static_cast<double>(q.size());
-  }
-  smooth_rate(system, measurement, ProcessNoise{fit.single.value, q}, z_dps, visit);
+  if (a.options.jerk_psd_deg2_per_s5) fit.single.value = *a.options.jerk_psd_deg2_per_s5;
+  else fit.single = fit_process_noise(a.system, a.measurement, *a.z_dps, a.z_offset_dps, kJerkPsdLo, kJerkPsdHi);
+  fit.floor_deg2_per_s5 = a.long_run_var_dps2 * a.system.dt_s * std::pow(2.0 * std::numbers::pi / a.options.longest_smoothing_s, 4);
   return fit;
+}
+
+/// The reweighting passes of the adaptive smoother: each lane's per-step noise into q.
+template <typename System, std::size_t L>
+void adapt_noise(std::span<const GroundAxis<System>> axes, std::array<SmootherLane<System>, L>& lanes, std::array<GroundFit, L>& fits,
+                 Tapes<L>& q, const FloatTapes& tapes) {
+  const std::size_t n = lanes[0].z_dps->size();
+  Tapes<L> d2;
+  std::array<std::size_t, L> busy{};
+  for (std::size_t l = 0; l < L; ++l) {
+    const float start = static_cast<float>(std::max(fits[l].single.value, fits[l].floor_deg2_per_s5));
+    q[l] = tapes(n);
+    d2[l] = tapes(n);
+    fill(*q[l], start);
+    busy[l] = start > 100.0 * fits[l].floor_deg2_per_s5 ? n : 0;
+    lanes[l].per_step = q[l].get();
+  }
+  for (int it = 0; it < axes[0].options.iterations; ++it) {
+    acceleration_changes(lanes, d2);
+    for (std::size_t l = 0; l < L; ++l) {
+      const auto half = static_cast<std::size_t>(std::lround(axes[l].options.window_s / axes[l].system.dt_s));
+      busy[l] = reweight(*d2[l], half, fits[l].floor_deg2_per_s5, *q[l], 100.0 * fits[l].floor_deg2_per_s5);
+    }
+  }
+  for (std::size_t l = 0; l < L; ++l) fits[l].manoeuvre_fraction = n ? static_cast<double>(busy[l]) / static_cast<double>(n) : 0.0;
+}
+
+/// The fit, the reweighting passes and the final smoothing pass of L axes in lockstep.
+template <typename System, std::size_t L>
+void smooth_group(std::span<const GroundAxis<System>> axes, GroundMethod method, const LaneBlockFn& visit, const FloatTapes& tapes,
+                  std::vector<GroundFit>& fits) {
+  std::array<SmootherLane<System>, L> lanes;
+  std::array<GroundFit, L> fit;
+  for (std::size_t l = 0; l < L; ++l) {
+    const GroundAxis<System>& a = axes[l];
+    fit[l] = fixed_fit(a);
+    lanes[l] = SmootherLane<System>{a.system, a.measurement, fit[l].single.value, nullptr, a.z_dps, a.z_offset_dps};
+  }
+  Tapes<L> q;
+  if (method == GroundMethod::kSmoother) adapt_noise(axes, lanes, fit, q, tapes);
+  smooth_lanes(lanes, [&](std::size_t l, std::size_t first, std::span<const SmoothedRate> block) { visit(axes[l].axis, first, block); });
+  for (std::size_t l = 0; l < L; ++l) fits[axes[l].axis] = fit[l];
+}
+
+/// Axes of one system, in lanes of up to three.
+template <typename System>
+void smooth_groups(std::span<const GroundAxis<System>> axes, GroundMethod method, const LaneBlockFn& visit, const FloatTapes& tapes,
+                   std::vector<GroundFit>& fits) {
+  for (std::size_t first = 0; first < axes.size(); first += 3) {
+    const std::span<const GroundAxis<System>> group = axes.subspan(first, std::min<std::size_t>(3, axes.size() - first));
+    if (group.size() == 3) smooth_group<System, 3>(group, method, visit, tapes, fits);
+    else if (group.size() == 2) smooth_group<System, 2>(group, method, visit, tapes, fits);
+    else smooth_group<System, 1>(group, method, visit, tapes, fits);
+  }
+}
+
+void check_ground_options(const GroundOptions& o, const GroundOptions& first) {
+  if (o.iterations < 0 || !(o.window_s >= 0.0) || !(o.longest_smoothing_s > 0.0) ||
+      (o.jerk_psd_deg2_per_s5 && !(*o.jerk_psd_deg2_per_s5 > 0.0 && std::isfinite(*o.jerk_psd_deg2_per_s5))))
+    throw_bad_input("smoother: iterations >= 0, window_s >= 0, longest_smoothing_s > 0 and a finite jerk PSD > 0 are needed");
+  if (o.iterations != first.iterations) throw_bad_input("smoother: the axes smoothed together need the same iterations");
 }
 
 }  // namespace
 
+std::vector<GroundFit> smooth_axes_blocks(std::span<const ArrayModel> models, GroundMethod method, std::span<const BlueAxis> blue,
+                                          const LaneBlockFn& visit, std::span<const GroundOptions> options, const FloatTapes& tapes) {
+  if (blue.size() != models.size() || options.size() != models.size()) throw_bad_input("smoother: one model, BLUE and options per axis");
+  std::vector<GroundAxis<JerkRateSystem>> white;
+  std::vector<GroundAxis<ColouredJerkRateSystem>> coloured;
+  for (std::size_t a = 0; a < models.size(); ++a) {
+    const ArrayModel& model = models[a];
+    check_ground_options(options[a], options[0]);
+    const CommonBias bias(model);
+    // The common bias's prior mean is taken out of z, so the state starts at 0. Known to 1e-6
+    // deg/s at least: that keeps the predicted covariance positive definite when the model
+    // gives the biases neither a prior nor a drift.
+    const CommonBiasPrior prior = common_bias_prior(model, blue[a].gyro_mean_dps);
+    const double p0_bias = std::max(prior.var_dps2, 1e-12), p0_accel = JerkRateSystem{}.p0_accel_dps2_per_s2;
+    if (!model.coloured()) {
+      const double var = blue_var_dps2(model);
+      white.push_back({a, JerkRateSystem{model.dt_s, model.p0_rate_dps2, p0_accel, p0_bias, bias.q_dps2}, RateMeasurement{var}, var,
+                       blue[a].z_dps, prior.mean_dps, options[a]});
+      continue;
+    }
+    const BlueNoise noise(model);
+    coloured.push_back({a,
+                        ColouredJerkRateSystem{model.dt_s, model.p0_rate_dps2, p0_accel, p0_bias, bias.q_dps2, noise.ar_coeff,
+                                               noise.ar_var_dps2},
+                        RateMeasurement{noise.white_var_dps2}, noise.long_run_var_dps2, blue[a].z_dps, prior.mean_dps, options[a]});
+  }
+  std::vector<GroundFit> fits(models.size());
+  smooth_groups<JerkRateSystem>(white, method, visit, tapes, fits);
+  smooth_groups<ColouredJerkRateSystem>(coloured, method, visit, tapes, fits);
+  return fits;
+}
+
 GroundFit smooth_axis_blocks(const ArrayModel& model, GroundMethod method, const BlueSeries& blue, const SmoothedBlockFn& visit,
                              const GroundOptions& options) {
-  if (options.iterations < 0 || !(options.window_s >= 0.0) || !(options.longest_smoothing_s > 0.0) ||
-      (options.jerk_psd_deg2_per_s5 && !(*options.jerk_psd_deg2_per_s5 > 0.0 && std::isfinite(*options.jerk_psd_deg2_per_s5))))
-    throw_bad_input("smoother: iterations >= 0, window_s >= 0, longest_smoothing_s > 0 and a finite jerk PSD > 0 are needed");
-  const CommonBias bias(model);
-  const CommonBiasPrior prior = common_bias_prior(model, blue.gyro_mean_dps);
-  // The common bias's prior mean is taken out of z, so the state starts at 0. Known to 1e-6 deg/s
-  // at least: that keeps the predicted covariance positive definite when the model gives the
-  // biases neither a prior nor a drift.
-  std::vector<double> z(blue.z_dps);
-  for (double& v : z) v -= prior.mean_dps;
-  const double p0_bias = std::max(prior.var_dps2, 1e-12), p0_accel = JerkRateSystem{}.p0_accel_dps2_per_s2;
-  if (!model.coloured()) {
-    const JerkRateSystem system{model.dt_s, model.p0_rate_dps2, p0_accel, p0_bias, bias.q_dps2};
-    const double var = blue_var_dps2(model);
-    return smooth_ground(system, RateMeasurement{var}, var, method, z, visit, options);
-  }
-  const BlueNoise noise(model);
-  const ColouredJerkRateSystem system{model.dt_s, model.p0_rate_dps2, p0_accel, p0_bias, bias.q_dps2, noise.ar_coeff,
-                                      noise.ar_var_dps2};
-  return smooth_ground(system, RateMeasurement{noise.white_var_dps2}, noise.long_run_var_dps2, method, z, visit, options);
+  const SpanReader<double> z(blue.z_dps);
+  const BlueAxis axis{&z, blue.gyro_mean_dps};
+  return smooth_axes_blocks(std::span<const ArrayModel>(&model, 1), method, std::span<const BlueAxis>(&axis, 1),
+                            [&](std::size_t, std::size_t first, std::span<const SmoothedRate> block) { visit(first, block); },
+                            std::span<const GroundOptions>(&options, 1))
+      .front();
 }
 
 GroundSeries smooth_axis(const ArrayModel& model, GroundMethod method, const BlueSeries& blue, const GroundOptions& options) {
@@ -208,9 +336,9 @@ GroundSeries smooth_axis(const ArrayModel& model, GroundMethod method, const Blu
   return out;
 }
 
-ProcessNoiseFit fit_rate_walk(const ArrayModel& model, std::span<const double> z_dps) {
+ProcessNoiseFit fit_rate_walk(const ArrayModel& model, const StepReader<double>& z_dps) {
   const ArRateSystem system{model.dt_s, model.rate_ar_coeff, model.p0_rate_dps2};
-  return fit_process_noise(system, RateMeasurement{blue_var_dps2(model)}, z_dps, kRateWalkLo, kRateWalkHi);
+  return fit_process_noise(system, RateMeasurement{blue_var_dps2(model)}, z_dps, 0.0, kRateWalkLo, kRateWalkHi);
 }
 
 }  // namespace gyrofuse::core

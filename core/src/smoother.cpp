@@ -6,6 +6,7 @@
 #include <cmath>
 #include <numbers>
 #include <string>
+#include <utility>
 
 #include "gyrofuse/base/error.hpp"
 
@@ -52,11 +53,10 @@ class ForwardFilter {
   using State = typename System::State;
   using Cov = typename System::Cov;
 
-  ForwardFilter(const System& system, RateMeasurement measurement, ProcessNoise noise)
-      : system_(system), f_(system.transition()), r_(measurement.var_dps2), noise_(noise) {}
+  ForwardFilter(const System& system, RateMeasurement measurement) : system_(system), f_(system.transition()), r_(measurement.var_dps2) {}
 
-  /// Predicts into step k (k > 0) with q_k.
-  void predict(std::size_t k, State& x, Cov& p) const { system_.predict(x, p, noise_.at(k)); }
+  /// Predicts into the next step with process noise q.
+  void predict(State& x, Cov& p, double q) const { system_.predict(x, p, q); }
   /// Updates with z (skipped when z is NaN): K = P h / S, S = h^T P h + r; P is downdated on
   /// its lower triangle and mirrored, so it stays exactly symmetric. Returns S (0 when skipped)
   /// and sets nu, for the likelihood.
@@ -78,13 +78,11 @@ class ForwardFilter {
   }
   [[nodiscard]] const System& system() const { return system_; }
   [[nodiscard]] const Cov& transition() const { return f_; }
-  [[nodiscard]] double noise_at(std::size_t k) const { return noise_.at(k); }
 
  private:
   System system_;
   Cov f_;
   double r_;
-  ProcessNoise noise_;
 };
 
 /// The filtered estimate after one step.
@@ -127,11 +125,11 @@ Cov spd_inverse(const Cov& m, std::size_t step) {
 ///   M = F P F^T + Q,  G = P F^T M^-1,  x_s = x + G (x_s' - F x),  P_s = P + G (P_s' - M) G^T;
 /// P_s is NaN for kMeanOnly (x_s does not need it).
 template <typename System>
-Filtered<System> rts_step(const ForwardFilter<System>& filter, std::size_t k, const Filtered<System>& filtered,
+Filtered<System> rts_step(const ForwardFilter<System>& filter, std::size_t k, double q_next, const Filtered<System>& filtered,
                           const Filtered<System>& next_smoothed, SmoothedOutputs outputs) {
   using Cov = typename System::Cov;
   Filtered<System> predicted = filtered;
-  filter.system().predict(predicted.x, predicted.p, filter.noise_at(k + 1));
+  filter.predict(predicted.x, predicted.p, q_next);
   const Cov gain = (filtered.p * filter.transition().transpose()) * spd_inverse(predicted.p, k + 1);
   Filtered<System> s;
   s.x = filtered.x + gain * (next_smoothed.x - predicted.x);
@@ -153,46 +151,121 @@ SmoothedRate smoothed_rate(const Filtered<System>& s) {
   return out;
 }
 
-/// Forward pass: the filtered estimate before every block's first step (after the step before).
-template <typename System>
-std::vector<Filtered<System>> checkpoints(const System& system, const ForwardFilter<System>& filter, std::span<const double> z,
-                                          std::size_t block) {
-  std::vector<Filtered<System>> out;
-  Filtered<System> e{System::State::Zero(), system.prior()};
-  for (std::size_t k = 0; k < z.size(); ++k) {
-    if (k % block == 0) out.push_back(e);
-    if (k > 0) filter.predict(k, e.x, e.p);
-    (void)filter.update(z[k], e.x, e.p);
+/// One block of every lane's z (offset taken out) and q, the latter one step past the block
+/// (the RTS step at the block's end predicts into the next block's first step).
+template <typename System, std::size_t L>
+class LaneBlock {
+ public:
+  LaneBlock(const std::array<SmootherLane<System>, L>& lanes, std::size_t block) : lanes_(lanes) {
+    for (std::size_t l = 0; l < L; ++l) {
+      z_[l].resize(block);
+      q_[l].resize(block + 1);
+    }
   }
-  return out;
+  /// Steps first .. first + count - 1, and q of first + count when the series goes on.
+  void load(std::size_t first, std::size_t count, std::size_t steps) {
+    const std::size_t q_count = std::min(count + 1, steps - first);
+    for (std::size_t l = 0; l < L; ++l) {
+      const SmootherLane<System>& lane = lanes_[l];
+      lane.z_dps->read(first, std::span<double>(z_[l].data(), count));
+      if (lane.z_offset_dps != 0.0)
+        for (std::size_t j = 0; j < count; ++j) z_[l][j] -= lane.z_offset_dps;
+      if (lane.per_step) lane.per_step->read(first, std::span<float>(q_[l].data(), q_count));
+    }
+  }
+  [[nodiscard]] double z(std::size_t l, std::size_t j) const { return z_[l][j]; }
+  [[nodiscard]] double q(std::size_t l, std::size_t j) const {
+    return lanes_[l].per_step ? static_cast<double>(q_[l][j]) : lanes_[l].constant_noise;
+  }
+
+ private:
+  const std::array<SmootherLane<System>, L>& lanes_;
+  std::array<std::vector<double>, L> z_;
+  std::array<std::vector<float>, L> q_;
+};
+
+template <typename System, std::size_t L>
+using LaneFiltered = std::array<Filtered<System>, L>;
+
+template <typename System, std::size_t L>
+std::array<ForwardFilter<System>, L> lane_filters(const std::array<SmootherLane<System>, L>& lanes) {
+  return [&]<std::size_t... l>(std::index_sequence<l...>) {
+    return std::array<ForwardFilter<System>, L>{ForwardFilter<System>(lanes[l].system, lanes[l].measurement)...};
+  }(std::make_index_sequence<L>{});
+}
+
+/// Every lane's filter through steps first .. first + count - 1 of a loaded block; `keep` sees
+/// the filtered estimates after each step.
+template <typename System, std::size_t L, typename Keep>
+void filter_block(const std::array<ForwardFilter<System>, L>& filters, const LaneBlock<System, L>& in, std::size_t first,
+                  std::size_t count, LaneFiltered<System, L>& e, Keep&& keep) {
+  for (std::size_t j = 0; j < count; ++j) {
+    for (std::size_t l = 0; l < L; ++l) {
+      if (first + j > 0) filters[l].predict(e[l].x, e[l].p, in.q(l, j));
+      (void)filters[l].update(in.z(l, j), e[l].x, e[l].p);
+    }
+    keep(j, e);
+  }
+}
+
+template <typename System, std::size_t L>
+void check_lanes(const std::array<SmootherLane<System>, L>& lanes, std::size_t block_steps) {
+  if (block_steps == 0) throw_bad_input("smoother: a block of 0 steps");
+  for (const SmootherLane<System>& lane : lanes)
+    if (!lane.z_dps || lane.z_dps->size() != lanes[0].z_dps->size() || (lane.per_step && lane.per_step->size() != lane.z_dps->size()))
+      throw_bad_input("smoother: every lane needs z, and its series the same length");
 }
 
 }  // namespace
 
+template <typename System, std::size_t L>
+void smooth_lanes(const std::array<SmootherLane<System>, L>& lanes, const LaneBlockFn& visit, std::size_t block_steps,
+                  SmoothedOutputs outputs) {
+  check_lanes(lanes, block_steps);
+  const std::size_t steps = lanes[0].z_dps->size();
+  const std::array<ForwardFilter<System>, L> filters = lane_filters(lanes);
+  LaneBlock<System, L> in(lanes, block_steps);
+  // Forward pass: the filtered estimates before every block's first step.
+  std::vector<LaneFiltered<System, L>> starts;
+  LaneFiltered<System, L> e;
+  for (std::size_t l = 0; l < L; ++l) e[l] = {System::State::Zero(), lanes[l].system.prior()};
+  for (std::size_t first = 0; first < steps; first += block_steps) {
+    const std::size_t count = std::min(block_steps, steps - first);
+    starts.push_back(e);
+    in.load(first, count, steps);
+    filter_block(filters, in, first, count, e, [](std::size_t, const LaneFiltered<System, L>&) {});
+  }
+  // Backward pass: each block rerun from its checkpoint, then smoothed from its end.
+  std::vector<LaneFiltered<System, L>> filtered(block_steps);
+  std::array<std::vector<SmoothedRate>, L> out;
+  for (auto& o : out) o.resize(block_steps);
+  LaneFiltered<System, L> next;  // the smoothed step after the block
+  next.fill({System::State::Zero(), System::Cov::Zero()});
+  for (std::size_t b = starts.size(); b-- > 0;) {
+    const std::size_t first = b * block_steps, count = std::min(block_steps, steps - first);
+    in.load(first, count, steps);
+    e = starts[b];
+    filter_block(filters, in, first, count, e, [&](std::size_t j, const LaneFiltered<System, L>& f) { filtered[j] = f; });
+    for (std::size_t j = count; j-- > 0;) {
+      const bool last = first + j + 1 == steps;
+      for (std::size_t l = 0; l < L; ++l) {
+        next[l] = last ? filtered[j][l] : rts_step(filters[l], first + j, in.q(l, j + 1), filtered[j][l], next[l], outputs);
+        out[l][j] = smoothed_rate(next[l]);
+      }
+    }
+    for (std::size_t l = 0; l < L; ++l) visit(l, first, std::span<const SmoothedRate>(out[l].data(), count));
+  }
+}
+
 template <typename System>
 void smooth_rate(const System& system, RateMeasurement measurement, ProcessNoise noise, std::span<const double> z_dps,
                  const SmoothedBlockFn& visit, std::size_t block_steps, SmoothedOutputs outputs) {
-  if (block_steps == 0) throw_bad_input("smoother: a block of 0 steps");
-  const ForwardFilter<System> filter(system, measurement, noise);
-  const std::vector<Filtered<System>> starts = checkpoints(system, filter, z_dps, block_steps);
-  std::vector<Filtered<System>> block(block_steps);
-  std::vector<SmoothedRate> out(block_steps);
-  Filtered<System> next{System::State::Zero(), System::Cov::Zero()};  // the smoothed step after the block
-  for (std::size_t b = starts.size(); b-- > 0;) {
-    const std::size_t first = b * block_steps, count = std::min(block_steps, z_dps.size() - first);
-    Filtered<System> e = starts[b];
-    for (std::size_t j = 0; j < count; ++j) {
-      if (first + j > 0) filter.predict(first + j, e.x, e.p);
-      (void)filter.update(z_dps[first + j], e.x, e.p);
-      block[j] = e;
-    }
-    for (std::size_t j = count; j-- > 0;) {
-      const bool last = first + j + 1 == z_dps.size();
-      next = last ? block[j] : rts_step(filter, first + j, block[j], next, outputs);
-      out[j] = smoothed_rate(next);
-    }
-    visit(first, std::span<const SmoothedRate>(out.data(), count));
-  }
+  const SpanReader<double> z(z_dps);
+  const SpanReader<float> q(noise.per_step);
+  const std::array<SmootherLane<System>, 1> lane{
+      SmootherLane<System>{system, measurement, noise.constant, noise.per_step.empty() ? nullptr : &q, &z, 0.0}};
+  smooth_lanes(lane, [&](std::size_t, std::size_t first, std::span<const SmoothedRate> block) { visit(first, block); }, block_steps,
+               outputs);
 }
 
 template <typename System>
@@ -200,7 +273,7 @@ double innovation_log_likelihood(const System& system, RateMeasurement measureme
                                  std::span<const double> z_dps) {
   // With a constant q the covariance converges; once a step leaves P unchanged to 1e-13 the gain
   // and S are constant until the next gap, and only the state recursion runs.
-  const ForwardFilter<System> filter(system, measurement, ProcessNoise{process_noise, {}});
+  const ForwardFilter<System> filter(system, measurement);
   const typename System::Cov f = system.transition();
   typename System::State x = System::State::Zero(), gain = System::State::Zero();
   typename System::Cov p = system.prior();
@@ -215,7 +288,7 @@ double innovation_log_likelihood(const System& system, RateMeasurement measureme
       continue;
     }
     const typename System::Cov before = p;
-    if (k > 0) filter.predict(k, x, p);
+    if (k > 0) filter.predict(x, p, process_noise);
     gain = p * System::observation() / (System::observation().dot(p * System::observation()) + measurement.var_dps2);
     if (const double sk = filter.update(z_dps[k], x, p, nu); sk > 0.0) {
       steady = k > 0 && std::abs(sk - s) <= 1e-13 * sk && (p - before).cwiseAbs().maxCoeff() <= 1e-13 * p.cwiseAbs().maxCoeff();
@@ -231,26 +304,29 @@ double innovation_log_likelihood(const System& system, RateMeasurement measureme
 
 namespace {
 
-/// The whole series, or kFitBlocks evenly spread blocks of kFitSteps / kFitBlocks steps.
-std::vector<std::span<const double>> fit_blocks(std::span<const double> z) {
-  if (z.size() <= kFitSteps) return {z};
-  constexpr std::size_t kLength = kFitSteps / kFitBlocks;
-  std::vector<std::span<const double>> parts;
-  const double stride = static_cast<double>(z.size() - kLength) / static_cast<double>(kFitBlocks - 1);
-  for (std::size_t b = 0; b < kFitBlocks; ++b) parts.push_back(z.subspan(static_cast<std::size_t>(stride * static_cast<double>(b)), kLength));
+/// The whole series, or kFitBlocks evenly spread blocks of kFitSteps / kFitBlocks steps, read
+/// with the offset taken out.
+std::vector<std::vector<double>> fit_blocks(const StepReader<double>& z, double z_offset_dps) {
+  const std::size_t n = z.size(), length = n <= kFitSteps ? n : kFitSteps / kFitBlocks, count = n <= kFitSteps ? 1 : kFitBlocks;
+  const double stride = count > 1 ? static_cast<double>(n - length) / static_cast<double>(count - 1) : 0.0;
+  std::vector<std::vector<double>> parts(count, std::vector<double>(length));
+  for (std::size_t b = 0; b < count; ++b) {
+    z.read(static_cast<std::size_t>(stride * static_cast<double>(b)), parts[b]);
+    for (double& v : parts[b]) v -= z_offset_dps;
+  }
   return parts;
 }
 
 }  // namespace
 
 template <typename System>
-ProcessNoiseFit fit_process_noise(const System& system, RateMeasurement measurement, std::span<const double> z_dps,
-                                  double lo, double hi) {
+ProcessNoiseFit fit_process_noise(const System& system, RateMeasurement measurement, const StepReader<double>& z_dps,
+                                  double z_offset_dps, double lo, double hi) {
   if (!(lo > 0.0 && hi > lo)) throw_bad_input("fit_process_noise: needs 0 < lo < hi");
-  const std::vector<std::span<const double>> parts = fit_blocks(z_dps);
+  const std::vector<std::vector<double>> parts = fit_blocks(z_dps, z_offset_dps);
   const auto ll = [&](double ln_q) {
     double sum = 0.0;
-    for (std::span<const double> part : parts) sum += innovation_log_likelihood(system, measurement, std::exp(ln_q), part);
+    for (const std::vector<double>& part : parts) sum += innovation_log_likelihood(system, measurement, std::exp(ln_q), part);
     return sum;
   };
   const double a = std::log(lo), b = std::log(hi), grid_step = 2.0 * std::log(10.0);  // two decades
@@ -283,15 +359,24 @@ template void smooth_rate<ColouredJerkRateSystem>(const ColouredJerkRateSystem&,
                                                   std::span<const double>, const SmoothedBlockFn&, std::size_t, SmoothedOutputs);
 template void smooth_rate<ArRateSystem>(const ArRateSystem&, RateMeasurement, ProcessNoise, std::span<const double>,
                                         const SmoothedBlockFn&, std::size_t, SmoothedOutputs);
+template void smooth_lanes<JerkRateSystem, 1>(const std::array<SmootherLane<JerkRateSystem>, 1>&, const LaneBlockFn&, std::size_t,
+                                              SmoothedOutputs);
+template void smooth_lanes<JerkRateSystem, 2>(const std::array<SmootherLane<JerkRateSystem>, 2>&, const LaneBlockFn&, std::size_t,
+                                              SmoothedOutputs);
+template void smooth_lanes<JerkRateSystem, 3>(const std::array<SmootherLane<JerkRateSystem>, 3>&, const LaneBlockFn&, std::size_t,
+                                              SmoothedOutputs);
+template void smooth_lanes<ColouredJerkRateSystem, 1>(const std::array<SmootherLane<ColouredJerkRateSystem>, 1>&, const LaneBlockFn&,
+                                                      std::size_t, SmoothedOutputs);
+template void smooth_lanes<ColouredJerkRateSystem, 2>(const std::array<SmootherLane<ColouredJerkRateSystem>, 2>&, const LaneBlockFn&,
+                                                      std::size_t, SmoothedOutputs);
+template void smooth_lanes<ColouredJerkRateSystem, 3>(const std::array<SmootherLane<ColouredJerkRateSystem>, 3>&, const LaneBlockFn&,
+                                                      std::size_t, SmoothedOutputs);
 template double innovation_log_likelihood<JerkRateSystem>(const JerkRateSystem&, RateMeasurement, double, std::span<const double>);
 template double innovation_log_likelihood<ColouredJerkRateSystem>(const ColouredJerkRateSystem&, RateMeasurement, double,
                                                                    std::span<const double>);
 template double innovation_log_likelihood<ArRateSystem>(const ArRateSystem&, RateMeasurement, double, std::span<const double>);
-template ProcessNoiseFit fit_process_noise<JerkRateSystem>(const JerkRateSystem&, RateMeasurement, std::span<const double>, double,
-                                                           double);
-template ProcessNoiseFit fit_process_noise<ColouredJerkRateSystem>(const ColouredJerkRateSystem&, RateMeasurement,
-                                                                   std::span<const double>, double, double);
-template ProcessNoiseFit fit_process_noise<ArRateSystem>(const ArRateSystem&, RateMeasurement, std::span<const double>, double,
-                                                         double);
+template ProcessNoiseFit fit_process_noise<JerkRateSystem>(const JerkRateSystem&, RateMeasurement, const StepReader<double>&, double, double, double);
+template ProcessNoiseFit fit_process_noise<ColouredJerkRateSystem>(const ColouredJerkRateSystem&, RateMeasurement, const StepReader<double>&, double, double, double);
+template ProcessNoiseFit fit_process_noise<ArRateSystem>(const ArRateSystem&, RateMeasurement, const StepReader<double>&, double, double, double);
 
 }  // namespace gyrofuse::core

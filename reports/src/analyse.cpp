@@ -63,7 +63,11 @@ InputSummary input_summary(const ReportRequest& rq) {
   return in;
 }
 
-/// Lane A: the single gyros, rho and the Table 2 variants, which keep full-rate series.
+/// Lane A runs the Table 2 variants, which keep full-rate series, and the adaptive smoother,
+/// the longest of the rest (a day: about 14 s), which evens the lanes' times out.
+bool in_lane_a(const Variant& v) { return v.in_table2() || v.id == VariantId::kSmoother; }
+
+/// Lane A: the single gyros, rho and the lane's variants.
 struct LaneA {
   detail::SingleGyros gyros;
   double rho = 0.0;
@@ -74,11 +78,11 @@ LaneA run_lane_a(const detail::FusionContext& ctx) {
   lane.gyros = detail::single_gyros(ctx);
   lane.rho = detail::white_noise_rho(ctx);
   for (const Variant& v : kVariants)
-    if (v.in_table2()) lane.runs.push_back(detail::run_variant(ctx, v));
+    if (in_lane_a(v)) lane.runs.push_back(detail::run_variant(ctx, v));
   return lane;
 }
 
-/// Lane B: the variants that keep no series, and the on-board comparison.
+/// Lane B: the other variants, which keep no series, and the on-board comparison.
 struct LaneB {
   std::vector<detail::VariantRun> runs;
   std::optional<OnboardComparison> onboard;
@@ -86,7 +90,7 @@ struct LaneB {
 LaneB run_lane_b(const detail::FusionContext& ctx, const std::optional<BoardInfo>& board) {
   LaneB lane;
   for (const Variant& v : kVariants)
-    if (!v.in_table2()) lane.runs.push_back(detail::run_variant(ctx, v));
+    if (!in_lane_a(v)) lane.runs.push_back(detail::run_variant(ctx, v));
   lane.onboard = detail::compare_onboard(ctx, board);
   return lane;
 }

@@ -5,40 +5,58 @@
 #include <algorithm>
 #include <chrono>
 #include <limits>
+#include <memory>
 
 #include "analysis.hpp"
 #include "gyrofuse/core/smoother.hpp"
+#include "gyrofuse/pipeline/disk_tape.hpp"
 #include "gyrofuse/base/error.hpp"
 
 namespace gyrofuse::reports::detail {
 
 namespace {
 
-/// The sweep reruns two methods seven times: captures up to this many axis-samples (3.9 h of
-/// three axes at 100 Hz) get it.
-constexpr std::size_t kFrontierMaxAxisSamples = std::size_t{1} << 22;
 constexpr double kSweepFactors[] = {1e-3, 1e-2, 1e-1, 1.0, 1e1, 1e2, 1e3};
-/// A nightly report of a long capture at rest gains little from the ground rows and would pay
-/// for them (a day of three axes: about 40 s): without a truth they run up to this size too.
-constexpr std::size_t kGroundMaxAxisSamplesWithoutTruth = std::size_t{1} << 22;
+/// Steps of the BLUE written to its tape at a time.
+constexpr std::size_t kBlueBlock = std::size_t{1} << 16;
 
-/// The BLUE of one axis per slot of the grid, NaN where the slot is missing, and the gyros' means.
-core::BlueSeries grid_blue(const pipeline::SampleGrid& g, const core::ArrayModel& m, int axis) {
+/// The BLUE of one axis per slot of the grid, NaN where the slot is missing, in a disk
+/// temporary, and the gyros' means.
+struct BlueTape {
+  std::unique_ptr<pipeline::DiskTape<double>> z_dps;
+  std::vector<double> gyro_mean_dps;
+};
+BlueTape grid_blue(const pipeline::SampleGrid& g, const core::ArrayModel& m, int axis) {
+  BlueTape out{std::make_unique<pipeline::DiskTape<double>>(g.slots()), {}};
   core::BlueBuilder blue(m);
   std::vector<double> readings(static_cast<std::size_t>(g.gyros()));
+  std::size_t written = 0;
+  const auto write = [&](std::vector<double> steps) {
+    out.z_dps->write(written, steps);
+    written += steps.size();
+  };
   for (std::size_t k = 0; k < g.slots(); ++k) {
     if (!g.present(k)) {
       blue.gap();
-      continue;
+    } else {
+      g.read(k, axis, readings.data());
+      blue.add(readings);
     }
-    g.read(k, axis, readings.data());
-    blue.add(readings);
+    if (blue.steps() - written == kBlueBlock) write(blue.take_steps());
   }
-  return std::move(blue).finish();
+  write(blue.take_steps());
+  out.gyro_mean_dps = std::move(blue).finish().gyro_mean_dps;
+  return out;
 }
 
 core::ArrayModel axis_model(const FusionContext& ctx, int axis) {
   return ctx.model.axis[static_cast<std::size_t>(axis)];
+}
+
+std::vector<BlueTape> grid_blues(const FusionContext& ctx) {
+  std::vector<BlueTape> blue;
+  for (int a = 0; a < ctx.grid.axes(); ++a) blue.push_back(grid_blue(ctx.grid, axis_model(ctx, a), a));
+  return blue;
 }
 
 /// Static and dynamic RMS of one ground run, in deg/s, pooled over the axes.
@@ -46,35 +64,32 @@ struct GroundRms {
   double static_dps = std::numeric_limits<double>::quiet_NaN(), dynamic_dps = std::numeric_limits<double>::quiet_NaN(), ns = 0.0;
   std::vector<core::GroundFit> fits;
 };
-/// `cached`: the axes' BLUE series when a sweep reuses them, else each axis is read in turn, so
-/// that one axis's series is in memory at a time.
-GroundRms ground_rms(const FusionContext& ctx, core::GroundMethod method, const std::vector<core::BlueSeries>* cached,
+/// Every axis through one ground method as lanes of one smoother, its working series on disk.
+/// `jerk_psd`: each axis's fixed jerk PSD (empty: fitted).
+GroundRms ground_rms(const FusionContext& ctx, core::GroundMethod method, const std::vector<BlueTape>& blue,
                      const std::vector<double>& jerk_psd) {
   GroundRms out;
   const auto axes = static_cast<std::size_t>(ctx.grid.axes());
   std::vector<RmsSums> sums(axes);
+  std::vector<core::ArrayModel> models;
+  std::vector<core::BlueAxis> inputs;
+  std::vector<core::GroundOptions> options(axes);
   for (std::size_t a = 0; a < axes; ++a) {
-    core::GroundOptions options;
-    if (!jerk_psd.empty()) options.jerk_psd_deg2_per_s5 = jerk_psd[a];
-    const core::BlueSeries read = cached ? core::BlueSeries{} : grid_blue(ctx.grid, axis_model(ctx, static_cast<int>(a)), static_cast<int>(a));
-    const auto start = std::chrono::steady_clock::now();
-    out.fits.push_back(core::smooth_axis_blocks(
-        axis_model(ctx, static_cast<int>(a)), method, cached ? (*cached)[a] : read,
-        [&](std::size_t first, std::span<const core::SmoothedRate> block) {
-          for (std::size_t j = 0; j < block.size(); ++j) sums[a].add(block[j].rate_dps, ctx.refs[a], first + j);
-        },
-        options));
-    out.ns += std::chrono::duration<double, std::nano>(std::chrono::steady_clock::now() - start).count();
+    models.push_back(axis_model(ctx, static_cast<int>(a)));
+    inputs.push_back({blue[a].z_dps.get(), blue[a].gyro_mean_dps});
+    if (!jerk_psd.empty()) options[a].jerk_psd_deg2_per_s5 = jerk_psd[a];
   }
+  const auto start = std::chrono::steady_clock::now();
+  out.fits = core::smooth_axes_blocks(
+      models, method, inputs,
+      [&](std::size_t a, std::size_t first, std::span<const core::SmoothedRate> block) {
+        for (std::size_t j = 0; j < block.size(); ++j) sums[a].add(block[j].rate_dps, ctx.refs[a], first + j);
+      },
+      options, pipeline::disk_float_tapes());
+  out.ns = std::chrono::duration<double, std::nano>(std::chrono::steady_clock::now() - start).count();
   out.static_dps = pooled_rms(sums, kStatic);
   out.dynamic_dps = pooled_rms(sums, kDynamic);
   return out;
-}
-
-std::vector<core::BlueSeries> grid_blues(const FusionContext& ctx) {
-  std::vector<core::BlueSeries> blue;
-  for (int a = 0; a < ctx.grid.axes(); ++a) blue.push_back(grid_blue(ctx.grid, axis_model(ctx, a), a));
-  return blue;
 }
 
 /// The context's model with each axis's q_rate replaced.
@@ -86,29 +101,13 @@ core::BoardModel with_rate_walk(const core::BoardModel& model, const std::vector
 
 }  // namespace
 
-namespace {
-
-/// Whether the ground rows run on this capture; else the outcome says why.
-bool ground_rows_run(const FusionContext& ctx, VariantRun& run) {
-  const bool truth = !ctx.refs.empty() && !ctx.refs[0].from_segments && !ctx.refs[0].truth_dps.empty();
-  const std::size_t axis_samples = ctx.grid.slots() * static_cast<std::size_t>(ctx.grid.axes());
-  if (truth || axis_samples <= kGroundMaxAxisSamplesWithoutTruth) return true;
-  run.outcome.not_run = fmt::format("{} axis-samples without a truth: the ground rows run on captures up to {} or with a truth "
-                                    "(gyrofuse fuse --method smoother smooths any capture)",
-                                    axis_samples, kGroundMaxAxisSamplesWithoutTruth);
-  return false;
-}
-
-}  // namespace
-
 VariantRun run_ground(const FusionContext& ctx, const Variant& v, const core::GroundOptions& options) {
   VariantRun run;
   run.outcome.id = v.id;
-  if (!ground_rows_run(ctx, run)) return run;
   std::vector<double> fixed;
   if (options.jerk_psd_deg2_per_s5) fixed.assign(static_cast<std::size_t>(ctx.grid.axes()), *options.jerk_psd_deg2_per_s5);
   try {
-    const GroundRms r = ground_rms(ctx, v.ground, nullptr, fixed);
+    const GroundRms r = ground_rms(ctx, v.ground, grid_blues(ctx), fixed);
     run.outcome.ran = true;
     run.outcome.ns_per_step = r.ns / static_cast<double>(ctx.grid.slots() * static_cast<std::size_t>(ctx.grid.axes()));
     run.outcome.static_rms_dps = r.static_dps;
@@ -121,14 +120,10 @@ VariantRun run_ground(const FusionContext& ctx, const Variant& v, const core::Gr
 }
 
 VariantRun run_fitted(const FusionContext& ctx, const Variant& v) {
-  if (VariantRun skipped{}; !ground_rows_run(ctx, skipped)) {
-    skipped.outcome.id = v.id;
-    return skipped;
-  }
   std::vector<core::ProcessNoiseFit> fits;
   std::vector<double> q;
   for (int a = 0; a < ctx.grid.axes(); ++a) {
-    fits.push_back(core::fit_rate_walk(axis_model(ctx, a), grid_blue(ctx.grid, axis_model(ctx, a), a).z_dps));
+    fits.push_back(core::fit_rate_walk(axis_model(ctx, a), *grid_blue(ctx.grid, axis_model(ctx, a), a).z_dps));
     q.push_back(fits.back().value);
   }
   VariantRun run = run_causal(ctx, v, with_rate_walk(ctx.model, q));
@@ -138,16 +133,14 @@ VariantRun run_fitted(const FusionContext& ctx, const Variant& v) {
 
 Frontier sweep_frontier(const FusionContext& ctx, const RateModelFits& fits, double raw_static_rms_dps, double raw_dynamic_rms_dps) {
   Frontier f;
-  const std::size_t axis_samples = ctx.grid.slots() * static_cast<std::size_t>(ctx.grid.axes());
   const bool dynamic = std::any_of(ctx.refs.begin(), ctx.refs.end(), [](const ErrorReference& r) {
     return std::find(r.cls.begin(), r.cls.end(), kDynamic) != r.cls.end();
   });
   if (!dynamic) f.note = "no dynamic slots: the frontier needs a truth with motion";
-  else if (axis_samples > kFrontierMaxAxisSamples) f.note = fmt::format("{} axis-samples: the sweep runs on captures up to {}", axis_samples, kFrontierMaxAxisSamples);
   else if (fits.jerk.empty() || fits.rate_walk.empty()) f.note = "the rate models could not be fitted";
   if (!f.note.empty()) return f;
   ctx.progress("fuse", "noise-lag frontier: kf-sequential and smoother-fixed over their process noise");
-  const std::vector<core::BlueSeries> blue = grid_blues(ctx);
+  const std::vector<BlueTape> blue = grid_blues(ctx);
   const Variant& kf = variant(VariantId::kKfSequential);
   for (double factor : kSweepFactors) {
     std::vector<double> q, jerk;
@@ -157,7 +150,7 @@ Frontier sweep_frontier(const FusionContext& ctx, const RateModelFits& fits, dou
     }
     const VariantRun k = run_causal(ctx, kf, with_rate_walk(ctx.model, q), CausalOutputs::kRmsOnly);
     f.kf_sequential.push_back({factor, 100.0 * k.outcome.static_rms_dps / raw_static_rms_dps, 100.0 * k.outcome.dynamic_rms_dps / raw_dynamic_rms_dps});
-    const GroundRms s = ground_rms(ctx, core::GroundMethod::kSmootherFixed, &blue, jerk);
+    const GroundRms s = ground_rms(ctx, core::GroundMethod::kSmootherFixed, blue, jerk);
     f.smoother_fixed.push_back({factor, 100.0 * s.static_dps / raw_static_rms_dps, 100.0 * s.dynamic_dps / raw_dynamic_rms_dps});
   }
   return f;

@@ -1,5 +1,5 @@
 # pipeline: what a command does between its files and core: load any input, grid the samples,
-# fuse or smooth a file, export a decoded capture.
+# fuse or smooth a file, export a decoded capture, keep a long working series on disk.
 find_package(nlohmann_json 3.10 REQUIRED)
 find_package(fmt REQUIRED)
 
@@ -11,5 +11,6 @@ gyrofuse_library(pipeline
     src/smooth_file.cpp
     src/decode_export.cpp
     src/calibrate_file.cpp
+    src/disk_tape.cpp
   PUBLIC gyrofuse::core gyrofuse::link gyrofuse::formats
   PRIVATE nlohmann_json::nlohmann_json fmt::fmt)

@@ -1,7 +1,8 @@
 // The ground reference at the size issue 13 names: 24 h at 100 Hz, 3 axes, N = 6 through
 // `smoother` (adaptive) and `smoother-fixed`, one core, against the BLUE of the same samples
 // in the same run (the BLUE series is the smoother's input, so the ratio is the smoother's
-// own cost). Target: under 10 s for the three axes, peak memory under 1 GiB.
+// own cost), and against the same three axes smoothed one at a time (one lane each). Target:
+// under 10 s for the three axes, peak memory under 1 GiB.
 #include <benchmark/benchmark.h>
 #include <sys/resource.h>
 
@@ -51,22 +52,30 @@ double peak_mib() {
 void smooth_day(benchmark::State& state, core::GroundMethod method) {
   const core::ArrayModel m = board_model();
   const std::vector<double> y = day_of_samples(7);
-  double blue_s = 0.0, smooth_s = 0.0, sum = 0.0;
+  double blue_s = 0.0, lanes_s = 0.0, one_by_one_s = 0.0, sum = 0.0;
   for (auto _ : state) {
-    blue_s = smooth_s = 0.0;
-    for (int axis = 0; axis < 3; ++axis) {
-      auto t0 = std::chrono::steady_clock::now();
-      const core::BlueSeries z = core::blue_series(m, y);
-      blue_s += seconds_since(t0);
-      t0 = std::chrono::steady_clock::now();
+    auto t0 = std::chrono::steady_clock::now();
+    const core::BlueSeries z = core::blue_series(m, y);
+    blue_s = 3.0 * seconds_since(t0);
+    const core::SpanReader<double> reader(z.z_dps);
+    const std::vector<core::ArrayModel> models(3, m);
+    const std::vector<core::BlueAxis> axes(3, core::BlueAxis{&reader, z.gyro_mean_dps});
+    const std::vector<core::GroundOptions> options(3);
+    t0 = std::chrono::steady_clock::now();
+    (void)core::smooth_axes_blocks(models, method, axes,
+                                   [&](std::size_t, std::size_t, std::span<const core::SmoothedRate> b) { sum += b.front().rate_dps; }, options);
+    lanes_s = seconds_since(t0);
+    t0 = std::chrono::steady_clock::now();
+    for (int axis = 0; axis < 3; ++axis)
       (void)core::smooth_axis_blocks(m, method, z, [&](std::size_t, std::span<const core::SmoothedRate> b) { sum += b.front().rate_dps; });
-      smooth_s += seconds_since(t0);
-    }
+    one_by_one_s = seconds_since(t0);
   }
   benchmark::DoNotOptimize(sum);
-  state.counters["smoother_3_axes_s"] = smooth_s;
+  state.counters["smoother_3_axes_s"] = lanes_s;
+  state.counters["one_axis_at_a_time_s"] = one_by_one_s;
   state.counters["blue_3_axes_s"] = blue_s;
-  state.counters["smoother_over_blue"] = smooth_s / blue_s;
+  state.counters["smoother_over_blue"] = lanes_s / blue_s;
+  state.counters["lanes_over_one_at_a_time"] = lanes_s / one_by_one_s;
   state.counters["peak_MiB"] = peak_mib();
 }
 

@@ -10,6 +10,7 @@
 // w^T b is a priori independent of the differential biases (equal drifts and priors, or
 // Q_b w and P_0 w proportional to 1), and drops only that prior link otherwise.
 #include <Eigen/Core>
+#include <array>
 #include <cstddef>
 #include <functional>
 #include <limits>
@@ -18,6 +19,7 @@
 #include <vector>
 
 #include "gyrofuse/core/model.hpp"
+#include "gyrofuse/core/step_series.hpp"
 
 namespace gyrofuse::core {
 
@@ -140,6 +142,29 @@ void smooth_rate(const System& system, RateMeasurement measurement, ProcessNoise
                  const SmoothedBlockFn& visit, std::size_t block = kSmootherBlock,
                  SmoothedOutputs outputs = SmoothedOutputs::kMeanAndVariance);
 
+/// One lane of smooth_lanes: a series with its own system, measurement and process noise, read
+/// a block at a time.
+template <typename System>
+struct SmootherLane {
+  System system;
+  RateMeasurement measurement;
+  double constant_noise = 0.0;                  ///< the process noise when per_step is null
+  const StepReader<float>* per_step = nullptr;  ///< q_k for the transition into step k
+  const StepReader<double>* z_dps = nullptr;
+  double z_offset_dps = 0.0;                    ///< subtracted from every z as it is read
+};
+/// Receives lane `lane`'s smoothed steps first .. first + block.size() - 1, in the order of
+/// SmoothedBlockFn; within a block position every lane is visited in turn.
+using LaneBlockFn = std::function<void(std::size_t lane, std::size_t first, std::span<const SmoothedRate> block)>;
+
+/// smooth_rate of L series of the same length at once, step by step in lockstep: the lanes'
+/// recursions are independent, so the processor overlaps what one lane's latency leaves idle.
+/// Memory O(L (block + steps / block)) whatever the series' length. Each lane's output equals
+/// smooth_rate's of that lane alone, bit for bit.
+template <typename System, std::size_t L>
+void smooth_lanes(const std::array<SmootherLane<System>, L>& lanes, const LaneBlockFn& visit, std::size_t block = kSmootherBlock,
+                  SmoothedOutputs outputs = SmoothedOutputs::kMeanAndVariance);
+
 /// Log-likelihood of z under the forward filter, from its innovations:
 /// -1/2 sum (ln 2 pi S_k + nu_k^2 / S_k) (Schweppe 1965).
 template <typename System>
@@ -161,9 +186,15 @@ inline constexpr std::size_t kFitSteps = std::size_t{1} << 18;
 
 /// Maximises the innovation log-likelihood over ln q in [ln lo, ln hi]: a grid of one point
 /// per two decades, then golden-section search in the best bracket to 1e-3 in ln q.
+/// z_offset_dps is subtracted from every z as it is read.
 template <typename System>
-[[nodiscard]] ProcessNoiseFit fit_process_noise(const System& system, RateMeasurement measurement,
-                                                std::span<const double> z_dps, double lo, double hi);
+[[nodiscard]] ProcessNoiseFit fit_process_noise(const System& system, RateMeasurement measurement, const StepReader<double>& z_dps,
+                                                double z_offset_dps, double lo, double hi);
+template <typename System>
+[[nodiscard]] ProcessNoiseFit fit_process_noise(const System& system, RateMeasurement measurement, std::span<const double> z_dps,
+                                                double lo, double hi) {
+  return fit_process_noise(system, measurement, SpanReader<double>(z_dps), 0.0, lo, hi);
+}
 
 /// One axis as the ground smoother reads it: the BLUE per step, z = w^T y (NaN where any reading
 /// is missing), and each gyro's mean over the steps where z is finite. The means carry the
@@ -181,13 +212,16 @@ class BlueBuilder {
   void add(std::span<const double> y_dps);
   /// A step without readings.
   void gap() { out_.z_dps.push_back(std::numeric_limits<double>::quiet_NaN()); }
-  [[nodiscard]] std::size_t steps() const { return out_.z_dps.size(); }
+  [[nodiscard]] std::size_t steps() const { return taken_ + out_.z_dps.size(); }
+  /// The steps added since the last call, handed over, while the means go on accumulating: a
+  /// caller that writes a long series away a block at a time holds one block.
+  [[nodiscard]] std::vector<double> take_steps();
   [[nodiscard]] BlueSeries finish() &&;
 
  private:
   Eigen::VectorXd w_;
   BlueSeries out_;
-  std::size_t used_ = 0;
+  std::size_t used_ = 0, taken_ = 0;
 };
 
 /// samples_dps[k * N + i].
@@ -239,8 +273,26 @@ enum class GroundMethod { kSmoother, kSmootherFixed };
 GroundFit smooth_axis_blocks(const ArrayModel& model, GroundMethod method, const BlueSeries& blue,
                              const SmoothedBlockFn& visit, const GroundOptions& options = {});
 
+/// One axis as smooth_axes_blocks reads it: the BLUE per step (BlueSeries's z_dps) a block at a
+/// time, and the gyros' means.
+struct BlueAxis {
+  const StepReader<double>* z_dps = nullptr;
+  std::vector<double> gyro_mean_dps;
+};
+/// smooth_axis_blocks of several axes at once, up to three as lanes of one smoother
+/// (smooth_lanes; a white and a coloured model run in separate lanes), of any length: memory
+/// is a few blocks, and the adaptive smoother's per-step noise is kept in tapes from `tapes`.
+/// `visit` receives (axis, first, block); one fit per axis. The axes' options may differ in
+/// their jerk PSD and window, not in iterations. Each axis's output equals smooth_axis_blocks's.
+std::vector<GroundFit> smooth_axes_blocks(std::span<const ArrayModel> models, GroundMethod method, std::span<const BlueAxis> blue,
+                                          const LaneBlockFn& visit, std::span<const GroundOptions> options,
+                                          const FloatTapes& tapes = memory_float_tape);
+
 /// The model's AR rate with q_rate fitted by ML on the BLUE series (`--fit-rate-model`), the
 /// best causal rate model of the board's form.
-[[nodiscard]] ProcessNoiseFit fit_rate_walk(const ArrayModel& model, std::span<const double> z_dps);
+[[nodiscard]] ProcessNoiseFit fit_rate_walk(const ArrayModel& model, const StepReader<double>& z_dps);
+[[nodiscard]] inline ProcessNoiseFit fit_rate_walk(const ArrayModel& model, std::span<const double> z_dps) {
+  return fit_rate_walk(model, SpanReader<double>(z_dps));
+}
 
 }  // namespace gyrofuse::core

@@ -1,0 +1,67 @@
+#pragma once
+// Per-step series read and written in blocks: the ground smoother's input and its adaptive
+// process noise, which a capture of days keeps outside memory (the report puts them in disk
+// temporaries, pipeline/disk_tape.hpp). Core holds them in memory and does no IO.
+#include <algorithm>
+#include <cstddef>
+#include <functional>
+#include <memory>
+#include <span>
+#include <vector>
+
+namespace gyrofuse::core {
+
+template <typename T>
+class StepReader {
+ public:
+  virtual ~StepReader() = default;
+  [[nodiscard]] virtual std::size_t size() const = 0;
+  /// Steps first .. first + out.size() - 1, which must lie within size().
+  virtual void read(std::size_t first, std::span<T> out) const = 0;
+};
+
+template <typename T>
+class StepTape : public StepReader<T> {
+ public:
+  /// Steps first .. first + in.size() - 1, which must lie within size().
+  virtual void write(std::size_t first, std::span<const T> in) = 0;
+};
+
+/// A series already in memory, read in place.
+template <typename T>
+class SpanReader final : public StepReader<T> {
+ public:
+  explicit SpanReader(std::span<const T> steps) : steps_(steps) {}
+  [[nodiscard]] std::size_t size() const override { return steps_.size(); }
+  void read(std::size_t first, std::span<T> out) const override {
+    const auto part = steps_.subspan(first, out.size());
+    std::copy(part.begin(), part.end(), out.begin());
+  }
+
+ private:
+  std::span<const T> steps_;
+};
+
+template <typename T>
+class MemoryTape final : public StepTape<T> {
+ public:
+  explicit MemoryTape(std::size_t steps) : steps_(steps) {}
+  [[nodiscard]] std::size_t size() const override { return steps_.size(); }
+  void read(std::size_t first, std::span<T> out) const override {
+    const auto part = std::span<const T>(steps_).subspan(first, out.size());
+    std::copy(part.begin(), part.end(), out.begin());
+  }
+  void write(std::size_t first, std::span<const T> in) override {
+    std::copy(in.begin(), in.end(), std::span<T>(steps_).subspan(first, in.size()).begin());
+  }
+
+ private:
+  std::vector<T> steps_;
+};
+
+/// Makes the float tapes of a given length that an algorithm needs for its working series.
+using FloatTapes = std::function<std::unique_ptr<StepTape<float>>(std::size_t steps)>;
+
+inline std::unique_ptr<StepTape<float>> memory_float_tape(std::size_t steps) { return std::make_unique<MemoryTape<float>>(steps); }
+
+}  // namespace gyrofuse::core

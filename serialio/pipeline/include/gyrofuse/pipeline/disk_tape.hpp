@@ -1,0 +1,39 @@
+#pragma once
+// A per-step series in a disk temporary (core::StepTape), for the working series of a step
+// over a capture of days: the page cache holds it, and the process's resident memory does not
+// grow with it. The file is unlinked from the moment it is made, so nothing is left behind.
+#include <cstddef>
+#include <filesystem>
+#include <memory>
+#include <span>
+
+#include "gyrofuse/core/step_series.hpp"
+
+namespace gyrofuse::pipeline {
+
+template <typename T>
+class DiskTape final : public core::StepTape<T> {
+ public:
+  /// `steps` zeroed steps in an unnamed file in `dir`. Error(kEnvironment) naming the folder
+  /// when it cannot be made or sized.
+  DiskTape(std::size_t steps, const std::filesystem::path& dir = std::filesystem::temp_directory_path());
+  ~DiskTape() override;
+  DiskTape(const DiskTape&) = delete;
+  DiskTape& operator=(const DiskTape&) = delete;
+
+  [[nodiscard]] std::size_t size() const override { return steps_; }
+  /// Error(kEnvironment) naming the folder, the byte offset and the cause on a failed read or
+  /// write, and Error(kBadInput) for steps outside the tape.
+  void read(std::size_t first, std::span<T> out) const override;
+  void write(std::size_t first, std::span<const T> in) override;
+
+ private:
+  int fd_ = -1;
+  std::size_t steps_ = 0;
+  std::filesystem::path dir_;
+};
+
+/// core::FloatTapes that make DiskTapes in `dir`.
+[[nodiscard]] core::FloatTapes disk_float_tapes(const std::filesystem::path& dir = std::filesystem::temp_directory_path());
+
+}  // namespace gyrofuse::pipeline
