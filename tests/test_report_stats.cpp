@@ -269,3 +269,23 @@ TEST(SampleGrid, AGapIsAllowedWithinAValueBudgetAndAnAbsurdPeriodIsRefused) {
         << e.what();
   }
 }
+
+// GIVEN static segments that touch, straddle the 4096-slot index and end at the last slot WHEN
+// held as a PiecewiseRate THEN every slot reads what a per-slot vector holds, and runs out of
+// order are refused.
+TEST(ReportStats, PiecewiseRateReadsAsAVectorOfSlots) {
+  constexpr std::size_t kSlots = 20000;
+  const std::vector<reports::PiecewiseRate::Run> runs{{5, 10, 0.5}, {10, 4100, -0.25}, {4100, 4100, 9.0}, {8191, 8193, 3.0},
+                                                      {12000, kSlots, 0.125}};
+  std::vector<double> slots(kSlots, NAN);
+  for (const auto& r : runs) std::fill(slots.begin() + static_cast<std::ptrdiff_t>(r.first), slots.begin() + static_cast<std::ptrdiff_t>(r.last), r.rate_dps);
+  const reports::PiecewiseRate piecewise(kSlots, runs);
+  for (std::size_t k = 0; k < kSlots; ++k) {
+    if (std::isnan(slots[k])) ASSERT_TRUE(std::isnan(piecewise.at(k))) << k;
+    else ASSERT_EQ(piecewise.at(k), slots[k]) << k;
+  }
+  const std::vector<reports::PiecewiseRate::Run> overlapping{{0, 10, 1.0}, {5, 20, 2.0}};
+  EXPECT_THROW(reports::PiecewiseRate(kSlots, overlapping), Error);
+  const std::vector<reports::PiecewiseRate::Run> beyond{{0, kSlots + 1, 1.0}};
+  EXPECT_THROW(reports::PiecewiseRate(kSlots, beyond), Error);
+}

@@ -60,32 +60,30 @@ double pair_variance(std::span<const double> y, size_t n, size_t i, size_t j, lo
   return d.size() < 2 ? NAN : robust_variance(d, scratch) / 2.0;
 }
 
-/// Sample statistics of the three axes of two gyros over the samples where all six are finite.
-Eigen::Matrix3d axis_correlation(const std::array<std::vector<double>, 3>& ref, const std::array<std::vector<double>, 3>& g) {
+/// Sample statistics of the three axes of two gyros over the samples where all six are finite:
+/// (ref x, y, z, gyro x, y, z) a sample at a time.
+struct AxisCorrelation {
   Eigen::Matrix<double, 6, 1> sum = Eigen::Matrix<double, 6, 1>::Zero();
   Eigen::Matrix<double, 6, 6> sq = Eigen::Matrix<double, 6, 6>::Zero();
   double count = 0.0;
-  Eigen::Matrix<double, 6, 1> v;
-  for (size_t k = 0; k < ref[0].size(); ++k) {
-    for (int a = 0; a < 3; ++a) {
-      v[a] = ref[static_cast<size_t>(a)][k];
-      v[3 + a] = g[static_cast<size_t>(a)][k];
-    }
-    if (!v.allFinite()) continue;
+  void add(const Eigen::Matrix<double, 6, 1>& v) {
+    if (!v.allFinite()) return;
     sum += v;
     sq += v * v.transpose();
     count += 1.0;
   }
-  Eigen::Matrix3d c = Eigen::Matrix3d::Zero();
-  if (count < 3.0) return c;
-  const Eigen::Matrix<double, 6, 6> cov = (sq - sum * sum.transpose() / count) / (count - 1.0);
-  for (int r = 0; r < 3; ++r)
-    for (int q = 0; q < 3; ++q) {
-      const double denom = std::sqrt(cov(r, r) * cov(3 + q, 3 + q));
-      c(r, q) = denom > 0.0 ? cov(r, 3 + q) / denom : 0.0;
-    }
-  return c;
-}
+  [[nodiscard]] Eigen::Matrix3d correlation() const {
+    Eigen::Matrix3d c = Eigen::Matrix3d::Zero();
+    if (count < 3.0) return c;
+    const Eigen::Matrix<double, 6, 6> cov = (sq - sum * sum.transpose() / count) / (count - 1.0);
+    for (int r = 0; r < 3; ++r)
+      for (int q = 0; q < 3; ++q) {
+        const double denom = std::sqrt(cov(r, r) * cov(3 + q, 3 + q));
+        c(r, q) = denom > 0.0 ? cov(r, 3 + q) / denom : 0.0;
+      }
+    return c;
+  }
+};
 
 /// The signed permutation P maximising sum_r P(r, q) C(r, q): 6 permutations, the sign of each
 /// entry then follows from C.
@@ -230,15 +228,26 @@ SampleNoise sample_noise(const StaticSamples& board, const std::vector<StaticSeg
 std::vector<MountingCheck> check_mounting(const StaticSamples& board) {
   std::vector<MountingCheck> out;
   if (board.axes != kBoardAxes || board.gyros < 2) return out;
-  auto read_axes = [&](int gyro, std::array<std::vector<double>, 3>& v) {
-    for (int a = 0; a < 3; ++a) board.channel(a, gyro, v[static_cast<size_t>(a)]);
-  };
-  std::array<std::vector<double>, 3> ref, g;
-  read_axes(0, ref);
-  for (int i = 0; i < board.gyros; ++i) {
-    if (i > 0) read_axes(i, g);
-    MountingCheck check = i == 0 ? best_signed_permutation(Eigen::Matrix3d::Identity()) : best_signed_permutation(axis_correlation(ref, g));
-    check.gyro = i;
+  constexpr size_t kBlock = 65536;
+  const auto n = static_cast<size_t>(board.gyros);
+  std::vector<AxisCorrelation> pairs(n);  // gyro 0 against gyro i, in one pass a block at a time
+  std::array<std::vector<double>, kBoardAxes> y;
+  Eigen::Matrix<double, 6, 1> v;
+  for (size_t first = 0; first < board.count; first += kBlock) {
+    const size_t count = std::min(kBlock, board.count - first);
+    for (int a = 0; a < kBoardAxes; ++a) board.block(a, first, count, y[static_cast<size_t>(a)]);
+    for (size_t i = 1; i < n; ++i)
+      for (size_t j = 0; j < count; ++j) {
+        for (size_t a = 0; a < 3; ++a) {
+          v[static_cast<Eigen::Index>(a)] = y[a][j * n];
+          v[static_cast<Eigen::Index>(3 + a)] = y[a][j * n + i];
+        }
+        pairs[i].add(v);
+      }
+  }
+  for (size_t i = 0; i < n; ++i) {
+    MountingCheck check = best_signed_permutation(i == 0 ? Eigen::Matrix3d::Identity() : pairs[i].correlation());
+    check.gyro = static_cast<int>(i);
     out.push_back(check);
   }
   return out;

@@ -170,6 +170,17 @@ StaticSamples in_board_frame(const StaticSamples& chip, const std::vector<Mounti
       for (size_t k = 0; k < out.size(); ++k) out[k] += m(a, c) * (*chip_axis)[k];
     }
   };
+  b.block = [chip, mounting, chip_axis](int a, size_t first, size_t count, std::vector<double>& out) {
+    const auto n = static_cast<size_t>(chip.gyros);
+    out.assign(count * n, 0.0);
+    for (int c = 0; c < kBoardAxes; ++c) {
+      if (std::all_of(mounting.begin(), mounting.end(), [&](const Mounting& m) { return m(a, c) == 0.0; })) continue;
+      chip.block(c, first, count, *chip_axis);
+      for (size_t i = 0; i < n; ++i)
+        if (const double m = mounting[i](a, c); m != 0.0)
+          for (size_t j = 0; j < count; ++j) out[j * n + i] += m * (*chip_axis)[j * n + i];
+    }
+  };
   auto board_channel = std::make_shared<std::vector<double>>();
   b.axis = [b, board_channel](int a, std::vector<double>& out) {
     const auto n = static_cast<size_t>(b.gyros);
@@ -223,6 +234,12 @@ StaticSamples within(const StaticSamples& board, const std::vector<StaticSegment
     board.channel(a, i, v);
     for (size_t k = 0; k < v.size(); ++k)
       if (!(*keep)[k]) v[k] = NAN;
+  };
+  m.block = [board, keep](int a, size_t first, size_t count, std::vector<double>& v) {
+    board.block(a, first, count, v);
+    const auto n = static_cast<size_t>(board.gyros);
+    for (size_t j = 0; j < count; ++j)
+      if (!(*keep)[first + j]) std::fill(v.begin() + static_cast<std::ptrdiff_t>(j * n), v.begin() + static_cast<std::ptrdiff_t>((j + 1) * n), NAN);
   };
   m.axis = [board, keep](int a, std::vector<double>& v) {
     board.axis(a, v);
@@ -405,6 +422,10 @@ IdentifiedModel identify_model(const std::vector<std::vector<double>>& axes, int
   samples.count = axes.empty() ? 0 : axes.front().size() / nn;
   samples.axis = [&](int a, std::vector<double>& out) { out = axes[static_cast<size_t>(a)]; };
   samples.channel = [&axes, nn](int a, int i, std::vector<double>& c) { gather_channel(axes[static_cast<size_t>(a)], nn, static_cast<size_t>(i), c); };
+  samples.block = [&axes, nn](int a, size_t first, size_t count, std::vector<double>& out) {
+    const auto from = axes[static_cast<size_t>(a)].begin() + static_cast<std::ptrdiff_t>(first * nn);
+    out.assign(from, from + static_cast<std::ptrdiff_t>(count * nn));
+  };
   return identify_model(samples, dt_s, o);
 }
 

@@ -222,14 +222,14 @@ std::vector<Table2Row> onboard_rows(const pipeline::SampleGrid& g, std::span<con
     ErrorReference at_frames;
     at_frames.constant_dps = r.constant_dps;
     at_frames.cls.assign(count, kUnused);
-    if (!r.truth_dps.empty()) at_frames.truth_dps.assign(count, kNan);
+    if (r.varies()) at_frames.truth_dps.assign(count, kNan);
     std::vector<double> series(count, kNan);
     for (const pipeline::OnboardOutput& o : board) {
       if ((o.slot - first) % every != 0) continue;  // off the frame rhythm (a shorter frame)
       const std::size_t j = (o.slot - first) / every;
       series[j] = o.rate_dps[a];
       at_frames.cls[j] = r.cls[o.slot];
-      if (!r.truth_dps.empty()) at_frames.truth_dps[j] = r.truth_dps[o.slot];
+      if (r.varies()) at_frames.truth_dps[j] = r.at(o.slot);
     }
     Table2Row row;
     row.kind = RowSource::kOnboard;

@@ -17,6 +17,7 @@ namespace gyrofuse::reports::detail {
 namespace {
 
 constexpr double kNan = std::numeric_limits<double>::quiet_NaN();
+constexpr std::size_t kHistogramErrors = std::size_t{1} << 20;
 
 using ChunkConsumer = std::function<void(std::size_t first, std::size_t count, const double* rates)>;
 
@@ -96,6 +97,9 @@ VariantRun run_causal(const FusionContext& ctx, const Variant& v, const core::Bo
   std::vector<RmsSums> sums(axes);
   Envelope env(slots);
   const ErrorReference& x = ctx.refs[0];
+  // The histogram's errors: every static slot up to 2^20, evenly thinned beyond (a day: every 8th).
+  const std::size_t stride = reference ? std::max<std::size_t>(1, (x.static_slots() + kHistogramErrors - 1) / kHistogramErrors) : 1;
+  std::size_t static_seen = 0;
   const double ns = fuse_grid<double>(*factory, g, [&](std::size_t first, std::size_t count, const double* rates) {
     for (std::size_t j = 0; j < count; ++j) {
       const std::size_t k = first + j;
@@ -105,7 +109,7 @@ VariantRun run_causal(const FusionContext& ctx, const Variant& v, const core::Bo
         if (keep) series[a][k] = rate;
       }
       if (traced) env.add(rates[j * axes]);
-      if (reference && x.cls[k] == kStatic) run.static_error_x_dps.push_back(rates[j * axes] - x.at(k));
+      if (reference && x.cls[k] == kStatic && static_seen++ % stride == 0) run.static_error_x_dps.push_back(rates[j * axes] - x.at(k));
     }
   });
   if (traced) run.trace_x_dps = env.finish();

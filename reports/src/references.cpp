@@ -77,11 +77,10 @@ std::vector<ErrorReference> segment_references(const pipeline::SampleGrid& g) {
     const std::vector<double> mean = array_mean(g, a);
     ErrorReference& r = ref[static_cast<std::size_t>(a)];
     r.from_segments = true;
-    r.truth_dps.assign(g.slots(), kNan);
     const auto segments = core::find_static_segments(mean, g.dt_s());
-    for (const core::StaticSegment& s : segments)
-      std::fill(r.truth_dps.begin() + static_cast<std::ptrdiff_t>(s.first), r.truth_dps.begin() + static_cast<std::ptrdiff_t>(s.last),
-                s.rate_dps);
+    std::vector<PiecewiseRate::Run> runs;
+    for (const core::StaticSegment& s : segments) runs.push_back({s.first, s.last, s.rate_dps});
+    r.segment_dps = PiecewiseRate(g.slots(), runs);
     r.segments = segments.size();
   }
   return ref;

@@ -12,5 +12,6 @@ gyrofuse_library(pipeline
     src/decode_export.cpp
     src/calibrate_file.cpp
     src/disk_tape.cpp
+    src/slot_store.cpp
   PUBLIC gyrofuse::core gyrofuse::link gyrofuse::formats
   PRIVATE nlohmann_json::nlohmann_json fmt::fmt)

@@ -3,10 +3,35 @@
 #include <algorithm>
 #include <limits>
 
+#include "gyrofuse/base/error.hpp"
+
 namespace gyrofuse::reports {
 
 namespace {
 constexpr double kNan = std::numeric_limits<double>::quiet_NaN();
+}
+
+PiecewiseRate::PiecewiseRate(std::size_t slots, std::span<const Run> runs) {
+  std::size_t end = 0;
+  const auto piece = [&](std::size_t first, double rate) {
+    starts_.push_back(first);
+    rates_.push_back(rate);
+  };
+  piece(0, kNan);
+  for (const Run& r : runs) {
+    if (r.first < end || r.last < r.first || r.last > slots) throw_bad_input("piecewise rate: runs out of order or beyond the slots");
+    if (r.first == r.last) continue;
+    if (starts_.back() == r.first) rates_.back() = r.rate_dps;
+    else piece(r.first, r.rate_dps);
+    piece(r.last, kNan);
+    end = r.last;
+  }
+  index_.resize((slots >> kIndexShift) + 1);
+  std::size_t j = 0;
+  for (std::size_t b = 0; b < index_.size(); ++b) {
+    while (j + 1 < starts_.size() && starts_[j + 1] <= b << kIndexShift) ++j;
+    index_[b] = j;
+  }
 }
 
 std::size_t ErrorReference::static_slots() const {
@@ -19,7 +44,7 @@ void classify_slots(ErrorReference& ref, std::size_t slots, std::size_t settle_s
   for (std::size_t k = 0; k < slots; ++k) {
     if (k > 0 && !(ref.at(k) == ref.at(k - 1))) constant_since = k;
     if (k < settle_slots || !std::isfinite(ref.at(k))) continue;
-    const bool settled = ref.truth_dps.empty() || k - constant_since >= settle_slots;
+    const bool settled = !ref.varies() || k - constant_since >= settle_slots;
     ref.cls[k] = settled ? kStatic : ref.from_segments ? kUnused : kDynamic;
   }
 }

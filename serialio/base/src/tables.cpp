@@ -111,6 +111,16 @@ void GyroTable::gridded_axis(int axis, const Grid& grid, std::vector<double>& ou
                 out.begin() + static_cast<std::ptrdiff_t>(grid.slot_of(k) * n));
 }
 
+void GyroTable::gridded_block(int axis, const Grid& grid, size_t first, size_t count, std::vector<double>& out) const {
+  const size_t n = static_cast<size_t>(gyros);
+  out.assign(count * n, std::numeric_limits<double>::quiet_NaN());
+  // Rows are in slot order: the first row at or after `first`.
+  size_t k = grid.contiguous() ? first : static_cast<size_t>(std::lower_bound(grid.slot.begin(), grid.slot.end(), first) - grid.slot.begin());
+  for (; k < samples() && grid.slot_of(k) < first + count; ++k)
+    std::copy_n(rate_dps.begin() + static_cast<std::ptrdiff_t>(k * row_width() + static_cast<size_t>(axis) * n), n,
+                out.begin() + static_cast<std::ptrdiff_t>((grid.slot_of(k) - first) * n));
+}
+
 std::vector<std::vector<double>> GyroTable::gridded_axes(const Grid& grid) const {
   std::vector<std::vector<double>> out;
   for (int a = 0; a < axes; ++a) out.push_back(gridded_axis(a, grid));

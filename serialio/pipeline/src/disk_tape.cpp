@@ -4,6 +4,7 @@
 #include <unistd.h>
 
 #include <cerrno>
+#include <cstdint>
 #include <cstring>
 #include <string>
 
@@ -70,6 +71,7 @@ void DiskTape<T>::write(std::size_t first, std::span<const T> in) {
   }
 }
 
+template class DiskTape<std::int16_t>;
 template class DiskTape<float>;
 template class DiskTape<double>;
 

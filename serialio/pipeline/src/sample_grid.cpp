@@ -7,6 +7,7 @@
 #include <limits>
 
 #include "gyrofuse/base/error.hpp"
+#include "slot_store.hpp"
 
 namespace gyrofuse::pipeline {
 
@@ -37,7 +38,7 @@ size_t slot_count(double t_first, double t_last, double dt, size_t samples, size
 void SampleGrid::allocate(size_t slots, bool counts) {
   present_.assign(slots, 0);
   const size_t values = slots * static_cast<size_t>(axes_) * static_cast<size_t>(gyros_);
-  if (counts) counts_.assign(values, 0);
+  if (counts) store_ = std::make_shared<SlotStore>(slots, (static_cast<size_t>(axes_) + 1) * static_cast<size_t>(gyros_));
   else values_dps_.assign(values, kNan);
 }
 
@@ -120,7 +121,8 @@ SampleGrid SampleGrid::from_capture(const std::filesystem::path& dir, link::Deco
   link::CaptureWindow as_read = window;
   as_read.max_records = layout.archive.records;
   const size_t nn = static_cast<size_t>(n);
-  g.temp_centi_c_.assign(g.slots() * nn, kNoTemperature);
+  if (!one_lsb) g.temp_centi_c_.assign(g.slots() * nn, kNoTemperature);
+  std::vector<std::int16_t> record(4 * nn);
   long long last = -1;
   info = link::scan_samples(dir, [&](const link::ScienceFrame& f, int j, double t_s) {
     const long long slot = std::llround((t_s - g.t0_s_) / g.dt_s_);
@@ -132,25 +134,31 @@ SampleGrid SampleGrid::from_capture(const std::filesystem::path& dir, link::Deco
     const size_t s = static_cast<size_t>(slot);
     for (size_t a = 0; a < 3; ++a)
       for (size_t i = 0; i < nn; ++i) {
-        const size_t at = (s * 3 + a) * nn + i;
-        if (one_lsb) g.counts_[at] = f.raw_counts[(static_cast<size_t>(j) * nn + i) * 3 + a];
-        else g.values_dps_[at] = f.rate_dps(j, static_cast<int>(i), static_cast<int>(a));
+        if (one_lsb) record[a * nn + i] = f.raw_counts[(static_cast<size_t>(j) * nn + i) * 3 + a];
+        else g.values_dps_[(s * 3 + a) * nn + i] = f.rate_dps(j, static_cast<int>(i), static_cast<int>(a));
       }
     g.present_[s] = 1;
     ++g.samples_;
-    std::copy_n(f.temperature_centi_c.begin(), nn, g.temp_centi_c_.begin() + static_cast<std::ptrdiff_t>(s * nn));
+    if (one_lsb) {
+      std::copy_n(f.temperature_centi_c.begin(), nn, record.begin() + static_cast<std::ptrdiff_t>(3 * nn));
+      g.store_->write(s, record.data());
+    } else {
+      std::copy_n(f.temperature_centi_c.begin(), nn, g.temp_centi_c_.begin() + static_cast<std::ptrdiff_t>(s * nn));
+    }
     if (j == f.m_samples - 1)
       g.onboard_.push_back({s, {static_cast<double>(f.fused_dps[0]), static_cast<double>(f.fused_dps[1]),
                                 static_cast<double>(f.fused_dps[2])}});
   }, as_read);
+  if (g.store_) g.store_->finish();
   g.off_grid_ += info.samples_out_of_order;
   info.samples_out_of_order = g.off_grid_;
   return g;
 }
 
 double SampleGrid::raw_dps(size_t slot, int axis, int gyro) const {
-  const size_t at = (slot * static_cast<size_t>(axes_) + static_cast<size_t>(axis)) * static_cast<size_t>(gyros_) + static_cast<size_t>(gyro);
-  return counts_.empty() ? values_dps_[at] : counts_[at] * lsb_dps_;  // as ScienceFrame::rate_dps
+  const size_t n = static_cast<size_t>(gyros_), at = static_cast<size_t>(axis) * n + static_cast<size_t>(gyro);
+  if (store_) return store_->record(slot)[at] * lsb_dps_;  // as ScienceFrame::rate_dps
+  return values_dps_[slot * static_cast<size_t>(axes_) * n + at];
 }
 
 void SampleGrid::read(size_t slot, int axis, double* out, bool compensated) const {
@@ -163,12 +171,13 @@ void SampleGrid::read(size_t slot, int axis, double* out, bool compensated) cons
     for (size_t i = 0; i < n; ++i) out[i] = value_dps(slot, axis, static_cast<int>(i), compensated);
     return;
   }
-  const size_t at = (slot * static_cast<size_t>(axes_) + static_cast<size_t>(axis)) * n;
-  if (counts_.empty()) {
-    std::copy_n(values_dps_.begin() + static_cast<std::ptrdiff_t>(at), n, out);
-  } else {
-    for (size_t i = 0; i < n; ++i) out[i] = counts_[at + i] * lsb_dps_;
+  if (store_) {
+    const std::int16_t* counts = store_->record(slot) + static_cast<size_t>(axis) * n;
+    for (size_t i = 0; i < n; ++i) out[i] = counts[i] * lsb_dps_;
+    return;
   }
+  const size_t at = (slot * static_cast<size_t>(axes_) + static_cast<size_t>(axis)) * n;
+  std::copy_n(values_dps_.begin() + static_cast<std::ptrdiff_t>(at), n, out);
 }
 
 double SampleGrid::value_dps(size_t slot, int axis, int gyro, bool compensated) const {
@@ -193,8 +202,11 @@ void SampleGrid::read_in(const Reading& how, size_t slot, int axis, double* out)
 }
 
 double SampleGrid::temperature_c(size_t slot, int gyro) const {
-  if (temp_centi_c_.empty()) return kNan;
-  const std::int16_t c = temp_centi_c_[slot * static_cast<size_t>(gyros_) + static_cast<size_t>(gyro)];
+  if (store_ && !present_[slot]) return kNan;
+  if (!store_ && temp_centi_c_.empty()) return kNan;
+  const size_t n = static_cast<size_t>(gyros_);
+  const std::int16_t c = store_ ? store_->record(slot)[static_cast<size_t>(axes_) * n + static_cast<size_t>(gyro)]
+                                : temp_centi_c_[slot * n + static_cast<size_t>(gyro)];
   return c == kNoTemperature ? kNan : c / 100.0;  // as ScienceFrame::temperature_c
 }
 
@@ -243,6 +255,11 @@ core::StaticSamples SampleGrid::static_samples() const {
   samples.count = slots();
   samples.axis = [this](int a, std::vector<double>& out) { axis_samples(a, out); };
   samples.channel = [this](int a, int i, std::vector<double>& c) { channel_samples(a, i, c); };
+  samples.block = [this](int a, size_t first, size_t count, std::vector<double>& out) {
+    const auto n = static_cast<size_t>(gyros_);
+    out.resize(count * n);
+    for (size_t j = 0; j < count; ++j) read(first + j, a, out.data() + j * n);
+  };
   return samples;
 }
 
@@ -271,7 +288,7 @@ double SampleGrid::max_gap_s() const {
 }
 
 size_t SampleGrid::memory_bytes() const {
-  return present_.capacity() + counts_.capacity() * sizeof(std::int16_t) + values_dps_.capacity() * sizeof(double) +
+  return present_.capacity() + values_dps_.capacity() * sizeof(double) +
          onboard_.capacity() * sizeof(OnboardOutput) + temp_centi_c_.capacity() * sizeof(std::int16_t) +
          element_c_.capacity() * sizeof(float);
 }

@@ -153,6 +153,9 @@ struct StaticSamples {
   size_t count = 0;  ///< samples per channel
   std::function<void(int axis, std::vector<double>& out)> axis;              ///< sample-major [k * N + i]
   std::function<void(int axis, int gyro, std::vector<double>& out)> channel;  ///< [k]
+  /// Samples first .. first + count - 1 of one axis, sample-major [j * N + i], into `out`
+  /// (resized): a pass over the capture a block at a time holds one block.
+  std::function<void(int axis, size_t first, size_t count, std::vector<double>& out)> block;
 };
 
 /// Per gyro of one axis, from board-frame samples and the rests: the scatter about each rest's

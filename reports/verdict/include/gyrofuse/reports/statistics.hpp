@@ -15,17 +15,49 @@ namespace gyrofuse::reports {
 /// Class of a slot for the error statistics.
 enum SlotClass : std::uint8_t { kUnused = 0, kStatic = 1, kDynamic = 2 };
 
+/// A rate that is constant on runs of slots [first, last), NaN between and after them, held
+/// as its runs: a day of static segments costs a few kB where a value per slot costs 69 MB.
+/// at() is O(1) from an index of the run at every 4096th slot.
+class PiecewiseRate {
+ public:
+  struct Run {
+    std::size_t first = 0, last = 0;
+    double rate_dps = 0.0;
+  };
+  PiecewiseRate() = default;
+  /// Runs in increasing order, not overlapping, within `slots`.
+  PiecewiseRate(std::size_t slots, std::span<const Run> runs);
+  [[nodiscard]] bool empty() const { return starts_.empty(); }
+  [[nodiscard]] double at(std::size_t k) const {
+    std::size_t j = index_[k >> kIndexShift];
+    while (j + 1 < starts_.size() && starts_[j + 1] <= k) ++j;
+    return rates_[j];
+  }
+
+ private:
+  static constexpr int kIndexShift = 12;
+  std::vector<std::size_t> starts_;  ///< pieces, the NaN ones between the runs included
+  std::vector<double> rates_;
+  std::vector<std::size_t> index_;   ///< the piece holding slot i << kIndexShift
+};
+
 /// What one axis's errors are measured against: the truth, or the constant rate of a static
 /// test; and which slots count as static or dynamic.
 struct ErrorReference {
-  std::vector<double> truth_dps;  ///< per slot, NaN where absent; empty: the constant
+  std::vector<double> truth_dps;  ///< per slot, NaN where absent; empty: segments or the constant
   double constant_dps = 0.0;
   std::vector<std::uint8_t> cls;  ///< SlotClass per slot
-  /// truth_dps holds each static segment's own rate and NaN between them (no truth in motion):
-  /// the slots between are unused, never dynamic.
+  /// Each static segment's own rate and NaN between them (no truth in motion): the slots
+  /// between are unused, never dynamic.
   bool from_segments = false;
+  PiecewiseRate segment_dps;
   std::size_t segments = 0;  ///< with from_segments
-  [[nodiscard]] double at(std::size_t k) const { return truth_dps.empty() ? constant_dps : truth_dps[k]; }
+  [[nodiscard]] double at(std::size_t k) const {
+    if (!truth_dps.empty()) return truth_dps[k];
+    return segment_dps.empty() ? constant_dps : segment_dps.at(k);
+  }
+  /// Whether the reference changes from slot to slot (a truth or segments), not a constant.
+  [[nodiscard]] bool varies() const { return !truth_dps.empty() || !segment_dps.empty(); }
   [[nodiscard]] std::size_t static_slots() const;
 };
 

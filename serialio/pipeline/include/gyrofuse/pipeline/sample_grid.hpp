@@ -6,6 +6,7 @@
 #include <array>
 #include <cstdint>
 #include <filesystem>
+#include <memory>
 #include <vector>
 
 #include "gyrofuse/core/board.hpp"
@@ -20,6 +21,8 @@ struct OnboardOutput {
   size_t slot = 0;
   std::array<double, 3> rate_dps{};
 };
+
+class SlotStore;
 
 class SampleGrid {
  public:
@@ -49,7 +52,7 @@ class SampleGrid {
   [[nodiscard]] const std::vector<core::Mounting>& mounting() const { return mounting_; }
   /// Each chip's temperature reading, kept to the protocol's 0.01 degC (a capture: its frame's
   /// reading on each of the frame's samples). NaN in a gap or without temperatures.
-  [[nodiscard]] bool has_temperature() const { return !temp_centi_c_.empty(); }
+  [[nodiscard]] bool has_temperature() const { return store_ || !temp_centi_c_.empty(); }
   [[nodiscard]] double temperature_c(size_t slot, int gyro) const;
   /// Every slot's readings, [slot * N + i], as core::fit_thermal takes them.
   [[nodiscard]] std::vector<double> temperatures_c() const;
@@ -98,15 +101,16 @@ class SampleGrid {
   size_t samples_ = 0;
   std::uint64_t off_grid_ = 0;
   std::vector<std::uint8_t> present_;
-  // Exactly one of the two holds the samples, [(slot * axes + a) * N + i].
-  std::vector<std::int16_t> counts_;
+  // Exactly one of the two holds the samples: a capture's counts and temperatures in a disk
+  // temporary, record [a * N + i] then [axes * N + i]; or values [(slot * axes + a) * N + i].
+  std::shared_ptr<SlotStore> store_;
   double lsb_dps_ = 0.0;
   std::vector<double> values_dps_;
   bool has_onboard_ = false;
   std::vector<OnboardOutput> onboard_;
   std::vector<core::Mounting> mounting_;
   static constexpr std::int16_t kNoTemperature = -32768;
-  std::vector<std::int16_t> temp_centi_c_;  ///< [slot * N + i]
+  std::vector<std::int16_t> temp_centi_c_;  ///< [slot * N + i], with values_dps_
   core::ThermalModel thermal_;
   std::vector<float> element_c_;            ///< [slot * N + i] while compensating
 };
