@@ -6,58 +6,78 @@
 #include <utility>
 
 #include "gyrofuse/core/identify.hpp"
+#include "row_blocks.hpp"
 
 namespace gyrofuse::core {
 
 namespace {
-
-/// The median and the MAD of d, from at most 2^20 of its values spread evenly over it: they
-/// only place robust_variance's clip, and 2^20 Gaussian values place it to 0.1 % of sigma
-/// (1.25 / sqrt(n) for the median, about 1.1 / sqrt(n) for the MAD), which moves the clipped
-/// variance by under 1e-6 of itself (the density at 5 sigma is 1.5e-6) while a day of one pair
-/// needs no sort of 8.6 million values. `sample`: scratch.
-std::pair<double, double> median_and_mad(std::span<const double> d, std::vector<double>& sample) {
-  constexpr std::size_t kMaxValues = std::size_t{1} << 20;
-  const std::size_t stride = (d.size() + kMaxValues - 1) / kMaxValues;
-  sample.clear();
-  for (std::size_t k = 0; k < d.size(); k += stride) sample.push_back(d[k]);
-  const auto mid = sample.begin() + static_cast<std::ptrdiff_t>(sample.size() / 2);
-  std::nth_element(sample.begin(), mid, sample.end());
-  const double median = *mid;
-  for (double& v : sample) v = std::abs(v - median);
-  std::nth_element(sample.begin(), mid, sample.end());
-  return {median, *mid};
-}
 
 /// Variance of a series of first differences, robust to the few where the rate did not cancel
 /// (turns seen through unequal scale factors): the values within 5 sigma of the median, sigma
 /// from the MAD. The clipped variance, not the MAD itself, is the estimate: a MAD of values
 /// quantised to an LSB comparable to the noise is biased by the LSB, the variance is not.
 /// Clipping at 3.5 to 6.5 true sigmas (a MAD off by 30 %) biases it by under 1 %.
-double robust_variance(std::span<const double> d, std::vector<double>& scratch) {
-  const auto [median, mad] = median_and_mad(d, scratch);
-  const double limit = mad > 0.0 ? 5.0 * 1.4826 * mad : INFINITY;
-  double sum = 0.0, sq = 0.0, kept = 0.0;
-  for (double v : d)
-    if (std::abs(v - median) <= limit) {
-      sum += v;
-      sq += v * v;
-      kept += 1.0;
-    }
-  return kept > 1.0 ? (sq - sum * sum / kept) / (kept - 1.0) : NAN;
+/// The median and the MAD come from at most 2^20 of the values spread evenly over the series:
+/// they only place the clip, and 2^20 Gaussian values place it to 0.1 % of sigma (1.25 / sqrt(n)
+/// for the median, about 1.1 / sqrt(n) for the MAD), which moves the clipped variance by under
+/// 1e-6 of itself (the density at 5 sigma is 1.5e-6).
+struct Clipped {
+  double median = 0.0, limit = INFINITY, sum = 0.0, sq = 0.0, kept = 0.0;
+  /// The clip from the sample (reordered).
+  static Clipped about(std::vector<double>& sample) {
+    Clipped c;
+    if (sample.empty()) return c;
+    const auto mid = sample.begin() + static_cast<std::ptrdiff_t>(sample.size() / 2);
+    std::nth_element(sample.begin(), mid, sample.end());
+    c.median = *mid;
+    for (double& v : sample) v = std::abs(v - c.median);
+    std::nth_element(sample.begin(), mid, sample.end());
+    c.limit = *mid > 0.0 ? 5.0 * 1.4826 * *mid : INFINITY;
+    return c;
+  }
+  void add(double v) {
+    if (!std::isfinite(v) || !(std::abs(v - median) <= limit)) return;
+    sum += v;
+    sq += v * v;
+    kept += 1.0;
+  }
+  [[nodiscard]] double variance() const { return kept > 1.0 ? (sq - sum * sum / kept) / (kept - 1.0) : NAN; }
+};
+
+/// One pair's first differences of y_i - y_j, v_k = (y_i - y_j)(k + 1) - (y_i - y_j)(k).
+double pair_difference(std::span<const double> before, std::span<const double> row, size_t i, size_t j) {
+  return (row[i] - row[j]) - (before[i] - before[j]);
 }
 
-/// Half the robust variance of the first differences of y_i - y_j: s_i^2 + s_j^2 for white
-/// noise. d and scratch: reused across pairs.
-double pair_variance(std::span<const double> y, size_t n, size_t i, size_t j, long long& pairs, std::vector<double>& d,
-                     std::vector<double>& scratch) {
-  d.clear();
-  for (size_t k = 0; k + 1 < y.size() / n; ++k) {
-    const double v = (y[(k + 1) * n + i] - y[(k + 1) * n + j]) - (y[k * n + i] - y[k * n + j]);
-    if (std::isfinite(v)) d.push_back(v);
-  }
-  pairs = static_cast<long long>(d.size());
-  return d.size() < 2 ? NAN : robust_variance(d, scratch) / 2.0;
+/// Half the robust variance of every pair's first differences (robust_variance): s_i^2 + s_j^2
+/// for white noise. Three passes over the rows: the finite differences per pair, the evenly
+/// spread 2^20 of them that place the median and the MAD, and the clipped sums.
+std::vector<double> pair_variances(const detail::RowBlockFn& block, size_t rows, size_t n, long long& pairs) {
+  constexpr std::size_t kMaxValues = std::size_t{1} << 20;
+  std::vector<std::pair<size_t, size_t>> ij;
+  for (size_t i = 0; i < n; ++i)
+    for (size_t j = i + 1; j < n; ++j) ij.emplace_back(i, j);
+  std::vector<size_t> finite(ij.size(), 0);
+  detail::for_each_row_pair(block, rows, n, [&](std::span<const double> before, std::span<const double> row) {
+    for (size_t p = 0; p < ij.size(); ++p) finite[p] += std::isfinite(pair_difference(before, row, ij[p].first, ij[p].second)) ? 1 : 0;
+  });
+  std::vector<std::vector<double>> sample(ij.size());
+  std::vector<size_t> seen(ij.size(), 0);
+  detail::for_each_row_pair(block, rows, n, [&](std::span<const double> before, std::span<const double> row) {
+    for (size_t p = 0; p < ij.size(); ++p) {
+      const double v = pair_difference(before, row, ij[p].first, ij[p].second);
+      if (std::isfinite(v) && seen[p]++ % ((finite[p] + kMaxValues - 1) / kMaxValues) == 0) sample[p].push_back(v);
+    }
+  });
+  std::vector<Clipped> clipped;
+  for (auto& s : sample) clipped.push_back(Clipped::about(s));
+  detail::for_each_row_pair(block, rows, n, [&](std::span<const double> before, std::span<const double> row) {
+    for (size_t p = 0; p < ij.size(); ++p) clipped[p].add(pair_difference(before, row, ij[p].first, ij[p].second));
+  });
+  pairs = ij.empty() ? 0 : static_cast<long long>(finite.back());
+  std::vector<double> out;
+  for (size_t p = 0; p < ij.size(); ++p) out.push_back(finite[p] < 2 ? NAN : clipped[p].variance() / 2.0);
+  return out;
 }
 
 /// Sample statistics of the three axes of two gyros over the samples where all six are finite:
@@ -109,20 +129,20 @@ MountingCheck best_signed_permutation(const Eigen::Matrix3d& c) {
 }  // namespace
 
 HatEstimate n_cornered_hat(std::span<const double> y, int n) {
+  return detail::n_cornered_hat(detail::rows_of(y, static_cast<size_t>(n)), y.size() / static_cast<size_t>(n), n);
+}
+
+HatEstimate detail::n_cornered_hat(const RowBlockFn& block, size_t count, int n) {
   HatEstimate out;
   if (n < 3) return out;
   const auto nn = static_cast<size_t>(n);
   const size_t rows = nn * (nn - 1) / 2;
   Eigen::MatrixXd a = Eigen::MatrixXd::Zero(static_cast<Eigen::Index>(rows), n);
-  Eigen::VectorXd s(static_cast<Eigen::Index>(rows));
+  const std::vector<double> variances = pair_variances(block, count, nn, out.pairs);
+  const Eigen::VectorXd s = Eigen::Map<const Eigen::VectorXd>(variances.data(), static_cast<Eigen::Index>(rows));
   Eigen::Index row = 0;
-  std::vector<double> d, scratch;
-  d.reserve(y.size() / nn);
   for (size_t i = 0; i < nn; ++i)
-    for (size_t j = i + 1; j < nn; ++j, ++row) {
-      s[row] = pair_variance(y, nn, i, j, out.pairs, d, scratch);
-      a(row, static_cast<Eigen::Index>(i)) = a(row, static_cast<Eigen::Index>(j)) = 1.0;
-    }
+    for (size_t j = i + 1; j < nn; ++j, ++row) a(row, static_cast<Eigen::Index>(i)) = a(row, static_cast<Eigen::Index>(j)) = 1.0;
   if (!s.allFinite() || out.pairs < 2) return out;
   // Least squares: A^T A = (N - 2) I + 1 1^T is positive definite for N >= 3.
   const Eigen::LDLT<Eigen::MatrixXd> normal(a.transpose() * a);

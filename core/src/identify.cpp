@@ -9,30 +9,34 @@
 
 #include "gyrofuse/core/smoother.hpp"
 #include "gyrofuse/base/error.hpp"
+#include "row_blocks.hpp"
 
 namespace gyrofuse::core {
 
 WhiteNoiseStats white_noise_statistics(std::span<const double> y, int n) {
+  return detail::white_noise_statistics(detail::rows_of(y, static_cast<size_t>(n)), y.size() / static_cast<size_t>(n), n);
+}
+
+WhiteNoiseStats detail::white_noise_statistics(const RowBlockFn& block, size_t rows, int n) {
   const size_t nn = static_cast<size_t>(n);
-  const size_t count = y.size() / nn;
   // At most kMaxGyros on the stack: the loop runs once per sample.
   using Vector = Eigen::Matrix<double, Eigen::Dynamic, 1, 0, kMaxGyros, 1>;
   using Matrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxGyros, kMaxGyros>;
   Vector mean = Vector::Zero(n), d(n), delta(n);
   Matrix m2 = Matrix::Zero(n, n);
   long long pairs = 0;
-  for (size_t k = 0; k + 1 < count; ++k) {
+  for_each_row_pair(block, rows, nn, [&](std::span<const double> before, std::span<const double> row) {
     bool ok = true;
     for (size_t i = 0; i < nn && ok; ++i) {
-      d[static_cast<Eigen::Index>(i)] = y[(k + 1) * nn + i] - y[k * nn + i];
+      d[static_cast<Eigen::Index>(i)] = row[i] - before[i];
       ok = std::isfinite(d[static_cast<Eigen::Index>(i)]);
     }
-    if (!ok) continue;
+    if (!ok) return;
     ++pairs;  // Welford update of mean and co-moment
     delta = d - mean;
     mean += delta / static_cast<double>(pairs);
     m2.noalias() += delta * (d - mean).transpose();
-  }
+  });
   WhiteNoiseStats s;
   s.pairs = pairs;
   if (pairs < 2) throw_bad_input("white-noise statistics need at least 3 consecutive samples");
@@ -92,14 +96,20 @@ struct BiasCorrelation {
   double edf = 1.0;  ///< averages of that tau in the capture
 };
 
+/// A StaticSamples axis as rows in blocks.
+detail::RowBlockFn axis_rows(const StaticSamples& samples, int axis) {
+  return [&samples, axis](size_t first, size_t count, std::vector<double>& out) { samples.block(axis, first, count, out); };
+}
+
 /// Gyro i's channel of a sample-major axis [k * n + i], into `out` (resized).
 void gather_channel(std::span<const double> axis, size_t n, size_t i, std::vector<double>& out) {
   out.resize(axis.size() / n);
   for (size_t k = 0; k < out.size(); ++k) out[k] = axis[k * n + i];
 }
 
-BiasCorrelation bias_correlation(std::span<const double> still_axis, size_t nn, const Eigen::MatrixXd& r, const std::vector<double>& tau_b,
+BiasCorrelation bias_correlation(const StaticSamples& still, int a, const Eigen::MatrixXd& r, const std::vector<double>& tau_b,
                                  double dt_s) {
+  const auto nn = static_cast<size_t>(still.gyros);
   BiasCorrelation out;
   double tb = 0.0;
   for (double t : tau_b) tb += t / static_cast<double>(nn);
@@ -107,20 +117,20 @@ BiasCorrelation bias_correlation(std::span<const double> still_axis, size_t nn, 
   auto white = [&](size_t i, size_t j) { return r(static_cast<Eigen::Index>(i), static_cast<Eigen::Index>(j)) / static_cast<double>(mb); };
   std::vector<double> drift(nn), ci, cj;
   for (size_t i = 0; i < nn; ++i) {
-    gather_channel(still_axis, nn, i, ci);
+    still.channel(a, static_cast<int>(i), ci);
     drift[i] = allan_covariance(ci, ci, mb) - white(i, i);
   }
   for (size_t i = 0; i < nn; ++i) {
     if (!(drift[i] > 0.0)) continue;
-    gather_channel(still_axis, nn, i, ci);
+    still.channel(a, static_cast<int>(i), ci);
     for (size_t j = i + 1; j < nn; ++j) {
       if (!(drift[j] > 0.0)) continue;
-      gather_channel(still_axis, nn, j, cj);
+      still.channel(a, static_cast<int>(j), cj);
       out.sum += (allan_covariance(ci, cj, mb) - white(i, j)) / std::sqrt(drift[i] * drift[j]);
       ++out.terms;
     }
   }
-  out.edf = std::max(1.0, static_cast<double>(still_axis.size() / nn) / static_cast<double>(mb));
+  out.edf = std::max(1.0, static_cast<double>(still.count) / static_cast<double>(mb));
   return out;
 }
 
@@ -181,15 +191,6 @@ StaticSamples in_board_frame(const StaticSamples& chip, const std::vector<Mounti
           for (size_t j = 0; j < count; ++j) out[j * n + i] += m * (*chip_axis)[j * n + i];
     }
   };
-  auto board_channel = std::make_shared<std::vector<double>>();
-  b.axis = [b, board_channel](int a, std::vector<double>& out) {
-    const auto n = static_cast<size_t>(b.gyros);
-    out.resize(b.count * n);
-    for (size_t i = 0; i < n; ++i) {
-      b.channel(a, static_cast<int>(i), *board_channel);
-      for (size_t k = 0; k < b.count; ++k) out[k * n + i] = (*board_channel)[k];
-    }
-  };
   return b;
 }
 
@@ -198,14 +199,14 @@ StaticSamples in_board_frame(const StaticSamples& chip, const std::vector<Mounti
 std::vector<StaticSegment> common_static_segments(const StaticSamples& board, double dt_s, const SegmentOptions& o) {
   std::vector<std::uint8_t> still(board.count, 1);
   const auto n = static_cast<size_t>(board.gyros);
-  std::vector<double> y, mean(board.count);
+  std::vector<double> mean(board.count);
   for (int a = 0; a < board.axes; ++a) {
-    board.axis(a, y);
-    for (size_t k = 0; k < board.count; ++k) {
+    size_t k = 0;
+    detail::for_each_row(axis_rows(board, a), board.count, n, [&](std::span<const double> row) {
       double s = 0.0;
-      for (size_t i = 0; i < n; ++i) s += y[k * n + i];
-      mean[k] = s / static_cast<double>(n);
-    }
+      for (size_t i = 0; i < n; ++i) s += row[i];
+      mean[k++] = s / static_cast<double>(n);
+    });
     // Segments that touch are one rest: the mean steps that split them are the bias wandering
     // (a pose cannot change without a turn, which fails the windows' sigma test).
     std::vector<std::uint8_t> axis_still(board.count, 0);
@@ -241,12 +242,6 @@ StaticSamples within(const StaticSamples& board, const std::vector<StaticSegment
     for (size_t j = 0; j < count; ++j)
       if (!(*keep)[first + j]) std::fill(v.begin() + static_cast<std::ptrdiff_t>(j * n), v.begin() + static_cast<std::ptrdiff_t>((j + 1) * n), NAN);
   };
-  m.axis = [board, keep](int a, std::vector<double>& v) {
-    board.axis(a, v);
-    const auto n = static_cast<size_t>(board.gyros);
-    for (size_t k = 0; k < board.count; ++k)
-      if (!(*keep)[k]) std::fill(v.begin() + static_cast<std::ptrdiff_t>(k * n), v.begin() + static_cast<std::ptrdiff_t>((k + 1) * n), NAN);
-  };
   return m;
 }
 
@@ -264,11 +259,11 @@ struct AxisDrift {
   std::vector<ChannelNoise> channels;
 };
 
-AxisDrift axis_drift(std::span<const double> still_axis, int gyros, int a, double dt_s) {
+AxisDrift axis_drift(const StaticSamples& still, int a, double dt_s) {
   AxisDrift d;
   std::vector<double> channel;
-  for (int i = 0; i < gyros; ++i) {
-    gather_channel(still_axis, static_cast<size_t>(gyros), static_cast<size_t>(i), channel);
+  for (int i = 0; i < still.gyros; ++i) {
+    still.channel(a, i, channel);
     double sum = 0.0;
     size_t finite = 0;
     for (double v : channel)
@@ -313,15 +308,16 @@ void add_coloured(const SampleNoise& noise, ArrayModel& m, IdentifiedModel::Unce
   }
 }
 
-AxisIdentification identify_axis(std::span<const double> still_axis, int gyros, int a, double dt_s, double q_rate_dps2) {
+AxisIdentification identify_axis(const StaticSamples& still, int a, double dt_s, double q_rate_dps2) {
+  const int gyros = still.gyros;
   AxisIdentification out;
   ArrayModel& m = out.model;
   m.dt_s = dt_s;
   m.rate_ar_coeff = 1.0;
   m.q_rate_dps2 = q_rate_dps2;
-  const WhiteNoiseStats white = white_noise_statistics(still_axis, gyros);
+  const WhiteNoiseStats white = detail::white_noise_statistics(axis_rows(still, a), still.count, gyros);
   m.rho_white = gyros > 1 ? white.rho_mean : 0.0;
-  AxisDrift d = axis_drift(still_axis, gyros, a, dt_s);
+  AxisDrift d = axis_drift(still, a, dt_s);
   double grand = 0.0;
   for (double v : d.means) grand += v / static_cast<double>(gyros);
   for (size_t i = 0; i < static_cast<size_t>(gyros); ++i) {
@@ -334,7 +330,7 @@ AxisIdentification identify_axis(std::span<const double> still_axis, int gyros, 
     out.uncertainty.q_bias_is_upper_bound.push_back(d.bounded[i]);
   }
   m.p0_rate_dps2 = 1.0 + grand * grand;
-  const BiasCorrelation bc = gyros > 1 ? bias_correlation(still_axis, static_cast<size_t>(gyros), white.covariance_dps2, d.tau_b, dt_s) : BiasCorrelation{};
+  const BiasCorrelation bc = gyros > 1 ? bias_correlation(still, a, white.covariance_dps2, d.tau_b, dt_s) : BiasCorrelation{};
   const double lo = gyros > 1 ? -1.0 / (gyros - 1) + 1e-3 : -1.0;
   m.rho_bias = bc.terms > 0 ? std::clamp(bc.sum / bc.terms, lo, 0.999) : 0.0;
   out.uncertainty.rho_white = (1.0 - m.rho_white * m.rho_white) / std::sqrt(static_cast<double>(white.pairs));
@@ -344,10 +340,10 @@ AxisIdentification identify_axis(std::span<const double> still_axis, int gyros, 
 }
 
 /// The BLUE of one axis over the rests with the axis's identified weights, read as one channel.
-ChannelNoise fused_channel(std::span<const double> still_axis, int a, const ArrayModel& m, double dt_s) {
+ChannelNoise fused_channel(const StaticSamples& still, int a, const ArrayModel& m, double dt_s) {
   BlueBuilder blue(m);
-  const std::size_t n = m.sigma_dps.size();
-  for (std::size_t k = 0; k < still_axis.size() / n; ++k) blue.add(still_axis.subspan(k * n, n));
+  blue.reserve(still.count);
+  detail::for_each_row(axis_rows(still, a), still.count, static_cast<size_t>(still.gyros), [&](std::span<const double> row) { blue.add(row); });
   ChannelNoise ch;
   ch.gyro = -1;
   ch.axis = a;
@@ -387,18 +383,15 @@ IdentifiedModel identify_model(const StaticSamples& chip, double dt_s, const Ide
     throw_bad_input(e.str());
   }
   const StaticSamples still = within(board, out.segments);
-  std::vector<double> y;  // one axis at a time, sample-major
   for (int a = 0; a < kBoardAxes; ++a) {
     const int source = std::min(a, chip.axes - 1);  // a one-axis input serves every axis
     if (source == a) {
-      board.axis(a, y);
-      out.hat[static_cast<size_t>(a)] = n_cornered_hat(y, chip.gyros);
+      out.hat[static_cast<size_t>(a)] = detail::n_cornered_hat(axis_rows(board, a), board.count, chip.gyros);
       out.sample_noise[static_cast<size_t>(a)] = sample_noise(board, out.segments, a, dt_s);
-      still.axis(a, y);
-      AxisIdentification id = identify_axis(y, chip.gyros, a, dt_s, o.q_rate_dps2);
+      AxisIdentification id = identify_axis(still, a, dt_s, o.q_rate_dps2);
       add_coloured(out.sample_noise[static_cast<size_t>(a)], id.model, id.uncertainty);
       for (auto& ch : id.channels) out.channels.push_back(std::move(ch));
-      out.fused[static_cast<size_t>(a)] = fused_channel(y, a, id.model, dt_s);
+      out.fused[static_cast<size_t>(a)] = fused_channel(still, a, id.model, dt_s);
       out.model.axis[static_cast<size_t>(a)] = std::move(id.model);
       out.uncertainty[static_cast<size_t>(a)] = std::move(id.uncertainty);
     } else {
@@ -420,7 +413,6 @@ IdentifiedModel identify_model(const std::vector<std::vector<double>>& axes, int
   samples.axes = static_cast<int>(axes.size());
   samples.gyros = n;
   samples.count = axes.empty() ? 0 : axes.front().size() / nn;
-  samples.axis = [&](int a, std::vector<double>& out) { out = axes[static_cast<size_t>(a)]; };
   samples.channel = [&axes, nn](int a, int i, std::vector<double>& c) { gather_channel(axes[static_cast<size_t>(a)], nn, static_cast<size_t>(i), c); };
   samples.block = [&axes, nn](int a, size_t first, size_t count, std::vector<double>& out) {
     const auto from = axes[static_cast<size_t>(a)].begin() + static_cast<std::ptrdiff_t>(first * nn);

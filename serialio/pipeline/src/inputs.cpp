@@ -155,7 +155,6 @@ core::StaticSamples gridded_samples(const GyroTable& table, const GyroTable::Gri
   s.axes = table.axes;
   s.gyros = table.gyros;
   s.count = grid.slots;
-  s.axis = [&table, &grid](int a, std::vector<double>& out) { table.gridded_axis(a, grid, out); };
   s.channel = [&table, &grid](int a, int i, std::vector<double>& out) { table.gridded_channel(i, a, grid, out); };
   s.block = [&table, &grid](int a, size_t first, size_t count, std::vector<double>& out) { table.gridded_block(a, grid, first, count, out); };
   return s;

@@ -172,8 +172,8 @@ void SampleGrid::read(size_t slot, int axis, double* out, bool compensated) cons
     return;
   }
   if (store_) {
-    const std::int16_t* counts = store_->record(slot) + static_cast<size_t>(axis) * n;
-    for (size_t i = 0; i < n; ++i) out[i] = counts[i] * lsb_dps_;
+    const SlotStore::Record counts = store_->record(slot);
+    for (size_t i = 0; i < n; ++i) out[i] = counts[static_cast<size_t>(axis) * n + i] * lsb_dps_;
     return;
   }
   const size_t at = (slot * static_cast<size_t>(axes_) + static_cast<size_t>(axis)) * n;
@@ -253,7 +253,6 @@ core::StaticSamples SampleGrid::static_samples() const {
   samples.axes = axes();
   samples.gyros = gyros();
   samples.count = slots();
-  samples.axis = [this](int a, std::vector<double>& out) { axis_samples(a, out); };
   samples.channel = [this](int a, int i, std::vector<double>& c) { channel_samples(a, i, c); };
   samples.block = [this](int a, size_t first, size_t count, std::vector<double>& out) {
     const auto n = static_cast<size_t>(gyros_);
@@ -269,7 +268,17 @@ void SampleGrid::channel_samples(int axis, int gyro, std::vector<double>& out) c
     for (size_t s = 0; s < slots(); ++s) out[s] = value_dps(s, axis, gyro);
     return;
   }
-  for (size_t s = 0; s < slots(); ++s) out[s] = present_[s] ? raw_dps(s, axis, gyro) : kNan;
+  if (!store_) {
+    for (size_t s = 0; s < slots(); ++s) out[s] = present_[s] ? raw_dps(s, axis, gyro) : kNan;
+    return;
+  }
+  std::vector<std::int16_t> counts(SlotStore::kBlockSlots);
+  const size_t v = static_cast<size_t>(axis) * static_cast<size_t>(gyros_) + static_cast<size_t>(gyro);
+  for (size_t first = 0; first < slots(); first += counts.size()) {
+    const size_t count = std::min(counts.size(), slots() - first);
+    store_->column(v, first, std::span<std::int16_t>(counts.data(), count));
+    for (size_t j = 0; j < count; ++j) out[first + j] = present_[first + j] ? counts[j] * lsb_dps_ : kNan;
+  }
 }
 
 void SampleGrid::axis_samples(int axis, std::vector<double>& out) const {

@@ -22,8 +22,8 @@ struct CachedBlock {
 }  // namespace
 
 SlotStore::SlotStore(std::size_t slots, std::size_t width)
-    : tape_(std::make_unique<DiskTape<std::int16_t>>(slots * width)), slots_(slots), width_(width), id_(next_store_id++),
-      writing_(kBlockSlots * width, 0) {}
+    : tape_(std::make_unique<DiskTape<std::int16_t>>(((slots + kBlockSlots - 1) / kBlockSlots) * kBlockSlots * width)), slots_(slots),
+      width_(width), id_(next_store_id++), writing_(kBlockSlots * width, 0) {}
 
 void SlotStore::write(std::size_t slot, const std::int16_t* record) {
   const std::size_t block = slot / kBlockSlots;
@@ -32,30 +32,35 @@ void SlotStore::write(std::size_t slot, const std::int16_t* record) {
     std::fill(writing_.begin(), writing_.end(), std::int16_t{0});
     writing_block_ = block;
   }
-  std::copy_n(record, width_, writing_.begin() + static_cast<std::ptrdiff_t>((slot % kBlockSlots) * width_));
+  for (std::size_t v = 0; v < width_; ++v) writing_[v * kBlockSlots + slot % kBlockSlots] = record[v];
 }
 
 void SlotStore::flush() {
-  const std::size_t first = writing_block_ * kBlockSlots;
-  if (first >= slots_) return;
-  const std::size_t count = std::min(kBlockSlots, slots_ - first);
-  tape_->write(first * width_, std::span<const std::int16_t>(writing_.data(), count * width_));
+  if (writing_block_ * kBlockSlots >= slots_) return;
+  tape_->write(writing_block_ * kBlockSlots * width_, writing_);
 }
 
 void SlotStore::finish() { flush(); }
 
-const std::int16_t* SlotStore::record(std::size_t slot) const {
+SlotStore::Record SlotStore::record(std::size_t slot) const {
   thread_local std::array<CachedBlock, kCachedBlocks> cache;
   const std::size_t block = slot / kBlockSlots;
   CachedBlock& c = cache[block % kCachedBlocks];
   if (c.store != id_ || c.block != block) {
-    const std::size_t first = block * kBlockSlots, count = std::min(kBlockSlots, slots_ - first);
     c.records.resize(kBlockSlots * width_);
-    tape_->read(first * width_, std::span<std::int16_t>(c.records.data(), count * width_));
+    tape_->read(block * kBlockSlots * width_, c.records);
     c.store = id_;
     c.block = block;
   }
-  return c.records.data() + (slot % kBlockSlots) * width_;
+  return {c.records.data() + slot % kBlockSlots, kBlockSlots};
+}
+
+void SlotStore::column(std::size_t v, std::size_t first, std::span<std::int16_t> out) const {
+  for (std::size_t done = 0; done < out.size();) {
+    const std::size_t slot = first + done, run = std::min(out.size() - done, kBlockSlots - slot % kBlockSlots);
+    tape_->read(offset(slot, v), out.subspan(done, run));
+    done += run;
+  }
 }
 
 }  // namespace gyrofuse::pipeline

@@ -6,14 +6,23 @@
 #include <cstddef>
 #include <cstdint>
 #include <memory>
+#include <span>
 #include <vector>
 
 #include "gyrofuse/pipeline/disk_tape.hpp"
 
 namespace gyrofuse::pipeline {
 
+/// Each block of kBlockSlots slots is stored value by value (all its slots' value 0, then value
+/// 1, ...), so that one value's column is one contiguous read per block.
 class SlotStore {
  public:
+  /// One slot's values, `stride` apart in a cached block.
+  struct Record {
+    const std::int16_t* first;
+    std::size_t stride;
+    std::int16_t operator[](std::size_t v) const { return first[v * stride]; }
+  };
   /// `slots` records of `width` values, zero until written.
   SlotStore(std::size_t slots, std::size_t width);
   /// Record `slot`, after every slot written before it (the writer's thread only).
@@ -21,7 +30,10 @@ class SlotStore {
   /// Writes what is buffered; reads see every record written before.
   void finish();
   /// Record `slot`, valid until this thread reads another kCachedBlocks blocks of records.
-  [[nodiscard]] const std::int16_t* record(std::size_t slot) const;
+  [[nodiscard]] Record record(std::size_t slot) const;
+  /// Value v of slots first .. first + out.size() - 1, read straight from the file (a pass
+  /// over one channel reads 1 / width of the store).
+  void column(std::size_t v, std::size_t first, std::span<std::int16_t> out) const;
   [[nodiscard]] std::size_t width() const { return width_; }
 
   static constexpr std::size_t kBlockSlots = 16384;
@@ -29,6 +41,11 @@ class SlotStore {
 
  private:
   void flush();
+  /// Where value v of slot `slot` lies in the file.
+  [[nodiscard]] std::size_t offset(std::size_t slot, std::size_t v) const {
+    const std::size_t block = slot / kBlockSlots;
+    return (block * width_ + v) * kBlockSlots + slot % kBlockSlots;
+  }
   std::unique_ptr<DiskTape<std::int16_t>> tape_;
   std::size_t slots_ = 0, width_ = 0;
   std::uint64_t id_ = 0;  ///< tells the per-thread caches this store from any other

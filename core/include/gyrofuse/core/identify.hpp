@@ -144,14 +144,14 @@ struct IdentifyOptions {
 };
 
 /// A capture as identify reads it, on demand, so that a caller holding the samples in a
-/// compact form never expands all of them at once: one axis (for the white-noise covariance)
-/// or one channel (for the Allan deviations) at a time, NaN in the gaps. Axes are the chips'.
-/// Each reader fills the caller's buffer (resized to fit), so that a buffer reused across
-/// reads costs no fresh pages: a day of one axis is 415 MB. Not for concurrent reads.
+/// compact form never expands all of them at once: one channel (for the Allan deviations) or
+/// a block of one axis's rows (every other statistic, in passes) at a time, NaN in the gaps.
+/// Axes are the chips'. Each reader fills the caller's buffer (resized to fit), so that a
+/// buffer reused across reads costs no fresh pages: a day of one channel is 69 MB. Not for
+/// concurrent reads.
 struct StaticSamples {
   int axes = 0, gyros = 0;
   size_t count = 0;  ///< samples per channel
-  std::function<void(int axis, std::vector<double>& out)> axis;              ///< sample-major [k * N + i]
   std::function<void(int axis, int gyro, std::vector<double>& out)> channel;  ///< [k]
   /// Samples first .. first + count - 1 of one axis, sample-major [j * N + i], into `out`
   /// (resized): a pass over the capture a block at a time holds one block.

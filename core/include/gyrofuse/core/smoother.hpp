@@ -212,6 +212,8 @@ class BlueBuilder {
   void add(std::span<const double> y_dps);
   /// A step without readings.
   void gap() { out_.z_dps.push_back(std::numeric_limits<double>::quiet_NaN()); }
+  /// Room for this many steps, so a long series is not regrown (and briefly held twice).
+  void reserve(std::size_t steps) { out_.z_dps.reserve(steps); }
   [[nodiscard]] std::size_t steps() const { return taken_ + out_.z_dps.size(); }
   /// The steps added since the last call, handed over, while the means go on accumulating: a
   /// caller that writes a long series away a block at a time holds one block.
