@@ -3,8 +3,8 @@
 // memory (wait4). Baseline in the same run: `gyrofuse decode` of the same capture, the floor
 // any report pays to read the archive. Targets (issue: reports): under 60 s and 1 GiB.
 //
-// The capture is made once per machine (the emulator straight into an archive, about a minute)
-// and kept in $TMPDIR/gyrofuse_bench_24h with a stamp naming its size.
+// The captures are made once per machine (the emulator straight into an archive, about a minute
+// a day) and kept in $TMPDIR/gyrofuse_bench_24h and gyrofuse_bench_7d with a stamp naming their size.
 #include <benchmark/benchmark.h>
 
 #include <filesystem>
@@ -20,16 +20,43 @@ using namespace gyrofuse;
 
 namespace {
 
-constexpr int kSeconds = 24 * 3600;
+constexpr int kDaySeconds = 24 * 3600;
+constexpr int kWeekSeconds = 7 * kDaySeconds;
 
-fs::path capture_24h() {
-  const fs::path dir = fs::temp_directory_path() / "gyrofuse_bench_24h";
+/// The preset board's capture of `seconds`, made once per machine in $TMPDIR/<name>.
+fs::path cached_capture(const std::string& name, int seconds) {
+  const fs::path dir = fs::temp_directory_path() / name;
   const fs::path stamp = dir / "complete";
   if (fs::exists(stamp)) return dir;
   fs::remove_all(dir);
-  test::write_emulated_capture(dir, test::preset_board("l3g4200d-array", kSeconds));
-  std::ofstream(stamp) << kSeconds << " s\n";
+  test::write_emulated_capture(dir, test::preset_board("l3g4200d-array", seconds));
+  std::ofstream(stamp) << seconds << " s\n";
   return dir;
+}
+
+fs::path capture_24h() { return cached_capture("gyrofuse_bench_24h", kDaySeconds); }
+
+/// `command` (report or identify) of a day and of a week in the same run: issue 29 asks the week
+/// for at most 1.2x the day's peak memory and 7.7x its time.
+void week_against_day(benchmark::State& state, const std::string& command) {
+  const fs::path day = capture_24h(), week = cached_capture("gyrofuse_bench_7d", kWeekSeconds);
+  const fs::path out = fs::temp_directory_path() / ("gyrofuse_bench_week_" + command);
+  test::ChildRun on_day, on_week;
+  const auto run = [&](const fs::path& capture) {
+    fs::remove_all(out);
+    return command == "identify" ? test::run_measured({"identify", capture.string(), "--out", (out.string() + ".json")})
+                                 : test::run_measured({"report", capture.string(), "--out", out.string()});
+  };
+  for (auto _ : state) {
+    on_day = run(day);
+    on_week = run(week);
+  }
+  state.counters["day_s"] = on_day.wall_s;
+  state.counters["day_peak_MiB"] = on_day.peak_mib;
+  state.counters["week_s"] = on_week.wall_s;
+  state.counters["week_peak_MiB"] = on_week.peak_mib;
+  state.counters["week_over_day_time"] = on_week.wall_s / on_day.wall_s;
+  state.counters["week_over_day_memory"] = on_week.peak_mib / on_day.peak_mib;
 }
 
 }  // namespace
@@ -67,3 +94,9 @@ static void BM_Identify24hCapture(benchmark::State& state) {
   state.counters["identify_over_decode"] = identify.wall_s / decode.wall_s;
 }
 BENCHMARK(BM_Identify24hCapture)->Unit(benchmark::kSecond)->Iterations(1);
+
+// The week's capture (2.2 GB, made once, several minutes) against the day's.
+static void BM_ReportWeekAgainstDay(benchmark::State& state) { week_against_day(state, "report"); }
+static void BM_IdentifyWeekAgainstDay(benchmark::State& state) { week_against_day(state, "identify"); }
+BENCHMARK(BM_ReportWeekAgainstDay)->Unit(benchmark::kSecond)->Iterations(1);
+BENCHMARK(BM_IdentifyWeekAgainstDay)->Unit(benchmark::kSecond)->Iterations(1);

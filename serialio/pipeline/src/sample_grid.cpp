@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <type_traits>
 
 #include "gyrofuse/base/error.hpp"
 #include "slot_store.hpp"
@@ -33,14 +34,29 @@ size_t slot_count(double t_first, double t_last, double dt, size_t samples, size
   return static_cast<size_t>(slots);
 }
 
+/// A table's temperature in the grid's 0.01 degC, as a capture's frames carry it.
+double centi_c(double temperature_c) {
+  const double c = std::round(temperature_c * 100.0);
+  return std::abs(c) < 32768.0 ? c : -32768.0;
+}
+
 }  // namespace
 
 void SampleGrid::allocate(size_t slots, bool counts) {
   present_.assign(slots, 0);
-  const size_t values = slots * static_cast<size_t>(axes_) * static_cast<size_t>(gyros_);
-  if (counts) store_ = std::make_shared<SlotStore>(slots, (static_cast<size_t>(axes_) + 1) * static_cast<size_t>(gyros_));
-  else values_dps_.assign(values, kNan);
+  const size_t width = (static_cast<size_t>(axes_) + 1) * static_cast<size_t>(gyros_);
+  if (counts) counts_ = std::make_shared<SlotStore<std::int16_t>>(slots, width);
+  else values_ = std::make_shared<SlotStore<double>>(slots, width);
 }
+
+template <typename T>
+void SampleGrid::put(size_t s, const std::vector<T>& record) {
+  present_[s] = 1;
+  ++samples_;
+  if constexpr (std::is_same_v<T, std::int16_t>) counts_->write(s, record.data());
+  else values_->write(s, record.data());
+}
+
 
 SampleGrid SampleGrid::from_table(const GyroTable& table, double dt_s) {
   if (table.samples() == 0) throw Error(ErrorKind::kBadInput, "no samples");
@@ -52,7 +68,9 @@ SampleGrid SampleGrid::from_table(const GyroTable& table, double dt_s) {
   g.dt_s_ = dt_s;
   g.allocate(slot_count(table.t_s.front(), table.t_s.back(), dt_s, table.samples(), table.row_width(), "table"), false);
   g.has_onboard_ = table.has_onboard;
-  const size_t per_slot = static_cast<size_t>(g.axes_) * static_cast<size_t>(g.gyros_);
+  g.has_temperature_ = table.has_temperature;
+  const size_t per_slot = static_cast<size_t>(g.axes_) * static_cast<size_t>(g.gyros_), n = static_cast<size_t>(g.gyros_);
+  std::vector<double> record(per_slot + n, kNoTemperature);
   long long last = -1;
   for (size_t k = 0; k < table.samples(); ++k) {
     const long long slot = std::llround((table.t_s[k] - g.t0_s_) / dt_s);
@@ -62,22 +80,16 @@ SampleGrid SampleGrid::from_table(const GyroTable& table, double dt_s) {
     }
     last = slot;
     const size_t s = static_cast<size_t>(slot);
-    std::copy_n(table.rate_dps.begin() + static_cast<std::ptrdiff_t>(k * per_slot), per_slot,
-                g.values_dps_.begin() + static_cast<std::ptrdiff_t>(s * per_slot));
-    g.present_[s] = 1;
-    ++g.samples_;
-    if (table.has_temperature) {
-      if (g.temp_centi_c_.empty()) g.temp_centi_c_.assign(g.slots() * static_cast<size_t>(g.gyros_), kNoTemperature);
-      for (size_t i = 0; i < static_cast<size_t>(g.gyros_); ++i) {
-        const double c = std::round(table.temperature_c[k * static_cast<size_t>(g.gyros_) + i] * 100.0);
-        if (std::abs(c) < 32768.0) g.temp_centi_c_[s * static_cast<size_t>(g.gyros_) + i] = static_cast<std::int16_t>(c);
-      }
-    }
+    std::copy_n(table.rate_dps.begin() + static_cast<std::ptrdiff_t>(k * per_slot), per_slot, record.begin());
+    if (table.has_temperature)
+      for (size_t i = 0; i < n; ++i) record[per_slot + i] = centi_c(table.temperature_c[k * n + i]);
+    g.put(s, record);
     if (table.has_onboard) {
       OnboardOutput o{s, {table.onboard_dps[k * 3], table.onboard_dps[k * 3 + 1], table.onboard_dps[k * 3 + 2]}};
       if (std::any_of(o.rate_dps.begin(), o.rate_dps.end(), [](double v) { return std::isfinite(v); })) g.onboard_.push_back(o);
     }
   }
+  g.finish_store();
   return g;
 }
 
@@ -121,8 +133,9 @@ SampleGrid SampleGrid::from_capture(const std::filesystem::path& dir, link::Deco
   link::CaptureWindow as_read = window;
   as_read.max_records = layout.archive.records;
   const size_t nn = static_cast<size_t>(n);
-  if (!one_lsb) g.temp_centi_c_.assign(g.slots() * nn, kNoTemperature);
-  std::vector<std::int16_t> record(4 * nn);
+  g.has_temperature_ = true;
+  std::vector<std::int16_t> counts(4 * nn);
+  std::vector<double> values(4 * nn);
   long long last = -1;
   info = link::scan_samples(dir, [&](const link::ScienceFrame& f, int j, double t_s) {
     const long long slot = std::llround((t_s - g.t0_s_) / g.dt_s_);
@@ -134,31 +147,27 @@ SampleGrid SampleGrid::from_capture(const std::filesystem::path& dir, link::Deco
     const size_t s = static_cast<size_t>(slot);
     for (size_t a = 0; a < 3; ++a)
       for (size_t i = 0; i < nn; ++i) {
-        if (one_lsb) record[a * nn + i] = f.raw_counts[(static_cast<size_t>(j) * nn + i) * 3 + a];
-        else g.values_dps_[(s * 3 + a) * nn + i] = f.rate_dps(j, static_cast<int>(i), static_cast<int>(a));
+        counts[a * nn + i] = f.raw_counts[(static_cast<size_t>(j) * nn + i) * 3 + a];
+        values[a * nn + i] = f.rate_dps(j, static_cast<int>(i), static_cast<int>(a));
       }
-    g.present_[s] = 1;
-    ++g.samples_;
-    if (one_lsb) {
-      std::copy_n(f.temperature_centi_c.begin(), nn, record.begin() + static_cast<std::ptrdiff_t>(3 * nn));
-      g.store_->write(s, record.data());
-    } else {
-      std::copy_n(f.temperature_centi_c.begin(), nn, g.temp_centi_c_.begin() + static_cast<std::ptrdiff_t>(s * nn));
-    }
+    std::copy_n(f.temperature_centi_c.begin(), nn, counts.begin() + static_cast<std::ptrdiff_t>(3 * nn));
+    std::copy_n(f.temperature_centi_c.begin(), nn, values.begin() + static_cast<std::ptrdiff_t>(3 * nn));
+    if (one_lsb) g.put(s, counts);
+    else g.put(s, values);
     if (j == f.m_samples - 1)
       g.onboard_.push_back({s, {static_cast<double>(f.fused_dps[0]), static_cast<double>(f.fused_dps[1]),
                                 static_cast<double>(f.fused_dps[2])}});
   }, as_read);
-  if (g.store_) g.store_->finish();
+  g.finish_store();
   g.off_grid_ += info.samples_out_of_order;
   info.samples_out_of_order = g.off_grid_;
   return g;
 }
 
 double SampleGrid::raw_dps(size_t slot, int axis, int gyro) const {
-  const size_t n = static_cast<size_t>(gyros_), at = static_cast<size_t>(axis) * n + static_cast<size_t>(gyro);
-  if (store_) return store_->record(slot)[at] * lsb_dps_;  // as ScienceFrame::rate_dps
-  return values_dps_[slot * static_cast<size_t>(axes_) * n + at];
+  const size_t at = static_cast<size_t>(axis) * static_cast<size_t>(gyros_) + static_cast<size_t>(gyro);
+  if (counts_) return counts_->record(slot)[at] * lsb_dps_;  // as ScienceFrame::rate_dps
+  return values_->record(slot)[at];
 }
 
 void SampleGrid::read(size_t slot, int axis, double* out, bool compensated) const {
@@ -171,13 +180,14 @@ void SampleGrid::read(size_t slot, int axis, double* out, bool compensated) cons
     for (size_t i = 0; i < n; ++i) out[i] = value_dps(slot, axis, static_cast<int>(i), compensated);
     return;
   }
-  if (store_) {
-    const SlotStore::Record counts = store_->record(slot);
-    for (size_t i = 0; i < n; ++i) out[i] = counts[static_cast<size_t>(axis) * n + i] * lsb_dps_;
+  const size_t at = static_cast<size_t>(axis) * n;
+  if (counts_) {
+    const SlotStore<std::int16_t>::Record counts = counts_->record(slot);
+    for (size_t i = 0; i < n; ++i) out[i] = counts[at + i] * lsb_dps_;
     return;
   }
-  const size_t at = (slot * static_cast<size_t>(axes_) + static_cast<size_t>(axis)) * n;
-  std::copy_n(values_dps_.begin() + static_cast<std::ptrdiff_t>(at), n, out);
+  const SlotStore<double>::Record values = values_->record(slot);
+  for (size_t i = 0; i < n; ++i) out[i] = values[at + i];
 }
 
 double SampleGrid::value_dps(size_t slot, int axis, int gyro, bool compensated) const {
@@ -202,11 +212,9 @@ void SampleGrid::read_in(const Reading& how, size_t slot, int axis, double* out)
 }
 
 double SampleGrid::temperature_c(size_t slot, int gyro) const {
-  if (store_ && !present_[slot]) return kNan;
-  if (!store_ && temp_centi_c_.empty()) return kNan;
-  const size_t n = static_cast<size_t>(gyros_);
-  const std::int16_t c = store_ ? store_->record(slot)[static_cast<size_t>(axes_) * n + static_cast<size_t>(gyro)]
-                                : temp_centi_c_[slot * n + static_cast<size_t>(gyro)];
+  if (!has_temperature_ || !present_[slot]) return kNan;
+  const size_t at = static_cast<size_t>(axes_ + 1) * static_cast<size_t>(gyros_) - static_cast<size_t>(gyros_) + static_cast<size_t>(gyro);
+  const double c = counts_ ? counts_->record(slot)[at] : values_->record(slot)[at];
   return c == kNoTemperature ? kNan : c / 100.0;  // as ScienceFrame::temperature_c
 }
 
@@ -268,17 +276,24 @@ void SampleGrid::channel_samples(int axis, int gyro, std::vector<double>& out) c
     for (size_t s = 0; s < slots(); ++s) out[s] = value_dps(s, axis, gyro);
     return;
   }
-  if (!store_) {
-    for (size_t s = 0; s < slots(); ++s) out[s] = present_[s] ? raw_dps(s, axis, gyro) : kNan;
-    return;
-  }
-  std::vector<std::int16_t> counts(SlotStore::kBlockSlots);
   const size_t v = static_cast<size_t>(axis) * static_cast<size_t>(gyros_) + static_cast<size_t>(gyro);
-  for (size_t first = 0; first < slots(); first += counts.size()) {
-    const size_t count = std::min(counts.size(), slots() - first);
-    store_->column(v, first, std::span<std::int16_t>(counts.data(), count));
-    for (size_t j = 0; j < count; ++j) out[first + j] = present_[first + j] ? counts[j] * lsb_dps_ : kNan;
+  if (counts_) column(*counts_, v, lsb_dps_, out);
+  else column(*values_, v, 1.0, out);
+}
+
+template <typename T>
+void SampleGrid::column(const SlotStore<T>& store, size_t v, double scale, std::vector<double>& out) const {
+  std::vector<T> block(SlotStore<T>::kBlockSlots);
+  for (size_t first = 0; first < slots(); first += block.size()) {
+    const size_t count = std::min(block.size(), slots() - first);
+    store.column(v, first, std::span<T>(block.data(), count));
+    for (size_t j = 0; j < count; ++j) out[first + j] = present_[first + j] ? block[j] * scale : kNan;
   }
+}
+
+void SampleGrid::finish_store() {
+  if (counts_) counts_->finish();
+  if (values_) values_->finish();
 }
 
 void SampleGrid::axis_samples(int axis, std::vector<double>& out) const {
@@ -297,8 +312,7 @@ double SampleGrid::max_gap_s() const {
 }
 
 size_t SampleGrid::memory_bytes() const {
-  return present_.capacity() + values_dps_.capacity() * sizeof(double) +
-         onboard_.capacity() * sizeof(OnboardOutput) + temp_centi_c_.capacity() * sizeof(std::int16_t) +
+  return present_.capacity() + onboard_.capacity() * sizeof(OnboardOutput) +
          element_c_.capacity() * sizeof(float);
 }
 

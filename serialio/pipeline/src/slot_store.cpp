@@ -13,39 +13,45 @@ namespace {
 
 std::atomic<std::uint64_t> next_store_id{1};
 
+template <typename T>
 struct CachedBlock {
   std::uint64_t store = 0;
   std::size_t block = 0;
-  std::vector<std::int16_t> records;
+  std::vector<T> records;
 };
 
 }  // namespace
 
-SlotStore::SlotStore(std::size_t slots, std::size_t width)
-    : tape_(std::make_unique<DiskTape<std::int16_t>>(((slots + kBlockSlots - 1) / kBlockSlots) * kBlockSlots * width)), slots_(slots),
+template <typename T>
+SlotStore<T>::SlotStore(std::size_t slots, std::size_t width)
+    : tape_(std::make_unique<DiskTape<T>>(((slots + kBlockSlots - 1) / kBlockSlots) * kBlockSlots * width)), slots_(slots),
       width_(width), id_(next_store_id++), writing_(kBlockSlots * width, 0) {}
 
-void SlotStore::write(std::size_t slot, const std::int16_t* record) {
+template <typename T>
+void SlotStore<T>::write(std::size_t slot, const T* record) {
   const std::size_t block = slot / kBlockSlots;
   if (block != writing_block_) {
     flush();
-    std::fill(writing_.begin(), writing_.end(), std::int16_t{0});
+    std::fill(writing_.begin(), writing_.end(), T{0});
     writing_block_ = block;
   }
   for (std::size_t v = 0; v < width_; ++v) writing_[v * kBlockSlots + slot % kBlockSlots] = record[v];
 }
 
-void SlotStore::flush() {
+template <typename T>
+void SlotStore<T>::flush() {
   if (writing_block_ * kBlockSlots >= slots_) return;
   tape_->write(writing_block_ * kBlockSlots * width_, writing_);
 }
 
-void SlotStore::finish() { flush(); }
+template <typename T>
+void SlotStore<T>::finish() { flush(); }
 
-SlotStore::Record SlotStore::record(std::size_t slot) const {
-  thread_local std::array<CachedBlock, kCachedBlocks> cache;
+template <typename T>
+typename SlotStore<T>::Record SlotStore<T>::record(std::size_t slot) const {
+  thread_local std::array<CachedBlock<T>, kCachedBlocks> cache;
   const std::size_t block = slot / kBlockSlots;
-  CachedBlock& c = cache[block % kCachedBlocks];
+  CachedBlock<T>& c = cache[block % kCachedBlocks];
   if (c.store != id_ || c.block != block) {
     c.records.resize(kBlockSlots * width_);
     tape_->read(block * kBlockSlots * width_, c.records);
@@ -55,12 +61,16 @@ SlotStore::Record SlotStore::record(std::size_t slot) const {
   return {c.records.data() + slot % kBlockSlots, kBlockSlots};
 }
 
-void SlotStore::column(std::size_t v, std::size_t first, std::span<std::int16_t> out) const {
+template <typename T>
+void SlotStore<T>::column(std::size_t v, std::size_t first, std::span<T> out) const {
   for (std::size_t done = 0; done < out.size();) {
     const std::size_t slot = first + done, run = std::min(out.size() - done, kBlockSlots - slot % kBlockSlots);
     tape_->read(offset(slot, v), out.subspan(done, run));
     done += run;
   }
 }
+
+template class SlotStore<std::int16_t>;
+template class SlotStore<double>;
 
 }  // namespace gyrofuse::pipeline

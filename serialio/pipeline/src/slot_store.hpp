@@ -1,8 +1,8 @@
 #pragma once
-// A capture grid's per-slot records (the counts of every axis and gyro, then each chip's
-// temperature, int16) in a disk temporary: written once in slot order, then read through a
-// small cache of blocks per thread, so the grid's resident memory does not grow with the
-// capture (docs/reports.md, "What each step keeps").
+// A grid's per-slot records (the samples of every axis and gyro, then each chip's temperature:
+// a capture's int16 counts, or a table's doubles) in a disk temporary: written once in slot
+// order, then read through a small cache of blocks per thread, so the grid's resident memory
+// does not grow with the capture (docs/reports.md, "What each step keeps").
 #include <cstddef>
 #include <cstdint>
 #include <memory>
@@ -15,25 +15,26 @@ namespace gyrofuse::pipeline {
 
 /// Each block of kBlockSlots slots is stored value by value (all its slots' value 0, then value
 /// 1, ...), so that one value's column is one contiguous read per block.
+template <typename T>
 class SlotStore {
  public:
   /// One slot's values, `stride` apart in a cached block.
   struct Record {
-    const std::int16_t* first;
+    const T* first;
     std::size_t stride;
-    std::int16_t operator[](std::size_t v) const { return first[v * stride]; }
+    T operator[](std::size_t v) const { return first[v * stride]; }
   };
   /// `slots` records of `width` values, zero until written.
   SlotStore(std::size_t slots, std::size_t width);
   /// Record `slot`, after every slot written before it (the writer's thread only).
-  void write(std::size_t slot, const std::int16_t* record);
+  void write(std::size_t slot, const T* record);
   /// Writes what is buffered; reads see every record written before.
   void finish();
   /// Record `slot`, valid until this thread reads another kCachedBlocks blocks of records.
   [[nodiscard]] Record record(std::size_t slot) const;
   /// Value v of slots first .. first + out.size() - 1, read straight from the file (a pass
   /// over one channel reads 1 / width of the store).
-  void column(std::size_t v, std::size_t first, std::span<std::int16_t> out) const;
+  void column(std::size_t v, std::size_t first, std::span<T> out) const;
   [[nodiscard]] std::size_t width() const { return width_; }
 
   static constexpr std::size_t kBlockSlots = 16384;
@@ -46,11 +47,14 @@ class SlotStore {
     const std::size_t block = slot / kBlockSlots;
     return (block * width_ + v) * kBlockSlots + slot % kBlockSlots;
   }
-  std::unique_ptr<DiskTape<std::int16_t>> tape_;
+  std::unique_ptr<DiskTape<T>> tape_;
   std::size_t slots_ = 0, width_ = 0;
   std::uint64_t id_ = 0;  ///< tells the per-thread caches this store from any other
-  std::vector<std::int16_t> writing_;
+  std::vector<T> writing_;
   std::size_t writing_block_ = 0;
 };
+
+extern template class SlotStore<std::int16_t>;
+extern template class SlotStore<double>;
 
 }  // namespace gyrofuse::pipeline

@@ -22,6 +22,7 @@ struct OnboardOutput {
   std::array<double, 3> rate_dps{};
 };
 
+template <typename T>
 class SlotStore;
 
 class SampleGrid {
@@ -52,7 +53,7 @@ class SampleGrid {
   [[nodiscard]] const std::vector<core::Mounting>& mounting() const { return mounting_; }
   /// Each chip's temperature reading, kept to the protocol's 0.01 degC (a capture: its frame's
   /// reading on each of the frame's samples). NaN in a gap or without temperatures.
-  [[nodiscard]] bool has_temperature() const { return store_ || !temp_centi_c_.empty(); }
+  [[nodiscard]] bool has_temperature() const { return has_temperature_; }
   [[nodiscard]] double temperature_c(size_t slot, int gyro) const;
   /// Every slot's readings, [slot * N + i], as core::fit_thermal takes them.
   [[nodiscard]] std::vector<double> temperatures_c() const;
@@ -94,6 +95,14 @@ class SampleGrid {
 
  private:
   void allocate(size_t slots, bool counts);
+  /// Writes slot s's record: its samples, then its temperatures in 0.01 degC.
+  template <typename T>
+  void put(size_t s, const std::vector<T>& record);
+  /// Makes what was put readable.
+  void finish_store();
+  /// Value v of the records, times `scale`, NaN in the gaps, into out (sized).
+  template <typename T>
+  void column(const SlotStore<T>& store, size_t v, double scale, std::vector<double>& out) const;
   [[nodiscard]] double raw_dps(size_t slot, int axis, int gyro) const;
   [[nodiscard]] double value_in(const Reading& how, size_t slot, int axis, int gyro) const;
   int gyros_ = 0, axes_ = 0;
@@ -101,16 +110,17 @@ class SampleGrid {
   size_t samples_ = 0;
   std::uint64_t off_grid_ = 0;
   std::vector<std::uint8_t> present_;
-  // Exactly one of the two holds the samples: a capture's counts and temperatures in a disk
-  // temporary, record [a * N + i] then [axes * N + i]; or values [(slot * axes + a) * N + i].
-  std::shared_ptr<SlotStore> store_;
+  // Exactly one of the two holds the samples, in a disk temporary, record [a * N + i] and then
+  // each chip's temperature in 0.01 degC at [axes * N + i]: a capture's counts (int16), or values
+  // in deg/s (a table, or frames whose LSB changes).
+  std::shared_ptr<SlotStore<std::int16_t>> counts_;
   double lsb_dps_ = 0.0;
-  std::vector<double> values_dps_;
+  std::shared_ptr<SlotStore<double>> values_;
+  bool has_temperature_ = false;
   bool has_onboard_ = false;
   std::vector<OnboardOutput> onboard_;
   std::vector<core::Mounting> mounting_;
   static constexpr std::int16_t kNoTemperature = -32768;
-  std::vector<std::int16_t> temp_centi_c_;  ///< [slot * N + i], with values_dps_
   core::ThermalModel thermal_;
   std::vector<float> element_c_;            ///< [slot * N + i] while compensating
 };
