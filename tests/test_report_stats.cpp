@@ -5,7 +5,10 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <limits>
 #include <set>
+
+#include <unistd.h>
 
 #include "gyrofuse/core/simulator.hpp"
 #include "gyrofuse/reports/metrics.hpp"
@@ -13,6 +16,7 @@
 #include "gyrofuse/reports/report.hpp"
 #include "gyrofuse/reports/statistics.hpp"
 #include "gyrofuse/base/error.hpp"
+#include "gyrofuse/formats/csv.hpp"
 #include "gyrofuse/pipeline/sample_grid.hpp"
 #include "model_data.hpp"
 
@@ -288,4 +292,92 @@ TEST(ReportStats, PiecewiseRateReadsAsAVectorOfSlots) {
   EXPECT_THROW(reports::PiecewiseRate(kSlots, overlapping), Error);
   const std::vector<reports::PiecewiseRate::Run> beyond{{0, kSlots + 1, 1.0}};
   EXPECT_THROW(reports::PiecewiseRate(kSlots, beyond), Error);
+}
+
+namespace {
+
+/// A 3-axis CSV of two gyros, with temperatures and on-board columns, `rows` rows at 100 Hz with
+/// the rows of 1000..1499 missing (a telemetry gap).
+std::filesystem::path gapped_csv(std::size_t rows) {
+  const auto p = std::filesystem::temp_directory_path() / ("gyrofuse_test_grid_" + std::to_string(::getpid()) + ".csv");
+  formats::CsvWriter w(p, {"t_s", "g1_x", "g1_y", "g1_z", "g2_x", "g2_y", "g2_z", "temp_c_1", "temp_c_2", "onboard_x", "onboard_y",
+                           "onboard_z"});
+  for (std::size_t k = 0; k < rows; ++k) {
+    if (k >= 1000 && k < 1500) continue;
+    const double x = static_cast<double>(k);
+    const double row[] = {0.01 * x, std::sin(x), std::cos(x), 0.5, -std::sin(0.3 * x), 0.125, 1e-3 * x, 20.0 + 1e-5 * x, 21.004, 0.1, 0.2,
+                          k % 100 == 0 ? 0.3 : std::numeric_limits<double>::quiet_NaN()};
+    w.row(row);
+  }
+  w.close();
+  return p;
+}
+
+void expect_same_grid(const pipeline::SampleGrid& a, const pipeline::SampleGrid& b) {
+  ASSERT_EQ(a.slots(), b.slots());
+  ASSERT_EQ(a.samples(), b.samples());
+  EXPECT_EQ(a.t0_s(), b.t0_s());
+  EXPECT_EQ(a.dt_s(), b.dt_s());
+  std::vector<double> ra(2), rb(2);
+  for (std::size_t k = 0; k < a.slots(); ++k) {
+    ASSERT_EQ(a.present(k), b.present(k)) << k;
+    for (int axis = 0; axis < 3; ++axis) {
+      a.read(k, axis, ra.data());
+      b.read(k, axis, rb.data());
+      for (int i = 0; i < 2; ++i) ASSERT_TRUE(ra[i] == rb[i] || (std::isnan(ra[i]) && std::isnan(rb[i]))) << k;
+    }
+    for (int i = 0; i < 2; ++i) {
+      const double ta = a.temperature_c(k, i), tb = b.temperature_c(k, i);
+      ASSERT_TRUE(ta == tb || (std::isnan(ta) && std::isnan(tb))) << k;
+    }
+  }
+  ASSERT_EQ(a.onboard().size(), b.onboard().size());
+  for (std::size_t j = 0; j < a.onboard().size(); ++j) {
+    EXPECT_EQ(a.onboard()[j].slot, b.onboard()[j].slot);
+    EXPECT_EQ(a.onboard()[j].rate_dps[0], b.onboard()[j].rate_dps[0]);
+  }
+}
+
+}  // namespace
+
+// GIVEN a CSV longer than the streaming block, with a gap, temperatures and on-board columns WHEN
+// gridded by streaming it through a disk temporary THEN the grid equals the one built from the
+// whole table in memory, slot by slot, and with a window the rows the window holds; a header-only
+// file is refused naming it.
+TEST(SampleGrid, AStreamedCsvEqualsItsTableInMemory) {
+  const auto csv = gapped_csv(150000);
+  const GyroTable table = formats::read_gyro_csv(csv);
+  std::vector<double> t_s;
+  expect_same_grid(pipeline::SampleGrid::from_csv(csv, {}, {}, t_s), pipeline::SampleGrid::from_table(table, table.period_s()));
+  EXPECT_EQ(t_s, table.t_s);
+  link::CaptureWindow window;
+  window.from_s = 5.0;
+  window.to_s = 900.0;
+  GyroTable inside = table;
+  inside.t_s.clear();
+  inside.rate_dps.clear();
+  inside.temperature_c.clear();
+  inside.onboard_dps.clear();
+  for (std::size_t k = 0; k < table.samples(); ++k) {
+    if (!window.holds(table.t_s[k] - table.t_s.front())) continue;
+    inside.t_s.push_back(table.t_s[k]);
+    inside.rate_dps.insert(inside.rate_dps.end(), table.rate_dps.begin() + static_cast<std::ptrdiff_t>(6 * k),
+                           table.rate_dps.begin() + static_cast<std::ptrdiff_t>(6 * k + 6));
+    inside.temperature_c.insert(inside.temperature_c.end(), table.temperature_c.begin() + static_cast<std::ptrdiff_t>(2 * k),
+                                table.temperature_c.begin() + static_cast<std::ptrdiff_t>(2 * k + 2));
+    inside.onboard_dps.insert(inside.onboard_dps.end(), table.onboard_dps.begin() + static_cast<std::ptrdiff_t>(3 * k),
+                              table.onboard_dps.begin() + static_cast<std::ptrdiff_t>(3 * k + 3));
+  }
+  expect_same_grid(pipeline::SampleGrid::from_csv(csv, {}, window, t_s), pipeline::SampleGrid::from_table(inside, inside.period_s()));
+  {
+    formats::CsvWriter w(csv, {"t_s", "g1"});
+    w.close();
+  }
+  try {
+    (void)pipeline::SampleGrid::from_csv(csv, {}, {}, t_s);
+    ADD_FAILURE() << "a header-only CSV was gridded";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find(csv.string()), std::string::npos) << e.what();
+  }
+  std::filesystem::remove(csv);
 }

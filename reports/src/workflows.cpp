@@ -20,6 +20,7 @@
 #include "gyrofuse/base/utc.hpp"
 #include "gyrofuse/pipeline/inputs.hpp"
 #include "gyrofuse/formats/calibration_json.hpp"
+#include "gyrofuse/formats/euroc.hpp"
 #include "gyrofuse/formats/model_json.hpp"
 #include "gyrofuse/emulator/playback.hpp"
 
@@ -85,6 +86,21 @@ GyroTable table_window(const GyroTable& t, const link::CaptureWindow& w) {
   }
   if (out.t_s.size() < 2) throw_bad_input(fmt::format("the window [{}, {}) s holds {} rows of the input", w.from_s, w.to_s, out.t_s.size()));
   return out;
+}
+
+/// A CSV input's grid: a generic CSV streamed through a disk temporary (SampleGrid::from_csv),
+/// EuRoC and joined inputs through a table in memory.
+void add_table(ReportRequest& rq, const ReportInputs& in, const link::CaptureWindow& window) {
+  if (in.csv.joined_inputs.empty() && !formats::is_euroc_imu(in.input)) {
+    std::vector<double> t_s;
+    rq.samples = pipeline::SampleGrid::from_csv(in.input, in.csv, window, t_s);
+    rq.clock = clock_stats(t_s);
+    return;
+  }
+  GyroTable table = pipeline::load_gyro_input(in.input, in.csv);
+  if (!window.whole()) table = table_window(table, window);
+  rq.samples = pipeline::SampleGrid::from_table(table, table.period_s());
+  rq.clock = clock_stats(table.t_s);
 }
 
 /// The simulator's truth for the capture's samples: the same seed replays it exactly.
@@ -194,10 +210,7 @@ ReportRequest report_request(const ReportInputs& in) {
   if (is_capture) {
     add_capture(rq, in.input, window);
   } else {
-    GyroTable table = pipeline::load_gyro_input(in.input, in.csv);
-    if (!window.whole()) table = table_window(table, window);
-    rq.samples = pipeline::SampleGrid::from_table(table, table.period_s());
-    rq.clock = clock_stats(table.t_s);
+    add_table(rq, in, window);
   }
   if (!window.whole()) rq.window = window;
   if (rq.model) {

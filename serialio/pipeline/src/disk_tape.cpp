@@ -32,12 +32,20 @@ std::string where(const std::filesystem::path& dir, std::size_t offset) {
 }  // namespace
 
 template <typename T>
-DiskTape<T>::DiskTape(std::size_t steps, const std::filesystem::path& dir) : fd_(unnamed_file(dir)), steps_(steps), dir_(dir) {
-  if (::ftruncate(fd_, static_cast<off_t>(steps * sizeof(T))) != 0) {
-    const int e = errno;
+DiskTape<T>::DiskTape(std::size_t steps, const std::filesystem::path& dir) : fd_(unnamed_file(dir)), dir_(dir) {
+  try {
+    resize(steps);
+  } catch (const Error&) {
     ::close(fd_);
-    throw_environment("disk tape of " + std::to_string(steps * sizeof(T)) + " bytes in " + dir.string() + ": " + std::strerror(e));
+    throw;
   }
+}
+
+template <typename T>
+void DiskTape<T>::resize(std::size_t steps) {
+  if (::ftruncate(fd_, static_cast<off_t>(steps * sizeof(T))) != 0)
+    throw_environment("disk tape of " + std::to_string(steps * sizeof(T)) + " bytes in " + dir_.string() + ": " + std::strerror(errno));
+  steps_ = steps;
 }
 
 template <typename T>

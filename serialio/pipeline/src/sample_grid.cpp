@@ -5,9 +5,12 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <optional>
 #include <type_traits>
 
 #include "gyrofuse/base/error.hpp"
+#include "gyrofuse/formats/csv.hpp"
+#include "gyrofuse/pipeline/disk_tape.hpp"
 #include "slot_store.hpp"
 
 namespace gyrofuse::pipeline {
@@ -58,39 +61,99 @@ void SampleGrid::put(size_t s, const std::vector<T>& record) {
 }
 
 
-SampleGrid SampleGrid::from_table(const GyroTable& table, double dt_s) {
-  if (table.samples() == 0) throw Error(ErrorKind::kBadInput, "no samples");
+namespace {
+
+/// A table's rows as records of [rates (axes * N)][temperatures (N)][on-board rates (3)].
+size_t row_record_width(const GyroTable& layout) { return layout.row_width() + static_cast<size_t>(layout.gyros) + 3; }
+
+void table_records(const GyroTable& t, size_t first, size_t count, std::vector<double>& out) {
+  const size_t width = t.row_width(), n = static_cast<size_t>(t.gyros), record = row_record_width(t);
+  out.assign(count * record, kNan);
+  for (size_t j = 0; j < count; ++j) {
+    const size_t k = first + j;
+    double* r = out.data() + j * record;
+    std::copy_n(t.rate_dps.begin() + static_cast<std::ptrdiff_t>(k * width), width, r);
+    if (t.has_temperature) std::copy_n(t.temperature_c.begin() + static_cast<std::ptrdiff_t>(k * n), n, r + width);
+    if (t.has_onboard) std::copy_n(t.onboard_dps.begin() + static_cast<std::ptrdiff_t>(k * 3), 3, r + width + n);
+  }
+}
+
+}  // namespace
+
+SampleGrid SampleGrid::from_rows(const GyroTable& layout, std::span<const double> t_s, double dt_s, const RowRecords& read) {
+  if (t_s.empty()) throw Error(ErrorKind::kBadInput, "no samples");
   if (!(dt_s > 0.0)) throw Error(ErrorKind::kBadInput, fmt::format("sample period {} s: must be positive", dt_s));
   SampleGrid g;
-  g.gyros_ = table.gyros;
-  g.axes_ = table.axes;
-  g.t0_s_ = table.t_s.front();
+  g.gyros_ = layout.gyros;
+  g.axes_ = layout.axes;
+  g.t0_s_ = t_s.front();
   g.dt_s_ = dt_s;
-  g.allocate(slot_count(table.t_s.front(), table.t_s.back(), dt_s, table.samples(), table.row_width(), "table"), false);
-  g.has_onboard_ = table.has_onboard;
-  g.has_temperature_ = table.has_temperature;
-  const size_t per_slot = static_cast<size_t>(g.axes_) * static_cast<size_t>(g.gyros_), n = static_cast<size_t>(g.gyros_);
-  std::vector<double> record(per_slot + n, kNoTemperature);
+  g.allocate(slot_count(t_s.front(), t_s.back(), dt_s, t_s.size(), layout.row_width(), "table"), false);
+  g.has_onboard_ = layout.has_onboard;
+  g.has_temperature_ = layout.has_temperature;
+  const size_t per_slot = layout.row_width(), n = static_cast<size_t>(g.gyros_), width = row_record_width(layout);
+  std::vector<double> record(per_slot + n, kNoTemperature), rows;
   long long last = -1;
-  for (size_t k = 0; k < table.samples(); ++k) {
-    const long long slot = std::llround((table.t_s[k] - g.t0_s_) / dt_s);
-    if (slot <= last || slot >= static_cast<long long>(g.slots())) {
-      ++g.off_grid_;
-      continue;
-    }
-    last = slot;
-    const size_t s = static_cast<size_t>(slot);
-    std::copy_n(table.rate_dps.begin() + static_cast<std::ptrdiff_t>(k * per_slot), per_slot, record.begin());
-    if (table.has_temperature)
-      for (size_t i = 0; i < n; ++i) record[per_slot + i] = centi_c(table.temperature_c[k * n + i]);
-    g.put(s, record);
-    if (table.has_onboard) {
-      OnboardOutput o{s, {table.onboard_dps[k * 3], table.onboard_dps[k * 3 + 1], table.onboard_dps[k * 3 + 2]}};
-      if (std::any_of(o.rate_dps.begin(), o.rate_dps.end(), [](double v) { return std::isfinite(v); })) g.onboard_.push_back(o);
+  constexpr size_t kRows = 65536;
+  for (size_t first = 0; first < t_s.size(); first += kRows) {
+    read(first, std::min(kRows, t_s.size() - first), rows);
+    for (size_t k = first; k < std::min(first + kRows, t_s.size()); ++k) {
+      const long long slot = std::llround((t_s[k] - g.t0_s_) / dt_s);
+      if (slot <= last || slot >= static_cast<long long>(g.slots())) {
+        ++g.off_grid_;
+        continue;
+      }
+      last = slot;
+      const size_t s = static_cast<size_t>(slot);
+      const double* r = rows.data() + (k - first) * width;
+      std::copy_n(r, per_slot, record.begin());
+      if (layout.has_temperature)
+        for (size_t i = 0; i < n; ++i) record[per_slot + i] = centi_c(r[per_slot + i]);
+      g.put(s, record);
+      if (layout.has_onboard) {
+        OnboardOutput o{s, {r[per_slot + n], r[per_slot + n + 1], r[per_slot + n + 2]}};
+        if (std::any_of(o.rate_dps.begin(), o.rate_dps.end(), [](double v) { return std::isfinite(v); })) g.onboard_.push_back(o);
+      }
     }
   }
   g.finish_store();
   return g;
+}
+
+SampleGrid SampleGrid::from_table(const GyroTable& table, double dt_s) {
+  return from_rows(table, table.t_s, dt_s, [&table](size_t first, size_t count, std::vector<double>& out) { table_records(table, first, count, out); });
+}
+
+SampleGrid SampleGrid::from_csv(const std::filesystem::path& csv, const formats::CsvReadOptions& options, const link::CaptureWindow& window,
+                                std::vector<double>& t_s) {
+  formats::GyroCsvReader reader(csv, options);
+  GyroTable block = reader.layout();
+  const size_t width = row_record_width(block);
+  DiskTape<double> records(0);
+  std::vector<double> kept, one;
+  t_s.clear();
+  std::optional<double> t_first;
+  constexpr size_t kRows = 65536;
+  while (reader.read(block, kRows) > 0) {
+    if (!t_first) t_first = block.t_s.front();
+    kept.clear();
+    for (size_t k = 0; k < block.samples(); ++k) {
+      if (!window.whole() && !window.holds(block.t_s[k] - *t_first)) continue;
+      table_records(block, k, 1, one);
+      kept.insert(kept.end(), one.begin(), one.end());
+      t_s.push_back(block.t_s[k]);
+    }
+    const size_t at = records.size();
+    records.resize(at + kept.size());
+    records.write(at, kept);
+    block.clear_rows();
+  }
+  if (!t_first) throw_bad_input(fmt::format("{}: header only, no samples", csv.string()));
+  if (t_s.size() < 2) throw_bad_input(fmt::format("{}: the window [{}, {}) s holds {} rows of the input", csv.string(), window.from_s, window.to_s, t_s.size()));
+  return from_rows(block, t_s, sample_period_s(t_s), [&](size_t first, size_t count, std::vector<double>& out) {
+    out.resize(count * width);
+    records.read(first * width, out);
+  });
 }
 
 SampleGrid SampleGrid::from_capture(const std::filesystem::path& dir, link::DecodedCapture& info, const link::CaptureWindow& window) {

@@ -51,7 +51,7 @@ template <typename T>
 typename SlotStore<T>::Record SlotStore<T>::record(std::size_t slot) const {
   thread_local std::array<CachedBlock<T>, kCachedBlocks> cache;
   const std::size_t block = slot / kBlockSlots;
-  CachedBlock<T>& c = cache[block % kCachedBlocks];
+  CachedBlock<T>& c = cache[(block + id_) % kCachedBlocks];  // two stores read in turn do not evict each other
   if (c.store != id_ || c.block != block) {
     c.records.resize(kBlockSlots * width_);
     tape_->read(block * kBlockSlots * width_, c.records);

@@ -22,6 +22,8 @@ class DiskTape final : public core::StepTape<T> {
   DiskTape& operator=(const DiskTape&) = delete;
 
   [[nodiscard]] std::size_t size() const override { return steps_; }
+  /// Grows or shrinks the tape to `steps`; new steps read 0. Error(kEnvironment) as above.
+  void resize(std::size_t steps);
   /// Error(kEnvironment) naming the folder, the byte offset and the cause on a failed read or
   /// write, and Error(kBadInput) for steps outside the tape.
   void read(std::size_t first, std::span<T> out) const override;

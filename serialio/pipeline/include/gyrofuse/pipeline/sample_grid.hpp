@@ -6,7 +6,9 @@
 #include <array>
 #include <cstdint>
 #include <filesystem>
+#include <functional>
 #include <memory>
+#include <span>
 #include <vector>
 
 #include "gyrofuse/core/board.hpp"
@@ -31,6 +33,14 @@ class SampleGrid {
   /// The table's rows on the grid of dt_s: slot = round((t - t0) / dt). A row that lands on a
   /// slot already taken is counted in samples_off_grid() and dropped.
   static SampleGrid from_table(const GyroTable& table, double dt_s);
+  /// A generic CSV's rows on the grid of their period (sample_period_s of the rows' times),
+  /// read once, a block at a time, through a disk temporary of its rows: no table of it is
+  /// held. `window`: only the rows whose time from the file's first row it holds. `t_s`
+  /// receives the kept rows' times (8 bytes a row), for the clock statistics. Error(kBadInput)
+  /// naming the file for a malformed CSV (the reader's line and column), no rows, or fewer
+  /// than two in the window.
+  static SampleGrid from_csv(const std::filesystem::path& csv, const formats::CsvReadOptions& options, const link::CaptureWindow& window,
+                             std::vector<double>& t_s);
   /// Two passes over the archive: the frames' layout, then the counts straight into the grid
   /// at the frames' period. `info` receives everything but the table (link statistics,
   /// housekeeping, events). Throws Error(kBadInput) when no science frame decodes or the board
@@ -94,6 +104,11 @@ class SampleGrid {
   [[nodiscard]] size_t memory_bytes() const;
 
  private:
+  /// Rows first .. first + count - 1 as records [rates][temperatures (degC)][on-board rates].
+  using RowRecords = std::function<void(size_t first, size_t count, std::vector<double>& out)>;
+  /// The rows of times t_s on the grid of dt_s (a row on a slot already taken is counted in
+  /// samples_off_grid and dropped); `layout` gives gyros, axes and which columns exist.
+  static SampleGrid from_rows(const GyroTable& layout, std::span<const double> t_s, double dt_s, const RowRecords& read);
   void allocate(size_t slots, bool counts);
   /// Writes slot s's record: its samples, then its temperatures in 0.01 degC.
   template <typename T>
