@@ -34,6 +34,7 @@ add_executable(gyrofuse_tests
   test_board.cpp
   test_smoother.cpp
   test_smoother_lanes.cpp
+  test_bounded_memory.cpp
   test_kalibr.cpp
   test_thermal.cpp
   test_sim_spec.cpp

@@ -2,8 +2,6 @@
 // against each axis smoothed alone, working series on disk (pipeline::DiskTape), and memory
 // that does not grow with the capture.
 #include <gtest/gtest.h>
-#include <sys/resource.h>
-#include <sys/wait.h>
 #include <unistd.h>
 
 #include <cmath>
@@ -15,6 +13,7 @@
 #include "gyrofuse/core/simulator.hpp"
 #include "gyrofuse/core/smoother.hpp"
 #include "gyrofuse/pipeline/disk_tape.hpp"
+#include "peak_memory.hpp"
 
 using namespace gyrofuse;
 namespace fs = std::filesystem;
@@ -155,39 +154,19 @@ class GeneratedAxis final : public core::StepReader<double> {
   std::size_t steps_;
 };
 
-long peak_kib() {
-  rusage u{};
-  getrusage(RUSAGE_SELF, &u);
-  return u.ru_maxrss;
-}
-
-/// The growth of peak resident memory while one adaptive lane of `steps` is smoothed, in a
-/// child process so that no earlier test's peak hides it, in KiB.
+/// The growth of peak memory while one adaptive lane of `steps` is smoothed, in KiB.
 long smoother_growth_kib(std::size_t steps, const core::FloatTapes& tapes) {
-  int fds[2];
-  if (::pipe(fds) != 0) return -1;
-  const pid_t child = ::fork();
-  if (child == 0) {
+  return test::peak_growth_kib([&] {
     const GeneratedAxis z(steps);
     const std::vector<core::ArrayModel> model{three_gyros(0.5, false)};
     const std::vector<core::BlueAxis> axis{{&z, {0.0, 0.0, 0.0}}};
     std::vector<core::GroundOptions> options(1);
     options[0].iterations = 1;
-    const long before = peak_kib();
     double sum = 0.0;
     (void)core::smooth_axes_blocks(model, core::GroundMethod::kSmoother, axis,
                                    [&](std::size_t, std::size_t, std::span<const core::SmoothedRate> b) { sum += b[0].rate_dps; }, options, tapes);
-    const std::string growth = std::to_string(peak_kib() - before) + (std::isfinite(sum) ? "" : " nan");
-    (void)!::write(fds[1], growth.data(), growth.size());
-    ::_exit(0);
-  }
-  ::close(fds[1]);
-  char text[64] = {};
-  const ssize_t n = ::read(fds[0], text, sizeof text - 1);
-  ::close(fds[0]);
-  int status = 0;
-  ::waitpid(child, &status, 0);
-  return n > 0 && WIFEXITED(status) ? std::stol(text) : -1;
+    if (!std::isfinite(sum)) ::_exit(1);
+  });
 }
 
 }  // namespace
