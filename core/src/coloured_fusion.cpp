@@ -45,6 +45,15 @@ Eigen::MatrixXd diagonal(const std::vector<double>& v) {
 
 }  // namespace
 
+Eigen::MatrixXd difference_matrix(int n) {
+  Eigen::MatrixXd d = Eigen::MatrixXd::Zero(n - 1, n);
+  for (int j = 0; j + 1 < n; ++j) {
+    d(j, j) = 1.0;
+    d(j, j + 1) = -1.0;
+  }
+  return d;
+}
+
 ColouredDesign coloured_sequential_design(const ArrayModel& m) {
   const Eigen::Index n = m.gyro_count();
   Eigen::VectorXd f_lead = Eigen::VectorXd::Ones(n + 1);
@@ -71,8 +80,7 @@ ColouredDesign coloured_sequential_design(const ArrayModel& m) {
 
 ColouredDesign coloured_dynamic_design(const ArrayModel& m, const Eigen::VectorXd& w, const Eigen::VectorXd& g) {
   const Eigen::Index n = m.gyro_count();
-  Eigen::MatrixXd diff = Eigen::MatrixXd::Zero(n - 1, n);
-  for (Eigen::Index j = 0; j + 1 < n; ++j) diff(j, j) = 1.0, diff(j, j + 1) = -1.0;
+  const Eigen::MatrixXd diff = difference_matrix(m.gyro_count());
   ColouredDesign d;
   append_shaping(m, Eigen::VectorXd::Ones(n - 1), diff * bias_increment_covariance(m) * diff.transpose(),
                  diff * diagonal(m.p0_bias_dps2) * diff.transpose(), d);
@@ -94,15 +102,16 @@ ColouredDesign coloured_dynamic_design(const ArrayModel& m, const Eigen::VectorX
 
 template <typename S>
 ColouredKfFuser<S>::ColouredKfFuser(const ColouredDesign& design, int axes, bool steady_state)
-    : d_(design), f_(design.f.cast<S>()), out_y_(design.out_y.cast<S>()), out_x_(design.out_x.cast<S>()),
+    : f_(design.f.cast<S>()), out_y_(design.out_y.cast<S>()), out_x_(design.out_x.cast<S>()),
       hu_((design.h.transpose() * design.u).cast<S>()), q_(design.q.cast<S>()), h_(design.h.cast<S>()),
-      wm_(design.wm.cast<S>()), axes_(axes) {
-  const Eigen::Index n = d_.f.size();
-  p_ = d_.p0.cast<S>();
+      wm_(design.wm.cast<S>()), direct_var_(static_cast<S>(design.direct_var)), reads_samples_(design.direct_var > 0.0),
+      axes_(axes) {
+  const Eigen::Index n = f_.size();
+  p_ = design.p0.cast<S>();
   l_ = po_ = Vec::Zero(n);
-  gain_ = Mat::Zero(n, d_.h.rows());
+  gain_ = Mat::Zero(n, h_.rows());
   for (auto& x : x_) x = Vec::Zero(n);
-  yw_ = Vec::Zero(d_.h.rows());
+  yw_ = Vec::Zero(h_.rows());
   carried_ = Vec::Zero(n);
   if (steady_state) settle();
 }
@@ -111,7 +120,7 @@ ColouredKfFuser<S>::ColouredKfFuser(const ColouredDesign& design, int axes, bool
 /// L = P h^T, lambda = 1 / (h L + 1), P -= lambda L L^T; gain_ keeps lambda L per reading.
 template <typename S>
 void ColouredKfFuser<S>::covariance_step(bool measured) {
-  const Eigen::Index n = d_.f.size();
+  const Eigen::Index n = f_.size();
   for (Eigen::Index c = 0; c < n; ++c)
     for (Eigen::Index r = c; r < n; ++r)
       p_(r, c) = p_(c, r) = f_[r] * p_(r, c) * f_[c] + q_(r, c);
@@ -149,7 +158,7 @@ void ColouredKfFuser<S>::settle() {
 template <typename S>
 S ColouredKfFuser<S>::output_variance() {
   po_.noalias() = p_ * out_x_;
-  return std::max(S(0), out_x_.dot(po_) + S(2) * hu_.dot(po_) + static_cast<S>(d_.direct_var));
+  return std::max(S(0), out_x_.dot(po_) + S(2) * hu_.dot(po_) + direct_var_);
 }
 
 template <typename S>
@@ -163,21 +172,19 @@ void ColouredKfFuser<S>::step_axes(const std::span<const S>* y, RateEstimate<S>*
     for (Eigen::Index i = 0; i < h_.rows(); ++i) x += gain_.col(i) * (yw_[i] - h_.row(i).dot(x));
     out[a] = {out_y_.dot(ya) + out_x_.dot(x), S(0)};
   }
-  const S sigma = frozen_ ? sigma_ : std::sqrt(output_variance());
-  for (int a = 0; a < axes_; ++a) out[a].sigma_dps = sigma;
-  if (window_on_) track_window(true);
+  const S var = frozen_ ? sigma_ * sigma_ : output_variance();
+  for (int a = 0; a < axes_; ++a) out[a].sigma_dps = frozen_ ? sigma_ : std::sqrt(var);
+  if (window_on_) track_window(true, var);
 }
 
 template <typename S>
 void ColouredKfFuser<S>::skip_axes(RateEstimate<S>* out) {
   if (!frozen_) covariance_step(false);
   for (int a = 0; a < axes_; ++a) x_[static_cast<size_t>(a)].array() *= f_.array();
-  // The output reads the raw samples (kf-dynamic) or only the state (kf-sequential).
-  const bool reads_samples = d_.direct_var > 0.0;
   const S nan = std::numeric_limits<S>::quiet_NaN();
-  const S sigma = reads_samples ? nan : std::sqrt(output_variance());
-  for (int a = 0; a < axes_; ++a) out[a] = {reads_samples ? nan : out_x_.dot(x_[static_cast<size_t>(a)]), sigma};
-  if (window_on_) track_window(false);
+  const S sigma = reads_samples_ ? nan : std::sqrt(output_variance());
+  for (int a = 0; a < axes_; ++a) out[a] = {reads_samples_ ? nan : out_x_.dot(x_[static_cast<size_t>(a)]), sigma};
+  if (window_on_) track_window(false, nan);
 }
 
 template <typename S>
@@ -192,14 +199,14 @@ void ColouredKfFuser<S>::start_window() {
 /// with A_k = prod_i (I - lambda_i L_i h_i) F. With c_k = cov(x_err_k, sum of e_j, j < k):
 /// c_k = A_k (c_{k-1} + cov(x_err_{k-1}, e_{k-1})), var(sum) grows by -2 o . c_k + var(e_k).
 template <typename S>
-void ColouredKfFuser<S>::track_window(bool measured) {
+void ColouredKfFuser<S>::track_window(bool measured, S output_var) {
   carried_.array() *= f_.array();
   if (!measured) {
     window_valid_ = false;
     return;
   }
   for (Eigen::Index i = 0; i < h_.rows(); ++i) carried_ -= gain_.col(i) * h_.row(i).dot(carried_);
-  window_var_ += static_cast<double>(-S(2) * out_x_.dot(carried_) + output_variance());
+  window_var_ += static_cast<double>(-S(2) * out_x_.dot(carried_) + output_var);
   l_ = out_x_ + hu_;
   carried_.noalias() -= p_ * l_;  // + cov(x_err_k, e_k) = -P (o + H'^T u)
 }

@@ -31,6 +31,10 @@ class MultiAxisFuser : public AxisFuser<S> {
   }
 };
 
+/// D: the N-1 independent adjacent differences z_j = y_j - y_{j+1}. The paper's cyclic
+/// D of eq. (30) adds the row y_N - y_1, which is minus the sum of the others (rank N-1).
+[[nodiscard]] Eigen::MatrixXd difference_matrix(int n);
+
 /// A fuser's linear model with the shaping states, in double. The readings enter whitened,
 /// y' = W M y (M = I for kf-sequential, the differences D for kf-dynamic), as unit-variance
 /// scalar measurements h_i x (rows of H' = W H). The output is out_y . y + out_x . x_hat; its
@@ -81,12 +85,14 @@ class ColouredKfFuser final : public MultiAxisFuser<S> {
   void covariance_step(bool measured);
   void settle();
   [[nodiscard]] S output_variance();
-  void track_window(bool measured);
+  /// var(e_k) of this step's output; ignored for a step without a measurement.
+  void track_window(bool measured, S output_var);
 
-  ColouredDesign d_;
   // the design in the filter's arithmetic
   Vec f_, out_y_, out_x_, hu_;  ///< hu_ = H'^T u
   Mat q_, h_, wm_;
+  S direct_var_;
+  bool reads_samples_;  ///< the output reads the raw samples (kf-dynamic), not only the state
   int axes_;
   bool frozen_ = false;
   Mat p_;

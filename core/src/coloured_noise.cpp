@@ -111,8 +111,10 @@ void add_rest(std::span<const double> y, const StaticSegment& r, std::size_t blo
       Moments& m = batch[batch_of(position)];
       position += 1.0;
       m.ss += (y[k] - mean) * (y[k] - mean), m.n0 += 1.0;
-      if (k + 1 < r.last && std::isfinite(y[k + 1])) m.lag += (y[k] - mean) * (y[k + 1] - mean), m.nlag += 1.0;
-      if (k + 1 < r.last && std::isfinite(y[k + 1])) m.d1 += (y[k + 1] - y[k]) * (y[k + 1] - y[k]), m.n1 += 1.0;
+      if (k + 1 < r.last && std::isfinite(y[k + 1])) {
+        m.lag += (y[k] - mean) * (y[k + 1] - mean), m.nlag += 1.0;
+        m.d1 += (y[k + 1] - y[k]) * (y[k + 1] - y[k]), m.n1 += 1.0;
+      }
       if (k + 2 < r.last && std::isfinite(y[k + 2])) m.d2 += (y[k + 2] - y[k]) * (y[k + 2] - y[k]), m.n2 += 1.0;
     }
     const double block_mean = end - b == block ? block_sum / static_cast<double>(block) : NAN;

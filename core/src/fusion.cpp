@@ -215,16 +215,7 @@ Eigen::VectorXd full_f(const ArrayModel& m) {
   return f;
 }
 
-/// D: the N-1 independent adjacent differences z_j = y_j - y_{j+1}. The paper's cyclic
-/// D of eq. (30) adds the row y_N - y_1, which is minus the sum of the others (rank N-1).
-Eigen::MatrixXd difference_matrix(int n) {
-  Eigen::MatrixXd d = Eigen::MatrixXd::Zero(n - 1, n);
-  for (int j = 0; j + 1 < n; ++j) {
-    d(j, j) = 1.0;
-    d(j, j + 1) = -1.0;
-  }
-  return d;
-}
+using detail::difference_matrix;
 
 /// Solves A X = B for symmetric positive-definite A with LDLT, checking the factorisation.
 Eigen::MatrixXd spd_solve(const Eigen::MatrixXd& a, const Eigen::MatrixXd& b, const char* what) {
@@ -616,12 +607,10 @@ Eigen::MatrixXd solve_dare(const Eigen::VectorXd& f, const Eigen::MatrixXd& q, c
       "measurements cannot see is driven by process noise)");
 }
 
-/// The time-varying Kalman filters, for 1 to 3 axes sharing one covariance recursion; fixed
-/// sizes, and a one-axis form, for the board's N. nullptr for the other methods.
-/// The filters with a shaping state per gyro, for a model with coloured noise; kf-batch runs the
-/// sequential form, which gives the same estimate.
+/// The Kalman filters in their general form, with a shaping state per gyro for a coloured model
+/// (none for a white one); kf-batch runs the sequential form, which gives the same estimate.
 template <typename S>
-std::unique_ptr<MultiAxisFuser<S>> make_coloured(const FuserFactory& f, int axes, bool steady_state) {
+std::unique_ptr<detail::ColouredKfFuser<S>> make_coloured(const FuserFactory& f, int axes, bool steady_state) {
   const ArrayModel& m = f.model();
   if (f.options().method == Method::kKfDynamic) {
     const DynamicDesign dd = dynamic_design(m, f.blue_weights());
@@ -631,6 +620,8 @@ std::unique_ptr<MultiAxisFuser<S>> make_coloured(const FuserFactory& f, int axes
   return std::make_unique<detail::ColouredKfFuser<S>>(detail::coloured_sequential_design(m), axes, steady_state);
 }
 
+/// The time-varying Kalman filters, for 1 to 3 axes sharing one covariance recursion; fixed
+/// sizes, and a one-axis form, for the board's N. nullptr for the other methods.
 template <typename S>
 std::unique_ptr<MultiAxisFuser<S>> make_multi(const FuserFactory& f, int axes) {
   const ArrayModel& m = f.model();
@@ -922,16 +913,6 @@ BoardFactory::BoardFactory(const BoardModel& model, FuserOptions options, int ax
 }
 
 namespace {
-/// Any Kalman method in the general form, white or coloured.
-std::unique_ptr<detail::ColouredKfFuser<double>> general_filter(const FuserFactory& f) {
-  const ArrayModel& m = f.model();
-  const bool steady = f.options().steady_state;
-  if (f.options().method == Method::kKfDynamic)
-    return std::make_unique<detail::ColouredKfFuser<double>>(
-        detail::coloured_dynamic_design(m, f.blue_weights(), dynamic_design(m, f.blue_weights()).g), 1, steady);
-  return std::make_unique<detail::ColouredKfFuser<double>>(detail::coloured_sequential_design(m), 1, steady);
-}
-
 /// Mean and blue: a static combination w, stationary.
 WindowedFusion static_windows(const FuserFactory& factory, std::span<const double> samples_dps, long window_steps) {
   const int n = factory.model().gyro_count();
@@ -956,7 +937,7 @@ WindowedFusion fuse_axis_windows(const FuserFactory& factory, std::span<const do
     throw_bad_input("fuse_axis_windows: sample count is not a multiple of the gyro count");
   const Method method = factory.options().method;
   if (method == Method::kMean || method == Method::kBlue) return static_windows(factory, samples_dps, window_steps);
-  const auto filter = general_filter(factory);
+  const auto filter = make_coloured<double>(factory, 1, factory.options().steady_state);
   const size_t count = samples_dps.size() / static_cast<size_t>(n), steps = static_cast<size_t>(window_steps);
   WindowedFusion out;
   out.fused.rate_dps.resize(count);

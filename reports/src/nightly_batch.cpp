@@ -113,15 +113,6 @@ std::optional<std::pair<std::int64_t, std::int64_t>> utc_span_s(const fs::path& 
   return std::pair{*first, last};
 }
 
-/// Whether a capture is writing the archive: it holds the archive's lock.
-bool being_written(const fs::path& archive) {
-  const int fd = ::open(archive.c_str(), O_RDONLY | O_CLOEXEC);
-  if (fd < 0) return false;
-  const bool locked = ::flock(fd, LOCK_SH | LOCK_NB) != 0 && errno == EWOULDBLOCK;
-  ::close(fd);
-  return locked;
-}
-
 /// The entries of one capture: its complete UTC days when it spans more than a day, or is
 /// still being written (then the days before today), else the whole capture. The days come
 /// from the archive's own receive times, so a copied capture keeps them.
@@ -132,7 +123,7 @@ void add_entries(const fs::path& root, const fs::path& reports_root, const fs::p
   const fs::path archive = dir / link::kArchiveName;
   std::error_code ec;
   if (!fs::is_regular_file(archive, ec)) return entries.push_back(whole);  // a FIFO or worse: its report says why
-  const bool writing = being_written(archive);
+  const bool writing = link::archive_is_being_written(archive);
   const auto span = utc_span_s(archive);
   if (!span || (!writing && span->second - span->first <= kDay_s)) return entries.push_back(whole);
   const auto [start, end] = *span;
