@@ -99,16 +99,8 @@ GyroTable::Grid GyroTable::grid(double period_s) const {
 
 std::vector<double> GyroTable::gridded_axis(int axis, const Grid& grid) const {
   std::vector<double> out;
-  gridded_axis(axis, grid, out);
+  gridded_block(axis, grid, 0, grid.slots, out);
   return out;
-}
-
-void GyroTable::gridded_axis(int axis, const Grid& grid, std::vector<double>& out) const {
-  const size_t n = static_cast<size_t>(gyros);
-  out.assign(grid.slots * n, std::numeric_limits<double>::quiet_NaN());
-  for (size_t k = 0; k < samples(); ++k)
-    std::copy_n(rate_dps.begin() + static_cast<std::ptrdiff_t>(k * row_width() + static_cast<size_t>(axis) * n), n,
-                out.begin() + static_cast<std::ptrdiff_t>(grid.slot_of(k) * n));
 }
 
 void GyroTable::gridded_block(int axis, const Grid& grid, size_t first, size_t count, std::vector<double>& out) const {

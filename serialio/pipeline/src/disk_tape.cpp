@@ -25,8 +25,19 @@ int unnamed_file(const std::filesystem::path& dir) {
   return fd;
 }
 
-std::string where(const std::filesystem::path& dir, std::size_t offset) {
-  return "disk tape in " + dir.string() + " at byte " + std::to_string(offset);
+/// All `total` bytes at `offset` through pread or pwrite (`io`), as many calls as that takes;
+/// Error(kEnvironment) naming the folder, the byte offset and the cause (`none` when a call
+/// moves nothing).
+template <typename Byte, typename Io>
+void transfer(Io io, int fd, Byte* bytes, std::size_t total, std::size_t offset, const std::filesystem::path& dir, const char* none) {
+  for (std::size_t done = 0; done < total;) {
+    const ssize_t moved = io(fd, bytes + done, total - done, static_cast<off_t>(offset + done));
+    if (moved < 0 && errno == EINTR) continue;
+    if (moved <= 0)
+      throw_environment("disk tape in " + dir.string() + " at byte " + std::to_string(offset + done) + ": " +
+                        (moved < 0 ? std::strerror(errno) : none));
+    done += static_cast<std::size_t>(moved);
+  }
 }
 
 }  // namespace
@@ -56,27 +67,13 @@ DiskTape<T>::~DiskTape() {
 template <typename T>
 void DiskTape<T>::read(std::size_t first, std::span<T> out) const {
   if (first > steps_ || out.size() > steps_ - first) throw_bad_input("disk tape: steps beyond its end");
-  auto* bytes = reinterpret_cast<char*>(out.data());
-  std::size_t done = 0, total = out.size_bytes(), offset = first * sizeof(T);
-  while (done < total) {
-    const ssize_t got = ::pread(fd_, bytes + done, total - done, static_cast<off_t>(offset + done));
-    if (got < 0 && errno == EINTR) continue;
-    if (got <= 0) throw_environment(where(dir_, offset + done) + ": " + (got < 0 ? std::strerror(errno) : "short read"));
-    done += static_cast<std::size_t>(got);
-  }
+  transfer(::pread, fd_, reinterpret_cast<char*>(out.data()), out.size_bytes(), first * sizeof(T), dir_, "short read");
 }
 
 template <typename T>
 void DiskTape<T>::write(std::size_t first, std::span<const T> in) {
   if (first > steps_ || in.size() > steps_ - first) throw_bad_input("disk tape: steps beyond its end");
-  const auto* bytes = reinterpret_cast<const char*>(in.data());
-  std::size_t done = 0, total = in.size_bytes(), offset = first * sizeof(T);
-  while (done < total) {
-    const ssize_t put = ::pwrite(fd_, bytes + done, total - done, static_cast<off_t>(offset + done));
-    if (put < 0 && errno == EINTR) continue;
-    if (put <= 0) throw_environment(where(dir_, offset + done) + ": " + (put < 0 ? std::strerror(errno) : "nothing written"));
-    done += static_cast<std::size_t>(put);
-  }
+  transfer(::pwrite, fd_, reinterpret_cast<const char*>(in.data()), in.size_bytes(), first * sizeof(T), dir_, "nothing written");
 }
 
 template class DiskTape<std::int16_t>;

@@ -313,11 +313,6 @@ void SampleGrid::set_mounting(std::vector<core::Mounting> mounting) {
   mounting_ = std::move(mounting);
 }
 
-std::vector<double> SampleGrid::axis_samples(int axis) const {
-  std::vector<double> out;
-  axis_samples(axis, out);
-  return out;
-}
 
 core::StaticSamples SampleGrid::static_samples() const {
   core::StaticSamples samples;
@@ -359,10 +354,11 @@ void SampleGrid::finish_store() {
   if (values_) values_->finish();
 }
 
-void SampleGrid::axis_samples(int axis, std::vector<double>& out) const {
+std::vector<double> SampleGrid::axis_samples(int axis) const {
   const size_t n = static_cast<size_t>(gyros_);
-  out.resize(slots() * n);
+  std::vector<double> out(slots() * n);
   for (size_t s = 0; s < slots(); ++s) read(s, axis, out.data() + s * n);
+  return out;
 }
 
 double SampleGrid::max_gap_s() const {
@@ -372,11 +368,6 @@ double SampleGrid::max_gap_s() const {
     longest = std::max(longest, run);
   }
   return static_cast<double>(longest) * dt_s_;
-}
-
-size_t SampleGrid::memory_bytes() const {
-  return present_.capacity() + onboard_.capacity() * sizeof(OnboardOutput) +
-         element_c_.capacity() * sizeof(float);
 }
 
 }  // namespace gyrofuse::pipeline

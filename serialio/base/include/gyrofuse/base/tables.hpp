@@ -42,8 +42,6 @@ struct GyroTable {
   [[nodiscard]] Grid grid(double period_s) const;
   /// One axis on the grid, sample-major [slot * gyros + i], NaN in the gaps.
   [[nodiscard]] std::vector<double> gridded_axis(int axis, const Grid& grid) const;
-  /// The same into `out` (resized), whose pages a caller reusing it pays once.
-  void gridded_axis(int axis, const Grid& grid, std::vector<double>& out) const;
   /// Slots first .. first + count - 1 of gridded_axis, into `out` (resized).
   void gridded_block(int axis, const Grid& grid, size_t first, size_t count, std::vector<double>& out) const;
   /// Every axis on the grid, as gridded_axis gives each.

@@ -88,11 +88,9 @@ class SampleGrid {
   [[nodiscard]] double value_dps(size_t slot, int axis, int gyro, bool compensated = true) const;
   /// One axis, sample-major [slot * N + i], as core's fusion and identification take it.
   [[nodiscard]] std::vector<double> axis_samples(int axis) const;
-  /// The same into `out` (resized), whose pages a caller reusing it pays once.
-  void axis_samples(int axis, std::vector<double>& out) const;
   /// One channel, [slot], NaN in the gaps, into `out` (resized): value_dps of every slot.
   void channel_samples(int axis, int gyro, std::vector<double>& out) const;
-  /// The grid as identify reads it, one axis or channel at a time, in the grid's current
+  /// The grid as identify reads it, one channel or a block of rows at a time, in the grid's current
   /// frame and compensation; valid while the grid lives.
   [[nodiscard]] core::StaticSamples static_samples() const;
   [[nodiscard]] bool has_onboard() const { return has_onboard_; }
@@ -101,7 +99,6 @@ class SampleGrid {
   [[nodiscard]] std::uint64_t samples_off_grid() const { return off_grid_; }
   /// The longest run of empty slots, in s.
   [[nodiscard]] double max_gap_s() const;
-  [[nodiscard]] size_t memory_bytes() const;
 
  private:
   /// Rows first .. first + count - 1 as records [rates][temperatures (degC)][on-board rates].
