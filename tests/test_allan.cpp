@@ -7,6 +7,7 @@
 #include "gyrofuse/base/error.hpp"
 #include "gyrofuse/core/allan.hpp"
 #include "gyrofuse/core/simulator.hpp"
+#include "gyrofuse/pipeline/disk_tape.hpp"
 
 using namespace gyrofuse::core;
 
@@ -188,4 +189,87 @@ TEST(Allan, ChiSquaredQuantilesMatchTables) {
 TEST(Allan, RejectsTooShortSeries) {
   const std::vector<double> y = {1.0, 2.0};
   EXPECT_THROW((void)overlapping_adev(y, 1.0), gyrofuse::Error);
+}
+
+namespace {
+void expect_same(const DeviationCurve& disk, const DeviationCurve& memory) {
+  EXPECT_EQ(disk.tau_s, memory.tau_s);
+  EXPECT_EQ(disk.dev, memory.dev);
+  EXPECT_EQ(disk.n_windows, memory.n_windows);
+  EXPECT_EQ(disk.alpha, memory.alpha);
+  EXPECT_EQ(disk.ci_lo, memory.ci_lo);
+}
+
+/// NIST SP 1065 eq. (25) summed as written, over the angle reflected at both ends.
+double total_deviation_by_definition(const std::vector<double>& y, long long m) {
+  long double mean = 0.0L;
+  for (double v : y) mean += v;
+  mean /= static_cast<long double>(y.size());
+  std::vector<long double> theta(y.size() + 1, 0.0L);
+  for (size_t k = 0; k < y.size(); ++k) theta[k + 1] = theta[k] + (y[k] - mean);
+  const auto n = static_cast<long long>(y.size());
+  const auto star = [&](long long i) {
+    if (i < 0) return 2.0L * theta[0] - theta[static_cast<size_t>(-i)];
+    if (i > n) return 2.0L * theta[static_cast<size_t>(n)] - theta[static_cast<size_t>(2 * n - i)];
+    return theta[static_cast<size_t>(i)];
+  };
+  long double s = 0.0L;
+  for (long long i = 1; i < n; ++i) {
+    const long double d = star(i - m) - 2.0L * theta[static_cast<size_t>(i)] + star(i + m);
+    s += d * d;
+  }
+  return std::sqrt(static_cast<double>(s / (2.0L * static_cast<long double>(m * m) * static_cast<long double>(n - 1))));
+}
+}  // namespace
+
+// GIVEN a series longer than the passes' chunks (32,768 steps), so that the sums at the long tau
+// read three cursors a chunk at a time and the total deviation reads its ends in reverse,
+// WHEN its deviations are computed with the integral on disk and in memory,
+// THEN they are the same to the bit, with and without gaps, and the total deviation at the
+// longest tau equals its definition.
+TEST(Allan, DeviationsOfASeriesOnDiskEqualThoseInMemory) {
+  std::vector<double> y = white(300000, 0.4, 12);
+  const auto tapes = gyrofuse::pipeline::disk_tapes<double>();
+  for (const bool gaps : {false, true}) {
+    if (gaps)
+      for (size_t k = 100000; k < 100050; ++k) y[k] = NAN;
+    const SpanReader<double> series(y);
+    const AllanCurve disk = overlapping_adev(series, 0.01, TauGrid::kOctave, tapes), memory = overlapping_adev(y, 0.01);
+    ASSERT_EQ(disk.points.size(), memory.points.size());
+    for (size_t i = 0; i < disk.points.size(); ++i) {
+      const AllanPoint &d = disk.points[i], &m = memory.points[i];
+      EXPECT_EQ(d.adev, m.adev);
+      EXPECT_EQ(d.n_windows, m.n_windows);
+      EXPECT_EQ(d.alpha, m.alpha);
+      EXPECT_EQ(std::isnan(d.totdev), std::isnan(m.totdev));
+      if (!std::isnan(d.totdev)) {
+        EXPECT_EQ(d.totdev, m.totdev);
+      }
+    }
+    expect_same(modified_adev(series, 0.01, TauGrid::kOctave, tapes), modified_adev(y, 0.01));
+    expect_same(overlapping_hdev(series, 0.01, TauGrid::kOctave, tapes), overlapping_hdev(y, 0.01));
+    std::vector<double> other = white(y.size(), 0.3, 13);
+    for (size_t k = 0; k < y.size(); ++k) other[k] += 0.5 * y[k];
+    EXPECT_EQ(allan_covariance(series, SpanReader<double>(other), 40000, tapes), allan_covariance(y, other, 40000));
+    if (gaps) continue;
+    const AllanPoint& longest = disk.points.back();
+    ASSERT_EQ(longest.tau_s, 1310.72);
+    ASSERT_EQ(longest.alpha, 0);  // white: the total variance needs no bias correction
+    EXPECT_NEAR(longest.totdev / total_deviation_by_definition(y, 131072), 1.0, 1e-9);
+  }
+}
+
+// The modified deviation's window j sums d_j .. d_{j+m-1}, which read samples j .. j + 3m - 2:
+// one missing sample removes exactly the 3m - 1 windows that reach it.
+TEST(Allan, ModifiedDeviationLeavesOutExactlyTheWindowsThatReachAGap) {
+  const size_t n = 20000;
+  std::vector<double> y = white(n, 1.0, 21);
+  y[n / 2] = NAN;
+  const DeviationCurve c = modified_adev(y, 1.0, TauGrid::kOctave);
+  ASSERT_GE(c.tau_s.size(), 10u);
+  for (size_t i = 0; i < c.tau_s.size(); ++i) {
+    const auto m = static_cast<long long>(c.tau_s[i]);
+    if (3 * m > static_cast<long long>(n / 2)) break;
+    EXPECT_EQ(c.n_windows[i], static_cast<long long>(n) + 2 - 3 * m - (3 * m - 1)) << "m " << m;
+  }
 }

@@ -80,7 +80,7 @@ TEST(SmootherLanes, AxesInLanesEqualEachAxisAlone) {
     std::vector<Smoothed> together(3, Smoothed{std::vector<double>(kSteps), std::vector<double>(kSteps)});
     const std::vector<core::GroundFit> fits = core::smooth_axes_blocks(
         models, method, axes, [&](std::size_t a, std::size_t first, std::span<const core::SmoothedRate> b) { keep(together[a], first, b); },
-        options, pipeline::disk_float_tapes());
+        options, pipeline::disk_tapes<float>());
     for (std::size_t a = 0; a < 3; ++a) {
       Smoothed alone{std::vector<double>(kSteps), std::vector<double>(kSteps)};
       const core::GroundFit fit = core::smooth_axis_blocks(models[a], method, series[a],
@@ -176,7 +176,7 @@ long smoother_growth_kib(std::size_t steps, const core::FloatTapes& tapes) {
 // series alone would take 64 MiB in memory, as the same run with memory tapes shows.
 TEST(SmootherLanes, ADayOfStepsSmoothsInBoundedMemory) {
   constexpr std::size_t kSteps = std::size_t{1} << 23;
-  const long on_disk = smoother_growth_kib(kSteps, pipeline::disk_float_tapes());
+  const long on_disk = smoother_growth_kib(kSteps, pipeline::disk_tapes<float>());
   const long in_memory = smoother_growth_kib(kSteps, core::memory_float_tape);
   RecordProperty("growth_on_disk_kib", std::to_string(on_disk));
   RecordProperty("growth_in_memory_kib", std::to_string(in_memory));

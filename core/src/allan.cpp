@@ -8,6 +8,7 @@
 #include <limits>
 #include <memory>
 #include <numbers>
+#include <optional>
 
 #include "gyrofuse/base/error.hpp"
 
@@ -15,106 +16,179 @@ namespace gyrofuse::core {
 
 namespace {
 
-/// Cumulative sum of the mean-removed series ("angle"); missing samples contribute 0 and are
-/// counted separately. Within blocks of 4096 samples the running sum is a plain double that
-/// starts at zero (so its rounding error stays tiny), and the block offsets are carried in long
-/// double: nothing is lost over 24 h at 1 kHz, at the speed of a double loop. The buffers are
-/// reused by the calling thread, since first-touching 70 MB per call costs more than the sums.
-struct Integrated {
-  const double* theta = nullptr;          ///< theta[k] = sum_{j<k} (y_j - mean), k = 0..n
-  const std::uint32_t* missing = nullptr; ///< NaN count among y_0..y_{k-1}; only with gaps
-  size_t size = 0;                        ///< n + 1
-  bool has_missing = false;
+/// Steps a deviation's passes read at a time: a multiple of 4096 (the integral's blocks) and of
+/// 4 (the sums' lanes).
+constexpr size_t kChunk = 32768;
+
+/// Averages the ACF identification reads at most: its r1 is then known to +-0.004, while the
+/// short tau of a long capture would otherwise cost a pass over every sample each.
+constexpr size_t kMaxAcfAverages = 65536;
+
+/// The angle and gap count at the block edges j m (j = 0 .. min(kMaxAcfAverages, n / m)) of one
+/// averaging factor: what the ACF noise identification reads.
+struct BlockEdges {
+  long long m = 0;
+  std::vector<double> theta, missing;
 };
 
-Integrated integrate(std::span<const double> y, int slot = 0) {
-  thread_local std::vector<double> theta_buf[2];
-  thread_local std::vector<std::uint32_t> missing_buf[2];
+/// Cumulative sum of the mean-removed series ("angle") on a tape; missing samples contribute 0
+/// and are counted on a second tape (exact in a double). Within blocks of 4096 samples the
+/// running sum is a plain double that starts at zero (so its rounding error stays tiny), and
+/// the block offsets are carried in long double: nothing is lost over 24 h at 1 kHz, at the
+/// speed of a double loop.
+struct Integrated {
+  std::unique_ptr<StepTape<double>> theta;    ///< theta[k] = sum_{j<k} (y_j - mean), k = 0..n
+  std::unique_ptr<StepTape<double>> missing;  ///< NaN count among y_0..y_{k-1}; only with gaps
+  size_t size = 0;                            ///< n + 1
+  bool has_missing = false;
+  std::vector<BlockEdges> edges;              ///< of the factors given to integrate
+};
+
+/// A series read at first + lag for each of its lags, a chunk at a time, in lockstep.
+template <size_t K>
+class Lagged {
+ public:
+  Lagged(const StepReader<double>& series, std::array<long long, K> lags) : series_(series), lags_(lags) {}
+  std::array<const double*, K> at(long long first, long long count) {
+    std::array<const double*, K> p{};
+    for (size_t i = 0; i < K; ++i) p[i] = series_.view(static_cast<size_t>(first + lags_[i]), static_cast<size_t>(count), buffers_[i]).data();
+    return p;
+  }
+
+ private:
+  const StepReader<double>& series_;
+  std::array<long long, K> lags_;
+  std::array<std::vector<double>, K> buffers_;
+};
+
+/// fn(first, count) over [begin, end) in chunks of kChunk.
+template <typename Fn>
+void in_chunks(long long begin, long long end, Fn fn) {
+  for (long long first = begin; first < end; first += static_cast<long long>(kChunk))
+    fn(first, std::min(static_cast<long long>(kChunk), end - first));
+}
+
+/// Sum and count of the finite samples.
+std::pair<long double, size_t> finite_sum(const StepReader<double>& y) {
+  std::vector<double> buffer;
   long double sum = 0.0L;
   size_t finite = 0;
-  for (double v : y)
-    if (!std::isnan(v)) {
-      sum += v;
-      ++finite;
+  in_chunks(0, static_cast<long long>(y.size()), [&](long long first, long long count) {
+    for (double v : y.view(static_cast<size_t>(first), static_cast<size_t>(count), buffer))
+      if (!std::isnan(v)) {
+        sum += v;
+        ++finite;
+      }
+  });
+  return {sum, finite};
+}
+
+/// Keeps the angle and gap count at the block edges of each factor among indices
+/// first .. first + count - 1, whose values are theta[0..count) and missing[0..count).
+void keep_edges(std::vector<BlockEdges>& edges, size_t n, size_t first, size_t count, const double* theta, const double* missing) {
+  for (BlockEdges& e : edges) {
+    const auto m = static_cast<size_t>(e.m);
+    const size_t last_edge = std::min(kMaxAcfAverages, n / m) * m;
+    for (size_t k = (first + m - 1) / m * m; k < first + count && k <= last_edge; k += m) {
+      e.theta.push_back(theta[k - first]);
+      e.missing.push_back(missing ? missing[k - first] : 0.0);
     }
+  }
+}
+
+/// The integral of y, two passes over it, and the block edges of `acf_factors`.
+Integrated integrate(const StepReader<double>& y, const DoubleTapes& tapes, std::span<const long long> acf_factors) {
+  const size_t n = y.size();
+  const auto [sum, finite] = finite_sum(y);
   const double mean = finite > 0 ? static_cast<double>(sum / static_cast<long double>(finite)) : 0.0;
   Integrated out;
-  out.size = y.size() + 1;
-  out.has_missing = finite != y.size();
-  auto& theta = theta_buf[slot];
-  if (theta.size() < out.size) theta.resize(out.size);
-  auto& missing = missing_buf[slot];
-  if (out.has_missing && missing.size() < out.size) missing.resize(out.size);
+  out.size = n + 1;
+  out.has_missing = finite != n;
+  out.theta = tapes(out.size);
+  if (out.has_missing) out.missing = tapes(out.size);
+  for (long long m : acf_factors) out.edges.push_back({m, {}, {}});
   constexpr size_t kBlock = 4096;
+  std::vector<double> buffer, theta(kChunk), missing(out.has_missing ? kChunk : 0);
+  const double zero = 0.0;
+  out.theta->write(0, std::span(&zero, 1));
+  if (out.has_missing) out.missing->write(0, std::span(&zero, 1));
+  keep_edges(out.edges, n, 0, 1, &zero, out.has_missing ? &zero : nullptr);
   long double base = 0.0L;
-  std::uint32_t miss = 0;
-  theta[0] = 0.0;
-  if (out.has_missing) missing[0] = 0;
-  for (size_t start = 0; start < y.size(); start += kBlock) {
-    const size_t end = std::min(y.size(), start + kBlock);
-    const double offset = static_cast<double>(base);
-    double local = 0.0;
-    if (!out.has_missing) {
+  double miss = 0.0;
+  in_chunks(0, static_cast<long long>(n), [&](long long first, long long count) {
+    const std::span<const double> ys = y.view(static_cast<size_t>(first), static_cast<size_t>(count), buffer);
+    for (size_t start = 0; start < ys.size(); start += kBlock) {
+      const size_t end = std::min(ys.size(), start + kBlock);
+      const double offset = static_cast<double>(base);
+      double local = 0.0;
       for (size_t k = start; k < end; ++k) {
-        local += y[k] - mean;
-        theta[k + 1] = offset + local;
+        if (std::isnan(ys[k])) miss += 1.0;
+        else local += ys[k] - mean;
+        theta[k] = offset + local;
+        if (out.has_missing) missing[k] = miss;
       }
-    } else {
-      for (size_t k = start; k < end; ++k) {
-        if (std::isnan(y[k])) ++miss;
-        else local += y[k] - mean;
-        theta[k + 1] = offset + local;
-        missing[k + 1] = miss;
-      }
+      base += local;
     }
-    base += local;
-  }
-  out.theta = theta.data();
-  out.missing = out.has_missing ? missing.data() : nullptr;
+    const auto written = static_cast<size_t>(count), at = static_cast<size_t>(first) + 1;
+    out.theta->write(at, std::span<const double>(theta.data(), written));
+    if (out.has_missing) out.missing->write(at, std::span<const double>(missing.data(), written));
+    keep_edges(out.edges, n, at, written, theta.data(), out.has_missing ? missing.data() : nullptr);
+  });
   return out;
 }
 
-/// Adds the squared second differences of theta at lag m for k in [begin, end), begin a multiple
-/// of 4, to four accumulators: lane k % 4 for the windows in whole fours (k < quads), the first
-/// lane beyond. Four accumulators break the dependency chain without reassociating within one,
-/// and a sum taken in pieces is the same to the bit as in one go.
-void add_squares(const double* th, long long m, long long begin, long long end, long long quads, std::array<double, 4>& acc) {
+/// Adds the squared second differences c[t] - 2 b[t] + a[t], t in [0, count), to four
+/// accumulators: lane t % 4 for the first `quads` (a multiple of 4), the first lane beyond.
+/// Four accumulators break the dependency chain without reassociating within one, and a sum
+/// taken in pieces that start at multiples of 4 is the same to the bit as in one go.
+void add_squares(const double* a, const double* b, const double* c, long long count, long long quads, std::array<double, 4>& acc) {
   auto& [s0, s1, s2, s3] = acc;
-  long long k = begin;
-  for (; k < std::min(end, quads); k += 4) {
-    const double d0 = th[k + 2 * m] - 2.0 * th[k + m] + th[k];
-    const double d1 = th[k + 1 + 2 * m] - 2.0 * th[k + 1 + m] + th[k + 1];
-    const double d2 = th[k + 2 + 2 * m] - 2.0 * th[k + 2 + m] + th[k + 2];
-    const double d3 = th[k + 3 + 2 * m] - 2.0 * th[k + 3 + m] + th[k + 3];
+  long long t = 0;
+  for (; t < quads; t += 4) {
+    const double d0 = c[t] - 2.0 * b[t] + a[t];
+    const double d1 = c[t + 1] - 2.0 * b[t + 1] + a[t + 1];
+    const double d2 = c[t + 2] - 2.0 * b[t + 2] + a[t + 2];
+    const double d3 = c[t + 3] - 2.0 * b[t + 3] + a[t + 3];
     s0 += d0 * d0;
     s1 += d1 * d1;
     s2 += d2 * d2;
     s3 += d3 * d3;
   }
-  for (; k < end; ++k) {
-    const double d = th[k + 2 * m] - 2.0 * th[k + m] + th[k];
+  for (; t < count; ++t) {
+    const double d = c[t] - 2.0 * b[t] + a[t];
     s0 += d * d;
   }
 }
 
+/// The first `quads` of a chunk [first, first + count) of windows whose whole fours end at `quads_end`.
+long long quads_in(long long quads_end, long long first, long long count) { return std::clamp(quads_end - first, 0LL, count); }
+
 /// Sum of squared second differences of theta at lag m, and the windows used.
 std::pair<double, long long> second_difference_sum(const Integrated& in, long long m) {
-  const double* th = in.theta;
   const long long windows = static_cast<long long>(in.size) - 2 * m;
+  Lagged<3> th(*in.theta, {0, m, 2 * m});
   if (!in.has_missing) {
     std::array<double, 4> acc{0.0, 0.0, 0.0, 0.0};
-    add_squares(th, m, 0, windows, windows - windows % 4, acc);
+    const long long quads = windows - windows % 4;
+    in_chunks(0, windows, [&](long long first, long long count) {
+      const auto [a, b, c] = th.at(first, count);
+      add_squares(a, b, c, count, quads_in(quads, first, count), acc);
+    });
     return {(acc[0] + acc[1]) + (acc[2] + acc[3]), std::max(windows, 0LL)};
   }
-  const std::uint32_t* miss = in.missing;
+  Lagged<2> miss(*in.missing, {0, 2 * m});
   double s = 0.0;
   long long used = 0;
-  for (long long k = 0; k < windows; ++k) {
-    if (miss[k + 2 * m] != miss[k]) continue;
-    const double d = th[k + 2 * m] - 2.0 * th[k + m] + th[k];
-    s += d * d;
-    ++used;
-  }
+  in_chunks(0, windows, [&](long long first, long long count) {
+    const auto [a, b, c] = th.at(first, count);
+    const auto [gaps_before, gaps_after] = miss.at(first, count);
+    for (long long t = 0; t < count; ++t) {
+      if (gaps_after[t] != gaps_before[t]) continue;
+      const double d = c[t] - 2.0 * b[t] + a[t];
+      s += d * d;
+      ++used;
+    }
+  });
   return {s, used};
 }
 
@@ -130,15 +204,22 @@ std::vector<std::pair<double, long long>> second_difference_sums(const Integrate
     for (std::size_t j = 0; j < ms.size(); ++j) out[j] = second_difference_sum(in, ms[j]);
     return out;
   }
-  const double* th = in.theta;
   const auto size = static_cast<long long>(in.size);
+  long long widest = 0;
+  for (long long m : ms)
+    if (m <= kBlock) widest = std::max(widest, m);
   std::vector<std::array<double, 4>> acc(ms.size(), {0.0, 0.0, 0.0, 0.0});
-  for (long long start = 0; start < size; start += kBlock)
+  std::vector<double> buffer;
+  for (long long start = 0; start < size - 2 && widest > 0; start += kBlock) {
+    const long long span_end = std::min(size, start + kBlock + 2 * widest);
+    const double* w = in.theta->view(static_cast<size_t>(start), static_cast<size_t>(span_end - start), buffer).data();
     for (std::size_t j = 0; j < ms.size(); ++j) {
       const long long m = ms[j], windows = size - 2 * m, quads = windows - windows % 4;
-      if (m > kBlock) continue;
-      add_squares(th, m, start, std::min(start + kBlock, windows), quads, acc[j]);
+      const long long count = std::min(start + kBlock, windows) - start;
+      if (m > kBlock || count <= 0) continue;
+      add_squares(w, w + m, w + 2 * m, count, quads_in(quads, start, count), acc[j]);
     }
+  }
   for (std::size_t j = 0; j < ms.size(); ++j) {
     const long long windows = size - 2 * ms[j];
     out[j] = ms[j] > kBlock ? second_difference_sum(in, ms[j])
@@ -150,17 +231,70 @@ std::vector<std::pair<double, long long>> second_difference_sums(const Integrate
 /// Sum of squared third differences of theta at lag m (the Hadamard variance), and the
 /// windows used.
 std::pair<double, long long> third_difference_sum(const Integrated& in, long long m) {
-  const double* th = in.theta;
   const long long windows = static_cast<long long>(in.size) - 3 * m;
+  Lagged<4> th(*in.theta, {0, m, 2 * m, 3 * m});
+  std::optional<Lagged<2>> miss;
+  if (in.has_missing) miss.emplace(*in.missing, std::array<long long, 2>{0, 3 * m});
   double s = 0.0;
   long long used = 0;
-  for (long long k = 0; k < windows; ++k) {
-    if (in.has_missing && in.missing[k + 3 * m] != in.missing[k]) continue;
-    const double d = th[k + 3 * m] - 3.0 * th[k + 2 * m] + 3.0 * th[k + m] - th[k];
-    s += d * d;
-    ++used;
-  }
+  in_chunks(0, windows, [&](long long first, long long count) {
+    const auto [p0, p1, p2, p3] = th.at(first, count);
+    std::array<const double*, 2> gaps{};
+    if (miss) gaps = miss->at(first, count);
+    for (long long t = 0; t < count; ++t) {
+      if (miss && gaps[1][t] != gaps[0][t]) continue;
+      const double d = p3[t] - 3.0 * p2[t] + 3.0 * p1[t] - p0[t];
+      s += d * d;
+      ++used;
+    }
+  });
   return {s, used};
+}
+
+/// Sum of the squared sums of m consecutive second differences S_j = d_j + ... + d_{j+m-1},
+/// d_i = theta_{i+2m} - 2 theta_{i+m} + theta_i, over the windows whose 3m - 1 samples are all
+/// present (the modified Allan variance), and the windows used. S_j runs from S_{j-1}, and is
+/// recomputed every max(4096, m) steps to bound rounding: each recomputation costs m, so a
+/// tau costs O(N) whatever m is.
+std::pair<double, long long> modified_sum(const Integrated& in, long long m) {
+  const long long windows = static_cast<long long>(in.size) - 3 * m + 1;
+  const long long refresh = std::max(4096LL, m);
+  Lagged<3> fresh(*in.theta, {0, m, 2 * m});
+  Lagged<4> th(*in.theta, {0, m, 2 * m, 3 * m});  // theta at j - 1 + i m
+  std::optional<Lagged<2>> miss;                  // gaps before sample j and after j + 3m - 2
+  if (in.has_missing) miss.emplace(*in.missing, std::array<long long, 2>{1, 3 * m});
+  const auto clean = [&](long long j) {
+    if (!in.has_missing) return true;
+    double before = 0.0, after = 0.0;
+    in.missing->read(static_cast<size_t>(j), std::span(&before, 1));
+    in.missing->read(static_cast<size_t>(j + 3 * m - 1), std::span(&after, 1));
+    return before == after;
+  };
+  double acc = 0.0;
+  long long used = 0;
+  for (long long r = 0; r < windows; r += refresh) {
+    double sum = 0.0;
+    in_chunks(r, r + m, [&](long long first, long long count) {
+      const auto [a, b, c] = fresh.at(first, count);
+      for (long long t = 0; t < count; ++t) sum += c[t] - 2.0 * b[t] + a[t];
+    });
+    if (clean(r)) {
+      acc += sum * sum;
+      ++used;
+    }
+    in_chunks(r, std::min(r + refresh, windows) - 1, [&](long long first, long long count) {  // j - 1
+      const auto [p0, p1, p2, p3] = th.at(first, count);
+      std::array<const double*, 2> gaps{};
+      if (miss) gaps = miss->at(first, count);
+      for (long long t = 0; t < count; ++t) {
+        sum += (p3[t] - 2.0 * p2[t] + p1[t]) - (p2[t] - 2.0 * p1[t] + p0[t]);  // + d_{j+m-1} - d_{j-1}
+        if (miss && gaps[1][t] != gaps[0][t]) continue;
+        acc += sum * sum;
+        ++used;
+      }
+    });
+  }
+  return {acc, used};
 }
 
 /// Bias of the total variance against the Allan variance, 1 - a tau / T (NIST SP 1065 §5.2.11).
@@ -186,20 +320,15 @@ Interval chi2_interval(double dev, double edf, double confidence) {
   return {dev * std::sqrt(edf / chi2_quantile(p_hi, edf)), dev * std::sqrt(edf / chi2_quantile(p_lo, edf))};
 }
 
-/// Averages the ACF identification reads at most: its r1 is then known to +-0.004, while the
-/// short tau of a long capture would otherwise cost a pass over every sample each.
-constexpr size_t kMaxAcfAverages = 65536;
-
 /// The first (at most kMaxAcfAverages) non-overlapping averages of the rate over m samples,
-/// from the angle; NaN where a block has a gap.
+/// from the angle at the block edges; NaN where a block has a gap.
 std::vector<double> block_means(const Integrated& in, long long m) {
-  const size_t blocks = std::min(kMaxAcfAverages, (in.size - 1) / static_cast<size_t>(m));
-  std::vector<double> z(blocks);
-  for (size_t j = 0; j < blocks; ++j) {
-    const size_t a = j * static_cast<size_t>(m), b = a + static_cast<size_t>(m);
-    z[j] = in.has_missing && in.missing[b] != in.missing[a] ? std::numeric_limits<double>::quiet_NaN()
-                                                             : (in.theta[b] - in.theta[a]) / static_cast<double>(m);
-  }
+  const auto e = std::find_if(in.edges.begin(), in.edges.end(), [m](const BlockEdges& b) { return b.m == m; });
+  if (e == in.edges.end()) throw_bad_input("allan: no block edges kept for an averaging factor");
+  std::vector<double> z(e->theta.size() - 1);
+  for (size_t j = 0; j < z.size(); ++j)
+    z[j] = e->missing[j + 1] != e->missing[j] ? std::numeric_limits<double>::quiet_NaN()
+                                              : (e->theta[j + 1] - e->theta[j]) / static_cast<double>(m);
   return z;
 }
 
@@ -246,7 +375,7 @@ void add_intervals(DeviationCurve& c, const Integrated& in, double tau0_s, Estim
   }
 }
 
-void check_series(std::span<const double> rate, double tau0_s, double confidence, size_t min_samples) {
+void check_series(const StepReader<double>& rate, double tau0_s, double confidence, size_t min_samples) {
   if (rate.size() < min_samples)
     throw_bad_input("the deviation needs at least " + std::to_string(min_samples) + " samples");
   if (!(tau0_s > 0.0 && std::isfinite(tau0_s))) throw_bad_input("tau0_s must be > 0");
@@ -309,7 +438,9 @@ namespace {
 void add_total_deviation(AllanCurve& curve, const Integrated& in, double tau0_s, const std::vector<double>& adev_sums) {
   if (in.has_missing) return;
   const long long n = static_cast<long long>(in.size) - 1;
-  const double* th = in.theta;
+  double th0 = 0.0, thn = 0.0;
+  in.theta->read(0, std::span(&th0, 1));
+  in.theta->read(static_cast<size_t>(n), std::span(&thn, 1));
   for (size_t k = 0; k < curve.points.size(); ++k) {
     AllanPoint& p = curve.points[k];
     const long long m = std::llround(p.tau_s / tau0_s);
@@ -318,11 +449,19 @@ void add_total_deviation(AllanCurve& curve, const Integrated& in, double tau0_s,
     double s = adev_sums[k];
     // With 2m <= n, centre i < m reaches back past the start only, and its mirror n - i
     // forward past the end only: theta*(-k) = 2 theta_0 - theta_k, theta*(n + k) = 2 theta_n - theta_(n-k).
-    for (long long i = 1; i < m; ++i) {
-      const double head = (2.0 * th[0] - th[m - i]) - 2.0 * th[i] + th[i + m];
-      const double tail = th[n - i - m] - 2.0 * th[n - i] + (2.0 * th[n] - th[n - m + i]);
-      s += head * head + tail * tail;
-    }
+    // Per chunk of centres i0 .. i0 + count - 1, the falling indices are read as rising runs.
+    Lagged<3> rising(*in.theta, {0, m, n - m});  // theta_i, theta_(i+m), theta_(n-m+i)
+    Lagged<3> falling(*in.theta, {m, n - m, n});  // theta_(m-i), theta_(n-i-m), theta_(n-i), reversed
+    in_chunks(1, m, [&](long long first, long long count) {
+      const auto [up_i, up_im, up_nmi] = rising.at(first, count);
+      const auto [down_mi, down_nim, down_ni] = falling.at(1 - first - count, count);
+      for (long long t = 0; t < count; ++t) {
+        const long long r = count - 1 - t;
+        const double head = (2.0 * th0 - down_mi[r]) - 2.0 * up_i[t] + up_im[t];
+        const double tail = down_nim[r] - 2.0 * down_ni[r] + (2.0 * thn - up_nmi[t]);
+        s += head * head + tail * tail;
+      }
+    });
     const double md = static_cast<double>(m), t_over_tau = static_cast<double>(n) / md;
     const double totvar = s / (2.0 * md * md * static_cast<double>(n - 1)) / total_variance_bias(p.alpha, 1.0 / t_over_tau);
     p.totdev = std::sqrt(totvar);
@@ -333,17 +472,91 @@ void add_total_deviation(AllanCurve& curve, const Integrated& in, double tau0_s,
   }
 }
 
+/// A tape over a buffer this thread reuses, for the integrals of series already in memory:
+/// first-touching 70 MB per call costs more than the sums.
+class ReusedTape final : public StepTape<double> {
+ public:
+  ReusedTape(std::vector<double>& buffer, size_t steps) : buffer_(buffer), steps_(steps) {
+    if (buffer_.size() < steps_) buffer_.resize(steps_);
+  }
+  [[nodiscard]] size_t size() const override { return steps_; }
+  void read(size_t first, std::span<double> out) const override {
+    std::copy_n(buffer_.begin() + static_cast<std::ptrdiff_t>(first), out.size(), out.begin());
+  }
+  void write(size_t first, std::span<const double> in) override {
+    std::copy(in.begin(), in.end(), buffer_.begin() + static_cast<std::ptrdiff_t>(first));
+  }
+  [[nodiscard]] std::span<const double> view(size_t first, size_t count, std::vector<double>&) const override {
+    return std::span<const double>(buffer_).subspan(first, count);
+  }
+
+ private:
+  std::vector<double>& buffer_;
+  size_t steps_;
+};
+
+/// Tapes over this thread's four reused buffers, handed out in turn: enough for the integrals
+/// and gap counts of two series at once.
+DoubleTapes reused_tapes() {
+  return [next = std::size_t{0}](size_t steps) mutable -> std::unique_ptr<StepTape<double>> {
+    thread_local std::array<std::vector<double>, 4> buffers;
+    return std::make_unique<ReusedTape>(buffers[next++ % buffers.size()], steps);
+  };
+}
+
+/// A series in which a sample missing in `other` is missing too.
+class JointGaps final : public StepReader<double> {
+ public:
+  JointGaps(const StepReader<double>& self, const StepReader<double>& other) : self_(self), other_(other) {}
+  [[nodiscard]] size_t size() const override { return self_.size(); }
+  void read(size_t first, std::span<double> out) const override {
+    self_.read(first, out);
+    const std::span<const double> o = other_.view(first, out.size(), buffer_);
+    for (size_t k = 0; k < out.size(); ++k)
+      if (std::isnan(o[k])) out[k] = std::numeric_limits<double>::quiet_NaN();
+  }
+
+ private:
+  const StepReader<double>& self_;
+  const StepReader<double>& other_;
+  mutable std::vector<double> buffer_;
+};
+
 }  // namespace
 
 AllanCurve overlapping_adev(std::span<const double> rate, double tau0_s, TauGrid grid, double confidence) {
-  check_series(rate, tau0_s, confidence, 3);
-  return overlapping_adev(rate, tau0_s, tau_factors(static_cast<long long>(rate.size()), grid), confidence);
+  return overlapping_adev(SpanReader<double>(rate), tau0_s, grid, reused_tapes(), confidence);
+}
+AllanCurve overlapping_adev(std::span<const double> rate, double tau0_s, std::span<const long long> factors, double confidence) {
+  return overlapping_adev(SpanReader<double>(rate), tau0_s, factors, reused_tapes(), confidence);
+}
+DeviationCurve modified_adev(std::span<const double> rate, double tau0_s, TauGrid grid, double confidence) {
+  return modified_adev(SpanReader<double>(rate), tau0_s, grid, reused_tapes(), confidence);
+}
+DeviationCurve modified_adev(std::span<const double> rate, double tau0_s, std::span<const long long> factors, double confidence) {
+  return modified_adev(SpanReader<double>(rate), tau0_s, factors, reused_tapes(), confidence);
+}
+DeviationCurve overlapping_hdev(std::span<const double> rate, double tau0_s, TauGrid grid, double confidence) {
+  return overlapping_hdev(SpanReader<double>(rate), tau0_s, grid, reused_tapes(), confidence);
+}
+DeviationCurve overlapping_hdev(std::span<const double> rate, double tau0_s, std::span<const long long> factors, double confidence) {
+  return overlapping_hdev(SpanReader<double>(rate), tau0_s, factors, reused_tapes(), confidence);
+}
+double allan_covariance(std::span<const double> a, std::span<const double> b, long long m) {
+  if (a.size() != b.size()) throw_bad_input("allan_covariance: series differ in length");
+  return allan_covariance(SpanReader<double>(a), SpanReader<double>(b), m, reused_tapes());
 }
 
-AllanCurve overlapping_adev(std::span<const double> rate, double tau0_s, std::span<const long long> given, double confidence) {
+AllanCurve overlapping_adev(const StepReader<double>& rate, double tau0_s, TauGrid grid, const DoubleTapes& tapes, double confidence) {
+  check_series(rate, tau0_s, confidence, 3);
+  return overlapping_adev(rate, tau0_s, tau_factors(static_cast<long long>(rate.size()), grid), tapes, confidence);
+}
+
+AllanCurve overlapping_adev(const StepReader<double>& rate, double tau0_s, std::span<const long long> given, const DoubleTapes& tapes,
+                            double confidence) {
   check_series(rate, tau0_s, confidence, 3);
   const std::vector<long long> factors = reachable(given, (static_cast<long long>(rate.size()) - 1) / 2);
-  const Integrated in = integrate(rate);
+  const Integrated in = integrate(rate, tapes, factors);
   DeviationCurve c;
   c.confidence = confidence;
   std::vector<double> sums;
@@ -378,42 +591,21 @@ AllanCurve overlapping_adev(std::span<const double> rate, double tau0_s, std::sp
   return curve;
 }
 
-DeviationCurve modified_adev(std::span<const double> rate, double tau0_s, TauGrid grid, double confidence) {
+DeviationCurve modified_adev(const StepReader<double>& rate, double tau0_s, TauGrid grid, const DoubleTapes& tapes, double confidence) {
   check_series(rate, tau0_s, confidence, 4);
-  return modified_adev(rate, tau0_s, tau_factors(static_cast<long long>(rate.size()), grid), confidence);
+  return modified_adev(rate, tau0_s, tau_factors(static_cast<long long>(rate.size()), grid), tapes, confidence);
 }
 
-DeviationCurve modified_adev(std::span<const double> rate, double tau0_s, std::span<const long long> given, double confidence) {
+DeviationCurve modified_adev(const StepReader<double>& rate, double tau0_s, std::span<const long long> given, const DoubleTapes& tapes,
+                             double confidence) {
   check_series(rate, tau0_s, confidence, 4);
   const std::vector<long long> factors = reachable(given, (static_cast<long long>(rate.size()) - 1) / 2);
-  const Integrated in = integrate(rate);
-  const double* th = in.theta;
+  const Integrated in = integrate(rate, tapes, factors);
   DeviationCurve out;
   out.confidence = confidence;
   for (long long m : factors) {
-    const long long d_count = static_cast<long long>(in.size) - 2 * m;  // d_0 .. d_{d_count-1}
-    const long long windows = d_count - m + 1;                          // sums of m consecutive d
-    if (windows < 1) break;
-    auto d = [&](long long i) { return th[i + 2 * m] - 2.0 * th[i + m] + th[i]; };
-    auto clean = [&](long long j) {  // samples j .. j + 3m - 1 all present
-      return !in.has_missing || in.missing[j + 3 * m] == in.missing[j];
-    };
-    // Running sum S_j = d_j + ... + d_{j+m-1}, recomputed every max(4096, m) steps to bound
-    // rounding: each recomputation costs m, so a tau costs O(N) whatever m is.
-    const long long refresh = std::max(4096LL, m);
-    double sum = 0.0, acc = 0.0;
-    long long used = 0;
-    for (long long j = 0; j < windows; ++j) {
-      if (j % refresh == 0) {
-        sum = 0.0;
-        for (long long i = j; i < j + m; ++i) sum += d(i);
-      } else {
-        sum += d(j + m - 1) - d(j - 1);
-      }
-      if (!clean(j)) continue;
-      acc += sum * sum;
-      ++used;
-    }
+    if (static_cast<long long>(in.size) - 3 * m + 1 < 1) break;
+    const auto [acc, used] = modified_sum(in, m);
     if (used == 0) continue;
     const double md = static_cast<double>(m);
     const double mdev = std::sqrt(acc / (2.0 * md * md * md * md * static_cast<double>(used)));
@@ -426,15 +618,16 @@ DeviationCurve modified_adev(std::span<const double> rate, double tau0_s, std::s
   return out;
 }
 
-DeviationCurve overlapping_hdev(std::span<const double> rate, double tau0_s, TauGrid grid, double confidence) {
+DeviationCurve overlapping_hdev(const StepReader<double>& rate, double tau0_s, TauGrid grid, const DoubleTapes& tapes, double confidence) {
   check_series(rate, tau0_s, confidence, 4);
-  return overlapping_hdev(rate, tau0_s, tau_factors(static_cast<long long>(rate.size()), grid), confidence);
+  return overlapping_hdev(rate, tau0_s, tau_factors(static_cast<long long>(rate.size()), grid), tapes, confidence);
 }
 
-DeviationCurve overlapping_hdev(std::span<const double> rate, double tau0_s, std::span<const long long> given, double confidence) {
+DeviationCurve overlapping_hdev(const StepReader<double>& rate, double tau0_s, std::span<const long long> given, const DoubleTapes& tapes,
+                                double confidence) {
   check_series(rate, tau0_s, confidence, 4);
   const std::vector<long long> factors = reachable(given, (static_cast<long long>(rate.size()) - 1) / 2);
-  const Integrated in = integrate(rate);
+  const Integrated in = integrate(rate, tapes, factors);
   DeviationCurve out;
   out.confidence = confidence;
   for (long long m : factors) {
@@ -453,32 +646,28 @@ DeviationCurve overlapping_hdev(std::span<const double> rate, double tau0_s, std
   return out;
 }
 
-double allan_covariance(std::span<const double> a, std::span<const double> b, long long m) {
+double allan_covariance(const StepReader<double>& a, const StepReader<double>& b, long long m, const DoubleTapes& tapes) {
   if (a.size() != b.size()) throw_bad_input("allan_covariance: series differ in length");
-  // A sample missing in either series is missing in both; the series are copied only when
-  // their gaps differ (the channels of one array share theirs).
-  const bool same_gaps = std::equal(a.begin(), a.end(), b.begin(), [](double x, double y) { return std::isnan(x) == std::isnan(y); });
-  thread_local std::vector<double> ma, mb;
-  if (!same_gaps) {
-    ma.assign(a.begin(), a.end());
-    mb.assign(b.begin(), b.end());
-    for (size_t k = 0; k < a.size(); ++k)
-      if (std::isnan(a[k]) || std::isnan(b[k])) ma[k] = mb[k] = std::numeric_limits<double>::quiet_NaN();
-  }
-  const Integrated ia = integrate(same_gaps ? a : std::span<const double>(ma), 0);
-  const Integrated ib = integrate(same_gaps ? b : std::span<const double>(mb), 1);
+  // A sample missing in either series is missing in both.
+  const Integrated ia = integrate(JointGaps(a, b), tapes, {});
+  const Integrated ib = integrate(JointGaps(b, a), tapes, {});
   const long long windows = static_cast<long long>(ia.size) - 2 * m;
+  Lagged<3> tha(*ia.theta, {0, m, 2 * m}), thb(*ib.theta, {0, m, 2 * m});
+  std::optional<Lagged<2>> miss;
+  if (ia.has_missing) miss.emplace(*ia.missing, std::array<long long, 2>{0, 2 * m});
   double s = 0.0;
   long long used = 0;
-  for (long long k = 0; k < windows; ++k) {
-    if (ia.has_missing && ia.missing[static_cast<size_t>(k + 2 * m)] != ia.missing[static_cast<size_t>(k)]) continue;
-    const double da = ia.theta[static_cast<size_t>(k + 2 * m)] - 2.0 * ia.theta[static_cast<size_t>(k + m)] +
-                      ia.theta[static_cast<size_t>(k)];
-    const double db = ib.theta[static_cast<size_t>(k + 2 * m)] - 2.0 * ib.theta[static_cast<size_t>(k + m)] +
-                      ib.theta[static_cast<size_t>(k)];
-    s += da * db;
-    ++used;
-  }
+  in_chunks(0, windows, [&](long long first, long long count) {
+    const auto [a0, a1, a2] = tha.at(first, count);
+    const auto [b0, b1, b2] = thb.at(first, count);
+    std::array<const double*, 2> gaps{};
+    if (miss) gaps = miss->at(first, count);
+    for (long long t = 0; t < count; ++t) {
+      if (miss && gaps[1][t] != gaps[0][t]) continue;
+      s += (a2[t] - 2.0 * a1[t] + a0[t]) * (b2[t] - 2.0 * b1[t] + b0[t]);
+      ++used;
+    }
+  });
   if (used == 0) return std::numeric_limits<double>::quiet_NaN();
   return s / (2.0 * static_cast<double>(m) * static_cast<double>(m) * static_cast<double>(used));
 }

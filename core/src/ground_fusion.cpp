@@ -104,11 +104,11 @@ std::size_t reweight(const StepReader<float>& d2, std::size_t half, double floor
 }
 
 template <std::size_t L>
-using Tapes = std::array<std::unique_ptr<StepTape<float>>, L>;
+using LaneTapes = std::array<std::unique_ptr<StepTape<float>>, L>;
 
 /// One smoothing pass of every lane that keeps only d2_k = (a_k - a_{k-1})^2 / dt.
 template <typename System, std::size_t L>
-void acceleration_changes(const std::array<SmootherLane<System>, L>& lanes, Tapes<L>& d2) {
+void acceleration_changes(const std::array<SmootherLane<System>, L>& lanes, LaneTapes<L>& d2) {
   const std::size_t n = lanes[0].z_dps->size();
   std::array<double, L> after;  // each lane's smoothed acceleration at the step after the block
   after.fill(kNan);
@@ -218,9 +218,9 @@ GroundFit fixed_fit(const GroundAxis<System>& a) {
 /// The reweighting passes of the adaptive smoother: each lane's per-step noise into q.
 template <typename System, std::size_t L>
 void adapt_noise(std::span<const GroundAxis<System>> axes, std::array<SmootherLane<System>, L>& lanes, std::array<GroundFit, L>& fits,
-                 Tapes<L>& q, const FloatTapes& tapes) {
+                 LaneTapes<L>& q, const FloatTapes& tapes) {
   const std::size_t n = lanes[0].z_dps->size();
-  Tapes<L> d2;
+  LaneTapes<L> d2;
   std::array<std::size_t, L> busy{};
   for (std::size_t l = 0; l < L; ++l) {
     const float start = static_cast<float>(std::max(fits[l].single.value, fits[l].floor_deg2_per_s5));
@@ -251,7 +251,7 @@ void smooth_group(std::span<const GroundAxis<System>> axes, GroundMethod method,
     fit[l] = fixed_fit(a);
     lanes[l] = SmootherLane<System>{a.system, a.measurement, fit[l].single.value, nullptr, a.z_dps, a.z_offset_dps};
   }
-  Tapes<L> q;
+  LaneTapes<L> q;
   if (method == GroundMethod::kSmoother) adapt_noise(axes, lanes, fit, q, tapes);
   smooth_lanes(lanes, [&](std::size_t l, std::size_t first, std::span<const SmoothedRate> block) { visit(axes[l].axis, first, block); });
   for (std::size_t l = 0; l < L; ++l) fits[axes[l].axis] = fit[l];

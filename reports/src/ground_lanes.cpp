@@ -85,7 +85,7 @@ GroundRms ground_rms(const FusionContext& ctx, core::GroundMethod method, const 
       [&](std::size_t a, std::size_t first, std::span<const core::SmoothedRate> block) {
         for (std::size_t j = 0; j < block.size(); ++j) sums[a].add(block[j].rate_dps, ctx.refs[a], first + j);
       },
-      options, pipeline::disk_float_tapes());
+      options, pipeline::disk_tapes<float>());
   out.ns = std::chrono::duration<double, std::nano>(std::chrono::steady_clock::now() - start).count();
   out.static_dps = pooled_rms(sums, kStatic);
   out.dynamic_dps = pooled_rms(sums, kDynamic);

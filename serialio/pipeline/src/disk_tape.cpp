@@ -80,8 +80,11 @@ template class DiskTape<std::int16_t>;
 template class DiskTape<float>;
 template class DiskTape<double>;
 
-core::FloatTapes disk_float_tapes(const std::filesystem::path& dir) {
-  return [dir](std::size_t steps) -> std::unique_ptr<core::StepTape<float>> { return std::make_unique<DiskTape<float>>(steps, dir); };
+template <typename T>
+core::Tapes<T> disk_tapes(const std::filesystem::path& dir) {
+  return [dir](std::size_t steps) -> std::unique_ptr<core::StepTape<T>> { return std::make_unique<DiskTape<T>>(steps, dir); };
 }
+template core::Tapes<float> disk_tapes(const std::filesystem::path&);
+template core::Tapes<double> disk_tapes(const std::filesystem::path&);
 
 }  // namespace gyrofuse::pipeline

@@ -8,6 +8,8 @@
 #include <string>
 #include <vector>
 
+#include "gyrofuse/core/step_series.hpp"
+
 namespace gyrofuse::core {
 
 enum class TauGrid { kOctave, kDense, kAll };
@@ -81,6 +83,25 @@ struct DeviationCurve {
 /// Overlapping Allan covariance of two equally sampled series at averaging factor m
 /// (Vaccaro & Zaki 2017), in unit^2. NaN in either series marks the sample missing.
 [[nodiscard]] double allan_covariance(std::span<const double> a, std::span<const double> b, long long m);
+
+/// The same deviations of a series read in blocks, for one too long to hold (a week of 100 Hz
+/// samples is 484 MB): the series is read twice, and its integral (with gaps, its gap counts
+/// too) goes to tapes made by `tapes`, which the sums read at their lags (m, 2m, 3m) with one
+/// cursor each. Equal to the forms above to the bit. The ACF noise identification keeps the
+/// integral at its block edges as it is written: at most 65,537 values per factor.
+[[nodiscard]] AllanCurve overlapping_adev(const StepReader<double>& rate, double tau0_s, TauGrid grid, const DoubleTapes& tapes,
+                                          double confidence = 0.683);
+[[nodiscard]] AllanCurve overlapping_adev(const StepReader<double>& rate, double tau0_s, std::span<const long long> factors,
+                                          const DoubleTapes& tapes, double confidence = 0.683);
+[[nodiscard]] DeviationCurve modified_adev(const StepReader<double>& rate, double tau0_s, TauGrid grid, const DoubleTapes& tapes,
+                                           double confidence = 0.683);
+[[nodiscard]] DeviationCurve modified_adev(const StepReader<double>& rate, double tau0_s, std::span<const long long> factors,
+                                           const DoubleTapes& tapes, double confidence = 0.683);
+[[nodiscard]] DeviationCurve overlapping_hdev(const StepReader<double>& rate, double tau0_s, TauGrid grid, const DoubleTapes& tapes,
+                                              double confidence = 0.683);
+[[nodiscard]] DeviationCurve overlapping_hdev(const StepReader<double>& rate, double tau0_s, std::span<const long long> factors,
+                                              const DoubleTapes& tapes, double confidence = 0.683);
+[[nodiscard]] double allan_covariance(const StepReader<double>& a, const StepReader<double>& b, long long m, const DoubleTapes& tapes);
 
 /// Quantile of the chi-squared distribution with (real) dof degrees of freedom.
 [[nodiscard]] double chi2_quantile(double p, double dof);

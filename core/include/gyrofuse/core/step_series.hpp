@@ -18,6 +18,13 @@ class StepReader {
   [[nodiscard]] virtual std::size_t size() const = 0;
   /// Steps first .. first + out.size() - 1, which must lie within size().
   virtual void read(std::size_t first, std::span<T> out) const = 0;
+  /// Steps first .. first + count - 1: in place where the series is in memory, else read into
+  /// `buffer` (resized), which the view then points into.
+  [[nodiscard]] virtual std::span<const T> view(std::size_t first, std::size_t count, std::vector<T>& buffer) const {
+    buffer.resize(count);
+    read(first, buffer);
+    return buffer;
+  }
 };
 
 template <typename T>
@@ -37,6 +44,9 @@ class SpanReader final : public StepReader<T> {
     const auto part = steps_.subspan(first, out.size());
     std::copy(part.begin(), part.end(), out.begin());
   }
+  [[nodiscard]] std::span<const T> view(std::size_t first, std::size_t count, std::vector<T>&) const override {
+    return steps_.subspan(first, count);
+  }
 
  private:
   std::span<const T> steps_;
@@ -54,14 +64,21 @@ class MemoryTape final : public StepTape<T> {
   void write(std::size_t first, std::span<const T> in) override {
     std::copy(in.begin(), in.end(), std::span<T>(steps_).subspan(first, in.size()).begin());
   }
+  [[nodiscard]] std::span<const T> view(std::size_t first, std::size_t count, std::vector<T>&) const override {
+    return std::span<const T>(steps_).subspan(first, count);
+  }
 
  private:
   std::vector<T> steps_;
 };
 
-/// Makes the float tapes of a given length that an algorithm needs for its working series.
-using FloatTapes = std::function<std::unique_ptr<StepTape<float>>(std::size_t steps)>;
+/// Makes the tapes of a given length that an algorithm needs for its working series.
+template <typename T>
+using Tapes = std::function<std::unique_ptr<StepTape<T>>(std::size_t steps)>;
+using FloatTapes = Tapes<float>;
+using DoubleTapes = Tapes<double>;
 
 inline std::unique_ptr<StepTape<float>> memory_float_tape(std::size_t steps) { return std::make_unique<MemoryTape<float>>(steps); }
+inline std::unique_ptr<StepTape<double>> memory_double_tape(std::size_t steps) { return std::make_unique<MemoryTape<double>>(steps); }
 
 }  // namespace gyrofuse::core

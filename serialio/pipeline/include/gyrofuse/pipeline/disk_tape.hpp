@@ -35,7 +35,8 @@ class DiskTape final : public core::StepTape<T> {
   std::filesystem::path dir_;
 };
 
-/// core::FloatTapes that make DiskTapes in `dir`.
-[[nodiscard]] core::FloatTapes disk_float_tapes(const std::filesystem::path& dir = std::filesystem::temp_directory_path());
+/// core::Tapes that make DiskTapes in `dir` (float and double).
+template <typename T>
+[[nodiscard]] core::Tapes<T> disk_tapes(const std::filesystem::path& dir = std::filesystem::temp_directory_path());
 
 }  // namespace gyrofuse::pipeline
