@@ -2,10 +2,12 @@
 // their public headers. Expected values are closed forms or sums computed here independently.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <limits>
+#include <random>
 #include <set>
 
 #include <unistd.h>
@@ -100,7 +102,8 @@ TEST(ReportStats, ErrorStatsAreTheSampleBiasAndSigmaOfTheStaticError) {
 
 TEST(ReportStats, TooFewStaticSamplesGiveNoStatistics) {
   const ErrorReference r = constant_reference(0.0, 5, 3);
-  const reports::ErrorStats s = reports::error_stats({1.0, 2.0, 3.0, 4.0, 5.0}, r, 0.01);
+  const std::vector<double> series{1.0, 2.0, 3.0, 4.0, 5.0};
+  const reports::ErrorStats s = reports::error_stats(series, r, 0.01);
   EXPECT_TRUE(std::isnan(s.bias_dps));
   EXPECT_TRUE(std::isnan(s.sigma_dps));
   EXPECT_TRUE(s.curve.points.empty());
@@ -292,6 +295,19 @@ TEST(ReportStats, PiecewiseRateReadsAsAVectorOfSlots) {
   EXPECT_THROW(reports::PiecewiseRate(kSlots, overlapping), Error);
   const std::vector<reports::PiecewiseRate::Run> beyond{{0, kSlots + 1, 1.0}};
   EXPECT_THROW(reports::PiecewiseRate(kSlots, beyond), Error);
+}
+
+// Runs of every length, from one slot to several index blocks, some crossing the 4096-slot
+// index boundaries: each slot reads its own class, and the counts are the runs' lengths.
+TEST(ReportStats, SlotClassesReadAsABytePerSlot) {
+  std::vector<std::uint8_t> bytes;
+  std::mt19937 gen(4);
+  std::uniform_int_distribution<int> cls(0, 2), length(1, 9000);
+  while (bytes.size() < 60000) bytes.insert(bytes.end(), static_cast<std::size_t>(length(gen) % 3 == 0 ? 1 : length(gen)), static_cast<std::uint8_t>(cls(gen)));
+  const reports::SlotClasses classes(bytes);
+  ASSERT_EQ(classes.size(), bytes.size());
+  for (std::size_t k = 0; k < bytes.size(); ++k) ASSERT_EQ(classes[k], bytes[k]) << k;
+  for (std::uint8_t c = 0; c < 3; ++c) EXPECT_EQ(classes.count(c), static_cast<std::size_t>(std::count(bytes.begin(), bytes.end(), c)));
 }
 
 namespace {

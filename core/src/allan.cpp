@@ -117,18 +117,20 @@ Integrated integrate(const StepReader<double>& y, const DoubleTapes& tapes, std:
   double miss = 0.0;
   in_chunks(0, static_cast<long long>(n), [&](long long first, long long count) {
     const std::span<const double> ys = y.view(static_cast<size_t>(first), static_cast<size_t>(count), buffer);
+    double gaps = miss;  // in a register: the outputs may alias it as far as the compiler knows
     for (size_t start = 0; start < ys.size(); start += kBlock) {
       const size_t end = std::min(ys.size(), start + kBlock);
       const double offset = static_cast<double>(base);
       double local = 0.0;
       for (size_t k = start; k < end; ++k) {
-        if (std::isnan(ys[k])) miss += 1.0;
+        if (std::isnan(ys[k])) gaps += 1.0;
         else local += ys[k] - mean;
         theta[k] = offset + local;
-        if (out.has_missing) missing[k] = miss;
+        if (out.has_missing) missing[k] = gaps;
       }
       base += local;
     }
+    miss = gaps;
     const auto written = static_cast<size_t>(count), at = static_cast<size_t>(first) + 1;
     out.theta->write(at, std::span<const double>(theta.data(), written));
     if (out.has_missing) out.missing->write(at, std::span<const double>(missing.data(), written));
@@ -142,7 +144,7 @@ Integrated integrate(const StepReader<double>& y, const DoubleTapes& tapes, std:
 /// Four accumulators break the dependency chain without reassociating within one, and a sum
 /// taken in pieces that start at multiples of 4 is the same to the bit as in one go.
 void add_squares(const double* a, const double* b, const double* c, long long count, long long quads, std::array<double, 4>& acc) {
-  auto& [s0, s1, s2, s3] = acc;
+  auto [s0, s1, s2, s3] = acc;  // in registers: acc may alias the inputs as far as the compiler knows
   long long t = 0;
   for (; t < quads; t += 4) {
     const double d0 = c[t] - 2.0 * b[t] + a[t];
@@ -158,6 +160,31 @@ void add_squares(const double* a, const double* b, const double* c, long long co
     const double d = c[t] - 2.0 * b[t] + a[t];
     s0 += d * d;
   }
+  acc = {s0, s1, s2, s3};
+}
+
+/// add_squares over the windows that hold no gap (gaps_after[t] == gaps_before[t]), counting
+/// them: a window with a gap adds an exact 0, so the lanes run without a branch.
+void add_clean_squares(const double* a, const double* b, const double* c, const double* gaps_before, const double* gaps_after,
+                       long long count, long long quads, std::array<double, 4>& acc, long long& used) {
+  auto [s0, s1, s2, s3] = acc;  // in registers: acc and used may alias the inputs as far as the compiler knows
+  long long clean = 0;
+  const auto square = [&](long long t) {
+    const bool whole = gaps_after[t] == gaps_before[t];
+    clean += whole;
+    const double d = c[t] - 2.0 * b[t] + a[t];
+    return whole ? d * d : 0.0;
+  };
+  long long t = 0;
+  for (; t < quads; t += 4) {
+    s0 += square(t);
+    s1 += square(t + 1);
+    s2 += square(t + 2);
+    s3 += square(t + 3);
+  }
+  for (; t < count; ++t) s0 += square(t);
+  acc = {s0, s1, s2, s3};
+  used += clean;
 }
 
 /// The first `quads` of a chunk [first, first + count) of windows whose whole fours end at `quads_end`.
@@ -177,53 +204,49 @@ std::pair<double, long long> second_difference_sum(const Integrated& in, long lo
     return {(acc[0] + acc[1]) + (acc[2] + acc[3]), std::max(windows, 0LL)};
   }
   Lagged<2> miss(*in.missing, {0, 2 * m});
-  double s = 0.0;
+  std::array<double, 4> acc{0.0, 0.0, 0.0, 0.0};
   long long used = 0;
+  const long long quads = windows - windows % 4;
   in_chunks(0, windows, [&](long long first, long long count) {
     const auto [a, b, c] = th.at(first, count);
     const auto [gaps_before, gaps_after] = miss.at(first, count);
-    for (long long t = 0; t < count; ++t) {
-      if (gaps_after[t] != gaps_before[t]) continue;
-      const double d = c[t] - 2.0 * b[t] + a[t];
-      s += d * d;
-      ++used;
-    }
+    add_clean_squares(a, b, c, gaps_before, gaps_after, count, quads_in(quads, first, count), acc, used);
   });
-  return {s, used};
+  return {(acc[0] + acc[1]) + (acc[2] + acc[3]), used};
 }
 
-/// second_difference_sum of every factor of `ms` without gaps, the same sums to the bit: the
-/// factors whose three streams fit in cache together (m <= kBlock) are summed in one pass over
-/// theta, block by block, each with its four accumulators fed in the same order as there; the
-/// others one pass each. A day of 100 Hz samples has 16 octave factors up to kBlock, so the
-/// passes over its 69 MB fall from 22 to 7.
+/// second_difference_sum of every factor of `ms`, the same sums to the bit: the factors whose
+/// three streams fit in cache together (m <= kBlock) are summed in one pass over theta (and the
+/// gap counts), block by block, each fed in the same order as there; the others one pass
+/// each. A day of 100 Hz samples has 16 octave factors up to kBlock, so the passes over its
+/// 69 MB fall from 22 to 7.
 std::vector<std::pair<double, long long>> second_difference_sums(const Integrated& in, std::span<const long long> ms) {
   constexpr long long kBlock = 32768;  ///< doubles: the streams of one block span at most 3 x 256 KB
-  std::vector<std::pair<double, long long>> out(ms.size());
-  if (in.has_missing) {
-    for (std::size_t j = 0; j < ms.size(); ++j) out[j] = second_difference_sum(in, ms[j]);
-    return out;
-  }
   const auto size = static_cast<long long>(in.size);
   long long widest = 0;
   for (long long m : ms)
     if (m <= kBlock) widest = std::max(widest, m);
   std::vector<std::array<double, 4>> acc(ms.size(), {0.0, 0.0, 0.0, 0.0});
-  std::vector<double> buffer;
+  std::vector<long long> used(ms.size(), 0);
+  std::vector<double> theta_buffer, gaps_buffer;
   for (long long start = 0; start < size - 2 && widest > 0; start += kBlock) {
-    const long long span_end = std::min(size, start + kBlock + 2 * widest);
-    const double* w = in.theta->view(static_cast<size_t>(start), static_cast<size_t>(span_end - start), buffer).data();
+    const auto first = static_cast<size_t>(start), span = static_cast<size_t>(std::min(size, start + kBlock + 2 * widest) - start);
+    const double* w = in.theta->view(first, span, theta_buffer).data();
+    const double* g = in.has_missing ? in.missing->view(first, span, gaps_buffer).data() : nullptr;
     for (std::size_t j = 0; j < ms.size(); ++j) {
       const long long m = ms[j], windows = size - 2 * m, quads = windows - windows % 4;
       const long long count = std::min(start + kBlock, windows) - start;
       if (m > kBlock || count <= 0) continue;
-      add_squares(w, w + m, w + 2 * m, count, quads_in(quads, start, count), acc[j]);
+      if (g) add_clean_squares(w, w + m, w + 2 * m, g, g + 2 * m, count, quads_in(quads, start, count), acc[j], used[j]);
+      else add_squares(w, w + m, w + 2 * m, count, quads_in(quads, start, count), acc[j]);
     }
   }
+  std::vector<std::pair<double, long long>> out(ms.size());
   for (std::size_t j = 0; j < ms.size(); ++j) {
     const long long windows = size - 2 * ms[j];
-    out[j] = ms[j] > kBlock ? second_difference_sum(in, ms[j])
-                            : std::pair{(acc[j][0] + acc[j][1]) + (acc[j][2] + acc[j][3]), std::max(windows, 0LL)};
+    const double sum = (acc[j][0] + acc[j][1]) + (acc[j][2] + acc[j][3]);
+    if (ms[j] > kBlock) out[j] = second_difference_sum(in, ms[j]);
+    else out[j] = {sum, in.has_missing ? used[j] : std::max(windows, 0LL)};
   }
   return out;
 }
@@ -241,12 +264,14 @@ std::pair<double, long long> third_difference_sum(const Integrated& in, long lon
     const auto [p0, p1, p2, p3] = th.at(first, count);
     std::array<const double*, 2> gaps{};
     if (miss) gaps = miss->at(first, count);
+    double sum = s;  // in a register, as below: the inputs may alias s as far as the compiler knows
     for (long long t = 0; t < count; ++t) {
       if (miss && gaps[1][t] != gaps[0][t]) continue;
       const double d = p3[t] - 3.0 * p2[t] + 3.0 * p1[t] - p0[t];
-      s += d * d;
+      sum += d * d;
       ++used;
     }
+    s = sum;
   });
   return {s, used};
 }
@@ -276,7 +301,9 @@ std::pair<double, long long> modified_sum(const Integrated& in, long long m) {
     double sum = 0.0;
     in_chunks(r, r + m, [&](long long first, long long count) {
       const auto [a, b, c] = fresh.at(first, count);
-      for (long long t = 0; t < count; ++t) sum += c[t] - 2.0 * b[t] + a[t];
+      double running = sum;
+      for (long long t = 0; t < count; ++t) running += c[t] - 2.0 * b[t] + a[t];
+      sum = running;
     });
     if (clean(r)) {
       acc += sum * sum;
@@ -286,12 +313,15 @@ std::pair<double, long long> modified_sum(const Integrated& in, long long m) {
       const auto [p0, p1, p2, p3] = th.at(first, count);
       std::array<const double*, 2> gaps{};
       if (miss) gaps = miss->at(first, count);
+      double running = sum, squares = acc;
       for (long long t = 0; t < count; ++t) {
-        sum += (p3[t] - 2.0 * p2[t] + p1[t]) - (p2[t] - 2.0 * p1[t] + p0[t]);  // + d_{j+m-1} - d_{j-1}
+        running += (p3[t] - 2.0 * p2[t] + p1[t]) - (p2[t] - 2.0 * p1[t] + p0[t]);  // + d_{j+m-1} - d_{j-1}
         if (miss && gaps[1][t] != gaps[0][t]) continue;
-        acc += sum * sum;
+        squares += running * running;
         ++used;
       }
+      sum = running;
+      acc = squares;
     });
   }
   return {acc, used};
@@ -455,12 +485,14 @@ void add_total_deviation(AllanCurve& curve, const Integrated& in, double tau0_s,
     in_chunks(1, m, [&](long long first, long long count) {
       const auto [up_i, up_im, up_nmi] = rising.at(first, count);
       const auto [down_mi, down_nim, down_ni] = falling.at(1 - first - count, count);
+      double sum = s;
       for (long long t = 0; t < count; ++t) {
         const long long r = count - 1 - t;
         const double head = (2.0 * th0 - down_mi[r]) - 2.0 * up_i[t] + up_im[t];
         const double tail = down_nim[r] - 2.0 * down_ni[r] + (2.0 * thn - up_nmi[t]);
-        s += head * head + tail * tail;
+        sum += head * head + tail * tail;
       }
+      s = sum;
     });
     const double md = static_cast<double>(m), t_over_tau = static_cast<double>(n) / md;
     const double totvar = s / (2.0 * md * md * static_cast<double>(n - 1)) / total_variance_bias(p.alpha, 1.0 / t_over_tau);
@@ -470,38 +502,6 @@ void add_total_deviation(AllanCurve& curve, const Integrated& in, double tau0_s,
     p.totdev_ci_lo = ci.lo;
     p.totdev_ci_hi = ci.hi;
   }
-}
-
-/// A tape over a buffer this thread reuses, for the integrals of series already in memory:
-/// first-touching 70 MB per call costs more than the sums.
-class ReusedTape final : public StepTape<double> {
- public:
-  ReusedTape(std::vector<double>& buffer, size_t steps) : buffer_(buffer), steps_(steps) {
-    if (buffer_.size() < steps_) buffer_.resize(steps_);
-  }
-  [[nodiscard]] size_t size() const override { return steps_; }
-  void read(size_t first, std::span<double> out) const override {
-    std::copy_n(buffer_.begin() + static_cast<std::ptrdiff_t>(first), out.size(), out.begin());
-  }
-  void write(size_t first, std::span<const double> in) override {
-    std::copy(in.begin(), in.end(), buffer_.begin() + static_cast<std::ptrdiff_t>(first));
-  }
-  [[nodiscard]] std::span<const double> view(size_t first, size_t count, std::vector<double>&) const override {
-    return std::span<const double>(buffer_).subspan(first, count);
-  }
-
- private:
-  std::vector<double>& buffer_;
-  size_t steps_;
-};
-
-/// Tapes over this thread's four reused buffers, handed out in turn: enough for the integrals
-/// and gap counts of two series at once.
-DoubleTapes reused_tapes() {
-  return [next = std::size_t{0}](size_t steps) mutable -> std::unique_ptr<StepTape<double>> {
-    thread_local std::array<std::vector<double>, 4> buffers;
-    return std::make_unique<ReusedTape>(buffers[next++ % buffers.size()], steps);
-  };
 }
 
 /// A series in which a sample missing in `other` is missing too.
@@ -525,26 +525,26 @@ class JointGaps final : public StepReader<double> {
 }  // namespace
 
 AllanCurve overlapping_adev(std::span<const double> rate, double tau0_s, TauGrid grid, double confidence) {
-  return overlapping_adev(SpanReader<double>(rate), tau0_s, grid, reused_tapes(), confidence);
+  return overlapping_adev(SpanReader<double>(rate), tau0_s, grid, reused_memory_tape<double>, confidence);
 }
 AllanCurve overlapping_adev(std::span<const double> rate, double tau0_s, std::span<const long long> factors, double confidence) {
-  return overlapping_adev(SpanReader<double>(rate), tau0_s, factors, reused_tapes(), confidence);
+  return overlapping_adev(SpanReader<double>(rate), tau0_s, factors, reused_memory_tape<double>, confidence);
 }
 DeviationCurve modified_adev(std::span<const double> rate, double tau0_s, TauGrid grid, double confidence) {
-  return modified_adev(SpanReader<double>(rate), tau0_s, grid, reused_tapes(), confidence);
+  return modified_adev(SpanReader<double>(rate), tau0_s, grid, reused_memory_tape<double>, confidence);
 }
 DeviationCurve modified_adev(std::span<const double> rate, double tau0_s, std::span<const long long> factors, double confidence) {
-  return modified_adev(SpanReader<double>(rate), tau0_s, factors, reused_tapes(), confidence);
+  return modified_adev(SpanReader<double>(rate), tau0_s, factors, reused_memory_tape<double>, confidence);
 }
 DeviationCurve overlapping_hdev(std::span<const double> rate, double tau0_s, TauGrid grid, double confidence) {
-  return overlapping_hdev(SpanReader<double>(rate), tau0_s, grid, reused_tapes(), confidence);
+  return overlapping_hdev(SpanReader<double>(rate), tau0_s, grid, reused_memory_tape<double>, confidence);
 }
 DeviationCurve overlapping_hdev(std::span<const double> rate, double tau0_s, std::span<const long long> factors, double confidence) {
-  return overlapping_hdev(SpanReader<double>(rate), tau0_s, factors, reused_tapes(), confidence);
+  return overlapping_hdev(SpanReader<double>(rate), tau0_s, factors, reused_memory_tape<double>, confidence);
 }
 double allan_covariance(std::span<const double> a, std::span<const double> b, long long m) {
   if (a.size() != b.size()) throw_bad_input("allan_covariance: series differ in length");
-  return allan_covariance(SpanReader<double>(a), SpanReader<double>(b), m, reused_tapes());
+  return allan_covariance(SpanReader<double>(a), SpanReader<double>(b), m, reused_memory_tape<double>);
 }
 
 AllanCurve overlapping_adev(const StepReader<double>& rate, double tau0_s, TauGrid grid, const DoubleTapes& tapes, double confidence) {
@@ -662,11 +662,13 @@ double allan_covariance(const StepReader<double>& a, const StepReader<double>& b
     const auto [b0, b1, b2] = thb.at(first, count);
     std::array<const double*, 2> gaps{};
     if (miss) gaps = miss->at(first, count);
+    double sum = s;
     for (long long t = 0; t < count; ++t) {
       if (miss && gaps[1][t] != gaps[0][t]) continue;
-      s += (a2[t] - 2.0 * a1[t] + a0[t]) * (b2[t] - 2.0 * b1[t] + b0[t]);
+      sum += (a2[t] - 2.0 * a1[t] + a0[t]) * (b2[t] - 2.0 * b1[t] + b0[t]);
       ++used;
     }
+    s = sum;
   });
   if (used == 0) return std::numeric_limits<double>::quiet_NaN();
   return s / (2.0 * static_cast<double>(m) * static_cast<double>(m) * static_cast<double>(used));

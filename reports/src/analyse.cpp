@@ -221,16 +221,17 @@ std::vector<Table2Row> onboard_rows(const pipeline::SampleGrid& g, std::span<con
     const ErrorReference& r = refs[a];
     ErrorReference at_frames;
     at_frames.constant_dps = r.constant_dps;
-    at_frames.cls.assign(count, kUnused);
+    std::vector<std::uint8_t> frame_cls(count, kUnused);
     if (r.varies()) at_frames.truth_dps.assign(count, kNan);
     std::vector<double> series(count, kNan);
     for (const pipeline::OnboardOutput& o : board) {
       if ((o.slot - first) % every != 0) continue;  // off the frame rhythm (a shorter frame)
       const std::size_t j = (o.slot - first) / every;
       series[j] = o.rate_dps[a];
-      at_frames.cls[j] = r.cls[o.slot];
+      frame_cls[j] = r.cls[o.slot];
       if (r.varies()) at_frames.truth_dps[j] = r.at(o.slot);
     }
+    at_frames.cls = SlotClasses(frame_cls);
     Table2Row row;
     row.kind = RowSource::kOnboard;
     row.source = fmt::format("on-board ({:g} Hz)", 1.0 / frame_s);

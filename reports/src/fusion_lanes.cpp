@@ -10,6 +10,7 @@
 
 #include "analysis.hpp"
 #include "gyrofuse/core/identify.hpp"
+#include "gyrofuse/pipeline/disk_tape.hpp"
 #include "gyrofuse/base/error.hpp"
 
 namespace gyrofuse::reports::detail {
@@ -18,6 +19,8 @@ namespace {
 
 constexpr double kNan = std::numeric_limits<double>::quiet_NaN();
 constexpr std::size_t kHistogramErrors = std::size_t{1} << 20;
+/// Slots of one gyro's series written to its disk temporary at a time.
+constexpr std::size_t kGyroBlock = 65536;
 
 using ChunkConsumer = std::function<void(std::size_t first, std::size_t count, const double* rates)>;
 
@@ -93,7 +96,9 @@ VariantRun run_causal(const FusionContext& ctx, const Variant& v, const core::Bo
   const bool all = outputs == CausalOutputs::kAll;
   const bool keep = all && v.in_table2(), traced = all && (v.id == VariantId::kMean || v.id == VariantId::kKfSequential);
   const bool reference = all && v.id == VariantId::kKfSequential;
-  std::vector<std::vector<double>> series(keep ? axes : 0, std::vector<double>(keep ? slots : 0));
+  std::vector<std::unique_ptr<pipeline::DiskTape<double>>> series;
+  for (std::size_t a = 0; keep && a < axes; ++a) series.push_back(std::make_unique<pipeline::DiskTape<double>>(slots));
+  std::vector<double> axis_rates;
   std::vector<RmsSums> sums(axes);
   Envelope env(slots);
   const ErrorReference& x = ctx.refs[0];
@@ -103,13 +108,14 @@ VariantRun run_causal(const FusionContext& ctx, const Variant& v, const core::Bo
   const double ns = fuse_grid<double>(*factory, g, [&](std::size_t first, std::size_t count, const double* rates) {
     for (std::size_t j = 0; j < count; ++j) {
       const std::size_t k = first + j;
-      for (std::size_t a = 0; a < axes; ++a) {
-        const double rate = rates[j * axes + a];
-        sums[a].add(rate, ctx.refs[a], k);
-        if (keep) series[a][k] = rate;
-      }
+      for (std::size_t a = 0; a < axes; ++a) sums[a].add(rates[j * axes + a], ctx.refs[a], k);
       if (traced) env.add(rates[j * axes]);
       if (reference && x.cls[k] == kStatic && static_seen++ % stride == 0) run.static_error_x_dps.push_back(rates[j * axes] - x.at(k));
+    }
+    for (std::size_t a = 0; a < series.size(); ++a) {
+      axis_rates.resize(count);
+      for (std::size_t j = 0; j < count; ++j) axis_rates[j] = rates[j * axes + a];
+      series[a]->write(first, axis_rates);
     }
   });
   if (traced) run.trace_x_dps = env.finish();
@@ -120,7 +126,7 @@ VariantRun run_causal(const FusionContext& ctx, const Variant& v, const core::Bo
   if (keep) {
     ctx.progress("statistics", std::string(v.name) + ": errors, Allan deviations, noise terms");
     for (std::size_t a = 0; a < axes; ++a)
-      run.table2.push_back(error_stats(std::move(series[a]), ctx.refs[a], ctx.model.dt_s(), deviations_for(v, static_cast<int>(a))));
+      run.table2.push_back(error_stats(*series[a], ctx.refs[a], ctx.model.dt_s(), deviations_for(v, static_cast<int>(a)), pipeline::bounded_tapes<double>(pipeline::kIntegralMemorySteps)));
   }
   return run;
 }
@@ -134,17 +140,22 @@ SingleGyros single_gyros(const FusionContext& ctx) {
   for (int a = 0; a < g.axes(); ++a)
     for (int i = 0; i < g.gyros(); ++i) {
       const ErrorReference& r = ctx.refs[static_cast<std::size_t>(a)];
-      std::vector<double> series(slots);
+      pipeline::DiskTape<double> series(slots);
+      std::vector<double> block;
       RmsSums sums;
       Envelope env(slots);
-      for (std::size_t k = 0; k < slots; ++k) {
-        series[k] = g.value_dps(k, a, i);
-        sums.add(series[k], r, k);
-        if (a == 0) env.add(series[k]);
+      for (std::size_t first = 0; first < slots; first += kGyroBlock) {
+        block.resize(std::min(kGyroBlock, slots - first));
+        for (std::size_t j = 0; j < block.size(); ++j) {
+          block[j] = g.value_dps(first + j, a, i);
+          sums.add(block[j], r, first + j);
+          if (a == 0) env.add(block[j]);
+        }
+        series.write(first, block);
       }
       out.sums.push_back(sums);
       if (a == 0) out.traces_x_dps.push_back(env.finish());
-      out.stats[static_cast<std::size_t>(a)].push_back(error_stats(std::move(series), r, ctx.model.dt_s()));
+      out.stats[static_cast<std::size_t>(a)].push_back(error_stats(series, r, ctx.model.dt_s(), Deviations::kAllan, pipeline::bounded_tapes<double>(pipeline::kIntegralMemorySteps)));
     }
   return out;
 }

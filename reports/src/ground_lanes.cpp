@@ -134,7 +134,7 @@ VariantRun run_fitted(const FusionContext& ctx, const Variant& v) {
 Frontier sweep_frontier(const FusionContext& ctx, const RateModelFits& fits, double raw_static_rms_dps, double raw_dynamic_rms_dps) {
   Frontier f;
   const bool dynamic = std::any_of(ctx.refs.begin(), ctx.refs.end(), [](const ErrorReference& r) {
-    return std::find(r.cls.begin(), r.cls.end(), kDynamic) != r.cls.end();
+    return r.cls.count(kDynamic) > 0;
   });
   if (!dynamic) f.note = "no dynamic slots: the frontier needs a truth with motion";
   else if (fits.jerk.empty() || fits.rate_walk.empty()) f.note = "the rate models could not be fitted";

@@ -34,18 +34,35 @@ PiecewiseRate::PiecewiseRate(std::size_t slots, std::span<const Run> runs) {
   }
 }
 
-std::size_t ErrorReference::static_slots() const {
-  return static_cast<std::size_t>(std::count(cls.begin(), cls.end(), kStatic));
+void SlotClasses::push_back(std::uint8_t c) {
+  if (classes_.empty() || classes_.back() != c) {
+    starts_.push_back(size_);
+    classes_.push_back(c);
+  }
+  if (size_ % (std::size_t{1} << kIndexShift) == 0) index_.push_back(starts_.size() - 1);
+  ++size_;
 }
 
+std::size_t SlotClasses::count(std::uint8_t c) const {
+  std::size_t n = 0;
+  for (std::size_t j = 0; j < starts_.size(); ++j)
+    if (classes_[j] == c) n += (j + 1 < starts_.size() ? starts_[j + 1] : size_) - starts_[j];
+  return n;
+}
+
+std::size_t ErrorReference::static_slots() const { return cls.count(kStatic); }
+
 void classify_slots(ErrorReference& ref, std::size_t slots, std::size_t settle_slots) {
-  ref.cls.assign(slots, kUnused);
+  ref.cls = SlotClasses();
   std::size_t constant_since = 0;
   for (std::size_t k = 0; k < slots; ++k) {
     if (k > 0 && !(ref.at(k) == ref.at(k - 1))) constant_since = k;
-    if (k < settle_slots || !std::isfinite(ref.at(k))) continue;
+    if (k < settle_slots || !std::isfinite(ref.at(k))) {
+      ref.cls.push_back(kUnused);
+      continue;
+    }
     const bool settled = !ref.varies() || k - constant_since >= settle_slots;
-    ref.cls[k] = settled ? kStatic : ref.from_segments ? kUnused : kDynamic;
+    ref.cls.push_back(settled ? kStatic : ref.from_segments ? kUnused : kDynamic);
   }
 }
 
@@ -64,36 +81,75 @@ double pooled_rms(std::span<const RmsSums> sums, SlotClass c) {
   return used ? std::sqrt(s / used) : kNan;
 }
 
-ErrorStats error_stats(std::vector<double> series, const ErrorReference& ref, double dt_s, Deviations deviations) {
-  ErrorStats st;
-  double sum = 0.0;
-  long long n = 0;
-  for (std::size_t k = 0; k < series.size(); ++k) {
-    const double r = ref.at(k);
-    if (ref.cls[k] == kStatic && std::isfinite(series[k]) && std::isfinite(r)) {
-      series[k] -= r;
-      sum += series[k];
-      ++n;
-    } else {
-      series[k] = kNan;
+namespace {
+
+/// A series' error against its reference over slots first .. first + size - 1: the series
+/// minus the reference on the static slots, NaN elsewhere.
+class StaticErrors final : public core::StepReader<double> {
+ public:
+  StaticErrors(const core::StepReader<double>& series, const ErrorReference& ref, std::size_t first, std::size_t size)
+      : series_(series), ref_(ref), first_(first), size_(size) {}
+  [[nodiscard]] std::size_t size() const override { return size_; }
+  void read(std::size_t first, std::span<double> out) const override {
+    const std::size_t at = first_ + first;
+    series_.read(at, out);
+    for (std::size_t j = 0; j < out.size(); ++j) {
+      const double r = ref_.at(at + j);
+      out[j] = ref_.cls[at + j] == kStatic && std::isfinite(out[j]) && std::isfinite(r) ? out[j] - r : kNan;
     }
   }
+
+ private:
+  const core::StepReader<double>& series_;
+  const ErrorReference& ref_;
+  std::size_t first_, size_;
+};
+
+/// fn(value) for every value of a series, read in blocks.
+template <typename Fn>
+void for_each_value(const core::StepReader<double>& series, Fn fn) {
+  constexpr std::size_t kBlock = 65536;
+  std::vector<double> block;
+  for (std::size_t first = 0; first < series.size(); first += kBlock)
+    for (double v : series.view(first, std::min(kBlock, series.size() - first), block)) fn(v);
+}
+
+}  // namespace
+
+ErrorStats error_stats(const core::StepReader<double>& series, const ErrorReference& ref, double dt_s, Deviations deviations,
+                       const core::DoubleTapes& tapes) {
+  ErrorStats st;
+  const StaticErrors errors(series, ref, 0, series.size());
+  double sum = 0.0;
+  long long n = 0;
+  std::size_t k = 0, first = series.size(), last = 0;  // the measured span [first, last)
+  for_each_value(errors, [&](double e) {
+    if (std::isfinite(e)) {
+      sum += e;
+      ++n;
+      first = std::min(first, k);
+      last = k + 1;
+    }
+    ++k;
+  });
   if (n < 3) return st;
   st.bias_dps = sum / static_cast<double>(n);
   double var = 0.0;
-  for (double e : series)
+  for_each_value(errors, [&](double e) {
     if (std::isfinite(e)) var += (e - st.bias_dps) * (e - st.bias_dps);
+  });
   st.sigma_dps = std::sqrt(var / static_cast<double>(n - 1));
   if (deviations == Deviations::kNone) return st;
-  // Trim leading and trailing NaN so the Allan grid covers the measured span.
-  std::size_t first = 0, last = series.size();
-  while (first < last && std::isnan(series[first])) ++first;
-  while (last > first && std::isnan(series[last - 1])) --last;
-  const auto measured = std::span<const double>(series).subspan(first, last - first);
-  st.curve = core::overlapping_adev(measured, dt_s);
+  const StaticErrors measured(series, ref, first, last - first);
+  st.curve = core::overlapping_adev(measured, dt_s, core::TauGrid::kOctave, tapes);
   st.noise = core::read_noise_terms(st.curve);
-  if (deviations == Deviations::kAllanAndHadamard && measured.size() >= 4) st.hadamard = core::overlapping_hdev(measured, dt_s);
+  if (deviations == Deviations::kAllanAndHadamard && measured.size() >= 4)
+    st.hadamard = core::overlapping_hdev(measured, dt_s, core::TauGrid::kOctave, tapes);
   return st;
+}
+
+ErrorStats error_stats(std::span<const double> series, const ErrorReference& ref, double dt_s, Deviations deviations) {
+  return error_stats(core::SpanReader<double>(series), ref, dt_s, deviations, core::memory_double_tape);
 }
 
 bool hadamard_differs(const ErrorStats& st) {

@@ -87,4 +87,13 @@ core::Tapes<T> disk_tapes(const std::filesystem::path& dir) {
 template core::Tapes<float> disk_tapes(const std::filesystem::path&);
 template core::Tapes<double> disk_tapes(const std::filesystem::path&);
 
+template <typename T>
+core::Tapes<T> bounded_tapes(std::size_t memory_steps, const std::filesystem::path& dir) {
+  return [memory_steps, dir](std::size_t steps) -> std::unique_ptr<core::StepTape<T>> {
+    if (steps <= memory_steps) return core::reused_memory_tape<T>(steps);
+    return std::make_unique<DiskTape<T>>(steps, dir);
+  };
+}
+template core::Tapes<double> bounded_tapes(std::size_t, const std::filesystem::path&);
+
 }  // namespace gyrofuse::pipeline

@@ -3,6 +3,7 @@
 // process noise, which a capture of days keeps outside memory (the report puts them in disk
 // temporaries, pipeline/disk_tape.hpp). Core holds them in memory and does no IO.
 #include <algorithm>
+#include <array>
 #include <cstddef>
 #include <functional>
 #include <memory>
@@ -80,5 +81,50 @@ using DoubleTapes = Tapes<double>;
 
 inline std::unique_ptr<StepTape<float>> memory_float_tape(std::size_t steps) { return std::make_unique<MemoryTape<float>>(steps); }
 inline std::unique_ptr<StepTape<double>> memory_double_tape(std::size_t steps) { return std::make_unique<MemoryTape<double>>(steps); }
+
+/// A tape over a buffer lent to it by its thread (reused_memory_tape), returned when it ends.
+template <typename T>
+class LentTape final : public StepTape<T> {
+ public:
+  LentTape(std::vector<T>& buffer, bool& lent, std::size_t steps) : buffer_(buffer), lent_(lent), steps_(steps) {
+    lent_ = true;
+    if (buffer_.size() < steps_) buffer_.resize(steps_);
+  }
+  ~LentTape() override { lent_ = false; }
+  LentTape(const LentTape&) = delete;
+  LentTape& operator=(const LentTape&) = delete;
+  [[nodiscard]] std::size_t size() const override { return steps_; }
+  void read(std::size_t first, std::span<T> out) const override {
+    const auto part = view(first, out.size(), buffer_);
+    std::copy(part.begin(), part.end(), out.begin());
+  }
+  void write(std::size_t first, std::span<const T> in) override {
+    std::copy(in.begin(), in.end(), std::span<T>(buffer_).subspan(first, in.size()).begin());
+  }
+  [[nodiscard]] std::span<const T> view(std::size_t first, std::size_t count, std::vector<T>&) const override {
+    return std::span<const T>(buffer_).subspan(first, count);
+  }
+
+ private:
+  std::vector<T>& buffer_;
+  bool& lent_;
+  std::size_t steps_;
+};
+
+/// A tape in memory over one of four buffers this thread keeps: a series of 70 MB costs no
+/// fresh pages the second time, where first-touching them costs more than an Allan deviation's
+/// sums. A buffer is lent to one tape at a time (a fresh MemoryTape when all four are out), and
+/// the tape must end on the thread that made it.
+template <typename T>
+std::unique_ptr<StepTape<T>> reused_memory_tape(std::size_t steps) {
+  struct Buffer {
+    std::vector<T> steps;
+    bool lent = false;
+  };
+  thread_local std::array<Buffer, 4> pool;
+  for (Buffer& b : pool)
+    if (!b.lent) return std::make_unique<LentTape<T>>(b.steps, b.lent, steps);
+  return std::make_unique<MemoryTape<T>>(steps);
+}
 
 }  // namespace gyrofuse::core

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
+#include <initializer_list>
 #include <span>
 #include <vector>
 
@@ -41,12 +42,40 @@ class PiecewiseRate {
   std::vector<std::size_t> index_;   ///< the piece holding slot i << kIndexShift
 };
 
+/// The class of every slot held as its runs: a day of 100 Hz slots costs a few kB where a byte
+/// per slot costs 8.6 MB an axis. Written in slot order; read in O(1) from an index of the run
+/// at every 4096th slot.
+class SlotClasses {
+ public:
+  SlotClasses() = default;
+  SlotClasses(std::initializer_list<std::uint8_t> classes) : SlotClasses(std::span<const std::uint8_t>(classes.begin(), classes.size())) {}
+  explicit SlotClasses(std::span<const std::uint8_t> classes) {
+    for (std::uint8_t c : classes) push_back(c);
+  }
+  void push_back(std::uint8_t c);
+  [[nodiscard]] std::size_t size() const { return size_; }
+  [[nodiscard]] std::uint8_t operator[](std::size_t k) const {
+    std::size_t j = index_[k >> kIndexShift];
+    while (j + 1 < starts_.size() && starts_[j + 1] <= k) ++j;
+    return classes_[j];
+  }
+  /// Slots of class c.
+  [[nodiscard]] std::size_t count(std::uint8_t c) const;
+
+ private:
+  static constexpr int kIndexShift = 12;
+  std::vector<std::size_t> starts_;     ///< first slot of each run
+  std::vector<std::uint8_t> classes_;   ///< each run's class
+  std::vector<std::size_t> index_;      ///< the run holding slot i << kIndexShift
+  std::size_t size_ = 0;
+};
+
 /// What one axis's errors are measured against: the truth, or the constant rate of a static
 /// test; and which slots count as static or dynamic.
 struct ErrorReference {
   std::vector<double> truth_dps;  ///< per slot, NaN where absent; empty: segments or the constant
   double constant_dps = 0.0;
-  std::vector<std::uint8_t> cls;  ///< SlotClass per slot
+  SlotClasses cls;
   /// Each static segment's own rate and NaN between them (no truth in motion): the slots
   /// between are unused, never dynamic.
   bool from_segments = false;
@@ -98,10 +127,14 @@ struct ErrorStats {
 enum class Deviations { kNone, kAllan, kAllanAndHadamard };
 
 /// Bias, 1-sigma (n - 1 in the denominator) and the deviations asked for of a series' error
-/// over the static slots of `ref`, with tau0 = dt_s. Takes the series by value and turns it
-/// into the error in place: one series of memory, not two. Fewer than 3 static samples give
-/// NaN statistics and no curve.
-[[nodiscard]] ErrorStats error_stats(std::vector<double> series_dps, const ErrorReference& ref, double dt_s,
+/// over the static slots of `ref`, with tau0 = dt_s. The series is read in blocks, four times
+/// (six with the Hadamard deviation), and the deviations' integral goes to `tapes`, so a week's
+/// series costs no memory when both are on disk. Fewer than 3 static samples give NaN
+/// statistics and no curve.
+[[nodiscard]] ErrorStats error_stats(const core::StepReader<double>& series_dps, const ErrorReference& ref, double dt_s,
+                                     Deviations deviations, const core::DoubleTapes& tapes);
+/// The same of a series in memory.
+[[nodiscard]] ErrorStats error_stats(std::span<const double> series_dps, const ErrorReference& ref, double dt_s,
                                      Deviations deviations = Deviations::kAllan);
 
 /// Whether the Hadamard deviation leaves the ADEV's interval at some tau (a rate ramp, such as a

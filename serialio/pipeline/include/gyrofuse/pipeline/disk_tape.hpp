@@ -39,4 +39,14 @@ class DiskTape final : public core::StepTape<T> {
 template <typename T>
 [[nodiscard]] core::Tapes<T> disk_tapes(const std::filesystem::path& dir = std::filesystem::temp_directory_path());
 
+/// Tapes in memory (core::reused_memory_tape) up to `memory_steps` steps, DiskTapes in `dir`
+/// beyond: a working series read many times runs at memory speed while it is short, and costs
+/// no memory once it is long. Resident memory then grows with the capture up to that bound,
+/// and no further.
+template <typename T>
+[[nodiscard]] core::Tapes<T> bounded_tapes(std::size_t memory_steps, const std::filesystem::path& dir = std::filesystem::temp_directory_path());
+
+/// The bound of the deviations' integrals: 2^24 steps (128 MiB of doubles, 46 h at 100 Hz).
+inline constexpr std::size_t kIntegralMemorySteps = std::size_t{1} << 24;
+
 }  // namespace gyrofuse::pipeline
