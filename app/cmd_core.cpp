@@ -11,6 +11,7 @@
 #include "gyrofuse/core/simulator.hpp"
 #include "gyrofuse/reports/allan_report.hpp"
 #include "gyrofuse/base/error.hpp"
+#include "gyrofuse/pipeline/disk_tape.hpp"
 #include "gyrofuse/pipeline/fuse_file.hpp"
 #include "gyrofuse/pipeline/inputs.hpp"
 #include "gyrofuse/formats/kalibr.hpp"
@@ -362,6 +363,7 @@ void add_identify_command(CLI::App& app, Runner& run) {
     core::ThermalFitOptions thermal_fit;
   };
   auto o = std::make_shared<Opts>();
+  o->identify.tapes = pipeline::bounded_tapes<double>(pipeline::kIntegralMemorySteps);
   CLI::App* c = app.add_subcommand("identify", "Identify model.json from the static segments of a capture (docs/allan.md)");
   c->add_option("INPUT", o->input, "Generic CSV, EuRoC imu0.csv or capture directory")->required();
   c->add_option("--out", o->out, "model.json to write")->required();

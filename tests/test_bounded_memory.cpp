@@ -28,7 +28,7 @@ TEST(BoundedMemory, AGridOfHoursHoldsItsSamplesOnDisk) {
     double sum = 0.0;
     for (int a = 0; a < 3; ++a)
       for (int i = 0; i < grid.gyros(); ++i) {
-        grid.channel_samples(a, i, channel);
+        grid.channel_samples(a, i, 0, grid.slots(), channel);
         sum += channel[channel.size() / 2];
       }
     for (std::size_t k = 0; k < grid.slots(); ++k) {

@@ -233,7 +233,7 @@ SampleNoise sample_noise(const StaticSamples& board, const std::vector<StaticSeg
   const auto block = static_cast<std::size_t>(std::max(1.0, std::round(1.0 / dt_s)));
   std::vector<double> y;
   for (int i = 0; i < board.gyros; ++i) {
-    board.channel(axis, i, y);
+    board.channel(axis, i, 0, board.count, y);
     RestScatter s;
     for (const StaticSegment& r : rests) s.add(y, r, block);
     out.sigma_sample_dps.push_back(s.dof > 0.0 ? std::sqrt(s.ss / s.dof) : NAN);

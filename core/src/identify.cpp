@@ -101,32 +101,29 @@ detail::RowBlockFn axis_rows(const StaticSamples& samples, int axis) {
   return [&samples, axis](size_t first, size_t count, std::vector<double>& out) { samples.block(axis, first, count, out); };
 }
 
-/// Gyro i's channel of a sample-major axis [k * n + i], into `out` (resized).
-void gather_channel(std::span<const double> axis, size_t n, size_t i, std::vector<double>& out) {
-  out.resize(axis.size() / n);
-  for (size_t k = 0; k < out.size(); ++k) out[k] = axis[k * n + i];
+/// Samples first .. first + count - 1 of gyro i's channel of a sample-major axis [k * n + i],
+/// into `out` (resized).
+void gather_channel(std::span<const double> axis, size_t n, size_t i, size_t first, size_t count, std::vector<double>& out) {
+  out.resize(count);
+  for (size_t k = 0; k < count; ++k) out[k] = axis[(first + k) * n + i];
 }
 
 BiasCorrelation bias_correlation(const StaticSamples& still, int a, const Eigen::MatrixXd& r, const std::vector<double>& tau_b,
-                                 double dt_s) {
+                                 double dt_s, const DoubleTapes& tapes) {
   const auto nn = static_cast<size_t>(still.gyros);
   BiasCorrelation out;
   double tb = 0.0;
   for (double t : tau_b) tb += t / static_cast<double>(nn);
   const long long mb = std::max(1LL, std::llround(tb / dt_s));
   auto white = [&](size_t i, size_t j) { return r(static_cast<Eigen::Index>(i), static_cast<Eigen::Index>(j)) / static_cast<double>(mb); };
-  std::vector<double> drift(nn), ci, cj;
-  for (size_t i = 0; i < nn; ++i) {
-    still.channel(a, static_cast<int>(i), ci);
-    drift[i] = allan_covariance(ci, ci, mb) - white(i, i);
-  }
+  std::vector<double> drift(nn);
+  const auto channel = [&](size_t i) { return ChannelSeries(still, a, static_cast<int>(i)); };
+  for (size_t i = 0; i < nn; ++i) drift[i] = allan_covariance(channel(i), channel(i), mb, tapes) - white(i, i);
   for (size_t i = 0; i < nn; ++i) {
     if (!(drift[i] > 0.0)) continue;
-    still.channel(a, static_cast<int>(i), ci);
     for (size_t j = i + 1; j < nn; ++j) {
       if (!(drift[j] > 0.0)) continue;
-      still.channel(a, static_cast<int>(j), cj);
-      out.sum += (allan_covariance(ci, cj, mb) - white(i, j)) / std::sqrt(drift[i] * drift[j]);
+      out.sum += (allan_covariance(channel(i), channel(j), mb, tapes) - white(i, j)) / std::sqrt(drift[i] * drift[j]);
       ++out.terms;
     }
   }
@@ -165,18 +162,18 @@ StaticSamples in_board_frame(const StaticSamples& chip, const std::vector<Mounti
   if (chip.axes != kBoardAxes) throw_bad_input("identify: a mounting needs all three axes");
   StaticSamples b = chip;
   auto chip_axis = std::make_shared<std::vector<double>>();  // one chip channel at a time
-  b.channel = [chip, mounting, chip_axis](int a, int i, std::vector<double>& out) {
+  b.channel = [chip, mounting, chip_axis](int a, int i, size_t first, size_t count, std::vector<double>& out) {
     const Mounting& m = mounting[static_cast<size_t>(i)];
     if (const int c = only_chip_axis(m, a); c >= 0) {
-      chip.channel(c, i, out);
+      chip.channel(c, i, first, count, out);
       if (m(a, c) != 1.0)
         for (double& v : out) v *= m(a, c);
       return;
     }
-    out.assign(chip.count, 0.0);
+    out.assign(count, 0.0);
     for (int c = 0; c < kBoardAxes; ++c) {
       if (m(a, c) == 0.0) continue;
-      chip.channel(c, i, *chip_axis);
+      chip.channel(c, i, first, count, *chip_axis);
       for (size_t k = 0; k < out.size(); ++k) out[k] += m(a, c) * (*chip_axis)[k];
     }
   };
@@ -231,10 +228,10 @@ StaticSamples within(const StaticSamples& board, const std::vector<StaticSegment
   auto keep = std::make_shared<std::vector<std::uint8_t>>(board.count, 0);
   for (const StaticSegment& s : segments) std::fill(keep->begin() + static_cast<std::ptrdiff_t>(s.first), keep->begin() + static_cast<std::ptrdiff_t>(s.last), 1);
   StaticSamples m = board;
-  m.channel = [board, keep](int a, int i, std::vector<double>& v) {
-    board.channel(a, i, v);
+  m.channel = [board, keep](int a, int i, size_t first, size_t count, std::vector<double>& v) {
+    board.channel(a, i, first, count, v);
     for (size_t k = 0; k < v.size(); ++k)
-      if (!(*keep)[k]) v[k] = NAN;
+      if (!(*keep)[first + k]) v[k] = NAN;
   };
   m.block = [board, keep](int a, size_t first, size_t count, std::vector<double>& v) {
     board.block(a, first, count, v);
@@ -259,23 +256,30 @@ struct AxisDrift {
   std::vector<ChannelNoise> channels;
 };
 
-AxisDrift axis_drift(const StaticSamples& still, int a, double dt_s) {
-  AxisDrift d;
-  std::vector<double> channel;
-  for (int i = 0; i < still.gyros; ++i) {
-    still.channel(a, i, channel);
-    double sum = 0.0;
-    size_t finite = 0;
-    for (double v : channel)
+/// Mean of a channel's finite samples (0 when it has none), read in blocks.
+double channel_mean(const StepReader<double>& channel) {
+  constexpr size_t kBlock = 65536;
+  std::vector<double> block;
+  double sum = 0.0;
+  size_t finite = 0;
+  for (size_t first = 0; first < channel.size(); first += kBlock)
+    for (double v : channel.view(first, std::min(kBlock, channel.size() - first), block))
       if (std::isfinite(v)) {
         sum += v;
         ++finite;
       }
-    d.means.push_back(finite ? sum / static_cast<double>(finite) : 0.0);
+  return finite ? sum / static_cast<double>(finite) : 0.0;
+}
+
+AxisDrift axis_drift(const StaticSamples& still, int a, double dt_s, const DoubleTapes& tapes) {
+  AxisDrift d;
+  for (int i = 0; i < still.gyros; ++i) {
+    const ChannelSeries channel(still, a, i);
+    d.means.push_back(channel_mean(channel));
     ChannelNoise ch;
     ch.gyro = i;
     ch.axis = a;
-    ch.curve = overlapping_adev(channel, dt_s, TauGrid::kOctave);
+    ch.curve = overlapping_adev(channel, dt_s, TauGrid::kOctave, tapes);
     ch.readings = read_noise_terms(ch.curve);
     const BiasDrift drift = bias_drift(ch, dt_s);
     d.q.push_back(drift.q_dps2);
@@ -308,7 +312,7 @@ void add_coloured(const SampleNoise& noise, ArrayModel& m, IdentifiedModel::Unce
   }
 }
 
-AxisIdentification identify_axis(const StaticSamples& still, int a, double dt_s, double q_rate_dps2) {
+AxisIdentification identify_axis(const StaticSamples& still, int a, double dt_s, double q_rate_dps2, const DoubleTapes& tapes) {
   const int gyros = still.gyros;
   AxisIdentification out;
   ArrayModel& m = out.model;
@@ -317,7 +321,7 @@ AxisIdentification identify_axis(const StaticSamples& still, int a, double dt_s,
   m.q_rate_dps2 = q_rate_dps2;
   const WhiteNoiseStats white = detail::white_noise_statistics(axis_rows(still, a), still.count, gyros);
   m.rho_white = gyros > 1 ? white.rho_mean : 0.0;
-  AxisDrift d = axis_drift(still, a, dt_s);
+  AxisDrift d = axis_drift(still, a, dt_s, tapes);
   double grand = 0.0;
   for (double v : d.means) grand += v / static_cast<double>(gyros);
   for (size_t i = 0; i < static_cast<size_t>(gyros); ++i) {
@@ -330,7 +334,7 @@ AxisIdentification identify_axis(const StaticSamples& still, int a, double dt_s,
     out.uncertainty.q_bias_is_upper_bound.push_back(d.bounded[i]);
   }
   m.p0_rate_dps2 = 1.0 + grand * grand;
-  const BiasCorrelation bc = gyros > 1 ? bias_correlation(still, a, white.covariance_dps2, d.tau_b, dt_s) : BiasCorrelation{};
+  const BiasCorrelation bc = gyros > 1 ? bias_correlation(still, a, white.covariance_dps2, d.tau_b, dt_s, tapes) : BiasCorrelation{};
   const double lo = gyros > 1 ? -1.0 / (gyros - 1) + 1e-3 : -1.0;
   m.rho_bias = bc.terms > 0 ? std::clamp(bc.sum / bc.terms, lo, 0.999) : 0.0;
   out.uncertainty.rho_white = (1.0 - m.rho_white * m.rho_white) / std::sqrt(static_cast<double>(white.pairs));
@@ -340,14 +344,26 @@ AxisIdentification identify_axis(const StaticSamples& still, int a, double dt_s,
 }
 
 /// The BLUE of one axis over the rests with the axis's identified weights, read as one channel.
-ChannelNoise fused_channel(const StaticSamples& still, int a, const ArrayModel& m, double dt_s) {
+ChannelNoise fused_channel(const StaticSamples& still, int a, const ArrayModel& m, double dt_s, const DoubleTapes& tapes) {
+  constexpr size_t kTaken = 65536;  ///< steps of the BLUE moved to its tape at a time
   BlueBuilder blue(m);
-  blue.reserve(still.count);
-  detail::for_each_row(axis_rows(still, a), still.count, static_cast<size_t>(still.gyros), [&](std::span<const double> row) { blue.add(row); });
+  blue.reserve(kTaken);
+  const std::unique_ptr<StepTape<double>> z = tapes(still.count);
+  size_t written = 0;
+  const auto take = [&] {
+    const std::vector<double> steps = blue.take_steps();
+    z->write(written, steps);
+    written += steps.size();
+  };
+  detail::for_each_row(axis_rows(still, a), still.count, static_cast<size_t>(still.gyros), [&](std::span<const double> row) {
+    blue.add(row);
+    if (blue.steps() - written == kTaken) take();
+  });
+  take();
   ChannelNoise ch;
   ch.gyro = -1;
   ch.axis = a;
-  ch.curve = overlapping_adev(std::move(blue).finish().z_dps, dt_s, TauGrid::kOctave);
+  ch.curve = overlapping_adev(*z, dt_s, TauGrid::kOctave, tapes);
   ch.readings = read_noise_terms(ch.curve);
   return ch;
 }
@@ -388,10 +404,10 @@ IdentifiedModel identify_model(const StaticSamples& chip, double dt_s, const Ide
     if (source == a) {
       out.hat[static_cast<size_t>(a)] = detail::n_cornered_hat(axis_rows(board, a), board.count, chip.gyros);
       out.sample_noise[static_cast<size_t>(a)] = sample_noise(board, out.segments, a, dt_s);
-      AxisIdentification id = identify_axis(still, a, dt_s, o.q_rate_dps2);
+      AxisIdentification id = identify_axis(still, a, dt_s, o.q_rate_dps2, o.tapes);
       add_coloured(out.sample_noise[static_cast<size_t>(a)], id.model, id.uncertainty);
       for (auto& ch : id.channels) out.channels.push_back(std::move(ch));
-      out.fused[static_cast<size_t>(a)] = fused_channel(still, a, id.model, dt_s);
+      out.fused[static_cast<size_t>(a)] = fused_channel(still, a, id.model, dt_s, o.tapes);
       out.model.axis[static_cast<size_t>(a)] = std::move(id.model);
       out.uncertainty[static_cast<size_t>(a)] = std::move(id.uncertainty);
     } else {
@@ -413,7 +429,9 @@ IdentifiedModel identify_model(const std::vector<std::vector<double>>& axes, int
   samples.axes = static_cast<int>(axes.size());
   samples.gyros = n;
   samples.count = axes.empty() ? 0 : axes.front().size() / nn;
-  samples.channel = [&axes, nn](int a, int i, std::vector<double>& c) { gather_channel(axes[static_cast<size_t>(a)], nn, static_cast<size_t>(i), c); };
+  samples.channel = [&axes, nn](int a, int i, size_t first, size_t count, std::vector<double>& c) {
+    gather_channel(axes[static_cast<size_t>(a)], nn, static_cast<size_t>(i), first, count, c);
+  };
   samples.block = [&axes, nn](int a, size_t first, size_t count, std::vector<double>& out) {
     const auto from = axes[static_cast<size_t>(a)].begin() + static_cast<std::ptrdiff_t>(first * nn);
     out.assign(from, from + static_cast<std::ptrdiff_t>(count * nn));

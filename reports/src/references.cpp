@@ -8,6 +8,7 @@
 #include "analysis.hpp"
 #include "gyrofuse/core/identify.hpp"
 #include "gyrofuse/core/segments.hpp"
+#include "gyrofuse/pipeline/disk_tape.hpp"
 #include "gyrofuse/base/error.hpp"
 
 namespace gyrofuse::reports::detail {
@@ -19,7 +20,9 @@ constexpr double kSettleS = 10.0;  ///< filters settle; the truth must hold this
 
 core::IdentifiedModel identified_model(const ReportRequest& rq) {
   try {
-    return core::identify_model(rq.samples.static_samples(), rq.samples.dt_s(), core::IdentifyOptions{});
+    core::IdentifyOptions options;
+    options.tapes = pipeline::bounded_tapes<double>(pipeline::kIntegralMemorySteps);
+    return core::identify_model(rq.samples.static_samples(), rq.samples.dt_s(), options);
   } catch (const Error& e) {
     throw_bad_input(
         fmt::format("{}: no model was given and identifying one failed: {} (pass --model)", rq.input.string(), e.what()));

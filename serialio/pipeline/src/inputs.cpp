@@ -155,7 +155,13 @@ core::StaticSamples gridded_samples(const GyroTable& table, const GyroTable::Gri
   s.axes = table.axes;
   s.gyros = table.gyros;
   s.count = grid.slots;
-  s.channel = [&table, &grid](int a, int i, std::vector<double>& out) { table.gridded_channel(i, a, grid, out); };
+  s.channel = [&table, &grid](int a, int i, size_t first, size_t count, std::vector<double>& out) {
+    thread_local std::vector<double> rows;
+    const auto n = static_cast<size_t>(table.gyros);
+    table.gridded_block(a, grid, first, count, rows);
+    out.resize(count);
+    for (size_t k = 0; k < count; ++k) out[k] = rows[k * n + static_cast<size_t>(i)];
+  };
   s.block = [&table, &grid](int a, size_t first, size_t count, std::vector<double>& out) { table.gridded_block(a, grid, first, count, out); };
   return s;
 }

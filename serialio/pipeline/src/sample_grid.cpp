@@ -319,7 +319,7 @@ core::StaticSamples SampleGrid::static_samples() const {
   samples.axes = axes();
   samples.gyros = gyros();
   samples.count = slots();
-  samples.channel = [this](int a, int i, std::vector<double>& c) { channel_samples(a, i, c); };
+  samples.channel = [this](int a, int i, size_t first, size_t count, std::vector<double>& c) { channel_samples(a, i, first, count, c); };
   samples.block = [this](int a, size_t first, size_t count, std::vector<double>& out) {
     const auto n = static_cast<size_t>(gyros_);
     out.resize(count * n);
@@ -328,24 +328,24 @@ core::StaticSamples SampleGrid::static_samples() const {
   return samples;
 }
 
-void SampleGrid::channel_samples(int axis, int gyro, std::vector<double>& out) const {
-  out.resize(slots());
+void SampleGrid::channel_samples(int axis, int gyro, size_t first, size_t count, std::vector<double>& out) const {
+  out.resize(count);
   if (!mounting_.empty() || !element_c_.empty()) {
-    for (size_t s = 0; s < slots(); ++s) out[s] = value_dps(s, axis, gyro);
+    for (size_t j = 0; j < count; ++j) out[j] = value_dps(first + j, axis, gyro);
     return;
   }
   const size_t v = static_cast<size_t>(axis) * static_cast<size_t>(gyros_) + static_cast<size_t>(gyro);
-  if (counts_) column(*counts_, v, lsb_dps_, out);
-  else column(*values_, v, 1.0, out);
+  if (counts_) column(*counts_, v, lsb_dps_, first, out);
+  else column(*values_, v, 1.0, first, out);
 }
 
 template <typename T>
-void SampleGrid::column(const SlotStore<T>& store, size_t v, double scale, std::vector<double>& out) const {
-  std::vector<T> block(SlotStore<T>::kBlockSlots);
-  for (size_t first = 0; first < slots(); first += block.size()) {
-    const size_t count = std::min(block.size(), slots() - first);
-    store.column(v, first, std::span<T>(block.data(), count));
-    for (size_t j = 0; j < count; ++j) out[first + j] = present_[first + j] ? block[j] * scale : kNan;
+void SampleGrid::column(const SlotStore<T>& store, size_t v, double scale, size_t first, std::vector<double>& out) const {
+  thread_local std::vector<T> block(SlotStore<T>::kBlockSlots);
+  for (size_t done = 0; done < out.size(); done += block.size()) {
+    const size_t count = std::min(block.size(), out.size() - done);
+    store.column(v, first + done, std::span<T>(block.data(), count));
+    for (size_t j = 0; j < count; ++j) out[done + j] = present_[first + done + j] ? block[j] * scale : kNan;
   }
 }
 

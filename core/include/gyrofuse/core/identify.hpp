@@ -141,21 +141,44 @@ struct IdentifyOptions {
   /// model's mounting (composed with `mounting`); otherwise they are only reported.
   bool detect_mounting = false;
   SegmentOptions segments;
+  /// Where the Allan deviations keep their integrals and the fused channel its series: memory
+  /// by default; a caller with days of samples passes tapes on disk.
+  DoubleTapes tapes = reused_memory_tape<double>;
 };
 
 /// A capture as identify reads it, on demand, so that a caller holding the samples in a
-/// compact form never expands all of them at once: one channel (for the Allan deviations) or
-/// a block of one axis's rows (every other statistic, in passes) at a time, NaN in the gaps.
-/// Axes are the chips'. Each reader fills the caller's buffer (resized to fit), so that a
-/// buffer reused across reads costs no fresh pages: a day of one channel is 69 MB. Not for
-/// concurrent reads.
+/// compact form never expands all of them at once: a block of one channel (for the Allan
+/// deviations) or of one axis's rows (every other statistic, in passes) at a time, NaN in the
+/// gaps. Axes are the chips'. Each reader fills the caller's buffer (resized to fit), so that
+/// a buffer reused across reads costs no fresh pages. Not for concurrent reads.
 struct StaticSamples {
   int axes = 0, gyros = 0;
   size_t count = 0;  ///< samples per channel
-  std::function<void(int axis, int gyro, std::vector<double>& out)> channel;  ///< [k]
+  /// Samples first .. first + count - 1 of one gyro's channel [k], into `out` (resized).
+  std::function<void(int axis, int gyro, size_t first, size_t count, std::vector<double>& out)> channel;
   /// Samples first .. first + count - 1 of one axis, sample-major [j * N + i], into `out`
   /// (resized): a pass over the capture a block at a time holds one block.
   std::function<void(int axis, size_t first, size_t count, std::vector<double>& out)> block;
+};
+
+/// One channel of StaticSamples as a series read in blocks.
+class ChannelSeries final : public StepReader<double> {
+ public:
+  ChannelSeries(const StaticSamples& samples, int axis, int gyro) : samples_(samples), axis_(axis), gyro_(gyro) {}
+  [[nodiscard]] size_t size() const override { return samples_.count; }
+  void read(size_t first, std::span<double> out) const override {
+    samples_.channel(axis_, gyro_, first, out.size(), buffer_);
+    std::copy(buffer_.begin(), buffer_.end(), out.begin());
+  }
+  [[nodiscard]] std::span<const double> view(size_t first, size_t count, std::vector<double>& buffer) const override {
+    samples_.channel(axis_, gyro_, first, count, buffer);
+    return buffer;
+  }
+
+ private:
+  const StaticSamples& samples_;
+  int axis_, gyro_;
+  mutable std::vector<double> buffer_;
 };
 
 /// Per gyro of one axis, from board-frame samples and the rests: the scatter about each rest's

@@ -89,7 +89,7 @@ class SampleGrid {
   /// One axis, sample-major [slot * N + i], as core's fusion and identification take it.
   [[nodiscard]] std::vector<double> axis_samples(int axis) const;
   /// One channel, [slot], NaN in the gaps, into `out` (resized): value_dps of every slot.
-  void channel_samples(int axis, int gyro, std::vector<double>& out) const;
+  void channel_samples(int axis, int gyro, size_t first, size_t count, std::vector<double>& out) const;
   /// The grid as identify reads it, one channel or a block of rows at a time, in the grid's current
   /// frame and compensation; valid while the grid lives.
   [[nodiscard]] core::StaticSamples static_samples() const;
@@ -114,7 +114,7 @@ class SampleGrid {
   void finish_store();
   /// Value v of the records, times `scale`, NaN in the gaps, into out (sized).
   template <typename T>
-  void column(const SlotStore<T>& store, size_t v, double scale, std::vector<double>& out) const;
+  void column(const SlotStore<T>& store, size_t v, double scale, size_t first, std::vector<double>& out) const;
   [[nodiscard]] double raw_dps(size_t slot, int axis, int gyro) const;
   [[nodiscard]] double value_in(const Reading& how, size_t slot, int axis, int gyro) const;
   int gyros_ = 0, axes_ = 0;
