@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -49,6 +50,33 @@ TEST(StaticSegments, EachPoseOfAMultiPositionTestIsOneSegmentAtItsOwnRate) {
     const double n = static_cast<double>(segments[p].last - segments[p].first);
     EXPECT_NEAR(segments[p].rate_dps, rates[p], 4.0 * 0.25 / std::sqrt(n)) << p;  // 4 standard errors
   }
+}
+
+namespace {
+/// 1.4826 MAD of the finite first differences over sqrt(2), by nth_element over all of them.
+double white_sigma_in_memory(const std::vector<double>& y) {
+  std::vector<double> d;
+  for (std::size_t k = 1; k < y.size(); ++k)
+    if (std::isfinite(y[k]) && std::isfinite(y[k - 1])) d.push_back(std::abs(y[k] - y[k - 1]));
+  std::nth_element(d.begin(), d.begin() + static_cast<std::ptrdiff_t>(d.size() / 2), d.end());
+  return 1.4826 * d[d.size() / 2] / std::sqrt(2.0);
+}
+}  // namespace
+
+// The noise scale is the exact median of the differences, found in passes with a bounded
+// count: for Gaussian noise with gaps (the median's bin is kept and selected in), and for a
+// quantised series whose median bin holds millions of equal differences (the bin is refined
+// down to one bit pattern, where every value is that value).
+TEST(StaticSegments, TheNoiseScaleIsTheExactMedianOfTheDifferences) {
+  core::NormalSource normal(5);
+  std::vector<double> gaussian(1000000);
+  for (double& v : gaussian) v = 0.02 * normal.next();
+  for (std::size_t k = 1000; k < 1200; ++k) gaussian[k] = NAN;
+  std::vector<double> quantised(6000000);  // 43 % of its differences are one step: 2.6 M, beyond the 2^21 kept
+  for (double& v : quantised) v = 0.0175 * std::round(normal.next());
+  for (const std::vector<double>* y : {&gaussian, &quantised})
+    EXPECT_EQ(core::white_sigma(core::SpanReader<double>(*y)), white_sigma_in_memory(*y));
+  EXPECT_TRUE(std::isnan(core::white_sigma(core::SpanReader<double>(std::vector<double>{1.0, NAN, 2.0}))));
 }
 
 TEST(StaticSegments, WhiteNoiseIsOneSegmentAndMotionIsNone) {

@@ -1,22 +1,82 @@
 #include "gyrofuse/core/segments.hpp"
 
 #include <algorithm>
+#include <bit>
 #include <cmath>
+#include <cstdint>
+#include <optional>
 
 namespace gyrofuse::core {
 
 namespace {
 
-/// 1-sigma of the white noise of a series: 1.4826 MAD of its first differences over sqrt(2).
-double white_sigma(std::span<const double> y) {
-  std::vector<double> d;
-  d.reserve(y.size());
-  for (std::size_t k = 1; k < y.size(); ++k)
-    if (std::isfinite(y[k]) && std::isfinite(y[k - 1])) d.push_back(std::abs(y[k] - y[k - 1]));
-  if (d.empty()) return NAN;
-  std::nth_element(d.begin(), d.begin() + static_cast<std::ptrdiff_t>(d.size() / 2), d.end());
-  return 1.4826 * d[d.size() / 2] / std::sqrt(2.0);
+/// Steps of a series read at a time.
+constexpr std::size_t kBlock = 65536;
+
+/// fn(k, value) for every step of a series, in order, read in blocks.
+template <typename Fn>
+void for_each_step(const StepReader<double>& y, Fn fn) {
+  std::vector<double> block;
+  for (std::size_t first = 0; first < y.size(); first += kBlock) {
+    const std::span<const double> part = y.view(first, std::min(kBlock, y.size() - first), block);
+    for (std::size_t j = 0; j < part.size(); ++j) fn(first + j, part[j]);
+  }
 }
+
+/// fn(|y_k - y_{k-1}|) for every pair of finite neighbours.
+template <typename Fn>
+void for_each_abs_difference(const StepReader<double>& y, Fn fn) {
+  double previous = NAN;
+  for_each_step(y, [&](std::size_t, double v) {
+    if (std::isfinite(v) && std::isfinite(previous)) fn(std::abs(v - previous));
+    previous = v;
+  });
+}
+
+/// The value of rank `rank` (0-based) among the non-negative values `pass` yields (the same
+/// values each time it is called), exact and in bounded memory: non-negative doubles order as
+/// their bit patterns, so each pass counts the next 16 bits of the patterns that share the
+/// prefix found so far, until the bin holding the rank has few enough values to keep and
+/// select among (or the prefix is the whole pattern: then every value in it is that value).
+template <typename Pass>
+double select_rank(const Pass& pass, std::size_t rank) {
+  constexpr int kBits = 16;
+  constexpr std::size_t kKept = std::size_t{1} << 21;
+  std::uint64_t prefix = 0;
+  for (int known = 0; known < 64; known += kBits) {
+    const auto shares = [&](std::uint64_t b) { return known == 0 || (b >> (64 - known)) == prefix; };
+    const auto next = [&](std::uint64_t b) { return (b >> (64 - known - kBits)) & ((std::uint64_t{1} << kBits) - 1); };
+    std::vector<std::size_t> counts(std::size_t{1} << kBits, 0);
+    pass([&](double v) {
+      if (const auto b = std::bit_cast<std::uint64_t>(v); shares(b)) ++counts[next(b)];
+    });
+    std::size_t bin = 0;
+    while (counts[bin] <= rank) rank -= counts[bin++];
+    prefix = (prefix << kBits) | bin;
+    if (counts[bin] > kKept && known + kBits < 64) continue;
+    if (known + kBits == 64) return std::bit_cast<double>(prefix);
+    std::vector<double> kept;
+    kept.reserve(counts[bin]);
+    pass([&](double v) {
+      if ((std::bit_cast<std::uint64_t>(v) >> (64 - known - kBits)) == prefix) kept.push_back(v);
+    });
+    std::nth_element(kept.begin(), kept.begin() + static_cast<std::ptrdiff_t>(rank), kept.end());
+    return kept[rank];
+  }
+  return NAN;
+}
+
+}  // namespace
+
+double white_sigma(const StepReader<double>& y) {
+  std::size_t n = 0;
+  for_each_abs_difference(y, [&](double) { ++n; });
+  if (n == 0) return NAN;
+  const double median = select_rank([&](const auto& fn) { for_each_abs_difference(y, fn); }, n / 2);
+  return 1.4826 * median / std::sqrt(2.0);
+}
+
+namespace {
 
 struct Window {
   double mean = NAN, sigma = NAN;
@@ -39,20 +99,27 @@ Window window_at(std::span<const double> y) {
   return w;
 }
 
-StaticSegment close_segment(std::span<const double> y, std::size_t first, std::size_t last) {
+/// The segment being grown: its first sample and the running sum of its finite samples, in
+/// sample order (its mean when it closes).
+struct OpenSegment {
+  std::size_t first = 0, finite = 0;
   double sum = 0.0;
-  std::size_t n = 0;
-  for (std::size_t k = first; k < last; ++k)
-    if (std::isfinite(y[k])) {
-      sum += y[k];
-      ++n;
-    }
-  return {first, last, n ? sum / static_cast<double>(n) : NAN};
-}
+  void add(std::span<const double> window) {
+    for (double v : window)
+      if (std::isfinite(v)) {
+        sum += v;
+        ++finite;
+      }
+  }
+};
 
 }  // namespace
 
 std::vector<StaticSegment> find_static_segments(std::span<const double> y, double dt_s, const SegmentOptions& o) {
+  return find_static_segments(SpanReader<double>(y), dt_s, o);
+}
+
+std::vector<StaticSegment> find_static_segments(const StepReader<double>& y, double dt_s, const SegmentOptions& o) {
   const double noise = white_sigma(y);
   // At least 50 samples a window: a 1-sigma of n white samples scatters by 1/sqrt(2(n - 1)), so
   // at 50 the sigma_ratio of 1.5 is 5 of its own sigmas away and a still window fails it about
@@ -62,28 +129,29 @@ std::vector<StaticSegment> find_static_segments(std::span<const double> y, doubl
   std::vector<StaticSegment> out;
   if (!(noise > 0.0)) return out;
   const double step_limit = o.mean_step_sigmas * noise * std::sqrt(2.0 / static_cast<double>(w));
-  std::size_t start = 0;
-  bool open = false;
+  std::optional<OpenSegment> open;
   double previous_mean = NAN;
   auto close = [&](std::size_t end) {
-    if (open && end - start >= min_samples) out.push_back(close_segment(y, start, end));
-    open = false;
+    if (open && end - open->first >= min_samples)
+      out.push_back({open->first, end, open->finite ? open->sum / static_cast<double>(open->finite) : NAN});
+    open.reset();
   };
+  std::vector<double> buffer;
   for (std::size_t k = 0; k + 1 < y.size(); k += w) {
     const std::size_t len = std::min(w, y.size() - k);  // the last window may be short
-    const Window win = window_at(y.subspan(k, len));
+    const std::span<const double> window = y.view(k, len, buffer);
+    const Window win = window_at(window);
     const bool still = win.finite * 2 >= len && win.sigma <= o.sigma_ratio * noise;
     if (!still) {
       close(k);
       continue;
     }
     if (open && std::abs(win.mean - previous_mean) > step_limit) close(k);
-    if (!open) {
-      start = k;
-      open = true;
-    }
+    if (!open) open = OpenSegment{k, 0, 0.0};
+    open->add(window);
     previous_mean = win.mean;
   }
+  if (open && y.size() > 0 && (y.size() - 1) % w == 0) open->add(y.view(y.size() - 1, 1, buffer));  // a last sample no window read
   close(y.size());
   return out;
 }

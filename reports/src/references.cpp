@@ -58,18 +58,28 @@ std::vector<ErrorReference> truth_references(const ReportRequest& rq) {
   return ref;
 }
 
-/// The array's mean rate of one axis per slot, NaN in the gaps.
-std::vector<double> array_mean(const pipeline::SampleGrid& g, int axis) {
-  std::vector<double> mean(g.slots(), kNan), readings(static_cast<std::size_t>(g.gyros()));
-  for (std::size_t k = 0; k < g.slots(); ++k) {
-    if (!g.present(k)) continue;
-    g.read(k, axis, readings.data());
-    long double sum = 0.0L;
-    for (double v : readings) sum += v;
-    mean[k] = static_cast<double>(sum / static_cast<long double>(readings.size()));
+/// The array's mean rate of one axis per slot, NaN in the gaps, computed as it is read.
+class ArrayMean final : public core::StepReader<double> {
+ public:
+  ArrayMean(const pipeline::SampleGrid& g, int axis) : g_(g), axis_(axis), readings_(static_cast<std::size_t>(g.gyros())) {}
+  [[nodiscard]] std::size_t size() const override { return g_.slots(); }
+  void read(std::size_t first, std::span<double> out) const override {
+    for (std::size_t j = 0; j < out.size(); ++j) {
+      const std::size_t k = first + j;
+      out[j] = kNan;
+      if (!g_.present(k)) continue;
+      g_.read(k, axis_, readings_.data());
+      long double sum = 0.0L;
+      for (double v : readings_) sum += v;
+      out[j] = static_cast<double>(sum / static_cast<long double>(readings_.size()));
+    }
   }
-  return mean;
-}
+
+ private:
+  const pipeline::SampleGrid& g_;
+  int axis_;
+  mutable std::vector<double> readings_;
+};
 
 /// Without a truth: the static segments of each axis (core::find_static_segments on the array's
 /// mean rate), each with its own constant rate, so that a multi-position test or a capture
@@ -77,10 +87,9 @@ std::vector<double> array_mean(const pipeline::SampleGrid& g, int axis) {
 std::vector<ErrorReference> segment_references(const pipeline::SampleGrid& g) {
   std::vector<ErrorReference> ref(static_cast<std::size_t>(g.axes()));
   for (int a = 0; a < g.axes(); ++a) {
-    const std::vector<double> mean = array_mean(g, a);
     ErrorReference& r = ref[static_cast<std::size_t>(a)];
     r.from_segments = true;
-    const auto segments = core::find_static_segments(mean, g.dt_s());
+    const auto segments = core::find_static_segments(ArrayMean(g, a), g.dt_s());
     std::vector<PiecewiseRate::Run> runs;
     for (const core::StaticSegment& s : segments) runs.push_back({s.first, s.last, s.rate_dps});
     r.segment_dps = PiecewiseRate(g.slots(), runs);

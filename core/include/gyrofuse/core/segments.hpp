@@ -7,6 +7,8 @@
 #include <span>
 #include <vector>
 
+#include "gyrofuse/core/step_series.hpp"
+
 namespace gyrofuse::core {
 
 struct StaticSegment {
@@ -21,6 +23,11 @@ struct SegmentOptions {
   double mean_step_sigmas = 4.0;  ///< neighbouring still windows' means agree within this many sigmas
 };
 
+/// 1-sigma of the white noise of a series, in its unit: 1.4826 times the median of the absolute
+/// first differences of finite neighbours over sqrt(2) (the one of rank n / 2 of n, exact, in
+/// bounded memory); NaN without such a pair.
+[[nodiscard]] double white_sigma(const StepReader<double>& y);
+
 /// The static segments of one axis from the array's mean rate (one value per sample, NaN in
 /// gaps). The noise scale is the white noise of the series, from the median absolute first
 /// difference (MAD, robust to the turns, which are a minority of samples). A window is still
@@ -29,6 +36,10 @@ struct SegmentOptions {
 /// than mean_step_sigmas standard errors of a difference of two window means, so a new pose
 /// starts a new segment even without a turn between.
 [[nodiscard]] std::vector<StaticSegment> find_static_segments(std::span<const double> rate_dps, double dt_s,
+                                                              const SegmentOptions& options = {});
+/// The same of a series read in blocks, in three passes (two for the exact median of the first
+/// differences, one for the windows) and bounded memory: the same segments to the bit.
+[[nodiscard]] std::vector<StaticSegment> find_static_segments(const StepReader<double>& rate_dps, double dt_s,
                                                               const SegmentOptions& options = {});
 
 /// Per sample, whether the board rests on every axis: each axis's array mean (axes[a] is
