@@ -191,53 +191,78 @@ StaticSamples in_board_frame(const StaticSamples& chip, const std::vector<Mounti
   return b;
 }
 
-/// Where the board rests on every axis: the static segments of each axis's array mean,
-/// intersected, as runs of at least min_length_s. Intervals are [first, last).
-std::vector<StaticSegment> common_static_segments(const StaticSamples& board, double dt_s, const SegmentOptions& o) {
-  std::vector<std::uint8_t> still(board.count, 1);
-  const auto n = static_cast<size_t>(board.gyros);
-  std::vector<double> mean(board.count);
-  for (int a = 0; a < board.axes; ++a) {
-    size_t k = 0;
-    detail::for_each_row(axis_rows(board, a), board.count, n, [&](std::span<const double> row) {
+/// One axis's array mean per sample (NaN where a reading is), computed from the rows as read.
+class AxisMean final : public StepReader<double> {
+ public:
+  AxisMean(const StaticSamples& board, int axis) : board_(board), axis_(axis) {}
+  [[nodiscard]] size_t size() const override { return board_.count; }
+  void read(size_t first, std::span<double> out) const override {
+    const auto n = static_cast<size_t>(board_.gyros);
+    board_.block(axis_, first, out.size(), rows_);
+    for (size_t k = 0; k < out.size(); ++k) {
       double s = 0.0;
-      for (size_t i = 0; i < n; ++i) s += row[i];
-      mean[k++] = s / static_cast<double>(n);
-    });
-    // Segments that touch are one rest: the mean steps that split them are the bias wandering
-    // (a pose cannot change without a turn, which fails the windows' sigma test).
-    std::vector<std::uint8_t> axis_still(board.count, 0);
-    for (const StaticSegment& seg : find_static_segments(mean, dt_s, o))
-      std::fill(axis_still.begin() + static_cast<std::ptrdiff_t>(seg.first), axis_still.begin() + static_cast<std::ptrdiff_t>(seg.last), 1);
-    for (size_t k = 0; k < board.count; ++k) still[k] &= axis_still[k];
+      for (size_t i = 0; i < n; ++i) s += rows_[k * n + i];
+      out[k] = s / static_cast<double>(n);
+    }
   }
+
+ private:
+  const StaticSamples& board_;
+  int axis_;
+  mutable std::vector<double> rows_;
+};
+
+/// The samples in both lists of sorted, disjoint intervals [first, last).
+std::vector<StaticSegment> intersection(const std::vector<StaticSegment>& a, const std::vector<StaticSegment>& b) {
   std::vector<StaticSegment> out;
-  const auto min_samples = static_cast<size_t>(std::ceil(o.min_length_s / dt_s));
-  for (size_t k = 0; k < board.count;) {
-    if (!still[k]) { ++k; continue; }
-    size_t end = k;
-    while (end < board.count && still[end]) ++end;
-    if (end - k >= min_samples) out.push_back({k, end, NAN});
-    k = end;
+  for (size_t i = 0, j = 0; i < a.size() && j < b.size();) {
+    const size_t first = std::max(a[i].first, b[j].first), last = std::min(a[i].last, b[j].last);
+    if (first < last) out.push_back({first, last, NAN});
+    if (a[i].last < b[j].last) ++i;
+    else ++j;
   }
   return out;
 }
 
+/// Where the board rests on every axis: the static segments of each axis's array mean,
+/// intersected, as runs of at least min_length_s. Intervals are [first, last).
+std::vector<StaticSegment> common_static_segments(const StaticSamples& board, double dt_s, const SegmentOptions& o) {
+  std::vector<StaticSegment> still{{0, board.count, NAN}};
+  for (int a = 0; a < board.axes; ++a) {
+    // Segments that touch are one rest: the mean steps that split them are the bias wandering
+    // (a pose cannot change without a turn, which fails the windows' sigma test).
+    std::vector<StaticSegment> rests;
+    for (const StaticSegment& seg : find_static_segments(AxisMean(board, a), dt_s, o)) {
+      if (!rests.empty() && rests.back().last == seg.first) rests.back().last = seg.last;
+      else rests.push_back({seg.first, seg.last, NAN});
+    }
+    still = intersection(still, rests);
+  }
+  const auto min_samples = static_cast<size_t>(std::ceil(o.min_length_s / dt_s));
+  std::erase_if(still, [&](const StaticSegment& s) { return s.last - s.first < min_samples; });
+  return still;
+}
+
+/// Sets to NaN the values of samples first .. first + count - 1 (`stride` values each) that lie
+/// in none of the segments (sorted, apart).
+void mask_outside(const std::vector<StaticSegment>& segments, size_t first, size_t count, size_t stride, std::vector<double>& v) {
+  auto seg = std::upper_bound(segments.begin(), segments.end(), first, [](size_t k, const StaticSegment& s) { return k < s.last; });
+  for (size_t k = first; k < first + count; ++k) {
+    while (seg != segments.end() && seg->last <= k) ++seg;
+    if (seg == segments.end() || k < seg->first) std::fill_n(v.begin() + static_cast<std::ptrdiff_t>((k - first) * stride), stride, NAN);
+  }
+}
+
 /// The samples outside the segments read as gaps (NaN).
 StaticSamples within(const StaticSamples& board, const std::vector<StaticSegment>& segments) {
-  auto keep = std::make_shared<std::vector<std::uint8_t>>(board.count, 0);
-  for (const StaticSegment& s : segments) std::fill(keep->begin() + static_cast<std::ptrdiff_t>(s.first), keep->begin() + static_cast<std::ptrdiff_t>(s.last), 1);
   StaticSamples m = board;
-  m.channel = [board, keep](int a, int i, size_t first, size_t count, std::vector<double>& v) {
+  m.channel = [board, segments](int a, int i, size_t first, size_t count, std::vector<double>& v) {
     board.channel(a, i, first, count, v);
-    for (size_t k = 0; k < v.size(); ++k)
-      if (!(*keep)[first + k]) v[k] = NAN;
+    mask_outside(segments, first, count, 1, v);
   };
-  m.block = [board, keep](int a, size_t first, size_t count, std::vector<double>& v) {
+  m.block = [board, segments](int a, size_t first, size_t count, std::vector<double>& v) {
     board.block(a, first, count, v);
-    const auto n = static_cast<size_t>(board.gyros);
-    for (size_t j = 0; j < count; ++j)
-      if (!(*keep)[first + j]) std::fill(v.begin() + static_cast<std::ptrdiff_t>(j * n), v.begin() + static_cast<std::ptrdiff_t>((j + 1) * n), NAN);
+    mask_outside(segments, first, count, static_cast<size_t>(board.gyros), v);
   };
   return m;
 }
