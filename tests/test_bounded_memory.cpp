@@ -7,6 +7,8 @@
 
 #include "emulated_capture.hpp"
 #include "gyrofuse/pipeline/sample_grid.hpp"
+#include "gyrofuse/reports/report.hpp"
+#include "gyrofuse/reports/workflows.hpp"
 #include "peak_memory.hpp"
 
 using namespace gyrofuse;
@@ -41,4 +43,48 @@ TEST(BoundedMemory, AGridOfHoursHoldsItsSamplesOnDisk) {
   ASSERT_GE(growth, 0) << "the child failed";
   EXPECT_LT(growth, 40 * 1024);
   fs::remove_all(dir);
+}
+
+namespace {
+
+/// Peak memory growth, in KiB, of a whole report (decode, every method, the statistics, the
+/// figures and the page) of an emulated capture of `hours` with every working series beyond
+/// `memory_steps` on disk; -1 when the report fails.
+long report_growth_kib(double hours, std::size_t memory_steps) {
+  const std::string tag = std::to_string(::getpid()) + "_" + std::to_string(static_cast<int>(hours));
+  const fs::path dir = fs::temp_directory_path() / ("gyrofuse_bounded_report_" + tag), out = dir.string() + "_out";
+  fs::remove_all(dir);
+  fs::remove_all(out);
+  test::write_emulated_capture(dir, test::preset_board("l3g4200d-array", hours * 3600.0));
+  const long growth = test::peak_growth_kib([&] {
+    reports::ReportInputs in;
+    in.input = dir;
+    in.out_dir = out;
+    reports::ReportRequest rq = reports::report_request(in);
+    rq.memory_steps = memory_steps;
+    (void)reports::write_report(rq);
+    if (!fs::is_regular_file(out / "summary.json")) ::_exit(1);
+  });
+  fs::remove_all(dir);
+  fs::remove_all(out);
+  return growth;
+}
+
+}  // namespace
+
+// GIVEN emulated captures of 1 h and 8 h WHEN each is reported in a child with the working
+// series on disk THEN the longer one's peak grows by less than 32 MiB more. The 2.52 M slots
+// between them take 20 MB per series of doubles, and a report that held its series (Table 2's
+// rows in each lane, a single gyro's, the Allan integrals and gap counts, the array means) had
+// about ten of them at once: 200 MB. What still grows
+// is about 10 bytes per slot (24 MiB here): a byte per slot (present or not), the board's
+// outputs and the on-board residuals (one a second each), and the rest not yet tracked down
+// (docs/reports.md); a series of doubles held again would cross the bound.
+TEST(BoundedMemory, AReportOfHoursHoldsNoSeriesPerSlot) {
+  const long hour = report_growth_kib(1.0, 0), eight = report_growth_kib(8.0, 0);
+  RecordProperty("growth_1h_kib", std::to_string(hour));
+  RecordProperty("growth_8h_kib", std::to_string(eight));
+  ASSERT_GE(hour, 0) << "the 1 h report failed";
+  ASSERT_GE(eight, 0) << "the 8 h report failed";
+  EXPECT_LT(eight - hour, 32 * 1024) << "1 h: " << hour << " KiB, 8 h: " << eight << " KiB";
 }

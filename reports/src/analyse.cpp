@@ -277,7 +277,7 @@ ReportData analyse(const ReportRequest& rq) {
   // Two lanes for the two cores; each returns its results, and only the outputs Table 2 needs
   // are kept, one method's worth per lane, so memory stays at the grid plus a few series. The
   // future's destructor joins lane B if lane A throws.
-  const detail::FusionContext ctx{g, d.model, d.model_source, d.references, progress, rq.window && rq.window->from_s > 0.0};
+  const detail::FusionContext ctx{g, d.model, d.model_source, d.references, progress, rq.window && rq.window->from_s > 0.0, rq.memory_steps};
   auto lane_b = std::async(std::launch::async, [&ctx, &rq] { return run_lane_b(ctx, rq.board); });
   LaneA a = run_lane_a(ctx);
   LaneB b = lane_b.get();

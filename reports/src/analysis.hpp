@@ -43,6 +43,7 @@ struct FusionContext {
   /// The input is a window that starts after the capture's start (--from): the firmware's
   /// filter ran on samples before it, which the reference never sees.
   bool starts_mid_stream = false;
+  std::size_t memory_steps = pipeline::kIntegralMemorySteps;  ///< ReportRequest::memory_steps
 };
 
 /// One variant over the grid.

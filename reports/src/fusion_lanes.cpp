@@ -126,7 +126,7 @@ VariantRun run_causal(const FusionContext& ctx, const Variant& v, const core::Bo
   if (keep) {
     ctx.progress("statistics", std::string(v.name) + ": errors, Allan deviations, noise terms");
     for (std::size_t a = 0; a < axes; ++a)
-      run.table2.push_back(error_stats(*series[a], ctx.refs[a], ctx.model.dt_s(), deviations_for(v, static_cast<int>(a)), pipeline::bounded_tapes<double>(pipeline::kIntegralMemorySteps)));
+      run.table2.push_back(error_stats(*series[a], ctx.refs[a], ctx.model.dt_s(), deviations_for(v, static_cast<int>(a)), pipeline::bounded_tapes<double>(ctx.memory_steps)));
   }
   return run;
 }
@@ -155,7 +155,7 @@ SingleGyros single_gyros(const FusionContext& ctx) {
       }
       out.sums.push_back(sums);
       if (a == 0) out.traces_x_dps.push_back(env.finish());
-      out.stats[static_cast<std::size_t>(a)].push_back(error_stats(series, r, ctx.model.dt_s(), Deviations::kAllan, pipeline::bounded_tapes<double>(pipeline::kIntegralMemorySteps)));
+      out.stats[static_cast<std::size_t>(a)].push_back(error_stats(series, r, ctx.model.dt_s(), Deviations::kAllan, pipeline::bounded_tapes<double>(ctx.memory_steps)));
     }
   return out;
 }

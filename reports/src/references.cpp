@@ -21,7 +21,7 @@ constexpr double kSettleS = 10.0;  ///< filters settle; the truth must hold this
 core::IdentifiedModel identified_model(const ReportRequest& rq) {
   try {
     core::IdentifyOptions options;
-    options.tapes = pipeline::bounded_tapes<double>(pipeline::kIntegralMemorySteps);
+    options.tapes = pipeline::bounded_tapes<double>(rq.memory_steps);
     return core::identify_model(rq.samples.static_samples(), rq.samples.dt_s(), options);
   } catch (const Error& e) {
     throw_bad_input(

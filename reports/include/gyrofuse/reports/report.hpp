@@ -17,6 +17,7 @@
 #include "gyrofuse/reports/spec.hpp"
 #include "gyrofuse/formats/csv.hpp"
 #include "gyrofuse/formats/kalibr.hpp"
+#include "gyrofuse/pipeline/disk_tape.hpp"
 #include "gyrofuse/pipeline/sample_grid.hpp"
 
 namespace gyrofuse::reports {
@@ -59,6 +60,9 @@ struct ReportRequest {
   int render_scale = 1;  ///< 2: figures at 3200 x 1800 for high-density screens and print
   std::string tool_version;
   ProgressFn progress;
+  /// The Allan deviations' integrals of series longer than this many steps go to disk
+  /// temporaries; shorter ones stay in memory (pipeline::bounded_tapes).
+  std::size_t memory_steps = pipeline::kIntegralMemorySteps;
 };
 
 /// Every number of the report. Throws Error(kBadInput) for inconsistent inputs (a model
