@@ -75,14 +75,19 @@ void FieldReader::text(Field, std::string& s, std::size_t width) {
 Decoder::Decoder(Callbacks callbacks) : cb_(std::move(callbacks)) {}
 
 void Decoder::push(std::span<const std::uint8_t> bytes) {
-  if (pos_ > (1u << 16)) {
-    buf_.erase(buf_.begin(), buf_.begin() + static_cast<long>(pos_));
-    base_offset_ += pos_;
-    pos_ = 0;
+  // In slices, so that a record of many megabytes costs a buffer of one slice and a frame.
+  constexpr std::size_t kSlice = std::size_t{1} << 16;
+  for (std::size_t first = 0; first < bytes.size(); first += kSlice) {
+    if (pos_ > kSlice) {
+      buf_.erase(buf_.begin(), buf_.begin() + static_cast<long>(pos_));
+      base_offset_ += pos_;
+      pos_ = 0;
+    }
+    const auto slice = bytes.subspan(first, std::min(kSlice, bytes.size() - first));
+    buf_.insert(buf_.end(), slice.begin(), slice.end());
+    stats_.bytes_total += slice.size();
+    process(false);
   }
-  buf_.insert(buf_.end(), bytes.begin(), bytes.end());
-  stats_.bytes_total += bytes.size();
-  process(false);
 }
 
 void Decoder::finish() {
