@@ -108,6 +108,17 @@ void gather_channel(std::span<const double> axis, size_t n, size_t i, size_t fir
   for (size_t k = 0; k < count; ++k) out[k] = axis[(first + k) * n + i];
 }
 
+/// One channel copied to a tape in one read of the samples, for the statistics that read it
+/// several times (a read of the samples turns and masks every value again).
+std::unique_ptr<StepTape<double>> channel_tape(const StaticSamples& still, int a, int i, const DoubleTapes& tapes) {
+  constexpr size_t kBlock = 65536;
+  const ChannelSeries channel(still, a, i);
+  std::unique_ptr<StepTape<double>> tape = tapes(still.count);
+  std::vector<double> block;
+  for (size_t first = 0; first < still.count; first += kBlock) tape->write(first, channel.view(first, std::min(kBlock, still.count - first), block));
+  return tape;
+}
+
 BiasCorrelation bias_correlation(const StaticSamples& still, int a, const Eigen::MatrixXd& r, const std::vector<double>& tau_b,
                                  double dt_s, const DoubleTapes& tapes) {
   const auto nn = static_cast<size_t>(still.gyros);
@@ -117,13 +128,17 @@ BiasCorrelation bias_correlation(const StaticSamples& still, int a, const Eigen:
   const long long mb = std::max(1LL, std::llround(tb / dt_s));
   auto white = [&](size_t i, size_t j) { return r(static_cast<Eigen::Index>(i), static_cast<Eigen::Index>(j)) / static_cast<double>(mb); };
   std::vector<double> drift(nn);
-  const auto channel = [&](size_t i) { return ChannelSeries(still, a, static_cast<int>(i)); };
-  for (size_t i = 0; i < nn; ++i) drift[i] = allan_covariance(channel(i), channel(i), mb, tapes) - white(i, i);
+  const auto channel = [&](size_t i) { return channel_tape(still, a, static_cast<int>(i), tapes); };
+  for (size_t i = 0; i < nn; ++i) {
+    const auto ci = channel(i);
+    drift[i] = allan_covariance(*ci, *ci, mb, tapes) - white(i, i);
+  }
   for (size_t i = 0; i < nn; ++i) {
     if (!(drift[i] > 0.0)) continue;
+    const auto ci = channel(i);
     for (size_t j = i + 1; j < nn; ++j) {
       if (!(drift[j] > 0.0)) continue;
-      out.sum += (allan_covariance(channel(i), channel(j), mb, tapes) - white(i, j)) / std::sqrt(drift[i] * drift[j]);
+      out.sum += (allan_covariance(*ci, *channel(j), mb, tapes) - white(i, j)) / std::sqrt(drift[i] * drift[j]);
       ++out.terms;
     }
   }
@@ -299,12 +314,12 @@ double channel_mean(const StepReader<double>& channel) {
 AxisDrift axis_drift(const StaticSamples& still, int a, double dt_s, const DoubleTapes& tapes) {
   AxisDrift d;
   for (int i = 0; i < still.gyros; ++i) {
-    const ChannelSeries channel(still, a, i);
-    d.means.push_back(channel_mean(channel));
+    const auto channel = channel_tape(still, a, i, tapes);
+    d.means.push_back(channel_mean(*channel));
     ChannelNoise ch;
     ch.gyro = i;
     ch.axis = a;
-    ch.curve = overlapping_adev(channel, dt_s, TauGrid::kOctave, tapes);
+    ch.curve = overlapping_adev(*channel, dt_s, TauGrid::kOctave, tapes);
     ch.readings = read_noise_terms(ch.curve);
     const BiasDrift drift = bias_drift(ch, dt_s);
     d.q.push_back(drift.q_dps2);

@@ -208,7 +208,10 @@ class OnboardResiduals {
     const auto axes = static_cast<std::size_t>(g_.axes());
     for (; next_ < board.size() && board[next_].slot < first + count; ++next_) take(board[next_], rates + (board[next_].slot - first) * axes);
   }
-  std::vector<double> abs_residuals;
+  /// |residual| of every axis: their sum of squares and maximum exact, the values in float for
+  /// the 99th percentile (a week of 1 Hz outputs costs 7 MB, not 15).
+  double sum_squares = 0.0, max_abs = 0.0;
+  std::vector<float> abs_residuals;
 
  private:
   void take(const pipeline::OnboardOutput& o, const double* reference) {
@@ -233,7 +236,9 @@ class OnboardResiduals {
     resyncing_ = false;
     for (std::size_t a = 0; a < axes; ++a) {
       if (!std::isfinite(r[a])) continue;
-      abs_residuals.push_back(std::abs(r[a]));
+      sum_squares += r[a] * r[a];
+      max_abs = std::max(max_abs, std::abs(r[a]));
+      abs_residuals.push_back(static_cast<float>(std::abs(r[a])));
       if (a == 0) {
         out_.residual_t_s.push_back(g_.time_s(o.slot));
         out_.residual_x_dps.push_back(r[a]);
@@ -287,15 +292,14 @@ std::optional<OnboardComparison> compare_onboard(const FusionContext& ctx, const
   const ChunkConsumer collect = [&collector](std::size_t first, std::size_t count, const double* rates) { collector(first, count, rates); };
   if (f32) (void)fuse_grid<float>(*factory, g, collect, &as_board);
   else (void)fuse_grid<double>(*factory, g, collect, &as_board);
-  std::vector<double>& residuals = collector.abs_residuals;
+  std::vector<float>& residuals = collector.abs_residuals;
   if (residuals.empty()) return out.losses > 0 ? std::optional(out) : std::nullopt;
-  double ss = 0.0;
-  for (double r : residuals) ss += r * r;
-  std::sort(residuals.begin(), residuals.end());
   out.samples = residuals.size();
-  out.rms_dps = std::sqrt(ss / static_cast<double>(residuals.size()));
-  out.max_dps = residuals.back();
-  out.p99_dps = residuals[static_cast<std::size_t>(0.99 * static_cast<double>(residuals.size() - 1))];
+  out.rms_dps = std::sqrt(collector.sum_squares / static_cast<double>(residuals.size()));
+  out.max_dps = collector.max_abs;
+  const auto p99 = residuals.begin() + static_cast<std::ptrdiff_t>(0.99 * static_cast<double>(residuals.size() - 1));
+  std::nth_element(residuals.begin(), p99, residuals.end());
+  out.p99_dps = *p99;
   return out;
 }
 

@@ -46,7 +46,7 @@ double centi_c(double temperature_c) {
 }  // namespace
 
 void SampleGrid::allocate(size_t slots, bool counts) {
-  present_.assign(slots, 0);
+  present_.assign(slots, false);
   const size_t width = (static_cast<size_t>(axes_) + 1) * static_cast<size_t>(gyros_);
   if (counts) counts_ = std::make_shared<SlotStore<std::int16_t>>(slots, width);
   else values_ = std::make_shared<SlotStore<double>>(slots, width);
@@ -54,7 +54,7 @@ void SampleGrid::allocate(size_t slots, bool counts) {
 
 template <typename T>
 void SampleGrid::put(size_t s, const std::vector<T>& record) {
-  present_[s] = 1;
+  present_[s] = true;
   ++samples_;
   if constexpr (std::is_same_v<T, std::int16_t>) counts_->write(s, record.data());
   else values_->write(s, record.data());

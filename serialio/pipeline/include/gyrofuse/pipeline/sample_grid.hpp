@@ -121,7 +121,7 @@ class SampleGrid {
   double t0_s_ = 0.0, dt_s_ = 0.0;
   size_t samples_ = 0;
   std::uint64_t off_grid_ = 0;
-  std::vector<std::uint8_t> present_;
+  std::vector<bool> present_;  // packed: a week of 100 Hz slots is 7.6 MB
   // Exactly one of the two holds the samples, in a disk temporary, record [a * N + i] and then
   // each chip's temperature in 0.01 degC at [axes * N + i]: a capture's counts (int16), or values
   // in deg/s (a table, or frames whose LSB changes).
