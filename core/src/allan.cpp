@@ -70,15 +70,13 @@ void in_chunks(long long begin, long long end, Fn fn) {
 
 /// Sum and count of the finite samples.
 std::pair<long double, size_t> finite_sum(const StepReader<double>& y) {
-  std::vector<double> buffer;
   long double sum = 0.0L;
   size_t finite = 0;
-  in_chunks(0, static_cast<long long>(y.size()), [&](long long first, long long count) {
-    for (double v : y.view(static_cast<size_t>(first), static_cast<size_t>(count), buffer))
-      if (!std::isnan(v)) {
-        sum += v;
-        ++finite;
-      }
+  for_each_step(y, [&](size_t, double v) {
+    if (!std::isnan(v)) {
+      sum += v;
+      ++finite;
+    }
   });
   return {sum, finite};
 }

@@ -298,16 +298,14 @@ struct AxisDrift {
 
 /// Mean of a channel's finite samples (0 when it has none), read in blocks.
 double channel_mean(const StepReader<double>& channel) {
-  constexpr size_t kBlock = 65536;
-  std::vector<double> block;
   double sum = 0.0;
   size_t finite = 0;
-  for (size_t first = 0; first < channel.size(); first += kBlock)
-    for (double v : channel.view(first, std::min(kBlock, channel.size() - first), block))
-      if (std::isfinite(v)) {
-        sum += v;
-        ++finite;
-      }
+  for_each_step(channel, [&](size_t, double v) {
+    if (std::isfinite(v)) {
+      sum += v;
+      ++finite;
+    }
+  });
   return finite ? sum / static_cast<double>(finite) : 0.0;
 }
 

@@ -10,19 +10,6 @@ namespace gyrofuse::core {
 
 namespace {
 
-/// Steps of a series read at a time.
-constexpr std::size_t kBlock = 65536;
-
-/// fn(k, value) for every step of a series, in order, read in blocks.
-template <typename Fn>
-void for_each_step(const StepReader<double>& y, Fn fn) {
-  std::vector<double> block;
-  for (std::size_t first = 0; first < y.size(); first += kBlock) {
-    const std::span<const double> part = y.view(first, std::min(kBlock, y.size() - first), block);
-    for (std::size_t j = 0; j < part.size(); ++j) fn(first + j, part[j]);
-  }
-}
-
 /// fn(|y_k - y_{k-1}|) for every pair of finite neighbours.
 template <typename Fn>
 void for_each_abs_difference(const StepReader<double>& y, Fn fn) {

@@ -105,15 +105,6 @@ class StaticErrors final : public core::StepReader<double> {
   std::size_t first_, size_;
 };
 
-/// fn(value) for every value of a series, read in blocks.
-template <typename Fn>
-void for_each_value(const core::StepReader<double>& series, Fn fn) {
-  constexpr std::size_t kBlock = 65536;
-  std::vector<double> block;
-  for (std::size_t first = 0; first < series.size(); first += kBlock)
-    for (double v : series.view(first, std::min(kBlock, series.size() - first), block)) fn(v);
-}
-
 }  // namespace
 
 ErrorStats error_stats(const core::StepReader<double>& series, const ErrorReference& ref, double dt_s, Deviations deviations,
@@ -122,20 +113,19 @@ ErrorStats error_stats(const core::StepReader<double>& series, const ErrorRefere
   const StaticErrors errors(series, ref, 0, series.size());
   double sum = 0.0;
   long long n = 0;
-  std::size_t k = 0, first = series.size(), last = 0;  // the measured span [first, last)
-  for_each_value(errors, [&](double e) {
+  std::size_t first = series.size(), last = 0;  // the measured span [first, last)
+  core::for_each_step(errors, [&](std::size_t k, double e) {
     if (std::isfinite(e)) {
       sum += e;
       ++n;
       first = std::min(first, k);
       last = k + 1;
     }
-    ++k;
   });
   if (n < 3) return st;
   st.bias_dps = sum / static_cast<double>(n);
   double var = 0.0;
-  for_each_value(errors, [&](double e) {
+  core::for_each_step(errors, [&](std::size_t, double e) {
     if (std::isfinite(e)) var += (e - st.bias_dps) * (e - st.bias_dps);
   });
   st.sigma_dps = std::sqrt(var / static_cast<double>(n - 1));

@@ -73,6 +73,16 @@ class MemoryTape final : public StepTape<T> {
   std::vector<T> steps_;
 };
 
+/// fn(k, value) for every step k of a series, in order, read `block` steps at a time.
+template <typename T, typename Fn>
+void for_each_step(const StepReader<T>& series, Fn fn, std::size_t block = 65536) {
+  std::vector<T> buffer;
+  for (std::size_t first = 0; first < series.size(); first += block) {
+    const std::span<const T> part = series.view(first, std::min(block, series.size() - first), buffer);
+    for (std::size_t j = 0; j < part.size(); ++j) fn(first + j, part[j]);
+  }
+}
+
 /// Makes the tapes of a given length that an algorithm needs for its working series.
 template <typename T>
 using Tapes = std::function<std::unique_ptr<StepTape<T>>(std::size_t steps)>;
