@@ -248,15 +248,76 @@ TEST(Allan, DeviationsOfASeriesOnDiskEqualThoseInMemory) {
     }
     expect_same(modified_adev(series, 0.01, TauGrid::kOctave, tapes), modified_adev(y, 0.01));
     expect_same(overlapping_hdev(series, 0.01, TauGrid::kOctave, tapes), overlapping_hdev(y, 0.01));
-    std::vector<double> other = white(y.size(), 0.3, 13);
-    for (size_t k = 0; k < y.size(); ++k) other[k] += 0.5 * y[k];
-    EXPECT_EQ(allan_covariance(series, SpanReader<double>(other), 40000, tapes), allan_covariance(y, other, 40000));
     if (gaps) continue;
     const AllanPoint& longest = disk.points.back();
     ASSERT_EQ(longest.tau_s, 1310.72);
     ASSERT_EQ(longest.alpha, 0);  // white: the total variance needs no bias correction
     EXPECT_NEAR(longest.totdev / total_deviation_by_definition(y, 131072), 1.0, 1e-9);
   }
+}
+
+namespace {
+
+/// Allan covariance by its definition: half the mean product of the two series' differences of
+/// adjacent m-sample means, over the windows in which neither series has a gap. The means come
+/// from prefix sums in long double, the gaps from prefix counts.
+double allan_covariance_by_definition(const std::vector<double>& a, const std::vector<double>& b, size_t m) {
+  const size_t n = a.size();
+  std::vector<long double> sa(n + 1, 0.0L), sb(n + 1, 0.0L);
+  std::vector<size_t> gaps(n + 1, 0);
+  for (size_t k = 0; k < n; ++k) {
+    const bool gap = std::isnan(a[k]) || std::isnan(b[k]);
+    sa[k + 1] = sa[k] + (gap ? 0.0L : a[k]);
+    sb[k + 1] = sb[k] + (gap ? 0.0L : b[k]);
+    gaps[k + 1] = gaps[k] + (gap ? 1 : 0);
+  }
+  long double sum = 0.0L;
+  size_t used = 0;
+  for (size_t t = 0; t + 2 * m <= n; ++t) {
+    if (gaps[t + 2 * m] != gaps[t]) continue;
+    const long double da = (sa[t + 2 * m] - 2.0L * sa[t + m] + sa[t]) / static_cast<long double>(m);
+    const long double db = (sb[t + 2 * m] - 2.0L * sb[t + m] + sb[t]) / static_cast<long double>(m);
+    sum += da * db / 2.0L;
+    ++used;
+  }
+  return static_cast<double>(sum / static_cast<long double>(used));
+}
+
+}  // namespace
+
+// GIVEN three channels that share a component, with gaps at different places in two of them,
+// longer than a pass's chunk (32,768 rows), so the three cursors cross chunks and, at the
+// longest factor, start more than a chunk apart,
+// WHEN the Allan covariances of all pairs are taken in one pass,
+// THEN each equals its definition over the windows that neither channel of the pair has a gap
+// in, the diagonal equals the overlapping Allan variance, and the matrix is symmetric.
+TEST(Allan, CovariancesOfAllPairsEqualTheirDefinition) {
+  constexpr size_t kRows = 140000, kChannels = 3;
+  const std::vector<double> shared = white(kRows, 0.5, 21);
+  std::vector<std::vector<double>> ch;
+  for (size_t i = 0; i < kChannels; ++i) {
+    ch.push_back(white(kRows, 0.2 + 0.1 * static_cast<double>(i), 22 + i));
+    for (size_t k = 0; k < kRows; ++k) ch[i][k] += shared[k] + 0.01 * static_cast<double>(i);
+  }
+  for (size_t k = 30000; k < 30010; ++k) ch[1][k] = NAN;
+  for (size_t k = 100000; k < 100300; ++k) ch[2][k] = NAN;
+  const RowBlocks rows = [&](size_t first, size_t count, std::vector<double>& out) {
+    out.resize(count * kChannels);
+    for (size_t k = 0; k < count; ++k)
+      for (size_t i = 0; i < kChannels; ++i) out[k * kChannels + i] = ch[i][first + k];
+  };
+  for (const long long m : {1LL, 37LL, 20000LL}) {
+    const Eigen::MatrixXd cov = allan_covariances(rows, kRows, kChannels, m);
+    for (size_t i = 0; i < kChannels; ++i)
+      for (size_t j = 0; j < kChannels; ++j) {
+        const double expected = allan_covariance_by_definition(ch[i], ch[j], static_cast<size_t>(m));
+        EXPECT_NEAR(cov(static_cast<Eigen::Index>(i), static_cast<Eigen::Index>(j)) / expected, 1.0, 1e-9) << i << ", " << j << " at m = " << m;
+      }
+    const std::array<long long, 1> factor{m};
+    const AllanPoint p = overlapping_adev(ch[0], 1.0, factor).points.at(0);
+    EXPECT_NEAR(cov(0, 0) / (p.adev * p.adev), 1.0, 1e-12);
+  }
+  EXPECT_EQ(allan_covariance(ch[1], ch[2], 37), allan_covariances(rows, kRows, kChannels, 37)(2, 1));
 }
 
 // The modified deviation's window j sums d_j .. d_{j+m-1}, which read samples j .. j + 3m - 2:

@@ -502,23 +502,105 @@ void add_total_deviation(AllanCurve& curve, const Integrated& in, double tau0_s,
   }
 }
 
-/// A series in which a sample missing in `other` is missing too.
-class JointGaps final : public StepReader<double> {
+/// The integrals of N channels at indices first, first + 1, ..., made as the rows are read, in
+/// the arithmetic of `integrate` (blocks of 4096 samples from index 0, offsets in long double),
+/// so each value equals the channel's integral on a tape to the bit.
+class RowAngles {
  public:
-  JointGaps(const StepReader<double>& self, const StepReader<double>& other) : self_(self), other_(other) {}
-  [[nodiscard]] size_t size() const override { return self_.size(); }
-  void read(size_t first, std::span<double> out) const override {
-    self_.read(first, out);
-    const std::span<const double> o = other_.view(first, out.size(), buffer_);
-    for (size_t k = 0; k < out.size(); ++k)
-      if (std::isnan(o[k])) out[k] = std::numeric_limits<double>::quiet_NaN();
+  RowAngles(const RowBlocks& rows, size_t count, std::span<const double> means)
+      : rows_(rows), count_(count), n_(means.size()), means_(means.begin(), means.end()), state_(n_) {
+    theta_.resize(n_ * kChunk);
+    missing_.resize(n_ * kChunk);
   }
+  /// theta[i][k] and the gap count before k, k = next .. next + len - 1 (len <= kChunk), of channel i
+  /// at theta(i)[k - next], missing(i)[k - next].
+  void advance(size_t len) {
+    const size_t read = next_ < count_ ? std::min(len, count_ - next_) : 0;
+    if (read > 0) rows_(next_, read, buffer_);
+    for (size_t i = 0; i < n_; ++i) advance_channel(i, len, read);
+    next_ += len;
+  }
+  [[nodiscard]] const double* theta(size_t i) const { return theta_.data() + i * kChunk; }
+  [[nodiscard]] const double* missing(size_t i) const { return missing_.data() + i * kChunk; }
 
  private:
-  const StepReader<double>& self_;
-  const StepReader<double>& other_;
-  mutable std::vector<double> buffer_;
+  struct Channel {
+    long double base = 0.0L;
+    double offset = 0.0, local = 0.0, last = 0.0, gaps = 0.0;
+  };
+  void advance_channel(size_t i, size_t len, size_t read) {
+    constexpr size_t kBlock = 4096;
+    Channel c = state_[i];
+    double* theta = theta_.data() + i * kChunk;
+    double* missing = missing_.data() + i * kChunk;
+    const double mean = means_[i];
+    for (size_t t = 0; t < len; ++t) {
+      theta[t] = c.last;
+      missing[t] = c.gaps;
+      if (t >= read) continue;
+      if ((next_ + t) % kBlock == 0) {
+        c.base += c.local;
+        c.local = 0.0;
+        c.offset = static_cast<double>(c.base);
+      }
+      const double y = buffer_[t * n_ + i];
+      if (std::isnan(y)) c.gaps += 1.0;
+      else c.local += y - mean;
+      c.last = c.offset + c.local;
+    }
+    state_[i] = c;
+  }
+
+  const RowBlocks& rows_;
+  size_t count_, n_, next_ = 0;
+  std::vector<double> means_;
+  std::vector<Channel> state_;
+  std::vector<double> buffer_, theta_, missing_;
 };
+
+/// Each channel's mean over its finite samples (0 without any), summed in long double as `integrate` does.
+std::vector<double> channel_means(const RowBlocks& rows, size_t count, size_t n) {
+  std::vector<long double> sum(n, 0.0L);
+  std::vector<size_t> finite(n, 0);
+  std::vector<double> buffer;
+  for (size_t first = 0; first < count; first += kChunk) {
+    const size_t len = std::min(kChunk, count - first);
+    rows(first, len, buffer);
+    for (size_t t = 0; t < len; ++t)
+      for (size_t i = 0; i < n; ++i)
+        if (const double v = buffer[t * n + i]; !std::isnan(v)) {
+          sum[i] += v;
+          ++finite[i];
+        }
+  }
+  std::vector<double> means(n, 0.0);
+  for (size_t i = 0; i < n; ++i)
+    if (finite[i] > 0) means[i] = static_cast<double>(sum[i] / static_cast<long double>(finite[i]));
+  return means;
+}
+
+/// Sums of the products of every two channels' second differences over `len` windows, for the
+/// pairs whose windows hold no gap: the lower triangle of `sum` and `used`.
+void add_products(const std::array<const RowAngles*, 3>& at, size_t len, Eigen::MatrixXd& sum, Eigen::MatrixXd& used) {
+  const auto n = static_cast<size_t>(sum.rows());
+  std::vector<double> d(n);
+  std::vector<char> whole(n);
+  for (size_t t = 0; t < len; ++t) {
+    for (size_t i = 0; i < n; ++i) {
+      d[i] = at[2]->theta(i)[t] - 2.0 * at[1]->theta(i)[t] + at[0]->theta(i)[t];
+      whole[i] = at[2]->missing(i)[t] == at[0]->missing(i)[t];
+    }
+    for (size_t i = 0; i < n; ++i) {
+      if (!whole[i]) continue;
+      const auto r = static_cast<Eigen::Index>(i);
+      for (size_t j = 0; j <= i; ++j)
+        if (whole[j]) {
+          sum(r, static_cast<Eigen::Index>(j)) += d[i] * d[j];
+          used(r, static_cast<Eigen::Index>(j)) += 1.0;
+        }
+    }
+  }
+}
 
 }  // namespace
 
@@ -542,7 +624,11 @@ DeviationCurve overlapping_hdev(std::span<const double> rate, double tau0_s, std
 }
 double allan_covariance(std::span<const double> a, std::span<const double> b, long long m) {
   if (a.size() != b.size()) throw_bad_input("allan_covariance: series differ in length");
-  return allan_covariance(SpanReader<double>(a), SpanReader<double>(b), m, reused_memory_tape<double>);
+  const RowBlocks rows = [a, b](size_t first, size_t count, std::vector<double>& out) {
+    out.resize(2 * count);
+    for (size_t k = 0; k < count; ++k) out[2 * k] = a[first + k], out[2 * k + 1] = b[first + k];
+  };
+  return allan_covariances(rows, a.size(), 2, m)(1, 0);
 }
 
 AllanCurve overlapping_adev(const StepReader<double>& rate, double tau0_s, TauGrid grid, const DoubleTapes& tapes, double confidence) {
@@ -644,32 +730,27 @@ DeviationCurve overlapping_hdev(const StepReader<double>& rate, double tau0_s, s
   return out;
 }
 
-double allan_covariance(const StepReader<double>& a, const StepReader<double>& b, long long m, const DoubleTapes& tapes) {
-  if (a.size() != b.size()) throw_bad_input("allan_covariance: series differ in length");
-  // A sample missing in either series is missing in both.
-  const Integrated ia = integrate(JointGaps(a, b), tapes, {});
-  const Integrated ib = integrate(JointGaps(b, a), tapes, {});
-  const long long windows = static_cast<long long>(ia.size) - 2 * m;
-  Lagged<3> tha(*ia.theta, {0, m, 2 * m}), thb(*ib.theta, {0, m, 2 * m});
-  std::optional<Lagged<2>> miss;
-  if (ia.has_missing) miss.emplace(*ia.missing, std::array<long long, 2>{0, 2 * m});
-  double s = 0.0;
-  long long used = 0;
-  in_chunks(0, windows, [&](long long first, long long count) {
-    const auto [a0, a1, a2] = tha.at(first, count);
-    const auto [b0, b1, b2] = thb.at(first, count);
-    std::array<const double*, 2> gaps{};
-    if (miss) gaps = miss->at(first, count);
-    double sum = s;
-    for (long long t = 0; t < count; ++t) {
-      if (miss && gaps[1][t] != gaps[0][t]) continue;
-      sum += (a2[t] - 2.0 * a1[t] + a0[t]) * (b2[t] - 2.0 * b1[t] + b0[t]);
-      ++used;
-    }
-    s = sum;
-  });
-  if (used == 0) return std::numeric_limits<double>::quiet_NaN();
-  return s / (2.0 * static_cast<double>(m) * static_cast<double>(m) * static_cast<double>(used));
+Eigen::MatrixXd allan_covariances(const RowBlocks& rows, size_t count, int n, long long m) {
+  if (n < 1 || m < 1) throw_bad_input("allan_covariances: need a channel and a factor of at least 1");
+  const auto nn = static_cast<Eigen::Index>(n);
+  Eigen::MatrixXd sum = Eigen::MatrixXd::Zero(nn, nn), used = Eigen::MatrixXd::Zero(nn, nn);
+  const long long windows = static_cast<long long>(count) + 1 - 2 * m;
+  if (windows > 0) {
+    const std::vector<double> means = channel_means(rows, count, static_cast<size_t>(n));
+    RowAngles at0(rows, count, means), at1(rows, count, means), at2(rows, count, means);
+    in_chunks(0, m, [&](long long, long long len) { at1.advance(static_cast<size_t>(len)); });
+    in_chunks(0, 2 * m, [&](long long, long long len) { at2.advance(static_cast<size_t>(len)); });
+    in_chunks(0, windows, [&](long long, long long len) {
+      for (RowAngles* c : {&at0, &at1, &at2}) c->advance(static_cast<size_t>(len));
+      add_products({&at0, &at1, &at2}, static_cast<size_t>(len), sum, used);
+    });
+  }
+  const double scale = 2.0 * static_cast<double>(m) * static_cast<double>(m);
+  Eigen::MatrixXd cov(nn, nn);
+  for (Eigen::Index i = 0; i < nn; ++i)
+    for (Eigen::Index j = 0; j <= i; ++j)
+      cov(i, j) = cov(j, i) = used(i, j) > 0.0 ? sum(i, j) / (scale * used(i, j)) : std::numeric_limits<double>::quiet_NaN();
+  return cov;
 }
 
 }  // namespace gyrofuse::core

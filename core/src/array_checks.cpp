@@ -52,7 +52,7 @@ double pair_difference(std::span<const double> before, std::span<const double> r
 /// Half the robust variance of every pair's first differences (robust_variance): s_i^2 + s_j^2
 /// for white noise. Three passes over the rows: the finite differences per pair, the evenly
 /// spread 2^20 of them that place the median and the MAD, and the clipped sums.
-std::vector<double> pair_variances(const detail::RowBlockFn& block, size_t rows, size_t n, long long& pairs) {
+std::vector<double> pair_variances(const RowBlocks& block, size_t rows, size_t n, long long& pairs) {
   constexpr std::size_t kMaxValues = std::size_t{1} << 20;
   std::vector<std::pair<size_t, size_t>> ij;
   for (size_t i = 0; i < n; ++i)
@@ -132,7 +132,7 @@ HatEstimate n_cornered_hat(std::span<const double> y, int n) {
   return detail::n_cornered_hat(detail::rows_of(y, static_cast<size_t>(n)), y.size() / static_cast<size_t>(n), n);
 }
 
-HatEstimate detail::n_cornered_hat(const RowBlockFn& block, size_t count, int n) {
+HatEstimate detail::n_cornered_hat(const RowBlocks& block, size_t count, int n) {
   HatEstimate out;
   if (n < 3) return out;
   const auto nn = static_cast<size_t>(n);

@@ -17,7 +17,7 @@ WhiteNoiseStats white_noise_statistics(std::span<const double> y, int n) {
   return detail::white_noise_statistics(detail::rows_of(y, static_cast<size_t>(n)), y.size() / static_cast<size_t>(n), n);
 }
 
-WhiteNoiseStats detail::white_noise_statistics(const RowBlockFn& block, size_t rows, int n) {
+WhiteNoiseStats detail::white_noise_statistics(const RowBlocks& block, size_t rows, int n) {
   const size_t nn = static_cast<size_t>(n);
   // At most kMaxGyros on the stack: the loop runs once per sample.
   using Vector = Eigen::Matrix<double, Eigen::Dynamic, 1, 0, kMaxGyros, 1>;
@@ -87,17 +87,8 @@ BiasDrift bias_drift(const ChannelNoise& ch, double dt_s) {
   return d;
 }
 
-/// rho_bias's terms: the Allan covariance of each pair of gyros at the mean bias-instability
-/// tau, minus its white part R_ij tau0 / tau, over the pair's drift deviations (Vaccaro & Zaki
-/// 2017). Two channels in memory at a time: each is read again for every pair it is in.
-struct BiasCorrelation {
-  double sum = 0.0;  ///< of the pairs' correlations
-  int terms = 0;
-  double edf = 1.0;  ///< averages of that tau in the capture
-};
-
 /// A StaticSamples axis as rows in blocks.
-detail::RowBlockFn axis_rows(const StaticSamples& samples, int axis) {
+RowBlocks axis_rows(const StaticSamples& samples, int axis) {
   return [&samples, axis](size_t first, size_t count, std::vector<double>& out) { samples.block(axis, first, count, out); };
 }
 
@@ -119,29 +110,28 @@ std::unique_ptr<StepTape<double>> channel_tape(const StaticSamples& still, int a
   return tape;
 }
 
-BiasCorrelation bias_correlation(const StaticSamples& still, int a, const Eigen::MatrixXd& r, const std::vector<double>& tau_b,
-                                 double dt_s, const DoubleTapes& tapes) {
-  const auto nn = static_cast<size_t>(still.gyros);
+/// rho_bias's terms: the Allan covariance of each pair of gyros at the mean bias-instability
+/// tau, minus its white part R_ij tau0 / tau, over the pair's drift deviations (Vaccaro & Zaki
+/// 2017), all pairs in one pass over the axis.
+struct BiasCorrelation {
+  double sum = 0.0;  ///< of the pairs' correlations
+  int terms = 0;
+  double edf = 1.0;  ///< averages of that tau in the capture
+};
+
+BiasCorrelation bias_correlation(const StaticSamples& still, int a, const Eigen::MatrixXd& r, const std::vector<double>& tau_b, double dt_s) {
+  const auto nn = static_cast<Eigen::Index>(still.gyros);
   BiasCorrelation out;
   double tb = 0.0;
   for (double t : tau_b) tb += t / static_cast<double>(nn);
   const long long mb = std::max(1LL, std::llround(tb / dt_s));
-  auto white = [&](size_t i, size_t j) { return r(static_cast<Eigen::Index>(i), static_cast<Eigen::Index>(j)) / static_cast<double>(mb); };
-  std::vector<double> drift(nn);
-  const auto channel = [&](size_t i) { return channel_tape(still, a, static_cast<int>(i), tapes); };
-  for (size_t i = 0; i < nn; ++i) {
-    const auto ci = channel(i);
-    drift[i] = allan_covariance(*ci, *ci, mb, tapes) - white(i, i);
-  }
-  for (size_t i = 0; i < nn; ++i) {
-    if (!(drift[i] > 0.0)) continue;
-    const auto ci = channel(i);
-    for (size_t j = i + 1; j < nn; ++j) {
-      if (!(drift[j] > 0.0)) continue;
-      out.sum += (allan_covariance(*ci, *channel(j), mb, tapes) - white(i, j)) / std::sqrt(drift[i] * drift[j]);
-      ++out.terms;
-    }
-  }
+  const Eigen::MatrixXd drift = allan_covariances(axis_rows(still, a), still.count, still.gyros, mb) - r / static_cast<double>(mb);
+  for (Eigen::Index i = 0; i < nn; ++i)
+    for (Eigen::Index j = i + 1; j < nn; ++j)
+      if (drift(i, i) > 0.0 && drift(j, j) > 0.0) {
+        out.sum += drift(i, j) / std::sqrt(drift(i, i) * drift(j, j));
+        ++out.terms;
+      }
   out.edf = std::max(1.0, static_cast<double>(still.count) / static_cast<double>(mb));
   return out;
 }
@@ -372,7 +362,7 @@ AxisIdentification identify_axis(const StaticSamples& still, int a, double dt_s,
     out.uncertainty.q_bias_is_upper_bound.push_back(d.bounded[i]);
   }
   m.p0_rate_dps2 = 1.0 + grand * grand;
-  const BiasCorrelation bc = gyros > 1 ? bias_correlation(still, a, white.covariance_dps2, d.tau_b, dt_s, tapes) : BiasCorrelation{};
+  const BiasCorrelation bc = gyros > 1 ? bias_correlation(still, a, white.covariance_dps2, d.tau_b, dt_s) : BiasCorrelation{};
   const double lo = gyros > 1 ? -1.0 / (gyros - 1) + 1e-3 : -1.0;
   m.rho_bias = bc.terms > 0 ? std::clamp(bc.sum / bc.terms, lo, 0.999) : 0.0;
   out.uncertainty.rho_white = (1.0 - m.rho_white * m.rho_white) / std::sqrt(static_cast<double>(white.pairs));

@@ -11,14 +11,11 @@
 
 namespace gyrofuse::core::detail {
 
-/// Rows first .. first + count - 1, sample-major [j * N + i], into out.
-using RowBlockFn = std::function<void(std::size_t first, std::size_t count, std::vector<double>& out)>;
-
 inline constexpr std::size_t kRowBlock = 65536;
 
 /// f(row) for every row in order, each a span of N values.
 template <typename F>
-void for_each_row(const RowBlockFn& block, std::size_t rows, std::size_t n, F&& f) {
+void for_each_row(const RowBlocks& block, std::size_t rows, std::size_t n, F&& f) {
   std::vector<double> buffer;
   for (std::size_t first = 0; first < rows; first += kRowBlock) {
     const std::size_t count = std::min(kRowBlock, rows - first);
@@ -29,7 +26,7 @@ void for_each_row(const RowBlockFn& block, std::size_t rows, std::size_t n, F&& 
 
 /// f(previous, row) for every two consecutive rows in order, across the blocks' edges.
 template <typename F>
-void for_each_row_pair(const RowBlockFn& block, std::size_t rows, std::size_t n, F&& f) {
+void for_each_row_pair(const RowBlocks& block, std::size_t rows, std::size_t n, F&& f) {
   std::vector<double> previous;
   for_each_row(block, rows, n, [&](std::span<const double> row) {
     if (!previous.empty()) f(std::span<const double>(previous), row);
@@ -37,8 +34,8 @@ void for_each_row_pair(const RowBlockFn& block, std::size_t rows, std::size_t n,
   });
 }
 
-/// A sample-major series in memory as a RowBlockFn.
-inline RowBlockFn rows_of(std::span<const double> samples, std::size_t n) {
+/// A sample-major series in memory as a RowBlocks.
+inline RowBlocks rows_of(std::span<const double> samples, std::size_t n) {
   return [samples, n](std::size_t first, std::size_t count, std::vector<double>& out) {
     const auto part = samples.subspan(first * n, count * n);
     out.assign(part.begin(), part.end());
@@ -46,7 +43,7 @@ inline RowBlockFn rows_of(std::span<const double> samples, std::size_t n) {
 }
 
 /// white_noise_statistics and n_cornered_hat of `rows` rows read a block at a time.
-[[nodiscard]] WhiteNoiseStats white_noise_statistics(const RowBlockFn& block, std::size_t rows, int n);
-[[nodiscard]] HatEstimate n_cornered_hat(const RowBlockFn& block, std::size_t rows, int n);
+[[nodiscard]] WhiteNoiseStats white_noise_statistics(const RowBlocks& block, std::size_t rows, int n);
+[[nodiscard]] HatEstimate n_cornered_hat(const RowBlocks& block, std::size_t rows, int n);
 
 }  // namespace gyrofuse::core::detail

@@ -2,6 +2,7 @@
 // Overlapping Allan, modified Allan, overlapping Hadamard and total deviations with confidence
 // intervals from Greenhall's EDF, and the IEEE Std 952-1997 Annex C noise readings
 // (docs/allan.md).
+#include <Eigen/Core>
 #include <limits>
 #include <optional>
 #include <span>
@@ -84,6 +85,14 @@ struct DeviationCurve {
 /// (Vaccaro & Zaki 2017), in unit^2. NaN in either series marks the sample missing.
 [[nodiscard]] double allan_covariance(std::span<const double> a, std::span<const double> b, long long m);
 
+/// The overlapping Allan covariance of every two of `n` channels at factor m, [i, j] in unit^2
+/// (the diagonal is each channel's Allan variance), from `count` rows read a block at a time:
+/// one pass for the means, then one with three cursors (lags 0, m, 2m), each integrating the
+/// rows as it reads them, so nothing grows with `count`. A window counts for a pair when neither
+/// channel has a gap (NaN) in it; NaN where a pair has none. Each channel's integral removes
+/// its own mean, which cancels in a whole window.
+[[nodiscard]] Eigen::MatrixXd allan_covariances(const RowBlocks& rows, std::size_t count, int n, long long m);
+
 /// The same deviations of a series read in blocks, for one too long to hold (a week of 100 Hz
 /// samples is 484 MB): the series is read twice, and its integral (with gaps, its gap counts
 /// too) goes to tapes made by `tapes`, which the sums read at their lags (m, 2m, 3m) with one
@@ -101,7 +110,6 @@ struct DeviationCurve {
                                               double confidence = 0.683);
 [[nodiscard]] DeviationCurve overlapping_hdev(const StepReader<double>& rate, double tau0_s, std::span<const long long> factors,
                                               const DoubleTapes& tapes, double confidence = 0.683);
-[[nodiscard]] double allan_covariance(const StepReader<double>& a, const StepReader<double>& b, long long m, const DoubleTapes& tapes);
 
 /// Quantile of the chi-squared distribution with (real) dof degrees of freedom.
 [[nodiscard]] double chi2_quantile(double p, double dof);

@@ -12,6 +12,9 @@
 
 namespace gyrofuse::core {
 
+/// Rows first .. first + count - 1 of N channels, sample-major [j * N + i], into `out` (resized).
+using RowBlocks = std::function<void(std::size_t first, std::size_t count, std::vector<double>& out)>;
+
 template <typename T>
 class StepReader {
  public:
