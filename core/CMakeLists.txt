@@ -1,5 +1,6 @@
 # core: the pure reference fusion engine and noise statistics. Links Eigen, and the base below
 # it for the error type only: no IO, VTK or libusb header may appear here.
+find_package(Threads REQUIRED)
 gyrofuse_library(core
   SOURCES
     src/model.cpp
@@ -21,4 +22,5 @@ gyrofuse_library(core
     src/calibration.cpp
     src/calibration_turns.cpp
     src/calibration_relative.cpp
-  PUBLIC gyrofuse::base Eigen3::Eigen)
+  PUBLIC gyrofuse::base Eigen3::Eigen
+  PRIVATE Threads::Threads)

@@ -6,6 +6,7 @@
 #include <utility>
 
 #include "gyrofuse/core/identify.hpp"
+#include "rest_windows.hpp"
 #include "row_blocks.hpp"
 
 namespace gyrofuse::core {
@@ -62,11 +63,17 @@ std::vector<double> pair_variances(const RowBlocks& block, size_t rows, size_t n
     for (size_t p = 0; p < ij.size(); ++p) finite[p] += std::isfinite(pair_difference(before, row, ij[p].first, ij[p].second)) ? 1 : 0;
   });
   std::vector<std::vector<double>> sample(ij.size());
-  std::vector<size_t> seen(ij.size(), 0);
+  std::vector<size_t> stride(ij.size()), until_next(ij.size(), 0);  // every stride-th finite value, from the first
+  for (size_t p = 0; p < ij.size(); ++p) stride[p] = (finite[p] + kMaxValues - 1) / kMaxValues;
   detail::for_each_row_pair(block, rows, n, [&](std::span<const double> before, std::span<const double> row) {
     for (size_t p = 0; p < ij.size(); ++p) {
       const double v = pair_difference(before, row, ij[p].first, ij[p].second);
-      if (std::isfinite(v) && seen[p]++ % ((finite[p] + kMaxValues - 1) / kMaxValues) == 0) sample[p].push_back(v);
+      if (!std::isfinite(v)) continue;
+      if (until_next[p] == 0) {
+        sample[p].push_back(v);
+        until_next[p] = stride[p];
+      }
+      --until_next[p];
     }
   });
   std::vector<Clipped> clipped;
@@ -160,12 +167,19 @@ HatEstimate detail::n_cornered_hat(const RowBlocks& block, size_t count, int n) 
   return out;
 }
 
-double output_step_dps(std::span<const double> y) {
-  constexpr std::size_t kMaxDifferences = 1'000'000;
-  std::vector<double> d;
-  for (std::size_t k = 1; k < y.size() && d.size() < kMaxDifferences; ++k) {
-    const double step = std::abs(y[k] - y[k - 1]);
-    if (std::isfinite(step) && step > 0.0) d.push_back(step);
+double output_step_dps(std::span<const double> y) { return output_step_dps(SpanReader<double>(y)); }
+
+double output_step_dps(const StepReader<double>& y) {
+  constexpr std::size_t kMaxDifferences = 1'000'000, kRead = 65536;
+  std::vector<double> d, buffer;
+  double previous = NAN;
+  for (std::size_t first = 0; first < y.size() && d.size() < kMaxDifferences; first += kRead) {
+    const std::span<const double> part = y.view(first, std::min(kRead, y.size() - first), buffer);
+    for (std::size_t j = 0; j < part.size() && d.size() < kMaxDifferences; ++j) {
+      const double step = std::abs(part[j] - previous);
+      if (std::isfinite(step) && step > 0.0) d.push_back(step);
+      previous = part[j];
+    }
   }
   if (d.size() < 100) return 0.0;
   // The step is the smallest difference that recurs (a glitch's differences do not): at least
@@ -191,33 +205,33 @@ namespace {
 
 /// Within each rest, about its mean: the per-sample scatter, the lag-1 correlation and the
 /// scatter of whole `block`-sample means (each rest loses one degree of freedom to its mean).
+/// Two passes over each rest, a window at a time.
 struct RestScatter {
   double ss = 0.0, lag = 0.0, dof = 0.0, block_ss = 0.0, block_dof = 0.0;
-  void add(const std::vector<double>& y, const StaticSegment& r, std::size_t block) {
-    double sum = 0.0, n = 0.0;
-    for (std::size_t k = r.first; k < r.last; ++k)
-      if (std::isfinite(y[k])) {
-        sum += y[k];
-        n += 1.0;
+  void add(const StepReader<double>& y, const StaticSegment& r, std::size_t block) {
+    const detail::FiniteSum f = detail::finite_sum(y, r, block);
+    if (f.count < 2.0) return;
+    const double mean = f.sum / f.count;
+    std::vector<double> means;  // of the whole seconds: a second with a gap is skipped
+    detail::for_each_rest_window(y, r, block, [&](const detail::Window& w, std::size_t begin, std::size_t end) {
+      double squares = ss, lagged = lag;  // in registers: the members may alias the window as far as the compiler knows
+      for (std::size_t k = begin; k < end; ++k) {
+        if (!std::isfinite(w[k])) continue;
+        squares += (w[k] - mean) * (w[k] - mean);
+        if (k + 1 < r.last && std::isfinite(w[k + 1])) lagged += (w[k] - mean) * (w[k + 1] - mean);
       }
-    if (n < 2.0) return;
-    const double mean = sum / n;
-    for (std::size_t k = r.first; k < r.last; ++k) {
-      if (!std::isfinite(y[k])) continue;
-      ss += (y[k] - mean) * (y[k] - mean);
-      if (k + 1 < r.last && std::isfinite(y[k + 1])) lag += (y[k] - mean) * (y[k + 1] - mean);
-    }
-    dof += n - 1.0;
-    add_blocks(y, r, block);
+      ss = squares, lag = lagged;
+      for (std::size_t b = begin; b < end && b + block <= r.last; b += block) {
+        double m = 0.0;
+        for (std::size_t k = b; k < b + block; ++k) m += w[k];
+        if (std::isfinite(m)) means.push_back(m / static_cast<double>(block));
+      }
+    });
+    dof += f.count - 1.0;
+    add_block_means(means);
   }
-  /// The rest's whole `block`-sample means (a second with a gap is skipped) about their mean.
-  void add_blocks(const std::vector<double>& y, const StaticSegment& r, std::size_t block) {
-    std::vector<double> means;
-    for (std::size_t b = r.first; b + block <= r.last; b += block) {
-      double m = 0.0;
-      for (std::size_t k = b; k < b + block; ++k) m += y[k];
-      if (std::isfinite(m)) means.push_back(m / static_cast<double>(block));
-    }
+  /// The rest's block means about their mean.
+  void add_block_means(const std::vector<double>& means) {
     if (means.size() < 2) return;
     double mean = 0.0;
     for (double m : means) mean += m / static_cast<double>(means.size());
@@ -228,19 +242,18 @@ struct RestScatter {
 
 }  // namespace
 
-SampleNoise sample_noise(const StaticSamples& board, const std::vector<StaticSegment>& rests, int axis, double dt_s) {
+SampleNoise sample_noise(const StaticSamples& board, const std::vector<StaticSegment>& rests, int axis, double dt_s, const DoubleTapes& tapes) {
   SampleNoise out;
   const auto block = static_cast<std::size_t>(std::max(1.0, std::round(1.0 / dt_s)));
-  std::vector<double> y;
   for (int i = 0; i < board.gyros; ++i) {
-    board.channel(axis, i, 0, board.count, y);
+    const std::unique_ptr<StepTape<double>> y = copy_to_tape(ChannelSeries(board, axis, i), tapes);
     RestScatter s;
-    for (const StaticSegment& r : rests) s.add(y, r, block);
+    for (const StaticSegment& r : rests) s.add(*y, r, block);
     out.sigma_sample_dps.push_back(s.dof > 0.0 ? std::sqrt(s.ss / s.dof) : NAN);
     out.lag1_correlation.push_back(s.ss > 0.0 ? s.lag / s.ss : NAN);
     out.sigma_1s_mean_dps.push_back(s.block_dof > 0.0 ? std::sqrt(s.block_ss / s.block_dof) : NAN);
-    out.output_step_dps.push_back(output_step_dps(y));
-    out.coloured.push_back(fit_coloured_noise(y, rests, dt_s));
+    out.output_step_dps.push_back(output_step_dps(*y));
+    out.coloured.push_back(fit_coloured_noise(*y, rests, dt_s));
   }
   return out;
 }

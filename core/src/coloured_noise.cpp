@@ -5,6 +5,7 @@
 #include <vector>
 
 #include "gyrofuse/core/identify.hpp"
+#include "rest_windows.hpp"
 
 namespace gyrofuse::core {
 
@@ -92,38 +93,73 @@ Fit fit_moments(const Moments& m, double n) {
   return f;
 }
 
-/// Adds one rest to the batches, each sample to the batch of its position among all rest samples.
-void add_rest(std::span<const double> y, const StaticSegment& r, std::size_t block, double per_batch, double& position,
-              std::array<Moments, kBatches>& batch) {
-  double sum = 0.0, count = 0.0;
-  for (std::size_t k = r.first; k < r.last; ++k)
-    if (std::isfinite(y[k])) sum += y[k], count += 1.0;
-  if (count < 2.0) return;
-  const double mean = sum / count;
-  const auto batch_of = [&](double pos) { return static_cast<std::size_t>(std::min(kBatches - 1, static_cast<int>(pos / per_batch))); };
-  double previous_mean = NAN;
-  for (std::size_t b = r.first; b < r.last; b += block) {
-    const std::size_t end = std::min(r.last, b + block);
-    double block_sum = 0.0;
-    for (std::size_t k = b; k < end; ++k) {
-      block_sum += y[k];
-      if (!std::isfinite(y[k])) continue;
-      Moments& m = batch[batch_of(position)];
-      position += 1.0;
-      m.ss += (y[k] - mean) * (y[k] - mean), m.n0 += 1.0;
-      if (k + 1 < r.last && std::isfinite(y[k + 1])) {
-        m.lag += (y[k] - mean) * (y[k + 1] - mean), m.nlag += 1.0;
-        m.d1 += (y[k + 1] - y[k]) * (y[k + 1] - y[k]), m.n1 += 1.0;
-      }
-      if (k + 2 < r.last && std::isfinite(y[k + 2])) m.d2 += (y[k + 2] - y[k]) * (y[k + 2] - y[k]), m.n2 += 1.0;
-    }
-    const double block_mean = end - b == block ? block_sum / static_cast<double>(block) : NAN;
-    if (std::isfinite(block_mean) && std::isfinite(previous_mean)) {
-      Moments& m = batch[batch_of(position)];
-      m.dss += (block_mean - previous_mean) * (block_mean - previous_mean), m.nd += 1.0;
-    }
-    previous_mean = block_mean;
+/// Which batch a sample goes to by its position among all rest samples (an integer-valued
+/// double): batches of per_batch positions, the last one taking the remainder.
+struct BatchOf {
+  double per_batch;
+  [[nodiscard]] std::size_t operator()(double pos) const {
+    return static_cast<std::size_t>(std::min(kBatches - 1, static_cast<int>(pos / per_batch)));
   }
+  /// The first position from `pos` on that is in a later batch than `pos` (infinite in the last):
+  /// found from the boundary's estimate and checked against operator(), which is monotonic.
+  [[nodiscard]] double next_change(double pos) const {
+    const std::size_t b = (*this)(pos);
+    if (b == kBatches - 1) return INFINITY;
+    double c = std::max(pos, std::floor(static_cast<double>(b + 1) * per_batch));
+    while ((*this)(c) == b) c += 1.0;
+    while (c - 1.0 > pos && (*this)(c - 1.0) != b) c -= 1.0;
+    return c;
+  }
+};
+
+/// Adds samples b .. end - 1 of a rest ending at `last`, about its mean, to the batches, and
+/// returns their sum. The current batch's moments are held in a local while the positions stay
+/// within it.
+double add_samples(const detail::Window& w, std::size_t b, std::size_t end, std::size_t last, double mean, const BatchOf& batch_of,
+                   double& position_io, std::array<Moments, kBatches>& batch) {
+  double block_sum = 0.0, position = position_io;  // a local: the output may alias the window as far as the compiler knows
+  for (std::size_t k = b; k < end;) {
+    const std::size_t index = batch_of(position);
+    const double change = batch_of.next_change(position);
+    Moments m = batch[index];
+    for (; k < end && position < change; ++k) {
+      block_sum += w[k];
+      if (!std::isfinite(w[k])) continue;
+      position += 1.0;
+      m.ss += (w[k] - mean) * (w[k] - mean), m.n0 += 1.0;
+      if (k + 1 < last && std::isfinite(w[k + 1])) {
+        m.lag += (w[k] - mean) * (w[k + 1] - mean), m.nlag += 1.0;
+        m.d1 += (w[k + 1] - w[k]) * (w[k + 1] - w[k]), m.n1 += 1.0;
+      }
+      if (k + 2 < last && std::isfinite(w[k + 2])) m.d2 += (w[k + 2] - w[k]) * (w[k + 2] - w[k]), m.n2 += 1.0;
+    }
+    batch[index] = m;
+  }
+  position_io = position;
+  return block_sum;
+}
+
+/// Adds one rest to the batches, each sample to the batch of its position among all rest
+/// samples: two passes over the rest, a window at a time.
+void add_rest(const StepReader<double>& y, const StaticSegment& r, std::size_t block, double per_batch, double& position,
+              std::array<Moments, kBatches>& batch) {
+  const detail::FiniteSum f = detail::finite_sum(y, r, block);
+  if (f.count < 2.0) return;
+  const double mean = f.sum / f.count;
+  const BatchOf batch_of{per_batch};
+  double previous_mean = NAN;
+  detail::for_each_rest_window(y, r, block, [&](const detail::Window& w, std::size_t begin, std::size_t window_end) {
+    for (std::size_t b = begin; b < window_end; b += block) {
+      const std::size_t end = std::min(r.last, b + block);
+      const double block_sum = add_samples(w, b, end, r.last, mean, batch_of, position, batch);
+      const double block_mean = end - b == block ? block_sum / static_cast<double>(block) : NAN;
+      if (std::isfinite(block_mean) && std::isfinite(previous_mean)) {
+        Moments& m = batch[batch_of(position)];
+        m.dss += (block_mean - previous_mean) * (block_mean - previous_mean), m.nd += 1.0;
+      }
+      previous_mean = block_mean;
+    }
+  });
 }
 
 /// sqrt((B - 1) / B sum (x_i - mean)^2), the delete-one jackknife's 1-sigma.
@@ -137,10 +173,13 @@ double jackknife_sigma(const std::array<double, kBatches>& leave_one_out) {
 }  // namespace
 
 ColouredNoise fit_coloured_noise(std::span<const double> y, const std::vector<StaticSegment>& rests, double dt_s) {
+  return fit_coloured_noise(SpanReader<double>(y), rests, dt_s);
+}
+
+ColouredNoise fit_coloured_noise(const StepReader<double>& y, const std::vector<StaticSegment>& rests, double dt_s) {
   const auto block = static_cast<std::size_t>(std::max(1.0, std::round(1.0 / dt_s)));
   double samples = 0.0;
-  for (const StaticSegment& r : rests)
-    for (std::size_t k = r.first; k < r.last; ++k) samples += std::isfinite(y[k]) ? 1.0 : 0.0;
+  for (const StaticSegment& r : rests) samples += detail::finite_sum(y, r, block).count;
   ColouredNoise out;
   std::array<Moments, kBatches> batch{};
   double position = 0.0;

@@ -9,6 +9,7 @@
 
 #include "gyrofuse/core/smoother.hpp"
 #include "gyrofuse/base/error.hpp"
+#include "parallel.hpp"
 #include "row_blocks.hpp"
 
 namespace gyrofuse::core {
@@ -52,6 +53,9 @@ WhiteNoiseStats detail::white_noise_statistics(const RowBlocks& block, size_t ro
 }
 
 namespace {
+
+/// Threads identify shares its per-axis work among: one per axis at most.
+constexpr unsigned kAxisThreads = kBoardAxes;
 
 /// One channel's bias drift as a random walk, from its Allan readings.
 struct BiasDrift {
@@ -97,17 +101,6 @@ RowBlocks axis_rows(const StaticSamples& samples, int axis) {
 void gather_channel(std::span<const double> axis, size_t n, size_t i, size_t first, size_t count, std::vector<double>& out) {
   out.resize(count);
   for (size_t k = 0; k < count; ++k) out[k] = axis[(first + k) * n + i];
-}
-
-/// One channel copied to a tape in one read of the samples, for the statistics that read it
-/// several times (a read of the samples turns and masks every value again).
-std::unique_ptr<StepTape<double>> channel_tape(const StaticSamples& still, int a, int i, const DoubleTapes& tapes) {
-  constexpr size_t kBlock = 65536;
-  const ChannelSeries channel(still, a, i);
-  std::unique_ptr<StepTape<double>> tape = tapes(still.count);
-  std::vector<double> block;
-  for (size_t first = 0; first < still.count; first += kBlock) tape->write(first, channel.view(first, std::min(kBlock, still.count - first), block));
-  return tape;
 }
 
 /// rho_bias's terms: the Allan covariance of each pair of gyros at the mean bias-instability
@@ -166,8 +159,8 @@ StaticSamples in_board_frame(const StaticSamples& chip, const std::vector<Mounti
   if (std::all_of(mounting.begin(), mounting.end(), [](const Mounting& m) { return m == Mounting::Identity(); })) return chip;
   if (chip.axes != kBoardAxes) throw_bad_input("identify: a mounting needs all three axes");
   StaticSamples b = chip;
-  auto chip_axis = std::make_shared<std::vector<double>>();  // one chip channel at a time
-  b.channel = [chip, mounting, chip_axis](int a, int i, size_t first, size_t count, std::vector<double>& out) {
+  b.channel = [chip, mounting](int a, int i, size_t first, size_t count, std::vector<double>& out) {
+    thread_local std::vector<double> chip_axis;  // one chip channel at a time
     const Mounting& m = mounting[static_cast<size_t>(i)];
     if (const int c = only_chip_axis(m, a); c >= 0) {
       chip.channel(c, i, first, count, out);
@@ -178,19 +171,20 @@ StaticSamples in_board_frame(const StaticSamples& chip, const std::vector<Mounti
     out.assign(count, 0.0);
     for (int c = 0; c < kBoardAxes; ++c) {
       if (m(a, c) == 0.0) continue;
-      chip.channel(c, i, first, count, *chip_axis);
-      for (size_t k = 0; k < out.size(); ++k) out[k] += m(a, c) * (*chip_axis)[k];
+      chip.channel(c, i, first, count, chip_axis);
+      for (size_t k = 0; k < out.size(); ++k) out[k] += m(a, c) * chip_axis[k];
     }
   };
-  b.block = [chip, mounting, chip_axis](int a, size_t first, size_t count, std::vector<double>& out) {
+  b.block = [chip, mounting](int a, size_t first, size_t count, std::vector<double>& out) {
+    thread_local std::vector<double> chip_axis;  // one chip axis at a time
     const auto n = static_cast<size_t>(chip.gyros);
     out.assign(count * n, 0.0);
     for (int c = 0; c < kBoardAxes; ++c) {
       if (std::all_of(mounting.begin(), mounting.end(), [&](const Mounting& m) { return m(a, c) == 0.0; })) continue;
-      chip.block(c, first, count, *chip_axis);
+      chip.block(c, first, count, chip_axis);
       for (size_t i = 0; i < n; ++i)
         if (const double m = mounting[i](a, c); m != 0.0)
-          for (size_t j = 0; j < count; ++j) out[j * n + i] += m * (*chip_axis)[j * n + i];
+          for (size_t j = 0; j < count; ++j) out[j * n + i] += m * chip_axis[j * n + i];
     }
   };
   return b;
@@ -232,17 +226,21 @@ std::vector<StaticSegment> intersection(const std::vector<StaticSegment>& a, con
 /// Where the board rests on every axis: the static segments of each axis's array mean,
 /// intersected, as runs of at least min_length_s. Intervals are [first, last).
 std::vector<StaticSegment> common_static_segments(const StaticSamples& board, double dt_s, const SegmentOptions& o) {
+  std::vector<std::vector<StaticSegment>> rests(static_cast<size_t>(board.axes));
+  std::vector<std::function<void()>> tasks;
+  for (int a = 0; a < board.axes; ++a)
+    tasks.emplace_back([&board, &rests, dt_s, &o, a] {
+      // Segments that touch are one rest: the mean steps that split them are the bias wandering
+      // (a pose cannot change without a turn, which fails the windows' sigma test).
+      std::vector<StaticSegment>& axis = rests[static_cast<size_t>(a)];
+      for (const StaticSegment& seg : find_static_segments(AxisMean(board, a), dt_s, o)) {
+        if (!axis.empty() && axis.back().last == seg.first) axis.back().last = seg.last;
+        else axis.push_back({seg.first, seg.last, NAN});
+      }
+    });
+  detail::run_tasks(tasks, kAxisThreads);
   std::vector<StaticSegment> still{{0, board.count, NAN}};
-  for (int a = 0; a < board.axes; ++a) {
-    // Segments that touch are one rest: the mean steps that split them are the bias wandering
-    // (a pose cannot change without a turn, which fails the windows' sigma test).
-    std::vector<StaticSegment> rests;
-    for (const StaticSegment& seg : find_static_segments(AxisMean(board, a), dt_s, o)) {
-      if (!rests.empty() && rests.back().last == seg.first) rests.back().last = seg.last;
-      else rests.push_back({seg.first, seg.last, NAN});
-    }
-    still = intersection(still, rests);
-  }
+  for (const std::vector<StaticSegment>& axis : rests) still = intersection(still, axis);
   const auto min_samples = static_cast<size_t>(std::ceil(o.min_length_s / dt_s));
   std::erase_if(still, [&](const StaticSegment& s) { return s.last - s.first < min_samples; });
   return still;
@@ -302,7 +300,7 @@ double channel_mean(const StepReader<double>& channel) {
 AxisDrift axis_drift(const StaticSamples& still, int a, double dt_s, const DoubleTapes& tapes) {
   AxisDrift d;
   for (int i = 0; i < still.gyros; ++i) {
-    const auto channel = channel_tape(still, a, i, tapes);
+    const auto channel = copy_to_tape(ChannelSeries(still, a, i), tapes);
     d.means.push_back(channel_mean(*channel));
     ChannelNoise ch;
     ch.gyro = i;
@@ -405,6 +403,41 @@ std::vector<Mounting> corrected_mounting(const std::vector<MountingCheck>& check
   return mounting;
 }
 
+/// Each axis's hat, within-rest noise, model and fused channel, as tasks shared among the
+/// cores: the model and the noise first, then the fused channel, which needs both. A one-axis
+/// input serves every axis.
+void identify_axes(const StaticSamples& board, const StaticSamples& still, double dt_s, const IdentifyOptions& o, IdentifiedModel& out) {
+  const auto axes = static_cast<size_t>(board.axes);
+  std::array<AxisIdentification, kBoardAxes> ids;
+  std::vector<std::function<void()>> first, second;  // longest first, for an even share
+  for (size_t a = 0; a < axes; ++a)
+    first.emplace_back([&, a] { ids[a] = identify_axis(still, static_cast<int>(a), dt_s, o.q_rate_dps2, o.tapes); });
+  for (size_t a = 0; a < axes; ++a)
+    first.emplace_back([&, a] { out.hat[a] = detail::n_cornered_hat(axis_rows(board, static_cast<int>(a)), board.count, board.gyros); });
+  for (size_t a = 0; a < axes; ++a)
+    first.emplace_back([&, a] { out.sample_noise[a] = sample_noise(board, out.segments, static_cast<int>(a), dt_s, o.tapes); });
+  detail::run_tasks(first, kAxisThreads);
+  for (size_t a = 0; a < axes; ++a)
+    second.emplace_back([&, a] {
+      add_coloured(out.sample_noise[a], ids[a].model, ids[a].uncertainty);
+      out.fused[a] = fused_channel(still, static_cast<int>(a), ids[a].model, dt_s, o.tapes);
+    });
+  detail::run_tasks(second, kAxisThreads);
+  for (size_t a = 0; a < static_cast<size_t>(kBoardAxes); ++a) {
+    const size_t source = std::min(a, axes - 1);
+    if (source == a) {
+      for (auto& ch : ids[a].channels) out.channels.push_back(std::move(ch));
+      out.model.axis[a] = std::move(ids[a].model);
+      out.uncertainty[a] = std::move(ids[a].uncertainty);
+    } else {
+      out.model.axis[a] = out.model.axis[source];
+      out.uncertainty[a] = out.uncertainty[source];
+      out.sample_noise[a] = out.sample_noise[source];
+      out.fused[a] = out.fused[source];
+    }
+  }
+}
+
 }  // namespace
 
 IdentifiedModel identify_model(const StaticSamples& chip, double dt_s, const IdentifyOptions& o) {
@@ -427,24 +460,7 @@ IdentifiedModel identify_model(const StaticSamples& chip, double dt_s, const Ide
     throw_bad_input(e.str());
   }
   const StaticSamples still = within(board, out.segments);
-  for (int a = 0; a < kBoardAxes; ++a) {
-    const int source = std::min(a, chip.axes - 1);  // a one-axis input serves every axis
-    if (source == a) {
-      out.hat[static_cast<size_t>(a)] = detail::n_cornered_hat(axis_rows(board, a), board.count, chip.gyros);
-      out.sample_noise[static_cast<size_t>(a)] = sample_noise(board, out.segments, a, dt_s);
-      AxisIdentification id = identify_axis(still, a, dt_s, o.q_rate_dps2, o.tapes);
-      add_coloured(out.sample_noise[static_cast<size_t>(a)], id.model, id.uncertainty);
-      for (auto& ch : id.channels) out.channels.push_back(std::move(ch));
-      out.fused[static_cast<size_t>(a)] = fused_channel(still, a, id.model, dt_s, o.tapes);
-      out.model.axis[static_cast<size_t>(a)] = std::move(id.model);
-      out.uncertainty[static_cast<size_t>(a)] = std::move(id.uncertainty);
-    } else {
-      out.model.axis[static_cast<size_t>(a)] = out.model.axis[static_cast<size_t>(source)];
-      out.uncertainty[static_cast<size_t>(a)] = out.uncertainty[static_cast<size_t>(source)];
-      out.sample_noise[static_cast<size_t>(a)] = out.sample_noise[static_cast<size_t>(source)];
-      out.fused[static_cast<size_t>(a)] = out.fused[static_cast<size_t>(source)];
-    }
-  }
+  identify_axes(board, still, dt_s, o, out);
   if (std::any_of(mounting.begin(), mounting.end(), [](const Mounting& m) { return m != Mounting::Identity(); })) out.model.mounting = mounting;
   if (const std::string err = validate(out.model); !err.empty()) throw_bad_input("identify: " + err);
   return out;

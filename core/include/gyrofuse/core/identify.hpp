@@ -91,6 +91,8 @@ struct ColouredNoise {
 
 /// The fit of one channel (samples in time order, NaN in gaps) within the rests, dt_s apart.
 [[nodiscard]] ColouredNoise fit_coloured_noise(std::span<const double> y, const std::vector<StaticSegment>& rests, double dt_s);
+/// The same of a channel read in blocks: three passes over each rest, a window of 4096 blocks at a time.
+[[nodiscard]] ColouredNoise fit_coloured_noise(const StepReader<double>& y, const std::vector<StaticSegment>& rests, double dt_s);
 
 struct SampleNoise {
   std::vector<double> sigma_sample_dps;
@@ -105,6 +107,7 @@ struct SampleNoise {
 /// multiples of it (to 1e-6 relative); 0 otherwise (the samples are not quantised, or were
 /// turned or compensated). Reads the first million differences.
 [[nodiscard]] double output_step_dps(std::span<const double> samples_dps);
+[[nodiscard]] double output_step_dps(const StepReader<double>& samples_dps);
 
 struct IdentifiedModel {
   BoardModel model;  ///< per board axis
@@ -183,8 +186,10 @@ class ChannelSeries final : public StepReader<double> {
 
 /// Per gyro of one axis, from board-frame samples and the rests: the scatter about each rest's
 /// mean (n - rests degrees of freedom), the lag-1 autocorrelation within rests, the scatter of
-/// the rests' whole 1 s means about their rest's mean, and the output step.
-[[nodiscard]] SampleNoise sample_noise(const StaticSamples& board, const std::vector<StaticSegment>& rests, int axis, double dt_s);
+/// the rests' whole 1 s means about their rest's mean, and the output step. Each channel is
+/// copied once to a tape made by `tapes`, which the statistics read a window at a time.
+[[nodiscard]] SampleNoise sample_noise(const StaticSamples& board, const std::vector<StaticSegment>& rests, int axis, double dt_s,
+                                       const DoubleTapes& tapes);
 
 /// The mounting check of every gyro against gyro 0, from board-frame samples (3 axes); empty
 /// for one gyro or fewer than 3 axes.

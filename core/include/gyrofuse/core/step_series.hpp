@@ -92,6 +92,16 @@ using Tapes = std::function<std::unique_ptr<StepTape<T>>(std::size_t steps)>;
 using FloatTapes = Tapes<float>;
 using DoubleTapes = Tapes<double>;
 
+/// A series copied to a tape made by `tapes` in one read, for passes that read it several times.
+template <typename T>
+std::unique_ptr<StepTape<T>> copy_to_tape(const StepReader<T>& series, const Tapes<T>& tapes, std::size_t block = 65536) {
+  std::unique_ptr<StepTape<T>> tape = tapes(series.size());
+  std::vector<T> buffer;
+  for (std::size_t first = 0; first < series.size(); first += block)
+    tape->write(first, series.view(first, std::min(block, series.size() - first), buffer));
+  return tape;
+}
+
 inline std::unique_ptr<StepTape<float>> memory_float_tape(std::size_t steps) { return std::make_unique<MemoryTape<float>>(steps); }
 inline std::unique_ptr<StepTape<double>> memory_double_tape(std::size_t steps) { return std::make_unique<MemoryTape<double>>(steps); }
 
