@@ -51,27 +51,25 @@ double pair_difference(std::span<const double> before, std::span<const double> r
 }
 
 /// Half the robust variance of every pair's first differences (robust_variance): s_i^2 + s_j^2
-/// for white noise. Three passes over the rows: the finite differences per pair, the evenly
-/// spread 2^20 of them that place the median and the MAD, and the clipped sums.
+/// for white noise. Two passes over the rows: at most 2^20 finite differences per pair, spread
+/// evenly over the rows, that place the median and the MAD, then the clipped sums.
 std::vector<double> pair_variances(const RowBlocks& block, size_t rows, size_t n, long long& pairs) {
   constexpr std::size_t kMaxValues = std::size_t{1} << 20;
   std::vector<std::pair<size_t, size_t>> ij;
   for (size_t i = 0; i < n; ++i)
     for (size_t j = i + 1; j < n; ++j) ij.emplace_back(i, j);
-  std::vector<size_t> finite(ij.size(), 0);
-  detail::for_each_row_pair(block, rows, n, [&](std::span<const double> before, std::span<const double> row) {
-    for (size_t p = 0; p < ij.size(); ++p) finite[p] += std::isfinite(pair_difference(before, row, ij[p].first, ij[p].second)) ? 1 : 0;
-  });
+  // Every stride-th finite value from the first: 2^20 values without gaps, fewer with them.
+  const size_t stride = rows > 1 ? (rows - 1 + kMaxValues - 1) / kMaxValues : 1;
+  std::vector<size_t> finite(ij.size(), 0), until_next(ij.size(), 0);
   std::vector<std::vector<double>> sample(ij.size());
-  std::vector<size_t> stride(ij.size()), until_next(ij.size(), 0);  // every stride-th finite value, from the first
-  for (size_t p = 0; p < ij.size(); ++p) stride[p] = (finite[p] + kMaxValues - 1) / kMaxValues;
   detail::for_each_row_pair(block, rows, n, [&](std::span<const double> before, std::span<const double> row) {
     for (size_t p = 0; p < ij.size(); ++p) {
       const double v = pair_difference(before, row, ij[p].first, ij[p].second);
       if (!std::isfinite(v)) continue;
+      ++finite[p];
       if (until_next[p] == 0) {
         sample[p].push_back(v);
-        until_next[p] = stride[p];
+        until_next[p] = stride;
       }
       --until_next[p];
     }
