@@ -22,5 +22,4 @@ gyrofuse_library(core
     src/calibration.cpp
     src/calibration_turns.cpp
     src/calibration_relative.cpp
-  PUBLIC gyrofuse::base Eigen3::Eigen
-  PRIVATE Threads::Threads)
+  PUBLIC gyrofuse::base Eigen3::Eigen Threads::Threads)

@@ -9,7 +9,7 @@
 
 #include "gyrofuse/core/smoother.hpp"
 #include "gyrofuse/base/error.hpp"
-#include "parallel.hpp"
+#include "gyrofuse/core/tasks.hpp"
 #include "row_blocks.hpp"
 
 namespace gyrofuse::core {

@@ -3,11 +3,14 @@
 #include <fmt/format.h>
 
 #include <algorithm>
-#include <future>
+#include <functional>
 #include <limits>
+#include <optional>
+#include <vector>
 
 #include "analysis.hpp"
 #include "gyrofuse/core/fusion.hpp"
+#include "gyrofuse/core/tasks.hpp"
 #include "gyrofuse/reports/metrics.hpp"
 #include "gyrofuse/reports/html.hpp"
 #include "gyrofuse/base/error.hpp"
@@ -63,36 +66,41 @@ InputSummary input_summary(const ReportRequest& rq) {
   return in;
 }
 
-/// Lane A runs the Table 2 variants, which keep full-rate series, and the adaptive smoother,
-/// the longest of the rest (a day: about 14 s), which evens the lanes' times out.
-bool in_lane_a(const Variant& v) { return v.in_table2() || v.id == VariantId::kSmoother; }
-
-/// Lane A: the single gyros, rho and the lane's variants.
-struct LaneA {
+/// What the fusion work returns: the single gyros, rho, one run per variant (in kVariants
+/// order) and the on-board comparison.
+struct FusionRuns {
   detail::SingleGyros gyros;
   double rho = 0.0;
   std::vector<detail::VariantRun> runs;
-};
-LaneA run_lane_a(const detail::FusionContext& ctx) {
-  LaneA lane;
-  lane.gyros = detail::single_gyros(ctx);
-  lane.rho = detail::white_noise_rho(ctx);
-  for (const Variant& v : kVariants)
-    if (in_lane_a(v)) lane.runs.push_back(detail::run_variant(ctx, v));
-  return lane;
-}
-
-/// Lane B: the other variants, which keep no series, and the on-board comparison.
-struct LaneB {
-  std::vector<detail::VariantRun> runs;
   std::optional<OnboardComparison> onboard;
 };
-LaneB run_lane_b(const detail::FusionContext& ctx, const std::optional<BoardInfo>& board) {
-  LaneB lane;
-  for (const Variant& v : kVariants)
-    if (!in_lane_a(v)) lane.runs.push_back(detail::run_variant(ctx, v));
-  lane.onboard = detail::compare_onboard(ctx, board);
-  return lane;
+
+/// The fusion work as tasks for the two cores, taken longest first so that both end together
+/// (a day's times in s: smoother 15, single gyros and kf-batch 10, kf-sequential 5,
+/// kf-sequential fitted, smoother-fixed and the on-board comparison 4, kf-dynamic 4, blue 3,
+/// mean 2, rho 1, the steady variants under 1). Two at a time, so memory holds two runs' series.
+FusionRuns run_fusion(const detail::FusionContext& ctx, const std::optional<BoardInfo>& board) {
+  FusionRuns out;
+  out.runs.resize(std::size(kVariants));
+  std::vector<std::function<void()>> tasks;
+  const auto run = [&](VariantId id) {
+    tasks.emplace_back([&out, &ctx, id] { out.runs[static_cast<std::size_t>(id)] = detail::run_variant(ctx, variant(id)); });
+  };
+  run(VariantId::kSmoother);
+  tasks.emplace_back([&] { out.gyros = detail::single_gyros(ctx); });
+  run(VariantId::kKfBatch);
+  run(VariantId::kKfSequential);
+  run(VariantId::kKfSequentialFitted);
+  run(VariantId::kSmootherFixed);
+  tasks.emplace_back([&] { out.onboard = detail::compare_onboard(ctx, board); });
+  run(VariantId::kKfDynamic);
+  run(VariantId::kBlue);
+  run(VariantId::kMean);
+  tasks.emplace_back([&] { out.rho = detail::white_noise_rho(ctx); });
+  run(VariantId::kKfDynamicSteady);
+  run(VariantId::kKfSequentialSteady);
+  core::detail::run_tasks(tasks, 2);
+  return out;
 }
 
 /// Table 1 in variant order, Table 2 rows of the variants after the gyros', and the traces.
@@ -274,25 +282,19 @@ ReportData analyse(const ReportRequest& rq) {
   d.truth_source = rq.truth_source;
   d.has_onboard_stream = g.has_onboard();
 
-  // Two lanes for the two cores; each returns its results, and only the outputs Table 2 needs
-  // are kept, one method's worth per lane, so memory stays at the grid plus a few series. The
-  // future's destructor joins lane B if lane A throws.
   const detail::FusionContext ctx{g, d.model, d.model_source, d.references, progress, rq.window && rq.window->from_s > 0.0, rq.memory_steps};
-  auto lane_b = std::async(std::launch::async, [&ctx, &rq] { return run_lane_b(ctx, rq.board); });
-  LaneA a = run_lane_a(ctx);
-  LaneB b = lane_b.get();
+  FusionRuns fusion = run_fusion(ctx, rq.board);
 
   d.table2.resize(static_cast<std::size_t>(g.axes()));
-  add_single_gyros(d, std::move(a.gyros));
-  d.theory.rho_white_estimated = a.rho;
-  std::vector<detail::VariantRun> runs = std::move(a.runs);
-  for (auto& r : b.runs) runs.push_back(std::move(r));
+  add_single_gyros(d, std::move(fusion.gyros));
+  d.theory.rho_white_estimated = fusion.rho;
+  std::vector<detail::VariantRun> runs = std::move(fusion.runs);
   collect_runs(d, std::move(runs));
   d.frontier = detail::sweep_frontier(ctx, d.rate_fits, d.raw_static_rms_dps, d.raw_dynamic_rms_dps);
   std::vector<Table2Row> board_rows = detail::onboard_rows(g, d.references);
   for (std::size_t ax = 0; ax < board_rows.size(); ++ax) d.table2[ax].push_back(std::move(board_rows[ax]));
   for (auto& rows : d.table2) detail::add_gains(rows, g.gyros());
-  d.onboard = std::move(b.onboard);
+  d.onboard = std::move(fusion.onboard);
   d.theory = theory_of(d);
   add_traces(d, g);
   d.thermal = detail::thermal_section(rq, d.model);

@@ -1,5 +1,5 @@
 #pragma once
-// Independent tasks shared among the machine's cores.
+// Independent tasks shared among the machine's cores (identify's axes, the report's fusion runs).
 #include <algorithm>
 #include <atomic>
 #include <cstddef>
