@@ -317,22 +317,49 @@ DecodedCapture scan_samples(const std::filesystem::path& dir,
   return out;
 }
 
-DecodedCapture decode_capture(const std::filesystem::path& dir) {
+namespace {
+
+/// A table of the capture's layout without rows: 3 axes, the on-board columns, temperatures.
+GyroTable capture_layout() {
   GyroTable t;
   t.axes = 3;
   t.has_onboard = true;
   t.has_temperature = true;
-  DecodedCapture out = scan_samples(dir, [&](const ScienceFrame& f, int j, double ts) {
-    t.gyros = f.n_gyros;
-    t.t_s.push_back(ts);
-    for (int a = 0; a < 3; ++a)
-      for (int i = 0; i < f.n_gyros; ++i) t.rate_dps.push_back(f.rate_dps(j, i, a));
-    for (int a = 0; a < 3; ++a)
-      t.onboard_dps.push_back(j == f.m_samples - 1 ? static_cast<double>(f.fused_dps[static_cast<size_t>(a)]) : NAN);
-    for (int i = 0; i < f.n_gyros; ++i) t.temperature_c.push_back(f.temperature_c(i));
-  });
+  return t;
+}
+
+/// Sample j of a frame as the table's next row, at board time t_s.
+void append_sample(GyroTable& t, const ScienceFrame& f, int j, double t_s) {
+  t.gyros = f.n_gyros;
+  t.t_s.push_back(t_s);
+  for (int a = 0; a < 3; ++a)
+    for (int i = 0; i < f.n_gyros; ++i) t.rate_dps.push_back(f.rate_dps(j, i, a));
+  for (int a = 0; a < 3; ++a) t.onboard_dps.push_back(j == f.m_samples - 1 ? static_cast<double>(f.fused_dps[static_cast<size_t>(a)]) : NAN);
+  for (int i = 0; i < f.n_gyros; ++i) t.temperature_c.push_back(f.temperature_c(i));
+}
+
+}  // namespace
+
+DecodedCapture decode_capture(const std::filesystem::path& dir) {
+  GyroTable t = capture_layout();
+  DecodedCapture out = scan_samples(dir, [&](const ScienceFrame& f, int j, double ts) { append_sample(t, f, j, ts); });
   out.table = std::move(t);
   if (out.table.t_s.empty()) throw_no_frames(dir, out);
+  return out;
+}
+
+DecodedCapture decode_capture_blocks(const std::filesystem::path& dir, std::size_t rows, const std::function<void(const GyroTable&)>& on_block) {
+  GyroTable block = capture_layout();
+  std::size_t total = 0;
+  DecodedCapture out = scan_samples(dir, [&](const ScienceFrame& f, int j, double ts) {
+    append_sample(block, f, j, ts);
+    ++total;
+    if (block.samples() < rows) return;
+    on_block(block);
+    block.clear_rows();
+  });
+  if (block.samples() > 0) on_block(block);
+  if (total == 0) throw_no_frames(dir, out);
   return out;
 }
 

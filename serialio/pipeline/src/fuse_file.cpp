@@ -7,6 +7,7 @@
 #include <cmath>
 #include <future>
 #include <memory>
+#include <optional>
 #include <variant>
 
 #include "gyrofuse/link/capture.hpp"
@@ -197,6 +198,24 @@ void check_gyros(int gyros, const core::BoardModel& model, const std::filesystem
     throw_bad_input(fmt::format("{}: {} gyros, but {} describes {}", input.string(), gyros, model_path.string(), model.gyro_count()));
 }
 
+/// A capture directory fused as it is decoded, a block of rows at a time: memory holds one
+/// block, whatever the capture's length.
+FuseFileResult fuse_capture(const std::filesystem::path& input, const core::BoardModel& model, const FuseSetup& setup, core::Arith arith,
+                            const std::filesystem::path& output, const std::filesystem::path& model_path) {
+  FusedCsv out(output, core::kBoardAxes);
+  std::optional<AnyRowFuser> fuser;
+  (void)link::decode_capture_blocks(input, kFuseBlockRows, [&](const GyroTable& block) {
+    if (!fuser) {
+      check_gyros(block.gyros, model, input, model_path);
+      check_fuse_block(block, setup, input.string());
+      fuser = make_row_fuser(setup, arith, block, out);
+    }
+    std::visit([&](auto& f) { f->add(block); }, *fuser);
+  });
+  out.close();
+  return std::visit([](auto& f) { return f->result(); }, *fuser);
+}
+
 }  // namespace
 
 FuseFileResult fuse_input(const std::filesystem::path& input, const std::filesystem::path& model_path,
@@ -213,6 +232,11 @@ FuseFileResult fuse_input(const std::filesystem::path& input, const std::filesys
   }
   const auto factory = make_factory(model, options, model_path);
   const FuseSetup setup{*factory, model.mounting, model.thermal};
+  if (input_is_directory(input) && csv.joined_inputs.empty()) {
+    FuseFileResult r = fuse_capture(input, model, setup, arith, output, model_path);
+    r.rate_fits = std::move(fits);
+    return r;
+  }
   if (input_is_directory(input) || formats::is_euroc_imu(input) || !csv.joined_inputs.empty()) {
     const GyroTable table = load_gyro_input(input, csv);
     check_gyros(table.gyros, model, input, model_path);

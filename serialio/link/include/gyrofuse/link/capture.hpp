@@ -108,6 +108,12 @@ struct CaptureWindow {
 /// directory holds no archive or no science frame.
 [[nodiscard]] DecodedCapture decode_capture(const std::filesystem::path& dir);
 
+/// decode_capture's table a block of `rows` rows at a time (the last block may be shorter),
+/// handed to on_block in order and then reused: for readers of a capture of any length. The
+/// returned capture's table stays empty. Throws as decode_capture does.
+[[nodiscard]] DecodedCapture decode_capture_blocks(const std::filesystem::path& dir, std::size_t rows,
+                                                   const std::function<void(const GyroTable&)>& on_block);
+
 /// decode_capture without the table: every good science frame goes to on_frame in archive
 /// order, for readers that keep the samples in their own form (SampleGrid). `table` stays
 /// empty; the rest is filled. Throws Error(kBadInput) when there is no archive.

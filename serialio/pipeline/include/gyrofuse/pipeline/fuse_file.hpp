@@ -81,8 +81,10 @@ void check_fuse_block(const GyroTable& block, const FuseSetup& setup, const std:
 
 /// `gyrofuse fuse --method smoother|smoother-fixed`: the input's BLUE per axis on the model's
 /// grid (a time jump leaves empty slots, which the smoother estimates but no row reports), the
-/// ground smoother of each axis, and one output row per input row, as the causal fuse writes.
-/// Holds the BLUE and the smoothed series in memory: 8 bytes per slot and axis each.
+/// ground smoother of the axes as lanes of one smoother, and one output row per input row, as
+/// the causal fuse writes. A capture directory is read as it is decoded and a CSV as it is
+/// parsed; the BLUE, the rows' times and the smoothed series go to disk temporaries, so memory
+/// does not grow with the input (EuRoC and joined inputs still go through a table in memory).
 FuseFileResult smooth_input(const std::filesystem::path& input, const std::filesystem::path& model_path, core::GroundMethod method,
                             const std::filesystem::path& output, const formats::CsvReadOptions& csv = {});
 
