@@ -7,9 +7,13 @@
 #include <memory>
 #include <nlohmann/json.hpp>
 
-#include "gyrofuse/base/error.hpp"
-#include "gyrofuse/pipeline/inputs.hpp"
 #include "gyrofuse/base/atomic_file.hpp"
+#include "gyrofuse/base/error.hpp"
+#include "gyrofuse/formats/euroc.hpp"
+#include "gyrofuse/link/capture.hpp"
+#include "gyrofuse/pipeline/disk_tape.hpp"
+#include "gyrofuse/pipeline/inputs.hpp"
+#include "gyrofuse/pipeline/sample_grid.hpp"
 
 namespace gyrofuse::reports {
 
@@ -87,11 +91,23 @@ void add_deviation_json(nlohmann::json& ch, const std::string& prefix, const cor
 
 /// A channel's samples on the grid, NaN in the gaps: the table itself when it holds one
 /// channel without gaps, else a copy into `buffer`.
-std::span<const double> channel_series(const GyroTable& table, const GyroTable::Grid& grid, int gyro, int axis,
-                                       std::vector<double>& buffer) {
-  if (table.row_width() == 1 && grid.contiguous()) return table.rate_dps;
-  table.gridded_channel(gyro, axis, grid, buffer);
-  return buffer;
+/// The input on its grid, read a channel at a time: a capture from its archive (the frames'
+/// period), a generic CSV through a disk temporary (its rows' period); EuRoC and joined inputs
+/// through a table in memory.
+pipeline::SampleGrid allan_grid(const AllanRequest& rq) {
+  const bool joined = !rq.csv.joined_inputs.empty();
+  if (!joined && pipeline::input_is_directory(rq.input)) {
+    link::DecodedCapture info;
+    return pipeline::SampleGrid::from_capture(rq.input, info);
+  }
+  if (!joined && !formats::is_euroc_imu(rq.input)) {
+    std::vector<double> t_s;
+    return pipeline::SampleGrid::from_csv(rq.input, rq.csv, {}, t_s);
+  }
+  const GyroTable table = pipeline::load_gyro_input(rq.input, rq.csv);
+  const double period = table.period_s();
+  if (period <= 0.0) throw_bad_input(fmt::format("{}: at least 2 samples are needed", rq.input.string()));
+  return pipeline::SampleGrid::from_table(table, period);
 }
 
 nlohmann::json allan_header(const AllanRequest& rq, double period_s) {
@@ -116,26 +132,26 @@ void add_curve_rows(formats::CsvWriter& csv, std::size_t channel, const core::Al
 }  // namespace
 
 void write_allan(const AllanRequest& rq) {
-  const GyroTable table = pipeline::load_gyro_input(rq.input, rq.csv);
-  const double period = table.period_s();
-  if (period <= 0.0) throw_bad_input(fmt::format("{}: at least 2 samples are needed", rq.input.string()));
-  const GyroTable::Grid grid = table.grid(period);
-  const auto names = channel_names(table.gyros, table.axes);
+  const pipeline::SampleGrid grid = allan_grid(rq);
+  const double period = grid.dt_s();
+  const core::StaticSamples samples = grid.static_samples();
+  const auto names = channel_names(grid.gyros(), grid.axes());
   nlohmann::json doc = allan_header(rq, period);
   std::unique_ptr<formats::CsvWriter> csv;
   if (!rq.csv_out.empty())
     csv = std::make_unique<formats::CsvWriter>(
         rq.csv_out, std::vector<std::string>{"channel", "tau_s", "adev_dps", "ci_lo_dps", "ci_hi_dps", "n_windows", "edf"});
   nlohmann::json channels = nlohmann::json::array();
-  std::vector<double> buffer;
-  for (int a = 0; a < table.axes; ++a)
-    for (int i = 0; i < table.gyros; ++i) {
-      const std::span<const double> series = channel_series(table, grid, i, a, buffer);
-      const core::AllanCurve curve = core::overlapping_adev(series, period, rq.taus);
+  const core::DoubleTapes tapes = pipeline::bounded_tapes<double>(pipeline::kIntegralMemorySteps);
+  for (int a = 0; a < grid.axes(); ++a)
+    for (int i = 0; i < grid.gyros(); ++i) {
+      // One read of the grid per channel; the deviations read the copy.
+      const std::unique_ptr<core::StepTape<double>> series = core::copy_to_tape(core::ChannelSeries(samples, a, i), tapes);
+      const core::AllanCurve curve = core::overlapping_adev(*series, period, rq.taus, tapes);
       if (csv) add_curve_rows(*csv, channels.size(), curve);
-      nlohmann::json ch = allan_channel_json(names[static_cast<size_t>(table.axes == 3 ? i * 3 + a : i)], curve);
-      if (rq.mdev) add_deviation_json(ch, "mdev", core::modified_adev(series, period, rq.taus));
-      if (rq.hdev) add_deviation_json(ch, "hdev", core::overlapping_hdev(series, period, rq.taus));
+      nlohmann::json ch = allan_channel_json(names[static_cast<size_t>(grid.axes() == 3 ? i * 3 + a : i)], curve);
+      if (rq.mdev) add_deviation_json(ch, "mdev", core::modified_adev(*series, period, rq.taus, tapes));
+      if (rq.hdev) add_deviation_json(ch, "hdev", core::overlapping_hdev(*series, period, rq.taus, tapes));
       channels.push_back(std::move(ch));
     }
   doc["channels"] = std::move(channels);
