@@ -282,7 +282,9 @@ ReportData analyse(const ReportRequest& rq) {
   d.truth_source = rq.truth_source;
   d.has_onboard_stream = g.has_onboard();
 
-  const detail::FusionContext ctx{g, d.model, d.model_source, d.references, progress, rq.window && rq.window->from_s > 0.0, rq.memory_steps};
+  detail::SharedBlue blue;
+  const detail::FusionContext ctx{g,        d.model, d.model_source, d.references, progress, rq.window && rq.window->from_s > 0.0,
+                                  rq.memory_steps, blue};
   FusionRuns fusion = run_fusion(ctx, rq.board);
 
   d.table2.resize(static_cast<std::size_t>(g.axes()));

@@ -1,5 +1,6 @@
 #pragma once
 // The steps of analyse(), one job per function (private to reports/).
+#include <memory>
 #include <mutex>
 #include <optional>
 #include <span>
@@ -34,6 +35,24 @@ class Progress {
 [[nodiscard]] std::vector<ErrorReference> error_references(const ReportRequest& rq, double model_dt_s);
 
 /// What the fusion lanes share; every member outlives both lanes.
+/// The BLUE of one axis per slot of the grid, NaN where the slot is missing, in a disk
+/// temporary, and the gyros' means.
+struct BlueTape {
+  std::unique_ptr<pipeline::DiskTape<double>> z_dps;
+  std::vector<double> gyro_mean_dps;
+};
+struct FusionContext;
+/// Each axis's BLUE, built once for the runs that read it (the ground rows, kf-sequential
+/// fitted, the frontier): the first run to ask builds it, one that asks meanwhile waits.
+class SharedBlue {
+ public:
+  [[nodiscard]] const std::vector<BlueTape>& get(const FusionContext& ctx);
+
+ private:
+  std::once_flag built_;
+  std::vector<BlueTape> axes_;
+};
+
 struct FusionContext {
   const pipeline::SampleGrid& grid;
   const core::BoardModel& model;
@@ -44,6 +63,7 @@ struct FusionContext {
   /// filter ran on samples before it, which the reference never sees.
   bool starts_mid_stream = false;
   std::size_t memory_steps = pipeline::kIntegralMemorySteps;  ///< ReportRequest::memory_steps
+  SharedBlue& blue;
 };
 
 /// One variant over the grid.

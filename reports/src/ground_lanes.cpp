@@ -20,12 +20,6 @@ constexpr double kSweepFactors[] = {1e-3, 1e-2, 1e-1, 1.0, 1e1, 1e2, 1e3};
 /// Steps of the BLUE written to its tape at a time.
 constexpr std::size_t kBlueBlock = std::size_t{1} << 16;
 
-/// The BLUE of one axis per slot of the grid, NaN where the slot is missing, in a disk
-/// temporary, and the gyros' means.
-struct BlueTape {
-  std::unique_ptr<pipeline::DiskTape<double>> z_dps;
-  std::vector<double> gyro_mean_dps;
-};
 BlueTape grid_blue(const pipeline::SampleGrid& g, const core::ArrayModel& m, int axis) {
   BlueTape out{std::make_unique<pipeline::DiskTape<double>>(g.slots()), {}};
   core::BlueBuilder blue(m);
@@ -53,11 +47,6 @@ core::ArrayModel axis_model(const FusionContext& ctx, int axis) {
   return ctx.model.axis[static_cast<std::size_t>(axis)];
 }
 
-std::vector<BlueTape> grid_blues(const FusionContext& ctx) {
-  std::vector<BlueTape> blue;
-  for (int a = 0; a < ctx.grid.axes(); ++a) blue.push_back(grid_blue(ctx.grid, axis_model(ctx, a), a));
-  return blue;
-}
 
 /// Static and dynamic RMS of one ground run, in deg/s, pooled over the axes.
 struct GroundRms {
@@ -101,13 +90,20 @@ core::BoardModel with_rate_walk(const core::BoardModel& model, const std::vector
 
 }  // namespace
 
+const std::vector<BlueTape>& SharedBlue::get(const FusionContext& ctx) {
+  std::call_once(built_, [&] {
+    for (int a = 0; a < ctx.grid.axes(); ++a) axes_.push_back(grid_blue(ctx.grid, axis_model(ctx, a), a));
+  });
+  return axes_;
+}
+
 VariantRun run_ground(const FusionContext& ctx, const Variant& v, const core::GroundOptions& options) {
   VariantRun run;
   run.outcome.id = v.id;
   std::vector<double> fixed;
   if (options.jerk_psd_deg2_per_s5) fixed.assign(static_cast<std::size_t>(ctx.grid.axes()), *options.jerk_psd_deg2_per_s5);
   try {
-    const GroundRms r = ground_rms(ctx, v.ground, grid_blues(ctx), fixed);
+    const GroundRms r = ground_rms(ctx, v.ground, ctx.blue.get(ctx), fixed);
     run.outcome.ran = true;
     run.outcome.ns_per_step = r.ns / static_cast<double>(ctx.grid.slots() * static_cast<std::size_t>(ctx.grid.axes()));
     run.outcome.static_rms_dps = r.static_dps;
@@ -122,8 +118,9 @@ VariantRun run_ground(const FusionContext& ctx, const Variant& v, const core::Gr
 VariantRun run_fitted(const FusionContext& ctx, const Variant& v) {
   std::vector<core::ProcessNoiseFit> fits;
   std::vector<double> q;
+  const std::vector<BlueTape>& blue = ctx.blue.get(ctx);
   for (int a = 0; a < ctx.grid.axes(); ++a) {
-    fits.push_back(core::fit_rate_walk(axis_model(ctx, a), *grid_blue(ctx.grid, axis_model(ctx, a), a).z_dps));
+    fits.push_back(core::fit_rate_walk(axis_model(ctx, a), *blue[static_cast<std::size_t>(a)].z_dps));
     q.push_back(fits.back().value);
   }
   VariantRun run = run_causal(ctx, v, with_rate_walk(ctx.model, q));
@@ -140,7 +137,7 @@ Frontier sweep_frontier(const FusionContext& ctx, const RateModelFits& fits, dou
   else if (fits.jerk.empty() || fits.rate_walk.empty()) f.note = "the rate models could not be fitted";
   if (!f.note.empty()) return f;
   ctx.progress("fuse", "noise-lag frontier: kf-sequential and smoother-fixed over their process noise");
-  const std::vector<BlueTape> blue = grid_blues(ctx);
+  const std::vector<BlueTape>& blue = ctx.blue.get(ctx);
   const Variant& kf = variant(VariantId::kKfSequential);
   for (double factor : kSweepFactors) {
     std::vector<double> q, jerk;
