@@ -126,7 +126,7 @@ VariantRun run_causal(const FusionContext& ctx, const Variant& v, const core::Bo
   if (keep) {
     ctx.progress("statistics", std::string(v.name) + ": errors, Allan deviations, noise terms");
     for (std::size_t a = 0; a < axes; ++a)
-      run.table2.push_back(error_stats(*series[a], ctx.refs[a], ctx.model.dt_s(), deviations_for(v, static_cast<int>(a)), pipeline::bounded_tapes<double>(ctx.memory_steps)));
+      run.table2.push_back(error_stats(*series[a], ctx.refs[a], ctx.model.dt_s(), deviations_for(v, static_cast<int>(a)), pipeline::bounded_tapes<double>(ctx.memory_steps), pipeline::disk_tapes<double>()));
   }
   return run;
 }
@@ -145,9 +145,8 @@ SingleGyros single_gyros(const FusionContext& ctx) {
       RmsSums sums;
       Envelope env(slots);
       for (std::size_t first = 0; first < slots; first += kGyroBlock) {
-        block.resize(std::min(kGyroBlock, slots - first));
+        g.channel_samples(a, i, first, std::min(kGyroBlock, slots - first), block);
         for (std::size_t j = 0; j < block.size(); ++j) {
-          block[j] = g.value_dps(first + j, a, i);
           sums.add(block[j], r, first + j);
           if (a == 0) env.add(block[j]);
         }
@@ -155,7 +154,7 @@ SingleGyros single_gyros(const FusionContext& ctx) {
       }
       out.sums.push_back(sums);
       if (a == 0) out.traces_x_dps.push_back(env.finish());
-      out.stats[static_cast<std::size_t>(a)].push_back(error_stats(series, r, ctx.model.dt_s(), Deviations::kAllan, pipeline::bounded_tapes<double>(ctx.memory_steps)));
+      out.stats[static_cast<std::size_t>(a)].push_back(error_stats(series, r, ctx.model.dt_s(), Deviations::kAllan, pipeline::bounded_tapes<double>(ctx.memory_steps), pipeline::disk_tapes<double>()));
     }
   return out;
 }

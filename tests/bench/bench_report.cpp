@@ -9,6 +9,7 @@
 
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -36,20 +37,14 @@ fs::path cached_capture(const std::string& name, int seconds) {
 
 fs::path capture_24h() { return cached_capture("gyrofuse_bench_24h", kDaySeconds); }
 
-/// `command` (report or identify) of a day and of a week in the same run: issue 29 asks the week
-/// for at most 1.2x the day's peak memory and 7.7x its time.
-void week_against_day(benchmark::State& state, const std::string& command) {
+/// A command of a day and of a week in the same run, `argv` naming the capture: issue 29 asks
+/// the week for at most 1.2x the day's peak memory and 7.7x its time.
+void week_against_day(benchmark::State& state, const std::function<std::vector<std::string>(const fs::path&)>& argv) {
   const fs::path day = capture_24h(), week = cached_capture("gyrofuse_bench_7d", kWeekSeconds);
-  const fs::path out = fs::temp_directory_path() / ("gyrofuse_bench_week_" + command);
   test::ChildRun on_day, on_week;
-  const auto run = [&](const fs::path& capture) {
-    fs::remove_all(out);
-    return command == "identify" ? test::run_measured({"identify", capture.string(), "--out", (out.string() + ".json")})
-                                 : test::run_measured({"report", capture.string(), "--out", out.string()});
-  };
   for (auto _ : state) {
-    on_day = run(day);
-    on_week = run(week);
+    on_day = test::run_measured(argv(day));
+    on_week = test::run_measured(argv(week));
   }
   state.counters["day_s"] = on_day.wall_s;
   state.counters["day_peak_MiB"] = on_day.peak_mib;
@@ -57,6 +52,22 @@ void week_against_day(benchmark::State& state, const std::string& command) {
   state.counters["week_peak_MiB"] = on_week.peak_mib;
   state.counters["week_over_day_time"] = on_week.wall_s / on_day.wall_s;
   state.counters["week_over_day_memory"] = on_week.peak_mib / on_day.peak_mib;
+}
+
+fs::path bench_file(const std::string& name) { return fs::temp_directory_path() / ("gyrofuse_bench_week_" + name); }
+
+/// The day's identified model, for the fuse runs (made once per run, outside the timing).
+fs::path day_model() {
+  const fs::path model = bench_file("model.json");
+  if (!fs::exists(model)) (void)test::run_measured({"identify", capture_24h().string(), "--out", model.string()});
+  return model;
+}
+
+/// `fuse --method <method>` of a capture into a CSV.
+std::function<std::vector<std::string>(const fs::path&)> fuse_argv(const std::string& method) {
+  return [method, model = day_model()](const fs::path& capture) {
+    return std::vector<std::string>{"fuse", capture.string(), "--model", model.string(), "--method", method, "--out", bench_file(method + ".csv").string()};
+  };
 }
 
 }  // namespace
@@ -95,8 +106,34 @@ static void BM_Identify24hCapture(benchmark::State& state) {
 }
 BENCHMARK(BM_Identify24hCapture)->Unit(benchmark::kSecond)->Iterations(1);
 
-// The week's capture (2.2 GB, made once, several minutes) against the day's.
-static void BM_ReportWeekAgainstDay(benchmark::State& state) { week_against_day(state, "report"); }
-static void BM_IdentifyWeekAgainstDay(benchmark::State& state) { week_against_day(state, "identify"); }
+// The week's capture (2.2 GB, made once, several minutes) against the day's, for each command
+// that reads a whole capture.
+static void BM_ReportWeekAgainstDay(benchmark::State& state) {
+  week_against_day(state, [](const fs::path& capture) {
+    fs::remove_all(bench_file("report"));
+    return std::vector<std::string>{"report", capture.string(), "--out", bench_file("report").string()};
+  });
+}
+static void BM_IdentifyWeekAgainstDay(benchmark::State& state) {
+  week_against_day(state, [](const fs::path& capture) {
+    return std::vector<std::string>{"identify", capture.string(), "--out", bench_file("identify.json").string()};
+  });
+}
+static void BM_AllanWeekAgainstDay(benchmark::State& state) {
+  week_against_day(state, [](const fs::path& capture) {
+    return std::vector<std::string>{"allan", capture.string(), "--json", bench_file("allan.json").string()};
+  });
+}
+static void BM_FuseWeekAgainstDay(benchmark::State& state) { week_against_day(state, fuse_argv("kf-sequential")); }
+static void BM_FuseSmootherWeekAgainstDay(benchmark::State& state) { week_against_day(state, fuse_argv("smoother")); }
+static void BM_DecodeWeekAgainstDay(benchmark::State& state) {
+  week_against_day(state, [](const fs::path& capture) {
+    return std::vector<std::string>{"decode", capture.string(), "--json", bench_file("stats.json").string()};
+  });
+}
 BENCHMARK(BM_ReportWeekAgainstDay)->Unit(benchmark::kSecond)->Iterations(1);
 BENCHMARK(BM_IdentifyWeekAgainstDay)->Unit(benchmark::kSecond)->Iterations(1);
+BENCHMARK(BM_AllanWeekAgainstDay)->Unit(benchmark::kSecond)->Iterations(1);
+BENCHMARK(BM_FuseWeekAgainstDay)->Unit(benchmark::kSecond)->Iterations(1);
+BENCHMARK(BM_FuseSmootherWeekAgainstDay)->Unit(benchmark::kSecond)->Iterations(1);
+BENCHMARK(BM_DecodeWeekAgainstDay)->Unit(benchmark::kSecond)->Iterations(1);

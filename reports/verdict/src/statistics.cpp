@@ -83,34 +83,33 @@ double pooled_rms(std::span<const RmsSums> sums, SlotClass c) {
 
 namespace {
 
-/// A series' error against its reference over slots first .. first + size - 1: the series
-/// minus the reference on the static slots, NaN elsewhere.
+/// A series' error against its reference: the series minus the reference on the static
+/// slots, NaN elsewhere.
 class StaticErrors final : public core::StepReader<double> {
  public:
-  StaticErrors(const core::StepReader<double>& series, const ErrorReference& ref, std::size_t first, std::size_t size)
-      : series_(series), ref_(ref), first_(first), size_(size) {}
-  [[nodiscard]] std::size_t size() const override { return size_; }
+  StaticErrors(const core::StepReader<double>& series, const ErrorReference& ref) : series_(series), ref_(ref) {}
+  [[nodiscard]] std::size_t size() const override { return series_.size(); }
   void read(std::size_t first, std::span<double> out) const override {
-    const std::size_t at = first_ + first;
-    series_.read(at, out);
+    series_.read(first, out);
     for (std::size_t j = 0; j < out.size(); ++j) {
-      const double r = ref_.at(at + j);
-      out[j] = ref_.cls[at + j] == kStatic && std::isfinite(out[j]) && std::isfinite(r) ? out[j] - r : kNan;
+      const double r = ref_.at(first + j);
+      out[j] = ref_.cls[first + j] == kStatic && std::isfinite(out[j]) && std::isfinite(r) ? out[j] - r : kNan;
     }
   }
 
  private:
   const core::StepReader<double>& series_;
   const ErrorReference& ref_;
-  std::size_t first_, size_;
 };
 
 }  // namespace
 
 ErrorStats error_stats(const core::StepReader<double>& series, const ErrorReference& ref, double dt_s, Deviations deviations,
-                       const core::DoubleTapes& tapes) {
+                       const core::DoubleTapes& tapes, const core::DoubleTapes& error_tapes) {
   ErrorStats st;
-  const StaticErrors errors(series, ref, 0, series.size());
+  // Evaluated once: the passes below and the deviations' read the errors four to six times.
+  const std::unique_ptr<core::StepTape<double>> tape = core::copy_to_tape<double>(StaticErrors(series, ref), error_tapes);
+  const core::StepReader<double>& errors = *tape;
   double sum = 0.0;
   long long n = 0;
   std::size_t first = series.size(), last = 0;  // the measured span [first, last)
@@ -130,7 +129,7 @@ ErrorStats error_stats(const core::StepReader<double>& series, const ErrorRefere
   });
   st.sigma_dps = std::sqrt(var / static_cast<double>(n - 1));
   if (deviations == Deviations::kNone) return st;
-  const StaticErrors measured(series, ref, first, last - first);
+  const core::StepRange<double> measured(errors, first, last - first);
   st.curve = core::overlapping_adev(measured, dt_s, core::TauGrid::kOctave, tapes);
   st.noise = core::read_noise_terms(st.curve);
   if (deviations == Deviations::kAllanAndHadamard && measured.size() >= 4)
@@ -139,7 +138,7 @@ ErrorStats error_stats(const core::StepReader<double>& series, const ErrorRefere
 }
 
 ErrorStats error_stats(std::span<const double> series, const ErrorReference& ref, double dt_s, Deviations deviations) {
-  return error_stats(core::SpanReader<double>(series), ref, dt_s, deviations, core::memory_double_tape);
+  return error_stats(core::SpanReader<double>(series), ref, dt_s, deviations, core::memory_double_tape, core::memory_double_tape);
 }
 
 bool hadamard_differs(const ErrorStats& st) {

@@ -76,6 +76,22 @@ class MemoryTape final : public StepTape<T> {
   std::vector<T> steps_;
 };
 
+/// Steps first .. first + size - 1 of another series, as a series of their own.
+template <typename T>
+class StepRange final : public StepReader<T> {
+ public:
+  StepRange(const StepReader<T>& series, std::size_t first, std::size_t size) : series_(series), first_(first), size_(size) {}
+  [[nodiscard]] std::size_t size() const override { return size_; }
+  void read(std::size_t first, std::span<T> out) const override { series_.read(first_ + first, out); }
+  [[nodiscard]] std::span<const T> view(std::size_t first, std::size_t count, std::vector<T>& buffer) const override {
+    return series_.view(first_ + first, count, buffer);
+  }
+
+ private:
+  const StepReader<T>& series_;
+  std::size_t first_, size_;
+};
+
 /// fn(k, value) for every step k of a series, in order, read `block` steps at a time.
 template <typename T, typename Fn>
 void for_each_step(const StepReader<T>& series, Fn fn, std::size_t block = 65536) {

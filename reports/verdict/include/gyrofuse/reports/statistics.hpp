@@ -127,12 +127,12 @@ struct ErrorStats {
 enum class Deviations { kNone, kAllan, kAllanAndHadamard };
 
 /// Bias, 1-sigma (n - 1 in the denominator) and the deviations asked for of a series' error
-/// over the static slots of `ref`, with tau0 = dt_s. The series is read in blocks, four times
-/// (six with the Hadamard deviation), and the deviations' integral goes to `tapes`, so a week's
-/// series costs no memory when both are on disk. Fewer than 3 static samples give NaN
-/// statistics and no curve.
+/// over the static slots of `ref`, with tau0 = dt_s. The series is read once, in blocks, and its
+/// errors go to a tape from `error_tapes`, which the statistics read four times (six with the
+/// Hadamard deviation); the deviations' integral goes to `tapes`, so a week's series costs no
+/// memory when both are on disk. Fewer than 3 static samples give NaN statistics and no curve.
 [[nodiscard]] ErrorStats error_stats(const core::StepReader<double>& series_dps, const ErrorReference& ref, double dt_s,
-                                     Deviations deviations, const core::DoubleTapes& tapes);
+                                     Deviations deviations, const core::DoubleTapes& tapes, const core::DoubleTapes& error_tapes);
 /// The same of a series in memory.
 [[nodiscard]] ErrorStats error_stats(std::span<const double> series_dps, const ErrorReference& ref, double dt_s,
                                      Deviations deviations = Deviations::kAllan);
