@@ -15,10 +15,10 @@
 namespace gyrofuse::core {
 
 WhiteNoiseStats white_noise_statistics(std::span<const double> y, int n) {
-  return detail::white_noise_statistics(detail::rows_of(y, static_cast<size_t>(n)), y.size() / static_cast<size_t>(n), n);
+  return white_noise_statistics(detail::rows_of(y, static_cast<size_t>(n)), y.size() / static_cast<size_t>(n), n);
 }
 
-WhiteNoiseStats detail::white_noise_statistics(const RowBlocks& block, size_t rows, int n) {
+WhiteNoiseStats white_noise_statistics(const RowBlocks& block, size_t rows, int n) {
   const size_t nn = static_cast<size_t>(n);
   // At most kMaxGyros on the stack: the loop runs once per sample.
   using Vector = Eigen::Matrix<double, Eigen::Dynamic, 1, 0, kMaxGyros, 1>;
@@ -26,7 +26,7 @@ WhiteNoiseStats detail::white_noise_statistics(const RowBlocks& block, size_t ro
   Vector mean = Vector::Zero(n), d(n), delta(n);
   Matrix m2 = Matrix::Zero(n, n);
   long long pairs = 0;
-  for_each_row_pair(block, rows, nn, [&](std::span<const double> before, std::span<const double> row) {
+  detail::for_each_row_pair(block, rows, nn, [&](std::span<const double> before, std::span<const double> row) {
     bool ok = true;
     for (size_t i = 0; i < nn && ok; ++i) {
       d[static_cast<Eigen::Index>(i)] = row[i] - before[i];
@@ -345,7 +345,7 @@ AxisIdentification identify_axis(const StaticSamples& still, int a, double dt_s,
   m.dt_s = dt_s;
   m.rate_ar_coeff = 1.0;
   m.q_rate_dps2 = q_rate_dps2;
-  const WhiteNoiseStats white = detail::white_noise_statistics(axis_rows(still, a), still.count, gyros);
+  const WhiteNoiseStats white = white_noise_statistics(axis_rows(still, a), still.count, gyros);
   m.rho_white = gyros > 1 ? white.rho_mean : 0.0;
   AxisDrift d = axis_drift(still, a, dt_s, tapes);
   double grand = 0.0;

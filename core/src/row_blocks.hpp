@@ -42,8 +42,7 @@ inline RowBlocks rows_of(std::span<const double> samples, std::size_t n) {
   };
 }
 
-/// white_noise_statistics and n_cornered_hat of `rows` rows read a block at a time.
-[[nodiscard]] WhiteNoiseStats white_noise_statistics(const RowBlocks& block, std::size_t rows, int n);
+/// n_cornered_hat of `rows` rows read a block at a time.
 [[nodiscard]] HatEstimate n_cornered_hat(const RowBlocks& block, std::size_t rows, int n);
 
 }  // namespace gyrofuse::core::detail

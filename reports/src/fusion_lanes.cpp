@@ -160,24 +160,26 @@ SingleGyros single_gyros(const FusionContext& ctx) {
 }
 
 double white_noise_rho(const FusionContext& ctx) {
-  // At most 2^20 static slots per axis, which fixes rho to about 0.001 and bounds the memory.
+  // At most 2^20 static slots per axis, which fixes rho to about 0.001. The rows are read a
+  // block at a time, every other slot a gap, so no difference spans a hole.
   constexpr std::size_t kRhoSlots = std::size_t{1} << 20;
   const pipeline::SampleGrid& g = ctx.grid;
-  const std::size_t n = static_cast<std::size_t>(g.gyros());
+  const auto n = static_cast<std::size_t>(g.gyros());
   double rho = 0.0;
   for (int a = 0; a < g.axes(); ++a) {
-    std::vector<double> still, readings(n);
-    std::size_t used = 0, previous = 0;
-    for (std::size_t k = 0; k < g.slots() && used < kRhoSlots; ++k) {
-      if (ctx.refs[static_cast<std::size_t>(a)].cls[k] != kStatic || !g.present(k)) continue;
-      if (used > 0 && k != previous + 1) still.insert(still.end(), n, kNan);  // no difference across a hole
-      g.read(k, a, readings.data());
-      still.insert(still.end(), readings.begin(), readings.end());
-      previous = k;
-      ++used;
-    }
+    const ErrorReference& ref = ctx.refs[static_cast<std::size_t>(a)];
+    const auto still = [&](std::size_t k) { return ref.cls[k] == kStatic && g.present(k); };
+    std::size_t rows = 0;  // up to and including the last static slot used
+    for (std::size_t k = 0, used = 0; k < g.slots() && used < kRhoSlots; ++k)
+      if (still(k)) ++used, rows = k + 1;
+    const core::RowBlocks static_rows = [&](std::size_t first, std::size_t count, std::vector<double>& out) {
+      out.resize(count * n);
+      for (std::size_t j = 0; j < count; ++j)
+        if (still(first + j)) g.read(first + j, a, out.data() + j * n);
+        else std::fill_n(out.begin() + static_cast<std::ptrdiff_t>(j * n), n, kNan);
+    };
     try {
-      rho += core::white_noise_statistics(still, g.gyros()).rho_mean / g.axes();
+      rho += core::white_noise_statistics(static_rows, rows, g.gyros()).rho_mean / g.axes();
     } catch (const Error&) {
       // too few static differences on this axis: it adds nothing
     }

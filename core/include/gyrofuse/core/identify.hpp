@@ -26,6 +26,8 @@ struct WhiteNoiseStats {
   long long pairs = 0;     ///< difference pairs used
 };
 [[nodiscard]] WhiteNoiseStats white_noise_statistics(std::span<const double> samples_dps, int n);
+/// The same of `count` rows read a block at a time: memory holds one block.
+[[nodiscard]] WhiteNoiseStats white_noise_statistics(const RowBlocks& rows, std::size_t count, int n);
 
 /// One channel (gyro and axis) of a static capture.
 struct ChannelNoise {
