@@ -7,10 +7,16 @@
 // a day) and kept in $TMPDIR/gyrofuse_bench_24h and gyrofuse_bench_7d with a stamp naming their size.
 #include <benchmark/benchmark.h>
 
+#include <sys/wait.h>
+
+#include <algorithm>
+#include <chrono>
+#include <csignal>
 #include <filesystem>
 #include <fstream>
 #include <functional>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "../emulated_capture.hpp"
@@ -68,6 +74,29 @@ std::function<std::vector<std::string>(const fs::path&)> fuse_argv(const std::st
   return [method, model = day_model()](const fs::path& capture) {
     return std::vector<std::string>{"fuse", capture.string(), "--model", model.string(), "--method", method, "--out", bench_file(method + ".csv").string()};
   };
+}
+
+/// Resident memory of a running process (VmRSS), in KiB; 0 once it has gone.
+long rss_kib(pid_t pid) {
+  std::ifstream status("/proc/" + std::to_string(pid) + "/status");
+  for (std::string key; status >> key;) {
+    if (key == "VmRSS:") {
+      long kib = 0;
+      status >> kib;
+      return kib;
+    }
+    status.ignore(1 << 12, '\n');
+  }
+  return 0;
+}
+
+/// Bytes in a capture's archive volumes so far.
+std::uintmax_t archive_bytes(const fs::path& capture) {
+  std::uintmax_t bytes = 0;
+  std::error_code ec;
+  for (const auto& f : fs::directory_iterator(capture, ec))
+    if (f.path().filename().string().starts_with("raw")) bytes += f.file_size(ec);
+  return bytes;
 }
 
 }  // namespace
@@ -137,3 +166,40 @@ BENCHMARK(BM_AllanWeekAgainstDay)->Unit(benchmark::kSecond)->Iterations(1);
 BENCHMARK(BM_FuseWeekAgainstDay)->Unit(benchmark::kSecond)->Iterations(1);
 BENCHMARK(BM_FuseSmootherWeekAgainstDay)->Unit(benchmark::kSecond)->Iterations(1);
 BENCHMARK(BM_DecodeWeekAgainstDay)->Unit(benchmark::kSecond)->Iterations(1);
+
+// `capture --live` of a week emulated at 3600x over a pseudo-terminal: an emulated hour a second,
+// a volume per emulated hour (13 MiB), the live page refreshed every second from the archive's
+// last volumes. The capture's resident memory is sampled each second, the emulated hour read
+// from the archive's size; issue 29 asks the last hour's at most 10 % above the first hour's.
+static void BM_CaptureWeekFlatMemory(benchmark::State& state) {
+  const fs::path dir = fs::temp_directory_path() / "gyrofuse_bench_capture_week";
+  const fs::path link = dir / "link", capture = dir / "capture";
+  std::vector<std::pair<std::uintmax_t, long>> samples;  // archive bytes, capture's VmRSS (KiB)
+  for (auto _ : state) {
+    fs::remove_all(dir);
+    fs::create_directories(dir);
+    const pid_t emulator = test::spawn({"emulate", "--pty", "--link", link.string(), "--speed", "3600", "--duration", "168h", "--seed", "7"});
+    for (int i = 0; i < 100 && !fs::exists(link); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    const pid_t capturer = test::spawn({"capture", "--port", link.string(), "--out", capture.string(), "--volume", "13MiB", "--live",
+                                        (dir / "live").string(), "--live-interval", "1"});
+    while (::waitpid(emulator, nullptr, WNOHANG) == 0) {
+      samples.emplace_back(archive_bytes(capture), rss_kib(capturer));
+      std::this_thread::sleep_for(std::chrono::seconds(1));
+    }
+    std::this_thread::sleep_for(std::chrono::seconds(5));  // the capture drains the pty
+    ::kill(capturer, SIGINT);
+    (void)test::wait_exit(capturer);
+  }
+  const double per_hour = static_cast<double>(archive_bytes(capture)) / 168.0;
+  long first = 0, last = 0;
+  for (const auto& [bytes, kib] : samples) {
+    const double hour = static_cast<double>(bytes) / per_hour;
+    if (hour < 1.0) first = std::max(first, kib);
+    if (hour >= 167.0) last = std::max(last, kib);
+  }
+  state.counters["first_hour_MiB"] = static_cast<double>(first) / 1024.0;
+  state.counters["last_hour_MiB"] = static_cast<double>(last) / 1024.0;
+  state.counters["last_over_first"] = static_cast<double>(last) / static_cast<double>(first);
+  state.counters["samples"] = static_cast<double>(samples.size());
+}
+BENCHMARK(BM_CaptureWeekFlatMemory)->Unit(benchmark::kSecond)->Iterations(1);
