@@ -71,7 +71,7 @@ struct VariantRun {
   MethodOutcome outcome;
   std::vector<ErrorStats> table2;       ///< per axis, for Table 2 variants
   std::vector<double> trace_x_dps;      ///< Envelope of axis x: mean and the reference only
-  std::vector<double> static_error_x_dps;  ///< the reference only: axis x's static slots, at most 2^20 evenly spread
+  std::vector<double> static_error_x_dps;  ///< the reference only: axis x's static slots, at most 2^18 evenly spread
   std::vector<core::GroundFit> ground_fits;            ///< ground variants, per axis
   std::vector<core::ProcessNoiseFit> rate_walk_fits;   ///< kf-sequential fitted, per axis
 };

@@ -18,7 +18,7 @@ namespace gyrofuse::reports::detail {
 namespace {
 
 constexpr double kNan = std::numeric_limits<double>::quiet_NaN();
-constexpr std::size_t kHistogramErrors = std::size_t{1} << 20;
+constexpr std::size_t kHistogramErrors = std::size_t{1} << 18;  // 262,144 errors place a histogram's bins to about 1 %
 /// Slots of one gyro's series written to its disk temporary at a time.
 constexpr std::size_t kGyroBlock = 65536;
 

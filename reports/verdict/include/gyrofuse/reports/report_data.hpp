@@ -142,7 +142,7 @@ struct Traces {
   std::vector<std::vector<double>> raw_dps;  ///< per gyro
   std::vector<double> mean_dps, reference_dps, truth_dps;
   std::vector<double> onboard_t_s, onboard_dps;
-  std::vector<double> reference_static_error_dps;  ///< static slots (at most 2^20, evenly spread), for the histogram
+  std::vector<double> reference_static_error_dps;  ///< static slots (at most 2^18, evenly spread), for the histogram
 };
 
 struct Theory {
