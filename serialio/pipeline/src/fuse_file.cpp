@@ -237,7 +237,7 @@ FuseFileResult fuse_input(const std::filesystem::path& input, const std::filesys
     r.rate_fits = std::move(fits);
     return r;
   }
-  if (input_is_directory(input) || formats::is_euroc_imu(input) || !csv.joined_inputs.empty()) {
+  if (formats::is_euroc_imu(input) || !csv.joined_inputs.empty()) {  // a directory with joined inputs among them
     const GyroTable table = load_gyro_input(input, csv);
     check_gyros(table.gyros, model, input, model_path);
     FuseFileResult r = fuse_table(table, setup, arith, output, input.string());

@@ -177,7 +177,7 @@ std::unique_ptr<BlueTapes> read_blue(const std::filesystem::path& input, const c
   };
   if (input_is_directory(input) && csv.joined_inputs.empty()) {
     (void)link::decode_capture_blocks(input, kFuseBlockRows, add);
-  } else if (input_is_directory(input) || formats::is_euroc_imu(input) || !csv.joined_inputs.empty()) {
+  } else if (formats::is_euroc_imu(input) || !csv.joined_inputs.empty()) {
     add(load_gyro_input(input, csv));
   } else {
     formats::GyroCsvReader reader(input, csv);
