@@ -1,6 +1,7 @@
 // The raw archive: what is written reads back exactly; a torn tail is tolerated and reported.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <filesystem>
 #include <functional>
 #include <fstream>
@@ -158,7 +159,8 @@ TEST(Archive, AppendingContinuesAnExistingArchive) {
 
 // GIVEN a damaged archive whose two records carry receive times at the ends of the int64 range
 // (found by fuzzing: their difference overflowed) WHEN its capture is scanned THEN the timeline
-// gives the second record 2^64 - 6 ns after the first, with no overflow.
+// gives the second record 2^64 - 6 ns after the first, with no overflow, in bins that stay
+// within their bound.
 TEST(Archive, ReceiveTimesAtTheEndsOfTheirRangeGiveAFiniteTimeline) {
   const auto dir = std::filesystem::temp_directory_path() / "gyrofuse_archive_extreme_times";
   std::filesystem::remove_all(dir);
@@ -171,9 +173,54 @@ TEST(Archive, ReceiveTimesAtTheEndsOfTheirRangeGiveAFiniteTimeline) {
   set_mono_ns(p, 16, 16, std::numeric_limits<std::int64_t>::min() + 5);
   set_mono_ns(p, 16 + 28 + 16 + 4, 16, std::numeric_limits<std::int64_t>::max());
   const link::DecodedCapture d = link::scan_capture(dir, [](const link::ScienceFrame&) {});
-  ASSERT_EQ(d.timeline.t_s.size(), 2u);
-  EXPECT_EQ(d.timeline.t_s[0], 0.0);
-  EXPECT_DOUBLE_EQ(d.timeline.t_s[1], 18446744073.709551610);
+  EXPECT_EQ(d.timeline.records(), 2u);
+  EXPECT_DOUBLE_EQ(d.timeline.last_s(), 18446744073.709551610);
+  EXPECT_LE(d.timeline.bins().size(), link::LinkTimeline::kMaxBins);
+  EXPECT_GE(d.timeline.bin_width_s() * static_cast<double>(d.timeline.bins().size()), d.timeline.last_s());
+}
+
+// GIVEN 20,000 s of a link at 10 frames a second, 3 s without a record, a second with 5
+// rejected frames and a sequence gap WHEN its records go on a timeline THEN it keeps at most
+// kMaxBins bins of a power-of-two width, and each bin's counts and its fewest and most frames
+// of a whole second equal those counted second by second.
+TEST(LinkTimeline, BinsHoldTheCountsOfTheirSeconds) {
+  constexpr std::uint64_t kSeconds = 20000, kOutageFrom = 5000, kOutageTo = 5003, kRejectedAt = 7000, kGapAt = 9000;
+  link::LinkTimeline tl;
+  std::vector<std::uint64_t> good(kSeconds), rejected(kSeconds), gaps(kSeconds);
+  std::uint64_t total_good = 0, total_rejected = 0, total_gaps = 0;
+  for (std::uint64_t k = 0; k < 10 * kSeconds; ++k) {
+    const std::uint64_t second = k / 10;
+    if (second >= kOutageFrom && second < kOutageTo) continue;
+    const std::uint64_t bad = second == kRejectedAt && k % 10 < 5 ? 1 : 0;
+    const std::uint64_t gap = second == kGapAt && k % 10 == 0 ? 1 : 0;
+    total_good += 1 - bad, total_rejected += bad, total_gaps += gap;
+    good[second] += 1 - bad, rejected[second] += bad, gaps[second] += gap;
+    tl.add(0.1 * static_cast<double>(k) + 0.01, total_good, total_rejected, total_gaps);
+  }
+  ASSERT_LE(tl.bins().size(), link::LinkTimeline::kMaxBins);
+  const auto width = static_cast<std::uint64_t>(tl.bin_width_s());
+  EXPECT_EQ(width, 8u);  // the smallest power of two that fits 20,000 s in 4096 bins
+  ASSERT_EQ(tl.bins().size(), kSeconds / width);
+  for (std::size_t b = 0; b < tl.bins().size(); ++b) {
+    const link::LinkTimeline::Bin& bin = tl.bins()[b];
+    std::uint64_t g = 0, r = 0, q = 0, fewest = link::LinkTimeline::kNoSecond, most = 0, most_rejected = 0;
+    for (std::uint64_t s = b * width; s < (b + 1) * width; ++s) {
+      g += good[s], r += rejected[s], q += gaps[s];
+      if (s + 1 == kSeconds) continue;  // the last second is never closed: it may be partial
+      fewest = std::min(fewest, good[s]);
+      most = std::max(most, good[s]);
+      most_rejected = std::max(most_rejected, rejected[s]);
+    }
+    EXPECT_EQ(bin.frames_good, g) << b;
+    EXPECT_EQ(bin.frames_rejected, r) << b;
+    EXPECT_EQ(bin.sequence_gaps, q) << b;
+    EXPECT_EQ(bin.fewest_good_per_s, fewest) << b;
+    EXPECT_EQ(bin.most_good_per_s, most) << b;
+    EXPECT_EQ(bin.most_rejected_per_s, most_rejected) << b;
+  }
+  EXPECT_EQ(tl.bins()[kOutageFrom / width].fewest_good_per_s, 0u);
+  EXPECT_EQ(tl.bins()[kRejectedAt / width].most_rejected_per_s, 5u);
+  EXPECT_EQ(tl.records(), 10 * (kSeconds - (kOutageTo - kOutageFrom)));
 }
 
 // GIVEN a writer with a 4 KiB volume limit WHEN 100 records of 100 bytes are written THEN the

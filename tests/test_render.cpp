@@ -239,3 +239,28 @@ TEST_F(Render, CalibrationResidualsPlaceEachGyrosPlateaus) {
   EXPECT_GT(img.darkest_near(geometry.column_of(0.0), geometry.row_of(0.045), 1), 600);  // top middle: empty
   EXPECT_EQ(f.x_label, "input rate x (deg/s)");
 }
+
+// GIVEN link-health bins of 60 s at 100 good frames a second, one of which held a second with
+// none WHEN drawn THEN the fewest-to-most band shades that bin's column down to zero, the mean
+// line passes through its value, and below the line elsewhere the plot is empty.
+TEST_F(Render, LinkHealthShadesASecondsDropWithinItsBin) {
+  render::LinkHealthInput in;
+  in.bin_width_s = 60.0;
+  for (int b = 0; b < 100; ++b) {
+    in.t_s.push_back(60.0 * b + 30.0);
+    const bool drop = b == 50;
+    in.good_per_s.push_back(drop ? 98.0 : 100.0);
+    in.fewest_good_per_s.push_back(drop ? 0.0 : 100.0);
+    in.most_good_per_s.push_back(100.0);
+    in.most_rejected_per_s.push_back(0.0);
+  }
+  Figure f = render::link_health_figure(in);
+  f.time_axis = false;  // plain seconds on x, so that column_of takes them as they are
+  const auto g = renderer().render(f, out("link_health.png"));
+  const auto img = test::read_png(out("link_health.png"));
+  const auto* shaded = img.at(static_cast<int>(std::lround(g.column_of(in.t_s[50]))), static_cast<int>(std::lround(g.row_of(30.0))));
+  EXPECT_LT(shaded[0], 250);  // towards the band's sky blue
+  EXPECT_GT(shaded[2], shaded[0]);
+  EXPECT_LT(img.darkest_near(g.column_of(in.t_s[20]), g.row_of(100.0)), 3 * 200);  // on the mean line
+  EXPECT_GT(img.darkest_near(g.column_of(in.t_s[20]), g.row_of(30.0), 1), 600);     // below it: empty
+}

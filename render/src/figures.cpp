@@ -178,40 +178,22 @@ Figure link_health_figure(const LinkHealthInput& in) {
   f.y_label = "frames per second (1/s)";
   f.time_axis = true;
   if (in.t_s.empty()) return f;
-  const double t_end = in.t_s.back();
-  const size_t bins = static_cast<size_t>(std::ceil(std::max(t_end, 1.0)));
-  std::vector<double> t(bins), good(bins, 0.0), bad(bins, 0.0);
-  // Per-second rates from the cumulative counters.
-  size_t k = 0;
-  double prev_good = 0.0, prev_bad = 0.0;
-  for (size_t b = 0; b < bins; ++b) {
-    t[b] = static_cast<double>(b) + 0.5;
-    double g = prev_good, r = prev_bad;
-    while (k < in.t_s.size() && in.t_s[k] < static_cast<double>(b + 1)) {
-      g = in.frames_good[k];
-      r = in.frames_rejected[k];
-      ++k;
-    }
-    good[b] = g - prev_good;
-    bad[b] = r - prev_bad;
-    prev_good = g;
-    prev_bad = r;
-  }
-  f.lines.push_back({"good frames / s", t, good, palette::kBlue, 2.0f, 255});
-  f.lines.push_back({"rejected frames / s", t, bad, palette::kVermillion, 2.0f, 255});
-  Markers gaps{"sequence gap", {}, {}, palette::kOrange, 9.0f};
-  for (size_t i = 1; i < in.sequence_gaps.size(); ++i)
-    if (in.sequence_gaps[i] > in.sequence_gaps[i - 1]) {
-      gaps.x.push_back(in.t_s[i]);
-      gaps.y.push_back(0.0);
-    }
-  if (!gaps.x.empty()) f.markers.push_back(std::move(gaps));
+  const bool binned = in.bin_width_s > 1.0;
+  if (binned)
+    f.bands.push_back({"good frames in one second, fewest to most", in.t_s, in.fewest_good_per_s, in.most_good_per_s,
+                       palette::kSkyBlue, 90});
+  f.lines.push_back({binned ? fmt::format("good frames / s, mean over {:.0f} s", in.bin_width_s) : "good frames / s", in.t_s,
+                     in.good_per_s, palette::kBlue, 2.0f, 255});
+  f.lines.push_back({binned ? "rejected frames / s, most in one second" : "rejected frames / s", in.t_s, in.most_rejected_per_s,
+                     palette::kVermillion, 2.0f, 255});
+  if (!in.gap_t_s.empty()) f.markers.push_back({"sequence gap", in.gap_t_s, std::vector<double>(in.gap_t_s.size(), 0.0), palette::kOrange, 9.0f});
   const Rgb event_colors[] = {palette::kGreen, palette::kPurple, palette::kBlack, palette::kSkyBlue, palette::kYellow};
   std::vector<std::string> kinds;
   for (const auto& [when, name] : in.events)
     if (std::find(kinds.begin(), kinds.end(), name) == kinds.end()) kinds.push_back(name);
   double peak = 1.0;
-  for (double g : good) peak = std::max(peak, g);
+  for (double g : in.most_good_per_s) peak = std::max(peak, g);
+  for (double g : in.good_per_s) peak = std::max(peak, g);
   for (size_t i = 0; i < kinds.size(); ++i) {
     Markers m{"event: " + kinds[i], {}, {}, event_colors[i % std::size(event_colors)], 8.0f};
     for (const auto& [when, name] : in.events)

@@ -105,11 +105,21 @@ Figure residual(const OnboardComparison& o, render::Renderer& renderer, const fs
 
 Figure link_health(const link::LinkTimeline& tl, render::Renderer& renderer, const fs::path& dir) {
   render::LinkHealthInput lh;
-  lh.t_s = tl.t_s;
-  for (std::size_t k = 0; k < tl.t_s.size(); ++k) {
-    lh.frames_good.push_back(static_cast<double>(tl.frames_good[k]));
-    lh.frames_rejected.push_back(static_cast<double>(tl.frames_rejected[k]));
-    lh.sequence_gaps.push_back(static_cast<double>(tl.sequence_gaps[k]));
+  const double w = tl.bin_width_s();
+  lh.bin_width_s = w;
+  for (std::size_t k = 0; k < tl.bins().size(); ++k) {
+    const link::LinkTimeline::Bin& b = tl.bins()[k];
+    const double start_s = w * static_cast<double>(k);
+    // The last bin's rate over the seconds it covers, not its whole width.
+    const double covered_s = std::clamp(std::floor(tl.last_s()) + 1.0 - start_s, 1.0, w);
+    const double mean = static_cast<double>(b.frames_good) / covered_s;
+    const bool whole_second = b.fewest_good_per_s != link::LinkTimeline::kNoSecond;
+    lh.t_s.push_back(start_s + 0.5 * w);
+    lh.good_per_s.push_back(mean);
+    lh.fewest_good_per_s.push_back(whole_second ? static_cast<double>(b.fewest_good_per_s) : mean);
+    lh.most_good_per_s.push_back(whole_second ? static_cast<double>(b.most_good_per_s) : mean);
+    lh.most_rejected_per_s.push_back(std::max(static_cast<double>(b.most_rejected_per_s), static_cast<double>(b.frames_rejected) / covered_s));
+    if (b.sequence_gaps > 0) lh.gap_t_s.push_back(start_s + 0.5 * w);
   }
   lh.events = tl.events;
   renderer.render(render::link_health_figure(lh), dir / "link_health.png.partial");
@@ -266,7 +276,7 @@ std::vector<Figure> render_figures(const ReportData& d, const fs::path& dir, int
   figures.push_back(time_series(d, renderer, dir));
   figures.push_back(allan(d, renderer, dir));
   if (d.onboard && !d.onboard->residual_t_s.empty()) figures.push_back(residual(*d.onboard, renderer, dir));
-  if (d.link && !d.link->timeline.t_s.empty()) figures.push_back(link_health(d.link->timeline, renderer, dir));
+  if (d.link && d.link->timeline.records() > 0) figures.push_back(link_health(d.link->timeline, renderer, dir));
   figures.push_back(comparison(d, renderer, dir));
   if (!d.frontier.kf_sequential.empty()) figures.push_back(frontier(d, renderer, dir));
   figures.push_back(histogram(d, renderer, dir));

@@ -2,6 +2,7 @@
 
 #include <fmt/format.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <fstream>
@@ -261,6 +262,53 @@ CaptureResult run_capture(const CaptureOptions& o) {
   return result;
 }
 
+void LinkTimeline::add(double t_s, std::uint64_t frames_good, std::uint64_t frames_rejected, std::uint64_t sequence_gaps) {
+  last_s_ = std::max(last_s_, t_s);
+  const auto second = static_cast<std::uint64_t>(last_s_);
+  cover(second);
+  if (records_ > 0 && second != second_) close_second(second);
+  second_ = second;
+  Bin& b = bin_of(second);
+  b.frames_good += frames_good - good_;
+  b.frames_rejected += frames_rejected - rejected_;
+  b.sequence_gaps += sequence_gaps - gaps_;
+  good_in_second_ += frames_good - good_;
+  rejected_in_second_ += frames_rejected - rejected_;
+  good_ = frames_good;
+  rejected_ = frames_rejected;
+  gaps_ = sequence_gaps;
+  ++records_;
+}
+
+void LinkTimeline::cover(std::uint64_t second) {
+  for (; second / width_s_ >= kMaxBins; width_s_ *= 2) {
+    std::vector<Bin> wider((bins_.size() + 1) / 2);
+    for (std::size_t k = 0; k < bins_.size(); ++k) {
+      Bin& w = wider[k / 2];
+      const Bin& b = bins_[k];
+      w.frames_good += b.frames_good;
+      w.frames_rejected += b.frames_rejected;
+      w.sequence_gaps += b.sequence_gaps;
+      w.fewest_good_per_s = std::min(w.fewest_good_per_s, b.fewest_good_per_s);
+      w.most_good_per_s = std::max(w.most_good_per_s, b.most_good_per_s);
+      w.most_rejected_per_s = std::max(w.most_rejected_per_s, b.most_rejected_per_s);
+    }
+    bins_ = std::move(wider);
+  }
+  if (bins_.size() <= second / width_s_) bins_.resize(second / width_s_ + 1);
+}
+
+void LinkTimeline::close_second(std::uint64_t next_second) {
+  Bin& b = bin_of(second_);
+  b.fewest_good_per_s = std::min(b.fewest_good_per_s, good_in_second_);
+  b.most_good_per_s = std::max(b.most_good_per_s, good_in_second_);
+  b.most_rejected_per_s = std::max(b.most_rejected_per_s, rejected_in_second_);
+  good_in_second_ = rejected_in_second_ = 0;
+  // The seconds in between received nothing: no good frame in them.
+  if (next_second > second_ + 1)
+    for (std::uint64_t k = (second_ + 1) / width_s_; k <= (next_second - 1) / width_s_; ++k) bins_[k].fewest_good_per_s = 0;
+}
+
 DecodedCapture scan_capture(const std::filesystem::path& dir, const std::function<void(const ScienceFrame&)>& on_frame,
                             const CaptureWindow& window) {
   const auto archive_path = dir / kArchiveName;
@@ -279,10 +327,7 @@ DecodedCapture scan_capture(const std::filesystem::path& dir, const std::functio
     if (r.type == RecordType::kData) {
       decoder.push(r.payload);
       const LinkStats& s = decoder.stats();
-      out.timeline.t_s.push_back(t);
-      out.timeline.frames_good.push_back(s.frames_good);
-      out.timeline.frames_rejected.push_back(s.frames_rejected_crc + s.frames_rejected_header + s.frames_rejected_length);
-      out.timeline.sequence_gaps.push_back(s.sequence_gaps);
+      out.timeline.add(t, s.frames_good, s.frames_rejected_crc + s.frames_rejected_header + s.frames_rejected_length, s.sequence_gaps);
     } else {
       out.events.emplace_back(reinterpret_cast<const char*>(r.payload.data()), r.payload.size());
       const auto j = nlohmann::json::parse(out.events.back(), nullptr, false);

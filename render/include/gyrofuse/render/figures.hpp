@@ -65,11 +65,15 @@ struct FrontierPoint {
 };
 [[nodiscard]] Figure frontier_figure(const std::vector<FrontierCurve>& curves, const std::vector<FrontierPoint>& points);
 
-/// Link health along the capture: good and rejected frames per second, sequence gaps and link
-/// events (open, unplug, replug, ...) at their receive times.
+/// Link health along the capture in bins of bin_width_s: good frames per second (the bin's mean,
+/// and the fewest and most of its seconds as a band when a bin holds several), the most rejected
+/// frames of a second, the bins with a sequence gap and link events (open, unplug, replug, ...)
+/// at their receive times.
 struct LinkHealthInput {
-  std::vector<double> t_s;  ///< receive time of each sample of the cumulative counters
-  std::vector<double> frames_good, frames_rejected, sequence_gaps;  ///< cumulative
+  double bin_width_s = 1.0;
+  std::vector<double> t_s;  ///< each bin's middle, receive time
+  std::vector<double> good_per_s, fewest_good_per_s, most_good_per_s, most_rejected_per_s;
+  std::vector<double> gap_t_s;  ///< middles of the bins with a sequence gap
   std::vector<std::pair<double, std::string>> events;
 };
 [[nodiscard]] Figure link_health_figure(const LinkHealthInput& in);

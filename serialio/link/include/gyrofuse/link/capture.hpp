@@ -71,11 +71,37 @@ struct CaptureResult {
 /// capture is writing the same archive.
 CaptureResult run_capture(const CaptureOptions& options);
 
-/// The link along the capture, in receive time from the first record.
-struct LinkTimeline {
-  std::vector<double> t_s;                 ///< after each data record
-  std::vector<std::uint64_t> frames_good, frames_rejected, sequence_gaps;  ///< cumulative
+/// The link along the capture, in receive time from the first record, in at most kMaxBins
+/// bins of a whole number of seconds: the bins' width doubles as the capture grows, so a week
+/// costs what an hour does. Within each bin, the fewest and most good frames and the most
+/// rejected frames of any whole second keep a one-second drop visible at any length. A record
+/// that steps back in time (a damaged archive) counts at the latest time seen.
+class LinkTimeline {
+ public:
+  static constexpr std::size_t kMaxBins = 4096;
+  static constexpr std::uint64_t kNoSecond = std::numeric_limits<std::uint64_t>::max();
+  struct Bin {
+    std::uint64_t frames_good = 0, frames_rejected = 0, sequence_gaps = 0;  ///< in the bin
+    /// Over the whole seconds of the bin (kNoSecond and 0 when it holds none).
+    std::uint64_t fewest_good_per_s = kNoSecond, most_good_per_s = 0, most_rejected_per_s = 0;
+  };
+  /// A data record at t_s with the decoder's counters after it (cumulative, as LinkStats).
+  void add(double t_s, std::uint64_t frames_good, std::uint64_t frames_rejected, std::uint64_t sequence_gaps);
+  /// Each bin is bin_width_s() wide from 0 s; the last ends at or after last_s().
+  [[nodiscard]] const std::vector<Bin>& bins() const { return bins_; }
+  [[nodiscard]] double bin_width_s() const { return static_cast<double>(width_s_); }
+  [[nodiscard]] double last_s() const { return last_s_; }
+  [[nodiscard]] std::uint64_t records() const { return records_; }
   std::vector<std::pair<double, std::string>> events;  ///< receive time, event name
+
+ private:
+  void cover(std::uint64_t second);
+  void close_second(std::uint64_t next_second);
+  Bin& bin_of(std::uint64_t second) { return bins_[second / width_s_]; }
+  std::vector<Bin> bins_;
+  std::uint64_t width_s_ = 1, second_ = 0, good_in_second_ = 0, rejected_in_second_ = 0;
+  std::uint64_t good_ = 0, rejected_ = 0, gaps_ = 0, records_ = 0;
+  double last_s_ = 0.0;
 };
 
 struct DecodedCapture {
