@@ -146,6 +146,45 @@ TEST(ReportStats, LongSeriesKeepEachBucketsMinimumAndMaximum) {
   EXPECT_TRUE(std::isnan(out[14]) && std::isnan(out[15]));
 }
 
+// GIVEN a week of 1 s outputs at irregular times (every seventh missing) WHEN enveloped THEN
+// each bucket gives its minimum and maximum at their own times, in time order, so the largest
+// residual of the week survives where it was; a short series passes through as it is.
+TEST(ReportStats, TimedEnvelopeKeepsEachBucketsExtremesAtTheirTimes) {
+  const std::size_t points = 604800;
+  reports::TimedEnvelope env(points);
+  std::vector<double> t, v;
+  for (std::size_t k = 0; k < points; ++k) {
+    if (k % 7 == 3) continue;
+    t.push_back(static_cast<double>(k) + 0.25);
+    v.push_back(k == 400000 ? 5.0 : std::sin(0.001 * static_cast<double>(k)));
+    env.add(t.back(), v.back());
+  }
+  const reports::TimedEnvelope::Trace out = env.finish();
+  const std::size_t bucket = reports::Envelope::bucket_size(points);
+  ASSERT_EQ(out.t_s.size(), 2 * ((t.size() + bucket - 1) / bucket));
+  ASSERT_LE(out.t_s.size(), 2 * reports::Envelope::kBuckets);
+  EXPECT_TRUE(std::is_sorted(out.t_s.begin(), out.t_s.end()));
+  for (std::size_t b : {0ul, 1234ul, (t.size() - 1) / bucket}) {
+    const auto first = v.begin() + static_cast<std::ptrdiff_t>(b * bucket);
+    const auto last = v.begin() + static_cast<std::ptrdiff_t>(std::min(t.size(), (b + 1) * bucket));
+    const auto lo = std::min_element(first, last), hi = std::max_element(first, last);
+    const bool lo_first = lo < hi;
+    EXPECT_EQ(out.v[2 * b], lo_first ? *lo : *hi) << b;
+    EXPECT_EQ(out.v[2 * b + 1], lo_first ? *hi : *lo) << b;
+    EXPECT_EQ(out.t_s[2 * b], t[static_cast<std::size_t>((lo_first ? lo : hi) - v.begin())]) << b;
+  }
+  const auto peak = std::max_element(out.v.begin(), out.v.end());
+  EXPECT_EQ(*peak, 5.0);
+  EXPECT_EQ(out.t_s[static_cast<std::size_t>(peak - out.v.begin())], 400000.25);
+
+  reports::TimedEnvelope few(3);
+  few.add(1.0, 2.0);
+  few.add(3.0, -1.0);
+  const reports::TimedEnvelope::Trace same = few.finish();
+  EXPECT_EQ(same.t_s, (std::vector<double>{1.0, 3.0}));
+  EXPECT_EQ(same.v, (std::vector<double>{2.0, -1.0}));
+}
+
 TEST(MetricRegistry, EveryMetricHasOneIdAUnitAndAMeaning) {
   std::set<std::string_view> ids;
   for (const reports::MetricDef& m : reports::metric_registry()) {

@@ -148,11 +148,12 @@ void add_traces(ReportData& d, const pipeline::SampleGrid& g) {
     for (std::size_t k = 0; k < g.slots(); ++k) env.add(d.references[0].at(k));
     d.traces.truth_dps = env.finish();
   }
+  TimedEnvelope board(g.onboard().size());
   for (const pipeline::OnboardOutput& o : g.onboard())
-    if (std::isfinite(o.rate_dps[0])) {
-      d.traces.onboard_t_s.push_back(g.time_s(o.slot));
-      d.traces.onboard_dps.push_back(o.rate_dps[0]);
-    }
+    if (std::isfinite(o.rate_dps[0])) board.add(g.time_s(o.slot), o.rate_dps[0]);
+  TimedEnvelope::Trace trace = board.finish();
+  d.traces.onboard_t_s = std::move(trace.t_s);
+  d.traces.onboard_dps = std::move(trace.v);
 }
 
 Theory theory_of(const ReportData& d) {

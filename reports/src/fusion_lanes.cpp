@@ -9,6 +9,7 @@
 #include <limits>
 
 #include "analysis.hpp"
+#include "gyrofuse/core/select_rank.hpp"
 #include "gyrofuse/core/identify.hpp"
 #include "gyrofuse/pipeline/disk_tape.hpp"
 #include "gyrofuse/base/error.hpp"
@@ -201,18 +202,35 @@ double agreement_dps(double rate_dps) { return 1e-6 + 8.0 * std::numeric_limits<
 class OnboardResiduals {
  public:
   /// `mid_stream`: the input starts after the firmware's filter had run, a loss of its own.
-  OnboardResiduals(const pipeline::SampleGrid& g, OnboardComparison& out, bool mid_stream) : g_(g), out_(out), resyncing_(mid_stream) {
+  OnboardResiduals(const pipeline::SampleGrid& g, OnboardComparison& out, bool mid_stream, const core::FloatTapes& tapes)
+      : g_(g), out_(out), residual_x_(g.onboard().size()), abs_residuals_(tapes(3 * g.onboard().size())), resyncing_(mid_stream) {
     out_.losses = mid_stream ? 1 : 0;
+  }
+  /// Axis x's residuals, as the figure's envelope.
+  void finish_trace() {
+    TimedEnvelope::Trace trace = residual_x_.finish();
+    out_.residual_t_s = std::move(trace.t_s);
+    out_.residual_x_dps = std::move(trace.v);
   }
   void operator()(std::size_t first, std::size_t count, const double* rates) {
     const std::vector<pipeline::OnboardOutput>& board = g_.onboard();
     const auto axes = static_cast<std::size_t>(g_.axes());
     for (; next_ < board.size() && board[next_].slot < first + count; ++next_) take(board[next_], rates + (board[next_].slot - first) * axes);
   }
-  /// |residual| of every axis: their sum of squares and maximum exact, the values in float for
-  /// the 99th percentile (a week of 1 Hz outputs costs 7 MB, not 15).
+  /// |residual| of every axis: their sum of squares and maximum exact.
   double sum_squares = 0.0, max_abs = 0.0;
-  std::vector<float> abs_residuals;
+  [[nodiscard]] std::size_t residuals() const { return kept_ + pending_.size(); }
+  /// Of every |residual|, the one of rank `rank` (0-based), exact (core::select_rank). They are
+  /// kept in float on a tape: a week of 1 Hz outputs costs 7 MB, not 15, and no memory once the
+  /// tape is on disk.
+  [[nodiscard]] double abs_residual_of_rank(std::size_t rank) {
+    flush();
+    return core::select_rank([&](const auto& fn) {
+      core::for_each_step(*abs_residuals_, [&](std::size_t k, float v) {
+        if (k < kept_) fn(static_cast<double>(v));
+      });
+    }, rank);
+  }
 
  private:
   void take(const pipeline::OnboardOutput& o, const double* reference) {
@@ -239,12 +257,15 @@ class OnboardResiduals {
       if (!std::isfinite(r[a])) continue;
       sum_squares += r[a] * r[a];
       max_abs = std::max(max_abs, std::abs(r[a]));
-      abs_residuals.push_back(static_cast<float>(std::abs(r[a])));
-      if (a == 0) {
-        out_.residual_t_s.push_back(g_.time_s(o.slot));
-        out_.residual_x_dps.push_back(r[a]);
-      }
+      pending_.push_back(static_cast<float>(std::abs(r[a])));
+      if (pending_.size() == kPending) flush();
+      if (a == 0) residual_x_.add(g_.time_s(o.slot), r[a]);
     }
+  }
+  void flush() {
+    abs_residuals_->write(kept_, pending_);
+    kept_ += pending_.size();
+    pending_.clear();
   }
   /// Whether a slot after the previous output, up to `slot`, holds no sample.
   bool lost_since(std::size_t slot) {
@@ -255,6 +276,11 @@ class OnboardResiduals {
   }
   const pipeline::SampleGrid& g_;
   OnboardComparison& out_;
+  TimedEnvelope residual_x_;
+  static constexpr std::size_t kPending = 4096;
+  std::unique_ptr<core::StepTape<float>> abs_residuals_;
+  std::vector<float> pending_;
+  std::size_t kept_ = 0;
   std::size_t next_ = 0, previous_ = 0, checked_ = 0;
   bool resyncing_ = false;
 };
@@ -289,18 +315,16 @@ std::optional<OnboardComparison> compare_onboard(const FusionContext& ctx, const
     return out;
   }
   const pipeline::SampleGrid::Reading as_board{model.mounting, model.thermal.empty() ? nullptr : &model.thermal};
-  OnboardResiduals collector(g, out, ctx.starts_mid_stream);
+  OnboardResiduals collector(g, out, ctx.starts_mid_stream, pipeline::bounded_tapes<float>(ctx.memory_steps));
   const ChunkConsumer collect = [&collector](std::size_t first, std::size_t count, const double* rates) { collector(first, count, rates); };
   if (f32) (void)fuse_grid<float>(*factory, g, collect, &as_board);
   else (void)fuse_grid<double>(*factory, g, collect, &as_board);
-  std::vector<float>& residuals = collector.abs_residuals;
-  if (residuals.empty()) return out.losses > 0 ? std::optional(out) : std::nullopt;
-  out.samples = residuals.size();
-  out.rms_dps = std::sqrt(collector.sum_squares / static_cast<double>(residuals.size()));
+  collector.finish_trace();
+  out.samples = collector.residuals();
+  if (out.samples == 0) return out.losses > 0 ? std::optional(out) : std::nullopt;
+  out.rms_dps = std::sqrt(collector.sum_squares / static_cast<double>(out.samples));
   out.max_dps = collector.max_abs;
-  const auto p99 = residuals.begin() + static_cast<std::ptrdiff_t>(0.99 * static_cast<double>(residuals.size() - 1));
-  std::nth_element(residuals.begin(), p99, residuals.end());
-  out.p99_dps = *p99;
+  out.p99_dps = collector.abs_residual_of_rank(static_cast<std::size_t>(0.99 * static_cast<double>(out.samples - 1)));
   return out;
 }
 

@@ -194,4 +194,33 @@ void Envelope::flush() {
   filled_ = 0;
 }
 
+void TimedEnvelope::add(double t_s, double v) {
+  if (bucket_ == 1) {
+    out_.t_s.push_back(t_s);
+    out_.v.push_back(v);
+    return;
+  }
+  if (std::isfinite(v) && v < lo_) lo_ = v, t_lo_ = t_s;
+  if (std::isfinite(v) && v > hi_) hi_ = v, t_hi_ = t_s;
+  if (++filled_ == bucket_) flush();
+}
+
+TimedEnvelope::Trace TimedEnvelope::finish() {
+  if (filled_ > 0) flush();
+  return std::move(out_);
+}
+
+void TimedEnvelope::flush() {
+  if (lo_ <= hi_) {
+    const bool lo_first = t_lo_ <= t_hi_;
+    out_.t_s.push_back(lo_first ? t_lo_ : t_hi_);
+    out_.v.push_back(lo_first ? lo_ : hi_);
+    out_.t_s.push_back(lo_first ? t_hi_ : t_lo_);
+    out_.v.push_back(lo_first ? hi_ : lo_);
+  }
+  lo_ = INFINITY;
+  hi_ = -INFINITY;
+  filled_ = 0;
+}
+
 }  // namespace gyrofuse::reports

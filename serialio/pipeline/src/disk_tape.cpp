@@ -94,6 +94,7 @@ core::Tapes<T> bounded_tapes(std::size_t memory_steps, const std::filesystem::pa
     return std::make_unique<DiskTape<T>>(steps, dir);
   };
 }
+template core::Tapes<float> bounded_tapes(std::size_t, const std::filesystem::path&);
 template core::Tapes<double> bounded_tapes(std::size_t, const std::filesystem::path&);
 
 }  // namespace gyrofuse::pipeline

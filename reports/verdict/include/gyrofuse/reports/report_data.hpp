@@ -133,7 +133,7 @@ struct OnboardComparison {
   /// the firmware filtered samples the reference never received.
   std::size_t losses = 0;
   double time_left_out_s = 0.0;
-  std::vector<double> residual_t_s, residual_x_dps;    ///< axis x, for the figure
+  std::vector<double> residual_t_s, residual_x_dps;    ///< axis x, for the figure (TimedEnvelope)
 };
 
 /// Decimated traces of axis x for the time-series and histogram figures.
@@ -141,7 +141,7 @@ struct Traces {
   std::vector<double> t_s;
   std::vector<std::vector<double>> raw_dps;  ///< per gyro
   std::vector<double> mean_dps, reference_dps, truth_dps;
-  std::vector<double> onboard_t_s, onboard_dps;
+  std::vector<double> onboard_t_s, onboard_dps;  ///< TimedEnvelope of the board's outputs
   std::vector<double> reference_static_error_dps;  ///< static slots (at most 2^18, evenly spread), for the histogram
 };
 

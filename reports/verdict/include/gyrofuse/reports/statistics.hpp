@@ -156,14 +156,34 @@ class Envelope {
   [[nodiscard]] std::vector<double> finish();
   /// The times that go with finish(): each bucket's start and middle, in s.
   [[nodiscard]] static std::vector<double> times(std::size_t slots, double t0_s, double dt_s);
+  static std::size_t bucket_size(std::size_t slots) { return slots <= 2 * kBuckets ? 1 : (slots + kBuckets - 1) / kBuckets; }
 
  private:
-  static std::size_t bucket_size(std::size_t slots) { return slots <= 2 * kBuckets ? 1 : (slots + kBuckets - 1) / kBuckets; }
   void flush();
   std::size_t bucket_;
   std::size_t filled_ = 0;
   double lo_ = INFINITY, hi_ = -INFINITY;
   std::vector<double> out_;
+};
+
+/// Envelope of points with their own times (irregular, or with holes), such as the board's 1 s
+/// outputs: each bucket of consecutive points keeps its minimum and its maximum at their own
+/// times, in time order; at most `points` are added.
+class TimedEnvelope {
+ public:
+  explicit TimedEnvelope(std::size_t points) : bucket_(Envelope::bucket_size(points)) {}
+  void add(double t_s, double v);
+  struct Trace {
+    std::vector<double> t_s, v;
+  };
+  [[nodiscard]] Trace finish();
+
+ private:
+  void flush();
+  std::size_t bucket_;
+  std::size_t filled_ = 0;
+  double t_lo_ = NAN, lo_ = INFINITY, t_hi_ = NAN, hi_ = -INFINITY;
+  Trace out_;
 };
 
 }  // namespace gyrofuse::reports
