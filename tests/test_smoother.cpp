@@ -207,8 +207,11 @@ TEST(Smoother, SmoothedSigmaIsConsistentWithItsErrors) {
   }
 }
 
-// GIVEN a series with gaps WHEN smoothed for means only THEN the means equal the full pass's bit
-// for bit (the mean recursion never reads P_s) and the variance says it was not computed.
+// GIVEN a series with gaps WHEN smoothed for means only (the modified Bryson-Frazier recursion)
+// THEN the means equal the full pass's (RTS) to rounding, across the blocks and the gaps, and the
+// variance says it was not computed. The two recursions are algebraically equal and round
+// differently: they differ by 2.5e-12 deg/s on this series of 1 deg/s (the MBF mean x - P lambda
+// subtracts terms larger than itself), under a bound of 1e-11 deg/s.
 TEST(Smoother, AMeanOnlyPassGivesTheSameMeansAndNoVariance) {
   JerkRateSystem system;
   system.dt_s = 0.01;
@@ -219,7 +222,11 @@ TEST(Smoother, AMeanOnlyPassGivesTheSameMeansAndNoVariance) {
   const core::ProcessNoise q{5.0, {}};
   const Smoothed full = run_rts(system, 1e-4, q, z, 1024);
   const Smoothed means = run_rts(system, 1e-4, q, z, 1024, core::SmoothedOutputs::kMeanOnly);
-  EXPECT_EQ(means.rate_dps, full.rate_dps);
-  for (std::size_t k = 0; k + 1 < z.size(); ++k) ASSERT_TRUE(std::isnan(means.var_dps2[k])) << k;
+  ASSERT_EQ(means.rate_dps.size(), full.rate_dps.size());
+  double largest = 0.0;
+  for (std::size_t k = 0; k < z.size(); ++k) largest = std::max(largest, std::abs(means.rate_dps[k] - full.rate_dps[k]));
+  EXPECT_LT(largest, 1e-11);
+  EXPECT_GT(largest, 0.0);  // a recursion of its own, not the RTS pass again
+  for (std::size_t k = 0; k < z.size(); ++k) ASSERT_TRUE(std::isnan(means.var_dps2[k])) << k;
   EXPECT_GT(full.var_dps2[5000], 0.0);
 }

@@ -59,22 +59,22 @@ class ForwardFilter {
   void predict(State& x, Cov& p, double q) const { system_.predict(x, p, q); }
   /// Updates with z (skipped when z is NaN): K = P h / S, S = h^T P h + r; P is downdated on
   /// its lower triangle and mirrored, so it stays exactly symmetric. Returns S (0 when skipped)
-  /// and sets nu, for the likelihood.
-  double update(double z, State& x, Cov& p, double& nu) const {
+  /// and sets nu, for the likelihood, and K.
+  double update(double z, State& x, Cov& p, double& nu, State& gain) const {
     if (!std::isfinite(z)) return 0.0;
     const State h = System::observation();
     const State ph = p * h;
     const double s = h.dot(ph) + r_;
     nu = z - h.dot(x);
-    const State gain = ph / s;
+    gain = ph / s;
     x += gain * nu;
     for (int c = 0; c < System::kStates; ++c)
       for (int r = c; r < System::kStates; ++r) p(c, r) = p(r, c) = p(r, c) - gain[r] * ph[c];
     return s;
   }
-  double update(double z, State& x, Cov& p) const {
-    double nu = 0.0;
-    return update(z, x, p, nu);
+  double update(double z, State& x, Cov& p, double& nu) const {
+    State gain;
+    return update(z, x, p, nu, gain);
   }
   [[nodiscard]] const System& system() const { return system_; }
   [[nodiscard]] const Cov& transition() const { return f_; }
@@ -90,6 +90,14 @@ template <typename System>
 struct Filtered {
   typename System::State x;
   typename System::Cov p;
+};
+
+/// A step's filtered estimate with its update, K and nu / S (0 and 0 when z was missing), for
+/// the backward pass.
+template <typename System>
+struct FilteredStep : Filtered<System> {
+  typename System::State gain = System::State::Zero();
+  double nu_over_s = 0.0;
 };
 
 /// M^-1 for a small symmetric M through its LDL^T factorisation, every pivot checked > 0, written
@@ -122,23 +130,33 @@ Cov spd_inverse(const Cov& m, std::size_t step) {
 }
 
 /// One RTS step (Rauch, Tung & Striebel 1965): smoothed k from filtered k and smoothed k + 1,
-///   M = F P F^T + Q,  G = P F^T M^-1,  x_s = x + G (x_s' - F x),  P_s = P + G (P_s' - M) G^T;
-/// P_s is NaN for kMeanOnly (x_s does not need it).
+///   M = F P F^T + Q,  G = P F^T M^-1,  x_s = x + G (x_s' - F x),  P_s = P + G (P_s' - M) G^T.
 template <typename System>
 Filtered<System> rts_step(const ForwardFilter<System>& filter, std::size_t k, double q_next, const Filtered<System>& filtered,
-                          const Filtered<System>& next_smoothed, SmoothedOutputs outputs) {
+                          const Filtered<System>& next_smoothed) {
   using Cov = typename System::Cov;
   Filtered<System> predicted = filtered;
   filter.predict(predicted.x, predicted.p, q_next);
   const Cov gain = (filtered.p * filter.transition().transpose()) * spd_inverse(predicted.p, k + 1);
   Filtered<System> s;
   s.x = filtered.x + gain * (next_smoothed.x - predicted.x);
-  if (outputs == SmoothedOutputs::kMeanOnly) {
-    s.p.setConstant(std::numeric_limits<double>::quiet_NaN());
-    return s;
-  }
   const Cov correction = gain * (next_smoothed.p - predicted.p) * gain.transpose();
   s.p = filtered.p + 0.5 * (correction + correction.transpose());
+  return s;
+}
+
+/// One backward step of the modified Bryson-Frazier smoother (Bierman 1977, ch. X), for the
+/// mean alone: with lambda the adjoint after step k (0 after the last),
+///   x_s = x - P lambda,  lambda~ = lambda - h (nu / S + K^T lambda),  lambda <- F^T lambda~.
+/// It equals the RTS step's mean (x - P F^T h nu / S at the step before the last, as both give)
+/// in O(n^2) without a matrix inverse, since every update is a scalar; the RTS step needs M^-1.
+template <typename System>
+Filtered<System> mbf_mean_step(const ForwardFilter<System>& filter, const FilteredStep<System>& f, typename System::State& lambda) {
+  Filtered<System> s;
+  s.x = f.x - f.p * lambda;
+  s.p.setConstant(std::numeric_limits<double>::quiet_NaN());
+  lambda -= System::observation() * (f.nu_over_s + f.gain.dot(lambda));
+  lambda = (filter.transition().transpose() * lambda).eval();
   return s;
 }
 
@@ -185,7 +203,7 @@ class LaneBlock {
 };
 
 template <typename System, std::size_t L>
-using LaneFiltered = std::array<Filtered<System>, L>;
+using LaneFiltered = std::array<FilteredStep<System>, L>;
 
 template <typename System, std::size_t L>
 std::array<ForwardFilter<System>, L> lane_filters(const std::array<SmootherLane<System>, L>& lanes) {
@@ -202,7 +220,10 @@ void filter_block(const std::array<ForwardFilter<System>, L>& filters, const Lan
   for (std::size_t j = 0; j < count; ++j) {
     for (std::size_t l = 0; l < L; ++l) {
       if (first + j > 0) filters[l].predict(e[l].x, e[l].p, in.q(l, j));
-      (void)filters[l].update(in.z(l, j), e[l].x, e[l].p);
+      double nu = 0.0;
+      const double s = filters[l].update(in.z(l, j), e[l].x, e[l].p, nu, e[l].gain);
+      if (s > 0.0) e[l].nu_over_s = nu / s;
+      else e[l].gain.setZero(), e[l].nu_over_s = 0.0;
     }
     keep(j, e);
   }
@@ -228,7 +249,7 @@ void smooth_lanes(const std::array<SmootherLane<System>, L>& lanes, const LaneBl
   // Forward pass: the filtered estimates before every block's first step.
   std::vector<LaneFiltered<System, L>> starts;
   LaneFiltered<System, L> e;
-  for (std::size_t l = 0; l < L; ++l) e[l] = {System::State::Zero(), lanes[l].system.prior()};
+  for (std::size_t l = 0; l < L; ++l) e[l] = {{System::State::Zero(), lanes[l].system.prior()}};
   for (std::size_t first = 0; first < steps; first += block_steps) {
     const std::size_t count = std::min(block_steps, steps - first);
     starts.push_back(e);
@@ -239,8 +260,10 @@ void smooth_lanes(const std::array<SmootherLane<System>, L>& lanes, const LaneBl
   std::vector<LaneFiltered<System, L>> filtered(block_steps);
   std::array<std::vector<SmoothedRate>, L> out;
   for (auto& o : out) o.resize(block_steps);
-  LaneFiltered<System, L> next;  // the smoothed step after the block
+  std::array<Filtered<System>, L> next;  // the smoothed step after the block
   next.fill({System::State::Zero(), System::Cov::Zero()});
+  std::array<typename System::State, L> adjoint;  // the MBF adjoint after the block (kMeanOnly)
+  adjoint.fill(System::State::Zero());
   for (std::size_t b = starts.size(); b-- > 0;) {
     const std::size_t first = b * block_steps, count = std::min(block_steps, steps - first);
     in.load(first, count, steps);
@@ -249,7 +272,8 @@ void smooth_lanes(const std::array<SmootherLane<System>, L>& lanes, const LaneBl
     for (std::size_t j = count; j-- > 0;) {
       const bool last = first + j + 1 == steps;
       for (std::size_t l = 0; l < L; ++l) {
-        next[l] = last ? filtered[j][l] : rts_step(filters[l], first + j, in.q(l, j + 1), filtered[j][l], next[l], outputs);
+        if (outputs == SmoothedOutputs::kMeanOnly) next[l] = mbf_mean_step(filters[l], filtered[j][l], adjoint[l]);
+        else next[l] = last ? filtered[j][l] : rts_step(filters[l], first + j, in.q(l, j + 1), filtered[j][l], next[l]);
         out[l][j] = smoothed_rate(next[l]);
       }
     }

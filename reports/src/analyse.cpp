@@ -274,8 +274,7 @@ ReportData analyse(const ReportRequest& rq) {
   if (g.samples() < 10) throw_bad_input(fmt::format("{}: {} samples are too few for a report", rq.input.string(), g.samples()));
   ReportData d;
   d.model = detail::report_model(rq, progress, d.model_source);
-  d.references = detail::error_references(rq, d.model.dt_s());
-  d.mounting_checks = core::check_mounting(g.static_samples());
+  d.references = detail::error_references(rq, d.model.dt_s(), [&] { d.mounting_checks = core::check_mounting(g.static_samples()); });
   d.input = input_summary(rq);
   d.static_s = INFINITY;
   for (const ErrorReference& r : d.references) d.static_s = std::min(d.static_s, static_cast<double>(r.static_slots()) * g.dt_s());

@@ -1,5 +1,6 @@
 #pragma once
 // The steps of analyse(), one job per function (private to reports/).
+#include <functional>
 #include <memory>
 #include <mutex>
 #include <optional>
@@ -29,10 +30,11 @@ class Progress {
 /// count and period. Sets `source` to where it came from.
 [[nodiscard]] core::BoardModel report_model(const ReportRequest& rq, const Progress& progress, std::string& source);
 
-/// Per axis: the truth aligned with the grid's slots, or a static test's constant rate (each
-/// axis's mean over every gyro and sample), with the slots classified for a filter that
-/// settles in 10 s.
-[[nodiscard]] std::vector<ErrorReference> error_references(const ReportRequest& rq, double model_dt_s);
+/// Per axis: the truth aligned with the grid's slots, or the static segments of the array's
+/// mean rate, with the slots classified for a filter that settles in 10 s. The axes are tasks
+/// on the two cores, and `alongside` (another reader of the grid, or empty) one more.
+[[nodiscard]] std::vector<ErrorReference> error_references(const ReportRequest& rq, double model_dt_s,
+                                                           const std::function<void()>& alongside = {});
 
 /// What the fusion lanes share; every member outlives both lanes.
 /// The BLUE of one axis per slot of the grid, NaN where the slot is missing, in a disk

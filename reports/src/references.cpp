@@ -6,6 +6,7 @@
 #include <limits>
 
 #include "analysis.hpp"
+#include "gyrofuse/core/tasks.hpp"
 #include "gyrofuse/core/identify.hpp"
 #include "gyrofuse/core/segments.hpp"
 #include "gyrofuse/pipeline/disk_tape.hpp"
@@ -81,21 +82,18 @@ class ArrayMean final : public core::StepReader<double> {
   mutable std::vector<double> readings_;
 };
 
-/// Without a truth: the static segments of each axis (core::find_static_segments on the array's
+/// Without a truth: the static segments of an axis (core::find_static_segments on the array's
 /// mean rate), each with its own constant rate, so that a multi-position test or a capture
 /// with a turntable programme is measured where the board rests and not across its motion.
-std::vector<ErrorReference> segment_references(const pipeline::SampleGrid& g) {
-  std::vector<ErrorReference> ref(static_cast<std::size_t>(g.axes()));
-  for (int a = 0; a < g.axes(); ++a) {
-    ErrorReference& r = ref[static_cast<std::size_t>(a)];
-    r.from_segments = true;
-    const auto segments = core::find_static_segments(ArrayMean(g, a), g.dt_s());
-    std::vector<PiecewiseRate::Run> runs;
-    for (const core::StaticSegment& s : segments) runs.push_back({s.first, s.last, s.rate_dps});
-    r.segment_dps = PiecewiseRate(g.slots(), runs);
-    r.segments = segments.size();
-  }
-  return ref;
+ErrorReference segment_reference(const pipeline::SampleGrid& g, int axis) {
+  ErrorReference r;
+  r.from_segments = true;
+  const auto segments = core::find_static_segments(ArrayMean(g, axis), g.dt_s());
+  std::vector<PiecewiseRate::Run> runs;
+  for (const core::StaticSegment& s : segments) runs.push_back({s.first, s.last, s.rate_dps});
+  r.segment_dps = PiecewiseRate(g.slots(), runs);
+  r.segments = segments.size();
+  return r;
 }
 
 }  // namespace
@@ -121,10 +119,18 @@ core::BoardModel report_model(const ReportRequest& rq, const Progress& progress,
   return model;
 }
 
-std::vector<ErrorReference> error_references(const ReportRequest& rq, double model_dt_s) {
-  std::vector<ErrorReference> ref = rq.truth ? truth_references(rq) : segment_references(rq.samples);
+std::vector<ErrorReference> error_references(const ReportRequest& rq, double model_dt_s, const std::function<void()>& alongside) {
+  const pipeline::SampleGrid& g = rq.samples;
+  std::vector<ErrorReference> ref = rq.truth ? truth_references(rq) : std::vector<ErrorReference>(static_cast<std::size_t>(g.axes()));
   const auto settle = static_cast<std::size_t>(std::ceil(kSettleS / model_dt_s));
-  for (auto& r : ref) classify_slots(r, rq.samples.slots(), settle);
+  std::vector<std::function<void()>> tasks;
+  if (alongside) tasks.push_back(alongside);
+  for (std::size_t a = 0; a < ref.size(); ++a)
+    tasks.emplace_back([&, a] {
+      if (!rq.truth) ref[a] = segment_reference(g, static_cast<int>(a));
+      classify_slots(ref[a], g.slots(), settle);
+    });
+  core::detail::run_tasks(tasks, 2);
   return ref;
 }
 

@@ -127,9 +127,10 @@ using SmoothedBlockFn = std::function<void(std::size_t first, std::span<const Sm
 /// Steps per checkpoint of the smoother: memory O(n / block + block).
 inline constexpr std::size_t kSmootherBlock = 4096;
 
-/// What the backward pass computes. The smoothed mean needs only the filtered and predicted
-/// covariances; the smoothed covariance P_{k|n} has a recursion of its own that costs as much
-/// again, which a pass that reads only means (the reweighting passes) skips: its var_dps2 is NaN.
+/// What the backward pass computes. kMeanAndVariance runs the RTS recursion, which needs the
+/// inverse of each predicted covariance. A pass that reads only means (the reweighting passes)
+/// runs the modified Bryson-Frazier mean recursion instead (Bierman 1977): the same means, to
+/// rounding, from the filter's scalar updates without any inverse, and its var_dps2 is NaN.
 enum class SmoothedOutputs { kMeanAndVariance, kMeanOnly };
 
 /// Fixed-interval RTS smoother (Rauch, Tung & Striebel 1965) of z_dps (NaN: no measurement at
