@@ -41,11 +41,13 @@ struct FiniteSum {
 inline FiniteSum finite_sum(const StepReader<double>& y, const StaticSegment& r, std::size_t block) {
   FiniteSum s;
   for_each_rest_window(y, r, block, [&](const Window& w, std::size_t begin, std::size_t end) {
+    double sum = s.sum, count = s.count;  // in registers: s may alias the window as far as the compiler knows
     for (std::size_t k = begin; k < end; ++k)
       if (std::isfinite(w[k])) {
-        s.sum += w[k];
-        s.count += 1.0;
+        sum += w[k];
+        count += 1.0;
       }
+    s = {sum, count};
   });
   return s;
 }
