@@ -129,8 +129,8 @@ TEST(Identify, FirstDifferencesIgnoreASlowBias) {
 }
 
 // GIVEN the golden capture WHEN identify reads it as a capture (int16 counts on the frames'
-// grid, one axis or channel at a time) and as the CSV `decode` writes of it (a table of doubles)
-// THEN both give the same model: the values are the same doubles, so only the period (the
+// grid, one axis or channel at a time) and as the CSV `decode` writes of it (its doubles on the
+// grid through a disk temporary) THEN both give the same model: the values are the same doubles, so only the period (the
 // frames' exact 10 ms against the median of the CSV's stamps, 1e-12 apart) and the last digits
 // of sums taken over it may differ.
 TEST(Identify, ACaptureAndItsDecodedCsvGiveTheSameModel) {

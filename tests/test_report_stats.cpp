@@ -19,6 +19,7 @@
 #include "gyrofuse/reports/statistics.hpp"
 #include "gyrofuse/base/error.hpp"
 #include "gyrofuse/formats/csv.hpp"
+#include "gyrofuse/pipeline/inputs.hpp"
 #include "gyrofuse/pipeline/sample_grid.hpp"
 #include "model_data.hpp"
 
@@ -434,5 +435,36 @@ TEST(SampleGrid, AStreamedCsvEqualsItsTableInMemory) {
   } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find(csv.string()), std::string::npos) << e.what();
   }
+  std::filesystem::remove(csv);
+}
+
+// GIVEN the golden capture and a generic CSV WHEN each is read by input_grid THEN the capture is
+// gridded from its archive, with its decode (link statistics, no table) and no row times, and
+// the CSV is streamed, its grid equal to its table's and its rows' times kept for the clock
+// statistics; a window applies to both.
+TEST(SampleGrid, AnInputIsGriddedAsWhatItIs) {
+  const std::filesystem::path capture = std::filesystem::path(GYROFUSE_SOURCE_DIR) / "tests/golden/capture";
+  const pipeline::InputGrid from_archive = pipeline::input_grid(capture);
+  ASSERT_TRUE(from_archive.capture.has_value());
+  EXPECT_GT(from_archive.capture->stats.frames_good, 0u);
+  EXPECT_EQ(from_archive.capture->table.samples(), 0u);
+  EXPECT_TRUE(from_archive.t_s.empty());
+  EXPECT_EQ(from_archive.grid.dt_s(), 0.01);
+  link::CaptureWindow first_half;  // of the records' receive times
+  first_half.to_s = 0.5 * from_archive.capture->timeline.last_s();
+  const std::size_t half = pipeline::input_grid(capture, {}, first_half).grid.samples();
+  EXPECT_GT(half, 0u);
+  EXPECT_LT(half, from_archive.grid.samples());
+
+  const auto csv = gapped_csv(150000);
+  const GyroTable table = formats::read_gyro_csv(csv);
+  const pipeline::InputGrid from_file = pipeline::input_grid(csv, {}, {});
+  EXPECT_FALSE(from_file.capture.has_value());
+  EXPECT_EQ(from_file.t_s, table.t_s);
+  expect_same_grid(from_file.grid, pipeline::SampleGrid::from_table(table, table.period_s()));
+  link::CaptureWindow window;
+  window.from_s = 5.0;
+  EXPECT_EQ(pipeline::input_grid(csv, {}, window).t_s.size(),
+            static_cast<std::size_t>(std::count_if(table.t_s.begin(), table.t_s.end(), [&](double t) { return window.holds(t - table.t_s.front()); })));
   std::filesystem::remove(csv);
 }

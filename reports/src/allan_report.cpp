@@ -89,27 +89,6 @@ void add_deviation_json(nlohmann::json& ch, const std::string& prefix, const cor
   ch[prefix + "_n_windows"] = c.n_windows;
 }
 
-/// A channel's samples on the grid, NaN in the gaps: the table itself when it holds one
-/// channel without gaps, else a copy into `buffer`.
-/// The input on its grid, read a channel at a time: a capture from its archive (the frames'
-/// period), a generic CSV through a disk temporary (its rows' period); EuRoC and joined inputs
-/// through a table in memory.
-pipeline::SampleGrid allan_grid(const AllanRequest& rq) {
-  const bool joined = !rq.csv.joined_inputs.empty();
-  if (!joined && pipeline::input_is_directory(rq.input)) {
-    link::DecodedCapture info;
-    return pipeline::SampleGrid::from_capture(rq.input, info);
-  }
-  if (!joined && !formats::is_euroc_imu(rq.input)) {
-    std::vector<double> t_s;
-    return pipeline::SampleGrid::from_csv(rq.input, rq.csv, {}, t_s);
-  }
-  const GyroTable table = pipeline::load_gyro_input(rq.input, rq.csv);
-  const double period = table.period_s();
-  if (period <= 0.0) throw_bad_input(fmt::format("{}: at least 2 samples are needed", rq.input.string()));
-  return pipeline::SampleGrid::from_table(table, period);
-}
-
 nlohmann::json allan_header(const AllanRequest& rq, double period_s) {
   nlohmann::json doc;
   doc["input"] = rq.input.string();
@@ -132,7 +111,7 @@ void add_curve_rows(formats::CsvWriter& csv, std::size_t channel, const core::Al
 }  // namespace
 
 void write_allan(const AllanRequest& rq) {
-  const pipeline::SampleGrid grid = allan_grid(rq);
+  const pipeline::SampleGrid grid = pipeline::input_grid(rq.input, rq.csv).grid;
   const double period = grid.dt_s();
   const core::StaticSamples samples = grid.static_samples();
   const auto names = channel_names(grid.gyros(), grid.axes());

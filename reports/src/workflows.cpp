@@ -33,9 +33,8 @@ namespace fs = std::filesystem;
 /// A truth beside a capture's archive (as the demo writes it) is used without being asked.
 constexpr const char* kCaptureTruthName = "truth.csv";
 
-void add_capture(ReportRequest& rq, const fs::path& dir, const link::CaptureWindow& window) {
-  link::DecodedCapture d;
-  rq.samples = pipeline::SampleGrid::from_capture(dir, d, window);
+/// What a capture adds to the report: its link's health and the board's housekeeping.
+void add_capture(ReportRequest& rq, const fs::path& dir, const link::DecodedCapture& d) {
   rq.input = dir / link::kArchiveName;
   int unplugs = 0;
   for (const auto& e : d.events) unplugs += e.find("\"event\":\"unplug\"") != std::string::npos ? 1 : 0;
@@ -64,43 +63,6 @@ double window_bound(const std::string& text, const char* option, double start_ut
   if (!std::isfinite(start_utc_s)) throw_bad_input(fmt::format("{} {}: the capture has no start_utc in its meta.json; give seconds", option, text));
   if (utc < start_utc_s) throw_bad_input(fmt::format("{} {}: before the capture's start", option, text));
   return utc - start_utc_s;
-}
-
-/// The rows of a table whose time from its first row lies in the window.
-GyroTable table_window(const GyroTable& t, const link::CaptureWindow& w) {
-  GyroTable out = t;
-  out.t_s.clear();
-  out.rate_dps.clear();
-  out.onboard_dps.clear();
-  out.temperature_c.clear();
-  const std::size_t width = t.row_width(), n = static_cast<std::size_t>(t.gyros);
-  for (std::size_t k = 0; k < t.samples(); ++k) {
-    if (!w.holds(t.t_s[k] - t.t_s.front())) continue;
-    out.t_s.push_back(t.t_s[k]);
-    out.rate_dps.insert(out.rate_dps.end(), t.rate_dps.begin() + static_cast<std::ptrdiff_t>(k * width),
-                        t.rate_dps.begin() + static_cast<std::ptrdiff_t>((k + 1) * width));
-    if (t.has_onboard) out.onboard_dps.insert(out.onboard_dps.end(), t.onboard_dps.begin() + static_cast<std::ptrdiff_t>(k * 3),
-                                              t.onboard_dps.begin() + static_cast<std::ptrdiff_t>(k * 3 + 3));
-    if (t.has_temperature) out.temperature_c.insert(out.temperature_c.end(), t.temperature_c.begin() + static_cast<std::ptrdiff_t>(k * n),
-                                                    t.temperature_c.begin() + static_cast<std::ptrdiff_t>((k + 1) * n));
-  }
-  if (out.t_s.size() < 2) throw_bad_input(fmt::format("the window [{}, {}) s holds {} rows of the input", w.from_s, w.to_s, out.t_s.size()));
-  return out;
-}
-
-/// A CSV input's grid: a generic CSV streamed through a disk temporary (SampleGrid::from_csv),
-/// EuRoC and joined inputs through a table in memory.
-void add_table(ReportRequest& rq, const ReportInputs& in, const link::CaptureWindow& window) {
-  if (in.csv.joined_inputs.empty() && !formats::is_euroc_imu(in.input)) {
-    std::vector<double> t_s;
-    rq.samples = pipeline::SampleGrid::from_csv(in.input, in.csv, window, t_s);
-    rq.clock = clock_stats(t_s);
-    return;
-  }
-  GyroTable table = pipeline::load_gyro_input(in.input, in.csv);
-  if (!window.whole()) table = table_window(table, window);
-  rq.samples = pipeline::SampleGrid::from_table(table, table.period_s());
-  rq.clock = clock_stats(table.t_s);
 }
 
 /// The simulator's truth for the capture's samples: the same seed replays it exactly.
@@ -205,13 +167,12 @@ ReportRequest report_request(const ReportInputs& in) {
     rq.model_calibration = formats::read_model_calibration(in.model);
     rq.model_source = "--model " + in.model.string();
   }
-  const bool is_capture = pipeline::input_is_directory(in.input);
+  const bool is_capture = in.csv.joined_inputs.empty() && pipeline::input_is_directory(in.input);
   const link::CaptureWindow window = report_window(in.from, in.to, is_capture ? pipeline::capture_start_utc(in.input) : "", is_capture);
-  if (is_capture) {
-    add_capture(rq, in.input, window);
-  } else {
-    add_table(rq, in, window);
-  }
+  pipeline::InputGrid grid = pipeline::input_grid(in.input, in.csv, window);
+  rq.samples = std::move(grid.grid);
+  if (grid.capture) add_capture(rq, in.input, *grid.capture);
+  else rq.clock = clock_stats(grid.t_s);
   if (!window.whole()) rq.window = window;
   if (rq.model) {
     rq.samples.set_mounting(rq.model->mounting);

@@ -90,6 +90,53 @@ GyroTable load_gyro_input(const std::filesystem::path& input, const formats::Csv
   return table;
 }
 
+namespace {
+
+/// The rows of a table whose time from its first row lies in the window.
+GyroTable table_window(const GyroTable& t, const link::CaptureWindow& w) {
+  GyroTable out = t;
+  out.t_s.clear();
+  out.rate_dps.clear();
+  out.onboard_dps.clear();
+  out.temperature_c.clear();
+  const std::size_t width = t.row_width(), n = static_cast<std::size_t>(t.gyros);
+  for (std::size_t k = 0; k < t.samples(); ++k) {
+    if (!w.holds(t.t_s[k] - t.t_s.front())) continue;
+    out.t_s.push_back(t.t_s[k]);
+    out.rate_dps.insert(out.rate_dps.end(), t.rate_dps.begin() + static_cast<std::ptrdiff_t>(k * width),
+                        t.rate_dps.begin() + static_cast<std::ptrdiff_t>((k + 1) * width));
+    if (t.has_onboard) out.onboard_dps.insert(out.onboard_dps.end(), t.onboard_dps.begin() + static_cast<std::ptrdiff_t>(k * 3),
+                                              t.onboard_dps.begin() + static_cast<std::ptrdiff_t>(k * 3 + 3));
+    if (t.has_temperature) out.temperature_c.insert(out.temperature_c.end(), t.temperature_c.begin() + static_cast<std::ptrdiff_t>(k * n),
+                                                    t.temperature_c.begin() + static_cast<std::ptrdiff_t>((k + 1) * n));
+  }
+  if (out.t_s.size() < 2) throw_bad_input(fmt::format("the window [{}, {}) s holds {} rows of the input", w.from_s, w.to_s, out.t_s.size()));
+  return out;
+}
+
+}  // namespace
+
+InputGrid input_grid(const std::filesystem::path& input, const formats::CsvReadOptions& csv, const link::CaptureWindow& window) {
+  InputGrid out;
+  const bool joined = !csv.joined_inputs.empty();
+  if (!joined && input_is_directory(input)) {
+    out.capture.emplace();
+    out.grid = SampleGrid::from_capture(input, *out.capture, window);
+    return out;
+  }
+  if (!joined && !formats::is_euroc_imu(input)) {
+    out.grid = SampleGrid::from_csv(input, csv, window, out.t_s);
+    return out;
+  }
+  GyroTable table = load_gyro_input(input, csv);
+  if (!window.whole()) table = table_window(table, window);
+  const double period = table.period_s();
+  if (period <= 0.0) throw_bad_input(fmt::format("{}: at least 2 samples are needed", input.string()));
+  out.grid = SampleGrid::from_table(table, period);
+  out.t_s = std::move(table.t_s);
+  return out;
+}
+
 std::string capture_start_utc(const std::filesystem::path& dir) {
   std::ifstream meta(dir / link::kMetaName);
   if (!meta) return "";
@@ -166,14 +213,14 @@ core::StaticSamples gridded_samples(const GyroTable& table, const GyroTable::Gri
   return s;
 }
 
-/// A capture's counts on the frames' grid (int16, a quarter of the doubles a table holds).
-core::IdentifiedModel identify_capture(const std::filesystem::path& dir, const core::IdentifyOptions& options) {
-  link::DecodedCapture info;
-  const SampleGrid grid = SampleGrid::from_capture(dir, info);
+/// INPUT on its grid (input_grid): a capture's counts as int16, a CSV's values in a disk
+/// temporary, no table of doubles.
+core::IdentifiedModel identify_grid(const std::filesystem::path& input, const formats::CsvReadOptions& csv, const core::IdentifyOptions& options) {
+  const InputGrid in = input_grid(input, csv);
   try {
-    return core::identify_model(grid.static_samples(), grid.dt_s(), options);
+    return core::identify_model(in.grid.static_samples(), in.grid.dt_s(), options);
   } catch (const Error& e) {
-    rethrow_with_context(e, dir.string());
+    rethrow_with_context(e, input.string());
   }
 }
 
@@ -181,7 +228,7 @@ core::IdentifiedModel identify_capture(const std::filesystem::path& dir, const c
 
 core::IdentifiedModel identify_input(const std::filesystem::path& input, const formats::CsvReadOptions& csv, const core::IdentifyOptions& options,
                                      const core::ThermalFitOptions* thermal) {
-  if (!thermal && csv.joined_inputs.empty() && input_is_directory(input)) return identify_capture(input, options);
+  if (!thermal) return identify_grid(input, csv, options);
   return identify_table(load_gyro_input(input, csv), input.string(), options, thermal);
 }
 

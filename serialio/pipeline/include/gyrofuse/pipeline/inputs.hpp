@@ -1,11 +1,15 @@
 #pragma once
 // What the commands accept as INPUT: a capture directory or a generic CSV.
 #include <filesystem>
+#include <optional>
 #include <string>
+#include <vector>
 
 #include "gyrofuse/core/identify.hpp"
 #include "gyrofuse/core/simulator.hpp"
 #include "gyrofuse/formats/csv.hpp"
+#include "gyrofuse/link/capture.hpp"
+#include "gyrofuse/pipeline/sample_grid.hpp"
 
 namespace gyrofuse::pipeline {
 
@@ -18,6 +22,19 @@ namespace gyrofuse::pipeline {
 /// row of each within half of INPUT's period (the others are dropped). Error(kBadInput) when
 /// the axes differ, the array would exceed 16 gyros, or under half the rows find a partner.
 [[nodiscard]] GyroTable load_gyro_input(const std::filesystem::path& input, const formats::CsvReadOptions& csv = {});
+
+/// INPUT on its grid, as every reader of a whole input takes it: a capture directory from its
+/// archive (SampleGrid::from_capture), a generic CSV streamed through a disk temporary
+/// (SampleGrid::from_csv), EuRoC and joined inputs (a capture's too) through a table in memory
+/// (load_gyro_input) on its median period. Only the samples whose time from the first lies in
+/// `window`; Error(kBadInput) naming the input when fewer than two are left.
+struct InputGrid {
+  SampleGrid grid;
+  std::optional<link::DecodedCapture> capture;  ///< read from an archive: its decode, without the table
+  std::vector<double> t_s;                      ///< read from a file: the kept rows' times (clock statistics)
+};
+[[nodiscard]] InputGrid input_grid(const std::filesystem::path& input, const formats::CsvReadOptions& csv = {},
+                                   const link::CaptureWindow& window = {});
 
 /// start_utc from a capture's meta.json; empty when the file or the field is missing.
 [[nodiscard]] std::string capture_start_utc(const std::filesystem::path& capture_dir);
