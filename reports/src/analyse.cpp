@@ -76,8 +76,8 @@ struct FusionRuns {
 };
 
 /// The fusion work as tasks for the two cores, taken longest first so that both end together
-/// (a day's times in s: smoother 15, single gyros and kf-batch 10, kf-sequential 5,
-/// kf-sequential fitted, smoother-fixed and the on-board comparison 4, kf-dynamic 4, blue 3,
+/// (a day's times in s, two at a time: smoother 12, kf-batch 10, single gyros 8, kf-sequential
+/// 5, the on-board comparison, kf-dynamic, kf-sequential fitted and smoother-fixed 4, blue 3,
 /// mean 2, rho 1, the steady variants under 1). Two at a time, so memory holds two runs' series.
 FusionRuns run_fusion(const detail::FusionContext& ctx, const std::optional<BoardInfo>& board) {
   FusionRuns out;
@@ -87,13 +87,13 @@ FusionRuns run_fusion(const detail::FusionContext& ctx, const std::optional<Boar
     tasks.emplace_back([&out, &ctx, id] { out.runs[static_cast<std::size_t>(id)] = detail::run_variant(ctx, variant(id)); });
   };
   run(VariantId::kSmoother);
-  tasks.emplace_back([&] { out.gyros = detail::single_gyros(ctx); });
   run(VariantId::kKfBatch);
+  tasks.emplace_back([&] { out.gyros = detail::single_gyros(ctx); });
   run(VariantId::kKfSequential);
-  run(VariantId::kKfSequentialFitted);
-  run(VariantId::kSmootherFixed);
   tasks.emplace_back([&] { out.onboard = detail::compare_onboard(ctx, board); });
   run(VariantId::kKfDynamic);
+  run(VariantId::kKfSequentialFitted);
+  run(VariantId::kSmootherFixed);
   run(VariantId::kBlue);
   run(VariantId::kMean);
   tasks.emplace_back([&] { out.rho = detail::white_noise_rho(ctx); });
