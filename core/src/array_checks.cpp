@@ -58,20 +58,16 @@ std::vector<double> pair_variances(const RowBlocks& block, size_t rows, size_t n
   std::vector<std::pair<size_t, size_t>> ij;
   for (size_t i = 0; i < n; ++i)
     for (size_t j = i + 1; j < n; ++j) ij.emplace_back(i, j);
-  // Every stride-th finite value from the first: 2^20 values without gaps, fewer with them.
-  const size_t stride = rows > 1 ? (rows - 1 + kMaxValues - 1) / kMaxValues : 1;
-  std::vector<size_t> finite(ij.size(), 0), until_next(ij.size(), 0);
+  // Strided by the row count: 2^20 values without gaps, fewer with them.
+  std::vector<size_t> finite(ij.size(), 0);
+  std::vector<EvenSample> every(ij.size(), EvenSample(rows > 1 ? rows - 1 : 0, kMaxValues));
   std::vector<std::vector<double>> sample(ij.size());
   detail::for_each_row_pair(block, rows, n, [&](std::span<const double> before, std::span<const double> row) {
     for (size_t p = 0; p < ij.size(); ++p) {
       const double v = pair_difference(before, row, ij[p].first, ij[p].second);
       if (!std::isfinite(v)) continue;
       ++finite[p];
-      if (until_next[p] == 0) {
-        sample[p].push_back(v);
-        until_next[p] = stride;
-      }
-      --until_next[p];
+      if (every[p].take()) sample[p].push_back(v);
     }
   });
   std::vector<Clipped> clipped;

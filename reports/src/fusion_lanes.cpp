@@ -103,15 +103,14 @@ VariantRun run_causal(const FusionContext& ctx, const Variant& v, const core::Bo
   std::vector<RmsSums> sums(axes);
   Envelope env(slots);
   const ErrorReference& x = ctx.refs[0];
-  // The histogram's errors: every static slot up to 2^20, evenly thinned beyond (a day: every 8th).
-  const std::size_t stride = reference ? std::max<std::size_t>(1, (x.static_slots() + kHistogramErrors - 1) / kHistogramErrors) : 1;
-  std::size_t static_seen = 0;
+  // The histogram's errors: every static slot up to kHistogramErrors, evenly thinned beyond.
+  core::EvenSample histogram(x.static_slots(), kHistogramErrors);
   const double ns = fuse_grid<double>(*factory, g, [&](std::size_t first, std::size_t count, const double* rates) {
     for (std::size_t j = 0; j < count; ++j) {
       const std::size_t k = first + j;
       for (std::size_t a = 0; a < axes; ++a) sums[a].add(rates[j * axes + a], ctx.refs[a], k);
       if (traced) env.add(rates[j * axes]);
-      if (reference && x.cls[k] == kStatic && static_seen++ % stride == 0) run.static_error_x_dps.push_back(rates[j * axes] - x.at(k));
+      if (reference && x.cls[k] == kStatic && histogram.take()) run.static_error_x_dps.push_back(rates[j * axes] - x.at(k));
     }
     for (std::size_t a = 0; a < series.size(); ++a) {
       axis_rates.resize(count);

@@ -102,6 +102,19 @@ void for_each_step(const StepReader<T>& series, Fn fn, std::size_t block = 65536
   }
 }
 
+/// Every stride-th of the values offered, from the first: at most `most` of `total` values,
+/// spread evenly over them (the sample a median or a histogram of a long series reads).
+class EvenSample {
+ public:
+  EvenSample(std::size_t total, std::size_t most) : stride_(std::max<std::size_t>(1, (total + most - 1) / most)) {}
+  /// Whether the value offered now is one of the sample.
+  [[nodiscard]] bool take() { return seen_++ % stride_ == 0; }
+
+ private:
+  std::size_t stride_;
+  std::size_t seen_ = 0;
+};
+
 /// Makes the tapes of a given length that an algorithm needs for its working series.
 template <typename T>
 using Tapes = std::function<std::unique_ptr<StepTape<T>>(std::size_t steps)>;
