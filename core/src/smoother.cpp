@@ -148,8 +148,8 @@ Filtered<System> rts_step(const ForwardFilter<System>& filter, std::size_t k, do
 /// One backward step of the modified Bryson-Frazier smoother (Bierman 1977, ch. X), for the
 /// mean alone: with lambda the adjoint after step k (0 after the last),
 ///   x_s = x - P lambda,  lambda~ = lambda - h (nu / S + K^T lambda),  lambda <- F^T lambda~.
-/// It equals the RTS step's mean (x - P F^T h nu / S at the step before the last, as both give)
-/// in O(n^2) without a matrix inverse, since every update is a scalar; the RTS step needs M^-1.
+/// Algebraically the RTS mean (both give x + P F^T h nu / S at the step before the last), in
+/// O(n^2) and without M^-1, since every update is a scalar.
 template <typename System>
 Filtered<System> mbf_mean_step(const ForwardFilter<System>& filter, const FilteredStep<System>& f, typename System::State& lambda) {
   Filtered<System> s;
