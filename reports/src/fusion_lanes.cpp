@@ -225,9 +225,7 @@ class OnboardResiduals {
   [[nodiscard]] double abs_residual_of_rank(std::size_t rank) {
     flush();
     return core::select_rank([&](const auto& fn) {
-      core::for_each_step(*abs_residuals_, [&](std::size_t k, float v) {
-        if (k < kept_) fn(static_cast<double>(v));
-      });
+      core::for_each_step(core::StepRange<float>(*abs_residuals_, 0, kept_), [&](std::size_t, float v) { fn(static_cast<double>(v)); });
     }, rank);
   }
 

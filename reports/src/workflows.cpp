@@ -167,7 +167,7 @@ ReportRequest report_request(const ReportInputs& in) {
     rq.model_calibration = formats::read_model_calibration(in.model);
     rq.model_source = "--model " + in.model.string();
   }
-  const bool is_capture = in.csv.joined_inputs.empty() && pipeline::input_is_directory(in.input);
+  const bool is_capture = pipeline::input_kind(in.input, in.csv) == pipeline::InputKind::kCapture;
   const link::CaptureWindow window = report_window(in.from, in.to, is_capture ? pipeline::capture_start_utc(in.input) : "", is_capture);
   pipeline::InputGrid grid = pipeline::input_grid(in.input, in.csv, window);
   rq.samples = std::move(grid.grid);

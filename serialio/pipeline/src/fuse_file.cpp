@@ -232,12 +232,13 @@ FuseFileResult fuse_input(const std::filesystem::path& input, const std::filesys
   }
   const auto factory = make_factory(model, options, model_path);
   const FuseSetup setup{*factory, model.mounting, model.thermal};
-  if (input_is_directory(input) && csv.joined_inputs.empty()) {
+  const InputKind kind = input_kind(input, csv);
+  if (kind == InputKind::kCapture) {
     FuseFileResult r = fuse_capture(input, model, setup, arith, output, model_path);
     r.rate_fits = std::move(fits);
     return r;
   }
-  if (formats::is_euroc_imu(input) || !csv.joined_inputs.empty()) {  // a directory with joined inputs among them
+  if (kind == InputKind::kTable) {
     const GyroTable table = load_gyro_input(input, csv);
     check_gyros(table.gyros, model, input, model_path);
     FuseFileResult r = fuse_table(table, setup, arith, output, input.string());

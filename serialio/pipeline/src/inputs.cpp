@@ -116,15 +116,21 @@ GyroTable table_window(const GyroTable& t, const link::CaptureWindow& w) {
 
 }  // namespace
 
+InputKind input_kind(const std::filesystem::path& input, const formats::CsvReadOptions& csv) {
+  const bool directory = input_is_directory(input);
+  if (!csv.joined_inputs.empty() || (!directory && formats::is_euroc_imu(input))) return InputKind::kTable;
+  return directory ? InputKind::kCapture : InputKind::kCsv;
+}
+
 InputGrid input_grid(const std::filesystem::path& input, const formats::CsvReadOptions& csv, const link::CaptureWindow& window) {
   InputGrid out;
-  const bool joined = !csv.joined_inputs.empty();
-  if (!joined && input_is_directory(input)) {
+  const InputKind kind = input_kind(input, csv);
+  if (kind == InputKind::kCapture) {
     out.capture.emplace();
     out.grid = SampleGrid::from_capture(input, *out.capture, window);
     return out;
   }
-  if (!joined && !formats::is_euroc_imu(input)) {
+  if (kind == InputKind::kCsv) {
     out.grid = SampleGrid::from_csv(input, csv, window, out.t_s);
     return out;
   }

@@ -175,9 +175,10 @@ std::unique_ptr<BlueTapes> read_blue(const std::filesystem::path& input, const c
     }
     blue->add(block);
   };
-  if (input_is_directory(input) && csv.joined_inputs.empty()) {
+  const InputKind kind = input_kind(input, csv);
+  if (kind == InputKind::kCapture) {
     (void)link::decode_capture_blocks(input, kFuseBlockRows, add);
-  } else if (formats::is_euroc_imu(input) || !csv.joined_inputs.empty()) {
+  } else if (kind == InputKind::kTable) {
     add(load_gyro_input(input, csv));
   } else {
     formats::GyroCsvReader reader(input, csv);

@@ -23,11 +23,16 @@ namespace gyrofuse::pipeline {
 /// the axes differ, the array would exceed 16 gyros, or under half the rows find a partner.
 [[nodiscard]] GyroTable load_gyro_input(const std::filesystem::path& input, const formats::CsvReadOptions& csv = {});
 
-/// INPUT on its grid, as every reader of a whole input takes it: a capture directory from its
-/// archive (SampleGrid::from_capture), a generic CSV streamed through a disk temporary
-/// (SampleGrid::from_csv), EuRoC and joined inputs (a capture's too) through a table in memory
-/// (load_gyro_input) on its median period. Only the samples whose time from the first lies in
-/// `window`; Error(kBadInput) naming the input when fewer than two are left.
+/// How every reader of a whole input takes INPUT: a capture directory from its archive, a generic
+/// CSV as it is parsed, EuRoC and joined inputs (a capture's too) through a table in memory
+/// (load_gyro_input). Error(kBadInput) when INPUT does not exist.
+enum class InputKind { kCapture, kCsv, kTable };
+[[nodiscard]] InputKind input_kind(const std::filesystem::path& input, const formats::CsvReadOptions& csv);
+
+/// INPUT on its grid, by its kind: a capture through SampleGrid::from_capture, a generic CSV
+/// streamed through a disk temporary (SampleGrid::from_csv), a table on its median period.
+/// Only the samples whose time from the first lies in `window`; Error(kBadInput) naming the
+/// input when fewer than two are left.
 struct InputGrid {
   SampleGrid grid;
   std::optional<link::DecodedCapture> capture;  ///< read from an archive: its decode, without the table
