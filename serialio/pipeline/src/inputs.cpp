@@ -92,8 +92,8 @@ GyroTable load_gyro_input(const std::filesystem::path& input, const formats::Csv
 
 namespace {
 
-/// The rows of a table whose time from its first row lies in the window.
-GyroTable table_window(const GyroTable& t, const link::CaptureWindow& w) {
+/// The rows of a table whose time from its first row lies in the window; `name` names the input.
+GyroTable table_window(const GyroTable& t, const link::CaptureWindow& w, const std::string& name) {
   GyroTable out = t;
   out.t_s.clear();
   out.rate_dps.clear();
@@ -110,7 +110,7 @@ GyroTable table_window(const GyroTable& t, const link::CaptureWindow& w) {
     if (t.has_temperature) out.temperature_c.insert(out.temperature_c.end(), t.temperature_c.begin() + static_cast<std::ptrdiff_t>(k * n),
                                                     t.temperature_c.begin() + static_cast<std::ptrdiff_t>((k + 1) * n));
   }
-  if (out.t_s.size() < 2) throw_bad_input(fmt::format("the window [{}, {}) s holds {} rows of the input", w.from_s, w.to_s, out.t_s.size()));
+  if (out.t_s.size() < 2) throw_bad_input(fmt::format("{}: the window [{}, {}) s holds {} rows of the input", name, w.from_s, w.to_s, out.t_s.size()));
   return out;
 }
 
@@ -135,7 +135,7 @@ InputGrid input_grid(const std::filesystem::path& input, const formats::CsvReadO
     return out;
   }
   GyroTable table = load_gyro_input(input, csv);
-  if (!window.whole()) table = table_window(table, window);
+  if (!window.whole()) table = table_window(table, window, input.string());
   const double period = table.period_s();
   if (period <= 0.0) throw_bad_input(fmt::format("{}: at least 2 samples are needed", input.string()));
   out.grid = SampleGrid::from_table(table, period);
