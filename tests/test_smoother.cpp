@@ -1,4 +1,4 @@
-// The ground reference (core/smoother.hpp): the RTS smoother against a dense batch solution,
+// The ground reference (core/smoother.hpp): the smoother against a dense batch solution,
 // the ML fit against the process noise that made the data, and the smoothed 1-sigma against
 // the errors it claims.
 #include <gtest/gtest.h>
@@ -6,7 +6,9 @@
 #include <Eigen/Cholesky>
 #include <cmath>
 #include <limits>
+#include <string>
 
+#include "gyrofuse/base/error.hpp"
 #include "gyrofuse/core/fusion.hpp"
 #include "gyrofuse/core/smoother.hpp"
 #include "model_data.hpp"
@@ -24,7 +26,7 @@ struct Smoothed {
 };
 
 template <typename System>
-Smoothed run_rts(const System& system, double r, core::ProcessNoise q, const std::vector<double>& z,
+Smoothed run_smoother(const System& system, double r, core::ProcessNoise q, const std::vector<double>& z,
                  std::size_t block = core::kSmootherBlock, core::SmoothedOutputs outputs = core::SmoothedOutputs::kMeanAndVariance) {
   Smoothed s{std::vector<double>(z.size()), std::vector<double>(z.size())};
   core::smooth_rate(system, {r}, q, z, [&](std::size_t first, std::span<const core::SmoothedRate> block) {
@@ -117,26 +119,26 @@ double max_abs_diff(const std::vector<double>& a, const std::vector<double>& b) 
 }  // namespace
 
 // GIVEN a known linear-Gaussian model with a process noise that changes every step and a gap
-// WHEN the checkpointed RTS smoother runs, in blocks of 32 steps, THEN its rate and variance equal the dense batch
+// WHEN the checkpointed smoother runs, in blocks of 32 steps, THEN its rate and variance equal the dense batch
 // solution's estimate and covariance diagonal to 1e-9 (well-conditioned: the information
 // matrix of 300 states is solved to about 1e-12).
-TEST(Smoother, RtsEqualsTheDenseBatchSolution) {
+TEST(Smoother, EqualsTheDenseBatchSolution) {
   const JerkRateSystem system{0.01, 1.0, 100.0, 0.01, 1e-6};
   const double r = 0.09;
   std::vector<double> z = jerk_data(system, 200.0, r, 150, 5);
   for (std::size_t k = 60; k < 70; ++k) z[k] = kNan;
   std::vector<float> q(z.size());
   for (std::size_t k = 0; k < q.size(); ++k) q[k] = static_cast<float>(k % 7 == 0 ? 5000.0 : 20.0 + k);
-  const Smoothed rts = run_rts(system, r, core::ProcessNoise{0.0, q}, z, 32);
+  const Smoothed smoothed = run_smoother(system, r, core::ProcessNoise{0.0, q}, z, 32);
   const Smoothed batch = dense_batch(system, r, q, z);
-  EXPECT_LT(max_abs_diff(rts.rate_dps, batch.rate_dps), 1e-9);
-  EXPECT_LT(max_abs_diff(rts.var_dps2, batch.var_dps2), 1e-9);
-  EXPECT_TRUE(std::isfinite(rts.rate_dps[65]));  // the gap is estimated from both sides
+  EXPECT_LT(max_abs_diff(smoothed.rate_dps, batch.rate_dps), 1e-9);
+  EXPECT_LT(max_abs_diff(smoothed.var_dps2, batch.var_dps2), 1e-9);
+  EXPECT_TRUE(std::isfinite(smoothed.rate_dps[65]));  // the gap is estimated from both sides
 }
 
 // The same for the board's AR(1) rate model, over checkpoint blocks of 64 steps: the block
 // boundaries carry the smoothed state exactly.
-TEST(Smoother, RtsOfTheArRateEqualsTheDenseBatchAcrossBlocks) {
+TEST(Smoother, TheArRateEqualsTheDenseBatchAcrossBlocks) {
   const core::ArRateSystem system{0.01, 0.999, 1.0};
   const double r = 0.05;
   const std::size_t n = 300;
@@ -145,10 +147,10 @@ TEST(Smoother, RtsOfTheArRateEqualsTheDenseBatchAcrossBlocks) {
   double rate = 0.0;
   for (double& v : z) v = (rate = 0.999 * rate + 0.01 * normal.next()) + std::sqrt(r) * normal.next();
   const std::vector<float> q(n, 1e-4f);
-  const Smoothed rts = run_rts(system, r, core::ProcessNoise{0.0, q}, z, 64);
+  const Smoothed smoothed = run_smoother(system, r, core::ProcessNoise{0.0, q}, z, 64);
   const Smoothed batch = dense_batch(system, r, q, z);
-  EXPECT_LT(max_abs_diff(rts.rate_dps, batch.rate_dps), 1e-9);
-  EXPECT_LT(max_abs_diff(rts.var_dps2, batch.var_dps2), 1e-9);
+  EXPECT_LT(max_abs_diff(smoothed.rate_dps, batch.rate_dps), 1e-9);
+  EXPECT_LT(max_abs_diff(smoothed.var_dps2, batch.var_dps2), 1e-9);
 }
 
 // GIVEN data made with a known jerk PSD WHEN the PSD is fitted by maximum likelihood THEN the
@@ -207,11 +209,9 @@ TEST(Smoother, SmoothedSigmaIsConsistentWithItsErrors) {
   }
 }
 
-// GIVEN a series with gaps WHEN smoothed for means only (the modified Bryson-Frazier recursion)
-// THEN the means equal the full pass's (RTS) to rounding, across the blocks and the gaps, and the
-// variance says it was not computed. The two recursions are algebraically equal and round
-// differently: they differ by 2.5e-12 deg/s on this series of 1 deg/s (the MBF mean x - P lambda
-// subtracts terms larger than itself), under a bound of 1e-11 deg/s.
+// GIVEN a series with gaps WHEN smoothed for means only (the reweighting passes) THEN the means
+// are the full pass's bit for bit, across the blocks and the gaps (the adjoint's mean recursion
+// never reads its covariance), and the variance says it was not computed.
 TEST(Smoother, AMeanOnlyPassGivesTheSameMeansAndNoVariance) {
   JerkRateSystem system;
   system.dt_s = 0.01;
@@ -220,13 +220,23 @@ TEST(Smoother, AMeanOnlyPassGivesTheSameMeansAndNoVariance) {
   std::vector<double> z(10000);
   for (std::size_t k = 0; k < z.size(); ++k) z[k] = k % 997 < 20 ? kNan : std::sin(0.003 * static_cast<double>(k)) + 0.01 * std::cos(7.1 * k);
   const core::ProcessNoise q{5.0, {}};
-  const Smoothed full = run_rts(system, 1e-4, q, z, 1024);
-  const Smoothed means = run_rts(system, 1e-4, q, z, 1024, core::SmoothedOutputs::kMeanOnly);
+  const Smoothed full = run_smoother(system, 1e-4, q, z, 1024);
+  const Smoothed means = run_smoother(system, 1e-4, q, z, 1024, core::SmoothedOutputs::kMeanOnly);
   ASSERT_EQ(means.rate_dps.size(), full.rate_dps.size());
-  double largest = 0.0;
-  for (std::size_t k = 0; k < z.size(); ++k) largest = std::max(largest, std::abs(means.rate_dps[k] - full.rate_dps[k]));
-  EXPECT_LT(largest, 1e-11);
-  EXPECT_GT(largest, 0.0);  // a recursion of its own, not the RTS pass again
+  EXPECT_EQ(means.rate_dps, full.rate_dps);
   for (std::size_t k = 0; k < z.size(); ++k) ASSERT_TRUE(std::isnan(means.var_dps2[k])) << k;
   EXPECT_GT(full.var_dps2[5000], 0.0);
+}
+
+// GIVEN a measurement variance of 0 (the update's 1 / S would be unbounded) WHEN smoothed THEN
+// a bad-input error, not a NaN series.
+TEST(Smoother, RefusesAMeasurementWithoutVariance) {
+  const std::vector<double> z(100, 1.0);
+  try {
+    (void)run_smoother(JerkRateSystem{}, 0.0, core::ProcessNoise{1.0, {}}, z);
+    FAIL() << "no error";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.kind(), ErrorKind::kBadInput);
+    EXPECT_NE(std::string(e.what()).find("measurement variance"), std::string::npos) << e.what();
+  }
 }

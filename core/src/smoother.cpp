@@ -1,5 +1,5 @@
-// The fixed-interval RTS smoother over checkpointed blocks, and the ML fit of a process noise
-// (docs/fusion.md, "The ground reference").
+// The fixed-interval smoother over checkpointed blocks (modified Bryson-Frazier), and the ML fit
+// of a process noise (docs/fusion.md, "The ground reference").
 #include "gyrofuse/core/smoother.hpp"
 
 #include <algorithm>
@@ -9,19 +9,20 @@
 #include <utility>
 
 #include "gyrofuse/base/error.hpp"
+#include "lanes.hpp"
 
 namespace gyrofuse::core {
 
-template <bool Coloured>
-typename BasicJerkRateSystem<Coloured>::Cov BasicJerkRateSystem<Coloured>::transition() const {
+template <bool Coloured, typename T>
+typename BasicJerkRateSystem<Coloured, T>::Cov BasicJerkRateSystem<Coloured, T>::transition() const {
   Cov f = Cov::Identity();
   f(kRate, kAccel) = dt_s;
   if constexpr (Coloured) f(kColoured, kColoured) = ar_coeff;
   return f;
 }
 
-template <bool Coloured>
-typename BasicJerkRateSystem<Coloured>::Cov BasicJerkRateSystem<Coloured>::noise(double jerk_psd_deg2_per_s5) const {
+template <bool Coloured, typename T>
+typename BasicJerkRateSystem<Coloured, T>::Cov BasicJerkRateSystem<Coloured, T>::noise(double jerk_psd_deg2_per_s5) const {
   Cov q = Cov::Zero();
   q(kRate, kRate) = jerk_psd_deg2_per_s5 * dt_s * dt_s * dt_s / 3.0;
   q(kRate, kAccel) = q(kAccel, kRate) = jerk_psd_deg2_per_s5 * dt_s * dt_s / 2.0;
@@ -31,8 +32,8 @@ typename BasicJerkRateSystem<Coloured>::Cov BasicJerkRateSystem<Coloured>::noise
   return q;
 }
 
-template <bool Coloured>
-typename BasicJerkRateSystem<Coloured>::Cov BasicJerkRateSystem<Coloured>::prior() const {
+template <bool Coloured, typename T>
+typename BasicJerkRateSystem<Coloured, T>::Cov BasicJerkRateSystem<Coloured, T>::prior() const {
   Cov p = Cov::Zero();
   p(kRate, kRate) = p0_rate_dps2;
   p(kAccel, kAccel) = p0_accel_dps2_per_s2;
@@ -46,186 +47,260 @@ template struct BasicJerkRateSystem<true>;
 
 namespace {
 
-/// The forward Kalman filter of one system, one step at a time.
-template <typename System>
-class ForwardFilter {
+using detail::kLaneWidth;
+using detail::Lanes;
+
+/// A symmetric S x S matrix of lanes, its lower triangle packed: p(r, c) and p(c, r) are one entry.
+template <typename V, int S>
+class SymmetricLanes {
  public:
-  using State = typename System::State;
-  using Cov = typename System::Cov;
-
-  ForwardFilter(const System& system, RateMeasurement measurement) : system_(system), f_(system.transition()), r_(measurement.var_dps2) {}
-
-  /// Predicts into the next step with process noise q.
-  void predict(State& x, Cov& p, double q) const { system_.predict(x, p, q); }
-  /// Updates with z (skipped when z is NaN): K = P h / S, S = h^T P h + r; P is downdated on
-  /// its lower triangle and mirrored, so it stays exactly symmetric. Returns S (0 when skipped)
-  /// and sets nu, for the likelihood, and K.
-  double update(double z, State& x, Cov& p, double& nu, State& gain) const {
-    if (!std::isfinite(z)) return 0.0;
-    const State h = System::observation();
-    const State ph = p * h;
-    const double s = h.dot(ph) + r_;
-    nu = z - h.dot(x);
-    gain = ph / s;
-    x += gain * nu;
-    for (int c = 0; c < System::kStates; ++c)
-      for (int r = c; r < System::kStates; ++r) p(c, r) = p(r, c) = p(r, c) - gain[r] * ph[c];
-    return s;
-  }
-  double update(double z, State& x, Cov& p, double& nu) const {
-    State gain;
-    return update(z, x, p, nu, gain);
-  }
-  [[nodiscard]] const System& system() const { return system_; }
-  [[nodiscard]] const Cov& transition() const { return f_; }
+  static constexpr std::size_t kEntries = static_cast<std::size_t>(S * (S + 1) / 2);
+  V& operator()(int r, int c) { return v_[index(r, c)]; }
+  const V& operator()(int r, int c) const { return v_[index(r, c)]; }
+  [[nodiscard]] const std::array<V, kEntries>& entries() const { return v_; }
 
  private:
-  System system_;
-  Cov f_;
-  double r_;
+  static constexpr std::size_t index(int r, int c) { return static_cast<std::size_t>(r >= c ? r * (r + 1) / 2 + c : c * (c + 1) / 2 + r); }
+  std::array<V, kEntries> v_{};
 };
 
-/// The filtered estimate after one step.
-template <typename System>
-struct Filtered {
-  typename System::State x;
-  typename System::Cov p;
+/// A system with lanes of parameters in place of doubles.
+template <typename System, typename V>
+struct WithLanes;
+template <bool C, typename V>
+struct WithLanes<BasicJerkRateSystem<C>, V> {
+  using type = BasicJerkRateSystem<C, V>;
+};
+template <typename V>
+struct WithLanes<ArRateSystem, V> {
+  using type = BasicArRateSystem<V>;
 };
 
-/// A step's filtered estimate with its update, K and nu / S (0 and 0 when z was missing), for
-/// the backward pass.
-template <typename System>
-struct FilteredStep : Filtered<System> {
-  typename System::State gain = System::State::Zero();
-  double nu_over_s = 0.0;
-};
+/// W lanes of `value(l)`, the padding lanes past `lanes` repeating lane 0.
+template <std::size_t W, typename F>
+Lanes<W> gather(std::size_t lanes, F&& value) {
+  Lanes<W> v;
+  for (std::size_t l = 0; l < W; ++l) v.set(l, value(l < lanes ? l : 0));
+  return v;
+}
 
-/// M^-1 for a small symmetric M through its LDL^T factorisation, every pivot checked > 0, written
-/// out for fixed sizes (Eigen's LLT::solve takes the blocked triangular path even for 3 x 3).
-template <typename Cov>
-Cov spd_inverse(const Cov& m, std::size_t step) {
-  constexpr int n = Cov::RowsAtCompileTime;
-  Cov l = Cov::Identity();
-  Eigen::Matrix<double, n, 1> d;
-  for (int j = 0; j < n; ++j) {
-    double pivot = m(j, j);
-    for (int k = 0; k < j; ++k) pivot -= l(j, k) * l(j, k) * d[k];
-    if (!(pivot > 0.0))
-      throw_bad_input("smoother: the predicted covariance at step " + std::to_string(step) + " is not positive definite");
-    d[j] = pivot;
-    for (int i = j + 1; i < n; ++i) {
-      double v = m(i, j);
-      for (int k = 0; k < j; ++k) v -= l(i, k) * l(j, k) * d[k];
-      l(i, j) = v / pivot;
-    }
+/// The lanes' systems as one system whose parameters are lanes.
+template <std::size_t W, bool C, std::size_t L>
+BasicJerkRateSystem<C, Lanes<W>> lane_system(const std::array<BasicJerkRateSystem<C>, L>& systems) {
+  using System = BasicJerkRateSystem<C>;
+  const auto of = [&](double System::*member) { return gather<W>(L, [&](std::size_t l) { return systems[l].*member; }); };
+  return {of(&System::dt_s),        of(&System::p0_rate_dps2), of(&System::p0_accel_dps2_per_s2), of(&System::p0_bias_dps2),
+          of(&System::q_bias_dps2), of(&System::ar_coeff),     of(&System::ar_var_dps2)};
+}
+template <std::size_t W, std::size_t L>
+BasicArRateSystem<Lanes<W>> lane_system(const std::array<ArRateSystem, L>& systems) {
+  const auto of = [&](double ArRateSystem::*member) { return gather<W>(L, [&](std::size_t l) { return systems[l].*member; }); };
+  return {of(&ArRateSystem::dt_s), of(&ArRateSystem::ar_coeff), of(&ArRateSystem::p0_rate_dps2)};
+}
+
+/// The forward Kalman filter and the backward smoothing step of L series at once, each series a
+/// lane: the same recursions as one series alone, lane by lane.
+template <typename System, std::size_t L>
+class LaneFilter {
+ public:
+  static constexpr std::size_t kWidth = kLaneWidth<L>;
+  static constexpr int kStates = System::kStates;
+  using V = Lanes<kWidth>;
+  using Vector = std::array<V, kStates>;
+  using Matrix = SymmetricLanes<V, kStates>;
+  struct Estimate {
+    Vector x{};
+    Matrix p;
+  };
+  /// A filtered step with its scalar update's gain K, innovation nu and 1 / S (all 0 in a lane
+  /// whose z was missing), for the backward step.
+  struct Step : Estimate {
+    Vector gain{};
+    V nu, inv_s;
+  };
+  /// The adjoint after a step (0 after the last): lambda, and Lambda when variances are wanted.
+  struct Adjoint {
+    Vector lambda{};
+    Matrix lambda_cov;
+  };
+  struct Smoothed {
+    V rate_dps, accel_dps_per_s, var_dps2;
+  };
+
+  LaneFilter(const std::array<System, L>& systems, const std::array<RateMeasurement, L>& measurements)
+      : system_(lane_system<kWidth>(systems)),
+        r_(gather<kWidth>(L, [&](std::size_t l) { return measurements[l].var_dps2; })) {
+    for (std::size_t l = 0; l < L; ++l)
+      if (!(measurements[l].var_dps2 > 0.0 && std::isfinite(measurements[l].var_dps2)))
+        throw_bad_input("smoother: the measurement variance must be finite and > 0");
+    for (int r = 0; r < kStates; ++r)
+      for (int c = 0; c <= r; ++c) prior_.p(r, c) = gather<kWidth>(L, [&](std::size_t l) { return systems[l].prior()(r, c); });
   }
-  Cov l_inv = Cov::Identity();  // unit lower triangular
-  for (int i = 1; i < n; ++i)
-    for (int j = 0; j < i; ++j) {
-      double v = 0.0;
-      for (int k = j; k < i; ++k) v -= l(i, k) * l_inv(k, j);
-      l_inv(i, j) = v;
+  [[nodiscard]] const Estimate& prior() const { return prior_; }
+
+  /// x = F x, P = F P F^T + Q(q).
+  void predict(Estimate& e, const V& q) const {
+    system_.predict_state(e.x);
+    system_.predict_covariance(e.p, q);
+  }
+  void predict_state(Estimate& e) const { system_.predict_state(e.x); }
+
+  /// The scalar update of every lane (Kalman 1960): S = h^T P h + r, K = P h / S, x += K nu,
+  /// P -= K (P h)^T on the lower triangle. A lane whose z is not finite keeps its estimate.
+  void update(const V& z, Step& e) const {
+    const Vector ph = observed_columns(e.p);
+    V s = r_;
+    for (int j = 0; j < kStates; ++j)
+      if (kH[j] != 0.0) s += kH[j] * ph[j];
+    e.inv_s = where_finite(z, 1.0 / s, 0.0);
+    e.nu = where_finite(z, innovation(z, e.x), 0.0);
+    for (int i = 0; i < kStates; ++i) {
+      e.gain[i] = ph[i] * e.inv_s;
+      e.x[i] += e.gain[i] * e.nu;
     }
-  return l_inv.transpose() * d.cwiseInverse().asDiagonal() * l_inv;
+    for (int c = 0; c < kStates; ++c)
+      for (int r = c; r < kStates; ++r) e.p(r, c) -= e.gain[r] * ph[c];
+  }
+  /// The state's update alone, with the gain of the last update (a filter in steady state).
+  void update_state(const V& z, Step& e) const {
+    e.nu = innovation(z, e.x);
+    for (int i = 0; i < kStates; ++i) e.x[i] += e.gain[i] * e.nu;
+  }
+
+  /// One backward step of the modified Bryson-Frazier smoother (Bierman 1977, ch. X), with
+  /// lambda and Lambda the adjoint after step k:
+  ///   x_s = x - P lambda,  P_s = P - P Lambda P,
+  ///   lambda~ = lambda - h (nu / S + K^T lambda),  Lambda~ = (I - K h^T)^T Lambda (I - K h^T) + h h^T / S,
+  ///   lambda <- F^T lambda~,  Lambda <- F^T Lambda~ F.
+  /// The RTS posterior (docs/fusion.md), in O(n^2) per step. kMeanOnly leaves Lambda out and
+  /// gives NaN variances.
+  Smoothed step_back(const Step& f, Adjoint& a, SmoothedOutputs outputs) const {
+    const bool variance = outputs == SmoothedOutputs::kMeanAndVariance;
+    Smoothed s{f.x[0] - row_dot(f.p, 0, a.lambda), 0.0, std::numeric_limits<double>::quiet_NaN()};
+    if constexpr (kStates > 1) s.accel_dps_per_s = f.x[1] - row_dot(f.p, 1, a.lambda);
+    if (variance) s.var_dps2 = f.p(0, 0) - quadratic(a.lambda_cov, f.p, 0);
+    if (variance) fold_in_update_cov(f, a.lambda_cov);
+    const V t = f.nu * f.inv_s + dot(f.gain, a.lambda);
+    for (int j = 0; j < kStates; ++j)
+      if (kH[j] != 0.0) a.lambda[j] -= kH[j] * t;
+    system_.adjoint_state(a.lambda);
+    if (variance) system_.adjoint_covariance(a.lambda_cov);
+    return s;
+  }
+
+ private:
+  static constexpr const std::array<double, kStates>& kH = System::kObservation;
+
+  static V dot(const Vector& a, const Vector& b) {
+    V d = a[0] * b[0];
+    for (int i = 1; i < kStates; ++i) d += a[i] * b[i];
+    return d;
+  }
+  static V row_dot(const Matrix& m, int r, const Vector& v) {
+    V d = m(r, 0) * v[0];
+    for (int c = 1; c < kStates; ++c) d += m(r, c) * v[c];
+    return d;
+  }
+  /// p_c^T M p_c, p_c column c of P.
+  static V quadratic(const Matrix& m, const Matrix& p, int c) {
+    V q = 0.0;
+    for (int i = 0; i < kStates; ++i) {
+      V row = 0.0;
+      for (int j = 0; j < kStates; ++j) row += m(i, j) * p(j, c);
+      q += p(i, c) * row;
+    }
+    return q;
+  }
+  /// P h, h of zeros and ones.
+  static Vector observed_columns(const Matrix& p) {
+    Vector ph{};
+    for (int i = 0; i < kStates; ++i)
+      for (int j = 0; j < kStates; ++j)
+        if (kH[j] != 0.0) ph[i] += kH[j] * p(i, j);
+    return ph;
+  }
+  static V innovation(const V& z, const Vector& x) {
+    V hx = 0.0;
+    for (int j = 0; j < kStates; ++j)
+      if (kH[j] != 0.0) hx += kH[j] * x[j];
+    return z - hx;
+  }
+  /// Lambda~ = Lambda - u h^T - h u^T + (K^T u + 1 / S) h h^T, u = Lambda K.
+  static void fold_in_update_cov(const Step& f, Matrix& l) {
+    Vector u{};
+    for (int r = 0; r < kStates; ++r)
+      for (int c = 0; c < kStates; ++c) u[r] += l(r, c) * f.gain[c];
+    const V both = dot(f.gain, u) + f.inv_s;
+    for (int c = 0; c < kStates; ++c)
+      for (int r = c; r < kStates; ++r) {
+        if (kH[c] != 0.0) l(r, c) -= u[r] * kH[c];
+        if (kH[r] != 0.0) l(r, c) -= kH[r] * u[c];
+        if (kH[r] != 0.0 && kH[c] != 0.0) l(r, c) += both * (kH[r] * kH[c]);
+      }
+  }
+
+  typename WithLanes<System, V>::type system_;
+  V r_;
+  Estimate prior_;
+};
+
+template <typename System, std::size_t L>
+LaneFilter<System, L> lane_filter(const std::array<SmootherLane<System>, L>& lanes) {
+  std::array<System, L> systems;
+  std::array<RateMeasurement, L> measurements;
+  for (std::size_t l = 0; l < L; ++l) systems[l] = lanes[l].system, measurements[l] = lanes[l].measurement;
+  return LaneFilter<System, L>(systems, measurements);
 }
 
-/// One RTS step (Rauch, Tung & Striebel 1965): smoothed k from filtered k and smoothed k + 1,
-///   M = F P F^T + Q,  G = P F^T M^-1,  x_s = x + G (x_s' - F x),  P_s = P + G (P_s' - M) G^T.
-template <typename System>
-Filtered<System> rts_step(const ForwardFilter<System>& filter, std::size_t k, double q_next, const Filtered<System>& filtered,
-                          const Filtered<System>& next_smoothed) {
-  using Cov = typename System::Cov;
-  Filtered<System> predicted = filtered;
-  filter.predict(predicted.x, predicted.p, q_next);
-  const Cov gain = (filtered.p * filter.transition().transpose()) * spd_inverse(predicted.p, k + 1);
-  Filtered<System> s;
-  s.x = filtered.x + gain * (next_smoothed.x - predicted.x);
-  const Cov correction = gain * (next_smoothed.p - predicted.p) * gain.transpose();
-  s.p = filtered.p + 0.5 * (correction + correction.transpose());
-  return s;
-}
-
-/// One backward step of the modified Bryson-Frazier smoother (Bierman 1977, ch. X), for the
-/// mean alone: with lambda the adjoint after step k (0 after the last),
-///   x_s = x - P lambda,  lambda~ = lambda - h (nu / S + K^T lambda),  lambda <- F^T lambda~.
-/// Algebraically the RTS mean (both give x + P F^T h nu / S at the step before the last), in
-/// O(n^2) and without M^-1, since every update is a scalar.
-template <typename System>
-Filtered<System> mbf_mean_step(const ForwardFilter<System>& filter, const FilteredStep<System>& f, typename System::State& lambda) {
-  Filtered<System> s;
-  s.x = f.x - f.p * lambda;
-  s.p.setConstant(std::numeric_limits<double>::quiet_NaN());
-  lambda -= System::observation() * (f.nu_over_s + f.gain.dot(lambda));
-  lambda = (filter.transition().transpose() * lambda).eval();
-  return s;
-}
-
-template <typename System>
-SmoothedRate smoothed_rate(const Filtered<System>& s) {
-  SmoothedRate out;
-  out.rate_dps = s.x[System::kRate];
-  out.var_dps2 = s.p(System::kRate, System::kRate);
-  if constexpr (System::kStates > 1) out.accel_dps_per_s = s.x[JerkRateSystem::kAccel];
-  return out;
-}
-
-/// One block of every lane's z (offset taken out) and q, the latter one step past the block
-/// (the RTS step at the block's end predicts into the next block's first step).
+/// One block of every lane's z (offset taken out) and q, a step's lanes side by side.
 template <typename System, std::size_t L>
 class LaneBlock {
  public:
-  LaneBlock(const std::array<SmootherLane<System>, L>& lanes, std::size_t block) : lanes_(lanes) {
-    for (std::size_t l = 0; l < L; ++l) {
-      z_[l].resize(block);
-      q_[l].resize(block + 1);
-    }
-  }
-  /// Steps first .. first + count - 1, and q of first + count when the series goes on.
-  void load(std::size_t first, std::size_t count, std::size_t steps) {
-    const std::size_t q_count = std::min(count + 1, steps - first);
+  using V = typename LaneFilter<System, L>::V;
+  LaneBlock(const std::array<SmootherLane<System>, L>& lanes, std::size_t block)
+      : lanes_(lanes), z_(block), q_(block), z_scratch_(block), q_scratch_(block) {}
+  /// Steps first .. first + count - 1.
+  void load(std::size_t first, std::size_t count) {
     for (std::size_t l = 0; l < L; ++l) {
       const SmootherLane<System>& lane = lanes_[l];
-      lane.z_dps->read(first, std::span<double>(z_[l].data(), count));
-      if (lane.z_offset_dps != 0.0)
-        for (std::size_t j = 0; j < count; ++j) z_[l][j] -= lane.z_offset_dps;
-      if (lane.per_step) lane.per_step->read(first, std::span<float>(q_[l].data(), q_count));
+      lane.z_dps->read(first, std::span<double>(z_scratch_.data(), count));
+      for (std::size_t j = 0; j < count; ++j) z_[j].set(l, z_scratch_[j] - lane.z_offset_dps);
+      if (lane.per_step) lane.per_step->read(first, std::span<float>(q_scratch_.data(), count));
+      for (std::size_t j = 0; j < count; ++j) q_[j].set(l, lane.per_step ? static_cast<double>(q_scratch_[j]) : lane.constant_noise);
     }
+    for (std::size_t l = L; l < V::kWidth; ++l)
+      for (std::size_t j = 0; j < count; ++j) z_[j].set(l, z_[j][0]), q_[j].set(l, q_[j][0]);
   }
-  [[nodiscard]] double z(std::size_t l, std::size_t j) const { return z_[l][j]; }
-  [[nodiscard]] double q(std::size_t l, std::size_t j) const {
-    return lanes_[l].per_step ? static_cast<double>(q_[l][j]) : lanes_[l].constant_noise;
-  }
+  [[nodiscard]] const V& z(std::size_t j) const { return z_[j]; }
+  [[nodiscard]] const V& q(std::size_t j) const { return q_[j]; }
 
  private:
   const std::array<SmootherLane<System>, L>& lanes_;
-  std::array<std::vector<double>, L> z_;
-  std::array<std::vector<float>, L> q_;
+  std::vector<V> z_, q_;
+  std::vector<double> z_scratch_;
+  std::vector<float> q_scratch_;
 };
 
-template <typename System, std::size_t L>
-using LaneFiltered = std::array<FilteredStep<System>, L>;
-
-template <typename System, std::size_t L>
-std::array<ForwardFilter<System>, L> lane_filters(const std::array<SmootherLane<System>, L>& lanes) {
-  return [&]<std::size_t... l>(std::index_sequence<l...>) {
-    return std::array<ForwardFilter<System>, L>{ForwardFilter<System>(lanes[l].system, lanes[l].measurement)...};
-  }(std::make_index_sequence<L>{});
+/// Every lane's filter through steps first .. first + count - 1 of a loaded block; `keep` sees
+/// the filtered step after each.
+template <typename System, std::size_t L, typename Keep>
+GYROFUSE_LANE_LOOP void filter_block(const LaneFilter<System, L>& filter, const LaneBlock<System, L>& in, std::size_t first, std::size_t count,
+                  typename LaneFilter<System, L>::Step& e, Keep&& keep) {
+  for (std::size_t j = 0; j < count; ++j) {
+    if (first + j > 0) filter.predict(e, in.q(j));
+    filter.update(in.z(j), e);
+    keep(j, e);
+  }
 }
 
-/// Every lane's filter through steps first .. first + count - 1 of a loaded block; `keep` sees
-/// the filtered estimates after each step.
-template <typename System, std::size_t L, typename Keep>
-void filter_block(const std::array<ForwardFilter<System>, L>& filters, const LaneBlock<System, L>& in, std::size_t first,
-                  std::size_t count, LaneFiltered<System, L>& e, Keep&& keep) {
-  for (std::size_t j = 0; j < count; ++j) {
-    for (std::size_t l = 0; l < L; ++l) {
-      if (first + j > 0) filters[l].predict(e[l].x, e[l].p, in.q(l, j));
-      double nu = 0.0;
-      const double s = filters[l].update(in.z(l, j), e[l].x, e[l].p, nu, e[l].gain);
-      if (s > 0.0) e[l].nu_over_s = nu / s;
-      else e[l].gain.setZero(), e[l].nu_over_s = 0.0;
-    }
-    keep(j, e);
+/// The backward steps through one block's filtered steps, from its end, into each lane's `out`.
+template <typename System, std::size_t L>
+GYROFUSE_LANE_LOOP void smooth_block(const LaneFilter<System, L>& filter, std::span<const typename LaneFilter<System, L>::Step> filtered,
+                                     typename LaneFilter<System, L>::Adjoint& adjoint, SmoothedOutputs outputs,
+                                     std::array<std::vector<SmoothedRate>, L>& out) {
+  for (std::size_t j = filtered.size(); j-- > 0;) {
+    const typename LaneFilter<System, L>::Smoothed s = filter.step_back(filtered[j], adjoint, outputs);
+    for (std::size_t l = 0; l < L; ++l) out[l][j] = SmoothedRate{s.rate_dps[l], s.var_dps2[l], s.accel_dps_per_s[l]};
   }
 }
 
@@ -242,41 +317,32 @@ void check_lanes(const std::array<SmootherLane<System>, L>& lanes, std::size_t b
 template <typename System, std::size_t L>
 void smooth_lanes(const std::array<SmootherLane<System>, L>& lanes, const LaneBlockFn& visit, std::size_t block_steps,
                   SmoothedOutputs outputs) {
+  using Filter = LaneFilter<System, L>;
   check_lanes(lanes, block_steps);
   const std::size_t steps = lanes[0].z_dps->size();
-  const std::array<ForwardFilter<System>, L> filters = lane_filters(lanes);
+  const Filter filter = lane_filter(lanes);
   LaneBlock<System, L> in(lanes, block_steps);
   // Forward pass: the filtered estimates before every block's first step.
-  std::vector<LaneFiltered<System, L>> starts;
-  LaneFiltered<System, L> e;
-  for (std::size_t l = 0; l < L; ++l) e[l] = {{System::State::Zero(), lanes[l].system.prior()}};
+  std::vector<typename Filter::Estimate> starts;
+  typename Filter::Step e;
+  static_cast<typename Filter::Estimate&>(e) = filter.prior();
   for (std::size_t first = 0; first < steps; first += block_steps) {
     const std::size_t count = std::min(block_steps, steps - first);
     starts.push_back(e);
-    in.load(first, count, steps);
-    filter_block(filters, in, first, count, e, [](std::size_t, const LaneFiltered<System, L>&) {});
+    in.load(first, count);
+    filter_block(filter, in, first, count, e, [](std::size_t, const typename Filter::Step&) {});
   }
   // Backward pass: each block rerun from its checkpoint, then smoothed from its end.
-  std::vector<LaneFiltered<System, L>> filtered(block_steps);
+  std::vector<typename Filter::Step> filtered(block_steps);
   std::array<std::vector<SmoothedRate>, L> out;
   for (auto& o : out) o.resize(block_steps);
-  std::array<Filtered<System>, L> next;  // the smoothed step after the block
-  next.fill({System::State::Zero(), System::Cov::Zero()});
-  std::array<typename System::State, L> adjoint;  // the MBF adjoint after the block (kMeanOnly)
-  adjoint.fill(System::State::Zero());
+  typename Filter::Adjoint adjoint;
   for (std::size_t b = starts.size(); b-- > 0;) {
     const std::size_t first = b * block_steps, count = std::min(block_steps, steps - first);
-    in.load(first, count, steps);
-    e = starts[b];
-    filter_block(filters, in, first, count, e, [&](std::size_t j, const LaneFiltered<System, L>& f) { filtered[j] = f; });
-    for (std::size_t j = count; j-- > 0;) {
-      const bool last = first + j + 1 == steps;
-      for (std::size_t l = 0; l < L; ++l) {
-        if (outputs == SmoothedOutputs::kMeanOnly) next[l] = mbf_mean_step(filters[l], filtered[j][l], adjoint[l]);
-        else next[l] = last ? filtered[j][l] : rts_step(filters[l], first + j, in.q(l, j + 1), filtered[j][l], next[l]);
-        out[l][j] = smoothed_rate(next[l]);
-      }
-    }
+    in.load(first, count);
+    static_cast<typename Filter::Estimate&>(e) = starts[b];
+    filter_block(filter, in, first, count, e, [&](std::size_t j, const typename Filter::Step& f) { filtered[j] = f; });
+    smooth_block(filter, std::span<const typename Filter::Step>(filtered.data(), count), adjoint, outputs, out);
     for (std::size_t l = 0; l < L; ++l) visit(l, first, std::span<const SmoothedRate>(out[l].data(), count));
   }
 }
@@ -297,31 +363,33 @@ double innovation_log_likelihood(const System& system, RateMeasurement measureme
                                  std::span<const double> z_dps) {
   // With a constant q the covariance converges; once a step leaves P unchanged to 1e-13 the gain
   // and S are constant until the next gap, and only the state recursion runs.
-  const ForwardFilter<System> filter(system, measurement);
-  const typename System::Cov f = system.transition();
-  typename System::State x = System::State::Zero(), gain = System::State::Zero();
-  typename System::Cov p = system.prior();
-  double ll = 0.0, s = 0.0, ln_2pi_s = 0.0, nu = 0.0;
+  using Filter = LaneFilter<System, 1>;
+  const Filter filter({system}, {measurement});
+  typename Filter::Step e;
+  static_cast<typename Filter::Estimate&>(e) = filter.prior();
+  const typename Filter::V q = process_noise;
+  double ll = 0.0, inv_s = 0.0, ln_2pi_s = 0.0;
   bool steady = false;
   for (std::size_t k = 0; k < z_dps.size(); ++k) {
+    const typename Filter::V z = z_dps[k];
     if (steady && std::isfinite(z_dps[k])) {
-      x = f * x;
-      nu = z_dps[k] - System::observation().dot(x);
-      x += gain * nu;
-      ll -= 0.5 * (ln_2pi_s + nu * nu / s);
+      filter.predict_state(e);
+      filter.update_state(z, e);
+      ll -= 0.5 * (ln_2pi_s + e.nu[0] * e.nu[0] * inv_s);
       continue;
     }
-    const typename System::Cov before = p;
-    if (k > 0) filter.predict(x, p, process_noise);
-    gain = p * System::observation() / (System::observation().dot(p * System::observation()) + measurement.var_dps2);
-    if (const double sk = filter.update(z_dps[k], x, p, nu); sk > 0.0) {
-      steady = k > 0 && std::abs(sk - s) <= 1e-13 * sk && (p - before).cwiseAbs().maxCoeff() <= 1e-13 * p.cwiseAbs().maxCoeff();
-      if (sk != s) ln_2pi_s = std::log(2.0 * std::numbers::pi * sk);
-      s = sk;
-      ll -= 0.5 * (ln_2pi_s + nu * nu / s);
-    } else {
-      steady = false;
-    }
+    const typename Filter::Matrix before = e.p;
+    if (k > 0) filter.predict(e, q);
+    filter.update(z, e);
+    steady = false;
+    if (!std::isfinite(z_dps[k])) continue;
+    double change = 0.0, largest = 0.0;
+    for (std::size_t i = 0; i < Filter::Matrix::kEntries; ++i)
+      change = std::max(change, std::abs(e.p.entries()[i][0] - before.entries()[i][0])), largest = std::max(largest, std::abs(e.p.entries()[i][0]));
+    steady = k > 0 && std::abs(e.inv_s[0] - inv_s) <= 1e-13 * e.inv_s[0] && change <= 1e-13 * largest;
+    if (e.inv_s[0] != inv_s) ln_2pi_s = std::log(2.0 * std::numbers::pi / e.inv_s[0]);
+    inv_s = e.inv_s[0];
+    ll -= 0.5 * (ln_2pi_s + e.nu[0] * e.nu[0] * inv_s);
   }
   return ll;
 }

@@ -31,74 +31,110 @@ namespace gyrofuse::core {
 /// Coloured: a fourth state s, the coloured part of the BLUE's noise, s(k+1) = phi s(k) + u with
 /// stationary variance ar_var (docs/fusion.md, "Coloured noise"); h = [1 0 1 1], and v is the
 /// white part only.
-template <bool Coloured>
+/// T is double for one series, or a vector of several lanes' parameters that the smoother steps
+/// at once (the recursions below are written once for both).
+template <bool Coloured, typename T = double>
 struct BasicJerkRateSystem {
   static constexpr int kStates = Coloured ? 4 : 3;
   static constexpr int kRate = 0;
   static constexpr int kAccel = 1;
   static constexpr int kBias = 2;
   static constexpr int kColoured = 3;  ///< only when Coloured
+  static constexpr std::array<double, kStates> kObservation = [] {
+    std::array<double, kStates> h{};
+    h.fill(1.0);
+    h[kAccel] = 0.0;
+    return h;
+  }();
   using State = Eigen::Matrix<double, kStates, 1>;
   using Cov = Eigen::Matrix<double, kStates, kStates>;
 
-  double dt_s = 0.01;
-  double p0_rate_dps2 = 1.0;
-  double p0_accel_dps2_per_s2 = 1.0e4;  ///< diffuse: (100 deg/s^2)^2
-  double p0_bias_dps2 = 0.0;            ///< of the common bias
-  double q_bias_dps2 = 0.0;             ///< the common bias's random walk per step
-  double ar_coeff = 0.0;                ///< phi of the coloured state (Coloured only)
-  double ar_var_dps2 = 0.0;             ///< its stationary variance (Coloured only)
+  T dt_s = 0.01;
+  T p0_rate_dps2 = 1.0;
+  T p0_accel_dps2_per_s2 = 1.0e4;  ///< diffuse: (100 deg/s^2)^2
+  T p0_bias_dps2 = 0.0;            ///< of the common bias
+  T q_bias_dps2 = 0.0;             ///< the common bias's random walk per step
+  T ar_coeff = 0.0;                ///< phi of the coloured state (Coloured only)
+  T ar_var_dps2 = 0.0;             ///< its stationary variance (Coloured only)
 
   [[nodiscard]] Cov transition() const;
   [[nodiscard]] Cov noise(double jerk_psd_deg2_per_s5) const;
   [[nodiscard]] Cov prior() const;
-  [[nodiscard]] static State observation() {
-    State h = State::Ones();
-    h[kAccel] = 0.0;
-    return h;
+  [[nodiscard]] static State observation() { return Eigen::Map<const State>(kObservation.data()); }
+  /// x = F x (the smoother's inner loop, written out for this F).
+  template <typename X>
+  void predict_state(X& x) const {
+    if constexpr (Coloured) x[kColoured] *= ar_coeff;
+    x[kRate] += dt_s * x[kAccel];
   }
-  /// x = F x, P = F P F^T + Q(q), written out for this F (the smoother's inner loop).
-  void predict(State& x, Cov& p, double jerk_psd_deg2_per_s5) const {
-    const double dt2 = dt_s * dt_s, p01 = p(kRate, kAccel) + dt_s * p(kAccel, kAccel);
+  /// P = F P F^T + Q(q), for any symmetric p(r, c).
+  template <typename P>
+  void predict_covariance(P& p, const T& jerk_psd_deg2_per_s5) const {
+    const T dt2 = dt_s * dt_s, p01 = p(kRate, kAccel) + dt_s * p(kAccel, kAccel);
     if constexpr (Coloured) {
-      const double rate_s = ar_coeff * (p(kRate, kColoured) + dt_s * p(kAccel, kColoured));
+      const T rate_s = ar_coeff * (p(kRate, kColoured) + dt_s * p(kAccel, kColoured));
       p(kColoured, kColoured) = ar_coeff * ar_coeff * p(kColoured, kColoured) + (1.0 - ar_coeff * ar_coeff) * ar_var_dps2;
       p(kAccel, kColoured) = p(kColoured, kAccel) = ar_coeff * p(kAccel, kColoured);
       p(kBias, kColoured) = p(kColoured, kBias) = ar_coeff * p(kBias, kColoured);
       p(kRate, kColoured) = p(kColoured, kRate) = rate_s;
-      x[kColoured] *= ar_coeff;
     }
-    x[kRate] += dt_s * x[kAccel];
     p(kRate, kRate) += dt_s * (p(kRate, kAccel) + p01) + jerk_psd_deg2_per_s5 * dt2 * dt_s / 3.0;
     p(kRate, kAccel) = p(kAccel, kRate) = p01 + jerk_psd_deg2_per_s5 * dt2 / 2.0;
     p(kAccel, kAccel) += jerk_psd_deg2_per_s5 * dt_s;
     p(kRate, kBias) = p(kBias, kRate) = p(kRate, kBias) + dt_s * p(kAccel, kBias);
     p(kBias, kBias) += q_bias_dps2;
   }
+  /// The adjoint one step back (the smoother's backward pass): lambda = F^T lambda.
+  template <typename X>
+  void adjoint_state(X& lambda) const {
+    lambda[kAccel] += dt_s * lambda[kRate];
+    if constexpr (Coloured) lambda[kColoured] *= ar_coeff;
+  }
+  /// Lambda = F^T Lambda F, for any symmetric l(r, c): F's columns are e_rate, e_accel + dt
+  /// e_rate, e_bias (and phi e_coloured), and entry (i, j) is column i^T Lambda column j.
+  template <typename P>
+  void adjoint_covariance(P& l) const {
+    if constexpr (Coloured) {
+      l(kAccel, kColoured) = ar_coeff * (l(kAccel, kColoured) + dt_s * l(kRate, kColoured));
+      l(kRate, kColoured) *= ar_coeff;
+      l(kBias, kColoured) *= ar_coeff;
+      l(kColoured, kColoured) *= ar_coeff * ar_coeff;
+    }
+    l(kAccel, kAccel) += dt_s * (2.0 * l(kRate, kAccel) + dt_s * l(kRate, kRate));
+    l(kRate, kAccel) += dt_s * l(kRate, kRate);
+    l(kAccel, kBias) += dt_s * l(kRate, kBias);
+  }
 };
 using JerkRateSystem = BasicJerkRateSystem<false>;
 using ColouredJerkRateSystem = BasicJerkRateSystem<true>;
 
 /// The board's own rate model (paper eq. 1-4): omega(k+1) = a omega(k) + w, var(w) = q_rate.
-struct ArRateSystem {
+template <typename T = double>
+struct BasicArRateSystem {
   static constexpr int kStates = 1;
   static constexpr int kRate = 0;
+  static constexpr std::array<double, kStates> kObservation{1.0};
   using State = Eigen::Matrix<double, 1, 1>;
   using Cov = Eigen::Matrix<double, 1, 1>;
 
-  double dt_s = 0.01;
-  double ar_coeff = 1.0;
-  double p0_rate_dps2 = 1.0;
+  T dt_s = 0.01;
+  T ar_coeff = 1.0;
+  T p0_rate_dps2 = 1.0;
 
   [[nodiscard]] Cov transition() const { return Cov::Constant(ar_coeff); }
   [[nodiscard]] Cov noise(double q_rate_dps2) const { return Cov::Constant(q_rate_dps2); }
   [[nodiscard]] Cov prior() const { return Cov::Constant(p0_rate_dps2); }
   [[nodiscard]] static State observation() { return State::Ones(); }
-  void predict(State& x, Cov& p, double q_rate_dps2) const {
-    x[kRate] *= ar_coeff;
-    p(kRate, kRate) = ar_coeff * ar_coeff * p(kRate, kRate) + q_rate_dps2;
-  }
+  template <typename X>
+  void predict_state(X& x) const { x[kRate] *= ar_coeff; }
+  template <typename P>
+  void predict_covariance(P& p, const T& q_rate_dps2) const { p(kRate, kRate) = ar_coeff * ar_coeff * p(kRate, kRate) + q_rate_dps2; }
+  template <typename X>
+  void adjoint_state(X& lambda) const { lambda[kRate] *= ar_coeff; }
+  template <typename P>
+  void adjoint_covariance(P& l) const { l(kRate, kRate) *= ar_coeff * ar_coeff; }
 };
+using ArRateSystem = BasicArRateSystem<>;
 
 /// The measurement model: z = h^T x + v (System::observation()), var(v) = var_dps2 (the BLUE's
 /// variance 1 / 1^T R^-1 1).
@@ -127,17 +163,18 @@ using SmoothedBlockFn = std::function<void(std::size_t first, std::span<const Sm
 /// Steps per checkpoint of the smoother: memory O(n / block + block).
 inline constexpr std::size_t kSmootherBlock = 4096;
 
-/// What the backward pass computes. kMeanAndVariance runs the RTS recursion, which needs the
-/// inverse of each predicted covariance. A pass that reads only means (the reweighting passes)
-/// runs the modified Bryson-Frazier mean recursion instead (Bierman 1977): the same means, to
-/// rounding, from the filter's scalar updates without any inverse, and its var_dps2 is NaN.
+/// What the backward pass computes. A pass that reads only means (the reweighting passes) skips
+/// the adjoint's covariance recursion; its means are the full pass's, bit for bit, and its
+/// var_dps2 is NaN.
 enum class SmoothedOutputs { kMeanAndVariance, kMeanOnly };
 
-/// Fixed-interval RTS smoother (Rauch, Tung & Striebel 1965) of z_dps (NaN: no measurement at
-/// that step; the smoother still estimates it), x_0 ~ N(0, prior()). A forward Kalman filter
-/// keeps one checkpoint per `block` steps; the backward pass reruns each block from its
-/// checkpoint and smooths it, so no covariance history of the whole capture is held.
-/// Throws Error(kBadInput) when a predicted covariance is not positive definite.
+/// Fixed-interval smoother of z_dps (NaN: no measurement at that step; the smoother still
+/// estimates it), x_0 ~ N(0, prior()): the RTS posterior (Rauch, Tung & Striebel 1965) by the
+/// modified Bryson-Frazier recursion (Bierman 1977), which needs no matrix inverse since every
+/// update is a scalar. A forward Kalman filter keeps one checkpoint per `block` steps; the
+/// backward pass reruns each block from its checkpoint and smooths it, so no covariance
+/// history of the whole capture is held. Throws Error(kBadInput) for a measurement variance
+/// that is not > 0.
 template <typename System>
 void smooth_rate(const System& system, RateMeasurement measurement, ProcessNoise noise, std::span<const double> z_dps,
                  const SmoothedBlockFn& visit, std::size_t block = kSmootherBlock,
