@@ -61,44 +61,30 @@ struct CommonBias {
   }
 };
 
-/// Reads a tape forward, a block at a time.
-class ForwardCursor {
- public:
-  explicit ForwardCursor(const StepReader<float>& tape) : tape_(tape), buffer_(kSmootherBlock) {}
-  float at(std::size_t k) {
-    if (k < first_ || k >= first_ + count_) {
-      first_ = k;
-      count_ = std::min(buffer_.size(), tape_.size() - k);
-      tape_.read(k, std::span<float>(buffer_.data(), count_));
-    }
-    return buffer_[k - first_];
-  }
-
- private:
-  const StepReader<float>& tape_;
-  std::vector<float> buffer_;
-  std::size_t first_ = 0, count_ = 0;
-};
-
 /// q_k = max(d2_k, mean of d2 over k +- half, floor), d2_k = da_k^2 / dt: the reweighting step
-/// of the adaptive smoother, with a running window sum. Returns the steps whose q exceeds
-/// busy_above.
+/// of the adaptive smoother, with a running window sum, a block of d2 (and its window's edges)
+/// read at a time. Returns the steps whose q exceeds busy_above.
 std::size_t reweight(const StepReader<float>& d2, std::size_t half, double floor, StepTape<float>& q, double busy_above) {
   const std::size_t n = d2.size();
-  ForwardCursor ahead(d2), here(d2), behind(d2);
-  std::vector<float> out(kSmootherBlock);
+  std::vector<float> in(kSmootherBlock + 2 * half + 1), out(kSmootherBlock);
+  double sum = 0.0;  // of d2 over [k - half, k + half] within [0, n)
+  d2.read(0, std::span<float>(in.data(), std::min(n, half)));
+  for (std::size_t j = 0; j < std::min(n, half); ++j) sum += in[j];
   std::size_t busy = 0;
-  double sum = 0.0;
-  for (std::size_t j = 0; j < std::min(n, half); ++j) sum += ahead.at(j);
-  for (std::size_t k = 0; k < n; ++k) {
-    if (k + half < n) sum += ahead.at(k + half);
-    if (k > half) sum -= behind.at(k - half - 1);
-    const std::size_t lo = k > half ? k - half : 0, hi = std::min(n, k + half + 1);
-    const double mean = std::max(0.0, sum) / static_cast<double>(hi - lo);
-    const float v = static_cast<float>(std::max({static_cast<double>(here.at(k)), mean, floor}));
-    busy += v > busy_above ? 1 : 0;
-    out[k % out.size()] = v;
-    if ((k + 1) % out.size() == 0 || k + 1 == n) q.write(k - k % out.size(), std::span<const float>(out.data(), k % out.size() + 1));
+  for (std::size_t first = 0; first < n; first += kSmootherBlock) {
+    const std::size_t count = std::min(kSmootherBlock, n - first);
+    const std::size_t lo = first > half ? first - half - 1 : 0, hi = std::min(n, first + count + half);
+    d2.read(lo, std::span<float>(in.data(), hi - lo));
+    for (std::size_t k = first; k < first + count; ++k) {
+      if (k + half < n) sum += in[k + half - lo];
+      if (k > half) sum -= in[k - half - 1 - lo];
+      const std::size_t window = std::min(n, k + half + 1) - (k > half ? k - half : 0);
+      const double mean = std::max(0.0, sum) / static_cast<double>(window);
+      const float v = static_cast<float>(std::max({static_cast<double>(in[k - lo]), mean, floor}));
+      busy += v > busy_above ? 1 : 0;
+      out[k - first] = v;
+    }
+    q.write(first, std::span<const float>(out.data(), count));
   }
   return busy;
 }

@@ -36,18 +36,20 @@ double fuse_grid(const core::BoardFactory& factory, const pipeline::SampleGrid& 
   const std::size_t axes = static_cast<std::size_t>(g.axes()), n = static_cast<std::size_t>(g.gyros());
   core::BoardFuser<S> fuser(factory.axes().first(axes));
   std::vector<S> y(kChunk * axes * n);
-  std::vector<double> readings(n), rates(kChunk * axes);
+  std::vector<double> readings(kChunk * n), rates(kChunk * axes);
   std::array<std::span<const S>, 3> ys;
   std::array<core::RateEstimate<S>, 3> est{};
   double ns = 0.0;
   for (std::size_t first = 0; first < g.slots(); first += kChunk) {
     const std::size_t count = std::min(kChunk, g.slots() - first);
-    for (std::size_t k = 0; k < count; ++k)
-      for (std::size_t a = 0; a < axes; ++a) {
-        if (how) g.read_in(*how, first + k, static_cast<int>(a), readings.data());
-        else g.read(first + k, static_cast<int>(a), readings.data());
-        for (std::size_t i = 0; i < n; ++i) y[(k * axes + a) * n + i] = static_cast<S>(readings[i]);
-      }
+    for (std::size_t a = 0; a < axes; ++a) {
+      if (how)
+        for (std::size_t k = 0; k < count; ++k) g.read_in(*how, first + k, static_cast<int>(a), readings.data() + k * n);
+      else
+        g.read_rows(first, count, static_cast<int>(a), readings.data());
+      for (std::size_t k = 0; k < count; ++k)
+        for (std::size_t i = 0; i < n; ++i) y[(k * axes + a) * n + i] = static_cast<S>(readings[k * n + i]);
+    }
     const auto start = std::chrono::steady_clock::now();
     for (std::size_t k = 0; k < count; ++k) {
       if (g.present(first + k)) {
@@ -174,9 +176,9 @@ double white_noise_rho(const FusionContext& ctx) {
       if (still(k)) ++used, rows = k + 1;
     const core::RowBlocks static_rows = [&](std::size_t first, std::size_t count, std::vector<double>& out) {
       out.resize(count * n);
+      g.read_rows(first, count, a, out.data());
       for (std::size_t j = 0; j < count; ++j)
-        if (still(first + j)) g.read(first + j, a, out.data() + j * n);
-        else std::fill_n(out.begin() + static_cast<std::ptrdiff_t>(j * n), n, kNan);
+        if (!still(first + j)) std::fill_n(out.begin() + static_cast<std::ptrdiff_t>(j * n), n, kNan);
     };
     try {
       rho += core::white_noise_statistics(static_rows, rows, g.gyros()).rho_mean / g.axes();

@@ -23,22 +23,16 @@ constexpr std::size_t kBlueBlock = std::size_t{1} << 16;
 BlueTape grid_blue(const pipeline::SampleGrid& g, const core::ArrayModel& m, int axis) {
   BlueTape out{std::make_unique<pipeline::DiskTape<double>>(g.slots()), {}};
   core::BlueBuilder blue(m);
-  std::vector<double> readings(static_cast<std::size_t>(g.gyros()));
-  std::size_t written = 0;
-  const auto write = [&](std::vector<double> steps) {
-    out.z_dps->write(written, steps);
-    written += steps.size();
-  };
-  for (std::size_t k = 0; k < g.slots(); ++k) {
-    if (!g.present(k)) {
-      blue.gap();
-    } else {
-      g.read(k, axis, readings.data());
-      blue.add(readings);
-    }
-    if (blue.steps() - written == kBlueBlock) write(blue.take_steps());
+  const auto n = static_cast<std::size_t>(g.gyros());
+  std::vector<double> readings(kBlueBlock * n);
+  for (std::size_t first = 0; first < g.slots(); first += kBlueBlock) {
+    const std::size_t count = std::min(kBlueBlock, g.slots() - first);
+    g.read_rows(first, count, axis, readings.data());
+    for (std::size_t j = 0; j < count; ++j)
+      if (!g.present(first + j)) blue.gap();
+      else blue.add(std::span<const double>(readings).subspan(j * n, n));
+    out.z_dps->write(first, blue.take_steps());
   }
-  write(blue.take_steps());
   out.gyro_mean_dps = std::move(blue).finish().gyro_mean_dps;
   return out;
 }

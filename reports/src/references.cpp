@@ -62,17 +62,18 @@ std::vector<ErrorReference> truth_references(const ReportRequest& rq) {
 /// The array's mean rate of one axis per slot, NaN in the gaps, computed as it is read.
 class ArrayMean final : public core::StepReader<double> {
  public:
-  ArrayMean(const pipeline::SampleGrid& g, int axis) : g_(g), axis_(axis), readings_(static_cast<std::size_t>(g.gyros())) {}
+  ArrayMean(const pipeline::SampleGrid& g, int axis) : g_(g), axis_(axis) {}
   [[nodiscard]] std::size_t size() const override { return g_.slots(); }
   void read(std::size_t first, std::span<double> out) const override {
+    const auto n = static_cast<std::size_t>(g_.gyros());
+    readings_.resize(out.size() * n);
+    g_.read_rows(first, out.size(), axis_, readings_.data());
     for (std::size_t j = 0; j < out.size(); ++j) {
-      const std::size_t k = first + j;
       out[j] = kNan;
-      if (!g_.present(k)) continue;
-      g_.read(k, axis_, readings_.data());
+      if (!g_.present(first + j)) continue;
       long double sum = 0.0L;
-      for (double v : readings_) sum += v;
-      out[j] = static_cast<double>(sum / static_cast<long double>(readings_.size()));
+      for (std::size_t i = 0; i < n; ++i) sum += readings_[j * n + i];
+      out[j] = static_cast<double>(sum / static_cast<long double>(n));
     }
   }
 

@@ -253,6 +253,32 @@ void SampleGrid::read(size_t slot, int axis, double* out, bool compensated) cons
   for (size_t i = 0; i < n; ++i) out[i] = values[at + i];
 }
 
+void SampleGrid::read_rows(size_t first, size_t count, int axis, double* out, bool compensated) const {
+  const size_t n = static_cast<size_t>(gyros_);
+  if (!mounting_.empty() || (compensated && !element_c_.empty())) {
+    for (size_t j = 0; j < count; ++j) read(first + j, axis, out + j * n, compensated);
+    return;
+  }
+  if (counts_) stored_rows(*counts_, lsb_dps_, first, count, axis, out);
+  else stored_rows(*values_, 1.0, first, count, axis, out);
+}
+
+template <typename T>
+void SampleGrid::stored_rows(const SlotStore<T>& store, double scale, size_t first, size_t count, int axis, double* out) const {
+  const size_t n = static_cast<size_t>(gyros_), at = static_cast<size_t>(axis) * n;
+  for (size_t done = 0; done < count;) {
+    const size_t slot = first + done, run = std::min(count - done, SlotStore<T>::kBlockSlots - slot % SlotStore<T>::kBlockSlots);
+    const typename SlotStore<T>::Record records = store.record(slot);  // consecutive slots lie side by side
+    for (size_t i = 0; i < n; ++i) {
+      const T* value = records.first + (at + i) * records.stride;
+      for (size_t j = 0; j < run; ++j) out[(done + j) * n + i] = value[j] * scale;
+    }
+    for (size_t j = 0; j < run; ++j)
+      if (!present_[slot + j]) std::fill_n(out + (done + j) * n, n, kNan);
+    done += run;
+  }
+}
+
 double SampleGrid::value_dps(size_t slot, int axis, int gyro, bool compensated) const {
   return value_in({mounting_, compensated ? &thermal_ : nullptr}, slot, axis, gyro);
 }
@@ -323,7 +349,7 @@ core::StaticSamples SampleGrid::static_samples() const {
   samples.block = [this](int a, size_t first, size_t count, std::vector<double>& out) {
     const auto n = static_cast<size_t>(gyros_);
     out.resize(count * n);
-    for (size_t j = 0; j < count; ++j) read(first + j, a, out.data() + j * n);
+    read_rows(first, count, a, out.data());
   };
   return samples;
 }

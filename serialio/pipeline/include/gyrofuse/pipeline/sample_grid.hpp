@@ -75,6 +75,9 @@ class SampleGrid {
   /// The N readings of one axis at a slot in deg/s, NaN in a gap; `compensated` false leaves
   /// the thermal compensation out (what a firmware that does not compensate fuses).
   void read(size_t slot, int axis, double* out_dps, bool compensated = true) const;
+  /// read() of slots first .. first + count - 1, sample-major [j * N + i]: a block of the store
+  /// at a time where the readings are the stored values as they are.
+  void read_rows(size_t first, size_t count, int axis, double* out_dps, bool compensated = true) const;
   /// A reading other than the grid's own: in the board frame of `mounting` (empty: the chips'
   /// own axes, as recorded) and compensated with `thermal` (nullptr: not compensated), whose lags
   /// must be the grid's, for the element temperatures are the grid's. The on-board rerun reads as
@@ -112,6 +115,9 @@ class SampleGrid {
   void put(size_t s, const std::vector<T>& record);
   /// Makes what was put readable.
   void finish_store();
+  /// read_rows of the stored values of `axis`, times `scale`.
+  template <typename T>
+  void stored_rows(const SlotStore<T>& store, double scale, size_t first, size_t count, int axis, double* out) const;
   /// Value v of the records, times `scale`, NaN in the gaps, into out (sized).
   template <typename T>
   void column(const SlotStore<T>& store, size_t v, double scale, size_t first, std::vector<double>& out) const;
