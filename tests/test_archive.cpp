@@ -5,12 +5,18 @@
 #include <filesystem>
 #include <functional>
 #include <fstream>
+#include <cmath>
 #include <limits>
+#include <set>
+#include <string>
 #include <vector>
+
+#include <unistd.h>
 
 #include "gyrofuse/link/archive.hpp"
 #include "gyrofuse/link/capture.hpp"
 #include "gyrofuse/base/error.hpp"
+#include "gyrofuse/pipeline/sample_grid.hpp"
 #include "gyrofuse/reports/html.hpp"
 #include "emulated_capture.hpp"
 
@@ -397,4 +403,44 @@ TEST(ArchiveVolumes, ADamagedCompressedVolumeCostsOnlyItsOwnRecords) {
   EXPECT_NE(s.note.find("raw.0001.gfa.zst"), std::string::npos) << s.note;
   std::filesystem::rename(copy, link::volume_path(first, 2));  // as if the removal had not happened
   EXPECT_EQ(link::archive_volumes(first)[2], link::volume_path(first, 2));
+}
+
+namespace {
+
+/// Every sample of decode_capture's table read back from the capture's grid at its slot.
+void expect_grid_holds_the_table(const std::filesystem::path& dir, std::size_t slots) {
+  link::DecodedCapture info;
+  const pipeline::SampleGrid grid = pipeline::SampleGrid::from_capture(dir, info);
+  const link::DecodedCapture decoded = link::decode_capture(dir);
+  const GyroTable& t = decoded.table;
+  ASSERT_EQ(grid.slots(), slots);
+  ASSERT_EQ(grid.samples(), t.samples());
+  std::vector<double> row(static_cast<std::size_t>(t.gyros));
+  for (std::size_t k = 0; k < t.samples(); ++k) {
+    const auto slot = static_cast<std::size_t>(std::llround((t.t_s[k] - grid.t0_s()) / grid.dt_s()));
+    ASSERT_TRUE(grid.present(slot)) << k;
+    for (int a = 0; a < 3; ++a) {
+      grid.read(slot, a, row.data());
+      for (std::size_t i = 0; i < row.size(); ++i) ASSERT_EQ(row[i], t.rate_dps[(k * 3 + static_cast<std::size_t>(a)) * row.size() + i]) << k;
+    }
+  }
+}
+
+}  // namespace
+
+// GIVEN a capture of 700 s WHEN gridded (in one pass, the grid growing) THEN it holds every
+// sample decode_capture decodes; GIVEN the same board with 648 s lost after its first two (a jump
+// further ahead than two seconds of samples fill, so the grid is read in two passes) THEN the
+// same, on 70,000 slots of which the 5,200 received are present.
+TEST(ArchiveVolumes, ACapturesGridHoldsEverySampleItDecodes) {
+  const auto dir = std::filesystem::temp_directory_path() / ("gyrofuse_grid_capture_" + std::to_string(::getpid()));
+  std::filesystem::remove_all(dir);
+  const emulator::EmulatorOptions board = test::preset_board("l3g4200d-array", 700.0);
+  test::write_emulated_capture(dir / "whole", board);
+  expect_grid_holds_the_table(dir / "whole", 70000);
+  std::set<int> lost;
+  for (int s = 2; s < 650; ++s) lost.insert(s);
+  test::write_emulated_capture(dir / "jump", board, lost);
+  expect_grid_holds_the_table(dir / "jump", 70000);
+  std::filesystem::remove_all(dir);
 }

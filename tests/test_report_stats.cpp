@@ -3,10 +3,12 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <limits>
+#include <optional>
 #include <random>
 #include <set>
 
@@ -436,6 +438,45 @@ TEST(SampleGrid, AStreamedCsvEqualsItsTableInMemory) {
     EXPECT_NE(std::string(e.what()).find(csv.string()), std::string::npos) << e.what();
   }
   std::filesystem::remove(csv);
+}
+
+namespace {
+
+/// A 3-axis CSV of two gyros at 100 Hz whose rates are whole counts of 8.75 mdps (a board's
+/// counts times its LSB), each row a different pattern of counts; `off` replaces one value.
+std::filesystem::path counts_csv(std::size_t rows, std::optional<double> off = std::nullopt) {
+  const auto p = std::filesystem::temp_directory_path() / ("gyrofuse_test_counts_" + std::to_string(::getpid()) + ".csv");
+  formats::CsvWriter w(p, {"t_s", "g1_x", "g1_y", "g1_z", "g2_x", "g2_y", "g2_z"});
+  for (std::size_t k = 0; k < rows; ++k) {
+    std::array<double, 7> row{0.01 * static_cast<double>(k)};
+    for (std::size_t v = 1; v < row.size(); ++v) row[v] = static_cast<double>(static_cast<long>((k * 37 + v * 101) % 4001) - 2000) * 0.00875;
+    if (off && k == rows / 2) row[3] = *off;
+    w.row(row);
+  }
+  w.close();
+  return p;
+}
+
+}  // namespace
+
+// GIVEN a CSV of whole counts of an LSB WHEN streamed THEN the grid keeps int16 counts of that
+// LSB and reads back every value of the file exactly; GIVEN the same file with one value off the
+// LSB, and one a count beyond int16's range THEN the grid keeps the values themselves, and reads
+// them back exactly too.
+TEST(SampleGrid, ACsvOfWholeCountsIsKeptAsCounts) {
+  std::vector<double> t_s;
+  for (const std::optional<double> off : {std::optional<double>(), std::optional<double>(0.0043), std::optional<double>(40000 * 0.00875)}) {
+    const auto csv = counts_csv(70000, off);
+    const GyroTable table = formats::read_gyro_csv(csv);
+    const pipeline::SampleGrid grid = pipeline::SampleGrid::from_csv(csv, {}, {}, t_s);
+    if (off) EXPECT_FALSE(grid.counts_lsb_dps().has_value());
+    else EXPECT_EQ(grid.counts_lsb_dps(), std::optional<double>(0.00875));
+    expect_same_grid(grid, pipeline::SampleGrid::from_table(table, table.period_s()));
+    std::vector<double> row(2);
+    grid.read(35000, 2, row.data());  // g1_z, the value `off` replaces
+    EXPECT_EQ(row[0], off ? *off : static_cast<double>((35000 * 37 + 3 * 101) % 4001 - 2000) * 0.00875);
+    std::filesystem::remove(csv);
+  }
 }
 
 // GIVEN the golden capture and a generic CSV WHEN each is read by input_grid THEN the capture is

@@ -51,29 +51,29 @@ double pair_difference(std::span<const double> before, std::span<const double> r
 }
 
 /// Half the robust variance of every pair's first differences (robust_variance): s_i^2 + s_j^2
-/// for white noise. Two passes over the rows: at most 2^20 finite differences per pair, spread
-/// evenly over the rows, that place the median and the MAD, then the clipped sums.
+/// for white noise. Two passes over the rows: the finite differences of at most 2^20 rows,
+/// spread evenly over them, that place the median and the MAD, then the clipped sums.
 std::vector<double> pair_variances(const RowBlocks& block, size_t rows, size_t n, long long& pairs) {
   constexpr std::size_t kMaxValues = std::size_t{1} << 20;
   std::vector<std::pair<size_t, size_t>> ij;
   for (size_t i = 0; i < n; ++i)
     for (size_t j = i + 1; j < n; ++j) ij.emplace_back(i, j);
-  // Strided by the row count: 2^20 values without gaps, fewer with them.
-  std::vector<size_t> finite(ij.size(), 0);
-  std::vector<EvenSample> every(ij.size(), EvenSample(rows > 1 ? rows - 1 : 0, kMaxValues));
+  EvenSample every(rows > 1 ? rows - 1 : 0, kMaxValues);
   std::vector<std::vector<double>> sample(ij.size());
   detail::for_each_row_pair(block, rows, n, [&](std::span<const double> before, std::span<const double> row) {
-    for (size_t p = 0; p < ij.size(); ++p) {
-      const double v = pair_difference(before, row, ij[p].first, ij[p].second);
-      if (!std::isfinite(v)) continue;
-      ++finite[p];
-      if (every[p].take()) sample[p].push_back(v);
-    }
+    if (!every.take()) return;
+    for (size_t p = 0; p < ij.size(); ++p)
+      if (const double v = pair_difference(before, row, ij[p].first, ij[p].second); std::isfinite(v)) sample[p].push_back(v);
   });
   std::vector<Clipped> clipped;
   for (auto& s : sample) clipped.push_back(Clipped::about(s));
+  std::vector<size_t> finite(ij.size(), 0);
   detail::for_each_row_pair(block, rows, n, [&](std::span<const double> before, std::span<const double> row) {
-    for (size_t p = 0; p < ij.size(); ++p) clipped[p].add(pair_difference(before, row, ij[p].first, ij[p].second));
+    for (size_t p = 0; p < ij.size(); ++p) {
+      const double v = pair_difference(before, row, ij[p].first, ij[p].second);
+      finite[p] += std::isfinite(v) ? 1 : 0;
+      clipped[p].add(v);
+    }
   });
   pairs = ij.empty() ? 0 : static_cast<long long>(finite.back());
   std::vector<double> out;

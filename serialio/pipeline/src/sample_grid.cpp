@@ -43,6 +43,29 @@ double centi_c(double temperature_c) {
   return std::abs(c) < 32768.0 ? c : -32768.0;
 }
 
+/// Whether a table's rates are whole counts of one LSB: the smallest non-zero |rate| of the
+/// first block of rows that has one, and every rate c * lsb exactly for an int16 c (a NaN is
+/// not).
+class WholeCounts {
+ public:
+  /// A block of rows, before its rows are added: the LSB, unless an earlier block gave it.
+  void choose(std::span<const double> rates_dps) {
+    if (lsb_dps_ > 0.0) return;
+    for (double v : rates_dps)
+      if (v != 0.0 && std::isfinite(v)) lsb_dps_ = lsb_dps_ > 0.0 ? std::min(lsb_dps_, std::abs(v)) : std::abs(v);
+  }
+  void add(std::span<const double> rates_dps) {
+    for (double v : rates_dps) whole_ = whole_ && (v == 0.0 || (lsb_dps_ > 0.0 && count(v, lsb_dps_) * lsb_dps_ == v));
+  }
+  [[nodiscard]] std::optional<double> lsb_dps() const { return whole_ && lsb_dps_ > 0.0 ? std::optional<double>(lsb_dps_) : std::nullopt; }
+  /// v / lsb rounded, clamped to int16's range (out of range then fails the exact test).
+  static double count(double v, double lsb) { return std::clamp(std::nearbyint(v / lsb), -32768.0, 32767.0); }
+
+ private:
+  double lsb_dps_ = 0.0;
+  bool whole_ = true;
+};
+
 }  // namespace
 
 void SampleGrid::allocate(size_t slots, bool counts) {
@@ -80,7 +103,8 @@ void table_records(const GyroTable& t, size_t first, size_t count, std::vector<d
 
 }  // namespace
 
-SampleGrid SampleGrid::from_rows(const GyroTable& layout, std::span<const double> t_s, double dt_s, const RowRecords& read) {
+SampleGrid SampleGrid::from_rows(const GyroTable& layout, std::span<const double> t_s, double dt_s, const RowRecords& read,
+                                  std::optional<double> counts_lsb_dps) {
   if (t_s.empty()) throw Error(ErrorKind::kBadInput, "no samples");
   if (!(dt_s > 0.0)) throw Error(ErrorKind::kBadInput, fmt::format("sample period {} s: must be positive", dt_s));
   SampleGrid g;
@@ -88,11 +112,13 @@ SampleGrid SampleGrid::from_rows(const GyroTable& layout, std::span<const double
   g.axes_ = layout.axes;
   g.t0_s_ = t_s.front();
   g.dt_s_ = dt_s;
-  g.allocate(slot_count(t_s.front(), t_s.back(), dt_s, t_s.size(), layout.row_width(), "table"), false);
+  g.allocate(slot_count(t_s.front(), t_s.back(), dt_s, t_s.size(), layout.row_width(), "table"), counts_lsb_dps.has_value());
+  g.lsb_dps_ = counts_lsb_dps.value_or(0.0);
   g.has_onboard_ = layout.has_onboard;
   g.has_temperature_ = layout.has_temperature;
   const size_t per_slot = layout.row_width(), n = static_cast<size_t>(g.gyros_), width = row_record_width(layout);
   std::vector<double> record(per_slot + n, kNoTemperature), rows;
+  std::vector<std::int16_t> counts(counts_lsb_dps ? per_slot + n : 0);
   long long last = -1;
   constexpr size_t kRows = 65536;
   for (size_t first = 0; first < t_s.size(); first += kRows) {
@@ -109,7 +135,13 @@ SampleGrid SampleGrid::from_rows(const GyroTable& layout, std::span<const double
       std::copy_n(r, per_slot, record.begin());
       if (layout.has_temperature)
         for (size_t i = 0; i < n; ++i) record[per_slot + i] = centi_c(r[per_slot + i]);
-      g.put(s, record);
+      if (counts_lsb_dps) {
+        for (size_t v = 0; v < per_slot; ++v) counts[v] = static_cast<std::int16_t>(WholeCounts::count(record[v], *counts_lsb_dps));
+        for (size_t i = 0; i < n; ++i) counts[per_slot + i] = static_cast<std::int16_t>(record[per_slot + i]);
+        g.put(s, counts);
+      } else {
+        g.put(s, record);
+      }
       if (layout.has_onboard) {
         OnboardOutput o{s, {r[per_slot + n], r[per_slot + n + 1], r[per_slot + n + 2]}};
         if (std::any_of(o.rate_dps.begin(), o.rate_dps.end(), [](double v) { return std::isfinite(v); })) g.onboard_.push_back(o);
@@ -133,12 +165,15 @@ SampleGrid SampleGrid::from_csv(const std::filesystem::path& csv, const formats:
   std::vector<double> kept, one;
   t_s.clear();
   std::optional<double> t_first;
+  WholeCounts whole;
   constexpr size_t kRows = 65536;
   while (reader.read(block, kRows) > 0) {
     if (!t_first) t_first = block.t_s.front();
+    whole.choose(block.rate_dps);
     kept.clear();
     for (size_t k = 0; k < block.samples(); ++k) {
       if (!window.whole() && !window.holds(block.t_s[k] - *t_first)) continue;
+      whole.add(std::span<const double>(block.rate_dps).subspan(k * block.row_width(), block.row_width()));
       table_records(block, k, 1, one);
       kept.insert(kept.end(), one.begin(), one.end());
       t_s.push_back(block.t_s[k]);
@@ -153,10 +188,74 @@ SampleGrid SampleGrid::from_csv(const std::filesystem::path& csv, const formats:
   return from_rows(block, t_s, sample_period_s(t_s), [&](size_t first, size_t count, std::vector<double>& out) {
     out.resize(count * width);
     records.read(first * width, out);
-  });
+  }, whole.lsb_dps());
 }
 
 SampleGrid SampleGrid::from_capture(const std::filesystem::path& dir, link::DecodedCapture& info, const link::CaptureWindow& window) {
+  if (std::optional<SampleGrid> g = capture_in_one_pass(dir, info, window)) return std::move(*g);
+  return capture_in_two_passes(dir, info, window);
+}
+
+void SampleGrid::put_frame_sample(const link::ScienceFrame& f, int j, size_t slot, bool counts) {
+  const size_t nn = static_cast<size_t>(gyros_);
+  thread_local std::vector<std::int16_t> record_counts;
+  thread_local std::vector<double> record_values;
+  if (counts) {
+    record_counts.resize(4 * nn);
+    const std::int16_t* sample = f.raw_counts.data() + static_cast<size_t>(j) * nn * 3;  // [gyro][axis]
+    for (size_t a = 0; a < 3; ++a)
+      for (size_t i = 0; i < nn; ++i) record_counts[a * nn + i] = sample[i * 3 + a];
+    std::copy_n(f.temperature_centi_c.begin(), nn, record_counts.begin() + static_cast<std::ptrdiff_t>(3 * nn));
+    put(slot, record_counts);
+  } else {
+    record_values.resize(4 * nn);
+    for (size_t a = 0; a < 3; ++a)
+      for (size_t i = 0; i < nn; ++i) record_values[a * nn + i] = f.rate_dps(j, static_cast<int>(i), static_cast<int>(a));
+    std::copy_n(f.temperature_centi_c.begin(), nn, record_values.begin() + static_cast<std::ptrdiff_t>(3 * nn));
+    put(slot, record_values);
+  }
+  if (j == f.m_samples - 1)
+    onboard_.push_back({slot, {static_cast<double>(f.fused_dps[0]), static_cast<double>(f.fused_dps[1]), static_cast<double>(f.fused_dps[2])}});
+}
+
+std::optional<SampleGrid> SampleGrid::capture_in_one_pass(const std::filesystem::path& dir, link::DecodedCapture& info,
+                                                          const link::CaptureWindow& window) {
+  SampleGrid g;
+  float lsb = 0.0f;
+  size_t kept = 0;
+  double gap_slots = 0.0;
+  long long last = -1;
+  bool two_passes = false;
+  info = link::scan_samples(dir, [&](const link::ScienceFrame& f, int j, double t_s) {
+    if (two_passes) return;
+    if (kept++ == 0) {
+      if (f.period_us == 0) return void(two_passes = true);
+      g.gyros_ = f.n_gyros;
+      g.axes_ = 3;
+      g.t0_s_ = t_s;
+      g.dt_s_ = f.period_us * 1e-6;
+      g.has_onboard_ = g.has_temperature_ = true;
+      lsb = f.lsb_dps;
+      g.lsb_dps_ = static_cast<double>(lsb);
+      g.allocate(0, true);
+      gap_slots = std::min(600.0 / g.dt_s_, kGapValueBudget / static_cast<double>(3 * f.n_gyros));  // as slot_count's
+    }
+    const long long slot = std::llround((t_s - g.t0_s_) / g.dt_s_);
+    if (f.lsb_dps != lsb || static_cast<double>(slot) + 1.0 > 4.0 * static_cast<double>(kept) + gap_slots) return void(two_passes = true);
+    if (slot <= last) return void(++g.off_grid_);
+    last = slot;
+    g.present_.resize(static_cast<size_t>(slot) + 1, false);
+    g.counts_->grow(static_cast<size_t>(slot) + 1);
+    g.put_frame_sample(f, j, static_cast<size_t>(slot), true);
+  }, window);
+  if (two_passes || kept == 0) return std::nullopt;
+  g.finish_store();
+  g.off_grid_ += info.samples_out_of_order;
+  info.samples_out_of_order = g.off_grid_;
+  return g;
+}
+
+SampleGrid SampleGrid::capture_in_two_passes(const std::filesystem::path& dir, link::DecodedCapture& info, const link::CaptureWindow& window) {
   // Pass 1: the layout, over the samples decode keeps (scan_samples: one board layout, time
   // order). The first sample fixes N, the period and the grid origin.
   int n = 0;
@@ -186,7 +285,7 @@ SampleGrid SampleGrid::from_capture(const std::filesystem::path& dir, link::Deco
   g.axes_ = 3;
   g.t0_s_ = t_first;
   g.dt_s_ = period_us * 1e-6;
-  g.has_onboard_ = true;
+  g.has_onboard_ = g.has_temperature_ = true;
   g.lsb_dps_ = static_cast<double>(lsb);
   const size_t arrived = kept + layout.samples_out_of_order;
   g.allocate(slot_count(t_first, t_last, g.dt_s_, arrived, static_cast<size_t>(3 * n), dir.string()), one_lsb);
@@ -195,10 +294,6 @@ SampleGrid SampleGrid::from_capture(const std::filesystem::path& dir, link::Deco
   // It reads the records pass 1 read and no later one: a capture still being written grows.
   link::CaptureWindow as_read = window;
   as_read.max_records = layout.archive.records;
-  const size_t nn = static_cast<size_t>(n);
-  g.has_temperature_ = true;
-  std::vector<std::int16_t> counts(4 * nn);
-  std::vector<double> values(4 * nn);
   long long last = -1;
   info = link::scan_samples(dir, [&](const link::ScienceFrame& f, int j, double t_s) {
     const long long slot = std::llround((t_s - g.t0_s_) / g.dt_s_);
@@ -207,19 +302,7 @@ SampleGrid SampleGrid::from_capture(const std::filesystem::path& dir, link::Deco
       return;
     }
     last = slot;
-    const size_t s = static_cast<size_t>(slot);
-    for (size_t a = 0; a < 3; ++a)
-      for (size_t i = 0; i < nn; ++i) {
-        counts[a * nn + i] = f.raw_counts[(static_cast<size_t>(j) * nn + i) * 3 + a];
-        values[a * nn + i] = f.rate_dps(j, static_cast<int>(i), static_cast<int>(a));
-      }
-    std::copy_n(f.temperature_centi_c.begin(), nn, counts.begin() + static_cast<std::ptrdiff_t>(3 * nn));
-    std::copy_n(f.temperature_centi_c.begin(), nn, values.begin() + static_cast<std::ptrdiff_t>(3 * nn));
-    if (one_lsb) g.put(s, counts);
-    else g.put(s, values);
-    if (j == f.m_samples - 1)
-      g.onboard_.push_back({s, {static_cast<double>(f.fused_dps[0]), static_cast<double>(f.fused_dps[1]),
-                                static_cast<double>(f.fused_dps[2])}});
+    g.put_frame_sample(f, j, static_cast<size_t>(slot), one_lsb);
   }, as_read);
   g.finish_store();
   g.off_grid_ += info.samples_out_of_order;

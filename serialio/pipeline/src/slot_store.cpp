@@ -28,6 +28,14 @@ SlotStore<T>::SlotStore(std::size_t slots, std::size_t width)
       width_(width), id_(next_store_id++), writing_(kBlockSlots * width, 0) {}
 
 template <typename T>
+void SlotStore<T>::grow(std::size_t slots) {
+  if (slots <= slots_) return;
+  const std::size_t blocks = (slots + kBlockSlots - 1) / kBlockSlots;
+  if (blocks * kBlockSlots * width_ > tape_->size()) tape_->resize(blocks * kBlockSlots * width_);
+  slots_ = slots;
+}
+
+template <typename T>
 void SlotStore<T>::write(std::size_t slot, const T* record) {
   const std::size_t block = slot / kBlockSlots;
   if (block != writing_block_) {

@@ -26,6 +26,8 @@ class SlotStore {
   };
   /// `slots` records of `width` values, zero until written.
   SlotStore(std::size_t slots, std::size_t width);
+  /// Room for `slots` records, for a store that grows as its slots arrive.
+  void grow(std::size_t slots);
   /// Record `slot`, after every slot written before it (the writer's thread only).
   void write(std::size_t slot, const T* record);
   /// Writes what is buffered; reads see every record written before.

@@ -8,6 +8,7 @@
 #include <filesystem>
 #include <functional>
 #include <memory>
+#include <optional>
 #include <span>
 #include <vector>
 
@@ -35,14 +36,17 @@ class SampleGrid {
   static SampleGrid from_table(const GyroTable& table, double dt_s);
   /// A generic CSV's rows on the grid of their period (sample_period_s of the rows' times),
   /// read once, a block at a time, through a disk temporary of its rows: no table of it is
-  /// held. `window`: only the rows whose time from the file's first row it holds. `t_s`
+  /// held. A CSV whose rates are all whole counts of one LSB (a board's counts times its LSB)
+  /// is kept as int16 counts, as a capture is, and reads back the same values.
+  /// `window`: only the rows whose time from the file's first row it holds. `t_s`
   /// receives the kept rows' times (8 bytes a row), for the clock statistics. Error(kBadInput)
   /// naming the file for a malformed CSV (the reader's line and column), no rows, or fewer
   /// than two in the window.
   static SampleGrid from_csv(const std::filesystem::path& csv, const formats::CsvReadOptions& options, const link::CaptureWindow& window,
                              std::vector<double>& t_s);
-  /// Two passes over the archive: the frames' layout, then the counts straight into the grid
-  /// at the frames' period. `info` receives everything but the table (link statistics,
+  /// The counts straight into the grid at the frames' period, the grid growing as they come;
+  /// a capture whose LSB changes, or whose board time jumps further ahead than its samples so
+  /// far would fill, is read in two passes instead: the frames' layout, then the samples. `info` receives everything but the table (link statistics,
   /// housekeeping, events). Throws Error(kBadInput) when no science frame decodes or the board
   /// time jumps so far that the grid would be mostly empty. `window`: only the records it
   /// holds (link::CaptureWindow).
@@ -56,6 +60,11 @@ class SampleGrid {
   [[nodiscard]] double dt_s() const { return dt_s_; }
   [[nodiscard]] double time_s(size_t slot) const { return t0_s_ + static_cast<double>(slot) * dt_s_; }
   [[nodiscard]] bool present(size_t slot) const { return present_[slot] != 0; }
+  /// The LSB in deg/s of the int16 counts the grid keeps (a capture's, or a CSV's of whole
+  /// counts), or nullopt where it keeps the values themselves.
+  [[nodiscard]] std::optional<double> counts_lsb_dps() const {
+    return counts_ ? std::optional<double>(lsb_dps_) : std::nullopt;
+  }
   /// From now on every reading is in the board frame: board axis a of gyro i is row a of its
   /// mounting times the chip's three axes (core::BoardModel::mounting). Empty: as recorded.
   /// Error(kBadInput) when the data does not have 3 axes of that many gyros.
@@ -108,8 +117,17 @@ class SampleGrid {
   using RowRecords = std::function<void(size_t first, size_t count, std::vector<double>& out)>;
   /// The rows of times t_s on the grid of dt_s (a row on a slot already taken is counted in
   /// samples_off_grid and dropped); `layout` gives gyros, axes and which columns exist.
-  static SampleGrid from_rows(const GyroTable& layout, std::span<const double> t_s, double dt_s, const RowRecords& read);
+  /// `counts_lsb_dps`: every rate is a whole int16 count of it, and the grid keeps counts.
+  static SampleGrid from_rows(const GyroTable& layout, std::span<const double> t_s, double dt_s, const RowRecords& read,
+                              std::optional<double> counts_lsb_dps = std::nullopt);
   void allocate(size_t slots, bool counts);
+  /// from_capture in one pass, or nullopt (nothing kept) where it needs two.
+  static std::optional<SampleGrid> capture_in_one_pass(const std::filesystem::path& dir, link::DecodedCapture& info,
+                                                       const link::CaptureWindow& window);
+  static SampleGrid capture_in_two_passes(const std::filesystem::path& dir, link::DecodedCapture& info, const link::CaptureWindow& window);
+  /// Frame f's sample j into `slot`: its counts (or values, without one LSB) and temperatures,
+  /// and the board's fused rate at the frame's last sample.
+  void put_frame_sample(const link::ScienceFrame& f, int j, size_t slot, bool counts);
   /// Writes slot s's record: its samples, then its temperatures in 0.01 degC.
   template <typename T>
   void put(size_t s, const std::vector<T>& record);
