@@ -196,24 +196,20 @@ SampleGrid SampleGrid::from_capture(const std::filesystem::path& dir, link::Deco
   return capture_in_two_passes(dir, info, window);
 }
 
-void SampleGrid::put_frame_sample(const link::ScienceFrame& f, int j, size_t slot, bool counts) {
+template <typename T>
+void SampleGrid::put_frame_sample(const link::ScienceFrame& f, int j, size_t slot, std::vector<T>& record) {
   const size_t nn = static_cast<size_t>(gyros_);
-  thread_local std::vector<std::int16_t> record_counts;
-  thread_local std::vector<double> record_values;
-  if (counts) {
-    record_counts.resize(4 * nn);
+  record.resize(4 * nn);
+  if constexpr (std::is_same_v<T, std::int16_t>) {
     const std::int16_t* sample = f.raw_counts.data() + static_cast<size_t>(j) * nn * 3;  // [gyro][axis]
-    for (size_t a = 0; a < 3; ++a)
-      for (size_t i = 0; i < nn; ++i) record_counts[a * nn + i] = sample[i * 3 + a];
-    std::copy_n(f.temperature_centi_c.begin(), nn, record_counts.begin() + static_cast<std::ptrdiff_t>(3 * nn));
-    put(slot, record_counts);
+    for (size_t i = 0; i < nn; ++i)
+      for (size_t a = 0; a < 3; ++a) record[a * nn + i] = sample[i * 3 + a];
   } else {
-    record_values.resize(4 * nn);
     for (size_t a = 0; a < 3; ++a)
-      for (size_t i = 0; i < nn; ++i) record_values[a * nn + i] = f.rate_dps(j, static_cast<int>(i), static_cast<int>(a));
-    std::copy_n(f.temperature_centi_c.begin(), nn, record_values.begin() + static_cast<std::ptrdiff_t>(3 * nn));
-    put(slot, record_values);
+      for (size_t i = 0; i < nn; ++i) record[a * nn + i] = f.rate_dps(j, static_cast<int>(i), static_cast<int>(a));
   }
+  std::copy_n(f.temperature_centi_c.begin(), nn, record.begin() + static_cast<std::ptrdiff_t>(3 * nn));
+  put(slot, record);
   if (j == f.m_samples - 1)
     onboard_.push_back({slot, {static_cast<double>(f.fused_dps[0]), static_cast<double>(f.fused_dps[1]), static_cast<double>(f.fused_dps[2])}});
 }
@@ -226,6 +222,7 @@ std::optional<SampleGrid> SampleGrid::capture_in_one_pass(const std::filesystem:
   double gap_slots = 0.0;
   long long last = -1;
   bool two_passes = false;
+  std::vector<std::int16_t> record;
   info = link::scan_samples(dir, [&](const link::ScienceFrame& f, int j, double t_s) {
     if (two_passes) return;
     if (kept++ == 0) {
@@ -244,11 +241,14 @@ std::optional<SampleGrid> SampleGrid::capture_in_one_pass(const std::filesystem:
     if (f.lsb_dps != lsb || static_cast<double>(slot) + 1.0 > 4.0 * static_cast<double>(kept) + gap_slots) return void(two_passes = true);
     if (slot <= last) return void(++g.off_grid_);
     last = slot;
-    g.present_.resize(static_cast<size_t>(slot) + 1, false);
-    g.counts_->grow(static_cast<size_t>(slot) + 1);
-    g.put_frame_sample(f, j, static_cast<size_t>(slot), true);
+    if (static_cast<size_t>(slot) >= g.present_.size()) {  // in steps of a store block's slots
+      g.present_.resize(static_cast<size_t>(slot) + SlotStore<std::int16_t>::kBlockSlots, false);
+      g.counts_->grow(g.present_.size());
+    }
+    g.put_frame_sample(f, j, static_cast<size_t>(slot), record);
   }, window);
   if (two_passes || kept == 0) return std::nullopt;
+  g.present_.resize(static_cast<size_t>(last) + 1);
   g.finish_store();
   g.off_grid_ += info.samples_out_of_order;
   info.samples_out_of_order = g.off_grid_;
@@ -295,6 +295,8 @@ SampleGrid SampleGrid::capture_in_two_passes(const std::filesystem::path& dir, l
   link::CaptureWindow as_read = window;
   as_read.max_records = layout.archive.records;
   long long last = -1;
+  std::vector<std::int16_t> counts;
+  std::vector<double> values;
   info = link::scan_samples(dir, [&](const link::ScienceFrame& f, int j, double t_s) {
     const long long slot = std::llround((t_s - g.t0_s_) / g.dt_s_);
     if (slot <= last || slot >= static_cast<long long>(g.slots())) {
@@ -302,7 +304,8 @@ SampleGrid SampleGrid::capture_in_two_passes(const std::filesystem::path& dir, l
       return;
     }
     last = slot;
-    g.put_frame_sample(f, j, static_cast<size_t>(slot), one_lsb);
+    if (one_lsb) g.put_frame_sample(f, j, static_cast<size_t>(slot), counts);
+    else g.put_frame_sample(f, j, static_cast<size_t>(slot), values);
   }, as_read);
   g.finish_store();
   g.off_grid_ += info.samples_out_of_order;

@@ -25,7 +25,7 @@ struct CachedBlock {
 template <typename T>
 SlotStore<T>::SlotStore(std::size_t slots, std::size_t width)
     : tape_(std::make_unique<DiskTape<T>>(((slots + kBlockSlots - 1) / kBlockSlots) * kBlockSlots * width)), slots_(slots),
-      width_(width), id_(next_store_id++), writing_(kBlockSlots * width, 0) {}
+      width_(width), id_(next_store_id++), writing_(kBlockSlots * width, 0), staged_(kStagedSlots * width, 0) {}
 
 template <typename T>
 void SlotStore<T>::grow(std::size_t slots) {
@@ -43,11 +43,25 @@ void SlotStore<T>::write(std::size_t slot, const T* record) {
     std::fill(writing_.begin(), writing_.end(), T{0});
     writing_block_ = block;
   }
-  for (std::size_t v = 0; v < width_; ++v) writing_[v * kBlockSlots + slot % kBlockSlots] = record[v];
+  const std::size_t group = slot % kBlockSlots / kStagedSlots;
+  if (group != staged_group_) {
+    unstage();
+    staged_group_ = group;
+  }
+  std::copy_n(record, width_, staged_.begin() + static_cast<std::ptrdiff_t>(slot % kStagedSlots * width_));
+}
+
+template <typename T>
+void SlotStore<T>::unstage() {
+  T* const to = writing_.data() + staged_group_ * kStagedSlots;
+  for (std::size_t v = 0; v < width_; ++v)
+    for (std::size_t s = 0; s < kStagedSlots; ++s) to[v * kBlockSlots + s] = staged_[s * width_ + v];
+  std::fill(staged_.begin(), staged_.end(), T{0});
 }
 
 template <typename T>
 void SlotStore<T>::flush() {
+  unstage();
   if (writing_block_ * kBlockSlots >= slots_) return;
   tape_->write(writing_block_ * kBlockSlots * width_, writing_);
 }

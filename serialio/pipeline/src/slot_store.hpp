@@ -44,6 +44,8 @@ class SlotStore {
 
  private:
   void flush();
+  /// The staged slots into the block being written, value by value.
+  void unstage();
   /// Where value v of slot `slot` lies in the file.
   [[nodiscard]] std::size_t offset(std::size_t slot, std::size_t v) const {
     const std::size_t block = slot / kBlockSlots;
@@ -52,8 +54,14 @@ class SlotStore {
   std::unique_ptr<DiskTape<T>> tape_;
   std::size_t slots_ = 0, width_ = 0;
   std::uint64_t id_ = 0;  ///< tells the per-thread caches this store from any other
+  // The block being written, and its group of kStagedSlots slots as they come, record by
+  // record: a record scattered straight into the block would touch `width` cache lines 32 KB
+  // apart, which share a set of L1 and evict each other; a group goes in a value at a time.
+  static constexpr std::size_t kStagedSlots = 64;
   std::vector<T> writing_;
   std::size_t writing_block_ = 0;
+  std::vector<T> staged_;
+  std::size_t staged_group_ = 0;
 };
 
 extern template class SlotStore<std::int16_t>;

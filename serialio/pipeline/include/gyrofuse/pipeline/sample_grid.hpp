@@ -125,9 +125,11 @@ class SampleGrid {
   static std::optional<SampleGrid> capture_in_one_pass(const std::filesystem::path& dir, link::DecodedCapture& info,
                                                        const link::CaptureWindow& window);
   static SampleGrid capture_in_two_passes(const std::filesystem::path& dir, link::DecodedCapture& info, const link::CaptureWindow& window);
-  /// Frame f's sample j into `slot`: its counts (or values, without one LSB) and temperatures,
-  /// and the board's fused rate at the frame's last sample.
-  void put_frame_sample(const link::ScienceFrame& f, int j, size_t slot, bool counts);
+  /// Frame f's sample j into `slot` through `record`: its counts (T int16) or its values in
+  /// deg/s (T double, frames without one LSB), its temperatures, and the board's fused rate at
+  /// the frame's last sample.
+  template <typename T>
+  void put_frame_sample(const link::ScienceFrame& f, int j, size_t slot, std::vector<T>& record);
   /// Writes slot s's record: its samples, then its temperatures in 0.01 degC.
   template <typename T>
   void put(size_t s, const std::vector<T>& record);
