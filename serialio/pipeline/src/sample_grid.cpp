@@ -54,8 +54,10 @@ class WholeCounts {
     for (double v : rates_dps)
       if (v != 0.0 && std::isfinite(v)) lsb_dps_ = lsb_dps_ > 0.0 ? std::min(lsb_dps_, std::abs(v)) : std::abs(v);
   }
-  void add(std::span<const double> rates_dps) {
+  /// Whether every rate added so far is whole.
+  bool add(std::span<const double> rates_dps) {
     for (double v : rates_dps) whole_ = whole_ && (v == 0.0 || (lsb_dps_ > 0.0 && count(v, lsb_dps_) * lsb_dps_ == v));
+    return whole_;
   }
   [[nodiscard]] std::optional<double> lsb_dps() const { return whole_ && lsb_dps_ > 0.0 ? std::optional<double>(lsb_dps_) : std::nullopt; }
   /// v / lsb rounded, clamped to int16's range (out of range then fails the exact test).
@@ -116,9 +118,9 @@ SampleGrid SampleGrid::from_rows(const GyroTable& layout, std::span<const double
   g.lsb_dps_ = counts_lsb_dps.value_or(0.0);
   g.has_onboard_ = layout.has_onboard;
   g.has_temperature_ = layout.has_temperature;
-  const size_t per_slot = layout.row_width(), n = static_cast<size_t>(g.gyros_), width = row_record_width(layout);
-  std::vector<double> record(per_slot + n, kNoTemperature), rows;
-  std::vector<std::int16_t> counts(counts_lsb_dps ? per_slot + n : 0);
+  const size_t width = row_record_width(layout);
+  std::vector<double> record, rows;
+  std::vector<std::int16_t> counts;
   long long last = -1;
   constexpr size_t kRows = 65536;
   for (size_t first = 0; first < t_s.size(); first += kRows) {
@@ -130,26 +132,37 @@ SampleGrid SampleGrid::from_rows(const GyroTable& layout, std::span<const double
         continue;
       }
       last = slot;
-      const size_t s = static_cast<size_t>(slot);
-      const double* r = rows.data() + (k - first) * width;
-      std::copy_n(r, per_slot, record.begin());
-      if (layout.has_temperature)
-        for (size_t i = 0; i < n; ++i) record[per_slot + i] = centi_c(r[per_slot + i]);
-      if (counts_lsb_dps) {
-        for (size_t v = 0; v < per_slot; ++v) counts[v] = static_cast<std::int16_t>(WholeCounts::count(record[v], *counts_lsb_dps));
-        for (size_t i = 0; i < n; ++i) counts[per_slot + i] = static_cast<std::int16_t>(record[per_slot + i]);
-        g.put(s, counts);
-      } else {
-        g.put(s, record);
-      }
-      if (layout.has_onboard) {
-        OnboardOutput o{s, {r[per_slot + n], r[per_slot + n + 1], r[per_slot + n + 2]}};
-        if (std::any_of(o.rate_dps.begin(), o.rate_dps.end(), [](double v) { return std::isfinite(v); })) g.onboard_.push_back(o);
-      }
+      g.put_row(layout, rows.data() + (k - first) * width, static_cast<size_t>(slot), record, counts);
     }
   }
   g.finish_store();
   return g;
+}
+
+void SampleGrid::put_row(const GyroTable& layout, const double* r, size_t slot, std::vector<double>& record, std::vector<std::int16_t>& counts) {
+  const size_t per_slot = layout.row_width(), n = static_cast<size_t>(gyros_);
+  record.resize(per_slot + n);
+  std::copy_n(r, per_slot, record.begin());
+  for (size_t i = 0; i < n; ++i) record[per_slot + i] = layout.has_temperature ? centi_c(r[per_slot + i]) : kNoTemperature;
+  if (counts_) {
+    counts.resize(per_slot + n);
+    for (size_t v = 0; v < per_slot; ++v) counts[v] = static_cast<std::int16_t>(WholeCounts::count(record[v], lsb_dps_));
+    for (size_t i = 0; i < n; ++i) counts[per_slot + i] = static_cast<std::int16_t>(record[per_slot + i]);
+    put(slot, counts);
+  } else {
+    put(slot, record);
+  }
+  if (layout.has_onboard) {
+    OnboardOutput o{slot, {r[per_slot + n], r[per_slot + n + 1], r[per_slot + n + 2]}};
+    if (std::any_of(o.rate_dps.begin(), o.rate_dps.end(), [](double v) { return std::isfinite(v); })) onboard_.push_back(o);
+  }
+}
+
+void SampleGrid::make_room(size_t slot) {
+  if (slot < present_.size()) return;
+  present_.resize(slot + SlotStore<std::int16_t>::kBlockSlots, false);  // a store block's slots at a time
+  if (counts_) counts_->grow(present_.size());
+  else values_->grow(present_.size());
 }
 
 SampleGrid SampleGrid::from_table(const GyroTable& table, double dt_s) {
@@ -158,6 +171,84 @@ SampleGrid SampleGrid::from_table(const GyroTable& table, double dt_s) {
 
 SampleGrid SampleGrid::from_csv(const std::filesystem::path& csv, const formats::CsvReadOptions& options, const link::CaptureWindow& window,
                                 std::vector<double>& t_s) {
+  if (std::optional<SampleGrid> g = csv_in_one_pass(csv, options, window, t_s)) return std::move(*g);
+  return csv_in_two_passes(csv, options, window, t_s);
+}
+
+namespace {
+
+/// The rows of a block that a window holds (its times from the file's first row).
+std::vector<size_t> rows_within(const GyroTable& block, const link::CaptureWindow& window, double t_first) {
+  std::vector<size_t> rows;
+  for (size_t k = 0; k < block.samples(); ++k)
+    if (window.whole() || window.holds(block.t_s[k] - t_first)) rows.push_back(k);
+  return rows;
+}
+
+}  // namespace
+
+std::optional<SampleGrid> SampleGrid::csv_in_one_pass(const std::filesystem::path& csv, const formats::CsvReadOptions& options,
+                                                      const link::CaptureWindow& window, std::vector<double>& t_s) {
+  formats::GyroCsvReader reader(csv, options);
+  GyroTable block = reader.layout();
+  SampleGrid g;
+  g.gyros_ = block.gyros;
+  g.axes_ = block.axes;
+  g.has_onboard_ = block.has_onboard;
+  g.has_temperature_ = block.has_temperature;
+  const size_t per_slot = block.row_width();
+  std::vector<double> record, one;
+  std::vector<std::int16_t> counts;
+  std::optional<double> t_first;
+  double dt = 0.0, gap_slots = 0.0;  // dt: the first block's period, checked against the file's at the end
+  long long last = -1;
+  WholeCounts whole;
+  t_s.clear();
+  constexpr size_t kRows = 65536;
+  while (reader.read(block, kRows) > 0) {
+    if (!t_first) t_first = block.t_s.front();
+    const std::vector<size_t> rows = rows_within(block, window, *t_first);
+    const auto rates = [&](size_t k) { return std::span<const double>(block.rate_dps).subspan(k * per_slot, per_slot); };
+    if (!g.counts_ && !g.values_ && !rows.empty()) {  // the first rows: the period, the origin and the store
+      std::vector<double> times;
+      for (size_t k : rows) times.push_back(block.t_s[k]);
+      dt = times.size() > 1 ? sample_period_s(times) : 0.0;
+      if (!(dt > 0.0)) return std::nullopt;
+      whole.choose(block.rate_dps);
+      for (size_t k : rows) whole.add(rates(k));
+      g.t0_s_ = times.front();
+      g.allocate(0, whole.lsb_dps().has_value());
+      g.lsb_dps_ = whole.lsb_dps().value_or(0.0);
+      gap_slots = std::min(600.0 / dt, kGapValueBudget / static_cast<double>(per_slot));  // as slot_count's
+    }
+    for (size_t k : rows) {
+      if (g.counts_ && !whole.add(rates(k))) return std::nullopt;  // not counts after all
+      t_s.push_back(block.t_s[k]);
+      const long long slot = std::llround((block.t_s[k] - g.t0_s_) / dt);
+      if (slot <= last) {
+        ++g.off_grid_;
+        continue;
+      }
+      if (static_cast<double>(slot) + 1.0 > 4.0 * static_cast<double>(t_s.size()) + gap_slots) return std::nullopt;
+      last = slot;
+      g.make_room(static_cast<size_t>(slot));
+      table_records(block, k, 1, one);
+      g.put_row(block, one.data(), static_cast<size_t>(slot), record, counts);
+    }
+    block.clear_rows();
+  }
+  if (t_s.size() < 2) return std::nullopt;  // the two passes name the fault
+  g.dt_s_ = sample_period_s(t_s);
+  for (double t : t_s)
+    if (std::llround((t - g.t0_s_) / g.dt_s_) != std::llround((t - g.t0_s_) / dt)) return std::nullopt;  // placed by another period
+  (void)slot_count(t_s.front(), t_s.back(), g.dt_s_, t_s.size(), per_slot, "table");  // the two passes' refusal
+  g.present_.resize(static_cast<size_t>(last) + 1);
+  g.finish_store();
+  return g;
+}
+
+SampleGrid SampleGrid::csv_in_two_passes(const std::filesystem::path& csv, const formats::CsvReadOptions& options,
+                                         const link::CaptureWindow& window, std::vector<double>& t_s) {
   formats::GyroCsvReader reader(csv, options);
   GyroTable block = reader.layout();
   const size_t width = row_record_width(block);
@@ -241,10 +332,7 @@ std::optional<SampleGrid> SampleGrid::capture_in_one_pass(const std::filesystem:
     if (f.lsb_dps != lsb || static_cast<double>(slot) + 1.0 > 4.0 * static_cast<double>(kept) + gap_slots) return void(two_passes = true);
     if (slot <= last) return void(++g.off_grid_);
     last = slot;
-    if (static_cast<size_t>(slot) >= g.present_.size()) {  // in steps of a store block's slots
-      g.present_.resize(static_cast<size_t>(slot) + SlotStore<std::int16_t>::kBlockSlots, false);
-      g.counts_->grow(g.present_.size());
-    }
+    g.make_room(static_cast<size_t>(slot));
     g.put_frame_sample(f, j, static_cast<size_t>(slot), record);
   }, window);
   if (two_passes || kept == 0) return std::nullopt;

@@ -35,8 +35,9 @@ class SampleGrid {
   /// slot already taken is counted in samples_off_grid() and dropped.
   static SampleGrid from_table(const GyroTable& table, double dt_s);
   /// A generic CSV's rows on the grid of their period (sample_period_s of the rows' times),
-  /// read once, a block at a time, through a disk temporary of its rows: no table of it is
-  /// held. A CSV whose rates are all whole counts of one LSB (a board's counts times its LSB)
+  /// read a block at a time: once, each row placed as it is read by the first block's period
+  /// (checked at the end against the period of them all), or where that fails through a disk
+  /// temporary of its rows; no table of it is held. A CSV whose rates are all whole counts of one LSB (a board's counts times its LSB)
   /// is kept as int16 counts, as a capture is, and reads back the same values.
   /// `window`: only the rows whose time from the file's first row it holds. `t_s`
   /// receives the kept rows' times (8 bytes a row), for the clock statistics. Error(kBadInput)
@@ -121,6 +122,19 @@ class SampleGrid {
   static SampleGrid from_rows(const GyroTable& layout, std::span<const double> t_s, double dt_s, const RowRecords& read,
                               std::optional<double> counts_lsb_dps = std::nullopt);
   void allocate(size_t slots, bool counts);
+  /// Record r (row_record_width) into `slot` through the scratch vectors: its rates (as counts
+  /// when the grid keeps counts), its temperatures in 0.01 degC, its on-board rate if any.
+  void put_row(const GyroTable& layout, const double* r, size_t slot, std::vector<double>& record, std::vector<std::int16_t>& counts);
+  /// Presence bits and store up to `slot` at least, a store block at a time (a grid that grows).
+  void make_room(size_t slot);
+  /// from_csv in one pass, the rows placed by the first block's period as they are read, or
+  /// nullopt where it needs two: a time that jumps too far, rates that stop being whole counts,
+  /// or a row the whole file's period would place elsewhere.
+  static std::optional<SampleGrid> csv_in_one_pass(const std::filesystem::path& csv, const formats::CsvReadOptions& options,
+                                                   const link::CaptureWindow& window, std::vector<double>& t_s);
+  /// Through a disk temporary of the rows, then placed by the period of them all.
+  static SampleGrid csv_in_two_passes(const std::filesystem::path& csv, const formats::CsvReadOptions& options,
+                                      const link::CaptureWindow& window, std::vector<double>& t_s);
   /// from_capture in one pass, or nullopt (nothing kept) where it needs two.
   static std::optional<SampleGrid> capture_in_one_pass(const std::filesystem::path& dir, link::DecodedCapture& info,
                                                        const link::CaptureWindow& window);
