@@ -220,13 +220,39 @@ double total_deviation_by_definition(const std::vector<double>& y, long long m) 
   }
   return std::sqrt(static_cast<double>(s / (2.0L * static_cast<long double>(m * m) * static_cast<long double>(n - 1))));
 }
+/// The overlapping ADEV at factor m summed as written (NIST SP 1065 eq. 14), in long double,
+/// over the windows without a gap.
+double adev_by_definition(const std::vector<double>& y, long long m) {
+  long double mean = 0.0L;
+  std::size_t finite = 0;
+  for (double v : y)
+    if (!std::isnan(v)) mean += v, ++finite;
+  mean /= static_cast<long double>(finite);
+  std::vector<long double> theta(y.size() + 1, 0.0L);
+  std::vector<std::size_t> gaps(y.size() + 1, 0);
+  for (size_t k = 0; k < y.size(); ++k) {
+    theta[k + 1] = theta[k] + (std::isnan(y[k]) ? 0.0L : y[k] - mean);
+    gaps[k + 1] = gaps[k] + (std::isnan(y[k]) ? 1 : 0);
+  }
+  const auto mm = static_cast<size_t>(m);
+  long double s = 0.0L;
+  std::size_t used = 0;
+  for (size_t t = 0; t + 2 * mm <= y.size(); ++t) {
+    if (gaps[t + 2 * mm] != gaps[t]) continue;
+    const long double d = theta[t + 2 * mm] - 2.0L * theta[t + mm] + theta[t];
+    s += d * d;
+    ++used;
+  }
+  return std::sqrt(static_cast<double>(s / (2.0L * static_cast<long double>(m * m) * static_cast<long double>(used))));
+}
 }  // namespace
 
 // GIVEN a series longer than the passes' chunks (32,768 steps), so that the sums at the long tau
 // read three cursors a chunk at a time and the total deviation reads its ends in reverse,
 // WHEN its deviations are computed with the integral on disk and in memory,
-// THEN they are the same to the bit, with and without gaps, and the total deviation at the
-// longest tau equals its definition.
+// THEN they are the same to the bit, with and without gaps, the ADEV at the factors beyond a
+// chunk (65,536 and 131,072, summed in one pass that shares their lags) equals its definition,
+// and the total deviation at the longest tau equals its definition.
 TEST(Allan, DeviationsOfASeriesOnDiskEqualThoseInMemory) {
   std::vector<double> y = white(300000, 0.4, 12);
   const auto tapes = gyrofuse::pipeline::disk_tapes<double>();
@@ -246,6 +272,8 @@ TEST(Allan, DeviationsOfASeriesOnDiskEqualThoseInMemory) {
         EXPECT_EQ(d.totdev, m.totdev);
       }
     }
+    for (size_t i = disk.points.size() - 2; i < disk.points.size(); ++i)
+      EXPECT_NEAR(disk.points[i].adev / adev_by_definition(y, std::llround(disk.points[i].tau_s / 0.01)), 1.0, 1e-9) << i;
     expect_same(modified_adev(series, 0.01, TauGrid::kOctave, tapes), modified_adev(y, 0.01));
     expect_same(overlapping_hdev(series, 0.01, TauGrid::kOctave, tapes), overlapping_hdev(y, 0.01));
     if (gaps) continue;

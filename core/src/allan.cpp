@@ -188,36 +188,54 @@ void add_clean_squares(const double* a, const double* b, const double* c, const 
 /// The first `quads` of a chunk [first, first + count) of windows whose whole fours end at `quads_end`.
 long long quads_in(long long quads_end, long long first, long long count) { return std::clamp(quads_end - first, 0LL, count); }
 
-/// Sum of squared second differences of theta at lag m, and the windows used.
-std::pair<double, long long> second_difference_sum(const Integrated& in, long long m) {
-  const long long windows = static_cast<long long>(in.size) - 2 * m;
-  Lagged<3> th(*in.theta, {0, m, 2 * m});
-  if (!in.has_missing) {
-    std::array<double, 4> acc{0.0, 0.0, 0.0, 0.0};
-    const long long quads = windows - windows % 4;
-    in_chunks(0, windows, [&](long long first, long long count) {
-      const auto [a, b, c] = th.at(first, count);
-      add_squares(a, b, c, count, quads_in(quads, first, count), acc);
-    });
-    return {(acc[0] + acc[1]) + (acc[2] + acc[3]), std::max(windows, 0LL)};
+/// Sums of squared second differences of theta at each lag m of `ms`, and the windows used, in
+/// one pass: each distinct lag among 0, m and 2 m is read once a chunk, so octave factors share
+/// most of their streams (2 m is the next factor's m). Each factor is fed its chunks from 0 in
+/// order, its windows' lanes as add_squares lays them.
+std::vector<std::pair<double, long long>> long_lag_sums(const Integrated& in, std::span<const long long> ms) {
+  const auto size = static_cast<long long>(in.size);
+  std::vector<long long> lags{0}, gap_lags{0};
+  long long longest = 0;  // windows of the shortest lag
+  for (long long m : ms) {
+    lags.insert(lags.end(), {m, 2 * m});
+    gap_lags.push_back(2 * m);
+    longest = std::max(longest, size - 2 * m);
   }
-  Lagged<2> miss(*in.missing, {0, 2 * m});
-  std::array<double, 4> acc{0.0, 0.0, 0.0, 0.0};
-  long long used = 0;
-  const long long quads = windows - windows % 4;
-  in_chunks(0, windows, [&](long long first, long long count) {
-    const auto [a, b, c] = th.at(first, count);
-    const auto [gaps_before, gaps_after] = miss.at(first, count);
-    add_clean_squares(a, b, c, gaps_before, gaps_after, count, quads_in(quads, first, count), acc, used);
+  for (std::vector<long long>* v : {&lags, &gap_lags}) {
+    std::sort(v->begin(), v->end());
+    v->erase(std::unique(v->begin(), v->end()), v->end());
+  }
+  const auto index = [](const std::vector<long long>& v, long long lag) { return static_cast<size_t>(std::lower_bound(v.begin(), v.end(), lag) - v.begin()); };
+  std::vector<std::vector<double>> theta_buffers(lags.size()), gap_buffers(gap_lags.size());
+  std::vector<const double*> theta(lags.size()), gaps(gap_lags.size());
+  std::vector<std::array<double, 4>> acc(ms.size(), {0.0, 0.0, 0.0, 0.0});
+  std::vector<long long> used(ms.size(), 0);
+  in_chunks(0, longest, [&](long long first, long long count) {
+    const auto stream = [&](const StepTape<double>& tape, long long lag, std::vector<double>& buffer) -> const double* {
+      const long long n = std::clamp(size - first - lag, 0LL, count);  // a long lag's stream ends before the chunk does
+      return n > 0 ? tape.view(static_cast<size_t>(first + lag), static_cast<size_t>(n), buffer).data() : nullptr;
+    };
+    for (size_t i = 0; i < lags.size(); ++i) theta[i] = stream(*in.theta, lags[i], theta_buffers[i]);
+    for (size_t i = 0; i < gap_lags.size() && in.has_missing; ++i) gaps[i] = stream(*in.missing, gap_lags[i], gap_buffers[i]);
+    for (size_t j = 0; j < ms.size(); ++j) {
+      const long long m = ms[j], windows = size - 2 * m, quads = windows - windows % 4, n = std::min(count, windows - first);
+      if (n <= 0) continue;
+      const double *a = theta[0], *b = theta[index(lags, m)], *c = theta[index(lags, 2 * m)];
+      if (in.has_missing) add_clean_squares(a, b, c, gaps[0], gaps[index(gap_lags, 2 * m)], n, quads_in(quads, first, n), acc[j], used[j]);
+      else add_squares(a, b, c, n, quads_in(quads, first, n), acc[j]);
+    }
   });
-  return {(acc[0] + acc[1]) + (acc[2] + acc[3]), used};
+  std::vector<std::pair<double, long long>> out;
+  for (size_t j = 0; j < ms.size(); ++j)
+    out.emplace_back((acc[j][0] + acc[j][1]) + (acc[j][2] + acc[j][3]), in.has_missing ? used[j] : std::max(size - 2 * ms[j], 0LL));
+  return out;
 }
 
-/// second_difference_sum of every factor of `ms`, the same sums to the bit: the factors whose
-/// three streams fit in cache together (m <= kBlock) are summed in one pass over theta (and the
-/// gap counts), block by block, each fed in the same order as there; the others one pass
-/// each. A day of 100 Hz samples has 16 octave factors up to kBlock, so the passes over its
-/// 69 MB fall from 22 to 7.
+/// Sums of squared second differences of theta at every factor of `ms`, and the windows used:
+/// the factors whose three streams fit in cache together (m <= kBlock) in one pass over theta
+/// (and the gap counts), block by block; the others in one pass of their own (long_lag_sums).
+/// A day of 100 Hz samples has 16 octave factors up to kBlock, so the passes over its 69 MB
+/// fall from 22 to 2.
 std::vector<std::pair<double, long long>> second_difference_sums(const Integrated& in, std::span<const long long> ms) {
   constexpr long long kBlock = 32768;  ///< doubles: the streams of one block span at most 3 x 256 KB
   const auto size = static_cast<long long>(in.size);
@@ -239,11 +257,15 @@ std::vector<std::pair<double, long long>> second_difference_sums(const Integrate
       else add_squares(w, w + m, w + 2 * m, count, quads_in(quads, start, count), acc[j]);
     }
   }
+  std::vector<long long> long_lags;
+  for (long long m : ms)
+    if (m > kBlock) long_lags.push_back(m);
+  const std::vector<std::pair<double, long long>> long_sums = long_lag_sums(in, long_lags);
   std::vector<std::pair<double, long long>> out(ms.size());
-  for (std::size_t j = 0; j < ms.size(); ++j) {
+  for (std::size_t j = 0, l = 0; j < ms.size(); ++j) {
     const long long windows = size - 2 * ms[j];
     const double sum = (acc[j][0] + acc[j][1]) + (acc[j][2] + acc[j][3]);
-    if (ms[j] > kBlock) out[j] = second_difference_sum(in, ms[j]);
+    if (ms[j] > kBlock) out[j] = long_sums[l++];
     else out[j] = {sum, in.has_missing ? used[j] : std::max(windows, 0LL)};
   }
   return out;
