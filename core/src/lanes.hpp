@@ -44,7 +44,7 @@ class alignas(sizeof(typename LaneRegister<W>::type)) Lanes {
 
   Lanes() : v_{} {}
   Lanes(double all) : v_(all - Register{}) {}  // NOLINT: a scalar is every lane's value (x - 0 is x, -0 too)
-  explicit Lanes(Register v) : v_(v) {}
+  explicit Lanes(const Register& v) : v_(v) {}
 
   [[nodiscard]] double operator[](std::size_t lane) const { return v_[lane]; }
   void set(std::size_t lane, double value) { v_[lane] = value; }
