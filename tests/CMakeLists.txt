@@ -15,6 +15,7 @@ add_executable(gyrofuse_tests
   test_csv.cpp
   test_cli.cpp
   test_render.cpp
+  scratch_folder.cpp
   test_protocol.cpp
   test_archive.cpp
   test_link.cpp

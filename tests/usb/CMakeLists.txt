@@ -7,7 +7,7 @@ find_package(fmt REQUIRED)
 pkg_check_modules(UMOCKDEV REQUIRED IMPORTED_TARGET umockdev-1.0)
 find_program(UMOCKDEV_WRAPPER umockdev-wrapper REQUIRED)
 
-add_executable(gyrofuse_usb_tests test_usb.cpp virtual_usb_board.cpp)
+add_executable(gyrofuse_usb_tests test_usb.cpp virtual_usb_board.cpp ../scratch_folder.cpp)
 target_link_libraries(gyrofuse_usb_tests PRIVATE gyrofuse::link gyrofuse::emulator gyrofuse::formats gyrofuse::reports PkgConfig::UMOCKDEV fmt::fmt GTest::gtest_main)
 target_compile_definitions(gyrofuse_usb_tests PRIVATE
   GYROFUSE_EXE="$<TARGET_FILE:gyrofuse>"
