@@ -5,8 +5,6 @@
 #include <algorithm>
 #include <cmath>
 #include <numbers>
-#include <string>
-#include <utility>
 
 #include "gyrofuse/base/error.hpp"
 #include "lanes.hpp"

@@ -22,14 +22,19 @@ constexpr double kNan = std::numeric_limits<double>::quiet_NaN();
 /// Gaps in a grid beyond its 75 % share cost at most this many values (256 MiB as doubles).
 constexpr double kGapValueBudget = 1 << 25;
 
+/// A grid may hold this many slots per sample (75 % gaps), and gap_slots more.
+constexpr double kSlotsPerSample = 4.0;
+
+/// The gaps a grid may hold beyond its 75 %: 10 min of them, within kGapValueBudget.
+double gap_slots(double dt, size_t values_per_slot) { return std::min(600.0 / dt, kGapValueBudget / static_cast<double>(values_per_slot)); }
+
 /// Slots for a span of t_first..t_last at dt; refuses a grid that would be mostly empty (a
 /// board clock that jumped, a mistyped time column, an absurd period), which would cost memory
-/// for nothing: 75 % gaps are allowed, or 10 min of them within kGapValueBudget.
+/// for nothing.
 size_t slot_count(double t_first, double t_last, double dt, size_t samples, size_t values_per_slot, const std::string& what) {
   const double span = std::max(0.0, t_last - t_first);
   const double slots = std::round(span / dt) + 1.0;
-  const double gap_slots = std::min(600.0 / dt, kGapValueBudget / static_cast<double>(values_per_slot));
-  const double allowed = 4.0 * static_cast<double>(samples) + gap_slots;
+  const double allowed = kSlotsPerSample * static_cast<double>(samples) + gap_slots(dt, values_per_slot);
   if (!(slots <= allowed))
     throw Error(ErrorKind::kBadInput, fmt::format("{}: the samples span {:.6g} s ({:.0f} slots of {} s) but only {} arrived: "
                                                   "the time jumps (a board clock reset?) or the period is wrong",
@@ -200,7 +205,7 @@ std::optional<SampleGrid> SampleGrid::csv_in_one_pass(const std::filesystem::pat
   std::vector<double> record, one;
   std::vector<std::int16_t> counts;
   std::optional<double> t_first;
-  double dt = 0.0, gap_slots = 0.0;  // dt: the first block's period, checked against the file's at the end
+  double dt = 0.0, gaps = 0.0;  // dt: the first block's period, checked against the file's at the end
   long long last = -1;
   WholeCounts whole;
   t_s.clear();
@@ -219,7 +224,7 @@ std::optional<SampleGrid> SampleGrid::csv_in_one_pass(const std::filesystem::pat
       g.t0_s_ = times.front();
       g.allocate(0, whole.lsb_dps().has_value());
       g.lsb_dps_ = whole.lsb_dps().value_or(0.0);
-      gap_slots = std::min(600.0 / dt, kGapValueBudget / static_cast<double>(per_slot));  // as slot_count's
+      gaps = gap_slots(dt, per_slot);
     }
     for (size_t k : rows) {
       if (g.counts_ && !whole.add(rates(k))) return std::nullopt;  // not counts after all
@@ -229,7 +234,7 @@ std::optional<SampleGrid> SampleGrid::csv_in_one_pass(const std::filesystem::pat
         ++g.off_grid_;
         continue;
       }
-      if (static_cast<double>(slot) + 1.0 > 4.0 * static_cast<double>(t_s.size()) + gap_slots) return std::nullopt;
+      if (static_cast<double>(slot) + 1.0 > kSlotsPerSample * static_cast<double>(t_s.size()) + gaps) return std::nullopt;
       last = slot;
       g.make_room(static_cast<size_t>(slot));
       table_records(block, k, 1, one);
@@ -262,8 +267,7 @@ SampleGrid SampleGrid::csv_in_two_passes(const std::filesystem::path& csv, const
     if (!t_first) t_first = block.t_s.front();
     whole.choose(block.rate_dps);
     kept.clear();
-    for (size_t k = 0; k < block.samples(); ++k) {
-      if (!window.whole() && !window.holds(block.t_s[k] - *t_first)) continue;
+    for (size_t k : rows_within(block, window, *t_first)) {
       whole.add(std::span<const double>(block.rate_dps).subspan(k * block.row_width(), block.row_width()));
       table_records(block, k, 1, one);
       kept.insert(kept.end(), one.begin(), one.end());
@@ -310,7 +314,7 @@ std::optional<SampleGrid> SampleGrid::capture_in_one_pass(const std::filesystem:
   SampleGrid g;
   float lsb = 0.0f;
   size_t kept = 0;
-  double gap_slots = 0.0;
+  double gaps = 0.0;
   long long last = -1;
   bool two_passes = false;
   std::vector<std::int16_t> record;
@@ -326,10 +330,10 @@ std::optional<SampleGrid> SampleGrid::capture_in_one_pass(const std::filesystem:
       lsb = f.lsb_dps;
       g.lsb_dps_ = static_cast<double>(lsb);
       g.allocate(0, true);
-      gap_slots = std::min(600.0 / g.dt_s_, kGapValueBudget / static_cast<double>(3 * f.n_gyros));  // as slot_count's
+      gaps = gap_slots(g.dt_s_, static_cast<size_t>(3 * f.n_gyros));
     }
     const long long slot = std::llround((t_s - g.t0_s_) / g.dt_s_);
-    if (f.lsb_dps != lsb || static_cast<double>(slot) + 1.0 > 4.0 * static_cast<double>(kept) + gap_slots) return void(two_passes = true);
+    if (f.lsb_dps != lsb || static_cast<double>(slot) + 1.0 > kSlotsPerSample * static_cast<double>(kept) + gaps) return void(two_passes = true);
     if (slot <= last) return void(++g.off_grid_);
     last = slot;
     g.make_room(static_cast<size_t>(slot));
