@@ -1,5 +1,6 @@
 // The report's statistics (reports/statistics.hpp), its metric registry and analyse(), through
 // their public headers. Expected values are closed forms or sums computed here independently.
+#include <fmt/format.h>
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -477,6 +478,79 @@ TEST(SampleGrid, ACsvOfWholeCountsIsKeptAsCounts) {
     EXPECT_EQ(row[0], off ? *off : static_cast<double>((35000 * 37 + 3 * 101) % 4001 - 2000) * 0.00875);
     std::filesystem::remove(csv);
   }
+}
+
+namespace {
+
+/// A 3-axis CSV of two gyros at 100 Hz beyond GyroCsvReader::kSplitBytes, of whole counts of
+/// 8.75 mdps, 1,000 rows missing at its middle. Each time is written to a fixed width, so that
+/// a change of times leaves every row where it was; rows from line `step_back_line` on are
+/// 20 s earlier (more than the gap), and `off` replaces a value in its last quarter. Each call
+/// writes the same file.
+std::filesystem::path halves_csv(std::size_t step_back_line, std::optional<double> off = std::nullopt) {
+  constexpr std::size_t kRows = 320000;
+  const auto p = std::filesystem::temp_directory_path() / ("gyrofuse_test_halves_" + std::to_string(::getpid()) + ".csv");
+  std::ofstream out(p);
+  out << "t_s,g1_x,g1_y,g1_z,g2_x,g2_y,g2_z\n";
+  std::size_t line = 1;
+  for (std::size_t k = 0; k < kRows; ++k) {
+    if (k >= kRows / 2 - 500 && k < kRows / 2 + 500) continue;
+    const std::size_t tick = 200000 + k - (++line >= step_back_line ? 2000 : 0);  // 1980.00 .. 5199.99 s
+    out << fmt::format("{}.{:02}", tick / 100, tick % 100);
+    for (std::size_t v = 1; v <= 6; ++v) {
+      const double rate = k == 3 * kRows / 4 && off ? *off : static_cast<double>(static_cast<long>((k * 37 + v * 101) % 4001) - 2000) * 0.00875;
+      out << ',' << fmt::format("{}", rate);
+    }
+    out << '\n';
+  }
+  return p;
+}
+
+/// The line of the first row that a reader split in half reads second, as GyroCsvReader::split_at
+/// finds it: the first line start at or after the file's middle byte.
+std::size_t second_half_line(const std::filesystem::path& csv) {
+  std::ifstream in(csv, std::ios::binary);
+  const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  const std::size_t start = bytes.find('\n', bytes.size() / 2 - 1) + 1;
+  return static_cast<std::size_t>(std::count(bytes.begin(), bytes.begin() + static_cast<std::ptrdiff_t>(start), '\n')) + 1;
+}
+
+}  // namespace
+
+// GIVEN a CSV beyond the split size, on a machine where the test may use two processors WHEN
+// gridded THEN its halves, parsed at once, place it in one pass on the grid of its table, kept as
+// counts, the gap in the middle included; GIVEN a value off the LSB in the second half THEN the
+// grid keeps the values themselves, read in two passes; GIVEN times that step back at the first
+// row of the second half (each half increasing on its own) THEN the error names that row's line,
+// as a read from the top does.
+TEST(SampleGrid, ALargeCsvIsParsedAsTwoHalvesAtOnce) {
+  std::vector<double> t_s;
+  const auto csv = halves_csv(std::numeric_limits<std::size_t>::max());
+  if (!formats::GyroCsvReader(csv).split_in_half()) GTEST_SKIP() << "this process may run on one processor only";
+  const GyroTable table = formats::read_gyro_csv(csv);
+  const pipeline::SampleGrid grid = pipeline::SampleGrid::from_csv(csv, {}, {}, t_s);
+  EXPECT_EQ(grid.input_passes(), 1);
+  EXPECT_EQ(grid.counts_lsb_dps(), std::optional<double>(0.00875));
+  EXPECT_EQ(t_s, table.t_s);
+  expect_same_grid(grid, pipeline::SampleGrid::from_table(table, table.period_s()));
+  const std::size_t line = second_half_line(csv);
+
+  const auto off = halves_csv(std::numeric_limits<std::size_t>::max(), 0.0043);
+  const GyroTable off_table = formats::read_gyro_csv(off);
+  const pipeline::SampleGrid off_grid = pipeline::SampleGrid::from_csv(off, {}, {}, t_s);
+  EXPECT_EQ(off_grid.input_passes(), 2);
+  EXPECT_FALSE(off_grid.counts_lsb_dps().has_value());
+  expect_same_grid(off_grid, pipeline::SampleGrid::from_table(off_table, off_table.period_s()));
+
+  const auto back = halves_csv(line);
+  ASSERT_EQ(second_half_line(back), line);
+  try {
+    (void)pipeline::SampleGrid::from_csv(back, {}, {}, t_s);
+    ADD_FAILURE() << "a time that steps back was gridded";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find(fmt::format("{}:{}: column 1 (t_s): time", back.string(), line)), std::string::npos) << e.what();
+  }
+  std::filesystem::remove(back);
 }
 
 // GIVEN the golden capture and a generic CSV WHEN each is read by input_grid THEN the capture is

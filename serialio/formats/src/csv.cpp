@@ -172,6 +172,13 @@ std::unique_ptr<GyroCsvReader> GyroCsvReader::split_at(size_t offset) {
   }
 }
 
+std::unique_ptr<GyroCsvReader> GyroCsvReader::split_in_half() {
+  cpu_set_t cpus;
+  CPU_ZERO(&cpus);
+  const bool several = ::sched_getaffinity(0, sizeof cpus, &cpus) == 0 && CPU_COUNT(&cpus) > 1;
+  return several && file_bytes_ >= kSplitBytes ? split_at(file_bytes_ / 2) : nullptr;
+}
+
 GyroCsvReader::~GyroCsvReader() {
   if (fd_ >= 0) ::close(fd_);
 }
@@ -478,24 +485,12 @@ GyroTable read_all(GyroCsvReader& reader, size_t rows) {
   return table;
 }
 
-/// Processors this process may run on (a taskset or cgroup may allow fewer than the machine has).
-int usable_cpus() {
-  cpu_set_t set;
-  CPU_ZERO(&set);
-  return ::sched_getaffinity(0, sizeof set, &set) == 0 ? CPU_COUNT(&set) : 1;
-}
-
-/// Files above this size are parsed as two halves on two threads.
-constexpr size_t kSplitBytes = size_t{16} << 20;
-
 /// The two halves of a large file, parsed at once; nullopt when anything in them is wrong, so
 /// that a sequential read can name the line exactly.
-std::optional<GyroTable> read_halves(GyroCsvReader& first, size_t file_bytes) {
-  const std::unique_ptr<GyroCsvReader> second = first.split_at(file_bytes / 2);
-  if (!second) return std::nullopt;
+std::optional<GyroTable> read_halves(GyroCsvReader& first, GyroCsvReader& second) {
   const size_t rows = first.estimated_rows();
   try {
-    auto tail = std::async(std::launch::async, [&] { return read_all(*second, rows / 2 + 16); });
+    auto tail = std::async(std::launch::async, [&] { return read_all(second, rows / 2 + 16); });
     GyroTable table = read_all(first, rows);
     GyroTable rest = tail.get();
     if (!table.t_s.empty() && !rest.t_s.empty() && !(rest.t_s.front() > table.t_s.back())) return std::nullopt;
@@ -513,11 +508,9 @@ std::optional<GyroTable> read_halves(GyroCsvReader& first, size_t file_bytes) {
 
 GyroTable read_gyro_csv(const std::filesystem::path& path, CsvReadOptions options) {
   std::optional<GyroTable> table;
-  std::error_code ec;
-  const auto bytes = std::filesystem::file_size(path, ec);
-  if (!ec && bytes >= kSplitBytes && usable_cpus() > 1) {
+  {
     GyroCsvReader first(path, options);
-    table = read_halves(first, bytes);
+    if (const std::unique_ptr<GyroCsvReader> second = first.split_in_half()) table = read_halves(first, *second);
   }
   if (!table) {
     GyroCsvReader reader(path, options);

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <future>
 #include <limits>
 #include <optional>
 #include <type_traits>
@@ -190,8 +191,120 @@ std::vector<size_t> rows_within(const GyroTable& block, const link::CaptureWindo
   return rows;
 }
 
+/// Rows a CSV reader parses at a time.
+constexpr size_t kCsvBlockRows = 65536;
+
 }  // namespace
 
+struct SampleGrid::CsvPass {
+  std::optional<double> t_first;  ///< the file's first row, from which a window's times count
+  double dt_s = 0.0;              ///< the first block's period
+  double gap_slots = 0.0;
+  WholeCounts whole;
+  std::optional<size_t> base;     ///< the store slot of grid slot 0 (a tail's: its first slot's block)
+  long long first = -1, last = -1;  ///< the first and last grid slot filled
+  std::vector<double> t_s;        ///< the kept rows' times
+  std::vector<double> record, one;
+  std::vector<std::int16_t> counts;
+};
+
+struct SampleGrid::CsvTail {
+  SampleGrid grid;
+  CsvPass pass;
+};
+
+bool SampleGrid::start_csv(const GyroTable& block, const std::vector<size_t>& rows, CsvPass& pass) {
+  std::vector<double> times;
+  for (size_t k : rows) times.push_back(block.t_s[k]);
+  pass.dt_s = times.size() > 1 ? sample_period_s(times) : 0.0;
+  if (!(pass.dt_s > 0.0)) return false;
+  pass.whole.choose(block.rate_dps);
+  const size_t per_slot = block.row_width();
+  for (size_t k : rows) pass.whole.add(std::span<const double>(block.rate_dps).subspan(k * per_slot, per_slot));
+  t0_s_ = times.front();
+  allocate(0, pass.whole.lsb_dps().has_value());
+  lsb_dps_ = pass.whole.lsb_dps().value_or(0.0);
+  pass.gap_slots = gap_slots(pass.dt_s, per_slot);
+  return true;
+}
+
+bool SampleGrid::place_csv_rows(const GyroTable& block, const std::vector<size_t>& rows, CsvPass& pass) {
+  const size_t per_slot = block.row_width();
+  for (size_t k : rows) {
+    if (counts_ && !pass.whole.add(std::span<const double>(block.rate_dps).subspan(k * per_slot, per_slot))) return false;  // not counts after all
+    pass.t_s.push_back(block.t_s[k]);
+    const long long slot = std::llround((block.t_s[k] - t0_s_) / pass.dt_s);
+    if (slot < 0) return false;  // a tail before the origin: out of order
+    if (slot <= pass.last) {
+      ++off_grid_;
+      continue;
+    }
+    if (pass.first < 0) {
+      pass.first = slot;
+      if (!pass.base) pass.base = static_cast<size_t>(slot) / SlotStore<std::int16_t>::kBlockSlots * SlotStore<std::int16_t>::kBlockSlots;
+    }
+    if (static_cast<double>(slot - pass.first) + 1.0 > kSlotsPerSample * static_cast<double>(pass.t_s.size()) + pass.gap_slots) return false;
+    pass.last = slot;
+    const size_t at = static_cast<size_t>(slot) - *pass.base;
+    make_room(at);
+    table_records(block, k, 1, pass.one);
+    put_row(block, pass.one.data(), at, pass.record, pass.counts);
+  }
+  return true;
+}
+
+SampleGrid SampleGrid::empty_like() const {
+  SampleGrid g;
+  g.gyros_ = gyros_;
+  g.axes_ = axes_;
+  g.has_onboard_ = has_onboard_;
+  g.has_temperature_ = has_temperature_;
+  g.t0_s_ = t0_s_;
+  g.lsb_dps_ = lsb_dps_;
+  g.allocate(0, counts_ != nullptr);
+  return g;
+}
+
+std::optional<SampleGrid::CsvTail> SampleGrid::read_csv_tail(formats::GyroCsvReader& reader, const link::CaptureWindow& window, CsvTail tail) {
+  GyroTable block = reader.layout();
+  try {
+    while (reader.read(block, kCsvBlockRows) > 0) {
+      if (!tail.grid.place_csv_rows(block, rows_within(block, window, *tail.pass.t_first), tail.pass)) return std::nullopt;
+      block.clear_rows();
+    }
+  } catch (const Error&) {
+    return std::nullopt;
+  }
+  tail.grid.finish_store();
+  return tail;
+}
+
+bool SampleGrid::join_csv_tail(CsvTail&& tail, CsvPass& pass) {
+  const CsvPass& more = tail.pass;
+  if (more.t_s.empty()) return true;
+  if (!pass.t_s.empty() && !(more.t_s.front() > pass.t_s.back())) return false;  // the sequential read names the line
+  if (!(more.first > pass.last)) return false;
+  const size_t base = *more.base, first = static_cast<size_t>(more.first);
+  const SampleGrid& g = tail.grid;
+  present_.resize(std::max(present_.size(), base + g.present_.size()), false);
+  for (size_t s = first - base; s < g.present_.size(); ++s)
+    if (g.present_[s]) present_[base + s] = true;
+  if (counts_) counts_->append(*g.counts_, base, first);
+  else values_->append(*g.values_, base, first);
+  samples_ += g.samples_;
+  off_grid_ += g.off_grid_;
+  for (OnboardOutput o : g.onboard_) {
+    o.slot += base;
+    onboard_.push_back(o);
+  }
+  pass.t_s.insert(pass.t_s.end(), more.t_s.begin(), more.t_s.end());
+  pass.last = more.last;
+  return true;
+}
+
+/// The head of the file is read here and, once the first block has set the grid up, the
+/// second half of a large file on another thread (GyroCsvReader::split_in_half): the parse is
+/// most of the time, and the halves' rows land on disjoint slots of the same grid.
 std::optional<SampleGrid> SampleGrid::csv_in_one_pass(const std::filesystem::path& csv, const formats::CsvReadOptions& options,
                                                       const link::CaptureWindow& window, std::vector<double>& t_s) {
   formats::GyroCsvReader reader(csv, options);
@@ -201,54 +314,43 @@ std::optional<SampleGrid> SampleGrid::csv_in_one_pass(const std::filesystem::pat
   g.axes_ = block.axes;
   g.has_onboard_ = block.has_onboard;
   g.has_temperature_ = block.has_temperature;
-  const size_t per_slot = block.row_width();
-  std::vector<double> record, one;
-  std::vector<std::int16_t> counts;
-  std::optional<double> t_first;
-  double dt = 0.0, gaps = 0.0;  // dt: the first block's period, checked against the file's at the end
-  long long last = -1;
-  WholeCounts whole;
-  t_s.clear();
-  constexpr size_t kRows = 65536;
-  while (reader.read(block, kRows) > 0) {
-    if (!t_first) t_first = block.t_s.front();
-    const std::vector<size_t> rows = rows_within(block, window, *t_first);
-    const auto rates = [&](size_t k) { return std::span<const double>(block.rate_dps).subspan(k * per_slot, per_slot); };
-    if (!g.counts_ && !g.values_ && !rows.empty()) {  // the first rows: the period, the origin and the store
-      std::vector<double> times;
-      for (size_t k : rows) times.push_back(block.t_s[k]);
-      dt = times.size() > 1 ? sample_period_s(times) : 0.0;
-      if (!(dt > 0.0)) return std::nullopt;
-      whole.choose(block.rate_dps);
-      for (size_t k : rows) whole.add(rates(k));
-      g.t0_s_ = times.front();
-      g.allocate(0, whole.lsb_dps().has_value());
-      g.lsb_dps_ = whole.lsb_dps().value_or(0.0);
-      gaps = gap_slots(dt, per_slot);
-    }
-    for (size_t k : rows) {
-      if (g.counts_ && !whole.add(rates(k))) return std::nullopt;  // not counts after all
-      t_s.push_back(block.t_s[k]);
-      const long long slot = std::llround((block.t_s[k] - g.t0_s_) / dt);
-      if (slot <= last) {
-        ++g.off_grid_;
-        continue;
-      }
-      if (static_cast<double>(slot) + 1.0 > kSlotsPerSample * static_cast<double>(t_s.size()) + gaps) return std::nullopt;
-      last = slot;
-      g.make_room(static_cast<size_t>(slot));
-      table_records(block, k, 1, one);
-      g.put_row(block, one.data(), static_cast<size_t>(slot), record, counts);
-    }
+  CsvPass pass;
+  pass.base = 0;
+  const auto place_next_block = [&] {
+    if (!pass.t_first) pass.t_first = block.t_s.front();
+    const std::vector<size_t> rows = rows_within(block, window, *pass.t_first);
+    const bool started = g.counts_ || g.values_ || rows.empty() || g.start_csv(block, rows, pass);
+    const bool placed = started && g.place_csv_rows(block, rows, pass);
     block.clear_rows();
+    return placed;
+  };
+  while (!g.counts_ && !g.values_ && reader.read(block, kCsvBlockRows) > 0)
+    if (!place_next_block()) return std::nullopt;
+  std::unique_ptr<formats::GyroCsvReader> second;
+  std::future<std::optional<CsvTail>> tail;
+  if ((g.counts_ || g.values_) && (second = reader.split_in_half())) {
+    CsvTail start{g.empty_like(), {}};
+    start.pass.t_first = pass.t_first;
+    start.pass.dt_s = pass.dt_s;
+    start.pass.gap_slots = pass.gap_slots;
+    start.pass.whole = pass.whole;
+    tail = std::async(std::launch::async, read_csv_tail, std::ref(*second), std::cref(window), std::move(start));
   }
-  if (t_s.size() < 2) return std::nullopt;  // the two passes name the fault
-  g.dt_s_ = sample_period_s(t_s);
-  for (double t : t_s)
-    if (std::llround((t - g.t0_s_) / g.dt_s_) != std::llround((t - g.t0_s_) / dt)) return std::nullopt;  // placed by another period
-  (void)slot_count(t_s.front(), t_s.back(), g.dt_s_, t_s.size(), per_slot, "table");  // the two passes' refusal
-  g.present_.resize(static_cast<size_t>(last) + 1);
+  while (reader.read(block, kCsvBlockRows) > 0)
+    if (!place_next_block()) return std::nullopt;
+  if (tail.valid()) {
+    std::optional<CsvTail> rest = tail.get();
+    g.finish_store();
+    if (!rest || !g.join_csv_tail(std::move(*rest), pass)) return std::nullopt;
+  }
+  if (pass.t_s.size() < 2) return std::nullopt;  // the two passes name the fault
+  g.dt_s_ = sample_period_s(pass.t_s);
+  for (double t : pass.t_s)
+    if (std::llround((t - g.t0_s_) / g.dt_s_) != std::llround((t - g.t0_s_) / pass.dt_s)) return std::nullopt;  // placed by another period
+  (void)slot_count(pass.t_s.front(), pass.t_s.back(), g.dt_s_, pass.t_s.size(), block.row_width(), "table");  // the two passes' refusal
+  g.present_.resize(static_cast<size_t>(pass.last) + 1);
   g.finish_store();
+  t_s = std::move(pass.t_s);
   return g;
 }
 
@@ -262,8 +364,7 @@ SampleGrid SampleGrid::csv_in_two_passes(const std::filesystem::path& csv, const
   t_s.clear();
   std::optional<double> t_first;
   WholeCounts whole;
-  constexpr size_t kRows = 65536;
-  while (reader.read(block, kRows) > 0) {
+  while (reader.read(block, kCsvBlockRows) > 0) {
     if (!t_first) t_first = block.t_s.front();
     whole.choose(block.rate_dps);
     kept.clear();
@@ -280,10 +381,12 @@ SampleGrid SampleGrid::csv_in_two_passes(const std::filesystem::path& csv, const
   }
   if (!t_first) throw_bad_input(fmt::format("{}: header only, no samples", csv.string()));
   if (t_s.size() < 2) throw_bad_input(fmt::format("{}: the window [{}, {}) s holds {} rows of the input", csv.string(), window.from_s, window.to_s, t_s.size()));
-  return from_rows(block, t_s, sample_period_s(t_s), [&](size_t first, size_t count, std::vector<double>& out) {
+  SampleGrid g = from_rows(block, t_s, sample_period_s(t_s), [&](size_t first, size_t count, std::vector<double>& out) {
     out.resize(count * width);
     records.read(first * width, out);
   }, whole.lsb_dps());
+  g.input_passes_ = 2;
+  return g;
 }
 
 SampleGrid SampleGrid::from_capture(const std::filesystem::path& dir, link::DecodedCapture& info, const link::CaptureWindow& window) {
@@ -400,6 +503,7 @@ SampleGrid SampleGrid::capture_in_two_passes(const std::filesystem::path& dir, l
     else g.put_frame_sample(f, j, static_cast<size_t>(slot), values);
   }, as_read);
   g.finish_store();
+  g.input_passes_ = 2;
   g.off_grid_ += info.samples_out_of_order;
   info.samples_out_of_order = g.off_grid_;
   return g;

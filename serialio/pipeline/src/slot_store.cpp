@@ -61,13 +61,35 @@ void SlotStore<T>::unstage() {
 
 template <typename T>
 void SlotStore<T>::flush() {
+  if (writing_block_ == kNoBlock) return;
   unstage();
-  if (writing_block_ * kBlockSlots >= slots_) return;
-  tape_->write(writing_block_ * kBlockSlots * width_, writing_);
+  if (writing_block_ * kBlockSlots < slots_) tape_->write(writing_block_ * kBlockSlots * width_, writing_);
 }
 
 template <typename T>
-void SlotStore<T>::finish() { flush(); }
+void SlotStore<T>::finish() {
+  flush();
+  writing_block_ = kNoBlock;
+}
+
+template <typename T>
+void SlotStore<T>::append(const SlotStore& tail, std::size_t base, std::size_t first) {
+  if (base % kBlockSlots != 0 || first < base || tail.width_ != width_) throw_bad_input("slot store: a tail that does not fit");
+  finish();
+  const std::size_t own_slots = slots_, block_values = kBlockSlots * width_;
+  grow(base + tail.slots_);
+  std::vector<T> theirs(block_values), mine(block_values);
+  for (std::size_t b = 0; b * kBlockSlots < tail.slots_; ++b) {
+    tail.tape_->read(b * block_values, theirs);
+    if (b == 0 && base < own_slots) {  // the block both hold: this store's slots before `first`
+      tape_->read(base * width_, mine);
+      for (std::size_t v = 0; v < width_; ++v)
+        std::copy_n(mine.begin() + static_cast<std::ptrdiff_t>(v * kBlockSlots), first - base,
+                    theirs.begin() + static_cast<std::ptrdiff_t>(v * kBlockSlots));
+    }
+    tape_->write(base * width_ + b * block_values, theirs);
+  }
+}
 
 template <typename T>
 typename SlotStore<T>::Record SlotStore<T>::record(std::size_t slot) const {

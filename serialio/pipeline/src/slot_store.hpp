@@ -30,8 +30,12 @@ class SlotStore {
   void grow(std::size_t slots);
   /// Record `slot`, after every slot written before it (the writer's thread only).
   void write(std::size_t slot, const T* record);
-  /// Writes what is buffered; reads see every record written before.
+  /// Writes what is buffered, and ends the writing: reads see every record.
   void finish();
+  /// Appends `tail`'s records as slots base + s (base a multiple of kBlockSlots), after both
+  /// stores' writing has ended: this store's records before slot `first`, and tail's from
+  /// there on (first >= base). Two writers can so fill the two halves of one grid at once.
+  void append(const SlotStore& tail, std::size_t base, std::size_t first);
   /// Record `slot`, valid until this thread reads another kCachedBlocks blocks of records.
   [[nodiscard]] Record record(std::size_t slot) const;
   /// Value v of slots first .. first + out.size() - 1, read straight from the file (a pass
@@ -58,8 +62,9 @@ class SlotStore {
   // record: a record scattered straight into the block would touch `width` cache lines 32 KB
   // apart, which share a set of L1 and evict each other; a group goes in a value at a time.
   static constexpr std::size_t kStagedSlots = 64;
+  static constexpr std::size_t kNoBlock = static_cast<std::size_t>(-1);
   std::vector<T> writing_;
-  std::size_t writing_block_ = 0;
+  std::size_t writing_block_ = kNoBlock;
   std::vector<T> staged_;
   std::size_t staged_group_ = 0;
 };

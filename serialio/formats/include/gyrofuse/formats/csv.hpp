@@ -59,6 +59,11 @@ class GyroCsvReader {
   /// header, counting its lines from 1 (its messages name lines relative to the split). Null
   /// when the file is too short to split there.
   [[nodiscard]] std::unique_ptr<GyroCsvReader> split_at(size_t offset);
+  /// split_at the middle of a file of at least kSplitBytes, for a second core; null for a
+  /// smaller file, or when this process may run on one processor only (a taskset or cgroup may
+  /// allow fewer than the machine has).
+  [[nodiscard]] std::unique_ptr<GyroCsvReader> split_in_half();
+  static constexpr size_t kSplitBytes = size_t{16} << 20;
 
  private:
   /// read() before the unit scaling.

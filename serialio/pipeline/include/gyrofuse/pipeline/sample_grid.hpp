@@ -110,6 +110,9 @@ class SampleGrid {
   [[nodiscard]] const std::vector<OnboardOutput>& onboard() const { return onboard_; }
   /// Rows dropped because they were out of order or fell on a slot already taken.
   [[nodiscard]] std::uint64_t samples_off_grid() const { return off_grid_; }
+  /// How many times the input was read to build the grid: 1, or 2 where one pass could not
+  /// place its samples (docs/reports.md, "What each step keeps").
+  [[nodiscard]] int input_passes() const { return input_passes_; }
   /// The longest run of empty slots, in s.
   [[nodiscard]] double max_gap_s() const;
 
@@ -132,6 +135,22 @@ class SampleGrid {
   /// or a row the whole file's period would place elsewhere.
   static std::optional<SampleGrid> csv_in_one_pass(const std::filesystem::path& csv, const formats::CsvReadOptions& options,
                                                    const link::CaptureWindow& window, std::vector<double>& t_s);
+  /// A one-pass reader's state: the period and origin it places rows by, the rows it kept.
+  struct CsvPass;
+  /// The second half of a large file, read on a second core onto a grid of its own.
+  struct CsvTail;
+  /// The origin, the period and the store from the first block with `rows` in the window;
+  /// false where their period is not positive.
+  bool start_csv(const GyroTable& block, const std::vector<size_t>& rows, CsvPass& pass);
+  /// Places a block's `rows`; false where the file needs two passes.
+  bool place_csv_rows(const GyroTable& block, const std::vector<size_t>& rows, CsvPass& pass);
+  /// The tail's rows onto its grid; nullopt where it needs the two passes or holds an error
+  /// (which a sequential read names by its line).
+  static std::optional<CsvTail> read_csv_tail(formats::GyroCsvReader& reader, const link::CaptureWindow& window, CsvTail tail);
+  /// Appends a tail's slots after this grid's; false where its rows do not follow this grid's.
+  bool join_csv_tail(CsvTail&& tail, CsvPass& pass);
+  /// An empty grid of this one's layout, origin and kind of store.
+  [[nodiscard]] SampleGrid empty_like() const;
   /// Through a disk temporary of the rows, then placed by the period of them all.
   static SampleGrid csv_in_two_passes(const std::filesystem::path& csv, const formats::CsvReadOptions& options,
                                       const link::CaptureWindow& window, std::vector<double>& t_s);
@@ -161,6 +180,7 @@ class SampleGrid {
   double t0_s_ = 0.0, dt_s_ = 0.0;
   size_t samples_ = 0;
   std::uint64_t off_grid_ = 0;
+  int input_passes_ = 1;
   std::vector<bool> present_;  // packed: a week of 100 Hz slots is 7.6 MB
   // Exactly one of the two holds the samples, in a disk temporary, record [a * N + i] and then
   // each chip's temperature in 0.01 degC at [axes * N + i]: a capture's counts (int16), or values
