@@ -250,9 +250,10 @@ double adev_by_definition(const std::vector<double>& y, long long m) {
 // GIVEN a series longer than the passes' chunks (32,768 steps), so that the sums at the long tau
 // read three cursors a chunk at a time and the total deviation reads its ends in reverse,
 // WHEN its deviations are computed with the integral on disk and in memory,
-// THEN they are the same to the bit, with and without gaps, the ADEV at the factors beyond a
-// chunk (65,536 and 131,072, summed in one pass that shares their lags) equals its definition,
-// and the total deviation at the longest tau equals its definition.
+// THEN they are the same to the bit, with and without gaps, the ADEV at every factor equals its
+// definition (those beyond a chunk, 65,536 and 131,072, summed in one pass that shares their
+// lags; with gaps, the windows clear of them summed without reading the gap counts), and the
+// total deviation at the longest tau equals its definition.
 TEST(Allan, DeviationsOfASeriesOnDiskEqualThoseInMemory) {
   std::vector<double> y = white(300000, 0.4, 12);
   const auto tapes = gyrofuse::pipeline::disk_tapes<double>();
@@ -272,7 +273,7 @@ TEST(Allan, DeviationsOfASeriesOnDiskEqualThoseInMemory) {
         EXPECT_EQ(d.totdev, m.totdev);
       }
     }
-    for (size_t i = disk.points.size() - 2; i < disk.points.size(); ++i)
+    for (size_t i = 0; i < disk.points.size(); ++i)
       EXPECT_NEAR(disk.points[i].adev / adev_by_definition(y, std::llround(disk.points[i].tau_s / 0.01)), 1.0, 1e-9) << i;
     expect_same(modified_adev(series, 0.01, TauGrid::kOctave, tapes), modified_adev(y, 0.01));
     expect_same(overlapping_hdev(series, 0.01, TauGrid::kOctave, tapes), overlapping_hdev(y, 0.01));

@@ -11,6 +11,7 @@
 #include <optional>
 
 #include "gyrofuse/base/error.hpp"
+#include "lanes.hpp"
 
 namespace gyrofuse::core {
 
@@ -141,7 +142,7 @@ Integrated integrate(const StepReader<double>& y, const DoubleTapes& tapes, std:
 /// accumulators: lane t % 4 for the first `quads` (a multiple of 4), the first lane beyond.
 /// Four accumulators break the dependency chain without reassociating within one, and a sum
 /// taken in pieces that start at multiples of 4 is the same to the bit as in one go.
-void add_squares(const double* a, const double* b, const double* c, long long count, long long quads, std::array<double, 4>& acc) {
+GYROFUSE_LANE_LOOP void add_squares(const double* a, const double* b, const double* c, long long count, long long quads, std::array<double, 4>& acc) {
   auto [s0, s1, s2, s3] = acc;  // in registers: acc may alias the inputs as far as the compiler knows
   long long t = 0;
   for (; t < quads; t += 4) {
@@ -163,8 +164,8 @@ void add_squares(const double* a, const double* b, const double* c, long long co
 
 /// add_squares over the windows that hold no gap (gaps_after[t] == gaps_before[t]), counting
 /// them: a window with a gap adds an exact 0, so the lanes run without a branch.
-void add_clean_squares(const double* a, const double* b, const double* c, const double* gaps_before, const double* gaps_after,
-                       long long count, long long quads, std::array<double, 4>& acc, long long& used) {
+GYROFUSE_LANE_LOOP void add_gapped_squares(const double* a, const double* b, const double* c, const double* gaps_before, const double* gaps_after,
+                        long long count, long long quads, std::array<double, 4>& acc, long long& used) {
   auto [s0, s1, s2, s3] = acc;  // in registers: acc and used may alias the inputs as far as the compiler knows
   long long clean = 0;
   const auto square = [&](long long t) {
@@ -183,6 +184,24 @@ void add_clean_squares(const double* a, const double* b, const double* c, const 
   for (; t < count; ++t) s0 += square(t);
   acc = {s0, s1, s2, s3};
   used += clean;
+}
+
+/// add_gapped_squares in pieces of 4096 windows: a piece whose last window has seen no more
+/// gaps than its first (the counts are cumulative) holds none, and takes add_squares, which
+/// adds the same squares in the same lanes without reading the counts. A whole static segment
+/// is such pieces, bit for bit the sum of add_gapped_squares.
+void add_clean_squares(const double* a, const double* b, const double* c, const double* gaps_before, const double* gaps_after,
+                       long long count, long long quads, std::array<double, 4>& acc, long long& used) {
+  constexpr long long kPiece = 4096;  // a multiple of 4: each piece's lanes are where one pass puts them
+  for (long long o = 0; o < count; o += kPiece) {
+    const long long n = std::min(kPiece, count - o), q = std::clamp(quads - o, 0LL, n);
+    if (gaps_after[o + n - 1] == gaps_before[o]) {
+      add_squares(a + o, b + o, c + o, n, q, acc);
+      used += n;
+    } else {
+      add_gapped_squares(a + o, b + o, c + o, gaps_before + o, gaps_after + o, n, q, acc, used);
+    }
+  }
 }
 
 /// The first `quads` of a chunk [first, first + count) of windows whose whole fours end at `quads_end`.
