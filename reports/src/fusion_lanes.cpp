@@ -104,15 +104,19 @@ VariantRun run_causal(const FusionContext& ctx, const Variant& v, const core::Bo
   std::vector<double> axis_rates;
   std::vector<RmsSums> sums(axes);
   Envelope env(slots);
-  const ErrorReference& x = ctx.refs[0];
   // The histogram's errors: every static slot up to kHistogramErrors, evenly thinned beyond.
-  core::EvenSample histogram(x.static_slots(), kHistogramErrors);
+  core::EvenSample histogram(ctx.refs[0].static_slots(), kHistogramErrors);
+  std::vector<double> ref_dps;
+  std::vector<std::uint8_t> classes;
   const double ns = fuse_grid<double>(*factory, g, [&](std::size_t first, std::size_t count, const double* rates) {
-    for (std::size_t j = 0; j < count; ++j) {
-      const std::size_t k = first + j;
-      for (std::size_t a = 0; a < axes; ++a) sums[a].add(rates[j * axes + a], ctx.refs[a], k);
-      if (traced) env.add(rates[j * axes]);
-      if (reference && x.cls[k] == kStatic && histogram.take()) run.static_error_x_dps.push_back(rates[j * axes] - x.at(k));
+    for (std::size_t a = 0; a < axes; ++a) {
+      ctx.refs[a].read(first, count, ref_dps, classes);
+      sums[a].add(rates + a, axes, ref_dps, classes);
+      if (a != 0 || !(traced || reference)) continue;
+      for (std::size_t j = 0; j < count; ++j) {
+        if (traced) env.add(rates[j * axes]);
+        if (reference && classes[j] == kStatic && histogram.take()) run.static_error_x_dps.push_back(rates[j * axes] - ref_dps[j]);
+      }
     }
     for (std::size_t a = 0; a < series.size(); ++a) {
       axis_rates.resize(count);

@@ -62,11 +62,16 @@ GroundRms ground_rms(const FusionContext& ctx, core::GroundMethod method, const 
     inputs.push_back({blue[a].z_dps.get(), blue[a].gyro_mean_dps});
     if (!jerk_psd.empty()) options[a].jerk_psd_deg2_per_s5 = jerk_psd[a];
   }
+  std::vector<double> rates_dps, ref_dps;
+  std::vector<std::uint8_t> classes;
   const auto start = std::chrono::steady_clock::now();
   out.fits = core::smooth_axes_blocks(
       models, method, inputs,
       [&](std::size_t a, std::size_t first, std::span<const core::SmoothedRate> block) {
-        for (std::size_t j = 0; j < block.size(); ++j) sums[a].add(block[j].rate_dps, ctx.refs[a], first + j);
+        rates_dps.resize(block.size());
+        std::transform(block.begin(), block.end(), rates_dps.begin(), [](const core::SmoothedRate& r) { return r.rate_dps; });
+        ctx.refs[a].read(first, block.size(), ref_dps, classes);
+        sums[a].add(rates_dps.data(), 1, ref_dps, classes);
       },
       options, pipeline::disk_tapes<float>());
   out.ns = std::chrono::duration<double, std::nano>(std::chrono::steady_clock::now() - start).count();

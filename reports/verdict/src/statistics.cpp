@@ -8,8 +8,26 @@
 namespace gyrofuse::reports {
 
 namespace {
+
 constexpr double kNan = std::numeric_limits<double>::quiet_NaN();
+
+/// fn(begin, end, j) over the runs j (slots starts[j] .. starts[j + 1], the last one to the end)
+/// that overlap [first, first + count), clipped to it; index[i] is the run holding slot
+/// i << shift.
+template <typename Fn>
+void for_each_run(const std::vector<std::size_t>& starts, const std::vector<std::size_t>& index, int shift, std::size_t first,
+                  std::size_t count, Fn fn) {
+  if (count == 0) return;
+  std::size_t j = index[first >> shift];
+  while (j + 1 < starts.size() && starts[j + 1] <= first) ++j;
+  for (std::size_t at = first, end = first + count; at < end; ++j) {
+    const std::size_t stop = j + 1 < starts.size() ? std::min(end, starts[j + 1]) : end;
+    fn(at, stop, j);
+    at = stop;
+  }
 }
+
+}  // namespace
 
 PiecewiseRate::PiecewiseRate(std::size_t slots, std::span<const Run> runs) {
   std::size_t end = 0;
@@ -34,6 +52,18 @@ PiecewiseRate::PiecewiseRate(std::size_t slots, std::span<const Run> runs) {
   }
 }
 
+void PiecewiseRate::read(std::size_t first, std::span<double> out) const {
+  for_each_run(starts_, index_, kIndexShift, first, out.size(), [&](std::size_t begin, std::size_t end, std::size_t j) {
+    std::fill(out.begin() + static_cast<std::ptrdiff_t>(begin - first), out.begin() + static_cast<std::ptrdiff_t>(end - first), rates_[j]);
+  });
+}
+
+void SlotClasses::read(std::size_t first, std::span<std::uint8_t> out) const {
+  for_each_run(starts_, index_, kIndexShift, first, out.size(), [&](std::size_t begin, std::size_t end, std::size_t j) {
+    std::fill(out.begin() + static_cast<std::ptrdiff_t>(begin - first), out.begin() + static_cast<std::ptrdiff_t>(end - first), classes_[j]);
+  });
+}
+
 void SlotClasses::push_back(std::uint8_t c) {
   if (classes_.empty() || classes_.back() != c) {
     starts_.push_back(size_);
@@ -51,6 +81,15 @@ std::size_t SlotClasses::count(std::uint8_t c) const {
 }
 
 std::size_t ErrorReference::static_slots() const { return cls.count(kStatic); }
+
+void ErrorReference::read(std::size_t first, std::size_t count, std::vector<double>& rates_dps, std::vector<std::uint8_t>& classes) const {
+  rates_dps.resize(count);
+  classes.resize(count);
+  if (!truth_dps.empty()) std::copy_n(truth_dps.begin() + static_cast<std::ptrdiff_t>(first), count, rates_dps.begin());
+  else if (!segment_dps.empty()) segment_dps.read(first, rates_dps);
+  else std::fill(rates_dps.begin(), rates_dps.end(), constant_dps);
+  cls.read(first, classes);
+}
 
 void classify_slots(ErrorReference& ref, std::size_t slots, std::size_t settle_slots) {
   ref.cls = SlotClasses();
@@ -91,16 +130,63 @@ class StaticErrors final : public core::StepReader<double> {
   [[nodiscard]] std::size_t size() const override { return series_.size(); }
   void read(std::size_t first, std::span<double> out) const override {
     series_.read(first, out);
+    ref_.read(first, out.size(), ref_dps_, classes_);
     for (std::size_t j = 0; j < out.size(); ++j) {
-      const double r = ref_.at(first + j);
-      out[j] = ref_.cls[first + j] == kStatic && std::isfinite(out[j]) && std::isfinite(r) ? out[j] - r : kNan;
+      const double r = ref_dps_[j];
+      out[j] = classes_[j] == kStatic && std::isfinite(out[j]) && std::isfinite(r) ? out[j] - r : kNan;
     }
   }
 
  private:
   const core::StepReader<double>& series_;
   const ErrorReference& ref_;
+  mutable std::vector<double> ref_dps_;  // the reference's block: a reader is read by one thread
+  mutable std::vector<std::uint8_t> classes_;
 };
+
+/// The sum and count of a series' finite errors, and the span [first, last) they lie in.
+struct FiniteErrors {
+  double sum_dps = 0.0;
+  long long count = 0;
+  std::size_t first = 0, last = 0;
+};
+
+/// finite_errors of one block from `at`, after `in`. A function of its own, not inlined into
+/// the loop over blocks: the block reads' virtual call clobbers every XMM register, which would
+/// keep the sums in memory for the whole loop.
+[[gnu::noinline]] FiniteErrors add_finite(FiniteErrors in, std::size_t at, std::span<const double> part) {
+  double sum = in.sum_dps;
+  long long count = in.count;
+  std::size_t first = in.first, last = in.last;
+  for (std::size_t j = 0; j < part.size(); ++j)
+    if (std::isfinite(part[j])) {
+      sum += part[j];
+      ++count;
+      first = std::min(first, at + j);
+      last = at + j + 1;
+    }
+  return {sum, count, first, last};
+}
+
+FiniteErrors finite_errors(const core::StepReader<double>& errors) {
+  FiniteErrors out{0.0, 0, errors.size(), 0};
+  core::for_each_block(errors, [&](std::size_t at, std::span<const double> part) { out = add_finite(out, at, part); });
+  return out;
+}
+
+/// Sum of (e - mean)^2 over a block's finite errors e, after `sum`; not inlined, as add_finite.
+[[gnu::noinline]] double add_squares_about(double sum, double mean_dps, std::span<const double> part) {
+  for (double e : part)
+    if (std::isfinite(e)) sum += (e - mean_dps) * (e - mean_dps);
+  return sum;
+}
+
+/// Sum of (e - mean)^2 over the finite errors e.
+double squares_about(const core::StepReader<double>& errors, double mean_dps) {
+  double var = 0.0;
+  core::for_each_block(errors, [&](std::size_t, std::span<const double> part) { var = add_squares_about(var, mean_dps, part); });
+  return var;
+}
 
 }  // namespace
 
@@ -110,24 +196,12 @@ ErrorStats error_stats(const core::StepReader<double>& series, const ErrorRefere
   // Evaluated once: the passes below and the deviations' read the errors four to six times.
   const std::unique_ptr<core::StepTape<double>> tape = core::copy_to_tape<double>(StaticErrors(series, ref), error_tapes);
   const core::StepReader<double>& errors = *tape;
-  double sum = 0.0;
-  long long n = 0;
-  std::size_t first = series.size(), last = 0;  // the measured span [first, last)
-  core::for_each_step(errors, [&](std::size_t k, double e) {
-    if (std::isfinite(e)) {
-      sum += e;
-      ++n;
-      first = std::min(first, k);
-      last = k + 1;
-    }
-  });
+  const FiniteErrors finite = finite_errors(errors);
+  const long long n = finite.count;
   if (n < 3) return st;
-  st.bias_dps = sum / static_cast<double>(n);
-  double var = 0.0;
-  core::for_each_step(errors, [&](std::size_t, double e) {
-    if (std::isfinite(e)) var += (e - st.bias_dps) * (e - st.bias_dps);
-  });
-  st.sigma_dps = std::sqrt(var / static_cast<double>(n - 1));
+  st.bias_dps = finite.sum_dps / static_cast<double>(n);
+  st.sigma_dps = std::sqrt(squares_about(errors, st.bias_dps) / static_cast<double>(n - 1));
+  const std::size_t first = finite.first, last = finite.last;
   if (deviations == Deviations::kNone) return st;
   const core::StepRange<double> measured(errors, first, last - first);
   st.curve = core::overlapping_adev(measured, dt_s, core::TauGrid::kOctave, tapes);

@@ -102,6 +102,17 @@ void for_each_step(const StepReader<T>& series, Fn fn, std::size_t block = 65536
   }
 }
 
+/// fn(first, values) for every block of `block` steps of a series, in order: for sums, which
+/// stay in registers in the caller's own loop over a block, where the references a per-step
+/// callback captures may alias the block as far as the compiler knows, and are reloaded at
+/// every step.
+template <typename T, typename Fn>
+void for_each_block(const StepReader<T>& series, Fn fn, std::size_t block = 65536) {
+  std::vector<T> buffer;
+  for (std::size_t first = 0; first < series.size(); first += block)
+    fn(first, series.view(first, std::min(block, series.size() - first), buffer));
+}
+
 /// Every stride-th of the values offered, from the first: at most `most` of `total` values,
 /// spread evenly over them (the sample a median or a histogram of a long series reads).
 class EvenSample {

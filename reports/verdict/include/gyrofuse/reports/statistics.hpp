@@ -34,6 +34,8 @@ class PiecewiseRate {
     while (j + 1 < starts_.size() && starts_[j + 1] <= k) ++j;
     return rates_[j];
   }
+  /// at() of slots first .. first + out.size() - 1, a piece at a time.
+  void read(std::size_t first, std::span<double> out) const;
 
  private:
   static constexpr int kIndexShift = 12;
@@ -61,6 +63,8 @@ class SlotClasses {
   }
   /// Slots of class c.
   [[nodiscard]] std::size_t count(std::uint8_t c) const;
+  /// operator[] of slots first .. first + out.size() - 1, a run at a time.
+  void read(std::size_t first, std::span<std::uint8_t> out) const;
 
  private:
   static constexpr int kIndexShift = 12;
@@ -85,6 +89,9 @@ struct ErrorReference {
     if (!truth_dps.empty()) return truth_dps[k];
     return segment_dps.empty() ? constant_dps : segment_dps.at(k);
   }
+  /// at() and cls[] of slots first .. first + count - 1, into the vectors (resized): what a
+  /// pass over a block of slots reads, without a lookup per slot.
+  void read(std::size_t first, std::size_t count, std::vector<double>& rates_dps, std::vector<std::uint8_t>& classes) const;
   /// Whether the reference changes from slot to slot (a truth or segments), not a constant.
   [[nodiscard]] bool varies() const { return !truth_dps.empty() || !segment_dps.empty(); }
   [[nodiscard]] std::size_t static_slots() const;
@@ -107,6 +114,15 @@ struct RmsSums {
     if (c == kUnused || !std::isfinite(value_dps) || !std::isfinite(r)) return;
     ss[c] += (value_dps - r) * (value_dps - r);
     ++count[c];
+  }
+  /// add() of values_dps[j * stride] at the slots of a block that ErrorReference::read gave.
+  void add(const double* values_dps, std::size_t stride, std::span<const double> ref_dps, std::span<const std::uint8_t> classes) {
+    for (std::size_t j = 0; j < classes.size(); ++j) {
+      const double v = values_dps[j * stride], r = ref_dps[j];
+      if (classes[j] == kUnused || !std::isfinite(v) || !std::isfinite(r)) continue;
+      ss[classes[j]] += (v - r) * (v - r);
+      ++count[classes[j]];
+    }
   }
   /// RMS error in deg/s over the slots of class c; NaN when there were none.
   [[nodiscard]] double rms(SlotClass c) const;
