@@ -1,5 +1,6 @@
 // gyrofuse: the command line. The only place where errors become exit codes.
 #include <fmt/format.h>
+#include <malloc.h>
 
 #include <cstdio>
 #include <new>
@@ -8,8 +9,22 @@
 #include "app.hpp"
 #include "gyrofuse/base/error.hpp"
 
+namespace {
+
+/// The analysis steps allocate and free working series of tens of MB many times over. glibc
+/// would map each with mmap and unmap it when freed, and every first touch of a fresh page is a
+/// fault the kernel zero-fills: a tenth of identify's time. Freed memory is kept for reuse
+/// instead, which costs a day's report about 50 MB of peak memory.
+void keep_freed_memory() {
+  mallopt(M_MMAP_THRESHOLD, 32 << 20);  // glibc's maximum
+  mallopt(M_TRIM_THRESHOLD, 1 << 30);
+}
+
+}  // namespace
+
 int main(int argc, char** argv) {
   using namespace gyrofuse::app;
+  keep_freed_memory();
   CLI::App app{"gyrofuse: ground support for MEMS gyroscope-array flight boards", "gyrofuse"};
   app.set_version_flag("--version", std::string("gyrofuse ") + kVersion);
   app.require_subcommand(1);
