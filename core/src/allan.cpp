@@ -9,6 +9,7 @@
 #include <memory>
 #include <numbers>
 #include <optional>
+#include <utility>
 
 #include "gyrofuse/base/error.hpp"
 #include "lanes.hpp"
@@ -71,15 +72,8 @@ void in_chunks(long long begin, long long end, Fn fn) {
 
 /// Sum and count of the finite samples.
 std::pair<long double, size_t> finite_sum(const StepReader<double>& y) {
-  long double sum = 0.0L;
-  size_t finite = 0;
-  for_each_step(y, [&](size_t, double v) {
-    if (!std::isnan(v)) {
-      sum += v;
-      ++finite;
-    }
-  });
-  return {sum, finite};
+  using Sum = std::pair<long double, size_t>;
+  return fold_steps(y, Sum{0.0L, 0}, [](Sum acc, size_t, double v) { return std::isnan(v) ? acc : Sum{acc.first + v, acc.second + 1}; });
 }
 
 /// Keeps the angle and gap count at the block edges of each factor among indices
@@ -290,6 +284,22 @@ std::vector<std::pair<double, long long>> second_difference_sums(const Integrate
   return out;
 }
 
+/// The squared third differences p3 - 3 p2 + 3 p1 - p0 of `count` windows, of those whose gap
+/// counts gaps[0] and gaps[1] agree (all without gaps), after `sums` (the sum and the windows);
+/// a function of its own, as fold_steps's blocks are.
+[[gnu::noinline]] std::pair<double, long long> add_third_differences(const std::array<const double*, 4>& p, const double* const* gaps, long long count,
+                                                                   std::pair<double, long long> sums) {
+  auto [sum, used] = sums;
+  const auto [p0, p1, p2, p3] = p;
+  for (long long t = 0; t < count; ++t) {
+    if (gaps && gaps[1][t] != gaps[0][t]) continue;
+    const double d = p3[t] - 3.0 * p2[t] + 3.0 * p1[t] - p0[t];
+    sum += d * d;
+    ++used;
+  }
+  return {sum, used};
+}
+
 /// Sum of squared third differences of theta at lag m (the Hadamard variance), and the
 /// windows used.
 std::pair<double, long long> third_difference_sum(const Integrated& in, long long m) {
@@ -297,22 +307,13 @@ std::pair<double, long long> third_difference_sum(const Integrated& in, long lon
   Lagged<4> th(*in.theta, {0, m, 2 * m, 3 * m});
   std::optional<Lagged<2>> miss;
   if (in.has_missing) miss.emplace(*in.missing, std::array<long long, 2>{0, 3 * m});
-  double s = 0.0;
-  long long used = 0;
+  std::pair<double, long long> sums{0.0, 0};
   in_chunks(0, windows, [&](long long first, long long count) {
-    const auto [p0, p1, p2, p3] = th.at(first, count);
     std::array<const double*, 2> gaps{};
     if (miss) gaps = miss->at(first, count);
-    double sum = s;  // in a register, as below: the inputs may alias s as far as the compiler knows
-    for (long long t = 0; t < count; ++t) {
-      if (miss && gaps[1][t] != gaps[0][t]) continue;
-      const double d = p3[t] - 3.0 * p2[t] + 3.0 * p1[t] - p0[t];
-      sum += d * d;
-      ++used;
-    }
-    s = sum;
+    sums = add_third_differences(th.at(first, count), miss ? gaps.data() : nullptr, count, sums);
   });
-  return {s, used};
+  return sums;
 }
 
 /// Sum of the squared sums of m consecutive second differences S_j = d_j + ... + d_{j+m-1},

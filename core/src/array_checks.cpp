@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <span>
+#include <tuple>
 #include <utility>
 
 #include "gyrofuse/core/identify.hpp"
@@ -202,19 +203,26 @@ namespace {
 /// Two passes over each rest, a window at a time.
 struct RestScatter {
   double ss = 0.0, lag = 0.0, dof = 0.0, block_ss = 0.0, block_dof = 0.0;
+  /// The squares about the mean and the lag-1 products of one window's finite samples
+  /// [begin, end) of a rest that ends at `last`, after `sums`; a function of its own, as
+  /// fold_steps's blocks are.
+  [[gnu::noinline]] static std::pair<double, double> add_scatter(const detail::Window& w, std::size_t begin, std::size_t end, std::size_t last,
+                                                               double mean, std::pair<double, double> sums) {
+    auto [squares, lagged] = sums;
+    for (std::size_t k = begin; k < end; ++k) {
+      if (!std::isfinite(w[k])) continue;
+      squares += (w[k] - mean) * (w[k] - mean);
+      if (k + 1 < last && std::isfinite(w[k + 1])) lagged += (w[k] - mean) * (w[k + 1] - mean);
+    }
+    return {squares, lagged};
+  }
   void add(const StepReader<double>& y, const StaticSegment& r, std::size_t block) {
     const detail::FiniteSum f = detail::finite_sum(y, r, block);
     if (f.count < 2.0) return;
     const double mean = f.sum / f.count;
     std::vector<double> means;  // of the whole seconds: a second with a gap is skipped
     detail::for_each_rest_window(y, r, block, [&](const detail::Window& w, std::size_t begin, std::size_t end) {
-      double squares = ss, lagged = lag;  // in registers: the members may alias the window as far as the compiler knows
-      for (std::size_t k = begin; k < end; ++k) {
-        if (!std::isfinite(w[k])) continue;
-        squares += (w[k] - mean) * (w[k] - mean);
-        if (k + 1 < r.last && std::isfinite(w[k + 1])) lagged += (w[k] - mean) * (w[k + 1] - mean);
-      }
-      ss = squares, lag = lagged;
+      std::tie(ss, lag) = add_scatter(w, begin, end, r.last, mean, {ss, lag});
       for (std::size_t b = begin; b < end && b + block <= r.last; b += block) {
         double m = 0.0;
         for (std::size_t k = b; k < b + block; ++k) m += w[k];

@@ -6,6 +6,7 @@
 #include <memory>
 #include <sstream>
 #include <span>
+#include <utility>
 
 #include "gyrofuse/core/smoother.hpp"
 #include "gyrofuse/base/error.hpp"
@@ -286,13 +287,8 @@ struct AxisDrift {
 
 /// Mean of a channel's finite samples (0 when it has none), read in blocks.
 double channel_mean(const StepReader<double>& channel) {
-  double sum = 0.0;
-  size_t finite = 0;
-  for_each_step(channel, [&](size_t, double v) {
-    if (std::isfinite(v)) {
-      sum += v;
-      ++finite;
-    }
+  const auto [sum, finite] = fold_steps(channel, std::pair<double, size_t>{0.0, 0}, [](std::pair<double, size_t> acc, size_t, double v) {
+    return std::isfinite(v) ? std::pair<double, size_t>{acc.first + v, acc.second + 1} : acc;
   });
   return finite ? sum / static_cast<double>(finite) : 0.0;
 }

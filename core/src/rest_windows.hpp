@@ -38,17 +38,15 @@ void for_each_rest_window(const StepReader<double>& y, const StaticSegment& r, s
 struct FiniteSum {
   double sum = 0.0, count = 0.0;
 };
+/// finite_sum over one window, after s; a function of its own, as fold_steps's blocks are.
+[[gnu::noinline]] inline FiniteSum add_finite(const Window& w, std::size_t begin, std::size_t end, FiniteSum s) {
+  for (std::size_t k = begin; k < end; ++k)
+    if (std::isfinite(w[k])) s = {s.sum + w[k], s.count + 1.0};
+  return s;
+}
 inline FiniteSum finite_sum(const StepReader<double>& y, const StaticSegment& r, std::size_t block) {
   FiniteSum s;
-  for_each_rest_window(y, r, block, [&](const Window& w, std::size_t begin, std::size_t end) {
-    double sum = s.sum, count = s.count;  // in registers: s may alias the window as far as the compiler knows
-    for (std::size_t k = begin; k < end; ++k)
-      if (std::isfinite(w[k])) {
-        sum += w[k];
-        count += 1.0;
-      }
-    s = {sum, count};
-  });
+  for_each_rest_window(y, r, block, [&](const Window& w, std::size_t begin, std::size_t end) { s = add_finite(w, begin, end, s); });
   return s;
 }
 

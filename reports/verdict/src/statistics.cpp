@@ -151,41 +151,18 @@ struct FiniteErrors {
   std::size_t first = 0, last = 0;
 };
 
-/// finite_errors of one block from `at`, after `in`. A function of its own, not inlined into
-/// the loop over blocks: the block reads' virtual call clobbers every XMM register, which would
-/// keep the sums in memory for the whole loop.
-[[gnu::noinline]] FiniteErrors add_finite(FiniteErrors in, std::size_t at, std::span<const double> part) {
-  double sum = in.sum_dps;
-  long long count = in.count;
-  std::size_t first = in.first, last = in.last;
-  for (std::size_t j = 0; j < part.size(); ++j)
-    if (std::isfinite(part[j])) {
-      sum += part[j];
-      ++count;
-      first = std::min(first, at + j);
-      last = at + j + 1;
-    }
-  return {sum, count, first, last};
-}
-
 FiniteErrors finite_errors(const core::StepReader<double>& errors) {
-  FiniteErrors out{0.0, 0, errors.size(), 0};
-  core::for_each_block(errors, [&](std::size_t at, std::span<const double> part) { out = add_finite(out, at, part); });
-  return out;
-}
-
-/// Sum of (e - mean)^2 over a block's finite errors e, after `sum`; not inlined, as add_finite.
-[[gnu::noinline]] double add_squares_about(double sum, double mean_dps, std::span<const double> part) {
-  for (double e : part)
-    if (std::isfinite(e)) sum += (e - mean_dps) * (e - mean_dps);
-  return sum;
+  return core::fold_steps(errors, FiniteErrors{0.0, 0, errors.size(), 0}, [](FiniteErrors f, std::size_t k, double e) {
+    if (std::isfinite(e)) f = {f.sum_dps + e, f.count + 1, std::min(f.first, k), k + 1};
+    return f;
+  });
 }
 
 /// Sum of (e - mean)^2 over the finite errors e.
 double squares_about(const core::StepReader<double>& errors, double mean_dps) {
-  double var = 0.0;
-  core::for_each_block(errors, [&](std::size_t, std::span<const double> part) { var = add_squares_about(var, mean_dps, part); });
-  return var;
+  return core::fold_steps(errors, 0.0, [mean_dps](double sum, std::size_t, double e) {
+    return std::isfinite(e) ? sum + (e - mean_dps) * (e - mean_dps) : sum;
+  });
 }
 
 }  // namespace

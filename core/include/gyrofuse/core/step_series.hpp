@@ -102,15 +102,29 @@ void for_each_step(const StepReader<T>& series, Fn fn, std::size_t block = 65536
   }
 }
 
-/// fn(first, values) for every block of `block` steps of a series, in order: for sums, which
-/// stay in registers in the caller's own loop over a block, where the references a per-step
-/// callback captures may alias the block as far as the compiler knows, and are reloaded at
-/// every step.
-template <typename T, typename Fn>
-void for_each_block(const StepReader<T>& series, Fn fn, std::size_t block = 65536) {
+namespace detail {
+
+/// fold_steps over one block, in a function of its own: the block read's virtual call clobbers
+/// every vector register, and inlined into the loop over blocks the accumulator would live in
+/// memory for the whole loop.
+template <typename T, typename Acc, typename Fn>
+[[gnu::noinline]] Acc fold_block(std::size_t first, std::span<const T> part, Acc acc, Fn& fn) {
+  for (std::size_t j = 0; j < part.size(); ++j) acc = fn(acc, first + j, part[j]);
+  return acc;
+}
+
+}  // namespace detail
+
+/// acc = fn(acc, k, value) for every step k of a series, in order, read `block` steps at a
+/// time; returns acc. For sums: they stay in registers, where the references a per-step
+/// callback (for_each_step) captures may alias the block as far as the compiler knows, and
+/// are stored and reloaded at every step.
+template <typename T, typename Acc, typename Fn>
+Acc fold_steps(const StepReader<T>& series, Acc acc, Fn fn, std::size_t block = 65536) {
   std::vector<T> buffer;
   for (std::size_t first = 0; first < series.size(); first += block)
-    fn(first, series.view(first, std::min(block, series.size() - first), buffer));
+    acc = detail::fold_block(first, series.view(first, std::min(block, series.size() - first), buffer), acc, fn);
+  return acc;
 }
 
 /// Every stride-th of the values offered, from the first: at most `most` of `total` values,
