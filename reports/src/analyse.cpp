@@ -273,8 +273,15 @@ ReportData analyse(const ReportRequest& rq) {
   const pipeline::SampleGrid& g = rq.samples;
   if (g.samples() < 10) throw_bad_input(fmt::format("{}: {} samples are too few for a report", rq.input.string(), g.samples()));
   ReportData d;
-  d.model = detail::report_model(rq, progress, d.model_source);
-  d.references = detail::error_references(rq, d.model.dt_s(), [&] { d.mounting_checks = core::check_mounting(g.static_samples()); });
+  detail::ReportModel model = detail::report_model(rq, progress);
+  d.model = std::move(model.model);
+  d.model_source = std::move(model.source);
+  if (model.mounting_checks) {  // identify checked the mounting as the report would
+    d.mounting_checks = std::move(*model.mounting_checks);
+    d.references = detail::error_references(rq, d.model.dt_s());
+  } else {
+    d.references = detail::error_references(rq, d.model.dt_s(), [&] { d.mounting_checks = core::check_mounting(g.static_samples()); });
+  }
   d.input = input_summary(rq);
   d.static_s = INFINITY;
   for (const ErrorReference& r : d.references) d.static_s = std::min(d.static_s, static_cast<double>(r.static_slots()) * g.dt_s());

@@ -26,9 +26,17 @@ class Progress {
   const ProgressFn& fn_;
 };
 
+/// The model a report fuses with: the request's, or one identified from the data.
+struct ReportModel {
+  core::BoardModel model;
+  std::string source;  ///< where it came from
+  /// An identified model's mounting checks: identify checks the grid as the report would.
+  std::optional<std::vector<core::MountingCheck>> mounting_checks;
+};
+
 /// The request's model, or one identified from the data; checked against the data's gyro
-/// count and period. Sets `source` to where it came from.
-[[nodiscard]] core::BoardModel report_model(const ReportRequest& rq, const Progress& progress, std::string& source);
+/// count and period.
+[[nodiscard]] ReportModel report_model(const ReportRequest& rq, const Progress& progress);
 
 /// Per axis: the truth aligned with the grid's slots, or the static segments of the array's
 /// mean rate, with the slots classified for a filter that settles in 10 s. The axes are tasks

@@ -99,25 +99,27 @@ ErrorReference segment_reference(const pipeline::SampleGrid& g, int axis) {
 
 }  // namespace
 
-core::BoardModel report_model(const ReportRequest& rq, const Progress& progress, std::string& source) {
+ReportModel report_model(const ReportRequest& rq, const Progress& progress) {
   const pipeline::SampleGrid& g = rq.samples;
-  core::BoardModel model;
-  source = rq.model_source;
+  ReportModel out;
+  out.source = rq.model_source;
   if (rq.model) {
-    model = *rq.model;
+    out.model = *rq.model;
   } else {
     progress("identify", "no model given: identifying it from the data");
-    const core::IdentifiedModel id = identified_model(rq);
-    model = id.model;
-    source = fmt::format("identified from this capture's {} static segments, {:.0f} s (gyrofuse identify){}", id.segments.size(), id.static_s,
-                         bounded_note(id.uncertainty));
+    core::IdentifiedModel id = identified_model(rq);
+    out.model = id.model;
+    out.source = fmt::format("identified from this capture's {} static segments, {:.0f} s (gyrofuse identify){}", id.segments.size(), id.static_s,
+                             bounded_note(id.uncertainty));
+    out.mounting_checks = std::move(id.mounting_checks);
   }
+  const core::BoardModel& model = out.model;
   if (model.gyro_count() != g.gyros())
-    throw_bad_input(fmt::format("model ({}): {} gyros, the data has {}", source, model.gyro_count(), g.gyros()));
+    throw_bad_input(fmt::format("model ({}): {} gyros, the data has {}", out.source, model.gyro_count(), g.gyros()));
   if (std::abs(g.dt_s() - model.dt_s()) > 0.01 * model.dt_s())
     throw_bad_input(fmt::format("{}: sample period {} s differs from the model's dt_s = {} s", rq.input.string(), g.dt_s(),
                                     model.dt_s()));
-  return model;
+  return out;
 }
 
 std::vector<ErrorReference> error_references(const ReportRequest& rq, double model_dt_s, const std::function<void()>& alongside) {
