@@ -6,6 +6,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <random>
 
 #include <nlohmann/json.hpp>
 
@@ -150,6 +151,47 @@ TEST(PerAxisModel, TheBlueOfEachAxisIsItsOwnClosedForm) {
   // The shared covariance recursion is kept only where the axes share the model.
   const core::BoardFactory shared(core::BoardModel::uniform(test::six_gyro_model()), {core::Method::kKfSequential, false});
   EXPECT_EQ(&shared.axis(core::kAxisX), &shared.axis(core::kAxisZ));
+}
+
+// GIVEN three axes with models of their own (noise, drift, correlation and q_rate differ) and
+// readings with gaps WHEN kf-sequential fuses them on one BoardFuser, the axes' filters stepped
+// side by side a reading at a time, in double and in float THEN each axis's estimates and 1-sigma
+// equal those of a fuser of its own model alone, bit for bit.
+TEST(PerAxisModel, KalmanFiltersSteppedSideBySideEqualEachAxisAlone) {
+  core::BoardModel b = core::BoardModel::uniform(test::six_gyro_model(0.1));
+  b.axis[core::kAxisY].sigma_dps = {0.12, 0.53, 0.3, 0.2, 0.45, 0.25};
+  b.axis[core::kAxisY].rho_bias = -0.1;
+  b.axis[core::kAxisZ].sigma_dps = {0.9, 0.1, 0.4, 0.4, 0.2, 0.7};
+  b.axis[core::kAxisZ].q_rate_dps2 = 1e-3;
+  b.axis[core::kAxisZ].q_bias_dps2[3] = 4e-9;
+  ASSERT_EQ(core::validate(b), "");
+  std::mt19937 rng(29);
+  std::normal_distribution<double> noise(0.0, 0.5);
+  const auto expect_alone = [&]<typename S>(S) {
+    const core::BoardFactory factory(b, {core::Method::kKfSequential, false});
+    core::BoardFuser<S> board(factory.axes());
+    std::array<std::unique_ptr<core::AxisFuser<S>>, 3> alone;
+    for (int a = 0; a < 3; ++a) alone[static_cast<size_t>(a)] = factory.axis(a).template make<S>();
+    std::array<std::vector<S>, 3> y;
+    for (auto& v : y) v.resize(6);
+    for (int k = 0; k < 3000; ++k) {
+      std::array<core::RateEstimate<S>, 3> est{};
+      const bool gap = k % 500 >= 490;
+      for (int a = 0; a < 3; ++a)
+        for (auto& v : y[static_cast<size_t>(a)]) v = static_cast<S>(std::sin(0.01 * k + a) + noise(rng));
+      const std::array<std::span<const S>, 3> ys = {y[0], y[1], y[2]};
+      if (gap) board.skip(est.data());
+      else board.step(ys.data(), est.data());
+      for (int a = 0; a < 3; ++a) {
+        core::AxisFuser<S>& own_fuser = *alone[static_cast<size_t>(a)];
+        const core::RateEstimate<S> own = gap ? own_fuser.skip() : own_fuser.step(ys[static_cast<size_t>(a)]);
+        ASSERT_EQ(own.rate_dps, est[static_cast<size_t>(a)].rate_dps) << k << " axis " << a;
+        ASSERT_EQ(own.sigma_dps, est[static_cast<size_t>(a)].sigma_dps) << k << " axis " << a;
+      }
+    }
+  };
+  expect_alone(0.0);
+  expect_alone(0.0f);
 }
 
 TEST(ModelJson, PerAxisKeysAndMountingRoundTrip) {

@@ -132,11 +132,16 @@ struct SequentialCore {
 
   /// y[a] holds axis a's readings (the measurement's own count).
   void step(const std::span<const S>* y) {
-    predict();
-    std::array<std::array<S, kMaxGyros>, kMaxAxes> yw;
-    for (int a = 0; a < axis_count(); ++a) whiten(y[a], yw[static_cast<size_t>(a)]);
-    for_each_index<kMeas>(measurements(), [&](auto i) { update(static_cast<int>(i), yw); });
+    begin_step(y);
+    for_each_index<kMeas>(measurements(), [&](auto i) { update(static_cast<int>(i), yw_); });
   }
+  /// step() in two parts, for filters stepped side by side (InterleavedFuser): the predict and
+  /// the whitened readings, then reading i's update.
+  void begin_step(const std::span<const S>* y) {
+    predict();
+    for (int a = 0; a < axis_count(); ++a) whiten(y[a], yw_[static_cast<size_t>(a)]);
+  }
+  void update_reading(int i) { update(i, yw_); }
   void skip() { predict(); }
 
  private:
@@ -182,6 +187,7 @@ struct SequentialCore {
       for (int r = col; r < n; ++r) p(r, col) -= lambda_l[static_cast<size_t>(col)] * l[static_cast<size_t>(r)];
     });
   }
+  std::array<std::array<S, kMaxGyros>, kMaxAxes> yw_;  ///< this step's whitened readings
 };
 
 // ---------------------------------------------------------------- model matrices (double)
@@ -374,6 +380,7 @@ using detail::MultiAxisFuser;
 template <typename S, int Dim = Eigen::Dynamic, int MaxAxes = 3>
 class SequentialKfFuser final : public MultiAxisFuser<S> {
  public:
+  static constexpr int kReadings = SequentialCore<S, Dim, kBias0, MaxAxes>::kMeas;
   SequentialKfFuser(const ArrayModel& m, int axes) : core_(sequential_design(m), axes) {}
   void step_axes(const std::span<const S>* y, RateEstimate<S>* out) override {
     core_.step(y);
@@ -383,12 +390,15 @@ class SequentialKfFuser final : public MultiAxisFuser<S> {
     core_.skip();
     output(out);
   }
-
- private:
+  /// step_axes in parts (InterleavedFuser): begin, update each reading, output.
+  void begin(const std::span<const S>* y) { core_.begin_step(y); }
+  void update(int i) { core_.update_reading(i); }
   void output(RateEstimate<S>* out) const {
     const S sigma = std::sqrt(core_.p(kRate, kRate));
     for (int a = 0; a < core_.axis_count(); ++a) out[a] = {core_.x[static_cast<size_t>(a)][kRate], sigma};
   }
+
+ private:
   SequentialCore<S, Dim, kBias0, MaxAxes> core_;
 };
 
@@ -503,6 +513,30 @@ class DynamicKfFuser final : public MultiAxisFuser<S> {
   GyroVector g_minus_2v_;
   S white_var_;
   SequentialCore<S, Dim, 0, MaxAxes> core_;
+};
+
+/// Up to three axes of the board, each a one-axis SequentialKfFuser with its own model, stepped
+/// a reading at a time side by side. Each axis's update is a chain of dependent operations (a
+/// division per reading), which one filter alone leaves the processor waiting on; three
+/// independent chains in turn keep it busy. Each axis's arithmetic is its own fuser's, bit for
+/// bit.
+template <typename S, typename Fuser>
+class InterleavedFuser final : public MultiAxisFuser<S> {
+ public:
+  explicit InterleavedFuser(std::vector<std::unique_ptr<Fuser>> axes) : axes_(std::move(axes)) {}
+  void step_axes(const std::span<const S>* y, RateEstimate<S>* out) override {
+    for (size_t a = 0; a < axes_.size(); ++a) axes_[a]->begin(&y[a]);
+    for_each_index<Fuser::kReadings>(Fuser::kReadings, [&](auto i) {
+      for (const auto& axis : axes_) axis->update(static_cast<int>(i));
+    });
+    for (size_t a = 0; a < axes_.size(); ++a) axes_[a]->output(&out[a]);
+  }
+  void skip_axes(RateEstimate<S>* out) override {
+    for (size_t a = 0; a < axes_.size(); ++a) axes_[a]->skip_axes(&out[a]);
+  }
+
+ private:
+  std::vector<std::unique_ptr<Fuser>> axes_;
 };
 
 /// Constant-gain filter: x = F x; x += K (y - H x). With K of size (N+1) x N this is
@@ -645,6 +679,22 @@ std::unique_ptr<MultiAxisFuser<S>> make_multi(const FuserFactory& f, int axes) {
     }
     default: return nullptr;
   }
+}
+
+/// kf-sequential, time-varying, white and of the board's N, on two or three axes with models
+/// of their own: the axes' filters stepped side by side; nullptr otherwise. (kf-dynamic gains
+/// nothing so: its five readings observe one state each, and its chains are short.)
+template <typename S>
+std::unique_ptr<MultiAxisFuser<S>> make_interleaved(std::span<const FuserFactory* const> axes) {
+  const auto fits = [](const FuserFactory* f) {
+    return f->options().method == Method::kKfSequential && !f->options().steady_state && !f->model().coloured() &&
+           f->model().gyro_count() == kBoardGyros;
+  };
+  if (axes.size() < 2 || !std::all_of(axes.begin(), axes.end(), fits)) return nullptr;
+  using Fuser = SequentialKfFuser<S, kBoardGyros + 1, 1>;
+  std::vector<std::unique_ptr<Fuser>> each;
+  for (const FuserFactory* f : axes) each.push_back(std::make_unique<Fuser>(f->model(), 1));
+  return std::make_unique<InterleavedFuser<S, Fuser>>(std::move(each));
 }
 
 }  // namespace
@@ -861,6 +911,7 @@ BoardFuser<S>::BoardFuser(std::span<const FuserFactory* const> axes) {
   if (axes.empty() || axes.size() > 3) throw_bad_input("BoardFuser: " + std::to_string(axes.size()) + " axes; it takes 1 to 3");
   const bool one_factory = std::all_of(axes.begin(), axes.end(), [&](const FuserFactory* f) { return f == axes.front(); });
   if (one_factory && !axes.front()->options().steady_state) shared_ = make_multi<S>(*axes.front(), static_cast<int>(axes.size()));
+  else if (!one_factory) shared_ = make_interleaved<S>(axes);
   if (!shared_)
     for (const FuserFactory* f : axes) per_axis_.push_back(f->make<S>());
 }

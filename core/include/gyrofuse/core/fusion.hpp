@@ -140,7 +140,8 @@ class BoardFuser {
  public:
   BoardFuser(const FuserFactory& factory, int axes);
   /// One factory per axis (1 to 3); when all are one factory, the Kalman filters share the
-  /// covariance recursion, else each axis runs its own fuser with its own model.
+  /// covariance recursion, else each axis runs its own fuser with its own model (kf-sequential
+  /// of the board's N side by side, a reading at a time, each bit for bit as alone).
   explicit BoardFuser(std::span<const FuserFactory* const> axes);
   ~BoardFuser();
   BoardFuser(const BoardFuser&) = delete;
