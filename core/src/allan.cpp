@@ -198,6 +198,13 @@ void add_clean_squares(const double* a, const double* b, const double* c, const 
   }
 }
 
+/// The gap count before step k of the integral, read alone.
+double gaps_before(const Integrated& in, long long k) {
+  double v = 0.0;
+  in.missing->read(static_cast<size_t>(k), std::span<double>(&v, 1));
+  return v;
+}
+
 /// The first `quads` of a chunk [first, first + count) of windows whose whole fours end at `quads_end`.
 long long quads_in(long long quads_end, long long first, long long count) { return std::clamp(quads_end - first, 0LL, count); }
 
@@ -229,18 +236,23 @@ std::vector<std::pair<double, long long>> long_lag_sums(const Integrated& in, st
       return n > 0 ? tape.view(static_cast<size_t>(first + lag), static_cast<size_t>(n), buffer).data() : nullptr;
     };
     for (size_t i = 0; i < lags.size(); ++i) theta[i] = stream(*in.theta, lags[i], theta_buffers[i]);
-    for (size_t i = 0; i < gap_lags.size() && in.has_missing; ++i) gaps[i] = stream(*in.missing, gap_lags[i], gap_buffers[i]);
+    bool gaps_read = false;  // the gap streams, read only for a chunk whose windows hold a gap
     for (size_t j = 0; j < ms.size(); ++j) {
       const long long m = ms[j], windows = size - 2 * m, quads = windows - windows % 4, n = std::min(count, windows - first);
       if (n <= 0) continue;
       const double *a = theta[0], *b = theta[index(lags, m)], *c = theta[index(lags, 2 * m)];
-      if (in.has_missing) add_clean_squares(a, b, c, gaps[0], gaps[index(gap_lags, 2 * m)], n, quads_in(quads, first, n), acc[j], used[j]);
-      else add_squares(a, b, c, n, quads_in(quads, first, n), acc[j]);
+      if (!in.has_missing || gaps_before(in, first) == gaps_before(in, first + n - 1 + 2 * m)) {
+        add_squares(a, b, c, n, quads_in(quads, first, n), acc[j]);  // as add_clean_squares sums a chunk without gaps
+        used[j] += n;
+        continue;
+      }
+      for (size_t i = 0; i < gap_lags.size() && !gaps_read; ++i) gaps[i] = stream(*in.missing, gap_lags[i], gap_buffers[i]);
+      gaps_read = true;
+      add_clean_squares(a, b, c, gaps[0], gaps[index(gap_lags, 2 * m)], n, quads_in(quads, first, n), acc[j], used[j]);
     }
   });
   std::vector<std::pair<double, long long>> out;
-  for (size_t j = 0; j < ms.size(); ++j)
-    out.emplace_back((acc[j][0] + acc[j][1]) + (acc[j][2] + acc[j][3]), in.has_missing ? used[j] : std::max(size - 2 * ms[j], 0LL));
+  for (size_t j = 0; j < ms.size(); ++j) out.emplace_back((acc[j][0] + acc[j][1]) + (acc[j][2] + acc[j][3]), used[j]);
   return out;
 }
 
