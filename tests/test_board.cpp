@@ -385,7 +385,8 @@ TEST(IdentifyCorrelatedSamples, ReportsTheLagOneCorrelationAndWhichSigmaTheModel
 
 // GIVEN samples in output steps of 0.05 deg/s (an ADIS16405's), at any offset, with noise
 // larger or smaller than the step and a few glitches off the grid WHEN their step is sought THEN
-// it is 0.05 deg/s; samples on no grid give 0.
+// it is 0.05 deg/s, also past more small distinct differences than are sorted first; samples on
+// no grid give 0.
 TEST(IdentifyOutputStep, FindsTheGridTheSamplesLieOn) {
   core::NormalSource normal(11);
   const double step = 0.05;
@@ -401,6 +402,11 @@ TEST(IdentifyOutputStep, FindsTheGridTheSamplesLieOn) {
     EXPECT_EQ(core::output_step_dps(raw), 0.0) << sigma;
   }
   EXPECT_EQ(core::output_step_dps(std::vector<double>(1000, 0.25)), 0.0);  // constant: no step shows
+  // 900 distinct differences below the step (0.9 %: more than the 0.8 % sorted first, fewer than
+  // the 1 % allowed off the grid) still leave the step to be found past them.
+  std::vector<double> z(100000, 0.0);
+  for (size_t k = 1; k < z.size(); ++k) z[k] = z[k - 1] + (k <= 900 ? 1e-7 * static_cast<double>(k) : (k % 2 ? step : -step));
+  EXPECT_NEAR(core::output_step_dps(z), step, 1e-12);
 }
 
 // A board that never rests 10 s is refused, saying what capture identify needs.

@@ -162,6 +162,30 @@ HatEstimate detail::n_cornered_hat(const RowBlocks& block, size_t count, int n) 
   return out;
 }
 
+namespace {
+
+/// The smallest value v of d (reordered) with at least `recurs` values in [v, v (1 + 1e-6)],
+/// taking the values in ascending runs from the smallest; 0 when none. Only the smallest
+/// values are sorted, more of them while their runs do not decide it: the first run that
+/// recurs is found the same as in d sorted whole.
+double smallest_recurring(std::vector<double>& d, std::size_t recurs) {
+  for (std::size_t sorted = std::min(d.size(), 8 * recurs);; sorted = std::min(d.size(), 8 * sorted)) {
+    const auto end_sorted = d.begin() + static_cast<std::ptrdiff_t>(sorted);
+    std::nth_element(d.begin(), end_sorted - 1, d.end());
+    std::sort(d.begin(), end_sorted);
+    for (std::size_t k = 0; k < sorted;) {
+      std::size_t end = k;
+      while (end < sorted && d[end] <= d[k] * (1.0 + 1e-6)) ++end;
+      if (end - k >= recurs) return d[k];
+      if (end == sorted && sorted < d.size()) break;  // the run may go on past the sorted values
+      k = end;
+    }
+    if (sorted == d.size()) return 0.0;
+  }
+}
+
+}  // namespace
+
 double output_step_dps(std::span<const double> y) { return output_step_dps(SpanReader<double>(y)); }
 
 double output_step_dps(const StepReader<double>& y) {
@@ -179,15 +203,7 @@ double output_step_dps(const StepReader<double>& y) {
   if (d.size() < 100) return 0.0;
   // The step is the smallest difference that recurs (a glitch's differences do not): at least
   // 0.1 % of them within 1e-6 of it.
-  std::sort(d.begin(), d.end());
-  const std::size_t recurs = std::max<std::size_t>(10, d.size() / 1000);
-  double step = 0.0;
-  for (std::size_t k = 0; k < d.size() && step == 0.0;) {
-    std::size_t end = k;
-    while (end < d.size() && d[end] <= d[k] * (1.0 + 1e-6)) ++end;
-    if (end - k >= recurs) step = d[k];
-    k = end;
-  }
+  const double step = smallest_recurring(d, std::max<std::size_t>(10, d.size() / 1000));
   if (step == 0.0) return 0.0;
   const auto on_grid = std::count_if(d.begin(), d.end(), [step](double v) {
     const double units = v / step;
