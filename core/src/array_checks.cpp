@@ -1,6 +1,7 @@
 // What the array tells about itself while it moves: the N-cornered hat and the mounting check.
 #include <Eigen/Cholesky>
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <span>
 #include <tuple>
@@ -51,12 +52,56 @@ double pair_difference(std::span<const double> before, std::span<const double> r
   return (row[i] - row[j]) - (before[i] - before[j]);
 }
 
+/// Pairs of gyros (i, j), i < j, whose differences the N-cornered hat reads.
+using GyroPair = std::pair<size_t, size_t>;
+
+/// The clipped sums and finite counts of G pairs over one run of rows (for_each_row_run), after
+/// `clipped` and `finite`: each pair's sums in order of the rows, in registers for the run, where
+/// a row at a time through all pairs kept them in memory.
+template <size_t G>
+[[gnu::noinline]] void add_pair_run(const double* run, size_t pairs, size_t n, const GyroPair* ij, Clipped* clipped, size_t* finite) {
+  std::array<GyroPair, G> pair;
+  std::array<Clipped, G> c;
+  std::array<size_t, G> f;
+  std::copy_n(ij, G, pair.begin());
+  std::copy_n(clipped, G, c.begin());
+  std::copy_n(finite, G, f.begin());
+  for (size_t k = 1; k <= pairs; ++k) {
+    const std::span<const double> before(run + (k - 1) * n, n), row(run + k * n, n);
+    for (size_t g = 0; g < G; ++g) {
+      const double v = pair_difference(before, row, pair[g].first, pair[g].second);
+      f[g] += std::isfinite(v) ? 1 : 0;
+      c[g].add(v);
+    }
+  }
+  std::copy_n(c.begin(), G, clipped);
+  std::copy_n(f.begin(), G, finite);
+}
+
+/// add_pair_run of every pair, three at a time (their 15 sums fit the registers).
+void add_pairs_run(const double* run, size_t pairs, size_t n, const std::vector<GyroPair>& ij, std::vector<Clipped>& clipped,
+                   std::vector<size_t>& finite) {
+  for (size_t p = 0; p < ij.size();) {
+    const size_t left = ij.size() - p;
+    if (left >= 3) {
+      add_pair_run<3>(run, pairs, n, &ij[p], &clipped[p], &finite[p]);
+      p += 3;
+    } else if (left == 2) {
+      add_pair_run<2>(run, pairs, n, &ij[p], &clipped[p], &finite[p]);
+      p += 2;
+    } else {
+      add_pair_run<1>(run, pairs, n, &ij[p], &clipped[p], &finite[p]);
+      p += 1;
+    }
+  }
+}
+
 /// Half the robust variance of every pair's first differences (robust_variance): s_i^2 + s_j^2
 /// for white noise. Two passes over the rows: the finite differences of at most 2^20 rows,
 /// spread evenly over them, that place the median and the MAD, then the clipped sums.
 std::vector<double> pair_variances(const RowBlocks& block, size_t rows, size_t n, long long& pairs) {
   constexpr std::size_t kMaxValues = std::size_t{1} << 20;
-  std::vector<std::pair<size_t, size_t>> ij;
+  std::vector<GyroPair> ij;
   for (size_t i = 0; i < n; ++i)
     for (size_t j = i + 1; j < n; ++j) ij.emplace_back(i, j);
   EvenSample every(rows > 1 ? rows - 1 : 0, kMaxValues);
@@ -69,13 +114,7 @@ std::vector<double> pair_variances(const RowBlocks& block, size_t rows, size_t n
   std::vector<Clipped> clipped;
   for (auto& s : sample) clipped.push_back(Clipped::about(s));
   std::vector<size_t> finite(ij.size(), 0);
-  detail::for_each_row_pair(block, rows, n, [&](std::span<const double> before, std::span<const double> row) {
-    for (size_t p = 0; p < ij.size(); ++p) {
-      const double v = pair_difference(before, row, ij[p].first, ij[p].second);
-      finite[p] += std::isfinite(v) ? 1 : 0;
-      clipped[p].add(v);
-    }
-  });
+  detail::for_each_row_run(block, rows, n, [&](const double* run, size_t count) { add_pairs_run(run, count, n, ij, clipped, finite); });
   pairs = ij.empty() ? 0 : static_cast<long long>(finite.back());
   std::vector<double> out;
   for (size_t p = 0; p < ij.size(); ++p) out.push_back(finite[p] < 2 ? NAN : clipped[p].variance() / 2.0);

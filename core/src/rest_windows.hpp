@@ -40,13 +40,15 @@ struct FiniteSum {
 };
 /// finite_sum over one window, after s; a function of its own, as fold_steps's blocks are.
 [[gnu::noinline]] inline FiniteSum add_finite(const Window& w, std::size_t begin, std::size_t end, FiniteSum s) {
-  double sum = s.sum, count = s.count;  // two scalars: GCC packs a struct's update into a stack round trip
+  // An integer count: two doubles GCC packs into one vector, stored and reloaded at every step.
+  double sum = s.sum;
+  std::size_t count = 0;
   for (std::size_t k = begin; k < end; ++k)
     if (std::isfinite(w[k])) {
       sum += w[k];
-      count += 1.0;
+      ++count;
     }
-  return {sum, count};
+  return {sum, s.count + static_cast<double>(count)};
 }
 inline FiniteSum finite_sum(const StepReader<double>& y, const StaticSegment& r, std::size_t block) {
   FiniteSum s;
