@@ -139,11 +139,10 @@ double add_samples(const detail::Window& w, std::size_t b, std::size_t end, std:
   return block_sum;
 }
 
-/// Adds one rest to the batches, each sample to the batch of its position among all rest
-/// samples: two passes over the rest, a window at a time.
-void add_rest(const StepReader<double>& y, const StaticSegment& r, std::size_t block, double per_batch, double& position,
-              std::array<Moments, kBatches>& batch) {
-  const detail::FiniteSum f = detail::finite_sum(y, r, block);
+/// Adds one rest, whose finite sum is f, to the batches, each sample to the batch of its position
+/// among all rest samples: a pass over the rest, a window at a time.
+void add_rest(const StepReader<double>& y, const StaticSegment& r, const detail::FiniteSum& f, std::size_t block, double per_batch,
+              double& position, std::array<Moments, kBatches>& batch) {
   if (f.count < 2.0) return;
   const double mean = f.sum / f.count;
   const BatchOf batch_of{per_batch};
@@ -178,12 +177,13 @@ ColouredNoise fit_coloured_noise(std::span<const double> y, const std::vector<St
 
 ColouredNoise fit_coloured_noise(const StepReader<double>& y, const std::vector<StaticSegment>& rests, double dt_s) {
   const auto block = static_cast<std::size_t>(std::max(1.0, std::round(1.0 / dt_s)));
+  std::vector<detail::FiniteSum> sums;
   double samples = 0.0;
-  for (const StaticSegment& r : rests) samples += detail::finite_sum(y, r, block).count;
+  for (const StaticSegment& r : rests) samples += sums.emplace_back(detail::finite_sum(y, r, block)).count;
   ColouredNoise out;
   std::array<Moments, kBatches> batch{};
   double position = 0.0;
-  for (const StaticSegment& r : rests) add_rest(y, r, block, samples / kBatches, position, batch);
+  for (std::size_t k = 0; k < rests.size(); ++k) add_rest(y, rests[k], sums[k], block, samples / kBatches, position, batch);
   Moments all;
   for (const Moments& m : batch) all += m;
   if (!(all.n2 > 2.0 && all.d1 > 0.0 && all.ss > 0.0 && all.nd > 1.0)) return out;

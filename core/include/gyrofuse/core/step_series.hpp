@@ -132,12 +132,16 @@ Acc fold_steps(const StepReader<T>& series, Acc acc, Fn fn, std::size_t block = 
 class EvenSample {
  public:
   EvenSample(std::size_t total, std::size_t most) : stride_(std::max<std::size_t>(1, (total + most - 1) / most)) {}
-  /// Whether the value offered now is one of the sample.
-  [[nodiscard]] bool take() { return seen_++ % stride_ == 0; }
+  /// Whether the value offered now is one of the sample: a count down, not a division per value.
+  [[nodiscard]] bool take() {
+    if (until_next_ > 0) return --until_next_, false;
+    until_next_ = stride_ - 1;
+    return true;
+  }
 
  private:
   std::size_t stride_;
-  std::size_t seen_ = 0;
+  std::size_t until_next_ = 0;
 };
 
 /// Makes the tapes of a given length that an algorithm needs for its working series.
