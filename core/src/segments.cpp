@@ -13,10 +13,9 @@ namespace {
 /// fn(|y_k - y_{k-1}|) for every pair of finite neighbours.
 template <typename Fn>
 void for_each_abs_difference(const StepReader<double>& y, Fn fn) {
-  double previous = NAN;
-  for_each_step(y, [&](std::size_t, double v) {
+  fold_steps(y, double{NAN}, [&](double previous, std::size_t, double v) {
     if (std::isfinite(v) && std::isfinite(previous)) fn(std::abs(v - previous));
-    previous = v;
+    return v;
   });
 }
 
