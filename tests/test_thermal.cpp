@@ -5,6 +5,7 @@
 #include <unistd.h>
 
 #include <cmath>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
@@ -18,6 +19,8 @@
 #include "gyrofuse/pipeline/fuse_file.hpp"
 #include "gyrofuse/base/error.hpp"
 #include "gyrofuse/pipeline/inputs.hpp"
+#include "gyrofuse/pipeline/sample_grid.hpp"
+#include "gyrofuse/core/identify.hpp"
 #include "gyrofuse/formats/model_json.hpp"
 
 namespace fs = std::filesystem;
@@ -360,4 +363,92 @@ TEST(Thermal, SingleAxisGyrosAreFittedAndCompensatedLikeThreeAxisOnes) {
   formats::write_model(model, one.model, "test");
   const pipeline::FuseFileResult r = pipeline::fuse_input(csv1, model, {core::Method::kBlue, false}, core::Arith::kDouble, fused);
   EXPECT_EQ(r.rows, t.samples());
+}
+
+namespace {
+
+/// A thermal cycle through rests and turns about each axis, with a telemetry gap of 100 s.
+GyroTable thermal_positions_table() {
+  core::SimulationSpec spec = thermal_array("cycle:-20:60:4:2", 4800.0, 5);
+  core::MotionSegment positions;
+  positions.kind = core::MotionKind::kPositions;
+  positions.poses = 16;
+  positions.dwell_s = 280.0;
+  positions.turn_s = 20.0;
+  positions.axes_mask = 7;
+  spec.motion = {positions};
+  const fs::path csv = scratch("passes.csv");
+  (void)pipeline::write_simulation(spec, {csv, {}, {}, "test", {}});
+  GyroTable t = formats::read_gyro_csv(csv);
+  const std::ptrdiff_t n = t.gyros, gap = 2000, at = 40000;
+  t.t_s.erase(t.t_s.begin() + at, t.t_s.begin() + at + gap);
+  t.rate_dps.erase(t.rate_dps.begin() + at * 3 * n, t.rate_dps.begin() + (at + gap) * 3 * n);
+  t.temperature_c.erase(t.temperature_c.begin() + at * n, t.temperature_c.begin() + (at + gap) * n);
+  return t;
+}
+
+/// A grid's temperatures, [slot * N + i], read a gyro at a time.
+std::vector<double> grid_temperatures(const pipeline::SampleGrid& g) {
+  const auto n = static_cast<std::size_t>(g.gyros());
+  std::vector<double> out(g.slots() * n), gyro;
+  for (std::size_t i = 0; i < n; ++i) {
+    g.temperatures_c(static_cast<int>(i), 0, g.slots(), gyro);
+    for (std::size_t s = 0; s < g.slots(); ++s) out[s * n + i] = gyro[s];
+  }
+  return out;
+}
+
+}  // namespace
+
+// GIVEN a thermal cycle through rests and turns with a telemetry gap, on a SampleGrid WHEN it is
+// fitted in passes (its ThermalSamples and the rests of its StaticSamples) THEN the rests are
+// exactly the samples rests_of_all_axes flags in memory, the fit is the in-memory fit of the
+// grid's samples to the bit, and once the grid compensates with it every reading equals
+// compensate_thermal's of the samples in memory, bit for bit.
+TEST(Thermal, AGridIsFittedAndCompensatedInPassesAsItsSamplesInMemory) {
+  pipeline::SampleGrid g = pipeline::SampleGrid::from_table(thermal_positions_table(), 0.05);
+  ASSERT_EQ(g.samples() + 2000, g.slots());
+  std::vector<std::vector<double>> axes;
+  for (int a = 0; a < 3; ++a) axes.push_back(g.axis_samples(a));
+  const std::vector<double> temps = grid_temperatures(g);
+  const std::vector<std::uint8_t> flags = core::rests_of_all_axes(axes, g.gyros(), g.dt_s());
+  const std::vector<core::StaticSegment> rests = core::rests_of_all_axes(g.static_samples(), g.dt_s());
+  ASSERT_GT(rests.size(), 10u);  // the 16 poses, less those the gap or a slow bias step splits or drops
+  std::vector<std::uint8_t> covered(g.slots(), 0);
+  for (const core::StaticSegment& r : rests) std::fill(covered.begin() + static_cast<std::ptrdiff_t>(r.first), covered.begin() + static_cast<std::ptrdiff_t>(r.last), 1);
+  EXPECT_EQ(covered, flags);
+
+  const core::ThermalFit in_memory = core::fit_thermal(temps, {axes[0], axes[1], axes[2]}, flags, g.dt_s(), g.gyros());
+  const core::ThermalFit in_passes = core::fit_thermal(g.thermal_samples(), rests, g.dt_s());
+  EXPECT_EQ(in_passes.model, in_memory.model);
+  ASSERT_EQ(in_passes.gyro.size(), 3u);
+  for (std::size_t i = 0; i < 3; ++i) {
+    ASSERT_TRUE(in_passes.gyro[i].fitted) << "gyro " << i + 1;
+    EXPECT_GT(in_passes.gyro[i].windows.size(), 50u);
+    EXPECT_EQ(in_passes.gyro[i].windows.size(), in_memory.gyro[i].windows.size());
+    for (std::size_t a = 0; a < 3; ++a) {
+      EXPECT_EQ(in_passes.gyro[i].axis[a].coeff, in_memory.gyro[i].axis[a].coeff) << "gyro " << i + 1 << " axis " << a;
+      EXPECT_EQ(in_passes.gyro[i].axis[a].hysteresis_1sigma_dps, in_memory.gyro[i].axis[a].hysteresis_1sigma_dps);
+    }
+  }
+
+  const std::vector<std::vector<double>> raw = axes;
+  core::compensate_thermal(in_memory.model, temps, {axes[0], axes[1], axes[2]}, g.dt_s(), g.gyros());
+  g.set_thermal(in_passes.model);
+  std::size_t differ = 0, changed = 0, finite = 0;
+  for (std::size_t a = 0; a < 3; ++a) {
+    const std::vector<double> compensated = g.axis_samples(static_cast<int>(a));
+    ASSERT_EQ(compensated.size(), axes[a].size());
+    for (std::size_t k = 0; k < compensated.size(); ++k) {
+      if (std::isnan(axes[a][k])) {
+        differ += !std::isnan(compensated[k]);
+        continue;
+      }
+      ++finite;
+      differ += std::memcmp(&axes[a][k], &compensated[k], sizeof(double)) != 0;
+      changed += compensated[k] != raw[a][k];
+    }
+  }
+  EXPECT_EQ(differ, 0u);
+  EXPECT_GT(changed, finite * 9 / 10);  // the bias moves by up to 1 dps over the cycle
 }

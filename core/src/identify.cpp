@@ -224,9 +224,9 @@ std::vector<StaticSegment> intersection(const std::vector<StaticSegment>& a, con
   return out;
 }
 
-/// Where the board rests on every axis: the static segments of each axis's array mean,
-/// intersected, as runs of at least min_length_s. Intervals are [first, last).
-std::vector<StaticSegment> common_static_segments(const StaticSamples& board, double dt_s, const SegmentOptions& o) {
+}  // namespace
+
+std::vector<StaticSegment> rests_of_all_axes(const StaticSamples& board, double dt_s, const SegmentOptions& o) {
   std::vector<std::vector<StaticSegment>> rests(static_cast<size_t>(board.axes));
   std::vector<std::function<void()>> tasks;
   for (int a = 0; a < board.axes; ++a)
@@ -242,6 +242,14 @@ std::vector<StaticSegment> common_static_segments(const StaticSamples& board, do
   detail::run_tasks(tasks, kAxisThreads);
   std::vector<StaticSegment> still{{0, board.count, NAN}};
   for (const std::vector<StaticSegment>& axis : rests) still = intersection(still, axis);
+  return still;
+}
+
+namespace {
+
+/// Where the board rests on every axis (rests_of_all_axes), as runs of at least min_length_s.
+std::vector<StaticSegment> common_static_segments(const StaticSamples& board, double dt_s, const SegmentOptions& o) {
+  std::vector<StaticSegment> still = rests_of_all_axes(board, dt_s, o);
   const auto min_samples = static_cast<size_t>(std::ceil(o.min_length_s / dt_s));
   std::erase_if(still, [&](const StaticSegment& s) { return s.last - s.first < min_samples; });
   return still;

@@ -10,6 +10,7 @@
 #include <utility>
 
 #include "gyrofuse/base/error.hpp"
+#include "gyrofuse/core/tasks.hpp"
 
 namespace gyrofuse::core {
 
@@ -168,50 +169,73 @@ struct WindowSpan {
   std::vector<double> rate_dps;  ///< [a * N + i]
 };
 
-/// The windows: each run of rest cut into whole windows from its start.
-std::vector<WindowSpan> rest_windows(const std::array<std::span<const double>, 3>& rates, std::span<const std::uint8_t> is_static,
-                                     size_t width, int gyros) {
-  const size_t n = static_cast<size_t>(gyros), samples = is_static.size();
+/// The windows: each rest cut into whole windows from its start, rests that touch as one.
+std::vector<WindowSpan> rest_windows(const ThermalSamples& in, const std::vector<StaticSegment>& rests, size_t width) {
+  const size_t n = static_cast<size_t>(in.gyros);
   std::vector<WindowSpan> out;
-  for (size_t k = 0; k < samples;) {
-    if (!is_static[k]) {
-      ++k;
-      continue;
-    }
-    size_t end = k;
-    while (end < samples && is_static[end]) ++end;
-    for (size_t w = k; w + width <= end; w += width) {
+  std::vector<double> rows;
+  for (size_t r = 0; r < rests.size();) {
+    const size_t first = rests[r].first;
+    size_t last = rests[r].last;
+    for (++r; r < rests.size() && rests[r].first == last; ++r) last = rests[r].last;
+    for (size_t w = first; w + width <= last; w += width) {
       WindowSpan s{w, w + width, std::vector<double>(3 * n, 0.0)};  // an axis not given stays 0
-      for (size_t a = 0; a < 3; ++a)
-        for (size_t i = 0; i < n && !rates[a].empty(); ++i) {
+      for (size_t a = 0; a < static_cast<size_t>(in.axes); ++a) {
+        in.rows_dps(static_cast<int>(a), w, width, rows);
+        for (size_t i = 0; i < n; ++i) {
           double sum = 0.0;
           size_t count = 0;
-          for (size_t j = w; j < w + width; ++j)
-            if (const double v = rates[a][j * n + i]; std::isfinite(v)) sum += v, ++count;
+          for (size_t j = 0; j < width; ++j)
+            if (const double v = rows[j * n + i]; std::isfinite(v)) sum += v, ++count;
           s.rate_dps[a * n + i] = 2 * count >= width ? sum / static_cast<double>(count) : kNan;
         }
+      }
       out.push_back(std::move(s));
     }
-    k = end;
   }
   return out;
 }
 
+/// One gyro's temperature readings in order of their samples, read a block at a time.
+class TemperatureCursor {
+ public:
+  TemperatureCursor(const ThermalSamples& in, int gyro) : in_(in), gyro_(gyro) {}
+  /// The reading of sample k, k not below the last one asked for.
+  double at(size_t k) {
+    if (k >= first_ + block_.size()) {
+      first_ = k;
+      in_.temperature_c(gyro_, k, std::min(kBlock, in_.count - k), block_);
+    }
+    return block_[k - first_];
+  }
+
+ private:
+  static constexpr size_t kBlock = 65536;
+  const ThermalSamples& in_;
+  int gyro_;
+  size_t first_ = 0;
+  std::vector<double> block_;
+};
+
 /// Gyro i's windows with the element temperature for a lag; windows without a reading or a rate
 /// are left out.
-std::vector<ThermalWindow> gyro_windows(std::span<const double> temps_c, const std::vector<WindowSpan>& spans, int gyros, int i,
-                                        double lag_s, double dt_s) {
-  const size_t n = static_cast<size_t>(gyros), gi = static_cast<size_t>(i);
+std::vector<ThermalWindow> gyro_windows(const ThermalSamples& in, const std::vector<WindowSpan>& spans, int i, double lag_s, double dt_s) {
+  const size_t n = static_cast<size_t>(in.gyros), gi = static_cast<size_t>(i);
   const double lag[1] = {lag_s};
   ThermalLag filter(lag, dt_s);
+  TemperatureCursor temps(in, i);
+  const auto step = [&](size_t k) {
+    const double reading = temps.at(k);
+    return filter.step(std::span<const double>(&reading, 1))[0];
+  };
   std::vector<ThermalWindow> out;
   size_t k = 0;
   for (const WindowSpan& s : spans) {
-    for (; k < s.first; ++k) (void)filter.step(temps_c.subspan(k * n + gi, 1));
+    for (; k < s.first; ++k) (void)step(k);
     double sum = 0.0, first_half = 0.0, second_half = 0.0;
     const size_t half = (s.last - s.first) / 2;
     for (; k < s.last; ++k) {
-      const double e = filter.step(temps_c.subspan(k * n + gi, 1))[0];
+      const double e = step(k);
       sum += e;
       (k < s.first + half ? first_half : second_half) += e;
     }
@@ -440,11 +464,10 @@ void add_lag_uncertainty(ThermalGyroFit& g, FitAt at) {
 }
 
 /// Gyro i's fit: the given lag, or the best of a grid refined by halving around the best point.
-ThermalGyroFit fit_gyro(std::span<const double> temps_c, const std::vector<WindowSpan>& spans, int gyros, int i, double dt_s,
-                        const ThermalFitOptions& o, int axes) {
+ThermalGyroFit fit_gyro(const ThermalSamples& in, const std::vector<WindowSpan>& spans, int i, double dt_s, const ThermalFitOptions& o) {
   // The lag search ranks by the residuals alone; only the lag chosen gets its covariance.
   auto at = [&](double lag, bool covariance = false) {
-    return fit_gyro_at_lag(gyro_windows(temps_c, spans, gyros, i, lag, dt_s), lag, o, covariance, axes);
+    return fit_gyro_at_lag(gyro_windows(in, spans, i, lag, dt_s), lag, o, covariance, in.axes);
   };
   if (o.lag_s >= 0.0) return at(o.lag_s, true);
   static constexpr double kGrid[] = {0, 5, 10, 20, 30, 45, 60, 90, 120, 180, 240, 300, 450, 600, 900, 1200, 1800};
@@ -492,6 +515,21 @@ void add_warnings(const ThermalFit& fit, const ThermalFitOptions& o, std::vector
   }
 }
 
+/// Runs of is_static as intervals [first, last).
+std::vector<StaticSegment> runs_of(std::span<const std::uint8_t> is_static) {
+  std::vector<StaticSegment> out;
+  for (size_t k = 0; k < is_static.size();) {
+    if (!is_static[k]) {
+      ++k;
+      continue;
+    }
+    const size_t first = k;
+    while (k < is_static.size() && is_static[k]) ++k;
+    out.push_back({first, k, NAN});
+  }
+  return out;
+}
+
 }  // namespace
 
 ThermalFit fit_thermal(std::span<const double> temps_c, const std::array<std::span<const double>, 3>& rates_dps,
@@ -501,18 +539,36 @@ ThermalFit fit_thermal(std::span<const double> temps_c, const std::array<std::sp
   if (gyros < 1 || temps_c.size() != samples * n ||
       std::any_of(rates_dps.begin(), rates_dps.begin() + axes, [&](std::span<const double> r) { return r.size() != samples * n; }))
     throw_bad_input("fit_thermal: the temperatures, rates (x, or x, y and z) and rest flags must cover the same samples of N gyros");
+  ThermalSamples in{axes, gyros, samples, {}, {}};
+  in.rows_dps = [&](int a, size_t first, size_t count, std::vector<double>& out) {
+    const auto rows = rates_dps[static_cast<size_t>(a)].subspan(first * n, count * n);
+    out.assign(rows.begin(), rows.end());
+  };
+  in.temperature_c = [&](int i, size_t first, size_t count, std::vector<double>& out) {
+    out.resize(count);
+    for (size_t k = 0; k < count; ++k) out[k] = temps_c[(first + k) * n + static_cast<size_t>(i)];
+  };
+  return fit_thermal(in, runs_of(is_static), dt_s, o);
+}
+
+ThermalFit fit_thermal(const ThermalSamples& in, const std::vector<StaticSegment>& rests, double dt_s, const ThermalFitOptions& o) {
+  if (in.gyros < 1 || (in.axes != 1 && in.axes != 3) || !in.rows_dps || !in.temperature_c ||
+      std::any_of(rests.begin(), rests.end(), [&](const StaticSegment& r) { return r.first > r.last || r.last > in.count; }))
+    throw_bad_input("fit_thermal: the samples need 1 or 3 axes of N >= 1 gyros, both readers, and rests within them");
   if (!(dt_s > 0.0 && o.window_s >= dt_s && std::isfinite(o.window_s) && o.min_range_c > 0.0 && o.max_degree >= 0 &&
         o.max_degree <= kMaxThermalDegree && std::isfinite(o.lag_s) && std::isfinite(o.reference_c)))
     throw_bad_input("fit_thermal: the window must be at least one sample, the range > 0 and the degree 0..3");
   const size_t width = static_cast<size_t>(std::llround(o.window_s / dt_s));
-  const std::vector<WindowSpan> spans = rest_windows(rates_dps, is_static, width, gyros);
+  const std::vector<WindowSpan> spans = rest_windows(in, rests, width);
   ThermalFit fit;
-  fit.axes = axes;
+  fit.axes = in.axes;
   fit.window_s = static_cast<double>(width) * dt_s;
   fit.model.reference_c = o.reference_c;
-  for (int i = 0; i < gyros; ++i) {
-    fit.gyro.push_back(fit_gyro(temps_c, spans, gyros, i, dt_s, o, axes));
-    const ThermalGyroFit& g = fit.gyro.back();
+  fit.gyro.resize(static_cast<size_t>(in.gyros));
+  std::vector<std::function<void()>> tasks;
+  for (int i = 0; i < in.gyros; ++i) tasks.emplace_back([&, i] { fit.gyro[static_cast<size_t>(i)] = fit_gyro(in, spans, i, dt_s, o); });
+  detail::run_tasks(tasks, 2);
+  for (const ThermalGyroFit& g : fit.gyro) {
     fit.model.lag_s.push_back(g.fitted ? g.lag_s : 0.0);
     for (size_t a = 0; a < 3; ++a) {
       const auto& c = g.axis[a].coeff;

@@ -158,46 +158,29 @@ std::vector<Eigen::Matrix3d> mounting_or_identity(const std::vector<core::Mounti
   return mounting.empty() ? std::vector<Eigen::Matrix3d>(static_cast<size_t>(gyros), Eigen::Matrix3d::Identity()) : mounting;
 }
 
-/// The chip-frame axes turned into the board frame of `mounting`, sample-major per axis.
-std::vector<std::vector<double>> board_axes(const std::vector<std::vector<double>>& chip, const std::vector<Eigen::Matrix3d>& mounting) {
-  const size_t n = mounting.size(), samples = chip.front().size() / n;
-  std::vector<std::vector<double>> board(3, std::vector<double>(samples * n));
-  for (size_t k = 0; k < samples; ++k)
-    for (size_t i = 0; i < n; ++i)
-      for (int a = 0; a < 3; ++a)
-        board[static_cast<size_t>(a)][k * n + i] = core::board_axis(mounting[i], a, [&](int c) { return chip[static_cast<size_t>(c)][k * n + i]; });
-  return board;
-}
-
-/// Fits the thermal model on the rests in the board frame of the given mounting, and subtracts
-/// it from the chip-frame `axes` (identify_model turns them itself). Returns the fit and, in
-/// `chip_model`, the model in chip axes.
-core::ThermalFit fit_and_compensate(const GyroTable& table, const GyroTable::Grid& grid, double period_s,
-                                    std::vector<std::vector<double>>& axes, const core::ThermalFitOptions& options,
-                                    const std::vector<core::Mounting>& given, core::ThermalModel& chip_model) {
-  if (!table.has_temperature)
-    throw_bad_input(fmt::format("no temperature columns (temp_c_1..temp_c_{}) to fit a thermal model to", table.gyros));
-  const std::vector<double> temps = table.gridded_temperatures(grid);
-  if (table.axes == 1) {  // single-axis gyros: no mounting, the fit on axis x
-    if (!given.empty()) throw_bad_input("a mounting needs 3 axes per gyro; single-axis gyros have none");
-    core::ThermalFit fit = core::fit_thermal(temps, {axes[0], {}, {}}, core::rests_of_all_axes(axes, table.gyros, period_s), period_s,
-                                             table.gyros, options);
-    chip_model = fit.model;
-    core::compensate_thermal(chip_model, temps, {axes[0], {}, {}}, period_s, table.gyros);
-    return fit;
+/// Fits the thermal model on the rests of the grid in the board frame of the given mounting,
+/// then leaves the grid in the chips' frame compensated with it (identify_model turns the
+/// readings itself). Returns the fit; `chip_model` receives the model in chip axes.
+core::ThermalFit fit_and_compensate(SampleGrid& g, const core::ThermalFitOptions& options, const std::vector<core::Mounting>& given,
+                                    core::ThermalModel& chip_model) {
+  if (!g.has_temperature())
+    throw_bad_input(fmt::format("no temperature columns (temp_c_1..temp_c_{}) to fit a thermal model to", g.gyros()));
+  if (g.axes() == 1 && !given.empty()) throw_bad_input("a mounting needs 3 axes per gyro; single-axis gyros have none");
+  const std::vector<Eigen::Matrix3d> mounting = mounting_or_identity(given, g.gyros());
+  if (g.axes() == 3) g.set_mounting(mounting);  // single-axis gyros: no mounting, the fit on axis x
+  core::ThermalFit fit = core::fit_thermal(g.thermal_samples(), core::rests_of_all_axes(g.static_samples(), g.dt_s()), g.dt_s(), options);
+  chip_model = fit.model;
+  if (g.axes() == 3) {
+    std::vector<Eigen::Matrix3d> to_chip;
+    for (const Eigen::Matrix3d& m : mounting) {
+      const Eigen::FullPivLU<Eigen::Matrix3d> lu(m);
+      if (!lu.isInvertible()) throw_bad_input("a gyro's mounting is singular");
+      to_chip.push_back(lu.inverse());
+    }
+    chip_model = core::transformed(fit.model, to_chip);
   }
-  const std::vector<Eigen::Matrix3d> mounting = mounting_or_identity(given, table.gyros);
-  const std::vector<std::vector<double>> board = board_axes(axes, mounting);
-  const std::array<std::span<const double>, 3> rates = {board[0], board[1], board[2]};
-  core::ThermalFit fit = core::fit_thermal(temps, rates, core::rests_of_all_axes(board, table.gyros, period_s), period_s, table.gyros, options);
-  std::vector<Eigen::Matrix3d> to_chip;
-  for (const Eigen::Matrix3d& m : mounting) {
-    const Eigen::FullPivLU<Eigen::Matrix3d> lu(m);
-    if (!lu.isInvertible()) throw_bad_input("a gyro's mounting is singular");
-    to_chip.push_back(lu.inverse());
-  }
-  chip_model = core::transformed(fit.model, to_chip);
-  core::compensate_thermal(chip_model, temps, {axes[0], axes[1], axes[2]}, period_s, table.gyros);
+  g.set_mounting({});
+  g.set_thermal(chip_model);
   return fit;
 }
 
@@ -235,25 +218,27 @@ core::IdentifiedModel identify_grid(const std::filesystem::path& input, const fo
 core::IdentifiedModel identify_input(const std::filesystem::path& input, const formats::CsvReadOptions& csv, const core::IdentifyOptions& options,
                                      const core::ThermalFitOptions* thermal) {
   if (!thermal) return identify_grid(input, csv, options);
-  return identify_table(load_gyro_input(input, csv), input.string(), options, thermal);
+  InputGrid in = input_grid(input, csv);
+  try {
+    core::ThermalModel chip_model;
+    core::ThermalFit fit = fit_and_compensate(in.grid, *thermal, options.mounting, chip_model);
+    core::IdentifiedModel id = core::identify_model(in.grid.static_samples(), in.grid.dt_s(), options);
+    // Into the board frame of the mounting identify settled on (--detect-mounting may change it).
+    fit.model = core::transformed(chip_model, mounting_or_identity(id.model.mounting, in.grid.gyros()));
+    id.model.thermal = fit.model;
+    id.thermal_fit = std::move(fit);
+    return id;
+  } catch (const Error& e) {
+    rethrow_with_context(e, input.string());
+  }
 }
 
-core::IdentifiedModel identify_table(const GyroTable& table, const std::string& input_name, const core::IdentifyOptions& options,
-                                     const core::ThermalFitOptions* thermal) {
+core::IdentifiedModel identify_table(const GyroTable& table, const std::string& input_name, const core::IdentifyOptions& options) {
   const double period = table.period_s();
   if (period <= 0.0) throw_bad_input(fmt::format("{}: at least 2 samples are needed", input_name));
   const GyroTable::Grid grid = table.grid(period);
   try {
-    if (!thermal) return core::identify_model(gridded_samples(table, grid), period, options);
-    std::vector<std::vector<double>> axes = table.gridded_axes(grid);
-    core::ThermalModel chip_model;
-    core::ThermalFit fit = fit_and_compensate(table, grid, period, axes, *thermal, options.mounting, chip_model);
-    core::IdentifiedModel id = core::identify_model(axes, table.gyros, period, options);
-    // Into the board frame of the mounting identify settled on (--detect-mounting may change it).
-    fit.model = core::transformed(chip_model, mounting_or_identity(id.model.mounting, table.gyros));
-    id.model.thermal = fit.model;
-    id.thermal_fit = std::move(fit);
-    return id;
+    return core::identify_model(gridded_samples(table, grid), period, options);
   } catch (const Error& e) {
     rethrow_with_context(e, input_name);
   }

@@ -3,6 +3,7 @@
 #include <fmt/format.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <future>
 #include <limits>
@@ -521,7 +522,7 @@ void SampleGrid::read(size_t slot, int axis, double* out, bool compensated) cons
     std::fill_n(out, n, kNan);
     return;
   }
-  if (!mounting_.empty() || (compensated && !element_c_.empty())) {
+  if (!mounting_.empty() || (compensated && compensating())) {
     for (size_t i = 0; i < n; ++i) out[i] = value_dps(slot, axis, static_cast<int>(i), compensated);
     return;
   }
@@ -537,7 +538,7 @@ void SampleGrid::read(size_t slot, int axis, double* out, bool compensated) cons
 
 void SampleGrid::read_rows(size_t first, size_t count, int axis, double* out, bool compensated) const {
   const size_t n = static_cast<size_t>(gyros_);
-  if (!mounting_.empty() || (compensated && !element_c_.empty())) {
+  if (!mounting_.empty() || (compensated && compensating())) {
     for (size_t j = 0; j < count; ++j) read(first + j, axis, out + j * n, compensated);
     return;
   }
@@ -570,9 +571,26 @@ double SampleGrid::value_in(const Reading& how, size_t slot, int axis, int gyro)
   const double board = how.mounting.empty()
                            ? raw_dps(slot, axis, gyro)
                            : core::board_axis(how.mounting[static_cast<size_t>(gyro)], axis, [&](int c) { return raw_dps(slot, c, gyro); });
-  if (!how.thermal || element_c_.empty()) return board;
-  const double element = element_c_[slot * static_cast<size_t>(gyros_) + static_cast<size_t>(gyro)];
+  if (!how.thermal || !compensating()) return board;
+  const double element = element_c(slot, gyro);
   return std::isfinite(element) ? core::compensated_dps(*how.thermal, axis, gyro, element, board) : board;
+}
+
+double SampleGrid::element_c(size_t slot, int gyro) const {
+  struct Chunk {
+    std::uint64_t grid = 0;
+    size_t index = 0;
+    std::vector<float> element_c;
+  };
+  thread_local Chunk last;
+  if (last.grid != element_id_ || last.index != slot / kElementChunk) {
+    const size_t n = static_cast<size_t>(gyros_), first = slot / kElementChunk * kElementChunk;
+    last.element_c.resize(std::min(kElementChunk, slots() - first) * n);
+    element_c_->read(first * n, last.element_c);
+    last.grid = element_id_;
+    last.index = slot / kElementChunk;
+  }
+  return last.element_c[(slot % kElementChunk) * static_cast<size_t>(gyros_) + static_cast<size_t>(gyro)];
 }
 
 void SampleGrid::read_in(const Reading& how, size_t slot, int axis, double* out) const {
@@ -589,28 +607,57 @@ double SampleGrid::temperature_c(size_t slot, int gyro) const {
   return c == kNoTemperature ? kNan : c / 100.0;  // as ScienceFrame::temperature_c
 }
 
-std::vector<double> SampleGrid::temperatures_c() const {
-  std::vector<double> out(slots() * static_cast<size_t>(gyros_), kNan);
-  for (size_t s = 0; s < slots(); ++s)
-    for (int i = 0; i < gyros_; ++i) out[s * static_cast<size_t>(gyros_) + static_cast<size_t>(i)] = temperature_c(s, i);
-  return out;
+void SampleGrid::temperatures_c(int gyro, size_t first, size_t count, std::vector<double>& out) const {
+  out.resize(count);
+  if (!has_temperature_) {
+    std::fill(out.begin(), out.end(), kNan);
+    return;
+  }
+  const size_t v = static_cast<size_t>(axes_) * static_cast<size_t>(gyros_) + static_cast<size_t>(gyro);
+  const auto centi = [](auto c) { return c == kNoTemperature ? kNan : c / 100.0; };  // as temperature_c
+  if (counts_) column(*counts_, v, first, out, centi);
+  else column(*values_, v, first, out, centi);
+}
+
+core::ThermalSamples SampleGrid::thermal_samples() const {
+  core::ThermalSamples samples;
+  samples.axes = axes();
+  samples.gyros = gyros();
+  samples.count = slots();
+  samples.rows_dps = [this](int a, size_t first, size_t count, std::vector<double>& out) {
+    out.resize(count * static_cast<size_t>(gyros_));
+    read_rows(first, count, a, out.data(), false);
+  };
+  samples.temperature_c = [this](int i, size_t first, size_t count, std::vector<double>& out) { temperatures_c(i, first, count, out); };
+  return samples;
 }
 
 void SampleGrid::set_thermal(const core::ThermalModel& model) {
   thermal_ = model;
-  element_c_.clear();
+  element_c_.reset();
   if (model.empty()) return;
   if (!has_temperature()) throw_bad_input("the model has thermal coefficients, but the data carries no temperatures (temp_c_1..temp_c_N)");
   if (model.gyro_count() != gyros_)  // single-axis gyros compensate with the model's axis x
     throw_bad_input(fmt::format("the thermal model has {} gyros; the data has {} axes of {}", model.gyro_count(), axes_, gyros_));
-  const size_t n = static_cast<size_t>(gyros_);
-  element_c_.resize(slots() * n);
+  const size_t n = static_cast<size_t>(gyros_), steps = slots() * n;
+  if (steps <= kIntegralMemorySteps) element_c_ = core::memory_float_tape(steps);
+  else element_c_ = std::make_shared<DiskTape<float>>(steps);
+  static std::atomic<std::uint64_t> grids{0};
+  element_id_ = ++grids;
   core::ThermalLag lag(model.lag_s, dt_s_);
+  std::vector<std::vector<double>> readings(n);
   std::vector<double> reading(n);
-  for (size_t s = 0; s < slots(); ++s) {
-    for (size_t i = 0; i < n; ++i) reading[i] = temperature_c(s, static_cast<int>(i));
-    const std::span<const double> e = lag.step(reading);
-    std::copy(e.begin(), e.end(), element_c_.begin() + static_cast<std::ptrdiff_t>(s * n));
+  std::vector<float> chunk;
+  for (size_t first = 0; first < slots(); first += kElementChunk) {
+    const size_t count = std::min(kElementChunk, slots() - first);
+    for (size_t i = 0; i < n; ++i) temperatures_c(static_cast<int>(i), first, count, readings[i]);
+    chunk.resize(count * n);
+    for (size_t j = 0; j < count; ++j) {
+      for (size_t i = 0; i < n; ++i) reading[i] = readings[i][j];
+      const std::span<const double> e = lag.step(reading);
+      std::copy(e.begin(), e.end(), chunk.begin() + static_cast<std::ptrdiff_t>(j * n));
+    }
+    element_c_->write(first * n, chunk);
   }
 }
 
@@ -638,22 +685,22 @@ core::StaticSamples SampleGrid::static_samples() const {
 
 void SampleGrid::channel_samples(int axis, int gyro, size_t first, size_t count, std::vector<double>& out) const {
   out.resize(count);
-  if (!mounting_.empty() || !element_c_.empty()) {
+  if (!mounting_.empty() || compensating()) {
     for (size_t j = 0; j < count; ++j) out[j] = value_dps(first + j, axis, gyro);
     return;
   }
   const size_t v = static_cast<size_t>(axis) * static_cast<size_t>(gyros_) + static_cast<size_t>(gyro);
-  if (counts_) column(*counts_, v, lsb_dps_, first, out);
-  else column(*values_, v, 1.0, first, out);
+  if (counts_) column(*counts_, v, first, out, [this](std::int16_t c) { return c * lsb_dps_; });
+  else column(*values_, v, first, out, [](double value) { return value; });
 }
 
-template <typename T>
-void SampleGrid::column(const SlotStore<T>& store, size_t v, double scale, size_t first, std::vector<double>& out) const {
+template <typename T, typename Value>
+void SampleGrid::column(const SlotStore<T>& store, size_t v, size_t first, std::vector<double>& out, Value value) const {
   thread_local std::vector<T> block(SlotStore<T>::kBlockSlots);
   for (size_t done = 0; done < out.size(); done += block.size()) {
     const size_t count = std::min(block.size(), out.size() - done);
     store.column(v, first + done, std::span<T>(block.data(), count));
-    for (size_t j = 0; j < count; ++j) out[done + j] = present_[first + done + j] ? block[j] * scale : kNan;
+    for (size_t j = 0; j < count; ++j) out[done + j] = present_[first + done + j] ? value(block[j]) : kNan;
   }
 }
 

@@ -193,6 +193,12 @@ class ChannelSeries final : public StepReader<double> {
 [[nodiscard]] SampleNoise sample_noise(const StaticSamples& board, const std::vector<StaticSegment>& rests, int axis, double dt_s,
                                        const DoubleTapes& tapes);
 
+/// Where the board rests on every axis, read in passes: the static segments of each axis's array
+/// mean (find_static_segments), touching ones merged, intersected across the axes. Sorted,
+/// disjoint intervals [first, last) that never touch: the samples rests_of_all_axes flags in
+/// memory.
+[[nodiscard]] std::vector<StaticSegment> rests_of_all_axes(const StaticSamples& board, double dt_s, const SegmentOptions& options = {});
+
 /// The mounting check of every gyro against gyro 0, from board-frame samples (3 axes); empty
 /// for one gyro or fewer than 3 axes.
 [[nodiscard]] std::vector<MountingCheck> check_mounting(const StaticSamples& board_frame);

@@ -6,10 +6,13 @@
 #include <array>
 #include <cstddef>
 #include <cstdint>
+#include <functional>
 #include <span>
 #include <string>
 #include <utility>
 #include <vector>
+
+#include "gyrofuse/core/segments.hpp"
 
 namespace gyrofuse::core {
 
@@ -155,6 +158,28 @@ struct ThermalFit {
 /// inconsistent sizes or options.
 [[nodiscard]] ThermalFit fit_thermal(std::span<const double> temps_c, const std::array<std::span<const double>, 3>& rates_dps,
                                      std::span<const std::uint8_t> is_static, double dt_s, int gyros,
+                                     const ThermalFitOptions& options = {});
+
+/// A thermal test as fit_thermal reads it, in passes, so that a caller holding days of samples
+/// in a compact form never expands them: the board-frame rates without thermal compensation,
+/// and each chip's temperature reading. Each reader fills the caller's buffer (resized to fit).
+/// Safe for concurrent reads: the gyros are fitted side by side.
+struct ThermalSamples {
+  int axes = 3;  ///< 1 for single-axis gyros
+  int gyros = 0;
+  std::size_t count = 0;  ///< samples per channel
+  /// Samples first .. first + count - 1 of board axis a, sample-major [j * N + i], NaN in gaps.
+  std::function<void(int axis, std::size_t first, std::size_t count, std::vector<double>& out)> rows_dps;
+  /// Samples first .. first + count - 1 of gyro i's temperature reading in degC, NaN without one.
+  std::function<void(int gyro, std::size_t first, std::size_t count, std::vector<double>& out)> temperature_c;
+};
+
+/// fit_thermal of samples read in passes, the rests given as sorted, disjoint intervals
+/// [first, last) (touching ones are one rest): a pass over each axis for the windows' mean
+/// rates, and one over a gyro's temperatures per lag it tries. Memory holds the windows, not the
+/// samples. The same fit, to the bit, as of the samples in memory. Throws Error(kBadInput) on
+/// inconsistent sizes or options.
+[[nodiscard]] ThermalFit fit_thermal(const ThermalSamples& samples, const std::vector<StaticSegment>& rests, double dt_s,
                                      const ThermalFitOptions& options = {});
 
 }  // namespace gyrofuse::core

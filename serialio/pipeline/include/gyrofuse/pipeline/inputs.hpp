@@ -47,15 +47,14 @@ struct InputGrid {
 /// Identifies model.json from the static segments of INPUT, on its median period;
 /// Error(kBadInput) naming the input when it has under 2 samples or the identification fails.
 /// With `thermal`, the bias against each chip's temperature is fitted first on the rests of all
-/// three axes (core::fit_thermal) and subtracted before the noise is identified; INPUT must then
-/// carry temp_c_1..temp_c_N.
+/// three axes (core::fit_thermal, in passes over the grid) and subtracted before the noise is
+/// identified; INPUT must then carry temp_c_1..temp_c_N, whose readings the grid keeps to 0.01 degC.
 [[nodiscard]] core::IdentifiedModel identify_input(const std::filesystem::path& input, const formats::CsvReadOptions& csv,
                                                    const core::IdentifyOptions& options,
                                                    const core::ThermalFitOptions* thermal = nullptr);
-/// The same for a table in memory; `input_name` names it in errors.
+/// The same for a table in memory, without the thermal fit; `input_name` names it in errors.
 [[nodiscard]] core::IdentifiedModel identify_table(const GyroTable& table, const std::string& input_name,
-                                                   const core::IdentifyOptions& options,
-                                                   const core::ThermalFitOptions* thermal = nullptr);
+                                                   const core::IdentifyOptions& options);
 
 struct SimulationFiles {
   std::filesystem::path samples_csv;  ///< generic CSV t_s,g1_x,...,gN_z in deg/s

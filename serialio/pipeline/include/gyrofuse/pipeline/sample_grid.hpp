@@ -75,8 +75,11 @@ class SampleGrid {
   /// reading on each of the frame's samples). NaN in a gap or without temperatures.
   [[nodiscard]] bool has_temperature() const { return has_temperature_; }
   [[nodiscard]] double temperature_c(size_t slot, int gyro) const;
-  /// Every slot's readings, [slot * N + i], as core::fit_thermal takes them.
-  [[nodiscard]] std::vector<double> temperatures_c() const;
+  /// temperature_c of gyro i's slots first .. first + count - 1, into `out` (resized).
+  void temperatures_c(int gyro, size_t first, size_t count, std::vector<double>& out) const;
+  /// The grid as core::fit_thermal reads it, in passes: the readings in the grid's current
+  /// frame without the thermal compensation, and the temperatures; valid while the grid lives.
+  [[nodiscard]] core::ThermalSamples thermal_samples() const;
   /// From now on every reading has b(T_e) subtracted (core::compensate_thermal, the same
   /// arithmetic), after the mounting; an empty model stops compensating. Error(kBadInput) when
   /// the data carries no temperatures or the model's gyros differ.
@@ -171,9 +174,12 @@ class SampleGrid {
   /// read_rows of the stored values of `axis`, times `scale`.
   template <typename T>
   void stored_rows(const SlotStore<T>& store, double scale, size_t first, size_t count, int axis, double* out) const;
-  /// Value v of the records, times `scale`, NaN in the gaps, into out (sized).
-  template <typename T>
-  void column(const SlotStore<T>& store, size_t v, double scale, size_t first, std::vector<double>& out) const;
+  /// Value v of the records, as `value` gives it, NaN in the gaps, into out (sized).
+  template <typename T, typename Value>
+  void column(const SlotStore<T>& store, size_t v, size_t first, std::vector<double>& out, Value value) const;
+  [[nodiscard]] bool compensating() const { return element_c_ != nullptr; }
+  /// Gyro i's sense element temperature at `slot` (core::ThermalLag), in degC.
+  [[nodiscard]] double element_c(size_t slot, int gyro) const;
   [[nodiscard]] double raw_dps(size_t slot, int axis, int gyro) const;
   [[nodiscard]] double value_in(const Reading& how, size_t slot, int axis, int gyro) const;
   int gyros_ = 0, axes_ = 0;
@@ -194,7 +200,13 @@ class SampleGrid {
   std::vector<core::Mounting> mounting_;
   static constexpr std::int16_t kNoTemperature = -32768;
   core::ThermalModel thermal_;
-  std::vector<float> element_c_;            ///< [slot * N + i] while compensating
+  /// While compensating, each slot's element temperatures [slot * N + i], rounded to float as
+  /// compensation takes them: in memory up to pipeline::kIntegralMemorySteps of them, in a disk
+  /// temporary beyond (a week's are 1.4 GB). Each thread keeps the chunk of kElementChunk slots
+  /// it read last, named by element_id_.
+  static constexpr size_t kElementChunk = 16384;
+  std::shared_ptr<core::StepTape<float>> element_c_;
+  std::uint64_t element_id_ = 0;
 };
 
 }  // namespace gyrofuse::pipeline
