@@ -451,4 +451,22 @@ TEST(Thermal, AGridIsFittedAndCompensatedInPassesAsItsSamplesInMemory) {
   }
   EXPECT_EQ(differ, 0u);
   EXPECT_GT(changed, finite * 9 / 10);  // the bias moves by up to 1 dps over the cycle
+
+  // AND with a mounting as well, the block reads (rows, channels) equal the reading of each slot.
+  g.set_mounting(std::vector<core::Mounting>(3, *core::parse_mounting("-y-x-z")));
+  const std::size_t n = 3;
+  std::vector<double> rows(g.slots() * n), channel;
+  std::size_t blocks_differ = 0;
+  const auto same = [](double a, double b) { return std::isnan(a) ? std::isnan(b) : std::memcmp(&a, &b, sizeof a) == 0; };
+  for (int a = 0; a < 3; ++a) {
+    g.read_rows(0, g.slots(), a, rows.data());
+    for (int i = 0; i < 3; ++i) {
+      g.channel_samples(a, i, 0, g.slots(), channel);
+      for (std::size_t s = 0; s < g.slots(); ++s) {
+        const double v = g.value_dps(s, a, i);
+        blocks_differ += !same(v, rows[s * n + static_cast<std::size_t>(i)]) + !same(v, channel[s]);
+      }
+    }
+  }
+  EXPECT_EQ(blocks_differ, 0u);
 }

@@ -538,12 +538,35 @@ void SampleGrid::read(size_t slot, int axis, double* out, bool compensated) cons
 
 void SampleGrid::read_rows(size_t first, size_t count, int axis, double* out, bool compensated) const {
   const size_t n = static_cast<size_t>(gyros_);
-  if (!mounting_.empty() || (compensated && compensating())) {
-    for (size_t j = 0; j < count; ++j) read(first + j, axis, out + j * n, compensated);
-    return;
+  if (mounting_.empty()) {
+    stored_rows(first, count, axis, out);
+  } else {
+    thread_local std::array<std::vector<double>, 3> chip;
+    for (int c = 0; c < 3; ++c) {
+      chip[static_cast<size_t>(c)].resize(count * n);
+      stored_rows(first, count, c, chip[static_cast<size_t>(c)].data());
+    }
+    for (size_t j = 0; j < count; ++j)
+      for (size_t i = 0; i < n; ++i)
+        out[j * n + i] = present_[first + j] ? core::board_axis(mounting_[i], axis, [&](int c) { return chip[static_cast<size_t>(c)][j * n + i]; }) : kNan;
   }
+  if (compensated && compensating()) compensate_rows(first, count, axis, out);
+}
+
+void SampleGrid::stored_rows(size_t first, size_t count, int axis, double* out) const {
   if (counts_) stored_rows(*counts_, lsb_dps_, first, count, axis, out);
   else stored_rows(*values_, 1.0, first, count, axis, out);
+}
+
+void SampleGrid::compensate_rows(size_t first, size_t count, int axis, double* rows) const {
+  const size_t n = static_cast<size_t>(gyros_);
+  thread_local std::vector<float> element;
+  element.resize(count * n);
+  element_c_->read(first * n, element);
+  for (size_t j = 0; j < count; ++j)
+    for (size_t i = 0; i < n; ++i)
+      if (const double e = element[j * n + i]; present_[first + j] && std::isfinite(e))
+        rows[j * n + i] = core::compensated_dps(thermal_, axis, static_cast<int>(i), e, rows[j * n + i]);
 }
 
 template <typename T>
@@ -685,10 +708,29 @@ core::StaticSamples SampleGrid::static_samples() const {
 
 void SampleGrid::channel_samples(int axis, int gyro, size_t first, size_t count, std::vector<double>& out) const {
   out.resize(count);
-  if (!mounting_.empty() || compensating()) {
-    for (size_t j = 0; j < count; ++j) out[j] = value_dps(first + j, axis, gyro);
-    return;
+  if (mounting_.empty()) {
+    stored_column(axis, gyro, first, out);
+  } else {
+    thread_local std::array<std::vector<double>, 3> chip;
+    for (int c = 0; c < 3; ++c) {
+      chip[static_cast<size_t>(c)].resize(count);
+      stored_column(c, gyro, first, chip[static_cast<size_t>(c)]);
+    }
+    const core::Mounting& m = mounting_[static_cast<size_t>(gyro)];
+    for (size_t j = 0; j < count; ++j)
+      out[j] = present_[first + j] ? core::board_axis(m, axis, [&](int c) { return chip[static_cast<size_t>(c)][j]; }) : kNan;
   }
+  if (!compensating()) return;
+  const size_t n = static_cast<size_t>(gyros_);
+  thread_local std::vector<float> element;
+  element.resize(count * n);
+  element_c_->read(first * n, element);
+  for (size_t j = 0; j < count; ++j)
+    if (const double e = element[j * n + static_cast<size_t>(gyro)]; present_[first + j] && std::isfinite(e))
+      out[j] = core::compensated_dps(thermal_, axis, gyro, e, out[j]);
+}
+
+void SampleGrid::stored_column(int axis, int gyro, size_t first, std::vector<double>& out) const {
   const size_t v = static_cast<size_t>(axis) * static_cast<size_t>(gyros_) + static_cast<size_t>(gyro);
   if (counts_) column(*counts_, v, first, out, [this](std::int16_t c) { return c * lsb_dps_; });
   else column(*values_, v, first, out, [](double value) { return value; });

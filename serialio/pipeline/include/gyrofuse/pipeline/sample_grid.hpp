@@ -171,6 +171,12 @@ class SampleGrid {
   void put(size_t s, const std::vector<T>& record);
   /// Makes what was put readable.
   void finish_store();
+  /// read_rows of the stored values of chip axis `axis`, as recorded.
+  void stored_rows(size_t first, size_t count, int axis, double* out) const;
+  /// channel_samples of the stored values of chip axis `axis`, as recorded.
+  void stored_column(int axis, int gyro, size_t first, std::vector<double>& out) const;
+  /// Rows of board axis `axis` (NaN in the gaps) with b(T_e) subtracted in place.
+  void compensate_rows(size_t first, size_t count, int axis, double* rows) const;
   /// read_rows of the stored values of `axis`, times `scale`.
   template <typename T>
   void stored_rows(const SlotStore<T>& store, double scale, size_t first, size_t count, int axis, double* out) const;
