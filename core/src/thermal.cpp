@@ -217,38 +217,45 @@ class TemperatureCursor {
   std::vector<double> block_;
 };
 
-/// Gyro i's windows with the element temperature for a lag; windows without a reading or a rate
-/// are left out.
-std::vector<ThermalWindow> gyro_windows(const ThermalSamples& in, const std::vector<WindowSpan>& spans, int i, double lag_s, double dt_s) {
-  const size_t n = static_cast<size_t>(in.gyros), gi = static_cast<size_t>(i);
-  const double lag[1] = {lag_s};
-  ThermalLag filter(lag, dt_s);
+/// Gyro i's windows with the element temperature for each of `lags`, in one pass over its
+/// temperatures: a filter per lag, each with the arithmetic it has alone. Windows without a
+/// reading or a rate are left out.
+std::vector<std::vector<ThermalWindow>> gyro_windows(const ThermalSamples& in, const std::vector<WindowSpan>& spans, int i,
+                                                     std::span<const double> lags, double dt_s) {
+  const size_t n = static_cast<size_t>(in.gyros), gi = static_cast<size_t>(i), lag_count = lags.size();
+  ThermalLag filter(lags, dt_s);
   TemperatureCursor temps(in, i);
+  std::vector<double> reading(lag_count);
   const auto step = [&](size_t k) {
-    const double reading = temps.at(k);
-    return filter.step(std::span<const double>(&reading, 1))[0];
+    std::fill(reading.begin(), reading.end(), temps.at(k));
+    return filter.step(reading);
   };
-  std::vector<ThermalWindow> out;
+  std::vector<std::vector<ThermalWindow>> out(lag_count);
+  std::vector<double> sum(lag_count), first_half(lag_count), second_half(lag_count);
   size_t k = 0;
   for (const WindowSpan& s : spans) {
     for (; k < s.first; ++k) (void)step(k);
-    double sum = 0.0, first_half = 0.0, second_half = 0.0;
+    std::fill(sum.begin(), sum.end(), 0.0);
+    std::fill(first_half.begin(), first_half.end(), 0.0);
+    std::fill(second_half.begin(), second_half.end(), 0.0);
     const size_t half = (s.last - s.first) / 2;
     for (; k < s.last; ++k) {
-      const double e = step(k);
-      sum += e;
-      (k < s.first + half ? first_half : second_half) += e;
+      const std::span<const double> e = step(k);
+      std::vector<double>& part = k < s.first + half ? first_half : second_half;
+      for (size_t l = 0; l < lag_count; ++l) sum[l] += e[l], part[l] += e[l];
     }
-    ThermalWindow w;
-    w.t_s = (static_cast<double>(s.first + s.last) / 2.0) * dt_s;
-    w.element_c = sum / static_cast<double>(s.last - s.first);
-    for (size_t a = 0; a < 3; ++a) w.rate_dps[a] = s.rate_dps[a * n + gi];
-    if (!std::isfinite(w.element_c) || !std::isfinite(w.rate_dps[0] + w.rate_dps[1] + w.rate_dps[2])) continue;
-    // A window counts as rising or falling when its halves differ by 0.05 degC per minute.
-    const double change = (second_half - first_half) / static_cast<double>(half);
-    const double dead_band = 0.05 * (static_cast<double>(s.last - s.first) * dt_s / 60.0) / 2.0;
-    w.direction = change > dead_band ? 1 : change < -dead_band ? -1 : 0;
-    out.push_back(w);
+    for (size_t l = 0; l < lag_count; ++l) {
+      ThermalWindow w;
+      w.t_s = (static_cast<double>(s.first + s.last) / 2.0) * dt_s;
+      w.element_c = sum[l] / static_cast<double>(s.last - s.first);
+      for (size_t a = 0; a < 3; ++a) w.rate_dps[a] = s.rate_dps[a * n + gi];
+      if (!std::isfinite(w.element_c) || !std::isfinite(w.rate_dps[0] + w.rate_dps[1] + w.rate_dps[2])) continue;
+      // A window counts as rising or falling when its halves differ by 0.05 degC per minute.
+      const double change = (second_half[l] - first_half[l]) / static_cast<double>(half);
+      const double dead_band = 0.05 * (static_cast<double>(s.last - s.first) * dt_s / 60.0) / 2.0;
+      w.direction = change > dead_band ? 1 : change < -dead_band ? -1 : 0;
+      out[l].push_back(w);
+    }
   }
   return out;
 }
@@ -439,15 +446,20 @@ double profile_deviance(const ThermalGyroFit& g) {
   return d;
 }
 
+/// The lags either side of a lag at which add_lag_uncertainty reads the profile deviance: the
+/// centre (one-sided near 0) and a step of 1 s + 5 % each way.
+struct LagStencil {
+  double step, centre;
+  explicit LagStencil(double lag_s) : step(1.0 + 0.05 * lag_s), centre(std::max(lag_s, step)) {}
+};
+
 /// Adds the estimated lag's uncertainty to the coefficients' (the delta method): the lag's
-/// 1-sigma from the curvature of the profile deviance, where a change of 1 is one sigma, and
-/// each coefficient's derivative by the lag from fits either side. A lag and a hysteresis both
-/// part rising from falling temperatures, so the hysteresis's 1-sigma grows the most.
-template <typename FitAt>
-void add_lag_uncertainty(ThermalGyroFit& g, FitAt at) {
-  const double step = 1.0 + 0.05 * g.lag_s;
-  const double centre = std::max(g.lag_s, step);  // one-sided at a lag near 0
-  const ThermalGyroFit lo = at(centre - step), mid = centre == g.lag_s ? g : at(centre), hi = at(centre + step);
+/// 1-sigma from the curvature of the profile deviance over the fits at the stencil's three
+/// lags, where a change of 1 is one sigma, and each coefficient's derivative by the lag from
+/// the fits either side. A lag and a hysteresis both part rising from falling temperatures, so
+/// the hysteresis's 1-sigma grows the most.
+void add_lag_uncertainty(ThermalGyroFit& g, const ThermalGyroFit& lo, const ThermalGyroFit& mid, const ThermalGyroFit& hi) {
+  const double step = LagStencil(g.lag_s).step;
   if (!lo.fitted || !mid.fitted || !hi.fitted) return;
   const double curvature = (profile_deviance(hi) - 2.0 * profile_deviance(mid) + profile_deviance(lo)) / (step * step);
   if (!(curvature > 0.0)) return;
@@ -464,28 +476,39 @@ void add_lag_uncertainty(ThermalGyroFit& g, FitAt at) {
 }
 
 /// Gyro i's fit: the given lag, or the best of a grid refined by halving around the best point.
+/// Each stage's lags share one pass over the temperatures.
 ThermalGyroFit fit_gyro(const ThermalSamples& in, const std::vector<WindowSpan>& spans, int i, double dt_s, const ThermalFitOptions& o) {
   // The lag search ranks by the residuals alone; only the lag chosen gets its covariance.
-  auto at = [&](double lag, bool covariance = false) {
-    return fit_gyro_at_lag(gyro_windows(in, spans, i, lag, dt_s), lag, o, covariance, in.axes);
+  const auto fits_at = [&](std::span<const double> lags, bool covariance_of_first) {
+    std::vector<std::vector<ThermalWindow>> windows = gyro_windows(in, spans, i, lags, dt_s);
+    std::vector<ThermalGyroFit> fits;
+    for (size_t l = 0; l < lags.size(); ++l) fits.push_back(fit_gyro_at_lag(std::move(windows[l]), lags[l], o, covariance_of_first && l == 0, in.axes));
+    return fits;
   };
-  if (o.lag_s >= 0.0) return at(o.lag_s, true);
+  if (o.lag_s >= 0.0) return fits_at(std::span<const double>(&o.lag_s, 1), true).front();
   static constexpr double kGrid[] = {0, 5, 10, 20, 30, 45, 60, 90, 120, 180, 240, 300, 450, 600, 900, 1200, 1800};
-  double best_lag = 0.0, best_score = lag_score(at(0.0));
+  const std::vector<ThermalGyroFit> grid = fits_at(kGrid, false);
+  double best_lag = 0.0, best_score = lag_score(grid[0]);
   size_t best_index = 0;
   for (size_t j = 1; j < std::size(kGrid); ++j)
-    if (const double score = lag_score(at(kGrid[j])); score < best_score) best_lag = kGrid[j], best_score = score, best_index = j;
+    if (const double score = lag_score(grid[j]); score < best_score) best_lag = kGrid[j], best_score = score, best_index = j;
   double lo = kGrid[best_index == 0 ? 0 : best_index - 1];
   double hi = kGrid[std::min(best_index + 1, std::size(kGrid) - 1)];
   for (int step = 0; step < 5; ++step) {
-    for (double lag : {(lo + best_lag) / 2.0, (best_lag + hi) / 2.0})
-      if (const double score = lag_score(at(lag)); score < best_score) best_lag = lag, best_score = score;
+    const double halves[] = {(lo + best_lag) / 2.0, (best_lag + hi) / 2.0};
+    const std::vector<ThermalGyroFit> fits = fits_at(halves, false);
+    for (size_t h = 0; h < 2; ++h)
+      if (const double score = lag_score(fits[h]); score < best_score) best_lag = halves[h], best_score = score;
     const double width = (hi - lo) / 4.0;
     lo = std::max(0.0, best_lag - width);
     hi = best_lag + width;
   }
-  ThermalGyroFit best = at(best_lag, true);
-  add_lag_uncertainty(best, [&](double lag) { return at(lag); });
+  const LagStencil stencil(best_lag);
+  const double last[] = {best_lag, stencil.centre - stencil.step, stencil.centre + stencil.step, stencil.centre};
+  const bool centred = stencil.centre == best_lag;
+  std::vector<ThermalGyroFit> fits = fits_at(std::span<const double>(last, centred ? 3 : 4), true);
+  ThermalGyroFit best = fits[0];
+  add_lag_uncertainty(best, fits[1], centred ? fits[0] : fits[3], fits[2]);
   return best;
 }
 
