@@ -69,19 +69,6 @@ ThermalModel transformed(const ThermalModel& model, std::span<const Eigen::Matri
   return out;
 }
 
-double thermal_bias_dps(const ThermalModel& m, int axis, int gyro, double element_temp_c) {
-  const auto& c = m.coeff[static_cast<size_t>(axis)][static_cast<size_t>(gyro)];
-  const double x = element_temp_c - m.reference_c;
-  return x * (c[0] + x * (c[1] + x * c[2]));  // Horner
-}
-
-double compensated_dps(const ThermalModel& m, int axis, int gyro, double element_temp_c, double reading_dps) {
-  const double bias_free = reading_dps - thermal_bias_dps(m, axis, gyro, element_temp_c);
-  if (!m.has_scale()) return bias_free;
-  const double s = m.scale_ppm_per_c[static_cast<size_t>(axis)][static_cast<size_t>(gyro)];
-  return bias_free / (1.0 + s * 1e-6 * (element_temp_c - m.reference_c));
-}
-
 ThermalLag::ThermalLag(std::span<const double> lag_s, double dt_s)
     : element_c_(lag_s.size(), kNan), last_c_(lag_s.size(), kNan) {
   for (double lag : lag_s) alpha_.push_back(lag > 0.0 ? -std::expm1(-dt_s / lag) : 1.0);

@@ -46,11 +46,21 @@ struct ThermalModel {
 /// axis that reads the rate, so axis a takes that of its nominal axis, the largest |frame(a, b)|.
 [[nodiscard]] ThermalModel transformed(const ThermalModel& model, std::span<const Eigen::Matrix3d> frame);
 
-/// b(T_e) - b(T0) of board axis `axis` of gyro `gyro`, in dps.
-[[nodiscard]] double thermal_bias_dps(const ThermalModel& model, int axis, int gyro, double element_temp_c);
+/// b(T_e) - b(T0) of board axis `axis` of gyro `gyro`, in dps. Inline: a compensated reading
+/// pays it on every read.
+[[nodiscard]] inline double thermal_bias_dps(const ThermalModel& model, int axis, int gyro, double element_temp_c) {
+  const auto& c = model.coeff[static_cast<std::size_t>(axis)][static_cast<std::size_t>(gyro)];
+  const double x = element_temp_c - model.reference_c;
+  return x * (c[0] + x * (c[1] + x * c[2]));  // Horner
+}
 /// A board-axis reading with its temperature removed: (reading - (b(T_e) - b(T0))) / (1 + s x
 /// 1e-6), x = T_e - T0, s the scale coefficient (1 without one); dps.
-[[nodiscard]] double compensated_dps(const ThermalModel& model, int axis, int gyro, double element_temp_c, double reading_dps);
+[[nodiscard]] inline double compensated_dps(const ThermalModel& model, int axis, int gyro, double element_temp_c, double reading_dps) {
+  const double bias_free = reading_dps - thermal_bias_dps(model, axis, gyro, element_temp_c);
+  if (!model.has_scale()) return bias_free;
+  const double s = model.scale_ppm_per_c[static_cast<std::size_t>(axis)][static_cast<std::size_t>(gyro)];
+  return bias_free / (1.0 + s * 1e-6 * (element_temp_c - model.reference_c));
+}
 
 /// The first-order lag of each gyro's sense element behind its temperature reading, stepped once
 /// per sample: T_e += (1 - exp(-dt / lag)) (T - T_e), started at the first reading. A NaN
