@@ -2,10 +2,16 @@
 // (test::peak_growth_kib), against what the same data would take in memory.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <filesystem>
+#include <string>
 #include <vector>
 
 #include "emulated_capture.hpp"
+#include "gyrofuse/core/simulator.hpp"
+#include "gyrofuse/formats/csv.hpp"
+#include "gyrofuse/pipeline/disk_tape.hpp"
+#include "gyrofuse/pipeline/inputs.hpp"
 #include "gyrofuse/pipeline/sample_grid.hpp"
 #include "gyrofuse/reports/report.hpp"
 #include "gyrofuse/reports/workflows.hpp"
@@ -87,4 +93,57 @@ TEST(BoundedMemory, AReportOfHoursHoldsNoSeriesPerSlot) {
   ASSERT_GE(hour, 0) << "the 1 h report failed";
   ASSERT_GE(eight, 0) << "the 8 h report failed";
   EXPECT_LT(eight - hour, 32 * 1024) << "1 h: " << hour << " KiB, 8 h: " << eight << " KiB";
+}
+
+namespace {
+
+/// Peak memory growth, in KiB, of identify (with --thermal or without) of `hours` of three gyros
+/// at 20 Hz through a temperature cycle, with its working series on disk; -1 when it fails.
+long thermal_identify_growth_kib(double hours, bool thermal_fit) {
+  core::SimulationSpec spec;
+  spec.rate_hz = 20.0;
+  spec.duration_s = hours * 3600.0;
+  spec.seed = 11;
+  spec.thermal = formats::parse_thermal_profile("cycle:-20:60:2:24");
+  for (int i = 0; i < 3; ++i) {
+    core::GyroNoiseSpec g;
+    g.arw_deg_per_sqrt_h.fill(3.3);
+    g.bias_instability_deg_per_h.fill(8.94);
+    g.thermal.bias_dps_per_c = {0.02, -0.015 * i, 0.01};
+    g.thermal.lag_s = 60.0;
+    spec.gyros.push_back(g);
+  }
+  const fs::path csv = fs::temp_directory_path() / ("gyrofuse_bounded_thermal_" + std::to_string(::getpid()) + "_" +
+                                                     std::to_string(static_cast<int>(hours)) + ".csv");
+  (void)pipeline::write_simulation(spec, {csv, {}, {}, "test", {}});
+  const long growth = test::peak_growth_kib([&] {
+    core::IdentifyOptions options;
+    options.tapes = pipeline::disk_tapes<double>();
+    const core::ThermalFitOptions thermal;
+    const core::IdentifiedModel id = pipeline::identify_input(csv, {}, options, thermal_fit ? &thermal : nullptr);
+    if (thermal_fit && (!id.thermal_fit || !id.thermal_fit->gyro[0].fitted)) ::_exit(1);
+  });
+  fs::remove(csv);
+  return growth;
+}
+
+}  // namespace
+
+// GIVEN temperature cycles of 1 h and 8 h (three gyros at 20 Hz) WHEN each is identified in a
+// child, with --thermal and without, its working series on disk THEN what the thermal fit adds
+// to the peak grows by less than 12 MiB from the short cycle to the long one. The 504,000 slots
+// between them take 48 MB as the table of doubles that identify --thermal read before, which
+// it held with three gridded copies of its rates and temperatures (about 150 MB more, measured
+// 2026-12-24 through the CLI on 24 h: 4.8 GiB against 612 MiB). What the fit may add is the
+// element temperatures' tape, in memory below 2^24 values (6 MB here). identify's own growth
+// (its samples for the medians, capped at 2^20 per pair, and the Allan deviations' block edges,
+// at 65,537 per tau) is the same in both runs and cancels.
+TEST(BoundedMemory, AThermalFitOfHoursAddsNoSeriesPerSlot) {
+  const long hour = thermal_identify_growth_kib(1.0, true), hour_plain = thermal_identify_growth_kib(1.0, false);
+  const long eight = thermal_identify_growth_kib(8.0, true), eight_plain = thermal_identify_growth_kib(8.0, false);
+  ASSERT_GE(std::min({hour, hour_plain, eight, eight_plain}), 0) << "an identification failed";
+  const long added_1h = hour - hour_plain, added_8h = eight - eight_plain;
+  RecordProperty("thermal_added_1h_kib", std::to_string(added_1h));
+  RecordProperty("thermal_added_8h_kib", std::to_string(added_8h));
+  EXPECT_LT(added_8h - added_1h, 12 * 1024) << "added by the fit: 1 h " << added_1h << " KiB, 8 h " << added_8h << " KiB";
 }
