@@ -82,7 +82,7 @@ long report_growth_kib(double hours, std::size_t memory_steps) {
 // series on disk THEN the longer one's peak grows by less than 32 MiB more. The 2.52 M slots
 // between them take 20 MB per series of doubles, and a report that held its series (Table 2's
 // rows in each lane, a single gyro's, the Allan integrals and gap counts, the array means) had
-// about ten of them at once: 200 MB. What still grows is a byte per slot (present or not), the
+// about ten of them at once: 200 MB. What still grows is a bit per slot (present or not), the
 // board's outputs (32 bytes a second) and the ACF's block edges, capped at 65,537 per tau, which
 // a 1 h capture does not fill: under 1 byte per slot in all (docs/reports.md); a series of
 // doubles held again would cross the bound.
