@@ -537,25 +537,32 @@ void SampleGrid::read(size_t slot, int axis, double* out, bool compensated) cons
 }
 
 void SampleGrid::read_rows(size_t first, size_t count, int axis, double* out, bool compensated) const {
+  const bool compensate = compensated && compensating();
+  if (mounting_.empty() && !compensate) return stored_rows(first, count, axis, out);
   const size_t n = static_cast<size_t>(gyros_);
-  if (mounting_.empty()) {
-    stored_rows(first, count, axis, out);
-  } else {
-    thread_local std::array<std::vector<double>, 3> chip;
-    for (int c = 0; c < 3; ++c) {
-      chip[static_cast<size_t>(c)].resize(count * n);
-      stored_rows(first, count, c, chip[static_cast<size_t>(c)].data());
-    }
-    for (size_t j = 0; j < count; ++j)
-      for (size_t i = 0; i < n; ++i)
-        out[j * n + i] = present_[first + j] ? core::board_axis(mounting_[i], axis, [&](int c) { return chip[static_cast<size_t>(c)][j * n + i]; }) : kNan;
+  for (size_t done = 0; done < count; done += kElementChunk) {  // pieces bound the scratch buffers
+    const size_t part = std::min(kElementChunk, count - done);
+    board_rows(first + done, part, axis, out + done * n);
+    if (compensate) compensate_rows(first + done, part, axis, out + done * n);
   }
-  if (compensated && compensating()) compensate_rows(first, count, axis, out);
 }
 
 void SampleGrid::stored_rows(size_t first, size_t count, int axis, double* out) const {
   if (counts_) stored_rows(*counts_, lsb_dps_, first, count, axis, out);
   else stored_rows(*values_, 1.0, first, count, axis, out);
+}
+
+void SampleGrid::board_rows(size_t first, size_t count, int axis, double* out) const {
+  if (mounting_.empty()) return stored_rows(first, count, axis, out);
+  const size_t n = static_cast<size_t>(gyros_);
+  thread_local std::array<std::vector<double>, 3> chip;
+  for (size_t c = 0; c < 3; ++c) {
+    chip[c].resize(count * n);
+    stored_rows(first, count, static_cast<int>(c), chip[c].data());
+  }
+  for (size_t j = 0; j < count; ++j)
+    for (size_t i = 0; i < n; ++i)
+      out[j * n + i] = present_[first + j] ? core::board_axis(mounting_[i], axis, [&](int c) { return chip[static_cast<size_t>(c)][j * n + i]; }) : kNan;
 }
 
 void SampleGrid::compensate_rows(size_t first, size_t count, int axis, double* rows) const {
@@ -708,36 +715,44 @@ core::StaticSamples SampleGrid::static_samples() const {
 
 void SampleGrid::channel_samples(int axis, int gyro, size_t first, size_t count, std::vector<double>& out) const {
   out.resize(count);
-  if (mounting_.empty()) {
-    stored_column(axis, gyro, first, out);
-  } else {
-    thread_local std::array<std::vector<double>, 3> chip;
-    for (int c = 0; c < 3; ++c) {
-      chip[static_cast<size_t>(c)].resize(count);
-      stored_column(c, gyro, first, chip[static_cast<size_t>(c)]);
-    }
-    const core::Mounting& m = mounting_[static_cast<size_t>(gyro)];
-    for (size_t j = 0; j < count; ++j)
-      out[j] = present_[first + j] ? core::board_axis(m, axis, [&](int c) { return chip[static_cast<size_t>(c)][j]; }) : kNan;
+  if (mounting_.empty() && !compensating()) return stored_column(axis, gyro, first, out);
+  for (size_t done = 0; done < count; done += kElementChunk) {  // pieces bound the scratch buffers
+    const std::span<double> part = std::span<double>(out).subspan(done, std::min(kElementChunk, count - done));
+    board_column(axis, gyro, first + done, part);
+    if (compensating()) compensate_column(axis, gyro, first + done, part);
   }
-  if (!compensating()) return;
-  const size_t n = static_cast<size_t>(gyros_);
-  thread_local std::vector<float> element;
-  element.resize(count * n);
-  element_c_->read(first * n, element);
-  for (size_t j = 0; j < count; ++j)
-    if (const double e = element[j * n + static_cast<size_t>(gyro)]; present_[first + j] && std::isfinite(e))
-      out[j] = core::compensated_dps(thermal_, axis, gyro, e, out[j]);
 }
 
-void SampleGrid::stored_column(int axis, int gyro, size_t first, std::vector<double>& out) const {
+void SampleGrid::stored_column(int axis, int gyro, size_t first, std::span<double> out) const {
   const size_t v = static_cast<size_t>(axis) * static_cast<size_t>(gyros_) + static_cast<size_t>(gyro);
   if (counts_) column(*counts_, v, first, out, [this](std::int16_t c) { return c * lsb_dps_; });
   else column(*values_, v, first, out, [](double value) { return value; });
 }
 
+void SampleGrid::board_column(int axis, int gyro, size_t first, std::span<double> out) const {
+  if (mounting_.empty()) return stored_column(axis, gyro, first, out);
+  thread_local std::array<std::vector<double>, 3> chip;
+  for (size_t c = 0; c < 3; ++c) {
+    chip[c].resize(out.size());
+    stored_column(static_cast<int>(c), gyro, first, chip[c]);
+  }
+  const core::Mounting& m = mounting_[static_cast<size_t>(gyro)];
+  for (size_t j = 0; j < out.size(); ++j)
+    out[j] = present_[first + j] ? core::board_axis(m, axis, [&](int c) { return chip[static_cast<size_t>(c)][j]; }) : kNan;
+}
+
+void SampleGrid::compensate_column(int axis, int gyro, size_t first, std::span<double> values) const {
+  const size_t n = static_cast<size_t>(gyros_);
+  thread_local std::vector<float> element;
+  element.resize(values.size() * n);
+  element_c_->read(first * n, element);
+  for (size_t j = 0; j < values.size(); ++j)
+    if (const double e = element[j * n + static_cast<size_t>(gyro)]; present_[first + j] && std::isfinite(e))
+      values[j] = core::compensated_dps(thermal_, axis, gyro, e, values[j]);
+}
+
 template <typename T, typename Value>
-void SampleGrid::column(const SlotStore<T>& store, size_t v, size_t first, std::vector<double>& out, Value value) const {
+void SampleGrid::column(const SlotStore<T>& store, size_t v, size_t first, std::span<double> out, Value value) const {
   thread_local std::vector<T> block(SlotStore<T>::kBlockSlots);
   for (size_t done = 0; done < out.size(); done += block.size()) {
     const size_t count = std::min(block.size(), out.size() - done);

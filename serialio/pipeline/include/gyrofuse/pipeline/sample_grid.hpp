@@ -173,16 +173,22 @@ class SampleGrid {
   void finish_store();
   /// read_rows of the stored values of chip axis `axis`, as recorded.
   void stored_rows(size_t first, size_t count, int axis, double* out) const;
-  /// channel_samples of the stored values of chip axis `axis`, as recorded.
-  void stored_column(int axis, int gyro, size_t first, std::vector<double>& out) const;
+  /// read_rows through the mounting, uncompensated.
+  void board_rows(size_t first, size_t count, int axis, double* out) const;
   /// Rows of board axis `axis` (NaN in the gaps) with b(T_e) subtracted in place.
   void compensate_rows(size_t first, size_t count, int axis, double* rows) const;
+  /// channel_samples of the stored values of chip axis `axis`, as recorded, into out.
+  void stored_column(int axis, int gyro, size_t first, std::span<double> out) const;
+  /// channel_samples through the mounting, uncompensated, into out.
+  void board_column(int axis, int gyro, size_t first, std::span<double> out) const;
+  /// One channel's values of board axis `axis` (NaN in the gaps) with b(T_e) subtracted in place.
+  void compensate_column(int axis, int gyro, size_t first, std::span<double> values) const;
   /// read_rows of the stored values of `axis`, times `scale`.
   template <typename T>
   void stored_rows(const SlotStore<T>& store, double scale, size_t first, size_t count, int axis, double* out) const;
-  /// Value v of the records, as `value` gives it, NaN in the gaps, into out (sized).
+  /// Value v of the records, as `value` gives it, NaN in the gaps, into out.
   template <typename T, typename Value>
-  void column(const SlotStore<T>& store, size_t v, size_t first, std::vector<double>& out, Value value) const;
+  void column(const SlotStore<T>& store, size_t v, size_t first, std::span<double> out, Value value) const;
   [[nodiscard]] bool compensating() const { return element_c_ != nullptr; }
   /// Gyro i's sense element temperature at `slot` (core::ThermalLag), in degC.
   [[nodiscard]] double element_c(size_t slot, int gyro) const;
