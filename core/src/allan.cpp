@@ -46,6 +46,29 @@ struct Integrated {
   std::vector<BlockEdges> edges;              ///< of the factors given to integrate
 };
 
+/// The running integral of a mean-removed series as every path makes it (integrate, RowAngles),
+/// so that each gets the same bits: blocks of kBlock samples from index 0, each block's sum a
+/// plain double from zero on the blocks' offset carried in long double, and the count of
+/// missing samples. Loops step a copy of their own, which the compiler keeps in registers where
+/// the outputs might alias it.
+struct RunningAngle {
+  static constexpr size_t kBlock = 4096;
+  long double base = 0.0L;
+  double offset = 0.0, local = 0.0, gaps = 0.0;
+  /// Begins the next block: the last block's sum joins the offset.
+  void next_block() {
+    base += local;
+    local = 0.0;
+    offset = static_cast<double>(base);
+  }
+  /// Adds y, a NaN as missing; returns the integral through it.
+  double add(double y, double mean) {
+    if (std::isnan(y)) gaps += 1.0;
+    else local += y - mean;
+    return offset + local;
+  }
+};
+
 /// A series read at first + lag for each of its lags, a chunk at a time, in lockstep.
 template <size_t K>
 class Lagged {
@@ -100,30 +123,24 @@ Integrated integrate(const StepReader<double>& y, const DoubleTapes& tapes, std:
   out.theta = tapes(out.size);
   if (out.has_missing) out.missing = tapes(out.size);
   for (long long m : acf_factors) out.edges.push_back({m, {}, {}});
-  constexpr size_t kBlock = 4096;
   std::vector<double> buffer, theta(kChunk), missing(out.has_missing ? kChunk : 0);
   const double zero = 0.0;
   out.theta->write(0, std::span(&zero, 1));
   if (out.has_missing) out.missing->write(0, std::span(&zero, 1));
   keep_edges(out.edges, n, 0, 1, &zero, out.has_missing ? &zero : nullptr);
-  long double base = 0.0L;
-  double miss = 0.0;
+  RunningAngle angle;
   in_chunks(0, static_cast<long long>(n), [&](long long first, long long count) {
     const std::span<const double> ys = y.view(static_cast<size_t>(first), static_cast<size_t>(count), buffer);
-    double gaps = miss;  // in a register: the outputs may alias it as far as the compiler knows
-    for (size_t start = 0; start < ys.size(); start += kBlock) {
-      const size_t end = std::min(ys.size(), start + kBlock);
-      const double offset = static_cast<double>(base);
-      double local = 0.0;
+    RunningAngle a = angle;  // kChunk is a multiple of kBlock: chunks start on a block
+    for (size_t start = 0; start < ys.size(); start += RunningAngle::kBlock) {
+      const size_t end = std::min(ys.size(), start + RunningAngle::kBlock);
+      a.next_block();
       for (size_t k = start; k < end; ++k) {
-        if (std::isnan(ys[k])) gaps += 1.0;
-        else local += ys[k] - mean;
-        theta[k] = offset + local;
-        if (out.has_missing) missing[k] = gaps;
+        theta[k] = a.add(ys[k], mean);
+        if (out.has_missing) missing[k] = a.gaps;
       }
-      base += local;
     }
-    miss = gaps;
+    angle = a;
     const auto written = static_cast<size_t>(count), at = static_cast<size_t>(first) + 1;
     out.theta->write(at, std::span<const double>(theta.data(), written));
     if (out.has_missing) out.missing->write(at, std::span<const double>(missing.data(), written));
@@ -556,9 +573,8 @@ void add_total_deviation(AllanCurve& curve, const Integrated& in, double tau0_s,
   }
 }
 
-/// The integrals of N channels at indices first, first + 1, ..., made as the rows are read, in
-/// the arithmetic of `integrate` (blocks of 4096 samples from index 0, offsets in long double),
-/// so each value equals the channel's integral on a tape to the bit.
+/// The integrals of N channels at indices first, first + 1, ..., made as the rows are read by
+/// RunningAngle, so each value equals the channel's integral on a tape to the bit.
 class RowAngles {
  public:
   RowAngles(const RowBlocks& rows, size_t count, std::span<const double> means)
@@ -579,28 +595,20 @@ class RowAngles {
 
  private:
   struct Channel {
-    long double base = 0.0L;
-    double offset = 0.0, local = 0.0, last = 0.0, gaps = 0.0;
+    RunningAngle angle;
+    double last = 0.0;  ///< the integral through the last sample read
   };
   void advance_channel(size_t i, size_t len, size_t read) {
-    constexpr size_t kBlock = 4096;
     Channel c = state_[i];
     double* theta = theta_.data() + i * kChunk;
     double* missing = missing_.data() + i * kChunk;
     const double mean = means_[i];
     for (size_t t = 0; t < len; ++t) {
       theta[t] = c.last;
-      missing[t] = c.gaps;
+      missing[t] = c.angle.gaps;
       if (t >= read) continue;
-      if ((next_ + t) % kBlock == 0) {
-        c.base += c.local;
-        c.local = 0.0;
-        c.offset = static_cast<double>(c.base);
-      }
-      const double y = buffer_[t * n_ + i];
-      if (std::isnan(y)) c.gaps += 1.0;
-      else c.local += y - mean;
-      c.last = c.offset + c.local;
+      if ((next_ + t) % RunningAngle::kBlock == 0) c.angle.next_block();
+      c.last = c.angle.add(buffer_[t * n_ + i], mean);
     }
     state_[i] = c;
   }
