@@ -77,6 +77,13 @@ class WholeCounts {
 
 }  // namespace
 
+void SampleGrid::set_layout(int gyros, int axes, bool onboard, bool temperature) {
+  gyros_ = gyros;
+  axes_ = axes;
+  has_onboard_ = onboard;
+  has_temperature_ = temperature;
+}
+
 void SampleGrid::allocate(size_t slots, bool counts) {
   present_.assign(slots, false);
   const size_t width = (static_cast<size_t>(axes_) + 1) * static_cast<size_t>(gyros_);
@@ -117,14 +124,11 @@ SampleGrid SampleGrid::from_rows(const GyroTable& layout, std::span<const double
   if (t_s.empty()) throw Error(ErrorKind::kBadInput, "no samples");
   if (!(dt_s > 0.0)) throw Error(ErrorKind::kBadInput, fmt::format("sample period {} s: must be positive", dt_s));
   SampleGrid g;
-  g.gyros_ = layout.gyros;
-  g.axes_ = layout.axes;
+  g.set_layout(layout.gyros, layout.axes, layout.has_onboard, layout.has_temperature);
   g.t0_s_ = t_s.front();
   g.dt_s_ = dt_s;
   g.allocate(slot_count(t_s.front(), t_s.back(), dt_s, t_s.size(), layout.row_width(), "table"), counts_lsb_dps.has_value());
   g.lsb_dps_ = counts_lsb_dps.value_or(0.0);
-  g.has_onboard_ = layout.has_onboard;
-  g.has_temperature_ = layout.has_temperature;
   const size_t width = row_record_width(layout);
   std::vector<double> record, rows;
   std::vector<std::int16_t> counts;
@@ -256,10 +260,7 @@ bool SampleGrid::place_csv_rows(const GyroTable& block, const std::vector<size_t
 
 SampleGrid SampleGrid::empty_like() const {
   SampleGrid g;
-  g.gyros_ = gyros_;
-  g.axes_ = axes_;
-  g.has_onboard_ = has_onboard_;
-  g.has_temperature_ = has_temperature_;
+  g.set_layout(gyros_, axes_, has_onboard_, has_temperature_);
   g.t0_s_ = t0_s_;
   g.lsb_dps_ = lsb_dps_;
   g.allocate(0, counts_ != nullptr);
@@ -311,10 +312,7 @@ std::optional<SampleGrid> SampleGrid::csv_in_one_pass(const std::filesystem::pat
   formats::GyroCsvReader reader(csv, options);
   GyroTable block = reader.layout();
   SampleGrid g;
-  g.gyros_ = block.gyros;
-  g.axes_ = block.axes;
-  g.has_onboard_ = block.has_onboard;
-  g.has_temperature_ = block.has_temperature;
+  g.set_layout(block.gyros, block.axes, block.has_onboard, block.has_temperature);
   CsvPass pass;
   pass.base = 0;
   const auto place_next_block = [&] {
@@ -426,11 +424,9 @@ std::optional<SampleGrid> SampleGrid::capture_in_one_pass(const std::filesystem:
     if (two_passes) return;
     if (kept++ == 0) {
       if (f.period_us == 0) return void(two_passes = true);
-      g.gyros_ = f.n_gyros;
-      g.axes_ = 3;
+      g.set_layout(f.n_gyros, 3, true, true);
       g.t0_s_ = t_s;
       g.dt_s_ = f.period_us * 1e-6;
-      g.has_onboard_ = g.has_temperature_ = true;
       lsb = f.lsb_dps;
       g.lsb_dps_ = static_cast<double>(lsb);
       g.allocate(0, true);
@@ -477,11 +473,9 @@ SampleGrid SampleGrid::capture_in_two_passes(const std::filesystem::path& dir, l
   if (period_us == 0) throw Error(ErrorKind::kBadInput, fmt::format("{}: the science frames give a sample period of 0 us", dir.string()));
 
   SampleGrid g;
-  g.gyros_ = n;
-  g.axes_ = 3;
+  g.set_layout(n, 3, true, true);
   g.t0_s_ = t_first;
   g.dt_s_ = period_us * 1e-6;
-  g.has_onboard_ = g.has_temperature_ = true;
   g.lsb_dps_ = static_cast<double>(lsb);
   const size_t arrived = kept + layout.samples_out_of_order;
   g.allocate(slot_count(t_first, t_last, g.dt_s_, arrived, static_cast<size_t>(3 * n), dir.string()), one_lsb);

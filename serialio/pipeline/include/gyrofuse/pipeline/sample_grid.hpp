@@ -127,6 +127,9 @@ class SampleGrid {
   /// `counts_lsb_dps`: every rate is a whole int16 count of it, and the grid keeps counts.
   static SampleGrid from_rows(const GyroTable& layout, std::span<const double> t_s, double dt_s, const RowRecords& read,
                               std::optional<double> counts_lsb_dps = std::nullopt);
+  /// The gyros, axes and columns the grid holds (a table's header; a capture's frames carry the
+  /// on-board rate and the temperatures).
+  void set_layout(int gyros, int axes, bool onboard, bool temperature);
   void allocate(size_t slots, bool counts);
   /// Record r (row_record_width) into `slot` through the scratch vectors: its rates (as counts
   /// when the grid keeps counts), its temperatures in 0.01 degC, its on-board rate if any.
