@@ -49,8 +49,7 @@ struct Integrated {
 /// The running integral of a mean-removed series as every path makes it (integrate, RowAngles),
 /// so that each gets the same bits: blocks of kBlock samples from index 0, each block's sum a
 /// plain double from zero on the blocks' offset carried in long double, and the count of
-/// missing samples. Loops step a copy of their own, which the compiler keeps in registers where
-/// the outputs might alias it.
+/// missing samples.
 struct RunningAngle {
   static constexpr size_t kBlock = 4096;
   long double base = 0.0L;
@@ -63,9 +62,29 @@ struct RunningAngle {
   }
   /// Adds y, a NaN as missing; returns the integral through it.
   double add(double y, double mean) {
-    if (std::isnan(y)) gaps += 1.0;
-    else local += y - mean;
+    step(y, mean, local, gaps);
     return offset + local;
+  }
+  /// A whole block of `count` samples from its start: the integral through each into theta and
+  /// the gap count into missing (when given). A function of its own, so that the sums stay in
+  /// registers: inlined, GCC kept the block's sum in the member's memory, stored at every sample.
+  [[gnu::noinline]] void add_block(const double* y, size_t count, double mean, double* theta, double* missing) {
+    next_block();
+    const double at = offset;
+    double sum = 0.0, missed = gaps;
+    for (size_t k = 0; k < count; ++k) {
+      step(y[k], mean, sum, missed);
+      theta[k] = at + sum;
+      if (missing) missing[k] = missed;
+    }
+    local = sum;
+    gaps = missed;
+  }
+
+ private:
+  static void step(double y, double mean, double& sum, double& missed) {
+    if (std::isnan(y)) missed += 1.0;
+    else sum += y - mean;
   }
 };
 
@@ -131,16 +150,9 @@ Integrated integrate(const StepReader<double>& y, const DoubleTapes& tapes, std:
   RunningAngle angle;
   in_chunks(0, static_cast<long long>(n), [&](long long first, long long count) {
     const std::span<const double> ys = y.view(static_cast<size_t>(first), static_cast<size_t>(count), buffer);
-    RunningAngle a = angle;  // kChunk is a multiple of kBlock: chunks start on a block
-    for (size_t start = 0; start < ys.size(); start += RunningAngle::kBlock) {
-      const size_t end = std::min(ys.size(), start + RunningAngle::kBlock);
-      a.next_block();
-      for (size_t k = start; k < end; ++k) {
-        theta[k] = a.add(ys[k], mean);
-        if (out.has_missing) missing[k] = a.gaps;
-      }
-    }
-    angle = a;
+    for (size_t start = 0; start < ys.size(); start += RunningAngle::kBlock)  // kChunk is a multiple of kBlock
+      angle.add_block(ys.data() + start, std::min(RunningAngle::kBlock, ys.size() - start), mean, theta.data() + start,
+                      out.has_missing ? missing.data() + start : nullptr);
     const auto written = static_cast<size_t>(count), at = static_cast<size_t>(first) + 1;
     out.theta->write(at, std::span<const double>(theta.data(), written));
     if (out.has_missing) out.missing->write(at, std::span<const double>(missing.data(), written));
