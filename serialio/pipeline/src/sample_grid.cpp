@@ -233,10 +233,10 @@ bool SampleGrid::start_csv(const GyroTable& block, const std::vector<size_t>& ro
   return true;
 }
 
-bool SampleGrid::place_csv_rows(const GyroTable& block, const std::vector<size_t>& rows, CsvPass& pass) {
+bool SampleGrid::place_csv_rows(const GyroTable& block, const std::vector<size_t>& rows, CsvPass& pass, bool counts_checked) {
   const size_t per_slot = block.row_width();
   for (size_t k : rows) {
-    if (counts_ && !pass.whole.add(std::span<const double>(block.rate_dps).subspan(k * per_slot, per_slot))) return false;  // not counts after all
+    if (counts_ && !counts_checked && !pass.whole.add(std::span<const double>(block.rate_dps).subspan(k * per_slot, per_slot))) return false;  // not counts after all
     pass.t_s.push_back(block.t_s[k]);
     const long long slot = std::llround((block.t_s[k] - t0_s_) / pass.dt_s);
     if (slot < 0) return false;  // a tail before the origin: out of order
@@ -271,7 +271,7 @@ std::optional<SampleGrid::CsvTail> SampleGrid::read_csv_tail(formats::GyroCsvRea
   GyroTable block = reader.layout();
   try {
     while (reader.read(block, kCsvBlockRows) > 0) {
-      if (!tail.grid.place_csv_rows(block, rows_within(block, window, *tail.pass.t_first), tail.pass)) return std::nullopt;
+      if (!tail.grid.place_csv_rows(block, rows_within(block, window, *tail.pass.t_first), tail.pass, false)) return std::nullopt;
       block.clear_rows();
     }
   } catch (const Error&) {
@@ -318,8 +318,9 @@ std::optional<SampleGrid> SampleGrid::csv_in_one_pass(const std::filesystem::pat
   const auto place_next_block = [&] {
     if (!pass.t_first) pass.t_first = block.t_s.front();
     const std::vector<size_t> rows = rows_within(block, window, *pass.t_first);
-    const bool started = g.counts_ || g.values_ || rows.empty() || g.start_csv(block, rows, pass);
-    const bool placed = started && g.place_csv_rows(block, rows, pass);
+    const bool first = !g.counts_ && !g.values_ && !rows.empty();  // start_csv checks its counts
+    const bool started = !first || g.start_csv(block, rows, pass);
+    const bool placed = started && g.place_csv_rows(block, rows, pass, first);
     block.clear_rows();
     return placed;
   };

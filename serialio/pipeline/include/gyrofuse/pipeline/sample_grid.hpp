@@ -148,8 +148,9 @@ class SampleGrid {
   /// The origin, the period and the store from the first block with `rows` in the window;
   /// false where their period is not positive.
   bool start_csv(const GyroTable& block, const std::vector<size_t>& rows, CsvPass& pass);
-  /// Places a block's `rows`; false where the file needs two passes.
-  bool place_csv_rows(const GyroTable& block, const std::vector<size_t>& rows, CsvPass& pass);
+  /// Places a block's `rows`, checking that they are whole counts unless start_csv has; false
+  /// where the file needs two passes.
+  bool place_csv_rows(const GyroTable& block, const std::vector<size_t>& rows, CsvPass& pass, bool counts_checked);
   /// The tail's rows onto its grid; nullopt where it needs the two passes or holds an error
   /// (which a sequential read names by its line).
   static std::optional<CsvTail> read_csv_tail(formats::GyroCsvReader& reader, const link::CaptureWindow& window, CsvTail tail);
