@@ -211,6 +211,15 @@ struct SampleGrid::CsvPass {
   std::vector<double> t_s;        ///< the kept rows' times
   std::vector<double> record, one;
   std::vector<std::int16_t> counts;
+  /// A pass that places rows as this one does (its origin, period and counts), none placed yet.
+  [[nodiscard]] CsvPass placing_alike() const {
+    CsvPass p;
+    p.t_first = t_first;
+    p.dt_s = dt_s;
+    p.gap_slots = gap_slots;
+    p.whole = whole;
+    return p;
+  }
 };
 
 struct SampleGrid::CsvTail {
@@ -329,12 +338,7 @@ std::optional<SampleGrid> SampleGrid::csv_in_one_pass(const std::filesystem::pat
   std::unique_ptr<formats::GyroCsvReader> second;
   std::future<std::optional<CsvTail>> tail;
   if ((g.counts_ || g.values_) && (second = reader.split_in_half())) {
-    CsvTail start{g.empty_like(), {}};
-    start.pass.t_first = pass.t_first;
-    start.pass.dt_s = pass.dt_s;
-    start.pass.gap_slots = pass.gap_slots;
-    start.pass.whole = pass.whole;
-    tail = std::async(std::launch::async, read_csv_tail, std::ref(*second), std::cref(window), std::move(start));
+    tail = std::async(std::launch::async, read_csv_tail, std::ref(*second), std::cref(window), CsvTail{g.empty_like(), pass.placing_alike()});
   }
   while (reader.read(block, kCsvBlockRows) > 0)
     if (!place_next_block()) return std::nullopt;
