@@ -387,6 +387,28 @@ GyroTable thermal_positions_table() {
   return t;
 }
 
+/// Per sample, whether the board rests on every axis, from the axes in memory ([a][k * N + i]):
+/// each axis's array mean inside one of its find_static_segments (the in-memory reference of
+/// core::rests_of_all_axes).
+std::vector<std::uint8_t> rest_flags(const std::vector<std::vector<double>>& axes, int gyros, double dt_s) {
+  const auto n = static_cast<std::size_t>(gyros);
+  const std::size_t samples = axes.front().size() / n;
+  std::vector<std::uint8_t> rest(samples, 1);
+  std::vector<double> mean(samples);
+  for (const std::vector<double>& axis : axes) {
+    for (std::size_t k = 0; k < samples; ++k) {
+      double sum = 0.0;
+      for (std::size_t i = 0; i < n; ++i) sum += axis[k * n + i];
+      mean[k] = sum / static_cast<double>(n);
+    }
+    std::vector<std::uint8_t> axis_rest(samples, 0);
+    for (const core::StaticSegment& s : core::find_static_segments(mean, dt_s))
+      std::fill(axis_rest.begin() + static_cast<std::ptrdiff_t>(s.first), axis_rest.begin() + static_cast<std::ptrdiff_t>(s.last), 1);
+    for (std::size_t k = 0; k < samples; ++k) rest[k] &= axis_rest[k];
+  }
+  return rest;
+}
+
 /// A grid's temperatures, [slot * N + i], read a gyro at a time.
 std::vector<double> grid_temperatures(const pipeline::SampleGrid& g) {
   const auto n = static_cast<std::size_t>(g.gyros());
@@ -402,7 +424,7 @@ std::vector<double> grid_temperatures(const pipeline::SampleGrid& g) {
 
 // GIVEN a thermal cycle through rests and turns with a telemetry gap, on a SampleGrid WHEN it is
 // fitted in passes (its ThermalSamples and the rests of its StaticSamples) THEN the rests are
-// exactly the samples rests_of_all_axes flags in memory, the fit is the in-memory fit of the
+// exactly the samples rest_flags marks in memory, the fit is the in-memory fit of the
 // grid's samples to the bit, and once the grid compensates with it every reading equals
 // compensate_thermal's of the samples in memory, bit for bit.
 TEST(Thermal, AGridIsFittedAndCompensatedInPassesAsItsSamplesInMemory) {
@@ -411,7 +433,7 @@ TEST(Thermal, AGridIsFittedAndCompensatedInPassesAsItsSamplesInMemory) {
   std::vector<std::vector<double>> axes;
   for (int a = 0; a < 3; ++a) axes.push_back(g.axis_samples(a));
   const std::vector<double> temps = grid_temperatures(g);
-  const std::vector<std::uint8_t> flags = core::rests_of_all_axes(axes, g.gyros(), g.dt_s());
+  const std::vector<std::uint8_t> flags = rest_flags(axes, g.gyros(), g.dt_s());
   const std::vector<core::StaticSegment> rests = core::rests_of_all_axes(g.static_samples(), g.dt_s());
   ASSERT_GT(rests.size(), 10u);  // the 16 poses, less those the gap or a slow bias step splits or drops
   std::vector<std::uint8_t> covered(g.slots(), 0);

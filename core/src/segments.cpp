@@ -109,22 +109,4 @@ std::vector<StaticSegment> find_static_segments(const StepReader<double>& y, dou
   return out;
 }
 
-std::vector<std::uint8_t> rests_of_all_axes(const std::vector<std::vector<double>>& axes, int gyros, double dt_s) {
-  const size_t n = static_cast<size_t>(gyros), samples = axes.empty() ? 0 : axes.front().size() / n;
-  std::vector<std::uint8_t> rest(samples, 1);
-  std::vector<double> mean(samples);
-  for (const std::vector<double>& axis : axes) {
-    for (size_t k = 0; k < samples; ++k) {
-      double sum = 0.0;
-      for (size_t i = 0; i < n; ++i) sum += axis[k * n + i];
-      mean[k] = sum / static_cast<double>(n);
-    }
-    std::vector<std::uint8_t> axis_rest(samples, 0);
-    for (const StaticSegment& s : find_static_segments(mean, dt_s))
-      std::fill(axis_rest.begin() + static_cast<std::ptrdiff_t>(s.first), axis_rest.begin() + static_cast<std::ptrdiff_t>(s.last), 1);
-    for (size_t k = 0; k < samples; ++k) rest[k] &= axis_rest[k];
-  }
-  return rest;
-}
-
 }  // namespace gyrofuse::core

@@ -195,8 +195,7 @@ class ChannelSeries final : public StepReader<double> {
 
 /// Where the board rests on every axis, read in passes: the static segments of each axis's array
 /// mean (find_static_segments), touching ones merged, intersected across the axes. Sorted,
-/// disjoint intervals [first, last) that never touch: the samples rests_of_all_axes flags in
-/// memory.
+/// disjoint intervals [first, last) that never touch.
 [[nodiscard]] std::vector<StaticSegment> rests_of_all_axes(const StaticSamples& board, double dt_s, const SegmentOptions& options = {});
 
 /// The mounting check of every gyro against gyro 0, from board-frame samples (3 axes); empty

@@ -3,7 +3,6 @@
 // statistics (precision, ARW, bias instability) are read there and not across the turns
 // between poses (docs/reports.md, "Static segments").
 #include <cstddef>
-#include <cstdint>
 #include <span>
 #include <vector>
 
@@ -41,9 +40,5 @@ struct SegmentOptions {
 /// differences, one for the windows) and bounded memory: the same segments to the bit.
 [[nodiscard]] std::vector<StaticSegment> find_static_segments(const StepReader<double>& rate_dps, double dt_s,
                                                               const SegmentOptions& options = {});
-
-/// Per sample, whether the board rests on every axis: each axis's array mean (axes[a] is
-/// sample-major [k * gyros + i], NaN in gaps) is inside one of its find_static_segments.
-[[nodiscard]] std::vector<std::uint8_t> rests_of_all_axes(const std::vector<std::vector<double>>& axes, int gyros, double dt_s);
 
 }  // namespace gyrofuse::core
