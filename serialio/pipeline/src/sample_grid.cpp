@@ -536,13 +536,13 @@ void SampleGrid::read(size_t slot, int axis, double* out, bool compensated) cons
 }
 
 void SampleGrid::read_rows(size_t first, size_t count, int axis, double* out, bool compensated) const {
-  const bool compensate = compensated && compensating();
-  if (mounting_.empty() && !compensate) return stored_rows(first, count, axis, out);
+  const bool with_thermal = compensated && compensating();
+  if (mounting_.empty() && !with_thermal) return stored_rows(first, count, axis, out);
   const size_t n = static_cast<size_t>(gyros_);
   for (size_t done = 0; done < count; done += kElementChunk) {  // pieces bound the scratch buffers
     const size_t part = std::min(kElementChunk, count - done);
     board_rows(first + done, part, axis, out + done * n);
-    if (compensate) compensate_rows(first + done, part, axis, out + done * n);
+    if (with_thermal) compensate(first + done, part, axis, 0, gyros_, out + done * n);
   }
 }
 
@@ -564,15 +564,19 @@ void SampleGrid::board_rows(size_t first, size_t count, int axis, double* out) c
       out[j * n + i] = present_[first + j] ? core::board_axis(mounting_[i], axis, [&](int c) { return chip[static_cast<size_t>(c)][j * n + i]; }) : kNan;
 }
 
-void SampleGrid::compensate_rows(size_t first, size_t count, int axis, double* rows) const {
-  const size_t n = static_cast<size_t>(gyros_);
+void SampleGrid::compensate(size_t first, size_t count, int axis, int gyro, int width, double* values) const {
+  const size_t n = static_cast<size_t>(gyros_), w = static_cast<size_t>(width);
   thread_local std::vector<float> element;
   element.resize(count * n);
   element_c_->read(first * n, element);
-  for (size_t j = 0; j < count; ++j)
-    for (size_t i = 0; i < n; ++i)
-      if (const double e = element[j * n + i]; present_[first + j] && std::isfinite(e))
-        rows[j * n + i] = core::compensated_dps(thermal_, axis, static_cast<int>(i), e, rows[j * n + i]);
+  for (size_t j = 0; j < count; ++j) {
+    if (!present_[first + j]) continue;
+    for (size_t v = 0; v < w; ++v) {
+      const int i = gyro + static_cast<int>(v);
+      if (const double e = element[j * n + static_cast<size_t>(i)]; std::isfinite(e))
+        values[j * w + v] = core::compensated_dps(thermal_, axis, i, e, values[j * w + v]);
+    }
+  }
 }
 
 template <typename T>
@@ -718,7 +722,7 @@ void SampleGrid::channel_samples(int axis, int gyro, size_t first, size_t count,
   for (size_t done = 0; done < count; done += kElementChunk) {  // pieces bound the scratch buffers
     const std::span<double> part = std::span<double>(out).subspan(done, std::min(kElementChunk, count - done));
     board_column(axis, gyro, first + done, part);
-    if (compensating()) compensate_column(axis, gyro, first + done, part);
+    if (compensating()) compensate(first + done, part.size(), axis, gyro, 1, part.data());
   }
 }
 
@@ -738,16 +742,6 @@ void SampleGrid::board_column(int axis, int gyro, size_t first, std::span<double
   const core::Mounting& m = mounting_[static_cast<size_t>(gyro)];
   for (size_t j = 0; j < out.size(); ++j)
     out[j] = present_[first + j] ? core::board_axis(m, axis, [&](int c) { return chip[static_cast<size_t>(c)][j]; }) : kNan;
-}
-
-void SampleGrid::compensate_column(int axis, int gyro, size_t first, std::span<double> values) const {
-  const size_t n = static_cast<size_t>(gyros_);
-  thread_local std::vector<float> element;
-  element.resize(values.size() * n);
-  element_c_->read(first * n, element);
-  for (size_t j = 0; j < values.size(); ++j)
-    if (const double e = element[j * n + static_cast<size_t>(gyro)]; present_[first + j] && std::isfinite(e))
-      values[j] = core::compensated_dps(thermal_, axis, gyro, e, values[j]);
 }
 
 template <typename T, typename Value>

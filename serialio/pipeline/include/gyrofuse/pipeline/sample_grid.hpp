@@ -179,14 +179,14 @@ class SampleGrid {
   void stored_rows(size_t first, size_t count, int axis, double* out) const;
   /// read_rows through the mounting, uncompensated.
   void board_rows(size_t first, size_t count, int axis, double* out) const;
-  /// Rows of board axis `axis` (NaN in the gaps) with b(T_e) subtracted in place.
-  void compensate_rows(size_t first, size_t count, int axis, double* rows) const;
+  /// b(T_e) subtracted in place from board axis `axis` of the gyros [gyro, gyro + width) of
+  /// slots first .. first + count - 1, values [j * width + i - gyro] (NaN in the gaps): every
+  /// gyro of a block of rows, or one gyro's channel.
+  void compensate(size_t first, size_t count, int axis, int gyro, int width, double* values) const;
   /// channel_samples of the stored values of chip axis `axis`, as recorded, into out.
   void stored_column(int axis, int gyro, size_t first, std::span<double> out) const;
   /// channel_samples through the mounting, uncompensated, into out.
   void board_column(int axis, int gyro, size_t first, std::span<double> out) const;
-  /// One channel's values of board axis `axis` (NaN in the gaps) with b(T_e) subtracted in place.
-  void compensate_column(int axis, int gyro, size_t first, std::span<double> values) const;
   /// read_rows of the stored values of `axis`, times `scale`.
   template <typename T>
   void stored_rows(const SlotStore<T>& store, double scale, size_t first, size_t count, int axis, double* out) const;
